@@ -1,0 +1,1 @@
+"""Calibration: boards, intrinsics, plate pose, and the pixel -> plate mapping."""

@@ -1,0 +1,75 @@
+"""The ``ballplate`` command line: parses, calls, prints. Nothing imports it.
+
+Each subcommand lives in its own module under ``ballplate/commands/`` and
+exposes ``register(subparsers, common)``; they are found by listing that
+package, so adding a command never touches this file. Command modules keep
+their heavy imports (cv2, rerun, control) inside the function that runs, so
+``ballplate --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+
+from . import __version__
+from .errors import BallplateError
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line and exit code 2."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def common_options() -> argparse.ArgumentParser:
+    """Options every command takes (``--rig``)."""
+    parent = argparse.ArgumentParser(add_help=False)
+    parent.add_argument("--rig", default=None, metavar="FILE_OR_PROFILE",
+                        help="rig config: 'default', 'paper' or a TOML file (default: default)")
+    return parent
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(
+        prog="ballplate",
+        description="Perception, calibration, control and firmware link for a "
+                    "ball-balancing 3-RPS Stewart platform.")
+    parser.add_argument("--version", action="version", version=f"ballplate {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
+    common = common_options()
+    from . import commands
+
+    for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
+        if info.name.startswith("_"):
+            continue
+        module = importlib.import_module(f"{commands.__name__}.{info.name}")
+        module.register(sub, common)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        result = args.func(args)
+    except BallplateError as exc:
+        print(f"ballplate {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        print(f"ballplate {args.command}: error: {exc.strerror}: {exc.filename}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"ballplate {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return int(result or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
