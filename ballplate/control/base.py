@@ -1,0 +1,103 @@
+"""The controller plugin interface: state and reference in, tilt command out.
+
+Controllers see estimated ball state and a reference, never pixels, ports or
+the simulator. Each declares its parameters (:class:`Param`) so they can be
+validated, listed by ``ballplate controllers`` and set with ``--param``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from ..config import RigConfig
+from ..errors import ControllerError
+
+
+@dataclass(frozen=True)
+class BallState:
+    """Estimated ball state in the plate frame (m, m/s)."""
+
+    x: float
+    y: float
+    vx: float = 0.0
+    vy: float = 0.0
+    valid: bool = True  # False while the ball has never been seen
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Where the ball should be now (plate frame, m), with feed-forward terms."""
+
+    x: float = 0.0
+    y: float = 0.0
+    vx: float = 0.0
+    vy: float = 0.0
+    ax: float = 0.0
+    ay: float = 0.0
+
+
+@dataclass(frozen=True)
+class TiltCommand:
+    """Plate tilt to command (rad): roll about plate x, pitch about plate y."""
+
+    roll: float
+    pitch: float
+
+
+@dataclass(frozen=True)
+class Param:
+    """One declared controller parameter."""
+
+    name: str
+    default: float
+    help: str
+    low: float = -math.inf
+    high: float = math.inf
+    unit: str = ""
+
+    def check(self, value: Any) -> float:
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ControllerError(f"parameter {self.name}: expected a number, got {value!r}") from None
+        if not math.isfinite(v) or not self.low <= v <= self.high:
+            raise ControllerError(
+                f"parameter {self.name}={value}: out of range [{self.low:g}, {self.high:g}]")
+        return v
+
+
+class Controller:
+    """Base class of every controller plugin.
+
+    Subclasses set ``name``, ``description``, ``params`` and implement
+    :meth:`update`; :meth:`reset` clears internal state between runs. The loop
+    calls ``update`` once per control period ``dt`` (s) with the estimated
+    state; the safety stage after it clamps the command whatever it returns.
+    """
+
+    name: ClassVar[str] = ""
+    description: ClassVar[str] = ""
+    params: ClassVar[tuple[Param, ...]] = ()
+
+    def __init__(self, rig: RigConfig, dt: float, **values: Any):
+        self.rig = rig
+        self.dt = dt
+        known = {p.name: p for p in self.params}
+        for key in values:
+            if key not in known:
+                names = ", ".join(known) or "none"
+                raise ControllerError(f"controller {self.name}: unknown parameter '{key}' (known: {names})")
+        self.p = {p.name: p.check(values.get(p.name, p.default)) for p in self.params}
+        self.max_tilt = math.radians(rig.loop.max_tilt_deg)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all internal state (integrators, filters)."""
+
+    def update(self, t: float, state: BallState, ref: Reference) -> TiltCommand:
+        raise NotImplementedError
+
+    def describe(self) -> dict:
+        return {"name": self.name, **self.p}

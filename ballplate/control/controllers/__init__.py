@@ -1,0 +1,1 @@
+"""Built-in controllers: every module here lists its classes in ``CONTROLLERS``."""

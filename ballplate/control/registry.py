@@ -1,0 +1,68 @@
+"""Find controllers by name: the built-ins, then the ``ballplate.controllers`` entry points.
+
+A user's package adds a controller without touching ours by declaring, in its
+``pyproject.toml``::
+
+    [project.entry-points."ballplate.controllers"]
+    my-ctrl = "my_package.module:MyController"
+
+where ``MyController`` subclasses :class:`ballplate.control.base.Controller`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+from importlib import metadata
+
+from ..errors import ControllerError
+from .base import Controller
+
+ENTRY_POINT_GROUP = "ballplate.controllers"
+
+
+def builtin_controllers() -> dict[str, type[Controller]]:
+    from . import controllers
+
+    found: dict[str, type[Controller]] = {}
+    for info in sorted(pkgutil.iter_modules(controllers.__path__), key=lambda m: m.name):
+        module = importlib.import_module(f"{controllers.__name__}.{info.name}")
+        for cls in getattr(module, "CONTROLLERS", ()):
+            found[cls.name] = cls
+    return found
+
+
+def plugin_controllers() -> dict[str, type[Controller]]:
+    found: dict[str, type[Controller]] = {}
+    for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            cls = ep.load()
+        except Exception as exc:  # a broken third-party package must not break ours
+            raise ControllerError(f"controller plugin '{ep.name}' ({ep.value}) failed to load: {exc}") from None
+        if not (isinstance(cls, type) and issubclass(cls, Controller)):
+            raise ControllerError(f"controller plugin '{ep.name}' ({ep.value}) is not a Controller subclass")
+        found[ep.name] = cls
+    return found
+
+
+def all_controllers() -> dict[str, type[Controller]]:
+    found = builtin_controllers()
+    for name, cls in plugin_controllers().items():
+        found.setdefault(name, cls)  # a plugin never silently replaces a built-in
+    return found
+
+
+def get_controller(name: str) -> type[Controller]:
+    found = all_controllers()
+    if name not in found:
+        raise ControllerError(f"unknown controller '{name}' (installed: {', '.join(sorted(found))})")
+    return found[name]
+
+
+def make_controller(name: str, rig, dt: float, params: dict | None = None) -> Controller:
+    """Instantiate ``name`` with ``params`` over the rig config's ``[controller.params]``."""
+    values = {}
+    if rig.controller.name == name:
+        values.update(rig.controller.params)
+    values.update(params or {})
+    return get_controller(name)(rig, dt, **values)
