@@ -1,0 +1,258 @@
+"""Kalman filter for the ball's position and velocity on the plate.
+
+Why model-based: the camera is noisy, drops frames, sometimes sees a false
+blob, and what it reports is one frame old. Driving a constant-acceleration
+model with the *commanded* tilt (``x_dd = k g sin(pitch)``,
+``y_dd = -k g sin(roll) cos(pitch)``) lets the filter coast through dropouts,
+reject outliers by a Mahalanobis gate, and hand the controller the state
+predicted forward over the known latency instead of a stale one. What the
+model leaves out (actuator lag, rolling resistance, a warped plate) is covered
+by the process noise.
+
+Both axes share one model, one noise level and one measurement time, so their
+2x2 covariances are identical: one covariance serves both, and the arithmetic
+is done in plain floats (a few microseconds per frame).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+from ..config import G, RigConfig
+from ..errors import ControllerError
+from .base import BallState, Param, TiltCommand
+
+
+def ball_acceleration(rig: RigConfig, tilt: TiltCommand | None) -> tuple[float, float]:
+    """Plate-frame ball acceleration (m/s^2) a held tilt produces, with R = Ry(pitch) Rx(roll)."""
+    if tilt is None:
+        return 0.0, 0.0
+    k = rig.ball.accel_gain * G
+    return k * math.sin(tilt.pitch), -k * math.sin(tilt.roll) * math.cos(tilt.pitch)
+
+
+def default_meas_noise(rig: RigConfig) -> float:
+    """Position noise (m, 1 sigma) of the camera: centroid noise plus rounding, through the lens."""
+    cam = rig.camera
+    metres_per_px = cam.height_mm / 1000.0 / cam.focal_px
+    sigma_px = math.sqrt(cam.noise_px ** 2 + 1.0 / 12.0)
+    return sigma_px * metres_per_px
+
+
+ESTIMATOR_PARAMS: tuple[Param, ...] = (
+    Param("meas_noise_mm", -1.0, "measurement noise, 1 sigma (-1: from the camera model)",
+          low=-1.0, high=50.0, unit="mm"),
+    Param("process_accel", 0.6, "unmodelled acceleration, 1 sigma over one control period",
+          low=1e-4, high=50.0, unit="m/s^2"),
+    Param("init_speed", 0.5, "velocity uncertainty at the first sighting, 1 sigma",
+          low=1e-3, high=10.0, unit="m/s"),
+    Param("gate", 13.8, "Mahalanobis gate on the 2-D innovation (chi2, 2 dof; 13.8 = 99.9%)",
+          low=1.0, high=1e6),
+    Param("max_rejects", 6, "consecutive gated-out sightings after which the filter re-locks",
+          low=1, high=1000),
+    Param("coast_limit_s", 0.5, "longest prediction without a sighting before the state is invalid",
+          low=0.0, high=60.0, unit="s"),
+)
+
+
+class KalmanEstimator:
+    """Ball position/velocity per axis, driven by the commanded tilt.
+
+    ``update(t, meas, tilt)``: ``t`` is the capture time (s) of ``meas``, a
+    plate-frame ``(x, y)`` in metres or None for a dropout; ``tilt`` is the
+    last tilt the controller commanded (the one in force since then). The
+    returned :class:`BallState` is the state at ``t + latency_s``, the moment
+    the command computed from it takes effect. ``latency_s`` defaults to the
+    camera's latency (``latency_frames`` frame periods); pass camera +
+    transport + actuator dead time when known.
+    """
+
+    params = ESTIMATOR_PARAMS
+
+    def __init__(self, rig: RigConfig, dt: float, latency_s: float | None = None, **values: Any):
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ControllerError(f"estimator: control period must be positive, got {dt}")
+        known = {p.name: p for p in self.params}
+        for key in values:
+            if key not in known:
+                raise ControllerError(
+                    f"estimator: unknown parameter '{key}' (known: {', '.join(known)})")
+        self.p = {p.name: p.check(values.get(p.name, p.default)) for p in self.params}
+        self.rig = rig
+        self.dt = float(dt)
+        if latency_s is None:
+            latency_s = rig.camera.latency_frames * rig.camera.frame_period
+        if not (latency_s >= 0 and math.isfinite(latency_s)):
+            raise ControllerError(f"estimator: latency must be >= 0 s, got {latency_s}")
+        self.latency_s = float(latency_s)
+        noise_mm = self.p["meas_noise_mm"]
+        sigma = default_meas_noise(rig) if noise_mm < 0 else noise_mm / 1000.0
+        self.r = max(sigma, 1e-5) ** 2
+        # White-acceleration spectral density: process_accel is the 1-sigma per control period.
+        self.q = self.p["process_accel"] ** 2 * self.dt
+        self.reset()
+
+    # -- state ---------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the ball: the next sighting re-initialises the filter."""
+        self.initialized = False
+        self.t = None  # time the filter state refers to (a capture time)
+        self.px = self.py = self.vx = self.vy = 0.0
+        self.P = [0.0, 0.0, 0.0]  # p_pp, p_pv, p_vv (shared by both axes)
+        self.inputs: deque[tuple[float, float, float]] = deque()  # (t_start, ax, ay)
+        self.last_seen = None
+        self.rejects = 0  # consecutive gated-out sightings
+        self.total_rejects = 0
+        self.last_d2 = 0.0
+        self.last_event = "none"  # "init", "update", "reject", "relock", "coast", "lost"
+
+    # -- model ---------------------------------------------------------------
+    def _accel_at(self, t: float) -> tuple[int, float, float]:
+        """Index and acceleration of the input segment in force at time t."""
+        idx = -1
+        for i, (ts, _, _) in enumerate(self.inputs):
+            if ts <= t:
+                idx = i
+            else:
+                break
+        if idx < 0:
+            return -1, 0.0, 0.0
+        _, ax, ay = self.inputs[idx]
+        return idx, ax, ay
+
+    def _propagate_mean(self, px, py, vx, vy, t0: float, t1: float):
+        """Exact constant-acceleration motion over the piecewise-constant input history."""
+        t = t0
+        inputs = self.inputs
+        n = len(inputs)
+        idx, ax, ay = self._accel_at(t0)
+        while t < t1:
+            nxt = inputs[idx + 1][0] if idx + 1 < n else math.inf
+            seg_end = min(t1, nxt)
+            h = seg_end - t
+            if h > 0:
+                px += vx * h + 0.5 * ax * h * h
+                py += vy * h + 0.5 * ay * h * h
+                vx += ax * h
+                vy += ay * h
+            t = seg_end
+            if seg_end == nxt:
+                idx += 1
+                _, ax, ay = inputs[idx]
+        return px, py, vx, vy
+
+    def _propagate_cov(self, h: float) -> None:
+        if h <= 0:
+            return
+        a, b, c = self.P
+        q = self.q
+        # F P F^T with F = [[1, h], [0, 1]], plus the continuous white-acceleration Q.
+        a2 = a + 2 * h * b + h * h * c + q * h ** 3 / 3.0
+        b2 = b + h * c + q * h * h / 2.0
+        c2 = c + q * h
+        self.P = [a2, b2, c2]
+
+    def _prune_inputs(self) -> None:
+        # Keep the segment in force at the filter time and everything after it.
+        while len(self.inputs) > 1 and self.inputs[1][0] <= self.t:
+            self.inputs.popleft()
+
+    # -- public --------------------------------------------------------------
+    def update(self, t: float, meas: tuple[float, float] | None, tilt: TiltCommand | None) -> BallState:
+        t = float(t)
+        if self.t is not None and t < self.t:
+            t = self.t  # a clock that steps back: treat as simultaneous
+        if self.t is not None:
+            # The last command took effect one latency after the previous capture.
+            start = self.t + self.latency_s
+            if self.inputs and start < self.inputs[-1][0]:
+                start = self.inputs[-1][0]
+            ax, ay = ball_acceleration(self.rig, tilt)
+            self.inputs.append((start, ax, ay))
+
+        if meas is not None and not all(math.isfinite(float(v)) for v in meas):
+            meas = None  # a NaN from upstream is a dropout, not a state
+
+        if not self.initialized:
+            if meas is None:
+                self.t = t
+                self._prune_inputs()
+                self.last_event = "none"
+                return BallState(0.0, 0.0, 0.0, 0.0, valid=False)
+            self._init_at(t, meas)
+            self.last_event = "init"
+            return self._predicted_state()
+
+        # Time update from the previous capture to this one.
+        h = t - self.t
+        self.px, self.py, self.vx, self.vy = self._propagate_mean(
+            self.px, self.py, self.vx, self.vy, self.t, t)
+        self._propagate_cov(h)
+        self.t = t
+        self._prune_inputs()
+
+        if meas is None:
+            if t - self.last_seen > self.p["coast_limit_s"]:
+                self.last_event = "lost"
+                s = self._predicted_state()
+                return BallState(s.x, s.y, s.vx, s.vy, valid=False)
+            self.last_event = "coast"
+            return self._predicted_state()
+
+        mx, my = float(meas[0]), float(meas[1])
+        a, b, c = self.P
+        s_cov = a + self.r
+        ix, iy = mx - self.px, my - self.py
+        d2 = (ix * ix + iy * iy) / s_cov
+        self.last_d2 = d2
+        if d2 > self.p["gate"]:
+            self.rejects += 1
+            self.total_rejects += 1
+            if self.rejects >= self.p["max_rejects"]:
+                # Consistently elsewhere: the ball really moved (a hand, a push). Re-lock.
+                self._init_at(t, (mx, my))
+                self.last_event = "relock"
+                return self._predicted_state()
+            self.last_event = "reject"
+            coasting_too_long = t - self.last_seen > self.p["coast_limit_s"]
+            s = self._predicted_state()
+            return BallState(s.x, s.y, s.vx, s.vy, valid=not coasting_too_long)
+
+        k_p = a / s_cov
+        k_v = b / s_cov
+        self.px += k_p * ix
+        self.py += k_p * iy
+        self.vx += k_v * ix
+        self.vy += k_v * iy
+        # Joseph-free form is fine here: scalar gain, symmetric 2x2.
+        self.P = [(1 - k_p) * a, (1 - k_p) * b, c - k_v * b]
+        self.rejects = 0
+        self.last_seen = t
+        self.last_event = "update"
+        return self._predicted_state()
+
+    def _init_at(self, t: float, meas) -> None:
+        self.px, self.py = float(meas[0]), float(meas[1])
+        self.vx = self.vy = 0.0
+        self.P = [self.r, 0.0, self.p["init_speed"] ** 2]
+        self.t = t
+        self.last_seen = t
+        self.rejects = 0
+        self.initialized = True
+        self._prune_inputs()
+
+    def _predicted_state(self) -> BallState:
+        """The filter state carried forward over the latency with the commands in force."""
+        px, py, vx, vy = self._propagate_mean(
+            self.px, self.py, self.vx, self.vy, self.t, self.t + self.latency_s)
+        return BallState(px, py, vx, vy, valid=True)
+
+    @property
+    def position_std(self) -> float:
+        """1-sigma position uncertainty per axis (m) at the filter time."""
+        return math.sqrt(max(self.P[0], 0.0))
+
+    def describe(self) -> dict:
+        return {"latency_s": self.latency_s, "meas_noise_m": math.sqrt(self.r), **self.p}

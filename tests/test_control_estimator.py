@@ -1,0 +1,180 @@
+"""The Kalman estimator against an exact simulation of a ball under a known tilt sequence."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ballplate.config import G, load_rig
+from ballplate.control.base import TiltCommand
+from ballplate.control.estimator import KalmanEstimator, ball_acceleration, default_meas_noise
+from ballplate.errors import BallplateError, ControllerError
+
+RIG = load_rig("default")
+DT = RIG.control_period
+
+
+def command(k: int) -> TiltCommand:
+    t = k * DT
+    return TiltCommand(roll=math.radians(2.0) * math.cos(2 * math.pi * t / 1.7),
+                       pitch=math.radians(3.0) * math.sin(2 * math.pi * t / 1.3))
+
+
+def simulate(n: int, noise: float, seed: int = 0, dropouts=(), outliers=(), latency_frames: int = 1):
+    """Truth and measurements: command k (issued after capture k) acts from capture k + latency."""
+    rng = np.random.default_rng(seed)
+    p = np.array([0.05, -0.03])
+    v = np.array([0.1, 0.0])
+    truth, meas = [], []
+    cmds = [TiltCommand(0.0, 0.0)] * latency_frames + [command(k) for k in range(n)]
+    for k in range(n):
+        truth.append((p.copy(), v.copy()))
+        if k in dropouts:
+            meas.append(None)
+        elif k in outliers:
+            meas.append((p[0] + 0.08, p[1] - 0.06))
+        else:
+            m = p + rng.normal(0.0, noise, 2)
+            meas.append((float(m[0]), float(m[1])))
+        a = np.array(ball_acceleration(RIG, cmds[k]))  # the one acting during [k, k+1)
+        p = p + v * DT + 0.5 * a * DT * DT
+        v = v + a * DT
+    return truth, meas
+
+
+def run_filter(est, meas, n):
+    out = []
+    last = TiltCommand(0.0, 0.0)
+    for k in range(n):
+        out.append(est.update(k * DT, meas[k], last))
+        last = command(k)
+    return out
+
+
+def test_acceleration_signs_follow_the_frame_convention():
+    ax, ay = ball_acceleration(RIG, TiltCommand(roll=0.0, pitch=0.1))
+    assert ax == pytest.approx(5 / 7 * G * math.sin(0.1)) and ay == 0.0
+    ax, ay = ball_acceleration(RIG, TiltCommand(roll=0.1, pitch=0.0))
+    assert ax == 0.0 and ay == pytest.approx(-5 / 7 * G * math.sin(0.1))
+
+
+def test_invalid_until_first_sighting_then_valid():
+    est = KalmanEstimator(RIG, DT)
+    assert not est.update(0.0, None, None).valid
+    assert not est.update(DT, None, None).valid
+    s = est.update(2 * DT, (0.01, 0.02), None)
+    assert s.valid and s.x == pytest.approx(0.01) and s.y == pytest.approx(0.02)
+
+
+def test_filter_beats_raw_measurement_and_predicts_over_latency():
+    n = 600
+    noise = 0.001
+    truth, meas = simulate(n, noise)
+    est = KalmanEstimator(RIG, DT, meas_noise_mm=1.0, process_accel=0.1)  # the model is exact here
+    states = run_filter(est, meas, n)
+    # The output at capture k is the state at k + 1 frame (the latency).
+    err = [math.hypot(states[k].x - truth[k + 1][0][0], states[k].y - truth[k + 1][0][1])
+           for k in range(60, n - 1)]
+    raw = [math.hypot(meas[k][0] - truth[k + 1][0][0], meas[k][1] - truth[k + 1][0][1])
+           for k in range(60, n - 1)]
+    verr = [math.hypot(states[k].vx - truth[k + 1][1][0], states[k].vy - truth[k + 1][1][1])
+            for k in range(60, n - 1)]
+    rms = float(np.sqrt(np.mean(np.square(err))))
+    rms_raw = float(np.sqrt(np.mean(np.square(raw))))
+    assert rms < 0.25 * rms_raw  # raw is also a frame stale
+    assert rms < 0.0008
+    assert float(np.sqrt(np.mean(np.square(verr)))) < 0.006
+    # The default (looser) process noise still filters and compensates the latency.
+    est = KalmanEstimator(RIG, DT, meas_noise_mm=1.0)
+    states = run_filter(est, meas, n)
+    err = [math.hypot(states[k].x - truth[k + 1][0][0], states[k].y - truth[k + 1][0][1])
+           for k in range(60, n - 1)]
+    assert float(np.sqrt(np.mean(np.square(err)))) < 0.4 * rms_raw
+
+
+def test_without_latency_the_state_refers_to_the_capture_time():
+    n = 300
+    truth, meas = simulate(n, 0.0005, latency_frames=0)
+    est = KalmanEstimator(RIG, DT, latency_s=0.0, meas_noise_mm=0.5)
+    last = TiltCommand(0.0, 0.0)
+    errs = []
+    for k in range(n):
+        s = est.update(k * DT, meas[k], last)
+        last = command(k)
+        if k > 60:
+            errs.append(math.hypot(s.x - truth[k][0][0], s.y - truth[k][0][1]))
+    assert float(np.sqrt(np.mean(np.square(errs)))) < 0.0005
+
+
+def test_coasts_through_dropouts_using_the_commanded_tilt():
+    n = 240
+    drop = set(range(100, 130))  # half a second without the ball
+    truth, meas = simulate(n, 0.0005, dropouts=drop)
+    est = KalmanEstimator(RIG, DT, meas_noise_mm=0.5, process_accel=0.1)
+    states = run_filter(est, meas, n)
+    blind = KalmanEstimator(RIG, DT, meas_noise_mm=0.5, process_accel=0.1)
+    blind_states = [blind.update(k * DT, meas[k], None) for k in range(n)]  # ignores the tilt
+    for k in sorted(drop):
+        assert states[k].valid
+    def worst(ss):
+        return max(math.hypot(ss[k].x - truth[k + 1][0][0], ss[k].y - truth[k + 1][0][1]) for k in drop)
+
+    assert worst(states) < 0.004 and worst(blind_states) > 0.02
+    assert est.last_event == "update"
+
+
+def test_state_becomes_invalid_after_the_coast_limit():
+    est = KalmanEstimator(RIG, DT, coast_limit_s=0.1)
+    est.update(0.0, (0.0, 0.0), None)
+    states = [est.update(k * DT, None, None) for k in range(1, 12)]
+    assert states[4].valid and not states[-1].valid
+    assert est.last_event == "lost"
+
+
+def test_outliers_are_gated_and_do_not_move_the_estimate():
+    n = 300
+    outl = {100, 101, 180, 250}
+    truth, meas = simulate(n, 0.0005, outliers=outl)
+    est = KalmanEstimator(RIG, DT, meas_noise_mm=0.5)
+    states = run_filter(est, meas, n)
+    assert est.total_rejects == len(outl)
+    for k in outl:
+        assert math.hypot(states[k].x - truth[k + 1][0][0], states[k].y - truth[k + 1][0][1]) < 0.003
+
+
+def test_relocks_when_the_ball_really_jumped():
+    est = KalmanEstimator(RIG, DT, meas_noise_mm=0.5, max_rejects=3)
+    for k in range(30):
+        est.update(k * DT, (0.0, 0.0), None)
+    events = []
+    for k in range(30, 34):
+        s = est.update(k * DT, (0.1, 0.05), None)
+        events.append(est.last_event)
+    assert events[:3] == ["reject", "reject", "relock"]
+    assert s.x == pytest.approx(0.1, abs=1e-3) and s.y == pytest.approx(0.05, abs=1e-3)
+
+
+def test_nan_measurement_is_a_dropout():
+    est = KalmanEstimator(RIG, DT)
+    est.update(0.0, (0.01, 0.0), None)
+    s = est.update(DT, (float("nan"), 0.0), None)
+    assert s.valid and math.isfinite(s.x) and est.last_event == "coast"
+
+
+def test_default_noise_comes_from_the_camera_model():
+    sigma = default_meas_noise(RIG)
+    assert 0.0003 < sigma < 0.003  # about a pixel at 460 mm over a 316 px, 60 deg view
+
+
+@pytest.mark.parametrize("kwargs", [{"gate": -1}, {"bogus": 1}, {"process_accel": "x"}])
+def test_bad_parameters_are_one_line_errors(kwargs):
+    with pytest.raises(ControllerError) as err:
+        KalmanEstimator(RIG, DT, **kwargs)
+    assert isinstance(err.value, BallplateError) and "\n" not in str(err.value)
+
+
+def test_reset_forgets_the_ball():
+    est = KalmanEstimator(RIG, DT)
+    est.update(0.0, (0.02, 0.0), None)
+    est.reset()
+    assert not est.update(DT, None, None).valid
