@@ -60,6 +60,7 @@ class Solution:
     motor_angles: np.ndarray  # (3,) rad
     steps: np.ndarray  # (3,) int64 step targets
     clamped: bool = False  # True if the request was outside the workspace and clamped
+    scale: float = 1.0  # the factor the requested tilt was scaled by when clamped
 
     @property
     def motor_deg(self) -> np.ndarray:
@@ -127,7 +128,7 @@ class Kinematics:
             except WorkspaceError:
                 hi = mid
         sol = self._solve(height, roll * lo, pitch * lo)
-        return Solution(sol.legs, sol.leg_lengths, sol.motor_angles, sol.steps, clamped=True)
+        return Solution(sol.legs, sol.leg_lengths, sol.motor_angles, sol.steps, clamped=True, scale=lo)
 
     def _solve(self, height: float, roll: float, pitch: float) -> Solution:
         if not all(math.isfinite(v) for v in (height, roll, pitch)):
@@ -222,7 +223,9 @@ class Kinematics:
         """Motor angles (rad) to step targets, exactly as the sketch rounds them."""
         deg = np.degrees(np.asarray(angles, float))
         origin_deg = math.degrees(self.motor_origin)
-        return round_half_away((origin_deg - deg) * self.rig.stepper.steps_per_deg).astype(np.int64)
+        st = self.rig.stepper
+        # the sketch's order of operations: (angleOrigin - theta) * angleToStep * gearRatio
+        return round_half_away((origin_deg - deg) * (st.microsteps_per_rev / 360.0) * st.gear_ratio).astype(np.int64)
 
     def steps_to_angles(self, steps: np.ndarray) -> np.ndarray:
         """Step positions to motor angles (rad); the inverse of :meth:`angles_to_steps`."""
@@ -246,6 +249,14 @@ class Kinematics:
                                      "do not correspond to a reachable pose")
             jac = self._jacobian(x, f0 + target)
             dx = np.linalg.solve(jac, -f0)
+            # damped step: halve until the trial pose stays inside the workspace
+            # and does not increase the residual
+            norm0 = float(np.max(np.abs(f0)))
+            for _ in range(30):
+                trial = np.array(self.motor_angles_fast(*(x + dx))) - target
+                if np.all(np.isfinite(trial)) and float(np.max(np.abs(trial))) <= norm0:
+                    break
+                dx = dx * 0.5
             x = x + dx
             if np.max(np.abs(dx)) < tol:
                 break

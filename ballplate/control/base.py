@@ -101,3 +101,22 @@ class Controller:
 
     def describe(self) -> dict:
         return {"name": self.name, **self.p}
+
+
+def accel_to_tilt(ax: float, ay: float, rig: RigConfig, max_tilt: float | None = None) -> TiltCommand:
+    """The tilt that gives the ball the plate-frame acceleration (ax, ay) (m/s^2).
+
+    With R = Ry(pitch) Rx(roll) a rolling ball accelerates +x at k g sin(pitch)
+    and -y at k g sin(roll) cos(pitch), k = 5/7 (solid) or 3/5 (hollow).
+    The request is clipped to ``max_tilt`` (rad) along its own direction.
+    """
+    kg = rig.ball.accel_gain * 9.81
+    sp = max(-1.0, min(1.0, ax / kg))
+    pitch = math.asin(sp)
+    sr = max(-1.0, min(1.0, -ay / (kg * math.cos(pitch))))
+    roll = math.asin(sr)
+    if max_tilt is not None:
+        mag = math.hypot(roll, pitch)
+        if mag > max_tilt:
+            roll, pitch = roll * max_tilt / mag, pitch * max_tilt / mag
+    return TiltCommand(roll, pitch)

@@ -1,0 +1,149 @@
+"""What ``balance`` does once its flags are parsed: set up sinks, run, print, write metrics.
+
+Kept apart from the command module so that its imports (numpy, rerun) load
+only when a run starts.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+
+from .config import RigConfig
+from .errors import BallplateError
+
+
+def write_json_atomic(path: str | Path, data: dict) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh, indent=2)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def rerun_wanted(args) -> bool:
+    return bool(args.save or args.spawn or args.connect or args.serve or args.stdout or args.url)
+
+
+def open_rerun(args, application_id: str = "ballplate"):
+    """A recording stream for the Rerun flags, or None when none was given."""
+    if not rerun_wanted(args):
+        return None
+    import argparse
+
+    import rerun as rr
+
+    if args.save:
+        Path(args.save).parent.mkdir(parents=True, exist_ok=True)
+    ns = argparse.Namespace(headless=args.headless or not args.spawn, connect=args.connect,
+                            serve=args.serve, url=args.url, save=args.save, stdout=args.stdout)
+    if args.spawn:
+        ns.headless = False
+    return rr.script_setup(ns, application_id)
+
+
+def close_rerun(args, recording) -> None:
+    if recording is None:
+        return
+    import argparse
+
+    import rerun as rr
+
+    ns = argparse.Namespace(headless=True, connect=args.connect, serve=args.serve, url=args.url,
+                            save=args.save, stdout=args.stdout)
+    recording.flush()
+    rr.script_teardown(ns)
+
+
+def fmt(value, unit: str = "", digits: int = 2) -> str:
+    if value is None:
+        return "never"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    return f"{value:.{digits}f}{unit}"
+
+
+def summary_lines(result, rig: RigConfig, controller: str) -> list[str]:
+    m = result.metrics
+    lines = [
+        f"controller {controller} on rig '{rig.name}': {m['frames']} frames, {m['duration_s']:.2f} s simulated",
+        f"  settling_time_s {fmt(m['settling_time_s'])}   overshoot_pct {fmt(m['overshoot_pct'])}   "
+        f"rms_error_mm {fmt(m['rms_error_mm'])}   max_tilt_deg {fmt(m['max_tilt_deg'])}   "
+        f"ball_lost {fmt(m['ball_lost'])}",
+        f"  detection_rate {fmt(m['detection_rate'] * 100 if m['detection_rate'] is not None else None, '%', 1)}"
+        f"   initial_error_mm {fmt(m.get('initial_error_mm'), '', 1)}",
+    ]
+    if result.message:
+        lines.append(f"  ended early: {result.message}")
+    return lines
+
+
+def build_trajectory(spec: str | None, rig: RigConfig):
+    if not spec:
+        return None
+    from .control.trajectories import parse_trajectory
+
+    return parse_trajectory(spec, rig)
+
+
+def run_sim_command(rig: RigConfig, args) -> int:
+    from .commands.balance import DEMO_DURATION_S, parse_params, parse_push, parse_xy_mm
+    from .loop import ThreadedSink, run_sim
+
+    params = parse_params(args.param)
+    start = parse_xy_mm(args.start_mm, "--start-mm")
+    if math.hypot(*start) >= rig.geometry.plate_radius:
+        raise BallplateError(f"--start-mm {args.start_mm}: outside the plate (radius {rig.geometry.plate_radius_mm} mm)")
+    pushes = [parse_push(p) for p in args.push or []]
+    trajectory = build_trajectory(args.trajectory, rig)
+    duration = args.duration or DEMO_DURATION_S
+    if args.calibration:
+        raise BallplateError("--calibration applies to --live and track; the simulated rig uses its own camera model")
+    name = args.controller or rig.controller.name
+    # fail on a bad controller or parameter before any file is opened
+    from .control.registry import make_controller
+
+    make_controller(name, rig, rig.control_period, params)
+
+    sinks = []
+    recording = open_rerun(args)
+    if recording is not None:
+        from .viz import RerunSink
+
+        sinks.append(ThreadedSink(RerunSink(rig, recording)))
+    writer = None
+    if args.record:
+        from .recording_sink import DatasetSink
+
+        writer = DatasetSink(args.record, rig, source="sim")
+        sinks.append(writer)
+    try:
+        result = run_sim(rig, name, params, duration=duration, start_xy=start, seed=args.seed,
+                         trajectory=trajectory, pushes=pushes, mapping=args.mapping, sinks=sinks,
+                         progress=args.progress, randomize=args.randomize)
+    finally:
+        close_rerun(args, recording)
+    for line in summary_lines(result, rig, name):
+        print(line)
+    if args.save:
+        print(f"  rerun recording: {args.save}")
+    if args.metrics:
+        write_json_atomic(args.metrics, {"controller": name, "rig": rig.name, "seed": args.seed,
+                                         "message": result.message, **result.metrics})
+        print(f"  metrics: {args.metrics}")
+    return 0 if result.ok else 1
+
+
+def run_live(rig: RigConfig, args) -> int:
+    from .live import run_live_command
+
+    return run_live_command(rig, args)

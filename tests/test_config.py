@@ -1,0 +1,92 @@
+"""Rig config: defaults are the paper's rig, profiles, and one-line errors naming the key."""
+
+import subprocess
+import sys
+
+import pytest
+
+from ballplate.config import load_rig
+from ballplate.errors import ConfigError
+
+
+def test_defaults_are_the_papers_rig():
+    rig = load_rig()
+    g, s = rig.geometry, rig.stepper
+    assert (g.base_radius_mm, g.platform_radius_mm, g.rod_mm, g.crank_mm) == (125, 125, 100, 60)
+    assert (g.height_offset_mm, g.home_height_mm, g.motor_origin_deg) == (77.69, 37.75, -2.24)
+    assert (s.microsteps_per_rev, s.gear_ratio, s.max_speed_steps_s, s.max_accel_steps_s2) == (3200, 5.18, 6000, 30000)
+    assert rig.ball.diameter_mm == 40 and rig.ball.accel_gain == pytest.approx(5 / 7)
+    assert (rig.camera.width_px, rig.camera.height_px, rig.camera.fps, rig.camera.height_mm) == (316, 208, 60, 460)
+    assert rig.control_period == pytest.approx(1 / 60)
+
+
+def test_paper_profile_differs_only_where_the_sketch_does():
+    d, p = load_rig("default"), load_rig("paper")
+    assert p.stepper.max_speed_steps_s == 5000 and p.stepper.max_accel_steps_s2 == 3500
+    assert p.control_period == pytest.approx(0.020)
+    assert p.geometry == d.geometry and p.ball == d.ball and p.camera == d.camera
+
+
+def test_hollow_ball_factor():
+    from ballplate.config import from_dict
+
+    assert from_dict({"ball": {"hollow": True}}).ball.accel_gain == pytest.approx(3 / 5)
+
+
+def test_toml_file_overlays_a_profile(tmp_path):
+    f = tmp_path / "myrig.toml"
+    f.write_text('profile = "paper"\n[ball]\ndiameter_mm = 38.0\n')
+    rig = load_rig(f)
+    assert rig.ball.diameter_mm == 38.0 and rig.stepper.max_speed_steps_s == 5000
+
+
+@pytest.mark.parametrize("text,key", [
+    ("[ball]\ndiamter_mm = 40\n", "ball.diamter_mm"),
+    ("[geometry]\ncrank_mm = 'long'\n", "geometry.crank_mm"),
+    ("[stepper]\nmicrosteps_per_rev = 3200.5\n", "stepper.microsteps_per_rev"),
+    ("[geometry]\nrod_mm = 10\n", "geometry.home_height_mm"),
+    ("[camera]\nfps = -1\n", "camera.fps"),
+    ("[ball]\nhollow = 1\n", "ball.hollow"),
+    ("[nonsense]\na = 1\n", "nonsense"),
+    ("profile = 'fast'\n", "profile"),
+    ("[geometry\n", "not valid TOML"),
+])
+def test_bad_config_names_the_key(tmp_path, text, key):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        load_rig(f)
+
+
+def test_cli_bad_config_is_one_line_exit_2(tmp_path):
+    f = tmp_path / "bad.toml"
+    f.write_text("[ball]\ndiamter_mm = 40\n")
+    out = subprocess.run([sys.executable, "-m", "ballplate", "config", "show", "--rig", str(f)],
+                         capture_output=True, text=True)
+    assert out.returncode == 2
+    assert out.stderr.count("\n") == 1 and "ball.diamter_mm" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+def test_config_show_round_trips(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "ballplate", "config", "show", "--rig", "paper"],
+                         capture_output=True, text=True, check=True)
+    f = tmp_path / "shown.toml"
+    f.write_text(out.stdout)
+    assert load_rig(f) == load_rig("paper")
+
+
+def test_ik_cli_json():
+    import json
+
+    out = subprocess.run([sys.executable, "-m", "ballplate", "ik", "--height-mm", "37.75", "--roll-deg", "2",
+                          "--pitch-deg", "-1", "--json"], capture_output=True, text=True, check=True)
+    data = json.loads(out.stdout)
+    assert set(data) >= {"leg_mm", "motor_deg", "steps"}
+    assert len(data["steps"]) == 3 and all(isinstance(s, int) for s in data["steps"])
+
+
+def test_ik_cli_outside_workspace_exit_2():
+    out = subprocess.run([sys.executable, "-m", "ballplate", "ik", "--roll-deg", "40"],
+                         capture_output=True, text=True)
+    assert out.returncode == 2 and "outside the workspace" in out.stderr and "nan" not in out.stdout.lower()
