@@ -1,0 +1,107 @@
+"""The one protocol table: generated header current, codec round trips, documentation complete."""
+
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from ballplate.errors import ProtocolError
+from ballplate.link import codegen, protocol_table as T
+from ballplate.link.framing import (FrameDecoder, cobs_decode, cobs_encode, crc16_ccitt_false,
+                                    encode_frame)
+from ballplate.link.messages import pack, unpack
+
+ROOT = Path(__file__).resolve().parents[1]
+RANGES = {k: ((-(1 << (8 * s - 1)), (1 << (8 * s - 1)) - 1) if signed else (0, (1 << (8 * s)) - 1))
+          for k, (s, signed, _) in T.FIELD_TYPES.items()}
+
+
+def test_committed_header_is_the_generated_one():
+    committed = (ROOT / "firmware" / "core" / "protocol_gen.h").read_text(encoding="ascii")
+    assert committed == codegen.generate(), "run: python -m ballplate.link.codegen"
+
+
+def test_header_carries_version_and_hash():
+    text = codegen.generate()
+    assert f"PROTOCOL_VERSION = {T.PROTOCOL_VERSION};" in text
+    assert f"TABLE_HASH = 0x{T.TABLE_HASH:08x}UL;" in text
+
+
+def test_table_hash_changes_with_the_table(monkeypatch):
+    before = T.canonical_text()
+    monkeypatch.setattr(T, "PROTOCOL_VERSION", T.PROTOCOL_VERSION + 1)
+    assert T.canonical_text() != before
+
+
+def test_crc_is_ccitt_false():
+    assert crc16_ccitt_false(b"123456789") == 0x29B1
+    assert crc16_ccitt_false(b"") == 0xFFFF
+
+
+@given(st.binary(max_size=400))
+def test_cobs_round_trip(data):
+    enc = cobs_encode(data)
+    assert 0 not in enc
+    assert cobs_decode(enc) == data
+
+
+def _values(draw, fields):
+    out = {}
+    for f in fields:
+        lo, hi = RANGES[f.type]
+        ints = st.integers(lo, hi)
+        out[f.name] = draw(ints) if f.count == 1 else draw(st.lists(ints, min_size=f.count,
+                                                                    max_size=f.count))
+    return out
+
+
+@st.composite
+def messages(draw):
+    m = draw(st.sampled_from(T.MESSAGES))
+    values = _values(draw, m.fields)
+    if m.tail:
+        n = draw(st.integers(0, m.tail_max))
+        values["items"] = [_values(draw, m.tail) for _ in range(n)]
+    return m, values
+
+
+@settings(max_examples=300)
+@given(messages(), st.integers(0, 255))
+def test_every_message_round_trips_through_a_frame(mv, seq):
+    m, values = mv
+    msg_id, payload = pack(m.name, **dict(values))
+    assert len(payload) <= m.max_size
+    frames = FrameDecoder().feed(encode_frame(seq, msg_id, payload))
+    assert len(frames) == 1 and frames[0].seq == seq
+    got_m, got = unpack(frames[0].msg, frames[0].payload)
+    assert got_m is m and got == values
+
+
+def test_pack_rejects_bad_fields():
+    with pytest.raises(ProtocolError, match="missing field"):
+        pack("SET_TARGETS")
+    with pytest.raises(ProtocolError, match="expected 3 values"):
+        pack("SET_TARGETS", steps=[1, 2])
+    with pytest.raises(ProtocolError, match="out of range"):
+        pack("ENABLE", on=300)
+    with pytest.raises(ProtocolError, match="unknown message"):
+        pack("NOPE")
+
+
+def test_unpack_refuses_wrong_lengths():
+    msg_id, payload = pack("SET_TARGETS", steps=[1, 2, 3])
+    assert unpack(msg_id, payload[:-1]) is None
+    assert unpack(msg_id, payload + b"\x00") is None
+    assert unpack(0x7F, b"") is None
+    blocks_id = T.BY_NAME["BLOCKS"].id
+    assert unpack(blocks_id, bytes(6 + 13)) is None
+    assert unpack(blocks_id, bytes(6 + 14 * 9)) is None
+
+
+def test_protocol_md_documents_every_message_state_and_code():
+    doc = (ROOT / "firmware" / "PROTOCOL.md").read_text(encoding="utf-8")
+    for m in T.MESSAGES:
+        assert f"`{m.name}`" in doc, m.name
+    for _, name, _ in T.STATES + T.CODES:
+        assert f"`{name}`" in doc, name
+    assert codegen.splice_markdown(doc) == doc, "run: python -m ballplate.link.codegen"
