@@ -1,0 +1,96 @@
+"""``balance --sim`` end to end: the loop, the metrics, the recording, the failure paths."""
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from ballplate.config import load_rig
+from ballplate.control.base import Controller, TiltCommand
+from ballplate.loop import BalanceLoop, _SimSource, make_estimator, make_mapper, run_sim
+from ballplate.actuators import SimActuator
+
+
+def cli(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "ballplate", *args], capture_output=True, text=True, **kw)
+
+
+def test_balance_sim_writes_verified_recording_and_metrics(tmp_path):
+    rrd, metrics = tmp_path / "run.rrd", tmp_path / "m.json"
+    out = cli("balance", "--sim", "--duration", "3", "--save", str(rrd), "--metrics", str(metrics))
+    assert out.returncode == 0, out.stderr
+    data = json.loads(metrics.read_text())
+    for key in ("settling_time_s", "overshoot_pct", "rms_error_mm", "max_tilt_deg", "ball_lost"):
+        assert key in data
+    assert data["ball_lost"] is False
+    assert "settling_time_s" in out.stdout
+    rerun = shutil.which("rerun")
+    assert rerun, "the rerun CLI ships with rerun-sdk"
+    verify = subprocess.run([rerun, "rrd", "verify", str(rrd)], capture_output=True, text=True)
+    assert verify.returncode == 0, verify.stderr + verify.stdout
+
+
+def test_default_pid_settles_a_100mm_step():
+    res = run_sim(load_rig(), "pid", duration=4.0, start_xy=(0.1, 0.0), seed=3)
+    m = res.metrics
+    assert not m["ball_lost"]
+    assert m["settling_time_s"] is not None and m["settling_time_s"] < 3.0
+    assert m["max_tilt_deg"] <= load_rig().loop.max_tilt_deg + 1e-6
+
+
+def test_same_seed_same_run():
+    a = run_sim(load_rig(), "pid", duration=1.0, seed=5).array("truth_x")
+    b = run_sim(load_rig(), "pid", duration=1.0, seed=5).array("truth_x")
+    assert (a == b).all()
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--controller", "nope"], "unknown controller 'nope'"),
+    (["--param", "kp=abc"], "parameter kp"),
+    (["--param", "zeta=1"], "unknown parameter 'zeta'"),
+    (["--param", "kp=-5"], "out of range"),
+    (["--start-mm", "900,0"], "outside the plate"),
+    (["--start-mm", "ten"], "--start-mm"),
+    (["--duration", "-1"], "--duration"),
+])
+def test_bad_input_is_one_line_exit_2(tmp_path, args, needle):
+    metrics = tmp_path / "m.json"
+    out = cli("balance", "--sim", "--metrics", str(metrics), *args)
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert needle in out.stderr and out.stderr.count("\n") == 1
+    assert not metrics.exists()
+
+
+class Exploding(Controller):
+    name = "exploding"
+
+    def update(self, t, state, ref):
+        if t > 0.5:
+            raise RuntimeError("boom")
+        return TiltCommand(0.0, 0.0)
+
+
+class NaNController(Controller):
+    name = "nan"
+
+    def update(self, t, state, ref):
+        return TiltCommand(math.nan, 0.0) if t > 0.5 else TiltCommand(0.0, 0.0)
+
+
+@pytest.mark.parametrize("cls,needle", [(Exploding, "raised RuntimeError: boom"), (NaNController, "invalid command")])
+def test_failing_controller_levels_the_plate_and_ends_the_run(cls, needle):
+    from ballplate.sim import SimPixy2, SimRig
+
+    rig = load_rig()
+    sim = SimRig(rig, seed=0, start_xy=(0.05, 0.0))
+    ctrl = cls(rig, rig.control_period)
+    loop = BalanceLoop(rig, _SimSource(sim, SimPixy2(sim, seed=1), []), make_mapper(rig),
+                       make_estimator(rig, ctrl), ctrl, SimActuator(rig, sim))
+    res = loop.run(3.0)
+    assert not res.ok and needle in res.message and "levelled" in res.message
+    assert res.records[-1].t_cmd < 0.6
+    sim.advance_to(sim.t + 1.0)  # the motors reach the level targets the fault sent
+    assert list(sim.state.steps) == loop.safety.level_steps.tolist()
