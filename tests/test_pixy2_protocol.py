@@ -181,3 +181,13 @@ def test_host_side_ignores_unchecked_packets_camera_side_reads_requests():
     assert pp.PacketDecoder(replies=True).feed(req) == []
     (pkt,) = pp.PacketDecoder(replies=False).feed(b"\x00" + req + pp.request_version())[:1]
     assert pkt == pp.Packet(pp.TYPE_REQUEST_BLOCKS, b"\x01\x04", checked=False)
+
+
+def test_abandoning_a_false_start_finds_the_reply_behind_it():
+    # "af c1 21 0e" claims 14 payload bytes; only the shorter real reply follows.
+    d = pp.PacketDecoder()
+    real = pp.encode_resolution_response(316, 208)
+    assert d.feed(H("af c1 21 0e") + real) == [] and d.pending == 14
+    (pkt,) = d.abandon_partial()
+    assert pp.parse_resolution(pkt) == (316, 208) and d.pending == 0
+    assert d.abandon_partial() == []

@@ -323,6 +323,18 @@ class PacketDecoder:
             self._discard(len(self._buf))
         self._hunting = False
 
+    def abandon_partial(self) -> list[Packet]:
+        """Treat the held-back partial packet as a false start and rescan past it.
+
+        A stray sync word with a plausible header would otherwise sit waiting
+        for bytes that never come while the real reply is already buffered
+        behind it; the reader calls this when the line has gone quiet.
+        """
+        if not self._buf:
+            return []
+        self._discard(1)
+        return self.feed(b"")
+
     def feed(self, data: bytes) -> list[Packet]:
         self._buf += data
         out: list[Packet] = []

@@ -1,0 +1,66 @@
+"""Pixy2Source: Observations from the stand-in, ball selection, empty frames, stats."""
+
+import pytest
+
+from ballplate.errors import DeviceError
+from ballplate.observation import Block, Observation
+from pixy2_standin import Pixy2Standin
+from ballplate.vision.pixy2_source import Pixy2Source
+
+FAST = dict(reply_timeout_s=0.05, handshake_s=0.3, frame_timeout_s=0.3)
+
+
+def test_observations_pick_the_largest_ball_and_report_empty_frames():
+    frames = [
+        [Block(1, 100, 80, 10, 10), Block(1, 200, 90, 14, 14), Block(2, 50, 50, 60, 60)],
+        [],
+        [Block(2, 30, 30, 20, 20)],  # only another colour: no ball
+    ]
+    ticks = iter([1.0, 2.0, 3.0])
+    with Pixy2Standin(frames) as s, Pixy2Source(s.port, clock=lambda: next(ticks), **FAST) as src:
+        assert src.resolution == (316, 208)
+        a, b, c = src.read(), src.read(), src.read()
+    assert isinstance(a, Observation)
+    assert (a.t, a.frame_index, a.pixel, len(a.blocks)) == (1.0, 0, (200.0, 90.0), 3)
+    assert (b.frame_index, b.pixel, b.blocks, b.detected) == (1, None, [], False)
+    assert (c.frame_index, c.pixel, len(c.blocks)) == (2, None, 1)
+    assert src.stats["frames"] == 3 and src.stats["frames_with_ball"] == 1
+
+
+def test_prediction_selects_the_nearest_ball():
+    frame = [Block(1, 40, 40, 20, 20), Block(1, 250, 150, 8, 8)]
+    with Pixy2Standin([frame]) as s, Pixy2Source(s.port, **FAST) as src:
+        assert src.read().pixel == (40.0, 40.0)  # largest
+        src.set_prediction((240, 160))
+        assert src.read().pixel == (250.0, 150.0)  # nearest the prediction
+        src.set_prediction(None)
+        assert src.read().pixel == (40.0, 40.0)
+
+
+def test_signature_choice_and_only_signature_sigmap():
+    frame = [Block(3, 10, 10, 30, 30), Block(1, 20, 20, 5, 5)]
+    with Pixy2Standin([frame]) as s, Pixy2Source(s.port, signature=3, only_signature=True, **FAST) as src:
+        obs = src.read()
+        assert obs.pixel == (10.0, 10.0) and [b.signature for b in obs.blocks] == [3]
+        assert s.requests[-1].payload == bytes([0b100, 0xFF])
+    with Pixy2Standin([frame]) as s, Pixy2Source(s.port, signature=None, **FAST) as src:
+        assert src.read().pixel == (10.0, 10.0) and len(src.link.get_blocks()) == 2
+
+
+def test_read_opens_lazily_and_close_is_idempotent():
+    with Pixy2Standin([[Block(1, 5, 6, 7, 8)]]) as s:
+        src = Pixy2Source(s.port, **FAST)
+        assert src.read().pixel == (5.0, 6.0)
+        src.close()
+        src.close()
+
+
+def test_bad_signature_is_rejected_before_any_port_is_touched():
+    with pytest.raises(DeviceError, match="1..7"):
+        Pixy2Source("/dev/ttyNO_SUCH_PIXY", signature=9)
+
+
+def test_missing_port_through_the_source():
+    with pytest.raises(DeviceError, match="does not exist"):
+        with Pixy2Source("/dev/ttyNO_SUCH_PIXY", **FAST):
+            pass
