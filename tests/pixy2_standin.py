@@ -52,6 +52,7 @@ class Pixy2Standin:
         self.replies_sent = 0
         self.frames_served = 0
         self.busy_sent = 0
+        self.frame_times: list[float] = []  # monotonic time each served frame became available
         self._busy_left = self.busy_before_frame
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
@@ -96,6 +97,8 @@ class Pixy2Standin:
                 data = os.read(self._master, 4096)
             except OSError:
                 return
+            if self.baud:  # the request itself took this long to arrive over the UART
+                time.sleep(len(data) * 10.0 / self.baud)
             if self.silent:
                 continue
             if self.garbage_only:
@@ -133,6 +136,8 @@ class Pixy2Standin:
             self.busy_sent += 1
             return pp.encode_error_response(pp.Pixy2Result.BUSY)
         self._last_frame_served = frame
+        self.frame_times.append(time.monotonic() if self.camera_fps is None
+                                else self._t0 + frame / self.camera_fps)
         self._busy_left = self.busy_before_frame
         blocks = self.frames[min(self.frames_served, len(self.frames) - 1)]
         self.frames_served += 1
