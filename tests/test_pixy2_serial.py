@@ -148,7 +148,7 @@ def test_busy_port_is_one_line():
 def test_a_port_that_is_not_a_tty_is_a_clear_error(tmp_path):
     f = tmp_path / "plain-file"
     f.write_bytes(b"")
-    with pytest.raises(BallplateError) as e:
+    with pytest.raises(BallplateError, match="is not a serial port") as e:
         Pixy2Serial(str(f), **FAST).open()
     assert "\n" not in str(e.value)
 

@@ -64,3 +64,12 @@ def test_missing_port_through_the_source():
     with pytest.raises(DeviceError, match="does not exist"):
         with Pixy2Source("/dev/ttyNO_SUCH_PIXY", **FAST):
             pass
+
+
+def test_factory_picks_serial_or_usb():
+    from ballplate.vision.pixy2_source import make_pixy2_source
+    from ballplate.vision.pixy2_usb import Pixy2UsbSource
+
+    assert isinstance(make_pixy2_source("/dev/ttyUSB7", 115200), Pixy2Source)
+    assert make_pixy2_source("/dev/ttyUSB7", 115200).link.baud == 115200
+    assert isinstance(make_pixy2_source("USB", signature=2), Pixy2UsbSource)

@@ -46,6 +46,8 @@ def _open_error(port: str, exc: Exception) -> DeviceError:
         return DeviceError(f"serial port {port} is busy (another program has it open)")
     if err == errno.EACCES or "[Errno 13]" in text:
         return DeviceError(f"no permission to open {port} (on Linux add yourself to the dialout group)")
+    if err in (errno.ENOTTY, errno.EISDIR) or "Inappropriate ioctl" in text or "[Errno 21]" in text:
+        return DeviceError(f"{port} is not a serial port{_available_ports()}")
     return DeviceError(f"cannot open serial port {port}: {text.splitlines()[0] if text else exc!r}")
 
 

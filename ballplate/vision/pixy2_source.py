@@ -90,3 +90,12 @@ class Pixy2Source:
         if ball is not None:
             self.frames_with_ball += 1
         return obs
+
+
+def make_pixy2_source(port: str, baud: int = DEFAULT_BAUD, signature: int | None = 1, **options):
+    """The source a ``--pixy2 PORT`` flag names: ``usb`` for the vendor binding, else a serial port."""
+    if port.strip().lower() == "usb":
+        from .pixy2_usb import Pixy2UsbSource
+
+        return Pixy2UsbSource(signature, **{k: v for k, v in options.items() if k in ("max_blocks", "clock")})
+    return Pixy2Source(port, baud, signature, **options)
