@@ -1,0 +1,331 @@
+"""Reference trajectories ("ball patterns"): where the ball should be at time t.
+
+The paper's sketch lists ball patterns as a to-do; here they are a one-word
+spec on the command line (``--trajectory circle:80:4``), millimetres and
+seconds at this edge, metres inside. Each gives position, velocity and
+acceleration so a controller can feed the motion forward instead of chasing
+it. A spec that cannot be parsed, or that would take the ball off the plate,
+is a one-line :class:`TrajectoryError`.
+
+Specs (mm, s)::
+
+    hold:X,Y                     stay at (X, Y)
+    step:X,Y[:AT]                centre until AT (default 0), then (X, Y)
+    circle:R:PERIOD[:CX,CY]      counter-clockwise circle from angle 0
+    figure8:R:PERIOD[:CX,CY]     x = R sin(wt), y = R/2 sin(2wt)
+    polygon:N:R:PERIOD[:CX,CY]   regular N-gon (vertices on radius R), constant speed
+    square:R:PERIOD[:CX,CY]      polygon with N = 4 (triangle: N = 3, hexagon: N = 6)
+    csv:FILE                     waypoints, columns t_s,x_mm,y_mm; linear in between
+"""
+
+from __future__ import annotations
+
+import bisect
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..config import G, RigConfig
+from ..errors import TrajectoryError
+from .base import Reference
+
+PLATE_MARGIN_M = 0.010  # keep the ball's edge this far inside the plate rim
+NAMED_POLYGONS = {"triangle": 3, "square": 4, "pentagon": 5, "hexagon": 6}
+
+
+def usable_radius(rig: RigConfig) -> float:
+    """Largest distance from the plate centre a reference may ask for (m)."""
+    return rig.geometry.plate_radius - rig.ball.radius - PLATE_MARGIN_M
+
+
+def max_accel(rig: RigConfig) -> float:
+    """The ball acceleration the tilt limit allows (m/s^2)."""
+    return rig.ball.accel_gain * G * math.sin(math.radians(rig.loop.max_tilt_deg))
+
+
+class Trajectory:
+    """A reference as a function of time; ``spec`` is what the user typed."""
+
+    spec: str = ""
+    period: float | None = None  # s, for periodic patterns
+
+    def reference(self, t: float) -> Reference:
+        raise NotImplementedError
+
+    def extent(self) -> float:
+        """Largest distance from the plate centre the reference reaches (m)."""
+        raise NotImplementedError
+
+    def peak_accel(self) -> float:
+        """Largest feed-forward acceleration (m/s^2); corners of polygons are not counted."""
+        return 0.0
+
+
+@dataclass
+class Hold(Trajectory):
+    x: float
+    y: float
+    spec: str = ""
+
+    def reference(self, t: float) -> Reference:
+        return Reference(self.x, self.y)
+
+    def extent(self) -> float:
+        return math.hypot(self.x, self.y)
+
+
+@dataclass
+class Step(Trajectory):
+    x: float
+    y: float
+    at: float = 0.0
+    spec: str = ""
+
+    def reference(self, t: float) -> Reference:
+        return Reference(self.x, self.y) if t >= self.at else Reference(0.0, 0.0)
+
+    def extent(self) -> float:
+        return math.hypot(self.x, self.y)
+
+
+@dataclass
+class Circle(Trajectory):
+    radius: float
+    period: float
+    cx: float = 0.0
+    cy: float = 0.0
+    spec: str = ""
+
+    def reference(self, t: float) -> Reference:
+        w = 2.0 * math.pi / self.period
+        c, s = math.cos(w * t), math.sin(w * t)
+        r = self.radius
+        return Reference(self.cx + r * c, self.cy + r * s, -r * w * s, r * w * c,
+                         -r * w * w * c, -r * w * w * s)
+
+    def extent(self) -> float:
+        return math.hypot(self.cx, self.cy) + self.radius
+
+    def peak_accel(self) -> float:
+        return self.radius * (2.0 * math.pi / self.period) ** 2
+
+
+@dataclass
+class Figure8(Trajectory):
+    radius: float
+    period: float
+    cx: float = 0.0
+    cy: float = 0.0
+    spec: str = ""
+
+    def reference(self, t: float) -> Reference:
+        w = 2.0 * math.pi / self.period
+        r = self.radius
+        s1, c1 = math.sin(w * t), math.cos(w * t)
+        s2, c2 = math.sin(2 * w * t), math.cos(2 * w * t)
+        return Reference(self.cx + r * s1, self.cy + 0.5 * r * s2,
+                         r * w * c1, r * w * c2,
+                         -r * w * w * s1, -2.0 * r * w * w * s2)
+
+    def extent(self) -> float:
+        # |(sin a, sin(2a)/2)| peaks at 1 (a = pi/2); the centre offset adds on top.
+        return math.hypot(self.cx, self.cy) + self.radius
+
+    def peak_accel(self) -> float:
+        w = 2.0 * math.pi / self.period
+        # |(sin a, 2 sin 2a)| sampled finely (its peak is near a = pi/4)
+        peak = max(math.hypot(math.sin(a), 2.0 * math.sin(2.0 * a))
+                   for a in (k * math.pi / 720.0 for k in range(721)))
+        return self.radius * w * w * peak
+
+
+@dataclass
+class Polygon(Trajectory):
+    sides: int
+    radius: float
+    period: float
+    cx: float = 0.0
+    cy: float = 0.0
+    spec: str = ""
+
+    def __post_init__(self):
+        self.vertices = [(self.cx + self.radius * math.cos(2 * math.pi * k / self.sides),
+                          self.cy + self.radius * math.sin(2 * math.pi * k / self.sides))
+                         for k in range(self.sides)]
+        self.edge_time = self.period / self.sides
+
+    def reference(self, t: float) -> Reference:
+        phase = (t % self.period) / self.edge_time
+        k = int(phase) % self.sides
+        f = phase - int(phase)
+        (x0, y0), (x1, y1) = self.vertices[k], self.vertices[(k + 1) % self.sides]
+        vx, vy = (x1 - x0) / self.edge_time, (y1 - y0) / self.edge_time
+        return Reference(x0 + f * (x1 - x0), y0 + f * (y1 - y0), vx, vy)
+
+    def extent(self) -> float:
+        return math.hypot(self.cx, self.cy) + self.radius
+
+
+@dataclass
+class Waypoints(Trajectory):
+    """Piecewise-linear through (t, x, y) rows; before the first and after the last it holds."""
+
+    times: list
+    xs: list
+    ys: list
+    spec: str = ""
+
+    def reference(self, t: float) -> Reference:
+        ts = self.times
+        if t <= ts[0]:
+            return Reference(self.xs[0], self.ys[0])
+        if t >= ts[-1]:
+            return Reference(self.xs[-1], self.ys[-1])
+        i = bisect.bisect_right(ts, t) - 1
+        h = ts[i + 1] - ts[i]
+        f = (t - ts[i]) / h
+        vx = (self.xs[i + 1] - self.xs[i]) / h
+        vy = (self.ys[i + 1] - self.ys[i]) / h
+        return Reference(self.xs[i] + f * (self.xs[i + 1] - self.xs[i]),
+                         self.ys[i] + f * (self.ys[i + 1] - self.ys[i]), vx, vy)
+
+    def extent(self) -> float:
+        # Segments between points inside a disc stay inside it.
+        return max(math.hypot(x, y) for x, y in zip(self.xs, self.ys))
+
+
+def _numbers(text: str, count: int, what: str, spec: str) -> list[float]:
+    parts = text.split(",")
+    if len(parts) != count:
+        raise TrajectoryError(f"trajectory {spec!r}: expected {what}")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise TrajectoryError(f"trajectory {spec!r}: expected {what}, got {text!r}") from None
+    if not all(math.isfinite(v) for v in values):
+        raise TrajectoryError(f"trajectory {spec!r}: {what} must be finite")
+    return values
+
+
+def _positive(text: str, what: str, spec: str) -> float:
+    (v,) = _numbers(text, 1, what, spec)
+    if v <= 0:
+        raise TrajectoryError(f"trajectory {spec!r}: {what} must be positive, got {text}")
+    return v
+
+
+def _centre(parts: list[str], spec: str) -> tuple[float, float]:
+    if not parts:
+        return 0.0, 0.0
+    if len(parts) > 1:
+        raise TrajectoryError(f"trajectory {spec!r}: too many fields")
+    cx, cy = _numbers(parts[0], 2, "a centre CX_MM,CY_MM", spec)
+    return cx / 1000.0, cy / 1000.0
+
+
+def _read_waypoints(path_text: str, spec: str) -> Waypoints:
+    path = Path(path_text)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise TrajectoryError(f"trajectory {spec!r}: cannot read {path}: "
+                              f"{getattr(exc, 'strerror', None) or exc}") from None
+    rows = list(csv.reader(line for line in text.splitlines() if line.strip() and not line.startswith("#")))
+    if not rows:
+        raise TrajectoryError(f"trajectory {spec!r}: {path} is empty")
+    header = [h.strip() for h in rows[0]]
+    need = ("t_s", "x_mm", "y_mm")
+    missing = [h for h in need if h not in header]
+    if missing:
+        raise TrajectoryError(f"trajectory {spec!r}: {path} needs columns t_s,x_mm,y_mm "
+                              f"(missing {', '.join(missing)})")
+    idx = [header.index(h) for h in need]
+    times, xs, ys = [], [], []
+    for lineno, row in enumerate(rows[1:], start=2):
+        try:
+            t, x, y = (float(row[i]) for i in idx)
+        except (ValueError, IndexError):
+            raise TrajectoryError(f"trajectory {spec!r}: {path} row {lineno}: expected numbers") from None
+        if not all(math.isfinite(v) for v in (t, x, y)):
+            raise TrajectoryError(f"trajectory {spec!r}: {path} row {lineno}: values must be finite")
+        if times and t <= times[-1]:
+            raise TrajectoryError(f"trajectory {spec!r}: {path} row {lineno}: t_s must increase")
+        times.append(t)
+        xs.append(x / 1000.0)
+        ys.append(y / 1000.0)
+    if not times:
+        raise TrajectoryError(f"trajectory {spec!r}: {path} has no waypoints")
+    return Waypoints(times, xs, ys)
+
+
+def _parse(spec: str) -> Trajectory:
+    kind, _, rest = spec.partition(":")
+    kind = kind.strip().lower()
+    if kind == "csv":
+        if not rest:
+            raise TrajectoryError(f"trajectory {spec!r}: expected csv:FILE")
+        return _read_waypoints(rest, spec)
+    parts = rest.split(":") if rest else []
+    if kind in ("hold", "step"):
+        if not parts:
+            raise TrajectoryError(f"trajectory {spec!r}: expected {kind}:X_MM,Y_MM")
+        x, y = _numbers(parts[0], 2, "a point X_MM,Y_MM", spec)
+        if kind == "hold":
+            if len(parts) > 1:
+                raise TrajectoryError(f"trajectory {spec!r}: too many fields")
+            return Hold(x / 1000.0, y / 1000.0)
+        at = 0.0
+        if len(parts) > 1:
+            (at,) = _numbers(parts[1], 1, "a switch time AT_S", spec)
+            if at < 0:
+                raise TrajectoryError(f"trajectory {spec!r}: switch time must be >= 0")
+        if len(parts) > 2:
+            raise TrajectoryError(f"trajectory {spec!r}: too many fields")
+        return Step(x / 1000.0, y / 1000.0, at)
+    if kind in ("circle", "figure8"):
+        if len(parts) < 2:
+            raise TrajectoryError(f"trajectory {spec!r}: expected {kind}:R_MM:PERIOD_S")
+        r = _positive(parts[0], "radius R_MM", spec) / 1000.0
+        period = _positive(parts[1], "period PERIOD_S", spec)
+        cx, cy = _centre(parts[2:], spec)
+        return (Circle if kind == "circle" else Figure8)(r, period, cx, cy)
+    if kind == "polygon" or kind in NAMED_POLYGONS:
+        if kind == "polygon":
+            if not parts:
+                raise TrajectoryError(f"trajectory {spec!r}: expected polygon:N:R_MM:PERIOD_S")
+            (n,) = _numbers(parts[0], 1, "a side count N", spec)
+            if n != int(n) or n < 3:
+                raise TrajectoryError(f"trajectory {spec!r}: N must be an integer >= 3")
+            sides, parts = int(n), parts[1:]
+        else:
+            sides = NAMED_POLYGONS[kind]
+        if len(parts) < 2:
+            raise TrajectoryError(f"trajectory {spec!r}: expected R_MM:PERIOD_S")
+        r = _positive(parts[0], "radius R_MM", spec) / 1000.0
+        period = _positive(parts[1], "period PERIOD_S", spec)
+        cx, cy = _centre(parts[2:], spec)
+        return Polygon(sides, r, period, cx, cy)
+    known = "hold, step, circle, figure8, polygon, " + ", ".join(NAMED_POLYGONS) + ", csv"
+    raise TrajectoryError(f"trajectory {spec!r}: unknown kind {kind!r} (known: {known})")
+
+
+def parse_trajectory(spec: str, rig: RigConfig) -> Trajectory:
+    """Parse a spec and check that it stays on the plate and within the tilt limit."""
+    if not isinstance(spec, str) or not spec.strip():
+        raise TrajectoryError("trajectory: empty spec")
+    spec = spec.strip()
+    traj = _parse(spec)
+    traj.spec = spec
+    limit = usable_radius(rig)
+    reach = traj.extent()
+    if reach > limit + 1e-12:
+        raise TrajectoryError(
+            f"trajectory {spec!r}: reaches {reach * 1000:.1f} mm from the centre, the plate allows "
+            f"{limit * 1000:.1f} mm (radius {rig.geometry.plate_radius_mm:g} mm minus ball and margin)")
+    need, have = traj.peak_accel(), max_accel(rig)
+    if need > have:
+        raise TrajectoryError(
+            f"trajectory {spec!r}: needs {need:.2f} m/s^2, the {rig.loop.max_tilt_deg:g} deg tilt "
+            f"limit gives {have:.2f} m/s^2 (larger period or smaller radius)")
+    return traj
