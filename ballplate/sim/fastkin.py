@@ -1,0 +1,120 @@
+"""Forward kinematics for the simulator's inner loop, in plain floats.
+
+:meth:`ballplate.kinematics.Kinematics.forward` is a general numpy Newton
+solver with a finite-difference Jacobian: right for a one-off, far too slow
+at hundreds of calls per simulated second. Here the inverse kinematics and
+its analytic Jacobian are evaluated together for the three legs, and the
+forward solve is warm-started from the previous pose: a predictor step with
+the previous Jacobian, then Newton corrections until the step is below
+1e-13, usually one. The same Jacobian turns motor rates into pose rates.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..errors import WorkspaceError
+from ..kinematics import LEG_ANGLES, Kinematics
+
+
+class FastKinematics:
+    """Scalar IK + Jacobian and a warm-started FK for one rig."""
+
+    def __init__(self, kin: Kinematics):
+        self.kin = kin
+        self.offset = kin.height_offset
+        self.s = kin.crank
+        self.f = kin.rod
+        self.legs = tuple(
+            (kin.platform_radius * math.cos(a), kin.platform_radius * math.sin(a),
+             kin.base_radius * math.cos(a), kin.base_radius * math.sin(a))
+            for a in LEG_ANGLES)
+
+    def ik_jac(self, h: float, roll: float, pitch: float):
+        """Motor angles (3,) and d(angles)/d(h, roll, pitch) as 9 floats row-major.
+
+        Raises WorkspaceError when a leg cannot be closed by crank and rod.
+        """
+        ca, sa = math.cos(roll), math.sin(roll)
+        cb, sb = math.cos(pitch), math.sin(pitch)
+        hz = h + self.offset
+        s, f = self.s, self.f
+        k2 = s * s - f * f
+        out = []
+        jac = []
+        for px, py, bx, by in self.legs:
+            lx = px * cb + py * sa * sb - bx
+            ly = py * ca - by
+            lz = hz - px * sb + py * cb * sa
+            l2 = lx * lx + ly * ly + lz * lz
+            length = math.sqrt(l2)
+            c = (l2 + k2) / (2.0 * s * length)
+            if not -1.0 < c < 1.0:
+                raise WorkspaceError(
+                    f"simulated plate left the workspace: leg length {length * 1000:.2f} mm "
+                    f"cannot be closed by crank {s * 1000:.0f} mm and rod {f * 1000:.0f} mm")
+            out.append(math.asin(c))
+            # d theta / dL / L, times l . dl/dq
+            g = (l2 - k2) / (2.0 * s * l2) / math.sqrt(1.0 - c * c) / length
+            jac.append(g * lz)
+            jac.append(g * (py * ca * sb * lx - py * sa * ly + py * cb * ca * lz))
+            jac.append(g * ((py * sa * cb - px * sb) * lx - (px * cb + py * sb * sa) * lz))
+        return out, jac
+
+    @staticmethod
+    def inverse3(m):
+        """Inverse of a 3x3 matrix given as 9 floats row-major."""
+        a, b, c, d, e, f, g, h, i = m
+        co0 = e * i - f * h
+        co1 = f * g - d * i
+        co2 = d * h - e * g
+        det = a * co0 + b * co1 + c * co2
+        if det == 0.0 or not math.isfinite(det):
+            raise WorkspaceError("simulated plate at a singular pose of the mechanism")
+        r = 1.0 / det
+        return (co0 * r, (c * h - b * i) * r, (b * f - c * e) * r,
+                co1 * r, (a * i - c * g) * r, (c * d - a * f) * r,
+                co2 * r, (b * g - a * h) * r, (a * e - b * d) * r)
+
+    def forward(self, angles, guess, guess_angles=None, guess_inv=None,
+                tol: float = 1e-13, max_iter: int = 20):
+        """Pose (h, roll, pitch) for motor angles, and the inverse Jacobian there.
+
+        ``guess`` is a nearby pose; with ``guess_angles`` (its motor angles) and
+        ``guess_inv`` (its inverse Jacobian) the first step needs no IK call.
+        """
+        t0, t1, t2 = angles
+        q0, q1, q2 = guess
+        if guess_inv is not None and guess_angles is not None:
+            m = guess_inv
+            d0, d1, d2 = t0 - guess_angles[0], t1 - guess_angles[1], t2 - guess_angles[2]
+            q0 += m[0] * d0 + m[1] * d1 + m[2] * d2
+            q1 += m[3] * d0 + m[4] * d1 + m[5] * d2
+            q2 += m[6] * d0 + m[7] * d1 + m[8] * d2
+        for _ in range(max_iter):
+            th, jac = self.ik_jac(q0, q1, q2)
+            m = self.inverse3(jac)
+            d0, d1, d2 = t0 - th[0], t1 - th[1], t2 - th[2]
+            s0 = m[0] * d0 + m[1] * d1 + m[2] * d2
+            s1 = m[3] * d0 + m[4] * d1 + m[5] * d2
+            s2 = m[6] * d0 + m[7] * d1 + m[8] * d2
+            q0 += s0
+            q1 += s1
+            q2 += s2
+            if abs(s0) < tol and abs(s1) < tol and abs(s2) < tol:
+                break
+            if abs(s0) + abs(s1) + abs(s2) < 1e-9:
+                # quadratic convergence: the next correction is below 1e-16
+                break
+        else:
+            raise WorkspaceError("simulated forward kinematics did not converge")
+        return (q0, q1, q2), m
+
+    @staticmethod
+    def rates(inv, rates):
+        """Pose rates (dh, droll, dpitch) from motor angle rates through the inverse Jacobian."""
+        r0, r1, r2 = rates
+        m = inv
+        return (m[0] * r0 + m[1] * r1 + m[2] * r2,
+                m[3] * r0 + m[4] * r1 + m[5] * r2,
+                m[6] * r0 + m[7] * r1 + m[8] * r2)
