@@ -188,3 +188,10 @@ def test_uart_paced_standin_at_19200_baud():
             cam.get_blocks()
         per_frame = (time.monotonic() - t0) / 5
         assert per_frame >= 20 * 10 / 19200  # 20 reply bytes at 10 bits per byte
+
+
+def test_only_corrupted_replies_say_so_in_the_error():
+    with Pixy2Standin([[BALL]], corrupt_replies=set(range(2, 50))) as s, Pixy2Serial(s.port, **FAST) as cam:
+        with pytest.raises(DeviceError, match="3 with a bad checksum"):
+            cam.get_blocks()
+        assert cam.stats_dict()["checksum_errors"] == 3 and cam.stats.timeouts == 0

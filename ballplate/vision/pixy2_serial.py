@@ -189,13 +189,15 @@ class Pixy2Serial:
         """Send a request until its reply arrives; waits out busy, retries lost replies."""
         ser = self._require_open()
         busy_deadline = None
-        lost = 0
+        lost = bad = 0
         while True:
             self._drain_stale(ser)
             self._write(ser, request)
             pkt, rejected = self._await_reply(ser, reply_type)
             if pkt is None:
-                if not rejected:
+                if rejected:
+                    bad += 1
+                else:
                     self.stats.timeouts += 1
                 lost += 1
                 if lost < self.retries:
@@ -204,8 +206,9 @@ class Pixy2Serial:
                     raise ProtocolError(f"the device on {self.port} does not answer like a Pixy2 "
                                         f"({self.stats.bytes_in} bytes, no valid packet; "
                                         f"wrong baud rate or wrong device?)")
+                why = f", {bad} with a bad checksum: noisy line?" if bad else ""
                 raise DeviceError(f"Pixy2 on {self.port} did not answer {name} "
-                                  f"({self.retries} tries of {self.reply_timeout_s:g} s)")
+                                  f"({self.retries} tries of {self.reply_timeout_s:g} s{why})")
             if pkt.type == reply_type:
                 return pkt
             code = pp.parse_error(pkt)
