@@ -62,3 +62,40 @@ class CameraMapper:
     def to_pixel(self, x: float, y: float, pose=None) -> tuple[float, float]:
         uv = plate_to_pixel(self.camera, self.rig, np.array([[x, y]]), pose or self.home, self.lift)[0]
         return float(uv[0]), float(uv[1])
+
+
+class PointMapper:
+    """The Pixy2 point calibration: radial correction about a centre, then a homography.
+
+    Fitted at the home pose with the ball on marks, so it knows the lens and
+    the camera's placement but not the tilt: ``pose`` is ignored. With a
+    board calibration the :class:`CameraMapper` is preferred.
+    """
+
+    name = "points"
+
+    def __init__(self, points):
+        self.H = np.asarray(points.H, float)
+        self.Hinv = np.linalg.inv(self.H)
+        self.k1 = float(points.k1)
+        self.centre = np.asarray(points.centre_px, float)
+
+    def to_plate(self, u: float, v: float, pose=None) -> tuple[float, float]:
+        xy = self.to_plate_many(np.array([[u, v]], float))[0]
+        return float(xy[0]), float(xy[1])
+
+    def to_plate_many(self, pixels: np.ndarray) -> np.ndarray:
+        """Pixels (N, 2) to plate (N, 2) m."""
+        d = np.atleast_2d(np.asarray(pixels, float)) - self.centre
+        p = self.centre + d * (1.0 + self.k1 * np.sum(d * d, axis=1, keepdims=True))
+        h = np.concatenate([p, np.ones((p.shape[0], 1))], 1) @ self.H.T
+        return h[:, :2] / h[:, 2:3]
+
+    def to_pixel(self, x: float, y: float, pose=None) -> tuple[float, float]:
+        h = self.Hinv @ np.array([x, y, 1.0])
+        target = h[:2] / h[2] - self.centre
+        d = target.copy()
+        for _ in range(50):  # invert d (1 + k1 |d|^2) = target by fixed point
+            d = target / (1.0 + self.k1 * float(d @ d))
+        u, v = self.centre + d
+        return float(u), float(v)

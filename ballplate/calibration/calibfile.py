@@ -1,0 +1,322 @@
+"""The calibration file: TOML, written atomically, loaded with every field checked.
+
+Layout (units in the key names)::
+
+    format = 1
+    board = "chessboard:9x6:25"     # the spec used
+    source = "datasets/board1/intrinsics"
+    date = "2026-12-13T09:30:00+00:00"
+
+    [camera]                         # intrinsics, from `calibrate --board --images`
+    width = 316
+    height = 208
+    matrix = [[fx, 0, cx], [0, fy, cy], [0, 0, 1]]
+    distortion = [k1, k2, p1, p2, k3]
+    rms_px = 0.12
+
+    [plate]                          # camera-from-plate pose at the home pose
+    rvec = [rx, ry, rz]              # Rodrigues, rad
+    tvec_mm = [tx, ty, tz]
+    rms_px = 0.1
+    centre_px = [u, v]               # derived, for people: what the sketch hard-codes
+    ...
+
+    [points]                         # Pixy2 point calibration, from `calibrate --points`
+    model = "homography+radial"
+    homography = [[...], [...], [...]]
+    ...
+
+The camera in the base frame combines ``[plate]`` with the rig's home pose
+from the kinematics: base <- plate(home) <- camera.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import tomllib
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from ..config import RigConfig, dict_to_toml
+from ..errors import CalibrationError
+
+FORMAT = 1
+DEFAULT_NAME = "calibration.toml"
+ENV_VAR = "BALLPLATE_CALIBRATION"
+
+
+def default_path() -> Path:
+    """Where ``track``/``balance`` look when no ``--calibration`` is given.
+
+    ``$BALLPLATE_CALIBRATION`` if set, else ``./calibration.toml`` if it exists,
+    else ``~/.config/ballplate/calibration.toml`` (also where ``calibrate``
+    writes by default).
+    """
+    env = os.environ.get(ENV_VAR)
+    if env:
+        return Path(env)
+    local = Path.cwd() / DEFAULT_NAME
+    if local.exists():
+        return local
+    base = Path(os.environ.get("XDG_CONFIG_HOME") or Path.home() / ".config")
+    return base / "ballplate" / DEFAULT_NAME
+
+
+@dataclass
+class CameraSection:
+    width: int
+    height: int
+    K: np.ndarray
+    dist: np.ndarray
+    rms_px: float
+
+
+@dataclass
+class PlateSection:
+    rvec: np.ndarray  # camera-from-plate, rad
+    tvec: np.ndarray  # m
+    rms_px: float
+    views: int = 1
+    board_offset_mm: tuple[float, float] = (0.0, 0.0)
+    board_thickness_mm: float = 0.0
+    derived: dict = field(default_factory=dict)
+
+
+@dataclass
+class PointsSection:
+    model: str  # "homography" | "homography+radial"
+    H: np.ndarray  # 3x3, (u', v', 1) -> plate (x, y) in m (at the ball-centre plane)
+    k1: float  # radial term about centre_px, per px^2
+    centre_px: tuple[float, float]
+    rms_mm: float
+    max_mm: float
+    marks: int
+    width: int = 0
+    height: int = 0
+
+
+@dataclass
+class CalibrationData:
+    """What is in the file (no rig needed)."""
+
+    board: str = ""
+    source: str = ""
+    date: str = ""
+    camera: CameraSection | None = None
+    plate: PlateSection | None = None
+    points: PointsSection | None = None
+
+    @property
+    def image_size(self) -> tuple[int, int] | None:
+        if self.camera is not None:
+            return self.camera.width, self.camera.height
+        if self.points is not None and self.points.width:
+            return self.points.width, self.points.height
+        return None
+
+    # ---------------------------------------------------------------- write
+    def to_dict(self) -> dict:
+        out: dict = {"format": FORMAT, "board": self.board, "source": self.source,
+                     "date": self.date or now_iso()}
+        if self.camera is not None:
+            c = self.camera
+            out["camera"] = {"width": int(c.width), "height": int(c.height),
+                             "matrix": [[float(v) for v in row] for row in c.K],
+                             "distortion": [float(v) for v in np.ravel(c.dist)[:5]],
+                             "rms_px": float(c.rms_px)}
+        if self.plate is not None:
+            p = self.plate
+            out["plate"] = {"rvec": [float(v) for v in p.rvec], "tvec_mm": [float(v) * 1000 for v in p.tvec],
+                            "rms_px": float(p.rms_px), "views": int(p.views),
+                            "board_offset_mm": [float(v) for v in p.board_offset_mm],
+                            "board_thickness_mm": float(p.board_thickness_mm)}
+            out["plate"].update(p.derived)
+        if self.points is not None:
+            q = self.points
+            out["points"] = {"model": q.model, "homography": [[float(v) for v in row] for row in q.H],
+                             "k1_per_px2": float(q.k1), "centre_px": [float(v) for v in q.centre_px],
+                             "rms_mm": float(q.rms_mm), "max_mm": float(q.max_mm), "marks": int(q.marks),
+                             "width": int(q.width), "height": int(q.height)}
+        return out
+
+    def write(self, path: str | Path) -> Path:
+        """Write atomically: a temp file in the same folder, then ``os.replace``."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        text = "# ballplate calibration (see docs/calibration.md)\n" + dict_to_toml(self.to_dict()) + "\n"
+        fd, tmp = tempfile.mkstemp(prefix=".calibration-", suffix=".toml", dir=path.parent)
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write(text)
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        return path
+
+
+def now_iso() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+# -------------------------------------------------------------------- read
+def read_calibration(path: str | Path) -> CalibrationData:
+    """Parse and check a calibration file; any problem is one :class:`CalibrationError` line."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CalibrationError(f"{path}: no such calibration file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CalibrationError(f"{path}: cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CalibrationError(f"{path}: corrupt calibration file (not valid TOML: {exc})") from None
+    try:
+        return _parse(data)
+    except CalibrationError as exc:
+        raise CalibrationError(f"{path}: corrupt calibration file: {exc}") from None
+
+
+def _num(sec: dict, key: str, where: str) -> float:
+    v = sec.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise CalibrationError(f"{where}.{key}: expected a finite number, got {v!r}")
+    return float(v)
+
+
+def _int(sec: dict, key: str, where: str, positive: bool = True) -> int:
+    v = sec.get(key)
+    if isinstance(v, bool) or not isinstance(v, int) or (positive and v <= 0):
+        raise CalibrationError(f"{where}.{key}: expected a positive integer, got {v!r}")
+    return v
+
+
+def _array(sec: dict, key: str, where: str, shape: tuple[int, ...]) -> np.ndarray:
+    v = sec.get(key)
+    try:
+        arr = np.array(v, dtype=float)
+    except (TypeError, ValueError):
+        arr = None
+    if arr is None or arr.shape != shape or not np.all(np.isfinite(arr)):
+        dims = "x".join(str(s) for s in shape)
+        raise CalibrationError(f"{where}.{key}: expected {dims} finite numbers, got {v!r}")
+    return arr
+
+
+def _table(data: dict, key: str) -> dict | None:
+    v = data.get(key)
+    if v is None:
+        return None
+    if not isinstance(v, dict):
+        raise CalibrationError(f"[{key}]: expected a table")
+    return v
+
+
+def _parse(data: dict) -> CalibrationData:
+    fmt = data.get("format", FORMAT)
+    if fmt != FORMAT:
+        raise CalibrationError(f"format {fmt!r} is not supported (this version reads {FORMAT})")
+    out = CalibrationData(str(data.get("board", "")), str(data.get("source", "")), str(data.get("date", "")))
+    cam = _table(data, "camera")
+    if cam is not None:
+        K = _array(cam, "matrix", "camera", (3, 3))
+        if K[0, 0] <= 0 or K[1, 1] <= 0 or abs(K[2, 2] - 1) > 1e-9 or K[1, 0] or K[2, 0] or K[2, 1]:
+            raise CalibrationError("camera.matrix: not a camera matrix [[fx,s,cx],[0,fy,cy],[0,0,1]]")
+        out.camera = CameraSection(_int(cam, "width", "camera"), _int(cam, "height", "camera"), K,
+                                   _array(cam, "distortion", "camera", (5,)), _num(cam, "rms_px", "camera"))
+    plate = _table(data, "plate")
+    if plate is not None:
+        if out.camera is None:
+            raise CalibrationError("[plate] needs a [camera] section")
+        off = plate.get("board_offset_mm", [0.0, 0.0])
+        derived = {k: v for k, v in plate.items() if k not in
+                   ("rvec", "tvec_mm", "rms_px", "views", "board_offset_mm", "board_thickness_mm")}
+        out.plate = PlateSection(_array(plate, "rvec", "plate", (3,)),
+                                 _array(plate, "tvec_mm", "plate", (3,)) / 1000.0,
+                                 _num(plate, "rms_px", "plate"), int(plate.get("views", 1)),
+                                 tuple(_array({"o": off}, "o", "plate.board_offset_mm", (2,))),
+                                 float(plate.get("board_thickness_mm", 0.0)), derived)
+        if out.plate.tvec[2] <= 0:
+            raise CalibrationError("plate.tvec_mm: the plate must be in front of the camera (z > 0)")
+    pts = _table(data, "points")
+    if pts is not None:
+        model = pts.get("model")
+        if model not in ("homography", "homography+radial"):
+            raise CalibrationError(f"points.model: expected 'homography' or 'homography+radial', got {model!r}")
+        out.points = PointsSection(model, _array(pts, "homography", "points", (3, 3)),
+                                   _num(pts, "k1_per_px2", "points"),
+                                   tuple(_array(pts, "centre_px", "points", (2,))),
+                                   _num(pts, "rms_mm", "points"), _num(pts, "max_mm", "points"),
+                                   _int(pts, "marks", "points"),
+                                   int(pts.get("width", 0)), int(pts.get("height", 0)))
+    if out.camera is None and out.points is None:
+        raise CalibrationError("neither a [camera] nor a [points] section")
+    return out
+
+
+# ---------------------------------------------------------------- for the loop
+@dataclass
+class Calibration:
+    """A calibration bound to a rig: ``.camera`` in the base frame, ``.mapper()`` for the loop."""
+
+    data: CalibrationData
+    rig: RigConfig
+    path: Path | None = None
+
+    @property
+    def camera(self):
+        """The calibrated :class:`~ballplate.camera_model.PinholeCamera` in the base frame.
+
+        Without a ``[plate]`` section the rig's nominal camera pose is kept and
+        only the intrinsics are replaced.
+        """
+        from ..camera_model import PinholeCamera, plate_frame
+
+        c = self.data.camera
+        if c is None:
+            raise CalibrationError("this calibration has no [camera] section (points only)")
+        nominal = PinholeCamera.nominal(self.rig)
+        if self.data.plate is None:
+            return PinholeCamera(c.width, c.height, c.K.copy(), c.dist.copy(), nominal.R_bc, nominal.c_b)
+        R_cp = rodrigues(self.data.plate.rvec)
+        t_cp = self.data.plate.tvec
+        R_bp, o_b = plate_frame(self.rig, (self.rig.geometry.home_height, 0.0, 0.0))
+        R_bc = R_bp @ R_cp.T
+        c_b = o_b + R_bp @ (-R_cp.T @ t_cp)
+        return PinholeCamera(c.width, c.height, c.K.copy(), c.dist.copy(), R_bc, c_b)
+
+    def mapper(self):
+        """The tilt-aware :class:`CameraMapper` when there is a camera, else the point fit."""
+        from .mapping import CameraMapper, PointMapper
+
+        if self.data.camera is not None:
+            return CameraMapper(self.rig, self.camera)
+        return PointMapper(self.data.points)
+
+
+def load_calibration(path: str | Path | None, rig: RigConfig) -> Calibration:
+    """Load ``path`` (None: :func:`default_path`) and check it fits the rig's camera."""
+    p = Path(path) if path is not None else default_path()
+    data = read_calibration(p)
+    size = data.image_size
+    want = (rig.camera.width_px, rig.camera.height_px)
+    if size is not None and tuple(size) != want:
+        raise CalibrationError(f"{p}: calibration is for a {size[0]}x{size[1]} camera but the rig's "
+                               f"camera is {want[0]}x{want[1]}; recalibrate or fix camera.width_px/height_px")
+    return Calibration(data, rig, p)
+
+
+def rodrigues(rvec: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a rotation vector (no OpenCV needed in the loop)."""
+    r = np.asarray(rvec, float).ravel()
+    theta = float(np.linalg.norm(r))
+    if theta < 1e-15:
+        return np.eye(3)
+    k = r / theta
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(theta) * Kx + (1 - math.cos(theta)) * (Kx @ Kx)
