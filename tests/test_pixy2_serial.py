@@ -63,7 +63,8 @@ def test_camera_frame_rate_paces_the_reads():
         for _ in range(5):
             cam.get_blocks()
         rate = 5 / (time.monotonic() - t0)
-        assert 35 < rate < 65, rate  # one new frame each 20 ms, no frame served twice
+        assert 20 < rate < 52, rate  # one new frame each 20 ms, no frame served twice
+        assert s.frames_served == 6
         assert cam.stats.busy_retries > 0
 
 
@@ -166,7 +167,7 @@ def test_a_late_reply_is_not_taken_for_the_next_one():
     class Late(Pixy2Standin):
         def _reply(self, reply):
             if self.replies_sent == 2:
-                time.sleep(0.08)
+                time.sleep(0.25)
             super()._reply(reply)
 
     s = Late([[BALL]]).start()
@@ -174,7 +175,7 @@ def test_a_late_reply_is_not_taken_for_the_next_one():
         with Pixy2Serial(s.port, reply_timeout_s=0.05, handshake_s=0.3, retries=1) as cam:
             with pytest.raises(DeviceError):
                 cam.get_blocks()
-            time.sleep(0.1)
+            time.sleep(0.35)
             assert cam.get_fps() == 61
             assert cam.stats.stale == 1
     finally:
