@@ -1,6 +1,7 @@
 """The simulated rig: ball-on-plate physics, stepper actuators and a Pixy2 sensor model."""
 
 from .params import RANDOM_RANGES, SimParams
+from .pixy2 import SimPixy2
 from .rig import SimRig, SimState, SimulationError
 
-__all__ = ["SimRig", "SimState", "SimParams", "SimulationError", "RANDOM_RANGES"]
+__all__ = ["SimRig", "SimPixy2", "SimState", "SimParams", "SimulationError", "RANDOM_RANGES"]

@@ -1,0 +1,169 @@
+"""A Pixy2 looking at the simulated rig: frames, latency, integer blocks, noise, glitches.
+
+Frame k (k = 1, 2, ...) is delivered at ``t_k = k / fps`` and shows the world
+at ``t_k - latency`` (latency = ``latency_frames`` frame periods, the
+exposure and on-camera processing). Its ball block is the projection of the
+ball centre (lifted by its radius) through the camera at the plate pose of
+that capture time, plus Gaussian noise, rounded to whole pixels as the Pixy2
+reports them; the block's width and height are the ball's silhouette. The
+Pixy2's ``getBlocks`` gives blocks largest first, each with a tracking index
+and an age in frames (saturating at 255), as here.
+
+Glitches, all from one seeded numpy Generator drawn the same way every frame
+(so a run is identical for a seed whatever happens in it): a dropout frame
+has no block at all; a false-blob frame (of the others) has an extra, smaller
+signature-1 block somewhere away from the ball. There is no ball block when
+the ball is lost or its centre is outside the frame; a ball partly outside
+gives the block of its visible part, as the Pixy2 does.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..camera_model import PinholeCamera
+from ..observation import Block, Observation, select_ball
+from .projection import BallProjector
+from .rig import SimRig, SimState
+
+_BATCH = 256  # frames of random numbers drawn at once
+_NORMALS = 2
+_UNIFORMS = 5
+
+
+def _px(value: float) -> int:
+    """Whole pixel, halves up (not Python's round-half-even)."""
+    return int(math.floor(value + 0.5))
+
+
+class SimPixy2:
+    """The simulated camera as a block source: ``read()`` returns the next Observation."""
+
+    signature = 1
+
+    def __init__(self, sim: SimRig, seed: int = 1, camera: PinholeCamera | None = None):
+        self.sim = sim
+        rig = sim.rig
+        self.camera = camera if camera is not None else PinholeCamera.nominal(rig)
+        self._proj = BallProjector(self.camera, rig)
+        self.width, self.height = self.camera.width, self.camera.height
+        self.frame_period = rig.camera.frame_period
+        self.latency = sim.params.latency_frames * self.frame_period
+        self.noise_px = sim.params.noise_px
+        self.dropout_rate = rig.camera.dropout_rate
+        self.false_blob_rate = rig.camera.false_blob_rate
+        self.radius = sim.params.ball_radius
+        self._rng = np.random.default_rng(seed)
+        self._normals: list = []
+        self._uniforms: list = []
+        self._k = 0  # frames delivered
+        self._next_capture = 1  # frame whose capture is due next
+        self._captures: dict[int, SimState] = {}
+        self._ball_index = 0
+        self._ball_age = -1  # -1: not tracked in the previous frame
+        self._next_index = 1
+
+    # the BlockSource shape, so the loop can treat it like a real camera
+    def open(self) -> "SimPixy2":
+        return self
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> "SimPixy2":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def capture_time(self, k: int) -> float:
+        """When frame k was exposed (s); never before the start of the run."""
+        return max(k * self.frame_period - self.latency, 0.0)
+
+    def read(self) -> Observation:
+        """Advance the rig to the next frame's delivery and return that frame."""
+        self._k += 1
+        k = self._k
+        t_k = k * self.frame_period
+        sim = self.sim
+        while self.capture_time(self._next_capture) <= t_k + 1e-12:
+            j = self._next_capture
+            tc = self.capture_time(j)
+            if tc > sim.t:
+                sim.advance_to(tc)
+            self._captures[j] = sim.state
+            self._next_capture += 1
+        if t_k > sim.t:
+            sim.advance_to(t_k)
+        truth_state = self._captures.pop(k)
+        return self._frame(k, truth_state, t_k)
+
+    # ---------------------------------------------------------------- frame
+    def _draws(self):
+        if not self._uniforms:
+            self._normals = self._rng.standard_normal((_BATCH, _NORMALS)).tolist()
+            self._uniforms = self._rng.random((_BATCH, _UNIFORMS)).tolist()
+            self._normals.reverse()
+            self._uniforms.reverse()
+        return self._normals.pop(), self._uniforms.pop()
+
+    def _frame(self, k: int, s: SimState, t_k: float) -> Observation:
+        (n_u, n_v), (u_drop, u_false, u_fu, u_fv, u_fs) = self._draws()
+        proj = self._proj.project(s.x, s.y, self.radius, s.height, s.roll, s.pitch, self.radius)
+        truth = {"x": s.x, "y": s.y, "u": None, "v": None, "lost": s.lost,
+                 "height": s.height, "roll": s.roll, "pitch": s.pitch}
+        blocks: list[Block] = []
+        ball_block = None
+        if proj is not None:
+            u, v, du, dv = proj
+            truth["u"], truth["v"] = u, v
+            if not s.lost and u_drop >= self.dropout_rate:
+                ball_block = self._ball_block(u + self.noise_px * n_u, v + self.noise_px * n_v,
+                                              du, dv)
+        dropped = u_drop < self.dropout_rate
+        if ball_block is not None:
+            blocks.append(ball_block)
+        else:
+            self._ball_age = -1
+        if not dropped and u_false < self.false_blob_rate:
+            blocks.append(self._false_block(u_fu, u_fv, u_fs, proj))
+        blocks.sort(key=lambda b: -b.area)
+        ball = select_ball(blocks, self.signature)
+        return Observation(
+            t=s.t, frame_index=k - 1, pixel=None if ball is None else (float(ball.x), float(ball.y)),
+            blocks=blocks, truth=truth, received_t=t_k)
+
+    def _ball_block(self, u: float, v: float, du: float, dv: float) -> Block | None:
+        W, H = self.width, self.height
+        cu, cv = _px(u), _px(v)
+        if not (0 <= cu <= W - 1 and 0 <= cv <= H - 1):
+            return None
+        # bounding box of the visible disc, clipped to the frame, whole pixels
+        left = max(_px(u - du / 2.0), 0)
+        right = min(_px(u + du / 2.0), W - 1)
+        top = max(_px(v - dv / 2.0), 0)
+        bottom = min(_px(v + dv / 2.0), H - 1)
+        w = right - left + 1  # pixels covered, both ends inclusive
+        h = bottom - top + 1
+        x = cu if left > 0 and right < W - 1 else (left + right) // 2
+        y = cv if top > 0 and bottom < H - 1 else (top + bottom) // 2
+        if self._ball_age < 0:
+            self._ball_index = self._next_index
+            self._next_index = self._next_index % 255 + 1
+            self._ball_age = 0
+        else:
+            self._ball_age = min(self._ball_age + 1, 255)
+        return Block(self.signature, x, y, w, h, 0.0, self._ball_index, self._ball_age)
+
+    def _false_block(self, fu: float, fv: float, fs: float, proj) -> Block:
+        W, H = self.width, self.height
+        ball_d = proj[2] if proj is not None else 10.0
+        size = max(2, _px(ball_d * (0.3 + 0.5 * fs)))  # 30-80 % of the ball's diameter
+        x, y = _px(fu * (W - 1)), _px(fv * (H - 1))
+        if proj is not None and math.hypot(x - proj[0], y - proj[1]) < 1.5 * ball_d:
+            x = (x + W // 2) % W  # somewhere else: half a frame across
+        index = self._next_index
+        self._next_index = self._next_index % 255 + 1
+        return Block(self.signature, x, y, size, size, 0.0, index, 0)
