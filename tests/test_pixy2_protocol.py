@@ -102,6 +102,9 @@ def test_block_fields_out_of_range_are_rejected():
     with pytest.raises(ProtocolError, match="index"):
         pp.encode_block(Block(1, 3, 10, 5, 5, 0, 300, 0))
     assert pp.encode_block(Block(1, 3.6, 10.4, 5, 5, 0, 0, 999))[-1] == 255  # age saturates
+    with pytest.raises(ProtocolError, match="not a number"):
+        pp.encode_block(Block(1, float("nan"), 10, 5, 5))
+    assert pp.encode_block(Block(1, 2.5, 3.5, 5, 5))[2:6] == H("03 00 04 00")  # halves round up
 
 
 def test_parsers_reject_wrong_types_and_sizes():

@@ -16,6 +16,7 @@ whose length cannot belong to their type are rejected (counted as malformed).
 from __future__ import annotations
 
 import enum
+import math
 import struct
 from dataclasses import dataclass, field
 
@@ -168,7 +169,10 @@ def sigmap_for(signatures) -> int:
 
 
 def _field(name: str, value: float, lo: int, hi: int) -> int:
-    v = int(round(float(value)))
+    f = float(value)
+    if not math.isfinite(f):
+        raise ProtocolError(f"Pixy2 block {name} is {value}, not a number of pixels")
+    v = math.floor(f + 0.5)  # halves up, as the simulated camera rounds
     if not lo <= v <= hi:
         raise ProtocolError(f"Pixy2 block {name} {value} is outside {lo}..{hi}")
     return v
