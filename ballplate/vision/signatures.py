@@ -1,0 +1,175 @@
+"""Colour signatures: the HSV range that says which pixels belong to the ball.
+
+A signature plays the role of a Pixy2 colour signature. It is given by name
+(``orange`` is the default: a ping-pong ball), as an explicit range
+``H,S,V:H,S,V`` on OpenCV's scale (hue 0-179, saturation and value 0-255), or
+as a JSON file written by ``ballplate teach``, which learns the range from a
+region of a frame the way the Pixy2's teach button does. A range whose lower
+hue is above its upper hue wraps through 0 (red).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+
+SIGNATURE_FORMAT = "ballplate-signature"
+SIGNATURE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class ColourSignature:
+    """An HSV box on OpenCV's scale; ``lower[0] > upper[0]`` wraps the hue through 0."""
+
+    lower: tuple[int, int, int]
+    upper: tuple[int, int, int]
+    name: str = "custom"
+
+    def __post_init__(self):
+        for label, hsv in (("lower", self.lower), ("upper", self.upper)):
+            if len(hsv) != 3:
+                raise ConfigError(f"signature {label}: expected H,S,V, got {hsv!r}")
+            h, s, v = hsv
+            if not (0 <= h <= 179 and 0 <= s <= 255 and 0 <= v <= 255):
+                raise ConfigError(
+                    f"signature {label} {h},{s},{v}: hue must be 0-179, saturation and value 0-255")
+        if self.lower[1] > self.upper[1] or self.lower[2] > self.upper[2]:
+            raise ConfigError(f"signature {self.spec()}: lower S,V above upper S,V")
+
+    @property
+    def wraps(self) -> bool:
+        return self.lower[0] > self.upper[0]
+
+    def spec(self) -> str:
+        """The ``H,S,V:H,S,V`` form, which parses back to this signature."""
+        return ",".join(map(str, self.lower)) + ":" + ",".join(map(str, self.upper))
+
+    def mask(self, hsv: np.ndarray) -> np.ndarray:
+        """uint8 mask (255 = ball colour) of an HSV image."""
+        import cv2
+
+        if not self.wraps:
+            return cv2.inRange(hsv, self.lower, self.upper)
+        low = cv2.inRange(hsv, (0, self.lower[1], self.lower[2]), self.upper)
+        high = cv2.inRange(hsv, self.lower, (179, self.upper[1], self.upper[2]))
+        return cv2.bitwise_or(low, high)
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "hsv_lower": list(self.lower), "hsv_upper": list(self.upper)}
+
+
+NAMED: dict[str, ColourSignature] = {
+    "orange": ColourSignature((4, 120, 90), (22, 255, 255), "orange"),
+    "green": ColourSignature((40, 80, 40), (90, 255, 255), "green"),
+    "red": ColourSignature((165, 90, 60), (4, 255, 255), "red"),
+    "yellow": ColourSignature((20, 70, 70), (45, 255, 255), "yellow"),
+    "blue": ColourSignature((95, 100, 40), (130, 255, 255), "blue"),
+}
+DEFAULT_SIGNATURE = "orange"
+
+
+def _parse_triplet(text: str, spec: str) -> tuple[int, int, int]:
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise ConfigError(f"--signature {spec}: expected H,S,V:H,S,V")
+    try:
+        return tuple(int(p.strip()) for p in parts)  # type: ignore[return-value]
+    except ValueError:
+        raise ConfigError(f"--signature {spec}: H,S,V values must be integers") from None
+
+
+def parse_signature(spec: str | None) -> ColourSignature:
+    """A named colour, ``H,S,V:H,S,V``, or a signature file; None means orange."""
+    if spec is None or spec == "":
+        return NAMED[DEFAULT_SIGNATURE]
+    key = spec.strip().lower()
+    if key in NAMED:
+        return NAMED[key]
+    if ":" in spec and "," in spec and not Path(spec).exists():
+        lo, _, hi = spec.partition(":")
+        return ColourSignature(_parse_triplet(lo, spec), _parse_triplet(hi, spec), "custom")
+    path = Path(spec)
+    if path.is_file():
+        return load_signature(path)
+    raise ConfigError(
+        f"--signature {spec}: not a colour ({', '.join(NAMED)}), an H,S,V:H,S,V range or a file")
+
+
+def load_signature(path: str | Path) -> ColourSignature:
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{path}: not a readable signature file: {exc}") from None
+    if not isinstance(data, dict) or data.get("format") != SIGNATURE_FORMAT:
+        raise ConfigError(f"{path}: not a ballplate signature file (no format '{SIGNATURE_FORMAT}')")
+    if data.get("version") != SIGNATURE_VERSION:
+        raise ConfigError(f"{path}: signature version {data.get('version')!r} not supported "
+                          f"(this build reads version {SIGNATURE_VERSION})")
+    try:
+        lower = tuple(int(v) for v in data["hsv_lower"])
+        upper = tuple(int(v) for v in data["hsv_upper"])
+    except (KeyError, TypeError, ValueError):
+        raise ConfigError(f"{path}: hsv_lower and hsv_upper must be three integers each") from None
+    return ColourSignature(lower, upper, str(data.get("name", path.stem)))  # type: ignore[arg-type]
+
+
+def save_signature(sig: ColourSignature, path: str | Path, extra: dict | None = None) -> None:
+    """Write a signature file atomically (temp file, then rename)."""
+    path = Path(path)
+    data = {"format": SIGNATURE_FORMAT, "version": SIGNATURE_VERSION, **sig.to_dict(), **(extra or {})}
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(data, fh, indent=2)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def learn_signature(frame_bgr: np.ndarray, roi: tuple[int, int, int, int],
+                    name: str = "taught", min_saturation: int = 50) -> ColourSignature:
+    """Learn an HSV range from the coloured pixels inside ``roi`` = (x, y, w, h).
+
+    Like Pixy2's teach mode, the user frames the ball; pixels too grey to carry
+    a hue (glare, plate showing at the corners) are left out. The hue range is
+    taken around the circular mean so a red ball straddling 0 works, and the
+    range is widened by a margin so the same ball under slightly other light
+    still matches.
+    """
+    import cv2
+
+    if frame_bgr is None or frame_bgr.ndim != 3 or frame_bgr.shape[2] != 3:
+        raise ConfigError("teach: the frame must be a colour image")
+    x, y, w, h = roi
+    H, W = frame_bgr.shape[:2]
+    if w <= 0 or h <= 0 or x < 0 or y < 0 or x + w > W or y + h > H:
+        raise ConfigError(f"--roi {x},{y},{w},{h}: outside the {W}x{H} frame")
+    hsv = cv2.cvtColor(frame_bgr[y:y + h, x:x + w], cv2.COLOR_BGR2HSV).reshape(-1, 3).astype(float)
+    coloured = hsv[(hsv[:, 1] >= min_saturation) & (hsv[:, 2] >= 30)]
+    if len(coloured) < max(12, 0.1 * w * h):
+        raise ConfigError(f"--roi {x},{y},{w},{h}: too few coloured pixels to learn from "
+                          f"({len(coloured)} of {w * h}); frame the ball more tightly")
+    angle = coloured[:, 0] * (2 * math.pi / 180.0)
+    mean = math.atan2(np.sin(angle).mean(), np.cos(angle).mean()) * 180.0 / (2 * math.pi)
+    offset = (coloured[:, 0] - mean + 90.0) % 180.0 - 90.0  # hue relative to the mean, -90..90
+    lo_off, hi_off = np.percentile(offset, [2, 98])
+    margin = 4.0
+    h_lo = int(math.floor(mean + lo_off - margin)) % 180
+    h_hi = int(math.ceil(mean + hi_off + margin)) % 180
+    if hi_off - lo_off + 2 * margin >= 179:
+        h_lo, h_hi = 0, 179
+    s_lo = int(max(min_saturation - 10, np.percentile(coloured[:, 1], 2) * 0.7))
+    v_lo = int(max(20, np.percentile(coloured[:, 2], 2) * 0.6))
+    return ColourSignature((h_lo, s_lo, v_lo), (h_hi, 255, 255), name)

@@ -1,0 +1,296 @@
+"""The OpenCV colour tracker: frames in, Pixy2-style blocks and one ball out.
+
+Per frame: HSV threshold by the colour signature, a morphological open (speckle)
+and close (glare holes, the dark seam), connected components, then gating by
+size and shape, and a sub-pixel centre. Between frames it searches only a small
+window around the position predicted from the last two detections, falling back
+to the full frame when the ball is not there, so it is fast and a second
+ball-coloured object elsewhere in view is not even looked at while tracking.
+
+Centre: the centroid of the component with its holes filled (a glare spot
+inside the ball must not pull the centre); when the blob is visibly not a full
+disk (occluded by a hand, cut by the image border) the minimum enclosing circle
+of what is left, which stays on the true centre as long as more than half of
+the rim is visible.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..observation import Block, Observation, select_ball
+from .signatures import ColourSignature, parse_signature
+
+
+@dataclass
+class TrackerParams:
+    """Tuning knobs (pixels); every one is a ``track`` command-line flag."""
+
+    min_radius_px: float = 3.0  # smallest ball accepted (enclosing-circle radius)
+    max_radius_px: float = 120.0  # largest
+    min_fill: float = 0.5  # blob area / enclosing-circle area (1 = disk, 0.5 = half disk)
+    min_arc: float = 0.3  # share of the enclosing circle the outline follows (a square: ~0.2)
+    max_aspect: float = 2.2  # bounding box long / short side, for blobs clear of the border
+    full_disk_fill: float = 0.78  # at or above this the blob is a whole disk: use the centroid
+    open_px: int = 1  # radius of the opening kernel (0 = off)
+    close_px: int = 2  # radius of the closing kernel (0 = off)
+    window_scale: float = 2.5  # search half-size in ball radii around the prediction
+    window_margin_px: int = 6  # plus this and the last frame-to-frame motion
+    use_window: bool = True  # False: always search the full frame
+    max_blocks: int = 8  # blocks kept per frame, largest first (as Pixy2's max blocks)
+
+    def __post_init__(self):
+        if not 0 < self.min_radius_px <= self.max_radius_px:
+            raise ConfigError("tracker: need 0 < min-radius-px <= max-radius-px")
+        if not (0 < self.min_fill <= 1 and 0 < self.full_disk_fill <= 1 and 0 <= self.min_arc <= 1):
+            raise ConfigError("tracker: min-fill, full-disk-fill and min-arc must be in (0, 1]")
+        if self.max_aspect < 1:
+            raise ConfigError("tracker: max-aspect must be at least 1")
+        if self.open_px < 0 or self.close_px < 0 or self.max_blocks < 1:
+            raise ConfigError("tracker: open-px and close-px must be >= 0, max-blocks >= 1")
+        if self.window_scale <= 1:
+            raise ConfigError("tracker: window-scale must be above 1 (ball radii)")
+
+    @classmethod
+    def names(cls) -> list[str]:
+        return [f.name for f in fields(cls)]
+
+
+@dataclass
+class TrackerStats:
+    frames: int = 0
+    detected: int = 0
+    window_searches: int = 0
+    full_searches: int = 0
+
+
+def _kernel(radius: int):
+    import cv2
+
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+@dataclass
+class BallTracker:
+    """Stateful tracker for one ball of one colour signature (signature id 1)."""
+
+    signature: ColourSignature = field(default_factory=lambda: parse_signature(None))
+    params: TrackerParams = field(default_factory=TrackerParams)
+    signature_id: int = 1
+
+    def __post_init__(self):
+        self._open = _kernel(self.params.open_px) if self.params.open_px else None
+        self._close = _kernel(self.params.close_px) if self.params.close_px else None
+        self.stats = TrackerStats()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the track (next frame searches the full frame)."""
+        self._last: tuple[float, float] | None = None
+        self._velocity = (0.0, 0.0)
+        self._radius = 0.0
+        self._age = 0
+
+    # --------------------------------------------------------------- masks
+    def mask(self, bgr: np.ndarray) -> np.ndarray:
+        """The cleaned-up signature mask of a whole frame (for display and tuning)."""
+        import cv2
+
+        m = self.signature.mask(cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV))
+        # replicate the border: OpenCV's default lets a closing grow a blob
+        # that merely comes near the image edge until it touches it
+        if self._open is not None:
+            m = cv2.morphologyEx(m, cv2.MORPH_OPEN, self._open, borderType=cv2.BORDER_REPLICATE)
+        if self._close is not None:
+            m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, self._close, borderType=cv2.BORDER_REPLICATE)
+        return m
+
+    # ----------------------------------------------------------- detection
+    def detect(self, bgr: np.ndarray, window: tuple[int, int, int, int] | None = None) -> list[Block]:
+        """All ball-like blobs in ``window`` = (x0, y0, x1, y1) (default: full frame).
+
+        Blocks are in full-frame pixel coordinates, largest first.
+        """
+        import cv2
+
+        if bgr is None or bgr.ndim != 3 or bgr.shape[2] != 3:
+            raise ConfigError("tracker: expected a BGR colour frame")
+        H, W = bgr.shape[:2]
+        x0, y0, x1, y1 = window if window is not None else (0, 0, W, H)
+        mask = self.mask(bgr[y0:y1, x0:x1])
+        # The outer contours are the boundaries of the 8-connected components;
+        # walking them is much cheaper than labelling every pixel.
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        p = self.params
+        min_area = max(3.0, p.min_fill * math.pi * p.min_radius_px ** 2)
+        blocks: list[tuple[float, Block]] = []
+        for contour in contours:
+            if len(contour) < 4:
+                continue
+            bx, by, bw, bh = cv2.boundingRect(contour)
+            on_border = (bx + x0 <= 0 or by + y0 <= 0 or bx + x0 + bw >= W or by + y0 + bh >= H)
+            if not on_border and max(bw, bh) > p.max_aspect * min(bw, bh):
+                continue
+            found = self._measure(contour, on_border, min_area,
+                                  (x0, y0, W, H) if on_border else None)
+            if found is None:
+                continue
+            cu, cv_, area = found
+            blocks.append((area, Block(self.signature_id, cu + x0, cv_ + y0, float(bw), float(bh))))
+        blocks.sort(key=lambda ab: -ab[0])
+        return [b for _, b in blocks[:p.max_blocks]]
+
+    def _measure(self, contour: np.ndarray, on_border: bool, min_area: float, frame_box=None):
+        """(u, v, area) of one component's outer contour, or None if it is not ball-shaped.
+
+        The contour runs through the centres of the boundary pixels, so the
+        blob's area is the polygon's plus half a pixel along the perimeter; holes
+        (glare) do not count because only the outer boundary is used.
+        """
+        import cv2
+
+        m = cv2.moments(contour)
+        if m["m00"] <= 0:
+            return None
+        area = m["m00"] + 0.5 * cv2.arcLength(contour, True) + 1.0
+        p = self.params
+        if area < min_area:
+            return None
+        (eu, ev), er = cv2.minEnclosingCircle(contour)
+        er += 0.5
+        if not p.min_radius_px <= er <= p.max_radius_px:
+            return None
+        fill = area / (math.pi * er * er)
+        if fill < p.min_fill:
+            return None
+        pts = contour[:, 0, :]
+        on_rim = np.abs(np.hypot(pts[:, 0] - eu, pts[:, 1] - ev) - (er - 0.5)) < max(1.0, 0.1 * er)
+        # 8-connected outline points are ~1.08 px apart on a circle's arc
+        if 1.08 * np.count_nonzero(on_rim) < p.min_arc * 2 * math.pi * (er - 0.5):
+            return None
+        if fill >= p.full_disk_fill and (not on_border or _border_chord(contour, frame_box) <= er / 4):
+            # whole disk (or one grazing the image edge: a chord of r/4 cuts off
+            # a segment r/128 deep, far below a pixel): the centroid is best
+            return m["m10"] / m["m00"], m["m01"] / m["m00"], area
+        centre = _rim_circle(contour, (eu, ev), er, frame_box)
+        return centre[0], centre[1], area  # partial disk: the circle through the remaining rim
+
+    # ------------------------------------------------------------- tracking
+    def predicted(self) -> tuple[float, float] | None:
+        if self._last is None:
+            return None
+        return self._last[0] + self._velocity[0], self._last[1] + self._velocity[1]
+
+    def _window(self, shape) -> tuple[int, int, int, int] | None:
+        pred = self.predicted()
+        if pred is None or not self.params.use_window:
+            return None
+        H, W = shape[:2]
+        speed = math.hypot(*self._velocity)
+        half = self.params.window_scale * self._radius + self.params.window_margin_px + speed
+        x0, y0 = max(0, int(pred[0] - half)), max(0, int(pred[1] - half))
+        x1, y1 = min(W, int(math.ceil(pred[0] + half)) + 1), min(H, int(math.ceil(pred[1] + half)) + 1)
+        if x1 - x0 < 4 or y1 - y0 < 4:
+            return None
+        return x0, y0, x1, y1
+
+    def update(self, bgr: np.ndarray) -> tuple[Block | None, list[Block]]:
+        """Track one frame: (the ball or None, every gated block)."""
+        self.stats.frames += 1
+        window = self._window(bgr.shape)
+        blocks: list[Block] = []
+        if window is not None:
+            self.stats.window_searches += 1
+            blocks = self.detect(bgr, window)
+            blocks = [b for b in blocks if not _touches_inner_edge(b, window, bgr.shape)]
+        if not blocks:
+            self.stats.full_searches += 1
+            blocks = self.detect(bgr)
+        ball = select_ball(blocks, self.signature_id, self.predicted())
+        if ball is None:
+            self.reset()
+            return None, blocks
+        if self._last is not None:
+            self._velocity = (ball.x - self._last[0], ball.y - self._last[1])
+        self._last = (ball.x, ball.y)
+        self._radius = max(ball.width, ball.height) / 2.0
+        self._age += 1
+        ball = Block(ball.signature, ball.x, ball.y, ball.width, ball.height, 0.0, 1, self._age)
+        blocks = [ball if (b.x, b.y) == (ball.x, ball.y) else b for b in blocks]
+        self.stats.detected += 1
+        return ball, blocks
+
+    def process(self, obs: Observation) -> Observation:
+        """Fill an observation that carries a frame with its blocks and ball pixel."""
+        if obs.frame is None:
+            return obs
+        ball, blocks = self.update(obs.frame)
+        obs.blocks = blocks
+        obs.pixel = (ball.x, ball.y) if ball is not None else None
+        return obs
+
+
+def _border_chord(contour: np.ndarray, frame_box) -> int:
+    """How many contour points lie on the image border (the length of the cut)."""
+    if frame_box is None:
+        return 0
+    x0, y0, W, H = frame_box
+    gu = contour[:, 0, 0] + x0
+    gv = contour[:, 0, 1] + y0
+    return int(np.count_nonzero((gu <= 0) | (gv <= 0) | (gu >= W - 1) | (gv >= H - 1)))
+
+
+def _rim_circle(contour: np.ndarray, centre, radius: float, frame_box) -> tuple[float, float]:
+    """Least-squares circle through the contour points that lie on the enclosing circle.
+
+    Points along an occluder's edge or the image border are not on the ball's
+    rim and are left out; the fit is sub-pixel where the enclosing circle alone
+    is only good to about half a pixel.
+    """
+    pts = contour[:, 0, :].astype(float)
+    keep = np.abs(np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]) - (radius - 0.5)) < 1.5
+    if frame_box is not None:
+        x0, y0, W, H = frame_box
+        gu, gv = pts[:, 0] + x0, pts[:, 1] + y0
+        keep &= (gu > 0) & (gv > 0) & (gu < W - 1) & (gv < H - 1)
+    rim = pts[keep]
+    if len(rim) < 8:
+        return float(centre[0]), float(centre[1])
+    if len(rim) >= 12:
+        import cv2
+
+        # off-axis the silhouette is an ellipse; fit one where there is rim enough
+        (cu, cv_), (a, b), _ = cv2.fitEllipse(rim.astype(np.float32))
+        if (math.hypot(cu - centre[0], cv_ - centre[1]) < 0.5 * radius
+                and 0.7 * radius < min(a, b) / 2 + 0.5 and max(a, b) / 2 + 0.5 < 1.4 * radius):
+            return float(cu), float(cv_)
+    A = np.column_stack([2.0 * rim[:, 0], 2.0 * rim[:, 1], np.ones(len(rim))])
+    sol, *_ = np.linalg.lstsq(A, (rim ** 2).sum(1), rcond=None)
+    if math.hypot(sol[0] - centre[0], sol[1] - centre[1]) > radius:
+        return float(centre[0]), float(centre[1])
+    return float(sol[0]), float(sol[1])
+
+
+def _touches_inner_edge(block: Block, window, shape) -> bool:
+    """True when a block reaches a window edge that is not the frame edge (it may be cut)."""
+    x0, y0, x1, y1 = window
+    H, W = shape[:2]
+    left = block.x - block.width / 2.0
+    top = block.y - block.height / 2.0
+    right = block.x + block.width / 2.0
+    bottom = block.y + block.height / 2.0
+    return ((x0 > 0 and left <= x0 + 1) or (y0 > 0 and top <= y0 + 1)
+            or (x1 < W and right >= x1 - 1) or (y1 < H and bottom >= y1 - 1))
+
+
+def tracker_from_options(signature: str | None = None, **params) -> BallTracker:
+    """Build a tracker from a signature spec and any TrackerParams overrides (None = default)."""
+    given = {k: v for k, v in params.items() if v is not None}
+    unknown = set(given) - set(TrackerParams.names())
+    if unknown:
+        raise ConfigError(f"tracker: unknown parameter(s) {', '.join(sorted(unknown))}")
+    return BallTracker(parse_signature(signature), TrackerParams(**given))
