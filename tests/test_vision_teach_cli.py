@@ -17,8 +17,9 @@ def test_teach_writes_a_signature_that_tracks_the_ball(tmp_path, capsys):
     assert rc == 0
     assert "ball in this frame" in capsys.readouterr().out
     sig = parse_signature(str(out))
-    ball, _ = BallTracker(sig).update(cv2.imread(str(FOOTAGE / "2018-12-19-220401.jpg")))
-    assert ball is not None and abs(ball.x - 391) < 4 and abs(ball.y - 70) < 5
+    ball, blocks = BallTracker(sig).update(cv2.imread(str(FOOTAGE / "2018-12-19-220215.jpg")))
+    assert ball is not None and abs(ball.x - 391) < 4 and abs(ball.y - 71) < 5
+    assert len(blocks) == 1  # not the green or red ball, not the orange surround
 
 
 def test_teach_bad_inputs_are_one_line_exit_2(tmp_path, capsys):
