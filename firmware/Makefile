@@ -37,7 +37,7 @@ simavr: build/simavr/bp_simavr
 
 build/simavr/bp_simavr: simavr/bp_simavr.c
 	@mkdir -p build/simavr
-	$(CC) -O2 -Wall -Wextra -I/usr/include/simavr $< -o $@ -lsimavr -lsimavrparts -lelf -lpthread -lutil
+	$(CC) -O2 -Wall -Wextra -I/usr/include/simavr $< -o $@ -lsimavr -lpthread -lutil
 
 bundle:
 	rm -rf build/bundle/ballplate_fw && mkdir -p build/bundle/ballplate_fw/src/core

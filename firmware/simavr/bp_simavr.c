@@ -1,0 +1,158 @@
+/* Run the AVR firmware image in simavr with its UART on a pseudo-terminal, in real time.
+ *
+ *   bp_simavr IMAGE.elf [--mcu atmega328p] [--freq 16000000] [--link PATH] [--seconds S]
+ *
+ * Prints "pty PATH" once the terminal exists (PATH is --link, a symlink, when given),
+ * then bridges bytes both ways at 115200 baud (one received byte every 10 bit times,
+ * only while the UART's receive FIFO has room) and keeps the simulated clock at wall
+ * time, so the firmware's micros() and its 250 ms watchdog mean what they mean on a
+ * board. At exit it prints the simulated time and the cycle count. */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <termios.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <simavr/avr_uart.h>
+#include <simavr/sim_avr.h>
+#include <simavr/sim_elf.h>
+#include <simavr/sim_irq.h>
+
+static int master_fd = -1;
+static volatile int xoff = 0;
+static volatile sig_atomic_t stop = 0;
+
+static void on_uart_out(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq;
+  (void)param;
+  uint8_t b = (uint8_t)value;
+  if (write(master_fd, &b, 1) < 0 && errno != EAGAIN && errno != EIO) perror("write");
+}
+static void on_xon(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq; (void)value; (void)param;
+  xoff = 0;
+}
+static void on_xoff(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq; (void)value; (void)param;
+  xoff = 1;
+}
+static void on_signal(int sig) {
+  (void)sig;
+  stop = 1;
+}
+
+static double wall(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
+int main(int argc, char** argv) {
+  const char* image = NULL;
+  const char* mcu = "atmega328p";
+  const char* link = NULL;
+  unsigned long freq = 16000000UL;
+  double seconds = 0;
+  for (int i = 1; i < argc; ++i) {
+    if (!strcmp(argv[i], "--mcu") && i + 1 < argc) mcu = argv[++i];
+    else if (!strcmp(argv[i], "--freq") && i + 1 < argc) freq = strtoul(argv[++i], NULL, 10);
+    else if (!strcmp(argv[i], "--link") && i + 1 < argc) link = argv[++i];
+    else if (!strcmp(argv[i], "--seconds") && i + 1 < argc) seconds = atof(argv[++i]);
+    else image = argv[i];
+  }
+  if (!image) {
+    fprintf(stderr, "usage: bp_simavr IMAGE.elf [--mcu M] [--freq HZ] [--link PATH] [--seconds S]\n");
+    return 2;
+  }
+  elf_firmware_t fw;
+  memset(&fw, 0, sizeof(fw));
+  if (elf_read_firmware(image, &fw) != 0) {
+    fprintf(stderr, "bp_simavr: cannot read %s\n", image);
+    return 2;
+  }
+  avr_t* avr = avr_make_mcu_by_name(mcu);
+  if (!avr) {
+    fprintf(stderr, "bp_simavr: unknown mcu %s\n", mcu);
+    return 2;
+  }
+  avr_init(avr);
+  fw.frequency = (uint32_t)freq;
+  strncpy(fw.mmcu, mcu, sizeof(fw.mmcu) - 1);
+  avr_load_firmware(avr, &fw);
+  avr->frequency = (uint32_t)freq;
+  avr->log = LOG_ERROR;
+
+  master_fd = posix_openpt(O_RDWR | O_NOCTTY);
+  if (master_fd < 0 || grantpt(master_fd) || unlockpt(master_fd)) {
+    perror("bp_simavr: pty");
+    return 2;
+  }
+  struct termios tio;
+  const char* slave = ptsname(master_fd);
+  int sfd = open(slave, O_RDWR | O_NOCTTY);
+  if (sfd >= 0 && tcgetattr(sfd, &tio) == 0) {
+    cfmakeraw(&tio);
+    tcsetattr(sfd, TCSANOW, &tio);
+  }
+  if (sfd >= 0) close(sfd);
+  fcntl(master_fd, F_SETFL, fcntl(master_fd, F_GETFL) | O_NONBLOCK);
+  const char* shown = slave;
+  if (link) {
+    unlink(link);
+    if (symlink(slave, link) != 0) {
+      perror("bp_simavr: symlink");
+      return 2;
+    }
+    shown = link;
+  }
+  printf("pty %s\n", shown);
+  fflush(stdout);
+
+  uint32_t uart_flags = 0;
+  avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &uart_flags);
+  uart_flags &= ~(uint32_t)(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP);  /* no console echo, no sleeps */
+  avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &uart_flags);
+  uint32_t ioctl_uart = AVR_IOCTL_UART_GETIRQ('0');
+  avr_irq_t* out = avr_io_getirq(avr, ioctl_uart, UART_IRQ_OUTPUT);
+  avr_irq_t* in = avr_io_getirq(avr, ioctl_uart, UART_IRQ_INPUT);
+  avr_irq_register_notify(out, on_uart_out, NULL);
+  avr_irq_register_notify(avr_io_getirq(avr, ioctl_uart, UART_IRQ_OUT_XON), on_xon, NULL);
+  avr_irq_register_notify(avr_io_getirq(avr, ioctl_uart, UART_IRQ_OUT_XOFF), on_xoff, NULL);
+  signal(SIGINT, on_signal);
+  signal(SIGTERM, on_signal);
+
+  const avr_cycle_count_t byte_cycles = freq / 11520;  /* 10 bits at 115200 baud */
+  avr_cycle_count_t next_rx = 0;
+  uint8_t pending[256];
+  int n_pending = 0, i_pending = 0;
+  const double t0 = wall();
+  int state = cpu_Running;
+  while (!stop && state != cpu_Done && state != cpu_Crashed) {
+    for (int k = 0; k < 2000 && state != cpu_Done && state != cpu_Crashed; ++k) {
+      state = avr_run(avr);
+      if (i_pending < n_pending && avr->cycle >= next_rx && !xoff) {
+        avr_raise_irq(in, pending[i_pending++]);
+        next_rx = avr->cycle + byte_cycles;
+      }
+    }
+    if (i_pending >= n_pending) {
+      ssize_t r = read(master_fd, pending, sizeof(pending));
+      n_pending = r > 0 ? (int)r : 0;
+      i_pending = 0;
+    }
+    const double sim_t = (double)avr->cycle / (double)freq;
+    if (seconds > 0 && sim_t >= seconds) break;
+    const double ahead = sim_t - (wall() - t0);
+    if (ahead > 0.001) usleep((useconds_t)(ahead * 1e6));
+  }
+  const double sim_t = (double)avr->cycle / (double)freq;
+  fprintf(stderr, "bp_simavr: %.3f s simulated in %.3f s wall, %llu cycles, state %d\n", sim_t,
+          wall() - t0, (unsigned long long)avr->cycle, state);
+  if (link) unlink(link);
+  return state == cpu_Crashed ? 1 : 0;
+}
