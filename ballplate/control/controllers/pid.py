@@ -18,9 +18,9 @@ class PID(Controller):
     name = "pid"
     description = "PID on estimated state: D on measurement, setpoint weights, anti-windup, limits"
     params = (
-        Param("kp", 16.0, "proportional gain, (m/s^2) per m", 0.0, 1e3),
-        Param("ki", 6.0, "integral gain, (m/s^2) per m s", 0.0, 1e3),
-        Param("kd", 7.2, "derivative gain, (m/s^2) per m/s", 0.0, 1e3),
+        Param("kp", 7.0, "proportional gain, (m/s^2) per m", 0.0, 1e3),
+        Param("ki", 2.0, "integral gain, (m/s^2) per m s", 0.0, 1e3),
+        Param("kd", 4.0, "derivative gain, (m/s^2) per m/s", 0.0, 1e3),
         Param("b", 1.0, "setpoint weight on P", 0.0, 1.0),
         Param("c", 1.0, "setpoint weight on D (reference velocity)", 0.0, 1.0),
         Param("tau_d", 0.0, "extra derivative filter time constant, s", 0.0, 1.0),
@@ -28,6 +28,8 @@ class PID(Controller):
         Param("max_rate_deg_s", 0.0, "tilt rate limit, deg/s (0 = the rig's loop limit)", 0.0, 5000.0),
         Param("kaw", 1.0, "anti-windup back-calculation gain, 1/s per kd-normalised unit", 0.0, 100.0),
         Param("feedforward", 1.0, "reference acceleration feed-forward weight", 0.0, 1.0),
+        Param("i_zone_mm", 10.0, "integrate only within this distance of the reference, mm (0 = always)",
+              0.0, 1000.0),
     )
 
     def reset(self) -> None:
@@ -67,8 +69,10 @@ class PID(Controller):
         kg = self.rig.ball.accel_gain * 9.81
         sat_err = ((math.sin(out.pitch) - math.sin(cmd.pitch)) * kg,
                    -(math.sin(out.roll) - math.sin(cmd.roll)) * kg)
+        zone = p["i_zone_mm"] / 1000.0
+        near = zone <= 0 or math.hypot(rpos[0] - pos[0], rpos[1] - pos[1]) < zone
         for i in range(2):
-            e = rpos[i] - pos[i]
+            e = rpos[i] - pos[i] if near else 0.0
             self.integral[i] += dt * (e + (p["kaw"] * sat_err[i] / p["ki"] if p["ki"] > 0 else 0.0))
         self.last = out
         return out
