@@ -120,12 +120,10 @@ def run_sim_command(rig: RigConfig, args) -> int:
         from .viz import RerunSink
 
         sinks.append(ThreadedSink(RerunSink(rig, recording)))
-    writer = None
     if args.record:
         from .recording_sink import DatasetSink
 
-        writer = DatasetSink(args.record, rig, source="sim")
-        sinks.append(writer)
+        sinks.append(ThreadedSink(DatasetSink(args.record, rig, source="sim")))
     try:
         result = run_sim(rig, name, params, duration=duration, start_xy=start, seed=args.seed,
                          trajectory=trajectory, pushes=pushes, mapping=args.mapping, sinks=sinks,
