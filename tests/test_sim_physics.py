@@ -100,7 +100,7 @@ def test_ball_past_rim_is_lost_and_stays_lost():
     sim.advance_to(0.5)
     s = sim.state
     assert s.lost
-    assert math.hypot(s.x, s.y) == pytest.approx(rig.geometry.plate_radius, abs=0.5 * 0.5 / 240)
+    assert 0 < math.hypot(s.x, s.y) - rig.geometry.plate_radius < 0.55 * sim.dt
     tilt_and_settle(sim, 0.0, -3.0, t_settle=1.5)  # tilting back does not bring it back
     assert sim.state.lost and sim.state.x == s.x
 

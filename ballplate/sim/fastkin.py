@@ -6,7 +6,7 @@ at hundreds of calls per simulated second. Here the inverse kinematics and
 its analytic Jacobian are evaluated together for the three legs, and the
 forward solve is warm-started from the previous pose: a predictor step with
 the previous Jacobian, then Newton corrections until the step is below
-1e-13, usually one. The same Jacobian turns motor rates into pose rates.
+1e-6 rad (so the error left is about 1e-12), usually one. The same Jacobian turns motor rates into pose rates.
 """
 
 from __future__ import annotations
@@ -38,27 +38,30 @@ class FastKinematics:
         ca, sa = math.cos(roll), math.sin(roll)
         cb, sb = math.cos(pitch), math.sin(pitch)
         hz = h + self.offset
-        s, f = self.s, self.f
-        k2 = s * s - f * f
+        s2 = 2.0 * self.s
+        k2 = self.s * self.s - self.f * self.f
+        sasb, sacb, casb, cacb = sa * sb, sa * cb, ca * sb, ca * cb
+        sqrt, asin = math.sqrt, math.asin
         out = []
         jac = []
         for px, py, bx, by in self.legs:
-            lx = px * cb + py * sa * sb - bx
+            lx = px * cb + py * sasb - bx
             ly = py * ca - by
-            lz = hz - px * sb + py * cb * sa
+            lz = hz - px * sb + py * sacb
             l2 = lx * lx + ly * ly + lz * lz
-            length = math.sqrt(l2)
-            c = (l2 + k2) / (2.0 * s * length)
+            length = sqrt(l2)
+            c = (l2 + k2) / (s2 * length)
             if not -1.0 < c < 1.0:
                 raise WorkspaceError(
                     f"simulated plate left the workspace: leg length {length * 1000:.2f} mm "
-                    f"cannot be closed by crank {s * 1000:.0f} mm and rod {f * 1000:.0f} mm")
-            out.append(math.asin(c))
-            # d theta / dL / L, times l . dl/dq
-            g = (l2 - k2) / (2.0 * s * l2) / math.sqrt(1.0 - c * c) / length
-            jac.append(g * lz)
-            jac.append(g * (py * ca * sb * lx - py * sa * ly + py * cb * ca * lz))
-            jac.append(g * ((py * sa * cb - px * sb) * lx - (px * cb + py * sb * sa) * lz))
+                    f"cannot be closed by crank {self.s * 1000:.0f} mm and rod "
+                    f"{self.f * 1000:.0f} mm")
+            out.append(asin(c))
+            # d theta/dc * dc/dL / L, times l . dl/dq
+            g = (l2 - k2) / (s2 * l2 * length * sqrt(1.0 - c * c))
+            jac += (g * lz,
+                    g * py * (casb * lx - sa * ly + cacb * lz),
+                    g * ((py * sacb - px * sb) * lx - (px * cb + py * sasb) * lz))
         return out, jac
 
     @staticmethod
@@ -77,7 +80,7 @@ class FastKinematics:
                 co2 * r, (b * g - a * h) * r, (a * e - b * d) * r)
 
     def forward(self, angles, guess, guess_angles=None, guess_inv=None,
-                tol: float = 1e-13, max_iter: int = 20):
+                tol: float = 1e-6, max_iter: int = 20):
         """Pose (h, roll, pitch) for motor angles, and the inverse Jacobian there.
 
         ``guess`` is a nearby pose; with ``guess_angles`` (its motor angles) and
@@ -91,9 +94,10 @@ class FastKinematics:
             q0 += m[0] * d0 + m[1] * d1 + m[2] * d2
             q1 += m[3] * d0 + m[4] * d1 + m[5] * d2
             q2 += m[6] * d0 + m[7] * d1 + m[8] * d2
+        ik_jac, inverse3 = self.ik_jac, self.inverse3
         for _ in range(max_iter):
-            th, jac = self.ik_jac(q0, q1, q2)
-            m = self.inverse3(jac)
+            th, jac = ik_jac(q0, q1, q2)
+            m = inverse3(jac)
             d0, d1, d2 = t0 - th[0], t1 - th[1], t2 - th[2]
             s0 = m[0] * d0 + m[1] * d1 + m[2] * d2
             s1 = m[3] * d0 + m[4] * d1 + m[5] * d2
@@ -101,14 +105,10 @@ class FastKinematics:
             q0 += s0
             q1 += s1
             q2 += s2
-            if abs(s0) < tol and abs(s1) < tol and abs(s2) < tol:
-                break
-            if abs(s0) + abs(s1) + abs(s2) < 1e-9:
-                # quadratic convergence: the next correction is below 1e-16
-                break
-        else:
-            raise WorkspaceError("simulated forward kinematics did not converge")
-        return (q0, q1, q2), m
+            if abs(s0) + abs(s1) + abs(s2) < tol:
+                # quadratic convergence: the error left is about tol^2
+                return (q0, q1, q2), m
+        raise WorkspaceError("simulated forward kinematics did not converge")
 
     @staticmethod
     def rates(inv, rates):

@@ -26,7 +26,7 @@ import numpy as np
 from ..camera_model import PinholeCamera
 from ..observation import Block, Observation, select_ball
 from .projection import BallProjector
-from .rig import SimRig, SimState
+from .rig import SimRig
 
 _BATCH = 256  # frames of random numbers drawn at once
 _NORMALS = 2
@@ -60,7 +60,7 @@ class SimPixy2:
         self._uniforms: list = []
         self._k = 0  # frames delivered
         self._next_capture = 1  # frame whose capture is due next
-        self._captures: dict[int, SimState] = {}
+        self._captures: dict[int, tuple] = {}  # frame -> SimRig.truth() at its capture
         self._ball_index = 0
         self._ball_age = -1  # -1: not tracked in the previous frame
         self._next_index = 1
@@ -93,7 +93,7 @@ class SimPixy2:
             tc = self.capture_time(j)
             if tc > sim.t:
                 sim.advance_to(tc)
-            self._captures[j] = sim.state
+            self._captures[j] = sim.truth()
             self._next_capture += 1
         if t_k > sim.t:
             sim.advance_to(t_k)
@@ -109,17 +109,18 @@ class SimPixy2:
             self._uniforms.reverse()
         return self._normals.pop(), self._uniforms.pop()
 
-    def _frame(self, k: int, s: SimState, t_k: float) -> Observation:
+    def _frame(self, k: int, snap: tuple, t_k: float) -> Observation:
         (n_u, n_v), (u_drop, u_false, u_fu, u_fv, u_fs) = self._draws()
-        proj = self._proj.project(s.x, s.y, self.radius, s.height, s.roll, s.pitch, self.radius)
-        truth = {"x": s.x, "y": s.y, "u": None, "v": None, "lost": s.lost,
-                 "height": s.height, "roll": s.roll, "pitch": s.pitch}
+        t_c, x, y, height, roll, pitch, lost = snap
+        proj = self._proj.project(x, y, self.radius, height, roll, pitch, self.radius)
+        truth = {"x": x, "y": y, "u": None, "v": None, "lost": lost,
+                 "height": height, "roll": roll, "pitch": pitch}
         blocks: list[Block] = []
         ball_block = None
         if proj is not None:
             u, v, du, dv = proj
             truth["u"], truth["v"] = u, v
-            if not s.lost and u_drop >= self.dropout_rate:
+            if not lost and u_drop >= self.dropout_rate:
                 ball_block = self._ball_block(u + self.noise_px * n_u, v + self.noise_px * n_v,
                                               du, dv)
         dropped = u_drop < self.dropout_rate
@@ -132,7 +133,7 @@ class SimPixy2:
         blocks.sort(key=lambda b: -b.area)
         ball = select_ball(blocks, self.signature)
         return Observation(
-            t=s.t, frame_index=k - 1, pixel=None if ball is None else (float(ball.x), float(ball.y)),
+            t=t_c, frame_index=k - 1, pixel=None if ball is None else (float(ball.x), float(ball.y)),
             blocks=blocks, truth=truth, received_t=t_k)
 
     def _ball_block(self, u: float, v: float, du: float, dv: float) -> Block | None:

@@ -22,7 +22,7 @@ from .fastkin import FastKinematics
 from .params import SimParams
 from .steppers import StepperAxis
 
-DEFAULT_MAX_DT = 1.0 / 240.0  # s; accuracy vs dt is measured in benchmarks/bench_sim.py
+DEFAULT_MAX_DT = 1.0 / 120.0  # s; accuracy vs dt is measured in benchmarks/bench_sim.py
 _EPS_T = 1e-9  # s; times closer than this to a grid point are on it
 
 
@@ -46,7 +46,6 @@ class SimState:
     pitch_rate: float
     steps: tuple  # actual motor positions (whole microsteps), legs A, B, C
     lost: bool
-    targets: tuple = ()  # step targets in force (after the travel clamp)
     height_rate: float = 0.0
 
     @property
@@ -93,6 +92,8 @@ class SimRig:
         self._backlash = tuple(0.5 * b for b in p.backlash_steps)
         self._has_backlash = any(b > 0.0 for b in self._backlash)
         self._out = [float(s) for s in self.home_steps]  # output shaft positions, steps
+        self._roll_offset = p.roll_offset
+        self._pitch_offset = p.pitch_offset
 
         # warm-start cache of the forward kinematics
         angles = tuple(self._origin - s / self._spr for s in self.home_steps)
@@ -106,7 +107,7 @@ class SimRig:
         self._lost = False
         self._ball = (x0, y0, vx0, vy0, 0.0)
         self._plate, self._pose = self._plate_at(0.0, commit=True)
-        self._preview = None
+        self._preview = self._state = None
 
     # ------------------------------------------------------------ commands
     def set_step_targets(self, steps) -> tuple[int, int, int]:
@@ -128,8 +129,7 @@ class SimRig:
                 raise SimulationError(f"step target {v!r} is not an integer")
             out.append(min(max(iv, lo), hi))
         for axis, target in zip(self._axes, out):
-            axis.retarget(self.t, target)
-        self._preview = None
+            axis.retarget(self.t, target)  # position and speed at self.t are unchanged
         return tuple(out)
 
     def push(self, dvx: float, dvy: float) -> None:
@@ -140,7 +140,7 @@ class SimRig:
             return
         x, y, vx, vy, sz = self._ball
         self._ball = (x, y, vx + dvx, vy + dvy, sz)
-        self._preview = None
+        self._preview = self._state = None
 
     def advance_to(self, t: float) -> None:
         """Integrate the physics up to time t (s, >= self.t)."""
@@ -171,7 +171,7 @@ class SimRig:
         self._ball = ball
         self._lost = lost
         self.t = float(t)
-        self._preview = None
+        self._preview = self._state = None
 
     # --------------------------------------------------------------- truth
     @property
@@ -180,10 +180,30 @@ class SimRig:
 
     @property
     def state(self) -> SimState:
+        if self._state is None:
+            ball, pose, lost = self._now()
+            x, y, vx, vy, _ = ball
+            height, roll, pitch, hdot, rdot, pdot, steps = pose
+            self._state = SimState(
+                t=self.t, x=x, y=y, vx=vx, vy=vy, height=height, roll=roll, pitch=pitch,
+                roll_rate=rdot, pitch_rate=pdot, steps=steps, lost=lost, height_rate=hdot)
+        return self._state
+
+    @property
+    def targets(self) -> tuple[int, int, int]:
+        """The step targets in force (after the travel clamp)."""
+        return tuple(a.target for a in self._axes)
+
+    def truth(self) -> tuple:
+        """(t, x, y, height, roll, pitch, lost) now: what a sensor needs, without a SimState."""
+        ball, pose, lost = self._now()
+        return self.t, ball[0], ball[1], pose[0], pose[1], pose[2], lost
+
+    def _now(self):
+        """(ball, pose, lost) at self.t: the grid state, or a partial step from it (cached)."""
         if self._preview is not None:
             return self._preview
-        t_grid = self._n * self.dt
-        h = self.t - t_grid
+        h = self.t - self._n * self.dt
         if h < _EPS_T:
             ball, pose, lost = self._ball, self._pose, self._lost
         else:
@@ -194,59 +214,57 @@ class SimRig:
                 lost = ball[0] ** 2 + ball[1] ** 2 > self.rig.geometry.plate_radius ** 2
                 if lost:
                     ball = self._ball
-        x, y, vx, vy, _ = ball
         if lost:
-            vx = vy = 0.0
-        height, roll, pitch, hdot, rdot, pdot = pose
-        self._preview = SimState(
-            t=self.t, x=x, y=y, vx=vx, vy=vy, height=height, roll=roll, pitch=pitch,
-            roll_rate=rdot, pitch_rate=pdot,
-            steps=tuple(a.steps_at(self.t) for a in self._axes), lost=lost,
-            targets=tuple(a.target for a in self._axes), height_rate=hdot)
+            ball = (ball[0], ball[1], 0.0, 0.0, ball[4])
+        self._preview = (ball, pose, lost)
         return self._preview
 
     # --------------------------------------------------------------- plate
     def _plate_at(self, t: float, commit: bool):
-        """Plate tuple for the ball model and (h, roll, pitch, h', roll', pitch') at time t."""
+        """Plate tuple for the ball model, and (h, roll, pitch, h', roll', pitch', steps) at t."""
         spr = self._spr
         origin = self._origin
-        angles = []
-        rates = []
-        out = self._out
-        new_out = []
-        for i, axis in enumerate(self._axes):
-            p, v, _ = axis.state_at(t)
-            shaft = math.floor(p + 0.5)
-            if self._has_backlash:
+        a0, a1, a2 = self._axes
+        p0, v0, _ = a0.state_at(t)
+        p1, v1, _ = a1.state_at(t)
+        p2, v2, _ = a2.state_at(t)
+        floor = math.floor
+        steps = (floor(p0 + 0.5), floor(p1 + 0.5), floor(p2 + 0.5))
+        if self._has_backlash:
+            out = list(self._out)
+            vel = [v0, v1, v2]
+            for i in range(3):
                 half = self._backlash[i]
-                o = out[i]
-                if shaft > o + half:
-                    o = shaft - half
-                elif shaft < o - half:
-                    o = shaft + half
+                if steps[i] > out[i] + half:
+                    out[i] = steps[i] - half
+                elif steps[i] < out[i] - half:
+                    out[i] = steps[i] + half
                 else:
-                    v = 0.0  # inside the dead band: the output shaft does not follow
-                new_out.append(o)
-                shaft = o
-            angles.append(origin - shaft / spr)
-            rates.append(-v / spr)
-        if commit and self._has_backlash:
-            self._out = new_out
-        angles = tuple(angles)
-        if angles == self._fk_angles:
-            q, inv = self._fk_q, self._fk_inv
-        else:
-            q, inv = self._fk.forward(angles, self._fk_q, self._fk_angles, self._fk_inv)
+                    vel[i] = 0.0  # inside the dead band: the output shaft does not follow
             if commit:
-                self._fk_angles, self._fk_q, self._fk_inv = angles, q, inv
+                self._out = out
+            s0, s1, s2 = out
+            v0, v1, v2 = vel
+        else:
+            s0, s1, s2 = steps
+        angles = (origin - s0 / spr, origin - s1 / spr, origin - s2 / spr)
+        if angles == self._fk_angles:
+            q, m = self._fk_q, self._fk_inv
+        else:
+            q, m = self._fk.forward(angles, self._fk_q, self._fk_angles, self._fk_inv)
+            if commit:
+                self._fk_angles, self._fk_q, self._fk_inv = angles, q, m
         h, a, b = q
-        if rates[0] == 0.0 and rates[1] == 0.0 and rates[2] == 0.0:
+        if v0 == 0.0 and v1 == 0.0 and v2 == 0.0:
             hd = ad = bd = 0.0
         else:
-            hd, ad, bd = self._fk.rates(inv, rates)
-        a += self.params.roll_offset
-        b += self.params.pitch_offset
+            # motor angle rates are -v / spr
+            r0, r1, r2 = -v0 / spr, -v1 / spr, -v2 / spr
+            hd = m[0] * r0 + m[1] * r1 + m[2] * r2
+            ad = m[3] * r0 + m[4] * r1 + m[5] * r2
+            bd = m[6] * r0 + m[7] * r1 + m[8] * r2
+        a += self._roll_offset
+        b += self._pitch_offset
         ca, sa = math.cos(a), math.sin(a)
         cb, sb = math.cos(b), math.sin(b)
-        plate = (-sb, cb * sa, ca * cb, ad, bd * ca, -bd * sa, hd)
-        return plate, (h, a, b, hd, ad, bd)
+        return (-sb, cb * sa, ca * cb, ad, bd * ca, -bd * sa, hd), (h, a, b, hd, ad, bd, steps)
