@@ -122,13 +122,13 @@ def random_board_poses(spec: BoardSpec, K, dist, size, count: int, rng: np.rando
 
 
 # ------------------------------------------------------------- the board1 set
-BOARD1_SPEC = "chessboard:9x6:20"
+BOARD1_SPEC = "chessboard:9x6:30"
 BOARD1_SIZE = (316, 208)  # a PixyMon frame
 BOARD1_K = np.array([[276.0, 0.0, 160.3], [0.0, 275.2, 101.6], [0.0, 0.0, 1.0]])
 BOARD1_DIST = np.array([-0.21, 0.09, 0.0007, -0.0005, -0.02])
 BOARD1_OFFSET_MM = (15.0, -10.0)
 BOARD1_THICKNESS_MM = 3.0
-BOARD1_VIEWS = 20
+BOARD1_VIEWS = 30
 BOARD1_PLATE_VIEWS = 2
 
 
@@ -157,7 +157,7 @@ def make_board1(outdir: str | Path, seed: int = 5) -> Path:
     spec = BoardSpec.parse(BOARD1_SPEC)
     rig = RigConfig()
     poses = random_board_poses(spec, BOARD1_K, BOARD1_DIST, BOARD1_SIZE, BOARD1_VIEWS, rng,
-                               distance_m=(0.25, 0.55), max_tilt_deg=55.0)
+                               distance_m=(0.33, 0.75), max_tilt_deg=55.0)
     for i, (R, t) in enumerate(poses):
         img = render_view(spec, BOARD1_K, BOARD1_DIST, BOARD1_SIZE, R, t, rng=rng)
         cv2.imwrite(str(out / "intrinsics" / f"view{i:02d}.png"), img)

@@ -29,9 +29,11 @@ class DetectionSet:
     detections: list[Detection] = field(default_factory=list)
     rejections: list[Rejection] = field(default_factory=list)
     total: int = 0
+    images: dict = field(default_factory=dict)  # name -> image, only when a report needs them
 
 
-def detect_views(spec: BoardSpec, views, label: str, progress: bool = True) -> DetectionSet:
+def detect_views(spec: BoardSpec, views, label: str, progress: bool = True,
+                 keep_images: bool = False) -> DetectionSet:
     """Detect the board in every view, with a progress bar; unusable views are kept with a reason."""
     from tqdm import tqdm
 
@@ -48,6 +50,8 @@ def detect_views(spec: BoardSpec, views, label: str, progress: bool = True) -> D
             out.rejections.append(Rejection(name, "cannot decode the image"))
             continue
         res = detect(spec, image, name)
+        if keep_images:
+            out.images[name] = image
         (out.detections if isinstance(res, Detection) else out.rejections).append(res)
     if out.total == 0:
         raise CalibrationError(f"{label}: no views")
@@ -79,7 +83,8 @@ def existing(out: Path) -> CalibrationData | None:
 def run_board(spec: BoardSpec, views=None, views_label: str = "", plate_views=None, plate_label: str = "",
               out: Path | None = None, force: bool = False, reject_outliers: bool = True,
               offset_mm=(0.0, 0.0), thickness_mm: float = 0.0, yaw_deg: float = 0.0,
-              lift: float = 0.02, progress: bool = True, write: bool = True) -> BoardRun:
+              lift: float = 0.02, progress: bool = True, write: bool = True,
+              keep_images: bool = False) -> BoardRun:
     """Calibrate from ``views`` and/or solve the plate pose from ``plate_views``; write ``out``."""
     from .plate_pose import derived_constants, solve_plate_pose
 
@@ -100,7 +105,7 @@ def run_board(spec: BoardSpec, views=None, views_label: str = "", plate_views=No
     intr = None
     dets = None
     if views is not None:
-        dets = detect_views(spec, views, views_label or "views", progress)
+        dets = detect_views(spec, views, views_label or "views", progress, keep_images)
         intr = calibrate(dets.detections, reject_outliers=reject_outliers)
         cam = CameraSection(intr.width, intr.height, intr.K, intr.dist, intr.rms_px)
         if old is not None and old.camera is not None and not force:
@@ -123,7 +128,7 @@ def run_board(spec: BoardSpec, views=None, views_label: str = "", plate_views=No
         if data.camera is None:
             raise CalibrationError("the plate pose needs intrinsics: give --images (or --camera), or an "
                                    "--out file that already has a [camera] section")
-        pdets = detect_views(spec, plate_views, plate_label or "plate views", progress)
+        pdets = detect_views(spec, plate_views, plate_label or "plate views", progress, keep_images)
         size = pdets.detections[0].image_size
         if size != (data.camera.width, data.camera.height):
             raise CalibrationError(f"plate views are {size[0]}x{size[1]} but the camera was calibrated "

@@ -103,7 +103,8 @@ def _run_board(args, rig, out) -> int:
         plate, plate_label = open_views(args.plate_images), args.plate_images
     result = run_board(spec, views, label or "", plate, plate_label or "", out, args.force,
                        not args.no_reject, offset, args.board_thickness_mm, args.board_yaw_deg,
-                       rig.ball.radius, write=False)
+                       rig.ball.radius, write=False,
+                       keep_images=bool(args.report or args.save))
     if args.report or args.save:
         from ..calibration.report import write_report, write_rerun
 
