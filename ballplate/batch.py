@@ -190,5 +190,12 @@ def compare(expected: list[dict], got: list[dict], limit: int = 12) -> list[str]
 
 
 def datasets_under(root: str | Path) -> list[Path]:
-    root = Path(root)
-    return sorted(p.parent for p in root.glob("*/meta.json"))
+    """Every ballplate-format dataset directly under ``root`` (board image sets are skipped)."""
+    found = []
+    for meta in sorted(Path(root).glob("*/meta.json")):
+        try:
+            if json.loads(meta.read_text()).get("format") == "ballplate-dataset":
+                found.append(meta.parent)
+        except (OSError, json.JSONDecodeError):
+            continue
+    return found

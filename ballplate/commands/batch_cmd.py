@@ -26,7 +26,6 @@ def run(args) -> int:
 
     rig = load_rig(args.rig)
     paths = [Path(p) for p in args.datasets] or datasets_under("datasets")
-    paths = [p for p in paths if (p / "frames.jsonl").exists() or not (p / "meta.json").exists()]
     if not paths:
         raise DatasetError("no datasets found (give DATASET directories or run from the repository root)")
     if args.out and len(paths) != 1:
