@@ -180,3 +180,32 @@ def test_same_seed_same_run_randomized():
     d, _ = run(5, 2)
     assert [o[1] for o in d] != [o[1] for o in a]
     assert [o[3] for o in d] == [o[3] for o in a]  # camera noise does not touch the physics
+
+
+def test_captures_are_exact_whoever_drives_the_clock():
+    """Control ticks at 50 Hz between 60 fps frames must not shift the exposure times."""
+    rig = rig_cam(noise_px=0.0, latency_frames=1.0)
+    a = SimRig(rig, start_xy=(0.0, 0.0), start_v=(0.2, 0.1))
+    cam_a = SimPixy2(a)
+    b = SimRig(rig, start_xy=(0.0, 0.0), start_v=(0.2, 0.1))
+    cam_b = SimPixy2(b)
+    ref = {o.frame_index: o for o in (cam_a.read() for _ in range(40))}
+    got = []
+    for tick in range(1, 30):
+        b.advance_to(tick * 0.02)  # a 20 ms control loop, like the paper's, reads the newest
+        got.append(cam_b.read())
+    assert cam_b.frames_skipped > 0
+    for g in got:
+        r = ref[g.frame_index]
+        assert g.t == r.t and g.received_t == r.received_t and g.truth == r.truth
+
+
+def test_a_late_reader_gets_the_newest_frame():
+    rig = rig_cam(noise_px=0.0)
+    sim = SimRig(rig, start_xy=(0.0, 0.0))
+    cam = SimPixy2(sim)
+    cam.read()
+    sim.advance_to(0.5)  # 30 frames delivered while nobody read
+    obs = cam.read()
+    assert obs.received_t == pytest.approx(0.5) and cam.frames_skipped == 28
+    assert len(cam._captures) <= 1

@@ -58,12 +58,14 @@ class SimPixy2:
         self._rng = np.random.default_rng(seed)
         self._normals: list = []
         self._uniforms: list = []
-        self._k = 0  # frames delivered
-        self._next_capture = 1  # frame whose capture is due next
+        # frames are on the rig's clock, k / fps; the first one read is the next to come
+        self._k = int(math.floor(sim.t / self.frame_period + 1e-9))
         self._captures: dict[int, tuple] = {}  # frame -> SimRig.truth() at its capture
+        self.frames_skipped = 0
         self._ball_index = 0
         self._ball_age = -1  # -1: not tracked in the previous frame
         self._next_index = 1
+        self._schedule(self._k + 1)
 
     # the BlockSource shape, so the loop can treat it like a real camera
     def open(self) -> "SimPixy2":
@@ -82,23 +84,32 @@ class SimPixy2:
         """When frame k was exposed (s); never before the start of the run."""
         return max(k * self.frame_period - self.latency, 0.0)
 
+    def _schedule(self, k: int) -> None:
+        def capture(sim: SimRig, k=k) -> None:
+            self._captures[k] = sim.truth()
+            self._schedule(k + 1)
+
+        self.sim.at(self.capture_time(k), capture)
+
     def read(self) -> Observation:
-        """Advance the rig to the next frame's delivery and return that frame."""
-        self._k += 1
-        k = self._k
-        t_k = k * self.frame_period
+        """Advance the rig to the next frame's delivery and return that frame.
+
+        If the caller has already advanced the rig past later frames, those
+        are skipped (counted in ``frames_skipped``) and the latest delivered
+        frame is returned at once, as a real camera's newest frame would be.
+        """
         sim = self.sim
-        while self.capture_time(self._next_capture) <= t_k + 1e-12:
-            j = self._next_capture
-            tc = self.capture_time(j)
-            if tc > sim.t:
-                sim.advance_to(tc)
-            self._captures[j] = sim.truth()
-            self._next_capture += 1
-        if t_k > sim.t:
-            sim.advance_to(t_k)
-        truth_state = self._captures.pop(k)
-        return self._frame(k, truth_state, t_k)
+        k = self._k + 1
+        latest = int(math.floor(sim.t / self.frame_period + 1e-9))
+        if latest > k:
+            self.frames_skipped += latest - k
+            for old in [j for j in self._captures if j < latest]:
+                del self._captures[old]
+            k = latest
+        self._k = k
+        t_k = k * self.frame_period
+        sim.advance_to(max(t_k, sim.t))
+        return self._frame(k, self._captures.pop(k), t_k)
 
     # ---------------------------------------------------------------- frame
     def _draws(self):

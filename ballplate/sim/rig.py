@@ -11,6 +11,7 @@ grid point. Everything in the per-step path is plain floats.
 
 from __future__ import annotations
 
+import heapq
 import math
 from dataclasses import dataclass
 
@@ -108,6 +109,8 @@ class SimRig:
         self._ball = (x0, y0, vx0, vy0, 0.0)
         self._plate, self._pose = self._plate_at(0.0, commit=True)
         self._preview = self._state = None
+        self._events: list = []  # (time, sequence, callback) heap, see at()
+        self._event_seq = 0
 
     # ------------------------------------------------------------ commands
     def set_step_targets(self, steps) -> tuple[int, int, int]:
@@ -143,11 +146,31 @@ class SimRig:
         self._preview = self._state = None
 
     def advance_to(self, t: float) -> None:
-        """Integrate the physics up to time t (s, >= self.t)."""
+        """Integrate the physics up to time t (s, >= self.t), firing scheduled callbacks."""
         if not t >= self.t - _EPS_T:
             raise SimulationError(f"cannot go back in time from {self.t:.6f} s to {t:.6f} s")
+        events = self._events
+        while events and events[0][0] <= t:
+            te, _, callback = heapq.heappop(events)
+            if te > self.t:
+                self._integrate_to(te)
+            callback(self)
+        if t > self.t:
+            self._integrate_to(t)
+
+    def at(self, t: float, callback) -> None:
+        """Call ``callback(sim)`` when the simulation reaches time t (now if t is past).
+
+        This is how a sensor samples the world at its exposure times whoever
+        drives the clock (camera reads, control ticks or both).
+        """
         if t <= self.t:
+            callback(self)
             return
+        self._event_seq += 1
+        heapq.heappush(self._events, (t, self._event_seq, callback))
+
+    def _integrate_to(self, t: float) -> None:
         dt = self.dt
         n_end = int(math.floor((t + _EPS_T) / dt))
         step = self._ball_model.step
