@@ -12,6 +12,8 @@ the plate frame:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..camera_model import PinholeCamera, pixel_to_plate, plate_to_pixel
@@ -54,10 +56,53 @@ class CameraMapper:
         self.camera = camera or PinholeCamera.nominal(rig)
         self.lift = rig.ball.radius
         self.home = (rig.geometry.home_height, 0.0, 0.0)
+        cam = self.camera
+        self._K = tuple(float(v) for v in (cam.K[0, 0], cam.K[0, 1], cam.K[0, 2], cam.K[1, 1], cam.K[1, 2]))
+        self._dist = tuple(float(v) for v in (list(np.ravel(cam.dist)) + [0.0] * 5)[:5])
+        self._R = tuple(tuple(float(v) for v in row) for row in cam.R_bc)
+        self._c = tuple(float(v) for v in cam.c_b)
+        g = rig.geometry
+        self._offset = g.height_offset_mm / 1000.0
+        self._thick = g.plate_thickness_mm / 1000.0
 
     def to_plate(self, u: float, v: float, pose=None) -> tuple[float, float]:
-        xy = pixel_to_plate(self.camera, self.rig, np.array([[u, v]]), pose or self.home, self.lift)[0]
-        return float(xy[0]), float(xy[1])
+        """One pixel, in plain floats: ``pixel_to_plate``'s geometry at ~1/50 of its cost per call."""
+        height, roll, pitch = pose or self.home
+        fx, skew, cx, fy, cy = self._K
+        yd = (v - cy) / fy
+        xd = (u - cx - skew * yd) / fx
+        k1, k2, p1, p2, k3 = self._dist
+        x, y = xd, yd
+        if k1 or k2 or p1 or p2 or k3:
+            for _ in range(30):  # the same fixed-point inversion as PinholeCamera.undistort_normalized
+                r2 = x * x + y * y
+                radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
+                fxd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+                fyd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+                dx, dy = xd - fxd, yd - fyd
+                x += dx
+                y += dy
+                if abs(dx) < 1e-15 and abs(dy) < 1e-15:
+                    break
+        (a, b, c), (d, e, f), (g, h, i) = self._R
+        rx, ry, rz = a * x + b * y + c, d * x + e * y + f, g * x + h * y + i  # ray in the base frame
+        ca, sa, cb, sb = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+        # plate axes = columns of kinematics.rotation(roll, pitch)
+        ex, ey, ez = (cb, 0.0, -sb), (sa * sb, ca, cb * sa), (sb * ca, -sa, ca * cb)
+        ox = ez[0] * self._thick
+        oy = ez[1] * self._thick
+        oz = height + self._offset + ez[2] * self._thick
+        cxb, cyb, czb = self._c
+        lift = self.lift
+        px, py, pz = ox + ez[0] * lift - cxb, oy + ez[1] * lift - cyb, oz + ez[2] * lift - czb
+        denom = rx * ez[0] + ry * ez[1] + rz * ez[2]
+        s = (px * ez[0] + py * ez[1] + pz * ez[2]) / denom if denom else math.nan
+        hx, hy, hz = cxb + rx * s - ox, cyb + ry * s - oy, czb + rz * s - oz
+        return (hx * ex[0] + hy * ex[1] + hz * ex[2], hx * ey[0] + hy * ey[1] + hz * ey[2])
+
+    def to_plate_many(self, pixels: np.ndarray, pose=None) -> np.ndarray:
+        """Vectorised (N, 2) pixels -> (N, 2) m, through ``camera_model.pixel_to_plate``."""
+        return pixel_to_plate(self.camera, self.rig, np.atleast_2d(pixels), pose or self.home, self.lift)
 
     def to_pixel(self, x: float, y: float, pose=None) -> tuple[float, float]:
         uv = plate_to_pixel(self.camera, self.rig, np.array([[x, y]]), pose or self.home, self.lift)[0]

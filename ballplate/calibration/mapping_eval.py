@@ -72,3 +72,26 @@ def format_table(rows: list[MappingError], title: str) -> str:
     for r in rows:
         lines.append(f"| {r.pose} | {r.mapper} | {r.points} | {r.mean_mm:.3f} | {r.p95_mm:.3f} | {r.max_mm:.3f} |")
     return "\n".join(lines)
+
+
+class AffineMapper:
+    """The best any linear map can do: an affine pixel -> plate fit at the level home pose.
+
+    A fairer baseline than the sketch's constants (which also get the scale
+    wrong); what is left is what a linear map cannot know: the tilt and the lens.
+    """
+
+    name = "best-affine"
+
+    def __init__(self, rig: RigConfig, camera: PinholeCamera, step_mm: float = 10.0):
+        xy = plate_grid(rig, step_mm)
+        home = (rig.geometry.home_height, 0.0, 0.0)
+        px = plate_to_pixel(camera, rig, xy, home, rig.ball.radius)
+        ok = (np.all(np.isfinite(px), axis=1) & (px[:, 0] >= 0) & (px[:, 0] <= camera.width - 1)
+              & (px[:, 1] >= 0) & (px[:, 1] <= camera.height - 1))
+        A = np.concatenate([px[ok], np.ones((int(ok.sum()), 1))], 1)
+        self.M, *_ = np.linalg.lstsq(A, xy[ok], rcond=None)
+
+    def to_plate(self, u: float, v: float, pose=None) -> tuple[float, float]:
+        x, y = np.array([u, v, 1.0]) @ self.M
+        return float(x), float(y)
