@@ -1,0 +1,126 @@
+"""The simulator's fast kinematics against the reference ones, and the randomised parameters."""
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ballplate.config import RigConfig
+from ballplate.errors import WorkspaceError
+from ballplate.kinematics import Kinematics
+from ballplate.sim import RANDOM_RANGES, SimParams, SimPixy2, SimRig
+from ballplate.sim.fastkin import FastKinematics
+
+RIG = RigConfig()
+KIN = Kinematics(RIG)
+FK = FastKinematics(KIN)
+
+poses = st.tuples(st.floats(0.02, 0.06), st.floats(-0.15, 0.15), st.floats(-0.15, 0.15))
+
+
+@settings(max_examples=80, deadline=None)
+@given(poses)
+def test_ik_and_jacobian_match_reference(pose):
+    angles, jac = FK.ik_jac(*pose)
+    assert angles == pytest.approx(KIN.motor_angles_fast(*pose), abs=1e-14)
+    assert np.array(jac).reshape(3, 3) == pytest.approx(KIN.jacobian(*pose), abs=1e-7)
+
+
+@settings(max_examples=80, deadline=None)
+@given(poses)
+def test_forward_round_trip_from_home(pose):
+    angles, _ = FK.ik_jac(*pose)
+    q, inv = FK.forward(angles, (KIN.home_height, 0.0, 0.0))
+    assert q == pytest.approx(pose, abs=1e-10)
+    # the inverse Jacobian returned is the one of the last iterate, < 1e-6 rad from the solution
+    _, jac = FK.ik_jac(*q)
+    prod = np.array(inv).reshape(3, 3) @ np.array(jac).reshape(3, 3)
+    assert prod == pytest.approx(np.eye(3), abs=1e-4)
+
+
+def test_warm_started_path_stays_exact():
+    path = [(KIN.home_height + 0.01 * math.sin(i / 40), 0.1 * math.sin(i / 25), 0.1 * math.cos(i / 31))
+            for i in range(400)]
+    q, inv = FK.forward(FK.ik_jac(*path[0])[0], (KIN.home_height, 0, 0))
+    prev = FK.ik_jac(*path[0])[0]
+    for pose in path[1:]:
+        th = FK.ik_jac(*pose)[0]
+        q, inv = FK.forward(th, q, prev, inv)
+        prev = th
+        assert q == pytest.approx(pose, abs=1e-11)
+
+
+def test_unreachable_leg_is_a_workspace_error():
+    with pytest.raises(WorkspaceError):
+        FK.ik_jac(0.3, 0.0, 0.0)
+
+
+def test_pose_rates_follow_motor_rates():
+    pose = (0.04, 0.05, -0.03)
+    qdot = (0.01, 0.4, -0.3)
+    h = 1e-6
+    th_p = FK.ik_jac(*(p + h * d for p, d in zip(pose, qdot)))[0]
+    th_m = FK.ik_jac(*(p - h * d for p, d in zip(pose, qdot)))[0]
+    thdot = [(a - b) / (2 * h) for a, b in zip(th_p, th_m)]
+    _, inv = FK.forward(FK.ik_jac(*pose)[0], pose)
+    assert FK.rates(inv, thdot) == pytest.approx(qdot, rel=1e-6)
+
+
+def test_nominal_params_are_the_rig():
+    p = SimParams.nominal(RIG)
+    assert p.rolling_resistance == RIG.ball.rolling_resistance
+    assert p.max_accel_steps_s2 == RIG.stepper.max_accel_steps_s2
+    assert p.backlash_steps == (0.0, 0.0, 0.0) and p.roll_offset == 0.0
+    assert SimRig(RIG, seed=9).params == p  # the seed alone does not perturb anything
+
+
+def test_randomized_params_stay_in_their_ranges_and_vary():
+    nom = SimParams.nominal(RIG)
+    seen = []
+    for seed in range(40):
+        p = SimParams.randomized(RIG, seed)
+        assert p == SimParams.randomized(RIG, seed)
+        assert 0.5 <= p.rolling_resistance / nom.rolling_resistance <= 2.0
+        assert 0.8 <= p.max_accel_steps_s2 / nom.max_accel_steps_s2 <= 1.0
+        assert 0.9 <= p.max_speed_steps_s / nom.max_speed_steps_s <= 1.0
+        assert abs(math.degrees(p.roll_offset)) <= 0.3 and abs(math.degrees(p.pitch_offset)) <= 0.3
+        assert all(0.0 <= b <= 10.0 for b in p.backlash_steps)
+        assert abs(p.latency_frames - nom.latency_frames) <= 0.3
+        assert 0.75 <= p.noise_px / nom.noise_px <= 1.5
+        seen.append(p)
+    assert len({p.rolling_resistance for p in seen}) == 40
+    assert len(set(RANDOM_RANGES)) == 8
+    d = seen[0].to_dict()
+    assert {"roll_offset_deg", "pitch_offset_deg", "ball_radius_mm"} <= set(d)
+
+
+def test_randomized_rig_uses_its_params():
+    sim = SimRig(RIG, seed=3, randomize=True, start_xy=(0.0, 0.0))
+    p = sim.params
+    # level offset: the plate is not quite level at home
+    s = sim.state
+    assert s.roll == pytest.approx(p.roll_offset, abs=1e-9)
+    assert s.pitch == pytest.approx(p.pitch_offset, abs=1e-9)
+    # latency: the camera exposes at t_k - latency_frames / fps
+    cam = SimPixy2(sim)
+    cam.read()
+    obs = cam.read()
+    assert obs.t == pytest.approx(obs.received_t - p.latency_frames / RIG.camera.fps, abs=1e-12)
+
+
+def test_backlash_holds_the_plate_through_a_reversal():
+    sim = SimRig(RIG, seed=0, randomize=True, start_xy=(0.0, 0.0))
+    back = sim.params.backlash_steps
+    home = sim.home_steps
+    sim.set_step_targets((home[0] + 40, home[1], home[2]))
+    sim.advance_to(0.3)
+    up = sim.state.pitch
+    # a reversal smaller than the dead band moves the motor but not the plate
+    small = int(back[0] // 2)
+    assert small >= 1
+    sim.set_step_targets((home[0] + 40 - small, home[1], home[2]))
+    sim.advance_to(0.6)
+    assert sim.state.steps[0] == home[0] + 40 - small
+    assert sim.state.pitch == up
