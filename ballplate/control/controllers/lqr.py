@@ -1,0 +1,245 @@
+"""``lqr``: a discrete LQR on the ball-plate model at the loop's own sample time.
+
+Why this model: the ball is a double integrator driven by the plate tilt, but
+the tilt itself is a stepper-driven position that cannot jump: it has a rate
+and an acceleration limit (the stepper profile divided by the steps per
+radian of the worst leg) and it arrives about one to three control periods
+after the target is sent. So each axis is modelled as
+
+    ball:   p, v            p' = v, v' = a(t)        (a = k g sin(tilt))
+    tilt:   c, c_dot        the commanded ball acceleration and its rate,
+                            driven by w = d(c_dot)/dt (the tilt acceleration)
+    delay:  a(t) = c(t - D) the actuator lag, as a chain of delayed commands
+    (z):    optional integral of the position error (plate level error,
+            rolling resistance)
+
+discretised exactly at ``dt`` and solved with python-control's ``dlqr``.
+Because the controller's output is an integrated tilt trajectory whose
+acceleration and rate are clamped to the rig's limits, the steppers can follow
+it, and the LQR's idea of the tilt (its own delayed commands) stays true. The
+camera latency is removed before the controller by the estimator, which hands
+over the state predicted to the moment the command takes effect.
+
+Weights follow Bryson's rule: each parameter is the excursion of one state (or
+of the input) that costs one unit: position and velocity in mm, the tilt, its
+rate and its acceleration as fractions of the rig's limits, so one set of
+defaults gives a design that respects the limits of whichever rig it runs on.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ...config import G, RigConfig
+from ...errors import ControllerError
+from ..base import BallState, Controller, Param, Reference, TiltCommand, accel_to_tilt
+
+
+def tilt_limits(rig: RigConfig) -> tuple[float, float, float]:
+    """(max tilt rad, max tilt rate rad/s, max tilt acceleration rad/s^2) the rig can deliver.
+
+    Rate and acceleration are the stepper's, divided by the steps one radian of
+    tilt costs the worst leg in the worst direction (measured on the kinematics
+    at the home pose); the rate is also capped by the loop's own limit.
+    """
+    from ...kinematics import Kinematics
+
+    kin = Kinematics(rig)
+    h = rig.geometry.home_height
+    home = np.asarray(kin.solve(h, 0.0, 0.0).steps, dtype=float)
+    eps = math.radians(1.0)
+    worst = 0.0
+    for ang in np.linspace(0.0, math.pi, 7):
+        steps = np.asarray(kin.solve(h, eps * math.sin(ang), eps * math.cos(ang)).steps, dtype=float)
+        worst = max(worst, float(np.max(np.abs(steps - home))) / eps)
+    st = rig.stepper
+    rate = min(st.max_speed_steps_s / worst, math.radians(rig.loop.max_tilt_rate_deg_s))
+    return math.radians(rig.loop.max_tilt_deg), rate, st.max_accel_steps_s2 / worst
+
+
+def actuator_delay(rig: RigConfig, dt: float) -> float:
+    """Typical lag (s) between a tilt target and the plate reaching it while it moves smoothly.
+
+    A stepper that re-plans to stop at each new target trails a moving target
+    by about half a period plus half the time to cover one period's worth of
+    motion at full acceleration; calibrated against the simulator's stepper
+    model (1 frame at 30000 steps/s^2 and 60 Hz, 2-3 at 3500 steps/s^2 and 50 Hz).
+    """
+    _, rate, acc = tilt_limits(rig)
+    typical = 0.3 * rate * dt  # rad moved in one period at a third of the rate limit
+    return 0.5 * dt + 0.5 * math.sqrt(typical / acc) * 2.0
+
+
+def axis_model(dt: float, delay_steps: int, integral: bool) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Discrete per-axis model (A, B) and the index of each state.
+
+    States: p, v, buffer of ``delay_steps - 1`` past commands (oldest first),
+    c, c_dot, and z when ``integral``. The ball during step k feels the oldest
+    buffered command (or c itself when the delay is one step).
+    """
+    if delay_steps < 1:
+        raise ControllerError("lqr: the model delay must be at least one control period")
+    nb = delay_steps - 1
+    idx = {"p": 0, "v": 1}
+    for j in range(nb):
+        idx[f"b{j}"] = 2 + j
+    idx["c"] = 2 + nb
+    idx["cd"] = 3 + nb
+    n = 4 + nb
+    if integral:
+        idx["z"] = n
+        n += 1
+    A = np.zeros((n, n))
+    B = np.zeros((n, 1))
+    applied = idx["b0"] if nb > 0 else idx["c"]
+    A[0, 0] = 1.0
+    A[0, 1] = dt
+    A[0, applied] += 0.5 * dt * dt
+    A[1, 1] = 1.0
+    A[1, applied] += dt
+    for j in range(nb):
+        src = idx[f"b{j + 1}"] if j + 1 < nb else idx["c"]
+        A[idx[f"b{j}"], src] = 1.0
+    A[idx["c"], idx["c"]] = 1.0
+    A[idx["c"], idx["cd"]] = dt
+    B[idx["c"], 0] = 0.5 * dt * dt
+    A[idx["cd"], idx["cd"]] = 1.0
+    B[idx["cd"], 0] = dt
+    if integral:
+        A[idx["z"], idx["z"]] = 1.0
+        A[idx["z"], 0] = dt
+    return A, B, idx
+
+
+LQR_PARAMS = (
+    Param("pos_mm", 23.0, "Bryson weight: position error that costs one unit", 0.01, 1e4, "mm"),
+    Param("vel_mm_s", 80.0, "Bryson weight: velocity error", 0.1, 1e5, "mm/s"),
+    Param("tilt_frac", 0.8, "Bryson weight: tilt, as a fraction of the tilt limit", 0.01, 10.0),
+    Param("rate_frac", 1.0, "Bryson weight: tilt rate, as a fraction of the rig's rate limit", 0.001, 100.0),
+    Param("accel_frac", 0.55, "Bryson weight: tilt acceleration (the input), fraction of the stepper's",
+          0.001, 100.0),
+    Param("int_mm_s", 80.0, "Bryson weight: integral of position error (0 = no integral)", 0.0, 1e5, "mm s"),
+    Param("int_band_mm", 15.0, "integrate only while the position error is inside this band", 0.0, 1e4, "mm"),
+    Param("delay_s", -1.0, "actuator lag modelled as delay (-1: from the stepper profile)", -1.0, 1.0, "s"),
+    Param("accel_margin", 0.9, "fraction of the stepper's tilt acceleration the output may use", 0.05, 1.0),
+    Param("rate_margin", 0.9, "fraction of the tilt rate limit the output may use", 0.05, 1.0),
+    Param("feedforward", 1.0, "weight of the reference velocity/acceleration feed-forward", 0.0, 1.0),
+)
+
+
+class LQR(Controller):
+    """Per-axis discrete LQR with the tilt dynamics and actuator delay in the model."""
+
+    name = "lqr"
+    description = "discrete LQR on ball + tilt-rate/accel + actuator delay model (python-control dlqr)"
+    params = LQR_PARAMS
+    tunable = ("pos_mm", "vel_mm_s", "accel_frac", "int_mm_s", "tilt_frac")
+
+    def __init__(self, rig: RigConfig, dt: float, **values):
+        self._designed = False
+        super().__init__(rig, dt, **values)
+        self.design()
+        self._designed = True
+        self.reset()
+
+    # -- design --------------------------------------------------------------
+    def design(self) -> None:
+        import control
+
+        p = self.p
+        dt = self.dt
+        self.kg = self.rig.ball.accel_gain * G
+        self.tilt_max, rate, acc = tilt_limits(self.rig)
+        self.c_max = self.kg * math.sin(self.tilt_max)
+        self.cd_max = self.kg * rate * p["rate_margin"]
+        self.w_max = self.kg * acc * p["accel_margin"]
+        delay = actuator_delay(self.rig, dt) if p["delay_s"] < 0 else p["delay_s"]
+        self.delay_s = delay
+        self.delay_steps = max(1, int(round(delay / dt)))
+        self.integral = p["int_mm_s"] > 0
+        A, B, idx = axis_model(dt, self.delay_steps, self.integral)
+        self.idx = idx
+        q = np.zeros(A.shape[0])
+        q[idx["p"]] = 1.0 / (p["pos_mm"] / 1000.0) ** 2
+        q[idx["v"]] = 1.0 / (p["vel_mm_s"] / 1000.0) ** 2
+        q[idx["c"]] = 1.0 / (p["tilt_frac"] * self.c_max) ** 2
+        q[idx["cd"]] = 1.0 / (p["rate_frac"] * self.kg * rate) ** 2
+        if self.integral:
+            q[idx["z"]] = 1.0 / (p["int_mm_s"] / 1000.0) ** 2
+        r = np.array([[1.0 / (p["accel_frac"] * self.kg * acc) ** 2]])
+        try:
+            K, _, poles = control.dlqr(A, B, np.diag(q), r)
+        except Exception as exc:  # a weight set with no stabilising solution
+            raise ControllerError(f"lqr: design failed for these weights: {exc}") from None
+        self.K = np.asarray(K, dtype=float).ravel()
+        self.poles = np.asarray(poles)
+        self.A, self.B = A, B
+
+    # -- run -----------------------------------------------------------------
+    def reset(self) -> None:
+        if not getattr(self, "_designed", False):
+            return
+        n = len(self.K)
+        self.x_int = [np.zeros(n), np.zeros(n)]  # per axis: internal states (buffer, c, cd, z)
+        self.prev_ref_a = None
+
+    def _axis(self, i: int, pos: float, vel: float, r_p: float, r_v: float, r_a: float,
+              r_j: float) -> float:
+        """One axis: update the internal chain, return the new commanded ball acceleration."""
+        idx = self.idx
+        x = self.x_int[i]
+        dt = self.dt
+        nb = self.delay_steps - 1
+        ff = self.p["feedforward"]
+        # Error state: the reference trajectory's own chain (constant-jerk extrapolation).
+        e = x.copy()
+        e[idx["p"]] = pos - r_p
+        e[idx["v"]] = vel - ff * r_v
+        for j in range(nb):
+            e[idx[f"b{j}"]] -= ff * (r_a + j * dt * r_j)
+        e[idx["c"]] -= ff * (r_a + nb * dt * r_j)
+        e[idx["cd"]] -= ff * r_j
+        w = -float(self.K @ e)
+        w = max(-self.w_max, min(self.w_max, w))
+        c, cd = x[idx["c"]], x[idx["cd"]]
+        cd_new = max(-self.cd_max, min(self.cd_max, cd + dt * w))
+        c_new = c + 0.5 * dt * (cd + cd_new)
+        if abs(c_new) > self.c_max:
+            c_new = math.copysign(self.c_max, c_new)
+            cd_new = 0.0
+        # shift the delay buffer: the command sent last period joins it
+        if nb > 0:
+            x[idx["b0"]:idx["b0"] + nb - 1] = x[idx["b0"] + 1:idx["b0"] + nb]
+            x[idx[f"b{nb - 1}"]] = c
+        saturated = abs(c_new) >= self.c_max or abs(w) >= self.w_max
+        near = abs(pos - r_p) <= self.p["int_band_mm"] / 1000.0
+        if self.integral and near and not (saturated and (pos - r_p) * w < 0):
+            zmax = self.c_max / max(abs(self.K[idx["z"]]), 1e-9) * 1e3
+            x[idx["z"]] = max(-zmax, min(zmax, x[idx["z"]] + dt * (pos - r_p)))
+        x[idx["c"]] = c_new
+        x[idx["cd"]] = cd_new
+        return c_new
+
+    def update(self, t: float, state: BallState, ref: Reference) -> TiltCommand:
+        if self.prev_ref_a is None:
+            jx = jy = 0.0
+        else:
+            jx = (ref.ax - self.prev_ref_a[0]) / self.dt
+            jy = (ref.ay - self.prev_ref_a[1]) / self.dt
+        self.prev_ref_a = (ref.ax, ref.ay)
+        if state.valid:
+            px, py, vx, vy = state.x, state.y, state.vx, state.vy
+        else:  # no ball: hold as if it sat on the reference, which brings the plate level
+            px, py, vx, vy = ref.x, ref.y, ref.vx, ref.vy
+        ax = self._axis(0, px, vx, ref.x, ref.vx, ref.ax, jx)
+        ay = self._axis(1, py, vy, ref.y, ref.vy, ref.ay, jy)
+        return accel_to_tilt(ax, ay, self.rig, self.max_tilt)
+
+    def describe(self) -> dict:
+        return {"name": self.name, **self.p, "delay_steps": self.delay_steps,
+                "gain": [float(k) for k in self.K]}
+
+
+CONTROLLERS = [LQR]
