@@ -138,3 +138,34 @@ def test_worse_run_keeps_the_good_file(good_file, capsys, tmp_path):
     code, _, err = run(capsys, "calibrate", "--board", BOARD, "--images", str(d), "--out", str(target), "--no-reject")
     line = one_line_error(code, err)
     assert "worse than" in line and target.read_text() == before
+
+
+def test_video_input(capsys, tmp_path):
+    video = tmp_path / "board.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 5, (640, 480))
+    assert writer.isOpened()
+    for p in sorted(LEFT.glob("*.jpg")):
+        img = cv2.imread(str(p))
+        for _ in range(3):
+            writer.write(img)
+    writer.release()
+    out = tmp_path / "v.toml"
+    code, text, _ = run(capsys, "calibrate", "--board", BOARD, "--images", str(video), "--out", str(out))
+    assert code == 0 and "views: 13 of 39 usable" in text and "same board pose as board.avi#0" in text
+    from ballplate.calibration.calibfile import read_calibration
+
+    K = read_calibration(out).camera.K
+    assert abs(K[0, 0] - 532.8) < 5 and abs(K[0, 2] - 342.5) < 5  # MJPEG re-compression moves it a little
+
+
+def test_missing_camera_is_one_line(capsys, tmp_path):
+    line = one_line_error(*run(capsys, "calibrate", "--board", BOARD, "--camera", "57",
+                               "--out", str(tmp_path / "c.toml"))[::2])
+    assert "camera 57" in line
+    assert not (tmp_path / "c.toml").exists()
+
+
+def test_plate_only_run_needs_intrinsics(capsys, tmp_path):
+    line = one_line_error(*run(capsys, "calibrate", "--board", BOARD, "--plate-images", str(LEFT / "left01.jpg"),
+                               "--out", str(tmp_path / "c.toml"))[::2])
+    assert "needs intrinsics" in line

@@ -22,6 +22,7 @@ from .intrinsics import Intrinsics, calibrate, check_sizes
 WORSE_FACTOR = 1.10  # a new RMS more than 10% (and 0.02 px) above the old one is "worse"
 WORSE_SLACK_PX = 0.02
 MAX_LISTED = 12
+SAME_POSE_PX = 1.0
 
 
 @dataclass
@@ -33,8 +34,12 @@ class DetectionSet:
 
 
 def detect_views(spec: BoardSpec, views, label: str, progress: bool = True,
-                 keep_images: bool = False) -> DetectionSet:
-    """Detect the board in every view, with a progress bar; unusable views are kept with a reason."""
+                 keep_images: bool = False, dedupe: bool = False) -> DetectionSet:
+    """Detect the board in every view, with a progress bar; unusable views are kept with a reason.
+
+    With ``dedupe`` a view showing the board where an earlier one did (video
+    frames, a camera left still) is dropped: it adds no geometry, only weight.
+    """
     from tqdm import tqdm
 
     out = DetectionSet()
@@ -52,6 +57,10 @@ def detect_views(spec: BoardSpec, views, label: str, progress: bool = True,
         res = detect(spec, image, name)
         if keep_images:
             out.images[name] = image
+        if dedupe and isinstance(res, Detection):
+            twin = _same_pose(res, out.detections)
+            if twin is not None:
+                res = Rejection(name, f"same board pose as {twin} (corners within {SAME_POSE_PX:g} px)")
         (out.detections if isinstance(res, Detection) else out.rejections).append(res)
     if out.total == 0:
         raise CalibrationError(f"{label}: no views")
@@ -61,6 +70,14 @@ def detect_views(spec: BoardSpec, views, label: str, progress: bool = True,
         raise CalibrationError(f"no {spec} board found in any of the {out.total} views of {label}: {shown}")
     check_sizes(out.detections)
     return out
+
+
+def _same_pose(det: Detection, kept: list[Detection]) -> str | None:
+    for k in kept:
+        if k.count == det.count and np.array_equal(k.ids, det.ids):
+            if float(np.mean(np.hypot(*(k.image_points - det.image_points).T))) < SAME_POSE_PX:
+                return k.name
+    return None
 
 
 @dataclass
@@ -105,7 +122,7 @@ def run_board(spec: BoardSpec, views=None, views_label: str = "", plate_views=No
     intr = None
     dets = None
     if views is not None:
-        dets = detect_views(spec, views, views_label or "views", progress, keep_images)
+        dets = detect_views(spec, views, views_label or "views", progress, keep_images, dedupe=True)
         intr = calibrate(dets.detections, reject_outliers=reject_outliers)
         cam = CameraSection(intr.width, intr.height, intr.K, intr.dist, intr.rms_px)
         if old is not None and old.camera is not None and not force:
