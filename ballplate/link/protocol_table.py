@@ -204,3 +204,5 @@ def _check_table() -> None:
 
 
 _check_table()
+BY_CODE_NAME: dict[str, int] = {s: n for n, s, _ in CODES}
+BY_STATE_NAME: dict[str, int] = {s: n for n, s, _ in STATES}

@@ -1,0 +1,390 @@
+"""The serial link to the firmware: handshake, acknowledged commands, telemetry, reconnection.
+
+One reader thread decodes everything the firmware sends: answers wake the command
+that waits for them, STATUS and EVENT update the latest state, BLOCKS go to a queue
+for the block source. Commands are retransmitted with the same sequence number when
+their answer is late (the firmware answers a repeat without redoing it). If the port
+fails (a USB hiccup) the reader reopens it by path, identifies again and calls the
+``on_reconnect`` hooks; meanwhile fire-and-forget sends are counted as dropped instead
+of raising, so the control loop keeps its rhythm.
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+from .. import __version__
+from ..errors import DeviceError, ProtocolError
+from . import protocol_table as T
+from .framing import FrameDecoder, encode_frame
+from .messages import pack, unpack
+
+ANSWERS = {T.BY_NAME["IDENTIFY"].id: T.BY_NAME["IDENTIFY_REPLY"].id,
+           T.BY_NAME["PING"].id: T.BY_NAME["PONG"].id}
+ACK_ID = T.BY_NAME["ACK"].id
+
+
+@dataclass
+class LinkStats:
+    """Counters since open(); rtt_s holds the last answer round trips (s)."""
+
+    frames_out: int = 0
+    frames_in: int = 0
+    bytes_out: int = 0
+    bytes_in: int = 0
+    crc_errors: int = 0
+    frame_errors: int = 0
+    unknown_frames: int = 0
+    retransmits: int = 0
+    timeouts: int = 0
+    dropped_sends: int = 0  # fire-and-forget sends while the port was down
+    reconnects: int = 0
+    telemetry_gaps: int = 0  # firmware frames lost, from gaps in its sequence numbers
+    duplicates: int = 0  # firmware frames received twice (ignored)
+    status_frames: int = 0
+    block_frames: int = 0
+    nacks: int = 0  # answers with an error code (CLAMPED excluded)
+    clamped: int = 0
+    rtt_s: collections.deque = field(default_factory=lambda: collections.deque(maxlen=2000))
+
+    def as_dict(self) -> dict:
+        d = {k: v for k, v in self.__dict__.items() if k != "rtt_s"}
+        if self.rtt_s:
+            r = sorted(self.rtt_s)
+            d["rtt_median_ms"] = 1000 * r[len(r) // 2]
+            d["rtt_p99_ms"] = 1000 * r[min(len(r) - 1, int(0.99 * len(r)))]
+        return d
+
+
+class _Pending:
+    __slots__ = ("msg", "event", "reply", "t_sent")
+
+    def __init__(self, msg: int):
+        self.msg = msg
+        self.event = threading.Event()
+        self.reply: tuple[str, dict] | None = None
+        self.t_sent = 0.0
+
+
+class FirmwareLink:
+    """A connection to the ballplate firmware on ``port`` (a path such as /dev/ttyACM0)."""
+
+    def __init__(self, port: str, baudrate: int = 115200, timeout: float = 0.05, retries: int = 3,
+                 identify_timeout: float = 3.0, reconnect: bool = True, serial_factory=None):
+        self.port = port
+        self.baudrate = baudrate
+        self.timeout = timeout
+        self.retries = retries
+        self.identify_timeout = identify_timeout
+        self.reconnect = reconnect
+        self._factory = serial_factory
+        self.stats = LinkStats()
+        self.identity: dict | None = None
+        self.status: dict | None = None
+        self.status_t: float | None = None  # host time of the last STATUS
+        self.state: int | None = None
+        self.events: collections.deque = collections.deque(maxlen=256)
+        self.blocks: collections.deque = collections.deque(maxlen=64)
+        self.blocks_cv = threading.Condition()
+        self.on_reconnect: list[Callable[["FirmwareLink"], None]] = []
+        self.on_event: list[Callable[[dict], None]] = []
+        self._ser = None
+        self._seq = 0
+        self._pending: dict[int, _Pending] = {}
+        self._plock = threading.Lock()
+        self._wlock = threading.Lock()
+        self._connected = threading.Event()
+        self._closing = threading.Event()
+        self._reader: threading.Thread | None = None
+        self._decoder = FrameDecoder()
+        self._fw_seq: int | None = None
+
+    # ------------------------------------------------------------ open/close
+    def _open_port(self):
+        import serial  # pyserial
+
+        factory = self._factory or serial.Serial
+        try:
+            ser = factory(self.port, self.baudrate, timeout=0.01, write_timeout=0.2)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise DeviceError(f"cannot open {self.port}: {exc}") from None
+        try:
+            ser.reset_input_buffer()
+        except Exception:
+            pass
+        return ser
+
+    def open(self) -> "FirmwareLink":
+        self._ser = self._open_port()
+        self._connected.set()
+        self._closing.clear()
+        self._reader = threading.Thread(target=self._read_loop, name="firmware-link", daemon=True)
+        self._reader.start()
+        try:
+            self.identify()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def close(self) -> None:
+        self._closing.set()
+        self._connected.clear()
+        ser, self._ser = self._ser, None
+        if ser is not None:
+            try:
+                ser.close()
+            except Exception:
+                pass
+        if self._reader is not None and self._reader is not threading.current_thread():
+            self._reader.join(timeout=1.0)
+        with self._plock:
+            for p in self._pending.values():
+                p.event.set()
+            self._pending.clear()
+
+    def __enter__(self) -> "FirmwareLink":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @property
+    def connected(self) -> bool:
+        return self._connected.is_set()
+
+    # ------------------------------------------------------------ writing
+    def _next_seq(self) -> int:
+        with self._plock:
+            s = self._seq
+            self._seq = (self._seq + 1) & 0xFF
+            return s
+
+    def _write(self, data: bytes) -> bool:
+        with self._wlock:
+            ser = self._ser
+            if ser is None or not self._connected.is_set():
+                return False
+            try:
+                ser.write(data)
+            except Exception:  # SerialException, OSError, SerialTimeoutException
+                self._lost_port()
+                return False
+        self.stats.frames_out += 1
+        self.stats.bytes_out += len(data)
+        return True
+
+    def send_nowait(self, name: str, **fields) -> int | None:
+        """Send a command without waiting (SET_TARGETS); its ACK is counted when it comes.
+
+        Returns the sequence number, or None if the port is down right now.
+        """
+        msg_id, payload = pack(name, **fields)
+        seq = self._next_seq()
+        p = _Pending(msg_id)
+        p.t_sent = time.perf_counter()
+        with self._plock:
+            self._pending[seq] = p
+            if len(self._pending) > 64:  # answers that never came: forget the oldest
+                for old in list(self._pending)[:-64]:
+                    if not self._pending[old].event.is_set():
+                        self.stats.timeouts += 1
+                    del self._pending[old]
+        if not self._write(encode_frame(seq, msg_id, payload)):
+            with self._plock:
+                self._pending.pop(seq, None)
+            self.stats.dropped_sends += 1
+            return None
+        return seq
+
+    def request(self, name: str, *, ok_codes: tuple[int, ...] = (0,), timeout: float | None = None,
+                retries: int | None = None, **fields) -> dict:
+        """Send a command and wait for its answer, retransmitting with the same seq.
+
+        Returns the answer's fields (ACK: req_seq, req_msg, code). An ACK whose code is
+        not in ``ok_codes`` raises DeviceError naming the code.
+        """
+        msg_id, payload = pack(name, **fields)
+        timeout = self.timeout if timeout is None else timeout
+        retries = self.retries if retries is None else retries
+        seq = self._next_seq()
+        frame = encode_frame(seq, msg_id, payload)
+        p = _Pending(msg_id)
+        with self._plock:
+            self._pending[seq] = p
+        try:
+            for attempt in range(retries):
+                if attempt:
+                    self.stats.retransmits += 1
+                p.t_sent = time.perf_counter()
+                if not self._write(frame):
+                    self._connected.wait(timeout)
+                    continue
+                if p.event.wait(timeout) and p.reply is not None:
+                    break
+            else:
+                self.stats.timeouts += 1
+                raise DeviceError(f"{self.port}: no answer to {name} after {retries} tries "
+                                  f"({timeout * 1000:.0f} ms each)")
+        finally:
+            with self._plock:
+                self._pending.pop(seq, None)
+        rname, values = p.reply
+        if rname == "ACK" and values["code"] not in ok_codes:
+            code = values["code"]
+            raise DeviceError(f"firmware refused {name}: {T.CODE_NAMES.get(code, code)} "
+                              f"({T.CODE_TEXT.get(code, 'unknown code')})")
+        return values
+
+    def identify(self) -> dict:
+        """Handshake: the firmware must speak our protocol version and table."""
+        end = time.monotonic() + self.identify_timeout
+        reply = None
+        while reply is None:
+            try:
+                reply = self.request("IDENTIFY", timeout=0.2, retries=1)
+            except DeviceError:
+                if time.monotonic() > end:
+                    raise DeviceError(
+                        f"{self.port}: no answer to IDENTIFY within {self.identify_timeout:.1f} s: "
+                        f"is the ballplate firmware flashed and the baud rate {self.baudrate}?") from None
+        if reply["protocol_version"] != T.PROTOCOL_VERSION or reply["table_hash"] != T.TABLE_HASH:
+            raise ProtocolError(
+                f"{self.port}: firmware speaks protocol v{reply['protocol_version']} (table "
+                f"0x{reply['table_hash']:08x}); ballplate {__version__} needs protocol "
+                f"v{T.PROTOCOL_VERSION} (table 0x{T.TABLE_HASH:08x}): flash firmware/ballplate_fw "
+                "from this ballplate version (docs/firmware.md)")
+        self.identity = reply
+        self.state = reply["state"]
+        return reply
+
+    def ping(self) -> float:
+        """Round trip time (s) of one PING."""
+        t0 = time.perf_counter()
+        self.request("PING", token=int(t0 * 1e6) & 0xFFFFFFFF)
+        return time.perf_counter() - t0
+
+    # ------------------------------------------------------------ reading
+    def _lost_port(self) -> None:
+        if self._connected.is_set():
+            self._connected.clear()
+        ser, self._ser = self._ser, None
+        if ser is not None:
+            try:
+                ser.close()
+            except Exception:
+                pass
+
+    def _read_loop(self) -> None:
+        while not self._closing.is_set():
+            ser = self._ser
+            if ser is None or not self._connected.is_set():
+                if not self.reconnect:
+                    return
+                self._try_reconnect()
+                continue
+            try:
+                data = ser.read(max(1, ser.in_waiting))
+            except Exception:  # the port vanished
+                self._lost_port()
+                continue
+            if data:
+                self.stats.bytes_in += len(data)
+                for f in self._decoder.feed(data):
+                    self._dispatch(f)
+                d = self._decoder.stats
+                self.stats.crc_errors, self.stats.frame_errors = d.crc_errors, d.frame_errors
+
+    def _try_reconnect(self) -> None:
+        time.sleep(0.05)
+        if self._closing.is_set():
+            return
+        try:
+            ser = self._open_port()
+        except DeviceError:
+            return
+        self._decoder = FrameDecoder()
+        self._fw_seq = None
+        self._ser = ser
+        self._connected.set()
+        self.stats.reconnects += 1
+        threading.Thread(target=self._after_reconnect, name="firmware-reconnect", daemon=True).start()
+
+    def _after_reconnect(self) -> None:
+        try:
+            self.identify()
+            for hook in list(self.on_reconnect):
+                hook(self)
+        except Exception as exc:  # keep the loop alive; the next failure retries
+            self.events.append({"host_t": time.monotonic(), "error": str(exc)})
+
+    def _dispatch(self, f) -> None:
+        got = unpack(f.msg, f.payload)
+        if got is None:
+            self.stats.unknown_frames += 1
+            return
+        m, values = got
+        self.stats.frames_in += 1
+        if self._fw_seq is not None:
+            ahead = (f.seq - self._fw_seq) & 0xFF
+            if ahead == 0 or ahead > 128:  # a frame seen already (duplicated on the line)
+                self.stats.duplicates += 1
+                return
+            self.stats.telemetry_gaps += ahead - 1
+        self._fw_seq = f.seq
+        now = time.perf_counter()
+        if m.name in ("ACK", "IDENTIFY_REPLY", "PONG"):
+            with self._plock:
+                p = self._pending.get(values["req_seq"])
+            if p is None:
+                return
+            expected = ANSWERS.get(p.msg, ACK_ID)
+            if m.id != expected or (m.id == ACK_ID and values["req_msg"] != p.msg):
+                return
+            if m.name == "ACK":
+                code = values["code"]
+                if code == T.BY_CODE_NAME["CLAMPED"]:
+                    self.stats.clamped += 1
+                elif code != 0:
+                    self.stats.nacks += 1
+            if not p.event.is_set():
+                self.stats.rtt_s.append(now - p.t_sent)
+                p.reply = (m.name, values)
+                p.event.set()
+        elif m.name == "STATUS":
+            self.stats.status_frames += 1
+            self.status = values
+            self.status_t = now
+            self.state = values["state"]
+        elif m.name == "EVENT":
+            values["host_t"] = now
+            self.state = values["state"]
+            self.events.append(values)
+            for hook in list(self.on_event):
+                hook(values)
+        elif m.name == "BLOCKS":
+            self.stats.block_frames += 1
+            values["host_t"] = now
+            with self.blocks_cv:
+                self.blocks.append(values)
+                self.blocks_cv.notify_all()
+
+    # ------------------------------------------------------------ helpers
+    def wait_status(self, predicate: Callable[[dict], bool], timeout: float) -> dict:
+        """Wait until a STATUS satisfies ``predicate``; DeviceError on timeout."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            s = self.status
+            if s is not None and predicate(s):
+                return s
+            time.sleep(0.005)
+        raise DeviceError(f"{self.port}: firmware status did not reach the expected state "
+                          f"within {timeout:.1f} s (state {self.state_name})")
+
+    @property
+    def state_name(self) -> str:
+        return T.STATE_NAMES.get(self.state, "unknown") if self.state is not None else "unknown"

@@ -1,0 +1,243 @@
+"""The firmware's own core behind a pseudo-terminal, in real time: a board without hardware.
+
+:class:`VirtualFirmware` runs :class:`~ballplate.link.corelib.CoreRig` on a thread,
+moves bytes between it and a pty at the UART's byte rate (115200 baud: 11 520 bytes/s),
+and calls hooks for the plant (step positions) and the camera (Pixy2 frames through the
+firmware's SPI path). ``path`` is a stable symlink to the pty, so ``vanish()`` and
+``reappear()`` act like a USB serial adapter unplugged and plugged back.
+"""
+
+from __future__ import annotations
+
+import collections
+import errno
+import os
+import select
+import tempfile
+import threading
+import time
+import tty
+from pathlib import Path
+from typing import Callable
+
+from ..errors import DeviceError
+from .corelib import CoreRig
+
+
+class VirtualFirmware:
+    def __init__(self, path: str | os.PathLike | None = None, baud: int = 115200,
+                 on_step: Callable[[float, tuple[int, int, int]], None] | None = None,
+                 on_event: Callable[[float, int, int], None] | None = None,
+                 pixy_frames: Callable[[float], list | None] | None = None,
+                 period_s: float = 0.001):
+        self.core = CoreRig()
+        self._tmpdir = None
+        if path is None:
+            self._tmpdir = tempfile.mkdtemp(prefix="ballplate-vrig-")
+            path = os.path.join(self._tmpdir, "ttyBP0")
+        self.path = str(path)
+        self.byte_rate = baud / 10.0  # 8N1
+        self.on_step = on_step
+        self.on_event = on_event
+        self.pixy_frames = pixy_frames
+        self.period_s = period_s
+        self.bytes_out = self.bytes_in = self.write_drops = 0
+        self._master = self._slave = -1
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._t0 = 0.0
+        self._credit = 0.0
+        self._pending = b""
+        self.error: BaseException | None = None
+        # fault injection, for tests: drop host frames, silence the board, add bytes
+        self.drop_host_frames = 0
+        self.mute = False
+        self._dropping = False
+        self._at_boundary = True
+        self._inject = b""
+        self.recent_frames: collections.deque = collections.deque(maxlen=64)
+        self._out_partial = b""
+
+    # ------------------------------------------------------------ the pty
+    def _open_pty(self) -> None:
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        os.set_blocking(master, False)
+        target = os.ttyname(slave)
+        tmp = self.path + ".tmp"
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
+        os.symlink(target, tmp)
+        os.replace(tmp, self.path)
+        self._master, self._slave = master, slave
+
+    def _close_pty(self) -> None:
+        for fd in (self._master, self._slave):
+            if fd >= 0:
+                os.close(fd)
+        self._master = self._slave = -1
+        if os.path.lexists(self.path):
+            os.unlink(self.path)
+
+    def vanish(self) -> None:
+        """The port disappears (USB unplugged); the firmware keeps running."""
+        with self._lock:
+            self._close_pty()
+            self._pending = b""
+
+    def reappear(self) -> None:
+        """The port comes back at the same path."""
+        with self._lock:
+            if self._master < 0:
+                self._open_pty()
+
+    @property
+    def present(self) -> bool:
+        return self._master >= 0
+
+    # ------------------------------------------------------------ running
+    def start(self) -> "VirtualFirmware":
+        self._open_pty()
+        self._t0 = time.monotonic()
+        self._thread = threading.Thread(target=self._run, name="virtual-firmware", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        with self._lock:
+            self._close_pty()
+        self.core.close()
+        if self._tmpdir:
+            try:
+                os.rmdir(self._tmpdir)
+            except OSError:
+                pass
+
+    def __enter__(self) -> "VirtualFirmware":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def now(self) -> float:
+        """Virtual rig time (s) = the firmware's clock."""
+        return self.core.time_us * 1e-6
+
+    def _run(self) -> None:
+        try:
+            last = time.monotonic()
+            while not self._stop.is_set():
+                with self._lock:
+                    master = self._master
+                if master >= 0:
+                    try:
+                        ready, _, _ = select.select([master], [], [], self.period_s)
+                    except (OSError, ValueError):
+                        ready = []
+                else:
+                    time.sleep(self.period_s)
+                    ready = []
+                now = time.monotonic()
+                dt = now - last
+                last = now
+                with self._lock:
+                    self._step(dt, bool(ready))
+        except BaseException as exc:  # surfaced by the owner (sim-rig prints it)
+            self.error = exc
+
+    def _step(self, dt: float, readable: bool) -> None:
+        core = self.core
+        if readable and self._master >= 0:
+            try:
+                data = os.read(self._master, 4096)
+            except OSError as exc:
+                if exc.errno not in (errno.EAGAIN, errno.EIO):
+                    raise
+                data = b""
+            if data:
+                self.bytes_in += len(data)
+                core.rx(self._filter_in(data))
+        t_prev = core.time_us
+        core.advance(max(int(dt * 1e6), 1))
+        t = core.time_us * 1e-6
+        if self.on_step is not None:
+            self.on_step(t, core.positions())
+        if self.pixy_frames is not None:
+            frame = self.pixy_frames(t)
+            if frame is not None:
+                core.pixy_frame(frame)
+        for t_us, state, reason in core.events():
+            if self.on_event is not None:
+                self.on_event(t_us * 1e-6, state, reason)
+        # the UART: at most byte_rate bytes per second leave the board
+        self._credit = min(self._credit + self.byte_rate * (core.time_us - t_prev) * 1e-6, 64.0)
+        room = int(self._credit) - len(self._pending)
+        if room > 0:
+            out = core.tx(room)
+            self._note_frames(out)
+            if not self.mute:
+                self._pending += out
+        if self._inject:
+            self._pending += self._inject
+            self._inject = b""
+        if self._pending and self._master >= 0:
+            try:
+                n = os.write(self._master, self._pending)
+            except OSError as exc:
+                if exc.errno not in (errno.EAGAIN, errno.EIO):
+                    raise
+                n = 0
+                if exc.errno == errno.EIO:  # nobody listening: the bytes are lost, as on a wire
+                    self.write_drops += len(self._pending)
+                    self._pending = b""
+            self._credit -= n
+            self.bytes_out += n
+            self._pending = self._pending[n:]
+        elif self._pending and self._master < 0:
+            self.write_drops += len(self._pending)
+            self._pending = b""
+
+
+    def inject(self, data: bytes) -> None:
+        """Put raw bytes on the line toward the host (garbage, a duplicated frame...)."""
+        with self._lock:
+            self._inject += bytes(data)
+
+    def _filter_in(self, data: bytes) -> bytes:
+        """Drop whole host frames while drop_host_frames > 0 (a frame lost on the wire)."""
+        out = bytearray()
+        for b in data:
+            if self.drop_host_frames > 0 and self._at_boundary:
+                self._dropping = True
+                self._at_boundary = False
+            if self._dropping:
+                if b == 0:
+                    self._dropping = False
+                    self.drop_host_frames -= 1
+                    self._at_boundary = True
+                continue
+            out.append(b)
+            self._at_boundary = b == 0
+        return bytes(out)
+
+    def _note_frames(self, out: bytes) -> None:
+        if not out:
+            return
+        parts = (self._out_partial + out).split(b"\x00")
+        self._out_partial = parts.pop()
+        for p in parts:
+            if p:
+                self.recent_frames.append(p + b"\x00")
+
+
+def wait_for_path(path: str | Path, timeout: float = 5.0) -> None:
+    """Wait until a pty path exists (a helper for tests and scripts)."""
+    end = time.monotonic() + timeout
+    while not os.path.exists(path):
+        if time.monotonic() > end:
+            raise DeviceError(f"{path} did not appear within {timeout} s")
+        time.sleep(0.01)

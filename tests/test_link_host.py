@@ -1,0 +1,260 @@
+"""The host link against the firmware's own core behind a pseudo-terminal (real pyserial)."""
+
+import os
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from ballplate.config import load_rig
+from ballplate.errors import DeviceError, ProtocolError
+from ballplate.link import protocol_table as T
+from ballplate.link.devices import FirmwareActuator, FirmwareBlockSource
+from ballplate.link.framing import FrameDecoder, encode_frame
+from ballplate.link.link import FirmwareLink
+from ballplate.link.messages import pack, unpack
+from ballplate.link.virtual_port import VirtualFirmware
+
+S = T.BY_STATE_NAME
+
+
+class Camera:
+    """A 60 Hz frame feed for the firmware's Pixy2 emulator."""
+
+    def __init__(self, blocks):
+        self.blocks = blocks
+        self.k = 0
+
+    def __call__(self, t):
+        k = int(t * 60)
+        if k > self.k:
+            self.k = k
+            return self.blocks
+        return None
+
+
+@pytest.fixture
+def vrig():
+    events = []
+    vf = VirtualFirmware(on_event=lambda t, s, r: events.append((t, s, r)),
+                         pixy_frames=Camera([(1, 150, 100, 14, 13, 0, 2, 7)]))
+    vf.events = events
+    vf.start()
+    yield vf
+    vf.stop()
+
+
+@pytest.fixture
+def link(vrig):
+    ln = FirmwareLink(vrig.path, timeout=0.1).open()
+    yield ln
+    ln.close()
+
+
+@pytest.fixture
+def rig():
+    return load_rig()
+
+
+def test_identify_reports_our_protocol(link):
+    assert link.identity["protocol_version"] == T.PROTOCOL_VERSION
+    assert link.identity["table_hash"] == T.TABLE_HASH
+    assert link.identity["watchdog_ms"] == 250
+    assert link.state_name == "BOOT"
+    assert link.ping() < 0.1
+
+
+def _impostor(path_holder, version, table_hash):
+    """A pty peer answering IDENTIFY like a firmware of another protocol."""
+    master, slave = os.openpty()
+    import tty
+    tty.setraw(slave)
+    path_holder.append(os.ttyname(slave))
+    stop = threading.Event()
+
+    def run():
+        dec = FrameDecoder()
+        while not stop.is_set():
+            try:
+                data = os.read(master, 256)
+            except OSError:
+                return
+            for f in dec.feed(data):
+                if f.msg == T.BY_NAME["IDENTIFY"].id:
+                    mid, payload = pack("IDENTIFY_REPLY", req_seq=f.seq, protocol_version=version,
+                                        table_hash=table_hash, tick_hz=20000, watchdog_ms=250,
+                                        hard_max_speed_steps_s=8000,
+                                        hard_max_accel_steps_s2=200000, board=1, state=0)
+                    os.write(master, encode_frame(0, mid, payload))
+
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    return master, slave, stop
+
+
+def test_other_protocol_version_is_refused_with_what_to_flash():
+    holder = []
+    master, slave, stop = _impostor(holder, T.PROTOCOL_VERSION + 1, 0x12345678)
+    try:
+        with pytest.raises(ProtocolError) as exc:
+            FirmwareLink(holder[0]).open()
+        msg = str(exc.value)
+        assert f"protocol v{T.PROTOCOL_VERSION + 1}" in msg and "flash firmware/ballplate_fw" in msg
+        assert f"needs protocol v{T.PROTOCOL_VERSION}" in msg
+    finally:
+        stop.set()
+        os.close(slave)
+        os.close(master)
+
+
+def test_a_silent_port_times_out_with_a_clear_message():
+    master, slave = os.openpty()
+    try:
+        with pytest.raises(DeviceError, match="no answer to IDENTIFY"):
+            FirmwareLink(os.ttyname(slave), identify_timeout=0.5).open()
+    finally:
+        os.close(slave)
+        os.close(master)
+
+
+def test_missing_port_is_a_device_error(tmp_path):
+    with pytest.raises(DeviceError, match="cannot open"):
+        FirmwareLink(str(tmp_path / "nope")).open()
+
+
+def test_actuator_brings_up_and_moves(link, rig, vrig):
+    act = FirmwareActuator(link, rig).open()
+    assert link.state_name == "RUNNING"
+    target = [h + 300 for h in act.home_steps]
+    deadline = time.monotonic() + 3
+    while time.monotonic() < deadline and list(vrig.core.positions()) != target:
+        act.send(target)
+        time.sleep(0.016)
+    assert list(vrig.core.positions()) == target
+    act.shutdown()
+    assert list(vrig.core.positions()) == list(act.home_steps)
+    assert link.state_name == "IDLE" and not vrig.core.drivers_enabled
+
+
+def test_targets_are_clamped_on_both_sides(link, rig, vrig):
+    act = FirmwareActuator(link, rig).open()
+    sent = act.send([10**6, -10**6, act.home_steps[2]])
+    assert sent[0] == act.high[0] and sent[1] == act.low[1]
+    time.sleep(0.05)
+    assert vrig.core.targets() == tuple(int(v) for v in sent)
+    # the firmware clamps too, whatever the host sends
+    link.send_nowait("SET_TARGETS", steps=[10**6, -10**6, 0])
+    time.sleep(0.05)
+    assert vrig.core.targets()[:2] == (int(act.high[0]), int(act.low[1]))
+    assert link.stats.clamped >= 1
+
+
+def test_block_source_yields_observations(link, rig):
+    FirmwareActuator(link, rig).open()
+    src = FirmwareBlockSource(link).open()
+    obs = [src.read() for _ in range(10)]
+    assert all(o.pixel == (150.0, 100.0) for o in obs)
+    assert obs[0].blocks[0].width == 14 and obs[0].blocks[0].age == 7
+    assert [o.frame_index for o in obs] == list(range(10))
+    dt = np.diff([o.t for o in obs])
+    assert 0.005 < np.median(dt) < 0.03  # the 60 Hz feed
+
+
+def test_watchdog_holds_when_the_host_falls_silent(link, rig, vrig):
+    act = FirmwareActuator(link, rig, resume_after_reconnect=False).open()
+    for _ in range(5):
+        time.sleep(0.016)
+        t_last = vrig.now()  # just before the last command leaves the host
+        act.send([h + 500 for h in act.home_steps])
+    deadline = time.monotonic() + 2
+    while time.monotonic() < deadline and link.state != S["HOLD"]:
+        time.sleep(0.005)
+    hold = [t for t, s, r in vrig.events if s == S["HOLD"] and r == T.BY_CODE_NAME["WATCHDOG"]]
+    assert hold, vrig.events
+    assert 0.249 <= hold[0] - t_last <= 0.300
+    link.wait_status(lambda s: s["position"] == list(act.home_steps), 3.0)  # levelled
+    with pytest.raises(DeviceError, match="HOLD"):
+        act.send(act.home_steps)
+
+
+def test_garbage_and_bit_flips_on_the_line(link, rig, vrig):
+    act = FirmwareActuator(link, rig).open()
+    rng = np.random.default_rng(3)
+    good = vrig.recent_frames[-1]
+    flipped = bytearray(good)
+    flipped[2] ^= 0x10
+    vrig.inject(bytes(rng.integers(0, 256, 300, dtype=np.uint8)) + b"\x00" + bytes(flipped))
+    link._ser.write(bytes(rng.integers(1, 256, 200, dtype=np.uint8)) + b"\x00")  # toward the firmware
+    time.sleep(0.1)
+    assert link.ping() < 0.2
+    assert link.stats.crc_errors + link.stats.frame_errors >= 1
+    act.send(act.home_steps)
+    s = link.wait_status(lambda s: s["crc_errors"] + s["frame_errors"] >= 1, 1.0)
+    assert s["state"] == S["RUNNING"]
+
+
+def test_a_dropped_command_is_retransmitted(link, rig, vrig):
+    FirmwareActuator(link, rig).open()
+    before = link.stats.retransmits
+    vrig.drop_host_frames = 1
+    link.request("HOME")
+    assert link.stats.retransmits == before + 1
+
+
+def test_duplicated_frames_are_harmless(link, rig, vrig):
+    FirmwareActuator(link, rig).open()
+    # toward the firmware: the same HOME frame twice -> answered twice, executed once
+    mid, payload = pack("HOME")
+    frame = encode_frame(200, mid, payload)
+    link._ser.write(frame + frame)
+    time.sleep(0.1)
+    # toward the host: replay a frame it has already seen
+    n = link.stats.duplicates
+    vrig.inject(vrig.recent_frames[-1] * 2)
+    time.sleep(0.1)
+    assert link.stats.duplicates >= n + 1
+    assert link.ping() < 0.2
+
+
+def test_a_reply_that_never_comes(link, vrig):
+    vrig.mute = True
+    t0 = time.monotonic()
+    with pytest.raises(DeviceError, match="no answer to PING after 3 tries"):
+        link.request("PING", token=1)
+    assert time.monotonic() - t0 < 1.0
+    assert link.stats.timeouts >= 1 and link.stats.retransmits >= 2
+    vrig.mute = False
+    assert link.ping() < 0.2
+
+
+def test_port_vanishes_and_returns_without_losing_the_loop(link, rig, vrig):
+    act = FirmwareActuator(link, rig).open()
+    target = [h + 200 for h in act.home_steps]
+    errors = []
+    stop = threading.Event()
+
+    def loop():
+        while not stop.is_set():
+            try:
+                act.send(target)
+            except Exception as exc:  # the loop must not see one
+                errors.append(exc)
+            time.sleep(0.016)
+
+    th = threading.Thread(target=loop)
+    th.start()
+    time.sleep(0.2)
+    vrig.vanish()
+    time.sleep(0.5)  # long enough for the watchdog: the firmware levels and holds
+    vrig.reappear()
+    deadline = time.monotonic() + 3
+    while time.monotonic() < deadline and list(vrig.core.positions()) != target:
+        time.sleep(0.02)
+    stop.set()
+    th.join()
+    assert not errors
+    assert link.stats.reconnects == 1
+    assert act.dropped > 0
+    assert any(s == S["HOLD"] for _, s, _ in vrig.events)
+    assert list(vrig.core.positions()) == target  # resumed and following again

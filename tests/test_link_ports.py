@@ -1,0 +1,26 @@
+"""``ballplate ports``: pyserial's listing, and probing a port that runs the firmware."""
+
+import json
+
+from ballplate.cli import main
+from ballplate.commands.ports import _probe
+from ballplate.link.ports import list_ports
+from ballplate.link.virtual_port import VirtualFirmware
+
+
+def test_ports_json_lists_what_pyserial_sees(capsys):
+    assert main(["ports", "--all", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["device"] for r in rows] == [p.device for p in list_ports(include_all=True)]
+
+
+def test_ports_text_output(capsys):
+    assert main(["ports"]) == 0
+    out = capsys.readouterr().out
+    assert out.strip()
+
+
+def test_probe_recognises_the_firmware(tmp_path):
+    with VirtualFirmware(tmp_path / "ttyV") as vf:
+        assert _probe(vf.path).startswith("ballplate firmware v1 (host, BOOT)")
+    assert _probe(str(tmp_path / "none")).startswith("no firmware: cannot open")
