@@ -76,7 +76,9 @@ def test_points_homography_only_with_few_marks(tmp_path):
     record(rec, PinholeCamera.nominal(RIG), marks, noise=0.0)
     from ballplate.calibration.points import read_blocks
 
-    sec = fit_points(average_marks(marks, read_blocks(rec)), 316, 208)
+    samples, size = read_blocks(rec)
+    assert size is None
+    sec = fit_points(average_marks(marks, samples), 316, 208)
     assert sec.model == "homography" and sec.rms_mm < 0.5
 
 
@@ -128,3 +130,27 @@ def test_interactive_collection_prompts_per_mark():
     assert len(prompts) == 9 and "mark 'centre'" in prompts[0]
     sec = fit_points(average_marks(DEFAULT_MARKS, samples), 316, 208)
     assert sec.marks == 9 and sec.rms_mm < 1.0
+
+
+def test_points_from_a_recorded_dataset(tmp_path, capsys):
+    from ballplate.record import DatasetWriter
+
+    cam = lens_camera()
+    src = FakeSource(cam)
+    ds = tmp_path / "marks-run"
+    names = iter(DEFAULT_MARKS.items())
+
+    def ask(prompt):
+        src.mark = next(names)[1]
+
+    with DatasetWriter(ds, {"source": "test", "width_px": 316, "height_px": 208, "synthetic": True}) as w:
+        collect_live(src, DEFAULT_MARKS, 12, ask=ask, say=lambda s: None, writer=w)
+    out = tmp_path / "cal.toml"
+    assert main(["calibrate", "--points", "--blocks", str(ds), "--out", str(out)]) == 0
+    assert "9 of 9 marks" in capsys.readouterr().out
+    assert read_calibration(out).points.marks == 9
+    empty = tmp_path / "nomarks"
+    with DatasetWriter(empty, {"source": "test"}) as w:
+        w.write_frame(Observation(0.0, 0, (1.0, 2.0)))
+    assert main(["calibrate", "--points", "--blocks", str(empty), "--out", str(out)]) == 2
+    assert "no rows with a 'mark' column" in capsys.readouterr().err

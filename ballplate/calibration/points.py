@@ -72,13 +72,19 @@ def read_marks(path: str | Path | None) -> dict[str, tuple[float, float]]:
     return marks
 
 
-def read_blocks(path: str | Path) -> dict[str, list[tuple[float, float]]]:
-    """Recorded ball pixels per mark from ``frame,t_s,u_px,v_px,mark`` (a CSV or a folder with points.csv)."""
+def read_blocks(path: str | Path) -> tuple[dict[str, list[tuple[float, float]]], tuple[int, int] | None]:
+    """Recorded ball pixels per mark, and the frame size if the recording says.
+
+    ``path`` is a ``ballplate record`` dataset (rows with a ``mark`` column) or
+    a CSV ``frame,t_s,u_px,v_px,mark``.
+    """
     p = Path(path)
-    if p.is_dir():
-        p = p / "points.csv"
+    if p.is_dir() and (p / "meta.json").exists():
+        return _read_dataset(p)
     try:
         text = p.read_text(encoding="utf-8")
+    except IsADirectoryError:
+        raise DatasetError(f"{p}: a folder but not a dataset (no meta.json)") from None
     except OSError as exc:
         raise DatasetError(f"{p}: cannot read: {exc.strerror or exc}") from None
     rows = list(csv.DictReader(text.splitlines()))
@@ -94,7 +100,28 @@ def read_blocks(path: str | Path) -> dict[str, list[tuple[float, float]]]:
         except ValueError:
             raise DatasetError(f"{p}: line {i}: u_px, v_px must be numbers") from None
         out.setdefault((r["mark"] or "").strip(), []).append((u, v))
-    return out
+    return out, None
+
+
+def _read_dataset(p: Path):
+    from ..record import DatasetReader
+
+    reader = DatasetReader(p)
+    out: dict[str, list[tuple[float, float]]] = {}
+    marked = 0
+    for row in reader.rows():
+        mark = row.get("mark")
+        if mark is None:
+            continue
+        marked += 1
+        if row.get("detected") and row.get("u_px") is not None and row.get("v_px") is not None:
+            out.setdefault(str(mark), []).append((float(row["u_px"]), float(row["v_px"])))
+    if not marked:
+        raise DatasetError(f"{p}: no rows with a 'mark' column (record with `calibrate --points --record`)")
+    meta = reader.meta
+    w, h = meta.get("width_px"), meta.get("height_px")
+    size = (int(w), int(h)) if isinstance(w, int) and isinstance(h, int) else None
+    return out, size
 
 
 def average_marks(marks: dict, samples: dict[str, list[tuple[float, float]]]) -> list[MarkFit]:
@@ -156,8 +183,13 @@ def fit_points(fits: list[MarkFit], width: int, height: int) -> PointsSection:
                          float(res.max()), len(fits), int(width), int(height))
 
 
-def collect_live(source, marks: dict, samples: int, ask=input, say=print) -> dict[str, list[tuple[float, float]]]:
-    """Interactive: for each mark, ask the user to place the ball, then read ``samples`` ball pixels."""
+def collect_live(source, marks: dict, samples: int, ask=input, say=print,
+                 writer=None) -> dict[str, list[tuple[float, float]]]:
+    """Interactive: for each mark, ask the user to place the ball, then read ``samples`` ball pixels.
+
+    With a :class:`~ballplate.record.DatasetWriter` every observation is also
+    recorded with its ``mark``, so the fit can be re-run from the recording.
+    """
     out: dict[str, list[tuple[float, float]]] = {}
     for name, (x, y) in marks.items():
         ask(f"put the ball on mark '{name}' at x {x:g} mm, y {y:g} mm and press Enter ")
@@ -165,6 +197,8 @@ def collect_live(source, marks: dict, samples: int, ask=input, say=print) -> dic
         while len(got) < samples:
             obs = source.read()
             frames += 1
+            if writer is not None and obs is not None:
+                writer.write_frame(obs, mark=name)
             if obs is not None and obs.pixel is not None:
                 got.append((float(obs.pixel[0]), float(obs.pixel[1])))
             if frames > samples * 10:
@@ -183,7 +217,10 @@ def run_points_command(args, rig, out: Path) -> int:
     marks = read_marks(args.marks)
     width, height = rig.camera.width_px, rig.camera.height_px
     if args.blocks:
-        samples, source = read_blocks(args.blocks), str(args.blocks)
+        samples, size = read_blocks(args.blocks)
+        source = str(args.blocks)
+        if size is not None:
+            width, height = size
     else:
         if not args.port:
             raise CalibrationError("--points needs --blocks FILE (recorded) or --port PORT (live Pixy2)")
@@ -191,10 +228,21 @@ def run_points_command(args, rig, out: Path) -> int:
 
         if args.samples < MIN_SAMPLES:
             raise CalibrationError(f"--samples: need at least {MIN_SAMPLES}")
+        writer = None
         with make_pixy2_source(args.port) as src:
             if getattr(src, "resolution", None):
                 width, height = src.resolution
-            samples = collect_live(src, marks, args.samples)
+            if args.record:
+                from ..record import DatasetWriter
+
+                writer = DatasetWriter(args.record, {"source": f"pixy2 {args.port}", "width_px": width,
+                                                     "height_px": height, "synthetic": False,
+                                                     "purpose": "calibrate --points"})
+            try:
+                samples = collect_live(src, marks, args.samples, writer=writer)
+            finally:
+                if writer is not None:
+                    writer.close()
         source = f"pixy2 {args.port}"
     fits = average_marks(marks, samples)
     section = fit_points(fits, width, height)

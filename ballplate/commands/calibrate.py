@@ -43,10 +43,11 @@ def register(sub, common) -> None:
     p.add_argument("--no-reject", action="store_true", help="keep outlier views")
     p.add_argument("--marks", metavar="FILE", help="--points: CSV of marks name,x_mm,y_mm (default: 9 marks)")
     p.add_argument("--blocks", metavar="FILE",
-                   help="--points: recorded blocks (dataset folder or CSV frame,t_s,u_px,v_px,mark); "
+                   help="--points: recorded blocks (a dataset with a mark column, or CSV frame,t_s,u_px,v_px,mark); "
                         "without it the Pixy2 is read live")
     p.add_argument("--port", default=None, help="--points live: the Pixy2 serial port")
     p.add_argument("--samples", type=int, default=30, help="--points live: blocks averaged per mark")
+    p.add_argument("--record", metavar="DIR", help="--points live: also record the blocks as a dataset")
     p.add_argument("--out", metavar="FILE", default=None,
                    help="calibration file (default: see docs/calibration.md)")
     p.add_argument("--force", action="store_true", help="replace the file even if the new result is worse")
