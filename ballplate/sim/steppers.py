@@ -114,9 +114,6 @@ class StepperAxis:
         """Whole microstep position at time t."""
         return int(math.floor(self.state_at(t)[0] + 0.5))
 
-    def moving_at(self, t: float) -> bool:
-        return bool(self._segs) and t < self._segs[-1][1]
-
     @property
     def finish_time(self) -> float:
         """When the current move ends (0 if no move was ever planned)."""
