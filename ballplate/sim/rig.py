@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 
 from ..config import RigConfig
-from ..errors import BallplateError
+from ..errors import BallplateError, WorkspaceError
 from ..kinematics import Kinematics
 from .ball import BallModel
 from .fastkin import FastKinematics
@@ -180,21 +180,26 @@ class SimRig:
         pose = self._pose
         ball = self._ball
         lost = self._lost
-        while n < n_end:
-            n += 1
-            plate1, pose = self._plate_at(n * dt, commit=True)
-            if not lost:
-                ball = step(ball, plate0, plate1, dt)
-                if ball[0] * ball[0] + ball[1] * ball[1] > rim2:
-                    lost = True
-            plate0 = plate1
-        self._n = n
-        self._plate = plate0
-        self._pose = pose
-        self._ball = ball
-        self._lost = lost
-        self.t = float(t)
-        self._preview = self._state = None
+        try:
+            while n < n_end:
+                plate1, pose1 = self._plate_at((n + 1) * dt, commit=True)
+                if not lost:
+                    ball = step(ball, plate0, plate1, dt)
+                    if ball[0] * ball[0] + ball[1] * ball[1] > rim2:
+                        lost = True
+                n += 1
+                plate0, pose = plate1, pose1
+        except WorkspaceError as exc:
+            t = max(self.t, n * dt)  # keep the last good step, and say when it failed
+            raise WorkspaceError(f"at t={(n + 1) * dt:.4f} s: {exc}") from None
+        finally:
+            self._n = n
+            self._plate = plate0
+            self._pose = pose
+            self._ball = ball
+            self._lost = lost
+            self.t = float(t)
+            self._preview = self._state = None
 
     # --------------------------------------------------------------- truth
     @property
