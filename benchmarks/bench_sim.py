@@ -59,7 +59,7 @@ def closed_loop(rig: RigConfig, seconds: float, randomize: bool = False):
         t_sim += time.process_time() - t0
     t_all = time.process_time() - t_all0
     s = sim.state
-    return t_sim, t_all, n, s
+    return t_sim, t_all, n, s, sim.max_friction_needed
 
 
 def truth_loop_run(rig: RigConfig, dt: float, seconds: float) -> np.ndarray:
@@ -88,12 +88,12 @@ def main() -> None:
                                                      false_blob_rate=0.05))
     for label, r, rnd in [("default rig", rig, False), ("default rig, randomize", rig, True),
                           ("10% dropouts, 5% blobs", glitchy, False)]:
-        t_sim, t_all, n, s = closed_loop(r, args.seconds, rnd)
+        t_sim, t_all, n, s, mu_need = closed_loop(r, args.seconds, rnd)
         sim_s = n / r.camera.fps
         print(f"{label:24s} {sim_s:5.1f} s simulated: sim+camera {t_sim * 1000:7.1f} ms "
               f"= {sim_s / t_sim:6.0f}x real time; with stand-in controller "
               f"{sim_s / t_all:5.0f}x; final |r| {math.hypot(s.x, s.y) * 1000:5.1f} mm, "
-              f"lost={s.lost}")
+              f"lost={s.lost}, friction needed {mu_need:.3f}")
 
     print("\n== accuracy vs internal step dt (closed loop on the truth, 5 s, "
           "vs dt = 1/1920 s) ==")

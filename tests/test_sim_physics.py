@@ -257,3 +257,19 @@ def test_rotating_frame_terms_match_inertial_newton_euler(k, thickness):
         ball_lin = flat.step(ball_lin, p0s, p1s, h)
         p0 = p1
     assert math.hypot(ball_lin[0] - ref[0], ball_lin[1] - ref[1]) > 5e-3
+
+
+def test_friction_needed_for_rolling_on_a_fixed_tilt_is_k_over_1_plus_k_tan():
+    """On a tilt the contact friction is k/(1+k) m g sin, against a normal force m g cos."""
+    for hollow, k in [(False, 0.4), (True, 2 / 3)]:
+        sim = SimRig(rig_with(0.0, hollow), start_xy=(0.0, 0.0))
+        tilt_and_settle(sim, 0.0, 3.0)
+        pitch = sim.state.pitch
+        sim.advance_to(1.0)
+        expected = k / (1 + k) * math.tan(pitch)
+        # the settle phase moved the plate too; its angular accelerations needed more
+        assert sim.max_friction_needed >= expected * (1 - 1e-9)
+        model = BallModel(G, k, 0.02, 0.0, 0.0)
+        e = (-math.sin(pitch), 0.0, math.cos(pitch), 0.0, 0.0, 0.0, 0.0)
+        model.step((0.0, 0.0, 0.1, 0.0, 0.0), e, e, 0.01)
+        assert model.max_friction == pytest.approx(expected, rel=1e-12)

@@ -45,7 +45,8 @@ Plate = tuple
 
 
 def _accel(x, y, vx, vy, sz, ex, ey, ez, wx, wy, wz, dwx, dwy, dwz, grav, k, r, pz):
-    """Free tangential acceleration (no rolling resistance), normal force per mass, spin rate."""
+    """Free tangential acceleration (no rolling resistance), normal force per mass, spin
+    rate, and the frame terms B_x, B_y (so contact friction per mass is a + B)."""
     wp = wx * x + wy * y + wz * pz
     ww = wx * wx + wy * wy + wz * wz
     bx = grav * ex - 2.0 * wz * vy + dwy * pz - dwz * y + wx * wp - x * ww
@@ -55,13 +56,13 @@ def _accel(x, y, vx, vy, sz, ex, ey, ez, wx, wy, wz, dwx, dwy, dwz, grav, k, r, 
     ax = (-bx - k * r * dwy + k * wz * vy + k * r * wx * sz) * inv
     ay = (-by + k * r * dwx - k * wz * vx + k * r * wy * sz) * inv
     dsz = -dwz - (wx * vx + wy * vy) / r
-    return ax, ay, bz, dsz
+    return ax, ay, bz, dsz, bx, by
 
 
 class BallModel:
     """The ball's constants and one integration step."""
 
-    __slots__ = ("g", "k", "r", "pz", "mu")
+    __slots__ = ("g", "k", "r", "pz", "mu", "max_friction")
 
     def __init__(self, g: float, inertia_factor: float, radius: float, thickness: float,
                  rolling_resistance: float):
@@ -70,6 +71,9 @@ class BallModel:
         self.r = radius
         self.pz = radius + thickness
         self.mu = rolling_resistance
+        # largest friction coefficient (tangential / normal contact force) that rolling
+        # without slipping has needed so far: the check on the pure-rolling assumption
+        self.max_friction = 0.0
 
     def step(self, ball: tuple, p0: Plate, p1: Plate, h: float) -> tuple:
         """Advance ball state (x, y, vx, vy, sz) by h from plate state p0 to p1."""
@@ -84,14 +88,15 @@ class BallModel:
         k, r, pz = self.k, self.r, self.pz
         drag_gain = self.mu / (1.0 + k)
 
-        ax, ay, n0, dsz0 = _accel(x, y, vx, vy, sz, ex0, ey0, ez0, wx0, wy0, wz0,
-                                  dwx, dwy, dwz, grav, k, r, pz)
+        ax, ay, n0, dsz0, bx, by = _accel(x, y, vx, vy, sz, ex0, ey0, ez0, wx0, wy0, wz0,
+                                          dwx, dwy, dwz, grav, k, r, pz)
         drag = drag_gain * (n0 if n0 > 0.0 else 0.0)
         speed = math.hypot(vx, vy)
         if speed <= drag * h:  # static zone
             free = math.hypot(ax, ay)
             if free <= drag:
                 # stuck: no rolling relative to the plate; only the spin follows
+                self._friction(bx, by, n0)
                 return x, y, 0.0, 0.0, sz - h * dwz
             vx = vy = 0.0
             ax -= drag * ax / free
@@ -100,14 +105,15 @@ class BallModel:
             ax -= drag * vx / speed
             ay -= drag * vy / speed
 
+        self._friction(ax + bx, ay + by, n0)
         # Heun: Euler predictor, trapezoidal corrector
         xp = x + h * vx
         yp = y + h * vy
         vxp = vx + h * ax
         vyp = vy + h * ay
         szp = sz + h * dsz0
-        ax1, ay1, n1, dsz1 = _accel(xp, yp, vxp, vyp, szp, ex1, ey1, ez1, wx1, wy1, wz1,
-                                    dwx, dwy, dwz, grav, k, r, pz)
+        ax1, ay1, n1, dsz1, _, _ = _accel(xp, yp, vxp, vyp, szp, ex1, ey1, ez1, wx1, wy1, wz1,
+                                          dwx, dwy, dwz, grav, k, r, pz)
         sp1 = math.hypot(vxp, vyp)
         if sp1 > 0.0:
             drag1 = drag_gain * (n1 if n1 > 0.0 else 0.0)
@@ -116,3 +122,8 @@ class BallModel:
         half = 0.5 * h
         return (x + half * (vx + vxp), y + half * (vy + vyp),
                 vx + half * (ax + ax1), vy + half * (ay + ay1), sz + half * (dsz0 + dsz1))
+
+    def _friction(self, fx: float, fy: float, normal: float) -> None:
+        need = math.hypot(fx, fy) / normal if normal > 0.0 else math.inf
+        if need > self.max_friction:
+            self.max_friction = need

@@ -218,6 +218,12 @@ class SimRig:
         return self._state
 
     @property
+    def max_friction_needed(self) -> float:
+        """Largest friction coefficient pure rolling has needed so far (the ball would slip
+        on a real plate if this exceeded the ball/plate static friction, ~0.3 or more)."""
+        return self._ball_model.max_friction
+
+    @property
     def targets(self) -> tuple[int, int, int]:
         """The step targets in force (after the travel clamp)."""
         return tuple(a.target for a in self._axes)
