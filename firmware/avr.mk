@@ -11,7 +11,12 @@ ARDUINO_DIR = /usr/share/arduino
 ARDMK_DIR = /usr/share/arduino
 AVR_TOOLS_DIR = /usr
 ARDUINO_LIBS = SPI
-OBJDIR = ../build/avr-$(BOARD)
+ifeq ($(PROFILE),1)
+  CPPFLAGS += -DBP_PROFILE
+  OBJDIR = ../build/avr-$(BOARD)-profile
+else
+  OBJDIR = ../build/avr-$(BOARD)
+endif
 LOCAL_CPP_SRCS = $(wildcard src/core/*.cpp)
 CPPFLAGS += -DDECIMAL_DIG=9
 CXXFLAGS_STD = -std=gnu++11

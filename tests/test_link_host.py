@@ -165,14 +165,14 @@ def test_watchdog_holds_when_the_host_falls_silent(link, rig, vrig):
     act = FirmwareActuator(link, rig, resume_after_reconnect=False).open()
     for _ in range(5):
         time.sleep(0.016)
-        t_last = vrig.now()  # just before the last command leaves the host
         act.send([h + 500 for h in act.home_steps])
+    t_last = link.request("PING", token=1)["fw_time_us"] * 1e-6  # the last command it saw
     deadline = time.monotonic() + 2
     while time.monotonic() < deadline and link.state != S["HOLD"]:
         time.sleep(0.005)
     hold = [t for t, s, r in vrig.events if s == S["HOLD"] and r == T.BY_CODE_NAME["WATCHDOG"]]
     assert hold, vrig.events
-    assert 0.249 <= hold[0] - t_last <= 0.300
+    assert 0.250 <= hold[0] - t_last <= 0.252
     link.wait_status(lambda s: s["position"] == list(act.home_steps), 3.0)  # levelled
     with pytest.raises(DeviceError, match="HOLD"):
         act.send(act.home_steps)

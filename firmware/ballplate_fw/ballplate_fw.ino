@@ -38,18 +38,20 @@ static volatile uint16_t isr_cycles_max = 0;
 
 #if defined(__AVR__)
 // Step timer: Timer1 in CTC mode, prescaler 8, 16 MHz / 8 / 100 = 20 kHz.
-static volatile uint8_t* step_port[3];
-static volatile uint8_t* dir_port[3];
-static uint8_t step_bit[3], dir_bit[3];
+#if defined(BP_PROFILE) && defined(__AVR_ATmega328P__)
+// A0 (PC0) is high while the step ISR runs: simavr's harness times it (bp_simavr --profile C0).
+#define BP_PROFILE_BEGIN PORTC |= _BV(0)
+#define BP_PROFILE_END PORTC &= static_cast<uint8_t>(~_BV(0))
+#else
+#define BP_PROFILE_BEGIN do {} while (0)
+#define BP_PROFILE_END do {} while (0)
+#endif
 static uint8_t last_dirs = 0xff;
 
 static void start_step_timer() {
-  for (uint8_t i = 0; i < 3; ++i) {
-    step_port[i] = portOutputRegister(digitalPinToPort(kStepPins[i]));
-    step_bit[i] = digitalPinToBitMask(kStepPins[i]);
-    dir_port[i] = portOutputRegister(digitalPinToPort(kDirPins[i]));
-    dir_bit[i] = digitalPinToBitMask(kDirPins[i]);
-  }
+#if defined(BP_PROFILE) && defined(__AVR_ATmega328P__)
+  DDRC |= _BV(0);
+#endif
   noInterrupts();
   TCCR1A = 0;
   TCCR1B = _BV(WGM12) | _BV(CS11);
@@ -59,24 +61,51 @@ static void start_step_timer() {
   interrupts();
 }
 
+#if defined(__AVR_ATmega328P__)
+// Uno: STEP A/B/C = D9 (PB1), D5 (PD5), D3 (PD3); DIR A/B/C = D8 (PB0), D4 (PD4), D2 (PD2).
+// Single-instruction port writes (sbi/cbi).
+static inline void end_pulses() {
+  PORTB &= static_cast<uint8_t>(~_BV(1));
+  PORTD &= static_cast<uint8_t>(~(_BV(5) | _BV(3)));
+}
+static inline void write_dirs(uint8_t d) {
+  if (d & 1) PORTB |= _BV(0); else PORTB &= static_cast<uint8_t>(~_BV(0));
+  if (d & 2) PORTD |= _BV(4); else PORTD &= static_cast<uint8_t>(~_BV(4));
+  if (d & 4) PORTD |= _BV(2); else PORTD &= static_cast<uint8_t>(~_BV(2));
+}
+static inline void start_pulses(uint8_t m) {
+  if (m & 1) PORTB |= _BV(1);
+  if (m & 2) PORTD |= _BV(5);
+  if (m & 4) PORTD |= _BV(3);
+}
+#else
+// Other AVR boards (Mega 2560): the same pins through the core's port tables.
+static inline void pin_write(uint8_t pin, bool high) {
+  volatile uint8_t* port = portOutputRegister(digitalPinToPort(pin));
+  const uint8_t bit = digitalPinToBitMask(pin);
+  if (high) *port |= bit; else *port &= static_cast<uint8_t>(~bit);
+}
+static inline void end_pulses() { for (uint8_t i = 0; i < 3; ++i) pin_write(kStepPins[i], false); }
+static inline void write_dirs(uint8_t d) { for (uint8_t i = 0; i < 3; ++i) pin_write(kDirPins[i], d & (1u << i)); }
+static inline void start_pulses(uint8_t m) {
+  for (uint8_t i = 0; i < 3; ++i) if (m & (1u << i)) pin_write(kStepPins[i], true);
+}
+#endif
+
 ISR(TIMER1_COMPA_vect) {
+  BP_PROFILE_BEGIN;
   // End the pulses of the previous tick (50 us wide), set directions, then step.
-  for (uint8_t i = 0; i < 3; ++i) *step_port[i] &= static_cast<uint8_t>(~step_bit[i]);
+  end_pulses();
   const uint8_t dirs = fw.motion.gen.dir_mask;
   if (dirs != last_dirs) {
     last_dirs = dirs;
-    for (uint8_t i = 0; i < 3; ++i) {
-      if (dirs & (1u << i)) *dir_port[i] |= dir_bit[i];
-      else *dir_port[i] &= static_cast<uint8_t>(~dir_bit[i]);
-    }
+    write_dirs(dirs);
   }
-  const uint8_t mask = fw.motion.gen.tick();
-  for (uint8_t i = 0; i < 3; ++i) {
-    if (mask & (1u << i)) *step_port[i] |= step_bit[i];
-  }
-  // Timer counts since the compare match, x8 cycles: the ISR's cost incl. entry.
+  start_pulses(fw.motion.gen.tick());
+  // Timer counts since the compare match, x8 cycles: the ISR's latency and cost so far.
   const uint16_t cycles = static_cast<uint16_t>(TCNT1 * 8u);
   if (cycles > isr_cycles_max) isr_cycles_max = cycles;
+  BP_PROFILE_END;
 }
 
 #elif defined(ARDUINO_ARCH_RENESAS)

@@ -133,7 +133,7 @@ uint8_t Firmware::execute(const RxFrame& f) {
       if (latched) enter(STATE_BOOT, CODE_CLEARED);
       return CODE_OK;
     case MSG_SET_TELEMETRY: {
-      SetTelemetry m;
+      SetTelemetry m{};
       decode(f.payload, f.len, m);
       status_period_ms_ = m.status_period_ms;
       pixy_enable_ = m.pixy_enable != 0;
@@ -145,7 +145,7 @@ uint8_t Firmware::execute(const RxFrame& f) {
   if (latched) return CODE_IN_ESTOP;
   switch (f.msg) {
     case MSG_SET_LIMITS: {
-      SetLimits m;
+      SetLimits m{};
       decode(f.payload, f.len, m);
       for (uint8_t i = 0; i < NUM_AXES; ++i) {
         if (m.min_steps[i] > m.max_steps[i]) return CODE_LIMITS_INVALID;
@@ -176,7 +176,7 @@ uint8_t Firmware::execute(const RxFrame& f) {
       return CODE_OK;
     }
     case MSG_SET_HOME: {
-      SetHome m;
+      SetHome m{};
       decode(f.payload, f.len, m);
       if (limits_.valid && !within(m.home_steps)) return CODE_HOME_OUTSIDE;
       for (uint8_t i = 0; i < NUM_AXES; ++i) home_[i] = m.home_steps[i];
@@ -188,14 +188,14 @@ uint8_t Firmware::execute(const RxFrame& f) {
     }
     case MSG_ZERO: {
       if (state_ == STATE_RUNNING || state_ == STATE_HOLD) return CODE_BAD_STATE;
-      Zero m;
+      Zero m{};
       decode(f.payload, f.len, m);
       motion.set_position(m.steps);
       if (state_ == STATE_BOOT) enter(STATE_IDLE, CODE_ZEROED);
       return CODE_OK;
     }
     case MSG_ENABLE: {
-      Enable m;
+      Enable m{};
       decode(f.payload, f.len, m);
       if (!m.on) {
         if (state_ == STATE_RUNNING || state_ == STATE_HOLD) enter(STATE_IDLE, CODE_DISABLED);
@@ -229,7 +229,7 @@ uint8_t Firmware::execute(const RxFrame& f) {
         clamp_targets(home_);
         return CODE_OK;
       }
-      SetTargets m;
+      SetTargets m{};
       decode(f.payload, f.len, m);
       clamp_targets(m.steps);
       return last_clamped_ ? CODE_CLAMPED : CODE_OK;

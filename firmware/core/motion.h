@@ -34,23 +34,24 @@ struct StepGen {
   uint32_t phase[proto::NUM_AXES] = {0, 0, 0};
 
   // One tick: returns the mask of axes that step now (direction already in dir_mask).
+  // Unrolled with constant indices so an 8-bit AVR addresses every variable directly.
   inline uint8_t tick() {
-    uint8_t mask = 0;
     const uint8_t dirs = dir_mask;
-    for (uint8_t i = 0; i < proto::NUM_AXES; ++i) {
-      const uint32_t before = phase[i];
-      const uint32_t after = before + inc[i];
-      phase[i] = after;
-      if (after < before) {
-        mask |= static_cast<uint8_t>(1u << i);
-        if (dirs & (1u << i)) {
-          pos[i] = pos[i] + 1;
-        } else {
-          pos[i] = pos[i] - 1;
-        }
-      }
+    return static_cast<uint8_t>(axis_tick<0>(dirs) | axis_tick<1>(dirs) | axis_tick<2>(dirs));
+  }
+
+  template <uint8_t I>
+  inline uint8_t axis_tick(uint8_t dirs) {
+    const uint32_t before = phase[I];
+    const uint32_t after = before + inc[I];
+    phase[I] = after;
+    if (after >= before) return 0;  // no carry: no step this tick
+    if (dirs & (1u << I)) {
+      pos[I] = pos[I] + 1;
+    } else {
+      pos[I] = pos[I] - 1;
     }
-    return mask;
+    return static_cast<uint8_t>(1u << I);
   }
 
   int32_t position(uint8_t axis) const {

@@ -14,7 +14,7 @@ struct RigEvent {
   uint8_t state, reason;
 };
 
-class HostRig : public Board {
+class HostRig final : public Board {
  public:
   static constexpr uint32_t kTickUs = 1000000UL / TICK_HZ;
   static constexpr uint32_t kLoopUs = 100;

@@ -18,6 +18,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include <simavr/avr_ioport.h>
 #include <simavr/avr_uart.h>
 #include <simavr/sim_avr.h>
 #include <simavr/sim_elf.h>
@@ -41,6 +42,25 @@ static void on_xoff(struct avr_irq_t* irq, uint32_t value, void* param) {
   (void)irq; (void)value; (void)param;
   xoff = 1;
 }
+/* --profile PORT BIT: time the high pulses of a pin (the firmware raises A0 in its step ISR) */
+static avr_t* g_avr = NULL;
+static avr_cycle_count_t prof_rise = 0, prof_sum = 0, prof_max = 0, prof_first = 0, prof_last = 0;
+static unsigned long prof_n = 0;
+static void on_profile_pin(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq;
+  (void)param;
+  if (value) {
+    prof_rise = g_avr->cycle;
+    if (!prof_first) prof_first = prof_rise;
+    prof_last = prof_rise;
+  } else if (prof_rise) {
+    avr_cycle_count_t d = g_avr->cycle - prof_rise;
+    prof_sum += d;
+    if (d > prof_max) prof_max = d;
+    ++prof_n;
+  }
+}
+
 static void on_signal(int sig) {
   (void)sig;
   stop = 1;
@@ -58,11 +78,17 @@ int main(int argc, char** argv) {
   const char* link = NULL;
   unsigned long freq = 16000000UL;
   double seconds = 0;
+  char prof_port = 0;
+  int prof_bit = 0;
   for (int i = 1; i < argc; ++i) {
     if (!strcmp(argv[i], "--mcu") && i + 1 < argc) mcu = argv[++i];
     else if (!strcmp(argv[i], "--freq") && i + 1 < argc) freq = strtoul(argv[++i], NULL, 10);
     else if (!strcmp(argv[i], "--link") && i + 1 < argc) link = argv[++i];
     else if (!strcmp(argv[i], "--seconds") && i + 1 < argc) seconds = atof(argv[++i]);
+    else if (!strcmp(argv[i], "--profile") && i + 1 < argc) {
+      prof_port = argv[++i][0];
+      prof_bit = atoi(argv[i] + 1);
+    }
     else image = argv[i];
   }
   if (!image) {
@@ -123,6 +149,11 @@ int main(int argc, char** argv) {
   avr_irq_register_notify(out, on_uart_out, NULL);
   avr_irq_register_notify(avr_io_getirq(avr, ioctl_uart, UART_IRQ_OUT_XON), on_xon, NULL);
   avr_irq_register_notify(avr_io_getirq(avr, ioctl_uart, UART_IRQ_OUT_XOFF), on_xoff, NULL);
+  g_avr = avr;
+  if (prof_port) {
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(prof_port), prof_bit),
+                            on_profile_pin, NULL);
+  }
   signal(SIGINT, on_signal);
   signal(SIGTERM, on_signal);
 
@@ -153,6 +184,11 @@ int main(int argc, char** argv) {
   const double sim_t = (double)avr->cycle / (double)freq;
   fprintf(stderr, "bp_simavr: %.3f s simulated in %.3f s wall, %llu cycles, state %d\n", sim_t,
           wall() - t0, (unsigned long long)avr->cycle, state);
+  if (prof_port && prof_n > 1) {
+    fprintf(stderr, "bp_simavr: profile %c%d: %lu pulses, mean %.1f cycles, max %llu cycles, "
+            "period %.1f cycles\n", prof_port, prof_bit, prof_n, (double)prof_sum / prof_n,
+            (unsigned long long)prof_max, (double)(prof_last - prof_first) / (prof_n - 1));
+  }
   if (link) unlink(link);
   return state == cpu_Crashed ? 1 : 0;
 }

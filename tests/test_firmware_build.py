@@ -1,0 +1,112 @@
+"""The firmware builds and its host unit tests pass; the AVR image runs in simavr.
+
+Needs g++/make (host tests), gcc-avr + arduino-mk + arduino-core-avr (AVR image) and
+simavr + libsimavr-dev (smoke test): scripts/install.sh installs them. A missing tool
+fails with what to install; nothing is skipped.
+"""
+
+import os
+import re
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from ballplate.link import protocol_table as T
+from ballplate.link.link import FirmwareLink
+
+FW = Path(__file__).resolve().parents[1] / "firmware"
+NEEDS = {"make": "make", "g++": "g++", "avr-gcc": "gcc-avr avr-libc",
+         "avr-size": "binutils-avr", "simavr": "simavr"}
+
+
+def need(*tools):
+    missing = [t for t in tools if shutil.which(t) is None]
+    if missing:
+        pkgs = " ".join(sorted({NEEDS[t] for t in missing}))
+        pytest.fail(f"missing {', '.join(missing)}: apt-get install {pkgs} (scripts/install.sh)")
+    if "avr-gcc" in tools and not Path("/usr/share/arduino/Arduino.mk").exists():
+        pytest.fail("missing arduino-mk: apt-get install arduino-mk arduino-core-avr")
+    if "simavr" in tools and not Path("/usr/include/simavr/sim_avr.h").exists():
+        pytest.fail("missing simavr headers: apt-get install libsimavr-dev")
+
+
+def make(*targets, **env):
+    proc = subprocess.run(["make", "-C", str(FW), *targets, *[f"{k}={v}" for k, v in env.items()]],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    return proc.stdout
+
+
+def test_host_unit_tests_and_decoder_fuzz_pass():
+    need("make", "g++")
+    out = make("test")
+    assert re.search(r"\d+ tests, \d+ checks, 0 failures", out), out[-1500:]
+    fuzz = re.search(r"fuzz: (\d+) valid \((\d+) received, 0 missed\), (\d+) mutated, (\d+) garbage.*"
+                     r"false accepts 0", out)
+    assert fuzz, out
+    assert sum(int(fuzz.group(i)) for i in (1, 3, 4)) >= 100_000
+
+
+def _avr_image() -> Path:
+    need("make", "avr-gcc", "avr-size")
+    out = make("avr", PROFILE=1)
+    prog = re.search(r"Program:\s+(\d+) bytes", out)
+    data = re.search(r"Data:\s+(\d+) bytes", out)
+    elf = FW / "build" / "avr-uno-profile" / "ballplate_fw_.elf"
+    if prog is None:  # up to date: ask avr-size
+        size = subprocess.run(["avr-size", "--mcu=atmega328p", "-C", "--format=avr", str(elf)],
+                              capture_output=True, text=True).stdout
+        prog = re.search(r"Program:\s+(\d+) bytes", size)
+        data = re.search(r"Data:\s+(\d+) bytes", size)
+    assert int(prog.group(1)) < 32256  # flash minus the Optiboot bootloader
+    assert int(data.group(1)) < 1536  # leaves 512 bytes of the 2 KB RAM for the stack
+    return elf
+
+
+def test_avr_image_builds_and_fits_an_uno():
+    assert _avr_image().exists()
+
+
+def test_avr_image_in_simavr_identify_move_watchdog(tmp_path):
+    elf = _avr_image()
+    need("simavr")
+    make("simavr")
+    link_path = tmp_path / "ttyAVR"
+    proc = subprocess.Popen([str(FW / "build" / "simavr" / "bp_simavr"), str(elf), "--link",
+                             str(link_path), "--profile", "C0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        for line in proc.stdout:
+            if line.startswith("pty "):
+                break
+        # simavr is slower than the real chip here: generous host timeouts
+        link = FirmwareLink(str(link_path), timeout=1.0, identify_timeout=20).open()
+        assert link.identity["board"] == 1 and link.identity["table_hash"] == T.TABLE_HASH
+        link.request("SET_LIMITS", min_steps=[-20000] * 3, max_steps=[20000] * 3,
+                     max_speed_steps_s=6000, max_accel_steps_s2=30000, safe_speed_steps_s=1000)
+        link.request("SET_HOME", home_steps=[0, 0, 0])
+        link.request("ZERO", steps=[0, 0, 0])
+        link.request("ENABLE", on=1)
+        target = [3000, -3000, 3000]
+        end = time.monotonic() + 30
+        while time.monotonic() < end and not (link.status and link.status["position"] == target):
+            link.send_nowait("SET_TARGETS", steps=target)
+            time.sleep(0.03)
+        assert link.status["position"] == target
+        t_quiet = link.request("PING", token=7)["fw_time_us"]  # the last command the firmware saw
+        link.wait_status(lambda s: s["state"] == T.BY_STATE_NAME["HOLD"], 20)
+        hold = [e for e in link.events if e["state"] == T.BY_STATE_NAME["HOLD"]]
+        assert hold and hold[0]["reason"] == T.BY_CODE_NAME["WATCHDOG"]
+        assert 0.250 <= (hold[0]["t_us"] - t_quiet) * 1e-6 <= 0.260
+        link.wait_status(lambda s: s["position"] == [0, 0, 0], 60)  # levelled at the safe speed
+        assert link.status["isr_cycles_max"] < 800  # the step ISR fits its 50 us tick
+        link.close()
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=10)
+    prof = re.search(r"profile C0: (\d+) pulses, mean ([\d.]+) cycles, max (\d+) cycles", err)
+    assert prof, err
+    assert int(prof.group(3)) < 800

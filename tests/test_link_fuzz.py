@@ -1,0 +1,96 @@
+"""Fuzz of the host's frame decoder: >= 100,000 valid, mutated and random frames.
+
+Every valid frame must come through, no corrupted frame may be accepted as a
+message (good CRC, known id, right length), and the decoder must resynchronise at the
+next delimiter. The firmware's decoder gets the same treatment in C++
+(firmware/tests/test_fuzz.cpp, run by tests/test_firmware_build.py).
+"""
+
+import random
+
+from hypothesis import given, settings, strategies as st
+
+from ballplate.link import protocol_table as T
+from ballplate.link.framing import FrameDecoder, encode_frame
+from ballplate.link.messages import unpack
+
+MSGS = [m for m in T.MESSAGES]
+
+
+def _valid(rng: random.Random):
+    m = rng.choice(MSGS)
+    n = m.fixed_size + (m.tail_size * rng.randint(0, m.tail_max) if m.tail else 0)
+    payload = bytes(0 if rng.random() < 0.25 else rng.randrange(256) for _ in range(n))
+    seq = rng.randrange(256)
+    return (seq, m.id, payload), encode_frame(seq, m.id, payload)
+
+
+def _mutate(rng: random.Random, frame: bytes) -> bytes:
+    f = bytearray(frame[:-1])
+    kind = rng.randrange(4)
+    if kind == 0:
+        for _ in range(rng.randint(1, 3)):
+            f[rng.randrange(len(f))] ^= 1 << rng.randrange(8)
+    elif kind == 1:
+        del f[rng.randrange(len(f))]
+    elif kind == 2:
+        f.insert(rng.randrange(len(f) + 1), rng.randrange(256))
+    else:
+        del f[rng.randrange(len(f)):]
+    return bytes(f) + b"\x00"
+
+
+def _accepted(frame) -> bool:
+    return unpack(frame.msg, frame.payload) is not None
+
+
+def test_fuzz_110k_frames_seeded():
+    rng = random.Random(20261213)
+    dec = FrameDecoder()
+    legit = set()
+    n_valid = n_mut = n_garbage = missed = false_accepts = 0
+    for _ in range(110_000):
+        r = rng.random()
+        if r < 0.4:
+            key, data = _valid(rng)
+            legit.add(key)
+            n_valid += 1
+        elif r < 0.8:
+            key0, orig = _valid(rng)
+            legit.add(key0)  # a mutation that undoes itself is the original
+            data = _mutate(rng, orig)
+            key = None
+            n_mut += 1
+        else:
+            data = bytes(rng.randrange(256) for _ in range(rng.randrange(300))) + b"\x00"
+            key = None
+            n_garbage += 1
+        frames = dec.feed(data)
+        got = [(f.seq, f.msg, f.payload) for f in frames]
+        if key is not None and key not in got:
+            missed += 1
+        for f, g in zip(frames, got):
+            if g != key and _accepted(f) and g not in legit:
+                false_accepts += 1
+    assert n_valid + n_mut + n_garbage >= 100_000
+    assert missed == 0
+    assert false_accepts == 0
+    assert dec.stats.crc_errors + dec.stats.frame_errors > n_mut // 2
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.binary(max_size=400), st.integers(0, 255), st.sampled_from(MSGS))
+def test_any_junk_then_a_frame_resynchronises(junk, seq, m):
+    payload = bytes(range(m.fixed_size))
+    dec = FrameDecoder()
+    dec.feed(junk)
+    frames = dec.feed(b"\x00" + encode_frame(seq, m.id, payload))
+    assert frames and frames[-1].seq == seq and frames[-1].payload == payload
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.binary(min_size=1, max_size=300))
+def test_decoder_never_raises_on_junk(junk):
+    dec = FrameDecoder()
+    for f in dec.feed(junk + b"\x00"):
+        assert 0 <= f.seq < 256
