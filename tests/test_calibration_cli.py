@@ -169,3 +169,19 @@ def test_plate_only_run_needs_intrinsics(capsys, tmp_path):
     line = one_line_error(*run(capsys, "calibrate", "--board", BOARD, "--plate-images", str(LEFT / "left01.jpg"),
                                "--out", str(tmp_path / "c.toml"))[::2])
     assert "needs intrinsics" in line
+
+
+def test_report_folder_must_be_a_folder(capsys, tmp_path):
+    f = tmp_path / "rep"
+    f.write_text("x")
+    out = tmp_path / "c.toml"
+    line = one_line_error(*run(capsys, "calibrate", "--board", BOARD, "--images", str(LEFT), "--out", str(out),
+                               "--report", str(f))[::2])
+    assert "not a folder" in line and not out.exists()
+
+
+def test_size_note_for_another_rig_camera(good_file, capsys):
+    code, out, _ = run(capsys, "calibration", "show", str(good_file))
+    assert code == 0
+    code, out, _ = run(capsys, "calibrate", "--board", BOARD, "--images", str(LEFT), "--out", str(good_file))
+    assert code == 0 and "the rig's is 316x208" in out

@@ -106,6 +106,13 @@ def _run_board(args, rig, out) -> int:
                        not args.no_reject, offset, args.board_thickness_mm, args.board_yaw_deg,
                        rig.ball.radius, write=False,
                        keep_images=bool(args.report or args.save))
+    cam = result.data.camera
+    if cam is not None and (cam.width, cam.height) != (rig.camera.width_px, rig.camera.height_px):
+        result.notes.append(f"note: this camera is {cam.width}x{cam.height} but the rig's is "
+                            f"{rig.camera.width_px}x{rig.camera.height_px}; track/balance will refuse the "
+                            "file until camera.width_px/height_px in the rig config match")
+    if args.report and Path(args.report).exists() and not Path(args.report).is_dir():
+        raise CalibrationError(f"--report {args.report}: exists and is not a folder")
     if args.report or args.save:
         from ..calibration.report import write_report, write_rerun
 
