@@ -92,8 +92,8 @@ def main(argv=None) -> int:
                 render_truth.update(vx_mm_s=velocity[0] * 1000.0, vy_mm_s=velocity[1] * 1000.0)
                 obs = tracker.process(Observation(t=rec.t, frame_index=k, pixel=None, frame=frame,
                                                   truth=render_truth))
-                writer.write_frame(obs, roll_cmd_deg=math.degrees(rec.tilt.roll),
-                                   pitch_cmd_deg=math.degrees(rec.tilt.pitch), steps=list(rec.steps))
+                writer.write_frame(obs, roll_deg=math.degrees(rec.tilt.roll),
+                                   pitch_deg=math.degrees(rec.tilt.pitch), steps=list(rec.steps))
                 prev = truth
         if out.exists():
             shutil.rmtree(out)

@@ -89,6 +89,16 @@ class BoundedSource:
     def describe(self) -> dict:
         return {"kind": self.kind}
 
+    def expected_frames(self) -> int | None:
+        """How many frames a full read will give, if known (for progress bars)."""
+        total = self._total()
+        if total is None:
+            return self.max_frames
+        return total if self.max_frames is None else min(total, self.max_frames)
+
+    def _total(self) -> int | None:
+        return None
+
     def open(self):
         if not self._opened:
             self._open()
@@ -159,6 +169,9 @@ class ImageFolderSource(BoundedSource):
     def describe(self) -> dict:
         return {"kind": self.kind, "path": str(self.path), "images": len(self.files)}
 
+    def _total(self) -> int | None:
+        return len(self.files)
+
     def _next(self) -> Observation | None:
         while self._pos < len(self.files):
             index = self._pos
@@ -190,6 +203,9 @@ class VideoSource(BoundedSource):
 
     def describe(self) -> dict:
         return {"kind": self.kind, "path": str(self.path), "fps": self.fps, "frames": self._count}
+
+    def _total(self) -> int | None:
+        return self._count or None
 
     def _open(self) -> None:
         import cv2
@@ -299,6 +315,7 @@ class DatasetSource(BoundedSource):
         self.width = self.reader.meta.get("width_px")
         self.height = self.reader.meta.get("height_px")
         self._rows = None
+        self.last_row: dict | None = None  # the row behind the last observation (extra columns)
 
     @property
     def has_frames(self) -> bool:
@@ -312,11 +329,15 @@ class DatasetSource(BoundedSource):
         return {"kind": self.kind, "path": str(self.path), "fps": self.fps,
                 "synthetic": self.reader.meta.get("synthetic")}
 
+    def _total(self) -> int | None:
+        return len(self.reader)
+
     def _open(self) -> None:
         self._rows = self.reader.rows()
 
     def _next(self) -> Observation | None:
         for row in self._rows:
+            self.last_row = row
             obs = self.reader.row_to_observation(row, load_frames=False)
             if self.load_frames and row.get("image"):
                 obs.frame = read_image(self.reader.image_path(row))
@@ -332,6 +353,27 @@ class DatasetSource(BoundedSource):
 
     def _close(self) -> None:
         self._rows = None
+
+
+class WrappedSource(BoundedSource):
+    """Bounds and the context manager around any object with read() (and maybe open/close)."""
+
+    def __init__(self, inner, kind: str = "source", **bounds):
+        super().__init__(**bounds)
+        self.inner = inner
+        self.kind = kind
+        self.fps = getattr(inner, "fps", None)
+
+    def _open(self) -> None:
+        if hasattr(self.inner, "open"):
+            self.inner.open()
+
+    def _next(self) -> Observation | None:
+        return self.inner.read()
+
+    def _close(self) -> None:
+        if hasattr(self.inner, "close"):
+            self.inner.close()
 
 
 def open_source(replay: str | Path | None = None, camera: int | None = None,

@@ -1,0 +1,146 @@
+"""The figures ``track`` prints so two runs (or two tunings) can be compared.
+
+Detection rate, dropouts (runs of frames without the ball), the jitter of a
+ball at rest (from the detections alone: windows where the centre moves less
+than ``rest_px``), and, when the data has ground truth, the centre error
+against it and the false detections on frames without a visible ball.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class TrackRow:
+    frame: int
+    t: float
+    pixel: tuple[float, float] | None
+    xy_mm: tuple[float, float] | None = None
+    truth: dict | None = None
+
+
+@dataclass
+class TrackSummary:
+    frames: int = 0
+    detected: int = 0
+    skipped: int = 0
+    dropouts: int = 0
+    longest_dropout: int = 0
+    rest_frames: int = 0
+    jitter_px: float | None = None
+    jitter_mm: float | None = None
+    truth_frames: int = 0  # frames with a fully visible ball in the truth
+    truth_detected: int = 0
+    false_detections: int = 0
+    no_ball_frames: int = 0
+    rms_px: float | None = None
+    max_px: float | None = None
+    rms_mm: float | None = None
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def detection_rate(self) -> float | None:
+        return self.detected / self.frames if self.frames else None
+
+    def to_dict(self) -> dict:
+        d = {k: v for k, v in self.__dict__.items() if k != "extra"}
+        d["detection_rate"] = self.detection_rate
+        d.update(self.extra)
+        return d
+
+    def lines(self) -> list[str]:
+        def f(v, unit="", digits=3):
+            return "n/a" if v is None else f"{v:.{digits}f}{unit}"
+
+        rate = self.detection_rate
+        out = [f"frames {self.frames}   detected {self.detected} ({f(rate * 100 if rate is not None else None, '%', 2)})"
+               f"   skipped (unreadable) {self.skipped}",
+               f"dropouts {self.dropouts} (longest {self.longest_dropout} frames)"]
+        if self.rest_frames:
+            out.append(f"jitter at rest {f(self.jitter_px, ' px')} rms"
+                       + (f" / {f(self.jitter_mm, ' mm')}" if self.jitter_mm is not None else "")
+                       + f" over {self.rest_frames} frames")
+        else:
+            out.append("jitter at rest: n/a (the ball is never at rest)")
+        if self.truth_frames or self.no_ball_frames:
+            tr = self.truth_detected / self.truth_frames if self.truth_frames else None
+            out.append(f"truth: visible-ball frames {self.truth_frames}, detected "
+                       f"{f(tr * 100 if tr is not None else None, '%', 2)}; no-ball frames {self.no_ball_frames}, "
+                       f"false detections {self.false_detections}")
+            out.append(f"accuracy vs truth: rms {f(self.rms_px, ' px')}, max {f(self.max_px, ' px')}"
+                       + (f", rms {f(self.rms_mm, ' mm', 2)} on the plate" if self.rms_mm is not None else ""))
+        return out
+
+
+def summarize(rows: list[TrackRow], fps: float | None, skipped: int = 0, rest_px: float = 2.0,
+              rest_window_s: float = 0.5) -> TrackSummary:
+    s = TrackSummary(frames=len(rows), skipped=skipped)
+    detected = np.array([r.pixel is not None for r in rows], bool)
+    s.detected = int(detected.sum())
+    # dropouts: maximal runs of missed frames once the ball has been seen
+    run = 0
+    seen = False
+    for d in detected:
+        if d:
+            if seen and run:
+                s.dropouts += 1
+                s.longest_dropout = max(s.longest_dropout, run)
+            seen, run = True, 0
+        elif seen:
+            run += 1
+    if seen and run:
+        s.dropouts += 1
+        s.longest_dropout = max(s.longest_dropout, run)
+    _jitter(s, rows, fps, rest_px, rest_window_s)
+    _truth(s, rows)
+    return s
+
+
+def _jitter(s: TrackSummary, rows, fps, rest_px, rest_window_s) -> None:
+    n = max(5, int(round((fps or 30.0) * rest_window_s)))
+    dev_px: list[float] = []
+    dev_mm: list[float] = []
+    for start in range(0, len(rows) - n + 1, n):
+        win = rows[start:start + n]
+        if any(r.pixel is None for r in win):
+            continue
+        uv = np.array([r.pixel for r in win])
+        if np.ptp(uv[:, 0]) > rest_px or np.ptp(uv[:, 1]) > rest_px:
+            continue
+        dev_px.extend(np.sum((uv - uv.mean(0)) ** 2, 1))
+        if all(r.xy_mm is not None for r in win):
+            xy = np.array([r.xy_mm for r in win])
+            dev_mm.extend(np.sum((xy - xy.mean(0)) ** 2, 1))
+        s.rest_frames += n
+    if dev_px:
+        s.jitter_px = math.sqrt(float(np.mean(dev_px)))
+    if dev_mm:
+        s.jitter_mm = math.sqrt(float(np.mean(dev_mm)))
+
+
+def _truth(s: TrackSummary, rows) -> None:
+    err_px: list[float] = []
+    err_mm: list[float] = []
+    for r in rows:
+        t = r.truth
+        if not t:
+            continue
+        if t.get("visible"):
+            s.truth_frames += 1
+            if r.pixel is not None and t.get("u_px") is not None:
+                s.truth_detected += 1
+                err_px.append(math.hypot(r.pixel[0] - t["u_px"], r.pixel[1] - t["v_px"]))
+                if r.xy_mm is not None and t.get("x_mm") is not None:
+                    err_mm.append(math.hypot(r.xy_mm[0] - t["x_mm"], r.xy_mm[1] - t["y_mm"]))
+        elif not t.get("ball", True) or t.get("visible_fraction", 1.0) == 0.0:
+            s.no_ball_frames += 1
+            s.false_detections += int(r.pixel is not None)
+    if err_px:
+        s.rms_px = math.sqrt(float(np.mean(np.square(err_px))))
+        s.max_px = float(np.max(err_px))
+    if err_mm:
+        s.rms_mm = math.sqrt(float(np.mean(np.square(err_mm))))
