@@ -109,3 +109,27 @@ def test_report_and_rerun(result, tmp_path):
     assert exe, "the rerun CLI comes with rerun-sdk"
     proc = subprocess.run([exe, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_calibrated_mapping_against_the_simulated_camera(result):
+    """The simulator's own projector (sim/projection.py) with board1's true camera is the truth here."""
+    from ballplate.sim.projection import BallProjector
+
+    _, out = result
+    mapper = load_calibration(out, RIG).mapper()
+    proj = BallProjector(board1_camera(RIG), RIG)
+    rng = np.random.default_rng(7)
+    tilt = math.radians(RIG.loop.max_tilt_deg)
+    worst, n = 0.0, 0
+    for _ in range(400):
+        x, y = rng.uniform(-0.2, 0.2, 2)
+        a = rng.uniform(0, 2 * math.pi)
+        t = tilt * math.sqrt(rng.uniform())
+        pose = (RIG.geometry.home_height + rng.uniform(-0.005, 0.005), t * math.cos(a), t * math.sin(a))
+        u, v, _, _ = proj.project(x, y, RIG.ball.radius, *pose)
+        if not (0 <= u <= 315 and 0 <= v <= 207):
+            continue
+        ex, ey = mapper.to_plate(u, v, pose)
+        worst = max(worst, math.hypot(ex - x, ey - y))
+        n += 1
+    assert n > 150 and worst * 1000 < 0.5
