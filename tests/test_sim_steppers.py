@@ -183,3 +183,43 @@ def test_bad_targets_are_errors():
         sim.set_step_targets(("a", 2, 3))
     with pytest.raises(SimulationError):
         sim.advance_to(-1.0)
+
+
+def test_lowered_speed_limit_mid_move_brakes_to_it_without_a_jump():
+    axis = StepperAxis(0, VMAX, AMAX)
+    axis.retarget(0.0, 5000)
+    p, v, _ = axis.state_at(0.25)
+    assert v == pytest.approx(VMAX)
+    axis.retarget(0.25, 5000, vmax=2000.0)
+    assert axis.state_at(0.25)[1] == pytest.approx(v)
+    t_slow = 0.25 + (VMAX - 2000.0) / AMAX
+    assert axis.state_at(t_slow + 1e-6)[1] == pytest.approx(2000.0, abs=0.1)
+    ts, states = sample(axis, 0.25, axis.finish_time + 0.01, 4000)
+    check_limits(ts, states)
+    assert max(s[0] for s in states) <= 5000 + 1e-9
+    assert axis.steps_at(axis.finish_time) == 5000
+
+
+def test_per_move_limits_like_the_paper_sketch():
+    rig = RigConfig()
+    sim = SimRig(rig)
+    home = sim.home_steps
+    # the sketch: speed = 500 x distance (capped), acceleration = 0.7 x speed
+    dist = 4
+    speed = 500.0 * dist
+    sim.set_step_targets((home[0] + dist, home[1], home[2]), max_speed=speed,
+                         max_accel=(0.7 * speed, 0.0, 0.0))
+    expected = 2.0 * math.sqrt(dist / (0.7 * speed))  # triangle at that acceleration
+    assert sim.moves_done_at() == pytest.approx(expected, rel=1e-12)
+    sim.advance_to(sim.moves_done_at())
+    assert sim.state.steps == (home[0] + dist, home[1], home[2])
+    # limits above the rig's are capped at them
+    sim.set_step_targets((home[0] + 3000, home[1], home[2]), max_speed=1e9, max_accel=1e9)
+    t0 = sim.t
+    far = 3000 - dist
+    vmax, amax = rig.stepper.max_speed_steps_s, rig.stepper.max_accel_steps_s2
+    assert sim.moves_done_at() - t0 == pytest.approx(far / vmax + vmax / amax, rel=1e-12)
+    with pytest.raises(SimulationError):
+        sim.set_step_targets(home, max_speed=(1.0, 2.0))
+    with pytest.raises(SimulationError):
+        sim.set_step_targets(home, max_accel=float("nan"))

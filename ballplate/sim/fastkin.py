@@ -80,7 +80,7 @@ class FastKinematics:
                 co2 * r, (b * g - a * h) * r, (a * e - b * d) * r)
 
     def forward(self, angles, guess, guess_angles=None, guess_inv=None,
-                tol: float = 1e-6, max_iter: int = 20):
+                tol: float = 1e-6, max_iter: int = 50):
         """Pose (h, roll, pitch) for motor angles, and the inverse Jacobian there.
 
         ``guess`` is a nearby pose; with ``guess_angles`` (its motor angles) and
@@ -95,8 +95,22 @@ class FastKinematics:
             q1 += m[3] * d0 + m[4] * d1 + m[5] * d2
             q2 += m[6] * d0 + m[7] * d1 + m[8] * d2
         ik_jac, inverse3 = self.ik_jac, self.inverse3
+        base = tuple(guess)  # last iterate known to be inside the workspace
         for _ in range(max_iter):
-            th, jac = ik_jac(q0, q1, q2)
+            try:
+                th, jac = ik_jac(q0, q1, q2)
+            except WorkspaceError:
+                # a long step left the workspace (near a fully stretched leg): halve it
+                for _ in range(40):
+                    q0, q1, q2 = ((a + b) * 0.5 for a, b in zip(base, (q0, q1, q2)))
+                    try:
+                        th, jac = ik_jac(q0, q1, q2)
+                        break
+                    except WorkspaceError:
+                        continue
+                else:
+                    raise
+            base = (q0, q1, q2)
             m = inverse3(jac)
             d0, d1, d2 = t0 - th[0], t1 - th[1], t2 - th[2]
             s0 = m[0] * d0 + m[1] * d1 + m[2] * d2

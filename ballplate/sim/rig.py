@@ -113,8 +113,25 @@ class SimRig:
         self._event_seq = 0
 
     # ------------------------------------------------------------ commands
-    def set_step_targets(self, steps) -> tuple[int, int, int]:
-        """New step targets for legs A, B, C at ``self.t``; returns them after the travel clamp."""
+    def set_step_targets(self, steps, max_speed=None, max_accel=None) -> tuple[int, int, int]:
+        """New step targets for legs A, B, C at ``self.t``; returns them after the travel clamp.
+
+        ``max_speed`` (steps/s) and ``max_accel`` (steps/s^2), a number or one per
+        leg, set the move's own limits, as the paper's sketch does per move; they
+        are capped at the rig's limits, and a value <= 0 keeps the axis's current one.
+        """
+        targets = self._ints(steps)
+        lo, hi = self.step_limits
+        targets = [min(max(v, lo), hi) for v in targets]
+        speeds = self._limits(max_speed, "max_speed", self.params.max_speed_steps_s)
+        accels = self._limits(max_accel, "max_accel", self.params.max_accel_steps_s2)
+        for i, (axis, target) in enumerate(zip(self._axes, targets)):
+            # position and speed at self.t are unchanged by a retarget
+            axis.retarget(self.t, target, speeds[i] or axis.vmax, accels[i] or axis.amax)
+        return tuple(targets)
+
+    @staticmethod
+    def _ints(steps) -> list[int]:
         try:
             vals = [v for v in steps]
         except TypeError:
@@ -122,7 +139,6 @@ class SimRig:
         if len(vals) != 3:
             raise SimulationError(f"step targets must be 3 integers, got {len(vals)} values")
         out = []
-        lo, hi = self.step_limits
         for v in vals:
             try:
                 iv = int(v)
@@ -130,10 +146,34 @@ class SimRig:
                 raise SimulationError(f"step target {v!r} is not an integer") from None
             if iv != v:
                 raise SimulationError(f"step target {v!r} is not an integer")
-            out.append(min(max(iv, lo), hi))
-        for axis, target in zip(self._axes, out):
-            axis.retarget(self.t, target)  # position and speed at self.t are unchanged
-        return tuple(out)
+            out.append(iv)
+        return out
+
+    @staticmethod
+    def _limits(value, name: str, cap: float) -> list:
+        """Per-axis limits capped at ``cap``; None where the axis keeps its own."""
+        if value is None:
+            return [None, None, None]
+        vals = list(value) if isinstance(value, (list, tuple)) else [value] * 3
+        if len(vals) != 3:
+            raise SimulationError(f"{name} must be a number or 3 numbers, got {value!r}")
+        out = []
+        for v in vals:
+            try:
+                f = float(v)
+            except (TypeError, ValueError):
+                raise SimulationError(f"{name} {v!r} is not a number") from None
+            if not math.isfinite(f):
+                raise SimulationError(f"{name} must be finite, got {v!r}")
+            out.append(min(f, cap) if f > 0.0 else None)
+        return out
+
+    def moves_done_at(self) -> float:
+        """When every motor will have reached its target (s; ``self.t`` if all are there).
+
+        For emulating a blocking move, as the paper's sketch does: ``advance_to`` this.
+        """
+        return max([self.t] + [a.finish_time for a in self._axes])
 
     def push(self, dvx: float, dvy: float) -> None:
         """Disturbance: add (dvx, dvy) m/s to the ball's velocity (at the last grid point)."""

@@ -25,7 +25,7 @@ def plan_move(p0: float, v0: float, target: float, vmax: float, amax: float
     d = target - p0
     s = 1.0 if d >= 0.0 else -1.0  # work in a frame where the target is ahead
     dist = s * d
-    w = min(max(s * v0, -vmax), vmax)
+    w = s * v0  # may exceed vmax if the limit was just lowered: then brake down to it
     segs: list[tuple[float, float]] = []
     if w < 0.0:  # moving away: stop, then a move from rest
         segs.append((-w / amax, amax))
@@ -48,6 +48,9 @@ def _forward(dist: float, w: float, vmax: float, amax: float) -> list[tuple[floa
     """From speed w >= 0 toward a target ``dist`` ahead that w can stop short of."""
     if dist <= 0.0 and w <= 0.0:
         return []
+    if w > vmax:  # over a lowered limit: brake to it, cruise, brake to rest
+        cruise = max(dist - w * w / (2.0 * amax), 0.0) / vmax
+        return [((w - vmax) / amax, -amax), (cruise, 0.0), (vmax / amax, -amax)]
     peak_sq = amax * dist + 0.5 * w * w
     peak = math.sqrt(max(peak_sq, 0.0))
     if peak <= vmax:
@@ -72,12 +75,20 @@ class StepperAxis:
         self._segs: list[tuple[float, float, float, float, float]] = []
         self._idx = 0
 
-    def retarget(self, t: float, target: int) -> None:
-        """New target effective at time t (t must not go back before the last retarget)."""
+    def retarget(self, t: float, target: int, vmax: float | None = None,
+                 amax: float | None = None) -> None:
+        """New target (and optionally new limits) effective at time t.
+
+        t must not go back before the last retarget. A lowered speed limit
+        mid-move is reached by braking at the acceleration limit.
+        """
         target = int(target)
-        if target == self.target:
+        vmax = self.vmax if vmax is None else float(vmax)
+        amax = self.amax if amax is None else float(amax)
+        if target == self.target and vmax == self.vmax and amax == self.amax:
             return
         p, v, _ = self.state_at(t)
+        self.vmax, self.amax = vmax, amax
         self.target = target
         segs = []
         ts, ps, vs = t, p, v
