@@ -96,6 +96,10 @@ def main(argv=None) -> int:
                                    pitch_deg=math.degrees(rec.tilt.pitch), steps=list(rec.steps))
                 prev = truth
         if out.exists():
+            # keep what others store beside the data (the regression expectation)
+            for extra in out.iterdir():
+                if extra.name not in ("meta.json", "frames.jsonl", "frames"):
+                    shutil.move(str(extra), str(target / extra.name))
             shutil.rmtree(out)
         target.rename(out)
     finally:
