@@ -185,3 +185,18 @@ def test_size_note_for_another_rig_camera(good_file, capsys):
     assert code == 0
     code, out, _ = run(capsys, "calibrate", "--board", BOARD, "--images", str(LEFT), "--out", str(good_file))
     assert code == 0 and "the rig's is 316x208" in out
+
+
+@pytest.mark.parametrize("edit, words", [
+    (lambda t: t.replace("width = 640", 'width = "640"'), "camera.width"),
+    (lambda t: t.replace("rms_px = ", "rms_px = nan #"), "camera.rms_px"),
+    (lambda t: t.replace("format = 1", "format = 7"), "format 7"),
+    (lambda t: t + '\n[plate]\nrvec = [0, 0, 0]\ntvec_mm = [0, 0, 400]\nrms_px = 0.1\nviews = "two"\n', "plate.views"),
+    (lambda t: t + '\n[plate]\nrvec = [0, 0]\ntvec_mm = [0, 0, 400]\nrms_px = 0.1\n', "plate.rvec"),
+    (lambda t: t + '\n[points]\nmodel = "spline"\n', "points.model"),
+])
+def test_bad_fields_are_one_line(good_file, capsys, tmp_path, edit, words):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(edit(good_file.read_text()))
+    line = one_line_error(*run(capsys, "calibration", "show", str(bad))[::2])
+    assert words in line

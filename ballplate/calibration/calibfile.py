@@ -191,8 +191,9 @@ def _num(sec: dict, key: str, where: str) -> float:
 
 def _int(sec: dict, key: str, where: str, positive: bool = True) -> int:
     v = sec.get(key)
-    if isinstance(v, bool) or not isinstance(v, int) or (positive and v <= 0):
-        raise CalibrationError(f"{where}.{key}: expected a positive integer, got {v!r}")
+    if isinstance(v, bool) or not isinstance(v, int) or v < 0 or (positive and v == 0):
+        kind = "a positive" if positive else "a non-negative"
+        raise CalibrationError(f"{where}.{key}: expected {kind} integer, got {v!r}")
     return v
 
 
@@ -238,9 +239,10 @@ def _parse(data: dict) -> CalibrationData:
                    ("rvec", "tvec_mm", "rms_px", "views", "board_offset_mm", "board_thickness_mm")}
         out.plate = PlateSection(_array(plate, "rvec", "plate", (3,)),
                                  _array(plate, "tvec_mm", "plate", (3,)) / 1000.0,
-                                 _num(plate, "rms_px", "plate"), int(plate.get("views", 1)),
-                                 tuple(_array({"o": off}, "o", "plate.board_offset_mm", (2,))),
-                                 float(plate.get("board_thickness_mm", 0.0)), derived)
+                                 _num(plate, "rms_px", "plate"), _int({"views": 1, **plate}, "views", "plate"),
+                                 tuple(_array({"board_offset_mm": off}, "board_offset_mm", "plate", (2,))),
+                                 _num({"board_thickness_mm": 0.0, **plate}, "board_thickness_mm", "plate"),
+                                 derived)
         if out.plate.tvec[2] <= 0:
             raise CalibrationError("plate.tvec_mm: the plate must be in front of the camera (z > 0)")
     pts = _table(data, "points")
@@ -253,7 +255,8 @@ def _parse(data: dict) -> CalibrationData:
                                    tuple(_array(pts, "centre_px", "points", (2,))),
                                    _num(pts, "rms_mm", "points"), _num(pts, "max_mm", "points"),
                                    _int(pts, "marks", "points"),
-                                   int(pts.get("width", 0)), int(pts.get("height", 0)))
+                                   _int({"width": 0, **pts}, "width", "points", positive=False),
+                                   _int({"height": 0, **pts}, "height", "points", positive=False))
     if out.camera is None and out.points is None:
         raise CalibrationError("neither a [camera] nor a [points] section")
     return out
