@@ -106,58 +106,63 @@ class CoreRig:
         except Exception:
             pass
 
+    def _handle(self):
+        if not self._h:
+            raise DeviceError("the firmware core was closed")
+        return self._h
+
     def rx(self, data: bytes) -> None:
         if data:
-            self._lib.bp_rig_rx(self._h, data, len(data))
+            self._lib.bp_rig_rx(self._handle(), data, len(data))
 
     def tx(self, max_bytes: int = 4096) -> bytes:
-        n = self._lib.bp_rig_tx(self._h, self._buf, min(max_bytes, len(self._buf)))
+        n = self._lib.bp_rig_tx(self._handle(), self._buf, min(max_bytes, len(self._buf)))
         return self._buf.raw[:n]
 
     def advance(self, dt_us: int) -> None:
-        self._lib.bp_rig_advance(self._h, int(dt_us))
+        self._lib.bp_rig_advance(self._handle(), int(dt_us))
 
     @property
     def time_us(self) -> int:
-        return self._lib.bp_rig_time_us(self._h)
+        return self._lib.bp_rig_time_us(self._handle())
 
     @property
     def state(self) -> int:
-        return self._lib.bp_rig_state(self._h)
+        return self._lib.bp_rig_state(self._handle())
 
     @property
     def reason(self) -> int:
-        return self._lib.bp_rig_reason(self._h)
+        return self._lib.bp_rig_reason(self._handle())
 
     @property
     def drivers_enabled(self) -> bool:
-        return bool(self._lib.bp_rig_drivers(self._h))
+        return bool(self._lib.bp_rig_drivers(self._handle()))
 
     @property
     def tx_drops(self) -> int:
-        return self._lib.bp_rig_tx_drops(self._h)
+        return self._lib.bp_rig_tx_drops(self._handle())
 
     def positions(self) -> tuple[int, int, int]:
-        self._lib.bp_rig_positions(self._h, self._i32)
+        self._lib.bp_rig_positions(self._handle(), self._i32)
         return tuple(self._i32)
 
     def targets(self) -> tuple[int, int, int]:
-        self._lib.bp_rig_targets(self._h, self._i32)
+        self._lib.bp_rig_targets(self._handle(), self._i32)
         return tuple(self._i32)
 
     def pixy_frame(self, blocks) -> None:
         """A new camera frame: blocks as (signature, x, y, width, height, angle, index, age)."""
         flat = [int(v) for b in blocks for v in b]
         arr = (ctypes.c_int32 * max(len(flat), 1))(*flat)
-        self._lib.bp_rig_pixy_frame(self._h, arr, len(flat) // 8)
+        self._lib.bp_rig_pixy_frame(self._handle(), arr, len(flat) // 8)
 
     def pixy_corrupt_next(self) -> None:
-        self._lib.bp_rig_pixy_corrupt_next(self._h)
+        self._lib.bp_rig_pixy_corrupt_next(self._handle())
 
     def events(self) -> list[tuple[int, int, int]]:
         """State changes since the last call: (t_us, state, reason)."""
         out = []
         t, s, r = ctypes.c_uint32(), ctypes.c_uint8(), ctypes.c_uint8()
-        while self._lib.bp_rig_next_event(self._h, ctypes.byref(t), ctypes.byref(s), ctypes.byref(r)):
+        while self._lib.bp_rig_next_event(self._handle(), ctypes.byref(t), ctypes.byref(s), ctypes.byref(r)):
             out.append((t.value, s.value, r.value))
         return out

@@ -47,6 +47,7 @@ class VirtualFirmware:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._t0 = 0.0
+        self._final_time: float | None = None
         self._credit = 0.0
         self._pending = b""
         self.error: BaseException | None = None
@@ -110,7 +111,8 @@ class VirtualFirmware:
             self._thread.join(timeout=2.0)
         with self._lock:
             self._close_pty()
-        self.core.close()
+            self._final_time = self.now()
+            self.core.close()
         if self._tmpdir:
             try:
                 os.rmdir(self._tmpdir)
@@ -125,6 +127,8 @@ class VirtualFirmware:
 
     def now(self) -> float:
         """Virtual rig time (s) = the firmware's clock."""
+        if self._final_time is not None:
+            return self._final_time
         return self.core.time_us * 1e-6
 
     def _run(self) -> None:

@@ -1,0 +1,55 @@
+"""``ballplate sim-rig``: a virtual rig on a pseudo-terminal, running the firmware's own C++ core.
+
+Point ``ballplate balance --live --port PATH`` (or any FirmwareLink) at the printed path.
+"""
+
+from __future__ import annotations
+
+
+def register(sub, common) -> None:
+    p = sub.add_parser("sim-rig", parents=[common],
+                       help="virtual rig: the firmware core + simulated plant and Pixy2 on a pty")
+    p.add_argument("--link", default=None, metavar="PATH",
+                   help="create the pty as this symlink (default: a temporary path, printed)")
+    p.add_argument("--seed", type=int, default=0, help="plant and camera seed (default 0)")
+    p.add_argument("--start-x-mm", type=float, default=100.0, help="ball start x (default 100)")
+    p.add_argument("--start-y-mm", type=float, default=0.0, help="ball start y (default 0)")
+    p.add_argument("--baud", type=int, default=115200, help="UART rate the board's bytes leave at")
+    p.add_argument("--duration", type=float, default=0.0, metavar="S",
+                   help="stop after S seconds (default: run until Ctrl-C)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import time
+
+    from ..config import load_rig
+    from ..errors import ConfigError
+    from ..link import protocol_table as T
+    from ..link.virtual_rig import VirtualRig
+
+    if args.baud <= 0:
+        raise ConfigError(f"--baud: must be positive, got {args.baud}")
+    if args.duration < 0:
+        raise ConfigError(f"--duration: must not be negative, got {args.duration}")
+    rig = load_rig(args.rig)
+    vr = VirtualRig(rig, seed=args.seed, start_xy=(args.start_x_mm / 1000, args.start_y_mm / 1000),
+                    path=args.link, baud=args.baud)
+    vr.start()
+    print(f"sim-rig: firmware core (protocol v{T.PROTOCOL_VERSION}, table 0x{T.TABLE_HASH:08x}) "
+          f"on {vr.path}", flush=True)
+    print(f"pty {vr.path}", flush=True)
+    t0 = time.monotonic()
+    try:
+        while not args.duration or time.monotonic() - t0 < args.duration:
+            time.sleep(0.05)
+            if vr.vf.error is not None:
+                raise vr.vf.error
+    except KeyboardInterrupt:
+        pass
+    finally:
+        vr.stop()
+    s = vr.sim.state
+    print(f"sim-rig: stopped at {vr.vf.now():.3f} s; {vr.frames} camera frames; ball "
+          f"{'lost' if s.lost else f'at ({s.x * 1000:.1f}, {s.y * 1000:.1f}) mm'}", flush=True)
+    return 0

@@ -1,0 +1,104 @@
+"""``ballplate sim-rig``: the virtual rig on a pty; kill the host mid-run and it holds."""
+
+import re
+import select
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from ballplate.camera_model import PinholeCamera, plate_to_pixel
+from ballplate.config import load_rig
+from ballplate.link.devices import FirmwareActuator, FirmwareBlockSource
+from ballplate.link.link import FirmwareLink
+from ballplate.link.virtual_rig import VirtualRig, format_event
+
+HOST = """
+import sys, time
+import numpy as np
+
+from ballplate.camera_model import PinholeCamera, plate_to_pixel
+from ballplate.config import load_rig
+from ballplate.link.link import FirmwareLink
+from ballplate.link.devices import FirmwareActuator
+link = FirmwareLink(sys.argv[1]).open()
+act = FirmwareActuator(link, load_rig()).open()
+print("streaming", flush=True)
+while True:
+    act.send([h + 100 for h in act.home_steps])
+    time.sleep(1 / 60)
+"""
+
+
+def _lines_until(proc, pattern, timeout):
+    """Read proc's stdout lines until one matches; returns (line, wall time it was read)."""
+    end = time.monotonic() + timeout
+    seen = []
+    while time.monotonic() < end:
+        ready, _, _ = select.select([proc.stdout], [], [], 0.01)
+        if ready:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            seen.append(line)
+            if re.search(pattern, line):
+                return line.strip(), time.monotonic()
+    raise AssertionError(f"no line matching {pattern!r} in {seen}")
+
+
+def test_killed_host_makes_the_virtual_rig_hold_within_250ms(tmp_path):
+    path = str(tmp_path / "ttyBP")
+    rig = subprocess.Popen([sys.executable, "-m", "ballplate", "sim-rig", "--link", path,
+                            "--duration", "20"], stdout=subprocess.PIPE, text=True, bufsize=1)
+    host = None
+    try:
+        _lines_until(rig, r"^pty ", 10)
+        host = subprocess.Popen([sys.executable, "-c", HOST, path], stdout=subprocess.PIPE,
+                                text=True)
+        _lines_until(rig, r"^\d+\.\d{3} RUNNING enabled$", 10)
+        _lines_until(host, r"streaming", 10)
+        time.sleep(0.5)
+        host.send_signal(signal.SIGKILL)
+        t_kill = time.monotonic()
+        host.wait()
+        line, t_line = _lines_until(rig, r"HOLD", 5)
+        assert re.fullmatch(r"\d+\.\d{3} HOLD watchdog", line)
+        # the last command left the host up to 1/60 s before the kill; the line is printed
+        # at once; scheduling on a loaded machine adds a little
+        assert t_line - t_kill <= 0.250 + 0.030, t_line - t_kill
+    finally:
+        if host and host.poll() is None:
+            host.kill()
+        rig.send_signal(signal.SIGINT)
+        rig.wait(timeout=10)
+
+
+def test_virtual_rig_forwards_the_simulated_camera(tmp_path):
+    import io
+
+    out = io.StringIO()
+    with VirtualRig(load_rig(), start_xy=(0.05, -0.03), path=str(tmp_path / "tty"), out=out) as vr:
+        with FirmwareLink(vr.path) as link:
+            act = FirmwareActuator(link, load_rig()).open()
+            src = FirmwareBlockSource(link).open()
+            obs = []
+            for _ in range(30):
+                obs.append(src.read())
+                act.send(act.home_steps)
+            # the plant follows the firmware's steps: level plate at home
+            assert vr.last_positions == tuple(act.home_steps)
+    seen = [o for o in obs if o.pixel is not None]
+    assert len(seen) >= 25
+    u, v = seen[-1].pixel
+    # where the camera model puts the ball (lifted by its radius), at the level home pose
+    rig = load_rig()
+    expect = plate_to_pixel(PinholeCamera.nominal(rig), rig, np.array([[0.05, -0.03]]),
+                            (rig.geometry.home_height, 0.0, 0.0), lift=rig.ball.radius)[0]
+    assert abs(u - expect[0]) <= 2 and abs(v - expect[1]) <= 2
+    assert "RUNNING enabled" in out.getvalue()
+
+
+def test_event_format():
+    assert format_event(12.3456, 3, 24) == "12.346 HOLD watchdog"
