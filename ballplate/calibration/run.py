@@ -136,6 +136,10 @@ def run_board(spec: BoardSpec, views=None, views_label: str = "", plate_views=No
                     "kept the old file (use --force to replace it)")
         data.camera = cam
         data.source = views_label
+        pts = data.points
+        if pts is not None and pts.width and (pts.width, pts.height) != (cam.width, cam.height):
+            notes.append(f"dropped the old [points] fit (made for {pts.width}x{pts.height})")
+            data.points = None
         if data.plate is not None and plate_views is None:
             notes.append("dropped the old [plate] pose (solved with the old intrinsics); "
                          "run again with --plate-images")

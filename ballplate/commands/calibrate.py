@@ -96,8 +96,13 @@ def _run_board(args, rig, out) -> int:
 
         if args.views < 4:
             raise CalibrationError("--views: need at least 4")
-        views = list(camera_views(args.camera, args.views,
-                                  lambda f: isinstance(detect(spec, f), Detection)))
+        import sys
+
+        from tqdm import tqdm
+
+        frames = camera_views(args.camera, args.views, lambda f: isinstance(detect(spec, f), Detection))
+        views = list(tqdm(frames, total=args.views, desc="capturing (move the board)", unit="view",
+                          file=sys.stderr, disable=not sys.stderr.isatty(), leave=False))
         label = f"camera {args.camera}"
     plate = plate_label = None
     if args.plate_images:
