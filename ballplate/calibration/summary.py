@@ -37,6 +37,8 @@ def summarize(data: CalibrationData, path: Path | None = None) -> str:
                          f"plate +x at {dv.get('plate_x_image_deg', float('nan')):.2f} deg in the image, "
                          f"axis swap {'yes' if dv.get('axis_swap') else 'no'}, "
                          f"{dv.get('mm_per_px', float('nan')):.4f} mm/px at the ball centre")
+            lines.append("    (the paper's sketch hard-codes the centre (158, 104) px, ball x = Pixy y, and "
+                         f"{2 * 240 / 208:.3f} / {2 * 240 / 316:.3f} mm/px along x / y)")
     q = data.points
     if q is None:
         lines.append("  point calibration: none")
