@@ -63,13 +63,15 @@ def actuator_delay(rig: RigConfig, dt: float) -> float:
     """Typical lag (s) between a tilt target and the plate reaching it while it moves smoothly.
 
     A stepper that re-plans to stop at each new target trails a moving target
-    by about half a period plus half the time to cover one period's worth of
-    motion at full acceleration; calibrated against the simulator's stepper
-    model (1 frame at 30000 steps/s^2 and 60 Hz, 2-3 at 3500 steps/s^2 and 50 Hz).
+    by about half a period plus a term that grows as its acceleration limit
+    shrinks: the time to cover one period's worth of motion (at a third of the
+    rate limit) at full acceleration, halved. Calibrated against the
+    simulator's stepper model: 1 period at 30000 steps/s^2 and 60 Hz, 3 at
+    3500 steps/s^2 and 50 Hz (the lag of a sinusoidal tilt command, measured).
     """
     _, rate, acc = tilt_limits(rig)
     typical = 0.3 * rate * dt  # rad moved in one period at a third of the rate limit
-    return 0.5 * dt + 0.5 * math.sqrt(typical / acc) * 2.0
+    return 0.5 * dt + 0.5 * math.sqrt(typical / acc)
 
 
 def axis_model(dt: float, delay_steps: int, integral: bool) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -114,18 +116,20 @@ def axis_model(dt: float, delay_steps: int, integral: bool) -> tuple[np.ndarray,
 
 
 LQR_PARAMS = (
-    Param("pos_mm", 23.0, "Bryson weight: position error that costs one unit", 0.01, 1e4, "mm"),
-    Param("vel_mm_s", 80.0, "Bryson weight: velocity error", 0.1, 1e5, "mm/s"),
-    Param("tilt_frac", 0.8, "Bryson weight: tilt, as a fraction of the tilt limit", 0.01, 10.0),
+    Param("pos_mm", 9.15, "Bryson weight: position error that costs one unit", 0.01, 1e4, "mm"),
+    Param("vel_mm_s", 50.6, "Bryson weight: velocity error", 0.1, 1e5, "mm/s"),
+    Param("tilt_frac", 0.733, "Bryson weight: tilt, as a fraction of the tilt limit", 0.01, 10.0),
     Param("rate_frac", 1.0, "Bryson weight: tilt rate, as a fraction of the rig's rate limit", 0.001, 100.0),
-    Param("accel_frac", 0.55, "Bryson weight: tilt acceleration (the input), fraction of the stepper's",
+    Param("accel_frac", 0.159, "Bryson weight: tilt acceleration (the input), fraction of the stepper's",
           0.001, 100.0),
-    Param("int_mm_s", 80.0, "Bryson weight: integral of position error (0 = no integral)", 0.0, 1e5, "mm s"),
+    Param("int_mm_s", 100.0, "Bryson weight: integral of position error (0 = no integral)", 0.0, 1e5, "mm s"),
     Param("int_band_mm", 15.0, "integrate only while the position error is inside this band", 0.0, 1e4, "mm"),
     Param("delay_s", -1.0, "actuator lag modelled as delay (-1: from the stepper profile)", -1.0, 1.0, "s"),
     Param("accel_margin", 0.9, "fraction of the stepper's tilt acceleration the output may use", 0.05, 1.0),
     Param("rate_margin", 0.9, "fraction of the tilt rate limit the output may use", 0.05, 1.0),
     Param("feedforward", 1.0, "weight of the reference velocity/acceleration feed-forward", 0.0, 1.0),
+    Param("rolling_ff", 1.0, "feed-forward of the rig's rolling resistance along the reference motion",
+          0.0, 3.0),
 )
 
 
@@ -183,11 +187,40 @@ class LQR(Controller):
             return
         n = len(self.K)
         self.x_int = [np.zeros(n), np.zeros(n)]  # per axis: internal states (buffer, c, cd, z)
-        self.prev_ref_a = None
+        self.ref_hist: list[tuple[float, float, float]] = []  # the last three (t, ax, ay)
+        self.t_prev: float | None = None
+
+    def _reference_derivatives(self, t: float, ref: Reference) -> tuple[float, float, float, float]:
+        """Jerk and snap of the reference, by backward differences of its acceleration.
+
+        The tilt chain needs them as feed-forward: a circle's acceleration
+        vector rotates, and without its second derivative the LQR would have
+        to produce the tilt acceleration from a standing error.
+        """
+        h = self.ref_hist
+        h.append((t, ref.ax, ref.ay))
+        if len(h) > 3:
+            del h[0]
+        if len(h) < 3:
+            return 0.0, 0.0, 0.0, 0.0
+        (t2, a2x, a2y), (t1, a1x, a1y), (t0, a0x, a0y) = h
+        h1, h2 = t0 - t1, t1 - t2
+        if h1 <= 0 or h2 <= 0:
+            return 0.0, 0.0, 0.0, 0.0
+        # second-order backward differences on an uneven grid (the loop may skip frames)
+        d1x, d1y = (a0x - a1x) / h1, (a0y - a1y) / h1
+        d2x, d2y = (a1x - a2x) / h2, (a1y - a2y) / h2
+        sx = 2.0 * (d1x - d2x) / (h1 + h2)
+        sy = 2.0 * (d1y - d2y) / (h1 + h2)
+        jx = d1x + 0.5 * h1 * sx
+        jy = d1y + 0.5 * h1 * sy
+        if abs(jx) > self.cd_max or abs(jy) > self.cd_max or abs(sx) > self.w_max or abs(sy) > self.w_max:
+            return 0.0, 0.0, 0.0, 0.0  # a jump in the reference, not a smooth pattern
+        return jx, jy, sx, sy
 
     def _axis(self, i: int, pos: float, vel: float, r_p: float, r_v: float, r_a: float,
-              r_j: float) -> float:
-        """One axis: update the internal chain, return the new commanded ball acceleration."""
+              r_j: float, r_s: float, h: float) -> float:
+        """One axis: update the internal chain over h seconds, return the new commanded acceleration."""
         idx = self.idx
         x = self.x_int[i]
         dt = self.dt
@@ -201,11 +234,11 @@ class LQR(Controller):
             e[idx[f"b{j}"]] -= ff * (r_a + j * dt * r_j)
         e[idx["c"]] -= ff * (r_a + nb * dt * r_j)
         e[idx["cd"]] -= ff * r_j
-        w = -float(self.K @ e)
+        w = ff * r_s - float(self.K @ e)
         w = max(-self.w_max, min(self.w_max, w))
         c, cd = x[idx["c"]], x[idx["cd"]]
-        cd_new = max(-self.cd_max, min(self.cd_max, cd + dt * w))
-        c_new = c + 0.5 * dt * (cd + cd_new)
+        cd_new = max(-self.cd_max, min(self.cd_max, cd + h * w))
+        c_new = c + 0.5 * h * (cd + cd_new)
         if abs(c_new) > self.c_max:
             c_new = math.copysign(self.c_max, c_new)
             cd_new = 0.0
@@ -217,24 +250,28 @@ class LQR(Controller):
         near = abs(pos - r_p) <= self.p["int_band_mm"] / 1000.0
         if self.integral and near and not (saturated and (pos - r_p) * w < 0):
             zmax = self.c_max / max(abs(self.K[idx["z"]]), 1e-9) * 1e3
-            x[idx["z"]] = max(-zmax, min(zmax, x[idx["z"]] + dt * (pos - r_p)))
+            x[idx["z"]] = max(-zmax, min(zmax, x[idx["z"]] + h * (pos - r_p)))
         x[idx["c"]] = c_new
         x[idx["cd"]] = cd_new
         return c_new
 
     def update(self, t: float, state: BallState, ref: Reference) -> TiltCommand:
-        if self.prev_ref_a is None:
-            jx = jy = 0.0
-        else:
-            jx = (ref.ax - self.prev_ref_a[0]) / self.dt
-            jy = (ref.ay - self.prev_ref_a[1]) / self.dt
-        self.prev_ref_a = (ref.ax, ref.ay)
+        h = self.dt if self.t_prev is None else min(max(t - self.t_prev, 0.25 * self.dt), 4.0 * self.dt)
+        self.t_prev = t
+        jx, jy, sx, sy = self._reference_derivatives(t, ref)
+        # Rolling resistance decelerates a moving ball by mu g k: push along the planned motion.
+        speed = math.hypot(ref.vx, ref.vy)
+        rax, ray = ref.ax, ref.ay
+        if speed > 1e-3 and self.p["rolling_ff"] > 0:
+            drag = self.p["rolling_ff"] * self.rig.ball.rolling_resistance * self.kg
+            rax += drag * ref.vx / speed
+            ray += drag * ref.vy / speed
         if state.valid:
             px, py, vx, vy = state.x, state.y, state.vx, state.vy
         else:  # no ball: hold as if it sat on the reference, which brings the plate level
             px, py, vx, vy = ref.x, ref.y, ref.vx, ref.vy
-        ax = self._axis(0, px, vx, ref.x, ref.vx, ref.ax, jx)
-        ay = self._axis(1, py, vy, ref.y, ref.vy, ref.ay, jy)
+        ax = self._axis(0, px, vx, ref.x, ref.vx, rax, jx, sx, h)
+        ay = self._axis(1, py, vy, ref.y, ref.vy, ray, jy, sy, h)
         return accel_to_tilt(ax, ay, self.rig, self.max_tilt)
 
     def describe(self) -> dict:
