@@ -95,30 +95,30 @@ class FastKinematics:
             q1 += m[3] * d0 + m[4] * d1 + m[5] * d2
             q2 += m[6] * d0 + m[7] * d1 + m[8] * d2
         ik_jac, inverse3 = self.ik_jac, self.inverse3
-        base = tuple(guess)  # last iterate known to be inside the workspace
+        try:
+            th, jac = ik_jac(q0, q1, q2)
+        except WorkspaceError:
+            # the predicted first step left the workspace: start from the guess itself
+            q0, q1, q2 = guess
+            th, jac = ik_jac(q0, q1, q2)
         for _ in range(max_iter):
-            try:
-                th, jac = ik_jac(q0, q1, q2)
-            except WorkspaceError:
-                # a long step left the workspace (near a fully stretched leg): halve it
-                for _ in range(40):
-                    q0, q1, q2 = ((a + b) * 0.5 for a, b in zip(base, (q0, q1, q2)))
-                    try:
-                        th, jac = ik_jac(q0, q1, q2)
-                        break
-                    except WorkspaceError:
-                        continue
-                else:
-                    raise
-            base = (q0, q1, q2)
             m = inverse3(jac)
             d0, d1, d2 = t0 - th[0], t1 - th[1], t2 - th[2]
             s0 = m[0] * d0 + m[1] * d1 + m[2] * d2
             s1 = m[3] * d0 + m[4] * d1 + m[5] * d2
             s2 = m[6] * d0 + m[7] * d1 + m[8] * d2
-            q0 += s0
-            q1 += s1
-            q2 += s2
+            # damped step: halve it while the trial pose leaves the workspace
+            # (a long step near a fully stretched leg)
+            for _ in range(40):
+                try:
+                    th_new, jac_new = ik_jac(q0 + s0, q1 + s1, q2 + s2)
+                    break
+                except WorkspaceError:
+                    s0, s1, s2 = s0 * 0.5, s1 * 0.5, s2 * 0.5
+            else:
+                raise WorkspaceError("simulated forward kinematics left the workspace")
+            q0, q1, q2 = q0 + s0, q1 + s1, q2 + s2
+            th, jac = th_new, jac_new
             if abs(s0) + abs(s1) + abs(s2) < tol:
                 # quadratic convergence: the error left is about tol^2
                 return (q0, q1, q2), m
