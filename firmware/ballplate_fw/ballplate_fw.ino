@@ -40,17 +40,22 @@ static volatile uint16_t isr_cycles_max = 0;
 // Step timer: Timer1 in CTC mode, prescaler 8, 16 MHz / 8 / 100 = 20 kHz.
 #if defined(BP_PROFILE) && defined(__AVR_ATmega328P__)
 // A0 (PC0) is high while the step ISR runs: simavr's harness times it (bp_simavr --profile C0).
+// A1 (PC1) is high while fw.poll() runs (--profile C1).
 #define BP_PROFILE_BEGIN PORTC |= _BV(0)
 #define BP_PROFILE_END PORTC &= static_cast<uint8_t>(~_BV(0))
+#define BP_POLL_BEGIN PORTC |= _BV(1)
+#define BP_POLL_END PORTC &= static_cast<uint8_t>(~_BV(1))
 #else
 #define BP_PROFILE_BEGIN do {} while (0)
 #define BP_PROFILE_END do {} while (0)
+#define BP_POLL_BEGIN do {} while (0)
+#define BP_POLL_END do {} while (0)
 #endif
 static uint8_t last_dirs = 0xff;
 
 static void start_step_timer() {
 #if defined(BP_PROFILE) && defined(__AVR_ATmega328P__)
-  DDRC |= _BV(0);
+  DDRC |= _BV(0) | _BV(1);
 #endif
   noInterrupts();
   TCCR1A = 0;
@@ -158,7 +163,9 @@ void loop() {
   const uint32_t t0 = micros();
   uint8_t budget = 64;  // bytes per pass, so a flood cannot starve the planner
   while (budget-- && Serial.available() > 0) fw.on_rx_byte(static_cast<uint8_t>(Serial.read()), micros());
+  BP_POLL_BEGIN;
   fw.poll(micros());
+  BP_POLL_END;
   int room = Serial.availableForWrite();
   if (room > 0) {
     uint8_t buf[64];

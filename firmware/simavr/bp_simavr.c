@@ -1,6 +1,7 @@
 /* Run the AVR firmware image in simavr with its UART on a pseudo-terminal, in real time.
  *
  *   bp_simavr IMAGE.elf [--mcu atmega328p] [--freq 16000000] [--link PATH] [--seconds S]
+ *             [--profile C0 [--profile C1]]
  *
  * Prints "pty PATH" once the terminal exists (PATH is --link, a symlink, when given),
  * then bridges bytes both ways at 115200 baud (one received byte every 10 bit times,
@@ -42,22 +43,30 @@ static void on_xoff(struct avr_irq_t* irq, uint32_t value, void* param) {
   (void)irq; (void)value; (void)param;
   xoff = 1;
 }
-/* --profile PORT BIT: time the high pulses of a pin (the firmware raises A0 in its step ISR) */
+/* --profile PORTBIT (repeatable, up to 4): time the high pulses of a pin; the profile build of
+ * the firmware raises A0 (C0) in its step ISR and A1 (C1) while its main loop polls the core. */
+#define MAX_PROF 4
 static avr_t* g_avr = NULL;
-static avr_cycle_count_t prof_rise = 0, prof_sum = 0, prof_max = 0, prof_first = 0, prof_last = 0;
-static unsigned long prof_n = 0;
+struct prof {
+  char port;
+  int bit;
+  avr_cycle_count_t rise, sum, max, first, last;
+  unsigned long n;
+};
+static struct prof profs[MAX_PROF];
+static int n_profs = 0;
 static void on_profile_pin(struct avr_irq_t* irq, uint32_t value, void* param) {
   (void)irq;
-  (void)param;
+  struct prof* p = (struct prof*)param;
   if (value) {
-    prof_rise = g_avr->cycle;
-    if (!prof_first) prof_first = prof_rise;
-    prof_last = prof_rise;
-  } else if (prof_rise) {
-    avr_cycle_count_t d = g_avr->cycle - prof_rise;
-    prof_sum += d;
-    if (d > prof_max) prof_max = d;
-    ++prof_n;
+    p->rise = g_avr->cycle;
+    if (!p->first) p->first = p->rise;
+    p->last = p->rise;
+  } else if (p->rise) {
+    avr_cycle_count_t d = g_avr->cycle - p->rise;
+    p->sum += d;
+    if (d > p->max) p->max = d;
+    ++p->n;
   }
 }
 
@@ -78,16 +87,16 @@ int main(int argc, char** argv) {
   const char* link = NULL;
   unsigned long freq = 16000000UL;
   double seconds = 0;
-  char prof_port = 0;
-  int prof_bit = 0;
   for (int i = 1; i < argc; ++i) {
     if (!strcmp(argv[i], "--mcu") && i + 1 < argc) mcu = argv[++i];
     else if (!strcmp(argv[i], "--freq") && i + 1 < argc) freq = strtoul(argv[++i], NULL, 10);
     else if (!strcmp(argv[i], "--link") && i + 1 < argc) link = argv[++i];
     else if (!strcmp(argv[i], "--seconds") && i + 1 < argc) seconds = atof(argv[++i]);
-    else if (!strcmp(argv[i], "--profile") && i + 1 < argc) {
-      prof_port = argv[++i][0];
-      prof_bit = atoi(argv[i] + 1);
+    else if (!strcmp(argv[i], "--profile") && i + 1 < argc && n_profs < MAX_PROF) {
+      ++i;
+      profs[n_profs].port = argv[i][0];
+      profs[n_profs].bit = atoi(argv[i] + 1);
+      ++n_profs;
     }
     else image = argv[i];
   }
@@ -150,9 +159,9 @@ int main(int argc, char** argv) {
   avr_irq_register_notify(avr_io_getirq(avr, ioctl_uart, UART_IRQ_OUT_XON), on_xon, NULL);
   avr_irq_register_notify(avr_io_getirq(avr, ioctl_uart, UART_IRQ_OUT_XOFF), on_xoff, NULL);
   g_avr = avr;
-  if (prof_port) {
-    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(prof_port), prof_bit),
-                            on_profile_pin, NULL);
+  for (int k = 0; k < n_profs; ++k) {
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(profs[k].port), profs[k].bit),
+                            on_profile_pin, &profs[k]);
   }
   signal(SIGINT, on_signal);
   signal(SIGTERM, on_signal);
@@ -184,10 +193,12 @@ int main(int argc, char** argv) {
   const double sim_t = (double)avr->cycle / (double)freq;
   fprintf(stderr, "bp_simavr: %.3f s simulated in %.3f s wall, %llu cycles, state %d\n", sim_t,
           wall() - t0, (unsigned long long)avr->cycle, state);
-  if (prof_port && prof_n > 1) {
+  for (int k = 0; k < n_profs; ++k) {
+    const struct prof* p = &profs[k];
+    if (p->n < 2) continue;
     fprintf(stderr, "bp_simavr: profile %c%d: %lu pulses, mean %.1f cycles, max %llu cycles, "
-            "period %.1f cycles\n", prof_port, prof_bit, prof_n, (double)prof_sum / prof_n,
-            (unsigned long long)prof_max, (double)(prof_last - prof_first) / (prof_n - 1));
+            "period %.1f cycles\n", p->port, p->bit, p->n, (double)p->sum / p->n,
+            (unsigned long long)p->max, (double)(p->last - p->first) / (p->n - 1));
   }
   if (link) unlink(link);
   return state == cpu_Crashed ? 1 : 0;
