@@ -1,7 +1,9 @@
 """``balance --live``: the same loop against the real rig (or ``ballplate sim-rig``).
 
-Connects and identifies the firmware, configures its limits and home, enables
-the motors, and runs :class:`ballplate.loop.BalanceLoop` on blocks forwarded by
+Connects and identifies the firmware, opens the camera and the loggers, then
+configures its limits and home, enables the motors, levels the plate and at once
+runs (nothing slow may sit between enabling and the first target: the
+firmware's 250 ms watchdog would hold the plate), and runs :class:`ballplate.loop.BalanceLoop` on blocks forwarded by
 the firmware (or a Pixy2 on its own port, or an OpenCV camera with the
 tracker). Without a calibration it refuses to start unless ``--uncalibrated``
 is given. Ctrl-C levels the plate and de-energises the motors before exiting.
@@ -68,6 +70,7 @@ class StatusLine:
 
     def __init__(self, stream=sys.stderr):
         self.stream = stream
+        self.enabled = hasattr(stream, "isatty") and stream.isatty()
         self.last = 0.0
         self.frames = 0
         self.detected = 0
@@ -76,7 +79,7 @@ class StatusLine:
         self.frames += 1
         self.detected += rec.detected
         now = time.monotonic()
-        if now - self.last < 0.125:
+        if not self.enabled or now - self.last < 0.125:
             return
         self.last = now
         tilt = math.degrees(math.hypot(rec.tilt.roll, rec.tilt.pitch))
@@ -87,6 +90,8 @@ class StatusLine:
         self.stream.flush()
 
     def done(self) -> None:
+        if not self.enabled:
+            return
         self.stream.write("\n")
         self.stream.flush()
 
@@ -95,6 +100,7 @@ def run_live_command(rig: RigConfig, args) -> int:
     from .commands.balance import parse_params
     from .control.registry import make_controller
     from .link.devices import FirmwareActuator, FirmwareBlockSource
+    from .link import protocol_table as T
     from .link.link import FirmwareLink
     from .loop import BalanceLoop, ThreadedSink, make_estimator
     from .runs import build_trajectory, close_rerun, open_rerun, summary_lines, write_json_atomic
@@ -123,9 +129,6 @@ def run_live_command(rig: RigConfig, args) -> int:
         ident = link.identity or {}
         print(f"firmware: protocol {ident.get('protocol_version')}, board {ident.get('board')}, "
               f"state {link.state_name}")
-        actuator.open()
-        print("homing: levelling the plate")
-        actuator.level()
         latency = rig.camera.latency_frames * rig.camera.frame_period
         tracker = None
         if use_fw_blocks:
@@ -133,7 +136,7 @@ def run_live_command(rig: RigConfig, args) -> int:
         elif args.pixy2 is not None:
             from .vision.pixy2_source import make_pixy2_source
 
-            inner = make_pixy2_source(args.pixy2, 19200 if args.baud == 115200 else args.baud, 1)
+            inner = make_pixy2_source(args.pixy2, args.pixy2_baud, 1)
             inner.open()
         else:
             from .vision.signatures import parse_signature
@@ -154,13 +157,26 @@ def run_live_command(rig: RigConfig, args) -> int:
             from .recording_sink import DatasetSink
 
             sinks.append(ThreadedSink(DatasetSink(args.record, rig, source="live")))
+        actuator.open()
+        print("homing: levelling the plate")
+        actuator.level()
+        if use_fw_blocks:  # frames that queued up while homing are stale
+            with link.blocks_cv:
+                link.blocks.clear()
         loop = BalanceLoop(rig, source, mapper, make_estimator(rig, controller), controller, actuator,
                            trajectory, sinks)
         duration = args.duration if args.duration else math.inf
         meta = {"mode": "live", "port": args.port, "rig": rig.name, "controller": name,
                 "mapping": mapping_note}
+        hold = T.BY_STATE_NAME["HOLD"]
+
+        def stop(rec, obs):
+            if link.state == hold:
+                return "firmware entered HOLD (its watchdog saw no command for 250 ms); plate levelled"
+            return None
+
         try:
-            result = loop.run(duration, meta=meta, status=status)
+            result = loop.run(duration, meta=meta, status=status, stop=stop)
         except KeyboardInterrupt:
             interrupted = True
     finally:

@@ -74,7 +74,8 @@ def register(sub, common) -> None:
     live = p.add_argument_group("live rig")
     live.add_argument("--port", help="firmware serial port (or the path sim-rig printed)")
     live.add_argument("--baud", type=int, default=115200)
-    live.add_argument("--pixy2", metavar="PORT", help="read blocks from a Pixy2 on this port instead")
+    live.add_argument("--pixy2", metavar="PORT", help="read blocks from a Pixy2 on this port (or 'usb') instead")
+    live.add_argument("--pixy2-baud", type=int, default=19200, help="the Pixy2 UART rate (its default: 19200)")
     live.add_argument("--camera", type=int, metavar="N", help="use OpenCV camera N with the tracker")
     live.add_argument("--uncalibrated", action="store_true",
                       help="allow running without a calibration (paper's linear mapping)")
