@@ -34,7 +34,7 @@ def rerun_wanted(args) -> bool:
     return bool(args.save or args.spawn or args.connect or args.serve or args.stdout or args.url)
 
 
-def open_rerun(args, application_id: str = "ballplate"):
+def open_rerun(args, application_id: str = "ballplate", blueprint=None):
     """A recording stream for the Rerun flags, or None when none was given."""
     if not rerun_wanted(args):
         return None
@@ -48,7 +48,11 @@ def open_rerun(args, application_id: str = "ballplate"):
                             serve=args.serve, url=args.url, save=args.save, stdout=args.stdout)
     if args.spawn:
         ns.headless = False
-    return rr.script_setup(ns, application_id)
+    if blueprint is None:
+        from .viz import balance_blueprint
+
+        blueprint = balance_blueprint()
+    return rr.script_setup(ns, application_id, default_blueprint=blueprint)
 
 
 def close_rerun(args, recording) -> None:

@@ -141,3 +141,25 @@ class RerunSink(Sink):
         self._log("run/metrics", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN),
                   static=True)
         rr.flush(recording=self.rec) if hasattr(rr, "flush") else None
+
+
+def balance_blueprint():
+    """The default layout: plate from above, the 3D rig, and the time series."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="plate", name="plate (mm, from above)"),
+                rrb.Spatial3DView(origin="rig", name="platform"),
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="series/ball", name="ball (mm)"),
+                rrb.TimeSeriesView(origin="series/ref", name="reference (mm)"),
+                rrb.TimeSeriesView(origin="series/tilt", name="tilt (deg)"),
+                rrb.TimeSeriesView(origin="series/steps", name="step targets"),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=False,
+    )
