@@ -8,7 +8,6 @@ Pixy2 blocks into :class:`~ballplate.observation.Observation` objects.
 
 from __future__ import annotations
 
-import threading
 import time
 
 import numpy as np
@@ -32,7 +31,9 @@ class FirmwareActuator:
     zeroes a freshly booted firmware at the home pose (the paper's rig has no endstops:
     power it up with the plate level), enables the motors and resumes from HOLD.
     After a reconnect the same happens again, except that a firmware found in BOOT
-    (it was reset, the position is lost) is not zeroed: ``send`` then raises.
+    (it was reset, the position is lost) is not zeroed: ``send`` then raises. A HOLD
+    seen while connected (the loop stalled for 250 ms) also makes ``send`` raise; a
+    HOLD from an outage is RESUMEd after the reconnect (``resume_after_reconnect``).
     """
 
     def __init__(self, link: FirmwareLink, rig: RigConfig, *, status_period_ms: int = 16,
@@ -60,7 +61,7 @@ class FirmwareActuator:
         self.sent = 0
         self.dropped = 0
         self.failure: str | None = None
-        self._lock = threading.Lock()
+        self._held: bool | None = None
         link.on_reconnect.append(self._reconnected)
         link.on_event.append(self._event)
 
@@ -85,7 +86,7 @@ class FirmwareActuator:
         link.request("ENABLE", on=1, ok_codes=(0, T.BY_CODE_NAME["IN_HOLD"]))
         if link.state == S["HOLD"] or link.identity and link.identity["state"] == S["HOLD"]:
             link.request("RESUME")
-        self.failure = None
+        self.failure = self._held = None
         return self
 
     def _reconnected(self, link: FirmwareLink) -> None:
@@ -97,6 +98,8 @@ class FirmwareActuator:
         self._configure()
         if state == S["HOLD"] and self.resume_after_reconnect:
             link.request("RESUME")
+            if self._held:
+                self.failure = self._held = None  # the HOLD came from the outage itself
         elif state == S["IDLE"]:
             link.request("ENABLE", on=1)
 
@@ -104,8 +107,12 @@ class FirmwareActuator:
         if ev["state"] in (S["ESTOP"], S["FAULT"]):
             self.failure = (f"firmware entered {T.STATE_NAMES[ev['state']]} "
                             f"({T.CODE_NAMES.get(ev['reason'], ev['reason'])})")
-        elif ev["state"] == S["HOLD"] and not self.resume_after_reconnect:
-            self.failure = "firmware entered HOLD (watchdog): the host was silent for 250 ms"
+        elif ev["state"] == S["HOLD"]:
+            # Seen while connected: the loop itself stalled. Stop the run (the plate is
+            # being levelled); only an outage that a reconnect resumes clears this.
+            self._held = True
+            self.failure = ("firmware entered HOLD (watchdog): the host sent nothing for "
+                            "250 ms; the plate was levelled")
 
     # ------------------------------------------------------------ the loop's side
     def clamp(self, steps) -> np.ndarray:
@@ -121,6 +128,10 @@ class FirmwareActuator:
         if seq is None:
             self.dropped += 1
         return out
+
+    def estop(self) -> None:
+        """Stop stepping at once and de-energise (latched until CLEAR and a new ZERO)."""
+        self.link.request("ESTOP")
 
     def level(self, timeout: float = 5.0) -> None:
         """Drive to the home (level) targets and wait until the firmware reports them reached."""

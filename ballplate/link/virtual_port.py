@@ -41,6 +41,7 @@ class VirtualFirmware:
         self.on_event = on_event
         self.pixy_frames = pixy_frames
         self.period_s = period_s
+        self.max_step_s = 0.010
         self.bytes_out = self.bytes_in = self.write_drops = 0
         self._master = self._slave = -1
         self._lock = threading.Lock()
@@ -166,7 +167,9 @@ class VirtualFirmware:
                 self.bytes_in += len(data)
                 core.rx(self._filter_in(data))
         t_prev = core.time_us
-        core.advance(max(int(dt * 1e6), 1))
+        # A thread starved by the OS freezes the board's clock rather than jumping it: a
+        # jump would fire the watchdog while the host's bytes wait unread in the pty.
+        core.advance(max(int(min(dt, self.max_step_s) * 1e6), 1))
         t = core.time_us * 1e-6
         if self.on_step is not None:
             self.on_step(t, core.positions())
