@@ -69,7 +69,7 @@ def bench_host(seconds: float) -> None:
                 tilt = math.radians(2.0) * math.sin(0.5 * k / 60)
                 sol = kin.solve(rig.geometry.home_height, tilt, -0.5 * tilt)
                 act.send(sol.steps)
-                lat.append(time.perf_counter() - obs.received_t)
+                lat.append(time.perf_counter() - src.t_open - obs.received_t)
                 k += 1
             dt = time.perf_counter() - t0
             s1 = link.stats.as_dict()

@@ -103,3 +103,31 @@ def test_virtual_rig_forwards_the_simulated_camera(tmp_path):
 
 def test_event_format():
     assert format_event(12.3456, 3, 24) == "12.346 HOLD watchdog"
+
+
+def test_the_balance_loop_closes_through_the_firmware(tmp_path):
+    """The lead's BalanceLoop with FirmwareActuator + FirmwareBlockSource against the virtual
+    rig: the ball is brought to the centre and nothing is lost on the link."""
+    import io
+    import math
+
+    from ballplate.control.registry import make_controller
+    from ballplate.loop import BalanceLoop, make_estimator, make_mapper
+
+    rig = load_rig()
+    with VirtualRig(rig, start_xy=(0.08, 0.03), path=str(tmp_path / "tty"), out=io.StringIO()) as vr:
+        with FirmwareLink(vr.path) as link:
+            act = FirmwareActuator(link, rig).open()
+            src = FirmwareBlockSource(link).open()
+            ctrl = make_controller(rig.controller.name, rig, rig.control_period, None)
+            loop = BalanceLoop(rig, src, make_mapper(rig, "camera"), make_estimator(rig, ctrl, None),
+                               ctrl, act)
+            res = loop.run(7.0, meta={})
+            act.shutdown()
+            s = vr.sim.state
+            stats = link.stats.as_dict()
+    assert res.message is None and not s.lost
+    assert math.hypot(s.x, s.y) < 0.015, (s.x, s.y)
+    assert res.metrics["frames"] >= 0.9 * 7 * 60
+    assert stats["crc_errors"] == stats["frame_errors"] == stats["telemetry_gaps"] == 0
+    assert stats["timeouts"] == 0 and src.frames_lost == 0

@@ -160,7 +160,8 @@ class FirmwareBlockSource:
 
     ``read()`` waits for the next BLOCKS frame and returns an Observation with the
     ball chosen like the direct Pixy2 source (nearest the prediction, else the largest
-    block of ``signature``). Times are the host's receive times (time.perf_counter).
+    block of ``signature``). Times are the host's receive times in seconds since
+    ``open()`` (``time.perf_counter() - t_open``), so a run starts near t = 0 as in ``--sim``.
     A feed silent for ``stall_timeout`` raises DeviceError.
     """
 
@@ -173,10 +174,12 @@ class FirmwareBlockSource:
         self._last_fw_frame: int | None = None
         self.frames_lost = 0
         self.frames_with_ball = 0
+        self.t_open = time.perf_counter()
 
     def open(self) -> "FirmwareBlockSource":
         with self.link.blocks_cv:
             self.link.blocks.clear()
+        self.t_open = time.perf_counter()
         return self
 
     def close(self) -> None:
@@ -209,7 +212,7 @@ class FirmwareBlockSource:
                         float(it["height"]), float(it["angle"]), it["index"], it["age"])
                   for it in msg["items"]]
         ball = select_ball(blocks, self.signature, self.predicted)
-        t = msg["host_t"]
+        t = msg["host_t"] - self.t_open
         obs = Observation(t=t, frame_index=self.frame_index,
                           pixel=None if ball is None else (ball.x, ball.y), blocks=blocks,
                           received_t=t)
