@@ -167,6 +167,10 @@ void loop() {
   fw.poll(micros());
   BP_POLL_END;
   int room = Serial.availableForWrite();
+#if !defined(__AVR__)
+  // Some USB CDC cores report 0 here without implementing it; they buffer writes anyway.
+  if (room <= 0) room = 64;
+#endif
   if (room > 0) {
     uint8_t buf[64];
     const uint16_t n = fw.tx.pop(buf, static_cast<uint16_t>(room > 64 ? 64 : room));
