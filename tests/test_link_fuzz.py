@@ -20,7 +20,7 @@ MSGS = [m for m in T.MESSAGES]
 def _valid(rng: random.Random):
     m = rng.choice(MSGS)
     n = m.fixed_size + (m.tail_size * rng.randint(0, m.tail_max) if m.tail else 0)
-    payload = bytes(0 if rng.random() < 0.25 else rng.randrange(256) for _ in range(n))
+    payload = bytes(b if b & 3 else 0 for b in rng.randbytes(n))  # ~25 % zeros: COBS work
     seq = rng.randrange(256)
     return (seq, m.id, payload), encode_frame(seq, m.id, payload)
 
@@ -62,7 +62,7 @@ def test_fuzz_110k_frames_seeded():
             key = None
             n_mut += 1
         else:
-            data = bytes(rng.randrange(256) for _ in range(rng.randrange(300))) + b"\x00"
+            data = rng.randbytes(rng.randrange(300)) + b"\x00"
             key = None
             n_garbage += 1
         frames = dec.feed(data)
