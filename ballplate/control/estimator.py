@@ -50,7 +50,7 @@ ESTIMATOR_PARAMS: tuple[Param, ...] = (
           low=1e-3, high=10.0, unit="m/s"),
     Param("gate", 13.8, "Mahalanobis gate on the 2-D innovation (chi2, 2 dof; 13.8 = 99.9%)",
           low=1.0, high=1e6),
-    Param("max_rejects", 6, "consecutive gated-out sightings after which the filter re-locks",
+    Param("max_rejects", 3, "consecutive gated-out sightings after which the filter re-locks on them",
           low=1, high=1000),
     Param("coast_limit_s", 0.5, "longest prediction without a sighting before the state is invalid",
           low=0.0, high=60.0, unit="s"),
@@ -104,6 +104,7 @@ class KalmanEstimator:
         self.inputs: deque[tuple[float, float, float]] = deque()  # (t_start, ax, ay)
         self.last_seen = None
         self.rejects = 0  # consecutive gated-out sightings
+        self.rejected: list[tuple[float, float, float]] = []  # their (t, x, y), for a re-lock
         self.total_rejects = 0
         self.last_d2 = 0.0
         self.last_event = "none"  # "init", "update", "reject", "relock", "coast", "lost"
@@ -210,9 +211,11 @@ class KalmanEstimator:
         if d2 > self.p["gate"]:
             self.rejects += 1
             self.total_rejects += 1
+            self.rejected.append((t, mx, my))
             if self.rejects >= self.p["max_rejects"]:
-                # Consistently elsewhere: the ball really moved (a hand, a push). Re-lock.
-                self._init_at(t, (mx, my))
+                # Consistently elsewhere: the ball really moved (a push, a hand). Re-lock on
+                # the rejected sightings, velocity included, instead of starting from rest.
+                self._relock(self.rejected)
                 self.last_event = "relock"
                 return self._predicted_state()
             self.last_event = "reject"
@@ -229,6 +232,7 @@ class KalmanEstimator:
         # Joseph-free form is fine here: scalar gain, symmetric 2x2.
         self.P = [(1 - k_p) * a, (1 - k_p) * b, c - k_v * b]
         self.rejects = 0
+        self.rejected.clear()
         self.last_seen = t
         self.last_event = "update"
         return self._predicted_state()
@@ -240,8 +244,31 @@ class KalmanEstimator:
         self.t = t
         self.last_seen = t
         self.rejects = 0
+        self.rejected = []
         self.initialized = True
         self._prune_inputs()
+
+    def _relock(self, points: list[tuple[float, float, float]]) -> None:
+        """Restart on a run of sightings: position and velocity from a least-squares line."""
+        t_end, x_end, y_end = points[-1]
+        ts = [p[0] for p in points]
+        span = ts[-1] - ts[0]
+        if len(points) < 2 or span <= 0:
+            self._init_at(t_end, (x_end, y_end))
+            return
+        n = len(points)
+        tm = sum(ts) / n
+        xm = sum(p[1] for p in points) / n
+        ym = sum(p[2] for p in points) / n
+        stt = sum((ti - tm) ** 2 for ti in ts)
+        vx = sum((p[0] - tm) * (p[1] - xm) for p in points) / stt
+        vy = sum((p[0] - tm) * (p[2] - ym) for p in points) / stt
+        self._init_at(t_end, (xm + vx * (t_end - tm), ym + vy * (t_end - tm)))
+        self.vx, self.vy = vx, vy
+        # variances of a fitted line's end point and slope
+        var_v = self.r / stt
+        var_p = self.r * (1.0 / n + (t_end - tm) ** 2 / stt)
+        self.P = [var_p, var_v * (t_end - tm), var_v + self.q * span]
 
     def _predicted_state(self) -> BallState:
         """The filter state carried forward over the latency with the commands in force."""

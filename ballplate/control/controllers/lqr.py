@@ -218,22 +218,30 @@ class LQR(Controller):
             return 0.0, 0.0, 0.0, 0.0  # a jump in the reference, not a smooth pattern
         return jx, jy, sx, sy
 
-    def _axis(self, i: int, pos: float, vel: float, r_p: float, r_v: float, r_a: float,
-              r_j: float, r_s: float, h: float) -> float:
-        """One axis: update the internal chain over h seconds, return the new commanded acceleration."""
+    def error_state(self, i: int, pos: float, vel: float, r_p: float, r_v: float, r_a: float,
+                    r_j: float) -> np.ndarray:
+        """The LQR's state relative to the reference's own chain (constant-jerk extrapolation)."""
         idx = self.idx
-        x = self.x_int[i]
         dt = self.dt
         nb = self.delay_steps - 1
         ff = self.p["feedforward"]
-        # Error state: the reference trajectory's own chain (constant-jerk extrapolation).
-        e = x.copy()
+        e = self.x_int[i].copy()
         e[idx["p"]] = pos - r_p
         e[idx["v"]] = vel - ff * r_v
         for j in range(nb):
             e[idx[f"b{j}"]] -= ff * (r_a + j * dt * r_j)
         e[idx["c"]] -= ff * (r_a + nb * dt * r_j)
         e[idx["cd"]] -= ff * r_j
+        return e
+
+    def _axis(self, i: int, pos: float, vel: float, r_p: float, r_v: float, r_a: float,
+              r_j: float, r_s: float, h: float) -> float:
+        """One axis: update the internal chain over h seconds, return the new commanded acceleration."""
+        idx = self.idx
+        x = self.x_int[i]
+        nb = self.delay_steps - 1
+        ff = self.p["feedforward"]
+        e = self.error_state(i, pos, vel, r_p, r_v, r_a, r_j)
         w = ff * r_s - float(self.K @ e)
         w = max(-self.w_max, min(self.w_max, w))
         c, cd = x[idx["c"]], x[idx["cd"]]
@@ -255,7 +263,8 @@ class LQR(Controller):
         x[idx["cd"]] = cd_new
         return c_new
 
-    def update(self, t: float, state: BallState, ref: Reference) -> TiltCommand:
+    def prepare(self, t: float, ref: Reference) -> tuple:
+        """Step length since the last call and the reference's feed-forward terms per axis."""
         h = self.dt if self.t_prev is None else min(max(t - self.t_prev, 0.25 * self.dt), 4.0 * self.dt)
         self.t_prev = t
         jx, jy, sx, sy = self._reference_derivatives(t, ref)
@@ -266,12 +275,22 @@ class LQR(Controller):
             drag = self.p["rolling_ff"] * self.rig.ball.rolling_resistance * self.kg
             rax += drag * ref.vx / speed
             ray += drag * ref.vy / speed
+        return h, (rax, ray), (jx, jy), (sx, sy)
+
+    def reference_offset(self, state: BallState, ref: Reference, acc, jerk, snap) -> tuple[float, float]:
+        """Shift of the position reference before the LQR sees it (none here; the governor's hook)."""
+        return 0.0, 0.0
+
+    def update(self, t: float, state: BallState, ref: Reference) -> TiltCommand:
+        h, acc, jerk, snap = self.prepare(t, ref)
         if state.valid:
             px, py, vx, vy = state.x, state.y, state.vx, state.vy
+            ox, oy = self.reference_offset(state, ref, acc, jerk, snap)
         else:  # no ball: hold as if it sat on the reference, which brings the plate level
             px, py, vx, vy = ref.x, ref.y, ref.vx, ref.vy
-        ax = self._axis(0, px, vx, ref.x, ref.vx, rax, jx, sx, h)
-        ay = self._axis(1, py, vy, ref.y, ref.vy, ray, jy, sy, h)
+            ox = oy = 0.0
+        ax = self._axis(0, px, vx, ref.x + ox, ref.vx, acc[0], jerk[0], snap[0], h)
+        ay = self._axis(1, py, vy, ref.y + oy, ref.vy, acc[1], jerk[1], snap[1], h)
         return accel_to_tilt(ax, ay, self.rig, self.max_tilt)
 
     def describe(self) -> dict:

@@ -1,0 +1,190 @@
+"""``lqr-rg``: a stiff LQR behind a reference governor.
+
+Why: a linear controller must be soft enough that the largest setpoint change
+it will see does not saturate the tilt, its rate or its acceleration (a
+saturated integrator chain overshoots or limit-cycles), so the plain ``lqr``
+is a compromise: slow on big steps, weak against pushes and rolling
+resistance. A reference governor (Gilbert and Kolmanovsky) removes the
+compromise: the LQR can be stiff because it never sees a big step. Each
+period the governor moves the reference it hands the LQR from where it is
+toward the real target by the largest fraction ``kappa`` in [0, 1] for which
+the predicted unsaturated closed-loop response (over a horizon, from the
+current state) keeps tilt, tilt rate and tilt acceleration inside the rig's
+limits. The prediction is linear in ``kappa``, so finding it is a ratio test
+over precomputed response rows: microseconds per frame.
+
+The governor works on an offset added to the user's reference, so it serves
+setpoints and moving patterns alike: on first sight of the ball the offset
+puts the governed reference on the ball, and the governor walks it home.
+When the state is already outside what the limits allow (a push, a pattern
+that starts while the ball is at rest), the offset is re-anchored where the
+predicted demand is least (a one-dimensional convex search), so the stiff
+LQR is never asked for the impossible and never winds up.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..base import BallState, Param, Reference, TiltCommand
+from .lqr import LQR, LQR_PARAMS
+
+_OVERRIDES = {"pos_mm": 3.77, "vel_mm_s": 26.6, "accel_frac": 0.305, "int_mm_s": 28.7}
+
+
+def _with_defaults(params, overrides):
+    out = []
+    for p in params:
+        if p.name in overrides:
+            p = Param(p.name, overrides[p.name], p.help, p.low, p.high, p.unit)
+        out.append(p)
+    return tuple(out)
+
+
+class LQRGovernor(LQR):
+    name = "lqr-rg"
+    description = "stiff LQR + reference governor: setpoint changes admitted as fast as the limits allow"
+    params = _with_defaults(LQR_PARAMS, _OVERRIDES) + (
+        Param("rg_margin", 0.453, "fraction of each limit the governor's prediction may use", 0.05, 1.0),
+        Param("rg_horizon_s", 2.5, "prediction horizon of the governor", 0.1, 20.0, "s"),
+        Param("rg_reanchor", 4.0, "re-anchor when the predicted demand exceeds the limits this many times",
+              1.0, 100.0),
+    )
+    tunable = ("pos_mm", "vel_mm_s", "accel_frac", "int_mm_s", "rg_margin")
+
+    def design(self) -> None:
+        super().design()
+        idx = self.idx
+        n = len(self.K)
+        closed = self.A - self.B @ self.K[None, :]
+        steps = max(2, int(round(self.p["rg_horizon_s"] / self.dt)))
+        rows = []
+        sel_c = np.zeros(n)
+        sel_c[idx["c"]] = 1.0
+        sel_cd = np.zeros(n)
+        sel_cd[idx["cd"]] = 1.0
+        power = np.eye(n)
+        for _ in range(steps):
+            rows.append(sel_c @ power)
+            rows.append(sel_cd @ power)
+            rows.append(-self.K @ power)
+            power = closed @ power
+        self.rg_rows = np.array(rows)  # (3 H, n): outputs over the horizon per unit of each state
+        self.rg_shift = -self.rg_rows[:, idx["p"]]  # effect of moving the reference by +1 m
+        margin = self.p["rg_margin"]
+        lim = np.array([self.c_max, self.cd_max, self.w_max]) * margin
+        self.rg_limits = np.tile(lim, steps)
+
+    def reset(self) -> None:
+        super().reset()
+        self.offset: list[float] | None = None  # governed reference minus the real one (x, y), m
+        self.last_kappa = 1.0
+        self.reanchors = 0
+        self.out_count = 0
+
+    def _rows_for(self, e: np.ndarray, move_unit: float = 1.0):
+        """Predicted outputs for the current error state and their change per metre of shift."""
+        return self.rg_rows @ e, self.rg_shift * move_unit
+
+    @staticmethod
+    def _kappa(a: np.ndarray, d: np.ndarray, lim: np.ndarray) -> float:
+        """Largest kappa in [0, 1] with |a + kappa d| <= lim row by row (0 if a row is out already)."""
+        kappa = 1.0
+        up = d > 1e-15
+        if np.any(up):
+            kappa = min(kappa, float(np.min((lim[up] - a[up]) / d[up])))
+        down = d < -1e-15
+        if np.any(down):
+            kappa = min(kappa, float(np.min((lim[down] + a[down]) / -d[down])))
+        return max(0.0, kappa)
+
+    @staticmethod
+    def _reanchor_shift(a: np.ndarray, b: np.ndarray, lim: np.ndarray, span: float) -> float:
+        """The smallest shift s that brings max |a + s b| / lim down to 1 (or as low as it goes).
+
+        The worst ratio is convex in s: golden-section search for its minimum,
+        then bisection between 0 and that minimum for the first admissible shift.
+        """
+        def worst(s: float) -> float:
+            return float(np.max(np.abs(a + s * b) / lim))
+
+        lo, hi = -span, span
+        g = 0.5 * (math.sqrt(5.0) - 1.0)
+        x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+        f1, f2 = worst(x1), worst(x2)
+        for _ in range(30):
+            if f1 < f2:
+                hi, x2, f2 = x2, x1, f1
+                x1 = hi - g * (hi - lo)
+                f1 = worst(x1)
+            else:
+                lo, x1, f1 = x1, x2, f2
+                x2 = lo + g * (hi - lo)
+                f2 = worst(x2)
+        best = 0.5 * (lo + hi)
+        goal = max(1.0, worst(best))
+        t_lo, t_hi = 0.0, 1.0  # worst(t * best) falls monotonically from t = 0 to 1
+        for _ in range(20):
+            mid = 0.5 * (t_lo + t_hi)
+            if worst(mid * best) <= goal * (1.0 + 1e-6):
+                t_hi = mid
+            else:
+                t_lo = mid
+        return t_hi * best
+
+    def reference_offset(self, state: BallState, ref: Reference, acc, jerk, snap) -> tuple[float, float]:
+        pos = (state.x, state.y)
+        vel = (state.vx, state.vy)
+        rp = (ref.x, ref.y)
+        rv = (ref.vx, ref.vy)
+        if self.offset is None:
+            # First sight: start the governed reference on the ball; it is then walked home.
+            self.offset = [pos[0] - rp[0], pos[1] - rp[1]]
+
+        # the reference's own motion uses part of each limit
+        per_axis = []
+        for i in range(2):
+            spare = np.array([max(self.c_max - abs(acc[i]), 0.05 * self.c_max),
+                              max(self.cd_max - abs(jerk[i]), 0.05 * self.cd_max),
+                              max(self.w_max - abs(snap[i]), 0.05 * self.w_max)]) * self.p["rg_margin"]
+            lim = np.tile(spare, len(self.rg_rows) // 3)
+            e = self.error_state(i, pos[i], vel[i], rp[i] + self.offset[i], rv[i], acc[i], jerk[i])
+            a = self.rg_rows @ e
+            per_axis.append((a, lim))
+        # Inadmissible already (a push, a reference that started while the ball was at rest):
+        # re-anchor the governed reference where the predicted demand is least, then walk it home.
+        # A single noisy velocity estimate (right after the first sighting, say) is not
+        # a push: only a demand that stays out for a few periods re-anchors.
+        out = any(np.max(np.abs(a) / lim) > self.p["rg_reanchor"] for a, lim in per_axis)
+        self.out_count = self.out_count + 1 if out else 0
+        for i, (a, lim) in enumerate(per_axis):
+            if self.out_count >= 3 and np.max(np.abs(a) / lim) > self.p["rg_reanchor"]:
+                s = self._reanchor_shift(a, self.rg_shift, lim, span=self.rig.geometry.plate_radius)
+                self.offset[i] += s
+                per_axis[i] = (a + s * self.rg_shift, lim)
+                self.reanchors += 1
+        # Standard governor step: one kappa for both axes keeps a diagonal move on its line.
+        kappa = 1.0
+        for i, (a, lim) in enumerate(per_axis):
+            move = -self.offset[i]
+            if move != 0.0:
+                kappa = min(kappa, self._kappa(a, self.rg_shift * move, lim))
+        self.last_kappa = kappa
+        for i in range(2):
+            self.offset[i] *= (1.0 - kappa)
+        return self.offset[0], self.offset[1]
+
+    def update(self, t: float, state: BallState, ref: Reference) -> TiltCommand:
+        if not state.valid:
+            self.offset = None  # re-anchor on the ball when it is seen again
+        return super().update(t, state, ref)
+
+    def describe(self) -> dict:
+        d = super().describe()
+        d["name"] = self.name
+        return d
+
+
+CONTROLLERS = [LQRGovernor]

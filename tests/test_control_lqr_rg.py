@@ -1,0 +1,78 @@
+"""The lqr-rg controller: the governor's ratio test, re-anchoring, and what it buys over lqr."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ballplate.config import load_rig
+from ballplate.control.base import BallState, Reference
+from ballplate.control.controllers.lqr_rg import LQRGovernor
+from ballplate.loop import run_sim
+
+RIG = load_rig("default")
+
+
+def test_kappa_is_the_largest_admissible_fraction():
+    a = np.array([0.0, 0.5, -0.2])
+    d = np.array([1.0, 1.0, -2.0])
+    lim = np.array([1.0, 1.0, 1.0])
+    k = LQRGovernor._kappa(a, d, lim)
+    assert k == pytest.approx(0.4)  # the third row binds: -0.2 - 2k = -1
+    assert np.all(np.abs(a + k * d) <= lim + 1e-12)
+    assert LQRGovernor._kappa(np.array([2.0]), np.array([1.0]), np.array([1.0])) == 0.0
+    assert LQRGovernor._kappa(a, np.zeros(3), lim) == 1.0
+
+
+def test_reanchor_finds_the_smallest_admissible_shift():
+    a = np.array([3.0, -0.5])
+    b = np.array([-1.0, 0.2])
+    lim = np.array([1.0, 1.0])
+    s = LQRGovernor._reanchor_shift(a, b, lim, span=10.0)
+    assert s == pytest.approx(2.0, abs=1e-4)  # first shift with |3 - s| <= 1
+    assert np.max(np.abs(a + s * b) / lim) <= 1.0 + 1e-4
+
+
+def test_governed_reference_starts_on_the_ball_and_walks_home():
+    c = LQRGovernor(RIG, RIG.control_period)
+    c.update(0.0, BallState(0.1, 0.0, 0.0, 0.0), Reference())
+    first = c.offset[0]
+    assert 0.0 < first <= 0.1 + 1e-12
+    # a ball held at rest there: the governor keeps moving the reference toward the target
+    offsets = []
+    for k in range(1, 120):
+        c.update(k * c.dt, BallState(0.1, 0.0, 0.0, 0.0), Reference())
+        offsets.append(c.offset[0])
+    assert all(b <= a + 1e-12 for a, b in zip(offsets, offsets[1:]))
+
+
+def test_design_rows_predict_the_closed_loop():
+    c = LQRGovernor(RIG, RIG.control_period)
+    e = np.zeros(len(c.K))
+    e[c.idx["p"]] = 0.01
+    closed = c.A - c.B @ c.K[None, :]
+    x = e.copy()
+    predicted = c.rg_rows @ e
+    for i in range(5):
+        assert predicted[3 * i] == pytest.approx(x[c.idx["c"]])
+        assert predicted[3 * i + 2] == pytest.approx(-(c.K @ x))
+        x = closed @ x
+
+
+def test_beats_lqr_on_the_100mm_step_on_the_default_rig():
+    rg = run_sim(RIG, "lqr-rg", duration=3.0, seed=0).metrics
+    lq = run_sim(RIG, "lqr", duration=3.0, seed=0).metrics
+    assert rg["settling_time_s"] is not None and rg["settling_time_s"] <= 1.5
+    assert rg["overshoot_pct"] < 5.0
+    assert rg["settling_time_s"] < lq["settling_time_s"]
+    assert rg["max_tilt_deg"] <= RIG.loop.max_tilt_deg + 1e-9
+
+
+def test_push_is_recovered_and_the_ball_kept():
+    dv = 0.3 / math.sqrt(2.0)
+    res = run_sim(RIG, "lqr-rg", duration=5.0, start_xy=(0.0, 0.0), pushes=[(1.0, dv, dv)])
+    assert not res.metrics["ball_lost"] and res.ok
+    x, y = res.array("truth_x"), res.array("truth_y")
+    t = np.array([r.t for r in res.records])
+    assert np.max(np.hypot(x, y)) > 0.05  # the push really moved it
+    assert np.all(np.hypot(x, y)[t > 3.2] < 0.002)
