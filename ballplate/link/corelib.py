@@ -72,6 +72,8 @@ def load() -> ctypes.CDLL:
             "bp_rig_targets": (None, [P, ctypes.POINTER(I32)]),
             "bp_rig_pixy_frame": (None, [P, ctypes.POINTER(I32), U32]),
             "bp_rig_pixy_corrupt_next": (None, [P]),
+            "bp_rig_pixy_raw": (None, [P, ctypes.c_char_p, U32]),
+            "bp_rig_pixy_checksum_errors": (U32, [P]),
             "bp_rig_next_event": (ctypes.c_int, [P, ctypes.POINTER(U32), ctypes.POINTER(U8),
                                                  ctypes.POINTER(U8)]),
         }
@@ -155,6 +157,14 @@ class CoreRig:
         flat = [int(v) for b in blocks for v in b]
         arr = (ctypes.c_int32 * max(len(flat), 1))(*flat)
         self._lib.bp_rig_pixy_frame(self._handle(), arr, len(flat) // 8)
+
+    def pixy_raw(self, data: bytes) -> None:
+        """Answer the firmware's next getBlocks with exactly these bytes."""
+        self._lib.bp_rig_pixy_raw(self._handle(), data, len(data))
+
+    @property
+    def pixy_checksum_errors(self) -> int:
+        return self._lib.bp_rig_pixy_checksum_errors(self._handle())
 
     def pixy_corrupt_next(self) -> None:
         self._lib.bp_rig_pixy_corrupt_next(self._handle())

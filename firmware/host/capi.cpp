@@ -45,6 +45,10 @@ void bp_rig_pixy_frame(HostRig* r, const int32_t* blocks, uint32_t n) {
 }
 
 void bp_rig_pixy_corrupt_next(HostRig* r) { r->pixy.corrupt_next(); }
+void bp_rig_pixy_raw(HostRig* r, const uint8_t* data, uint32_t n) {
+  r->pixy.set_raw_response(data, static_cast<uint16_t>(n > 65535 ? 65535 : n));
+}
+uint32_t bp_rig_pixy_checksum_errors(HostRig* r) { return r->fw.pixy().checksum_errors; }
 
 int bp_rig_next_event(HostRig* r, uint32_t* t_us, uint8_t* state, uint8_t* reason) {
   bp::RigEvent e;

@@ -9,6 +9,14 @@ void Pixy2Emulator::set_frame(const PixyBlock* blocks, uint8_t n) {
   fresh_ = true;
 }
 
+void Pixy2Emulator::set_raw_response(const uint8_t* data, uint16_t n) {
+  if (n > sizeof(resp_)) n = sizeof(resp_);
+  for (uint16_t i = 0; i < n; ++i) resp_[i] = data[i];
+  n_resp_ = n;
+  i_resp_ = n;  // held back until the next request
+  raw_next_ = true;
+}
+
 uint8_t Pixy2Emulator::transfer(uint8_t out) {
   uint8_t in = 0;
   if (i_resp_ < n_resp_) in = resp_[i_resp_++];
@@ -30,6 +38,11 @@ uint8_t Pixy2Emulator::transfer(uint8_t out) {
 
 void Pixy2Emulator::on_request() {
   ++requests;
+  if (raw_next_) {
+    raw_next_ = false;
+    i_resp_ = 0;
+    return;
+  }
   n_resp_ = i_resp_ = 0;
   if (req_[2] != Pixy2Client::kTypeGetBlocks || req_[3] != 2) return;
   const uint8_t sigmap = req_[4], max_blocks = req_[5];

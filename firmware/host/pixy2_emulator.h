@@ -21,12 +21,14 @@ class Pixy2Emulator : public SpiPort {
   // A new camera frame: its blocks are returned by the next getBlocks.
   void set_frame(const PixyBlock* blocks, uint8_t n);
   void corrupt_next() { corrupt_next_ = true; }
+  // Answer the next getBlocks with exactly these bytes (a packet built elsewhere).
+  void set_raw_response(const uint8_t* data, uint16_t n);
   uint32_t requests = 0, answered_frames = 0;
 
  private:
   PixyBlock frame_[kMaxBlocks];
   uint8_t n_frame_ = 0;
-  bool fresh_ = false, corrupt_next_ = false;
+  bool fresh_ = false, corrupt_next_ = false, raw_next_ = false;
   uint8_t req_[8];
   uint8_t n_req_ = 0;
   uint8_t resp_[6 + kMaxBlocks * 14];
