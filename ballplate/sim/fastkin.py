@@ -107,6 +107,7 @@ class FastKinematics:
             s0 = m[0] * d0 + m[1] * d1 + m[2] * d2
             s1 = m[3] * d0 + m[4] * d1 + m[5] * d2
             s2 = m[6] * d0 + m[7] * d1 + m[8] * d2
+            converged = abs(s0) + abs(s1) + abs(s2) < tol  # judged on the full Newton step
             # damped step: halve it while the trial pose leaves the workspace
             # (a long step near a fully stretched leg)
             for _ in range(40):
@@ -119,7 +120,7 @@ class FastKinematics:
                 raise WorkspaceError("simulated forward kinematics left the workspace")
             q0, q1, q2 = q0 + s0, q1 + s1, q2 + s2
             th, jac = th_new, jac_new
-            if abs(s0) + abs(s1) + abs(s2) < tol:
+            if converged:
                 # quadratic convergence: the error left is about tol^2
                 return (q0, q1, q2), m
         raise WorkspaceError("simulated forward kinematics did not converge")
