@@ -24,3 +24,15 @@ def test_probe_recognises_the_firmware(tmp_path):
     with VirtualFirmware(tmp_path / "ttyV") as vf:
         assert _probe(vf.path).startswith("ballplate firmware v1 (host, BOOT)")
     assert _probe(str(tmp_path / "none")).startswith("no firmware: cannot open")
+
+
+def test_virtual_port_never_replaces_a_real_file(tmp_path):
+    import pytest
+
+    from ballplate.errors import DeviceError
+
+    victim = tmp_path / "ttyREAL"
+    victim.write_text("keep me")
+    with pytest.raises(DeviceError, match="not a symlink"):
+        VirtualFirmware(victim).start()
+    assert victim.read_text() == "keep me"

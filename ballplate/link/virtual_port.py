@@ -63,6 +63,8 @@ class VirtualFirmware:
 
     # ------------------------------------------------------------ the pty
     def _open_pty(self) -> None:
+        if os.path.lexists(self.path) and not os.path.islink(self.path):
+            raise DeviceError(f"{self.path} exists and is not a symlink: refusing to replace it")
         master, slave = os.openpty()
         tty.setraw(slave)
         os.set_blocking(master, False)
