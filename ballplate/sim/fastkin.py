@@ -121,8 +121,9 @@ class FastKinematics:
             q0, q1, q2 = q0 + s0, q1 + s1, q2 + s2
             th, jac = th_new, jac_new
             if converged:
-                # quadratic convergence: the error left is about tol^2
-                return (q0, q1, q2), m
+                # quadratic convergence: the error left is about tol^2; the inverse
+                # Jacobian handed back is the one at the returned pose
+                return (q0, q1, q2), inverse3(jac)
         raise WorkspaceError("simulated forward kinematics did not converge")
 
     @staticmethod
