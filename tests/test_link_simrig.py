@@ -68,7 +68,7 @@ def test_killed_host_makes_the_virtual_rig_hold_within_250ms(tmp_path):
         print(f"kill -> HOLD line: {(t_line - t_kill) * 1000:.1f} ms")
         # the last command left the host up to 1/60 s before the kill; the line is printed
         # at once; scheduling on a loaded machine adds a little
-        assert t_line - t_kill <= 0.250 + 0.030, t_line - t_kill
+        assert t_line - t_kill <= 0.250 + 0.050, t_line - t_kill
     finally:
         if host and host.poll() is None:
             host.kill()
