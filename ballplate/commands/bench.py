@@ -1,0 +1,64 @@
+"""``ballplate bench control``: every controller side by side on the simulated targets."""
+
+from __future__ import annotations
+
+
+def register(sub, common) -> None:
+    p = sub.add_parser("bench", help="benchmarks in the simulator (bench control)")
+    bench_sub = p.add_subparsers(dest="bench_command", metavar="WHAT")
+    c = bench_sub.add_parser("control", parents=[common],
+                             help="all controllers: 100 mm step, 80 mm circle, still ball, push, cost",
+                             description="Runs every built-in controller (pid-paper first, as the "
+                                         "baseline) on the simulated rig and prints the issue's targets "
+                                         "side by side; without --rig on both the default and the "
+                                         "paper rig.")
+    c.add_argument("--controllers", default=None, metavar="A,B,...",
+                   help="controllers to compare (default: every built-in, pid-paper first)")
+    c.add_argument("--out", default=None, metavar="FILE.md", help="also write the tables as Markdown")
+    c.add_argument("--quick", action="store_true", help="shorter runs (CI smoke test)")
+    c.set_defaults(func=run_control)
+    p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
+
+
+def run_control(args) -> int:
+    import os
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    from ..config import load_rig
+    from ..control import benchmark
+    from ..control.registry import builtin_controllers, get_controller
+    from ..errors import BallplateError
+
+    if args.controllers:
+        names = [n.strip() for n in args.controllers.split(",") if n.strip()]
+        if not names:
+            raise BallplateError("--controllers: empty list")
+        for n in names:
+            get_controller(n)  # unknown names: one-line error before any run
+    else:
+        found = sorted(builtin_controllers())
+        names = (["pid-paper"] if "pid-paper" in found else []) + [n for n in found if n != "pid-paper"]
+    rigs = [load_rig(args.rig)] if args.rig else [load_rig("default"), load_rig("paper")]
+    out_path = Path(args.out) if args.out else None
+    if out_path is not None and out_path.is_dir():
+        raise BallplateError(f"--out {out_path}: is a directory")
+    tables_md = []
+    for rig in rigs:
+        bench = benchmark.bench_rig(rig, names, quick=args.quick, progress=sys.stderr.isatty())
+        print(benchmark.table(bench, markdown=False))
+        print()
+        tables_md.append(benchmark.table(bench, markdown=True))
+    if out_path is not None:
+        text = ("# Control benchmark (`ballplate bench control`)\n\n"
+                "Simulated rig, nominal parameters, sensor noise on; positions are the simulator's "
+                "truth. Targets: step settle <= 1.5 s with overshoot < 5 %, circle RMS < 3 mm, "
+                "still RMS < 1 mm, push back within 2 mm in < 2 s.\n\n" + "\n\n".join(tables_md) + "\n")
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(suffix=".md", dir=out_path.parent)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, out_path)
+        print(f"written {out_path}")
+    return 0

@@ -1,0 +1,65 @@
+"""The control benchmark: its bounds against closed forms, and the CLI end to end."""
+
+import math
+
+import pytest
+
+from ballplate.cli import main
+from ballplate.config import G, from_dict, load_rig
+from ballplate.control import benchmark
+
+RIG = load_rig("default")
+
+
+def test_tilt_only_bound_is_bang_bang():
+    a = 5 / 7 * G * math.sin(math.radians(10))
+    assert benchmark.time_optimal_tilt_only(RIG, 0.1) == pytest.approx(2 * math.sqrt(0.1 / a))
+
+
+def test_actuator_bound_is_slower_and_tends_to_bang_bang_with_fast_steppers():
+    slow = benchmark.time_optimal_with_actuator(load_rig("paper"), 0.1)
+    mid = benchmark.time_optimal_with_actuator(RIG, 0.1)
+    fast_rig = from_dict({"stepper": {"max_speed_steps_s": 1e6, "max_accel_steps_s2": 1e9},
+                          "loop": {"max_tilt_rate_deg_s": 1e5}})
+    fast = benchmark.time_optimal_with_actuator(fast_rig, 0.1)
+    bang = benchmark.time_optimal_tilt_only(RIG, 0.1)
+    assert slow > mid > fast >= bang - 1e-9
+    assert fast == pytest.approx(bang, abs=3 * fast_rig.control_period)
+
+
+def test_push_bound_with_fast_steppers_is_the_braking_distance():
+    fast_rig = from_dict({"stepper": {"max_speed_steps_s": 1e6, "max_accel_steps_s2": 1e9},
+                          "loop": {"max_tilt_rate_deg_s": 1e5}})
+    a = 5 / 7 * G * math.sin(math.radians(10))
+    got = benchmark.min_push_excursion(fast_rig, 0.3, coast_s=0.05)
+    dt = fast_rig.control_period  # a command acts from the next period on
+    assert got == pytest.approx(0.3 * (0.05 + dt) + 0.3 ** 2 / (2 * a), rel=0.02)
+    assert benchmark.min_push_excursion(load_rig("paper"), 0.3, 0.05) > got
+
+
+def test_recover_time():
+    import numpy as np
+
+    t = np.arange(10.0)
+    d = np.array([0, 0, 5, 4, 3, 1, 0.5, 0.2, 0.1, 0.1])
+    assert benchmark._recover_time(t, d, 2.0, 1.0) == pytest.approx(3.0)
+    assert benchmark._recover_time(t, np.full(10, 5.0), 2.0, 1.0) is None
+
+
+def test_cli_bench_control_writes_markdown(tmp_path, capsys):
+    out = tmp_path / "bench.md"
+    assert main(["bench", "control", "--quick", "--rig", "default", "--controllers", "lqr-rg",
+                 "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "step 100 mm: settling 2% (s)" in printed and "time-optimal" in printed
+    md = out.read_text()
+    assert "| metric | lqr-rg |" in md
+    row = next(line for line in md.splitlines() if line.startswith("| estimator + controller CPU per frame, p99"))
+    p99_us = float(row.split("|")[2])
+    assert p99_us < 16_700  # small next to the frame period
+
+
+def test_cli_bench_unknown_controller_is_one_line(capsys):
+    assert main(["bench", "control", "--controllers", "nope"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "unknown controller 'nope'" in err and "\n" not in err
