@@ -131,3 +131,16 @@ def test_the_balance_loop_closes_through_the_firmware(tmp_path):
     assert res.metrics["frames"] >= 0.9 * 7 * 60
     assert stats["crc_errors"] == stats["frame_errors"] == stats["telemetry_gaps"] == 0
     assert stats["timeouts"] == 0 and src.frames_lost == 0
+
+
+def test_sim_rig_bad_flags_are_one_line_errors(capsys, tmp_path):
+    from ballplate.cli import main
+
+    assert main(["sim-rig", "--baud", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "ballplate sim-rig: error: --baud: must be positive, got 0"
+    victim = tmp_path / "file"
+    victim.write_text("x")
+    assert main(["sim-rig", "--link", str(victim), "--duration", "0.1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a symlink" in err[0]
