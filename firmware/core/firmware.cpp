@@ -160,6 +160,13 @@ uint8_t Firmware::execute(const RxFrame& f) {
           if (home_[i] < m.min_steps[i] || home_[i] > m.max_steps[i]) return CODE_HOME_OUTSIDE;
         }
       }
+      if (state_ == STATE_RUNNING || state_ == STATE_HOLD) {
+        // New travel must contain where the motors are, or the position check would FAULT.
+        for (uint8_t i = 0; i < NUM_AXES; ++i) {
+          const int32_t p = motion.gen.position(i);
+          if (p < m.min_steps[i] || p > m.max_steps[i]) return CODE_LIMITS_INVALID;
+        }
+      }
       for (uint8_t i = 0; i < NUM_AXES; ++i) {
         limits_.min_steps[i] = m.min_steps[i];
         limits_.max_steps[i] = m.max_steps[i];

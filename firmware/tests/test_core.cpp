@@ -97,6 +97,18 @@ TEST(limits_are_checked_against_hard_caps) {
   CHECK(!s.rig.fw.limits().valid);
 }
 
+TEST(limits_that_exclude_the_position_are_refused_while_running) {
+  Session s;
+  s.bring_up();
+  s.targets(1000, 1000, 1000);
+  s.run_ms(200);
+  SetLimits l{{-100, -100, -100}, {100, 100, 100}, 6000, 30000, 1000};
+  CHECK_EQ(s.cmd(MSG_SET_LIMITS, l), CODE_LIMITS_INVALID);
+  CHECK_EQ(s.rig.fw.state(), STATE_RUNNING);
+  SetLimits wide{{-4000, -4000, -4000}, {4000, 4000, 4000}, 3000, 30000, 1000};
+  CHECK_EQ(s.cmd(MSG_SET_LIMITS, wide), CODE_OK);
+}
+
 TEST(unknown_and_short_messages_are_refused) {
   Session s;
   CHECK_EQ(s.cmd_raw(0x42, nullptr, 0), CODE_UNKNOWN_MESSAGE);
