@@ -261,6 +261,11 @@ class DatasetReader:
     def __len__(self) -> int:
         return sum(1 for _ in self.rows())
 
+    def line_count(self) -> int:
+        """Complete lines in the row file, without parsing them (for progress bars)."""
+        with open(self.path / ROWS, "rb") as fh:
+            return sum(chunk.count(b"\n") for chunk in iter(lambda: fh.read(1 << 20), b""))
+
     def image_path(self, row: dict) -> Path | None:
         image = row.get("image")
         return self.path / image if image else None

@@ -164,3 +164,18 @@ def test_size_gate_and_bad_parameters():
         tracker_from_options(None, no_such_knob=3)
     with pytest.raises(ConfigError):
         BallTracker().update(np.zeros((10, 10), np.uint8))
+
+
+def test_fast_path_agrees_with_the_cleaned_mask_and_a_jump_uses_the_wider_window(renderer):
+    fast, slow = BallTracker(), BallTracker(params=TrackerParams(fast_path=False))
+    for k in range(12):
+        frame, truth = renderer.render((0.05 * math.cos(k / 3), 0.05 * math.sin(k / 3)), (HOME, 0.0, 0.0))
+        a, _ = fast.update(frame)
+        b, _ = slow.update(frame)
+        assert math.hypot(a.x - b.x, a.y - b.y) < 0.05
+    tracker = BallTracker()
+    for x in (0.0, 0.0, 0.0, 0.03):  # at rest, then 30 mm (about 19 px) in one frame
+        frame, truth = renderer.render((x, 0.0), (HOME, 0.0, 0.0))
+        ball, _ = tracker.update(frame)
+    assert math.hypot(ball.x - truth["u_px"], ball.y - truth["v_px"]) < 0.3
+    assert tracker.stats.wide_searches == 1 and tracker.stats.full_searches == 1

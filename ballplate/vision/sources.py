@@ -51,17 +51,24 @@ def _complete(data: bytes, suffix: str) -> bool:
 
 def read_image(path: str | Path) -> np.ndarray | None:
     """A BGR image, or None when the file is missing, unreadable or truncated."""
+    return read_image_and_bytes(path)[0]
+
+
+def read_image_and_bytes(path: str | Path) -> tuple[np.ndarray | None, bytes | None]:
+    """(BGR image, the file's bytes), or (None, None) when missing, unreadable or truncated."""
     import cv2
 
     path = Path(path)
     try:
         data = path.read_bytes()
     except OSError:
-        return None
+        return None, None
     if not _complete(data, path.suffix.lower()):
-        return None
+        return None, None
     img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
-    return img if img is not None and img.size else None
+    if img is None or not img.size:
+        return None, None
+    return img, data
 
 
 class BoundedSource:
@@ -316,6 +323,7 @@ class DatasetSource(BoundedSource):
         self.height = self.reader.meta.get("height_px")
         self._rows = None
         self.last_row: dict | None = None  # the row behind the last observation (extra columns)
+        self.last_encoded: tuple[bytes, str] | None = None  # the stored image file, as it is on disk
 
     @property
     def has_frames(self) -> bool:
@@ -330,7 +338,7 @@ class DatasetSource(BoundedSource):
                 "synthetic": self.reader.meta.get("synthetic")}
 
     def _total(self) -> int | None:
-        return len(self.reader)
+        return self.reader.line_count()
 
     def _open(self) -> None:
         self._rows = self.reader.rows()
@@ -340,7 +348,8 @@ class DatasetSource(BoundedSource):
             self.last_row = row
             obs = self.reader.row_to_observation(row, load_frames=False)
             if self.load_frames and row.get("image"):
-                obs.frame = read_image(self.reader.image_path(row))
+                obs.frame, data = read_image_and_bytes(self.reader.image_path(row))
+                self.last_encoded = (data, self.reader.image_path(row).suffix.lower()) if data else None
                 if obs.frame is None:
                     self._skip(str(self.reader.image_path(row)))
                     continue

@@ -20,6 +20,7 @@ from ..observation import Observation
 BALL = (255, 140, 20)
 TRUTH = (60, 220, 90)
 BLOCK = (80, 160, 255)
+MEDIA = {".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".png": "image/png"}
 
 
 class TrackRerunLog:
@@ -46,7 +47,9 @@ class TrackRerunLog:
             rr.log("track/info", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True,
                    recording=self.rec)
 
-    def frame(self, obs: Observation, xy_mm: tuple[float, float] | None, mask: np.ndarray | None) -> None:
+    def frame(self, obs: Observation, xy_mm: tuple[float, float] | None, mask: np.ndarray | None,
+              encoded: tuple[bytes, str] | None = None) -> None:
+        """Buffer one frame; log its image now (``encoded`` = the file's bytes and suffix, not re-encoded)."""
         self.frames.append(int(obs.frame_index))
         self.times.append(float(obs.t))
         self.ball.append(obs.pixel)
@@ -55,20 +58,23 @@ class TrackRerunLog:
         self.plate.append(xy_mm)
         self.blocks.append([(b.x, b.y, b.width, b.height) for b in obs.blocks])
         if obs.frame is not None and (self.log_images or (self.log_masks and mask is not None)):
-            self._images(obs, mask)
+            self._images(obs, mask, encoded)
 
-    def _images(self, obs: Observation, mask) -> None:
+    def _images(self, obs: Observation, mask, encoded) -> None:
         import cv2
 
         rr = self.rr
         self.rec.set_time("frame", sequence=int(obs.frame_index))
         self.rec.set_time("time", duration=float(obs.t))
         if self.log_images:
-            ok, jpg = cv2.imencode(".jpg", obs.frame, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
-            if ok:
-                self.rec.log("camera/image", rr.EncodedImage(contents=jpg.tobytes(), media_type="image/jpeg"))
+            if encoded is not None and encoded[1] in MEDIA:
+                self.rec.log("camera/image", rr.EncodedImage(contents=encoded[0], media_type=MEDIA[encoded[1]]))
+            else:
+                ok, jpg = cv2.imencode(".jpg", obs.frame, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+                if ok:
+                    self.rec.log("camera/image", rr.EncodedImage(contents=jpg.tobytes(), media_type="image/jpeg"))
         if self.log_masks and mask is not None:
-            ok, png = cv2.imencode(".png", mask)
+            ok, png = cv2.imencode(".png", mask, [cv2.IMWRITE_PNG_BILEVEL, 1])
             if ok:
                 self.rec.log("mask/image", rr.EncodedImage(contents=png.tobytes(), media_type="image/png"))
 

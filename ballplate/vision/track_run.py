@@ -146,7 +146,7 @@ class TrackRun:
                     mask = None
                     if self.rerun.log_masks and obs.frame is not None and self.tracker is not None:
                         mask = self.tracker.mask(obs.frame)
-                    self.rerun.frame(obs, xy, mask)
+                    self.rerun.frame(obs, xy, mask, getattr(self.source, "last_encoded", None))
                 if self.writer is not None:
                     extra = {"x_mm": xy[0], "y_mm": xy[1]} if xy is not None else {}
                     self.writer.write_frame(obs, **extra)

@@ -38,9 +38,11 @@ class TrackerParams:
     full_disk_fill: float = 0.78  # at or above this the blob is a whole disk: use the centroid
     open_px: int = 1  # radius of the opening kernel (0 = off)
     close_px: int = 2  # radius of the closing kernel (0 = off)
-    window_scale: float = 2.5  # search half-size in ball radii around the prediction
-    window_margin_px: int = 6  # plus this and the last frame-to-frame motion
+    window_scale: float = 1.5  # search half-size in ball radii around the prediction
+    window_margin_px: int = 4  # plus this and half the last frame-to-frame motion
+    wide_factor: float = 3.0  # second try: a window this many times larger, then the full frame
     use_window: bool = True  # False: always search the full frame
+    fast_path: bool = True  # in the window, skip the clean-up when the raw mask is one clean disk
     max_blocks: int = 8  # blocks kept per frame, largest first (as Pixy2's max blocks)
 
     def __post_init__(self):
@@ -52,8 +54,8 @@ class TrackerParams:
             raise ConfigError("tracker: max-aspect must be at least 1")
         if self.open_px < 0 or self.close_px < 0 or self.max_blocks < 1:
             raise ConfigError("tracker: open-px and close-px must be >= 0, max-blocks >= 1")
-        if self.window_scale <= 1:
-            raise ConfigError("tracker: window-scale must be above 1 (ball radii)")
+        if self.window_scale < 1 or self.wide_factor < 1:
+            raise ConfigError("tracker: window-scale (ball radii) and wide-factor must be at least 1")
 
     @classmethod
     def names(cls) -> list[str]:
@@ -64,8 +66,9 @@ class TrackerParams:
 class TrackerStats:
     frames: int = 0
     detected: int = 0
-    window_searches: int = 0
-    full_searches: int = 0
+    window_searches: int = 0  # frames searched in the small window first
+    wide_searches: int = 0  # ... that needed the wider window
+    full_searches: int = 0  # frames that needed the full frame
 
 
 def _kernel(radius: int):
@@ -100,7 +103,11 @@ class BallTracker:
         """The cleaned-up signature mask of a whole frame (for display and tuning)."""
         import cv2
 
-        m = self.signature.mask(cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV))
+        return self._clean(self.signature.mask(cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)))
+
+    def _clean(self, m: np.ndarray) -> np.ndarray:
+        import cv2
+
         # replicate the border: OpenCV's default lets a closing grow a blob
         # that merely comes near the image edge until it touches it
         if self._open is not None:
@@ -110,10 +117,13 @@ class BallTracker:
         return m
 
     # ----------------------------------------------------------- detection
-    def detect(self, bgr: np.ndarray, window: tuple[int, int, int, int] | None = None) -> list[Block]:
+    def detect(self, bgr: np.ndarray, window: tuple[int, int, int, int] | None = None,
+               drop_cut: bool = False) -> list[Block]:
         """All ball-like blobs in ``window`` = (x0, y0, x1, y1) (default: full frame).
 
-        Blocks are in full-frame pixel coordinates, largest first.
+        Blocks are in full-frame pixel coordinates, largest first. With
+        ``drop_cut`` a blob reaching a window edge that is not the frame edge is
+        left out: it may be a ball the window cuts, so a wider search decides.
         """
         import cv2
 
@@ -121,17 +131,35 @@ class BallTracker:
             raise ConfigError("tracker: expected a BGR colour frame")
         H, W = bgr.shape[:2]
         x0, y0, x1, y1 = window if window is not None else (0, 0, W, H)
-        mask = self.mask(bgr[y0:y1, x0:x1])
+        raw = self.signature.mask(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV))
+        p = self.params
+        if window is not None and p.fast_path:
+            # a clean frame needs no clean-up: one whole, uncut disk and nothing
+            # else in the window is taken as it is; anything else is redone cleaned
+            found = self._blocks(raw, x0, y0, x1, y1, W, H, drop_cut)
+            if len(found) == 1 and found[0][2]:
+                return [found[0][1]]
+        found = self._blocks(self._clean(raw), x0, y0, x1, y1, W, H, drop_cut)
+        found.sort(key=lambda item: -item[0])
+        return [b for _, b, _ in found[:p.max_blocks]]
+
+    def _blocks(self, mask, x0, y0, x1, y1, W, H, drop_cut) -> list[tuple[float, Block, bool]]:
+        """(area, block, whole disk?) for every ball-like component of a window's mask."""
+        import cv2
+
         # The outer contours are the boundaries of the 8-connected components;
         # walking them is much cheaper than labelling every pixel.
         contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         p = self.params
         min_area = max(3.0, p.min_fill * math.pi * p.min_radius_px ** 2)
-        blocks: list[tuple[float, Block]] = []
+        blocks: list[tuple[float, Block, bool]] = []
         for contour in contours:
             if len(contour) < 4:
                 continue
             bx, by, bw, bh = cv2.boundingRect(contour)
+            if drop_cut and ((bx <= 0 < x0) or (by <= 0 < y0) or (bx + bw >= x1 - x0 and x1 < W)
+                             or (by + bh >= y1 - y0 and y1 < H)):
+                continue
             on_border = (bx + x0 <= 0 or by + y0 <= 0 or bx + x0 + bw >= W or by + y0 + bh >= H)
             if not on_border and max(bw, bh) > p.max_aspect * min(bw, bh):
                 continue
@@ -139,13 +167,13 @@ class BallTracker:
                                   (x0, y0, W, H) if on_border else None)
             if found is None:
                 continue
-            cu, cv_, area = found
-            blocks.append((area, Block(self.signature_id, cu + x0, cv_ + y0, float(bw), float(bh))))
-        blocks.sort(key=lambda ab: -ab[0])
-        return [b for _, b in blocks[:p.max_blocks]]
+            cu, cv_, area, whole = found
+            blocks.append((area, Block(self.signature_id, cu + x0, cv_ + y0, float(bw), float(bh)),
+                           whole and not on_border))
+        return blocks
 
     def _measure(self, contour: np.ndarray, on_border: bool, min_area: float, frame_box=None):
-        """(u, v, area) of one component's outer contour, or None if it is not ball-shaped.
+        """(u, v, area, whole disk?) of one component's outer contour, or None if not ball-shaped.
 
         The contour runs through the centres of the boundary pixels, so the
         blob's area is the polygon's plus half a pixel along the perimeter; holes
@@ -167,17 +195,19 @@ class BallTracker:
         fill = area / (math.pi * er * er)
         if fill < p.min_fill:
             return None
+        if fill >= p.full_disk_fill and not on_border:
+            return m["m10"] / m["m00"], m["m01"] / m["m00"], area, True  # a whole disk (or round enough)
         pts = contour[:, 0, :]
         on_rim = np.abs(np.hypot(pts[:, 0] - eu, pts[:, 1] - ev) - (er - 0.5)) < max(1.0, 0.1 * er)
         # 8-connected outline points are ~1.08 px apart on a circle's arc
         if 1.08 * np.count_nonzero(on_rim) < p.min_arc * 2 * math.pi * (er - 0.5):
             return None
-        if fill >= p.full_disk_fill and (not on_border or _border_chord(contour, frame_box) <= er / 4):
+        if fill >= p.full_disk_fill and _border_chord(contour, frame_box) <= er / 4:
             # whole disk (or one grazing the image edge: a chord of r/4 cuts off
             # a segment r/128 deep, far below a pixel): the centroid is best
-            return m["m10"] / m["m00"], m["m01"] / m["m00"], area
+            return m["m10"] / m["m00"], m["m01"] / m["m00"], area, False
         centre = _rim_circle(contour, (eu, ev), er, frame_box)
-        return centre[0], centre[1], area  # partial disk: the circle through the remaining rim
+        return centre[0], centre[1], area, False  # partial disk: the circle through the remaining rim
 
     # ------------------------------------------------------------- tracking
     def predicted(self) -> tuple[float, float] | None:
@@ -185,13 +215,14 @@ class BallTracker:
             return None
         return self._last[0] + self._velocity[0], self._last[1] + self._velocity[1]
 
-    def _window(self, shape) -> tuple[int, int, int, int] | None:
+    def _window(self, shape, factor: float = 1.0) -> tuple[int, int, int, int] | None:
         pred = self.predicted()
         if pred is None or not self.params.use_window:
             return None
         H, W = shape[:2]
         speed = math.hypot(*self._velocity)
-        half = self.params.window_scale * self._radius + self.params.window_margin_px + speed
+        # the prediction already moves with the ball; the margin covers its error
+        half = factor * (self.params.window_scale * self._radius + self.params.window_margin_px + 0.5 * speed)
         x0, y0 = max(0, int(pred[0] - half)), max(0, int(pred[1] - half))
         x1, y1 = min(W, int(math.ceil(pred[0] + half)) + 1), min(H, int(math.ceil(pred[1] + half)) + 1)
         if x1 - x0 < 4 or y1 - y0 < 4:
@@ -205,8 +236,12 @@ class BallTracker:
         blocks: list[Block] = []
         if window is not None:
             self.stats.window_searches += 1
-            blocks = self.detect(bgr, window)
-            blocks = [b for b in blocks if not _touches_inner_edge(b, window, bgr.shape)]
+            blocks = self.detect(bgr, window, drop_cut=True)
+            if not blocks and self.params.wide_factor > 1:
+                wide = self._window(bgr.shape, self.params.wide_factor)
+                if wide is not None:
+                    self.stats.wide_searches += 1
+                    blocks = self.detect(bgr, wide, drop_cut=True)
         if not blocks:
             self.stats.full_searches += 1
             blocks = self.detect(bgr)
@@ -273,18 +308,6 @@ def _rim_circle(contour: np.ndarray, centre, radius: float, frame_box) -> tuple[
     if math.hypot(sol[0] - centre[0], sol[1] - centre[1]) > radius:
         return float(centre[0]), float(centre[1])
     return float(sol[0]), float(sol[1])
-
-
-def _touches_inner_edge(block: Block, window, shape) -> bool:
-    """True when a block reaches a window edge that is not the frame edge (it may be cut)."""
-    x0, y0, x1, y1 = window
-    H, W = shape[:2]
-    left = block.x - block.width / 2.0
-    top = block.y - block.height / 2.0
-    right = block.x + block.width / 2.0
-    bottom = block.y + block.height / 2.0
-    return ((x0 > 0 and left <= x0 + 1) or (y0 > 0 and top <= y0 + 1)
-            or (x1 < W and right >= x1 - 1) or (y1 < H and bottom >= y1 - 1))
 
 
 def tracker_from_options(signature: str | None = None, **params) -> BallTracker:
