@@ -1,4 +1,4 @@
-"""``ballplate design``: the paper's PID design recomputed."""
+"""``ballplate design``: the paper's PID design recomputed, or ``--tune`` in the simulator."""
 
 from __future__ import annotations
 
@@ -22,10 +22,12 @@ def _gains(text: str) -> tuple[float, float, float]:
 
 def register(sub, common) -> None:
     p = sub.add_parser("design", parents=[common],
-                       help="recompute the paper's PID design with python-control",
+                       help="recompute the paper's PID design with python-control, or --tune in the sim",
                        description="Plant eqs 30-33, ZOH eq 35, PID eq 36, closed loop, step metrics, "
                                    "root locus; a table of every number the paper prints against what "
-                                   "its own equations give.")
+                                   "its own equations give. With --tune: search a controller's "
+                                   "parameters in the simulator against a step spec, robust over "
+                                   "randomised rigs.")
     p.add_argument("--sample-time", type=float, default=0.2, metavar="S",
                    help="sample time of the requested loop, s (default 0.2, the paper's)")
     p.add_argument("--gains", default=None, metavar="KP,KI,KD",
@@ -34,10 +36,23 @@ def register(sub, common) -> None:
                    help="sketch: moveTo units per mm, as programmed; design: rad per m, as in eq 36")
     p.add_argument("--report", default=None, metavar="DIR",
                    help="write report.md, step_response.png and root_locus.png here")
+    t = p.add_argument_group("--tune")
+    t.add_argument("--tune", action="store_true", help="search controller parameters in the simulator")
+    t.add_argument("--controller", default="lqr-rg", help="controller to tune (default lqr-rg)")
+    t.add_argument("--vary", default=None, metavar="A,B", help="parameters to search (default: its tunable set)")
+    t.add_argument("--seeds", type=int, default=3, help="randomised rigs per candidate (default 3)")
+    t.add_argument("--budget", type=int, default=24, help="candidates to evaluate (default 24)")
+    t.add_argument("--nominal", action="store_true", help="nominal rigs (noise seeds) instead of randomised")
+    t.add_argument("--spec-settle-s", type=float, default=1.5, help="settling spec, s (default 1.5)")
+    t.add_argument("--spec-overshoot-pct", type=float, default=5.0, help="overshoot spec, %% (default 5)")
+    t.add_argument("--step-mm", type=float, default=100.0, help="step from rest, mm (default 100)")
+    t.add_argument("--out", default=None, metavar="FILE.md", help="also write the table as Markdown")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    if args.tune:
+        return _run_tune(args)
     from pathlib import Path
     import os
     import sys
@@ -62,4 +77,35 @@ def run(args) -> int:
             fh.write(design.report_markdown(rep, {k: v for k, v in figures.items()}))
         os.replace(tmp, out / "report.md")
         print(f"\nreport written to {out / 'report.md'} (+ {', '.join(figures.values())})")
+    return 0
+
+
+def _run_tune(args) -> int:
+    import os
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    from ..config import load_rig
+    from ..control import tune
+
+    for name, value in (("--spec-settle-s", args.spec_settle_s), ("--spec-overshoot-pct", args.spec_overshoot_pct),
+                        ("--step-mm", args.step_mm)):
+        if not (value > 0 and math.isfinite(value)):
+            raise BallplateError(f"{name}: must be positive, got {value}")
+    rig = load_rig(args.rig)
+    vary = [v.strip() for v in args.vary.split(",") if v.strip()] if args.vary else None
+    spec = tune.Spec(settle_s=args.spec_settle_s, overshoot_pct=args.spec_overshoot_pct)
+    result = tune.tune(rig, args.controller, seeds=args.seeds, budget=args.budget, spec=spec,
+                       step_m=args.step_mm / 1000.0, vary=vary, progress=sys.stderr.isatty(),
+                       randomize=not args.nominal)
+    print(tune.format_table(result))
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(suffix=".md", dir=out.parent)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(tune.format_table(result, markdown=True) + "\n")
+        os.replace(tmp, out)
+        print(f"written {out}")
     return 0
