@@ -292,9 +292,8 @@ def bench_rig(rig: RigConfig, controllers: list[str], quick: bool = False, progr
     results = []
     for name in tqdm(controllers, desc=f"bench {rig.name}", leave=False, disable=not progress):
         results.append(run_controller(rig, name, (params or {}).get(name), quick=quick))
-    from .controllers.lqr import actuator_delay
-
-    coast = rig.camera.latency_frames * rig.camera.frame_period + actuator_delay(rig, rig.control_period)
+    # Nothing can react before the frame that shows the push arrives: the camera latency.
+    coast = rig.camera.latency_frames * rig.camera.frame_period
     return RigBench(rig, results, time_optimal_tilt_only(rig, STEP_M),
                     time_optimal_with_actuator(rig, STEP_M),
                     min_push_excursion(rig, PUSH_SPEED, coast) * 1000.0)
