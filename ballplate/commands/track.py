@@ -19,6 +19,7 @@ TRACKER_FLAGS = {
     "--close-px": ("close_px", int, "closing kernel radius (glare holes), 0 = off"),
     "--window-scale": ("window_scale", float, "search window half-size in ball radii"),
     "--window-margin-px": ("window_margin_px", int, "search window extra margin"),
+    "--wide-factor": ("wide_factor", float, "second search window, times the first, before the full frame"),
     "--max-blocks": ("max_blocks", int, "blocks kept per frame"),
 }
 
@@ -39,9 +40,15 @@ def register(sub, common) -> None:
     tr = p.add_argument_group("tracker")
     tr.add_argument("--signature", metavar="SPEC",
                     help="orange (default), green, red, yellow, blue, H,S,V:H,S,V or a file from 'ballplate teach'")
-    for flag, (_, typ, text) in TRACKER_FLAGS.items():
-        tr.add_argument(flag, type=typ, default=None, help=text)
+    from ..vision.tracker import TrackerParams  # light: numpy and our own modules only
+
+    defaults = TrackerParams()
+    for flag, (field, typ, text) in TRACKER_FLAGS.items():
+        tr.add_argument(flag, type=typ, default=None, metavar=typ.__name__.upper(),
+                        help=f"{text} (default {getattr(defaults, field)})")
     tr.add_argument("--no-window", action="store_true", help="search the full frame every time")
+    tr.add_argument("--no-fast-path", action="store_true",
+                    help="always clean the mask up, even when the window holds one clean disk")
     mp = p.add_argument_group("mapping")
     mp.add_argument("--calibration", metavar="FILE", help="calibration file for the pixel -> plate mapping")
     mp.add_argument("--mapping", choices=("paper-linear", "camera", "none"), default="paper-linear",
@@ -65,6 +72,8 @@ def _tracker(args):
     params = {field: getattr(args, flag[2:].replace("-", "_")) for flag, (field, _, _) in TRACKER_FLAGS.items()}
     if args.no_window:
         params["use_window"] = False
+    if args.no_fast_path:
+        params["fast_path"] = False
     return tracker_from_options(args.signature, **params)
 
 

@@ -163,7 +163,8 @@ class TrackRun:
         summary = summarize(self.rows, fps, skipped=getattr(self.source, "skipped", 0))
         if self.tracker is not None:
             st = self.tracker.stats
-            summary.extra.update(window_searches=st.window_searches, full_searches=st.full_searches)
+            summary.extra.update(window_searches=st.window_searches, wide_searches=st.wide_searches,
+                                 full_searches=st.full_searches)
         return summary
 
     def _finish(self, ok: bool) -> None:
