@@ -51,7 +51,7 @@ def test_cli_bench_control_writes_markdown(tmp_path, capsys):
     assert main(["bench", "control", "--quick", "--rig", "default", "--controllers", "lqr-rg",
                  "--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "step 100 mm: settling 2% (s)" in printed and "time-optimal" in printed
+    assert "step 100 mm: settling 2% (s), worst of the seeds" in printed and "time-optimal" in printed
     md = out.read_text()
     assert "| metric | lqr-rg |" in md
     row = next(line for line in md.splitlines() if line.startswith("| estimator + controller CPU per frame, p99"))

@@ -15,7 +15,9 @@ def register(sub, common) -> None:
     c.add_argument("--controllers", default=None, metavar="A,B,...",
                    help="controllers to compare (default: every built-in, pid-paper first)")
     c.add_argument("--out", default=None, metavar="FILE.md", help="also write the tables as Markdown")
-    c.add_argument("--quick", action="store_true", help="shorter runs (CI smoke test)")
+    c.add_argument("--quick", action="store_true", help="shorter runs and one step seed (CI smoke test)")
+    c.add_argument("--step-seeds", type=int, default=5, metavar="N",
+                   help="noise seeds for the step (worst and median reported; default 5)")
     c.set_defaults(func=run_control)
     p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
 
@@ -40,20 +42,24 @@ def run_control(args) -> int:
     else:
         found = sorted(builtin_controllers())
         names = (["pid-paper"] if "pid-paper" in found else []) + [n for n in found if n != "pid-paper"]
+    if args.step_seeds < 1:
+        raise BallplateError(f"--step-seeds: need at least 1, got {args.step_seeds}")
+    step_seeds = 1 if args.quick else args.step_seeds
     rigs = [load_rig(args.rig)] if args.rig else [load_rig("default"), load_rig("paper")]
     out_path = Path(args.out) if args.out else None
     if out_path is not None and out_path.is_dir():
         raise BallplateError(f"--out {out_path}: is a directory")
     tables_md = []
     for rig in rigs:
-        bench = benchmark.bench_rig(rig, names, quick=args.quick, progress=sys.stderr.isatty())
+        bench = benchmark.bench_rig(rig, names, quick=args.quick, progress=sys.stderr.isatty(),
+                                    step_seeds=step_seeds)
         print(benchmark.table(bench, markdown=False))
         print()
         tables_md.append(benchmark.table(bench, markdown=True))
     if out_path is not None:
         text = ("# Control benchmark (`ballplate bench control`)\n\n"
                 "Simulated rig, nominal parameters, sensor noise on; positions are the simulator's "
-                "truth. Targets: step settle <= 1.5 s with overshoot < 5 %, circle RMS < 3 mm, "
+                "truth; the step over several noise seeds, worst case reported. Targets: step settle <= 1.5 s with overshoot < 5 %, circle RMS < 3 mm, "
                 "still RMS < 1 mm, push back within 2 mm in < 2 s.\n\n" + "\n\n".join(tables_md) + "\n")
         out_path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(suffix=".md", dir=out_path.parent)

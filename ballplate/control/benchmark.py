@@ -198,8 +198,12 @@ def _recover_time(t: np.ndarray, dist: np.ndarray, t0: float, band: float) -> fl
 
 
 def run_controller(rig: RigConfig, name: str, params: dict | None = None, seed: int = 0,
-                   quick: bool = False) -> ControllerResult:
-    """All scenarios for one controller on one rig (nominal simulator, sensor noise on)."""
+                   quick: bool = False, step_seeds: int = 5) -> ControllerResult:
+    """All scenarios for one controller on one rig (nominal simulator, sensor noise on).
+
+    The step, whose settling time hinges on a millimetre near the 2 mm band, runs
+    on ``step_seeds`` noise seeds and reports the worst (and the median).
+    """
     from ..loop import run_sim
     from .trajectories import parse_trajectory
 
@@ -207,17 +211,27 @@ def run_controller(rig: RigConfig, name: str, params: dict | None = None, seed: 
     f = out.figures
     costs = []
 
-    # 1. step from rest, 100 mm off centre
-    res = run_sim(rig, name, params=params, duration=4.0 if quick else 6.0,
-                  start_xy=(STEP_M, 0.0), seed=seed)
-    m = res.metrics
-    f["step_settle_s"] = m["settling_time_s"]
-    f["step_overshoot_pct"] = m["overshoot_pct"]
-    f["step_max_tilt_deg"] = m["max_tilt_deg"]
-    f["step_lost"] = bool(m["ball_lost"])
-    costs.append(measure_cost(rig, name, params, res.records))
-    if res.message:
-        out.notes.append(f"step: {res.message}")
+    # 1. step from rest, 100 mm off centre, over several noise seeds (worst and median)
+    settles, overs, tilts, lost = [], [], [], False
+    for k in range(step_seeds):
+        res = run_sim(rig, name, params=params, duration=4.0 if quick else 6.0,
+                      start_xy=(STEP_M, 0.0), seed=seed + k)
+        m = res.metrics
+        settles.append(m["settling_time_s"])
+        overs.append(m["overshoot_pct"] or 0.0)
+        tilts.append(m["max_tilt_deg"] or 0.0)
+        lost = lost or bool(m["ball_lost"])
+        if k == 0:
+            costs.append(measure_cost(rig, name, params, res.records))
+        if res.message:
+            out.notes.append(f"step (seed {seed + k}): {res.message}")
+    known = [v for v in settles if v is not None]
+    f["step_settle_s"] = None if len(known) < len(settles) else max(known)
+    f["step_settle_median_s"] = float(np.median(known)) if len(known) * 2 > len(settles) else None
+    f["step_overshoot_pct"] = max(overs)
+    f["step_max_tilt_deg"] = max(tilts)
+    f["step_lost"] = lost
+    f["step_seeds"] = step_seeds
 
     # 2. circle 80 mm / 4 s, RMS after the first period
     traj = parse_trajectory(CIRCLE_SPEC, rig)
@@ -286,12 +300,13 @@ class RigBench:
 
 
 def bench_rig(rig: RigConfig, controllers: list[str], quick: bool = False, progress: bool = False,
-              params: dict | None = None) -> RigBench:
+              params: dict | None = None, step_seeds: int = 5) -> RigBench:
     from tqdm import tqdm
 
     results = []
     for name in tqdm(controllers, desc=f"bench {rig.name}", leave=False, disable=not progress):
-        results.append(run_controller(rig, name, (params or {}).get(name), quick=quick))
+        results.append(run_controller(rig, name, (params or {}).get(name), quick=quick,
+                                      step_seeds=step_seeds))
     # Nothing can react before the frame that shows the push arrives: the camera latency.
     coast = rig.camera.latency_frames * rig.camera.frame_period
     return RigBench(rig, results, time_optimal_tilt_only(rig, STEP_M),
@@ -308,10 +323,11 @@ def _cell(v, fmt: str) -> str:
 
 
 ROWS = [
-    ("step 100 mm: settling 2% (s)", "step_settle_s", ".2f"),
-    ("step: overshoot (%)", "step_overshoot_pct", ".1f"),
-    ("step: ratio to time-optimal (tilt limit)", "ratio_tilt", ".2f"),
-    ("step: ratio to time-optimal (tilt + stepper)", "ratio_act", ".2f"),
+    ("step 100 mm: settling 2% (s), worst of the seeds", "step_settle_s", ".2f"),
+    ("step: settling, median of the seeds (s)", "step_settle_median_s", ".2f"),
+    ("step: overshoot, worst (%)", "step_overshoot_pct", ".1f"),
+    ("step: worst ratio to time-optimal (tilt limit)", "ratio_tilt", ".2f"),
+    ("step: worst ratio to time-optimal (tilt + stepper)", "ratio_act", ".2f"),
     ("step: max tilt (deg)", "step_max_tilt_deg", ".2f"),
     ("step: ball lost", "step_lost", ""),
     ("circle 80 mm / 4 s: RMS after 1st period (mm)", "circle_rms_mm", ".2f"),
@@ -351,7 +367,8 @@ def table(bench: RigBench, markdown: bool = True) -> str:
                 v = f[key]
             row.append(_cell(v, fmt))
         rows.append(row)
-    title = (f"rig {rig.name}: control period {rig.control_period * 1000:.1f} ms, steppers "
+    seeds = bench.results[0].figures.get("step_seeds", 1) if bench.results else 1
+    title = (f"rig {rig.name} (step over {seeds} noise seeds): control period {rig.control_period * 1000:.1f} ms, steppers "
              f"{rig.stepper.max_speed_steps_s:g} steps/s, {rig.stepper.max_accel_steps_s2:g} steps/s^2, "
              f"camera {rig.camera.fps:g} fps, latency {rig.camera.latency_frames:g} frame, "
              f"noise {rig.camera.noise_px:g} px")

@@ -130,6 +130,11 @@ LQR_PARAMS = (
     Param("feedforward", 1.0, "weight of the reference velocity/acceleration feed-forward", 0.0, 1.0),
     Param("rolling_ff", 1.0, "feed-forward of the rig's rolling resistance along the reference motion",
           0.0, 3.0),
+    Param("stiction_ff", 0.0, "holding: rolling-resistance breakaway toward the setpoint "
+          "(full beyond stiction_band_mm, proportional inside)", 0.0, 3.0),
+    Param("stiction_band_mm", 2.0, "error below which the breakaway term fades out", 0.1, 100.0, "mm"),
+    Param("stiction_speed_mm_s", 0.0, "apply the breakaway only below this ball speed (0: always)",
+          0.0, 1e4, "mm/s"),
 )
 
 
@@ -289,6 +294,17 @@ class LQR(Controller):
         else:  # no ball: hold as if it sat on the reference, which brings the plate level
             px, py, vx, vy = ref.x, ref.y, ref.vx, ref.vy
             ox = oy = 0.0
+        if state.valid and self.p["stiction_ff"] > 0 and math.hypot(ref.vx, ref.vy) < 1e-3:
+            # A ball held near a setpoint stops inside rolling resistance's static zone a
+            # couple of mm short; the integrator would take seconds to break it free.
+            ex, ey = px - (ref.x + ox), py - (ref.y + oy)
+            dist = math.hypot(ex, ey)
+            gate = self.p["stiction_speed_mm_s"] / 1000.0
+            slow = 1.0 if gate <= 0 else max(0.0, 1.0 - math.hypot(vx, vy) / gate)
+            if dist > 1e-6 and slow > 0.0:
+                drag = self.p["stiction_ff"] * self.rig.ball.rolling_resistance * self.kg * slow
+                scale = drag / max(dist, self.p["stiction_band_mm"] / 1000.0)
+                acc = (acc[0] - scale * ex, acc[1] - scale * ey)
         ax = self._axis(0, px, vx, ref.x + ox, ref.vx, acc[0], jerk[0], snap[0], h)
         ay = self._axis(1, py, vy, ref.y + oy, ref.vy, acc[1], jerk[1], snap[1], h)
         return accel_to_tilt(ax, ay, self.rig, self.max_tilt)

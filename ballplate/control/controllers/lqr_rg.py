@@ -31,7 +31,7 @@ import numpy as np
 from ..base import BallState, Param, Reference, TiltCommand
 from .lqr import LQR, LQR_PARAMS
 
-_OVERRIDES = {"pos_mm": 3.77, "vel_mm_s": 26.6, "accel_frac": 0.305, "int_mm_s": 28.7}
+_OVERRIDES = {"pos_mm": 3.77, "vel_mm_s": 26.6, "accel_frac": 0.305, "int_mm_s": 28.7, "stiction_ff": 1.0}
 
 
 def _with_defaults(params, overrides):
