@@ -148,3 +148,14 @@ def test_summary_counts_dropouts_and_false_detections():
     s = summarize(rows, 10.0, rest_window_s=0.5)
     assert s.detected == 7 and s.dropouts == 3 and s.longest_dropout == 2  # leading miss is no dropout
     assert s.false_detections == 1 and s.no_ball_frames == 1 and s.rms_px == 0.0
+
+
+def test_simulated_pixy2_truth_is_understood(tmp_path, capsys):
+    rec = tmp_path / "bal"
+    assert main(["balance", "--sim", "--duration", "1", "--record", str(rec)]) in (0, 1)
+    capsys.readouterr()
+    summ = tmp_path / "s.json"
+    assert main(["track", "--replay", str(rec), "--mapping", "camera", "--summary-json", str(summ)]) == 0
+    s = json.loads(summ.read_text())
+    assert s["truth_frames"] == s["frames"] == 60 and s["truth_detected"] == 60
+    assert 0.1 < s["rms_px"] < 1.5  # the Pixy2 model reports whole pixels plus noise

@@ -122,11 +122,27 @@ def _jitter(s: TrackSummary, rows, fps, rest_px, rest_window_s) -> None:
         s.jitter_mm = math.sqrt(float(np.mean(dev_mm)))
 
 
+def normalise_truth(t: dict | None) -> dict | None:
+    """The renderer's truth as is; the simulated Pixy2's (``u, v`` px, ``x, y`` m, ``lost``) in the same terms."""
+    if not t or "visible" in t:
+        return t
+    if "u" in t or "x" in t:
+        seen = t.get("u") is not None and t.get("v") is not None and not t.get("lost", False)
+        out = {"ball": not t.get("lost", False), "visible": seen,
+               "visible_fraction": 1.0 if seen else 0.0}
+        if seen:
+            out.update(u_px=float(t["u"]), v_px=float(t["v"]))
+        if t.get("x") is not None and t.get("y") is not None:
+            out.update(x_mm=float(t["x"]) * 1000.0, y_mm=float(t["y"]) * 1000.0)
+        return out
+    return t
+
+
 def _truth(s: TrackSummary, rows) -> None:
     err_px: list[float] = []
     err_mm: list[float] = []
     for r in rows:
-        t = r.truth
+        t = normalise_truth(r.truth)
         if not t:
             continue
         if t.get("visible"):
