@@ -31,7 +31,7 @@ import numpy as np
 from ..base import BallState, Param, Reference, TiltCommand
 from .lqr import LQR, LQR_PARAMS
 
-_OVERRIDES = {"pos_mm": 3.77, "vel_mm_s": 26.6, "accel_frac": 0.305, "int_mm_s": 28.7, "stiction_ff": 1.0}
+_OVERRIDES = {"pos_mm": 3.97, "vel_mm_s": 23.96, "accel_frac": 0.27, "int_mm_s": 32.26, "stiction_ff": 0.921}
 
 
 def _with_defaults(params, overrides):
@@ -47,8 +47,10 @@ class LQRGovernor(LQR):
     name = "lqr-rg"
     description = "stiff LQR + reference governor: setpoint changes admitted as fast as the limits allow"
     params = _with_defaults(LQR_PARAMS, _OVERRIDES) + (
-        Param("rg_margin", 0.453, "fraction of each limit the governor's prediction may use", 0.05, 1.0),
+        Param("rg_margin", 0.459, "fraction of each limit the governor's prediction may use", 0.05, 1.0),
         Param("rg_horizon_s", 2.5, "prediction horizon of the governor", 0.1, 20.0, "s"),
+        Param("rg_recover_margin", 0.95, "fraction of each limit a re-anchored recovery (a push) may use",
+              0.05, 1.0),
         Param("rg_reanchor", 4.0, "re-anchor when the predicted demand exceeds the limits this many times",
               1.0, 100.0),
     )
@@ -161,7 +163,8 @@ class LQRGovernor(LQR):
         self.out_count = self.out_count + 1 if out else 0
         for i, (a, lim) in enumerate(per_axis):
             if self.out_count >= 3 and np.max(np.abs(a) / lim) > self.p["rg_reanchor"]:
-                s = self._reanchor_shift(a, self.rg_shift, lim, span=self.rig.geometry.plate_radius)
+                lim_r = lim * (self.p["rg_recover_margin"] / self.p["rg_margin"])
+                s = self._reanchor_shift(a, self.rg_shift, lim_r, span=self.rig.geometry.plate_radius)
                 self.offset[i] += s
                 per_axis[i] = (a + s * self.rg_shift, lim)
                 self.reanchors += 1
