@@ -54,6 +54,8 @@ def register(sub, common) -> None:
     mp.add_argument("--mapping", choices=("paper-linear", "camera", "none"), default="paper-linear",
                     help="without --calibration: the sketch's linear mapping (default), the rig's nominal "
                          "camera, or none")
+    mp.add_argument("--no-silhouette-correction", action="store_true",
+                    help="feed a camera mapping the blob centre as is, not the sphere centre behind it")
     out = p.add_argument_group("outputs")
     out.add_argument("--out", metavar="FILE.csv", help="per-frame table: frame,t_s,detected,u_px,v_px,x_mm,y_mm")
     out.add_argument("--save", metavar="FILE.rrd", help="Rerun recording: frames, masks, blocks, trajectory")
@@ -84,15 +86,24 @@ def _mapper(args, rig):
         from ..calibration.calibfile import load_calibration
 
         cal = load_calibration(args.calibration, rig)
-        return cal.mapper(), None, f"calibration {args.calibration}"
+        return _silhouette(args, cal.mapper()), None, f"calibration {args.calibration}"
     if args.mapping == "none":
         return None, None, "none"
     from ..calibration.mapping import CameraMapper, PaperLinearMapper
 
     size = (rig.camera.width_px, rig.camera.height_px)
     if args.mapping == "camera":
-        return CameraMapper(rig), size, "nominal camera of the rig"
+        return _silhouette(args, CameraMapper(rig)), size, "nominal camera of the rig"
     return PaperLinearMapper(rig), size, "paper-linear (the sketch's convertToMillimeters)"
+
+
+def _silhouette(args, mapper):
+    """A camera mapping fed the blob centre needs the perspective correction (vision/perspective.py)."""
+    if args.no_silhouette_correction:
+        return mapper
+    from ..vision.perspective import corrected
+
+    return corrected(mapper)
 
 
 def _source(args, warn):

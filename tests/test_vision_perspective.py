@@ -1,0 +1,45 @@
+"""The perspective offset model against the renderer's ray-cast silhouettes."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ballplate.calibration.mapping import CameraMapper, PaperLinearMapper
+from ballplate.config import load_rig
+from ballplate.vision.perspective import SilhouetteCorrectedMapper, centre_pixel, corrected, silhouette_centre
+from ballplate.vision.render import RenderOptions, RigRenderer
+
+RIG = load_rig(None)
+HOME = RIG.geometry.home_height
+R = RIG.ball.radius
+
+
+@pytest.mark.parametrize("distortion", [None, (-0.3, 0.08, 0.0, 0.0, 0.0)])
+def test_model_matches_rendered_silhouettes_and_inverts(distortion):
+    r = RigRenderer(RIG, options=RenderOptions(noise_std=0.0, supersample=8), distortion=distortion)
+    for xy, pose in (((0.15, -0.2), (HOME, 0.08, -0.05)), ((-0.1, 0.18), (HOME, -0.06, 0.1)), ((0.0, 0.0), None)):
+        pose = pose or (HOME, 0.0, 0.0)
+        _, t = r.render(xy, pose)
+        s = silhouette_centre(r.camera, r.ball_centre_base(xy, pose), R)
+        assert math.hypot(s[0] - t["u_px"], s[1] - t["v_px"]) < 0.02
+        c = centre_pixel(r.camera, RIG, (t["u_px"], t["v_px"]), pose, R)
+        assert math.hypot(c[0] - t["centre_u_px"], c[1] - t["centre_v_px"]) < 0.02
+
+
+def test_corrected_mapping_recovers_the_plate_position():
+    r = RigRenderer(RIG, options=RenderOptions(noise_std=0.0, supersample=8))
+    raw = CameraMapper(RIG)
+    fixed = corrected(raw)
+    assert isinstance(fixed, SilhouetteCorrectedMapper)
+    pose = (HOME, 0.07, -0.07)
+    _, t = r.render((0.15, -0.19), pose)
+    x0, y0 = raw.to_plate(t["u_px"], t["v_px"], pose)
+    x1, y1 = fixed.to_plate(t["u_px"], t["v_px"], pose)
+    err_raw = math.hypot(x0 * 1000 - t["x_mm"], y0 * 1000 - t["y_mm"])
+    err_fixed = math.hypot(x1 * 1000 - t["x_mm"], y1 * 1000 - t["y_mm"])
+    assert err_raw > 0.1 and err_fixed < 0.02
+    u, v = fixed.to_pixel(0.15, -0.19, pose)
+    assert math.hypot(u - t["u_px"], v - t["v_px"]) < 0.02
+    paper = PaperLinearMapper(RIG)
+    assert corrected(paper) is paper  # no camera: nothing to correct
