@@ -179,3 +179,25 @@ def test_fast_path_agrees_with_the_cleaned_mask_and_a_jump_uses_the_wider_window
         ball, _ = tracker.update(frame)
     assert math.hypot(ball.x - truth["u_px"], ball.y - truth["v_px"]) < 0.3
     assert tracker.stats.wide_searches == 1 and tracker.stats.full_searches == 1
+
+
+def test_a_hidden_ball_is_not_swapped_for_another_orange_blob(renderer):
+    tracker = BallTracker()
+    for k in range(4):
+        frame, truth = renderer.render((0.02 * k, 0.0), (HOME, 0.0, 0.0))
+        assert tracker.update(frame)[0] is not None
+    for k in range(6):  # the ball is hidden; a bigger orange disc sits elsewhere
+        frame, _ = renderer.render(None, (HOME, 0.0, 0.0))
+        cv2.circle(frame, (40, 40), 20, (30, 125, 255), -1, lineType=cv2.LINE_AA)
+        ball, blocks = tracker.update(frame)
+        assert ball is None and len(blocks) == 1
+    frame, truth = renderer.render((0.07, 0.01), (HOME, 0.0, 0.0))
+    cv2.circle(frame, (40, 40), 20, (30, 125, 255), -1, lineType=cv2.LINE_AA)
+    ball, _ = tracker.update(frame)  # back: found again, not the disc
+    assert math.hypot(ball.x - truth["u_px"], ball.y - truth["v_px"]) < 0.3
+    gone = BallTracker(params=TrackerParams(max_coast_frames=2))
+    gone.update(renderer.render((0.0, 0.0), (HOME, 0.0, 0.0))[0])
+    frame, _ = renderer.render(None, (HOME, 0.0, 0.0))
+    cv2.circle(frame, (40, 40), 20, (30, 125, 255), -1, lineType=cv2.LINE_AA)
+    found = [gone.update(frame)[0] is not None for _ in range(4)]
+    assert found == [False, False, False, True]  # after coasting, the disc is a new track

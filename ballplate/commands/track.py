@@ -21,6 +21,8 @@ TRACKER_FLAGS = {
     "--window-margin-px": ("window_margin_px", int, "search window extra margin"),
     "--wide-factor": ("wide_factor", float, "second search window, times the first, before the full frame"),
     "--max-blocks": ("max_blocks", int, "blocks kept per frame"),
+    "--max-coast-frames": ("max_coast_frames", int, "frames a lost ball is looked for where it was"),
+    "--size-ratio": ("size_ratio", float, "while tracking, a full-frame find must be within this size factor"),
 }
 
 

@@ -42,6 +42,8 @@ class TrackerParams:
     window_margin_px: int = 4  # plus this and half the last frame-to-frame motion
     wide_factor: float = 3.0  # second try: a window this many times larger, then the full frame
     use_window: bool = True  # False: always search the full frame
+    max_coast_frames: int = 10  # a lost ball is looked for where it was this long before any blob will do
+    size_ratio: float = 1.6  # while tracking, a full-frame find must be within this factor of the ball's size
     fast_path: bool = True  # in the window, skip the clean-up when the raw mask is one clean disk
     max_blocks: int = 8  # blocks kept per frame, largest first (as Pixy2's max blocks)
 
@@ -54,6 +56,8 @@ class TrackerParams:
             raise ConfigError("tracker: max-aspect must be at least 1")
         if self.open_px < 0 or self.close_px < 0 or self.max_blocks < 1:
             raise ConfigError("tracker: open-px and close-px must be >= 0, max-blocks >= 1")
+        if self.max_coast_frames < 0 or self.size_ratio < 1:
+            raise ConfigError("tracker: max-coast-frames must be >= 0 and size-ratio >= 1")
         if self.window_scale < 1 or self.wide_factor < 1:
             raise ConfigError("tracker: window-scale (ball radii) and wide-factor must be at least 1")
 
@@ -97,6 +101,7 @@ class BallTracker:
         self._velocity = (0.0, 0.0)
         self._radius = 0.0
         self._age = 0
+        self._missed = 0
 
     # --------------------------------------------------------------- masks
     def mask(self, bgr: np.ndarray) -> np.ndarray:
@@ -242,13 +247,25 @@ class BallTracker:
                 if wide is not None:
                     self.stats.wide_searches += 1
                     blocks = self.detect(bgr, wide, drop_cut=True)
+        candidates = blocks
         if not blocks:
             self.stats.full_searches += 1
             blocks = self.detect(bgr)
-        ball = select_ball(blocks, self.signature_id, self.predicted())
+            candidates = blocks
+            if self._last is not None and self._radius > 0:
+                # still tracking: something of another size elsewhere is not our ball
+                ratio = self.params.size_ratio
+                candidates = [b for b in blocks
+                              if self._radius / ratio <= max(b.width, b.height) / 2.0 <= self._radius * ratio]
+        ball = select_ball(candidates, self.signature_id, self.predicted())
         if ball is None:
-            self.reset()
+            if self._last is not None and self._missed < self.params.max_coast_frames:
+                self._missed += 1  # keep looking where it was (hidden by a hand, a dropped frame)
+                self._velocity = (0.0, 0.0)
+            else:
+                self.reset()
             return None, blocks
+        self._missed = 0
         if self._last is not None:
             self._velocity = (ball.x - self._last[0], ball.y - self._last[1])
         self._last = (ball.x, ball.y)
