@@ -1,17 +1,18 @@
 """The OpenCV colour tracker: frames in, Pixy2-style blocks and one ball out.
 
 Per frame: HSV threshold by the colour signature, a morphological open (speckle)
-and close (glare holes, the dark seam), connected components, then gating by
-size and shape, and a sub-pixel centre. Between frames it searches only a small
-window around the position predicted from the last two detections, falling back
-to the full frame when the ball is not there, so it is fast and a second
-ball-coloured object elsewhere in view is not even looked at while tracking.
+and close (glare holes, seams), the outer contours of the connected components,
+then gating by size and shape, and a sub-pixel centre. Between frames it
+searches a small window around the position predicted from the last two
+detections, then a wider one, then the full frame, so it is fast and a second
+ball-coloured object elsewhere in view is not even looked at while tracking;
+when the ball is hidden it keeps looking where it was for a few frames and
+takes nothing of another size meanwhile.
 
-Centre: the centroid of the component with its holes filled (a glare spot
-inside the ball must not pull the centre); when the blob is visibly not a full
-disk (occluded by a hand, cut by the image border) the minimum enclosing circle
-of what is left, which stays on the true centre as long as more than half of
-the rim is visible.
+Centre: the centroid of the filled outline (a glare spot inside the ball must
+not pull it); when the blob is visibly not a whole disk (occluded by a hand,
+cut by the image border) an ellipse or circle fitted to the outline points on
+the rim, which stays on the true centre while enough of the rim is visible.
 """
 
 from __future__ import annotations
