@@ -117,7 +117,9 @@ def replay(path: str | Path, rig: RigConfig, controller: str = "pid", params: di
     if progress:
         from tqdm import tqdm
 
-        iterator = tqdm(desc=f"batch {path.name}", unit="frame", leave=False)
+        import sys
+
+        iterator = tqdm(desc=f"batch {path.name}", unit="frame", leave=False, disable=not sys.stderr.isatty())
     try:
         while True:
             obs = source.read()
@@ -138,12 +140,21 @@ def replay(path: str | Path, rig: RigConfig, controller: str = "pid", params: di
 
 def write_expected(path: str | Path, header: dict, rows: list[dict]) -> None:
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(json.dumps({"header": header}) + "\n")
-        for row in rows:
-            fh.write(json.dumps(row, separators=(",", ":")) + "\n")
-    os.replace(tmp, path)
+    if path.is_dir():
+        raise DatasetError(f"{path}: is a directory; give a file name")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise DatasetError(f"{path}: cannot write: {exc.strerror}") from None
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(json.dumps({"header": header}) + "\n")
+            for row in rows:
+                fh.write(json.dumps(row, separators=(",", ":")) + "\n")
+        os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise DatasetError(f"{path}: cannot write: {exc.strerror}") from None
 
 
 def read_expected(path: str | Path) -> tuple[dict, list[dict]]:

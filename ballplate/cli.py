@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
@@ -51,19 +52,42 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _os_error_line(exc: OSError) -> str:
+    """One line for an OSError, naming the path(s) it was about."""
+    what = exc.strerror or str(exc)
+    names = [str(n) for n in (exc.filename, exc.filename2) if n]
+    return f"{what}: {' -> '.join(names)}" if names else what
+
+
+def quiet_native_libraries() -> None:
+    """OpenCV and its FFmpeg backend print their own warnings to stderr; ours are one line."""
+    os.environ.setdefault("OPENCV_LOG_LEVEL", "OFF")
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+    os.environ.setdefault("OPENCV_VIDEOIO_DEBUG", "0")
+
+
 def main(argv: list[str] | None = None) -> int:
+    quiet_native_libraries()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
     try:
+        if getattr(args, "rig", None) is not None:
+            from .config import load_rig
+
+            load_rig(args.rig)  # every command validates the rig it is given, used or not
         result = args.func(args)
     except BallplateError as exc:
         print(f"ballplate {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-        print(f"ballplate {args.command}: error: {exc.strerror}: {exc.filename}", file=sys.stderr)
+    except OSError as exc:
+        print(f"ballplate {args.command}: error: {_os_error_line(exc)}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(f"ballplate {args.command}: error: out of memory (is a size in the arguments far too large?)",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"ballplate {args.command}: interrupted", file=sys.stderr)

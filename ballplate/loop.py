@@ -229,7 +229,10 @@ class BalanceLoop:
         if progress:
             from tqdm import tqdm
 
+            import sys
+
             bar = tqdm(total=round(duration, 2), unit="s", desc="balance", leave=False,
+                       disable=not sys.stderr.isatty(),
                        bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s sim [{elapsed}<{remaining}]")
         t0 = None
         try:

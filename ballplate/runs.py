@@ -16,15 +16,37 @@ from .config import RigConfig
 from .errors import BallplateError
 
 
+def check_writable(path: str | Path, flag: str) -> Path:
+    """Fail before a run, not after it, when an output cannot be written where asked."""
+    path = Path(path)
+    if path.is_dir():
+        raise BallplateError(f"{flag} {path}: is a directory; give a file name")
+    parent = path.parent
+    for p in [parent, *parent.parents]:
+        if p.exists():
+            if not p.is_dir():
+                raise BallplateError(f"{flag} {path}: {p} is not a directory")
+            if not os.access(p, os.W_OK):
+                raise BallplateError(f"{flag} {path}: {p} is not writable")
+            break
+    return path
+
+
 def write_json_atomic(path: str | Path, data: dict) -> None:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise BallplateError(f"{path}: cannot write: {exc.strerror}") from None
     try:
         with os.fdopen(fd, "w") as fh:
             json.dump(data, fh, indent=2)
             fh.write("\n")
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise BallplateError(f"{path}: cannot write: {exc.strerror}") from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -43,6 +65,9 @@ def open_rerun(args, application_id: str = "ballplate", blueprint=None):
     import rerun as rr
 
     if args.save:
+        if Path(args.save).suffix != ".rrd":
+            raise BallplateError(f"--save {args.save}: expected a .rrd file name")
+        check_writable(args.save, "--save")
         Path(args.save).parent.mkdir(parents=True, exist_ok=True)
     ns = argparse.Namespace(headless=args.headless or not args.spawn, connect=args.connect,
                             serve=args.serve, url=args.url, save=args.save, stdout=args.stdout)
@@ -92,8 +117,10 @@ def summary_lines(result, rig: RigConfig, controller: str) -> list[str]:
 
 
 def build_trajectory(spec: str | None, rig: RigConfig):
-    if not spec:
+    if spec is None:
         return None
+    if not spec.strip():
+        raise BallplateError("--trajectory: empty spec (see the README for circle:R_MM:PERIOD_S and the others)")
     from .control.trajectories import parse_trajectory
 
     return parse_trajectory(spec, rig)
@@ -109,10 +136,12 @@ def run_sim_command(rig: RigConfig, args) -> int:
         raise BallplateError(f"--start-mm {args.start_mm}: outside the plate (radius {rig.geometry.plate_radius_mm} mm)")
     pushes = [parse_push(p) for p in args.push or []]
     trajectory = build_trajectory(args.trajectory, rig)
-    duration = args.duration or DEMO_DURATION_S
+    duration = args.duration if args.duration is not None else DEMO_DURATION_S
+    if args.metrics:
+        check_writable(args.metrics, "--metrics")
     if args.calibration:
         raise BallplateError("--calibration applies to --live and track; the simulated rig uses its own camera model")
-    name = args.controller or rig.controller.name
+    name = args.controller if args.controller is not None else rig.controller.name
     # fail on a bad controller or parameter before any file is opened
     from .control.registry import make_controller
 

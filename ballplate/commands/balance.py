@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 from ..errors import BallplateError
 
 DEMO_DURATION_S = 6.0
+MAX_DURATION_S = 24 * 3600.0  # a day; leave --duration out on --live to run until Ctrl-C
 
 
 def add_rerun_flags(p: argparse.ArgumentParser) -> None:
@@ -36,6 +38,8 @@ def parse_xy_mm(text: str, flag: str) -> tuple[float, float]:
         x, y = (float(v) for v in text.split(","))
     except ValueError:
         raise BallplateError(f"{flag} {text!r}: expected X,Y in mm, e.g. 100,0") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise BallplateError(f"{flag} {text!r}: must be finite")
     return x / 1000.0, y / 1000.0
 
 
@@ -44,9 +48,14 @@ def parse_push(text: str) -> tuple[float, float, float]:
     try:
         t, v = text.split(":")
         vx, vy = (float(a) for a in v.split(","))
-        return float(t), vx, vy
+        t = float(t)
     except ValueError:
         raise BallplateError(f"--push {text!r}: expected T_S:VX_M_S,VY_M_S, e.g. 3:0.3,0") from None
+    if not (math.isfinite(t) and t >= 0):
+        raise BallplateError(f"--push {text!r}: the time must be a finite number of seconds >= 0")
+    if not (math.isfinite(vx) and math.isfinite(vy) and math.hypot(vx, vy) <= 5.0):
+        raise BallplateError(f"--push {text!r}: the velocity must be finite and at most 5 m/s")
+    return t, vx, vy
 
 
 def register(sub, common) -> None:
@@ -88,8 +97,9 @@ def run(args) -> int:
     from ..config import load_rig
 
     rig = load_rig(args.rig)
-    if args.duration is not None and not args.duration > 0:
-        raise BallplateError(f"--duration {args.duration}: must be positive")
+    if args.duration is not None and not (math.isfinite(args.duration) and 0 < args.duration <= MAX_DURATION_S):
+        raise BallplateError(f"--duration {args.duration}: must be a positive number of seconds, "
+                             f"at most {MAX_DURATION_S:g}")
     if args.live:
         return runs.run_live(rig, args)
     return runs.run_sim_command(rig, args)

@@ -30,6 +30,10 @@ def run(args) -> int:
         raise DatasetError("no datasets found (give DATASET directories or run from the repository root)")
     if args.out and len(paths) != 1:
         raise DatasetError("--out takes exactly one DATASET")
+    if args.out:
+        from ..runs import check_writable
+
+        check_writable(args.out, "--out")
     failed = 0
     for path in paths:
         if not (path / "meta.json").is_file():
