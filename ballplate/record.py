@@ -95,6 +95,7 @@ class DatasetWriter:
             raise DatasetError(f"{self.path}: exists and is not a directory")
         if self.path.is_dir() and any(self.path.iterdir()) and not overwrite:
             raise DatasetError(f"{self.path}: directory not empty; choose a new dataset directory")
+        created = not self.path.exists()
         try:
             self.path.mkdir(parents=True, exist_ok=True)
             if overwrite:
@@ -114,7 +115,11 @@ class DatasetWriter:
                      "complete": False}
         try:
             write_json_atomic(self.path / META, self.meta)
-        except TypeError as exc:
+        except (TypeError, ValueError) as exc:
+            if created:
+                import shutil
+
+                shutil.rmtree(self.path, ignore_errors=True)
             raise DatasetError(f"meta: {exc}") from None
         self._fh = open(self.path / ROWS, "a", encoding="utf-8", buffering=1 << 16)
         self._lock = threading.Lock()

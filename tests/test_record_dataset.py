@@ -52,6 +52,9 @@ def test_writer_refuses_bad_input(tmp_path):
         DatasetWriter(tmp_path / "full", META)
     with pytest.raises(DatasetError, match="save_frames"):
         DatasetWriter(tmp_path / "a", META, save_frames="gif")
+    with pytest.raises(DatasetError, match="meta"):
+        DatasetWriter(tmp_path / "c", {"fps": float("nan")})
+    assert not (tmp_path / "c").exists()  # nothing half made
     with DatasetWriter(tmp_path / "b", META) as w:
         with pytest.raises(DatasetError, match="reserved"):
             w.write_frame(_obs(1), t_s=3)
