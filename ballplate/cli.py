@@ -82,6 +82,10 @@ def main(argv: list[str] | None = None) -> int:
     except BallplateError as exc:
         print(f"ballplate {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `ballplate controllers | head`: the reader left, nothing to say
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
     except OSError as exc:
         print(f"ballplate {args.command}: error: {_os_error_line(exc)}", file=sys.stderr)
         return 2

@@ -61,7 +61,7 @@ class FrameRecord:
     updated: bool  # the controller ran on this frame (it may run slower than the camera)
     truth: dict | None = None
     blocks: list = field(default_factory=list)
-    cost_s: float = 0.0  # estimator + controller time on this frame
+    cost_s: float = 0.0  # estimator + controller time on this frame (not safety, IK, actuator)
 
 
 @dataclass
@@ -184,6 +184,7 @@ class BalanceLoop:
                 self.last_seen = t_cmd
         tic = time.perf_counter()
         state = self.estimator.update(obs.t, meas, self.last_tilt)
+        cost = time.perf_counter() - tic
         ref = self.reference(t_cmd)
         updated = False
         limited = False
@@ -195,7 +196,9 @@ class BalanceLoop:
                 res = self.safety.check(TiltCommand(0.0, 0.0))
             else:
                 try:
+                    tic = time.perf_counter()
                     cmd = self.controller.update(t_cmd, state, ref)
+                    cost += time.perf_counter() - tic
                 except Exception as exc:  # a plugin must not take the loop down
                     cmd = None
                     self.fault = f"controller {self.controller.name} raised {type(exc).__name__}: {exc}"
@@ -209,7 +212,6 @@ class BalanceLoop:
             self._tilt_history.append((t_cmd, res.tilt))
             if len(self._tilt_history) > 64:
                 del self._tilt_history[:32]
-        cost = time.perf_counter() - tic
         rec = FrameRecord(obs.frame_index, obs.t, t_cmd, meas is not None, u, v, xm, ym, state, ref,
                           self.last_tilt, self.last_steps, limited, updated, obs.truth,
                           list(obs.blocks), cost)
@@ -286,7 +288,9 @@ def make_estimator(rig: RigConfig, controller: Controller, params: dict | None =
         return PassthroughEstimator()
     from .control.estimator import KalmanEstimator
 
-    return KalmanEstimator(rig, rig.control_period, **(params or {}))
+    options = dict(controller.estimator_options()) if hasattr(controller, "estimator_options") else {}
+    options.update(params or {})
+    return KalmanEstimator(rig, rig.control_period, **options)
 
 
 def make_mapper(rig: RigConfig, kind: str = "camera", calibration=None):
@@ -315,7 +319,12 @@ class _SimSource:
             when, dvx, dvy = self.pushes.pop(0)
             self.sim.advance_to(max(when, self.sim.t))
             self.sim.push(dvx, dvy)
-        return self.camera.read()
+        obs = self.camera.read()
+        if obs is not None and obs.truth is not None:
+            # the truth when the command goes out, so metrics compare ball and reference at one time
+            now = self.sim.state
+            obs.truth = {**obs.truth, "x_now": now.x, "y_now": now.y}
+        return obs
 
 
 def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | None = None,

@@ -10,8 +10,8 @@
 * ``max_tilt_deg``: the largest commanded tilt magnitude.
 * ``ball_lost``: the ball left the plate.
 
-The ball position is the simulator's truth when there is one, else the
-estimate.
+The ball position is the simulator's truth at the moment each command is
+sent (when the reference is evaluated) when there is one, else the estimate.
 """
 
 from __future__ import annotations
@@ -24,8 +24,15 @@ SETTLE_FRACTION = 0.02
 SETTLE_MIN_BAND_M = 0.002
 
 
+def _truth_xy(r) -> tuple[float, float]:
+    t = r.truth
+    if "x_now" in t:  # the simulator's truth at the command time, when the reference is taken
+        return t["x_now"], t["y_now"]
+    return t["x"], t["y"]
+
+
 def _positions(records) -> tuple[np.ndarray, np.ndarray]:
-    xy = np.array([(r.truth["x"], r.truth["y"]) if r.truth else (r.est.x, r.est.y) for r in records])
+    xy = np.array([_truth_xy(r) if r.truth else (r.est.x, r.est.y) for r in records])
     ref = np.array([(r.ref.x, r.ref.y) for r in records])
     return xy, ref
 

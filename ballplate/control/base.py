@@ -99,6 +99,13 @@ class Controller:
     def update(self, t: float, state: BallState, ref: Reference) -> TiltCommand:
         raise NotImplementedError
 
+    def estimator_options(self) -> dict:
+        """Settings this controller wants for its Kalman estimator (e.g. ``latency_s``).
+
+        The default, empty, lets the estimator predict over the camera latency only.
+        """
+        return {}
+
     def describe(self) -> dict:
         return {"name": self.name, **self.p}
 
