@@ -30,6 +30,10 @@ SUBPIX_CRITERIA = (3, 100, 0.001)  # EPS + COUNT: converge to 0.001 px (OpenCV's
 MIN_CHARUCO_CORNERS = 6
 
 
+
+MAX_BOARD_SIDE = 200  # squares/corners along a side: far beyond any printable board
+MAX_RENDER_PIXELS = 400_000_000  # a board image larger than this is a typo, not a board
+
 @dataclass(frozen=True)
 class BoardSpec:
     """A parsed SPEC. ``cols``/``rows`` are inner corners (chessboard) or squares (ChArUco)."""
@@ -58,6 +62,9 @@ class BoardSpec:
         if not m:
             raise CalibrationError(f"board spec {text!r}: size {parts[1]!r} is not COLSxROWS")
         cols, rows = int(m.group(1)), int(m.group(2))
+        if max(cols, rows) > MAX_BOARD_SIDE:
+            raise CalibrationError(f"board spec {text!r}: at most {MAX_BOARD_SIDE} squares or corners "
+                                   "along a side")
         square = _positive_mm(text, "square", parts[2])
         if kind == "chessboard":
             if cols < 3 or rows < 3:
@@ -298,6 +305,9 @@ def render_pattern(spec: BoardSpec, px_per_mm: float, margin_mm: float = 0.0) ->
     w_mm, h_mm = spec.size_mm
     W = int(round(w_mm * px_per_mm))
     H = int(round(h_mm * px_per_mm))
+    if W * H > MAX_RENDER_PIXELS:
+        raise CalibrationError(f"board image would be {W}x{H} px ({W * H / 1e6:.0f} Mpx); lower --dpi or "
+                               f"the square size (at most {MAX_RENDER_PIXELS / 1e6:.0f} Mpx)")
     if W < 2 * spec.squares[0] or H < 2 * spec.squares[1]:
         raise CalibrationError(f"resolution too low: {px_per_mm * 25.4:.0f} dpi gives a "
                                f"{W}x{H} px board")

@@ -153,6 +153,11 @@ def fit_points(fits: list[MarkFit], width: int, height: int) -> PointsSection:
                                f"each needs {MIN_SAMPLES}+ samples)")
     px = np.array([[f.u_px, f.v_px] for f in fits])
     xy = np.array([[f.x_mm, f.y_mm] for f in fits]) / 1000.0
+    bad = ~(np.isfinite(px).all(axis=1) & np.isfinite(xy).all(axis=1))
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise CalibrationError(f"mark {i + 1}: its pixel or plate position is not a finite number "
+                               f"(u, v = {px[i, 0]}, {px[i, 1]}; x, y = {xy[i, 0] * 1000}, {xy[i, 1] * 1000} mm)")
     centre = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
     H0, _ = cv2.findHomography(px, xy, 0)
     if H0 is None:

@@ -102,6 +102,8 @@ def camera_views(index: int, count: int, detect_fn, interval_s: float = 0.7,
     """
     import cv2
 
+    if int(index) < 0:
+        raise DeviceError(f"camera {index}: the index must be 0 or more")
     cap = cv2.VideoCapture(int(index))
     if not cap.isOpened():
         raise DeviceError(f"camera {index}: cannot open it (is it connected and free?)")

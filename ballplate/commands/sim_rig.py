@@ -5,6 +5,8 @@ Point ``ballplate balance --live --port PATH`` (or any FirmwareLink) at the prin
 
 from __future__ import annotations
 
+import math
+
 
 def register(sub, common) -> None:
     p = sub.add_parser("sim-rig", parents=[common],
@@ -30,8 +32,8 @@ def run(args) -> int:
 
     if args.baud <= 0:
         raise ConfigError(f"--baud: must be positive, got {args.baud}")
-    if args.duration < 0:
-        raise ConfigError(f"--duration: must not be negative, got {args.duration}")
+    if not (math.isfinite(args.duration) and args.duration >= 0):
+        raise ConfigError(f"--duration: must be a finite number of seconds >= 0, got {args.duration}")
     rig = load_rig(args.rig)
     vr = VirtualRig(rig, seed=args.seed, start_xy=(args.start_x_mm / 1000, args.start_y_mm / 1000),
                     path=args.link, baud=args.baud)
