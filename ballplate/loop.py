@@ -62,6 +62,7 @@ class FrameRecord:
     truth: dict | None = None
     blocks: list = field(default_factory=list)
     cost_s: float = 0.0  # estimator + controller time on this frame (not safety, IK, actuator)
+    step_s: float = 0.0  # the whole step: mapping, estimator, controller, safety, IK, actuator
 
 
 @dataclass
@@ -83,6 +84,7 @@ class RunResult:
             "truth_x": lambda r: r.truth["x"] if r.truth else math.nan,
             "truth_y": lambda r: r.truth["y"] if r.truth else math.nan,
             "cost": lambda r: r.cost_s,
+            "step": lambda r: r.step_s,
         }
         return np.array([getters[name](r) for r in self.records])
 
@@ -174,6 +176,7 @@ class BalanceLoop:
 
     def step(self, obs: Observation) -> FrameRecord:
         t_cmd = obs.received_t if obs.received_t is not None else obs.t
+        step_tic = time.perf_counter()
         u = v = xm = ym = math.nan
         meas = None
         if obs.pixel is not None:
@@ -214,7 +217,7 @@ class BalanceLoop:
                 del self._tilt_history[:32]
         rec = FrameRecord(obs.frame_index, obs.t, t_cmd, meas is not None, u, v, xm, ym, state, ref,
                           self.last_tilt, self.last_steps, limited, updated, obs.truth,
-                          list(obs.blocks), cost)
+                          list(obs.blocks), cost, time.perf_counter() - step_tic)
         self.records.append(rec)
         for sink in self.sinks:
             sink.frame(rec, obs)

@@ -265,7 +265,7 @@ def run_controller(rig: RigConfig, name: str, params: dict | None = None, seed: 
     f["push_lost"] = bool(res.metrics["ball_lost"])
     f["push_recover_s"] = None if f["push_lost"] else _recover_time(t, dist, t_push, PUSH_BAND_M)
     f["push_peak_mm"] = float(np.max(dist[t >= t_push]) * 1000)
-    f["loop_cost_p99_us"] = float(np.percentile(res.array("cost"), 99) * 1e6)
+    f["loop_cost_p99_us"] = float(np.percentile(res.array("step"), 99) * 1e6)
 
     cpu = np.concatenate([c for c, _ in costs]) * 1e6
     wall = np.concatenate([w for _, w in costs]) * 1e6
