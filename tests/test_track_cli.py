@@ -7,7 +7,6 @@ import subprocess
 import time
 from pathlib import Path
 
-import cv2
 import pytest
 
 from ballplate.cli import main

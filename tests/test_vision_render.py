@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from ballplate.camera_model import PinholeCamera, plate_to_pixel
+from ballplate.camera_model import plate_to_pixel
 from ballplate.config import load_rig
 from ballplate.vision.render import RenderOptions, RigRenderer
 from ballplate.vision.tracker import BallTracker
