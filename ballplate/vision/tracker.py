@@ -123,8 +123,38 @@ class BallTracker:
         return m
 
     # ----------------------------------------------------------- detection
+    def _fast(self, bgr: np.ndarray, window) -> tuple[Block | None, np.ndarray]:
+        """The clean-frame path: one whole disk clear of the window's edges in the raw mask.
+
+        Returns (block or None, the raw mask, which the general path reuses).
+        """
+        import cv2
+
+        x0, y0, x1, y1 = window
+        raw = self.signature.mask(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV))
+        contours, _ = cv2.findContours(raw, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        if len(contours) != 1 or len(contours[0]) < 4:
+            return None, raw
+        contour = contours[0]
+        bx, by, bw, bh = cv2.boundingRect(contour)
+        p = self.params
+        if (bx <= 0 or by <= 0 or bx + bw >= x1 - x0 or by + bh >= y1 - y0
+                or max(bw, bh) > p.max_aspect * min(bw, bh)):
+            return None, raw
+        m = cv2.moments(contour)
+        if m["m00"] <= 0:
+            return None, raw
+        area = m["m00"] + 0.5 * cv2.arcLength(contour, True) + 1.0
+        (_, _), er = cv2.minEnclosingCircle(contour)
+        er += 0.5
+        if (not p.min_radius_px <= er <= p.max_radius_px or area < p.min_fill * math.pi * p.min_radius_px ** 2
+                or area < p.full_disk_fill * math.pi * er * er):
+            return None, raw
+        return Block(self.signature_id, m["m10"] / m["m00"] + x0, m["m01"] / m["m00"] + y0,
+                     float(bw), float(bh)), raw
+
     def detect(self, bgr: np.ndarray, window: tuple[int, int, int, int] | None = None,
-               drop_cut: bool = False) -> list[Block]:
+               drop_cut: bool = False, raw: np.ndarray | None = None) -> list[Block]:
         """All ball-like blobs in ``window`` = (x0, y0, x1, y1) (default: full frame).
 
         Blocks are in full-frame pixel coordinates, largest first. With
@@ -137,20 +167,15 @@ class BallTracker:
             raise ConfigError("tracker: expected a BGR colour frame")
         H, W = bgr.shape[:2]
         x0, y0, x1, y1 = window if window is not None else (0, 0, W, H)
-        raw = self.signature.mask(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV))
+        if raw is None:
+            raw = self.signature.mask(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV))
         p = self.params
-        if window is not None and p.fast_path:
-            # a clean frame needs no clean-up: one whole, uncut disk and nothing
-            # else in the window is taken as it is; anything else is redone cleaned
-            found = self._blocks(raw, x0, y0, x1, y1, W, H, drop_cut)
-            if len(found) == 1 and found[0][2]:
-                return [found[0][1]]
         found = self._blocks(self._clean(raw), x0, y0, x1, y1, W, H, drop_cut)
         found.sort(key=lambda item: -item[0])
-        return [b for _, b, _ in found[:p.max_blocks]]
+        return [b for _, b in found[:p.max_blocks]]
 
-    def _blocks(self, mask, x0, y0, x1, y1, W, H, drop_cut) -> list[tuple[float, Block, bool]]:
-        """(area, block, whole disk?) for every ball-like component of a window's mask."""
+    def _blocks(self, mask, x0, y0, x1, y1, W, H, drop_cut) -> list[tuple[float, Block]]:
+        """(area, block) for every ball-like component of a window's mask."""
         import cv2
 
         # The outer contours are the boundaries of the 8-connected components;
@@ -158,7 +183,7 @@ class BallTracker:
         contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         p = self.params
         min_area = max(3.0, p.min_fill * math.pi * p.min_radius_px ** 2)
-        blocks: list[tuple[float, Block, bool]] = []
+        blocks: list[tuple[float, Block]] = []
         for contour in contours:
             if len(contour) < 4:
                 continue
@@ -173,13 +198,12 @@ class BallTracker:
                                   (x0, y0, W, H) if on_border else None)
             if found is None:
                 continue
-            cu, cv_, area, whole = found
-            blocks.append((area, Block(self.signature_id, cu + x0, cv_ + y0, float(bw), float(bh)),
-                           whole and not on_border))
+            cu, cv_, area = found
+            blocks.append((area, Block(self.signature_id, cu + x0, cv_ + y0, float(bw), float(bh))))
         return blocks
 
     def _measure(self, contour: np.ndarray, on_border: bool, min_area: float, frame_box=None):
-        """(u, v, area, whole disk?) of one component's outer contour, or None if not ball-shaped.
+        """(u, v, area) of one component's outer contour, or None if it is not ball-shaped.
 
         The contour runs through the centres of the boundary pixels, so the
         blob's area is the polygon's plus half a pixel along the perimeter; holes
@@ -202,7 +226,7 @@ class BallTracker:
         if fill < p.min_fill:
             return None
         if fill >= p.full_disk_fill and not on_border:
-            return m["m10"] / m["m00"], m["m01"] / m["m00"], area, True  # a whole disk (or round enough)
+            return m["m10"] / m["m00"], m["m01"] / m["m00"], area  # a whole disk (or round enough)
         pts = contour[:, 0, :]
         on_rim = np.abs(np.hypot(pts[:, 0] - eu, pts[:, 1] - ev) - (er - 0.5)) < max(1.0, 0.1 * er)
         # 8-connected outline points are ~1.08 px apart on a circle's arc
@@ -211,9 +235,9 @@ class BallTracker:
         if fill >= p.full_disk_fill and _border_chord(contour, frame_box) <= er / 4:
             # whole disk (or one grazing the image edge: a chord of r/4 cuts off
             # a segment r/128 deep, far below a pixel): the centroid is best
-            return m["m10"] / m["m00"], m["m01"] / m["m00"], area, False
+            return m["m10"] / m["m00"], m["m01"] / m["m00"], area
         centre = _rim_circle(contour, (eu, ev), er, frame_box)
-        return centre[0], centre[1], area, False  # partial disk: the circle through the remaining rim
+        return centre[0], centre[1], area  # partial disk: the circle through the remaining rim
 
     # ------------------------------------------------------------- tracking
     def predicted(self) -> tuple[float, float] | None:
@@ -237,12 +261,21 @@ class BallTracker:
 
     def update(self, bgr: np.ndarray) -> tuple[Block | None, list[Block]]:
         """Track one frame: (the ball or None, every gated block)."""
+        if bgr is None or bgr.ndim != 3 or bgr.shape[2] != 3:
+            raise ConfigError("tracker: expected a BGR colour frame")
         self.stats.frames += 1
         window = self._window(bgr.shape)
         blocks: list[Block] = []
         if window is not None:
             self.stats.window_searches += 1
-            blocks = self.detect(bgr, window, drop_cut=True)
+            raw = None
+            if self.params.fast_path:
+                # a clean frame needs no clean-up: one whole disk alone in the window
+                # is taken as it is; anything else goes the general way, cleaned
+                fast, raw = self._fast(bgr, window)
+                if fast is not None:
+                    return self._accept(fast, [fast])
+            blocks = self.detect(bgr, window, drop_cut=True, raw=raw)
             if not blocks and self.params.wide_factor > 1:
                 wide = self._window(bgr.shape, self.params.wide_factor)
                 if wide is not None:
@@ -266,6 +299,9 @@ class BallTracker:
             else:
                 self.reset()
             return None, blocks
+        return self._accept(ball, blocks)
+
+    def _accept(self, ball: Block, blocks: list[Block]) -> tuple[Block, list[Block]]:
         self._missed = 0
         if self._last is not None:
             self._velocity = (ball.x - self._last[0], ball.y - self._last[1])
