@@ -39,7 +39,7 @@ class TrackerParams:
     full_disk_fill: float = 0.78  # at or above this the blob is a whole disk: use the centroid
     open_px: int = 1  # radius of the opening kernel (0 = off)
     close_px: int = 2  # radius of the closing kernel (0 = off)
-    window_scale: float = 1.5  # search half-size in ball radii around the prediction
+    window_scale: float = 1.2  # search half-size in ball radii around the prediction
     window_margin_px: int = 4  # plus this and half the last frame-to-frame motion
     wide_factor: float = 3.0  # second try: a window this many times larger, then the full frame
     use_window: bool = True  # False: always search the full frame
