@@ -126,7 +126,7 @@ class LoopConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    name: str = "pid"
+    name: str = "lqr-rg"
     params: dict = field(default_factory=dict)
 
 

@@ -49,9 +49,9 @@ def test_same_seed_same_run():
 
 @pytest.mark.parametrize("args,needle", [
     (["--controller", "nope"], "unknown controller 'nope'"),
-    (["--param", "kp=abc"], "parameter kp"),
+    (["--controller", "pid", "--param", "kp=abc"], "parameter kp"),
     (["--param", "zeta=1"], "unknown parameter 'zeta'"),
-    (["--param", "kp=-5"], "out of range"),
+    (["--controller", "pid", "--param", "kp=-5"], "out of range"),
     (["--start-mm", "900,0"], "outside the plate"),
     (["--start-mm", "ten"], "--start-mm"),
     (["--duration", "-1"], "--duration"),
