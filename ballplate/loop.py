@@ -334,10 +334,12 @@ def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | N
             duration: float = 5.0, start_xy: tuple[float, float] = (0.1, 0.0), seed: int = 0,
             trajectory=None, pushes=(), mapping: str = "camera", sinks: Iterable[Sink] = (),
             progress: bool = False, randomize: bool = False, estimator_params: dict | None = None,
-            status: Callable[[FrameRecord], None] | None = None) -> RunResult:
+            status: Callable[[FrameRecord], None] | None = None, camera: str = "pixy2") -> RunResult:
     """Run the closed loop on the simulated rig: the engine of ``balance --sim`` and the benchmarks.
 
-    ``pushes`` are ``(t_s, dvx, dvy)`` velocity kicks (m/s) given to the ball.
+    ``pushes`` are ``(t_s, dvx, dvy)`` velocity kicks (m/s) given to the ball. ``camera``
+    is ``"pixy2"`` (the block sensor model) or ``"opencv"`` (rendered frames through
+    the OpenCV tracker: the whole perception path, about 100 ms per frame).
     """
     from .control.registry import make_controller
     from .sim import SimPixy2, SimRig
@@ -345,8 +347,18 @@ def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | N
     name = controller_name or rig.controller.name
     controller = make_controller(name, rig, rig.control_period, params)
     sim = SimRig(rig, seed=seed, start_xy=start_xy, randomize=randomize)
-    camera = SimPixy2(sim, seed=seed + 1)
-    loop = BalanceLoop(rig, _SimSource(sim, camera, pushes), make_mapper(rig, mapping),
+    mapper = make_mapper(rig, mapping)
+    if camera == "pixy2":
+        sensor = SimPixy2(sim, seed=seed + 1)
+    elif camera == "opencv":
+        from .vision.perspective import corrected
+        from .vision.sim_camera import SimOpenCVCamera
+
+        sensor = SimOpenCVCamera(sim, seed=seed + 1)
+        mapper = corrected(mapper)  # the tracker measures the ball's silhouette, not its centre
+    else:
+        raise BallplateError(f"unknown simulated camera '{camera}' (known: pixy2, opencv)")
+    loop = BalanceLoop(rig, _SimSource(sim, sensor, pushes), mapper,
                        make_estimator(rig, controller, estimator_params), controller,
                        SimActuator(rig, sim), trajectory, sinks)
 
@@ -357,6 +369,7 @@ def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | N
 
     meta = {"mode": "sim", "rig": rig.name, "controller": name, "params": controller.describe(),
             "seed": seed, "start_mm": [start_xy[0] * 1000, start_xy[1] * 1000], "mapping": mapping,
+            "camera": camera,
             "duration_s": duration}
     return loop.run(duration, meta=meta, progress=progress, stop=stop, status=status)
 

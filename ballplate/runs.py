@@ -160,7 +160,7 @@ def run_sim_command(rig: RigConfig, args) -> int:
     try:
         result = run_sim(rig, name, params, duration=duration, start_xy=start, seed=args.seed,
                          trajectory=trajectory, pushes=pushes, mapping=args.mapping, sinks=sinks,
-                         progress=args.progress, randomize=args.randomize)
+                         progress=args.progress, randomize=args.randomize, camera=args.sim_camera)
     finally:
         close_rerun(args, recording)
     for line in summary_lines(result, rig, name):

@@ -94,3 +94,11 @@ def test_failing_controller_levels_the_plate_and_ends_the_run(cls, needle):
     assert res.records[-1].t_cmd < 0.6
     sim.advance_to(sim.t + 1.0)  # the motors reach the level targets the fault sent
     assert list(sim.state.steps) == loop.safety.level_steps.tolist()
+
+
+def test_balance_sim_through_rendered_frames_and_the_opencv_tracker(tmp_path):
+    metrics = tmp_path / "m.json"
+    out = cli("balance", "--sim", "--sim-camera", "opencv", "--duration", "1.0", "--metrics", str(metrics))
+    assert out.returncode == 0, out.stderr
+    m = json.loads(metrics.read_text())
+    assert m["detection_rate"] == 1.0 and not m["ball_lost"] and m["frames"] == 60

@@ -74,6 +74,9 @@ def register(sub, common) -> None:
     p.add_argument("--push", action="append", metavar="T:VX,VY", help="sim: kick the ball (m/s) at T s")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--randomize", action="store_true", help="sim: randomise the plant's parameters")
+    p.add_argument("--sim-camera", choices=("pixy2", "opencv"), default="pixy2",
+                   help="sim: the Pixy2 block model (default) or rendered frames through the OpenCV "
+                        "tracker (the whole perception path; about 100 ms per frame)")
     p.add_argument("--mapping", choices=("camera", "paper-linear"), default="camera",
                    help="pixel->plate mapping without a calibration file (default: camera)")
     p.add_argument("--calibration", metavar="FILE", help="calibration file for the pixel->plate mapping")
