@@ -102,8 +102,8 @@ def run_live_command(rig: RigConfig, args) -> int:
     from .link.devices import FirmwareActuator, FirmwareBlockSource
     from .link import protocol_table as T
     from .link.link import FirmwareLink
-    from .loop import BalanceLoop, ThreadedSink, make_estimator
-    from .runs import build_trajectory, close_rerun, open_rerun, summary_lines, write_json_atomic
+    from .loop import BalanceLoop, make_estimator
+    from .runs import build_trajectory, close_rerun, make_sinks, summary_lines, write_json_atomic
 
     if not args.port:
         raise DeviceError("--live needs --port PORT: the firmware's serial port (`ballplate ports` "
@@ -147,16 +147,7 @@ def run_live_command(rig: RigConfig, args) -> int:
             tracker = BallTracker(parse_signature(None))
         camera_source = inner
         source = RebasedSource(inner, latency, tracker)
-        sinks = []
-        recording = open_rerun(args)
-        if recording is not None:
-            from .viz import RerunSink
-
-            sinks.append(ThreadedSink(RerunSink(rig, recording)))
-        if args.record:
-            from .recording_sink import DatasetSink
-
-            sinks.append(ThreadedSink(DatasetSink(args.record, rig, source="live")))
+        sinks, recording = make_sinks(args, rig, "live")
         actuator.open()
         print("homing: levelling the plate")
         actuator.level()
@@ -175,10 +166,9 @@ def run_live_command(rig: RigConfig, args) -> int:
                 return "firmware entered HOLD (its watchdog saw no command for 250 ms); plate levelled"
             return None
 
-        try:
-            result = loop.run(duration, meta=meta, status=status, stop=stop)
-        except KeyboardInterrupt:
-            interrupted = True
+        result = loop.run(duration, meta=meta, status=status, stop=stop)
+    except KeyboardInterrupt:  # during setup, homing or the run: the same safe stop below
+        interrupted = True
     finally:
         status.done()
         try:

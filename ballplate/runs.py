@@ -93,6 +93,23 @@ def close_rerun(args, recording) -> None:
     rr.script_teardown(ns)
 
 
+def make_sinks(args, rig: RigConfig, source: str):
+    """The loop's loggers for ``--save``/``--spawn``/... and ``--record``, each on its own thread."""
+    from .loop import ThreadedSink
+
+    sinks = []
+    recording = open_rerun(args)
+    if recording is not None:
+        from .viz import RerunSink
+
+        sinks.append(ThreadedSink(RerunSink(rig, recording)))
+    if args.record:
+        from .recording_sink import DatasetSink
+
+        sinks.append(ThreadedSink(DatasetSink(args.record, rig, source=source)))
+    return sinks, recording
+
+
 def fmt(value, unit: str = "", digits: int = 2) -> str:
     if value is None:
         return "never"
@@ -128,7 +145,7 @@ def build_trajectory(spec: str | None, rig: RigConfig):
 
 def run_sim_command(rig: RigConfig, args) -> int:
     from .commands.balance import DEMO_DURATION_S, parse_params, parse_push, parse_xy_mm
-    from .loop import ThreadedSink, run_sim
+    from .loop import run_sim
 
     params = parse_params(args.param)
     start = parse_xy_mm(args.start_mm, "--start-mm")
@@ -147,16 +164,7 @@ def run_sim_command(rig: RigConfig, args) -> int:
 
     make_controller(name, rig, rig.control_period, params)
 
-    sinks = []
-    recording = open_rerun(args)
-    if recording is not None:
-        from .viz import RerunSink
-
-        sinks.append(ThreadedSink(RerunSink(rig, recording)))
-    if args.record:
-        from .recording_sink import DatasetSink
-
-        sinks.append(ThreadedSink(DatasetSink(args.record, rig, source="sim")))
+    sinks, recording = make_sinks(args, rig, "sim")
     try:
         result = run_sim(rig, name, params, duration=duration, start_xy=start, seed=args.seed,
                          trajectory=trajectory, pushes=pushes, mapping=args.mapping, sinks=sinks,

@@ -374,13 +374,22 @@ class FirmwareLink:
                 self.blocks_cv.notify_all()
 
     # ------------------------------------------------------------ helpers
-    def wait_status(self, predicate: Callable[[dict], bool], timeout: float) -> dict:
-        """Wait until a STATUS satisfies ``predicate``; DeviceError on timeout."""
+    def wait_status(self, predicate: Callable[[dict], bool], timeout: float,
+                    keepalive_s: float = 0.1) -> dict:
+        """Wait until a STATUS satisfies ``predicate``; DeviceError on timeout.
+
+        Pings every ``keepalive_s`` while waiting, so a long wait (levelling the
+        plate) never looks like a silent host to the firmware's 250 ms watchdog.
+        """
         end = time.monotonic() + timeout
+        next_ping = time.monotonic() + keepalive_s
         while time.monotonic() < end:
             s = self.status
             if s is not None and predicate(s):
                 return s
+            if keepalive_s and time.monotonic() >= next_ping:
+                self.send_nowait("PING", token=0)
+                next_ping = time.monotonic() + keepalive_s
             time.sleep(0.005)
         raise DeviceError(f"{self.port}: firmware status did not reach the expected state "
                           f"within {timeout:.1f} s (state {self.state_name})")
