@@ -115,11 +115,13 @@ def test_the_balance_loop_closes_through_the_firmware(tmp_path):
     from ballplate.loop import BalanceLoop, make_estimator, make_mapper
 
     rig = load_rig()
+    # design the controller before the motors are enabled: an LQR design takes longer
+    # than the firmware's 250 ms watchdog
+    ctrl = make_controller(rig.controller.name, rig, rig.control_period, None)
     with VirtualRig(rig, start_xy=(0.08, 0.03), path=str(tmp_path / "tty"), out=io.StringIO()) as vr:
         with FirmwareLink(vr.path) as link:
             act = FirmwareActuator(link, rig).open()
             src = FirmwareBlockSource(link).open()
-            ctrl = make_controller(rig.controller.name, rig, rig.control_period, None)
             loop = BalanceLoop(rig, src, make_mapper(rig, "camera"), make_estimator(rig, ctrl, None),
                                ctrl, act)
             res = loop.run(7.0, meta={})

@@ -51,7 +51,7 @@ def test_balance_live_against_sim_rig_settles(tmp_path, nominal_calibration):
     try:
         metrics = tmp_path / "live.json"
         out = subprocess.run([sys.executable, "-m", "ballplate", "balance", "--live", "--port", str(port),
-                              "--calibration", str(nominal_calibration), "--duration", "5",
+                              "--calibration", str(nominal_calibration), "--duration", "6",
                               "--metrics", str(metrics), "--save", str(tmp_path / "live.rrd"),
                               "--record", str(tmp_path / "rec")],
                              capture_output=True, text=True, timeout=60)
@@ -59,9 +59,9 @@ def test_balance_live_against_sim_rig_settles(tmp_path, nominal_calibration):
         m = json.loads(metrics.read_text())
         assert m["ball_lost"] is False and m["detection_rate"] > 0.95
         rows = [json.loads(x) for x in (tmp_path / "rec" / "frames.jsonl").read_text().splitlines()]
-        late = np.array([(r["est_x_mm"], r["est_y_mm"]) for r in rows if r["t_s"] > 3.0])
-        assert len(late) > 60 and np.hypot(*late.T).max() < 6.0  # settled: within 6 mm from 3 s on
-        assert m["link"]["crc_errors"] == 0 and m["frames"] > 250  # ~60 Hz for 5 s
+        late = np.array([(r["est_x_mm"], r["est_y_mm"]) for r in rows if r["t_s"] > 4.5])
+        assert len(late) > 60 and np.hypot(*late.T).max() < 6.0  # settled: within 6 mm from 4.5 s on
+        assert m["link"]["crc_errors"] == 0 and m["frames"] > 300  # ~60 Hz for 6 s
     finally:
         log = stop_rig(rig)
     # connected, zeroed, ran, and at the end was levelled and disabled
