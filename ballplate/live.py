@@ -148,14 +148,14 @@ def run_live_command(rig: RigConfig, args) -> int:
         camera_source = inner
         source = RebasedSource(inner, latency, tracker)
         sinks, recording = make_sinks(args, rig, "live")
+        loop = BalanceLoop(rig, source, mapper, make_estimator(rig, controller), controller, actuator,
+                           trajectory, sinks)
         actuator.open()
         print("homing: levelling the plate")
         actuator.level()
         if use_fw_blocks:  # frames that queued up while homing are stale
             with link.blocks_cv:
                 link.blocks.clear()
-        loop = BalanceLoop(rig, source, mapper, make_estimator(rig, controller), controller, actuator,
-                           trajectory, sinks)
         duration = args.duration if args.duration else math.inf
         meta = {"mode": "live", "port": args.port, "rig": rig.name, "controller": name,
                 "mapping": mapping_note}
