@@ -2,9 +2,10 @@
 
 * ``settling_time_s``: the first time after which the distance to the setpoint
   stays within 2% of the initial error (at least 2 mm) until the end of the
-  run; null if it never does.
+  run; null if it never does, and null under a moving reference.
 * ``overshoot_pct``: the largest excursion past the setpoint along the initial
-  error direction, as a percentage of the initial error (0 if none).
+  error direction, as a percentage of the initial error (0 if none; null under
+  a moving reference).
 * ``rms_error_mm``: RMS distance between the ball and the reference over the
   run (from ``rms_from_s`` on, when given).
 * ``max_tilt_deg``: the largest commanded tilt magnitude.
@@ -60,8 +61,13 @@ def compute_metrics(records, ball_lost: bool = False, rms_from_s: float = 0.0,
     e0 = xy[0] - sp
     initial = float(np.hypot(*e0))
     dist_sp = np.hypot(*(xy - sp).T)
-    settle = settling_time(t, dist_sp, initial) if initial > 0 else None
-    if initial > 1e-9:
+    # settling and overshoot describe a move to one fixed setpoint; under a moving
+    # reference (a circle, a figure-8) they mean nothing and are null
+    fixed = setpoint is not None or bool(np.all(np.abs(ref - ref[-1]) < 1e-9))
+    settle = settling_time(t, dist_sp, initial) if initial > 0 and fixed else None
+    if not fixed:
+        overshoot = None
+    elif initial > 1e-9:
         along = (xy - sp) @ (e0 / initial)
         overshoot = max(0.0, float(-along.min())) / initial * 100.0
     else:
@@ -72,7 +78,7 @@ def compute_metrics(records, ball_lost: bool = False, rms_from_s: float = 0.0,
     finite = np.isfinite(xy).all(axis=1)
     return {
         "settling_time_s": settle,
-        "overshoot_pct": round(overshoot, 4),
+        "overshoot_pct": round(overshoot, 4) if overshoot is not None else None,
         "rms_error_mm": float(np.sqrt(np.mean(err[np.isfinite(err)] ** 2)) * 1000.0) if err.size else None,
         "max_tilt_deg": float(np.degrees(tilt.max())),
         "ball_lost": bool(ball_lost or not finite.all()),
@@ -80,4 +86,5 @@ def compute_metrics(records, ball_lost: bool = False, rms_from_s: float = 0.0,
         "duration_s": float(t[-1]),
         "detection_rate": float(np.mean([r.detected for r in records])),
         "initial_error_mm": initial * 1000.0,
+        "reference": "fixed" if fixed else "moving",
     }

@@ -120,9 +120,11 @@ def fmt(value, unit: str = "", digits: int = 2) -> str:
 
 def summary_lines(result, rig: RigConfig, controller: str) -> list[str]:
     m = result.metrics
+    moving = m.get("reference") == "moving"
     lines = [
         f"controller {controller} on rig '{rig.name}': {m['frames']} frames, {m['duration_s']:.2f} s simulated",
-        f"  settling_time_s {fmt(m['settling_time_s'])}   overshoot_pct {fmt(m['overshoot_pct'])}   "
+        f"  settling_time_s {fmt(m['settling_time_s']) if moving is False else 'n/a'}   "
+        f"overshoot_pct {fmt(m['overshoot_pct']) if moving is False else 'n/a'}   "
         f"rms_error_mm {fmt(m['rms_error_mm'])}   max_tilt_deg {fmt(m['max_tilt_deg'])}   "
         f"ball_lost {fmt(m['ball_lost'])}",
         f"  detection_rate {fmt(m['detection_rate'] * 100 if m['detection_rate'] is not None else None, '%', 1)}"

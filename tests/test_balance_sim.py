@@ -102,3 +102,13 @@ def test_balance_sim_through_rendered_frames_and_the_opencv_tracker(tmp_path):
     assert out.returncode == 0, out.stderr
     m = json.loads(metrics.read_text())
     assert m["detection_rate"] == 1.0 and not m["ball_lost"] and m["frames"] == 60
+
+
+def test_settling_and_overshoot_are_null_under_a_moving_reference():
+    from ballplate.control.trajectories import parse_trajectory
+
+    rig = load_rig()
+    res = run_sim(rig, None, duration=2.0, start_xy=(0.08, 0.0), trajectory=parse_trajectory("circle:80:4", rig))
+    m = res.metrics
+    assert m["reference"] == "moving" and m["settling_time_s"] is None and m["overshoot_pct"] is None
+    assert m["rms_error_mm"] is not None

@@ -138,7 +138,7 @@ class FirmwareActuator:
         self.link.request("HOME")
         home = list(self.home_steps)
         self.link.wait_status(lambda s: s["position"] == home and s["flags"] & FLAG_AT_TARGET,
-                              timeout)
+                              timeout, keepalive_s=0.1)
 
     def shutdown(self, timeout: float = 5.0) -> None:
         """Ctrl-C path: level the plate, then de-energise the motors."""

@@ -375,11 +375,12 @@ class FirmwareLink:
 
     # ------------------------------------------------------------ helpers
     def wait_status(self, predicate: Callable[[dict], bool], timeout: float,
-                    keepalive_s: float = 0.1) -> dict:
+                    keepalive_s: float = 0.0) -> dict:
         """Wait until a STATUS satisfies ``predicate``; DeviceError on timeout.
 
-        Pings every ``keepalive_s`` while waiting, so a long wait (levelling the
-        plate) never looks like a silent host to the firmware's 250 ms watchdog.
+        With ``keepalive_s`` > 0 it pings that often while waiting, so a long wait
+        (levelling the plate) never looks like a silent host to the firmware's
+        250 ms watchdog; without, a wait for the watchdog itself works.
         """
         end = time.monotonic() + timeout
         next_ping = time.monotonic() + keepalive_s
