@@ -1,4 +1,4 @@
-"""``ballplate calibration show FILE``: a summary of a calibration file."""
+"""``ballplate calibration show FILE`` (a summary) and ``calibration nominal`` (the rig's ideal camera)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,39 @@ def register(sub, common) -> None:
     show = action.add_parser("show", parents=[common], help="print a summary of a calibration file")
     show.add_argument("file", nargs="?", default=None, help="calibration file (default: the default location)")
     show.set_defaults(func=run_show)
+    nominal = action.add_parser(
+        "nominal", parents=[common],
+        help="write the rig's nominal camera (from its config) as a calibration file",
+        description="Write the camera the rig config describes (no lens distortion, the nominal pose) "
+                    "as a calibration file: exact for `ballplate sim-rig`, a starting point for a real rig.")
+    nominal.add_argument("--out", required=True, metavar="FILE", help="calibration file to write")
+    nominal.add_argument("--force", action="store_true", help="replace an existing file")
+    nominal.set_defaults(func=run_nominal)
     p.set_defaults(func=run_show, file=None)
+
+
+def run_nominal(args) -> int:
+    from pathlib import Path
+
+    from ..calibration.calibfile import CalibrationData, CameraSection, now_iso
+    from ..camera_model import PinholeCamera
+    from ..config import load_rig
+    from ..errors import CalibrationError
+
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise CalibrationError(f"{out}: exists; pass --force to replace it")
+    rig = load_rig(args.rig)
+    cam = PinholeCamera.nominal(rig)
+    data = CalibrationData(board="none (nominal camera of the rig config)", source=f"rig {rig.name}",
+                           date=now_iso(), camera=CameraSection(cam.width, cam.height, cam.K, cam.dist, 0.0))
+    try:
+        data.write(out)
+    except OSError as exc:
+        raise CalibrationError(f"{out}: cannot write: {exc.strerror}") from None
+    print(f"wrote {out}: the nominal {cam.width}x{cam.height} camera of rig '{rig.name}' "
+          f"(f = {cam.K[0, 0]:.2f} px, {rig.camera.height_mm:g} mm above the plate)")
+    return 0
 
 
 def run_show(args) -> int:
