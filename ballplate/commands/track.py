@@ -58,6 +58,11 @@ def register(sub, common) -> None:
                          "camera, or none")
     mp.add_argument("--no-silhouette-correction", action="store_true",
                     help="feed a camera mapping the blob centre as is, not the sphere centre behind it")
+    es = p.add_argument_group("estimator (the Kalman filter balance uses; needs a mapping)")
+    es.add_argument("--estimator-param", action="append", metavar="KEY=VALUE",
+                    help="estimator parameter (repeatable): meas_noise_mm, process_accel, init_speed, "
+                         "gate, max_rejects, coast_limit_s")
+    es.add_argument("--no-estimator", action="store_true", help="do not run the estimator")
     out = p.add_argument_group("outputs")
     out.add_argument("--out", metavar="FILE.csv", help="per-frame table: frame,t_s,detected,u_px,v_px,x_mm,y_mm")
     out.add_argument("--save", metavar="FILE.rrd", help="Rerun recording: frames, masks, blocks, trajectory")
@@ -125,6 +130,21 @@ def _source(args, warn):
                        duration=args.duration, fps=args.fps, warn=warn)
 
 
+def _estimator(args, rig, mapper):
+    """The loop's Kalman filter, for offline tuning: filtered positions at capture time (no prediction)."""
+    from ..commands.balance import parse_params
+    from ..control.estimator import KalmanEstimator
+
+    params = parse_params(args.estimator_param)
+    if args.no_estimator or mapper is None:
+        if params:
+            from ..errors import BallplateError
+
+            raise BallplateError("--estimator-param needs a mapping (--calibration or --mapping) and no --no-estimator")
+        return None
+    return KalmanEstimator(rig, rig.camera.frame_period, latency_s=0.0, **params)
+
+
 def run(args) -> int:
     import json
     import sys
@@ -140,6 +160,7 @@ def run(args) -> int:
     rig = load_rig(args.rig)
     tracker = _tracker(args)
     mapper, size, mapping_text = _mapper(args, rig)
+    estimator = _estimator(args, rig, mapper)
     source = _source(args, warn)
     source.open()
     csv_out = rerun_log = writer = None
@@ -169,7 +190,7 @@ def run(args) -> int:
         raise
     runner = TrackRun(source, tracker, mapper, rig.geometry.home_height, csv_out, rerun_log, writer,
                       realtime=args.realtime, progress=not args.no_progress and args.camera is None,
-                      expect_size=size, warn=warn)
+                      expect_size=size, warn=warn, estimator=estimator)
     summary = runner.run()
     if summary.frames == 0:
         raise DatasetError("no frames were read from the source")

@@ -85,6 +85,7 @@ class TrackRun:
     interrupted: bool = False
     decode_s: float = 0.0
     track_s: float = 0.0
+    estimator: Any = None  # a KalmanEstimator: filtered positions for offline tuning
 
     def _ball(self, obs: Observation) -> Observation:
         if obs.frame is not None and self.tracker is not None:
@@ -116,6 +117,17 @@ class TrackRun:
             return None
         return x * 1000.0, y * 1000.0
 
+    def _estimate(self, obs: Observation, xy_mm):
+        """The estimator's position (mm) at this frame, driven by the recorded commanded tilt."""
+        if self.estimator is None:
+            return None
+        from ..control.base import TiltCommand
+
+        _, roll, pitch = pose_of(getattr(self.source, "last_row", None), self.home_height)
+        meas = (xy_mm[0] / 1000.0, xy_mm[1] / 1000.0) if xy_mm is not None else None
+        state = self.estimator.update(obs.t, meas, TiltCommand(roll, pitch))
+        return (state.x * 1000.0, state.y * 1000.0) if state.valid else None
+
     def run(self) -> TrackSummary:
         from tqdm import tqdm
 
@@ -139,7 +151,8 @@ class TrackRun:
                         time.sleep(delay)
                 self._ball(obs)
                 xy = self._map(obs)
-                self.rows.append(TrackRow(obs.frame_index, obs.t, obs.pixel, xy, obs.truth))
+                est = self._estimate(obs, xy)
+                self.rows.append(TrackRow(obs.frame_index, obs.t, obs.pixel, xy, obs.truth, est))
                 if self.csv is not None:
                     self.csv.row(obs, xy)
                 if self.rerun is not None:

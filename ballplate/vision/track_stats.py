@@ -21,6 +21,7 @@ class TrackRow:
     pixel: tuple[float, float] | None
     xy_mm: tuple[float, float] | None = None
     truth: dict | None = None
+    est_mm: tuple[float, float] | None = None  # the Kalman estimate, when track runs one
 
 
 @dataclass
@@ -40,6 +41,8 @@ class TrackSummary:
     rms_px: float | None = None
     max_px: float | None = None
     rms_mm: float | None = None
+    est_jitter_mm: float | None = None  # the estimate's jitter over the same rest windows
+    est_rms_mm: float | None = None  # the estimate against the truth
     extra: dict = field(default_factory=dict)
 
     @property
@@ -66,6 +69,9 @@ class TrackSummary:
                        + f" over {self.rest_frames} frames")
         else:
             out.append("jitter at rest: n/a (the ball is never at rest)")
+        if self.est_jitter_mm is not None or self.est_rms_mm is not None:
+            out.append(f"estimator: jitter at rest {f(self.est_jitter_mm, ' mm')} rms"
+                       + (f", vs truth rms {f(self.est_rms_mm, ' mm', 2)}" if self.est_rms_mm is not None else ""))
         if self.truth_frames or self.no_ball_frames:
             tr = self.truth_detected / self.truth_frames if self.truth_frames else None
             out.append(f"truth: visible-ball frames {self.truth_frames}, detected "
@@ -104,6 +110,7 @@ def _jitter(s: TrackSummary, rows, fps, rest_px, rest_window_s) -> None:
     n = max(5, int(round((fps or 30.0) * rest_window_s)))
     dev_px: list[float] = []
     dev_mm: list[float] = []
+    dev_est: list[float] = []
     for start in range(0, len(rows) - n + 1, n):
         win = rows[start:start + n]
         if any(r.pixel is None for r in win):
@@ -115,11 +122,16 @@ def _jitter(s: TrackSummary, rows, fps, rest_px, rest_window_s) -> None:
         if all(r.xy_mm is not None for r in win):
             xy = np.array([r.xy_mm for r in win])
             dev_mm.extend(np.sum((xy - xy.mean(0)) ** 2, 1))
+        if all(r.est_mm is not None for r in win):
+            est = np.array([r.est_mm for r in win])
+            dev_est.extend(np.sum((est - est.mean(0)) ** 2, 1))
         s.rest_frames += n
     if dev_px:
         s.jitter_px = math.sqrt(float(np.mean(dev_px)))
     if dev_mm:
         s.jitter_mm = math.sqrt(float(np.mean(dev_mm)))
+    if dev_est:
+        s.est_jitter_mm = math.sqrt(float(np.mean(dev_est)))
 
 
 def normalise_truth(t: dict | None) -> dict | None:
@@ -141,6 +153,7 @@ def normalise_truth(t: dict | None) -> dict | None:
 def _truth(s: TrackSummary, rows) -> None:
     err_px: list[float] = []
     err_mm: list[float] = []
+    err_est: list[float] = []
     for r in rows:
         t = normalise_truth(r.truth)
         if not t:
@@ -152,6 +165,8 @@ def _truth(s: TrackSummary, rows) -> None:
                 err_px.append(math.hypot(r.pixel[0] - t["u_px"], r.pixel[1] - t["v_px"]))
                 if r.xy_mm is not None and t.get("x_mm") is not None:
                     err_mm.append(math.hypot(r.xy_mm[0] - t["x_mm"], r.xy_mm[1] - t["y_mm"]))
+            if r.est_mm is not None and t.get("x_mm") is not None:
+                err_est.append(math.hypot(r.est_mm[0] - t["x_mm"], r.est_mm[1] - t["y_mm"]))
         elif not t.get("ball", True) or t.get("visible_fraction", 1.0) == 0.0:
             s.no_ball_frames += 1
             s.false_detections += int(r.pixel is not None)
@@ -160,3 +175,5 @@ def _truth(s: TrackSummary, rows) -> None:
         s.max_px = float(np.max(err_px))
     if err_mm:
         s.rms_mm = math.sqrt(float(np.mean(np.square(err_mm))))
+    if err_est:
+        s.est_rms_mm = math.sqrt(float(np.mean(np.square(err_est))))
