@@ -96,6 +96,21 @@ class StatusLine:
         self.stream.flush()
 
 
+def loop_latency(result) -> dict | None:
+    """Host latency per frame, from taking the block off the link to writing the targets.
+
+    That is the loop's whole step: mapping, estimator, controller, safety, IK and the
+    serial write of SET_TARGETS.
+    """
+    import numpy as np
+
+    steps = np.array([r.step_s for r in result.records if r.updated]) if result else np.array([])
+    if steps.size == 0:
+        return None
+    return {"median_ms": float(np.median(steps) * 1000.0), "p99_ms": float(np.percentile(steps, 99) * 1000.0),
+            "frames": int(steps.size)}
+
+
 def run_live_command(rig: RigConfig, args) -> int:
     from .commands.balance import parse_params
     from .control.registry import make_controller
@@ -186,11 +201,16 @@ def run_live_command(rig: RigConfig, args) -> int:
         return 130
     for line in summary_lines(result, rig, name):
         print(line.replace("simulated", "on the rig"))
+    latency = loop_latency(result)
+    if latency:
+        print(f"  loop latency, block received -> targets written: median {latency['median_ms']:.2f} ms, "
+              f"p99 {latency['p99_ms']:.2f} ms (frame period {rig.camera.frame_period * 1000:.1f} ms)")
     stats = link.stats.as_dict() if hasattr(link.stats, "as_dict") else {}
     if stats:
         print("  link: " + ", ".join(f"{k} {v}" for k, v in stats.items()))
     if args.metrics:
         write_json_atomic(args.metrics, {"controller": name, "rig": rig.name, "mode": "live",
-                                         "message": result.message, **result.metrics, "link": stats})
+                                         "message": result.message, **result.metrics, "link": stats,
+                                         "loop_latency": latency})
         print(f"  metrics: {args.metrics}")
     return 0 if result.ok else 1

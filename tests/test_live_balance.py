@@ -62,6 +62,7 @@ def test_balance_live_against_sim_rig_settles(tmp_path, nominal_calibration):
         late = np.array([(r["est_x_mm"], r["est_y_mm"]) for r in rows if r["t_s"] > 4.5])
         assert len(late) > 60 and np.hypot(*late.T).max() < 6.0  # settled: within 6 mm from 4.5 s on
         assert m["link"]["crc_errors"] == 0 and m["frames"] > 300  # ~60 Hz for 6 s
+        assert 0 < m["loop_latency"]["median_ms"] < 16.7  # block -> targets well inside one frame
     finally:
         log = stop_rig(rig)
     # connected, zeroed, ran, and at the end was levelled and disabled
