@@ -255,16 +255,37 @@ def run_controller(rig: RigConfig, name: str, params: dict | None = None, seed: 
     sel = t >= 1.0
     f["still_rms_mm"] = float(np.sqrt(np.mean(np.hypot(x - rx, y - ry)[sel] ** 2)) * 1000)
 
-    # 4. push: 0.3 m/s at t = 2 s, diagonal so both axes work
-    t_push = 2.0
-    dv = PUSH_SPEED / math.sqrt(2.0)
-    res = run_sim(rig, name, params=params, duration=t_push + (4.0 if quick else 6.0),
-                  start_xy=(0.0, 0.0), seed=seed, pushes=[(t_push, dv, dv)])
-    t, x, y, rx, ry = _truth(res)
-    dist = np.hypot(x - rx, y - ry)
-    f["push_lost"] = bool(res.metrics["ball_lost"])
-    f["push_recover_s"] = None if f["push_lost"] else _recover_time(t, dist, t_push, PUSH_BAND_M)
-    f["push_peak_mm"] = float(np.max(dist[t >= t_push]) * 1000)
+    # 4. push: 0.3 m/s "at any moment": several times (on and between frame ticks) and
+    # directions on a ball held at the centre, and one on a ball following the circle;
+    # the worst recovery and peak are reported
+    cases = [(2.0, 45.0, None)] if quick else [
+        (2.0, 45.0, None), (2.37, 180.0, None), (2.71, 290.0, None), (6.13, 120.0, CIRCLE_SPEC)]
+    recovers, peaks, lost_any = [], [], False
+    for t_push, angle, spec in cases:
+        dvx = PUSH_SPEED * math.cos(math.radians(angle))
+        dvy = PUSH_SPEED * math.sin(math.radians(angle))
+        traj = parse_trajectory(spec, rig) if spec else None
+        res = run_sim(rig, name, params=params, duration=t_push + (4.0 if quick else 6.0),
+                      start_xy=(0.08, 0.0) if spec else (0.0, 0.0), seed=seed, pushes=[(t_push, dvx, dvy)],
+                      trajectory=traj)
+        if traj is not None:
+            t = np.array([r.t for r in res.records])
+            x, y = res.array("truth_x"), res.array("truth_y")
+            refs = [traj.reference(tc) for tc in t]
+            rx, ry = np.array([r.x for r in refs]), np.array([r.y for r in refs])
+        else:
+            t, x, y, rx, ry = _truth(res)
+        dist = np.hypot(x - rx, y - ry)
+        gone = bool(res.metrics["ball_lost"])
+        lost_any = lost_any or gone
+        recovers.append(None if gone else _recover_time(t, dist, t_push, PUSH_BAND_M))
+        peaks.append(float(np.max(dist[t >= t_push]) * 1000))
+        if res.message:
+            out.notes.append(f"push at {t_push:g} s, {angle:g} deg{' on the circle' if spec else ''}: {res.message}")
+    f["push_lost"] = lost_any
+    f["push_recover_s"] = None if any(r is None for r in recovers) else max(recovers)
+    f["push_peak_mm"] = max(peaks)
+    f["push_cases"] = len(cases)
     f["loop_cost_p99_us"] = float(np.percentile(res.array("step"), 99) * 1e6)
 
     cpu = np.concatenate([c for c, _ in costs]) * 1e6
@@ -332,7 +353,7 @@ ROWS = [
     ("step: ball lost", "step_lost", ""),
     ("circle 80 mm / 4 s: RMS after 1st period (mm)", "circle_rms_mm", ".2f"),
     ("still ball: RMS with noise (mm)", "still_rms_mm", ".3f"),
-    ("push 0.3 m/s: back within 2 mm (s)", "push_recover_s", ".2f"),
+    ("push 0.3 m/s: back within 2 mm (s), worst of the cases", "push_recover_s", ".2f"),
     ("push: peak excursion (mm)", "push_peak_mm", ".1f"),
     ("push: peak / least possible", "push_ratio", ".2f"),
     ("push: ball lost", "push_lost", ""),
