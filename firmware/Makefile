@@ -4,6 +4,7 @@
 #   make -C firmware avr      build the sketch for an Uno R3 with arduino-mk (BOARD=mega for a Mega 2560)
 #   make -C firmware simavr   the simavr harness that runs the AVR image on a pty
 #   make -C firmware bundle   a self-contained copy of the sketch for arduino-cli
+#   make -C firmware passthrough  the Pixy2 UART pass-through sketch (BOARD=mega for a Mega 2560)
 CXX ?= g++
 BUILD := build/host
 CORE_SRC := core/cobs.cpp core/framer.cpp core/motion.cpp core/pixy2.cpp core/firmware.cpp
@@ -13,7 +14,7 @@ HDRS := $(wildcard core/*.h host/*.h tests/*.h)
 WARN := -Wall -Wextra -Wshadow -Werror
 INC := -Icore -Ihost -Itests
 
-.PHONY: test lib avr simavr bundle clean
+.PHONY: test lib avr simavr bundle passthrough clean
 
 test: $(BUILD)/test_core
 	./$(BUILD)/test_core
@@ -32,6 +33,9 @@ $(BUILD)/libbpcore.so: $(CORE_SRC) $(HOST_SRC) host/capi.cpp $(HDRS)
 
 avr:
 	$(MAKE) -C ballplate_fw -f ../avr.mk
+
+passthrough:
+	$(MAKE) -C pixy2_passthrough -f ../passthrough.mk
 
 simavr: build/simavr/bp_simavr
 

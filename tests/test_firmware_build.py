@@ -110,3 +110,16 @@ def test_avr_image_in_simavr_identify_move_watchdog(tmp_path):
     prof = re.search(r"profile C0: (\d+) pulses, mean ([\d.]+) cycles, max (\d+) cycles", err)
     assert prof, err
     assert int(prof.group(3)) < 800
+
+
+@pytest.mark.parametrize("board,mcu", [("uno", "atmega328p"), ("mega", "atmega2560")])
+def test_pixy2_passthrough_sketch_builds(board, mcu):
+    """The Arduino pass-through for a Pixy2 on the board's UART pins (SoftwareSerial on an Uno)."""
+    need("make", "avr-gcc", "avr-size")
+    make("passthrough", BOARD=board)
+    hexfile = FW / "build" / f"passthrough-{board}" / "pixy2_passthrough_.hex"
+    elf = hexfile.with_suffix(".elf")
+    assert hexfile.exists() and elf.exists()
+    syms = subprocess.run(["avr-nm", "-C", str(elf)], capture_output=True, text=True).stdout
+    # the Uno has one hardware UART (USB), so the camera goes through SoftwareSerial; the Mega uses Serial1
+    assert ("SoftwareSerial" in syms) == (board == "uno")
