@@ -278,13 +278,15 @@ def run_controller(rig: RigConfig, name: str, params: dict | None = None, seed: 
         dist = np.hypot(x - rx, y - ry)
         gone = bool(res.metrics["ball_lost"])
         lost_any = lost_any or gone
-        recovers.append(None if gone else _recover_time(t, dist, t_push, PUSH_BAND_M))
-        peaks.append(float(np.max(dist[t >= t_push]) * 1000))
+        after = dist[t >= t_push]
+        recovers.append(None if gone or after.size == 0 else _recover_time(t, dist, t_push, PUSH_BAND_M))
+        if after.size:
+            peaks.append(float(np.max(after) * 1000))
         if res.message:
             out.notes.append(f"push at {t_push:g} s, {angle:g} deg{' on the circle' if spec else ''}: {res.message}")
     f["push_lost"] = lost_any
     f["push_recover_s"] = None if any(r is None for r in recovers) else max(recovers)
-    f["push_peak_mm"] = max(peaks)
+    f["push_peak_mm"] = max(peaks) if peaks else None
     f["push_cases"] = len(cases)
     f["loop_cost_p99_us"] = float(np.percentile(res.array("step"), 99) * 1e6)
 
@@ -379,7 +381,7 @@ def table(bench: RigBench, markdown: bool = True) -> str:
             elif key == "ratio_act":
                 v = None if f["step_settle_s"] is None else f["step_settle_s"] / bench.bound_actuator_s
             elif key == "push_ratio":
-                v = f["push_peak_mm"] / bench.push_bound_mm
+                v = f["push_peak_mm"] / bench.push_bound_mm if f["push_peak_mm"] is not None else None
             elif key == "targets":
                 p = passes(f)
                 row.append(" ".join("Y" if p[k] else "n" for k in ("step", "circle", "still", "push")))
