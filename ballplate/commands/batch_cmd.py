@@ -9,12 +9,23 @@ def register(sub, common) -> None:
                        description="Replay each DATASET through the whole pipeline in batch mode and "
                                    "compare with its stored expected.jsonl (regression check).")
     p.add_argument("datasets", nargs="*", metavar="DATASET",
-                   help="dataset directories (default: every dataset under datasets/)")
+                   help="dataset directories (default: every dataset under ./datasets, or the "
+                        "repository's datasets/)")
     p.add_argument("--controller", default="pid")
     p.add_argument("--update-expected", action="store_true",
                    help="rewrite each dataset's expected.jsonl from this run (on purpose!)")
     p.add_argument("--out", metavar="FILE.jsonl", help="also write this run's rows here (one dataset only)")
     p.set_defaults(func=run)
+
+
+def default_datasets_root():
+    """``./datasets`` when run from a checkout, else the repository's own next to the package."""
+    from pathlib import Path
+
+    here = Path("datasets")
+    if here.is_dir():
+        return here
+    return Path(__file__).resolve().parents[2] / "datasets"
 
 
 def run(args) -> int:
@@ -25,7 +36,7 @@ def run(args) -> int:
     from ..errors import DatasetError
 
     rig = load_rig(args.rig)
-    paths = [Path(p) for p in args.datasets] or datasets_under("datasets")
+    paths = [Path(p) for p in args.datasets] or datasets_under(default_datasets_root())
     if not paths:
         raise DatasetError("no datasets found (give DATASET directories or run from the repository root)")
     if args.out and len(paths) != 1:
