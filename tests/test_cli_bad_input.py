@@ -170,7 +170,7 @@ CASES = [
     # --- batch
     C("batch-missing-dataset", ["batch", "{F}/missing"], "missing"),
     C("batch-text-file", ["batch", "{F}/notes.txt"], "notes.txt"),
-    C("batch-no-datasets-here", ["batch"], "no datasets"),
+    C("batch-not-a-dataset-dir", ["batch", "{F}/empty"], "not a dataset"),
     C("batch-bad-meta", ["batch", "{F}/ds_badmeta"], "ds_badmeta"),
     C("batch-corrupt-expected", ["batch", "{F}/ds_badexpected"], "expected"),
     C("batch-unknown-controller", ["batch", "--controller", "nosuch", "{F}/ds_good"], "nosuch"),
