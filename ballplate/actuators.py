@@ -28,10 +28,8 @@ class SimActuator:
     def __init__(self, rig: RigConfig, sim):
         self.sim = sim
         self.low, self.high = travel_limits_steps(rig)
-        self.sent = 0
 
     def send(self, steps: np.ndarray) -> np.ndarray:
         steps = np.clip(np.asarray(steps, dtype=np.int64), self.low, self.high)
         self.sim.set_step_targets([int(s) for s in steps])
-        self.sent += 1
         return steps

@@ -23,7 +23,7 @@ from .actuators import travel_limits_steps
 from .config import RigConfig
 from .errors import DatasetError
 from .loop import BalanceLoop, FrameRecord, make_estimator, make_mapper
-from .observation import Observation, select_ball
+from .observation import Observation, locate_ball
 
 EXPECTED_NAME = "expected.jsonl"
 
@@ -73,14 +73,7 @@ class _TrackedSource:
 
     def read(self) -> Observation | None:
         obs = self.src.read()
-        if obs is None:
-            return None
-        if self.tracker is not None and obs.frame is not None:
-            obs = self.tracker.process(obs)
-        else:
-            ball = select_ball(obs.blocks)
-            obs.pixel = (ball.x, ball.y) if ball is not None else None
-        return obs
+        return None if obs is None else locate_ball(obs, self.tracker)
 
     def close(self) -> None:
         self.src.close()

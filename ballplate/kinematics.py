@@ -88,6 +88,9 @@ class Kinematics:
             [self.base_radius * np.cos(ang), self.base_radius * np.sin(ang), np.zeros(3)], -1)
         self.platform_joints = np.stack(
             [self.platform_radius * np.cos(ang), self.platform_radius * np.sin(ang), np.zeros(3)], -1)
+        # the same joints as plain float tuples, for the scalar path
+        self._joint_pairs = list(zip(map(tuple, self.platform_joints.tolist()),
+                                     map(tuple, self.base_joints.tolist())))
 
     # ---------------------------------------------------------------- inverse
     def plate_points(self, height: float, roll: float, pitch: float,
@@ -118,17 +121,22 @@ class Kinematics:
         except WorkspaceError:
             if not clamp:
                 raise
-        lo, hi = 0.0, 1.0
+        scale = self._reachable_scale(height, roll, pitch, 1.0, 50)
+        sol = self._solve(height, roll * scale, pitch * scale)
+        return Solution(sol.legs, sol.leg_lengths, sol.motor_angles, sol.steps, clamped=True, scale=scale)
+
+    def _reachable_scale(self, height: float, roll: float, pitch: float, upper: float, iterations: int) -> float:
+        """Largest s in [0, upper] with the tilt (s roll, s pitch) reachable, by bisection."""
         self._solve(height, 0.0, 0.0)  # a level plate at this height must be reachable
-        for _ in range(50):
+        lo, hi = 0.0, upper
+        for _ in range(iterations):
             mid = 0.5 * (lo + hi)
             try:
                 self._solve(height, roll * mid, pitch * mid)
                 lo = mid
             except WorkspaceError:
                 hi = mid
-        sol = self._solve(height, roll * lo, pitch * lo)
-        return Solution(sol.legs, sol.leg_lengths, sol.motor_angles, sol.steps, clamped=True, scale=lo)
+        return lo
 
     def _solve(self, height: float, roll: float, pitch: float) -> Solution:
         if not all(math.isfinite(v) for v in (height, roll, pitch)):
@@ -171,7 +179,7 @@ class Kinematics:
         hz = height + self.height_offset
         s, f = self.crank, self.rod
         out = []
-        for (px, py, _), (bx, by, _) in zip(self._pj_list, self._bj_list):
+        for (px, py, _), (bx, by, _) in self._joint_pairs:
             nx = px * cb + py * sa * sb - bx
             ny = py * ca - by
             nz = hz - px * sb + py * cb * sa
@@ -179,14 +187,6 @@ class Kinematics:
             arg = (length * length + s * s - f * f) / (2.0 * s * length)
             out.append(math.pi / 2.0 - math.acos(arg) if -1.0 <= arg <= 1.0 else math.nan)
         return out[0], out[1], out[2]
-
-    @property
-    def _pj_list(self):
-        return self.__dict__.setdefault("_pj_cache", [tuple(r) for r in self.platform_joints.tolist()])
-
-    @property
-    def _bj_list(self):
-        return self.__dict__.setdefault("_bj_cache", [tuple(r) for r in self.base_joints.tolist()])
 
     def solve_batch(self, height, roll, pitch) -> dict:
         """Vectorised IK for many poses at once.
@@ -287,16 +287,7 @@ class Kinematics:
         ``direction`` is the angle of the tilt vector (roll, pitch) = t (cos d, sin d).
         """
         h = self.home_height if height is None else height
-        lo, hi = 0.0, math.radians(45.0)
-        self._solve(h, 0.0, 0.0)
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            try:
-                self._solve(h, mid * math.cos(direction), mid * math.sin(direction))
-                lo = mid
-            except WorkspaceError:
-                hi = mid
-        return lo
+        return self._reachable_scale(h, math.cos(direction), math.sin(direction), math.radians(45.0), 60)
 
 
 def sketch_inputs_to_tilt(nx: float, ny: float) -> tuple[float, float]:

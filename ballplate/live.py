@@ -17,7 +17,7 @@ import time
 
 from .config import RigConfig
 from .errors import BallplateError, CalibrationError, DeviceError
-from .observation import Observation
+from .observation import Observation, locate_ball
 
 
 class RebasedSource:
@@ -37,8 +37,7 @@ class RebasedSource:
         obs = self.inner.read()
         if obs is None:
             return None
-        if self.tracker is not None and obs.frame is not None:
-            obs = self.tracker.process(obs)
+        obs = locate_ball(obs, self.tracker)
         received = obs.received_t if obs.received_t is not None else obs.t
         if self.t0 is None:
             self.t0 = received
@@ -191,7 +190,7 @@ def run_live_command(rig: RigConfig, args) -> int:
                 print("stopping: levelling the plate and disabling the motors")
                 actuator.shutdown()
         finally:
-            if camera_source is not None and hasattr(camera_source, "close"):
+            if camera_source is not None:
                 camera_source.close()
             actuator.close()
             link.close()
@@ -205,9 +204,8 @@ def run_live_command(rig: RigConfig, args) -> int:
     if latency:
         print(f"  loop latency, block received -> targets written: median {latency['median_ms']:.2f} ms, "
               f"p99 {latency['p99_ms']:.2f} ms (frame period {rig.camera.frame_period * 1000:.1f} ms)")
-    stats = link.stats.as_dict() if hasattr(link.stats, "as_dict") else {}
-    if stats:
-        print("  link: " + ", ".join(f"{k} {v}" for k, v in stats.items()))
+    stats = link.stats.as_dict()
+    print("  link: " + ", ".join(f"{k} {v}" for k, v in stats.items()))
     if args.metrics:
         write_json_atomic(args.metrics, {"controller": name, "rig": rig.name, "mode": "live",
                                          "message": result.message, **result.metrics, "link": stats,

@@ -13,11 +13,13 @@ import math
 import queue
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Protocol
 
 import numpy as np
 
+from .actuators import SimActuator
 from .config import RigConfig
 from .control.base import BallState, Controller, Reference, TiltCommand
 from .errors import BallplateError
@@ -141,7 +143,7 @@ class BalanceLoop:
 
     def __init__(self, rig: RigConfig, source: Source, mapper: Mapper, estimator: Any,
                  controller: Controller, actuator: Actuator, trajectory: Any = None,
-                 sinks: Iterable[Sink] = (), pose_of_capture: Callable[[float], tuple] | None = None):
+                 sinks: Iterable[Sink] = ()):
         self.rig = rig
         self.source = source
         self.mapper = mapper
@@ -160,7 +162,8 @@ class BalanceLoop:
         self.last_seen: float | None = None
         self.records: list[FrameRecord] = []
         self.fault: str | None = None
-        self._tilt_history: list[tuple[float, TiltCommand]] = [(-math.inf, self.last_tilt)]
+        # (time, tilt) of recent commands, to map each observation at the pose of its capture
+        self._tilt_history: deque[tuple[float, TiltCommand]] = deque([(-math.inf, self.last_tilt)], maxlen=64)
 
     def reference(self, t: float) -> Reference:
         return self.trajectory.reference(t) if self.trajectory is not None else Reference()
@@ -195,7 +198,8 @@ class BalanceLoop:
             updated = True
             self.next_update = max(self.next_update + self.period, t_cmd + self.period * 0.5)
             lost_for = math.inf if self.last_seen is None else t_cmd - self.last_seen
-            if lost_for > BALL_LOST_LEVEL_S and getattr(self.controller, "estimator", "kalman") != "raw":
+            # raw-measurement controllers (the sketch's) carry their own ball-lost policy
+            if lost_for > BALL_LOST_LEVEL_S and self.controller.estimator != "raw":
                 res = self.safety.check(TiltCommand(0.0, 0.0))
             else:
                 try:
@@ -213,8 +217,6 @@ class BalanceLoop:
             self.last_tilt = res.tilt
             self.last_steps = tuple(int(s) for s in steps)
             self._tilt_history.append((t_cmd, res.tilt))
-            if len(self._tilt_history) > 64:
-                del self._tilt_history[:32]
         rec = FrameRecord(obs.frame_index, obs.t, t_cmd, meas is not None, u, v, xm, ym, state, ref,
                           self.last_tilt, self.last_steps, limited, updated, obs.truth,
                           list(obs.blocks), cost, time.perf_counter() - step_tic)
@@ -285,13 +287,13 @@ class BalanceLoop:
 # ------------------------------------------------------------------ simulated runs
 def make_estimator(rig: RigConfig, controller: Controller, params: dict | None = None):
     """The estimator a controller asks for: the Kalman filter unless it wants raw measurements."""
-    if getattr(controller, "estimator", "kalman") == "raw":
+    if controller.estimator == "raw":
         from .control.passthrough import PassthroughEstimator
 
         return PassthroughEstimator()
     from .control.estimator import KalmanEstimator
 
-    options = dict(controller.estimator_options()) if hasattr(controller, "estimator_options") else {}
+    options = dict(controller.estimator_options())
     options.update(params or {})
     return KalmanEstimator(rig, rig.control_period, **options)
 
@@ -373,5 +375,3 @@ def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | N
             "duration_s": duration}
     return loop.run(duration, meta=meta, progress=progress, stop=stop, status=status)
 
-
-from .actuators import SimActuator  # noqa: E402  (kept at the end: it imports kinematics only)

@@ -75,3 +75,13 @@ def select_ball(blocks: list[Block], signature: int | None = 1,
         pu, pv = predicted
         return min(cands, key=lambda b: (b.x - pu) ** 2 + (b.y - pv) ** 2)
     return max(cands, key=lambda b: b.area)
+
+
+def locate_ball(obs: Observation, tracker=None) -> Observation:
+    """Fill ``obs.pixel``: the tracker on its frame when there is one, else the ball among its blocks."""
+    if tracker is not None and obs.frame is not None:
+        return tracker.process(obs)
+    if obs.pixel is None and obs.blocks:
+        ball = select_ball(obs.blocks)
+        obs.pixel = (ball.x, ball.y) if ball is not None else None
+    return obs

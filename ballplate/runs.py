@@ -69,10 +69,9 @@ def open_rerun(args, application_id: str = "ballplate", blueprint=None):
             raise BallplateError(f"--save {args.save}: expected a .rrd file name")
         check_writable(args.save, "--save")
         Path(args.save).parent.mkdir(parents=True, exist_ok=True)
-    ns = argparse.Namespace(headless=args.headless or not args.spawn, connect=args.connect,
+    # a viewer opens only on --spawn (rr.script_setup would spawn one by default)
+    ns = argparse.Namespace(headless=not args.spawn, connect=args.connect,
                             serve=args.serve, url=args.url, save=args.save, stdout=args.stdout)
-    if args.spawn:
-        ns.headless = False
     if blueprint is None:
         from .viz import balance_blueprint
 
@@ -123,8 +122,8 @@ def summary_lines(result, rig: RigConfig, controller: str) -> list[str]:
     moving = m.get("reference") == "moving"
     lines = [
         f"controller {controller} on rig '{rig.name}': {m['frames']} frames, {m['duration_s']:.2f} s simulated",
-        f"  settling_time_s {fmt(m['settling_time_s']) if moving is False else 'n/a'}   "
-        f"overshoot_pct {fmt(m['overshoot_pct']) if moving is False else 'n/a'}   "
+        f"  settling_time_s {fmt(m['settling_time_s']) if not moving else 'n/a'}   "
+        f"overshoot_pct {fmt(m['overshoot_pct']) if not moving else 'n/a'}   "
         f"rms_error_mm {fmt(m['rms_error_mm'])}   max_tilt_deg {fmt(m['max_tilt_deg'])}   "
         f"ball_lost {fmt(m['ball_lost'])}",
         f"  detection_rate {fmt(m['detection_rate'] * 100 if m['detection_rate'] is not None else None, '%', 1)}"

@@ -140,7 +140,6 @@ class RerunSink(Sink):
             lines.append(f"- **ended**: {result.message}")
         self._log("run/metrics", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN),
                   static=True)
-        rr.flush(recording=self.rec) if hasattr(rr, "flush") else None
 
 
 def balance_blueprint():

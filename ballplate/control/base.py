@@ -80,6 +80,7 @@ class Controller:
     name: ClassVar[str] = ""
     description: ClassVar[str] = ""
     params: ClassVar[tuple[Param, ...]] = ()
+    estimator: ClassVar[str] = "kalman"  # or "raw": the latest measurement, no filter
 
     def __init__(self, rig: RigConfig, dt: float, **values: Any):
         self.rig = rig

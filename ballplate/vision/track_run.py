@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..observation import Observation, select_ball
+from ..observation import Observation, locate_ball
 from .track_stats import TrackRow, TrackSummary, summarize
 
 CSV_COLUMNS = ["frame", "t_s", "detected", "u_px", "v_px", "x_mm", "y_mm"]
@@ -88,13 +88,9 @@ class TrackRun:
     estimator: Any = None  # a KalmanEstimator: filtered positions for offline tuning
 
     def _ball(self, obs: Observation) -> Observation:
-        if obs.frame is not None and self.tracker is not None:
-            t0 = time.perf_counter()
-            self.tracker.process(obs)
-            self.track_s += time.perf_counter() - t0
-        elif obs.pixel is None and obs.blocks:
-            ball = select_ball(obs.blocks, 1)
-            obs.pixel = (ball.x, ball.y) if ball is not None else None
+        t0 = time.perf_counter()
+        locate_ball(obs, self.tracker)
+        self.track_s += time.perf_counter() - t0
         return obs
 
     def _map(self, obs: Observation):
