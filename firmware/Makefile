@@ -28,8 +28,8 @@ lib: $(BUILD)/libbpcore.so
 
 $(BUILD)/libbpcore.so: $(CORE_SRC) $(HOST_SRC) host/capi.cpp $(HDRS)
 	@mkdir -p $(BUILD)
-	$(CXX) -std=c++17 -O2 $(WARN) -fPIC -shared $(INC) $(CORE_SRC) $(HOST_SRC) host/capi.cpp -o $@.tmp
-	mv $@.tmp $@
+	$(CXX) -std=c++17 -O2 $(WARN) -fPIC -shared $(INC) $(CORE_SRC) $(HOST_SRC) host/capi.cpp -o $@.$$$$.tmp \
+	  && mv $@.$$$$.tmp $@
 
 avr:
 	$(MAKE) -C ballplate_fw -f ../avr.mk

@@ -9,6 +9,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -123,3 +124,18 @@ def test_pixy2_passthrough_sketch_builds(board, mcu):
     syms = subprocess.run(["avr-nm", "-C", str(elf)], capture_output=True, text=True).stdout
     # the Uno has one hardware UART (USB), so the camera goes through SoftwareSerial; the Mega uses Serial1
     assert ("SoftwareSerial" in syms) == (board == "uno")
+
+
+def test_host_library_builds_once_when_many_processes_start_together(tmp_path):
+    """CI saw two commands race on libbpcore.so; the build is now locked and atomic."""
+    need("make", "g++")
+    fw = tmp_path / "firmware"
+    shutil.copytree(FW, fw, ignore=shutil.ignore_patterns("build"))
+    env = dict(os.environ, BALLPLATE_FIRMWARE_DIR=str(fw))
+    code = "from ballplate.link import corelib; corelib.load(); print('ok')"
+    procs = [subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(4)]
+    results = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0] * 4, [err[-500:] for _, err in results]
+    assert all(out.strip() == "ok" for out, _ in results)
+    assert not list((fw / "build" / "host").glob("*.tmp"))

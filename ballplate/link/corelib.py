@@ -7,6 +7,7 @@ newer than it). ``BALLPLATE_FIRMWARE_DIR`` points at another firmware tree.
 from __future__ import annotations
 
 import ctypes
+import fcntl
 import os
 import shutil
 import subprocess
@@ -39,16 +40,24 @@ def build_library() -> Path:
     lib = fw / "build" / "host" / "libbpcore.so"
     if not (fw / "Makefile").exists():
         raise DeviceError(f"no firmware sources at {fw} (set BALLPLATE_FIRMWARE_DIR)")
-    if _stale(lib, fw):
-        missing = [t for t in ("make", "g++") if shutil.which(t) is None]
-        if missing:
-            raise DeviceError(f"building the host firmware needs {' and '.join(missing)}: "
-                              "apt-get install build-essential")
-        proc = subprocess.run(["make", "-s", "-C", str(fw), "lib"], capture_output=True, text=True)
-        if proc.returncode != 0:
-            lines = (proc.stderr or proc.stdout).strip().splitlines()
-            tail = [ln for ln in lines if "error" in ln][:1] or lines[-1:] or ["?"]
-            raise DeviceError(f"make -C {fw} lib failed: {tail[0]}")
+    if not _stale(lib, fw):
+        return lib
+    missing = [t for t in ("make", "g++") if shutil.which(t) is None]
+    if missing:
+        raise DeviceError(f"building the host firmware needs {' and '.join(missing)}: "
+                          "apt-get install build-essential")
+    # Several processes may start at once (tests, a sim-rig beside a balance): one builds,
+    # the others wait on the lock and then find the library fresh.
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    with open(lib.parent / ".build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if _stale(lib, fw):
+            proc = subprocess.run(["make", "-s", "-C", str(fw), "lib"], capture_output=True,
+                                  text=True)
+            if proc.returncode != 0:
+                lines = (proc.stderr or proc.stdout).strip().splitlines()
+                tail = [ln for ln in lines if "error" in ln][:1] or lines[-1:] or ["?"]
+                raise DeviceError(f"make -C {fw} lib failed: {tail[0]}")
     return lib
 
 

@@ -24,12 +24,24 @@ from ..errors import DeviceError
 from .corelib import CoreRig
 
 
+def check_link_path(path: str | os.PathLike) -> None:
+    """The pty's symlink may only replace nothing or an old symlink, never a user's file."""
+    path = os.fspath(path)
+    if os.path.lexists(path) and not os.path.islink(path):
+        raise DeviceError(f"{path} exists and is not a symlink: refusing to replace it")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise DeviceError(f"{path}: directory {parent} does not exist")
+
+
 class VirtualFirmware:
     def __init__(self, path: str | os.PathLike | None = None, baud: int = 115200,
                  on_step: Callable[[float, tuple[int, int, int]], None] | None = None,
                  on_event: Callable[[float, int, int], None] | None = None,
                  pixy_frames: Callable[[float], list | None] | None = None,
                  period_s: float = 0.001):
+        if path is not None:
+            check_link_path(path)  # before the (possibly slow) library build
         self.core = CoreRig()
         self._tmpdir = None
         if path is None:
@@ -63,8 +75,7 @@ class VirtualFirmware:
 
     # ------------------------------------------------------------ the pty
     def _open_pty(self) -> None:
-        if os.path.lexists(self.path) and not os.path.islink(self.path):
-            raise DeviceError(f"{self.path} exists and is not a symlink: refusing to replace it")
+        check_link_path(self.path)
         master, slave = os.openpty()
         tty.setraw(slave)
         os.set_blocking(master, False)
