@@ -21,6 +21,25 @@ from .config import RigConfig
 from .kinematics import rotation
 
 
+def silhouette_scale(cos_t: float, sin_a: float) -> float:
+    """Undistorted image of a sphere: its ellipse centre / the projected centre (both from the axis).
+
+    ``cos_t``: cosine of the angle between the optical axis and the direction to
+    the sphere's centre; ``sin_a``: sphere radius / distance. The ratio of
+    sin t cos t / (cos^2 t - sin^2 a) to tan t; 1 on the axis, growing outward.
+    """
+    c2 = cos_t * cos_t
+    return c2 / (c2 - sin_a * sin_a)
+
+
+def silhouette_axes(cos_t: float, sin_a: float) -> tuple[float, float]:
+    """Semi-axes (radial, tangential) of the undistorted ellipse, in normalised image units."""
+    q = cos_t * cos_t - sin_a * sin_a
+    cos_a = math.sqrt(1.0 - sin_a * sin_a)
+    return sin_a * cos_a / q, sin_a / math.sqrt(q)
+
+
+
 @dataclass
 class PinholeCamera:
     """Intrinsics ``K`` (3x3, px), distortion (k1, k2, p1, p2, k3) and the pose.

@@ -50,12 +50,14 @@ def choose_mapper(rig: RigConfig, args):
     """The calibrated mapping, or the paper's linear one only when --uncalibrated says so."""
     from .calibration.calibfile import default_path, load_calibration
     from .calibration.mapping import PaperLinearMapper
+    from .loop import make_mapper
 
     if args.calibration:
-        return load_calibration(args.calibration, rig).mapper(), f"calibration {args.calibration}"
+        return make_mapper(rig, calibration=load_calibration(args.calibration, rig)), \
+            f"calibration {args.calibration}"
     path = default_path()
     if path.exists():
-        return load_calibration(path, rig).mapper(), f"calibration {path}"
+        return make_mapper(rig, calibration=load_calibration(path, rig)), f"calibration {path}"
     if args.uncalibrated:
         return PaperLinearMapper(rig), "UNCALIBRATED: the paper's linear pixel->mm mapping"
     raise CalibrationError(

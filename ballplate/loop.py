@@ -299,14 +299,20 @@ def make_estimator(rig: RigConfig, controller: Controller, params: dict | None =
 
 
 def make_mapper(rig: RigConfig, kind: str = "camera", calibration=None):
+    """The pixel -> plate mapping for blob centres (what the Pixy2 and the tracker both report).
+
+    A camera mapping carries the silhouette correction (vision/perspective.py): a
+    ball off the axis images as an ellipse whose centre is not its projected centre.
+    """
     from .calibration.mapping import CameraMapper, PaperLinearMapper
+    from .vision.perspective import corrected
 
     if calibration is not None:
-        return calibration.mapper()
+        return corrected(calibration.mapper())
     if kind == "paper-linear":
         return PaperLinearMapper(rig)
     if kind == "camera":
-        return CameraMapper(rig)
+        return corrected(CameraMapper(rig))
     raise BallplateError(f"unknown mapping '{kind}' (known: camera, paper-linear)")
 
 
@@ -353,11 +359,9 @@ def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | N
     if camera == "pixy2":
         sensor = SimPixy2(sim, seed=seed + 1)
     elif camera == "opencv":
-        from .vision.perspective import corrected
         from .vision.sim_camera import SimOpenCVCamera
 
         sensor = SimOpenCVCamera(sim, seed=seed + 1)
-        mapper = corrected(mapper)  # the tracker measures the ball's silhouette, not its centre
     else:
         raise BallplateError(f"unknown simulated camera '{camera}' (known: pixy2, opencv)")
     loop = BalanceLoop(rig, _SimSource(sim, sensor, pushes), mapper,

@@ -100,6 +100,9 @@ CASES = [
     C("design-gains-negative-eq", ["design", "--gains=-1,0,0"], "--gains"),
     C("design-gains-nan", ["design", "--gains", "nan,0,0"], "--gains"),
     C("design-report-is-file", ["design", "--report", "{D}/good.txt"], "--report"),
+    C("design-tune-tilt-above-rig", ["design", "--tune", "--spec-tilt-deg", "12", "--out", "{D}/t.md"],
+      "--spec-tilt-deg"),
+    C("design-tune-tilt-nan", ["design", "--tune", "--spec-tilt-deg", "nan"], "--spec-tilt-deg"),
 
     # --- board
     C("board-spec-garbage", ["board", "nonsense", "--out", "{D}/b.png"], "nonsense"),

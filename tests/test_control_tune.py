@@ -45,3 +45,27 @@ def test_cli_tune_writes_markdown(tmp_path, capsys):
     assert "tune lqr on rig default" in printed
     assert "| default |" in out.read_text()
     assert main(["design", "--tune", "--spec-settle-s", "-1"]) == 2
+
+
+def test_tilt_spec_lowers_the_rig_limit_the_controllers_design_against():
+    wide = tune.evaluate(RIG, "lqr-rg", {}, tune.Spec(), seeds=1, step_m=0.1, randomize=False)
+    limit = round(0.6 * wide.runs[0]["max_tilt_deg"], 2)  # well below what it uses unconstrained
+    cand = tune.evaluate(RIG, "lqr-rg", {}, tune.Spec(max_tilt_deg=limit), seeds=1, step_m=0.1,
+                         randomize=False)
+    # within the spec, and it costs time: the time-optimal move scales with 1/sqrt(tilt)
+    assert cand.runs[0]["max_tilt_deg"] <= limit + 1e-6
+    assert cand.runs[0]["settling_time_s"] > wide.runs[0]["settling_time_s"]
+    # a pid whose own clamp is wider than the spec is still held to it by the safety stage
+    pid = tune.evaluate(RIG, "pid", {"max_tilt_deg": 9.0}, tune.Spec(max_tilt_deg=3.0), seeds=1,
+                        step_m=0.1, randomize=False)
+    assert pid.runs[0]["max_tilt_deg"] <= 3.0 + 1e-6
+    res = tune.tune(RIG, "lqr-rg", seeds=1, budget=1, spec=tune.Spec(max_tilt_deg=3.0),
+                    randomize=False, progress=False)
+    text = tune.format_table(res)
+    assert "tilt <= 3 deg" in text and "max_tilt_deg = 3" in text
+
+
+@pytest.mark.parametrize("bad", [0.0, -2.0, float("nan"), 10.5])
+def test_tilt_spec_outside_the_rig_limit_is_refused(bad):
+    with pytest.raises(ControllerError, match="--spec-tilt-deg"):
+        tune.tune(RIG, "lqr", seeds=1, budget=1, spec=tune.Spec(max_tilt_deg=bad), progress=False)

@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from ..camera_model import PinholeCamera, pixel_to_plate, plate_to_pixel
+from ..camera_model import PinholeCamera, pixel_to_plate, plate_to_pixel, silhouette_scale
 from ..config import RigConfig
 
 SKETCH_CENTRE_PX = (158.0, 104.0)
@@ -51,10 +51,18 @@ class CameraMapper:
 
     name = "camera"
 
-    def __init__(self, rig: RigConfig, camera: PinholeCamera | None = None):
+    def __init__(self, rig: RigConfig, camera: PinholeCamera | None = None, silhouette: bool = False):
         self.rig = rig
         self.camera = camera or PinholeCamera.nominal(rig)
         self.lift = rig.ball.radius
+        # the pixel is a blob's centre (a sphere's ellipse), not the projected centre;
+        # corrected in closed form, which is exact for an undistorted camera only
+        self.silhouette = silhouette
+        if silhouette and np.any(self.camera.dist):
+            raise ValueError("CameraMapper(silhouette=True) needs an undistorted camera: "
+                             "use vision.perspective.corrected()")
+        if silhouette:
+            self.name = "camera+silhouette"
         self.home = (rig.geometry.home_height, 0.0, 0.0)
         cam = self.camera
         self._K = tuple(float(v) for v in (cam.K[0, 0], cam.K[0, 1], cam.K[0, 2], cam.K[1, 1], cam.K[1, 2]))
@@ -84,8 +92,6 @@ class CameraMapper:
                 y += dy
                 if abs(dx) < 1e-15 and abs(dy) < 1e-15:
                     break
-        (a, b, c), (d, e, f), (g, h, i) = self._R
-        rx, ry, rz = a * x + b * y + c, d * x + e * y + f, g * x + h * y + i  # ray in the base frame
         ca, sa, cb, sb = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
         # plate axes = columns of kinematics.rotation(roll, pitch)
         ex, ey, ez = (cb, 0.0, -sb), (sa * sb, ca, cb * sa), (sb * ca, -sa, ca * cb)
@@ -95,16 +101,42 @@ class CameraMapper:
         cxb, cyb, czb = self._c
         lift = self.lift
         px, py, pz = ox + ez[0] * lift - cxb, oy + ez[1] * lift - cyb, oz + ez[2] * lift - czb
-        denom = rx * ez[0] + ry * ez[1] + rz * ez[2]
-        s = (px * ez[0] + py * ez[1] + pz * ez[2]) / denom if denom else math.nan
+        (a, b, c), (d, e, f), (g, h, i) = self._R
+
+        def hit(x, y):  # the ray through normalised (x, y), in the base frame, and its length to the plane
+            rx, ry, rz = a * x + b * y + c, d * x + e * y + f, g * x + h * y + i
+            denom = rx * ez[0] + ry * ez[1] + rz * ez[2]
+            return rx, ry, rz, (px * ez[0] + py * ez[1] + pz * ez[2]) / denom if denom else math.nan
+
+        rx, ry, rz, s = hit(x, y)
+        if self.silhouette:
+            # the ray through the sphere's centre is the measured one pulled toward the axis
+            xm, ym = x, y
+            for _ in range(2):  # the scale changes by ~1e-5 between iterations: two are plenty
+                if not s > 0:
+                    break
+                n2 = x * x + y * y + 1.0
+                k = silhouette_scale(1.0 / math.sqrt(n2), min(lift / (s * math.sqrt(n2)), 0.999999))
+                x, y = xm / k, ym / k
+                rx, ry, rz, s = hit(x, y)
         hx, hy, hz = cxb + rx * s - ox, cyb + ry * s - oy, czb + rz * s - oz
         return (hx * ex[0] + hy * ex[1] + hz * ex[2], hx * ey[0] + hy * ey[1] + hz * ey[2])
+
+    def with_silhouette(self) -> "CameraMapper":
+        """The same mapping for blob centres (a sphere's ellipse), corrected in closed form."""
+        return CameraMapper(self.rig, self.camera, silhouette=True)
 
     def to_plate_many(self, pixels: np.ndarray, pose=None) -> np.ndarray:
         """Vectorised (N, 2) pixels -> (N, 2) m, through ``camera_model.pixel_to_plate``."""
         return pixel_to_plate(self.camera, self.rig, np.atleast_2d(pixels), pose or self.home, self.lift)
 
     def to_pixel(self, x: float, y: float, pose=None) -> tuple[float, float]:
+        if self.silhouette:
+            from ..camera_model import plate_frame
+            from ..vision.perspective import silhouette_centre
+
+            R, origin = plate_frame(self.rig, pose or self.home)
+            return silhouette_centre(self.camera, origin + R @ np.array([x, y, self.lift]), self.lift)
         uv = plate_to_pixel(self.camera, self.rig, np.array([[x, y]]), pose or self.home, self.lift)[0]
         return float(uv[0]), float(uv[1])
 

@@ -45,6 +45,9 @@ def register(sub, common) -> None:
     t.add_argument("--nominal", action="store_true", help="nominal rigs (noise seeds) instead of randomised")
     t.add_argument("--spec-settle-s", type=float, default=1.5, help="settling spec, s (default 1.5)")
     t.add_argument("--spec-overshoot-pct", type=float, default=5.0, help="overshoot spec, %% (default 5)")
+    t.add_argument("--spec-tilt-deg", type=float, default=None,
+                   help="tilt spec, deg: tune with the rig's loop tilt limit lowered to this "
+                        "(default: the rig's loop.max_tilt_deg)")
     t.add_argument("--step-mm", type=float, default=100.0, help="step from rest, mm (default 100)")
     t.add_argument("--out", default=None, metavar="FILE.md", help="also write the table as Markdown")
     p.set_defaults(func=run)
@@ -95,7 +98,8 @@ def _run_tune(args) -> int:
             raise BallplateError(f"{name}: must be positive, got {value}")
     rig = load_rig(args.rig)
     vary = [v.strip() for v in args.vary.split(",") if v.strip()] if args.vary else None
-    spec = tune.Spec(settle_s=args.spec_settle_s, overshoot_pct=args.spec_overshoot_pct)
+    spec = tune.Spec(settle_s=args.spec_settle_s, overshoot_pct=args.spec_overshoot_pct,
+                     max_tilt_deg=args.spec_tilt_deg)
     result = tune.tune(rig, args.controller, seeds=args.seeds, budget=args.budget, spec=spec,
                        step_m=args.step_mm / 1000.0, vary=vary, progress=sys.stderr.isatty(),
                        randomize=not args.nominal)

@@ -12,6 +12,7 @@ and cheap enough to run on a laptop in a minute.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -51,6 +52,23 @@ class TuneResult:
     randomize: bool = True
 
 
+def with_tilt_limit(rig: RigConfig, max_tilt_deg: float | None) -> RigConfig:
+    """The rig with its loop tilt limit lowered to the spec's.
+
+    Why the rig and not only the score: every controller designs against
+    ``loop.max_tilt_deg`` (LQR's tilt weight, the governor's limits, PID's clamp)
+    and the safety stage clamps there, so the search explores designs that live
+    within the spec instead of penalising ones that cannot.
+    """
+    if max_tilt_deg is None:
+        return rig
+    if not (math.isfinite(max_tilt_deg) and 0 < max_tilt_deg <= rig.loop.max_tilt_deg):
+        raise ControllerError(f"--spec-tilt-deg: must be in (0, {rig.loop.max_tilt_deg:g}] deg "
+                              f"(the rig's loop.max_tilt_deg), got {max_tilt_deg:g}")
+    loop = dataclasses.replace(rig.loop, max_tilt_deg=float(max_tilt_deg))
+    return dataclasses.replace(rig, loop=loop)
+
+
 def tunable_params(cls) -> list:
     """The parameters worth searching: the class's ``tunable`` list, else every positive one."""
     names = getattr(cls, "tunable", None)
@@ -69,7 +87,8 @@ def evaluate(rig: RigConfig, name: str, params: dict, spec: Spec, seeds: int, st
     from ..loop import run_sim
 
     duration = duration or max(3.0 * spec.settle_s, spec.settle_s + 2.0)
-    max_tilt = spec.max_tilt_deg if spec.max_tilt_deg is not None else rig.loop.max_tilt_deg
+    rig = with_tilt_limit(rig, spec.max_tilt_deg)
+    max_tilt = rig.loop.max_tilt_deg
     runs = []
     worst = 0.0
     passed = True
@@ -108,6 +127,7 @@ def tune(rig: RigConfig, name: str, seeds: int = 3, budget: int = 24, spec: Spec
         raise ControllerError(f"--budget: need at least 1 candidate, got {budget}")
     if not (0 < step_m < rig.geometry.plate_radius):
         raise ControllerError(f"--step-mm: must be inside the plate, got {step_m * 1000:g} mm")
+    rig = with_tilt_limit(rig, spec.max_tilt_deg)
     cls = get_controller(name)
     all_params = {p.name: p for p in cls.params}
     if vary:
@@ -176,6 +196,8 @@ def format_table(res: TuneResult, markdown: bool = False) -> str:
     title = (f"tune {res.controller} on rig {res.rig}: step {res.step_m * 1000:g} mm, {res.seeds} "
              f"{kind} seeds, spec settle <= {res.spec.settle_s:g} s, overshoot < "
              f"{res.spec.overshoot_pct:g} %")
+    if res.spec.max_tilt_deg is not None:
+        title += f", tilt <= {res.spec.max_tilt_deg:g} deg"
     if markdown:
         lines += [f"**{title}**", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         lines += ["| " + " | ".join(r) + " |" for r in rows]
@@ -193,4 +215,7 @@ def format_table(res: TuneResult, markdown: bool = False) -> str:
     if args:
         lines.append("")
         lines.append("use: " + " ".join(f"--param {kv}" for kv in args.split(",")))
+    if res.spec.max_tilt_deg is not None:
+        lines.append(f"with the rig's tilt limit lowered to the spec: [loop] max_tilt_deg = "
+                     f"{res.spec.max_tilt_deg:g} in the rig file (the parameters were tuned for it)")
     return "\n".join(lines)

@@ -2,10 +2,11 @@
 
 Frame k (k = 1, 2, ...) is delivered at ``t_k = k / fps`` and shows the world
 at ``t_k - latency`` (latency = ``latency_frames`` frame periods, the
-exposure and on-camera processing). Its ball block is the projection of the
-ball centre (lifted by its radius) through the camera at the plate pose of
-that capture time, plus Gaussian noise, rounded to whole pixels as the Pixy2
-reports them; the block's width and height are the ball's silhouette. The
+exposure and on-camera processing). Its ball block is the centre of the ball's
+image at the plate pose of that capture time (a sphere off-axis images as an
+ellipse centred slightly outward of its projected centre, which ``truth``
+holds), plus Gaussian noise, rounded to whole pixels as the Pixy2 reports
+them; the block's width and height are that ellipse's bounding box. The
 Pixy2's ``getBlocks`` gives blocks largest first, each with a tracking index
 and an age in frames (saturating at 255), as here.
 
@@ -123,16 +124,16 @@ class SimPixy2:
     def _frame(self, k: int, snap: tuple, t_k: float) -> Observation:
         (n_u, n_v), (u_drop, u_false, u_fu, u_fv, u_fs) = self._draws()
         t_c, x, y, height, roll, pitch, lost = snap
-        proj = self._proj.project(x, y, self.radius, height, roll, pitch, self.radius)
+        image = self._proj.silhouette(x, y, self.radius, height, roll, pitch)
         truth = {"x": x, "y": y, "u": None, "v": None, "lost": lost,
                  "height": height, "roll": roll, "pitch": pitch}
         blocks: list[Block] = []
         ball_block = None
-        if proj is not None:
-            u, v, du, dv = proj
-            truth["u"], truth["v"] = u, v
+        if image is not None:
+            u, v, su, sv, du, dv = image
+            truth["u"], truth["v"] = u, v  # the projected centre; the camera sees (su, sv)
             if not lost and u_drop >= self.dropout_rate:
-                ball_block = self._ball_block(u + self.noise_px * n_u, v + self.noise_px * n_v,
+                ball_block = self._ball_block(su + self.noise_px * n_u, sv + self.noise_px * n_v,
                                               du, dv)
         dropped = u_drop < self.dropout_rate
         if ball_block is not None:
@@ -140,7 +141,7 @@ class SimPixy2:
         else:
             self._ball_age = -1
         if not dropped and u_false < self.false_blob_rate:
-            blocks.append(self._false_block(u_fu, u_fv, u_fs, proj))
+            blocks.append(self._false_block(u_fu, u_fv, u_fs, image))
         blocks.sort(key=lambda b: -b.area)
         ball = select_ball(blocks, self.signature)
         return Observation(
@@ -169,12 +170,12 @@ class SimPixy2:
             self._ball_age = min(self._ball_age + 1, 255)
         return Block(self.signature, x, y, w, h, 0.0, self._ball_index, self._ball_age)
 
-    def _false_block(self, fu: float, fv: float, fs: float, proj) -> Block:
+    def _false_block(self, fu: float, fv: float, fs: float, image) -> Block:
         W, H = self.width, self.height
-        ball_d = proj[2] if proj is not None else 10.0
+        ball_d = image[4] if image is not None else 10.0
         size = max(2, _px(ball_d * (0.3 + 0.5 * fs)))  # 30-80 % of the ball's diameter
         x, y = _px(fu * (W - 1)), _px(fv * (H - 1))
-        if proj is not None and math.hypot(x - proj[0], y - proj[1]) < 1.5 * ball_d:
+        if image is not None and math.hypot(x - image[2], y - image[3]) < 1.5 * ball_d:
             x = (x + W // 2) % W  # somewhere else: half a frame across
         index = self._next_index
         self._next_index = self._next_index % 255 + 1

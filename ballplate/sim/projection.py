@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from ..camera_model import PinholeCamera
+from ..camera_model import PinholeCamera, silhouette_axes, silhouette_scale
 from ..config import RigConfig
 
 
@@ -31,12 +31,9 @@ class BallProjector:
         self.width = camera.width
         self.height = camera.height
 
-    def project(self, x: float, y: float, lift: float, height: float, roll: float,
-                pitch: float, radius: float = 0.0):
-        """(u, v, diameter_u, diameter_v) in pixels, or None if behind the camera.
-
-        The diameters are the ball's silhouette (radius in m) at its depth.
-        """
+    def _camera_point(self, x: float, y: float, lift: float, height: float, roll: float,
+                      pitch: float) -> tuple[float, float, float]:
+        """The plate-frame point (x, y, lift above the surface) in the camera frame."""
         ca, sa = math.cos(roll), math.sin(roll)
         cb, sb = math.cos(pitch), math.sin(pitch)
         z = lift + self.thickness
@@ -46,12 +43,11 @@ class BallProjector:
         bz = -sb * x + cb * sa * y + ca * cb * z + height + self.offset
         dx, dy, dz = bx - self.c[0], by - self.c[1], bz - self.c[2]
         R = self.R
-        xc = R[0] * dx + R[3] * dy + R[6] * dz
-        yc = R[1] * dx + R[4] * dy + R[7] * dz
-        zc = R[2] * dx + R[5] * dy + R[8] * dz
-        if zc <= 0.0:
-            return None
-        xn, yn = xc / zc, yc / zc
+        return (R[0] * dx + R[3] * dy + R[6] * dz, R[1] * dx + R[4] * dy + R[7] * dz,
+                R[2] * dx + R[5] * dy + R[8] * dz)
+
+    def _pixel(self, xn: float, yn: float) -> tuple[float, float]:
+        """Normalised image coordinates through the lens and the intrinsics."""
         if self.distorted:
             r2 = xn * xn + yn * yn
             radial = 1.0 + self.k1 * r2 + self.k2 * r2 * r2 + self.k3 * r2 * r2 * r2
@@ -59,9 +55,59 @@ class BallProjector:
             yd = yn * radial + self.p1 * (r2 + 2.0 * yn * yn) + 2.0 * self.p2 * xn * yn
         else:
             xd, yd = xn, yn
-        u = self.fx * xd + self.skew * yd + self.cx
-        v = self.fy * yd + self.cy
+        return self.fx * xd + self.skew * yd + self.cx, self.fy * yd + self.cy
+
+    def project(self, x: float, y: float, lift: float, height: float, roll: float,
+                pitch: float, radius: float = 0.0):
+        """(u, v, diameter_u, diameter_v) in pixels, or None if behind the camera.
+
+        (u, v) is the projection of the point; the diameters are a sphere's
+        (radius in m) at its depth, as seen at the image centre.
+        """
+        xc, yc, zc = self._camera_point(x, y, lift, height, roll, pitch)
+        if zc <= 0.0:
+            return None
+        u, v = self._pixel(xc / zc, yc / zc)
         dist = math.sqrt(xc * xc + yc * yc + zc * zc)
         # a sphere's silhouette subtends 2 asin(r / dist); at the image centre that is f * tan
         half = math.tan(math.asin(min(radius / dist, 1.0))) if radius > 0.0 else 0.0
         return u, v, 2.0 * self.fx * half, 2.0 * self.fy * half
+
+    def silhouette(self, x: float, y: float, radius: float, height: float, roll: float,
+                   pitch: float):
+        """What a blob detector sees of a ball resting on the plate at (x, y).
+
+        Returns (u, v, su, sv, width, height) in pixels, or None behind the camera:
+        the projected centre, the centre of the ball's image (the ellipse of a
+        sphere seen off-axis, up to ~0.3 px outward here) and that ellipse's
+        bounding box. Closed form for an undistorted camera; through
+        ``vision.perspective.silhouette_centre`` (the traced outline) otherwise.
+        """
+        xc, yc, zc = self._camera_point(x, y, radius, height, roll, pitch)
+        if zc <= 0.0:
+            return None
+        xn, yn = xc / zc, yc / zc
+        u, v = self._pixel(xn, yn)
+        dist = math.sqrt(xc * xc + yc * yc + zc * zc)
+        cos_t, sin_a = zc / dist, min(radius / dist, 0.999999)
+        if sin_a >= cos_t:
+            return None  # the sphere reaches behind the image plane's horizon
+        k = silhouette_scale(cos_t, sin_a)
+        if self.distorted:
+            su, sv = self._traced(xc, yc, zc, radius)
+        else:
+            su, sv = self._pixel(xn * k, yn * k)
+        radial, tangential = silhouette_axes(cos_t, sin_a)
+        rho = math.hypot(xn, yn)
+        cphi, sphi = (xn / rho, yn / rho) if rho > 0.0 else (1.0, 0.0)
+        half_x = math.hypot(radial * cphi, tangential * sphi)
+        half_y = math.hypot(radial * sphi, tangential * cphi)
+        return u, v, su, sv, 2.0 * self.fx * half_x, 2.0 * self.fy * half_y
+
+    def _traced(self, xc: float, yc: float, zc: float, radius: float) -> tuple[float, float]:
+        import numpy as np
+
+        from ..vision.perspective import silhouette_centre
+
+        centre_b = self.camera.R_bc @ np.array([xc, yc, zc]) + self.camera.c_b
+        return silhouette_centre(self.camera, centre_b, radius)
