@@ -126,6 +126,46 @@ def test_pixy2_passthrough_sketch_builds(board, mcu):
     assert ("SoftwareSerial" in syms) == (board == "uno")
 
 
+def test_pixy2_passthrough_image_in_simavr_carries_the_camera_protocol(tmp_path):
+    """The Mega build in simavr between the host's Pixy2 reader and a Pixy2 stand-in on Serial1.
+
+    The reader talks to the pass-through's USB UART exactly as to a camera on a USB-serial
+    adapter; the sketch moves the bytes to and from the stand-in at the camera's 19200 baud.
+    """
+    from ballplate.observation import Block
+    from ballplate.vision.pixy2_serial import Pixy2Serial
+    from pixy2_standin import DEFAULT_VERSION, Pixy2Standin
+
+    need("make", "avr-gcc", "avr-size", "simavr")
+    make("passthrough", BOARD="mega")
+    make("simavr")
+    elf = FW / "build" / "passthrough-mega" / "pixy2_passthrough_.elf"
+    ball = Block(1, 120, 80, 25, 25, 0.0, 3, 17)
+    frames = [[ball], [], [Block(2, 30, 40, 10, 12, 0.0, 4, 1), ball]]
+    with Pixy2Standin(frames, resolution=(316, 208), fps_value=60, baud=19200) as camera:
+        link = tmp_path / "ttyPT"
+        proc = subprocess.Popen([str(FW / "build" / "simavr" / "bp_simavr"), str(elf), "--mcu", "atmega2560",
+                                 "--baud", "19200", "--uart1", camera.port, "--link", str(link)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            for line in proc.stdout:
+                if line.startswith("pty "):
+                    break
+            # generous timeouts: every byte crosses two simulated 19200 baud UARTs
+            with Pixy2Serial(str(link), 19200, reply_timeout_s=1.0, handshake_s=20.0, frame_timeout_s=5.0) as pixy:
+                assert pixy.version == DEFAULT_VERSION and pixy.resolution == (316, 208)
+                assert pixy.get_fps() == 60
+                got = [pixy.get_blocks() for _ in range(3)]
+                pixy.set_lamp(True, False)
+            assert [[(b.signature, b.x, b.y, b.width, b.height) for b in f] for f in got] == \
+                [[(1, 120, 80, 25, 25)], [], [(1, 120, 80, 25, 25), (2, 30, 40, 10, 12)]]
+            assert camera.lamp == (1, 0)
+        finally:
+            proc.terminate()
+            _, err = proc.communicate(timeout=10)
+    assert "simulated" in err, err
+
+
 def test_host_library_builds_once_when_many_processes_start_together(tmp_path):
     """CI saw two commands race on libbpcore.so; the build is now locked and atomic."""
     need("make", "g++")

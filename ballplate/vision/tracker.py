@@ -76,6 +76,11 @@ class TrackerStats:
     full_searches: int = 0  # frames that needed the full frame
 
 
+# a pixelated disk fills at most 0.94 of its bounding box (radius 3 px; pi/4 in the
+# limit), a square all of it
+_MAX_BOX_FILL = 0.95
+
+
 def _kernel(radius: int):
     import cv2
 
@@ -145,10 +150,12 @@ class BallTracker:
         if m["m00"] <= 0:
             return None, raw
         area = m["m00"] + 0.5 * cv2.arcLength(contour, True) + 1.0
-        (_, _), er = cv2.minEnclosingCircle(contour)
-        er += 0.5
+        # A whole disk's bounding box is its diameter square and it fills pi/4 of it:
+        # cheaper than the enclosing circle, and as strict (a square fills 1, an
+        # ellipse longer than ~1.3:1 falls short of full-disk-fill of the long side).
+        er = 0.5 * max(bw, bh)
         if (not p.min_radius_px <= er <= p.max_radius_px or area < p.min_fill * math.pi * p.min_radius_px ** 2
-                or area < p.full_disk_fill * math.pi * er * er):
+                or area < p.full_disk_fill * math.pi * er * er or area > _MAX_BOX_FILL * bw * bh):
             return None, raw
         return Block(self.signature_id, m["m10"] / m["m00"] + x0, m["m01"] / m["m00"] + y0,
                      float(bw), float(bh)), raw

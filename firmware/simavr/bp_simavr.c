@@ -1,13 +1,15 @@
-/* Run the AVR firmware image in simavr with its UART on a pseudo-terminal, in real time.
+/* Run an AVR firmware image in simavr with its UARTs on terminals, in real time.
  *
  *   bp_simavr IMAGE.elf [--mcu atmega328p] [--freq 16000000] [--link PATH] [--seconds S]
- *             [--profile C0 [--profile C1]]
+ *             [--baud 115200] [--uart1 DEVICE] [--profile C0 [--profile C1]]
  *
- * Prints "pty PATH" once the terminal exists (PATH is --link, a symlink, when given),
- * then bridges bytes both ways at 115200 baud (one received byte every 10 bit times,
- * only while the UART's receive FIFO has room) and keeps the simulated clock at wall
- * time, so the firmware's micros() and its 250 ms watchdog mean what they mean on a
- * board. At exit it prints the simulated time and the cycle count. */
+ * UART0 goes to a new pseudo-terminal: it prints "pty PATH" once the terminal exists
+ * (PATH is --link, a symlink, when given). --uart1 DEVICE connects UART1 (a Mega 2560's
+ * Serial1) to an existing terminal, e.g. the slave end of a device stand-in's pty. Bytes
+ * are bridged both ways at --baud (one received byte every 10 bit times, only while the
+ * UART's receive FIFO has room) and the simulated clock is kept at wall time, so the
+ * firmware's micros() and its 250 ms watchdog mean what they mean on a board. At exit it
+ * prints the simulated time and the cycle count. */
 #define _GNU_SOURCE
 #include <errno.h>
 #include <fcntl.h>
@@ -25,24 +27,66 @@
 #include <simavr/sim_elf.h>
 #include <simavr/sim_irq.h>
 
-static int master_fd = -1;
-static volatile int xoff = 0;
 static volatile sig_atomic_t stop = 0;
+
+/* One UART and the terminal it talks to. */
+struct bridge {
+  char uart;
+  int fd;
+  volatile int xoff;
+  avr_irq_t* in;
+  uint8_t pending[256];
+  int n_pending, i_pending;
+  avr_cycle_count_t next_rx;
+};
+#define MAX_BRIDGES 2
+static struct bridge bridges[MAX_BRIDGES];
+static int n_bridges = 0;
 
 static void on_uart_out(struct avr_irq_t* irq, uint32_t value, void* param) {
   (void)irq;
-  (void)param;
-  uint8_t b = (uint8_t)value;
-  if (write(master_fd, &b, 1) < 0 && errno != EAGAIN && errno != EIO) perror("write");
+  struct bridge* b = (struct bridge*)param;
+  uint8_t byte = (uint8_t)value;
+  if (write(b->fd, &byte, 1) < 0 && errno != EAGAIN && errno != EIO) perror("write");
 }
 static void on_xon(struct avr_irq_t* irq, uint32_t value, void* param) {
-  (void)irq; (void)value; (void)param;
-  xoff = 0;
+  (void)irq; (void)value;
+  ((struct bridge*)param)->xoff = 0;
 }
 static void on_xoff(struct avr_irq_t* irq, uint32_t value, void* param) {
-  (void)irq; (void)value; (void)param;
-  xoff = 1;
+  (void)irq; (void)value;
+  ((struct bridge*)param)->xoff = 1;
 }
+
+static void make_raw(int fd) {
+  struct termios tio;
+  if (tcgetattr(fd, &tio) == 0) {
+    cfmakeraw(&tio);
+    tcsetattr(fd, TCSANOW, &tio);
+  }
+}
+
+/* Wire UART `uart` to `fd`: its output to the fd, the fd's bytes (paced) to its input. */
+static int attach(avr_t* avr, char uart, int fd) {
+  struct bridge* b = &bridges[n_bridges];
+  memset(b, 0, sizeof(*b));
+  b->uart = uart;
+  b->fd = fd;
+  uint32_t flags = 0;
+  if (avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS(uart), &flags) != 0) return -1;
+  flags &= ~(uint32_t)(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP);  /* no console echo, no sleeps */
+  avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS(uart), &flags);
+  uint32_t irq = AVR_IOCTL_UART_GETIRQ(uart);
+  avr_irq_t* out = avr_io_getirq(avr, irq, UART_IRQ_OUTPUT);
+  b->in = avr_io_getirq(avr, irq, UART_IRQ_INPUT);
+  if (!out || !b->in) return -1;
+  avr_irq_register_notify(out, on_uart_out, b);
+  avr_irq_register_notify(avr_io_getirq(avr, irq, UART_IRQ_OUT_XON), on_xon, b);
+  avr_irq_register_notify(avr_io_getirq(avr, irq, UART_IRQ_OUT_XOFF), on_xoff, b);
+  ++n_bridges;
+  return 0;
+}
+
 /* --profile PORTBIT (repeatable, up to 4): time the high pulses of a pin; the profile build of
  * the firmware raises A0 (C0) in its step ISR and A1 (C1) while its main loop polls the core. */
 #define MAX_PROF 4
@@ -87,11 +131,15 @@ int main(int argc, char** argv) {
   const char* link = NULL;
   unsigned long freq = 16000000UL;
   double seconds = 0;
+  unsigned long baud = 115200UL;
+  const char* uart1 = NULL;
   for (int i = 1; i < argc; ++i) {
     if (!strcmp(argv[i], "--mcu") && i + 1 < argc) mcu = argv[++i];
     else if (!strcmp(argv[i], "--freq") && i + 1 < argc) freq = strtoul(argv[++i], NULL, 10);
     else if (!strcmp(argv[i], "--link") && i + 1 < argc) link = argv[++i];
     else if (!strcmp(argv[i], "--seconds") && i + 1 < argc) seconds = atof(argv[++i]);
+    else if (!strcmp(argv[i], "--baud") && i + 1 < argc) baud = strtoul(argv[++i], NULL, 10);
+    else if (!strcmp(argv[i], "--uart1") && i + 1 < argc) uart1 = argv[++i];
     else if (!strcmp(argv[i], "--profile") && i + 1 < argc && n_profs < MAX_PROF) {
       ++i;
       profs[n_profs].port = argv[i][0];
@@ -101,7 +149,12 @@ int main(int argc, char** argv) {
     else image = argv[i];
   }
   if (!image) {
-    fprintf(stderr, "usage: bp_simavr IMAGE.elf [--mcu M] [--freq HZ] [--link PATH] [--seconds S]\n");
+    fprintf(stderr, "usage: bp_simavr IMAGE.elf [--mcu M] [--freq HZ] [--link PATH] [--seconds S] "
+            "[--baud B] [--uart1 DEVICE]\n");
+    return 2;
+  }
+  if (baud < 300 || baud > 2000000) {
+    fprintf(stderr, "bp_simavr: --baud %lu: out of range\n", baud);
     return 2;
   }
   elf_firmware_t fw;
@@ -122,20 +175,34 @@ int main(int argc, char** argv) {
   avr->frequency = (uint32_t)freq;
   avr->log = LOG_ERROR;
 
-  master_fd = posix_openpt(O_RDWR | O_NOCTTY);
+  int master_fd = posix_openpt(O_RDWR | O_NOCTTY);
   if (master_fd < 0 || grantpt(master_fd) || unlockpt(master_fd)) {
     perror("bp_simavr: pty");
     return 2;
   }
-  struct termios tio;
   const char* slave = ptsname(master_fd);
   int sfd = open(slave, O_RDWR | O_NOCTTY);
-  if (sfd >= 0 && tcgetattr(sfd, &tio) == 0) {
-    cfmakeraw(&tio);
-    tcsetattr(sfd, TCSANOW, &tio);
+  if (sfd >= 0) {
+    make_raw(sfd);
+    close(sfd);
   }
-  if (sfd >= 0) close(sfd);
   fcntl(master_fd, F_SETFL, fcntl(master_fd, F_GETFL) | O_NONBLOCK);
+  if (attach(avr, '0', master_fd) != 0) {
+    fprintf(stderr, "bp_simavr: %s has no UART0\n", mcu);
+    return 2;
+  }
+  if (uart1) {
+    int fd = open(uart1, O_RDWR | O_NOCTTY | O_NONBLOCK);
+    if (fd < 0) {
+      fprintf(stderr, "bp_simavr: --uart1 %s: %s\n", uart1, strerror(errno));
+      return 2;
+    }
+    make_raw(fd);
+    if (attach(avr, '1', fd) != 0) {
+      fprintf(stderr, "bp_simavr: %s has no UART1 (--uart1 needs e.g. --mcu atmega2560)\n", mcu);
+      return 2;
+    }
+  }
   const char* shown = slave;
   if (link) {
     unlink(link);
@@ -148,16 +215,6 @@ int main(int argc, char** argv) {
   printf("pty %s\n", shown);
   fflush(stdout);
 
-  uint32_t uart_flags = 0;
-  avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &uart_flags);
-  uart_flags &= ~(uint32_t)(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP);  /* no console echo, no sleeps */
-  avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &uart_flags);
-  uint32_t ioctl_uart = AVR_IOCTL_UART_GETIRQ('0');
-  avr_irq_t* out = avr_io_getirq(avr, ioctl_uart, UART_IRQ_OUTPUT);
-  avr_irq_t* in = avr_io_getirq(avr, ioctl_uart, UART_IRQ_INPUT);
-  avr_irq_register_notify(out, on_uart_out, NULL);
-  avr_irq_register_notify(avr_io_getirq(avr, ioctl_uart, UART_IRQ_OUT_XON), on_xon, NULL);
-  avr_irq_register_notify(avr_io_getirq(avr, ioctl_uart, UART_IRQ_OUT_XOFF), on_xoff, NULL);
   g_avr = avr;
   for (int k = 0; k < n_profs; ++k) {
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(profs[k].port), profs[k].bit),
@@ -166,24 +223,27 @@ int main(int argc, char** argv) {
   signal(SIGINT, on_signal);
   signal(SIGTERM, on_signal);
 
-  const avr_cycle_count_t byte_cycles = freq / 11520;  /* 10 bits at 115200 baud */
-  avr_cycle_count_t next_rx = 0;
-  uint8_t pending[256];
-  int n_pending = 0, i_pending = 0;
+  const avr_cycle_count_t byte_cycles = freq / (baud / 10);  /* 10 bits per byte, 8N1 */
   const double t0 = wall();
   int state = cpu_Running;
   while (!stop && state != cpu_Done && state != cpu_Crashed) {
     for (int k = 0; k < 2000 && state != cpu_Done && state != cpu_Crashed; ++k) {
       state = avr_run(avr);
-      if (i_pending < n_pending && avr->cycle >= next_rx && !xoff) {
-        avr_raise_irq(in, pending[i_pending++]);
-        next_rx = avr->cycle + byte_cycles;
+      for (int j = 0; j < n_bridges; ++j) {
+        struct bridge* b = &bridges[j];
+        if (b->i_pending < b->n_pending && avr->cycle >= b->next_rx && !b->xoff) {
+          avr_raise_irq(b->in, b->pending[b->i_pending++]);
+          b->next_rx = avr->cycle + byte_cycles;
+        }
       }
     }
-    if (i_pending >= n_pending) {
-      ssize_t r = read(master_fd, pending, sizeof(pending));
-      n_pending = r > 0 ? (int)r : 0;
-      i_pending = 0;
+    for (int j = 0; j < n_bridges; ++j) {
+      struct bridge* b = &bridges[j];
+      if (b->i_pending >= b->n_pending) {
+        ssize_t r = read(b->fd, b->pending, sizeof(b->pending));
+        b->n_pending = r > 0 ? (int)r : 0;
+        b->i_pending = 0;
+      }
     }
     const double sim_t = (double)avr->cycle / (double)freq;
     if (seconds > 0 && sim_t >= seconds) break;
