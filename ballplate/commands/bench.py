@@ -16,8 +16,8 @@ def register(sub, common) -> None:
                    help="controllers to compare (default: every built-in, pid-paper first)")
     c.add_argument("--out", default=None, metavar="FILE.md", help="also write the tables as Markdown")
     c.add_argument("--quick", action="store_true", help="shorter runs and one step seed (CI smoke test)")
-    c.add_argument("--step-seeds", type=int, default=5, metavar="N",
-                   help="noise seeds for the step (worst and median reported; default 5)")
+    c.add_argument("--step-seeds", type=int, default=20, metavar="N",
+                   help="noise seeds for the step (worst and median reported; default 20)")
     c.set_defaults(func=run_control)
     p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
 

@@ -198,7 +198,7 @@ def _recover_time(t: np.ndarray, dist: np.ndarray, t0: float, band: float) -> fl
 
 
 def run_controller(rig: RigConfig, name: str, params: dict | None = None, seed: int = 0,
-                   quick: bool = False, step_seeds: int = 5) -> ControllerResult:
+                   quick: bool = False, step_seeds: int = 20) -> ControllerResult:
     """All scenarios for one controller on one rig (nominal simulator, sensor noise on).
 
     The step, whose settling time hinges on a millimetre near the 2 mm band, runs
@@ -323,7 +323,7 @@ class RigBench:
 
 
 def bench_rig(rig: RigConfig, controllers: list[str], quick: bool = False, progress: bool = False,
-              params: dict | None = None, step_seeds: int = 5) -> RigBench:
+              params: dict | None = None, step_seeds: int = 20) -> RigBench:
     from tqdm import tqdm
 
     results = []

@@ -31,7 +31,12 @@ import numpy as np
 from ..base import BallState, Param, Reference, TiltCommand
 from .lqr import LQR, LQR_PARAMS
 
-_OVERRIDES = {"pos_mm": 3.97, "vel_mm_s": 23.96, "accel_frac": 0.27, "int_mm_s": 32.26, "stiction_ff": 0.921}
+# Tuned in the simulator with the Pixy2 model (silhouette centres, noise, one frame of
+# latency): `ballplate design --tune --controller lqr-rg --nominal --seeds 20 --budget 40
+# --spec-settle-s 1.4 --vary pos_mm,vel_mm_s,accel_frac,int_mm_s,rg_margin,stiction_ff,stiction_band_mm`,
+# then checked against the whole `bench control` (push, circle, still ball) before adoption.
+_OVERRIDES = {"pos_mm": 3.523, "vel_mm_s": 25.38, "accel_frac": 0.2075, "int_mm_s": 30.55,
+              "stiction_ff": 1.061, "stiction_band_mm": 2.115}
 
 
 def _with_defaults(params, overrides):
@@ -47,7 +52,7 @@ class LQRGovernor(LQR):
     name = "lqr-rg"
     description = "stiff LQR + reference governor: setpoint changes admitted as fast as the limits allow"
     params = _with_defaults(LQR_PARAMS, _OVERRIDES) + (
-        Param("rg_margin", 0.459, "fraction of each limit the governor's prediction may use", 0.05, 1.0),
+        Param("rg_margin", 0.4403, "fraction of each limit the governor's prediction may use", 0.05, 1.0),
         Param("rg_horizon_s", 2.5, "prediction horizon of the governor", 0.1, 20.0, "s"),
         Param("rg_recover_margin", 0.95, "fraction of each limit a re-anchored recovery (a push) may use",
               0.05, 1.0),
