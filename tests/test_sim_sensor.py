@@ -56,6 +56,35 @@ def test_fast_projection_matches_camera_model_with_distortion():
         assert (u, v) == pytest.approx(tuple(ref), abs=1e-9)
 
 
+def test_block_is_the_ball_image_centre_and_the_loop_mapping_removes_the_offset():
+    """Off axis the ball images as an ellipse centred outward of its projected centre."""
+    from ballplate.camera_model import plate_frame
+    from ballplate.loop import make_mapper
+    from ballplate.vision.perspective import silhouette_centre
+
+    rig = rig_cam(noise_px=0.0)
+    xy = (0.14, -0.12)
+    obs = SimPixy2(SimRig(rig, start_xy=xy)).read()
+    xy = (obs.truth["x"], obs.truth["y"])
+    pose = (obs.truth["height"], obs.truth["roll"], obs.truth["pitch"])  # the plate as captured
+    proj = BallProjector(PinholeCamera.nominal(rig), rig)
+    u, v, su, sv, w, h = proj.silhouette(*xy, rig.ball.radius, *pose)
+    R, origin = plate_frame(rig, pose)
+    traced = silhouette_centre(proj.camera, origin + R @ np.array([*xy, rig.ball.radius]), rig.ball.radius,
+                               points=720)
+    assert (su, sv) == pytest.approx(traced, abs=1e-6)
+    assert 0.2 < math.hypot(su - u, sv - v) < 0.6  # outward, a fraction of a pixel
+    assert math.hypot(su - 158, sv - 104) > math.hypot(u - 158, v - 104)
+    (b,) = obs.blocks
+    assert (b.x, b.y) == (math.floor(su + 0.5), math.floor(sv + 0.5))
+    assert (obs.truth["u"], obs.truth["v"]) == pytest.approx((u, v), abs=1e-9)
+    # the loop's mapping takes the unrounded image centre back to the plate position
+    mapper = make_mapper(rig)
+    assert mapper.to_plate(su, sv, pose) == pytest.approx(xy, abs=1e-7)
+    raw = CameraMapper(rig).to_plate(su, sv, pose)
+    assert math.hypot(raw[0] - xy[0], raw[1] - xy[1]) > 3e-4  # uncorrected: off by ~0.5 mm
+
+
 def test_latency_is_one_frame_and_truth_is_the_state_at_capture():
     rig = rig_cam(noise_px=0.0)
     sim = SimRig(rig, start_xy=(-0.1, 0.0), start_v=(0.3, 0.1))

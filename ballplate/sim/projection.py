@@ -92,10 +92,10 @@ class BallProjector:
         cos_t, sin_a = zc / dist, min(radius / dist, 0.999999)
         if sin_a >= cos_t:
             return None  # the sphere reaches behind the image plane's horizon
-        k = silhouette_scale(cos_t, sin_a)
         if self.distorted:
             su, sv = self._traced(xc, yc, zc, radius)
         else:
+            k = silhouette_scale(cos_t, sin_a)
             su, sv = self._pixel(xn * k, yn * k)
         radial, tangential = silhouette_axes(cos_t, sin_a)
         rho = math.hypot(xn, yn)
