@@ -49,7 +49,17 @@ def build_parser() -> argparse.ArgumentParser:
             continue
         module = importlib.import_module(f"{commands.__name__}.{info.name}")
         module.register(sub, common)
+    _name_leaf_commands(parser)
     return parser
+
+
+def _name_leaf_commands(parser: argparse.ArgumentParser) -> None:
+    """Give every command parser its full name (``bench control``) for the error line."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                child.set_defaults(command_name=child.prog.removeprefix("ballplate "))
+                _name_leaf_commands(child)
 
 
 def _os_error_line(exc: OSError) -> str:
@@ -80,21 +90,21 @@ def main(argv: list[str] | None = None) -> int:
             load_rig(args.rig)  # every command validates the rig it is given, used or not
         result = args.func(args)
     except BallplateError as exc:
-        print(f"ballplate {args.command}: error: {exc}", file=sys.stderr)
+        print(f"ballplate {args.command_name}: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:  # `ballplate controllers | head`: the reader left, nothing to say
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 141
     except OSError as exc:
-        print(f"ballplate {args.command}: error: {_os_error_line(exc)}", file=sys.stderr)
+        print(f"ballplate {args.command_name}: error: {_os_error_line(exc)}", file=sys.stderr)
         return 2
     except MemoryError:
-        print(f"ballplate {args.command}: error: out of memory (is a size in the arguments far too large?)",
+        print(f"ballplate {args.command_name}: error: out of memory (is a size in the arguments far too large?)",
               file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"ballplate {args.command}: interrupted", file=sys.stderr)
+        print(f"ballplate {args.command_name}: interrupted", file=sys.stderr)
         return 130
     return int(result or 0)
 

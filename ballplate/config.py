@@ -18,6 +18,7 @@ from typing import Any, get_type_hints
 from .errors import ConfigError
 
 G = 9.81  # m/s^2, the value the paper's sketch uses (InverseKinematics.cpp GRAVITY)
+MIN_TILT_DEG = 0.1  # below this no controller has authority over rolling resistance (0.11 deg)
 
 
 @dataclass(frozen=True)
@@ -252,8 +253,8 @@ def _validate(cfg: RigConfig) -> RigConfig:
         raise ConfigError(f"camera.hfov_deg: must be in (0, 170), got {c.hfov_deg}")
     if c.kind not in ("pixy2", "opencv"):
         raise ConfigError(f"camera.kind: expected 'pixy2' or 'opencv', got {c.kind!r}")
-    if lp.max_tilt_deg >= 45:
-        raise ConfigError(f"loop.max_tilt_deg: must be below 45, got {lp.max_tilt_deg}")
+    if not MIN_TILT_DEG <= lp.max_tilt_deg < 45:
+        raise ConfigError(f"loop.max_tilt_deg: must be in [{MIN_TILT_DEG:g}, 45), got {lp.max_tilt_deg}")
     if st.min_angle_deg >= st.max_angle_deg:
         raise ConfigError("stepper.min_angle_deg: must be below stepper.max_angle_deg")
     # The crank and rod must close the loop at the home pose: |f - s| < L < f + s.

@@ -103,6 +103,7 @@ CASES = [
     C("design-tune-tilt-above-rig", ["design", "--tune", "--spec-tilt-deg", "12", "--out", "{D}/t.md"],
       "--spec-tilt-deg"),
     C("design-tune-tilt-nan", ["design", "--tune", "--spec-tilt-deg", "nan"], "--spec-tilt-deg"),
+    C("design-tune-tilt-tiny", ["design", "--tune", "--spec-tilt-deg", "1e-300"], "--spec-tilt-deg"),
 
     # --- board
     C("board-spec-garbage", ["board", "nonsense", "--out", "{D}/b.png"], "nonsense"),

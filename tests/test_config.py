@@ -46,6 +46,7 @@ def test_toml_file_overlays_a_profile(tmp_path):
     ("[stepper]\nmicrosteps_per_rev = 3200.5\n", "stepper.microsteps_per_rev"),
     ("[geometry]\nrod_mm = 10\n", "geometry.home_height_mm"),
     ("[camera]\nfps = -1\n", "camera.fps"),
+    ("[loop]\nmax_tilt_deg = 1e-300\n", "loop.max_tilt_deg"),
     ("[ball]\nhollow = 1\n", "ball.hollow"),
     ("[nonsense]\na = 1\n", "nonsense"),
     ("profile = 'fast'\n", "profile"),

@@ -65,7 +65,7 @@ def test_tilt_spec_lowers_the_rig_limit_the_controllers_design_against():
     assert "tilt <= 3 deg" in text and "max_tilt_deg = 3" in text
 
 
-@pytest.mark.parametrize("bad", [0.0, -2.0, float("nan"), 10.5])
+@pytest.mark.parametrize("bad", [0.0, -2.0, float("nan"), 10.5, 1e-300, 0.05])
 def test_tilt_spec_outside_the_rig_limit_is_refused(bad):
     with pytest.raises(ControllerError, match="--spec-tilt-deg"):
         tune.tune(RIG, "lqr", seeds=1, budget=1, spec=tune.Spec(max_tilt_deg=bad), progress=False)

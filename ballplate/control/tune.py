@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config import RigConfig
+from ..config import MIN_TILT_DEG, RigConfig
 from ..errors import ControllerError
 from .registry import get_controller
 
@@ -62,9 +62,9 @@ def with_tilt_limit(rig: RigConfig, max_tilt_deg: float | None) -> RigConfig:
     """
     if max_tilt_deg is None:
         return rig
-    if not (math.isfinite(max_tilt_deg) and 0 < max_tilt_deg <= rig.loop.max_tilt_deg):
-        raise ControllerError(f"--spec-tilt-deg: must be in (0, {rig.loop.max_tilt_deg:g}] deg "
-                              f"(the rig's loop.max_tilt_deg), got {max_tilt_deg:g}")
+    if not (math.isfinite(max_tilt_deg) and MIN_TILT_DEG <= max_tilt_deg <= rig.loop.max_tilt_deg):
+        raise ControllerError(f"--spec-tilt-deg: must be in [{MIN_TILT_DEG:g}, {rig.loop.max_tilt_deg:g}] deg "
+                              f"(up to the rig's loop.max_tilt_deg), got {max_tilt_deg:g}")
     loop = dataclasses.replace(rig.loop, max_tilt_deg=float(max_tilt_deg))
     return dataclasses.replace(rig, loop=loop)
 

@@ -6,7 +6,8 @@ direction at angle t from the optical axis meets the image plane between
 tan(t - a) and tan(t + a), whose midpoint is sin t cos t / (cos^2 t - sin^2 a)
 rather than tan t. Colour trackers (ours and the Pixy2) measure the ellipse;
 the plate mapping wants the ray through the sphere's centre. On the default
-rig the difference is up to about 0.6 px (1 mm on the plate) near the rim;
+rig the difference is up to about 0.3 px at 316x208 (0.55 px at 640x480; about
+0.4 mm on the plate) near the rim;
 lens distortion changes it (barrel distortion squeezes the outer side), so
 with distortion the outline is traced through the lens model; without it the
 formula is exact and costs a few floating-point operations

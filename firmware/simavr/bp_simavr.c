@@ -125,6 +125,18 @@ static double wall(void) {
   return ts.tv_sec + ts.tv_nsec * 1e-9;
 }
 
+/* A whole decimal number in [lo, hi], or a one-line complaint and exit 2. */
+static unsigned long whole(const char* opt, const char* text, unsigned long lo, unsigned long hi) {
+  char* end = NULL;
+  errno = 0;
+  unsigned long v = strtoul(text, &end, 10);
+  if (errno || end == text || *end || text[0] == '-' || v < lo || v > hi) {
+    fprintf(stderr, "bp_simavr: %s %s: expected a whole number in [%lu, %lu]\n", opt, text, lo, hi);
+    exit(2);
+  }
+  return v;
+}
+
 int main(int argc, char** argv) {
   const char* image = NULL;
   const char* mcu = "atmega328p";
@@ -133,28 +145,30 @@ int main(int argc, char** argv) {
   double seconds = 0;
   unsigned long baud = 115200UL;
   const char* uart1 = NULL;
+  const char* usage = "usage: bp_simavr IMAGE.elf [--mcu atmega328p|atmega2560] [--freq 16000000] "
+                      "[--link PATH] [--seconds S] [--baud 115200] [--uart1 DEVICE] [--profile C0]\n";
   for (int i = 1; i < argc; ++i) {
-    if (!strcmp(argv[i], "--mcu") && i + 1 < argc) mcu = argv[++i];
-    else if (!strcmp(argv[i], "--freq") && i + 1 < argc) freq = strtoul(argv[++i], NULL, 10);
-    else if (!strcmp(argv[i], "--link") && i + 1 < argc) link = argv[++i];
-    else if (!strcmp(argv[i], "--seconds") && i + 1 < argc) seconds = atof(argv[++i]);
-    else if (!strcmp(argv[i], "--baud") && i + 1 < argc) baud = strtoul(argv[++i], NULL, 10);
-    else if (!strcmp(argv[i], "--uart1") && i + 1 < argc) uart1 = argv[++i];
-    else if (!strcmp(argv[i], "--profile") && i + 1 < argc && n_profs < MAX_PROF) {
+    const int has_value = i + 1 < argc;
+    if (!strcmp(argv[i], "--mcu") && has_value) mcu = argv[++i];
+    else if (!strcmp(argv[i], "--freq") && has_value) freq = whole("--freq", argv[++i], 1000, 100000000);
+    else if (!strcmp(argv[i], "--link") && has_value) link = argv[++i];
+    else if (!strcmp(argv[i], "--seconds") && has_value) seconds = atof(argv[++i]);
+    else if (!strcmp(argv[i], "--baud") && has_value) baud = whole("--baud", argv[++i], 300, 2000000);
+    else if (!strcmp(argv[i], "--uart1") && has_value) uart1 = argv[++i];
+    else if (!strcmp(argv[i], "--profile") && has_value && n_profs < MAX_PROF) {
       ++i;
       profs[n_profs].port = argv[i][0];
       profs[n_profs].bit = atoi(argv[i] + 1);
       ++n_profs;
     }
+    else if (!strncmp(argv[i], "--", 2)) {
+      fprintf(stderr, "bp_simavr: %s: unknown option or missing value\n%s", argv[i], usage);
+      return 2;
+    }
     else image = argv[i];
   }
   if (!image) {
-    fprintf(stderr, "usage: bp_simavr IMAGE.elf [--mcu M] [--freq HZ] [--link PATH] [--seconds S] "
-            "[--baud B] [--uart1 DEVICE]\n");
-    return 2;
-  }
-  if (baud < 300 || baud > 2000000) {
-    fprintf(stderr, "bp_simavr: --baud %lu: out of range\n", baud);
+    fputs(usage, stderr);
     return 2;
   }
   elf_firmware_t fw;
