@@ -20,7 +20,8 @@ def command(k: int) -> TiltCommand:
                        pitch=math.radians(3.0) * math.sin(2 * math.pi * t / 1.3))
 
 
-def simulate(n: int, noise: float, seed: int = 0, dropouts=(), outliers=(), latency_frames: int = 1):
+def simulate(n: int, noise: float, seed: int = 0, dropouts=(), outliers=(), latency_frames: int = 1,
+             bias=(0.0, 0.0)):
     """Truth and measurements: command k (issued after capture k) acts from capture k + latency."""
     rng = np.random.default_rng(seed)
     p = np.array([0.05, -0.03])
@@ -36,7 +37,7 @@ def simulate(n: int, noise: float, seed: int = 0, dropouts=(), outliers=(), late
         else:
             m = p + rng.normal(0.0, noise, 2)
             meas.append((float(m[0]), float(m[1])))
-        a = np.array(ball_acceleration(RIG, cmds[k]))  # the one acting during [k, k+1)
+        a = np.array(ball_acceleration(RIG, cmds[k])) + bias  # the command acting during [k, k+1)
         p = p + v * DT + 0.5 * a * DT * DT
         v = v + a * DT
     return truth, meas
@@ -178,3 +179,23 @@ def test_reset_forgets_the_ball():
     est.update(0.0, (0.02, 0.0), None)
     est.reset()
     assert not est.update(DT, None, None).valid
+
+
+def test_bias_state_learns_a_plate_that_is_not_level():
+    """0.3 deg off level pushes the ball by 0.037 m/s^2 that no tilt command explains."""
+    n = 600
+    bias = (5 / 7 * G * math.sin(math.radians(0.3)), -5 / 7 * G * math.sin(math.radians(0.2)))
+    truth, meas = simulate(n, 0.001, bias=bias)
+    plain = run_filter(KalmanEstimator(RIG, DT, meas_noise_mm=1.0, process_accel=0.1), meas, n)
+    with_bias = run_filter(KalmanEstimator(RIG, DT, meas_noise_mm=1.0, process_accel=0.1, bias_accel=0.01),
+                           meas, n)
+    late = range(300, n - 1)
+    est_bias = np.array([(with_bias[k].ax_bias, with_bias[k].ay_bias) for k in late])
+    assert np.abs(est_bias.mean(axis=0) - bias).max() < 0.004  # within 0.03 deg of level
+    assert all(s.ax_bias == 0.0 and s.ay_bias == 0.0 for s in plain)  # off by default
+
+    def verr(states):
+        return math.sqrt(np.mean([(states[k].vx - truth[k + 1][1][0]) ** 2 + (states[k].vy - truth[k + 1][1][1]) ** 2
+                                  for k in late]))
+
+    assert verr(with_bias) < 0.8 * verr(plain)  # the velocity no longer lags the unexplained push

@@ -24,6 +24,9 @@ class BallState:
     vx: float = 0.0
     vy: float = 0.0
     valid: bool = True  # False while the ball has never been seen
+    # the acceleration the commanded tilt does not explain (a plate that is not level), m/s^2
+    ax_bias: float = 0.0
+    ay_bias: float = 0.0
 
 
 @dataclass(frozen=True)

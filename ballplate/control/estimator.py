@@ -6,16 +6,21 @@ model with the *commanded* tilt (``x_dd = k g sin(pitch)``,
 ``y_dd = -k g sin(roll) cos(pitch)``) lets the filter coast through dropouts,
 reject outliers by a Mahalanobis gate, and hand the controller the state
 predicted forward over the known latency instead of a stale one. What the
-model leaves out (actuator lag, rolling resistance, a warped plate) is covered
-by the process noise.
+model leaves out (actuator lag, rolling resistance) is covered by the process
+noise. A plate that is not level (a few tenths of a degree is normal) pushes
+the ball with a constant acceleration the tilt does not explain; with
+``bias_accel`` > 0 the filter estimates it as a third state per axis (a slow
+random walk), so a controller can cancel it at once instead of waiting for an
+integrator to find it.
 
 Both axes share one model, one noise level and one measurement time, so their
-2x2 covariances are identical: one covariance serves both, and the arithmetic
+3x3 covariances are identical: one covariance serves both, and the arithmetic
 is done in plain floats (a few microseconds per frame).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 from typing import Any
@@ -54,6 +59,10 @@ ESTIMATOR_PARAMS: tuple[Param, ...] = (
           low=1, high=1000),
     Param("coast_limit_s", 0.5, "longest prediction without a sighting before the state is invalid",
           low=0.0, high=60.0, unit="s"),
+    Param("bias_accel", 0.0, "drift of the unexplained-acceleration state, 1 sigma per sqrt(s) (0: no bias state)",
+          low=0.0, high=10.0, unit="m/s^2"),
+    Param("init_bias", 0.05, "unexplained acceleration at the start, 1 sigma (0.05: a plate ~0.4 deg off level)",
+          low=0.0, high=10.0, unit="m/s^2"),
 )
 
 
@@ -92,6 +101,8 @@ class KalmanEstimator:
         self.r = max(sigma, 1e-5) ** 2
         # White-acceleration spectral density: process_accel is the 1-sigma per control period.
         self.q = self.p["process_accel"] ** 2 * self.dt
+        self.qb = self.p["bias_accel"] ** 2  # random-walk density of the bias
+        self.with_bias = self.qb > 0
         self.reset()
 
     # -- state ---------------------------------------------------------------
@@ -100,7 +111,9 @@ class KalmanEstimator:
         self.initialized = False
         self.t = None  # time the filter state refers to (a capture time)
         self.px = self.py = self.vx = self.vy = 0.0
-        self.P = [0.0, 0.0, 0.0]  # p_pp, p_pv, p_vv (shared by both axes)
+        self.bx = self.by = 0.0  # unexplained acceleration (the bias state)
+        # upper triangle of the shared 3x3 covariance of (position, velocity, bias)
+        self.P = [0.0] * 6  # pp, pv, pb, vv, vb, bb
         self.inputs: deque[tuple[float, float, float]] = deque()  # (t_start, ax, ay)
         self.last_seen = None
         self.rejects = 0  # consecutive gated-out sightings
@@ -124,11 +137,13 @@ class KalmanEstimator:
         return idx, ax, ay
 
     def _propagate_mean(self, px, py, vx, vy, t0: float, t1: float):
-        """Exact constant-acceleration motion over the piecewise-constant input history."""
+        """Exact constant-acceleration motion over the piecewise-constant input history (plus the bias)."""
         t = t0
         inputs = self.inputs
         n = len(inputs)
+        bx, by = self.bx, self.by
         idx, ax, ay = self._accel_at(t0)
+        ax, ay = ax + bx, ay + by
         while t < t1:
             nxt = inputs[idx + 1][0] if idx + 1 < n else math.inf
             seg_end = min(t1, nxt)
@@ -142,18 +157,28 @@ class KalmanEstimator:
             if seg_end == nxt:
                 idx += 1
                 _, ax, ay = inputs[idx]
+                ax, ay = ax + bx, ay + by
         return px, py, vx, vy
 
     def _propagate_cov(self, h: float) -> None:
         if h <= 0:
             return
-        a, b, c = self.P
-        q = self.q
-        # F P F^T with F = [[1, h], [0, 1]], plus the continuous white-acceleration Q.
-        a2 = a + 2 * h * b + h * h * c + q * h ** 3 / 3.0
-        b2 = b + h * c + q * h * h / 2.0
-        c2 = c + q * h
-        self.P = [a2, b2, c2]
+        a, b, c, d, e, f = self.P
+        g = 0.5 * h * h
+        # F P F^T with F = [[1, h, h^2/2], [0, 1, h], [0, 0, 1]] ...
+        r00, r01, r02 = a + h * b + g * c, b + h * d + g * e, c + h * e + g * f
+        r11, r12 = d + h * e, e + h * f
+        a2, b2, c2 = r00 + h * r01 + g * r02, r01 + h * r02, r02
+        d2, e2 = r11 + h * r12, r12
+        # ... plus the continuous white-acceleration noise and the bias's random walk
+        q, qb = self.q, self.qb
+        h2, h3 = h * h, h * h * h
+        a2 += q * h3 / 3.0 + qb * h3 * h2 / 20.0
+        b2 += q * h2 / 2.0 + qb * h2 * h2 / 8.0
+        c2 += qb * h3 / 6.0
+        d2 += q * h + qb * h3 / 3.0
+        e2 += qb * h2 / 2.0
+        self.P = [a2, b2, c2, d2, e2, f + qb * h]
 
     def _prune_inputs(self) -> None:
         # Keep the segment in force at the filter time and everything after it.
@@ -198,12 +223,12 @@ class KalmanEstimator:
             if t - self.last_seen > self.p["coast_limit_s"]:
                 self.last_event = "lost"
                 s = self._predicted_state()
-                return BallState(s.x, s.y, s.vx, s.vy, valid=False)
+                return dataclasses.replace(s, valid=False)
             self.last_event = "coast"
             return self._predicted_state()
 
         mx, my = float(meas[0]), float(meas[1])
-        a, b, c = self.P
+        a, b, c, d, e, f = self.P
         s_cov = a + self.r
         ix, iy = mx - self.px, my - self.py
         d2 = (ix * ix + iy * iy) / s_cov
@@ -221,16 +246,17 @@ class KalmanEstimator:
             self.last_event = "reject"
             coasting_too_long = t - self.last_seen > self.p["coast_limit_s"]
             s = self._predicted_state()
-            return BallState(s.x, s.y, s.vx, s.vy, valid=not coasting_too_long)
+            return dataclasses.replace(s, valid=not coasting_too_long)
 
-        k_p = a / s_cov
-        k_v = b / s_cov
+        k_p, k_v, k_b = a / s_cov, b / s_cov, c / s_cov
         self.px += k_p * ix
         self.py += k_p * iy
         self.vx += k_v * ix
         self.vy += k_v * iy
-        # Joseph-free form is fine here: scalar gain, symmetric 2x2.
-        self.P = [(1 - k_p) * a, (1 - k_p) * b, c - k_v * b]
+        self.bx += k_b * ix
+        self.by += k_b * iy
+        # P - K H P with H = [1, 0, 0]: row i loses K_i times row 0 (symmetric, scalar innovation)
+        self.P = [a - k_p * a, b - k_p * b, c - k_p * c, d - k_v * b, e - k_v * c, f - k_b * c]
         self.rejects = 0
         self.rejected.clear()
         self.last_seen = t
@@ -240,7 +266,9 @@ class KalmanEstimator:
     def _init_at(self, t: float, meas) -> None:
         self.px, self.py = float(meas[0]), float(meas[1])
         self.vx = self.vy = 0.0
-        self.P = [self.r, 0.0, self.p["init_speed"] ** 2]
+        # the bias belongs to the plate, not the ball: a re-acquired ball keeps its estimate
+        bb = self.P[5] if self.initialized else (self.p["init_bias"] ** 2 if self.with_bias else 0.0)
+        self.P = [self.r, 0.0, 0.0, self.p["init_speed"] ** 2, 0.0, bb]
         self.t = t
         self.last_seen = t
         self.rejects = 0
@@ -268,13 +296,13 @@ class KalmanEstimator:
         # variances of a fitted line's end point and slope
         var_v = self.r / stt
         var_p = self.r * (1.0 / n + (t_end - tm) ** 2 / stt)
-        self.P = [var_p, var_v * (t_end - tm), var_v + self.q * span]
+        self.P = [var_p, var_v * (t_end - tm), 0.0, var_v + self.q * span, 0.0, self.P[5]]
 
     def _predicted_state(self) -> BallState:
         """The filter state carried forward over the latency with the commands in force."""
         px, py, vx, vy = self._propagate_mean(
             self.px, self.py, self.vx, self.vy, self.t, self.t + self.latency_s)
-        return BallState(px, py, vx, vy, valid=True)
+        return BallState(px, py, vx, vy, valid=True, ax_bias=self.bx, ay_bias=self.by)
 
     @property
     def position_std(self) -> float:

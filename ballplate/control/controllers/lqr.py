@@ -135,6 +135,8 @@ LQR_PARAMS = (
     Param("stiction_band_mm", 2.0, "error below which the breakaway term fades out", 0.1, 100.0, "mm"),
     Param("stiction_speed_mm_s", 0.0, "apply the breakaway only below this ball speed (0: always)",
           0.0, 1e4, "mm/s"),
+    Param("bias_drift", 0.0, "estimate and cancel an unexplained constant acceleration (a plate off level): "
+          "its drift, 1 sigma per sqrt(s) (0: off)", 0.0, 10.0, "m/s^2"),
 )
 
 
@@ -305,9 +307,16 @@ class LQR(Controller):
                 drag = self.p["stiction_ff"] * self.rig.ball.rolling_resistance * self.kg * slow
                 scale = drag / max(dist, self.p["stiction_band_mm"] / 1000.0)
                 acc = (acc[0] - scale * ex, acc[1] - scale * ey)
+        if state.valid:
+            # the plate pushes the ball by the estimated bias: ask the tilt for the rest
+            acc = (acc[0] - state.ax_bias, acc[1] - state.ay_bias)
         ax = self._axis(0, px, vx, ref.x + ox, ref.vx, acc[0], jerk[0], snap[0], h)
         ay = self._axis(1, py, vy, ref.y + oy, ref.vy, acc[1], jerk[1], snap[1], h)
         return accel_to_tilt(ax, ay, self.rig, self.max_tilt)
+
+    def estimator_options(self) -> dict:
+        """A bias state in the Kalman filter when ``bias_drift`` asks for one."""
+        return {"bias_accel": self.p["bias_drift"]} if self.p["bias_drift"] > 0 else {}
 
     def describe(self) -> dict:
         return {"name": self.name, **self.p, "delay_steps": self.delay_steps,
