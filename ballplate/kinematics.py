@@ -247,7 +247,7 @@ class Kinematics:
             if not np.all(np.isfinite(f0)):
                 raise WorkspaceError("forward kinematics left the workspace; the motor angles "
                                      "do not correspond to a reachable pose")
-            jac = self._jacobian(x, f0 + target)
+            jac = self._jacobian(x)
             dx = np.linalg.solve(jac, -f0)
             # damped step: halve until the trial pose stays inside the workspace
             # and does not increase the residual
@@ -265,7 +265,7 @@ class Kinematics:
             raise WorkspaceError(f"forward kinematics did not converge (residual {np.max(np.abs(residual)):.2e} rad)")
         return float(x[0]), float(x[1]), float(x[2])
 
-    def _jacobian(self, x: np.ndarray, f0: np.ndarray, eps: float = 1e-7) -> np.ndarray:
+    def _jacobian(self, x: np.ndarray, eps: float = 1e-7) -> np.ndarray:
         jac = np.empty((3, 3))
         for j in range(3):
             xp = x.copy()
@@ -277,8 +277,7 @@ class Kinematics:
 
     def jacobian(self, height: float, roll: float, pitch: float) -> np.ndarray:
         """d(motor angles)/d(height, roll, pitch) at a pose, (3, 3)."""
-        x = np.array([height, roll, pitch], float)
-        return self._jacobian(x, np.array(self.motor_angles_fast(*x)))
+        return self._jacobian(np.array([height, roll, pitch], float))
 
     # -------------------------------------------------------------- workspace
     def max_tilt(self, height: float | None = None, direction: float = 0.0) -> float:

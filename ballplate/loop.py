@@ -14,7 +14,7 @@ import queue
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Protocol
 
 import numpy as np
@@ -62,7 +62,6 @@ class FrameRecord:
     limited: bool
     updated: bool  # the controller ran on this frame (it may run slower than the camera)
     truth: dict | None = None
-    blocks: list = field(default_factory=list)
     cost_s: float = 0.0  # estimator + controller time on this frame (not safety, IK, actuator)
     step_s: float = 0.0  # the whole step: mapping, estimator, controller, safety, IK, actuator
 
@@ -219,7 +218,7 @@ class BalanceLoop:
             self._tilt_history.append((t_cmd, res.tilt))
         rec = FrameRecord(obs.frame_index, obs.t, t_cmd, meas is not None, u, v, xm, ym, state, ref,
                           self.last_tilt, self.last_steps, limited, updated, obs.truth,
-                          list(obs.blocks), cost, time.perf_counter() - step_tic)
+                          cost, time.perf_counter() - step_tic)
         self.records.append(rec)
         for sink in self.sinks:
             sink.frame(rec, obs)

@@ -62,6 +62,23 @@ class Observation:
         return self.pixel is not None
 
 
+class SourceBase:
+    """The lifecycle every source shares: ``open()`` (returning the source), ``close()``
+    and the context manager; a source with nothing to open or close keeps these."""
+
+    def open(self):
+        return self
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def select_ball(blocks: list[Block], signature: int | None = 1,
                 predicted: tuple[float, float] | None = None) -> Block | None:
     """Pick the ball among blocks: nearest the prediction if given, else the largest.

@@ -32,7 +32,8 @@ def check_writable(path: str | Path, flag: str) -> Path:
     return path
 
 
-def write_json_atomic(path: str | Path, data: dict) -> None:
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """Write ``text`` (UTF-8) via a temp file beside ``path`` and a rename; a failure is one line."""
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -40,9 +41,8 @@ def write_json_atomic(path: str | Path, data: dict) -> None:
     except OSError as exc:
         raise BallplateError(f"{path}: cannot write: {exc.strerror}") from None
     try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=2)
-            fh.write("\n")
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
         os.replace(tmp, path)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)
@@ -50,6 +50,10 @@ def write_json_atomic(path: str | Path, data: dict) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def write_json_atomic(path: str | Path, data: dict) -> None:
+    write_text_atomic(path, json.dumps(data, indent=2) + "\n")
 
 
 def rerun_wanted(args) -> bool:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import RigConfig
-from .control.base import TiltCommand
+from .control.base import TiltCommand, clip_tilt
 from .kinematics import Kinematics
 
 
@@ -28,7 +28,6 @@ class SafetyResult:
 
 class Safety:
     def __init__(self, rig: RigConfig, kinematics: Kinematics, dt: float):
-        self.rig = rig
         self.kin = kinematics
         self.dt = dt
         self.max_tilt = math.radians(rig.loop.max_tilt_deg)
@@ -42,19 +41,16 @@ class Safety:
         self.last = TiltCommand(0.0, 0.0)
         return SafetyResult(self.last, self.level_steps.copy(), True)
 
-    def check(self, cmd: TiltCommand | None, dt: float | None = None) -> SafetyResult:
+    def check(self, cmd: TiltCommand | None) -> SafetyResult:
         if cmd is None or not (isinstance(cmd, TiltCommand) and math.isfinite(cmd.roll)
                                and math.isfinite(cmd.pitch)):
             res = self.level()
             res.fault = f"controller returned an invalid command {cmd!r}"
             return res
-        roll, pitch = cmd.roll, cmd.pitch
-        limited = False
-        mag = math.hypot(roll, pitch)
-        if mag > self.max_tilt:
-            roll, pitch = roll * self.max_tilt / mag, pitch * self.max_tilt / mag
-            limited = True
-        step = self.max_rate * (dt or self.dt)
+        clipped = clip_tilt(cmd, self.max_tilt)
+        limited = clipped is not cmd
+        roll, pitch = clipped.roll, clipped.pitch
+        step = self.max_rate * self.dt
         dr, dp = roll - self.last.roll, pitch - self.last.pitch
         dmag = math.hypot(dr, dp)
         if dmag > step:

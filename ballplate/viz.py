@@ -45,6 +45,8 @@ class RerunSink(Sink):
         self.trail: list[tuple[float, float]] = []
         self.trail_len = trail
         self.guess = (rig.geometry.home_height, 0.0, 0.0)
+        self._base_mm = self.kin.base_joints * 1000.0
+        self._rim = np.column_stack([_circle(rig.geometry.plate_radius), np.zeros(96)])  # plate frame, m
 
     def _log(self, path, item, static=False):
         self.rr.log(path, item, static=static, recording=self.rec)
@@ -56,7 +58,7 @@ class RerunSink(Sink):
         self._log("plate/axes", rr.Arrows2D(origins=[[0, 0], [0, 0]], vectors=[[60, 0], [0, 60]],
                                             colors=[(230, 60, 60), (60, 200, 60)], labels=["x (leg A)", "y"]),
                   static=True)
-        base = self.kin.base_joints * 1000.0
+        base = self._base_mm
         self._log("rig/base", rr.LineStrips3D([np.vstack([base, base[:1]])], colors=[COLORS["base"]],
                                               radii=[2.0]), static=True)
         self._log("rig/base/joints", rr.Points3D(base, radii=[5.0], colors=[COLORS["base"]],
@@ -98,20 +100,18 @@ class RerunSink(Sink):
 
     def _log_rig(self, rec: FrameRecord, bx: float, by: float) -> None:
         rr, kin = self.rr, self.kin
+        angles = kin.steps_to_angles(np.asarray(rec.steps))
         if rec.truth and "roll" in rec.truth:
             pose = (rec.truth["height"], rec.truth["roll"], rec.truth["pitch"])
         else:
-            angles = kin.steps_to_angles(np.asarray(rec.steps))
             try:
                 pose = kin.forward(angles, guess=self.guess)
             except Exception:
                 pose = (kin.home_height, rec.tilt.roll, rec.tilt.pitch)
         self.guess = pose
         joints = kin.plate_points(*pose) * 1000.0
-        base = kin.base_joints * 1000.0
-        plate = kin.plate_points(*pose, points=np.column_stack(
-            [_circle(self.rig.geometry.plate_radius), np.zeros(96)])) * 1000.0
-        angles = kin.steps_to_angles(np.asarray(rec.steps))
+        base = self._base_mm
+        plate = kin.plate_points(*pose, points=self._rim) * 1000.0
         # crank tips: the arm of length s makes the angle (90 deg - theta) with the leg
         # line (law of cosines, equation 7), swinging in the leg's radial plane
         tips = []

@@ -44,6 +44,7 @@ def test_governed_reference_starts_on_the_ball_and_walks_home():
         c.update(k * c.dt, BallState(0.1, 0.0, 0.0, 0.0), Reference())
         offsets.append(c.offset[0])
     assert all(b <= a + 1e-12 for a, b in zip(offsets, offsets[1:]))
+    assert offsets[-1] < 0.9 * first  # it really moved, not just stood still
 
 
 def test_design_rows_predict_the_closed_loop():

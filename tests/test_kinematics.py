@@ -118,6 +118,12 @@ def test_clamp_returns_a_reachable_flagged_pose():
     sol = KIN.solve(0.03775, math.radians(40), 0.0, clamp=True)
     assert sol.clamped
     assert np.all(np.isfinite(sol.motor_angles))
+    # the tilt is scaled back along its direction to the edge of the workspace, not anywhere reachable
+    assert 0.0 < sol.scale < 1.0
+    edge = math.radians(40) * sol.scale
+    assert np.allclose(sol.motor_angles, KIN.solve(0.03775, edge, 0.0).motor_angles)
+    with pytest.raises(WorkspaceError):
+        KIN.solve(0.03775, edge * 1.001, 0.0)
 
 
 def test_max_tilt_is_reachable_and_boundary():

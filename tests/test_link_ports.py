@@ -14,10 +14,20 @@ def test_ports_json_lists_what_pyserial_sees(capsys):
     assert [r["device"] for r in rows] == [p.device for p in list_ports(include_all=True)]
 
 
-def test_ports_text_output(capsys):
+def test_ports_text_output(capsys, monkeypatch):
+    from ballplate.link import ports
+
+    monkeypatch.setattr(ports, "list_ports", lambda include_all=False: [])
     assert main(["ports"]) == 0
-    out = capsys.readouterr().out
-    assert out.strip()
+    assert capsys.readouterr().out.startswith("no candidate serial ports")
+    found = [ports.PortInfo("/dev/ttyACM0", "Arduino Uno", 0x2341, 0x0043, "A1", True),
+             ports.PortInfo("/dev/ttyUSB3", "", None, None, None, False)]
+    monkeypatch.setattr(ports, "list_ports", lambda include_all=False: found)
+    assert main(["ports"]) == 0
+    assert capsys.readouterr().out.splitlines() == [
+        "* /dev/ttyACM0           Arduino Uno [2341:0043]",
+        "  /dev/ttyUSB3           ",
+        "* = an Arduino or a common USB-serial bridge"]
 
 
 def test_probe_recognises_the_firmware(tmp_path):

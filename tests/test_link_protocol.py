@@ -28,9 +28,22 @@ def test_header_carries_version_and_hash():
 
 
 def test_table_hash_changes_with_the_table(monkeypatch):
+    import dataclasses
+    import zlib
+
     before = T.canonical_text()
-    monkeypatch.setattr(T, "PROTOCOL_VERSION", T.PROTOCOL_VERSION + 1)
-    assert T.canonical_text() != before
+    assert zlib.crc32(before.encode("ascii")) == T.TABLE_HASH
+    m = T.BY_NAME["SET_TARGETS"]
+    retyped = dataclasses.replace(m, fields=(dataclasses.replace(m.fields[0], type="i16"),))
+    changes = [("PROTOCOL_VERSION", T.PROTOCOL_VERSION + 1),
+               ("MESSAGES", tuple(retyped if x is m else x for x in T.MESSAGES)),
+               ("CODES", T.CODES[:-1]),
+               ("CONSTANTS", tuple((k, v + 1) for k, v in T.CONSTANTS))]
+    for name, value in changes:
+        with monkeypatch.context() as mp:
+            mp.setattr(T, name, value)
+            assert T.canonical_text() != before, name
+    assert T.canonical_text() == before
 
 
 def test_crc_is_ccitt_false():

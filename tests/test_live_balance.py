@@ -1,6 +1,7 @@
 """``balance --live`` end to end against ``ballplate sim-rig`` (the firmware's own core on a pty)."""
 
 import json
+import os
 import re
 import signal
 import subprocess
@@ -82,8 +83,14 @@ def test_ctrl_c_levels_and_disables(tmp_path):
     rig = start_rig(port)
     try:
         host = subprocess.Popen([sys.executable, "-m", "ballplate", "balance", "--live", "--port", str(port),
-                                 "--uncalibrated"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(4.0)
+                                 "--uncalibrated"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        # interrupt the run itself, not the start-up (the LQR design takes seconds on a busy machine)
+        line = host.stdout.readline()
+        while line and not line.startswith("homing:"):
+            line = host.stdout.readline()
+        assert line, "balance --live exited before homing"
+        time.sleep(1.5)
         host.send_signal(signal.SIGINT)
         out, err = host.communicate(timeout=20)
         assert host.returncode == 130, out + err

@@ -50,9 +50,11 @@ def test_signature_choice_and_only_signature_sigmap():
 def test_read_opens_lazily_and_close_is_idempotent():
     with Pixy2Standin([[Block(1, 5, 6, 7, 8)]]) as s:
         src = Pixy2Source(s.port, **FAST)
-        assert src.read().pixel == (5.0, 6.0)
+        assert not src.link.is_open
+        assert src.read().pixel == (5.0, 6.0) and src.link.is_open
         src.close()
         src.close()
+        assert not src.link.is_open
 
 
 def test_bad_signature_is_rejected_before_any_port_is_touched():

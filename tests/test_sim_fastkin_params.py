@@ -17,7 +17,17 @@ RIG = RigConfig()
 KIN = Kinematics(RIG)
 FK = FastKinematics(KIN)
 
-poses = st.tuples(st.floats(0.02, 0.06), st.floats(-0.15, 0.15), st.floats(-0.15, 0.15))
+
+
+def _well_inside(pose) -> bool:
+    """Inside the workspace with a margin: at its edge a leg cannot close and the Jacobian is singular."""
+    h, roll, pitch = pose
+    tilt = math.hypot(roll, pitch)
+    return tilt == 0.0 or tilt <= 0.9 * KIN.max_tilt(h, math.atan2(pitch, roll))
+
+
+# heights and tilts the rig can reach (a random draw once found an unreachable corner)
+poses = st.tuples(st.floats(0.02, 0.06), st.floats(-0.15, 0.15), st.floats(-0.15, 0.15)).filter(_well_inside)
 
 
 @settings(max_examples=80, deadline=None)

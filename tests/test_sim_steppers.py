@@ -99,9 +99,10 @@ def test_retarget_further_ahead_keeps_accelerating():
 def test_same_target_does_not_replan():
     axis = StepperAxis(0, VMAX, AMAX)
     axis.retarget(0.0, 1000)
-    end = axis.finish_time
+    end, plan = axis.finish_time, axis._segs
     axis.retarget(0.05, 1000)
-    assert axis.finish_time == end
+    # a replan from mid-move would end at the same time too: the plan itself must be kept
+    assert axis.finish_time == end and axis._segs is plan
 
 
 @settings(max_examples=60, deadline=None)
@@ -164,13 +165,16 @@ def test_sim_rig_step_speed_limit_in_whole_steps():
     start = sim.state.steps
     sim.set_step_targets((start[0] + 3000, start[1] - 3000, start[2]))
     prev, t = sim.state.steps, 0.0
+    fastest = 0
     for i in range(1, 300):
         t = i * 0.002
         sim.advance_to(t)
         now = sim.state.steps
         for a, b in zip(prev, now):
             assert abs(b - a) <= rig.stepper.max_speed_steps_s * 0.002 + 1
+            fastest = max(fastest, abs(b - a))
         prev = now
+    assert fastest >= rig.stepper.max_speed_steps_s * 0.002 - 1  # the limit was reached, not just obeyed
 
 
 def test_bad_targets_are_errors():

@@ -182,6 +182,21 @@ def read_calibration(path: str | Path) -> CalibrationData:
         raise CalibrationError(f"{path}: corrupt calibration file: {exc}") from None
 
 
+def read_existing(path: Path, force: bool) -> CalibrationData | None:
+    """The calibration already at ``path`` that a new run would replace; None if there is none.
+
+    An unreadable one is an error (it is not replaced) unless ``force``.
+    """
+    if not path.exists():
+        return None
+    try:
+        return read_calibration(path)
+    except CalibrationError as exc:
+        if not force:
+            raise CalibrationError(f"{exc}; not replacing it (use --force)") from None
+        return None
+
+
 def _num(sec: dict, key: str, where: str) -> float:
     v = sec.get(key)
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):

@@ -37,7 +37,6 @@ class Intrinsics:
     grid_coverage: float = 0.0  # fraction of COVERAGE_GRID cells holding a corner
     rvecs: list[np.ndarray] = field(default_factory=list)
     tvecs: list[np.ndarray] = field(default_factory=list)
-    std_intrinsics: np.ndarray | None = None  # (fx, fy, cx, cy, k1, k2, p1, p2, k3) 1-sigma
 
 
 def check_sizes(detections: list[Detection]) -> tuple[int, int]:
@@ -71,12 +70,11 @@ def calibrate(detections: list[Detection], reject_outliers: bool = True, flags: 
         rejected.append((kept[worst].name, f"outlier: reprojection error {errs[worst]:.3f} px "
                                           f"> {limit:.3f} px ({OUTLIER_FACTOR:g} x median)"))
         kept.pop(worst)
-    rms, K, dist, rvecs, tvecs, errs, std = result
+    rms, K, dist, rvecs, tvecs, errs = result
     cov, grid = coverage(kept, size)
     return Intrinsics(size[0], size[1], K, dist.ravel()[:5].copy(), float(rms),
                       [d.name for d in kept], [float(e) for e in errs], rejected, cov, grid,
-                      [np.asarray(r).ravel() for r in rvecs], [np.asarray(t).ravel() for t in tvecs],
-                      std)
+                      [np.asarray(r).ravel() for r in rvecs], [np.asarray(t).ravel() for t in tvecs])
 
 
 def _solve(dets: list[Detection], size: tuple[int, int], flags: int):
@@ -85,15 +83,14 @@ def _solve(dets: list[Detection], size: tuple[int, int], flags: int):
     obj = [d.object_points.astype(np.float32).reshape(-1, 1, 3) for d in dets]
     img = [d.image_points.astype(np.float32).reshape(-1, 1, 2) for d in dets]
     try:
-        rms, K, dist, rvecs, tvecs, std_in, _std_ex, per_view = cv2.calibrateCameraExtended(
+        rms, K, dist, rvecs, tvecs, _std_in, _std_ex, per_view = cv2.calibrateCameraExtended(
             obj, img, size, None, None, flags=flags)
     except cv2.error as exc:
         msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else "failed"
         raise CalibrationError(f"calibrateCamera failed: {msg}") from None
     if not np.all(np.isfinite(K)) or not np.isfinite(rms):
         raise CalibrationError("calibrateCamera returned a non-finite camera; add views at more angles")
-    std = np.asarray(std_in).ravel()[[0, 1, 2, 3, 4, 5, 6, 7, 8]] if np.size(std_in) >= 9 else None
-    return rms, K, dist, rvecs, tvecs, np.asarray(per_view).ravel(), std
+    return rms, K, dist, rvecs, tvecs, np.asarray(per_view).ravel()
 
 
 def coverage(dets: list[Detection], size: tuple[int, int]) -> tuple[float, float]:

@@ -37,6 +37,12 @@ def plate_grid(rig: RigConfig, step_mm: float = 10.0) -> np.ndarray:
     return pts[np.hypot(pts[:, 0], pts[:, 1]) <= r] / 1000.0
 
 
+def _in_image(px: np.ndarray, camera: PinholeCamera) -> np.ndarray:
+    """Which projected pixels (N, 2) are finite and inside the camera's frame."""
+    return (np.all(np.isfinite(px), axis=1) & (px[:, 0] >= 0) & (px[:, 0] <= camera.width - 1)
+            & (px[:, 1] >= 0) & (px[:, 1] <= camera.height - 1))
+
+
 def test_poses(rig: RigConfig) -> dict[str, tuple[float, float, float]]:
     """Level, and the tilt limit about plate x, plate y and the diagonal."""
     h = rig.geometry.home_height
@@ -55,8 +61,7 @@ def mapping_errors(rig: RigConfig, truth: PinholeCamera, mappers: dict, step_mm:
     out = []
     for pname, pose in (poses or test_poses(rig)).items():
         px = plate_to_pixel(truth, rig, xy, pose, lift)
-        seen = (np.all(np.isfinite(px), axis=1) & (px[:, 0] >= 0) & (px[:, 0] <= truth.width - 1)
-                & (px[:, 1] >= 0) & (px[:, 1] <= truth.height - 1))
+        seen = _in_image(px, truth)
         for mname, mapper in mappers.items():
             est = np.array([mapper.to_plate(u, v, pose) for u, v in px[seen]])
             err = np.hypot(*(est - xy[seen]).T) * 1000.0
@@ -87,8 +92,7 @@ class AffineMapper:
         xy = plate_grid(rig, step_mm)
         home = (rig.geometry.home_height, 0.0, 0.0)
         px = plate_to_pixel(camera, rig, xy, home, rig.ball.radius)
-        ok = (np.all(np.isfinite(px), axis=1) & (px[:, 0] >= 0) & (px[:, 0] <= camera.width - 1)
-              & (px[:, 1] >= 0) & (px[:, 1] <= camera.height - 1))
+        ok = _in_image(px, camera)
         A = np.concatenate([px[ok], np.ones((int(ok.sum()), 1))], 1)
         self.M, *_ = np.linalg.lstsq(A, xy[ok], rcond=None)
 

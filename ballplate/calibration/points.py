@@ -217,7 +217,7 @@ def collect_live(source, marks: dict, samples: int, ask=input, say=print,
 
 def run_points_command(args, rig, out: Path) -> int:
     """``ballplate calibrate --points``: fit, store in ``out`` (keeping its other sections), report."""
-    from .calibfile import CalibrationData, now_iso, read_calibration
+    from .calibfile import CalibrationData, now_iso, read_existing
 
     marks = read_marks(args.marks)
     width, height = rig.camera.width_px, rig.camera.height_px
@@ -251,13 +251,7 @@ def run_points_command(args, rig, out: Path) -> int:
         source = f"pixy2 {args.port}"
     fits = average_marks(marks, samples)
     section = fit_points(fits, width, height)
-    old = None
-    if out.exists():
-        try:
-            old = read_calibration(out)
-        except CalibrationError as exc:
-            if not args.force:
-                raise CalibrationError(f"{exc}; not replacing it (use --force)") from None
+    old = read_existing(out, args.force)
     data = old or CalibrationData(board="", source=source, date=now_iso())
     if old is not None and not args.force:
         size = old.image_size

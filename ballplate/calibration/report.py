@@ -12,7 +12,9 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -21,18 +23,25 @@ from .boards import BoardSpec
 from .run import BoardRun
 
 
-def _write_png(path: Path, img: np.ndarray) -> None:
-    import cv2
-
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent, prefix=".tmp-")
+@contextmanager
+def _temp_beside(path: Path, suffix: str) -> Iterator[str]:
+    """A temp file name beside ``path``, renamed onto it when the block ends without an error."""
+    fd, tmp = tempfile.mkstemp(suffix=suffix, dir=path.parent, prefix=".tmp-")
     os.close(fd)
     try:
-        if not cv2.imwrite(tmp, img):
-            raise CalibrationError(f"{path}: cannot write the PNG")
+        yield tmp
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def _write_png(path: Path, img: np.ndarray) -> None:
+    import cv2
+
+    with _temp_beside(path, ".png") as tmp:
+        if not cv2.imwrite(tmp, img):
+            raise CalibrationError(f"{path}: cannot write the PNG")
 
 
 def _bgr(img: np.ndarray) -> np.ndarray:
@@ -50,15 +59,20 @@ def _scale_for(img: np.ndarray) -> int:
     return max(1, int(math.ceil(640 / img.shape[1])))
 
 
+def _enlarged(img: np.ndarray, interpolation: int) -> tuple[np.ndarray, int]:
+    """A BGR copy of ``img`` scaled by :func:`_scale_for`, and that scale."""
+    import cv2
+
+    s = _scale_for(img)
+    return cv2.resize(_bgr(img), None, fx=s, fy=s, interpolation=interpolation), s
+
+
 def corner_images(run: BoardRun) -> dict[str, np.ndarray]:
     import cv2
 
     out = {}
-    reproj = {}
-    if run.intrinsics is not None:
-        intr = run.intrinsics
-        for name, r, t in zip(intr.views, intr.rvecs, intr.tvecs):
-            reproj[name] = (r, t)
+    intr = run.intrinsics
+    reproj = dict(zip(intr.views, zip(intr.rvecs, intr.tvecs))) if intr is not None else {}
     for ds in (run.views, run.plate_views):
         if ds is None:
             continue
@@ -66,14 +80,13 @@ def corner_images(run: BoardRun) -> dict[str, np.ndarray]:
             img = ds.images.get(d.name)
             if img is None:
                 continue
-            s = _scale_for(img)
-            canvas = cv2.resize(_bgr(img), None, fx=s, fy=s, interpolation=cv2.INTER_NEAREST)
+            canvas, s = _enlarged(img, cv2.INTER_NEAREST)
             pts = (d.image_points + 0.5) * s - 0.5
             for p in pts:
                 cv2.circle(canvas, (int(round(p[0])), int(round(p[1]))), 3, (0, 200, 0), 1, cv2.LINE_AA)
-            if d.name in reproj and run.intrinsics is not None:
+            if d.name in reproj:
                 r, t = reproj[d.name]
-                proj, _ = cv2.projectPoints(d.object_points, r, t, run.intrinsics.K, run.intrinsics.dist)
+                proj, _ = cv2.projectPoints(d.object_points, r, t, intr.K, intr.dist)
                 proj = (proj.reshape(-1, 2) + 0.5) * s - 0.5
                 for a, b in zip(pts, pts + (proj - pts) * 10):
                     cv2.arrowedLine(canvas, tuple(int(round(v)) for v in a), tuple(int(round(v)) for v in b),
@@ -85,8 +98,7 @@ def corner_images(run: BoardRun) -> dict[str, np.ndarray]:
             img = ds.images.get(rej.name)
             if img is None:
                 continue
-            s = _scale_for(img)
-            canvas = cv2.resize(_bgr(img), None, fx=s, fy=s, interpolation=cv2.INTER_NEAREST)
+            canvas, _ = _enlarged(img, cv2.INTER_NEAREST)
             cv2.putText(canvas, f"dropped: {rej.reason}"[:80], (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                         (0, 0, 255), 1, cv2.LINE_AA)
             out[rej.name] = canvas
@@ -166,15 +178,11 @@ def write_report(run: BoardRun, spec: BoardSpec, rig, folder: Path) -> list[Path
 def _save_fig(fig, path: Path) -> None:
     import matplotlib.pyplot as plt
 
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent, prefix=".tmp-")
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=110, format="png")
-        os.replace(tmp, path)
+        with _temp_beside(path, ".png") as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def _preview(run: BoardRun, rig) -> np.ndarray | None:
@@ -191,9 +199,7 @@ def _preview(run: BoardRun, rig) -> np.ndarray | None:
             break
     if src is None:
         return None
-    und = _bgr(cv2.undistort(src, cam.K, cam.dist))
-    s = _scale_for(und)
-    und = cv2.resize(und, None, fx=s, fy=s, interpolation=cv2.INTER_LINEAR)
+    und, s = _enlarged(cv2.undistort(src, cam.K, cam.dist), cv2.INTER_LINEAR)
     plate = run.data.plate
     if plate is not None:
         r = rig.geometry.plate_radius
@@ -220,9 +226,7 @@ def write_rerun(run: BoardRun, path: Path) -> Path:
     import rerun as rr
 
     rec = rr.RecordingStream("ballplate_calibrate")
-    fd, tmp = tempfile.mkstemp(suffix=".rrd", dir=path.parent if str(path.parent) else ".", prefix=".tmp-")
-    os.close(fd)
-    try:
+    with _temp_beside(path, ".rrd") as tmp:
         rec.save(tmp)
         step = 0
         for kind, ds in (("views", run.views), ("plate", run.plate_views)):
@@ -250,8 +254,4 @@ def write_rerun(run: BoardRun, path: Path) -> Path:
                 rec.log("errors/view_rms_px", rr.Scalars(e))
         rec.flush()
         rec.disconnect()
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path

@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import CalibrationError
 from .boards import BoardSpec, Detection, Rejection, detect
-from .calibfile import CalibrationData, CameraSection, PlateSection, now_iso, read_calibration
+from .calibfile import CalibrationData, CameraSection, PlateSection, now_iso, read_existing
 from .intrinsics import Intrinsics, calibrate, check_sizes
 
 WORSE_FACTOR = 1.10  # a new RMS more than 10% (and 0.02 px) above the old one is "worse"
@@ -90,13 +90,6 @@ class BoardRun:
     wrote: Path | None = None
 
 
-def existing(out: Path) -> CalibrationData | None:
-    """The good calibration already at ``out``, None if there is none; unreadable is an error."""
-    if not out.exists():
-        return None
-    return read_calibration(out)
-
-
 def run_board(spec: BoardSpec, views=None, views_label: str = "", plate_views=None, plate_label: str = "",
               out: Path | None = None, force: bool = False, reject_outliers: bool = True,
               offset_mm=(0.0, 0.0), thickness_mm: float = 0.0, yaw_deg: float = 0.0,
@@ -107,13 +100,7 @@ def run_board(spec: BoardSpec, views=None, views_label: str = "", plate_views=No
 
     if views is None and plate_views is None:
         raise CalibrationError("nothing to calibrate: give --images/--camera and/or --plate-images")
-    old = None
-    if out is not None and out.exists():
-        try:
-            old = existing(out)
-        except CalibrationError as exc:
-            if not force:
-                raise CalibrationError(f"{exc}; not replacing it (use --force)") from None
+    old = read_existing(out, force) if out is not None else None
     notes: list[str] = []
     data = CalibrationData(board=str(spec), source=views_label or plate_label, date=now_iso())
     if old is not None:

@@ -23,15 +23,14 @@ def register(sub, common) -> None:
 
 
 def run_control(args) -> int:
-    import os
     import sys
-    import tempfile
     from pathlib import Path
 
     from ..config import load_rig
     from ..control import benchmark
     from ..control.registry import builtin_controllers, get_controller
     from ..errors import BallplateError
+    from ..runs import write_text_atomic
 
     if args.controllers:
         names = [n.strip() for n in args.controllers.split(",") if n.strip()]
@@ -61,10 +60,6 @@ def run_control(args) -> int:
                 "Simulated rig, nominal parameters, sensor noise on; positions are the simulator's "
                 "truth; the step over several noise seeds, worst case reported. Targets: step settle <= 1.5 s with overshoot < 5 %, circle RMS < 3 mm, "
                 "still RMS < 1 mm, push back within 2 mm in < 2 s.\n\n" + "\n\n".join(tables_md) + "\n")
-        out_path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(suffix=".md", dir=out_path.parent)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, out_path)
+        write_text_atomic(out_path, text)
         print(f"written {out_path}")
     return 0

@@ -57,11 +57,10 @@ def run(args) -> int:
     if args.tune:
         return _run_tune(args)
     from pathlib import Path
-    import os
     import sys
-    import tempfile
 
     from ..control import design
+    from ..runs import write_text_atomic
 
     if not (args.sample_time > 0 and math.isfinite(args.sample_time)):
         raise BallplateError(f"--sample-time: must be positive, got {args.sample_time}")
@@ -75,22 +74,18 @@ def run(args) -> int:
         out = Path(args.report)
         out.mkdir(parents=True, exist_ok=True)
         figures = design.save_figures(rep, out)
-        fd, tmp = tempfile.mkstemp(suffix=".md", dir=out)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(design.report_markdown(rep, {k: v for k, v in figures.items()}))
-        os.replace(tmp, out / "report.md")
+        write_text_atomic(out / "report.md", design.report_markdown(rep, figures))
         print(f"\nreport written to {out / 'report.md'} (+ {', '.join(figures.values())})")
     return 0
 
 
 def _run_tune(args) -> int:
-    import os
     import sys
-    import tempfile
     from pathlib import Path
 
     from ..config import load_rig
     from ..control import tune
+    from ..runs import write_text_atomic
 
     for name, value in (("--spec-settle-s", args.spec_settle_s), ("--spec-overshoot-pct", args.spec_overshoot_pct),
                         ("--step-mm", args.step_mm)):
@@ -106,10 +101,6 @@ def _run_tune(args) -> int:
     print(tune.format_table(result))
     if args.out:
         out = Path(args.out)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(suffix=".md", dir=out.parent)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(tune.format_table(result, markdown=True) + "\n")
-        os.replace(tmp, out)
+        write_text_atomic(out, tune.format_table(result, markdown=True) + "\n")
         print(f"written {out}")
     return 0

@@ -126,8 +126,13 @@ def accel_to_tilt(ax: float, ay: float, rig: RigConfig, max_tilt: float | None =
     pitch = math.asin(sp)
     sr = max(-1.0, min(1.0, -ay / (kg * math.cos(pitch))))
     roll = math.asin(sr)
-    if max_tilt is not None:
-        mag = math.hypot(roll, pitch)
-        if mag > max_tilt:
-            roll, pitch = roll * max_tilt / mag, pitch * max_tilt / mag
-    return TiltCommand(roll, pitch)
+    tilt = TiltCommand(roll, pitch)
+    return tilt if max_tilt is None else clip_tilt(tilt, max_tilt)
+
+
+def clip_tilt(tilt: TiltCommand, max_tilt: float) -> TiltCommand:
+    """``tilt`` scaled along its own direction to at most ``max_tilt`` (rad); ``tilt`` itself if inside."""
+    mag = math.hypot(tilt.roll, tilt.pitch)
+    if mag <= max_tilt:
+        return tilt
+    return TiltCommand(tilt.roll * max_tilt / mag, tilt.pitch * max_tilt / mag)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config import G, RigConfig
+from .trajectories import max_accel
 
 STEP_M = 0.100
 CIRCLE_SPEC = "circle:80:4"
@@ -35,8 +36,39 @@ class ControllerResult:
 
 def time_optimal_tilt_only(rig: RigConfig, distance: float) -> float:
     """Rest-to-rest in minimum time with only the tilt limit: bang-bang, 2 sqrt(d / a_max)."""
-    a_max = rig.ball.accel_gain * G * math.sin(math.radians(rig.loop.max_tilt_deg))
-    return 2.0 * math.sqrt(distance / a_max)
+    return 2.0 * math.sqrt(distance / max_accel(rig))
+
+
+def _chain_limits(rig: RigConfig) -> tuple[float, float, float]:
+    """The tilt limit, its rate and acceleration limits as ball acceleration (m/s^2), its rate and its rate's."""
+    from .controllers.lqr import tilt_limits
+
+    kg = rig.ball.accel_gain * G
+    tilt_max, rate_max, acc_max = tilt_limits(rig)
+    return kg * math.sin(tilt_max), kg * rate_max, kg * acc_max
+
+
+def _chain_rows(n: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Ball position, velocity, c and c_dot after each of ``n`` steps, linear in w_0..w_{n-1}.
+
+    Row k of each (n, n) map is the state after step k; the ball integrates the
+    acceleration in force (c) over the step, c and c_dot integrate the tilt
+    acceleration w.
+    """
+    p, v, c, cd = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+    rows_p, rows_v, rows_c, rows_cd = [], [], [], []
+    for k in range(n):
+        p = p + dt * v + 0.5 * dt * dt * c
+        v = v + dt * c
+        c = c + dt * cd
+        c[k] += 0.5 * dt * dt
+        cd = cd.copy()
+        cd[k] += dt
+        rows_p.append(p.copy())
+        rows_v.append(v.copy())
+        rows_c.append(c.copy())
+        rows_cd.append(cd.copy())
+    return np.array(rows_p), np.array(rows_v), np.array(rows_c), np.array(rows_cd)
 
 
 def time_optimal_with_actuator(rig: RigConfig, distance: float, dt: float | None = None) -> float:
@@ -48,35 +80,15 @@ def time_optimal_with_actuator(rig: RigConfig, distance: float, dt: float | None
     """
     from scipy.optimize import linprog
 
-    from .controllers.lqr import tilt_limits
-
     dt = dt or rig.control_period
-    kg = rig.ball.accel_gain * G
-    tilt_max, rate_max, acc_max = tilt_limits(rig)
-    c_max, cd_max, w_max = kg * math.sin(tilt_max), kg * rate_max, kg * acc_max
+    c_max, cd_max, w_max = _chain_limits(rig)
 
     def feasible(n: int) -> bool:
-        # States after k steps are linear in w_0..w_{k-1}: build the maps row by row.
-        c_rows, cd_rows, v_rows, p_rows = [], [], [], []
-        c = np.zeros(n)
-        cd = np.zeros(n)
-        v = np.zeros(n)
-        p = np.zeros(n)
-        for k in range(n):
-            # ball integrates the acceleration in force (c) over the step
-            p = p + dt * v + 0.5 * dt * dt * c
-            v = v + dt * c
-            c = c + dt * cd
-            c[k] += 0.5 * dt * dt
-            cd = cd.copy()
-            cd[k] += dt
-            c_rows.append(c.copy())
-            cd_rows.append(cd.copy())
-            v_rows.append(v.copy())
-            p_rows.append(p.copy())
-        a_ub = np.vstack([np.array(c_rows), -np.array(c_rows), np.array(cd_rows), -np.array(cd_rows)])
+        P, V, C, CD = _chain_rows(n, dt)
+        a_ub = np.vstack([C, -C, CD, -CD])
         b_ub = np.concatenate([np.full(n, c_max), np.full(n, c_max), np.full(n, cd_max), np.full(n, cd_max)])
         # end: on target, at rest, level plate, no tilt rate (ball keeps the last c for a step)
+        p, v, c, cd = P[-1], V[-1], C[-1], CD[-1]
         p_end = p + dt * v + 0.5 * dt * dt * c
         a_eq = np.vstack([p_end, v + dt * c, c, cd])
         b_eq = np.array([distance, 0.0, 0.0, 0.0])
@@ -139,32 +151,15 @@ def min_push_excursion(rig: RigConfig, speed: float, coast_s: float, horizon_s: 
     """
     from scipy.optimize import linprog
 
-    from .controllers.lqr import tilt_limits
-
     dt = rig.control_period
-    kg = rig.ball.accel_gain * G
-    tilt_max, rate_max, acc_max = tilt_limits(rig)
-    c_max, cd_max, w_max = kg * math.sin(tilt_max), kg * rate_max, kg * acc_max
+    c_max, cd_max, w_max = _chain_limits(rig)
     n = int(horizon_s / dt)
-    p = np.zeros(n)
-    v = np.zeros(n)
-    c = np.zeros(n)
-    cd = np.zeros(n)
-    p_const = speed * coast_s
-    rows_p, consts, rows_c, rows_cd = [], [], [], []
-    for k in range(n):
+    P, _, C, CD = _chain_rows(n, dt)
+    p_const = speed * coast_s  # where the unbraked ball is after each step
+    consts = []
+    for _ in range(n):
         p_const += dt * speed
-        p = p + dt * v + 0.5 * dt * dt * c
-        v = v + dt * c
-        c = c + dt * cd
-        c[k] += 0.5 * dt * dt
-        cd = cd.copy()
-        cd[k] += dt
-        rows_p.append(p.copy())
         consts.append(p_const)
-        rows_c.append(c.copy())
-        rows_cd.append(cd.copy())
-    P, C, CD = np.array(rows_p), np.array(rows_c), np.array(rows_cd)
     consts = np.array(consts)
     m = -np.ones((n, 1))
     z = np.zeros((n, 1))
@@ -181,6 +176,13 @@ def min_push_excursion(rig: RigConfig, speed: float, coast_s: float, horizon_s: 
 def _truth(res) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     t = res.array("t")
     return t, res.array("truth_x"), res.array("truth_y"), res.array("ref_x"), res.array("ref_y")
+
+
+def _truth_at_capture(res, traj) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Like :func:`_truth`, but truth is sampled at the capture time: the reference at that same time."""
+    t = np.array([r.t for r in res.records])
+    refs = [traj.reference(tc) for tc in t]
+    return t, res.array("truth_x"), res.array("truth_y"), np.array([r.x for r in refs]), np.array([r.y for r in refs])
 
 
 def _recover_time(t: np.ndarray, dist: np.ndarray, t0: float, band: float) -> float | None:
@@ -238,10 +240,7 @@ def run_controller(rig: RigConfig, name: str, params: dict | None = None, seed: 
     res = run_sim(rig, name, params=params, duration=8.0 if quick else 12.0,
                   start_xy=(0.08, 0.0), seed=seed, trajectory=traj)
     # Truth is sampled at the capture time; compare it with the reference at that same time.
-    t = np.array([r.t for r in res.records])
-    x, y = res.array("truth_x"), res.array("truth_y")
-    refs = [traj.reference(tc) for tc in t]
-    rx, ry = np.array([r.x for r in refs]), np.array([r.y for r in refs])
+    t, x, y, rx, ry = _truth_at_capture(res, traj)
     sel = t >= traj.period
     err = np.hypot(x - rx, y - ry)[sel]
     f["circle_rms_mm"] = float(np.sqrt(np.mean(err ** 2)) * 1000) if err.size and not res.metrics["ball_lost"] else None
@@ -268,13 +267,7 @@ def run_controller(rig: RigConfig, name: str, params: dict | None = None, seed: 
         res = run_sim(rig, name, params=params, duration=t_push + (4.0 if quick else 6.0),
                       start_xy=(0.08, 0.0) if spec else (0.0, 0.0), seed=seed, pushes=[(t_push, dvx, dvy)],
                       trajectory=traj)
-        if traj is not None:
-            t = np.array([r.t for r in res.records])
-            x, y = res.array("truth_x"), res.array("truth_y")
-            refs = [traj.reference(tc) for tc in t]
-            rx, ry = np.array([r.x for r in refs]), np.array([r.y for r in refs])
-        else:
-            t, x, y, rx, ry = _truth(res)
+        t, x, y, rx, ry = _truth_at_capture(res, traj) if traj is not None else _truth(res)
         dist = np.hypot(x - rx, y - ry)
         gone = bool(res.metrics["ball_lost"])
         lost_any = lost_any or gone

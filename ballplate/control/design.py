@@ -265,7 +265,8 @@ def build_report(sample_time: float = PAPER_SAMPLE_TIME_S,
                     f"Kp {kp37:.4f}, Ki {ki37:.5f}, Kd {kd37:.4f} (sketch units "
                     f"{kp37 / SKETCH_TO_DESIGN:.4f}, {ki37 / SKETCH_TO_DESIGN:.5f}, "
                     f"{kd37 / SKETCH_TO_DESIGN:.4f})", "info"))
-    printed = step_metrics(eq37_printed(T0), horizon_s=600.0)
+    rep.systems["eq37_printed"] = eq37_printed(T0)
+    printed = step_metrics(rep.systems["eq37_printed"], horizon_s=600.0)
     rows.append(Row("eq 37 as printed: DC gain", "1 (integral action)", f"{s['dc_gain']:.4f}", "does not"))
     rows.append(Row("eq 37 as printed: slowest pole", "-", f"|z| = {printed['max_pole_radius']:.5f}", "info"))
     for key in ("rise_s", "settling_s", "overshoot_pct", "peak", "peak_time_s"):
@@ -273,8 +274,8 @@ def build_report(sample_time: float = PAPER_SAMPLE_TIME_S,
         ok = _close(printed[key], paper, key, T0)
         rows.append(Row(f"eq 37 as printed: {METRIC_LABELS[key]}", _fmt(paper, key) + " (slow)",
                         _fmt(printed[key], key), "reproduces" if ok else "does not"))
-    rebuilt = step_metrics(eq37_repaired(T0))
     rep.systems["eq37_rebuilt"] = eq37_repaired(T0)
+    rebuilt = step_metrics(rep.systems["eq37_rebuilt"])
     for key in METRIC_LABELS:
         paper = PAPER_TUNES["slow"][key]
         ok = _close(rebuilt[key], paper, key, T0)
@@ -307,7 +308,6 @@ def build_report(sample_time: float = PAPER_SAMPLE_TIME_S,
     user = closed_loop(pid_eq36(*rep.gains_design, sample_time), plant_eq35(sample_time))
     rep.systems["user"] = user
     rep.user_metrics = step_metrics(user, horizon_s=max(300.0, 50 * sample_time))
-    rep.systems["eq37_printed"] = eq37_printed(T0)
     return rep
 
 

@@ -211,10 +211,9 @@ def format_table(res: TuneResult, markdown: bool = False) -> str:
     defaults = {p.name: p.default for p in get_controller(res.controller).params}
     for name in res.varied:
         lines.append(f"{name:<16}{defaults[name]:>12.4g}{res.best.params.get(name, defaults[name]):>12.4g}")
-    args = ",".join(f"{k}={v:.4g}" for k, v in res.best.params.items())
-    if args:
+    if res.best.params:
         lines.append("")
-        lines.append("use: " + " ".join(f"--param {kv}" for kv in args.split(",")))
+        lines.append("use: " + " ".join(f"--param {k}={v:.4g}" for k, v in res.best.params.items()))
     if res.spec.max_tilt_deg is not None:
         lines.append(f"with the rig's tilt limit lowered to the spec: [loop] max_tilt_deg = "
                      f"{res.spec.max_tilt_deg:g} in the rig file (the parameters were tuned for it)")

@@ -27,19 +27,11 @@ def _field_decl(f: T.Field) -> str:
     return f"  {CTYPES[f.type]} {f.name}{arr};"
 
 
-def _put(f: T.Field, src: str) -> list[str]:
-    out = []
+def _io(op: str, f: T.Field, var: str) -> str:
+    """One field's encode (op "put") or decode (op "get") statement, through bytes.h."""
     if f.count == 1:
-        out.append(f"  p = put_{f.type}(p, {src}.{f.name});")
-    else:
-        out.append(f"  for (uint8_t i = 0; i < {f.count}; ++i) p = put_{f.type}(p, {src}.{f.name}[i]);")
-    return out
-
-
-def _get(f: T.Field, dst: str) -> list[str]:
-    if f.count == 1:
-        return [f"  p = get_{f.type}(p, {dst}.{f.name});"]
-    return [f"  for (uint8_t i = 0; i < {f.count}; ++i) p = get_{f.type}(p, {dst}.{f.name}[i]);"]
+        return f"  p = {op}_{f.type}(p, {var}.{f.name});"
+    return f"  for (uint8_t i = 0; i < {f.count}; ++i) p = {op}_{f.type}(p, {var}.{f.name}[i]);"
 
 
 def _message(m: T.Message) -> list[str]:
@@ -67,13 +59,12 @@ def _message(m: T.Message) -> list[str]:
     lines.append("  uint8_t* p = out;")
     if not m.fields and not m.tail:
         lines.append("  (void)m;")
-    for f in m.fields:
-        lines += _put(f, "m")
+    lines += [_io("put", f, "m") for f in m.fields]
     if m.tail:
         lines.append(f"  uint8_t n = m.n_items > {m.tail_max} ? {m.tail_max} : m.n_items;")
         lines.append("  for (uint8_t k = 0; k < n; ++k) {")
         lines.append(f"    const {cn}Item& it = m.items[k];")
-        lines += ["  " + s for f in m.tail for s in _put(f, "it")]
+        lines += ["  " + _io("put", f, "it") for f in m.tail]
         lines.append("  }")
     lines.append("  return static_cast<uint8_t>(p - out);")
     lines.append("}")
@@ -87,13 +78,12 @@ def _message(m: T.Message) -> list[str]:
     lines.append("  const uint8_t* p = in;")
     if not m.fields and not m.tail:
         lines.append("  (void)p; m.unused_ = 0;")
-    for f in m.fields:
-        lines += _get(f, "m")
+    lines += [_io("get", f, "m") for f in m.fields]
     if m.tail:
         lines.append(f"  m.n_items = static_cast<uint8_t>((len - {m.fixed_size}) / {m.tail_size});")
         lines.append("  for (uint8_t k = 0; k < m.n_items; ++k) {")
         lines.append(f"    {cn}Item& it = m.items[k];")
-        lines += ["  " + s for f in m.tail for s in _get(f, "it")]
+        lines += ["  " + _io("get", f, "it") for f in m.tail]
         lines.append("  }")
     lines.append("  return true;")
     lines.append("}")

@@ -75,7 +75,7 @@ def load() -> ctypes.CDLL:
             "bp_rig_tx": (U32, [P, ctypes.c_char_p, U32]),
             "bp_rig_advance": (None, [P, U32]), "bp_rig_time_us": (U32, [P]),
             "bp_rig_state": (U8, [P]), "bp_rig_reason": (U8, [P]), "bp_rig_drivers": (U8, [P]),
-            "bp_rig_steps_out": (U32, [P]), "bp_rig_tx_drops": (U32, [P]),
+            "bp_rig_tx_drops": (U32, [P]),
             "bp_rig_table_hash": (U32, []), "bp_rig_protocol_version": (U32, []),
             "bp_rig_positions": (None, [P, ctypes.POINTER(I32)]),
             "bp_rig_targets": (None, [P, ctypes.POINTER(I32)]),

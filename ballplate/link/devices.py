@@ -123,7 +123,7 @@ class FirmwareActuator:
         if self.failure:
             raise DeviceError(self.failure)
         out = self.clamp(steps)
-        seq = self.link.send_nowait("SET_TARGETS", steps=[int(v) for v in out])
+        seq = self.link.send_nowait("SET_TARGETS", steps=out)  # pack() converts to int
         self.sent += 1
         if seq is None:
             self.dropped += 1

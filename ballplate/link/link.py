@@ -26,6 +26,7 @@ from .messages import pack, unpack
 ANSWERS = {T.BY_NAME["IDENTIFY"].id: T.BY_NAME["IDENTIFY_REPLY"].id,
            T.BY_NAME["PING"].id: T.BY_NAME["PONG"].id}
 ACK_ID = T.BY_NAME["ACK"].id
+CLAMPED = T.BY_CODE_NAME["CLAMPED"]
 
 
 @dataclass
@@ -85,7 +86,6 @@ class FirmwareLink:
         self.stats = LinkStats()
         self.identity: dict | None = None
         self.status: dict | None = None
-        self.status_t: float | None = None  # host time of the last STATUS
         self.state: int | None = None
         self.events: collections.deque = collections.deque(maxlen=256)
         self.blocks: collections.deque = collections.deque(maxlen=64)
@@ -133,13 +133,7 @@ class FirmwareLink:
 
     def close(self) -> None:
         self._closing.set()
-        self._connected.clear()
-        ser, self._ser = self._ser, None
-        if ser is not None:
-            try:
-                ser.close()
-            except Exception:
-                pass
+        self._lost_port()
         if self._reader is not None and self._reader is not threading.current_thread():
             self._reader.join(timeout=1.0)
         with self._plock:
@@ -189,11 +183,9 @@ class FirmwareLink:
         p.t_sent = time.perf_counter()
         with self._plock:
             self._pending[seq] = p
-            if len(self._pending) > 64:  # answers that never came: forget the oldest
-                for old in list(self._pending)[:-64]:
-                    if not self._pending[old].event.is_set():
-                        self.stats.timeouts += 1
-                    del self._pending[old]
+            while len(self._pending) > 64:  # answers that never came: forget the oldest
+                if not self._pending.pop(next(iter(self._pending))).event.is_set():
+                    self.stats.timeouts += 1
         if not self._write(encode_frame(seq, msg_id, payload)):
             with self._plock:
                 self._pending.pop(seq, None)
@@ -270,8 +262,7 @@ class FirmwareLink:
 
     # ------------------------------------------------------------ reading
     def _lost_port(self) -> None:
-        if self._connected.is_set():
-            self._connected.clear()
+        self._connected.clear()
         ser, self._ser = self._ser, None
         if ser is not None:
             try:
@@ -347,7 +338,7 @@ class FirmwareLink:
                 return
             if m.name == "ACK":
                 code = values["code"]
-                if code == T.BY_CODE_NAME["CLAMPED"]:
+                if code == CLAMPED:
                     self.stats.clamped += 1
                 elif code != 0:
                     self.stats.nacks += 1
@@ -358,7 +349,6 @@ class FirmwareLink:
         elif m.name == "STATUS":
             self.stats.status_frames += 1
             self.status = values
-            self.status_t = now
             self.state = values["state"]
         elif m.name == "EVENT":
             values["host_t"] = now

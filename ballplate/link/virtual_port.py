@@ -17,7 +17,6 @@ import tempfile
 import threading
 import time
 import tty
-from pathlib import Path
 from typing import Callable
 
 from ..errors import DeviceError
@@ -252,12 +251,3 @@ class VirtualFirmware:
         for p in parts:
             if p:
                 self.recent_frames.append(p + b"\x00")
-
-
-def wait_for_path(path: str | Path, timeout: float = 5.0) -> None:
-    """Wait until a pty path exists (a helper for tests and scripts)."""
-    end = time.monotonic() + timeout
-    while not os.path.exists(path):
-        if time.monotonic() > end:
-            raise DeviceError(f"{path} did not appear within {timeout} s")
-        time.sleep(0.01)

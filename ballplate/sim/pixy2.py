@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from ..camera_model import PinholeCamera
-from ..observation import Block, Observation, select_ball
+from ..observation import Block, Observation, SourceBase, select_ball
 from .projection import BallProjector
 from .rig import SimRig
 
@@ -39,61 +39,45 @@ def _px(value: float) -> int:
     return int(math.floor(value + 0.5))
 
 
-class SimPixy2:
-    """The simulated camera as a block source: ``read()`` returns the next Observation."""
+class RigCamera(SourceBase):
+    """A camera on the rig's clock: frame k is delivered at k / fps, exposed ``latency`` earlier.
 
-    signature = 1
+    Each frame keeps a snapshot of the world (``_snapshot``) taken by a callback
+    the rig fires at the exposure time, so captures are exact whoever drives
+    the clock. Subclasses turn ``_next_capture()`` into an Observation.
+    """
 
-    def __init__(self, sim: SimRig, seed: int = 1, camera: PinholeCamera | None = None):
+    def __init__(self, sim: SimRig):
         self.sim = sim
-        rig = sim.rig
-        self.camera = camera if camera is not None else PinholeCamera.nominal(rig)
-        self._proj = BallProjector(self.camera, rig)
-        self.width, self.height = self.camera.width, self.camera.height
-        self.frame_period = rig.camera.frame_period
+        self.frame_period = sim.rig.camera.frame_period
         self.latency = sim.params.latency_frames * self.frame_period
-        self.noise_px = sim.params.noise_px
-        self.dropout_rate = rig.camera.dropout_rate
-        self.false_blob_rate = rig.camera.false_blob_rate
-        self.radius = sim.params.ball_radius
-        self._rng = np.random.default_rng(seed)
-        self._normals: list = []
-        self._uniforms: list = []
         # frames are on the rig's clock, k / fps; the first one read is the next to come
-        self._k = int(math.floor(sim.t / self.frame_period + 1e-9))
-        self._captures: dict[int, tuple] = {}  # frame -> SimRig.truth() at its capture
+        self._k = self._latest()
+        self._captures: dict[int, tuple] = {}  # frame -> _snapshot() at its capture
         self.frames_skipped = 0
-        self._ball_index = 0
-        self._ball_age = -1  # -1: not tracked in the previous frame
-        self._next_index = 1
         self._schedule(self._k + 1)
 
-    # the BlockSource shape, so the loop can treat it like a real camera
-    def open(self) -> "SimPixy2":
-        return self
-
-    def close(self) -> None:
-        pass
-
-    def __enter__(self) -> "SimPixy2":
-        return self.open()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def _latest(self) -> int:
+        """The newest frame delivered by now."""
+        return int(math.floor(self.sim.t / self.frame_period + 1e-9))
 
     def capture_time(self, k: int) -> float:
         """When frame k was exposed (s); never before the start of the run."""
         return max(k * self.frame_period - self.latency, 0.0)
 
+    def _snapshot(self, sim: SimRig) -> tuple:
+        """What a frame keeps of the world at its exposure."""
+        raise NotImplementedError
+
     def _schedule(self, k: int) -> None:
         def capture(sim: SimRig, k=k) -> None:
-            self._captures[k] = sim.truth()
+            self._captures[k] = self._snapshot(sim)
             self._schedule(k + 1)
 
         self.sim.at(self.capture_time(k), capture)
 
-    def read(self) -> Observation:
-        """Advance the rig to the next frame's delivery and return that frame.
+    def _next_capture(self) -> tuple[int, tuple, float]:
+        """Advance the rig to the next frame's delivery: (k, its snapshot, delivery time).
 
         If the caller has already advanced the rig past later frames, those
         are skipped (counted in ``frames_skipped``) and the latest delivered
@@ -101,7 +85,7 @@ class SimPixy2:
         """
         sim = self.sim
         k = self._k + 1
-        latest = int(math.floor(sim.t / self.frame_period + 1e-9))
+        latest = self._latest()
         if latest > k:
             self.frames_skipped += latest - k
             for old in [j for j in self._captures if j < latest]:
@@ -110,7 +94,38 @@ class SimPixy2:
         self._k = k
         t_k = k * self.frame_period
         sim.advance_to(max(t_k, sim.t))
-        return self._frame(k, self._captures.pop(k), t_k)
+        return k, self._captures.pop(k), t_k
+
+
+class SimPixy2(RigCamera):
+    """The simulated camera as a block source: ``read()`` returns the next Observation."""
+
+    signature = 1
+
+    def __init__(self, sim: SimRig, seed: int = 1, camera: PinholeCamera | None = None):
+        super().__init__(sim)
+        rig = sim.rig
+        self.camera = camera if camera is not None else PinholeCamera.nominal(rig)
+        self._proj = BallProjector(self.camera, rig)
+        self.width, self.height = self.camera.width, self.camera.height
+        self.noise_px = sim.params.noise_px
+        self.dropout_rate = rig.camera.dropout_rate
+        self.false_blob_rate = rig.camera.false_blob_rate
+        self.radius = sim.params.ball_radius
+        self._rng = np.random.default_rng(seed)
+        self._normals: list = []
+        self._uniforms: list = []
+        self._ball_index = 0
+        self._ball_age = -1  # -1: not tracked in the previous frame
+        self._next_index = 1
+
+    def _snapshot(self, sim: SimRig) -> tuple:
+        return sim.truth()
+
+    def read(self) -> Observation:
+        """Advance the rig to the next frame's delivery and return that frame (the newest
+        one if the caller has advanced the rig past later frames)."""
+        return self._frame(*self._next_capture())
 
     # ---------------------------------------------------------------- frame
     def _draws(self):

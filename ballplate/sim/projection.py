@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ..camera_model import PinholeCamera, silhouette_axes, silhouette_scale
 from ..config import RigConfig
+from ..vision.perspective import silhouette_centre
 
 
 class BallProjector:
@@ -28,8 +31,6 @@ class BallProjector:
         self.c = [float(v) for v in camera.c_b]
         self.offset = rig.geometry.height_offset_mm / 1000.0
         self.thickness = rig.geometry.plate_thickness_mm / 1000.0
-        self.width = camera.width
-        self.height = camera.height
 
     def _camera_point(self, x: float, y: float, lift: float, height: float, roll: float,
                       pitch: float) -> tuple[float, float, float]:
@@ -105,9 +106,5 @@ class BallProjector:
         return u, v, su, sv, 2.0 * self.fx * half_x, 2.0 * self.fy * half_y
 
     def _traced(self, xc: float, yc: float, zc: float, radius: float) -> tuple[float, float]:
-        import numpy as np
-
-        from ..vision.perspective import silhouette_centre
-
         centre_b = self.camera.R_bc @ np.array([xc, yc, zc]) + self.camera.c_b
         return silhouette_centre(self.camera, centre_b, radius)

@@ -12,12 +12,42 @@ from __future__ import annotations
 import time
 
 from ..errors import DeviceError
-from ..observation import Observation, select_ball
+from ..observation import Observation, SourceBase, select_ball
 from . import pixy2_protocol as pp
 from .pixy2_serial import DEFAULT_BAUD, Pixy2Serial
 
 
-class Pixy2Source:
+class Pixy2Blocks(SourceBase):
+    """What the Pixy2 sources share: the ball's signature, the prediction, and one
+    time-stamped Observation per frame's blocks."""
+
+    def __init__(self, signature: int | None, clock):
+        if signature is not None and not 1 <= int(signature) <= 7:
+            raise DeviceError(f"a Pixy2 colour signature is 1..7, got {signature}")
+        self.signature = None if signature is None else int(signature)
+        self.clock = clock
+        self.predicted: tuple[float, float] | None = None
+        self.frame_index = 0
+        self.frames_with_ball = 0
+
+    def set_prediction(self, pixel: tuple[float, float] | None) -> None:
+        """Where the estimator expects the ball next (pixels), or None for 'largest'."""
+        self.predicted = None if pixel is None else (float(pixel[0]), float(pixel[1]))
+
+    def _observe(self, blocks) -> Observation:
+        """The frame's Observation, stamped now, with the ball picked among its blocks."""
+        t = self.clock()
+        ball = select_ball(blocks, self.signature, self.predicted)
+        obs = Observation(t=t, frame_index=self.frame_index,
+                          pixel=None if ball is None else (ball.x, ball.y),
+                          blocks=blocks, received_t=t)
+        self.frame_index += 1
+        if ball is not None:
+            self.frames_with_ball += 1
+        return obs
+
+
+class Pixy2Source(Pixy2Blocks):
     """``with Pixy2Source("/dev/ttyUSB0") as src: obs = src.read()``.
 
     ``signature`` is the ball's colour signature (1..7; None: any block);
@@ -29,17 +59,11 @@ class Pixy2Source:
     def __init__(self, port: str, baud: int = DEFAULT_BAUD, signature: int | None = 1, *,
                  max_blocks: int = 0xFF, only_signature: bool = False, clock=time.monotonic,
                  link: Pixy2Serial | None = None, **serial_options):
-        if signature is not None and not 1 <= int(signature) <= 7:
-            raise DeviceError(f"a Pixy2 colour signature is 1..7, got {signature}")
-        self.signature = None if signature is None else int(signature)
+        super().__init__(signature, clock)
         self.sigmap = pp.sigmap_for([self.signature] if only_signature and self.signature else None)
         self.max_blocks = int(max_blocks)
         pp.request_blocks(self.sigmap, self.max_blocks)  # validates both now, not at the first read
-        self.clock = clock
         self.link = link if link is not None else Pixy2Serial(port, baud, **serial_options)
-        self.predicted: tuple[float, float] | None = None
-        self.frame_index = 0
-        self.frames_with_ball = 0
 
     # ------------------------------------------------------------- lifecycle
     def open(self) -> "Pixy2Source":
@@ -48,12 +72,6 @@ class Pixy2Source:
 
     def close(self) -> None:
         self.link.close()
-
-    def __enter__(self) -> "Pixy2Source":
-        return self.open()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     # ------------------------------------------------------------ properties
     @property
@@ -71,25 +89,12 @@ class Pixy2Source:
         d.update(frames=self.frame_index, frames_with_ball=self.frames_with_ball)
         return d
 
-    def set_prediction(self, pixel: tuple[float, float] | None) -> None:
-        """Where the estimator expects the ball next (pixels), or None for 'largest'."""
-        self.predicted = None if pixel is None else (float(pixel[0]), float(pixel[1]))
-
     # ------------------------------------------------------------------ read
     def read(self) -> Observation:
         """Block until the camera has a new frame, then return what it saw."""
         if not self.link.is_open:
             self.open()
-        blocks = self.link.get_blocks(self.sigmap, self.max_blocks)
-        t = self.clock()
-        ball = select_ball(blocks, self.signature, self.predicted)
-        obs = Observation(t=t, frame_index=self.frame_index,
-                          pixel=None if ball is None else (ball.x, ball.y),
-                          blocks=blocks, received_t=t)
-        self.frame_index += 1
-        if ball is not None:
-            self.frames_with_ball += 1
-        return obs
+        return self._observe(self.link.get_blocks(self.sigmap, self.max_blocks))
 
 
 def make_pixy2_source(port: str, baud: int = DEFAULT_BAUD, signature: int | None = 1, **options):

@@ -12,7 +12,8 @@ import importlib
 import time
 
 from ..errors import DeviceError
-from ..observation import Block, Observation, select_ball
+from ..observation import Block, Observation
+from .pixy2_source import Pixy2Blocks
 
 _NEEDED = ("init", "change_prog", "ccc_get_blocks", "BlockArray", "get_frame_width", "get_frame_height")
 CCC_PROGRAM = "color_connected_components"
@@ -38,25 +39,19 @@ def block_from_binding(b) -> Block:
                  float(b.m_angle), int(b.m_index), int(b.m_age))
 
 
-class Pixy2UsbSource:
+class Pixy2UsbSource(Pixy2Blocks):
     """Same interface as :class:`Pixy2Source`, over USB: open(), read(), close()."""
 
     def __init__(self, signature: int | None = 1, *, max_blocks: int = 32, clock=time.monotonic,
                  binding=None):
-        if signature is not None and not 1 <= int(signature) <= 7:
-            raise DeviceError(f"a Pixy2 colour signature is 1..7, got {signature}")
+        super().__init__(signature, clock)
         if max_blocks < 1:
             raise DeviceError(f"max blocks must be at least 1, got {max_blocks}")
-        self.signature = None if signature is None else int(signature)
         self.max_blocks = int(max_blocks)
-        self.clock = clock
         self._binding = binding
         self._pixy = None
         self._array = None
         self.resolution: tuple[int, int] | None = None
-        self.predicted: tuple[float, float] | None = None
-        self.frame_index = 0
-        self.frames_with_ball = 0
 
     def open(self) -> "Pixy2UsbSource":
         if self._pixy is not None:
@@ -77,15 +72,6 @@ class Pixy2UsbSource:
     def close(self) -> None:
         self._pixy = None  # the binding keeps one global camera; nothing to release
 
-    def __enter__(self) -> "Pixy2UsbSource":
-        return self.open()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def set_prediction(self, pixel: tuple[float, float] | None) -> None:
-        self.predicted = None if pixel is None else (float(pixel[0]), float(pixel[1]))
-
     @property
     def stats(self) -> dict:
         return {"frames": self.frame_index, "frames_with_ball": self.frames_with_ball}
@@ -96,11 +82,4 @@ class Pixy2UsbSource:
         n = self._pixy.ccc_get_blocks(self.max_blocks, self._array)
         if n < 0:
             raise DeviceError(f"the Pixy2 on USB stopped answering (ccc_get_blocks returned {n})")
-        blocks = [block_from_binding(self._array[i]) for i in range(min(n, self.max_blocks))]
-        t = self.clock()
-        ball = select_ball(blocks, self.signature, self.predicted)
-        obs = Observation(t=t, frame_index=self.frame_index,
-                          pixel=None if ball is None else (ball.x, ball.y), blocks=blocks, received_t=t)
-        self.frame_index += 1
-        self.frames_with_ball += ball is not None
-        return obs
+        return self._observe([block_from_binding(self._array[i]) for i in range(min(n, self.max_blocks))])

@@ -10,70 +10,34 @@ it like any source, so ``balance`` can run the whole pipeline on pixels.
 
 from __future__ import annotations
 
-import math
-
 from ..observation import Observation
+from ..sim.pixy2 import RigCamera
 from .render import RenderOptions, RigRenderer
 from .tracker import BallTracker
 
 
-class SimOpenCVCamera:
+class SimOpenCVCamera(RigCamera):
     """``read()`` -> the next rendered and tracked frame of a :class:`ballplate.sim.SimRig`."""
 
     def __init__(self, sim, renderer: RigRenderer | None = None, tracker: BallTracker | None = None,
                  seed: int = 1, keep_frames: bool = True):
-        self.sim = sim
+        super().__init__(sim)
         rig = sim.rig
         self.renderer = renderer or RigRenderer(rig, options=RenderOptions(exposure_s=0.5 / rig.camera.fps,
                                                                            blur_samples=3),
                                                 seed=seed)
         self.tracker = tracker or BallTracker()
-        self.frame_period = rig.camera.frame_period
-        self.latency = sim.params.latency_frames * self.frame_period
         self.keep_frames = keep_frames
         self.width, self.height = self.renderer.camera.width, self.renderer.camera.height
-        self._k = int(math.floor(sim.t / self.frame_period + 1e-9))
-        self._captures: dict[int, tuple] = {}
-        self.frames_skipped = 0
-        self._schedule(self._k + 1)
 
-    def open(self) -> "SimOpenCVCamera":
-        return self
-
-    def close(self) -> None:
-        pass
-
-    def __enter__(self) -> "SimOpenCVCamera":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def capture_time(self, k: int) -> float:
-        return max(k * self.frame_period - self.latency, 0.0)
-
-    def _schedule(self, k: int) -> None:
-        def capture(sim, k=k) -> None:
-            st = sim.state
-            self._captures[k] = (sim.t, st.x, st.y, st.vx, st.vy, st.height, st.roll, st.pitch, st.lost)
-            self._schedule(k + 1)
-
-        self.sim.at(self.capture_time(k), capture)
+    def _snapshot(self, sim) -> tuple:
+        st = sim.state
+        return sim.t, st.x, st.y, st.vx, st.vy, st.height, st.roll, st.pitch, st.lost
 
     def read(self) -> Observation:
-        """Advance the rig to the next frame's delivery, render it and track it."""
-        sim = self.sim
-        k = self._k + 1
-        latest = int(math.floor(sim.t / self.frame_period + 1e-9))
-        if latest > k:  # the caller fell behind: newest frame, as a real camera gives
-            self.frames_skipped += latest - k
-            for old in [j for j in self._captures if j < latest]:
-                del self._captures[old]
-            k = latest
-        self._k = k
-        t_k = k * self.frame_period
-        sim.advance_to(max(t_k, sim.t))
-        t_c, x, y, vx, vy, height, roll, pitch, lost = self._captures.pop(k)
+        """Advance the rig to the next frame's delivery (the newest if the caller fell behind),
+        render it and track it."""
+        k, (t_c, x, y, vx, vy, height, roll, pitch, lost), t_k = self._next_capture()
         ball = None if lost else (x, y)
         frame, truth = self.renderer.render(ball, (height, roll, pitch), (vx, vy))
         truth.update(x=x, y=y, height=height, roll=roll, pitch=pitch, lost=lost)

@@ -21,7 +21,7 @@ from typing import Callable, Iterator, Protocol, runtime_checkable
 import numpy as np
 
 from ..errors import DatasetError, DeviceError
-from ..observation import Observation
+from ..observation import Observation, SourceBase
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg")
@@ -71,7 +71,7 @@ def read_image_and_bytes(path: str | Path) -> tuple[np.ndarray | None, bytes | N
     return img, data
 
 
-class BoundedSource:
+class BoundedSource(SourceBase):
     """Common machinery: open/close, the context manager, ``frames``/``duration`` bounds."""
 
     kind = "source"
@@ -136,12 +136,6 @@ class BoundedSource:
             self._close()
             self._opened = False
 
-    def __enter__(self):
-        return self.open()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
     def _skip(self, what: str) -> None:
         self.skipped += 1
         self.warn(f"{what}: unreadable, skipped")
@@ -192,7 +186,29 @@ class ImageFolderSource(BoundedSource):
         return None
 
 
-class VideoSource(BoundedSource):
+class _CaptureSource(BoundedSource):
+    """A source behind a cv2.VideoCapture (a video file or a camera)."""
+
+    _cap = None
+
+    def _capture(self, target, error: Exception):
+        """Open the capture, or raise ``error`` when it does not open."""
+        import cv2
+
+        cap = cv2.VideoCapture(target)
+        if not cap.isOpened():
+            cap.release()
+            raise error
+        self._cap = cap
+        return cap
+
+    def _close(self) -> None:
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+
+class VideoSource(_CaptureSource):
     """A video file through cv2.VideoCapture; t = index / the container's fps."""
 
     kind = "video"
@@ -204,7 +220,6 @@ class VideoSource(BoundedSource):
         if not self.path.is_file():
             raise DatasetError(f"{self.path}: no such video file")
         self._fps_override = fps
-        self._cap = None
         self._index = 0
         self._count = 0
 
@@ -217,16 +232,12 @@ class VideoSource(BoundedSource):
     def _open(self) -> None:
         import cv2
 
-        cap = cv2.VideoCapture(str(self.path))
-        if not cap.isOpened():
-            cap.release()
-            raise DatasetError(f"{self.path}: not a readable video")
+        cap = self._capture(str(self.path), DatasetError(f"{self.path}: not a readable video"))
         fps = self._fps_override or cap.get(cv2.CAP_PROP_FPS)
         self.fps = float(fps) if fps and fps > 0 else 30.0
         self._count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
         self.width = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)) or None
         self.height = int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)) or None
-        self._cap = cap
 
     def _next(self) -> Observation | None:
         failures = 0
@@ -245,13 +256,8 @@ class VideoSource(BoundedSource):
             failures += 1
             self._skip(f"{self.path} frame {index}")
 
-    def _close(self) -> None:
-        if self._cap is not None:
-            self._cap.release()
-            self._cap = None
 
-
-class CameraSource(BoundedSource):
+class CameraSource(_CaptureSource):
     """A live OpenCV camera (``--camera N``); t = seconds since it opened."""
 
     kind = "camera"
@@ -262,7 +268,6 @@ class CameraSource(BoundedSource):
         super().__init__(**bounds)
         self.index = int(index)
         self._want = (width, height, fps)
-        self._cap = None
         self._frame = 0
         self._start = 0.0
 
@@ -272,10 +277,8 @@ class CameraSource(BoundedSource):
     def _open(self) -> None:
         import cv2
 
-        cap = cv2.VideoCapture(self.index)
-        if not cap.isOpened():
-            cap.release()
-            raise DeviceError(f"--camera {self.index}: no camera with that index (or it is busy)")
+        cap = self._capture(self.index, DeviceError(
+            f"--camera {self.index}: no camera with that index (or it is busy)"))
         width, height, fps = self._want
         if width:
             cap.set(cv2.CAP_PROP_FRAME_WIDTH, width)
@@ -284,7 +287,6 @@ class CameraSource(BoundedSource):
         if fps:
             cap.set(cv2.CAP_PROP_FPS, fps)
         self.fps = float(cap.get(cv2.CAP_PROP_FPS) or 0) or None
-        self._cap = cap
         self._start = time.monotonic()
 
     def _next(self) -> Observation | None:
@@ -299,11 +301,6 @@ class CameraSource(BoundedSource):
             self._skip(f"camera {self.index} frame {self._frame}")
             self._frame += 1
         raise DeviceError(f"--camera {self.index}: stopped delivering frames")
-
-    def _close(self) -> None:
-        if self._cap is not None:
-            self._cap.release()
-            self._cap = None
 
 
 class DatasetSource(BoundedSource):

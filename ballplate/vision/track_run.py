@@ -93,7 +93,7 @@ class TrackRun:
         self.track_s += time.perf_counter() - t0
         return obs
 
-    def _map(self, obs: Observation):
+    def _map(self, obs: Observation, pose):
         if self.mapper is None:
             return None
         if self.expect_size is not None and obs.frame is not None:
@@ -107,19 +107,18 @@ class TrackRun:
             self.expect_size = None  # checked once
         if obs.pixel is None:
             return None
-        pose = pose_of(getattr(self.source, "last_row", None), self.home_height)
         x, y = self.mapper.to_plate(obs.pixel[0], obs.pixel[1], pose)
         if not (math.isfinite(x) and math.isfinite(y)):
             return None
         return x * 1000.0, y * 1000.0
 
-    def _estimate(self, obs: Observation, xy_mm):
+    def _estimate(self, obs: Observation, xy_mm, pose):
         """The estimator's position (mm) at this frame, driven by the recorded commanded tilt."""
         if self.estimator is None:
             return None
         from ..control.base import TiltCommand
 
-        _, roll, pitch = pose_of(getattr(self.source, "last_row", None), self.home_height)
+        _, roll, pitch = pose
         meas = (xy_mm[0] / 1000.0, xy_mm[1] / 1000.0) if xy_mm is not None else None
         state = self.estimator.update(obs.t, meas, TiltCommand(roll, pitch))
         return (state.x * 1000.0, state.y * 1000.0) if state.valid else None
@@ -146,8 +145,9 @@ class TrackRun:
                     if delay > 0:
                         time.sleep(delay)
                 self._ball(obs)
-                xy = self._map(obs)
-                est = self._estimate(obs, xy)
+                pose = pose_of(getattr(self.source, "last_row", None), self.home_height)
+                xy = self._map(obs, pose)
+                est = self._estimate(obs, xy, pose)
                 self.rows.append(TrackRow(obs.frame_index, obs.t, obs.pixel, xy, obs.truth, est))
                 if self.csv is not None:
                     self.csv.row(obs, xy)

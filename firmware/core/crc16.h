@@ -11,12 +11,13 @@ namespace bp {
 inline uint16_t crc16_update(uint16_t crc, uint8_t byte) {
 #if defined(__AVR__)
   return _crc_xmodem_update(crc, byte);
-#endif
+#else
   crc = static_cast<uint16_t>(crc ^ (static_cast<uint16_t>(byte) << 8));
   for (uint8_t i = 0; i < 8; ++i) {
     crc = (crc & 0x8000) ? static_cast<uint16_t>((crc << 1) ^ 0x1021) : static_cast<uint16_t>(crc << 1);
   }
   return crc;
+#endif
 }
 
 inline uint16_t crc16(const uint8_t* data, uint16_t len, uint16_t crc = 0xFFFF) {

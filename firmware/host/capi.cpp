@@ -17,7 +17,6 @@ uint32_t bp_rig_time_us(HostRig* r) { return r->t_us; }
 uint8_t bp_rig_state(HostRig* r) { return r->fw.state(); }
 uint8_t bp_rig_reason(HostRig* r) { return r->fw.reason(); }
 uint8_t bp_rig_drivers(HostRig* r) { return r->drivers ? 1 : 0; }
-uint32_t bp_rig_steps_out(HostRig* r) { return r->steps_out; }
 uint32_t bp_rig_tx_drops(HostRig* r) { return r->fw.tx.drops; }
 uint32_t bp_rig_table_hash() { return bp::proto::TABLE_HASH; }
 uint32_t bp_rig_protocol_version() { return bp::proto::PROTOCOL_VERSION; }

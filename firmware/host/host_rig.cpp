@@ -25,10 +25,7 @@ void HostRig::advance(uint32_t dt_us) {
   note_state();
   while (static_cast<int32_t>(end - t_us) > 0) {
     t_us += kTickUs;
-    const uint8_t mask = fw.motion.gen.tick();
-    for (uint8_t i = 0; i < proto::NUM_AXES; ++i) {
-      if (mask & (1u << i)) ++steps_out;
-    }
+    fw.motion.gen.tick();
     if (static_cast<int32_t>(t_us - next_loop_us_) >= 0) {
       next_loop_us_ = t_us + kLoopUs;
       fw.poll(t_us);

@@ -31,7 +31,6 @@ class HostRig final : public Board {
   Firmware fw;
   uint32_t t_us = 0;
   bool drivers = false;
-  uint32_t steps_out = 0;   // total step pulses
 
  private:
   uint32_t next_loop_us_ = 0;

@@ -80,9 +80,6 @@ class LQRGovernor(LQR):
             power = closed @ power
         self.rg_rows = np.array(rows)  # (3 H, n): outputs over the horizon per unit of each state
         self.rg_shift = -self.rg_rows[:, idx["p"]]  # effect of moving the reference by +1 m
-        margin = self.p["rg_margin"]
-        lim = np.array([self.c_max, self.cd_max, self.w_max]) * margin
-        self.rg_limits = np.tile(lim, steps)
 
     def reset(self) -> None:
         super().reset()
@@ -90,10 +87,6 @@ class LQRGovernor(LQR):
         self.last_kappa = 1.0
         self.reanchors = 0
         self.out_count = 0
-
-    def _rows_for(self, e: np.ndarray, move_unit: float = 1.0):
-        """Predicted outputs for the current error state and their change per metre of shift."""
-        return self.rg_rows @ e, self.rg_shift * move_unit
 
     @staticmethod
     def _kappa(a: np.ndarray, d: np.ndarray, lim: np.ndarray) -> float:
@@ -164,10 +157,11 @@ class LQRGovernor(LQR):
         # re-anchor the governed reference where the predicted demand is least, then walk it home.
         # A single noisy velocity estimate (right after the first sighting, say) is not
         # a push: only a demand that stays out for a few periods re-anchors.
-        out = any(np.max(np.abs(a) / lim) > self.p["rg_reanchor"] for a, lim in per_axis)
+        demand = [np.max(np.abs(a) / lim) for a, lim in per_axis]
+        out = any(d > self.p["rg_reanchor"] for d in demand)
         self.out_count = self.out_count + 1 if out else 0
         for i, (a, lim) in enumerate(per_axis):
-            if self.out_count >= 3 and np.max(np.abs(a) / lim) > self.p["rg_reanchor"]:
+            if self.out_count >= 3 and demand[i] > self.p["rg_reanchor"]:
                 lim_r = lim * (self.p["rg_recover_margin"] / self.p["rg_margin"])
                 s = self._reanchor_shift(a, self.rg_shift, lim_r, span=self.rig.geometry.plate_radius)
                 self.offset[i] += s
@@ -188,11 +182,6 @@ class LQRGovernor(LQR):
         if not state.valid:
             self.offset = None  # re-anchor on the ball when it is seen again
         return super().update(t, state, ref)
-
-    def describe(self) -> dict:
-        d = super().describe()
-        d["name"] = self.name
-        return d
 
 
 CONTROLLERS = [LQRGovernor]

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from ..base import BallState, Controller, Param, Reference, TiltCommand, accel_to_tilt
+from ..base import BallState, Controller, Param, Reference, TiltCommand, accel_to_tilt, clip_tilt
 
 
 class PID(Controller):
@@ -59,7 +59,7 @@ class PID(Controller):
                  + p["kd"] * d_err + p["feedforward"] * racc[i])
             accel.append(a)
         cmd = accel_to_tilt(accel[0], accel[1], self.rig)
-        limited = accel_to_tilt(accel[0], accel[1], self.rig, max_tilt)
+        limited = clip_tilt(cmd, max_tilt)
         # rate limit toward the new command
         step = rate * dt
         roll = self.last.roll + max(-step, min(step, limited.roll - self.last.roll))
