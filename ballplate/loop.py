@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import queue
+import sys
 import threading
 import time
 from collections import deque
@@ -101,12 +102,17 @@ class Sink:
 
 
 class ThreadedSink(Sink):
-    """Runs a slow sink on its own thread, off the control path."""
+    """Runs a slow sink on its own thread, off the control path.
+
+    A sink that falls ``maxsize`` frames behind loses frames (counted in
+    ``dropped`` and reported at the end) rather than stalling the control loop.
+    """
 
     def __init__(self, inner: Sink, maxsize: int = 10000):
         self.inner = inner
         self.q: queue.Queue = queue.Queue(maxsize)
         self.error: BaseException | None = None
+        self.dropped = 0
         self.thread = threading.Thread(target=self._work, daemon=True)
         self.thread.start()
 
@@ -127,12 +133,18 @@ class ThreadedSink(Sink):
         self.q.put(("start", (meta,)))
 
     def frame(self, record, obs):
-        self.q.put(("frame", (record, obs)))
+        try:
+            self.q.put_nowait(("frame", (record, obs)))
+        except queue.Full:
+            self.dropped += 1
 
     def end(self, result):
         self.q.put(("end", (result,)))
         self.q.put(None)
         self.thread.join()
+        if self.dropped:
+            print(f"warning: {type(self.inner).__name__} fell behind and skipped {self.dropped} frames",
+                  file=sys.stderr)
         if self.error is not None:
             raise self.error
 

@@ -73,8 +73,8 @@ def open_rerun(args, application_id: str = "ballplate", blueprint=None):
             raise BallplateError(f"--save {args.save}: expected a .rrd file name")
         check_writable(args.save, "--save")
         Path(args.save).parent.mkdir(parents=True, exist_ok=True)
-    # a viewer opens only on --spawn (rr.script_setup would spawn one by default)
-    ns = argparse.Namespace(headless=not args.spawn, connect=args.connect,
+    # a viewer opens only on --spawn (rr.script_setup would spawn one by default), never with --headless
+    ns = argparse.Namespace(headless=args.headless or not args.spawn, connect=args.connect,
                             serve=args.serve, url=args.url, save=args.save, stdout=args.stdout)
     if blueprint is None:
         from .viz import balance_blueprint

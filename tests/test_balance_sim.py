@@ -112,3 +112,37 @@ def test_settling_and_overshoot_are_null_under_a_moving_reference():
     m = res.metrics
     assert m["reference"] == "moving" and m["settling_time_s"] is None and m["overshoot_pct"] is None
     assert m["rms_error_mm"] is not None
+
+
+def test_a_sink_that_falls_behind_drops_frames_instead_of_stalling_the_loop(capsys):
+    import threading
+    import time
+
+    from ballplate.loop import Sink, ThreadedSink
+
+    release = threading.Event()
+
+    class Stuck(Sink):
+        def __init__(self):
+            self.frames = 0
+
+        def start(self, meta):
+            release.wait(10)  # blocks its thread until the loop is done
+
+        def frame(self, record, obs):
+            self.frames += 1
+
+        def end(self, result):
+            pass
+
+    inner = Stuck()
+    sink = ThreadedSink(inner, maxsize=5)
+    sink.start({})
+    t0 = time.monotonic()
+    for k in range(50):
+        sink.frame(k, None)
+    assert time.monotonic() - t0 < 1.0  # the control side never waited on the stuck sink
+    release.set()
+    sink.end(None)
+    assert sink.dropped == 50 - inner.frames and inner.frames <= 5 and sink.dropped >= 44
+    assert "Stuck fell behind and skipped" in capsys.readouterr().err

@@ -16,7 +16,7 @@ from ..actuators import travel_limits_steps
 from ..config import RigConfig
 from ..errors import DeviceError
 from ..kinematics import Kinematics
-from ..observation import Block, Observation, select_ball
+from ..observation import Block, Observation, SourceBase, select_ball
 from . import protocol_table as T
 from .link import FirmwareLink
 
@@ -155,7 +155,7 @@ class FirmwareActuator:
                 hooks.remove(fn)
 
 
-class FirmwareBlockSource:
+class FirmwareBlockSource(SourceBase):
     """Pixy2 blocks forwarded by the firmware, as the loop's block source.
 
     ``read()`` waits for the next BLOCKS frame and returns an Observation with the
@@ -181,15 +181,6 @@ class FirmwareBlockSource:
             self.link.blocks.clear()
         self.t_open = time.perf_counter()
         return self
-
-    def close(self) -> None:
-        pass
-
-    def __enter__(self) -> "FirmwareBlockSource":
-        return self.open()
-
-    def __exit__(self, *exc) -> None:
-        self.close()
 
     def set_prediction(self, pixel: tuple[float, float] | None) -> None:
         self.predicted = None if pixel is None else (float(pixel[0]), float(pixel[1]))

@@ -46,13 +46,6 @@ TYPE_REQUEST_FPS = 0x18
 TYPE_REQUEST_BLOCKS = 0x20
 TYPE_RESPONSE_BLOCKS = 0x21
 
-REQUEST_NAMES = {
-    TYPE_REQUEST_CHANGE_PROG: "changeProg", TYPE_REQUEST_RESOLUTION: "getResolution",
-    TYPE_REQUEST_VERSION: "getVersion", TYPE_REQUEST_BRIGHTNESS: "setCameraBrightness",
-    TYPE_REQUEST_SERVO: "setServos", TYPE_REQUEST_LED: "setLED", TYPE_REQUEST_LAMP: "setLamp",
-    TYPE_REQUEST_FPS: "getFPS", TYPE_REQUEST_BLOCKS: "getBlocks",
-}
-
 BLOCK_SIZE = 14  # bytes per block in a getBlocks reply
 MAX_BLOCKS_PER_PACKET = MAX_PAYLOAD // BLOCK_SIZE  # 18
 VERSION_SIZE = 16  # hardware(2) major(1) minor(1) build(2) firmware type(10)
