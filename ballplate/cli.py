@@ -15,8 +15,8 @@ import os
 import pkgutil
 import sys
 
-from . import __version__
-from .errors import BallplateError
+from ballplate import __version__
+from ballplate.core.errors import BallplateError
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -42,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"ballplate {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=OneLineParser)
     common = common_options()
-    from . import commands
+    from ballplate import commands
 
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
         if info.name.startswith("_"):
@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         if getattr(args, "rig", None) is not None:
-            from .config import load_rig
+            from ballplate.app.rig import load_rig
 
             load_rig(args.rig)  # every command validates the rig it is given, used or not
         result = args.func(args)

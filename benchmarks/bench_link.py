@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ballplate.config import load_rig
-from ballplate.kinematics import Kinematics
+from ballplate.core.config import load_rig
+from ballplate.geometry.kinematics import Kinematics
 from ballplate.link import protocol_table as T
 from ballplate.link.devices import FirmwareActuator, FirmwareBlockSource
 from ballplate.link.link import FirmwareLink

@@ -17,9 +17,9 @@ import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
 
-from ballplate.observation import Block  # noqa: E402
-from ballplate.vision import pixy2_protocol as pp  # noqa: E402
-from ballplate.vision.pixy2_serial import Pixy2Serial  # noqa: E402
+from ballplate.core.types import Block  # noqa: E402
+from ballplate.sources import pixy2_protocol as pp  # noqa: E402
+from ballplate.sources.pixy2_serial import Pixy2Serial  # noqa: E402
 from pixy2_standin import Pixy2Standin  # noqa: E402
 
 

@@ -21,10 +21,10 @@ import time
 
 import numpy as np
 
-from ballplate.config import RigConfig
-from ballplate.kinematics import Kinematics
+from ballplate.core.config import RigConfig
+from ballplate.geometry.kinematics import Kinematics
 from ballplate.sim import SimPixy2, SimRig
-from ballplate.sim.fastkin import FastKinematics
+from ballplate.geometry.fastkin import FastKinematics
 
 
 def closed_loop(rig: RigConfig, seconds: float, randomize: bool = False):

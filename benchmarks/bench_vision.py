@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 
 def rig_for(width: int, height: int):
-    from ballplate.config import from_dict
+    from ballplate.core.config import from_dict
 
     return from_dict({"camera": {"width_px": width, "height_px": height}}, name=f"{width}x{height}")
 
@@ -137,13 +137,13 @@ def tracker_rate(frames, use_window: bool, min_time: float):
 
 def replay_speed(tmp: Path, quick: bool):
     """Replay run1 (frames) and a block copy of it with Rerun logging to a file."""
-    from ballplate.config import load_rig
-    from ballplate.record import DatasetWriter
-    from ballplate.vision.sources import DatasetSource
-    from ballplate.vision.track_rerun import TrackRerunLog
-    from ballplate.vision.track_run import TrackRun
+    from ballplate.core.config import load_rig
+    from ballplate.sources.dataset_format import DatasetWriter
+    from ballplate.sources.dataset import DatasetSource
+    from ballplate.pipeline.track_rerun_sink import TrackRerunLog
+    from ballplate.app.track_run import TrackRun
     from ballplate.vision.tracker import BallTracker
-    from ballplate.calibration.mapping import PaperLinearMapper
+    from ballplate.geometry.mapping import PaperLinearMapper
 
     rig = load_rig(None)
     run1 = ROOT / "datasets" / "run1"

@@ -18,7 +18,7 @@ import threading
 import time
 import tty
 
-from ballplate.vision import pixy2_protocol as pp
+from ballplate.sources import pixy2_protocol as pp
 
 DEFAULT_VERSION = pp.Pixy2Version(0x2222, 3, 0, 18, "general")
 

@@ -8,10 +8,16 @@ import sys
 
 import pytest
 
-from ballplate.config import load_rig
-from ballplate.control.base import Controller, TiltCommand
-from ballplate.loop import BalanceLoop, _SimSource, make_estimator, make_mapper, run_sim
-from ballplate.actuators import SimActuator
+from ballplate.core.config import load_rig
+from ballplate.control.base import Controller
+from ballplate.core.types import TiltCommand
+from ballplate.pipeline.loop import Pipeline
+from ballplate.sim.source import SimulatedSource
+from ballplate.control.registry import make_estimator
+from ballplate.calibration.mapper_choice import choose_mapper
+from ballplate.app.simulate import run_sim
+from ballplate.sim.actuator import SimActuator
+from ballplate.vision.locate import BallLocator
 
 
 def cli(*args, **kw):
@@ -87,8 +93,8 @@ def test_failing_controller_levels_the_plate_and_ends_the_run(cls, needle):
     rig = load_rig()
     sim = SimRig(rig, seed=0, start_xy=(0.05, 0.0))
     ctrl = cls(rig, rig.control_period)
-    loop = BalanceLoop(rig, _SimSource(sim, SimPixy2(sim, seed=1), []), make_mapper(rig),
-                       make_estimator(rig, ctrl), ctrl, SimActuator(rig, sim))
+    loop = Pipeline(rig, SimulatedSource(sim, SimPixy2(sim, seed=1)), BallLocator(), choose_mapper(rig, mapping="camera").mapper,
+                    make_estimator(rig, ctrl), ctrl, SimActuator(rig, sim))
     res = loop.run(3.0)
     assert not res.ok and needle in res.message and "levelled" in res.message
     assert res.records[-1].t_cmd < 0.6
@@ -114,11 +120,12 @@ def test_settling_and_overshoot_are_null_under_a_moving_reference():
     assert m["rms_error_mm"] is not None
 
 
-def test_a_sink_that_falls_behind_drops_frames_instead_of_stalling_the_loop(capsys):
+def test_a_sink_that_falls_behind_drops_frames_instead_of_stalling_the_loop():
     import threading
     import time
 
-    from ballplate.loop import Sink, ThreadedSink
+    from ballplate.pipeline.records import RunResult, Stop, StopReason
+    from ballplate.pipeline.sinks import Sink, ThreadedSink, end_all
 
     release = threading.Event()
 
@@ -143,6 +150,7 @@ def test_a_sink_that_falls_behind_drops_frames_instead_of_stalling_the_loop(caps
         sink.frame(k, None)
     assert time.monotonic() - t0 < 1.0  # the control side never waited on the stuck sink
     release.set()
-    sink.end(None)
+    result = RunResult([], {}, Stop(StopReason.DURATION))
+    assert end_all([sink], result) == []
     assert sink.dropped == 50 - inner.frames and inner.frames <= 5 and sink.dropped >= 44
-    assert "Stuck fell behind and skipped" in capsys.readouterr().err
+    assert result.counters["sink_frames_dropped"] == {"Stuck": sink.dropped}

@@ -18,13 +18,13 @@ import pytest
 
 from ballplate.calibration.boards import BoardSpec
 from ballplate.calibration.calibfile import load_calibration, rodrigues
-from ballplate.calibration.mapping import CameraMapper, PaperLinearMapper
+from ballplate.geometry.mapping import CameraMapper, PaperLinearMapper
 from ballplate.calibration.mapping_eval import mapping_errors
 from ballplate.calibration.render import board1_camera
 from ballplate.calibration.run import run_board
 from ballplate.calibration.views import open_views
-from ballplate.config import RigConfig
-from ballplate.errors import CalibrationError
+from ballplate.core.config import RigConfig
+from ballplate.core.errors import CalibrationError
 
 DATA = Path(__file__).resolve().parents[1] / "datasets" / "board1"
 TRUTH = tomllib.loads((DATA / "truth.toml").read_text())
@@ -113,7 +113,7 @@ def test_report_and_rerun(result, tmp_path):
 
 def test_calibrated_mapping_against_the_simulated_camera(result):
     """The simulator's own projector (sim/projection.py) with board1's true camera is the truth here."""
-    from ballplate.sim.projection import BallProjector
+    from ballplate.geometry.projection import BallProjector
 
     _, out = result
     mapper = load_calibration(out, RIG).mapper()

@@ -7,7 +7,7 @@ import pytest
 
 from ballplate.calibration.boards import BoardSpec, Detection, Rejection, detect, render_pattern, write_board_png
 from ballplate.calibration.render import render_view, rotation_about
-from ballplate.errors import CalibrationError
+from ballplate.core.errors import CalibrationError
 
 K = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 240.0], [0.0, 0.0, 1.0]])
 DIST = np.array([-0.1, 0.02, 0.0, 0.0, 0.0])

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from ballplate.calibration.calibfile import load_calibration, read_calibration
-from ballplate.calibration.mapping import PointMapper
+from ballplate.geometry.mapping import PointMapper
 from ballplate.calibration.points import DEFAULT_MARKS, average_marks, collect_live, fit_points, read_marks
-from ballplate.camera_model import PinholeCamera, plate_to_pixel
+from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
 from ballplate.cli import main
-from ballplate.config import RigConfig
-from ballplate.observation import Observation
+from ballplate.core.config import RigConfig
+from ballplate.core.types import Observation
 
 RIG = RigConfig()
 HOME = (RIG.geometry.home_height, 0.0, 0.0)
@@ -133,7 +133,7 @@ def test_interactive_collection_prompts_per_mark():
 
 
 def test_points_from_a_recorded_dataset(tmp_path, capsys):
-    from ballplate.record import DatasetWriter
+    from ballplate.sources.dataset_format import DatasetWriter
 
     cam = lens_camera()
     src = FakeSource(cam)

@@ -5,8 +5,8 @@ import sys
 
 import pytest
 
-from ballplate.config import load_rig
-from ballplate.errors import ConfigError
+from ballplate.core.config import load_rig
+from ballplate.core.errors import ConfigError
 
 
 def test_defaults_are_the_papers_rig():
@@ -28,7 +28,7 @@ def test_paper_profile_differs_only_where_the_sketch_does():
 
 
 def test_hollow_ball_factor():
-    from ballplate.config import from_dict
+    from ballplate.core.config import from_dict
 
     assert from_dict({"ball": {"hollow": True}}).ball.accel_gain == pytest.approx(3 / 5)
 

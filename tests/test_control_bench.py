@@ -5,8 +5,8 @@ import math
 import pytest
 
 from ballplate.cli import main
-from ballplate.config import G, from_dict, load_rig
-from ballplate.control import benchmark
+from ballplate.core.config import G, from_dict, load_rig
+from ballplate.app import bench as benchmark
 
 RIG = load_rig("default")
 

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from ballplate.config import G, load_rig
-from ballplate.control.base import TiltCommand
+from ballplate.core.config import G, load_rig
+from ballplate.core.types import TiltCommand
 from ballplate.control.estimator import KalmanEstimator, ball_acceleration, default_meas_noise
-from ballplate.errors import BallplateError, ControllerError
+from ballplate.core.errors import BallplateError, ControllerError
 
 RIG = load_rig("default")
 DT = RIG.control_period

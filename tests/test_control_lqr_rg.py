@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from ballplate.config import load_rig
-from ballplate.control.base import BallState, Reference
+from ballplate.core.config import load_rig
+from ballplate.core.types import BallState, Reference
 from ballplate.control.controllers.lqr_rg import LQRGovernor
-from ballplate.loop import run_sim
+from ballplate.app.simulate import run_sim
 
 RIG = load_rig("default")
 

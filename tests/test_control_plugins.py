@@ -19,7 +19,7 @@ import pytest
 
 from ballplate.cli import main
 from ballplate.control import registry
-from ballplate.errors import ControllerError
+from ballplate.core.errors import ControllerError
 
 EXAMPLE = Path(__file__).parent / "plugin_example"
 
@@ -50,8 +50,8 @@ def plugin_path(tmp_path, monkeypatch):
 
 
 def test_registry_finds_the_plugin_and_it_balances(plugin_path):
-    from ballplate.loop import run_sim
-    from ballplate.config import load_rig
+    from ballplate.app.simulate import run_sim
+    from ballplate.core.config import load_rig
 
     found = registry.all_controllers()
     assert "demo-pd" in found and "lqr" in found

@@ -4,9 +4,9 @@ import math
 
 import pytest
 
-from ballplate.config import load_rig
+from ballplate.core.config import load_rig
 from ballplate.control.trajectories import parse_trajectory, usable_radius
-from ballplate.errors import BallplateError, TrajectoryError
+from ballplate.core.errors import BallplateError, TrajectoryError
 
 RIG = load_rig("default")
 

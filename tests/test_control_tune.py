@@ -3,9 +3,9 @@
 import pytest
 
 from ballplate.cli import main
-from ballplate.config import load_rig
-from ballplate.control import tune
-from ballplate.errors import ControllerError
+from ballplate.core.config import load_rig
+from ballplate.app import tune
+from ballplate.core.errors import ControllerError
 
 RIG = load_rig("default")
 

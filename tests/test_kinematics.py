@@ -7,9 +7,9 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from ballplate.config import G, load_rig
-from ballplate.errors import WorkspaceError
-from ballplate.kinematics import Kinematics, rotation, round_half_away, sketch_inputs_to_tilt
+from ballplate.core.config import G, load_rig
+from ballplate.core.errors import WorkspaceError
+from ballplate.geometry.kinematics import Kinematics, rotation, round_half_away, sketch_inputs_to_tilt
 
 RIG = load_rig()
 KIN = Kinematics(RIG)

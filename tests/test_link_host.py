@@ -7,14 +7,15 @@ import time
 import numpy as np
 import pytest
 
-from ballplate.config import load_rig
-from ballplate.errors import DeviceError, ProtocolError
+from ballplate.core.config import load_rig
+from ballplate.core.errors import DeviceError, ProtocolError
 from ballplate.link import protocol_table as T
 from ballplate.link.devices import FirmwareActuator, FirmwareBlockSource
 from ballplate.link.framing import FrameDecoder, encode_frame
 from ballplate.link.link import FirmwareLink
 from ballplate.link.messages import pack, unpack
 from ballplate.link.virtual_port import VirtualFirmware
+from ballplate.vision.locate import BallLocator
 
 S = T.BY_STATE_NAME
 
@@ -153,7 +154,7 @@ def test_targets_are_clamped_on_both_sides(link, rig, vrig):
 def test_block_source_yields_observations(link, rig):
     FirmwareActuator(link, rig).open()
     src = FirmwareBlockSource(link).open()
-    obs = [src.read() for _ in range(10)]
+    obs = [BallLocator().locate(src.read()) for _ in range(10)]
     assert all(o.pixel == (150.0, 100.0) for o in obs)
     assert obs[0].blocks[0].width == 14 and obs[0].blocks[0].age == 7
     assert [o.frame_index for o in obs] == list(range(10))

@@ -1,13 +1,13 @@
 """The firmware's Pixy2 client (C++) against packets built by the perception side's
-independent Python codec (ballplate.vision.pixy2_protocol): what the camera sends is what
+independent Python codec (ballplate.sources.pixy2_protocol): what the camera sends is what
 the host gets in BLOCKS."""
 
 from ballplate.link import protocol_table as T
 from ballplate.link.corelib import CoreRig
 from ballplate.link.framing import FrameDecoder, encode_frame
 from ballplate.link.messages import pack, unpack
-from ballplate.observation import Block
-from ballplate.vision import pixy2_protocol as pp
+from ballplate.core.types import Block
+from ballplate.sources import pixy2_protocol as pp
 
 
 def _run(core, ms):

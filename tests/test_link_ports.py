@@ -39,7 +39,7 @@ def test_probe_recognises_the_firmware(tmp_path):
 def test_virtual_port_never_replaces_a_real_file(tmp_path):
     import pytest
 
-    from ballplate.errors import DeviceError
+    from ballplate.core.errors import DeviceError
 
     victim = tmp_path / "ttyREAL"
     victim.write_text("keep me")

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from ballplate.errors import ProtocolError
+from ballplate.core.errors import ProtocolError
 from ballplate.link import codegen, protocol_table as T
 from ballplate.link.framing import (FrameDecoder, cobs_decode, cobs_encode, crc16_ccitt_false,
                                     encode_frame)

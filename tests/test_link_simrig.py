@@ -9,8 +9,9 @@ import time
 
 import numpy as np
 
-from ballplate.camera_model import PinholeCamera, plate_to_pixel
-from ballplate.config import load_rig
+from ballplate.vision.locate import BallLocator
+from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
+from ballplate.core.config import load_rig
 from ballplate.link.devices import FirmwareActuator, FirmwareBlockSource
 from ballplate.link.link import FirmwareLink
 from ballplate.link.virtual_rig import VirtualRig, format_event
@@ -19,8 +20,8 @@ HOST = """
 import sys, time
 import numpy as np
 
-from ballplate.camera_model import PinholeCamera, plate_to_pixel
-from ballplate.config import load_rig
+from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
+from ballplate.core.config import load_rig
 from ballplate.link.link import FirmwareLink
 from ballplate.link.devices import FirmwareActuator
 link = FirmwareLink(sys.argv[1]).open()
@@ -84,9 +85,10 @@ def test_virtual_rig_forwards_the_simulated_camera(tmp_path):
         with FirmwareLink(vr.path) as link:
             act = FirmwareActuator(link, load_rig()).open()
             src = FirmwareBlockSource(link).open()
+            locator = BallLocator()
             obs = []
             for _ in range(30):
-                obs.append(src.read())
+                obs.append(locator.locate(src.read()))
                 act.send(act.home_steps)
             # the plant follows the firmware's steps: level plate at home
             assert vr.last_positions == tuple(act.home_steps)
@@ -106,13 +108,16 @@ def test_event_format():
 
 
 def test_the_balance_loop_closes_through_the_firmware(tmp_path):
-    """The lead's BalanceLoop with FirmwareActuator + FirmwareBlockSource against the virtual
+    """The one Pipeline with FirmwareActuator + FirmwareBlockSource against the virtual
     rig: the ball is brought to the centre and nothing is lost on the link."""
     import io
     import math
 
     from ballplate.control.registry import make_controller
-    from ballplate.loop import BalanceLoop, make_estimator, make_mapper
+    from ballplate.pipeline.loop import Pipeline
+    from ballplate.control.registry import make_estimator
+    from ballplate.calibration.mapper_choice import choose_mapper
+    from ballplate.vision.locate import BallLocator
 
     rig = load_rig()
     # design the controller before the motors are enabled: an LQR design takes longer
@@ -122,8 +127,8 @@ def test_the_balance_loop_closes_through_the_firmware(tmp_path):
         with FirmwareLink(vr.path) as link:
             act = FirmwareActuator(link, rig).open()
             src = FirmwareBlockSource(link).open()
-            loop = BalanceLoop(rig, src, make_mapper(rig, "camera"), make_estimator(rig, ctrl, None),
-                               ctrl, act)
+            loop = Pipeline(rig, src, BallLocator(), choose_mapper(rig, mapping="camera").mapper,
+                            make_estimator(rig, ctrl, None), ctrl, act)
             res = loop.run(7.0, meta={})
             act.shutdown()
             s = vr.sim.state

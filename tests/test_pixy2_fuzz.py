@@ -3,8 +3,8 @@
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ballplate.observation import Block
-from ballplate.vision import pixy2_protocol as pp
+from ballplate.core.types import Block
+from ballplate.sources import pixy2_protocol as pp
 
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -2,9 +2,9 @@
 
 import pytest
 
-from ballplate.errors import ProtocolError
-from ballplate.observation import Block
-from ballplate.vision import pixy2_protocol as pp
+from ballplate.core.errors import ProtocolError
+from ballplate.core.types import Block
+from ballplate.sources import pixy2_protocol as pp
 
 H = bytes.fromhex
 

@@ -10,8 +10,9 @@ import types
 
 import pytest
 
-from ballplate.errors import DeviceError
-from ballplate.vision.pixy2_usb import Pixy2UsbSource, load_binding
+from ballplate.core.errors import DeviceError
+from ballplate.sources.pixy2_usb import Pixy2UsbSource, load_binding
+from ballplate.vision.locate import BallLocator
 
 
 class _Elem:
@@ -53,7 +54,7 @@ def test_observations_through_the_binding():
     b = _binding([[(1, 100, 50, 10, 10, 0, 3, 7), (1, 20, 30, 30, 30, 0, 4, 2)], []])
     with Pixy2UsbSource(binding=b, max_blocks=8) as src:
         assert b.state["prog"] == "color_connected_components" and src.resolution == (316, 208)
-        first, second = src.read(), src.read()
+        first, second = (BallLocator().locate(src.read()) for _ in range(2))
     assert first.pixel == (20.0, 30.0) and len(first.blocks) == 2 and first.blocks[0].index == 3
     assert second.pixel is None and second.frame_index == 1
 

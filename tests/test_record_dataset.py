@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ballplate.errors import DatasetError
-from ballplate.observation import Block, Observation
-from ballplate.record import FORMAT_VERSION, DatasetReader, DatasetWriter
+from ballplate.core.errors import DatasetError
+from ballplate.core.types import Block, Observation
+from ballplate.sources.dataset_format import FORMAT_VERSION, DatasetReader, DatasetWriter
 
 META = {"source": {"kind": "test"}, "fps": 60.0, "width_px": 32, "height_px": 24, "synthetic": True}
 
@@ -96,8 +96,8 @@ def test_partial_last_line_and_corrupt_line_are_skipped_and_counted(tmp_path):
 CHILD = r"""
 import sys, time
 import numpy as np
-from ballplate.observation import Observation
-from ballplate.record import DatasetWriter
+from ballplate.core.types import Observation
+from ballplate.sources.dataset_format import DatasetWriter
 w = DatasetWriter(sys.argv[1], {"source": {"kind": "crash-test"}, "fps": 200.0}, save_frames="png")
 frame = np.zeros((16, 16, 3), np.uint8)
 i = 0

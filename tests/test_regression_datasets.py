@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from ballplate.batch import EXPECTED_NAME, compare, datasets_under, read_expected, replay
-from ballplate.config import load_rig
+from ballplate.app.batch import EXPECTED_NAME, compare, datasets_under, read_expected, replay
+from ballplate.core.config import load_rig
 
 ROOT = Path(__file__).resolve().parents[1]
 DATASETS = datasets_under(ROOT / "datasets")

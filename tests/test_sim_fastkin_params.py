@@ -7,11 +7,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ballplate.config import RigConfig
-from ballplate.errors import WorkspaceError
-from ballplate.kinematics import Kinematics
+from ballplate.core.config import RigConfig
+from ballplate.core.errors import WorkspaceError
+from ballplate.geometry.kinematics import Kinematics
 from ballplate.sim import RANDOM_RANGES, SimParams, SimPixy2, SimRig
-from ballplate.sim.fastkin import FastKinematics
+from ballplate.geometry.fastkin import FastKinematics
 
 RIG = RigConfig()
 KIN = Kinematics(RIG)

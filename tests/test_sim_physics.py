@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from ballplate.config import G, RigConfig
-from ballplate.kinematics import Kinematics, rotation
+from ballplate.core.config import G, RigConfig
+from ballplate.geometry.kinematics import Kinematics, rotation
 from ballplate.sim import SimRig
 from ballplate.sim.ball import BallModel
 

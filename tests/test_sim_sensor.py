@@ -6,12 +6,18 @@ import math
 import numpy as np
 import pytest
 
-from ballplate.calibration.mapping import CameraMapper
-from ballplate.camera_model import PinholeCamera, plate_to_pixel
-from ballplate.config import RigConfig
-from ballplate.kinematics import Kinematics
+from ballplate.geometry.mapping import CameraMapper
+from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
+from ballplate.core.config import RigConfig
+from ballplate.geometry.kinematics import Kinematics
 from ballplate.sim import SimPixy2, SimRig
-from ballplate.sim.projection import BallProjector
+from ballplate.geometry.projection import BallProjector
+from ballplate.vision.locate import BallLocator
+
+
+def located(camera):
+    """The camera's next observation with the ball picked as the pipeline's locate stage does."""
+    return BallLocator().locate(camera.read())
 
 
 def rig_cam(**camera):
@@ -23,7 +29,7 @@ def test_plate_centre_at_home_is_the_image_centre():
     rig = rig_cam(noise_px=0.0)
     cam = SimPixy2(SimRig(rig, start_xy=(0.0, 0.0)))
     for _ in range(5):
-        obs = cam.read()
+        obs = located(cam)
         assert obs.pixel == (158.0, 104.0)
         assert (obs.truth["u"], obs.truth["v"]) == pytest.approx((158.0, 104.0), abs=1e-9)
         (b,) = obs.blocks
@@ -34,8 +40,8 @@ def test_plate_centre_at_home_is_the_image_centre():
 
 def test_image_axes_follow_the_plate_axes():
     rig = rig_cam(noise_px=0.0)
-    obs_x = SimPixy2(SimRig(rig, start_xy=(0.05, 0.0))).read()
-    obs_y = SimPixy2(SimRig(rig, start_xy=(0.0, 0.05))).read()
+    obs_x = located(SimPixy2(SimRig(rig, start_xy=(0.05, 0.0))))
+    obs_y = located(SimPixy2(SimRig(rig, start_xy=(0.0, 0.05))))
     assert obs_x.pixel[1] > 104 and obs_x.pixel[0] == 158  # plate +x is image down
     assert obs_y.pixel[0] > 158 and obs_y.pixel[1] == 104  # plate +y is image right
 
@@ -58,13 +64,13 @@ def test_fast_projection_matches_camera_model_with_distortion():
 
 def test_block_is_the_ball_image_centre_and_the_loop_mapping_removes_the_offset():
     """Off axis the ball images as an ellipse centred outward of its projected centre."""
-    from ballplate.camera_model import plate_frame
-    from ballplate.loop import make_mapper
-    from ballplate.vision.perspective import silhouette_centre
+    from ballplate.geometry.camera import plate_frame
+    from ballplate.calibration.mapper_choice import choose_mapper
+    from ballplate.geometry.silhouette import silhouette_centre
 
     rig = rig_cam(noise_px=0.0)
     xy = (0.14, -0.12)
-    obs = SimPixy2(SimRig(rig, start_xy=xy)).read()
+    obs = located(SimPixy2(SimRig(rig, start_xy=xy)))
     xy = (obs.truth["x"], obs.truth["y"])
     pose = (obs.truth["height"], obs.truth["roll"], obs.truth["pitch"])  # the plate as captured
     proj = BallProjector(PinholeCamera.nominal(rig), rig)
@@ -79,7 +85,7 @@ def test_block_is_the_ball_image_centre_and_the_loop_mapping_removes_the_offset(
     assert (b.x, b.y) == (math.floor(su + 0.5), math.floor(sv + 0.5))
     assert (obs.truth["u"], obs.truth["v"]) == pytest.approx((u, v), abs=1e-9)
     # the loop's mapping takes the unrounded image centre back to the plate position
-    mapper = make_mapper(rig)
+    mapper = choose_mapper(rig, mapping="camera").mapper
     assert mapper.to_plate(su, sv, pose) == pytest.approx(xy, abs=1e-7)
     raw = CameraMapper(rig).to_plate(su, sv, pose)
     assert math.hypot(raw[0] - xy[0], raw[1] - xy[1]) > 3e-4  # uncorrected: off by ~0.5 mm
@@ -92,7 +98,7 @@ def test_latency_is_one_frame_and_truth_is_the_state_at_capture():
     period = rig.camera.frame_period
     states = {0.0: sim.state}
     for k in range(1, 30):
-        obs = cam.read()
+        obs = located(cam)
         assert obs.received_t == pytest.approx(k * period, abs=1e-12)
         assert obs.t == pytest.approx(obs.received_t - period, abs=1e-12)
         assert sim.t == pytest.approx(obs.received_t, abs=1e-12)
@@ -111,7 +117,7 @@ def test_fractional_latency_captures_between_frames():
     cam = SimPixy2(sim)
     period = rig.camera.frame_period
     for k in range(1, 10):
-        obs = cam.read()
+        obs = located(cam)
         assert obs.t == pytest.approx(max(k * period - 1.7 * period, 0.0), abs=1e-12)
         assert obs.truth["x"] == pytest.approx(0.2 * obs.t, abs=1e-12)
 
@@ -122,7 +128,7 @@ def test_blocks_are_integers_inside_the_frame():
     cam = SimPixy2(sim, seed=4)
     n_blocks = 0
     for _ in range(120):
-        for b in cam.read().blocks:
+        for b in located(cam).blocks:
             n_blocks += 1
             for val in (b.x, b.y, b.width, b.height):
                 assert isinstance(val, int)
@@ -135,7 +141,7 @@ def test_noise_has_the_configured_spread():
     cam = SimPixy2(SimRig(rig, start_xy=(0.03, 0.02)), seed=7)
     err = []
     for _ in range(2000):
-        obs = cam.read()
+        obs = located(cam)
         err.append((obs.pixel[0] - obs.truth["u"], obs.pixel[1] - obs.truth["v"]))
     err = np.array(err)
     # Gaussian 1 px then rounding: std sqrt(1 + 1/12)
@@ -149,7 +155,7 @@ def test_dropout_and_false_blob_rates():
     n = 3000
     empty = extra = 0
     for _ in range(n):
-        obs = cam.read()
+        obs = located(cam)
         if not obs.blocks:
             empty += 1
             assert obs.pixel is None
@@ -166,21 +172,21 @@ def test_dropout_and_false_blob_rates():
 def test_no_block_outside_the_frame_or_when_lost():
     rig = rig_cam(noise_px=0.0)
     # plate x = 0.2 m is beyond the 208-px image height (about 0.17 m) but on the plate
-    obs = SimPixy2(SimRig(rig, start_xy=(0.2, 0.0))).read()
+    obs = located(SimPixy2(SimRig(rig, start_xy=(0.2, 0.0))))
     assert obs.blocks == [] and obs.pixel is None and obs.truth["v"] > 207
     sim = SimRig(rig, start_xy=(0.0, 0.2), start_v=(0.0, 1.0))
     cam = SimPixy2(sim)
     for _ in range(10):
-        obs = cam.read()
+        obs = located(cam)
     assert obs.truth["lost"] and obs.blocks == []
 
 
 def test_ball_near_the_edge_gives_its_clipped_block():
     rig = rig_cam(noise_px=0.0)
-    full = SimPixy2(SimRig(rig, start_xy=(0.0, 0.0))).read().blocks[0]
+    full = located(SimPixy2(SimRig(rig, start_xy=(0.0, 0.0)))).blocks[0]
     # ball centre 5 px inside the bottom edge: box clipped to the frame
     x = (207 - 5 - 104) / rig.camera.focal_px * 0.44
-    obs = SimPixy2(SimRig(rig, start_xy=(x, 0.0))).read()
+    obs = located(SimPixy2(SimRig(rig, start_xy=(x, 0.0))))
     (b,) = obs.blocks
     assert obs.truth["v"] == pytest.approx(202, abs=0.01)
     assert b.height < full.height and b.width == full.width
@@ -195,7 +201,7 @@ def test_same_seed_same_run_randomized():
         kin = Kinematics(rig)
         out = []
         for k in range(90):
-            obs = cam.read()
+            obs = located(cam)
             tilt = math.radians(2.0) * math.sin(k / 10)
             sim.set_step_targets(tuple(int(s) for s in kin.solve(kin.home_height, tilt, -tilt).steps))
             out.append((obs.t, obs.pixel, tuple(obs.blocks), sim.state))
@@ -218,11 +224,11 @@ def test_captures_are_exact_whoever_drives_the_clock():
     cam_a = SimPixy2(a)
     b = SimRig(rig, start_xy=(0.0, 0.0), start_v=(0.2, 0.1))
     cam_b = SimPixy2(b)
-    ref = {o.frame_index: o for o in (cam_a.read() for _ in range(40))}
+    ref = {o.frame_index: o for o in (located(cam_a) for _ in range(40))}
     got = []
     for tick in range(1, 30):
         b.advance_to(tick * 0.02)  # a 20 ms control loop, like the paper's, reads the newest
-        got.append(cam_b.read())
+        got.append(located(cam_b))
     assert cam_b.frames_skipped > 0
     for g in got:
         r = ref[g.frame_index]
@@ -233,8 +239,8 @@ def test_a_late_reader_gets_the_newest_frame():
     rig = rig_cam(noise_px=0.0)
     sim = SimRig(rig, start_xy=(0.0, 0.0))
     cam = SimPixy2(sim)
-    cam.read()
+    located(cam)
     sim.advance_to(0.5)  # 30 frames delivered while nobody read
-    obs = cam.read()
+    obs = located(cam)
     assert obs.received_t == pytest.approx(0.5) and cam.frames_skipped == 28
     assert len(cam._captures) <= 1

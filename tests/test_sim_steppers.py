@@ -6,8 +6,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ballplate.config import RigConfig
-from ballplate.kinematics import Kinematics
+from ballplate.core.config import RigConfig
+from ballplate.geometry.kinematics import Kinematics
 from ballplate.sim import SimRig, SimulationError
 from ballplate.sim.steppers import StepperAxis, plan_move
 

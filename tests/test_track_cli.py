@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from ballplate.cli import main
-from ballplate.record import DatasetReader
-from ballplate.vision.track_stats import TrackRow, summarize
+from ballplate.sources.dataset_format import DatasetReader
+from ballplate.pipeline.track_summary import TrackRow, summarize
 
 ROOT = Path(__file__).resolve().parent.parent
 RUN1 = ROOT / "datasets" / "run1"
@@ -39,11 +39,18 @@ def test_replay_run1_meets_the_accuracy_targets(tmp_path, capsys):
     assert s["full_searches"] == 1
 
 
-def test_default_mapping_is_the_papers_and_fills_mm(tmp_path, capsys):
-    out = tmp_path / "p.csv"
+def test_default_mapping_is_the_rigs_camera_and_paper_linear_on_request(tmp_path, capsys):
+    out = tmp_path / "c.csv"
     assert main(["track", "--replay", str(RUN1), "--frames", "30", "--out", str(out)]) == 0
+    assert "mapping nominal camera of the rig" in capsys.readouterr().out
+    camera = _csv(out)
+    out = tmp_path / "p.csv"
+    assert main(["track", "--replay", str(RUN1), "--frames", "30", "--mapping", "paper-linear",
+                 "--out", str(out)]) == 0
     assert "paper-linear" in capsys.readouterr().out
     rows = _csv(out)
+    assert [r["u_px"] for r in rows] == [r["u_px"] for r in camera]
+    assert float(rows[0]["x_mm"]) != pytest.approx(float(camera[0]["x_mm"]), abs=1.0)
     assert len(rows) == 30 and rows[0]["x_mm"] and rows[0]["y_mm"]
     # the sketch: x = (v - 104) / 208 * 480 mm
     assert float(rows[0]["x_mm"]) == pytest.approx((float(rows[0]["v_px"]) - 104) / 208 * 480, abs=1e-3)

@@ -4,9 +4,10 @@ import math
 
 import pytest
 
-from ballplate.calibration.mapping import CameraMapper, PaperLinearMapper
-from ballplate.config import load_rig
-from ballplate.vision.perspective import SilhouetteCorrectedMapper, centre_pixel, corrected, silhouette_centre
+from ballplate.geometry.mapping import CameraMapper, PaperLinearMapper
+from ballplate.core.config import load_rig
+from ballplate.geometry.mapping import SilhouetteCorrectedMapper, corrected
+from ballplate.geometry.silhouette import centre_pixel, silhouette_centre
 from ballplate.vision.render import RenderOptions, RigRenderer
 
 RIG = load_rig(None)

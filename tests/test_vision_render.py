@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from ballplate.camera_model import plate_to_pixel
-from ballplate.config import load_rig
+from ballplate.geometry.camera import plate_to_pixel
+from ballplate.core.config import load_rig
 from ballplate.vision.render import RenderOptions, RigRenderer
 from ballplate.vision.tracker import BallTracker
 
@@ -68,21 +68,24 @@ def test_jpeg_option_compresses():
 
 
 def test_simulated_rig_balances_on_rendered_frames_through_the_tracker():
-    from ballplate.actuators import SimActuator
+    from ballplate.sim.actuator import SimActuator
     from ballplate.control.registry import make_controller
-    from ballplate.loop import BalanceLoop, make_estimator, make_mapper
+    from ballplate.pipeline.loop import Pipeline
+    from ballplate.control.registry import make_estimator
+    from ballplate.calibration.mapper_choice import choose_mapper
     from ballplate.sim import SimRig
-    from ballplate.vision.sim_camera import SimOpenCVCamera
+    from ballplate.sim.opencv_camera import SimOpenCVCamera
+    from ballplate.vision.locate import BallLocator
 
     sim = SimRig(RIG, seed=2, start_xy=(0.08, -0.05))
     sharp = RigRenderer(RIG, options=RenderOptions(), seed=3)  # blur is tested above; keep this quick
-    camera = SimOpenCVCamera(sim, renderer=sharp, keep_frames=False)
+    camera = SimOpenCVCamera(sim, renderer=sharp)
     controller = make_controller("pid", RIG, RIG.control_period, None)
-    loop = BalanceLoop(RIG, camera, make_mapper(RIG, "camera"), make_estimator(RIG, controller),
-                       controller, SimActuator(RIG, sim))
+    loop = Pipeline(RIG, camera, BallLocator(BallTracker()), choose_mapper(RIG, mapping="camera").mapper,
+                    make_estimator(RIG, controller), controller, SimActuator(RIG, sim))
     result = loop.run(2.0)
     recs = result.records
-    assert len(recs) >= 110 and all(r.detected for r in recs)
+    assert len(recs) >= 110 and all(r.measured for r in recs)
     errors = [math.hypot(r.u - r.truth["u_px"], r.v - r.truth["v_px"]) for r in recs]
     assert math.sqrt(np.mean(np.square(errors))) < 0.3
     end = sim.state

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from ballplate.errors import ConfigError
+from ballplate.core.errors import ConfigError
 from ballplate.vision.signatures import (NAMED, ColourSignature, learn_signature, load_signature,
                                          parse_signature, save_signature)
 from ballplate.vision.tracker import BallTracker

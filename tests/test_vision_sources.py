@@ -7,11 +7,14 @@ import cv2
 import numpy as np
 import pytest
 
-from ballplate.errors import DatasetError, DeviceError
-from ballplate.observation import Observation
-from ballplate.record import DatasetWriter
-from ballplate.vision.sources import (CameraSource, DatasetSource, FrameSource, ImageFolderSource,
-                                      VideoSource, open_source, read_image)
+from ballplate.core.errors import DatasetError, DeviceError
+from ballplate.core.types import Observation
+from ballplate.sources.dataset_format import DatasetWriter
+from ballplate.sources.video import CameraSource, VideoSource
+from ballplate.sources.dataset import DatasetSource
+from ballplate.sources.base import Source
+from ballplate.sources.images import ImageFolderSource, read_image
+from ballplate.sources.open import open_source
 
 FOOTAGE = Path(__file__).resolve().parent.parent / "datasets" / "real-footage"
 CLIP = FOOTAGE / "clip_3200-4299.mp4"
@@ -37,7 +40,7 @@ def test_image_folder_in_name_order_with_bad_files_skipped(tmp_path):
     warnings = []
     with ImageFolderSource(folder, fps=10, warn=warnings.append) as src:
         obs = list(src)
-    assert isinstance(src, FrameSource)
+    assert isinstance(src, Source)
     assert [o.frame_index for o in obs] == [0, 1, 2]
     assert [o.t for o in obs] == [0.0, 0.1, 0.2]
     assert int(obs[2].frame[0, 0, 0]) in range(18, 23) and obs[0].pixel is None

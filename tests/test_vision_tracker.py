@@ -7,9 +7,9 @@ import cv2
 import numpy as np
 import pytest
 
-from ballplate.config import load_rig
-from ballplate.errors import ConfigError
-from ballplate.observation import Observation
+from ballplate.core.config import load_rig
+from ballplate.core.errors import ConfigError
+from ballplate.core.types import Observation
 from ballplate.vision.render import RigRenderer
 from ballplate.vision.signatures import parse_signature
 from ballplate.vision.tracker import BallTracker, TrackerParams, tracker_from_options

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import CalibrationError
+from ballplate.core.errors import CalibrationError
 
 # Sub-pixel refinement: a (5, 5) window as in OpenCV's own calibration test, smaller for tiny squares.
 SUBPIX_WINDOW = (5, 5)

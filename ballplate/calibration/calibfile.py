@@ -42,8 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import RigConfig, dict_to_toml
-from ..errors import CalibrationError
+from ballplate.core.config import RigConfig, dict_to_toml
+from ballplate.core.errors import CalibrationError
 
 FORMAT = 1
 DEFAULT_NAME = "calibration.toml"
@@ -288,12 +288,12 @@ class Calibration:
 
     @property
     def camera(self):
-        """The calibrated :class:`~ballplate.camera_model.PinholeCamera` in the base frame.
+        """The calibrated :class:`~ballplate.geometry.camera.PinholeCamera` in the base frame.
 
         Without a ``[plate]`` section the rig's nominal camera pose is kept and
         only the intrinsics are replaced.
         """
-        from ..camera_model import PinholeCamera, plate_frame
+        from ballplate.geometry.camera import PinholeCamera, plate_frame
 
         c = self.data.camera
         if c is None:
@@ -310,7 +310,7 @@ class Calibration:
 
     def mapper(self):
         """The tilt-aware :class:`CameraMapper` when there is a camera, else the point fit."""
-        from .mapping import CameraMapper, PointMapper
+        from ballplate.geometry.mapping import CameraMapper, PointMapper
 
         if self.data.camera is not None:
             return CameraMapper(self.rig, self.camera)

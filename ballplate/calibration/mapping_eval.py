@@ -1,6 +1,6 @@
 """How wrong is a pixel -> plate mapping? Measured against a known camera over the plate and tilts.
 
-The truth is :func:`ballplate.camera_model.plate_to_pixel` with the true
+The truth is :func:`ballplate.geometry.camera.plate_to_pixel` with the true
 camera: a ball centre at plate (x, y), one radius above the plate at the given
 pose, lands on a pixel; each mapper maps that pixel back at the same pose and
 the distance to (x, y) is its error. Only points the camera actually sees
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera_model import PinholeCamera, plate_to_pixel
-from ..config import RigConfig
+from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
+from ballplate.core.config import RigConfig
 
 
 @dataclass

@@ -20,8 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import CalibrationError, DatasetError
-from .calibfile import PointsSection
+from ballplate.core.errors import CalibrationError, DatasetError
+from ballplate.calibration.calibfile import PointsSection
+from ballplate.vision.locate import BallLocator
 
 DEFAULT_MARKS = {
     "centre": (0.0, 0.0),
@@ -104,7 +105,7 @@ def read_blocks(path: str | Path) -> tuple[dict[str, list[tuple[float, float]]],
 
 
 def _read_dataset(p: Path):
-    from ..record import DatasetReader
+    from ballplate.sources.dataset_format import DatasetReader
 
     reader = DatasetReader(p)
     out: dict[str, list[tuple[float, float]]] = {}
@@ -189,12 +190,13 @@ def fit_points(fits: list[MarkFit], width: int, height: int) -> PointsSection:
 
 
 def collect_live(source, marks: dict, samples: int, ask=input, say=print,
-                 writer=None) -> dict[str, list[tuple[float, float]]]:
+                 writer=None, locator: BallLocator | None = None) -> dict[str, list[tuple[float, float]]]:
     """Interactive: for each mark, ask the user to place the ball, then read ``samples`` ball pixels.
 
-    With a :class:`~ballplate.record.DatasetWriter` every observation is also
+    With a :class:`~ballplate.sources.dataset_format.DatasetWriter` every observation is also
     recorded with its ``mark``, so the fit can be re-run from the recording.
     """
+    locator = locator or BallLocator()
     out: dict[str, list[tuple[float, float]]] = {}
     for name, (x, y) in marks.items():
         ask(f"put the ball on mark '{name}' at x {x:g} mm, y {y:g} mm and press Enter ")
@@ -202,6 +204,8 @@ def collect_live(source, marks: dict, samples: int, ask=input, say=print,
         while len(got) < samples:
             obs = source.read()
             frames += 1
+            if obs is not None:
+                locator.locate(obs)
             if writer is not None and obs is not None:
                 writer.write_frame(obs, mark=name)
             if obs is not None and obs.pixel is not None:
@@ -213,64 +217,3 @@ def collect_live(source, marks: dict, samples: int, ask=input, say=print,
         u, v = np.mean(got, axis=0)
         say(f"  {name}: ({u:.2f}, {v:.2f}) px from {len(got)} blocks")
     return out
-
-
-def run_points_command(args, rig, out: Path) -> int:
-    """``ballplate calibrate --points``: fit, store in ``out`` (keeping its other sections), report."""
-    from .calibfile import CalibrationData, now_iso, read_existing
-
-    marks = read_marks(args.marks)
-    width, height = rig.camera.width_px, rig.camera.height_px
-    if args.blocks:
-        samples, size = read_blocks(args.blocks)
-        source = str(args.blocks)
-        if size is not None:
-            width, height = size
-    else:
-        if not args.port:
-            raise CalibrationError("--points needs --blocks FILE (recorded) or --port PORT (live Pixy2)")
-        from ..vision.pixy2_source import make_pixy2_source
-
-        if args.samples < MIN_SAMPLES:
-            raise CalibrationError(f"--samples: need at least {MIN_SAMPLES}")
-        writer = None
-        with make_pixy2_source(args.port) as src:
-            if getattr(src, "resolution", None):
-                width, height = src.resolution
-            if args.record:
-                from ..record import DatasetWriter
-
-                writer = DatasetWriter(args.record, {"source": f"pixy2 {args.port}", "width_px": width,
-                                                     "height_px": height, "synthetic": False,
-                                                     "purpose": "calibrate --points"})
-            try:
-                samples = collect_live(src, marks, args.samples, writer=writer)
-            finally:
-                if writer is not None:
-                    writer.close()
-        source = f"pixy2 {args.port}"
-    fits = average_marks(marks, samples)
-    section = fit_points(fits, width, height)
-    old = read_existing(out, args.force)
-    data = old or CalibrationData(board="", source=source, date=now_iso())
-    if old is not None and not args.force:
-        size = old.image_size
-        if size is not None and tuple(size) != (width, height):
-            raise CalibrationError(f"{out} is for a {size[0]}x{size[1]} camera, the points are "
-                                   f"{width}x{height}; not replacing it (use --force)")
-        if old.points is not None and section.rms_mm > old.points.rms_mm * 1.1 + 0.1:
-            raise CalibrationError(f"new point fit RMS {section.rms_mm:.2f} mm is worse than "
-                                   f"{old.points.rms_mm:.2f} mm in {out}; kept the old file (use --force)")
-    data.points = section
-    data.date = now_iso()
-    data.write(out)
-    print(f"point calibration ({section.model}) from {len(fits)} of {len(marks)} marks:")
-    for f in fits:
-        print(f"  {f.name:>8}: ({f.x_mm:7.1f}, {f.y_mm:7.1f}) mm <- ({f.u_px:7.2f}, {f.v_px:7.2f}) px, "
-              f"{f.samples} blocks, residual {f.residual_mm:.2f} mm")
-    missing = [n for n in marks if n not in {f.name for f in fits}]
-    if missing:
-        print(f"  no usable blocks for: {', '.join(missing)}")
-    print(f"residual RMS {section.rms_mm:.3f} mm, max {section.max_mm:.3f} mm")
-    print(f"wrote {out}")
-    return 0

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import CalibrationError
-from .boards import BoardSpec, render_pattern
+from ballplate.core.errors import CalibrationError
+from ballplate.calibration.boards import BoardSpec, render_pattern
 
 
 def render_view(spec: BoardSpec, K: np.ndarray, dist: np.ndarray, size: tuple[int, int],
@@ -28,7 +28,7 @@ def render_view(spec: BoardSpec, K: np.ndarray, dist: np.ndarray, size: tuple[in
     """A greyscale image of the board at camera-from-board pose (R_cb, t_cb [m])."""
     import cv2
 
-    from ..camera_model import PinholeCamera
+    from ballplate.geometry.camera import PinholeCamera
 
     w, h = size
     ss = int(supersample)
@@ -81,7 +81,7 @@ def render_view(spec: BoardSpec, K: np.ndarray, dist: np.ndarray, size: tuple[in
 
 
 def rotation_about(axis, angle: float) -> np.ndarray:
-    from .calibfile import rodrigues
+    from ballplate.calibration.calibfile import rodrigues
 
     a = np.asarray(axis, float)
     return rodrigues(a / np.linalg.norm(a) * angle)
@@ -134,7 +134,7 @@ BOARD1_PLATE_VIEWS = 2
 
 def board1_camera(rig):
     """The true camera of board1 in the base frame: the nominal Pixy2, shifted and turned a little."""
-    from ..camera_model import PinholeCamera
+    from ballplate.geometry.camera import PinholeCamera
 
     nom = PinholeCamera.nominal(rig)
     R_bc = rotation_about([0.3, -1.0, 0.2], math.radians(1.5)) @ rotation_about([0, 0, 1], math.radians(4.0)) @ nom.R_bc
@@ -146,9 +146,9 @@ def make_board1(outdir: str | Path, seed: int = 5) -> Path:
     """Render the board1 set and its truth.toml into ``outdir``."""
     import cv2
 
-    from ..camera_model import plate_frame
-    from ..config import RigConfig, dict_to_toml
-    from .plate_pose import board_in_plate
+    from ballplate.geometry.camera import plate_frame
+    from ballplate.core.config import RigConfig, dict_to_toml
+    from ballplate.calibration.plate_pose import board_in_plate
 
     out = Path(outdir)
     (out / "intrinsics").mkdir(parents=True, exist_ok=True)

@@ -18,9 +18,9 @@ from typing import Iterator
 
 import numpy as np
 
-from ..errors import CalibrationError
-from .boards import BoardSpec
-from .run import BoardRun
+from ballplate.core.errors import CalibrationError
+from ballplate.calibration.boards import BoardSpec
+from ballplate.calibration.run import BoardRun
 
 
 @contextmanager
@@ -122,7 +122,7 @@ def write_report(run: BoardRun, spec: BoardSpec, rig, folder: Path) -> list[Path
         written.append(p)
     intr = run.intrinsics
     if intr is not None and run.views is not None:
-        from .intrinsics import reprojection_errors
+        from ballplate.calibration.intrinsics import reprojection_errors
 
         res = reprojection_errors(intr, run.views.detections)
         fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
@@ -146,7 +146,7 @@ def write_report(run: BoardRun, spec: BoardSpec, rig, folder: Path) -> list[Path
         written.append(p)
 
         fig, ax = plt.subplots(figsize=(7, 7 * intr.height / intr.width + 0.6))
-        from .intrinsics import COVERAGE_GRID
+        from ballplate.calibration.intrinsics import COVERAGE_GRID
 
         gx, gy = COVERAGE_GRID
         counts = np.zeros((gy, gx))

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import CalibrationError
-from .boards import BoardSpec, Detection, Rejection, detect
-from .calibfile import CalibrationData, CameraSection, PlateSection, now_iso, read_existing
-from .intrinsics import Intrinsics, calibrate, check_sizes
+from ballplate.core.errors import CalibrationError
+from ballplate.calibration.boards import BoardSpec, Detection, Rejection, detect
+from ballplate.calibration.calibfile import CalibrationData, CameraSection, PlateSection, now_iso, read_existing
+from ballplate.calibration.intrinsics import Intrinsics, calibrate, check_sizes
 
 WORSE_FACTOR = 1.10  # a new RMS more than 10% (and 0.02 px) above the old one is "worse"
 WORSE_SLACK_PX = 0.02
@@ -96,7 +96,7 @@ def run_board(spec: BoardSpec, views=None, views_label: str = "", plate_views=No
               lift: float = 0.02, progress: bool = True, write: bool = True,
               keep_images: bool = False) -> BoardRun:
     """Calibrate from ``views`` and/or solve the plate pose from ``plate_views``; write ``out``."""
-    from .plate_pose import derived_constants, solve_plate_pose
+    from ballplate.calibration.plate_pose import derived_constants, solve_plate_pose
 
     if views is None and plate_views is None:
         raise CalibrationError("nothing to calibrate: give --images/--camera and/or --plate-images")

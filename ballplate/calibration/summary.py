@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .calibfile import CalibrationData, rodrigues
+from ballplate.calibration.calibfile import CalibrationData, rodrigues
 
 
 def summarize(data: CalibrationData, path: Path | None = None) -> str:

@@ -5,10 +5,9 @@ from __future__ import annotations
 import argparse
 import math
 
-from ..errors import BallplateError
+from ballplate.core.errors import BallplateError
 
-DEMO_DURATION_S = 6.0
-MAX_DURATION_S = 24 * 3600.0  # a day; leave --duration out on --live to run until Ctrl-C
+DEMO_DURATION_S = 6.0  # the same as ballplate.app.balance.DEMO_DURATION_S (not imported: --help stays light)
 
 
 def add_rerun_flags(p: argparse.ArgumentParser) -> None:
@@ -23,12 +22,13 @@ def add_rerun_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--headless", action="store_true", help="never open a GUI")
 
 
-def parse_params(items: list[str] | None) -> dict:
+def parse_params(items: list[str] | None, flag: str = "--param") -> dict:
+    """``KEY=VALUE`` items as a dict (values stay strings; the controller checks them)."""
     out = {}
     for item in items or []:
         key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise BallplateError(f"--param {item!r}: expected KEY=VALUE")
+        if not sep or not key.strip():
+            raise BallplateError(f"{flag} {item!r}: expected KEY=VALUE")
         out[key.strip()] = value.strip()
     return out
 
@@ -40,7 +40,7 @@ def parse_xy_mm(text: str, flag: str) -> tuple[float, float]:
         raise BallplateError(f"{flag} {text!r}: expected X,Y in mm, e.g. 100,0") from None
     if not (math.isfinite(x) and math.isfinite(y)):
         raise BallplateError(f"{flag} {text!r}: must be finite")
-    return x / 1000.0, y / 1000.0
+    return x, y
 
 
 def parse_push(text: str) -> tuple[float, float, float]:
@@ -61,7 +61,7 @@ def parse_push(text: str) -> tuple[float, float, float]:
 def register(sub, common) -> None:
     p = sub.add_parser("balance", parents=[common], help="balance the ball (simulated rig by default)",
                        description="Run the closed loop: camera -> mapping -> estimator -> controller "
-                                   "-> safety -> kinematics -> steppers.")
+                                   "-> safety -> kinematics -> steppers. A flag of the other mode is an error.")
     mode = p.add_mutually_exclusive_group()
     mode.add_argument("--sim", action="store_true", help="the simulated rig (the default)")
     mode.add_argument("--live", action="store_true", help="the real rig through the firmware link")
@@ -69,40 +69,55 @@ def register(sub, common) -> None:
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="controller parameter (repeatable)")
     p.add_argument("--trajectory", metavar="SPEC", help="reference, e.g. circle:80:4 (see README)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help=f"run length in s (default {DEMO_DURATION_S:g})")
-    p.add_argument("--start-mm", default="100,0", metavar="X,Y", help="sim: ball starts here at rest")
-    p.add_argument("--push", action="append", metavar="T:VX,VY", help="sim: kick the ball (m/s) at T s")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--randomize", action="store_true", help="sim: randomise the plant's parameters")
-    p.add_argument("--sim-camera", choices=("pixy2", "opencv"), default="pixy2",
-                   help="sim: the Pixy2 block model (default) or rendered frames through the OpenCV "
-                        "tracker (the whole perception path; about 100 ms per frame)")
-    p.add_argument("--mapping", choices=("camera", "paper-linear"), default="camera",
-                   help="pixel->plate mapping without a calibration file (default: camera)")
-    p.add_argument("--calibration", metavar="FILE", help="calibration file for the pixel->plate mapping")
+                   help=f"run length in s (default {DEMO_DURATION_S:g} in the simulator; live: until Ctrl-C)")
+    p.add_argument("--mapping", choices=("camera", "paper-linear"), default=None,
+                   help="pixel->plate mapping (default: the calibration's camera, else the rig's nominal camera)")
     p.add_argument("--metrics", metavar="FILE.json", help="write the run metrics as JSON")
     p.add_argument("--record", metavar="DIR", help="record the run as a dataset")
     p.add_argument("--progress", action="store_true", help="show a progress bar")
-    live = p.add_argument_group("live rig")
+    sim = p.add_argument_group("simulated rig (--sim)")
+    sim.add_argument("--start-mm", default=None, metavar="X,Y", help="ball starts here at rest (default 100,0)")
+    sim.add_argument("--push", action="append", metavar="T:VX,VY", help="kick the ball (m/s) at T s (repeatable)")
+    sim.add_argument("--seed", type=int, default=None, help="random seed of the sensor noise and the plant (default 0)")
+    sim.add_argument("--randomize", action="store_true", help="randomise the plant's parameters from the seed")
+    sim.add_argument("--sim-camera", choices=("pixy2", "opencv"), default=None,
+                     help="the Pixy2 block model (default) or rendered frames through the OpenCV "
+                          "tracker (the whole perception path; about 100 ms per frame)")
+    live = p.add_argument_group("live rig (--live)")
     live.add_argument("--port", help="firmware serial port (or the path sim-rig printed)")
-    live.add_argument("--baud", type=int, default=115200)
-    live.add_argument("--pixy2", metavar="PORT", help="read blocks from a Pixy2 on this port (or 'usb') instead")
-    live.add_argument("--pixy2-baud", type=int, default=19200, help="the Pixy2 UART rate (its default: 19200)")
-    live.add_argument("--camera", type=int, metavar="N", help="use OpenCV camera N with the tracker")
+    live.add_argument("--baud", type=int, default=None, help="firmware serial rate (default 115200)")
+    live.add_argument("--calibration", metavar="FILE", help="calibration file for the pixel->plate mapping")
     live.add_argument("--uncalibrated", action="store_true",
-                      help="allow running without a calibration (paper's linear mapping)")
+                      help="allow running without a calibration (the rig's nominal camera, or --mapping)")
+    live.add_argument("--pixy2", metavar="PORT", help="read blocks from a Pixy2 on this port (or 'usb') instead")
+    live.add_argument("--pixy2-baud", type=int, default=None, help="the Pixy2 UART rate (its default: 19200)")
+    live.add_argument("--camera", type=int, metavar="N", help="use OpenCV camera N with the tracker")
     add_rerun_flags(p)
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
-    from .. import runs
-    from ..config import load_rig
+def options_from(args):
+    """The flags as :class:`ballplate.app.balance.BalanceOptions` (unset flags stay None)."""
+    from ballplate.app.balance import BalanceOptions
+    from ballplate.app.outputs import RerunOptions
 
-    rig = load_rig(args.rig)
-    if args.duration is not None and not (math.isfinite(args.duration) and 0 < args.duration <= MAX_DURATION_S):
-        raise BallplateError(f"--duration {args.duration}: must be a positive number of seconds, "
-                             f"at most {MAX_DURATION_S:g}")
-    if args.live:
-        return runs.run_live(rig, args)
-    return runs.run_sim_command(rig, args)
+    return BalanceOptions(
+        rig=args.rig, mode="live" if args.live else "sim", controller=args.controller,
+        params=parse_params(args.param), trajectory=args.trajectory, duration_s=args.duration,
+        mapping=args.mapping,
+        start_mm=parse_xy_mm(args.start_mm, "--start-mm") if args.start_mm is not None else None,
+        seed=args.seed, pushes=[parse_push(p) for p in args.push or []], randomize=args.randomize,
+        sim_camera=args.sim_camera, port=args.port, baud=args.baud, calibration=args.calibration,
+        uncalibrated=args.uncalibrated, pixy2=args.pixy2, pixy2_baud=args.pixy2_baud, camera=args.camera,
+        metrics=args.metrics, record=args.record, progress=args.progress,
+        rerun=RerunOptions(save=args.save, spawn=args.spawn, connect=args.connect, url=args.url,
+                           serve=args.serve, stdout=args.stdout, headless=args.headless))
+
+
+def run(args) -> int:
+    from ballplate.app.balance import balance
+
+    report = balance(options_from(args), say=print)
+    for line in report.lines:
+        print(line)
+    return report.exit_code

@@ -18,54 +18,11 @@ def register(sub, common) -> None:
     p.set_defaults(func=run)
 
 
-def default_datasets_root():
-    """``./datasets`` when run from a checkout, else the repository's own next to the package."""
-    from pathlib import Path
-
-    here = Path("datasets")
-    if here.is_dir():
-        return here
-    return Path(__file__).resolve().parents[2] / "datasets"
-
-
 def run(args) -> int:
-    from pathlib import Path
+    from ballplate.app.batch import BatchOptions, batch
 
-    from ..batch import EXPECTED_NAME, compare, datasets_under, read_expected, replay, write_expected
-    from ..config import load_rig
-    from ..errors import DatasetError
-
-    rig = load_rig(args.rig)
-    paths = [Path(p) for p in args.datasets] or datasets_under(default_datasets_root())
-    if not paths:
-        raise DatasetError("no datasets found (give DATASET directories or run from the repository root)")
-    if args.out and len(paths) != 1:
-        raise DatasetError("--out takes exactly one DATASET")
-    if args.out:
-        from ..runs import check_writable
-
-        check_writable(args.out, "--out")
-    failed = 0
-    for path in paths:
-        if not (path / "meta.json").is_file():
-            raise DatasetError(f"{path}: not a dataset (no meta.json)")
-        header, rows = replay(path, rig, args.controller, progress=True)
-        if args.out:
-            write_expected(args.out, header, rows)
-        target = path / EXPECTED_NAME
-        if args.update_expected:
-            write_expected(target, header, rows)
-            print(f"{path}: {len(rows)} frames; expectation written to {target}")
-            continue
-        exp_header, expected = read_expected(target)
-        diffs = compare(expected, rows)
-        if exp_header.get("controller") != header["controller"]:
-            diffs.insert(0, f"controller: expected {exp_header.get('controller')}, got {header['controller']}")
-        if diffs:
-            failed += 1
-            print(f"{path}: {len(diffs)} difference(s) against {target}:")
-            for line in diffs:
-                print(f"  {line}")
-        else:
-            print(f"{path}: {len(rows)} frames match {target}")
-    return 1 if failed else 0
+    report = batch(BatchOptions(rig=args.rig, datasets=args.datasets, controller=args.controller,
+                                update_expected=args.update_expected, out=args.out))
+    for line in report.lines:
+        print(line)
+    return report.exit_code

@@ -26,11 +26,11 @@ def run_control(args) -> int:
     import sys
     from pathlib import Path
 
-    from ..config import load_rig
-    from ..control import benchmark
-    from ..control.registry import builtin_controllers, get_controller
-    from ..errors import BallplateError
-    from ..runs import write_text_atomic
+    from ballplate.app.rig import load_rig
+    from ballplate.app import bench as benchmark
+    from ballplate.control.registry import builtin_controllers, get_controller
+    from ballplate.core.errors import BallplateError
+    from ballplate.core.files import write_text_atomic
 
     if args.controllers:
         names = [n.strip() for n in args.controllers.split(",") if n.strip()]

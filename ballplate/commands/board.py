@@ -14,7 +14,7 @@ def register(sub, common) -> None:
 
 
 def run(args) -> int:
-    from ..calibration.boards import BoardSpec, write_board_png
+    from ballplate.calibration.boards import BoardSpec, write_board_png
 
     spec = BoardSpec.parse(args.spec)
     info = write_board_png(spec, args.out, args.dpi, args.margin_mm)

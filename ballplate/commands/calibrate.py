@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..errors import CalibrationError
+from ballplate.core.errors import CalibrationError
 
 
 def _pair(text: str) -> tuple[float, float]:
@@ -57,74 +57,15 @@ def register(sub, common) -> None:
 
 
 def run(args) -> int:
-    from pathlib import Path
+    from ballplate.app.calibrate import CalibrateOptions, calibrate
 
-    from ..calibration.calibfile import default_path
-    from ..config import load_rig
-
-    rig = load_rig(args.rig)
-    out = Path(args.out) if args.out else default_path()
-    if args.points:
-        from ..calibration.points import run_points_command
-
-        return run_points_command(args, rig, out)
-    return _run_board(args, rig, out)
-
-
-def _run_board(args, rig, out) -> int:
-    import math
-    from pathlib import Path
-
-    from ..calibration.boards import BoardSpec
-    from ..calibration.run import format_report, run_board
-    from ..calibration.views import camera_views, open_views
-
-    spec = BoardSpec.parse(args.board)
-    offset = _pair(args.board_offset_mm)
-    for name, val in (("--board-thickness-mm", args.board_thickness_mm), ("--board-yaw-deg", args.board_yaw_deg)):
-        if not math.isfinite(val):
-            raise CalibrationError(f"{name}: must be finite")
-    if args.board_thickness_mm < 0:
-        raise CalibrationError("--board-thickness-mm: must not be negative")
-    if args.save and not args.save.endswith(".rrd"):
-        raise CalibrationError(f"--save {args.save}: expected a .rrd file name")
-    views = label = None
-    if args.images:
-        views, label = open_views(args.images), args.images
-    elif args.camera is not None:
-        from ..calibration.boards import Detection, detect
-
-        if args.views < 4:
-            raise CalibrationError("--views: need at least 4")
-        import sys
-
-        from tqdm import tqdm
-
-        frames = camera_views(args.camera, args.views, lambda f: isinstance(detect(spec, f), Detection))
-        views = list(tqdm(frames, total=args.views, desc="capturing (move the board)", unit="view",
-                          file=sys.stderr, disable=not sys.stderr.isatty(), leave=False))
-        label = f"camera {args.camera}"
-    plate = plate_label = None
-    if args.plate_images:
-        plate, plate_label = open_views(args.plate_images), args.plate_images
-    result = run_board(spec, views, label or "", plate, plate_label or "", out, args.force,
-                       not args.no_reject, offset, args.board_thickness_mm, args.board_yaw_deg,
-                       rig.ball.radius, write=False,
-                       keep_images=bool(args.report or args.save))
-    cam = result.data.camera
-    if cam is not None and (cam.width, cam.height) != (rig.camera.width_px, rig.camera.height_px):
-        result.notes.append(f"note: this camera is {cam.width}x{cam.height} but the rig's is "
-                            f"{rig.camera.width_px}x{rig.camera.height_px}; track/balance will refuse the "
-                            "file until camera.width_px/height_px in the rig config match")
-    if args.report and Path(args.report).exists() and not Path(args.report).is_dir():
-        raise CalibrationError(f"--report {args.report}: exists and is not a folder")
-    if args.report or args.save:
-        from ..calibration.report import write_report, write_rerun
-
-        if args.report:
-            write_report(result, spec, rig, Path(args.report))
-        if args.save:
-            write_rerun(result, Path(args.save))
-    result.wrote = result.data.write(out)
-    print(format_report(result))
+    options = CalibrateOptions(
+        rig=args.rig, board=args.board, points=args.points, images=args.images, camera=args.camera,
+        views=args.views, plate_images=args.plate_images, board_offset_mm=_pair(args.board_offset_mm),
+        board_thickness_mm=args.board_thickness_mm, board_yaw_deg=args.board_yaw_deg,
+        reject_outliers=not args.no_reject, marks=args.marks, blocks=args.blocks, port=args.port,
+        samples=args.samples, record=args.record, out=args.out, force=args.force, report=args.report,
+        save=args.save)
+    for line in calibrate(options):
+        print(line)
     return 0

@@ -23,10 +23,10 @@ def register(sub, common) -> None:
 def run_nominal(args) -> int:
     from pathlib import Path
 
-    from ..calibration.calibfile import CalibrationData, CameraSection, now_iso
-    from ..camera_model import PinholeCamera
-    from ..config import load_rig
-    from ..errors import CalibrationError
+    from ballplate.calibration.calibfile import CalibrationData, CameraSection, now_iso
+    from ballplate.geometry.camera import PinholeCamera
+    from ballplate.app.rig import load_rig
+    from ballplate.core.errors import CalibrationError
 
     out = Path(args.out)
     if out.exists() and not args.force:
@@ -47,8 +47,8 @@ def run_nominal(args) -> int:
 def run_show(args) -> int:
     from pathlib import Path
 
-    from ..calibration.calibfile import default_path, read_calibration
-    from ..calibration.summary import summarize
+    from ballplate.calibration.calibfile import default_path, read_calibration
+    from ballplate.calibration.summary import summarize
 
     path = Path(args.file) if args.file else default_path()
     print(summarize(read_calibration(path), path))

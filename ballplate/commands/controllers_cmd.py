@@ -19,7 +19,7 @@ def _sources() -> dict[str, str]:
     """Controller name -> where it comes from ('built-in' or the plugin's distribution)."""
     from importlib import metadata
 
-    from ..control.registry import ENTRY_POINT_GROUP, builtin_controllers
+    from ballplate.control.registry import ENTRY_POINT_GROUP, builtin_controllers
 
     out = {name: "built-in" for name in builtin_controllers()}
     for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
@@ -33,7 +33,7 @@ def run(args) -> int:
     import json
     import math
 
-    from ..control.registry import all_controllers, get_controller
+    from ballplate.control.registry import all_controllers, get_controller
 
     found = {args.name: get_controller(args.name)} if args.name else all_controllers()
     sources = _sources()

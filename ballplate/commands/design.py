@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from ..errors import BallplateError
+from ballplate.core.errors import BallplateError
 
 
 def _gains(text: str) -> tuple[float, float, float]:
@@ -59,8 +59,8 @@ def run(args) -> int:
     from pathlib import Path
     import sys
 
-    from ..control import design
-    from ..runs import write_text_atomic
+    from ballplate.control import design
+    from ballplate.core.files import write_text_atomic
 
     if not (args.sample_time > 0 and math.isfinite(args.sample_time)):
         raise BallplateError(f"--sample-time: must be positive, got {args.sample_time}")
@@ -83,9 +83,9 @@ def _run_tune(args) -> int:
     import sys
     from pathlib import Path
 
-    from ..config import load_rig
-    from ..control import tune
-    from ..runs import write_text_atomic
+    from ballplate.app.rig import load_rig
+    from ballplate.app import tune
+    from ballplate.core.files import write_text_atomic
 
     for name, value in (("--spec-settle-s", args.spec_settle_s), ("--spec-overshoot-pct", args.spec_overshoot_pct),
                         ("--step-mm", args.step_mm)):

@@ -17,8 +17,8 @@ def run(args) -> int:
     import json
     import math
 
-    from ..config import load_rig
-    from ..kinematics import LEG_NAMES, Kinematics
+    from ballplate.app.rig import load_rig
+    from ballplate.geometry.kinematics import LEG_NAMES, Kinematics
 
     rig = load_rig(args.rig)
     kin = Kinematics(rig)

@@ -13,9 +13,9 @@ def register(sub, common) -> None:
 
 
 def _probe(device: str) -> str:
-    from ..errors import BallplateError
-    from ..link import protocol_table as T
-    from ..link.link import FirmwareLink
+    from ballplate.core.errors import BallplateError
+    from ballplate.link import protocol_table as T
+    from ballplate.link.link import FirmwareLink
 
     try:
         with FirmwareLink(device, identify_timeout=2.5, reconnect=False) as link:
@@ -29,7 +29,7 @@ def _probe(device: str) -> str:
 def run(args) -> int:
     import json
 
-    from ..link.ports import list_ports
+    from ballplate.link.ports import list_ports
 
     ports = list_ports(include_all=args.all)
     rows = []

@@ -25,10 +25,10 @@ def register(sub, common) -> None:
 def run(args) -> int:
     import time
 
-    from ..config import load_rig
-    from ..errors import ConfigError
-    from ..link import protocol_table as T
-    from ..link.virtual_rig import VirtualRig
+    from ballplate.app.rig import load_rig
+    from ballplate.core.errors import ConfigError
+    from ballplate.link import protocol_table as T
+    from ballplate.link.virtual_rig import VirtualRig
 
     if args.baud <= 0:
         raise ConfigError(f"--baud: must be positive, got {args.baud}")

@@ -16,7 +16,7 @@ def register(sub, common) -> None:
 
 
 def parse_roi(text: str) -> tuple[int, int, int, int]:
-    from ..errors import ConfigError
+    from ballplate.core.errors import ConfigError
 
     parts = text.split(",")
     try:
@@ -33,9 +33,9 @@ def run(args) -> int:
 
     import cv2
 
-    from ..errors import DatasetError
-    from ..vision.signatures import learn_signature, save_signature
-    from ..vision.tracker import BallTracker
+    from ballplate.core.errors import DatasetError
+    from ballplate.vision.signatures import learn_signature, save_signature
+    from ballplate.vision.tracker import BallTracker
 
     roi = parse_roi(args.roi)
     path = Path(args.frame)

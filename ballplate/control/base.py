@@ -9,44 +9,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
-from ..config import RigConfig
-from ..errors import ControllerError
+from ballplate.core.config import RigConfig
+from ballplate.core.errors import ControllerError
+# the vocabulary a controller speaks, re-exported so that a plugin needs this one module
+from ballplate.core.types import BallState, Reference, TiltCommand
 
-
-@dataclass(frozen=True)
-class BallState:
-    """Estimated ball state in the plate frame (m, m/s)."""
-
-    x: float
-    y: float
-    vx: float = 0.0
-    vy: float = 0.0
-    valid: bool = True  # False while the ball has never been seen
-    # the acceleration the commanded tilt does not explain (a plate that is not level), m/s^2
-    ax_bias: float = 0.0
-    ay_bias: float = 0.0
-
-
-@dataclass(frozen=True)
-class Reference:
-    """Where the ball should be now (plate frame, m), with feed-forward terms."""
-
-    x: float = 0.0
-    y: float = 0.0
-    vx: float = 0.0
-    vy: float = 0.0
-    ax: float = 0.0
-    ay: float = 0.0
-
-
-@dataclass(frozen=True)
-class TiltCommand:
-    """Plate tilt to command (rad): roll about plate x, pitch about plate y."""
-
-    roll: float
-    pitch: float
+__all__ = ["BallState", "Reference", "TiltCommand", "Param", "Controller", "Estimator",
+           "accel_to_tilt", "clip_tilt"]
 
 
 @dataclass(frozen=True)
@@ -112,6 +83,39 @@ class Controller:
 
     def describe(self) -> dict:
         return {"name": self.name, **self.p}
+
+
+@runtime_checkable
+class Estimator(Protocol):
+    """The role between the mapping and the controller: plate measurements in, ball state out.
+
+    The loop calls :meth:`update` once per camera frame, dropouts included, with
+    the tilt in force at that frame, so a model-based estimator can coast
+    through a missed detection and predict over the loop's latency.
+    ``ballplate.control.registry.make_estimator`` builds the one a controller asks
+    for (its ``estimator`` attribute: ``"kalman"`` or ``"raw"``).
+    """
+
+    def reset(self) -> None:
+        """Forget every measurement seen so far."""
+
+    def update(self, t: float, meas: tuple[float, float] | None, tilt: TiltCommand | None) -> BallState:
+        """Fold in one frame.
+
+        Parameters
+        ----------
+        t : float
+            Capture time of the frame (s).
+        meas : (float, float) or None
+            The ball on the plate (m, plate frame), or None when the frame had no ball.
+        tilt : TiltCommand or None
+            The tilt commanded and in force since the previous frame.
+
+        Returns
+        -------
+        BallState
+            The state the controller should act on (``valid`` False until the ball was seen).
+        """
 
 
 def accel_to_tilt(ax: float, ay: float, rig: RigConfig, max_tilt: float | None = None) -> TiltCommand:

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config import G
-from ..errors import BallplateError
+from ballplate.core.config import G
+from ballplate.core.errors import BallplateError
 
 PAPER_SAMPLE_TIME_S = 0.2  # section IV: "a sample time of 0.2 seconds was used"
 SKETCH_SAMPLE_TIME_S = 0.020  # the sketch: sampleTime = 20 ms

@@ -25,9 +25,10 @@ import math
 from collections import deque
 from typing import Any
 
-from ..config import G, RigConfig
-from ..errors import ControllerError
-from .base import BallState, Param, TiltCommand
+from ballplate.core.config import G, RigConfig
+from ballplate.core.errors import ControllerError
+from ballplate.core.types import BallState, TiltCommand
+from ballplate.control.base import Param
 
 
 def ball_acceleration(rig: RigConfig, tilt: TiltCommand | None) -> tuple[float, float]:

@@ -6,11 +6,11 @@ want to see each detection as it came (``Controller.estimator = "raw"``).
 
 from __future__ import annotations
 
-from .base import BallState
+from ballplate.core.types import BallState
 
 
 class PassthroughEstimator:
-    def __init__(self, *args, **kwargs):
+    def __init__(self) -> None:
         self.reset()
 
     def reset(self) -> None:

@@ -15,14 +15,14 @@ import importlib
 import pkgutil
 from importlib import metadata
 
-from ..errors import ControllerError
-from .base import Controller
+from ballplate.core.errors import ControllerError
+from ballplate.control.base import Controller
 
 ENTRY_POINT_GROUP = "ballplate.controllers"
 
 
 def builtin_controllers() -> dict[str, type[Controller]]:
-    from . import controllers
+    from ballplate.control import controllers
 
     found: dict[str, type[Controller]] = {}
     for info in sorted(pkgutil.iter_modules(controllers.__path__), key=lambda m: m.name):
@@ -66,3 +66,45 @@ def make_controller(name: str, rig, dt: float, params: dict | None = None) -> Co
         values.update(rig.controller.params)
     values.update(params or {})
     return get_controller(name)(rig, dt, **values)
+
+
+ESTIMATORS = ("kalman", "raw")
+
+
+def make_estimator(rig, controller: Controller | None = None, params: dict | None = None,
+                   kind: str | None = None, **overrides):
+    """The estimator a controller asks for: the Kalman filter unless it wants raw measurements.
+
+    Parameters
+    ----------
+    rig : RigConfig
+        The rig the estimator models (camera noise and latency, ball inertia).
+    controller : Controller, optional
+        Whose ``estimator`` kind and ``estimator_options()`` to follow.
+    params : dict, optional
+        Estimator parameters (``--estimator-param``), over the controller's options.
+    kind : {"kalman", "raw"}, optional
+        Overrides the controller's choice.
+    **overrides
+        Keyword settings of the Kalman filter: ``latency_s`` (0 for offline tracking) and
+        ``dt``, the period its process noise is stated for (default: the control period).
+
+    Returns
+    -------
+    Estimator
+        A fresh estimator.
+    """
+    kind = kind or (controller.estimator if controller is not None else "kalman")
+    if kind == "raw":
+        from ballplate.control.passthrough import PassthroughEstimator
+
+        return PassthroughEstimator()
+    if kind != "kalman":
+        raise ControllerError(f"unknown estimator '{kind}' (known: {', '.join(ESTIMATORS)})")
+    from ballplate.control.estimator import KalmanEstimator
+
+    options = dict(controller.estimator_options()) if controller is not None else {}
+    options.update(params or {})
+    dt = overrides.pop("dt", rig.control_period)
+    options.update(overrides)
+    return KalmanEstimator(rig, dt, **options)

@@ -26,9 +26,9 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..config import G, RigConfig
-from ..errors import TrajectoryError
-from .base import Reference
+from ballplate.core.config import G, RigConfig
+from ballplate.core.errors import TrajectoryError
+from ballplate.core.types import Reference
 
 PLATE_MARGIN_M = 0.010  # keep the ball's edge this far inside the plate rim
 NAMED_POLYGONS = {"triangle": 3, "square": 4, "pentagon": 5, "hexagon": 6}

@@ -12,7 +12,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from . import protocol_table as T
+from ballplate.link import protocol_table as T
 
 CTYPES = {"u8": "uint8_t", "i8": "int8_t", "u16": "uint16_t", "i16": "int16_t",
           "u32": "uint32_t", "i32": "int32_t"}

@@ -14,8 +14,8 @@ import subprocess
 import threading
 from pathlib import Path
 
-from ..errors import DeviceError, ProtocolError
-from . import protocol_table as T
+from ballplate.core.errors import DeviceError, ProtocolError
+from ballplate.link import protocol_table as T
 
 _LOCK = threading.Lock()
 _LIB: ctypes.CDLL | None = None

@@ -3,7 +3,7 @@
 ``FirmwareActuator(link, rig).send(steps)`` streams step targets (latest wins) and
 returns them as the firmware will apply them (clamped to the travel limits it was
 given; the firmware clamps again). ``FirmwareBlockSource(link)`` turns the forwarded
-Pixy2 blocks into :class:`~ballplate.observation.Observation` objects.
+Pixy2 blocks into :class:`~ballplate.core.types.Observation` objects.
 """
 
 from __future__ import annotations
@@ -12,20 +12,21 @@ import time
 
 import numpy as np
 
-from ..actuators import travel_limits_steps
-from ..config import RigConfig
-from ..errors import DeviceError
-from ..kinematics import Kinematics
-from ..observation import Block, Observation, SourceBase, select_ball
-from . import protocol_table as T
-from .link import FirmwareLink
+from ballplate.geometry.kinematics import travel_limits_steps
+from ballplate.core.config import RigConfig
+from ballplate.core.errors import DeviceError
+from ballplate.geometry.kinematics import Kinematics
+from ballplate.core.types import Block, Observation
+from ballplate.sources.base import Source
+from ballplate.link import protocol_table as T
+from ballplate.link.link import FirmwareLink
 
 S = T.BY_STATE_NAME
 FLAG_AT_TARGET = 1 << dict((n, b) for b, n, _ in T.STATUS_FLAGS)["AT_TARGET"]
 
 
 class FirmwareActuator:
-    """Step targets to the firmware; the Actuator of ``ballplate.loop``.
+    """Step targets to the firmware; the Actuator of ``ballplate.pipeline.loop``.
 
     ``open()`` sends the limits, the home (level) targets and the telemetry settings,
     zeroes a freshly booted firmware at the home pose (the paper's rig has no endstops:
@@ -155,37 +156,36 @@ class FirmwareActuator:
                 hooks.remove(fn)
 
 
-class FirmwareBlockSource(SourceBase):
+class FirmwareBlockSource(Source):
     """Pixy2 blocks forwarded by the firmware, as the loop's block source.
 
-    ``read()`` waits for the next BLOCKS frame and returns an Observation with the
-    ball chosen like the direct Pixy2 source (nearest the prediction, else the largest
-    block of ``signature``). Times are the host's receive times in seconds since
-    ``open()`` (``time.perf_counter() - t_open``), so a run starts near t = 0 as in ``--sim``.
-    A feed silent for ``stall_timeout`` raises DeviceError.
+    ``read()`` waits for the next BLOCKS frame and returns its blocks as an
+    Observation (the pipeline's locate stage picks the ball). Times are the host's
+    receive times in seconds since ``open()``; the pipeline re-bases them to the
+    run. A feed silent for ``stall_timeout`` raises DeviceError.
     """
 
-    def __init__(self, link: FirmwareLink, signature: int | None = 1, stall_timeout: float = 2.0):
+    kind = "firmware"
+    host_clock = True
+
+    def __init__(self, link: FirmwareLink, stall_timeout: float = 2.0):
+        super().__init__()
         self.link = link
-        self.signature = signature
         self.stall_timeout = stall_timeout
-        self.predicted: tuple[float, float] | None = None
         self.frame_index = 0
         self._last_fw_frame: int | None = None
         self.frames_lost = 0
-        self.frames_with_ball = 0
         self.t_open = time.perf_counter()
 
-    def open(self) -> "FirmwareBlockSource":
+    def describe(self) -> dict:
+        return {"kind": self.kind, "path": self.link.port}
+
+    def _open(self) -> None:
         with self.link.blocks_cv:
             self.link.blocks.clear()
         self.t_open = time.perf_counter()
-        return self
 
-    def set_prediction(self, pixel: tuple[float, float] | None) -> None:
-        self.predicted = None if pixel is None else (float(pixel[0]), float(pixel[1]))
-
-    def read(self) -> Observation:
+    def _next(self) -> Observation:
         cv = self.link.blocks_cv
         end = time.monotonic() + self.stall_timeout
         with cv:
@@ -202,17 +202,11 @@ class FirmwareBlockSource(SourceBase):
         blocks = [Block(it["signature"], float(it["x"]), float(it["y"]), float(it["width"]),
                         float(it["height"]), float(it["angle"]), it["index"], it["age"])
                   for it in msg["items"]]
-        ball = select_ball(blocks, self.signature, self.predicted)
         t = msg["host_t"] - self.t_open
-        obs = Observation(t=t, frame_index=self.frame_index,
-                          pixel=None if ball is None else (ball.x, ball.y), blocks=blocks,
-                          received_t=t)
+        obs = Observation(t=t, frame_index=self.frame_index, pixel=None, blocks=blocks, received_t=t)
         self.frame_index += 1
-        if ball is not None:
-            self.frames_with_ball += 1
         return obs
 
     @property
     def stats(self) -> dict:
-        return {"frames": self.frame_index, "frames_with_ball": self.frames_with_ball,
-                "frames_lost": self.frames_lost}
+        return {"frames": self.frame_index, "frames_lost": self.frames_lost}

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .protocol_table import CONST
+from ballplate.link.protocol_table import CONST
 
 MAX_FRAME = CONST["MAX_FRAME"]  # unencoded bytes: seq + msg + payload + crc
 

@@ -17,11 +17,11 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from .. import __version__
-from ..errors import DeviceError, ProtocolError
-from . import protocol_table as T
-from .framing import FrameDecoder, encode_frame
-from .messages import pack, unpack
+from ballplate import __version__
+from ballplate.core.errors import DeviceError, ProtocolError
+from ballplate.link import protocol_table as T
+from ballplate.link.framing import FrameDecoder, encode_frame
+from ballplate.link.messages import pack, unpack
 
 ANSWERS = {T.BY_NAME["IDENTIFY"].id: T.BY_NAME["IDENTIFY_REPLY"].id,
            T.BY_NAME["PING"].id: T.BY_NAME["PONG"].id}

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import struct
 
-from ..errors import ProtocolError
-from .protocol_table import BY_ID, BY_NAME, FIELD_TYPES, Message
+from ballplate.core.errors import ProtocolError
+from ballplate.link.protocol_table import BY_ID, BY_NAME, FIELD_TYPES, Message
 
 
 def _fmt(fields) -> str:

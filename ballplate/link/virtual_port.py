@@ -19,8 +19,8 @@ import time
 import tty
 from typing import Callable
 
-from ..errors import DeviceError
-from .corelib import CoreRig
+from ballplate.core.errors import DeviceError
+from ballplate.link.corelib import CoreRig
 
 
 def check_link_path(path: str | os.PathLike) -> None:

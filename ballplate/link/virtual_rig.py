@@ -14,9 +14,9 @@ import math
 import sys
 from typing import Callable, TextIO
 
-from ..config import RigConfig
-from . import protocol_table as T
-from .virtual_port import VirtualFirmware
+from ballplate.core.config import RigConfig
+from ballplate.link import protocol_table as T
+from ballplate.link.virtual_port import VirtualFirmware
 
 BOOT = T.BY_STATE_NAME["BOOT"]
 
@@ -30,7 +30,7 @@ class VirtualRig:
     def __init__(self, rig: RigConfig, seed: int = 0, start_xy=(0.10, 0.0),
                  path: str | None = None, baud: int = 115200, out: TextIO | None = None,
                  on_event: Callable[[float, int, int], None] | None = None):
-        from ..sim import SimPixy2, SimRig  # the plant is only needed here
+        from ballplate.sim import SimPixy2, SimRig  # the plant is only needed here
 
         self.rig = rig
         self.sim = SimRig(rig, seed=seed, start_xy=start_xy)

@@ -1,7 +1,7 @@
 """The simulated rig: ball-on-plate physics, stepper actuators and a Pixy2 sensor model."""
 
-from .params import RANDOM_RANGES, SimParams
-from .pixy2 import SimPixy2
-from .rig import SimRig, SimState, SimulationError
+from ballplate.sim.params import RANDOM_RANGES, SimParams
+from ballplate.sim.pixy2 import SimPixy2
+from ballplate.sim.rig import SimRig, SimState, SimulationError
 
 __all__ = ["SimRig", "SimPixy2", "SimState", "SimParams", "SimulationError", "RANDOM_RANGES"]

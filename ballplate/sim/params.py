@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..config import G, RigConfig
+from ballplate.core.config import G, RigConfig
 
 # name: (kind, low, high); "scale" multiplies the rig value, "add" is added to it,
 # "set" replaces it; log-uniform where noted so that x0.5 and x2 are equally likely.

@@ -24,10 +24,11 @@ import math
 
 import numpy as np
 
-from ..camera_model import PinholeCamera
-from ..observation import Block, Observation, SourceBase, select_ball
-from .projection import BallProjector
-from .rig import SimRig
+from ballplate.geometry.camera import PinholeCamera
+from ballplate.core.types import Block, Observation
+from ballplate.sources.base import Source
+from ballplate.geometry.projection import BallProjector
+from ballplate.sim.rig import SimRig
 
 _BATCH = 256  # frames of random numbers drawn at once
 _NORMALS = 2
@@ -39,7 +40,7 @@ def _px(value: float) -> int:
     return int(math.floor(value + 0.5))
 
 
-class RigCamera(SourceBase):
+class RigCamera(Source):
     """A camera on the rig's clock: frame k is delivered at k / fps, exposed ``latency`` earlier.
 
     Each frame keeps a snapshot of the world (``_snapshot``) taken by a callback
@@ -47,9 +48,13 @@ class RigCamera(SourceBase):
     the clock. Subclasses turn ``_next_capture()`` into an Observation.
     """
 
+    kind = "sim"
+
     def __init__(self, sim: SimRig):
+        super().__init__()
         self.sim = sim
         self.frame_period = sim.rig.camera.frame_period
+        self.fps = sim.rig.camera.fps
         self.latency = sim.params.latency_frames * self.frame_period
         # frames are on the rig's clock, k / fps; the first one read is the next to come
         self._k = self._latest()
@@ -122,7 +127,7 @@ class SimPixy2(RigCamera):
     def _snapshot(self, sim: SimRig) -> tuple:
         return sim.truth()
 
-    def read(self) -> Observation:
+    def _next(self) -> Observation:
         """Advance the rig to the next frame's delivery and return that frame (the newest
         one if the caller has advanced the rig past later frames)."""
         return self._frame(*self._next_capture())
@@ -158,10 +163,7 @@ class SimPixy2(RigCamera):
         if not dropped and u_false < self.false_blob_rate:
             blocks.append(self._false_block(u_fu, u_fv, u_fs, image))
         blocks.sort(key=lambda b: -b.area)
-        ball = select_ball(blocks, self.signature)
-        return Observation(
-            t=t_c, frame_index=k - 1, pixel=None if ball is None else (float(ball.x), float(ball.y)),
-            blocks=blocks, truth=truth, received_t=t_k)
+        return Observation(t=t_c, frame_index=k - 1, pixel=None, blocks=blocks, truth=truth, received_t=t_k)
 
     def _ball_block(self, u: float, v: float, du: float, dv: float) -> Block | None:
         W, H = self.width, self.height

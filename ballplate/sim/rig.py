@@ -15,13 +15,13 @@ import heapq
 import math
 from dataclasses import dataclass
 
-from ..config import RigConfig
-from ..errors import BallplateError, WorkspaceError
-from ..kinematics import Kinematics
-from .ball import BallModel
-from .fastkin import FastKinematics
-from .params import SimParams
-from .steppers import StepperAxis
+from ballplate.core.config import RigConfig
+from ballplate.core.errors import BallplateError, WorkspaceError
+from ballplate.geometry.kinematics import Kinematics
+from ballplate.sim.ball import BallModel
+from ballplate.geometry.fastkin import FastKinematics
+from ballplate.sim.params import SimParams
+from ballplate.sim.steppers import StepperAxis
 
 DEFAULT_MAX_DT = 1.0 / 120.0  # s; accuracy vs dt is measured in benchmarks/bench_sim.py
 _EPS_T = 1e-9  # s; times closer than this to a grid point are on it

@@ -1,7 +1,7 @@
 """Synthetic camera frames of the simulated rig, with ground truth.
 
 A small ray caster: every pixel's ray comes from the configured
-:class:`~ballplate.camera_model.PinholeCamera` (so lens distortion is exact, not
+:class:`~ballplate.geometry.camera.PinholeCamera` (so lens distortion is exact, not
 an image warp), hits the ball (a shaded sphere with a specular glare spot) or
 the plate under its current tilt (with the ball's soft shadow from a
 directional light) or the floor beyond the plate rim. The ball's neighbourhood
@@ -22,8 +22,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..camera_model import PinholeCamera, plate_frame
-from ..config import RigConfig
+from ballplate.geometry.camera import PinholeCamera, plate_frame
+from ballplate.core.config import RigConfig
 
 
 @dataclass(frozen=True)

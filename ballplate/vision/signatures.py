@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
+from ballplate.core.errors import ConfigError
 
 SIGNATURE_FORMAT = "ballplate-signature"
 SIGNATURE_VERSION = 1

@@ -22,9 +22,10 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from ..errors import ConfigError
-from ..observation import Block, Observation, select_ball
-from .signatures import ColourSignature, parse_signature
+from ballplate.core.errors import ConfigError
+from ballplate.core.types import Block, Observation
+from ballplate.vision.locate import select_ball
+from ballplate.vision.signatures import ColourSignature, parse_signature
 
 
 @dataclass

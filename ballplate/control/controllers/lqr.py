@@ -32,9 +32,10 @@ import math
 
 import numpy as np
 
-from ...config import G, RigConfig
-from ...errors import ControllerError
-from ..base import BallState, Controller, Param, Reference, TiltCommand, accel_to_tilt
+from ballplate.core.config import G, RigConfig
+from ballplate.core.errors import ControllerError
+from ballplate.core.types import BallState, Reference, TiltCommand
+from ballplate.control.base import Controller, Param, accel_to_tilt
 
 
 def tilt_limits(rig: RigConfig) -> tuple[float, float, float]:
@@ -44,7 +45,7 @@ def tilt_limits(rig: RigConfig) -> tuple[float, float, float]:
     tilt costs the worst leg in the worst direction (measured on the kinematics
     at the home pose); the rate is also capped by the loop's own limit.
     """
-    from ...kinematics import Kinematics
+    from ballplate.geometry.kinematics import Kinematics
 
     kin = Kinematics(rig)
     h = rig.geometry.home_height

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import math
 
-from ..base import BallState, Controller, Param, Reference, TiltCommand, accel_to_tilt, clip_tilt
+from ballplate.core.types import BallState, Reference, TiltCommand
+from ballplate.control.base import Controller, Param, accel_to_tilt, clip_tilt
 
 
 class PID(Controller):

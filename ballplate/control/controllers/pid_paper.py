@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import math
 
-from ...config import G
-from ..base import BallState, Controller, Param, Reference, TiltCommand
+from ballplate.core.config import G
+from ballplate.core.types import BallState, Reference, TiltCommand
+from ballplate.control.base import Controller, Param
 
 MOVE_TO_DEG = 7.0 / (5.0 * G)  # moveTo units -> degrees (InverseKinematics.cpp COEFF)
 

@@ -7,7 +7,8 @@ clamps whatever it returns, and a controller that raises or returns NaN ends
 the run with the plate levelled.
 """
 
-from ballplate.control.base import BallState, Controller, Param, Reference, TiltCommand, accel_to_tilt
+from ballplate.core.types import BallState, Reference, TiltCommand
+from ballplate.control.base import Controller, Param, accel_to_tilt
 
 
 class DemoPD(Controller):

@@ -1,0 +1,217 @@
+"""``calibrate``: a board calibration (intrinsics, plate pose) or the Pixy2 point calibration.
+
+:class:`CalibrateOptions` holds every setting; :func:`calibrate` runs the
+calibration, writes the file (never replacing a better one unless ``force``)
+and returns the lines to print.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from ballplate.app.rig import resolve_rig
+from ballplate.calibration.calibfile import default_path
+from ballplate.core.config import RigConfig
+from ballplate.core.errors import CalibrationError
+
+
+@dataclass
+class CalibrateOptions:
+    """Every setting of ``calibrate``.
+
+    Attributes
+    ----------
+    rig : RigConfig or str, optional
+        The rig (its camera size, home pose and ball radius).
+    board : str, optional
+        Board mode: the board's spec (``chessboard:9x6:25``, ``charuco:7x5:30:22:DICT_6X6_250``).
+    points : bool
+        Point mode: the Pixy2 with the ball on known marks.
+    images : str, optional
+        Board mode: a folder of images (or one video) of the board, for the intrinsics.
+    camera : int, optional
+        Board mode: capture ``views`` views from this OpenCV camera instead.
+    plate_images : str, optional
+        Board mode: views of the board lying on the plate at the home pose (camera-to-plate pose).
+    board_offset_mm, board_thickness_mm, board_yaw_deg
+        Where the board lies on the plate.
+    reject_outliers : bool
+        Drop views whose error is far above the others'.
+    marks, blocks, port, samples, record
+        Point mode: the marks CSV, recorded blocks (or a live Pixy2 on ``port``,
+        ``samples`` per mark, optionally recorded to ``record``).
+    out : str, optional
+        The calibration file (default: ``default_path()``).
+    force : bool
+        Replace the file even if the new result is worse.
+    report : str, optional
+        A folder for PNGs of detections, errors, coverage and a preview.
+    save : str, optional
+        A Rerun recording of the detections.
+    """
+
+    rig: RigConfig | str | None = None
+    board: str | None = None
+    points: bool = False
+    images: str | None = None
+    camera: int | None = None
+    views: int = 20
+    plate_images: str | None = None
+    board_offset_mm: tuple[float, float] = (0.0, 0.0)
+    board_thickness_mm: float = 0.0
+    board_yaw_deg: float = 0.0
+    reject_outliers: bool = True
+    marks: str | None = None
+    blocks: str | None = None
+    port: str | None = None
+    samples: int = 30
+    record: str | None = None
+    out: str | None = None
+    force: bool = False
+    report: str | None = None
+    save: str | None = None
+
+    def validate(self) -> tuple[RigConfig, Path]:
+        rig = resolve_rig(self.rig)
+        if (self.board is None) == (not self.points):
+            raise CalibrationError("give one mode: --board SPEC or --points")
+        if self.points:
+            for flag, value in (("--images", self.images), ("--camera", self.camera),
+                                ("--plate-images", self.plate_images), ("--report", self.report),
+                                ("--save", self.save)):
+                if value is not None:
+                    raise CalibrationError(f"{flag} applies to --board only")
+        else:
+            for flag, value in (("--marks", self.marks), ("--blocks", self.blocks), ("--port", self.port),
+                                ("--record", self.record)):
+                if value is not None:
+                    raise CalibrationError(f"{flag} applies to --points only")
+        if not all(math.isfinite(v) for v in self.board_offset_mm):
+            raise CalibrationError("--board-offset-mm: must be finite")
+        for name, val in (("--board-thickness-mm", self.board_thickness_mm), ("--board-yaw-deg", self.board_yaw_deg)):
+            if not math.isfinite(val):
+                raise CalibrationError(f"{name}: must be finite")
+        if self.board_thickness_mm < 0:
+            raise CalibrationError("--board-thickness-mm: must not be negative")
+        if self.save and not self.save.endswith(".rrd"):
+            raise CalibrationError(f"--save {self.save}: expected a .rrd file name")
+        if self.report and Path(self.report).exists() and not Path(self.report).is_dir():
+            raise CalibrationError(f"--report {self.report}: exists and is not a folder")
+        return rig, Path(self.out) if self.out else default_path()
+
+
+def calibrate(options: CalibrateOptions, say=print, ask=input) -> list[str]:
+    """Run ``calibrate``; returns the report lines. ``say``/``ask`` talk to the user in point mode (live)."""
+    rig, out = options.validate()
+    if options.points:
+        return run_points(options, rig, out, say=say, ask=ask)
+    return _run_board(options, rig, out)
+
+
+def _run_board(options: CalibrateOptions, rig: RigConfig, out: Path) -> list[str]:
+    from ballplate.calibration.boards import BoardSpec
+    from ballplate.calibration.run import format_report, run_board
+    from ballplate.calibration.views import camera_views, open_views
+
+    spec = BoardSpec.parse(options.board)
+    views = label = None
+    if options.images:
+        views, label = open_views(options.images), options.images
+    elif options.camera is not None:
+        from tqdm import tqdm
+
+        from ballplate.calibration.boards import Detection, detect
+
+        if options.views < 4:
+            raise CalibrationError("--views: need at least 4")
+        frames = camera_views(options.camera, options.views, lambda f: isinstance(detect(spec, f), Detection))
+        views = list(tqdm(frames, total=options.views, desc="capturing (move the board)", unit="view",
+                          file=sys.stderr, disable=not sys.stderr.isatty(), leave=False))
+        label = f"camera {options.camera}"
+    plate = plate_label = None
+    if options.plate_images:
+        plate, plate_label = open_views(options.plate_images), options.plate_images
+    result = run_board(spec, views, label or "", plate, plate_label or "", out, options.force,
+                       options.reject_outliers, options.board_offset_mm, options.board_thickness_mm,
+                       options.board_yaw_deg, rig.ball.radius, write=False,
+                       keep_images=bool(options.report or options.save))
+    cam = result.data.camera
+    if cam is not None and (cam.width, cam.height) != (rig.camera.width_px, rig.camera.height_px):
+        result.notes.append(f"note: this camera is {cam.width}x{cam.height} but the rig's is "
+                            f"{rig.camera.width_px}x{rig.camera.height_px}; track/balance will refuse the "
+                            "file until camera.width_px/height_px in the rig config match")
+    if options.report or options.save:
+        from ballplate.calibration.report import write_report, write_rerun
+
+        if options.report:
+            write_report(result, spec, rig, Path(options.report))
+        if options.save:
+            write_rerun(result, Path(options.save))
+    result.wrote = result.data.write(out)
+    return [format_report(result)]
+
+
+def run_points(options: CalibrateOptions, rig: RigConfig, out: Path, say=print, ask=input) -> list[str]:
+    """``calibrate --points``: fit, store in ``out`` (keeping its other sections), report."""
+    from ballplate.calibration.calibfile import CalibrationData, now_iso, read_existing
+    from ballplate.calibration.points import (MIN_SAMPLES, average_marks, collect_live, fit_points, read_blocks,
+                                              read_marks)
+
+    marks = read_marks(options.marks)
+    width, height = rig.camera.width_px, rig.camera.height_px
+    if options.blocks:
+        samples, size = read_blocks(options.blocks)
+        source = str(options.blocks)
+        if size is not None:
+            width, height = size
+    else:
+        if not options.port:
+            raise CalibrationError("--points needs --blocks FILE (recorded) or --port PORT (live Pixy2)")
+        from ballplate.sources.open import make_pixy2_source
+
+        if options.samples < MIN_SAMPLES:
+            raise CalibrationError(f"--samples: need at least {MIN_SAMPLES}")
+        writer = None
+        with make_pixy2_source(options.port) as src:
+            if getattr(src, "resolution", None):
+                width, height = src.resolution
+            if options.record:
+                from ballplate.sources.dataset_format import DatasetWriter
+
+                writer = DatasetWriter(options.record, {"source": f"pixy2 {options.port}", "width_px": width,
+                                                     "height_px": height, "synthetic": False,
+                                                     "purpose": "calibrate --points"})
+            try:
+                samples = collect_live(src, marks, options.samples, ask=ask, say=say, writer=writer)
+            finally:
+                if writer is not None:
+                    writer.close()
+        source = f"pixy2 {options.port}"
+    fits = average_marks(marks, samples)
+    section = fit_points(fits, width, height)
+    old = read_existing(out, options.force)
+    data = old or CalibrationData(board="", source=source, date=now_iso())
+    if old is not None and not options.force:
+        size = old.image_size
+        if size is not None and tuple(size) != (width, height):
+            raise CalibrationError(f"{out} is for a {size[0]}x{size[1]} camera, the points are "
+                                   f"{width}x{height}; not replacing it (use --force)")
+        if old.points is not None and section.rms_mm > old.points.rms_mm * 1.1 + 0.1:
+            raise CalibrationError(f"new point fit RMS {section.rms_mm:.2f} mm is worse than "
+                                   f"{old.points.rms_mm:.2f} mm in {out}; kept the old file (use --force)")
+    data.points = section
+    data.date = now_iso()
+    data.write(out)
+    lines = [f"point calibration ({section.model}) from {len(fits)} of {len(marks)} marks:"]
+    for f in fits:
+        lines.append(f"  {f.name:>8}: ({f.x_mm:7.1f}, {f.y_mm:7.1f}) mm <- ({f.u_px:7.2f}, {f.v_px:7.2f}) px, "
+              f"{f.samples} blocks, residual {f.residual_mm:.2f} mm")
+    missing = [n for n in marks if n not in {f.name for f in fits}]
+    if missing:
+        lines.append(f"  no usable blocks for: {', '.join(missing)}")
+    lines.append(f"residual RMS {section.rms_mm:.3f} mm, max {section.max_mm:.3f} mm")
+    lines.append(f"wrote {out}")
+    return lines

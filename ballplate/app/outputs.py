@@ -1,0 +1,140 @@
+"""What every run job shares at its edges: Rerun's outputs, the loggers, the printed summary.
+
+Kept apart from the jobs so that their heavy imports (rerun, numpy) load only
+when a run starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+from ballplate.core.config import RigConfig
+from ballplate.core.errors import BallplateError
+from ballplate.core.files import check_writable
+from ballplate.pipeline.records import RunResult
+
+
+@dataclass
+class RerunOptions:
+    """Rerun's usual script flags (as ``rr.script_add_args``).
+
+    Attributes
+    ----------
+    save : str, optional
+        Write the recording to this ``.rrd`` file.
+    spawn, connect, serve, stdout : bool
+        Spawn a viewer, stream to a running one (at ``url``), host a web viewer,
+        or write the recording to standard output.
+    url : str, optional
+        The viewer's address for ``connect``.
+    headless : bool
+        Never open a GUI.
+    """
+
+    save: str | None = None
+    spawn: bool = False
+    connect: bool = False
+    url: str | None = None
+    serve: bool = False
+    stdout: bool = False
+    headless: bool = False
+
+    @property
+    def wanted(self) -> bool:
+        return bool(self.save or self.spawn or self.connect or self.serve or self.stdout or self.url)
+
+    def check(self) -> None:
+        """Refuse a bad output before a run starts."""
+        if self.save:
+            if Path(self.save).suffix != ".rrd":
+                raise BallplateError(f"--save {self.save}: expected a .rrd file name")
+            check_writable(self.save, "--save")
+
+
+def open_rerun(options: RerunOptions, application_id: str = "ballplate", blueprint=None):
+    """A recording stream for the Rerun options, or None when none was asked for."""
+    if not options.wanted:
+        return None
+    import rerun as rr
+
+    options.check()
+    if options.save:
+        Path(options.save).parent.mkdir(parents=True, exist_ok=True)
+    # a viewer opens only on --spawn (rr.script_setup would spawn one by default), never with --headless
+    ns = argparse.Namespace(headless=options.headless or not options.spawn, connect=options.connect,
+                            serve=options.serve, url=options.url, save=options.save, stdout=options.stdout)
+    if blueprint is None:
+        from ballplate.pipeline.rerun_sink import balance_blueprint
+
+        blueprint = balance_blueprint()
+    return rr.script_setup(ns, application_id, default_blueprint=blueprint)
+
+
+def close_rerun(options: RerunOptions, recording) -> None:
+    if recording is None:
+        return
+    import rerun as rr
+
+    ns = argparse.Namespace(headless=True, connect=options.connect, serve=options.serve, url=options.url,
+                            save=options.save, stdout=options.stdout)
+    recording.flush()
+    rr.script_teardown(ns)
+
+
+def balance_sinks(rerun: RerunOptions, record: str | None, rig: RigConfig, dataset_meta: dict):
+    """The closed loop's loggers (Rerun, ``--record``), each on its own thread; and the Rerun stream."""
+    from ballplate.pipeline.sinks import ThreadedSink
+
+    sinks = []
+    recording = open_rerun(rerun)
+    if recording is not None:
+        from ballplate.pipeline.rerun_sink import RerunSink
+
+        sinks.append(ThreadedSink(RerunSink(rig, recording)))
+    if record:
+        from ballplate.pipeline.dataset_sink import DatasetSink
+
+        sinks.append(ThreadedSink(DatasetSink(record, dataset_meta)))
+    return sinks, recording
+
+
+def fmt(value, unit: str = "", digits: int = 2) -> str:
+    if value is None:
+        return "never"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    return f"{value:.{digits}f}{unit}"
+
+
+def summary_lines(result: RunResult, rig: RigConfig, controller: str, where: str = "simulated") -> list[str]:
+    """The closing lines of a closed-loop run (the metrics table of the README)."""
+    m = result.metrics
+    moving = m.get("reference") == "moving"
+    lines = [
+        f"controller {controller} on rig '{rig.name}': {m['frames']} frames, {m['duration_s']:.2f} s {where}",
+        f"  settling_time_s {fmt(m['settling_time_s']) if not moving else 'n/a'}   "
+        f"overshoot_pct {fmt(m['overshoot_pct']) if not moving else 'n/a'}   "
+        f"rms_error_mm {fmt(m['rms_error_mm'])}   max_tilt_deg {fmt(m['max_tilt_deg'])}   "
+        f"ball_lost {fmt(m['ball_lost'])}",
+        f"  detection_rate {fmt(m['detection_rate'] * 100 if m['detection_rate'] is not None else None, '%', 1)}"
+        f"   initial_error_mm {fmt(m.get('initial_error_mm'), '', 1)}",
+    ]
+    if result.message:
+        lines.append(f"  ended early: {result.message}")
+    dropped = result.counters.get("sink_frames_dropped")
+    if dropped:
+        lines.append("  " + "; ".join(f"{name} fell behind and skipped {n} frames" for name, n in dropped.items()))
+    return lines
+
+
+def build_trajectory(spec: str | None, rig: RigConfig):
+    """The reference of a ``--trajectory SPEC`` (None: hold the centre)."""
+    if spec is None:
+        return None
+    if not spec.strip():
+        raise BallplateError("--trajectory: empty spec (see the README for circle:R_MM:PERIOD_S and the others)")
+    from ballplate.control.trajectories import parse_trajectory
+
+    return parse_trajectory(spec, rig)

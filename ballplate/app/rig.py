@@ -1,0 +1,39 @@
+"""Loading the rig a job runs on, checked all the way down (its geometry included)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ballplate.core import config
+from ballplate.core.config import RigConfig
+from ballplate.geometry.kinematics import Kinematics
+
+
+def load_rig(spec: str | Path | None = None) -> RigConfig:
+    """Load a rig: ``"default"``, ``"paper"`` or a TOML file, and check it can reach its home pose.
+
+    Parameters
+    ----------
+    spec : str or Path, optional
+        A profile name or a rig file (default: ``"default"``).
+
+    Returns
+    -------
+    RigConfig
+
+    Raises
+    ------
+    ConfigError
+        A malformed file, an unknown key, an impossible value or geometry (one line naming the key).
+    """
+    rig = config.load_rig(spec)
+    Kinematics(rig)  # the home pose inside the workspace and the travel limits
+    return rig
+
+
+def resolve_rig(rig: RigConfig | str | Path | None) -> RigConfig:
+    """A RigConfig as given, or loaded from a profile name or file."""
+    if isinstance(rig, RigConfig):
+        Kinematics(rig)
+        return rig
+    return load_rig(rig)

@@ -1,0 +1,106 @@
+"""The closed loop on the simulated rig: the engine of ``balance --sim``, the benchmark and the tuner.
+
+It builds the parts (plant, camera model, mapping, estimator, controller,
+actuator) and hands them to the one :class:`~ballplate.pipeline.loop.Pipeline`;
+the simulator is a source and an actuator there, nothing more.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Iterable
+
+from ballplate.calibration.mapper_choice import choose_mapper
+from ballplate.control.registry import make_controller, make_estimator
+from ballplate.core.config import RigConfig
+from ballplate.core.errors import BallplateError
+from ballplate.pipeline.loop import Pipeline
+from ballplate.pipeline.records import FrameRecord, RunResult, Stop, StopReason
+from ballplate.pipeline.sinks import Sink
+from ballplate.sim import SimPixy2, SimRig
+from ballplate.sim.actuator import SimActuator
+from ballplate.sim.source import SimulatedSource
+from ballplate.vision.locate import BallLocator
+
+SIM_CAMERAS = ("pixy2", "opencv")
+
+
+def sim_camera(sim: SimRig, camera: str, seed: int):
+    """The simulated sensor ``camera`` names and the locator that reads it."""
+    if camera == "pixy2":
+        return SimPixy2(sim, seed=seed + 1), BallLocator()
+    if camera == "opencv":
+        from ballplate.sim.opencv_camera import SimOpenCVCamera
+        from ballplate.vision.tracker import BallTracker
+
+        return SimOpenCVCamera(sim, seed=seed + 1), BallLocator(BallTracker())
+    raise BallplateError(f"unknown simulated camera '{camera}' (known: {', '.join(SIM_CAMERAS)})")
+
+
+def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | None = None,
+            duration: float = 5.0, start_xy: tuple[float, float] = (0.1, 0.0), seed: int = 0,
+            trajectory=None, pushes=(), mapping: str = "camera", sinks: Iterable[Sink] = (),
+            progress: bool = False, randomize: bool = False, estimator_params: dict | None = None,
+            status: Callable[[FrameRecord], None] | None = None, camera: str = "pixy2",
+            meta: dict | None = None) -> RunResult:
+    """Run the closed loop on the simulated rig.
+
+    Parameters
+    ----------
+    rig : RigConfig
+        The rig to simulate (and to build the controller and mapping for).
+    controller_name : str, optional
+        A registered controller (default: the rig's ``[controller] name``).
+    params : dict, optional
+        Controller parameters over the rig's ``[controller.params]``.
+    duration : float
+        Simulated seconds.
+    start_xy : (float, float)
+        Where the ball starts at rest (m, plate frame).
+    seed : int
+        Seeds the sensor noise (and the plant, with ``randomize``).
+    trajectory : Trajectory, optional
+        The reference (default: hold the centre).
+    pushes : iterable of (t_s, dvx, dvy)
+        Velocity kicks (m/s) at those times.
+    mapping : {"camera", "paper-linear"}
+        The pixel -> plate mapping (the rig's nominal camera, or the sketch's linear map).
+    sinks : iterable of Sink
+        Loggers (Rerun, dataset).
+    progress : bool
+        A progress bar on stderr.
+    randomize : bool
+        Perturb the plant's physical parameters from the seed.
+    estimator_params : dict, optional
+        Kalman filter parameters.
+    status : callable, optional
+        Called with every frame's record.
+    camera : {"pixy2", "opencv"}
+        The Pixy2 block model, or rendered frames through the OpenCV tracker
+        (the whole perception path, about 100 ms per frame).
+    meta : dict, optional
+        Extra run metadata for the sinks.
+
+    Returns
+    -------
+    RunResult
+        Records and metrics (positions are the simulator's truth); ``stop.reason``
+        is ``BALL_LOST`` when the ball left the plate.
+    """
+    name = controller_name or rig.controller.name
+    controller = make_controller(name, rig, rig.control_period, params)
+    sim = SimRig(rig, seed=seed, start_xy=start_xy, randomize=randomize)
+    choice = choose_mapper(rig, mapping=mapping, search=False)
+    sensor, locator = sim_camera(sim, camera, seed)
+    source = SimulatedSource(sim, sensor, pushes)
+    loop = Pipeline(rig, source, locator, choice.mapper, make_estimator(rig, controller, estimator_params),
+                    controller, SimActuator(rig, sim), trajectory, sinks, mapping_size=choice.image_size)
+
+    def stop(rec: FrameRecord, obs) -> Stop | None:
+        if sim.state.lost:
+            return Stop(StopReason.BALL_LOST, f"ball lost: it left the plate at t={sim.t:.2f} s")
+        return None
+
+    run_meta = {"mode": "sim", "rig": rig.name, "controller": name, "params": controller.describe(),
+                "seed": seed, "start_mm": [start_xy[0] * 1000, start_xy[1] * 1000],
+                "mapping": choice.description, "camera": camera, "duration_s": duration, **(meta or {})}
+    return loop.run(duration, meta=run_meta, progress=progress, stop=stop, status=status)

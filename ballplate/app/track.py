@@ -1,0 +1,247 @@
+"""``track``: the loop with no controller and no actuator, for offline tuning of perception.
+
+A source (a dataset, an image folder, a video, a camera, a Pixy2) goes through
+the same :class:`~ballplate.pipeline.loop.Pipeline` as ``balance``: the locate
+stage (the OpenCV tracker on frames, or the blocks), the mapping at the plate's
+recorded pose, optionally the Kalman estimator, and the sinks (CSV, Rerun,
+dataset). The summary (detection rate, dropouts, jitter at rest, accuracy
+against truth) is what two runs, or two tunings, are compared by.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from ballplate.app.rig import resolve_rig
+from ballplate.calibration.mapper_choice import MappingChoice, choose_mapper
+from ballplate.core.config import RigConfig
+from ballplate.core.errors import BallplateError, DatasetError
+from ballplate.core.files import check_writable, write_json_atomic
+from ballplate.pipeline.loop import Pipeline
+from ballplate.pipeline.records import RunResult, exit_code
+from ballplate.pipeline.sinks import abort_all
+from ballplate.pipeline.track_summary import TrackSummary, summarize_records
+from ballplate.sources.base import stderr_warning
+from ballplate.vision.locate import BallLocator
+
+DEFAULT_PIXY2_BAUD = 19200
+
+
+@dataclass
+class TrackOptions:
+    """Every setting of a ``track`` run.
+
+    Attributes
+    ----------
+    rig : RigConfig or str, optional
+        The rig (its camera is the nominal mapping; its home pose and ball radius).
+    replay : str, optional
+        A dataset directory, a folder of PNG/JPEG images or a video.
+    camera : int, optional
+        A live OpenCV camera.
+    pixy2 : str, optional
+        A Pixy2 on this serial port (``"usb"`` for the vendor binding); ``baud`` its rate.
+    frames, duration_s : optional
+        Stop after this many frames / seconds of source time.
+    fps : float, optional
+        The frame rate of an image folder, or to ask of a camera.
+    realtime : bool
+        Pace a replay at its recorded rate.
+    signature : str, optional
+        The ball's colour (``orange``, ``green`` ..., ``H,S,V:H,S,V`` or a file from ``teach``).
+    tracker_params : dict
+        Overrides of :class:`~ballplate.vision.tracker.TrackerParams` fields.
+    calibration : str, optional
+        A calibration file for the mapping.
+    mapping : {"camera", "paper-linear", "none"}, optional
+        Without a calibration: the rig's nominal camera (the default when no default
+        calibration file exists), the sketch's linear map, or none.
+    silhouette_correction : bool
+        Map the sphere centre behind the blob centre (camera mappings).
+    estimator : bool
+        Run the Kalman filter ``balance`` uses (on the recorded tilts, no latency prediction).
+    estimator_params : dict
+        Its parameters.
+    out : str, optional
+        Per-frame CSV ``frame,t_s,detected,u_px,v_px,x_mm,y_mm``.
+    save : str, optional
+        A Rerun recording of frames, masks, blocks and the trajectory (``images`` False: without frames).
+    record : str, optional
+        Record what was tracked as a dataset (frames as ``record_frames``: jpg, png or none).
+    summary_json : str, optional
+        Write the summary figures as JSON.
+    progress : bool
+        A progress bar on stderr.
+    """
+
+    rig: RigConfig | str | None = None
+    replay: str | None = None
+    camera: int | None = None
+    pixy2: str | None = None
+    baud: int | None = None
+    frames: int | None = None
+    duration_s: float | None = None
+    fps: float | None = None
+    realtime: bool = False
+    signature: str | None = None
+    tracker_params: dict = field(default_factory=dict)
+    calibration: str | None = None
+    mapping: str | None = None
+    silhouette_correction: bool = True
+    estimator: bool = True
+    estimator_params: dict = field(default_factory=dict)
+    out: str | None = None
+    save: str | None = None
+    images: bool = True
+    record: str | None = None
+    record_frames: str = "jpg"
+    summary_json: str | None = None
+    progress: bool = True
+
+    def validate(self) -> RigConfig:
+        """Check every setting; returns the rig. Raises BallplateError."""
+        rig = resolve_rig(self.rig)
+        named = [n for n, v in (("--replay", self.replay), ("--camera", self.camera), ("--pixy2", self.pixy2))
+                 if v is not None]
+        if len(named) != 1:
+            raise BallplateError("give exactly one source: --replay PATH, --camera N or --pixy2 PORT")
+        if self.baud is not None and self.pixy2 is None:
+            raise BallplateError("--baud applies to --pixy2 only")
+        if self.frames is not None and self.frames < 0:
+            raise DatasetError(f"--frames {self.frames}: must not be negative")
+        if self.duration_s is not None and not self.duration_s >= 0:
+            raise DatasetError(f"--duration {self.duration_s}: must not be negative")
+        if self.fps is not None and not (self.fps > 0 and self.fps < 1e6):
+            raise DatasetError(f"--fps {self.fps}: must be a positive rate")
+        if self.mapping is not None and self.mapping not in ("camera", "paper-linear", "none"):
+            raise BallplateError(f"--mapping {self.mapping}: expected camera, paper-linear or none")
+        if self.record_frames not in ("jpg", "png", "none"):
+            raise BallplateError(f"--record-frames {self.record_frames}: expected jpg, png or none")
+        if self.estimator_params and (not self.estimator or self.mapping == "none"):
+            raise BallplateError("--estimator-param needs a mapping (--calibration or --mapping) and no --no-estimator")
+        for flag, path in (("--out", self.out), ("--save", self.save), ("--summary-json", self.summary_json)):
+            if path:
+                check_writable(path, flag)
+        if self.save and Path(self.save).suffix != ".rrd":
+            raise BallplateError(f"--save {self.save}: expected a .rrd file name")
+        return rig
+
+
+@dataclass
+class TrackReport:
+    """What a ``track`` run gives back.
+
+    Attributes
+    ----------
+    summary : TrackSummary
+        Detection rate, dropouts, jitter at rest, accuracy against truth.
+    result : RunResult
+        The pipeline's records and why it stopped.
+    mapping : MappingChoice
+        Which mapping was used.
+    lines : list of str
+        The summary as the command prints it.
+    exit_code : int
+        0 done (Ctrl-C on a live source included: the outputs hold every frame), 1 failed.
+    """
+
+    summary: TrackSummary
+    result: RunResult
+    mapping: MappingChoice
+    lines: list[str]
+    exit_code: int
+
+
+def _source(options: TrackOptions, warn):
+    from ballplate.sources.open import make_pixy2_source, open_source
+
+    if options.pixy2 is not None:
+        return make_pixy2_source(options.pixy2, options.baud or DEFAULT_PIXY2_BAUD, frames=options.frames,
+                                 duration=options.duration_s)
+    return open_source(replay=options.replay, camera=options.camera, frames=options.frames,
+                       duration=options.duration_s, fps=options.fps, warn=warn)
+
+
+def track(options: TrackOptions, warn: Callable[[str], None] = stderr_warning) -> TrackReport:
+    """Run ``track`` with ``options``.
+
+    Parameters
+    ----------
+    options : TrackOptions
+        The run's settings (validated here first).
+    warn : callable, optional
+        Receives one-line warnings (unreadable frames, a mapping for another frame size).
+
+    Returns
+    -------
+    TrackReport
+    """
+    from ballplate.control.registry import make_estimator
+    from ballplate.vision.tracker import tracker_from_options
+
+    rig = options.validate()
+    tracker = tracker_from_options(options.signature, **options.tracker_params)
+    choice = choose_mapper(rig, mapping=options.mapping, calibration=options.calibration,
+                           silhouette=options.silhouette_correction)
+    estimator = None
+    if options.estimator and choice.mapper is not None:
+        # the loop's filter on the recorded tilts, at capture time (no prediction over a latency)
+        estimator = make_estimator(rig, params=options.estimator_params, latency_s=0.0,
+                                   dt=rig.camera.frame_period)
+    source = _source(options, warn)
+    source.open()
+    sinks = []
+    try:
+        meta = {"source": {**source.describe(), "replayed_by": "ballplate track"},
+                "fps": source.fps, "width_px": source.width, "height_px": source.height,
+                "signature": tracker.signature.to_dict(), "mapping": choice.to_meta(),
+                "calibration": str(choice.calibration) if choice.calibration else None}
+        if options.out:
+            from ballplate.pipeline.csv_sink import CsvSink
+
+            sinks.append(CsvSink(options.out))
+        if options.save:
+            from ballplate.pipeline.track_rerun_sink import TrackRerunSink
+
+            sinks.append(TrackRerunSink(options.save, log_images=options.images, log_masks=options.images,
+                                        meta={k: v for k, v in meta.items() if not isinstance(v, dict)},
+                                        tracker=tracker))
+        if options.record:
+            from ballplate.pipeline.dataset_sink import DatasetSink
+
+            synthetic = bool(getattr(source, "meta", {}).get("synthetic")) if options.replay else False
+            sinks.append(DatasetSink(options.record, {**meta, "synthetic": synthetic, "rig": rig.to_dict()},
+                                     save_frames=None if options.record_frames == "none" else options.record_frames))
+    except BaseException:
+        abort_all(sinks)
+        source.close()
+        raise
+    locator = BallLocator(tracker)
+    loop = Pipeline(rig, source, locator, choice.mapper, estimator, sinks=sinks,
+                    mapping_size=choice.image_size, warn=warn)
+    try:
+        result = loop.run(meta={"mode": "track"}, progress=options.progress and options.camera is None,
+                          realtime=options.realtime)
+    finally:
+        source.close()
+    if not result.records:
+        raise DatasetError("no frames were read from the source")
+    summary = summarize_records(result.records, source.fps, skipped=source.skipped)
+    st = tracker.stats
+    summary.extra.update(window_searches=st.window_searches, wide_searches=st.wide_searches,
+                         full_searches=st.full_searches,
+                         tracker_ms_per_frame=locator.seconds / summary.frames * 1000.0)
+    lines = [f"track: {source.describe().get('path', source.kind)} ({source.kind}), "
+             f"signature {tracker.signature.name} {tracker.signature.spec()}, mapping {choice.description}"]
+    lines += ["  " + line for line in summary.lines()]
+    if result.interrupted:
+        lines.append("  stopped by Ctrl-C; outputs hold every frame up to then")
+    for label, path in (("csv", options.out), ("rerun", options.save), ("dataset", options.record)):
+        if path:
+            lines.append(f"  {label}: {path}")
+    if options.summary_json:
+        write_json_atomic(options.summary_json, summary.to_dict())
+    code = 0 if result.interrupted else exit_code(result.stop)
+    return TrackReport(summary, result, choice, lines, code)

@@ -1,0 +1,342 @@
+"""Rig configuration: validated dataclasses loaded from TOML, defaults = the paper's rig.
+
+Units at this edge are in the key names (``_mm``, ``_deg``, ``_s``); the properties
+without a unit suffix give SI values for the code inside. Every problem is a
+:class:`ConfigError` whose message names the offending key, so the CLI can print
+one line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field, fields, is_dataclass
+from pathlib import Path
+from typing import Any, get_type_hints
+
+from ballplate.core.errors import ConfigError
+
+G = 9.81  # m/s^2, the value the paper's sketch uses (InverseKinematics.cpp GRAVITY)
+MIN_TILT_DEG = 0.1  # below this no controller has authority over rolling resistance (0.11 deg)
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    """The 3-RPS mechanism, as ``Plant(b, p, f, s)`` and the constants of the sketch."""
+
+    base_radius_mm: float = 125.0  # b: base centre to each motor joint
+    platform_radius_mm: float = 125.0  # p: plate centre to each spherical joint
+    rod_mm: float = 100.0  # f: link #1, crank tip to spherical joint
+    crank_mm: float = 60.0  # s: link #2, the motor arm
+    height_offset_mm: float = 77.69  # HEIGHT_OFFSET: added to the commanded height
+    home_height_mm: float = 37.75  # moveTo(37.75, ...) in the sketch
+    motor_origin_deg: float = -2.24  # angleOrigin: motor angle at step 0
+    plate_radius_mm: float = 228.6  # 1.5 ft diameter plate (paper, section II)
+    plate_thickness_mm: float = 0.0  # joint plane to top surface
+
+    @property
+    def home_height(self) -> float:
+        return self.home_height_mm / 1000.0
+
+    @property
+    def plate_radius(self) -> float:
+        return self.plate_radius_mm / 1000.0
+
+
+@dataclass(frozen=True)
+class StepperConfig:
+    """Drive train and the limits the firmware enforces."""
+
+    microsteps_per_rev: int = 3200
+    gear_ratio: float = 5.18
+    max_speed_steps_s: float = 6000.0
+    max_accel_steps_s2: float = 30000.0
+    min_angle_deg: float = -40.0  # travel limits in motor-angle degrees (theta, not steps)
+    max_angle_deg: float = 80.0
+
+    @property
+    def steps_per_deg(self) -> float:
+        return self.microsteps_per_rev / 360.0 * self.gear_ratio
+
+
+@dataclass(frozen=True)
+class BallConfig:
+    diameter_mm: float = 40.0
+    hollow: bool = False  # thin shell (ping-pong) vs solid: changes 5/7 to 3/5
+    rolling_resistance: float = 0.002  # dimensionless coefficient (force / normal force)
+
+    @property
+    def radius(self) -> float:
+        return self.diameter_mm / 2000.0
+
+    @property
+    def inertia_factor(self) -> float:
+        """I / (m r^2): 2/5 for a solid sphere, 2/3 for a thin shell."""
+        return 2.0 / 3.0 if self.hollow else 2.0 / 5.0
+
+    @property
+    def accel_gain(self) -> float:
+        """Acceleration per g*sin(tilt): 5/7 (solid) or 3/5 (hollow)."""
+        return 1.0 / (1.0 + self.inertia_factor)
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """The camera above the plate. Defaults: a Pixy2 at 460 mm, 316x208 px, 60 fps.
+
+    ``yaw_deg`` rotates the image axes about the vertical. At 0 the image ``v``
+    (down) axis runs along plate +x (toward leg A) and ``u`` (right) along plate
+    +y, which is the axis swap the paper's sketch hard-codes (ball x = m_y).
+    """
+
+    kind: str = "pixy2"
+    width_px: int = 316
+    height_px: int = 208
+    fps: float = 60.0
+    height_mm: float = 460.0  # lens above the plate top surface at the home pose
+    hfov_deg: float = 60.0
+    offset_x_mm: float = 0.0  # lens position over the plate, base frame
+    offset_y_mm: float = 0.0
+    yaw_deg: float = 0.0
+    latency_frames: float = 1.0
+    noise_px: float = 0.4  # std of the centroid noise before rounding
+    dropout_rate: float = 0.0
+    false_blob_rate: float = 0.0
+
+    @property
+    def frame_period(self) -> float:
+        return 1.0 / self.fps
+
+    @property
+    def focal_px(self) -> float:
+        return (self.width_px / 2.0) / math.tan(math.radians(self.hfov_deg) / 2.0)
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """The host loop and its safety stage."""
+
+    period_s: float = 0.0  # 0 = one control update per camera frame
+    max_tilt_deg: float = 10.0
+    max_tilt_rate_deg_s: float = 400.0
+
+    def period(self, camera: CameraConfig) -> float:
+        return self.period_s if self.period_s > 0 else camera.frame_period
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    name: str = "lqr-rg"
+    params: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    name: str = "default"
+    geometry: GeometryConfig = field(default_factory=GeometryConfig)
+    stepper: StepperConfig = field(default_factory=StepperConfig)
+    ball: BallConfig = field(default_factory=BallConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+
+    @property
+    def control_period(self) -> float:
+        return self.loop.period(self.camera)
+
+    def replace(self, **sections: Any) -> "RigConfig":
+        return dataclasses.replace(self, **sections)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    def to_toml(self) -> str:
+        return dict_to_toml(self.to_dict())
+
+
+# The sketch's own differences from our default: AccelStepper speed capped at
+# 5000 steps/s with acceleration 0.7 x speed, and its 20 ms PID sample time.
+PROFILES: dict[str, dict] = {
+    "default": {},
+    "paper": {
+        "stepper": {"max_speed_steps_s": 5000.0, "max_accel_steps_s2": 3500.0},
+        "loop": {"period_s": 0.020},
+        "controller": {"name": "pid-paper"},
+    },
+}
+
+
+def _check_value(key: str, value: Any, typ: Any) -> Any:
+    if typ is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: must be finite, got {value!r}")
+        return float(value)
+    if typ is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        return value
+    if typ is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if typ is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    if typ is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{key}: expected a table, got {value!r}")
+        return dict(value)
+    raise ConfigError(f"{key}: unsupported type")  # pragma: no cover
+
+
+def _merge_section(prefix: str, current: Any, update: dict) -> Any:
+    if not isinstance(update, dict):
+        raise ConfigError(f"{prefix}: expected a table, got {update!r}")
+    hints = get_type_hints(type(current))
+    names = {f.name for f in fields(current)}
+    changes = {}
+    for key, value in update.items():
+        full = f"{prefix}.{key}" if prefix else key
+        if key not in names:
+            raise ConfigError(f"unknown key '{full}'")
+        typ = hints[key]
+        sub = getattr(current, key)
+        if is_dataclass(sub):
+            changes[key] = _merge_section(full, sub, value)
+        else:
+            changes[key] = _check_value(full, value, typ)
+    return dataclasses.replace(current, **changes)
+
+
+def _validate(cfg: RigConfig) -> RigConfig:
+    g, st, b, c, lp = cfg.geometry, cfg.stepper, cfg.ball, cfg.camera, cfg.loop
+    positive = {
+        "geometry.base_radius_mm": g.base_radius_mm,
+        "geometry.platform_radius_mm": g.platform_radius_mm,
+        "geometry.rod_mm": g.rod_mm,
+        "geometry.crank_mm": g.crank_mm,
+        "geometry.plate_radius_mm": g.plate_radius_mm,
+        "stepper.microsteps_per_rev": st.microsteps_per_rev,
+        "stepper.gear_ratio": st.gear_ratio,
+        "stepper.max_speed_steps_s": st.max_speed_steps_s,
+        "stepper.max_accel_steps_s2": st.max_accel_steps_s2,
+        "ball.diameter_mm": b.diameter_mm,
+        "camera.width_px": c.width_px,
+        "camera.height_px": c.height_px,
+        "camera.fps": c.fps,
+        "camera.height_mm": c.height_mm,
+        "loop.max_tilt_deg": lp.max_tilt_deg,
+        "loop.max_tilt_rate_deg_s": lp.max_tilt_rate_deg_s,
+    }
+    for key, value in positive.items():
+        if not value > 0:
+            raise ConfigError(f"{key}: must be positive, got {value}")
+    nonneg = {
+        "geometry.plate_thickness_mm": g.plate_thickness_mm,
+        "ball.rolling_resistance": b.rolling_resistance,
+        "camera.latency_frames": c.latency_frames,
+        "camera.noise_px": c.noise_px,
+        "loop.period_s": lp.period_s,
+    }
+    for key, value in nonneg.items():
+        if value < 0:
+            raise ConfigError(f"{key}: must not be negative, got {value}")
+    for key, value in {"camera.dropout_rate": c.dropout_rate,
+                       "camera.false_blob_rate": c.false_blob_rate}.items():
+        if not 0.0 <= value < 1.0:
+            raise ConfigError(f"{key}: must be in [0, 1), got {value}")
+    if not 0 < c.hfov_deg < 170:
+        raise ConfigError(f"camera.hfov_deg: must be in (0, 170), got {c.hfov_deg}")
+    if c.kind not in ("pixy2", "opencv"):
+        raise ConfigError(f"camera.kind: expected 'pixy2' or 'opencv', got {c.kind!r}")
+    if not MIN_TILT_DEG <= lp.max_tilt_deg < 45:
+        raise ConfigError(f"loop.max_tilt_deg: must be in [{MIN_TILT_DEG:g}, 45), got {lp.max_tilt_deg}")
+    if st.min_angle_deg >= st.max_angle_deg:
+        raise ConfigError("stepper.min_angle_deg: must be below stepper.max_angle_deg")
+    # The crank and rod must close the loop at the home pose: |f - s| < L < f + s.
+    length = math.hypot(g.platform_radius_mm - g.base_radius_mm,
+                        g.home_height_mm + g.height_offset_mm)
+    if not abs(g.rod_mm - g.crank_mm) < length < g.rod_mm + g.crank_mm:
+        raise ConfigError(
+            f"geometry.home_height_mm: home pose unreachable (leg {length:.2f} mm, "
+            f"crank {g.crank_mm} + rod {g.rod_mm} mm)")
+    if c.height_mm <= b.diameter_mm:
+        raise ConfigError("camera.height_mm: camera must be above the ball")
+    if b.diameter_mm / 2 >= g.plate_radius_mm:
+        raise ConfigError("ball.diameter_mm: ball larger than the plate")
+    # Whether the home pose also respects the motors' travel limits needs the inverse
+    # kinematics, one layer up: ballplate.geometry.kinematics.Kinematics checks it
+    # when it is built, and ballplate.app.load_rig (what every command calls) builds one.
+    return cfg
+
+
+def from_dict(data: dict, base: RigConfig | None = None, name: str | None = None) -> RigConfig:
+    """Overlay a nested dict (a parsed TOML file or a profile) on ``base`` and validate."""
+    cfg = base or RigConfig()
+    data = dict(data)
+    rig_name = data.pop("name", name or cfg.name)
+    if not isinstance(rig_name, str):
+        raise ConfigError(f"name: expected a string, got {rig_name!r}")
+    cfg = _merge_section("", cfg, data)
+    return _validate(dataclasses.replace(cfg, name=rig_name))
+
+
+def load_rig(spec: str | Path | None = None) -> RigConfig:
+    """Load ``default``, ``paper`` or a TOML file (which may set ``profile = "paper"``)."""
+    if spec is None or str(spec) == "default":
+        return from_dict({}, name="default")
+    spec_str = str(spec)
+    if spec_str in PROFILES:
+        return from_dict(PROFILES[spec_str], name=spec_str)
+    path = Path(spec_str)
+    if not path.exists():
+        raise ConfigError(
+            f"--rig {spec_str}: no such file or profile (profiles: {', '.join(PROFILES)})")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    profile = data.pop("profile", "default")
+    if profile not in PROFILES:
+        raise ConfigError(f"profile: unknown profile {profile!r} (known: {', '.join(PROFILES)})")
+    base = from_dict(PROFILES[profile], name=profile)
+    try:
+        return from_dict(data, base=base, name=path.stem)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        escaped = value.replace("\\", "\\\\").replace('"', '\\"')
+        return f'"{escaped}"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def dict_to_toml(data: dict, prefix: str = "") -> str:
+    """A small TOML writer for nested dicts of scalars and lists (enough for our files)."""
+    lines: list[str] = []
+    tables: list[tuple[str, dict]] = []
+    for key, value in data.items():
+        if isinstance(value, dict):
+            tables.append((key, value))
+        elif value is not None:
+            lines.append(f"{key} = {_toml_value(value)}")
+    out = "\n".join(lines)
+    for key, value in tables:
+        name = f"{prefix}.{key}" if prefix else key
+        body = dict_to_toml(value, name)
+        out += ("\n\n" if out else "") + f"[{name}]" + ("\n" + body if body else "")
+    return out.replace("\n\n\n", "\n\n")

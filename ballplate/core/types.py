@@ -1,0 +1,102 @@
+"""The pipeline's vocabulary: what a source saw, where the ball is, where it should be, the tilt.
+
+Every layer speaks these types and none of them imports anything of ours, so
+perception, control and the loop can all use them without importing each
+other. A Pixy2 colour-connected-components block and the OpenCV tracker's
+detection share :class:`Block`, so nothing downstream cares where a ball came
+from. Pixel coordinates follow the image convention: u right, v down, origin at
+the top-left pixel's centre. Plate quantities are SI (m, m/s, rad).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Block:
+    """One colour-connected component, as the Pixy2 reports it (pixels)."""
+
+    signature: int
+    x: float  # centroid u
+    y: float  # centroid v
+    width: float
+    height: float
+    angle: float = 0.0  # colour-code angle, deg (0 for plain signatures)
+    index: int = 0  # tracking index
+    age: int = 0  # frames this block has been tracked
+
+    @property
+    def area(self) -> float:
+        return self.width * self.height
+
+    def to_dict(self) -> dict:
+        return {"sig": self.signature, "x": self.x, "y": self.y, "w": self.width,
+                "h": self.height, "angle": self.angle, "index": self.index, "age": self.age}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Block":
+        return cls(int(d["sig"]), float(d["x"]), float(d["y"]), float(d["w"]), float(d["h"]),
+                   float(d.get("angle", 0.0)), int(d.get("index", 0)), int(d.get("age", 0)))
+
+
+@dataclass(frozen=True)
+class TiltCommand:
+    """Plate tilt to command (rad): roll about plate x, pitch about plate y."""
+
+    roll: float
+    pitch: float
+
+
+@dataclass
+class Observation:
+    """What a source saw at one frame.
+
+    ``t`` is the capture time (s) on the source's clock; ``pixel`` is the
+    selected ball centre (u, v) or None when no ball was seen (an observation
+    with no ball, not an error). ``frame`` is the image when the source has
+    one, ``truth`` the simulator's ground truth when there is one. A replayed
+    recording also carries the tilt that was commanded when the frame was taken
+    (``commanded``) and the image file's bytes (``encoded``: bytes, suffix).
+    """
+
+    t: float
+    frame_index: int
+    pixel: tuple[float, float] | None
+    blocks: list[Block] = field(default_factory=list)
+    frame: Any = None
+    truth: dict | None = None
+    received_t: float | None = None  # when the host got it (latency bookkeeping)
+    commanded: TiltCommand | None = None
+    encoded: tuple[bytes, str] | None = None
+
+    @property
+    def detected(self) -> bool:
+        return self.pixel is not None
+
+
+@dataclass(frozen=True)
+class BallState:
+    """Estimated ball state in the plate frame (m, m/s)."""
+
+    x: float
+    y: float
+    vx: float = 0.0
+    vy: float = 0.0
+    valid: bool = True  # False while the ball has never been seen
+    # the acceleration the commanded tilt does not explain (a plate that is not level), m/s^2
+    ax_bias: float = 0.0
+    ay_bias: float = 0.0
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Where the ball should be now (plate frame, m), with feed-forward terms."""
+
+    x: float = 0.0
+    y: float = 0.0
+    vx: float = 0.0
+    vy: float = 0.0
+    ax: float = 0.0
+    ay: float = 0.0

@@ -1,0 +1,110 @@
+"""Scalar projection of the ball through a pinhole camera, for the sensor's per-frame path.
+
+The same geometry as :func:`ballplate.geometry.camera.plate_to_pixel` (and tested
+against it), unrolled into plain floats because a numpy call per frame would
+cost more than the physics of that frame.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ballplate.geometry.camera import PinholeCamera, silhouette_axes, silhouette_scale
+from ballplate.core.config import RigConfig
+from ballplate.geometry.silhouette import silhouette_centre
+
+
+class BallProjector:
+    """Plate-frame ball centre at a plate pose -> distorted pixel and apparent diameter."""
+
+    def __init__(self, camera: PinholeCamera, rig: RigConfig):
+        self.camera = camera
+        K = camera.K
+        self.fx, self.skew, self.cx = float(K[0, 0]), float(K[0, 1]), float(K[0, 2])
+        self.fy, self.cy = float(K[1, 1]), float(K[1, 2])
+        d = [float(v) for v in list(camera.dist) + [0.0] * 5][:5]
+        self.k1, self.k2, self.p1, self.p2, self.k3 = d
+        self.distorted = any(d)
+        self.R = [float(v) for v in camera.R_bc.ravel()]  # camera -> base, row-major
+        self.c = [float(v) for v in camera.c_b]
+        self.offset = rig.geometry.height_offset_mm / 1000.0
+        self.thickness = rig.geometry.plate_thickness_mm / 1000.0
+
+    def _camera_point(self, x: float, y: float, lift: float, height: float, roll: float,
+                      pitch: float) -> tuple[float, float, float]:
+        """The plate-frame point (x, y, lift above the surface) in the camera frame."""
+        ca, sa = math.cos(roll), math.sin(roll)
+        cb, sb = math.cos(pitch), math.sin(pitch)
+        z = lift + self.thickness
+        # base = R(roll, pitch) @ (x, y, z) + (0, 0, height + offset)
+        bx = cb * x + sa * sb * y + sb * ca * z
+        by = ca * y - sa * z
+        bz = -sb * x + cb * sa * y + ca * cb * z + height + self.offset
+        dx, dy, dz = bx - self.c[0], by - self.c[1], bz - self.c[2]
+        R = self.R
+        return (R[0] * dx + R[3] * dy + R[6] * dz, R[1] * dx + R[4] * dy + R[7] * dz,
+                R[2] * dx + R[5] * dy + R[8] * dz)
+
+    def _pixel(self, xn: float, yn: float) -> tuple[float, float]:
+        """Normalised image coordinates through the lens and the intrinsics."""
+        if self.distorted:
+            r2 = xn * xn + yn * yn
+            radial = 1.0 + self.k1 * r2 + self.k2 * r2 * r2 + self.k3 * r2 * r2 * r2
+            xd = xn * radial + 2.0 * self.p1 * xn * yn + self.p2 * (r2 + 2.0 * xn * xn)
+            yd = yn * radial + self.p1 * (r2 + 2.0 * yn * yn) + 2.0 * self.p2 * xn * yn
+        else:
+            xd, yd = xn, yn
+        return self.fx * xd + self.skew * yd + self.cx, self.fy * yd + self.cy
+
+    def project(self, x: float, y: float, lift: float, height: float, roll: float,
+                pitch: float, radius: float = 0.0):
+        """(u, v, diameter_u, diameter_v) in pixels, or None if behind the camera.
+
+        (u, v) is the projection of the point; the diameters are a sphere's
+        (radius in m) at its depth, as seen at the image centre.
+        """
+        xc, yc, zc = self._camera_point(x, y, lift, height, roll, pitch)
+        if zc <= 0.0:
+            return None
+        u, v = self._pixel(xc / zc, yc / zc)
+        dist = math.sqrt(xc * xc + yc * yc + zc * zc)
+        # a sphere's silhouette subtends 2 asin(r / dist); at the image centre that is f * tan
+        half = math.tan(math.asin(min(radius / dist, 1.0))) if radius > 0.0 else 0.0
+        return u, v, 2.0 * self.fx * half, 2.0 * self.fy * half
+
+    def silhouette(self, x: float, y: float, radius: float, height: float, roll: float,
+                   pitch: float):
+        """What a blob detector sees of a ball resting on the plate at (x, y).
+
+        Returns (u, v, su, sv, width, height) in pixels, or None behind the camera:
+        the projected centre, the centre of the ball's image (the ellipse of a
+        sphere seen off-axis, up to ~0.3 px outward here) and that ellipse's
+        bounding box. Closed form for an undistorted camera; through
+        ``vision.perspective.silhouette_centre`` (the traced outline) otherwise.
+        """
+        xc, yc, zc = self._camera_point(x, y, radius, height, roll, pitch)
+        if zc <= 0.0:
+            return None
+        xn, yn = xc / zc, yc / zc
+        u, v = self._pixel(xn, yn)
+        dist = math.sqrt(xc * xc + yc * yc + zc * zc)
+        cos_t, sin_a = zc / dist, min(radius / dist, 0.999999)
+        if sin_a >= cos_t:
+            return None  # the sphere reaches behind the image plane's horizon
+        if self.distorted:
+            su, sv = self._traced(xc, yc, zc, radius)
+        else:
+            k = silhouette_scale(cos_t, sin_a)
+            su, sv = self._pixel(xn * k, yn * k)
+        radial, tangential = silhouette_axes(cos_t, sin_a)
+        rho = math.hypot(xn, yn)
+        cphi, sphi = (xn / rho, yn / rho) if rho > 0.0 else (1.0, 0.0)
+        half_x = math.hypot(radial * cphi, tangential * sphi)
+        half_y = math.hypot(radial * sphi, tangential * cphi)
+        return u, v, su, sv, 2.0 * self.fx * half_x, 2.0 * self.fy * half_y
+
+    def _traced(self, xc: float, yc: float, zc: float, radius: float) -> tuple[float, float]:
+        centre_b = self.camera.R_bc @ np.array([xc, yc, zc]) + self.camera.c_b
+        return silhouette_centre(self.camera, centre_b, radius)

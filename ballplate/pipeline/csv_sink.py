@@ -1,0 +1,52 @@
+"""``track --out FILE.csv``: the per-frame table, complete or absent.
+
+Columns ``frame,t_s,detected,u_px,v_px,x_mm,y_mm``. The table goes to a
+temporary file beside the target and is renamed into place when the run ends
+(also after Ctrl-C, which ends a live run on purpose); a run that never started
+leaves nothing.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+
+from ballplate.core.files import atomic_file
+from ballplate.core.types import Observation
+from ballplate.pipeline.records import FrameRecord, RunResult, StopReason
+from ballplate.pipeline.sinks import Sink
+
+CSV_COLUMNS = ["frame", "t_s", "detected", "u_px", "v_px", "x_mm", "y_mm"]
+
+
+def _fmt(v: float | None, digits: int) -> str:
+    return "" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
+
+
+class CsvSink(Sink):
+    """Writes one CSV row per frame."""
+
+    def __init__(self, path: str):
+        self.path = path
+        self._ctx = atomic_file(path, "w", newline="")
+        self.fh = self._ctx.__enter__()
+        self.writer = csv.writer(self.fh)
+        self.writer.writerow(CSV_COLUMNS)
+
+    def frame(self, rec: FrameRecord, obs: Observation) -> None:
+        scale = 1000.0 if rec.measured else math.nan
+        self.writer.writerow([rec.frame, f"{rec.t:.6f}", int(rec.seen), _fmt(rec.u, 3), _fmt(rec.v, 3),
+                              _fmt(rec.x_meas * scale, 3), _fmt(rec.y_meas * scale, 3)])
+
+    def end(self, result: RunResult) -> None:
+        if result.stop.reason is StopReason.ERROR:  # a run that failed leaves no table
+            self.abort()
+            return
+        self._ctx.__exit__(None, None, None)
+
+    def abort(self) -> None:
+        err = RuntimeError("aborted")
+        try:
+            self._ctx.__exit__(RuntimeError, err, None)
+        except RuntimeError:
+            pass

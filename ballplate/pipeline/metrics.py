@@ -1,0 +1,96 @@
+"""Run metrics, defined once (the README quotes these definitions).
+
+* ``settling_time_s``: the first time after which the distance to the setpoint
+  stays within 2% of the initial error (at least 2 mm) until the end of the
+  run; null if it never does, and null under a moving reference.
+* ``overshoot_pct``: the largest excursion past the setpoint along the initial
+  error direction, as a percentage of the initial error (0 if none; null under
+  a moving reference).
+* ``rms_error_mm``: RMS distance between the ball and the reference over the
+  run (from ``rms_from_s`` on, when given).
+* ``max_tilt_deg``: the largest commanded tilt magnitude.
+* ``ball_lost``: the ball left the plate.
+
+The ball position is the simulator's truth at the moment each command is
+sent (when the reference is evaluated) when there is one, else the estimate.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+SETTLE_FRACTION = 0.02
+SETTLE_MIN_BAND_M = 0.002
+
+
+def _ball_xy(r) -> tuple[float, float]:
+    """The ball at a frame: the truth when the run has one (m or mm), else the estimate."""
+    t = r.truth
+    if t:
+        if "x_now" in t:  # the simulator's truth at the command time, when the reference is taken
+            return t["x_now"], t["y_now"]
+        if t.get("x") is not None and t.get("y") is not None:
+            return t["x"], t["y"]
+        if t.get("x_mm") is not None and t.get("y_mm") is not None:  # a rendered frame's truth
+            return t["x_mm"] / 1000.0, t["y_mm"] / 1000.0
+    return r.est.x, r.est.y
+
+
+def _positions(records) -> tuple[np.ndarray, np.ndarray]:
+    xy = np.array([_ball_xy(r) for r in records], float)
+    ref = np.array([(r.ref.x, r.ref.y) for r in records])
+    return xy, ref
+
+
+def settling_time(t: np.ndarray, dist: np.ndarray, initial: float) -> float | None:
+    band = max(SETTLE_FRACTION * initial, SETTLE_MIN_BAND_M)
+    outside = np.flatnonzero(dist > band)
+    if outside.size == 0:
+        return float(t[0])
+    last = outside[-1]
+    if last == len(t) - 1:
+        return None
+    return float(t[last + 1])
+
+
+def compute_metrics(records, ball_lost: bool = False, rms_from_s: float = 0.0,
+                    setpoint: tuple[float, float] | None = None) -> dict:
+    if not records:
+        return {"settling_time_s": None, "overshoot_pct": None, "rms_error_mm": None,
+                "max_tilt_deg": None, "ball_lost": ball_lost, "frames": 0, "duration_s": 0.0,
+                "detection_rate": None}
+    t = np.array([r.t_cmd for r in records])
+    xy, ref = _positions(records)
+    sp = np.asarray(setpoint, float) if setpoint is not None else ref[-1]
+    e0 = xy[0] - sp
+    initial = float(np.hypot(*e0))
+    dist_sp = np.hypot(*(xy - sp).T)
+    # settling and overshoot describe a move to one fixed setpoint; under a moving
+    # reference (a circle, a figure-8) they mean nothing and are null
+    fixed = setpoint is not None or bool(np.all(np.abs(ref - ref[-1]) < 1e-9))
+    settle = settling_time(t, dist_sp, initial) if initial > 0 and fixed else None
+    if not fixed:
+        overshoot = None
+    elif initial > 1e-9:
+        along = (xy - sp) @ (e0 / initial)
+        overshoot = max(0.0, float(-along.min())) / initial * 100.0
+    else:
+        overshoot = 0.0
+    mask = t >= rms_from_s
+    err = np.hypot(*(xy - ref).T)[mask]
+    tilt = np.array([math.hypot(r.tilt.roll, r.tilt.pitch) for r in records])
+    finite = np.isfinite(xy).all(axis=1)
+    return {
+        "settling_time_s": settle,
+        "overshoot_pct": round(overshoot, 4) if overshoot is not None else None,
+        "rms_error_mm": float(np.sqrt(np.mean(err[np.isfinite(err)] ** 2)) * 1000.0) if err.size else None,
+        "max_tilt_deg": float(np.degrees(tilt.max())),
+        "ball_lost": bool(ball_lost or not finite.all()),
+        "frames": len(records),
+        "duration_s": float(t[-1]),
+        "detection_rate": float(np.mean([r.measured for r in records])),
+        "initial_error_mm": initial * 1000.0,
+        "reference": "fixed" if fixed else "moving",
+    }

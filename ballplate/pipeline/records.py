@@ -1,0 +1,140 @@
+"""What a run produces: one record per frame, and the result with why it ended.
+
+Why the run stopped is a field (:class:`Stop`), never a phrase to search a
+message for: the metrics, the exit code and the closing line of every command
+read ``result.stop.reason``.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from ballplate.core.types import BallState, Reference, TiltCommand
+
+
+class StopReason(str, enum.Enum):
+    """Why a run ended. The first two are a run that did what it was asked."""
+
+    DURATION = "duration"  # the requested time has passed
+    SOURCE_ENDED = "source ended"  # a replay, video or bounded source has no more frames
+    BALL_LOST = "ball lost"  # the ball left the plate
+    FAULT = "fault"  # the controller raised or returned an invalid command; the plate was levelled
+    RIG_STOPPED = "rig stopped"  # the firmware stopped the run (watchdog HOLD, ESTOP, FAULT)
+    ERROR = "error"  # a device or file failed under the run
+    INTERRUPTED = "interrupted"  # Ctrl-C
+
+
+@dataclass(frozen=True)
+class Stop:
+    """A reason and, when the run ended early, the line that says why."""
+
+    reason: StopReason
+    message: str | None = None
+
+    @property
+    def completed(self) -> bool:
+        return self.reason in (StopReason.DURATION, StopReason.SOURCE_ENDED)
+
+
+@dataclass
+class FrameRecord:
+    """Everything one frame produced, for metrics, datasets and Rerun.
+
+    ``seen``: the locate stage found a ball; ``measured``: it also mapped to a
+    finite plate position (what the estimator was given). In a run without a
+    controller (``track``) ``ref``, ``tilt`` and ``steps`` are None, and ``tilt``
+    is the recorded commanded tilt when the source had one.
+    """
+
+    frame: int
+    t: float  # capture time of the observation
+    t_cmd: float  # when the command was computed and sent (the receive time)
+    seen: bool
+    measured: bool
+    u: float
+    v: float
+    x_meas: float
+    y_meas: float
+    est: BallState | None
+    ref: Reference | None
+    tilt: TiltCommand | None
+    steps: tuple[int, int, int] | None
+    limited: bool = False
+    updated: bool = False  # the controller ran on this frame (it may run slower than the camera)
+    truth: dict | None = None
+    cost_s: float = 0.0  # estimator + controller time on this frame (not safety, IK, actuator)
+    step_s: float = 0.0  # the whole step: locate, mapping, estimator, controller, safety, IK, actuator
+
+
+@dataclass
+class RunResult:
+    """A finished run: its records, its metrics, and why it stopped.
+
+    Attributes
+    ----------
+    records : list of FrameRecord
+        One per frame, in order.
+    metrics : dict
+        The run metrics (:func:`ballplate.pipeline.metrics.compute_metrics`) when
+        a controller ran; empty for a tracking run.
+    stop : Stop
+        Why it ended.
+    counters : dict
+        What the pipeline counted on the way (frames skipped by a slow sink, ...).
+    """
+
+    records: list[FrameRecord]
+    metrics: dict
+    stop: Stop
+    counters: dict = field(default_factory=dict)
+
+    @property
+    def message(self) -> str | None:
+        """Why the run ended early, or None when it ran its course."""
+        return None if self.stop.completed else self.stop.message
+
+    @property
+    def ok(self) -> bool:
+        """True when the run did what it was asked (the ball may still have been lost)."""
+        return self.stop.reason not in (StopReason.FAULT, StopReason.RIG_STOPPED, StopReason.ERROR)
+
+    @property
+    def ball_lost(self) -> bool:
+        return self.stop.reason is StopReason.BALL_LOST or bool(self.metrics.get("ball_lost"))
+
+    @property
+    def interrupted(self) -> bool:
+        return self.stop.reason is StopReason.INTERRUPTED
+
+    def array(self, name: str) -> np.ndarray:
+        """A column over all frames, e.g. ``array('truth_x')`` or ``array('roll')``."""
+        nan = math.nan
+        getters: dict[str, Callable[[FrameRecord], float]] = {
+            "t": lambda r: r.t_cmd,
+            "x": lambda r: r.est.x if r.est else nan, "y": lambda r: r.est.y if r.est else nan,
+            "vx": lambda r: r.est.vx if r.est else nan, "vy": lambda r: r.est.vy if r.est else nan,
+            "ref_x": lambda r: r.ref.x if r.ref else nan, "ref_y": lambda r: r.ref.y if r.ref else nan,
+            "roll": lambda r: r.tilt.roll if r.tilt else nan,
+            "pitch": lambda r: r.tilt.pitch if r.tilt else nan,
+            "x_meas": lambda r: r.x_meas, "y_meas": lambda r: r.y_meas,
+            "truth_x": lambda r: r.truth["x"] if r.truth else nan,
+            "truth_y": lambda r: r.truth["y"] if r.truth else nan,
+            "cost": lambda r: r.cost_s,
+            "step": lambda r: r.step_s,
+        }
+        return np.array([getters[name](r) for r in self.records])
+
+
+def exit_code(stop: Stop) -> int:
+    """The exit code of every run command: 0 done, 1 the run failed, 130 interrupted.
+
+    (2, bad input, never reaches a run: it is raised before one starts.)
+    """
+    if stop.reason is StopReason.INTERRUPTED:
+        return 130
+    return 0 if stop.completed else 1
