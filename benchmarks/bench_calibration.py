@@ -20,13 +20,13 @@ sys.path.insert(0, str(ROOT))
 
 from ballplate.calibration.boards import BoardSpec  # noqa: E402
 from ballplate.calibration.calibfile import load_calibration  # noqa: E402
-from ballplate.geometry.mapping import CameraMapper, PaperLinearMapper  # noqa: E402
 from ballplate.calibration.mapping_eval import AffineMapper, format_table, mapping_errors  # noqa: E402
 from ballplate.calibration.render import board1_camera  # noqa: E402
 from ballplate.calibration.run import run_board  # noqa: E402
 from ballplate.calibration.views import open_views  # noqa: E402
-from ballplate.geometry.camera import PinholeCamera  # noqa: E402
 from ballplate.core.config import RigConfig  # noqa: E402
+from ballplate.geometry.camera import PinholeCamera  # noqa: E402
+from ballplate.geometry.mapping import CameraMapper, PaperLinearMapper  # noqa: E402
 
 
 class HomePoseOnly:

@@ -22,9 +22,10 @@ import time
 import numpy as np
 
 from ballplate.core.config import RigConfig
+from ballplate.geometry.fastkin import FastKinematics
 from ballplate.geometry.kinematics import Kinematics
 from ballplate.sim import SimPixy2, SimRig
-from ballplate.geometry.fastkin import FastKinematics
+from ballplate.vision.locate import BallLocator
 
 
 def closed_loop(rig: RigConfig, seconds: float, randomize: bool = False):
@@ -32,6 +33,8 @@ def closed_loop(rig: RigConfig, seconds: float, randomize: bool = False):
     kin = Kinematics(rig)
     sim = SimRig(rig, seed=3, start_xy=(0.10, -0.05), randomize=randomize)
     cam = SimPixy2(sim, seed=4)
+    fk = FastKinematics(kin)
+    locator = BallLocator()
     m_per_px = 0.44 / rig.camera.focal_px
     home = kin.home_height
     spd = rig.stepper.steps_per_deg
@@ -44,6 +47,7 @@ def closed_loop(rig: RigConfig, seconds: float, randomize: bool = False):
         t0 = time.process_time()
         obs = cam.read()
         t_sim += time.process_time() - t0
+        locator.locate(obs)
         if obs.pixel is not None:
             x = (obs.pixel[1] - 104.0) * m_per_px
             y = (obs.pixel[0] - 158.0) * m_per_px
@@ -51,8 +55,8 @@ def closed_loop(rig: RigConfig, seconds: float, randomize: bool = False):
             prev = (x, y)
             pitch = max(-0.1, min(0.1, -(0.6 * x + 0.35 * vx)))
             roll = max(-0.1, min(0.1, (0.6 * y + 0.35 * vy)))
-        angles = kin.motor_angles_fast(home, roll if obs.pixel is not None else 0.0,
-                                       pitch if obs.pixel is not None else 0.0)
+        angles = fk.ik_jac(home, roll if obs.pixel is not None else 0.0,
+                           pitch if obs.pixel is not None else 0.0)[0]
         steps = [int(math.floor((origin - math.degrees(a)) * spd + 0.5)) for a in angles]
         t0 = time.process_time()
         sim.set_step_targets(steps)
@@ -116,7 +120,7 @@ def main() -> None:
     rl, pl = roll.tolist(), pitch.tolist()
     t0 = time.process_time()
     for a, b in zip(rl, pl):
-        kin.motor_angles_fast(kin.home_height, a, b)
+        fk.ik_jac(kin.home_height, a, b)
     t_scalar = (time.process_time() - t0) / N
     t0 = time.process_time()
     for a, b in zip(rl[:2000], pl[:2000]):
@@ -129,25 +133,20 @@ def main() -> None:
     for i in range(500):
         kin.solve_batch(h[i:i + 1], roll[i:i + 1], pitch[i:i + 1])
     t_batch1 = (time.process_time() - t0) / 500
-    t0 = time.process_time()
-    for a, b in zip(rl, pl):
-        fk.ik_jac(kin.home_height, a, b)
-    t_ikjac = (time.process_time() - t0) / N
-    print(f"scalar motor_angles_fast     {t_scalar * 1e6:8.2f} us/pose")
+    print(f"scalar IK (fastkin, + Jacobian) {t_scalar * 1e6:5.2f} us/pose")
     print(f"full Kinematics.solve        {t_solve * 1e6:8.2f} us/pose")
     print(f"solve_batch, N={N}       {t_batch * 1e6:8.3f} us/pose  "
           f"({t_scalar / t_batch:5.1f}x faster than scalar)")
     print(f"solve_batch, N=1             {t_batch1 * 1e6:8.2f} us/pose")
-    print(f"sim IK + analytic Jacobian   {t_ikjac * 1e6:8.2f} us/pose")
 
     print("\n== forward kinematics per pose ==")
-    angles = [kin.motor_angles_fast(kin.home_height, a, b) for a, b in zip(rl[:500], pl[:500])]
+    angles = [fk.ik_jac(kin.home_height, a, b)[0] for a, b in zip(rl[:500], pl[:500])]
     t0 = time.process_time()
     for th in angles:
         kin.forward(th)
     t_np = (time.process_time() - t0) / len(angles)
     # warm start as in the simulator: neighbouring poses 1 ms of full-speed motion apart
-    path = [kin.motor_angles_fast(kin.home_height, 0.05 * math.sin(i / 300), 0.05 * math.cos(i / 300))
+    path = [fk.ik_jac(kin.home_height, 0.05 * math.sin(i / 300), 0.05 * math.cos(i / 300))[0]
             for i in range(2000)]
     q, inv = fk.forward(path[0], (kin.home_height, 0.0, 0.0))
     prev = path[0]

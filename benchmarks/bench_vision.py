@@ -137,13 +137,14 @@ def tracker_rate(frames, use_window: bool, min_time: float):
 
 def replay_speed(tmp: Path, quick: bool):
     """Replay run1 (frames) and a block copy of it with Rerun logging to a file."""
-    from ballplate.core.config import load_rig
-    from ballplate.sources.dataset_format import DatasetWriter
-    from ballplate.sources.dataset import DatasetSource
-    from ballplate.pipeline.track_rerun_sink import TrackRerunLog
     from ballplate.app.track_run import TrackRun
-    from ballplate.vision.tracker import BallTracker
+
+    from ballplate.core.config import load_rig
     from ballplate.geometry.mapping import PaperLinearMapper
+    from ballplate.pipeline.track_rerun_sink import TrackRerunLog
+    from ballplate.sources.dataset import DatasetSource
+    from ballplate.sources.dataset_format import DatasetWriter
+    from ballplate.vision.tracker import BallTracker
 
     rig = load_rig(None)
     run1 = ROOT / "datasets" / "run1"

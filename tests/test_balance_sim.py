@@ -8,15 +8,15 @@ import sys
 
 import pytest
 
-from ballplate.core.config import load_rig
+from ballplate.app.simulate import run_sim
+from ballplate.calibration.mapper_choice import choose_mapper
 from ballplate.control.base import Controller
+from ballplate.control.registry import make_estimator
+from ballplate.core.config import load_rig
 from ballplate.core.types import TiltCommand
 from ballplate.pipeline.loop import Pipeline
-from ballplate.sim.source import SimulatedSource
-from ballplate.control.registry import make_estimator
-from ballplate.calibration.mapper_choice import choose_mapper
-from ballplate.app.simulate import run_sim
 from ballplate.sim.actuator import SimActuator
+from ballplate.sim.source import SimulatedSource
 from ballplate.vision.locate import BallLocator
 
 

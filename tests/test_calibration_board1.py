@@ -18,13 +18,13 @@ import pytest
 
 from ballplate.calibration.boards import BoardSpec
 from ballplate.calibration.calibfile import load_calibration, rodrigues
-from ballplate.geometry.mapping import CameraMapper, PaperLinearMapper
 from ballplate.calibration.mapping_eval import mapping_errors
 from ballplate.calibration.render import board1_camera
 from ballplate.calibration.run import run_board
 from ballplate.calibration.views import open_views
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import CalibrationError
+from ballplate.geometry.mapping import CameraMapper, PaperLinearMapper
 
 DATA = Path(__file__).resolve().parents[1] / "datasets" / "board1"
 TRUTH = tomllib.loads((DATA / "truth.toml").read_text())

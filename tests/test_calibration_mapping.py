@@ -6,10 +6,10 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ballplate.geometry.mapping import CameraMapper, PaperLinearMapper
 from ballplate.calibration.mapping_eval import AffineMapper, mapping_errors
-from ballplate.geometry.camera import PinholeCamera, pixel_to_plate
 from ballplate.core.config import RigConfig
+from ballplate.geometry.camera import PinholeCamera, pixel_to_plate
+from ballplate.geometry.mapping import CameraMapper, PaperLinearMapper
 
 RIG = RigConfig()
 

@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 
 from ballplate.calibration.boards import BoardSpec
-from ballplate.calibration.run import detect_views
 from ballplate.calibration.intrinsics import calibrate
+from ballplate.calibration.run import detect_views
 from ballplate.calibration.views import open_views
 
 DATA = Path(__file__).resolve().parents[1] / "datasets" / "opencv-chessboard-left"

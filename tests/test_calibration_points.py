@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from ballplate.calibration.calibfile import load_calibration, read_calibration
-from ballplate.geometry.mapping import PointMapper
 from ballplate.calibration.points import DEFAULT_MARKS, average_marks, collect_live, fit_points, read_marks
-from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
 from ballplate.cli import main
 from ballplate.core.config import RigConfig
 from ballplate.core.types import Observation
+from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
+from ballplate.geometry.mapping import PointMapper
 
 RIG = RigConfig()
 HOME = (RIG.geometry.home_height, 0.0, 0.0)

@@ -4,9 +4,9 @@ import math
 
 import pytest
 
+from ballplate.app import bench as benchmark
 from ballplate.cli import main
 from ballplate.core.config import G, from_dict, load_rig
-from ballplate.app import bench as benchmark
 
 RIG = load_rig("default")
 

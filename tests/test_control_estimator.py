@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from ballplate.core.config import G, load_rig
-from ballplate.core.types import TiltCommand
 from ballplate.control.estimator import KalmanEstimator, ball_acceleration, default_meas_noise
+from ballplate.core.config import G, load_rig
 from ballplate.core.errors import BallplateError, ControllerError
+from ballplate.core.types import TiltCommand
 
 RIG = load_rig("default")
 DT = RIG.control_period

@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from ballplate.core.config import load_rig
-from ballplate.core.types import BallState, Reference
+from ballplate.app.simulate import run_sim
 from ballplate.control.controllers.lqr import LQR, axis_model, tilt_limits
 from ballplate.control.registry import make_controller
+from ballplate.core.config import load_rig
 from ballplate.core.errors import ControllerError
-from ballplate.app.simulate import run_sim
+from ballplate.core.types import BallState, Reference
 
 DEFAULT = load_rig("default")
 PAPER = load_rig("paper")

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 
+from ballplate.app.simulate import run_sim
+from ballplate.control.controllers.lqr_rg import LQRGovernor
 from ballplate.core.config import load_rig
 from ballplate.core.types import BallState, Reference
-from ballplate.control.controllers.lqr_rg import LQRGovernor
-from ballplate.app.simulate import run_sim
 
 RIG = load_rig("default")
 

@@ -4,8 +4,8 @@ import math
 
 import pytest
 
-from ballplate.core.config import load_rig
 from ballplate.control.trajectories import parse_trajectory, usable_radius
+from ballplate.core.config import load_rig
 from ballplate.core.errors import BallplateError, TrajectoryError
 
 RIG = load_rig("default")

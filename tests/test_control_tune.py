@@ -2,9 +2,9 @@
 
 import pytest
 
+from ballplate.app import tune
 from ballplate.cli import main
 from ballplate.core.config import load_rig
-from ballplate.app import tune
 from ballplate.core.errors import ControllerError
 
 RIG = load_rig("default")

@@ -132,9 +132,10 @@ def test_pixy2_passthrough_image_in_simavr_carries_the_camera_protocol(tmp_path)
     The reader talks to the pass-through's USB UART exactly as to a camera on a USB-serial
     adapter; the sketch moves the bytes to and from the stand-in at the camera's 19200 baud.
     """
+    from pixy2_standin import DEFAULT_VERSION, Pixy2Standin
+
     from ballplate.core.types import Block
     from ballplate.sources.pixy2_serial import Pixy2Serial
-    from pixy2_standin import DEFAULT_VERSION, Pixy2Standin
 
     need("make", "avr-gcc", "avr-size", "simavr")
     make("passthrough", BOARD="mega")

@@ -8,7 +8,8 @@ next delimiter. The firmware's decoder gets the same treatment in C++
 
 import random
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ballplate.link import protocol_table as T
 from ballplate.link.framing import FrameDecoder, encode_frame

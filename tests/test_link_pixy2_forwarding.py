@@ -2,11 +2,11 @@
 independent Python codec (ballplate.sources.pixy2_protocol): what the camera sends is what
 the host gets in BLOCKS."""
 
+from ballplate.core.types import Block
 from ballplate.link import protocol_table as T
 from ballplate.link.corelib import CoreRig
 from ballplate.link.framing import FrameDecoder, encode_frame
 from ballplate.link.messages import pack, unpack
-from ballplate.core.types import Block
 from ballplate.sources import pixy2_protocol as pp
 
 

@@ -3,12 +3,13 @@
 from pathlib import Path
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ballplate.core.errors import ProtocolError
-from ballplate.link import codegen, protocol_table as T
-from ballplate.link.framing import (FrameDecoder, cobs_decode, cobs_encode, crc16_ccitt_false,
-                                    encode_frame)
+from ballplate.link import codegen
+from ballplate.link import protocol_table as T
+from ballplate.link.framing import FrameDecoder, cobs_decode, cobs_encode, crc16_ccitt_false, encode_frame
 from ballplate.link.messages import pack, unpack
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -9,12 +9,12 @@ import time
 
 import numpy as np
 
-from ballplate.vision.locate import BallLocator
-from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
 from ballplate.core.config import load_rig
+from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
 from ballplate.link.devices import FirmwareActuator, FirmwareBlockSource
 from ballplate.link.link import FirmwareLink
 from ballplate.link.virtual_rig import VirtualRig, format_event
+from ballplate.vision.locate import BallLocator
 
 HOST = """
 import sys, time
@@ -113,10 +113,9 @@ def test_the_balance_loop_closes_through_the_firmware(tmp_path):
     import io
     import math
 
-    from ballplate.control.registry import make_controller
-    from ballplate.pipeline.loop import Pipeline
-    from ballplate.control.registry import make_estimator
     from ballplate.calibration.mapper_choice import choose_mapper
+    from ballplate.control.registry import make_controller, make_estimator
+    from ballplate.pipeline.loop import Pipeline
     from ballplate.vision.locate import BallLocator
 
     rig = load_rig()

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from ballplate.calibration.calibfile import CalibrationData, CameraSection
-from ballplate.geometry.camera import PinholeCamera
 from ballplate.core.config import load_rig
+from ballplate.geometry.camera import PinholeCamera
 
 
 def start_rig(path, duration=40):

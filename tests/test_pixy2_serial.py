@@ -4,12 +4,12 @@ import os
 import time
 
 import pytest
+from pixy2_standin import DEFAULT_VERSION, Pixy2Standin
 
 from ballplate.core.errors import BallplateError, DeviceError, ProtocolError
 from ballplate.core.types import Block
 from ballplate.sources import pixy2_protocol as pp
 from ballplate.sources.pixy2_serial import Pixy2Serial
-from pixy2_standin import DEFAULT_VERSION, Pixy2Standin
 
 FAST = dict(reply_timeout_s=0.05, handshake_s=0.3, frame_timeout_s=0.3)
 BALL = Block(1, 158, 104, 12, 12, 0, 1, 9)

@@ -1,10 +1,10 @@
 """Pixy2Source: Observations from the stand-in, the ball picked by the locate stage, empty frames, stats."""
 
 import pytest
+from pixy2_standin import Pixy2Standin
 
 from ballplate.core.errors import DeviceError
 from ballplate.core.types import Block, Observation
-from pixy2_standin import Pixy2Standin
 from ballplate.sources.pixy2 import Pixy2Source
 from ballplate.vision.locate import BallLocator
 

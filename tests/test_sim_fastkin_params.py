@@ -9,9 +9,9 @@ from hypothesis import strategies as st
 
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import WorkspaceError
+from ballplate.geometry.fastkin import FastKinematics
 from ballplate.geometry.kinematics import Kinematics
 from ballplate.sim import RANDOM_RANGES, SimParams, SimPixy2, SimRig
-from ballplate.geometry.fastkin import FastKinematics
 
 RIG = RigConfig()
 KIN = Kinematics(RIG)
@@ -33,8 +33,9 @@ poses = st.tuples(st.floats(0.02, 0.06), st.floats(-0.15, 0.15), st.floats(-0.15
 @settings(max_examples=80, deadline=None)
 @given(poses)
 def test_ik_and_jacobian_match_reference(pose):
+    """The scalar fast path against the one IK definition (the vectorised solve_batch)."""
     angles, jac = FK.ik_jac(*pose)
-    assert angles == pytest.approx(KIN.motor_angles_fast(*pose), abs=1e-14)
+    assert angles == pytest.approx(list(KIN.solve_batch(*pose)["motor_angles"]), abs=1e-13)
     assert np.array(jac).reshape(3, 3) == pytest.approx(KIN.jacobian(*pose), abs=1e-7)
 
 

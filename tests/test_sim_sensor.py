@@ -6,12 +6,12 @@ import math
 import numpy as np
 import pytest
 
-from ballplate.geometry.mapping import CameraMapper
-from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
 from ballplate.core.config import RigConfig
+from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
 from ballplate.geometry.kinematics import Kinematics
-from ballplate.sim import SimPixy2, SimRig
+from ballplate.geometry.mapping import CameraMapper
 from ballplate.geometry.projection import BallProjector
+from ballplate.sim import SimPixy2, SimRig
 from ballplate.vision.locate import BallLocator
 
 
@@ -64,8 +64,8 @@ def test_fast_projection_matches_camera_model_with_distortion():
 
 def test_block_is_the_ball_image_centre_and_the_loop_mapping_removes_the_offset():
     """Off axis the ball images as an ellipse centred outward of its projected centre."""
-    from ballplate.geometry.camera import plate_frame
     from ballplate.calibration.mapper_choice import choose_mapper
+    from ballplate.geometry.camera import plate_frame
     from ballplate.geometry.silhouette import silhouette_centre
 
     rig = rig_cam(noise_px=0.0)

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from ballplate.cli import main
-from ballplate.sources.dataset_format import DatasetReader
 from ballplate.pipeline.track_summary import TrackRow, summarize
+from ballplate.sources.dataset_format import DatasetReader
 
 ROOT = Path(__file__).resolve().parent.parent
 RUN1 = ROOT / "datasets" / "run1"

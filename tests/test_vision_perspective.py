@@ -4,9 +4,8 @@ import math
 
 import pytest
 
-from ballplate.geometry.mapping import CameraMapper, PaperLinearMapper
 from ballplate.core.config import load_rig
-from ballplate.geometry.mapping import SilhouetteCorrectedMapper, corrected
+from ballplate.geometry.mapping import CameraMapper, PaperLinearMapper, SilhouetteCorrectedMapper, corrected
 from ballplate.geometry.silhouette import centre_pixel, silhouette_centre
 from ballplate.vision.render import RenderOptions, RigRenderer
 

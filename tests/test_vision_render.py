@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from ballplate.geometry.camera import plate_to_pixel
 from ballplate.core.config import load_rig
+from ballplate.geometry.camera import plate_to_pixel
 from ballplate.vision.render import RenderOptions, RigRenderer
 from ballplate.vision.tracker import BallTracker
 
@@ -68,12 +68,11 @@ def test_jpeg_option_compresses():
 
 
 def test_simulated_rig_balances_on_rendered_frames_through_the_tracker():
-    from ballplate.sim.actuator import SimActuator
-    from ballplate.control.registry import make_controller
-    from ballplate.pipeline.loop import Pipeline
-    from ballplate.control.registry import make_estimator
     from ballplate.calibration.mapper_choice import choose_mapper
+    from ballplate.control.registry import make_controller, make_estimator
+    from ballplate.pipeline.loop import Pipeline
     from ballplate.sim import SimRig
+    from ballplate.sim.actuator import SimActuator
     from ballplate.sim.opencv_camera import SimOpenCVCamera
     from ballplate.vision.locate import BallLocator
 

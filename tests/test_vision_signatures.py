@@ -7,8 +7,14 @@ import numpy as np
 import pytest
 
 from ballplate.core.errors import ConfigError
-from ballplate.vision.signatures import (NAMED, ColourSignature, learn_signature, load_signature,
-                                         parse_signature, save_signature)
+from ballplate.vision.signatures import (
+    NAMED,
+    ColourSignature,
+    learn_signature,
+    load_signature,
+    parse_signature,
+    save_signature,
+)
 from ballplate.vision.tracker import BallTracker
 
 FOOTAGE = Path(__file__).resolve().parent.parent / "datasets" / "real-footage"

@@ -9,12 +9,12 @@ import pytest
 
 from ballplate.core.errors import DatasetError, DeviceError
 from ballplate.core.types import Observation
-from ballplate.sources.dataset_format import DatasetWriter
-from ballplate.sources.video import CameraSource, VideoSource
-from ballplate.sources.dataset import DatasetSource
 from ballplate.sources.base import Source
+from ballplate.sources.dataset import DatasetSource
+from ballplate.sources.dataset_format import DatasetWriter
 from ballplate.sources.images import ImageFolderSource, read_image
 from ballplate.sources.open import open_source
+from ballplate.sources.video import CameraSource, VideoSource
 
 FOOTAGE = Path(__file__).resolve().parent.parent / "datasets" / "real-footage"
 CLIP = FOOTAGE / "clip_3200-4299.mp4"

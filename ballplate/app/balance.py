@@ -14,12 +14,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from ballplate.app.outputs import RerunOptions, balance_sinks, build_trajectory, close_rerun, summary_lines
+from ballplate.app.outputs import (
+    BalanceReport,
+    RerunOptions,
+    balance_sinks,
+    build_trajectory,
+    close_rerun,
+    finish_run,
+    summary_lines,
+)
 from ballplate.app.rig import resolve_rig
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import BallplateError
-from ballplate.core.files import check_writable, write_json_atomic
-from ballplate.pipeline.records import RunResult, exit_code
+from ballplate.core.files import check_writable
 
 DEMO_DURATION_S = 6.0
 MAX_DURATION_S = 24 * 3600.0  # a day; leave the duration out on the live rig to run until Ctrl-C
@@ -143,28 +150,6 @@ class BalanceOptions:
         return rig
 
 
-@dataclass
-class BalanceReport:
-    """What a ``balance`` run gives back.
-
-    Attributes
-    ----------
-    result : RunResult
-        Records, metrics and why the run stopped.
-    lines : list of str
-        The summary, as the command prints it.
-    metrics : dict
-        What ``metrics`` was (or would be) written with.
-    exit_code : int
-        0 done, 1 the run failed (ball lost, the rig stopped it), 130 interrupted.
-    """
-
-    result: RunResult
-    lines: list[str]
-    metrics: dict
-    exit_code: int
-
-
 def balance(options: BalanceOptions, say: Callable[[str], None] = lambda line: None) -> BalanceReport:
     """Run ``balance`` with ``options``.
 
@@ -219,16 +204,4 @@ def _run_simulated(rig: RigConfig, options: BalanceOptions) -> BalanceReport:
     lines = summary_lines(result, rig, name)
     metrics = {"controller": name, "rig": rig.name, "mode": "sim", "seed": seed,
                "stopped": result.stop.reason.value, "message": result.message, **result.metrics}
-    return _finish(options, result, lines, metrics)
-
-
-def _finish(options: BalanceOptions, result: RunResult, lines: list[str], metrics: dict) -> BalanceReport:
-    """Write what was asked for and name it in the summary."""
-    if options.rerun.save:
-        lines.append(f"  rerun recording: {options.rerun.save}")
-    if options.record:
-        lines.append(f"  dataset: {options.record}")
-    if options.metrics:
-        write_json_atomic(options.metrics, metrics)
-        lines.append(f"  metrics: {options.metrics}")
-    return BalanceReport(result, lines, metrics, exit_code(result.stop))
+    return finish_run(options, result, lines, metrics)

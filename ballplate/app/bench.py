@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ballplate.core.config import G, RigConfig
 from ballplate.control.trajectories import max_accel
+from ballplate.core.config import G, RigConfig
 
 STEP_M = 0.100
 CIRCLE_SPEC = "circle:80:4"
@@ -121,8 +121,7 @@ def measure_cost(rig: RigConfig, name: str, params: dict | None, records) -> tup
     """
     import time
 
-    from ballplate.control.registry import make_estimator
-    from ballplate.control.registry import make_controller
+    from ballplate.control.registry import make_controller, make_estimator
 
     ctrl = make_controller(name, rig, rig.control_period, params)
     est = make_estimator(rig, ctrl)
@@ -406,3 +405,78 @@ def table(bench: RigBench, markdown: bool = True) -> str:
     if notes:
         out += [""] + notes
     return "\n".join(out)
+
+
+MARKDOWN_INTRO = ("Simulated rig, nominal parameters, sensor noise on; positions are the simulator's "
+                  "truth; the step over several noise seeds, worst case reported. Targets: step settle "
+                  f"<= {TARGETS['step_settle_s']:g} s with overshoot < {TARGETS['step_overshoot_pct']:g} %, "
+                  f"circle RMS < {TARGETS['circle_rms_mm']:g} mm, still RMS < {TARGETS['still_rms_mm']:g} mm, "
+                  f"push back within {PUSH_BAND_M * 1000:g} mm in < {TARGETS['push_recover_s']:g} s.")
+
+
+@dataclass
+class BenchOptions:
+    """Settings of ``bench control``.
+
+    Attributes
+    ----------
+    rigs : list of RigConfig or str
+        The rigs to run on (default: the default and the paper's).
+    controllers : list of str
+        The controllers to compare (default: every built-in, ``pid-paper`` first).
+    quick : bool
+        Shorter runs and one step seed (a smoke test).
+    step_seeds : int
+        Noise seeds for the step (its worst and median are reported).
+    out : str, optional
+        Also write the tables as Markdown here.
+    progress : bool
+        A progress bar on stderr.
+    """
+
+    rigs: list = field(default_factory=list)
+    controllers: list[str] = field(default_factory=list)
+    quick: bool = False
+    step_seeds: int = 20
+    out: str | None = None
+    progress: bool = False
+
+    def validate(self) -> tuple[list[RigConfig], list[str]]:
+        from ballplate.app.rig import resolve_rig
+        from ballplate.control.registry import builtin_controllers, get_controller
+        from ballplate.core.errors import BallplateError
+        from ballplate.core.files import check_writable
+
+        if self.step_seeds < 1:
+            raise BallplateError(f"--step-seeds: need at least 1, got {self.step_seeds}")
+        if self.out:
+            check_writable(self.out, "--out")
+        names = list(self.controllers)
+        for n in names:
+            get_controller(n)  # unknown names: one-line error before any run
+        if not names:
+            found = sorted(builtin_controllers())
+            names = (["pid-paper"] if "pid-paper" in found else []) + [n for n in found if n != "pid-paper"]
+        rigs = [resolve_rig(r) for r in self.rigs] if self.rigs else [resolve_rig("default"), resolve_rig("paper")]
+        return rigs, names
+
+
+def bench(options: BenchOptions) -> list[RigBench]:
+    """Run every controller on every rig; writes ``options.out`` when given.
+
+    Returns
+    -------
+    list of RigBench
+        One per rig; :func:`table` formats each.
+    """
+    from ballplate.core.files import write_text_atomic
+
+    rigs, names = options.validate()
+    step_seeds = 1 if options.quick else options.step_seeds
+    results = [bench_rig(rig, names, quick=options.quick, progress=options.progress, step_seeds=step_seeds)
+               for rig in rigs]
+    if options.out:
+        text = ("# Control benchmark (`ballplate bench control`)\n\n" + MARKDOWN_INTRO + "\n\n"
+                + "\n\n".join(table(b, markdown=True) for b in results) + "\n")
+        write_text_atomic(options.out, text)
+    return results

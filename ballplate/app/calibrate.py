@@ -157,8 +157,14 @@ def _run_board(options: CalibrateOptions, rig: RigConfig, out: Path) -> list[str
 def run_points(options: CalibrateOptions, rig: RigConfig, out: Path, say=print, ask=input) -> list[str]:
     """``calibrate --points``: fit, store in ``out`` (keeping its other sections), report."""
     from ballplate.calibration.calibfile import CalibrationData, now_iso, read_existing
-    from ballplate.calibration.points import (MIN_SAMPLES, average_marks, collect_live, fit_points, read_blocks,
-                                              read_marks)
+    from ballplate.calibration.points import (
+        MIN_SAMPLES,
+        average_marks,
+        collect_live,
+        fit_points,
+        read_blocks,
+        read_marks,
+    )
 
     marks = read_marks(options.marks)
     width, height = rig.camera.width_px, rig.camera.height_px

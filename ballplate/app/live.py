@@ -17,12 +17,12 @@ import sys
 import time
 from typing import Callable
 
-from ballplate.app.outputs import balance_sinks, build_trajectory, close_rerun, summary_lines
+from ballplate.app.outputs import BalanceReport, balance_sinks, build_trajectory, close_rerun, finish_run, summary_lines
 from ballplate.calibration.mapper_choice import require_calibration
 from ballplate.control.registry import make_controller, make_estimator
 from ballplate.core.config import RigConfig
 from ballplate.pipeline.loop import Pipeline
-from ballplate.pipeline.records import Stop, StopReason
+from ballplate.pipeline.records import RunResult, Stop, StopReason, exit_code
 from ballplate.vision.locate import BallLocator
 
 DEFAULT_BAUD = 115200
@@ -94,11 +94,9 @@ def _camera_source(link, options, use_fw_blocks: bool):
 
 def run_live(rig: RigConfig, options, say: Callable[[str], None]):
     """The live half of :func:`ballplate.app.balance.balance` (options already validated)."""
-    from ballplate.app.balance import BalanceReport, _finish
     from ballplate.link import protocol_table as T
     from ballplate.link.devices import FirmwareActuator
     from ballplate.link.link import FirmwareLink
-    from ballplate.pipeline.records import RunResult, exit_code
 
     choice = require_calibration(rig, options.calibration, options.uncalibrated, options.mapping)
     name = options.controller or rig.controller.name
@@ -174,4 +172,4 @@ def run_live(rig: RigConfig, options, say: Callable[[str], None]):
     lines.append("  link: " + ", ".join(f"{k} {v}" for k, v in stats.items()))
     metrics = {"controller": name, "rig": rig.name, "mode": "live", "stopped": result.stop.reason.value,
                "message": result.message, **result.metrics, "link": stats, "loop_latency": latency}
-    return _finish(options, result, lines, metrics)
+    return finish_run(options, result, lines, metrics)

@@ -12,8 +12,8 @@ from pathlib import Path
 
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import BallplateError
-from ballplate.core.files import check_writable
-from ballplate.pipeline.records import RunResult
+from ballplate.core.files import check_writable, write_json_atomic
+from ballplate.pipeline.records import RunResult, exit_code
 
 
 @dataclass
@@ -138,3 +138,37 @@ def build_trajectory(spec: str | None, rig: RigConfig):
     from ballplate.control.trajectories import parse_trajectory
 
     return parse_trajectory(spec, rig)
+
+
+@dataclass
+class BalanceReport:
+    """What a ``balance`` run gives back.
+
+    Attributes
+    ----------
+    result : RunResult
+        Records, metrics and why the run stopped.
+    lines : list of str
+        The summary, as the command prints it.
+    metrics : dict
+        What ``metrics`` was (or would be) written with.
+    exit_code : int
+        0 done, 1 the run failed (ball lost, the rig stopped it), 130 interrupted.
+    """
+
+    result: RunResult
+    lines: list[str]
+    metrics: dict
+    exit_code: int
+
+
+def finish_run(options, result: RunResult, lines: list[str], metrics: dict) -> BalanceReport:
+    """Write what was asked for and name it in the summary."""
+    if options.rerun.save:
+        lines.append(f"  rerun recording: {options.rerun.save}")
+    if options.record:
+        lines.append(f"  dataset: {options.record}")
+    if options.metrics:
+        write_json_atomic(options.metrics, metrics)
+        lines.append(f"  metrics: {options.metrics}")
+    return BalanceReport(result, lines, metrics, exit_code(result.stop))

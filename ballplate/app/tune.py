@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ballplate.control.registry import get_controller
 from ballplate.core.config import MIN_TILT_DEG, RigConfig
 from ballplate.core.errors import ControllerError
-from ballplate.control.registry import get_controller
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ballplate.core.errors import CalibrationError
+from ballplate.core.files import atomic_path
 
 # Sub-pixel refinement: a (5, 5) window as in OpenCV's own calibration test, smaller for tiny squares.
 SUBPIX_WINDOW = (5, 5)
@@ -331,8 +332,6 @@ def render_pattern(spec: BoardSpec, px_per_mm: float, margin_mm: float = 0.0) ->
 
 def write_board_png(spec: BoardSpec, path, dpi: float = 300.0, margin_mm: float = 10.0) -> dict:
     """Write a printable PNG (with its DPI recorded) atomically; returns what was written."""
-    import os
-    import tempfile
     from pathlib import Path
 
     from PIL import Image
@@ -347,14 +346,8 @@ def write_board_png(spec: BoardSpec, path, dpi: float = 300.0, margin_mm: float 
         raise CalibrationError(f"{path}: the board is written as PNG; name the file *.png")
     if not path.parent.is_dir():
         raise CalibrationError(f"{path.parent}: no such directory")
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent, prefix=".board-")
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".png") as tmp:
         Image.fromarray(img).save(tmp, format="PNG", dpi=(dpi, dpi))
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     sq_px = spec.square_mm * dpi / 25.4
     return {"path": str(path), "width_px": img.shape[1], "height_px": img.shape[0], "dpi": dpi,
             "width_mm": img.shape[1] / dpi * 25.4, "height_mm": img.shape[0] / dpi * 25.4,

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import tomllib
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -44,6 +43,7 @@ import numpy as np
 
 from ballplate.core.config import RigConfig, dict_to_toml
 from ballplate.core.errors import CalibrationError
+from ballplate.core.files import write_text_atomic
 
 FORMAT = 1
 DEFAULT_NAME = "calibration.toml"
@@ -145,18 +145,11 @@ class CalibrationData:
         return out
 
     def write(self, path: str | Path) -> Path:
-        """Write atomically: a temp file in the same folder, then ``os.replace``."""
+        """Write atomically (:func:`ballplate.core.files.write_text_atomic`)."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         text = "# ballplate calibration (see docs/calibration.md)\n" + dict_to_toml(self.to_dict()) + "\n"
-        fd, tmp = tempfile.mkstemp(prefix=".calibration-", suffix=".toml", dir=path.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(text)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        write_text_atomic(path, text)
         return path
 
 

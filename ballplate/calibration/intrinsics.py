@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ballplate.core.errors import CalibrationError
 from ballplate.calibration.boards import Detection
+from ballplate.core.errors import CalibrationError
 
 MIN_VIEWS = 4
 OUTLIER_FACTOR = 3.0  # a view is an outlier above this many times the median view error ...

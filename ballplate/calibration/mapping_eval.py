@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
 from ballplate.core.config import RigConfig
+from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
 
 
 @dataclass

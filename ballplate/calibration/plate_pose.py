@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ballplate.core.errors import CalibrationError
 from ballplate.calibration.boards import BoardSpec, Detection
+from ballplate.core.errors import CalibrationError
 
 
 @dataclass

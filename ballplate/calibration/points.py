@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ballplate.core.errors import CalibrationError, DatasetError
 from ballplate.calibration.calibfile import PointsSection
+from ballplate.core.errors import CalibrationError, DatasetError
 from ballplate.vision.locate import BallLocator
 
 DEFAULT_MARKS = {

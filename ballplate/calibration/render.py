@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ballplate.core.errors import CalibrationError
 from ballplate.calibration.boards import BoardSpec, render_pattern
+from ballplate.core.errors import CalibrationError
 
 
 def render_view(spec: BoardSpec, K: np.ndarray, dist: np.ndarray, size: tuple[int, int],
@@ -146,9 +146,9 @@ def make_board1(outdir: str | Path, seed: int = 5) -> Path:
     """Render the board1 set and its truth.toml into ``outdir``."""
     import cv2
 
-    from ballplate.geometry.camera import plate_frame
-    from ballplate.core.config import RigConfig, dict_to_toml
     from ballplate.calibration.plate_pose import board_in_plate
+    from ballplate.core.config import RigConfig, dict_to_toml
+    from ballplate.geometry.camera import plate_frame
 
     out = Path(outdir)
     (out / "intrinsics").mkdir(parents=True, exist_ok=True)

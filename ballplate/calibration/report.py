@@ -10,36 +10,20 @@
 from __future__ import annotations
 
 import math
-import os
-import tempfile
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
-from ballplate.core.errors import CalibrationError
 from ballplate.calibration.boards import BoardSpec
 from ballplate.calibration.run import BoardRun
-
-
-@contextmanager
-def _temp_beside(path: Path, suffix: str) -> Iterator[str]:
-    """A temp file name beside ``path``, renamed onto it when the block ends without an error."""
-    fd, tmp = tempfile.mkstemp(suffix=suffix, dir=path.parent, prefix=".tmp-")
-    os.close(fd)
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+from ballplate.core.errors import CalibrationError
+from ballplate.core.files import atomic_path
 
 
 def _write_png(path: Path, img: np.ndarray) -> None:
     import cv2
 
-    with _temp_beside(path, ".png") as tmp:
+    with atomic_path(path, suffix=".png") as tmp:
         if not cv2.imwrite(tmp, img):
             raise CalibrationError(f"{path}: cannot write the PNG")
 
@@ -179,7 +163,7 @@ def _save_fig(fig, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     try:
-        with _temp_beside(path, ".png") as tmp:
+        with atomic_path(path, suffix=".png") as tmp:
             fig.savefig(tmp, dpi=110, format="png")
     finally:
         plt.close(fig)
@@ -226,7 +210,7 @@ def write_rerun(run: BoardRun, path: Path) -> Path:
     import rerun as rr
 
     rec = rr.RecordingStream("ballplate_calibrate")
-    with _temp_beside(path, ".rrd") as tmp:
+    with atomic_path(path, suffix=".rrd") as tmp:
         rec.save(tmp)
         step = 0
         for kind, ds in (("views", run.views), ("plate", run.plate_views)):

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ballplate.core.errors import CalibrationError
 from ballplate.calibration.boards import BoardSpec, Detection, Rejection, detect
 from ballplate.calibration.calibfile import CalibrationData, CameraSection, PlateSection, now_iso, read_existing
 from ballplate.calibration.intrinsics import Intrinsics, calibrate, check_sizes
+from ballplate.core.errors import CalibrationError
 
 WORSE_FACTOR = 1.10  # a new RMS more than 10% (and 0.02 px) above the old one is "worse"
 WORSE_SLACK_PX = 0.02

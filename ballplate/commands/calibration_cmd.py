@@ -23,10 +23,10 @@ def register(sub, common) -> None:
 def run_nominal(args) -> int:
     from pathlib import Path
 
-    from ballplate.calibration.calibfile import CalibrationData, CameraSection, now_iso
-    from ballplate.geometry.camera import PinholeCamera
     from ballplate.app.rig import load_rig
+    from ballplate.calibration.calibfile import CalibrationData, CameraSection, now_iso
     from ballplate.core.errors import CalibrationError
+    from ballplate.geometry.camera import PinholeCamera
 
     out = Path(args.out)
     if out.exists() and not args.force:

@@ -56,8 +56,8 @@ def register(sub, common) -> None:
 def run(args) -> int:
     if args.tune:
         return _run_tune(args)
-    from pathlib import Path
     import sys
+    from pathlib import Path
 
     from ballplate.control import design
     from ballplate.core.files import write_text_atomic
@@ -83,8 +83,8 @@ def _run_tune(args) -> int:
     import sys
     from pathlib import Path
 
-    from ballplate.app.rig import load_rig
     from ballplate.app import tune
+    from ballplate.app.rig import load_rig
     from ballplate.core.files import write_text_atomic
 
     for name, value in (("--spec-settle-s", args.spec_settle_s), ("--spec-overshoot-pct", args.spec_overshoot_pct),

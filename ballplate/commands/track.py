@@ -42,7 +42,7 @@ def register(sub, common) -> None:
     tr = p.add_argument_group("tracker")
     tr.add_argument("--signature", metavar="SPEC",
                     help="orange (default), green, red, yellow, blue, H,S,V:H,S,V or a file from 'ballplate teach'")
-    from ballplate.vision.tracker import TrackerParams  # light: numpy and our own modules only
+    from ballplate.vision.tracker_params import TrackerParams  # light: no numpy
 
     defaults = TrackerParams()
     for flag, (field, typ, text) in TRACKER_FLAGS.items():

@@ -13,6 +13,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import ControllerError
+
 # the vocabulary a controller speaks, re-exported so that a plugin needs this one module
 from ballplate.core.types import BallState, Reference, TiltCommand
 

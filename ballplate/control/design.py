@@ -20,6 +20,7 @@ import numpy as np
 
 from ballplate.core.config import G
 from ballplate.core.errors import BallplateError
+from ballplate.core.files import atomic_path
 
 PAPER_SAMPLE_TIME_S = 0.2  # section IV: "a sample time of 0.2 seconds was used"
 SKETCH_SAMPLE_TIME_S = 0.020  # the sketch: sampleTime = 20 ms
@@ -358,8 +359,6 @@ def report_text(rep: DesignReport) -> str:
 
 def save_figures(rep: DesignReport, directory) -> dict[str, str]:
     """Step responses and the root locus of the requested open loop, as PNG files."""
-    import os
-    import tempfile
     from pathlib import Path
 
     import matplotlib
@@ -372,11 +371,9 @@ def save_figures(rep: DesignReport, directory) -> dict[str, str]:
     files = {}
 
     def save(fig, name):
-        fd, tmp = tempfile.mkstemp(suffix=".png", dir=directory)
-        os.close(fd)
-        fig.savefig(tmp, dpi=110)
+        with atomic_path(directory / name, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=110)
         plt.close(fig)
-        os.replace(tmp, directory / name)
         files[name.removesuffix(".png")] = name
 
     fig, ax = plt.subplots(figsize=(8, 4.5))

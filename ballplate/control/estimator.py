@@ -25,10 +25,10 @@ import math
 from collections import deque
 from typing import Any
 
+from ballplate.control.base import Param
 from ballplate.core.config import G, RigConfig
 from ballplate.core.errors import ControllerError
 from ballplate.core.types import BallState, TiltCommand
-from ballplate.control.base import Param
 
 
 def ball_acceleration(rig: RigConfig, tilt: TiltCommand | None) -> tuple[float, float]:

@@ -15,8 +15,8 @@ import importlib
 import pkgutil
 from importlib import metadata
 
-from ballplate.core.errors import ControllerError
 from ballplate.control.base import Controller
+from ballplate.core.errors import ControllerError
 
 ENTRY_POINT_GROUP = "ballplate.controllers"
 

@@ -40,6 +40,40 @@ def silhouette_axes(cos_t: float, sin_a: float) -> tuple[float, float]:
 
 
 
+def distortion_coefficients(dist) -> tuple[float, float, float, float, float]:
+    """OpenCV's distortion vector as the five floats (k1, k2, p1, p2, k3) the model uses."""
+    return tuple(float(v) for v in (list(np.ravel(dist)) + [0.0] * 5)[:5])
+
+
+def brown_conrady(x, y, k1: float, k2: float, p1: float, p2: float, k3: float):
+    """Ideal normalised image coordinates through the lens (OpenCV's Brown-Conrady model).
+
+    Plain arithmetic: ``x`` and ``y`` may be floats (the per-frame paths) or arrays.
+    """
+    r2 = x * x + y * y
+    radial = 1.0 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
+    return (x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y)
+
+
+def undistort(xd, yd, coeffs, iterations: int = 30, tol: float = 1e-15):
+    """The inverse of :func:`brown_conrady` by fixed-point iteration (floats or arrays)."""
+    if not any(coeffs):
+        return xd, yd
+    scalar = isinstance(xd, float)
+    x, y = xd, yd
+    for _ in range(iterations):
+        fx, fy = brown_conrady(x, y, *coeffs)
+        dx, dy = xd - fx, yd - fy
+        x, y = x + dx, y + dy
+        if scalar:
+            if abs(dx) < tol and abs(dy) < tol:
+                break
+        elif np.all(np.abs(dx) < tol) and np.all(np.abs(dy) < tol):
+            break
+    return x, y
+
+
 @dataclass
 class PinholeCamera:
     """Intrinsics ``K`` (3x3, px), distortion (k1, k2, p1, p2, k3) and the pose.
@@ -85,29 +119,21 @@ class PinholeCamera:
         out[z <= 0] = np.nan
         return out
 
+    @property
+    def coefficients(self) -> tuple[float, float, float, float, float]:
+        """(k1, k2, p1, p2, k3) as floats."""
+        return distortion_coefficients(self.dist)
+
     def _distort(self, x: np.ndarray, y: np.ndarray):
-        k1, k2, p1, p2, k3 = (list(self.dist) + [0.0] * 5)[:5]
-        if not (k1 or k2 or p1 or p2 or k3):
-            return x, y
-        r2 = x * x + y * y
-        radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 ** 3
-        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        return xd, yd
+        coeffs = self.coefficients
+        return brown_conrady(x, y, *coeffs) if any(coeffs) else (x, y)
 
     def undistort_normalized(self, pixels: np.ndarray) -> np.ndarray:
         """Distorted pixels (N, 2) to ideal normalised image coordinates (N, 2)."""
         px = np.atleast_2d(np.asarray(pixels, float))
         yd = (px[:, 1] - self.K[1, 2]) / self.K[1, 1]
         xd = (px[:, 0] - self.K[0, 2] - self.K[0, 1] * yd) / self.K[0, 0]
-        if not np.any(self.dist):
-            return np.stack([xd, yd], -1)
-        x, y = xd.copy(), yd.copy()
-        for _ in range(30):  # fixed-point inversion of the Brown-Conrady model
-            fx, fy = self._distort(x, y)
-            x = x + (xd - fx)
-            y = y + (yd - fy)
-        return np.stack([x, y], -1)
+        return np.stack(undistort(xd, yd, self.coefficients), -1)
 
     def rays_base(self, pixels: np.ndarray) -> np.ndarray:
         """Unit ray directions in the base frame through pixels (N, 2)."""

@@ -26,23 +26,29 @@ LEG_NAMES = ("A", "B", "C")
 LEG_ANGLES = (0.0, 2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0)
 
 
+def _rotation_rows(ca, sa, cb, sb):
+    """Rows of Ry(pitch) @ Rx(roll) from the cosines and sines (floats or arrays alike)."""
+    zero = ca * 0.0
+    return ((cb, sa * sb, sb * ca),
+            (zero, ca, -sa),
+            (-sb, cb * sa, ca * cb))
+
+
+def rotation_rows(roll: float, pitch: float) -> tuple:
+    """:func:`rotation` as nested tuples of floats, for the scalar per-frame paths."""
+    return _rotation_rows(math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch))
+
+
 def rotation(roll: float, pitch: float) -> np.ndarray:
     """Plate-to-base rotation Ry(pitch) @ Rx(roll) (equation 5)."""
-    ca, sa = math.cos(roll), math.sin(roll)
-    cb, sb = math.cos(pitch), math.sin(pitch)
-    return np.array([[cb, sa * sb, sb * ca],
-                     [0.0, ca, -sa],
-                     [-sb, cb * sa, ca * cb]])
+    return np.array(rotation_rows(roll, pitch))
 
 
 def rotation_batch(roll: np.ndarray, pitch: np.ndarray) -> np.ndarray:
-    """Vectorised :func:`rotation`, shape (N, 3, 3)."""
-    ca, sa = np.cos(roll), np.sin(roll)
-    cb, sb = np.cos(pitch), np.sin(pitch)
-    zero = np.zeros_like(ca)
-    return np.stack([np.stack([cb, sa * sb, sb * ca], -1),
-                     np.stack([zero, ca, -sa], -1),
-                     np.stack([-sb, cb * sa, ca * cb], -1)], -2)
+    """:func:`rotation` for many poses at once, shape (N, 3, 3)."""
+    roll, pitch = np.asarray(roll, float), np.asarray(pitch, float)
+    rows = _rotation_rows(np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch))
+    return np.moveaxis(np.array(rows, float), (0, 1), (-2, -1))
 
 
 def round_half_away(x: np.ndarray | float) -> np.ndarray:
@@ -97,20 +103,33 @@ class Kinematics:
             raise ConfigError(f"geometry.home_height_mm: {exc}") from None
 
     # ---------------------------------------------------------------- inverse
-    def plate_points(self, height: float, roll: float, pitch: float,
-                     points: np.ndarray | None = None) -> np.ndarray:
-        """Points given in the plate frame (default: the joints), expressed in the base frame."""
-        pts = self.platform_joints if points is None else np.asarray(points, float)
-        t = np.array([0.0, 0.0, height + self.height_offset])
-        return pts @ rotation(roll, pitch).T + t
+    def plate_points(self, height, roll, pitch, points: np.ndarray | None = None) -> np.ndarray:
+        """Points given in the plate frame (default: the joints), in the base frame: T + R p.
 
-    def leg_vectors(self, height: float, roll: float, pitch: float) -> np.ndarray:
-        """l_i = T + R p_i - b_i (equation 6), shape (3, 3)."""
+        ``height``, ``roll``, ``pitch`` may be arrays of N poses: the result is then (N, M, 3).
+        """
+        pts = self.platform_joints if points is None else np.asarray(points, float)
+        if np.ndim(roll) == 0:
+            R = rotation(roll, pitch)
+            return pts @ R.T + np.array([0.0, 0.0, height + self.height_offset])
+        R = rotation_batch(roll, pitch)  # (N, 3, 3)
+        out = pts @ np.swapaxes(R, -1, -2)
+        out[..., 2] += (np.asarray(height, float) + self.height_offset)[..., None]
+        return out
+
+    def leg_vectors(self, height, roll, pitch) -> np.ndarray:
+        """l_i = T + R p_i - b_i (equation 6), shape (3, 3) (or (N, 3, 3) for arrays of poses)."""
         return self.plate_points(height, roll, pitch) - self.base_joints
 
     def _cos_arg(self, lengths: np.ndarray) -> np.ndarray:
+        """The law of cosines' argument (equation 7): |arg| > 1 means the leg cannot close."""
         s, f = self.crank, self.rod
         return (lengths * lengths + s * s - f * f) / (2.0 * s * lengths)
+
+    @staticmethod
+    def _angle_of(arg):
+        """The motor angle from the law of cosines' argument, as the sketch measures it (equation 8)."""
+        return math.pi / 2.0 - np.arccos(arg)
 
     def solve(self, height: float, roll: float, pitch: float, clamp: bool = False) -> Solution:
         """Full inverse kinematics for one pose.
@@ -156,7 +175,7 @@ class Kinematics:
                 f"pitch={math.degrees(pitch):.2f} deg is outside the workspace: "
                 f"leg {leg} would need length {lengths[bad[0]] * 1000:.2f} mm, the crank and "
                 f"rod reach {abs(self.rod - self.crank) * 1000:.0f}-{(self.rod + self.crank) * 1000:.0f} mm")
-        angles = math.pi / 2.0 - np.arccos(arg)
+        angles = self._angle_of(arg)
         self._check_travel(angles, height, roll, pitch)
         return Solution(legs, lengths, angles, self.angles_to_steps(angles))
 
@@ -173,25 +192,6 @@ class Kinematics:
     def motor_angles(self, height: float, roll: float, pitch: float) -> np.ndarray:
         return self._solve(height, roll, pitch).motor_angles
 
-    def motor_angles_fast(self, height: float, roll: float, pitch: float) -> tuple[float, float, float]:
-        """Scalar IK in plain floats (no numpy, no checks): the simulator's inner loop.
-
-        Returns NaN for a leg outside the workspace; callers check.
-        """
-        ca, sa = math.cos(roll), math.sin(roll)
-        cb, sb = math.cos(pitch), math.sin(pitch)
-        hz = height + self.height_offset
-        s, f = self.crank, self.rod
-        out = []
-        for (px, py, _), (bx, by, _) in self._joint_pairs:
-            nx = px * cb + py * sa * sb - bx
-            ny = py * ca - by
-            nz = hz - px * sb + py * cb * sa
-            length = math.sqrt(nx * nx + ny * ny + nz * nz)
-            arg = (length * length + s * s - f * f) / (2.0 * s * length)
-            out.append(math.pi / 2.0 - math.acos(arg) if -1.0 <= arg <= 1.0 else math.nan)
-        return out[0], out[1], out[2]
-
     def solve_batch(self, height, roll, pitch) -> dict:
         """Vectorised IK for many poses at once.
 
@@ -203,15 +203,12 @@ class Kinematics:
             np.asarray(height, float), np.asarray(roll, float), np.asarray(pitch, float))
         shape = height.shape
         h, r, p = height.ravel(), roll.ravel(), pitch.ravel()
-        rot = rotation_batch(r, p)  # (N, 3, 3)
-        pts = np.einsum("nij,kj->nki", rot, self.platform_joints)
-        pts[..., 2] += (h + self.height_offset)[:, None]
-        legs = pts - self.base_joints[None]
+        legs = self.leg_vectors(h, r, p)  # (N, 3, 3)
         lengths = np.sqrt(np.einsum("nki,nki->nk", legs, legs))
         arg = self._cos_arg(lengths)
         ok = np.all(np.abs(arg) <= 1.0, axis=1)
         with np.errstate(invalid="ignore"):
-            angles = math.pi / 2.0 - np.arccos(np.where(ok[:, None], arg, np.nan))
+            angles = self._angle_of(np.where(ok[:, None], arg, np.nan))
             ok &= np.all((angles >= self.min_angle) & (angles <= self.max_angle), axis=1)
         angles[~ok] = np.nan
         steps = np.where(ok[:, None], self.angles_to_steps(np.nan_to_num(angles)), 0)
@@ -237,51 +234,58 @@ class Kinematics:
         return self.motor_origin - steps / self.steps_per_rad
 
     # ---------------------------------------------------------------- forward
+    def _angles_nan(self, poses: np.ndarray) -> np.ndarray:
+        """Motor angles (N, 3) of poses (N, 3) through the one IK definition; NaN where a leg cannot close."""
+        legs = self.leg_vectors(poses[:, 0], poses[:, 1], poses[:, 2])
+        with np.errstate(invalid="ignore"):
+            return self._angle_of(self._cos_arg(np.sqrt(np.einsum("nki,nki->nk", legs, legs))))
+
+    def _residual_and_jacobian(self, x: np.ndarray, target: np.ndarray, eps: float = 1e-7):
+        """IK(x) - target and d(IK)/d(pose) by central differences, all seven poses in one call."""
+        poses = np.repeat(x[None], 7, axis=0)
+        for j in range(3):
+            poses[1 + 2 * j, j] += eps
+            poses[2 + 2 * j, j] -= eps
+        ang = self._angles_nan(poses)
+        jac = np.stack([(ang[1 + 2 * j] - ang[2 + 2 * j]) / (2 * eps) for j in range(3)], -1)
+        return ang[0] - target, jac
+
     def forward(self, motor_angles, guess: tuple[float, float, float] | None = None,
                 tol: float = 1e-13, max_iter: int = 50) -> tuple[float, float, float]:
         """Motor angles (rad) to the pose (height m, roll rad, pitch rad), by Newton's method.
 
-        Starts from ``guess`` (default: the home pose) and iterates on the
-        inverse kinematics with a finite-difference Jacobian.
+        Starts from ``guess`` (default: the home pose) and iterates on the inverse
+        kinematics (the one definition above) with a finite-difference Jacobian.
+        The simulator's warm-started solver is :class:`ballplate.geometry.fastkin.FastKinematics`.
         """
         target = np.asarray(motor_angles, float)
         x = np.array(guess if guess is not None else (self.home_height, 0.0, 0.0), float)
         for _ in range(max_iter):
-            f0 = np.array(self.motor_angles_fast(*x)) - target
-            if not np.all(np.isfinite(f0)):
+            f0, jac = self._residual_and_jacobian(x, target)
+            if not np.all(np.isfinite(f0)) or not np.all(np.isfinite(jac)):
                 raise WorkspaceError("forward kinematics left the workspace; the motor angles "
                                      "do not correspond to a reachable pose")
-            jac = self._jacobian(x)
             dx = np.linalg.solve(jac, -f0)
             # damped step: halve until the trial pose stays inside the workspace
             # and does not increase the residual
             norm0 = float(np.max(np.abs(f0)))
             for _ in range(30):
-                trial = np.array(self.motor_angles_fast(*(x + dx))) - target
+                trial = self._angles_nan((x + dx)[None])[0] - target
                 if np.all(np.isfinite(trial)) and float(np.max(np.abs(trial))) <= norm0:
                     break
                 dx = dx * 0.5
             x = x + dx
             if np.max(np.abs(dx)) < tol:
                 break
-        residual = np.array(self.motor_angles_fast(*x)) - target
+        residual = self._angles_nan(x[None])[0] - target
         if not np.all(np.abs(residual) < 1e-10):
             raise WorkspaceError(f"forward kinematics did not converge (residual {np.max(np.abs(residual)):.2e} rad)")
         return float(x[0]), float(x[1]), float(x[2])
 
-    def _jacobian(self, x: np.ndarray, eps: float = 1e-7) -> np.ndarray:
-        jac = np.empty((3, 3))
-        for j in range(3):
-            xp = x.copy()
-            xp[j] += eps
-            xm = x.copy()
-            xm[j] -= eps
-            jac[:, j] = (np.array(self.motor_angles_fast(*xp)) - np.array(self.motor_angles_fast(*xm))) / (2 * eps)
-        return jac
-
     def jacobian(self, height: float, roll: float, pitch: float) -> np.ndarray:
-        """d(motor angles)/d(height, roll, pitch) at a pose, (3, 3)."""
-        return self._jacobian(np.array([height, roll, pitch], float))
+        """d(motor angles)/d(height, roll, pitch) at a pose, (3, 3), by central differences."""
+        x = np.array([height, roll, pitch], float)
+        return self._residual_and_jacobian(x, np.zeros(3))[1]
 
     # -------------------------------------------------------------- workspace
     def max_tilt(self, height: float | None = None, direction: float = 0.0) -> float:

@@ -16,9 +16,11 @@ import math
 
 import numpy as np
 
-from ballplate.geometry.camera import PinholeCamera, pixel_to_plate, plate_frame, plate_to_pixel, silhouette_scale
-from ballplate.geometry.silhouette import centre_pixel, silhouette_centre
 from ballplate.core.config import RigConfig
+from ballplate.geometry.camera import (PinholeCamera, pixel_to_plate, plate_frame, plate_to_pixel, silhouette_scale,
+                                       undistort)
+from ballplate.geometry.kinematics import rotation_rows
+from ballplate.geometry.silhouette import centre_pixel, silhouette_centre
 
 SKETCH_CENTRE_PX = (158.0, 104.0)
 SKETCH_RADIUS_MM = 240.0
@@ -67,7 +69,7 @@ class CameraMapper:
         self.home = (rig.geometry.home_height, 0.0, 0.0)
         cam = self.camera
         self._K = tuple(float(v) for v in (cam.K[0, 0], cam.K[0, 1], cam.K[0, 2], cam.K[1, 1], cam.K[1, 2]))
-        self._dist = tuple(float(v) for v in (list(np.ravel(cam.dist)) + [0.0] * 5)[:5])
+        self._dist = cam.coefficients
         self._R = tuple(tuple(float(v) for v in row) for row in cam.R_bc)
         self._c = tuple(float(v) for v in cam.c_b)
         g = rig.geometry
@@ -75,27 +77,19 @@ class CameraMapper:
         self._thick = g.plate_thickness_mm / 1000.0
 
     def to_plate(self, u: float, v: float, pose=None) -> tuple[float, float]:
-        """One pixel, in plain floats: ``pixel_to_plate``'s geometry at ~1/50 of its cost per call."""
+        """One pixel, in plain floats: :func:`pixel_to_plate`'s geometry at ~1/50 of its cost per call.
+
+        The same lens model (:func:`brown_conrady` / :func:`undistort`) and plate frame
+        (:func:`rotation_rows`) as the vectorised definition, and tested against it.
+        """
         height, roll, pitch = pose or self.home
         fx, skew, cx, fy, cy = self._K
         yd = (v - cy) / fy
         xd = (u - cx - skew * yd) / fx
-        k1, k2, p1, p2, k3 = self._dist
-        x, y = xd, yd
-        if k1 or k2 or p1 or p2 or k3:
-            for _ in range(30):  # the same fixed-point inversion as PinholeCamera.undistort_normalized
-                r2 = x * x + y * y
-                radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2
-                fxd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-                fyd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-                dx, dy = xd - fxd, yd - fyd
-                x += dx
-                y += dy
-                if abs(dx) < 1e-15 and abs(dy) < 1e-15:
-                    break
-        ca, sa, cb, sb = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
-        # plate axes = columns of kinematics.rotation(roll, pitch)
-        ex, ey, ez = (cb, 0.0, -sb), (sa * sb, ca, cb * sa), (sb * ca, -sa, ca * cb)
+        x, y = undistort(xd, yd, self._dist)
+        # the plate's axes are the columns of its rotation
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation_rows(roll, pitch)
+        ex, ey, ez = (r00, r10, r20), (r01, r11, r21), (r02, r12, r22)
         ox = ez[0] * self._thick
         oy = ez[1] * self._thick
         oz = height + self._offset + ez[2] * self._thick

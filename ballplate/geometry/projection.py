@@ -1,8 +1,8 @@
 """Scalar projection of the ball through a pinhole camera, for the sensor's per-frame path.
 
-The same geometry as :func:`ballplate.geometry.camera.plate_to_pixel` (and tested
-against it), unrolled into plain floats because a numpy call per frame would
-cost more than the physics of that frame.
+The same geometry as :func:`ballplate.geometry.camera.plate_to_pixel` (its lens model
+and plate rotation are the same functions, and the result is tested against it), in
+plain floats because a numpy call per frame would cost more than the physics of that frame.
 """
 
 from __future__ import annotations
@@ -11,8 +11,9 @@ import math
 
 import numpy as np
 
-from ballplate.geometry.camera import PinholeCamera, silhouette_axes, silhouette_scale
 from ballplate.core.config import RigConfig
+from ballplate.geometry.camera import PinholeCamera, brown_conrady, silhouette_axes, silhouette_scale
+from ballplate.geometry.kinematics import rotation_rows
 from ballplate.geometry.silhouette import silhouette_centre
 
 
@@ -24,9 +25,8 @@ class BallProjector:
         K = camera.K
         self.fx, self.skew, self.cx = float(K[0, 0]), float(K[0, 1]), float(K[0, 2])
         self.fy, self.cy = float(K[1, 1]), float(K[1, 2])
-        d = [float(v) for v in list(camera.dist) + [0.0] * 5][:5]
-        self.k1, self.k2, self.p1, self.p2, self.k3 = d
-        self.distorted = any(d)
+        self.coeffs = camera.coefficients
+        self.distorted = any(self.coeffs)
         self.R = [float(v) for v in camera.R_bc.ravel()]  # camera -> base, row-major
         self.c = [float(v) for v in camera.c_b]
         self.offset = rig.geometry.height_offset_mm / 1000.0
@@ -35,13 +35,12 @@ class BallProjector:
     def _camera_point(self, x: float, y: float, lift: float, height: float, roll: float,
                       pitch: float) -> tuple[float, float, float]:
         """The plate-frame point (x, y, lift above the surface) in the camera frame."""
-        ca, sa = math.cos(roll), math.sin(roll)
-        cb, sb = math.cos(pitch), math.sin(pitch)
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rotation_rows(roll, pitch)
         z = lift + self.thickness
         # base = R(roll, pitch) @ (x, y, z) + (0, 0, height + offset)
-        bx = cb * x + sa * sb * y + sb * ca * z
-        by = ca * y - sa * z
-        bz = -sb * x + cb * sa * y + ca * cb * z + height + self.offset
+        bx = r00 * x + r01 * y + r02 * z
+        by = r10 * x + r11 * y + r12 * z
+        bz = r20 * x + r21 * y + r22 * z + height + self.offset
         dx, dy, dz = bx - self.c[0], by - self.c[1], bz - self.c[2]
         R = self.R
         return (R[0] * dx + R[3] * dy + R[6] * dz, R[1] * dx + R[4] * dy + R[7] * dz,
@@ -49,13 +48,7 @@ class BallProjector:
 
     def _pixel(self, xn: float, yn: float) -> tuple[float, float]:
         """Normalised image coordinates through the lens and the intrinsics."""
-        if self.distorted:
-            r2 = xn * xn + yn * yn
-            radial = 1.0 + self.k1 * r2 + self.k2 * r2 * r2 + self.k3 * r2 * r2 * r2
-            xd = xn * radial + 2.0 * self.p1 * xn * yn + self.p2 * (r2 + 2.0 * xn * xn)
-            yd = yn * radial + self.p1 * (r2 + 2.0 * yn * yn) + 2.0 * self.p2 * xn * yn
-        else:
-            xd, yd = xn, yn
+        xd, yd = brown_conrady(xn, yn, *self.coeffs) if self.distorted else (xn, yn)
         return self.fx * xd + self.skew * yd + self.cx, self.fy * yd + self.cy
 
     def project(self, x: float, y: float, lift: float, height: float, roll: float,

@@ -21,8 +21,8 @@ import math
 
 import numpy as np
 
-from ballplate.geometry.camera import PinholeCamera, pixel_to_plate, plate_frame, silhouette_scale
 from ballplate.core.config import RigConfig
+from ballplate.geometry.camera import PinholeCamera, pixel_to_plate, plate_frame, silhouette_scale
 
 
 @functools.lru_cache(maxsize=8)

@@ -7,11 +7,10 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import tempfile
 from pathlib import Path
 
+from ballplate.core.files import write_text_atomic
 from ballplate.link import protocol_table as T
 
 CTYPES = {"u8": "uint8_t", "i8": "int8_t", "u16": "uint16_t", "i16": "int16_t",
@@ -49,7 +48,7 @@ def _message(m: T.Message) -> list[str]:
     lines.append(f"struct {cn} {{")
     lines += [_field_decl(f) for f in m.fields]
     if m.tail:
-        lines.append(f"  uint8_t n_items;")
+        lines.append("  uint8_t n_items;")
         lines.append(f"  {cn}Item items[{m.tail_max}];")
     if not m.fields and not m.tail:
         lines.append("  uint8_t unused_;")
@@ -196,10 +195,8 @@ def default_header_path() -> Path:
 
 def write_atomic(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w", encoding="ascii") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
+    text.encode("ascii")  # the generated sources are plain ASCII; fail before writing if not
+    write_text_atomic(path, text)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -12,14 +12,13 @@ import time
 
 import numpy as np
 
-from ballplate.geometry.kinematics import travel_limits_steps
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import DeviceError
-from ballplate.geometry.kinematics import Kinematics
 from ballplate.core.types import Block, Observation
-from ballplate.sources.base import Source
+from ballplate.geometry.kinematics import Kinematics, travel_limits_steps
 from ballplate.link import protocol_table as T
 from ballplate.link.link import FirmwareLink
+from ballplate.sources.base import Source
 
 S = T.BY_STATE_NAME
 FLAG_AT_TARGET = 1 << dict((n, b) for b, n, _ in T.STATUS_FLAGS)["AT_TARGET"]

@@ -19,10 +19,10 @@ import math
 import numpy as np
 
 from ballplate.core.config import RigConfig
+from ballplate.core.types import Observation
 from ballplate.geometry.kinematics import LEG_NAMES, Kinematics
 from ballplate.pipeline.records import FrameRecord, RunResult
 from ballplate.pipeline.sinks import Sink
-from ballplate.core.types import Observation
 
 COLORS = {"ball": (255, 140, 0), "ref": (60, 200, 90), "plate": (150, 160, 175),
           "base": (90, 90, 100), "leg": (70, 130, 220), "crank": (220, 80, 60)}

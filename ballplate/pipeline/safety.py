@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ballplate.control.base import clip_tilt
 from ballplate.core.config import RigConfig
 from ballplate.core.types import TiltCommand
-from ballplate.control.base import clip_tilt
 from ballplate.geometry.kinematics import Kinematics
 
 

@@ -24,11 +24,11 @@ import math
 
 import numpy as np
 
-from ballplate.geometry.camera import PinholeCamera
 from ballplate.core.types import Block, Observation
-from ballplate.sources.base import Source
+from ballplate.geometry.camera import PinholeCamera
 from ballplate.geometry.projection import BallProjector
 from ballplate.sim.rig import SimRig
+from ballplate.sources.base import Source
 
 _BATCH = 256  # frames of random numbers drawn at once
 _NORMALS = 2

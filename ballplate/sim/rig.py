@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import BallplateError, WorkspaceError
+from ballplate.geometry.fastkin import FastKinematics
 from ballplate.geometry.kinematics import Kinematics
 from ballplate.sim.ball import BallModel
-from ballplate.geometry.fastkin import FastKinematics
 from ballplate.sim.params import SimParams
 from ballplate.sim.steppers import StepperAxis
 

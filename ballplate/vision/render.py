@@ -22,8 +22,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ballplate.geometry.camera import PinholeCamera, plate_frame
 from ballplate.core.config import RigConfig
+from ballplate.geometry.camera import PinholeCamera, plate_frame
 
 
 @dataclass(frozen=True)

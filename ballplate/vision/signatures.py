@@ -12,14 +12,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ballplate.core.errors import ConfigError
+from ballplate.core.files import write_json_atomic
 
 SIGNATURE_FORMAT = "ballplate-signature"
 SIGNATURE_VERSION = 1
@@ -123,19 +122,9 @@ def load_signature(path: str | Path) -> ColourSignature:
 
 
 def save_signature(sig: ColourSignature, path: str | Path, extra: dict | None = None) -> None:
-    """Write a signature file atomically (temp file, then rename)."""
-    path = Path(path)
+    """Write a signature file atomically (:func:`ballplate.core.files.write_json_atomic`)."""
     data = {"format": SIGNATURE_FORMAT, "version": SIGNATURE_VERSION, **sig.to_dict(), **(extra or {})}
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(data, fh, indent=2)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_json_atomic(path, data)
 
 
 def learn_signature(frame_bgr: np.ndarray, roi: tuple[int, int, int, int],

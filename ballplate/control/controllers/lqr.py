@@ -32,10 +32,10 @@ import math
 
 import numpy as np
 
+from ballplate.control.base import Controller, Param, accel_to_tilt
 from ballplate.core.config import G, RigConfig
 from ballplate.core.errors import ControllerError
 from ballplate.core.types import BallState, Reference, TiltCommand
-from ballplate.control.base import Controller, Param, accel_to_tilt
 
 
 def tilt_limits(rig: RigConfig) -> tuple[float, float, float]:

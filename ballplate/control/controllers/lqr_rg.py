@@ -28,9 +28,9 @@ import math
 
 import numpy as np
 
-from ballplate.core.types import BallState, Reference, TiltCommand
 from ballplate.control.base import Param
 from ballplate.control.controllers.lqr import LQR, LQR_PARAMS
+from ballplate.core.types import BallState, Reference, TiltCommand
 
 # Tuned in the simulator with the Pixy2 model (silhouette centres, noise, one frame of
 # latency): `ballplate design --tune --controller lqr-rg --nominal --seeds 20 --budget 40

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import math
 
-from ballplate.core.types import BallState, Reference, TiltCommand
 from ballplate.control.base import Controller, Param, accel_to_tilt, clip_tilt
+from ballplate.core.types import BallState, Reference, TiltCommand
 
 
 class PID(Controller):

@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import math
 
+from ballplate.control.base import Controller, Param
 from ballplate.core.config import G
 from ballplate.core.types import BallState, Reference, TiltCommand
-from ballplate.control.base import Controller, Param
 
 MOVE_TO_DEG = 7.0 / (5.0 * G)  # moveTo units -> degrees (InverseKinematics.cpp COEFF)
 

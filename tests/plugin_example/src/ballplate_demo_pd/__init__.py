@@ -7,8 +7,8 @@ clamps whatever it returns, and a controller that raises or returns NaN ends
 the run with the plate levelled.
 """
 
-from ballplate.core.types import BallState, Reference, TiltCommand
 from ballplate.control.base import Controller, Param, accel_to_tilt
+from ballplate.core.types import BallState, Reference, TiltCommand
 
 
 class DemoPD(Controller):
