@@ -27,7 +27,6 @@ import numpy as np
 
 from ballplate.core.config import load_rig
 from ballplate.geometry.kinematics import Kinematics
-from ballplate.link import protocol_table as T
 from ballplate.link.devices import FirmwareActuator, FirmwareBlockSource
 from ballplate.link.link import FirmwareLink
 

@@ -17,7 +17,8 @@ import each other in. A module may import its own part, or any part below it:
     calibration  boards, intrinsics, plate pose, the mapper factory
     pipeline     the one loop, safety, metrics, sinks
     app          one function per job, options dataclasses
-    cli          ballplate.cli and ballplate.commands: parse, call, print
+    api          ballplate.api: the jobs gathered for Python users
+    cli          ballplate.cli and ballplate.commands: parse, call, print (api and cli are peers)
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ PACKAGE = ROOT / "ballplate"
 RANKS = {
     "core": 0, "geometry": 1,
     "control": 2, "vision": 3, "sources": 4, "sim": 5, "link": 6, "calibration": 7,
-    "pipeline": 8, "app": 9, "cli": 10, "__main__": 11,
+    "pipeline": 8, "app": 9, "api": 10, "cli": 10, "__main__": 11,
 }
 
 

@@ -1,8 +1,6 @@
 """The design report: the paper's equations recomputed with python-control."""
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest

@@ -1,6 +1,5 @@
 """The Pixy2 reader over real pyserial against the stand-in on a pseudo-terminal."""
 
-import os
 import time
 
 import pytest

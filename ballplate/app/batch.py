@@ -246,7 +246,15 @@ class BatchOptions:
 
 @dataclass
 class BatchReport:
-    """Per dataset: the lines to print; ``failed`` counts datasets that differ from their expectation."""
+    """What ``batch`` gives back.
+
+    Attributes
+    ----------
+    lines : list of str
+        Per dataset: frames matched, or the differences against its expectation.
+    failed : int
+        Datasets that differ from their expectation (``exit_code`` 1 when any).
+    """
 
     lines: list[str]
     failed: int

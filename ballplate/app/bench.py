@@ -464,6 +464,10 @@ class BenchOptions:
 def bench(options: BenchOptions) -> list[RigBench]:
     """Run every controller on every rig; writes ``options.out`` when given.
 
+    Parameters
+    ----------
+    options : BenchOptions
+
     Returns
     -------
     list of RigBench

@@ -104,7 +104,21 @@ class CalibrateOptions:
 
 
 def calibrate(options: CalibrateOptions, say=print, ask=input) -> list[str]:
-    """Run ``calibrate``; returns the report lines. ``say``/``ask`` talk to the user in point mode (live)."""
+    """Run ``calibrate``: fit, check against the file in place, write it, report.
+
+    Parameters
+    ----------
+    options : CalibrateOptions
+        The run's settings (validated here first).
+    say, ask : callable, optional
+        Talk to the user in point mode with a live Pixy2 (where to put the ball).
+
+    Returns
+    -------
+    list of str
+        The report: views used and dropped, reprojection errors, plate pose, or the
+        point fit's residuals, and the file written.
+    """
     rig, out = options.validate()
     if options.points:
         return run_points(options, rig, out, say=say, ask=ask)
