@@ -136,14 +136,14 @@ def tracker_rate(frames, use_window: bool, min_time: float):
 
 
 def replay_speed(tmp: Path, quick: bool):
-    """Replay run1 (frames) and a block copy of it with Rerun logging to a file."""
-    from ballplate.app.track_run import TrackRun
-
-    from ballplate.core.config import load_rig
+    """Replay run1 (frames) and a block copy of it through the pipeline, Rerun logging to a file."""
+    from ballplate.app.rig import load_rig
     from ballplate.geometry.mapping import PaperLinearMapper
-    from ballplate.pipeline.track_rerun_sink import TrackRerunLog
+    from ballplate.pipeline.loop import Pipeline
+    from ballplate.pipeline.track_rerun_sink import TrackRerunSink
     from ballplate.sources.dataset import DatasetSource
     from ballplate.sources.dataset_format import DatasetWriter
+    from ballplate.vision.locate import BallLocator
     from ballplate.vision.tracker import BallTracker
 
     rig = load_rig(None)
@@ -166,15 +166,26 @@ def replay_speed(tmp: Path, quick: bool):
              ("frames, no images in rrd", run1, True, False))
     for name, path, load, images in cases:
         source = DatasetSource(path, load_frames=load, warn=lambda m: None)
-        log = TrackRerunLog(tmp / f"{len(results)}.rrd", log_images=images, log_masks=images)
-        runner = TrackRun(source, BallTracker() if load else None, PaperLinearMapper(rig),
-                          rig.geometry.home_height, rerun=log)
+        decode = [0.0]
+        read = source.read
+
+        def timed_read(read=read, decode=decode):
+            t0 = time.perf_counter()
+            obs = read()
+            decode[0] += time.perf_counter() - t0
+            return obs
+
+        source.read = timed_read
+        tracker = BallTracker() if load else None
+        sink = TrackRerunSink(tmp / f"{len(results)}.rrd", log_images=images, log_masks=images, tracker=tracker)
+        locator = BallLocator(tracker)
+        loop = Pipeline(rig, source, locator, PaperLinearMapper(rig), sinks=[sink])
         t0 = time.perf_counter()
-        summary = runner.run()
+        result = loop.run()
         wall = time.perf_counter() - t0
-        span = summary.frames / 60.0
-        results[name] = {"frames": summary.frames, "wall_s": wall, "x_realtime": span / wall,
-                         "decode_share": runner.decode_s / wall, "track_share": runner.track_s / wall}
+        frames = len(result.records)
+        results[name] = {"frames": frames, "wall_s": wall, "x_realtime": frames / 60.0 / wall,
+                         "decode_share": decode[0] / wall, "track_share": locator.seconds / wall}
     return results
 
 
