@@ -152,3 +152,20 @@ def test_frames_of_another_size_than_the_mapping_are_refused_in_the_loop_and_lef
         loop = closed_loop(Listed([ball(0, frame=frame)]))
         loop.mapping_size = (316, 208)
         loop.run()
+
+
+def test_the_plate_level_error_is_taken_off_every_command():
+    from ballplate.core.config import from_dict
+    from ballplate.geometry.kinematics import Kinematics
+    from ballplate.pipeline.safety import Safety
+
+    rig = from_dict({"plate": {"level_offset_roll_deg": 0.4, "level_offset_pitch_deg": -0.3}})
+    kin = Kinematics(rig)
+    safety = Safety(rig, kin, rig.control_period)
+    h = rig.geometry.home_height
+    assert safety.level_steps.tolist() == kin.solve(h, math.radians(-0.4), math.radians(0.3)).steps.tolist()
+    res = safety.check(TiltCommand(math.radians(1.0), 0.0))
+    assert res.tilt == TiltCommand(math.radians(1.0), 0.0)  # what the plate does, as asked
+    assert res.steps.tolist() == kin.solve(h, math.radians(0.6), math.radians(0.3)).steps.tolist()
+    with pytest.raises(Exception, match="plate.level_offset_roll_deg"):
+        from_dict({"plate": {"level_offset_roll_deg": 9.0}})

@@ -126,6 +126,27 @@ class LoopConfig:
 
 
 @dataclass(frozen=True)
+class PlateConfig:
+    """How the plate really sits: its level error, measured by ``ballplate identify`` or by hand.
+
+    ``level_offset_roll_deg`` / ``level_offset_pitch_deg`` is the tilt the plate has
+    when the kinematics commands it level (same sign as a commanded tilt); the
+    loop commands the opposite so the plate is level when it is asked to be.
+    """
+
+    level_offset_roll_deg: float = 0.0
+    level_offset_pitch_deg: float = 0.0
+
+    @property
+    def level_offset(self) -> tuple[float, float]:
+        """(roll, pitch) in rad."""
+        return math.radians(self.level_offset_roll_deg), math.radians(self.level_offset_pitch_deg)
+
+
+MAX_LEVEL_OFFSET_DEG = 5.0  # a plate further off level than this is a build problem, not a calibration
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     name: str = "lqr-rg"
     params: dict = field(default_factory=dict)
@@ -139,6 +160,7 @@ class RigConfig:
     ball: BallConfig = field(default_factory=BallConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
+    plate: PlateConfig = field(default_factory=PlateConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
 
     @property
@@ -255,6 +277,10 @@ def _validate(cfg: RigConfig) -> RigConfig:
         raise ConfigError(f"camera.kind: expected 'pixy2' or 'opencv', got {c.kind!r}")
     if not MIN_TILT_DEG <= lp.max_tilt_deg < 45:
         raise ConfigError(f"loop.max_tilt_deg: must be in [{MIN_TILT_DEG:g}, 45), got {lp.max_tilt_deg}")
+    for key, value in (("plate.level_offset_roll_deg", cfg.plate.level_offset_roll_deg),
+                       ("plate.level_offset_pitch_deg", cfg.plate.level_offset_pitch_deg)):
+        if abs(value) > MAX_LEVEL_OFFSET_DEG:
+            raise ConfigError(f"{key}: must be within +-{MAX_LEVEL_OFFSET_DEG:g} deg, got {value}")
     if st.min_angle_deg >= st.max_angle_deg:
         raise ConfigError("stepper.min_angle_deg: must be below stepper.max_angle_deg")
     # The crank and rod must close the loop at the home pose: |f - s| < L < f + s.

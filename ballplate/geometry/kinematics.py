@@ -297,6 +297,12 @@ class Kinematics:
         return self._reachable_scale(h, math.cos(direction), math.sin(direction), math.radians(45.0), 60)
 
 
+def level_pose(rig: RigConfig) -> tuple[float, float, float]:
+    """The pose to command for a level plate: home height, the plate's level error taken off."""
+    off_roll, off_pitch = rig.plate.level_offset
+    return rig.geometry.home_height, -off_roll, -off_pitch
+
+
 def travel_limits_steps(rig: RigConfig) -> tuple[np.ndarray, np.ndarray]:
     """(low, high) step positions of the motor travel limits (steps fall as the angle rises)."""
     kin = Kinematics(rig)

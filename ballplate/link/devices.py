@@ -15,7 +15,7 @@ import numpy as np
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import DeviceError
 from ballplate.core.types import Block, Observation
-from ballplate.geometry.kinematics import Kinematics, travel_limits_steps
+from ballplate.geometry.kinematics import Kinematics, level_pose, travel_limits_steps
 from ballplate.link import protocol_table as T
 from ballplate.link.link import FirmwareLink
 from ballplate.sources.base import Source
@@ -42,7 +42,7 @@ class FirmwareActuator:
         self.link = link
         self.rig = rig
         self.low, self.high = travel_limits_steps(rig)
-        home = Kinematics(rig).solve(rig.geometry.home_height, 0.0, 0.0)
+        home = Kinematics(rig).solve(*level_pose(rig))  # the level plate, its level error taken off
         self.home_steps = tuple(int(s) for s in home.steps)
         st = rig.stepper
         caps = T.CONST

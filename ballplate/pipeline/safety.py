@@ -16,7 +16,7 @@ import numpy as np
 from ballplate.control.base import clip_tilt
 from ballplate.core.config import RigConfig
 from ballplate.core.types import TiltCommand
-from ballplate.geometry.kinematics import Kinematics
+from ballplate.geometry.kinematics import Kinematics, level_pose
 
 
 @dataclass
@@ -34,8 +34,10 @@ class Safety:
         self.max_tilt = math.radians(rig.loop.max_tilt_deg)
         self.max_rate = math.radians(rig.loop.max_tilt_rate_deg_s)
         self.height = rig.geometry.home_height
+        # the plate's level error: commanding (tilt - offset) gives the plate the tilt asked for
+        self.offset_roll, self.offset_pitch = rig.plate.level_offset
         self.last = TiltCommand(0.0, 0.0)
-        self.level_steps = kinematics.solve(self.height, 0.0, 0.0).steps
+        self.level_steps = kinematics.solve(*level_pose(rig)).steps
 
     def level(self) -> SafetyResult:
         """The fault response: a level plate at home height."""
@@ -57,9 +59,10 @@ class Safety:
         if dmag > step:
             roll, pitch = self.last.roll + dr * step / dmag, self.last.pitch + dp * step / dmag
             limited = True
-        sol = self.kin.solve(self.height, roll, pitch, clamp=True)
+        orr, op = self.offset_roll, self.offset_pitch
+        sol = self.kin.solve(self.height, roll - orr, pitch - op, clamp=True)
         if sol.clamped:
             limited = True
-            roll, pitch = roll * sol.scale, pitch * sol.scale
+            roll, pitch = (roll - orr) * sol.scale + orr, (pitch - op) * sol.scale + op
         self.last = TiltCommand(roll, pitch)
         return SafetyResult(self.last, sol.steps, limited)
