@@ -94,7 +94,7 @@ def bench_host(seconds: float) -> None:
 def bench_avr() -> None:
     subprocess.run(["make", "-s", "-C", str(FW), "avr", "PROFILE=1", "simavr"], check=True,
                    capture_output=True)
-    elf = FW / "build" / "avr-uno-profile" / "ballplate_fw_.elf"
+    elf = FW / "build" / "avr-uno-profile" / "ballplate_fw.elf"
     path = "/tmp/ballplate-bench-avr"
     proc = subprocess.Popen([str(FW / "build/simavr/bp_simavr"), str(elf), "--link", path,
                              "--profile", "C0", "--profile", "C1"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -2,6 +2,8 @@
 #   make -C firmware test     build and run the host unit tests (+ fuzz, ASan/UBSan)
 #   make -C firmware lib      build/host/libbpcore.so (Python's virtual rig loads it)
 #   make -C firmware avr      build the sketch for an Uno R3 with arduino-mk (BOARD=mega for a Mega 2560)
+#   make -C firmware upload PORT=/dev/ttyACM0 [BOARD=mega]  flash it with avrdude (the command is printed)
+#   make -C firmware r4       compile the sketch and the UNO R4 core for the UNO R4 Minima (r4.mk)
 #   make -C firmware simavr   the simavr harness that runs the AVR image on a pty
 #   make -C firmware bundle   a self-contained copy of the sketch for arduino-cli
 #   make -C firmware passthrough  the Pixy2 UART pass-through sketch (BOARD=mega for a Mega 2560)
@@ -14,7 +16,7 @@ HDRS := $(wildcard core/*.h host/*.h tests/*.h)
 WARN := -Wall -Wextra -Wshadow -Werror
 INC := -Icore -Ihost -Itests
 
-.PHONY: test lib avr simavr bundle passthrough clean
+.PHONY: test lib avr upload r4 simavr bundle passthrough clean
 
 test: $(BUILD)/test_core
 	./$(BUILD)/test_core
@@ -33,6 +35,35 @@ $(BUILD)/libbpcore.so: $(CORE_SRC) $(HOST_SRC) host/capi.cpp $(HDRS)
 
 avr:
 	$(MAKE) -C ballplate_fw -f ../avr.mk
+
+# Flashing an AVR board through its bootloader with Debian's avrdude (not arduino-mk's `upload`, whose
+# sub-make loses `-f ../avr.mk` and stops at "No rule to make target 'reset'"). avrdude's `arduino` and
+# `wiring` programmers pulse DTR, which resets the board into its bootloader. Protocol and speed are
+# the board's own (arduino-core-avr's boards.txt); PROGRAMMER=usbasp (etc.) for an ISP programmer.
+AVR_BOARDS_TXT := /usr/share/arduino/hardware/arduino/avr/boards.txt
+ifeq ($(BOARD),mega)
+  UPLOAD_MCU := atmega2560
+  UPLOAD_KEY := mega.menu.cpu.atmega2560.upload
+else
+  UPLOAD_MCU := atmega328p
+  UPLOAD_KEY := uno.upload
+endif
+PROGRAMMER ?= $(shell sed -n 's/^$(UPLOAD_KEY).protocol=//p' $(AVR_BOARDS_TXT))
+UPLOAD_BAUD ?= $(shell sed -n 's/^$(UPLOAD_KEY).speed=//p' $(AVR_BOARDS_TXT))
+AVRDUDE ?= avrdude
+UPLOAD_HEX := build/avr-$(or $(BOARD),uno)/ballplate_fw.hex
+UPLOAD_CMD = $(AVRDUDE) -p $(UPLOAD_MCU) -c $(PROGRAMMER) -P $(PORT) -b $(UPLOAD_BAUD) -D -U flash:w:$(UPLOAD_HEX):i
+
+upload:
+ifeq ($(strip $(PORT)),)
+	@echo "make upload: PORT is required, e.g. make -C firmware upload PORT=/dev/ttyACM0 [BOARD=mega]" >&2; exit 2
+endif
+	@$(MAKE) --no-print-directory avr BOARD=$(or $(BOARD),uno) >/dev/null
+	@echo "$(UPLOAD_CMD)"
+	@$(UPLOAD_CMD)
+
+r4:
+	@$(MAKE) --no-print-directory -f r4.mk
 
 passthrough:
 	$(MAKE) -C pixy2_passthrough -f ../passthrough.mk

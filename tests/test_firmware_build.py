@@ -56,7 +56,7 @@ def _avr_image() -> Path:
     out = make("avr", PROFILE=1)
     prog = re.search(r"Program:\s+(\d+) bytes", out)
     data = re.search(r"Data:\s+(\d+) bytes", out)
-    elf = FW / "build" / "avr-uno-profile" / "ballplate_fw_.elf"
+    elf = FW / "build" / "avr-uno-profile" / "ballplate_fw.elf"
     if prog is None:  # up to date: ask avr-size
         size = subprocess.run(["avr-size", "--mcu=atmega328p", "-C", "--format=avr", str(elf)],
                               capture_output=True, text=True).stdout
@@ -118,7 +118,7 @@ def test_pixy2_passthrough_sketch_builds(board, mcu):
     """The Arduino pass-through for a Pixy2 on the board's UART pins (SoftwareSerial on an Uno)."""
     need("make", "avr-gcc", "avr-size")
     make("passthrough", BOARD=board)
-    hexfile = FW / "build" / f"passthrough-{board}" / "pixy2_passthrough_.hex"
+    hexfile = FW / "build" / f"passthrough-{board}" / "pixy2_passthrough.hex"
     elf = hexfile.with_suffix(".elf")
     assert hexfile.exists() and elf.exists()
     syms = subprocess.run(["avr-nm", "-C", str(elf)], capture_output=True, text=True).stdout
@@ -140,7 +140,7 @@ def test_pixy2_passthrough_image_in_simavr_carries_the_camera_protocol(tmp_path)
     need("make", "avr-gcc", "avr-size", "simavr")
     make("passthrough", BOARD="mega")
     make("simavr")
-    elf = FW / "build" / "passthrough-mega" / "pixy2_passthrough_.elf"
+    elf = FW / "build" / "passthrough-mega" / "pixy2_passthrough.elf"
     ball = Block(1, 120, 80, 25, 25, 0.0, 3, 17)
     frames = [[ball], [], [Block(2, 30, 40, 10, 12, 0.0, 4, 1), ball]]
     with Pixy2Standin(frames, resolution=(316, 208), fps_value=60, baud=19200) as camera:

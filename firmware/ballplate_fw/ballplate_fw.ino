@@ -1,12 +1,14 @@
 // ballplate firmware: step timing, limits and the watchdog for the 3-RPS ball plate.
 // The logic is the portable core in src/core (a link to firmware/core); this sketch is only
-// the board layer: the step timer interrupt, pins, the UART and SPI.
+// the board layer: the step timer interrupt, pins, the serial port and SPI.
 //
 // Pins as in the paper's sketch: STEP/DIR A = 9/8, B = 5/4, C = 3/2; Pixy2 on the ICSP
 // header (SPI). Optional driver enable (active low) on BP_ENABLE_PIN; -1 = not wired.
 //
-// Uno R4 Minima: arduino-cli compile --fqbn arduino:renesas_uno:minima firmware/ballplate_fw
-// Uno R3 / Mega 2560: make -C firmware avr   (arduino-mk, Debian's arduino-core-avr)
+// Uno R3 / Mega 2560: make -C firmware avr [BOARD=mega]  (arduino-mk, Debian's arduino-core-avr)
+//                     make -C firmware upload PORT=/dev/ttyACM0 [BOARD=mega]  (avrdude)
+// Uno R4 Minima:      make -C firmware r4  (arm-none-eabi-g++ with the core's own recipe), or
+//                     arduino-cli compile --fqbn arduino:renesas_uno:minima firmware/build/bundle/ballplate_fw
 #include <Arduino.h>
 #include <SPI.h>
 
@@ -36,37 +38,36 @@ static ArduinoSpi spi;
 static bp::Firmware fw(&board, &spi);
 static volatile uint16_t isr_cycles_max = 0;
 
-#if defined(__AVR__)
-// Step timer: Timer1 in CTC mode, prescaler 8, 16 MHz / 8 / 100 = 20 kHz.
+// Profile pins for simavr (bp_simavr --profile C0 / C1), AVR Uno profile builds only; no-ops elsewhere.
 #if defined(BP_PROFILE) && defined(__AVR_ATmega328P__)
-// A0 (PC0) is high while the step ISR runs: simavr's harness times it (bp_simavr --profile C0).
-// A1 (PC1) is high while fw.poll() runs (--profile C1).
+// A0 (PC0) is high while the step ISR runs; A1 (PC1) is high while fw.poll() runs.
 #define BP_PROFILE_BEGIN PORTC |= _BV(0)
 #define BP_PROFILE_END PORTC &= static_cast<uint8_t>(~_BV(0))
 #define BP_POLL_BEGIN PORTC |= _BV(1)
 #define BP_POLL_END PORTC &= static_cast<uint8_t>(~_BV(1))
+#define BP_PROFILE_PINS_SETUP() (DDRC |= _BV(0) | _BV(1))
 #else
 #define BP_PROFILE_BEGIN do {} while (0)
 #define BP_PROFILE_END do {} while (0)
 #define BP_POLL_BEGIN do {} while (0)
 #define BP_POLL_END do {} while (0)
+#define BP_PROFILE_PINS_SETUP() do {} while (0)
 #endif
-static uint8_t last_dirs = 0xff;
 
-static void start_step_timer() {
-#if defined(BP_PROFILE) && defined(__AVR_ATmega328P__)
-  DDRC |= _BV(0) | _BV(1);
-#endif
-  noInterrupts();
-  TCCR1A = 0;
-  TCCR1B = _BV(WGM12) | _BV(CS11);
-  TCNT1 = 0;
-  OCR1A = (F_CPU / 8 / bp::TICK_HZ) - 1;
-  TIMSK1 = _BV(OCIE1A);
-  interrupts();
+// The step ISR's pin writes, per board: end_pulses() ends the previous tick's 50 us pulses,
+// write_dirs(mask) sets the three DIR pins, start_pulses(mask) raises the STEP pins to step.
+#if defined(__AVR__) && defined(BP_PINS_DIGITALWRITE)
+// Measurement build (PINS=digitalwrite): the Arduino core's digitalWrite, as a first port to
+// a new board would write it, so its cost can be compared with the port writes below.
+static inline void end_pulses() { for (uint8_t i = 0; i < 3; ++i) digitalWrite(kStepPins[i], LOW); }
+static inline void write_dirs(uint8_t d) {
+  for (uint8_t i = 0; i < 3; ++i) digitalWrite(kDirPins[i], (d & (1u << i)) ? HIGH : LOW);
 }
-
-#if defined(__AVR_ATmega328P__)
+static inline void start_pulses(uint8_t m) {
+  for (uint8_t i = 0; i < 3; ++i) if (m & (1u << i)) digitalWrite(kStepPins[i], HIGH);
+}
+static inline void setup_pins() {}
+#elif defined(__AVR_ATmega328P__)
 // Uno: STEP A/B/C = D9 (PB1), D5 (PD5), D3 (PD3); DIR A/B/C = D8 (PB0), D4 (PD4), D2 (PD2).
 // Single-instruction port writes (sbi/cbi).
 static inline void end_pulses() {
@@ -83,7 +84,8 @@ static inline void start_pulses(uint8_t m) {
   if (m & 2) PORTD |= _BV(5);
   if (m & 4) PORTD |= _BV(3);
 }
-#else
+static inline void setup_pins() {}
+#elif defined(__AVR__)
 // Other AVR boards (Mega 2560): the same pins through the core's port tables.
 static inline void pin_write(uint8_t pin, bool high) {
   volatile uint8_t* port = portOutputRegister(digitalPinToPort(pin));
@@ -95,11 +97,45 @@ static inline void write_dirs(uint8_t d) { for (uint8_t i = 0; i < 3; ++i) pin_w
 static inline void start_pulses(uint8_t m) {
   for (uint8_t i = 0; i < 3; ++i) if (m & (1u << i)) pin_write(kStepPins[i], true);
 }
+static inline void setup_pins() {}
+#elif defined(ARDUINO_ARCH_RENESAS)
+// UNO R4 (RA4M1): each pin's port and bit from the variant's g_pin_cfg table (D9 = P303,
+// D8 = P304, D5 = P102, D4 = P103, D3 = P104, D2 = P105 on the Minima), written through the
+// port's PCNTR3 register: one 32-bit store sets (low half) and clears (high half) bits
+// atomically, no read-modify-write and no FSP call (the core's digitalWrite goes through
+// R_IOPORT_PinWrite in libfsp). The pins were made outputs by pinMode() in setup().
+struct FastPin {
+  volatile uint32_t* pcntr3;
+  uint32_t bit;
+};
+static FastPin step_pin[3], dir_pin[3];
+static inline FastPin fast_pin(uint8_t arduino_pin) {
+  const uint16_t port_pin = static_cast<uint16_t>(g_pin_cfg[arduino_pin].pin);
+  const uint32_t port = port_pin >> 8;
+  R_PORT0_Type* regs = reinterpret_cast<R_PORT0_Type*>(R_PORT0_BASE + port * (R_PORT1_BASE - R_PORT0_BASE));
+  return FastPin{&regs->PCNTR3, 1u << (port_pin & 0xFFu)};
+}
+static inline void pin_set(const FastPin& p, bool high) { *p.pcntr3 = high ? p.bit : (p.bit << 16); }
+static inline void end_pulses() { for (uint8_t i = 0; i < 3; ++i) pin_set(step_pin[i], false); }
+static inline void write_dirs(uint8_t d) { for (uint8_t i = 0; i < 3; ++i) pin_set(dir_pin[i], d & (1u << i)); }
+static inline void start_pulses(uint8_t m) {
+  for (uint8_t i = 0; i < 3; ++i) if (m & (1u << i)) pin_set(step_pin[i], true);
+}
+static inline void setup_pins() {
+  for (uint8_t i = 0; i < 3; ++i) {
+    step_pin[i] = fast_pin(kStepPins[i]);
+    dir_pin[i] = fast_pin(kDirPins[i]);
+  }
+}
+#else
+#error "ballplate_fw: add the pin writes and a step timer for this board (AVR and Renesas UNO R4 are supported)"
 #endif
 
-ISR(TIMER1_COMPA_vect) {
-  BP_PROFILE_BEGIN;
-  // End the pulses of the previous tick (50 us wide), set directions, then step.
+static uint8_t last_dirs = 0xff;
+
+// One tick of the step interrupt: end the pulses of the previous tick (50 us wide), set the
+// directions when they change, then step.
+static inline void step_tick() {
   end_pulses();
   const uint8_t dirs = fw.motion.gen.dir_mask;
   if (dirs != last_dirs) {
@@ -107,6 +143,24 @@ ISR(TIMER1_COMPA_vect) {
     write_dirs(dirs);
   }
   start_pulses(fw.motion.gen.tick());
+}
+
+#if defined(__AVR__)
+// Step timer: Timer1 in CTC mode, prescaler 8, 16 MHz / 8 / 100 = 20 kHz.
+static void start_step_timer() {
+  BP_PROFILE_PINS_SETUP();
+  noInterrupts();
+  TCCR1A = 0;
+  TCCR1B = _BV(WGM12) | _BV(CS11);
+  TCNT1 = 0;
+  OCR1A = (F_CPU / 8 / bp::TICK_HZ) - 1;
+  TIMSK1 = _BV(OCIE1A);
+  interrupts();
+}
+
+ISR(TIMER1_COMPA_vect) {
+  BP_PROFILE_BEGIN;
+  step_tick();
   // Timer counts since the compare match, x8 cycles: the ISR's latency and cost so far.
   const uint16_t cycles = static_cast<uint16_t>(TCNT1 * 8u);
   if (cycles > isr_cycles_max) isr_cycles_max = cycles;
@@ -114,36 +168,38 @@ ISR(TIMER1_COMPA_vect) {
 }
 
 #elif defined(ARDUINO_ARCH_RENESAS)
+// Step timer: a free general-purpose timer (GPT, else AGT) from the core's FspTimer, periodic at
+// TICK_HZ; the core calls step_isr from the timer's overflow interrupt. The ISR's cost is timed
+// with the Cortex-M4 cycle counter (DWT CYCCNT, 48 MHz: 2400 cycles per 50 us tick) and reported
+// as isr_cycles_max; 0xFFFF there means the step timer could not be started (no free timer).
 #include <FspTimer.h>
 static FspTimer step_timer;
-static uint8_t last_step_mask = 0;
-static uint8_t last_dirs = 0xff;
 
 static void step_isr(timer_callback_args_t*) {
-  for (uint8_t i = 0; i < 3; ++i) {
-    if (last_step_mask & (1u << i)) digitalWrite(kStepPins[i], LOW);
-  }
-  const uint8_t dirs = fw.motion.gen.dir_mask;
-  if (dirs != last_dirs) {
-    last_dirs = dirs;
-    for (uint8_t i = 0; i < 3; ++i) digitalWrite(kDirPins[i], (dirs & (1u << i)) ? HIGH : LOW);
-  }
-  last_step_mask = fw.motion.gen.tick();
-  for (uint8_t i = 0; i < 3; ++i) {
-    if (last_step_mask & (1u << i)) digitalWrite(kStepPins[i], HIGH);
-  }
+  const uint32_t c0 = DWT->CYCCNT;
+  step_tick();
+  const uint32_t c = DWT->CYCCNT - c0;
+  const uint16_t cycles = static_cast<uint16_t>(c > 0xFFFEu ? 0xFFFEu : c);
+  if (cycles > isr_cycles_max) isr_cycles_max = cycles;
+}
+
+static bool try_start_timer(bool force) {
+  uint8_t type = 0;
+  const int8_t channel = FspTimer::get_available_timer(type, force);
+  if (channel < 0) return false;
+  return step_timer.begin(TIMER_MODE_PERIODIC, type, static_cast<uint8_t>(channel),
+                          static_cast<float>(bp::TICK_HZ), 0.0f, step_isr) &&
+         step_timer.setup_overflow_irq() && step_timer.open() && step_timer.start();
 }
 
 static void start_step_timer() {
-  uint8_t type = 0;
-  int8_t channel = FspTimer::get_available_timer(type);
-  step_timer.begin(TIMER_MODE_PERIODIC, type, channel, static_cast<float>(bp::TICK_HZ), 0.0f, step_isr);
-  step_timer.setup_overflow_irq();
-  step_timer.open();
-  step_timer.start();
+  setup_pins();
+  CoreDebug->DEMCR |= CoreDebug_DEMCR_TRCENA_Msk;  // the cycle counter
+  DWT->CYCCNT = 0;
+  DWT->CTRL |= DWT_CTRL_CYCCNTENA_Msk;
+  // A timer not reserved for PWM first; else one of those (we use no PWM pins).
+  if (!try_start_timer(false) && !try_start_timer(true)) isr_cycles_max = 0xFFFF;
 }
-#else
-#error "ballplate_fw: add a step timer for this board (AVR and Renesas Uno R4 are supported)"
 #endif
 
 void setup() {
@@ -166,11 +222,10 @@ void loop() {
   BP_POLL_BEGIN;
   fw.poll(micros());
   BP_POLL_END;
-  int room = Serial.availableForWrite();
-#if !defined(__AVR__)
-  // Some USB CDC cores report 0 here without implementing it; they buffer writes anyway.
-  if (room <= 0) room = 64;
-#endif
+  // Never write more than the port has room for: on the UNO R4 `Serial` is the USB CDC port, whose
+  // write() waits for the host to read when its buffer is full (and drops everything while no host
+  // has the port open), so writing blind would stall the loop behind a slow host.
+  const int room = Serial.availableForWrite();
   if (room > 0) {
     uint8_t buf[64];
     const uint16_t n = fw.tx.pop(buf, static_cast<uint16_t>(room > 64 ? 64 : room));
