@@ -5,6 +5,7 @@
 #   make -C firmware upload PORT=/dev/ttyACM0 [BOARD=mega]  flash it with avrdude (the command is printed)
 #   make -C firmware r4       compile the sketch and the UNO R4 core for the UNO R4 Minima (r4.mk)
 #   make -C firmware simavr   the simavr harness that runs the AVR image on a pty
+#   make -C firmware optiboot the Uno's bootloader from Debian's source, for flashing a simulated Uno
 #   make -C firmware bundle   a self-contained copy of the sketch for arduino-cli
 #   make -C firmware passthrough  the Pixy2 UART pass-through sketch (BOARD=mega for a Mega 2560)
 CXX ?= g++
@@ -16,7 +17,7 @@ HDRS := $(wildcard core/*.h host/*.h tests/*.h)
 WARN := -Wall -Wextra -Wshadow -Werror
 INC := -Icore -Ihost -Itests
 
-.PHONY: test lib avr upload r4 simavr bundle passthrough clean
+.PHONY: test lib avr upload r4 simavr optiboot bundle passthrough clean
 
 test: $(BUILD)/test_core
 	./$(BUILD)/test_core
@@ -73,6 +74,25 @@ simavr: build/simavr/bp_simavr
 build/simavr/bp_simavr: simavr/bp_simavr.c
 	@mkdir -p build/simavr
 	$(CC) -O2 -Wall -Wextra -I/usr/include/simavr $< -o $@ -lsimavr -lpthread -lutil
+
+# Optiboot (the Uno R3's bootloader: avrdude's `arduino` protocol at 115200 baud) built from the source
+# arduino-core-avr ships, so bp_simavr --bootloader can play a whole Uno to avrdude. The prebuilt
+# optiboot_atmega328.hex next to it is 532 bytes, built by a newer avr-gcc: it spills past the 512-byte
+# boot section (its appStart lands at 0x8004, outside the 32 KB flash). Without the LED flashes at
+# reset (LED_START_FLASHES=0) it is 496 bytes and fits, as the upstream build does.
+OPTIBOOT_SRC := /usr/share/arduino/hardware/arduino/avr/bootloaders/optiboot
+OPTIBOOT := build/optiboot/optiboot_atmega328.hex
+optiboot: $(OPTIBOOT)
+
+$(OPTIBOOT): $(OPTIBOOT_SRC)/optiboot.c
+	@mkdir -p $(@D)
+	avr-gcc -g -Os -fno-inline-small-functions -fno-split-wide-types -mshort-calls -mmcu=atmega328p \
+	  -DF_CPU=16000000L -DLED_START_FLASHES=0 -DBAUD_RATE=115200 -Wl,--section-start=.text=0x7e00 \
+	  -Wl,--section-start=.version=0x7ffe -Wl,--relax -Wl,--gc-sections -nostartfiles -nostdlib \
+	  -I$(OPTIBOOT_SRC) $< -o $(@D)/optiboot_atmega328.elf
+	@size=$$(avr-size -A $(@D)/optiboot_atmega328.elf | awk '$$1 == ".text" { print $$2 }'); \
+	  if [ "$$size" -gt 510 ]; then echo "optiboot: $$size bytes do not fit the 512-byte boot section" >&2; exit 1; fi
+	avr-objcopy -j .text -j .version -O ihex $(@D)/optiboot_atmega328.elf $@
 
 bundle:
 	rm -rf build/bundle/ballplate_fw && mkdir -p build/bundle/ballplate_fw/src/core

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Everything a fresh machine needs, into the project's own virtual environment
 # (.venv), so it also works where the system Python refuses pip (PEP 668):
-# the Debian toolchain for the firmware's host and AVR builds (when we are root
+# the Debian toolchains for the firmware's host, AVR and UNO R4 builds and avrdude (when we are root
 # and apt-get exists), then ballplate itself.
 #   scripts/install.sh        runtime install
 #   scripts/install.sh --dev  plus the test tools
@@ -12,7 +12,8 @@ extra=""
 if [[ "${1:-}" == "--dev" ]]; then extra="[dev]"; fi
 if command -v apt-get >/dev/null 2>&1 && [[ "$(id -u)" == "0" ]]; then
   need=()
-  for pkg in g++ make gcc-avr avr-libc arduino-core-avr arduino-mk simavr libsimavr-dev libsimavrparts1 socat; do
+  for pkg in g++ make gcc-avr avr-libc arduino-core-avr arduino-mk avrdude simavr libsimavr-dev libsimavrparts1 socat \
+             gcc-arm-none-eabi libnewlib-arm-none-eabi libstdc++-arm-none-eabi-newlib; do
     dpkg -s "$pkg" >/dev/null 2>&1 || need+=("$pkg")
   done
   # Debian's own python3 ships venv separately

@@ -2,6 +2,7 @@
  *
  *   bp_simavr IMAGE.elf [--mcu atmega328p] [--freq 16000000] [--link PATH] [--seconds S]
  *             [--baud 115200] [--uart1 DEVICE] [--profile C0 [--profile C1]]
+ *   bp_simavr [IMAGE.elf] --bootloader optiboot_atmega328.hex [--reset-on-open] ...
  *
  * UART0 goes to a new pseudo-terminal: it prints "pty PATH" once the terminal exists
  * (PATH is --link, a symlink, when given). --uart1 DEVICE connects UART1 (a Mega 2560's
@@ -9,10 +10,19 @@
  * are bridged both ways at --baud (one received byte every 10 bit times, only while the
  * UART's receive FIFO has room) and the simulated clock is kept at wall time, so the
  * firmware's micros() and its 250 ms watchdog mean what they mean on a board. At exit it
- * prints the simulated time and the cycle count. */
+ * prints the simulated time and the cycle count.
+ *
+ * --bootloader HEX puts a bootloader (Debian's Optiboot, from arduino-core-avr) at its address
+ * and starts there, as a board does with its BOOTRST fuse after a reset, with EXTRF set in MCUSR
+ * (the external reset that DTR causes), so the bootloader waits for avrdude before it starts
+ * the application; without IMAGE the application flash is blank until avrdude writes it.
+ * --reset-on-open resets the chip whenever a program opens the terminal, as an Uno's DTR
+ * auto-reset does when the USB serial port is opened (a pty has no DTR line; its master sees
+ * the slave side go from closed to open). */
 #define _GNU_SOURCE
 #include <errno.h>
 #include <fcntl.h>
+#include <poll.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -25,6 +35,7 @@
 #include <simavr/avr_uart.h>
 #include <simavr/sim_avr.h>
 #include <simavr/sim_elf.h>
+#include <simavr/sim_hex.h>
 #include <simavr/sim_irq.h>
 
 static volatile sig_atomic_t stop = 0;
@@ -119,6 +130,64 @@ static void on_signal(int sig) {
   stop = 1;
 }
 
+/* MCUSR (data address 0x54 on the ATmega328P and ATmega2560) and its external-reset flag. */
+#define MCUSR_ADDR 0x54
+#define EXTRF_BIT 1
+
+/* A reset as the reset pin causes it: the bootloader (if any) runs and sees EXTRF. */
+static void external_reset(avr_t* avr) {
+  avr_reset(avr);
+  avr->data[MCUSR_ADDR] |= (uint8_t)(1u << EXTRF_BIT);
+}
+
+/* Load an Intel HEX bootloader into flash; returns its lowest address (the reset vector) or -1.
+ * Our own reader: simavr's refuses the start-address record (type 03) that Optiboot's files end with. */
+static long load_bootloader(avr_t* avr, const char* path) {
+  FILE* f = fopen(path, "r");
+  if (!f) return -1;
+  char line[600];
+  long start = -1;
+  uint32_t upper = 0;  /* from extended segment (02) or linear (04) address records */
+  while (fgets(line, sizeof line, f)) {
+    unsigned n, addr, type;
+    if (line[0] != ':' || sscanf(line + 1, "%2x%4x%2x", &n, &addr, &type) != 3) continue;
+    if (strlen(line) < 11 + 2 * n) goto bad;
+    uint8_t bytes[256];
+    unsigned sum = n + (addr >> 8) + (addr & 0xff) + type;
+    for (unsigned i = 0; i <= n; ++i) {
+      unsigned v;
+      if (sscanf(line + 9 + 2 * i, "%2x", &v) != 1) goto bad;
+      if (i < n) bytes[i] = (uint8_t)v;
+      sum += v;
+    }
+    if (sum & 0xff) goto bad;  /* checksum */
+    if (type == 0) {
+      const uint32_t at = upper + addr;
+      if (at + n > avr->flashend + 1) goto bad;
+      memcpy(avr->flash + at, bytes, n);
+      if (start < 0 || (long)at < start) start = (long)at;
+    } else if (type == 1) {
+      break;
+    } else if (type == 2 && n == 2) {
+      upper = (uint32_t)((bytes[0] << 8) | bytes[1]) << 4;
+    } else if (type == 4 && n == 2) {
+      upper = (uint32_t)((bytes[0] << 8) | bytes[1]) << 16;
+    }  /* 03 and 05 (start addresses) mean nothing to a reset vector */
+  }
+  fclose(f);
+  return start;
+bad:
+  fclose(f);
+  return -1;
+}
+
+/* Whether some program has the pty's slave side open (the master sees POLLHUP while none has). */
+static int slave_open(int master_fd) {
+  struct pollfd p = {master_fd, POLLIN, 0};
+  if (poll(&p, 1, 0) < 0) return 0;
+  return !(p.revents & POLLHUP);
+}
+
 static double wall(void) {
   struct timespec ts;
   clock_gettime(CLOCK_MONOTONIC, &ts);
@@ -145,8 +214,11 @@ int main(int argc, char** argv) {
   double seconds = 0;
   unsigned long baud = 115200UL;
   const char* uart1 = NULL;
+  const char* bootloader = NULL;
+  int reset_on_open = 0;
   const char* usage = "usage: bp_simavr IMAGE.elf [--mcu atmega328p|atmega2560] [--freq 16000000] "
-                      "[--link PATH] [--seconds S] [--baud 115200] [--uart1 DEVICE] [--profile C0]\n";
+                      "[--link PATH] [--seconds S] [--baud 115200] [--uart1 DEVICE] [--profile C0] "
+                      "[--bootloader HEX] [--reset-on-open]\n";
   for (int i = 1; i < argc; ++i) {
     const int has_value = i + 1 < argc;
     if (!strcmp(argv[i], "--mcu") && has_value) mcu = argv[++i];
@@ -155,6 +227,8 @@ int main(int argc, char** argv) {
     else if (!strcmp(argv[i], "--seconds") && has_value) seconds = atof(argv[++i]);
     else if (!strcmp(argv[i], "--baud") && has_value) baud = whole("--baud", argv[++i], 300, 2000000);
     else if (!strcmp(argv[i], "--uart1") && has_value) uart1 = argv[++i];
+    else if (!strcmp(argv[i], "--bootloader") && has_value) bootloader = argv[++i];
+    else if (!strcmp(argv[i], "--reset-on-open")) reset_on_open = 1;
     else if (!strcmp(argv[i], "--profile") && has_value && n_profs < MAX_PROF) {
       ++i;
       profs[n_profs].port = argv[i][0];
@@ -167,13 +241,13 @@ int main(int argc, char** argv) {
     }
     else image = argv[i];
   }
-  if (!image) {
+  if (!image && !bootloader) {
     fputs(usage, stderr);
     return 2;
   }
   elf_firmware_t fw;
   memset(&fw, 0, sizeof(fw));
-  if (elf_read_firmware(image, &fw) != 0) {
+  if (image && elf_read_firmware(image, &fw) != 0) {
     fprintf(stderr, "bp_simavr: cannot read %s\n", image);
     return 2;
   }
@@ -185,9 +259,19 @@ int main(int argc, char** argv) {
   avr_init(avr);
   fw.frequency = (uint32_t)freq;
   strncpy(fw.mmcu, mcu, sizeof(fw.mmcu) - 1);
-  avr_load_firmware(avr, &fw);
+  if (image) avr_load_firmware(avr, &fw);
   avr->frequency = (uint32_t)freq;
   avr->log = LOG_ERROR;
+  if (bootloader) {
+    long boot = load_bootloader(avr, bootloader);
+    if (boot < 0) {
+      fprintf(stderr, "bp_simavr: --bootloader %s: not an Intel HEX file that fits the %s (flash 0x%x bytes)\n", bootloader, mcu, (unsigned)avr->flashend + 1);
+      return 2;
+    }
+    avr->codeend = avr->flashend;  /* avrdude may write anywhere below the bootloader */
+    avr->reset_pc = (avr_flashaddr_t)boot;
+    external_reset(avr);
+  }
 
   int master_fd = posix_openpt(O_RDWR | O_NOCTTY);
   if (master_fd < 0 || grantpt(master_fd) || unlockpt(master_fd)) {
@@ -240,7 +324,23 @@ int main(int argc, char** argv) {
   const avr_cycle_count_t byte_cycles = freq / (baud / 10);  /* 10 bits per byte, 8N1 */
   const double t0 = wall();
   int state = cpu_Running;
+  int was_open = slave_open(master_fd);
+  /* Simulated time across resets (a reset may restart simavr's cycle counter). */
+  avr_cycle_count_t base_cycles = 0, last_cycle = avr->cycle;
+  unsigned long resets = 0;
   while (!stop && state != cpu_Done && state != cpu_Crashed) {
+    if (reset_on_open) {
+      const int open_now = slave_open(master_fd);
+      if (open_now && !was_open) {
+        external_reset(avr);
+        ++resets;
+      }
+      was_open = open_now;
+    }
+    if (avr->cycle < last_cycle) {  /* a reset (ours, or the watchdog's) restarted the count */
+      base_cycles += last_cycle;
+      for (int j = 0; j < n_bridges; ++j) bridges[j].next_rx = avr->cycle;
+    }
     for (int k = 0; k < 2000 && state != cpu_Done && state != cpu_Crashed; ++k) {
       state = avr_run(avr);
       for (int j = 0; j < n_bridges; ++j) {
@@ -259,14 +359,16 @@ int main(int argc, char** argv) {
         b->i_pending = 0;
       }
     }
-    const double sim_t = (double)avr->cycle / (double)freq;
+    last_cycle = avr->cycle;
+    const double sim_t = (double)(base_cycles + avr->cycle) / (double)freq;
     if (seconds > 0 && sim_t >= seconds) break;
     const double ahead = sim_t - (wall() - t0);
     if (ahead > 0.001) usleep((useconds_t)(ahead * 1e6));
   }
-  const double sim_t = (double)avr->cycle / (double)freq;
+  const double sim_t = (double)(base_cycles + avr->cycle) / (double)freq;
   fprintf(stderr, "bp_simavr: %.3f s simulated in %.3f s wall, %llu cycles, state %d\n", sim_t,
-          wall() - t0, (unsigned long long)avr->cycle, state);
+          wall() - t0, (unsigned long long)(base_cycles + avr->cycle), state);
+  if (reset_on_open) fprintf(stderr, "bp_simavr: %lu resets by a program opening the port\n", resets);
   for (int k = 0; k < n_profs; ++k) {
     const struct prof* p = &profs[k];
     if (p->n < 2) continue;
