@@ -17,7 +17,7 @@ HDRS := $(wildcard core/*.h host/*.h tests/*.h)
 WARN := -Wall -Wextra -Wshadow -Werror
 INC := -Icore -Ihost -Itests
 
-.PHONY: test lib avr upload r4 simavr optiboot bundle passthrough clean
+.PHONY: test lib avr upload upload-command r4 simavr optiboot bundle passthrough clean
 
 test: $(BUILD)/test_core
 	./$(BUILD)/test_core
@@ -52,7 +52,7 @@ endif
 PROGRAMMER ?= $(shell sed -n 's/^$(UPLOAD_KEY).protocol=//p' $(AVR_BOARDS_TXT))
 UPLOAD_BAUD ?= $(shell sed -n 's/^$(UPLOAD_KEY).speed=//p' $(AVR_BOARDS_TXT))
 AVRDUDE ?= avrdude
-UPLOAD_HEX := build/avr-$(or $(BOARD),uno)/ballplate_fw.hex
+UPLOAD_HEX := $(abspath build/avr-$(or $(BOARD),uno)/ballplate_fw.hex)
 UPLOAD_CMD = $(AVRDUDE) -p $(UPLOAD_MCU) -c $(PROGRAMMER) -P $(PORT) -b $(UPLOAD_BAUD) -D -U flash:w:$(UPLOAD_HEX):i
 
 upload:
@@ -62,6 +62,10 @@ endif
 	@$(MAKE) --no-print-directory avr BOARD=$(or $(BOARD),uno) >/dev/null
 	@echo "$(UPLOAD_CMD)"
 	@$(UPLOAD_CMD)
+
+# the avrdude command `upload` runs, without building or running anything
+upload-command:
+	@echo "$(UPLOAD_CMD)"
 
 r4:
 	@$(MAKE) --no-print-directory -f r4.mk

@@ -180,3 +180,71 @@ def test_host_library_builds_once_when_many_processes_start_together(tmp_path):
     assert [p.returncode for p in procs] == [0] * 4, [err[-500:] for _, err in results]
     assert all(out.strip() == "ok" for out, _ in results)
     assert not list((fw / "build" / "host").glob("*.tmp"))
+
+
+def _r4_core() -> Path | None:
+    """The UNO R4 core the r4 build uses by default: the vendored one beside the repository, else arduino-cli's."""
+    vendored = FW.parents[1] / "shared" / "vendor" / "arduino-renesas"
+    if (vendored / "boards.txt").exists():
+        return vendored
+    installed = sorted((Path.home() / ".arduino15/packages/arduino/hardware/renesas_uno").glob("*/boards.txt"))
+    return installed[-1].parent if installed else None
+
+
+def need_r4():
+    """The r4 build's toolchain and core. CI installs both; a developer machine without them skips."""
+    missing = []
+    if shutil.which("arm-none-eabi-g++") is None:
+        missing.append("arm-none-eabi-g++ (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi "
+                       "libstdc++-arm-none-eabi-newlib, as scripts/install.sh does)")
+    if _r4_core() is None:
+        missing.append("an UNO R4 core (../shared/vendor/arduino-renesas or arduino-cli core install "
+                       "arduino:renesas_uno)")
+    if missing:
+        if os.environ.get("CI"):
+            pytest.fail(f"CI must build the UNO R4 firmware; missing {'; '.join(missing)}")
+        pytest.skip(f"UNO R4 build not possible on this machine: missing {'; '.join(missing)}")
+    need("make")
+
+
+def test_r4_build_compiles_sketch_and_core_and_checks_the_board_layer_against_the_core():
+    """make -C firmware r4: the sketch (which failed on BP_POLL_BEGIN before), firmware/core and the core."""
+    need_r4()
+    out = make("r4")
+    ours = re.search(r"r4: our objects \(sketch \+ firmware/core\): (\d+) text, (\d+) data, (\d+) bss", out)
+    assert ours, out
+    text, data, bss = (int(v) for v in ours.groups())
+    assert 1000 < text + data < 256 * 1024 and data + bss < 32 * 1024
+    api = re.search(r"r4: API check: all (\d+) symbols our objects use are defined by the core's objects", out)
+    assert api, out
+    assert re.search(r"r4: Arduino core \+ variant \+ SPI objects: \d+ text", out)
+    core = _r4_core()
+    if (core / "variants/MINIMA/libs/libfsp.a").exists():
+        assert "r4: fits the UNO R4 Minima" in out and (FW / "build/r4/ballplate_fw.bin").exists()
+    else:
+        assert "r4: NOT LINKED" in out and "libfsp.a is missing" in out
+    # the board layer calls the FspTimer API the core defines (mangled names carry the signatures)
+    sketch = FW / "build/r4/sketch/ballplate_fw.ino.o"
+    used = subprocess.run(["arm-none-eabi-nm", "-u", "-C", str(sketch)], capture_output=True, text=True).stdout
+    for api_call in ("FspTimer::begin(", "FspTimer::setup_overflow_irq(", "FspTimer::open()", "FspTimer::start()",
+                     "FspTimer::get_available_timer(", "_SerialUSB::availableForWrite()", "g_pin_cfg"):
+        assert api_call in used, api_call
+    dis = subprocess.run(["arm-none-eabi-objdump", "-d", "-C", str(sketch)], capture_output=True, text=True).stdout
+    isr = dis.split("step_isr(", 1)[1].split("\n\n", 1)[0]
+    assert "digitalWrite" not in isr and "R_IOPORT" not in isr  # port registers only in the 20 kHz ISR
+
+
+def test_our_warnings_are_errors_on_r4_and_avr_but_not_the_cores(tmp_path):
+    """A warning in our sketch stops both builds; the cores' own warnings (Print.cpp on AVR) do not."""
+    need_r4()
+    need("avr-gcc")
+    fw = tmp_path / "firmware"
+    shutil.copytree(FW, fw, ignore=shutil.ignore_patterns("build"), symlinks=True)
+    sketch = fw / "ballplate_fw" / "ballplate_fw.ino"
+    sketch.write_text(sketch.read_text() + "\nvoid bp_warning_probe() { int unused_probe = 1; }\n")
+    r4 = subprocess.run(["make", "-C", str(fw), "-f", "r4.mk", "build/r4/sketch/ballplate_fw.ino.o",
+                         f"ARDUINO_RENESAS={_r4_core()}"], capture_output=True, text=True, timeout=300)
+    assert r4.returncode != 0 and "unused_probe" in r4.stderr and "-Werror" in r4.stderr, r4.stderr[-1500:]
+    avr = subprocess.run(["make", "-C", str(fw / "ballplate_fw"), "-f", "../avr.mk",
+                          "../build/avr-uno/ballplate_fw.ino.o"], capture_output=True, text=True, timeout=300)
+    assert avr.returncode != 0 and "unused_probe" in avr.stderr and "-Werror" in avr.stderr, avr.stderr[-1500:]

@@ -134,9 +134,17 @@ static void on_signal(int sig) {
 #define MCUSR_ADDR 0x54
 #define EXTRF_BIT 1
 
+/* The stack pointer as the hardware sets it on every reset (RAMEND); Optiboot relies on it, and
+ * simavr leaves it alone on a reset. */
+static void reset_stack(avr_t* avr) {
+  avr->data[R_SPL] = (uint8_t)(avr->ramend & 0xff);
+  avr->data[R_SPH] = (uint8_t)(avr->ramend >> 8);
+}
+
 /* A reset as the reset pin causes it: the bootloader (if any) runs and sees EXTRF. */
 static void external_reset(avr_t* avr) {
   avr_reset(avr);
+  reset_stack(avr);
   avr->data[MCUSR_ADDR] |= (uint8_t)(1u << EXTRF_BIT);
 }
 
@@ -342,6 +350,7 @@ int main(int argc, char** argv) {
       for (int j = 0; j < n_bridges; ++j) bridges[j].next_rx = avr->cycle;
     }
     for (int k = 0; k < 2000 && state != cpu_Done && state != cpu_Crashed; ++k) {
+      if (bootloader && avr->pc == avr->reset_pc) reset_stack(avr);  /* after any reset, e.g. the watchdog's */
       state = avr_run(avr);
       for (int j = 0; j < n_bridges; ++j) {
         struct bridge* b = &bridges[j];

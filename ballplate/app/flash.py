@@ -1,0 +1,266 @@
+"""``flash``: put this version's firmware on a board, and check that it answers as this version.
+
+Before anything is written the port is asked IDENTIFY: a board that answers with a newer protocol
+than this build is refused (flashing would downgrade a firmware some newer ballplate put there),
+unless ``force``. An Uno R3 or a Mega 2560 is flashed through its bootloader with Debian's avrdude
+(``make -C firmware upload``, the exact command is reported); the UNO R4 Minima with arduino-cli
+(``arduino-cli compile`` + ``upload`` of the self-contained sketch copy ``make -C firmware bundle``
+makes). Afterwards the board must answer IDENTIFY with this build's protocol version and table
+hash, from the expected kind of board.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import struct
+import subprocess
+import time
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+
+from ballplate.core.errors import BallplateError, ConfigError, DeviceError, ProtocolError
+from ballplate.link import protocol_table as T
+from ballplate.link.corelib import firmware_dir
+from ballplate.link.framing import FrameDecoder, encode_frame
+from ballplate.link.link import FirmwareLink
+from ballplate.link.messages import unpack
+
+BOARDS = ("uno", "mega", "r4")
+BOARD_IDS = {"uno": 1, "mega": 1, "r4": 2}  # IDENTIFY_REPLY.board (protocol_table.BOARDS)
+R4_FQBN = "arduino:renesas_uno:minima"
+IDENTIFY_ID = T.BY_NAME["IDENTIFY"].id
+IDENTIFY_REPLY_ID = T.BY_NAME["IDENTIFY_REPLY"].id
+
+
+class FlashOutcome(Enum):
+    FLASHED = "flashed"  # written, and it answers as this build
+    DRY_RUN = "dry run"  # the commands, not run
+    FLASH_FAILED = "flash failed"  # the flashing tool failed
+    CHECK_FAILED = "check failed"  # written, but IDENTIFY did not answer as this build
+
+
+@dataclass
+class FlashOptions:
+    """Every setting of a ``flash`` run.
+
+    Attributes
+    ----------
+    port : str
+        The board's serial port (``/dev/ttyACM0``).
+    board : {"uno", "mega", "r4"}
+        Arduino Uno R3, Mega 2560, or UNO R4 Minima (the paper's board).
+    baud : int
+        The firmware link's rate, for the IDENTIFY checks.
+    programmer : str, optional
+        avrdude's programmer (default: the board's bootloader protocol, ``arduino`` or ``wiring``;
+        e.g. ``usbasp`` for an ISP programmer). AVR boards only.
+    force : bool
+        Flash even over a firmware that speaks a newer protocol.
+    dry_run : bool
+        Only print the commands.
+    identify_timeout_s : float
+        How long the board may take to answer IDENTIFY, before and after (an Uno resets when the
+        port is opened and sits in its bootloader for about a second).
+    firmware : str, optional
+        The firmware tree (default: this checkout's ``firmware/``).
+    """
+
+    port: str
+    board: str = "uno"
+    baud: int = 115200
+    programmer: str | None = None
+    force: bool = False
+    dry_run: bool = False
+    identify_timeout_s: float = 8.0
+    firmware: str | None = None
+
+    def validate(self) -> Path:
+        if not self.port:
+            raise ConfigError("--port: the board's serial port is required")
+        if self.board not in BOARDS:
+            raise ConfigError(f"--board: expected one of {', '.join(BOARDS)}, got {self.board!r}")
+        if self.programmer is not None and self.board == "r4":
+            raise ConfigError("--programmer: only for the AVR boards (uno, mega); the R4 is flashed by arduino-cli")
+        if self.programmer is not None and not self.programmer.replace("_", "").isalnum():
+            raise ConfigError(f"--programmer: not an avrdude programmer id: {self.programmer!r}")
+        if self.baud <= 0:
+            raise ConfigError(f"--baud: must be positive, got {self.baud}")
+        if not self.identify_timeout_s > 0:
+            raise ConfigError(f"--identify-timeout: must be positive, got {self.identify_timeout_s}")
+        fw = Path(self.firmware) if self.firmware else firmware_dir()
+        if not (fw / "Makefile").exists():
+            raise ConfigError(f"no firmware sources at {fw}")
+        if not self.dry_run and not os.path.exists(self.port):
+            raise DeviceError(f"{self.port}: no such port (ballplate ports lists the candidates)")
+        return fw
+
+
+@dataclass
+class FlashReport:
+    """What ``flash`` did: the identity before and after, the commands, the outcome and why."""
+
+    port: str
+    board: str
+    outcome: FlashOutcome
+    before: dict | None = None  # IDENTIFY_REPLY fields before flashing (None: nothing answered)
+    after: dict | None = None
+    commands: list[list[str]] = field(default_factory=list)
+    detail: str = ""
+    lines: list[str] = field(default_factory=list)
+
+    @property
+    def exit_code(self) -> int:
+        return 0 if self.outcome in (FlashOutcome.FLASHED, FlashOutcome.DRY_RUN) else 1
+
+
+def probe_identity(port: str, baud: int = 115200, timeout_s: float = 3.0) -> dict | None:
+    """What a port answers to IDENTIFY, read without assuming it speaks our protocol version.
+
+    Returns ``protocol_version``, ``table_hash`` and, when the reply has this version's layout,
+    its other fields; ``None`` when nothing answered in ``timeout_s`` (a blank board, another
+    sketch, a board still in its bootloader). The first fields of IDENTIFY_REPLY (req_seq u8,
+    protocol_version u16, table_hash u32) are where every protocol version puts them.
+    """
+    import serial  # pyserial
+
+    try:
+        ser = serial.Serial(port, baud, timeout=0.05, write_timeout=0.5)
+    except (serial.SerialException, OSError, ValueError) as exc:
+        raise DeviceError(f"cannot open {port}: {exc}") from None
+    decoder = FrameDecoder()
+    end = time.monotonic() + timeout_s
+    seq = 0
+    try:
+        while time.monotonic() < end:
+            seq = (seq + 1) & 0xFF
+            try:
+                ser.write(encode_frame(seq, IDENTIFY_ID, b""))
+            except (serial.SerialException, OSError):
+                return None
+            until = min(end, time.monotonic() + 0.25)
+            while time.monotonic() < until:
+                try:
+                    data = ser.read(256)
+                except (serial.SerialException, OSError):  # a board resetting as the port opens
+                    time.sleep(0.05)
+                    continue
+                for f in decoder.feed(data):
+                    if f.msg == IDENTIFY_REPLY_ID and len(f.payload) >= 7:
+                        _, version, table = struct.unpack_from("<BHI", f.payload)
+                        reply = {"protocol_version": version, "table_hash": table}
+                        if version == T.PROTOCOL_VERSION and len(f.payload) == T.BY_NAME["IDENTIFY_REPLY"].fixed_size:
+                            got = unpack(f.msg, f.payload)
+                            if got is not None:
+                                reply.update(got[1])
+                        return reply
+    finally:
+        ser.close()
+    return None
+
+
+def flash_commands(opts: FlashOptions, fw: Path) -> list[list[str]]:
+    """The commands that build and flash the image, as they will run."""
+    if opts.board == "r4":
+        bundle = str(fw / "build" / "bundle" / "ballplate_fw")
+        cli = shutil.which("arduino-cli") or "arduino-cli"
+        return [["make", "-s", "-C", str(fw), "bundle"],
+                [cli, "compile", "--fqbn", R4_FQBN, bundle],
+                [cli, "upload", "-p", opts.port, "--fqbn", R4_FQBN, bundle]]
+    cmd = ["make", "-s", "-C", str(fw), "upload", f"PORT={opts.port}", f"BOARD={opts.board}"]
+    if opts.programmer:
+        cmd.append(f"PROGRAMMER={opts.programmer}")
+    return [cmd]
+
+
+def _need_tools(board: str) -> None:
+    if board == "r4":
+        if shutil.which("arduino-cli") is None:
+            raise DeviceError("the UNO R4 is flashed with arduino-cli, which is not installed: install it, then "
+                              "arduino-cli core install arduino:renesas_uno (make -C firmware r4 only compiles "
+                              "here; docs/firmware.md)")
+        return
+    missing = [t for t in ("make", "avrdude", "avr-gcc") if shutil.which(t) is None]
+    if missing:
+        raise DeviceError(f"flashing an AVR board needs {', '.join(missing)}: apt-get install avrdude gcc-avr "
+                          "avr-libc arduino-mk arduino-core-avr (scripts/install.sh)")
+
+
+def _tool_error(out: str) -> str:
+    lines = [ln.strip() for ln in out.splitlines() if ln.strip()]
+    for ln in lines:
+        if "error" in ln.lower() and "TIOCM" not in ln:
+            return ln
+    return lines[-1] if lines else "no output"
+
+
+def _describe(ident: dict) -> str:
+    board = dict(T.BOARDS).get(ident.get("board"), "?") if "board" in ident else "?"
+    return f"protocol v{ident['protocol_version']}, table 0x{ident['table_hash']:08x}, board {board}"
+
+
+def flash(opts: FlashOptions) -> FlashReport:
+    """Flash this version's firmware onto ``opts.port`` and check it answers IDENTIFY as this build.
+
+    Raises
+    ------
+    ConfigError, DeviceError
+        A bad option, a missing port or tool.
+    ProtocolError
+        The board runs a newer protocol than this build (and ``force`` is not set).
+    """
+    fw = opts.validate()
+    report = FlashReport(port=opts.port, board=opts.board, outcome=FlashOutcome.DRY_RUN)
+    report.commands = flash_commands(opts, fw)
+    ours = f"protocol v{T.PROTOCOL_VERSION}, table 0x{T.TABLE_HASH:08x}"
+    if opts.dry_run:
+        for cmd in report.commands:
+            if "upload" in cmd and cmd[0] == "make":  # the avrdude command that make upload runs
+                shown = subprocess.run([*cmd[:4], "upload-command", *cmd[5:]], capture_output=True, text=True)
+                report.lines.append(shown.stdout.strip() or " ".join(cmd))
+            else:
+                report.lines.append(" ".join(cmd))
+        return report
+    _need_tools(opts.board)
+    report.before = probe_identity(opts.port, opts.baud, opts.identify_timeout_s)
+    if report.before is None:
+        report.lines.append(f"before: no ballplate firmware answered on {opts.port}")
+    else:
+        report.lines.append(f"before: {_describe(report.before)}")
+        if report.before["protocol_version"] > T.PROTOCOL_VERSION and not opts.force:
+            raise ProtocolError(
+                f"{opts.port} runs ballplate firmware protocol v{report.before['protocol_version']}, newer than "
+                f"this build's v{T.PROTOCOL_VERSION}: update ballplate instead (or --force to downgrade the board)")
+    for cmd in report.commands:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+        shown = [ln for ln in proc.stdout.splitlines() if ln.startswith(("avrdude ", "/usr/bin/avrdude "))]
+        report.lines += shown or [" ".join(cmd)]
+        if proc.returncode != 0:
+            report.outcome = FlashOutcome.FLASH_FAILED
+            err = _tool_error(proc.stderr + proc.stdout)
+            report.detail = err if err.startswith("avrdude") else f"{Path(cmd[0]).name} failed: {err}"
+            report.lines.append(report.detail)
+            return report
+    try:
+        with FirmwareLink(opts.port, baudrate=opts.baud, timeout=0.2,
+                          identify_timeout=opts.identify_timeout_s, reconnect=False) as link:
+            report.after = dict(link.identity)
+    except ProtocolError:
+        report.after = probe_identity(opts.port, opts.baud, opts.identify_timeout_s)
+        seen = _describe(report.after) if report.after else "nothing"
+        report.outcome = FlashOutcome.CHECK_FAILED
+        report.detail = f"after flashing the board answers {seen}, not this build's {ours}"
+    except BallplateError as exc:
+        report.outcome = FlashOutcome.CHECK_FAILED
+        report.detail = f"after flashing: {exc}"
+    else:
+        if report.after["board"] != BOARD_IDS[opts.board]:
+            report.outcome = FlashOutcome.CHECK_FAILED
+            report.detail = (f"after flashing the board says it is {dict(T.BOARDS).get(report.after['board'], '?')}, "
+                             f"not the {opts.board} this was built for")
+        else:
+            report.outcome = FlashOutcome.FLASHED
+            report.detail = f"after: {_describe(report.after)}: this build's firmware"
+    report.lines.append(report.detail)
+    return report
