@@ -19,6 +19,10 @@ def register(sub, common) -> None:
     p.add_argument("--baud", type=int, default=115200, help="UART rate the board's bytes leave at")
     p.add_argument("--duration", type=float, default=0.0, metavar="S",
                    help="stop after S seconds (default: run until Ctrl-C)")
+    p.add_argument("--mistake", action="append", default=[], metavar="SPEC",
+                   help="simulate a builder's mistake (repeatable): reversed:M (motor M wired reversed), "
+                        "swapped:M,M (two motors' cables swapped), microsteps:N (drivers set to N "
+                        "microsteps/rev), no-pixy2 (Pixy2 not wired); M is A, B or C")
     p.set_defaults(func=run)
 
 
@@ -28,18 +32,21 @@ def run(args) -> int:
     from ballplate.app.rig import load_rig
     from ballplate.core.errors import ConfigError
     from ballplate.link import protocol_table as T
-    from ballplate.link.virtual_rig import VirtualRig
+    from ballplate.link.virtual_rig import Mistakes, VirtualRig
 
     if args.baud <= 0:
         raise ConfigError(f"--baud: must be positive, got {args.baud}")
     if not (math.isfinite(args.duration) and args.duration >= 0):
         raise ConfigError(f"--duration: must be a finite number of seconds >= 0, got {args.duration}")
+    mistakes = Mistakes.parse(args.mistake)
     rig = load_rig(args.rig)
     vr = VirtualRig(rig, seed=args.seed, start_xy=(args.start_x_mm / 1000, args.start_y_mm / 1000),
-                    path=args.link, baud=args.baud)
+                    path=args.link, baud=args.baud, mistakes=mistakes)
     vr.start()
     print(f"sim-rig: firmware core (protocol v{T.PROTOCOL_VERSION}, table 0x{T.TABLE_HASH:08x}) "
           f"on {vr.path}", flush=True)
+    if mistakes.any:
+        print(f"sim-rig: built with mistakes: {', '.join(args.mistake)}", flush=True)
     print(f"pty {vr.path}", flush=True)
     t0 = time.monotonic()
     try:

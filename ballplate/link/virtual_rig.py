@@ -6,19 +6,94 @@ runs (step interrupt at 20 kHz, main loop), its step positions become the plant'
 stepper targets, and when the simulated camera has a new frame its blocks are put on
 the core's emulated SPI bus, read by the firmware's Pixy2 client and forwarded in BLOCKS.
 State changes are reported as ``12.345 HOLD watchdog``.
+
+:class:`Mistakes` makes it a rig built with a builder's mistakes, for ``ballplate rig check``:
+a motor wired reversed, two motors' cables swapped, the drivers set to another microstep
+setting than the rig file says, the Pixy2 not wired to the SPI header.
 """
 
 from __future__ import annotations
 
 import math
 import sys
+from dataclasses import dataclass
 from typing import Callable, TextIO
 
 from ballplate.core.config import RigConfig
+from ballplate.core.errors import ConfigError
 from ballplate.link import protocol_table as T
 from ballplate.link.virtual_port import VirtualFirmware
 
 BOOT = T.BY_STATE_NAME["BOOT"]
+MOTORS = "ABC"
+MISTAKE_SPECS = ("reversed:M", "swapped:M,M", "microsteps:N", "no-pixy2")
+
+
+@dataclass(frozen=True)
+class Mistakes:
+    """How the simulated rig was built wrong (all motor indices 0, 1, 2 = A, B, C).
+
+    ``reversed``: motors whose coils are wired the other way round (they turn backwards);
+    ``swapped``: two motors whose cables went to each other's driver (firmware motor i moves
+    physical motor j); ``driver_microsteps``: the microsteps per revolution the drivers are
+    really set to; ``pixy2_unwired``: nothing on the SPI header (MISO reads 0).
+    """
+
+    reversed: tuple[int, ...] = ()
+    swapped: tuple[int, int] | None = None
+    driver_microsteps: int | None = None
+    pixy2_unwired: bool = False
+
+    @classmethod
+    def parse(cls, specs) -> "Mistakes":
+        """From ``--mistake`` values: ``reversed:B``, ``swapped:A,B``, ``microsteps:1600``, ``no-pixy2``."""
+        rev: list[int] = []
+        swapped = micro = None
+        unwired = False
+
+        def motor(name: str) -> int:
+            if len(name) != 1 or name.upper() not in MOTORS:
+                raise ConfigError(f"--mistake: motor {name!r}: expected A, B or C")
+            return MOTORS.index(name.upper())
+
+        for spec in specs or ():
+            kind, _, arg = spec.partition(":")
+            if kind == "reversed" and arg:
+                rev.append(motor(arg))
+            elif kind == "swapped" and arg.count(",") == 1:
+                a, b = (motor(m) for m in arg.split(","))
+                if a == b or swapped is not None:
+                    raise ConfigError(f"--mistake {spec}: name two different motors, once")
+                swapped = (a, b)
+            elif kind == "microsteps" and arg.isdigit() and int(arg) > 0:
+                micro = int(arg)
+            elif kind == "no-pixy2" and not arg:
+                unwired = True
+            else:
+                raise ConfigError(f"--mistake {spec!r}: expected one of {', '.join(MISTAKE_SPECS)}")
+        return cls(tuple(sorted(set(rev))), swapped, micro, unwired)
+
+    @property
+    def any(self) -> bool:
+        return bool(self.reversed or self.swapped or self.driver_microsteps or self.pixy2_unwired)
+
+    def physical(self, positions, zero, config_microsteps: int) -> tuple[int, int, int]:
+        """Where the physical motors are (in the rig file's steps) when the firmware counts ``positions``.
+
+        ``zero`` is the firmware's count when it was zeroed, the moment the physical motors sat where
+        the firmware was told they were.
+        """
+        source = [0, 1, 2]
+        if self.swapped is not None:
+            a, b = self.swapped
+            source[a], source[b] = b, a
+        scale = config_microsteps / self.driver_microsteps if self.driver_microsteps else 1.0
+        out = []
+        for j in range(3):
+            i = source[j]
+            delta = (positions[i] - zero[i]) * scale * (-1 if j in self.reversed else 1)
+            out.append(int(zero[j] + round(delta)))
+        return tuple(out)
 
 
 def format_event(t: float, state: int, reason: int) -> str:
@@ -29,7 +104,8 @@ def format_event(t: float, state: int, reason: int) -> str:
 class VirtualRig:
     def __init__(self, rig: RigConfig, seed: int = 0, start_xy=(0.10, 0.0),
                  path: str | None = None, baud: int = 115200, out: TextIO | None = None,
-                 on_event: Callable[[float, int, int], None] | None = None):
+                 on_event: Callable[[float, int, int], None] | None = None,
+                 mistakes: Mistakes | None = None):
         from ballplate.sim import SimPixy2, SimRig  # the plant is only needed here
 
         self.rig = rig
@@ -40,6 +116,8 @@ class VirtualRig:
         self.extra_on_event = on_event
         self.frames = 0
         self.last_positions: tuple[int, int, int] | None = None
+        self.mistakes = mistakes or Mistakes()
+        self._zero: tuple[int, int, int] | None = None
         self.vf = VirtualFirmware(path, baud=baud, on_step=self._on_step, on_event=self._on_event,
                                   pixy_frames=self._frame)
         self._last_k = 0
@@ -67,8 +145,15 @@ class VirtualRig:
         if t > sim.t:
             sim.advance_to(t)
         # The drivers follow the firmware's step counts once it knows where they are.
-        if self.vf.core.state != BOOT and positions != self.last_positions:
-            sim.set_step_targets(positions)
+        if self.vf.core.state == BOOT:
+            self._zero = self.last_positions = None
+        elif positions != self.last_positions:
+            if self._zero is None:
+                self._zero = tuple(positions)
+            physical = positions
+            if self.mistakes.any:
+                physical = self.mistakes.physical(positions, self._zero, self.rig.stepper.microsteps_per_rev)
+            sim.set_step_targets(physical)
             self.last_positions = positions
 
     def _frame(self, t: float):
@@ -76,6 +161,9 @@ class VirtualRig:
         if k <= self._last_k:
             return None
         self._last_k = k
+        if self.mistakes.pixy2_unwired:  # no camera on the bus: every byte the firmware reads is 0
+            self.vf.core.pixy_raw(bytes(64))
+            return None
         obs = self.camera.read()
         self.frames += 1
         return [(b.signature, int(round(b.x)), int(round(b.y)), int(round(b.width)),
