@@ -16,6 +16,9 @@ function           options                               returns
 ``bench``          :class:`BenchOptions`                 a ``RigBench`` per rig
 ``run_sim``        keyword arguments                     :class:`RunResult`
 ``load_rig``       a profile name or a rig file          :class:`RigConfig`
+``flash``          :class:`FlashOptions`                 :class:`FlashReport`
+``check_rig``      :class:`CheckOptions`                 :class:`CheckReport`
+``jog``, ``level`` :class:`JogOptions`, `LevelOptions`   their reports
 =================  ====================================  ==========================
 
 Every function raises :class:`~ballplate.core.errors.BallplateError` (one line)
@@ -27,7 +30,10 @@ importable too; see the README's "What is where".
 from ballplate.app.balance import BalanceOptions, balance
 from ballplate.app.batch import BatchOptions, BatchReport, batch
 from ballplate.app.bench import BenchOptions, bench
+from ballplate.app.bringup import CheckOptions, CheckReport, JogOptions, LevelOptions, jog, level
+from ballplate.app.bringup import check as check_rig
 from ballplate.app.calibrate import CalibrateOptions, calibrate
+from ballplate.app.flash import FlashOptions, FlashReport, flash
 from ballplate.app.outputs import BalanceReport, RerunOptions
 from ballplate.app.rig import load_rig
 from ballplate.app.simulate import run_sim
@@ -37,5 +43,6 @@ from ballplate.core.errors import BallplateError
 from ballplate.pipeline.records import RunResult, Stop, StopReason
 
 __all__ = ["BalanceOptions", "BalanceReport", "BallplateError", "BatchOptions", "BatchReport", "BenchOptions",
-           "CalibrateOptions", "RerunOptions", "RigConfig", "RunResult", "Stop", "StopReason", "TrackOptions",
+           "CalibrateOptions", "CheckOptions", "CheckReport", "FlashOptions", "FlashReport", "JogOptions",
+           "LevelOptions", "check_rig", "flash", "jog", "level", "RerunOptions", "RigConfig", "RunResult", "Stop", "StopReason", "TrackOptions",
            "TrackReport", "balance", "batch", "bench", "calibrate", "load_rig", "run_sim", "track"]
