@@ -14,6 +14,7 @@ setting than the rig file says, the Pixy2 not wired to the SPI header.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 from dataclasses import dataclass
@@ -109,14 +110,23 @@ class VirtualRig:
         from ballplate.sim import SimPixy2, SimRig  # the plant is only needed here
 
         self.rig = rig
-        self.sim = SimRig(rig, seed=seed, start_xy=start_xy)
+        self.mistakes = mistakes or Mistakes()
+        plant = rig
+        micro = self.mistakes.driver_microsteps
+        if micro and micro < rig.stepper.microsteps_per_rev:
+            # Drivers at coarser steps move the motor further per step the firmware counts: the plant's
+            # own speed and acceleration limits (in the rig file's steps) are that much higher.
+            k = rig.stepper.microsteps_per_rev / micro
+            st = rig.stepper
+            plant = rig.replace(stepper=dataclasses.replace(st, max_speed_steps_s=st.max_speed_steps_s * k,
+                                                            max_accel_steps_s2=st.max_accel_steps_s2 * k))
+        self.sim = SimRig(plant, seed=seed, start_xy=start_xy)
         self.camera = SimPixy2(self.sim, seed=seed + 1)
         self.period = rig.camera.frame_period
         self.out = out if out is not None else sys.stdout
         self.extra_on_event = on_event
         self.frames = 0
         self.last_positions: tuple[int, int, int] | None = None
-        self.mistakes = mistakes or Mistakes()
         self._zero: tuple[int, int, int] | None = None
         self.vf = VirtualFirmware(path, baud=baud, on_step=self._on_step, on_event=self._on_event,
                                   pixy_frames=self._frame)
