@@ -145,6 +145,15 @@ class CheckItem:
 
 @dataclass
 class CheckReport:
+    """What ``rig check`` found.
+
+    Attributes
+    ----------
+    items : list of CheckItem
+        In order: firmware, limits, pixy2, ball, motor A, motor B, motor C; each with ``ok``
+        (True, False, or None when it could not be checked), what was seen, the fix, and figures.
+    """
+
     items: list[CheckItem] = field(default_factory=list)
 
     @property
@@ -161,8 +170,23 @@ class CheckReport:
 
 @dataclass
 class CheckOptions(LinkOptions):
-    """``rig check``: ``jog_deg`` (motor degrees) and ``phase_s`` per direction of each motor's jog;
-    ``calibration`` maps the camera's pixels onto the plate (default: the rig's nominal camera)."""
+    """Every setting of ``rig check``.
+
+    Attributes
+    ----------
+    port, baud, identify_timeout_s : str, int, float
+        The firmware's serial port (or sim-rig's pty), its rate, how long it may take to answer.
+    rig : RigConfig or str, optional
+        The rig as built (its kinematics, limits, camera and microsteps are what is checked against).
+    jog_deg, phase_s : float
+        Motor degrees each motor is jogged, and seconds per direction (up, down, back).
+    pixy_seconds : float
+        How long the Pixy2's block rate is counted.
+    calibration : str, optional
+        A pixel -> plate calibration file (default: the rig's nominal camera).
+    signature : int
+        The ball's Pixy2 colour signature.
+    """
 
     jog_deg: float = 4.0
     phase_s: float = 0.4
@@ -292,6 +316,17 @@ def _judge_motor(name: str, c: complex, u: list[complex], i: int, rig: RigConfig
 def check(opts: CheckOptions, progress: Callable[[str], None] | None = None) -> CheckReport:
     """Check a rig from the firmware to the camera; every failure names its fix.
 
+    Parameters
+    ----------
+    opts : CheckOptions
+    progress : callable, optional
+        Called with each result line as it is found.
+
+    Returns
+    -------
+    CheckReport
+        ``exit_code`` 0 when every check passed, else 1.
+
     Raises
     ------
     ConfigError, DeviceError, ProtocolError
@@ -387,7 +422,19 @@ def check(opts: CheckOptions, progress: Callable[[str], None] | None = None) -> 
 # ------------------------------------------------------------------------------------------- jog
 @dataclass
 class JogOptions(LinkOptions):
-    """``rig jog``: move one motor by ``deg`` motor degrees (positive: its arm rises), hold ``hold_s``."""
+    """Every setting of ``rig jog``.
+
+    Attributes
+    ----------
+    port, rig, baud, identify_timeout_s
+        As for :class:`CheckOptions`.
+    motor : {"A", "B", "C"}
+        The motor to move.
+    deg : float
+        Motor degrees from the home pose (positive: its arm rises).
+    hold_s : float
+        Seconds to hold it there before the plate is levelled and the motors de-energised.
+    """
 
     motor: str = "A"
     deg: float = 0.0
@@ -406,6 +453,16 @@ class JogOptions(LinkOptions):
 
 @dataclass
 class JogReport:
+    """Attributes
+    ----------
+    motor : str
+    steps : list of int
+        The three step counts reached.
+    pose : (float, float, float)
+        Height (m), roll and pitch (rad) by the kinematics.
+    lines : list of str
+    """
+
     motor: str
     steps: list[int]
     pose: tuple[float, float, float]
@@ -413,7 +470,17 @@ class JogReport:
 
 
 def jog(opts: JogOptions) -> JogReport:
-    """Move one motor from the home pose, hold it, then level the plate and disable the motors."""
+    """Move one motor from the home pose, hold it, then level the plate and disable the motors.
+
+    Parameters
+    ----------
+    opts : JogOptions
+
+    Returns
+    -------
+    JogReport
+        The step counts reached and the pose the kinematics puts there.
+    """
     rig = opts.validate()
     session = _Session(opts, rig, pixy=False)
     try:
@@ -437,12 +504,24 @@ def jog(opts: JogOptions) -> JogReport:
 # ------------------------------------------------------------------------------------------ level
 @dataclass
 class LevelOptions(LinkOptions):
-    """``rig level``: adjust the plate's tilt until it is level, then save the tilt into the rig file.
+    """Every setting of ``rig level``: tilt the plate until it is level, save the tilt into the rig file.
 
-    ``roll_deg`` / ``pitch_deg`` given: the commanded tilt (added to the rig's current level pose) is
-    set at once. Otherwise ``keys`` (an iterable of ``up``/``down``/``left``/``right``/``save``/``quit``,
-    e.g. from the terminal's arrow keys) move it by ``step_deg``. ``force`` overwrites offsets the
-    rig file already has.
+    Attributes
+    ----------
+    port, baud, identify_timeout_s
+        As for :class:`CheckOptions`.
+    rig : str
+        The rig file the offsets are saved into (a profile name is refused).
+    roll_deg, pitch_deg : float, optional
+        A tilt to command at once (added to the rig's current level pose) instead of keys.
+    step_deg : float
+        Tilt per key press.
+    keys : iterable of str, optional
+        ``up``/``down`` (pitch), ``right``/``left`` (roll), ``save``, ``quit``; default: the terminal.
+    force : bool
+        Overwrite offsets the rig file already has.
+    hold_s : float
+        With a given tilt: seconds to hold it before saving.
     """
 
     roll_deg: float | None = None
@@ -476,6 +555,16 @@ class LevelOptions(LinkOptions):
 
 @dataclass
 class LevelReport:
+    """Attributes
+    ----------
+    saved : bool
+    roll_offset_deg, pitch_offset_deg : float
+        The plate's level error as saved (``[plate] level_offset_*``).
+    path : Path
+        The rig file.
+    lines : list of str
+    """
+
     saved: bool
     roll_offset_deg: float
     pitch_offset_deg: float
@@ -536,7 +625,19 @@ def terminal_keys(stream=None) -> Iterator[str]:
 
 
 def level(opts: LevelOptions, progress: Callable[[str], None] | None = None) -> LevelReport:
-    """Tilt the plate until it is level (keys or a given tilt) and save the offsets into the rig file."""
+    """Tilt the plate until it is level (keys or a given tilt) and save the offsets into the rig file.
+
+    Parameters
+    ----------
+    opts : LevelOptions
+    progress : callable, optional
+        Called with the commanded tilt after each move.
+
+    Returns
+    -------
+    LevelReport
+        Whether it was saved, and the offsets (deg) written into ``[plate]``.
+    """
     rig, path = opts.validate()
     say = progress or (lambda line: None)
     session = _Session(opts, rig, pixy=False)

@@ -99,7 +99,22 @@ class FlashOptions:
 
 @dataclass
 class FlashReport:
-    """What ``flash`` did: the identity before and after, the commands, the outcome and why."""
+    """What ``flash`` did.
+
+    Attributes
+    ----------
+    port, board : str
+    outcome : FlashOutcome
+        Flashed, dry run, flash failed (the tool failed) or check failed (IDENTIFY afterwards).
+    before, after : dict or None
+        IDENTIFY_REPLY fields before and after flashing (None: nothing answered).
+    commands : list of list of str
+        The commands, as run.
+    detail : str
+        Why, in one line.
+    lines : list of str
+        What the command line prints.
+    """
 
     port: str
     board: str
@@ -202,6 +217,15 @@ def _describe(ident: dict) -> str:
 
 def flash(opts: FlashOptions) -> FlashReport:
     """Flash this version's firmware onto ``opts.port`` and check it answers IDENTIFY as this build.
+
+    Parameters
+    ----------
+    opts : FlashOptions
+
+    Returns
+    -------
+    FlashReport
+        ``exit_code`` 0 when flashed and identified as this build (or a dry run), else 1.
 
     Raises
     ------
