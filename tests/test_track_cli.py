@@ -53,7 +53,8 @@ def test_default_mapping_is_the_rigs_camera_and_paper_linear_on_request(tmp_path
     assert float(rows[0]["x_mm"]) != pytest.approx(float(camera[0]["x_mm"]), abs=1.0)
     assert len(rows) == 30 and rows[0]["x_mm"] and rows[0]["y_mm"]
     # the sketch: x = (v - 104) / 208 * 480 mm
-    assert float(rows[0]["x_mm"]) == pytest.approx((float(rows[0]["v_px"]) - 104) / 208 * 480, abs=1e-3)
+    # (v_px is written to 3 decimals: 0.0005 px is 0.0012 mm)
+    assert float(rows[0]["x_mm"]) == pytest.approx((float(rows[0]["v_px"]) - 104) / 208 * 480, abs=2e-3)
 
 
 def test_rerun_file_verifies(tmp_path, capsys):

@@ -35,9 +35,14 @@ def test_real_stills_find_each_coloured_ball(name):
         assert 24 <= ball.width / 2 <= 34  # the balls are about 29-31 px in radius
 
 
-def test_real_dim_still_green_is_below_the_named_range_but_red_is_found():
+def test_real_dim_still_green_is_found_through_its_dark_shades_and_red_too():
+    # the green ball's value is about 22 here, below the named range's floor of 40: only
+    # a few of its pixels pass the full signature, and the limb hysteresis takes the rest
     frame = cv2.imread(str(FOOTAGE / "2018-12-19-220312.jpg"))
-    assert BallTracker(parse_signature("green")).update(frame)[0] is None  # value ~22 < 40
+    assert BallTracker(parse_signature("green"), TrackerParams(limb_value=40)).update(frame)[0] is None
+    ball, _ = BallTracker(parse_signature("green")).update(frame)
+    assert ball is not None and math.hypot(ball.x - 247, ball.y - 241) < 4
+    assert 24 <= ball.width / 2 <= 34
     ball, _ = BallTracker(parse_signature("red")).update(frame)
     assert ball is not None and math.hypot(ball.x - 402, ball.y - 240) < 4
 

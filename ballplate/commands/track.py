@@ -15,6 +15,9 @@ TRACKER_FLAGS = {
     "--min-arc": ("min_arc", float, "share of the enclosing circle the outline must follow"),
     "--max-aspect": ("max_aspect", float, "longest / shortest bounding-box side"),
     "--full-disk-fill": ("full_disk_fill", float, "fill at which the centroid is used instead of a rim fit"),
+    "--whole-arc": ("whole_arc", float, "share of its circle a whole disk's outline follows; less: the rim fit"),
+    "--limb-value": ("limb_value", int, "darkest value (0-255) of the ball's colour that joins a blob the "
+                                        "signature finds (the shaded limb); 255 = off"),
     "--open-px": ("open_px", int, "opening kernel radius (speckle), 0 = off"),
     "--close-px": ("close_px", int, "closing kernel radius (glare holes), 0 = off"),
     "--window-scale": ("window_scale", float, "search window half-size in ball radii"),

@@ -3,8 +3,9 @@
 A small ray caster: every pixel's ray comes from the configured
 :class:`~ballplate.geometry.camera.PinholeCamera` (so lens distortion is exact, not
 an image warp), hits the ball (a shaded sphere with a specular glare spot) or
-the plate under its current tilt (with the ball's soft shadow from a
-directional light) or the floor beyond the plate rim. The ball's neighbourhood
+the plate under its current tilt (with the shadow the ball casts from a
+directional light: soft, or hard with ``shadow_softness=0``; ``RenderOptions.side_lit()``
+is a hard light from one side that leaves the ball's far side dark) or the floor beyond the plate rim. The ball's neighbourhood
 is supersampled so its edge is anti-aliased and its position is sub-pixel.
 Sensor noise, motion blur over the exposure and JPEG compression are optional.
 
@@ -39,11 +40,24 @@ class RenderOptions:
     specular: float = 0.7
     shininess: float = 30.0
     shadow_darkening: float = 0.45
+    shadow_softness: float = 0.3  # penumbra width in ball radii; 0 = a hard shadow (a point light)
     supersample: int = 4  # per axis, in the ball's neighbourhood
     noise_std: float = 2.0  # sensor noise, DN (0 = none)
     exposure_s: float = 0.0  # motion blur over this exposure (needs a ball velocity)
     blur_samples: int = 5
     jpeg_quality: int | None = None  # None = no compression
+
+    @classmethod
+    def side_lit(cls, azimuth_deg: float = 30.0, elevation_deg: float = 35.0, hard_shadow: bool = True,
+                 **overrides) -> "RenderOptions":
+        """Hard directional light from one side: little ambient light, so the ball's far side is dark
+        and it casts a dark (by default hard-edged) shadow, as under a desk lamp or the sun."""
+        az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
+        kw = dict(light_dir=(math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)),
+                  ambient=0.12, diffuse=0.95, shadow_darkening=0.85,
+                  shadow_softness=0.0 if hard_shadow else 0.3)
+        kw.update(overrides)
+        return cls(**kw)
 
 
 def _unit(v) -> np.ndarray:
@@ -98,8 +112,12 @@ class RigRenderer:
             along = w @ L
             d2 = np.einsum("ij,ij->i", w, w) - along ** 2
             dist = np.sqrt(np.maximum(d2, 0.0))
-            edge = np.clip((dist - 0.85 * self.radius) / (0.3 * self.radius), 0.0, 1.0)
-            shadow = (1.0 - edge * edge * (3 - 2 * edge)) * (along > 0)
+            soft = o.shadow_softness
+            if soft > 0:
+                edge = np.clip((dist - (1.0 - 0.5 * soft) * self.radius) / (soft * self.radius), 0.0, 1.0)
+                shadow = (1.0 - edge * edge * (3 - 2 * edge)) * (along > 0)
+            else:
+                shadow = ((dist < self.radius) & (along > 0)).astype(float)
             light = light * (1.0 - o.shadow_darkening * shadow)
         colour = np.where(on_plate[:, None], np.asarray(o.plate_bgr) * light[:, None],
                           np.asarray(o.floor_bgr)[None, :])

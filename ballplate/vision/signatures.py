@@ -61,6 +61,11 @@ class ColourSignature:
         high = cv2.inRange(hsv, self.lower, (179, self.upper[1], self.upper[2]))
         return cv2.bitwise_or(low, high)
 
+    def with_value_floor(self, value: int) -> "ColourSignature":
+        """The same hue and saturation box down to ``value`` (the ball's shaded limb)."""
+        value = int(max(0, min(value, self.lower[2])))
+        return ColourSignature((self.lower[0], self.lower[1], value), self.upper, self.name)
+
     def to_dict(self) -> dict:
         return {"name": self.name, "hsv_lower": list(self.lower), "hsv_upper": list(self.upper)}
 

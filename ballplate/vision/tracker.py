@@ -60,6 +60,8 @@ class BallTracker:
     def __post_init__(self):
         self._open = _kernel(self.params.open_px) if self.params.open_px else None
         self._close = _kernel(self.params.close_px) if self.params.close_px else None
+        limb = self.params.limb_value
+        self._limb = self.signature.with_value_floor(limb) if limb < self.signature.lower[2] else None
         self.stats = TrackerStats()
         self.reset()
 
@@ -76,7 +78,31 @@ class BallTracker:
         """The cleaned-up signature mask of a whole frame (for display and tuning)."""
         import cv2
 
-        return self._clean(self.signature.mask(cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)))
+        return self._clean(self._colour_mask(cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)))
+
+    def _colour_mask(self, hsv: np.ndarray) -> np.ndarray:
+        """The ball's pixels: the signature, and its darker shades where they join it.
+
+        A ball lit from one side has a limb in its own shade far darker than the
+        signature's value floor (which is there so that a dark brown thing is
+        not an orange ball); dropping the limb pulls the centre toward the light.
+        So the value floor is a hysteresis: a blob must hold pixels of the full
+        signature, and then takes every pixel of the ball's hue and saturation
+        down to ``limb_value`` that is connected to them.
+        """
+        import cv2
+
+        strong = self.signature.mask(hsv)
+        if self._limb is None:
+            return strong
+        weak = self._limb.mask(hsv)
+        n, labels = cv2.connectedComponents(weak, connectivity=8)
+        if n <= 2:  # one blob or none: it holds the strong pixels, if there are any
+            return weak if n == 2 and cv2.countNonZero(strong) else strong
+        keep = np.zeros(n, np.uint8)
+        keep[np.unique(labels[strong > 0])] = 255
+        keep[0] = 0
+        return keep[labels]
 
     def _clean(self, m: np.ndarray) -> np.ndarray:
         import cv2
@@ -98,7 +124,7 @@ class BallTracker:
         import cv2
 
         x0, y0, x1, y1 = window
-        raw = self.signature.mask(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV))
+        raw = self._colour_mask(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV))
         contours, _ = cv2.findContours(raw, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         if len(contours) != 1 or len(contours[0]) < 4:
             return None, raw
@@ -119,8 +145,13 @@ class BallTracker:
         if (not p.min_radius_px <= er <= p.max_radius_px or area < p.min_fill * math.pi * p.min_radius_px ** 2
                 or area < p.full_disk_fill * math.pi * er * er or area > _MAX_BOX_FILL * bw * bh):
             return None, raw
-        return Block(self.signature_id, m["m10"] / m["m00"] + x0, m["m01"] / m["m00"] + y0,
-                     float(bw), float(bh)), raw
+        cu, cv_ = m["m10"] / m["m00"], m["m01"] / m["m00"]
+        # A whole disk's centroid is its box's centre; a disk whose shaded side is
+        # missing (too dark to see) has a box cut short on that side, which moves
+        # the box's centre twice as far as the centroid: that one needs the rim fit.
+        if math.hypot(cu - (bx + 0.5 * (bw - 1)), cv_ - (by + 0.5 * (bh - 1))) > 0.5 + 0.02 * er:
+            return None, raw
+        return Block(self.signature_id, cu + x0, cv_ + y0, float(bw), float(bh)), raw
 
     def detect(self, bgr: np.ndarray, window: tuple[int, int, int, int] | None = None,
                drop_cut: bool = False, raw: np.ndarray | None = None) -> list[Block]:
@@ -137,7 +168,7 @@ class BallTracker:
         H, W = bgr.shape[:2]
         x0, y0, x1, y1 = window if window is not None else (0, 0, W, H)
         if raw is None:
-            raw = self.signature.mask(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV))
+            raw = self._colour_mask(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV))
         p = self.params
         found = self._blocks(self._clean(raw), x0, y0, x1, y1, W, H, drop_cut)
         found.sort(key=lambda item: -item[0])
@@ -194,14 +225,15 @@ class BallTracker:
         fill = area / (math.pi * er * er)
         if fill < p.min_fill:
             return None
-        if fill >= p.full_disk_fill and not on_border:
-            return m["m10"] / m["m00"], m["m01"] / m["m00"], area  # a whole disk (or round enough)
         pts = contour[:, 0, :]
         on_rim = np.abs(np.hypot(pts[:, 0] - eu, pts[:, 1] - ev) - (er - 0.5)) < max(1.0, 0.1 * er)
         # 8-connected outline points are ~1.08 px apart on a circle's arc
-        if 1.08 * np.count_nonzero(on_rim) < p.min_arc * 2 * math.pi * (er - 0.5):
+        arc = 1.08 * np.count_nonzero(on_rim) / (2 * math.pi * (er - 0.5))
+        if fill >= p.full_disk_fill and not on_border and arc >= p.whole_arc:
+            return m["m10"] / m["m00"], m["m01"] / m["m00"], area  # a whole disk (or round enough)
+        if arc < p.min_arc:
             return None
-        if fill >= p.full_disk_fill and _border_chord(contour, frame_box) <= er / 4:
+        if fill >= p.full_disk_fill and arc >= p.whole_arc and _border_chord(contour, frame_box) <= er / 4:
             # whole disk (or one grazing the image edge: a chord of r/4 cuts off
             # a segment r/128 deep, far below a pixel): the centroid is best
             return m["m10"] / m["m00"], m["m01"] / m["m00"], area
@@ -303,34 +335,48 @@ def _border_chord(contour: np.ndarray, frame_box) -> int:
 
 
 def _rim_circle(contour: np.ndarray, centre, radius: float, frame_box) -> tuple[float, float]:
-    """Least-squares circle through the contour points that lie on the enclosing circle.
+    """The circle through the part of the outline that is the ball's rim.
 
-    Points along an occluder's edge or the image border are not on the ball's
-    rim and are left out; the fit is sub-pixel where the enclosing circle alone
-    is only good to about half a pixel.
+    What is not rim: an occluder's edge, the image border, and the terminator
+    of a ball lit from one side whose shaded part is too dark to see: all of
+    them lie inside the ball's circle. Starting from the points on the
+    enclosing circle, a least-squares circle is fitted and refitted to the
+    points that lie on it (a few rounds), so the fit settles on the longest
+    circular arc; an ellipse (the off-axis silhouette) is fitted to that arc when
+    it is long enough to fix one.
     """
     pts = contour[:, 0, :].astype(float)
-    keep = np.abs(np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]) - (radius - 0.5)) < 1.5
+    usable = np.ones(len(pts), bool)
     if frame_box is not None:
         x0, y0, W, H = frame_box
         gu, gv = pts[:, 0] + x0, pts[:, 1] + y0
-        keep &= (gu > 0) & (gv > 0) & (gu < W - 1) & (gv < H - 1)
+        usable = (gu > 0) & (gv > 0) & (gu < W - 1) & (gv < H - 1)
+    cu, cv_, r = float(centre[0]), float(centre[1]), radius - 0.5
+    keep = usable & (np.abs(np.hypot(pts[:, 0] - cu, pts[:, 1] - cv_) - r) < 1.5)
+    for _ in range(4):
+        rim = pts[keep]
+        if len(rim) < 8:
+            return cu, cv_
+        A = np.column_stack([2.0 * rim[:, 0], 2.0 * rim[:, 1], np.ones(len(rim))])
+        sol, *_ = np.linalg.lstsq(A, (rim ** 2).sum(1), rcond=None)
+        r_fit = math.sqrt(max(sol[2] + sol[0] ** 2 + sol[1] ** 2, 0.0))
+        if math.hypot(sol[0] - centre[0], sol[1] - centre[1]) > radius or not 0.5 * radius < r_fit < 1.5 * radius:
+            return float(centre[0]), float(centre[1])
+        cu, cv_, r = float(sol[0]), float(sol[1]), r_fit
+        new = usable & (np.abs(np.hypot(pts[:, 0] - cu, pts[:, 1] - cv_) - r) < max(0.8, 0.05 * r))
+        if np.array_equal(new, keep):
+            break
+        keep = new
     rim = pts[keep]
-    if len(rim) < 8:
-        return float(centre[0]), float(centre[1])
-    if len(rim) >= 12:
+    if len(rim) >= 12 and 1.08 * len(rim) >= 1.2 * math.pi * r:
         import cv2
 
         # off-axis the silhouette is an ellipse; fit one where there is rim enough
-        (cu, cv_), (a, b), _ = cv2.fitEllipse(rim.astype(np.float32))
-        if (math.hypot(cu - centre[0], cv_ - centre[1]) < 0.5 * radius
-                and 0.7 * radius < min(a, b) / 2 + 0.5 and max(a, b) / 2 + 0.5 < 1.4 * radius):
-            return float(cu), float(cv_)
-    A = np.column_stack([2.0 * rim[:, 0], 2.0 * rim[:, 1], np.ones(len(rim))])
-    sol, *_ = np.linalg.lstsq(A, (rim ** 2).sum(1), rcond=None)
-    if math.hypot(sol[0] - centre[0], sol[1] - centre[1]) > radius:
-        return float(centre[0]), float(centre[1])
-    return float(sol[0]), float(sol[1])
+        (eu, ev), (a, b), _ = cv2.fitEllipse(rim.astype(np.float32))
+        if (math.hypot(eu - cu, ev - cv_) < 0.1 * r + 0.5
+                and 0.85 * r < min(a, b) / 2 and max(a, b) / 2 < 1.15 * r + 1):
+            return float(eu), float(ev)
+    return cu, cv_
 
 
 def tracker_from_options(signature: str | None = None, **params) -> BallTracker:

@@ -17,6 +17,8 @@ class TrackerParams:
     min_arc: float = 0.3  # share of the enclosing circle the outline follows (a square: ~0.2)
     max_aspect: float = 2.2  # bounding box long / short side, for blobs clear of the border
     full_disk_fill: float = 0.78  # at or above this the blob is a whole disk: use the centroid
+    whole_arc: float = 0.75  # ... if its outline follows this share of the circle; else the rim fit
+    limb_value: int = 16  # pixels of the ball's hue and saturation this dark join a blob the signature finds
     open_px: int = 1  # radius of the opening kernel (0 = off)
     close_px: int = 2  # radius of the closing kernel (0 = off)
     window_scale: float = 1.2  # search half-size in ball radii around the prediction
@@ -31,10 +33,13 @@ class TrackerParams:
     def __post_init__(self):
         if not 0 < self.min_radius_px <= self.max_radius_px:
             raise ConfigError("tracker: need 0 < min-radius-px <= max-radius-px")
-        if not (0 < self.min_fill <= 1 and 0 < self.full_disk_fill <= 1 and 0 <= self.min_arc <= 1):
-            raise ConfigError("tracker: min-fill, full-disk-fill and min-arc must be in (0, 1]")
+        if not (0 < self.min_fill <= 1 and 0 < self.full_disk_fill <= 1 and 0 <= self.min_arc <= 1
+                and 0 <= self.whole_arc <= 1):
+            raise ConfigError("tracker: min-fill, full-disk-fill, min-arc and whole-arc must be in (0, 1]")
         if self.max_aspect < 1:
             raise ConfigError("tracker: max-aspect must be at least 1")
+        if not 0 <= self.limb_value <= 255:
+            raise ConfigError("tracker: limb-value must be 0-255 (OpenCV's value scale)")
         if self.open_px < 0 or self.close_px < 0 or self.max_blocks < 1:
             raise ConfigError("tracker: open-px and close-px must be >= 0, max-blocks >= 1")
         if self.max_coast_frames < 0 or self.size_ratio < 1:

@@ -1,0 +1,104 @@
+"""Shading: the ball's centre under hard directional light, its dark limb and cast shadow.
+
+The frames come from a renderer that shares nothing with ours or the tracker
+(``tests/scene_render.py``: sRGB camera, sun of finite size, Blinn-Phong, lens
+distortion, Pillow's JPEG), and from our renderer's side-lit option.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from ballplate.core.config import load_rig
+from ballplate.vision.render import RenderOptions, RigRenderer
+from ballplate.vision.tracker import BallTracker, TrackerParams
+from scene_render import scene_frames
+
+RIG = load_rig(None)
+# the tracker as it was before the limb hysteresis and the rim check
+NO_LIMB = TrackerParams(limb_value=255, whole_arc=0.0)
+
+
+def _rms(frames, params=None):
+    errs, missed = [], 0
+    for frame, truth in frames:
+        if not truth["visible"]:
+            continue
+        ball, _ = BallTracker(params=params or TrackerParams()).update(frame)
+        if ball is None:
+            missed += 1
+            continue
+        errs.append((ball.x - truth["u_px"], ball.y - truth["v_px"]))
+    e = np.asarray(errs)
+    return math.sqrt(np.mean(np.sum(e ** 2, axis=1))), missed, len(errs)
+
+
+@pytest.fixture(scope="module")
+def independent():
+    """{(shadow, jpeg quality): frames} at the Pixy2's 316x208."""
+    out = {}
+    for k, shadow in enumerate(("soft", "hard")):
+        for quality in (None, 90):
+            out[(shadow, quality)] = scene_frames(16, seed=40 + k, width=316, height=208, shadow=shadow,
+                                                  jpeg_quality=quality)
+    return out
+
+
+@pytest.mark.parametrize("shadow", ["soft", "hard"])
+@pytest.mark.parametrize("quality", [None, 90], ids=["png", "jpeg90"])
+def test_independent_renders_hold_the_centre_under_side_light(independent, shadow, quality):
+    frames = independent[(shadow, quality)]
+    rms, missed, n = _rms(frames)
+    assert missed == 0 and n >= 14
+    assert rms <= (0.5 if quality is None else 1.0), rms
+    # the value floor alone drops the shaded limb and pulls the centre toward the light
+    old, _, _ = _rms(frames, NO_LIMB)
+    assert old > 0.5 and old > 2.5 * rms, (old, rms)
+
+
+def test_the_old_error_points_toward_the_light():
+    """The bias the limb hysteresis removes: the centre moves toward the light, not at random."""
+    frames = scene_frames(8, seed=7, width=316, height=208, shadow="hard", sun_azimuth_deg=0.0,
+                          sun_elevation_deg=30.0)
+    old = [BallTracker(params=NO_LIMB).update(f)[0] for f, _ in frames]
+    du = [b.x - t["u_px"] for b, (_, t) in zip(old, frames) if b is not None]
+    # the sun is toward +u (world +x is image right): every error points that way
+    assert len(du) >= 5 and all(d > 0 for d in du) and np.mean(du) > 0.4, du
+    du_new = [BallTracker().update(f)[0].x - t["u_px"] for f, t in frames]
+    assert max(abs(d) for d in du_new) < 0.4, du_new
+
+
+@pytest.mark.parametrize("hard", [True, False], ids=["hard-shadow", "soft-shadow"])
+def test_our_side_lit_renders(hard):
+    rng = np.random.default_rng(11 + hard)
+    frames = []
+    for k in range(20):
+        opts = RenderOptions.side_lit(azimuth_deg=rng.uniform(0, 360), elevation_deg=rng.uniform(25, 55),
+                                      hard_shadow=hard, jpeg_quality=90 if k % 2 else None)
+        renderer = RigRenderer(RIG, options=opts, seed=k)
+        pose = (RIG.geometry.home_height, rng.uniform(-0.12, 0.12), rng.uniform(-0.12, 0.12))
+        frames.append(renderer.render((rng.uniform(-0.12, 0.12), rng.uniform(-0.16, 0.16)), pose))
+    png = [f for k, f in enumerate(frames) if k % 2 == 0]
+    jpg = [f for k, f in enumerate(frames) if k % 2]
+    assert _rms(png)[0] <= 0.5 and _rms(jpg)[0] <= 1.0
+    _, missed, _ = _rms(png, NO_LIMB)
+    assert missed > 0  # most of this ball is too dark for the plain signature
+
+
+def test_hard_shadow_has_a_sharp_edge_and_soft_one_a_penumbra():
+    def profile(softness):
+        opts = RenderOptions.side_lit(azimuth_deg=0.0, elevation_deg=30.0, shadow_softness=softness,
+                                      noise_std=0.0)
+        renderer = RigRenderer(RIG, options=opts)
+        frame, truth = renderer.render((0.0, 0.0))
+        # along image v through the shadow: the light is toward plate +x, the shadow toward -x
+        row = frame[:, int(round(truth["u_px"])), 1].astype(float)
+        return row
+
+    hard, soft = profile(0.0), profile(0.6)
+    steps_hard = np.abs(np.diff(hard))
+    steps_soft = np.abs(np.diff(soft))
+    # the hard edge drops in one pixel what the soft one spreads over several
+    assert steps_hard.max() > 1.8 * steps_soft.max()
+    assert hard.min() < soft.min() + 1.0
