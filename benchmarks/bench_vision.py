@@ -194,7 +194,7 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="fewer frames, shorter timing (CI smoke)")
-    ap.add_argument("--section", choices=("all", "accuracy", "throughput", "replay"), default="all")
+    ap.add_argument("--section", choices=("all", "accuracy", "shading", "throughput", "replay"), default="all")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     n_acc = 60 if args.quick else 200
@@ -204,6 +204,8 @@ def main(argv=None) -> int:
     cases = {}
     if want("accuracy") or want("throughput"):
         accuracy_section(args, n_acc, cases, show=want("accuracy"))
+    if want("shading"):
+        shading_section(args)
     if want("throughput"):
         throughput_section(args, cases, min_time)
     if want("replay"):
@@ -232,6 +234,63 @@ def accuracy_section(args, n_acc, cases, show=True):
             cases[(w, blur)] = (frames, acc)
             say(f"{name:<34}{len(frames):>7}{acc['rms']:>9.3f}{acc['max']:>9.3f}{acc['rate'] * 100:>9.2f}%"
                   f"{acc['false']:>4}/{acc['empty']:<3}{acc['rms_centre']:>17.3f}")
+
+
+def shading_section(args):
+    """Side light on frames we did not render (tests/scene_render.py) and on our own side-lit renders.
+
+    Targets: <= 0.5 px RMS on PNG, <= 1.0 px on JPEG. Each row also gives the
+    tracker without the limb hysteresis and the rim check (value floor only).
+    """
+    sys.path.insert(0, str(ROOT / "tests"))
+    from scene_render import scene_frames
+
+    from ballplate.vision.render import RenderOptions, RigRenderer
+    from ballplate.vision.tracker import BallTracker, TrackerParams
+
+    plain = TrackerParams(limb_value=255, whole_arc=0.0)
+
+    def detect_with(params):
+        def detect(frame):
+            ball, _ = BallTracker(params=params).update(frame)
+            return None if ball is None else (ball.x, ball.y)
+        return detect
+
+    print("\n== shading: hard directional light from one side (target rms <= 0.5 px PNG, <= 1.0 px JPEG) ==")
+    print(f"{'case':<52}{'frames':>7}{'rms px':>9}{'max px':>9}{'detected':>10}"
+          f"{'value floor only: rms':>24}{'detected':>10}")
+
+    def row(name, frames):
+        new = accuracy(frames, detect_with(TrackerParams()))
+        old = accuracy(frames, detect_with(plain))
+        print(f"{name:<52}{new['visible']:>7}{new['rms']:>9.3f}{new['max']:>9.3f}{new['rate'] * 100:>9.1f}%"
+              f"{old['rms']:>24.3f}{old['rate'] * 100:>9.1f}%")
+
+    n = 16 if args.quick else 60
+    for (w, h) in ((316, 208), (640, 480)):
+        for shadow in ("soft", "hard"):
+            for quality in (None, 90):
+                frames = scene_frames(n if w == 316 else n // 2, seed=100 + w + (shadow == "hard"), width=w,
+                                      height=h, shadow=shadow, jpeg_quality=quality)
+                row(f"independent {w}x{h} {shadow} shadow {'PNG' if quality is None else 'JPEG 90'}", frames)
+    for label, kw in (("sky 3 %", dict(sky=0.03)), ("linear sensor, sky 12 %", dict(srgb=False, sky=0.12)),
+                      ("linear sensor, sky 4 % (limb at noise level)", dict(srgb=False, sky=0.04))):
+        for quality in (None, 90):
+            frames = scene_frames(n // 2, seed=7, width=316, height=208, shadow="hard", jpeg_quality=quality, **kw)
+            row(f"independent 316x208 hard, {label} {'PNG' if quality is None else 'JPEG'}", frames)
+    rng = np.random.default_rng(11)
+    for hard in (True, False):
+        for quality in (None, 90):
+            rig = rig_for(316, 208)
+            frames = []
+            for k in range(n):
+                opts = RenderOptions.side_lit(azimuth_deg=rng.uniform(0, 360), elevation_deg=rng.uniform(25, 55),
+                                              hard_shadow=hard, jpeg_quality=quality)
+                renderer = RigRenderer(rig, options=opts, seed=k)
+                pose = (rig.geometry.home_height, rng.uniform(-0.12, 0.12), rng.uniform(-0.12, 0.12))
+                frames.append(renderer.render((rng.uniform(-0.12, 0.12), rng.uniform(-0.16, 0.16)), pose))
+            row(f"ours side_lit 316x208 {'hard' if hard else 'soft'} shadow "
+                f"{'PNG' if quality is None else 'JPEG 90'}", frames)
 
 
 def throughput_section(args, cases, min_time):

@@ -247,7 +247,7 @@ class SceneRenderer:
         frame = np.ascontiguousarray(back[:, :, ::-1])
         inside = 2 * r_px < min(W, H) and (r_px + 2 < truth_u < W - r_px - 3) and (r_px + 2 < truth_v < H - r_px - 3)
         truth = {"u_px": truth_u, "v_px": truth_v, "centre_u_px": float(centre[0]),
-                 "centre_v_px": float(centre[1]), "radius_px": float(r_px), "visible": bool(inside),
+                 "centre_v_px": float(centre[1]), "radius_px": float(r_px), "visible": bool(inside), "ball": True,
                  "encoded": data}
         return frame, truth
 

@@ -166,3 +166,68 @@ def test_simulated_pixy2_truth_is_understood(tmp_path, capsys):
     s = json.loads(summ.read_text())
     assert s["truth_frames"] == s["frames"] == 60 and s["truth_detected"] == 60
     assert 0.1 < s["rms_px"] < 1.5  # the Pixy2 model reports whole pixels plus noise
+
+
+def _summary(tmp_path, argv, capsys, name="s.json"):
+    path = tmp_path / name
+    assert main([*argv, "--summary-json", str(path), "--no-progress"]) == 0
+    return json.loads(path.read_text()), capsys.readouterr().out
+
+
+def test_balance_record_then_replay_agrees_with_the_truth_on_the_recorded_rig(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # no ./calibration.toml to find
+    monkeypatch.delenv("BALLPLATE_CALIBRATION", raising=False)
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "cfg"))
+    rec = tmp_path / "rec"
+    assert main(["balance", "--rig", "paper", "--controller", "lqr-rg", "--duration", "1.5",
+                 "--record", str(rec)]) in (0, 1)
+    capsys.readouterr()
+    s, out = _summary(tmp_path, ["track", "--replay", str(rec)], capsys)
+    assert "as recorded in the dataset" in out
+    # the Pixy2 model's whole-pixel blocks: about a millimetre, not the 24 mm of the linear map
+    assert s["rms_mm"] < 2.0, s
+    # the recorded rig (paper) is used; naming another camera height on the command line moves the mapping
+    other = tmp_path / "other.toml"
+    other.write_text('profile = "paper"\n[camera]\nheight_mm = 500.0\n')
+    s2, _ = _summary(tmp_path, ["track", "--replay", str(rec), "--rig", str(other)], capsys, "s2.json")
+    assert s2["rms_mm"] > s["rms_mm"] + 3.0
+
+
+def test_replay_uses_the_recorded_calibration_then_the_default_one(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("BALLPLATE_CALIBRATION", raising=False)
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "cfg"))
+    assert main(["calibration", "nominal", "--out", str(tmp_path / "nominal.toml")]) == 0
+    ds = tmp_path / "ds"
+    shutil.copytree(RUN1, ds)
+    meta = json.loads((ds / "meta.json").read_text())
+    meta.update(mapping={"kind": "calibration", "description": "calibration nominal.toml",
+                                          "calibration": str(tmp_path / "nominal.toml")})
+    (ds / "meta.json").write_text(json.dumps(meta))
+    capsys.readouterr()
+    _, out = _summary(tmp_path, ["track", "--replay", str(ds), "--frames", "20"], capsys)
+    assert f"calibration {tmp_path / 'nominal.toml'} (the dataset's, as recorded)" in out
+    # gone: said, and the default calibration file is next
+    (tmp_path / "nominal.toml").rename(tmp_path / "calibration.toml")
+    assert main(["track", "--replay", str(ds), "--frames", "20", "--no-progress"]) == 0
+    captured = capsys.readouterr()
+    assert "is not there any more" in captured.err
+    assert f"mapping calibration {tmp_path / 'calibration.toml'}," in captured.out
+
+
+def test_image_folder_rate_from_fps_txt_or_flag_and_said(tmp_path, capsys):
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    for p in sorted((RUN1 / "frames").glob("*.jpg"))[:6]:
+        shutil.copy(p, folder / p.name)
+    out = tmp_path / "a.csv"
+    assert main(["track", "--replay", str(folder), "--out", str(out), "--no-progress"]) == 0
+    assert "30 fps (assumed" in capsys.readouterr().out
+    assert float(_csv(out)[1]["t_s"]) == pytest.approx(1 / 30, abs=1e-6)
+    (folder / "fps.txt").write_text("60\n")
+    assert main(["track", "--replay", str(folder), "--out", str(out), "--no-progress"]) == 0
+    assert "60 fps (from" in capsys.readouterr().out
+    assert float(_csv(out)[1]["t_s"]) == pytest.approx(1 / 60, abs=1e-6)
+    assert main(["track", "--replay", str(folder), "--out", str(out), "--fps", "120", "--no-progress"]) == 0
+    assert "120 fps (--fps)" in capsys.readouterr().out
+    assert float(_csv(out)[1]["t_s"]) == pytest.approx(1 / 120, abs=1e-6)

@@ -164,6 +164,46 @@ def _source(options: TrackOptions, warn):
                        duration=options.duration_s, fps=options.fps, warn=warn)
 
 
+def _mapping_for(options: TrackOptions, rig: RigConfig, source, warn) -> tuple[RigConfig, MappingChoice]:
+    """The mapping of a run: as asked for, else the one a replayed dataset was made with.
+
+    Order: ``--calibration``, ``--mapping``, the dataset's recorded mapping (its
+    calibration file when it is still there, or the nominal camera of the rig it
+    was recorded on), the default calibration file, the rig's nominal camera.
+    Returns the rig (a dataset's own when no ``--rig`` was given) and the choice.
+    """
+    silhouette = options.silhouette_correction
+    if options.calibration is not None or options.mapping is not None or source.kind != "dataset":
+        return rig, choose_mapper(rig, mapping=options.mapping, calibration=options.calibration,
+                                  silhouette=silhouette)
+    meta = source.meta
+    recorded = meta.get("mapping") if isinstance(meta.get("mapping"), dict) else {}
+    if options.rig is None and isinstance(meta.get("rig"), dict):
+        from ballplate.core.config import from_dict
+
+        try:
+            rig = from_dict(meta["rig"], name=meta["rig"].get("name", "recorded"))
+        except BallplateError as exc:
+            warn(f"{options.replay}: its recorded rig is not usable ({exc}); using the default rig")
+    kind = recorded.get("kind")
+    cal = recorded.get("calibration") or meta.get("calibration")
+    if cal:
+        path = Path(cal)
+        if path.is_file():
+            choice = choose_mapper(rig, calibration=path, silhouette=silhouette)
+            choice.description += " (the dataset's, as recorded)"
+            return rig, choice
+        warn(f"{options.replay} was recorded with the calibration {cal}, which is not there any more")
+    elif kind in ("camera", "calibration") or meta.get("synthetic"):
+        choice = choose_mapper(rig, mapping="camera", silhouette=silhouette)
+        choice.description += " (as recorded in the dataset)" if kind else " (the synthetic dataset's rig)"
+        return rig, choice
+    choice = choose_mapper(rig, silhouette=silhouette)
+    if kind == "paper-linear":
+        choice.description += " (the dataset was recorded with paper-linear; --mapping paper-linear to use it)"
+    return rig, choice
+
+
 def track(options: TrackOptions, warn: Callable[[str], None] = stderr_warning) -> TrackReport:
     """Run ``track`` with ``options``.
 
@@ -183,14 +223,16 @@ def track(options: TrackOptions, warn: Callable[[str], None] = stderr_warning) -
 
     rig = options.validate()
     tracker = tracker_from_options(options.signature, **options.tracker_params)
-    choice = choose_mapper(rig, mapping=options.mapping, calibration=options.calibration,
-                           silhouette=options.silhouette_correction)
+    source = _source(options, warn)
+    if options.fps is not None and source.kind == "dataset":
+        raise BallplateError(f"--fps applies to an image folder, a video or a camera: the dataset "
+                             f"{options.replay} records its own rate ({source.fps:g} fps)")
+    rig, choice = _mapping_for(options, rig, source, warn)
     estimator = None
     if options.estimator and choice.mapper is not None:
         # the loop's filter on the recorded tilts, at capture time (no prediction over a latency)
         estimator = make_estimator(rig, params=options.estimator_params, latency_s=0.0,
                                    dt=rig.camera.frame_period)
-    source = _source(options, warn)
     source.open()
     sinks = []
     try:
@@ -235,6 +277,9 @@ def track(options: TrackOptions, warn: Callable[[str], None] = stderr_warning) -
                          tracker_ms_per_frame=locator.seconds / summary.frames * 1000.0)
     lines = [f"track: {source.describe().get('path', source.kind)} ({source.kind}), "
              f"signature {tracker.signature.name} {tracker.signature.spec()}, mapping {choice.description}"]
+    rate_from = source.describe().get("fps_from")
+    if rate_from:
+        lines.append(f"  timing: {source.fps:g} fps ({rate_from})")
     lines += ["  " + line for line in summary.lines()]
     if result.interrupted:
         lines.append("  stopped by Ctrl-C; outputs hold every frame up to then")

@@ -44,12 +44,39 @@ def read_image_and_bytes(path: str | Path) -> tuple[np.ndarray | None, bytes | N
     return img, data
 
 
+DEFAULT_FOLDER_FPS = 30.0
+RATE_SIDECAR = "fps.txt"  # one number: the frame rate of the images beside it
+
+
+def folder_rate(path: Path, fps: float | None) -> tuple[float, str]:
+    """(frame rate, where it came from) of an image folder: ``--fps``, its ``fps.txt``, else assumed."""
+    if fps is not None:
+        if not (fps > 0 and fps < 1e6):
+            raise DatasetError(f"--fps {fps}: must be a positive rate")
+        return float(fps), "--fps"
+    sidecar = path / RATE_SIDECAR
+    if sidecar.is_file():
+        text = sidecar.read_text(encoding="utf-8", errors="replace").strip()
+        try:
+            rate = float(text.split()[0]) if text else float("nan")
+        except ValueError:
+            rate = float("nan")
+        if not (rate > 0 and rate < 1e6):
+            raise DatasetError(f"{sidecar}: expected one positive frame rate, got {text[:40]!r}")
+        return rate, f"from {sidecar}"
+    return DEFAULT_FOLDER_FPS, f"assumed: no --fps and no {RATE_SIDECAR} in the folder"
+
+
 class ImageFolderSource(Source):
-    """PNG/JPEG files of a folder in name order; frame index = position, t = index / fps."""
+    """PNG/JPEG files of a folder in name order; frame index = position, t = index / fps.
+
+    The rate is ``fps`` when given, else the folder's ``fps.txt``, else 30 fps,
+    and ``describe()["fps_from"]`` says which.
+    """
 
     kind = "images"
 
-    def __init__(self, path: str | Path, fps: float = 30.0, **bounds):
+    def __init__(self, path: str | Path, fps: float | None = None, **bounds):
         super().__init__(**bounds)
         self.path = Path(path)
         if not self.path.is_dir():
@@ -58,13 +85,12 @@ class ImageFolderSource(Source):
                             if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
         if not self.files:
             raise DatasetError(f"{self.path}: no PNG or JPEG images")
-        if not fps > 0:
-            raise DatasetError(f"--fps {fps}: must be positive")
-        self.fps = float(fps)
+        self.fps, self.fps_from = folder_rate(self.path, fps)
         self._pos = 0
 
     def describe(self) -> dict:
-        return {"kind": self.kind, "path": str(self.path), "images": len(self.files)}
+        return {"kind": self.kind, "path": str(self.path), "images": len(self.files), "fps": self.fps,
+                "fps_from": self.fps_from}
 
     def _total(self) -> int | None:
         return len(self.files)

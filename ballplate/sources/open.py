@@ -29,7 +29,7 @@ def open_source(replay: str | Path | None = None, camera: int | None = None,
     if path.is_dir():
         if (path / "meta.json").is_file():
             return DatasetSource(path, **bounds)
-        return ImageFolderSource(path, fps=fps or 30.0, **bounds)
+        return ImageFolderSource(path, fps=fps, **bounds)
     if path.suffix.lower() in IMAGE_SUFFIXES:
         raise DatasetError(f"{path}: a single image; replay the folder that holds it")
     return VideoSource(path, fps=fps, **bounds)

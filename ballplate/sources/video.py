@@ -46,11 +46,13 @@ class VideoSource(_CaptureSource):
         if not self.path.is_file():
             raise DatasetError(f"{self.path}: no such video file")
         self._fps_override = fps
+        self.fps_from = None
         self._index = 0
         self._count = 0
 
     def describe(self) -> dict:
-        return {"kind": self.kind, "path": str(self.path), "fps": self.fps, "frames": self._count}
+        return {"kind": self.kind, "path": str(self.path), "fps": self.fps, "frames": self._count,
+                "fps_from": self.fps_from}
 
     def _total(self) -> int | None:
         return self._count or None
@@ -59,8 +61,13 @@ class VideoSource(_CaptureSource):
         import cv2
 
         cap = self._capture(str(self.path), DatasetError(f"{self.path}: not a readable video"))
-        fps = self._fps_override or cap.get(cv2.CAP_PROP_FPS)
-        self.fps = float(fps) if fps and fps > 0 else 30.0
+        container = cap.get(cv2.CAP_PROP_FPS)
+        if self._fps_override:
+            self.fps, self.fps_from = float(self._fps_override), "--fps"
+        elif container and container > 0:
+            self.fps, self.fps_from = float(container), "the container's rate"
+        else:
+            self.fps, self.fps_from = 30.0, "assumed: the container states no rate and no --fps was given"
         self._count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
         self.width = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)) or None
         self.height = int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)) or None
