@@ -212,7 +212,7 @@ def test_replay_uses_the_recorded_calibration_then_the_default_one(tmp_path, cap
     assert main(["track", "--replay", str(ds), "--frames", "20", "--no-progress"]) == 0
     captured = capsys.readouterr()
     assert "is not there any more" in captured.err
-    assert f"mapping calibration {tmp_path / 'calibration.toml'}," in captured.out
+    assert f"mapping calibration {tmp_path / 'calibration.toml'}\n" in captured.out
 
 
 def test_image_folder_rate_from_fps_txt_or_flag_and_said(tmp_path, capsys):
