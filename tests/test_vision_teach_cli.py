@@ -1,5 +1,6 @@
 """``ballplate teach`` end to end: a signature file the tracker then uses."""
 
+import json
 from pathlib import Path
 
 import cv2
@@ -34,4 +35,32 @@ def test_teach_bad_inputs_are_one_line_exit_2(tmp_path, capsys):
         assert main(argv) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and err.startswith("ballplate teach: error:")
+    assert not (tmp_path / "s.json").exists()
+
+
+def test_teach_from_a_video_frame_keeps_the_ball_inside_the_roi(tmp_path, capsys):
+    """The issue's case: frame 40 of the clip, the ROI on the green ball over a brownish plate."""
+    from ballplate.cli import main
+
+    clip = Path(__file__).resolve().parent.parent / "datasets" / "real-footage" / "clip_3200-4299.mp4"
+    out = tmp_path / "green.json"
+    assert main(["teach", str(clip), "--frame", "40", "--roi", "463,255,50,50", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "inside the ROI" in text
+    sig = json.loads(out.read_text())
+    assert 30 <= sig["hsv_lower"][0] <= 45  # the plate's hue (about 20) is left out
+    # a region without the ball: an existing file is kept, a new one written with a warning
+    out.write_text('{"keep": 1}')
+    assert main(["teach", str(clip), "--frame", "40", "--roi", "300,100,40,40", "--out", str(out)]) == 2
+    assert json.loads(out.read_text()) == {"keep": 1}
+    assert "--force" in capsys.readouterr().err
+
+
+def test_teach_frame_flag_is_for_videos_only(tmp_path, capsys):
+    from ballplate.cli import main
+
+    still = Path(__file__).resolve().parent.parent / "datasets" / "real-footage" / "2018-12-19-220215.jpg"
+    assert main(["teach", str(still), "--frame", "3", "--roi", "232,226,30,30",
+                 "--out", str(tmp_path / "s.json")]) == 2
+    assert "--frame applies to a video" in capsys.readouterr().err
     assert not (tmp_path / "s.json").exists()

@@ -260,7 +260,10 @@ def track(options: TrackOptions, warn: Callable[[str], None] = stderr_warning) -
         abort_all(sinks)
         source.close()
         raise
-    locator = BallLocator(tracker)
+    from ballplate.vision.ball_watch import BallWatch
+
+    watch = BallWatch()
+    locator = BallLocator(tracker, watch=watch)
     loop = Pipeline(rig, source, locator, choice.mapper, estimator, sinks=sinks,
                     mapping_size=choice.image_size, warn=warn)
     try:
@@ -281,6 +284,14 @@ def track(options: TrackOptions, warn: Callable[[str], None] = stderr_warning) -
     if rate_from:
         lines.append(f"  timing: {source.fps:g} fps ({rate_from})")
     lines += ["  " + line for line in summary.lines()]
+    doubts = watch.findings()
+    if doubts:
+        for doubt in doubts:
+            warn(doubt)
+        hint = watch.suggestion(current=tracker.signature.name)
+        if hint:
+            warn(hint)
+        summary.extra["doubts"] = doubts + ([hint] if hint else [])
     if result.interrupted:
         lines.append("  stopped by Ctrl-C; outputs hold every frame up to then")
     for label, path in (("csv", options.out), ("rerun", options.save), ("dataset", options.record)):

@@ -5,13 +5,19 @@ from __future__ import annotations
 
 def register(sub, common) -> None:
     p = sub.add_parser("teach", parents=[common],
-                       help="learn a ball colour signature (HSV range) from a region of a frame")
-    p.add_argument("frame", metavar="FRAME", help="an image (PNG/JPEG) showing the ball")
+                       help="learn a ball colour signature (HSV range) from a region of a frame",
+                       description="Learn a colour signature from the ball inside --roi, check that it finds "
+                                   "the ball there, and write it (use it as --signature FILE).")
+    p.add_argument("frame", metavar="FRAME", help="an image (PNG/JPEG) or a video showing the ball")
     p.add_argument("--roi", required=True, metavar="X,Y,W,H",
                    help="the region around the ball, in pixels (top-left corner, width, height)")
+    p.add_argument("--frame", dest="frame_index", type=int, default=None, metavar="N",
+                   help="with a video: learn from its frame N (counting from 0; default 0)")
     p.add_argument("--out", default="signature.json", metavar="FILE",
                    help="signature file to write (default: signature.json); use it as --signature FILE")
     p.add_argument("--name", default=None, help="a name stored in the file (default: the file stem)")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing --out even when the new signature finds no ball in the ROI")
     p.set_defaults(func=run)
 
 
@@ -29,28 +35,12 @@ def parse_roi(text: str) -> tuple[int, int, int, int]:
 
 
 def run(args) -> int:
-    from pathlib import Path
+    import sys
 
-    import cv2
+    from ballplate.app.teach import TeachOptions, teach
 
-    from ballplate.core.errors import DatasetError
-    from ballplate.vision.signatures import learn_signature, save_signature
-    from ballplate.vision.tracker import BallTracker
-
-    roi = parse_roi(args.roi)
-    path = Path(args.frame)
-    if not path.is_file():
-        raise DatasetError(f"{path}: no such image")
-    frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if frame is None:
-        raise DatasetError(f"{path}: not a readable image")
-    out = Path(args.out)
-    sig = learn_signature(frame, roi, args.name or out.stem)
-    ball, _ = BallTracker(sig).update(frame)
-    save_signature(sig, out, {"taught_from": {"frame": str(path), "roi": list(roi)}})
-    print(f"signature {sig.name}: HSV {sig.spec()} -> {out}")
-    if ball is None:
-        print("warning: the tracker finds no ball with it in this frame; try a tighter ROI")
-    else:
-        print(f"ball in this frame at ({ball.x:.2f}, {ball.y:.2f}) px, radius {max(ball.width, ball.height) / 2:.1f} px")
+    report = teach(TeachOptions(frame=args.frame, roi=parse_roi(args.roi), out=args.out, name=args.name,
+                                frame_index=args.frame_index, force=args.force))
+    for line in report.lines:
+        print(line, file=sys.stderr if line.startswith("warning:") else sys.stdout)
     return 0

@@ -51,10 +51,14 @@ class BallLocator:
         and the blocks decide.
     signature : int or None
         The ball's colour signature among blocks (1, the Pixy2's first).
+    watch : object, optional
+        Its ``observe(obs)`` sees every located observation (a
+        :class:`~ballplate.vision.ball_watch.BallWatch`).
     """
 
-    def __init__(self, tracker=None, signature: int | None = 1):
+    def __init__(self, tracker=None, signature: int | None = 1, watch=None):
         self.tracker = tracker
+        self.watch = watch  # optional: told of every located observation (``watch.observe(obs)``)
         self.signature = signature
         self.predicted: tuple[float, float] | None = None
         self.seconds = 0.0  # time spent locating (the tracker's cost, for the summary)
@@ -72,4 +76,6 @@ class BallLocator:
             ball = select_ball(obs.blocks, self.signature, self.predicted)
             obs.pixel = (ball.x, ball.y) if ball is not None else None
         self.seconds += time.perf_counter() - tic
+        if self.watch is not None:
+            self.watch.observe(obs)
         return obs

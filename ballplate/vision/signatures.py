@@ -155,9 +155,20 @@ def learn_signature(frame_bgr: np.ndarray, roi: tuple[int, int, int, int],
     if len(coloured) < max(12, 0.1 * w * h):
         raise ConfigError(f"--roi {x},{y},{w},{h}: too few coloured pixels to learn from "
                           f"({len(coloured)} of {w * h}); frame the ball more tightly")
-    angle = coloured[:, 0] * (2 * math.pi / 180.0)
+    # The ball fills the middle of the ROI; its corners may hold a coloured plate. The
+    # hue is centred on the middle's, and pixels far from it (another colour) are left out.
+    yy, xx = np.mgrid[0:h, 0:w]
+    middle = ((((xx - (w - 1) / 2) / (0.6 * w / 2)) ** 2 + ((yy - (h - 1) / 2) / (0.6 * h / 2)) ** 2) <= 1).ravel()
+    hsv_all = cv2.cvtColor(frame_bgr[y:y + h, x:x + w], cv2.COLOR_BGR2HSV).reshape(-1, 3).astype(float)
+    keep = (hsv_all[:, 1] >= min_saturation) & (hsv_all[:, 2] >= 30)
+    core = hsv_all[keep & middle]
+    if len(core) < 6:
+        core = coloured
+    angle = core[:, 0] * (2 * math.pi / 180.0)
     mean = math.atan2(np.sin(angle).mean(), np.cos(angle).mean()) * 180.0 / (2 * math.pi)
-    offset = (coloured[:, 0] - mean + 90.0) % 180.0 - 90.0  # hue relative to the mean, -90..90
+    offset = (coloured[:, 0] - mean + 90.0) % 180.0 - 90.0  # hue relative to the middle's, -90..90
+    same = np.abs(offset) <= 20.0
+    coloured, offset = coloured[same], offset[same]
     lo_off, hi_off = np.percentile(offset, [2, 98])
     margin = 4.0
     h_lo = int(math.floor(mean + lo_off - margin)) % 180

@@ -1,0 +1,118 @@
+"""``teach``: learn a colour signature from the ball in a region of a frame (Pixy2's teach button).
+
+The learned signature is checked on the same frame before it is written: the
+ball it finds must lie inside the region it was taught from (else the range is
+too broad, or the region missed the ball), and an existing file is only
+replaced by a signature that finds the ball, unless ``force``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ballplate.core.errors import BallplateError, ConfigError, DatasetError
+from ballplate.core.files import check_writable
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg")
+
+
+@dataclass
+class TeachOptions:
+    """Attributes: ``frame`` an image or a video (``frame_index`` picks its frame, default 0);
+    ``roi`` (x, y, w, h) px around the ball; ``out`` the signature file; ``name`` stored in it;
+    ``force`` writes over an existing file even when the signature does not find the ball."""
+
+    frame: str
+    roi: tuple[int, int, int, int]
+    out: str = "signature.json"
+    name: str | None = None
+    frame_index: int | None = None
+    force: bool = False
+
+    def validate(self) -> None:
+        path = Path(self.frame)
+        if not path.exists():
+            raise DatasetError(f"{path}: no such image or video")
+        if path.is_dir():
+            raise DatasetError(f"{path}: a folder; give one image or a video (with --frame N)")
+        is_video = path.suffix.lower() in VIDEO_SUFFIXES
+        if self.frame_index is not None:
+            if not is_video:
+                raise BallplateError(f"--frame applies to a video; {path} is an image")
+            if self.frame_index < 0:
+                raise BallplateError(f"--frame {self.frame_index}: must not be negative")
+        check_writable(self.out, "--out")
+
+
+@dataclass
+class TeachReport:
+    signature: object
+    ball: object | None  # the Block found inside the ROI, or None
+    lines: list[str] = field(default_factory=list)
+    written: bool = False
+
+
+def _read_frame(options: TeachOptions):
+    from ballplate.sources.images import read_image
+
+    path = Path(options.frame)
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        frame = read_image(path)
+        if frame is None:
+            raise DatasetError(f"{path}: not a readable image (or a truncated one)")
+        return frame
+    import cv2
+
+    cap = cv2.VideoCapture(str(path))
+    try:
+        if not cap.isOpened():
+            raise DatasetError(f"{path}: not a readable video")
+        want = options.frame_index or 0
+        for index in range(want + 1):
+            ok, frame = cap.read()
+            if not ok or frame is None:
+                raise DatasetError(f"--frame {want}: {path} has only {index} readable frames")
+        return frame
+    finally:
+        cap.release()
+
+
+def teach(options: TeachOptions) -> TeachReport:
+    """Learn, check on the frame, and write the signature (see the module docstring)."""
+    from ballplate.vision.signatures import learn_signature, save_signature
+    from ballplate.vision.tracker import BallTracker
+
+    options.validate()
+    frame = _read_frame(options)
+    out = Path(options.out)
+    x, y, w, h = options.roi
+    sig = learn_signature(frame, options.roi, options.name or out.stem)
+    tracker = BallTracker(sig)
+    H, W = frame.shape[:2]
+    # the ball may stick out of a tight ROI: look in it with a margin of half its size
+    mx, my = w // 2 + 2, h // 2 + 2
+    window = (max(0, x - mx), max(0, y - my), min(W, x + w + mx), min(H, y + h + my))
+    inside = [b for b in tracker.detect(frame, window) if x <= b.x < x + w and y <= b.y < y + h]
+    ball = inside[0] if inside else None
+    first = tracker.detect(frame)
+    lines = [f"signature {sig.name}: HSV {sig.spec()}"]
+    if ball is None:
+        where = (f"; it finds one at ({first[0].x:.1f}, {first[0].y:.1f}) px instead" if first else "")
+        problem = f"the signature learned from --roi {x},{y},{w},{h} finds no ball inside it{where}"
+        if out.exists() and not options.force:
+            raise ConfigError(f"{problem}: {out} not replaced (--force to write it anyway)")
+        lines.append(f"warning: {problem}; try a tighter ROI around the ball")
+    else:
+        lines.append(f"ball in this frame at ({ball.x:.2f}, {ball.y:.2f}) px, radius "
+                     f"{max(ball.width, ball.height) / 2:.1f} px (inside the ROI)")
+        if first and math.hypot(first[0].x - ball.x, first[0].y - ball.y) > max(ball.width, ball.height) / 2:
+            lines.append(f"warning: it also finds a larger blob at ({first[0].x:.1f}, {first[0].y:.1f}) px, "
+                         "which a fresh start would take for the ball")
+    taught = {"frame": str(options.frame), "roi": list(options.roi)}
+    if options.frame_index is not None:
+        taught["frame_index"] = options.frame_index
+    save_signature(sig, out, {"taught_from": taught})
+    lines.insert(1, f"written to {out}")
+    return TeachReport(sig, ball, lines, True)
