@@ -113,7 +113,7 @@ CASES = [
     C("board-charuco-unknown-dict", ["board", "charuco:5x7:30:20:DICT_NOPE", "--out", "{D}/b.png"], "DICT_NOPE"),
     C("board-dpi-zero", ["board", "chessboard:9x6:30", "--out", "{D}/b.png", "--dpi", "0"], "--dpi"),
     C("board-dpi-huge", ["board", "chessboard:9x6:30", "--out", "{D}/b.png", "--dpi", "1e9"], "--dpi"),
-    C("board-out-missing-dir", ["board", "chessboard:9x6:30", "--out", "{D}/nodir/b.png"], "nodir"),
+    C("board-out-missing-dir-outside-cwd", ["board", "chessboard:9x6:30", "--out", "{F}/nodir/b.png"], "nodir"),
     C("board-out-is-dir", ["board", "chessboard:9x6:30", "--out", "{D}/adir"], "adir"),
     C("board-out-under-file", ["board", "chessboard:9x6:30", "--out", "{D}/good.txt/b.png"], "good.txt"),
     C("board-bad-spec-keeps-existing", ["board", "chessboard:9x6:0", "--out", "{D}/good.png"], "chessboard:9x6:0"),
@@ -293,6 +293,38 @@ CASES = [
     C("balance-live-uncalibrated-needed", ["balance", "--live", "--port", "/dev/nonexistent",
                                            "--duration", "0.2"], "--uncalibrated"),
 
+    # --- the first day's list (issue 11): Rerun outputs, missing folders, --force, mode flags
+    # (--connect to the default 127.0.0.1:9876 is not a row: another user's viewer may be listening there)
+    C("balance-connect-closed-port", ["balance", "--connect", "--url", "rerun+http://127.0.0.1:9/proxy",
+                                      "--duration", "0.5"], "127.0.0.1:9"),
+    C("balance-spawn-no-display", ["balance", "--spawn", "--duration", "0.5"], "--spawn"),
+    C("balance-save-and-stdout", ["balance", "--save", "{D}/x.rrd", "--stdout", "--duration", "0.5"], "--stdout"),
+    C("balance-seed-negative-randomize", ["balance", "--seed", "-1", "--randomize", "--duration", "0.2"], "--seed"),
+    C("balance-metrics-missing-dir-outside-cwd", ["balance", "--duration", "0.2", "--metrics",
+                                                  "{F}/nodir/m.json"], "does not exist"),
+    C("balance-port-without-live", ["balance", "--port", "/dev/ttyACM0", "--duration", "0.2"], "--port"),
+    C("balance-uncalibrated-without-live", ["balance", "--uncalibrated", "--duration", "0.2"], "--uncalibrated"),
+    C("balance-pixy2-without-live", ["balance", "--pixy2", "/dev/ttyUSB0", "--duration", "0.2"], "--pixy2"),
+    C("track-save-missing-dir-outside-cwd", ["track", "--replay", "{F}/ds_good", "--no-progress",
+                                             "--save", "{F}/nodir/x.rrd"], "does not exist"),
+    C("track-out-is-dir", ["track", "--replay", "{F}/ds_good", "--no-progress", "--out", "{D}/adir"], "adir"),
+    C("track-save-is-dir", ["track", "--replay", "{F}/ds_good", "--no-progress", "--save", "{D}/adir"], "adir"),
+    C("track-fps-on-dataset", ["track", "--replay", "{F}/ds_good", "--no-progress", "--fps", "30"], "--fps"),
+    C("teach-out-is-dir", ["teach", "{F}/ball.png", "--roi", "{BALL_ROI}", "--out", "{D}/adir"], "adir"),
+    C("teach-finds-nothing-keeps-existing", ["teach", "{F}/ball.png", "--roi", "70,55,25,20",
+                                             "--out", "{D}/good.json"], "--force"),
+    C("teach-frame-on-an-image", ["teach", "{F}/ball.png", "--frame", "2", "--roi", "{BALL_ROI}",
+                                  "--out", "{D}/s.json"], "--frame"),
+    C("calibrate-save-missing-dir-outside-cwd", ["calibrate", "--board", "chessboard:9x6:30", "--images",
+                                                 "{F}/views6", "--save", "{F}/nodir/x.rrd",
+                                                 "--out", "{D}/cal.toml"], "does not exist"),
+    C("calibration-show-other-image-size", ["calibration", "show", "{F}/cal640.toml"], "640x480"),
+    C("batch-update-expected-truncated", ["batch", "{F}/ds_truncated", "--update-expected"], "--force"),
+    C("batch-force-without-update", ["batch", "{F}/ds_good", "--force"], "--force"),
+    C("bench-out-missing-dir-outside-cwd", ["bench", "control", "--quick", "--out", "{F}/nodir/b.md"],
+      "does not exist"),
+    C("ik-roll-huge", ["ik", "--roll-deg", "1e308"], "--roll-deg"),
+
     # --- sim-rig
     C("simrig-baud-zero", ["sim-rig", "--baud", "0", "--duration", "0.2"], "--baud"),
     C("simrig-duration-negative", ["sim-rig", "--duration", "-1"], "--duration"),
@@ -410,6 +442,9 @@ def _build_inputs(F: Path) -> None:
     meta = (v / "meta.json").read_text()
     assert '"format_version": 1' in meta
     (v / "meta.json").write_text(meta.replace('"format_version": 1', '"format_version": 99', 1))
+    tr = _copy_dataset(F / "ds_truncated", frames=False)
+    jl = (tr / "frames.jsonl").read_bytes()
+    (tr / "frames.jsonl").write_bytes(jl[: len(jl) // 2])  # cut mid-row, as a killed writer leaves it
     b = _copy_dataset(F / "ds_badexpected")
     exp = (b / "expected.jsonl").read_bytes()
     (b / "expected.jsonl").write_bytes(exp[: len(exp) // 3])

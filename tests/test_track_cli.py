@@ -231,3 +231,11 @@ def test_image_folder_rate_from_fps_txt_or_flag_and_said(tmp_path, capsys):
     assert main(["track", "--replay", str(folder), "--out", str(out), "--fps", "120", "--no-progress"]) == 0
     assert "120 fps (--fps)" in capsys.readouterr().out
     assert float(_csv(out)[1]["t_s"]) == pytest.approx(1 / 120, abs=1e-6)
+
+
+def test_a_still_orange_find_on_the_real_clip_is_called_out_and_green_suggested(tmp_path, capsys):
+    assert main(["track", "--replay", str(CLIP), "--no-progress"]) == 0  # orange: the default
+    err = capsys.readouterr().err
+    assert "the 'ball' never moves" in err and "try --signature green" in err
+    assert main(["track", "--replay", str(CLIP), "--signature", "green", "--no-progress"]) == 0
+    assert "never moves" not in capsys.readouterr().err

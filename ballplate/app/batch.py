@@ -217,6 +217,9 @@ class BatchOptions:
         Also write this run's rows here (one dataset only).
     progress : bool
         A progress bar on stderr.
+    force : bool
+        With ``update_expected``: rewrite an expectation even when the dataset now holds
+        fewer frames than it (a truncated dataset would otherwise shrink it silently).
     """
 
     rig: RigConfig | str | None = None
@@ -225,6 +228,7 @@ class BatchOptions:
     update_expected: bool = False
     out: str | None = None
     progress: bool = True
+    force: bool = False
 
     def validate(self) -> tuple[RigConfig, list[Path]]:
         from ballplate.app.rig import resolve_rig
@@ -240,8 +244,51 @@ class BatchOptions:
         for path in paths:
             if not (path / "meta.json").is_file():
                 raise DatasetError(f"{path}: not a dataset (no meta.json)")
+        if self.force and not self.update_expected:
+            raise DatasetError("--force applies to --update-expected")
+        if self.update_expected and not self.force:
+            for path in paths:
+                _refuse_shrinking(path)
         make_controller(self.controller, rig, rig.control_period)
         return rig, paths
+
+
+def _complete_rows(path: Path) -> int:
+    """Whole JSON lines in a dataset's frames.jsonl (a cut-off last line does not count)."""
+    try:
+        data = (path / "frames.jsonl").read_bytes()
+    except OSError:
+        return 0
+    rows = 0
+    for line in data.split(b"\n"):
+        if line.strip():
+            try:
+                json.loads(line)
+            except ValueError:
+                continue
+            rows += 1
+    return rows
+
+
+def _refuse_shrinking(path: Path) -> None:
+    """Before any work: an update that would drop frames from an expectation needs --force."""
+    target = path / EXPECTED_NAME
+    if not target.is_file():
+        return
+    try:
+        expected = sum(1 for line in target.read_text().splitlines()[1:] if line.strip())
+    except (OSError, UnicodeDecodeError):
+        return
+    have = _complete_rows(path)
+    try:
+        declared = json.loads((path / "meta.json").read_text()).get("frames")
+    except (OSError, ValueError, AttributeError):
+        declared = None
+    if have < expected or (isinstance(declared, int) and have < declared):
+        what = f"its meta.json says {declared}" if isinstance(declared, int) and have < declared else \
+            f"{target} holds {expected}"
+        raise DatasetError(f"{path}: the dataset now has {have} readable frames and {what} (truncated?); "
+                           f"--update-expected --force to rewrite the expectation from it anyway")
 
 
 @dataclass

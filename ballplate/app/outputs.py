@@ -7,12 +7,14 @@ when a run starts.
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import BallplateError
-from ballplate.core.files import check_writable, write_json_atomic
+from ballplate.core.files import check_writable, ensure_parent, write_json_atomic
 from ballplate.pipeline.records import RunResult, exit_code
 
 
@@ -46,11 +48,59 @@ class RerunOptions:
         return bool(self.save or self.spawn or self.connect or self.serve or self.stdout or self.url)
 
     def check(self) -> None:
-        """Refuse a bad output before a run starts."""
+        """Refuse a bad output before a run starts.
+
+        Rerun sends a recording to one place: two of --save, --stdout, --spawn,
+        --connect and --serve would leave all but one silently unused.
+        """
+        chosen = [flag for flag, on in (("--save", self.save), ("--stdout", self.stdout), ("--spawn", self.spawn),
+                                        ("--connect", self.connect), ("--serve", self.serve)) if on]
+        if len(chosen) > 1:
+            raise BallplateError(f"{' and '.join(chosen)}: Rerun writes a recording to one place; choose one "
+                                 "(open a saved file later with `rerun FILE.rrd`)")
+        if self.url and not (self.connect or self.serve):
+            raise BallplateError("--url applies to --connect (the viewer's address)")
+        if self.headless and self.spawn:
+            raise BallplateError("--headless and --spawn: --spawn opens a viewer window")
         if self.save:
             if Path(self.save).suffix != ".rrd":
                 raise BallplateError(f"--save {self.save}: expected a .rrd file name")
             check_writable(self.save, "--save")
+        if self.spawn and sys.platform.startswith("linux") and not (
+                os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise BallplateError("--spawn needs a display (neither DISPLAY nor WAYLAND_DISPLAY is set): "
+                                 "use --save FILE.rrd, or --serve for a web viewer")
+        if self.connect:
+            viewer_reachable(self.url)
+
+
+VIEWER_TIMEOUT_S = 3.0
+DEFAULT_VIEWER = ("127.0.0.1", 9876)
+
+
+def viewer_reachable(url: str | None, timeout_s: float = VIEWER_TIMEOUT_S) -> None:
+    """Fail in ``timeout_s`` with one line when no Rerun viewer listens at ``url``.
+
+    Rerun's own connect retries in the background while the recording piles up,
+    and its flush at exit then waits on a viewer that is not there.
+    """
+    import socket
+    from urllib.parse import urlsplit
+
+    host, port = DEFAULT_VIEWER
+    if url:
+        parts = urlsplit(url if "://" in url else f"rerun+http://{url}")
+        try:
+            host, port = parts.hostname or host, parts.port or port
+        except ValueError:
+            raise BallplateError(f"--url {url}: not a viewer address (e.g. rerun+http://127.0.0.1:9876/proxy)") from None
+    try:
+        with socket.create_connection((host, port), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        where = url or f"{host}:{port}"
+        raise BallplateError(f"--connect: no Rerun viewer answers at {where} within {timeout_s:g} s "
+                             f"({exc.strerror or exc}); start one with `rerun`, or use --save FILE.rrd") from None
 
 
 def open_rerun(options: RerunOptions, application_id: str = "ballplate", blueprint=None):
@@ -61,7 +111,7 @@ def open_rerun(options: RerunOptions, application_id: str = "ballplate", bluepri
 
     options.check()
     if options.save:
-        Path(options.save).parent.mkdir(parents=True, exist_ok=True)
+        ensure_parent(options.save)
     # a viewer opens only on --spawn (rr.script_setup would spawn one by default), never with --headless
     ns = argparse.Namespace(headless=options.headless or not options.spawn, connect=options.connect,
                             serve=options.serve, url=options.url, save=options.save, stdout=options.stdout)
@@ -79,7 +129,11 @@ def close_rerun(options: RerunOptions, recording) -> None:
 
     ns = argparse.Namespace(headless=True, connect=options.connect, serve=options.serve, url=options.url,
                             save=options.save, stdout=options.stdout)
-    recording.flush()
+    try:
+        # a viewer that went away must not hold the run's end (or Ctrl-C) forever
+        recording.flush(timeout_sec=10.0 if (options.connect or options.spawn) else 1e9)
+    except RuntimeError as exc:
+        print(f"warning: the Rerun viewer did not take the whole recording: {exc}", file=sys.stderr)
     rr.script_teardown(ns)
 
 
@@ -119,7 +173,9 @@ def summary_lines(result: RunResult, rig: RigConfig, controller: str, where: str
         f"rms_error_mm {fmt(m['rms_error_mm'])}   max_tilt_deg {fmt(m['max_tilt_deg'])}   "
         f"ball_lost {fmt(m['ball_lost'])}",
         f"  detection_rate {fmt(m['detection_rate'] * 100 if m['detection_rate'] is not None else None, '%', 1)}"
-        f"   initial_error_mm {fmt(m.get('initial_error_mm'), '', 1)}",
+        f"   initial_error_mm {fmt(m.get('initial_error_mm'), '', 1)}"
+        + (f" (settling and overshoot from the step at {m['step_at_s']:.2f} s)" if m.get("reference") == "step"
+           else ""),
     ]
     if result.message:
         lines.append(f"  ended early: {result.message}")

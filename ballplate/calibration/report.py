@@ -99,6 +99,8 @@ def write_report(run: BoardRun, spec: BoardSpec, rig, folder: Path) -> list[Path
 
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "corners").mkdir(exist_ok=True)
+    for stale in (folder / "corners").glob("*.png"):  # a reused folder: no views of an earlier run
+        stale.unlink()
     written = []
     for name, img in corner_images(run).items():
         p = folder / "corners" / (Path(name.replace("#", "_")).stem + ".png")

@@ -51,8 +51,8 @@ def detect_views(spec: BoardSpec, views, label: str, progress: bool = True,
                disable=not progress or not sys.stderr.isatty(), leave=False)
     for name, image in bar:
         out.total += 1
-        if image is None:
-            out.rejections.append(Rejection(name, "cannot decode the image"))
+        if image is None or isinstance(image, str):
+            out.rejections.append(Rejection(name, image or "cannot decode the image"))
             continue
         res = detect(spec, image, name)
         if keep_images:

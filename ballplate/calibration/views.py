@@ -53,10 +53,19 @@ def open_views(spec: str | Path, max_video_views: int = 40) -> ViewSource:
                        f"(video: {', '.join(sorted(VIDEO_SUFFIXES))})")
 
 
-def _read_image(path: Path) -> np.ndarray | None:
+def _read_image(path: Path) -> np.ndarray | str | None:
+    """The image, or a reason it cannot be used (a truncated file decodes half-grey, silently)."""
     import cv2
 
-    return cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    from ballplate.sources.images import is_complete
+
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        return f"cannot read the file ({exc.strerror or exc})"
+    if not is_complete(data, path.suffix.lower()):
+        return "truncated file (its end marker is missing)"
+    return cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
 
 
 def _video_views(path: Path, max_views: int) -> ViewSource:

@@ -74,18 +74,22 @@ def register(sub, common) -> None:
                    help="pixel->plate mapping (default: the calibration's camera, else the rig's nominal camera)")
     p.add_argument("--metrics", metavar="FILE.json", help="write the run metrics as JSON")
     p.add_argument("--record", metavar="DIR", help="record the run as a dataset")
-    p.add_argument("--progress", action="store_true", help="show a progress bar")
+    p.add_argument("--progress", action="store_true",
+                   help="a progress bar on stderr (the default when stderr is a terminal)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar, even on a terminal")
     sim = p.add_argument_group("simulated rig (--sim)")
     sim.add_argument("--start-mm", default=None, metavar="X,Y", help="ball starts here at rest (default 100,0)")
     sim.add_argument("--push", action="append", metavar="T:VX,VY", help="kick the ball (m/s) at T s (repeatable)")
-    sim.add_argument("--seed", type=int, default=None, help="random seed of the sensor noise and the plant (default 0)")
+    sim.add_argument("--seed", type=int, default=None, metavar="N",
+                     help="random seed (>= 0) of the sensor noise, and with --randomize of the plant (default 0)")
     sim.add_argument("--randomize", action="store_true", help="randomise the plant's parameters from the seed")
     sim.add_argument("--sim-camera", choices=("pixy2", "opencv"), default=None,
                      help="the Pixy2 block model (default) or rendered frames through the OpenCV "
                           "tracker (the whole perception path; about 100 ms per frame)")
     live = p.add_argument_group("live rig (--live)")
     live.add_argument("--port", help="firmware serial port (or the path sim-rig printed)")
-    live.add_argument("--baud", type=int, default=None, help="firmware serial rate (default 115200)")
+    live.add_argument("--baud", type=int, default=None, metavar="B",
+                      help="the firmware link's serial rate in baud (default 115200, as the sketch's Serial.begin)")
     live.add_argument("--calibration", metavar="FILE", help="calibration file for the pixel->plate mapping")
     live.add_argument("--uncalibrated", action="store_true",
                       help="allow running without a calibration (the rig's nominal camera, or --mapping)")
@@ -94,6 +98,14 @@ def register(sub, common) -> None:
     live.add_argument("--camera", type=int, metavar="N", help="use OpenCV camera N with the tracker")
     add_rerun_flags(p)
     p.set_defaults(func=run)
+
+
+def _progress(args) -> bool:
+    import sys
+
+    if args.progress and args.no_progress:
+        raise BallplateError("--progress and --no-progress: choose one")
+    return args.progress or (not args.no_progress and sys.stderr.isatty())
 
 
 def options_from(args):
@@ -109,7 +121,7 @@ def options_from(args):
         seed=args.seed, pushes=[parse_push(p) for p in args.push or []], randomize=args.randomize,
         sim_camera=args.sim_camera, port=args.port, baud=args.baud, calibration=args.calibration,
         uncalibrated=args.uncalibrated, pixy2=args.pixy2, pixy2_baud=args.pixy2_baud, camera=args.camera,
-        metrics=args.metrics, record=args.record, progress=args.progress,
+        metrics=args.metrics, record=args.record, progress=_progress(args),
         rerun=RerunOptions(save=args.save, spawn=args.spawn, connect=args.connect, url=args.url,
                            serve=args.serve, stdout=args.stdout, headless=args.headless))
 
@@ -117,7 +129,11 @@ def options_from(args):
 def run(args) -> int:
     from ballplate.app.balance import balance
 
-    report = balance(options_from(args), say=print)
+    import sys
+
+    # with --stdout the recording is standard output: the text goes to stderr
+    out = sys.stderr if args.stdout else sys.stdout
+    report = balance(options_from(args), say=lambda text: print(text, file=out))
     for line in report.lines:
-        print(line)
+        print(line, file=out)
     return report.exit_code

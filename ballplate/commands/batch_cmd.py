@@ -11,9 +11,14 @@ def register(sub, common) -> None:
     p.add_argument("datasets", nargs="*", metavar="DATASET",
                    help="dataset directories (default: every dataset under ./datasets, or the "
                         "repository's datasets/)")
-    p.add_argument("--controller", default="pid")
+    p.add_argument("--controller", default="pid",
+                   help="the controller the datasets are replayed through (default pid, as the "
+                        "expectations were made)")
     p.add_argument("--update-expected", action="store_true",
-                   help="rewrite each dataset's expected.jsonl from this run (on purpose!)")
+                   help="rewrite each dataset's expected.jsonl from this run (on purpose!); a dataset "
+                        "with fewer frames than its expectation needs --force")
+    p.add_argument("--force", action="store_true",
+                   help="with --update-expected: rewrite even an expectation longer than the dataset")
     p.add_argument("--out", metavar="FILE.jsonl", help="also write this run's rows here (one dataset only)")
     p.set_defaults(func=run)
 
@@ -22,7 +27,7 @@ def run(args) -> int:
     from ballplate.app.batch import BatchOptions, batch
 
     report = batch(BatchOptions(rig=args.rig, datasets=args.datasets, controller=args.controller,
-                                update_expected=args.update_expected, out=args.out))
+                                update_expected=args.update_expected, out=args.out, force=args.force))
     for line in report.lines:
         print(line)
     return report.exit_code

@@ -7,7 +7,8 @@ def register(sub, common) -> None:
     p = sub.add_parser("board", parents=[common], help="render a printable calibration board (PNG)")
     p.add_argument("spec", metavar="SPEC",
                    help="chessboard:COLSxROWS:SQUARE_MM or charuco:SQUARESXxSQUARESY:SQUARE_MM:MARKER_MM:DICT")
-    p.add_argument("--out", required=True, metavar="FILE.png")
+    p.add_argument("--out", required=True, metavar="FILE.png",
+                   help="the PNG to write (its DPI is stored; print at 100 %%)")
     p.add_argument("--dpi", type=float, default=300.0, help="printer resolution (default 300)")
     p.add_argument("--margin-mm", type=float, default=10.0, help="white border (default 10 mm)")
     p.set_defaults(func=run)

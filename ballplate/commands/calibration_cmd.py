@@ -50,6 +50,16 @@ def run_show(args) -> int:
     from ballplate.calibration.calibfile import default_path, read_calibration
     from ballplate.calibration.summary import summarize
 
+    from ballplate.app.rig import load_rig
+    from ballplate.core.errors import CalibrationError
+
     path = Path(args.file) if args.file else default_path()
-    print(summarize(read_calibration(path), path))
+    data = read_calibration(path)
+    rig = load_rig(args.rig)
+    cam = getattr(data, "camera", None)
+    want = (rig.camera.width_px, rig.camera.height_px)
+    if cam is not None and (cam.width, cam.height) != want:
+        raise CalibrationError(f"{path}: a calibration for {cam.width}x{cam.height} frames, but the rig's camera "
+                               f"is {want[0]}x{want[1]} (give --rig with that camera size)")
+    print(summarize(data, path))
     return 0

@@ -7,8 +7,10 @@ def register(sub, common) -> None:
     p = sub.add_parser("ik", parents=[common], help="inverse kinematics for one plate pose")
     p.add_argument("--height-mm", type=float, default=None,
                    help="the sketch's hz (default: the rig's home height)")
-    p.add_argument("--roll-deg", type=float, default=0.0)
-    p.add_argument("--pitch-deg", type=float, default=0.0)
+    p.add_argument("--roll-deg", type=float, default=0.0,
+                   help="plate roll about plate x, degrees (default 0; the loop limits it to 10)")
+    p.add_argument("--pitch-deg", type=float, default=0.0,
+                   help="plate pitch about plate y, degrees (default 0)")
     p.add_argument("--json", action="store_true", help="print a JSON object")
     p.set_defaults(func=run)
 
@@ -20,6 +22,12 @@ def run(args) -> int:
     from ballplate.app.rig import load_rig
     from ballplate.geometry.kinematics import LEG_NAMES, Kinematics
 
+    from ballplate.core.errors import BallplateError
+
+    for flag, value in (("--roll-deg", args.roll_deg), ("--pitch-deg", args.pitch_deg)):
+        if not (math.isfinite(value) and abs(value) <= 90.0):
+            raise BallplateError(f"{flag} {value:.6g}: must be a finite angle within +-90 deg "
+                                 "(the plate reaches about 20-35 deg)")
     rig = load_rig(args.rig)
     kin = Kinematics(rig)
     height_mm = rig.geometry.home_height_mm if args.height_mm is None else args.height_mm

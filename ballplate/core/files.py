@@ -46,8 +46,32 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
+def _creatable(folder: Path) -> bool:
+    """A missing output folder is created only inside the current directory (``out/``, ``runs/a/``)."""
+    try:
+        folder.resolve().relative_to(Path.cwd().resolve())
+    except (ValueError, OSError):
+        return False
+    return True
+
+
+def ensure_parent(path: str | Path) -> None:
+    """Create the missing folders above ``path`` by the one rule (see :func:`check_writable`)."""
+    folder = Path(path).parent
+    if str(folder) in ("", ".") or folder.is_dir():
+        return
+    if not _creatable(folder):
+        raise BallplateError(f"{path}: the folder {folder} does not exist (only folders inside the current "
+                             "directory are created)")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BallplateError(f"{path}: cannot create {folder}: {exc.strerror or exc}") from None
+
+
 def _temp_in(path: Path, suffix: str) -> tuple[int, str]:
     folder = path.parent if str(path.parent) else Path(".")
+    ensure_parent(path)
     try:
         return tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=suffix)
     except OSError as exc:
@@ -167,7 +191,13 @@ def write_json_atomic(path: str | Path, data: Any) -> None:
 
 
 def check_writable(path: str | Path, flag: str) -> Path:
-    """Fail before a run, not after it, when an output cannot be written where asked."""
+    """Fail before a run, not after it, when an output cannot be written where asked.
+
+    The one rule for missing folders, for every command: a folder that does not
+    exist is created when the file is written if it lies inside the current
+    directory (``--save out/demo.rrd`` on a fresh clone); anywhere else the
+    folder must exist, so a typo does not make a folder at the filesystem root.
+    """
     path = Path(path)
     if path.is_dir():
         raise BallplateError(f"{flag} {path}: is a directory; give a file name")
@@ -178,5 +208,8 @@ def check_writable(path: str | Path, flag: str) -> Path:
                 raise BallplateError(f"{flag} {path}: {p} is not a directory")
             if not os.access(p, os.W_OK):
                 raise BallplateError(f"{flag} {path}: {p} is not writable")
+            if p != parent and not _creatable(parent):
+                raise BallplateError(f"{flag} {path}: the folder {parent} does not exist (only folders "
+                                     "inside the current directory are created)")
             break
     return path

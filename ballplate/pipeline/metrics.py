@@ -2,10 +2,13 @@
 
 * ``settling_time_s``: the first time after which the distance to the setpoint
   stays within 2% of the initial error (at least 2 mm) until the end of the
-  run; null if it never does, and null under a moving reference.
+  run; null if it never does, and null under a moving reference. Under a step
+  reference (one that jumps and holds, ``step:X,Y:T``) it is measured from the
+  last step, with the error at the step as the initial error
+  (``reference: "step"``, ``step_at_s``).
 * ``overshoot_pct``: the largest excursion past the setpoint along the initial
   error direction, as a percentage of the initial error (0 if none; null under
-  a moving reference).
+  a moving reference; from the last step under a step reference).
 * ``rms_error_mm``: RMS distance between the ball and the reference over the
   run (from ``rms_from_s`` on, when given).
 * ``max_tilt_deg``: the largest commanded tilt magnitude.
@@ -23,6 +26,7 @@ import numpy as np
 
 SETTLE_FRACTION = 0.02
 SETTLE_MIN_BAND_M = 0.002
+MAX_STEPS = 8  # a reference that jumps at most this often (and holds between) is a step reference
 
 
 def _ball_xy(r) -> tuple[float, float]:
@@ -64,17 +68,25 @@ def compute_metrics(records, ball_lost: bool = False, rms_from_s: float = 0.0,
     t = np.array([r.t_cmd for r in records])
     xy, ref = _positions(records)
     sp = np.asarray(setpoint, float) if setpoint is not None else ref[-1]
-    e0 = xy[0] - sp
+    # settling and overshoot describe a move to one fixed setpoint: the whole run's, or
+    # after a step of the reference (``step:...``) the move from the last step on; under a
+    # moving reference (a circle, a figure-8) they mean nothing and are null
+    jumps = np.flatnonzero(np.any(np.abs(np.diff(ref, axis=0)) > 1e-9, axis=1)) if len(ref) > 1 else []
+    fixed = setpoint is not None or len(jumps) == 0
+    kind = "fixed" if fixed else "moving"
+    start = 0
+    if not fixed and len(jumps) <= MAX_STEPS:
+        fixed, kind, start = True, "step", int(jumps[-1]) + 1
+    e0 = xy[start] - sp
     initial = float(np.hypot(*e0))
-    dist_sp = np.hypot(*(xy - sp).T)
-    # settling and overshoot describe a move to one fixed setpoint; under a moving
-    # reference (a circle, a figure-8) they mean nothing and are null
-    fixed = setpoint is not None or bool(np.all(np.abs(ref - ref[-1]) < 1e-9))
-    settle = settling_time(t, dist_sp, initial) if initial > 0 and fixed else None
+    dist_sp = np.hypot(*(xy[start:] - sp).T)
+    settle = settling_time(t[start:], dist_sp, initial) if initial > 0 and fixed else None
+    if settle is not None and kind == "step":
+        settle -= float(t[start])  # measured from the step
     if not fixed:
         overshoot = None
     elif initial > 1e-9:
-        along = (xy - sp) @ (e0 / initial)
+        along = (xy[start:] - sp) @ (e0 / initial)
         overshoot = max(0.0, float(-along.min())) / initial * 100.0
     else:
         overshoot = 0.0
@@ -92,5 +104,6 @@ def compute_metrics(records, ball_lost: bool = False, rms_from_s: float = 0.0,
         "duration_s": float(t[-1]),
         "detection_rate": float(np.mean([r.measured for r in records])),
         "initial_error_mm": initial * 1000.0,
-        "reference": "fixed" if fixed else "moving",
+        "reference": kind,
+        **({"step_at_s": float(t[start])} if kind == "step" else {}),
     }

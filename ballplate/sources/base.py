@@ -125,6 +125,9 @@ class Source:
         if self._opened:
             self._opened = False
             self._close()
+            if self.skipped > self.SKIP_LINES:
+                self.warn(f"... and {self.skipped - self.SKIP_LINES} more unreadable frames skipped "
+                          f"({self.skipped} in all)")
 
     def __iter__(self) -> Iterator[Observation]:
         while (obs := self.read()) is not None:
@@ -136,9 +139,12 @@ class Source:
     def __exit__(self, *exc) -> None:
         self.close()
 
+    SKIP_LINES = 3  # unreadable frames named one by one; the rest are counted at close
+
     def _skip(self, what: str) -> None:
         self.skipped += 1
-        self.warn(f"{what}: unreadable, skipped")
+        if self.skipped <= self.SKIP_LINES:
+            self.warn(f"{what}: unreadable, skipped")
 
     # subclasses
     def _open(self) -> None:

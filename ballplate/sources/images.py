@@ -13,7 +13,7 @@ from ballplate.sources.base import Source
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
 
-def _complete(data: bytes, suffix: str) -> bool:
+def is_complete(data: bytes, suffix: str) -> bool:
     """True unless the encoded image is visibly cut short (decoders often paper over that)."""
     if suffix == ".png":
         return data.startswith(b"\x89PNG\r\n\x1a\n") and b"IEND" in data[-16:]
@@ -36,7 +36,7 @@ def read_image_and_bytes(path: str | Path) -> tuple[np.ndarray | None, bytes | N
         data = path.read_bytes()
     except OSError:
         return None, None
-    if not _complete(data, path.suffix.lower()):
+    if not is_complete(data, path.suffix.lower()):
         return None, None
     img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
     if img is None or not img.size:
