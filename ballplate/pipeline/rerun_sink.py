@@ -5,6 +5,9 @@ Entity layout (hierarchical, static geometry logged once):
 * ``plate/ball``, ``plate/setpoint``, ``plate/trail``: the plate seen from above, mm (2D)
 * ``series/ball/{x,y}``, ``series/ref/{x,y}``: position time series, mm
 * ``series/tilt/{roll,pitch}``: commanded tilt, deg
+* ``series/error/{x,y,distance}``: ball - reference, mm; ``series/error/unseen`` marks frames without the ball
+* ``camera/image``, ``camera/ball``: the frame and the ball found in it, when the loop runs on frames
+* ``rig``: Z-up view coordinates (logged once)
 * ``series/steps/{A,B,C}``: motor step targets
 * ``rig/...``: 3D view of the platform (base, motor joints, legs, plate, ball), mm
 
@@ -59,6 +62,8 @@ class RerunSink(Sink):
         self._log("plate/axes", rr.Arrows2D(origins=[[0, 0], [0, 0]], vectors=[[60, 0], [0, 60]],
                                             colors=[(230, 60, 60), (60, 200, 60)], labels=["x (leg A)", "y"]),
                   static=True)
+        # the rig is built Z-up (base frame); Rerun's 3D view would otherwise open it on its side
+        self._log("rig", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         base = self._base_mm
         self._log("rig/base", rr.LineStrips3D([np.vstack([base, base[:1]])], colors=[COLORS["base"]],
                                               radii=[2.0]), static=True)
@@ -70,6 +75,11 @@ class RerunSink(Sink):
                           static=True)
         for axis in ("roll", "pitch"):
             self._log(f"series/tilt/{axis}", rr.SeriesLines(names=[f"{axis} deg"]), static=True)
+        for axis, color in (("x", (230, 90, 60)), ("y", (60, 160, 230)), ("distance", (240, 240, 240))):
+            self._log(f"series/error/{axis}", rr.SeriesLines(colors=[color], names=[f"error {axis} mm"]),
+                      static=True)
+        self._log("series/error/unseen", rr.SeriesPoints(colors=[(255, 60, 60)], names=["frame without the ball"],
+                                                         markers=["cross"], marker_sizes=[4.0]), static=True)
         if meta:
             text = "\n".join(f"- **{k}**: {v}" for k, v in meta.items() if not isinstance(v, dict))
             self._log("run/info", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
@@ -93,6 +103,19 @@ class RerunSink(Sink):
         self._log("plate/trail", rr.LineStrips2D([self.trail], colors=[COLORS["ball"]], radii=[0.8]))
         for name, val in (("ball/x", bx), ("ball/y", by), ("ref/x", rec.ref.x), ("ref/y", rec.ref.y)):
             self._log(f"series/{name}", rr.Scalars(val * 1000.0))
+        ex, ey = (bx - rec.ref.x) * 1000.0, (by - rec.ref.y) * 1000.0
+        self._log("series/error/x", rr.Scalars(ex))
+        self._log("series/error/y", rr.Scalars(ey))
+        self._log("series/error/distance", rr.Scalars(math.hypot(ex, ey)))
+        if not rec.measured:  # a dropped view: marked on the error plot
+            self._log("series/error/unseen", rr.Scalars(math.hypot(ex, ey)))
+        if obs is not None and getattr(obs, "frame", None) is not None:
+            # the loop runs on frames (--sim-camera opencv, a live OpenCV camera): show what it saw
+            self._log("camera/image", rr.Image(obs.frame, color_model="BGR"))
+            if obs.pixel is not None:
+                self._log("camera/ball", rr.Points2D([obs.pixel], radii=[3.0], colors=[COLORS["ball"]]))
+            else:
+                self._log("camera/ball", rr.Clear(recursive=False))
         self._log("series/tilt/roll", rr.Scalars(math.degrees(rec.tilt.roll)))
         self._log("series/tilt/pitch", rr.Scalars(math.degrees(rec.tilt.pitch)))
         for name, s in zip(LEG_NAMES, rec.steps):
@@ -152,10 +175,12 @@ def balance_blueprint():
             rrb.Vertical(
                 rrb.Spatial2DView(origin="plate", name="plate (mm, from above)"),
                 rrb.Spatial3DView(origin="rig", name="platform"),
+                rrb.Spatial2DView(origin="camera", name="camera (when the loop runs on frames)"),
             ),
             rrb.Vertical(
                 rrb.TimeSeriesView(origin="series/ball", name="ball (mm)"),
                 rrb.TimeSeriesView(origin="series/ref", name="reference (mm)"),
+                rrb.TimeSeriesView(origin="series/error", name="error: ball - reference (mm; x = no ball seen)"),
                 rrb.TimeSeriesView(origin="series/tilt", name="tilt (deg)"),
                 rrb.TimeSeriesView(origin="series/steps", name="step targets"),
             ),
