@@ -39,7 +39,12 @@ def test_calibrate_and_show(good_file, capsys, tmp_path):
     for key in ("[camera]", "width = 640", "height = 480", "matrix = [[", "distortion = [", "rms_px", "board = ",
                 "source = ", "date = "):
         assert key in text
-    code, out, _ = run(capsys, "calibration", "show", str(good_file))
+    # a 640x480 calibration is for a rig with that camera; the default rig's is 316x208
+    code, _, err = run(capsys, "calibration", "show", str(good_file))
+    assert code == 2 and "640x480" in err and "316x208" in err
+    rig = tmp_path / "webcam.toml"
+    rig.write_text("[camera]\nwidth_px = 640\nheight_px = 480\n")
+    code, out, _ = run(capsys, "calibration", "show", str(good_file), "--rig", str(rig))
     assert code == 0 and "640x480" in out and "RMS 0.19" in out
 
 
@@ -181,8 +186,8 @@ def test_report_folder_must_be_a_folder(capsys, tmp_path):
 
 
 def test_size_note_for_another_rig_camera(good_file, capsys):
-    code, out, _ = run(capsys, "calibration", "show", str(good_file))
-    assert code == 0
+    code, _, err = run(capsys, "calibration", "show", str(good_file))  # a 640x480 file, a 316x208 rig
+    assert code == 2 and "give --rig" in err
     code, out, _ = run(capsys, "calibrate", "--board", BOARD, "--images", str(LEFT), "--out", str(good_file))
     assert code == 0 and "the rig's is 316x208" in out
 
