@@ -55,6 +55,25 @@ def test_json_is_strict_and_numpy_friendly(tmp_path):
     assert json.loads((tmp_path / "m.json").read_text()) == {"a": 1.5, "b": [0, 1, 2], "c": None, "d": [1, None]}
 
 
-def test_an_unwritable_place_is_one_line(tmp_path):
-    with pytest.raises(BallplateError, match="cannot write"):
+def test_an_unwritable_place_is_one_line(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path / "..")  # a missing folder outside the current directory is not created
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(BallplateError, match="cannot (write|create)"):
+        write_text_atomic(tmp_path / "file" / "x.txt", "x")
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    with pytest.raises(BallplateError, match="does not exist"):
         write_text_atomic(tmp_path / "missing" / "x.txt", "x")
+    assert not (tmp_path / "missing").exists()
+
+
+def test_a_missing_folder_inside_the_current_directory_is_created(tmp_path, monkeypatch):
+    from ballplate.core.files import check_writable
+
+    monkeypatch.chdir(tmp_path)
+    check_writable("out/sub/m.json", "--metrics")  # allowed: it will be created
+    assert not (tmp_path / "out").exists()  # ... when written, not before
+    write_text_atomic("out/sub/m.json", "x")
+    assert (tmp_path / "out" / "sub" / "m.json").read_text() == "x"
+    with pytest.raises(BallplateError, match="does not exist"):
+        check_writable(tmp_path.parent / "nowhere_ballplate" / "m.json", "--metrics")

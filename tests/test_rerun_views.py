@@ -1,14 +1,17 @@
 """What a balance recording shows: the Z-up rig, the error series with dropped views, the camera frames."""
 
 import subprocess
+import sys
+from pathlib import Path
 
-from ballplate.cli import main
+ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_recording_on_frames_has_the_camera_the_error_and_z_up(tmp_path, capsys):
+def test_recording_on_frames_has_the_camera_the_error_and_z_up(tmp_path):
     rrd = tmp_path / "b.rrd"
-    assert main(["balance", "--duration", "0.3", "--sim-camera", "opencv", "--save", str(rrd),
-                 "--no-progress"]) in (0, 1)
+    run = subprocess.run([sys.executable, "-m", "ballplate", "balance", "--duration", "0.3", "--sim-camera",
+                          "opencv", "--save", str(rrd), "--no-progress"], cwd=ROOT, capture_output=True, text=True)
+    assert run.returncode in (0, 1), run.stderr
     done = subprocess.run(["rerun", "rrd", "verify", str(rrd)], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     printed = subprocess.run(["rerun", "rrd", "print", str(rrd)], capture_output=True, text=True).stdout

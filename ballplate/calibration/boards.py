@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ballplate.core.errors import CalibrationError
-from ballplate.core.files import atomic_path
+from ballplate.core.files import atomic_path, check_writable
 
 # Sub-pixel refinement: a (5, 5) window as in OpenCV's own calibration test, smaller for tiny squares.
 SUBPIX_WINDOW = (5, 5)
@@ -330,6 +330,27 @@ def render_pattern(spec: BoardSpec, px_per_mm: float, margin_mm: float = 0.0) ->
     return img
 
 
+def label_board(img: np.ndarray, spec: BoardSpec, margin_px: int) -> bool:
+    """Write the spec and the square size in the bottom margin (in place), small and clear of the
+    board, so a print says what it is and what to measure. False when the margin is too thin."""
+    import cv2
+
+    if margin_px < 14:
+        return False
+    text = f"{spec}   square {spec.square_mm:g} mm: measure it; print at 100 %, not fit to page"
+    H, W = img.shape[:2]
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    (tw, th), _ = cv2.getTextSize(text, font, 1.0, 1)
+    scale = min(0.35 * margin_px / th, 0.9 * W / tw)
+    thick = max(1, int(round(scale * 1.5)))
+    (tw, th), base = cv2.getTextSize(text, font, scale, thick)
+    if th < 6:
+        return False
+    org = ((W - tw) // 2, H - (margin_px - th) // 2 - base // 2)
+    cv2.putText(img, text, org, font, scale, 0, thick, cv2.LINE_AA)
+    return True
+
+
 def write_board_png(spec: BoardSpec, path, dpi: float = 300.0, margin_mm: float = 10.0) -> dict:
     """Write a printable PNG (with its DPI recorded) atomically; returns what was written."""
     from pathlib import Path
@@ -340,12 +361,12 @@ def write_board_png(spec: BoardSpec, path, dpi: float = 300.0, margin_mm: float 
         raise CalibrationError(f"--dpi must be between 50 and 2400, got {dpi:g}")
     if not (math.isfinite(margin_mm) and margin_mm >= 0):
         raise CalibrationError(f"--margin-mm must not be negative, got {margin_mm:g}")
-    img = render_pattern(spec, dpi / 25.4, margin_mm)
     path = Path(path)
     if path.suffix.lower() != ".png":
         raise CalibrationError(f"{path}: the board is written as PNG; name the file *.png")
-    if not path.parent.is_dir():
-        raise CalibrationError(f"{path.parent}: no such directory")
+    check_writable(path, "--out")
+    img = render_pattern(spec, dpi / 25.4, margin_mm)
+    label_board(img, spec, int(round(margin_mm * dpi / 25.4)))
     with atomic_path(path, suffix=".png") as tmp:
         Image.fromarray(img).save(tmp, format="PNG", dpi=(dpi, dpi))
     sq_px = spec.square_mm * dpi / 25.4
