@@ -28,5 +28,35 @@ def test_charuco_calibration_with_partial_views():
     assert min(counts[n] for n in ("v1", "v4", "v6")) < spec.corner_count  # partial
     intr = calibrate(ds.detections)
     assert abs(intr.K[0, 0] / K[0, 0] - 1) < 0.01 and abs(intr.K[1, 1] / K[1, 1] - 1) < 0.01
-    assert abs(intr.K[0, 2] - K[0, 2]) < 2 and abs(intr.K[1, 2] - K[1, 2]) < 2
+    # eight views with corners good to about 0.1 px fix the principal point to a few pixels (3.0 px here;
+    # the extra (5, 5) cornerSubPix that once followed detectBoard gave 1.x px on this set by chance:
+    # its corners are no better, 0.1011 vs 0.1017 px RMS, benchmarks/bench_calibration.py --section charuco)
+    assert abs(intr.K[0, 2] - K[0, 2]) < 4 and abs(intr.K[1, 2] - K[1, 2]) < 4
     assert intr.rms_px < 0.3
+
+
+def test_charuco_corners_are_the_detectors_own_no_second_refinement():
+    """detectBoard's corners against the truth, and what a second cornerSubPix (5, 5) does to them."""
+    import cv2
+
+    from ballplate.calibration.boards import SUBPIX_CRITERIA, SUBPIX_WINDOW, Detection, detect
+
+    size = (640, 480)
+    k = np.array([[560.0, 0.0, 322.4], [0.0, 558.9, 237.1], [0.0, 0.0, 1.0]])
+    dist = np.array([-0.24, 0.09, 0.0008, -0.0004, -0.015])
+    spec = BoardSpec.parse("charuco:7x5:40:30:DICT_5X5_100")
+    rng = np.random.default_rng(1)
+    ours, refined = [], []
+    for R, t in random_board_poses(spec, k, dist, size, 4, rng, distance_m=(0.4, 0.7), max_tilt_deg=40):
+        img = render_view(spec, k, dist, size, R, t, supersample=2, rng=rng)
+        d = detect(spec, img, "v")
+        assert isinstance(d, Detection), d
+        truth, _ = cv2.projectPoints(spec.all_object_points()[d.ids], cv2.Rodrigues(R)[0], t, k, dist)
+        truth = truth.reshape(-1, 2)
+        ours.append(np.linalg.norm(d.image_points - truth, axis=1))
+        again = d.image_points.astype(np.float32).reshape(-1, 1, 2).copy()
+        cv2.cornerSubPix(img, again, SUBPIX_WINDOW, (-1, -1), SUBPIX_CRITERIA)
+        refined.append(np.linalg.norm(again.reshape(-1, 2) - truth, axis=1))
+    rms = float(np.sqrt(np.mean(np.concatenate(ours) ** 2)))
+    rms_again = float(np.sqrt(np.mean(np.concatenate(refined) ** 2)))
+    assert rms < 0.07 and rms_again > 1.3 * rms, (rms, rms_again)

@@ -287,11 +287,13 @@ def _detect_charuco(spec: BoardSpec, gray: np.ndarray, name: str) -> Detection |
         return Rejection(name, f"only {len(ids)} ChArUco corners (need {MIN_CHARUCO_CORNERS})")
     if board.checkCharucoCornersCollinear(ids):
         return Rejection(name, "ChArUco corners are collinear")
-    corners = np.asarray(corners, np.float32).reshape(-1, 1, 2)
-    cv2.cornerSubPix(gray, corners, SUBPIX_WINDOW, (-1, -1), SUBPIX_CRITERIA)
+    # detectBoard's corners are already refined (interpolated through the markers' homographies
+    # and sub-pixel); a second cornerSubPix with a (5, 5) window moved them 2.6x further from the
+    # truth on rendered views (benchmarks/bench_calibration.py --section charuco), so there is none
+    corners = np.asarray(corners, np.float64).reshape(-1, 2)
     ids = np.asarray(ids).ravel().astype(int)
     obj = spec.all_object_points()[ids]
-    return Detection(name, (gray.shape[1], gray.shape[0]), corners.reshape(-1, 2).astype(np.float64), obj, ids)
+    return Detection(name, (gray.shape[1], gray.shape[0]), corners, obj, ids)
 
 
 # ------------------------------------------------------------------ printing
