@@ -324,6 +324,10 @@ CASES = [
     C("bench-out-missing-dir-outside-cwd", ["bench", "control", "--quick", "--out", "{F}/nodir/b.md"],
       "does not exist"),
     C("ik-roll-huge", ["ik", "--roll-deg", "1e308"], "--roll-deg"),
+    C("calibrate-spec-one-column-short", ["calibrate", "--board", "chessboard:8x6:25", "--images", "{F}/photos4",
+                                          "--out", "{D}/cal.toml"], "larger board"),
+    C("calibrate-truncated-jpegs", ["calibrate", "--board", "chessboard:9x6:25", "--images", "{F}/imgs_truncjpg",
+                                    "--out", "{D}/cal.toml"], "truncated"),
 
     # --- sim-rig
     C("simrig-baud-zero", ["sim-rig", "--baud", "0", "--duration", "0.2"], "--baud"),
@@ -403,6 +407,13 @@ def _build_inputs(F: Path) -> None:
     (F / "imgs_corrupt" / "a.jpg").write_text("text pretending to be a JPEG\n")
     (F / "imgs_corrupt" / "b.png").write_bytes(png[: len(png) // 4])
     (F / "imgs_corrupt" / "c.png").write_bytes(b"")
+    (F / "imgs_truncjpg").mkdir()
+    jpg = (DATASETS / "opencv-chessboard-left" / "left01.jpg").read_bytes()
+    for k, frac in enumerate((2, 3)):
+        (F / "imgs_truncjpg" / f"cut{k}.jpg").write_bytes(jpg[: len(jpg) // frac])
+    (F / "photos4").mkdir()  # real photos of a 9x6 board (OpenCV's samples)
+    for name in ("left01.jpg", "left02.jpg", "left03.jpg", "left04.jpg"):
+        shutil.copy(DATASETS / "opencv-chessboard-left" / name, F / "photos4" / name)
     views = sorted((DATASETS / "board1" / "intrinsics").glob("*.png"))
     for name, n in (("views6", 6), ("views2", 2)):
         (F / name).mkdir()

@@ -224,12 +224,48 @@ def _detect_chessboard(spec: BoardSpec, gray: np.ndarray, name: str) -> Detectio
                                                      flags=cv2.CALIB_CB_EXHAUSTIVE)
         if not found:
             return Rejection(name, f"no {spec.cols}x{spec.rows} chessboard found")
+    # A board with a row or column more also holds the spec's pattern, and the detector
+    # finds it: a wrong spec would calibrate with every square misplaced by one.
+    quick = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
+    for cols, rows in ((spec.cols + 1, spec.rows), (spec.cols, spec.rows + 1)):
+        ok, bigger = cv2.findChessboardCorners(gray, (cols, rows), flags=quick)
+        if ok and _outer_lines_are_corners(gray, bigger.reshape(rows, cols, 2)):
+            return Rejection(name, f"a larger chessboard is in view ({cols}x{rows} inner corners, not "
+                                   f"{spec.cols}x{spec.rows}): check the --board spec")
     corners = np.ascontiguousarray(corners, np.float32).reshape(-1, 1, 2)
     cv2.cornerSubPix(gray, corners, _subpix_window(corners, spec.cols), (-1, -1), SUBPIX_CRITERIA)
     pts = corners.reshape(-1, 2).astype(np.float64)
     pts = _orient_chessboard(spec, gray, pts)
     ids = np.arange(pts.shape[0])
     return Detection(name, size, pts, spec.all_object_points(), ids)
+
+
+def _saddle(gray: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """How much each grid point looks like a chessboard corner (rows, cols): the contrast between
+    its two diagonal pairs of quadrants, sampled a third of a square away along the grid."""
+    g = grid.astype(np.float64)
+    a = np.gradient(g, axis=1)  # along a row: one square
+    b = np.gradient(g, axis=0) if g.shape[0] > 1 else np.zeros_like(g)
+    H, W = gray.shape[:2]
+
+    def at(p):
+        u = np.clip(np.rint(p[..., 0]).astype(int), 0, W - 1)
+        v = np.clip(np.rint(p[..., 1]).astype(int), 0, H - 1)
+        return gray[v, u].astype(np.float64)
+
+    k = 0.3
+    pp, mm = at(g + k * (a + b)), at(g - k * (a + b))
+    pm, mp = at(g + k * (a - b)), at(g - k * (a - b))
+    return np.abs((pp + mm) - (pm + mp)) / 2
+
+
+def _outer_lines_are_corners(gray: np.ndarray, grid: np.ndarray) -> bool:
+    """A detection of a larger board is real when its first and last rows and columns are chessboard
+    corners like the inner ones; a false one runs along the board's outer edge, which is no saddle."""
+    s = _saddle(gray, grid)
+    inner = np.median(s[1:-1, 1:-1]) if s.shape[0] > 2 and s.shape[1] > 2 else np.median(s)
+    outer = [s[0, :], s[-1, :], s[:, 0], s[:, -1]]
+    return bool(inner > 0 and min(np.median(line) for line in outer) > 0.5 * inner)
 
 
 def corner_spacing(points: np.ndarray, cols: int) -> float:
@@ -288,8 +324,9 @@ def _detect_charuco(spec: BoardSpec, gray: np.ndarray, name: str) -> Detection |
     if board.checkCharucoCornersCollinear(ids):
         return Rejection(name, "ChArUco corners are collinear")
     # detectBoard's corners are already refined (interpolated through the markers' homographies
-    # and sub-pixel); a second cornerSubPix with a (5, 5) window moved them 2.6x further from the
-    # truth on rendered views (benchmarks/bench_calibration.py --section charuco), so there is none
+    # and sub-pixel); a second cornerSubPix with a (5, 5) window left them as they were with
+    # squares of ~24 px and 1.2-1.4x further from the truth with ~40 px squares on rendered views
+    # of known intrinsics (python benchmarks/bench_calibration.py --charuco), so there is none
     corners = np.asarray(corners, np.float64).reshape(-1, 2)
     ids = np.asarray(ids).ravel().astype(int)
     obj = spec.all_object_points()[ids]

@@ -67,7 +67,14 @@ def detect_views(spec: BoardSpec, views, label: str, progress: bool = True,
     if not out.detections:
         names = [r.name for r in out.rejections]
         shown = ", ".join(names[:MAX_LISTED]) + (f" and {len(names) - MAX_LISTED} more" if len(names) > MAX_LISTED else "")
-        raise CalibrationError(f"no {spec} board found in any of the {out.total} views of {label}: {shown}")
+        larger = [r for r in out.rejections if "larger chessboard" in r.reason]
+        if len(larger) * 2 >= len(out.rejections):
+            raise CalibrationError(f"{spec}: {len(larger)} of the {out.total} views of {label} show a larger board "
+                                   f"({larger[0].reason.split('(')[1].split(' inner')[0]} inner corners): "
+                                   "check the --board spec")
+        reasons = sorted({r.reason for r in out.rejections})
+        why = f" ({reasons[0]})" if len(reasons) == 1 else ""
+        raise CalibrationError(f"no {spec} board found in any of the {out.total} views of {label}{why}: {shown}")
     check_sizes(out.detections)
     return out
 
