@@ -112,11 +112,23 @@ def write_report(run: BoardRun, spec: BoardSpec, rig, folder: Path) -> list[Path
 
         res = reprojection_errors(intr, run.views.detections)
         fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
-        a1.bar(range(len(intr.views)), intr.view_errors_px, color="tab:blue")
+        a1.bar(range(len(intr.views)), intr.view_errors_px, color="tab:blue", label="view used")
         a1.axhline(intr.rms_px, color="k", lw=1, ls="--", label=f"overall RMS {intr.rms_px:.3f} px")
-        a1.set_xticks(range(len(intr.views)), intr.views, rotation=75, fontsize=7)
+        # the views that were not used, marked where they would stand (their reason in the tick label)
+        dropped = [(r.name, r.reason) for r in run.views.rejections] + list(intr.rejected)
+        xs = list(range(len(intr.views), len(intr.views) + len(dropped)))
+        if dropped:
+            top = max(intr.view_errors_px or [intr.rms_px]) * 1.05
+            a1.plot(xs, [top * 0.05] * len(xs), "x", color="tab:red", ms=8, mew=2,
+                    label=f"dropped ({len(dropped)}): no usable board or outlier")
+        a1.set_xticks(range(len(intr.views) + len(dropped)),
+                      list(intr.views) + [f"{n} ({r.split(':')[0][:18]})" for n, r in dropped],
+                      rotation=75, fontsize=7)
+        for tick in a1.get_xticklabels()[len(intr.views):]:
+            tick.set_color("tab:red")
+        a1.set_xlabel("view")
         a1.set_ylabel("view RMS reprojection error (px)")
-        a1.legend()
+        a1.legend(fontsize=8, loc="upper left", framealpha=0.85)
         allres = np.concatenate(res) if res else np.zeros((0, 2))
         a2.scatter(allres[:, 0], allres[:, 1], s=4, alpha=0.5)
         lim = max(0.1, float(np.abs(allres).max()) * 1.1) if len(allres) else 1.0
@@ -148,6 +160,14 @@ def write_report(run: BoardRun, spec: BoardSpec, rig, folder: Path) -> list[Path
         ax.imshow(counts > 0, extent=(0, intr.width, intr.height, 0), cmap="Greens", alpha=0.25, vmin=0, vmax=1)
         ax.set_xlim(0, intr.width)
         ax.set_ylim(intr.height, 0)
+        ax.set_xlabel("u (px, image right)")
+        ax.set_ylabel("v (px, image down)")
+        from matplotlib.patches import Patch
+
+        ax.legend(handles=[Patch(color="tab:blue", alpha=0.25, label="board outline (one per view)"),
+                           plt.Line2D([], [], ls="", marker=".", color="tab:blue", label="detected corner"),
+                           Patch(color="tab:green", alpha=0.35, label=f"grid cell reached ({gx}x{gy})")],
+                  loc="upper right", fontsize=8, framealpha=0.85)
         ax.set_title(f"coverage: {intr.coverage * 100:.0f}% of the image, "
                      f"{intr.grid_coverage * 100:.0f}% of {gx}x{gy} cells")
         p = folder / "coverage.png"

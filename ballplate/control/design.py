@@ -400,6 +400,8 @@ def save_figures(rep: DesignReport, directory) -> dict[str, str]:
     plt.sca(axes[0])
     ct.root_locus_plot(plant_continuous(), ax=axes[0])
     axes[0].set_title("open-loop plant eq 32 (s-plane)")
+    axes[0].set_xlabel("Re(s) (1/s)")
+    axes[0].set_ylabel("Im(s) (rad/s)")
     ct.root_locus_plot(openloop, ax=axes[1])
     theta = np.linspace(0.0, 2.0 * math.pi, 400)
     (circle,) = axes[1].plot(np.cos(theta), np.sin(theta), "k:", lw=0.8, label="unit circle")
@@ -410,6 +412,8 @@ def save_figures(rep: DesignReport, directory) -> dict[str, str]:
     axes[1].set_aspect("equal")
     axes[1].legend(handles=[circle, stars], loc="lower left", fontsize=8)
     axes[1].set_title(f"C(z)G(z), T={rep.sample_time:g} s (z-plane)")
+    axes[1].set_xlabel("Re(z)")
+    axes[1].set_ylabel("Im(z)")
     fig.tight_layout()
     save(fig, "root_locus.png")
     return files
