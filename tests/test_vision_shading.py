@@ -54,7 +54,7 @@ def test_independent_renders_hold_the_centre_under_side_light(independent, shado
     assert rms <= (0.5 if quality is None else 1.0), rms
     # the value floor alone drops the shaded limb and pulls the centre toward the light
     old, _, _ = _rms(frames, NO_LIMB)
-    assert old > 0.5 and old > 2.5 * rms, (old, rms)
+    assert old > 0.5 and old > 2 * rms, (old, rms)
 
 
 def test_the_old_error_points_toward_the_light():

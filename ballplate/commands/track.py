@@ -15,7 +15,8 @@ TRACKER_FLAGS = {
     "--min-arc": ("min_arc", float, "share of the enclosing circle the outline must follow"),
     "--max-aspect": ("max_aspect", float, "longest / shortest bounding-box side"),
     "--full-disk-fill": ("full_disk_fill", float, "fill at which the centroid is used instead of a rim fit"),
-    "--whole-arc": ("whole_arc", float, "share of its circle a whole disk's outline follows; less: the rim fit"),
+    "--whole-arc": ("whole_arc", float, "rim fit for a lopsided disk whose outline follows less than this share "
+                                         "of its circle (a side too dark to see; e.g. 0.75; 0 = off)"),
     "--limb-value": ("limb_value", int, "darkest value (0-255) of the ball's colour that joins a blob the "
                                         "signature finds (the shaded limb); 255 = off"),
     "--open-px": ("open_px", int, "opening kernel radius (speckle), 0 = off"),

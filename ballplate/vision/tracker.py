@@ -44,9 +44,13 @@ _MAX_BOX_FILL = 0.95
 
 
 def _kernel(radius: int):
+    """An elliptical structuring element of this radius."""
     import cv2
 
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+_LIMB_KERNEL = None  # set on first use (cv2 is imported lazily)
 
 
 @dataclass
@@ -62,6 +66,9 @@ class BallTracker:
         self._close = _kernel(self.params.close_px) if self.params.close_px else None
         limb = self.params.limb_value
         self._limb = self.signature.with_value_floor(limb) if limb < self.signature.lower[2] else None
+        global _LIMB_KERNEL
+        if self._limb is not None and _LIMB_KERNEL is None:
+            _LIMB_KERNEL = _kernel(1)
         self.stats = TrackerStats()
         self.reset()
 
@@ -96,6 +103,13 @@ class BallTracker:
         if self._limb is None:
             return strong
         weak = self._limb.mask(hsv)
+        # Against a dark background the ball's anti-aliased edge pixels keep its hue and
+        # saturation at a low value: a one-pixel fringe that touches both the bright ball and
+        # the background would widen the ball on that side, so it is left out (a real limb
+        # lies between the two, wider than a pixel).
+        dark = cv2.subtract(weak, strong)
+        fringe = cv2.bitwise_and(cv2.dilate(strong, _LIMB_KERNEL), cv2.dilate(cv2.bitwise_not(weak), _LIMB_KERNEL))
+        weak = cv2.bitwise_or(strong, cv2.subtract(dark, fringe))
         n, labels = cv2.connectedComponents(weak, connectivity=8)
         if n <= 2:  # one blob or none: it holds the strong pixels, if there are any
             return weak if n == 2 and cv2.countNonZero(strong) else strong
@@ -149,7 +163,7 @@ class BallTracker:
         # A whole disk's centroid is its box's centre; a disk whose shaded side is
         # missing (too dark to see) has a box cut short on that side, which moves
         # the box's centre twice as far as the centroid: that one needs the rim fit.
-        if math.hypot(cu - (bx + 0.5 * (bw - 1)), cv_ - (by + 0.5 * (bh - 1))) > 0.5 + 0.02 * er:
+        if p.whole_arc > 0 and math.hypot(cu - (bx + 0.5 * (bw - 1)), cv_ - (by + 0.5 * (bh - 1))) > 0.5 + 0.02 * er:
             return None, raw
         return Block(self.signature_id, cu + x0, cv_ + y0, float(bw), float(bh)), raw
 
@@ -171,6 +185,11 @@ class BallTracker:
             raw = self._colour_mask(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV))
         p = self.params
         found = self._blocks(self._clean(raw), x0, y0, x1, y1, W, H, drop_cut)
+        if not found and self._limb is not None:
+            # the darker shades may have joined the ball to something dark of its hue (JPEG's
+            # chroma spread into a dark floor) so that it no longer looks round: try without them
+            strong = self.signature.mask(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV))
+            found = self._blocks(self._clean(strong), x0, y0, x1, y1, W, H, drop_cut)
         found.sort(key=lambda item: -item[0])
         return [b for _, b in found[:p.max_blocks]]
 
@@ -229,11 +248,15 @@ class BallTracker:
         on_rim = np.abs(np.hypot(pts[:, 0] - eu, pts[:, 1] - ev) - (er - 0.5)) < max(1.0, 0.1 * er)
         # 8-connected outline points are ~1.08 px apart on a circle's arc
         arc = 1.08 * np.count_nonzero(on_rim) / (2 * math.pi * (er - 0.5))
-        if fill >= p.full_disk_fill and not on_border and arc >= p.whole_arc:
-            return m["m10"] / m["m00"], m["m01"] / m["m00"], area  # a whole disk (or round enough)
+        cu, cv_ = m["m10"] / m["m00"], m["m01"] / m["m00"]
+        # An outline off its enclosing circle is an off-axis ellipse (symmetric: the centroid
+        # stays on the circle's centre) or a disk with a side missing (the centroid moves off it)
+        whole = arc >= p.whole_arc or math.hypot(cu - eu, cv_ - ev) <= 0.3 + 0.03 * er
+        if fill >= p.full_disk_fill and not on_border and whole:
+            return cu, cv_, area  # a whole disk (or round enough)
         if arc < p.min_arc:
             return None
-        if fill >= p.full_disk_fill and arc >= p.whole_arc and _border_chord(contour, frame_box) <= er / 4:
+        if fill >= p.full_disk_fill and whole and _border_chord(contour, frame_box) <= er / 4:
             # whole disk (or one grazing the image edge: a chord of r/4 cuts off
             # a segment r/128 deep, far below a pixel): the centroid is best
             return m["m10"] / m["m00"], m["m01"] / m["m00"], area

@@ -17,7 +17,7 @@ class TrackerParams:
     min_arc: float = 0.3  # share of the enclosing circle the outline follows (a square: ~0.2)
     max_aspect: float = 2.2  # bounding box long / short side, for blobs clear of the border
     full_disk_fill: float = 0.78  # at or above this the blob is a whole disk: use the centroid
-    whole_arc: float = 0.75  # ... if its outline follows this share of the circle; else the rim fit
+    whole_arc: float = 0.0  # > 0: a blob whose outline follows less of its circle (and is lopsided) gets the rim fit
     limb_value: int = 16  # pixels of the ball's hue and saturation this dark join a blob the signature finds
     open_px: int = 1  # radius of the opening kernel (0 = off)
     close_px: int = 2  # radius of the closing kernel (0 = off)
