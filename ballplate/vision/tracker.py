@@ -50,9 +50,6 @@ def _kernel(radius: int):
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
 
 
-_LIMB_KERNEL = None  # set on first use (cv2 is imported lazily)
-
-
 @dataclass
 class BallTracker:
     """Stateful tracker for one ball of one colour signature (signature id 1)."""
@@ -66,9 +63,7 @@ class BallTracker:
         self._close = _kernel(self.params.close_px) if self.params.close_px else None
         limb = self.params.limb_value
         self._limb = self.signature.with_value_floor(limb) if limb < self.signature.lower[2] else None
-        global _LIMB_KERNEL
-        if self._limb is not None and _LIMB_KERNEL is None:
-            _LIMB_KERNEL = _kernel(1)
+        self._limb_kernel = _kernel(1) if self._limb is not None else None
         self.stats = TrackerStats()
         self.reset()
 
@@ -108,7 +103,8 @@ class BallTracker:
         # the background would widen the ball on that side, so it is left out (a real limb
         # lies between the two, wider than a pixel).
         dark = cv2.subtract(weak, strong)
-        fringe = cv2.bitwise_and(cv2.dilate(strong, _LIMB_KERNEL), cv2.dilate(cv2.bitwise_not(weak), _LIMB_KERNEL))
+        fringe = cv2.bitwise_and(cv2.dilate(strong, self._limb_kernel),
+                                 cv2.dilate(cv2.bitwise_not(weak), self._limb_kernel))
         weak = cv2.bitwise_or(strong, cv2.subtract(dark, fringe))
         n, labels = cv2.connectedComponents(weak, connectivity=8)
         if n <= 2:  # one blob or none: it holds the strong pixels, if there are any
