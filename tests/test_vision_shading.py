@@ -102,3 +102,23 @@ def test_hard_shadow_has_a_sharp_edge_and_soft_one_a_penumbra():
     # the hard edge drops in one pixel what the soft one spreads over several
     assert steps_hard.max() > 1.8 * steps_soft.max()
     assert hard.min() < soft.min() + 1.0
+
+
+def test_tracking_a_moving_side_lit_ball_through_the_window_path():
+    """Frame to frame (search window, fast path) as well as from a fresh start: the ball circles under
+    a sun from one side whose shaded side faces where the window is tightest."""
+    from scene_render import Scene, SceneRenderer
+
+    rng = np.random.default_rng(3)
+    tracker = BallTracker()
+    errs = []
+    for k in range(30):
+        a = 2 * math.pi * k / 30
+        scene = Scene(width=316, height=208, ball_xy_m=(0.08 * math.cos(a), 0.05 * math.sin(a)),
+                      sun_azimuth_deg=240.0, sun_elevation_deg=35.0, sun_radius_deg=0.0, sky=0.08, supersample=5)
+        frame, truth = SceneRenderer(scene).render(rng, 90 if k % 2 else None)
+        ball, _ = tracker.update(frame)
+        assert ball is not None, k
+        errs.append(math.hypot(ball.x - truth["u_px"], ball.y - truth["v_px"]))
+    assert tracker.stats.window_searches >= 28  # it did track in the window
+    assert math.sqrt(np.mean(np.square(errs))) < 0.3 and max(errs) < 0.6, errs

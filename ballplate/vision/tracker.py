@@ -82,7 +82,7 @@ class BallTracker:
 
         return self._clean(self._colour_mask(cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)))
 
-    def _colour_mask(self, hsv: np.ndarray) -> np.ndarray:
+    def _colour_mask(self, hsv: np.ndarray, strong: np.ndarray | None = None) -> np.ndarray:
         """The ball's pixels: the signature, and its darker shades where they join it.
 
         A ball lit from one side has a limb in its own shade far darker than the
@@ -94,10 +94,13 @@ class BallTracker:
         """
         import cv2
 
-        strong = self.signature.mask(hsv)
+        if strong is None:
+            strong = self.signature.mask(hsv)
         if self._limb is None:
             return strong
         weak = self._limb.mask(hsv)
+        if cv2.countNonZero(weak) <= cv2.countNonZero(strong):  # nothing darker of the ball's colour
+            return strong
         # Against a dark background the ball's anti-aliased edge pixels keep its hue and
         # saturation at a low value: a one-pixel fringe that touches both the bright ball and
         # the background would widen the ball on that side, so it is left out (a real limb
@@ -134,19 +137,33 @@ class BallTracker:
         import cv2
 
         x0, y0, x1, y1 = window
-        raw = self._colour_mask(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV))
+        hsv = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
+        if self._limb is None:
+            raw = self.signature.mask(hsv)
+        else:
+            # the signature's pixels are the darker range's with the full value: one box test and
+            # a value comparison instead of two box tests
+            weak = self._limb.mask(hsv)
+            raw = cv2.bitwise_and(weak, cv2.compare(cv2.extractChannel(hsv, 2), self.signature.lower[2],
+                                                    cv2.CMP_GE))
+            if cv2.countNonZero(weak) > cv2.countNonZero(raw):  # darker shades of the ball: decide there
+                return None, self._colour_mask(hsv, raw)
+
+        def general():  # the mask the general path starts from
+            return self._colour_mask(hsv, raw) if self._limb is not None else raw
+
         contours, _ = cv2.findContours(raw, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         if len(contours) != 1 or len(contours[0]) < 4:
-            return None, raw
+            return None, general()
         contour = contours[0]
         bx, by, bw, bh = cv2.boundingRect(contour)
         p = self.params
         if (bx <= 0 or by <= 0 or bx + bw >= x1 - x0 or by + bh >= y1 - y0
                 or max(bw, bh) > p.max_aspect * min(bw, bh)):
-            return None, raw
+            return None, general()
         m = cv2.moments(contour)
         if m["m00"] <= 0:
-            return None, raw
+            return None, general()
         area = m["m00"] + 0.5 * cv2.arcLength(contour, True) + 1.0
         # A whole disk's bounding box is its diameter square and it fills pi/4 of it:
         # cheaper than the enclosing circle, and as strict (a square fills 1, an
@@ -154,13 +171,13 @@ class BallTracker:
         er = 0.5 * max(bw, bh)
         if (not p.min_radius_px <= er <= p.max_radius_px or area < p.min_fill * math.pi * p.min_radius_px ** 2
                 or area < p.full_disk_fill * math.pi * er * er or area > _MAX_BOX_FILL * bw * bh):
-            return None, raw
+            return None, general()
         cu, cv_ = m["m10"] / m["m00"], m["m01"] / m["m00"]
-        # A whole disk's centroid is its box's centre; a disk whose shaded side is
-        # missing (too dark to see) has a box cut short on that side, which moves
-        # the box's centre twice as far as the centroid: that one needs the rim fit.
-        if p.whole_arc > 0 and math.hypot(cu - (bx + 0.5 * (bw - 1)), cv_ - (by + 0.5 * (bh - 1))) > 0.5 + 0.02 * er:
-            return None, raw
+        # A whole disk's centroid is its box's centre; one whose shaded side cannot be seen
+        # has a box cut short on that side, which moves the box's centre more than the
+        # centroid: with the rim fit on, that one goes the general way.
+        if p.whole_arc > 0 and math.hypot(cu - (bx + 0.5 * (bw - 1)), cv_ - (by + 0.5 * (bh - 1))) > 0.3 + 0.01 * er:
+            return None, general()
         return Block(self.signature_id, cu + x0, cv_ + y0, float(bw), float(bh)), raw
 
     def detect(self, bgr: np.ndarray, window: tuple[int, int, int, int] | None = None,
@@ -181,9 +198,10 @@ class BallTracker:
             raw = self._colour_mask(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV))
         p = self.params
         found = self._blocks(self._clean(raw), x0, y0, x1, y1, W, H, drop_cut)
-        if not found and self._limb is not None:
+        if not found and self._limb is not None and window is None:
             # the darker shades may have joined the ball to something dark of its hue (JPEG's
             # chroma spread into a dark floor) so that it no longer looks round: try without them
+            # (on the full frame only: in a window the blob may just be cut, and a wider one decides)
             strong = self.signature.mask(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV))
             found = self._blocks(self._clean(strong), x0, y0, x1, y1, W, H, drop_cut)
         found.sort(key=lambda item: -item[0])
