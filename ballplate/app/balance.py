@@ -26,7 +26,7 @@ from ballplate.app.outputs import (
 from ballplate.app.rig import resolve_rig
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import BallplateError
-from ballplate.core.files import check_writable
+from ballplate.core.files import check_folder_output, check_writable
 
 DEMO_DURATION_S = 6.0
 MAX_DURATION_S = 24 * 3600.0  # a day; leave the duration out on the live rig to run until Ctrl-C
@@ -145,8 +145,8 @@ class BalanceOptions:
         if self.metrics:
             check_writable(self.metrics, "--metrics")
         self.rerun.check()
-        if self.record and Path(self.record).exists() and not Path(self.record).is_dir():
-            raise BallplateError(f"--record {self.record}: exists and is not a directory")
+        if self.record:
+            check_folder_output(self.record, "--record")
         return rig
 
 

@@ -190,6 +190,18 @@ def write_json_atomic(path: str | Path, data: Any) -> None:
     write_text_atomic(path, to_json(data) + "\n")
 
 
+def check_folder_output(path: str | Path, flag: str) -> Path:
+    """The same rule for an output folder (``--record DIR``): its missing parents are created only
+    inside the current directory. Whether the folder itself may be used is its writer's to say."""
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise BallplateError(f"{flag} {path}: exists and is not a directory")
+        return path
+    check_writable(path, flag)  # the parents, by the one rule
+    return path
+
+
 def check_writable(path: str | Path, flag: str) -> Path:
     """Fail before a run, not after it, when an output cannot be written where asked.
 
