@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ballplate.core.errors import CalibrationError
-from ballplate.core.files import atomic_path
+from ballplate.core.files import atomic_path, check_writable
 
 # Sub-pixel refinement: a (5, 5) window as in OpenCV's own calibration test, smaller for tiny squares.
 SUBPIX_WINDOW = (5, 5)
@@ -224,12 +224,48 @@ def _detect_chessboard(spec: BoardSpec, gray: np.ndarray, name: str) -> Detectio
                                                      flags=cv2.CALIB_CB_EXHAUSTIVE)
         if not found:
             return Rejection(name, f"no {spec.cols}x{spec.rows} chessboard found")
+    # A board with a row or column more also holds the spec's pattern, and the detector
+    # finds it: a wrong spec would calibrate with every square misplaced by one.
+    quick = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
+    for cols, rows in ((spec.cols + 1, spec.rows), (spec.cols, spec.rows + 1)):
+        ok, bigger = cv2.findChessboardCorners(gray, (cols, rows), flags=quick)
+        if ok and _outer_lines_are_corners(gray, bigger.reshape(rows, cols, 2)):
+            return Rejection(name, f"a larger chessboard is in view ({cols}x{rows} inner corners, not "
+                                   f"{spec.cols}x{spec.rows}): check the --board spec")
     corners = np.ascontiguousarray(corners, np.float32).reshape(-1, 1, 2)
     cv2.cornerSubPix(gray, corners, _subpix_window(corners, spec.cols), (-1, -1), SUBPIX_CRITERIA)
     pts = corners.reshape(-1, 2).astype(np.float64)
     pts = _orient_chessboard(spec, gray, pts)
     ids = np.arange(pts.shape[0])
     return Detection(name, size, pts, spec.all_object_points(), ids)
+
+
+def _saddle(gray: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """How much each grid point looks like a chessboard corner (rows, cols): the contrast between
+    its two diagonal pairs of quadrants, sampled a third of a square away along the grid."""
+    g = grid.astype(np.float64)
+    a = np.gradient(g, axis=1)  # along a row: one square
+    b = np.gradient(g, axis=0) if g.shape[0] > 1 else np.zeros_like(g)
+    H, W = gray.shape[:2]
+
+    def at(p):
+        u = np.clip(np.rint(p[..., 0]).astype(int), 0, W - 1)
+        v = np.clip(np.rint(p[..., 1]).astype(int), 0, H - 1)
+        return gray[v, u].astype(np.float64)
+
+    k = 0.3
+    pp, mm = at(g + k * (a + b)), at(g - k * (a + b))
+    pm, mp = at(g + k * (a - b)), at(g - k * (a - b))
+    return np.abs((pp + mm) - (pm + mp)) / 2
+
+
+def _outer_lines_are_corners(gray: np.ndarray, grid: np.ndarray) -> bool:
+    """A detection of a larger board is real when its first and last rows and columns are chessboard
+    corners like the inner ones; a false one runs along the board's outer edge, which is no saddle."""
+    s = _saddle(gray, grid)
+    inner = np.median(s[1:-1, 1:-1]) if s.shape[0] > 2 and s.shape[1] > 2 else np.median(s)
+    outer = [s[0, :], s[-1, :], s[:, 0], s[:, -1]]
+    return bool(inner > 0 and min(np.median(line) for line in outer) > 0.5 * inner)
 
 
 def corner_spacing(points: np.ndarray, cols: int) -> float:
@@ -287,11 +323,14 @@ def _detect_charuco(spec: BoardSpec, gray: np.ndarray, name: str) -> Detection |
         return Rejection(name, f"only {len(ids)} ChArUco corners (need {MIN_CHARUCO_CORNERS})")
     if board.checkCharucoCornersCollinear(ids):
         return Rejection(name, "ChArUco corners are collinear")
-    corners = np.asarray(corners, np.float32).reshape(-1, 1, 2)
-    cv2.cornerSubPix(gray, corners, SUBPIX_WINDOW, (-1, -1), SUBPIX_CRITERIA)
+    # detectBoard's corners are already refined (interpolated through the markers' homographies
+    # and sub-pixel); a second cornerSubPix with a (5, 5) window left them as they were with
+    # squares of ~24 px and 1.2-1.4x further from the truth with ~40 px squares on rendered views
+    # of known intrinsics (python benchmarks/bench_calibration.py --charuco), so there is none
+    corners = np.asarray(corners, np.float64).reshape(-1, 2)
     ids = np.asarray(ids).ravel().astype(int)
     obj = spec.all_object_points()[ids]
-    return Detection(name, (gray.shape[1], gray.shape[0]), corners.reshape(-1, 2).astype(np.float64), obj, ids)
+    return Detection(name, (gray.shape[1], gray.shape[0]), corners, obj, ids)
 
 
 # ------------------------------------------------------------------ printing
@@ -330,6 +369,27 @@ def render_pattern(spec: BoardSpec, px_per_mm: float, margin_mm: float = 0.0) ->
     return img
 
 
+def label_board(img: np.ndarray, spec: BoardSpec, margin_px: int) -> bool:
+    """Write the spec and the square size in the bottom margin (in place), small and clear of the
+    board, so a print says what it is and what to measure. False when the margin is too thin."""
+    import cv2
+
+    if margin_px < 14:
+        return False
+    text = f"{spec}   square {spec.square_mm:g} mm: measure it; print at 100 %, not fit to page"
+    H, W = img.shape[:2]
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    (tw, th), _ = cv2.getTextSize(text, font, 1.0, 1)
+    scale = min(0.35 * margin_px / th, 0.9 * W / tw)
+    thick = max(1, int(round(scale * 1.5)))
+    (tw, th), base = cv2.getTextSize(text, font, scale, thick)
+    if th < 6:
+        return False
+    org = ((W - tw) // 2, H - (margin_px - th) // 2 - base // 2)
+    cv2.putText(img, text, org, font, scale, 0, thick, cv2.LINE_AA)
+    return True
+
+
 def write_board_png(spec: BoardSpec, path, dpi: float = 300.0, margin_mm: float = 10.0) -> dict:
     """Write a printable PNG (with its DPI recorded) atomically; returns what was written."""
     from pathlib import Path
@@ -340,12 +400,12 @@ def write_board_png(spec: BoardSpec, path, dpi: float = 300.0, margin_mm: float 
         raise CalibrationError(f"--dpi must be between 50 and 2400, got {dpi:g}")
     if not (math.isfinite(margin_mm) and margin_mm >= 0):
         raise CalibrationError(f"--margin-mm must not be negative, got {margin_mm:g}")
-    img = render_pattern(spec, dpi / 25.4, margin_mm)
     path = Path(path)
     if path.suffix.lower() != ".png":
         raise CalibrationError(f"{path}: the board is written as PNG; name the file *.png")
-    if not path.parent.is_dir():
-        raise CalibrationError(f"{path.parent}: no such directory")
+    check_writable(path, "--out")
+    img = render_pattern(spec, dpi / 25.4, margin_mm)
+    label_board(img, spec, int(round(margin_mm * dpi / 25.4)))
     with atomic_path(path, suffix=".png") as tmp:
         Image.fromarray(img).save(tmp, format="PNG", dpi=(dpi, dpi))
     sq_px = spec.square_mm * dpi / 25.4
