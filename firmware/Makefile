@@ -1,5 +1,6 @@
 # ballplate firmware: host unit tests, the host library for the virtual rig, the AVR image.
 #   make -C firmware test     build and run the host unit tests (+ fuzz, ASan/UBSan)
+#   make -C firmware fuzz-bench   build/host/fuzz_bench: the frame check at scale (bench_frame_check.py)
 #   make -C firmware lib      build/host/libbpcore.so (Python's virtual rig loads it)
 #   make -C firmware avr      build the sketch for an Uno R3 with arduino-mk (BOARD=mega for a Mega 2560)
 #   make -C firmware simavr   the simavr harness that runs the AVR image on a pty
@@ -14,7 +15,7 @@ HDRS := $(wildcard core/*.h host/*.h tests/*.h)
 WARN := -Wall -Wextra -Wshadow -Werror
 INC := -Icore -Ihost -Itests
 
-.PHONY: test lib avr simavr bundle passthrough clean
+.PHONY: test lib avr simavr bundle passthrough clean fuzz-bench
 
 test: $(BUILD)/test_core
 	./$(BUILD)/test_core
@@ -23,6 +24,12 @@ $(BUILD)/test_core: $(CORE_SRC) $(HOST_SRC) $(TEST_SRC) $(HDRS)
 	@mkdir -p $(BUILD)
 	$(CXX) -std=c++17 -O1 -g $(WARN) -fsanitize=address,undefined -fno-sanitize-recover=all \
 	  $(INC) $(CORE_SRC) $(HOST_SRC) $(TEST_SRC) -o $@
+
+fuzz-bench: $(BUILD)/fuzz_bench
+
+$(BUILD)/fuzz_bench: core/cobs.cpp core/framer.cpp tests/fuzz_bench.cpp $(HDRS)
+	@mkdir -p $(BUILD)
+	$(CXX) -std=c++17 -O2 $(WARN) $(INC) core/cobs.cpp core/framer.cpp tests/fuzz_bench.cpp -o $@
 
 lib: $(BUILD)/libbpcore.so
 

@@ -1,9 +1,11 @@
-"""Fuzz of the host's frame decoder: >= 100,000 valid, mutated and random frames.
+"""Fuzz of the host's frame decoder: >= 100,000 valid, mutated and random frames, and a noisy line.
 
 Every valid frame must come through, no corrupted frame may be accepted as a
 message (good CRC, known id, right length), and the decoder must resynchronise at the
-next delimiter. The firmware's decoder gets the same treatment in C++
-(firmware/tests/test_fuzz.cpp, run by tests/test_firmware_build.py).
+next delimiter. On the noisy line 5 % of the bytes (delimiters included) are replaced
+and 1 % dropped or doubled, so several bytes of a frame and whole frame boundaries are
+hit. The firmware's decoder gets the same treatment in C++ (firmware/tests/test_fuzz.cpp,
+run by tests/test_firmware_build.py; benchmarks/bench_frame_check.py at 100 M frames).
 """
 
 import random
@@ -95,3 +97,39 @@ def test_decoder_never_raises_on_junk(junk):
     dec = FrameDecoder()
     for f in dec.feed(junk + b"\x00"):
         assert 0 <= f.seq < 256
+
+
+def test_noisy_line_several_bytes_across_frames():
+    rng = random.Random(5)
+    dec = FrameDecoder()
+    sent = []
+    delivered = false_accepts = damaged = 0
+    stream = bytearray()
+    for i in range(60_000):
+        key, data = _valid(rng)
+        sent.append(key)
+        out = bytearray()
+        for b in data:
+            r = rng.random()
+            if r < 0.05:
+                out.append(rng.randrange(256))
+            elif r < 0.055:
+                continue
+            elif r < 0.06:
+                out += bytes([b, b])
+            else:
+                out.append(b)
+        damaged += out != data
+        stream += out
+        if len(stream) > 4096 or i == 59_999:
+            recent = set(sent[-512:])
+            for f in dec.feed(bytes(stream)):
+                key = (f.seq, f.msg, f.payload)
+                if key in recent:
+                    delivered += 1
+                elif _accepted(f):
+                    false_accepts += 1
+            stream.clear()
+    assert damaged > 60_000 * 0.5
+    assert delivered > (60_000 - damaged) * 0.9
+    assert false_accepts == 0

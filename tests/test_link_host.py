@@ -58,6 +58,16 @@ def rig():
     return load_rig()
 
 
+def tilted(rig, roll_deg=0.0, pitch_deg=0.0):
+    """Step targets of a tilted plate at home height (inside the firmware's envelope)."""
+    import math
+
+    from ballplate.geometry.kinematics import Kinematics
+
+    sol = Kinematics(rig).solve(rig.geometry.home_height, math.radians(roll_deg), math.radians(pitch_deg))
+    return [int(v) for v in sol.steps]
+
+
 def test_identify_reports_our_protocol(link):
     assert link.identity["protocol_version"] == T.PROTOCOL_VERSION
     assert link.identity["table_hash"] == T.TABLE_HASH
@@ -66,8 +76,16 @@ def test_identify_reports_our_protocol(link):
     assert link.ping() < 0.1
 
 
+def _v1_frame(seq: int, msg: int, payload: bytes) -> bytes:
+    """A frame as protocol v1 framed it: CRC-16/CCITT-FALSE instead of CRC-32."""
+    from ballplate.link.framing import cobs_encode, crc16_ccitt_false
+
+    body = bytes([seq, msg]) + payload
+    return cobs_encode(body + crc16_ccitt_false(body).to_bytes(2, "little")) + b"\x00"
+
+
 def _impostor(path_holder, version, table_hash):
-    """A pty peer answering IDENTIFY like a firmware of another protocol."""
+    """A pty peer answering IDENTIFY like a firmware of another protocol (v1: CRC-16 and its layout)."""
     master, slave = os.openpty()
     import tty
     tty.setraw(slave)
@@ -81,12 +99,18 @@ def _impostor(path_holder, version, table_hash):
                 data = os.read(master, 256)
             except OSError:
                 return
+            if version == 1:  # it cannot read our frames; it sends its telemetry, framed its way
+                import struct
+
+                os.write(master, _v1_frame(0, 0x86, struct.pack("<IBB", 0, 0, 20)))
+                continue
             for f in dec.feed(data):
                 if f.msg == T.BY_NAME["IDENTIFY"].id:
                     mid, payload = pack("IDENTIFY_REPLY", req_seq=f.seq, protocol_version=version,
                                         table_hash=table_hash, tick_hz=20000, watchdog_ms=250,
                                         hard_max_speed_steps_s=8000,
-                                        hard_max_accel_steps_s2=200000, board=1, state=0)
+                                        hard_max_accel_steps_s2=200000, board=1, state=0,
+                                        envelope_hash=0, hard_max_tilt_cdeg=1200)
                     os.write(master, encode_frame(0, mid, payload))
 
     th = threading.Thread(target=run, daemon=True)
@@ -103,6 +127,20 @@ def test_other_protocol_version_is_refused_with_what_to_flash():
         msg = str(exc.value)
         assert f"protocol v{T.PROTOCOL_VERSION + 1}" in msg and "flash firmware/ballplate_fw" in msg
         assert f"needs protocol v{T.PROTOCOL_VERSION}" in msg
+    finally:
+        stop.set()
+        os.close(slave)
+        os.close(master)
+
+
+def test_a_protocol_v1_firmware_is_named_as_such():
+    holder = []
+    master, slave, stop = _impostor(holder, 1, 0)
+    try:
+        with pytest.raises(ProtocolError) as exc:
+            FirmwareLink(holder[0], identify_timeout=2.0).open()
+        msg = str(exc.value)
+        assert "protocol v1 (CRC-16 frames)" in msg and "flash firmware/ballplate_fw" in msg
     finally:
         stop.set()
         os.close(slave)
@@ -127,7 +165,7 @@ def test_missing_port_is_a_device_error(tmp_path):
 def test_actuator_brings_up_and_moves(link, rig, vrig):
     act = FirmwareActuator(link, rig).open()
     assert link.state_name == "RUNNING"
-    target = [h + 300 for h in act.home_steps]
+    target = tilted(rig, 3.0, -4.0)
     deadline = time.monotonic() + 3
     while time.monotonic() < deadline and list(vrig.core.positions()) != target:
         act.send(target)
@@ -138,17 +176,26 @@ def test_actuator_brings_up_and_moves(link, rig, vrig):
     assert link.state_name == "IDLE" and not vrig.core.drivers_enabled
 
 
-def test_targets_are_clamped_on_both_sides(link, rig, vrig):
+def test_targets_outside_the_envelope_are_refused_on_both_sides(link, rig, vrig):
     act = FirmwareActuator(link, rig).open()
-    sent = act.send([10**6, -10**6, act.home_steps[2]])
-    assert sent[0] == act.high[0] and sent[1] == act.low[1]
-    time.sleep(0.05)
-    assert vrig.core.targets() == tuple(int(v) for v in sent)
-    # the firmware clamps too, whatever the host sends
+    good = tilted(rig, 4.0, 0.0)
+    for _ in range(3):
+        assert list(act.send(good)) == good
+        time.sleep(0.02)
+    assert list(act.send([10**6, -10**6, act.home_steps[2]])) == good  # the host keeps the last good targets
+    assert act.refused == 1
+    # the firmware refuses too, whatever the host sends
+    before = vrig.core.refused
     link.send_nowait("SET_TARGETS", steps=[10**6, -10**6, 0])
-    time.sleep(0.05)
-    assert vrig.core.targets()[:2] == (int(act.high[0]), int(act.low[1]))
-    assert link.stats.clamped >= 1
+    one_end = list(act.home_steps)
+    one_end[0] = int(act.high[0])  # one axis at its travel end: 13-21 deg of tilt under protocol v1
+    link.send_nowait("SET_TARGETS", steps=one_end)
+    time.sleep(0.1)
+    assert vrig.core.refused == before + 2
+    assert list(vrig.core.targets()) == good
+    assert link.stats.nacks >= 2
+    s = link.wait_status(lambda st: st["refused"] >= before + 2, 1.0)
+    assert s["state"] == S["RUNNING"]
 
 
 def test_block_source_yields_observations(link, rig):
@@ -163,10 +210,10 @@ def test_block_source_yields_observations(link, rig):
 
 
 def test_watchdog_holds_when_the_host_falls_silent(link, rig, vrig):
-    act = FirmwareActuator(link, rig, resume_after_reconnect=False).open()
+    act = FirmwareActuator(link, rig, resume_after_reconnect=False, keepalive=False).open()
     for _ in range(5):
         time.sleep(0.016)
-        act.send([h + 500 for h in act.home_steps])
+        act.send(tilted(rig, 6.0, 0.0))
     t_last = link.request("PING", token=1)["fw_time_us"] * 1e-6  # the last command it saw
     deadline = time.monotonic() + 2
     while time.monotonic() < deadline and link.state != S["HOLD"]:
@@ -231,7 +278,7 @@ def test_a_reply_that_never_comes(link, vrig):
 
 def test_port_vanishes_and_returns_without_losing_the_loop(link, rig, vrig):
     act = FirmwareActuator(link, rig).open()
-    target = [h + 200 for h in act.home_steps]
+    target = tilted(rig, -2.0, 3.0)
     errors = []
     stop = threading.Event()
 

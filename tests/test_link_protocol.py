@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from ballplate.core.errors import ProtocolError
 from ballplate.link import codegen
 from ballplate.link import protocol_table as T
-from ballplate.link.framing import FrameDecoder, cobs_decode, cobs_encode, crc16_ccitt_false, encode_frame
+from ballplate.link.framing import FrameDecoder, cobs_decode, cobs_encode, crc32, encode_frame
 from ballplate.link.messages import pack, unpack
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,9 +47,17 @@ def test_table_hash_changes_with_the_table(monkeypatch):
     assert T.canonical_text() == before
 
 
-def test_crc_is_ccitt_false():
-    assert crc16_ccitt_false(b"123456789") == 0x29B1
-    assert crc16_ccitt_false(b"") == 0xFFFF
+def test_crc_is_crc32_iso_hdlc():
+    assert crc32(b"123456789") == 0xCBF43926
+    assert crc32(b"") == 0
+    assert crc32(bytes(range(256))) == 0x29058C73  # the firmware's unit test uses the same value
+
+
+def test_a_frame_carries_its_crc32_little_endian():
+    frame = encode_frame(7, 0x08, bytes(12))
+    body = cobs_decode(frame[:-1])
+    assert body[:2] == b"\x07\x08" and len(body) == 2 + 12 + 4
+    assert int.from_bytes(body[-4:], "little") == crc32(body[:-4])
 
 
 @given(st.binary(max_size=400))

@@ -35,3 +35,7 @@ class ControllerError(BallplateError):
 
 class TrajectoryError(BallplateError):
     """A reference trajectory that cannot be parsed or leaves the plate."""
+
+
+class RigStoppedError(DeviceError):
+    """The rig stopped the run itself (the firmware's watchdog HOLD, ESTOP, FAULT, or a reset)."""

@@ -1,7 +1,10 @@
-"""Write the firmware's C++ protocol header from the one protocol table.
+"""Write the firmware's C++ headers from the one protocol table and the rig geometry.
 
-``python -m ballplate.link.codegen`` rewrites ``firmware/core/protocol_gen.h``;
-``--check`` exits 1 when the committed header differs (the test does the same).
+``python -m ballplate.link.codegen`` rewrites ``firmware/core/protocol_gen.h``, the
+tables of ``firmware/PROTOCOL.md`` and ``firmware/core/envelope_gen.h`` (the hard
+travel envelope of the rig geometry, :mod:`ballplate.link.envelope`; ``--rig FILE``
+builds it for another rig); ``--check`` exits 1 when a committed file differs (the
+test does the same).
 """
 
 from __future__ import annotations
@@ -10,8 +13,10 @@ import argparse
 import sys
 from pathlib import Path
 
+from ballplate.core.config import load_rig
 from ballplate.core.files import write_text_atomic
 from ballplate.link import protocol_table as T
+from ballplate.link.envelope import Envelope, header as envelope_header
 
 CTYPES = {"u8": "uint8_t", "i8": "int8_t", "u16": "uint16_t", "i16": "int16_t",
           "u32": "uint32_t", "i32": "int32_t"}
@@ -193,6 +198,16 @@ def default_header_path() -> Path:
     return Path(__file__).resolve().parents[2] / "firmware" / "core" / "protocol_gen.h"
 
 
+def default_envelope_path() -> Path:
+    return Path(__file__).resolve().parents[2] / "firmware" / "core" / "envelope_gen.h"
+
+
+def envelope_text(rig_spec: str = "default") -> str:
+    """The text of envelope_gen.h for a rig (a profile name or a TOML file)."""
+    rig = load_rig(rig_spec)
+    return envelope_header(Envelope.from_rig(rig), rig.name)
+
+
 def write_atomic(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     text.encode("ascii")  # the generated sources are plain ASCII; fail before writing if not
@@ -202,22 +217,35 @@ def write_atomic(path: Path, text: str) -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=default_header_path())
-    ap.add_argument("--check", action="store_true", help="exit 1 if the header is stale")
+    ap.add_argument("--envelope-out", type=Path, default=default_envelope_path())
+    ap.add_argument("--doc-out", type=Path, default=default_doc_path(), help="the PROTOCOL.md to update")
+    ap.add_argument("--rig", default="default", metavar="FILE_OR_PROFILE",
+                    help="the rig geometry the envelope is built for (default: the paper's rig)")
+    ap.add_argument("--check", action="store_true", help="exit 1 if a generated file is stale")
     args = ap.parse_args(argv)
+    from ballplate.core.errors import BallplateError
+
+    try:
+        env_text = envelope_text(args.rig)
+    except BallplateError as exc:
+        print(f"codegen: error: {exc}", file=sys.stderr)
+        return 2
     text = generate()
-    doc_path = default_doc_path()
-    doc = doc_path.read_text(encoding="utf-8")
+    doc_path = args.doc_out
+    source = doc_path if doc_path.exists() else default_doc_path()
+    doc = source.read_text(encoding="utf-8")
     new_doc = splice_markdown(doc)
+    files = ((args.out, text), (doc_path, new_doc), (args.envelope_out, env_text))
     if args.check:
-        current = args.out.read_text(encoding="ascii") if args.out.exists() else ""
-        stale = [str(p) for p, a, b in ((args.out, current, text), (doc_path, doc, new_doc)) if a != b]
+        stale = [str(p) for p, want in files
+                 if (p.read_text(encoding="utf-8") if p.exists() else "") != want]
         if stale:
             print(f"stale: {', '.join(stale)}: run python -m ballplate.link.codegen", file=sys.stderr)
             return 1
         return 0
-    write_atomic(args.out, text)
-    write_atomic(doc_path, new_doc)
-    print(f"wrote {args.out} and {doc_path}")
+    for path, want in files:
+        write_atomic(path, want)
+    print(f"wrote {', '.join(str(p) for p, _ in files)}")
     return 0
 
 

@@ -76,6 +76,9 @@ def load() -> ctypes.CDLL:
             "bp_rig_advance": (None, [P, U32]), "bp_rig_time_us": (U32, [P]),
             "bp_rig_state": (U8, [P]), "bp_rig_reason": (U8, [P]), "bp_rig_drivers": (U8, [P]),
             "bp_rig_tx_drops": (U32, [P]),
+            "bp_rig_refused": (U32, [P]), "bp_rig_capped": (U32, [P]), "bp_envelope_hash": (U32, []),
+            "bp_envelope_accepts": (ctypes.c_int, [ctypes.POINTER(I32), ctypes.POINTER(I32), ctypes.c_uint16]),
+            "bp_envelope_home_ok": (ctypes.c_int, [ctypes.POINTER(I32)]),
             "bp_rig_table_hash": (U32, []), "bp_rig_protocol_version": (U32, []),
             "bp_rig_positions": (None, [P, ctypes.POINTER(I32)]),
             "bp_rig_targets": (None, [P, ctypes.POINTER(I32)]),
@@ -95,6 +98,23 @@ def load() -> ctypes.CDLL:
                                 f"run make -C {firmware_dir()} lib")
         _LIB = lib
         return lib
+
+
+def envelope_accepts(home, steps, max_tilt_cdeg: int) -> bool:
+    """The firmware's compiled envelope test itself (for checking the host's mirror)."""
+    lib = load()
+    a = (ctypes.c_int32 * 3)(*[int(v) for v in home])
+    b = (ctypes.c_int32 * 3)(*[int(v) for v in steps])
+    return bool(lib.bp_envelope_accepts(a, b, int(max_tilt_cdeg)))
+
+
+def envelope_home_ok(home) -> bool:
+    lib = load()
+    return bool(lib.bp_envelope_home_ok((ctypes.c_int32 * 3)(*[int(v) for v in home])))
+
+
+def envelope_hash() -> int:
+    return int(load().bp_envelope_hash())
 
 
 class CoreRig:
@@ -152,6 +172,16 @@ class CoreRig:
     @property
     def tx_drops(self) -> int:
         return self._lib.bp_rig_tx_drops(self._handle())
+
+    @property
+    def refused(self) -> int:
+        """Targets the firmware refused (outside its envelope)."""
+        return self._lib.bp_rig_refused(self._handle())
+
+    @property
+    def capped(self) -> int:
+        """Targets the firmware moved back (a step bigger than the speed limit allows)."""
+        return self._lib.bp_rig_capped(self._handle())
 
     def positions(self) -> tuple[int, int, int]:
         self._lib.bp_rig_positions(self._handle(), self._i32)

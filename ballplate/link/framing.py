@@ -1,37 +1,38 @@
-"""Frames on the wire: CRC-16/CCITT-FALSE, COBS, and a streaming decoder that resynchronises.
+"""Frames on the wire: CRC-32, COBS, and a streaming decoder that resynchronises.
 
-A frame is ``COBS(seq, msg, payload, crc16 little-endian) + 0x00``. The decoder
+A frame is ``COBS(seq, msg, payload, crc32 little-endian) + 0x00``. The decoder
 takes arbitrary chunks of bytes; a bad frame (wrong CRC, bad COBS, too short or
 too long) is counted and dropped, and decoding restarts at the next 0x00, so one
-corrupted byte costs at most one frame.
+corrupted byte costs at most one frame (two when it hits a delimiter).
+
+The CRC is zlib's CRC-32 (IEEE 802.3): a corrupted frame passes it with
+probability 2^-32, where CRC-16 let a few in ten million through at 5 % byte
+corruption (``benchmarks/bench_frame_check.py``).
 """
 
 from __future__ import annotations
 
+import zlib
 from dataclasses import dataclass
 
 from ballplate.link.protocol_table import CONST
 
-MAX_FRAME = CONST["MAX_FRAME"]  # unencoded bytes: seq + msg + payload + crc
+MAX_FRAME = CONST["MAX_FRAME"]  # unencoded bytes: seq + msg + payload + crc32
+CRC_BYTES = 4
 
 
-def _crc_table() -> list[int]:
-    table = []
-    for byte in range(256):
-        crc = byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else (crc << 1)
-        table.append(crc & 0xFFFF)
-    return table
+def crc32(data: bytes) -> int:
+    """CRC-32/ISO-HDLC (zlib's): reflected poly 0xEDB88320, init and final xor 0xFFFFFFFF (check 0xCBF43926)."""
+    return zlib.crc32(data) & 0xFFFFFFFF
 
 
-_CRC_TABLE = _crc_table()
-
-
-def crc16_ccitt_false(data: bytes, crc: int = 0xFFFF) -> int:
-    """CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, MSB first, no final xor (check 0x29B1)."""
+def crc16_ccitt_false(data: bytes) -> int:
+    """Protocol v1's check (poly 0x1021, init 0xFFFF, check 0x29B1): only to recognise an old firmware."""
+    crc = 0xFFFF
     for b in data:
-        crc = ((crc << 8) & 0xFFFF) ^ _CRC_TABLE[((crc >> 8) ^ b) & 0xFF]
+        crc ^= b << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
     return crc
 
 
@@ -78,10 +79,9 @@ def cobs_decode(data: bytes) -> bytes | None:
 
 def encode_frame(seq: int, msg: int, payload: bytes) -> bytes:
     body = bytes([seq & 0xFF, msg & 0xFF]) + payload
-    if len(body) + 2 > MAX_FRAME:
-        raise ValueError(f"frame of {len(body) + 2} bytes exceeds {MAX_FRAME}")
-    crc = crc16_ccitt_false(body)
-    return cobs_encode(body + bytes([crc & 0xFF, crc >> 8])) + b"\x00"
+    if len(body) + CRC_BYTES > MAX_FRAME:
+        raise ValueError(f"frame of {len(body) + CRC_BYTES} bytes exceeds {MAX_FRAME}")
+    return cobs_encode(body + crc32(body).to_bytes(CRC_BYTES, "little")) + b"\x00"
 
 
 @dataclass(frozen=True)
@@ -97,6 +97,7 @@ class DecoderStats:
     crc_errors: int = 0
     frame_errors: int = 0  # bad COBS, too short, too long
     bytes_in: int = 0
+    v1_frames: int = 0  # failed the CRC-32 but carry a good CRC-16: a protocol v1 firmware
 
 
 class FrameDecoder:
@@ -141,12 +142,13 @@ class FrameDecoder:
         if not raw:
             return None  # back-to-back delimiters: idle line, not an error
         body = cobs_decode(raw)
-        if body is None or len(body) < 4 or len(body) > MAX_FRAME:
+        if body is None or len(body) < 2 + CRC_BYTES or len(body) > MAX_FRAME:
             self.stats.frame_errors += 1
             return None
-        crc = body[-2] | (body[-1] << 8)
-        if crc16_ccitt_false(body[:-2]) != crc:
+        if crc32(body[:-CRC_BYTES]) != int.from_bytes(body[-CRC_BYTES:], "little"):
             self.stats.crc_errors += 1
+            if crc16_ccitt_false(body[:-2]) == int.from_bytes(body[-2:], "little"):
+                self.stats.v1_frames += 1
             return None
         self.stats.frames += 1
-        return Frame(body[0], body[1], body[2:-2])
+        return Frame(body[0], body[1], body[2:-CRC_BYTES])

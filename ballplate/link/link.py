@@ -102,6 +102,12 @@ class FirmwareLink:
         self._reader: threading.Thread | None = None
         self._decoder = FrameDecoder()
         self._fw_seq: int | None = None
+        self.last_write = 0.0  # time.monotonic() of the last frame written
+        # the firmware's received-frame counter (STATUS rx_frames, unwrapped) and how many
+        # frames the host had sent when that STATUS arrived: the loss toward the firmware
+        self._fw_rx_raw: int | None = None
+        self._fw_rx_total = 0
+        self._sent_at_status = 0
 
     # ------------------------------------------------------------ open/close
     def _open_port(self):
@@ -168,8 +174,9 @@ class FirmwareLink:
             except Exception:  # SerialException, OSError, SerialTimeoutException
                 self._lost_port()
                 return False
-        self.stats.frames_out += 1
-        self.stats.bytes_out += len(data)
+            self.stats.frames_out += 1
+            self.stats.bytes_out += len(data)
+            self.last_write = time.monotonic()
         return True
 
     def send_nowait(self, name: str, **fields) -> int | None:
@@ -194,11 +201,14 @@ class FirmwareLink:
         return seq
 
     def request(self, name: str, *, ok_codes: tuple[int, ...] = (0,), timeout: float | None = None,
-                retries: int | None = None, **fields) -> dict:
+                retries: int | None = None, deadline: float | None = None, **fields) -> dict:
         """Send a command and wait for its answer, retransmitting with the same seq.
 
-        Returns the answer's fields (ACK: req_seq, req_msg, code). An ACK whose code is
-        not in ``ok_codes`` raises DeviceError naming the code.
+        Tries ``retries`` times, ``timeout`` apart; with ``deadline`` (s) it keeps
+        retransmitting every ``timeout`` until that much time has passed instead, so a
+        noisy line costs setup time, not the run (at 5 % byte corruption one try in
+        three gets through). Returns the answer's fields (ACK: req_seq, req_msg, code).
+        An ACK whose code is not in ``ok_codes`` raises DeviceError naming the code.
         """
         msg_id, payload = pack(name, **fields)
         timeout = self.timeout if timeout is None else timeout
@@ -208,20 +218,25 @@ class FirmwareLink:
         p = _Pending(msg_id)
         with self._plock:
             self._pending[seq] = p
+        end = time.monotonic() + deadline if deadline is not None else None
         try:
-            for attempt in range(retries):
+            attempt = 0
+            while True:
                 if attempt:
                     self.stats.retransmits += 1
+                attempt += 1
                 p.t_sent = time.perf_counter()
                 if not self._write(frame):
                     self._connected.wait(timeout)
-                    continue
-                if p.event.wait(timeout) and p.reply is not None:
+                elif p.event.wait(timeout) and p.reply is not None:
                     break
-            else:
-                self.stats.timeouts += 1
-                raise DeviceError(f"{self.port}: no answer to {name} after {retries} tries "
-                                  f"({timeout * 1000:.0f} ms each)")
+                if (end is None and attempt >= retries) or (end is not None and time.monotonic() >= end):
+                    self.stats.timeouts += 1
+                    if end is not None:
+                        raise DeviceError(f"{self.port}: no answer to {name} within {deadline:.1f} s "
+                                          f"({attempt} tries)")
+                    raise DeviceError(f"{self.port}: no answer to {name} after {retries} tries "
+                                      f"({timeout * 1000:.0f} ms each)")
         finally:
             with self._plock:
                 self._pending.pop(seq, None)
@@ -240,6 +255,11 @@ class FirmwareLink:
             try:
                 reply = self.request("IDENTIFY", timeout=0.2, retries=1)
             except DeviceError:
+                if self._decoder.stats.v1_frames >= 2:
+                    raise ProtocolError(
+                        f"{self.port}: the firmware speaks protocol v1 (CRC-16 frames); ballplate "
+                        f"{__version__} needs protocol v{T.PROTOCOL_VERSION}: flash firmware/ballplate_fw "
+                        "from this ballplate version (docs/firmware.md)") from None
                 if time.monotonic() > end:
                     raise DeviceError(
                         f"{self.port}: no answer to IDENTIFY within {self.identify_timeout:.1f} s: "
@@ -300,6 +320,7 @@ class FirmwareLink:
             return
         self._decoder = FrameDecoder()
         self._fw_seq = None
+        self._fw_rx_raw = None  # a new session may have restarted the firmware's counters
         self._ser = ser
         self._connected.set()
         self.stats.reconnects += 1
@@ -348,6 +369,11 @@ class FirmwareLink:
                 p.event.set()
         elif m.name == "STATUS":
             self.stats.status_frames += 1
+            rx = values["rx_frames"]
+            if self._fw_rx_raw is not None:
+                self._fw_rx_total += (rx - self._fw_rx_raw) & 0xFFFF
+            self._fw_rx_raw = rx
+            self._sent_at_status = self.stats.frames_out
             self.status = values
             self.state = values["state"]
         elif m.name == "EVENT":
@@ -362,6 +388,18 @@ class FirmwareLink:
             with self.blocks_cv:
                 self.blocks.append(values)
                 self.blocks_cv.notify_all()
+
+    def health_counters(self) -> dict:
+        """Cumulative counts for the loop's health monitor (both directions of the line).
+
+        ``sent``: frames the host wrote; ``fw_received``: frames the firmware took as
+        valid, by its STATUS, and ``sent_at_status``: what the host had written when that
+        STATUS arrived; ``received``: frames the host decoded; ``lost``: firmware frames
+        that never arrived (gaps in their sequence numbers).
+        """
+        return {"sent": self.stats.frames_out, "fw_received": self._fw_rx_total,
+                "sent_at_status": self._sent_at_status, "received": self.stats.frames_in,
+                "lost": self.stats.telemetry_gaps}
 
     # ------------------------------------------------------------ helpers
     def wait_status(self, predicate: Callable[[dict], bool], timeout: float,

@@ -7,9 +7,13 @@ header is current). The table hash, a CRC-32 of the canonical text of the
 table, travels in the identify reply so a host never talks to a firmware built
 from a different table.
 
-Frame on the wire: ``COBS(seq u8, msg u8, payload, crc16 LE) 0x00``; CRC-16 is
-CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no final xor) over
-seq, msg and payload. All integers are little-endian.
+Frame on the wire: ``COBS(seq u8, msg u8, payload, crc32 LE) 0x00``; the CRC-32
+is IEEE 802.3's (zlib's: reflected poly 0xEDB88320, init and final xor
+0xFFFFFFFF) over seq, msg and payload. All integers are little-endian.
+
+Version 2: CRC-32 instead of CRC-16 (which let 37 of 20 M SET_TARGETS frames
+through at 5 % byte corruption), the tilt limit in SET_LIMITS, the envelope hash
+in IDENTIFY_REPLY, refused/capped targets (codes and STATUS counters).
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from __future__ import annotations
 import zlib
 from dataclasses import dataclass
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 
 # Integer field types: name -> (size in bytes, signed, struct code)
 FIELD_TYPES: dict[str, tuple[int, bool, str]] = {
@@ -80,17 +84,21 @@ MESSAGES: tuple[Message, ...] = (
     Message(0x03, "SET_LIMITS", "host",
             (F("min_steps", "i32", NUM_AXES), F("max_steps", "i32", NUM_AXES),
              F("max_speed_steps_s", "u16"), F("max_accel_steps_s2", "u32"),
-             F("safe_speed_steps_s", "u16")),
-            doc="travel, speed and acceleration limits; checked against the firmware's hard caps"),
+             F("safe_speed_steps_s", "u16"), F("max_tilt_cdeg", "u16")),
+            doc="travel, speed and acceleration limits and the host's tilt limit (0.01 deg); "
+                "checked against the firmware's hard caps and its compiled-in envelope"),
     Message(0x04, "SET_HOME", "host", (F("home_steps", "i32", NUM_AXES),),
-            doc="the level-plate step targets the watchdog and HOME drive to"),
+            doc="the level-plate step targets the watchdog and HOME drive to; must lie within the "
+                "travel and near the compiled-in level pose"),
     Message(0x05, "ZERO", "host", (F("steps", "i32", NUM_AXES),),
-            doc="declare the current position (the plate is at the pose these steps mean)"),
+            doc="declare the current position (the plate is at the pose these steps mean); "
+                "inside the compiled-in box"),
     Message(0x06, "ENABLE", "host", (F("on", "u8"),),
             doc="1: energise and accept targets (IDLE -> RUNNING); 0: de-energise (-> IDLE)"),
     Message(0x07, "RESUME", "host", doc="leave HOLD (the only way out of it besides ENABLE 0)"),
     Message(0x08, "SET_TARGETS", "host", (F("steps", "i32", NUM_AXES),),
-            doc="latest step targets; clamped to the travel limits by the firmware"),
+            doc="latest step targets: refused outside the envelope, clamped to the travel, "
+                "the step from the previous targets capped"),
     Message(0x09, "ESTOP", "host", doc="stop stepping at once and de-energise; latched"),
     Message(0x0A, "CLEAR", "host", doc="leave ESTOP or FAULT (to BOOT: the position must be re-zeroed)"),
     Message(0x0B, "SET_TELEMETRY", "host", (F("status_period_ms", "u8"), F("pixy_enable", "u8")),
@@ -100,7 +108,8 @@ MESSAGES: tuple[Message, ...] = (
     Message(0x81, "IDENTIFY_REPLY", "fw",
             (F("req_seq", "u8"), F("protocol_version", "u16"), F("table_hash", "u32"),
              F("tick_hz", "u32"), F("watchdog_ms", "u16"), F("hard_max_speed_steps_s", "u16"),
-             F("hard_max_accel_steps_s2", "u32"), F("board", "u8"), F("state", "u8")),
+             F("hard_max_accel_steps_s2", "u32"), F("board", "u8"), F("state", "u8"),
+             F("envelope_hash", "u32"), F("hard_max_tilt_cdeg", "u16")),
             doc="answer to IDENTIFY"),
     Message(0x82, "PONG", "fw", (F("req_seq", "u8"), F("token", "u32"), F("fw_time_us", "u32")),
             doc="answer to PING"),
@@ -110,7 +119,7 @@ MESSAGES: tuple[Message, ...] = (
             (F("t_us", "u32"), F("position", "i32", NUM_AXES), F("target", "i32", NUM_AXES),
              F("state", "u8"), F("reason", "u8"), F("flags", "u8"), F("rx_frames", "u16"),
              F("crc_errors", "u16"), F("frame_errors", "u16"), F("loop_us_max", "u16"),
-             F("isr_cycles_max", "u16"), F("clamps", "u16")),
+             F("isr_cycles_max", "u16"), F("clamps", "u16"), F("refused", "u16"), F("capped", "u16")),
             doc="periodic telemetry (SET_TELEMETRY period)"),
     Message(0x85, "BLOCKS", "fw", (F("frame", "u16"), F("t_us", "u32")),
             tail=BLOCK_FIELDS, tail_max=MAX_BLOCKS,
@@ -139,7 +148,9 @@ CODES: tuple[tuple[int, str, str], ...] = (
     (6, "NOT_ZEROED", "position unknown: send ZERO first"),
     (7, "IN_HOLD", "in HOLD: send RESUME first"),
     (8, "IN_ESTOP", "in ESTOP or FAULT: send CLEAR first"),
-    (9, "HOME_OUTSIDE", "home targets outside the travel limits"),
+    (9, "HOME_OUTSIDE", "home targets outside the travel limits or far from the level pose"),
+    (10, "OUTSIDE_ENVELOPE", "targets refused: outside the compiled-in box, tilt or height envelope"),
+    (11, "CAPPED", "targets accepted but moved back: a bigger step than the speed limit allows per frame"),
     (20, "BOOTED", "reason: power-up or reset"),
     (21, "ZEROED", "reason: ZERO received"),
     (22, "ENABLED", "reason: ENABLE 1"),
@@ -157,15 +168,19 @@ STATUS_FLAGS: tuple[tuple[int, str, str], ...] = (
     (1, "AT_TARGET", "every axis is at its target"),
     (2, "PIXY_OK", "the last Pixy2 transaction succeeded"),
     (3, "CLAMPED", "the last targets were clamped"),
+    (4, "REFUSED", "the last targets were refused (outside the envelope)"),
 )
 
 # Firmware constants the host needs to know (also in the identify reply where they vary).
 CONSTANTS: tuple[tuple[str, int], ...] = (
-    ("MAX_FRAME", 128),  # largest unencoded frame (seq + msg + payload + crc)
+    ("MAX_FRAME", 128),  # largest unencoded frame (seq + msg + payload + crc32)
     ("WATCHDOG_MS", 250),
     ("DEFAULT_STATUS_PERIOD_MS", 16),
     ("HARD_MAX_SPEED_STEPS_S", 8000),
     ("HARD_MAX_ACCEL_STEPS_S2", 200000),
+    ("HARD_MAX_TILT_CDEG", 1200),  # the largest tilt limit a host may send (0.01 deg)
+    ("ENVELOPE_MARGIN_CDEG", 300),  # the envelope's tilt radius: the host's limit + this
+    ("TARGET_STEP_MS", 150),  # per SET_TARGETS, a target moves at most max_speed x this
 )
 
 BOARDS: tuple[tuple[int, str], ...] = ((0, "host"), (1, "avr"), (2, "renesas_uno_r4"), (3, "other"))
@@ -199,7 +214,7 @@ def _check_table() -> None:
     ids = [m.id for m in MESSAGES]
     assert len(ids) == len(set(ids)), "duplicate message id"
     for m in MESSAGES:
-        assert 2 + m.max_size + 2 <= CONST["MAX_FRAME"], f"{m.name} too large"
+        assert 2 + m.max_size + 4 <= CONST["MAX_FRAME"], f"{m.name} too large"
         assert (m.id & 0x80 != 0) == (m.direction == "fw"), f"{m.name}: id high bit = direction"
 
 

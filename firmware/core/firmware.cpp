@@ -1,5 +1,7 @@
 #include "firmware.h"
 
+#include <math.h>
+
 namespace bp {
 
 using namespace proto;
@@ -8,7 +10,46 @@ namespace {
 constexpr uint32_t kWatchdogUs = static_cast<uint32_t>(WATCHDOG_MS) * 1000UL;
 constexpr uint32_t kOverrunUs = 50000;  // planner silent this long while moving: FAULT
 constexpr int32_t kTravelMargin = 16;   // steps beyond travel before FAULT_POSITION
+
+// (height mm, roll deg, pitch deg) of steps relative to ref by the compiled-in linear map.
+// Both must be inside the hard box, so the differences cannot overflow.
+void linear_pose(const int32_t ref[NUM_AXES], const int32_t steps[NUM_AXES], float out[3]) {
+  float d[NUM_AXES];
+  for (uint8_t i = 0; i < NUM_AXES; ++i) d[i] = static_cast<float>(steps[i] - ref[i]);
+  for (uint8_t r = 0; r < 3; ++r) {
+    float acc = 0.0f;
+    for (uint8_t i = 0; i < NUM_AXES; ++i) acc = acc + envelope::ROWS[r][i] * d[i];
+    out[r] = acc;
+  }
+}
+
+int32_t abs32(int32_t v) { return v < 0 ? -v : v; }  // only for values inside the box
 }  // namespace
+
+bool Firmware::in_box(const int32_t steps[NUM_AXES]) {
+  for (uint8_t i = 0; i < NUM_AXES; ++i) {
+    if (steps[i] < envelope::LOW[i] || steps[i] > envelope::HIGH[i]) return false;
+  }
+  return true;
+}
+
+bool Firmware::envelope_accepts(const int32_t home[NUM_AXES], const int32_t steps[NUM_AXES],
+                                uint16_t max_tilt_cdeg) {
+  if (!in_box(home) || !in_box(steps)) return false;
+  float q[3];
+  linear_pose(home, steps, q);
+  const float radius = static_cast<float>(static_cast<uint32_t>(max_tilt_cdeg) + ENVELOPE_MARGIN_CDEG) / 100.0f;
+  const float tilt2 = q[1] * q[1] + q[2] * q[2];
+  return fabsf(q[0]) <= envelope::HEIGHT_BAND_MM && tilt2 <= radius * radius;
+}
+
+bool Firmware::home_acceptable(const int32_t home[NUM_AXES]) {
+  if (!in_box(home)) return false;
+  float q[3];
+  linear_pose(envelope::NOMINAL_HOME, home, q);
+  const float r = envelope::HOME_MAX_TILT_DEG;
+  return fabsf(q[0]) <= envelope::HOME_HEIGHT_BAND_MM && q[1] * q[1] + q[2] * q[2] <= r * r;
+}
 
 bool TxRing::push(const uint8_t* data, uint16_t n) {
   if (static_cast<uint16_t>(kSize - used()) < n) {
@@ -84,6 +125,51 @@ void Firmware::clamp_targets(const int32_t in[NUM_AXES]) {
   if (last_clamped_) ++clamps_;
 }
 
+uint8_t Firmware::accept_targets(const int32_t in[NUM_AXES]) {
+  // 1. the compiled-in box: anything outside is not a pose of this rig
+  if (!in_box(in)) {
+    ++refused_;
+    last_refused_ = true;
+    return CODE_OUTSIDE_ENVELOPE;
+  }
+  // 2. the travel the host gave
+  int32_t t[NUM_AXES];
+  bool clamped = false;
+  for (uint8_t i = 0; i < NUM_AXES; ++i) {
+    t[i] = in[i];
+    if (t[i] < limits_.min_steps[i]) { t[i] = limits_.min_steps[i]; clamped = true; }
+    if (t[i] > limits_.max_steps[i]) { t[i] = limits_.max_steps[i]; clamped = true; }
+  }
+  // 3. the tilt and height envelope around home
+  if (!envelope_accepts(home_, t, max_tilt_cdeg_)) {
+    ++refused_;
+    last_refused_ = true;
+    return CODE_OUTSIDE_ENVELOPE;
+  }
+  // 4. the step from the current targets, scaled back as a whole (stays on the segment)
+  int32_t d[NUM_AXES];
+  int32_t biggest = 0;
+  for (uint8_t i = 0; i < NUM_AXES; ++i) {
+    d[i] = t[i] - motion.target(i);  // both inside the box
+    if (abs32(d[i]) > biggest) biggest = abs32(d[i]);
+  }
+  const bool capped = biggest > target_step_;
+  if (capped) {
+    for (uint8_t i = 0; i < NUM_AXES; ++i) t[i] = motion.target(i) + (d[i] * target_step_) / biggest;
+    if (!envelope_accepts(home_, t, max_tilt_cdeg_)) {  // the segment left the envelope: refuse
+      ++refused_;
+      last_refused_ = true;
+      return CODE_OUTSIDE_ENVELOPE;
+    }
+    ++capped_;
+  }
+  last_refused_ = false;
+  last_clamped_ = clamped;
+  if (clamped) ++clamps_;
+  for (uint8_t i = 0; i < NUM_AXES; ++i) motion.set_target(i, t[i]);
+  return capped ? CODE_CAPPED : (clamped ? CODE_CLAMPED : CODE_OK);
+}
+
 void Firmware::handle(const RxFrame& f) {
   // Any valid frame from the host proves it is alive.
   last_cmd_us_ = now_us_;
@@ -91,7 +177,7 @@ void Firmware::handle(const RxFrame& f) {
     have_last_ = false;  // a new session: forget duplicate state
     IdentifyReply r{f.seq, PROTOCOL_VERSION, TABLE_HASH, TICK_HZ, WATCHDOG_MS,
                     HARD_MAX_SPEED_STEPS_S, HARD_MAX_ACCEL_STEPS_S2, BP_BOARD,
-                    static_cast<uint8_t>(state_)};
+                    static_cast<uint8_t>(state_), envelope::HASH, HARD_MAX_TILT_CDEG};
     uint8_t buf[IDENTIFY_REPLY_FIXED_SIZE];
     if (f.len == 0) send(MSG_IDENTIFY_REPLY, buf, encode(r, buf));
     else send_ack(f.seq, f.msg, CODE_BAD_LENGTH);
@@ -147,6 +233,8 @@ uint8_t Firmware::execute(const RxFrame& f) {
     case MSG_SET_LIMITS: {
       SetLimits m{};
       decode(f.payload, f.len, m);
+      // travel inside the compiled-in box (so nothing derived from it can overflow)
+      if (!in_box(m.min_steps) || !in_box(m.max_steps)) return CODE_LIMITS_INVALID;
       for (uint8_t i = 0; i < NUM_AXES; ++i) {
         if (m.min_steps[i] > m.max_steps[i]) return CODE_LIMITS_INVALID;
       }
@@ -155,6 +243,10 @@ uint8_t Firmware::execute(const RxFrame& f) {
           m.safe_speed_steps_s == 0 || m.safe_speed_steps_s > m.max_speed_steps_s) {
         return CODE_LIMITS_INVALID;
       }
+      if (m.max_tilt_cdeg == 0 || m.max_tilt_cdeg > HARD_MAX_TILT_CDEG) return CODE_LIMITS_INVALID;
+      const bool moving_state = state_ == STATE_RUNNING || state_ == STATE_HOLD;
+      // the tilt limit is sent once per session: a running firmware never widens it
+      if (moving_state && limits_.valid && m.max_tilt_cdeg > max_tilt_cdeg_) return CODE_LIMITS_INVALID;
       if (home_set_) {
         for (uint8_t i = 0; i < NUM_AXES; ++i) {
           if (home_[i] < m.min_steps[i] || home_[i] > m.max_steps[i]) return CODE_HOME_OUTSIDE;
@@ -175,6 +267,9 @@ uint8_t Firmware::execute(const RxFrame& f) {
       limits_.max_accel = static_cast<float>(m.max_accel_steps_s2);
       limits_.safe_speed = m.safe_speed_steps_s;
       limits_.valid = true;
+      max_tilt_cdeg_ = m.max_tilt_cdeg;
+      target_step_ = static_cast<int32_t>(static_cast<uint32_t>(m.max_speed_steps_s) * TARGET_STEP_MS / 1000UL);
+      if (target_step_ < 1) target_step_ = 1;
       if (state_ == STATE_RUNNING || state_ == STATE_HOLD) {
         int32_t t[NUM_AXES];
         for (uint8_t i = 0; i < NUM_AXES; ++i) t[i] = motion.target(i);
@@ -185,6 +280,7 @@ uint8_t Firmware::execute(const RxFrame& f) {
     case MSG_SET_HOME: {
       SetHome m{};
       decode(f.payload, f.len, m);
+      if (!home_acceptable(m.home_steps)) return CODE_HOME_OUTSIDE;
       if (limits_.valid && !within(m.home_steps)) return CODE_HOME_OUTSIDE;
       for (uint8_t i = 0; i < NUM_AXES; ++i) home_[i] = m.home_steps[i];
       home_set_ = true;
@@ -197,6 +293,7 @@ uint8_t Firmware::execute(const RxFrame& f) {
       if (state_ == STATE_RUNNING || state_ == STATE_HOLD) return CODE_BAD_STATE;
       Zero m{};
       decode(f.payload, f.len, m);
+      if (!in_box(m.steps)) return CODE_OUTSIDE_ENVELOPE;
       motion.set_position(m.steps);
       if (state_ == STATE_BOOT) enter(STATE_IDLE, CODE_ZEROED);
       return CODE_OK;
@@ -238,8 +335,7 @@ uint8_t Firmware::execute(const RxFrame& f) {
       }
       SetTargets m{};
       decode(f.payload, f.len, m);
-      clamp_targets(m.steps);
-      return last_clamped_ ? CODE_CLAMPED : CODE_OK;
+      return accept_targets(m.steps);
     }
     default:
       return CODE_UNKNOWN_MESSAGE;
@@ -283,13 +379,16 @@ void Firmware::send_status() {
   s.flags = static_cast<uint8_t>((motion.moving() ? FLAG_MOVING : 0) |
                                  (motion.at_target() ? FLAG_AT_TARGET : 0) |
                                  (pixy_.ok() ? FLAG_PIXY_OK : 0) |
-                                 (last_clamped_ ? FLAG_CLAMPED : 0));
+                                 (last_clamped_ ? FLAG_CLAMPED : 0) |
+                                 (last_refused_ ? FLAG_REFUSED : 0));
   s.rx_frames = rx.frames;
   s.crc_errors = rx.crc_errors;
   s.frame_errors = rx.frame_errors;
   s.loop_us_max = loop_us_max_;
   s.isr_cycles_max = isr_cycles_max_;
   s.clamps = clamps_;
+  s.refused = refused_;
+  s.capped = capped_;
   loop_us_max_ = 0;  // a maximum per status period
   uint8_t buf[STATUS_FIXED_SIZE];
   send(MSG_STATUS, buf, encode(s, buf));

@@ -5,6 +5,7 @@
 #pragma once
 #include <stdint.h>
 
+#include "envelope_gen.h"
 #include "framer.h"
 #include "motion.h"
 #include "pixy2.h"
@@ -51,6 +52,13 @@ class Firmware {
   const Limits& limits() const { return limits_; }
   const Pixy2Client& pixy() const { return pixy_; }
   uint32_t clamps() const { return clamps_; }
+  uint32_t refused() const { return refused_; }
+  uint32_t capped() const { return capped_; }
+  // The compiled-in envelope: would these targets be accepted with this home and tilt limit?
+  static bool envelope_accepts(const int32_t home[proto::NUM_AXES], const int32_t steps[proto::NUM_AXES],
+                               uint16_t max_tilt_cdeg);
+  static bool in_box(const int32_t steps[proto::NUM_AXES]);
+  static bool home_acceptable(const int32_t home[proto::NUM_AXES]);
 
  private:
   Board* board_;
@@ -68,7 +76,10 @@ class Firmware {
   uint8_t status_period_ms_ = proto::DEFAULT_STATUS_PERIOD_MS;
   bool pixy_enable_ = false;
   bool last_clamped_ = false;
-  uint16_t clamps_ = 0;
+  bool last_refused_ = false;
+  uint16_t clamps_ = 0, refused_ = 0, capped_ = 0;
+  uint16_t max_tilt_cdeg_ = 0;  // the host's tilt limit (SET_LIMITS); the envelope adds its margin
+  int32_t target_step_ = 0;     // largest change of a target per SET_TARGETS (from the speed limit)
   uint16_t loop_us_max_ = 0, isr_cycles_max_ = 0;
   uint32_t now_us_ = 0;
   proto::Blocks blocks_{};
@@ -80,6 +91,7 @@ class Firmware {
   void send_ack(uint8_t req_seq, uint8_t req_msg, uint8_t code);
   void send_status();
   void clamp_targets(const int32_t in[proto::NUM_AXES]);
+  uint8_t accept_targets(const int32_t in[proto::NUM_AXES]);
   bool within(const int32_t steps[proto::NUM_AXES]) const;
   void plan(uint32_t now_us);
 };

@@ -1,7 +1,7 @@
 #include "framer.h"
 
 #include "cobs.h"
-#include "crc16.h"
+#include "crc32.h"
 
 namespace bp {
 
@@ -24,33 +24,34 @@ bool FrameReceiver::feed(uint8_t byte) {
     return false;
   }
   int16_t len = cobs_decode(raw_, n, body_);
-  if (len < 4 || len > static_cast<int16_t>(proto::MAX_FRAME)) {
+  if (len < 2 + kCrcBytes || len > static_cast<int16_t>(proto::MAX_FRAME)) {
     ++frame_errors;
     return false;
   }
-  uint16_t got = static_cast<uint16_t>(body_[len - 2] | (body_[len - 1] << 8));
-  if (crc16(body_, static_cast<uint16_t>(len - 2)) != got) {
+  const uint8_t* c = body_ + len - kCrcBytes;
+  const uint32_t got = static_cast<uint32_t>(c[0]) | (static_cast<uint32_t>(c[1]) << 8) |
+                       (static_cast<uint32_t>(c[2]) << 16) | (static_cast<uint32_t>(c[3]) << 24);
+  if (crc32(body_, static_cast<uint16_t>(len - kCrcBytes)) != got) {
     ++crc_errors;
     return false;
   }
   ++frames;
   frame_.seq = body_[0];
   frame_.msg = body_[1];
-  frame_.len = static_cast<uint8_t>(len - 4);
+  frame_.len = static_cast<uint8_t>(len - 2 - kCrcBytes);
   frame_.payload = body_ + 2;
   return true;
 }
 
 uint16_t build_frame(uint8_t seq, uint8_t msg, const uint8_t* payload, uint8_t len, uint8_t* out) {
-  if (static_cast<uint16_t>(len) + 4 > proto::MAX_FRAME) return 0;
+  if (static_cast<uint16_t>(len) + 2 + kCrcBytes > proto::MAX_FRAME) return 0;
   uint8_t body[proto::MAX_FRAME];
   body[0] = seq;
   body[1] = msg;
   for (uint8_t i = 0; i < len; ++i) body[2 + i] = payload[i];
-  uint16_t crc = crc16(body, static_cast<uint16_t>(len + 2));
-  body[len + 2] = static_cast<uint8_t>(crc);
-  body[len + 3] = static_cast<uint8_t>(crc >> 8);
-  uint16_t n = cobs_encode(body, static_cast<uint16_t>(len + 4), out);
+  const uint32_t crc = crc32(body, static_cast<uint16_t>(len + 2));
+  for (uint8_t i = 0; i < kCrcBytes; ++i) body[len + 2 + i] = static_cast<uint8_t>(crc >> (8 * i));
+  uint16_t n = cobs_encode(body, static_cast<uint16_t>(len + 2 + kCrcBytes), out);
   out[n++] = 0;
   return n;
 }

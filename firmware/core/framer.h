@@ -7,6 +7,8 @@
 
 namespace bp {
 
+constexpr uint8_t kCrcBytes = 4;  // CRC-32, little-endian, after seq, msg and the payload
+
 struct RxFrame {
   uint8_t seq;
   uint8_t msg;

@@ -7,14 +7,17 @@
 namespace bp {
 namespace proto {
 
-constexpr uint16_t PROTOCOL_VERSION = 1;
-constexpr uint32_t TABLE_HASH = 0xb8e89c37UL;
+constexpr uint16_t PROTOCOL_VERSION = 2;
+constexpr uint32_t TABLE_HASH = 0x02cf5863UL;
 constexpr uint8_t NUM_AXES = 3;
 constexpr uint16_t MAX_FRAME = 128;
 constexpr uint16_t WATCHDOG_MS = 250;
 constexpr uint16_t DEFAULT_STATUS_PERIOD_MS = 16;
 constexpr uint16_t HARD_MAX_SPEED_STEPS_S = 8000;
 constexpr uint32_t HARD_MAX_ACCEL_STEPS_S2 = 200000;
+constexpr uint16_t HARD_MAX_TILT_CDEG = 1200;
+constexpr uint16_t ENVELOPE_MARGIN_CDEG = 300;
+constexpr uint16_t TARGET_STEP_MS = 150;
 
 enum State : uint8_t {
   STATE_BOOT = 0,  // powered up, position unknown: waits for ZERO
@@ -35,7 +38,9 @@ enum Code : uint8_t {
   CODE_NOT_ZEROED = 6,  // position unknown: send ZERO first
   CODE_IN_HOLD = 7,  // in HOLD: send RESUME first
   CODE_IN_ESTOP = 8,  // in ESTOP or FAULT: send CLEAR first
-  CODE_HOME_OUTSIDE = 9,  // home targets outside the travel limits
+  CODE_HOME_OUTSIDE = 9,  // home targets outside the travel limits or far from the level pose
+  CODE_OUTSIDE_ENVELOPE = 10,  // targets refused: outside the compiled-in box, tilt or height envelope
+  CODE_CAPPED = 11,  // targets accepted but moved back: a bigger step than the speed limit allows per frame
   CODE_BOOTED = 20,  // reason: power-up or reset
   CODE_ZEROED = 21,  // reason: ZERO received
   CODE_ENABLED = 22,  // reason: ENABLE 1
@@ -59,6 +64,7 @@ constexpr uint8_t FLAG_MOVING = 1u << 0;  // an axis has a non-zero speed
 constexpr uint8_t FLAG_AT_TARGET = 1u << 1;  // every axis is at its target
 constexpr uint8_t FLAG_PIXY_OK = 1u << 2;  // the last Pixy2 transaction succeeded
 constexpr uint8_t FLAG_CLAMPED = 1u << 3;  // the last targets were clamped
+constexpr uint8_t FLAG_REFUSED = 1u << 4;  // the last targets were refused (outside the envelope)
 
 // IDENTIFY (host -> firmware): ask for protocol version and table hash
 constexpr uint8_t MSG_IDENTIFY = 0x01;
@@ -96,15 +102,16 @@ inline bool decode(const uint8_t* in, uint8_t len, Ping& m) {
   return true;
 }
 
-// SET_LIMITS (host -> firmware): travel, speed and acceleration limits; checked against the firmware's hard caps
+// SET_LIMITS (host -> firmware): travel, speed and acceleration limits and the host's tilt limit (0.01 deg); checked against the firmware's hard caps and its compiled-in envelope
 constexpr uint8_t MSG_SET_LIMITS = 0x03;
-constexpr uint8_t SET_LIMITS_FIXED_SIZE = 32;
+constexpr uint8_t SET_LIMITS_FIXED_SIZE = 34;
 struct SetLimits {
   int32_t min_steps[3];
   int32_t max_steps[3];
   uint16_t max_speed_steps_s;
   uint32_t max_accel_steps_s2;
   uint16_t safe_speed_steps_s;
+  uint16_t max_tilt_cdeg;
 };
 inline uint8_t encode(const SetLimits& m, uint8_t* out) {
   uint8_t* p = out;
@@ -113,20 +120,22 @@ inline uint8_t encode(const SetLimits& m, uint8_t* out) {
   p = put_u16(p, m.max_speed_steps_s);
   p = put_u32(p, m.max_accel_steps_s2);
   p = put_u16(p, m.safe_speed_steps_s);
+  p = put_u16(p, m.max_tilt_cdeg);
   return static_cast<uint8_t>(p - out);
 }
 inline bool decode(const uint8_t* in, uint8_t len, SetLimits& m) {
-  if (len != 32) return false;
+  if (len != 34) return false;
   const uint8_t* p = in;
   for (uint8_t i = 0; i < 3; ++i) p = get_i32(p, m.min_steps[i]);
   for (uint8_t i = 0; i < 3; ++i) p = get_i32(p, m.max_steps[i]);
   p = get_u16(p, m.max_speed_steps_s);
   p = get_u32(p, m.max_accel_steps_s2);
   p = get_u16(p, m.safe_speed_steps_s);
+  p = get_u16(p, m.max_tilt_cdeg);
   return true;
 }
 
-// SET_HOME (host -> firmware): the level-plate step targets the watchdog and HOME drive to
+// SET_HOME (host -> firmware): the level-plate step targets the watchdog and HOME drive to; must lie within the travel and near the compiled-in level pose
 constexpr uint8_t MSG_SET_HOME = 0x04;
 constexpr uint8_t SET_HOME_FIXED_SIZE = 12;
 struct SetHome {
@@ -144,7 +153,7 @@ inline bool decode(const uint8_t* in, uint8_t len, SetHome& m) {
   return true;
 }
 
-// ZERO (host -> firmware): declare the current position (the plate is at the pose these steps mean)
+// ZERO (host -> firmware): declare the current position (the plate is at the pose these steps mean); inside the compiled-in box
 constexpr uint8_t MSG_ZERO = 0x05;
 constexpr uint8_t ZERO_FIXED_SIZE = 12;
 struct Zero {
@@ -198,7 +207,7 @@ inline bool decode(const uint8_t* in, uint8_t len, Resume& m) {
   return true;
 }
 
-// SET_TARGETS (host -> firmware): latest step targets; clamped to the travel limits by the firmware
+// SET_TARGETS (host -> firmware): latest step targets: refused outside the envelope, clamped to the travel, the step from the previous targets capped
 constexpr uint8_t MSG_SET_TARGETS = 0x08;
 constexpr uint8_t SET_TARGETS_FIXED_SIZE = 12;
 struct SetTargets {
@@ -293,7 +302,7 @@ inline bool decode(const uint8_t* in, uint8_t len, Home& m) {
 
 // IDENTIFY_REPLY (fw -> host): answer to IDENTIFY
 constexpr uint8_t MSG_IDENTIFY_REPLY = 0x81;
-constexpr uint8_t IDENTIFY_REPLY_FIXED_SIZE = 21;
+constexpr uint8_t IDENTIFY_REPLY_FIXED_SIZE = 27;
 struct IdentifyReply {
   uint8_t req_seq;
   uint16_t protocol_version;
@@ -304,6 +313,8 @@ struct IdentifyReply {
   uint32_t hard_max_accel_steps_s2;
   uint8_t board;
   uint8_t state;
+  uint32_t envelope_hash;
+  uint16_t hard_max_tilt_cdeg;
 };
 inline uint8_t encode(const IdentifyReply& m, uint8_t* out) {
   uint8_t* p = out;
@@ -316,10 +327,12 @@ inline uint8_t encode(const IdentifyReply& m, uint8_t* out) {
   p = put_u32(p, m.hard_max_accel_steps_s2);
   p = put_u8(p, m.board);
   p = put_u8(p, m.state);
+  p = put_u32(p, m.envelope_hash);
+  p = put_u16(p, m.hard_max_tilt_cdeg);
   return static_cast<uint8_t>(p - out);
 }
 inline bool decode(const uint8_t* in, uint8_t len, IdentifyReply& m) {
-  if (len != 21) return false;
+  if (len != 27) return false;
   const uint8_t* p = in;
   p = get_u8(p, m.req_seq);
   p = get_u16(p, m.protocol_version);
@@ -330,6 +343,8 @@ inline bool decode(const uint8_t* in, uint8_t len, IdentifyReply& m) {
   p = get_u32(p, m.hard_max_accel_steps_s2);
   p = get_u8(p, m.board);
   p = get_u8(p, m.state);
+  p = get_u32(p, m.envelope_hash);
+  p = get_u16(p, m.hard_max_tilt_cdeg);
   return true;
 }
 
@@ -383,7 +398,7 @@ inline bool decode(const uint8_t* in, uint8_t len, Ack& m) {
 
 // STATUS (fw -> host): periodic telemetry (SET_TELEMETRY period)
 constexpr uint8_t MSG_STATUS = 0x84;
-constexpr uint8_t STATUS_FIXED_SIZE = 43;
+constexpr uint8_t STATUS_FIXED_SIZE = 47;
 struct Status {
   uint32_t t_us;
   int32_t position[3];
@@ -397,6 +412,8 @@ struct Status {
   uint16_t loop_us_max;
   uint16_t isr_cycles_max;
   uint16_t clamps;
+  uint16_t refused;
+  uint16_t capped;
 };
 inline uint8_t encode(const Status& m, uint8_t* out) {
   uint8_t* p = out;
@@ -412,10 +429,12 @@ inline uint8_t encode(const Status& m, uint8_t* out) {
   p = put_u16(p, m.loop_us_max);
   p = put_u16(p, m.isr_cycles_max);
   p = put_u16(p, m.clamps);
+  p = put_u16(p, m.refused);
+  p = put_u16(p, m.capped);
   return static_cast<uint8_t>(p - out);
 }
 inline bool decode(const uint8_t* in, uint8_t len, Status& m) {
-  if (len != 43) return false;
+  if (len != 47) return false;
   const uint8_t* p = in;
   p = get_u32(p, m.t_us);
   for (uint8_t i = 0; i < 3; ++i) p = get_i32(p, m.position[i]);
@@ -429,6 +448,8 @@ inline bool decode(const uint8_t* in, uint8_t len, Status& m) {
   p = get_u16(p, m.loop_us_max);
   p = get_u16(p, m.isr_cycles_max);
   p = get_u16(p, m.clamps);
+  p = get_u16(p, m.refused);
+  p = get_u16(p, m.capped);
   return true;
 }
 
@@ -521,7 +542,7 @@ inline int16_t host_payload_size(uint8_t msg) {
   switch (msg) {
     case MSG_IDENTIFY: return 0;
     case MSG_PING: return 4;
-    case MSG_SET_LIMITS: return 32;
+    case MSG_SET_LIMITS: return 34;
     case MSG_SET_HOME: return 12;
     case MSG_ZERO: return 12;
     case MSG_ENABLE: return 1;

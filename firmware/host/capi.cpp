@@ -18,6 +18,14 @@ uint8_t bp_rig_state(HostRig* r) { return r->fw.state(); }
 uint8_t bp_rig_reason(HostRig* r) { return r->fw.reason(); }
 uint8_t bp_rig_drivers(HostRig* r) { return r->drivers ? 1 : 0; }
 uint32_t bp_rig_tx_drops(HostRig* r) { return r->fw.tx.drops; }
+uint32_t bp_rig_refused(HostRig* r) { return r->fw.refused(); }
+uint32_t bp_rig_capped(HostRig* r) { return r->fw.capped(); }
+uint32_t bp_envelope_hash() { return bp::envelope::HASH; }
+// The firmware's own envelope test, for checking the host's mirror of it.
+int bp_envelope_accepts(const int32_t* home, const int32_t* steps, uint16_t max_tilt_cdeg) {
+  return bp::Firmware::envelope_accepts(home, steps, max_tilt_cdeg) ? 1 : 0;
+}
+int bp_envelope_home_ok(const int32_t* home) { return bp::Firmware::home_acceptable(home) ? 1 : 0; }
 uint32_t bp_rig_table_hash() { return bp::proto::TABLE_HASH; }
 uint32_t bp_rig_protocol_version() { return bp::proto::PROTOCOL_VERSION; }
 

@@ -76,20 +76,40 @@ struct Session {
     for (auto& r : replies) n += r.msg == msg;
     return n;
   }
-  // The standard bring-up: limits, home, zero, enable.
-  void bring_up(int32_t home = 0, uint16_t vmax = 6000, uint32_t amax = 30000, uint16_t safe = 1000) {
-    bp::proto::SetLimits l{{-5000, -5000, -5000}, {5000, 5000, 5000}, vmax, amax, safe};
+  // The standard bring-up of the compiled-in rig: its motor travel as limits, the nominal
+  // level pose as home and zero, the given tilt limit; then enable.
+  void bring_up(uint16_t vmax = 6000, uint32_t amax = 30000, uint16_t safe = 1000,
+                uint16_t max_tilt_cdeg = 1000) {
+    namespace env = bp::envelope;
+    bp::proto::SetLimits l{{env::LOW[0], env::LOW[1], env::LOW[2]},
+                           {env::HIGH[0], env::HIGH[1], env::HIGH[2]}, vmax, amax, safe, max_tilt_cdeg};
     cmd(bp::proto::MSG_SET_LIMITS, l);
-    bp::proto::SetHome h{{home, home, home}};
+    bp::proto::SetHome h{{env::NOMINAL_HOME[0], env::NOMINAL_HOME[1], env::NOMINAL_HOME[2]}};
     cmd(bp::proto::MSG_SET_HOME, h);
-    bp::proto::Zero z{{0, 0, 0}};
+    bp::proto::Zero z{{env::NOMINAL_HOME[0], env::NOMINAL_HOME[1], env::NOMINAL_HOME[2]}};
     cmd(bp::proto::MSG_ZERO, z);
     bp::proto::Enable e{1};
     cmd(bp::proto::MSG_ENABLE, e);
   }
-  void targets(int32_t a, int32_t b, int32_t c) {
+  // The targets of a pose near home by the compiled-in (linear) map: height change (mm),
+  // roll and pitch (deg), rounded to whole steps.
+  static void pose(float dh_mm, float roll_deg, float pitch_deg, int32_t out[3],
+                   const int32_t* home = bp::envelope::NOMINAL_HOME) {
+    const float q[3] = {dh_mm, roll_deg, pitch_deg};
+    for (int i = 0; i < 3; ++i) {
+      float s = 0;
+      for (int j = 0; j < 3; ++j) s += bp::envelope::FORWARD[i][j] * q[j];
+      out[i] = home[i] + static_cast<int32_t>(s < 0 ? s - 0.5f : s + 0.5f);
+    }
+  }
+  uint8_t targets(int32_t a, int32_t b, int32_t c) {
     bp::proto::SetTargets t{{a, b, c}};
-    cmd(bp::proto::MSG_SET_TARGETS, t);
+    return cmd(bp::proto::MSG_SET_TARGETS, t);
+  }
+  uint8_t tilt(float roll_deg, float pitch_deg) {
+    int32_t t[3];
+    pose(0, roll_deg, pitch_deg, t);
+    return targets(t[0], t[1], t[2]);
   }
   // Advance in 1 ms steps, re-sending nothing (the host is silent).
   void run_ms(uint32_t ms) {

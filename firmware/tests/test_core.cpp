@@ -1,19 +1,25 @@
-// Host unit tests of the firmware core: codec, framing, motion, limits, state machine,
-// watchdog, duplicates, Pixy2 forwarding.
+// Host unit tests of the firmware core: codec, framing, motion, limits, the envelope,
+// state machine, watchdog, duplicates, Pixy2 forwarding.
+#include <limits.h>
 #include <math.h>
 #include <stdlib.h>
 
 #include "check.h"
 #include "cobs.h"
-#include "crc16.h"
+#include "crc32.h"
 #include "session.h"
 
 using namespace bp;
 using namespace bp::proto;
+namespace env = bp::envelope;
 
-TEST(crc16_is_ccitt_false) {
+TEST(crc32_is_zlibs) {
   const uint8_t s[] = {'1', '2', '3', '4', '5', '6', '7', '8', '9'};
-  CHECK_EQ(crc16(s, 9), 0x29B1);
+  CHECK_EQ(crc32(s, 9), 0xCBF43926UL);
+  CHECK_EQ(crc32(s, 0), 0);
+  uint8_t big[256];
+  for (int i = 0; i < 256; ++i) big[i] = static_cast<uint8_t>(i);
+  CHECK_EQ(crc32(big, 256), 0x29058C73UL);  // zlib.crc32(bytes(range(256)))
 }
 
 TEST(cobs_round_trips_random_data) {
@@ -39,6 +45,8 @@ TEST(identify_reports_version_and_table_hash) {
   CHECK_EQ(r.table_hash, TABLE_HASH);
   CHECK_EQ(r.watchdog_ms, 250);
   CHECK_EQ(r.state, STATE_BOOT);
+  CHECK_EQ(r.envelope_hash, env::HASH);
+  CHECK_EQ(r.hard_max_tilt_cdeg, HARD_MAX_TILT_CDEG);
 }
 
 TEST(ping_answers_with_token) {
@@ -52,21 +60,22 @@ TEST(ping_answers_with_token) {
 
 TEST(state_machine_refuses_out_of_order_commands) {
   Session s;
+  const int32_t* h = env::NOMINAL_HOME;
   Enable on{1};
   CHECK_EQ(s.cmd(MSG_ENABLE, on), CODE_NOT_ZEROED);
-  SetTargets t{{10, 10, 10}};
+  SetTargets t{{h[0] + 10, h[1] + 10, h[2] + 10}};
   CHECK_EQ(s.cmd(MSG_SET_TARGETS, t), CODE_NOT_ZEROED);
-  Zero z{{0, 0, 0}};
+  Zero z{{h[0], h[1], h[2]}};
   CHECK_EQ(s.cmd(MSG_ZERO, z), CODE_OK);
   CHECK_EQ(s.rig.fw.state(), STATE_IDLE);
   CHECK_EQ(s.cmd(MSG_ENABLE, on), CODE_LIMITS_INVALID);  // no limits yet
-  SetLimits l{{-100, -100, -100}, {100, 100, 100}, 6000, 30000, 1000};
+  SetLimits l{{h[0] - 800, h[1] - 800, h[2] - 800}, {h[0] + 800, h[1] + 800, h[2] + 800}, 6000, 30000, 1000, 1000};
   CHECK_EQ(s.cmd(MSG_SET_LIMITS, l), CODE_OK);
   CHECK_EQ(s.cmd(MSG_ENABLE, on), CODE_HOME_OUTSIDE);  // no home yet
-  SetHome far{{500, 0, 0}};
+  SetHome far{{h[0] + 500, h[1], h[2]}};
   CHECK_EQ(s.cmd(MSG_SET_HOME, far), CODE_HOME_OUTSIDE);
-  SetHome h{{0, 0, 0}};
-  CHECK_EQ(s.cmd(MSG_SET_HOME, h), CODE_OK);
+  SetHome hm{{h[0], h[1], h[2]}};
+  CHECK_EQ(s.cmd(MSG_SET_HOME, hm), CODE_OK);
   CHECK_EQ(s.cmd(MSG_SET_TARGETS, t), CODE_BAD_STATE);  // IDLE
   CHECK_EQ(s.cmd(MSG_ENABLE, on), CODE_OK);
   CHECK_EQ(s.rig.fw.state(), STATE_RUNNING);
@@ -81,31 +90,76 @@ TEST(state_machine_refuses_out_of_order_commands) {
 
 TEST(limits_are_checked_against_hard_caps) {
   Session s;
-  SetLimits l{{0, 0, 0}, {10, 10, 10}, 9000, 30000, 1000};
+  const int32_t* h = env::NOMINAL_HOME;
+  SetLimits l{{h[0] - 10, h[1] - 10, h[2] - 10}, {h[0] + 10, h[1] + 10, h[2] + 10}, 9000, 30000, 1000, 1000};
   CHECK_EQ(s.cmd(MSG_SET_LIMITS, l), CODE_LIMITS_INVALID);
   l.max_speed_steps_s = 6000;
   l.max_accel_steps_s2 = 300000;
   CHECK_EQ(s.cmd(MSG_SET_LIMITS, l), CODE_LIMITS_INVALID);
   l.max_accel_steps_s2 = 30000;
-  l.min_steps[1] = 20;
+  l.min_steps[1] = h[1] + 20;
   CHECK_EQ(s.cmd(MSG_SET_LIMITS, l), CODE_LIMITS_INVALID);
-  l.min_steps[1] = 0;
+  l.min_steps[1] = h[1] - 10;
   l.safe_speed_steps_s = 7000;
   CHECK_EQ(s.cmd(MSG_SET_LIMITS, l), CODE_LIMITS_INVALID);
   l.safe_speed_steps_s = 0;
   CHECK_EQ(s.cmd(MSG_SET_LIMITS, l), CODE_LIMITS_INVALID);
+  l.safe_speed_steps_s = 1000;
+  l.max_tilt_cdeg = 0;
+  CHECK_EQ(s.cmd(MSG_SET_LIMITS, l), CODE_LIMITS_INVALID);
+  l.max_tilt_cdeg = HARD_MAX_TILT_CDEG + 1;
+  CHECK_EQ(s.cmd(MSG_SET_LIMITS, l), CODE_LIMITS_INVALID);
   CHECK(!s.rig.fw.limits().valid);
+  l.max_tilt_cdeg = HARD_MAX_TILT_CDEG;
+  CHECK_EQ(s.cmd(MSG_SET_LIMITS, l), CODE_OK);
+}
+
+// Travel outside the compiled-in box (the motors' real travel) is refused, so nothing derived
+// from it can overflow: limits at the int32 extremes used to overflow `min - margin` (UBSan).
+TEST(travel_limits_outside_the_box_and_int32_extremes_are_refused) {
+  Session s;
+  SetLimits wide{{INT32_MIN, INT32_MIN, INT32_MIN}, {INT32_MAX, INT32_MAX, INT32_MAX}, 6000, 30000, 1000, 1000};
+  CHECK_EQ(s.cmd(MSG_SET_LIMITS, wide), CODE_LIMITS_INVALID);
+  SetLimits edge{{INT32_MIN + 8, env::LOW[1], env::LOW[2]}, {env::HIGH[0], env::HIGH[1], INT32_MAX - 8}, 6000, 30000,
+                 1000, 1000};
+  CHECK_EQ(s.cmd(MSG_SET_LIMITS, edge), CODE_LIMITS_INVALID);
+  SetLimits one_over{{env::LOW[0] - 1, env::LOW[1], env::LOW[2]}, {env::HIGH[0], env::HIGH[1], env::HIGH[2]},
+                     6000, 30000, 1000, 1000};
+  CHECK_EQ(s.cmd(MSG_SET_LIMITS, one_over), CODE_LIMITS_INVALID);
+  CHECK(!s.rig.fw.limits().valid);
+  // a home or a zero of 1e9 is refused too
+  SetHome far{{1000000000, 1000000000, 1000000000}};
+  CHECK_EQ(s.cmd(MSG_SET_HOME, far), CODE_HOME_OUTSIDE);
+  Zero zfar{{1000000000, 0, 0}};
+  CHECK_EQ(s.cmd(MSG_ZERO, zfar), CODE_OUTSIDE_ENVELOPE);
+  CHECK_EQ(s.rig.fw.state(), STATE_BOOT);
+  s.bring_up();
+  CHECK_EQ(s.rig.fw.state(), STATE_RUNNING);
+  s.run_ms(100);  // the FAULT_POSITION check runs with the limits at the box's edge
+  CHECK_EQ(s.rig.fw.state(), STATE_RUNNING);
 }
 
 TEST(limits_that_exclude_the_position_are_refused_while_running) {
   Session s;
   s.bring_up();
-  s.targets(1000, 1000, 1000);
-  s.run_ms(200);
-  SetLimits l{{-100, -100, -100}, {100, 100, 100}, 6000, 30000, 1000};
+  CHECK_EQ(s.tilt(0, 8), CODE_OK);
+  for (int i = 0; i < 10; ++i) {
+    s.run_ms(50);
+    s.tilt(0, 8);
+  }
+  const int32_t* h = env::NOMINAL_HOME;
+  const int32_t a = s.rig.fw.motion.gen.position(0);
+  CHECK(a > h[0] + 500);
+  SetLimits l{{h[0] - 100, h[1] - 100, h[2] - 100}, {h[0] + 100, h[1] + 100, h[2] + 100}, 6000, 30000, 1000, 1000};
   CHECK_EQ(s.cmd(MSG_SET_LIMITS, l), CODE_LIMITS_INVALID);
   CHECK_EQ(s.rig.fw.state(), STATE_RUNNING);
-  SetLimits wide{{-4000, -4000, -4000}, {4000, 4000, 4000}, 3000, 30000, 1000};
+  SetLimits wide{{env::LOW[0], env::LOW[1], env::LOW[2]}, {env::HIGH[0], env::HIGH[1], env::HIGH[2]}, 3000, 30000,
+                 1000, 1000};
+  CHECK_EQ(s.cmd(MSG_SET_LIMITS, wide), CODE_OK);
+  // once running, the tilt limit can be narrowed but never widened
+  wide.max_tilt_cdeg = 1100;
+  CHECK_EQ(s.cmd(MSG_SET_LIMITS, wide), CODE_LIMITS_INVALID);
+  wide.max_tilt_cdeg = 900;
   CHECK_EQ(s.cmd(MSG_SET_LIMITS, wide), CODE_OK);
 }
 
@@ -116,16 +170,35 @@ TEST(unknown_and_short_messages_are_refused) {
   CHECK_EQ(s.cmd_raw(MSG_SET_TARGETS, two, 2), CODE_BAD_LENGTH);
 }
 
+// The motion planner and step generator on their own, as the firmware runs them: the step
+// "interrupt" every 50 us, the planner every 1 ms (the envelope limits what a host may ask
+// of the rig; the profiles are tested here over long moves).
+struct MotionRig {
+  Motion m;
+  Limits lim{{-100000, -100000, -100000}, {100000, 100000, 100000}, 6000, 30000, 1000, true};
+  void ms(uint32_t n = 1) {
+    for (uint32_t k = 0; k < n; ++k) {
+      for (uint32_t i = 0; i < 1000 / HostRig::kTickUs; ++i) m.gen.tick();
+      m.plan(0.001f, lim, lim.max_speed);
+    }
+  }
+  void target(int32_t a, int32_t b, int32_t c) {
+    m.set_target(0, a);
+    m.set_target(1, b);
+    m.set_target(2, c);
+  }
+};
+
 // Run to the target, recording per-ms speed and acceleration.
-static void run_profile(Session& s, int32_t target, uint32_t ms, double& vmax_seen,
-                        double& amax_seen, int32_t& overshoot) {
+static void run_profile(MotionRig& r, int32_t target, uint32_t ms, double& vmax_seen, double& amax_seen,
+                        int32_t& overshoot) {
   double prev_v = 0;
-  int32_t prev = s.rig.fw.motion.gen.position(0);
+  int32_t prev = r.m.gen.position(0);
   vmax_seen = amax_seen = 0;
   overshoot = 0;
   for (uint32_t i = 0; i < ms; ++i) {
-    s.run_ms(1);
-    const int32_t p = s.rig.fw.motion.gen.position(0);
+    r.ms();
+    const int32_t p = r.m.gen.position(0);
     const double v = (p - prev) * 1000.0;
     if (i > 0 && fabs(v - prev_v) > amax_seen) amax_seen = fabs(v - prev_v);
     if (fabs(v) > vmax_seen) vmax_seen = fabs(v);
@@ -133,41 +206,33 @@ static void run_profile(Session& s, int32_t target, uint32_t ms, double& vmax_se
     if (past > overshoot) overshoot = past;
     prev_v = v;
     prev = p;
-    if (i % 100 == 0) {
-      s.targets(target, target, target);  // keep the watchdog fed
-    }
   }
 }
 
 TEST(trapezoid_reaches_target_within_speed_and_accel) {
-  Session s;
-  s.bring_up();
-  s.targets(4000, 4000, 4000);
+  MotionRig r;
+  r.target(4000, 4000, 4000);
   double vmax, dvmax;
   int32_t over;
-  run_profile(s, 4000, 1500, vmax, dvmax, over);
-  for (uint8_t i = 0; i < 3; ++i) CHECK_EQ(s.rig.fw.motion.gen.position(i), 4000);
-  CHECK(!s.rig.fw.motion.moving());
+  run_profile(r, 4000, 1500, vmax, dvmax, over);
+  for (uint8_t i = 0; i < 3; ++i) CHECK_EQ(r.m.gen.position(i), 4000);
+  CHECK(!r.m.moving());
+  CHECK(r.m.at_target());
   // per-ms step counts quantise speed to 1000 steps/s; the profile itself never exceeds it
   CHECK(vmax <= 6000 + 1000);
   CHECK(vmax >= 5000);
   CHECK(dvmax <= 30.0 * 1 + 2000);  // a(30 steps/s per ms) + one-step quantisation of two samples
   CHECK(over <= 1);
-  // 4000 steps at 6000 steps/s, 30000 steps/s^2: 0.2 s ramps + 0.467 s cruise = 0.867 s
-  Status st;
-  CHECK(s.last(MSG_STATUS, st));
-  CHECK(st.flags & FLAG_AT_TARGET);
 }
 
 TEST(time_to_target_matches_the_trapezoid) {
-  Session s;
-  s.bring_up();
-  s.targets(4000, 4000, 4000);
+  // 4000 steps at 6000 steps/s, 30000 steps/s^2: 0.2 s ramps + 0.467 s cruise = 0.867 s
+  MotionRig r;
+  r.target(4000, 4000, 4000);
   uint32_t t_reach = 0;
   for (uint32_t ms = 1; ms < 2000 && !t_reach; ++ms) {
-    s.rig.advance(1000);
-    if (ms % 100 == 0) s.targets(4000, 4000, 4000);
-    if (s.rig.fw.motion.gen.position(0) == 4000) t_reach = ms;
+    r.ms();
+    if (r.m.gen.position(0) == 4000) t_reach = ms;
   }
   CHECK(t_reach >= 860 && t_reach <= 900);
 }
@@ -175,17 +240,15 @@ TEST(time_to_target_matches_the_trapezoid) {
 // The planner's own speeds: never above the limit, changing by at most a*dt per update
 // (the final stop at the target from below sqrt(2a) excepted).
 TEST(planner_speed_and_accel_bounds_are_exact) {
-  Session s;
-  s.bring_up();
-  s.targets(3000, -1500, 200);
+  MotionRig r;
+  r.target(3000, -1500, 200);
   float prev[3] = {0, 0, 0};
   float vmax = 0, dvmax = 0;
   for (int ms = 0; ms < 1500; ++ms) {
-    if (ms == 300) s.targets(-3000, 2500, -200);  // retarget mid-move
-    if (ms % 100 == 0 && ms != 300) s.targets(ms < 300 ? 3000 : -3000, ms < 300 ? -1500 : 2500, ms < 300 ? 200 : -200);
-    s.run_ms(1);
+    if (ms == 300) r.target(-3000, 2500, -200);  // retarget mid-move
+    r.ms();
     for (uint8_t i = 0; i < 3; ++i) {
-      const float v = s.rig.fw.motion.speed(i);
+      const float v = r.m.speed(i);
       if (fabsf(v) > vmax) vmax = fabsf(v);
       const bool final_stop = v == 0.0f && fabsf(prev[i]) <= sqrtf(2.0f * 30000.0f);
       if (!final_stop && fabsf(v - prev[i]) > dvmax) dvmax = fabsf(v - prev[i]);
@@ -195,40 +258,150 @@ TEST(planner_speed_and_accel_bounds_are_exact) {
   printf("  planner: max speed %.1f steps/s, max dv per update %.2f steps/s\n", vmax, dvmax);
   CHECK(vmax <= 6000.0f);
   CHECK(vmax >= 5999.0f);
-  CHECK(dvmax <= 30.0f * 1.1f + 0.01f);  // a*dt, dt = 1.0..1.1 ms (the loop runs every 100 us)
+  CHECK(dvmax <= 30.0f + 0.01f);  // a*dt, dt = 1 ms
 }
 
 TEST(retarget_mid_move_reverses_smoothly) {
-  Session s;
-  s.bring_up();
-  s.targets(4000, 4000, 4000);
-  s.run_ms(200);
-  const int32_t mid = s.rig.fw.motion.gen.position(0);
+  MotionRig r;
+  r.target(4000, 4000, 4000);
+  r.ms(200);
+  const int32_t mid = r.m.gen.position(0);
   CHECK(mid > 500);
-  s.targets(-2000, -2000, -2000);
+  r.target(-2000, -2000, -2000);
   double vmax, dvmax;
   int32_t over;
-  run_profile(s, -2000, 2500, vmax, dvmax, over);
-  CHECK_EQ(s.rig.fw.motion.gen.position(0), -2000);
+  run_profile(r, -2000, 2500, vmax, dvmax, over);
+  CHECK_EQ(r.m.gen.position(0), -2000);
   CHECK(dvmax <= 2030);
   CHECK(over <= 1);
 }
 
-TEST(targets_are_clamped_to_travel) {
+// The firmware's own planner cadence (main loop every 100 us, planner when 1 ms has passed)
+// keeps the same bounds through the command path, on a move the envelope allows.
+TEST(firmware_planner_respects_speed_and_accel_through_commands) {
   Session s;
   s.bring_up();
-  SetTargets t{{9000, -9000, 100}};
-  CHECK_EQ(s.cmd(MSG_SET_TARGETS, t), CODE_CLAMPED);
-  CHECK_EQ(s.rig.fw.motion.target(0), 5000);
-  CHECK_EQ(s.rig.fw.motion.target(1), -5000);
-  CHECK_EQ(s.rig.fw.motion.target(2), 100);
+  float prev[3] = {0, 0, 0};
+  float vmax = 0, dvmax = 0;
+  for (int ms = 0; ms < 1200; ++ms) {
+    if (ms % 16 == 0) s.tilt(ms < 600 ? 10.0f : -10.0f, ms < 600 ? 3.0f : -3.0f);
+    s.run_ms(1);
+    for (uint8_t i = 0; i < 3; ++i) {
+      const float v = s.rig.fw.motion.speed(i);
+      if (fabsf(v) > vmax) vmax = fabsf(v);
+      const bool final_stop = v == 0.0f && fabsf(prev[i]) <= sqrtf(2.0f * 30000.0f);
+      if (!final_stop && fabsf(v - prev[i]) > dvmax) dvmax = fabsf(v - prev[i]);
+      prev[i] = v;
+    }
+  }
+  CHECK(vmax <= 6000.0f);
+  CHECK(vmax > 3000.0f);
+  CHECK(dvmax <= 30.0f * 1.1f + 0.01f);  // a*dt, dt = 1.0..1.1 ms (the loop runs every 100 us)
+}
+
+TEST(targets_are_clamped_to_travel) {
+  Session s;
+  const int32_t* h = env::NOMINAL_HOME;
+  SetLimits l{{h[0] - 300, h[1] - 300, h[2] - 300}, {h[0] + 300, h[1] + 300, h[2] + 300}, 6000, 30000, 1000, 1000};
+  CHECK_EQ(s.cmd(MSG_SET_LIMITS, l), CODE_OK);
+  SetHome hm{{h[0], h[1], h[2]}};
+  CHECK_EQ(s.cmd(MSG_SET_HOME, hm), CODE_OK);
+  Zero z{{h[0], h[1], h[2]}};
+  s.cmd(MSG_ZERO, z);
+  Enable on{1};
+  s.cmd(MSG_ENABLE, on);
+  int32_t t[3];
+  Session::pose(0, 0, 5.0f, t);  // A +410, B and C -205: A beyond its travel
+  CHECK_EQ(s.targets(t[0], t[1], t[2]), CODE_CLAMPED);
+  CHECK_EQ(s.rig.fw.motion.target(0), h[0] + 300);
+  CHECK_EQ(s.rig.fw.motion.target(1), t[1]);
+  CHECK_EQ(s.rig.fw.motion.target(2), t[2]);
   CHECK_EQ(s.rig.fw.clamps(), 1);
+}
+
+// What the issue found: targets of +-1e9 were clamped to the travel and executed, and one
+// axis at a travel end tilted the plate 13-21 deg. Now anything outside the box, or whose
+// tilt or height leaves the envelope around home, is refused and the old targets kept.
+TEST(envelope_refuses_the_impossible) {
+  Session s;
+  s.bring_up();  // tilt limit 10 deg: the envelope is 13 deg
+  const int32_t* h = env::NOMINAL_HOME;
+  CHECK_EQ(s.tilt(4.0f, 0.0f), CODE_OK);
+  int32_t kept[3];
+  for (int i = 0; i < 3; ++i) kept[i] = s.rig.fw.motion.target(i);
+  CHECK_EQ(s.targets(1000000000, -1000000000, h[2]), CODE_OUTSIDE_ENVELOPE);
+  CHECK_EQ(s.targets(INT32_MAX, INT32_MIN, INT32_MAX), CODE_OUTSIDE_ENVELOPE);
+  for (int axis = 0; axis < 3; ++axis) {  // one axis at either travel end, the others at home
+    for (int end = 0; end < 2; ++end) {
+      int32_t t[3] = {h[0], h[1], h[2]};
+      t[axis] = end ? env::HIGH[axis] : env::LOW[axis];
+      CHECK_EQ(s.targets(t[0], t[1], t[2]), CODE_OUTSIDE_ENVELOPE);
+    }
+  }
+  CHECK_EQ(s.tilt(14.0f, 0.0f), CODE_OUTSIDE_ENVELOPE);  // beyond 10 + 3 deg
+  CHECK_EQ(s.tilt(0.0f, -14.0f), CODE_OUTSIDE_ENVELOPE);
+  int32_t up[3];
+  Session::pose(6.0f, 0, 0, up);  // the plate raised 6 mm: outside the 5 mm band
+  CHECK_EQ(s.targets(up[0], up[1], up[2]), CODE_OUTSIDE_ENVELOPE);
+  for (int i = 0; i < 3; ++i) CHECK_EQ(s.rig.fw.motion.target(i), kept[i]);
+  CHECK_EQ(s.rig.fw.refused(), 11);
+  Status st;
+  s.run_ms(20);
+  CHECK(s.last(MSG_STATUS, st));
+  CHECK(st.flags & FLAG_REFUSED);
+  CHECK_EQ(st.refused, 11);
+  // every tilt up to the limit, in every direction, is accepted (steps through the cap)
+  for (int k = 0; k < 36; ++k) {
+    const float a = static_cast<float>(k) * 3.14159265f / 18.0f;
+    for (int rep = 0; rep < 3; ++rep) s.tilt(10.0f * cosf(a), 10.0f * sinf(a));
+    CHECK_EQ(s.tilt(10.0f * cosf(a), 10.0f * sinf(a)), CODE_OK);
+  }
+  CHECK_EQ(s.rig.fw.refused(), 11);
+}
+
+TEST(envelope_follows_the_home_it_was_given) {
+  Session s;
+  s.bring_up();
+  // a plate 5 deg off level: its home is the level pose, and the envelope is around it
+  int32_t home5[3];
+  Session::pose(0, 3.0f, 4.0f, home5);
+  SetHome hm{{home5[0], home5[1], home5[2]}};
+  CHECK_EQ(s.cmd(MSG_SET_HOME, hm), CODE_OK);
+  int32_t t[3];
+  Session::pose(0, 3.0f + 9.0f, 4.0f, t, env::NOMINAL_HOME);
+  CHECK(Firmware::envelope_accepts(home5, t, 1000));
+  Session::pose(0, 3.0f - 14.0f, 4.0f, t, env::NOMINAL_HOME);
+  CHECK(!Firmware::envelope_accepts(home5, t, 1000));
+  // a home far from the compiled-in level pose is refused
+  int32_t home8[3];
+  Session::pose(0, 8.0f, 0, home8);
+  SetHome bad{{home8[0], home8[1], home8[2]}};
+  CHECK_EQ(s.cmd(MSG_SET_HOME, bad), CODE_HOME_OUTSIDE);
+}
+
+TEST(a_big_step_is_capped_by_the_speed_limit) {
+  Session s;
+  s.bring_up();  // 6000 steps/s: at most 6000 x 150 ms = 900 steps per SET_TARGETS
+  const int32_t* h = env::NOMINAL_HOME;
+  CHECK_EQ(s.tilt(0, 12.0f), CODE_CAPPED);  // A would move +984 from home
+  int32_t want[3];
+  Session::pose(0, 0, 12.0f, want);
+  int32_t biggest = 0, d[3];
+  for (int i = 0; i < 3; ++i) {
+    d[i] = want[i] - h[i];
+    if (abs(d[i]) > biggest) biggest = abs(d[i]);
+  }
+  CHECK(biggest > 900);
+  for (int i = 0; i < 3; ++i) CHECK_EQ(s.rig.fw.motion.target(i), h[i] + d[i] * 900 / biggest);
+  CHECK_EQ(s.rig.fw.capped(), 1);
+  CHECK_EQ(s.tilt(0, 12.0f), CODE_OK);  // the rest on the next frame
+  for (int i = 0; i < 3; ++i) CHECK_EQ(s.rig.fw.motion.target(i), want[i]);
 }
 
 TEST(watchdog_holds_after_250ms_and_levels_at_safe_speed) {
   Session s;
-  s.bring_up(100, 6000, 30000, 1000);
-  s.targets(3000, 3000, 3000);
+  s.bring_up(6000, 30000, 1000);
+  s.tilt(8.0f, 0);
   s.run_ms(249);
   CHECK_EQ(s.rig.fw.state(), STATE_RUNNING);
   s.run_ms(2);
@@ -249,9 +422,9 @@ TEST(watchdog_holds_after_250ms_and_levels_at_safe_speed) {
     prev = p;
   }
   CHECK(vmax <= 1000 + 1000);
-  for (uint8_t i = 0; i < 3; ++i) CHECK_EQ(s.rig.fw.motion.gen.position(i), 100);
+  for (uint8_t i = 0; i < 3; ++i) CHECK_EQ(s.rig.fw.motion.gen.position(i), env::NOMINAL_HOME[i]);
   CHECK_EQ(s.rig.fw.state(), STATE_HOLD);  // stays in HOLD, even with targets coming again
-  SetTargets t{{0, 0, 0}};
+  SetTargets t{{env::NOMINAL_HOME[0], env::NOMINAL_HOME[1], env::NOMINAL_HOME[2]}};
   CHECK_EQ(s.cmd(MSG_SET_TARGETS, t), CODE_IN_HOLD);
   Enable on{1};
   CHECK_EQ(s.cmd(MSG_ENABLE, on), CODE_IN_HOLD);
@@ -275,8 +448,9 @@ TEST(bad_frames_do_not_feed_the_watchdog) {
 TEST(estop_stops_at_once_and_latches) {
   Session s;
   s.bring_up();
-  s.targets(4000, 4000, 4000);
-  for (int i = 0; i < 200; ++i) s.rig.advance(1000);
+  s.tilt(0, 9.0f);
+  for (int i = 0; i < 100; ++i) s.rig.advance(1000);
+  CHECK(s.rig.fw.motion.moving());
   CHECK_EQ(s.cmd_empty(MSG_ESTOP), CODE_OK);
   const int32_t p = s.rig.fw.motion.gen.position(0);
   for (int i = 0; i < 100; ++i) s.rig.advance(1000);
@@ -291,16 +465,18 @@ TEST(estop_stops_at_once_and_latches) {
 TEST(retransmitted_command_is_answered_not_repeated) {
   Session s;
   s.bring_up();
-  s.targets(1000, 1000, 1000);
+  s.tilt(0, 5.0f);
   for (int i = 0; i < 100; ++i) s.rig.advance(1000);
   // HOME with seq 50, then the "same" frame again (the host lost the ACK)
   s.send_raw(50, MSG_HOME, nullptr, 0);
   CHECK_EQ(s.last_ack(50), CODE_OK);
-  s.targets(2000, 2000, 2000);  // a new command in between is a new seq
+  s.tilt(0, -5.0f);  // a new command in between is a new seq
+  const int32_t a = s.rig.fw.motion.target(0);
+  CHECK(a < env::NOMINAL_HOME[0] - 300);
   const size_t acks = s.count(MSG_ACK);
   s.send_raw(s.seq - 1, MSG_SET_TARGETS, nullptr, 0);  // duplicate seq+msg, even wrong length
   CHECK_EQ(s.count(MSG_ACK), acks + 1);
-  CHECK_EQ(s.rig.fw.motion.target(0), 2000);
+  CHECK_EQ(s.rig.fw.motion.target(0), a);
 }
 
 TEST(status_telemetry_at_the_requested_period) {
@@ -365,7 +541,7 @@ TEST(empty_frame_forwards_zero_blocks) {
 TEST(planner_overrun_is_a_fault) {
   Session s;
   s.bring_up();
-  s.targets(100, 100, 100);
+  s.tilt(1.0f, 0);
   // call poll directly with a 60 ms gap, as a stalled main loop would
   s.rig.fw.poll(s.rig.t_us + 60000);
   CHECK_EQ(s.rig.fw.state(), STATE_FAULT);

@@ -1,7 +1,8 @@
 // Fuzz of the firmware's decoder (built with AddressSanitizer and UBSan by `make test`):
 // a stream of valid, mutated and random frames. Every valid frame must come through,
 // nothing else may be accepted as a command, and the receiver resynchronises at the next
-// delimiter. A second pass feeds the same kind of stream into the whole firmware.
+// delimiter. A noisy line corrupts several bytes per frame and across frames (5 % of the
+// bytes); a last pass feeds junk into the whole firmware.
 #include <stdint.h>
 #include <string.h>
 
@@ -12,6 +13,7 @@
 #include "check.h"
 #include "framer.h"
 #include "host_rig.h"
+#include "noisy_line.h"
 
 using namespace bp;
 using namespace bp::proto;
@@ -118,6 +120,23 @@ TEST(fuzz_decoder_120k_frames) {
   CHECK(n_valid + n_mut + n_garbage >= 100000);
   CHECK_EQ(missed, 0);          // resynchronised: every valid frame after junk came through
   CHECK_EQ(false_accepts, 0);   // nothing corrupted accepted as a command
+}
+
+// 5 % of the bytes replaced, 0.5 % dropped, 0.5 % doubled: about two thirds of the frames
+// damaged, often several bytes and across delimiters. CRC-32 must let none of them through.
+// (benchmarks/bench_frame_check.py runs 100 M frames, and CRC-16 for comparison.)
+TEST(fuzz_noisy_line_several_bytes_across_frames) {
+  noisy::FirmwareDecoder dec;
+  const noisy::Result r = noisy::run(400000, 0.05, 0.005, 0.005, 99, noisy::firmware_build, dec, noisy::acceptable);
+  printf("  noisy line: %llu frames, %llu damaged, %llu delivered, %llu rejected after the CRC, "
+         "crc errors %u, frame errors %u, false accepts %llu\n",
+         static_cast<unsigned long long>(r.frames), static_cast<unsigned long long>(r.corrupted),
+         static_cast<unsigned long long>(r.delivered), static_cast<unsigned long long>(r.rejected),
+         dec.rx.crc_errors, dec.rx.frame_errors, static_cast<unsigned long long>(r.false_accepts));
+  CHECK(r.corrupted > r.frames / 2);
+  // an undamaged frame is lost only when the damage before it took its delimiter
+  CHECK(r.delivered >= (r.frames - r.corrupted) * 9 / 10);
+  CHECK_EQ(r.false_accepts, 0);
 }
 
 TEST(fuzz_whole_firmware_survives_junk) {
