@@ -77,6 +77,9 @@ class BalanceOptions:
         Rerun outputs.
     progress : bool
         A progress bar on stderr.
+    health : HealthLimits, optional
+        The loop's health limits (Python API only; default
+        :class:`ballplate.pipeline.health.HealthLimits`, documented in docs/firmware.md).
     """
 
     rig: RigConfig | str | None = None
@@ -102,6 +105,7 @@ class BalanceOptions:
     record: str | None = None
     rerun: RerunOptions = field(default_factory=RerunOptions)
     progress: bool = False
+    health: object | None = None
 
     def validate(self) -> RigConfig:
         """Check every setting against the mode and the rig; returns the rig. Raises BallplateError."""
@@ -198,7 +202,7 @@ def _run_simulated(rig: RigConfig, options: BalanceOptions) -> BalanceReport:
         result = run_sim(rig, name, options.params, duration=duration,
                          start_xy=(start[0] / 1000.0, start[1] / 1000.0), seed=seed, trajectory=trajectory,
                          pushes=options.pushes, mapping=mapping, sinks=sinks, progress=options.progress,
-                         randomize=options.randomize, camera=options.sim_camera or "pixy2")
+                         randomize=options.randomize, camera=options.sim_camera or "pixy2", keep_errors=True)
     finally:
         close_rerun(options.rerun, recording)
     lines = summary_lines(result, rig, name)

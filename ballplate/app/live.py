@@ -92,39 +92,72 @@ def _camera_source(link, options, use_fw_blocks: bool):
     return CameraSource(options.camera).open(), BallLocator(BallTracker(parse_signature(None)))
 
 
+def _calibration_meta(choice) -> dict | None:
+    """The calibration in force, for the dataset's meta.json: its file and its content."""
+    if choice.calibration is None:
+        return None
+    from ballplate.calibration.calibfile import read_calibration
+
+    return {"path": str(choice.calibration), **read_calibration(choice.calibration).to_dict()}
+
+
 def run_live(rig: RigConfig, options, say: Callable[[str], None]):
-    """The live half of :func:`ballplate.app.balance.balance` (options already validated)."""
+    """The live half of :func:`ballplate.app.balance.balance` (options already validated).
+
+    Exit paths: anything wrong before the motors are touched (calibration, port,
+    firmware identity, an output that cannot be opened) raises, exit code 2, and
+    nothing is written. From configuring the firmware on, every path ends the
+    loggers (a recording closed ``complete`` with why it ended), levels the plate and
+    disables the motors, prints the summary and writes the metrics; the first error
+    is the one reported, a failure while stopping is added to it, never put in its place.
+    """
     from ballplate.link import protocol_table as T
     from ballplate.link.devices import FirmwareActuator
     from ballplate.link.link import FirmwareLink
+    from ballplate.pipeline.health import HealthMonitor
+    from ballplate.pipeline.sinks import abort_all, end_all
 
     choice = require_calibration(rig, options.calibration, options.uncalibrated, options.mapping)
     name = options.controller or rig.controller.name
     controller = make_controller(name, rig, rig.control_period, options.params)
     trajectory = build_trajectory(options.trajectory, rig)
+    cal_meta = _calibration_meta(choice)
     say(f"balance --live: {choice.description}")
 
     link = FirmwareLink(options.port, options.baud or DEFAULT_BAUD).open()
     use_fw_blocks = options.pixy2 is None and options.camera is None
-    actuator = FirmwareActuator(link, rig, pixy=use_fw_blocks)
+    actuator = None
     camera_source = None
     recording = None
+    sinks: list = []
     status = StatusLine()
-    result = None
+    result: RunResult | None = None
+    error: BaseException | None = None  # the first error, the one reported
     interrupted = False
+    touched = False  # the firmware is being configured: from here on the run can only fail, not be refused
     try:
-        ident = link.identity or {}
-        say(f"firmware: protocol {ident.get('protocol_version')}, board {ident.get('board')}, "
-            f"state {link.state_name}")
-        camera_source, locator = _camera_source(link, options, use_fw_blocks)
-        meta = {"source": f"live {options.port}", "fps": rig.camera.fps, "width_px": rig.camera.width_px,
-                "height_px": rig.camera.height_px, "synthetic": False, "rig": rig.to_dict(),
-                "mapping": choice.to_meta(),
-                "calibration": str(choice.calibration) if choice.calibration else None}
-        sinks, recording = balance_sinks(options.rerun, options.record, rig, meta)
+        try:
+            actuator = FirmwareActuator(link, rig, pixy=use_fw_blocks)
+            actuator.check_identity()
+            ident = link.identity or {}
+            say(f"firmware: protocol {ident.get('protocol_version')}, board {ident.get('board')}, "
+                f"state {link.state_name}")
+            camera_source, locator = _camera_source(link, options, use_fw_blocks)
+            meta = {"source": f"live {options.port}", "fps": rig.camera.fps, "width_px": rig.camera.width_px,
+                    "height_px": rig.camera.height_px, "synthetic": False, "rig": rig.to_dict(),
+                    "mapping": choice.to_meta(), "calibration": cal_meta}
+            sinks, recording = balance_sinks(options.rerun, options.record, rig, meta)
+        except BaseException:
+            abort_all(sinks)  # nothing half-written: the run was refused before it began
+            sinks = []
+            raise
         latency = rig.camera.latency_frames * rig.camera.frame_period
+        health = HealthMonitor(rig, choice.image_size, link=link.health_counters,
+                               **({"limits": options.health} if options.health is not None else {}))
         loop = Pipeline(rig, camera_source, locator, choice.mapper, make_estimator(rig, controller), controller,
-                        actuator, trajectory, sinks, latency_s=latency, mapping_size=choice.image_size)
+                        actuator, trajectory, sinks, latency_s=latency, mapping_size=choice.image_size,
+                        health=health)
+        touched = True
         actuator.open()
         say("homing: levelling the plate")
         actuator.level()
@@ -139,30 +172,69 @@ def run_live(rig: RigConfig, options, say: Callable[[str], None]):
         def stop(rec, obs):
             if link.state == hold:
                 return Stop(StopReason.RIG_STOPPED,
-                            "firmware entered HOLD (its watchdog saw no command for 250 ms); plate levelled")
+                            "firmware entered HOLD (its watchdog saw nothing valid for 250 ms); plate levelled")
             return None
 
-        result = loop.run(duration, meta=run_meta, status=status, stop=stop)
+        result = loop.run(duration, meta=run_meta, status=status, stop=stop, keep_errors=True)
         interrupted = result.interrupted
+        error = result.error
     except KeyboardInterrupt:  # during setup or homing: the same safe stop below
         interrupted = True
-    finally:
-        status.done()
-        try:
-            if link.connected:
-                say("stopping: levelling the plate and disabling the motors")
-                actuator.shutdown()
-        finally:
-            if camera_source is not None:
-                camera_source.close()
-            actuator.close()
-            link.close()
-            close_rerun(options.rerun, recording)
+    except BaseException as exc:
+        if not touched:
+            _close_quietly(camera_source, actuator, link, options, recording)
+            raise
+        error = exc
+    status.done()
+    # stop the rig: level the plate, disable the motors; a failure here is added, never replaces
+    shutdown_error = None
+    try:
+        if actuator is not None and link.connected:
+            say("stopping: levelling the plate and disabling the motors")
+            actuator.shutdown()
+    except Exception as exc:  # noqa: BLE001 - reported beside the first error
+        shutdown_error = str(exc)
+    except KeyboardInterrupt:
+        shutdown_error = "interrupted while stopping"
+    if result is None:  # the run never began: end the loggers with why
+        if interrupted:
+            stopped = Stop(StopReason.INTERRUPTED, "interrupted before the run began")
+        else:
+            stopped = Stop(StopReason.ERROR, f"setup failed: {error}")
+        result = RunResult([], {}, stopped, error=error)
+        for line in end_all(sinks, result):
+            shutdown_error = f"{shutdown_error}; logging: {line}" if shutdown_error else f"logging: {line}"
+    _close_quietly(camera_source, actuator, link, options, recording)
     if interrupted:
-        say("interrupted: plate levelled, motors disabled")
-    if result is None:  # interrupted before the run began
-        result = RunResult([], {}, Stop(StopReason.INTERRUPTED, "interrupted before the run began"))
-        return BalanceReport(result, [], {}, exit_code(result.stop))
+        say("interrupted: plate levelled, motors disabled" if shutdown_error is None
+            else f"interrupted; stopping failed: {shutdown_error}")
+    camera = camera_source.stats if camera_source is not None and hasattr(camera_source, "stats") else None
+    return _report(options, rig, name, result, link, actuator, shutdown_error, camera)
+
+
+def _close_quietly(camera_source, actuator, link, options, recording) -> None:
+    """Close the devices and the Rerun stream; nothing here may hide the error being reported."""
+    for close in (lambda: camera_source is not None and camera_source.close(),
+                  lambda: actuator is not None and actuator.close(), link.close,
+                  lambda: close_rerun(options.rerun, recording)):
+        try:
+            close()
+        except Exception:  # noqa: BLE001 - already stopping for another reason
+            pass
+
+
+def _report(options, rig, name, result: RunResult, link, actuator, shutdown_error: str | None,
+            camera: dict | None = None):
+    """The summary lines and the metrics file of a live run, whatever ended it."""
+    from ballplate.pipeline.metrics import compute_metrics
+
+    if not result.metrics:
+        result.metrics = compute_metrics([], ball_lost=False)
+    if shutdown_error is not None:
+        note = f"stopping failed: {shutdown_error}"
+        base = result.stop.message if not result.stop.completed else f"the run ended ({result.stop.reason.value})"
+        result.stop = Stop(result.stop.reason if not result.stop.completed else StopReason.ERROR,
+                           f"{base}; {note}")
     lines = summary_lines(result, rig, name, where="on the rig")
     latency = loop_latency(result)
     if latency:
@@ -170,6 +242,17 @@ def run_live(rig: RigConfig, options, say: Callable[[str], None]):
                      f"p99 {latency['p99_ms']:.2f} ms (frame period {rig.camera.frame_period * 1000:.1f} ms)")
     stats = link.stats.as_dict()
     lines.append("  link: " + ", ".join(f"{k} {v}" for k, v in stats.items()))
+    fw = link.status or {}
+    act = actuator.counters if actuator is not None else {}
+    if act:
+        lines.append("  actuator: " + ", ".join(f"{k} {v}" for k, v in act.items())
+                     + (f"; firmware refused {fw.get('refused', 0)}, capped {fw.get('capped', 0)}, "
+                        f"crc errors {fw.get('crc_errors', 0)}, frame errors {fw.get('frame_errors', 0)}"
+                        if fw else ""))
     metrics = {"controller": name, "rig": rig.name, "mode": "live", "stopped": result.stop.reason.value,
-               "message": result.message, **result.metrics, "link": stats, "loop_latency": latency}
+               "message": result.message, **result.metrics, "link": stats, "actuator": act,
+               "firmware": {k: fw.get(k) for k in ("state", "rx_frames", "crc_errors", "frame_errors", "clamps",
+                                                   "refused", "capped")} if fw else None,
+               "camera": camera, "loop_latency": latency,
+               "shutdown": "ok" if shutdown_error is None else shutdown_error}
     return finish_run(options, result, lines, metrics)

@@ -112,17 +112,23 @@ def summary_lines(result: RunResult, rig: RigConfig, controller: str, where: str
     """The closing lines of a closed-loop run (the metrics table of the README)."""
     m = result.metrics
     moving = m.get("reference") == "moving"
-    lines = [
-        f"controller {controller} on rig '{rig.name}': {m['frames']} frames, {m['duration_s']:.2f} s {where}",
-        f"  settling_time_s {fmt(m['settling_time_s']) if not moving else 'n/a'}   "
-        f"overshoot_pct {fmt(m['overshoot_pct']) if not moving else 'n/a'}   "
-        f"rms_error_mm {fmt(m['rms_error_mm'])}   max_tilt_deg {fmt(m['max_tilt_deg'])}   "
-        f"ball_lost {fmt(m['ball_lost'])}",
-        f"  detection_rate {fmt(m['detection_rate'] * 100 if m['detection_rate'] is not None else None, '%', 1)}"
-        f"   initial_error_mm {fmt(m.get('initial_error_mm'), '', 1)}",
-    ]
+    frames = m.get("frames") or 0
+    lines = [f"controller {controller} on rig '{rig.name}': {frames} frames, {m.get('duration_s') or 0.0:.2f} s {where}"]
+    if frames:
+        lines += [
+            f"  settling_time_s {fmt(m['settling_time_s']) if not moving else 'n/a'}   "
+            f"overshoot_pct {fmt(m['overshoot_pct']) if not moving else 'n/a'}   "
+            f"rms_error_mm {fmt(m['rms_error_mm'])}   max_tilt_deg {fmt(m['max_tilt_deg'])}   "
+            f"ball_lost {fmt(m['ball_lost'])}",
+            f"  detection_rate {fmt(m['detection_rate'] * 100 if m['detection_rate'] is not None else None, '%', 1)}"
+            f"   initial_error_mm {fmt(m.get('initial_error_mm'), '', 1)}",
+        ]
+    health = m.get("health") or {}
+    rejected = (health.get("rejected_outside_frame") or 0, health.get("rejected_off_plate") or 0)
+    if any(rejected):
+        lines.append(f"  measurements rejected: {rejected[0]} outside the frame, {rejected[1]} off the plate")
     if result.message:
-        lines.append(f"  ended early: {result.message}")
+        lines.append(f"  ended early ({result.stop.reason.value}): {result.message}")
     dropped = result.counters.get("sink_frames_dropped")
     if dropped:
         lines.append("  " + "; ".join(f"{name} fell behind and skipped {n} frames" for name, n in dropped.items()))
@@ -153,7 +159,8 @@ class BalanceReport:
     metrics : dict
         What ``metrics`` was (or would be) written with.
     exit_code : int
-        0 done, 1 the run failed (ball lost, the rig stopped it), 130 interrupted.
+        0 done, 1 the run failed (ball lost, feed degraded, the rig stopped it, a
+        device failed), 130 interrupted (:func:`ballplate.pipeline.records.exit_code`).
     """
 
     result: RunResult
@@ -168,7 +175,11 @@ def finish_run(options, result: RunResult, lines: list[str], metrics: dict) -> B
         lines.append(f"  rerun recording: {options.rerun.save}")
     if options.record:
         lines.append(f"  dataset: {options.record}")
+    code = exit_code(result)
+    if metrics.get("shutdown", "ok") != "ok" and code == 0:
+        code = 1
+    metrics["exit_code"] = code
     if options.metrics:
         write_json_atomic(options.metrics, metrics)
         lines.append(f"  metrics: {options.metrics}")
-    return BalanceReport(result, lines, metrics, exit_code(result.stop))
+    return BalanceReport(result, lines, metrics, code)

@@ -41,7 +41,7 @@ def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | N
             trajectory=None, pushes=(), mapping: str = "camera", sinks: Iterable[Sink] = (),
             progress: bool = False, randomize: bool = False, estimator_params: dict | None = None,
             status: Callable[[FrameRecord], None] | None = None, camera: str = "pixy2",
-            meta: dict | None = None) -> RunResult:
+            meta: dict | None = None, keep_errors: bool = False) -> RunResult:
     """Run the closed loop on the simulated rig.
 
     Parameters
@@ -79,6 +79,8 @@ def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | N
         (the whole perception path, about 100 ms per frame).
     meta : dict, optional
         Extra run metadata for the sinks.
+    keep_errors : bool
+        Return an error under the run (a logger that failed) in the result instead of raising it.
 
     Returns
     -------
@@ -103,4 +105,4 @@ def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | N
     run_meta = {"mode": "sim", "rig": rig.name, "controller": name, "params": controller.describe(),
                 "seed": seed, "start_mm": [start_xy[0] * 1000, start_xy[1] * 1000],
                 "mapping": choice.description, "camera": camera, "duration_s": duration, **(meta or {})}
-    return loop.run(duration, meta=run_meta, progress=progress, stop=stop, status=status)
+    return loop.run(duration, meta=run_meta, progress=progress, stop=stop, status=status, keep_errors=keep_errors)

@@ -5,7 +5,9 @@ Every millisecond of wall time: the host's bytes go into the firmware core, the 
 runs (step interrupt at 20 kHz, main loop), its step positions become the plant's
 stepper targets, and when the simulated camera has a new frame its blocks are put on
 the core's emulated SPI bus, read by the firmware's Pixy2 client and forwarded in BLOCKS.
-State changes are reported as ``12.345 HOLD watchdog``.
+State changes are reported as ``12.345 HOLD watchdog``, each followed by where the
+ball is (``12.345 ball (1.2, -0.4) mm`` or ``12.345 ball lost``), so a run's outcome
+can be read off the rig's own log.
 """
 
 from __future__ import annotations
@@ -83,6 +85,9 @@ class VirtualRig:
                 for b in obs.blocks]
 
     def _on_event(self, t: float, state: int, reason: int) -> None:
+        s = self.sim.state
+        ball = "lost" if s.lost else f"({s.x * 1000:.1f}, {s.y * 1000:.1f}) mm"
         print(format_event(t, state, reason), file=self.out, flush=True)
+        print(f"{t:.3f} ball {ball}", file=self.out, flush=True)
         if self.extra_on_event is not None:
             self.extra_on_event(t, state, reason)

@@ -1,10 +1,14 @@
-"""THE loop: source -> locate -> map -> estimate -> [controller -> safety -> kinematics -> actuator] -> sinks.
+"""THE loop: source -> locate -> map -> health -> estimate -> [controller -> safety -> kinematics -> actuator] -> sinks.
 
 Every job runs this one class. ``balance`` (simulated or live) and ``batch``
 give it a controller and an actuator; ``track`` gives it neither and gets the
 same perception (locate, map at the plate's pose, estimate) and the same sinks.
 The simulator is plugged in as a source and an actuator and never calls a
 controller itself; the loop is the only place that ties the parts together.
+
+The health stage (:mod:`ballplate.pipeline.health`) drops measurements outside the
+frame or off the plate and, with a controller, ends the run when the feed degrades
+or the ball is lost; the plate is levelled whenever the loop ends a run itself.
 
 Timing: an observation's ``t`` is its capture time. Sources on the host's clock
 (a live Pixy2, the firmware's forwarded blocks, an OpenCV camera) are re-based
@@ -23,9 +27,10 @@ from typing import Callable, Iterable, Protocol
 import numpy as np
 
 from ballplate.core.config import RigConfig
-from ballplate.core.errors import BallplateError
+from ballplate.core.errors import BallplateError, RigStoppedError
 from ballplate.core.types import BallState, Observation, Reference, TiltCommand
 from ballplate.geometry.kinematics import Kinematics
+from ballplate.pipeline.health import HealthMonitor
 from ballplate.pipeline.metrics import compute_metrics
 from ballplate.pipeline.records import FrameRecord, RunResult, Stop, StopReason
 from ballplate.pipeline.safety import Safety
@@ -81,13 +86,16 @@ class Pipeline:
         (closed loop) or left unmapped with a warning (tracking).
     warn : callable, optional
         One-line warnings (default: stderr).
+    health : HealthMonitor, optional
+        The health stage (default: one for the rig; it watches the feed when a
+        controller runs, and only gates measurements otherwise).
     """
 
     def __init__(self, rig: RigConfig, source, locator, mapper: Mapper | None = None,
                  estimator=None, controller=None, actuator: Actuator | None = None,
                  trajectory=None, sinks: Iterable[Sink] = (), latency_s: float = 0.0,
                  mapping_size: tuple[int, int] | None = None,
-                 warn: Callable[[str], None] | None = None):
+                 warn: Callable[[str], None] | None = None, health: HealthMonitor | None = None):
         if (controller is None) != (actuator is None):
             raise BallplateError("a controller needs an actuator and an actuator a controller")
         self.rig = rig
@@ -106,6 +114,7 @@ class Pipeline:
         self.fault: str | None = None
         self._t0: float | None = None
         self._size_checked = False
+        self.health = health or HealthMonitor(rig, self.mapping_size, watch=controller is not None)
         if self.controlling:
             self.kin = Kinematics(rig)
             self.period = rig.control_period
@@ -148,6 +157,8 @@ class Pipeline:
     def _check_size(self, obs: Observation) -> None:
         """The first frame's size against the mapping's (once)."""
         self._size_checked = True
+        if obs.frame is not None:  # the pixels the health stage gates belong to this frame
+            self.health.size = (obs.frame.shape[1], obs.frame.shape[0])
         if self.mapping_size is None or self.mapper is None or obs.frame is None:
             return
         h, w = obs.frame.shape[:2]
@@ -161,14 +172,16 @@ class Pipeline:
         self.mapper = None
 
     def _measure(self, obs: Observation, pose) -> tuple[float, float, float, float, tuple | None]:
-        """(u, v, x, y, measurement or None) for one located observation."""
+        """(u, v, x, y, measurement or None) for one located observation, through the health gate."""
         if obs.pixel is None:
             return math.nan, math.nan, math.nan, math.nan, None
         u, v = obs.pixel
+        if not self.health.pixel_ok(u, v):  # outside the frame: not a measurement
+            return u, v, math.nan, math.nan, None
         if self.mapper is None:
             return u, v, math.nan, math.nan, None
         xm, ym = self.mapper.to_plate(u, v, pose)
-        if math.isfinite(xm) and math.isfinite(ym):
+        if self.health.plate_ok(xm, ym):
             return u, v, xm, ym, (xm, ym)
         return u, v, xm, ym, None
 
@@ -239,14 +252,22 @@ class Pipeline:
                            obs.truth, cost)
 
     def level(self) -> None:
-        """Send the level plate (the fault response)."""
-        if self.controlling:
+        """Send the level plate (when the loop ends a run itself); best effort.
+
+        An actuator that refuses (the rig already stopped, the port gone) is left to
+        its own safe state; the run's stop reason already says why it ended.
+        """
+        if not self.controlling:
+            return
+        try:
             self.actuator.send(np.asarray(self.safety.level().steps))
+        except BallplateError:
+            pass
 
     # ------------------------------------------------------------------- run
     def run(self, duration: float = math.inf, meta: dict | None = None, progress: bool = False,
             stop: StopCheck | None = None, status: Callable[[FrameRecord], None] | None = None,
-            realtime: bool = False) -> RunResult:
+            realtime: bool = False, keep_errors: bool = False) -> RunResult:
         """Run until ``duration`` (s of source time), the source ends, a fault, Ctrl-C, or ``stop``.
 
         Parameters
@@ -263,12 +284,18 @@ class Pipeline:
             Called with every record (a live status line, say).
         realtime : bool
             Pace the source at its recorded rate (replays).
+        keep_errors : bool
+            Return a :class:`~ballplate.core.errors.BallplateError` raised under the
+            run (a device or file that failed) in ``result.error`` with ``stop.reason``
+            ERROR, instead of raising it: the caller still gets the records and metrics.
 
         Returns
         -------
         RunResult
             Records, metrics and why it stopped. Every sink has been ended, also
-            when the run failed; an error under the run is raised after that.
+            when the run failed; an error under the run is raised after that (unless
+            ``keep_errors``). A :class:`~ballplate.core.errors.RigStoppedError` from the
+            actuator is never raised: it ends the run with ``RIG_STOPPED``.
         """
         for sink in self.sinks:
             sink.start(meta or {})
@@ -293,6 +320,10 @@ class Pipeline:
                     self.level()
                     break
                 why = stop(rec, obs) if stop is not None else None
+                if why is None and self.controlling:
+                    why = self.health.check(rec)
+                    if why is not None:
+                        self.level()
                 if why is not None:
                     stopped = why
                     break
@@ -301,6 +332,8 @@ class Pipeline:
                     break
         except KeyboardInterrupt:
             stopped = Stop(StopReason.INTERRUPTED, "interrupted (Ctrl-C)")
+        except RigStoppedError as exc:  # the firmware ended the run (watchdog HOLD, ESTOP, FAULT, reset)
+            stopped = Stop(StopReason.RIG_STOPPED, str(exc))
         except BaseException as exc:  # ended below with the sinks, then raised again
             error = exc
             stopped = Stop(StopReason.ERROR, str(exc) or type(exc).__name__)
@@ -310,10 +343,23 @@ class Pipeline:
         metrics = {}
         if self.controlling:
             metrics = compute_metrics(self.records, ball_lost=stopped.reason is StopReason.BALL_LOST)
+            metrics["health"] = self.health.summary()
         result = RunResult(self.records, metrics, stopped)
+        result.counters["health"] = self.health.summary()
         errors = end_all(self.sinks, result)
         if error is not None:
+            if keep_errors and isinstance(error, BallplateError):
+                result.error = error
+                if errors:
+                    result.stop = Stop(StopReason.ERROR, f"{stopped.message}; also, logging failed: "
+                                                         + "; ".join(errors))
+                return result
             raise error
+        if keep_errors and errors:
+            result.stop = Stop(StopReason.ERROR, "logging failed: " + "; ".join(errors)) if stopped.completed \
+                else Stop(stopped.reason, f"{stopped.message}; also, logging failed: " + "; ".join(errors))
+            result.error = BallplateError("logging failed: " + "; ".join(errors))
+            return result
         raise_sink_errors(errors)
         return result
 

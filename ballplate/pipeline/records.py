@@ -22,7 +22,8 @@ class StopReason(str, enum.Enum):
 
     DURATION = "duration"  # the requested time has passed
     SOURCE_ENDED = "source ended"  # a replay, video or bounded source has no more frames
-    BALL_LOST = "ball lost"  # the ball left the plate
+    BALL_LOST = "ball lost"  # the ball left the plate (live: the estimate did, or it was not seen for too long)
+    FEED_DEGRADED = "feed degraded"  # frame rate, detection or the serial link below the health limits
     FAULT = "fault"  # the controller raised or returned an invalid command; the plate was levelled
     RIG_STOPPED = "rig stopped"  # the firmware stopped the run (watchdog HOLD, ESTOP, FAULT)
     ERROR = "error"  # a device or file failed under the run
@@ -85,13 +86,18 @@ class RunResult:
     stop : Stop
         Why it ended.
     counters : dict
-        What the pipeline counted on the way (frames skipped by a slow sink, ...).
+        What the pipeline counted on the way (frames skipped by a slow sink, the
+        health monitor's rejections, ...).
+    error : BaseException, optional
+        The error that ended the run (``stop.reason`` is ERROR), when the caller
+        asked to have it returned instead of raised.
     """
 
     records: list[FrameRecord]
     metrics: dict
     stop: Stop
     counters: dict = field(default_factory=dict)
+    error: BaseException | None = None
 
     @property
     def message(self) -> str | None:
@@ -101,7 +107,8 @@ class RunResult:
     @property
     def ok(self) -> bool:
         """True when the run did what it was asked (the ball may still have been lost)."""
-        return self.stop.reason not in (StopReason.FAULT, StopReason.RIG_STOPPED, StopReason.ERROR)
+        return self.stop.reason not in (StopReason.FAULT, StopReason.RIG_STOPPED, StopReason.ERROR,
+                                        StopReason.FEED_DEGRADED)
 
     @property
     def ball_lost(self) -> bool:
@@ -130,11 +137,21 @@ class RunResult:
         return np.array([getters[name](r) for r in self.records])
 
 
-def exit_code(stop: Stop) -> int:
-    """The exit code of every run command: 0 done, 1 the run failed, 130 interrupted.
+def exit_code(outcome: "Stop | RunResult") -> int:
+    """The exit code of every run command (one table, README "What is where").
 
-    (2, bad input, never reaches a run: it is raised before one starts.)
+    ======  ==========================================================================
+    0       done: the run lasted its duration or its source ended
+    1       the run failed: the ball was lost (also a completed run whose ball left the
+            plate), the feed or link degraded, a controller fault, the rig stopped it,
+            a device or file failed under the run
+    2       bad input: raised before a run starts (one line on stderr, nothing written)
+    130     interrupted (Ctrl-C)
+    ======  ==========================================================================
     """
+    stop = outcome.stop if isinstance(outcome, RunResult) else outcome
     if stop.reason is StopReason.INTERRUPTED:
         return 130
+    if isinstance(outcome, RunResult) and outcome.ball_lost:
+        return 1
     return 0 if stop.completed else 1
