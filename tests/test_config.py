@@ -91,3 +91,57 @@ def test_ik_cli_outside_workspace_exit_2():
     out = subprocess.run([sys.executable, "-m", "ballplate", "ik", "--roll-deg", "40"],
                          capture_output=True, text=True)
     assert out.returncode == 2 and "outside the workspace" in out.stderr and "nan" not in out.stdout.lower()
+
+
+# The rig files of the issue: each passed `config show` and then crashed or hung `balance --sim`.
+IMPOSSIBLE = [
+    ("[stepper]\nmicrosteps_per_rev = 1\n", "stepper.microsteps_per_rev"),
+    ("[stepper]\ngear_ratio = 1e-9\n", "stepper.gear_ratio"),
+    ("[camera]\nlatency_frames = 1e9\n", "camera.latency_frames"),
+    ("[stepper]\nmax_accel_steps_s2 = 1e-12\n", "stepper.max_accel_steps_s2"),
+    ("[camera]\nfps = 1e9\n", "camera.fps"),
+    ("[camera]\nfps = 0.001\n", "camera.fps"),
+    ("[stepper]\nmax_speed_steps_s = 1e12\n", "stepper.max_speed_steps_s"),
+    ("[stepper]\nmicrosteps_per_rev = 24\ngear_ratio = 0.5\n", "steps per degree"),
+    ("[loop]\nperiod_s = 1e-9\n", "loop.period_s"),
+    ("[camera]\nwidth_px = 100000000\n", "camera.width_px"),
+    ("[geometry]\nplate_radius_mm = 1e9\n", "geometry.plate_radius_mm"),
+    ("[ball]\nrolling_resistance = 3.0\n", "ball.rolling_resistance"),
+    ("[plate]\nlevel_offset_roll_deg = 4.0\nlevel_offset_pitch_deg = 4.0\n", "off level together"),
+]
+
+
+@pytest.mark.parametrize("text,key", IMPOSSIBLE)
+def test_a_rig_no_real_rig_can_be_is_refused(tmp_path, text, key):
+    f = tmp_path / "odd.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        load_rig(f)
+
+
+def test_the_issues_rig_files_fail_fast_in_one_line(tmp_path):
+    """config show and balance --sim: exit 2, one line, no traceback, no hang."""
+    import time
+
+    for i, (text, key) in enumerate(IMPOSSIBLE[:5]):
+        f = tmp_path / f"odd{i}.toml"
+        f.write_text(text)
+        for cmd in (["config", "show"], ["balance", "--sim", "--duration", "1"]):
+            t0 = time.monotonic()
+            out = subprocess.run([sys.executable, "-m", "ballplate", *cmd, "--rig", str(f)],
+                                 capture_output=True, text=True, timeout=60)
+            assert out.returncode == 2, (text, cmd, out.stderr)
+            assert out.stderr.count("\n") == 1 and key in out.stderr and "Traceback" not in out.stderr
+            assert time.monotonic() - t0 < 30
+
+
+@pytest.mark.parametrize("text", ["[stepper]\nmax_accel_steps_s2 = 10\n", "[camera]\nfps = 1000\n",
+                                  "[camera]\nlatency_frames = 10\n", "[stepper]\nmicrosteps_per_rev = 24\n"
+                                  "gear_ratio = 7.5\n"])
+def test_the_edges_of_the_ranges_still_run(tmp_path, text):
+    from ballplate.app.simulate import run_sim
+
+    f = tmp_path / "edge.toml"
+    f.write_text(text)
+    res = run_sim(load_rig(f), duration=0.5)
+    assert res.metrics["frames"] > 0

@@ -139,5 +139,129 @@ def test_killed_writer_keeps_everything_up_to_its_last_second(tmp_path):
     got = [row["frame"] for row in rows]
     assert got == list(range(len(got)))  # in order, nothing missing in the middle
     assert got[-1] >= must_have[-1]
-    obs = list(r.observations())  # every row's image is there and decodes
-    assert all(o.frame is not None and int(o.frame[0, 0, 0]) == o.frame_index % 256 for o in obs)
+    obs = list(r.observations())  # every row's image is there and decodes (the last may not be written yet)
+    assert all(o.frame is not None and int(o.frame[0, 0, 0]) == o.frame_index % 256 for o in obs[:-1])
+    on_disk = {p.name for p in (path / "frames").iterdir() if p.suffix == ".png"}
+    assert on_disk <= {Path(row["image"]).name for row in rows}  # no image without its row
+
+
+FAST = r"""
+import sys
+import numpy as np
+from ballplate.core.types import Observation
+from ballplate.sources.dataset_format import DatasetWriter
+w = DatasetWriter(sys.argv[1], {"source": {"kind": "replay-speed"}, "fps": 60.0}, save_frames=sys.argv[2] or None)
+frame = np.zeros((24, 32, 3), np.uint8)
+i = 0
+while True:  # a replay records far faster than real time
+    frame[:] = i % 256
+    w.write_frame(Observation(t=i / 60, frame_index=i, pixel=(1.0, 2.0), frame=frame))
+    if i == 5:
+        print("going", flush=True)
+    i += 1
+"""
+
+
+@pytest.mark.parametrize("images", ["png", ""])
+def test_a_recording_faster_than_real_time_killed_early_keeps_its_rows(tmp_path, images):
+    """A replay recorded at hundreds of frames per second, killed within a second: rows are
+    flushed by count as well as by time, and written before their images."""
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parent.parent))
+    rng = np.random.default_rng(11)
+    for k in range(4):
+        path = tmp_path / f"kill{k}"
+        child = subprocess.Popen([sys.executable, "-c", FAST, str(path), images], stdout=subprocess.PIPE,
+                                 text=True, env=env)
+        assert child.stdout.readline().strip() == "going"
+        time.sleep(float(rng.uniform(0.3, 0.75)))
+        child.send_signal(signal.SIGKILL)
+        child.wait()
+        r = DatasetReader(path)
+        rows = list(r)
+        frames = [row["frame"] for row in rows]
+        assert frames == list(range(len(frames)))
+        if images:
+            on_disk = sorted(p.name for p in (path / "frames").iterdir() if p.suffix == ".png")
+            assert len(on_disk) > 5
+            named = [Path(row["image"]).name for row in rows]
+            assert set(on_disk) <= set(named)  # never an image without its row
+            assert len(named) - len(on_disk) <= 1  # at most the last row's image is missing
+        else:
+            assert len(rows) > 30  # at most FLUSH_EVERY_FRAMES rows were still in the buffer
+            assert r.bad_lines <= 1
+
+
+BAD_ROWS = [
+    ('"t_s":"abc"', "t_s"), ('"t_s":null', "t_s"), ('"frame":"ten"', "frame"), ('"u_px":[1,2]', "u_px"),
+    ('"blocks":5', "blocks"), ('"blocks":[{"sig":1,"y":2,"w":3,"h":4}]', "x"), ('"blocks":[{"sig":"a","x":1,'
+    '"y":2,"w":3,"h":4}]', "sig"), ('"image":123', "image"), ('"frame":-3', "frame"), ('"t_s":1e999', "t_s"),
+    ('"detected":"yes"', "detected"), ('"truth":[1]', "truth"), ('"roll_deg":"x","pitch_deg":1', "roll_deg"),
+    ('"image":"/etc/passwd"', "outside the dataset folder"), ('"image":"../../secret.png"', "outside"),
+]
+
+
+def _row(i, extra=None):
+    base = {"frame": i, "t_s": i / 60, "detected": 1, "u_px": 10.0, "v_px": 5.0,
+            "blocks": [{"sig": 1, "x": 10.0, "y": 5.0, "w": 4, "h": 4}]}
+    text = json.dumps(base)
+    if extra:
+        key = extra.split(":", 1)[0]
+        body = {k: v for k, v in base.items() if f'"{k}"' != key}
+        text = json.dumps(body)[:-1] + ", " + extra + "}"
+    return text
+
+
+@pytest.mark.parametrize("extra,why", BAD_ROWS)
+def test_malformed_rows_are_skipped_with_their_reason(tmp_path, extra, why):
+    path = tmp_path / "d"
+    with DatasetWriter(path, META):
+        pass
+    lines = [_row(0), _row(1, extra), _row(2)]
+    (path / "frames.jsonl").write_text("\n".join(lines) + "\n")
+    r = DatasetReader(path)
+    assert [row["frame"] for row in r.rows()] == [0, 2]
+    assert r.bad_lines == 1 and why in r.bad_reasons[0] and r.bad_reasons[0].startswith("line 2")
+    assert [o.frame_index for o in r.observations()] == [0, 2]
+
+
+@pytest.mark.parametrize("key,value", [("fps", "fast"), ("fps", -1), ("width_px", 3.5), ("height_px", "x"),
+                                       ("frames_dir", "/etc"), ("complete", "yes"), ("rig", 5)])
+def test_malformed_meta_is_one_dataset_error(tmp_path, key, value):
+    path = tmp_path / "d"
+    with DatasetWriter(path, META):
+        pass
+    meta = json.loads((path / "meta.json").read_text())
+    meta[key] = value
+    (path / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(DatasetError, match=key):
+        DatasetReader(path)
+
+
+def test_track_and_batch_replay_malformed_rows_without_a_traceback(tmp_path):
+    """The rows of the issue, through the commands a user runs."""
+    src = Path(__file__).resolve().parent.parent / "datasets" / "run1"
+    path = tmp_path / "run1"
+    import shutil
+
+    shutil.copytree(src, path, ignore=shutil.ignore_patterns("frames"))
+    meta = json.loads((path / "meta.json").read_text())
+    meta["frames_dir"] = None
+    (path / "meta.json").write_text(json.dumps(meta))
+    lines = []
+    for text in (path / "frames.jsonl").read_text().splitlines():  # the recorded blocks, not the images
+        row = json.loads(text)
+        row.pop("image", None)
+        lines.append(json.dumps(row))
+    for k, (extra, _) in enumerate(BAD_ROWS):
+        row = json.loads(lines[10 + k])
+        key = extra.split(":", 1)[0].strip('"')
+        row.pop(key, None)
+        lines[10 + k] = json.dumps(row)[:-1] + ", " + extra + "}"
+    (path / "frames.jsonl").write_text("\n".join(lines) + "\n")
+    for cmd in (["track", "--replay", str(path), "--out", str(tmp_path / "t.csv")], ["batch", str(path)]):
+        env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parent.parent))
+        out = subprocess.run([sys.executable, "-m", "ballplate", *cmd], capture_output=True, text=True,
+                             cwd=tmp_path, timeout=120, env=env)
+        assert "Traceback" not in out.stderr, out.stderr
+        assert out.returncode in (0, 1), out.stderr
+        assert f"{len(BAD_ROWS)} partial or malformed row(s) skipped" in out.stderr, out.stderr

@@ -28,6 +28,14 @@ Layout (units in the key names)::
 
 The camera in the base frame combines ``[plate]`` with the rig's home pose
 from the kinematics: base <- plate(home) <- camera.
+
+Every value is checked where it is read, for type and for what a real camera can
+be: a focal length between 0.05 and 20 image widths (fields of view from 5 to 170
+deg), square-ish pixels, the principal point in the image, bounded distortion, a
+plate in front of the camera within 100 m; a point homography that is not singular,
+has no horizon inside the image and maps it onto 1 cm to 20 m of plate. A file that
+fails is one :class:`CalibrationError` line, at ``calibration show`` already, never
+a crash once the motors are on.
 """
 
 from __future__ import annotations
@@ -167,7 +175,7 @@ def read_calibration(path: str | Path) -> CalibrationData:
         raise CalibrationError(f"{path}: no such calibration file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise CalibrationError(f"{path}: cannot read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, RecursionError) as exc:
         raise CalibrationError(f"{path}: corrupt calibration file (not valid TOML: {exc})") from None
     try:
         return _parse(data)
@@ -226,6 +234,89 @@ def _table(data: dict, key: str) -> dict | None:
     return v
 
 
+MIN_FOCAL_WIDTHS, MAX_FOCAL_WIDTHS = 0.05, 20.0  # f / image width: 170 deg to 5 deg of view
+MAX_ASPECT = 2.0
+MAX_RADIAL, MAX_TANGENTIAL = 1000.0, 1.0
+MAX_PLATE_DISTANCE_M = 100.0
+FOOTPRINT_M = (0.01, 20.0)  # what a point calibration's image may span on the plate
+
+
+def check_camera(cam: CameraSection) -> None:
+    """The intrinsics of a real camera of this image size (CalibrationError otherwise)."""
+    w, h = cam.width, cam.height
+    if not (8 <= w <= 100000 and 8 <= h <= 100000):
+        raise CalibrationError(f"camera.width/height {w}x{h}: not an image size")
+    K = cam.K
+    fx, fy, skew, cx, cy = K[0, 0], K[1, 1], K[0, 1], K[0, 2], K[1, 2]
+    for name, f in (("fx", fx), ("fy", fy)):
+        if not MIN_FOCAL_WIDTHS * w <= f <= MAX_FOCAL_WIDTHS * w:
+            raise CalibrationError(f"camera.matrix: {name} = {f:g} px is not a focal length for a {w} px wide "
+                                   f"image ({MIN_FOCAL_WIDTHS:g}-{MAX_FOCAL_WIDTHS:g} widths)")
+    if not 1.0 / MAX_ASPECT <= fx / fy <= MAX_ASPECT:
+        raise CalibrationError(f"camera.matrix: fx/fy = {fx / fy:.3g}, pixels that far from square are not plausible")
+    if abs(skew) > 0.1 * fx:
+        raise CalibrationError(f"camera.matrix: skew {skew:g} px is not plausible (at most 0.1 fx)")
+    if not (0 <= cx <= w and 0 <= cy <= h):
+        raise CalibrationError(f"camera.matrix: principal point ({cx:g}, {cy:g}) is outside the {w}x{h} image")
+    d = np.ravel(cam.dist)
+    radial, tangential = d[[0, 1, 4]], d[[2, 3]]
+    if np.any(np.abs(radial) > MAX_RADIAL) or np.any(np.abs(tangential) > MAX_TANGENTIAL):
+        raise CalibrationError(f"camera.distortion {list(map(float, d))}: coefficients out of range "
+                               f"(radial within +-{MAX_RADIAL:g}, tangential within +-{MAX_TANGENTIAL:g})")
+    if not 0 <= cam.rms_px <= 1000:
+        raise CalibrationError(f"camera.rms_px {cam.rms_px:g}: expected 0-1000")
+
+
+def check_points(pts: PointsSection, size: tuple[int, int] | None) -> None:
+    """A point calibration that maps the image onto a plausible piece of plate."""
+    H = pts.H / np.max(np.abs(pts.H)) if np.max(np.abs(pts.H)) > 0 else pts.H
+    cond = np.linalg.cond(H) if np.all(np.isfinite(H)) else math.inf
+    if not math.isfinite(cond) or cond > 1e12:
+        raise CalibrationError("points.homography: singular (it maps the image onto a line or a point)")
+    for key in ("rms_mm", "max_mm"):
+        v = getattr(pts, key)
+        if not 0 <= v <= 1e4:
+            raise CalibrationError(f"points.{key} {v:g}: expected 0-10000 mm")
+    if pts.marks < 4:
+        raise CalibrationError(f"points.marks {pts.marks}: a homography needs at least 4 marks")
+    if size is None:
+        return
+    w, h = size
+    cu, cv = pts.centre_px
+    if not (-w <= cu <= 2 * w and -h <= cv <= 2 * h):
+        raise CalibrationError(f"points.centre_px ({cu:g}, {cv:g}): far outside the {w}x{h} image")
+    corners = np.array([[0, 0], [w, 0], [0, h], [w, h], [w / 2, h / 2]], float)
+    d = corners - np.array(pts.centre_px)
+    r2 = np.sum(d * d, axis=1, keepdims=True)
+    if np.any(np.abs(pts.k1 * r2) >= 0.5):
+        raise CalibrationError(f"points.k1_per_px2 {pts.k1:g}: the radial term folds the {w}x{h} image over")
+    p = np.array(pts.centre_px) + d * (1.0 + pts.k1 * r2)
+    hom = np.concatenate([p, np.ones((5, 1))], 1) @ H.T
+    den = hom[:, 2]
+    if not (np.all(den > 0) or np.all(den < 0)) or np.min(np.abs(den)) < 1e-9 * np.max(np.abs(hom)):
+        raise CalibrationError("points.homography: its horizon crosses the image (no plate behind some pixels)")
+    xy = hom[:, :2] / den[:, None]
+    span = float(np.max(np.ptp(xy[:4], axis=0)))
+    if not FOOTPRINT_M[0] <= span <= FOOTPRINT_M[1] or float(np.hypot(*xy[4])) > FOOTPRINT_M[1]:
+        raise CalibrationError(f"points.homography: the {w}x{h} image would span {span:.3g} m of plate with its "
+                               f"centre at ({xy[4][0]:.3g}, {xy[4][1]:.3g}) m; a camera over a ball plate sees "
+                               f"{FOOTPRINT_M[0] * 100:g} cm to {FOOTPRINT_M[1]:g} m")
+
+
+def check_plate(plate: PlateSection) -> None:
+    if np.linalg.norm(plate.rvec) > 4 * math.pi:
+        raise CalibrationError("plate.rvec: not a rotation vector (more than two turns)")
+    dist = float(np.linalg.norm(plate.tvec))
+    if plate.tvec[2] <= 0:
+        raise CalibrationError("plate.tvec_mm: the plate must be in front of the camera (z > 0)")
+    if dist > MAX_PLATE_DISTANCE_M:
+        raise CalibrationError(f"plate.tvec_mm: the plate {dist:.3g} m from the camera is not plausible")
+    if not 0 <= plate.rms_px <= 1000:
+        raise CalibrationError(f"plate.rms_px {plate.rms_px:g}: expected 0-1000")
+    if not 0 <= plate.board_thickness_mm <= 1000 or not all(abs(v) <= 10000 for v in plate.board_offset_mm):
+        raise CalibrationError("plate.board_thickness_mm/board_offset_mm: out of range")
+
+
 def _parse(data: dict) -> CalibrationData:
     fmt = data.get("format", FORMAT)
     if fmt != FORMAT:
@@ -238,6 +329,7 @@ def _parse(data: dict) -> CalibrationData:
             raise CalibrationError("camera.matrix: not a camera matrix [[fx,s,cx],[0,fy,cy],[0,0,1]]")
         out.camera = CameraSection(_int(cam, "width", "camera"), _int(cam, "height", "camera"), K,
                                    _array(cam, "distortion", "camera", (5,)), _num(cam, "rms_px", "camera"))
+        check_camera(out.camera)
     plate = _table(data, "plate")
     if plate is not None:
         if out.camera is None:
@@ -251,8 +343,7 @@ def _parse(data: dict) -> CalibrationData:
                                  tuple(_array({"board_offset_mm": off}, "board_offset_mm", "plate", (2,))),
                                  _num({"board_thickness_mm": 0.0, **plate}, "board_thickness_mm", "plate"),
                                  derived)
-        if out.plate.tvec[2] <= 0:
-            raise CalibrationError("plate.tvec_mm: the plate must be in front of the camera (z > 0)")
+        check_plate(out.plate)
     pts = _table(data, "points")
     if pts is not None:
         model = pts.get("model")
@@ -265,6 +356,8 @@ def _parse(data: dict) -> CalibrationData:
                                    _int(pts, "marks", "points"),
                                    _int({"width": 0, **pts}, "width", "points", positive=False),
                                    _int({"height": 0, **pts}, "height", "points", positive=False))
+        q = out.points
+        check_points(q, (q.width, q.height) if q.width and q.height else None)
     if out.camera is None and out.points is None:
         raise CalibrationError("neither a [camera] nor a [points] section")
     return out
@@ -319,6 +412,11 @@ def load_calibration(path: str | Path | None, rig: RigConfig) -> Calibration:
     if size is not None and tuple(size) != want:
         raise CalibrationError(f"{p}: calibration is for a {size[0]}x{size[1]} camera but the rig's "
                                f"camera is {want[0]}x{want[1]}; recalibrate or fix camera.width_px/height_px")
+    if data.points is not None and size is None:  # a point fit without its size: judge it at the rig's
+        try:
+            check_points(data.points, want)
+        except CalibrationError as exc:
+            raise CalibrationError(f"{p}: corrupt calibration file: {exc}") from None
     return Calibration(data, rig, p)
 
 

@@ -234,39 +234,58 @@ def _merge_section(prefix: str, current: Any, update: dict) -> Any:
     return dataclasses.replace(current, **changes)
 
 
+# What a real rig can have. Every value the code divides by, or loops over, is bounded
+# away from zero and from the absurd, so no rig file can crash or hang a command
+# (microsteps_per_rev = 1 divided by zero, latency_frames = 1e9 recursed, fps = 1e9 and
+# max_accel_steps_s2 = 1e-12 hung the simulator).
+RANGES: dict[str, tuple[float, float]] = {
+    "geometry.base_radius_mm": (1.0, 2000.0),
+    "geometry.platform_radius_mm": (1.0, 2000.0),
+    "geometry.rod_mm": (1.0, 2000.0),
+    "geometry.crank_mm": (1.0, 2000.0),
+    "geometry.height_offset_mm": (-2000.0, 2000.0),
+    "geometry.home_height_mm": (-2000.0, 2000.0),
+    "geometry.motor_origin_deg": (-360.0, 360.0),
+    "geometry.plate_radius_mm": (10.0, 5000.0),
+    "geometry.plate_thickness_mm": (0.0, 200.0),
+    "stepper.microsteps_per_rev": (24, 1_048_576),
+    "stepper.gear_ratio": (0.01, 1000.0),
+    "stepper.max_speed_steps_s": (1.0, 1e6),
+    "stepper.max_accel_steps_s2": (10.0, 1e8),
+    "stepper.min_angle_deg": (-360.0, 360.0),
+    "stepper.max_angle_deg": (-360.0, 360.0),
+    "ball.diameter_mm": (1.0, 500.0),
+    "ball.rolling_resistance": (0.0, 0.5),
+    "camera.width_px": (16, 20000),
+    "camera.height_px": (16, 20000),
+    "camera.fps": (1.0, 1000.0),
+    "camera.height_mm": (10.0, 10000.0),
+    "camera.offset_x_mm": (-5000.0, 5000.0),
+    "camera.offset_y_mm": (-5000.0, 5000.0),
+    "camera.yaw_deg": (-360.0, 360.0),
+    "camera.latency_frames": (0.0, 10.0),
+    "camera.noise_px": (0.0, 50.0),
+    "loop.max_tilt_rate_deg_s": (1.0, 100000.0),
+}
+MIN_STEPS_PER_DEG = 0.5  # a drive train coarser than 2 deg per step cannot balance anything
+MAX_STEPS_PER_DEG = 100000.0
+LOOP_PERIOD_S = (0.001, 1.0)  # or 0: one control update per camera frame
+
+
 def _validate(cfg: RigConfig) -> RigConfig:
     g, st, b, c, lp = cfg.geometry, cfg.stepper, cfg.ball, cfg.camera, cfg.loop
-    positive = {
-        "geometry.base_radius_mm": g.base_radius_mm,
-        "geometry.platform_radius_mm": g.platform_radius_mm,
-        "geometry.rod_mm": g.rod_mm,
-        "geometry.crank_mm": g.crank_mm,
-        "geometry.plate_radius_mm": g.plate_radius_mm,
-        "stepper.microsteps_per_rev": st.microsteps_per_rev,
-        "stepper.gear_ratio": st.gear_ratio,
-        "stepper.max_speed_steps_s": st.max_speed_steps_s,
-        "stepper.max_accel_steps_s2": st.max_accel_steps_s2,
-        "ball.diameter_mm": b.diameter_mm,
-        "camera.width_px": c.width_px,
-        "camera.height_px": c.height_px,
-        "camera.fps": c.fps,
-        "camera.height_mm": c.height_mm,
-        "loop.max_tilt_deg": lp.max_tilt_deg,
-        "loop.max_tilt_rate_deg_s": lp.max_tilt_rate_deg_s,
-    }
-    for key, value in positive.items():
-        if not value > 0:
-            raise ConfigError(f"{key}: must be positive, got {value}")
-    nonneg = {
-        "geometry.plate_thickness_mm": g.plate_thickness_mm,
-        "ball.rolling_resistance": b.rolling_resistance,
-        "camera.latency_frames": c.latency_frames,
-        "camera.noise_px": c.noise_px,
-        "loop.period_s": lp.period_s,
-    }
-    for key, value in nonneg.items():
-        if value < 0:
-            raise ConfigError(f"{key}: must not be negative, got {value}")
+    sections = {"geometry": g, "stepper": st, "ball": b, "camera": c, "loop": lp}
+    for key, (lo, hi) in RANGES.items():
+        section, name = key.split(".")
+        value = getattr(sections[section], name)
+        if not lo <= value <= hi:
+            raise ConfigError(f"{key}: must be in [{lo:g}, {hi:g}], got {value:g}")
+    if not MIN_STEPS_PER_DEG <= st.steps_per_deg <= MAX_STEPS_PER_DEG:
+        raise ConfigError(f"stepper.microsteps_per_rev x gear_ratio: {st.steps_per_deg:.4g} steps per degree, "
+                          f"outside [{MIN_STEPS_PER_DEG:g}, {MAX_STEPS_PER_DEG:g}]")
+    if lp.period_s != 0 and not LOOP_PERIOD_S[0] <= lp.period_s <= LOOP_PERIOD_S[1]:
+        raise ConfigError(f"loop.period_s: 0 (every camera frame) or in [{LOOP_PERIOD_S[0]:g}, "
+                          f"{LOOP_PERIOD_S[1]:g}] s, got {lp.period_s:g}")
     for key, value in {"camera.dropout_rate": c.dropout_rate,
                        "camera.false_blob_rate": c.false_blob_rate}.items():
         if not 0.0 <= value < 1.0:
@@ -281,6 +300,10 @@ def _validate(cfg: RigConfig) -> RigConfig:
                        ("plate.level_offset_pitch_deg", cfg.plate.level_offset_pitch_deg)):
         if abs(value) > MAX_LEVEL_OFFSET_DEG:
             raise ConfigError(f"{key}: must be within +-{MAX_LEVEL_OFFSET_DEG:g} deg, got {value}")
+    off = math.hypot(cfg.plate.level_offset_roll_deg, cfg.plate.level_offset_pitch_deg)
+    if off > MAX_LEVEL_OFFSET_DEG:  # the firmware's envelope allows a home this far from level, no more
+        raise ConfigError(f"plate.level_offset_roll_deg/pitch_deg: the plate is {off:.2f} deg off level together, "
+                          f"more than {MAX_LEVEL_OFFSET_DEG:g} deg")
     if st.min_angle_deg >= st.max_angle_deg:
         raise ConfigError("stepper.min_angle_deg: must be below stepper.max_angle_deg")
     # The crank and rod must close the loop at the home pose: |f - s| < L < f + s.
@@ -326,7 +349,7 @@ def load_rig(spec: str | Path | None = None) -> RigConfig:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: cannot read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
+    except (tomllib.TOMLDecodeError, RecursionError) as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     profile = data.pop("profile", "default")
     if profile not in PROFILES:

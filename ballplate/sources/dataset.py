@@ -62,7 +62,8 @@ class DatasetSource(Source):
             return obs
         if self.reader.bad_lines:
             self.skipped += self.reader.bad_lines
-            self.warn(f"{self.path}: {self.reader.bad_lines} partial or corrupt row(s) skipped")
+            why = "; ".join(self.reader.bad_reasons)
+            self.warn(f"{self.path}: {self.reader.bad_lines} partial or malformed row(s) skipped ({why})")
         return None
 
     def _close(self) -> None:

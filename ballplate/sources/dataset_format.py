@@ -12,12 +12,18 @@ datasets/FORMAT.md)::
                        columns the caller adds (commanded tilt, step targets, ...).
     DIR/frames/        optional images, NNNNNN.png or .jpg, named by frame index.
 
-Crash safety: rows are flushed to the OS at least once per second (by the
-writer and by a timer while it is idle), images are renamed into place before
-their row is written, and the reader drops a final partial line. A run killed
-at any moment therefore keeps everything up to its last second and stays
-readable. Video files are not written: a killed video writer leaves a file
-without its index, which is exactly what this format avoids.
+Crash safety: rows are flushed to the OS every ``flush_every_frames`` rows
+(default 30) and at least once per second (by the writer, and by a timer while
+it is idle), so a replay recorded faster than real time loses at most that many
+rows, not a second's worth. With images, each row is flushed *before* its image
+is written: an image never exists without its row (a run killed in between
+leaves a last row whose image is missing, which a replay skips). The reader
+drops a final partial line. Video files are not written: a killed video writer
+leaves a file without its index, which is exactly what this format avoids.
+
+Reading checks every row where it is read: types and ranges of each field, and
+image paths that stay inside the dataset folder; a row that fails is skipped and
+counted with its reason (``bad_lines``, ``bad_reasons``), never a traceback.
 """
 
 from __future__ import annotations
@@ -44,6 +50,112 @@ META = "meta.json"
 ROWS = "frames.jsonl"
 FRAMES_DIR = "frames"
 RESERVED = {"frame", "t_s", "detected", "u_px", "v_px", "blocks", "truth", "image", "received_t_s"}
+FLUSH_EVERY_FRAMES = 30
+MAX_PIXEL = 1e6  # |u|, |v| beyond this is not a pixel of any camera
+
+
+class RowError(ValueError):
+    """A row that does not follow the format (the message names the field)."""
+
+
+def _number(row: dict, key: str, *, optional: bool = False, lo: float = -math.inf, hi: float = math.inf):
+    v = row.get(key)
+    if v is None:
+        if optional:
+            return None
+        raise RowError(f"{key} missing")
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
+        raise RowError(f"{key} {v!r} is not a finite number in [{lo:g}, {hi:g}]")
+    return float(v)
+
+
+def _integer(d: dict, key: str, *, default=None, lo: int = 0, hi: int = 2**31 - 1) -> int:
+    v = d.get(key, default)
+    if isinstance(v, float) and v.is_integer():
+        v = int(v)
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise RowError(f"{key} {v!r} is not an integer in [{lo}, {hi}]")
+    return v
+
+
+def _block(b) -> Block:
+    if not isinstance(b, dict):
+        raise RowError(f"blocks: {b!r} is not a block object")
+    try:
+        return Block(_integer(b, "sig", lo=0, hi=0xFFFF), _number(b, "x", lo=-MAX_PIXEL, hi=MAX_PIXEL),
+                     _number(b, "y", lo=-MAX_PIXEL, hi=MAX_PIXEL), _number(b, "w", lo=0, hi=MAX_PIXEL),
+                     _number(b, "h", lo=0, hi=MAX_PIXEL), _number({"a": b.get("angle", 0.0)}, "a", lo=-360, hi=360),
+                     _integer(b, "index", default=0, lo=0, hi=2**31 - 1), _integer(b, "age", default=0, lo=0,
+                                                                                    hi=2**31 - 1))
+    except RowError as exc:
+        raise RowError(f"blocks: {exc}") from None
+
+
+def check_row(row, root: Path | None = None) -> dict:
+    """``row`` if it follows the format, else :class:`RowError` naming the field.
+
+    With ``root`` an ``image`` must be a relative path that stays inside it.
+    """
+    if not isinstance(row, dict):
+        raise RowError("not a JSON object")
+    _integer(row, "frame")
+    _number(row, "t_s", lo=-1e9, hi=1e9)
+    det = row.get("detected", 0)
+    if det not in (0, 1, True, False) or isinstance(det, float):
+        raise RowError(f"detected {det!r} is not 0 or 1")
+    for key in ("u_px", "v_px"):
+        _number(row, key, optional=True, lo=-MAX_PIXEL, hi=MAX_PIXEL)
+    for key in ("received_t_s",):
+        _number(row, key, optional=True, lo=-1e9, hi=1e9)
+    for key in ("roll_deg", "pitch_deg"):
+        _number(row, key, optional=True, lo=-90, hi=90)
+    blocks = row.get("blocks")
+    if blocks is not None:
+        if not isinstance(blocks, list):
+            raise RowError(f"blocks {blocks!r} is not a list")
+        for b in blocks:
+            _block(b)
+    truth = row.get("truth")
+    if truth is not None and not isinstance(truth, dict):
+        raise RowError(f"truth {truth!r} is not an object")
+    image = row.get("image")
+    if image is not None:
+        if not isinstance(image, str) or not image:
+            raise RowError(f"image {image!r} is not a file name")
+        if root is not None:
+            p = Path(image)
+            if p.is_absolute() or not (root / p).resolve().is_relative_to(root.resolve()):
+                raise RowError(f"image {image!r} is outside the dataset folder")
+    return row
+
+
+def _check_meta(meta: dict, where: Path) -> None:
+    """The metadata fields the readers use, by type and range."""
+    def bad(key, what):
+        raise DatasetError(f"{where}: {key} {meta.get(key)!r}: {what}")
+
+    fps = meta.get("fps")
+    if fps is not None and (isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps)
+                            or not 0 < fps <= 100000):
+        bad("fps", "expected a frame rate in (0, 100000] or null")
+    for key in ("width_px", "height_px"):
+        v = meta.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or not 0 < v <= 100000):
+            bad(key, "expected a positive integer or null")
+    frames_dir = meta.get("frames_dir")
+    if frames_dir is not None and frames_dir != FRAMES_DIR:
+        bad("frames_dir", f"expected {FRAMES_DIR!r} or null")
+    for key in ("complete", "synthetic"):
+        v = meta.get(key)
+        if v is not None and not isinstance(v, bool):
+            bad(key, "expected true or false")
+    frames = meta.get("frames")
+    if frames is not None and (isinstance(frames, bool) or not isinstance(frames, int) or frames < 0):
+        bad("frames", "expected a row count")
+    for key in ("rig", "calibration", "mapping", "source"):
+        v = meta.get(key)
+        if v is not None and not isinstance(v, (dict, str)):
+            bad(key, "expected an object, a string or null")
 
 
 def _clean_float(x: float | None) -> float | None:
@@ -62,7 +174,8 @@ class DatasetWriter:
     """
 
     def __init__(self, path: str | Path, meta: dict, save_frames: str | None = None,
-                 jpeg_quality: int = 92, flush_interval_s: float = 1.0, overwrite: bool = False):
+                 jpeg_quality: int = 92, flush_interval_s: float = 1.0, overwrite: bool = False,
+                 flush_every_frames: int = FLUSH_EVERY_FRAMES):
         self.path = Path(path)
         if save_frames not in (None, "png", "jpg"):
             raise DatasetError(f"save_frames: expected 'png', 'jpg' or None, got {save_frames!r}")
@@ -102,6 +215,8 @@ class DatasetWriter:
         self._dirty = False
         self._last_flush = time.monotonic()
         self._interval = float(flush_interval_s)
+        self._every = max(1, int(flush_every_frames))
+        self._unflushed = 0
         self._closed = False
         self._stop = threading.Event()
         self._timer = threading.Thread(target=self._flush_loop, name="dataset-flush", daemon=True)
@@ -117,10 +232,12 @@ class DatasetWriter:
     def _flush_locked(self) -> None:
         self._fh.flush()
         self._dirty = False
+        self._unflushed = 0
         self._last_flush = time.monotonic()
 
     # ------------------------------------------------------------- writing
-    def _save_image(self, index: int, frame: np.ndarray) -> str:
+    def _encode_image(self, index: int, frame: np.ndarray) -> tuple[str, bytes]:
+        """The image's name in the dataset and its encoded bytes (written after its row)."""
         import cv2
 
         name = f"{index:06d}.{self.save_frames}"
@@ -128,8 +245,7 @@ class DatasetWriter:
         ok, buf = cv2.imencode("." + self.save_frames, frame, params)
         if not ok:
             raise DatasetError(f"frame {index}: cannot encode the image")
-        write_bytes_atomic(self.path / FRAMES_DIR / name, buf.tobytes(), sync=False)
-        return f"{FRAMES_DIR}/{name}"
+        return f"{FRAMES_DIR}/{name}", buf.tobytes()
 
     def write_frame(self, obs: Observation, **extra_columns: Any) -> None:
         """Append one row (and its image when frames are saved)."""
@@ -149,8 +265,9 @@ class DatasetWriter:
             row["received_t_s"] = float(obs.received_t)
         if obs.truth is not None:
             row["truth"] = obs.truth
+        encoded = None
         if self.save_frames and obs.frame is not None:
-            row["image"] = self._save_image(int(obs.frame_index), obs.frame)
+            row["image"], encoded = self._encode_image(int(obs.frame_index), obs.frame)
         row.update(extra_columns)
         try:
             line = json.dumps(row, default=jsonable, allow_nan=False, separators=(",", ":"))
@@ -160,8 +277,13 @@ class DatasetWriter:
             self._fh.write(line + "\n")
             self._dirty = True
             self.frames += 1
-            if time.monotonic() - self._last_flush >= self._interval:
+            self._unflushed += 1
+            # the row reaches the OS before its image: an image is never on disk without its row
+            if (encoded is not None or self._unflushed >= self._every
+                    or time.monotonic() - self._last_flush >= self._interval):
                 self._flush_locked()
+        if encoded is not None:
+            write_bytes_atomic(self.path / row["image"], encoded, sync=False)
 
     def close(self, **final_meta: Any) -> None:
         """Flush, sync and mark the dataset complete (idempotent)."""
@@ -196,7 +318,7 @@ class DatasetReader:
             raise DatasetError(f"{self.path}: not a dataset (no {META})")
         try:
             self.meta = json.loads(meta_path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
             raise DatasetError(f"{meta_path}: unreadable metadata: {exc}") from None
         if not isinstance(self.meta, dict) or self.meta.get("format") != FORMAT:
             raise DatasetError(f"{meta_path}: not a {FORMAT} metadata file")
@@ -204,9 +326,11 @@ class DatasetReader:
         if version != FORMAT_VERSION:
             raise DatasetError(f"{meta_path}: format version {version!r} not supported "
                                f"(this build reads version {FORMAT_VERSION})")
+        _check_meta(self.meta, meta_path)
         if not (self.path / ROWS).is_file():
             raise DatasetError(f"{self.path}: no {ROWS}")
         self.bad_lines = 0  # partial or corrupt lines skipped on the last pass
+        self.bad_reasons: list[str] = []  # the first few, "line N: why"
 
     @property
     def complete(self) -> bool:
@@ -217,20 +341,28 @@ class DatasetReader:
         fps = self.meta.get("fps")
         return float(fps) if isinstance(fps, (int, float)) and fps > 0 else None
 
+    def _bad(self, line_no: int, why: str) -> None:
+        self.bad_lines += 1
+        if len(self.bad_reasons) < 5:
+            self.bad_reasons.append(f"line {line_no}: {why}")
+
     def rows(self) -> Iterator[dict]:
-        """Rows in order; a partial last line (killed writer) or a corrupt line is skipped and counted."""
+        """Rows in order; a partial last line (killed writer), a corrupt line or a row that
+        breaks the format (a wrong type, an image outside the folder) is skipped and counted."""
         self.bad_lines = 0
+        self.bad_reasons = []
         with open(self.path / ROWS, "rb") as fh:
-            for raw in fh:
+            for line_no, raw in enumerate(fh, 1):
                 if not raw.endswith(b"\n"):
-                    self.bad_lines += 1  # the writer died mid-line
+                    self._bad(line_no, "partial last line (the writer stopped mid-line)")
                     break
                 try:
-                    row = json.loads(raw)
-                    if not isinstance(row, dict) or "frame" not in row or "t_s" not in row:
-                        raise ValueError("not a frame row")
-                except (ValueError, UnicodeDecodeError):
-                    self.bad_lines += 1
+                    row = check_row(json.loads(raw), self.path)
+                except RowError as exc:
+                    self._bad(line_no, str(exc))
+                    continue
+                except (ValueError, UnicodeDecodeError, RecursionError):
+                    self._bad(line_no, "not JSON")
                     continue
                 yield row
 
@@ -245,6 +377,7 @@ class DatasetReader:
             return sum(chunk.count(b"\n") for chunk in iter(lambda: fh.read(1 << 20), b""))
 
     def image_path(self, row: dict) -> Path | None:
+        """The row's image file, inside the dataset folder (rows from :meth:`rows` are checked)."""
         image = row.get("image")
         return self.path / image if image else None
 
@@ -254,17 +387,22 @@ class DatasetReader:
             yield self.row_to_observation(row, load_frames)
 
     def row_to_observation(self, row: dict, load_frames: bool = True) -> Observation:
+        try:
+            check_row(row, self.path)
+        except RowError as exc:
+            raise DatasetError(f"{self.path}: frame row: {exc}") from None
         frame = None
         if load_frames and row.get("image"):
             frame = read_image(self.path / row["image"])
         pixel = None
         if row.get("detected") and row.get("u_px") is not None and row.get("v_px") is not None:
             pixel = (float(row["u_px"]), float(row["v_px"]))
-        blocks = [Block.from_dict(b) for b in row.get("blocks") or []]
+        blocks = [_block(b) for b in row.get("blocks") or []]
         roll, pitch = row.get("roll_deg"), row.get("pitch_deg")
         commanded = None
-        if isinstance(roll, (int, float)) and isinstance(pitch, (int, float)):
+        if roll is not None and pitch is not None:
             commanded = TiltCommand(math.radians(roll), math.radians(pitch))
+        received = row.get("received_t_s")
         return Observation(t=float(row["t_s"]), frame_index=int(row["frame"]), pixel=pixel,
                            blocks=blocks, frame=frame, truth=row.get("truth"),
-                           received_t=row.get("received_t_s"), commanded=commanded)
+                           received_t=float(received) if received is not None else None, commanded=commanded)

@@ -102,23 +102,46 @@ def parse_signature(spec: str | None) -> ColourSignature:
         f"--signature {spec}: not a colour ({', '.join(NAMED)}), an H,S,V:H,S,V range or a file")
 
 
+MAX_SIGNATURE_BYTES = 1 << 20  # a signature file is a few hundred bytes
+
+
+def _hsv_triplet(value, key: str, path: Path) -> tuple[int, int, int]:
+    """Three integers (JSON numbers without a fraction), checked by type; ranges by ColourSignature."""
+    if not isinstance(value, list) or len(value) != 3:
+        raise ConfigError(f"{path}: {key} must be a list of three integers H, S, V, got {value!r}")
+    out = []
+    for v in value:
+        if isinstance(v, float) and math.isfinite(v) and v.is_integer():
+            v = int(v)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ConfigError(f"{path}: {key} must be a list of three integers H, S, V, got {value!r}")
+        out.append(v)
+    return out[0], out[1], out[2]
+
+
 def load_signature(path: str | Path) -> ColourSignature:
+    """Read a signature file written by ``ballplate teach``; every field checked, one ConfigError line."""
     path = Path(path)
     try:
+        if path.stat().st_size > MAX_SIGNATURE_BYTES:
+            raise ConfigError(f"{path}: {path.stat().st_size} bytes is not a signature file")
         data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise ConfigError(f"{path}: not a readable signature file: {exc}") from None
     if not isinstance(data, dict) or data.get("format") != SIGNATURE_FORMAT:
         raise ConfigError(f"{path}: not a ballplate signature file (no format '{SIGNATURE_FORMAT}')")
     if data.get("version") != SIGNATURE_VERSION:
         raise ConfigError(f"{path}: signature version {data.get('version')!r} not supported "
                           f"(this build reads version {SIGNATURE_VERSION})")
+    lower = _hsv_triplet(data.get("hsv_lower"), "hsv_lower", path)
+    upper = _hsv_triplet(data.get("hsv_upper"), "hsv_upper", path)
+    name = data.get("name", path.stem)
+    if not isinstance(name, str) or len(name) > 200:
+        raise ConfigError(f"{path}: name must be a short string, got {name!r}")
     try:
-        lower = tuple(int(v) for v in data["hsv_lower"])
-        upper = tuple(int(v) for v in data["hsv_upper"])
-    except (KeyError, TypeError, ValueError):
-        raise ConfigError(f"{path}: hsv_lower and hsv_upper must be three integers each") from None
-    return ColourSignature(lower, upper, str(data.get("name", path.stem)))  # type: ignore[arg-type]
+        return ColourSignature(lower, upper, name)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
 
 
 def save_signature(sig: ColourSignature, path: str | Path, extra: dict | None = None) -> None:
