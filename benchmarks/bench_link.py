@@ -27,6 +27,7 @@ import numpy as np
 
 from ballplate.core.config import load_rig
 from ballplate.geometry.kinematics import Kinematics
+from ballplate.link.envelope import Envelope
 from ballplate.link.devices import FirmwareActuator, FirmwareBlockSource
 from ballplate.link.link import FirmwareLink
 
@@ -105,15 +106,25 @@ def bench_avr() -> None:
     hist = []
     try:
         with FirmwareLink(path, timeout=1.0, identify_timeout=20) as link:
-            link.request("SET_LIMITS", min_steps=[-40000] * 3, max_steps=[40000] * 3,
-                         max_speed_steps_s=6000, max_accel_steps_s2=30000, safe_speed_steps_s=1000)
-            link.request("SET_HOME", home_steps=[0, 0, 0])
-            link.request("ZERO", steps=[0, 0, 0])
+            # the firmware's envelope keeps every target within 12 + 3 deg of tilt from home: swing
+            # the plate between opposite 12 deg tilts so every motor runs up to its speed limit
+            rig = load_rig()
+            env = Envelope.from_rig(rig)
+            kin = Kinematics(rig)
+            home = list(env.nominal_home)
+            link.request("SET_LIMITS", min_steps=list(env.low), max_steps=list(env.high),
+                         max_speed_steps_s=6000, max_accel_steps_s2=30000, safe_speed_steps_s=1000,
+                         max_tilt_cdeg=1200)
+            link.request("SET_HOME", home_steps=home)
+            link.request("ZERO", steps=home)
             link.request("ENABLE", on=1)
-            target = [30000, -30000, 30000]
+            swings = [[int(v) for v in kin.solve(rig.geometry.home_height, math.radians(r), math.radians(p)).steps]
+                      for r, p in ((0, 12), (0, -12), (12, 0), (-12, 0))]
             end = time.monotonic() + 60
             while time.monotonic() < end:
-                link.send_nowait("SET_TARGETS", steps=target)
+                s = link.status
+                k = int((s["t_us"] if s else 0) / 350_000) % len(swings)  # a new swing every 0.35 s of AVR time
+                link.send_nowait("SET_TARGETS", steps=swings[k])
                 time.sleep(0.02)
                 s = link.status
                 if s and (not hist or s["t_us"] != hist[-1]["t_us"]):
@@ -137,16 +148,16 @@ def bench_avr() -> None:
                      r"period ([\d.]+) cycles", err)
     t = np.array([h["t_us"] for h in hist]) * 1e-6
     pos = np.array([h["position"] for h in hist], float)
-    # speed over windows of >= 0.25 s (a status's time and positions are read a few
+    # speed over windows of >= 0.1 s (a status's time and positions are read a few
     # hundred microseconds apart inside one poll, too coarse for 16 ms differences)
     rates = np.zeros(3)
     j = 0
     for i in range(len(t)):
-        while j < len(t) and t[j] - t[i] < 0.25:
+        while j < len(t) and t[j] - t[i] < 0.1:
             j += 1
         if j < len(t):
             rates = np.maximum(rates, np.abs(pos[j] - pos[i]) / (t[j] - t[i]))
-    print("AVR (ATmega328P, 16 MHz, simavr), three motors commanded at 6000 steps/s each:")
+    print("AVR (ATmega328P, 16 MHz, simavr), the plate swung between opposite 12 deg tilts, motors up to 6000 steps/s:")
     print(f"  step ISR at {16e6 / period:.0f} Hz: {mean:.1f} cycles mean, {mx} max between the "
           f"profile-pin writes (+{overhead} cycles entry/exit from the disassembly, {pushes} pushes)")
     share = (mean + overhead) / period

@@ -5,6 +5,7 @@ simavr + libsimavr-dev (smoke test): scripts/install.sh installs them. A missing
 fails with what to install; nothing is skipped.
 """
 
+import math
 import os
 import re
 import shutil
@@ -15,7 +16,10 @@ from pathlib import Path
 
 import pytest
 
+from ballplate.core.config import load_rig
+from ballplate.geometry.kinematics import Kinematics
 from ballplate.link import protocol_table as T
+from ballplate.link.envelope import Envelope
 from ballplate.link.link import FirmwareLink
 
 FW = Path(__file__).resolve().parents[1] / "firmware"
@@ -86,12 +90,20 @@ def test_avr_image_in_simavr_identify_move_watchdog(tmp_path):
         # simavr is slower than the real chip here: generous host timeouts
         link = FirmwareLink(str(link_path), timeout=1.0, identify_timeout=20).open()
         assert link.identity["board"] == 1 and link.identity["table_hash"] == T.TABLE_HASH
-        link.request("SET_LIMITS", min_steps=[-20000] * 3, max_steps=[20000] * 3,
-                     max_speed_steps_s=6000, max_accel_steps_s2=30000, safe_speed_steps_s=1000)
-        link.request("SET_HOME", home_steps=[0, 0, 0])
-        link.request("ZERO", steps=[0, 0, 0])
+        env = Envelope.from_rig(load_rig())
+        assert link.identity["envelope_hash"] == env.hash  # the AVR image carries the same envelope
+        home = list(env.nominal_home)
+        link.request("SET_LIMITS", min_steps=list(env.low), max_steps=list(env.high),
+                     max_speed_steps_s=6000, max_accel_steps_s2=30000, safe_speed_steps_s=1000,
+                     max_tilt_cdeg=1000)
+        link.request("SET_HOME", home_steps=home)
+        link.request("ZERO", steps=home)
         link.request("ENABLE", on=1)
-        target = [3000, -3000, 3000]
+        # outside the envelope: refused by the AVR's own check (float maths on an 8-bit core)
+        assert link.request("SET_TARGETS", steps=[env.high[0], home[1], home[2]],
+                            ok_codes=(T.BY_CODE_NAME["OUTSIDE_ENVELOPE"],))["code"] == T.BY_CODE_NAME["OUTSIDE_ENVELOPE"]
+        target = [int(v) for v in Kinematics(load_rig()).solve(load_rig().geometry.home_height, 0.0,
+                                                              math.radians(9.0)).steps]
         end = time.monotonic() + 30
         while time.monotonic() < end and not (link.status and link.status["position"] == target):
             link.send_nowait("SET_TARGETS", steps=target)
@@ -102,7 +114,7 @@ def test_avr_image_in_simavr_identify_move_watchdog(tmp_path):
         hold = [e for e in link.events if e["state"] == T.BY_STATE_NAME["HOLD"]]
         assert hold and hold[0]["reason"] == T.BY_CODE_NAME["WATCHDOG"]
         assert 0.250 <= (hold[0]["t_us"] - t_quiet) * 1e-6 <= 0.260
-        link.wait_status(lambda s: s["position"] == [0, 0, 0], 60)  # levelled at the safe speed
+        link.wait_status(lambda s: s["position"] == home, 60)  # levelled at the safe speed
         assert link.status["isr_cycles_max"] < 800  # the step ISR fits its 50 us tick
         link.close()
     finally:

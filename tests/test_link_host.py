@@ -306,3 +306,77 @@ def test_port_vanishes_and_returns_without_losing_the_loop(link, rig, vrig):
     assert act.dropped > 0
     assert any(s == S["HOLD"] for _, s, _ in vrig.events)
     assert list(vrig.core.positions()) == target  # resumed and following again
+
+
+def test_a_camera_gap_does_not_trip_the_watchdog(link, rig, vrig, monkeypatch):
+    """The host falls silent for camera frames, not for the link: the keepalive feeds the watchdog,
+    levels the plate after 0.5 s without targets, and stops after GIVE_UP_S (a hung loop: HOLD)."""
+    import ballplate.link.devices as D
+
+    monkeypatch.setattr(D, "GIVE_UP_S", 1.2)
+    act = FirmwareActuator(link, rig).open()
+    tilt = tilted(rig, 5.0, 0.0)
+    for _ in range(15):
+        act.send(tilt)
+        time.sleep(1 / 60)
+    time.sleep(0.4)  # a 400 ms camera gap: the watchdog would have fired at 250 ms
+    assert link.state_name == "RUNNING" and act.keepalive_pings >= 2
+    assert list(vrig.core.targets()) == tilt  # not levelled yet
+    time.sleep(0.3)  # past 0.5 s: levelled, still running
+    assert link.state_name == "RUNNING" and act.keepalive_levels == 1
+    assert list(vrig.core.targets()) == list(act.home_steps)
+    assert not any(s == S["HOLD"] for _, s, _ in vrig.events)
+    act.send(tilt)  # the loop is back: targets again, the keepalive re-arms
+    assert act._ka_levelled is False
+    deadline = time.monotonic() + 3
+    while time.monotonic() < deadline and link.state != S["HOLD"]:
+        time.sleep(0.01)
+    silent = time.monotonic() - act._last_loop_send
+    assert link.state == S["HOLD"], "a loop silent past GIVE_UP_S must end in the watchdog's HOLD"
+    assert 1.2 + 0.2 < silent < 1.2 + 0.8
+    act.close()
+
+
+def test_setup_retries_until_its_deadline(link, rig, vrig):
+    """Protocol v1's 3 tries of 50 ms failed at 5 % corruption; setup now keeps trying for 2 s."""
+    vrig.drop_host_frames = 8  # eight frames in a row lost on the way to the firmware
+    act = FirmwareActuator(link, rig).open()
+    assert link.state_name == "RUNNING" and link.stats.retransmits >= 8
+    act.shutdown()
+
+
+def test_setup_gives_up_at_its_deadline_naming_the_command(link, rig, vrig):
+    vrig.mute = True
+    act = FirmwareActuator(link, rig, setup_deadline_s=0.3)
+    t0 = time.monotonic()
+    with pytest.raises(DeviceError, match=r"no answer to SET_TELEMETRY within 0\.3 s \(\d+ tries\)"):
+        act.open()
+    assert time.monotonic() - t0 < 1.0
+
+
+def test_shutdown_reports_the_first_failure_and_adds_the_next(link, rig, vrig):
+    act = FirmwareActuator(link, rig, setup_deadline_s=0.3).open()
+    vrig.mute = True  # the firmware hears but its answers are lost
+    with pytest.raises(DeviceError) as exc:
+        act.shutdown()
+    msg = str(exc.value)
+    assert msg.index("no answer to HOME") < msg.index("then disabling the motors: ") < msg.index("ENABLE")
+    vrig.mute = False
+
+
+def test_a_firmware_built_for_another_rig_is_refused_before_it_is_touched(link, vrig):
+    other = load_rig().replace(geometry=__import__("dataclasses").replace(load_rig().geometry, crank_mm=62.0))
+    act = FirmwareActuator(link, other)
+    with pytest.raises(ProtocolError, match="envelope was built for another rig geometry"):
+        act.open()
+    assert link.state_name == "BOOT" and vrig.core.state == S["BOOT"]
+    assert not vrig.core.drivers_enabled
+
+
+def test_a_tilt_limit_beyond_the_firmwares_is_refused(link):
+    import dataclasses
+
+    rig = load_rig()
+    steep = rig.replace(loop=dataclasses.replace(rig.loop, max_tilt_deg=20.0))
+    with pytest.raises(DeviceError, match="exceeds the firmware's hard tilt limit 12"):
+        FirmwareActuator(link, steep)

@@ -98,3 +98,85 @@ def test_ctrl_c_levels_and_disables(tmp_path):
     finally:
         log = stop_rig(rig)
     assert "IDLE disabled" in log and "HOLD" not in log, log
+
+
+class _Camera:
+    """A 60 Hz Pixy2 frame feed for an in-process virtual firmware: the ball still, near the centre."""
+
+    def __init__(self):
+        self.k = 0
+
+    def __call__(self, t):
+        k = int(t * 60)
+        if k > self.k:
+            self.k = k
+            return [(1, 150, 104, 14, 14, 0, 1, 9)]
+        return None
+
+
+def _live_options(port, cal, tmp_path, **kw):
+    from ballplate.app.balance import BalanceOptions
+
+    return BalanceOptions(mode="live", port=str(port), calibration=str(cal), metrics=str(tmp_path / "m.json"),
+                          record=str(tmp_path / "rec"), **kw)
+
+
+def test_a_setup_failure_is_the_error_reported_and_everything_is_written(tmp_path, nominal_calibration,
+                                                                         monkeypatch):
+    """SET_HOME times out, then stopping fails too: the SET_HOME failure is the one reported (it used to
+    be replaced by "no answer to ENABLE"), the stop failure is added, and the summary, the metrics and
+    a closed recording are there."""
+    from ballplate.app.balance import balance
+    from ballplate.core.errors import DeviceError
+    from ballplate.link import devices
+    from ballplate.link.virtual_port import VirtualFirmware
+
+    real_request = devices.FirmwareActuator._request
+
+    def request(self, name, **fields):
+        if name == "SET_HOME":
+            vf.mute = True  # from here on nothing comes back: stopping fails as well
+            raise DeviceError(f"{self.link.port}: no answer to SET_HOME within 2.0 s (40 tries)")
+        return real_request(self, name, **fields)
+
+    monkeypatch.setattr(devices.FirmwareActuator, "_request", request)
+    with VirtualFirmware(pixy_frames=_Camera()) as vf:
+        report = balance(_live_options(vf.path, nominal_calibration, tmp_path, duration_s=2.0))
+    assert report.exit_code == 1
+    text = "\n".join(report.lines)
+    assert "setup failed" in text and text.index("no answer to SET_HOME") < text.index("stopping failed")
+    assert "no answer to ENABLE" in text.split("stopping failed", 1)[1]
+    m = json.loads((tmp_path / "m.json").read_text())
+    assert m["stopped"] == "error" and "SET_HOME" in m["message"] and m["exit_code"] == 1
+    assert m["frames"] == 0 and "ENABLE" in m["shutdown"]
+    meta = json.loads((tmp_path / "rec" / "meta.json").read_text())
+    assert meta["complete"] is True and meta["ended"] == "error" and meta["frames"] == 0
+
+
+def test_the_rig_stopping_the_run_exits_1_with_the_metrics_and_a_closed_recording(tmp_path, nominal_calibration):
+    """The line to the firmware goes quiet for a moment: its watchdog holds the plate. The run ends
+    with RIG_STOPPED (exit 1; it used to exit 0 on one path and 2 on another), summary, metrics and a
+    recording closed complete=true with the reason (it used to stay complete=false)."""
+    import threading
+
+    from ballplate.app.balance import balance
+    from ballplate.link.virtual_port import VirtualFirmware
+
+    with VirtualFirmware(pixy_frames=_Camera()) as vf:
+        def cut():
+            deadline = time.monotonic() + 30
+            while vf.core.state != 2 and time.monotonic() < deadline:  # RUNNING
+                time.sleep(0.01)
+            time.sleep(1.5)
+            vf.drop_host_frames = 22  # about 0.35 s of the host's frames lost on the way
+
+        threading.Thread(target=cut, daemon=True).start()
+        report = balance(_live_options(vf.path, nominal_calibration, tmp_path, duration_s=20.0))
+    assert report.exit_code == 1
+    assert report.result.stop.reason.value == "rig stopped" and "HOLD" in report.result.stop.message
+    m = json.loads((tmp_path / "m.json").read_text())
+    assert m["stopped"] == "rig stopped" and m["frames"] > 30 and m["shutdown"] == "ok"
+    meta = json.loads((tmp_path / "rec" / "meta.json").read_text())
+    assert meta["complete"] is True and meta["ended"] == "rig stopped" and meta["frames"] == m["frames"]
+    assert meta["calibration"]["path"] == str(nominal_calibration)  # the calibration in force, and its content
+    assert meta["calibration"]["camera"]["width"] == 316

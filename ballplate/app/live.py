@@ -21,6 +21,7 @@ from ballplate.app.outputs import BalanceReport, balance_sinks, build_trajectory
 from ballplate.calibration.mapper_choice import require_calibration
 from ballplate.control.registry import make_controller, make_estimator
 from ballplate.core.config import RigConfig
+from ballplate.core.errors import BallplateError
 from ballplate.pipeline.loop import Pipeline
 from ballplate.pipeline.records import RunResult, Stop, StopReason, exit_code
 from ballplate.vision.locate import BallLocator
@@ -135,6 +136,7 @@ def run_live(rig: RigConfig, options, say: Callable[[str], None]):
     error: BaseException | None = None  # the first error, the one reported
     interrupted = False
     touched = False  # the firmware is being configured: from here on the run can only fail, not be refused
+    phase = "setup"
     try:
         try:
             actuator = FirmwareActuator(link, rig, pixy=use_fw_blocks)
@@ -152,7 +154,8 @@ def run_live(rig: RigConfig, options, say: Callable[[str], None]):
             sinks = []
             raise
         latency = rig.camera.latency_frames * rig.camera.frame_period
-        health = HealthMonitor(rig, choice.image_size, link=link.health_counters,
+        clock = (lambda: camera_source.device_t) if use_fw_blocks else None
+        health = HealthMonitor(rig, choice.image_size, link=link.health_counters, clock=clock,
                                **({"limits": options.health} if options.health is not None else {}))
         loop = Pipeline(rig, camera_source, locator, choice.mapper, make_estimator(rig, controller), controller,
                         actuator, trajectory, sinks, latency_s=latency, mapping_size=choice.image_size,
@@ -175,13 +178,15 @@ def run_live(rig: RigConfig, options, say: Callable[[str], None]):
                             "firmware entered HOLD (its watchdog saw nothing valid for 250 ms); plate levelled")
             return None
 
+        phase = "run"
         result = loop.run(duration, meta=run_meta, status=status, stop=stop, keep_errors=True)
         interrupted = result.interrupted
         error = result.error
     except KeyboardInterrupt:  # during setup or homing: the same safe stop below
         interrupted = True
     except BaseException as exc:
-        if not touched:
+        if not touched:  # refused before the rig was touched: bad input, nothing written
+            abort_all(sinks)
             _close_quietly(camera_source, actuator, link, options, recording)
             raise
         error = exc
@@ -200,16 +205,20 @@ def run_live(rig: RigConfig, options, say: Callable[[str], None]):
         if interrupted:
             stopped = Stop(StopReason.INTERRUPTED, "interrupted before the run began")
         else:
-            stopped = Stop(StopReason.ERROR, f"setup failed: {error}")
-        result = RunResult([], {}, stopped, error=error)
-        for line in end_all(sinks, result):
-            shutdown_error = f"{shutdown_error}; logging: {line}" if shutdown_error else f"logging: {line}"
+            stopped = Stop(StopReason.ERROR, f"{'setup' if phase == 'setup' else 'the run'} failed: {error}")
+        result = RunResult(list(loop.records) if phase == "run" else [], {}, stopped, error=error)
+        if phase == "setup":  # (a run that began has ended its loggers itself, whatever happened)
+            for line in end_all(sinks, result):
+                shutdown_error = f"{shutdown_error}; logging: {line}" if shutdown_error else f"logging: {line}"
     _close_quietly(camera_source, actuator, link, options, recording)
     if interrupted:
         say("interrupted: plate levelled, motors disabled" if shutdown_error is None
             else f"interrupted; stopping failed: {shutdown_error}")
     camera = camera_source.stats if camera_source is not None and hasattr(camera_source, "stats") else None
-    return _report(options, rig, name, result, link, actuator, shutdown_error, camera)
+    report = _report(options, rig, name, result, link, actuator, shutdown_error, camera)
+    if error is not None and not isinstance(error, BallplateError):
+        raise error  # a bug: the rig was stopped and everything written, now let it be seen
+    return report
 
 
 def _close_quietly(camera_source, actuator, link, options, recording) -> None:
@@ -229,7 +238,7 @@ def _report(options, rig, name, result: RunResult, link, actuator, shutdown_erro
     from ballplate.pipeline.metrics import compute_metrics
 
     if not result.metrics:
-        result.metrics = compute_metrics([], ball_lost=False)
+        result.metrics = compute_metrics(result.records, ball_lost=result.stop.reason is StopReason.BALL_LOST)
     if shutdown_error is not None:
         note = f"stopping failed: {shutdown_error}"
         base = result.stop.message if not result.stop.completed else f"the run ended ({result.stop.reason.value})"

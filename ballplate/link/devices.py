@@ -30,7 +30,8 @@ FLAG_AT_TARGET = 1 << dict((n, b) for b, n, _ in T.STATUS_FLAGS)["AT_TARGET"]
 TARGET_CODES = (0, T.BY_CODE_NAME["CLAMPED"], T.BY_CODE_NAME["CAPPED"])
 
 SETUP_DEADLINE_S = 2.0  # each setup command is retransmitted until answered or this has passed
-KEEPALIVE_S = 0.1  # the keepalive sends a PING when nothing went to the firmware for this long
+KEEPALIVE_S = 0.03  # the keepalive sends a PING when nothing went to the firmware for this long
+# (8 chances per 250 ms watchdog period: a line losing a third of the frames still keeps it fed)
 LEVEL_AFTER_S = 0.5  # no targets from the loop for this long (a camera gap): level the plate
 GIVE_UP_S = 3.0  # the loop silent this long: stop the keepalive, the firmware's watchdog holds
 
@@ -50,7 +51,7 @@ class FirmwareActuator:
     is RESUMEd after the reconnect (``resume_after_reconnect``).
 
     The keepalive (a thread) sends a PING whenever nothing was written for
-    ``KEEPALIVE_S``, levels the plate (HOME) when the loop has sent no targets for
+    ``KEEPALIVE_S`` (30 ms), levels the plate (HOME) when the loop has sent no targets for
     ``LEVEL_AFTER_S``, and stops after ``GIVE_UP_S`` of silence from the loop, so a
     hung loop still ends in the firmware's watchdog HOLD.
     """
@@ -284,9 +285,13 @@ class FirmwareBlockSource(Source):
     """Pixy2 blocks forwarded by the firmware, as the loop's block source.
 
     ``read()`` waits for the next BLOCKS frame and returns its blocks as an
-    Observation (the pipeline's locate stage picks the ball). Times are the host's
+    Observation (the pipeline's locate stage picks the ball). Latest wins: frames
+    that queued up behind a stalled line or a busy host are skipped (counted in
+    ``frames_skipped``), because a burst of stale frames stamped a few microseconds
+    apart would make the estimator see an impossible velocity. Times are the host's
     receive times in seconds since ``open()``; the pipeline re-bases them to the
-    run. A feed silent for ``stall_timeout`` raises DeviceError.
+    run. ``device_t`` is the firmware's own time stamp of the latest frame (the
+    health stage's clock). A feed silent for ``stall_timeout`` raises DeviceError.
     """
 
     kind = "firmware"
@@ -299,7 +304,10 @@ class FirmwareBlockSource(Source):
         self.frame_index = 0
         self._last_fw_frame: int | None = None
         self.frames_lost = 0
+        self.frames_skipped = 0  # delivered late, behind a newer frame: not used
         self.t_open = time.perf_counter()
+        self.device_t = 0.0  # the firmware's time stamp of the last frame (s, unwrapped): the feed's clock
+        self._fw_us: int | None = None
 
     def describe(self) -> dict:
         return {"kind": self.kind, "path": self.link.port}
@@ -319,10 +327,16 @@ class FirmwareBlockSource(Source):
                     raise DeviceError(f"{self.link.port}: no Pixy2 blocks from the firmware for "
                                       f"{self.stall_timeout:.1f} s (is the Pixy2 wired to SPI?)")
                 cv.wait(min(left, 0.05))
-            msg = self.link.blocks.popleft()
-        if self._last_fw_frame is not None:
-            self.frames_lost += (msg["frame"] - self._last_fw_frame - 1) & 0xFFFF
+            msg = self.link.blocks.pop()  # the newest; the older ones are stale
+            skipped = len(self.link.blocks)
+            self.frames_skipped += skipped
+            self.link.blocks.clear()
+        if self._last_fw_frame is not None:  # frames the firmware numbered that never arrived
+            self.frames_lost += max(0, ((msg["frame"] - self._last_fw_frame - 1) & 0xFFFF) - skipped)
         self._last_fw_frame = msg["frame"]
+        if self._fw_us is not None:
+            self.device_t += ((msg["t_us"] - self._fw_us) & 0xFFFFFFFF) * 1e-6
+        self._fw_us = msg["t_us"]
         blocks = [Block(it["signature"], float(it["x"]), float(it["y"]), float(it["width"]),
                         float(it["height"]), float(it["angle"]), it["index"], it["age"])
                   for it in msg["items"]]
@@ -333,4 +347,4 @@ class FirmwareBlockSource(Source):
 
     @property
     def stats(self) -> dict:
-        return {"frames": self.frame_index, "frames_lost": self.frames_lost}
+        return {"frames": self.frame_index, "frames_lost": self.frames_lost, "frames_skipped": self.frames_skipped}

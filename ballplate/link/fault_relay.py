@@ -12,7 +12,8 @@ repeated). This is how the live loop is tested under a bad cable
     ballplate balance --live --port /tmp/relay --uncalibrated
 
 A stall holds a direction's bytes for ``stall_s`` (every ``stall_every_s``, first at
-``stall_first_s``) and then lets them go at once, as a USB adapter that hiccups does.
+``stall_first_s`` after the host's first byte) and then lets them go at once, as a USB
+adapter that hiccups does.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ class Faults:
     duplicate: float = 0.0
     stall_s: float = 0.0
     stall_every_s: float = 0.0  # 0: a single stall
-    stall_first_s: float = 1.0
+    stall_first_s: float = 1.0  # after the host's first byte
 
     def check(self, name: str) -> None:
         for key in ("corrupt", "drop", "duplicate"):
@@ -168,9 +169,7 @@ class FaultRelay:
         os.symlink(os.ttyname(slave), tmp)
         os.replace(tmp, self.path)
         self._master, self._slave = master, slave
-        now = time.monotonic()
-        for d in (self.to_fw, self.from_fw):
-            d.next_stall = now + d.faults.stall_first_s if d.faults.stall_s else 0.0
+        self._armed = False  # stalls are timed from the host's first byte
         self._thread = threading.Thread(target=self._run, name="fault-relay", daemon=True)
         self._thread.start()
         return self
@@ -216,6 +215,11 @@ class FaultRelay:
             self.error = exc
 
     def _take(self, d: _Direction, data: bytes) -> None:
+        if data and d is self.to_fw and not self._armed:
+            self._armed = True
+            now = time.monotonic()
+            for x in (self.to_fw, self.from_fw):
+                x.next_stall = now + x.faults.stall_first_s if x.faults.stall_s else 0.0
         if data:
             d.stats.bytes_in += len(data)
             d.held += d.apply(data)

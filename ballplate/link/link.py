@@ -75,7 +75,7 @@ class FirmwareLink:
     """A connection to the ballplate firmware on ``port`` (a path such as /dev/ttyACM0)."""
 
     def __init__(self, port: str, baudrate: int = 115200, timeout: float = 0.05, retries: int = 3,
-                 identify_timeout: float = 3.0, reconnect: bool = True, serial_factory=None):
+                 identify_timeout: float = 5.0, reconnect: bool = True, serial_factory=None):
         self.port = port
         self.baudrate = baudrate
         self.timeout = timeout

@@ -11,9 +11,10 @@ Frame on the wire: ``COBS(seq u8, msg u8, payload, crc32 LE) 0x00``; the CRC-32
 is IEEE 802.3's (zlib's: reflected poly 0xEDB88320, init and final xor
 0xFFFFFFFF) over seq, msg and payload. All integers are little-endian.
 
-Version 2: CRC-32 instead of CRC-16 (which let 37 of 20 M SET_TARGETS frames
-through at 5 % byte corruption), the tilt limit in SET_LIMITS, the envelope hash
-in IDENTIFY_REPLY, refused/capped targets (codes and STATUS counters).
+Version 2: CRC-32 instead of CRC-16 (which let 108 of 100 M frames through on a
+line corrupting 5 % of the bytes, ``benchmarks/bench_frame_check.py``), the tilt
+limit in SET_LIMITS, the envelope hash in IDENTIFY_REPLY, refused/capped targets
+(codes and STATUS counters).
 """
 
 from __future__ import annotations

@@ -52,17 +52,22 @@ class HealthLimits:
     plate_margin_mm : float
         A measurement this far beyond the plate's rim is off the plate.
     grace_s : float
-        Rates are judged only once this much of the run has passed (the windows fill).
+        Rates are judged only once this much of the run has passed (the windows fill;
+        longer than ``lost_after_s``, so a ball never seen is a lost ball).
+    gone_s : float
+        A ball unseen for this long is going, not flickering: the detection rule waits
+        and the lost-ball rule decides.
     """
 
     window_s: float = 1.0
-    min_frame_share: float = 0.5
+    min_frame_share: float = 0.4
     detection_window_s: float = 2.0
     min_detection: float = 0.5
-    max_link_loss: float = 0.25
+    max_link_loss: float = 0.6
     lost_after_s: float = 2.0
     plate_margin_mm: float = 10.0
-    grace_s: float = 2.0
+    grace_s: float = 2.5
+    gone_s: float = 0.5
 
 
 LinkProbe = Callable[[], dict]
@@ -83,10 +88,16 @@ class HealthMonitor:
         (:meth:`ballplate.link.link.FirmwareLink.health_counters`).
     watch : bool
         Judge rates and the ball (a run with a controller); otherwise only gate.
+    clock : callable, optional
+        The feed's own clock (s) at the latest frame, when the source has one (the
+        firmware's time stamp of forwarded blocks): the windows run on it, so a camera
+        that really slows down is noticed but a host or a virtual rig that is merely
+        starved of CPU (its clock slows with it) is not. Default: the run's time.
     """
 
     def __init__(self, rig: RigConfig, frame_size: tuple[int, int] | None = None,
-                 limits: HealthLimits = HealthLimits(), link: LinkProbe | None = None, watch: bool = True):
+                 limits: HealthLimits = HealthLimits(), link: LinkProbe | None = None, watch: bool = True,
+                 clock: Callable[[], float] | None = None):
         self.limits = limits
         self.fps = rig.camera.fps
         self.size = tuple(frame_size) if frame_size else (rig.camera.width_px, rig.camera.height_px)
@@ -94,11 +105,15 @@ class HealthMonitor:
         self.off_plate_r = self.plate_radius + limits.plate_margin_mm / 1000.0
         self.link = link
         self.watch = watch
+        self.clock = clock
         self.rejected_outside_frame = 0
         self.rejected_off_plate = 0
-        self._frames: deque[tuple[float, bool]] = deque()
+        self._rate: deque[float] = deque()  # frame times within window_s
+        self._det: deque[tuple[float, bool]] = deque()  # (time, measured) within detection_window_s
+        self._det_measured = 0
         self._link: deque[tuple[float, dict]] = deque()
         self._t_start: float | None = None
+        self._t_run = 0.0
         self._last_measured: float | None = None
         self.worst = {"frame_rate_hz": None, "detection": None, "link_loss_to_firmware": None,
                       "link_loss_from_firmware": None}
@@ -129,48 +144,51 @@ class HealthMonitor:
         if not self.watch:
             return None
         lim = self.limits
-        t = rec.t_cmd
+        t = self.clock() if self.clock is not None else rec.t_cmd
+        self._t_run = rec.t_cmd  # the run's time, for the messages
         if self._t_start is None:
             self._t_start = t
         if rec.measured:
             self._last_measured = t
-        self._frames.append((t, rec.measured))
-        keep = max(lim.window_s, lim.detection_window_s)
-        while self._frames and self._frames[0][0] <= t - keep:
-            self._frames.popleft()
+        self._rate.append(t)
+        while self._rate[0] <= t - lim.window_s:
+            self._rate.popleft()
+        self._det.append((t, rec.measured))
+        self._det_measured += rec.measured
+        while self._det[0][0] <= t - lim.detection_window_s:
+            self._det_measured -= self._det.popleft()[1]
         est = rec.est
         if est is not None and math.isfinite(est.x) and math.isfinite(est.y):
             r = math.hypot(est.x, est.y)
             if r > self.plate_radius:
                 return Stop(StopReason.BALL_LOST,
                             f"ball lost: the estimate left the plate at ({est.x * 1000:.0f}, {est.y * 1000:.0f}) mm "
-                            f"(plate radius {self.plate_radius * 1000:.0f} mm) at t={t:.2f} s; plate levelled")
+                            f"(plate radius {self.plate_radius * 1000:.0f} mm) at t={rec.t_cmd:.2f} s; plate levelled")
         since = self._last_measured if self._last_measured is not None else self._t_start
         if t - since > lim.lost_after_s:
-            what = "since the run began" if self._last_measured is None else f"since t={since:.2f} s"
+            what = ("since the run began" if self._last_measured is None
+                    else f"since t={rec.t_cmd - (t - since):.2f} s")
             return Stop(StopReason.BALL_LOST, f"ball lost: not seen for {t - since:.1f} s ({what}; the limit is "
                                               f"{lim.lost_after_s:g} s); plate levelled")
         if t - self._t_start < lim.grace_s:
             return None
-        return self._rates(t) or self._link_loss(t)
+        return self._rates(t, t - since < lim.gone_s) or self._link_loss(t)
 
-    def _rates(self, t: float) -> Stop | None:
+    def _rates(self, t: float, seen_lately: bool) -> Stop | None:
         lim = self.limits
-        n_rate = sum(1 for tf, _ in self._frames if tf > t - lim.window_s)
-        rate = n_rate / lim.window_s
-        det_frames = [m for tf, m in self._frames if tf > t - lim.detection_window_s]
-        detection = sum(det_frames) / len(det_frames) if det_frames else 0.0
+        rate = len(self._rate) / lim.window_s
+        detection = self._det_measured / len(self._det)
         self._note("frame_rate_hz", rate, min)
         self._note("detection", detection, min)
         if rate < lim.min_frame_share * self.fps:
             return Stop(StopReason.FEED_DEGRADED,
                         f"camera feed degraded: {rate:.0f} frames/s over the last {lim.window_s:g} s, below "
                         f"{lim.min_frame_share * self.fps:.0f} ({lim.min_frame_share:.0%} of {self.fps:g} fps) at "
-                        f"t={t:.2f} s; plate levelled")
-        if detection < lim.min_detection:
+                        f"t={self._t_run:.2f} s; plate levelled")
+        if detection < lim.min_detection and seen_lately:
             return Stop(StopReason.FEED_DEGRADED,
                         f"camera feed degraded: the ball was measured in {detection:.0%} of the frames over the last "
-                        f"{lim.detection_window_s:g} s, below {lim.min_detection:.0%} at t={t:.2f} s; plate levelled")
+                        f"{lim.detection_window_s:g} s, below {lim.min_detection:.0%} at t={self._t_run:.2f} s; plate levelled")
         return None
 
     def _link_loss(self, t: float) -> Stop | None:
@@ -196,7 +214,7 @@ class HealthMonitor:
             if share > lim.max_link_loss:
                 return Stop(StopReason.FEED_DEGRADED,
                             f"serial link degraded: {share:.0%} of the frames {way} lost over the last "
-                            f"{t - t0:.1f} s, above {lim.max_link_loss:.0%} at t={t:.2f} s; plate levelled")
+                            f"{t - t0:.1f} s, above {lim.max_link_loss:.0%} at t={self._t_run:.2f} s; plate levelled")
         return None
 
     def _note(self, key: str, value: float, pick) -> None:

@@ -8,8 +8,8 @@ namespace envelope {
 
 constexpr uint32_t HASH = 0x348b9f29UL;
 // the hard box per motor (steps): the rig's motor travel
-constexpr int32_t LOW[3] = {-3787, -3787, -3787};
-constexpr int32_t HIGH[3] = {1739, 1739, 1739};
+constexpr int32_t BOX_LOW[3] = {-3787, -3787, -3787};
+constexpr int32_t BOX_HIGH[3] = {1739, 1739, 1739};
 // the level plate at home height (the home the host sends may differ by its level error)
 constexpr int32_t NOMINAL_HOME[3] = {-1484, -1484, -1484};
 // step deviations from a home -> (height mm, roll deg, pitch deg), linearised at the nominal home

@@ -28,7 +28,7 @@ int32_t abs32(int32_t v) { return v < 0 ? -v : v; }  // only for values inside t
 
 bool Firmware::in_box(const int32_t steps[NUM_AXES]) {
   for (uint8_t i = 0; i < NUM_AXES; ++i) {
-    if (steps[i] < envelope::LOW[i] || steps[i] > envelope::HIGH[i]) return false;
+    if (steps[i] < envelope::BOX_LOW[i] || steps[i] > envelope::BOX_HIGH[i]) return false;
   }
   return true;
 }

@@ -81,8 +81,8 @@ struct Session {
   void bring_up(uint16_t vmax = 6000, uint32_t amax = 30000, uint16_t safe = 1000,
                 uint16_t max_tilt_cdeg = 1000) {
     namespace env = bp::envelope;
-    bp::proto::SetLimits l{{env::LOW[0], env::LOW[1], env::LOW[2]},
-                           {env::HIGH[0], env::HIGH[1], env::HIGH[2]}, vmax, amax, safe, max_tilt_cdeg};
+    bp::proto::SetLimits l{{env::BOX_LOW[0], env::BOX_LOW[1], env::BOX_LOW[2]},
+                           {env::BOX_HIGH[0], env::BOX_HIGH[1], env::BOX_HIGH[2]}, vmax, amax, safe, max_tilt_cdeg};
     cmd(bp::proto::MSG_SET_LIMITS, l);
     bp::proto::SetHome h{{env::NOMINAL_HOME[0], env::NOMINAL_HOME[1], env::NOMINAL_HOME[2]}};
     cmd(bp::proto::MSG_SET_HOME, h);

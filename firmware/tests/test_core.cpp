@@ -120,10 +120,10 @@ TEST(travel_limits_outside_the_box_and_int32_extremes_are_refused) {
   Session s;
   SetLimits wide{{INT32_MIN, INT32_MIN, INT32_MIN}, {INT32_MAX, INT32_MAX, INT32_MAX}, 6000, 30000, 1000, 1000};
   CHECK_EQ(s.cmd(MSG_SET_LIMITS, wide), CODE_LIMITS_INVALID);
-  SetLimits edge{{INT32_MIN + 8, env::LOW[1], env::LOW[2]}, {env::HIGH[0], env::HIGH[1], INT32_MAX - 8}, 6000, 30000,
+  SetLimits edge{{INT32_MIN + 8, env::BOX_LOW[1], env::BOX_LOW[2]}, {env::BOX_HIGH[0], env::BOX_HIGH[1], INT32_MAX - 8}, 6000, 30000,
                  1000, 1000};
   CHECK_EQ(s.cmd(MSG_SET_LIMITS, edge), CODE_LIMITS_INVALID);
-  SetLimits one_over{{env::LOW[0] - 1, env::LOW[1], env::LOW[2]}, {env::HIGH[0], env::HIGH[1], env::HIGH[2]},
+  SetLimits one_over{{env::BOX_LOW[0] - 1, env::BOX_LOW[1], env::BOX_LOW[2]}, {env::BOX_HIGH[0], env::BOX_HIGH[1], env::BOX_HIGH[2]},
                      6000, 30000, 1000, 1000};
   CHECK_EQ(s.cmd(MSG_SET_LIMITS, one_over), CODE_LIMITS_INVALID);
   CHECK(!s.rig.fw.limits().valid);
@@ -153,7 +153,7 @@ TEST(limits_that_exclude_the_position_are_refused_while_running) {
   SetLimits l{{h[0] - 100, h[1] - 100, h[2] - 100}, {h[0] + 100, h[1] + 100, h[2] + 100}, 6000, 30000, 1000, 1000};
   CHECK_EQ(s.cmd(MSG_SET_LIMITS, l), CODE_LIMITS_INVALID);
   CHECK_EQ(s.rig.fw.state(), STATE_RUNNING);
-  SetLimits wide{{env::LOW[0], env::LOW[1], env::LOW[2]}, {env::HIGH[0], env::HIGH[1], env::HIGH[2]}, 3000, 30000,
+  SetLimits wide{{env::BOX_LOW[0], env::BOX_LOW[1], env::BOX_LOW[2]}, {env::BOX_HIGH[0], env::BOX_HIGH[1], env::BOX_HIGH[2]}, 3000, 30000,
                  1000, 1000};
   CHECK_EQ(s.cmd(MSG_SET_LIMITS, wide), CODE_OK);
   // once running, the tilt limit can be narrowed but never widened
@@ -334,7 +334,7 @@ TEST(envelope_refuses_the_impossible) {
   for (int axis = 0; axis < 3; ++axis) {  // one axis at either travel end, the others at home
     for (int end = 0; end < 2; ++end) {
       int32_t t[3] = {h[0], h[1], h[2]};
-      t[axis] = end ? env::HIGH[axis] : env::LOW[axis];
+      t[axis] = end ? env::BOX_HIGH[axis] : env::BOX_LOW[axis];
       CHECK_EQ(s.targets(t[0], t[1], t[2]), CODE_OUTSIDE_ENVELOPE);
     }
   }
