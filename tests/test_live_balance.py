@@ -180,3 +180,31 @@ def test_the_rig_stopping_the_run_exits_1_with_the_metrics_and_a_closed_recordin
     assert meta["complete"] is True and meta["ended"] == "rig stopped" and meta["frames"] == m["frames"]
     assert meta["calibration"]["path"] == str(nominal_calibration)  # the calibration in force, and its content
     assert meta["calibration"]["camera"]["width"] == 316
+
+
+def test_a_full_run_whose_stopping_fails_still_prints_and_writes_everything(tmp_path, nominal_calibration,
+                                                                           monkeypatch):
+    """It used to print no summary and write no metrics: now the run's own result is kept, the stop
+    failure added to it, and the exit code is 1 (the plate may not be level)."""
+    from ballplate.app.balance import balance
+    from ballplate.core.errors import DeviceError
+    from ballplate.link import devices
+    from ballplate.link.virtual_port import VirtualFirmware
+
+    real_shutdown = devices.FirmwareActuator.shutdown
+
+    def shutdown(self, timeout=5.0):
+        real_shutdown(self, timeout)  # the rig is stopped for real, then the failure is reported
+        raise DeviceError(f"{self.link.port}: no answer to ENABLE within 2.0 s (40 tries)")
+
+    monkeypatch.setattr(devices.FirmwareActuator, "shutdown", shutdown)
+    with VirtualFirmware(pixy_frames=_Camera()) as vf:
+        report = balance(_live_options(vf.path, nominal_calibration, tmp_path, duration_s=2.0))
+    assert report.exit_code == 1
+    text = "\n".join(report.lines)
+    assert "frames, 2.0" in text and "stopping failed" in text and "no answer to ENABLE" in text
+    m = json.loads((tmp_path / "m.json").read_text())
+    assert m["frames"] > 30 and m["stopped"] == "error" and "ENABLE" in m["shutdown"] and m["exit_code"] == 1
+    assert m["duration_s"] >= 1.9 and "the run ended (duration)" in m["message"]
+    meta = json.loads((tmp_path / "rec" / "meta.json").read_text())
+    assert meta["complete"] is True and meta["frames"] == m["frames"]

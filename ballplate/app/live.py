@@ -17,13 +17,13 @@ import sys
 import time
 from typing import Callable
 
-from ballplate.app.outputs import BalanceReport, balance_sinks, build_trajectory, close_rerun, finish_run, summary_lines
+from ballplate.app.outputs import balance_sinks, build_trajectory, close_rerun, finish_run, summary_lines
 from ballplate.calibration.mapper_choice import require_calibration
 from ballplate.control.registry import make_controller, make_estimator
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import BallplateError
 from ballplate.pipeline.loop import Pipeline
-from ballplate.pipeline.records import RunResult, Stop, StopReason, exit_code
+from ballplate.pipeline.records import RunResult, Stop, StopReason
 from ballplate.vision.locate import BallLocator
 
 DEFAULT_BAUD = 115200
