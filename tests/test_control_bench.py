@@ -63,3 +63,32 @@ def test_cli_bench_unknown_controller_is_one_line(capsys):
     assert main(["bench", "control", "--controllers", "nope"]) == 2
     err = capsys.readouterr().err.strip()
     assert "unknown controller 'nope'" in err and "\n" not in err
+
+
+def test_held_out_section_runs_on_held_out_seeds_and_reports_percentiles(capsys):
+    from ballplate.sim.plant import HELD_OUT_SEEDS, TUNING_SEEDS
+
+    figures = benchmark.held_out(RIG, "lqr", plants=3)
+    assert figures["ho_plants"] == 3 and figures["ho_seeds"] == (HELD_OUT_SEEDS[0], HELD_OUT_SEEDS[2])
+    assert figures["ho_seeds"][0] not in TUNING_SEEDS
+    settles = [figures[k] for k in ("ho_settle_median_s", "ho_settle_p90_s", "ho_settle_worst_s")]
+    finite = [v for v in settles if v is not None]
+    assert finite == sorted(finite)  # median <= p90 <= worst
+    assert figures["ho_lost"] >= 0 and figures["ho_overshoot_worst_pct"] >= figures["ho_overshoot_median_pct"]
+    assert main(["bench", "control", "--quick", "--rig", "default", "--controllers", "lqr",
+                 "--held-out-plants", "2"]) == 0
+    printed = capsys.readouterr().out
+    assert "held-out plants: settling, 90th percentile (s)" in printed and "seeds 10000-10001" in printed
+    assert main(["bench", "control", "--held-out-plants", "-1"]) == 2
+
+
+def test_a_plant_that_never_settles_counts_as_infinitely_slow():
+    import numpy as np
+
+    f = {"ho_lost": 0, "ho_settle_median_s": 1.0, "ho_settle_p90_s": 1.5, "ho_settle_worst_s": None}
+    assert not benchmark.held_out_passes(f)
+    f["ho_settle_worst_s"] = 2.9
+    assert benchmark.held_out_passes(f)
+    f["ho_lost"] = 1
+    assert not benchmark.held_out_passes(f)
+    assert np.percentile([1.0, np.inf], 50, method="higher") == np.inf

@@ -71,7 +71,8 @@ def test_filter_beats_raw_measurement_and_predicts_over_latency():
     n = 600
     noise = 0.001
     truth, meas = simulate(n, noise)
-    est = KalmanEstimator(RIG, DT, meas_noise_mm=1.0, process_accel=0.1)  # the model is exact here
+    one_frame = RIG.camera.frame_period  # the simulated latency; the config's default adds the transport
+    est = KalmanEstimator(RIG, DT, latency_s=one_frame, meas_noise_mm=1.0, process_accel=0.1)  # the model is exact
     states = run_filter(est, meas, n)
     # The output at capture k is the state at k + 1 frame (the latency).
     err = [math.hypot(states[k].x - truth[k + 1][0][0], states[k].y - truth[k + 1][0][1])
@@ -86,7 +87,7 @@ def test_filter_beats_raw_measurement_and_predicts_over_latency():
     assert rms < 0.0008
     assert float(np.sqrt(np.mean(np.square(verr)))) < 0.006
     # The default (looser) process noise still filters and compensates the latency.
-    est = KalmanEstimator(RIG, DT, meas_noise_mm=1.0)
+    est = KalmanEstimator(RIG, DT, latency_s=one_frame, meas_noise_mm=1.0)
     states = run_filter(est, meas, n)
     err = [math.hypot(states[k].x - truth[k + 1][0][0], states[k].y - truth[k + 1][0][1])
            for k in range(60, n - 1)]

@@ -80,14 +80,16 @@ def test_push_is_recovered_and_the_ball_kept():
 
 
 def test_bias_state_holds_the_ball_on_a_plate_that_is_not_level():
-    """Randomised rigs 0 and 1 are 0.28 and 0.29 deg off level: the bias state cancels it."""
-    def late_rms(params, seed):
-        res = run_sim(RIG, "lqr-rg", params=params, duration=6.0, start_xy=(0.1, 0.0), seed=seed,
-                      randomize=True)
+    """A plate 0.3-0.4 deg off level: the default's bias state cancels it; without it the ball sits off."""
+    from ballplate.sim.plant import Plant
+
+    def late_rms(params, plant, seed):
+        res = run_sim(RIG, "lqr-rg", params=params, duration=6.0, start_xy=(0.1, 0.0), seed=seed, plant=plant)
         d = [math.hypot(r.truth["x_now"], r.truth["y_now"]) for r in res.records if r.t > 3.0]
         return math.sqrt(np.mean(np.square(d))), res
-    for seed in (0, 1):
-        off, _ = late_rms({}, seed)
-        on, res = late_rms({"bias_drift": 0.01}, seed)
+    for seed, plant in ((0, Plant(roll_offset_deg=0.3, pitch_offset_deg=-0.25)),
+                        (1, Plant(roll_offset_deg=-0.2, pitch_offset_deg=0.35))):
+        off, _ = late_rms({"bias_drift": 0.0}, plant, seed)
+        on, res = late_rms({}, plant, seed)
         assert on < 0.7 * off and on < 1.2e-3, (seed, off, on)
         assert res.records[-1].est.ax_bias != 0.0  # the estimate is on the state the loop logs

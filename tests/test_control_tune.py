@@ -54,7 +54,8 @@ def test_tilt_spec_lowers_the_rig_limit_the_controllers_design_against():
                          randomize=False)
     # within the spec, and it costs time: the time-optimal move scales with 1/sqrt(tilt)
     assert cand.runs[0]["max_tilt_deg"] <= limit + 1e-6
-    assert cand.runs[0]["settling_time_s"] > wide.runs[0]["settling_time_s"]
+    slow = cand.runs[0]["settling_time_s"]
+    assert slow is None or slow > wide.runs[0]["settling_time_s"]  # None: not even within the run
     # a pid whose own clamp is wider than the spec is still held to it by the safety stage
     pid = tune.evaluate(RIG, "pid", {"max_tilt_deg": 9.0}, tune.Spec(max_tilt_deg=3.0), seeds=1,
                         step_m=0.1, randomize=False)

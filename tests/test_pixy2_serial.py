@@ -59,11 +59,13 @@ def test_camera_frame_rate_paces_the_reads():
     with Pixy2Standin([[BALL]], camera_fps=50) as s, Pixy2Serial(s.port, **FAST) as cam:
         cam.get_blocks()
         t0 = time.monotonic()
-        for _ in range(5):
+        for _ in range(10):
             cam.get_blocks()
-        rate = 5 / (time.monotonic() - t0)
-        assert 20 < rate < 52, rate  # one new frame each 20 ms, no frame served twice
-        assert s.frames_served == 6
+        rate = 10 / (time.monotonic() - t0)
+        # one new frame each 20 ms: 10 intervals are 200 ms, give or take the first read's lateness
+        # (up to a frame on a loaded machine); a frame served twice would run far faster
+        assert 20 < rate < 10 / 0.180, rate
+        assert s.frames_served == 11
         assert cam.stats.busy_retries > 0
 
 

@@ -11,7 +11,8 @@ from ballplate.core.config import RigConfig
 from ballplate.core.errors import WorkspaceError
 from ballplate.geometry.fastkin import FastKinematics
 from ballplate.geometry.kinematics import Kinematics
-from ballplate.sim import RANDOM_RANGES, SimParams, SimPixy2, SimRig
+from ballplate.sim import RANDOM_RANGES, Plant, SimParams, SimPixy2, SimRig, random_plant
+from ballplate.sim.plant import PLANT_RANGES
 
 RIG = RigConfig()
 KIN = Kinematics(RIG)
@@ -87,24 +88,19 @@ def test_nominal_params_are_the_rig():
     assert SimRig(RIG, seed=9).params == p  # the seed alone does not perturb anything
 
 
-def test_randomized_params_stay_in_their_ranges_and_vary():
-    nom = SimParams.nominal(RIG)
-    seen = []
-    for seed in range(40):
+def test_randomized_params_follow_the_random_plant():
+    for seed in range(20):
         p = SimParams.randomized(RIG, seed)
+        plant = random_plant(seed)
         assert p == SimParams.randomized(RIG, seed)
-        assert 0.5 <= p.rolling_resistance / nom.rolling_resistance <= 2.0
-        assert 0.8 <= p.max_accel_steps_s2 / nom.max_accel_steps_s2 <= 1.0
-        assert 0.9 <= p.max_speed_steps_s / nom.max_speed_steps_s <= 1.0
-        assert abs(math.degrees(p.roll_offset)) <= 0.3 and abs(math.degrees(p.pitch_offset)) <= 0.3
-        assert all(0.0 <= b <= 10.0 for b in p.backlash_steps)
-        assert abs(p.latency_frames - nom.latency_frames) <= 0.3
-        assert 0.75 <= p.noise_px / nom.noise_px <= 1.5
-        seen.append(p)
-    assert len({p.rolling_resistance for p in seen}) == 40
-    assert len(set(RANDOM_RANGES)) == 8
-    d = seen[0].to_dict()
-    assert {"roll_offset_deg", "pitch_offset_deg", "ball_radius_mm"} <= set(d)
+        assert p.max_accel_steps_s2 == pytest.approx(RIG.stepper.max_accel_steps_s2 * plant.accel_scale)
+        assert p.rolling_resistance == pytest.approx(RIG.ball.rolling_resistance * plant.rolling_scale)
+        assert math.degrees(p.roll_offset) == pytest.approx(plant.roll_offset_deg)
+        assert p.backlash_steps == plant.backlash and p.latency_frames == plant.latency_frames
+        assert p.transport_delay_s == pytest.approx(plant.transport_delay_ms / 1000.0)
+    assert RANDOM_RANGES is PLANT_RANGES
+    d = SimParams.randomized(RIG, 0).to_dict()
+    assert {"roll_offset_deg", "pitch_offset_deg", "ball_radius_mm", "transport_delay_ms"} <= set(d)
 
 
 def test_randomized_rig_uses_its_params():
@@ -114,15 +110,16 @@ def test_randomized_rig_uses_its_params():
     s = sim.state
     assert s.roll == pytest.approx(p.roll_offset, abs=1e-9)
     assert s.pitch == pytest.approx(p.pitch_offset, abs=1e-9)
-    # latency: the camera exposes at t_k - latency_frames / fps
+    # latency: the camera exposes at t_k - latency_frames / fps, give or take the clipped jitter
     cam = SimPixy2(sim)
     cam.read()
     obs = cam.read()
-    assert obs.t == pytest.approx(obs.received_t - p.latency_frames / RIG.camera.fps, abs=1e-12)
+    cap = min(3 * p.latency_jitter_s, 0.4 / RIG.camera.fps)
+    assert abs(obs.t - (obs.received_t - p.latency_frames / RIG.camera.fps)) <= cap + 1e-12
 
 
 def test_backlash_holds_the_plate_through_a_reversal():
-    sim = SimRig(RIG, seed=0, randomize=True, start_xy=(0.0, 0.0))
+    sim = SimRig(RIG, seed=0, start_xy=(0.0, 0.0), plant=Plant(backlash_steps=(8.0, 4.0, 6.0)))
     back = sim.params.backlash_steps
     home = sim.home_steps
     sim.set_step_targets((home[0] + 40, home[1], home[2]))

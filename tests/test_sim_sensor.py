@@ -11,7 +11,7 @@ from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
 from ballplate.geometry.kinematics import Kinematics
 from ballplate.geometry.mapping import CameraMapper
 from ballplate.geometry.projection import BallProjector
-from ballplate.sim import SimPixy2, SimRig
+from ballplate.sim import Plant, SimPixy2, SimRig
 from ballplate.vision.locate import BallLocator
 
 
@@ -93,7 +93,7 @@ def test_block_is_the_ball_image_centre_and_the_loop_mapping_removes_the_offset(
 
 def test_latency_is_one_frame_and_truth_is_the_state_at_capture():
     rig = rig_cam(noise_px=0.0)
-    sim = SimRig(rig, start_xy=(-0.1, 0.0), start_v=(0.3, 0.1))
+    sim = SimRig(rig, start_xy=(-0.1, 0.0), start_v=(0.3, 0.1), plant=Plant(latency_jitter_ms=0.0))
     cam = SimPixy2(sim)
     period = rig.camera.frame_period
     states = {0.0: sim.state}
@@ -111,9 +111,10 @@ def test_latency_is_one_frame_and_truth_is_the_state_at_capture():
 
 
 def test_fractional_latency_captures_between_frames():
-    rig = rig_cam(noise_px=0.0, latency_frames=1.7)
+    rig = rig_cam(noise_px=0.0)
     rig = rig.replace(ball=dataclasses.replace(rig.ball, rolling_resistance=0.0))
-    sim = SimRig(rig, start_xy=(0.0, 0.0), start_v=(0.2, 0.0))
+    # the camera's latency is the plant's (the config's latency_frames is what the estimator assumes)
+    sim = SimRig(rig, start_xy=(0.0, 0.0), start_v=(0.2, 0.0), plant=Plant(latency_frames=1.7, latency_jitter_ms=0.0))
     cam = SimPixy2(sim)
     period = rig.camera.frame_period
     for k in range(1, 10):

@@ -34,7 +34,7 @@ MODES = ("sim", "live")
 
 # settings that belong to one mode only, and the flag that sets each
 SIM_ONLY = {"start_mm": "--start-mm", "seed": "--seed", "pushes": "--push", "randomize": "--randomize",
-            "sim_camera": "--sim-camera"}
+            "sim_camera": "--sim-camera", "plant": "--plant"}
 LIVE_ONLY = {"port": "--port", "baud": "--baud", "calibration": "--calibration", "uncalibrated": "--uncalibrated",
              "pixy2": "--pixy2", "pixy2_baud": "--pixy2-baud", "camera": "--camera"}
 
@@ -59,10 +59,11 @@ class BalanceOptions:
         Run length (default 6 s in the simulator; on the live rig, until Ctrl-C).
     mapping : {"camera", "paper-linear"}, optional
         The pixel -> plate mapping (default: the calibration's camera, else the rig's).
-    start_mm, seed, pushes, randomize, sim_camera
+    start_mm, seed, pushes, randomize, sim_camera, plant
         Simulator only: where the ball starts at rest (mm), the noise seed, velocity
-        kicks ``(t_s, vx_m_s, vy_m_s)``, a randomised plant, and the camera model
-        (``"pixy2"`` blocks or ``"opencv"`` rendered frames).
+        kicks ``(t_s, vx_m_s, vy_m_s)``, a randomised plant, the camera model
+        (``"pixy2"`` blocks or ``"opencv"`` rendered frames), and the true plant
+        (a ``[plant]`` TOML file, ``"ideal"``, ``"random:SEED"``, or a ``Plant``).
     port, baud, calibration, uncalibrated, pixy2, pixy2_baud, camera
         Live rig only: the firmware's serial port and rate, the calibration file
         (or permission to run without one), and where the ball is seen (default:
@@ -93,6 +94,7 @@ class BalanceOptions:
     pushes: list[tuple[float, float, float]] = field(default_factory=list)
     randomize: bool = False
     sim_camera: str | None = None
+    plant: object | None = None
     port: str | None = None
     baud: int | None = None
     calibration: str | None = None
@@ -134,6 +136,9 @@ class BalanceOptions:
                 raise BallplateError(f"--seed {self.seed}: must not be negative")
             if self.sim_camera not in (None, "pixy2", "opencv"):
                 raise BallplateError(f"--sim-camera {self.sim_camera}: expected pixy2 or opencv")
+            if self.randomize and self.plant is not None:
+                raise BallplateError("--randomize draws the plant from --seed: give it or --plant, not both")
+            resolve_plant(self.plant)  # a bad plant file fails here, before anything runs
         else:
             if not self.port:
                 raise BallplateError("--live needs --port PORT: the firmware's serial port (`ballplate ports` "
@@ -151,6 +156,13 @@ class BalanceOptions:
         if self.record:
             check_folder_output(self.record, "--record")
         return rig
+
+
+def resolve_plant(plant):
+    """A Plant as given, or loaded from a spec (file, ``ideal``, ``random:SEED``); None: the default."""
+    from ballplate.sim.plant import Plant, load_plant
+
+    return plant if isinstance(plant, Plant) else load_plant(plant)
 
 
 def balance(options: BalanceOptions, say: Callable[[str], None] = lambda line: None) -> BalanceReport:
@@ -191,6 +203,10 @@ def _run_simulated(rig: RigConfig, options: BalanceOptions) -> BalanceReport:
     seed = options.seed if options.seed is not None else 0
     mapping = options.mapping or "camera"
     duration = options.duration_s if options.duration_s is not None else DEMO_DURATION_S
+    plant = None if options.randomize else resolve_plant(options.plant)
+    from ballplate.sim.plant import random_plant
+
+    sim_plant = random_plant(seed) if options.randomize else plant
     meta = {"source": "sim", "fps": rig.camera.fps, "width_px": rig.camera.width_px,
             "height_px": rig.camera.height_px, "synthetic": True, "rig": rig.to_dict(),
             "mapping": {"kind": mapping, "description": "the simulated rig's own camera" if mapping == "camera"
@@ -201,10 +217,12 @@ def _run_simulated(rig: RigConfig, options: BalanceOptions) -> BalanceReport:
         result = run_sim(rig, name, options.params, duration=duration,
                          start_xy=(start[0] / 1000.0, start[1] / 1000.0), seed=seed, trajectory=trajectory,
                          pushes=options.pushes, mapping=mapping, sinks=sinks, progress=options.progress,
-                         randomize=options.randomize, camera=options.sim_camera or "pixy2", keep_errors=True)
+                         randomize=options.randomize, camera=options.sim_camera or "pixy2", keep_errors=True,
+                         plant=plant)
     finally:
         close_rerun(options.rerun, recording)
     lines = summary_lines(result, rig, name)
     metrics = {"controller": name, "rig": rig.name, "mode": "sim", "seed": seed,
+               "plant": sim_plant.name, "plant_differences": sim_plant.describe(),
                "stopped": result.stop.reason.value, "message": result.message, **result.metrics}
     return finish_run(options, result, lines, metrics)

@@ -199,15 +199,18 @@ def _recover_time(t: np.ndarray, dist: np.ndarray, t0: float, band: float) -> fl
 
 
 def run_controller(rig: RigConfig, name: str, params: dict | None = None, seed: int = 0,
-                   quick: bool = False, step_seeds: int = 20) -> ControllerResult:
+                   quick: bool = False, step_seeds: int = 20, plant=None) -> ControllerResult:
     """All scenarios for one controller on one rig (nominal simulator, sensor noise on).
 
     The step, whose settling time hinges on a millimetre near the 2 mm band, runs
     on ``step_seeds`` noise seeds and reports the worst (and the median).
     """
-    from ballplate.app.simulate import run_sim
+    from functools import partial
+
+    from ballplate.app.simulate import run_sim as run_sim_on
     from ballplate.control.trajectories import parse_trajectory
 
+    run_sim = partial(run_sim_on, plant=plant)
     out = ControllerResult(name)
     f = out.figures
     costs = []
@@ -305,6 +308,51 @@ def passes(fig: dict) -> dict:
     }
 
 
+HELD_OUT_TARGETS = {"median_s": 1.5, "p90_s": 2.0, "worst_s": 3.0, "lost": 0}
+HELD_OUT_DURATION_S = 6.0
+
+
+def held_out(rig: RigConfig, name: str, plants: int, params: dict | None = None) -> dict:
+    """The 100 mm step on ``plants`` random plants of the held-out seeds (nothing tunes on them).
+
+    Each plant (:func:`ballplate.sim.plant.random_plant`) is drawn from the documented
+    ranges with its own seed from :data:`ballplate.sim.plant.HELD_OUT_SEEDS`, which
+    also seeds its sensor noise. A run that never settles counts as infinitely slow.
+    """
+    from ballplate.app.simulate import run_sim
+    from ballplate.sim.plant import HELD_OUT_SEEDS, random_plant
+
+    seeds = list(HELD_OUT_SEEDS[:plants])
+    settles, overs, lost, notes = [], [], 0, []
+    for seed in seeds:
+        res = run_sim(rig, name, params=params, duration=HELD_OUT_DURATION_S, start_xy=(STEP_M, 0.0),
+                      seed=seed, plant=random_plant(seed))
+        m = res.metrics
+        settles.append(math.inf if m["settling_time_s"] is None else m["settling_time_s"])
+        overs.append(m["overshoot_pct"] or 0.0)
+        if m["ball_lost"]:
+            lost += 1
+            notes.append(f"held-out plant {seed}: {res.message}")
+    s = np.array(settles)
+
+    def finite(v: float) -> float | None:
+        return float(v) if math.isfinite(v) else None
+
+    return {"ho_plants": len(seeds), "ho_seeds": (seeds[0], seeds[-1]),
+            "ho_settle_median_s": finite(np.percentile(s, 50, method="higher")),
+            "ho_settle_p90_s": finite(np.percentile(s, 90, method="higher")),
+            "ho_settle_worst_s": finite(s.max()), "ho_never": int(np.sum(~np.isfinite(s))),
+            "ho_overshoot_median_pct": float(np.median(overs)), "ho_overshoot_worst_pct": float(np.max(overs)),
+            "ho_lost": lost, "ho_notes": notes}
+
+
+def held_out_passes(f: dict) -> bool:
+    t = HELD_OUT_TARGETS
+    return (f["ho_lost"] <= t["lost"] and f["ho_settle_median_s"] is not None and f["ho_settle_median_s"] <= t["median_s"]
+            and f["ho_settle_p90_s"] is not None and f["ho_settle_p90_s"] <= t["p90_s"]
+            and f["ho_settle_worst_s"] is not None and f["ho_settle_worst_s"] <= t["worst_s"])
+
+
 @dataclass
 class RigBench:
     rig: RigConfig
@@ -312,21 +360,28 @@ class RigBench:
     bound_tilt_s: float
     bound_actuator_s: float
     push_bound_mm: float
+    plant: str = "default"
 
 
 def bench_rig(rig: RigConfig, controllers: list[str], quick: bool = False, progress: bool = False,
-              params: dict | None = None, step_seeds: int = 20) -> RigBench:
+              params: dict | None = None, step_seeds: int = 20, plant=None, held_out_plants: int = 0) -> RigBench:
     from tqdm import tqdm
 
     results = []
     for name in tqdm(controllers, desc=f"bench {rig.name}", leave=False, disable=not progress):
-        results.append(run_controller(rig, name, (params or {}).get(name), quick=quick,
-                                      step_seeds=step_seeds))
+        result = run_controller(rig, name, (params or {}).get(name), quick=quick, step_seeds=step_seeds,
+                                plant=plant)
+        if held_out_plants:
+            figures = held_out(rig, name, held_out_plants, (params or {}).get(name))
+            result.notes += figures.pop("ho_notes")
+            result.figures.update(figures)
+        results.append(result)
     # Nothing can react before the frame that shows the push arrives: the camera latency.
     coast = rig.camera.latency_frames * rig.camera.frame_period
     return RigBench(rig, results, time_optimal_tilt_only(rig, STEP_M),
                     time_optimal_with_actuator(rig, STEP_M),
-                    min_push_excursion(rig, PUSH_SPEED, coast) * 1000.0)
+                    min_push_excursion(rig, PUSH_SPEED, coast) * 1000.0,
+                    plant.name if plant is not None else "default")
 
 
 def _cell(v, fmt: str) -> str:
@@ -358,13 +413,24 @@ ROWS = [
     ("targets met (step, circle, still, push)", "targets", ""),
 ]
 
+HELD_OUT_ROWS = [
+    ("held-out plants: step settling 2% (s), median", "ho_settle_median_s", ".2f"),
+    ("held-out plants: settling, 90th percentile (s)", "ho_settle_p90_s", ".2f"),
+    ("held-out plants: settling, worst (s)", "ho_settle_worst_s", ".2f"),
+    ("held-out plants: never settled in 6 s", "ho_never", "d"),
+    ("held-out plants: overshoot, median / worst (%)", "ho_overshoot", ""),
+    ("held-out plants: balls lost", "ho_lost", "d"),
+    ("held-out targets met (median, p90, worst, none lost)", "ho_targets", ""),
+]
+
 
 def table(bench: RigBench, markdown: bool = True) -> str:
     rig = bench.rig
     names = [r.controller for r in bench.results]
     head = ["metric"] + names
     rows = []
-    for label, key, fmt in ROWS:
+    held = bool(bench.results) and "ho_plants" in bench.results[0].figures
+    for label, key, fmt in ROWS + (HELD_OUT_ROWS if held else []):
         row = [label]
         for r in bench.results:
             f = r.figures
@@ -378,12 +444,18 @@ def table(bench: RigBench, markdown: bool = True) -> str:
                 p = passes(f)
                 row.append(" ".join("Y" if p[k] else "n" for k in ("step", "circle", "still", "push")))
                 continue
+            elif key == "ho_overshoot":
+                row.append(f"{f['ho_overshoot_median_pct']:.1f} / {f['ho_overshoot_worst_pct']:.1f}")
+                continue
+            elif key == "ho_targets":
+                row.append("Y" if held_out_passes(f) else "n")
+                continue
             else:
                 v = f[key]
             row.append(_cell(v, fmt))
         rows.append(row)
     seeds = bench.results[0].figures.get("step_seeds", 1) if bench.results else 1
-    title = (f"rig {rig.name} (step over {seeds} noise seeds): control period {rig.control_period * 1000:.1f} ms, steppers "
+    title = (f"rig {rig.name}, plant {bench.plant} (step over {seeds} noise seeds): control period {rig.control_period * 1000:.1f} ms, steppers "
              f"{rig.stepper.max_speed_steps_s:g} steps/s, {rig.stepper.max_accel_steps_s2:g} steps/s^2, "
              f"camera {rig.camera.fps:g} fps, latency {rig.camera.latency_frames:g} frame, "
              f"noise {rig.camera.noise_px:g} px")
@@ -392,6 +464,10 @@ def table(bench: RigBench, markdown: bool = True) -> str:
              f"stepper's tilt rate and acceleration limits too; a 0.3 m/s push at the centre must "
              f"travel at least {bench.push_bound_mm:.0f} mm (usable plate radius "
              f"{(rig.geometry.plate_radius - rig.ball.radius) * 1000:.0f} mm)")
+    if held:
+        f0 = bench.results[0].figures
+        bound += (f"; held-out: {f0['ho_plants']} random plants, seeds {f0['ho_seeds'][0]}-{f0['ho_seeds'][1]} "
+                  f"(docs/sim.md ranges; no tuner or test uses them), 100 mm step, {HELD_OUT_DURATION_S:g} s runs")
     if markdown:
         out = [f"### {title}", "", bound, "", "| " + " | ".join(head) + " |",
                "|" + "---|" * len(head)]
@@ -428,6 +504,10 @@ class BenchOptions:
         Shorter runs and one step seed (a smoke test).
     step_seeds : int
         Noise seeds for the step (its worst and median are reported).
+    held_out_plants : int
+        Random plants of the held-out seeds for the robustness section (0: none; 10 with ``quick``).
+    plant : Plant or str, optional
+        The true plant of the nominal sections (a file, ``ideal``, ``random:SEED``; default: the default plant).
     out : str, optional
         Also write the tables as Markdown here.
     progress : bool
@@ -438,6 +518,8 @@ class BenchOptions:
     controllers: list[str] = field(default_factory=list)
     quick: bool = False
     step_seeds: int = 20
+    held_out_plants: int = 100
+    plant: object | None = None
     out: str | None = None
     progress: bool = False
 
@@ -449,6 +531,10 @@ class BenchOptions:
 
         if self.step_seeds < 1:
             raise BallplateError(f"--step-seeds: need at least 1, got {self.step_seeds}")
+        from ballplate.sim.plant import HELD_OUT_SEEDS
+
+        if not 0 <= self.held_out_plants <= len(HELD_OUT_SEEDS):
+            raise BallplateError(f"--held-out-plants: 0..{len(HELD_OUT_SEEDS)}, got {self.held_out_plants}")
         if self.out:
             check_writable(self.out, "--out")
         names = list(self.controllers)
@@ -475,9 +561,14 @@ def bench(options: BenchOptions) -> list[RigBench]:
     """
     from ballplate.core.files import write_text_atomic
 
+    from ballplate.app.balance import resolve_plant
+
     rigs, names = options.validate()
+    plant = resolve_plant(options.plant)
     step_seeds = 1 if options.quick else options.step_seeds
-    results = [bench_rig(rig, names, quick=options.quick, progress=options.progress, step_seeds=step_seeds)
+    held = min(options.held_out_plants, 10) if options.quick else options.held_out_plants
+    results = [bench_rig(rig, names, quick=options.quick, progress=options.progress, step_seeds=step_seeds,
+                         plant=plant, held_out_plants=held)
                for rig in rigs]
     if options.out:
         text = ("# Control benchmark (`ballplate bench control`)\n\n" + MARKDOWN_INTRO + "\n\n"

@@ -18,6 +18,7 @@ from ballplate.pipeline.records import FrameRecord, RunResult, Stop, StopReason
 from ballplate.pipeline.sinks import Sink
 from ballplate.sim import SimPixy2, SimRig
 from ballplate.sim.actuator import SimActuator
+from ballplate.sim.plant import Plant
 from ballplate.sim.source import SimulatedSource
 from ballplate.vision.locate import BallLocator
 
@@ -41,7 +42,7 @@ def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | N
             trajectory=None, pushes=(), mapping: str = "camera", sinks: Iterable[Sink] = (),
             progress: bool = False, randomize: bool = False, estimator_params: dict | None = None,
             status: Callable[[FrameRecord], None] | None = None, camera: str = "pixy2",
-            meta: dict | None = None, keep_errors: bool = False) -> RunResult:
+            meta: dict | None = None, keep_errors: bool = False, plant: Plant | None = None) -> RunResult:
     """Run the closed loop on the simulated rig.
 
     Parameters
@@ -69,7 +70,7 @@ def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | N
     progress : bool
         A progress bar on stderr.
     randomize : bool
-        Perturb the plant's physical parameters from the seed.
+        Draw the plant from the seed (:func:`ballplate.sim.plant.random_plant`) instead of ``plant``.
     estimator_params : dict, optional
         Kalman filter parameters.
     status : callable, optional
@@ -81,6 +82,9 @@ def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | N
         Extra run metadata for the sinks.
     keep_errors : bool
         Return an error under the run (a logger that failed) in the result instead of raising it.
+    plant : Plant, optional
+        How the simulated rig differs from ``rig`` (default: the default plant, a real
+        loop's latency jitter and transport delay on the config's rig).
 
     Returns
     -------
@@ -90,7 +94,7 @@ def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | N
     """
     name = controller_name or rig.controller.name
     controller = make_controller(name, rig, rig.control_period, params)
-    sim = SimRig(rig, seed=seed, start_xy=start_xy, randomize=randomize)
+    sim = SimRig(rig, seed=seed, start_xy=start_xy, randomize=randomize, plant=plant)
     choice = choose_mapper(rig, mapping=mapping, search=False)
     sensor, locator = sim_camera(sim, camera, seed)
     source = SimulatedSource(sim, sensor, pushes)
@@ -104,5 +108,6 @@ def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | N
 
     run_meta = {"mode": "sim", "rig": rig.name, "controller": name, "params": controller.describe(),
                 "seed": seed, "start_mm": [start_xy[0] * 1000, start_xy[1] * 1000],
-                "mapping": choice.description, "camera": camera, "duration_s": duration, **(meta or {})}
+                "mapping": choice.description, "camera": camera, "duration_s": duration,
+                "plant": sim.plant.name, **(meta or {})}
     return loop.run(duration, meta=run_meta, progress=progress, stop=stop, status=status, keep_errors=keep_errors)

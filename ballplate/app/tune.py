@@ -25,16 +25,22 @@ from ballplate.core.errors import ControllerError
 
 @dataclass(frozen=True)
 class Spec:
+    """What a step must do. On random plants the settling time is judged as the held-out
+    benchmark judges it: its median, 90th percentile and worst against their own limits."""
+
     settle_s: float = 1.5
     overshoot_pct: float = 5.0
     max_tilt_deg: float | None = None  # None: the rig's loop limit (the safety stage enforces it)
+    p90_s: float = 2.0  # random plants only
+    worst_s: float = 3.0  # random plants only
+    seeds_settle_s: float | None = None  # the seed runs' worst, when it differs from settle_s
 
 
 @dataclass
 class Candidate:
     params: dict
     cost: float
-    runs: list  # per seed: metrics dict
+    runs: list  # per run: metrics dict (with "seed" and "plant")
     passed: bool
 
 
@@ -50,6 +56,8 @@ class TuneResult:
     history: list = field(default_factory=list)  # (evaluation, cost)
     varied: tuple = ()
     randomize: bool = True
+    plants: int = 0
+    plant: str = "default"
 
 
 def with_tilt_limit(rig: RigConfig, max_tilt_deg: float | None) -> RigConfig:
@@ -81,48 +89,110 @@ def tunable_params(cls) -> list:
     return [p for p in cls.params if p.default > 0 and p.high > p.default]
 
 
-def evaluate(rig: RigConfig, name: str, params: dict, spec: Spec, seeds: int, step_m: float,
-             duration: float | None = None, randomize: bool = True) -> Candidate:
-    """Run the step on ``seeds`` (randomised) rigs; cost = worst settling time plus penalties."""
+def _run_step(job) -> dict:
+    """One step run (a module-level function so that a process pool can call it)."""
     from ballplate.app.simulate import run_sim
+
+    rig, name, params, step_m, duration, seed, plant, randomize = job
+    res = run_sim(rig, name, params=params, duration=duration, start_xy=(step_m, 0.0), seed=seed,
+                  plant=plant, randomize=randomize)
+    m = dict(res.metrics)
+    m.update(message=res.message, failed=not res.ok, seed=seed,
+             plant=plant.name if plant is not None else ("random:%d" % seed if randomize else "default"))
+    return m
+
+
+def _map(jobs: list, workers: int) -> list:
+    if workers <= 1 or len(jobs) < 2:
+        return [_run_step(j) for j in jobs]
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(workers) as pool:
+        return list(pool.map(_run_step, jobs))
+
+
+def _run_cost(m: dict, spec: Spec, duration: float, max_tilt: float) -> tuple[float, bool]:
+    settle = m["settling_time_s"]
+    over = m["overshoot_pct"] or 0.0
+    lost = bool(m["ball_lost"]) or m["failed"]
+    cost = 0.1 * max(0.0, over - spec.overshoot_pct) + 0.5 * max(0.0, (m["max_tilt_deg"] or 0.0) - max_tilt)
+    if lost:
+        cost += 100.0
+    ok = (not lost and settle is not None and settle <= spec.settle_s and over < spec.overshoot_pct
+          and (m["max_tilt_deg"] or 0.0) <= max_tilt + 1e-6)
+    return cost, ok
+
+
+def evaluate(rig: RigConfig, name: str, params: dict, spec: Spec, seeds: int, step_m: float,
+             duration: float | None = None, randomize: bool = True, plant=None, plants: int = 0,
+             workers: int = 1) -> Candidate:
+    """Score ``params`` on a 100 mm (``step_m``) step.
+
+    Two kinds of runs, either or both:
+
+    * ``seeds`` runs on one plant, noise seeds 0..seeds-1: the given ``plant`` (default:
+      the default plant), or with ``randomize`` a random plant per seed. Cost: the worst
+      run's settling time plus penalties (overshoot past the spec, tilt past the limit,
+      100 per lost ball).
+    * ``plants`` random plants from :data:`ballplate.sim.plant.TUNING_SEEDS` (never the
+      benchmark's held-out ones). Cost: the worst of median / settle_s, p90 / p90_s and
+      worst / worst_s, in units of settle_s, plus the same penalties.
+
+    With both, the cost is the larger of the two.
+    """
+    from ballplate.sim.plant import TUNING_SEEDS, random_plant
 
     duration = duration or max(3.0 * spec.settle_s, spec.settle_s + 2.0)
     rig = with_tilt_limit(rig, spec.max_tilt_deg)
     max_tilt = rig.loop.max_tilt_deg
-    runs = []
-    worst = 0.0
+    jobs = [(rig, name, params, step_m, duration, seed, None if randomize else plant, randomize)
+            for seed in range(seeds)]
+    jobs += [(rig, name, params, step_m, duration, seed, random_plant(seed), False)
+             for seed in TUNING_SEEDS[:plants]]
+    runs = _map(jobs, workers)
+    never = 2.0 * duration
+    cost = 0.0
     passed = True
-    for seed in range(seeds):
-        res = run_sim(rig, name, params=params, duration=duration, start_xy=(step_m, 0.0),
-                      seed=seed, randomize=randomize)
-        m = dict(res.metrics)
-        m["message"] = res.message
-        runs.append(m)
-        settle = m["settling_time_s"]
-        over = m["overshoot_pct"] or 0.0
-        lost = bool(m["ball_lost"]) or not res.ok
-        cost = (settle if settle is not None else 2.0 * duration)
-        cost += 0.1 * max(0.0, over - spec.overshoot_pct)
-        cost += 0.5 * max(0.0, (m["max_tilt_deg"] or 0.0) - max_tilt)
-        if lost:
-            cost += 100.0
-        worst = max(worst, cost)
-        ok = (not lost and settle is not None and settle <= spec.settle_s
-              and over < spec.overshoot_pct and (m["max_tilt_deg"] or 0.0) <= max_tilt + 1e-6)
-        passed = passed and ok
-    return Candidate(dict(params), worst, runs, passed)
+    if seeds:
+        worst = 0.0
+        for m in runs[:seeds]:
+            extra, ok = _run_cost(m, spec, duration, max_tilt)
+            settle = m["settling_time_s"]
+            worst = max(worst, (settle if settle is not None else never) + extra)
+            passed = passed and ok and (spec.seeds_settle_s is None or (settle or never) <= spec.seeds_settle_s)
+        cost = worst * (spec.settle_s / spec.seeds_settle_s if spec.seeds_settle_s else 1.0)
+    if plants:
+        group = runs[seeds:]
+        settles = np.array([m["settling_time_s"] if m["settling_time_s"] is not None else never for m in group])
+        extras = []
+        for m in group:
+            extra, _ = _run_cost(m, spec, duration, max_tilt)
+            extras.append(extra)
+        med = float(np.percentile(settles, 50, method="higher"))
+        p90 = float(np.percentile(settles, 90, method="higher"))
+        ratio = max(med / spec.settle_s, p90 / spec.p90_s, float(settles.max()) / spec.worst_s)
+        cost = max(cost, ratio * spec.settle_s + float(np.mean(extras)) + 100.0 * sum(e >= 100 for e in extras))
+        passed = passed and ratio <= 1.0 and not any(e >= 100 for e in extras)
+    return Candidate(dict(params), cost, runs, passed)
 
 
 def tune(rig: RigConfig, name: str, seeds: int = 3, budget: int = 24, spec: Spec = Spec(),
          step_m: float = 0.1, vary: list[str] | None = None, rng_seed: int = 0,
-         progress: bool | None = None, randomize: bool = True) -> TuneResult:
-    """Search ``name``'s parameters; returns the default's and the best candidate's scores."""
+         progress: bool | None = None, randomize: bool = True, plant=None, plants: int = 0,
+         workers: int = 1, start: dict | None = None, duration: float | None = None) -> TuneResult:
+    """Search ``name``'s parameters; returns the default's and the best candidate's scores.
+
+    ``seeds``/``randomize``/``plant`` and ``plants`` choose the runs each candidate is scored
+    on (:func:`evaluate`); ``start`` overrides the defaults the search starts from;
+    ``workers`` runs them in that many processes; ``duration`` is each run's length (default
+    3 x the settling spec; the benchmark runs 6 s, and a late excursion out of the band counts).
+    """
     import sys
 
     from tqdm import tqdm
 
-    if seeds < 1:
-        raise ControllerError(f"--seeds: need at least 1, got {seeds}")
+    if seeds < 0 or plants < 0 or seeds + plants < 1:
+        raise ControllerError(f"--seeds/--plants: need at least 1 run, got {seeds} seeds and {plants} plants")
     if budget < 1:
         raise ControllerError(f"--budget: need at least 1 candidate, got {budget}")
     if not (0 < step_m < rig.geometry.plate_radius):
@@ -138,16 +208,20 @@ def tune(rig: RigConfig, name: str, seeds: int = 3, budget: int = 24, spec: Spec
         space = [all_params[v] for v in vary]
     else:
         space = tunable_params(cls)
-    space = [p for p in space if p.default > 0]
     if not space:
         raise ControllerError(f"controller {name}: no positive parameters to tune")
     base = {p.name: p.default for p in cls.params}
     base.update(rig.controller.params if rig.controller.name == name else {})
+    base.update(start or {})
+    for p in space:
+        if not float(base[p.name]) > 0:
+            raise ControllerError(f"controller {name}: {p.name} must start above 0 to be searched")
     if progress is None:
         progress = sys.stderr.isatty()
     rng = np.random.default_rng(rng_seed)
     bar = tqdm(total=budget, desc=f"tune {name}", leave=False, disable=not progress)
-    default = evaluate(rig, name, {}, spec, seeds, step_m, randomize=randomize)
+    kw = dict(randomize=randomize, plant=plant, plants=plants, workers=workers, duration=duration)
+    default = evaluate(rig, name, dict(start or {}), spec, seeds, step_m, **kw)
     bar.update(1)
     best = default
     best_log = np.array([math.log(float(base[p.name])) for p in space])
@@ -159,7 +233,7 @@ def tune(rig: RigConfig, name: str, seeds: int = 3, budget: int = 24, spec: Spec
         for p, lv in zip(space, trial_log):
             trial[p.name] = float(min(max(math.exp(lv), max(p.low, 1e-12)), p.high))
         try:
-            cand = evaluate(rig, name, trial, spec, seeds, step_m, randomize=randomize)
+            cand = evaluate(rig, name, {**(start or {}), **trial}, spec, seeds, step_m, **kw)
         except ControllerError:
             cand = None  # a weight set the design rejects: just a bad candidate
         if cand is not None and cand.cost < best.cost:
@@ -172,30 +246,45 @@ def tune(rig: RigConfig, name: str, seeds: int = 3, budget: int = 24, spec: Spec
         bar.update(1)
     bar.close()
     return TuneResult(name, rig.name, spec, seeds, step_m, default, best, history,
-                      tuple(p.name for p in space), randomize)
+                      tuple(p.name for p in space), randomize, plants,
+                      plant.name if plant is not None else "default")
 
 
-def _fmt_runs(c: Candidate) -> tuple[str, str, str, str]:
-    settles = [r["settling_time_s"] for r in c.runs]
-    worst_settle = "never" if any(s is None for s in settles) else f"{max(settles):.2f}"
-    over = max((r["overshoot_pct"] or 0.0) for r in c.runs)
-    tilt = max((r["max_tilt_deg"] or 0.0) for r in c.runs)
-    lost = sum(bool(r["ball_lost"]) for r in c.runs)
-    return worst_settle, f"{over:.1f}", f"{tilt:.2f}", str(lost)
+def _fmt_runs(runs: list) -> tuple[str, str, str, str, str]:
+    settles = [r["settling_time_s"] for r in runs]
+    known = np.array([v if v is not None else np.inf for v in settles])
+    worst = "never" if not np.isfinite(known).all() else f"{known.max():.2f}"
+    med = np.percentile(known, 50, method="higher")
+    spread = f"{med:.2f}" if np.isfinite(med) else "never"
+    over = max((r["overshoot_pct"] or 0.0) for r in runs)
+    tilt = max((r["max_tilt_deg"] or 0.0) for r in runs)
+    lost = sum(bool(r["ball_lost"]) for r in runs)
+    return spread, worst, f"{over:.1f}", f"{tilt:.2f}", str(lost)
+
+
+def TUNING_SEEDS_TEXT(n: int) -> str:
+    from ballplate.sim.plant import TUNING_SEEDS
+
+    return f"{TUNING_SEEDS[0]}-{TUNING_SEEDS[0] + n - 1}"
 
 
 def format_table(res: TuneResult, markdown: bool = False) -> str:
-    """Default vs tuned: worst settling, overshoot, tilt over the seeds, and the parameters."""
-    head = ["", "worst settle s", "worst overshoot %", "max tilt deg", "lost", "meets spec", "cost"]
+    """Default vs tuned: settling (median and worst), overshoot, tilt over the runs, and the parameters."""
+    head = ["", "runs", "median settle s", "worst settle s", "worst overshoot %", "max tilt deg", "lost",
+            "meets spec", "cost"]
     rows = []
     for label, c in (("default", res.default), ("tuned", res.best)):
-        s, o, t, l = _fmt_runs(c)
-        rows.append([label, s, o, t, l, "yes" if c.passed else "no", f"{c.cost:.3f}"])
+        groups = [(f"{res.seeds} {'randomised' if res.randomize else 'noise'} seeds", c.runs[:res.seeds]),
+                  (f"{res.plants} tuning plants", c.runs[res.seeds:])]
+        for i, (what, runs) in enumerate(g for g in groups if g[1]):
+            rows.append([label if i == 0 else "", what, *_fmt_runs(runs),
+                         ("yes" if c.passed else "no") if i == 0 else "", f"{c.cost:.3f}" if i == 0 else ""])
     lines = []
-    kind = "randomised" if res.randomize else "nominal"
-    title = (f"tune {res.controller} on rig {res.rig}: step {res.step_m * 1000:g} mm, {res.seeds} "
-             f"{kind} seeds, spec settle <= {res.spec.settle_s:g} s, overshoot < "
-             f"{res.spec.overshoot_pct:g} %")
+    title = (f"tune {res.controller} on rig {res.rig}, plant {res.plant}: step {res.step_m * 1000:g} mm, "
+             f"spec settle <= {res.spec.settle_s:g} s, overshoot < {res.spec.overshoot_pct:g} %")
+    if res.plants:
+        title += (f"; on the tuning plants (seeds {TUNING_SEEDS_TEXT(res.plants)}) median <= {res.spec.settle_s:g} s, "
+                  f"p90 <= {res.spec.p90_s:g} s, worst <= {res.spec.worst_s:g} s")
     if res.spec.max_tilt_deg is not None:
         title += f", tilt <= {res.spec.max_tilt_deg:g} deg"
     if markdown:

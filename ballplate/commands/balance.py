@@ -82,7 +82,10 @@ def register(sub, common) -> None:
     sim.add_argument("--push", action="append", metavar="T:VX,VY", help="kick the ball (m/s) at T s (repeatable)")
     sim.add_argument("--seed", type=int, default=None, metavar="N",
                      help="random seed (>= 0) of the sensor noise, and with --randomize of the plant (default 0)")
-    sim.add_argument("--randomize", action="store_true", help="randomise the plant's parameters from the seed")
+    sim.add_argument("--randomize", action="store_true", help="draw the true plant from the seed (docs/sim.md ranges)")
+    sim.add_argument("--plant", metavar="FILE.toml|ideal|random:N",
+                     help="the true plant: how the simulated rig differs from the rig config (a [plant] table; "
+                          "default: the config's rig with a real loop's 5 ms transport and 1.5 ms jitter)")
     sim.add_argument("--sim-camera", choices=("pixy2", "opencv"), default=None,
                      help="the Pixy2 block model (default) or rendered frames through the OpenCV "
                           "tracker (the whole perception path; about 100 ms per frame)")
@@ -119,6 +122,7 @@ def options_from(args):
         mapping=args.mapping,
         start_mm=parse_xy_mm(args.start_mm, "--start-mm") if args.start_mm is not None else None,
         seed=args.seed, pushes=[parse_push(p) for p in args.push or []], randomize=args.randomize,
+        plant=args.plant,
         sim_camera=args.sim_camera, port=args.port, baud=args.baud, calibration=args.calibration,
         uncalibrated=args.uncalibrated, pixy2=args.pixy2, pixy2_baud=args.pixy2_baud, camera=args.camera,
         metrics=args.metrics, record=args.record, progress=_progress(args),

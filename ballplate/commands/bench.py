@@ -21,6 +21,11 @@ def register(sub, common) -> None:
     c.add_argument("--quick", action="store_true", help="shorter runs and one step seed (CI smoke test)")
     c.add_argument("--step-seeds", type=int, default=20, metavar="N",
                    help="noise seeds for the step (worst and median reported; default 20)")
+    c.add_argument("--held-out-plants", type=int, default=100, metavar="N",
+                   help="random plants of the held-out seeds for the robustness rows (default 100; 10 with "
+                        "--quick; 0: none)")
+    c.add_argument("--plant", metavar="FILE.toml|ideal|random:N",
+                   help="the true plant of the nominal scenarios (default: the default plant, docs/sim.md)")
     c.set_defaults(func=run_control)
     p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
 
@@ -37,7 +42,8 @@ def run_control(args) -> int:
         if not names:
             raise BallplateError("--controllers: empty list")
     results = bench(BenchOptions(rigs=[args.rig] if args.rig else [], controllers=names, quick=args.quick,
-                                 step_seeds=args.step_seeds, out=args.out, progress=sys.stderr.isatty()))
+                                 step_seeds=args.step_seeds, held_out_plants=args.held_out_plants,
+                                 plant=args.plant, out=args.out, progress=sys.stderr.isatty()))
     for result in results:
         print(table(result, markdown=False))
         print()

@@ -40,10 +40,22 @@ def register(sub, common) -> None:
     t.add_argument("--tune", action="store_true", help="search controller parameters in the simulator")
     t.add_argument("--controller", default="lqr-rg", help="controller to tune (default lqr-rg)")
     t.add_argument("--vary", default=None, metavar="A,B", help="parameters to search (default: its tunable set)")
-    t.add_argument("--seeds", type=int, default=3, help="randomised rigs per candidate (default 3)")
+    t.add_argument("--seeds", type=int, default=3,
+                   help="runs per candidate: randomised plants, or noise seeds with --nominal/--plant (default 3)")
+    t.add_argument("--plants", type=int, default=0, metavar="N",
+                   help="also score on N random tuning plants (seeds from 1000; the benchmark's held-out "
+                        "seeds are never used) by median, p90 and worst settling")
+    t.add_argument("--plant", metavar="FILE.toml|ideal|random:N", help="the true plant of the seed runs")
+    t.add_argument("--start", action="append", metavar="KEY=VALUE",
+                   help="start the search from this parameter value (repeatable)")
+    t.add_argument("--jobs", type=int, default=1, help="processes to run candidates in (default 1)")
+    t.add_argument("--run-s", type=float, default=None, metavar="S",
+                   help="each run's length (default 3 x --spec-settle-s; the benchmark's is 6)")
     t.add_argument("--budget", type=int, default=24, help="candidates to evaluate (default 24)")
-    t.add_argument("--nominal", action="store_true", help="nominal rigs (noise seeds) instead of randomised")
+    t.add_argument("--nominal", action="store_true", help="the seed runs on the default plant (noise seeds) instead of randomised plants")
     t.add_argument("--spec-settle-s", type=float, default=1.5, help="settling spec, s (default 1.5)")
+    t.add_argument("--spec-nominal-s", type=float, default=None,
+                   help="with --plants: the seed runs' worst settling spec (default: --spec-settle-s)")
     t.add_argument("--spec-overshoot-pct", type=float, default=5.0, help="overshoot spec, %% (default 5)")
     t.add_argument("--spec-tilt-deg", type=float, default=None,
                    help="tilt spec, deg: tune with the rig's loop tilt limit lowered to this "
@@ -93,11 +105,28 @@ def _run_tune(args) -> int:
             raise BallplateError(f"{name}: must be positive, got {value}")
     rig = load_rig(args.rig)
     vary = [v.strip() for v in args.vary.split(",") if v.strip()] if args.vary else None
+    if args.spec_nominal_s is not None and not (args.spec_nominal_s > 0 and math.isfinite(args.spec_nominal_s)):
+        raise BallplateError(f"--spec-nominal-s: must be positive, got {args.spec_nominal_s}")
     spec = tune.Spec(settle_s=args.spec_settle_s, overshoot_pct=args.spec_overshoot_pct,
-                     max_tilt_deg=args.spec_tilt_deg)
+                     max_tilt_deg=args.spec_tilt_deg, seeds_settle_s=args.spec_nominal_s)
+    from ballplate.app.balance import resolve_plant
+    from ballplate.commands.balance import parse_params
+
+    if args.run_s is not None and not (math.isfinite(args.run_s) and 1.0 <= args.run_s <= 120.0):
+        raise BallplateError(f"--run-s: 1-120 s, got {args.run_s}")
+    if args.jobs < 1:
+        raise BallplateError(f"--jobs: need at least 1, got {args.jobs}")
+    plant = resolve_plant(args.plant) if args.plant else None
+    start = None
+    if args.start:
+        try:
+            start = {k: float(v) for k, v in parse_params(args.start, "--start").items()}
+        except ValueError:
+            raise BallplateError(f"--start: expected KEY=NUMBER, got {args.start}") from None
     result = tune.tune(rig, args.controller, seeds=args.seeds, budget=args.budget, spec=spec,
                        step_m=args.step_mm / 1000.0, vary=vary, progress=sys.stderr.isatty(),
-                       randomize=not args.nominal)
+                       randomize=not (args.nominal or args.plant), plant=plant, plants=args.plants,
+                       workers=args.jobs, start=start, duration=args.run_s)
     print(tune.format_table(result))
     if args.out:
         out = Path(args.out)

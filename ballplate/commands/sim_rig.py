@@ -19,6 +19,9 @@ def register(sub, common) -> None:
     p.add_argument("--baud", type=int, default=115200, help="UART rate the board's bytes leave at")
     p.add_argument("--duration", type=float, default=0.0, metavar="S",
                    help="stop after S seconds (default: run until Ctrl-C)")
+    p.add_argument("--plant", metavar="FILE.toml|ideal|random:N",
+                   help="how the simulated rig's physics differs from the rig config (a [plant] table; "
+                        "the transport is the real link's)")
     p.add_argument("--mistake", action="append", default=[], metavar="SPEC",
                    help="simulate a builder's mistake (repeatable): reversed:M (motor M wired reversed), "
                         "swapped:M,M (two motors' cables swapped), microsteps:N (drivers set to N "
@@ -40,7 +43,10 @@ def run(args) -> int:
         raise ConfigError(f"--duration: must be a finite number of seconds >= 0, got {args.duration}")
     mistakes = Mistakes.parse(args.mistake)
     rig = load_rig(args.rig)
-    vr = VirtualRig(rig, seed=args.seed, start_xy=(args.start_x_mm / 1000, args.start_y_mm / 1000),
+    from ballplate.sim.plant import load_plant
+
+    plant = load_plant(args.plant) if args.plant else None
+    vr = VirtualRig(rig, seed=args.seed, start_xy=(args.start_x_mm / 1000, args.start_y_mm / 1000), plant=plant,
                     path=args.link, baud=args.baud, mistakes=mistakes)
     vr.start()
     print(f"sim-rig: firmware core (protocol v{T.PROTOCOL_VERSION}, table 0x{T.TABLE_HASH:08x}) "

@@ -13,6 +13,8 @@ Specs (mm, s)::
     step:X,Y[:AT]                centre until AT (default 0), then (X, Y)
     circle:R:PERIOD[:CX,CY]      counter-clockwise circle from angle 0
     figure8:R:PERIOD[:CX,CY]     x = R sin(wt), y = R/2 sin(2wt)
+    wobble:R:PERIOD:A:HZ         a circle with a small fast oscillation on top (A mm at HZ along x,
+                                 at 1.37 HZ along y): the rich motion `ballplate identify` asks for
     polygon:N:R:PERIOD[:CX,CY]   regular N-gon (vertices on radius R), constant speed
     square:R:PERIOD[:CX,CY]      polygon with N = 4 (triangle: N = 3, hexagon: N = 6)
     csv:FILE                     waypoints, columns t_s,x_mm,y_mm; linear in between
@@ -109,6 +111,39 @@ class Circle(Trajectory):
 
     def peak_accel(self) -> float:
         return self.radius * (2.0 * math.pi / self.period) ** 2
+
+
+@dataclass
+class Wobble(Trajectory):
+    """A circle plus a small oscillation at two higher frequencies: the tilt then moves at
+    several speeds at once, so a latency (a phase that grows with frequency) can be told
+    apart from rolling resistance (a phase that does not)."""
+
+    radius: float
+    amplitude: float
+    hz: float
+    period: float = 4.0
+    spec: str = ""
+    y_ratio: float = 1.37  # the y oscillation's frequency over x's: incommensurate, so every phase occurs
+
+    def reference(self, t: float) -> Reference:
+        w = 2.0 * math.pi / self.period
+        c, s = math.cos(w * t), math.sin(w * t)
+        r, a = self.radius, self.amplitude
+        wx = 2.0 * math.pi * self.hz
+        wy = wx * self.y_ratio
+        sx, cx = math.sin(wx * t), math.cos(wx * t)
+        sy, cy = math.sin(wy * t), math.cos(wy * t)
+        return Reference(r * c + a * sx, r * s + a * sy,
+                         -r * w * s + a * wx * cx, r * w * c + a * wy * cy,
+                         -r * w * w * c - a * wx * wx * sx, -r * w * w * s - a * wy * wy * sy)
+
+    def extent(self) -> float:
+        return self.radius + math.sqrt(2.0) * self.amplitude
+
+    def peak_accel(self) -> float:
+        wx = 2.0 * math.pi * self.hz
+        return self.radius * (2.0 * math.pi / self.period) ** 2 + self.amplitude * wx * wx * (1.0 + self.y_ratio ** 2) ** 0.5
 
 
 @dataclass
@@ -290,6 +325,14 @@ def _parse(spec: str) -> Trajectory:
         period = _positive(parts[1], "period PERIOD_S", spec)
         cx, cy = _centre(parts[2:], spec)
         return (Circle if kind == "circle" else Figure8)(r, period, cx, cy)
+    if kind == "wobble":
+        if len(parts) != 4:
+            raise TrajectoryError(f"trajectory {spec!r}: expected wobble:R_MM:PERIOD_S:A_MM:HZ")
+        r = _positive(parts[0], "radius R_MM", spec) / 1000.0
+        period = _positive(parts[1], "period PERIOD_S", spec)
+        a = _positive(parts[2], "wobble amplitude A_MM", spec) / 1000.0
+        hz = _positive(parts[3], "wobble frequency HZ", spec)
+        return Wobble(r, a, hz, period)
     if kind == "polygon" or kind in NAMED_POLYGONS:
         if kind == "polygon":
             if not parts:

@@ -99,7 +99,9 @@ class CameraConfig:
     offset_x_mm: float = 0.0  # lens position over the plate, base frame
     offset_y_mm: float = 0.0
     yaw_deg: float = 0.0
-    latency_frames: float = 1.0
+    # exposure to the command taking effect at the motors, in frames: the camera's frame
+    # (1) plus the transport (5 ms at 60 fps); what the estimator predicts over
+    latency_frames: float = 1.3
     noise_px: float = 0.4  # std of the centroid noise before rounding
     dropout_rate: float = 0.0
     false_blob_rate: float = 0.0

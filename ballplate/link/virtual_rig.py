@@ -108,21 +108,23 @@ class VirtualRig:
     def __init__(self, rig: RigConfig, seed: int = 0, start_xy=(0.10, 0.0),
                  path: str | None = None, baud: int = 115200, out: TextIO | None = None,
                  on_event: Callable[[float, int, int], None] | None = None,
-                 mistakes: Mistakes | None = None):
+                 mistakes: Mistakes | None = None, plant=None):
+        """``mistakes``: how it was built wrong; ``plant``: how its physics differs from ``rig``
+        (a :class:`ballplate.sim.plant.Plant`; its transport delay is the real link's here)."""
         from ballplate.sim import SimPixy2, SimRig  # the plant is only needed here
 
         self.rig = rig
         self.mistakes = mistakes or Mistakes()
-        plant = rig
+        physical = rig
         micro = self.mistakes.driver_microsteps
         if micro and micro < rig.stepper.microsteps_per_rev:
             # Drivers at coarser steps move the motor further per step the firmware counts: the plant's
             # own speed and acceleration limits (in the rig file's steps) are that much higher.
             k = rig.stepper.microsteps_per_rev / micro
             st = rig.stepper
-            plant = rig.replace(stepper=dataclasses.replace(st, max_speed_steps_s=st.max_speed_steps_s * k,
-                                                            max_accel_steps_s2=st.max_accel_steps_s2 * k))
-        self.sim = SimRig(plant, seed=seed, start_xy=start_xy)
+            physical = rig.replace(stepper=dataclasses.replace(st, max_speed_steps_s=st.max_speed_steps_s * k,
+                                                               max_accel_steps_s2=st.max_accel_steps_s2 * k))
+        self.sim = SimRig(physical, seed=seed, start_xy=start_xy, plant=plant)
         self.camera = SimPixy2(self.sim, seed=seed + 1)
         self.period = rig.camera.frame_period
         self.out = out if out is not None else sys.stdout

@@ -16,15 +16,20 @@ class SimActuator:
     rig : RigConfig
         Whose travel limits apply.
     sim : SimRig
-        The plant that moves.
+        The plant that moves; its plant's transport delay holds each command back.
     """
 
     def __init__(self, rig: RigConfig, sim):
         self.sim = sim
         self.low, self.high = travel_limits_steps(rig)
+        self.delay = sim.params.transport_delay_s  # host command to the motors (the plant's)
 
     def send(self, steps: np.ndarray) -> np.ndarray:
-        """Command ``steps`` (3 ints); returns what was commanded after the clamp."""
+        """Command ``steps`` (3 ints); the motors get them ``delay`` later. Returns them after the clamp."""
         steps = np.clip(np.asarray(steps, dtype=np.int64), self.low, self.high)
-        self.sim.set_step_targets([int(s) for s in steps])
+        targets = [int(s) for s in steps]
+        if self.delay > 0.0:
+            self.sim.at(self.sim.t + self.delay, lambda sim: sim.set_step_targets(targets))
+        else:
+            self.sim.set_step_targets(targets)
         return steps

@@ -11,6 +11,7 @@ The pipeline's locate stage tracks them like any camera's frames, so
 from __future__ import annotations
 
 from ballplate.core.types import Observation
+from ballplate.geometry.camera import PinholeCamera
 from ballplate.sim.pixy2 import RigCamera
 from ballplate.vision.render import RenderOptions, RigRenderer
 
@@ -21,8 +22,9 @@ class SimOpenCVCamera(RigCamera):
     def __init__(self, sim, renderer: RigRenderer | None = None, seed: int = 1):
         super().__init__(sim)
         rig = sim.rig
-        self.renderer = renderer or RigRenderer(rig, options=RenderOptions(exposure_s=0.5 / rig.camera.fps,
-                                                                           blur_samples=3),
+        self.renderer = renderer or RigRenderer(rig, camera=PinholeCamera.nominal(sim.params.camera_rig(rig)),
+                                                options=RenderOptions(exposure_s=0.5 / rig.camera.fps,
+                                                                      blur_samples=3),
                                                 seed=seed)
         self.width, self.height = self.renderer.camera.width, self.renderer.camera.height
 

@@ -1,32 +1,19 @@
-"""The physical parameters a simulated run uses: the rig's, or perturbed from a seed.
+"""The physical parameters a simulated run uses: the rig config's, as the plant changes them.
 
-A controller tuned on one exact model tends to fail on the real rig;
-``randomize=True`` draws the quantities that are least known on a real rig
-from ranges a careful engineer would accept (domain randomisation). Every
-range is listed in :data:`RANDOM_RANGES` and in docs/sim.md.
+The config says what the loop believes; a :class:`~ballplate.sim.plant.Plant`
+says how the real rig differs (:mod:`ballplate.sim.plant`). ``SimParams`` is
+the result, in SI, for the physics, the steppers and the sensor.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
-
-import numpy as np
+from dataclasses import asdict, dataclass, replace
 
 from ballplate.core.config import G, RigConfig
+from ballplate.sim.plant import PLANT_RANGES, Plant, random_plant
 
-# name: (kind, low, high); "scale" multiplies the rig value, "add" is added to it,
-# "set" replaces it; log-uniform where noted so that x0.5 and x2 are equally likely.
-RANDOM_RANGES = {
-    "rolling_resistance": ("log-scale", 0.5, 2.0),
-    "max_accel_steps_s2": ("scale", 0.8, 1.0),
-    "max_speed_steps_s": ("scale", 0.9, 1.0),
-    "roll_offset_deg": ("set", -0.3, 0.3),
-    "pitch_offset_deg": ("set", -0.3, 0.3),
-    "backlash_steps": ("set", 0.0, 10.0),  # per motor, dead band at the output shaft
-    "latency_frames": ("add", -0.3, 0.3),
-    "noise_px": ("scale", 0.75, 1.5),
-}
+RANDOM_RANGES = PLANT_RANGES  # what --randomize draws from
 
 
 @dataclass(frozen=True)
@@ -42,48 +29,54 @@ class SimParams:
     roll_offset: float = 0.0  # rad, plate level error added to the kinematic tilt
     pitch_offset: float = 0.0
     backlash_steps: tuple = (0.0, 0.0, 0.0)
-    latency_frames: float = 1.0
+    latency_frames: float = 1.0  # camera: exposure to delivery
     noise_px: float = 0.4
+    latency_jitter_s: float = 0.0
+    transport_delay_s: float = 0.0  # host command to the motors
+    dropout_rate: float = 0.0
+    false_blob_rate: float = 0.0
+    camera_offset: tuple = (0.0, 0.0)  # m, base frame, the real camera minus the config's
+    camera_yaw: float = 0.0  # rad
+    camera_height_error: float = 0.0  # m
+    plant: str = "default"
+
+    @classmethod
+    def from_plant(cls, rig: RigConfig, plant: Plant) -> "SimParams":
+        hollow = rig.ball.hollow if plant.hollow is None else plant.hollow
+        inertia = 2.0 / 3.0 if hollow else 2.0 / 5.0
+        cam = rig.camera
+        return cls(g=G, inertia_factor=inertia, ball_radius=rig.ball.radius,
+                   rolling_resistance=plant.rolling(rig), max_speed_steps_s=plant.max_speed(rig),
+                   max_accel_steps_s2=plant.max_accel(rig),
+                   roll_offset=math.radians(plant.roll_offset_deg), pitch_offset=math.radians(plant.pitch_offset_deg),
+                   backlash_steps=plant.backlash, latency_frames=plant.latency_frames,
+                   noise_px=cam.noise_px if plant.noise_px is None else plant.noise_px,
+                   latency_jitter_s=plant.latency_jitter_ms / 1000.0,
+                   transport_delay_s=plant.transport_delay_ms / 1000.0,
+                   dropout_rate=cam.dropout_rate if plant.dropout_rate is None else plant.dropout_rate,
+                   false_blob_rate=cam.false_blob_rate if plant.false_blob_rate is None else plant.false_blob_rate,
+                   camera_offset=tuple(v / 1000.0 for v in plant.camera_offset_mm),
+                   camera_yaw=math.radians(plant.camera_yaw_deg),
+                   camera_height_error=plant.camera_height_error_mm / 1000.0, plant=plant.name)
 
     @classmethod
     def nominal(cls, rig: RigConfig) -> "SimParams":
-        return cls(g=G, inertia_factor=rig.ball.inertia_factor, ball_radius=rig.ball.radius,
-                   rolling_resistance=rig.ball.rolling_resistance,
-                   max_speed_steps_s=rig.stepper.max_speed_steps_s,
-                   max_accel_steps_s2=rig.stepper.max_accel_steps_s2,
-                   latency_frames=rig.camera.latency_frames, noise_px=rig.camera.noise_px)
+        """The default plant: the config's rig with a real loop's latency jitter and transport delay."""
+        return cls.from_plant(rig, Plant())
 
     @classmethod
     def randomized(cls, rig: RigConfig, seed: int) -> "SimParams":
-        """Nominal parameters perturbed within :data:`RANDOM_RANGES`, reproducibly from seed."""
-        rng = np.random.default_rng([seed, 0x5EED])
-        draws = rng.random(len(RANDOM_RANGES) + 2).tolist()
-        nom = cls.nominal(rig)
+        """A plant drawn from :data:`RANDOM_RANGES`, reproducibly from the seed."""
+        return cls.from_plant(rig, random_plant(seed))
 
-        def pick(name: str, u: float, base: float) -> float:
-            kind, lo, hi = RANDOM_RANGES[name]
-            if kind == "log-scale":
-                return base * math.exp(math.log(lo) + u * (math.log(hi) - math.log(lo)))
-            val = lo + u * (hi - lo)
-            return base * val if kind == "scale" else base + val if kind == "add" else val
-
-        u = dict(zip(RANDOM_RANGES, draws))
-        return cls(
-            g=nom.g, inertia_factor=nom.inertia_factor, ball_radius=nom.ball_radius,
-            rolling_resistance=pick("rolling_resistance", u["rolling_resistance"],
-                                    nom.rolling_resistance),
-            max_speed_steps_s=pick("max_speed_steps_s", u["max_speed_steps_s"],
-                                   nom.max_speed_steps_s),
-            max_accel_steps_s2=pick("max_accel_steps_s2", u["max_accel_steps_s2"],
-                                    nom.max_accel_steps_s2),
-            roll_offset=math.radians(pick("roll_offset_deg", u["roll_offset_deg"], 0.0)),
-            pitch_offset=math.radians(pick("pitch_offset_deg", u["pitch_offset_deg"], 0.0)),
-            backlash_steps=tuple(pick("backlash_steps", v, 0.0)
-                                 for v in (u["backlash_steps"], *draws[-2:])),
-            latency_frames=max(0.0, pick("latency_frames", u["latency_frames"],
-                                         nom.latency_frames)),
-            noise_px=pick("noise_px", u["noise_px"], nom.noise_px),
-        )
+    def camera_rig(self, rig: RigConfig) -> RigConfig:
+        """The rig as the real camera is placed: the config's camera moved by this plant's errors."""
+        c = rig.camera
+        return rig.replace(camera=replace(
+            c, offset_x_mm=c.offset_x_mm + self.camera_offset[0] * 1000.0,
+            offset_y_mm=c.offset_y_mm + self.camera_offset[1] * 1000.0,
+            yaw_deg=c.yaw_deg + math.degrees(self.camera_yaw),
+            height_mm=c.height_mm + self.camera_height_error * 1000.0))
 
     def to_dict(self) -> dict:
         """Edge units for printing and metrics files."""
@@ -93,4 +86,9 @@ class SimParams:
         d["ball_radius_mm"] = d.pop("ball_radius") * 1000.0
         d["g_m_s2"] = d.pop("g")
         d["backlash_steps"] = list(d["backlash_steps"])
+        d["latency_jitter_ms"] = d.pop("latency_jitter_s") * 1000.0
+        d["transport_delay_ms"] = d.pop("transport_delay_s") * 1000.0
+        d["camera_offset_mm"] = [v * 1000.0 for v in d.pop("camera_offset")]
+        d["camera_yaw_deg"] = math.degrees(d.pop("camera_yaw"))
+        d["camera_height_error_mm"] = d.pop("camera_height_error") * 1000.0
         return d

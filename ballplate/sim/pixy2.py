@@ -56,6 +56,10 @@ class RigCamera(Source):
         self.frame_period = sim.rig.camera.frame_period
         self.fps = sim.rig.camera.fps
         self.latency = sim.params.latency_frames * self.frame_period
+        # each frame's age varies by the plant's jitter (clipped, so exposures stay in order)
+        self._jitter = sim.params.latency_jitter_s
+        self._jitter_cap = min(3.0 * self._jitter, 0.4 * self.frame_period)
+        self._jitter_rng = np.random.default_rng([int(sim.seed), 0x1A7E]) if self._jitter > 0 else None
         # frames are on the rig's clock, k / fps; the first one read is the next to come
         self._k = self._latest()
         self._captures: dict[int, tuple] = {}  # frame -> _snapshot() at its capture
@@ -67,8 +71,11 @@ class RigCamera(Source):
         return int(math.floor(self.sim.t / self.frame_period + 1e-9))
 
     def capture_time(self, k: int) -> float:
-        """When frame k was exposed (s); never before the start of the run."""
-        return max(k * self.frame_period - self.latency, 0.0)
+        """When frame k was exposed (s); never before the start of the run. Drawn once per frame."""
+        jitter = 0.0
+        if self._jitter_rng is not None:
+            jitter = max(-self._jitter_cap, min(self._jitter_cap, self._jitter * self._jitter_rng.standard_normal()))
+        return max(k * self.frame_period - self.latency - jitter, 0.0)
 
     def _snapshot(self, sim: SimRig) -> tuple:
         """What a frame keeps of the world at its exposure."""
@@ -110,12 +117,13 @@ class SimPixy2(RigCamera):
     def __init__(self, sim: SimRig, seed: int = 1, camera: PinholeCamera | None = None):
         super().__init__(sim)
         rig = sim.rig
-        self.camera = camera if camera is not None else PinholeCamera.nominal(rig)
+        # the real camera: where the plant puts it, not where the config says
+        self.camera = camera if camera is not None else PinholeCamera.nominal(sim.params.camera_rig(rig))
         self._proj = BallProjector(self.camera, rig)
         self.width, self.height = self.camera.width, self.camera.height
         self.noise_px = sim.params.noise_px
-        self.dropout_rate = rig.camera.dropout_rate
-        self.false_blob_rate = rig.camera.false_blob_rate
+        self.dropout_rate = sim.params.dropout_rate
+        self.false_blob_rate = sim.params.false_blob_rate
         self.radius = sim.params.ball_radius
         self._rng = np.random.default_rng(seed)
         self._normals: list = []

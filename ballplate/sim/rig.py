@@ -21,6 +21,7 @@ from ballplate.geometry.fastkin import FastKinematics
 from ballplate.geometry.kinematics import Kinematics
 from ballplate.sim.ball import BallModel
 from ballplate.sim.params import SimParams
+from ballplate.sim.plant import Plant, random_plant
 from ballplate.sim.steppers import StepperAxis
 
 DEFAULT_MAX_DT = 1.0 / 120.0  # s; accuracy vs dt is measured in benchmarks/bench_sim.py
@@ -58,10 +59,15 @@ class SimRig:
     """The plant for ``balance --sim``: set step targets, advance time, read the truth."""
 
     def __init__(self, rig: RigConfig, seed: int = 0, start_xy=(0.10, 0.0), start_v=(0.0, 0.0),
-                 randomize: bool = False, dt: float | None = None):
+                 randomize: bool = False, dt: float | None = None, plant: Plant | None = None):
+        """``plant``: how the simulated rig differs from ``rig`` (default: :class:`Plant()`);
+        ``randomize`` draws one from the seed instead (:func:`random_plant`)."""
+        if randomize and plant is not None:
+            raise SimulationError("give a plant or randomize, not both")
         self.rig = rig
         self.seed = seed
-        self.params = SimParams.randomized(rig, seed) if randomize else SimParams.nominal(rig)
+        self.plant = random_plant(seed) if randomize else (plant or Plant())
+        self.params = SimParams.from_plant(rig, self.plant)
         self.kin = Kinematics(rig)
         self._fk = FastKinematics(self.kin)
         period = rig.camera.frame_period

@@ -138,6 +138,20 @@ LQR_PARAMS = (
           0.0, 1e4, "mm/s"),
     Param("bias_drift", 0.0, "estimate and cancel an unexplained constant acceleration (a plate off level): "
           "its drift, 1 sigma per sqrt(s) (0: off)", 0.0, 10.0, "m/s^2"),
+    Param("hold_band_mm", 0.0, "near the reference, blend to a softer holding design (full inside half this "
+          "band, none outside it; 0: off): a stiff regulator amplifies camera noise into wander", 0.0, 1e3, "mm"),
+    Param("hold_softness", 2.0, "the holding design's position and velocity weights, as multiples of the "
+          "stiff design's", 1.0, 100.0),
+    Param("bias_band_mm", 0.0, "cancel the estimated bias only within this distance of the reference "
+          "(0: everywhere); a fast transient's model error must not be cancelled as a level error", 0.0, 1e4, "mm"),
+    Param("init_bias", 0.05, "the estimator's unexplained acceleration at the start, 1 sigma (with bias_drift)",
+          0.0, 10.0, "m/s^2"),
+    Param("process_accel", 0.6, "the estimator's unmodelled acceleration, 1 sigma over one control period",
+          1e-4, 50.0, "m/s^2"),
+    Param("process_accel_min", -1.0, "let the estimator lower its process noise to this while the innovations "
+          "allow (-1: fixed)", -1.0, 50.0, "m/s^2"),
+    Param("latency_extra_ms", 0.0, "predict this much beyond the rig's latency (an allowance for an unknown "
+          "transport delay)", -50.0, 100.0, "ms"),
 )
 
 
@@ -183,9 +197,19 @@ class LQR(Controller):
         r = np.array([[1.0 / (p["accel_frac"] * self.kg * acc) ** 2]])
         try:
             K, _, poles = control.dlqr(A, B, np.diag(q), r)
+            self.K_hold = None
+            if p["hold_band_mm"] > 0:
+                soft = q.copy()
+                soft[idx["p"]] /= p["hold_softness"] ** 2
+                soft[idx["v"]] /= p["hold_softness"] ** 2
+                if self.integral:
+                    soft[idx["z"]] /= p["hold_softness"] ** 2
+                K_hold, _, _ = control.dlqr(A, B, np.diag(soft), r)
+                self.K_hold = np.asarray(K_hold, dtype=float).ravel()
         except Exception as exc:  # a weight set with no stabilising solution
             raise ControllerError(f"lqr: design failed for these weights: {exc}") from None
         self.K = np.asarray(K, dtype=float).ravel()
+        self.K_stiff = self.K
         self.poles = np.asarray(poles)
         self.A, self.B = A, B
 
@@ -250,7 +274,12 @@ class LQR(Controller):
         nb = self.delay_steps - 1
         ff = self.p["feedforward"]
         e = self.error_state(i, pos, vel, r_p, r_v, r_a, r_j)
-        w = ff * r_s - float(self.K @ e)
+        K = self.K
+        if self.K_hold is not None:
+            band = self.p["hold_band_mm"] / 1000.0
+            blend = min(1.0, max(0.0, 2.0 * (1.0 - self.hold_distance / band)))  # 1 inside band/2, 0 outside
+            K = self.K_stiff + blend * (self.K_hold - self.K_stiff)
+        w = ff * r_s - float(K @ e)
         w = max(-self.w_max, min(self.w_max, w))
         c, cd = x[idx["c"]], x[idx["cd"]]
         cd_new = max(-self.cd_max, min(self.cd_max, cd + h * w))
@@ -291,6 +320,8 @@ class LQR(Controller):
 
     def update(self, t: float, state: BallState, ref: Reference) -> TiltCommand:
         h, acc, jerk, snap = self.prepare(t, ref)
+        # distance to the real reference (not a governed one): the holding design is for a ball at rest there
+        self.hold_distance = math.hypot(state.x - ref.x, state.y - ref.y) if state.valid else math.inf
         if state.valid:
             px, py, vx, vy = state.x, state.y, state.vx, state.vy
             ox, oy = self.reference_offset(state, ref, acc, jerk, snap)
@@ -308,7 +339,8 @@ class LQR(Controller):
                 drag = self.p["stiction_ff"] * self.rig.ball.rolling_resistance * self.kg * slow
                 scale = drag / max(dist, self.p["stiction_band_mm"] / 1000.0)
                 acc = (acc[0] - scale * ex, acc[1] - scale * ey)
-        if state.valid:
+        band = self.p["bias_band_mm"] / 1000.0
+        if state.valid and (band <= 0 or math.hypot(px - ref.x, py - ref.y) <= band):
             # the plate pushes the ball by the estimated bias: ask the tilt for the rest
             acc = (acc[0] - state.ax_bias, acc[1] - state.ay_bias)
         ax = self._axis(0, px, vx, ref.x + ox, ref.vx, acc[0], jerk[0], snap[0], h)
@@ -316,8 +348,18 @@ class LQR(Controller):
         return accel_to_tilt(ax, ay, self.rig, self.max_tilt)
 
     def estimator_options(self) -> dict:
-        """A bias state in the Kalman filter when ``bias_drift`` asks for one."""
-        return {"bias_accel": self.p["bias_drift"]} if self.p["bias_drift"] > 0 else {}
+        """The Kalman filter this design was tuned with: its process noise, a bias state when
+        ``bias_drift`` asks for one, and the prediction horizon."""
+        opts = {"process_accel": self.p["process_accel"]}
+        if self.p["process_accel_min"] >= 0:
+            opts["process_accel_min"] = self.p["process_accel_min"]
+        if self.p["bias_drift"] > 0:
+            opts.update(bias_accel=self.p["bias_drift"], init_bias=self.p["init_bias"])
+        if self.p["latency_extra_ms"]:
+            rig = self.rig
+            base = rig.camera.latency_frames * rig.camera.frame_period
+            opts["latency_s"] = max(0.0, base + self.p["latency_extra_ms"] / 1000.0)
+        return opts
 
     def describe(self) -> dict:
         return {"name": self.name, **self.p, "delay_steps": self.delay_steps,

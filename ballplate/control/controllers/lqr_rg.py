@@ -32,12 +32,20 @@ from ballplate.control.base import Param
 from ballplate.control.controllers.lqr import LQR, LQR_PARAMS
 from ballplate.core.types import BallState, Reference, TiltCommand
 
-# Tuned in the simulator with the Pixy2 model (silhouette centres, noise, one frame of
-# latency): `ballplate design --tune --controller lqr-rg --nominal --seeds 20 --budget 40
-# --spec-settle-s 1.4 --vary pos_mm,vel_mm_s,accel_frac,int_mm_s,rg_margin,stiction_ff,stiction_band_mm`,
-# then checked against the whole `bench control` (push, circle, still ball) before adoption.
-_OVERRIDES = {"pos_mm": 3.523, "vel_mm_s": 25.38, "accel_frac": 0.2075, "int_mm_s": 30.55,
-              "stiction_ff": 1.061, "stiction_band_mm": 2.115}
+# Tuned to hold on real rigs, not only on the config's: `ballplate design --tune --controller lqr-rg
+# --nominal --seeds 20 --plants 40 --spec-nominal-s 1.2 --budget 100 --jobs 2 --vary pos_mm,vel_mm_s,
+# accel_frac,rg_margin,int_mm_s,stiction_ff,delay_s,hold_band_mm,hold_softness,bias_drift,init_bias,
+# bias_band_mm` (started from bias_drift 0.03, init_bias 0.13, bias_band_mm 10, hold_band_mm 7,
+# hold_softness 1.9, delay_s 0.05, stiction_ff 0.5): scored on noise seeds 0-19 of the default plant
+# (worst against 1.2 s) and on random plants 1000-1039 (`TUNING_SEEDS`: median, p90 and worst against
+# 1.5, 2.0 and 3.0 s). The benchmark's held-out plants (10000 up) were never run while tuning.
+# What each addition buys: the bias state cancels a plate off level (within 8.6 mm of the reference, where
+# a transient's model error cannot pass for one), the modelled 2-period actuator lag keeps latency and
+# slow steppers from ringing, and the softer holding design near the reference stops camera noise from
+# walking the ball out of the 2 mm band.
+_OVERRIDES = {"pos_mm": 5.473, "vel_mm_s": 38.11, "accel_frac": 0.3395, "int_mm_s": 27.91,
+              "stiction_ff": 1.02, "stiction_band_mm": 2.115, "delay_s": 0.02775, "hold_band_mm": 19.52,
+              "hold_softness": 2.078, "bias_drift": 0.01852, "init_bias": 0.08717, "bias_band_mm": 8.633}
 
 
 def _with_defaults(params, overrides):
@@ -53,7 +61,7 @@ class LQRGovernor(LQR):
     name = "lqr-rg"
     description = "stiff LQR + reference governor: setpoint changes admitted as fast as the limits allow"
     params = _with_defaults(LQR_PARAMS, _OVERRIDES) + (
-        Param("rg_margin", 0.4403, "fraction of each limit the governor's prediction may use", 0.05, 1.0),
+        Param("rg_margin", 0.383, "fraction of each limit the governor's prediction may use", 0.05, 1.0),
         Param("rg_horizon_s", 2.5, "prediction horizon of the governor", 0.1, 20.0, "s"),
         Param("rg_recover_margin", 0.95, "fraction of each limit a re-anchored recovery (a push) may use",
               0.05, 1.0),

@@ -1,0 +1,481 @@
+"""``identify``: what the rig really is, from any recorded run, as a rig file ``--rig`` takes.
+
+A recorded closed-loop run holds what was commanded (the step targets, with the
+host time they were sent) and what the camera saw (the ball on the plate, with
+the host time it arrived). Between the two sits the rig: the plate's level
+error, the loop's latency, the ball's inertia. Their effect on the ball is one
+equation per axis (small tilts, the plate's tilt from the recorded targets
+through the stepper model and the forward kinematics):
+
+    x''(t) = G * sin(pitch(t - L)) + G * pitch_offset - f * sign(x'(t))
+    y''(t) = -G * sin(roll(t - L)) cos(pitch(t - L)) - G * roll_offset - f * sign(y'(t))
+
+with G = k g (k = 5/7 solid, 3/5 hollow), L the latency from a command leaving
+the host to the ball's response being received (camera plus transport: what the
+estimator predicts over, ``[camera] latency_frames``) and f the rolling
+resistance. Integrated twice over short windows (each with its own start
+position and velocity), the equation is linear in everything but L: for each L
+on a grid one least-squares fit, and the L of least residual wins. Uncertainties
+come from a bootstrap over the windows. Like Klipper's ``Z_TILT_ADJUST`` and
+``SHAPER_CALIBRATE``, it turns a recorded motion into numbers for the config.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ballplate.app.rig import resolve_rig
+from ballplate.core.config import G, RigConfig, from_dict
+from ballplate.core.errors import BallplateError, DatasetError
+from ballplate.core.files import check_writable, write_text_atomic
+
+WINDOW_S = 2.0  # each window brings two nuisance unknowns per axis; long enough to integrate over
+GRID_S = 0.002  # the plate's pose is evaluated on this grid (the latency is resolved finer, by interpolation)
+MAX_LATENCY_FRAMES = 4.0
+BOOTSTRAP = 30
+MIN_WINDOWS = 4
+MIN_TILT_STD_RAD = 0.003  # about 0.2 deg of tilt motion over the run
+MIN_DEPTH = 0.01  # the residual must rise 1 % away from the best latency
+RECOMMENDED_RUN = "`ballplate balance --trajectory wobble:60:5:4:0.7 --duration 30 --record DIR`"
+SOLID, HOLLOW = 5.0 / 7.0, 3.0 / 5.0
+
+# what a recording must pin down for its estimate to be written
+LEVEL_SIGMA_DEG = 0.05
+LATENCY_SIGMA_FRAMES = 0.1
+GAIN_SIGMA_FRACTION = 0.03  # solid and hollow differ by 16 %
+
+
+@dataclass
+class Estimate:
+    """One identified quantity: value, 1-sigma uncertainty, and whether the run determines it."""
+
+    value: float
+    sigma: float
+    determined: bool
+    why: str = ""
+
+
+@dataclass
+class Identification:
+    """Everything ``identify`` found.
+
+    Attributes
+    ----------
+    level_roll_deg, level_pitch_deg : Estimate
+        The plate's tilt when commanded level (the rig file's ``[plate] level_offset_*``).
+    latency_frames : Estimate
+        Command leaving the host to the ball's response received, in camera frames.
+    gain : Estimate
+        k g in m/s^2 (the ball's inertia): 7.01 for a solid ball, 5.89 for a hollow one.
+    hollow : bool or None
+        The ball kind that gain points to (None when not determined).
+    rolling : Estimate
+        The rolling resistance's deceleration, m/s^2.
+    rig : RigConfig
+        The recorded rig with what was determined written in.
+    windows, frames : int
+        How much of the recording was used.
+    """
+
+    level_roll_deg: Estimate
+    level_pitch_deg: Estimate
+    latency_frames: Estimate
+    gain: Estimate
+    hollow: bool | None
+    rolling: Estimate
+    rig: RigConfig
+    windows: int
+    frames: int
+    notes: list = field(default_factory=list)
+
+    def lines(self) -> list[str]:
+        def line(label, e: Estimate, unit: str, digits: int) -> str:
+            text = f"  {label:<24} {e.value:+.{digits}f} +- {e.sigma:.{digits}f} {unit}"
+            return text + ("" if e.determined else f"   NOT DETERMINED: {e.why}")
+
+        kind = "n/a" if self.hollow is None else ("hollow (3/5)" if self.hollow else "solid (5/7)")
+        out = [f"identify: {self.frames} frames in {self.windows} windows of {WINDOW_S:g} s",
+               line("plate level error, roll", self.level_roll_deg, "deg", 3),
+               line("plate level error, pitch", self.level_pitch_deg, "deg", 3),
+               line("latency (camera+transport)", self.latency_frames, "frames", 2),
+               line("ball gain k g", self.gain, "m/s^2", 2) + f"   -> {kind}",
+               line("rolling resistance", self.rolling, "m/s^2", 4)]
+        return out + [f"  {n}" for n in self.notes]
+
+
+@dataclass
+class IdentifyOptions:
+    """Settings of ``identify``.
+
+    Attributes
+    ----------
+    dataset : str
+        A recorded closed-loop run (``balance --record DIR``, simulated or live).
+    out : str, optional
+        Write the identified rig file here.
+    rig : RigConfig or str, optional
+        The rig to start from (default: the one the run was recorded with, from its metadata).
+    force : bool
+        Replace an existing ``out``.
+    progress : bool
+        Progress bars on stderr (the replays and the bootstrap take a few seconds each).
+    """
+
+    dataset: str
+    out: str | None = None
+    rig: RigConfig | str | None = None
+    force: bool = False
+    progress: bool = False
+
+    def validate(self) -> None:
+        if self.out:
+            check_writable(self.out, "--out")
+            if Path(self.out).exists() and not self.force:
+                raise BallplateError(f"--out {self.out}: exists; give --force to replace it")
+
+
+# ---------------------------------------------------------------- the recording
+@dataclass
+class Recording:
+    """The columns ``identify`` needs, on the host's clock (s)."""
+
+    t_meas: np.ndarray  # when each measurement arrived
+    xy: np.ndarray  # (N, 2) m, the mapped measurement (NaN: none)
+    t_cmd: np.ndarray  # when each command left
+    steps: np.ndarray  # (M, 3) the step targets sent
+    rig: RigConfig
+
+
+def read_recording(path: str | Path, rig: RigConfig | str | None = None) -> Recording:
+    """A ``balance --record`` dataset's measurements and commands (refuses what is not one)."""
+    from ballplate.sources.dataset_format import DatasetReader
+
+    reader = DatasetReader(path)
+    meta = reader.meta
+    if rig is None:
+        saved = meta.get("rig")
+        if not isinstance(saved, dict):
+            raise DatasetError(f"{path}: its metadata holds no rig; give --rig")
+        saved = {k: v for k, v in saved.items() if k != "name"}
+        rig_cfg = from_dict(saved, name=str(meta["rig"].get("name", "recorded")))
+    else:
+        rig_cfg = resolve_rig(rig)
+    latency = rig_cfg.camera.latency_frames * rig_cfg.camera.frame_period
+    t_meas, xy, t_cmd, steps = [], [], [], []
+    for row in reader.rows():
+        received = row.get("received_t_s")
+        t = received if isinstance(received, (int, float)) else row["t_s"] + latency
+        x, y = row.get("x_mm"), row.get("y_mm")
+        seen = isinstance(x, (int, float)) and isinstance(y, (int, float))
+        t_meas.append(float(t))
+        xy.append((x / 1000.0, y / 1000.0) if seen else (math.nan, math.nan))
+        if row.get("controller_updated") and isinstance(row.get("steps"), list) and len(row["steps"]) == 3:
+            tc = row.get("t_cmd_s", t)
+            t_cmd.append(float(tc))
+            steps.append([int(s) for s in row["steps"]])
+    if not t_cmd:
+        raise DatasetError(f"{path}: no commands recorded (record a closed-loop run: {RECOMMENDED_RUN})")
+    return Recording(np.array(t_meas), np.array(xy, float), np.array(t_cmd), np.array(steps, np.int64), rig_cfg)
+
+
+def plate_tilt(rec: Recording, accel_scale: float = 1.0, speed_scale: float = 1.0, backlash: float = 0.0
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t, roll, pitch) of the plate on a fine grid: the recorded targets through the steppers and FK.
+
+    The steppers start at the level pose (every run starts by levelling) and follow each
+    target from the moment it was sent under the rig's speed and acceleration limits;
+    the latency the fit finds is measured from there.
+    """
+    from ballplate.geometry.fastkin import FastKinematics
+    from ballplate.geometry.kinematics import Kinematics, level_pose
+    from ballplate.sim.steppers import StepperAxis
+
+    rig = rec.rig
+    kin = Kinematics(rig)
+    fk = FastKinematics(kin)
+    home = kin.solve(*level_pose(rig)).steps
+    st = rig.stepper
+    axes = [StepperAxis(int(s), st.max_speed_steps_s * speed_scale, st.max_accel_steps_s2 * accel_scale)
+            for s in home]
+    t0 = min(rec.t_cmd[0], np.nanmin(rec.t_meas)) - 0.1
+    t1 = max(rec.t_cmd[-1], rec.t_meas[-1]) + 0.05
+    grid = np.arange(t0, t1, GRID_S)
+    positions = np.empty((grid.size, 3))
+    k = 0
+    order = np.argsort(rec.t_cmd, kind="stable")
+    t_cmd, targets = rec.t_cmd[order], rec.steps[order]
+    for i, t in enumerate(grid):
+        while k < len(t_cmd) and t_cmd[k] <= t:
+            for axis, target in zip(axes, targets[k]):
+                axis.retarget(t_cmd[k], int(target))
+            k += 1
+        positions[i] = [a.state_at(t)[0] for a in axes]
+    if backlash > 0:  # each output shaft follows its motor only beyond half the dead band
+        half = 0.5 * backlash
+        out = positions[0].copy()
+        for i in range(grid.size):
+            out = np.clip(out, positions[i] - half, positions[i] + half)
+            positions[i] = out
+    angles = kin.steps_to_angles(positions)
+    roll = np.empty(grid.size)
+    pitch = np.empty(grid.size)
+    q = (rig.geometry.home_height, 0.0, 0.0)
+    prev = inv = None
+    for i, th in enumerate(angles):
+        th = tuple(float(v) for v in th)
+        q, inv = fk.forward(th, q, prev, inv)
+        prev = th
+        roll[i], pitch[i] = q[1], q[2]
+    return grid, roll, pitch
+
+
+# ---------------------------------------------------------------- the fit
+def _cumulative(y: np.ndarray, dt: float) -> np.ndarray:
+    out = np.empty_like(y)
+    out[0] = 0.0
+    out[1:] = np.cumsum(0.5 * (y[1:] + y[:-1]) * dt)
+    return out
+
+
+def _windows(t: np.ndarray, ok: np.ndarray) -> list[np.ndarray]:
+    """Index sets of consecutive good measurements, cut into windows of about WINDOW_S."""
+    out = []
+    start = None
+    for i in range(len(t) + 1):
+        good = i < len(t) and ok[i]
+        if good and start is None:
+            start = i
+        if start is not None and (not good or t[i] - t[start] >= WINDOW_S):
+            idx = np.arange(start, i)
+            if idx.size >= 12:
+                out.append(idx)
+            start = i if good else None
+    return out
+
+
+@dataclass
+class _Design:
+    rows_x: list
+    rows_y: list
+
+
+def _design(tau: float, grid, ux, uy, sx, sy, t, xy, ax, ay, windows):
+    """The stacked linear system (A, b) for one latency: unknowns per window (x0, vx0, y0, vy0),
+    then G, G*pitch_offset, G*roll_offset, f, and c: the ball's response to the plate's angular
+    acceleration (it sits a radius above the surface), whose double integral is the angle itself."""
+    dt = GRID_S
+    shifted = grid + tau  # the response at time t follows the tilt at t - tau
+    ix1 = _cumulative(ux, dt)
+    ix2 = _cumulative(ix1, dt)
+    iy1 = _cumulative(uy, dt)
+    iy2 = _cumulative(iy1, dt)
+    fx1 = _cumulative(sx, dt)
+    fx2 = _cumulative(fx1, dt)
+    fy1 = _cumulative(sy, dt)
+    fy2 = _cumulative(fy1, dt)
+    n_w = len(windows)
+    n_u = 4 * n_w + 5
+    ax1 = np.gradient(ax, dt)
+    ay1 = np.gradient(ay, dt)
+    rows, rhs = [], []
+    for w, idx in enumerate(windows):
+        tw = t[idx]
+        ta = tw[0]
+
+        def double(i1, i2, times, grid_times=shifted):
+            v2 = np.interp(times, grid_times, i2)
+            a2 = np.interp(ta, grid_times, i2)
+            a1 = np.interp(ta, grid_times, i1)
+            return v2 - a2 - a1 * (times - ta)
+
+        gx = double(ix1, ix2, tw)
+        gy = double(iy1, iy2, tw)
+        # the angle's own "double integral of its second derivative": angle - angle(ta) - rate(ta) (t - ta)
+        kx = double(ax1, ax, tw)
+        ky = double(ay1, ay, tw)
+        # friction acts on the ball's own motion, which is not delayed
+        hx = double(fx1, fx2, tw, grid)
+        hy = double(fy1, fy2, tw, grid)
+        q = 0.5 * (tw - ta) ** 2
+        for axis, (g_, h_, k_, meas) in enumerate(((gx, hx, kx, xy[idx, 0]), (gy, hy, ky, xy[idx, 1]))):
+            block = np.zeros((tw.size, n_u))
+            block[:, 4 * w + 2 * axis] = 1.0
+            block[:, 4 * w + 2 * axis + 1] = tw - ta
+            block[:, 4 * n_w] = g_
+            block[:, 4 * n_w + 1 + axis] = q
+            block[:, 4 * n_w + 3] = h_
+            block[:, 4 * n_w + 4] = k_
+            rows.append(block)
+            rhs.append(meas)
+    return np.vstack(rows), np.concatenate(rhs)
+
+
+def _fit(tau_grid, parts, windows) -> tuple[np.ndarray, list]:
+    """Residual per latency and the solution at each."""
+    res, sols = [], []
+    for tau in tau_grid:
+        A, b = _design(tau, *parts, windows)
+        sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+        r = A @ sol - b
+        res.append(float(r @ r))
+        sols.append(sol[-5:])
+    return np.array(res), sols
+
+
+def _best(tau_grid, res) -> float:
+    i = int(np.argmin(res))
+    if 0 < i < len(tau_grid) - 1:  # parabola through the minimum and its neighbours
+        y0, y1, y2 = res[i - 1], res[i], res[i + 1]
+        den = y0 - 2 * y1 + y2
+        if den > 0:
+            return float(tau_grid[i] + 0.5 * (y0 - y2) / den * (tau_grid[1] - tau_grid[0]))
+    return float(tau_grid[i])
+
+
+# The replay's steppers: the config's limits and no backlash. Tried as a grid (0.4-1.0 x the
+# acceleration, 0-8 steps of backlash, the best fit kept) on six random plants, the fit traded
+# backlash against latency and got the latency worse (errors up to 0.82 frames against 0.56 with
+# the config's steppers), so a slower or looser drive than the config says shows up as latency:
+# the effective lag the estimator should predict over.
+ACCEL_SCALES = (1.0,)
+BACKLASH_STEPS = (0.0,)
+
+
+def _regressors(rec: Recording, grid, roll, pitch):
+    """Everything the fit needs for one replay of the plate: (grid, ux, uy, sx, sy, t, xy, ax, ay)."""
+    ux = np.sin(pitch)
+    uy = -np.sin(roll) * np.cos(pitch)
+    t, xy = rec.t_meas, rec.xy
+    ok = np.isfinite(xy).all(axis=1)
+    sel = np.flatnonzero(ok)
+    vx = np.gradient(xy[sel, 0], t[sel])
+    vy = np.gradient(xy[sel, 1], t[sel])
+    kernel = np.ones(5) / 5.0
+    vx, vy = np.convolve(vx, kernel, "same"), np.convolve(vy, kernel, "same")
+    # rolling resistance opposes the direction of rolling (the 2-D unit vector, not each axis's sign)
+    gvx, gvy = np.interp(grid, t[sel], vx), np.interp(grid, t[sel], vy)
+    speed = np.maximum(np.hypot(gvx, gvy), 0.005)
+    # the angular-acceleration term follows the plate's pitch along x and -roll along y
+    return grid, ux, uy, -gvx / speed, -gvy / speed, t, xy, pitch, -roll
+
+
+def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0,
+                       progress: bool = False) -> Identification:
+    """Fit level error, latency, ball gain and rolling resistance to a recording.
+
+    The plate's response to the recorded targets depends on the real steppers, which
+    may be slower than the config says and have backlash; both would otherwise pass
+    for latency. So the replay is tried for a small grid of acceleration limits and
+    dead bands, and the one the ball's motion fits best is kept.
+    """
+    from tqdm import tqdm
+
+    rig = rec.rig
+    t, xy = rec.t_meas, rec.xy
+    ok = np.isfinite(xy).all(axis=1)
+    windows = _windows(t, ok)
+    if len(windows) < MIN_WINDOWS:
+        raise DatasetError(f"too little data: {int(ok.sum())} measured frames in {len(windows)} usable windows "
+                           f"(need {MIN_WINDOWS} windows of {WINDOW_S:g} s without dropouts)")
+    period = rig.camera.frame_period
+    tau_grid = np.arange(0.0, MAX_LATENCY_FRAMES * period, 0.0025)
+    combos = [(a, b) for a in ACCEL_SCALES for b in BACKLASH_STEPS]
+    best = None
+    for accel, back in tqdm(combos, desc="identify: replaying the plate", leave=False, disable=not progress):
+        parts = _regressors(rec, *plate_tilt(rec, accel_scale=accel, backlash=back))
+        res, _ = _fit(tau_grid, parts, windows)
+        i = int(np.argmin(res))
+        if best is None or res[i] < best[0]:
+            best = (float(res[i]), accel, back, parts, res)
+    _, accel, back, parts, res = best
+    tau = _best(tau_grid, res)
+    A, b = _design(tau, *parts, windows)
+    sol = np.linalg.lstsq(A, b, rcond=None)[0][-5:]
+
+    # bootstrap over windows: the spread of every estimate, the latency re-fitted each time
+    rng = np.random.default_rng(seed)
+    draws = []
+    fine = np.arange(max(tau - 1.0 * period, 0.0), tau + 1.0 * period, 0.0025)
+    for _ in tqdm(range(bootstrap), desc="identify: bootstrap", leave=False, disable=not progress):
+        pick = [windows[i] for i in rng.integers(0, len(windows), len(windows))]
+        r_b, _ = _fit(fine, parts, pick)
+        tb = _best(fine, r_b)
+        A_b, b_b = _design(tb, *parts, pick)
+        draws.append([tb, *np.linalg.lstsq(A_b, b_b, rcond=None)[0][-5:]])
+    draws = np.array(draws)
+    sd = draws.std(axis=0, ddof=1)
+
+    gain, g_pitch, g_roll, fric, _ = sol
+    notes = []
+    if (accel, back) != (1.0, 0.0):
+        notes.append(f"steppers as the run fits them best: {accel:.0%} of the config's acceleration, "
+                     f"{back:g} steps of backlash")
+    pitch_off = math.degrees(g_pitch / gain) if gain > 0 else math.nan
+    # uy = -sin(roll): the roll offset enters with a minus, and it was fitted as +G*roll_offset of uy
+    roll_off = -math.degrees(g_roll / gain) if gain > 0 else math.nan
+    pitch_sd = math.degrees(float(np.std(draws[:, 2] / draws[:, 1], ddof=1)))
+    roll_sd = math.degrees(float(np.std(draws[:, 3] / draws[:, 1], ddof=1)))
+    ux, uy = parts[1], parts[2]
+    # the tilt must move for anything to be told; and the latency's fit must have a real minimum
+    excite = float(np.nanstd(ux[::10]) + np.nanstd(uy[::10])) > MIN_TILT_STD_RAD
+    inside = tau_grid[0] < tau < tau_grid[-1] and (float(res.max()) - float(res.min())) > MIN_DEPTH * float(res.min())
+    lat = Estimate(tau / period, sd[0] / period, sd[0] / period <= LATENCY_SIGMA_FRAMES and excite and inside,
+                   f"the run does not pin it down: record {RECOMMENDED_RUN}")
+    gain_e = Estimate(gain, sd[1], sd[1] / max(gain, 1e-9) <= GAIN_SIGMA_FRACTION and excite,
+                      f"not enough tilt in the run to tell a solid ball from a hollow one: record {RECOMMENDED_RUN}")
+    level_ok = gain_e.determined
+    lr = Estimate(roll_off, roll_sd, level_ok and roll_sd <= LEVEL_SIGMA_DEG, "the level error is not pinned down")
+    lp = Estimate(pitch_off, pitch_sd, level_ok and pitch_sd <= LEVEL_SIGMA_DEG, "the level error is not pinned down")
+    rolling = Estimate(fric, sd[4], True)
+    hollow = None
+    if gain_e.determined:
+        k = gain / G
+        hollow = bool(abs(k - HOLLOW) < abs(k - SOLID))
+        if min(abs(k - HOLLOW), abs(k - SOLID)) > 0.06:
+            notes.append(f"the ball's gain k = {k:.3f} is neither 5/7 nor 3/5: check the mapping's scale "
+                         "(a camera height error shows here) before trusting the ball kind")
+    new = rig
+    from dataclasses import replace
+
+    if lr.determined and lp.determined:
+        new = new.replace(plate=replace(new.plate, level_offset_roll_deg=round(lr.value, 3),
+                                        level_offset_pitch_deg=round(lp.value, 3)))
+    if lat.determined:
+        new = new.replace(camera=replace(new.camera, latency_frames=round(lat.value, 2)))
+    if hollow is not None:
+        new = new.replace(ball=replace(new.ball, hollow=bool(hollow)))
+    return Identification(lr, lp, lat, gain_e, hollow, rolling, new, len(windows), int(ok.sum()), notes)
+
+
+def identify(options: IdentifyOptions) -> Identification:
+    """Identify the rig a recording was made on and (with ``out``) write it as a rig file.
+
+    Parameters
+    ----------
+    options : IdentifyOptions
+
+    Returns
+    -------
+    Identification
+        Each estimate with its uncertainty; what the run cannot determine is said so and
+        left as the recorded rig had it.
+
+    Raises
+    ------
+    DatasetError
+        Not a closed-loop recording, or too little of it.
+    """
+    options.validate()
+    rec = read_recording(options.dataset, options.rig)
+    ident = identify_recording(rec, progress=options.progress)
+    if options.out:
+        if not any(e.determined for e in (ident.level_roll_deg, ident.latency_frames, ident.gain)):
+            raise BallplateError(f"nothing could be determined from this run; no rig file written (record {RECOMMENDED_RUN})")
+        text = (f"# identified by `ballplate identify {options.dataset}`\n"
+                f"# from the rig '{rec.rig.name}' the run was recorded with\n" + ident.rig.to_toml() + "\n")
+        write_text_atomic(options.out, text)
+    return ident

@@ -1,0 +1,109 @@
+#!/usr/bin/env python3
+"""``ballplate identify`` on simulated recordings of random plants: how close each estimate comes.
+
+For each plant (``random_plant(seed)``, seeds 500 and up: neither the tuners' nor the held-out
+benchmark's), a 30 s ``wobble:60:5:4:0.7`` run is recorded on that plant with the default rig,
+identified, and compared with the plant's truth: level error (deg), latency (frames: the plant's
+camera latency plus its transport delay), the ball kind. Then the 100 mm step is run on the plant
+with the identified rig and with the default rig, and on the default plant with the default rig
+(the nominal reference): settling times side by side.
+
+    python benchmarks/bench_identify.py [--plants 20] [--jobs 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import shutil
+import sys
+import tempfile
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+FIRST_SEED = 500
+STEP_SEEDS = 3
+
+
+def settle(rig, plant, seeds) -> float:
+    from ballplate.app.simulate import run_sim
+
+    out = []
+    for seed in seeds:
+        m = run_sim(rig, None, duration=6.0, start_xy=(0.1, 0.0), seed=seed, plant=plant).metrics
+        out.append(m["settling_time_s"] if m["settling_time_s"] is not None else math.inf)
+    return float(np.median(out))
+
+
+def one(seed: int) -> dict:
+    from ballplate.api import BalanceOptions, balance, load_rig
+    from ballplate.app.identify import IdentifyOptions, identify
+    from ballplate.sim.plant import random_plant
+
+    plant = random_plant(seed)
+    work = Path(tempfile.mkdtemp())
+    try:
+        rec = work / "rec"
+        balance(BalanceOptions(trajectory="wobble:60:5:4:0.7", duration_s=30.0, record=str(rec), plant=plant,
+                               seed=seed))
+        out = work / "identified.toml"
+        ident = identify(IdentifyOptions(dataset=str(rec), out=str(out)))
+        rig = load_rig(str(out))
+        true_latency = plant.latency_frames + plant.transport_delay_ms / 1000.0 * rig.camera.fps
+        seeds = range(seed * 10, seed * 10 + STEP_SEEDS)
+        return {"seed": seed, "roll_err": ident.level_roll_deg.value - plant.roll_offset_deg,
+                "pitch_err": ident.level_pitch_deg.value - plant.pitch_offset_deg,
+                "latency_err": ident.latency_frames.value - true_latency,
+                "latency_sigma": ident.latency_frames.sigma, "latency_determined": ident.latency_frames.determined,
+                "kind_right": ident.hollow == plant.hollow, "hollow": plant.hollow,
+                "accel_scale": plant.accel_scale, "backlash": float(np.mean(plant.backlash)),
+                "settle_identified": settle(rig, plant, seeds),
+                "settle_default_rig": settle(load_rig("default"), plant, seeds)}
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def main(argv=None) -> int:
+    from ballplate.app.rig import load_rig
+    from ballplate.sim.plant import Plant
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--plants", type=int, default=20)
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args(argv)
+    seeds = list(range(FIRST_SEED, FIRST_SEED + args.plants))
+    with ProcessPoolExecutor(args.jobs) as pool:
+        rows = list(pool.map(one, seeds))
+    nominal = settle(load_rig("default"), Plant(), range(20))
+    print(f"{'seed':>5} {'roll err':>9} {'pitch err':>9} {'latency err':>11} {'(sigma)':>8} {'kind':>5} "
+          f"{'accel':>6} {'backlash':>8} {'settle id':>9} {'settle def':>10}")
+    for r in rows:
+        print(f"{r['seed']:>5} {r['roll_err']:+9.3f} {r['pitch_err']:+9.3f} {r['latency_err']:+11.2f} "
+              f"{r['latency_sigma']:8.2f} {'ok' if r['kind_right'] else 'WRONG':>5} {r['accel_scale']:6.2f} "
+              f"{r['backlash']:8.1f} {r['settle_identified']:9.2f} {r['settle_default_rig']:10.2f}")
+    lev = np.array([[r["roll_err"], r["pitch_err"]] for r in rows])
+    lat = np.array([r["latency_err"] for r in rows])
+    good = [r for r in rows if r["accel_scale"] > 0.9 and r["backlash"] < 3.0]
+    print(f"\n{len(rows)} random plants (seeds {seeds[0]}-{seeds[-1]}): level error max |err| "
+          f"{np.abs(lev).max():.3f} deg (rms {np.sqrt(np.mean(lev ** 2)):.3f}); latency max |err| "
+          f"{np.abs(lat).max():.2f} frames (rms {np.sqrt(np.mean(lat ** 2)):.2f}, within 0.2: "
+          f"{int(np.sum(np.abs(lat) <= 0.2))}/{len(rows)}); ball kind right {sum(r['kind_right'] for r in rows)}/{len(rows)}")
+    if good:
+        g = np.array([r["latency_err"] for r in good])
+        print(f"  plants whose drive is as the config says (acceleration > 0.9 x, backlash < 3 steps): "
+              f"{len(good)}, latency max |err| {np.abs(g).max():.2f} frames")
+    ratio = np.array([r["settle_identified"] / nominal for r in rows])
+    print(f"step settling (median of {STEP_SEEDS} noise seeds) with the identified rig / the default rig on the "
+          f"default plant ({nominal:.2f} s): median {np.median(ratio):.2f}, within 10 %: "
+          f"{int(np.sum(ratio <= 1.1))}/{len(rows)}; with the default rig on the same plants: median "
+          f"{np.median([r['settle_default_rig'] / nominal for r in rows]):.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,60 @@
+"""``ballplate identify``: level error, latency and ball kind from a recorded run, as a rig file."""
+
+import json
+
+import pytest
+
+from ballplate.api import BalanceOptions, balance
+from ballplate.app.identify import RECOMMENDED_RUN, IdentifyOptions, identify
+from ballplate.app.rig import load_rig
+from ballplate.cli import main
+from ballplate.core.errors import BallplateError, DatasetError
+from ballplate.sim.plant import Plant
+
+PLANT = Plant(roll_offset_deg=0.35, pitch_offset_deg=-0.25, latency_frames=1.4, transport_delay_ms=7.0,
+              hollow=True, name="test")
+TRUE_LATENCY_FRAMES = 1.4 + 7.0 / (1000.0 / 60.0)
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    path = tmp_path_factory.mktemp("id") / "rec"
+    balance(BalanceOptions(trajectory="wobble:60:5:4:0.7", duration_s=30.0, record=str(path), plant=PLANT, seed=3))
+    return path
+
+
+def test_identify_finds_the_plant_and_writes_a_rig_file_that_loads(recording, tmp_path):
+    out = tmp_path / "identified.toml"
+    ident = identify(IdentifyOptions(dataset=str(recording), out=str(out)))
+    assert ident.level_roll_deg.determined and ident.level_pitch_deg.determined
+    assert ident.level_roll_deg.value == pytest.approx(0.35, abs=0.05)
+    assert ident.level_pitch_deg.value == pytest.approx(-0.25, abs=0.05)
+    assert ident.hollow is True and ident.gain.value == pytest.approx(0.6 * 9.81, rel=0.03)
+    assert ident.latency_frames.value == pytest.approx(TRUE_LATENCY_FRAMES, abs=0.3)
+    rig = load_rig(str(out))
+    assert rig.ball.hollow is True
+    assert rig.plate.level_offset_roll_deg == pytest.approx(ident.level_roll_deg.value, abs=1e-3)
+    if ident.latency_frames.determined:
+        assert rig.camera.latency_frames == pytest.approx(ident.latency_frames.value, abs=0.01)
+    with pytest.raises(BallplateError, match="exists; give --force"):
+        identify(IdentifyOptions(dataset=str(recording), out=str(out)))
+
+
+def test_a_still_ball_says_so_and_names_the_run_to_record(tmp_path):
+    still = tmp_path / "still"
+    balance(BalanceOptions(start_mm=(0.0, 0.0), duration_s=12.0, record=str(still), seed=5))
+    ident = identify(IdentifyOptions(dataset=str(still)))
+    assert not ident.latency_frames.determined
+    text = "\n".join(ident.lines())
+    assert "NOT DETERMINED" in text and "wobble" in RECOMMENDED_RUN
+
+
+def test_identify_refuses_what_is_not_a_closed_loop_recording(tmp_path, capsys):
+    assert main(["identify", str(tmp_path / "missing")]) == 2
+    assert "no such dataset" in capsys.readouterr().err
+    track_rec = tmp_path / "tracked"
+    assert main(["track", "--replay", "datasets/run1", "--frames", "30", "--record", str(track_rec),
+                 "--no-progress"]) == 0
+    capsys.readouterr()
+    with pytest.raises(DatasetError, match="no commands recorded"):
+        identify(IdentifyOptions(dataset=str(track_rec)))
