@@ -9,6 +9,8 @@ mistake with its fix; nothing here knows which mistake was made but the sim-rig 
 import json
 import os
 import pty
+import select
+import signal
 import subprocess
 import sys
 import time
@@ -38,6 +40,18 @@ class SimRig:
     def close(self):
         self.proc.terminate()
         self.proc.communicate(timeout=10)
+
+
+def _reap(pid, timeout):
+    """The child's exit status, killing it first if it has not exited within ``timeout`` s."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            return status
+        time.sleep(0.05)
+    os.kill(pid, signal.SIGKILL)
+    return os.waitpid(pid, 0)[1]
 
 
 @pytest.fixture
@@ -157,6 +171,8 @@ def test_rig_level_arrow_keys_on_a_terminal(simrig, tmp_path):
             nonlocal out
             end = time.monotonic() + timeout
             while word not in out and time.monotonic() < end:
+                if not select.select([fd], [], [], 0.1)[0]:
+                    continue
                 try:
                     out += os.read(fd, 4096)
                 except OSError:
@@ -164,6 +180,7 @@ def test_rig_level_arrow_keys_on_a_terminal(simrig, tmp_path):
             return word in out
 
         assert read_until(b"Enter saves"), out
+        time.sleep(1.0)  # a user thinking: the watchdog (250 ms) must stay fed meanwhile
         os.write(fd, b"\x1b[C")  # right arrow: roll +0.1
         assert read_until(b"roll +0.10 deg"), out
         os.write(fd, b"\x1b[A")  # up arrow: pitch +0.1
@@ -171,6 +188,6 @@ def test_rig_level_arrow_keys_on_a_terminal(simrig, tmp_path):
         os.write(fd, b"\r")
         assert read_until(b"saved into"), out
     finally:
-        _, status = os.waitpid(pid, 0)
+        status = _reap(pid, timeout=30)
     assert os.waitstatus_to_exitcode(status) == 0, out
     assert "level_offset_roll_deg = -0.100" in rig.read_text() and "level_offset_pitch_deg = -0.100" in rig.read_text()

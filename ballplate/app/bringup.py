@@ -591,17 +591,25 @@ def set_level_offsets(text: str, roll_deg: float, pitch_deg: float) -> str:
     return "\n".join(lines) + "\n"
 
 
+IDLE = "idle"
+"""What the key readers yield when no key came for ``KEY_POLL_S``: the caller feeds the watchdog."""
+KEY_POLL_S = 0.05
+
+
 def terminal_keys(stream=None) -> Iterator[str]:
-    """Arrow keys (or i/k/j/l), Enter and q from a terminal in raw mode; words from a pipe."""
+    """Arrow keys (or i/k/j/l), Enter and q from a terminal in raw mode; words from a pipe.
+
+    Never blocks longer than ``KEY_POLL_S``: while nobody types it yields ``IDLE``, so the caller
+    can keep streaming its target (the firmware holds after 250 ms without a valid frame).
+    """
     stream = stream or sys.stdin
+    fd = stream.fileno()
     if not stream.isatty():
-        for line in stream:
-            yield from line.split()
+        yield from _pipe_words(fd)
         return
     import termios
     import tty
 
-    fd = stream.fileno()
     saved = termios.tcgetattr(fd)
     arrows = {"A": "up", "B": "down", "C": "right", "D": "left"}
     letters = {"i": "up", "k": "down", "l": "right", "j": "left", "\r": "save", "\n": "save", "s": "save",
@@ -609,7 +617,13 @@ def terminal_keys(stream=None) -> Iterator[str]:
     try:
         tty.setcbreak(fd)
         while True:
+            if not select.select([fd], [], [], KEY_POLL_S)[0]:
+                yield IDLE
+                continue
             ch = os.read(fd, 1).decode(errors="replace")
+            if not ch:
+                yield "quit"
+                return
             if ch == "\x1b":  # an escape sequence, or Esc alone
                 if select.select([fd], [], [], 0.05)[0]:
                     seq = os.read(fd, 2).decode(errors="replace")
@@ -622,6 +636,25 @@ def terminal_keys(stream=None) -> Iterator[str]:
                 yield letters[ch]
     finally:
         termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+
+
+def _pipe_words(fd: int) -> Iterator[str]:
+    """Whitespace-separated words from a pipe as they arrive, ``IDLE`` while it is quiet."""
+    pending = b""
+    while True:
+        if not select.select([fd], [], [], KEY_POLL_S)[0]:
+            yield IDLE
+            continue
+        chunk = os.read(fd, 4096)
+        if not chunk:
+            yield from pending.decode(errors="replace").split()
+            return
+        pending += chunk
+        words = pending.split()
+        # a word the chunk cut in two waits for the rest
+        pending = words.pop() if words and not pending[-1:].isspace() else b""
+        for w in words:
+            yield w.decode(errors="replace")
 
 
 def level(opts: LevelOptions, progress: Callable[[str], None] | None = None) -> LevelReport:
@@ -664,7 +697,10 @@ def level(opts: LevelOptions, progress: Callable[[str], None] | None = None) -> 
             keys = iter(opts.keys if opts.keys is not None else terminal_keys())
             for key in keys:
                 moves = {"up": (0, step), "down": (0, -step), "right": (step, 0), "left": (-step, 0)}
-                if key in moves:
+                if key == IDLE:  # nobody typed: keep the target streaming
+                    session.act.send(session.act.clamp(session.kin.solve(height, roll0 + droll,
+                                                                         pitch0 + dpitch).steps))
+                elif key in moves:
                     r, p = moves[key]
                     if abs(math.degrees(roll0 + droll + r)) > rigconfig.MAX_LEVEL_OFFSET_DEG or \
                             abs(math.degrees(pitch0 + dpitch + p)) > rigconfig.MAX_LEVEL_OFFSET_DEG:
