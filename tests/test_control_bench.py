@@ -92,3 +92,18 @@ def test_a_plant_that_never_settles_counts_as_infinitely_slow():
     f["ho_lost"] = 1
     assert not benchmark.held_out_passes(f)
     assert np.percentile([1.0, np.inf], 50, method="higher") == np.inf
+
+
+def test_plant_bound_is_the_delay_plus_the_time_optimal_move_at_the_plants_own_limits():
+    from ballplate.sim.plant import Plant
+
+    nominal = benchmark.time_optimal_with_actuator(RIG, 0.1)
+    same = Plant(latency_frames=1.0, transport_delay_ms=5.0, latency_jitter_ms=0.0)
+    assert benchmark.plant_bound(RIG, same) == pytest.approx(nominal + RIG.camera.frame_period + 0.005)
+    slow = Plant(latency_frames=1.0, transport_delay_ms=5.0, max_accel_steps_s2=RIG.stepper.max_accel_steps_s2 * 0.4)
+    # 40 % of the acceleration: the tilt takes longer to build, the move is slower
+    assert benchmark.plant_bound(RIG, slow) > benchmark.plant_bound(RIG, same) + 0.1
+    bounds = benchmark.held_out_bounds(RIG, 2)
+    figures = benchmark.held_out(RIG, "lqr", plants=2, bounds=bounds)
+    assert figures["ho_bound_worst_s"] == pytest.approx(max(bounds))
+    assert figures["ho_ratio_worst"] is None or figures["ho_ratio_worst"] >= 1.0

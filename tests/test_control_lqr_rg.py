@@ -93,3 +93,20 @@ def test_bias_state_holds_the_ball_on_a_plate_that_is_not_level():
         on, res = late_rms({}, plant, seed)
         assert on < 0.7 * off and on < 1.2e-3, (seed, off, on)
         assert res.records[-1].est.ax_bias != 0.0  # the estimate is on the state the loop logs
+
+
+def test_the_holding_design_is_for_a_resting_reference_only():
+    """Near a moving reference the stiff design tracks (the soft one lagged the circle: 1.68 mm RMS
+    with it, 0.80 mm without, measured on the default plant)."""
+    from ballplate.control.registry import make_controller
+
+    ctrl = make_controller("lqr-rg", RIG, RIG.control_period)
+    assert ctrl.p["hold_band_mm"] > 0 and ctrl.p["hold_on_moving_ref"] == 0
+    near = BallState(x=0.081, y=0.0, vx=0.0, vy=0.12, valid=True)
+    ctrl.update(0.0, near, Reference(x=0.08, y=0.0))
+    assert ctrl.hold_distance == pytest.approx(0.001)
+    ctrl.update(RIG.control_period, near, Reference(x=0.08, y=0.0, vx=0.0, vy=0.126))
+    assert ctrl.hold_distance == math.inf
+    both = make_controller("lqr-rg", RIG, RIG.control_period, {"hold_on_moving_ref": 1})
+    both.update(0.0, near, Reference(x=0.08, y=0.0, vx=0.0, vy=0.126))
+    assert both.hold_distance == pytest.approx(0.001)

@@ -169,3 +169,37 @@ def test_the_plate_level_error_is_taken_off_every_command():
     assert res.steps.tolist() == kin.solve(h, math.radians(0.6), math.radians(0.3)).steps.tolist()
     with pytest.raises(Exception, match="plate.level_offset_roll_deg"):
         from_dict({"plate": {"level_offset_roll_deg": 9.0}})
+
+
+def test_the_controller_gets_the_reference_of_the_moment_its_state_is_for():
+    """The estimator predicts to capture + latency: a moving reference must be taken at that moment,
+    not at the frame's arrival (the recorded reference stays the arrival's, for the metrics)."""
+    from ballplate.control.trajectories import parse_trajectory
+    from ballplate.core.types import Reference
+
+    traj = parse_trajectory("circle:80:4", RIG)
+    ctrl = make_controller("lqr", RIG, RIG.control_period)
+    seen = []
+    real_update = ctrl.update
+
+    def spy(t, state, ref):
+        seen.append((t, ref))
+        return real_update(t, state, ref)
+
+    ctrl.update = spy
+    est = make_estimator(RIG, ctrl)
+
+    class Null:
+        def send(self, steps):
+            return np.asarray(steps)
+
+    arrival = 1.0 / 60  # each frame arrives one frame after its capture
+    frames = [ball(k, received_t=k / 60 + arrival) for k in range(12)]
+    Pipeline(RIG, Listed(frames), BallLocator(), PoseSpy(), est, ctrl, Null(), trajectory=traj).run()
+    assert seen and est.latency_s > arrival  # the default rig: 1.3 frames of latency
+    for k, (t_cmd, ref) in enumerate(seen):
+        aimed = traj.reference(t_cmd - arrival + est.latency_s)
+        assert isinstance(ref, Reference)
+        assert (ref.x, ref.y) == pytest.approx((aimed.x, aimed.y), abs=1e-12)
+        late = traj.reference(t_cmd)
+        assert math.hypot(ref.x - late.x, ref.y - late.y) > 0.4e-3  # 5 ms at 126 mm/s: it matters

@@ -312,7 +312,26 @@ HELD_OUT_TARGETS = {"median_s": 1.5, "p90_s": 2.0, "worst_s": 3.0, "lost": 0}
 HELD_OUT_DURATION_S = 6.0
 
 
-def held_out(rig: RigConfig, name: str, plants: int, params: dict | None = None) -> dict:
+def plant_bound(rig: RigConfig, plant, distance: float = STEP_M) -> float:
+    """Least time any controller could settle this plant's step in: its loop delay (camera
+    latency, jitter ignored, plus transport) and then the time-optimal move under its own
+    stepper limits (:func:`time_optimal_with_actuator`)."""
+    from dataclasses import replace
+
+    stepper = replace(rig.stepper, max_accel_steps_s2=plant.max_accel(rig), max_speed_steps_s=plant.max_speed(rig))
+    delay = plant.latency_frames * rig.camera.frame_period + plant.transport_delay_ms / 1000.0
+    return delay + time_optimal_with_actuator(replace(rig, stepper=stepper), distance)
+
+
+def held_out_bounds(rig: RigConfig, plants: int) -> list[float]:
+    """:func:`plant_bound` of each held-out plant (computed once, shared by every controller)."""
+    from ballplate.sim.plant import HELD_OUT_SEEDS, random_plant
+
+    return [plant_bound(rig, random_plant(seed)) for seed in HELD_OUT_SEEDS[:plants]]
+
+
+def held_out(rig: RigConfig, name: str, plants: int, params: dict | None = None,
+             bounds: list[float] | None = None) -> dict:
     """The 100 mm step on ``plants`` random plants of the held-out seeds (nothing tunes on them).
 
     Each plant (:func:`ballplate.sim.plant.random_plant`) is drawn from the documented
@@ -334,6 +353,7 @@ def held_out(rig: RigConfig, name: str, plants: int, params: dict | None = None)
             lost += 1
             notes.append(f"held-out plant {seed}: {res.message}")
     s = np.array(settles)
+    ratios = s / np.array(bounds) if bounds is not None else None
 
     def finite(v: float) -> float | None:
         return float(v) if math.isfinite(v) else None
@@ -343,7 +363,11 @@ def held_out(rig: RigConfig, name: str, plants: int, params: dict | None = None)
             "ho_settle_p90_s": finite(np.percentile(s, 90, method="higher")),
             "ho_settle_worst_s": finite(s.max()), "ho_never": int(np.sum(~np.isfinite(s))),
             "ho_overshoot_median_pct": float(np.median(overs)), "ho_overshoot_worst_pct": float(np.max(overs)),
-            "ho_lost": lost, "ho_notes": notes}
+            "ho_lost": lost, "ho_notes": notes,
+            "ho_bound_median_s": float(np.median(bounds)) if bounds is not None else None,
+            "ho_bound_worst_s": float(np.max(bounds)) if bounds is not None else None,
+            "ho_ratio_median": finite(np.percentile(ratios, 50, method="higher")) if ratios is not None else None,
+            "ho_ratio_worst": finite(ratios.max()) if ratios is not None else None}
 
 
 def held_out_passes(f: dict) -> bool:
@@ -368,11 +392,12 @@ def bench_rig(rig: RigConfig, controllers: list[str], quick: bool = False, progr
     from tqdm import tqdm
 
     results = []
+    bounds = held_out_bounds(rig, held_out_plants) if held_out_plants else None
     for name in tqdm(controllers, desc=f"bench {rig.name}", leave=False, disable=not progress):
         result = run_controller(rig, name, (params or {}).get(name), quick=quick, step_seeds=step_seeds,
                                 plant=plant)
         if held_out_plants:
-            figures = held_out(rig, name, held_out_plants, (params or {}).get(name))
+            figures = held_out(rig, name, held_out_plants, (params or {}).get(name), bounds)
             result.notes += figures.pop("ho_notes")
             result.figures.update(figures)
         results.append(result)
@@ -420,6 +445,8 @@ HELD_OUT_ROWS = [
     ("held-out plants: never settled in 6 s", "ho_never", "d"),
     ("held-out plants: overshoot, median / worst (%)", "ho_overshoot", ""),
     ("held-out plants: balls lost", "ho_lost", "d"),
+    ("held-out plants: least possible settling (delay + time-optimal move), median / worst (s)", "ho_bound", ""),
+    ("held-out plants: settling / least possible, median / worst", "ho_ratio", ""),
     ("held-out targets met (median, p90, worst, none lost)", "ho_targets", ""),
 ]
 
@@ -446,6 +473,12 @@ def table(bench: RigBench, markdown: bool = True) -> str:
                 continue
             elif key == "ho_overshoot":
                 row.append(f"{f['ho_overshoot_median_pct']:.1f} / {f['ho_overshoot_worst_pct']:.1f}")
+                continue
+            elif key == "ho_bound":
+                row.append(f"{f['ho_bound_median_s']:.2f} / {f['ho_bound_worst_s']:.2f}")
+                continue
+            elif key == "ho_ratio":
+                row.append(f"{_cell(f['ho_ratio_median'], '.2f')} / {_cell(f['ho_ratio_worst'], '.2f')}")
                 continue
             elif key == "ho_targets":
                 row.append("Y" if held_out_passes(f) else "n")

@@ -234,7 +234,7 @@ class Pipeline:
             else:
                 try:
                     tic = time.perf_counter()
-                    cmd = self.controller.update(t_cmd, state, ref)
+                    cmd = self.controller.update(t_cmd, state, self._aim(obs, t_cmd, ref))
                     cost += time.perf_counter() - tic
                 except Exception as exc:  # a plugin must not take the loop down
                     cmd = None
@@ -250,6 +250,19 @@ class Pipeline:
         return FrameRecord(obs.frame_index, obs.t, t_cmd, obs.pixel is not None, meas is not None,
                            u, v, xm, ym, state, ref, self.last_tilt, self.last_steps, limited, updated,
                            obs.truth, cost)
+
+    def _aim(self, obs, t_cmd: float, ref: Reference) -> Reference:
+        """The reference at the moment the estimator's state is for.
+
+        An estimator that predicts over the loop's latency hands the controller the ball as
+        it will be when the command takes effect (capture + latency); the reference it is
+        compared with must be the one of that same moment, or a moving reference is
+        followed late by the part of the latency after the frame's arrival (the transport).
+        """
+        horizon = getattr(self.estimator, "latency_s", None)
+        if self.trajectory is None or horizon is None:
+            return ref
+        return self.reference(max(t_cmd, obs.t + horizon))
 
     def level(self) -> None:
         """Send the level plate (when the loop ends a run itself); best effort.

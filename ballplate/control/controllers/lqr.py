@@ -144,6 +144,8 @@ LQR_PARAMS = (
           "stiff design's", 1.0, 100.0),
     Param("bias_band_mm", 0.0, "cancel the estimated bias only within this distance of the reference "
           "(0: everywhere); a fast transient's model error must not be cancelled as a level error", 0.0, 1e4, "mm"),
+    Param("hold_on_moving_ref", 0.0, "1: the holding design also near a moving reference; 0: only near a "
+          "resting one (a moving reference is tracked with the stiff design)", 0.0, 1.0),
     Param("init_bias", 0.05, "the estimator's unexplained acceleration at the start, 1 sigma (with bias_drift)",
           0.0, 10.0, "m/s^2"),
     Param("process_accel", 0.6, "the estimator's unmodelled acceleration, 1 sigma over one control period",
@@ -321,7 +323,9 @@ class LQR(Controller):
     def update(self, t: float, state: BallState, ref: Reference) -> TiltCommand:
         h, acc, jerk, snap = self.prepare(t, ref)
         # distance to the real reference (not a governed one): the holding design is for a ball at rest there
-        self.hold_distance = math.hypot(state.x - ref.x, state.y - ref.y) if state.valid else math.inf
+        moving = math.hypot(ref.vx, ref.vy) >= 1e-3
+        self.hold_distance = math.hypot(state.x - ref.x, state.y - ref.y) if state.valid and \
+            not (moving and self.p["hold_on_moving_ref"] <= 0) else math.inf
         if state.valid:
             px, py, vx, vy = state.x, state.y, state.vx, state.vy
             ox, oy = self.reference_offset(state, ref, acc, jerk, snap)

@@ -42,7 +42,8 @@ from ballplate.core.types import BallState, Reference, TiltCommand
 # What each addition buys: the bias state cancels a plate off level (within 8.6 mm of the reference, where
 # a transient's model error cannot pass for one), the modelled 2-period actuator lag keeps latency and
 # slow steppers from ringing, and the softer holding design near the reference stops camera noise from
-# walking the ball out of the 2 mm band.
+# walking the ball out of the 2 mm band; it is for a ball held at rest only (the LQR's
+# `hold_on_moving_ref` 0: a circle is tracked with the stiff design, 0.80 mm RMS instead of 1.68).
 _OVERRIDES = {"pos_mm": 5.473, "vel_mm_s": 38.11, "accel_frac": 0.3395, "int_mm_s": 27.91,
               "stiction_ff": 1.02, "stiction_band_mm": 2.115, "delay_s": 0.02775, "hold_band_mm": 19.52,
               "hold_softness": 2.078, "bias_drift": 0.01852, "init_bias": 0.08717, "bias_band_mm": 8.633}
