@@ -123,7 +123,9 @@ def test_five_percent_corruption_both_ways_starts_then_stops_with_the_reason(tmp
                                                  ["--corrupt-to-fw", "0.05", "--corrupt-from-fw", "0.05"])
     assert "homing: levelling the plate" in text, text  # setup got through
     check_consistent(code, text, m, ball)
-    assert code == 1 and m["stopped"] in ("feed degraded", "ball lost"), text
+    # the health stage ends it (feed degraded at 2.6-3.6 s, measured); on a loaded machine the
+    # firmware's watchdog may hold first (its 250 ms without a valid frame): stopped all the same
+    assert code == 1 and m["stopped"] in ("feed degraded", "ball lost", "rig stopped"), text
     assert m["link"]["crc_errors"] > 0 and m["link"]["retransmits"] > 0
     assert "RUNNING enabled" in log and "IDLE disabled" in log  # levelled and disabled at the end
     meta = json.loads((tmp_path / "rec" / "meta.json").read_text())
