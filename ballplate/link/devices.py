@@ -29,7 +29,7 @@ S = T.BY_STATE_NAME
 FLAG_AT_TARGET = 1 << dict((n, b) for b, n, _ in T.STATUS_FLAGS)["AT_TARGET"]
 TARGET_CODES = (0, T.BY_CODE_NAME["CLAMPED"], T.BY_CODE_NAME["CAPPED"])
 
-SETUP_DEADLINE_S = 2.0  # each setup command is retransmitted until answered or this has passed
+SETUP_DEADLINE_S = 5.0  # each setup command is retransmitted until answered or this has passed
 KEEPALIVE_S = 0.03  # the keepalive sends a PING when nothing went to the firmware for this long
 # (8 chances per 250 ms watchdog period: a line losing a third of the frames still keeps it fed)
 LEVEL_AFTER_S = 0.5  # no targets from the loop for this long (a camera gap): level the plate
