@@ -77,14 +77,40 @@ def test_config_show_round_trips(tmp_path):
     assert load_rig(f) == load_rig("paper")
 
 
-def test_ik_cli_json():
+def _ik(*args):
     import json
 
-    out = subprocess.run([sys.executable, "-m", "ballplate", "ik", "--height-mm", "37.75", "--roll-deg", "2",
-                          "--pitch-deg", "-1", "--json"], capture_output=True, text=True, check=True)
-    data = json.loads(out.stdout)
-    assert set(data) >= {"leg_mm", "motor_deg", "steps"}
-    assert len(data["steps"]) == 3 and all(isinstance(s, int) for s in data["steps"])
+    out = subprocess.run([sys.executable, "-m", "ballplate", "ik", "--height-mm", "37.75", *args, "--json"],
+                         capture_output=True, text=True, check=True)
+    return json.loads(out.stdout)
+
+
+def test_ik_cli_json_gives_the_kinematics_values_for_roll_and_pitch():
+    import math
+
+    from ballplate.geometry.kinematics import Kinematics
+
+    data = _ik("--roll-deg", "2", "--pitch-deg", "-1")
+    assert (data["roll_deg"], data["pitch_deg"]) == (2.0, -1.0)
+    sol = Kinematics(load_rig()).solve(0.03775, math.radians(2.0), math.radians(-1.0))
+    assert data["steps"] == [int(v) for v in sol.steps] and all(isinstance(s, int) for s in data["steps"])
+    assert data["leg_mm"] == pytest.approx([v * 1000.0 for v in sol.leg_lengths], abs=1e-6)
+    assert data["motor_deg"] == pytest.approx(list(sol.motor_deg), abs=1e-9)
+    # the values themselves (default rig), so a change to the kinematics shows here too
+    assert data["steps"] == [-1567, -1586, -1302]
+    assert data["leg_mm"] == pytest.approx([117.621552, 118.126662, 110.571864], abs=1e-5)
+
+
+def test_ik_cli_roll_tilts_about_leg_a_and_pitch_moves_b_and_c_together():
+    # leg A sits on the plate's x axis: a roll (about x) leaves it at its level length, and a
+    # pitch (about y) moves legs B and C alike
+    level = _ik()
+    roll = _ik("--roll-deg", "3")
+    pitch = _ik("--pitch-deg", "3")
+    assert len(set(level["steps"])) == 1
+    assert roll["steps"][0] == level["steps"][0] and roll["steps"][1] != roll["steps"][2]
+    assert pitch["steps"][1] == pitch["steps"][2] != pitch["steps"][0]
+    assert pitch["leg_mm"][0] < level["leg_mm"][0] < pitch["leg_mm"][1]
 
 
 def test_ik_cli_outside_workspace_exit_2():
