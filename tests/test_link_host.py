@@ -226,20 +226,34 @@ def test_watchdog_holds_when_the_host_falls_silent(link, rig, vrig):
         act.send(act.home_steps)
 
 
-def test_garbage_and_bit_flips_on_the_line(link, rig, vrig):
+def _flipped(frame: bytes, index: int = 2, bit: int = 4) -> bytes:
+    """``frame`` with one bit of its body flipped, re-encoded: valid COBS and length, bad CRC."""
+    from ballplate.link.framing import cobs_decode, cobs_encode
+
+    body = bytearray(cobs_decode(frame[:-1]))
+    body[index] ^= 1 << bit
+    return cobs_encode(bytes(body)) + b"\x00"
+
+
+def test_garbage_and_bit_flips_on_the_line_are_counted_and_never_acted_on(link, rig, vrig):
     act = FirmwareActuator(link, rig).open()
     rng = np.random.default_rng(3)
-    good = vrig.recent_frames[-1]
-    flipped = bytearray(good)
-    flipped[2] ^= 0x10
-    vrig.inject(bytes(rng.integers(0, 256, 300, dtype=np.uint8)) + b"\x00" + bytes(flipped))
+    vrig.inject(bytes(rng.integers(0, 256, 300, dtype=np.uint8)) + b"\x00")  # toward the host
     link._ser.write(bytes(rng.integers(1, 256, 200, dtype=np.uint8)) + b"\x00")  # toward the firmware
     time.sleep(0.1)
     assert link.ping() < 0.2
-    assert link.stats.crc_errors + link.stats.frame_errors >= 1
+    host_before = link.stats.crc_errors, link.stats.frame_errors
+    vrig.inject(_flipped(vrig.recent_frames[-1]))  # a good frame from the firmware, one bit flipped
+    time.sleep(0.1)
+    assert link.ping() < 0.2
+    assert (link.stats.crc_errors, link.stats.frame_errors) == (host_before[0] + 1, host_before[1])
     act.send(act.home_steps)
-    s = link.wait_status(lambda s: s["crc_errors"] + s["frame_errors"] >= 1, 1.0)
+    fw_before = link.wait_status(lambda s: s["target"] == list(act.home_steps), 1.0)
+    link._ser.write(_flipped(encode_frame(77, T.BY_NAME["SET_TARGETS"].id, pack("SET_TARGETS", steps=[5, 5, 5])[1])))
+    s = link.wait_status(lambda s: s["crc_errors"] > fw_before["crc_errors"], 1.0)
+    assert s["crc_errors"] == fw_before["crc_errors"] + 1 and s["frame_errors"] == fw_before["frame_errors"]
     assert s["state"] == S["RUNNING"]
+    assert s["target"] == list(act.home_steps)  # the flipped command was not acted on
 
 
 def test_a_dropped_command_is_retransmitted(link, rig, vrig):

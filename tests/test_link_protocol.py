@@ -60,6 +60,21 @@ def test_a_frame_carries_its_crc32_little_endian():
     assert int.from_bytes(body[-4:], "little") == crc32(body[:-4])
 
 
+def test_a_flipped_bit_anywhere_in_a_frame_body_is_a_crc_error_not_a_frame():
+    # every single-bit flip of seq, msg, payload or CRC, re-encoded so COBS and the length stay valid
+    good = encode_frame(42, 0x08, bytes([1, 2, 3, 0, 250, 17, 0, 9]))
+    body = cobs_decode(good[:-1])
+    dec = FrameDecoder()
+    assert [(f.seq, f.msg, f.payload) for f in dec.feed(good)] == [(42, 0x08, bytes([1, 2, 3, 0, 250, 17, 0, 9]))]
+    for i in range(len(body)):
+        for bit in range(8):
+            bad = bytearray(body)
+            bad[i] ^= 1 << bit
+            assert dec.feed(cobs_encode(bytes(bad)) + b"\x00") == [], (i, bit)
+    assert dec.stats.crc_errors == len(body) * 8
+    assert dec.stats.frame_errors == 0 and dec.stats.frames == 1
+
+
 @given(st.binary(max_size=400))
 def test_cobs_round_trip(data):
     enc = cobs_encode(data)

@@ -35,6 +35,35 @@ TEST(cobs_round_trips_random_data) {
   }
 }
 
+// A frame whose body (seq, msg, payload, CRC) has any one bit flipped, re-encoded so that COBS and
+// the length stay valid, is a CRC error and never a frame; the unflipped frame still decodes.
+TEST(a_flipped_bit_anywhere_in_a_frame_body_is_a_crc_error) {
+  const uint8_t payload[] = {1, 2, 3, 0, 250, 17, 0, 9};
+  uint8_t wire[MAX_FRAME + 3], body[MAX_FRAME + 2], enc[MAX_FRAME + 3];
+  const uint16_t n = build_frame(42, MSG_SET_TARGETS, payload, sizeof(payload), wire);
+  const int16_t blen = cobs_decode(wire, static_cast<uint16_t>(n - 1), body);
+  CHECK_EQ(blen, static_cast<int16_t>(2 + sizeof(payload) + kCrcBytes));
+  FrameReceiver rx;
+  int got = 0;
+  for (uint16_t i = 0; i < n; ++i) got += rx.feed(wire[i]);
+  CHECK_EQ(got, 1);
+  CHECK_EQ(rx.frame().seq, 42);
+  CHECK_EQ(rx.frame().len, sizeof(payload));
+  for (int16_t byte = 0; byte < blen; ++byte) {
+    for (int bit = 0; bit < 8; ++bit) {
+      body[byte] ^= static_cast<uint8_t>(1u << bit);
+      const uint16_t m = cobs_encode(body, static_cast<uint16_t>(blen), enc);
+      enc[m] = 0;
+      for (uint16_t i = 0; i <= m; ++i) got += rx.feed(enc[i]);
+      body[byte] ^= static_cast<uint8_t>(1u << bit);
+    }
+  }
+  CHECK_EQ(got, 1);
+  CHECK_EQ(rx.crc_errors, blen * 8);
+  CHECK_EQ(rx.frame_errors, 0);
+  CHECK_EQ(rx.frames, 1);
+}
+
 TEST(identify_reports_version_and_table_hash) {
   Session s;
   s.send_raw(7, MSG_IDENTIFY, nullptr, 0);
