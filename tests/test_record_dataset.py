@@ -106,7 +106,7 @@ while True:
     w.write_frame(Observation(t=i / 200, frame_index=i, pixel=(1.0, 2.0), frame=frame), wall=time.time())
     print(i, time.time(), flush=True)
     i += 1
-    time.sleep(0.005 if i < 150 else 0.4)  # fast, then slow: the idle timer must flush too
+    time.sleep(0.005 if i < 150 else 0.4)  # fast, then slow (the idle timer: test_dataset_crash_safety.py)
 """
 
 
