@@ -118,3 +118,40 @@ def test_board_png_bad_input(tmp_path):
     with pytest.raises(CalibrationError, match="PNG"):
         write_board_png(spec, tmp_path / "b.jpg")
     assert not list(tmp_path.iterdir())
+
+
+def _pose(det, K0):
+    import cv2
+
+    ok, rvec, tvec = cv2.solvePnP(det.object_points, det.image_points, K0, None)
+    assert ok
+    return cv2.Rodrigues(rvec)[0], tvec.ravel()
+
+
+@pytest.mark.parametrize("noisy", [False, True], ids=["clean", "dim-noisy"])
+def test_a_view_turned_by_180_degrees_gives_the_same_board_pose(noisy):
+    """Turning the image by 180 deg is the camera rolled by 180 deg about its axis: the board's pose
+    must be the same pose seen from the rolled camera, which needs corner 0 at the black corner
+    square in both images. The dim, noisy view (a PixyMon frame's contrast) defeats the classic
+    detector and goes through findChessboardCornersSB, which starts at the other end."""
+    import cv2
+
+    spec = BoardSpec.parse("chessboard:9x6:25")
+    K0 = np.array([[600.0, 0.0, 319.5], [0.0, 600.0, 239.5], [0.0, 0.0, 1.0]])  # centred: the turn is exact
+    R = rotation_about([1.0, 0.3, 0.0], 0.3)
+    t = np.array([0.01, -0.01, 0.45]) - R @ spec.all_object_points().mean(axis=0)
+    img = render_view(spec, K0, np.zeros(5), (640, 480), R, t, supersample=2, rng=np.random.default_rng(3))
+    gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
+    if noisy:
+        noise = np.random.default_rng(1).normal(0.0, 40.0, gray.shape)
+        gray = np.clip(gray * 0.5 + 64 + noise, 0, 255).astype(np.uint8)
+        assert not cv2.findChessboardCorners(gray, (9, 6))[0]  # this view takes the SB detector
+    turned = np.ascontiguousarray(gray[::-1, ::-1])
+    a, b = detect(spec, gray, "as seen"), detect(spec, turned, "turned")
+    assert isinstance(a, Detection) and isinstance(b, Detection)
+    Ra, ta = _pose(a, K0)
+    Rb, tb = _pose(b, K0)
+    roll = np.diag([-1.0, -1.0, 1.0])  # the camera rolled by 180 deg
+    assert np.abs(Ra - R).max() < 0.02 and np.abs(ta - t).max() < 0.002  # the true pose, within 1 deg / 2 mm
+    assert np.abs(Rb - roll @ Ra).max() < 0.01
+    assert np.abs(tb - roll @ ta).max() < 0.001
