@@ -56,7 +56,9 @@ def test_cli_bench_control_writes_markdown(tmp_path, capsys):
     assert "| metric | lqr-rg |" in md
     row = next(line for line in md.splitlines() if line.startswith("| estimator + controller CPU per frame, p99"))
     p99_us = float(row.split("|")[2])
-    assert p99_us < 16_700  # small next to the frame period
+    # a figure the benchmark measured (387 us when the issue was filed), inside the frame period the
+    # loop must keep; a tighter bound would be a timed assertion on a shared, noisy machine
+    assert 0 < p99_us < 16_700
 
 
 def test_cli_bench_unknown_controller_is_one_line(capsys):

@@ -83,15 +83,16 @@ def test_filter_beats_raw_measurement_and_predicts_over_latency():
             for k in range(60, n - 1)]
     rms = float(np.sqrt(np.mean(np.square(err))))
     rms_raw = float(np.sqrt(np.mean(np.square(raw))))
+    # measured (seed 0): rms 0.62 mm = 0.18 of raw's 3.5 mm, velocity 3.5 mm/s; bounds ~1.3-1.5x
     assert rms < 0.25 * rms_raw  # raw is also a frame stale
     assert rms < 0.0008
-    assert float(np.sqrt(np.mean(np.square(verr)))) < 0.006
+    assert float(np.sqrt(np.mean(np.square(verr)))) < 0.005
     # The default (looser) process noise still filters and compensates the latency.
     est = KalmanEstimator(RIG, DT, latency_s=one_frame, meas_noise_mm=1.0)
     states = run_filter(est, meas, n)
     err = [math.hypot(states[k].x - truth[k + 1][0][0], states[k].y - truth[k + 1][0][1])
            for k in range(60, n - 1)]
-    assert float(np.sqrt(np.mean(np.square(err)))) < 0.4 * rms_raw
+    assert float(np.sqrt(np.mean(np.square(err)))) < 0.4 * rms_raw  # measured 0.29
 
 
 def test_without_latency_the_state_refers_to_the_capture_time():
@@ -121,7 +122,8 @@ def test_coasts_through_dropouts_using_the_commanded_tilt():
     def worst(ss):
         return max(math.hypot(ss[k].x - truth[k + 1][0][0], ss[k].y - truth[k + 1][0][1]) for k in drop)
 
-    assert worst(states) < 0.004 and worst(blind_states) > 0.02
+    # measured: 0.59 mm coasting on the commanded tilt, 52 mm ignoring it
+    assert worst(states) < 0.001 and worst(blind_states) > 0.03
     assert est.last_event == "update"
 
 
@@ -141,7 +143,8 @@ def test_outliers_are_gated_and_do_not_move_the_estimate():
     states = run_filter(est, meas, n)
     assert est.total_rejects == len(outl)
     for k in outl:
-        assert math.hypot(states[k].x - truth[k + 1][0][0], states[k].y - truth[k + 1][0][1]) < 0.003
+        # measured worst 1.55 mm (an outlier is 100 mm off)
+        assert math.hypot(states[k].x - truth[k + 1][0][0], states[k].y - truth[k + 1][0][1]) < 0.0025
 
 
 def test_relocks_when_the_ball_really_jumped():
@@ -153,7 +156,9 @@ def test_relocks_when_the_ball_really_jumped():
         s = est.update(k * DT, (0.1, 0.05), None)
         events.append(est.last_event)
     assert events[:3] == ["reject", "reject", "relock"]
-    assert s.x == pytest.approx(0.1, abs=1e-3) and s.y == pytest.approx(0.05, abs=1e-3)
+    # re-locked on the three identical sightings themselves, at rest (exact up to rounding)
+    assert s.x == pytest.approx(0.1, abs=1e-9) and s.y == pytest.approx(0.05, abs=1e-9)
+    assert s.vx == pytest.approx(0.0, abs=1e-9) and s.vy == pytest.approx(0.0, abs=1e-9)
 
 
 def test_nan_measurement_is_a_dropout():
@@ -165,7 +170,7 @@ def test_nan_measurement_is_a_dropout():
 
 def test_default_noise_comes_from_the_camera_model():
     sigma = default_meas_noise(RIG)
-    assert 0.0003 < sigma < 0.003  # about a pixel at 460 mm over a 316 px, 60 deg view
+    assert 0.0007 < sigma < 0.001  # 0.83 mm: about a pixel at 460 mm over a 316 px, 60 deg view
 
 
 @pytest.mark.parametrize("kwargs", [{"gate": -1}, {"bogus": 1}, {"process_accel": "x"}])
@@ -192,11 +197,13 @@ def test_bias_state_learns_a_plate_that_is_not_level():
                            meas, n)
     late = range(300, n - 1)
     est_bias = np.array([(with_bias[k].ax_bias, with_bias[k].ay_bias) for k in late])
-    assert np.abs(est_bias.mean(axis=0) - bias).max() < 0.004  # within 0.03 deg of level
+    # measured 0.09e-3 m/s^2 off; bound 0.2e-3 m/s^2 (0.0016 deg of level)
+    assert np.abs(est_bias.mean(axis=0) - bias).max() < 0.0002
     assert all(s.ax_bias == 0.0 and s.ay_bias == 0.0 for s in plain)  # off by default
 
     def verr(states):
         return math.sqrt(np.mean([(states[k].vx - truth[k + 1][1][0]) ** 2 + (states[k].vy - truth[k + 1][1][1]) ** 2
                                   for k in late]))
 
-    assert verr(with_bias) < 0.8 * verr(plain)  # the velocity no longer lags the unexplained push
+    # the velocity no longer lags the unexplained push (measured 0.56: 4.3 against 7.6 mm/s)
+    assert verr(with_bias) < 0.7 * verr(plain)

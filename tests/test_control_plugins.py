@@ -74,14 +74,17 @@ def test_cli_lists_the_plugin_with_its_parameters(plugin_path, capsys):
     assert doc[0]["name"] == "demo-pd" and [p["name"] for p in doc[0]["params"]] == ["kp", "kd"]
 
 
-def test_plugin_in_a_fresh_interpreter_via_balance(plugin_path, tmp_path):
+def test_plugin_in_a_fresh_interpreter_balances_the_ball_via_balance(plugin_path, tmp_path):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(plugin_path), os.environ.get("PYTHONPATH", "")]))
     metrics = tmp_path / "m.json"
     proc = subprocess.run([sys.executable, "-m", "ballplate", "balance", "--sim", "--controller", "demo-pd",
                            "--param", "kp=8", "--duration", "1", "--metrics", str(metrics)],
                           capture_output=True, text=True, env=env, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert "ball_lost" in json.loads(metrics.read_text())
+    m = json.loads(metrics.read_text())
+    # the plugin itself ran the whole second and moved the ball in from 100 mm without losing it
+    assert m["controller"] == "demo-pd" and m["stopped"] == "duration" and m["frames"] == 60
+    assert m["ball_lost"] is False and m["max_tilt_deg"] > 1.0 and m["rms_error_mm"] < 100.0
 
 
 def test_a_plugin_never_replaces_a_builtin(tmp_path, monkeypatch):

@@ -98,15 +98,20 @@ def test_batch_matches_scalar_and_flags_invalid():
     assert not out["valid"][0]
     assert out["steps"][0].tolist() == [0, 0, 0]
     assert not np.isnan(out["steps"]).any()
+    outside = []
     for i in range(1, 200):
         try:
             sol = KIN.solve(h[i], r[i], p[i])
         except WorkspaceError:
-            assert not out["valid"][i]
+            outside.append(i)  # the scalar path refuses it: the batch flags it, with zero steps
+            assert not out["valid"][i] and out["steps"][i].tolist() == [0, 0, 0]
             continue
         assert out["valid"][i]
         assert np.allclose(out["motor_angles"][i], sol.motor_angles, atol=1e-12)
         assert out["steps"][i].tolist() == sol.steps.tolist()
+    # +-0.3 rad (17 deg) on each axis, up to 24 deg together, at 30-45 mm: past the workspace edge in
+    # 11 of these 199 poses; the other 188 are compared value by value
+    assert len(outside) == 11 and int(out["valid"].sum()) == 188
 
 
 def test_outside_workspace_is_an_error_not_nan():

@@ -93,10 +93,32 @@ def test_any_junk_then_a_frame_resynchronises(junk, seq, m):
 
 @settings(max_examples=400, deadline=None)
 @given(st.binary(min_size=1, max_size=300))
-def test_decoder_never_raises_on_junk(junk):
+def test_decoder_never_raises_on_junk_and_returns_only_frames_the_junk_holds(junk):
     dec = FrameDecoder()
+    pieces = (junk + b"\x00").split(b"\x00")
     for f in dec.feed(junk + b"\x00"):
-        assert 0 <= f.seq < 256
+        # a frame out of junk is one a writer could have sent: its own encoding is in the junk,
+        # between two delimiters (it passed COBS, the length check and the CRC)
+        assert encode_frame(f.seq, f.msg, f.payload)[:-1] in pieces
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.one_of(st.binary(min_size=1, max_size=60).map(lambda b: ("junk", b)),
+                          st.tuples(st.integers(0, 255), st.sampled_from(MSGS)).map(lambda t: ("frame", t))),
+                max_size=12))
+def test_frames_between_junk_come_out_exactly_and_in_order(parts):
+    wire, sent = b"", []
+    for kind, value in parts:
+        if kind == "junk":
+            wire += value + b"\x00"
+        else:
+            seq, m = value
+            payload = bytes((seq + i) % 256 for i in range(m.fixed_size))
+            wire += encode_frame(seq, m.id, payload)
+            sent.append((seq, m.id, payload))
+    got = [(f.seq, f.msg, f.payload) for f in FrameDecoder().feed(b"\x00" + wire)]
+    # a junk piece may itself decode to a frame only with a CRC-32 match: vanishingly rare
+    assert got == sent
 
 
 def test_noisy_line_several_bytes_across_frames():

@@ -66,7 +66,7 @@ def _lines_until(proc, pattern, timeout):
     raise AssertionError(f"no line matching {pattern!r} in {seen}")
 
 
-def test_killed_host_makes_the_virtual_rig_hold_within_250ms(tmp_path):
+def test_killed_host_makes_the_virtual_rig_hold_250ms_after_its_last_command(tmp_path):
     path = str(tmp_path / "ttyBP")
     rig = subprocess.Popen([sys.executable, "-m", "ballplate", "sim-rig", "--link", path,
                             "--duration", "20"], stdout=subprocess.PIPE)
@@ -83,9 +83,10 @@ def test_killed_host_makes_the_virtual_rig_hold_within_250ms(tmp_path):
         line, t_line = _lines_until(rig, r"HOLD", 5)
         assert re.fullmatch(r"\d+\.\d{3} HOLD watchdog", line)
         print(f"kill -> HOLD line: {(t_line - t_kill) * 1000:.1f} ms")
-        # the last command left the host up to 1/60 s before the kill; the line is printed
-        # at once; scheduling on a loaded machine adds a little
-        assert t_line - t_kill <= 0.250 + 0.050, t_line - t_kill
+        # the watchdog fires 250 ms after the last command, which left the host up to 1/60 s
+        # before the kill (measured: 240 ms, unloaded); the line is printed at once, and
+        # scheduling on a loaded machine may add up to 50 ms, never take any away
+        assert 0.250 - 1 / 60 - 0.005 <= t_line - t_kill <= 0.250 + 0.050, t_line - t_kill
     finally:
         if host and host.poll() is None:
             host.kill()

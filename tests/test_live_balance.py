@@ -61,9 +61,13 @@ def test_balance_live_against_sim_rig_settles(tmp_path, nominal_calibration):
         assert m["ball_lost"] is False and m["detection_rate"] > 0.95
         rows = [json.loads(x) for x in (tmp_path / "rec" / "frames.jsonl").read_text().splitlines()]
         late = np.array([(r["est_x_mm"], r["est_y_mm"]) for r in rows if r["t_s"] > 4.5])
-        assert len(late) > 60 and np.hypot(*late.T).max() < 6.0  # settled: within 6 mm from 4.5 s on
+        # settled: within 4 mm of the centre from 4.5 s on (measured 2.3 mm on the idle machine; the
+        # loop runs in real time against the virtual rig's threads, so the margin is 1.7x)
+        assert len(late) > 60 and np.hypot(*late.T).max() < 4.0
         assert m["link"]["crc_errors"] == 0 and m["frames"] > 300  # ~60 Hz for 6 s
-        assert 0 < m["loop_latency"]["median_ms"] < 16.7  # block -> targets well inside one frame
+        # block -> targets inside one frame: a requirement, not a speed figure (measured median 0.65 ms;
+        # how fast is the benchmark's to say, never a timed assertion on a shared machine)
+        assert 0 < m["loop_latency"]["median_ms"] < 16.7
     finally:
         log = stop_rig(rig)
     # connected, zeroed, ran, and at the end was levelled and disabled

@@ -159,7 +159,7 @@ def test_summary_counts_dropouts_and_false_detections():
 
 def test_simulated_pixy2_truth_is_understood(tmp_path, capsys):
     rec = tmp_path / "bal"
-    assert main(["balance", "--sim", "--duration", "1", "--record", str(rec)]) in (0, 1)
+    assert main(["balance", "--sim", "--duration", "1", "--record", str(rec)]) == 0
     capsys.readouterr()
     summ = tmp_path / "s.json"
     assert main(["track", "--replay", str(rec), "--mapping", "camera", "--summary-json", str(summ)]) == 0
@@ -180,7 +180,7 @@ def test_balance_record_then_replay_agrees_with_the_truth_on_the_recorded_rig(tm
     monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "cfg"))
     rec = tmp_path / "rec"
     assert main(["balance", "--rig", "paper", "--controller", "lqr-rg", "--duration", "1.5",
-                 "--record", str(rec)]) in (0, 1)
+                 "--record", str(rec)]) == 0
     capsys.readouterr()
     s, out = _summary(tmp_path, ["track", "--replay", str(rec)], capsys)
     assert "as recorded in the dataset" in out
