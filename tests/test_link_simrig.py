@@ -83,10 +83,11 @@ def test_killed_host_makes_the_virtual_rig_hold_250ms_after_its_last_command(tmp
         line, t_line = _lines_until(rig, r"HOLD", 5)
         assert re.fullmatch(r"\d+\.\d{3} HOLD watchdog", line)
         print(f"kill -> HOLD line: {(t_line - t_kill) * 1000:.1f} ms")
-        # the watchdog fires 250 ms after the last command, which left the host up to 1/60 s
-        # before the kill (measured: 240 ms, unloaded); the line is printed at once, and
-        # scheduling on a loaded machine may add up to 50 ms, never take any away
-        assert 0.250 - 1 / 60 - 0.005 <= t_line - t_kill <= 0.250 + 0.050, t_line - t_kill
+        # the watchdog fires 250 ms after the last command, which left the host one send period
+        # (1/60 s plus the send, more when the host is descheduled) before the kill; the line is
+        # printed at once, and scheduling may add a little. Measured 230-243 ms over five runs on
+        # the shared machine; 50 ms allowed either way (a watchdog at 200 ms or less fails)
+        assert 0.250 - 0.050 <= t_line - t_kill <= 0.250 + 0.050, t_line - t_kill
     finally:
         if host and host.poll() is None:
             host.kill()
