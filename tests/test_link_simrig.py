@@ -85,9 +85,10 @@ def test_killed_host_makes_the_virtual_rig_hold_250ms_after_its_last_command(tmp
         print(f"kill -> HOLD line: {(t_line - t_kill) * 1000:.1f} ms")
         # the watchdog fires 250 ms after the last command, which left the host one send period
         # (1/60 s plus the send, more when the host is descheduled) before the kill; the line is
-        # printed at once, and scheduling may add a little. Measured 230-243 ms over five runs on
-        # the shared machine; 50 ms allowed either way (a watchdog at 200 ms or less fails)
-        assert 0.250 - 0.050 <= t_line - t_kill <= 0.250 + 0.050, t_line - t_kill
+        # printed at once. Measured 230-243 ms in eight runs on the shared, loaded machine, and once
+        # 337 ms (the rig's process descheduled): 50 ms allowed below (a watchdog at 200 ms or less
+        # fails), 150 ms above. The exact 250 ms, on the firmware's clock, is test_link_host's.
+        assert 0.250 - 0.050 <= t_line - t_kill <= 0.250 + 0.150, t_line - t_kill
     finally:
         if host and host.poll() is None:
             host.kill()
