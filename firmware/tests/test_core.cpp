@@ -64,6 +64,41 @@ TEST(a_flipped_bit_anywhere_in_a_frame_body_is_a_crc_error) {
   CHECK_EQ(rx.frames, 1);
 }
 
+// Runs of non-zero bytes at and around COBS's 254-byte block length, which random data with
+// zeros never reaches: the encoder must close a block after exactly 254 data bytes (code 0xFF).
+TEST(cobs_round_trips_long_runs_without_zeros) {
+  uint8_t in[600], enc[620], dec[620];
+  for (int i = 0; i < 600; ++i) in[i] = static_cast<uint8_t>(1 + i % 255);
+  const uint16_t lengths[] = {253, 254, 255, 508, 509, 600};
+  for (uint16_t n : lengths) {
+    const uint16_t m = cobs_encode(in, n, enc);
+    CHECK_EQ(m, n + 1 + n / 254);  // a code byte per full block of 254, and one for the rest
+    CHECK_EQ(enc[0], n >= 254 ? 0xFF : n + 1);
+    for (uint16_t i = 0; i < m; ++i) CHECK(enc[i] != 0);
+    CHECK_EQ(cobs_decode(enc, m, dec), n);
+    CHECK(memcmp(in, dec, n) == 0);
+  }
+}
+
+// What cobs_decode refuses (the receiver splits on 0x00, so a zero never reaches it from the
+// line, but the decoder's contract holds for any input): a zero code or data byte, a block that
+// runs past the input. The inputs sit inside larger buffers so that ASan sees a read past len.
+TEST(cobs_decode_refuses_invalid_input) {
+  uint8_t out[16];
+  const uint8_t zero_code[] = {0x00, 0x11};
+  const uint8_t zero_data[] = {0x03, 0x11, 0x00, 0x22};
+  const uint8_t past_end[] = {0x03, 0x11, 0x05, 0x05};  // code 3 needs 2 data bytes; len 2 has 1
+  const uint8_t ok[] = {0x03, 0x11, 0x22, 0x02, 0x33};  // 11 22 00 33
+  CHECK_EQ(cobs_decode(zero_code, 2, out), -1);
+  CHECK_EQ(cobs_decode(zero_data, 4, out), -1);
+  CHECK_EQ(cobs_decode(past_end, 2, out), -1);
+  CHECK_EQ(cobs_decode(past_end, 3, out), 2);  // 11 05: a whole block
+  CHECK_EQ(out[0], 0x11);
+  CHECK_EQ(out[1], 0x05);
+  CHECK_EQ(cobs_decode(ok, 5, out), 4);
+  CHECK(out[0] == 0x11 && out[1] == 0x22 && out[2] == 0x00 && out[3] == 0x33);
+}
+
 TEST(identify_reports_version_and_table_hash) {
   Session s;
   s.send_raw(7, MSG_IDENTIFY, nullptr, 0);
@@ -506,6 +541,48 @@ TEST(retransmitted_command_is_answered_not_repeated) {
   s.send_raw(s.seq - 1, MSG_SET_TARGETS, nullptr, 0);  // duplicate seq+msg, even wrong length
   CHECK_EQ(s.count(MSG_ACK), acks + 1);
   CHECK_EQ(s.rig.fw.motion.target(0), a);
+}
+
+// A retransmission whose re-execution would show: a capped step, sent again with the same seq, is
+// answered with the first answer (CAPPED) and does not take the second step toward the target.
+TEST(a_retransmitted_capped_step_is_answered_again_not_stepped_again) {
+  Session s;
+  s.bring_up();
+  int32_t want[3];
+  Session::pose(0, 0, 12.0f, want);  // 984 steps on A: more than the 900 a frame may move
+  SetTargets m{{want[0], want[1], want[2]}};
+  uint8_t buf[64];
+  const uint8_t len = encode(m, buf);
+  s.send_raw(90, MSG_SET_TARGETS, buf, len);
+  CHECK_EQ(s.last_ack(90), CODE_CAPPED);
+  int32_t first[3];
+  for (int i = 0; i < 3; ++i) first[i] = s.rig.fw.motion.target(i);
+  CHECK(first[0] != want[0]);
+  const size_t acks = s.count(MSG_ACK);
+  s.send_raw(90, MSG_SET_TARGETS, buf, len);  // the host lost the ACK and sends the frame again
+  CHECK_EQ(s.count(MSG_ACK), acks + 1);
+  CHECK_EQ(s.last_ack(90), CODE_CAPPED);
+  for (int i = 0; i < 3; ++i) CHECK_EQ(s.rig.fw.motion.target(i), first[i]);
+  CHECK_EQ(s.rig.fw.capped(), 1);
+  s.send_raw(91, MSG_SET_TARGETS, buf, len);  // a new seq is a new command: the rest of the way
+  CHECK_EQ(s.last_ack(91), CODE_OK);
+  CHECK_EQ(s.rig.fw.motion.target(0), want[0]);
+}
+
+// A motor found past its travel by more than the margin (a lost step count, a missed limit) is a
+// FAULT at the next planner pass, on either side; inside the margin it is not.
+TEST(a_position_past_the_travel_margin_is_a_fault_on_either_side) {
+  for (int side = 0; side < 2; ++side) {
+    for (int past = 16; past <= 17; ++past) {
+      Session s;
+      s.bring_up();
+      CHECK_EQ(s.rig.fw.state(), STATE_RUNNING);
+      const int32_t edge = side ? env::BOX_HIGH[1] : env::BOX_LOW[1];
+      s.rig.fw.motion.gen.pos[1] = side ? edge + past : edge - past;
+      s.run_ms(5);  // a planner pass or more
+      CHECK_EQ(s.rig.fw.state(), past > 16 ? STATE_FAULT : STATE_RUNNING);
+    }
+  }
 }
 
 TEST(status_telemetry_at_the_requested_period) {
