@@ -50,8 +50,10 @@ MUTANTS = [
            "the receiver's CRC check removed"),
     Mutant("framer-short-frame", "core/framer.cpp", "if (len < 2 + kCrcBytes ||", "if (len < 2 ||",
            "a frame shorter than seq + msg + CRC accepted"),
-    Mutant("framer-overflow-ignored", "core/framer.cpp", "  if (overflow) {\n    ++frame_errors;",
-           "  if (overflow && n == 0) {\n    ++frame_errors;", "an overlong frame's tail decoded as a frame"),
+    # (ignoring the overflow flag is an equivalent mutant: a full buffer of kRawMax COBS bytes
+    # decodes to more than MAX_FRAME bytes, which the length check refuses anyway)
+    Mutant("framer-overflow-sticks", "core/framer.cpp", "  n_ = 0;\n  overflow_ = false;\n", "  n_ = 0;\n",
+           "the overflow flag never cleared: every frame after an overlong one lost"),
     Mutant("framer-crc-over-short-body", "core/framer.cpp",
            "const uint32_t crc = crc32(body, static_cast<uint16_t>(len + 2));",
            "const uint32_t crc = crc32(body, static_cast<uint16_t>(len + 1));",

@@ -86,17 +86,37 @@ TEST(cobs_round_trips_long_runs_without_zeros) {
 TEST(cobs_decode_refuses_invalid_input) {
   uint8_t out[16];
   const uint8_t zero_code[] = {0x00, 0x11};
-  const uint8_t zero_data[] = {0x03, 0x11, 0x00, 0x22};
+  const uint8_t zero_data[] = {0x03, 0x11, 0x00};  // without the check: 11 00, a valid-looking block
   const uint8_t past_end[] = {0x03, 0x11, 0x05, 0x05};  // code 3 needs 2 data bytes; len 2 has 1
   const uint8_t ok[] = {0x03, 0x11, 0x22, 0x02, 0x33};  // 11 22 00 33
   CHECK_EQ(cobs_decode(zero_code, 2, out), -1);
-  CHECK_EQ(cobs_decode(zero_data, 4, out), -1);
+  CHECK_EQ(cobs_decode(zero_data, 3, out), -1);
   CHECK_EQ(cobs_decode(past_end, 2, out), -1);
   CHECK_EQ(cobs_decode(past_end, 3, out), 2);  // 11 05: a whole block
   CHECK_EQ(out[0], 0x11);
   CHECK_EQ(out[1], 0x05);
   CHECK_EQ(cobs_decode(ok, 5, out), 4);
   CHECK(out[0] == 0x11 && out[1] == 0x22 && out[2] == 0x00 && out[3] == 0x33);
+}
+
+// A frame longer than the receiver holds (a lost delimiter joins two frames) is one frame error,
+// never decoded from its first bytes, and the receiver takes the next frame as usual.
+TEST(an_overlong_frame_is_one_frame_error_and_the_next_frame_decodes) {
+  FrameReceiver rx;
+  uint8_t wire[MAX_FRAME + 3];
+  const uint8_t payload[] = {7, 7, 7};
+  const uint16_t n = build_frame(5, MSG_SET_TARGETS, payload, sizeof(payload), wire);
+  int got = 0;
+  for (int i = 0; i < 3; ++i)  // three frames whose delimiters were lost: 3 x n bytes, one 0 at the end
+    for (uint16_t k = 0; k + 1 < n; ++k) got += rx.feed(wire[k]);
+  for (int i = 0; i < 200; ++i) got += rx.feed(static_cast<uint8_t>(1 + i % 200));
+  got += rx.feed(0);
+  CHECK_EQ(got, 0);
+  CHECK_EQ(rx.frame_errors, 1);
+  CHECK_EQ(rx.crc_errors, 0);
+  for (uint16_t k = 0; k < n; ++k) got += rx.feed(wire[k]);
+  CHECK_EQ(got, 1);
+  CHECK_EQ(rx.frame().seq, 5);
 }
 
 TEST(identify_reports_version_and_table_hash) {
