@@ -1,0 +1,166 @@
+#!/usr/bin/env python3
+"""Mutation testing of the modules where a silent bug costs most, with mutmut, one module at a time.
+
+For each module, a scratch copy of the project gets a ``[tool.mutmut]`` section that mutates that
+module only and runs only the fast tests that cover it (on 2 shared cores a whole-suite run per
+mutant is out of the question); ``mutmut run`` runs there with one worker, and the score and the
+surviving mutants (with their diffs) are printed. Not part of CI: minutes per module.
+
+    python scripts/mutation.py --list                 # the modules and their tests
+    python scripts/mutation.py metrics safety         # modules whose key or path contains these
+    python scripts/mutation.py --all                  # every module (an hour or more)
+    python scripts/mutation.py metrics --json out.json --keep /tmp/mut   # keep the scratch copy
+
+The score is killed / (killed + survived); mutants that time out count as killed (mutmut's
+"timeout" and "suspicious" are a test that did not finish), mutants no selected test reaches are
+listed as "no tests". docs/testing.md has the latest scores and what each survivor is.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# module key: (the file mutated, the fast tests that cover it)
+MODULES: dict[str, tuple[str, list[str]]] = {
+    "kinematics": ("ballplate/geometry/kinematics.py", ["tests/test_kinematics.py"]),
+    "fastkin": ("ballplate/geometry/fastkin.py", ["tests/test_sim_fastkin_params.py", "tests/test_kinematics.py"]),
+    "ball": ("ballplate/sim/ball.py", ["tests/test_sim_physics.py"]),
+    "steppers": ("ballplate/sim/steppers.py", ["tests/test_sim_steppers.py"]),
+    "estimator": ("ballplate/control/estimator.py",
+                  ["tests/test_control_estimator.py", "tests/test_control_estimator_timing.py"]),
+    "pid": ("ballplate/control/controllers/pid.py", ["tests/test_control_directions.py"]),
+    "pid-paper": ("ballplate/control/controllers/pid_paper.py", ["tests/test_control_directions.py"]),
+    "lqr": ("ballplate/control/controllers/lqr.py",
+            ["tests/test_control_lqr.py", "tests/test_control_directions.py"]),
+    "lqr-rg": ("ballplate/control/controllers/lqr_rg.py",
+               ["tests/test_control_lqr_rg.py", "tests/test_control_directions.py"]),
+    "safety": ("ballplate/pipeline/safety.py", ["tests/test_pipeline_metrics_safety.py"]),
+    "metrics": ("ballplate/pipeline/metrics.py",
+                ["tests/test_pipeline_metrics_safety.py", "tests/test_pipeline_metrics_exact.py",
+                 "tests/test_first_day.py"]),
+    "framing": ("ballplate/link/framing.py", ["tests/test_link_protocol.py", "tests/test_link_fuzz.py"]),
+    "messages": ("ballplate/link/messages.py", ["tests/test_link_protocol.py"]),
+    "pixy2-protocol": ("ballplate/sources/pixy2_protocol.py",
+                       ["tests/test_pixy2_protocol.py", "tests/test_pixy2_fuzz.py"]),
+    "boards": ("ballplate/calibration/boards.py", ["tests/test_calibration_boards.py"]),
+    "mapping": ("ballplate/geometry/mapping.py", ["tests/test_calibration_mapping.py"]),
+    "dataset": ("ballplate/sources/dataset_format.py",
+                ["tests/test_record_dataset.py", "tests/test_dataset_crash_safety.py"]),
+}
+
+STATUS_RE = re.compile(r"^\s*(\S+): (killed|survived|timeout|suspicious|no tests|skipped|"
+                       r"check was interrupted by user|segfault|not checked|caught by type check)\s*$")
+
+
+def scratch_copy(dest: Path, module: str, tests: list[str]) -> None:
+    """The project (code, tests, data) in ``dest`` with a [tool.mutmut] section for one module."""
+    for name in ("ballplate", "tests", "datasets", "benchmarks", "scripts"):
+        if (ROOT / name).exists():
+            shutil.copytree(ROOT / name, dest / name, ignore=shutil.ignore_patterns("__pycache__", "mutants"))
+    fw_lib = ROOT / "firmware" / "build" / "host"
+    shutil.copytree(ROOT / "firmware", dest / "firmware", ignore=shutil.ignore_patterns("build"))
+    if fw_lib.exists():
+        shutil.copytree(fw_lib, dest / "firmware" / "build" / "host")
+    text = (ROOT / "pyproject.toml").read_text()
+    text = re.sub(r"\n\[tool\.mutmut\].*?(?=\n\[|\Z)", "\n", text, flags=re.S)
+    text += ("\n[tool.mutmut]\n"
+             f"source_paths = [\"ballplate\"]\n"
+             f"only_mutate = [{json.dumps(module)}]\n"
+             f"pytest_add_cli_args_test_selection = {json.dumps(tests)}\n"
+             "pytest_add_cli_args = [\"-p\", \"no:cacheprovider\", \"-x\", \"-q\"]\n"
+             "also_copy = [\"datasets\", \"firmware\", \"benchmarks\", \"scripts\"]\n")
+    (dest / "pyproject.toml").write_text(text)
+
+
+def run_module(key: str, keep: Path | None, timeout: float) -> dict:
+    module, tests = MODULES[key]
+    work = Path(tempfile.mkdtemp(prefix=f"mut-{key}-", dir=keep))
+    scratch_copy(work, module, tests)
+    env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
+    env.pop("PYTHONPATH", None)
+    t0 = time.monotonic()
+    run = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", "1"], cwd=work, env=env,
+                         capture_output=True, text=True, timeout=timeout)
+    took = time.monotonic() - t0
+    res = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"], cwd=work, env=env,
+                         capture_output=True, text=True)
+    counts: dict[str, int] = {}
+    survivors: list[dict] = []
+    for line in res.stdout.splitlines():
+        m = STATUS_RE.match(line)
+        if not m:
+            continue
+        name, status = m.groups()
+        counts[status] = counts.get(status, 0) + 1
+        if status in ("survived", "no tests"):
+            diff = subprocess.run([sys.executable, "-m", "mutmut", "show", name], cwd=work, env=env,
+                                  capture_output=True, text=True).stdout
+            survivors.append({"name": name, "status": status, "diff": diff.strip()})
+    killed = counts.get("killed", 0) + counts.get("timeout", 0) + counts.get("suspicious", 0) + \
+        counts.get("segfault", 0)
+    survived = counts.get("survived", 0)
+    out = {"module": module, "tests": tests, "counts": counts, "killed": killed, "survived": survived,
+           "no_tests": counts.get("no tests", 0),
+           "score_pct": round(100.0 * killed / (killed + survived), 1) if killed + survived else None,
+           "seconds": round(took), "survivors": survivors, "returncode": run.returncode}
+    if run.returncode != 0 and not counts:
+        out["error"] = (run.stdout + run.stderr)[-3000:]
+    if keep is None:
+        shutil.rmtree(work, ignore_errors=True)
+    else:
+        out["scratch"] = str(work)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("modules", nargs="*", help="module keys or parts of their paths")
+    ap.add_argument("--all", action="store_true", help="every module")
+    ap.add_argument("--list", action="store_true", help="list the modules and their tests")
+    ap.add_argument("--json", type=Path, help="also write the results (survivors' diffs included) here")
+    ap.add_argument("--keep", type=Path, help="keep the scratch copies under this folder")
+    ap.add_argument("--timeout", type=float, default=3600.0, help="seconds per module")
+    args = ap.parse_args(argv)
+    if args.list:
+        for key, (module, tests) in MODULES.items():
+            print(f"{key:15s} {module:45s} {' '.join(Path(t).name for t in tests)}")
+        return 0
+    keys = list(MODULES) if args.all else [k for k in MODULES if any(w == k or w in MODULES[k][0]
+                                                                        for w in args.modules)]
+    if not keys:
+        ap.error("name modules (see --list) or give --all")
+    if args.keep:
+        args.keep.mkdir(parents=True, exist_ok=True)
+    results = []
+    print("| module | mutants | killed | survived | no tests | score | time |")
+    print("|---|---|---|---|---|---|---|")
+    for key in keys:  # one at a time: never two mutmut runs at once on a shared machine
+        r = run_module(key, args.keep, args.timeout)
+        results.append(r)
+        total = sum(r["counts"].values())
+        score = f"{r['score_pct']:.1f} %" if r["score_pct"] is not None else "-"
+        print(f"| {r['module']} | {total} | {r['killed']} | {r['survived']} | {r['no_tests']} | {score} "
+              f"| {r['seconds']} s |", flush=True)
+        if "error" in r:
+            print(r["error"], file=sys.stderr)
+        if args.json:
+            args.json.write_text(json.dumps(results, indent=2) + "\n")
+    for r in results:
+        for s in r["survivors"]:
+            print(f"\n## {s['status']}: {s['name']}\n{s['diff']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
