@@ -69,6 +69,8 @@ def test_a_given_setpoint_overrides_a_moving_reference():
     recs = [rec(k, x, ref=(0.01 * k, 0.0)) for k, x in enumerate([0.05, 0.03, 0.012, 0.01, 0.01])]
     m = compute_metrics(recs, setpoint=(0.01, 0.0))
     assert m["reference"] == "fixed" and m["initial_error_mm"] == pytest.approx(40.0)
+    # the RMS is against the reference itself: 50, 20, 8, 20, 30 mm off it
+    assert m["rms_error_mm"] == pytest.approx(math.sqrt((50 ** 2 + 20 ** 2 + 8 ** 2 + 20 ** 2 + 30 ** 2) / 5))
     assert m["settling_time_s"] == pytest.approx(0.2) and m["overshoot_pct"] == 0.0
 
 

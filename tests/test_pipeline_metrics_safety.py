@@ -161,3 +161,25 @@ def test_an_invalid_command_levels_the_plate_and_is_a_fault(bad):
     res = s.check(bad)
     assert res.fault and res.limited and res.tilt == TiltCommand(0.0, 0.0)
     assert res.steps.tolist() == s.level_steps.tolist()
+
+
+def test_the_level_offset_is_taken_off_before_the_kinematics_and_kept_through_the_workspace_clamp():
+    rig = from_dict({"loop": {"max_tilt_deg": 44.0, "max_tilt_rate_deg_s": 100000.0},
+                     "plate": {"level_offset_roll_deg": 0.4, "level_offset_pitch_deg": -0.3}})
+    kin = Kinematics(rig)
+    s = Safety(rig, kin, rig.control_period)
+    h = rig.geometry.home_height
+    orr, op = math.radians(0.4), math.radians(-0.3)
+    small = s.check(TiltCommand(math.radians(2.0), math.radians(-1.0)))
+    assert not small.limited
+    assert small.steps.tolist() == kin.solve(h, math.radians(2.0) - orr, math.radians(-1.0) - op).steps.tolist()
+    cmd = (math.radians(30.0), math.radians(20.0))  # far outside the workspace
+    res = s.check(TiltCommand(*cmd))
+    assert res.limited
+    rel = (res.tilt.roll - orr, res.tilt.pitch - op)  # what the motors are asked for
+    want = (cmd[0] - orr, cmd[1] - op)
+    scale = rel[0] / want[0]
+    assert 0.3 < scale < 1.0 and rel[1] == pytest.approx(want[1] * scale, rel=1e-9)  # same direction
+    assert res.steps.tolist() == kin.solve(h, *rel, clamp=True).steps.tolist()
+    assert not kin.solve(h, rel[0] * 0.99, rel[1] * 0.99, clamp=True).clamped  # at the workspace edge
+    assert kin.solve(h, rel[0] * 1.01, rel[1] * 1.01, clamp=True).clamped
