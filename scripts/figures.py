@@ -120,13 +120,13 @@ def sim_camera_opencv() -> dict:
 
 
 def real_clip_jitter() -> dict:
-    """``track --replay datasets/real-footage --signature green``: detection and jitter at rest."""
+    """``track --replay datasets/real-footage/clip_3200-4299.mp4 --signature green``: detection, jitter at rest."""
     import json
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "s.json"
-        subprocess.run([sys.executable, "-m", "ballplate", "track", "--replay", str(ROOT / "datasets" / "real-footage"),
+        subprocess.run([sys.executable, "-m", "ballplate", "track", "--replay", str(ROOT / "datasets" / "real-footage" / "clip_3200-4299.mp4"),
                         "--signature", "green", "--no-progress", "--summary-json", str(out)],
                        cwd=ROOT, check=True, capture_output=True, text=True)
         s = json.loads(out.read_text())

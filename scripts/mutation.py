@@ -7,7 +7,7 @@ mutant is out of the question); ``mutmut run`` runs there with one worker, and t
 surviving mutants (with their diffs) are printed. Not part of CI: minutes per module.
 
     python scripts/mutation.py --list                 # the modules and their tests
-    python scripts/mutation.py metrics safety         # modules whose key or path contains these
+    python scripts/mutation.py metrics safety         # these modules (keys or paths, see --list)
     python scripts/mutation.py --all                  # every module (an hour or more)
     python scripts/mutation.py metrics --json out.json --keep /tmp/mut   # keep the scratch copy
 
@@ -136,8 +136,10 @@ def main(argv=None) -> int:
         for key, (module, tests) in MODULES.items():
             print(f"{key:15s} {module:45s} {' '.join(Path(t).name for t in tests)}")
         return 0
-    keys = list(MODULES) if args.all else [k for k in MODULES if any(w == k or w in MODULES[k][0]
-                                                                        for w in args.modules)]
+    unknown = [w for w in args.modules if w not in MODULES and w not in {m for m, _ in MODULES.values()}]
+    if unknown:
+        ap.error(f"unknown module(s) {', '.join(unknown)} (see --list)")
+    keys = list(MODULES) if args.all else [k for k in MODULES if k in args.modules or MODULES[k][0] in args.modules]
     if not keys:
         ap.error("name modules (see --list) or give --all")
     if args.keep:
