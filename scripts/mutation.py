@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MODULES: dict[str, tuple[str, list[str]]] = {
     "kinematics": ("ballplate/geometry/kinematics.py", ["tests/test_kinematics.py"]),
     "fastkin": ("ballplate/geometry/fastkin.py", ["tests/test_sim_fastkin_params.py", "tests/test_kinematics.py"]),
-    "ball": ("ballplate/sim/ball.py", ["tests/test_sim_physics.py"]),
+    "ball": ("ballplate/sim/ball.py", ["tests/test_sim_physics.py", "tests/test_sim_ball_model.py"]),
     "steppers": ("ballplate/sim/steppers.py", ["tests/test_sim_steppers.py"]),
     "estimator": ("ballplate/control/estimator.py",
                   ["tests/test_control_estimator.py", "tests/test_control_estimator_timing.py"]),
