@@ -36,7 +36,7 @@ MODULES: dict[str, tuple[str, list[str]]] = {
     "kinematics": ("ballplate/geometry/kinematics.py", ["tests/test_kinematics.py"]),
     "fastkin": ("ballplate/geometry/fastkin.py", ["tests/test_sim_fastkin_params.py", "tests/test_kinematics.py"]),
     "ball": ("ballplate/sim/ball.py", ["tests/test_sim_physics.py", "tests/test_sim_ball_model.py"]),
-    "steppers": ("ballplate/sim/steppers.py", ["tests/test_sim_steppers.py"]),
+    "steppers": ("ballplate/sim/steppers.py", ["tests/test_sim_steppers.py", "tests/test_sim_steppers_exact.py"]),
     "estimator": ("ballplate/control/estimator.py",
                   ["tests/test_control_estimator.py", "tests/test_control_estimator_timing.py"]),
     "pid": ("ballplate/control/controllers/pid.py", ["tests/test_control_directions.py"]),
