@@ -10,6 +10,7 @@ surviving mutants (with their diffs) are printed. Not part of CI: minutes per mo
     python scripts/mutation.py metrics safety         # these modules (keys or paths, see --list)
     python scripts/mutation.py --all                  # every module (an hour or more)
     python scripts/mutation.py metrics --json out.json --keep /tmp/mut   # keep the scratch copy
+    python scripts/mutation.py framing --recheck out.json    # only the survivors of an earlier run
 
 The score is killed / (killed + survived); mutants that time out count as killed (mutmut's
 "timeout" and "suspicious" are a test that did not finish), mutants no selected test reaches are
@@ -84,15 +85,18 @@ def scratch_copy(dest: Path, module: str, tests: list[str]) -> None:
     (dest / "pyproject.toml").write_text(text)
 
 
-def run_module(key: str, keep: Path | None, timeout: float) -> dict:
+def run_module(key: str, keep: Path | None, timeout: float, previous: dict | None = None) -> dict:
+    """One module's run; with ``previous`` (this module's entry of an earlier --json), only that
+    run's survivors are run again and the counts are the earlier ones updated."""
     module, tests = MODULES[key]
     work = Path(tempfile.mkdtemp(prefix=f"mut-{key}-", dir=keep))
     scratch_copy(work, module, tests)
     env = dict(os.environ, PYTHONDONTWRITEBYTECODE="1")
     env.pop("PYTHONPATH", None)
     t0 = time.monotonic()
-    run = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", "1"], cwd=work, env=env,
-                         capture_output=True, text=True, timeout=timeout)
+    names = [x["name"] for x in previous["survivors"]] if previous else []
+    run = subprocess.run([sys.executable, "-m", "mutmut", "run", "--max-children", "1", *names], cwd=work,
+                         env=env, capture_output=True, text=True, timeout=timeout)
     took = time.monotonic() - t0
     res = subprocess.run([sys.executable, "-m", "mutmut", "results", "--all", "true"], cwd=work, env=env,
                          capture_output=True, text=True)
@@ -103,6 +107,8 @@ def run_module(key: str, keep: Path | None, timeout: float) -> dict:
         if not m:
             continue
         name, status = m.groups()
+        if previous and name not in names:
+            continue  # not run again: its earlier result stands
         counts[status] = counts.get(status, 0) + 1
         if status in ("survived", "no tests"):
             diff = subprocess.run([sys.executable, "-m", "mutmut", "show", name], cwd=work, env=env,
@@ -111,6 +117,9 @@ def run_module(key: str, keep: Path | None, timeout: float) -> dict:
     killed = counts.get("killed", 0) + counts.get("timeout", 0) + counts.get("suspicious", 0) + \
         counts.get("segfault", 0)
     survived = counts.get("survived", 0)
+    if previous:  # the earlier run's kills, and its total
+        killed += previous["killed"]
+        counts = {"killed": killed, "survived": survived, "no tests": counts.get("no tests", 0)}
     out = {"module": module, "tests": tests, "counts": counts, "killed": killed, "survived": survived,
            "no_tests": counts.get("no tests", 0),
            "score_pct": round(100.0 * killed / (killed + survived), 1) if killed + survived else None,
@@ -132,6 +141,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, help="also write the results (survivors' diffs included) here")
     ap.add_argument("--keep", type=Path, help="keep the scratch copies under this folder")
     ap.add_argument("--timeout", type=float, default=3600.0, help="seconds per module")
+    ap.add_argument("--recheck", type=Path, help="an earlier --json: run only its survivors again")
     args = ap.parse_args(argv)
     if args.list:
         for key, (module, tests) in MODULES.items():
@@ -148,8 +158,9 @@ def main(argv=None) -> int:
     results = []
     print("| module | mutants | killed | survived | no tests | score | time |")
     print("|---|---|---|---|---|---|---|")
+    earlier = {r["module"]: r for r in json.loads(args.recheck.read_text())} if args.recheck else {}
     for key in keys:  # one at a time: never two mutmut runs at once on a shared machine
-        r = run_module(key, args.keep, args.timeout)
+        r = run_module(key, args.keep, args.timeout, earlier.get(MODULES[key][0]))
         results.append(r)
         total = sum(r["counts"].values())
         score = f"{r['score_pct']:.1f} %" if r["score_pct"] is not None else "-"

@@ -99,3 +99,11 @@ def test_a_light_normal_force_still_gives_a_finite_friction_need():
     p1 = (0.0, math.sin(tilt), math.cos(tilt), 0.0, 0.0, 0.0, -9.0 * h)  # normal force 0.81 g-units
     model.step((0.0, 0.0, 0.0, 0.0, 0.0), p0, p1, h)
     assert model.max_friction == pytest.approx(K / (1 + K) * math.tan(tilt), rel=1e-9)
+
+
+def test_without_a_normal_force_the_friction_need_is_infinite():
+    model = BallModel(G, K, R, THICK, 0.0)
+    h = 0.01
+    p1 = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0, -12.0 * h)  # the plate falls faster than the ball
+    model.step((0.0, 0.0, 0.1, 0.0, 0.0), LEVEL, p1, h)
+    assert model.max_friction == math.inf

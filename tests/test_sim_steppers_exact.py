@@ -87,3 +87,14 @@ def test_a_query_before_the_move_starts_is_the_start_state():
     ax.retarget(1.0, 500)
     ax.state_at(1.05)
     assert ax.state_at(0.9) == pytest.approx((10.0, 0.0, AMAX))  # the first segment, not yet begun
+
+
+@pytest.mark.parametrize("p0,v0,d", [
+    (0.0, 0.0, 1e-5),  # a move of 1e-5 steps: the peak speed is below 1 step/s
+    (0.0, 0.0, VMAX * VMAX / AMAX + 0.5),  # just past the triangle: half a step of cruise
+    (0.0, 7000.0, 7000.0 ** 2 / (2 * AMAX) + 0.5),  # over a lowered limit, half a step to spare
+    (0.0, 100.0, (100.2 ** 2 - 0.5 * 100.0 ** 2) / AMAX),  # already near the peak speed
+])
+def test_edge_moves_end_exactly_on_the_target(p0, v0, d):
+    p, v, _, _ = run_out(p0, v0, plan_move(p0, v0, p0 + d, VMAX, AMAX))
+    assert p == pytest.approx(p0 + d, abs=1e-9) and v == pytest.approx(0.0, abs=1e-9)
