@@ -89,3 +89,11 @@ def test_packing_errors_name_the_message_and_the_field():
     item = {f.name: 1 for f in blocks.tail[1:]}
     with pytest.raises(ProtocolError, match=rf"^BLOCKS: missing field '{blocks.tail[0].name}'$"):
         pack("BLOCKS", frame=3, t_us=7, items=[item])
+
+
+def test_exactly_the_most_items_a_message_holds_pack_and_unpack():
+    blocks = T.BY_NAME["BLOCKS"]
+    items = [{f.name: i + 1 for f in blocks.tail} for i in range(blocks.tail_max)]
+    msg_id, payload = pack("BLOCKS", frame=3, t_us=7, items=items)
+    assert len(payload) == blocks.fixed_size + blocks.tail_max * blocks.tail_size
+    assert unpack(msg_id, payload)[1]["items"] == items
