@@ -66,7 +66,7 @@ def _lines_until(proc, pattern, timeout):
     raise AssertionError(f"no line matching {pattern!r} in {seen}")
 
 
-def test_killed_host_makes_the_virtual_rig_hold_within_250ms(tmp_path):
+def test_killed_host_makes_the_virtual_rig_hold_250ms_after_its_last_command(tmp_path):
     path = str(tmp_path / "ttyBP")
     rig = subprocess.Popen([sys.executable, "-m", "ballplate", "sim-rig", "--link", path,
                             "--duration", "20"], stdout=subprocess.PIPE)
@@ -83,9 +83,12 @@ def test_killed_host_makes_the_virtual_rig_hold_within_250ms(tmp_path):
         line, t_line = _lines_until(rig, r"HOLD", 5)
         assert re.fullmatch(r"\d+\.\d{3} HOLD watchdog", line)
         print(f"kill -> HOLD line: {(t_line - t_kill) * 1000:.1f} ms")
-        # the last command left the host up to 1/60 s before the kill; the line is printed
-        # at once; scheduling on a loaded machine adds a little
-        assert t_line - t_kill <= 0.250 + 0.050, t_line - t_kill
+        # the watchdog fires 250 ms after the last command, which left the host one send period
+        # (1/60 s plus the send, more when the host is descheduled) before the kill; the line is
+        # printed at once. Measured 230-243 ms in eight runs on the shared, loaded machine, and once
+        # 337 ms (the rig's process descheduled): 50 ms allowed below (a watchdog at 200 ms or less
+        # fails), 150 ms above. The exact 250 ms, on the firmware's clock, is test_link_host's.
+        assert 0.250 - 0.050 <= t_line - t_kill <= 0.250 + 0.150, t_line - t_kill
     finally:
         if host and host.poll() is None:
             host.kill()
