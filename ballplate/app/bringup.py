@@ -682,24 +682,24 @@ def level(opts: LevelOptions, progress: Callable[[str], None] | None = None) -> 
     try:
         session.open()
 
-        def command() -> None:
+        def command() -> list:
+            """Move to the current tilt; the clamped target it now streams."""
             sol = session.kin.solve(height, roll0 + droll, pitch0 + dpitch)
             session.reach(sol.steps)
             say(f"tilt: roll {math.degrees(roll0 + droll):+.2f} deg, pitch {math.degrees(pitch0 + dpitch):+.2f} deg "
                 "(arrows move it; Enter saves; q quits)")
+            return session.act.clamp(sol.steps)
 
-        command()
+        target = command()
         if opts.roll_deg is not None:
-            session.hold(session.act.clamp(session.kin.solve(height, roll0 + droll, pitch0 + dpitch).steps),
-                         opts.hold_s)
+            session.hold(target, opts.hold_s)
             saved = True
         else:
+            moves = {"up": (0, step), "down": (0, -step), "right": (step, 0), "left": (-step, 0)}
             keys = iter(opts.keys if opts.keys is not None else terminal_keys())
             for key in keys:
-                moves = {"up": (0, step), "down": (0, -step), "right": (step, 0), "left": (-step, 0)}
                 if key == IDLE:  # nobody typed: keep the target streaming
-                    session.act.send(session.act.clamp(session.kin.solve(height, roll0 + droll,
-                                                                         pitch0 + dpitch).steps))
+                    session.act.send(target)
                 elif key in moves:
                     r, p = moves[key]
                     if abs(math.degrees(roll0 + droll + r)) > rigconfig.MAX_LEVEL_OFFSET_DEG or \
@@ -707,7 +707,7 @@ def level(opts: LevelOptions, progress: Callable[[str], None] | None = None) -> 
                         say(f"at the +-{rigconfig.MAX_LEVEL_OFFSET_DEG:g} deg limit of a level offset")
                         continue
                     droll, dpitch = droll + r, dpitch + p
-                    command()
+                    target = command()
                 elif key == "save":
                     saved = True
                     break

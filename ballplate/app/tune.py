@@ -164,10 +164,7 @@ def evaluate(rig: RigConfig, name: str, params: dict, spec: Spec, seeds: int, st
     if plants:
         group = runs[seeds:]
         settles = np.array([m["settling_time_s"] if m["settling_time_s"] is not None else never for m in group])
-        extras = []
-        for m in group:
-            extra, _ = _run_cost(m, spec, duration, max_tilt)
-            extras.append(extra)
+        extras = [_run_cost(m, spec, duration, max_tilt)[0] for m in group]
         med = float(np.percentile(settles, 50, method="higher"))
         p90 = float(np.percentile(settles, 90, method="higher"))
         ratio = max(med / spec.settle_s, p90 / spec.p90_s, float(settles.max()) / spec.worst_s)
@@ -262,7 +259,7 @@ def _fmt_runs(runs: list) -> tuple[str, str, str, str, str]:
     return spread, worst, f"{over:.1f}", f"{tilt:.2f}", str(lost)
 
 
-def TUNING_SEEDS_TEXT(n: int) -> str:
+def _tuning_seeds_text(n: int) -> str:
     from ballplate.sim.plant import TUNING_SEEDS
 
     return f"{TUNING_SEEDS[0]}-{TUNING_SEEDS[0] + n - 1}"
@@ -283,7 +280,7 @@ def format_table(res: TuneResult, markdown: bool = False) -> str:
     title = (f"tune {res.controller} on rig {res.rig}, plant {res.plant}: step {res.step_m * 1000:g} mm, "
              f"spec settle <= {res.spec.settle_s:g} s, overshoot < {res.spec.overshoot_pct:g} %")
     if res.plants:
-        title += (f"; on the tuning plants (seeds {TUNING_SEEDS_TEXT(res.plants)}) median <= {res.spec.settle_s:g} s, "
+        title += (f"; on the tuning plants (seeds {_tuning_seeds_text(res.plants)}) median <= {res.spec.settle_s:g} s, "
                   f"p90 <= {res.spec.p90_s:g} s, worst <= {res.spec.worst_s:g} s")
     if res.spec.max_tilt_deg is not None:
         title += f", tilt <= {res.spec.max_tilt_deg:g} deg"

@@ -64,10 +64,6 @@ ESTIMATOR_PARAMS: tuple[Param, ...] = (
           low=0.0, high=10.0, unit="m/s^2"),
     Param("init_bias", 0.05, "unexplained acceleration at the start, 1 sigma (0.05: a plate ~0.4 deg off level)",
           low=0.0, high=10.0, unit="m/s^2"),
-    Param("process_accel_min", -1.0, "adapt the process noise between this and process_accel by the innovations "
-          "(-1: no adaptation)", low=-1.0, high=50.0, unit="m/s^2"),
-    Param("adapt_frames", 8.0, "frames the innovation average spans when the process noise adapts",
-          low=1.0, high=1000.0),
 )
 
 
@@ -105,10 +101,7 @@ class KalmanEstimator:
         sigma = default_meas_noise(rig) if noise_mm < 0 else noise_mm / 1000.0
         self.r = max(sigma, 1e-5) ** 2
         # White-acceleration spectral density: process_accel is the 1-sigma per control period.
-        self.q_max = self.p["process_accel"] ** 2 * self.dt
-        lo = self.p["process_accel_min"]
-        self.q_min = self.q_max if lo < 0 else min(lo, self.p["process_accel"]) ** 2 * self.dt
-        self.q = self.q_max
+        self.q = self.p["process_accel"] ** 2 * self.dt
         self.qb = self.p["bias_accel"] ** 2  # random-walk density of the bias
         self.with_bias = self.qb > 0
         self.reset()
@@ -129,8 +122,6 @@ class KalmanEstimator:
         self.total_rejects = 0
         self.last_d2 = 0.0
         self.last_event = "none"  # "init", "update", "reject", "relock", "coast", "lost"
-        self.q = self.q_max  # adaptive: starts pessimistic, settles where the innovations say
-        self.nis = 2.0  # running mean of the 2-dof normalised innovation squared
 
     # -- model ---------------------------------------------------------------
     def _accel_at(self, t: float) -> tuple[int, float, float]:
@@ -258,11 +249,6 @@ class KalmanEstimator:
             s = self._predicted_state()
             return dataclasses.replace(s, valid=not coasting_too_long)
 
-        if self.q_min < self.q_max:
-            # Sage-Husa style: innovations larger than the model expects (the plate moving,
-            # the model off) raise the process noise; a calm, consistent filter lowers it
-            self.nis += (min(d2, 50.0) - self.nis) / self.p["adapt_frames"]
-            self.q = min(self.q_max, max(self.q_min, self.q * math.sqrt(max(self.nis, 1e-3) / 2.0)))
         k_p, k_v, k_b = a / s_cov, b / s_cov, c / s_cov
         self.px += k_p * ix
         self.py += k_p * iy

@@ -150,8 +150,6 @@ LQR_PARAMS = (
           0.0, 10.0, "m/s^2"),
     Param("process_accel", 0.6, "the estimator's unmodelled acceleration, 1 sigma over one control period",
           1e-4, 50.0, "m/s^2"),
-    Param("process_accel_min", -1.0, "let the estimator lower its process noise to this while the innovations "
-          "allow (-1: fixed)", -1.0, 50.0, "m/s^2"),
     Param("latency_extra_ms", 0.0, "predict this much beyond the rig's latency (an allowance for an unknown "
           "transport delay)", -50.0, 100.0, "ms"),
 )
@@ -211,7 +209,6 @@ class LQR(Controller):
         except Exception as exc:  # a weight set with no stabilising solution
             raise ControllerError(f"lqr: design failed for these weights: {exc}") from None
         self.K = np.asarray(K, dtype=float).ravel()
-        self.K_stiff = self.K
         self.poles = np.asarray(poles)
         self.A, self.B = A, B
 
@@ -280,7 +277,7 @@ class LQR(Controller):
         if self.K_hold is not None:
             band = self.p["hold_band_mm"] / 1000.0
             blend = min(1.0, max(0.0, 2.0 * (1.0 - self.hold_distance / band)))  # 1 inside band/2, 0 outside
-            K = self.K_stiff + blend * (self.K_hold - self.K_stiff)
+            K = self.K + blend * (self.K_hold - self.K)
         w = ff * r_s - float(K @ e)
         w = max(-self.w_max, min(self.w_max, w))
         c, cd = x[idx["c"]], x[idx["cd"]]
@@ -355,8 +352,6 @@ class LQR(Controller):
         """The Kalman filter this design was tuned with: its process noise, a bias state when
         ``bias_drift`` asks for one, and the prediction horizon."""
         opts = {"process_accel": self.p["process_accel"]}
-        if self.p["process_accel_min"] >= 0:
-            opts["process_accel_min"] = self.p["process_accel_min"]
         if self.p["bias_drift"] > 0:
             opts.update(bias_accel=self.p["bias_drift"], init_bias=self.p["init_bias"])
         if self.p["latency_extra_ms"]:
