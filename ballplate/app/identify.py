@@ -182,8 +182,7 @@ def read_recording(path: str | Path, rig: RigConfig | str | None = None) -> Reco
     return Recording(np.array(t_meas), np.array(xy, float), np.array(t_cmd), np.array(steps, np.int64), rig_cfg)
 
 
-def plate_tilt(rec: Recording, accel_scale: float = 1.0, speed_scale: float = 1.0, backlash: float = 0.0
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def plate_tilt(rec: Recording) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t, roll, pitch) of the plate on a fine grid: the recorded targets through the steppers and FK.
 
     The steppers start at the level pose (every run starts by levelling) and follow each
@@ -199,8 +198,7 @@ def plate_tilt(rec: Recording, accel_scale: float = 1.0, speed_scale: float = 1.
     fk = FastKinematics(kin)
     home = kin.solve(*level_pose(rig)).steps
     st = rig.stepper
-    axes = [StepperAxis(int(s), st.max_speed_steps_s * speed_scale, st.max_accel_steps_s2 * accel_scale)
-            for s in home]
+    axes = [StepperAxis(int(s), st.max_speed_steps_s, st.max_accel_steps_s2) for s in home]
     t0 = min(rec.t_cmd[0], np.nanmin(rec.t_meas)) - 0.1
     t1 = max(rec.t_cmd[-1], rec.t_meas[-1]) + 0.05
     grid = np.arange(t0, t1, GRID_S)
@@ -214,12 +212,6 @@ def plate_tilt(rec: Recording, accel_scale: float = 1.0, speed_scale: float = 1.
                 axis.retarget(t_cmd[k], int(target))
             k += 1
         positions[i] = [a.state_at(t)[0] for a in axes]
-    if backlash > 0:  # each output shaft follows its motor only beyond half the dead band
-        half = 0.5 * backlash
-        out = positions[0].copy()
-        for i in range(grid.size):
-            out = np.clip(out, positions[i] - half, positions[i] + half)
-            positions[i] = out
     angles = kin.steps_to_angles(positions)
     roll = np.empty(grid.size)
     pitch = np.empty(grid.size)
@@ -336,13 +328,11 @@ def _best(tau_grid, res) -> float:
     return float(tau_grid[i])
 
 
-# The replay's steppers: the config's limits and no backlash. Tried as a grid (0.4-1.0 x the
-# acceleration, 0-8 steps of backlash, the best fit kept) on six random plants, the fit traded
-# backlash against latency and got the latency worse (errors up to 0.82 frames against 0.56 with
-# the config's steppers), so a slower or looser drive than the config says shows up as latency:
+# The replay's steppers are the config's, without backlash. A grid of replays (0.4-1.0 x the
+# acceleration, 0-8 steps of backlash, the best fit kept) was tried on six random plants: the fit
+# traded backlash against latency and got the latency worse (errors up to 0.82 frames against 0.56
+# with the config's steppers), so a slower or looser drive than the config says shows up as latency:
 # the effective lag the estimator should predict over.
-ACCEL_SCALES = (1.0,)
-BACKLASH_STEPS = (0.0,)
 
 
 def _regressors(rec: Recording, grid, roll, pitch):
@@ -367,10 +357,8 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
                        progress: bool = False) -> Identification:
     """Fit level error, latency, ball gain and rolling resistance to a recording.
 
-    The plate's response to the recorded targets depends on the real steppers, which
-    may be slower than the config says and have backlash; both would otherwise pass
-    for latency. So the replay is tried for a small grid of acceleration limits and
-    dead bands, and the one the ball's motion fits best is kept.
+    The plate is replayed through the config's steppers; a drive slower or looser than
+    that is absorbed into the latency (see the note above :func:`_regressors`).
     """
     from tqdm import tqdm
 
@@ -383,15 +371,8 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
                            f"(need {MIN_WINDOWS} windows of {WINDOW_S:g} s without dropouts)")
     period = rig.camera.frame_period
     tau_grid = np.arange(0.0, MAX_LATENCY_FRAMES * period, 0.0025)
-    combos = [(a, b) for a in ACCEL_SCALES for b in BACKLASH_STEPS]
-    best = None
-    for accel, back in tqdm(combos, desc="identify: replaying the plate", leave=False, disable=not progress):
-        parts = _regressors(rec, *plate_tilt(rec, accel_scale=accel, backlash=back))
-        res, _ = _fit(tau_grid, parts, windows)
-        i = int(np.argmin(res))
-        if best is None or res[i] < best[0]:
-            best = (float(res[i]), accel, back, parts, res)
-    _, accel, back, parts, res = best
+    parts = _regressors(rec, *plate_tilt(rec))
+    res, _ = _fit(tau_grid, parts, windows)
     tau = _best(tau_grid, res)
     A, b = _design(tau, *parts, windows)
     sol = np.linalg.lstsq(A, b, rcond=None)[0][-5:]
@@ -411,9 +392,6 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
 
     gain, g_pitch, g_roll, fric, _ = sol
     notes = []
-    if (accel, back) != (1.0, 0.0):
-        notes.append(f"steppers as the run fits them best: {accel:.0%} of the config's acceleration, "
-                     f"{back:g} steps of backlash")
     pitch_off = math.degrees(g_pitch / gain) if gain > 0 else math.nan
     # uy = -sin(roll): the roll offset enters with a minus, and it was fitted as +G*roll_offset of uy
     roll_off = -math.degrees(g_roll / gain) if gain > 0 else math.nan
