@@ -207,7 +207,7 @@ def approx_tilt(out, roll, pitch):
     return (out.roll, out.pitch) == (pytest.approx(roll, **TOL), pytest.approx(pitch, **TOL))
 
 
-def test_paper_first_frame_is_proportional_only_in_mm_and_movto_units():
+def test_paper_first_frame_is_proportional_only_in_mm_and_moveto_units():
     c = PaperPID(load_rig(), 1.0 / 60.0)
     out = c.update(5.0, BallState(0.012, -0.007, 9.0, 9.0), Reference(0.002, 0.003))
     # errors 10 mm and -10 mm; no time yet, so no integral and no derivative
