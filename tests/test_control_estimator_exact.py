@@ -1,0 +1,223 @@
+"""The Kalman estimator's arithmetic against independent matrix computations.
+
+The filter does its covariance algebra in plain floats for speed; these tests
+redo each step with numpy matrices (F P F^T + Q, the least-squares line of a
+re-lock, the first sighting's prior) and demand the same numbers, so a wrong
+coefficient anywhere is a failure, not a slightly worse estimate.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from ballplate.control.estimator import KalmanEstimator, default_meas_noise
+from ballplate.core.config import load_rig
+from ballplate.core.errors import ControllerError
+from ballplate.core.types import TiltCommand
+
+LEVEL = TiltCommand(0.0, 0.0)
+
+
+@pytest.fixture
+def rig():
+    return load_rig("default")
+
+
+def _full(p6):
+    a, b, c, d, e, f = p6
+    return np.array([[a, b, c], [b, d, e], [c, e, f]])
+
+
+def _continuous_q(q, qb, h):
+    """Process noise of white acceleration (density q) and a random-walk bias (density qb) over h,
+    by numerical integration of Phi(s) G W G^T Phi(s)^T (independent of the closed form)."""
+    s = np.linspace(0.0, h, 4001)
+    out = np.zeros((3, 3))
+    for w, g in ((q, np.array([0.0, 1.0, 0.0])), (qb, np.array([0.0, 0.0, 1.0]))):
+        for i, si in enumerate(s):
+            phi = np.array([[1.0, si, 0.5 * si * si], [0.0, 1.0, si], [0.0, 0.0, 1.0]])
+            col = phi @ g
+            weight = 0.5 if i in (0, len(s) - 1) else 1.0
+            out += weight * w * np.outer(col, col) * (s[1] - s[0])
+    return out
+
+
+@pytest.mark.parametrize("h", [0.004, 1 / 60, 0.05])
+def test_covariance_propagation_is_F_P_Ft_plus_the_integrated_noise(rig, h):
+    est = KalmanEstimator(rig, 1 / 60, process_accel=0.7, bias_accel=0.9)
+    rng = np.random.default_rng(3)
+    m = rng.normal(size=(3, 3))
+    P0 = m @ m.T * 1e-3 + np.eye(3) * 1e-4
+    est.P = [P0[0, 0], P0[0, 1], P0[0, 2], P0[1, 1], P0[1, 2], P0[2, 2]]
+    est._propagate_cov(h)
+    F = np.array([[1.0, h, 0.5 * h * h], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
+    want = F @ P0 @ F.T + _continuous_q(0.7 ** 2 / 60, 0.9 ** 2, h)
+    assert _full(est.P) == pytest.approx(want, rel=1e-6, abs=1e-15)
+
+
+def test_process_noise_density_is_the_per_period_sigma_squared_times_the_period(rig):
+    est = KalmanEstimator(rig, 0.02, process_accel=0.5)
+    assert est.q == pytest.approx(0.5 ** 2 * 0.02, rel=1e-12)
+    est.P = [0.0] * 6
+    est._propagate_cov(0.1)
+    assert est.P[3] == pytest.approx(0.5 ** 2 * 0.02 * 0.1, rel=1e-12)  # velocity variance grows by q h
+
+
+def test_a_zero_step_leaves_the_covariance_alone(rig):
+    est = KalmanEstimator(rig, 1 / 60, bias_accel=0.5)
+    est.P = [1.0, 0.1, 0.01, 2.0, 0.02, 3.0]
+    est._propagate_cov(0.0)
+    assert est.P == [1.0, 0.1, 0.01, 2.0, 0.02, 3.0]
+
+
+def test_the_first_sighting_sets_the_prior_exactly(rig):
+    est = KalmanEstimator(rig, 1 / 60, init_speed=0.3, bias_accel=0.02, init_bias=0.07, meas_noise_mm=0.8)
+    assert est.position_std == 0.0 and est.last_event == "none" and est.last_d2 == 0.0
+    s = est.update(0.0, (0.01, -0.02), LEVEL)
+    assert est.last_event == "init"
+    assert est.P == pytest.approx([0.0008 ** 2, 0.0, 0.0, 0.3 ** 2, 0.0, 0.07 ** 2], rel=1e-12, abs=0)
+    assert (s.x, s.y) == pytest.approx((0.01, -0.02), abs=1e-12) and (s.vx, s.vy) == (0.0, 0.0)
+    est.reset()
+    assert est.P == [0.0] * 6 and not est.initialized and est.last_event == "none"
+    assert (est.px, est.py, est.vx, est.vy, est.bx, est.by) == (0.0,) * 6
+
+
+def test_without_a_bias_state_the_bias_prior_is_zero(rig):
+    est = KalmanEstimator(rig, 1 / 60, init_bias=0.5)
+    est.update(0.0, (0.0, 0.0), LEVEL)
+    assert est.P[5] == 0.0 and est.P[2] == 0.0 and est.P[4] == 0.0
+
+
+def test_a_measurement_update_is_the_kalman_update_of_the_matrices(rig):
+    est = KalmanEstimator(rig, 1 / 60, bias_accel=0.3, meas_noise_mm=0.5)
+    est.update(0.0, (0.0, 0.0), LEVEL)
+    est.update(1 / 60, (0.001, -0.002), LEVEL)
+    P_before = _full(est.P)
+    x_before = np.array([est.px, est.vx, est.bx])
+    y_before = np.array([est.py, est.vy, est.by])
+    t = 2 / 60
+    # predict with the matrices, then update
+    h = 1 / 60
+    F = np.array([[1.0, h, 0.5 * h * h], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
+    P_pred = F @ P_before @ F.T + _continuous_q(est.q, est.qb, h)
+    xp, yp = F @ x_before, F @ y_before
+    z = (0.0035, -0.001)
+    est.update(t, z, LEVEL)
+    H = np.array([[1.0, 0.0, 0.0]])
+    S = float((H @ P_pred @ H.T)[0, 0]) + est.r
+    K = (P_pred @ H.T / S).ravel()
+    assert est.last_d2 == pytest.approx(((z[0] - xp[0]) ** 2 + (z[1] - yp[0]) ** 2) / S, rel=1e-5)
+    assert [est.px, est.vx, est.bx] == pytest.approx(xp + K * (z[0] - xp[0]), rel=1e-5, abs=1e-12)
+    assert [est.py, est.vy, est.by] == pytest.approx(yp + K * (z[1] - yp[0]), rel=1e-5, abs=1e-12)
+    assert _full(est.P) == pytest.approx(P_pred - np.outer(K, H @ P_pred), rel=1e-5, abs=1e-15)
+
+
+def _relock_run(rig, points, max_rejects=3):
+    """A ball seen at rest at the centre for half a second (the filter is sure of it), then ``points``."""
+    est = KalmanEstimator(rig, 1 / 60, max_rejects=max_rejects, meas_noise_mm=0.5, bias_accel=0.2)
+    for k in range(31):
+        est.update(k / 60, (0.0, 0.0), LEVEL)
+    assert est.last_event == "update"
+    bb = est.P[5]
+    events = []
+    for t, x, y in points:
+        est.update(t, (x, y), LEVEL)
+        events.append(est.last_event)
+    return est, events, bb
+
+
+def test_a_relock_restarts_on_the_least_squares_line_of_the_rejected_sightings(rig):
+    # three sightings far away (a push), not on a perfect line: the fit is a real regression
+    pts = [(0.6, 0.050, -0.040), (0.62, 0.0531, -0.0436), (0.65, 0.0578, -0.0497)]
+    est, events, bb = _relock_run(rig, pts)
+    assert events == ["reject", "reject", "relock"]
+    ts = np.array([p[0] for p in pts])
+    xs = np.array([p[1] for p in pts])
+    ys = np.array([p[2] for p in pts])
+    sx, ix = np.polyfit(ts, xs, 1)
+    sy, iy = np.polyfit(ts, ys, 1)
+    assert (est.vx, est.vy) == pytest.approx((sx, sy), rel=1e-9)
+    assert (est.px, est.py) == pytest.approx((ix + sx * 0.65, iy + sy * 0.65), rel=1e-9)
+    assert est.t == 0.65 and est.last_seen == 0.65
+    # the covariance of a fitted line's end point and slope, from the design matrix
+    A = np.column_stack([np.ones(3), ts - 0.65])
+    cov = est.r * np.linalg.inv(A.T @ A)
+    span = 0.65 - 0.6
+    assert est.P[0] == pytest.approx(cov[0, 0], rel=1e-9)
+    assert est.P[1] == pytest.approx(cov[0, 1], rel=1e-9)
+    assert est.P[3] == pytest.approx(cov[1, 1] + est.q * span, rel=1e-9)
+    assert est.P[2] == 0.0 and est.P[4] == 0.0
+    assert est.P[5] == pytest.approx(bb + est.qb * (0.65 - 0.5), rel=1e-3)  # the plate's bias survives a relock
+    assert est.rejects == 0 and est.rejected == []
+
+
+def test_a_relock_on_sightings_at_one_instant_restarts_at_the_last_one(rig):
+    pts = [(0.6, 0.05, -0.04), (0.6, 0.06, -0.05)]
+    est, events, _ = _relock_run(rig, pts, max_rejects=2)
+    assert events == ["reject", "relock"]
+    assert (est.px, est.py, est.vx, est.vy) == (0.06, -0.05, 0.0, 0.0)
+    assert est.t == 0.6
+
+
+def test_a_relock_after_a_single_rejection_when_the_limit_is_one(rig):
+    est, events, _ = _relock_run(rig, [(0.6, 0.07, 0.02)], max_rejects=1)
+    assert events == ["relock"]
+    assert (est.px, est.py, est.vx, est.vy) == (0.07, 0.02, 0.0, 0.0)
+
+
+def test_rejections_count_from_zero_after_every_accepted_sighting(rig):
+    est = KalmanEstimator(rig, 1 / 60, max_rejects=2, meas_noise_mm=0.5)
+    assert est.rejects == 0
+    est.update(0.0, (0.0, 0.0), LEVEL)
+    assert est.rejects == 0
+    est.update(1 / 60, (0.08, 0.0), LEVEL)
+    assert est.last_event == "reject" and est.rejects == 1 and est.total_rejects == 1
+    est.update(2 / 60, (0.0, 0.0), LEVEL)
+    assert est.last_event == "update" and est.rejects == 0
+    est.update(3 / 60, (0.08, 0.0), LEVEL)
+    assert est.last_event == "reject"  # one rejection again, not the second of a run
+
+
+def test_default_measurement_noise_is_the_centroid_noise_and_rounding_through_the_lens(rig):
+    cam = rig.camera
+    want = cam.height_mm / 1000.0 / cam.focal_px * math.sqrt(cam.noise_px ** 2 + 1.0 / 12.0)
+    assert default_meas_noise(rig) == pytest.approx(want, rel=1e-12)
+    assert KalmanEstimator(rig, 1 / 60).describe()["meas_noise_m"] == pytest.approx(want, rel=1e-12)
+
+
+@pytest.mark.parametrize("mm, want", [(0.5, 0.0005), (0.0, 1e-5), (2.0, 0.002)])
+def test_an_explicit_measurement_noise_is_used_as_given_floored_at_10_um(rig, mm, want):
+    d = KalmanEstimator(rig, 1 / 60, meas_noise_mm=mm).describe()
+    assert d["meas_noise_m"] == pytest.approx(want, rel=1e-12)
+    assert d["meas_noise_mm"] == mm
+
+
+def test_describe_reports_the_latency_and_every_parameter(rig):
+    d = KalmanEstimator(rig, 1 / 60, latency_s=0.025, gate=9.0).describe()
+    assert d["latency_s"] == 0.025 and d["gate"] == 9.0
+    assert {p.name for p in KalmanEstimator.params} <= set(d)
+
+
+@pytest.mark.parametrize("dt", [0.0, -0.01, math.nan, math.inf])
+def test_a_bad_period_is_refused_with_its_value(rig, dt):
+    with pytest.raises(ControllerError, match=r"control period must be positive, got"):
+        KalmanEstimator(rig, dt)
+
+
+@pytest.mark.parametrize("lat", [-0.001, math.nan, math.inf])
+def test_a_bad_latency_is_refused_with_its_value(rig, lat):
+    with pytest.raises(ControllerError, match=r"latency must be >= 0 s, got"):
+        KalmanEstimator(rig, 1 / 60, latency_s=lat)
+
+
+def test_a_zero_latency_is_accepted(rig):
+    assert KalmanEstimator(rig, 1 / 60, latency_s=0.0).latency_s == 0.0
+
+
+def test_an_unknown_parameter_names_itself_and_the_known_ones(rig):
+    with pytest.raises(ControllerError) as err:
+        KalmanEstimator(rig, 1 / 60, gain_of_nothing=1.0)
+    msg = str(err.value)
+    assert "unknown parameter 'gain_of_nothing'" in msg
+    assert "known: meas_noise_mm, process_accel, init_speed" in msg
