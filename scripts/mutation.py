@@ -35,7 +35,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # module key: (the file mutated, the fast tests that cover it)
 MODULES: dict[str, tuple[str, list[str]]] = {
     "kinematics": ("ballplate/geometry/kinematics.py", ["tests/test_kinematics.py", "tests/test_kinematics_exact.py"]),
-    "fastkin": ("ballplate/geometry/fastkin.py", ["tests/test_sim_fastkin_params.py", "tests/test_kinematics.py"]),
+    "fastkin": ("ballplate/geometry/fastkin.py", ["tests/test_sim_fastkin_params.py", "tests/test_kinematics.py",
+                                              "tests/test_fastkin_exact.py"]),
     "ball": ("ballplate/sim/ball.py", ["tests/test_sim_physics.py", "tests/test_sim_ball_model.py"]),
     "steppers": ("ballplate/sim/steppers.py", ["tests/test_sim_steppers.py", "tests/test_sim_steppers_exact.py"]),
     "estimator": ("ballplate/control/estimator.py",
