@@ -10,7 +10,8 @@ import math
 
 import numpy as np
 import pytest
-from test_kinematics_exact import CRANK, HOME_H, OFFSET, POSE, ROD, hand_angles, hand_cos_arg, hand_legs
+from test_kinematics_exact import (CRANK, HOME_H, OFFSET, POSE, ROD, hand_angles, hand_cos_arg, hand_legs,
+                                   level_rate)
 
 from ballplate.core.config import from_dict, load_rig
 from ballplate.core.errors import WorkspaceError
@@ -161,13 +162,6 @@ def test_a_step_out_of_the_workspace_is_halved_until_inside(axis, size, fk):
     assert k >= 1  # the full step leaves the workspace
     q, _ = fk.forward(list(target), HOME, tol=math.inf, max_iter=1)
     assert np.allclose(q, np.array(HOME) + step / 2 ** k, rtol=0, atol=1e-6)
-
-
-def level_rate():
-    """d(angle)/d(height) of every leg at the level home pose, from the law of cosines."""
-    length = HOME_H + OFFSET
-    dc = (length * length - (CRANK * CRANK - ROD * ROD)) / (2 * CRANK * length * length)
-    return dc / math.sqrt(1.0 - hand_cos_arg(length) ** 2)
 
 
 @pytest.mark.parametrize("halvings", [39, 40])

@@ -78,6 +78,18 @@ def hand_steps(theta):
     return int(math.copysign(math.floor(abs(x) + 0.5), x))
 
 
+def level_rate():
+    """d(angle)/d(height) of every leg at the level home pose, from the law of cosines."""
+    length = HOME_H + OFFSET
+    dc = (length * length - (CRANK * CRANK - ROD * ROD)) / (2 * CRANK * length * length)
+    return dc / math.sqrt(1.0 - hand_cos_arg(length) ** 2)
+
+
+def hand_inside_level(h):
+    """A level plate this high: every leg closes (|cosine| < 1)."""
+    return abs(hand_cos_arg(h + OFFSET)) < 1.0
+
+
 def reported_residual(kin, target, guess, max_iter):
     """The residual forward reports when it gives up after max_iter iterations."""
     with pytest.raises(WorkspaceError) as err:
@@ -353,3 +365,33 @@ def test_forward_damped_steps_never_increase_the_residual(kin):
     res = [reported_residual(kin, target, guess, n) for n in range(4)]
     assert res[0] == pytest.approx(first, rel=1e-2)
     assert all(b <= a for a, b in zip(res, res[1:])), res
+
+
+@pytest.mark.parametrize("halvings", [30, 31])
+def test_forward_halves_a_step_thirty_times_at_most(halvings, kin):
+    """A target one (huge) linear height step from home: 0.033 m after `halvings` halvings is inside
+    (0.066 m is not). After 30 halvings the step is taken as it is: with 31 needed it leaves the
+    workspace, and the next iteration says so."""
+    assert not hand_inside_level(HOME_H + 2 * 0.033) and hand_inside_level(HOME_H + 0.033)
+    target = [hand_angles(HOME_H, 0.0, 0.0)[0] + level_rate() * 0.033 * 2.0 ** halvings] * 3
+    with pytest.raises(WorkspaceError) as err:
+        kin.forward(target, max_iter=2)
+    if halvings == 30:
+        assert str(err.value).startswith("forward kinematics did not converge")
+    else:
+        assert str(err.value) == ("forward kinematics left the workspace; the motor angles do not correspond "
+                                  "to a reachable pose")
+
+
+def test_forward_default_cap_is_fifty_iterations(kin):
+    """tol = 0 never stops early: the default runs its 50 Newton iterations (one Jacobian each)."""
+    calls = []
+    residual_and_jacobian = kin._residual_and_jacobian
+
+    def counted(*args, **kwargs):
+        calls.append(args)
+        return residual_and_jacobian(*args, **kwargs)
+
+    kin._residual_and_jacobian = counted
+    assert kin.forward(hand_angles(*POSE), guess=POSE, tol=0.0) == pytest.approx(POSE, abs=1e-14)
+    assert len(calls) == 50
