@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 import pytest
-from test_kinematics_exact import (CRANK, HOME_H, OFFSET, POSE, ROD, hand_angles, hand_cos_arg, hand_legs,
-                                   level_rate)
+from test_kinematics_exact import (CRANK, HOME_H, OFFSET, POSE, ROD, hand_angles, hand_cos_arg, hand_jacobian,
+                                   hand_legs, level_rate)
 
 from ballplate.core.config import from_dict, load_rig
 from ballplate.core.errors import WorkspaceError
@@ -25,18 +25,6 @@ HOME = (HOME_H, 0.0, 0.0)
 @pytest.fixture
 def fk():
     return FastKinematics(Kinematics(RIG))
-
-
-def hand_jacobian(h, roll, pitch, step=1e-6):
-    """d(angles)/d(h, roll, pitch) by central differences of the hand IK."""
-    pose = (h, roll, pitch)
-    jac = np.zeros((3, 3))
-    for j in range(3):
-        up, down = list(pose), list(pose)
-        up[j] += step
-        down[j] -= step
-        jac[:, j] = (np.array(hand_angles(*up)) - np.array(hand_angles(*down))) / (2 * step)
-    return jac
 
 
 def hand_inside(h, roll, pitch):

@@ -78,6 +78,18 @@ def hand_steps(theta):
     return int(math.copysign(math.floor(abs(x) + 0.5), x))
 
 
+def hand_jacobian(h, roll, pitch, step=1e-6):
+    """d(angles)/d(h, roll, pitch) by central differences of the hand IK."""
+    pose = (h, roll, pitch)
+    jac = np.zeros((3, 3))
+    for j in range(3):
+        up, down = list(pose), list(pose)
+        up[j] += step
+        down[j] -= step
+        jac[:, j] = (np.array(hand_angles(*up)) - np.array(hand_angles(*down))) / (2 * step)
+    return jac
+
+
 def level_rate():
     """d(angle)/d(height) of every leg at the level home pose, from the law of cosines."""
     length = HOME_H + OFFSET
@@ -228,6 +240,12 @@ def test_unreachable_pose_message_names_the_leg_and_the_reach(kin):
         kin.solve(HOME_H, roll, 0.0)
     assert str(err.value) == (f"pose height=37.75 mm roll=40.00 deg pitch=0.00 deg is outside the workspace: "
                               f"leg B would need length {lengths[1] * 1000:.2f} mm, the crank and rod reach 40-160 mm")
+    # a rig with a 100 mm crank on a 1000 mm rod (and a 1000 mm offset) reaches 900-1100 mm
+    big = Kinematics(from_dict({"geometry": {"rod_mm": 1000.0, "crank_mm": 100.0, "height_offset_mm": 1000.0}}))
+    with pytest.raises(WorkspaceError) as err:
+        big.solve(0.2, 0.0, 0.0)
+    assert str(err.value) == ("pose height=200.00 mm roll=0.00 deg pitch=0.00 deg is outside the workspace: "
+                              "leg A would need length 1200.00 mm, the crank and rod reach 900-1100 mm")
 
 
 def test_non_finite_pose_is_refused_by_name(kin):
@@ -274,16 +292,9 @@ def test_max_tilt_is_the_last_reachable_float(height, direction, kin):
 # ----------------------------------------------------------------- jacobian
 @pytest.mark.parametrize("pose", [POSE, (0.03, -0.2, 0.1), (HOME_H, 0.0, 0.0)])
 def test_jacobian_is_the_derivative_of_the_hand_ik(pose, kin):
-    step = 1e-6
-    fd = np.zeros((3, 3))
-    for j in range(3):
-        up, down = list(pose), list(pose)
-        up[j] += step
-        down[j] -= step
-        fd[:, j] = (np.array(hand_angles(*up)) - np.array(hand_angles(*down))) / (2 * step)
     jac = kin.jacobian(*pose)
     assert jac.shape == (3, 3)
-    assert np.allclose(jac, fd, rtol=1e-6, atol=1e-7)
+    assert np.allclose(jac, hand_jacobian(*pose), rtol=1e-6, atol=1e-7)
 
 
 def test_jacobian_at_integer_arguments(kin):
@@ -360,8 +371,10 @@ def test_forward_stops_only_on_a_step_shorter_than_tol(kin):
 
 def test_forward_damped_steps_never_increase_the_residual(kin):
     """Far from any solution the full Newton step would raise the residual: it is halved instead."""
-    target, guess = [0.4, -0.58, -0.15], (-0.037, 0.94, -0.75)
+    target, guess = [0.402, -0.577, -0.145], (-0.0372, 0.938, -0.751)
     first = max(abs(a - b) for a, b in zip(hand_angles(*guess), target))
+    full = np.array(guess) + np.linalg.solve(hand_jacobian(*guess), np.array(target) - hand_angles(*guess))
+    assert max(abs(a - b) for a, b in zip(hand_angles(*full), target)) > 1.2 * first  # 0.89 rad against 0.69
     res = [reported_residual(kin, target, guess, n) for n in range(4)]
     assert res[0] == pytest.approx(first, rel=1e-2)
     assert all(b <= a for a, b in zip(res, res[1:])), res
