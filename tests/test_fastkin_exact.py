@@ -84,6 +84,16 @@ def test_a_leg_too_long_or_too_short_is_refused_by_name(h, fk):
                               "cannot be closed by crank 60 mm and rod 100 mm")
 
 
+def test_the_message_gives_crank_and_rod_in_whole_mm():
+    """A rig whose 600 mm crank and 1000 mm rod would show a wrong scale in their last digit."""
+    rig = from_dict({"geometry": {"rod_mm": 1000.0, "crank_mm": 600.0, "height_offset_mm": 800.0}})
+    fk = FastKinematics(Kinematics(rig))
+    with pytest.raises(WorkspaceError) as err:
+        fk.ik_jac(0.9, 0.0, 0.0)  # a level plate 1700 mm above the base joints: past 1600 mm
+    assert str(err.value) == ("simulated plate left the workspace: leg length 1700.00 mm "
+                              "cannot be closed by crank 600 mm and rod 1000 mm")
+
+
 # ------------------------------------------------------------- inverse3
 @pytest.mark.parametrize("m", [[[2.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 4.0]],
                                [[4.0, -2.0, 1.0], [3.0, 6.0, -4.0], [2.0, 1.0, 8.0]],
