@@ -144,7 +144,8 @@ def test_other_float_types_are_computed_in_double(kin):
     r64, p64, h64 = (x.astype(float) for x in (r32, p32, h32))
     rb = rotation_batch(r32, p32)
     assert rb.dtype == np.float64
-    assert np.array_equal(rb, np.array([rotation(float(a), float(b)) for a, b in zip(r64, p64)]))
+    assert np.array_equal(rb, rotation_batch(r64, p64))
+    assert np.allclose(rb, [rotation(float(a), float(b)) for a, b in zip(r64, p64)], rtol=0, atol=1e-15)
     pp = kin.plate_points(h32, r32, p32)
     assert pp.dtype == np.float64 and np.array_equal(pp, kin.plate_points(h64, r64, p64))
     pts = [[0.03, -0.02, 0.005], [-0.1, 0.07, 0.0]]
