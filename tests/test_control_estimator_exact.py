@@ -33,14 +33,12 @@ def _continuous_q(q, qb, h):
     """Process noise of white acceleration (density q) and a random-walk bias (density qb) over h,
     by numerical integration of Phi(s) G W G^T Phi(s)^T (independent of the closed form)."""
     s = np.linspace(0.0, h, 4001)
-    out = np.zeros((3, 3))
-    for w, g in ((q, np.array([0.0, 1.0, 0.0])), (qb, np.array([0.0, 0.0, 1.0]))):
-        for i, si in enumerate(s):
-            phi = np.array([[1.0, si, 0.5 * si * si], [0.0, 1.0, si], [0.0, 0.0, 1.0]])
-            col = phi @ g
-            weight = 0.5 if i in (0, len(s) - 1) else 1.0
-            out += weight * w * np.outer(col, col) * (s[1] - s[0])
-    return out
+    w = np.full(s.size, s[1] - s[0])
+    w[[0, -1]] *= 0.5  # the trapezoid rule
+    # Phi(s) applied to the noise inputs: velocity (white acceleration) and bias (random walk)
+    accel = np.stack([s, np.ones_like(s), np.zeros_like(s)])
+    bias = np.stack([0.5 * s * s, s, np.ones_like(s)])
+    return q * (accel * w) @ accel.T + qb * (bias * w) @ bias.T
 
 
 @pytest.mark.parametrize("h", [0.004, 1 / 60, 0.05])
@@ -221,3 +219,90 @@ def test_an_unknown_parameter_names_itself_and_the_known_ones(rig):
     msg = str(err.value)
     assert "unknown parameter 'gain_of_nothing'" in msg
     assert "known: meas_noise_mm, process_accel, init_speed" in msg
+
+
+def test_the_bias_random_walk_enters_the_position_variance_as_h5_over_20(rig):
+    """Only the bias's random walk acting (no white acceleration, zero prior): each entry is its own
+    term of the integrated noise, so no term can hide behind a larger one."""
+    est = KalmanEstimator(rig, 1 / 60, process_accel=1e-4, bias_accel=2.0)
+    est.q = 0.0
+    est.P = [0.0] * 6
+    h = 0.2
+    est._propagate_cov(h)
+    want = _continuous_q(0.0, 4.0, h)
+    assert _full(est.P) == pytest.approx(want, rel=1e-5)
+
+
+def test_ball_acceleration_couples_roll_with_the_cosine_of_pitch(rig):
+    from ballplate.control.estimator import ball_acceleration
+
+    k = rig.ball.accel_gain * 9.81
+    ax, ay = ball_acceleration(rig, TiltCommand(roll=0.05, pitch=0.3))
+    assert ax == pytest.approx(k * math.sin(0.3), rel=1e-12)
+    assert ay == pytest.approx(-k * math.sin(0.05) * math.cos(0.3), rel=1e-12)
+    assert ball_acceleration(rig, None) == (0.0, 0.0)
+
+
+def test_before_the_first_sighting_the_state_is_an_invalid_zero(rig):
+    est = KalmanEstimator(rig, 1 / 60)
+    s = est.update(0.0, None, LEVEL)
+    assert est.last_event == "none" and s.valid is False
+    assert (s.x, s.y, s.vx, s.vy) == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_commands_sent_before_the_first_sighting_still_move_the_prediction(rig):
+    """The ball is unseen for three frames while the plate tilts; when it appears, the command already
+    on its way (it takes effect one latency after the frame it was computed from) is in the prediction."""
+    dt = 1 / 60
+    est = KalmanEstimator(rig, dt, latency_s=dt)
+    tilt = TiltCommand(0.0, 0.05)
+    est.update(0.0, None, LEVEL)
+    est.update(dt, None, tilt)
+    est.update(2 * dt, None, tilt)
+    s = est.update(3 * dt, (0.01, 0.0), tilt)
+    a = rig.ball.accel_gain * 9.81 * math.sin(0.05)
+    # from the capture (3 dt) over the latency (dt) under the tilt sent after frame 2 (in force from 3 dt)
+    assert s.x == pytest.approx(0.01 + 0.5 * a * dt * dt, rel=1e-9)
+    assert s.vx == pytest.approx(a * dt, rel=1e-9)
+
+
+def test_a_clock_that_steps_back_is_taken_as_simultaneous(rig):
+    est = KalmanEstimator(rig, 1 / 60)
+    est.update(1.0, (0.0, 0.0), LEVEL)
+    s = est.update(0.9, (0.0005, 0.0), LEVEL)
+    assert est.t == 1.0 and s.valid and est.last_event == "update"
+
+
+def test_a_ball_lost_after_the_coast_limit_is_invalid_by_value(rig):
+    est = KalmanEstimator(rig, 1 / 60, coast_limit_s=0.1)
+    est.update(0.0, (0.0, 0.0), LEVEL)
+    assert est.update(0.05, None, LEVEL).valid is True and est.last_event == "coast"
+    s = est.update(0.15, None, LEVEL)
+    assert est.last_event == "lost" and s.valid is False
+
+
+def test_a_rejected_sighting_keeps_the_state_valid_only_within_the_coast_limit(rig):
+    dt = 1 / 60
+    # late in a run (times far from zero) and soon after the last good sighting: valid
+    est = KalmanEstimator(rig, dt, coast_limit_s=0.5, max_rejects=5, meas_noise_mm=0.5)
+    for k in range(60):
+        est.update(10.0 + k * dt, (0.0, 0.0), LEVEL)
+    s = est.update(10.0 + 60 * dt, (0.2, 0.0), LEVEL)
+    assert est.last_event == "reject" and s.valid is True
+    # a rejected sighting after a longer gap than the coast limit: the state is no longer valid
+    est = KalmanEstimator(rig, dt, coast_limit_s=0.1, max_rejects=5, meas_noise_mm=0.5, process_accel=0.01,
+                          init_speed=0.001)
+    for k in range(60):
+        est.update(k * dt, (0.0, 0.0), LEVEL)
+    t_last = 59 * dt
+    est.update(t_last + 0.2, None, LEVEL)
+    s = est.update(t_last + 0.22, (0.2, 0.0), LEVEL)
+    assert est.last_event == "reject" and s.valid is False
+
+
+def test_a_relock_on_two_sightings_takes_the_line_through_them(rig):
+    pts = [(0.6, 0.050, -0.040), (0.62, 0.054, -0.046)]
+    est, events, _ = _relock_run(rig, pts, max_rejects=2)
+    assert events == ["reject", "relock"]
+    assert (est.vx, est.vy) == pytest.approx((0.004 / 0.02, -0.006 / 0.02), rel=1e-9)
+    assert (est.px, est.py) == pytest.approx((0.054, -0.046), rel=1e-9)
