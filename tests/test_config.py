@@ -134,6 +134,8 @@ IMPOSSIBLE = [
     ("[geometry]\nplate_radius_mm = 1e9\n", "geometry.plate_radius_mm"),
     ("[ball]\nrolling_resistance = 3.0\n", "ball.rolling_resistance"),
     ("[plate]\nlevel_offset_roll_deg = 4.0\nlevel_offset_pitch_deg = 4.0\n", "off level together"),
+    ("[plate]\nlevel_sigma_deg = -0.01\n", "plate.level_sigma_deg"),
+    ("[plate]\nlevel_sigma_deg = 6.0\n", "plate.level_sigma_deg"),
 ]
 
 

@@ -81,6 +81,7 @@ def test_held_out_section_runs_on_held_out_seeds_and_reports_percentiles(capsys)
                  "--held-out-plants", "2"]) == 0
     printed = capsys.readouterr().out
     assert "held-out plants: settling, 90th percentile (s)" in printed and "seeds 10000-10001" in printed
+    assert "held-out, level and ball known: targets met" in printed
     assert main(["bench", "control", "--held-out-plants", "-1"]) == 2
 
 
@@ -109,3 +110,15 @@ def test_plant_bound_is_the_delay_plus_the_time_optimal_move_at_the_plants_own_l
     figures = benchmark.held_out(RIG, "lqr", plants=2, bounds=bounds)
     assert figures["ho_bound_worst_s"] == pytest.approx(max(bounds))
     assert figures["ho_ratio_worst"] is None or figures["ho_ratio_worst"] >= 1.0
+
+
+def test_the_known_rig_is_the_config_with_the_plants_level_and_ball_written_in():
+    from ballplate.sim.plant import Plant
+
+    plant = Plant(roll_offset_deg=0.3, pitch_offset_deg=-0.2, hollow=True, latency_frames=1.5)
+    known = benchmark.known_rig(RIG, plant)
+    assert known.plate.level_offset_roll_deg == 0.3 and known.plate.level_offset_pitch_deg == -0.2
+    assert known.plate.level_sigma_deg == benchmark.KNOWN_LEVEL_SIGMA_DEG > 0
+    assert known.ball.hollow is True and RIG.ball.hollow is False
+    assert known.camera == RIG.camera and known.stepper == RIG.stepper  # only what identify measures
+    assert benchmark.known_rig(RIG, Plant()).ball == RIG.ball  # a plant that keeps the config's ball

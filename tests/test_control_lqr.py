@@ -95,3 +95,24 @@ def test_simulated_step_meets_the_settling_target(rig):
     assert m["settling_time_s"] is not None and m["settling_time_s"] < 2.5
     assert m["overshoot_pct"] < 5.0
     assert m["max_tilt_deg"] <= rig.loop.max_tilt_deg + 1e-9
+
+
+def test_a_measured_level_sets_the_bias_states_prior_and_slows_its_drift():
+    """A rig file whose level was measured (`identify` writes `[plate] level_sigma_deg`) has that level
+    cancelled already: the bias state starts from its uncertainty and barely drifts; an unmeasured one
+    starts from the controller's own prior."""
+    from dataclasses import replace
+
+    ctl = make_controller("lqr-rg", DEFAULT, DEFAULT.control_period)
+    opts = ctl.estimator_options()
+    assert opts["bias_accel"] == ctl.p["bias_drift"] > 0 and opts["init_bias"] == ctl.p["init_bias"]
+    measured = replace(DEFAULT, plate=replace(DEFAULT.plate, level_sigma_deg=0.02))
+    ctl = make_controller("lqr-rg", measured, measured.control_period)
+    opts = ctl.estimator_options()
+    kg = 5.0 / 7.0 * 9.81
+    assert opts["init_bias"] == pytest.approx(kg * math.sin(math.radians(0.02)), rel=1e-12)
+    assert opts["bias_accel"] == ctl.p["measured_level_drift"] == 0.001
+    ctl = make_controller("lqr-rg", measured, measured.control_period, params={"measured_level_drift": 0.5})
+    assert ctl.estimator_options()["bias_accel"] == ctl.p["bias_drift"]  # never faster than the unmeasured drift
+    ctl = make_controller("lqr-rg", measured, measured.control_period, params={"bias_drift": 0.0})
+    assert "bias_accel" not in ctl.estimator_options()  # no bias state asked for: none

@@ -34,6 +34,11 @@ def test_identify_finds_the_plant_and_writes_a_rig_file_that_loads(recording, tm
     rig = load_rig(str(out))
     assert rig.ball.hollow is True
     assert rig.plate.level_offset_roll_deg == pytest.approx(ident.level_roll_deg.value, abs=1e-3)
+    # the level's uncertainty goes with it (the larger axis's, rounded, never below the floor): the
+    # controller's bias state then starts from it instead of learning the level from scratch
+    sigma = max(ident.level_roll_deg.sigma, ident.level_pitch_deg.sigma)
+    assert rig.plate.level_sigma_deg == pytest.approx(max(round(sigma, 3), 0.005), abs=1e-9)
+    assert 0.005 <= rig.plate.level_sigma_deg <= 0.05
     if ident.latency_frames.determined:
         assert rig.camera.latency_frames == pytest.approx(ident.latency_frames.value, abs=0.01)
     with pytest.raises(BallplateError, match="exists; give --force"):

@@ -330,13 +330,28 @@ def held_out_bounds(rig: RigConfig, plants: int) -> list[float]:
     return [plant_bound(rig, random_plant(seed)) for seed in HELD_OUT_SEEDS[:plants]]
 
 
+KNOWN_LEVEL_SIGMA_DEG = 0.01  # identify's level error on 20 random plants was 0.014 deg at most
+
+
+def known_rig(rig: RigConfig, plant) -> RigConfig:
+    """``rig`` with the plant's level error (and its uncertainty) and ball kind written in: the rig
+    file ``identify`` writes from a recording of that plant, its small estimation errors left out."""
+    from dataclasses import replace
+
+    plate = replace(rig.plate, level_offset_roll_deg=plant.roll_offset_deg,
+                    level_offset_pitch_deg=plant.pitch_offset_deg, level_sigma_deg=KNOWN_LEVEL_SIGMA_DEG)
+    ball = rig.ball if plant.hollow is None else replace(rig.ball, hollow=plant.hollow)
+    return rig.replace(plate=plate, ball=ball)
+
+
 def held_out(rig: RigConfig, name: str, plants: int, params: dict | None = None,
-             bounds: list[float] | None = None) -> dict:
+             bounds: list[float] | None = None, rig_known: bool = False) -> dict:
     """The 100 mm step on ``plants`` random plants of the held-out seeds (nothing tunes on them).
 
     Each plant (:func:`ballplate.sim.plant.random_plant`) is drawn from the documented
     ranges with its own seed from :data:`ballplate.sim.plant.HELD_OUT_SEEDS`, which
     also seeds its sensor noise. A run that never settles counts as infinitely slow.
+    ``rig_known``: each run's rig file has its plant's level and ball (:func:`known_rig`).
     """
     from ballplate.app.simulate import run_sim
     from ballplate.sim.plant import HELD_OUT_SEEDS, random_plant
@@ -344,8 +359,9 @@ def held_out(rig: RigConfig, name: str, plants: int, params: dict | None = None,
     seeds = list(HELD_OUT_SEEDS[:plants])
     settles, overs, lost, notes = [], [], 0, []
     for seed in seeds:
-        res = run_sim(rig, name, params=params, duration=HELD_OUT_DURATION_S, start_xy=(STEP_M, 0.0),
-                      seed=seed, plant=random_plant(seed))
+        plant = random_plant(seed)
+        res = run_sim(known_rig(rig, plant) if rig_known else rig, name, params=params,
+                      duration=HELD_OUT_DURATION_S, start_xy=(STEP_M, 0.0), seed=seed, plant=plant)
         m = res.metrics
         settles.append(math.inf if m["settling_time_s"] is None else m["settling_time_s"])
         overs.append(m["overshoot_pct"] or 0.0)
@@ -400,6 +416,9 @@ def bench_rig(rig: RigConfig, controllers: list[str], quick: bool = False, progr
             figures = held_out(rig, name, held_out_plants, (params or {}).get(name), bounds)
             result.notes += figures.pop("ho_notes")
             result.figures.update(figures)
+            known = held_out(rig, name, held_out_plants, (params or {}).get(name), bounds, rig_known=True)
+            result.notes += [f"(level and ball known) {n}" for n in known.pop("ho_notes")]
+            result.figures.update({"known_" + k: v for k, v in known.items()})
         results.append(result)
     # Nothing can react before the frame that shows the push arrives: the camera latency.
     coast = rig.camera.latency_frames * rig.camera.frame_period
@@ -448,6 +467,10 @@ HELD_OUT_ROWS = [
     ("held-out plants: least possible settling (delay + time-optimal move), median / worst (s)", "ho_bound", ""),
     ("held-out plants: settling / least possible, median / worst", "ho_ratio", ""),
     ("held-out targets met (median, p90, worst, none lost)", "ho_targets", ""),
+    ("held-out, each plant's level and ball in the rig file (as `identify` writes them): settling median / "
+     "p90 / worst (s)", "known_settle", ""),
+    ("held-out, level and ball known: never settled / balls lost", "known_never_lost", ""),
+    ("held-out, level and ball known: targets met", "known_targets", ""),
 ]
 
 
@@ -482,6 +505,16 @@ def table(bench: RigBench, markdown: bool = True) -> str:
                 continue
             elif key == "ho_targets":
                 row.append("Y" if held_out_passes(f) else "n")
+                continue
+            elif key == "known_settle":
+                row.append(" / ".join(_cell(f[f"known_ho_settle_{q}_s"], ".2f") for q in ("median", "p90", "worst")))
+                continue
+            elif key == "known_never_lost":
+                row.append(f"{f['known_ho_never']} / {f['known_ho_lost']}")
+                continue
+            elif key == "known_targets":
+                row.append("Y" if held_out_passes({k[len("known_"):]: v for k, v in f.items()
+                                                   if k.startswith("known_")}) else "n")
                 continue
             else:
                 v = f[key]

@@ -45,6 +45,7 @@ SOLID, HOLLOW = 5.0 / 7.0, 3.0 / 5.0
 
 # what a recording must pin down for its estimate to be written
 LEVEL_SIGMA_DEG = 0.05
+LEVEL_SIGMA_FLOOR_DEG = 0.005  # the written uncertainty never claims better than this (the file rounds to 0.001)
 LATENCY_SIGMA_FRAMES = 0.1
 GAIN_SIGMA_FRACTION = 0.03  # solid and hollow differ by 16 %
 
@@ -421,7 +422,8 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
 
     if lr.determined and lp.determined:
         new = new.replace(plate=replace(new.plate, level_offset_roll_deg=round(lr.value, 3),
-                                        level_offset_pitch_deg=round(lp.value, 3)))
+                                        level_offset_pitch_deg=round(lp.value, 3),
+                                        level_sigma_deg=max(round(max(lr.sigma, lp.sigma), 3), LEVEL_SIGMA_FLOOR_DEG)))
     if lat.determined:
         new = new.replace(camera=replace(new.camera, latency_frames=round(lat.value, 2)))
     if hollow is not None:

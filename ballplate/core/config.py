@@ -138,6 +138,9 @@ class PlateConfig:
 
     level_offset_roll_deg: float = 0.0
     level_offset_pitch_deg: float = 0.0
+    # 1-sigma uncertainty of the two offsets as measured (``identify`` writes it); 0: not measured.
+    # A controller that learns the level itself starts from this instead of its own prior.
+    level_sigma_deg: float = 0.0
 
     @property
     def level_offset(self) -> tuple[float, float]:
@@ -302,6 +305,9 @@ def _validate(cfg: RigConfig) -> RigConfig:
                        ("plate.level_offset_pitch_deg", cfg.plate.level_offset_pitch_deg)):
         if abs(value) > MAX_LEVEL_OFFSET_DEG:
             raise ConfigError(f"{key}: must be within +-{MAX_LEVEL_OFFSET_DEG:g} deg, got {value}")
+    if not 0.0 <= cfg.plate.level_sigma_deg <= MAX_LEVEL_OFFSET_DEG:
+        raise ConfigError(f"plate.level_sigma_deg: must be in [0, {MAX_LEVEL_OFFSET_DEG:g}] deg, "
+                          f"got {cfg.plate.level_sigma_deg}")
     off = math.hypot(cfg.plate.level_offset_roll_deg, cfg.plate.level_offset_pitch_deg)
     if off > MAX_LEVEL_OFFSET_DEG:  # the firmware's envelope allows a home this far from level, no more
         raise ConfigError(f"plate.level_offset_roll_deg/pitch_deg: the plate is {off:.2f} deg off level together, "

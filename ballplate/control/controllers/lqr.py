@@ -148,6 +148,8 @@ LQR_PARAMS = (
           "resting one (a moving reference is tracked with the stiff design)", 0.0, 1.0),
     Param("init_bias", 0.05, "the estimator's unexplained acceleration at the start, 1 sigma (with bias_drift)",
           0.0, 10.0, "m/s^2"),
+    Param("measured_level_drift", 0.001, "the bias state's drift when the rig file's level was measured "
+          "(`[plate] level_sigma_deg` > 0; its prior is then that uncertainty)", 0.0, 10.0, "m/s^2"),
     Param("process_accel", 0.6, "the estimator's unmodelled acceleration, 1 sigma over one control period",
           1e-4, 50.0, "m/s^2"),
     Param("latency_extra_ms", 0.0, "predict this much beyond the rig's latency (an allowance for an unknown "
@@ -353,7 +355,12 @@ class LQR(Controller):
         ``bias_drift`` asks for one, and the prediction horizon."""
         opts = {"process_accel": self.p["process_accel"]}
         if self.p["bias_drift"] > 0:
-            opts.update(bias_accel=self.p["bias_drift"], init_bias=self.p["init_bias"])
+            sigma = self.rig.plate.level_sigma_deg
+            if sigma > 0:  # the level was measured and is cancelled already: learn only what is left
+                opts.update(bias_accel=min(self.p["bias_drift"], self.p["measured_level_drift"]),
+                            init_bias=self.kg * math.sin(math.radians(sigma)))
+            else:
+                opts.update(bias_accel=self.p["bias_drift"], init_bias=self.p["init_bias"])
         if self.p["latency_extra_ms"]:
             rig = self.rig
             base = rig.camera.latency_frames * rig.camera.frame_period
