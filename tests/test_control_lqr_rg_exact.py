@@ -1,0 +1,317 @@
+"""The lqr-rg reference governor piece by piece, against its statement
+(ballplate/control/controllers/lqr_rg.py).
+
+- the response rows: for each period k of the horizon (rg_horizon_s / dt periods, at least two),
+  the rows (c, cd, -K x) of the unsaturated closed loop x(k+1) = (A - B K) x(k) from x(0) = unit
+  vectors, checked against that loop run here; the shift is minus the position column.
+- ``_kappa``: the largest kappa in [0, 1] with |a + kappa d| <= lim row by row (|d| <= 1e-15 is no
+  constraint), on hand-made arrays.
+- ``_reanchor_shift``: the smallest shift along the segment from 0 to the minimiser of the worst
+  ratio max |a + s b| / lim that brings it to max(1, its minimum); golden section over [-span, span]
+  (30 steps, the bracket shrinks by g = (sqrt 5 - 1) / 2 each), then 20 halvings of [0, 1].
+- ``reference_offset``: first sight puts the governed reference on the ball; the limits each row may
+  use are the rig's minus what the reference's own motion takes (at least 5 % of it) times
+  rg_margin; one kappa for both axes; a demand over rg_reanchor times the limits three periods in
+  a row re-anchors, using rg_recover_margin instead of rg_margin. These are checked with hand-made
+  response rows (set on a built controller) so that every number is hand-computable.
+- ``update``: a frame without a ball forgets the offset.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from ballplate.control.controllers.lqr_rg import LQRGovernor
+from ballplate.core.config import GeometryConfig, load_rig
+from ballplate.core.types import BallState, Reference
+
+RIG = load_rig()
+G_RATIO = 0.5 * (math.sqrt(5.0) - 1.0)
+TOL = dict(rel=1e-12, abs=1e-15)
+
+
+def worst(a, b, lim, s):
+    return float(np.max(np.abs(np.asarray(a) + s * np.asarray(b)) / np.asarray(lim)))
+
+
+# --- the response rows -------------------------------------------------------------------
+
+@pytest.mark.parametrize("horizon, dt, steps", [(0.106, 0.02, 5), (0.114, 0.02, 6), (0.1, 0.1, 2), (0.1, 0.2, 2)])
+def test_rows_are_the_closed_loop_tilt_rate_and_input_over_the_horizon(horizon, dt, steps):
+    c = LQRGovernor(RIG, dt, rg_horizon_s=horizon)
+    n = len(c.K)
+    assert c.rg_rows.shape == (3 * steps, n)
+    closed = c.A - c.B @ c.K[None, :]
+    for j in range(n):
+        x = np.zeros(n)
+        x[j] = 1.0
+        for k in range(steps):
+            np.testing.assert_allclose(c.rg_rows[3 * k:3 * k + 3, j], [x[c.idx["c"]], x[c.idx["cd"]], -(c.K @ x)],
+                                       rtol=1e-9, atol=1e-12)
+            x = closed @ x
+    np.testing.assert_array_equal(c.rg_shift, -c.rg_rows[:, c.idx["p"]])
+
+
+def test_reset_forgets_the_offset_and_the_counters():
+    c = LQRGovernor(RIG, 0.02)
+    assert c.offset is None and c.last_kappa == 1.0 and c.reanchors == 0 and c.out_count == 0
+    for k in range(3):
+        c.update(0.02 * k, BallState(0.1, 0.0, 2.0, 0.0), Reference())
+    assert c.offset is not None and c.last_kappa < 1.0
+    c.reanchors, c.out_count = 5, 2
+    c.reset()
+    assert c.offset is None and c.last_kappa == 1.0 and c.reanchors == 0 and c.out_count == 0
+    assert c.t_prev is None  # the LQR's own state too
+
+
+# --- the ratio test ----------------------------------------------------------------------
+
+def test_kappa_is_the_tightest_row_up_and_down_capped_to_zero_and_one():
+    k = LQRGovernor._kappa
+    a = np.array([0.0, 0.1, 0.2])
+    d = np.array([0.5, 0.5, 0.1])
+    assert k(a, d, np.full(3, 1.0)) == 1.0  # (2, 1.8, 8): capped at 1
+    assert k(a, d, np.full(3, 0.3)) == pytest.approx(0.4, **TOL)  # (0.6, 0.4, 1)
+    # rows moving down are bounded by -lim: (lim + a) / -d
+    a = np.array([0.2, -0.3])
+    d = np.array([0.5, -0.25])
+    assert k(a, d, np.array([0.5, 0.35])) == pytest.approx(0.2, **TOL)  # up 0.6, down 0.05 / 0.25
+    assert k(a, d, np.array([0.3, 0.9])) == pytest.approx(0.2, **TOL)  # up 0.1 / 0.5, down 2.4
+    assert k(-a, -d, np.array([0.3, 0.9])) == pytest.approx(0.2, **TOL)  # the mirror image
+    assert k(a, d, np.array([1.0, 1.0])) == 1.0
+    # a row already out in the direction it moves: 0; out but moving back in: no bound from it
+    assert k(np.array([1.5]), np.array([0.5]), np.array([1.0])) == 0.0
+    assert k(np.array([-1.5]), np.array([-0.5]), np.array([1.0])) == 0.0
+    assert k(np.array([-1.5]), np.array([0.5]), np.array([1.0])) == 1.0
+    assert k(np.array([1.5]), np.array([-5.0]), np.array([1.0])) == pytest.approx(0.5, **TOL)  # (1 + 1.5) / 5
+
+
+def test_kappa_ignores_rows_the_move_does_not_change():
+    k = LQRGovernor._kappa
+    for d in (0.0, 1e-15, -1e-15, 1e-16):
+        assert k(np.array([5.0, 0.0]), np.array([d, 0.0]), np.array([1.0, 1.0])) == 1.0, d
+        assert k(np.array([-5.0, 0.0]), np.array([d, 0.0]), np.array([1.0, 1.0])) == 1.0, d
+    # just over the threshold they count
+    assert k(np.array([0.0]), np.array([2e-15]), np.array([1e-15])) == pytest.approx(0.5, **TOL)
+    assert k(np.array([0.0]), np.array([-2e-15]), np.array([1e-15])) == pytest.approx(0.5, **TOL)
+
+
+# --- re-anchoring ------------------------------------------------------------------------
+
+BISECT = 2.0 ** -20  # the bisection's resolution, as a fraction of the minimiser's shift
+
+
+@pytest.mark.parametrize("a, b, lim, span, first", [
+    ([3.0, -0.5], [-1.0, 0.2], [1.0, 1.0], 10.0, 2.0),  # |3 - s| <= 1 first at s = 2 (minimum 0.083 at 2.92)
+    ([-3.0, 0.0], [-1.0, 0.0], [1.0, 1.0], 10.0, -2.0),  # the other way: |-3 - s| <= 1 at s = -2
+    ([3.0, -0.5], [-1.0, 0.2], [2.0, 1.0], 10.0, 1.0),  # a looser first row: |3 - s| <= 2
+    ([0.0, 0.0, 1.0], [-0.1, -0.2, -0.4], [0.95, 0.95, 0.95], 0.3, 0.125),  # (1 - 0.95) / 0.4
+])
+def test_reanchor_shift_is_the_first_admissible_shift_toward_the_minimum(a, b, lim, span, first):
+    s = LQRGovernor._reanchor_shift(np.array(a), np.array(b), np.array(lim), span=span)
+    assert worst(a, b, lim, s) <= 1.0 + 1e-6
+    # no smaller shift in the same direction is admissible: s is within one halving above it, or
+    # below it by what the 1e-6 relative allowance on the goal admits (lim / slope 1e-6, at most 2.4e-6 here)
+    assert abs(first) - 3e-6 <= abs(s) <= abs(first) + 2.0 * span * BISECT
+    assert math.copysign(1.0, s) == math.copysign(1.0, first)
+
+
+def test_reanchor_shift_goes_as_low_as_it_can_when_nothing_is_admissible():
+    # max(|3 - s|, |1 + s|): least (2) at s = 1, where nothing is admissible; from 0 it falls to 2 at s = 1
+    a, b, lim = np.array([3.0, 1.0]), np.array([-1.0, 1.0]), np.array([1.0, 1.0])
+    s = LQRGovernor._reanchor_shift(a, b, lim, span=10.0)
+    assert s == pytest.approx(1.0, abs=1e-5)
+    # the minimum beyond the span: the search stops at its edge, and the shift is there
+    a, b, lim = np.array([30.0]), np.array([-1.0]), np.array([1.0])
+    s = LQRGovernor._reanchor_shift(a, b, lim, span=10.0)
+    assert s == pytest.approx(10.0, abs=1e-4)
+    s = LQRGovernor._reanchor_shift(-a, b, lim, span=10.0)
+    assert s == pytest.approx(-10.0, abs=1e-4)
+
+
+def test_reanchor_shift_from_an_admissible_start_is_one_halving_of_the_golden_sections_result():
+    # |0.5 - 0.01 s| falls over all of [-10, 10]: each golden step moves lo to x1, the bracket is
+    # [10 - 20 g^30, 10] after 30 steps, its middle 10 - 10 g^30; s = 0 is admissible already, so every
+    # halving keeps the upper end down to 2^-20 of it
+    a, b, lim = np.array([0.5]), np.array([-0.01]), np.array([1.0])
+    s = LQRGovernor._reanchor_shift(a, b, lim, span=10.0)
+    assert s == pytest.approx((10.0 - 10.0 * G_RATIO ** 30) * BISECT, rel=1e-9)
+    s = LQRGovernor._reanchor_shift(a, -b, lim, span=10.0)  # rising: the bracket closes on -10 instead
+    assert s == pytest.approx(-(10.0 - 10.0 * G_RATIO ** 30) * BISECT, rel=1e-9)
+    # a minimum inside: the bracket holds it, (1 - 0.2 s) least at 5
+    s = LQRGovernor._reanchor_shift(np.array([1.0]), np.array([-0.2]), lim, span=10.0)
+    assert s == pytest.approx(5.0 * BISECT, rel=2e-5)
+
+
+# --- the governor step on hand-made rows -------------------------------------------------
+
+def governed(rows_p, rows_v=(0.0, 0.0, 0.0), rows_c=(0.0, 0.0, 0.0), rows_cd=(0.0, 0.0, 0.0), r=None,
+             limits=(1.0, 1.0, 1.0), **params):
+    """An lqr-rg whose response rows are two periods: zero, then (c, cd, w) per unit of error in p, v, c, cd."""
+    params = {"stiction_ff": 0.0, **params}
+    c = LQRGovernor(r or RIG, 0.02, delay_s=0.02, int_mm_s=0.0, hold_band_mm=0.0, **params)
+    assert list(c.idx) == ["p", "v", "c", "cd"]
+    rows = np.zeros((6, 4))
+    rows[3:, 0], rows[3:, 1], rows[3:, 2], rows[3:, 3] = rows_p, rows_v, rows_c, rows_cd
+    c.rg_rows = rows
+    c.rg_shift = -rows[:, 0]
+    c.c_max, c.cd_max, c.w_max = limits
+    return c
+
+
+def offset(c, x, y, vx=0.0, vy=0.0, ref=Reference(), acc=(0.0, 0.0), jerk=(0.0, 0.0), snap=(0.0, 0.0)):
+    return c.reference_offset(BallState(x, y, vx, vy), ref, acc, jerk, snap)
+
+
+def test_first_sight_starts_on_the_ball_and_one_kappa_walks_both_axes_home():
+    c = governed((1.0, 2.0, 4.0), rg_margin=0.5)  # every row may use 0.5
+    # offsets 0.25, -0.1; the w row binds on x: 0.5 / (4 * 0.25) = 0.5 (y alone would allow 1.25)
+    assert offset(c, 0.25, -0.1) == (pytest.approx(0.125, **TOL), pytest.approx(-0.05, **TOL))
+    assert c.last_kappa == pytest.approx(0.5, **TOL)
+    # the ball stays: x's w row is at its limit (4 * 0.125 = 0.5), nothing moves
+    assert offset(c, 0.25, -0.1) == (pytest.approx(0.125, **TOL), pytest.approx(-0.05, **TOL))
+    assert c.last_kappa == 0.0
+    # the ball comes 50 mm closer: x's w row (0.5 - 0.3) / 0.5 = 0.4 binds (y's rows allow 1.5, 9, 4)
+    assert offset(c, 0.2, -0.1) == (pytest.approx(0.075, **TOL), pytest.approx(-0.03, **TOL))
+    assert c.last_kappa == pytest.approx(0.4, **TOL)
+    assert c.reanchors == 0 and c.out_count == 0
+
+
+def test_first_sight_offset_of_each_axis_and_a_move_of_exactly_one_metre():
+    c = governed((1.0, 2.0, 4.0), rg_margin=0.5)
+    offset(c, -1.0, 0.3, ref=Reference(0.0, 0.1))  # offsets -1 (a move of +1 m) and 0.2
+    assert c.last_kappa == pytest.approx(0.125, **TOL)  # 0.5 / 4
+    assert c.offset == [pytest.approx(-0.875, **TOL), pytest.approx(0.175, **TOL)]
+
+
+def test_nothing_to_move_is_a_kappa_of_one():
+    c = governed((1.0, 2.0, 4.0), rg_margin=0.5)
+    assert offset(c, 0.1, -0.2, ref=Reference(0.1, -0.2)) == (0.0, 0.0)
+    assert c.last_kappa == 1.0
+
+
+@pytest.mark.parametrize("row", [0, 1, 2])
+@pytest.mark.parametrize("axis", [0, 1])
+def test_each_rows_limit_is_the_rigs_less_the_references_own_use_times_the_margin(row, axis):
+    rows_p = [0.0, 0.0, 0.0]
+    rows_p[row] = 1.0
+    acc, jerk, snap = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
+    acc[axis], jerk[axis], snap[axis] = 0.6, -0.3, 0.2
+    # the limits 1, 2, 4 less |0.6|, |-0.3|, |0.2|, times 0.5; the other axis keeps the whole limits
+    expected = [0.2, 0.85, 1.9][row]
+    c = governed(rows_p, limits=(1.0, 2.0, 4.0), rg_margin=0.5)
+    pos = [0.0, 0.0]
+    pos[axis] = 4.0  # an offset of 4 m: kappa = lim / 4
+    offset(c, *pos, acc=tuple(acc), jerk=tuple(jerk), snap=tuple(snap))
+    assert c.last_kappa == pytest.approx(expected / 4.0, **TOL)
+    # nearly all of a limit taken: at least 5 % of it stays
+    acc[axis], jerk[axis], snap[axis] = -0.99, 1.99, -3.99
+    c = governed(rows_p, limits=(1.0, 2.0, 4.0), rg_margin=0.5)
+    offset(c, *pos, acc=tuple(acc), jerk=tuple(jerk), snap=tuple(snap))
+    assert c.last_kappa == pytest.approx([0.025, 0.05, 0.1][row] / 4.0, **TOL)
+
+
+def test_the_prediction_is_the_rows_times_the_error_state_with_the_references_chain():
+    # rows on p, v, c, cd (second period only): c-row (1, 0, 0.1, 0), w-row (4, 1, 0, 0.5)
+    c = governed((1.0, 0.0, 4.0), rows_v=(0.0, 0.0, 1.0), rows_c=(0.1, 0.0, 0.0), rows_cd=(0.0, 0.0, 0.5),
+                 rg_margin=0.5)
+    # x: e = (0, 0.05 - 0.02, -0.4, -0.2) -> a = (-0.04, 0, 0.03 - 0.1); the move -0.3 gives d = (0.3, 0, 1.2)
+    # limits (1 - 0.4, 1 - 0.2, 1) / 2: kappa = min((0.3 + 0.04) / 0.3, (0.5 + 0.07) / 1.2) = 0.475
+    out = offset(c, 0.3, 0.0, vx=0.05, ref=Reference(vx=0.02), acc=(0.4, 0.0), jerk=(0.2, 0.0))
+    assert c.last_kappa == pytest.approx(0.475, rel=1e-12)
+    assert out == (pytest.approx(0.3 * 0.525, rel=1e-12), 0.0)
+
+
+def test_a_demand_out_for_three_periods_reanchors_with_the_recovery_margin():
+    # w row: 4 per m of position error, 1 per m/s of velocity error; limits 0.5, recovery 0.25
+    c = governed((1.0, 2.0, 4.0), rows_v=(0.0, 0.0, 1.0), rg_margin=0.5, rg_recover_margin=0.25, rg_reanchor=1.5)
+    ref = Reference(0.0, 0.0)
+    for k in range(2):  # demand 1 / 0.5 = 2 > 1.5: out, but only for k + 1 periods
+        offset(c, 0.05, 0.0, vx=1.0, ref=ref)
+        assert c.out_count == k + 1 and c.reanchors == 0
+        assert c.offset == [pytest.approx(0.05, **TOL), 0.0]  # the w row is out: kappa 0
+        assert c.last_kappa == 0.0
+    offset(c, 0.05, 0.0, vx=1.0, ref=ref)
+    assert c.out_count == 3 and c.reanchors == 1
+    # the shift s: max(s, 2 s, |1 - 4 s|) / 0.25 is least (4/3) at s = 1/6, the first shift reaching it;
+    # then a = (-1/6, -1/3, 1/3), the move -(0.05 + 1/6) = -13/60 is bounded by the w row:
+    # kappa = (0.5 - 1/3) / (4 * 13/60) = 5/26, the offset 13/60 * 21/26 = 0.175
+    assert c.last_kappa == pytest.approx(5.0 / 26.0, abs=2e-5)
+    assert c.offset[0] == pytest.approx(0.175, abs=2e-5) and c.offset[1] == 0.0
+    # back inside: the count starts again
+    offset(c, 0.0, 0.0, ref=ref)
+    assert c.out_count == 0 and c.reanchors == 1
+
+
+def test_reanchoring_is_per_axis_and_needs_a_demand_beyond_the_threshold():
+    # x's demand exactly at the threshold (1 / 0.5 = 2), y's beyond it (1.5 / 0.5 = 3): only y re-anchors
+    c = governed((1.0, 2.0, 4.0), rows_v=(0.0, 0.0, 1.0), rg_margin=0.5, rg_recover_margin=0.95, rg_reanchor=2.0)
+    for _ in range(3):
+        offset(c, 0.0, 0.0, vx=1.0, vy=1.5)
+    assert c.reanchors == 1 and c.out_count == 3
+    # y: |1.5 - 4 s| <= 0.95 first at s = 0.1375 (2 s, s within 0.95); then the w row is out: kappa 0
+    assert c.offset == [0.0, pytest.approx(0.1375, abs=1e-6)]
+    assert c.last_kappa == 0.0
+    # x alone at the threshold is not out
+    c = governed((1.0, 2.0, 4.0), rows_v=(0.0, 0.0, 1.0), rg_margin=0.5, rg_recover_margin=0.95, rg_reanchor=2.0)
+    for _ in range(4):
+        offset(c, 0.0, 0.0, vx=1.0)
+    assert c.out_count == 0 and c.reanchors == 0 and c.offset == [0.0, 0.0]
+    # x just beyond it: re-anchored at (1.0001 - 0.95) / 4
+    c = governed((1.0, 2.0, 4.0), rows_v=(0.0, 0.0, 1.0), rg_margin=0.5, rg_recover_margin=0.95, rg_reanchor=2.0)
+    for _ in range(3):
+        offset(c, 0.0, 0.0, vx=1.0001)
+    assert c.reanchors == 1 and c.offset == [pytest.approx(0.0501 / 4.0, abs=1e-6), 0.0]
+
+
+def test_reanchoring_searches_within_the_plate_radius():
+    r = RIG.replace(geometry=GeometryConfig(plate_radius_mm=100.0))
+    c = governed((1.0, 2.0, 4.0), rows_v=(0.0, 0.0, 1.0), r=r, rg_margin=0.5, rg_recover_margin=0.95)
+    for _ in range(3):  # demand 10 / 0.5 = 20: the least demand is beyond 0.1 m, so the shift is 0.1 m
+        offset(c, 0.0, 0.0, vx=10.0)
+    assert c.reanchors == 1
+    assert c.offset[0] == pytest.approx(0.1, abs=1e-5)
+
+
+# --- update ------------------------------------------------------------------------------
+
+def test_update_hands_the_lqr_the_governed_reference_and_forgets_it_without_a_ball():
+    c = governed((1.0, 2.0, 4.0), rg_margin=0.5)
+    c.K = np.array([1.0, 0.0, 0.0, 0.0])  # the first step's w = -(p - governed reference)
+    c.update(0.0, BallState(0.25, -0.1), Reference())
+    assert c.offset == [pytest.approx(0.125, **TOL), pytest.approx(-0.05, **TOL)]
+    w = (c.x_int[0][3] / c.dt, c.x_int[1][3] / c.dt)
+    assert w == (pytest.approx(-0.125, **TOL), pytest.approx(0.05, **TOL))
+    c.update(0.02, BallState(0.0, 0.0, valid=False), Reference())
+    assert c.offset is None
+    c.update(0.04, BallState(-0.25, 0.1), Reference())  # seen again: on the ball anew, then kappa 0.5 / 1
+    assert c.offset == [pytest.approx(-0.125, **TOL), pytest.approx(0.05, **TOL)]
+
+
+def test_update_stiction_pulls_toward_the_governed_reference_and_the_bias_band_is_round_the_real_one():
+    from ballplate.core.config import BallConfig
+
+    r = RIG.replace(ball=BallConfig(rolling_resistance=0.01))
+    c = governed((1.0, 2.0, 4.0), r=r, rg_margin=0.5, stiction_ff=2.0, bias_band_mm=5.0)
+    c.K = np.array([0.0, 0.0, 1.0, 0.0])  # the first step's w = the reference acceleration handed on
+    c.update(0.0, BallState(0.006, 0.0, ax_bias=0.3, ay_bias=0.2), Reference())
+    # the offset 0.006 goes home at once (kappa 0.5 / 0.024, capped at 1) ...
+    assert c.offset == [0.0, 0.0]
+    kg = 9.81 * 5.0 / 7.0
+    # ... so the governed reference is the real one: 6 mm off, beyond the 2.115 mm band: the full breakaway;
+    # 6 mm from the real reference is outside the 5 mm bias band: no bias cancelled
+    w = (c.x_int[0][3] / c.dt, c.x_int[1][3] / c.dt)
+    assert w == (pytest.approx(-2.0 * 0.01 * kg, rel=1e-9), 0.0)
+    c = governed((100.0, 0.0, 400.0), r=r, rg_margin=0.5, stiction_ff=2.0, bias_band_mm=5.0)
+    c.K = np.array([0.0, 0.0, 1.0, 0.0])
+    c.update(0.0, BallState(0.004, 0.0, ax_bias=0.3, ay_bias=0.2), Reference())
+    # kappa = 0.5 / (400 * 0.004) = 0.3125: the governed reference at 0.004 * 0.6875 = 2.75 mm, 1.25 mm
+    # from the ball, inside the band: the breakaway scaled by 1.25 / 2.115; 4 mm from the real one: bias
+    assert c.offset[0] == pytest.approx(0.00275, **TOL)
+    assert w_of(c) == (pytest.approx(-2.0 * 0.01 * kg * 0.00125 / 0.002115 - 0.3, rel=1e-9),
+                       pytest.approx(-0.2, rel=1e-9))
+
+
+def w_of(c):
+    return c.x_int[0][3] / c.dt, c.x_int[1][3] / c.dt
