@@ -248,6 +248,14 @@ def test_holding_design_divides_position_velocity_and_integral_weights_by_softne
     assert isinstance(c.K_hold, np.ndarray) and c.K_hold.shape == c.K.shape
 
 
+def test_any_positive_integral_weight_or_holding_band_switches_them_on():
+    c = LQR(rig(), 0.02, int_mm_s=1.0, hold_band_mm=1.0)
+    assert c.integral is True and "z" in c.idx and len(c.K) == len(c.idx)
+    assert c.K_hold is not None
+    c = LQR(rig(), 0.02, int_mm_s=0.0, hold_band_mm=0.0)
+    assert c.integral is False and "z" not in c.idx and c.K_hold is None
+
+
 def test_a_failing_design_is_a_one_line_controller_error(monkeypatch):
     import control
 
@@ -660,6 +668,40 @@ def test_update_clips_a_diagonal_command_to_the_rigs_tilt_limit():
     scale = math.radians(10.0) / math.hypot(roll, pitch)
     assert out.roll == pytest.approx(roll * scale, **TOL) and out.pitch == pytest.approx(pitch * scale, **TOL)
     assert math.hypot(out.roll, out.pitch) == pytest.approx(math.radians(10.0), **TOL)
+
+
+class Shifted(LQR):
+    """The governor's hook: a fixed shift of the position reference."""
+
+    def reference_offset(self, state, ref, acc, jerk, snap):
+        return 0.003, -0.004
+
+
+def test_update_hands_the_shifted_reference_to_the_loop_and_the_stiction_but_not_to_the_bias_or_hold():
+    r = rig(ball=BallConfig(rolling_resistance=0.01))
+    ball = BallState(0.011, -0.02)
+    ref = Reference(0.01, -0.02)
+    c = Shifted(r, 0.02, delay_s=0.02, int_mm_s=0.0, feedforward=1.0, rolling_ff=0.0)
+    c.K = np.array([1.0, 0.0, 0.0, 0.0])
+    c.c_max = c.cd_max = c.w_max = 1e3
+    c.update(0.0, ball, ref)
+    assert w_of(c) == (pytest.approx(-(0.011 - 0.013), **TOL), pytest.approx(-(-0.02 + 0.024), **TOL))
+    assert c.hold_distance == pytest.approx(0.001, **TOL)  # to the real reference
+    # stiction toward the shifted reference: (0.011, -0.02) - (0.013, -0.024) = (-2, 4) mm
+    c = Shifted(r, 0.02, delay_s=0.02, int_mm_s=0.0, feedforward=1.0, rolling_ff=0.0, stiction_ff=2.0,
+                bias_band_mm=1.0)
+    c.K = np.array([0.0, 0.0, 1.0, 0.0])
+    c.c_max = c.cd_max = c.w_max = 1e3
+    c.update(0.0, BallState(0.011, -0.02, ax_bias=0.3, ay_bias=-0.1), ref)
+    drag = 2.0 * 0.01 * KG
+    d = math.hypot(0.002, 0.004)
+    # the bias band is round the real reference (1 mm away: inside), not the shifted one (4.5 mm)
+    assert w_of(c) == (pytest.approx(drag * 0.002 / d - 0.3, rel=1e-9), pytest.approx(-drag * 0.004 / d + 0.1, rel=1e-9))
+    # without a ball the shift is not asked for
+    c = Shifted(r, 0.02, delay_s=0.02, int_mm_s=0.0, feedforward=1.0, rolling_ff=0.0)
+    c.K = np.array([1.0, 0.0, 0.0, 0.0])
+    c.update(0.0, BallState(0.0, 0.0, valid=False), ref)
+    assert w_of(c) == (0.0, 0.0)
 
 
 def test_reference_offset_of_the_plain_lqr_is_none():

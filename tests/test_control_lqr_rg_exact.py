@@ -35,6 +35,20 @@ def worst(a, b, lim, s):
     return float(np.max(np.abs(np.asarray(a) + s * np.asarray(b)) / np.asarray(lim)))
 
 
+def test_parameters_are_the_lqrs_with_the_tuned_defaults_then_the_governors_own():
+    from ballplate.control.controllers.lqr import LQR_PARAMS
+    from ballplate.control.controllers.lqr_rg import _OVERRIDES
+
+    params = LQRGovernor.params
+    assert [p.name for p in params] == [p.name for p in LQR_PARAMS] + [
+        "rg_margin", "rg_horizon_s", "rg_recover_margin", "rg_reanchor"]
+    for mine, base in zip(params, LQR_PARAMS):
+        assert (mine.help, mine.low, mine.high, mine.unit) == (base.help, base.low, base.high, base.unit)
+        assert mine.default == _OVERRIDES.get(base.name, base.default), base.name
+    assert {p.name for p, b in zip(params, LQR_PARAMS) if p.default != b.default} == set(_OVERRIDES)
+    assert params[0].unit == "mm" and params[0].name == "pos_mm"
+
+
 # --- the response rows -------------------------------------------------------------------
 
 @pytest.mark.parametrize("horizon, dt, steps", [(0.106, 0.02, 5), (0.114, 0.02, 6), (0.1, 0.1, 2), (0.1, 0.2, 2)])
@@ -272,6 +286,9 @@ def test_reanchoring_searches_within_the_plate_radius():
         offset(c, 0.0, 0.0, vx=10.0)
     assert c.reanchors == 1
     assert c.offset[0] == pytest.approx(0.1, abs=1e-5)
+    offset(c, 0.0, 0.0, vx=10.0)  # still 9.6 / 0.5 out: another 0.1 m
+    assert c.reanchors == 2 and c.out_count == 4
+    assert c.offset[0] == pytest.approx(0.2, abs=2e-5)
 
 
 # --- update ------------------------------------------------------------------------------
