@@ -158,6 +158,13 @@ def test_reanchor_shift_from_an_admissible_start_is_one_halving_of_the_golden_se
     assert s == pytest.approx(5.0 * BISECT, rel=2e-5)
 
 
+def test_reanchor_shift_admits_the_goal_with_a_relative_allowance_of_one_in_a_million():
+    # |1.05 - 0.01 s| <= 1 (1 + 1e-6) first at s = 4.9999, not 5: the allowance is 1e-4 here, ten
+    # times the bisection's resolution (10 / 2^20)
+    s = LQRGovernor._reanchor_shift(np.array([1.05]), np.array([-0.01]), np.array([1.0]), span=10.0)
+    assert 4.9999 - 1e-9 <= s <= 4.9999 + 10.0 * BISECT
+
+
 # --- the governor step on hand-made rows -------------------------------------------------
 
 def governed(rows_p, rows_v=(0.0, 0.0, 0.0), rows_c=(0.0, 0.0, 0.0), rows_cd=(0.0, 0.0, 0.0), r=None,
