@@ -75,7 +75,9 @@ def dare_gain(A, B, q, r):
     {},  # the stepper's speed binds the rate
     {"loop": LoopConfig(max_tilt_deg=7.5, max_tilt_rate_deg_s=30.0)},  # the loop's rate limit binds
     {"stepper": StepperConfig(microsteps_per_rev=32000, max_speed_steps_s=50000.0, max_accel_steps_s2=2e5)},
-], ids=["default", "loop-rate", "fine-steps"])
+    # leg A's 1 deg count (83 steps) just past a rounding edge: only the leg-aligned direction reaches it
+    {"stepper": StepperConfig(gear_ratio=5.16608785)},
+], ids=["default", "loop-rate", "fine-steps", "step-edge"])
 def test_tilt_limits_are_the_stepper_profile_over_the_worst_legs_steps_per_radian(sections):
     r = rig(**sections)
     worst = worst_steps_per_rad(r)
@@ -84,11 +86,24 @@ def test_tilt_limits_are_the_stepper_profile_over_the_worst_legs_steps_per_radia
     speed_rate = r.stepper.max_speed_steps_s / worst
     assert rate == pytest.approx(min(speed_rate, math.radians(r.loop.max_tilt_rate_deg_s)), **TOL)
     assert acc == pytest.approx(r.stepper.max_accel_steps_s2 / worst, **TOL)
-    if not sections:
+    if not sections or "gear_ratio=5.166" in repr(sections):
         assert worst == pytest.approx(83 * 180.0 / math.pi, **TOL)  # 83 steps for 1 deg, leg A
         assert rate == pytest.approx(speed_rate, **TOL)
     elif "loop" in sections:
         assert rate == pytest.approx(math.radians(30.0), **TOL) and speed_rate > rate
+
+
+def test_tilt_limits_refuse_a_rig_whose_legs_do_not_move_a_step_for_one_degree():
+    from ballplate.core.config import from_dict
+
+    # a valid rig file (0.5 steps per motor degree, joints 1 mm from the centre) whose 1 deg tilt
+    # moves no leg by a whole step: a one-line error, not a division by zero
+    r = from_dict({"geometry": {"base_radius_mm": 1.0, "platform_radius_mm": 1.0},
+                   "stepper": {"microsteps_per_rev": 24, "gear_ratio": 7.5}})
+    with pytest.raises(ControllerError, match="^lqr: a 1 deg tilt moves no leg by a step on this rig"):
+        tilt_limits(r)
+    with pytest.raises(ControllerError):
+        LQR(r, 0.02)
 
 
 def test_actuator_delay_is_half_a_period_plus_half_the_time_to_cover_a_periods_motion():

@@ -55,6 +55,9 @@ def tilt_limits(rig: RigConfig) -> tuple[float, float, float]:
     for ang in np.linspace(0.0, math.pi, 7):
         steps = np.asarray(kin.solve(h, eps * math.sin(ang), eps * math.cos(ang)).steps, dtype=float)
         worst = max(worst, float(np.max(np.abs(steps - home))) / eps)
+    if worst <= 0.0:  # a valid rig file can still be this coarse for its geometry
+        raise ControllerError("lqr: a 1 deg tilt moves no leg by a step on this rig (the drive train is too "
+                              "coarse for the joint radii): no tilt rate or acceleration limit can be derived")
     st = rig.stepper
     rate = min(st.max_speed_steps_s / worst, math.radians(rig.loop.max_tilt_rate_deg_s))
     return math.radians(rig.loop.max_tilt_deg), rate, st.max_accel_steps_s2 / worst
