@@ -524,6 +524,31 @@ def test_axis_step_with_a_two_period_delay_buffers_the_last_command():
     assert out == 0.3 and c.x_int[0][2] == 0.3  # b0 <- c
 
 
+def test_axis_step_with_a_four_period_delay_shifts_three_buffered_commands():
+    c = LQR(rig(), 0.02, delay_s=0.08, int_mm_s=0.0)
+    assert c.delay_steps == 4 and list(c.idx) == ["p", "v", "b0", "b1", "b2", "c", "cd"]
+    c.K = np.zeros(7)
+    c.c_max = c.cd_max = c.w_max = 10.0
+    c.x_int[0] = np.array([0.0, 0.0, 0.1, 0.2, 0.3, 0.4, 0.0])
+    out = c._axis(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.02)
+    assert out == 0.4
+    np.testing.assert_array_equal(c.x_int[0], [0.0, 0.0, 0.2, 0.3, 0.4, 0.4, 0.0])
+
+
+def test_axis_step_integral_sign_test_uses_the_error_from_the_reference():
+    # at the tilt limit with w = 0: saturated, but w does not push against the error: integrate
+    c = axis_ctrl(c_max=0.3, gain=np.zeros(7), chain=np.array([0.0, 0.0, 0.1, 0.2, 0.3, 0.0, 0.05]))
+    assert step(c, r_s=0.0) == 0.3
+    assert c.x_int[0][6] == pytest.approx(0.05 + 0.02 * 0.002, **TOL)
+    # w clamped at +0.5 (r_s = 10): the error pos - r_p decides, not pos + r_p
+    for pos, r_p, integrates in ((0.002, 0.005, False), (-0.002, -0.005, True)):
+        c = axis_ctrl(w_max=0.5, gain=np.zeros(7))
+        step(c, pos=pos, r_p=r_p, r_s=10.0)
+        assert c.x_int[0][5] == pytest.approx(0.4 + 0.02 * 0.5, **TOL)
+        expected = 0.05 + 0.02 * (pos - r_p) if integrates else 0.05
+        assert c.x_int[0][6] == pytest.approx(expected, **TOL), (pos, r_p)
+
+
 @pytest.mark.parametrize("distance, blend", [(0.0, 1.0), (0.0024, 1.0), (0.0025, 1.0), (0.00375, 0.5),
                                              (0.005, 0.0), (0.009, 0.0)])
 def test_axis_step_blends_to_the_holding_gain_near_the_reference(distance, blend):
@@ -561,6 +586,9 @@ def test_prepare_adds_the_rolling_resistance_along_the_reference_velocity():
     assert c.prepare(0.02, Reference(vx=0.001, ax=0.1, ay=0.2))[1] == (0.1, 0.2)
     off = LQR(r, 0.02, int_mm_s=0.0, rolling_ff=0.0)
     assert off.prepare(0.0, Reference(vx=0.3, vy=-0.4, ax=0.1, ay=0.2))[1] == (0.1, 0.2)
+    default = LQR(r, 0.02, int_mm_s=0.0)  # rolling_ff 1
+    acc = default.prepare(0.0, Reference(vx=-0.3, vy=0.4))[1]
+    assert acc == (pytest.approx(-0.01 * KG * 0.6, **TOL), pytest.approx(0.01 * KG * 0.8, **TOL))
 
 
 def test_prepare_returns_the_reference_derivatives():
@@ -600,6 +628,13 @@ def test_update_feeds_each_axis_its_own_position_velocity_and_acceleration_error
         assert out == TiltCommand(pytest.approx(roll, rel=1e-12), pytest.approx(pitch, rel=1e-12))
 
 
+def test_update_feeds_each_axis_its_own_reference_snap():
+    c = probe([0.0, 0.0, 0.0, 0.0])  # w = r_s: the snap lands in cd on the third step
+    for t in (0.0, 0.02, 0.04):
+        c.update(t, BallState(0.0, 0.0), Reference(ax=2.5 * t * t, ay=-5.0 * t * t))
+    assert w_of(c) == (pytest.approx(5.0, rel=1e-9), pytest.approx(-10.0, rel=1e-9))
+
+
 def test_update_without_a_ball_holds_as_if_it_sat_on_the_reference():
     state = BallState(0.05, 0.05, 0.3, 0.3, valid=False, ax_bias=0.5, ay_bias=0.5)
     ref = Reference(0.01, 0.005, 0.04, -0.03, 0.2, -0.3)
@@ -616,11 +651,12 @@ def test_update_cancels_the_estimated_bias_within_its_band():
     c = probe([0.0, 0.0, 1.0, 0.0])  # band 0: everywhere
     c.update(0.0, BallState(0.2, 0.1, ax_bias=0.3, ay_bias=-0.1), ref)
     assert w_of(c) == (pytest.approx(-0.3, **TOL), pytest.approx(0.1, **TOL))
-    for x, cancelled in ((0.02, True), (0.0201, False), (0.0, True), (-0.0001, False)):
+    for x, y, cancelled in ((0.02, 0.0, True), (0.0201, 0.0, False), (0.0, 0.0, True), (-0.0001, 0.0, False),
+                            (0.01, 0.0101, False), (0.01, -0.0099, True)):
         c = probe([0.0, 0.0, 1.0, 0.0], bias_band_mm=10.0)  # 10 mm round the real reference
-        c.update(0.0, BallState(x, 0.0, ax_bias=0.3, ay_bias=-0.1), ref)
+        c.update(0.0, BallState(x, y, ax_bias=0.3, ay_bias=-0.1), ref)
         assert w_of(c) == ((pytest.approx(-0.3, **TOL), pytest.approx(0.1, **TOL)) if cancelled
-                           else (0.0, 0.0)), x
+                           else (0.0, 0.0)), (x, y)
 
 
 def test_update_stiction_breakaway_toward_a_resting_setpoint():
@@ -643,11 +679,16 @@ def test_update_stiction_breakaway_toward_a_resting_setpoint():
         c.update(0.0, BallState(x, y, vx, vy), ref)
         assert w_of(c) == (pytest.approx(expected[0], rel=1e-6, abs=1e-15),
                            pytest.approx(expected[1], rel=1e-6, abs=1e-15)), (x, y, params)
+    # a weight of 1, and a resting reference with an acceleration of its own on each axis
+    c = probe([0.0, 0.0, 1.0, 0.0], r=r, stiction_ff=1.0)
+    c.update(0.0, BallState(0.016, -0.012), Reference(0.01, -0.02, ax=0.1, ay=-0.2))
+    assert w_of(c) == (pytest.approx(0.1 - 0.5 * drag * 0.6, rel=1e-12), pytest.approx(-0.2 - 0.5 * drag * 0.8, rel=1e-12))
 
 
 def test_update_stiction_is_off_near_a_moving_reference_inside_its_dead_zone_or_by_default():
     r = rig(ball=BallConfig(rolling_resistance=0.01))
     for ref, ball, params in ((Reference(0.01, -0.02, vx=0.001), BallState(0.016, -0.012), {"stiction_ff": 2.0}),
+                              (Reference(0.01, -0.02, vy=-0.3), BallState(0.016, -0.012), {"stiction_ff": 2.0}),
                               (Reference(), BallState(1e-6, 0.0), {"stiction_ff": 2.0}),  # 1 um exactly
                               (Reference(0.01, -0.02), BallState(0.016, -0.012), {})):
         c = probe([0.0, 0.0, 1.0, 0.0], r=r, **params)
@@ -664,6 +705,8 @@ def test_update_holding_distance_is_to_a_resting_real_reference_unless_asked_for
     c.update(0.0, ball, Reference(0.01, 0.02, vx=0.0009))
     assert c.hold_distance == pytest.approx(0.005, **TOL)
     c.update(0.02, ball, Reference(0.01, 0.02, vx=0.001))  # moving (1 mm/s counts)
+    assert c.hold_distance == math.inf
+    c.update(0.04, ball, Reference(0.01, 0.02, vy=-0.2))  # moving along y only
     assert c.hold_distance == math.inf
     both = LQR(rig(), 0.02, int_mm_s=0.0, hold_on_moving_ref=1.0)
     both.update(0.0, ball, Reference(0.01, 0.02, vy=0.5))
