@@ -49,6 +49,19 @@ def test_parameters_are_the_lqrs_with_the_tuned_defaults_then_the_governors_own(
     assert params[0].unit == "mm" and params[0].name == "pos_mm"
 
 
+def test_with_defaults_replaces_only_the_named_defaults():
+    from ballplate.control.base import Param
+    from ballplate.control.controllers.lqr_rg import _with_defaults
+
+    base = (Param("a", 1.0, "help a", 0.0, 2.0, "mm"), Param("b", 2.0, "help b", -1.0, 5.0, "s"),
+            Param("c", 3.0, "help c"))
+    out = _with_defaults(base, {"a": 1.5, "c": 0.25})
+    assert out == (Param("a", 1.5, "help a", 0.0, 2.0, "mm"), Param("b", 2.0, "help b", -1.0, 5.0, "s"),
+                   Param("c", 0.25, "help c"))
+    assert isinstance(out, tuple)
+    assert _with_defaults(base, {}) == base
+
+
 # --- the response rows -------------------------------------------------------------------
 
 @pytest.mark.parametrize("horizon, dt, steps", [(0.106, 0.02, 5), (0.114, 0.02, 6), (0.1, 0.1, 2), (0.1, 0.2, 2)])
@@ -165,6 +178,27 @@ def test_reanchor_shift_admits_the_goal_with_a_relative_allowance_of_one_in_a_mi
     assert 4.9999 - 1e-9 <= s <= 4.9999 + 10.0 * BISECT
 
 
+def test_reanchor_shift_ties_in_the_golden_section_keep_the_upper_part():
+    # a demand no shift changes: every comparison ties, the bracket closes on +span, and s = 0 being
+    # admissible, the result is 2^-20 of the bracket's middle, on the positive side
+    s = LQRGovernor._reanchor_shift(np.array([2.0, 0.5]), np.array([0.0, 0.0]), np.array([1.0, 1.0]), span=10.0)
+    assert s == pytest.approx((10.0 - 10.0 * G_RATIO ** 30) * BISECT, rel=1e-9)
+
+
+def test_reanchor_shift_admits_a_demand_exactly_at_the_allowed_goal():
+    # for any falling ratio the golden section follows the same path to the same middle B (read off an
+    # admissible start: B 2^-20, exact); then a demand that equals goal (1 + 1e-6) to the last bit at
+    # s = B / 2 is admitted at the first halving, and no later halving goes below it
+    lim, b = np.array([1.0]), np.array([-0.01])
+    B = LQRGovernor._reanchor_shift(np.array([0.5]), b, lim, span=10.0) / BISECT
+    target = 1.0 * (1.0 + 1e-6)
+    step_b = (0.5 * B) * -0.01
+    a0 = target - step_b
+    assert abs(a0 + step_b) / 1.0 == target  # exact in floating point
+    s = LQRGovernor._reanchor_shift(np.array([a0]), b, lim, span=10.0)
+    assert s == 0.5 * B
+
+
 # --- the governor step on hand-made rows -------------------------------------------------
 
 def governed(rows_p, rows_v=(0.0, 0.0, 0.0), rows_c=(0.0, 0.0, 0.0), rows_cd=(0.0, 0.0, 0.0), r=None,
@@ -206,6 +240,13 @@ def test_first_sight_offset_of_each_axis_and_a_move_of_exactly_one_metre():
     assert c.offset == [pytest.approx(-0.875, **TOL), pytest.approx(0.175, **TOL)]
 
 
+def test_first_sight_offset_is_the_ball_less_the_reference():
+    c = governed((1.0, 2.0, 4.0), rg_margin=0.5)
+    offset(c, 0.3, 0.0, ref=Reference(0.1, 0.0))  # offset 0.2: kappa 0.5 / 0.8
+    assert c.last_kappa == pytest.approx(0.625, **TOL)
+    assert c.offset == [pytest.approx(0.075, **TOL), 0.0]
+
+
 def test_nothing_to_move_is_a_kappa_of_one():
     c = governed((1.0, 2.0, 4.0), rg_margin=0.5)
     assert offset(c, 0.1, -0.2, ref=Reference(0.1, -0.2)) == (0.0, 0.0)
@@ -219,18 +260,18 @@ def test_each_rows_limit_is_the_rigs_less_the_references_own_use_times_the_margi
     rows_p[row] = 1.0
     acc, jerk, snap = [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]
     acc[axis], jerk[axis], snap[axis] = 0.6, -0.3, 0.2
-    # the limits 1, 2, 4 less |0.6|, |-0.3|, |0.2|, times 0.5; the other axis keeps the whole limits
-    expected = [0.2, 0.85, 1.9][row]
-    c = governed(rows_p, limits=(1.0, 2.0, 4.0), rg_margin=0.5)
+    # the limits 2, 0.5, 4 less |0.6|, |-0.3|, |0.2|, times 0.5; the other axis keeps the whole limits
+    expected = [0.7, 0.1, 1.9][row]
+    c = governed(rows_p, limits=(2.0, 0.5, 4.0), rg_margin=0.5)
     pos = [0.0, 0.0]
     pos[axis] = 4.0  # an offset of 4 m: kappa = lim / 4
     offset(c, *pos, acc=tuple(acc), jerk=tuple(jerk), snap=tuple(snap))
     assert c.last_kappa == pytest.approx(expected / 4.0, **TOL)
     # nearly all of a limit taken: at least 5 % of it stays
-    acc[axis], jerk[axis], snap[axis] = -0.99, 1.99, -3.99
-    c = governed(rows_p, limits=(1.0, 2.0, 4.0), rg_margin=0.5)
+    acc[axis], jerk[axis], snap[axis] = -1.99, 0.49, -3.99
+    c = governed(rows_p, limits=(2.0, 0.5, 4.0), rg_margin=0.5)
     offset(c, *pos, acc=tuple(acc), jerk=tuple(jerk), snap=tuple(snap))
-    assert c.last_kappa == pytest.approx([0.025, 0.05, 0.1][row] / 4.0, **TOL)
+    assert c.last_kappa == pytest.approx([0.05, 0.0125, 0.1][row] / 4.0, **TOL)
 
 
 def test_the_prediction_is_the_rows_times_the_error_state_with_the_references_chain():
