@@ -100,8 +100,10 @@ def test_tilt_limits_refuse_a_rig_whose_legs_do_not_move_a_step_for_one_degree()
     # moves no leg by a whole step: a one-line error, not a division by zero
     r = from_dict({"geometry": {"base_radius_mm": 1.0, "platform_radius_mm": 1.0},
                    "stepper": {"microsteps_per_rev": 24, "gear_ratio": 7.5}})
-    with pytest.raises(ControllerError, match="^lqr: a 1 deg tilt moves no leg by a step on this rig"):
+    with pytest.raises(ControllerError) as err:
         tilt_limits(r)
+    assert str(err.value) == ("lqr: a 1 deg tilt moves no leg by a step on this rig (the drive train is too coarse "
+                              "for the joint radii): no tilt rate or acceleration limit can be derived")
     with pytest.raises(ControllerError):
         LQR(r, 0.02)
 
