@@ -56,7 +56,8 @@ MODULES: dict[str, tuple[str, list[str]]] = {
     "pixy2-protocol": ("ballplate/sources/pixy2_protocol.py",
                        ["tests/test_pixy2_protocol.py", "tests/test_pixy2_fuzz.py"]),
     "boards": ("ballplate/calibration/boards.py", ["tests/test_calibration_boards.py"]),
-    "mapping": ("ballplate/geometry/mapping.py", ["tests/test_calibration_mapping.py"]),
+    "mapping": ("ballplate/geometry/mapping.py",
+                ["tests/test_calibration_mapping.py", "tests/test_calibration_mapping_exact.py"]),
     "dataset": ("ballplate/sources/dataset_format.py",
                 ["tests/test_record_dataset.py", "tests/test_dataset_crash_safety.py"]),
 }
