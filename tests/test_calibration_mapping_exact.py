@@ -153,6 +153,30 @@ def test_silhouette_mapper_takes_blob_centres_to_the_plate():
     assert m.to_pixel(-0.15, 0.12) == pytest.approx((u, v), abs=1e-9)
 
 
+def test_silhouette_mapper_on_the_image_axes_and_on_a_wide_angle_camera():
+    # the nominal orientation and no skew: a ball in the camera's y-z (x-z) plane images on u = cx (v = cy)
+    down = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    k = np.array([[270.0, 0.0, 158.0], [0.0, 270.0, 104.0], [0.0, 0.0, 1.0]])
+    cam = PinholeCamera(316, 208, k, np.zeros(5), down, np.array([0.013, -0.009, 0.6]))
+    m = CameraMapper(RIG, cam, silhouette=True)
+    level = (HOME, 0.0, 0.0)
+    u, v = blob_pixel(cam, ball_centre(0.16, -0.009, level), R_BALL)
+    assert u == 158.0 and v > 150.0
+    assert m.to_plate(u, v, level) == pytest.approx((0.16, -0.009), abs=1e-9)
+    u, v = blob_pixel(cam, ball_centre(0.013, -0.2, level), R_BALL)
+    assert v == 104.0 and u < 50.0
+    assert m.to_plate(u, v, level) == pytest.approx((0.013, -0.2), abs=1e-9)
+    # 120 degrees across the frame, 10 cm above the ball: rays more than 45 degrees off the axis
+    wide = np.array([[60.0, 0.0, 158.0], [0.0, 60.0, 104.0], [0.0, 0.0, 1.0]])
+    top = ball_centre(0.0, 0.0, level)[2]
+    cam = PinholeCamera(316, 208, wide, np.zeros(5), down, np.array([0.0, 0.0, top + 0.1]))
+    m = CameraMapper(RIG, cam, silhouette=True)
+    for x, y in ((0.15, 0.0), (0.14, 0.05), (-0.12, -0.09)):
+        u, v = blob_pixel(cam, ball_centre(x, y, level), R_BALL)
+        assert 0 <= u <= 316 and 0 <= v <= 208
+        assert m.to_plate(u, v, level) == pytest.approx((x, y), abs=1e-9)
+
+
 def test_silhouette_mapper_with_the_camera_on_the_ball_centre_plane():
     # zero range along every ray: no correction possible, the hit is the camera itself
     rig = RIG0.replace(geometry=dataclasses.replace(RIG0.geometry, height_offset_mm=0.0, plate_thickness_mm=0.0))
@@ -182,6 +206,21 @@ def test_traced_silhouette_mapper_on_a_lens_camera():
         assert m.to_pixel(*xy, pose) == pytest.approx((u, v), abs=1e-9)
         assert m.to_plate(u, v, pose) == pytest.approx(xy, abs=1e-9)
         assert math.dist(raw.to_plate(u, v, pose), xy) > 2e-5
+
+
+def test_traced_silhouette_guesses_through_the_inner_mapping():
+    # the inner's own (fast, scalar) mapping makes the guesses, not only the final answer
+    raw = CameraMapper(RIG, camera(LENS))
+    calls = []
+
+    def counting(u, v, pose=None):
+        calls.append((u, v))
+        return raw.to_plate(u, v, pose)
+
+    inner = SimpleNamespace(camera=raw.camera, rig=RIG, lift=R_BALL, to_plate=counting)
+    xy = SilhouetteCorrectedMapper(inner).to_plate(200.0, 60.0, POSE)
+    assert len(calls) > 1
+    assert xy == pytest.approx(SilhouetteCorrectedMapper(raw).to_plate(200.0, 60.0, POSE), abs=1e-12)
 
 
 def test_traced_silhouette_name_of_an_unnamed_inner():
@@ -228,8 +267,11 @@ def test_points_mapper_exact_values():
     # (103, 54): d = (3, 4), |d|^2 = 25, factor 1.0025 -> (103.0075, 54.01), w = 1.00030075
     w = 1.0 + 3.0075 / 10000
     assert m.to_plate(103.0, 54.0) == pytest.approx((0.0030075 / w, 0.00802 / w), rel=1e-12)
-    many = m.to_plate_many(np.array([[110.0, 50.0], [100.0, 40.0]]))
-    assert many == pytest.approx(np.array([[0.0101 / 1.00101, 0.0], [0.0, -0.0202]]), rel=1e-12, abs=1e-15)
+    many = m.to_plate_many(np.array([[110.0, 50.0], [100.0, 40.0], [103.0, 54.0]]))
+    assert many == pytest.approx(np.array([[0.0101 / 1.00101, 0.0], [0.0, -0.0202], [0.0030075 / w, 0.00802 / w]]),
+                                 rel=1e-12, abs=1e-15)
+    two = m.to_plate_many(np.array([[110.0, 50.0], [103.0, 54.0]]))  # rows of different radii
+    assert two == pytest.approx(np.array([[0.0101 / 1.00101, 0.0], [0.0030075 / w, 0.00802 / w]]), rel=1e-12)
     assert m.to_plate_many([103.0, 54.0]) == pytest.approx(np.array([[0.0030075 / w, 0.00802 / w]]), rel=1e-12)
     assert isinstance(m.to_plate(103.0, 54.0)[0], float)
 
@@ -244,3 +286,10 @@ def test_points_mapper_to_pixel_inverts():
         back = m.to_pixel(x, y)
         assert back == pytest.approx((u, v), abs=1e-9)
         assert all(isinstance(c, float) for c in back)
+
+
+def test_points_mapper_works_in_double_precision_from_a_single_precision_homography():
+    H = np.array([[0.001, 0.0, -0.1], [0.0, 0.002, -0.1], [0.0001, 0.0, 0.99]], np.float32)
+    m = PointMapper(SimpleNamespace(H=H, k1=1e-4, centre_px=(100.0, 50.0)))
+    for u, v in ((80.0, 75.0), (130.0, 30.0), (115.0, 62.0)):
+        assert m.to_pixel(*m.to_plate(u, v)) == pytest.approx((u, v), abs=1e-9)
