@@ -58,8 +58,14 @@ MODULES: dict[str, tuple[str, list[str]]] = {
     "boards": ("ballplate/calibration/boards.py", ["tests/test_calibration_boards.py"]),
     "mapping": ("ballplate/geometry/mapping.py",
                 ["tests/test_calibration_mapping.py", "tests/test_calibration_mapping_exact.py"]),
+    # the SIGKILL tests run the writer in a child process, where no mutant is seen to be caught (and the
+    # track/batch one cannot start under mutmut): they stay in the suite, out of this selection
     "dataset": ("ballplate/sources/dataset_format.py",
-                ["tests/test_record_dataset.py", "tests/test_dataset_crash_safety.py"]),
+                ["tests/test_record_dataset.py", "tests/test_dataset_crash_safety.py", "tests/test_dataset_exact.py",
+                 "--deselect", "tests/test_record_dataset.py::test_killed_writer_keeps_everything_up_to_its_last_second",
+                 "--deselect", "tests/test_record_dataset.py::test_a_recording_faster_than_real_time_killed_early",
+                 "--deselect", "tests/test_record_dataset.py::test_track_and_batch_replay_malformed_rows",
+                 "--deselect", "tests/test_dataset_crash_safety.py::test_a_slow_source_killed_while_idle"]),
 }
 
 STATUS_RE = re.compile(r"^\s*(\S+): (killed|survived|timeout|suspicious|no tests|skipped|"
