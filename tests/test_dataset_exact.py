@@ -74,8 +74,12 @@ def test_each_field_out_of_range_is_named_with_its_bounds():
     assert reason(row(detected=None)) == "detected None is not 0 or 1"
     assert reason(row(u_px=1e6 + 1)) == "u_px 1000001.0 is not a finite number in [-1e+06, 1e+06]"
     assert reason(row(v_px=-1e6 - 1)) == "v_px -1000001.0 is not a finite number in [-1e+06, 1e+06]"
-    assert reason(row(received_t_s=2e9)) == "received_t_s 2000000000.0 is not a finite number in [-1e+09, 1e+09]"
-    assert reason(row(received_t_s=-2e9)) == "received_t_s -2000000000.0 is not a finite number in [-1e+09, 1e+09]"
+    assert reason(row(received_t_s=1e9 + 0.5)) == ("received_t_s 1000000000.5 is not a finite number in "
+                                                   "[-1e+09, 1e+09]")
+    assert reason(row(received_t_s=-1e9 - 0.5)) == ("received_t_s -1000000000.5 is not a finite number in "
+                                                    "[-1e+09, 1e+09]")
+    check_row(row(received_t_s=1e9))
+    check_row(row(received_t_s=-1e9))
     assert reason(row(roll_deg=90.5)) == "roll_deg 90.5 is not a finite number in [-90, 90]"
     assert reason(row(pitch_deg=-90.5)) == "pitch_deg -90.5 is not a finite number in [-90, 90]"
     assert reason(row(blocks={"sig": 1})) == "blocks {'sig': 1} is not a list"
@@ -246,6 +250,24 @@ def test_writer_meta_and_the_exact_row(tmp_path):
     assert json.loads((path / "meta.json").read_text())["ended"] == "done"
 
 
+def test_meta_may_hold_numpy_values_tuples_and_paths(tmp_path):
+    path = tmp_path / "d"
+    with DatasetWriter(path, dict(META, width_px=np.int64(32), offset=(1, 2), K=np.eye(2), where=tmp_path)):
+        pass
+    meta = DatasetReader(path).meta
+    assert meta["width_px"] == 32 and meta["offset"] == [1, 2] and meta["K"] == [[1.0, 0.0], [0.0, 1.0]]
+    assert meta["where"] == str(tmp_path)
+
+
+def test_a_bad_meta_is_one_error_even_when_its_folder_cannot_be_removed(tmp_path, monkeypatch):
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(os, "rmdir", refuse)  # the clean-up cannot remove the folder it made
+    with pytest.raises(DatasetError, match="^meta: "):
+        DatasetWriter(tmp_path / "new", {"x": math.nan}, save_frames="png")
+
+
 def test_writer_refusals_are_exact(tmp_path):
     with pytest.raises(DatasetError) as e:
         DatasetWriter(tmp_path / "a", META, save_frames="bmp")
@@ -297,6 +319,10 @@ def test_overwrite_replaces_rows_and_meta_and_keeps_the_rest(tmp_path):
     r = DatasetReader(path)
     assert [x["frame"] for x in r] == [5] and r.meta["fps"] == 30.0 and r.meta["frames"] == 1
     assert (path / "notes.txt").read_text() == "mine" and (path / "frames" / "000000.png").exists()
+    with DatasetWriter(path, META, save_frames="png", overwrite=True) as w:  # its frames/ is there already
+        w.write_frame(Observation(t=0, frame_index=1, pixel=None, frame=np.zeros((4, 4, 3), np.uint8)))
+    assert sorted(p.name for p in (path / "frames").iterdir()) == ["000000.png", "000001.png"]
+    assert [x["image"] for x in DatasetReader(path)] == ["frames/000001.png"]
 
 
 @pytest.mark.parametrize("fmt", ["png", "jpg"])
@@ -332,6 +358,21 @@ def test_jpeg_quality_reaches_the_encoder(tmp_path):
             w.write_frame(Observation(t=0, frame_index=0, pixel=None, frame=img))
         sizes.append((tmp_path / f"q{q}" / "frames" / "000000.jpg").stat().st_size)
     assert sizes[1] > 2 * sizes[0]
+
+
+def test_the_default_jpeg_quality_is_92_and_png_takes_no_jpeg_option(tmp_path, capfd):
+    rng = np.random.default_rng(4)
+    img = rng.integers(0, 256, (32, 32, 3), dtype=np.uint8)
+    data = {}
+    for name, kw in (("default", {}), ("q92", {"jpeg_quality": 92}), ("q91", {"jpeg_quality": 91})):
+        with DatasetWriter(tmp_path / name, META, save_frames="jpg", **kw) as w:
+            w.write_frame(Observation(t=0, frame_index=0, pixel=None, frame=img))
+        data[name] = (tmp_path / name / "frames" / "000000.jpg").read_bytes()
+    assert data["default"] == data["q92"] != data["q91"]
+    capfd.readouterr()
+    with DatasetWriter(tmp_path / "png", META, save_frames="png") as w:
+        w.write_frame(Observation(t=0, frame_index=0, pixel=None, frame=img))
+    assert "ignored" not in capfd.readouterr().err  # OpenCV warns of an option its PNG encoder does not know
 
 
 def test_an_image_the_encoder_refuses_is_one_error_and_no_row(tmp_path, monkeypatch):
@@ -400,6 +441,38 @@ def test_rows_reach_the_os_once_the_interval_has_passed(tmp_path, monkeypatch):
     w.close()
 
 
+def test_the_default_interval_is_one_second(tmp_path, monkeypatch):
+    clock = Clock(100.0)
+    monkeypatch.setattr(df, "time", clock)
+    monkeypatch.setattr(DatasetWriter, "_flush_loop", lambda self: None)  # no idle timer: the writer alone
+    path = tmp_path / "d"
+    w = DatasetWriter(path, META)
+    seen = []
+    for t in (100.0, 100.999, 101.0):
+        clock.t = t
+        w.write_frame(Observation(t=t, frame_index=len(seen), pixel=None))
+        seen.append(on_disk(path))
+    assert seen == [0, 0, 3]
+    w.close()
+
+
+def test_rows_are_buffered_64_kib_at_a_time(tmp_path, monkeypatch):
+    # between flushes the rows wait in a 64 KiB buffer: the OS sees them in few large writes
+    monkeypatch.setattr(df, "time", Clock())
+    path = tmp_path / "d"
+    w = DatasetWriter(path, META, flush_every_frames=10**6, flush_interval_s=1000.0)
+    written = 0
+    i = 0
+    while (path / "frames.jsonl").stat().st_size == 0:
+        w.write_frame(Observation(t=0, frame_index=i, pixel=None), pad="x" * 200)
+        written += len(json.dumps({"frame": i, "t_s": 0.0, "detected": 0, "u_px": None, "v_px": None,
+                                   "blocks": [], "pad": "x" * 200}, separators=(",", ":"))) + 1
+        i += 1
+        assert written < 200_000
+    assert 65_536 < written < 65_536 + 8_192 + 300  # the buffer, plus the text layer's 8 KiB chunk
+    w.close()
+
+
 def test_each_row_reaches_the_os_before_its_image(tmp_path, monkeypatch):
     monkeypatch.setattr(df, "time", Clock())
     path = tmp_path / "d"
@@ -433,6 +506,42 @@ def test_the_idle_timer_flushes_a_writer_that_gets_no_more_rows(tmp_path):
     finally:
         w.close()
     assert on_disk(path) == 1 and not w._timer.is_alive()
+
+
+def test_a_row_after_an_idle_spell_reaches_the_os_at_once(tmp_path):
+    # the idle timer flushes only when there is something to flush, so after a quiet spell longer
+    # than the interval the next row is due at once (not at the timer's next tick)
+    path = tmp_path / "d"
+    w = DatasetWriter(path, META, flush_every_frames=1000, flush_interval_s=0.6)  # the timer ticks every 0.3 s
+    try:
+        time.sleep(0.75)  # ticks at 0.3 and 0.6 s with nothing to flush
+        w.write_frame(Observation(t=0, frame_index=0, pixel=None))
+        assert on_disk(path) == 1
+    finally:
+        w.close()
+    path = tmp_path / "e"
+    w = DatasetWriter(path, META, flush_every_frames=1000, flush_interval_s=0.6)
+    try:
+        w.write_frame(Observation(t=0, frame_index=0, pixel=None))  # the tick at 0.3 s flushes it
+        time.sleep(1.05)  # ticks at 0.6 and 0.9 s with nothing new
+        w.write_frame(Observation(t=1, frame_index=1, pixel=None))  # 0.75 s after the last flush
+        assert on_disk(path) == 2
+    finally:
+        w.close()
+
+
+def test_the_flush_timer_is_a_named_daemon_thread(tmp_path):
+    import threading
+
+    before = set(threading.enumerate())
+    w = DatasetWriter(tmp_path / "d", META)
+    try:
+        mine = [t for t in set(threading.enumerate()) - before]
+        assert len(mine) == 1 and mine[0].name == "dataset-flush"
+        assert mine[0].daemon  # an unclosed writer never holds the program open
+    finally:
+        w.close()
+    assert not mine[0].is_alive()
 
 
 def test_close_makes_rows_durable(tmp_path, monkeypatch):
@@ -540,3 +649,28 @@ def test_reader_fps_and_complete_from_meta():
     for meta, want in (({"complete": True}, True), ({"complete": False}, False), ({}, False)):
         r.meta = meta
         assert complete(r) is want
+
+
+LOCALE_CHILD = r"""
+import sys
+from ballplate.sources.dataset_format import DatasetReader
+r = DatasetReader(sys.argv[1])
+print(ascii(r.meta["notes"]), len(r))
+"""
+
+
+def test_meta_in_utf8_reads_the_same_under_an_ascii_locale(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    path = _dataset(tmp_path, [row()])
+    meta = json.loads((path / "meta.json").read_text())
+    meta["notes"] = "caf\u00e9, 20 \u00b0C"
+    (path / "meta.json").write_text(json.dumps(meta, ensure_ascii=False), encoding="utf-8")
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parent.parent), LC_ALL="C", LANG="C",
+               PYTHONCOERCECLOCALE="0", PYTHONUTF8="0")
+    out = subprocess.run([sys.executable, "-c", LOCALE_CHILD, str(path)], capture_output=True, text=True, env=env,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["'caf\\xe9,", "20", "\\xb0C'", "1"]
