@@ -674,3 +674,4 @@ def test_meta_in_utf8_reads_the_same_under_an_ascii_locale(tmp_path):
                          timeout=60)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["'caf\\xe9,", "20", "\\xb0C'", "1"]
+    assert DatasetReader(path).meta["notes"] == "caf\u00e9, 20 \u00b0C"  # as here, whatever this locale is
