@@ -55,7 +55,12 @@ MODULES: dict[str, tuple[str, list[str]]] = {
     "messages": ("ballplate/link/messages.py", ["tests/test_link_protocol.py", "tests/test_link_framing_exact.py"]),
     "pixy2-protocol": ("ballplate/sources/pixy2_protocol.py",
                        ["tests/test_pixy2_protocol.py", "tests/test_pixy2_fuzz.py"]),
-    "boards": ("ballplate/calibration/boards.py", ["tests/test_calibration_boards.py"]),
+    # the views rendered at 640x480 take seconds each: the selection detects on the stored image files instead
+    "boards": ("ballplate/calibration/boards.py",
+               ["tests/test_calibration_boards.py", "tests/test_calibration_boards_exact.py",
+                "--deselect", "tests/test_calibration_boards.py::test_chessboard_detection_is_subpixel_and_oriented",
+                "--deselect", "tests/test_calibration_boards.py::test_charuco_full_and_partial_views",
+                "--deselect", "tests/test_calibration_boards.py::test_a_view_turned_by_180_degrees_gives_the_same"]),
     "mapping": ("ballplate/geometry/mapping.py",
                 ["tests/test_calibration_mapping.py", "tests/test_calibration_mapping_exact.py"]),
     # the SIGKILL tests run the writer in a child process, where no mutant is seen to be caught (and the
