@@ -73,8 +73,10 @@ def test_spec_errors_word_for_word():
     for bad in ("0", "-3", "inf", "nan"):
         assert spec_error(f"chessboard:9x6:{bad}") == (f"board spec 'chessboard:9x6:{bad}': square size must be "
                                                        f"positive, got {bad}")
-    assert spec_error("charuco:5x4:30:x:DICT_4X4_50").endswith("marker size 'x' is not a number (mm)")
-    assert spec_error("charuco:5x4:30:0:DICT_4X4_50").endswith("marker size must be positive, got 0")
+    assert spec_error("charuco:5x4:30:x:DICT_4X4_50") == ("board spec 'charuco:5x4:30:x:DICT_4X4_50': marker size "
+                                                          "'x' is not a number (mm)")
+    assert spec_error("charuco:5x4:30:0:DICT_4X4_50") == ("board spec 'charuco:5x4:30:0:DICT_4X4_50': marker size "
+                                                          "must be positive, got 0")
     assert spec_error("charuco:5x4:30:30:DICT_4X4_50") == ("board spec 'charuco:5x4:30:30:DICT_4X4_50': marker "
                                                            "(30.0 mm) must be smaller than the square (30.0 mm)")
     assert spec_error("charuco:11x10:30:20:DICT_4X4_50") == ("board spec 'charuco:11x10:30:20:DICT_4X4_50': 55 "
@@ -187,7 +189,15 @@ def test_views_that_cannot_be_used_say_why():
     assert r == Rejection("view26.png", "a larger chessboard is in view (9x6 inner corners, not 8x6): check the "
                                         "--board spec")
     blank = np.full((208, 316), 128, np.uint8)
-    assert detect(SPEC1, blank, "").reason == "no 9x6 chessboard found"
+    assert detect(SPEC1, blank) == Rejection("", "no 9x6 chessboard found")  # unnamed
+    assert detect(SPEC1, view("view00")).name == ""
+    # a 9x5 spec on the 9x6 board: OpenCV's sample photo, and two low-resolution board1 views where the
+    # quick search with CALIB_CB_FAST_CHECK missed the larger board (their 9x5 corners were accepted)
+    for img, name in ((cv2.imread(str(DATA / "opencv-chessboard-left" / "left08.jpg"), cv2.IMREAD_GRAYSCALE),
+                       "left08.jpg"), (view("view02"), "view02.png"), (view("view08"), "view08.png")):
+        r = detect(BoardSpec.parse("chessboard:9x5:30"), img, name)
+        assert r == Rejection(name, "a larger chessboard is in view (9x6 inner corners, not 9x5): check the "
+                                    "--board spec")
 
 
 def opencv_recipe(gray, size):
@@ -215,7 +225,7 @@ def test_opencv_sample_photo_with_a_false_larger_board():
     ref = opencv_recipe(gray, (9, 6))
     if np.linalg.norm(ref[0] - det.image_points[0]) > 5:
         ref = ref[::-1]
-    assert np.abs(ref - det.image_points).max() < 1e-3  # the same corners as OpenCV's recipe
+    assert np.array_equal(ref, det.image_points)  # the same corners as OpenCV's recipe, to the bit
     g = det.image_points.reshape(6, 9, 2)
     first = outer_square_mean(gray, g[0, 0], g[0, 1], g[1, 0])
     last = outer_square_mean(gray, g[-1, -1], g[-1, -2], g[-2, -1])
@@ -231,7 +241,7 @@ def test_a_symmetric_board_keeps_opencvs_order():
     turned = np.ascontiguousarray(warped[::-1, ::-1])
     for g in (warped, turned):
         det = detect(spec, g, "s")
-        assert np.abs(det.image_points - opencv_recipe(g, (4, 4))).max() < 1e-3
+        assert np.array_equal(det.image_points, opencv_recipe(g, (4, 4)))
 
 
 def test_a_board_whose_corner_squares_leave_the_frame_is_not_turned():
@@ -240,9 +250,29 @@ def test_a_board_whose_corner_squares_leave_the_frame_is_not_turned():
     crop = np.ascontiguousarray(img[35:, 35:])  # corner 0's outer square reaches past the top-left
     det = detect(SPEC1, crop, "cut")
     assert isinstance(det, Detection)
-    assert np.abs(det.image_points - opencv_recipe(crop, (9, 6))).max() < 1e-3
+    assert np.array_equal(det.image_points, opencv_recipe(crop, (9, 6)))
     full = detect(SPEC1, img, "whole")  # uncut: oriented, corner 0 at the top-left
     assert full.image_points[0] == pytest.approx([79.5, 79.5], abs=0.05)
+
+
+@pytest.mark.parametrize("name,turn,crop", [
+    ("view29", False, (slice(None), slice(0, 296))),  # 20 px off the right: 1.5 squares out of corner 0 is off it
+    ("view01", False, (slice(0, 152), slice(None))),  # 56 px off the bottom
+    ("view29", True, (slice(None), slice(30, None))),  # turned, 30 px off the left: a probe on the first column
+])
+def test_orientation_of_a_board_the_frame_cuts_close(name, turn, crop):
+    # views the sector detector finds from the white end: the four probes round the first corner decide the
+    # turn even when the frame cuts the board a square and a half out from that corner
+    img = view(name)
+    truth = truth_corners(name)
+    if turn:
+        img = np.ascontiguousarray(img[::-1, ::-1])
+        truth = np.array([315.0, 207.0]) - truth
+    cut = np.ascontiguousarray(img[crop])
+    truth = truth - np.array([crop[1].start or 0, crop[0].start or 0])
+    det = detect(SPEC1, cut, name)
+    assert isinstance(det, Detection)
+    assert np.linalg.norm(det.image_points - truth, axis=1).max() < 0.15
 
 
 def test_printed_chessboard_corners_to_the_pixel():
@@ -278,9 +308,56 @@ def test_corner_spacing_and_the_window_rule():
     assert corner_spacing(np.array([[0, 0], [5, 0], [9, 0]], float), 3) == 4.0  # one row: along it only
     tall = np.array([[0, 0], [10, 0], [0, 6], [10, 6], [0, 16], [10, 16]], float)
     assert corner_spacing(tall, 2) == 6.0
+    diag = np.array([[0, 0], [1, 1], [0, 2], [1, 3]], np.float32)  # single-precision corners, as OpenCV gives
+    assert corner_spacing(diag, 2) == math.sqrt(2)  # in double precision
     for spacing, half in ((20.0, 5), (10.0, 5), (9.0, 4), (7.0, 3), (5.0, 2), (3.0, 2), (1.0, 2)):
         pts = np.array([[0, 0], [spacing, 0], [0, spacing], [spacing, spacing]], np.float32).reshape(-1, 1, 2)
         assert boards._subpix_window(pts, 2) == (half, half)
+
+
+def test_saddle_samples_round_to_pixels_and_clip_to_the_frame():
+    rng = np.random.default_rng(7)
+    gray = rng.integers(0, 256, (12, 14), dtype=np.uint8)
+    # a 2 x 3 grid reaching every edge; along a row the step is (6, 0), down (0, 10), so the four samples
+    # of a point are 0.3 * ((6, 0) +- (0, 10)) away: (+-1.8, +-3)
+    grid = np.array([[[0.0, 0.0], [6.0, 0.0], [12.0, 0.0]], [[0.0, 10.0], [6.0, 10.0], [12.0, 10.0]]])
+
+    def px(u, v):  # nearest pixel, clipped to the frame
+        return float(gray[min(max(int(np.rint(v)), 0), 11), min(max(int(np.rint(u)), 0), 13)])
+
+    want = np.zeros((2, 3))
+    for j in range(2):
+        for i in range(3):
+            u, v = grid[j, i]
+            pp, mm = px(u + 1.8, v + 3.0), px(u - 1.8, v - 3.0)
+            pm, mp = px(u + 1.8, v - 3.0), px(u - 1.8, v + 3.0)
+            want[j, i] = abs((pp + mm) - (pm + mp)) / 2
+    assert np.array_equal(boards._saddle(gray, grid), want)
+    assert boards._saddle(gray, grid.astype(np.float32)).dtype == np.float64
+
+
+def painted_grid(inner_contrast):
+    """A 3 x 3 grid of points 100 px apart on grey: a hard 2 x 2 checker under each outer point, and one of
+    the given contrast under the centre one (40 px squares: the samples are 30 px away diagonally)."""
+    img = np.full((300, 300), 128, np.uint8)
+    grid = np.array([[[50.0 + 100 * i, 50.0 + 100 * j] for i in range(3)] for j in range(3)])
+    for j in range(3):
+        for i in range(3):
+            u, v = int(grid[j, i, 0]), int(grid[j, i, 1])
+            lo, hi = (0, 255) if (i, j) != (1, 1) else (128, 128 + inner_contrast)
+            img[v - 40:v, u - 40:u] = img[v:v + 40, u:u + 40] = lo
+            img[v - 40:v, u:u + 40] = img[v:v + 40, u - 40:u] = hi
+    return img, grid
+
+
+def test_outer_lines_rule_against_the_inner_median():
+    img, grid = painted_grid(0)  # no contrast at the centre: inner median 0
+    s = boards._saddle(img, grid)
+    assert s[1, 1] == 0.0 and s[0, 0] == 255.0
+    assert not boards._outer_lines_are_corners(img, grid)  # nothing inside to compare with
+    img, grid = painted_grid(2)  # a faint inner saddle of 2: every outer line beats half of it
+    assert boards._saddle(img, grid)[1, 1] == 2.0
+    assert boards._outer_lines_are_corners(img, grid)
 
 
 def test_saddle_strength_of_grid_points_on_a_printed_board():
@@ -304,6 +381,17 @@ def test_saddle_strength_of_grid_points_on_a_printed_board():
     off = inner.copy()
     off[0, :, 1] -= 200  # the first row moved off the board: its points are no corners
     assert not boards._outer_lines_are_corners(img, off)
+    for rows, cols in ((slice(-1, None), slice(None)), (slice(None), slice(-1, None))):  # the last row; column
+        off = wide[1:4, 1:4].copy()
+        off[rows, cols] += 50  # to the squares' centres: no longer on corners, the rest of the grid still is
+        assert not boards._outer_lines_are_corners(img, off)
+    # three rows: the middle row alone is "inner" (255), so an outline of 127.5 does not beat half of it;
+    # the median of all would be 127.5 and let it through
+    assert not boards._outer_lines_are_corners(img, wide[:3])
+    assert not boards._outer_lines_are_corners(img, wide[:, :3])  # three columns, the same
+    two_cols = wide[1:4, 1:3].copy()
+    two_cols[:, 1] += 50  # second column off the corners: inner is the median of all points
+    assert boards._outer_lines_are_corners(img, wide[1:4, 1:3]) and not boards._outer_lines_are_corners(img, two_cols)
 
 
 # ------------------------------------------------------------------ ChArUco detection
@@ -319,7 +407,7 @@ def charuco_truth(ids, H=np.eye(3)):
 def test_charuco_print_and_a_perspective_view():
     img = charuco_print()
     det = detect(CHARUCO, img, "print")
-    assert isinstance(det, Detection) and det.count == 12 and det.image_size == (680, 560)
+    assert isinstance(det, Detection) and det.count == 12 and det.image_size == (680, 560) and det.name == "print"
     assert np.array_equal(det.ids, np.arange(12)) and det.ids.dtype.kind == "i" and det.image_points.dtype == np.float64
     assert np.array_equal(det.object_points, CHARUCO.all_object_points())
     assert np.abs(det.image_points - charuco_truth(det.ids)).max() < 0.01
@@ -371,6 +459,8 @@ def test_chessboard_pattern_edges_by_hand():
     assert framed.shape == (60, 60) and np.array_equal(framed[5:55, 5:55], want)
     assert (framed[:5] == 255).all() and (framed[:, :5] == 255).all() and (framed[55:] == 255).all()
     assert np.array_equal(render_pattern(spec, 1.25, margin_mm=0.3), want)  # under half a pixel: no margin
+    one = render_pattern(spec, 1.25, margin_mm=0.8)  # one pixel
+    assert one.shape == (52, 52) and np.array_equal(one[1:51, 1:51], want) and (one[0] == 255).all()
 
 
 def test_uneven_pattern_keeps_its_total_size():
@@ -396,15 +486,40 @@ def test_pattern_size_limits():
         render_pattern(spec, 0.04)  # 10 x 7 px for 10 x 7 squares
     assert str(e.value) == "resolution too low: 1 dpi gives a 10x7 px board"
     assert render_pattern(spec, 0.08).shape == (14, 20)  # two pixels a square: just enough
+    tall, wide = BoardSpec.parse("chessboard:3x6:10"), BoardSpec.parse("chessboard:6x3:10")  # 4 x 7, 7 x 4 squares
+    assert render_pattern(tall, 0.2).shape == (14, 8) and render_pattern(wide, 0.2).shape == (8, 14)
+    for spec, size in ((tall, "8x13"), (wide, "13x8")):  # one side a pixel short is enough to refuse
+        with pytest.raises(CalibrationError) as e:
+            render_pattern(spec, 0.192)
+        assert str(e.value) == f"resolution too low: 5 dpi gives a {size} px board"
     with pytest.raises(CalibrationError) as e:
-        render_pattern(BoardSpec.parse("chessboard:3x6:25"), 0.08)  # 4 x 7 squares on 8 x 14 px is enough ...
-        render_pattern(BoardSpec.parse("chessboard:3x6:25"), 0.07)  # ... 7 x 12 px is not
-    assert "resolution too low" in str(e.value)
+        render_pattern(BoardSpec.parse("chessboard:9x6:1"), 0.45)
+    assert str(e.value) == "resolution too low: 11 dpi gives a 4x3 px board"  # 0.45 px/mm = 11.43 dpi
     big = BoardSpec.parse("chessboard:199x199:100")  # 200 x 200 squares of 100 mm = 20 m
     with pytest.raises(CalibrationError) as e:
         render_pattern(big, 1.0001)
     assert str(e.value) == ("board image would be 20002x20002 px (400 Mpx); lower --dpi or the square size "
                             "(at most 400 Mpx)")
+    with pytest.raises(CalibrationError) as e:  # 17994 x 22313 px = 401.500122 Mpx: rounded to 402
+        render_pattern(BoardSpec.parse("chessboard:149x185:100"), 1.1996)
+    assert str(e.value).startswith("board image would be 17994x22313 px (402 Mpx); ")
+
+
+def test_pattern_pixel_limit_is_inclusive(monkeypatch):
+    spec = BoardSpec.parse("chessboard:3x3:10")  # 40 x 40 mm
+    monkeypatch.setattr(boards, "MAX_RENDER_PIXELS", 2_500_001)
+    assert render_pattern(spec, 0.5).shape == (20, 20)
+    monkeypatch.setattr(boards, "MAX_RENDER_PIXELS", 400)
+    assert render_pattern(spec, 0.5).shape == (20, 20)  # exactly the limit
+    assert render_pattern(spec, 0.51).shape == (20, 20)  # 20.4 px: still 20
+    with pytest.raises(CalibrationError) as e:
+        render_pattern(spec, 0.53)  # 21 x 21 = 441 px
+    assert str(e.value) == ("board image would be 21x21 px (0 Mpx); lower --dpi or the square size "
+                            "(at most 0 Mpx)")
+    monkeypatch.setattr(boards, "MAX_RENDER_PIXELS", 2_500_001)
+    with pytest.raises(CalibrationError) as e:
+        render_pattern(BoardSpec.parse("chessboard:199x199:10"), 0.8)  # 1600 x 1600 px = 2.56 Mpx
+    assert str(e.value).endswith("(3 Mpx); lower --dpi or the square size (at most 3 Mpx)")
 
 
 def test_label_goes_in_the_bottom_margin():
@@ -425,6 +540,26 @@ def test_label_goes_in_the_bottom_margin():
     assert label_board(thin, spec, 16) is True  # 6 px letters
     narrow = np.full((200, 60), 255, np.uint8)  # text shrunk to the width would be unreadable
     assert label_board(narrow, spec, 100) is False and (narrow == 255).all()
+
+
+def test_label_layout_in_the_margin():
+    spec = BoardSpec.parse("chessboard:9x6:25")
+    for width, margin, by_width in ((2000, 60, False), (300, 60, True), (1200, 150, True), (3000, 150, False)):
+        img = np.full((margin + 400, width), 255, np.uint8)
+        assert label_board(img, spec, margin)
+        rows, cols = np.nonzero(img < 255)
+        assert rows.min() >= 400  # in the margin
+        # centred across; at most 90 % of the width (a few % more with the strokes' thickness)
+        assert abs((cols.min() + cols.max()) / 2 - width / 2) <= 2 and cols.max() - cols.min() <= 0.95 * width
+        # vertically about the margin's middle (measured 0.51-0.54 of it: the descenders hang below)
+        assert 0.47 * margin <= (rows.min() + rows.max()) / 2 - 400 <= 0.58 * margin
+        height = rows.max() - rows.min() + 1
+        if by_width:
+            assert cols.max() - cols.min() >= 0.85 * width  # as wide as allowed, letters smaller
+        else:
+            assert 0.32 * margin <= height <= 0.42 * margin  # a third of the margin tall (measured 0.367)
+    colour = np.full((460, 1200, 3), 255, np.uint8)
+    assert label_board(colour, spec, 60) and colour[400:].min() == 0 and (colour[:400] == 255).all()
 
 
 def test_label_text_says_what_to_measure(monkeypatch):

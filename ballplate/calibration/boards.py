@@ -225,10 +225,11 @@ def _detect_chessboard(spec: BoardSpec, gray: np.ndarray, name: str) -> Detectio
         if not found:
             return Rejection(name, f"no {spec.cols}x{spec.rows} chessboard found")
     # A board with a row or column more also holds the spec's pattern, and the detector
-    # finds it: a wrong spec would calibrate with every square misplaced by one.
-    quick = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
+    # finds it: a wrong spec would calibrate with every square misplaced by one. No
+    # CALIB_CB_FAST_CHECK here: on PixyMon-sized views (datasets/board1) it misses the larger board.
+    search = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
     for cols, rows in ((spec.cols + 1, spec.rows), (spec.cols, spec.rows + 1)):
-        ok, bigger = cv2.findChessboardCorners(gray, (cols, rows), flags=quick)
+        ok, bigger = cv2.findChessboardCorners(gray, (cols, rows), flags=search)
         if ok and _outer_lines_are_corners(gray, bigger.reshape(rows, cols, 2)):
             return Rejection(name, f"a larger chessboard is in view ({cols}x{rows} inner corners, not "
                                    f"{spec.cols}x{spec.rows}): check the --board spec")
