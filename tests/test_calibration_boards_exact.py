@@ -355,8 +355,8 @@ def test_outer_lines_rule_against_the_inner_median():
     s = boards._saddle(img, grid)
     assert s[1, 1] == 0.0 and s[0, 0] == 255.0
     assert not boards._outer_lines_are_corners(img, grid)  # nothing inside to compare with
-    img, grid = painted_grid(2)  # a faint inner saddle of 2: every outer line beats half of it
-    assert boards._saddle(img, grid)[1, 1] == 2.0
+    img, grid = painted_grid(1)  # the faintest inner saddle, 1: every outer line beats half of it
+    assert boards._saddle(img, grid)[1, 1] == 1.0
     assert boards._outer_lines_are_corners(img, grid)
 
 
@@ -555,11 +555,23 @@ def test_label_layout_in_the_margin():
         assert 0.47 * margin <= (rows.min() + rows.max()) / 2 - 400 <= 0.58 * margin
         height = rows.max() - rows.min() + 1
         if by_width:
-            assert cols.max() - cols.min() >= 0.85 * width  # as wide as allowed, letters smaller
+            assert cols.max() - cols.min() >= 0.88 * width  # as wide as allowed (measured 0.90-0.94), letters smaller
         else:
             assert 0.32 * margin <= height <= 0.42 * margin  # a third of the margin tall (measured 0.367)
     colour = np.full((460, 1200, 3), 255, np.uint8)
     assert label_board(colour, spec, 60) and colour[400:].min() == 0 and (colour[:400] == 255).all()
+
+
+def test_label_strokes_grow_with_the_letters_and_are_smoothed():
+    spec = BoardSpec.parse("chessboard:9x6:25")
+    small = np.full((460, 2000), 255, np.uint8)  # letters 0.78 of OpenCV's size: 1 px strokes
+    label_board(small, spec, 60)
+    large = np.full((550, 3000), 255, np.uint8)  # 1.94 of it: 3 px strokes
+    label_board(large, spec, 150)
+    ink = [float((255 - x.astype(float)).sum() / 255) for x in (small, large)]
+    # measured: 3615 (2 px strokes would give 5351) and 34199 (1 px strokes would give 23092)
+    assert ink[0] < 4200 and ink[1] > 30000
+    assert len(np.unique(small[400:])) > 100  # anti-aliased: grey edges, not only black and white
 
 
 def test_label_text_says_what_to_measure(monkeypatch):
@@ -589,6 +601,26 @@ def test_write_board_png_records_what_it_wrote(tmp_path):
     tiny = BoardSpec.parse("chessboard:3x3:1")
     assert write_board_png(tiny, tmp_path / "fine.png", dpi=2400, margin_mm=0)["square_px"] == pytest.approx(
         2400 / 25.4)
+
+
+def test_write_board_png_defaults_and_label(tmp_path):
+    from PIL import Image
+
+    spec = BoardSpec.parse("chessboard:3x3:10")  # 40 x 40 mm
+    info = write_board_png(spec, tmp_path / "d.png")  # 300 dpi, 10 mm margins
+    assert info["dpi"] == 300.0 and info["width_mm"] == pytest.approx(60.0, abs=0.1)
+    with Image.open(tmp_path / "d.png") as im:
+        arr = np.asarray(im)
+    m = round(10 * 300 / 25.4)  # 118 px
+    want = render_pattern(spec, 300 / 25.4, 10.0)
+    assert label_board(want, spec, m)
+    assert np.array_equal(arr, want)  # the pattern with its label, pixel for pixel
+
+
+def test_write_board_png_names_the_flag_when_the_folder_is_missing(tmp_path):
+    with pytest.raises(Exception) as e:
+        write_board_png(BoardSpec.parse("chessboard:3x3:10"), tmp_path / "no" / "such" / "b.png")
+    assert str(e.value).startswith(f"--out {tmp_path / 'no' / 'such' / 'b.png'}: the folder ")
 
 
 def test_write_board_png_refusals(tmp_path):
