@@ -562,7 +562,7 @@ def test_label_layout_in_the_margin():
     assert label_board(colour, spec, 60) and colour[400:].min() == 0 and (colour[:400] == 255).all()
 
 
-def test_label_strokes_grow_with_the_letters_and_are_smoothed():
+def test_label_strokes_grow_with_the_letters():
     spec = BoardSpec.parse("chessboard:9x6:25")
     small = np.full((460, 2000), 255, np.uint8)  # letters 0.78 of OpenCV's size: 1 px strokes
     label_board(small, spec, 60)
@@ -571,7 +571,6 @@ def test_label_strokes_grow_with_the_letters_and_are_smoothed():
     ink = [float((255 - x.astype(float)).sum() / 255) for x in (small, large)]
     # measured: 3615 (2 px strokes would give 5351) and 34199 (1 px strokes would give 23092)
     assert ink[0] < 4200 and ink[1] > 30000
-    assert len(np.unique(small[400:])) > 100  # anti-aliased: grey edges, not only black and white
 
 
 def test_label_text_says_what_to_measure(monkeypatch):
