@@ -244,14 +244,16 @@ def test_a_symmetric_board_keeps_opencvs_order():
         assert np.array_equal(det.image_points, opencv_recipe(g, (4, 4)))
 
 
-def test_a_board_whose_corner_squares_leave_the_frame_is_not_turned():
-    # the black corner square is cut by the frame: no orientation to read, OpenCV's order is kept
+def test_a_printed_board_cut_through_its_corner_square():
+    # the frame cuts the black corner square (its centre, where the orientation probe looks, stays in):
+    # still found, corner 0 still at it, the corners OpenCV's recipe gives
     img = render_pattern(SPEC1, 2.0, margin_mm=10)  # 9x6 inner corners, 60 px squares, margin 20 px
-    crop = np.ascontiguousarray(img[35:, 35:])  # corner 0's outer square reaches past the top-left
+    crop = np.ascontiguousarray(img[35:, 35:])  # the black square [20, 80) px now starts at -15
     det = detect(SPEC1, crop, "cut")
     assert isinstance(det, Detection)
     assert np.array_equal(det.image_points, opencv_recipe(crop, (9, 6)))
-    full = detect(SPEC1, img, "whole")  # uncut: oriented, corner 0 at the top-left
+    assert det.image_points[0] == pytest.approx([44.5, 44.5], abs=0.05)
+    full = detect(SPEC1, img, "whole")  # uncut: corner 0 at the top-left
     assert full.image_points[0] == pytest.approx([79.5, 79.5], abs=0.05)
 
 
