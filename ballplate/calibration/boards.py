@@ -226,13 +226,15 @@ def _detect_chessboard(spec: BoardSpec, gray: np.ndarray, name: str) -> Detectio
             return Rejection(name, f"no {spec.cols}x{spec.rows} chessboard found")
     # A board with a row or column more also holds the spec's pattern, and the detector
     # finds it: a wrong spec would calibrate with every square misplaced by one. No
-    # CALIB_CB_FAST_CHECK here: on PixyMon-sized views (datasets/board1) it misses the larger board.
-    search = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    # CALIB_CB_FAST_CHECK here: on PixyMon-sized views (datasets/board1) it misses the larger board;
+    # and both thresholdings, since on dim views each misses it somewhere the other does not.
+    searches = (cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE, 0)
     for cols, rows in ((spec.cols + 1, spec.rows), (spec.cols, spec.rows + 1)):
-        ok, bigger = cv2.findChessboardCorners(gray, (cols, rows), flags=search)
-        if ok and _outer_lines_are_corners(gray, bigger.reshape(rows, cols, 2)):
-            return Rejection(name, f"a larger chessboard is in view ({cols}x{rows} inner corners, not "
-                                   f"{spec.cols}x{spec.rows}): check the --board spec")
+        for flags in searches:
+            ok, bigger = cv2.findChessboardCorners(gray, (cols, rows), flags=flags)
+            if ok and _outer_lines_are_corners(gray, bigger.reshape(rows, cols, 2)):
+                return Rejection(name, f"a larger chessboard is in view ({cols}x{rows} inner corners, not "
+                                       f"{spec.cols}x{spec.rows}): check the --board spec")
     corners = np.ascontiguousarray(corners, np.float32).reshape(-1, 1, 2)
     cv2.cornerSubPix(gray, corners, _subpix_window(corners, spec.cols), (-1, -1), SUBPIX_CRITERIA)
     pts = corners.reshape(-1, 2).astype(np.float64)
