@@ -201,18 +201,20 @@ def test_views_that_cannot_be_used_say_why():
 
 
 def test_a_wrong_spec_is_caught_on_underexposed_views_by_either_thresholding():
-    # board1's views at 60 % exposure: view02 hides its 9x6 board from the adaptive search but not from the
-    # plain one, view04 its 9x6 from the plain one only (a 9x5 / 8x6 spec was accepted with one of them)
-    def dim(name):
-        return (view(name).astype(np.float64) * 0.6).astype(np.uint8)
+    # board1's views underexposed: at 60 % view02 hides its 9x6 board from the adaptive search but not from
+    # the plain one, view04 its 9x6 from the plain one only (a 9x5 / 8x6 spec was accepted with one of them);
+    # at 80 % view02 hides it from adaptive thresholding with or without normalising, not from the plain one
+    def dim(name, exposure):
+        return (view(name).astype(np.float64) * exposure).astype(np.uint8)
 
-    for name, wrong in (("view02", "chessboard:9x5:30"), ("view04", "chessboard:8x6:30")):
-        r = detect(BoardSpec.parse(wrong), dim(name), name)
+    for name, exposure, wrong in (("view02", 0.6, "chessboard:9x5:30"), ("view04", 0.6, "chessboard:8x6:30"),
+                                  ("view02", 0.8, "chessboard:9x5:30")):
+        r = detect(BoardSpec.parse(wrong), dim(name, exposure), name)
         spec = BoardSpec.parse(wrong)
         assert r == Rejection(name, f"a larger chessboard is in view (9x6 inner corners, not {spec.cols}x"
                                     f"{spec.rows}): check the --board spec")
         # the right spec on the same dim view is still found, with no false larger board
-        assert isinstance(detect(SPEC1, dim(name), name), Detection)
+        assert isinstance(detect(SPEC1, dim(name, exposure), name), Detection)
 
 
 def opencv_recipe(gray, size):
