@@ -16,7 +16,11 @@ estimator predicts over, ``[camera] latency_frames``) and f the rolling
 resistance. Integrated twice over short windows (each with its own start
 position and velocity), the equation is linear in everything but L: for each L
 on a grid one least-squares fit, and the L of least residual wins. Uncertainties
-come from a bootstrap over the windows. Like Klipper's ``Z_TILT_ADJUST`` and
+come from a bootstrap over the windows. When the run recorded the motor positions
+the drive reported (``drive_steps``: the firmware's STATUS, or the simulated
+motors), the plate's tilt comes from those instead, L is then the camera's part
+alone, and the drive's delay and acceleration are fitted from its positions
+against the targets sent; L written is the sum, and the drive's acceleration too. Like Klipper's ``Z_TILT_ADJUST`` and
 ``SHAPER_CALIBRATE``, it turns a recorded motion into numbers for the config.
 """
 
@@ -40,6 +44,9 @@ BOOTSTRAP = 30
 MIN_WINDOWS = 4
 MIN_TILT_STD_RAD = 0.003  # about 0.2 deg of tilt motion over the run
 MIN_DEPTH = 0.01  # the residual must rise 1 % away from the best latency
+MIN_DRIVE_FRACTION = 0.9  # the drive's positions are used when at least this share of command rows has them
+MAX_DRIVE_DELAY_S = 0.03  # the longest transport delay the drive fit looks for
+DRIVE_FIT_S = 8.0  # seconds of the drive's reports the fit replays
 RECOMMENDED_RUN = "`ballplate balance --trajectory wobble:60:5:4:0.7 --duration 30 --record DIR`"
 SOLID, HOLLOW = 5.0 / 7.0, 3.0 / 5.0
 
@@ -92,6 +99,8 @@ class Identification:
     windows: int
     frames: int
     notes: list = field(default_factory=list)
+    drive_delay_s: Estimate | None = None  # from the drive's reported positions, when the run has them
+    drive_accel: Estimate | None = None  # steps/s^2, likewise
 
     def lines(self) -> list[str]:
         def line(label, e: Estimate, unit: str, digits: int) -> str:
@@ -149,6 +158,8 @@ class Recording:
     t_cmd: np.ndarray  # when each command left
     steps: np.ndarray  # (M, 3) the step targets sent
     rig: RigConfig
+    drive_t: np.ndarray | None = None  # when each motor position the drive reported refers to
+    drive_steps: np.ndarray | None = None  # (K, 3) those positions (None: the run recorded none)
 
 
 def read_recording(path: str | Path, rig: RigConfig | str | None = None) -> Recording:
@@ -166,8 +177,13 @@ def read_recording(path: str | Path, rig: RigConfig | str | None = None) -> Reco
     else:
         rig_cfg = resolve_rig(rig)
     latency = rig_cfg.camera.latency_frames * rig_cfg.camera.frame_period
-    t_meas, xy, t_cmd, steps = [], [], [], []
+    t_meas, xy, t_cmd, steps, drive_t, drive_steps = [], [], [], [], [], []
     for row in reader.rows():
+        dt_, ds = row.get("drive_t_s"), row.get("drive_steps")
+        if (isinstance(dt_, (int, float)) and math.isfinite(dt_) and isinstance(ds, list) and len(ds) == 3
+                and all(isinstance(v, int) and not isinstance(v, bool) for v in ds)):
+            drive_t.append(float(dt_))
+            drive_steps.append(ds)
         received = row.get("received_t_s")
         t = received if isinstance(received, (int, float)) else row["t_s"] + latency
         x, y = row.get("x_mm"), row.get("y_mm")
@@ -180,7 +196,12 @@ def read_recording(path: str | Path, rig: RigConfig | str | None = None) -> Reco
             steps.append([int(s) for s in row["steps"]])
     if not t_cmd:
         raise DatasetError(f"{path}: no commands recorded (record a closed-loop run: {RECOMMENDED_RUN})")
-    return Recording(np.array(t_meas), np.array(xy, float), np.array(t_cmd), np.array(steps, np.int64), rig_cfg)
+    drive = None, None
+    # the drive's positions stand in for the replay only when (nearly) every command row has them
+    if len(drive_t) >= max(MIN_DRIVE_FRACTION * len(t_cmd), 2) and np.all(np.diff(drive_t) >= 0):
+        drive = np.array(drive_t), np.array(drive_steps, np.int64)
+    return Recording(np.array(t_meas), np.array(xy, float), np.array(t_cmd), np.array(steps, np.int64), rig_cfg,
+                     *drive)
 
 
 def plate_tilt(rec: Recording) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -213,17 +234,90 @@ def plate_tilt(rec: Recording) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
                 axis.retarget(t_cmd[k], int(target))
             k += 1
         positions[i] = [a.state_at(t)[0] for a in axes]
+    roll, pitch = _tilt_of(kin, fk, positions)
+    return grid, roll, pitch
+
+
+def drive_plate_tilt(rec: Recording) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(t, roll, pitch) on a fine grid from the motor positions the drive reported (linear between
+    reports): the plate as it really moved, whatever its steppers' limits and transport delay."""
+    from ballplate.geometry.fastkin import FastKinematics
+    from ballplate.geometry.kinematics import Kinematics
+
+    kin = Kinematics(rec.rig)
+    t0 = min(rec.drive_t[0], np.nanmin(rec.t_meas)) - 0.1
+    t1 = max(rec.drive_t[-1], rec.t_meas[-1]) + 0.05
+    grid = np.arange(t0, t1, GRID_S)
+    positions = np.stack([np.interp(grid, rec.drive_t, rec.drive_steps[:, i].astype(float)) for i in range(3)], -1)
+    roll, pitch = _tilt_of(kin, FastKinematics(kin), positions)
+    return grid, roll, pitch
+
+
+def _tilt_of(kin, fk, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Roll and pitch of the plate at each row of motor positions (forward kinematics, warm-started)."""
     angles = kin.steps_to_angles(positions)
-    roll = np.empty(grid.size)
-    pitch = np.empty(grid.size)
-    q = (rig.geometry.home_height, 0.0, 0.0)
+    roll = np.empty(len(positions))
+    pitch = np.empty(len(positions))
+    q = (kin.rig.geometry.home_height, 0.0, 0.0)
     prev = inv = None
     for i, th in enumerate(angles):
         th = tuple(float(v) for v in th)
         q, inv = fk.forward(th, q, prev, inv)
         prev = th
         roll[i], pitch[i] = q[1], q[2]
-    return grid, roll, pitch
+    return roll, pitch
+
+
+def _replay_at(rec: Recording, times: np.ndarray, accel: float, delay: float) -> np.ndarray:
+    """The motor positions at ``times`` if each target reached the motors ``delay`` after it was
+    sent and they moved at the config's speed limit and acceleration ``accel``."""
+    from ballplate.geometry.kinematics import Kinematics, level_pose
+    from ballplate.sim.steppers import StepperAxis
+
+    home = Kinematics(rec.rig).solve(*level_pose(rec.rig)).steps
+    axes = [StepperAxis(int(s), rec.rig.stepper.max_speed_steps_s, accel) for s in home]
+    order = np.argsort(rec.t_cmd, kind="stable")
+    t_cmd, targets = rec.t_cmd[order] + delay, rec.steps[order]
+    out = np.empty((times.size, 3))
+    k = 0
+    for i, t in enumerate(times):
+        while k < len(t_cmd) and t_cmd[k] <= t:
+            for axis, target in zip(axes, targets[k]):
+                axis.retarget(t_cmd[k], int(target))
+            k += 1
+        out[i] = [a.state_at(t)[0] for a in axes]
+    return out
+
+
+def fit_drive(rec: Recording) -> tuple[Estimate, Estimate, float]:
+    """The drive's transport delay (s) and acceleration (steps/s^2), and the fit's RMS error (steps),
+    from the targets sent and the positions it reported: the replay of least squared error, on a
+    coarse grid and then a fine one around its best. A run whose moves never reach the acceleration
+    limit cannot tell it (the error hardly changes): then it is not determined."""
+    # the first DRIVE_FIT_S of reports are plenty (the drive does not change) and keep the ~250 replays quick
+    use = rec.drive_t <= rec.drive_t[0] + DRIVE_FIT_S
+    times, measured = rec.drive_t[use], rec.drive_steps[use].astype(float)
+    a0 = rec.rig.stepper.max_accel_steps_s2
+
+    def err(scale: float, delay: float) -> float:
+        d = _replay_at(rec, times, a0 * scale, delay) - measured
+        return float(np.mean(d * d))
+
+    def search(scales, delays):
+        table = np.array([[err(sc, de) for de in delays] for sc in scales])
+        i, j = np.unravel_index(int(np.argmin(table)), table.shape)
+        return scales[i], delays[j], table
+
+    sc, de, _ = search(np.arange(0.30, 1.21, 0.10), np.arange(0.0, MAX_DRIVE_DELAY_S + 1e-9, 0.002))
+    sc, de, table = search(np.arange(max(sc - 0.08, 0.05), sc + 0.081, 0.02),
+                           np.arange(max(de - 0.002, 0.0), de + 0.00201, 0.0005))
+    best = float(table.min())
+    # determined: 10 % more or less acceleration must make the replay measurably worse
+    sensitive = min(err(sc * 0.9, de), err(sc * 1.1, de)) > (1.0 + MIN_DEPTH) * best + 0.25
+    delay = Estimate(float(de), 0.0005, True)  # sigma: the fine grid's step
+    accel = Estimate(float(a0 * sc), a0 * 0.02, sensitive,
+                     "the run's moves never reach the acceleration limit: it is left as the rig file says")
+    return delay, accel, math.sqrt(best)
 
 
 # ---------------------------------------------------------------- the fit
@@ -358,8 +452,10 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
                        progress: bool = False) -> Identification:
     """Fit level error, latency, ball gain and rolling resistance to a recording.
 
-    The plate is replayed through the config's steppers; a drive slower or looser than
-    that is absorbed into the latency (see the note above :func:`_regressors`).
+    With the drive's reported positions the plate moves as they say, and the drive's delay and
+    acceleration are fitted on their own (:func:`fit_drive`); without them the plate is replayed
+    through the config's steppers, and a drive slower or looser than that is absorbed into the
+    latency (see the note above :func:`_regressors`).
     """
     from tqdm import tqdm
 
@@ -372,7 +468,10 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
                            f"(need {MIN_WINDOWS} windows of {WINDOW_S:g} s without dropouts)")
     period = rig.camera.frame_period
     tau_grid = np.arange(0.0, MAX_LATENCY_FRAMES * period, 0.0025)
-    parts = _regressors(rec, *plate_tilt(rec))
+    # With the drive's own positions the plate is known as it moved: the fit's latency is then the
+    # camera's alone, and the drive's delay and acceleration come from its positions against the targets.
+    drive = rec.drive_t is not None
+    parts = _regressors(rec, *(drive_plate_tilt(rec) if drive else plate_tilt(rec)))
     res, _ = _fit(tau_grid, parts, windows)
     tau = _best(tau_grid, res)
     A, b = _design(tau, *parts, windows)
@@ -402,7 +501,15 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
     # the tilt must move for anything to be told; and the latency's fit must have a real minimum
     excite = float(np.nanstd(ux[::10]) + np.nanstd(uy[::10])) > MIN_TILT_STD_RAD
     inside = tau_grid[0] < tau < tau_grid[-1] and (float(res.max()) - float(res.min())) > MIN_DEPTH * float(res.min())
-    lat = Estimate(tau / period, sd[0] / period, sd[0] / period <= LATENCY_SIGMA_FRAMES and excite and inside,
+    delay = accel = None
+    if drive:
+        delay, accel, drive_rms = fit_drive(rec)
+        notes.append(f"the drive's reported positions: transport delay {delay.value * 1000:.1f} ms, acceleration "
+                     + (f"{accel.value:.0f} steps/s^2 ({accel.value / rig.stepper.max_accel_steps_s2:.2f}x the rig "
+                        f"file's)" if accel.determined else f"not determined ({accel.why})")
+                     + f"; the replay matches them to {drive_rms:.1f} steps RMS")
+    total = tau + (delay.value if drive else 0.0)
+    lat = Estimate(total / period, sd[0] / period, sd[0] / period <= LATENCY_SIGMA_FRAMES and excite and inside,
                    f"the run does not pin it down: record {RECOMMENDED_RUN}")
     gain_e = Estimate(gain, sd[1], sd[1] / max(gain, 1e-9) <= GAIN_SIGMA_FRACTION and excite,
                       f"not enough tilt in the run to tell a solid ball from a hollow one: record {RECOMMENDED_RUN}")
@@ -428,7 +535,10 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
         new = new.replace(camera=replace(new.camera, latency_frames=round(lat.value, 2)))
     if hollow is not None:
         new = new.replace(ball=replace(new.ball, hollow=bool(hollow)))
-    return Identification(lr, lp, lat, gain_e, hollow, rolling, new, len(windows), int(ok.sum()), notes)
+    if accel is not None and accel.determined:
+        new = new.replace(stepper=replace(new.stepper, max_accel_steps_s2=float(round(accel.value))))
+    return Identification(lr, lp, lat, gain_e, hollow, rolling, new, len(windows), int(ok.sum()), notes,
+                          drive_delay_s=delay, drive_accel=accel)
 
 
 def identify(options: IdentifyOptions) -> Identification:

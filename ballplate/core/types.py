@@ -70,6 +70,7 @@ class Observation:
     received_t: float | None = None  # when the host got it (latency bookkeeping)
     commanded: TiltCommand | None = None
     encoded: tuple[bytes, str] | None = None
+    host_t: float | None = None  # time.perf_counter() when it arrived, where the source knows it
 
     @property
     def detected(self) -> bool:

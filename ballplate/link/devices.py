@@ -235,6 +235,16 @@ class FirmwareActuator:
             self._last_target = out
         return out
 
+    def positions(self, t_loop: float, t_host: float) -> tuple[float, tuple[int, int, int]] | None:
+        """The motor positions of the firmware's latest STATUS, placed on the loop's clock by when it
+        arrived. A constant error here (the STATUS's own time on the wire, the wait before the
+        loop's step) makes the drive's delay look that much longer and the camera's latency that
+        much shorter: the latency ``identify`` writes, their sum, is unchanged."""
+        status = self.link.status
+        if not status or "host_t" not in status:
+            return None
+        return t_loop + (status["host_t"] - t_host), tuple(int(p) for p in status["position"])
+
     def estop(self) -> None:
         """Stop stepping at once and de-energise (latched until CLEAR and a new ZERO)."""
         self.link.request("ESTOP", deadline=self.setup_deadline_s)
@@ -341,7 +351,8 @@ class FirmwareBlockSource(Source):
                         float(it["height"]), float(it["angle"]), it["index"], it["age"])
                   for it in msg["items"]]
         t = msg["host_t"] - self.t_open
-        obs = Observation(t=t, frame_index=self.frame_index, pixel=None, blocks=blocks, received_t=t)
+        obs = Observation(t=t, frame_index=self.frame_index, pixel=None, blocks=blocks, received_t=t,
+                          host_t=msg["host_t"])
         self.frame_index += 1
         return obs
 

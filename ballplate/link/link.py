@@ -374,6 +374,7 @@ class FirmwareLink:
                 self._fw_rx_total += (rx - self._fw_rx_raw) & 0xFFFF
             self._fw_rx_raw = rx
             self._sent_at_status = self.stats.frames_out
+            values["host_t"] = now  # time.perf_counter() when it arrived: the drive's positions are placed by it
             self.status = values
             self.state = values["state"]
         elif m.name == "EVENT":

@@ -2,8 +2,10 @@
 
 Beyond what the source saw, each row carries what the loop did with it: the
 plate position it was mapped to, the ball estimate, and, when a controller ran,
-the reference, the commanded tilt and the step targets, so a recorded run can
-be replayed and compared offline. The dataset's metadata is the caller's
+the reference, the commanded tilt and the step targets, and, when the drive
+reports them, its motor positions with the run time they refer to (``drive_steps``,
+``drive_t_s``: what ``identify`` tells the drive from the camera with), so a
+recorded run can be replayed and compared offline. The dataset's metadata is the caller's
 (source, rate, frame size, rig, the mapping and calibration in force); the run's
 metadata, metrics and why it ended are added when it closes.
 """
@@ -55,6 +57,8 @@ class DatasetSink(Sink):
                         pitch_deg=round(math.degrees(rec.tilt.pitch), 6))
         if rec.steps is not None:
             cols.update(steps=list(rec.steps), t_cmd_s=rec.t_cmd, controller_updated=rec.updated)
+        if rec.drive is not None:
+            cols.update(drive_t_s=rec.drive[0], drive_steps=list(rec.drive[1]))
         self.writer.write_frame(obs, **cols)
 
     def end(self, result: RunResult) -> None:

@@ -42,7 +42,14 @@ LEVEL = TiltCommand(0.0, 0.0)
 
 
 class Actuator(Protocol):
-    """Where step targets go; returns what it actually commanded after its limits."""
+    """Where step targets go; returns what it actually commanded after its limits.
+
+    An actuator may also have ``positions(t_loop, t_host) -> (t, (a, b, c)) | None``: the
+    motor positions its drive last reported and the loop time they refer to, recorded with
+    each frame (``t_loop`` and ``t_host`` are one instant on the loop's clock and on
+    ``time.perf_counter()``, for a drive that time-stamps its reports on the host's: the
+    observation's arrival where its source knows it, else the start of the loop's step).
+    """
 
     def send(self, steps: np.ndarray) -> np.ndarray: ...
 
@@ -210,7 +217,7 @@ class Pipeline:
         if self.controlling:
             if meas is not None:
                 self.last_seen = t_cmd
-            rec = self._control(obs, t_cmd, u, v, xm, ym, meas, state, cost)
+            rec = self._control(obs, t_cmd, u, v, xm, ym, meas, state, cost, step_tic)
         else:
             rec = FrameRecord(obs.frame_index, obs.t, t_cmd, obs.pixel is not None, meas is not None,
                               u, v, xm, ym, state, None, obs.commanded, None, truth=obs.truth, cost_s=cost)
@@ -220,7 +227,7 @@ class Pipeline:
             sink.frame(rec, obs)
         return rec
 
-    def _control(self, obs, t_cmd, u, v, xm, ym, meas, state, cost) -> FrameRecord:
+    def _control(self, obs, t_cmd, u, v, xm, ym, meas, state, cost, step_tic) -> FrameRecord:
         """Controller, safety, kinematics and actuator, once per control period."""
         ref = self.reference(t_cmd)
         updated = limited = False
@@ -247,9 +254,11 @@ class Pipeline:
             self.last_tilt = res.tilt
             self.last_steps = tuple(int(s) for s in steps)
             self._tilt_history.append((t_cmd, res.tilt))
+        report = getattr(self.actuator, "positions", None)
         return FrameRecord(obs.frame_index, obs.t, t_cmd, obs.pixel is not None, meas is not None,
                            u, v, xm, ym, state, ref, self.last_tilt, self.last_steps, limited, updated,
-                           obs.truth, cost)
+                           obs.truth, cost, drive=None if report is None else
+                           report(t_cmd, obs.host_t if obs.host_t is not None else step_tic))
 
     def _aim(self, obs, t_cmd: float, ref: Reference) -> Reference:
         """The reference at the moment the estimator's state is for.

@@ -70,6 +70,10 @@ class FrameRecord:
     truth: dict | None = None
     cost_s: float = 0.0  # estimator + controller time on this frame (not safety, IK, actuator)
     step_s: float = 0.0  # the whole step: locate, mapping, estimator, controller, safety, IK, actuator
+    # the motor positions the drive reports and the loop time they refer to (None: it reports none);
+    # they tell the drive's real motion from the targets, which ``identify`` needs to tell the
+    # actuator's lag from the camera's
+    drive: tuple[float, tuple[int, int, int]] | None = None
 
 
 @dataclass

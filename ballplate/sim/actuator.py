@@ -33,3 +33,8 @@ class SimActuator:
         else:
             self.sim.set_step_targets(targets)
         return steps
+
+    def positions(self, t_loop: float = 0.0, t_host: float = 0.0) -> tuple[float, tuple[int, int, int]]:
+        """The simulated motors' positions now (what the firmware's STATUS reports on a rig); the
+        simulation's clock is the loop's, so the two instants are not needed."""
+        return self.sim.t, tuple(int(s) for s in self.sim.state.steps)

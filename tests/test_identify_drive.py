@@ -1,0 +1,101 @@
+"""``identify`` with the drive's reported motor positions: the camera's latency told apart from the drive's
+delay and acceleration, where a replay through the rig file's steppers lumps them together."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from ballplate.api import BalanceOptions, balance
+from ballplate.app.identify import (IdentifyOptions, Recording, fit_drive, identify, identify_recording,
+                                    read_recording)
+from ballplate.app.rig import load_rig
+from ballplate.geometry.kinematics import Kinematics, level_pose
+from ballplate.sim.plant import Plant
+
+CONFIG_ACCEL = 30000.0  # the default rig file's stepper acceleration
+# a drive at half the rig file's acceleration, 6 ms behind the host, a camera at 1.3 frames
+PLANT = Plant(latency_frames=1.3, transport_delay_ms=6.0, max_accel_steps_s2=0.5 * CONFIG_ACCEL, name="slow drive")
+TRUE_LATENCY_FRAMES = 1.3 + 6.0 / (1000.0 / 60.0)
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    path = tmp_path_factory.mktemp("drive") / "rec"
+    balance(BalanceOptions(trajectory="wobble:60:5:4:0.7", duration_s=30.0, record=str(path), plant=PLANT, seed=11))
+    return path
+
+
+def without_drive(src, dst, keep_every=None):
+    """A copy of a recording with the drive columns removed (from every row, or all but every n-th)."""
+    shutil.copytree(src, dst)
+    rows = [json.loads(line) for line in (dst / "frames.jsonl").read_text().splitlines()]
+    for i, row in enumerate(rows):
+        if keep_every is None or i % keep_every:
+            row.pop("drive_t_s", None)
+            row.pop("drive_steps", None)
+    (dst / "frames.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    return dst
+
+
+def test_the_simulated_drive_reports_its_motor_positions_with_every_commanded_frame(recording):
+    rows = [json.loads(line) for line in (recording / "frames.jsonl").read_text().splitlines()]
+    commanded = [r for r in rows if "steps" in r]
+    assert commanded and all(isinstance(r["drive_steps"], list) and len(r["drive_steps"]) == 3 for r in commanded)
+    # the positions lag the targets: the drive is slow and 6 ms late, so somewhere they differ by many steps
+    lag = max(max(abs(a - b) for a, b in zip(r["steps"], r["drive_steps"])) for r in commanded)
+    assert lag >= 5
+    assert all(r["drive_t_s"] == r["t_cmd_s"] for r in commanded)
+
+
+def test_identify_tells_the_camera_from_the_drive_and_writes_the_drives_acceleration(recording, tmp_path):
+    out = tmp_path / "identified.toml"
+    ident = identify(IdentifyOptions(dataset=str(recording), out=str(out)))
+    assert ident.latency_frames.determined
+    # measured -0.21 frames: the ball-side fit's own error on this plant (an exact replay of its drive gives
+    # the same); without the drive's positions the error is +0.3 or more (the next test)
+    assert ident.latency_frames.value == pytest.approx(TRUE_LATENCY_FRAMES, abs=0.3)
+    assert ident.drive_delay_s.value == pytest.approx(0.006, abs=0.001)
+    assert ident.drive_accel.determined
+    assert ident.drive_accel.value == pytest.approx(0.5 * CONFIG_ACCEL, rel=0.05)
+    assert any("drive's reported positions" in n for n in ident.notes)
+    rig = load_rig(str(out))
+    assert rig.stepper.max_accel_steps_s2 == round(ident.drive_accel.value)
+    assert rig.camera.latency_frames == pytest.approx(ident.latency_frames.value, abs=0.01)
+
+
+def test_without_the_drives_positions_the_replay_takes_the_slow_drive_for_latency(recording, tmp_path):
+    rec = read_recording(without_drive(recording, tmp_path / "plain"))
+    assert rec.drive_t is None
+    ident = identify_recording(rec, bootstrap=5)
+    assert ident.drive_delay_s is None and ident.drive_accel is None
+    # the replay's plate moves at the rig file's acceleration, earlier than the real one: the fit's
+    # latency grows by that lag (why the drive's positions are recorded)
+    assert ident.latency_frames.value > TRUE_LATENCY_FRAMES + 0.3
+    assert ident.rig.stepper.max_accel_steps_s2 == CONFIG_ACCEL
+
+
+def test_drive_columns_on_too_few_rows_or_malformed_are_not_used(recording, tmp_path):
+    # one row in three keeps them: under the 90 % the drive path needs
+    assert read_recording(without_drive(recording, tmp_path / "sparse", keep_every=3)).drive_t is None
+    bad = without_drive(recording, tmp_path / "bad")
+    rows = [json.loads(line) for line in (bad / "frames.jsonl").read_text().splitlines()]
+    for r in rows:
+        if "steps" in r:
+            r["drive_t_s"], r["drive_steps"] = r["t_cmd_s"], [True, 0, 0]  # a bool is not a step count
+    (bad / "frames.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert read_recording(bad).drive_t is None
+    full = read_recording(recording)
+    assert full.drive_t is not None and full.drive_steps.shape == (full.drive_t.size, 3)
+
+
+def test_a_drive_that_never_moves_cannot_tell_its_acceleration():
+    rig = load_rig("default")
+    home = [int(s) for s in Kinematics(rig).solve(*level_pose(rig)).steps]
+    t = np.arange(0.0, 5.0, 1 / 60)
+    still = np.tile(home, (t.size, 1))
+    rec = Recording(t, np.zeros((t.size, 2)), t, still, rig, drive_t=t, drive_steps=still)
+    delay, accel, rms = fit_drive(rec)
+    assert rms == 0.0 and not accel.determined
+    assert "never reach the acceleration limit" in accel.why
