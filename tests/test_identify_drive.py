@@ -49,7 +49,7 @@ def test_the_simulated_drive_reports_its_motor_positions_with_every_commanded_fr
     assert all(r["drive_t_s"] == r["t_cmd_s"] for r in commanded)
 
 
-def test_identify_tells_the_camera_from_the_drive_and_writes_the_drives_acceleration(recording, tmp_path):
+def test_identify_tells_the_camera_from_the_drive_and_writes_the_lag_the_estimator_needs(recording, tmp_path):
     out = tmp_path / "identified.toml"
     ident = identify(IdentifyOptions(dataset=str(recording), out=str(out)))
     assert ident.latency_frames.determined
@@ -60,9 +60,12 @@ def test_identify_tells_the_camera_from_the_drive_and_writes_the_drives_accelera
     assert ident.drive_accel.determined
     assert ident.drive_accel.value == pytest.approx(0.5 * CONFIG_ACCEL, rel=0.05)
     assert any("drive's reported positions" in n for n in ident.notes)
+    # the rig file keeps its steppers, and its latency takes the slow drive's lag on top (the estimator
+    # models the plate as following the targets at the file's limits): more than the camera plus transport
     rig = load_rig(str(out))
-    assert rig.stepper.max_accel_steps_s2 == round(ident.drive_accel.value)
-    assert rig.camera.latency_frames == pytest.approx(ident.latency_frames.value, abs=0.01)
+    assert rig.stepper.max_accel_steps_s2 == CONFIG_ACCEL
+    assert rig.camera.latency_frames > ident.latency_frames.value + 0.2
+    assert any("written as latency" in n for n in ident.notes)
 
 
 def test_without_the_drives_positions_the_replay_takes_the_slow_drive_for_latency(recording, tmp_path):
@@ -96,6 +99,6 @@ def test_a_drive_that_never_moves_cannot_tell_its_acceleration():
     t = np.arange(0.0, 5.0, 1 / 60)
     still = np.tile(home, (t.size, 1))
     rec = Recording(t, np.zeros((t.size, 2)), t, still, rig, drive_t=t, drive_steps=still)
-    delay, accel, rms = fit_drive(rec)
+    delay, accel, rms, as_filed = fit_drive(rec)
     assert rms == 0.0 and not accel.determined
     assert "never reach the acceleration limit" in accel.why

@@ -289,11 +289,12 @@ def _replay_at(rec: Recording, times: np.ndarray, accel: float, delay: float) ->
     return out
 
 
-def fit_drive(rec: Recording) -> tuple[Estimate, Estimate, float]:
-    """The drive's transport delay (s) and acceleration (steps/s^2), and the fit's RMS error (steps),
-    from the targets sent and the positions it reported: the replay of least squared error, on a
-    coarse grid and then a fine one around its best. A run whose moves never reach the acceleration
-    limit cannot tell it (the error hardly changes): then it is not determined."""
+def fit_drive(rec: Recording) -> tuple[Estimate, Estimate, float, float]:
+    """The drive's transport delay (s) and acceleration (steps/s^2), the fit's RMS error (steps), and
+    the drive's lag as the rig file's steppers would need it (s: the pure delay that best brings
+    their replay onto the positions), from the targets sent and the positions it reported: the replay
+    of least squared error, on a coarse grid and then a fine one around its best. A run whose moves
+    never reach the acceleration limit cannot tell it (the error hardly changes): not determined."""
     # the first DRIVE_FIT_S of reports are plenty (the drive does not change) and keep the ~250 replays quick
     use = rec.drive_t <= rec.drive_t[0] + DRIVE_FIT_S
     times, measured = rec.drive_t[use], rec.drive_steps[use].astype(float)
@@ -317,7 +318,9 @@ def fit_drive(rec: Recording) -> tuple[Estimate, Estimate, float]:
     delay = Estimate(float(de), 0.0005, True)  # sigma: the fine grid's step
     accel = Estimate(float(a0 * sc), a0 * 0.02, sensitive,
                      "the run's moves never reach the acceleration limit: it is left as the rig file says")
-    return delay, accel, math.sqrt(best)
+    lags = np.arange(0.0, MAX_DRIVE_DELAY_S + 0.05 + 1e-9, 0.001)
+    as_filed = float(lags[int(np.argmin([err(1.0, lag) for lag in lags]))])
+    return delay, accel, math.sqrt(best), as_filed
 
 
 # ---------------------------------------------------------------- the fit
@@ -502,12 +505,21 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
     excite = float(np.nanstd(ux[::10]) + np.nanstd(uy[::10])) > MIN_TILT_STD_RAD
     inside = tau_grid[0] < tau < tau_grid[-1] and (float(res.max()) - float(res.min())) > MIN_DEPTH * float(res.min())
     delay = accel = None
+    written = tau  # the latency the rig file gets: what the estimator must predict over
     if drive:
-        delay, accel, drive_rms = fit_drive(rec)
+        delay, accel, drive_rms, as_filed = fit_drive(rec)
         notes.append(f"the drive's reported positions: transport delay {delay.value * 1000:.1f} ms, acceleration "
                      + (f"{accel.value:.0f} steps/s^2 ({accel.value / rig.stepper.max_accel_steps_s2:.2f}x the rig "
                         f"file's)" if accel.determined else f"not determined ({accel.why})")
                      + f"; the replay matches them to {drive_rms:.1f} steps RMS")
+        # The estimator and the controllers model the plate as following the targets at the rig file's
+        # stepper limits: a slower drive's lag is written into the latency, as the replay fit would have it
+        # (writing the drive's acceleration instead and the bare latency made the step slower on 20 random
+        # plants: 1.14x the nominal plant's median against 1.03x).
+        written = tau + as_filed
+        if as_filed > delay.value + 0.1 * period:
+            notes.append(f"written as latency: camera + the drive's lag at the rig file's stepper limits "
+                         f"({(tau + as_filed) / period:.2f} frames), which the estimator predicts over")
     total = tau + (delay.value if drive else 0.0)
     lat = Estimate(total / period, sd[0] / period, sd[0] / period <= LATENCY_SIGMA_FRAMES and excite and inside,
                    f"the run does not pin it down: record {RECOMMENDED_RUN}")
@@ -532,11 +544,9 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
                                         level_offset_pitch_deg=round(lp.value, 3),
                                         level_sigma_deg=max(round(max(lr.sigma, lp.sigma), 3), LEVEL_SIGMA_FLOOR_DEG)))
     if lat.determined:
-        new = new.replace(camera=replace(new.camera, latency_frames=round(lat.value, 2)))
+        new = new.replace(camera=replace(new.camera, latency_frames=round(written / period, 2)))
     if hollow is not None:
         new = new.replace(ball=replace(new.ball, hollow=bool(hollow)))
-    if accel is not None and accel.determined:
-        new = new.replace(stepper=replace(new.stepper, max_accel_steps_s2=float(round(accel.value))))
     return Identification(lr, lp, lat, gain_e, hollow, rolling, new, len(windows), int(ok.sum()), notes,
                           drive_delay_s=delay, drive_accel=accel)
 
