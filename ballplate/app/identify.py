@@ -20,8 +20,10 @@ come from a bootstrap over the windows. When the run recorded the motor position
 the drive reported (``drive_steps``: the firmware's STATUS, or the simulated
 motors), the plate's tilt comes from those instead, L is then the camera's part
 alone, and the drive's delay and acceleration are fitted from its positions
-against the targets sent; L written is the sum, and the drive's acceleration too. Like Klipper's ``Z_TILT_ADJUST`` and
-``SHAPER_CALIBRATE``, it turns a recorded motion into numbers for the config.
+against the targets sent; L reported is camera plus delay, L written adds the
+drive's lag at the rig file's stepper limits (what the estimator predicts over).
+Like Klipper's ``Z_TILT_ADJUST`` and ``SHAPER_CALIBRATE``, it turns a recorded
+motion into numbers for the config.
 """
 
 from __future__ import annotations
@@ -212,28 +214,14 @@ def plate_tilt(rec: Recording) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     the latency the fit finds is measured from there.
     """
     from ballplate.geometry.fastkin import FastKinematics
-    from ballplate.geometry.kinematics import Kinematics, level_pose
-    from ballplate.sim.steppers import StepperAxis
+    from ballplate.geometry.kinematics import Kinematics
 
-    rig = rec.rig
-    kin = Kinematics(rig)
+    kin = Kinematics(rec.rig)
     fk = FastKinematics(kin)
-    home = kin.solve(*level_pose(rig)).steps
-    st = rig.stepper
-    axes = [StepperAxis(int(s), st.max_speed_steps_s, st.max_accel_steps_s2) for s in home]
     t0 = min(rec.t_cmd[0], np.nanmin(rec.t_meas)) - 0.1
     t1 = max(rec.t_cmd[-1], rec.t_meas[-1]) + 0.05
     grid = np.arange(t0, t1, GRID_S)
-    positions = np.empty((grid.size, 3))
-    k = 0
-    order = np.argsort(rec.t_cmd, kind="stable")
-    t_cmd, targets = rec.t_cmd[order], rec.steps[order]
-    for i, t in enumerate(grid):
-        while k < len(t_cmd) and t_cmd[k] <= t:
-            for axis, target in zip(axes, targets[k]):
-                axis.retarget(t_cmd[k], int(target))
-            k += 1
-        positions[i] = [a.state_at(t)[0] for a in axes]
+    positions = _replay_at(rec, grid, _level_steps(kin), rec.rig.stepper.max_accel_steps_s2)
     roll, pitch = _tilt_of(kin, fk, positions)
     return grid, roll, pitch
 
@@ -268,14 +256,19 @@ def _tilt_of(kin, fk, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return roll, pitch
 
 
-def _replay_at(rec: Recording, times: np.ndarray, accel: float, delay: float) -> np.ndarray:
-    """The motor positions at ``times`` if each target reached the motors ``delay`` after it was
-    sent and they moved at the config's speed limit and acceleration ``accel``."""
-    from ballplate.geometry.kinematics import Kinematics, level_pose
+def _level_steps(kin) -> list[int]:
+    """The motors' positions at the level pose, where every run starts."""
+    from ballplate.geometry.kinematics import level_pose
+
+    return [int(s) for s in kin.solve(*level_pose(kin.rig)).steps]
+
+
+def _replay_at(rec: Recording, times: np.ndarray, home, accel: float, delay: float = 0.0) -> np.ndarray:
+    """The motor positions at ``times`` if, starting from ``home``, each target reached the motors
+    ``delay`` after it was sent and they moved at the config's speed limit and acceleration ``accel``."""
     from ballplate.sim.steppers import StepperAxis
 
-    home = Kinematics(rec.rig).solve(*level_pose(rec.rig)).steps
-    axes = [StepperAxis(int(s), rec.rig.stepper.max_speed_steps_s, accel) for s in home]
+    axes = [StepperAxis(s, rec.rig.stepper.max_speed_steps_s, accel) for s in home]
     order = np.argsort(rec.t_cmd, kind="stable")
     t_cmd, targets = rec.t_cmd[order] + delay, rec.steps[order]
     out = np.empty((times.size, 3))
@@ -295,13 +288,16 @@ def fit_drive(rec: Recording) -> tuple[Estimate, Estimate, float, float]:
     their replay onto the positions), from the targets sent and the positions it reported: the replay
     of least squared error, on a coarse grid and then a fine one around its best. A run whose moves
     never reach the acceleration limit cannot tell it (the error hardly changes): not determined."""
+    from ballplate.geometry.kinematics import Kinematics
+
     # the first DRIVE_FIT_S of reports are plenty (the drive does not change) and keep the ~250 replays quick
     use = rec.drive_t <= rec.drive_t[0] + DRIVE_FIT_S
     times, measured = rec.drive_t[use], rec.drive_steps[use].astype(float)
     a0 = rec.rig.stepper.max_accel_steps_s2
+    home = _level_steps(Kinematics(rec.rig))
 
     def err(scale: float, delay: float) -> float:
-        d = _replay_at(rec, times, a0 * scale, delay) - measured
+        d = _replay_at(rec, times, home, a0 * scale, delay) - measured
         return float(np.mean(d * d))
 
     def search(scales, delays):

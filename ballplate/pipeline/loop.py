@@ -112,6 +112,7 @@ class Pipeline:
         self.estimator = estimator
         self.controller = controller
         self.actuator = actuator
+        self._drive_report = getattr(actuator, "positions", None)  # looked up once, not per frame
         self.trajectory = trajectory
         self.sinks = list(sinks)
         self.latency_s = float(latency_s)
@@ -254,7 +255,7 @@ class Pipeline:
             self.last_tilt = res.tilt
             self.last_steps = tuple(int(s) for s in steps)
             self._tilt_history.append((t_cmd, res.tilt))
-        report = getattr(self.actuator, "positions", None)
+        report = self._drive_report
         return FrameRecord(obs.frame_index, obs.t, t_cmd, obs.pixel is not None, meas is not None,
                            u, v, xm, ym, state, ref, self.last_tilt, self.last_steps, limited, updated,
                            obs.truth, cost, drive=None if report is None else
