@@ -2,13 +2,14 @@
 """``ballplate identify`` on simulated recordings of random plants: how close each estimate comes.
 
 For each plant (``random_plant(seed)``, seeds 500 and up: neither the tuners' nor the held-out
-benchmark's), a 30 s ``wobble:60:5:4:0.7`` run is recorded on that plant with the default rig,
+benchmark's; `identify`'s design choices were made on 500-519, so ``--first-seed 700`` gives plants
+it never saw), a 30 s ``wobble:60:5:4:0.7`` run is recorded on that plant with the default rig,
 identified, and compared with the plant's truth: level error (deg), latency (frames: the plant's
 camera latency plus its transport delay), the ball kind. Then the 100 mm step is run on the plant
 with the identified rig and with the default rig, and on the default plant with the default rig
 (the nominal reference): settling times side by side.
 
-    python benchmarks/bench_identify.py [--plants 20] [--jobs 2]
+    python benchmarks/bench_identify.py [--plants 20] [--jobs 2] [--first-seed 500]
 """
 
 from __future__ import annotations
@@ -75,8 +76,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plants", type=int, default=20)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--first-seed", type=int, default=FIRST_SEED,
+                    help="the first plant's seed (default %(default)s; below 1000, the tuners' seeds)")
     args = ap.parse_args(argv)
-    seeds = list(range(FIRST_SEED, FIRST_SEED + args.plants))
+    if not (0 <= args.first_seed and args.first_seed + args.plants <= 1000):
+        ap.error("--first-seed: the plants must stay below seed 1000 (the tuners' seeds start there)")
+    seeds = list(range(args.first_seed, args.first_seed + args.plants))
     with ProcessPoolExecutor(args.jobs) as pool:
         rows = list(pool.map(one, seeds))
     nominal = settle(load_rig("default"), Plant(), range(20))
