@@ -93,7 +93,9 @@ def test_balance_live_refuses_without_calibration(tmp_path, monkeypatch):
     assert "no calibration" in out.stderr and "calibrate" in out.stderr and "--uncalibrated" in out.stderr
 
 
-def test_ctrl_c_levels_and_disables(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_ctrl_c_levels_and_disables(tmp_path, sig):
+    """Ctrl-C, and a SIGTERM (kill, timeout, a service manager), level the plate and disable the motors."""
     port = tmp_path / "ttyBP"
     rig = start_rig(port)
     try:
@@ -106,7 +108,7 @@ def test_ctrl_c_levels_and_disables(tmp_path):
             line = host.stdout.readline()
         assert line, "balance --live exited before homing"
         time.sleep(1.5)
-        host.send_signal(signal.SIGINT)
+        host.send_signal(sig)
         out, err = host.communicate(timeout=20)
         assert host.returncode == 130, out + err
         assert "plate levelled, motors disabled" in out

@@ -7,13 +7,17 @@ firmware's 250 ms watchdog would hold the plate) the one
 :class:`~ballplate.pipeline.loop.Pipeline` on blocks forwarded by the firmware
 (or a Pixy2 on its own port, or an OpenCV camera with the tracker). Without a
 calibration it refuses to start unless ``uncalibrated`` is set. Ctrl-C levels
-the plate and de-energises the motors before the summary.
+the plate and de-energises the motors before the summary, and so does a SIGTERM
+(``kill``, ``timeout``, a service manager's stop).
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
 import sys
+import threading
 import time
 from typing import Callable
 
@@ -102,7 +106,32 @@ def _calibration_meta(choice) -> dict | None:
     return {"path": str(choice.calibration), **read_calibration(choice.calibration).to_dict()}
 
 
+@contextlib.contextmanager
+def _sigterm_as_ctrl_c():
+    """A SIGTERM raises KeyboardInterrupt("SIGTERM"), so it takes Ctrl-C's path: plate levelled, motors
+    disabled, loggers ended. Python's default would end the process with the plate where it was, and
+    the firmware's watchdog would then hold it there, tilted, with the motors energised."""
+    if threading.current_thread() is not threading.main_thread():  # signals reach the main thread only
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt("SIGTERM")
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def run_live(rig: RigConfig, options, say: Callable[[str], None]):
+    """:func:`_run_live`, with a SIGTERM taken as Ctrl-C."""
+    with _sigterm_as_ctrl_c():
+        return _run_live(rig, options, say)
+
+
+def _run_live(rig: RigConfig, options, say: Callable[[str], None]):
     """The live half of :func:`ballplate.app.balance.balance` (options already validated).
 
     Exit paths: anything wrong before the motors are touched (calibration, port,

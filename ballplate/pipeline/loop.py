@@ -353,8 +353,8 @@ class Pipeline:
                 if rec.t_cmd >= duration:
                     stopped = Stop(StopReason.DURATION)
                     break
-        except KeyboardInterrupt:
-            stopped = Stop(StopReason.INTERRUPTED, "interrupted (Ctrl-C)")
+        except KeyboardInterrupt as exc:  # Ctrl-C, or a SIGTERM that balance --live turns into one
+            stopped = Stop(StopReason.INTERRUPTED, f"interrupted ({exc.args[0] if exc.args else 'Ctrl-C'})")
         except RigStoppedError as exc:  # the firmware ended the run (watchdog HOLD, ESTOP, FAULT, reset)
             stopped = Stop(StopReason.RIG_STOPPED, str(exc))
         except BaseException as exc:  # ended below with the sinks, then raised again
