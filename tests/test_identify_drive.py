@@ -68,6 +68,34 @@ def test_identify_tells_the_camera_from_the_drive_and_writes_the_lag_the_estimat
     assert any("written as latency" in n for n in ident.notes)
 
 
+def test_a_latency_not_pinned_down_still_gets_the_slow_drives_lag(recording, monkeypatch):
+    """The camera's part undetermined (here: a sigma limit no fit meets): the file keeps its own latency but
+    adds what the drive's positions measured, its lag over its pure delay at the file's stepper limits
+    (left out, the slowest drives of the identify benchmark settled up to 1.7x slower)."""
+    import ballplate.app.identify as identify_module
+
+    monkeypatch.setattr(identify_module, "LATENCY_SIGMA_FRAMES", 0.0)
+    rec = read_recording(recording)
+    ident = identify_recording(rec, bootstrap=5)
+    assert not ident.latency_frames.determined
+    delay, _, _, as_filed = fit_drive(rec)
+    period = rec.rig.camera.frame_period
+    lag = (as_filed - delay.value) / period
+    assert lag > 0.5  # half the acceleration: frames of lag
+    assert ident.rig.camera.latency_frames == pytest.approx(rec.rig.camera.latency_frames + lag, abs=0.006)
+    assert any("latency is not determined" in n for n in ident.notes)
+    assert not any("written as latency" in n for n in ident.notes)
+    # a drive as fast as the file's: nothing to add, the file's latency stays
+    monkeypatch.setattr(identify_module, "fit_drive", lambda r: (delay, _accel_of(rec), 0.1, delay.value))
+    assert identify_recording(rec, bootstrap=5).rig.camera.latency_frames == rec.rig.camera.latency_frames
+
+
+def _accel_of(rec):
+    from ballplate.app.identify import Estimate
+
+    return Estimate(rec.rig.stepper.max_accel_steps_s2, 1.0, True)
+
+
 def test_without_the_drives_positions_the_replay_takes_the_slow_drive_for_latency(recording, tmp_path):
     rec = read_recording(without_drive(recording, tmp_path / "plain"))
     assert rec.drive_t is None

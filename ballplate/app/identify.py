@@ -513,9 +513,8 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
         # (writing the drive's acceleration instead and the bare latency made the step slower on 20 random
         # plants: 1.14x the nominal plant's median against 1.03x).
         written = tau + as_filed
-        if as_filed > delay.value + 0.1 * period:
-            notes.append(f"written as latency: camera + the drive's lag at the rig file's stepper limits "
-                         f"({(tau + as_filed) / period:.2f} frames), which the estimator predicts over")
+    # a drive slower than the rig file's steppers: the lag it adds over its pure delay, measured from its positions
+    slow_lag = as_filed - delay.value if drive and excite and as_filed > delay.value + 0.1 * period else 0.0
     total = tau + (delay.value if drive else 0.0)
     lat = Estimate(total / period, sd[0] / period, sd[0] / period <= LATENCY_SIGMA_FRAMES and excite and inside,
                    f"the run does not pin it down: record {RECOMMENDED_RUN}")
@@ -541,6 +540,18 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
                                         level_sigma_deg=max(round(max(lr.sigma, lp.sigma), 3), LEVEL_SIGMA_FLOOR_DEG)))
     if lat.determined:
         new = new.replace(camera=replace(new.camera, latency_frames=round(written / period, 2)))
+        if slow_lag:
+            notes.append(f"written as latency: camera + the drive's lag at the rig file's stepper limits "
+                         f"({written / period:.2f} frames), which the estimator predicts over")
+    elif slow_lag:
+        # The camera's part is not pinned down, but a slow drive's lag is, by its own positions, and leaving
+        # it out made the step up to 1.7x slower on the slowest drives: the file's latency keeps its camera
+        # part and gains the lag the drive adds over its pure delay.
+        kept = rig.camera.latency_frames + slow_lag / period
+        new = new.replace(camera=replace(new.camera, latency_frames=round(kept, 2)))
+        notes.append(f"the latency is not determined, but the drive lags {slow_lag * 1000:.1f} ms more than its "
+                     f"transport at the rig file's stepper limits: written as the file's {rig.camera.latency_frames:g} "
+                     f"frames + that = {kept:.2f}")
     if hollow is not None:
         new = new.replace(ball=replace(new.ball, hollow=bool(hollow)))
     return Identification(lr, lp, lat, gain_e, hollow, rolling, new, len(windows), int(ok.sum()), notes,
