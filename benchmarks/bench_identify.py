@@ -77,7 +77,7 @@ def main(argv=None) -> int:
     ap.add_argument("--plants", type=int, default=20)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--first-seed", type=int, default=FIRST_SEED,
-                    help="the first plant's seed (default %(default)s; below 1000, the tuners' seeds)")
+                    help="the first plant's seed (default %(default)s; every plant must stay below 1000, where the tuners' seeds begin)")
     args = ap.parse_args(argv)
     if not (0 <= args.first_seed and args.first_seed + args.plants <= 1000):
         ap.error("--first-seed: the plants must stay below seed 1000 (the tuners' seeds start there)")

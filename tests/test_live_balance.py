@@ -100,8 +100,8 @@ def test_ctrl_c_levels_and_disables(tmp_path, sig):
     rig = start_rig(port)
     try:
         host = subprocess.Popen([sys.executable, "-m", "ballplate", "balance", "--live", "--port", str(port),
-                                 "--uncalibrated"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                                 "--uncalibrated", "--metrics", str(tmp_path / "m.json")], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
         # interrupt the run itself, not the start-up (the LQR design takes seconds on a busy machine)
         line = host.stdout.readline()
         while line and not line.startswith("homing:"):
@@ -112,6 +112,9 @@ def test_ctrl_c_levels_and_disables(tmp_path, sig):
         out, err = host.communicate(timeout=20)
         assert host.returncode == 130, out + err
         assert "plate levelled, motors disabled" in out
+        m = json.loads((tmp_path / "m.json").read_text())
+        assert m["stopped"] == "interrupted"
+        assert m["message"] == ("interrupted (SIGTERM)" if sig == signal.SIGTERM else "interrupted (Ctrl-C)")
     finally:
         log = stop_rig(rig)
     assert "IDLE disabled" in log and "HOLD" not in log, log
