@@ -6,8 +6,12 @@ model with the *commanded* tilt (``x_dd = k g sin(pitch)``,
 ``y_dd = -k g sin(roll) cos(pitch)``) lets the filter coast through dropouts,
 reject outliers by a Mahalanobis gate, and hand the controller the state
 predicted forward over the known latency instead of a stale one. What the
-model leaves out (actuator lag, rolling resistance) is covered by the process
-noise. A plate that is not level (a few tenths of a degree is normal) pushes
+model leaves out (actuator lag, a mistimed or mis-scaled tilt) is covered by
+the process noise. Rolling resistance can be modelled (``rolling_drag`` > 0):
+it decelerates a rolling ball by the same ``mu k g`` all through a move, so
+left to the process noise it reads as a level error that flips sign with the
+direction of motion, and a ball that arrives short of the setpoint is held
+there by a wrong bias. A plate that is not level (a few tenths of a degree is normal) pushes
 the ball with a constant acceleration the tilt does not explain; with
 ``bias_accel`` > 0 the filter estimates it as a third state per axis (a slow
 random walk), so a controller can cancel it at once instead of waiting for an
@@ -64,7 +68,15 @@ ESTIMATOR_PARAMS: tuple[Param, ...] = (
           low=0.0, high=10.0, unit="m/s^2"),
     Param("init_bias", 0.05, "unexplained acceleration at the start, 1 sigma (0.05: a plate ~0.4 deg off level)",
           low=0.0, high=10.0, unit="m/s^2"),
+    Param("rolling_drag", 0.0, "rolling resistance in the model: a deceleration against the motion, as a multiple "
+          "of the rig's [ball] rolling_resistance (0: left to the process noise)", low=0.0, high=5.0),
 )
+
+# Below this speed a ball may sit in rolling resistance's static zone, where the resistance
+# balances whatever drives it instead of opposing the motion: no drag is modelled there.
+ROLLING_MIN_SPEED = 0.005  # m/s
+# The drag's direction follows the velocity: the motion is integrated in sub-steps this long.
+ROLLING_SUBSTEP = 0.004  # s
 
 
 class KalmanEstimator:
@@ -104,6 +116,8 @@ class KalmanEstimator:
         self.q = self.p["process_accel"] ** 2 * self.dt
         self.qb = self.p["bias_accel"] ** 2  # random-walk density of the bias
         self.with_bias = self.qb > 0
+        # deceleration (m/s^2) of a rolling ball: resistance mu times the normal force, through the inertia
+        self.drag = self.p["rolling_drag"] * rig.ball.rolling_resistance * rig.ball.accel_gain * G
         self.reset()
 
     # -- state ---------------------------------------------------------------
@@ -148,17 +162,36 @@ class KalmanEstimator:
         while t < t1:
             nxt = inputs[idx + 1][0] if idx + 1 < n else math.inf
             seg_end = min(t1, nxt)
-            h = seg_end - t
-            if h > 0:
-                px += vx * h + 0.5 * ax * h * h
-                py += vy * h + 0.5 * ay * h * h
-                vx += ax * h
-                vy += ay * h
+            if self.drag > 0.0:
+                px, py, vx, vy = self._roll_with_drag(px, py, vx, vy, ax, ay, seg_end - t)
+            else:
+                h = seg_end - t
+                if h > 0:
+                    px += vx * h + 0.5 * ax * h * h
+                    py += vy * h + 0.5 * ay * h * h
+                    vx += ax * h
+                    vy += ay * h
             t = seg_end
             if seg_end == nxt:
                 idx += 1
                 _, ax, ay = inputs[idx]
                 ax, ay = ax + bx, ay + by
+        return px, py, vx, vy
+
+    def _roll_with_drag(self, px, py, vx, vy, ax, ay, span: float):
+        """Motion over ``span`` seconds under (ax, ay) plus the rolling drag against the velocity."""
+        drag = self.drag
+        n = max(1, math.ceil(span / ROLLING_SUBSTEP - 1e-9))
+        h = span / n
+        for _ in range(n):
+            speed = math.hypot(vx, vy)
+            dx = dy = 0.0
+            if speed > ROLLING_MIN_SPEED:
+                dx, dy = -drag * vx / speed, -drag * vy / speed
+            px += vx * h + 0.5 * (ax + dx) * h * h
+            py += vy * h + 0.5 * (ay + dy) * h * h
+            vx += (ax + dx) * h
+            vy += (ay + dy) * h
         return px, py, vx, vy
 
     def _propagate_cov(self, h: float) -> None:

@@ -155,6 +155,8 @@ LQR_PARAMS = (
           "(`[plate] level_sigma_deg` > 0; its prior is then that uncertainty)", 0.0, 10.0, "m/s^2"),
     Param("process_accel", 0.6, "the estimator's unmodelled acceleration, 1 sigma over one control period",
           1e-4, 50.0, "m/s^2"),
+    Param("rolling_model", 0.0, "the estimator's rolling resistance, a multiple of the rig's (0: none; then a "
+          "moving ball's drag passes for a level error)", 0.0, 5.0),
     Param("latency_extra_ms", 0.0, "predict this much beyond the rig's latency (an allowance for an unknown "
           "transport delay)", -50.0, 100.0, "ms"),
 )
@@ -354,9 +356,11 @@ class LQR(Controller):
         return accel_to_tilt(ax, ay, self.rig, self.max_tilt)
 
     def estimator_options(self) -> dict:
-        """The Kalman filter this design was tuned with: its process noise, a bias state when
-        ``bias_drift`` asks for one, and the prediction horizon."""
+        """The Kalman filter this design was tuned with: its process noise, its rolling
+        resistance, a bias state when ``bias_drift`` asks for one, and the prediction horizon."""
         opts = {"process_accel": self.p["process_accel"]}
+        if self.p["rolling_model"] > 0:
+            opts["rolling_drag"] = self.p["rolling_model"]
         if self.p["bias_drift"] > 0:
             sigma = self.rig.plate.level_sigma_deg
             if sigma > 0:  # the level was measured and is cancelled already: learn only what is left
