@@ -207,3 +207,49 @@ def test_bias_state_learns_a_plate_that_is_not_level():
 
     # the velocity no longer lags the unexplained push (measured 0.56: 4.3 against 7.6 mm/s)
     assert verr(with_bias) < 0.7 * verr(plain)
+
+
+def _rolling_run(rolling_drag: float, seed: int = 3):
+    """A ball rolled across a level plate in the simulator (its own rolling-resistance physics),
+    seen with 0.3 mm noise by a filter that has a bias state: the bias estimates while it rolls."""
+    from dataclasses import replace
+
+    from ballplate.sim.rig import SimRig
+
+    rig = replace(RIG, ball=replace(RIG.ball, rolling_resistance=0.004))
+    sim = SimRig(rig, seed=seed, start_xy=(-0.1, 0.02), start_v=(0.12, -0.02))
+    est = KalmanEstimator(rig, DT, latency_s=0.0, meas_noise_mm=0.3, process_accel=0.2, bias_accel=0.02,
+                          init_bias=0.05, rolling_drag=rolling_drag)
+    rng = np.random.default_rng(seed)
+    level = TiltCommand(0.0, 0.0)
+    biases = []
+    for k in range(120):  # 2 s: the ball slows from 122 to 66 mm/s and keeps rolling
+        sim.advance_to(k * DT)
+        s = sim.state
+        state = est.update(k * DT, (s.x + rng.normal(0, 3e-4), s.y + rng.normal(0, 3e-4)), level)
+        biases.append((state.ax_bias, state.ay_bias, s.vx, s.vy))
+    return rig, biases
+
+
+def test_a_rolling_balls_drag_is_not_taken_for_a_level_error():
+    rig, off = _rolling_run(0.0)
+    _, on = _rolling_run(1.0)
+    drag = 0.004 * rig.ball.accel_gain * G  # 28 mm/s^2 against the motion
+    late = slice(40, 120)
+
+    def along_motion(rows):
+        # the bias estimate's component along the ball's direction of travel, mean over the last 1.3 s
+        return float(np.mean([(bx * vx + by * vy) / math.hypot(vx, vy) for bx, by, vx, vy in rows[late]]))
+
+    # measured on seeds 1-8: without the drag in the model the bias reads -19 to -27 mm/s^2 along the
+    # motion (a "plate" sloping against it), with it -3.5 to +4.8 (seed 3 here: -18.8 and +4.8)
+    assert along_motion(off) < -0.5 * drag
+    assert abs(along_motion(on)) < 0.25 * drag
+
+
+def test_no_drag_is_modelled_on_a_ball_at_rest():
+    """Below 5 mm/s the ball may sit in the static zone: the model must not pull it backwards."""
+    est = KalmanEstimator(RIG, DT, latency_s=0.0, rolling_drag=2.0)
+    est.update(0.0, (0.01, 0.0), TiltCommand(0.0, 0.0))
+    state = est.update(DT, (0.01, 0.0), TiltCommand(0.0, 0.0))
+    assert abs(state.vx) < 1e-6 and abs(state.x - 0.01) < 1e-6

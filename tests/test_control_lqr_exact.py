@@ -776,6 +776,8 @@ def test_estimator_options_process_noise_bias_state_and_latency():
     assert LQR(r, 0.02, int_mm_s=0.0).estimator_options() == {"process_accel": 0.6}
     c = LQR(r, 0.02, int_mm_s=0.0, process_accel=1.5, bias_drift=0.02, init_bias=0.3)
     assert c.estimator_options() == {"process_accel": 1.5, "bias_accel": 0.02, "init_bias": 0.3}
+    c = LQR(r, 0.02, int_mm_s=0.0, rolling_model=1.5)  # the rolling resistance, as a multiple of the rig's
+    assert c.estimator_options() == {"process_accel": 0.6, "rolling_drag": 1.5}
     base = 1.3 / 60.0
     c = LQR(r, 0.02, int_mm_s=0.0, latency_extra_ms=12.0)
     opts = c.estimator_options()
