@@ -44,9 +44,15 @@ from ballplate.core.types import BallState, Reference, TiltCommand
 # slow steppers from ringing, and the softer holding design near the reference stops camera noise from
 # walking the ball out of the 2 mm band; it is for a ball held at rest only (the LQR's
 # `hold_on_moving_ref` 0: a circle is tracked with the stiff design, 0.80 mm RMS instead of 1.68).
+# `rolling_model` 1 (added after that tuning, not re-tuned): the estimator models the rig's rolling resistance,
+# so the drag on a rolling ball is not learnt as a level error; tuning plants 1000-1099 2.08 / 2.77 / 5.75 s
+# (median / p90 / worst) -> 2.05 / 2.58 / 5.42 s, plants 1040-1139 2.08 / 2.83 / 5.25 -> 2.05 / 2.67 / 3.02 s,
+# nominal noise seeds 0-19 worst 1.33 -> 1.35 s. Re-tuning the whole set with it (two tuner runs) traded the
+# nominal worst for the median and lost the tail on plants it had not seen.
 _OVERRIDES = {"pos_mm": 5.473, "vel_mm_s": 38.11, "accel_frac": 0.3395, "int_mm_s": 27.91,
               "stiction_ff": 1.02, "stiction_band_mm": 2.115, "delay_s": 0.02775, "hold_band_mm": 19.52,
-              "hold_softness": 2.078, "bias_drift": 0.01852, "init_bias": 0.08717, "bias_band_mm": 8.633}
+              "hold_softness": 2.078, "bias_drift": 0.01852, "init_bias": 0.08717, "bias_band_mm": 8.633,
+              "rolling_model": 1.0}
 
 
 def _with_defaults(params, overrides):
