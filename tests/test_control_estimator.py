@@ -253,3 +253,11 @@ def test_no_drag_is_modelled_on_a_ball_at_rest():
     est.update(0.0, (0.01, 0.0), TiltCommand(0.0, 0.0))
     state = est.update(DT, (0.01, 0.0), TiltCommand(0.0, 0.0))
     assert abs(state.vx) < 1e-6 and abs(state.x - 0.01) < 1e-6
+    # a ball creeping at 3 mm/s keeps its speed over 0.1 s (drag would reverse it: 2 x 14 mm/s^2); one rolling
+    # at 50 mm/s loses exactly drag x 0.1 s along its motion
+    drag = 2.0 * RIG.ball.rolling_resistance * RIG.ball.accel_gain * G
+    _, _, vx, vy = est._propagate_mean(0.0, 0.0, 0.003, 0.0, est.t, est.t + 0.1)
+    assert vx == pytest.approx(0.003, abs=1e-9) and vy == 0.0
+    _, _, vx, vy = est._propagate_mean(0.0, 0.0, 0.03, 0.04, est.t, est.t + 0.1)
+    assert math.hypot(vx, vy) == pytest.approx(0.05 - 0.1 * drag, abs=1e-9)
+    assert vx / vy == pytest.approx(0.75, abs=1e-9)  # against the velocity, not along an axis

@@ -11,8 +11,8 @@ the process noise. Rolling resistance can be modelled (``rolling_drag`` > 0):
 it decelerates a rolling ball by the same ``mu k g`` all through a move, so
 left to the process noise it reads as a level error that flips sign with the
 direction of motion, and a ball that arrives short of the setpoint is held
-there by a wrong bias. A plate that is not level (a few tenths of a degree is normal) pushes
-the ball with a constant acceleration the tilt does not explain; with
+there by a wrong bias. A plate that is not level (a few tenths of a degree is
+normal) pushes the ball with a constant acceleration the tilt does not explain; with
 ``bias_accel`` > 0 the filter estimates it as a third state per axis (a slow
 random walk), so a controller can cancel it at once instead of waiting for an
 integrator to find it.
@@ -152,7 +152,8 @@ class KalmanEstimator:
         return idx, ax, ay
 
     def _propagate_mean(self, px, py, vx, vy, t0: float, t1: float):
-        """Exact constant-acceleration motion over the piecewise-constant input history (plus the bias)."""
+        """Motion over the piecewise-constant input history plus the bias: exact constant acceleration,
+        or in sub-steps with the rolling drag when that is modelled."""
         t = t0
         inputs = self.inputs
         n = len(inputs)
@@ -162,15 +163,8 @@ class KalmanEstimator:
         while t < t1:
             nxt = inputs[idx + 1][0] if idx + 1 < n else math.inf
             seg_end = min(t1, nxt)
-            if self.drag > 0.0:
-                px, py, vx, vy = self._roll_with_drag(px, py, vx, vy, ax, ay, seg_end - t)
-            else:
-                h = seg_end - t
-                if h > 0:
-                    px += vx * h + 0.5 * ax * h * h
-                    py += vy * h + 0.5 * ay * h * h
-                    vx += ax * h
-                    vy += ay * h
+            if seg_end > t:
+                px, py, vx, vy = self._roll(px, py, vx, vy, ax, ay, seg_end - t)
             t = seg_end
             if seg_end == nxt:
                 idx += 1
@@ -178,15 +172,15 @@ class KalmanEstimator:
                 ax, ay = ax + bx, ay + by
         return px, py, vx, vy
 
-    def _roll_with_drag(self, px, py, vx, vy, ax, ay, span: float):
-        """Motion over ``span`` seconds under (ax, ay) plus the rolling drag against the velocity."""
+    def _roll(self, px, py, vx, vy, ax, ay, span: float):
+        """Motion over ``span`` seconds under (ax, ay), plus the rolling drag against the velocity
+        when it is modelled (then in sub-steps, since its direction follows the velocity)."""
         drag = self.drag
-        n = max(1, math.ceil(span / ROLLING_SUBSTEP - 1e-9))
+        n = max(1, math.ceil(span / ROLLING_SUBSTEP - 1e-9)) if drag > 0.0 else 1
         h = span / n
         for _ in range(n):
-            speed = math.hypot(vx, vy)
             dx = dy = 0.0
-            if speed > ROLLING_MIN_SPEED:
+            if drag > 0.0 and (speed := math.hypot(vx, vy)) > ROLLING_MIN_SPEED:
                 dx, dy = -drag * vx / speed, -drag * vy / speed
             px += vx * h + 0.5 * (ax + dx) * h * h
             py += vy * h + 0.5 * (ay + dy) * h * h
