@@ -261,3 +261,44 @@ def test_no_drag_is_modelled_on_a_ball_at_rest():
     _, _, vx, vy = est._propagate_mean(0.0, 0.0, 0.03, 0.04, est.t, est.t + 0.1)
     assert math.hypot(vx, vy) == pytest.approx(0.05 - 0.1 * drag, abs=1e-9)
     assert vx / vy == pytest.approx(0.75, abs=1e-9)  # against the velocity, not along an axis
+
+
+def _level_error_runs(seed: int) -> tuple[float, float]:
+    """Mean error (m/s^2) of lqr-rg's bias estimate over 0.4-1.4 s of a 100 mm step on a plate 0.4 deg
+    (pitch) and -0.3 deg (roll) off level, everything else as the config says: one filter, then the split."""
+    from ballplate.app.simulate import run_sim
+    from ballplate.sim.plant import Plant
+
+    rig = load_rig("default")
+    k = rig.ball.accel_gain * G
+    plant = Plant(roll_offset_deg=-0.3, pitch_offset_deg=0.4)
+    true = (k * math.sin(math.radians(0.4)), -k * math.sin(math.radians(-0.3)))
+    out = []
+    for split in (0.0, 0.4):
+        run = run_sim(rig, "lqr-rg", params={"bias_process_accel": split}, duration=1.5, start_xy=(0.1, 0.0),
+                      seed=seed, plant=plant)
+        out.append(float(np.mean([math.hypot(r.est.ax_bias - true[0], r.est.ay_bias - true[1])
+                                  for r in run.records if 0.4 <= r.t <= 1.4])))
+    return out[0], out[1]
+
+
+@pytest.mark.parametrize("seed", [0, 2])
+def test_a_quieter_bias_filter_learns_a_level_error_sooner(seed):
+    # measured on noise seeds 0-5: one filter 29-39 mm/s^2 off on average over 0.4-1.4 s, the split
+    # (the bias learnt at process noise 0.4 instead of 0.6) 20-31, 0.65-0.81 of it (seed 2 the closest)
+    single, split = _level_error_runs(seed)
+    assert split < 0.9 * single
+
+
+def test_the_split_bias_filter_is_a_filter_of_its_own_noise():
+    est = KalmanEstimator(RIG, DT, latency_s=0.0, bias_accel=0.02, bias_process_accel=0.3)
+    alone = KalmanEstimator(RIG, DT, latency_s=0.0, bias_accel=0.02, process_accel=0.3)
+    for i in range(31):  # a ball accelerating at 50 mm/s^2 on a level-commanded plate
+        t = i * DT
+        state = est.update(t, (0.025 * t * t, 0.0), TiltCommand(0.0, 0.0))
+        alone.update(t, (0.025 * t * t, 0.0), TiltCommand(0.0, 0.0))
+    # the bias is the quieter filter's, exactly; the position is this filter's own (process noise 0.6)
+    assert state.ax_bias == alone.bx and state.ax_bias > 0.01
+    assert est.px != alone.px
+    est.reset()
+    assert not est.bias_filter.initialized

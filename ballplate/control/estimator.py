@@ -15,7 +15,10 @@ there by a wrong bias. A plate that is not level (a few tenths of a degree is
 normal) pushes the ball with a constant acceleration the tilt does not explain; with
 ``bias_accel`` > 0 the filter estimates it as a third state per axis (a slow
 random walk), so a controller can cancel it at once instead of waiting for an
-integrator to find it.
+integrator to find it. How fast the bias is learnt is set by the process noise,
+which must be large enough for the model's errors on a real rig (latency, gain)
+to keep a resting ball steady: with ``bias_process_accel`` > 0 a second filter
+of that lower noise learns the bias, and this one takes it as known.
 
 Both axes share one model, one noise level and one measurement time, so their
 3x3 covariances are identical: one covariance serves both, and the arithmetic
@@ -68,6 +71,9 @@ ESTIMATOR_PARAMS: tuple[Param, ...] = (
           low=0.0, high=10.0, unit="m/s^2"),
     Param("init_bias", 0.05, "unexplained acceleration at the start, 1 sigma (0.05: a plate ~0.4 deg off level)",
           low=0.0, high=10.0, unit="m/s^2"),
+    Param("bias_process_accel", 0.0, "learn the bias in a second filter of this process noise (0: in this one); "
+          "a filter that trusts its model more learns a level error sooner, one that trusts it less holds a "
+          "resting ball steadier", low=0.0, high=50.0, unit="m/s^2"),
     Param("rolling_drag", 0.0, "rolling resistance in the model: a deceleration against the motion, as a multiple "
           "of the rig's [ball] rolling_resistance (0: left to the process noise)", low=0.0, high=5.0),
 )
@@ -116,6 +122,13 @@ class KalmanEstimator:
         self.q = self.p["process_accel"] ** 2 * self.dt
         self.qb = self.p["bias_accel"] ** 2  # random-walk density of the bias
         self.with_bias = self.qb > 0
+        self.bias_filter = None
+        if self.with_bias and self.p["bias_process_accel"] > 0:
+            # the bias is learnt by a filter of its own noise; this one takes it as known
+            inner = {**self.p, "process_accel": self.p["bias_process_accel"], "bias_process_accel": 0.0}
+            self.bias_filter = KalmanEstimator(rig, dt, latency_s, **inner)
+            self.with_bias = False
+            self.qb = 0.0
         # deceleration (m/s^2) of a rolling ball: resistance mu times the normal force, through the inertia
         self.drag = self.p["rolling_drag"] * rig.ball.rolling_resistance * rig.ball.accel_gain * G
         self.reset()
@@ -136,6 +149,8 @@ class KalmanEstimator:
         self.total_rejects = 0
         self.last_d2 = 0.0
         self.last_event = "none"  # "init", "update", "reject", "relock", "coast", "lost"
+        if self.bias_filter is not None:
+            self.bias_filter.reset()
 
     # -- model ---------------------------------------------------------------
     def _accel_at(self, t: float) -> tuple[int, float, float]:
@@ -215,6 +230,9 @@ class KalmanEstimator:
 
     # -- public --------------------------------------------------------------
     def update(self, t: float, meas: tuple[float, float] | None, tilt: TiltCommand | None) -> BallState:
+        if self.bias_filter is not None:
+            self.bias_filter.update(t, meas, tilt)
+            self.bx, self.by = self.bias_filter.bx, self.bias_filter.by
         t = float(t)
         if self.t is not None and t < self.t:
             t = self.t  # a clock that steps back: treat as simultaneous

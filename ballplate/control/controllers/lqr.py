@@ -157,6 +157,8 @@ LQR_PARAMS = (
           1e-4, 50.0, "m/s^2"),
     Param("rolling_model", 0.0, "the estimator's rolling resistance, a multiple of the rig's (0: none; then a "
           "moving ball's drag passes for a level error)", 0.0, 5.0),
+    Param("bias_process_accel", 0.0, "learn the bias in a second filter of this process noise (0: in the "
+          "estimator's own)", 0.0, 50.0, "m/s^2"),
     Param("latency_extra_ms", 0.0, "predict this much beyond the rig's latency (an allowance for an unknown "
           "transport delay)", -50.0, 100.0, "ms"),
 )
@@ -361,6 +363,8 @@ class LQR(Controller):
         opts = {"process_accel": self.p["process_accel"]}
         if self.p["rolling_model"] > 0:
             opts["rolling_drag"] = self.p["rolling_model"]
+        if self.p["bias_process_accel"] > 0:
+            opts["bias_process_accel"] = self.p["bias_process_accel"]
         if self.p["bias_drift"] > 0:
             sigma = self.rig.plate.level_sigma_deg
             if sigma > 0:  # the level was measured and is cancelled already: learn only what is left
