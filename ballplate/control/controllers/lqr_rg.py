@@ -49,10 +49,16 @@ from ballplate.core.types import BallState, Reference, TiltCommand
 # (median / p90 / worst) -> 2.05 / 2.58 / 5.42 s, plants 1040-1139 2.08 / 2.83 / 5.25 -> 2.05 / 2.67 / 3.02 s,
 # nominal noise seeds 0-19 worst 1.33 -> 1.35 s. Re-tuning the whole set with it (two tuner runs) traded the
 # nominal worst for the median and lost the tail on plants it had not seen.
+# `bias_process_accel` 0.4 with `bias_drift` 0.01 (added after, by hand, on plants 1000-1199 and the nominal
+# seeds 0-19; not re-tuned): the level error is learnt by a second filter that trusts the model more than the
+# estimator's own 0.6 m/s^2, which stays for a resting ball's sake; tuning plants 1000-1199 2.03 / 2.55 / 5.80 s
+# -> 1.97 / 2.43 s / one plant over 6 s (a wander at 5.9 s after settling at 2.1), plants 1040-1139 2.05 / 2.67 /
+# 3.02 -> 1.98 / 2.43 / 3.58 s, each plant's level error alone (1000-1039) 1.88 -> 1.67 s median, nominal seeds
+# 0-19 1.25 / 1.35 -> 1.27 / 1.35 s (median / worst).
 _OVERRIDES = {"pos_mm": 5.473, "vel_mm_s": 38.11, "accel_frac": 0.3395, "int_mm_s": 27.91,
               "stiction_ff": 1.02, "stiction_band_mm": 2.115, "delay_s": 0.02775, "hold_band_mm": 19.52,
-              "hold_softness": 2.078, "bias_drift": 0.01852, "init_bias": 0.08717, "bias_band_mm": 8.633,
-              "rolling_model": 1.0}
+              "hold_softness": 2.078, "bias_drift": 0.01, "init_bias": 0.08717, "bias_band_mm": 8.633,
+              "rolling_model": 1.0, "bias_process_accel": 0.4}
 
 
 def _with_defaults(params, overrides):
