@@ -270,9 +270,9 @@ def _level_error_runs(seed: int) -> tuple[float, float]:
     from ballplate.sim.plant import Plant
 
     rig = load_rig("default")
-    k = rig.ball.accel_gain * G
     plant = Plant(roll_offset_deg=-0.3, pitch_offset_deg=0.4)
-    true = (k * math.sin(math.radians(0.4)), -k * math.sin(math.radians(-0.3)))
+    # the push of a plate held at that tilt: the same law the filter applies to a commanded one
+    true = ball_acceleration(rig, TiltCommand(math.radians(-0.3), math.radians(0.4)))
     out = []
     for split in (0.0, 0.4):
         run = run_sim(rig, "lqr-rg", params={"bias_process_accel": split}, duration=1.5, start_xy=(0.1, 0.0),
