@@ -79,6 +79,37 @@ def test_push_is_recovered_and_the_ball_kept():
     assert np.all(np.hypot(x, y)[t > 3.2] < 0.002)
 
 
+def test_a_push_is_walked_home_with_more_of_the_limits():
+    """The bench's push on a ball following the circle: re-anchored, the governed reference walked home at
+    rg_margin (0.38 of each limit) took 3.42 s to bring the ball back within 2 mm; at rg_walk_margin 0.5, 1.42 s
+    (noise seed 0; seeds 0-5 worst of the bench's four push cases 1.96-4.12 -> 1.68-1.81 s)."""
+    from ballplate.app.bench import CIRCLE_SPEC, PUSH_BAND_M, _recover_time, _truth_at_capture
+    from ballplate.control.trajectories import parse_trajectory
+
+    def recovery(params):
+        traj = parse_trajectory(CIRCLE_SPEC, RIG)
+        dv = (0.3 * math.cos(math.radians(120.0)), 0.3 * math.sin(math.radians(120.0)))
+        res = run_sim(RIG, "lqr-rg", params=params, duration=10.0, start_xy=(0.08, 0.0), seed=0,
+                      pushes=[(6.13, *dv)], trajectory=traj)
+        assert not res.metrics["ball_lost"]
+        t, x, y, rx, ry = _truth_at_capture(res, traj)
+        return _recover_time(t, np.hypot(x - rx, y - ry), 6.13, PUSH_BAND_M)
+
+    walked, plain = recovery({}), recovery({"rg_walk_margin": 0.0})
+    assert walked is not None and plain is not None
+    assert walked < 2.0 and walked < 0.7 * plain, (walked, plain)
+
+
+def test_a_step_from_rest_is_not_taken_for_a_push():
+    """Noise seed 0's step re-anchors at first sight (a resting ball, a noisy first velocity): it must walk
+    home at rg_margin, exactly as without the push margin."""
+    runs = [run_sim(RIG, "lqr-rg", params=p, duration=2.0, start_xy=(0.1, 0.0), seed=0)
+            for p in ({}, {"rg_walk_margin": 0.0}, {"rg_walk_margin": 0.9, "rg_push_speed_mm_s": 0.0})]
+    tilts = [[(r.tilt.roll, r.tilt.pitch) for r in res.records] for res in runs]
+    assert tilts[0] == tilts[1]
+    assert tilts[2] != tilts[0]  # the step does re-anchor: taken for a push, it would walk home faster
+
+
 def test_bias_state_holds_the_ball_on_a_plate_that_is_not_level():
     """A plate 0.3-0.4 deg off level: the default's bias state cancels it; without it the ball sits off."""
     from ballplate.sim.plant import Plant

@@ -55,6 +55,11 @@ from ballplate.core.types import BallState, Reference, TiltCommand
 # -> 1.97 / 2.43 s / one plant over 6 s (a wander at 5.9 s after settling at 2.1), plants 1040-1139 2.05 / 2.67 /
 # 3.02 -> 1.98 / 2.43 / 3.58 s, each plant's level error alone (1000-1039) 1.88 -> 1.67 s median, nominal seeds
 # 0-19 1.25 / 1.35 -> 1.27 / 1.35 s (median / worst).
+# `rg_walk_margin` 0.5 (added after, by hand, on noise seeds 0-5 of the bench's four push cases; 0.45, 0.55,
+# 0.6, 0.7, 0.8 and 0.95 were tried): after a push's re-anchor the governed reference is walked home at half of
+# each limit instead of rg_margin's 0.38; worst push recovery 1.96-4.12 -> 1.68-1.81 s on those seeds, and on
+# noise seeds 100-109, which the choice never saw, 1.95-3.34 -> 1.65-2.95 s. A step is untouched: its re-anchors
+# (a resting ball, a noisy first velocity) are slower than `rg_push_speed_mm_s` relative to the reference.
 _OVERRIDES = {"pos_mm": 5.473, "vel_mm_s": 38.11, "accel_frac": 0.3395, "int_mm_s": 27.91,
               "stiction_ff": 1.02, "stiction_band_mm": 2.115, "delay_s": 0.02775, "hold_band_mm": 19.52,
               "hold_softness": 2.078, "bias_drift": 0.01, "init_bias": 0.08717, "bias_band_mm": 8.633,
@@ -80,6 +85,10 @@ class LQRGovernor(LQR):
               0.05, 1.0),
         Param("rg_reanchor", 4.0, "re-anchor when the predicted demand exceeds the limits this many times",
               1.0, 100.0),
+        Param("rg_walk_margin", 0.5, "fraction of each limit the walk home after a push may use "
+              "(0: rg_margin, as for a setpoint change)", 0.0, 1.0),
+        Param("rg_push_speed_mm_s", 200.0, "a re-anchor with the ball this fast relative to the reference "
+              "is a push (slower: a step or pattern started on a resting ball)", 0.0, 1e4, "mm/s"),
     )
     tunable = ("pos_mm", "vel_mm_s", "accel_frac", "int_mm_s", "rg_margin")
 
@@ -109,6 +118,7 @@ class LQRGovernor(LQR):
         self.last_kappa = 1.0
         self.reanchors = 0
         self.out_count = 0
+        self.recovering = False  # walking home from a push's re-anchor (at rg_walk_margin)
 
     @staticmethod
     def _kappa(a: np.ndarray, d: np.ndarray, lim: np.ndarray) -> float:
@@ -164,13 +174,17 @@ class LQRGovernor(LQR):
         if self.offset is None:
             # First sight: start the governed reference on the ball; it is then walked home.
             self.offset = [pos[0] - rp[0], pos[1] - rp[1]]
+            self.recovering = False
+        margin = self.p["rg_margin"]
+        if self.recovering and self.p["rg_walk_margin"] > 0:
+            margin = self.p["rg_walk_margin"]
 
         # the reference's own motion uses part of each limit
         per_axis = []
         for i in range(2):
             spare = np.array([max(self.c_max - abs(acc[i]), 0.05 * self.c_max),
                               max(self.cd_max - abs(jerk[i]), 0.05 * self.cd_max),
-                              max(self.w_max - abs(snap[i]), 0.05 * self.w_max)]) * self.p["rg_margin"]
+                              max(self.w_max - abs(snap[i]), 0.05 * self.w_max)]) * margin
             lim = np.tile(spare, len(self.rg_rows) // 3)
             e = self.error_state(i, pos[i], vel[i], rp[i] + self.offset[i], rv[i], acc[i], jerk[i])
             a = self.rg_rows @ e
@@ -182,9 +196,10 @@ class LQRGovernor(LQR):
         demand = [np.max(np.abs(a) / lim) for a, lim in per_axis]
         out = any(d > self.p["rg_reanchor"] for d in demand)
         self.out_count = self.out_count + 1 if out else 0
+        before = self.reanchors
         for i, (a, lim) in enumerate(per_axis):
             if self.out_count >= 3 and demand[i] > self.p["rg_reanchor"]:
-                lim_r = lim * (self.p["rg_recover_margin"] / self.p["rg_margin"])
+                lim_r = lim * (self.p["rg_recover_margin"] / margin)
                 s = self._reanchor_shift(a, self.rg_shift, lim_r, span=self.rig.geometry.plate_radius)
                 self.offset[i] += s
                 per_axis[i] = (a + s * self.rg_shift, lim)
@@ -198,6 +213,14 @@ class LQRGovernor(LQR):
         self.last_kappa = kappa
         for i in range(2):
             self.offset[i] *= (1.0 - kappa)
+        # After a push the ball is far from where the user wants it: walk the governed reference home
+        # with more of the limits than a setpoint change gets (rg_margin keeps a step from overshooting
+        # on a rig slower than its config; a push recovery is about getting back at all, soon).
+        slip = math.hypot(vel[0] - rv[0], vel[1] - rv[1])
+        if self.reanchors > before and slip * 1000.0 > self.p["rg_push_speed_mm_s"]:
+            self.recovering = True
+        elif self.recovering and math.hypot(*self.offset) < 1e-3:
+            self.recovering = False
         return self.offset[0], self.offset[1]
 
     def update(self, t: float, state: BallState, ref: Reference) -> TiltCommand:
