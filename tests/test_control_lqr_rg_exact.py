@@ -12,7 +12,9 @@
 - ``reference_offset``: first sight puts the governed reference on the ball; the limits each row may
   use are the rig's minus what the reference's own motion takes (at least 5 % of it) times
   rg_margin; one kappa for both axes; a demand over rg_reanchor times the limits three periods in
-  a row re-anchors, using rg_recover_margin instead of rg_margin. These are checked with hand-made
+  a row re-anchors, using rg_recover_margin instead of rg_margin; a re-anchor with the ball slipping
+  faster than rg_push_speed_mm_s against the reference is a push, and from the next period the walk
+  home uses rg_walk_margin (0: rg_margin) until the offset is under 1 mm. These are checked with hand-made
   response rows (set on a built controller) so that every number is hand-computable.
 - ``update``: a frame without a ball forgets the offset.
 """
@@ -41,7 +43,7 @@ def test_parameters_are_the_lqrs_with_the_tuned_defaults_then_the_governors_own(
 
     params = LQRGovernor.params
     assert [p.name for p in params] == [p.name for p in LQR_PARAMS] + [
-        "rg_margin", "rg_horizon_s", "rg_recover_margin", "rg_reanchor"]
+        "rg_margin", "rg_horizon_s", "rg_recover_margin", "rg_reanchor", "rg_walk_margin", "rg_push_speed_mm_s"]
     for mine, base in zip(params, LQR_PARAMS):
         assert (mine.help, mine.low, mine.high, mine.unit) == (base.help, base.low, base.high, base.unit)
         assert mine.default == _OVERRIDES.get(base.name, base.default), base.name
@@ -304,6 +306,44 @@ def test_a_demand_out_for_three_periods_reanchors_with_the_recovery_margin():
     # back inside: the count starts again
     offset(c, 0.0, 0.0, ref=ref)
     assert c.out_count == 0 and c.reanchors == 1
+
+
+def reanchored(**params):
+    """The re-anchor above (the ball at 0.05 m slipping at 1 m/s for three periods), then the ball at rest there."""
+    c = governed((1.0, 2.0, 4.0), rows_v=(0.0, 0.0, 1.0), rg_margin=0.5, rg_recover_margin=0.25, rg_reanchor=1.5,
+                 **params)
+    for _ in range(3):
+        offset(c, 0.05, 0.0, vx=1.0)
+    assert c.reanchors == 1
+    return c, c.offset[0]
+
+
+@pytest.mark.parametrize("walk", [0.3, 0.35])
+def test_after_a_push_the_walk_home_uses_the_walk_margin_until_the_offset_is_home(walk):
+    c, o = reanchored(rg_walk_margin=walk)
+    assert c.recovering
+    # the ball at rest at 0.1 m: the w row binds, a = 4 (0.1 - o), d = 4 o, kappa = (walk - 4 (0.1 - o)) / (4 o)
+    # (6/7 and 13/14 with o = 0.175); the cd row allows (walk + 2 (o - 0.1)) / (2 o), more. The demand,
+    # 4 |0.1 - o| / walk, stays under rg_reanchor: no second re-anchor. At rg_margin (0.5) kappa would be 1.
+    offset(c, 0.1, 0.0)
+    assert c.reanchors == 1
+    assert c.last_kappa == pytest.approx((walk - 4.0 * (0.1 - o)) / (4.0 * o), rel=1e-12)
+    assert c.last_kappa < 1.0
+    for _ in range(200):
+        if not c.recovering:
+            break
+        before = math.hypot(*c.offset)
+        offset(c, c.offset[0], 0.0)  # the ball kept on the governed reference
+        assert math.hypot(*c.offset) < before
+    assert not c.recovering and math.hypot(*c.offset) < 1e-3
+
+
+def test_a_slow_reanchor_or_a_zero_walk_margin_walks_home_at_rg_margin():
+    for params in ({"rg_push_speed_mm_s": 1500.0}, {"rg_walk_margin": 0.0}):
+        c, _ = reanchored(**params)
+        assert c.recovering == ("rg_walk_margin" in params)  # 1 m/s is under 1.5 m/s: not a push
+        offset(c, 0.1, 0.0)  # as above, at rg_margin 0.5: the w row allows (0.5 + 0.3) / 0.7, more than the move
+        assert c.last_kappa == 1.0 and c.offset == [0.0, 0.0]
 
 
 def test_reanchoring_is_per_axis_and_needs_a_demand_beyond_the_threshold():
