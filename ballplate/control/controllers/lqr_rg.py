@@ -19,7 +19,10 @@ puts the governed reference on the ball, and the governor walks it home.
 When the state is already outside what the limits allow (a push, a pattern
 that starts while the ball is at rest), the offset is re-anchored where the
 predicted demand is least (a one-dimensional convex search), so the stiff
-LQR is never asked for the impossible and never winds up.
+LQR is never asked for the impossible and never winds up. After a push (a
+re-anchor with the ball slipping fast against the reference) the walk home
+may use more of the limits than a setpoint change: getting back soon matters
+more there than a step's freedom from overshoot on a slower rig.
 """
 
 from __future__ import annotations
