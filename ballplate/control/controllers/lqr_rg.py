@@ -199,7 +199,7 @@ class LQRGovernor(LQR):
         demand = [np.max(np.abs(a) / lim) for a, lim in per_axis]
         out = any(d > self.p["rg_reanchor"] for d in demand)
         self.out_count = self.out_count + 1 if out else 0
-        before = self.reanchors
+        shifted = False
         for i, (a, lim) in enumerate(per_axis):
             if self.out_count >= 3 and demand[i] > self.p["rg_reanchor"]:
                 lim_r = lim * (self.p["rg_recover_margin"] / margin)
@@ -207,6 +207,7 @@ class LQRGovernor(LQR):
                 self.offset[i] += s
                 per_axis[i] = (a + s * self.rg_shift, lim)
                 self.reanchors += 1
+                shifted = True
         # Standard governor step: one kappa for both axes keeps a diagonal move on its line.
         kappa = 1.0
         for i, (a, lim) in enumerate(per_axis):
@@ -219,8 +220,7 @@ class LQRGovernor(LQR):
         # After a push the ball is far from where the user wants it: walk the governed reference home
         # with more of the limits than a setpoint change gets (rg_margin keeps a step from overshooting
         # on a rig slower than its config; a push recovery is about getting back at all, soon).
-        slip = math.hypot(vel[0] - rv[0], vel[1] - rv[1])
-        if self.reanchors > before and slip * 1000.0 > self.p["rg_push_speed_mm_s"]:
+        if shifted and math.hypot(vel[0] - rv[0], vel[1] - rv[1]) * 1000.0 > self.p["rg_push_speed_mm_s"]:
             self.recovering = True
         elif self.recovering and math.hypot(*self.offset) < 1e-3:
             self.recovering = False
