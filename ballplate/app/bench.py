@@ -198,6 +198,40 @@ def _recover_time(t: np.ndarray, dist: np.ndarray, t0: float, band: float) -> fl
     return float(ta[outside[-1] + 1] - t0)
 
 
+def push_cases(rig: RigConfig, name: str, params: dict | None = None, seed: int = 0, quick: bool = False,
+               plant=None) -> tuple[dict, list[str], object]:
+    """The 0.3 m/s push "at any moment": several times (on and between frame ticks) and directions on a
+    ball held at the centre, and one on a ball following the circle. Returns the worst recovery and peak
+    (``push_recover_s``, ``push_peak_mm``, ``push_lost``, ``push_cases``), the runs' notes, and the last run."""
+    from ballplate.app.simulate import run_sim
+    from ballplate.control.trajectories import parse_trajectory
+
+    cases = [(2.0, 45.0, None)] if quick else [
+        (2.0, 45.0, None), (2.37, 180.0, None), (2.71, 290.0, None), (6.13, 120.0, CIRCLE_SPEC)]
+    recovers, peaks, lost_any, notes, res = [], [], False, [], None
+    for t_push, angle, spec in cases:
+        dvx = PUSH_SPEED * math.cos(math.radians(angle))
+        dvy = PUSH_SPEED * math.sin(math.radians(angle))
+        traj = parse_trajectory(spec, rig) if spec else None
+        res = run_sim(rig, name, params=params, duration=t_push + (4.0 if quick else 6.0),
+                      start_xy=(0.08, 0.0) if spec else (0.0, 0.0), seed=seed, pushes=[(t_push, dvx, dvy)],
+                      trajectory=traj, plant=plant)
+        t, x, y, rx, ry = _truth_at_capture(res, traj) if traj is not None else _truth(res)
+        dist = np.hypot(x - rx, y - ry)
+        gone = bool(res.metrics["ball_lost"])
+        lost_any = lost_any or gone
+        after = dist[t >= t_push]
+        recovers.append(None if gone or after.size == 0 else _recover_time(t, dist, t_push, PUSH_BAND_M))
+        if after.size:
+            peaks.append(float(np.max(after) * 1000))
+        if res.message:
+            notes.append(f"push at {t_push:g} s, {angle:g} deg{' on the circle' if spec else ''}: {res.message}")
+    figures = {"push_lost": lost_any,
+               "push_recover_s": None if any(r is None for r in recovers) else max(recovers),
+               "push_peak_mm": max(peaks) if peaks else None, "push_cases": len(cases)}
+    return figures, notes, res
+
+
 def run_controller(rig: RigConfig, name: str, params: dict | None = None, seed: int = 0,
                    quick: bool = False, step_seeds: int = 20, plant=None) -> ControllerResult:
     """All scenarios for one controller on one rig (nominal simulator, sensor noise on).
@@ -256,33 +290,10 @@ def run_controller(rig: RigConfig, name: str, params: dict | None = None, seed: 
     sel = t >= 1.0
     f["still_rms_mm"] = float(np.sqrt(np.mean(np.hypot(x - rx, y - ry)[sel] ** 2)) * 1000)
 
-    # 4. push: 0.3 m/s "at any moment": several times (on and between frame ticks) and
-    # directions on a ball held at the centre, and one on a ball following the circle;
-    # the worst recovery and peak are reported
-    cases = [(2.0, 45.0, None)] if quick else [
-        (2.0, 45.0, None), (2.37, 180.0, None), (2.71, 290.0, None), (6.13, 120.0, CIRCLE_SPEC)]
-    recovers, peaks, lost_any = [], [], False
-    for t_push, angle, spec in cases:
-        dvx = PUSH_SPEED * math.cos(math.radians(angle))
-        dvy = PUSH_SPEED * math.sin(math.radians(angle))
-        traj = parse_trajectory(spec, rig) if spec else None
-        res = run_sim(rig, name, params=params, duration=t_push + (4.0 if quick else 6.0),
-                      start_xy=(0.08, 0.0) if spec else (0.0, 0.0), seed=seed, pushes=[(t_push, dvx, dvy)],
-                      trajectory=traj)
-        t, x, y, rx, ry = _truth_at_capture(res, traj) if traj is not None else _truth(res)
-        dist = np.hypot(x - rx, y - ry)
-        gone = bool(res.metrics["ball_lost"])
-        lost_any = lost_any or gone
-        after = dist[t >= t_push]
-        recovers.append(None if gone or after.size == 0 else _recover_time(t, dist, t_push, PUSH_BAND_M))
-        if after.size:
-            peaks.append(float(np.max(after) * 1000))
-        if res.message:
-            out.notes.append(f"push at {t_push:g} s, {angle:g} deg{' on the circle' if spec else ''}: {res.message}")
-    f["push_lost"] = lost_any
-    f["push_recover_s"] = None if any(r is None for r in recovers) else max(recovers)
-    f["push_peak_mm"] = max(peaks) if peaks else None
-    f["push_cases"] = len(cases)
+    # 4. push: 0.3 m/s "at any moment" (see push_cases)
+    pushes, notes, res = push_cases(rig, name, params, seed=seed, quick=quick, plant=plant)
+    f.update(pushes)
+    out.notes.extend(notes)
     f["loop_cost_p99_us"] = float(np.percentile(res.array("step"), 99) * 1e6)
 
     cpu = np.concatenate([c for c, _ in costs]) * 1e6
