@@ -7,7 +7,10 @@ it never saw), a 30 s ``wobble:60:5:4:0.7`` run is recorded on that plant with t
 identified, and compared with the plant's truth: level error (deg), latency (frames: the plant's
 camera latency plus its transport delay), the ball kind. Then the 100 mm step is run on the plant
 with the identified rig and with the default rig, and on the default plant with the default rig
-(the nominal reference): settling times side by side.
+(the nominal reference): settling times side by side. Each plant's least possible settling time
+(``plant_bound``: its loop delay, then the time-optimal move at its own stepper limits) is printed
+too: a plant with slower steppers than the config cannot settle as fast as the nominal plant, so the
+step is also compared as a ratio to that bound, against the nominal plant's own ratio.
 
     python benchmarks/bench_identify.py [--plants 20] [--jobs 2] [--first-seed 500]
 """
@@ -43,6 +46,7 @@ def settle(rig, plant, seeds) -> float:
 
 def one(seed: int) -> dict:
     from ballplate.api import BalanceOptions, balance, load_rig
+    from ballplate.app.bench import plant_bound
     from ballplate.app.identify import IdentifyOptions, identify
     from ballplate.sim.plant import random_plant
 
@@ -63,6 +67,7 @@ def one(seed: int) -> dict:
                 "latency_sigma": ident.latency_frames.sigma, "latency_determined": ident.latency_frames.determined,
                 "kind_right": ident.hollow == plant.hollow, "hollow": plant.hollow,
                 "accel_scale": plant.accel_scale, "backlash": float(np.mean(plant.backlash)),
+                "bound": plant_bound(load_rig("default"), plant),
                 "settle_identified": settle(rig, plant, seeds),
                 "settle_default_rig": settle(load_rig("default"), plant, seeds)}
     finally:
@@ -70,6 +75,7 @@ def one(seed: int) -> dict:
 
 
 def main(argv=None) -> int:
+    from ballplate.app.bench import plant_bound
     from ballplate.app.rig import load_rig
     from ballplate.sim.plant import Plant
 
@@ -85,12 +91,14 @@ def main(argv=None) -> int:
     with ProcessPoolExecutor(args.jobs) as pool:
         rows = list(pool.map(one, seeds))
     nominal = settle(load_rig("default"), Plant(), range(20))
+    nominal_bound = plant_bound(load_rig("default"), Plant())
     print(f"{'seed':>5} {'roll err':>9} {'pitch err':>9} {'latency err':>11} {'(sigma)':>8} {'kind':>5} "
-          f"{'accel':>6} {'backlash':>8} {'settle id':>9} {'settle def':>10}")
+          f"{'accel':>6} {'backlash':>8} {'settle id':>9} {'settle def':>10} {'bound':>6} {'id/bound':>8}")
     for r in rows:
         print(f"{r['seed']:>5} {r['roll_err']:+9.3f} {r['pitch_err']:+9.3f} {r['latency_err']:+11.2f} "
               f"{r['latency_sigma']:8.2f} {'ok' if r['kind_right'] else 'WRONG':>5} {r['accel_scale']:6.2f} "
-              f"{r['backlash']:8.1f} {r['settle_identified']:9.2f} {r['settle_default_rig']:10.2f}")
+              f"{r['backlash']:8.1f} {r['settle_identified']:9.2f} {r['settle_default_rig']:10.2f} "
+              f"{r['bound']:6.2f} {r['settle_identified'] / r['bound']:8.2f}")
     lev = np.array([[r["roll_err"], r["pitch_err"]] for r in rows])
     lat = np.array([r["latency_err"] for r in rows])
     good = [r for r in rows if r["accel_scale"] > 0.9 and r["backlash"] < 3.0]
@@ -102,11 +110,20 @@ def main(argv=None) -> int:
         g = np.array([r["latency_err"] for r in good])
         print(f"  plants whose drive is as the config says (acceleration > 0.9 x, backlash < 3 steps): "
               f"{len(good)}, latency max |err| {np.abs(g).max():.2f} frames")
+    # the drive's backlash is not in the fit's plate (it cannot be told from latency: docs/identify.md)
+    slope, icpt = np.polyfit([r["backlash"] for r in rows], lat, 1)
+    print(f"  latency error against the plant's mean backlash: {icpt:+.3f} {slope:+.3f} frames per step "
+          f"(correlation {np.corrcoef([r['backlash'] for r in rows], lat)[0, 1]:.2f})")
     ratio = np.array([r["settle_identified"] / nominal for r in rows])
     print(f"step settling (median of {STEP_SEEDS} noise seeds) with the identified rig / the default rig on the "
           f"default plant ({nominal:.2f} s): median {np.median(ratio):.2f}, within 10 %: "
           f"{int(np.sum(ratio <= 1.1))}/{len(rows)}; with the default rig on the same plants: median "
           f"{np.median([r['settle_default_rig'] / nominal for r in rows]):.2f}")
+    # as a ratio to each plant's own least possible settling time, against the nominal plant's ratio
+    own = np.array([r["settle_identified"] / r["bound"] for r in rows]) / (nominal / nominal_bound)
+    print(f"  against each plant's bound: the nominal plant settles in {nominal / nominal_bound:.2f}x its "
+          f"{nominal_bound:.2f} s bound; the identified rig's ratio over that: median {np.median(own):.2f}, "
+          f"within 10 %: {int(np.sum(own <= 1.1))}/{len(rows)}, worst {own.max():.2f}")
     return 0
 
 
