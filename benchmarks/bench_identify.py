@@ -51,6 +51,7 @@ def one(seed: int) -> dict:
     from ballplate.sim.plant import random_plant
 
     plant = random_plant(seed)
+    default = load_rig("default")
     work = Path(tempfile.mkdtemp())
     try:
         rec = work / "rec"
@@ -67,9 +68,9 @@ def one(seed: int) -> dict:
                 "latency_sigma": ident.latency_frames.sigma, "latency_determined": ident.latency_frames.determined,
                 "kind_right": ident.hollow == plant.hollow, "hollow": plant.hollow,
                 "accel_scale": plant.accel_scale, "backlash": float(np.mean(plant.backlash)),
-                "bound": plant_bound(load_rig("default"), plant),
+                "bound": plant_bound(default, plant),
                 "settle_identified": settle(rig, plant, seeds),
-                "settle_default_rig": settle(load_rig("default"), plant, seeds)}
+                "settle_default_rig": settle(default, plant, seeds)}
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
@@ -90,8 +91,9 @@ def main(argv=None) -> int:
     seeds = list(range(args.first_seed, args.first_seed + args.plants))
     with ProcessPoolExecutor(args.jobs) as pool:
         rows = list(pool.map(one, seeds))
-    nominal = settle(load_rig("default"), Plant(), range(20))
-    nominal_bound = plant_bound(load_rig("default"), Plant())
+    default = load_rig("default")
+    nominal = settle(default, Plant(), range(20))
+    nominal_bound = plant_bound(default, Plant())
     print(f"{'seed':>5} {'roll err':>9} {'pitch err':>9} {'latency err':>11} {'(sigma)':>8} {'kind':>5} "
           f"{'accel':>6} {'backlash':>8} {'settle id':>9} {'settle def':>10} {'bound':>6} {'id/bound':>8}")
     for r in rows:
@@ -111,9 +113,11 @@ def main(argv=None) -> int:
         print(f"  plants whose drive is as the config says (acceleration > 0.9 x, backlash < 3 steps): "
               f"{len(good)}, latency max |err| {np.abs(g).max():.2f} frames")
     # the drive's backlash is not in the fit's plate (it cannot be told from latency: docs/identify.md)
-    slope, icpt = np.polyfit([r["backlash"] for r in rows], lat, 1)
-    print(f"  latency error against the plant's mean backlash: {icpt:+.3f} {slope:+.3f} frames per step "
-          f"(correlation {np.corrcoef([r['backlash'] for r in rows], lat)[0, 1]:.2f})")
+    backlash = np.array([r["backlash"] for r in rows])
+    if len(rows) >= 3 and np.ptp(backlash) > 0:  # a line needs plants with different backlash
+        slope, icpt = np.polyfit(backlash, lat, 1)
+        print(f"  latency error against the plant's mean backlash: {icpt:+.3f} {slope:+.3f} frames per step "
+              f"(correlation {np.corrcoef(backlash, lat)[0, 1]:.2f})")
     ratio = np.array([r["settle_identified"] / nominal for r in rows])
     print(f"step settling (median of {STEP_SEEDS} noise seeds) with the identified rig / the default rig on the "
           f"default plant ({nominal:.2f} s): median {np.median(ratio):.2f}, within 10 %: "
