@@ -12,26 +12,39 @@ with the identified rig and with the default rig, and on the default plant with 
 too: a plant with slower steppers than the config cannot settle as fast as the nominal plant, so the
 step is also compared as a ratio to that bound, against the nominal plant's own ratio.
 
-    python benchmarks/bench_identify.py [--plants 20] [--jobs 2] [--first-seed 500]
+``--held-out`` runs the whole pipeline on the held-out benchmark's plants instead (``bench control``'s
+seeds 10000 and up, which nothing tunes on; nothing in ``identify`` was chosen on them either): record
+the wobble run, identify, then the held-out step exactly as ``bench control`` runs it (one 6 s run, the
+plant's seed as the noise seed), with the identified rig, the default rig and the rig of the plant's
+true level and ball (``known_rig``), against the held-out targets.
+
+    python benchmarks/bench_identify.py [--plants 20] [--jobs 2] [--first-seed 500] [--held-out]
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import shutil
 import sys
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-import numpy as np
+# Each job runs single-threaded, before numpy loads its BLAS: `identify`'s least squares in two jobs of
+# two BLAS threads each on a 2-core machine took 90 s a plant instead of 20.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 FIRST_SEED = 500
 STEP_SEEDS = 3
+RECORD_SEED_OFFSET = 100_000  # --held-out: the recorded run's noise seed, clear of every plant's seed
 
 
 def settle(rig, plant, seeds) -> float:
@@ -44,9 +57,18 @@ def settle(rig, plant, seeds) -> float:
     return float(np.median(out))
 
 
-def one(seed: int) -> dict:
+def held_out_step(rig, plant, seed: int) -> tuple[float, bool]:
+    """``bench control``'s held-out step on one plant: its settling time (inf if never) and whether the ball was lost."""
+    from ballplate.app.bench import HELD_OUT_DURATION_S, STEP_M
+    from ballplate.app.simulate import run_sim
+
+    m = run_sim(rig, None, duration=HELD_OUT_DURATION_S, start_xy=(STEP_M, 0.0), seed=seed, plant=plant).metrics
+    return (math.inf if m["settling_time_s"] is None else m["settling_time_s"]), bool(m["ball_lost"])
+
+
+def one(seed: int, held: bool = False) -> dict:
     from ballplate.api import BalanceOptions, balance, load_rig
-    from ballplate.app.bench import plant_bound
+    from ballplate.app.bench import known_rig, plant_bound
     from ballplate.app.identify import IdentifyOptions, identify
     from ballplate.sim.plant import random_plant
 
@@ -55,42 +77,78 @@ def one(seed: int) -> dict:
     work = Path(tempfile.mkdtemp())
     try:
         rec = work / "rec"
+        # the held-out step uses the plant's seed as its noise seed: the recorded run gets another one
         balance(BalanceOptions(trajectory="wobble:60:5:4:0.7", duration_s=30.0, record=str(rec), plant=plant,
-                               seed=seed))
+                               seed=seed + RECORD_SEED_OFFSET if held else seed))
         out = work / "identified.toml"
         ident = identify(IdentifyOptions(dataset=str(rec), out=str(out)))
         rig = load_rig(str(out))
         true_latency = plant.latency_frames + plant.transport_delay_ms / 1000.0 * rig.camera.fps
-        seeds = range(seed * 10, seed * 10 + STEP_SEEDS)
-        return {"seed": seed, "roll_err": ident.level_roll_deg.value - plant.roll_offset_deg,
+        row = {"seed": seed, "roll_err": ident.level_roll_deg.value - plant.roll_offset_deg,
                 "pitch_err": ident.level_pitch_deg.value - plant.pitch_offset_deg,
                 "latency_err": ident.latency_frames.value - true_latency,
                 "latency_sigma": ident.latency_frames.sigma, "latency_determined": ident.latency_frames.determined,
                 "kind_right": ident.hollow == plant.hollow, "hollow": plant.hollow,
                 "accel_scale": plant.accel_scale, "backlash": float(np.mean(plant.backlash)),
-                "bound": plant_bound(default, plant),
-                "settle_identified": settle(rig, plant, seeds),
-                "settle_default_rig": settle(default, plant, seeds)}
+                "bound": plant_bound(default, plant)}
+        if held:
+            for key, r in (("identified", rig), ("default_rig", default), ("known", known_rig(default, plant))):
+                row["settle_" + key], row["lost_" + key] = held_out_step(r, plant, seed)
+        else:
+            seeds = range(seed * 10, seed * 10 + STEP_SEEDS)
+            row.update(settle_identified=settle(rig, plant, seeds), settle_default_rig=settle(default, plant, seeds))
+        return row
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
 
+def held_out_summary(rows: list[dict]) -> None:
+    """The held-out step's median / p90 / worst (as ``bench control`` counts them) for each rig."""
+    from ballplate.app.bench import HELD_OUT_TARGETS as t
+
+    def cell(v: float) -> str:
+        return f"{v:.2f}" if math.isfinite(v) else "never"
+
+    print(f"\nheld-out step (100 mm, 2 % band; targets median <= {t['median_s']} s, p90 <= {t['p90_s']} s, "
+          f"worst <= {t['worst_s']} s, {t['lost']} lost):")
+    for key, label in (("identified", "identified rig"), ("default_rig", "default rig"),
+                       ("known", "true level and ball in the rig")):
+        s = np.array([r["settle_" + key] for r in rows])
+        med, p90 = (np.percentile(s, q, method="higher") for q in (50, 90))
+        lost = sum(r["lost_" + key] for r in rows)
+        met = med <= t["median_s"] and p90 <= t["p90_s"] and s.max() <= t["worst_s"] and lost <= t["lost"]
+        print(f"  {label:32s} median {cell(med)}  p90 {cell(p90)}  worst {cell(s.max())}  "
+              f"never {int(np.sum(~np.isfinite(s)))}  lost {lost}  targets {'met' if met else 'missed'}")
+
+
 def main(argv=None) -> int:
+    from functools import partial
+
+    from tqdm import tqdm
+
     from ballplate.app.bench import plant_bound
     from ballplate.app.rig import load_rig
-    from ballplate.sim.plant import Plant
+    from ballplate.sim.plant import HELD_OUT_SEEDS, Plant
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plants", type=int, default=20)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--first-seed", type=int, default=FIRST_SEED,
                     help="the first plant's seed (default %(default)s; every plant must stay below 1000, where the tuners' seeds begin)")
+    ap.add_argument("--held-out", action="store_true",
+                    help="the held-out benchmark's plants (seeds 10000 and up) and its step, against its targets")
     args = ap.parse_args(argv)
-    if not (0 <= args.first_seed and args.first_seed + args.plants <= 1000):
-        ap.error("--first-seed: the plants must stay below seed 1000 (the tuners' seeds start there)")
-    seeds = list(range(args.first_seed, args.first_seed + args.plants))
+    if args.held_out:
+        if not 1 <= args.plants <= len(HELD_OUT_SEEDS):
+            ap.error(f"--plants: 1..{len(HELD_OUT_SEEDS)} with --held-out")
+        seeds = list(HELD_OUT_SEEDS[:args.plants])
+    else:
+        if not (0 <= args.first_seed and args.first_seed + args.plants <= 1000):
+            ap.error("--first-seed: the plants must stay below seed 1000 (the tuners' seeds start there)")
+        seeds = list(range(args.first_seed, args.first_seed + args.plants))
     with ProcessPoolExecutor(args.jobs) as pool:
-        rows = list(pool.map(one, seeds))
+        rows = list(tqdm(pool.map(partial(one, held=args.held_out), seeds), total=len(seeds),
+                         desc="identify plants", file=sys.stderr))
     default = load_rig("default")
     nominal = settle(default, Plant(), range(20))
     nominal_bound = plant_bound(default, Plant())
@@ -119,7 +177,8 @@ def main(argv=None) -> int:
         print(f"  latency error against the plant's mean backlash: {icpt:+.3f} {slope:+.3f} frames per step "
               f"(correlation {np.corrcoef(backlash, lat)[0, 1]:.2f})")
     ratio = np.array([r["settle_identified"] / nominal for r in rows])
-    print(f"step settling (median of {STEP_SEEDS} noise seeds) with the identified rig / the default rig on the "
+    runs = "one run, the held-out step's" if args.held_out else f"median of {STEP_SEEDS} noise seeds"
+    print(f"step settling ({runs}) with the identified rig / the default rig on the "
           f"default plant ({nominal:.2f} s): median {np.median(ratio):.2f}, within 10 %: "
           f"{int(np.sum(ratio <= 1.1))}/{len(rows)}; with the default rig on the same plants: median "
           f"{np.median([r['settle_default_rig'] / nominal for r in rows]):.2f}")
@@ -128,6 +187,8 @@ def main(argv=None) -> int:
     print(f"  against each plant's bound: the nominal plant settles in {nominal / nominal_bound:.2f}x its "
           f"{nominal_bound:.2f} s bound; the identified rig's ratio over that: median {np.median(own):.2f}, "
           f"within 10 %: {int(np.sum(own <= 1.1))}/{len(rows)}, worst {own.max():.2f}")
+    if args.held_out:
+        held_out_summary(rows)
     return 0
 
 
