@@ -16,7 +16,8 @@ step is also compared as a ratio to that bound, against the nominal plant's own 
 seeds 10000 and up, which nothing tunes on; nothing in ``identify`` was chosen on them either): record
 the wobble run, identify, then the held-out step exactly as ``bench control`` runs it (one 6 s run, the
 plant's seed as the noise seed), with the identified rig, the default rig and the rig of the plant's
-true level and ball (``known_rig``), against the held-out targets.
+true level and ball (``known_rig``), against the held-out targets; and ``bench control``'s four push
+cases on the plant with the identified and the default rig.
 
     python benchmarks/bench_identify.py [--plants 20] [--jobs 2] [--first-seed 500] [--held-out]
 """
@@ -68,7 +69,7 @@ def held_out_step(rig, plant, seed: int) -> tuple[float, bool]:
 
 def one(seed: int, held: bool = False) -> dict:
     from ballplate.api import BalanceOptions, balance, load_rig
-    from ballplate.app.bench import known_rig, plant_bound
+    from ballplate.app.bench import known_rig, plant_bound, push_cases
     from ballplate.app.identify import IdentifyOptions, identify
     from ballplate.sim.plant import random_plant
 
@@ -94,6 +95,11 @@ def one(seed: int, held: bool = False) -> dict:
         if held:
             for key, r in (("identified", rig), ("default_rig", default), ("known", known_rig(default, plant))):
                 row["settle_" + key], row["lost_" + key] = held_out_step(r, plant, seed)
+            for key, r in (("identified", rig), ("default_rig", default)):
+                figures, _, _ = push_cases(r, None, seed=seed, plant=plant)
+                worst = figures["push_recover_s"]
+                row["push_" + key] = math.inf if worst is None else worst
+                row["push_lost_" + key] = bool(figures["push_lost"])
         else:
             seeds = range(seed * 10, seed * 10 + STEP_SEEDS)
             row.update(settle_identified=settle(rig, plant, seeds), settle_default_rig=settle(default, plant, seeds))
@@ -119,6 +125,13 @@ def held_out_summary(rows: list[dict]) -> None:
         met = med <= t["median_s"] and p90 <= t["p90_s"] and s.max() <= t["worst_s"] and lost <= t["lost"]
         print(f"  {label:32s} median {cell(med)}  p90 {cell(p90)}  worst {cell(s.max())}  "
               f"never {int(np.sum(~np.isfinite(s)))}  lost {lost}  targets {'met' if met else 'missed'}")
+    print("0.3 m/s push (bench control's four cases), the worst case's time back within 2 mm, per plant:")
+    for key, label in (("identified", "identified rig"), ("default_rig", "default rig")):
+        w = np.array([r["push_" + key] for r in rows])
+        print(f"  {label:32s} median {cell(np.percentile(w, 50, method='higher'))}  "
+              f"p90 {cell(np.percentile(w, 90, method='higher'))}  under 2 s on {int(np.sum(w < 2.0))}  "
+              f"not back in 6 s on {int(np.sum(~np.isfinite(w)))}  a ball lost on "
+              f"{sum(r['push_lost_' + key] for r in rows)} of {len(rows)}")
 
 
 def main(argv=None) -> int:
