@@ -86,12 +86,12 @@ def one(seed: int, held: bool = False) -> dict:
         rig = load_rig(str(out))
         true_latency = plant.latency_frames + plant.transport_delay_ms / 1000.0 * rig.camera.fps
         row = {"seed": seed, "roll_err": ident.level_roll_deg.value - plant.roll_offset_deg,
-                "pitch_err": ident.level_pitch_deg.value - plant.pitch_offset_deg,
-                "latency_err": ident.latency_frames.value - true_latency,
-                "latency_sigma": ident.latency_frames.sigma, "latency_determined": ident.latency_frames.determined,
-                "kind_right": ident.hollow == plant.hollow, "hollow": plant.hollow,
-                "accel_scale": plant.accel_scale, "backlash": float(np.mean(plant.backlash)),
-                "bound": plant_bound(default, plant)}
+               "pitch_err": ident.level_pitch_deg.value - plant.pitch_offset_deg,
+               "latency_err": ident.latency_frames.value - true_latency,
+               "latency_sigma": ident.latency_frames.sigma, "latency_determined": ident.latency_frames.determined,
+               "kind_right": ident.hollow == plant.hollow, "hollow": plant.hollow,
+               "accel_scale": plant.accel_scale, "backlash": float(np.mean(plant.backlash)),
+               "bound": plant_bound(default, plant)}
         if held:
             for key, r in (("identified", rig), ("default_rig", default), ("known", known_rig(default, plant))):
                 row["settle_" + key], row["lost_" + key] = held_out_step(r, plant, seed)
@@ -151,9 +151,13 @@ def main(argv=None) -> int:
     ap.add_argument("--held-out", action="store_true",
                     help="the held-out benchmark's plants (seeds 10000 and up) and its step, against its targets")
     args = ap.parse_args(argv)
+    if args.jobs < 1 or args.plants < 1:
+        ap.error("--jobs and --plants: at least 1")
+    if args.held_out and args.first_seed != FIRST_SEED:
+        ap.error("--first-seed: not with --held-out, whose plants are the held-out benchmark's (10000 up)")
     if args.held_out:
-        if not 1 <= args.plants <= len(HELD_OUT_SEEDS):
-            ap.error(f"--plants: 1..{len(HELD_OUT_SEEDS)} with --held-out")
+        if args.plants > len(HELD_OUT_SEEDS):
+            ap.error(f"--plants: at most {len(HELD_OUT_SEEDS)} with --held-out")
         seeds = list(HELD_OUT_SEEDS[:args.plants])
     else:
         if not (0 <= args.first_seed and args.first_seed + args.plants <= 1000):
