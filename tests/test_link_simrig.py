@@ -126,10 +126,9 @@ def test_event_format():
     assert format_event(12.3456, 3, 24) == "12.346 HOLD watchdog"
 
 
-def test_the_balance_loop_closes_through_the_firmware(tmp_path):
-    """The one Pipeline with FirmwareActuator + FirmwareBlockSource against the virtual rig in its
-    own process (``ballplate sim-rig``: its clock does not depend on this test's scheduling): the
-    ball is brought to the centre, by the rig's own truth, and no corrupt frame is taken."""
+def _close_the_loop_through_the_firmware(tmp_path):
+    """One 7 s closed-loop run against ``ballplate sim-rig`` in its own process: the run's result,
+    the rig's last ``ball`` line and the link's counters."""
     from ballplate.calibration.mapper_choice import choose_mapper
     from ballplate.control.registry import make_controller, make_estimator
     from ballplate.pipeline.health import HealthMonitor
@@ -140,6 +139,7 @@ def test_the_balance_loop_closes_through_the_firmware(tmp_path):
     # design the controller before the motors are enabled: an LQR design takes longer
     # than the firmware's 250 ms watchdog
     ctrl = make_controller(rig.controller.name, rig, rig.control_period, None)
+    tmp_path.mkdir(parents=True, exist_ok=True)
     path = str(tmp_path / "tty")
     proc = subprocess.Popen([sys.executable, "-m", "ballplate", "sim-rig", "--link", path, "--duration", "60",
                              "--start-x-mm", "80", "--start-y-mm", "30"], stdout=subprocess.PIPE)
@@ -156,11 +156,25 @@ def test_the_balance_loop_closes_through_the_firmware(tmp_path):
             res = loop.run(7.0, meta={})
             act.shutdown()
             stats = link.stats.as_dict()
-        line, _ = _lines_until(proc, r"IDLE disabled", 10)
+        _lines_until(proc, r"IDLE disabled", 10)
         ball, _ = _lines_until(proc, r" ball ", 5)
     finally:
         proc.send_signal(signal.SIGINT)
         proc.wait(timeout=10)
+    return res, ball, stats
+
+
+def test_the_balance_loop_closes_through_the_firmware(tmp_path):
+    """The one Pipeline with FirmwareActuator + FirmwareBlockSource against the virtual rig in its
+    own process (``ballplate sim-rig``: its clock does not depend on this test's scheduling): the
+    ball is brought to the centre, by the rig's own truth, and no corrupt frame is taken."""
+    res, ball, stats = _close_the_loop_through_the_firmware(tmp_path / "first")
+    if res.message is not None and "HOLD (watchdog)" in res.message:
+        # Nothing valid reached the firmware for 250 ms and it levelled the plate, as it must: on this
+        # shared 2-core machine that happened once in about 25 CI runs (December 21), the loop otherwise
+        # closing. The watchdog's own timing is test_link_host's; here a second run tells a starved
+        # machine from a loop that does not close, which fails both.
+        res, ball, stats = _close_the_loop_through_the_firmware(tmp_path / "second")
     assert res.message is None, res.message
     m = re.search(r"ball \((-?[\d.]+), (-?[\d.]+)\) mm", ball)
     assert m, ball  # not "ball lost"
