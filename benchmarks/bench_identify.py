@@ -60,10 +60,9 @@ def settle(rig, plant, seeds) -> float:
 
 def held_out_step(rig, plant, seed: int) -> tuple[float, bool]:
     """``bench control``'s held-out step on one plant: its settling time (inf if never) and whether the ball was lost."""
-    from ballplate.app.bench import HELD_OUT_DURATION_S, STEP_M
-    from ballplate.app.simulate import run_sim
+    from ballplate.app.bench import held_out_run
 
-    m = run_sim(rig, None, duration=HELD_OUT_DURATION_S, start_xy=(STEP_M, 0.0), seed=seed, plant=plant).metrics
+    m = held_out_run(rig, None, plant, seed).metrics
     return (math.inf if m["settling_time_s"] is None else m["settling_time_s"]), bool(m["ball_lost"])
 
 
@@ -111,26 +110,26 @@ def one(seed: int, held: bool = False) -> dict:
 def held_out_summary(rows: list[dict]) -> None:
     """The held-out step's median / p90 / worst (as ``bench control`` counts them) for each rig."""
     from ballplate.app.bench import HELD_OUT_TARGETS as t
+    from ballplate.app.bench import held_out_passes, held_out_settling
 
-    def cell(v: float) -> str:
-        return f"{v:.2f}" if math.isfinite(v) else "never"
+    def cell(v: float | None) -> str:
+        return "never" if v is None else f"{v:.2f}"
 
     print(f"\nheld-out step (100 mm, 2 % band; targets median <= {t['median_s']} s, p90 <= {t['p90_s']} s, "
           f"worst <= {t['worst_s']} s, {t['lost']} lost):")
     for key, label in (("identified", "identified rig"), ("default_rig", "default rig"),
                        ("known", "true level and ball in the rig")):
-        s = np.array([r["settle_" + key] for r in rows])
-        med, p90 = (np.percentile(s, q, method="higher") for q in (50, 90))
-        lost = sum(r["lost_" + key] for r in rows)
-        met = med <= t["median_s"] and p90 <= t["p90_s"] and s.max() <= t["worst_s"] and lost <= t["lost"]
-        print(f"  {label:32s} median {cell(med)}  p90 {cell(p90)}  worst {cell(s.max())}  "
-              f"never {int(np.sum(~np.isfinite(s)))}  lost {lost}  targets {'met' if met else 'missed'}")
+        f = held_out_settling([r["settle_" + key] for r in rows])
+        f["ho_lost"] = sum(r["lost_" + key] for r in rows)
+        print(f"  {label:32s} median {cell(f['ho_settle_median_s'])}  p90 {cell(f['ho_settle_p90_s'])}  "
+              f"worst {cell(f['ho_settle_worst_s'])}  never {f['ho_never']}  lost {f['ho_lost']}  "
+              f"targets {'met' if held_out_passes(f) else 'missed'}")
     print("0.3 m/s push (bench control's four cases), the worst case's time back within 2 mm, per plant:")
     for key, label in (("identified", "identified rig"), ("default_rig", "default rig")):
         w = np.array([r["push_" + key] for r in rows])
-        print(f"  {label:32s} median {cell(np.percentile(w, 50, method='higher'))}  "
-              f"p90 {cell(np.percentile(w, 90, method='higher'))}  under 2 s on {int(np.sum(w < 2.0))}  "
-              f"not back in 6 s on {int(np.sum(~np.isfinite(w)))}  a ball lost on "
+        f = held_out_settling(w)
+        print(f"  {label:32s} median {cell(f['ho_settle_median_s'])}  p90 {cell(f['ho_settle_p90_s'])}  "
+              f"under 2 s on {int(np.sum(w < 2.0))}  not back in 6 s on {f['ho_never']}  a ball lost on "
               f"{sum(r['push_lost_' + key] for r in rows)} of {len(rows)}")
 
 

@@ -355,6 +355,27 @@ def known_rig(rig: RigConfig, plant) -> RigConfig:
     return rig.replace(plate=plate, ball=ball)
 
 
+def held_out_run(rig: RigConfig, name: str | None, plant, seed: int, params: dict | None = None):
+    """One held-out step: 100 mm from rest on ``plant``, ``seed`` its noise seed, 6 s."""
+    from ballplate.app.simulate import run_sim
+
+    return run_sim(rig, name, params=params, duration=HELD_OUT_DURATION_S, start_xy=(STEP_M, 0.0), seed=seed,
+                   plant=plant)
+
+
+def _finite(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+def held_out_settling(settles) -> dict:
+    """Median, 90th percentile (the higher sample, as a count of plants) and worst of settling times where
+    inf is a run that never settled (None in the result), and how many never did."""
+    s = np.asarray(settles, dtype=float)
+    return {"ho_settle_median_s": _finite(np.percentile(s, 50, method="higher")),
+            "ho_settle_p90_s": _finite(np.percentile(s, 90, method="higher")),
+            "ho_settle_worst_s": _finite(s.max()), "ho_never": int(np.sum(~np.isfinite(s)))}
+
+
 def held_out(rig: RigConfig, name: str, plants: int, params: dict | None = None,
              bounds: list[float] | None = None, rig_known: bool = False) -> dict:
     """The 100 mm step on ``plants`` random plants of the held-out seeds (nothing tunes on them).
@@ -364,15 +385,13 @@ def held_out(rig: RigConfig, name: str, plants: int, params: dict | None = None,
     also seeds its sensor noise. A run that never settles counts as infinitely slow.
     ``rig_known``: each run's rig file has its plant's level and ball (:func:`known_rig`).
     """
-    from ballplate.app.simulate import run_sim
     from ballplate.sim.plant import HELD_OUT_SEEDS, random_plant
 
     seeds = list(HELD_OUT_SEEDS[:plants])
     settles, overs, lost, notes = [], [], 0, []
     for seed in seeds:
         plant = random_plant(seed)
-        res = run_sim(known_rig(rig, plant) if rig_known else rig, name, params=params,
-                      duration=HELD_OUT_DURATION_S, start_xy=(STEP_M, 0.0), seed=seed, plant=plant)
+        res = held_out_run(known_rig(rig, plant) if rig_known else rig, name, plant, seed, params)
         m = res.metrics
         settles.append(math.inf if m["settling_time_s"] is None else m["settling_time_s"])
         overs.append(m["overshoot_pct"] or 0.0)
@@ -381,20 +400,13 @@ def held_out(rig: RigConfig, name: str, plants: int, params: dict | None = None,
             notes.append(f"held-out plant {seed}: {res.message}")
     s = np.array(settles)
     ratios = s / np.array(bounds) if bounds is not None else None
-
-    def finite(v: float) -> float | None:
-        return float(v) if math.isfinite(v) else None
-
-    return {"ho_plants": len(seeds), "ho_seeds": (seeds[0], seeds[-1]),
-            "ho_settle_median_s": finite(np.percentile(s, 50, method="higher")),
-            "ho_settle_p90_s": finite(np.percentile(s, 90, method="higher")),
-            "ho_settle_worst_s": finite(s.max()), "ho_never": int(np.sum(~np.isfinite(s))),
+    return {"ho_plants": len(seeds), "ho_seeds": (seeds[0], seeds[-1]), **held_out_settling(s),
             "ho_overshoot_median_pct": float(np.median(overs)), "ho_overshoot_worst_pct": float(np.max(overs)),
             "ho_lost": lost, "ho_notes": notes,
             "ho_bound_median_s": float(np.median(bounds)) if bounds is not None else None,
             "ho_bound_worst_s": float(np.max(bounds)) if bounds is not None else None,
-            "ho_ratio_median": finite(np.percentile(ratios, 50, method="higher")) if ratios is not None else None,
-            "ho_ratio_worst": finite(ratios.max()) if ratios is not None else None}
+            "ho_ratio_median": _finite(np.percentile(ratios, 50, method="higher")) if ratios is not None else None,
+            "ho_ratio_worst": _finite(ratios.max()) if ratios is not None else None}
 
 
 def held_out_passes(f: dict) -> bool:
