@@ -49,21 +49,18 @@ RECORD_SEED_OFFSET = 100_000  # --held-out: the recorded run's noise seed, clear
 
 
 def settle(rig, plant, seeds) -> float:
-    from ballplate.app.simulate import run_sim
+    """The held-out step's settling time on ``plant``, the median over the noise ``seeds``."""
+    from ballplate.app.bench import held_out_run, settling_or_inf
 
-    out = []
-    for seed in seeds:
-        m = run_sim(rig, None, duration=6.0, start_xy=(0.1, 0.0), seed=seed, plant=plant).metrics
-        out.append(m["settling_time_s"] if m["settling_time_s"] is not None else math.inf)
-    return float(np.median(out))
+    return float(np.median([settling_or_inf(held_out_run(rig, None, plant, seed).metrics) for seed in seeds]))
 
 
 def held_out_step(rig, plant, seed: int) -> tuple[float, bool]:
     """``bench control``'s held-out step on one plant: its settling time (inf if never) and whether the ball was lost."""
-    from ballplate.app.bench import held_out_run
+    from ballplate.app.bench import held_out_run, settling_or_inf
 
     m = held_out_run(rig, None, plant, seed).metrics
-    return (math.inf if m["settling_time_s"] is None else m["settling_time_s"]), bool(m["ball_lost"])
+    return settling_or_inf(m), bool(m["ball_lost"])
 
 
 def one(seed: int, held: bool = False) -> dict:

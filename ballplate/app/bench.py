@@ -363,6 +363,12 @@ def held_out_run(rig: RigConfig, name: str | None, plant, seed: int, params: dic
                    plant=plant)
 
 
+def settling_or_inf(metrics: dict) -> float:
+    """A run's settling time, inf for one that never settled (so a median or a percentile counts it as slowest)."""
+    t = metrics["settling_time_s"]
+    return math.inf if t is None else t
+
+
 def _finite(v: float) -> float | None:
     return float(v) if math.isfinite(v) else None
 
@@ -393,7 +399,7 @@ def held_out(rig: RigConfig, name: str, plants: int, params: dict | None = None,
         plant = random_plant(seed)
         res = held_out_run(known_rig(rig, plant) if rig_known else rig, name, plant, seed, params)
         m = res.metrics
-        settles.append(math.inf if m["settling_time_s"] is None else m["settling_time_s"])
+        settles.append(settling_or_inf(m))
         overs.append(m["overshoot_pct"] or 0.0)
         if m["ball_lost"]:
             lost += 1
