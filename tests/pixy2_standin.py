@@ -18,16 +18,16 @@ import threading
 import time
 import tty
 
-from ballplate.sources import pixy2_protocol as pp
+from ballplate.sources import pixy2_protocol
 
-DEFAULT_VERSION = pp.Pixy2Version(0x2222, 3, 0, 18, "general")
+DEFAULT_VERSION = pixy2_protocol.Pixy2Version(0x2222, 3, 0, 18, "general")
 
 
 class Pixy2Standin:
     """Construct, ``start()`` (or ``with``), point the reader at ``.port``."""
 
     def __init__(self, frames=None, *, camera_fps: float | None = None, busy_before_frame: int = 0,
-                 version: pp.Pixy2Version = DEFAULT_VERSION, resolution=(316, 208), fps_value: int = 61,
+                 version: pixy2_protocol.Pixy2Version = DEFAULT_VERSION, resolution=(316, 208), fps_value: int = 61,
                  garbage_before=None, corrupt_replies=(), drop_replies=(), chunk: int = 0,
                  chunk_pause_s: float = 0.002, banner: bytes = b"", silent: bool = False,
                  garbage_only: bool = False, baud: int | None = None, seed: int = 1):
@@ -47,7 +47,7 @@ class Pixy2Standin:
         self.garbage_only = garbage_only
         self.baud = baud  # pace writes like a real UART (10 bits per byte) when set
         self.rng = random.Random(seed)
-        self.requests: list[pp.Packet] = []
+        self.requests: list[pixy2_protocol.Packet] = []
         self.lamp = (0, 0)
         self.replies_sent = 0
         self.frames_served = 0
@@ -57,7 +57,7 @@ class Pixy2Standin:
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)
         self.port = os.ttyname(self._slave)
-        self._decoder = pp.PacketDecoder(replies=False)
+        self._decoder = pixy2_protocol.PacketDecoder(replies=False)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="pixy2-standin", daemon=True)
         self._t0 = None
@@ -109,20 +109,20 @@ class Pixy2Standin:
                 reply = self._answer(req)
                 self._reply(reply)
 
-    def _answer(self, req: pp.Packet) -> bytes:
+    def _answer(self, req: pixy2_protocol.Packet) -> bytes:
         t = req.type
-        if t == pp.TYPE_REQUEST_VERSION:
-            return pp.encode_version_response(self.version)
-        if t == pp.TYPE_REQUEST_RESOLUTION:
-            return pp.encode_resolution_response(*self.resolution)
-        if t == pp.TYPE_REQUEST_FPS:
-            return pp.encode_result_response(self.fps_value)
-        if t == pp.TYPE_REQUEST_LAMP and len(req.payload) == 2:
+        if t == pixy2_protocol.TYPE_REQUEST_VERSION:
+            return pixy2_protocol.encode_version_response(self.version)
+        if t == pixy2_protocol.TYPE_REQUEST_RESOLUTION:
+            return pixy2_protocol.encode_resolution_response(*self.resolution)
+        if t == pixy2_protocol.TYPE_REQUEST_FPS:
+            return pixy2_protocol.encode_result_response(self.fps_value)
+        if t == pixy2_protocol.TYPE_REQUEST_LAMP and len(req.payload) == 2:
             self.lamp = (req.payload[0], req.payload[1])
-            return pp.encode_result_response(pp.Pixy2Result.OK)
-        if t == pp.TYPE_REQUEST_BLOCKS and len(req.payload) == 2:
+            return pixy2_protocol.encode_result_response(pixy2_protocol.Pixy2Result.OK)
+        if t == pixy2_protocol.TYPE_REQUEST_BLOCKS and len(req.payload) == 2:
             return self._blocks_reply(req.payload[0], req.payload[1])
-        return pp.encode_error_response(pp.Pixy2Result.ERROR)
+        return pixy2_protocol.encode_error_response(pixy2_protocol.Pixy2Result.ERROR)
 
     def _current_frame(self) -> int:
         if self.camera_fps is None:
@@ -134,7 +134,7 @@ class Pixy2Standin:
         if frame <= self._last_frame_served or self._busy_left > 0:
             self._busy_left -= 1
             self.busy_sent += 1
-            return pp.encode_error_response(pp.Pixy2Result.BUSY)
+            return pixy2_protocol.encode_error_response(pixy2_protocol.Pixy2Result.BUSY)
         self._last_frame_served = frame
         self.frame_times.append(time.monotonic() if self.camera_fps is None
                                 else self._t0 + frame / self.camera_fps)
@@ -143,7 +143,7 @@ class Pixy2Standin:
         self.frames_served += 1
         wanted = [b for b in blocks if 1 <= b.signature <= 7 and sigmap & (1 << (b.signature - 1))]
         wanted.sort(key=lambda b: -b.area)  # the camera sends the largest first
-        return pp.encode_blocks_response(wanted, max_blocks)
+        return pixy2_protocol.encode_blocks_response(wanted, max_blocks)
 
     def _reply(self, reply: bytes) -> None:
         i = self.replies_sent

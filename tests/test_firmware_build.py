@@ -18,7 +18,7 @@ import pytest
 
 from ballplate.core.config import load_rig
 from ballplate.geometry.kinematics import Kinematics
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 from ballplate.link.envelope import Envelope
 from ballplate.link.link import FirmwareLink
 
@@ -89,7 +89,7 @@ def test_avr_image_in_simavr_identify_move_watchdog(tmp_path):
                 break
         # simavr is slower than the real chip here: generous host timeouts
         link = FirmwareLink(str(link_path), timeout=1.0, identify_timeout=20).open()
-        assert link.identity["board"] == 1 and link.identity["table_hash"] == T.TABLE_HASH
+        assert link.identity["board"] == 1 and link.identity["table_hash"] == protocol_table.TABLE_HASH
         env = Envelope.from_rig(load_rig())
         assert link.identity["envelope_hash"] == env.hash  # the AVR image carries the same envelope
         home = list(env.nominal_home)
@@ -101,7 +101,7 @@ def test_avr_image_in_simavr_identify_move_watchdog(tmp_path):
         link.request("ENABLE", on=1)
         # outside the envelope: refused by the AVR's own check (float maths on an 8-bit core)
         assert link.request("SET_TARGETS", steps=[env.high[0], home[1], home[2]],
-                            ok_codes=(T.BY_CODE_NAME["OUTSIDE_ENVELOPE"],))["code"] == T.BY_CODE_NAME["OUTSIDE_ENVELOPE"]
+                            ok_codes=(protocol_table.BY_CODE_NAME["OUTSIDE_ENVELOPE"],))["code"] == protocol_table.BY_CODE_NAME["OUTSIDE_ENVELOPE"]
         target = [int(v) for v in Kinematics(load_rig()).solve(load_rig().geometry.home_height, 0.0,
                                                               math.radians(9.0)).steps]
         end = time.monotonic() + 30
@@ -110,9 +110,9 @@ def test_avr_image_in_simavr_identify_move_watchdog(tmp_path):
             time.sleep(0.03)
         assert link.status["position"] == target
         t_quiet = link.request("PING", token=7)["fw_time_us"]  # the last command the firmware saw
-        link.wait_status(lambda s: s["state"] == T.BY_STATE_NAME["HOLD"], 20)
-        hold = [e for e in link.events if e["state"] == T.BY_STATE_NAME["HOLD"]]
-        assert hold and hold[0]["reason"] == T.BY_CODE_NAME["WATCHDOG"]
+        link.wait_status(lambda s: s["state"] == protocol_table.BY_STATE_NAME["HOLD"], 20)
+        hold = [e for e in link.events if e["state"] == protocol_table.BY_STATE_NAME["HOLD"]]
+        assert hold and hold[0]["reason"] == protocol_table.BY_CODE_NAME["WATCHDOG"]
         assert 0.250 <= (hold[0]["t_us"] - t_quiet) * 1e-6 <= 0.260
         link.wait_status(lambda s: s["position"] == home, 60)  # levelled at the safe speed
         assert link.status["isr_cycles_max"] < 800  # the step ISR fits its 50 us tick

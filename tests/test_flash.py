@@ -15,7 +15,7 @@ import threading
 
 import pytest
 
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 from ballplate.link.framing import FrameDecoder, encode_frame
 from test_firmware_build import FW, make, need
 
@@ -49,11 +49,11 @@ def test_flash_a_blank_uno_then_again_over_this_build(simulated_uno):
     hexfile = FW / "build" / "avr-uno" / "ballplate_fw.hex"
     assert lines[1] == (f"avrdude -p atmega328p -c arduino -P {simulated_uno} -b 115200 -D "
                         f"-U flash:w:{hexfile}:i")
-    assert lines[2] == f"after: protocol v{T.PROTOCOL_VERSION}, table 0x{T.TABLE_HASH:08x}, board avr: this build's firmware"
+    assert lines[2] == f"after: protocol v{protocol_table.PROTOCOL_VERSION}, table 0x{protocol_table.TABLE_HASH:08x}, board avr: this build's firmware"
     # the board now runs this build: it is identified before flashing, and flashed again
     again = ballplate("flash", "--port", simulated_uno, "--identify-timeout", "3")
     assert again.returncode == 0, again.stdout + again.stderr
-    assert again.stdout.splitlines()[0] == f"before: protocol v{T.PROTOCOL_VERSION}, table 0x{T.TABLE_HASH:08x}, board avr"
+    assert again.stdout.splitlines()[0] == f"before: protocol v{protocol_table.PROTOCOL_VERSION}, table 0x{protocol_table.TABLE_HASH:08x}, board avr"
     # a Mega's upload (stk500v2 "wiring") does not talk to an Uno's Optiboot: the run fails, exit 1
     wrong = ballplate("flash", "--port", simulated_uno, "--board", "mega", "--identify-timeout", "3")
     assert wrong.returncode == 1, wrong.stdout + wrong.stderr
@@ -86,10 +86,10 @@ class NewerFirmware:
             data = os.read(self.master, 4096)
             self.received += data
             for f in dec.feed(data):
-                if f.msg == T.BY_NAME["IDENTIFY"].id:
-                    payload = struct.pack("<BHIIHHIBB", f.seq, T.PROTOCOL_VERSION + 1, 0x12345678, 20000, 250,
+                if f.msg == protocol_table.BY_NAME["IDENTIFY"].id:
+                    payload = struct.pack("<BHIIHHIBB", f.seq, protocol_table.PROTOCOL_VERSION + 1, 0x12345678, 20000, 250,
                                           8000, 200000, 1, 1)
-                    os.write(self.master, encode_frame(0, T.BY_NAME["IDENTIFY_REPLY"].id, payload))
+                    os.write(self.master, encode_frame(0, protocol_table.BY_NAME["IDENTIFY_REPLY"].id, payload))
 
     def close(self):
         self.stop = True
@@ -105,10 +105,10 @@ def test_flash_refuses_a_board_with_a_newer_protocol_and_runs_nothing():
         proc = ballplate("flash", "--port", board.path, "--identify-timeout", "3")
         assert proc.returncode == 2, proc.stdout + proc.stderr
         assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
-        assert f"runs ballplate firmware protocol v{T.PROTOCOL_VERSION + 1}, newer than this build's " \
-               f"v{T.PROTOCOL_VERSION}" in proc.stderr
+        assert f"runs ballplate firmware protocol v{protocol_table.PROTOCOL_VERSION + 1}, newer than this build's " \
+               f"v{protocol_table.PROTOCOL_VERSION}" in proc.stderr
         # only IDENTIFY frames reached the board, no STK500 sync ("0 ") from avrdude
-        assert board.received and all(f.msg == T.BY_NAME["IDENTIFY"].id for f in FrameDecoder().feed(board.received))
+        assert board.received and all(f.msg == protocol_table.BY_NAME["IDENTIFY"].id for f in FrameDecoder().feed(board.received))
         assert b"0 " not in board.received
         # --force goes on to avrdude (here with a programmer id avrdude does not know, so it stops at once)
         forced = ballplate("flash", "--port", board.path, "--identify-timeout", "3", "--force",

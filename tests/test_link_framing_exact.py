@@ -5,7 +5,7 @@ that name the message."""
 import pytest
 
 from ballplate.core.errors import ProtocolError
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 from ballplate.link.framing import (CRC_BYTES, MAX_FRAME, FrameDecoder, cobs_decode, cobs_encode,
                                     crc16_ccitt_false, encode_frame)
 from ballplate.link.messages import pack, unpack
@@ -73,7 +73,7 @@ def test_a_v1_frame_is_counted_as_such_and_only_a_v1_frame():
 
 
 def test_a_tail_message_packs_without_items_and_refuses_too_many():
-    blocks = T.BY_NAME["BLOCKS"]
+    blocks = protocol_table.BY_NAME["BLOCKS"]
     msg_id, payload = pack("BLOCKS", frame=3, t_us=7)
     assert msg_id == blocks.id and len(payload) == blocks.fixed_size
     assert unpack(msg_id, payload)[1] == {"frame": 3, "t_us": 7, "items": []}
@@ -85,14 +85,14 @@ def test_a_tail_message_packs_without_items_and_refuses_too_many():
 def test_packing_errors_name_the_message_and_the_field():
     with pytest.raises(ProtocolError, match=r"^SET_TARGETS\.steps: expected 3 values, got 2$"):
         pack("SET_TARGETS", steps=[1, 2])
-    blocks = T.BY_NAME["BLOCKS"]
+    blocks = protocol_table.BY_NAME["BLOCKS"]
     item = {f.name: 1 for f in blocks.tail[1:]}
     with pytest.raises(ProtocolError, match=rf"^BLOCKS: missing field '{blocks.tail[0].name}'$"):
         pack("BLOCKS", frame=3, t_us=7, items=[item])
 
 
 def test_exactly_the_most_items_a_message_holds_pack_and_unpack():
-    blocks = T.BY_NAME["BLOCKS"]
+    blocks = protocol_table.BY_NAME["BLOCKS"]
     items = [{f.name: i + 1 for f in blocks.tail} for i in range(blocks.tail_max)]
     msg_id, payload = pack("BLOCKS", frame=3, t_us=7, items=items)
     assert len(payload) == blocks.fixed_size + blocks.tail_max * blocks.tail_size

@@ -13,11 +13,11 @@ import random
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 from ballplate.link.framing import FrameDecoder, encode_frame
 from ballplate.link.messages import unpack
 
-MSGS = [m for m in T.MESSAGES]
+MSGS = [m for m in protocol_table.MESSAGES]
 
 
 def _valid(rng: random.Random):

@@ -9,7 +9,7 @@ import pytest
 
 from ballplate.core.config import load_rig
 from ballplate.core.errors import DeviceError, ProtocolError
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 from ballplate.link.devices import FirmwareActuator, FirmwareBlockSource
 from ballplate.link.framing import FrameDecoder, encode_frame
 from ballplate.link.link import FirmwareLink
@@ -17,7 +17,7 @@ from ballplate.link.messages import pack
 from ballplate.emulation.virtual_port import VirtualFirmware
 from ballplate.vision.locate import BallLocator
 
-S = T.BY_STATE_NAME
+S = protocol_table.BY_STATE_NAME
 
 
 class Camera:
@@ -69,8 +69,8 @@ def tilted(rig, roll_deg=0.0, pitch_deg=0.0):
 
 
 def test_identify_reports_our_protocol(link):
-    assert link.identity["protocol_version"] == T.PROTOCOL_VERSION
-    assert link.identity["table_hash"] == T.TABLE_HASH
+    assert link.identity["protocol_version"] == protocol_table.PROTOCOL_VERSION
+    assert link.identity["table_hash"] == protocol_table.TABLE_HASH
     assert link.identity["watchdog_ms"] == 250
     assert link.state_name == "BOOT"
     assert link.ping() < 0.1
@@ -105,7 +105,7 @@ def _impostor(path_holder, version, table_hash):
                 os.write(master, _v1_frame(0, 0x86, struct.pack("<IBB", 0, 0, 20)))
                 continue
             for f in dec.feed(data):
-                if f.msg == T.BY_NAME["IDENTIFY"].id:
+                if f.msg == protocol_table.BY_NAME["IDENTIFY"].id:
                     mid, payload = pack("IDENTIFY_REPLY", req_seq=f.seq, protocol_version=version,
                                         table_hash=table_hash, tick_hz=20000, watchdog_ms=250,
                                         hard_max_speed_steps_s=8000,
@@ -120,13 +120,13 @@ def _impostor(path_holder, version, table_hash):
 
 def test_other_protocol_version_is_refused_with_what_to_flash():
     holder = []
-    master, slave, stop = _impostor(holder, T.PROTOCOL_VERSION + 1, 0x12345678)
+    master, slave, stop = _impostor(holder, protocol_table.PROTOCOL_VERSION + 1, 0x12345678)
     try:
         with pytest.raises(ProtocolError) as exc:
             FirmwareLink(holder[0]).open()
         msg = str(exc.value)
-        assert f"protocol v{T.PROTOCOL_VERSION + 1}" in msg and "flash firmware/ballplate_fw" in msg
-        assert f"needs protocol v{T.PROTOCOL_VERSION}" in msg
+        assert f"protocol v{protocol_table.PROTOCOL_VERSION + 1}" in msg and "flash firmware/ballplate_fw" in msg
+        assert f"needs protocol v{protocol_table.PROTOCOL_VERSION}" in msg
     finally:
         stop.set()
         os.close(slave)
@@ -218,7 +218,7 @@ def test_watchdog_holds_when_the_host_falls_silent(link, rig, vrig):
     deadline = time.monotonic() + 2
     while time.monotonic() < deadline and link.state != S["HOLD"]:
         time.sleep(0.005)
-    hold = [t for t, s, r in vrig.events if s == S["HOLD"] and r == T.BY_CODE_NAME["WATCHDOG"]]
+    hold = [t for t, s, r in vrig.events if s == S["HOLD"] and r == protocol_table.BY_CODE_NAME["WATCHDOG"]]
     assert hold, vrig.events
     assert 0.250 <= hold[0] - t_last <= 0.252
     link.wait_status(lambda s: s["position"] == list(act.home_steps), 3.0)  # levelled
@@ -249,7 +249,7 @@ def test_garbage_and_bit_flips_on_the_line_are_counted_and_never_acted_on(link, 
     assert (link.stats.crc_errors, link.stats.frame_errors) == (host_before[0] + 1, host_before[1])
     act.send(act.home_steps)
     fw_before = link.wait_status(lambda s: s["target"] == list(act.home_steps), 1.0)
-    link._ser.write(_flipped(encode_frame(77, T.BY_NAME["SET_TARGETS"].id, pack("SET_TARGETS", steps=[5, 5, 5])[1])))
+    link._ser.write(_flipped(encode_frame(77, protocol_table.BY_NAME["SET_TARGETS"].id, pack("SET_TARGETS", steps=[5, 5, 5])[1])))
     s = link.wait_status(lambda s: s["crc_errors"] > fw_before["crc_errors"], 1.0)
     assert s["crc_errors"] == fw_before["crc_errors"] + 1 and s["frame_errors"] == fw_before["frame_errors"]
     assert s["state"] == S["RUNNING"]

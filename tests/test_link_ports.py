@@ -4,7 +4,7 @@ import json
 
 from ballplate.cli import main
 from ballplate.commands.ports import _probe
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 from ballplate.link.ports import list_ports
 from ballplate.emulation.virtual_port import VirtualFirmware
 
@@ -33,7 +33,7 @@ def test_ports_text_output(capsys, monkeypatch):
 
 def test_probe_recognises_the_firmware(tmp_path):
     with VirtualFirmware(tmp_path / "ttyV") as vf:
-        assert _probe(vf.path).startswith(f"ballplate firmware v{T.PROTOCOL_VERSION} (host, BOOT)")
+        assert _probe(vf.path).startswith(f"ballplate firmware v{protocol_table.PROTOCOL_VERSION} (host, BOOT)")
     assert _probe(str(tmp_path / "none")).startswith("no firmware: cannot open")
 
 

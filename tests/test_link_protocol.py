@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ballplate.core.errors import ProtocolError
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 from ballplate.link.framing import FrameDecoder, cobs_decode, cobs_encode, crc32, encode_frame
 from ballplate.link.messages import pack, unpack
 
@@ -17,7 +17,7 @@ _spec = importlib.util.spec_from_file_location("protocol_codegen", ROOT / "scrip
 codegen = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(codegen)
 RANGES = {k: ((-(1 << (8 * s - 1)), (1 << (8 * s - 1)) - 1) if signed else (0, (1 << (8 * s)) - 1))
-          for k, (s, signed, _) in T.FIELD_TYPES.items()}
+          for k, (s, signed, _) in protocol_table.FIELD_TYPES.items()}
 
 
 def test_committed_header_is_the_generated_one():
@@ -27,27 +27,27 @@ def test_committed_header_is_the_generated_one():
 
 def test_header_carries_version_and_hash():
     text = codegen.generate()
-    assert f"PROTOCOL_VERSION = {T.PROTOCOL_VERSION};" in text
-    assert f"TABLE_HASH = 0x{T.TABLE_HASH:08x}UL;" in text
+    assert f"PROTOCOL_VERSION = {protocol_table.PROTOCOL_VERSION};" in text
+    assert f"TABLE_HASH = 0x{protocol_table.TABLE_HASH:08x}UL;" in text
 
 
 def test_table_hash_changes_with_the_table(monkeypatch):
     import dataclasses
     import zlib
 
-    before = T.canonical_text()
-    assert zlib.crc32(before.encode("ascii")) == T.TABLE_HASH
-    m = T.BY_NAME["SET_TARGETS"]
+    before = protocol_table.canonical_text()
+    assert zlib.crc32(before.encode("ascii")) == protocol_table.TABLE_HASH
+    m = protocol_table.BY_NAME["SET_TARGETS"]
     retyped = dataclasses.replace(m, fields=(dataclasses.replace(m.fields[0], type="i16"),))
-    changes = [("PROTOCOL_VERSION", T.PROTOCOL_VERSION + 1),
-               ("MESSAGES", tuple(retyped if x is m else x for x in T.MESSAGES)),
-               ("CODES", T.CODES[:-1]),
-               ("CONSTANTS", tuple((k, v + 1) for k, v in T.CONSTANTS))]
+    changes = [("PROTOCOL_VERSION", protocol_table.PROTOCOL_VERSION + 1),
+               ("MESSAGES", tuple(retyped if x is m else x for x in protocol_table.MESSAGES)),
+               ("CODES", protocol_table.CODES[:-1]),
+               ("CONSTANTS", tuple((k, v + 1) for k, v in protocol_table.CONSTANTS))]
     for name, value in changes:
         with monkeypatch.context() as mp:
-            mp.setattr(T, name, value)
-            assert T.canonical_text() != before, name
-    assert T.canonical_text() == before
+            mp.setattr(protocol_table, name, value)
+            assert protocol_table.canonical_text() != before, name
+    assert protocol_table.canonical_text() == before
 
 
 def test_crc_is_crc32_iso_hdlc():
@@ -97,7 +97,7 @@ def _values(draw, fields):
 
 @st.composite
 def messages(draw):
-    m = draw(st.sampled_from(T.MESSAGES))
+    m = draw(st.sampled_from(protocol_table.MESSAGES))
     values = _values(draw, m.fields)
     if m.tail:
         n = draw(st.integers(0, m.tail_max))
@@ -133,15 +133,15 @@ def test_unpack_refuses_wrong_lengths():
     assert unpack(msg_id, payload[:-1]) is None
     assert unpack(msg_id, payload + b"\x00") is None
     assert unpack(0x7F, b"") is None
-    blocks_id = T.BY_NAME["BLOCKS"].id
+    blocks_id = protocol_table.BY_NAME["BLOCKS"].id
     assert unpack(blocks_id, bytes(6 + 13)) is None
     assert unpack(blocks_id, bytes(6 + 14 * 9)) is None
 
 
 def test_protocol_md_documents_every_message_state_and_code():
     doc = (ROOT / "firmware" / "PROTOCOL.md").read_text(encoding="utf-8")
-    for m in T.MESSAGES:
+    for m in protocol_table.MESSAGES:
         assert f"`{m.name}`" in doc, m.name
-    for _, name, _ in T.STATES + T.CODES:
+    for _, name, _ in protocol_table.STATES + protocol_table.CODES:
         assert f"`{name}`" in doc, name
     assert codegen.splice_markdown(doc) == doc, "run: python scripts/protocol_codegen.py"

@@ -9,10 +9,10 @@ from ballplate.core.config import load_rig
 from ballplate.core.errors import DeviceError, ProtocolError
 from ballplate.emulation.virtual_port import VirtualFirmware
 from ballplate.geometry.kinematics import Kinematics, level_pose
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 from ballplate.link.session import RigSession, probe_identity
 
-S = T.BY_STATE_NAME
+S = protocol_table.BY_STATE_NAME
 
 
 @pytest.fixture
@@ -95,7 +95,7 @@ def test_without_the_envelope_check_the_firmware_is_named_first_and_enable_refus
     other = rig.replace(geometry=dataclasses.replace(rig.geometry, crank_mm=62.0))
     with pytest.raises(ProtocolError, match="envelope was built for another rig geometry"):
         with RigSession(vrig.path, other, timeout_s=0.1).connect(enable=False, check_envelope=False) as session:
-            assert session.identity["protocol_version"] == T.PROTOCOL_VERSION
+            assert session.identity["protocol_version"] == protocol_table.PROTOCOL_VERSION
             session.enable()
     assert vrig.core.state == S["BOOT"] and not vrig.core.drivers_enabled
     assert not session.link.connected
@@ -103,7 +103,7 @@ def test_without_the_envelope_check_the_firmware_is_named_first_and_enable_refus
 
 def test_a_session_without_a_rig_only_identifies(vrig):
     with RigSession(vrig.path, reconnect=False) as session:
-        assert session.identity["table_hash"] == T.TABLE_HASH
+        assert session.identity["table_hash"] == protocol_table.TABLE_HASH
         assert not session.may_be_moving
         with pytest.raises(DeviceError, match="no rig to move"):
             session.reach([0, 0, 0])
@@ -112,7 +112,7 @@ def test_a_session_without_a_rig_only_identifies(vrig):
 
 def test_probe_identity_reads_the_version_and_hash(vrig):
     reply = probe_identity(vrig.path, timeout_s=2.0)
-    assert reply["protocol_version"] == T.PROTOCOL_VERSION and reply["table_hash"] == T.TABLE_HASH
+    assert reply["protocol_version"] == protocol_table.PROTOCOL_VERSION and reply["table_hash"] == protocol_table.TABLE_HASH
     assert reply["watchdog_ms"] == 250  # this version's layout: the other fields are read too
 
 

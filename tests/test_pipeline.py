@@ -8,6 +8,7 @@ import pytest
 from ballplate.app.rig import load_rig
 from ballplate.control.registry import make_controller, make_estimator
 from ballplate.core.errors import BallplateError, DeviceError
+from ballplate.core.roles import Actuator
 from ballplate.core.types import Block, Observation, TiltCommand
 from ballplate.pipeline.loop import Pipeline
 from ballplate.pipeline.records import StopReason, exit_code
@@ -66,7 +67,7 @@ class PoseSpy:
 def closed_loop(source, sinks=()):
     ctrl = make_controller("pid", RIG, RIG.control_period)
 
-    class Null:
+    class Null(Actuator):
         def send(self, steps):
             return np.asarray(steps)
 
@@ -189,7 +190,7 @@ def test_the_controller_gets_the_reference_of_the_moment_its_state_is_for():
     ctrl.update = spy
     est = make_estimator(RIG, ctrl)
 
-    class Null:
+    class Null(Actuator):
         def send(self, steps):
             return np.asarray(steps)
 

@@ -13,6 +13,7 @@ from ballplate.app.rig import load_rig
 from ballplate.calibration.mapper_choice import choose_mapper
 from ballplate.control.registry import make_controller, make_estimator
 from ballplate.core.errors import DeviceError, RigStoppedError
+from ballplate.core.roles import Actuator
 from ballplate.core.types import Block, Observation
 from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
 from ballplate.pipeline.health import HealthLimits, HealthMonitor
@@ -44,7 +45,7 @@ class Script(Source):
         return Observation(t=self.times[k], frame_index=k, pixel=None, blocks=blocks)
 
 
-class Steps:
+class Steps(Actuator):
     """An actuator that keeps what it was sent."""
 
     def __init__(self, fail_after=None):

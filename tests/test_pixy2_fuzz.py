@@ -4,7 +4,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ballplate.core.types import Block
-from ballplate.sources import pixy2_protocol as pp
+from ballplate.sources import pixy2_protocol
 
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -13,19 +13,19 @@ blocks_st = st.builds(
     st.integers(1, 208), st.integers(-180, 180), st.integers(0, 255), st.integers(0, 255))
 
 reply_st = st.one_of(
-    st.lists(blocks_st, max_size=4).map(pp.encode_blocks_response),
-    st.tuples(st.integers(1, 400), st.integers(1, 300)).map(lambda wh: pp.encode_resolution_response(*wh)),
-    st.integers(-2**31, 2**31 - 1).map(pp.encode_result_response),
-    st.integers(-6, -1).map(pp.encode_error_response),
-    st.builds(pp.Pixy2Version, st.integers(0, 0xFFFF), st.integers(0, 255), st.integers(0, 255),
-              st.integers(0, 0xFFFF), st.sampled_from(["general", "x", ""])).map(pp.encode_version_response),
+    st.lists(blocks_st, max_size=4).map(pixy2_protocol.encode_blocks_response),
+    st.tuples(st.integers(1, 400), st.integers(1, 300)).map(lambda wh: pixy2_protocol.encode_resolution_response(*wh)),
+    st.integers(-2**31, 2**31 - 1).map(pixy2_protocol.encode_result_response),
+    st.integers(-6, -1).map(pixy2_protocol.encode_error_response),
+    st.builds(pixy2_protocol.Pixy2Version, st.integers(0, 0xFFFF), st.integers(0, 255), st.integers(0, 255),
+              st.integers(0, 0xFFFF), st.sampled_from(["general", "x", ""])).map(pixy2_protocol.encode_version_response),
 )
 
 no_sync_garbage = st.binary(max_size=12).map(lambda b: b.replace(b"\xaf", b"\x00"))
 
 
 def _decode_in_chunks(data: bytes, cuts: list[int]):
-    d = pp.PacketDecoder()
+    d = pixy2_protocol.PacketDecoder()
     out, last = [], 0
     for c in sorted(set(min(c, len(data)) for c in cuts)) + [len(data)]:
         out += d.feed(data[last:c])
@@ -33,10 +33,10 @@ def _decode_in_chunks(data: bytes, cuts: list[int]):
     return d, out
 
 
-def _shape_ok(pkt: pp.Packet) -> bool:
-    parse = {pp.TYPE_RESPONSE_BLOCKS: pp.parse_blocks, pp.TYPE_RESPONSE_RESOLUTION: pp.parse_resolution,
-             pp.TYPE_RESPONSE_VERSION: pp.parse_version, pp.TYPE_RESPONSE_RESULT: pp.parse_result,
-             pp.TYPE_RESPONSE_ERROR: pp.parse_error}[pkt.type]
+def _shape_ok(pkt: pixy2_protocol.Packet) -> bool:
+    parse = {pixy2_protocol.TYPE_RESPONSE_BLOCKS: pixy2_protocol.parse_blocks, pixy2_protocol.TYPE_RESPONSE_RESOLUTION: pixy2_protocol.parse_resolution,
+             pixy2_protocol.TYPE_RESPONSE_VERSION: pixy2_protocol.parse_version, pixy2_protocol.TYPE_RESPONSE_RESULT: pixy2_protocol.parse_result,
+             pixy2_protocol.TYPE_RESPONSE_ERROR: pixy2_protocol.parse_error}[pkt.type]
     parse(pkt)  # raises ProtocolError (failing the test) if the decoder let a bad shape through
     return True
 
@@ -47,7 +47,7 @@ def test_random_bytes_never_raise_and_yield_only_real_packets(data, cuts):
     d, out = _decode_in_chunks(data, cuts)
     for pkt in out:
         assert _shape_ok(pkt)
-        assert pp.encode_response(pkt.type, pkt.payload) in data  # present verbatim, checksum and all
+        assert pixy2_protocol.encode_response(pkt.type, pkt.payload) in data  # present verbatim, checksum and all
     s = d.stats
     assert s.packets == len(out)
     assert s.garbage_bytes + d.pending + sum(6 + len(p.payload) for p in out) == len(data)
@@ -59,7 +59,7 @@ def test_random_bytes_never_raise_and_yield_only_real_packets(data, cuts):
 def test_valid_replies_among_garbage_are_all_recovered_in_order(items, cuts):
     stream = b"".join(g + r for g, r in items)
     _, out = _decode_in_chunks(stream, cuts)
-    assert [pp.encode_response(p.type, p.payload) for p in out] == [r for _, r in items]
+    assert [pixy2_protocol.encode_response(p.type, p.payload) for p in out] == [r for _, r in items]
 
 
 @FUZZ
@@ -78,7 +78,7 @@ def test_a_corrupted_byte_loses_that_packet_only(replies, data):
     stream = b"".join(bytes(raw) if i == victim else r for i, r in enumerate(replies))
     cuts = data.draw(st.lists(st.integers(0, len(stream)), max_size=6))
     _, out = _decode_in_chunks(stream, cuts)
-    got = [pp.encode_response(p.type, p.payload) for p in out]
+    got = [pixy2_protocol.encode_response(p.type, p.payload) for p in out]
     assert got == [r for i, r in enumerate(replies) if i != victim]
 
 
@@ -101,4 +101,4 @@ def test_mutated_streams_never_raise_and_never_invent_packets(replies, mutations
     _, out = _decode_in_chunks(data, cuts)
     for pkt in out:
         assert _shape_ok(pkt)
-        assert pp.encode_response(pkt.type, pkt.payload) in data
+        assert pixy2_protocol.encode_response(pkt.type, pkt.payload) in data

@@ -7,7 +7,7 @@ from pixy2_standin import DEFAULT_VERSION, Pixy2Standin
 
 from ballplate.core.errors import BallplateError, DeviceError, ProtocolError
 from ballplate.core.types import Block
-from ballplate.sources import pixy2_protocol as pp
+from ballplate.sources import pixy2_protocol
 from ballplate.sources.pixy2_serial import Pixy2Serial
 
 FAST = dict(reply_timeout_s=0.05, handshake_s=0.3, frame_timeout_s=0.3)
@@ -31,7 +31,7 @@ def test_version_resolution_fps_and_lamp():
         assert s.lamp == (1, 0)
         cam.set_lamp(False, True)
         assert s.lamp == (0, 1)
-        assert [r.type for r in s.requests[:2]] == [pp.TYPE_REQUEST_VERSION, pp.TYPE_REQUEST_RESOLUTION]
+        assert [r.type for r in s.requests[:2]] == [pixy2_protocol.TYPE_REQUEST_VERSION, pixy2_protocol.TYPE_REQUEST_RESOLUTION]
 
 
 def test_blocks_empty_frames_and_extra_blocks():
@@ -41,9 +41,9 @@ def test_blocks_empty_frames_and_extra_blocks():
         assert cam.get_blocks() == []
         third = cam.get_blocks()
         assert len(third) == 3 and third[0].signature == 3  # largest first, all signatures
-        assert cam.get_blocks(sigmap=pp.sigmap_for([1]), max_blocks=1) == [BALL]
+        assert cam.get_blocks(sigmap=pixy2_protocol.sigmap_for([1]), max_blocks=1) == [BALL]
         req = s.requests[-1]
-        assert req.type == pp.TYPE_REQUEST_BLOCKS and req.payload == b"\x01\x01"
+        assert req.type == pixy2_protocol.TYPE_REQUEST_BLOCKS and req.payload == b"\x01\x01"
 
 
 def test_busy_replies_are_waited_out_with_sleeps_not_spinning():
@@ -123,7 +123,7 @@ def test_a_device_answering_garbage_only_is_one_protocol_error():
 def test_an_unknown_request_gets_the_error_reply_and_a_clear_error():
     with Pixy2Standin([[BALL]]) as s, Pixy2Serial(s.port, **FAST) as cam:
         with pytest.raises(ProtocolError, match="rejected setLED: error"):
-            cam._command(pp.encode_request(pp.TYPE_REQUEST_LED, b"\x01\x02\x03"), pp.TYPE_RESPONSE_RESULT,
+            cam._command(pixy2_protocol.encode_request(pixy2_protocol.TYPE_REQUEST_LED, b"\x01\x02\x03"), pixy2_protocol.TYPE_RESPONSE_RESULT,
                          "setLED")
         assert cam.get_blocks() == [BALL]  # the link is still in step afterwards
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from ballplate.core.errors import BallplateError, ConfigError, DeviceError, ProtocolError
 from ballplate.emulation.corelib import firmware_dir
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 from ballplate.link.portlock import PortLock
 from ballplate.link.session import RigSession, probe_identity
 
@@ -165,7 +165,7 @@ def _tool_error(out: str) -> str:
 
 
 def _describe(ident: dict) -> str:
-    board = dict(T.BOARDS).get(ident.get("board"), "?") if "board" in ident else "?"
+    board = dict(protocol_table.BOARDS).get(ident.get("board"), "?") if "board" in ident else "?"
     return f"protocol v{ident['protocol_version']}, table 0x{ident['table_hash']:08x}, board {board}"
 
 
@@ -228,13 +228,13 @@ def _identify_before(opts: FlashOptions, report: FlashReport) -> None:
         report.lines.append(f"before: no ballplate firmware answered on {opts.port}")
         return
     report.lines.append(f"before: {_describe(report.before)}")
-    if report.before["protocol_version"] > T.PROTOCOL_VERSION and not opts.force:
+    if report.before["protocol_version"] > protocol_table.PROTOCOL_VERSION and not opts.force:
         raise ProtocolError(
             f"{opts.port} runs ballplate firmware protocol v{report.before['protocol_version']}, newer than "
-            f"this build's v{T.PROTOCOL_VERSION}: update ballplate instead (or --force to downgrade the board)")
+            f"this build's v{protocol_table.PROTOCOL_VERSION}: update ballplate instead (or --force to downgrade the board)")
     board = report.before.get("board")
     if board is not None and board != BOARD_IDS[opts.board] and not opts.force:
-        name = dict(T.BOARDS).get(board, f"board id {board}")
+        name = dict(protocol_table.BOARDS).get(board, f"board id {board}")
         hint = ("it is ballplate's emulator (sim-rig), not a board to flash" if name == "host"
                 else "choose the --board it is (or --force)")
         raise ProtocolError(f"{opts.port} says it is {name}, not the {opts.board} this image is for: {hint}")
@@ -276,7 +276,7 @@ def _run_tools(report: FlashReport) -> bool:
 
 def _identify_after(opts: FlashOptions, report: FlashReport) -> None:
     """The board must now answer IDENTIFY as this build, from the kind of board it was built for."""
-    ours = f"protocol v{T.PROTOCOL_VERSION}, table 0x{T.TABLE_HASH:08x}"
+    ours = f"protocol v{protocol_table.PROTOCOL_VERSION}, table 0x{protocol_table.TABLE_HASH:08x}"
     try:
         with RigSession(opts.port, baud=opts.baud, timeout_s=0.2, identify_timeout_s=opts.identify_timeout_s,
                         reconnect=False) as session:
@@ -292,7 +292,7 @@ def _identify_after(opts: FlashOptions, report: FlashReport) -> None:
     else:
         if report.after["board"] != BOARD_IDS[opts.board]:
             report.outcome = FlashOutcome.CHECK_FAILED
-            report.detail = (f"after flashing the board says it is {dict(T.BOARDS).get(report.after['board'], '?')}, "
+            report.detail = (f"after flashing the board says it is {dict(protocol_table.BOARDS).get(report.after['board'], '?')}, "
                              f"not the {opts.board} this was built for")
         else:
             report.outcome = FlashOutcome.FLASHED

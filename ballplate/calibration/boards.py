@@ -88,10 +88,10 @@ class BoardSpec:
         return spec
 
     def __str__(self) -> str:
-        sq = _fmt(self.square_mm)
+        sq = _number_text(self.square_mm)
         if self.kind == "chessboard":
             return f"chessboard:{self.cols}x{self.rows}:{sq}"
-        return f"charuco:{self.cols}x{self.rows}:{sq}:{_fmt(self.marker_mm)}:{self.dictionary}"
+        return f"charuco:{self.cols}x{self.rows}:{sq}:{_number_text(self.marker_mm)}:{self.dictionary}"
 
     # ----------------------------------------------------------- geometry
     @property
@@ -146,7 +146,7 @@ class BoardSpec:
         return cv2.aruco.CharucoBoard((self.cols, self.rows), self.square, self.marker_mm / 1000.0, dic)
 
 
-def _fmt(x: float) -> str:
+def _number_text(x: float) -> str:
     return f"{x:g}"
 
 

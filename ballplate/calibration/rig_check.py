@@ -16,10 +16,10 @@ import numpy as np
 
 from ballplate.calibration.motor_fit import MOTORS, JogRecorder, accel_per_step, fit_motor, judge_motor
 from ballplate.core.config import RigConfig
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 from ballplate.link.session import RigSession
 
-PIXY_OK = 1 << dict((n, b) for b, n, _ in T.STATUS_FLAGS)["PIXY_OK"]
+PIXY_OK = 1 << dict((n, b) for b, n, _ in protocol_table.STATUS_FLAGS)["PIXY_OK"]
 
 
 @dataclass
@@ -66,7 +66,7 @@ class CheckReport:
 def firmware_item(session: RigSession) -> CheckItem:
     """Who answered IDENTIFY."""
     ident = session.identity
-    board = dict(T.BOARDS).get(ident["board"], "?")
+    board = dict(protocol_table.BOARDS).get(ident["board"], "?")
     return CheckItem("firmware", True, f"protocol v{ident['protocol_version']}, table "
                      f"0x{ident['table_hash']:08x}, board {board}, step tick {ident['tick_hz']} Hz, "
                      f"watchdog {ident['watchdog_ms']} ms, state {session.link.state_name}", data=dict(ident))

@@ -14,13 +14,13 @@ def register(sub, common) -> None:
 
 def _probe(device: str) -> str:
     from ballplate.core.errors import BallplateError
-    from ballplate.link import protocol_table as T
+    from ballplate.link import protocol_table
     from ballplate.link.session import RigSession
 
     try:
         with RigSession(device, identify_timeout_s=2.5, reconnect=False) as session:
             ident = session.identity
-            board = dict(T.BOARDS).get(ident["board"], "?")
+            board = dict(protocol_table.BOARDS).get(ident["board"], "?")
             return f"ballplate firmware v{ident['protocol_version']} ({board}, {session.link.state_name})"
     except BallplateError as exc:
         return f"no firmware: {exc}"

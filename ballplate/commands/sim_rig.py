@@ -94,11 +94,11 @@ def _serve(vr, args, mistakes) -> None:
     """Run the virtual rig until --duration or Ctrl-C/SIGTERM; its link removed on the way out, always."""
     import time
 
-    from ballplate.link import protocol_table as T
+    from ballplate.link import protocol_table
 
     try:
         vr.start()
-        print(f"sim-rig: firmware core (protocol v{T.PROTOCOL_VERSION}, table 0x{T.TABLE_HASH:08x}) "
+        print(f"sim-rig: firmware core (protocol v{protocol_table.PROTOCOL_VERSION}, table 0x{protocol_table.TABLE_HASH:08x}) "
               f"on {vr.path}", flush=True)
         if mistakes.any:
             print(f"sim-rig: built with mistakes: {', '.join(args.mistake)}", flush=True)

@@ -98,7 +98,15 @@ class Estimator(Protocol):
     through a missed detection and predict over the loop's latency.
     ``ballplate.control.registry.make_estimator`` builds the one a controller asks
     for (its ``estimator`` attribute: ``"kalman"`` or ``"raw"``).
+
+    Two capabilities are declared here with their defaults, so the loop reads them
+    instead of probing: ``wants_height`` (the update also takes ``height=`` and
+    ``pose=``, as a 3D estimator's does) and ``latency_s`` (the horizon the returned
+    state is predicted over; None: the state is the frame's own).
     """
+
+    wants_height: ClassVar[bool] = False
+    latency_s: float | None = None
 
     def reset(self) -> None:
         """Forget every measurement seen so far."""

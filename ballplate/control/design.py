@@ -215,7 +215,7 @@ def _close(ours: float, paper: float, key: str, sample_time: float) -> bool:
     return abs(ours - paper) <= 0.0005 + 1e-9
 
 
-def _fmt(v: float, key: str = "") -> str:
+def _figure_text(v: float, key: str = "") -> str:
     if isinstance(v, float) and not math.isfinite(v):
         return "unstable"
     if key == "overshoot_pct":
@@ -273,15 +273,15 @@ def build_report(sample_time: float = PAPER_SAMPLE_TIME_S,
     for key in ("rise_s", "settling_s", "overshoot_pct", "peak", "peak_time_s"):
         paper = PAPER_TUNES["slow"][key]
         ok = _close(printed[key], paper, key, T0)
-        rows.append(Row(f"eq 37 as printed: {METRIC_LABELS[key]}", _fmt(paper, key) + " (slow)",
-                        _fmt(printed[key], key), "reproduces" if ok else "does not"))
+        rows.append(Row(f"eq 37 as printed: {METRIC_LABELS[key]}", _figure_text(paper, key) + " (slow)",
+                        _figure_text(printed[key], key), "reproduces" if ok else "does not"))
     rep.systems["eq37_rebuilt"] = eq37_repaired(T0)
     rebuilt = step_metrics(rep.systems["eq37_rebuilt"])
     for key in METRIC_LABELS:
         paper = PAPER_TUNES["slow"][key]
         ok = _close(rebuilt[key], paper, key, T0)
-        rows.append(Row(f"eq 37 rebuilt vs slow tune: {METRIC_LABELS[key]}", _fmt(paper, key),
-                        _fmt(rebuilt[key], key), "reproduces" if ok else "does not"))
+        rows.append(Row(f"eq 37 rebuilt vs slow tune: {METRIC_LABELS[key]}", _figure_text(paper, key),
+                        _figure_text(rebuilt[key], key), "reproduces" if ok else "does not"))
 
     # The fast tune: no gains printed; does any PID of eq 36 produce its numbers?
     gains, fit_metrics, cost = fit_tune(PAPER_TUNES["fast"], T0, progress=progress)
@@ -293,16 +293,16 @@ def build_report(sample_time: float = PAPER_SAMPLE_TIME_S,
     for key in METRIC_LABELS:
         paper = PAPER_TUNES["fast"][key]
         ok = _close(fit_metrics[key], paper, key, T0)
-        rows.append(Row(f"fast tune, fitted PID: {METRIC_LABELS[key]}", _fmt(paper, key),
-                        _fmt(fit_metrics[key], key), "reproduces" if ok else "does not"))
+        rows.append(Row(f"fast tune, fitted PID: {METRIC_LABELS[key]}", _figure_text(paper, key),
+                        _figure_text(fit_metrics[key], key), "reproduces" if ok else "does not"))
 
     # The sketch's own gains through the paper's equations.
     for t_s in sorted({T0, SKETCH_SAMPLE_TIME_S}):
         sk = tuple(g * SKETCH_TO_DESIGN for g in SKETCH_GAINS)
         m = step_metrics(closed_loop(pid_eq36(*sk, t_s), plant_eq35(t_s)))
         rows.append(Row(f"sketch gains 0.072/0.0025/0.07 at T={t_s:g} s", "'2s settling time' (comment)",
-                        f"rise {_fmt(m['rise_s'], 'rise_s')} s, settle {_fmt(m['settling_s'], 'settling_s')} s, "
-                        f"OS {_fmt(m['overshoot_pct'], 'overshoot_pct')}%", "does not"
+                        f"rise {_figure_text(m['rise_s'], 'rise_s')} s, settle {_figure_text(m['settling_s'], 'settling_s')} s, "
+                        f"OS {_figure_text(m['overshoot_pct'], 'overshoot_pct')}%", "does not"
                         if not (m["stable"] and m["settling_s"] <= 2.0) else "reproduces"))
 
     # The loop asked for on the command line.
@@ -329,7 +329,7 @@ def report_markdown(rep: DesignReport, figures: dict[str, str] | None = None) ->
     if m.get("stable"):
         lines += ["| metric | value |", "|---|---|"]
         for key, label in METRIC_LABELS.items():
-            lines.append(f"| {label} | {_fmt(m[key], key)} |")
+            lines.append(f"| {label} | {_figure_text(m[key], key)} |")
         lines.append(f"| largest pole radius | {m['max_pole_radius']:.5f} |")
     else:
         lines.append(f"Unstable: largest closed-loop pole radius {m['max_pole_radius']:.4f}.")
@@ -351,7 +351,7 @@ def report_text(rep: DesignReport) -> str:
     out.append(f"requested loop: T={rep.sample_time:g} s, Kp {g[0]:.5g}, Ki {g[1]:.5g}, Kd {g[2]:.5g} "
                "(design units)")
     if m.get("stable"):
-        out.append("  " + ", ".join(f"{METRIC_LABELS[k]} {_fmt(m[k], k)}" for k in METRIC_LABELS))
+        out.append("  " + ", ".join(f"{METRIC_LABELS[k]} {_figure_text(m[k], k)}" for k in METRIC_LABELS))
     else:
         out.append(f"  unstable (largest pole radius {m['max_pole_radius']:.4f})")
     return "\n".join(out)

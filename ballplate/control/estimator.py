@@ -32,7 +32,7 @@ import math
 from collections import deque
 from typing import Any
 
-from ballplate.control.base import Param
+from ballplate.control.base import Estimator, Param
 from ballplate.core.config import G, RigConfig
 from ballplate.core.errors import ControllerError
 from ballplate.core.types import BallState, TiltCommand
@@ -85,7 +85,7 @@ ROLLING_MIN_SPEED = 0.005  # m/s
 ROLLING_SUBSTEP = 0.004  # s
 
 
-class KalmanEstimator:
+class KalmanEstimator(Estimator):
     """Ball position/velocity per axis, driven by the commanded tilt.
 
     ``update(t, meas, tilt)``: ``t`` is the capture time (s) of ``meas``, a

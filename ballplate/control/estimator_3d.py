@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from ballplate.control.base import Estimator
 from ballplate.control.estimator import KalmanEstimator
 from ballplate.control.vertical import VerticalEstimator
 from ballplate.core.config import RigConfig
@@ -58,7 +59,7 @@ def plate_surface_z(pose: tuple[float, float, float], x: float, y: float) -> flo
     return height - x * math.sin(pitch) + y * math.cos(pitch) * math.sin(roll)
 
 
-class Kalman3DEstimator:
+class Kalman3DEstimator(Estimator):
     """x/y from the 2-D Kalman filter, z/vz/mode from the vertical channel.
 
     ``update(t, meas, tilt, height=None, pose=None)``: ``meas`` and ``tilt`` as the 2-D filter's;
@@ -69,6 +70,11 @@ class Kalman3DEstimator:
     """
 
     wants_height = True
+
+    @property
+    def latency_s(self) -> float:
+        """The 2-D filter's prediction horizon (s): both channels are read at the same moment."""
+        return self.planar.latency_s
 
     def __init__(self, planar: KalmanEstimator, rig: RigConfig, height_noise: float | None = None,
                  restitution: float | None = None):

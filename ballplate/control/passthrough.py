@@ -6,10 +6,11 @@ want to see each detection as it came (``Controller.estimator = "raw"``).
 
 from __future__ import annotations
 
+from ballplate.control.base import Estimator
 from ballplate.core.types import BallState
 
 
-class PassthroughEstimator:
+class PassthroughEstimator(Estimator):
     def __init__(self) -> None:
         self.reset()
 

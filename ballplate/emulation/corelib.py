@@ -15,7 +15,7 @@ import threading
 from pathlib import Path
 
 from ballplate.core.errors import DeviceError, ProtocolError
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 
 _LOCK = threading.Lock()
 _LIB: ctypes.CDLL | None = None
@@ -93,7 +93,7 @@ def load() -> ctypes.CDLL:
             fn = getattr(lib, name)
             fn.restype = res
             fn.argtypes = args
-        if lib.bp_rig_table_hash() != T.TABLE_HASH:
+        if lib.bp_rig_table_hash() != protocol_table.TABLE_HASH:
             raise ProtocolError("the host-built firmware is stale (table hash differs): "
                                 f"run make -C {firmware_dir()} lib")
         _LIB = lib

@@ -24,10 +24,10 @@ from typing import Callable, TextIO
 
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import ConfigError
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 from ballplate.emulation.virtual_port import VirtualFirmware
 
-BOOT = T.BY_STATE_NAME["BOOT"]
+BOOT = protocol_table.BY_STATE_NAME["BOOT"]
 MOTORS = "ABC"
 MISTAKE_SPECS = ("reversed:M", "swapped:M,M", "microsteps:N", "no-pixy2")
 
@@ -101,7 +101,7 @@ class Mistakes:
 
 def format_event(t: float, state: int, reason: int) -> str:
     """``12.345 HOLD watchdog``: time (s, firmware clock), state, reason."""
-    return f"{t:.3f} {T.STATE_NAMES.get(state, state)} {T.CODE_NAMES.get(reason, reason).lower()}"
+    return f"{t:.3f} {protocol_table.STATE_NAMES.get(state, state)} {protocol_table.CODE_NAMES.get(reason, reason).lower()}"
 
 
 class VirtualRig:

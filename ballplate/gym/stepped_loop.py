@@ -83,6 +83,19 @@ class FrameTap:
         self.locator = locator
         self.frame = None
 
+    @property
+    def height(self):
+        """The wrapped locator's height stage (None: it measures no height)."""
+        return self.locator.height
+
+    @property
+    def pose(self):
+        return self.locator.pose
+
+    @pose.setter
+    def pose(self, value) -> None:
+        self.locator.pose = value
+
     def locate(self, obs):
         self.frame = obs.frame
         return self.locator.locate(obs)

@@ -18,16 +18,17 @@ import numpy as np
 
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import DeviceError, ProtocolError, RigStoppedError
+from ballplate.core.roles import Actuator
 from ballplate.core.types import Block, Observation
 from ballplate.geometry.kinematics import Kinematics, level_pose, travel_limits_steps
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 from ballplate.link.envelope import HARD_MAX_TILT_DEG, Envelope
 from ballplate.link.link import FirmwareLink
 from ballplate.sources.base import Source
 
-S = T.BY_STATE_NAME
-FLAG_AT_TARGET = 1 << dict((n, b) for b, n, _ in T.STATUS_FLAGS)["AT_TARGET"]
-TARGET_CODES = (0, T.BY_CODE_NAME["CLAMPED"], T.BY_CODE_NAME["CAPPED"])
+STATE = protocol_table.BY_STATE_NAME
+FLAG_AT_TARGET = 1 << dict((n, b) for b, n, _ in protocol_table.STATUS_FLAGS)["AT_TARGET"]
+TARGET_CODES = (0, protocol_table.BY_CODE_NAME["CLAMPED"], protocol_table.BY_CODE_NAME["CAPPED"])
 
 SETUP_DEADLINE_S = 5.0  # each setup command is retransmitted until answered or this has passed
 KEEPALIVE_S = 0.03  # the keepalive sends a PING when nothing went to the firmware for this long
@@ -36,7 +37,7 @@ LEVEL_AFTER_S = 0.5  # no targets from the loop for this long (a camera gap): le
 GIVE_UP_S = 3.0  # the loop silent this long: stop the keepalive, the firmware's watchdog holds
 
 
-class FirmwareActuator:
+class FirmwareActuator(Actuator):
     """Step targets to the firmware; the Actuator of ``ballplate.pipeline.loop``.
 
     ``open()`` checks that the firmware was built for this rig's geometry (its
@@ -74,7 +75,7 @@ class FirmwareActuator:
             raise DeviceError(f"the home targets {list(self.home_steps)} are outside the firmware's envelope "
                               "(plate.level_offset_roll_deg/pitch_deg too large?)")
         st = rig.stepper
-        caps = T.CONST
+        caps = protocol_table.CONST
         if st.max_speed_steps_s > caps["HARD_MAX_SPEED_STEPS_S"]:
             raise DeviceError(f"stepper.max_speed_steps_s {st.max_speed_steps_s:g} exceeds the "
                               f"firmware's cap {caps['HARD_MAX_SPEED_STEPS_S']}")
@@ -124,7 +125,7 @@ class FirmwareActuator:
     def _configure(self) -> None:
         link = self.link
         self._request("SET_TELEMETRY", status_period_ms=self.status_period_ms, pixy_enable=1 if self.pixy else 0)
-        if link.state in (S["ESTOP"], S["FAULT"]):
+        if link.state in (STATE["ESTOP"], STATE["FAULT"]):
             raise DeviceError(f"firmware is in {link.state_name}: clear it (and check the rig) "
                               "before a run")
         self._request("SET_LIMITS", min_steps=[int(v) for v in self.low],
@@ -137,10 +138,10 @@ class FirmwareActuator:
         link = self.link
         self.check_identity()
         self._configure()
-        if link.state == S["BOOT"]:
+        if link.state == STATE["BOOT"]:
             self._request("ZERO", steps=list(self.home_steps))
-        self._request("ENABLE", on=1, ok_codes=(0, T.BY_CODE_NAME["IN_HOLD"]))
-        if link.state == S["HOLD"] or link.identity and link.identity["state"] == S["HOLD"]:
+        self._request("ENABLE", on=1, ok_codes=(0, protocol_table.BY_CODE_NAME["IN_HOLD"]))
+        if link.state == STATE["HOLD"] or link.identity and link.identity["state"] == STATE["HOLD"]:
             self._request("RESUME")
         self.failure = self._held = None
         self._last_target = np.asarray(self.home_steps, np.int64)
@@ -153,24 +154,24 @@ class FirmwareActuator:
 
     def _reconnected(self, link: FirmwareLink) -> None:
         state = link.identity["state"] if link.identity else None
-        if state == S["BOOT"]:
+        if state == STATE["BOOT"]:
             self.failure = ("firmware was reset during the run (state BOOT): the motor "
                             "positions are lost; level the plate by hand and start again")
             return
         self._configure()
-        if state == S["HOLD"] and self.resume_after_reconnect:
+        if state == STATE["HOLD"] and self.resume_after_reconnect:
             self._request("RESUME")
             self._last_target = np.asarray(self.home_steps, np.int64)
             if self._held:
                 self.failure = self._held = None  # the HOLD came from the outage itself
-        elif state == S["IDLE"]:
+        elif state == STATE["IDLE"]:
             self._request("ENABLE", on=1)
 
     def _event(self, ev: dict) -> None:
-        if ev["state"] in (S["ESTOP"], S["FAULT"]):
-            self.failure = (f"firmware entered {T.STATE_NAMES[ev['state']]} "
-                            f"({T.CODE_NAMES.get(ev['reason'], ev['reason'])})")
-        elif ev["state"] == S["HOLD"]:
+        if ev["state"] in (STATE["ESTOP"], STATE["FAULT"]):
+            self.failure = (f"firmware entered {protocol_table.STATE_NAMES[ev['state']]} "
+                            f"({protocol_table.CODE_NAMES.get(ev['reason'], ev['reason'])})")
+        elif ev["state"] == STATE["HOLD"]:
             # Seen while connected: the host fell silent. Stop the run (the plate is
             # being levelled); only an outage that a reconnect resumes clears this.
             self._held = True
@@ -182,7 +183,7 @@ class FirmwareActuator:
         token = 0
         while not self._ka_stop.wait(0.02):
             link = self.link
-            if not link.connected or link.state != S["RUNNING"]:
+            if not link.connected or link.state != STATE["RUNNING"]:
                 continue
             now = time.monotonic()
             silent = now - self._last_loop_send
@@ -267,7 +268,7 @@ class FirmwareActuator:
         self._stop_keepalive()
         errors: list[str] = []
         try:
-            if self.link.state == S["RUNNING"]:
+            if self.link.state == STATE["RUNNING"]:
                 self.level(timeout)
         except DeviceError as exc:
             errors.append(str(exc))

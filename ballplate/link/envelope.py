@@ -51,11 +51,11 @@ import numpy as np
 from ballplate.core.config import MAX_HEAVE_MM, MAX_LEVEL_OFFSET_DEG, RigConfig
 from ballplate.core.errors import ConfigError, WorkspaceError
 from ballplate.geometry.kinematics import Kinematics, heave_range, rotation_batch, travel_limits_steps
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 
-MARGIN_DEG = T.CONST["ENVELOPE_MARGIN_CDEG"] / 100.0
-HARD_MAX_TILT_DEG = T.CONST["HARD_MAX_TILT_CDEG"] / 100.0
-TARGET_STEP_S = T.CONST["TARGET_STEP_MS"] / 1000.0
+MARGIN_DEG = protocol_table.CONST["ENVELOPE_MARGIN_CDEG"] / 100.0
+HARD_MAX_TILT_DEG = protocol_table.CONST["HARD_MAX_TILT_CDEG"] / 100.0
+TARGET_STEP_S = protocol_table.CONST["TARGET_STEP_MS"] / 1000.0
 HEAVE_STROKE_MM = MAX_HEAVE_MM  # the heave about home the host may command (loop.max_heave_mm at most)
 HEIGHT_MARGIN_MM = 1.0  # the map's own height error over the stroke is < 0.25 mm
 HEIGHT_BAND_MM = HEAVE_STROKE_MM + HEIGHT_MARGIN_MM
@@ -253,7 +253,7 @@ class Envelope:
         if not (self.in_box(home) and self.in_box(steps)):
             return False
         h, roll, pitch = (np.float32(v) for v in self.pose(home, steps))
-        radius = np.float32(np.float32(int(max_tilt_cdeg) + T.CONST["ENVELOPE_MARGIN_CDEG"]) / np.float32(100.0))
+        radius = np.float32(np.float32(int(max_tilt_cdeg) + protocol_table.CONST["ENVELOPE_MARGIN_CDEG"]) / np.float32(100.0))
         tilt2 = np.float32(np.float32(roll * roll) + np.float32(pitch * pitch))
         return bool(abs(h) <= np.float32(HEIGHT_BAND_MM) and tilt2 <= np.float32(radius * radius))
 
@@ -269,7 +269,7 @@ class Envelope:
     @staticmethod
     def max_step(max_speed_steps_s: int) -> int:
         """The largest change of any axis's target from one SET_TARGETS to the next."""
-        return int(max_speed_steps_s) * T.CONST["TARGET_STEP_MS"] // 1000
+        return int(max_speed_steps_s) * protocol_table.CONST["TARGET_STEP_MS"] // 1000
 
     @staticmethod
     def cap(previous, steps, max_speed_steps_s: int) -> tuple[np.ndarray, bool]:

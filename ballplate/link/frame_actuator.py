@@ -10,11 +10,12 @@ from __future__ import annotations
 import numpy as np
 
 from ballplate.core.config import RigConfig
+from ballplate.core.roles import Actuator
 from ballplate.geometry.kinematics import travel_limits_steps
 from ballplate.link import framing, messages
 
 
-class FrameEncodingActuator:
+class FrameEncodingActuator(Actuator):
     """Clamps like every actuator and keeps the bytes of the SET_TARGETS frame it would send."""
 
     def __init__(self, rig: RigConfig):

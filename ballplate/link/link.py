@@ -19,15 +19,15 @@ from typing import Callable
 
 from ballplate import __version__
 from ballplate.core.errors import DeviceError, ProtocolError
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 from ballplate.link.framing import FrameDecoder, encode_frame
 from ballplate.link.messages import pack, unpack
 from ballplate.link.portlock import PortLock
 
-ANSWERS = {T.BY_NAME["IDENTIFY"].id: T.BY_NAME["IDENTIFY_REPLY"].id,
-           T.BY_NAME["PING"].id: T.BY_NAME["PONG"].id}
-ACK_ID = T.BY_NAME["ACK"].id
-CLAMPED = T.BY_CODE_NAME["CLAMPED"]
+ANSWERS = {protocol_table.BY_NAME["IDENTIFY"].id: protocol_table.BY_NAME["IDENTIFY_REPLY"].id,
+           protocol_table.BY_NAME["PING"].id: protocol_table.BY_NAME["PONG"].id}
+ACK_ID = protocol_table.BY_NAME["ACK"].id
+CLAMPED = protocol_table.BY_CODE_NAME["CLAMPED"]
 
 
 @dataclass
@@ -254,8 +254,8 @@ class FirmwareLink:
         rname, values = p.reply
         if rname == "ACK" and values["code"] not in ok_codes:
             code = values["code"]
-            raise DeviceError(f"firmware refused {name}: {T.CODE_NAMES.get(code, code)} "
-                              f"({T.CODE_TEXT.get(code, 'unknown code')})")
+            raise DeviceError(f"firmware refused {name}: {protocol_table.CODE_NAMES.get(code, code)} "
+                              f"({protocol_table.CODE_TEXT.get(code, 'unknown code')})")
         return values
 
     def identify(self) -> dict:
@@ -269,17 +269,17 @@ class FirmwareLink:
                 if self._decoder.stats.v1_frames >= 2:
                     raise ProtocolError(
                         f"{self.port}: the firmware speaks protocol v1 (CRC-16 frames); ballplate "
-                        f"{__version__} needs protocol v{T.PROTOCOL_VERSION}: flash firmware/ballplate_fw "
+                        f"{__version__} needs protocol v{protocol_table.PROTOCOL_VERSION}: flash firmware/ballplate_fw "
                         "from this ballplate version (docs/guides/firmware.md)") from None
                 if time.monotonic() > end:
                     raise DeviceError(
                         f"{self.port}: no answer to IDENTIFY within {self.identify_timeout:.1f} s: "
                         f"is the ballplate firmware flashed and the baud rate {self.baudrate}?") from None
-        if reply["protocol_version"] != T.PROTOCOL_VERSION or reply["table_hash"] != T.TABLE_HASH:
+        if reply["protocol_version"] != protocol_table.PROTOCOL_VERSION or reply["table_hash"] != protocol_table.TABLE_HASH:
             raise ProtocolError(
                 f"{self.port}: firmware speaks protocol v{reply['protocol_version']} (table "
                 f"0x{reply['table_hash']:08x}); ballplate {__version__} needs protocol "
-                f"v{T.PROTOCOL_VERSION} (table 0x{T.TABLE_HASH:08x}): flash firmware/ballplate_fw "
+                f"v{protocol_table.PROTOCOL_VERSION} (table 0x{protocol_table.TABLE_HASH:08x}): flash firmware/ballplate_fw "
                 "from this ballplate version (docs/guides/firmware.md)")
         self.identity = reply
         self.state = reply["state"]
@@ -437,4 +437,4 @@ class FirmwareLink:
 
     @property
     def state_name(self) -> str:
-        return T.STATE_NAMES.get(self.state, "unknown") if self.state is not None else "unknown"
+        return protocol_table.STATE_NAMES.get(self.state, "unknown") if self.state is not None else "unknown"

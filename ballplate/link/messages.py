@@ -12,12 +12,12 @@ from ballplate.core.errors import ProtocolError
 from ballplate.link.protocol_table import BY_ID, BY_NAME, FIELD_TYPES, Message
 
 
-def _fmt(fields) -> str:
+def _struct_format(fields) -> str:
     return "<" + "".join(FIELD_TYPES[f.type][2] * f.count for f in fields)
 
 
-_FIXED = {m.id: struct.Struct(_fmt(m.fields)) for m in BY_ID.values()}
-_TAIL = {m.id: struct.Struct(_fmt(m.tail)) for m in BY_ID.values() if m.tail}
+_FIXED = {m.id: struct.Struct(_struct_format(m.fields)) for m in BY_ID.values()}
+_TAIL = {m.id: struct.Struct(_struct_format(m.tail)) for m in BY_ID.values() if m.tail}
 
 
 def _flatten(fields, values: dict, what: str) -> list[int]:

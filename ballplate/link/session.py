@@ -28,7 +28,7 @@ import numpy as np
 
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import DeviceError
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 from ballplate.link.devices import FirmwareActuator
 from ballplate.link.framing import FrameDecoder, encode_frame
 from ballplate.link.link import FirmwareLink
@@ -204,7 +204,7 @@ def _probe_locked(port: str, baud: int, timeout_s: float) -> dict | None:
         while time.monotonic() < end:
             seq = (seq + 1) & 0xFF
             try:
-                ser.write(encode_frame(seq, T.BY_NAME["IDENTIFY"].id, b""))
+                ser.write(encode_frame(seq, protocol_table.BY_NAME["IDENTIFY"].id, b""))
             except (serial.SerialException, OSError):
                 return None
             reply = _identify_reply(ser, decoder, min(end, time.monotonic() + 0.25))
@@ -219,7 +219,7 @@ def _identify_reply(ser, decoder: FrameDecoder, until: float) -> dict | None:
     """The first IDENTIFY_REPLY read before ``until`` (monotonic), or None."""
     import serial  # pyserial
 
-    reply_id = T.BY_NAME["IDENTIFY_REPLY"].id
+    reply_id = protocol_table.BY_NAME["IDENTIFY_REPLY"].id
     while time.monotonic() < until:
         try:
             data = ser.read(256)
@@ -230,7 +230,7 @@ def _identify_reply(ser, decoder: FrameDecoder, until: float) -> dict | None:
             if frame.msg == reply_id and len(frame.payload) >= 7:
                 _, version, table = struct.unpack_from("<BHI", frame.payload)
                 reply = {"protocol_version": version, "table_hash": table}
-                if version == T.PROTOCOL_VERSION and len(frame.payload) == T.BY_NAME["IDENTIFY_REPLY"].fixed_size:
+                if version == protocol_table.PROTOCOL_VERSION and len(frame.payload) == protocol_table.BY_NAME["IDENTIFY_REPLY"].fixed_size:
                     got = unpack(frame.msg, frame.payload)
                     if got is not None:
                         reply.update(got[1])

@@ -20,7 +20,7 @@ from ballplate.pipeline.sinks import Sink
 CSV_COLUMNS = ["frame", "t_s", "detected", "u_px", "v_px", "x_mm", "y_mm"]
 
 
-def _fmt(v: float | None, digits: int) -> str:
+def _csv_number(v: float | None, digits: int) -> str:
     return "" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
 
 
@@ -37,10 +37,10 @@ class CsvSink(Sink):
 
     def frame(self, rec: FrameRecord, obs: Observation) -> None:
         scale = 1000.0 if rec.measured else math.nan
-        row = [rec.frame, f"{rec.t:.6f}", int(rec.seen), _fmt(rec.u, 3), _fmt(rec.v, 3),
-               _fmt(rec.x_meas * scale, 3), _fmt(rec.y_meas * scale, 3)]
+        row = [rec.frame, f"{rec.t:.6f}", int(rec.seen), _csv_number(rec.u, 3), _csv_number(rec.v, 3),
+               _csv_number(rec.x_meas * scale, 3), _csv_number(rec.y_meas * scale, 3)]
         if self.height:
-            row.append(_fmt(obs.z_mm, 3))
+            row.append(_csv_number(obs.z_mm, 3))
         self.writer.writerow(row)
 
     def end(self, result: RunResult) -> None:

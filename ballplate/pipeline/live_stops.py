@@ -31,9 +31,9 @@ def sigterm_as_ctrl_c():
 
 def stop_on_hold(link) -> Callable:
     """The loop's stop test: the firmware's watchdog put it in HOLD."""
-    from ballplate.link import protocol_table as T
+    from ballplate.link import protocol_table
 
-    hold = T.BY_STATE_NAME["HOLD"]
+    hold = protocol_table.BY_STATE_NAME["HOLD"]
 
     def stop(rec, obs):
         if link.state == hold:

@@ -28,6 +28,7 @@ import numpy as np
 
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import BallplateError, RigStoppedError
+from ballplate.core.roles import Actuator
 from ballplate.core.types import BallState, Observation, PoseCommand, Reference, TiltCommand
 from ballplate.geometry.kinematics import Kinematics
 from ballplate.pipeline.health import HealthMonitor
@@ -39,19 +40,6 @@ from ballplate.pipeline.sinks import Sink, end_all, raise_sink_errors
 BALL_LOST_LEVEL_S = 0.5  # no detection for this long: level the plate until it is seen again
 
 LEVEL = TiltCommand(0.0, 0.0)
-
-
-class Actuator(Protocol):
-    """Where step targets go; returns what it actually commanded after its limits.
-
-    An actuator may also have ``positions(t_loop, t_host) -> (t, (a, b, c)) | None``: the
-    motor positions its drive last reported and the loop time they refer to, recorded with
-    each frame (``t_loop`` and ``t_host`` are one instant on the loop's clock and on
-    ``time.perf_counter()``, for a drive that time-stamps its reports on the host's: the
-    observation's arrival where its source knows it, else the start of the loop's step).
-    """
-
-    def send(self, steps: np.ndarray) -> np.ndarray: ...
 
 
 class Mapper(Protocol):
@@ -125,10 +113,9 @@ class Pipeline:
         self.estimator = estimator
         self.controller = controller
         self.actuator = actuator
-        self._drive_report = getattr(actuator, "positions", None)  # looked up once, not per frame
         # a locator with a height stage, and an estimator that takes its heights (a 3D one)
-        self._sees_height = getattr(locator, "height", None) is not None
-        self._estimates_height = bool(getattr(estimator, "wants_height", False))
+        self._sees_height = locator.height is not None
+        self._estimates_height = estimator is not None and estimator.wants_height
         self.trajectory = trajectory
         self.sinks = list(sinks)
         self.latency_s = float(latency_s)
@@ -212,7 +199,7 @@ class Pipeline:
     def step(self, obs: Observation) -> FrameRecord:
         """Run one observation through every stage; returns its record."""
         step_tic = time.perf_counter()
-        if getattr(self.source, "host_clock", False):
+        if self.source.host_clock:
             self._retime(obs)
         if not self._size_checked:
             self._check_size(obs)
@@ -278,11 +265,11 @@ class Pipeline:
             self.last_tilt = res.tilt
             self.last_steps = tuple(int(s) for s in steps)
             self._tilt_history.append((t_cmd, res.tilt))
-        report = self._drive_report
+        drive = None if self.actuator is None else \
+            self.actuator.positions(t_cmd, obs.host_t if obs.host_t is not None else step_tic)
         return FrameRecord(obs.frame_index, obs.t, t_cmd, obs.pixel is not None, meas is not None,
                            u, v, xm, ym, state, ref, self.last_tilt, self.last_steps, limited, updated,
-                           obs.truth, cost, drive=None if report is None else
-                           report(t_cmd, obs.host_t if obs.host_t is not None else step_tic))
+                           obs.truth, cost, drive=drive)
 
     def _aim(self, obs, t_cmd: float, ref: Reference) -> Reference:
         """The reference at the moment the estimator's state is for.
@@ -292,7 +279,7 @@ class Pipeline:
         compared with must be the one of that same moment, or a moving reference is
         followed late by the part of the latency after the frame's arrival (the transport).
         """
-        horizon = getattr(self.estimator, "latency_s", None)
+        horizon = None if self.estimator is None else self.estimator.latency_s
         if self.trajectory is None or horizon is None:
             return ref
         return self.reference(max(t_cmd, obs.t + horizon))

@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from ballplate.core.config import RigConfig
+from ballplate.core.roles import Actuator
 from ballplate.geometry.kinematics import travel_limits_steps
 
 
-class SimActuator:
+class SimActuator(Actuator):
     """Sends step targets to the simulated steppers, clamped to the travel limits.
 
     Parameters

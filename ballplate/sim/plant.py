@@ -149,15 +149,15 @@ class Plant:
                 continue
             v, w = getattr(self, f.name), getattr(ideal, f.name, 1.0)
             if v != w and v is not None:
-                parts.append(f"{f.name}={_fmt(v)}")
+                parts.append(f"{f.name}={_compact_text(v)}")
         return ", ".join(parts) or "ideal"
 
 
-def _fmt(v) -> str:
+def _compact_text(v) -> str:
     if isinstance(v, float):
         return f"{v:.3g}"
     if isinstance(v, (tuple, list)):
-        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+        return "[" + ", ".join(_compact_text(x) for x in v) + "]"
     return str(v)
 
 

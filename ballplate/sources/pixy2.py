@@ -13,7 +13,7 @@ import time
 
 from ballplate.core.errors import DeviceError
 from ballplate.core.types import Block, Observation
-from ballplate.sources import pixy2_protocol as pp
+from ballplate.sources import pixy2_protocol
 from ballplate.sources.base import Source
 from ballplate.sources.pixy2_serial import DEFAULT_BAUD, Pixy2Serial
 
@@ -57,9 +57,9 @@ class Pixy2Source(Pixy2Blocks):
                  duration: float | None = None, **serial_options):
         super().__init__(signature, clock, frames=frames, duration=duration)
         self.port = port
-        self.sigmap = pp.sigmap_for([self.signature] if only_signature and self.signature else None)
+        self.sigmap = pixy2_protocol.sigmap_for([self.signature] if only_signature and self.signature else None)
         self.max_blocks = int(max_blocks)
-        pp.request_blocks(self.sigmap, self.max_blocks)  # validates both now, not at the first read
+        pixy2_protocol.request_blocks(self.sigmap, self.max_blocks)  # validates both now, not at the first read
         self.link = link if link is not None else Pixy2Serial(port, baud, **serial_options)
 
     def describe(self) -> dict:
@@ -81,7 +81,7 @@ class Pixy2Source(Pixy2Blocks):
         return self.link.resolution
 
     @property
-    def version(self) -> pp.Pixy2Version | None:
+    def version(self) -> pixy2_protocol.Pixy2Version | None:
         return self.link.version
 
     @property

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from ballplate.core.errors import DeviceError, ProtocolError
 from ballplate.core.types import Block
-from ballplate.sources import pixy2_protocol as pp
+from ballplate.sources import pixy2_protocol
 
 DEFAULT_BAUD = 19200  # the Pixy2 UART's factory default
 
@@ -86,9 +86,9 @@ class Pixy2Serial:
         self.handshake_s = float(handshake_s)
         self._serial_factory = serial_factory
         self._ser = None
-        self.decoder = pp.PacketDecoder(replies=True)
+        self.decoder = pixy2_protocol.PacketDecoder(replies=True)
         self.stats = Pixy2Stats()
-        self.version: pp.Pixy2Version | None = None
+        self.version: pixy2_protocol.Pixy2Version | None = None
         self.resolution: tuple[int, int] | None = None
 
     # ------------------------------------------------------------- lifecycle
@@ -138,26 +138,26 @@ class Pixy2Serial:
         return d
 
     # --------------------------------------------------------------- commands
-    def get_version(self) -> pp.Pixy2Version:
-        return pp.parse_version(self._command(pp.request_version(), pp.TYPE_RESPONSE_VERSION, "getVersion"))
+    def get_version(self) -> pixy2_protocol.Pixy2Version:
+        return pixy2_protocol.parse_version(self._command(pixy2_protocol.request_version(), pixy2_protocol.TYPE_RESPONSE_VERSION, "getVersion"))
 
     def get_resolution(self) -> tuple[int, int]:
-        return pp.parse_resolution(self._command(pp.request_resolution(), pp.TYPE_RESPONSE_RESOLUTION,
+        return pixy2_protocol.parse_resolution(self._command(pixy2_protocol.request_resolution(), pixy2_protocol.TYPE_RESPONSE_RESOLUTION,
                                                  "getResolution"))
 
     def get_fps(self) -> int:
-        return pp.parse_result(self._command(pp.request_fps(), pp.TYPE_RESPONSE_RESULT, "getFPS"))
+        return pixy2_protocol.parse_result(self._command(pixy2_protocol.request_fps(), pixy2_protocol.TYPE_RESPONSE_RESULT, "getFPS"))
 
     def set_lamp(self, upper: bool, lower: bool = False) -> None:
-        code = pp.parse_result(self._command(pp.request_lamp(upper, lower), pp.TYPE_RESPONSE_RESULT,
+        code = pixy2_protocol.parse_result(self._command(pixy2_protocol.request_lamp(upper, lower), pixy2_protocol.TYPE_RESPONSE_RESULT,
                                              "setLamp"))
         if code < 0:
-            raise ProtocolError(f"Pixy2 on {self.port} refused setLamp: {pp.result_name(code)}")
+            raise ProtocolError(f"Pixy2 on {self.port} refused setLamp: {pixy2_protocol.result_name(code)}")
 
-    def get_blocks(self, sigmap: int = pp.SIGMAP_ALL, max_blocks: int = 0xFF) -> list[Block]:
+    def get_blocks(self, sigmap: int = pixy2_protocol.SIGMAP_ALL, max_blocks: int = 0xFF) -> list[Block]:
         """The blocks of the next new frame (an empty list when it shows nothing)."""
-        return pp.parse_blocks(self._command(pp.request_blocks(sigmap, max_blocks),
-                                             pp.TYPE_RESPONSE_BLOCKS, "getBlocks"))
+        return pixy2_protocol.parse_blocks(self._command(pixy2_protocol.request_blocks(sigmap, max_blocks),
+                                             pixy2_protocol.TYPE_RESPONSE_BLOCKS, "getBlocks"))
 
     # -------------------------------------------------------------- internals
     def _require_open(self):
@@ -165,7 +165,7 @@ class Pixy2Serial:
             raise DeviceError(f"Pixy2 on {self.port} is not open")
         return self._ser
 
-    def _handshake(self) -> pp.Pixy2Version:
+    def _handshake(self) -> pixy2_protocol.Pixy2Version:
         """Ask for the version until it answers or ``handshake_s`` runs out."""
         deadline = time.monotonic() + self.handshake_s
         while True:
@@ -185,7 +185,7 @@ class Pixy2Serial:
         raise DeviceError(f"no Pixy2 reply on {self.port} within {self.handshake_s:g} s "
                           f"(powered? TX/RX crossed? interface set to UART at {self.baud} baud?)")
 
-    def _command(self, request: bytes, reply_type: int, name: str) -> pp.Packet:
+    def _command(self, request: bytes, reply_type: int, name: str) -> pixy2_protocol.Packet:
         """Send a request until its reply arrives; waits out busy, retries lost replies."""
         ser = self._require_open()
         busy_deadline = None
@@ -211,20 +211,20 @@ class Pixy2Serial:
                                   f"({self.retries} tries of {self.reply_timeout_s:g} s{why})")
             if pkt.type == reply_type:
                 return pkt
-            code = pp.parse_error(pkt)
-            if code in (pp.Pixy2Result.BUSY, pp.Pixy2Result.PROG_CHANGING, pp.Pixy2Result.BUTTON_OVERRIDE):
+            code = pixy2_protocol.parse_error(pkt)
+            if code in (pixy2_protocol.Pixy2Result.BUSY, pixy2_protocol.Pixy2Result.PROG_CHANGING, pixy2_protocol.Pixy2Result.BUTTON_OVERRIDE):
                 now = time.monotonic()
                 if busy_deadline is None:
                     busy_deadline = now + self.frame_timeout_s
                 elif now >= busy_deadline:
-                    raise DeviceError(f"Pixy2 on {self.port} stayed {pp.result_name(code)} for "
+                    raise DeviceError(f"Pixy2 on {self.port} stayed {pixy2_protocol.result_name(code)} for "
                                       f"{self.frame_timeout_s:g} s on {name}")
                 self.stats.busy_retries += 1
                 if self.busy_sleep_s:
                     time.sleep(self.busy_sleep_s)
                 continue
             hint = " (is the colour connected components program running?)" if name == "getBlocks" else ""
-            raise ProtocolError(f"Pixy2 on {self.port} rejected {name}: {pp.result_name(code)}{hint}")
+            raise ProtocolError(f"Pixy2 on {self.port} rejected {name}: {pixy2_protocol.result_name(code)}{hint}")
 
     def _write(self, ser, data: bytes) -> None:
         import serial
@@ -256,7 +256,7 @@ class Pixy2Serial:
             self.stats.stale += len(self.decoder.feed(self._read(ser, waiting)))
         self.decoder.reset()
 
-    def _await_reply(self, ser, reply_type: int) -> tuple[pp.Packet | None, bool]:
+    def _await_reply(self, ser, reply_type: int) -> tuple[pixy2_protocol.Packet | None, bool]:
         """The reply (or an error reply), or None after the timeout or a rejected reply.
 
         The flag says the reply came but was rejected (bad checksum), so the
@@ -274,7 +274,7 @@ class Pixy2Serial:
                 # Quiet line with bytes held back: a false start, look past it.
                 found = self.decoder.feed(data) if data else self.decoder.abandon_partial()
                 for pkt in found:
-                    if pkt.type == reply_type or pkt.type == pp.TYPE_RESPONSE_ERROR:
+                    if pkt.type == reply_type or pkt.type == pixy2_protocol.TYPE_RESPONSE_ERROR:
                         return pkt, False
                     self.stats.unexpected += 1
                 if self.decoder.stats.checksum_errors != cs0 and self.decoder.pending == 0:
