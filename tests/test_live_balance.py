@@ -66,14 +66,16 @@ def test_balance_live_against_sim_rig_settles(tmp_path, nominal_calibration):
         assert len(late) > 45 and np.hypot(*late.T).max() < 4.0
         # the firmware's STATUS positions ride along (for `identify`), placed on the loop's clock by when they
         # arrived: in order, and within a few status periods (16 ms) of the frame's command either way (a
-        # STATUS newer than the frame's blocks arrives while the loop is still on it)
+        # STATUS newer than the frame's blocks arrives while the loop is still on it). A starved loop picks a
+        # few frames up late (ages to 85 ms at load 20 on 2 cores), so the bound is on the bulk, not the worst:
+        # a status placed on the wrong clock is off by far more than that on every frame.
         commanded = [r for r in rows if "steps" in r]
         driven = [r for r in commanded if "drive_steps" in r]
         assert len(driven) >= 0.9 * len(commanded)
         drive_t = np.array([r["drive_t_s"] for r in driven])
         assert np.all(np.diff(drive_t) >= 0)
         ages = np.array([r["t_cmd_s"] for r in driven]) - drive_t
-        assert np.abs(ages).max() < 0.05, (ages.min(), ages.max())
+        assert np.median(np.abs(ages)) < 0.02 and np.percentile(np.abs(ages), 90) < 0.05, (ages.min(), ages.max())
         assert all(len(r["drive_steps"]) == 3 and all(isinstance(v, int) for v in r["drive_steps"]) for r in driven)
         # ~60 Hz for 6 s; the virtual rig's camera is a thread, and a loaded machine drops its frames (288 of 360
         # seen at load 12 on 2 cores): half the rate still shows the loop ran the whole run
