@@ -33,16 +33,6 @@ def parse_params(items: list[str] | None, flag: str = "--param") -> dict:
     return out
 
 
-def parse_xy_mm(text: str, flag: str) -> tuple[float, float]:
-    try:
-        x, y = (float(v) for v in text.split(","))
-    except ValueError:
-        raise BallplateError(f"{flag} {text!r}: expected X,Y in mm, e.g. 100,0") from None
-    if not (math.isfinite(x) and math.isfinite(y)):
-        raise BallplateError(f"{flag} {text!r}: must be finite")
-    return x, y
-
-
 def parse_start_mm(text: str) -> tuple[float, ...]:
     """``X,Y`` on the plate or ``X,Y,Z`` with Z the height above it, in mm."""
     try:

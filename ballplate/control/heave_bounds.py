@@ -187,10 +187,6 @@ class HeaveLimits:
                     for s, c in zip(self.slopes, self.curvatures))
         return max(worst, 0.0)
 
-    @property
-    def stroke_length(self) -> float:
-        return self.stroke[1] - self.stroke[0]
-
 
 def motor_limits(rig: RigConfig) -> tuple[float, float]:
     """The stepper limits as output-shaft rates: (rad/s, rad/s^2)."""

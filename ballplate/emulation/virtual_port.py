@@ -106,10 +106,6 @@ class VirtualFirmware:
             if self._master < 0:
                 self._open_pty()
 
-    @property
-    def present(self) -> bool:
-        return self._master >= 0
-
     # ------------------------------------------------------------ running
     def start(self) -> "VirtualFirmware":
         self._open_pty()
