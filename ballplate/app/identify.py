@@ -8,7 +8,8 @@ the recorded rig's file.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from datetime import datetime, timezone
 from pathlib import Path
 
 from ballplate.app.rig import resolve_rig
@@ -78,8 +79,13 @@ def identify(options: IdentifyOptions) -> Identification:
     rig = None if options.rig is None else resolve_rig(options.rig)
     rec = read_recording(options.dataset, rig)
     ident = identify_recording(rec, progress=options.progress)
+    determined = any(e.determined for e in (ident.level_roll_deg, ident.latency_frames, ident.gain))
+    if determined:  # the stamp says where the file's identified values (and their sigmas) came from
+        stamp = datetime.now(timezone.utc).replace(microsecond=0).isoformat()
+        ident.rig = ident.rig.replace(identified=replace(ident.rig.identified, recording=str(options.dataset),
+                                                         date=stamp))
     if options.out:
-        if not any(e.determined for e in (ident.level_roll_deg, ident.latency_frames, ident.gain)):
+        if not determined:
             raise BallplateError(f"nothing could be determined from this run; no rig file written (record {RECOMMENDED_RUN})")
         text = (f"# identified by `ballplate identify {options.dataset}`\n"
                 f"# from the rig '{rec.rig.name}' the run was recorded with\n" + ident.rig.to_toml() + "\n")

@@ -57,6 +57,9 @@ LEVEL_SIGMA_DEG = 0.05
 LEVEL_SIGMA_FLOOR_DEG = 0.005  # the written uncertainty never claims better than this (the file rounds to 0.001)
 LATENCY_SIGMA_FRAMES = 0.1
 GAIN_SIGMA_FRACTION = 0.03  # solid and hollow differ by 16 %
+# the written uncertainties never claim better than these (the file rounds them to 0.01 frames and 0.001)
+LATENCY_SIGMA_FLOOR_FRAMES = 0.01
+GAIN_SIGMA_FLOOR = 0.001
 
 
 @dataclass
@@ -643,7 +646,9 @@ def _written_latency(rig: RigConfig, new: RigConfig, latency: Estimate, written:
     """``new`` with the latency the estimator should predict over, when the run tells it."""
     period = rig.camera.frame_period
     if latency.determined:
-        new = new.replace(camera=replace(new.camera, latency_frames=round(written / period, 2)))
+        sigma = max(round(float(latency.sigma), 2), LATENCY_SIGMA_FLOOR_FRAMES)
+        new = new.replace(camera=replace(new.camera, latency_frames=round(written / period, 2),
+                                         latency_sigma_frames=sigma))
         if slow_lag:
             notes.append(f"written as latency: camera + the drive's lag at the rig file's stepper limits "
                          f"({written / period:.2f} frames), which the estimator predicts over")
@@ -660,7 +665,8 @@ def _written_latency(rig: RigConfig, new: RigConfig, latency: Estimate, written:
 
 
 def _identified_rig(rig: RigConfig, ident: Identification, written: float, slow_lag: float) -> RigConfig:
-    """The recorded rig with what the run determined written in (level, latency, ball kind)."""
+    """The recorded rig with what the run determined written in (level, latency, ball kind), each with its
+    1-sigma uncertainty (``level_sigma_deg``, ``latency_sigma_frames``, ``gain_sigma``)."""
     roll, pitch = ident.level_roll_deg, ident.level_pitch_deg
     new = rig
     if roll.determined and pitch.determined:
@@ -670,7 +676,9 @@ def _identified_rig(rig: RigConfig, ident: Identification, written: float, slow_
                                                             LEVEL_SIGMA_FLOOR_DEG)))
     new = _written_latency(rig, new, ident.latency_frames, written, slow_lag, ident.notes)
     if ident.hollow is not None:
-        new = new.replace(ball=replace(new.ball, hollow=bool(ident.hollow)))
+        # the gain's uncertainty as a fraction of the gain the file now implies (5/7 or 3/5 of g)
+        gain_sigma = max(round(float(ident.gain.sigma / max(ident.gain.value, 1e-9)), 3), GAIN_SIGMA_FLOOR)
+        new = new.replace(ball=replace(new.ball, hollow=bool(ident.hollow), gain_sigma=gain_sigma))
     return new
 
 

@@ -90,6 +90,10 @@ class BallConfig:
     drag_coefficient: float = setting(0.5, low=0.0, high=2.0, help="quadratic air drag's C_d (a sphere at Re ~ 1e4)")
     mass_g: float = setting(0.0, unit="g", low=0.0, high=100000.0,
                             help="0: not given (a hollow ball is a 2.7 g ping-pong ball, a solid one has no drag)")
+    gain_sigma: float = setting(
+        -1.0, low=-1.0, high=1.0,
+        help="1-sigma uncertainty of the ball's gain k g as identified, a fraction of it (`identify` writes it; "
+             "negative: not identified); lqr-rg's margins follow it")
 
     @property
     def radius(self) -> float:
@@ -130,6 +134,10 @@ class CameraConfig:
         1.3, unit="frames", low=0.0, high=10.0,
         help="exposure to the command taking effect at the motors: the camera's frame (1) plus the transport "
              "(5 ms at 60 fps); what the estimator predicts over")
+    latency_sigma_frames: float = setting(
+        -1.0, unit="frames", low=-1.0, high=10.0,
+        help="1-sigma uncertainty of latency_frames as identified (`identify` writes it; negative: not "
+             "identified); lqr-rg's margins follow it")
     noise_px: float = setting(0.4, unit="px", low=0.0, high=50.0, help="std of the centroid noise before rounding")
     dropout_rate: float = setting(0.0, rule="must be in [0, 1)", help="fraction of frames without the ball")
     false_blob_rate: float = setting(0.0, rule="must be in [0, 1)", help="fraction of frames with a false blob")
@@ -201,6 +209,23 @@ class PlateConfig:
 
 
 @dataclass(frozen=True)
+class IdentifiedConfig:
+    """Where the file's identified values came from: the stamp ``ballplate identify`` writes.
+
+    Empty: the file was not identified (its sigmas, where negative or 0, say the same per key).
+    """
+
+    recording: str = setting("", help="the recorded run `identify` fitted this file's level, latency and ball "
+                                      "to (empty: not identified)")
+    date: str = setting("", help="when it was identified (UTC, ISO 8601)")
+
+    @property
+    def known(self) -> bool:
+        """Whether the file says it was identified."""
+        return bool(self.recording)
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     """The controller a run uses unless told otherwise."""
 
@@ -217,6 +242,7 @@ class RigConfig:
     camera: CameraConfig = field(default_factory=CameraConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
     plate: PlateConfig = field(default_factory=PlateConfig)
+    identified: IdentifiedConfig = field(default_factory=IdentifiedConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
 
     @property
@@ -300,7 +326,7 @@ def _merge_section(prefix: str, current: Any, update: dict) -> Any:
 # _validate). Every value the code divides by, or loops over, is bounded away from zero and from
 # the absurd, so no rig file can crash or hang a command (microsteps_per_rev = 1 divided by zero,
 # latency_frames = 1e9 recursed, fps = 1e9 and max_accel_steps_s2 = 1e-12 hung the simulator).
-SECTIONS = ("geometry", "stepper", "ball", "camera", "loop", "plate", "controller")
+SECTIONS = ("geometry", "stepper", "ball", "camera", "loop", "plate", "identified", "controller")
 MIN_STEPS_PER_DEG = 0.5  # a drive train coarser than 2 deg per step cannot balance anything
 MAX_STEPS_PER_DEG = 100000.0
 
