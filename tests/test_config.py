@@ -136,6 +136,9 @@ IMPOSSIBLE = [
     ("[plate]\nlevel_offset_roll_deg = 4.0\nlevel_offset_pitch_deg = 4.0\n", "off level together"),
     ("[plate]\nlevel_sigma_deg = -0.01\n", "plate.level_sigma_deg"),
     ("[plate]\nlevel_sigma_deg = 6.0\n", "plate.level_sigma_deg"),
+    ("[camera]\nlatency_sigma_frames = -2.0\n", "camera.latency_sigma_frames"),
+    ("[ball]\ngain_sigma = 1.5\n", "ball.gain_sigma"),
+    ("[identified]\nrecording = 3\n", "identified.recording"),
 ]
 
 

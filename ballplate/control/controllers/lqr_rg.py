@@ -33,6 +33,7 @@ import numpy as np
 
 from ballplate.control.base import Param
 from ballplate.control.controllers.lqr import LQR, LQR_PARAMS
+from ballplate.control.model_error import bandwidth, margin_for, model_error, unknown_model_error
 from ballplate.core.types import BallState, Reference, TiltCommand
 
 # Tuned to hold on real rigs, not only on the config's: `ballplate design --tune --controller lqr-rg
@@ -82,7 +83,8 @@ class LQRGovernor(LQR):
     name = "lqr-rg"
     description = "stiff LQR + reference governor: setpoint changes admitted as fast as the limits allow"
     params = _with_defaults(LQR_PARAMS, _OVERRIDES) + (
-        Param("rg_margin", 0.383, "fraction of each limit the governor's prediction may use", 0.05, 1.0),
+        Param("rg_margin", 0.383, "fraction of each limit the governor's prediction may use on an unidentified "
+              "rig (an identified one gets more: docs/reference/robust-design.md)", 0.05, 1.0),
         Param("rg_horizon_s", 2.5, "prediction horizon of the governor", 0.1, 20.0, "s"),
         Param("rg_recover_margin", 0.95, "fraction of each limit a re-anchored recovery (a push) may use",
               0.05, 1.0),
@@ -114,6 +116,11 @@ class LQRGovernor(LQR):
             power = closed @ power
         self.rg_rows = np.array(rows)  # (3 H, n): outputs over the horizon per unit of each state
         self.rg_shift = -self.rg_rows[:, idx["p"]]  # effect of moving the reference by +1 m
+        # the governor's margin follows how well the rig file knows its level, latency and ball
+        w_c = bandwidth(np.linalg.eigvals(closed), self.dt)
+        self.model_error = model_error(self.rig, w_c, self.tilt_max)
+        self.step_margin = margin_for(self.p["rg_margin"], self.model_error,
+                                      unknown_model_error(self.rig, w_c, self.tilt_max))
 
     def reset(self) -> None:
         super().reset()
@@ -178,7 +185,7 @@ class LQRGovernor(LQR):
             # First sight: start the governed reference on the ball; it is then walked home.
             self.offset = [pos[0] - rp[0], pos[1] - rp[1]]
             self.recovering = False
-        margin = self.p["rg_margin"]
+        margin = self.step_margin
         if self.recovering and self.p["rg_walk_margin"] > 0:
             margin = self.p["rg_walk_margin"]
 
@@ -225,6 +232,9 @@ class LQRGovernor(LQR):
         elif self.recovering and math.hypot(*self.offset) < 1e-3:
             self.recovering = False
         return self.offset[0], self.offset[1]
+
+    def describe(self) -> dict:
+        return {**super().describe(), "step_margin": self.step_margin, "model_error": self.model_error.total}
 
     def update(self, t: float, state: BallState, ref: Reference) -> TiltCommand:
         if not state.valid:
