@@ -68,6 +68,7 @@ nav:
       - Architecture: reference/architecture.md
       - Kinematics: reference/kinematics.md
       - Controllers and estimator: reference/controllers.md
+      - Robust design: reference/robust-design.md
       - Tracker and sources: reference/tracker.md
       - Pixy2: reference/pixy2.md
       - Datasets: reference/datasets.md

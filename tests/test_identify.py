@@ -50,11 +50,41 @@ def test_identify_finds_the_plant_and_writes_a_rig_file_that_loads(recording, tm
         identify(IdentifyOptions(dataset=str(recording), out=str(out)))
 
 
+def test_the_sigmas_and_the_stamp_round_trip_through_the_written_file(recording, tmp_path):
+    """What lqr-rg's margins follow: each determined value's sigma, and where the file came from."""
+    from datetime import datetime
+
+    out = tmp_path / "identified.toml"
+    ident = identify(IdentifyOptions(dataset=str(recording), out=str(out)))
+    rig = load_rig(str(out))
+    assert ident.gain.determined
+    assert rig.ball.gain_sigma == pytest.approx(max(round(ident.gain.sigma / ident.gain.value, 3), 0.001), abs=1e-12)
+    assert 0.001 <= rig.ball.gain_sigma <= 0.03  # determined means within 3 % (solid and hollow are 16 % apart)
+    if ident.latency_frames.determined:
+        assert rig.camera.latency_sigma_frames == pytest.approx(max(round(ident.latency_frames.sigma, 2), 0.01),
+                                                                abs=1e-12)
+        assert 0.01 <= rig.camera.latency_sigma_frames <= 0.1
+    else:
+        assert rig.camera.latency_sigma_frames < 0  # not identified: the loader's "unknown"
+    assert rig.identified.recording == str(recording) and rig.identified.known
+    stamp = datetime.fromisoformat(rig.identified.date)
+    assert stamp.tzinfo is not None and abs((datetime.now(stamp.tzinfo) - stamp).total_seconds()) < 600
+    # the written file is the loader's: every section as the returned rig has it
+    assert rig.to_dict() == {**ident.rig.to_dict(), "name": rig.name}
+
+
+def test_an_unidentified_rig_file_says_so():
+    rig = load_rig("default")
+    assert rig.camera.latency_sigma_frames < 0 and rig.ball.gain_sigma < 0 and rig.plate.level_sigma_deg == 0
+    assert not rig.identified.known and rig.identified.date == ""
+
+
 def test_a_still_ball_says_so_and_names_the_run_to_record(tmp_path):
     still = tmp_path / "still"
     balance(BalanceOptions(start_mm=(0.0, 0.0), duration_s=12.0, record=str(still), seed=5))
     ident = identify(IdentifyOptions(dataset=str(still)))
     assert not ident.latency_frames.determined
+    assert ident.rig.camera.latency_sigma_frames < 0  # what was not determined stays unknown
     text = "\n".join(ident.lines())
     assert "NOT DETERMINED" in text and "wobble" in RECOMMENDED_RUN
 
