@@ -23,6 +23,11 @@ LQR is never asked for the impossible and never winds up. After a push (a
 re-anchor with the ball slipping fast against the reference) the walk home
 may use more of the limits than a setpoint change: getting back soon matters
 more there than a step's freedom from overshoot on a slower rig.
+
+How much of each limit a setpoint change may use follows what the rig file knows
+about itself (:mod:`ballplate.control.model_error`): ``rg_margin`` is the margin of
+an unidentified file, and a file whose level, latency and ball were identified to
+small sigmas leaves less room for model error (docs/reference/robust-design.md).
 """
 
 from __future__ import annotations
