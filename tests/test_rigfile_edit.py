@@ -60,3 +60,12 @@ def test_an_empty_file_becomes_just_the_plate_table():
 def test_editing_twice_is_editing_once():
     once = set_level_offsets(RIG, 0.75, 0.125)
     assert set_level_offsets(once, 0.75, 0.125) == once
+
+
+def test_a_replaced_key_keeps_its_trailing_comment_and_other_tables_are_made():
+    from ballplate.core.rigfile_edit import set_values
+
+    text = "[camera]\nlatency_frames = 1.3  # guessed\nname = \"a # not a comment\"\n"
+    out = set_values(text, {"camera": {"latency_frames": 1.62, "name": "b"}, "ball": {"hollow": True}})
+    assert out.splitlines()[:3] == ["[camera]", "latency_frames = 1.62  # guessed", 'name = "b"']
+    assert tomllib.loads(out) == {"camera": {"latency_frames": 1.62, "name": "b"}, "ball": {"hollow": True}}

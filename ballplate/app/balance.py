@@ -313,7 +313,7 @@ def _run_simulated(rig: RigConfig, options: BalanceOptions) -> BalanceReport:
     finally:
         close_rerun(options.rerun, recording)
     lines = summary_lines(result, rig, name)
-    metrics = {"controller": name, "rig": rig.name, "mode": "sim", "seed": seed,
+    metrics = {"controller": name, "rig": rig.name, "mode": "sim", "source": "truth", "seed": seed,
                "plant": sim_plant.name, "plant_differences": sim_plant.describe(),
                "stopped": result.stop.reason.value, "message": result.message, **result.metrics}
     return finish_run(options, result, lines, metrics)

@@ -18,14 +18,13 @@ from __future__ import annotations
 
 import math
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
 
 import numpy as np
 
-from ballplate.app.rig import resolve_rig
+from ballplate.app.rig import resolve_rig, rig_from_text
 from ballplate.calibration.mapper_choice import choose_mapper
 from ballplate.calibration.motor_fit import MOTORS, JogRecorder
 from ballplate.calibration.plate_level import PlateTilt, level_by_keys
@@ -33,7 +32,7 @@ from ballplate.calibration.rig_check import (CheckItem, CheckReport, ball_item, 
                                              limits_item, pixy_item)
 from ballplate.core import config as rigconfig
 from ballplate.core.config import RigConfig
-from ballplate.core.errors import BallplateError, ConfigError
+from ballplate.core.errors import ConfigError
 from ballplate.core.files import write_text_atomic
 from ballplate.core.rigfile_edit import set_level_offsets
 from ballplate.geometry.kinematics import Kinematics
@@ -343,11 +342,7 @@ def _save_offsets(path: Path, saved: bool, roll_off: float, pitch_off: float) ->
         report.lines.append(f"not saved: {path} is unchanged")
         return report
     text = set_level_offsets(path.read_text(encoding="utf-8"), roll_off, pitch_off)
-    try:
-        rigconfig.from_dict({k: v for k, v in tomllib.loads(text).items() if k != "profile"},
-                            base=rigconfig.load_rig(tomllib.loads(text).get("profile", "default")))
-    except (BallplateError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"{path}: the new offsets would not make a valid rig file: {exc}") from None
+    rig_from_text(text, path)  # the file stays valid with them, or nothing is written
     write_text_atomic(path, text)
     report.lines.append(f"saved into {path}: [plate] level_offset_roll_deg = {roll_off:.3f}, "
                         f"level_offset_pitch_deg = {pitch_off:.3f}")

@@ -261,7 +261,9 @@ def _report(options, rig, name, result: RunResult, link, actuator, shutdown_erro
                      + (f"; firmware refused {fw.get('refused', 0)}, capped {fw.get('capped', 0)}, "
                         f"crc errors {fw.get('crc_errors', 0)}, frame errors {fw.get('frame_errors', 0)}"
                         if fw else ""))
-    metrics = {"controller": name, "rig": rig.name, "mode": "live", "stopped": result.stop.reason.value,
+    # a live run knows the ball only by its estimate (sim-rig --metrics judges it on the simulated truth)
+    metrics = {"controller": name, "rig": rig.name, "mode": "live", "source": "estimate",
+               "stopped": result.stop.reason.value,
                "message": result.message, **result.metrics, "link": stats, "actuator": act,
                "firmware": {k: fw.get(k) for k in ("state", "rx_frames", "crc_errors", "frame_errors", "clamps",
                                                    "refused", "capped")} if fw else None,

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 
 from ballplate.core import config
 from ballplate.core.config import RigConfig
+from ballplate.core.errors import BallplateError, ConfigError
 from ballplate.geometry.kinematics import Kinematics
 
 
@@ -37,3 +39,21 @@ def resolve_rig(rig: RigConfig | str | Path | None) -> RigConfig:
         Kinematics(rig)
         return rig
     return load_rig(rig)
+
+
+def rig_from_text(text: str, path: str | Path) -> RigConfig:
+    """The rig a rig file's (edited) text describes, checked as :func:`load_rig` checks a file.
+
+    Raises
+    ------
+    ConfigError
+        The text would not make a valid rig file (one line naming ``path`` and why).
+    """
+    try:
+        data = tomllib.loads(text)
+        base = config.load_rig(data.pop("profile", "default"))
+        rig = config.from_dict(data, base=base)
+        Kinematics(rig)
+    except (BallplateError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"{path}: the new values would not make a valid rig file: {exc}") from None
+    return rig

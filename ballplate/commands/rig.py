@@ -1,4 +1,5 @@
-"""``ballplate rig check|jog|level``: bring a newly built rig up on the firmware link (docs/guides/bring-up.md)."""
+"""``ballplate rig check|jog|level|identify``: bring a newly built rig up on the firmware link
+(docs/guides/bring-up.md, docs/guides/identify.md)."""
 
 from __future__ import annotations
 
@@ -37,6 +38,25 @@ def register(sub, common) -> None:
     lv.add_argument("--step-deg", type=float, default=0.1, help="tilt per key press (default 0.1 deg)")
     lv.add_argument("--force", action="store_true", help="overwrite level offsets the rig file already has")
     lv.set_defaults(func=run_level)
+
+    ident = rsub.add_parser("identify", parents=[common],
+                            help="run the wobble run, identify the rig, save the result into the rig file",
+                            description="Run balance --live with --trajectory wobble:60:5:4:0.7, identify the rig "
+                                        "from the recording, print each estimate with its uncertainty and save "
+                                        "what the run determined into the rig file (--rig FILE; its comments "
+                                        "kept, the old file kept as FILE.bak), or into --out FILE.")
+    ident.add_argument("--port", required=True, metavar="PATH", help="the firmware's serial port (or sim-rig's pty)")
+    ident.add_argument("--baud", type=int, default=None, help="the link's rate (default 115200)")
+    ident.add_argument("--duration", type=float, default=30.0, metavar="S",
+                       help="length of the wobble run (default 30, at least 10)")
+    ident.add_argument("--out", metavar="FILE.toml", help="save into this new file instead of the rig file")
+    ident.add_argument("--force", action="store_true",
+                       help="overwrite an existing --out, or a rig file already levelled or identified")
+    ident.add_argument("--record", metavar="DIR", help="keep the run as a dataset here (default: a temporary one)")
+    ident.add_argument("--calibration", metavar="FILE", help="calibration file for the pixel->plate mapping")
+    ident.add_argument("--uncalibrated", action="store_true",
+                       help="allow running without a calibration (the rig's nominal camera)")
+    ident.set_defaults(func=run_identify)
 
 
 def run_check(args) -> int:
@@ -85,3 +105,16 @@ def run_level(args) -> int:
     for line in report.lines:
         print(line)
     return 0 if report.saved else 1
+
+
+def run_identify(args) -> int:
+    from ballplate.app.rig_identify import RigIdentifyOptions, rig_identify
+
+    report = rig_identify(RigIdentifyOptions(port=args.port, rig=args.rig, out=args.out, force=args.force,
+                                             duration_s=args.duration, record=args.record,
+                                             calibration=args.calibration, uncalibrated=args.uncalibrated,
+                                             baud=args.baud),
+                          say=lambda line: print(line, flush=True))
+    for line in report.lines:
+        print(line)
+    return report.exit_code

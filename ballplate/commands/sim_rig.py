@@ -19,6 +19,9 @@ def register(sub, common) -> None:
     p.add_argument("--start-mm", default=None, metavar="X,Y[,Z]",
                    help="ball starts here at rest, in mm (instead of --start-x-mm/--start-y-mm); "
                         "Z: dropped from that height above the plate")
+    p.add_argument("--place-on-run", action="store_true",
+                   help="put the ball down at rest at its start each time the firmware starts RUNNING "
+                        "(a plate off level rolls it off before a host connects; a run then starts as balance --sim's)")
     p.add_argument("--baud", type=int, default=115200, help="UART rate the board's bytes leave at")
     p.add_argument("--duration", type=float, default=0.0, metavar="S",
                    help="stop after S seconds (default: run until Ctrl-C)")
@@ -29,6 +32,9 @@ def register(sub, common) -> None:
                    help="simulate a builder's mistake (repeatable): reversed:M (motor M wired reversed), "
                         "swapped:M,M (two motors' cables swapped), microsteps:N (drivers set to N "
                         "microsteps/rev), no-pixy2 (Pixy2 not wired); M is A, B or C")
+    p.add_argument("--metrics", metavar="FILE.json",
+                   help="on exit (Ctrl-C, SIGTERM, --duration), write the latest run's metrics on the simulated "
+                        "ball's truth (balance --sim's fields, \"source\": \"truth\")")
     p.set_defaults(func=run)
 
 
@@ -43,8 +49,14 @@ def run(args) -> int:
     if not (math.isfinite(args.duration) and args.duration >= 0):
         raise ConfigError(f"--duration: must be a finite number of seconds >= 0, got {args.duration}")
     mistakes = Mistakes.parse(args.mistake)
+    if args.metrics:
+        from ballplate.core.files import check_writable
+
+        check_writable(args.metrics, "--metrics")
     rig = load_rig(args.rig)
     start_xy, start_z = _start(args, rig)
+    if args.place_on_run and start_z > 0:
+        raise ConfigError("--place-on-run puts the ball down rolling: not with a drop height in --start-mm")
     from ballplate.sim.plant import load_plant
 
     plant = load_plant(args.plant) if args.plant else None
@@ -55,7 +67,7 @@ def run(args) -> int:
         link_lock.acquire()
     try:
         vr = VirtualRig(rig, seed=args.seed, start_xy=start_xy, start_z=start_z, plant=plant,
-                        path=args.link, baud=args.baud, mistakes=mistakes)
+                        path=args.link, baud=args.baud, mistakes=mistakes, place_on_run=args.place_on_run)
         _serve(vr, args, mistakes)
     finally:
         if link_lock is not None:
@@ -112,6 +124,13 @@ def _serve(vr, args, mistakes) -> None:
         pass
     finally:
         vr.stop()
+        if args.metrics:
+            from ballplate.app.sim_rig_truth import write_truth_metrics
+
+            m = write_truth_metrics(args.metrics, vr, args.seed)
+            settle = m.get("settling_time_s")
+            print(f"sim-rig: truth metrics ({m['frames']} frames, settling "
+                  f"{'never' if settle is None else f'{settle:.2f} s'}): {args.metrics}", flush=True)
     s = vr.sim.state
     print(f"sim-rig: stopped at {vr.vf.now():.3f} s; {vr.frames} camera frames; ball "
           f"{'lost' if s.lost else f'at ({s.x * 1000:.1f}, {s.y * 1000:.1f}) mm'}", flush=True)

@@ -7,7 +7,8 @@ stepper targets, and when the simulated camera has a new frame its blocks are pu
 the core's emulated SPI bus, read by the firmware's Pixy2 client and forwarded in BLOCKS.
 State changes are reported as ``12.345 HOLD watchdog``, each followed by where the
 ball is (``12.345 ball (1.2, -0.4) mm`` or ``12.345 ball lost``), so a run's outcome
-can be read off the rig's own log.
+can be read off the rig's own log; :attr:`VirtualRig.truth` keeps the ball at every frame
+of each RUNNING stretch (:mod:`ballplate.emulation.ball_truth`).
 
 :class:`Mistakes` makes it a rig built with a builder's mistakes, for ``ballplate rig check``:
 a motor wired reversed, two motors' cables swapped, the drivers set to another microstep
@@ -25,9 +26,11 @@ from typing import Callable, TextIO
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import ConfigError
 from ballplate.link import protocol_table as T
+from ballplate.emulation.ball_truth import BallTruth
 from ballplate.emulation.virtual_port import VirtualFirmware
 
 BOOT = T.BY_STATE_NAME["BOOT"]
+RUNNING = T.BY_STATE_NAME["RUNNING"]
 MOTORS = "ABC"
 MISTAKE_SPECS = ("reversed:M", "swapped:M,M", "microsteps:N", "no-pixy2")
 
@@ -108,13 +111,18 @@ class VirtualRig:
     def __init__(self, rig: RigConfig, seed: int = 0, start_xy=(0.10, 0.0),
                  path: str | None = None, baud: int = 115200, out: TextIO | None = None,
                  on_event: Callable[[float, int, int], None] | None = None,
-                 mistakes: Mistakes | None = None, plant=None, start_z: float = 0.0):
+                 mistakes: Mistakes | None = None, plant=None, start_z: float = 0.0, place_on_run: bool = False):
         """``mistakes``: how it was built wrong; ``plant``: how its physics differs from ``rig``
         (a :class:`ballplate.sim.plant.Plant`; its transport delay is the real link's here);
-        ``start_z`` (m): the ball is dropped from that height above the plate."""
+        ``start_z`` (m): the ball is dropped from that height above the plate; ``place_on_run``:
+        the ball is put down at rest at ``start_xy`` each time the firmware starts RUNNING (a plate
+        off level would otherwise roll it off before anyone connects, and a run starts as
+        ``balance --sim`` does: the ball at rest at its start)."""
         from ballplate.sim import SimPixy2, SimRig  # the plant is only needed here
 
         self.rig = rig
+        self.start_xy = tuple(start_xy)
+        self.place_on_run = place_on_run
         self.mistakes = mistakes or Mistakes()
         physical = rig
         micro = self.mistakes.driver_microsteps
@@ -131,6 +139,7 @@ class VirtualRig:
         self.out = out if out is not None else sys.stdout
         self.extra_on_event = on_event
         self.frames = 0
+        self.truth = BallTruth()  # the simulated ball during each RUNNING stretch (``sim-rig --metrics``)
         self.last_positions: tuple[int, int, int] | None = None
         self._zero: tuple[int, int, int] | None = None
         self.vf = VirtualFirmware(path, baud=baud, on_step=self._on_step, on_event=self._on_event,
@@ -181,11 +190,15 @@ class VirtualRig:
             return None
         obs = self.camera.read()
         self.frames += 1
+        self.truth.sample(t, self.sim.state, obs.blocks)
         return [(b.signature, int(round(b.x)), int(round(b.y)), int(round(b.width)),
                  int(round(b.height)), int(round(b.angle)), b.index & 0xFF, min(b.age, 255))
                 for b in obs.blocks]
 
     def _on_event(self, t: float, state: int, reason: int) -> None:
+        if state == RUNNING and self.place_on_run and self.truth.last_state != RUNNING:
+            self.sim.place(*self.start_xy)
+        self.truth.on_state(t, state == RUNNING, state)
         s = self.sim.state
         ball = "lost" if s.lost else f"({s.x * 1000:.1f}, {s.y * 1000:.1f}) mm"
         print(format_event(t, state, reason), file=self.out, flush=True)

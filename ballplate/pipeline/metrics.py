@@ -61,12 +61,41 @@ def settling_time(t: np.ndarray, dist: np.ndarray, initial: float) -> float | No
 
 def compute_metrics(records, ball_lost: bool = False, rms_from_s: float = 0.0,
                     setpoint: tuple[float, float] | None = None) -> dict:
+    """The run's metrics from the loop's frame records (the truth in them when there is one)."""
     if not records:
-        return {"settling_time_s": None, "overshoot_pct": None, "rms_error_mm": None,
-                "max_tilt_deg": None, "ball_lost": ball_lost, "frames": 0, "duration_s": 0.0,
-                "detection_rate": None}
+        return _no_metrics(ball_lost)
     t = np.array([r.t_cmd for r in records])
     xy, ref = _positions(records)
+    tilt = np.array([math.hypot(r.tilt.roll, r.tilt.pitch) for r in records])
+    measured = [r.measured for r in records]
+    return metrics_of(t, xy, ref, tilt, measured, ball_lost, rms_from_s, setpoint)
+
+
+def _no_metrics(ball_lost: bool) -> dict:
+    return {"settling_time_s": None, "overshoot_pct": None, "rms_error_mm": None,
+            "max_tilt_deg": None, "ball_lost": ball_lost, "frames": 0, "duration_s": 0.0,
+            "detection_rate": None}
+
+
+def metrics_of(t: np.ndarray, xy: np.ndarray, ref: np.ndarray, tilt: np.ndarray, measured, ball_lost: bool = False,
+               rms_from_s: float = 0.0, setpoint: tuple[float, float] | None = None) -> dict:
+    """The metrics from a run's samples, for a caller with no frame records (``sim-rig``'s own ball).
+
+    Parameters
+    ----------
+    t : (N,) array
+        Sample times (s from the run's start).
+    xy, ref : (N, 2) arrays
+        The ball and the reference (m).
+    tilt : (N,) array
+        The tilt's magnitude (rad).
+    measured : sequence of bool
+        Whether the camera saw the ball at each sample.
+    ball_lost, rms_from_s, setpoint
+        As for :func:`compute_metrics`.
+    """
+    if len(t) == 0:
+        return _no_metrics(ball_lost)
     sp = np.asarray(setpoint, float) if setpoint is not None else ref[-1]
     # settling and overshoot describe a move to one fixed setpoint: the whole run's, or
     # after a step of the reference (``step:...``) the move from the last step on; under a
@@ -92,7 +121,6 @@ def compute_metrics(records, ball_lost: bool = False, rms_from_s: float = 0.0,
         overshoot = 0.0
     mask = t >= rms_from_s
     err = np.hypot(*(xy - ref).T)[mask]
-    tilt = np.array([math.hypot(r.tilt.roll, r.tilt.pitch) for r in records])
     finite = np.isfinite(xy).all(axis=1)
     return {
         "settling_time_s": settle,
@@ -100,9 +128,9 @@ def compute_metrics(records, ball_lost: bool = False, rms_from_s: float = 0.0,
         "rms_error_mm": float(np.sqrt(np.mean(err[np.isfinite(err)] ** 2)) * 1000.0) if err.size else None,
         "max_tilt_deg": float(np.degrees(tilt.max())),
         "ball_lost": bool(ball_lost or not finite.all()),
-        "frames": len(records),
+        "frames": len(t),
         "duration_s": float(t[-1]),
-        "detection_rate": float(np.mean([r.measured for r in records])),
+        "detection_rate": float(np.mean(measured)),
         "initial_error_mm": initial * 1000.0,
         "reference": kind,
         **({"step_at_s": float(t[start])} if kind == "step" else {}),

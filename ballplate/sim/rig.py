@@ -224,6 +224,15 @@ class SimRig:
             self._world = self._flight.push(self._world, self._pose, dvx, dvy)
         self._preview = self._state = None
 
+    def place(self, x: float, y: float) -> None:
+        """Put the ball down at rest at (x, y) m on the plate, rolling, as a hand does (a lost ball too)."""
+        if not (math.isfinite(x) and math.isfinite(y)) or math.hypot(x, y) >= self.rig.geometry.plate_radius:
+            raise SimulationError(f"place ({x * 1000:.1f}, {y * 1000:.1f}) mm: off the plate")
+        self._ball = (float(x), float(y), 0.0, 0.0, 0.0)
+        self._world = None
+        self._lost = False
+        self._preview = self._state = None
+
     def advance_to(self, t: float) -> None:
         """Integrate the physics up to time t (s, >= self.t), firing scheduled callbacks."""
         if not t >= self.t - _EPS_T:
