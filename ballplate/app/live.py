@@ -22,6 +22,7 @@ from ballplate.calibration.mapper_choice import require_calibration
 from ballplate.control.registry import make_controller, make_estimator
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import BallplateError
+from ballplate.core.startup_clock import StartupClock
 from ballplate.link.session import RigSession
 from ballplate.pipeline.balance_loggers import balance_sinks
 from ballplate.pipeline.live_camera import camera_source_for
@@ -46,8 +47,10 @@ def _calibration_meta(choice) -> dict | None:
 
 def run_live(rig: RigConfig, options, say: Callable[[str], None]):
     """:func:`_run_live`, with a SIGTERM taken as Ctrl-C."""
+    clock = StartupClock()
+    clock.mark("import")
     with sigterm_as_ctrl_c():
-        return _run_live(rig, options, say)
+        return _run_live(rig, options, say, clock)
 
 
 @dataclass
@@ -72,9 +75,10 @@ class _LiveRun:
     interrupted: bool = False
     touched: bool = False  # the firmware is being configured: from here on the run can only fail, not be refused
     phase: str = "setup"
+    clock: StartupClock = field(default_factory=StartupClock)  # start-up phases, for the start-up line
 
 
-def _run_live(rig: RigConfig, options, say: Callable[[str], None]):
+def _run_live(rig: RigConfig, options, say: Callable[[str], None], clock: StartupClock):
     """The live half of :func:`ballplate.app.balance.balance` (options already validated).
 
     Exit paths: anything wrong before the motors are touched (calibration, port,
@@ -86,10 +90,11 @@ def _run_live(rig: RigConfig, options, say: Callable[[str], None]):
     """
     from ballplate.pipeline.sinks import abort_all
 
-    run = _connect(rig, options, say)
+    run = _connect(rig, options, say, clock)
     try:
         _open_outputs(run, rig, options, say)
         _build_loop(run, rig, options)
+        run.clock.mark("loop")
         run.touched = True
         _home_and_run(run, rig, options, say)
     except KeyboardInterrupt:  # during setup or homing: the same safe stop below
@@ -113,18 +118,29 @@ def _run_live(rig: RigConfig, options, say: Callable[[str], None]):
     return report
 
 
-def _connect(rig: RigConfig, options, say: Callable[[str], None]) -> _LiveRun:
-    """The calibration, controller and trajectory checked, then the firmware connected and identified."""
+def _connect(rig: RigConfig, options, say: Callable[[str], None], clock: StartupClock) -> _LiveRun:
+    """The calibration and trajectory checked, the firmware connected and identified, then the controller.
+
+    The port is taken (locked, opened, the firmware identified) before the controller's design, the
+    slow part of the start: a busy or missing port, or no firmware, is refused at once. Nothing moves
+    until :func:`_home_and_run`, and the firmware waits in IDLE meanwhile (its watchdog guards RUNNING only).
+    """
     choice = require_calibration(rig, options.calibration, options.uncalibrated, options.mapping)
-    name = options.controller or rig.controller.name
-    controller = make_controller(name, rig, rig.control_period, options.params)
     trajectory = build_trajectory(options.trajectory, rig)
     cal_meta = _calibration_meta(choice)
     say(f"balance --live: {choice.description}")
     use_fw_blocks = options.pixy2 is None and options.camera is None
     session = RigSession(options.port, rig, baud=options.baud or DEFAULT_BAUD, pixy=use_fw_blocks)
     session.connect(enable=False)
-    return _LiveRun(session, choice, controller, name, trajectory, cal_meta, use_fw_blocks)
+    clock.mark("link")
+    try:
+        name = options.controller or rig.controller.name
+        controller = make_controller(name, rig, rig.control_period, options.params)
+    except BaseException:
+        session.close()
+        raise
+    clock.mark("design")
+    return _LiveRun(session, choice, controller, name, trajectory, cal_meta, use_fw_blocks, clock=clock)
 
 
 def _open_outputs(run: _LiveRun, rig: RigConfig, options, say: Callable[[str], None]) -> None:
@@ -141,6 +157,7 @@ def _open_outputs(run: _LiveRun, rig: RigConfig, options, say: Callable[[str], N
                 "height_px": rig.camera.height_px, "synthetic": False, "rig": rig.to_dict(),
                 "mapping": run.choice.to_meta(), "calibration": run.cal_meta}
         run.sinks, run.recording = balance_sinks(options.rerun, options.record, rig, meta)
+        run.clock.mark("outputs")
     except BaseException:
         abort_all(run.sinks)  # nothing half-written: the run was refused before it began
         run.sinks = []
@@ -184,9 +201,11 @@ def _home_and_run(run: _LiveRun, rig: RigConfig, options, say: Callable[[str], N
     session.enable()
     say("homing: levelling the plate")
     session.level()
+    run.clock.mark("homing")
     if run.use_fw_blocks:  # frames that queued up while homing are stale
         with session.link.blocks_cv:
             session.link.blocks.clear()
+    say(run.clock.line("running"))
     duration = options.duration_s if options.duration_s else math.inf
     run_meta = {"mode": "live", "port": options.port, "rig": rig.name, "controller": run.name,
                 "mapping": run.choice.description}

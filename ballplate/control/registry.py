@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
-from importlib import metadata
 
 from ballplate.control.base import Controller
 from ballplate.core.errors import ControllerError
@@ -33,6 +32,8 @@ def builtin_controllers() -> dict[str, type[Controller]]:
 
 
 def plugin_controllers() -> dict[str, type[Controller]]:
+    from importlib import metadata  # read only when a name is not a built-in's (a slow scan)
+
     found: dict[str, type[Controller]] = {}
     for ep in metadata.entry_points(group=ENTRY_POINT_GROUP):
         try:
@@ -53,6 +54,11 @@ def all_controllers() -> dict[str, type[Controller]]:
 
 
 def get_controller(name: str) -> type[Controller]:
+    """The controller class named ``name``: a built-in, else a plugin (the entry points are read
+    only when no built-in has the name: scanning every installed package is most of a start-up)."""
+    builtin = builtin_controllers()
+    if name in builtin:
+        return builtin[name]
     found = all_controllers()
     if name not in found:
         raise ControllerError(f"unknown controller '{name}' (installed: {', '.join(sorted(found))})")

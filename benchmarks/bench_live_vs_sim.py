@@ -1,0 +1,115 @@
+#!/usr/bin/env python3
+"""A live run against ``sim-rig --plant P`` beside ``balance --sim --plant P``, both judged on the ball's truth.
+
+For each plant: ``ballplate sim-rig --plant P --seed S --place-on-run --metrics truth.json`` on a pty,
+``ballplate balance --live --port PTY --calibration (the nominal camera) --duration D`` against it
+(the host's own metrics, on its estimate, kept aside), then ``sim-rig`` stopped with SIGINT (its
+truth metrics written on the way out), and ``balance --sim --plant P --seed S --duration D``: the
+100 mm hold from (100, 0) mm, settling (2 % band), overshoot, RMS, lost, side by side. The same
+plant, the same controller design; what differs is everything between the host and the plant:
+the real link's bytes and timing, the firmware's planner, the Pixy2 blocks through the firmware's
+SPI path, and a loop in wall time on a shared machine.
+
+    python benchmarks/bench_live_vs_sim.py [--plants random:700,random:701,...] [--duration 6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+DEFAULT_PLANTS = "default,random:700,random:701,random:702,random:703"
+
+
+def nominal_calibration(path: Path) -> Path:
+    """A calibration of the rig's nominal camera: the virtual rig's camera as the rig file has it."""
+    from ballplate.calibration.calibfile import CalibrationData, CameraSection
+    from ballplate.core.config import load_rig
+    from ballplate.geometry.camera import PinholeCamera
+
+    cam = PinholeCamera.nominal(load_rig())
+    CalibrationData(board="nominal", source="bench", camera=CameraSection(cam.width, cam.height, cam.K, cam.dist,
+                                                                          0.0)).write(path)
+    return path
+
+
+def live_run(plant: str, seed: int, duration: float, work: Path) -> tuple[dict, dict]:
+    """(sim-rig's truth metrics, the host's own metrics) of one live run against ``sim-rig --plant``."""
+    port = work / "tty"
+    truth, host = work / "truth.json", work / "host.json"
+    sim = subprocess.Popen([sys.executable, "-m", "ballplate", "sim-rig", "--link", str(port), "--plant", plant,
+                            "--seed", str(seed), "--place-on-run", "--metrics", str(truth), "--duration", "300"],
+                           stdout=subprocess.PIPE, text=True, bufsize=1)
+    try:
+        line = sim.stdout.readline()
+        while line and not line.startswith("pty "):
+            line = sim.stdout.readline()
+        if not line:
+            raise RuntimeError("sim-rig did not start")
+        subprocess.run([sys.executable, "-m", "ballplate", "balance", "--live", "--port", str(port),
+                        "--calibration", str(nominal_calibration(work / "cal.toml")), "--duration", str(duration),
+                        "--metrics", str(host)], capture_output=True, text=True, timeout=120)
+    finally:
+        sim.send_signal(signal.SIGINT)
+        try:
+            sim.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+            sim.communicate()
+    return json.loads(truth.read_text()), json.loads(host.read_text())
+
+
+def sim_run(plant: str, seed: int, duration: float) -> dict:
+    from ballplate.api import BalanceOptions, balance
+
+    return balance(BalanceOptions(plant=plant, seed=seed, duration_s=duration)).metrics
+
+
+def cell(v, fmt=".2f") -> str:
+    return "never" if v is None else format(v, fmt)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--plants", default=DEFAULT_PLANTS, help=f"comma-separated plant specs (default {DEFAULT_PLANTS})")
+    ap.add_argument("--seed", type=int, default=0, help="the noise seed of both runs (default 0)")
+    ap.add_argument("--duration", type=float, default=6.0)
+    args = ap.parse_args(argv)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    print(f"{'plant':>12} {'settle sim':>10} {'settle live':>11} {'live/sim':>8} {'os sim %':>8} {'os live %':>9} "
+          f"{'rms sim':>7} {'rms live':>8} {'lost':>9} {'host est. settle':>16}")
+    ratios = []
+    for plant in args.plants.split(","):
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.monotonic()
+            truth, host = live_run(plant, args.seed, args.duration, Path(tmp))
+            wall = time.monotonic() - t0
+        sim = sim_run(plant, args.seed, args.duration)
+        s_sim, s_live = sim["settling_time_s"], truth["settling_time_s"]
+        ratio = s_live / s_sim if s_sim and s_live else None
+        if ratio is not None:
+            ratios.append(ratio)
+        print(f"{plant:>12} {cell(s_sim):>10} {cell(s_live):>11} {cell(ratio, '.3f'):>8} "
+              f"{cell(sim['overshoot_pct'], '.1f'):>8} {cell(truth['overshoot_pct'], '.1f'):>9} "
+              f"{cell(sim['rms_error_mm'], '.1f'):>7} {cell(truth['rms_error_mm'], '.1f'):>8} "
+              f"{str(sim['ball_lost'])[0]}/{str(truth['ball_lost'])[0]:>7} {cell(host.get('settling_time_s')):>16}"
+              f"   ({wall:.0f} s wall)", flush=True)
+    if ratios:
+        within = sum(abs(r - 1.0) <= 0.10 for r in ratios)
+        print(f"\nlive/sim settling ratio: min {min(ratios):.3f}, max {max(ratios):.3f}; within 10 % on "
+              f"{within} of {len(ratios)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
