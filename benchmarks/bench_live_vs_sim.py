@@ -5,7 +5,9 @@ For each plant: ``ballplate sim-rig --plant P --seed S --place-on-run --metrics 
 ``ballplate balance --live --port PTY --calibration (the nominal camera) --duration D`` against it
 (the host's own metrics, on its estimate, kept aside), then ``sim-rig`` stopped with SIGINT (its
 truth metrics written on the way out), and ``balance --sim --plant P --seed S --duration D``: the
-100 mm hold from (100, 0) mm, settling (2 % band), overshoot, RMS, lost, side by side. The same
+100 mm hold from (100, 0) mm, settling (2 % band), overshoot, RMS, lost, side by side, with the
+frames the virtual rig's camera delivered while the firmware ran (of 60 a second) and the host loop's
+p99 latency from a block received to its targets written (a loaded machine shows in both). The same
 plant, the same controller design; what differs is everything between the host and the plant:
 the real link's bytes and timing, the firmware's planner, the Pixy2 blocks through the firmware's
 SPI path, and a loop in wall time on a shared machine.
@@ -87,7 +89,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     print(f"{'plant':>12} {'settle sim':>10} {'settle live':>11} {'live/sim':>8} {'os sim %':>8} {'os live %':>9} "
-          f"{'rms sim':>7} {'rms live':>8} {'lost':>9} {'host est. settle':>16}")
+          f"{'rms sim':>7} {'rms live':>8} {'lost':>9} {'frames':>7} {'loop p99 ms':>11}")
     ratios = []
     for plant in args.plants.split(","):
         with tempfile.TemporaryDirectory() as tmp:
@@ -102,8 +104,9 @@ def main(argv=None) -> int:
         print(f"{plant:>12} {cell(s_sim):>10} {cell(s_live):>11} {cell(ratio, '.3f'):>8} "
               f"{cell(sim['overshoot_pct'], '.1f'):>8} {cell(truth['overshoot_pct'], '.1f'):>9} "
               f"{cell(sim['rms_error_mm'], '.1f'):>7} {cell(truth['rms_error_mm'], '.1f'):>8} "
-              f"{str(sim['ball_lost'])[0]}/{str(truth['ball_lost'])[0]:>7} {cell(host.get('settling_time_s')):>16}"
-              f"   ({wall:.0f} s wall)", flush=True)
+              f"{str(sim['ball_lost'])[0]}/{str(truth['ball_lost'])[0]:>7} "
+              f"{truth['frames']:>4}/{round(args.duration * 60):<3} {cell((host.get('loop_latency') or {}).get('p99_ms'), '.1f'):>10}"
+              f"   ({wall:.0f} s wall, load {os.getloadavg()[0]:.1f})", flush=True)
     if ratios:
         within = sum(abs(r - 1.0) <= 0.10 for r in ratios)
         print(f"\nlive/sim settling ratio: min {min(ratios):.3f}, max {max(ratios):.3f}; within 10 % on "

@@ -1,0 +1,105 @@
+"""``sim-rig --metrics``: a live run judged on the virtual rig's own ball, with balance --sim's definitions."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from ballplate.app.sim_rig_truth import truth_metrics
+from ballplate.emulation.ball_truth import BallTruth
+from ballplate.sim.plant import Plant
+
+FPS = 60.0
+
+
+def _state(x, y=0.0, roll=0.0, pitch=0.0, lost=False):
+    return SimpleNamespace(x=x, y=y, roll=roll, pitch=pitch, lost=lost)
+
+
+def _rig_with(truth):
+    return SimpleNamespace(truth=truth, sim=SimpleNamespace(plant=Plant()))
+
+
+def test_only_running_stretches_are_kept_and_timed_from_their_start():
+    truth = BallTruth()
+    truth.sample(0.5, _state(0.1), [1])  # before RUNNING: not a run
+    truth.on_state(1.0, True)
+    for k in range(3):
+        truth.sample(1.0 + k / FPS, _state(0.1 - k * 0.01, roll=0.01), [1] if k else [])
+    truth.on_state(1.2, False)
+    truth.sample(1.3, _state(0.0), [1])  # after it: not a run either
+    (run,) = truth.runs
+    t, xy, tilt, seen = run.arrays()
+    assert np.allclose(t, [0, 1 / FPS, 2 / FPS]) and np.allclose(xy[:, 0], [0.1, 0.09, 0.08])
+    assert np.allclose(tilt, 0.01) and seen.tolist() == [False, True, True]
+    assert run.started_s == 1.0 and run.ended_s == 1.2 and truth.last_run is run
+
+
+def test_an_exponential_approach_settles_when_the_closed_form_says():
+    """x(t) = 100 mm e^(-t/tau): inside the 2 % band (2 mm) from t = tau ln 50 on; no overshoot."""
+    tau = 0.4
+    truth = BallTruth()
+    truth.on_state(3.0, True)
+    times = np.arange(0, 4, 1 / FPS)
+    for t in times:
+        truth.sample(3.0 + t, _state(0.1 * math.exp(-t / tau), pitch=0.02 * math.exp(-t / tau)), [1])
+    m = truth_metrics(_rig_with(truth), seed=0)
+    first_inside = times[times > tau * math.log(50)][0]
+    assert m["settling_time_s"] == pytest.approx(first_inside, abs=1e-9)
+    assert m["overshoot_pct"] == 0.0 and m["initial_error_mm"] == pytest.approx(100.0)
+    assert m["max_tilt_deg"] == pytest.approx(math.degrees(0.02))
+    assert m["source"] == "truth" and m["ball_lost"] is False and m["frames"] == len(times)
+    assert m["message"] == "still running when sim-rig stopped" and m["detection_rate"] == 1.0
+
+
+def test_a_ball_that_leaves_the_plate_is_lost_and_a_rig_never_run_says_so():
+    truth = BallTruth()
+    assert truth_metrics(_rig_with(truth), seed=0)["message"] == "the firmware never ran"
+    truth.on_state(0.0, True)
+    truth.sample(0.0, _state(0.1), [1])
+    truth.sample(0.1, _state(0.2, lost=True), [])
+    m = truth_metrics(_rig_with(truth), seed=0)
+    assert m["ball_lost"] is True and m["message"] == "ball lost"
+
+
+def _sim_keys():
+    from ballplate.api import BalanceOptions, balance
+
+    return set(balance(BalanceOptions(duration_s=0.3)).metrics)
+
+
+def test_a_live_run_against_sim_rig_is_judged_on_truth_written_on_sigterm(tmp_path):
+    port, truth, host = tmp_path / "tty", tmp_path / "truth.json", tmp_path / "host.json"
+    sim = subprocess.Popen([sys.executable, "-m", "ballplate", "sim-rig", "--link", str(port), "--place-on-run",
+                            "--metrics", str(truth), "--duration", "120"], stdout=subprocess.PIPE, text=True)
+    try:
+        line = sim.stdout.readline()
+        while line and not line.startswith("pty "):
+            line = sim.stdout.readline()
+        out = subprocess.run([sys.executable, "-m", "ballplate", "balance", "--live", "--port", str(port),
+                              "--uncalibrated", "--duration", "5", "--metrics", str(host)],
+                             capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        assert out.returncode == 0, out.stdout + out.stderr
+        assert "start-up: import" in out.stdout and "running" in out.stdout
+        assert not truth.exists()  # written when sim-rig ends
+    finally:
+        sim.send_signal(signal.SIGTERM)
+        log, _ = sim.communicate(timeout=20)
+    assert "truth metrics" in log
+    m, h = json.loads(truth.read_text()), json.loads(host.read_text())
+    assert m["source"] == "truth" and h["source"] == "estimate"
+    # the run's figures by balance --sim's own definitions, under the same names
+    shared = {"settling_time_s", "overshoot_pct", "rms_error_mm", "max_tilt_deg", "ball_lost", "frames",
+              "duration_s", "detection_rate", "initial_error_mm", "reference"}
+    assert shared <= set(m) and shared <= _sim_keys()
+    # the ball was put down at (100, 0) mm when the firmware ran, and the run lasted about 5 s
+    assert m["initial_error_mm"] == pytest.approx(100.0, abs=1.0) and m["reference"] == "fixed"
+    # it was balanced towards the centre (a ball left at 100 mm has an RMS of 100 mm); how well is the
+    # benchmark's to say (benchmarks/bench_live_vs_sim.py): the live loop runs in wall time on a shared machine
+    assert m["ball_lost"] is False and m["rms_error_mm"] < 60.0 and 4.5 < m["duration_s"] < 6.5
