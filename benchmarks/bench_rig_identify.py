@@ -65,7 +65,8 @@ def one(seed: int, duration: float, work: Path) -> dict:
             "latency_determined": bool(lat) and "NOT DETERMINED" not in lat.group(3),
             "written_latency": data.get("camera", {}).get("latency_frames"),
             "kind_right": data.get("ball", {}).get("hollow", False) == plant.hollow,
-            "plant_camera_latency": plant.latency_frames}
+            "plant_camera_latency": plant.latency_frames,
+            "why": "" if out.returncode == 0 else (out.stdout.strip().splitlines() or [out.stderr.strip()])[-1]}
 
 
 def main(argv=None) -> int:
@@ -84,9 +85,10 @@ def main(argv=None) -> int:
         print(f"{r['seed']:>6} {r['exit']:>4} {r['roll_err']:+9.3f} {r['pitch_err']:+9.3f} {r['latency']:8.2f} "
               f"{r['latency_sigma']:6.2f} {str(r['latency_determined']):>10} {str(r['written_latency']):>8} "
               f"{r['plant_camera_latency']:9.2f} {'ok' if r['kind_right'] else 'WRONG':>5}   "
-              f"(load {os.getloadavg()[0]:.1f})", flush=True)
-    within = sum(abs(r["roll_err"]) <= 0.05 and abs(r["pitch_err"]) <= 0.05 for r in rows)
-    print(f"\nlevel within 0.05 deg on {within} of {len(rows)}; latency determined on "
+              f"(load {os.getloadavg()[0]:.1f}) {r['why']}", flush=True)
+    within = sum(abs(r["roll_err"]) <= 0.05 and abs(r["pitch_err"]) <= 0.05 for r in rows if r["exit"] == 0)
+    print(f"\n{sum(r['exit'] == 0 for r in rows)} of {len(rows)} runs saved; level within 0.05 deg on {within}; "
+          f"latency determined on "
           f"{sum(r['latency_determined'] for r in rows)} of {len(rows)}; ball kind right on "
           f"{sum(r['kind_right'] for r in rows)} of {len(rows)}")
     return 0

@@ -230,3 +230,28 @@ def test_a_full_run_whose_stopping_fails_still_prints_and_writes_everything(tmp_
     assert m["duration_s"] >= 1.9 and "the run ended (duration)" in m["message"]
     meta = json.loads((tmp_path / "rec" / "meta.json").read_text())
     assert meta["complete"] is True and meta["frames"] == m["frames"]
+
+
+@pytest.mark.parametrize("busy", [False, True], ids=["missing", "busy"])
+def test_a_missing_or_busy_port_is_refused_before_the_controller_is_designed(tmp_path, monkeypatch, busy):
+    """The port is taken first: a refusal costs no design (the slow part of the start-up)."""
+    from ballplate.app import live
+    from ballplate.app.balance import BalanceOptions, balance
+    from ballplate.core.errors import BallplateError
+    from ballplate.emulation.virtual_port import VirtualFirmware
+
+    monkeypatch.setattr(live, "make_controller", lambda *a, **k: pytest.fail("designed before the port was taken"))
+    with VirtualFirmware(pixy_frames=_Camera()) as vf:
+        port = vf.path if busy else str(tmp_path / "no-such-port")
+        if busy:  # another process's lock: this one's is re-entrant, so take it in a child
+            holder = subprocess.Popen([sys.executable, "-c", "import sys, time\nfrom ballplate.link.portlock import "
+                                       "PortLock\nPortLock(sys.argv[1]).acquire()\nprint('held', flush=True)\n"
+                                       "time.sleep(60)", port], stdout=subprocess.PIPE, text=True)
+            assert holder.stdout.readline().strip() == "held"
+        try:
+            with pytest.raises(BallplateError, match="in use by" if busy else "cannot open"):
+                balance(BalanceOptions(mode="live", port=port, uncalibrated=True, duration_s=1.0))
+        finally:
+            if busy:
+                holder.kill()
+                holder.wait()
