@@ -134,3 +134,19 @@ def test_rig_identify_against_sim_rig_finds_the_plant_level_and_saves_it_keeping
     again = subprocess.run([sys.executable, "-m", "ballplate", "rig", "identify", "--port", str(port),
                             "--rig", str(rig), "--uncalibrated"], capture_output=True, text=True, timeout=120)
     assert again.returncode == 2 and "--force" in again.stderr
+
+
+def test_a_run_that_determines_nothing_prints_why_and_leaves_the_file(tmp_path):
+    """A ball held still at the centre tilts the plate too little to tell anything: exit 1, the estimates
+    printed with NOT DETERMINED, the file and its neighbours as they were."""
+    from ballplate.api import BalanceOptions, balance
+    from ballplate.app.rig_identify import _identify_and_save
+
+    record = tmp_path / "still"
+    balance(BalanceOptions(start_mm=(0.0, 0.0), duration_s=10.0, record=str(record)))
+    rig = tmp_path / "rig.toml"
+    rig.write_text(RIG)
+    report = _identify_and_save(load_rig(str(rig)), rig, RIG, str(record), None, True, [])
+    text = "\n".join(report.lines)
+    assert report.exit_code == 1 and "NOT DETERMINED" in text and "unchanged" in text
+    assert rig.read_text() == RIG and not backup_path(rig).exists()

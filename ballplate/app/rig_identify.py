@@ -180,8 +180,10 @@ def _identify_and_save(rig, target: Path, text: str, record: str, scratch: str |
         ident = identify(IdentifyOptions(dataset=record, out=str(aside), rig=rig, force=True))
         identified = tomllib.loads(aside.read_text(encoding="utf-8"))
     except BallplateError as exc:
+        ident = _estimates_only(record, rig)  # what the run did say, printed even when nothing is written
+        lines += ident.lines() if ident is not None else []
         lines.append(f"rig identify: {exc}; {target} is unchanged")
-        return RigIdentifyReport(1, None, {}, target, lines)
+        return RigIdentifyReport(1, ident, {}, target, lines)
     finally:
         if scratch is None:
             shutil.rmtree(aside.parent, ignore_errors=True)
@@ -199,6 +201,16 @@ def _identify_and_save(rig, target: Path, text: str, record: str, scratch: str |
     written = ", ".join(f"[{t}] " + ", ".join(f"{k} = {v}" for k, v in keys.items()) for t, keys in changes.items())
     lines.append(f"saved into {target}: {written}")
     return RigIdentifyReport(0, ident, changes, target, lines)
+
+
+def _estimates_only(record: str, rig):
+    """The identification of ``record`` without writing anything (None when there is none to make)."""
+    from ballplate.app.identify import IdentifyOptions, identify
+
+    try:
+        return identify(IdentifyOptions(dataset=record, rig=rig))
+    except BallplateError:
+        return None
 
 
 def changed_values(old: dict, new: dict, prefix: str = "") -> dict[str, dict]:
