@@ -74,6 +74,8 @@ class RigIdentifyOptions:
         if not (math.isfinite(self.duration_s) and MIN_DURATION_S <= self.duration_s <= MAX_DURATION_S):
             raise ConfigError(f"--duration: must be in [{MIN_DURATION_S:g}, {MAX_DURATION_S:g}] s, "
                               f"got {self.duration_s:g}")
+        if self.rig is not None and not isinstance(self.rig, (str, Path)):
+            raise ConfigError("rig identify saves into a rig file: give its path (or a profile name with --out)")
         is_file = self.rig is not None and str(self.rig) not in rigconfig.PROFILES
         if not is_file and not self.out:
             raise ConfigError("--rig: rig identify saves into a rig file: pass --rig FILE, or --out FILE to "
@@ -115,7 +117,7 @@ class RigIdentifyReport:
     """Attributes
     ----------
     exit_code : int
-        0 saved; 1 the run failed or determined nothing (the file unchanged).
+        0 saved; 1 the run failed or determined nothing, 130 it was interrupted (the file unchanged).
     identification : Identification or None
         Each estimate with its uncertainty (None when the run failed).
     written : dict
@@ -161,9 +163,9 @@ def rig_identify(opts: RigIdentifyOptions, say: Callable[[str], None] = lambda l
                                      duration_s=opts.duration_s, record=record, calibration=opts.calibration,
                                      uncalibrated=opts.uncalibrated), say)
         lines = list(run.lines)
-        if run.exit_code != 0:
+        if run.exit_code != 0:  # failed (1) or interrupted (130): nothing is identified from half a run
             lines.append(f"rig identify: the run did not complete ({run.result.message}); {target} is unchanged")
-            return RigIdentifyReport(1, None, {}, target, lines)
+            return RigIdentifyReport(run.exit_code, None, {}, target, lines)
         return _identify_and_save(rig, target, text, record, scratch, opts.out is None, lines)
     finally:
         if scratch is not None:
