@@ -89,7 +89,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     print(f"{'plant':>12} {'settle sim':>10} {'settle live':>11} {'live/sim':>8} {'os sim %':>8} {'os live %':>9} "
-          f"{'rms sim':>7} {'rms live':>8} {'lost':>9} {'frames':>7} {'loop p99 ms':>11}")
+          f"{'rms sim':>7} {'rms live':>8} {'lost':>9} {'frames':>7} {'loop p99 ms':>11} {'rig s/wall s':>12}")
     ratios = []
     for plant in args.plants.split(","):
         with tempfile.TemporaryDirectory() as tmp:
@@ -105,7 +105,8 @@ def main(argv=None) -> int:
               f"{cell(sim['overshoot_pct'], '.1f'):>8} {cell(truth['overshoot_pct'], '.1f'):>9} "
               f"{cell(sim['rms_error_mm'], '.1f'):>7} {cell(truth['rms_error_mm'], '.1f'):>8} "
               f"{str(sim['ball_lost'])[0]}/{str(truth['ball_lost'])[0]:>7} "
-              f"{truth['frames']:>4}/{round(args.duration * 60):<3} {cell((host.get('loop_latency') or {}).get('p99_ms'), '.1f'):>10}"
+              f"{truth['frames']:>4}/{round(args.duration * 60):<3} {cell((host.get('loop_latency') or {}).get('p99_ms'), '.1f'):>10} "
+              f"{cell(truth.get('rig_clock_per_wall_s'), '.3f'):>12}"
               f"   ({wall:.0f} s wall, load {os.getloadavg()[0]:.1f})", flush=True)
     if ratios:
         within = sum(abs(r - 1.0) <= 0.10 for r in ratios)

@@ -5,6 +5,7 @@ plate is off level by a known amount); the refusals without any rig at all.
 """
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -115,6 +116,12 @@ def test_rig_identify_against_sim_rig_finds_the_plant_level_and_saves_it_keeping
             sim.communicate(timeout=10)
         except subprocess.TimeoutExpired:
             sim.kill()
+    frames = re.search(r"(\d+) frames, ([\d.]+) s on the rig", out.stdout)
+    if frames and int(frames.group(1)) < 0.85 * 60 * float(frames.group(2)):
+        # the virtual rig runs its firmware and plant in wall time: starved of CPU its clock falls behind
+        # (its drive then reads slower and its ball lighter than the plant is), and the fit's premise is gone
+        pytest.skip(f"the machine is too loaded for a real-time virtual rig: {frames.group(1)} camera frames in "
+                    f"{frames.group(2)} s (60 a second expected)")
     assert out.returncode == 0, out.stdout + out.stderr
     assert "plate level error, roll" in out.stdout and "saved into" in out.stdout
     print(out.stdout)

@@ -102,4 +102,8 @@ def test_a_live_run_against_sim_rig_is_judged_on_truth_written_on_sigterm(tmp_pa
     assert m["initial_error_mm"] == pytest.approx(100.0, abs=1.0) and m["reference"] == "fixed"
     # it was balanced towards the centre (a ball left at 100 mm has an RMS of 100 mm); how well is the
     # benchmark's to say (benchmarks/bench_live_vs_sim.py): the live loop runs in wall time on a shared machine
-    assert m["ball_lost"] is False and m["rms_error_mm"] < 60.0 and 4.5 < m["duration_s"] < 6.5
+    assert m["ball_lost"] is False and m["rms_error_mm"] < 60.0
+    # the rig's clock never runs ahead of the wall's, and in wall seconds the run lasted the host's 5 s
+    # (and its stop); a starved virtual rig's own seconds are fewer
+    ratio = m["rig_clock_per_wall_s"]
+    assert 0 < ratio <= 1.05 and 4.5 < m["duration_s"] / ratio < 6.5, (m["duration_s"], ratio)

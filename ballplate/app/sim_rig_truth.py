@@ -26,7 +26,9 @@ def truth_metrics(vr, seed: int) -> dict:
                 "message": "the firmware never ran"}
     t, xy, tilt, seen = run.arrays()
     metrics = metrics_of(t, xy, np.zeros_like(xy), tilt, seen, ball_lost=run.lost)
+    ratio = run.clock_ratio
     return {**head, "started_s": run.started_s, "ended_s": run.ended_s,
+            "rig_clock_per_wall_s": None if ratio is None else round(ratio, 4),
             "message": "ball lost" if metrics["ball_lost"] else
             ("the run ended" if run.ended_s is not None else "still running when sim-rig stopped"),
             **metrics}

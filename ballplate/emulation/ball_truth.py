@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,6 +27,15 @@ class TruthRun:
     seen: list = field(default_factory=list)
     lost: bool = False
     ended_s: float | None = None
+    wall: list = field(default_factory=list)  # the host machine's monotonic clock at each sample (s)
+
+    @property
+    def clock_ratio(self) -> float | None:
+        """The rig's seconds per wall second over the run: 1 in real time, less when the virtual rig was
+        starved of CPU (its clock stalls rather than jumps, and its plant with it)."""
+        if len(self.t) < 2 or self.wall[-1] <= self.wall[0]:
+            return None
+        return (self.t[-1] - self.t[0]) / (self.wall[-1] - self.wall[0])
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(t, xy, tilt, seen) as arrays."""
@@ -60,6 +70,7 @@ class BallTruth:
             if run is None:
                 return
             run.t.append(t - run.started_s)
+            run.wall.append(time.monotonic())
             run.xy.append((math.nan, math.nan) if state.lost else (state.x, state.y))
             run.tilt.append(math.hypot(state.roll, state.pitch))
             run.seen.append(bool(blocks) and not state.lost)
