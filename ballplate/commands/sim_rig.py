@@ -123,14 +123,39 @@ def _serve(vr, args, mistakes) -> None:
     except KeyboardInterrupt:  # Ctrl-C, and SIGTERM/SIGHUP (the CLI raises KeyboardInterrupt for them)
         pass
     finally:
-        vr.stop()
-        if args.metrics:
-            from ballplate.app.sim_rig_truth import write_truth_metrics
+        with _signals_held():  # a second Ctrl-C or a SIGTERM after it must not cut the stop and the metrics short
+            vr.stop()
+            if args.metrics:
+                from ballplate.app.sim_rig_truth import write_truth_metrics
 
-            m = write_truth_metrics(args.metrics, vr, args.seed)
-            settle = m.get("settling_time_s")
-            print(f"sim-rig: truth metrics ({m['frames']} frames, settling "
-                  f"{'never' if settle is None else f'{settle:.2f} s'}): {args.metrics}", flush=True)
+                m = write_truth_metrics(args.metrics, vr, args.seed)
+                settle = m.get("settling_time_s")
+                print(f"sim-rig: truth metrics ({m['frames']} frames, settling "
+                      f"{'never' if settle is None else f'{settle:.2f} s'}): {args.metrics}", flush=True)
     s = vr.sim.state
     print(f"sim-rig: stopped at {vr.vf.now():.3f} s; {vr.frames} camera frames; ball "
           f"{'lost' if s.lost else f'at ({s.x * 1000:.1f}, {s.y * 1000:.1f}) mm'}", flush=True)
+
+
+class _signals_held:
+    """Ctrl-C and SIGTERM/SIGHUP ignored inside (the main thread only; the stop takes well under a second)."""
+
+    NAMES = ("SIGINT", "SIGTERM", "SIGHUP")
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        self.saved = {}
+        if threading.current_thread() is threading.main_thread():
+            for name in self.NAMES:
+                sig = getattr(signal, name, None)
+                if sig is not None:
+                    self.saved[sig] = signal.signal(sig, signal.SIG_IGN)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import signal
+
+        for sig, handler in self.saved.items():
+            signal.signal(sig, handler)
