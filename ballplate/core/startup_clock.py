@@ -47,7 +47,23 @@ class StartupClock:
         return self._last - self._t0
 
     def line(self, what: str) -> str:
-        """``start-up: import 0.41 s, design 0.30 s, ...; RUNNING 1.02 s after the command started``."""
+        """``start-up: import 0.41 s, ...; running 1.02 s after the command started (CPU 0.62 s)``.
+
+        The CPU seconds (this process's, user and system) are what the start-up costs on an idle
+        machine; on a busy one the wall seconds are mostly waiting for a core.
+        """
         since = "the command started" if self._from_process else "the job started"
         parts = ", ".join(f"{name} {seconds:.2f} s" for name, seconds in self.phases)
-        return f"start-up: {parts}; {what} {self.total_s:.2f} s after {since}"
+        cpu = cpu_s()
+        return (f"start-up: {parts}; {what} {self.total_s:.2f} s after {since}"
+                + ("" if cpu is None else f" (CPU {cpu:.2f} s)"))
+
+
+def cpu_s() -> float | None:
+    """This process's CPU seconds so far, user and system (None where the OS does not say)."""
+    try:
+        import resource
+    except ImportError:
+        return None
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
