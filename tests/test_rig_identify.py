@@ -157,3 +157,27 @@ def test_a_run_that_determines_nothing_prints_why_and_leaves_the_file(tmp_path):
     text = "\n".join(report.lines)
     assert report.exit_code == 1 and "NOT DETERMINED" in text and "unchanged" in text
     assert rig.read_text() == RIG and not backup_path(rig).exists()
+
+
+def test_from_a_profile_with_out_the_new_file_is_the_profile_and_what_was_determined(tmp_path):
+    """A simulated wobble run of a plate 0.30 / -0.20 deg off level, identified and saved with --out from
+    the default profile: a new file naming the profile and holding the level found (no backup: nothing
+    was overwritten)."""
+    from ballplate.api import BalanceOptions, balance
+    from ballplate.app.rig_identify import _identify_and_save
+
+    plant = tmp_path / "plant.toml"
+    plant.write_text(PLANT)
+    record = tmp_path / "wobble"
+    balance(BalanceOptions(trajectory="wobble:60:5:4:0.7", duration_s=20.0, start_mm=(0.0, 0.0), plant=str(plant),
+                           record=str(record)))
+    out = tmp_path / "new-rig.toml"
+    rig, target, text = RigIdentifyOptions(port="/dev/null", rig="default", out=str(out)).validate()
+    report = _identify_and_save(rig, target, text, str(record), None, False, [])
+    assert report.exit_code == 0, report.lines
+    saved = out.read_text()
+    assert saved.startswith('profile = "default"\n') and not backup_path(out).exists()
+    plate = tomllib.loads(saved)["plate"]
+    assert abs(plate["level_offset_roll_deg"] - 0.30) < 0.05 and abs(plate["level_offset_pitch_deg"] + 0.20) < 0.05
+    assert report.written["plate"]["level_offset_roll_deg"] == plate["level_offset_roll_deg"]
+    load_rig(str(out))
