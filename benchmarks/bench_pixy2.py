@@ -27,13 +27,13 @@ from ballplate.sources.pixy2_serial import Pixy2Serial  # noqa: E402
 def bench_codec(seconds: float) -> None:
     for nblocks in (1, 18):
         blocks = [Block(1, 10 + i, 20 + i, 12, 12, 0, i, 5) for i in range(nblocks)]
-        reply = pp.encode_blocks_response(blocks)
+        reply = pixy2_protocol.encode_blocks_response(blocks)
         stream = reply * 2000
-        d = pp.PacketDecoder()
+        d = pixy2_protocol.PacketDecoder()
         n, t0 = 0, time.perf_counter()
         while time.perf_counter() - t0 < seconds:
             for pkt in d.feed(stream):
-                pp.parse_blocks(pkt)
+                pixy2_protocol.parse_blocks(pkt)
             n += 2000
         dt = time.perf_counter() - t0
         print(f"codec decode+parse, {nblocks:2d} blocks/reply: {n / dt:10.0f} replies/s "

@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 from ballplate.core.config import load_rig
 from ballplate.core.errors import BallplateError
 from ballplate.core.files import write_text_atomic
-from ballplate.link import protocol_table as T
+from ballplate.link import protocol_table
 from ballplate.link.envelope import Envelope, header as envelope_header
 
 CTYPES = {"u8": "uint8_t", "i8": "int8_t", "u16": "uint16_t", "i16": "int16_t",
@@ -30,19 +30,19 @@ def _camel(name: str) -> str:
     return "".join(part.capitalize() for part in name.lower().split("_"))
 
 
-def _field_decl(f: T.Field) -> str:
+def _field_decl(f: protocol_table.Field) -> str:
     arr = f"[{f.count}]" if f.count > 1 else ""
     return f"  {CTYPES[f.type]} {f.name}{arr};"
 
 
-def _io(op: str, f: T.Field, var: str) -> str:
+def _io(op: str, f: protocol_table.Field, var: str) -> str:
     """One field's encode (op "put") or decode (op "get") statement, through bytes.h."""
     if f.count == 1:
         return f"  p = {op}_{f.type}(p, {var}.{f.name});"
     return f"  for (uint8_t i = 0; i < {f.count}; ++i) p = {op}_{f.type}(p, {var}.{f.name}[i]);"
 
 
-def _message(m: T.Message) -> list[str]:
+def _message(m: protocol_table.Message) -> list[str]:
     cn = _camel(m.name)
     lines = [f"// {m.name} ({m.direction} -> {'firmware' if m.direction == 'host' else 'host'}): {m.doc}"]
     lines.append(f"constexpr uint8_t MSG_{m.name} = 0x{m.id:02x};")
@@ -111,34 +111,34 @@ def generate() -> str:
         "namespace bp {",
         "namespace proto {",
         "",
-        f"constexpr uint16_t PROTOCOL_VERSION = {T.PROTOCOL_VERSION};",
-        f"constexpr uint32_t TABLE_HASH = 0x{T.TABLE_HASH:08x}UL;",
-        f"constexpr uint8_t NUM_AXES = {T.NUM_AXES};",
+        f"constexpr uint16_t PROTOCOL_VERSION = {protocol_table.PROTOCOL_VERSION};",
+        f"constexpr uint32_t TABLE_HASH = 0x{protocol_table.TABLE_HASH:08x}UL;",
+        f"constexpr uint8_t NUM_AXES = {protocol_table.NUM_AXES};",
     ]
-    for k, v in T.CONSTANTS:
+    for k, v in protocol_table.CONSTANTS:
         ctype = "uint32_t" if v > 0xFFFF else "uint16_t"
         out.append(f"constexpr {ctype} {k} = {v};")
     out.append("")
     out.append("enum State : uint8_t {")
-    out += [f"  STATE_{s} = {n},  // {d}" for n, s, d in T.STATES]
+    out += [f"  STATE_{s} = {n},  // {d}" for n, s, d in protocol_table.STATES]
     out.append("};")
     out.append("")
     out.append("enum Code : uint8_t {")
-    out += [f"  CODE_{s} = {n},  // {d}" for n, s, d in T.CODES]
+    out += [f"  CODE_{s} = {n},  // {d}" for n, s, d in protocol_table.CODES]
     out.append("};")
     out.append("")
     out.append("enum Board : uint8_t {")
-    out += [f"  BOARD_{s.upper()} = {n}," for n, s in T.BOARDS]
+    out += [f"  BOARD_{s.upper()} = {n}," for n, s in protocol_table.BOARDS]
     out.append("};")
     out.append("")
-    out += [f"constexpr uint8_t FLAG_{s} = 1u << {n};  // {d}" for n, s, d in T.STATUS_FLAGS]
+    out += [f"constexpr uint8_t FLAG_{s} = 1u << {n};  // {d}" for n, s, d in protocol_table.STATUS_FLAGS]
     out.append("")
-    for m in T.MESSAGES:
+    for m in protocol_table.MESSAGES:
         out += _message(m)
     out.append("// Expected payload length of a host->firmware message (-1: unknown id).")
     out.append("inline int16_t host_payload_size(uint8_t msg) {")
     out.append("  switch (msg) {")
-    for m in T.MESSAGES:
+    for m in protocol_table.MESSAGES:
         if m.direction == "host":
             out.append(f"    case MSG_{m.name}: return {m.fixed_size};")
     out.append("    default: return -1;")
@@ -161,10 +161,10 @@ def markdown() -> str:
                          for f in fs) or "(none)"
 
     out = [MD_BEGIN, "",
-           f"Protocol version **{T.PROTOCOL_VERSION}**, table hash **0x{T.TABLE_HASH:08x}**.", "",
+           f"Protocol version **{protocol_table.PROTOCOL_VERSION}**, table hash **0x{protocol_table.TABLE_HASH:08x}**.", "",
            "| id | message | direction | payload (little-endian) | bytes | meaning |",
            "|---|---|---|---|---|---|"]
-    for m in T.MESSAGES:
+    for m in protocol_table.MESSAGES:
         payload = fields(m.fields)
         if m.tail:
             payload += f", then 0..{m.tail_max} x {{{fields(m.tail)}}}"
@@ -172,13 +172,13 @@ def markdown() -> str:
         arrow = "host -> fw" if m.direction == "host" else "fw -> host"
         out.append(f"| 0x{m.id:02x} | `{m.name}` | {arrow} | {payload} | {size} | {m.doc} |")
     out += ["", "| state | name | meaning |", "|---|---|---|"]
-    out += [f"| {n} | `{s}` | {d} |" for n, s, d in T.STATES]
+    out += [f"| {n} | `{s}` | {d} |" for n, s, d in protocol_table.STATES]
     out += ["", "| code | name | meaning |", "|---|---|---|"]
-    out += [f"| {n} | `{s}` | {d} |" for n, s, d in T.CODES]
+    out += [f"| {n} | `{s}` | {d} |" for n, s, d in protocol_table.CODES]
     out += ["", "| status flag bit | name | meaning |", "|---|---|---|"]
-    out += [f"| {n} | `{s}` | {d} |" for n, s, d in T.STATUS_FLAGS]
+    out += [f"| {n} | `{s}` | {d} |" for n, s, d in protocol_table.STATUS_FLAGS]
     out += ["", "| constant | value |", "|---|---|"]
-    out += [f"| `{k}` | {v} |" for k, v in T.CONSTANTS]
+    out += [f"| `{k}` | {v} |" for k, v in protocol_table.CONSTANTS]
     out += ["", MD_END]
     return "\n".join(out)
 
