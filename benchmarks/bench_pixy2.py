@@ -20,7 +20,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
 from pixy2_standin import Pixy2Standin  # noqa: E402
 
 from ballplate.core.types import Block  # noqa: E402
-from ballplate.sources import pixy2_protocol as pp  # noqa: E402
+from ballplate.sources import pixy2_protocol  # noqa: E402
 from ballplate.sources.pixy2_serial import Pixy2Serial  # noqa: E402
 
 
