@@ -79,6 +79,7 @@ nav:
       - Gymnasium environment: reference/gym.md
   - Benchmarks:
       - Control: benchmarks/control.md
+      - Bounce: benchmarks/bounce.md
       - Robustness: benchmarks/robustness.md
       - Identify: benchmarks/identify.md
       - Fidelity to the paper: benchmarks/fidelity.md

@@ -1,8 +1,7 @@
-"""Steady bounce in the simulator: apex error, hops within 10 %, landing spread, balls lost.
+"""Steady bounce in the simulator on the default plant: apex error, hops within 10 %, landing spread, balls lost.
 
-Every figure comes from the simulator's truth (SimState), sampled at each control frame; an apex
-is the highest ``z`` of one stretch in the air, a landing point the ball's (x, y) at the frame an
-impact is counted. The first hop (the drop) is skipped: it is the start, not the bounce.
+The figures are :mod:`ballplate.evaluation.bounce_bench`'s (the simulator's truth at each control
+frame, the drop skipped); ``ballplate bench bounce`` runs them on held-out plants.
 
     python benchmarks/bench_bounce.py                     # --rig bounce, 30 mm, 20 s, seeds 0-2
     python benchmarks/bench_bounce.py --rig default --apex-mm 30 --duration 5
@@ -12,48 +11,36 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 
 from ballplate.control.heave_bounds import bounce_feasibility
 from ballplate.core.config import load_rig
+from ballplate.evaluation.bounce_bench import Sample, hop_figures, hops_of
 from ballplate.evaluation.simulate import run_sim
 
 
 def bounce_run(rig, apex: float, duration: float, seed: int, camera: str = "pixy2", params: dict | None = None,
                drop: float | None = None, start_xy: tuple[float, float] = (0.0, 0.0)) -> dict:
-    """One run from a drop at ``drop`` (default ``apex``, m) at ``start_xy`` (m); the figures of its
-    hops after the first, landing points from the reference (the centre)."""
-    sims = []
-    samples = []  # (z, x, y, impacts)
-
-    def grab(sim) -> None:
-        sims.append(sim)
+    """One run on the default plant from a drop at ``drop`` (default ``apex``, m) at ``start_xy`` (m); the
+    figures of its hops after the first (:mod:`ballplate.evaluation.bounce_bench`), landings from the centre."""
+    sims, samples = [], []
 
     def status(rec) -> None:
         s = sims[0].state
-        samples.append((s.z, s.x, s.y, s.impacts, s.lost))
+        samples.append(Sample(sims[0].t, s.z, s.x, s.y, s.impacts, s.lost))
 
     result = run_sim(rig, "bounce", {"apex_mm": apex * 1000.0, **(params or {})}, duration=duration,
                      start_xy=start_xy, seed=seed, start_z=apex if drop is None else drop, camera=camera,
-                     on_sim=grab, status=status)
-    apexes, landings, top, last_impacts = [], [], 0.0, 0
-    for z, x, y, impacts, _ in samples:
-        if impacts > last_impacts:
-            landings.append((x, y))
-            apexes.append(top)
-            top, last_impacts = 0.0, impacts
-        top = max(top, z)
-    hops = apexes[1:]  # the apex before the first impact is the drop
-    lost = bool(samples and samples[-1][4]) or result.stop is not None and "lost" in str(result.stop).lower()
-    out = {"seed": seed, "hops": len(hops), "lost": lost, "t_end": len(samples) * rig.control_period}
-    if hops:
-        err = [h - apex for h in hops]
-        out["apex_rms_mm"] = 1000.0 * math.sqrt(sum(d * d for d in err) / len(err))
-        out["apex_mean_mm"] = 1000.0 * sum(hops) / len(hops)
-        out["within_10pct"] = sum(abs(d) <= 0.1 * apex for d in err) / len(err)
-        pts = landings[1:]
-        out["landing_rms_mm"] = 1000.0 * math.sqrt(sum(x * x + y * y for x, y in pts) / len(pts))
+                     on_sim=sims.append, status=status)
+    hops = hops_of(samples)
+    lost = bool(samples and samples[-1].lost) or result.stop is not None and "lost" in str(result.stop).lower()
+    out = {"seed": seed, "hops": max(len(hops) - 1, 0), "lost": lost, "t_end": len(samples) * rig.control_period}
+    if len(hops) > 1:
+        fig = hop_figures(hops, apex, lambda t: (0.0, 0.0))
+        out["apex_rms_mm"] = fig["apex_rms_mm"]
+        out["apex_mean_mm"] = 1000.0 * sum(h.apex for h in hops[1:]) / (len(hops) - 1)
+        out["within_10pct"] = fig["within"]
+        out["landing_rms_mm"] = fig["landing_rms_mm"]
     return out
 
 

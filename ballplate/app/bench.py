@@ -101,3 +101,70 @@ def bench(options: BenchOptions) -> list[RigBench]:
                 + "\n\n".join(table(b, markdown=True) for b in results) + "\n")
         write_text_atomic(options.out, text)
     return results
+
+
+@dataclass
+class BounceBenchOptions:
+    """Settings of ``bench bounce``.
+
+    Attributes
+    ----------
+    rig : RigConfig or str
+        The rig (default: the ``bounce`` profile; a rig whose heave cannot bounce is refused).
+    camera : {"pixy2", "opencv"}
+        The simulated camera (the OpenCV one renders every frame: about 100 ms each).
+    plants : int
+        Held-out plants per case (default 20; 3 with ``quick`` unless given).
+    quick : bool
+        Shorter runs (a smoke test).
+    out : str, optional
+        Also write the table as Markdown here.
+    progress : bool
+        A progress bar on stderr.
+    """
+
+    rig: RigConfig | str = "bounce"
+    camera: str = "pixy2"
+    plants: int | None = None
+    quick: bool = False
+    out: str | None = None
+    progress: bool = False
+
+    def validate(self) -> tuple[RigConfig, int]:
+        from ballplate.app.rig import resolve_rig
+        from ballplate.core.errors import BallplateError
+        from ballplate.core.files import check_writable
+        from ballplate.evaluation.bounce_bench import DEFAULT_PLANTS, QUICK_PLANTS, check_can_bounce
+        from ballplate.evaluation.simulate import SIM_CAMERAS
+
+        plants = self.plants if self.plants is not None else (QUICK_PLANTS if self.quick else DEFAULT_PLANTS)
+        if plants < 1:
+            raise BallplateError(f"--plants: need at least 1, got {plants}")
+        if self.camera not in SIM_CAMERAS:
+            raise BallplateError(f"--camera: unknown camera '{self.camera}' (known: {', '.join(SIM_CAMERAS)})")
+        if self.out:
+            check_writable(self.out, "--out")
+        rig = resolve_rig(self.rig)
+        check_can_bounce(rig)
+        return rig, plants
+
+
+def bench_bounce(options: BounceBenchOptions):
+    """The bounce benchmark on held-out plants (:mod:`ballplate.evaluation.bounce_bench`); writes
+    ``options.out`` when given.
+
+    Returns
+    -------
+    BounceBench
+        :func:`ballplate.evaluation.bounce_table.table` formats it.
+    """
+    from ballplate.core.files import write_text_atomic
+    from ballplate.evaluation import bounce_bench as bb
+    from ballplate.evaluation.bounce_table import table as bounce_table
+
+    rig, plants = options.validate()
+    result = bb.bench_bounce(rig, options.camera, plants, quick=options.quick, progress=options.progress)
+    if options.out:
+        write_text_atomic(options.out, "# Bounce benchmark (`ballplate bench bounce`)\n\n"
+                          + bounce_table(result, markdown=True) + "\n")
+    return result

@@ -1,10 +1,10 @@
-"""``ballplate bench control``: every controller side by side on the simulated targets."""
+"""``ballplate bench control`` and ``bench bounce``: the controllers and the bounce on the simulated targets."""
 
 from __future__ import annotations
 
 
 def register(sub, common) -> None:
-    p = sub.add_parser("bench", help="benchmarks in the simulator (bench control)")
+    p = sub.add_parser("bench", help="benchmarks in the simulator (bench control, bench bounce)")
     bench_sub = p.add_subparsers(dest="bench_command", metavar="WHAT")
     c = bench_sub.add_parser("control", parents=[common],
                              help="all controllers: 100 mm step, 80 mm circle, still ball, push, cost",
@@ -27,6 +27,20 @@ def register(sub, common) -> None:
     c.add_argument("--plant", metavar="FILE.toml|ideal|random:N",
                    help="the true plant of the nominal scenarios (default: the default plant, docs/reference/plant-model.md)")
     c.set_defaults(func=run_control)
+    b = bench_sub.add_parser("bounce", parents=[common],
+                             help="the bounce controller on held-out plants: steady, circle, launch, catch",
+                             description="Runs the bounce controller on held-out random plants (restitution "
+                                         "0.75-0.92, latency, jitter, noise, stepper limits) and prints per "
+                                         "case the apex RMS error, hops within 10 % of the asked height, the "
+                                         "landing point RMS, balls lost and the catch's time to rest, each "
+                                         "beside its physical bound; --rig defaults to the bounce profile.")
+    b.add_argument("--camera", default="pixy2", metavar="pixy2|opencv",
+                   help="the simulated camera (default pixy2; opencv renders every frame, about 100 ms each)")
+    b.add_argument("--plants", type=int, default=None, metavar="N",
+                   help="held-out plants per case (default 20; 3 with --quick)")
+    b.add_argument("--quick", action="store_true", help="shorter runs (10 s steady, one circle; a smoke test)")
+    b.add_argument("--out", default=None, metavar="FILE.md", help="also write the table as Markdown")
+    b.set_defaults(func=run_bounce)
     p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
 
 
@@ -48,6 +62,20 @@ def run_control(args) -> int:
     for result in results:
         print(table(result, markdown=False))
         print()
+    if args.out:
+        print(f"written {args.out}")
+    return 0
+
+
+def run_bounce(args) -> int:
+    import sys
+
+    from ballplate.app.bench import BounceBenchOptions, bench_bounce
+    from ballplate.evaluation.bounce_table import table
+
+    result = bench_bounce(BounceBenchOptions(rig=args.rig or "bounce", camera=args.camera, plants=args.plants,
+                                             quick=args.quick, out=args.out, progress=sys.stderr.isatty()))
+    print(table(result, markdown=False))
     if args.out:
         print(f"written {args.out}")
     return 0

@@ -1,0 +1,163 @@
+"""The bounce benchmark: its figures against closed forms, its plants, its bounds, and its command's errors."""
+
+import math
+import subprocess
+import sys
+from dataclasses import replace
+
+import pytest
+
+from ballplate.control.heave_bounds import heave_limits
+from ballplate.core.config import G, load_rig
+from ballplate.evaluation.bounce_bench import (
+    BOUNCE_RESTITUTION,
+    BounceJob,
+    Hop,
+    Sample,
+    bounce_plant,
+    controller_modes,
+    hop_figures,
+    hops_of,
+    max_steady_apex,
+    plant_rig,
+    run_job,
+    time_to_rest,
+)
+from ballplate.sim.plant import HELD_OUT_SEEDS, TUNING_SEEDS, random_plant
+
+
+def still_plate_bounce(h0: float, e: float, dt: float = 1e-4, until: float = 2.0) -> list[Sample]:
+    """The closed-form bounce of a ball dropped from ``h0`` on a still plate, sampled every ``dt``:
+    hop k has apex e^(2k) h0; it rests once a hop's apex would be under 0.1 mm."""
+    samples, t, impacts, apex, start = [], 0.0, 0, h0, 0.0
+    speed = math.sqrt(2 * G * h0)
+    fall = math.sqrt(2 * h0 / G)  # the drop: from its apex
+    end = start + fall
+    rolling = False
+    while t <= until:
+        while not rolling and t > end:
+            impacts += 1
+            apex *= e * e
+            if apex < 1e-4:
+                rolling = True
+                break
+            start, speed = end, math.sqrt(2 * G * apex)
+            end = start + 2 * speed / G
+        if rolling:
+            z = 0.0
+        elif impacts == 0:
+            z = h0 - 0.5 * G * t * t
+        else:
+            s = t - start
+            z = speed * s - 0.5 * G * s * s
+        samples.append(Sample(t, max(z, 0.0), 0.0, 0.0, impacts, False))
+        t += dt
+    return samples
+
+
+def test_hops_are_the_flights_between_impacts_with_their_apexes():
+    h0, e = 0.04, 0.8
+    hops = hops_of(still_plate_bounce(h0, e))
+    assert len(hops) > 5
+    for k, hop in enumerate(hops[:6]):
+        assert hop.apex == pytest.approx(h0 * e ** (2 * k), abs=1e-6)
+
+
+def test_time_to_rest_is_the_last_moment_a_hop_is_above_1_mm():
+    """Closed form: hops k = 0.. with apex H_k = e^2k h0 > 1 mm; the last one lands at t_n (the sum
+    of the fall and the hop times) and was last above 1 mm sqrt(2 H/g) - sqrt(2 (H - r)/g) before."""
+    h0, e, rest = 0.04, 0.8, 0.001
+    samples = still_plate_bounce(h0, e)
+    t_land, apex, k = math.sqrt(2 * h0 / G), h0, 0
+    while apex * e * e > rest:
+        apex *= e * e
+        t_land += 2 * math.sqrt(2 * apex / G)
+        k += 1
+    expected = t_land - (math.sqrt(2 * apex / G) - math.sqrt(2 * (apex - rest) / G))
+    assert time_to_rest(samples, 0.0, rest) == pytest.approx(expected, abs=2e-4)
+    assert time_to_rest(samples, 0.5, rest) == pytest.approx(expected - 0.5, abs=2e-4)
+
+
+def test_time_to_rest_is_none_for_a_ball_still_hopping_or_lost():
+    samples = still_plate_bounce(0.04, 0.8, until=0.5)
+    assert time_to_rest(samples, 0.0) is None
+    lost = samples[:-1] + [Sample(samples[-1].t, 0.0, 0.3, 0.0, 0, True)]
+    assert time_to_rest(lost, 0.0) is None
+
+
+def test_hop_figures_skip_the_drop_and_measure_from_the_reference():
+    apex = 0.030
+    hops = [Hop(0.050, 0.1, 0.0, 0.0), Hop(0.030, 0.3, 0.003, 0.004), Hop(0.034, 0.5, -0.006, 0.008),
+            Hop(0.025, 0.7, 0.0, 0.0)]
+    fig = hop_figures(hops, apex, lambda t: (0.0, 0.0))
+    assert fig["hops"] == 3
+    assert fig["apex_rms_mm"] == pytest.approx(math.sqrt((0 + 16 + 25) / 3))
+    assert fig["within"] == pytest.approx(1 / 3)  # of 30, 34 and 25 mm only 30 is within 27-33 mm
+    assert fig["landing_rms_mm"] == pytest.approx(math.sqrt((25 + 100 + 0) / 3))
+    moving = hop_figures(hops, apex, lambda t: (0.01 * t, 0.0))
+    assert moving["landing_rms_mm"] == pytest.approx(
+        math.sqrt(((3 - 3) ** 2 + 16 + (-6 - 5) ** 2 + 64 + 49) / 3))
+
+
+def test_bounce_plants_are_the_held_out_plants_with_a_ping_pong_restitution():
+    lo, hi = BOUNCE_RESTITUTION
+    seeds = list(HELD_OUT_SEEDS[:40])
+    assert not set(seeds) & set(TUNING_SEEDS)
+    draws = [bounce_plant(s) for s in seeds]
+    assert all(lo <= p.restitution <= hi for p in draws)
+    assert max(p.restitution for p in draws) - min(p.restitution for p in draws) > 0.5 * (hi - lo)
+    base = random_plant(seeds[0])
+    assert bounce_plant(seeds[0]).latency_frames == base.latency_frames
+    assert bounce_plant(seeds[0]).accel_scale == base.accel_scale
+    assert bounce_plant(seeds[0]).restitution == bounce_plant(seeds[0]).restitution
+
+
+def test_the_highest_steady_apex_is_where_the_speed_bound_closes():
+    """Where the plate's speed binds: V = sqrt(2 g H) (1 - e)/(1 + e) = v_max, so H = (v_max (1+e)/(1-e))^2 / 2g."""
+    rig = load_rig("bounce")
+    slow = rig.replace(stepper=replace(rig.stepper, max_speed_steps_s=600.0))
+    e = 0.8
+    limits = heave_limits(slow)
+    expected = (limits.max_speed * (1 + e) / (1 - e)) ** 2 / (2 * G)
+    assert max_steady_apex(slow, e, limits) == pytest.approx(expected, rel=1e-3)
+
+
+def test_a_rig_whose_acceleration_falls_short_allows_no_steady_apex():
+    rig = load_rig("default")  # 0.64 of the bound for a ping-pong ball
+    assert max_steady_apex(rig, 0.887) == 0.0
+
+
+def test_a_plant_s_steppers_scale_the_rig_s_limits():
+    rig = load_rig("bounce")
+    plant = bounce_plant(HELD_OUT_SEEDS[0])
+    real = plant_rig(rig, plant)
+    assert real.stepper.max_accel_steps_s2 == pytest.approx(rig.stepper.max_accel_steps_s2 * plant.accel_scale)
+    assert real.stepper.max_speed_steps_s == pytest.approx(rig.stepper.max_speed_steps_s * plant.speed_scale)
+
+
+def test_the_steady_bounce_controller_has_no_launch_or_catch_yet():
+    modes = controller_modes("bounce")
+    assert modes["steady"] and modes["circle"]
+    assert set(modes) == {"steady", "circle", "launch", "catch"}
+
+
+def test_one_short_steady_run_bounces_on_a_held_out_plant():
+    rig = load_rig("bounce")
+    seed = HELD_OUT_SEEDS[0]
+    fig = run_job(BounceJob(rig, "steady", seed, "pixy2", 3.0))
+    assert fig["seed"] == seed and fig["restitution"] == bounce_plant(seed).restitution
+    assert fig["hops"] >= 8  # a 30 mm hop lasts 0.156 s
+    assert 0.0 < fig["apex_rms_mm"] < 30.0
+    assert fig["accel_over_limit"] > 0 and fig["apex_over_max"] > 0
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--plants", "0"], "--plants"),
+    (["--camera", "webcam"], "--camera"),
+    (["--rig", "default"], "cannot bounce"),
+])
+def test_bad_input_is_one_line_and_exit_2(args, words):
+    out = subprocess.run([sys.executable, "-m", "ballplate", "bench", "bounce", *args], capture_output=True, text=True)
+    assert out.returncode == 2, out.stdout + out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0] and "Traceback" not in out.stderr
