@@ -127,3 +127,38 @@ def test_drop1_apex_heights_follow_e_squared_h_within_the_sampling_bound():
     assert bound_mm == pytest.approx(0.3406, abs=1e-4)
     # and it settles: the last frames roll on the plate (its centre one radius above the surface)
     assert all(r["truth"]["mode"] == "rolling" and abs(r["truth"]["z_mm"] - radius_mm) < 1e-9 for r in rows[-30:])
+
+
+# ---------------------------------------------------------------- bounce1: a steady bounce on the bounce rig
+BOUNCE1 = ROOT / "datasets" / "bounce1"
+
+
+def test_bounce1_batch_cli_matches_on_the_bounce_rig():
+    out = subprocess.run([sys.executable, "-m", "ballplate", "batch", str(BOUNCE1)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "bounce1: 300 frames match" in out.stdout
+    header, rows = read_expected_rows(BOUNCE1 / EXPECTED_NAME)
+    assert header["rig"] == "bounce" and header["controller"] == "bounce"
+    assert {"z_mm", "truth_z_mm", "mode", "impacts"} <= set(rows[0])
+
+
+def test_bounce1_keeps_bouncing_near_30_mm_with_the_plate_heaving():
+    """A steady bounce, not a decaying drop: 5 s of 30 mm hops (0.156 s each, about 30 impacts), the
+    ball never rolling after the drop, each hop from the fifth on peaking within 10 mm of 30 mm (the
+    ball's lowest point: centre height less the radius; on a still plate they would be under
+    30 e^10 = 7.4 mm by then), and the plate moving in heave by more than
+    the 1.8 mm peak-to-peak the least-acceleration profile needs at e = 0.87 (H (1 - e)/(1 + e))."""
+    import json
+
+    meta = json.loads((BOUNCE1 / "meta.json").read_text())
+    radius_mm = meta["rig"]["ball"]["diameter_mm"] / 2.0
+    rows = [json.loads(line) for line in (BOUNCE1 / "frames.jsonl").read_text().splitlines()]
+    impacts = rows[-1]["truth"]["impacts"]
+    assert 25 <= impacts <= 35
+    assert all(r["truth"]["mode"] != "rolling" for r in rows)
+    flights = _flights(rows)
+    late = [max(z for _, z in flights[n]) - radius_mm for n in range(5, impacts)]
+    assert all(abs(h - 30.0) <= 10.0 for h in late), late
+    heave = [r["heave_mm"] for r in rows]
+    assert max(heave) - min(heave) > 30.0 * (1 - 0.87) / (1 + 0.87)
+    assert BOUNCE1.stat().st_size < 1_000_000 and sum(p.stat().st_size for p in BOUNCE1.iterdir()) < 1_000_000

@@ -49,11 +49,13 @@ class BatchOptions:
     Attributes
     ----------
     rig : RigConfig or str, optional
-        The rig the pipeline is built for.
+        The rig the pipeline is built for (default: the one each dataset's expectation was made
+        on, else the default rig).
     datasets : list of str
         Dataset directories (default: every dataset under ``./datasets`` or the repository's).
-    controller : str
-        The controller that decides the commands.
+    controller : str, optional
+        The controller that decides the commands (default: the one each dataset's expectation
+        names, else ``pid``).
     update_expected : bool
         Rewrite each dataset's ``expected.jsonl`` from this run instead of comparing.
     out : str, optional
@@ -67,16 +69,16 @@ class BatchOptions:
 
     rig: RigConfig | str | None = None
     datasets: list[str] = field(default_factory=list)
-    controller: str = DEFAULT_CONTROLLER
+    controller: str | None = None
     update_expected: bool = False
     out: str | None = None
     progress: bool = True
     force: bool = False
 
-    def validate(self) -> tuple[RigConfig, list[Path]]:
+    def validate(self) -> tuple[RigConfig | None, list[Path]]:
         from ballplate.app.rig import resolve_rig
 
-        rig = resolve_rig(self.rig)
+        rig = None if self.rig is None else resolve_rig(self.rig)
         paths = [Path(p) for p in self.datasets] or datasets_under(default_datasets_root())
         if not paths:
             raise DatasetError("no datasets found (give DATASET directories or run from the repository root)")
@@ -93,8 +95,30 @@ class BatchOptions:
         if self.update_expected and not self.force:
             for path in paths:
                 _refuse_shrinking(path)
-        make_controller(self.controller, rig, rig.control_period)
+        if self.controller is not None:
+            checked = rig if rig is not None else resolve_rig(None)
+            make_controller(self.controller, checked, checked.control_period)
         return rig, paths
+
+
+def replay_setup(path: Path, rig: RigConfig | None, controller: str | None) -> tuple[RigConfig, str]:
+    """The rig and controller to replay ``path`` with: those given, else those its expectation was
+    made with (a bounce recorded on the bounce rig replays through the bounce controller there),
+    else the default rig and ``pid``."""
+    from ballplate.app.rig import resolve_rig
+    from ballplate.core.errors import BallplateError
+
+    header = {}
+    target = path / EXPECTED_NAME
+    if (rig is None or controller is None) and target.is_file():
+        header = read_expected_rows(target)[0]
+    if rig is None:
+        name = header.get("rig", "default")
+        try:
+            rig = resolve_rig(name)
+        except BallplateError as exc:
+            raise DatasetError(f"{target}: made on the rig '{name}', which does not load ({exc}); give --rig") from None
+    return rig, controller or header.get("controller", DEFAULT_CONTROLLER)
 
 
 def _complete_rows(path: Path) -> int:
@@ -167,11 +191,12 @@ def batch(options: BatchOptions) -> BatchReport:
     BatchReport
         ``exit_code`` 1 when any dataset differs.
     """
-    rig, paths = options.validate()
+    given_rig, paths = options.validate()
     lines: list[str] = []
     failed = 0
     for path in paths:
-        header, rows = replay(path, rig, options.controller, progress=options.progress)
+        rig, controller = replay_setup(path, given_rig, options.controller)
+        header, rows = replay(path, rig, controller, progress=options.progress)
         if options.out:
             write_expected_rows(options.out, header, rows)
         target = path / EXPECTED_NAME

@@ -11,9 +11,9 @@ def register(sub, common) -> None:
     p.add_argument("datasets", nargs="*", metavar="DATASET",
                    help="dataset directories (default: every dataset under ./datasets, or the "
                         "repository's datasets/)")
-    p.add_argument("--controller", default="pid",
-                   help="the controller the datasets are replayed through (default pid, as the "
-                        "expectations were made)")
+    p.add_argument("--controller", default=None,
+                   help="the controller the datasets are replayed through (default: the one each "
+                        "dataset's expected.jsonl was made with, else pid)")
     p.add_argument("--update-expected", action="store_true",
                    help="rewrite each dataset's expected.jsonl from this run (on purpose!); a dataset "
                         "with fewer frames than its expectation needs --force")

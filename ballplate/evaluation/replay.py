@@ -11,6 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ballplate.calibration.mapper_choice import choose_mapper
+from ballplate.control.estimator_3d import with_height
 from ballplate.control.registry import make_controller, make_estimator
 from ballplate.core.config import RigConfig
 from ballplate.core.types import Observation
@@ -84,7 +85,12 @@ def replay(path: str | Path, rig: RigConfig, controller: str = DEFAULT_CONTROLLE
     actuator = FrameEncodingActuator(rig)
     rows = _Rows(actuator, vertical)
     choice = choose_mapper(rig, mapping=mapping)
-    loop = Pipeline(rig, source, _locator(source), choice.mapper, make_estimator(rig, ctrl), ctrl, actuator,
+    estimator = make_estimator(rig, ctrl)
+    if vertical and getattr(ctrl, "task", "balance") != "balance":
+        # a controller that is not a balancer (the bounce) acts on the ball's height: the recorded
+        # heights go through the 3-D estimator, as they did in the run; a balancer's replay stays 2-D
+        estimator = with_height(estimator, rig)
+    loop = Pipeline(rig, source, _locator(source), choice.mapper, estimator, ctrl, actuator,
                     sinks=[rows], mapping_size=choice.image_size)
     try:
         result = loop.run(progress=progress)
