@@ -1,14 +1,15 @@
 """``identify``: what the rig really is, from any recorded run, as a rig file ``--rig`` takes.
 
 The fit (level error, latency, ball gain, rolling resistance, the drive's delay
-and acceleration) is :func:`ballplate.calibration.identification.identify_recording`;
-this job reads the recording, runs it, and writes what the run determined into
+and acceleration) is :func:`ballplate.calibration.identification.identify_recording`,
+the restitution of a recorded bounce :func:`ballplate.calibration.restitution.identify_restitution`;
+this job reads the recording, runs them, and writes what the run determined into
 the recorded rig's file.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from ballplate.app.rig import resolve_rig
@@ -17,9 +18,11 @@ from ballplate.calibration.identification import (
     Identification,
     identify_recording,
     read_recording,
+    undetermined,
 )
+from ballplate.calibration.restitution import identify_restitution
 from ballplate.core.config import RigConfig
-from ballplate.core.errors import BallplateError
+from ballplate.core.errors import BallplateError, DatasetError
 from ballplate.core.files import check_writable, write_text_atomic
 
 __all__ = ["RECOMMENDED_RUN", "Identification", "IdentifyOptions", "identify"]
@@ -77,9 +80,19 @@ def identify(options: IdentifyOptions) -> Identification:
     options.validate()
     rig = None if options.rig is None else resolve_rig(options.rig)
     rec = read_recording(options.dataset, rig)
-    ident = identify_recording(rec, progress=options.progress)
+    restitution = identify_restitution(options.dataset, rec.rig)
+    bounced = restitution is not None and restitution.determined
+    try:
+        ident = identify_recording(rec, progress=options.progress)
+    except DatasetError as exc:
+        if not bounced:
+            raise
+        ident = undetermined(rec, str(exc))  # too short to roll on, long enough to bounce
+    ident.restitution = restitution
+    if bounced:
+        ident.rig = ident.rig.replace(ball=replace(ident.rig.ball, restitution=round(restitution.value, 3)))
     if options.out:
-        if not any(e.determined for e in (ident.level_roll_deg, ident.latency_frames, ident.gain)):
+        if not (bounced or any(e.determined for e in (ident.level_roll_deg, ident.latency_frames, ident.gain))):
             raise BallplateError(f"nothing could be determined from this run; no rig file written (record {RECOMMENDED_RUN})")
         text = (f"# identified by `ballplate identify {options.dataset}`\n"
                 f"# from the rig '{rec.rig.name}' the run was recorded with\n" + ident.rig.to_toml() + "\n")

@@ -103,9 +103,12 @@ class Identification:
     notes: list = field(default_factory=list)
     drive_delay_s: Estimate | None = None  # from the drive's reported positions, when the run has them
     drive_accel: Estimate | None = None  # steps/s^2, likewise
+    restitution: object | None = None  # a RestitutionEstimate, for a recording with the ball's heights
 
     def lines(self) -> list[str]:
         def line(label, e: Estimate, unit: str, digits: int) -> str:
+            if math.isnan(e.value):  # not fitted at all (a recording too short for the rolling fit)
+                return f"  {label:<24} NOT DETERMINED: {e.why}"
             text = f"  {label:<24} {e.value:+.{digits}f} +- {e.sigma:.{digits}f} {unit}"
             return text + ("" if e.determined else f"   NOT DETERMINED: {e.why}")
 
@@ -116,6 +119,8 @@ class Identification:
                line("latency (camera+transport)", self.latency_frames, "frames", 2),
                line("ball gain k g", self.gain, "m/s^2", 2) + f"   -> {kind}",
                line("rolling resistance", self.rolling, "m/s^2", 4)]
+        if self.restitution is not None:
+            out.append(self.restitution.line())
         return out + [f"  {n}" for n in self.notes]
 
 
@@ -714,3 +719,13 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
                            rec.rig, len(windows), frames, notes, drive_delay_s=delay, drive_accel=accel)
     ident.rig = _identified_rig(rec.rig, ident, written, slow_lag)
     return ident
+
+
+def undetermined(rec: Recording, why: str) -> Identification:
+    """An identification of which nothing of the rolling fit is determined (``why``): a recording too
+    short for it, which may still tell the ball's restitution from its bounce."""
+    def nothing() -> Estimate:
+        return Estimate(math.nan, math.nan, False, why)
+
+    return Identification(nothing(), nothing(), nothing(), nothing(), None, nothing(), rec.rig, 0,
+                          int(np.sum(np.isfinite(rec.xy[:, 0]))))

@@ -1,0 +1,231 @@
+"""The ball's coefficient of restitution from a recorded bounce: the camera's heights and the drive's heave.
+
+Why from flight times and not from the heights' peaks: a Pixy2 block's width moves by one pixel
+for about 15 mm of height, so a hop's apex read from the heights is coarse, while the hop's
+duration is fixed by gravity once its two impacts are timed. Each impact is timed where the
+ballistic arcs before and after it cross: every flight's world heights (the measured height
+above the plate, plus the commanded plate height the mapping measured it at) are fitted with
+a parabola of curvature -g (two unknowns), and two arcs with the same curvature cross at one
+time, ``t = (A2 - A1) / (B1 - B2)`` for ``z = A + B t - g t^2 / 2``. Between impacts at ``t0``
+and ``t1``, with the plate's surface at ``h0`` and ``h1``, the ball leaves at
+``(h1 - h0) / T + g T / 2`` and arrives at ``g T / 2 - (h1 - h0) / T`` (``T = t1 - t0``). The
+impact law acts on the speeds relative to the plate moving up at ``V``:
+``e = (v_out - V) / (v_in + V)``; ``V`` and the surface heights come from the motor positions
+the drive reported, through the forward kinematics. Without the plate's speed the estimate
+would read ``e + (1 + e) V / v_in``, about 0.2 too high on a 30 mm bounce.
+
+The estimate is the mean over the impacts that have a timed hop on both sides, its uncertainty
+the standard error of that mean. The plate's speed is a central difference over +-0.5 ms of the
+drive's positions (linear between reports): where the plate's acceleration turns at the impact,
+as on the least-acceleration profile, that reads V low by up to a dt / 2. the plate's tilt (a few degrees) is neglected (cos 3 deg = 0.9986).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ballplate.core.config import G, RigConfig
+from ballplate.core.errors import DatasetError
+
+MIN_FLIGHT_SAMPLES = 4  # a parabola of two unknowns, with residuals to spare
+AIR_FRACTION = 0.25  # a frame is in the air above this fraction of the recording's high (90th pct) heights
+MIN_AIR_M = 0.003  # ... and never below this gap over the resting height
+MIN_IMPACTS = 3
+PLATE_SPEED_DT = 5e-4  # s, half the span of the central difference that reads the plate's speed at an impact
+MAX_RESIDUAL_FRACTION = 0.3  # a flight's fit residual (RMS) over its height above the plate
+RESTITUTION_SIGMA = 0.02  # written into the rig file only when known this well
+
+
+@dataclass
+class RestitutionEstimate:
+    """The restitution a recording shows, with its 1-sigma uncertainty and how many impacts gave it."""
+
+    value: float
+    sigma: float
+    impacts: int
+    naive: float  # the same impacts with the plate taken as still: what the heave correction removes
+    why: str = ""  # why it is not determined (empty when it is)
+
+    @property
+    def determined(self) -> bool:
+        return (not self.why and self.impacts >= MIN_IMPACTS and self.sigma <= RESTITUTION_SIGMA
+                and 0.0 < self.value < 1.0)
+
+    def line(self) -> str:
+        if self.why:
+            return f"  {'restitution':<24} NOT DETERMINED: {self.why}"
+        text = (f"  {'restitution':<24} {self.value:+.3f} +- {self.sigma:.3f}      from {self.impacts} timed impacts "
+                f"(the plate's heave speed taken out; {self.naive:.3f} without)")
+        return text + ("" if self.determined else f"   NOT DETERMINED: not within (0, 1) +- {RESTITUTION_SIGMA:g}")
+
+
+@dataclass
+class BounceTrack:
+    """What a recording holds of a bounce: the measured heights and the plate's motion."""
+
+    t: np.ndarray  # capture time of each measured height (s)
+    z: np.ndarray  # the ball centre's height above the plate surface, as measured (m)
+    plate_at_capture: np.ndarray  # the commanded plate height the mapping measured each at (m)
+    drive_t: np.ndarray  # when each reported motor position refers to (s)
+    drive_height: np.ndarray  # the plate height at those positions (m)
+    radius: float  # the ball's radius (m)
+
+
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def plate_heights(rig: RigConfig, steps: np.ndarray) -> np.ndarray:
+    """The plate's height (m) at each row of motor step positions (forward kinematics, warm-started)."""
+    from ballplate.geometry.fastkin import FastKinematics
+    from ballplate.geometry.kinematics import Kinematics
+
+    kin = Kinematics(rig)
+    fk = FastKinematics(kin)
+    out = np.empty(len(steps))
+    q = (rig.geometry.home_height, 0.0, 0.0)
+    prev = inv = None
+    for i, th in enumerate(kin.steps_to_angles(steps)):
+        th = tuple(float(v) for v in th)
+        q, inv = fk.forward(th, q, prev, inv)
+        prev = th
+        out[i] = q[0]
+    return out
+
+
+def read_bounce_track(path: str | Path, rig: RigConfig) -> BounceTrack:
+    """The heights, the commanded heave and the drive's positions of a ``balance --record`` dataset."""
+    from ballplate.sources.dataset_format import DatasetReader
+
+    t, z, cmd_t, cmd_h, drive_t, drive_steps = [], [], [], [], [], []
+    for row in DatasetReader(path).rows():
+        if row.get("controller_updated") and _number(row.get("heave_mm")) and _number(row.get("t_cmd_s")):
+            cmd_t.append(float(row["t_cmd_s"]))
+            cmd_h.append(row["heave_mm"] / 1000.0)
+        if _number(row.get("z_mm")) and _number(row.get("t_s")):
+            t.append(float(row["t_s"]))
+            z.append(row["z_mm"] / 1000.0)
+        ds = row.get("drive_steps")
+        if _number(row.get("drive_t_s")) and isinstance(ds, list) and len(ds) == 3 and all(map(_number, ds)):
+            drive_t.append(float(row["drive_t_s"]))
+            drive_steps.append(ds)
+    if len(t) < 2 * MIN_FLIGHT_SAMPLES or not cmd_t:
+        raise DatasetError(f"{path}: no heights of a ball in the air recorded (record a bounce: balance --sim "
+                           "--bounce 30 --rig bounce --record DIR)")
+    if len(drive_t) < 2:
+        raise DatasetError(f"{path}: the drive's motor positions are not recorded; the plate's heave speed at "
+                           "each impact cannot be told")
+    t_arr = np.array(t)
+    # the mapping measured at the pose last commanded before the capture (home before the first command)
+    idx = np.searchsorted(np.array(cmd_t), t_arr, side="right") - 1
+    heave = np.where(idx >= 0, np.array(cmd_h)[np.clip(idx, 0, None)], rig.geometry.home_height)
+    order = np.argsort(drive_t, kind="stable")
+    d_t = np.array(drive_t)[order]
+    d_h = plate_heights(rig, np.array(drive_steps, float)[order])
+    return BounceTrack(t_arr, np.array(z), heave, d_t, d_h, rig.ball.radius)
+
+
+def flights(track: BounceTrack) -> list[np.ndarray]:
+    """The sample indices of each stretch in the air (consecutive samples above the air threshold)."""
+    gap = track.z - track.radius
+    high = float(np.percentile(gap, 90))
+    air = gap > max(AIR_FRACTION * high, MIN_AIR_M)
+    out, start = [], None
+    for i, up in enumerate(np.append(air, False)):
+        if up and start is None:
+            start = i
+        elif not up and start is not None:
+            if i - start >= MIN_FLIGHT_SAMPLES:
+                out.append(np.arange(start, i))
+            start = None
+    return out
+
+
+def ballistic_fit(t: np.ndarray, w: np.ndarray) -> tuple[float, float]:
+    """(A, B) of the least-squares ``w = A + B t - g t^2 / 2``: a free flight with gravity known."""
+    design = np.stack([np.ones_like(t), t], axis=1)
+    (a, b), *_ = np.linalg.lstsq(design, w + 0.5 * G * t * t, rcond=None)
+    return float(a), float(b)
+
+
+def ballistic_flights(track: BounceTrack) -> list[tuple[np.ndarray, float, float]]:
+    """(indices, A, B) of each stretch in the air that gravity explains: its fit's RMS residual under
+    :data:`MAX_RESIDUAL_FRACTION` of its height over the plate (at least :data:`MIN_AIR_M`). A
+    resting ball whose height reads a step high for a while is no flight: no arc of curvature -g
+    fits a flat run."""
+    world = track.z + track.plate_at_capture
+    out = []
+    for idx in flights(track):
+        a, b = ballistic_fit(track.t[idx], world[idx])
+        t = track.t[idx]
+        residual = float(np.sqrt(np.mean((world[idx] - (a + b * t - 0.5 * G * t * t)) ** 2)))
+        rise = float(np.max(track.z[idx] - track.radius))
+        if residual <= max(MAX_RESIDUAL_FRACTION * rise, MIN_AIR_M):
+            out.append((idx, a, b))
+    return out
+
+
+def impact_times(track: BounceTrack) -> list[float]:
+    """The time of every impact between two fitted flights: where their arcs cross, kept when it
+    lies between the last sample of the one and the first of the next."""
+    arcs = ballistic_flights(track)
+    times = []
+    for (i1, a1, b1), (i2, a2, b2) in zip(arcs, arcs[1:]):
+        if b1 - b2 >= -1e-6:  # the later arc must leave faster upward than the earlier one arrives
+            continue
+        tc = (a2 - a1) / (b1 - b2)
+        if track.t[i1[-1]] <= tc <= track.t[i2[0]]:
+            times.append(tc)
+    return times
+
+
+def restitution_from_track(track: BounceTrack) -> RestitutionEstimate:
+    """The restitution over every impact with a timed hop before and after it."""
+    times = impact_times(track)
+    height = np.interp(times, track.drive_t, track.drive_height)
+    values, naive = [], []
+    for k in range(1, len(times) - 1):
+        before, after = times[k] - times[k - 1], times[k + 1] - times[k]
+        # one hop per interval: a gap with a missed impact (a stretch not fitted) would read as one long hop
+        if max(before, after) > 1.6 * min(before, after):
+            continue
+        v_in = 0.5 * G * before - (height[k] - height[k - 1]) / before
+        v_out = 0.5 * G * after + (height[k + 1] - height[k]) / after
+        dt = PLATE_SPEED_DT
+        plate = float((np.interp(times[k] + dt, track.drive_t, track.drive_height)
+                       - np.interp(times[k] - dt, track.drive_t, track.drive_height)) / (2 * dt))
+        if v_in + plate <= 0:
+            continue
+        values.append((v_out - plate) / (v_in + plate))
+        naive.append(v_out / v_in)
+    if len(values) < MIN_IMPACTS:
+        raise DatasetError(f"only {len(values)} impacts could be timed (need {MIN_IMPACTS}): record a longer "
+                           "bounce")
+    v = np.array(values)
+    return RestitutionEstimate(float(v.mean()), float(v.std(ddof=1) / math.sqrt(len(v))), len(v),
+                               float(np.mean(naive)))
+
+
+def records_heights(path: str | Path) -> bool:
+    """Whether a dataset holds measured ball heights at all (a 2-D recording has none: no restitution)."""
+    from ballplate.sources.dataset_format import DatasetReader
+
+    return any(_number(row.get("z_mm")) for row in DatasetReader(path).rows())
+
+
+def identify_restitution(path: str | Path, rig: RigConfig) -> RestitutionEstimate | None:
+    """The restitution of the ball a recording shows (``rig``: the rig it was recorded on); None for a
+    recording without heights or without a flight, an estimate that says why where the heights do not time enough impacts."""
+    if not records_heights(path):
+        return None
+    try:
+        track = read_bounce_track(path, rig)
+        if not ballistic_flights(track):
+            return None  # the ball never left the plate
+        return restitution_from_track(track)
+    except DatasetError as exc:
+        return RestitutionEstimate(math.nan, math.nan, 0, math.nan, why=str(exc))

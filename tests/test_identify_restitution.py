@@ -1,0 +1,127 @@
+"""``identify``'s restitution: closed-form bounces, the recorded bounce1 against its plant's truth, the command."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ballplate.calibration.restitution import BounceTrack, ballistic_flights, restitution_from_track
+
+ROOT = Path(__file__).resolve().parents[1]
+BOUNCE1 = ROOT / "datasets" / "bounce1"
+G = 9.81
+HOME, RADIUS, FPS = 0.0377, 0.020, 60.0
+
+
+def _track(ball_world, plate, duration: float, phase: float = 0.003) -> BounceTrack:
+    """Samples at the camera's rate of a ball (world centre height) over a plate (its height), the
+    drive's positions every 0.1 ms."""
+    t = np.arange(phase, duration, 1.0 / FPS)
+    fine = np.arange(0.0, duration, 1e-4)
+    plate_t = np.array([plate(s) for s in t])
+    return BounceTrack(t, np.array([ball_world(s) for s in t]) - plate_t, plate_t, fine,
+                       np.array([plate(s) for s in fine]), RADIUS)
+
+
+def steady_bounce(e: float, apex: float):
+    """The least-acceleration steady bounce: impacts every T = 2u/g at the home height, the plate rising
+    at V = u (1 - e)/(1 + e) at each, its speed a triangle V -> -V -> V (docs/reference/bounce-feasibility.md)."""
+    u = math.sqrt(2 * G * apex)
+    period, speed = 2 * u / G, u * (1 - e) / (1 + e)
+    slope = 4 * speed / period
+
+    def plate(t):
+        s = t % period
+        if s <= period / 2:
+            return HOME + speed * s - 0.5 * slope * s * s
+        r = period - s
+        return HOME - speed * r + 0.5 * slope * r * r  # mirrored: at home moving up at V when r = 0
+
+    def ball(t):
+        s = t % period
+        return HOME + RADIUS + u * s - 0.5 * G * s * s
+
+    return ball, plate, speed
+
+
+def still_plate_drop(e: float, h0: float):
+    """A drop from h0 on a plate held at home: hop k rises to e^2k h0."""
+    def ball(t):
+        fall = math.sqrt(2 * h0 / G)
+        if t < fall:
+            return HOME + RADIUS + h0 - 0.5 * G * t * t
+        start, v = fall, e * G * fall
+        while t > start + 2 * v / G:
+            start, v = start + 2 * v / G, e * v
+            if v < 0.01:  # the hops' times sum to a finite time: after it the ball rests
+                return HOME + RADIUS
+        s = t - start
+        return HOME + RADIUS + v * s - 0.5 * G * s * s
+
+    return ball, (lambda t: HOME)
+
+
+@pytest.mark.parametrize("e", [0.75, 0.87])
+def test_a_steady_bounce_gives_its_restitution_once_the_plate_s_heave_speed_is_taken_out(e):
+    """In a steady bounce the ball leaves as fast as it came (v_out = v_in): a still-plate reading
+    would say 1. With the plate rising at V: e = (v_out - V) / (v_in + V). The plate's speed is read
+    over +-dt of the drive's positions, across the turn of its acceleration a = 4 V / T at the impact:
+    V low by up to a dt / 2, e high by (1 + e) / (v_in + V) times that."""
+    from ballplate.calibration.restitution import PLATE_SPEED_DT
+
+    apex = 0.030
+    ball, plate, speed = steady_bounce(e, apex)
+    est = restitution_from_track(_track(ball, plate, 3.0))
+    assert est.impacts >= 15
+    u = math.sqrt(2 * G * apex)
+    accel = 4 * speed / (2 * u / G)
+    bound = (1 + e) / (u + speed) * accel * PLATE_SPEED_DT / 2
+    assert 0.0 <= est.value - e <= bound + 1e-4, (est.value - e, bound)
+    assert est.naive == pytest.approx(1.0, abs=2e-3)
+
+
+def test_a_drop_on_a_still_plate_gives_the_ratio_of_successive_impact_speeds():
+    ball, plate = still_plate_drop(0.9, 0.080)
+    est = restitution_from_track(_track(ball, plate, 1.3))
+    assert est.impacts >= 3
+    assert est.value == pytest.approx(0.9, abs=1e-6)  # exact arcs, a still plate: nothing to approximate
+    assert est.naive == pytest.approx(est.value, abs=1e-9)  # the plate did not move
+
+
+def test_a_resting_ball_whose_height_reads_a_step_high_is_no_flight():
+    """A Pixy2 block a pixel too small reads the resting ball several mm up for a while; no arc of
+    curvature -g fits a flat run, so nothing is taken for a flight."""
+    t = np.arange(0.0, 2.0, 1.0 / FPS)
+    z = np.where((t > 0.5) & (t < 0.8), RADIUS + 0.0072, RADIUS)
+    track = BounceTrack(t, z, np.full_like(t, HOME), t, np.full_like(t, HOME), RADIUS)
+    assert ballistic_flights(track) == []
+
+
+def test_bounce1_gives_its_plant_s_restitution_within_its_uncertainty():
+    """datasets/bounce1 was recorded on a plant with restitution 0.87 (its metadata), the controller
+    told 0.8; the heights are the OpenCV sim camera's, a few mm good."""
+    from ballplate.calibration.identification import read_recording
+    from ballplate.calibration.restitution import identify_restitution
+
+    truth = json.loads((BOUNCE1 / "meta.json").read_text())["plant_restitution"]
+    rig = read_recording(BOUNCE1).rig
+    est = identify_restitution(BOUNCE1, rig)
+    assert est.determined and est.impacts >= 20
+    assert 0.0 < est.sigma < 0.02
+    assert abs(est.value - truth) <= max(3 * est.sigma, 0.005)
+    assert abs(est.naive - truth) > 0.1  # without the heave correction it would be far off
+
+
+def test_identify_prints_and_writes_the_restitution(tmp_path):
+    out = tmp_path / "rig.toml"
+    done = subprocess.run([sys.executable, "-m", "ballplate", "identify", str(BOUNCE1), "--out", str(out)],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout + done.stderr
+    line = next(s for s in done.stdout.splitlines() if s.strip().startswith("restitution"))
+    value = float(line.split()[1])
+    assert abs(value - 0.87) < 0.02 and "timed impacts" in line
+    assert f"restitution = {value:.3f}" in out.read_text()
