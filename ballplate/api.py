@@ -14,6 +14,7 @@ function           options                               returns
 ``batch``          :class:`BatchOptions`                 :class:`BatchReport`
 ``calibrate``      :class:`CalibrateOptions`             the report lines
 ``bench``          :class:`BenchOptions`                 a ``RigBench`` per rig
+``bench_bounce``   :class:`BounceBenchOptions`           a ``BounceBench``
 ``identify``       :class:`IdentifyOptions`              :class:`Identification`
 ``teach``          :class:`TeachOptions`                 :class:`TeachReport`
 ``tune``           keyword arguments, a :class:`Spec`    :class:`TuneResult`
@@ -32,7 +33,7 @@ importable too; see "What is where" in docs/reference/architecture.md.
 
 from ballplate.app.balance import BalanceOptions, balance
 from ballplate.app.batch import BatchOptions, BatchReport, batch
-from ballplate.app.bench import BenchOptions, bench
+from ballplate.app.bench import BenchOptions, BounceBenchOptions, bench, bench_bounce
 from ballplate.app.bringup import CheckOptions, CheckReport, JogOptions, LevelOptions, jog, level
 from ballplate.app.bringup import check as check_rig
 from ballplate.app.calibrate import CalibrateOptions, calibrate
@@ -47,11 +48,13 @@ from ballplate.calibration.identification import Identification
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import BallplateError
 from ballplate.evaluation.benchmark import RigBench
+from ballplate.evaluation.bounce_bench import BounceBench
 from ballplate.evaluation.simulate import run_sim
 from ballplate.evaluation.tuning import Spec, TuneResult, tune
 from ballplate.pipeline.records import RunResult, Stop, StopReason
 
 __all__ = ["BalanceOptions", "BalanceReport", "BallplateError", "BatchOptions", "BatchReport", "BenchOptions",
+           "BounceBench", "BounceBenchOptions", "bench_bounce",
            "CalibrateOptions", "CheckOptions", "CheckReport", "FlashOptions", "FlashReport", "Identification",
            "IdentifyOptions", "JogOptions", "LevelOptions", "RerunOptions", "RigBench", "RigConfig", "RunResult",
            "Spec", "Stop", "StopReason", "TeachOptions", "TeachReport", "TrackOptions", "TrackReport", "TuneResult",
