@@ -161,3 +161,16 @@ def test_bad_input_is_one_line_and_exit_2(args, words):
     assert out.returncode == 2, out.stdout + out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[0] and "Traceback" not in out.stderr
+
+
+def test_the_table_says_not_available_for_a_mode_the_controller_lacks():
+    from ballplate.evaluation.bounce_bench import bench_bounce
+    from ballplate.evaluation.bounce_table import table
+
+    result = bench_bounce(load_rig("bounce"), plants=1, quick=True, cases=("steady", "launch"))
+    steady, launch = result.cases
+    assert len(steady.runs) == 1 and not launch.available and launch.runs == []
+    text = table(result, markdown=True)
+    lost_row = next(line for line in text.splitlines() if line.startswith("| balls lost"))
+    assert lost_row.split("|")[2].strip().endswith("of 1") and lost_row.split("|")[3].strip() == "not available"
+    assert "launch_mm" in text and "catch: the steady bounce" not in text

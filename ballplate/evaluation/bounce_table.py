@@ -100,7 +100,8 @@ def notes(bench: BounceBench) -> list[str]:
     out = [f"- {c.case}: {c.why}" for c in bench.cases if not c.available]
     out += [f"- {c.case}, plant {r['seed']} (e = {r['restitution']:.3f}): ball lost"
             for c in bench.cases for r in c.runs if r["lost"]]
-    out.append(f"- catch: the steady bounce runs {CATCH_AT_S:g} s before the catch is asked")
+    if any(c.case == "catch" and c.available for c in bench.cases):
+        out.append(f"- catch: the steady bounce runs {CATCH_AT_S:g} s before the catch is asked")
     return out
 
 
