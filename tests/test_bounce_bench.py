@@ -174,3 +174,10 @@ def test_the_table_says_not_available_for_a_mode_the_controller_lacks():
     lost_row = next(line for line in text.splitlines() if line.startswith("| balls lost"))
     assert lost_row.split("|")[2].strip().endswith("of 1") and lost_row.split("|")[3].strip() == "not available"
     assert "launch_mm" in text and "catch: the steady bounce" not in text
+
+
+def test_a_job_survives_pickling_so_an_executor_can_run_it():
+    import pickle
+
+    job = BounceJob(load_rig("bounce"), "circle", HELD_OUT_SEEDS[3], "pixy2", 8.0)
+    assert pickle.loads(pickle.dumps(job)) == job
