@@ -81,6 +81,118 @@ def first_contact(gap: float, closing: float, span: float) -> float | None:
     return t if t <= span else None
 
 
+REBOUND_SIGMA = 0.05  # the rebound speed's uncertainty at an impact, a fraction of the approach
+TAKEOFF_WINDOW = 10  # resting sightings the take-off fit looks back over (1/6 s at 60 fps)
+TAKEOFF_STEPS = 4  # take-off times tried between two sightings
+TAKEOFF_LR = 9.0  # the fit must explain this many noise variances more than the resting ball does
+
+
+@dataclass(frozen=True)
+class TakeoffFit:
+    """A hop fitted to the sightings of a ball thought to be resting: its state at the last one."""
+
+    z: float  # world height of the ball's bottom at the last sighting, m
+    vz: float  # world vertical speed there, m/s
+    z_var: float
+    speed_sigma: float
+    takeoff_z: float  # the plate's height where it left
+    apex: float  # the hop's highest point over ``takeoff_z``, m
+
+
+def _ballistic_speed(samples, tau: float, z0: float) -> tuple[float, float, float] | None:
+    """(speed, residual, sum d^2) of a flight leaving ``z0`` at ``tau``, least squares over the
+    sightings after it (the ones before are the resting ball's, residual ``height^2``)."""
+    sdd = sdz = 0.0
+    rest = 0.0
+    after = []
+    for t, h, pz, _ in samples:
+        if t <= tau:
+            rest += h * h
+        else:
+            d = t - tau
+            after.append((d, pz + h))
+            sdd += d * d
+            sdz += d * (pz + h - z0 + 0.5 * G * d * d)
+    if len(after) < 2 or sdd <= 0.0:
+        return None
+    v = sdz / sdd
+    res = rest + sum((z - (z0 + v * d - 0.5 * G * d * d)) ** 2 for d, z in after)
+    return v, res, sdd
+
+
+def _free_flight(samples) -> tuple[float, float, float, float, float, float] | None:
+    """A flight through every sighting (the ball was in the air before the window: a drop), as
+    (speed, residual, sum d^2, time, height, plate height) at the first sighting, by least squares;
+    None when the parabola passes under the plate at a sighting (the ball left inside the window)."""
+    t_first = samples[0][0]
+    # z = a + b d - g d^2 / 2 with d = t - t_first: linear least squares in (a, b)
+    n = len(samples)
+    ds = [t - t_first for t, _, _, _ in samples]
+    ys = [pz + h + 0.5 * G * d * d for d, (_, h, pz, _) in zip(ds, samples)]
+    sd, sdd, sy, sdy = sum(ds), sum(d * d for d in ds), sum(ys), sum(d * y for d, y in zip(ds, ys))
+    det = n * sdd - sd * sd
+    if det <= 0.0:
+        return None
+    b = (n * sdy - sd * sy) / det
+    a = (sy - b * sd) / n
+    res = 0.0
+    for d, (_, h, pz, _) in zip(ds, samples):
+        z = a + b * d - 0.5 * G * d * d
+        if z < pz:
+            return None
+        res += (pz + h - z) ** 2
+    # the speed's variance is r / (sdd - sd^2 / n): carried as that "sum d^2"
+    return b, res, sdd - sd * sd / n, t_first, a, samples[0][2]
+
+
+def fit_takeoff(samples, r: float) -> TakeoffFit | None:
+    """The ballistic hop that best explains the sightings ``(t, height, plate z, plate vz)``.
+
+    Why a fit and not a threshold: a coarse camera's single sighting of a 30 mm hop is within
+    four sigmas of the plate, but the hop's parabola over a few frames is not. Every take-off time
+    between two sightings is tried (the ball rests before it, then flies from the plate's height
+    there with a speed solved by least squares); the best one is kept when it explains the
+    sightings better than the resting ball by ``TAKEOFF_LR`` variances (a likelihood-ratio test
+    with Gaussian noise of variance ``r``). None when no hop does.
+    """
+    if len(samples) < 2:
+        return None
+    resting = sum(h * h for _, h, _, _ in samples)
+    best = None
+    for j in range(1, len(samples)):
+        t_a, _, pz_a, pv_a = samples[j - 1]
+        t_b, _, pz_b, pv_b = samples[j]
+        for k in range(TAKEOFF_STEPS):
+            frac = k / TAKEOFF_STEPS
+            tau = t_a + frac * (t_b - t_a)
+            z0 = pz_a + frac * (pz_b - pz_a)
+            plate_v = pv_a + frac * (pv_b - pv_a)
+            got = _ballistic_speed(samples, tau, z0)
+            if got is None:
+                continue
+            v, res, sdd = got
+            if v <= plate_v and not (v > 0.0):
+                continue
+            if best is None or res < best[1]:
+                best = (v, res, sdd, tau, z0, z0)
+    free = _free_flight(samples)
+    if free is not None and (best is None or free[1] < best[1]):
+        best = free
+    if best is None:
+        return None
+    v, res, sdd, tau, z0, base = best
+    if resting - res < TAKEOFF_LR * r:
+        return None
+    d = samples[-1][0] - tau
+    z = z0 + v * d - 0.5 * G * d * d
+    vz = v - G * d
+    if z < samples[-1][2]:
+        return None  # the fitted hop has already ended: nothing in the air to follow
+    top = z + max(vz, 0.0) ** 2 / (2.0 * G)
+    return TakeoffFit(z=z, vz=vz, z_var=r * max(d * d / sdd, 0.1), speed_sigma=math.sqrt(r / sdd) + 0.05,
+                      takeoff_z=base, apex=top - base)
+
+
 class VerticalEstimator:
     """A two-mode Kalman filter of the ball's height, with impacts and a learnt restitution.
 
@@ -100,11 +212,17 @@ class VerticalEstimator:
     leave_sigmas : float
         A resting ball is taken to have left the plate when two sightings in a row put it this
         many noise sigmas above it (and at least ``min_leave_height``).
+    cusum_drift, cusum_sigmas : float
+        The take-off test for a coarse camera: a one-sided CUSUM of the resting ball's heights
+        less ``cusum_drift`` sigmas, crossing ``cusum_sigmas`` sigmas, starts a ballistic fit of
+        the sightings (:func:`fit_takeoff`); a hop that rises less than ``leave_sigmas`` sigmas
+        over several frames is seen by it where no single sighting stands out.
     """
 
     def __init__(self, meas_noise: float, latency_s: float = 0.0, restitution: float = 0.8,
                  rest_speed: float = 0.14, process_accel: float = 1.0, leave_sigmas: float = 4.0,
-                 min_leave_height: float = 0.004, prior_weight: float = 1.0):
+                 min_leave_height: float = 0.004, prior_weight: float = 1.0, cusum_drift: float = 0.5,
+                 cusum_sigmas: float = 3.0):
         if not (meas_noise > 0 and math.isfinite(meas_noise)):
             raise ControllerError(f"vertical estimator: measurement noise must be positive, got {meas_noise}")
         if not (0.0 <= restitution < 1.0):
@@ -118,6 +236,9 @@ class VerticalEstimator:
         self.q = process_accel ** 2
         self.leave_height = max(leave_sigmas * meas_noise, min_leave_height)
         self.prior_weight = float(prior_weight)
+        self.min_leave_height = float(min_leave_height)
+        self.cusum_drift = max(cusum_drift * meas_noise, 0.5 * min_leave_height)
+        self.cusum_limit = max(cusum_sigmas * meas_noise, min_leave_height)
         self.reset()
 
     def reset(self) -> None:
@@ -128,6 +249,8 @@ class VerticalEstimator:
         self.pzz = self.pzv = self.pvv = 0.0
         self.plate_z = self.plate_vz = 0.0
         self.above = 0  # consecutive sightings above the leave height while resting
+        self.cusum = 0.0  # the take-off test's statistic while resting (m)
+        self.resting_seen: list[tuple[float, float, float, float]] = []  # (t, height, plate z, plate vz)
         self.last_height: float | None = None
         self.impacts: list[Impact] = []
         self.hop_restitutions: list[tuple[float, float]] = []  # (restitution, weight) of each timed hop
@@ -160,6 +283,7 @@ class VerticalEstimator:
             if t < self.t:
                 raise ControllerError(f"vertical estimator: time went back from {self.t} to {t}")
             self._predict_to(t, plate_z, plate_vz)
+            self.t_now = t
             if self.mode is BallMode.ROLLING:
                 self._watch_takeoff(height, plate_z, plate_vz, plate_az)
             elif height is not None:
@@ -174,12 +298,16 @@ class VerticalEstimator:
             self._take_off(plate_z + height, plate_vz, speed_sigma=1.0)
         else:
             self._rest(plate_z, plate_vz)
+            self.t_now = t
+            self._watch_takeoff(height, plate_z, plate_vz, None)
 
     def _rest(self, plate_z: float, plate_vz: float) -> None:
         self.mode = BallMode.ROLLING
         self.z, self.vz = plate_z, plate_vz
         self.pzz = self.pzv = self.pvv = 0.0
         self.above = 0
+        self.cusum = 0.0
+        self.resting_seen = []
 
     def _take_off(self, z: float, vz: float, speed_sigma: float) -> None:
         self.mode = BallMode.FLIGHT
@@ -187,6 +315,8 @@ class VerticalEstimator:
         self.pzz, self.pzv, self.pvv = self.r, 0.0, speed_sigma ** 2
         self.takeoff_z = self.plate_z
         self.above = 0
+        self.cusum = 0.0
+        self.resting_seen = []
 
     def _watch_takeoff(self, height, plate_z, plate_vz, plate_az) -> None:
         """A resting ball leaves when the plate falls away faster than gravity, or when seen above it."""
@@ -200,9 +330,24 @@ class VerticalEstimator:
                 dt = max(self.t_span, 1e-6)
                 rise = (height - (self.last_height or 0.0)) / dt
                 self._take_off(plate_z + height, plate_vz + rise, speed_sigma=max(abs(rise), 0.5))
-            return
-        self.above = 0
+                return
+        else:
+            self.above = 0
         self.z, self.vz = plate_z, plate_vz
+        if height is None:
+            return
+        self.resting_seen.append((self.t_now, height, plate_z, plate_vz))
+        self.resting_seen = self.resting_seen[-TAKEOFF_WINDOW:]
+        self.cusum = max(0.0, self.cusum + height - self.cusum_drift)
+        if self.cusum > self.cusum_limit and len(self.resting_seen) >= 2:
+            fit = fit_takeoff(self.resting_seen, self.r)
+            # a fit that rises less than the single-sighting test's height is the noise, not a hop
+            if fit is not None and fit.apex > self.min_leave_height:
+                self._take_off(fit.z, fit.vz, speed_sigma=fit.speed_sigma)
+                self.pzz = fit.z_var
+                self.takeoff_z = fit.takeoff_z
+            else:
+                self.cusum = 0.0
 
     def _predict_to(self, t: float, plate_z: float, plate_vz: float) -> None:
         """Ballistic motion from the filter's time to t, landing (and bouncing) where the plate is met."""
@@ -255,7 +400,7 @@ class VerticalEstimator:
         self.z, self.vz = plate_z, plate_vz + rebound
         # the rebound is as uncertain as the restitution; the height at contact is known
         self.pzz, self.pzv = self.r * 0.01, 0.0
-        self.pvv += (0.05 * approach) ** 2
+        self.pvv += (REBOUND_SIGMA * approach) ** 2
         self.takeoff_z = plate_z
 
     def _learn_from_hop(self, t: float, plate_z: float, plate_vz: float, approach: float) -> None:
