@@ -5,8 +5,8 @@ import math
 import pytest
 
 from ballplate.control.controllers.bounce import (
-    Bounce, plate_speed_for, rebound_speed, restitution_from_hops, steering_tilt, time_to_fall,
-    triangle_heave)
+    Bounce, heave_hold, plate_speed_for, rebound_speed, restitution_from_hops, steering_tilt, time_to_fall,
+    trapezoid_heave, triangle_heave)
 from ballplate.control.heave_bounds import steady_bounce_plate_speed
 from ballplate.control.registry import get_controller
 from ballplate.core.config import G, load_rig
@@ -55,6 +55,33 @@ def test_triangle_heave_meets_both_impacts_and_has_zero_mean_speed():
     assert (s1 - s2) / 0.01 == pytest.approx(4 * v / period, rel=1e-9)
 
 
+def test_trapezoid_heave_holds_the_impact_speed_within_the_acceleration():
+    v, period, home, accel = 0.085, 0.156, 0.03775, 3.7
+    hold = heave_hold(period, v, accel)
+    assert hold == pytest.approx(period / 4 - v / accel)
+    n = 2000
+    ts = [k * period / n for k in range(n + 1)]
+    pts = [trapezoid_heave(t, period - t, v, v, home, accel) for t in ts]
+    # at both impacts and at mid-hop the plate is at home; +V for `hold` either side of an impact
+    for t, (h, s) in zip(ts, pts):
+        if t <= hold or t >= period - hold:
+            assert s == pytest.approx(v, abs=1e-12)
+        if abs(t - period / 2) <= hold:
+            assert s == pytest.approx(-v, abs=1e-12)
+    assert pts[0][0] == pytest.approx(home, abs=1e-12) and pts[-1][0] == pytest.approx(home, abs=1e-12)
+    assert pts[n // 2][0] == pytest.approx(home, abs=1e-12)
+    # the height is the integral of the speed (the trapezoid rule, off by a dt^2 at the kinks), and the
+    # speed changes at most at `accel`
+    dt = period / n
+    for (h0, s0), (h1, s1) in zip(pts, pts[1:]):
+        assert h1 - h0 == pytest.approx(0.5 * (s0 + s1) * dt, abs=accel * dt * dt)  # exact but at a kink
+        assert abs(s1 - s0) <= accel * dt + 1e-12
+    # no acceleration beyond the triangle's 4 V / T: the triangle itself
+    for t in (0.01, 0.05, 0.1, 0.15):
+        assert trapezoid_heave(t, period - t, v, v, home, 4 * v / period) == pytest.approx(
+            triangle_heave(t, period - t, v, v, home), abs=1e-12)
+
+
 def test_restitution_from_hops_recovers_e():
     # exact hops: fall at v_in onto a plate at V, rise at e v_in + (1 + e) V; plate heights differ
     e, v_in, V = 0.78, 0.8, 0.06
@@ -81,9 +108,9 @@ def test_steering_tilt_signs_size_and_bound():
     assert math.hypot(roll, pitch) == pytest.approx(math.radians(3))
 
 
-def test_controller_commands_home_for_a_resting_ball_and_a_triangle_in_flight():
+def test_controller_commands_home_for_a_resting_ball_and_a_trapezoid_in_flight():
     rig = load_rig("bounce")
-    ctl = Bounce(rig, rig.control_period, apex_mm=30.0, lead_s=0.0)
+    ctl = Bounce(rig, rig.control_period, apex_mm=30.0, lead_s=0.0, late_s=0.0)
     home = rig.geometry.home_height
     rest = ctl.update(0.0, BallState(0.0, 0.0), Reference())
     assert (rest.roll, rest.pitch, rest.heave) == (0.0, 0.0, home)
@@ -92,7 +119,7 @@ def test_controller_commands_home_for_a_resting_ball_and_a_triangle_in_flight():
     u = math.sqrt(0.25 + 2 * G * 0.03)
     until, since = (u - 0.5) / G, (u + 0.5) / G
     v = plate_speed_for(u, math.sqrt(2 * G * 0.03), 0.8)
-    want = triangle_heave(since, until, v, v, home)[0]
+    want = trapezoid_heave(since, until, v, v, home, ctl.p["max_plate_accel"])[0]
     assert cmd.heave == pytest.approx(want, abs=1e-12)
     assert cmd.heave < home
 

@@ -309,3 +309,30 @@ def bounce_feasibility(rig: RigConfig, restitution: float, apex: float,
         restitution=e, apex=apex, need_accel=steady_bounce_min_accel(e),
         need_speed=steady_bounce_plate_speed(e, apex), need_stroke=steady_bounce_stroke(e, apex),
         limits=limits if limits is not None else heave_limits(rig))
+
+
+def launch_requirement(apex: float, g: float = G) -> tuple[float, float]:
+    """(speed m/s, downward acceleration m/s^2) a launch from rest to ``apex`` needs of the plate.
+
+    The ball lying on the plate flies from the plate's speed at release, so the plate must move up
+    at sqrt(2 g H); it is released only when the plate then slows faster than gravity (the contact
+    force would turn negative), so more than g downward at that speed.
+    """
+    return impact_speed(_check_apex(apex), g), g
+
+
+def require_launch(rig: RigConfig, apex: float, limits: HeaveLimits | None = None) -> None:
+    """A one-line :class:`ConfigError` naming the bound and the limit, when ``rig`` cannot toss a
+    resting ball to ``apex`` (m) in one throw."""
+    speed, down = launch_requirement(apex)
+    lim = limits if limits is not None else heave_limits(rig)
+    if lim.max_speed < speed:
+        raise ConfigError(f"a launch from rest to {apex * 1000:g} mm needs the plate moving up at {speed:.3f} m/s; "
+                          f"stepper.max_speed_steps_s {rig.stepper.max_speed_steps_s:g} gives {lim.max_speed:.3f} "
+                          f"m/s of heave: {lim.max_speed / speed:.2f} of the bound")
+    have = lim.accel_at(speed)
+    if have <= down:
+        raise ConfigError(f"a launch from rest to {apex * 1000:g} mm needs the plate to slow faster than g "
+                          f"({down:.2f} m/s^2) at {speed:.3f} m/s, else the ball never leaves it; "
+                          f"stepper.max_accel_steps_s2 {rig.stepper.max_accel_steps_s2:g} gives {have:.2f} m/s^2 "
+                          f"of heave: {have / down:.2f} of the bound")

@@ -18,6 +18,13 @@ Specs (mm, s)::
     polygon:N:R:PERIOD[:CX,CY]   regular N-gon (vertices on radius R), constant speed
     square:R:PERIOD[:CX,CY]      polygon with N = 4 (triangle: N = 3, hexagon: N = 6)
     csv:FILE                     waypoints, columns t_s,x_mm,y_mm (and heave_mm, optional); linear in between
+    seq:SEG+SEG+...              a bounce sequence (the bounce controllers read its tasks), SEG one of
+        balance:D_S[:X,Y]                     balance at (X, Y) for D s
+        bounce:APEX_MM:D_S[:X,Y]              bounce to APEX_MM above the plate, landing at (X, Y)
+        bounce-circle:APEX_MM:R_MM:PERIOD_S:D_S   the landing point on a circle about the centre
+        catch:D_S[:X,Y]                       catch the ball, then balance it at (X, Y)
+        launch:APEX_MM                        toss a resting ball (refused where the rig cannot)
+      the last segment lasts to the end of the run
 
 Any spec may end with a plate height, the plate's heave about its home height (mm)::
 
@@ -41,8 +48,9 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from ballplate.control.heave_bounds import bounce_feasibility, require_launch
 from ballplate.core.config import G, RigConfig
-from ballplate.core.errors import TrajectoryError
+from ballplate.core.errors import BallplateError, TrajectoryError
 from ballplate.core.files import check_regular
 from ballplate.core.types import Reference
 from ballplate.geometry.kinematics import Kinematics, heave_range, heave_speed_limit
@@ -430,6 +438,8 @@ def _parse(spec: str) -> Trajectory:
 def _parse_pattern(spec: str, body: str) -> Trajectory:
     kind, _, rest = body.partition(":")
     kind = kind.strip().lower()
+    if kind == "seq":
+        return _parse_sequence(spec, rest)
     if kind == "csv":
         if not rest:
             raise TrajectoryError(f"trajectory {spec!r}: expected csv:FILE")
@@ -482,8 +492,106 @@ def _parse_pattern(spec: str, body: str) -> Trajectory:
         period = _positive(parts[1], "period PERIOD_S", spec)
         cx, cy = _centre(parts[2:], spec)
         return Polygon(sides, r, period, cx, cy)
-    known = "hold, step, circle, figure8, polygon, " + ", ".join(NAMED_POLYGONS) + ", csv"
+    known = "hold, step, circle, figure8, polygon, " + ", ".join(NAMED_POLYGONS) + ", csv, seq"
     raise TrajectoryError(f"trajectory {spec!r}: unknown kind {kind!r} (known: {known})")
+
+
+SEQUENCE_TASKS = ("balance", "bounce", "bounce-circle", "catch", "launch")
+SEQUENCE_SEPARATOR = "+"
+
+
+@dataclass
+class Segment:
+    """One stretch of a bounce sequence: what the ball should do, for how long, where."""
+
+    task: str  # "balance", "bounce", "catch" or "launch" (a reference's task)
+    duration: float  # s
+    path: Trajectory  # where the ball (or the landing point) should be, from the segment's start
+    apex: float | None = None  # m, a bounce's or a launch's height above the plate
+
+
+@dataclass
+class Sequence(Trajectory):
+    """Segments one after another; the reference carries each one's task and apex."""
+
+    segments: list
+    spec: str = ""
+
+    def reference(self, t: float) -> Reference:
+        start = 0.0
+        for seg in self.segments:
+            if t < start + seg.duration or seg is self.segments[-1]:
+                ref = seg.path.reference(max(t - start, 0.0))
+                return dataclasses.replace(ref, task=seg.task, apex=seg.apex)
+            start += seg.duration
+        raise TrajectoryError("sequence: no segments")  # parse_trajectory never builds one
+
+    def extent(self) -> float:
+        return max(seg.path.extent() for seg in self.segments)
+
+    def peak_accel(self) -> float:
+        # a bounce's landing point moves through the air, not by rolling: only the balance counts
+        return max((seg.path.peak_accel() for seg in self.segments if seg.task in ("balance", "catch")),
+                   default=0.0)
+
+
+def _segment(text: str, spec: str) -> Segment:
+    kind, _, rest = text.strip().partition(":")
+    kind = kind.strip().lower()
+    parts = rest.split(":") if rest else []
+
+    def at(fields: list[str]) -> Trajectory:
+        if not fields:
+            return Hold(0.0, 0.0)
+        if len(fields) > 1:
+            raise TrajectoryError(f"trajectory {spec!r}: segment {text!r} has too many fields")
+        x, y = _numbers(fields[0], 2, "a point X_MM,Y_MM", spec)
+        return Hold(x / 1000.0, y / 1000.0)
+
+    if kind in ("balance", "catch"):
+        if not parts:
+            raise TrajectoryError(f"trajectory {spec!r}: expected {kind}:D_S[:X_MM,Y_MM]")
+        return Segment(kind, _positive(parts[0], "duration D_S", spec), at(parts[1:]))
+    if kind == "bounce":
+        if len(parts) < 2:
+            raise TrajectoryError(f"trajectory {spec!r}: expected bounce:APEX_MM:D_S[:X_MM,Y_MM]")
+        apex = _positive(parts[0], "apex APEX_MM", spec) / 1000.0
+        return Segment("bounce", _positive(parts[1], "duration D_S", spec), at(parts[2:]), apex)
+    if kind == "bounce-circle":
+        if len(parts) != 4:
+            raise TrajectoryError(f"trajectory {spec!r}: expected bounce-circle:APEX_MM:R_MM:PERIOD_S:D_S")
+        apex = _positive(parts[0], "apex APEX_MM", spec) / 1000.0
+        r = _positive(parts[1], "radius R_MM", spec) / 1000.0
+        period = _positive(parts[2], "period PERIOD_S", spec)
+        return Segment("bounce", _positive(parts[3], "duration D_S", spec), Circle(r, period), apex)
+    if kind == "launch":
+        if len(parts) != 1:
+            raise TrajectoryError(f"trajectory {spec!r}: expected launch:APEX_MM")
+        apex = _positive(parts[0], "apex APEX_MM", spec) / 1000.0
+        return Segment("launch", 2.0 * math.sqrt(2.0 * apex / G), Hold(0.0, 0.0), apex)
+    raise TrajectoryError(f"trajectory {spec!r}: unknown segment {kind!r} (known: {', '.join(SEQUENCE_TASKS)})")
+
+
+def _parse_sequence(spec: str, body: str) -> Sequence:
+    texts = [t for t in body.split(SEQUENCE_SEPARATOR)]
+    if not body.strip() or any(not t.strip() for t in texts):
+        raise TrajectoryError(f"trajectory {spec!r}: expected seq:SEGMENT{SEQUENCE_SEPARATOR}SEGMENT..., "
+                              "none of them empty")
+    return Sequence([_segment(t, spec) for t in texts])
+
+
+def _check_sequence(traj: Trajectory, spec: str, rig: RigConfig) -> None:
+    """Each bounce within the rig's heave (the steady bound), each launch within what tosses a ball."""
+    if not isinstance(traj, Sequence):
+        return
+    for seg in traj.segments:
+        try:
+            if seg.task == "bounce":
+                bounce_feasibility(rig, rig.ball.restitution, seg.apex).require()
+            elif seg.task == "launch":
+                require_launch(rig, seg.apex)
+        except BallplateError as exc:
+            raise TrajectoryError(f"trajectory {spec!r}: {exc}") from None
 
 
 def _check_heave(traj: Trajectory, spec: str, rig: RigConfig) -> None:
@@ -527,6 +635,7 @@ def parse_trajectory(spec: str, rig: RigConfig) -> Trajectory:
     traj.spec = spec
     traj.home_height = rig.geometry.home_height
     _check_heave(traj, spec, rig)
+    _check_sequence(traj, spec, rig)
     limit = usable_radius(rig)
     reach = traj.extent()
     if reach > limit + 1e-12:

@@ -132,6 +132,8 @@ class Reference:
     ``heave`` is the plate height the trajectory asks for (m; None: the home height,
     as every 2D trajectory leaves it), with its rate ``vheave`` (m/s) and
     acceleration ``aheave`` (m/s^2) for a controller that moves the plate up and down.
+    ``task`` names what a bounce sequence asks of the ball now ("balance", "bounce", "catch"; None:
+    the controller's own mode), ``apex`` the bounce's height above the plate (m; None: its own).
     """
 
     x: float = 0.0
@@ -143,3 +145,5 @@ class Reference:
     heave: float | None = None
     vheave: float = 0.0
     aheave: float = 0.0
+    task: str | None = None
+    apex: float | None = None

@@ -5,10 +5,12 @@ Why a planner and not a gain table: at an impact the ball's world speed leaves a
 in the world frame), so the plate speed that gives the rebound to the asked apex is the closed
 form :func:`plate_speed_for`. The plate reaches it on the least-acceleration profile of
 docs/reference/bounce-feasibility.md: a triangle in velocity, ``+V`` at each impact, ``-V`` at
-mid-hop, back at the home height at both (:func:`triangle_heave`). The restitution is not given:
+mid-hop, back at the home height at both (:func:`triangle_heave`); with the acceleration the rig has
+beyond it, a trapezoid that holds ``+V`` around the impact (:func:`trapezoid_heave`), so an impact
+a frame off the plan still meets the plate at speed. The restitution is not given:
 each pair of hops timed by the estimator measures it (:func:`restitution_from_hops`), and the
 running mean replaces the prior. A small bounded tilt at impact tips the rebound toward the
-reference (:func:`steering_tilt`).
+reference (:func:`steering_tilt`), set once a hop at its apex and held through the impact.
 """
 
 from __future__ import annotations
@@ -16,7 +18,9 @@ from __future__ import annotations
 import math
 
 from ballplate.control.base import Controller, Param
+from ballplate.control.controllers.lqr import LQR
 from ballplate.core.config import G
+from ballplate.core.errors import ControllerError
 from ballplate.core.types import BallState, PoseCommand, Reference
 
 
@@ -57,6 +61,43 @@ def triangle_heave(since: float, until: float, v_last: float, v_next: float, hom
     return home + v_last * since - 0.5 * a * since * since, v_last - a * since
 
 
+def heave_hold(period: float, speed: float, accel: float) -> float:
+    """How long (s) the trapezoid holds its peak speed either side of an impact: T / 4 - V / a, >= 0."""
+    if accel <= 0.0:
+        return 0.0
+    return max(period / 4.0 - abs(speed) / accel, 0.0)
+
+
+def trapezoid_heave(since: float, until: float, v_last: float, v_next: float, home: float,
+                    accel: float) -> tuple[float, float]:
+    """(height m, speed m/s) of the plate profile that holds ``+V`` around each impact.
+
+    Why: the triangle reaches ``+V`` at one instant, so an impact a frame early or late meets the
+    plate at ``V - 4 V dt / T``; with the acceleration the rig has beyond the triangle's ``4 V / T``
+    the speed can be held at ``V`` for ``h = T / 4 - V / accel`` either side of the impact (and at
+    ``-V`` either side of mid-hop), with the same zero mean and the plate at ``home`` at both
+    impacts and at mid-hop. ``accel`` at or below ``4 V / T`` gives the triangle.
+    """
+    period = since + until
+    if period <= 0.0:
+        return home, v_next
+    falling = until <= since
+    v = v_next if falling else v_last
+    lag = until if falling else since
+    a = max(accel, 4.0 * abs(v) / period, 1e-12)
+    hold = heave_hold(period, v, a)
+    sign = 1.0 if v >= 0.0 else -1.0
+    a *= sign
+    if lag <= hold:
+        offset, speed = -v * lag, v
+    elif lag <= period / 2.0 - hold:
+        r = lag - hold
+        offset, speed = -v * hold - (v * r - 0.5 * a * r * r), v - a * r
+    else:
+        offset, speed = -v * hold + v * (lag - period / 2.0 + hold), -v
+    return (home + offset, speed) if falling else (home - offset, speed)
+
+
 def restitution_from_hops(t0: float, t1: float, t2: float, h0: float, h1: float, h2: float,
                           plate_speed: float) -> float | None:
     """The restitution at the impact at ``t1``, from the hops that end at it and start from it.
@@ -93,9 +134,21 @@ def steering_tilt(dvx: float, dvy: float, closing: float, e: float, max_tilt: fl
     return roll, pitch
 
 
+TASKS = ("balance", "bounce", "catch")
+
+
+def catch_plate_speed(v_in: float, e: float) -> float:
+    """Plate speed (m/s, negative: down) at impact that leaves a ball falling at ``v_in`` still in
+    the world (v_out = 0 in the impact law): ``-e v_in / (1 + e)``. The relative rebound is then
+    ``e v_in / (1 + e)``, the least one impact can leave short of the matched catch (plate down at
+    ``v_in``: no rebound at all), which a stepper rig cannot reach (docs/reference/bounce-feasibility.md)."""
+    return -e * v_in / (1.0 + e)
+
+
 class Bounce(Controller):
     name = "bounce"
     task = "bounce"
+    mode = "bounce"  # what it does when the reference names no task
     description = "steady bounce to an apex: impact-law heave planner, learnt restitution, tilt steering"
     params = (
         Param("apex_mm", 30.0, "asked apex above the plate, mm", 1.0, 500.0),
@@ -103,12 +156,18 @@ class Bounce(Controller):
         Param("steer_gain", 0.5, "fraction of the landing error corrected per hop", 0.0, 1.0),
         Param("max_steer_deg", 3.0, "tilt bound of the steering, deg", 0.0, 10.0),
         Param("max_plate_speed", 0.2, "heave speed bound of the planner, m/s", 0.0, 5.0),
-        Param("max_plate_accel", 3.0, "heave acceleration bound of the planner, m/s^2", 0.0, 100.0),
+        Param("max_plate_accel", 3.7, "heave acceleration of the planner (the bounce rig gives 3.75 from rest): "
+              "what it has beyond the triangle's 4 V / T holds the plate's speed around the impact, m/s^2",
+              0.0, 100.0),
         Param("lead_s", 0.03, "how far ahead of the state the heave target is taken: the motor stops at "
               "each target and the plate trails the command by about two periods at 60 Hz, s", 0.0, 0.2),
+        Param("late_s", 0.015, "how far past the middle of the held speed the impact is planned, where an "
+              "apex error shrinks hop by hop (0: in the middle), s", 0.0, 0.1),
     )
 
     def reset(self) -> None:
+        # a ball at rest is balanced (the tilt-only LQR): after a catch, or in a sequence's balance
+        self.balancer = LQR(self.rig, self.dt)
         self.home = self.rig.geometry.home_height
         self.impacts: list[tuple[float, float, float]] = []  # (t, plate height, plate speed) at each impact
         self.samples: list[float] = []
@@ -134,14 +193,32 @@ class Bounce(Controller):
                 self.samples.append(e)
         self.impacts = self.impacts[-3:]
 
+    def _rise_speed(self, apex: float) -> float:
+        """World take-off speed (m/s) for ``apex`` above the plate. Planned ``late_s`` after its
+        middle, the impact meets the plate ``V late_s`` above home and the apex sees it as far
+        below: the hop itself is ``2 V late_s`` shorter (``V`` the steady plate speed)."""
+        e = self.restitution
+        u = math.sqrt(2.0 * G * apex)
+        shift = 2.0 * min(plate_speed_for(u, u, e), self.p["max_plate_speed"]) * self.p["late_s"]
+        return math.sqrt(2.0 * G * max(apex - shift, 0.0))
+
     def update(self, t: float, state: BallState, ref: Reference) -> PoseCommand:
         if not state.valid:
             return PoseCommand(0.0, 0.0, self.home)
         e = self.restitution
-        v_out = math.sqrt(2.0 * G * self.p["apex_mm"] / 1000.0)
+        task = ref.task or self.mode
+        if task not in TASKS:
+            raise ControllerError(f"controller {self.name}: unknown task {task!r} (known: {', '.join(TASKS)})")
         if state.mode == "rolling":
             self.height, self.speed, self.tilt, self.falling = self.home, 0.0, (0.0, 0.0), False
-            return PoseCommand(0.0, 0.0, self.home)
+            if task == "bounce":  # a resting ball cannot be tossed by a plate slower than g down
+                self.balancer.reset()
+                return PoseCommand(0.0, 0.0, self.home)
+            cmd = self.balancer.update(t, state, ref)
+            return PoseCommand(cmd.roll, cmd.pitch, self.home)
+        self.balancer.reset()
+        apex = (ref.apex if ref.apex is not None else self.p["apex_mm"] / 1000.0) if task == "bounce" else 0.0
+        v_out = self._rise_speed(apex) if apex > 0.0 else 0.0
         # the ball in the world: its height over the home height and its world vertical speed
         gap = self.height + state.z - self.home
         w = state.vz + self.speed
@@ -151,29 +228,40 @@ class Bounce(Controller):
         v_in = u if until > 0.0 else max(-w, 0.0)
         # the triangle's slope 4 V / T must stay inside the heave acceleration the rig gives
         vmax = min(self.p["max_plate_speed"], self.p["max_plate_accel"] * (since + until) / 4.0)
-        v_next = max(-vmax, min(vmax, plate_speed_for(v_in, v_out, e)))
+        want = plate_speed_for(v_in, v_out, e) if v_out > 0.0 else catch_plate_speed(v_in, e)
+        v_next = max(-vmax, min(vmax, want))
         if w <= 0.0:
             self.v_last = v_next  # the speed the coming impact is met with, for the half after it
         elif self.falling and (not self.impacts or t - since - self.impacts[-1][0] > 0.5 * (since + until)):
             # the ball turned upward: an impact, at the time the arc back-projects to (not the frame's),
             # with the plate on its plan (home height, rising at the speed planned for it); a turn
             # less than half a hop after the last is the estimate's noise, not a landing
-            self._record_impact(t - since, self.home, self.v_last)
-        self.falling = w <= 0.0
-        # the motor moves to each target and stops there: aim one command period ahead
-        lead = self.p["lead_s"]
+            if task == "bounce":
+                self._record_impact(t - since, self.home, self.v_last)
+        was_falling, self.falling = self.falling, w <= 0.0
+        # the motor moves to each target and stops there: aim one command period ahead. The impact
+        # is planned at the end of the hold, not in its middle: a ball that arrives early (from a
+        # lower hop) still meets the plate at V, one that arrives late (from higher) meets it already
+        # slowing, so an apex error shrinks hop by hop instead of growing (an early ball meeting a
+        # plate still accelerating would rise lower still)
+        accel = self.p["max_plate_accel"]
+        lead = self.p["lead_s"] + self.p["late_s"]
         if until >= lead:
-            height, speed = triangle_heave(since + lead, until - lead, self.v_last, v_next, self.home)
+            height, speed = trapezoid_heave(since + lead, until - lead, self.v_last, v_next, self.home, accel)
         else:
             after = lead - until
-            height, speed = triangle_heave(after, max(2.0 * v_out / G - after, 0.0), v_next, v_next, self.home)
-        # steer: land the next hop at the reference
-        hop = 2.0 * v_out / G
-        x_land, y_land = state.x + state.vx * until, state.y + state.vy * until
-        k = self.p["steer_gain"]
-        dvx = k * (ref.x - x_land) / hop - state.vx
-        dvy = k * (ref.y - y_land) / hop - state.vy
-        self.tilt = steering_tilt(dvx, dvy, v_in + v_next, e, math.radians(self.p["max_steer_deg"]))
+            height, speed = trapezoid_heave(after, max(2.0 * v_out / G - after, 0.0), v_next, v_next,
+                                            self.home, accel)
+        # steer: land the next hop at the reference. The tilt is set once a hop, at its apex, and
+        # held through the impact: a tilt that follows the estimate's frame-to-frame noise takes
+        # the legs' speed from the heave stroke when the impact needs it
+        if w <= 0.0 and not was_falling:
+            hop = 2.0 * max(v_out, u) / G
+            x_land, y_land = state.x + state.vx * until, state.y + state.vy * until
+            k = self.p["steer_gain"]
+            dvx = k * (ref.x - x_land) / hop - state.vx
+            dvy = k * (ref.y - y_land) / hop - state.vy
+            self.tilt = steering_tilt(dvx, dvy, v_in + v_next, e, math.radians(self.p["max_steer_deg"]))
         self.height, self.speed = height, speed
         return PoseCommand(self.tilt[0], self.tilt[1], height)
 
@@ -181,4 +269,11 @@ class Bounce(Controller):
         return {**super().describe(), "restitution_learnt": self.restitution}
 
 
-CONTROLLERS = (Bounce,)
+class BounceCatch(Bounce):
+    name = "bounce-catch"
+    mode = "catch"
+    description = ("catch a bouncing ball and balance it: each impact met with the plate moving down "
+                   "(the impact law with no rebound), then the LQR on the plate")
+
+
+CONTROLLERS = (Bounce, BounceCatch)
