@@ -21,31 +21,36 @@ from ballplate.evaluation.simulate import run_sim
 
 
 def bounce_run(rig, apex: float, duration: float, seed: int, camera: str = "pixy2", params: dict | None = None,
-               drop: float | None = None, start_xy: tuple[float, float] = (0.0, 0.0)) -> dict:
+               drop: float | None = None, start_xy: tuple[float, float] = (0.0, 0.0), trajectory=None,
+               skip_s: float = 0.0) -> dict:
     """One run from a drop at ``drop`` (default ``apex``, m) at ``start_xy`` (m); the figures of its
-    hops after the first, landing points from the reference (the centre)."""
+    hops after the first (and after ``skip_s``), landing points from the reference (the centre, or
+    the trajectory's point at the impact's frame)."""
     sims = []
-    samples = []  # (z, x, y, impacts)
+    samples = []  # (t, z, x, y, impacts, lost, reference x, y)
 
     def grab(sim) -> None:
         sims.append(sim)
 
     def status(rec) -> None:
         s = sims[0].state
-        samples.append((s.z, s.x, s.y, s.impacts, s.lost))
+        ref = rec.ref
+        samples.append((rec.t_cmd, s.z, s.x, s.y, s.impacts, s.lost,
+                        0.0 if ref is None else ref.x, 0.0 if ref is None else ref.y))
 
     result = run_sim(rig, "bounce", {"apex_mm": apex * 1000.0, **(params or {})}, duration=duration,
                      start_xy=start_xy, seed=seed, start_z=apex if drop is None else drop, camera=camera,
-                     on_sim=grab, status=status)
+                     on_sim=grab, status=status, trajectory=trajectory)
     apexes, landings, top, last_impacts = [], [], 0.0, 0
-    for z, x, y, impacts, _ in samples:
+    for t, z, x, y, impacts, _, rx, ry in samples:
         if impacts > last_impacts:
-            landings.append((x, y))
-            apexes.append(top)
+            if t >= skip_s:
+                landings.append((x - rx, y - ry))
+                apexes.append(top)
             top, last_impacts = 0.0, impacts
         top = max(top, z)
     hops = apexes[1:]  # the apex before the first impact is the drop
-    lost = bool(samples and samples[-1][4]) or result.stop is not None and "lost" in str(result.stop).lower()
+    lost = bool(samples and samples[-1][5]) or result.stop is not None and "lost" in str(result.stop).lower()
     out = {"seed": seed, "hops": len(hops), "lost": lost, "t_end": len(samples) * rig.control_period}
     if hops:
         err = [h - apex for h in hops]
@@ -55,6 +60,32 @@ def bounce_run(rig, apex: float, duration: float, seed: int, camera: str = "pixy
         pts = landings[1:]
         out["landing_rms_mm"] = 1000.0 * math.sqrt(sum(x * x + y * y for x, y in pts) / len(pts))
     return out
+
+
+def catch_run(rig, drop: float, duration: float, seed: int, camera: str = "pixy2", controller: str = "bounce-catch",
+              hop: float = 0.001) -> dict:
+    """A ball dropped from ``drop`` (m) onto the plate under ``controller``: the time (s) of the last
+    hop higher than ``hop`` (the ball is at rest from then on: the catch time), the hops, lost."""
+    sims, samples = [], []
+
+    def status(rec) -> None:
+        s = sims[0].state
+        samples.append((rec.t_cmd, s.z, s.impacts, s.lost))
+
+    result = run_sim(rig, controller, {}, duration=duration, start_xy=(0.0, 0.0), seed=seed, start_z=drop,
+                     camera=camera, on_sim=sims.append, status=status)
+    if result.stop is not None and result.stop.reason.value == "fault":
+        raise RuntimeError(f"catch run seed {seed}: {result.stop.message}")
+    at_rest, top, last_impacts, start, hops = 0.0, 0.0, 0, 0.0, 0
+    for t, z, impacts, _ in samples:
+        if impacts > last_impacts:
+            if top > hop and last_impacts > 0:
+                at_rest, hops = t, hops + 1
+            top, last_impacts = 0.0, impacts
+        top = max(top, z)
+    if top > hop:  # still hopping when the run ended
+        at_rest = math.inf
+    return {"seed": seed, "catch_s": at_rest, "hops_over_1mm": hops, "lost": bool(samples and samples[-1][3])}
 
 
 def main(argv=None) -> int:

@@ -98,6 +98,17 @@ def trapezoid_heave(since: float, until: float, v_last: float, v_next: float, ho
     return (home + offset, speed) if falling else (home - offset, speed)
 
 
+def settle_heave(since: float, speed: float, home: float, accel: float) -> tuple[float, float]:
+    """(height m, speed m/s) of a plate that met an impact at ``home`` moving at ``speed`` and then
+    slows to rest at ``accel``: after a catch there is no next hop to plan for."""
+    if accel <= 0.0 or speed == 0.0:
+        return home + speed * since, speed
+    stop = abs(speed) / accel
+    a = -accel if speed > 0.0 else accel
+    tau = min(since, stop)
+    return home + speed * tau + 0.5 * a * tau * tau, speed + a * tau
+
+
 def restitution_from_hops(t0: float, t1: float, t2: float, h0: float, h1: float, h2: float,
                           plate_speed: float) -> float | None:
     """The restitution at the impact at ``t1``, from the hops that end at it and start from it.
@@ -248,15 +259,17 @@ class Bounce(Controller):
         lead = self.p["lead_s"] + self.p["late_s"]
         if until >= lead:
             height, speed = trapezoid_heave(since + lead, until - lead, self.v_last, v_next, self.home, accel)
-        else:
+        elif v_out > 0.0:
             after = lead - until
             height, speed = trapezoid_heave(after, max(2.0 * v_out / G - after, 0.0), v_next, v_next,
                                             self.home, accel)
+        else:
+            height, speed = settle_heave(lead - until, v_next, self.home, accel)
         # steer: land the next hop at the reference. The tilt is set once a hop, at its apex, and
         # held through the impact: a tilt that follows the estimate's frame-to-frame noise takes
         # the legs' speed from the heave stroke when the impact needs it
         if w <= 0.0 and not was_falling:
-            hop = 2.0 * max(v_out, u) / G
+            hop = max(2.0 * max(v_out, u) / G, self.dt)
             x_land, y_land = state.x + state.vx * until, state.y + state.vy * until
             k = self.p["steer_gain"]
             dvx = k * (ref.x - x_land) / hop - state.vx
