@@ -56,6 +56,7 @@ nav:
       - Track the ball: guides/tracking.md
       - Firmware and the live rig: guides/firmware.md
       - Run the simulator: guides/simulator.md
+      - Bounce, catch and sequences: guides/bounce.md
       - Write and tune a controller: guides/tuning.md
       - Run the tests: guides/testing.md
   - Reference:

@@ -28,9 +28,6 @@ from ballplate.core.errors import ControllerError
 from ballplate.core.types import BallState, TiltCommand
 
 
-PLATE_LAG_PERIODS = 0.0  # how many control periods the plate trails the pose commanded
-
-
 def height_meas_noise(rig: RigConfig) -> float:
     """Height noise (m, 1 sigma) of a ball resting on the plate, from the camera's size resolution.
 
@@ -74,7 +71,7 @@ class Kalman3DEstimator:
     wants_height = True
 
     def __init__(self, planar: KalmanEstimator, rig: RigConfig, height_noise: float | None = None,
-                 restitution: float | None = None, plate_lag_s: float | None = None):
+                 restitution: float | None = None):
         if not isinstance(planar, KalmanEstimator):
             raise ControllerError("3D estimator: it composes the Kalman filter, not "
                                   f"{type(planar).__name__}")
@@ -88,11 +85,6 @@ class Kalman3DEstimator:
             restitution=rig.ball.restitution if restitution is None else restitution)
         self._plate: tuple[float, float] | None = None  # (t, plate surface z) at the last update
         self.last_vertical = None
-        # the plate is where the command in force plate_lag_s ago put it: the drive trails its target
-        self.plate_lag_s = PLATE_LAG_PERIODS * rig.control_period if plate_lag_s is None else float(plate_lag_s)
-        if not (self.plate_lag_s >= 0.0 and math.isfinite(self.plate_lag_s)):
-            raise ControllerError(f"3D estimator: the plate's lag must be >= 0 s, got {plate_lag_s}")
-        self._poses: list[tuple[float, tuple[float, float, float]]] = []  # (t, pose) as commanded
 
     def __getattr__(self, name):
         # only called for what this class lacks: the 2-D filter's attributes and methods
@@ -106,18 +98,6 @@ class Kalman3DEstimator:
         self.vertical.reset()
         self._plate = None
         self.last_vertical = None
-        self._poses = []
-
-    def _plate_pose(self, t: float, pose: tuple[float, float, float]) -> tuple[float, float, float]:
-        """The pose the plate is at at ``t``: the one commanded ``plate_lag_s`` before."""
-        if self.plate_lag_s <= 0.0:
-            return pose
-        if not self._poses or self._poses[-1][1] != pose:
-            self._poses.append((t, pose))
-        cut = t - self.plate_lag_s
-        while len(self._poses) > 1 and self._poses[1][0] <= cut:
-            self._poses.pop(0)
-        return self._poses[0][1] if self._poses[0][0] <= cut else self.home
 
     def update(self, t: float, meas: tuple[float, float] | None, tilt: TiltCommand | None,
                height: float | None = None, pose: tuple[float, float, float] | None = None) -> BallState:
@@ -126,8 +106,7 @@ class Kalman3DEstimator:
             return state  # never seen: nothing to put the plate under
         planar = self.planar
         t = planar.t  # the 2-D filter's time (it treats a clock that steps back as simultaneous)
-        at = self._plate_pose(t, pose if pose is not None else self.home)
-        plate_z = plate_surface_z(at, planar.px, planar.py)
+        plate_z = plate_surface_z(pose if pose is not None else self.home, planar.px, planar.py)
         plate_vz = 0.0
         if self._plate is not None and t > self._plate[0]:
             plate_vz = (plate_z - self._plate[1]) / (t - self._plate[0])

@@ -270,10 +270,13 @@ class Bounce(Controller):
         # the legs' speed from the heave stroke when the impact needs it
         if w <= 0.0 and not was_falling:
             hop = max(2.0 * max(v_out, u) / G, self.dt)
+            # where the ball and the reference will be at the landing; the next hop moves with the
+            # reference (its speed fed forward) and takes back a part of the error
             x_land, y_land = state.x + state.vx * until, state.y + state.vy * until
+            rx, ry = ref.x + ref.vx * until, ref.y + ref.vy * until
             k = self.p["steer_gain"]
-            dvx = k * (ref.x - x_land) / hop - state.vx
-            dvy = k * (ref.y - y_land) / hop - state.vy
+            dvx = k * (rx - x_land) / hop + ref.vx - state.vx
+            dvy = k * (ry - y_land) / hop + ref.vy - state.vy
             self.tilt = steering_tilt(dvx, dvy, v_in + v_next, e, math.radians(self.p["max_steer_deg"]))
         self.height, self.speed = height, speed
         return PoseCommand(self.tilt[0], self.tilt[1], height)
