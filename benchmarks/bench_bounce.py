@@ -6,6 +6,9 @@ impact is counted. The first hop (the drop) is skipped: it is the start, not the
 
     python benchmarks/bench_bounce.py                     # --rig bounce, 30 mm, 20 s, seeds 0-2
     python benchmarks/bench_bounce.py --rig default --apex-mm 30 --duration 5
+    python benchmarks/bench_bounce.py --camera opencv --seeds 1 --duration 10 --skip-s 2 \
+        --trajectory seq:bounce:30:2+bounce-circle:30:50:8:8     # the landing point on a circle
+    python benchmarks/bench_bounce.py --catch-mm 40 --duration 3  # catch: time to rest from a drop
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import math
 import sys
 
 from ballplate.control.heave_bounds import bounce_feasibility
+from ballplate.control.trajectories import parse_trajectory
 from ballplate.core.config import load_rig
 from ballplate.evaluation.simulate import run_sim
 
@@ -97,8 +101,17 @@ def main(argv=None) -> int:
     ap.add_argument("--camera", default="pixy2", choices=("pixy2", "opencv"))
     ap.add_argument("--drop-mm", type=float, default=None, help="drop height (default: the apex)")
     ap.add_argument("--start-x-mm", type=float, default=0.0, help="where the ball is dropped, off the centre")
+    ap.add_argument("--trajectory", default=None, help="a reference (e.g. a seq: with a bounce-circle)")
+    ap.add_argument("--skip-s", type=float, default=0.0, help="hops before this time are not counted")
+    ap.add_argument("--catch-mm", type=float, default=None, help="catch a ball dropped from this height instead")
     args = ap.parse_args(argv)
     rig = load_rig(args.rig)
+    if args.catch_mm is not None:
+        for seed in range(args.seeds):
+            r = catch_run(rig, args.catch_mm / 1000.0, args.duration, seed, args.camera)
+            print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()}))
+        return 0
+    traj = None if args.trajectory is None else parse_trajectory(args.trajectory, rig)
     apex = args.apex_mm / 1000.0
     feas = bounce_feasibility(rig, rig.ball.restitution, apex)
     print(f"rig {args.rig}: a steady {args.apex_mm:g} mm bounce at e={feas.restitution:.3f} needs "
@@ -107,7 +120,8 @@ def main(argv=None) -> int:
           f"{'reachable' if feas.reaches else 'OUT OF REACH (' + feas.binding + ')'}")
     drop = None if args.drop_mm is None else args.drop_mm / 1000.0
     start = (args.start_x_mm / 1000.0, 0.0)
-    runs = [bounce_run(rig, apex, args.duration, seed, args.camera, drop=drop, start_xy=start)
+    runs = [bounce_run(rig, apex, args.duration, seed, args.camera, drop=drop, start_xy=start, trajectory=traj,
+                       skip_s=args.skip_s)
             for seed in range(args.seeds)]
     for r in runs:
         print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in r.items()}))
