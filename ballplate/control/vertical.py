@@ -171,7 +171,7 @@ def fit_takeoff(samples, r: float) -> TakeoffFit | None:
             if got is None:
                 continue
             v, res, sdd = got
-            if v <= plate_v and not (v > 0.0):
+            if v <= min(plate_v, 0.0):  # falling in the world and toward the plate: no take-off
                 continue
             if best is None or res < best[1]:
                 best = (v, res, sdd, tau, z0, z0)
@@ -250,6 +250,7 @@ class VerticalEstimator:
         self.plate_z = self.plate_vz = 0.0
         self.above = 0  # consecutive sightings above the leave height while resting
         self.cusum = 0.0  # the take-off test's statistic while resting (m)
+        self.t_now: float | None = None  # the sighting's time, for the take-off test's window
         self.resting_seen: list[tuple[float, float, float, float]] = []  # (t, height, plate z, plate vz)
         self.last_height: float | None = None
         self.impacts: list[Impact] = []
@@ -341,7 +342,7 @@ class VerticalEstimator:
         self.cusum = max(0.0, self.cusum + height - self.cusum_drift)
         if self.cusum > self.cusum_limit and len(self.resting_seen) >= 2:
             fit = fit_takeoff(self.resting_seen, self.r)
-            # a fit that rises less than the single-sighting test's height is the noise, not a hop
+            # a fit that rises less than min_leave_height is the noise, not a hop
             if fit is not None and fit.apex > self.min_leave_height:
                 self._take_off(fit.z, fit.vz, speed_sigma=fit.speed_sigma)
                 self.pzz = fit.z_var
