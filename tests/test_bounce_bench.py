@@ -15,7 +15,7 @@ from ballplate.evaluation.bounce_bench import (
     Hop,
     Sample,
     bounce_plant,
-    controller_modes,
+    case_refusal,
     hop_figures,
     hops_of,
     max_steady_apex,
@@ -135,10 +135,13 @@ def test_a_plant_s_steppers_scale_the_rig_s_limits():
     assert real.stepper.max_speed_steps_s == pytest.approx(rig.stepper.max_speed_steps_s * plant.speed_scale)
 
 
-def test_the_steady_bounce_controller_has_no_launch_or_catch_yet():
-    modes = controller_modes("bounce")
-    assert modes["steady"] and modes["circle"]
-    assert set(modes) == {"steady", "circle", "launch", "catch"}
+def test_launch_is_refused_with_its_bound_where_the_heave_cannot_toss_a_resting_ball():
+    rig = load_rig("bounce")
+    why = case_refusal(rig, "bounce", "launch")
+    # a resting ball leaves only when the plate slows faster than g: the bounce rig's heave is short of it
+    assert why.startswith("out of reach:") and "of the bound" in why
+    assert all(case_refusal(rig, "bounce", case) is None for case in ("steady", "circle", "catch"))
+    assert case_refusal(rig, "lqr", "steady").startswith("not available")
 
 
 def test_one_short_steady_run_bounces_on_a_held_out_plant():
@@ -163,7 +166,7 @@ def test_bad_input_is_one_line_and_exit_2(args, words):
     assert len(lines) == 1 and words in lines[0] and "Traceback" not in out.stderr
 
 
-def test_the_table_says_not_available_for_a_mode_the_controller_lacks():
+def test_the_table_says_why_a_case_did_not_run():
     from ballplate.evaluation.bounce_bench import bench_bounce
     from ballplate.evaluation.bounce_table import table
 
@@ -173,7 +176,7 @@ def test_the_table_says_not_available_for_a_mode_the_controller_lacks():
     text = table(result, markdown=True)
     lost_row = next(line for line in text.splitlines() if line.startswith("| balls lost"))
     assert lost_row.split("|")[2].strip().endswith("of 1") and lost_row.split("|")[3].strip() == "not available"
-    assert "launch_mm" in text and "catch: the steady bounce" not in text
+    assert "out of reach" in text and "catch: the steady bounce" not in text
 
 
 def test_a_job_survives_pickling_so_an_executor_can_run_it():
@@ -181,3 +184,11 @@ def test_a_job_survives_pickling_so_an_executor_can_run_it():
 
     job = BounceJob(load_rig("bounce"), "circle", HELD_OUT_SEEDS[3], "pixy2", 8.0)
     assert pickle.loads(pickle.dumps(job)) == job
+
+
+def test_the_catch_case_puts_a_bouncing_ball_to_rest_on_a_held_out_plant():
+    rig = load_rig("bounce")
+    fig = run_job(BounceJob(rig, "catch", HELD_OUT_SEEDS[0], "pixy2", 6.0))
+    # three seconds of a 40 mm bounce, then the catch: at rest (no hop over 1 mm) within the target's 1.5 s
+    assert not fig["lost"] and fig["hops"] > 10
+    assert fig["rest_s"] is not None and 0.0 < fig["rest_s"] <= 1.5

@@ -23,11 +23,11 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from ballplate.control.heave_bounds import bounce_feasibility, heave_limits
+from ballplate.control.heave_bounds import bounce_feasibility, heave_limits, require_launch
 from ballplate.control.registry import get_controller
-from ballplate.control.trajectories import Circle
+from ballplate.control.trajectories import Circle, parse_trajectory
 from ballplate.core.config import RigConfig
-from ballplate.core.errors import BallplateError
+from ballplate.core.errors import BallplateError, ConfigError
 from ballplate.evaluation.simulate import SIM_CAMERAS, run_sim
 from ballplate.sim.plant import HELD_OUT_SEEDS, random_plant
 
@@ -48,8 +48,6 @@ DURATIONS_S = {"steady": (60.0, 10.0), "circle": (2 * CIRCLE_PERIOD_S, CIRCLE_PE
                "launch": (3.0, 3.0), "catch": (CATCH_AT_S + 3.0, CATCH_AT_S + 3.0)}
 CASES = ("steady", "circle", "launch", "catch")
 
-# the controller parameter whose presence declares a mode, and how the bench asks for it
-MODE_PARAMS = {"launch": "launch_mm", "catch": "catch_at_s"}
 
 
 def bounce_plant(seed: int):
@@ -187,14 +185,21 @@ class BounceJob:
     controller: str = "bounce"
 
 
-def controller_modes(name: str) -> dict[str, bool]:
-    """Which cases the controller ``name`` can run: steady and circle always (it steers to the
-    reference), launch and catch when it declares their parameter (:data:`MODE_PARAMS`)."""
-    declared = {p.name for p in getattr(get_controller(name), "params", ())}
-    return {"steady": True, "circle": True, **{m: p in declared for m, p in MODE_PARAMS.items()}}
+def case_refusal(rig: RigConfig, controller: str, case: str) -> str | None:
+    """Why ``case`` cannot run with ``controller`` on ``rig`` (None: it can). Every case is a bounce
+    task the bounce controllers read from the reference (a ``seq:`` trajectory for launch and catch);
+    a launch the rig's heave cannot give is refused with its bound, as ``balance`` refuses it."""
+    if getattr(get_controller(controller), "task", "balance") != "bounce":
+        return f"not available: {controller} is not a bounce controller"
+    if case == "launch":
+        try:
+            require_launch(rig, LAUNCH_APEX_M)
+        except ConfigError as exc:
+            return f"out of reach: {exc}"
+    return None
 
 
-def _case_setup(case: str) -> tuple[dict, float, tuple[float, float], object, float]:
+def _case_setup(case: str, rig: RigConfig) -> tuple[dict, float, tuple[float, float], object, float]:
     """(params, start height m, start xy m, trajectory, asked apex m) of a case."""
     if case == "steady":
         return {"apex_mm": STEADY_APEX_M * 1000.0}, STEADY_APEX_M, (0.0, 0.0), None, STEADY_APEX_M
@@ -202,17 +207,18 @@ def _case_setup(case: str) -> tuple[dict, float, tuple[float, float], object, fl
         circle = Circle(CIRCLE_RADIUS_M, CIRCLE_PERIOD_S, spec=f"circle:{CIRCLE_RADIUS_M * 1000:g}:{CIRCLE_PERIOD_S:g}")
         return ({"apex_mm": STEADY_APEX_M * 1000.0}, STEADY_APEX_M, (CIRCLE_RADIUS_M, 0.0), circle, STEADY_APEX_M)
     if case == "launch":
-        return {MODE_PARAMS["launch"]: LAUNCH_APEX_M * 1000.0}, 0.0, (0.0, 0.0), None, LAUNCH_APEX_M
+        toss = parse_trajectory(f"seq:launch:{LAUNCH_APEX_M * 1000:g}+catch:3", rig)
+        return {}, 0.0, (0.0, 0.0), toss, LAUNCH_APEX_M
     if case == "catch":
-        return ({"apex_mm": CATCH_FROM_M * 1000.0, MODE_PARAMS["catch"]: CATCH_AT_S}, CATCH_FROM_M, (0.0, 0.0),
-                None, CATCH_FROM_M)
+        catch = parse_trajectory(f"seq:bounce:{CATCH_FROM_M * 1000:g}:{CATCH_AT_S:g}+catch:3", rig)
+        return {"apex_mm": CATCH_FROM_M * 1000.0}, CATCH_FROM_M, (0.0, 0.0), catch, CATCH_FROM_M
     raise BallplateError(f"unknown bounce case '{case}' (known: {', '.join(CASES)})")
 
 
 def run_job(job: BounceJob) -> dict:
     """One case on one plant: its figures and its bounds."""
     plant = bounce_plant(job.seed)
-    params, start_z, start_xy, trajectory, apex = _case_setup(job.case)
+    params, start_z, start_xy, trajectory, apex = _case_setup(job.case, job.rig)
     sims, samples = [], []
 
     def status(rec) -> None:
@@ -291,14 +297,14 @@ def bench_bounce(rig: RigConfig, camera: str = "pixy2", plants: int = DEFAULT_PL
     if not 1 <= plants <= len(HELD_OUT_SEEDS):
         raise BallplateError(f"--plants: 1..{len(HELD_OUT_SEEDS)}, got {plants}")
     check_can_bounce(rig)
-    modes = controller_modes(controller)
     seeds = list(HELD_OUT_SEEDS[:plants])
     results = {c: CaseResult(c) for c in cases}
     jobs = []
     for case in cases:
-        if not modes.get(case, False):
+        refusal = case_refusal(rig, controller, case)
+        if refusal is not None:
             results[case].available = False
-            results[case].why = f"not available: the {controller} controller has no '{MODE_PARAMS[case]}' parameter"
+            results[case].why = refusal
             continue
         duration = DURATIONS_S[case][1 if quick else 0]
         jobs += [BounceJob(rig, case, seed, camera, duration, controller) for seed in seeds]
