@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from ballplate.core.config import RigConfig
 from ballplate.evaluation.bench_table import MARKDOWN_INTRO, table
 from ballplate.evaluation.benchmark import RigBench, bench_rig
+from ballplate.evaluation.executor import SweepExecutor
 
 
 @dataclass
@@ -38,6 +39,10 @@ class BenchOptions:
         Also write the tables as Markdown here.
     progress : bool
         A progress bar on stderr.
+    jobs : int
+        Local processes to run the held-out plants in (1: in this process).
+    cluster : str, optional
+        A Dask scheduler's address: the held-out plants run on its workers instead (the same rows).
     """
 
     rigs: list = field(default_factory=list)
@@ -48,6 +53,8 @@ class BenchOptions:
     plant: object | None = None
     out: str | None = None
     progress: bool = False
+    jobs: int = 1
+    cluster: str | None = None
 
     def validate(self) -> tuple[list[RigConfig], list[str]]:
         from ballplate.app.rig import resolve_rig
@@ -55,6 +62,8 @@ class BenchOptions:
         from ballplate.core.errors import BallplateError
         from ballplate.core.files import check_writable
 
+        if self.jobs < 1:
+            raise BallplateError(f"--jobs: need at least 1, got {self.jobs}")
         if self.step_seeds < 1:
             raise BallplateError(f"--step-seeds: need at least 1, got {self.step_seeds}")
         from ballplate.sim.plant import HELD_OUT_SEEDS
@@ -93,9 +102,12 @@ def bench(options: BenchOptions) -> list[RigBench]:
     plant = resolve_plant(options.plant)
     step_seeds = 1 if options.quick else options.step_seeds
     held = min(options.held_out_plants, 10) if options.quick else options.held_out_plants
-    results = [bench_rig(rig, names, quick=options.quick, progress=options.progress, step_seeds=step_seeds,
-                         plant=plant, held_out_plants=held)
-               for rig in rigs]
+    with SweepExecutor(options.jobs, options.cluster) as executor:
+        if options.cluster and held:
+            executor.connect()  # an unreachable cluster fails before the first scenario, not after it
+        results = [bench_rig(rig, names, quick=options.quick, progress=options.progress, step_seeds=step_seeds,
+                             plant=plant, held_out_plants=held, executor=executor)
+                   for rig in rigs]
     if options.out:
         text = ("# Control benchmark (`ballplate bench control`)\n\n" + MARKDOWN_INTRO + "\n\n"
                 + "\n\n".join(table(b, markdown=True) for b in results) + "\n")

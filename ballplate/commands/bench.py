@@ -26,6 +26,11 @@ def register(sub, common) -> None:
                         "--quick; 0: none)")
     c.add_argument("--plant", metavar="FILE.toml|ideal|random:N",
                    help="the true plant of the nominal scenarios (default: the default plant, docs/reference/plant-model.md)")
+    c.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="local processes to run the held-out plants in (default 1: this one; the same rows)")
+    c.add_argument("--cluster", default=None, metavar="ADDRESS",
+                   help="run the held-out plants on a Dask scheduler's workers, e.g. tcp://host:8786 "
+                        "(pip install 'ballplate[cluster]'; the same rows; docs/guides/sweeps.md)")
     c.set_defaults(func=run_control)
     p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
 
@@ -44,7 +49,8 @@ def run_control(args) -> int:
             raise BallplateError("--controllers: empty list")
     results = bench(BenchOptions(rigs=[args.rig] if args.rig else [], controllers=names, quick=args.quick,
                                  step_seeds=args.step_seeds, held_out_plants=args.held_out_plants,
-                                 plant=args.plant, out=args.out, progress=sys.stderr.isatty()))
+                                 plant=args.plant, out=args.out, progress=sys.stderr.isatty(), jobs=args.jobs,
+                                 cluster=args.cluster))
     for result in results:
         print(table(result, markdown=False))
         print()

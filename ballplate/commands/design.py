@@ -49,6 +49,9 @@ def register(sub, common) -> None:
     t.add_argument("--start", action="append", metavar="KEY=VALUE",
                    help="start the search from this parameter value (repeatable)")
     t.add_argument("--jobs", type=int, default=1, help="processes to run candidates in (default 1)")
+    t.add_argument("--cluster", default=None, metavar="ADDRESS",
+                   help="run the candidates' runs on a Dask scheduler's workers, e.g. tcp://host:8786 "
+                        "(pip install 'ballplate[cluster]'; the same trials; docs/guides/sweeps.md)")
     t.add_argument("--run-s", type=float, default=None, metavar="S",
                    help="each run's length (default 3 x --spec-settle-s; the benchmark's is 6)")
     t.add_argument("--budget", type=int, default=24,
@@ -142,7 +145,8 @@ def _run_tune(args) -> int:
                   step_m=args.step_mm / 1000.0, vary=vary, progress=sys.stderr.isatty(),
                   randomize=not (args.nominal or args.plant), plant=plant, plants=args.plants,
                   workers=args.jobs, start=start, duration=args.run_s, sampler=args.sampler,
-                  rng_seed=args.seed, study=args.study, storage=args.storage, prune_after=args.prune_after)
+                  rng_seed=args.seed, study=args.study, storage=args.storage, prune_after=args.prune_after,
+                  cluster=args.cluster)
     print(format_table(result))
     if args.out:
         out = Path(args.out)

@@ -39,3 +39,7 @@ class TrajectoryError(BallplateError):
 
 class RigStoppedError(DeviceError):
     """The rig stopped the run itself (the firmware's watchdog HOLD, ESTOP, FAULT, or a reset)."""
+
+
+class ClusterError(BallplateError):
+    """A sweep's cluster that cannot be reached, has no workers, runs other code, or was lost mid-sweep."""

@@ -11,7 +11,9 @@ from dataclasses import dataclass
 
 from ballplate.control.bounds import STEP_M, min_push_excursion, time_optimal_tilt_only, time_optimal_with_actuator
 from ballplate.core.config import RigConfig
-from ballplate.evaluation.held_out import held_out, held_out_bounds
+from ballplate.sim.plant import HELD_OUT_SEEDS
+from ballplate.evaluation.executor import SweepExecutor
+from ballplate.evaluation.held_out import held_out_bounds, held_out_figures, held_out_jobs, run_held_out_job
 from ballplate.evaluation.scenarios import PUSH_SPEED, ControllerResult, run_controller
 
 
@@ -40,30 +42,43 @@ class RigBench:
 
 
 def _add_held_out(result: ControllerResult, rig: RigConfig, params: dict | None, plants: int,
-                  bounds: list[float]) -> None:
-    """The held-out figures of one controller, with the rig as configured and with each plant's level and ball."""
-    figures = held_out(rig, result.controller, plants, params, bounds)
+                  bounds: list[float], executor: SweepExecutor, progress: bool) -> None:
+    """The held-out figures of one controller, with the rig as configured and with each plant's level and ball
+    (both sets of runs in one sweep, so that a pool or a cluster runs them side by side)."""
+    seeds = list(HELD_OUT_SEEDS[:plants])
+    jobs = (held_out_jobs(rig, result.controller, plants, params)
+            + held_out_jobs(rig, result.controller, plants, params, rig_known=True))
+    runs = executor.map(run_held_out_job, jobs, progress=progress, desc=f"held-out {result.controller}")
+    figures = held_out_figures(seeds, runs[:plants], bounds)
     result.notes += figures.pop("ho_notes")
     result.figures.update(figures)
-    known = held_out(rig, result.controller, plants, params, bounds, rig_known=True)
+    known = held_out_figures(seeds, runs[plants:], bounds)
     result.notes += [f"(level and ball known) {n}" for n in known.pop("ho_notes")]
     result.figures.update({"known_" + k: v for k, v in known.items()})
 
 
 def bench_rig(rig: RigConfig, controllers: list[str], quick: bool = False, progress: bool = False,
-              params: dict | None = None, step_seeds: int = 20, plant=None, held_out_plants: int = 0) -> RigBench:
+              params: dict | None = None, step_seeds: int = 20, plant=None, held_out_plants: int = 0,
+              executor: SweepExecutor | None = None) -> RigBench:
     """Every controller of ``controllers`` through the scenarios on ``rig`` (``params``: per controller name),
-    plus ``held_out_plants`` held-out plants; ``plant`` is the true plant of the nominal scenarios."""
+    plus ``held_out_plants`` held-out plants; ``plant`` is the true plant of the nominal scenarios.
+    ``executor`` runs the held-out plants (default: in this process; the rows are the same anywhere)."""
     from tqdm import tqdm
 
     results = []
     bounds = held_out_bounds(rig, held_out_plants) if held_out_plants else None
-    for name in tqdm(controllers, desc=f"bench {rig.name}", leave=False, disable=not progress):
-        result = run_controller(rig, name, (params or {}).get(name), quick=quick, step_seeds=step_seeds,
-                                plant=plant)
-        if held_out_plants:
-            _add_held_out(result, rig, (params or {}).get(name), held_out_plants, bounds)
-        results.append(result)
+    own = executor is None
+    executor = SweepExecutor() if own else executor
+    try:
+        for name in tqdm(controllers, desc=f"bench {rig.name}", leave=False, disable=not progress):
+            result = run_controller(rig, name, (params or {}).get(name), quick=quick, step_seeds=step_seeds,
+                                    plant=plant)
+            if held_out_plants:
+                _add_held_out(result, rig, (params or {}).get(name), held_out_plants, bounds, executor, progress)
+            results.append(result)
+    finally:
+        if own:
+            executor.close()
     # Nothing can react before the frame that shows the push arrives: the camera latency.
     coast = rig.camera.latency_s
     return RigBench(rig, results, time_optimal_tilt_only(rig, STEP_M),

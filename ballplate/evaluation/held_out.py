@@ -76,28 +76,49 @@ def _bound_figures(settles: np.ndarray, bounds: list[float] | None) -> dict:
             "ho_ratio_worst": finite_or_none(ratios.max())}
 
 
-def held_out(rig: RigConfig, name: str, plants: int, params: dict | None = None,
-             bounds: list[float] | None = None, rig_known: bool = False) -> dict:
-    """The 100 mm step on ``plants`` random plants of the held-out seeds (nothing tunes on them).
+def held_out_jobs(rig: RigConfig, name: str, plants: int, params: dict | None = None,
+                  rig_known: bool = False) -> list[tuple]:
+    """The held-out runs of one controller as jobs for :func:`run_held_out_job`: small (the plant is drawn
+    again from its seed where the job runs), so that a cluster receives little."""
+    return [(rig, name, seed, params, rig_known) for seed in HELD_OUT_SEEDS[:plants]]
 
-    ``bounds``: each plant's least possible settling (:func:`held_out_bounds`), for the ratios.
-    ``rig_known``: each run's rig file has its plant's level and ball (:func:`known_rig`).
-    """
-    seeds = list(HELD_OUT_SEEDS[:plants])
+
+def run_held_out_job(job: tuple) -> tuple[dict, str]:
+    """One held-out step of :func:`held_out_jobs`: its metrics and its message (a module-level function, so
+    that a process pool or a cluster can call it)."""
+    rig, name, seed, params, rig_known = job
+    plant = random_plant(seed)
+    res = held_out_run(known_rig(rig, plant) if rig_known else rig, name, plant, seed, params)
+    return dict(res.metrics), res.message
+
+
+def held_out_figures(seeds: list[int], runs: list[tuple[dict, str]], bounds: list[float] | None = None) -> dict:
+    """The held-out figures of the runs of ``seeds`` (each a :func:`run_held_out_job` result, in seed order)."""
     settles, overs, lost, notes = [], [], 0, []
-    for seed in seeds:
-        plant = random_plant(seed)
-        res = held_out_run(known_rig(rig, plant) if rig_known else rig, name, plant, seed, params)
-        m = res.metrics
+    for seed, (m, message) in zip(seeds, runs):
         settles.append(settling_or_inf(m))
         overs.append(m["overshoot_pct"] or 0.0)
         if m["ball_lost"]:
             lost += 1
-            notes.append(f"held-out plant {seed}: {res.message}")
+            notes.append(f"held-out plant {seed}: {message}")
     s = np.array(settles)
     return {"ho_plants": len(seeds), "ho_seeds": (seeds[0], seeds[-1]), **held_out_settling(s),
             "ho_overshoot_median_pct": float(np.median(overs)), "ho_overshoot_worst_pct": float(np.max(overs)),
             "ho_lost": lost, "ho_notes": notes, **_bound_figures(s, bounds)}
+
+
+def held_out(rig: RigConfig, name: str, plants: int, params: dict | None = None,
+             bounds: list[float] | None = None, rig_known: bool = False, executor=None) -> dict:
+    """The 100 mm step on ``plants`` random plants of the held-out seeds (nothing tunes on them).
+
+    ``bounds``: each plant's least possible settling (:func:`held_out_bounds`), for the ratios.
+    ``rig_known``: each run's rig file has its plant's level and ball (:func:`known_rig`).
+    ``executor``: a :class:`~ballplate.evaluation.executor.SweepExecutor` to run the plants on (default:
+    one after another in this process; the figures are the same).
+    """
+    jobs = held_out_jobs(rig, name, plants, params, rig_known)
+    runs = executor.map(run_held_out_job, jobs) if executor is not None else [run_held_out_job(j) for j in jobs]
+    return held_out_figures(list(HELD_OUT_SEEDS[:plants]), runs, bounds)
 
 
 def held_out_passes(figures: dict) -> bool:

@@ -32,6 +32,7 @@ import numpy as np
 from ballplate.control.registry import get_controller
 from ballplate.core.config import MIN_TILT_DEG, RigConfig
 from ballplate.core.errors import ControllerError
+from ballplate.evaluation.executor import SweepExecutor
 from ballplate.evaluation.simulate import run_sim
 from ballplate.sim.plant import TUNING_SEEDS, random_plant
 
@@ -122,14 +123,13 @@ def _run_step(job) -> dict:
     return m
 
 
-def run_steps(jobs: list, workers: int) -> list:
-    """Every step run of ``jobs``, in ``workers`` processes (in this one when 1), in order."""
-    if workers <= 1 or len(jobs) < 2:
-        return [_run_step(j) for j in jobs]
-    from concurrent.futures import ProcessPoolExecutor
-
-    with ProcessPoolExecutor(workers) as pool:
-        return list(pool.map(_run_step, jobs))
+def run_steps(jobs: list, workers: int = 1, executor: SweepExecutor | None = None) -> list:
+    """Every step run of ``jobs``, in order: on ``executor``, else in ``workers`` local processes (in this one
+    when 1)."""
+    if executor is not None:
+        return executor.map(_run_step, jobs)
+    with SweepExecutor(max(1, workers)) as own:
+        return own.map(_run_step, jobs)
 
 
 def _run_cost(m: dict, spec: Spec, duration: float, max_tilt: float) -> tuple[float, bool]:
@@ -204,7 +204,8 @@ def cost_bound(done: list, seeds: int, plants: int, spec: Spec, duration: float,
 
 def evaluate(rig: RigConfig, name: str, params: dict, spec: Spec, seeds: int, step_m: float,
              duration: float | None = None, randomize: bool = True, plant=None, plants: int = 0,
-             workers: int = 1, check_after: int = 0, on_partial=None) -> Candidate:
+             workers: int = 1, check_after: int = 0, on_partial=None,
+             executor: SweepExecutor | None = None) -> Candidate:
     """Score ``params`` on a 100 mm (``step_m``) step.
 
     Two kinds of runs, either or both:
@@ -220,6 +221,8 @@ def evaluate(rig: RigConfig, name: str, params: dict, spec: Spec, seeds: int, st
     With both, the cost is the larger of the two. With ``on_partial``, the first
     ``check_after`` runs (seed runs first) are run alone and ``on_partial(runs_done, bound)``
     is called with their :func:`cost_bound` before the rest: it may raise to stop here.
+    The runs go to ``executor`` when given (a pool or a cluster kept across candidates), else to
+    ``workers`` local processes.
     """
     duration = duration or max(3.0 * spec.settle_s, spec.settle_s + 2.0)
     rig = with_tilt_limit(rig, spec.max_tilt_deg)
@@ -229,11 +232,11 @@ def evaluate(rig: RigConfig, name: str, params: dict, spec: Spec, seeds: int, st
     jobs += [(rig, name, params, step_m, duration, seed, random_plant(seed), False)
              for seed in TUNING_SEEDS[:plants]]
     if on_partial is not None and 0 < check_after < len(jobs):
-        runs = run_steps(jobs[:check_after], workers)
+        runs = run_steps(jobs[:check_after], workers, executor)
         on_partial(len(runs), cost_bound(runs, seeds, plants, spec, duration, max_tilt))
-        runs += run_steps(jobs[check_after:], workers)
+        runs += run_steps(jobs[check_after:], workers, executor)
     else:
-        runs = run_steps(jobs, workers)
+        runs = run_steps(jobs, workers, executor)
     cost, passed = _score(runs, seeds, plants, spec, duration, max_tilt)
     return Candidate(dict(params), cost, runs, passed)
 
@@ -380,7 +383,7 @@ def tune(rig: RigConfig, name: str, seeds: int = 3, budget: int = 24, spec: Spec
          progress: bool | None = None, randomize: bool = True, plant=None, plants: int = 0,
          workers: int = 1, start: dict | None = None, duration: float | None = None,
          sampler: str = "cmaes", study: str | None = None, storage: str | None = None,
-         prune_after: int | None = None) -> TuneResult:
+         prune_after: int | None = None, cluster: str | None = None) -> TuneResult:
     """Search ``name``'s parameters against ``spec`` in the simulator.
 
     Parameters
@@ -400,7 +403,10 @@ def tune(rig: RigConfig, name: str, seeds: int = 3, budget: int = 24, spec: Spec
     start : dict, optional
         Overrides the defaults the search starts from (and is centred on).
     workers : int
-        Processes to run the candidates' runs in.
+        Local processes to run the candidates' runs in.
+    cluster : str, optional
+        A Dask scheduler's address (``tcp://host:8786``): the runs go to its workers instead
+        (:class:`~ballplate.evaluation.executor.SweepExecutor`; the same trials and costs).
     duration : float, optional
         Each run's length (default 3 x the settling spec; the benchmark runs 6 s, and a
         late excursion out of the band counts).
@@ -436,7 +442,10 @@ def tune(rig: RigConfig, name: str, seeds: int = 3, budget: int = 24, spec: Spec
                     "randomize": randomize, "plant": plant.name if plant is not None else "default",
                     "duration": duration, "start": start or {}, "sampler": sampler, "seed": rng_seed,
                     "prune_after": check_after})
-    options = dict(randomize=randomize, plant=plant, plants=plants, workers=workers, duration=duration)
+    executor = SweepExecutor(max(1, workers), cluster)
+    if cluster:
+        executor.connect()  # before the study: an unreachable cluster writes nothing
+    options = dict(randomize=randomize, plant=plant, plants=plants, duration=duration, executor=executor)
     verbosity = optuna.logging.get_verbosity()
     optuna.logging.set_verbosity(optuna.logging.ERROR)  # trials are reported in the table, not logged
     try:
@@ -490,6 +499,7 @@ def tune(rig: RigConfig, name: str, seeds: int = 3, budget: int = 24, spec: Spec
                 bar.close()
     finally:
         optuna.logging.set_verbosity(verbosity)
+        executor.close()
     return _result(st, rig, name, spec, seeds, step_m, space, randomize, plants, plant, sampler, study)
 
 
