@@ -20,6 +20,7 @@ true level and ball (``known_rig``), against the held-out targets; and ``bench c
 cases on the plant with the identified and the default rig.
 
     python benchmarks/bench_identify.py [--plants 20] [--jobs 2] [--first-seed 500] [--held-out]
+                                        [--cluster tcp://host:8786]
 """
 
 from __future__ import annotations
@@ -30,12 +31,11 @@ import os
 import shutil
 import sys
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-# Each job runs single-threaded, before numpy loads its BLAS (the pool's workers inherit it): `identify`'s
-# least squares in two jobs of two BLAS threads each on a 2-core machine took 90 s a plant instead of 20
-# (before its block solve; a job still has nothing to gain from a second thread on a shared machine).
+# Each job runs single-threaded (the sweep's executor limits its workers' BLAS too), before numpy loads its
+# BLAS: `identify`'s least squares in two jobs of two BLAS threads each on a 2-core machine took 90 s a plant
+# instead of 20 (before its block solve; a job still has nothing to gain from a second thread on a shared machine).
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
@@ -65,17 +65,7 @@ def held_out_step(rig, plant, seed: int) -> tuple[float, bool]:
 
 
 def one(seed: int, held: bool = False) -> dict:
-    """One plant's row, on one BLAS thread even where numpy had loaded before the variables above were set
-    (threadpoolctl, when installed, limits the BLAS already loaded)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        return _one(seed, held)
-    with threadpool_limits(limits=1, user_api="blas"):
-        return _one(seed, held)
-
-
-def _one(seed: int, held: bool) -> dict:
+    """One plant's row (in a sweep's worker: one BLAS thread)."""
     from ballplate.api import BalanceOptions, balance, load_rig
     from ballplate.control.bounds import plant_bound
     from ballplate.evaluation.held_out import known_rig
@@ -147,9 +137,9 @@ def held_out_summary(rows: list[dict]) -> None:
 def main(argv=None) -> int:
     from functools import partial
 
-    from tqdm import tqdm
-
     from ballplate.control.bounds import plant_bound
+    from ballplate.core.errors import BallplateError
+    from ballplate.evaluation.executor import map_runs
     from ballplate.app.rig import load_rig
     from ballplate.sim.plant import HELD_OUT_SEEDS, Plant
 
@@ -160,6 +150,8 @@ def main(argv=None) -> int:
                     help="the first plant's seed (default %(default)s; every plant must stay below 1000, where the tuners' seeds begin)")
     ap.add_argument("--held-out", action="store_true",
                     help="the held-out benchmark's plants (seeds 10000 and up) and its step, against its targets")
+    ap.add_argument("--cluster", default=None, metavar="ADDRESS",
+                    help="run the plants on a Dask scheduler's workers (tcp://host:8786) instead of --jobs processes")
     args = ap.parse_args(argv)
     if args.jobs < 1 or args.plants < 1:
         ap.error("--jobs and --plants: at least 1")
@@ -173,9 +165,12 @@ def main(argv=None) -> int:
         if not (0 <= args.first_seed and args.first_seed + args.plants <= 1000):
             ap.error("--first-seed: the plants must stay below seed 1000 (the tuners' seeds start there)")
         seeds = list(range(args.first_seed, args.first_seed + args.plants))
-    with ProcessPoolExecutor(args.jobs) as pool:
-        rows = list(tqdm(pool.map(partial(one, held=args.held_out), seeds), total=len(seeds),
-                         desc="identify plants", file=sys.stderr))
+    try:
+        rows = map_runs(partial(one, held=args.held_out), seeds, cluster=args.cluster, workers=args.jobs,
+                        progress=True, desc="identify plants")
+    except BallplateError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     default = load_rig("default")
     nominal = settle(default, Plant(), range(20))
     nominal_bound = plant_bound(default, Plant())

@@ -6,7 +6,7 @@ only. Here the same cases (``ballplate.evaluation.scenarios.push_cases``) run on
 with the controller's defaults and once with ``--compare PARAM=VALUE`` (by default ``rg_walk_margin=0``,
 the walk home after a push at ``rg_margin`` as before it had a margin of its own). Noise seed = plant seed.
 
-    python benchmarks/bench_push_plants.py [--controller lqr-rg] [--plants 100] [--jobs 2]
+    python benchmarks/bench_push_plants.py [--controller lqr-rg] [--plants 100] [--jobs 2] [--cluster tcp://host:8786]
 """
 
 from __future__ import annotations
@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +50,8 @@ def main(argv=None) -> int:
     ap.add_argument("--plants", type=int, default=100)
     ap.add_argument("--compare", default="rg_walk_margin=0", help="PARAM=VALUE for the second run")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--cluster", default=None, metavar="ADDRESS",
+                    help="run on a Dask scheduler's workers (tcp://host:8786) instead of --jobs processes")
     args = ap.parse_args(argv)
     key, _, value = args.compare.partition("=")
     try:
@@ -59,9 +60,17 @@ def main(argv=None) -> int:
         print(f"error: --compare must be PARAM=NUMBER, got {args.compare!r}", file=sys.stderr)
         return 2
     seeds = list(HELD_OUT_SEEDS[:args.plants])
-    with ProcessPoolExecutor(args.jobs) as pool:
-        mine = list(pool.map(run, [(args.controller, None, s) for s in seeds]))
-        theirs = list(pool.map(run, [(args.controller, other, s) for s in seeds]))
+    from ballplate.core.errors import BallplateError
+    from ballplate.evaluation.executor import map_runs
+
+    jobs = [(args.controller, None, s) for s in seeds] + [(args.controller, other, s) for s in seeds]
+    try:  # both sets in one sweep, so that the workers run them side by side
+        rows = map_runs(run, jobs, cluster=args.cluster, workers=args.jobs, progress=sys.stderr.isatty(),
+                        desc="push runs")
+    except BallplateError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    mine, theirs = rows[:len(seeds)], rows[len(seeds):]
     print(f"{args.controller}, 0.3 m/s push (the bench's four cases), held-out plants "
           f"{seeds[0]}-{seeds[-1]}, 6 s after each push")
     print(f"  defaults:       {summary(mine)}")

@@ -6,7 +6,7 @@ the plant changed one way (``Plant`` keys), over several noise seeds; plus rando
 (``--randomize`` seeds 0-9, 12 s runs) and noise seeds 20-119 on the default plant (seeds the
 benchmark's step and the tuning do not use).
 
-    python benchmarks/bench_robustness.py [--controller lqr-rg] [--seeds 5] [--jobs 2]
+    python benchmarks/bench_robustness.py [--controller lqr-rg] [--seeds 5] [--jobs 2] [--cluster tcp://host:8786]
 """
 
 from __future__ import annotations
@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -64,12 +63,21 @@ def main(argv=None) -> int:
     ap.add_argument("--controller", default="lqr-rg")
     ap.add_argument("--seeds", type=int, default=5, help="noise seeds per case (default 5)")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--cluster", default=None, metavar="ADDRESS",
+                    help="run on a Dask scheduler's workers (tcp://host:8786) instead of --jobs processes")
     args = ap.parse_args(argv)
     jobs = [(args.controller, case, seed, 8.0, False) for case in CASES for seed in range(args.seeds)]
     jobs += [(args.controller, "randomize", seed, 12.0, True) for seed in range(10)]
     jobs += [(args.controller, "noise seeds 20-119", seed, 6.0, False) for seed in range(20, 120)]
-    with ProcessPoolExecutor(args.jobs) as pool:
-        labelled = list(pool.map(run, jobs))
+    from ballplate.core.errors import BallplateError
+    from ballplate.evaluation.executor import map_runs
+
+    try:
+        labelled = map_runs(run, jobs, cluster=args.cluster, workers=args.jobs, progress=sys.stderr.isatty(),
+                            desc="robustness runs")
+    except BallplateError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     print(f"{args.controller}, 100 mm step, 2 % band; {args.seeds} noise seeds per case (8 s runs)")
     for case in list(CASES) + ["randomize", "noise seeds 20-119"]:
         rows = [r for r in labelled if r[0] == case]
