@@ -57,6 +57,7 @@ nav:
       - Firmware and the live rig: guides/firmware.md
       - Run the simulator: guides/simulator.md
       - Write and tune a controller: guides/tuning.md
+      - Run sweeps on many machines: guides/sweeps.md
       - Run the tests: guides/testing.md
   - Reference:
       - Commands and flags: reference/commands.md
