@@ -4,7 +4,8 @@ The simulated closed loop (:mod:`~ballplate.evaluation.simulate`), the control
 benchmark's scenarios (:mod:`~ballplate.evaluation.scenarios`) and held-out
 protocol (:mod:`~ballplate.evaluation.held_out`), the whole benchmark of a rig
 (:mod:`~ballplate.evaluation.benchmark`), the tuner's search
-(:mod:`~ballplate.evaluation.tuning`) and the batch replay of a dataset
-(:mod:`~ballplate.evaluation.replay`). It sits between the pipeline it drives and
+(:mod:`~ballplate.evaluation.tuning`), the batch replay of a dataset
+(:mod:`~ballplate.evaluation.replay`) and the executor every sweep runs its
+runs through (:mod:`~ballplate.evaluation.executor`). It sits between the pipeline it drives and
 the jobs of ``app/`` that wrap it, so that a library user can call any of it.
 """
