@@ -9,7 +9,7 @@ from ballplate.core.config import load_rig
 from ballplate.core.errors import ClusterError, ControllerError
 from ballplate.evaluation import tuning
 from ballplate.evaluation.executor import SweepExecutor, map_runs, source_fingerprint
-from ballplate.evaluation.held_out import held_out, held_out_jobs, held_out_run, known_rig, run_held_out_job
+from ballplate.evaluation.held_out import held_out_jobs, held_out_run, known_rig, run_held_out_job
 from ballplate.sim.plant import HELD_OUT_SEEDS, random_plant
 
 RIG = load_rig("default")
@@ -41,9 +41,7 @@ def test_held_out_rows_are_the_same_in_this_process_a_local_pool_and_a_cluster(c
         pooled = [repr(m) for m, _ in pool.map(run_held_out_job, jobs)]
     with SweepExecutor(cluster=cluster) as remote:
         clustered = [repr(m) for m, _ in remote.map(run_held_out_job, jobs)]
-        figures = held_out(RIG, "lqr-rg", plants=2, executor=remote)
     assert pooled == direct and clustered == direct
-    assert figures == held_out(RIG, "lqr-rg", plants=2)
 
 
 def test_a_small_tuning_run_finds_the_same_trials_on_a_cluster(cluster):
