@@ -121,13 +121,6 @@ class SweepExecutor:
             self._client.close()
             self._client = None
 
-    @property
-    def where(self) -> str:
-        """Where the runs go, for a report line."""
-        if self.cluster:
-            return f"the Dask cluster at {self.cluster}"
-        return "this process" if self.workers == 1 else f"{self.workers} local processes"
-
     def map(self, fn, jobs, *, progress: bool = False, desc: str = "runs") -> list:
         """``[fn(job) for job in jobs]``, wherever this executor runs them.
 
