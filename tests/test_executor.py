@@ -125,3 +125,15 @@ def test_bad_worker_counts_and_empty_addresses_are_refused():
     with pytest.raises(ClusterError, match="needs a scheduler address"):
         SweepExecutor(cluster="  ")
     assert main(["bench", "control", "--quick", "--jobs", "0"]) == 2
+
+
+def test_every_run_in_a_pool_or_on_a_cluster_has_one_blas_thread(cluster):
+    import operator
+
+    import numpy  # noqa: F401  (its BLAS loaded here, before the pool forks)
+    from threadpoolctl import threadpool_info
+
+    for where in (dict(workers=2), dict(cluster=cluster)):
+        infos = map_runs(operator.call, [threadpool_info] * 4, **where)
+        blas = [lib["num_threads"] for info in infos for lib in info if lib["user_api"] == "blas"]
+        assert blas and set(blas) == {1}, where
