@@ -58,6 +58,7 @@ nav:
       - Run the simulator: guides/simulator.md
       - Bounce, catch and sequences: guides/bounce.md
       - Write and tune a controller: guides/tuning.md
+      - Run sweeps on many machines: guides/sweeps.md
       - Run the tests: guides/testing.md
   - Reference:
       - Commands and flags: reference/commands.md
