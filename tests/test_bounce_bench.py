@@ -192,3 +192,14 @@ def test_the_catch_case_puts_a_bouncing_ball_to_rest_on_a_held_out_plant():
     # three seconds of a 40 mm bounce, then the catch: at rest (no hop over 1 mm) within the target's 1.5 s
     assert not fig["lost"] and fig["hops"] > 10
     assert fig["rest_s"] is not None and 0.0 < fig["rest_s"] <= 1.5
+
+
+def test_local_processes_give_the_same_rows_as_this_process():
+    from ballplate.evaluation.bounce_bench import bench_bounce
+    from ballplate.evaluation.executor import SweepExecutor
+
+    rig = load_rig("bounce")
+    here = bench_bounce(rig, plants=2, quick=True, cases=("catch",))
+    with SweepExecutor(2) as pool:
+        there = bench_bounce(rig, plants=2, quick=True, cases=("catch",), executor=pool)
+    assert len(here.cases[0].runs) == 2 and here.cases[0].runs == there.cases[0].runs

@@ -133,6 +133,10 @@ class BounceBenchOptions:
         Also write the table as Markdown here.
     progress : bool
         A progress bar on stderr.
+    jobs : int
+        Local processes to run the runs in (1: this one); the same rows.
+    cluster : str, optional
+        A Dask scheduler's address to run them on instead; the same rows.
     """
 
     rig: RigConfig | str = "bounce"
@@ -141,6 +145,8 @@ class BounceBenchOptions:
     quick: bool = False
     out: str | None = None
     progress: bool = False
+    jobs: int = 1
+    cluster: str | None = None
 
     def validate(self) -> tuple[RigConfig, int]:
         from ballplate.app.rig import resolve_rig
@@ -152,6 +158,8 @@ class BounceBenchOptions:
         plants = self.plants if self.plants is not None else (QUICK_PLANTS if self.quick else DEFAULT_PLANTS)
         if plants < 1:
             raise BallplateError(f"--plants: need at least 1, got {plants}")
+        if self.jobs < 1:
+            raise BallplateError(f"--jobs: need at least 1, got {self.jobs}")
         if self.camera not in SIM_CAMERAS:
             raise BallplateError(f"--camera: unknown camera '{self.camera}' (known: {', '.join(SIM_CAMERAS)})")
         if self.out:
@@ -179,8 +187,14 @@ def bench_bounce(options: BounceBenchOptions):
     from ballplate.evaluation import bounce_bench as bb
     from ballplate.evaluation.bounce_table import table as bounce_table
 
+    from ballplate.evaluation.executor import SweepExecutor
+
     rig, plants = options.validate()
-    result = bb.bench_bounce(rig, options.camera, plants, quick=options.quick, progress=options.progress)
+    with SweepExecutor(options.jobs, options.cluster) as executor:
+        if options.cluster:
+            executor.connect()  # an unreachable cluster fails before any run
+        result = bb.bench_bounce(rig, options.camera, plants, quick=options.quick, progress=options.progress,
+                                 executor=executor)
     if options.out:
         write_text_atomic(options.out, "# Bounce benchmark (`ballplate bench bounce`)\n\n"
                           + bounce_table(result, markdown=True) + "\n")

@@ -45,6 +45,10 @@ def register(sub, common) -> None:
                    help="held-out plants per case (default 20; 3 with --quick)")
     b.add_argument("--quick", action="store_true", help="shorter runs (10 s steady, one circle; a smoke test)")
     b.add_argument("--out", default=None, metavar="FILE.md", help="also write the table as Markdown")
+    b.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="local processes to run the runs in (default 1: this one; the same rows)")
+    b.add_argument("--cluster", default=None, metavar="ADDRESS",
+                   help="run them on a Dask scheduler's workers, e.g. tcp://host:8786 (the same rows)")
     b.set_defaults(func=run_bounce)
     p.set_defaults(func=lambda args: (p.print_help(), 0)[1])
 
@@ -80,7 +84,8 @@ def run_bounce(args) -> int:
     from ballplate.evaluation.bounce_table import table
 
     result = bench_bounce(BounceBenchOptions(rig=args.rig or "bounce", camera=args.camera, plants=args.plants,
-                                             quick=args.quick, out=args.out, progress=sys.stderr.isatty()))
+                                             quick=args.quick, out=args.out, progress=sys.stderr.isatty(),
+                                             jobs=args.jobs, cluster=args.cluster))
     print(table(result, markdown=False))
     if args.out:
         print(f"written {args.out}")

@@ -246,8 +246,11 @@ def run_job(job: BounceJob) -> dict:
     return out
 
 
-def run_jobs(jobs: list[BounceJob], progress: bool = False) -> list[dict]:
-    """Every job's figures, in order: the one place the sweep runs (a plain map over picklable jobs)."""
+def run_jobs(jobs: list[BounceJob], progress: bool = False, executor=None) -> list[dict]:
+    """Every job's figures, in order: the one place the sweep runs, in this process or through
+    ``executor`` (a :class:`ballplate.evaluation.executor.SweepExecutor`: local processes or a cluster)."""
+    if executor is not None:
+        return executor.map(run_job, jobs, progress=progress, desc="bench bounce")
     from tqdm import tqdm
 
     return list(tqdm(map(run_job, jobs), total=len(jobs), desc="bench bounce", leave=False, disable=not progress))
@@ -290,7 +293,8 @@ def check_can_bounce(rig: RigConfig) -> None:
 
 
 def bench_bounce(rig: RigConfig, camera: str = "pixy2", plants: int = DEFAULT_PLANTS, quick: bool = False,
-                 progress: bool = False, controller: str = "bounce", cases: tuple[str, ...] = CASES) -> BounceBench:
+                 progress: bool = False, controller: str = "bounce", cases: tuple[str, ...] = CASES,
+                 executor=None) -> BounceBench:
     """Every case of ``cases`` on ``plants`` held-out plants (seeds from the start of ``HELD_OUT_SEEDS``)."""
     if camera not in SIM_CAMERAS:
         raise BallplateError(f"--camera: unknown camera '{camera}' (known: {', '.join(SIM_CAMERAS)})")
@@ -308,6 +312,6 @@ def bench_bounce(rig: RigConfig, camera: str = "pixy2", plants: int = DEFAULT_PL
             continue
         duration = DURATIONS_S[case][1 if quick else 0]
         jobs += [BounceJob(rig, case, seed, camera, duration, controller) for seed in seeds]
-    for figures in run_jobs(jobs, progress):
+    for figures in run_jobs(jobs, progress, executor):
         results[figures["case"]].runs.append(figures)
     return BounceBench(rig, camera, plants, (seeds[0], seeds[-1]), quick, [results[c] for c in cases])
