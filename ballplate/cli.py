@@ -17,6 +17,7 @@ import pkgutil
 import signal
 import sys
 import threading
+import warnings
 
 from ballplate import __version__
 from ballplate.core.errors import BallplateError
@@ -117,8 +118,23 @@ def _empty_argument(argv: list[str]) -> str | None:
     return None
 
 
+class _OneLineWarnings:
+    """A library warning (a deprecated parameter name) as one line on stderr, each text once a run:
+    a run builds its controller more than once."""
+
+    def __init__(self):
+        self.shown: set[str] = set()
+
+    def __call__(self, message, category, filename, lineno, file=None, line=None) -> None:
+        text = str(message)
+        if text not in self.shown:
+            self.shown.add(text)
+            print(f"ballplate: warning: {text}", file=sys.stderr)
+
+
 def _main(argv: list[str] | None) -> int:
     quiet_native_libraries()
+    warnings.showwarning = _OneLineWarnings()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):

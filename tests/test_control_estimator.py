@@ -275,8 +275,8 @@ def _level_error_runs(seed: int) -> tuple[float, float]:
     true = ball_acceleration(rig, TiltCommand(math.radians(-0.3), math.radians(0.4)))
     out = []
     for split in (0.0, 0.4):
-        run = run_sim(rig, "lqr-rg", params={"bias_process_accel": split}, duration=1.5, start_xy=(0.1, 0.0),
-                      seed=seed, plant=plant)
+        run = run_sim(rig, "lqr-rg", estimator_params={"bias_process_accel": split}, duration=1.5,
+                      start_xy=(0.1, 0.0), seed=seed, plant=plant)
         out.append(float(np.mean([math.hypot(r.est.ax_bias - true[0], r.est.ay_bias - true[1])
                                   for r in run.records if 0.4 <= r.t <= 1.4])))
     return out[0], out[1]

@@ -103,16 +103,19 @@ def test_a_measured_level_sets_the_bias_states_prior_and_slows_its_drift():
     starts from the controller's own prior."""
     from dataclasses import replace
 
+    from ballplate.control.registry import make_estimator
+
     ctl = make_controller("lqr-rg", DEFAULT, DEFAULT.control_period)
-    opts = ctl.estimator_options()
-    assert opts["bias_accel"] == ctl.p["bias_drift"] > 0 and opts["init_bias"] == ctl.p["init_bias"]
+    est = make_estimator(DEFAULT, ctl)
+    assert est.p["bias_accel"] == 0.01 and est.p["init_bias"] == 0.08717  # lqr-rg's tuned values
     measured = replace(DEFAULT, plate=replace(DEFAULT.plate, level_sigma_deg=0.02))
     ctl = make_controller("lqr-rg", measured, measured.control_period)
-    opts = ctl.estimator_options()
+    est = make_estimator(measured, ctl)
     kg = 5.0 / 7.0 * 9.81
-    assert opts["init_bias"] == pytest.approx(kg * math.sin(math.radians(0.02)), rel=1e-12)
-    assert opts["bias_accel"] == ctl.p["measured_level_drift"] == 0.001
-    ctl = make_controller("lqr-rg", measured, measured.control_period, params={"measured_level_drift": 0.5})
-    assert ctl.estimator_options()["bias_accel"] == ctl.p["bias_drift"]  # never faster than the unmeasured drift
-    ctl = make_controller("lqr-rg", measured, measured.control_period, params={"bias_drift": 0.0})
-    assert "bias_accel" not in ctl.estimator_options()  # no bias state asked for: none
+    assert est.p["init_bias"] == pytest.approx(kg * math.sin(math.radians(0.02)), rel=1e-12)
+    assert est.p["bias_accel"] == 0.001
+    est = make_estimator(measured, ctl, {"measured_level_drift": 0.5})
+    assert est.p["bias_accel"] == 0.01  # never faster than the unmeasured drift
+    est = make_estimator(measured, ctl, {"bias_accel": 0.0})
+    assert est.p["bias_accel"] == 0.0 and not est.with_bias  # no bias state asked for: none
+    assert est.p["init_bias"] == 0.08717  # and the measured level's prior is not forced on it

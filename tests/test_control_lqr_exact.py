@@ -771,28 +771,36 @@ def test_reference_offset_of_the_plain_lqr_is_none():
 
 # --- what it asks of the estimator, and its description ----------------------------------
 
-def test_estimator_options_process_noise_bias_state_and_latency():
+def test_estimator_options_are_the_tuned_table_and_former_param_names_map_onto_it():
     r = rig()
-    assert LQR(r, 0.02, int_mm_s=0.0).estimator_options() == {"process_accel": 0.6}
-    c = LQR(r, 0.02, int_mm_s=0.0, process_accel=1.5, bias_drift=0.02, init_bias=0.3)
-    assert c.estimator_options() == {"process_accel": 1.5, "bias_accel": 0.02, "init_bias": 0.3}
-    c = LQR(r, 0.02, int_mm_s=0.0, rolling_model=1.5)  # the rolling resistance, as a multiple of the rig's
-    assert c.estimator_options() == {"process_accel": 0.6, "rolling_drag": 1.5}
+    expected = {"process_accel": 0.6, "bias_accel": 0.0, "init_bias": 0.05, "measured_level_drift": 0.001,
+                "rolling_drag": 0.0, "bias_process_accel": 0.0, "latency_extra_ms": 0.0}
+    assert LQR(r, 0.02, int_mm_s=0.0).estimator_options() == expected
+    with pytest.warns(FutureWarning, match="'bias_drift' is the estimator's 'bias_accel' now"):
+        c = LQR(r, 0.02, int_mm_s=0.0, process_accel=1.5, bias_drift=0.02, init_bias=0.3)
+    assert c.estimator_options() == {**expected, "process_accel": 1.5, "bias_accel": 0.02, "init_bias": 0.3}
+    assert "bias_drift" not in c.p and "process_accel" not in c.p
+    with pytest.warns(FutureWarning, match="rolling_drag"):
+        c = LQR(r, 0.02, int_mm_s=0.0, rolling_model=1.5)  # the rolling resistance, as a multiple of the rig's
+    assert c.estimator_options()["rolling_drag"] == 1.5
+
+
+def test_latency_extra_ms_moves_the_estimators_horizon_and_never_below_zero():
+    from ballplate.control.estimator import KalmanEstimator
+
+    r = rig()
     base = 1.3 / 60.0
-    c = LQR(r, 0.02, int_mm_s=0.0, latency_extra_ms=12.0)
-    opts = c.estimator_options()
-    assert opts.keys() == {"process_accel", "latency_s"}
-    assert opts["latency_s"] == pytest.approx(base + 0.012, **TOL)
-    c = LQR(r, 0.02, int_mm_s=0.0, latency_extra_ms=-50.0)  # 21.7 ms - 50 ms: never negative
-    assert c.estimator_options()["latency_s"] == 0.0
-    c = LQR(r, 0.02, int_mm_s=0.0, latency_extra_ms=-20.0)
-    assert c.estimator_options()["latency_s"] == pytest.approx(base - 0.02, **TOL)
+    assert KalmanEstimator(r, 0.02, latency_extra_ms=12.0).latency_s == pytest.approx(base + 0.012, **TOL)
+    assert KalmanEstimator(r, 0.02, latency_extra_ms=-50.0).latency_s == 0.0  # 21.7 ms - 50 ms
+    assert KalmanEstimator(r, 0.02, latency_extra_ms=-20.0).latency_s == pytest.approx(base - 0.02, **TOL)
+    assert KalmanEstimator(r, 0.02, latency_s=0.0, latency_extra_ms=12.0).latency_s == 0.0  # an explicit one
 
 
 def test_describe_names_the_parameters_the_delay_and_the_gain():
     c = LQR(rig(), 0.02, delay_s=0.06, int_mm_s=0.0, pos_mm=8.0)
     d = c.describe()
     assert d["name"] == "lqr" and d["pos_mm"] == 8.0 and d["delay_steps"] == 3
-    assert set(d) == {"name", "delay_steps", "gain", *(p.name for p in LQR.params)}
+    assert set(d) == {"name", "delay_steps", "gain", "estimator", *(p.name for p in LQR.params)}
+    assert d["estimator"] == c.estimator_options()  # the filter's tuned values, apart from the controller's
     assert d["gain"] == [float(k) for k in c.K] and len(d["gain"]) == 6
     assert all(type(k) is float for k in d["gain"])

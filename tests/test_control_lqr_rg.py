@@ -114,13 +114,14 @@ def test_bias_state_holds_the_ball_on_a_plate_that_is_not_level():
     """A plate 0.3-0.4 deg off level: the default's bias state cancels it; without it the ball sits off."""
     from ballplate.sim.plant import Plant
 
-    def late_rms(params, plant, seed):
-        res = run_sim(RIG, "lqr-rg", params=params, duration=6.0, start_xy=(0.1, 0.0), seed=seed, plant=plant)
+    def late_rms(estimator_params, plant, seed):
+        res = run_sim(RIG, "lqr-rg", duration=6.0, start_xy=(0.1, 0.0), seed=seed, plant=plant,
+                      estimator_params=estimator_params)
         d = [math.hypot(r.truth["x_now"], r.truth["y_now"]) for r in res.records if r.t > 3.0]
         return math.sqrt(np.mean(np.square(d))), res
     for seed, plant in ((0, Plant(roll_offset_deg=0.3, pitch_offset_deg=-0.25)),
                         (1, Plant(roll_offset_deg=-0.2, pitch_offset_deg=0.35))):
-        off, _ = late_rms({"bias_drift": 0.0}, plant, seed)
+        off, _ = late_rms({"bias_accel": 0.0}, plant, seed)
         on, res = late_rms({}, plant, seed)
         assert on < 0.7 * off and on < 1.2e-3, (seed, off, on)
         assert res.records[-1].est.ax_bias != 0.0  # the estimate is on the state the loop logs

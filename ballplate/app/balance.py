@@ -92,6 +92,9 @@ class BalanceOptions:
                                      help="controller name (default: the rig's [controller] name)")
     params: dict = setting(default_factory=dict, flag="--param", metavar="KEY=VALUE", repeat=True,
                            help="controller parameter (repeatable)")
+    estimator_params: dict = setting(default_factory=dict, flag="--estimator-param", metavar="KEY=VALUE",
+                                     repeat=True, help="estimator parameter (repeatable), over the rig file's "
+                                                       "[estimator] params and the controller's tuned values")
     trajectory: str | None = setting(None, flag="--trajectory", metavar="SPEC",
                                      help="reference, e.g. circle:80:4 (see docs/reference/controllers.md)")
     duration_s: float | None = setting(
@@ -280,14 +283,15 @@ def balance(options: BalanceOptions, say: Callable[[str], None] = lambda line: N
 def _run_simulated(rig: RigConfig, options: BalanceOptions) -> BalanceReport:
     from ballplate.app.outputs import build_trajectory, finish_run
     from ballplate.evaluation.simulate import run_sim
-    from ballplate.control.registry import make_controller
+    from ballplate.control.registry import make_controller, make_estimator
     from ballplate.pipeline.balance_loggers import balance_sinks
     from ballplate.pipeline.rerun_stream import close_rerun
     from ballplate.pipeline.run_summary import summary_lines
 
     controller, params, start_mm = options.bounce_plan()
     name = controller or rig.controller.name
-    make_controller(name, rig, rig.control_period, params)  # a bad name or value fails before any file
+    # a bad name or value fails before any file
+    make_estimator(rig, make_controller(name, rig, rig.control_period, params), options.estimator_params)
     trajectory = build_trajectory(options.trajectory, rig)
     start = start_mm if start_mm is not None else DEFAULT_START_MM
     seed = options.seed if options.seed is not None else 0
@@ -309,7 +313,7 @@ def _run_simulated(rig: RigConfig, options: BalanceOptions) -> BalanceReport:
                          start_z=start[2] / 1000.0 if len(start) == 3 else 0.0,
                          pushes=options.pushes, mapping=mapping, sinks=sinks, progress=options.progress,
                          randomize=options.randomize, camera=options.sim_camera or "pixy2", keep_errors=True,
-                         plant=plant)
+                         plant=plant, estimator_params=options.estimator_params or None)
     finally:
         close_rerun(options.rerun, recording)
     lines = summary_lines(result, rig, name)

@@ -118,6 +118,7 @@ def _connect(rig: RigConfig, options, say: Callable[[str], None]) -> _LiveRun:
     choice = require_calibration(rig, options.calibration, options.uncalibrated, options.mapping)
     name = options.controller or rig.controller.name
     controller = make_controller(name, rig, rig.control_period, options.params)
+    make_estimator(rig, controller, options.estimator_params)  # a bad estimator value fails before the port opens
     trajectory = build_trajectory(options.trajectory, rig)
     cal_meta = _calibration_meta(choice)
     say(f"balance --live: {choice.description}")
@@ -157,12 +158,12 @@ def _build_loop(run: _LiveRun, rig: RigConfig, options) -> None:
     health = HealthMonitor(rig, run.choice.image_size, link=link.health_counters, clock=clock,
                            **({"limits": options.health} if options.health is not None else {}))
     run.loop = Pipeline(rig, run.camera_source, run.locator, run.choice.mapper,
-                        _estimator(run, rig), run.controller, run.session.actuator,
+                        _estimator(run, rig, options.estimator_params), run.controller, run.session.actuator,
                         run.trajectory, run.sinks, latency_s=latency, mapping_size=run.choice.image_size,
                         health=health)
 
 
-def _estimator(run: _LiveRun, rig: RigConfig):
+def _estimator(run: _LiveRun, rig: RigConfig, params: dict | None = None):
     """The loop's filter; where the camera gives the ball's size and the mapping has a camera, the
     height is measured too (the locator's height stage) and the 3-D estimator carries it, as in
     ``balance --sim``. Its plane is the 2-D filter's, bit for bit; the sketch's linear map stays flat.
@@ -170,7 +171,7 @@ def _estimator(run: _LiveRun, rig: RigConfig):
     from ballplate.control.estimator_3d import with_height
     from ballplate.vision.height import BallHeight
 
-    estimator = make_estimator(rig, run.controller)
+    estimator = make_estimator(rig, run.controller, params)
     mapper, source = run.choice.mapper, run.camera_source
     if hasattr(mapper, "to_plate_3d") and bool(getattr(source, "gives_size", False)):
         run.locator.height = BallHeight(mapper, source)

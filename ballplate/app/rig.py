@@ -28,12 +28,30 @@ def load_rig(spec: str | Path | None = None) -> RigConfig:
     """
     rig = config.load_rig(spec)
     Kinematics(rig)  # the home pose inside the workspace and the travel limits
+    check_estimator_table(rig)
     return rig
+
+
+def check_estimator_table(rig: RigConfig) -> None:
+    """Refuse, in one line, an ``[estimator] params`` key the estimator does not declare or a value
+    outside its range: when the file is loaded, not when a run first builds its estimator."""
+    from ballplate.control.estimator import ESTIMATOR_PARAMS
+    from ballplate.core.errors import ConfigError, ControllerError
+
+    declared = {p.name: p for p in ESTIMATOR_PARAMS}
+    for key, value in rig.estimator.params.items():
+        if key not in declared:
+            raise ConfigError(f"estimator.params: unknown parameter '{key}' (known: {', '.join(declared)})")
+        try:
+            declared[key].check(value)
+        except ControllerError as exc:
+            raise ConfigError(f"estimator.params: {exc}") from None
 
 
 def resolve_rig(rig: RigConfig | str | Path | None) -> RigConfig:
     """A RigConfig as given, or loaded from a profile name or file."""
     if isinstance(rig, RigConfig):
         Kinematics(rig)
+        check_estimator_table(rig)
         return rig
     return load_rig(rig)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from ballplate.control.registry import get_controller
-from ballplate.evaluation.tuning import TuneResult
+from ballplate.evaluation.tuning import TuneResult, estimator_space, split_params
 from ballplate.sim.plant import TUNING_SEEDS
 
 
@@ -67,12 +67,15 @@ def format_table(res: TuneResult, markdown: bool = False) -> str:
     lines.append(_study_line(res))
     lines.append("")
     lines.append("parameter".ljust(16) + "default".rjust(12) + "tuned".rjust(12))
-    defaults = {p.name: p.default for p in get_controller(res.controller).params}
+    cls = get_controller(res.controller)
+    defaults = {**{n: p.default for n, p in estimator_space(cls).items()}, **{p.name: p.default for p in cls.params}}
     for name in res.varied:
         lines.append(f"{name:<16}{defaults[name]:>12.4g}{res.best.params.get(name, defaults[name]):>12.4g}")
     if res.best.params:
+        own, estimator = split_params(res.controller, res.best.params)
         lines.append("")
-        lines.append("use: " + " ".join(f"--param {k}={v:.4g}" for k, v in res.best.params.items()))
+        lines.append("use: " + " ".join([f"--param {k}={v:.4g}" for k, v in own.items()]
+                                        + [f"--estimator-param {k}={v:.4g}" for k, v in estimator.items()]))
     if res.spec.max_tilt_deg is not None:
         lines.append(f"with the rig's tilt limit lowered to the spec: [loop] max_tilt_deg = "
                      f"{res.spec.max_tilt_deg:g} in the rig file (the parameters were tuned for it)")

@@ -84,6 +84,7 @@ def _progress(args) -> bool:
 
 # the options whose flag text the command line parses (a flag not given arrives as None)
 PARSE = {"params": parse_params,
+         "estimator_params": lambda items: parse_params(items, "--estimator-param"),
          "start_mm": lambda text: None if text is None else parse_start_mm(text),
          "pushes": lambda items: [parse_push(p) for p in items or []]}
 

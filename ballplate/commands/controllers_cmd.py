@@ -9,7 +9,9 @@ def register(sub, common) -> None:
                        description="Built-in controllers and those other packages add through the "
                                    "'ballplate.controllers' entry-point group, each with its "
                                    "parameters (default, range, unit); set them with --param KEY=VALUE "
-                                   "or a [controller.params] table.")
+                                   "or a [controller.params] table. Below them, the estimator values "
+                                   "each was tuned with: set them with --estimator-param KEY=VALUE "
+                                   "or an [estimator] params table.")
     p.add_argument("name", nargs="?", default=None, help="show only this controller")
     p.add_argument("--json", action="store_true", help="print a JSON document")
     p.set_defaults(func=run)
@@ -30,9 +32,11 @@ def _sources() -> dict[str, str]:
 
 
 def run(args) -> int:
+    import dataclasses
     import json
     import math
 
+    from ballplate.control.estimator import ESTIMATOR_PARAMS
     from ballplate.control.registry import all_controllers, get_controller
 
     found = {args.name: get_controller(args.name)} if args.name else all_controllers()
@@ -41,10 +45,19 @@ def run(args) -> int:
     def num(v: float):
         return None if math.isinf(v) else v
 
+    declared = {p.name: p for p in ESTIMATOR_PARAMS}
+
+    def tuned_estimator(cls) -> list:
+        """The estimator's declared parameters at the values this controller was tuned with."""
+        return [dataclasses.replace(declared[n], default=float(v)) for n, v in cls.estimator_params.items()
+                if n in declared]
+
     if args.json:
         doc = [{"name": name, "source": sources.get(name, "plugin"), "description": cls.description,
                 "params": [{"name": p.name, "default": p.default, "low": num(p.low), "high": num(p.high),
-                            "unit": p.unit, "help": p.help} for p in cls.params]}
+                            "unit": p.unit, "help": p.help} for p in cls.params],
+                "estimator_params": [{"name": p.name, "value": p.default, "low": num(p.low), "high": num(p.high),
+                                      "unit": p.unit, "help": p.help} for p in tuned_estimator(cls)]}
                for name, cls in sorted(found.items())]
         print(json.dumps(doc, indent=2))
         return 0
@@ -56,5 +69,12 @@ def run(args) -> int:
             rng = f"[{p.low:g}, {p.high:g}]"
             unit = f" {p.unit}" if p.unit else ""
             print(f"    {p.name:<16} {p.default:<10g}{unit:<10} {rng:<16} {p.help}")
+        estimator = tuned_estimator(cls)
+        if estimator:
+            print("  estimator values it was tuned with (set with --estimator-param or [estimator] params):")
+        for p in estimator:
+            rng = f"[{p.low:g}, {p.high:g}]"
+            unit = f" {p.unit}" if p.unit else ""
+            print(f"    {p.name:<20} {p.default:<10g}{unit:<10} {rng:<16} {p.help}")
         print()
     return 0

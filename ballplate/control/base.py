@@ -8,6 +8,7 @@ validated, listed by ``ballplate controllers`` and set with ``--param``.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
@@ -59,10 +60,23 @@ class Controller:
     description: ClassVar[str] = ""
     params: ClassVar[tuple[Param, ...]] = ()
     estimator: ClassVar[str] = "kalman"  # or "raw": the latest measurement, no filter
+    # The Kalman filter's values this design was tuned with, by the estimator's own parameter names
+    # (its declared table: ``ballplate.control.estimator.ESTIMATOR_PARAMS``); a rig file's [estimator]
+    # table and ``--estimator-param`` go over them.
+    estimator_params: ClassVar[dict[str, float]] = {}
+    # Former ``--param`` names of estimator values, accepted with a warning: old name -> estimator name.
+    estimator_aliases: ClassVar[dict[str, str]] = {}
 
     def __init__(self, rig: RigConfig, dt: float, **values: Any):
         self.rig = rig
         self.dt = dt
+        self.estimator_values = dict(self.estimator_params)
+        for old in [key for key in values if key in self.estimator_aliases]:
+            new = self.estimator_aliases[old]
+            what = "an estimator parameter" if new == old else f"the estimator's '{new}'"
+            warnings.warn(f"controller {self.name}: '{old}' is {what} now: set it with --estimator-param "
+                          f"{new}=... or the rig file's [estimator] params", FutureWarning, stacklevel=2)
+            self.estimator_values[new] = values.pop(old)
         known = {p.name: p for p in self.params}
         for key in values:
             if key not in known:
@@ -79,11 +93,12 @@ class Controller:
         raise NotImplementedError
 
     def estimator_options(self) -> dict:
-        """Settings this controller wants for its Kalman estimator (e.g. ``latency_s``).
+        """The Kalman estimator's values this controller was tuned with (its ``estimator_params``,
+        with any former ``--param`` alias it was given), by the estimator's parameter names.
 
-        The default, empty, lets the estimator predict over the camera latency only.
+        Empty (the default) leaves the estimator at its own defaults.
         """
-        return {}
+        return dict(self.estimator_values)
 
     def describe(self) -> dict:
         return {"name": self.name, **self.p}

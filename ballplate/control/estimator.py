@@ -76,6 +76,12 @@ ESTIMATOR_PARAMS: tuple[Param, ...] = (
           "resting ball steadier", low=0.0, high=50.0, unit="m/s^2"),
     Param("rolling_drag", 0.0, "rolling resistance in the model: a deceleration against the motion, as a multiple "
           "of the rig's [ball] rolling_resistance (0: left to the process noise)", low=0.0, high=5.0),
+    Param("measured_level_drift", -1.0, "with a bias state and a measured level (`[plate] level_sigma_deg` > 0): "
+          "the bias drifts at most this fast and starts from that uncertainty, since the safety stage cancels "
+          "the measured level already (-1: the rig's measured level is ignored)",
+          low=-1.0, high=10.0, unit="m/s^2"),
+    Param("latency_extra_ms", 0.0, "predict this much beyond the camera's latency (an allowance for an unknown "
+          "transport delay; not added to a latency given explicitly)", low=-50.0, high=100.0, unit="ms"),
 )
 
 # Below this speed a ball may sit in rolling resistance's static zone, where the resistance
@@ -110,8 +116,11 @@ class KalmanEstimator(Estimator):
         self.p = {p.name: p.check(values.get(p.name, p.default)) for p in self.params}
         self.rig = rig
         self.dt = float(dt)
+        self._apply_measured_level()
         if latency_s is None:
             latency_s = rig.camera.latency_s
+            if self.p["latency_extra_ms"]:
+                latency_s = max(0.0, latency_s + self.p["latency_extra_ms"] / 1000.0)
         if not (latency_s >= 0 and math.isfinite(latency_s)):
             raise ControllerError(f"estimator: latency must be >= 0 s, got {latency_s}")
         self.latency_s = float(latency_s)
@@ -132,6 +141,15 @@ class KalmanEstimator(Estimator):
         # deceleration (m/s^2) of a rolling ball: resistance mu times the normal force, through the inertia
         self.drag = self.p["rolling_drag"] * rig.ball.rolling_resistance * rig.ball.accel_gain * G
         self.reset()
+
+    def _apply_measured_level(self) -> None:
+        """A level the rig file measured is cancelled before the ball feels it: only what is left is learnt,
+        from that measurement's uncertainty and at ``measured_level_drift``, not from the unmeasured prior."""
+        sigma = self.rig.plate.level_sigma_deg
+        drift = self.p["measured_level_drift"]
+        if drift >= 0 and sigma > 0 and self.p["bias_accel"] > 0:
+            self.p["bias_accel"] = min(self.p["bias_accel"], drift)
+            self.p["init_bias"] = self.rig.ball.accel_gain * G * math.sin(math.radians(sigma))
 
     # -- state ---------------------------------------------------------------
     def reset(self) -> None:

@@ -82,7 +82,9 @@ def make_estimator(rig, controller: Controller | None = None, params: dict | Non
     controller : Controller, optional
         Whose ``estimator`` kind and ``estimator_options()`` to follow.
     params : dict, optional
-        Estimator parameters (``--estimator-param``), over the controller's options.
+        Estimator parameters (``--estimator-param``). Each value is taken from the first that sets
+        it: these, the rig file's ``[estimator] params``, the controller's ``estimator_options()``
+        (the values it was tuned with), the estimator's own defaults.
     kind : {"kalman", "raw"}, optional
         Overrides the controller's choice.
     **overrides
@@ -104,6 +106,7 @@ def make_estimator(rig, controller: Controller | None = None, params: dict | Non
     from ballplate.control.estimator import KalmanEstimator
 
     options = dict(controller.estimator_options()) if controller is not None else {}
+    options.update(rig.estimator.params)
     options.update(params or {})
     dt = overrides.pop("dt", rig.control_period)
     options.update(overrides)

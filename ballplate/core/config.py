@@ -234,6 +234,14 @@ class ControllerConfig:
 
 
 @dataclass(frozen=True)
+class EstimatorConfig:
+    """The Kalman estimator's values for this rig, over those the controller was tuned with."""
+
+    params: dict = setting(default_factory=dict, help="its parameters, as `--estimator-param` takes them "
+                                                      "(`ballplate controllers` lists them)")
+
+
+@dataclass(frozen=True)
 class RigConfig:
     name: str = "default"
     geometry: GeometryConfig = field(default_factory=GeometryConfig)
@@ -244,6 +252,7 @@ class RigConfig:
     plate: PlateConfig = field(default_factory=PlateConfig)
     identified: IdentifiedConfig = field(default_factory=IdentifiedConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
 
     @property
     def control_period(self) -> float:
@@ -326,7 +335,7 @@ def _merge_section(prefix: str, current: Any, update: dict) -> Any:
 # _validate). Every value the code divides by, or loops over, is bounded away from zero and from
 # the absurd, so no rig file can crash or hang a command (microsteps_per_rev = 1 divided by zero,
 # latency_frames = 1e9 recursed, fps = 1e9 and max_accel_steps_s2 = 1e-12 hung the simulator).
-SECTIONS = ("geometry", "stepper", "ball", "camera", "loop", "plate", "identified", "controller")
+SECTIONS = ("geometry", "stepper", "ball", "camera", "loop", "plate", "identified", "controller", "estimator")
 MIN_STEPS_PER_DEG = 0.5  # a drive train coarser than 2 deg per step cannot balance anything
 MAX_STEPS_PER_DEG = 100000.0
 

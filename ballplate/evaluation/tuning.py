@@ -111,11 +111,30 @@ def tunable_params(cls) -> list:
     return [p for p in cls.params if p.default > 0 and p.high > p.default]
 
 
+def estimator_space(cls) -> dict:
+    """The estimator values a controller was tuned with, as searchable parameters: the estimator's
+    declared range, unit and help, with the controller's value as the default."""
+    from ballplate.control.estimator import ESTIMATOR_PARAMS
+
+    declared = {p.name: p for p in ESTIMATOR_PARAMS}
+    return {n: dataclasses.replace(declared[n], default=float(v))
+            for n, v in cls.estimator_params.items() if n in declared}
+
+
+def split_params(name: str, params: dict) -> tuple[dict, dict]:
+    """A candidate's controller parameters and its estimator values (the controller's own names win)."""
+    cls = get_controller(name)
+    own = {p.name for p in cls.params}
+    estimator = {k: v for k, v in params.items() if k not in own and k in estimator_space(cls)}
+    return {k: v for k, v in params.items() if k not in estimator}, estimator
+
+
 def _run_step(job) -> dict:
     """One step run (a module-level function so that a process pool can call it)."""
     rig, name, params, step_m, duration, seed, plant, randomize = job
+    params, estimator = split_params(name, params)
     res = run_sim(rig, name, params=params, duration=duration, start_xy=(step_m, 0.0), seed=seed,
-                  plant=plant, randomize=randomize)
+                  plant=plant, randomize=randomize, estimator_params=estimator or None)
     m = dict(res.metrics)
     m.update(message=res.message, failed=not res.ok, seed=seed,
              plant=plant.name if plant is not None else ("random:%d" % seed if randomize else "default"))
@@ -241,7 +260,7 @@ def evaluate(rig: RigConfig, name: str, params: dict, spec: Spec, seeds: int, st
 def _search_space(rig: RigConfig, name: str, vary: list[str] | None, start: dict | None) -> tuple[list, dict]:
     """The parameters to search and the values the search starts from (defaults, the rig's, ``start``)."""
     cls = get_controller(name)
-    all_params = {p.name: p for p in cls.params}
+    all_params = {**estimator_space(cls), **{p.name: p for p in cls.params}}
     if vary:
         unknown = [v for v in vary if v not in all_params]
         if unknown:
@@ -252,7 +271,8 @@ def _search_space(rig: RigConfig, name: str, vary: list[str] | None, start: dict
         space = tunable_params(cls)
     if not space:
         raise ControllerError(f"controller {name}: no positive parameters to tune")
-    base = {p.name: p.default for p in cls.params}
+    base = {n: p.default for n, p in all_params.items()}
+    base.update({k: v for k, v in rig.estimator.params.items() if k in base})
     base.update(rig.controller.params if rig.controller.name == name else {})
     base.update(start or {})
     for p in space:

@@ -141,8 +141,6 @@ LQR_PARAMS = (
     Param("stiction_band_mm", 2.0, "error below which the breakaway term fades out", 0.1, 100.0, "mm"),
     Param("stiction_speed_mm_s", 0.0, "apply the breakaway only below this ball speed (0: always)",
           0.0, 1e4, "mm/s"),
-    Param("bias_drift", 0.0, "estimate and cancel an unexplained constant acceleration (a plate off level): "
-          "its drift, 1 sigma per sqrt(s) (0: off)", 0.0, 10.0, "m/s^2"),
     Param("hold_band_mm", 0.0, "near the reference, blend to a softer holding design (full inside half this "
           "band, none outside it; 0: off): a stiff regulator amplifies camera noise into wander", 0.0, 1e3, "mm"),
     Param("hold_softness", 2.0, "the holding design's position and velocity weights, as multiples of the "
@@ -151,19 +149,17 @@ LQR_PARAMS = (
           "(0: everywhere); a fast transient's model error must not be cancelled as a level error", 0.0, 1e4, "mm"),
     Param("hold_on_moving_ref", 0.0, "1: the holding design also near a moving reference; 0: only near a "
           "resting one (a moving reference is tracked with the stiff design)", 0.0, 1.0),
-    Param("init_bias", 0.05, "the estimator's unexplained acceleration at the start, 1 sigma (with bias_drift)",
-          0.0, 10.0, "m/s^2"),
-    Param("measured_level_drift", 0.001, "the bias state's drift when the rig file's level was measured "
-          "(`[plate] level_sigma_deg` > 0; its prior is then that uncertainty)", 0.0, 10.0, "m/s^2"),
-    Param("process_accel", 0.6, "the estimator's unmodelled acceleration, 1 sigma over one control period",
-          1e-4, 50.0, "m/s^2"),
-    Param("rolling_model", 0.0, "the estimator's rolling resistance, a multiple of the rig's (0: none; then a "
-          "moving ball's drag passes for a level error)", 0.0, 5.0),
-    Param("bias_process_accel", 0.0, "learn the bias in a second filter of this process noise (0: in the "
-          "estimator's own)", 0.0, 50.0, "m/s^2"),
-    Param("latency_extra_ms", 0.0, "predict this much beyond the rig's latency (an allowance for an unknown "
-          "transport delay)", -50.0, 100.0, "ms"),
 )
+
+# The Kalman filter this design was tuned with, by the estimator's names: a bias state off (bias_accel 0;
+# with one, a measured level slows its drift to 0.001), no modelled rolling resistance, the camera's
+# latency only.
+LQR_ESTIMATOR = {"process_accel": 0.6, "bias_accel": 0.0, "init_bias": 0.05, "measured_level_drift": 0.001,
+                 "rolling_drag": 0.0, "bias_process_accel": 0.0, "latency_extra_ms": 0.0}
+# What these values were called as controller parameters (`--param`), accepted with a warning.
+ESTIMATOR_ALIASES = {"bias_drift": "bias_accel", "rolling_model": "rolling_drag", "init_bias": "init_bias",
+                     "measured_level_drift": "measured_level_drift", "process_accel": "process_accel",
+                     "bias_process_accel": "bias_process_accel", "latency_extra_ms": "latency_extra_ms"}
 
 
 class LQR(Controller):
@@ -172,6 +168,8 @@ class LQR(Controller):
     name = "lqr"
     description = "discrete LQR on ball + tilt-rate/accel + actuator delay model (discrete Riccati)"
     params = LQR_PARAMS
+    estimator_params = LQR_ESTIMATOR
+    estimator_aliases = ESTIMATOR_ALIASES
     tunable = ("pos_mm", "vel_mm_s", "accel_frac", "int_mm_s", "tilt_frac")
 
     def __init__(self, rig: RigConfig, dt: float, **values):
@@ -359,27 +357,8 @@ class LQR(Controller):
         ay = self._axis(1, py, vy, ref.y + oy, ref.vy, acc[1], jerk[1], snap[1], h)
         return accel_to_tilt(ax, ay, self.rig, self.max_tilt)
 
-    def estimator_options(self) -> dict:
-        """The Kalman filter this design was tuned with: its process noise, its rolling
-        resistance, a bias state when ``bias_drift`` asks for one, and the prediction horizon."""
-        opts = {"process_accel": self.p["process_accel"]}
-        if self.p["rolling_model"] > 0:
-            opts["rolling_drag"] = self.p["rolling_model"]
-        if self.p["bias_process_accel"] > 0:
-            opts["bias_process_accel"] = self.p["bias_process_accel"]
-        if self.p["bias_drift"] > 0:
-            sigma = self.rig.plate.level_sigma_deg
-            if sigma > 0:  # the level was measured and is cancelled already: learn only what is left
-                opts.update(bias_accel=min(self.p["bias_drift"], self.p["measured_level_drift"]),
-                            init_bias=self.kg * math.sin(math.radians(sigma)))
-            else:
-                opts.update(bias_accel=self.p["bias_drift"], init_bias=self.p["init_bias"])
-        if self.p["latency_extra_ms"]:
-            opts["latency_s"] = max(0.0, self.rig.camera.latency_s + self.p["latency_extra_ms"] / 1000.0)
-        return opts
-
     def describe(self) -> dict:
-        return {"name": self.name, **self.p, "delay_steps": self.delay_steps,
+        return {"name": self.name, **self.p, "estimator": self.estimator_options(), "delay_steps": self.delay_steps,
                 "gain": [float(k) for k in self.K]}
 
 

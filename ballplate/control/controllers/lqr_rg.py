@@ -37,14 +37,14 @@ import math
 import numpy as np
 
 from ballplate.control.base import Param
-from ballplate.control.controllers.lqr import LQR, LQR_PARAMS
+from ballplate.control.controllers.lqr import LQR, LQR_ESTIMATOR, LQR_PARAMS
 from ballplate.control.model_error import bandwidth, margin_for, model_error, unknown_model_error
 from ballplate.core.types import BallState, Reference, TiltCommand
 
 # Tuned to hold on real rigs, not only on the config's: `ballplate design --tune --controller lqr-rg
 # --nominal --seeds 20 --plants 40 --spec-nominal-s 1.2 --budget 100 --jobs 2 --vary pos_mm,vel_mm_s,
-# accel_frac,rg_margin,int_mm_s,stiction_ff,delay_s,hold_band_mm,hold_softness,bias_drift,init_bias,
-# bias_band_mm` (started from bias_drift 0.03, init_bias 0.13, bias_band_mm 10, hold_band_mm 7,
+# accel_frac,rg_margin,int_mm_s,stiction_ff,delay_s,hold_band_mm,hold_softness,bias_accel,init_bias,
+# bias_band_mm` (started from bias_accel 0.03, init_bias 0.13, bias_band_mm 10, hold_band_mm 7,
 # hold_softness 1.9, delay_s 0.05, stiction_ff 0.5): scored on noise seeds 0-19 of the default plant
 # (worst against 1.2 s) and on random plants 1000-1039 (`TUNING_SEEDS`: median, p90 and worst against
 # 1.5, 2.0 and 3.0 s). The benchmark's held-out plants (10000 up) were never run while tuning.
@@ -53,12 +53,12 @@ from ballplate.core.types import BallState, Reference, TiltCommand
 # slow steppers from ringing, and the softer holding design near the reference stops camera noise from
 # walking the ball out of the 2 mm band; it is for a ball held at rest only (the LQR's
 # `hold_on_moving_ref` 0: a circle is tracked with the stiff design, 0.80 mm RMS instead of 1.68).
-# `rolling_model` 1 (added after that tuning, not re-tuned): the estimator models the rig's rolling resistance,
+# `rolling_drag` 1 (added after that tuning, not re-tuned): the estimator models the rig's rolling resistance,
 # so the drag on a rolling ball is not learnt as a level error; tuning plants 1000-1099 2.08 / 2.77 / 5.75 s
 # (median / p90 / worst) -> 2.05 / 2.58 / 5.42 s, plants 1040-1139 2.08 / 2.83 / 5.25 -> 2.05 / 2.67 / 3.02 s,
 # nominal noise seeds 0-19 worst 1.33 -> 1.35 s. Re-tuning the whole set with it (two tuner runs) traded the
 # nominal worst for the median and lost the tail on plants it had not seen.
-# `bias_process_accel` 0.4 with `bias_drift` 0.01 (added after, by hand, on plants 1000-1199 and the nominal
+# `bias_process_accel` 0.4 with `bias_accel` 0.01 (added after, by hand, on plants 1000-1199 and the nominal
 # seeds 0-19; not re-tuned): the level error is learnt by a second filter that trusts the model more than the
 # estimator's own 0.6 m/s^2, which stays for a resting ball's sake; tuning plants 1000-1199 2.03 / 2.55 / 5.80 s
 # -> 1.97 / 2.43 s / one plant over 6 s (a wander at 5.9 s after settling at 2.1), plants 1040-1139 2.05 / 2.67 /
@@ -71,8 +71,10 @@ from ballplate.core.types import BallState, Reference, TiltCommand
 # (a resting ball, a noisy first velocity) are slower than `rg_push_speed_mm_s` relative to the reference.
 _OVERRIDES = {"pos_mm": 5.473, "vel_mm_s": 38.11, "accel_frac": 0.3395, "int_mm_s": 27.91,
               "stiction_ff": 1.02, "stiction_band_mm": 2.115, "delay_s": 0.02775, "hold_band_mm": 19.52,
-              "hold_softness": 2.078, "bias_drift": 0.01, "init_bias": 0.08717, "bias_band_mm": 8.633,
-              "rolling_model": 1.0, "bias_process_accel": 0.4}
+              "hold_softness": 2.078, "bias_band_mm": 8.633}
+# The estimator's side of the same tuning, by the estimator's names (the bias drift, its prior, the
+# modelled rolling resistance and the bias's own filter).
+_ESTIMATOR_OVERRIDES = {"bias_accel": 0.01, "init_bias": 0.08717, "rolling_drag": 1.0, "bias_process_accel": 0.4}
 
 
 def _with_defaults(params, overrides):
@@ -100,6 +102,7 @@ class LQRGovernor(LQR):
         Param("rg_push_speed_mm_s", 200.0, "a re-anchor with the ball this fast relative to the reference "
               "is a push (slower: a step or pattern started on a resting ball)", 0.0, 1e4, "mm/s"),
     )
+    estimator_params = {**LQR_ESTIMATOR, **_ESTIMATOR_OVERRIDES}
     tunable = ("pos_mm", "vel_mm_s", "accel_frac", "int_mm_s", "rg_margin")
 
     def design(self) -> None:
