@@ -117,3 +117,18 @@ def test_a_measured_level_is_the_estimators_rule_and_off_by_its_own_default():
     kg = rig.ball.accel_gain * 9.81
     assert ruled.p["bias_accel"] == 0.001
     assert ruled.p["init_bias"] == pytest.approx(kg * math.sin(math.radians(0.05)), rel=1e-9)
+
+
+def test_the_controllers_listing_shows_the_estimator_table_apart(capsys):
+    import json
+
+    from ballplate.cli import main
+
+    assert main(["controllers", "lqr-rg", "--json"]) == 0
+    (doc,) = json.loads(capsys.readouterr().out)
+    own = {p["name"] for p in doc["params"]}
+    tuned = {p["name"]: p for p in doc["estimator_params"]}
+    assert not own & set(tuned) and tuned["bias_accel"]["value"] == 0.01
+    assert tuned["rolling_drag"]["high"] == DECLARED["rolling_drag"].high  # the estimator's declared range
+    assert main(["controllers", "pid"]) == 0
+    assert "estimator values" not in capsys.readouterr().out  # a controller with no tuned filter: no table

@@ -73,3 +73,17 @@ def test_tilt_spec_lowers_the_rig_limit_the_controllers_design_against():
 def test_tilt_spec_outside_the_rig_limit_is_refused(bad):
     with pytest.raises(ControllerError, match="--spec-tilt-deg"):
         tune.tune(RIG, "lqr", seeds=1, budget=1, spec=tune.Spec(max_tilt_deg=bad), progress=False)
+
+
+def test_the_estimator_values_a_controller_was_tuned_with_stay_searchable():
+    """``--vary bias_accel`` searches lqr-rg's estimator table: from its tuned 0.01 (not the estimator's 0),
+    inside the estimator's declared range, and the value reaches the estimator, not the controller."""
+    space, base = tune._search_space(RIG, "lqr-rg", ["pos_mm", "bias_accel"], None)
+    assert [p.name for p in space] == ["pos_mm", "bias_accel"]
+    assert base["bias_accel"] == 0.01 and space[1].low == 0.0 and space[1].high == 10.0 and space[1].unit == "m/s^2"
+    own, estimator = tune.split_params("lqr-rg", {"pos_mm": 6.0, "bias_accel": 0.02})
+    assert own == {"pos_mm": 6.0} and estimator == {"bias_accel": 0.02}
+    assert "bias_accel" not in {p.name for p in tune.get_controller("lqr-rg").params}
+    off = tune.evaluate(RIG, "lqr-rg", {"bias_accel": 0.0}, tune.Spec(), seeds=1, step_m=0.1, randomize=False)
+    on = tune.evaluate(RIG, "lqr-rg", {}, tune.Spec(), seeds=1, step_m=0.1, randomize=False)
+    assert off.runs[0]["rms_error_mm"] != on.runs[0]["rms_error_mm"]  # a different filter ran
