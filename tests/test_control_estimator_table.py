@@ -132,3 +132,23 @@ def test_the_controllers_listing_shows_the_estimator_table_apart(capsys):
     assert tuned["rolling_drag"]["high"] == DECLARED["rolling_drag"].high  # the estimator's declared range
     assert main(["controllers", "pid"]) == 0
     assert "estimator values" not in capsys.readouterr().out  # a controller with no tuned filter: no table
+
+
+def test_balance_takes_estimator_params_over_the_rig_files_table(tmp_path, capsys):
+    import json
+
+    from ballplate.cli import main
+
+    def rms(*argv) -> float:
+        out = tmp_path / "m.json"
+        assert main(["balance", "--duration", "1.0", "--controller", "lqr", "--metrics", str(out), *argv]) == 0
+        return json.loads(out.read_text())["rms_error_mm"]
+
+    rig = tmp_path / "rig.toml"
+    rig.write_text("[estimator]\nparams = { process_accel = 5.0 }\n")
+    plain, filed = rms(), rms("--rig", str(rig))
+    assert filed != plain  # the file's table reached the filter
+    assert rms("--rig", str(rig), "--estimator-param", "process_accel=0.6") == plain  # the flag over the file
+    assert main(["balance", "--duration", "1.0", "--estimator-param", "proces_accel=1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "unknown parameter 'proces_accel'" in err

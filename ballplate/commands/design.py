@@ -39,7 +39,9 @@ def register(sub, common) -> None:
     t = p.add_argument_group("--tune")
     t.add_argument("--tune", action="store_true", help="search controller parameters in the simulator")
     t.add_argument("--controller", default="lqr-rg", help="controller to tune (default lqr-rg)")
-    t.add_argument("--vary", default=None, metavar="A,B", help="parameters to search (default: its tunable set)")
+    t.add_argument("--vary", default=None, metavar="A,B",
+                   help="parameters to search, its own or the estimator values it was tuned with "
+                        "(default: its tunable set)")
     t.add_argument("--seeds", type=int, default=3,
                    help="runs per candidate: randomised plants, or noise seeds with --nominal/--plant (default 3)")
     t.add_argument("--plants", type=int, default=0, metavar="N",
