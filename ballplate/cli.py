@@ -20,6 +20,7 @@ import threading
 
 from ballplate import __version__
 from ballplate.core.errors import BallplateError
+from ballplate.core.output_lock import outputs_held
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -102,7 +103,7 @@ def _signals_as_ctrl_c():
 
 
 def main(argv: list[str] | None = None) -> int:
-    with _signals_as_ctrl_c():
+    with _signals_as_ctrl_c(), outputs_held():  # an output a command checked stays its own until it ends
         return _main(argv)
 
 

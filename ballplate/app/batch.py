@@ -18,6 +18,7 @@ from ballplate.control.registry import make_controller
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import DatasetError
 from ballplate.core.files import check_outputs_apart, check_writable
+from ballplate.core.output_lock import claim_output
 from ballplate.evaluation.replay import DEFAULT_CONTROLLER, replay
 from ballplate.pipeline.expected_rows import EXPECTED_NAME, read_expected_rows, row_differences, write_expected_rows
 
@@ -93,6 +94,9 @@ class BatchOptions:
         if self.update_expected and not self.force:
             for path in paths:
                 _refuse_shrinking(path)
+        if self.update_expected:
+            for path in paths:  # two updates of one expectation: the second is refused before its replay
+                claim_output(path / EXPECTED_NAME, "--update-expected")
         make_controller(self.controller, rig, rig.control_period)
         return rig, paths
 

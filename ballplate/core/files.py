@@ -7,7 +7,8 @@ the target's own folder, are flushed and fsync'ed, get the permissions an
 ordinary ``open()`` would give (0666 less the umask; ``mkstemp``'s 0600 is
 only for the temporary), and are renamed over the target in one step. A
 failure, an exception or Ctrl-C removes the temporary and leaves any old file
-as it was.
+as it was. While it writes, it holds the output's lock
+(:mod:`ballplate.core.output_lock`): another process writing the same path is refused.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from pathlib import Path
 from typing import IO, Any, Iterator
 
 from ballplate.core.errors import BallplateError
+from ballplate.core.output_lock import claim_output, writing_output
 
 _umask_lock = threading.Lock()
 
@@ -95,16 +97,17 @@ def atomic_path(path: str | Path, suffix: str = ".tmp") -> Iterator[str]:
     ``path``, otherwise removed.
     """
     path = Path(path)
-    fd, tmp = _temp_in(path, suffix)
-    os.close(fd)
-    try:
-        yield tmp
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        _commit(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with writing_output(path):
+        fd, tmp = _temp_in(path, suffix)
+        os.close(fd)
+        try:
+            yield tmp
+            with open(tmp, "rb+") as fh:
+                os.fsync(fh.fileno())
+            _commit(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
 
 
 @contextlib.contextmanager
@@ -119,21 +122,22 @@ def atomic_file(path: str | Path, mode: str = "w", encoding: str | None = "utf-8
     if mode not in ("w", "wb"):
         raise ValueError(f"atomic_file mode must be 'w' or 'wb', got {mode!r}")
     path = Path(path)
-    fd, tmp = _temp_in(path, ".tmp")
-    try:
-        if mode == "wb":
-            fh = os.fdopen(fd, "wb")
-        else:
-            fh = os.fdopen(fd, "w", encoding=encoding, newline=newline)
-        with fh:
-            yield fh
-            fh.flush()
-            if sync:
-                os.fsync(fh.fileno())
-        _commit(tmp, path, sync)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with writing_output(path):
+        fd, tmp = _temp_in(path, ".tmp")
+        try:
+            if mode == "wb":
+                fh = os.fdopen(fd, "wb")
+            else:
+                fh = os.fdopen(fd, "w", encoding=encoding, newline=newline)
+            with fh:
+                yield fh
+                fh.flush()
+                if sync:
+                    os.fsync(fh.fileno())
+            _commit(tmp, path, sync)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
 
 
 def write_bytes_atomic(path: str | Path, data: bytes, sync: bool = True) -> None:
@@ -198,8 +202,9 @@ def check_folder_output(path: str | Path, flag: str) -> Path:
     if path.exists():
         if not path.is_dir():
             raise BallplateError(f"{flag} {path}: exists and is not a directory")
+        claim_output(path, flag)
         return path
-    check_writable(path, flag)  # the parents, by the one rule
+    check_writable(path, flag)  # the parents, by the one rule; claims it
     return path
 
 
@@ -210,6 +215,8 @@ def check_writable(path: str | Path, flag: str) -> Path:
     exist is created when the file is written if it lies inside the current
     directory (``--save out/demo.rrd`` on a fresh clone); anywhere else the
     folder must exist, so a typo does not make a folder at the filesystem root.
+    The output is then claimed (:func:`ballplate.core.output_lock.claim_output`): another process
+    writing it is refused now, not after the work.
     """
     path = Path(path)
     if path.is_dir():
@@ -225,6 +232,7 @@ def check_writable(path: str | Path, flag: str) -> Path:
                 raise BallplateError(f"{flag} {path}: the folder {parent} does not exist (only folders "
                                      "inside the current directory are created)")
             break
+    claim_output(path, flag)
     return path
 
 
