@@ -68,3 +68,41 @@ def test_identify_refuses_what_is_not_a_closed_loop_recording(tmp_path, capsys):
     capsys.readouterr()
     with pytest.raises(DatasetError, match="no commands recorded"):
         identify(IdentifyOptions(dataset=str(track_rec)))
+
+
+def _stderr_on_a_terminal(argv: list[str]) -> str:
+    """What ``ballplate ARGV`` writes to stderr when stderr is a pseudo-terminal (stdout a pipe)."""
+    import fcntl
+    import os
+    import pty
+    import struct
+    import subprocess
+    import sys
+    import termios
+
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # a terminal 100 columns wide
+    try:
+        proc = subprocess.Popen([sys.executable, "-m", "ballplate", *argv], stdout=subprocess.PIPE,
+                                stderr=slave, stdin=subprocess.DEVNULL)
+        os.close(slave)
+        chunks = []
+        while True:
+            try:
+                data = os.read(master, 4096)
+            except OSError:  # the child closed its end
+                break
+            if not data:
+                break
+            chunks.append(data)
+        proc.communicate(timeout=120)
+        assert proc.returncode == 0
+    finally:
+        os.close(master)
+    return b"".join(chunks).decode("utf-8", "replace")
+
+
+def test_identify_shows_its_progress_on_a_terminal_and_not_with_no_progress(recording):
+    shown = _stderr_on_a_terminal(["identify", str(recording)])
+    assert "identify: bootstrap" in shown and "%|" in shown
+    assert _stderr_on_a_terminal(["identify", str(recording), "--no-progress"]).strip() == ""

@@ -14,6 +14,8 @@ def register(sub, common) -> None:
     p.add_argument("dataset", metavar="DATASET", help="a recorded run (a dataset directory)")
     p.add_argument("--out", metavar="FILE.toml", help="write the identified rig file here")
     p.add_argument("--force", action="store_true", help="replace an existing --out")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (the default when stderr is not a terminal)")
     p.set_defaults(func=run)
 
 
@@ -23,7 +25,7 @@ def run(args) -> int:
     import sys
 
     ident = identify(IdentifyOptions(dataset=args.dataset, out=args.out, rig=args.rig, force=args.force,
-                                     progress=sys.stderr.isatty()))
+                                     progress=sys.stderr.isatty() and not args.no_progress))
     for line in ident.lines():
         print(line)
     if args.out:
