@@ -60,3 +60,48 @@ def test_charuco_corners_are_the_detectors_own_no_second_refinement():
     rms = float(np.sqrt(np.mean(np.concatenate(ours) ** 2)))
     rms_again = float(np.sqrt(np.mean(np.concatenate(refined) ** 2)))
     assert rms < 0.07 and rms_again > 1.3 * rms, (rms, rms_again)
+
+
+def _views_near(spec, centre_uv, count, rng, distance_m):
+    """Rendered views of ``spec`` centred near ``centre_uv`` (px), tilted 15-40 deg, and their corners' boxes."""
+    import cv2
+
+    from ballplate.calibration.render import rotation_about
+
+    views, boxes = [], []
+    centre_b = spec.all_object_points().mean(axis=0)
+    for i in range(count):
+        u, v = centre_uv[0] + rng.uniform(-15, 15), centre_uv[1] + rng.uniform(-10, 10)
+        z = rng.uniform(*distance_m)
+        c = np.array([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z])
+        phi = 2 * np.pi * i / count
+        R = rotation_about([np.cos(phi), np.sin(phi), 0.0], np.radians(rng.uniform(15, 40)))
+        t = c - R @ centre_b
+        uv, _ = cv2.projectPoints(spec.all_object_points(), cv2.Rodrigues(R)[0], t, K, DIST)
+        uv = uv.reshape(-1, 2)
+        boxes.append((uv.min(axis=0), uv.max(axis=0)))
+        views.append((f"v{i}", render_view(spec, K, DIST, SIZE, R, t, supersample=2, rng=rng)))
+    return views, boxes
+
+
+def test_calibrate_warns_in_one_line_when_the_views_cover_too_little_of_the_image():
+    from ballplate.calibration.intrinsics import MIN_COVERAGE
+    from ballplate.calibration.run import format_report, run_board
+
+    spec = BoardSpec.parse("charuco:6x5:30:22:DICT_4X4_50")
+    rng = np.random.default_rng(4)
+    views, boxes = _views_near(spec, (SIZE[0] / 2, SIZE[1] / 2), 8, rng, (0.5, 0.55))
+    # the union of the board outlines lies inside the union of the corners' boxes: an upper bound
+    inside = np.zeros((SIZE[1], SIZE[0]), bool)
+    for lo, hi in boxes:
+        inside[int(lo[1]):int(np.ceil(hi[1])) + 1, int(lo[0]):int(np.ceil(hi[0])) + 1] = True
+    assert inside.mean() < MIN_COVERAGE
+    text = format_report(run_board(spec, views, "small", progress=False, write=False))
+    warned = [line for line in text.splitlines() if line.startswith("warning: the views cover only")]
+    assert len(warned) == 1 and f"under {MIN_COVERAGE * 100:.0f}%" in warned[0], text
+
+    rng = np.random.default_rng(11)
+    poses = random_board_poses(spec, K, DIST, SIZE, 8, rng, distance_m=(0.35, 0.45), max_tilt_deg=40)
+    wide = [(f"w{i}", render_view(spec, K, DIST, SIZE, R, t, supersample=2, rng=rng)) for i, (R, t) in enumerate(poses)]
+    text = format_report(run_board(spec, wide, "wide", progress=False, write=False))
+    assert "warning: the views cover" not in text, text

@@ -19,6 +19,9 @@ MIN_VIEWS = 4
 OUTLIER_FACTOR = 3.0  # a view is an outlier above this many times the median view error ...
 OUTLIER_FLOOR_PX = 0.5  # ... and above this absolute error
 COVERAGE_GRID = (8, 6)
+# Below this fraction of the image inside the board outlines the distortion is fitted on a patch and
+# extrapolated over the rest (the OpenCV sample set covers 43 %, a careful set over half).
+MIN_COVERAGE = 0.40
 
 
 @dataclass

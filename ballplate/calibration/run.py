@@ -16,7 +16,7 @@ import numpy as np
 
 from ballplate.calibration.boards import BoardSpec, Detection, Rejection, detect
 from ballplate.calibration.calibfile import CalibrationData, CameraSection, PlateSection, now_iso, read_existing
-from ballplate.calibration.intrinsics import Intrinsics, calibrate, check_sizes
+from ballplate.calibration.intrinsics import MIN_COVERAGE, Intrinsics, calibrate, check_sizes
 from ballplate.core.errors import CalibrationError
 
 WORSE_FACTOR = 1.10  # a new RMS more than 10% (and 0.02 px) above the old one is "worse"
@@ -118,6 +118,10 @@ def run_board(spec: BoardSpec, views=None, views_label: str = "", plate_views=No
     if views is not None:
         dets = detect_views(spec, views, views_label or "views", progress, keep_images, dedupe=True)
         intr = calibrate(dets.detections, reject_outliers=reject_outliers)
+        if intr.coverage < MIN_COVERAGE:
+            notes.append(f"warning: the views cover only {intr.coverage * 100:.0f}% of the image (under "
+                         f"{MIN_COVERAGE * 100:.0f}%): the distortion is known only there; add views with "
+                         "the board near the edges and corners")
         cam = CameraSection(intr.width, intr.height, intr.K, intr.dist, intr.rms_px)
         if old is not None and old.camera is not None and not force:
             if (old.camera.width, old.camera.height) != (cam.width, cam.height):
