@@ -137,3 +137,21 @@ def test_a_calibration_named_by_the_environment_must_exist(tmp_path):
                          text=True, timeout=120)
     assert out.returncode == 2, out.stdout + out.stderr
     assert out.stderr.strip().count("\n") == 0 and "missing.toml" in out.stderr and "does not exist" in out.stderr
+
+
+@pytest.mark.parametrize("where", ["cwd", "env"])
+def test_a_mapping_asked_for_by_name_is_not_overridden_by_a_calibration_found(tmp_path, monkeypatch, where):
+    """``--mapping paper-linear`` (or ``camera``) means that mapping, even with a calibration file in a
+    default place; only with no mapping named is the found file used."""
+    from ballplate.calibration.mapper_choice import choose_mapper
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "cfg"))
+    monkeypatch.delenv("BALLPLATE_CALIBRATION", raising=False)
+    found = write(tmp_path, "calibration.toml" if where == "cwd" else "elsewhere.toml", camera=nominal_camera())
+    if where == "env":
+        monkeypatch.setenv("BALLPLATE_CALIBRATION", str(found))
+    assert choose_mapper(RIG).kind == "calibration"
+    assert choose_mapper(RIG, mapping="paper-linear").kind == "paper-linear"
+    assert choose_mapper(RIG, mapping="camera").kind == "camera"
+    assert choose_mapper(RIG, mapping="camera").calibration is None

@@ -190,3 +190,34 @@ def test_one_exit_code_table(reason, code):
     assert exit_code(RunResult([], {}, Stop(reason, "x"))) == code
     if code == 0:  # a run that lasted its duration but whose ball left the plate failed
         assert exit_code(RunResult([], {"ball_lost": True}, Stop(reason))) == 1
+
+
+def test_the_default_frame_is_the_rigs_width_by_its_height():
+    """Without a frame size the gate takes the rig's camera: 316 px wide, 208 px high (a Pixy2 frame)."""
+    health = HealthMonitor(RIG)
+    assert (RIG.camera.width_px, RIG.camera.height_px) == (316, 208)
+    assert health.in_frame(315.0, 100.0) and health.in_frame(100.0, 207.0)
+    assert not health.in_frame(100.0, 300.0) and not health.in_frame(316.0, 100.0)
+    assert health.summary()["frame_px"] == [316, 208]
+
+
+def test_frames_lost_from_the_firmware_end_the_run_too():
+    """The loss is judged both ways: telemetry gaps (frames the firmware sent that never arrived)."""
+    state = {"sent": 0, "recv": 0, "lost": 0, "k": 0}
+
+    def probe():
+        s = state
+        s["k"] += 1
+        s["sent"] += 2
+        if s["k"] < 200 or s["k"] % 4 == 0:  # three quarters of the firmware's frames lost from 3.3 s on
+            s["recv"] += 2
+        else:
+            s["lost"] += 2
+        return {"sent": s["sent"], "fw_received": s["sent"], "sent_at_status": s["sent"], "received": s["recv"],
+                "lost": s["lost"]}
+
+    res = loop(Script(at_60hz(8)), health=HealthMonitor(RIG, (316, 208), link=probe)).run(8.0)
+    assert res.stop.reason is StopReason.FEED_DEGRADED
+    assert "serial link degraded" in res.stop.message and "from the firmware" in res.stop.message
+    assert res.metrics["health"]["worst"]["link_loss_from_firmware"] > 0.6
+    assert res.metrics["health"]["worst"]["link_loss_to_firmware"] == 0.0

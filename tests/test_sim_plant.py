@@ -143,3 +143,26 @@ def test_balance_takes_a_plant_file_and_refuses_it_on_the_live_rig(tmp_path, cap
     assert "--plant applies to --sim only" in capsys.readouterr().err
     assert main(["balance", "--randomize", "--plant", good]) == 2
     assert plant_from_dict({}) == Plant(name="plant")
+
+
+@pytest.mark.parametrize("key, value", [("max_accel_steps_s2", 2000.0), ("max_speed_steps_s", 300.0)])
+def test_a_plant_stepper_limit_is_the_one_the_simulated_motors_obey(key, value):
+    """A motor started from rest toward a far target: at 2000 steps/s^2 it covers a t^2 / 2 until its
+    speed limit; held to 300 steps/s it cruises at 300 steps/s (the rig's own limits are far from both)."""
+    plant = Plant(transport_delay_ms=0.0, latency_jitter_ms=0.0, **{key: value})
+    assert getattr(RIG.stepper, key) > 3 * value  # the rig's own limit would show as a far larger motion
+    sim = SimRig(RIG, seed=0, start_xy=(0.0, 0.0), plant=plant)
+    home = sim.home_steps
+    sim.set_step_targets([home[0] + 600, home[1], home[2]])
+    t0 = sim.t
+    if key == "max_accel_steps_s2":
+        t = 0.05  # 2.5 steps, 100 steps/s: under the rig's speed limit
+        sim.advance_to(t0 + t)
+        expected = 0.5 * value * t * t
+    else:
+        accel = RIG.stepper.max_accel_steps_s2
+        t = value / accel + 0.5  # up to speed, then cruising for 0.5 s
+        sim.advance_to(t0 + t)
+        expected = value * value / (2 * accel) + value * 0.5
+    moved = sim.state.steps[0] - home[0]
+    assert abs(moved - expected) <= 1.0, (moved, expected)

@@ -122,3 +122,37 @@ def test_tracking_a_moving_side_lit_ball_through_the_window_path():
         errs.append(math.hypot(ball.x - truth["u_px"], ball.y - truth["v_px"]))
     assert tracker.stats.window_searches >= 28  # it did track in the window
     assert math.sqrt(np.mean(np.square(errs))) < 0.3 and max(errs) < 0.6, errs
+
+
+def _hsv_frame(discs, size=(316, 208), background=(0, 0, 70)):
+    """A BGR frame of flat HSV discs ``(x, y, r, (h, s, v))`` drawn in order on a grey background."""
+    import cv2
+
+    w, h = size
+    hsv = np.zeros((h, w, 3), np.uint8)
+    hsv[:] = background
+    for x, y, r, colour in discs:
+        cv2.circle(hsv, (x, y), r, colour, -1)
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
+
+
+def test_the_limb_step_keeps_the_dark_pixels_joined_to_the_ball_and_no_other():
+    """An orange ball whose far half is in shade (value 45: under the signature's floor of 90, over the
+    limb floor of 16), and a small disc of that same dark orange 8 px beside it: the ball is found whole,
+    centred on its true centre, and the dark disc, joined to no bright pixel, is no blob at all."""
+    bright, dark = (12, 200, 230), (12, 200, 45)
+    frame = _hsv_frame([(100, 104, 16, dark), (130, 104, 6, dark)])
+    import cv2
+
+    hsv = cv2.cvtColor(frame, cv2.COLOR_BGR2HSV)
+    lit = _hsv_frame([(100, 104, 16, bright)])
+    half = np.zeros(frame.shape[:2], bool)
+    half[:, :100] = True  # the lit half, left of the centre
+    disc = cv2.cvtColor(lit, cv2.COLOR_BGR2HSV)[:, :, 2] > 200
+    frame[half & disc] = lit[half & disc]
+    assert hsv[104, 130, 2] < 90 and hsv[104, 110, 2] < 90  # the dark parts are under the signature's floor
+    blocks = BallTracker().detect(frame)
+    assert blocks, "no ball"
+    assert abs(blocks[0].x - 100) < 1.0 and abs(blocks[0].y - 104) < 1.0, (blocks[0].x, blocks[0].y)
+    assert blocks[0].width >= 30  # the shaded half belongs to it
+    assert all(abs(b.x - 130) > 5 for b in blocks), [(b.x, b.y) for b in blocks]
