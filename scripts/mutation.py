@@ -52,6 +52,7 @@ MODULES: dict[str, tuple[str, list[str]]] = {
                ["tests/test_control_lqr_rg_exact.py", "tests/test_control_lqr_rg.py",
                 "tests/test_control_directions.py"]),
     "safety": ("ballplate/pipeline/safety.py", ["tests/test_pipeline_metrics_safety.py"]),
+    "health": ("ballplate/pipeline/health.py", ["tests/test_pipeline_health.py"]),
     "metrics": ("ballplate/pipeline/metrics.py",
                 ["tests/test_pipeline_metrics_safety.py", "tests/test_pipeline_metrics_exact.py",
                  "tests/test_first_day.py"]),
