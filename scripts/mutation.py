@@ -86,7 +86,7 @@ STATUS_RE = re.compile(r"^\s*(\S+): (killed|survived|timeout|suspicious|no tests
 
 def scratch_copy(dest: Path, module: str, tests: list[str]) -> None:
     """The project (code, tests, data) in ``dest`` with a [tool.mutmut] section for one module."""
-    for name in ("ballplate", "tests", "datasets", "benchmarks", "scripts"):
+    for name in ("ballplate", "tests", "datasets", "benchmarks", "scripts", "docs"):
         if (ROOT / name).exists():
             shutil.copytree(ROOT / name, dest / name, ignore=shutil.ignore_patterns("__pycache__", "mutants"))
     fw_lib = ROOT / "firmware" / "build" / "host"
@@ -100,7 +100,7 @@ def scratch_copy(dest: Path, module: str, tests: list[str]) -> None:
              f"only_mutate = [{json.dumps(module)}]\n"
              f"pytest_add_cli_args_test_selection = {json.dumps(tests)}\n"
              "pytest_add_cli_args = [\"-p\", \"no:cacheprovider\", \"-x\", \"-q\"]\n"
-             "also_copy = [\"datasets\", \"firmware\", \"benchmarks\", \"scripts\"]\n")
+             "also_copy = [\"datasets\", \"firmware\", \"benchmarks\", \"scripts\", \"docs\"]\n")
     (dest / "pyproject.toml").write_text(text)
 
 
