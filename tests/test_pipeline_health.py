@@ -221,3 +221,45 @@ def test_frames_lost_from_the_firmware_end_the_run_too():
     assert "serial link degraded" in res.stop.message and "from the firmware" in res.stop.message
     assert res.metrics["health"]["worst"]["link_loss_from_firmware"] > 0.6
     assert res.metrics["health"]["worst"]["link_loss_to_firmware"] == 0.0
+
+
+@pytest.mark.parametrize("u, v, inside", [
+    (-0.5, -0.5, True), (315.5, 207.5, True), (158.0, 104.0, True),  # pixel centres at integers: edges half out
+    (-0.5001, 100.0, False), (100.0, -0.5001, False), (315.5001, 100.0, False), (100.0, 207.5001, False),
+    (math.nan, 100.0, False), (100.0, math.inf, False), (65535.0, 65535.0, False),
+])
+def test_the_frame_is_its_pixels_with_their_half_pixel_edges(u, v, inside):
+    from ballplate.pipeline.health import in_frame
+
+    assert in_frame(u, v, (316, 208)) is inside
+    health = HealthMonitor(RIG, (316, 208))
+    assert health.pixel_ok(u, v) is inside
+    assert health.rejected_outside_frame == (0 if inside else 1)
+
+
+def test_records_outside_the_frame_are_judged_not_seen_and_counted():
+    from ballplate.pipeline.health import judged_records
+    from ballplate.pipeline.records import FrameRecord
+
+    def rec(k, u, v, seen=True):
+        return FrameRecord(frame=k, t=k / 60, t_cmd=k / 60, seen=seen, measured=seen, u=u, v=v, x_meas=0.0,
+                           y_meas=0.0, est=None, ref=None, tilt=None, steps=None)
+
+    records = [rec(0, 10.0, 10.0), rec(1, 400.0, 10.0), rec(2, 10.0, 300.0), rec(3, math.nan, math.nan, seen=False)]
+    judged, rejected = judged_records(records, (316, 208))
+    assert rejected == 2
+    assert [(r.seen, r.measured) for r in judged] == [(True, True), (False, False), (False, False), (False, False)]
+    assert judged[0] is records[0] and judged[3] is records[3]  # the others untouched
+    assert (judged[1].u, judged[1].frame) == (400.0, 1)  # judged, not erased
+
+
+def test_a_position_is_on_the_plate_up_to_the_margin_beyond_its_rim():
+    health = HealthMonitor(RIG, (316, 208))
+    edge = RIG.geometry.plate_radius + HealthLimits().plate_margin_mm / 1000.0
+    assert HealthLimits().plate_margin_mm == 10.0
+    assert health.plate_ok(edge * 0.6, edge * 0.8 - 1e-9) and health.plate_ok(-edge + 1e-9, 0.0)
+    assert not health.plate_ok(edge + 1e-6, 0.0) and not health.plate_ok(0.0, -edge - 1e-6)
+    assert not health.plate_ok(math.nan, 0.0) and not health.plate_ok(0.0, math.inf)
+    assert health.rejected_off_plate == 4 and health.rejected_outside_frame == 0
+    s = health.summary()
+    assert s["rejected_off_plate"] == 4 and s["limits"]["plate_margin_mm"] == 10.0
