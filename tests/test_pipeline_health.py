@@ -5,6 +5,7 @@ depend on how busy the machine is.
 """
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -263,3 +264,62 @@ def test_a_position_is_on_the_plate_up_to_the_margin_beyond_its_rim():
     assert health.rejected_off_plate == 4 and health.rejected_outside_frame == 0
     s = health.summary()
     assert s["rejected_off_plate"] == 4 and s["limits"]["plate_margin_mm"] == 10.0
+
+
+def _judge_link(counts, seconds=5.0):
+    """Feed the monitor 60 Hz frames with a measured ball and ``counts(k)`` as the link's counters at frame
+    k; the first Stop (with its frame time) or None, and the worst shares seen."""
+    from ballplate.pipeline.records import FrameRecord
+
+    state = {"k": 0}
+    health = HealthMonitor(RIG, (316, 208), link=lambda: counts(state["k"]))
+    for k in range(int(seconds * 60)):
+        state["k"] = k
+        t = k / 60
+        stop = health.check(FrameRecord(frame=k, t=t, t_cmd=t, seen=True, measured=True, u=158.0, v=104.0,
+                                        x_meas=0.0, y_meas=0.0, est=None, ref=None, tilt=None, steps=None))
+        if stop is not None:
+            return stop, t, health.summary()["worst"]
+    return None, None, health.summary()["worst"]
+
+
+def test_the_link_loss_is_the_share_lost_over_the_last_second_each_way():
+    # every other frame to the firmware lost: 50 %, under the 60 % limit, all run long
+    stop, _, worst = _judge_link(lambda k: {"sent": k, "fw_received": k // 2, "sent_at_status": k,
+                                            "received": k, "lost": 0})
+    assert stop is None and worst["link_loss_to_firmware"] == pytest.approx(0.5, abs=0.02)
+    assert worst["link_loss_from_firmware"] == 0.0
+    # two frames of three lost: 67 %, judged over the last second once 0.9 s of it has been watched after the grace
+    stop, t, worst = _judge_link(lambda k: {"sent": k, "fw_received": k // 3, "sent_at_status": k,
+                                            "received": k, "lost": 0})
+    assert stop is not None and stop.reason is StopReason.FEED_DEGRADED
+    lim = HealthLimits()
+    assert t == pytest.approx(lim.grace_s + 0.9 * lim.window_s, abs=1.5 / 60)
+    assert re.fullmatch(rf"serial link degraded: 6[5-8]% of the frames to the firmware lost over the last 0\.9 s, "
+                        rf"above 60% at t={t:.2f} s; plate levelled", stop.message), stop.message
+    # from the firmware: one frame lost for every arrived one is 50 %; three lost for one arrived is 75 %
+    stop, _, worst = _judge_link(lambda k: {"sent": k, "fw_received": k, "sent_at_status": k,
+                                            "received": k // 2, "lost": k // 2})
+    assert stop is None and worst["link_loss_from_firmware"] == pytest.approx(0.5, abs=0.02)
+    assert worst["link_loss_to_firmware"] == 0.0
+    stop, t, _ = _judge_link(lambda k: {"sent": k, "fw_received": k, "sent_at_status": k,
+                                        "received": k // 4, "lost": k - k // 4})
+    assert re.fullmatch(rf"serial link degraded: 7[3-7]% of the frames from the firmware lost over the last 0\.9 s, "
+                        rf"above 60% at t={t:.2f} s; plate levelled", stop.message), stop.message
+
+
+def test_ten_frames_in_the_window_are_enough_to_judge_the_link_and_nine_are_not():
+    # ten commands a second, none taken: all lost, judged
+    stop, _, worst = _judge_link(lambda k: {"sent": k // 6, "fw_received": 0, "sent_at_status": k // 6,
+                                            "received": k, "lost": 0})
+    assert stop is not None and "100% of the frames to the firmware" in stop.message
+    # eight or nine a second: too few to tell, the link is not judged that way
+    stop, _, worst = _judge_link(lambda k: {"sent": k // 7, "fw_received": 0, "sent_at_status": k // 7,
+                                            "received": k, "lost": 0})
+    assert stop is None and worst["link_loss_to_firmware"] == 0.0
+    stop, _, _ = _judge_link(lambda k: {"sent": k, "fw_received": k, "sent_at_status": k,
+                                        "received": 0, "lost": k // 6})
+    assert stop is not None and "100% of the frames from the firmware" in stop.message
+    stop, _, worst = _judge_link(lambda k: {"sent": k, "fw_received": k, "sent_at_status": k,
+                                            "received": 0, "lost": k // 7})
+    assert stop is None and worst["link_loss_from_firmware"] == 0.0
