@@ -266,16 +266,16 @@ def test_a_position_is_on_the_plate_up_to_the_margin_beyond_its_rim():
     assert s["rejected_off_plate"] == 4 and s["limits"]["plate_margin_mm"] == 10.0
 
 
-def _judge_link(counts, seconds=5.0):
-    """Feed the monitor 60 Hz frames with a measured ball and ``counts(k)`` as the link's counters at frame
-    k; the first Stop (with its frame time) or None, and the worst shares seen."""
+def _judge_link(counts, seconds=5.0, start=0.0):
+    """Feed the monitor 60 Hz frames from ``start`` with a measured ball and ``counts(k)`` as the link's
+    counters at frame k; the first Stop (with its frame time) or None, and the worst shares seen."""
     from ballplate.pipeline.records import FrameRecord
 
     state = {"k": 0}
     health = HealthMonitor(RIG, (316, 208), link=lambda: counts(state["k"]))
     for k in range(int(seconds * 60)):
         state["k"] = k
-        t = k / 60
+        t = start + k / 60
         stop = health.check(FrameRecord(frame=k, t=t, t_cmd=t, seen=True, measured=True, u=158.0, v=104.0,
                                         x_meas=0.0, y_meas=0.0, est=None, ref=None, tilt=None, steps=None))
         if stop is not None:
@@ -323,3 +323,112 @@ def test_ten_frames_in_the_window_are_enough_to_judge_the_link_and_nine_are_not(
     stop, _, worst = _judge_link(lambda k: {"sent": k, "fw_received": k, "sent_at_status": k,
                                             "received": 0, "lost": k // 7})
     assert stop is None and worst["link_loss_from_firmware"] == 0.0
+
+
+@pytest.mark.parametrize("way", ["to", "from"])
+def test_a_burst_of_exactly_ten_lost_frames_is_judged_and_nine_are_not(way):
+    """Nothing sent or received but one burst at 4 s: ten frames, all lost, are enough to judge; nine are not."""
+    def burst(n):
+        def counts(k):
+            b = n if k >= 240 else 0
+            if way == "to":
+                return {"sent": b, "fw_received": 0, "sent_at_status": b, "received": 0, "lost": 0}
+            return {"sent": 0, "fw_received": 0, "sent_at_status": 0, "received": 0, "lost": b}
+        return counts
+
+    stop, t, worst = _judge_link(burst(10))
+    assert stop is not None and f"100% of the frames {way} the firmware" in stop.message
+    assert t == pytest.approx(4.0, abs=1 / 60)
+    stop, _, worst = _judge_link(burst(9))
+    assert stop is None and worst[f"link_loss_{way}_firmware"] == 0.0
+
+
+def test_the_grace_runs_from_the_first_frame_whatever_the_clock_reads():
+    """A source whose clock starts at 100 s: the link is first judged 2.5 s + 0.9 s after its first frame,
+    and the worst share is kept to four decimals."""
+    stop, t, worst = _judge_link(lambda k: {"sent": k, "fw_received": k // 3, "sent_at_status": k,
+                                            "received": k, "lost": 0}, start=100.0)
+    lim = HealthLimits()
+    assert t == pytest.approx(100.0 + lim.grace_s + 0.9 * lim.window_s, abs=1.5 / 60)
+    w = worst["link_loss_to_firmware"]
+    assert 0.6 < w < 0.7 and w == round(w, 4) and w != round(w, 3)
+
+
+def _measured(k, t, est=None, measured=True):
+    from ballplate.pipeline.records import FrameRecord
+
+    return FrameRecord(frame=k, t=t, t_cmd=t, seen=measured, measured=measured, u=158.0, v=104.0, x_meas=0.0,
+                       y_meas=0.0, est=est, ref=None, tilt=None, steps=None)
+
+
+def test_the_estimate_at_the_rim_is_on_the_plate_and_past_it_is_lost_with_where():
+    from ballplate.core.types import BallState
+
+    r = RIG.geometry.plate_radius
+    health = HealthMonitor(RIG, (316, 208))
+    assert health.check(_measured(0, 0.0, BallState(r, 0.0))) is None  # on the rim: still on the plate
+    assert health.check(_measured(1, 0.1, BallState(math.nan, 5.0))) is None  # no estimate to judge
+    stop = health.check(_measured(2, 0.2, BallState(-0.6 * r * 1.01, 0.8 * r * 1.01)))
+    assert stop.reason is StopReason.BALL_LOST
+    x, y = -0.6 * r * 1.01 * 1000, 0.8 * r * 1.01 * 1000
+    assert stop.message == (f"ball lost: the estimate left the plate at ({x:.0f}, {y:.0f}) mm (plate radius "
+                            f"{r * 1000:.0f} mm) at t=0.20 s; plate levelled")
+
+
+def test_a_ball_not_seen_for_the_limit_is_lost_and_the_message_says_since_when():
+    health = HealthMonitor(RIG, (316, 208))
+    stop = None
+    for k in range(200):
+        stop = health.check(_measured(k, k / 50, measured=False))
+        if stop:
+            break
+    assert stop.reason is StopReason.BALL_LOST and k == 101  # 2.02 s: more than the 2 s limit
+    assert stop.message == "ball lost: not seen for 2.0 s (since the run began; the limit is 2 s); plate levelled"
+    health = HealthMonitor(RIG, (316, 208))
+    for k in range(50):
+        assert health.check(_measured(k, k / 50)) is None
+    for k in range(50, 300):
+        stop = health.check(_measured(k, k / 50, measured=False))
+        if stop:
+            break
+    assert k == 150 and stop.message == (  # 3.00 s: 2.02 s after the last sight at 0.98 s
+        "ball lost: not seen for 2.0 s (since t=0.98 s; the limit is 2 s); plate levelled")
+
+
+def test_the_windows_run_on_the_feeds_own_clock_when_it_has_one():
+    """The run's time races ahead (a busy host replays frames late) but the feed's clock says 60 fps: healthy."""
+    clock = {"t": 0.0}
+    health = HealthMonitor(RIG, (316, 208), clock=lambda: clock["t"])
+    for k in range(400):
+        clock["t"] = k / 60
+        assert health.check(_measured(k, k / 10)) is None  # by the run's time only 10 frames/s
+    assert health.summary()["worst"]["frame_rate_hz"] >= 59
+
+
+def test_the_frame_rate_is_frames_per_second_over_a_window_of_any_length_and_the_worst_is_kept():
+    lim = HealthLimits(window_s=0.5)
+    health = HealthMonitor(RIG, (316, 208), limits=lim)
+    stop = None
+    for k in range(600):
+        t = k / 60 if k < 300 else 5.0 + (k - 300) / 20  # 60 fps for 5 s, then 20 fps
+        stop = health.check(_measured(k, t))
+        if stop:
+            break
+    assert stop.reason is StopReason.FEED_DEGRADED
+    assert re.fullmatch(r"camera feed degraded: 2\d frames/s over the last 0\.5 s, below 24 \(40% of 60 fps\) "
+                        r"at t=5\.\d\d s; plate levelled", stop.message), stop.message
+    health = HealthMonitor(RIG, (316, 208))
+    for k in range(300):  # the ball missed one frame in three from 3 s to 4 s, then always seen
+        health.check(_measured(k, k / 60, measured=not (180 <= k < 240 and k % 3 == 0)))
+    assert 0.8 < health.summary()["worst"]["detection"] < 0.95  # the worst window, not the last
+
+
+def test_a_frame_size_given_is_the_one_judged_and_the_summary_names_its_parts():
+    health = HealthMonitor(RIG, (640, 480))
+    assert health.in_frame(600.0, 400.0) and not health.in_frame(640.0, 100.0)
+    s = health.summary()
+    assert set(s) == {"rejected_outside_frame", "frame_px", "rejected_off_plate", "worst", "limits"}
+    assert s["frame_px"] == [640, 480]
+    assert set(s["worst"]) == {"frame_rate_hz", "detection", "link_loss_to_firmware", "link_loss_from_firmware"}
+    edge = RIG.geometry.plate_radius + 0.010
+    assert health.plate_ok(edge, 0.0)  # exactly at the margin: still a measurement
