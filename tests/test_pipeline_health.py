@@ -266,13 +266,13 @@ def test_a_position_is_on_the_plate_up_to_the_margin_beyond_its_rim():
     assert s["rejected_off_plate"] == 4 and s["limits"]["plate_margin_mm"] == 10.0
 
 
-def _judge_link(counts, seconds=5.0, start=0.0):
+def _judge_link(counts, seconds=5.0, start=0.0, limits=HealthLimits()):
     """Feed the monitor 60 Hz frames from ``start`` with a measured ball and ``counts(k)`` as the link's
     counters at frame k; the first Stop (with its frame time) or None, and the worst shares seen."""
     from ballplate.pipeline.records import FrameRecord
 
     state = {"k": 0}
-    health = HealthMonitor(RIG, (316, 208), link=lambda: counts(state["k"]))
+    health = HealthMonitor(RIG, (316, 208), limits=limits, link=lambda: counts(state["k"]))
     for k in range(int(seconds * 60)):
         state["k"] = k
         t = start + k / 60
@@ -373,6 +373,8 @@ def test_the_estimate_at_the_rim_is_on_the_plate_and_past_it_is_lost_with_where(
     x, y = -0.6 * r * 1.01 * 1000, 0.8 * r * 1.01 * 1000
     assert stop.message == (f"ball lost: the estimate left the plate at ({x:.0f}, {y:.0f}) mm (plate radius "
                             f"{r * 1000:.0f} mm) at t=0.20 s; plate levelled")
+    far = HealthMonitor(RIG, (316, 208)).check(_measured(0, 0.0, BallState(0.7, -0.9)))  # 148 m is possible too
+    assert far.message.startswith("ball lost: the estimate left the plate at (700, -900) mm ")
 
 
 def test_a_ball_not_seen_for_the_limit_is_lost_and_the_message_says_since_when():
@@ -418,9 +420,9 @@ def test_the_frame_rate_is_frames_per_second_over_a_window_of_any_length_and_the
     assert re.fullmatch(r"camera feed degraded: 2\d frames/s over the last 0\.5 s, below 24 \(40% of 60 fps\) "
                         r"at t=5\.\d\d s; plate levelled", stop.message), stop.message
     health = HealthMonitor(RIG, (316, 208))
-    for k in range(300):  # the ball missed one frame in three from 3 s to 4 s, then always seen
-        health.check(_measured(k, k / 60, measured=not (180 <= k < 240 and k % 3 == 0)))
-    assert 0.8 < health.summary()["worst"]["detection"] < 0.95  # the worst window, not the last
+    for k in range(480):  # the ball missed one frame in three from 3 s to 4 s, then always seen to 8 s
+        assert health.check(_measured(k, k / 60, measured=not (180 <= k < 240 and k % 3 == 0))) is None
+    assert 0.8 < health.summary()["worst"]["detection"] < 0.95  # the worst window, not the last (1.0)
 
 
 def test_a_frame_size_given_is_the_one_judged_and_the_summary_names_its_parts():
@@ -432,3 +434,10 @@ def test_a_frame_size_given_is_the_one_judged_and_the_summary_names_its_parts():
     assert set(s["worst"]) == {"frame_rate_hz", "detection", "link_loss_to_firmware", "link_loss_from_firmware"}
     edge = RIG.geometry.plate_radius + 0.010
     assert health.plate_ok(edge, 0.0)  # exactly at the margin: still a measurement
+
+
+def test_the_link_is_first_judged_once_nine_tenths_of_its_window_are_watched_for_any_window():
+    lim = HealthLimits(window_s=0.5)
+    stop, t, _ = _judge_link(lambda k: {"sent": k, "fw_received": k // 3, "sent_at_status": k,
+                                        "received": k, "lost": 0}, limits=lim)
+    assert t == pytest.approx(lim.grace_s + 0.9 * lim.window_s, abs=1.5 / 60)
