@@ -19,6 +19,7 @@ from ballplate.core.config import load_rig
 from ballplate.vision.render import RigRenderer
 from ballplate.vision.signatures import parse_signature
 from ballplate.vision.tracker import BallTracker
+from ballplate.vision.tracker_params import TrackerParams
 
 FOOTAGE = Path(__file__).resolve().parent.parent / "datasets" / "real-footage"
 
@@ -107,3 +108,48 @@ def test_whole_frame_search_gives_the_whole_frame_pipelines_blocks_on_rendered_f
         cv2.line(frame, (0, 300 - k), (60, 300 - 2 * k), (20, 70, 140), 3)  # a dark stroke of the hue
         blocks += _same_blocks(tracker, frame)
     assert blocks >= 12
+
+
+@pytest.mark.parametrize("height", [480, 479, 478])
+def test_whole_frame_search_finds_balls_cut_by_every_edge_and_dithered_ones(height):
+    # the search looks at every third row first: balls cut by the frame's edges at every phase of
+    # those rows, one with every other pixel missing on exactly those rows (the closing heals it),
+    # and a streak between them must give what the whole-frame pipeline gives
+    tracker = BallTracker()
+    colour = (30, 125, 255)
+    blocks = 0
+    for k in range(3):
+        frame = np.full((height, 640, 3), (200, 200, 200), np.uint8)
+        cv2.circle(frame, (100 + k, height - 4 + k), 12, colour, -1)  # cut by the bottom edge
+        cv2.circle(frame, (300, 3 - k), 10 + k, colour, -1)  # cut by the top edge
+        cv2.circle(frame, (2 - k, 200 + k), 14, colour, -1)  # cut by the left edge
+        cv2.circle(frame, (637 + k, 300), 11, colour, -1)  # cut by the right edge
+        disk = np.zeros((height, 640), np.uint8)
+        cv2.circle(disk, (450, 150 + k), 15, 255, -1)
+        disk[::3, ::2] = 0
+        frame[disk > 0] = colour
+        frame[250 + k:252 + k, 400:420] = colour  # a two-row streak: the opening removes it
+        blocks += _same_blocks(tracker, frame)
+    assert blocks >= 3 * 4
+
+
+def test_whole_frame_search_follows_a_component_past_the_rows_it_looks_at():
+    # a disk in the ball's shaded colour only (no pixel of the full signature) joined to a bright
+    # ball by a dark streak on two rows that the search does not look at first: the hysteresis
+    # keeps it (the component holds the bright ball's pixels), so the search must follow the streak
+    tracker = BallTracker()
+    frame = np.full((480, 640, 3), 200, np.uint8)
+    cv2.circle(frame, (200, 152), 12, (30, 125, 255), -1)
+    cv2.circle(frame, (300, 152), 12, (6, 25, 50), -1)  # value 50: below orange's floor of 90
+    frame[151:153, 200:300] = (6, 25, 50)
+    assert _same_blocks(tracker, frame) == 2
+    assert sorted(round(b.x) for b in tracker.detect(frame)) == [200, 300]
+
+
+def test_whole_frame_search_looks_at_the_last_row():
+    # with a smaller least radius a 4x2 speck on the frame's last two rows is a ball cut by the
+    # edge (the clean-up replicates the border); no third row holds it
+    tracker = BallTracker(params=TrackerParams(min_radius_px=2.0))
+    frame = np.full((480, 640, 3), 200, np.uint8)
+    frame[478:480, 100:104] = (30, 125, 255)
+    assert _same_blocks(tracker, frame) == 1

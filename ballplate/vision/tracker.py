@@ -6,7 +6,7 @@ then gating by size and shape, and a sub-pixel centre. Between frames it
 searches a small window around the position predicted from the last two
 detections, then a wider one, then the full frame, so it is fast and a second
 ball-coloured object elsewhere in view is not even looked at while tracking
-(the full frame costs one threshold and its contours, and the rest of the work
+(the full frame costs a threshold of every third row, and the rest of the work
 only on the regions that can hold a ball);
 when the ball is hidden it keeps looking where it was for a few frames and
 takes nothing of another size meanwhile.
@@ -66,6 +66,7 @@ class BallTracker:
         limb = self.params.limb_value
         self._limb = self.signature.with_value_floor(limb) if limb < self.signature.lower[2] else None
         self._limb_kernel = _kernel(1) if self._limb is not None else None
+        self._row_step = _column_run(self._open) if self._open is not None else 1
         self.stats = TrackerStats()
         self.reset()
 
@@ -144,7 +145,7 @@ class BallTracker:
         import cv2
 
         x0, y0, x1, y1 = window
-        hsv = cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
+        hsv = _hsv(bgr, x0, y0, x1, y1)
         if self._limb is None:
             raw = self.signature.mask(hsv)
         else:
@@ -202,88 +203,131 @@ class BallTracker:
             raise ConfigError("tracker: expected a BGR colour frame")
         H, W = bgr.shape[:2]
         if window is None and raw is None and self._limb is not None:
-            found = self._search_frame(cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV))
+            found = self._search_frame(bgr)
             found.sort(key=lambda item: -item[0])
             return [b for _, b in found[:self.params.max_blocks]]
         x0, y0, x1, y1 = window if window is not None else (0, 0, W, H)
         if raw is None:
-            raw = self._colour_mask(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV))
+            raw = self._colour_mask(_hsv(bgr, x0, y0, x1, y1))
         p = self.params
         found = self._blocks(self._clean(raw), x0, y0, x1, y1, W, H, drop_cut)
         if not found and self._limb is not None and window is None:
             # the darker shades may have joined the ball to something dark of its hue (JPEG's
             # chroma spread into a dark floor) so that it no longer looks round: try without them
             # (on the full frame only: in a window the blob may just be cut, and a wider one decides)
-            strong = self.signature.mask(cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV))
+            strong = self.signature.mask(_hsv(bgr, x0, y0, x1, y1))
             found = self._blocks(self._clean(strong), x0, y0, x1, y1, W, H, drop_cut)
         found.sort(key=lambda item: -item[0])
         return [b for _, b in found[:p.max_blocks]]
 
-    def _search_frame(self, hsv: np.ndarray) -> list[tuple[float, Block]]:
-        """The whole-frame search, with the darker shades worked out only around blobs that can be a ball.
+    def _search_frame(self, bgr: np.ndarray) -> list[tuple[float, Block]]:
+        """The whole-frame search: every row of the frame looked at only where a ball can be.
 
-        One threshold at the limb's value floor and its outer contours (the cost
-        of a plain threshold-and-contour pass) find every region the ball's
-        colour could make a blob of; the hysteresis, the clean-up and the gating
-        then run on each region's box alone, masked to its own components. The
-        result is the whole-frame pipeline's: a region's box is padded well past
-        the reach of the clean-up's kernels, regions whose padded boxes overlap
-        (which the closing could join) are worked out together, and nothing else
-        in the frame can reach into a region's pixels.
+        Whatever the opening leaves holds a whole copy of its kernel, and so a
+        vertical run of the kernel's height; a run that long crosses one of
+        every ``_row_step``-th rows (and a run cut by the frame's edge, where the
+        clean-up replicates the border, crosses the first or the last row). So
+        the darker range on those rows alone (a third of the frame's pixels for
+        the default opening) seeds every region that can give a blob; each seed
+        grows at full resolution until no pixel of the darker range lies on an
+        edge of its box that is not the frame's (its components are then whole),
+        and the hysteresis, the clean-up and the gating run on each such box
+        alone, masked to its own pixels and padded past the kernels' reach.
+        Regions whose padded boxes overlap (which the closing could join) are
+        worked out together, so the result is the whole-frame pipeline's.
         """
         import cv2
 
-        H, W = hsv.shape[:2]
-        weak = self._limb.mask(hsv)
-        contours, _ = cv2.findContours(weak, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        H, W = bgr.shape[:2]
         p = self.params
-        # an opening leaves nothing of a component narrower than its kernel (clear of the frame's
-        # edge); a closing stays
-        # inside the convex hull, so a region smaller than the smallest ball stays too small
+        step = self._row_step
+        sampled = self._limb.mask(cv2.cvtColor(bgr[::step], cv2.COLOR_BGR2HSV))
+        if (H - 1) % step:
+            sampled = np.vstack([sampled, self._limb.mask(cv2.cvtColor(bgr[H - 1:], cv2.COLOR_BGR2HSV))])
+        if not cv2.countNonZero(sampled):
+            return []
+        pad = 2 * (p.open_px + p.close_px) + 2
+        # seeds closer than the padding are worked out together anyway: join them here, and take a
+        # sampled row more above and below (the component goes on between the sampled rows)
+        joined = cv2.dilate(sampled, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * pad + 1, 3)))
+        contours, _ = cv2.findContours(joined, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        def row(i):  # the frame row of sampled row i (the last one may be the frame's last row)
+            return min(i * step, H - 1)
+
+        boxes = []  # a seed's box: its columns, and the rows it spans
+        for contour in contours:
+            bx, by, bw, bh = cv2.boundingRect(contour)
+            boxes.append((bx, row(by), bx + bw, row(by + bh - 1) + 1))
+        regions = []  # (bare box, its darker-range mask): whole components, padded boxes apart
+        for box in _merge_near(boxes, pad):
+            if any(_inside(box, r[0]) for r in regions):
+                continue
+            bare, weak, value = self._grow(bgr, box)
+            while True:  # join every region whose padded box meets this one's (the closing may bridge them)
+                near = [r for r in regions if _meet(r[0], bare, pad)]
+                if not near:
+                    break
+                for r in near:
+                    regions.remove(r)
+                union = (min([bare[0]] + [r[0][0] for r in near]), min([bare[1]] + [r[0][1] for r in near]),
+                         max([bare[2]] + [r[0][2] for r in near]), max([bare[3]] + [r[0][3] for r in near]))
+                bare, weak, value = self._grow(bgr, union)
+            regions.append((bare, weak, value))
         narrowest = 2 * p.open_px + 1 if p.open_px else 0
         smallest = 2.0 * p.min_radius_px - 1.0
-        pad = 2 * (p.open_px + p.close_px) + 2
-        regions: list[list] = []  # [padded x0, y0, x1, y1, bare x0, y0, x1, y1, contour indices]
-        for k, contour in enumerate(contours):
-            bx, by, bw, bh = cv2.boundingRect(contour)
-            if min(bw, bh) < narrowest and bx > 0 and by > 0 and bx + bw < W and by + bh < H:
-                continue  # (at the frame's edge the clean-up replicates the border, which widens it)
-            box = [max(0, bx - pad), max(0, by - pad), min(W, bx + bw + pad), min(H, by + bh + pad),
-                   bx, by, bx + bw, by + bh, [k]]
-            merged = True
-            while merged:  # join every region this one overlaps (the closing may bridge them)
-                merged = False
-                for other in regions:
-                    if box[0] < other[2] and other[0] < box[2] and box[1] < other[3] and other[1] < box[3]:
-                        regions.remove(other)
-                        box = [min(box[i], other[i]) if i % 4 < 2 else max(box[i], other[i]) for i in range(8)] \
-                            + [box[8] + other[8]]
-                        merged = True
-                        break
-            regions.append(box)
-        # what the opening leaves of the darker range holds what it leaves of any part of it:
-        # a region with nothing left there gives no blob
-        core = weak if self._open is None else cv2.erode(weak, self._open, borderType=cv2.BORDER_REPLICATE)
         floor = self.signature.lower[2]
         found: list[tuple[float, Block]] = []
-        bare: list[tuple] = []  # each region's signature pixels, for the try without the darker shades
-        for x0, y0, x1, y1, u0, v0, u1, v1, members in regions:
-            if max(u1 - u0, v1 - v0) < smallest or not cv2.countNonZero(core[v0:v1, u0:u1]):
-                continue
-            own = np.zeros((y1 - y0, x1 - x0), np.uint8)
-            cv2.drawContours(own, [contours[k] for k in members], -1, 255, cv2.FILLED, offset=(-x0, -y0))
-            roi_weak = cv2.bitwise_and(weak[y0:y1, x0:x1], own)
-            roi_strong = cv2.bitwise_and(roi_weak, cv2.compare(hsv[y0:y1, x0:x1, 2], floor, cv2.CMP_GE))
-            if not cv2.countNonZero(roi_strong):
+        bare_masks: list[tuple] = []  # each region's signature pixels, for the try without the darker shades
+        for (u0, v0, u1, v1), weak, value in regions:
+            if max(u1 - u0, v1 - v0) < smallest or (narrowest and min(u1 - u0, v1 - v0) < narrowest
+                                                   and u0 > 0 and v0 > 0 and u1 < W and v1 < H):
+                continue  # too small to hold a ball, or too narrow for the opening to leave anything
+            x0, y0, x1, y1 = max(0, u0 - pad), max(0, v0 - pad), min(W, u1 + pad), min(H, v1 + pad)
+            strong = cv2.bitwise_and(weak, cv2.compare(value, floor, cv2.CMP_GE))
+            if not cv2.countNonZero(strong):
                 continue  # only darker shades: the hysteresis keeps none of them
+            inner = (slice(v0 - y0, v1 - y0), slice(u0 - x0, u1 - x0))
+            roi_weak = np.zeros((y1 - y0, x1 - x0), np.uint8)
+            roi_weak[inner] = weak
+            if self._open is not None and not cv2.countNonZero(
+                    cv2.erode(roi_weak, self._open, borderType=cv2.BORDER_REPLICATE)):
+                continue  # the opening leaves nothing of it
+            roi_strong = np.zeros_like(roi_weak)
+            roi_strong[inner] = strong
             found += self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak)), x0, y0, x1, y1, W, H, False)
-            bare.append((roi_strong, x0, y0, x1, y1))
+            bare_masks.append((roi_strong, x0, y0, x1, y1))
         if not found:
             # as in the general path: the darker shades may have joined the ball to something dark of
             # its hue so that it no longer looks round: try without them
-            for roi_strong, x0, y0, x1, y1 in bare:
+            for roi_strong, x0, y0, x1, y1 in bare_masks:
                 found += self._blocks(self._clean(roi_strong), x0, y0, x1, y1, W, H, False)
         return found
+
+    def _grow(self, bgr: np.ndarray, box) -> tuple[tuple[int, int, int, int], np.ndarray, np.ndarray]:
+        """The box grown until its pixels of the darker range make whole components.
+
+        Returns the tightest box around those pixels, the darker range's mask
+        and the value channel in it.
+        """
+        import cv2
+
+        H, W = bgr.shape[:2]
+        x0, y0, x1, y1 = box
+        while True:
+            hsv = _hsv(bgr, x0, y0, x1, y1)
+            weak = self._limb.mask(hsv)
+            gx, gy = max(8, (x1 - x0) // 2), max(8, (y1 - y0) // 2)  # grow by half: a few rounds at most
+            top = y0 > 0 and weak[0].any()
+            bottom = y1 < H and weak[-1].any()
+            left = x0 > 0 and weak[:, 0].any()
+            right = x1 < W and weak[:, -1].any()
+            if not (top or bottom or left or right):
+                break
+            x0, x1 = (max(0, x0 - gx) if left else x0), (min(W, x1 + gx) if right else x1)
+            y0, y1 = (max(0, y0 - gy) if top else y0), (min(H, y1 + gy) if bottom else y1)
+        bx, by, bw, bh = cv2.boundingRect(weak)
+        inner = (slice(by, by + bh), slice(bx, bx + bw))
+        return (x0 + bx, y0 + by, x0 + bx + bw, y0 + by + bh), weak[inner], hsv[inner + (2,)]
 
     def _blocks(self, mask, x0, y0, x1, y1, W, H, drop_cut) -> list[tuple[float, Block]]:
         """(area, block) for every ball-like component of a window's mask."""
@@ -441,6 +485,61 @@ class BallTracker:
         obs.pixel = (ball.x, ball.y) if ball is not None else None
         obs.size = (ball.size_u, ball.size_v) if ball is not None and ball.size_u is not None else None
         return obs
+
+
+# OpenCV's vectorised BGR->HSV conversion needs rows this long; a narrower box takes a scalar path that
+# costs 10-20x as much a pixel (the same values)
+_HSV_MIN_WIDTH = 64
+
+
+def _hsv(bgr: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
+    """The HSV pixels of a box of the frame, converted at least ``_HSV_MIN_WIDTH`` wide for speed."""
+    import cv2
+
+    W = bgr.shape[1]
+    if x1 - x0 >= _HSV_MIN_WIDTH:
+        return cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
+    a = max(0, min(x0, W - _HSV_MIN_WIDTH))
+    return cv2.cvtColor(bgr[y0:y1, a:a + _HSV_MIN_WIDTH], cv2.COLOR_BGR2HSV)[:, x0 - a:x1 - a]
+
+
+def _column_run(kernel: np.ndarray) -> int:
+    """The length of the kernel's vertical run through its centre: every placement of it crosses one row in so many."""
+    r, c = kernel.shape[0] // 2, kernel.shape[1] // 2
+    column = kernel[:, c] > 0
+    top = r
+    while top > 0 and column[top - 1]:
+        top -= 1
+    bottom = r
+    while bottom < len(column) - 1 and column[bottom + 1]:
+        bottom += 1
+    return bottom - top + 1
+
+
+def _meet(a, b, pad: int) -> bool:
+    """Whether boxes (x0, y0, x1, y1) ``a`` and ``b``, each widened by ``pad``, overlap."""
+    return a[0] < b[2] + 2 * pad and b[0] < a[2] + 2 * pad and a[1] < b[3] + 2 * pad and b[1] < a[3] + 2 * pad
+
+
+def _inside(a, b) -> bool:
+    """Whether box ``a`` lies within box ``b``."""
+    return b[0] <= a[0] and b[1] <= a[1] and a[2] <= b[2] and a[3] <= b[3]
+
+
+def _merge_near(boxes: list, pad: int) -> list:
+    """The boxes, those whose widened boxes overlap joined into one (their bounding box)."""
+    merged: list = []
+    for box in boxes:
+        while True:
+            near = [m for m in merged if _meet(m, box, pad)]
+            if not near:
+                break
+            for m in near:
+                merged.remove(m)
+            box = (min([box[0]] + [m[0] for m in near]), min([box[1]] + [m[1] for m in near]),
+                   max([box[2]] + [m[2] for m in near]), max([box[3]] + [m[3] for m in near]))
+        merged.append(box)
+    return merged
 
 
 def _moment_extent(m: dict) -> tuple[float, float]:
