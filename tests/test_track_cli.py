@@ -30,7 +30,7 @@ def test_replay_run1_meets_the_accuracy_targets(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "accuracy vs truth" in text and "dropouts 0" in text
     rows = _csv(out)
-    assert list(rows[0]) == ["frame", "t_s", "detected", "u_px", "v_px", "x_mm", "y_mm"]
+    assert list(rows[0]) == ["frame", "t_s", "detected", "u_px", "v_px", "x_mm", "y_mm", "rejected"]
     assert len(rows) == 420 and all(r["detected"] == "1" for r in rows)
     s = json.loads(summ.read_text())
     assert s["rms_px"] < 0.3 and s["truth_detected"] / s["truth_frames"] >= 0.995

@@ -63,7 +63,7 @@ def test_track_height_measures_a_ball_at_known_heights(tmp_path, capsys):
     assert main(["track", "--replay", str(folder), "--height", "--mapping", "camera", "--out", str(out),
                  "--no-progress", "--no-estimator"]) == 0
     rows = _rows(out)
-    assert list(rows[0]) == ["frame", "t_s", "detected", "u_px", "v_px", "x_mm", "y_mm", "z_mm"]
+    assert list(rows[0]) == ["frame", "t_s", "detected", "u_px", "v_px", "x_mm", "y_mm", "z_mm", "rejected"]
     assert len(rows) == len(LIFTS_M)
     for row, (lift, radius_px) in zip(rows, truths):
         centre_mm = lift * 1000.0 + rig.ball.radius * 1000.0
@@ -77,7 +77,7 @@ def test_track_height_measures_a_ball_at_known_heights(tmp_path, capsys):
 def test_track_without_height_keeps_its_columns(tmp_path, capsys):
     out = tmp_path / "c.csv"
     assert main(["track", "--replay", str(RUN1), "--frames", "3", "--out", str(out), "--no-progress"]) == 0
-    assert list(_rows(out)[0]) == ["frame", "t_s", "detected", "u_px", "v_px", "x_mm", "y_mm"]
+    assert list(_rows(out)[0]) == ["frame", "t_s", "detected", "u_px", "v_px", "x_mm", "y_mm", "rejected"]
 
 
 def test_track_height_refuses_a_source_without_sizes(tmp_path, capsys):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+import json
 import re
 from pathlib import Path
 
@@ -136,12 +138,42 @@ def test_track_on_a_pixy2_counts_blocks_outside_its_frame_as_no_detection(tmp_pa
     edge = [Block(1, 315, 207, 6, 6), Block(1, 316, 100, 6, 6)]  # the last pixel (in), one past it (out)
     frames = [[b] for pair in zip(inside, outside) for b in pair] + [[b] for b in edge]
     summary = tmp_path / "s.json"
+    table = tmp_path / "t.csv"
     with Pixy2Standin(frames, camera_fps=60) as standin:
         assert main(["track", "--pixy2", standin.port, "--frames", str(len(frames)), "--no-progress",
-                     "--summary-json", str(summary)]) == 0
+                     "--summary-json", str(summary), "--out", str(table)]) == 0
     out = capsys.readouterr().out
     assert f"frames {len(frames)}   detected 11 " in out
     assert "health: 11 located pixels lie outside the 316x208 frame" in out
+    assert json.loads(summary.read_text())["rejected_outside_frame"] == 11
+    with open(table, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == len(frames)
+    for row, (block,) in zip(rows, frames):
+        if block.x <= 315 and block.y <= 207:  # inside: detected at the block's centre (on the plate or not)
+            assert row["detected"] == "1" and row["rejected"] in ("", "off_plate")
+            assert (float(row["u_px"]), float(row["v_px"])) == (block.x, block.y)
+        else:  # the health stage's verdict: no detection, no pixel
+            assert (row["detected"], row["u_px"], row["v_px"], row["rejected"]) == ("0", "", "", "outside_frame")
+
+
+def test_track_with_a_mapping_marks_a_ball_beyond_the_plate(tmp_path):
+    """A block inside the frame that maps beyond the plate's rim is seen but not measured: off_plate."""
+    from pixy2_standin import Pixy2Standin
+
+    from ballplate.core.types import Block
+
+    # the paper-linear mapping puts the frame's centre at the plate's centre; the frame's corner is
+    # far beyond a 10 mm margin past the rim
+    frames = [[Block(1, 158, 104, 10, 10)], [Block(1, 1, 1, 10, 10)]]
+    table = tmp_path / "t.csv"
+    with Pixy2Standin(frames, camera_fps=60) as standin:
+        assert main(["track", "--pixy2", standin.port, "--frames", "2", "--no-progress", "--mapping", "paper-linear",
+                     "--out", str(table), "--no-estimator"]) == 0
+    with open(table, newline="") as fh:
+        centre, corner = list(csv.DictReader(fh))
+    assert (centre["detected"], centre["rejected"]) == ("1", "") and abs(float(centre["x_mm"])) < 20
+    assert (corner["detected"], corner["rejected"], corner["x_mm"]) == ("1", "off_plate", "")
 
 
 def test_the_largest_round_mover_is_found_in_closed_form_frames():

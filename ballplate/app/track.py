@@ -70,7 +70,8 @@ class TrackOptions:
     estimator_params : dict
         Its parameters.
     out : str, optional
-        Per-frame CSV ``frame,t_s,detected,u_px,v_px,x_mm,y_mm`` (and ``z_mm`` with ``height``).
+        Per-frame CSV ``frame,t_s,detected,u_px,v_px,x_mm,y_mm`` (and ``z_mm`` with ``height``) and
+        ``rejected`` (why the health stage refused the located pixel).
     save : str, optional
         A Rerun recording of frames, masks, blocks and the trajectory (``images`` False: without frames).
     record : str, optional

@@ -71,7 +71,9 @@ def register(sub, common) -> None:
                          "gate, max_rejects, coast_limit_s")
     es.add_argument("--no-estimator", action="store_true", help="do not run the estimator")
     out = p.add_argument_group("outputs")
-    out.add_argument("--out", metavar="FILE.csv", help="per-frame table: frame,t_s,detected,u_px,v_px,x_mm,y_mm (and z_mm with --height)")
+    out.add_argument("--out", metavar="FILE.csv",
+                     help="per-frame table: frame,t_s,detected,u_px,v_px,x_mm,y_mm (and z_mm with --height), "
+                          "rejected (why the health stage refused the pixel: outside_frame, off_plate)")
     out.add_argument("--save", metavar="FILE.rrd", help="Rerun recording: frames, masks, blocks, trajectory")
     out.add_argument("--no-images", action="store_true", help="with --save: leave frames and masks out")
     out.add_argument("--record", metavar="DIR", help="record what was tracked as a dataset")

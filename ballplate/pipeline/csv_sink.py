@@ -1,7 +1,11 @@
 """``track --out FILE.csv``: the per-frame table, complete or absent.
 
-Columns ``frame,t_s,detected,u_px,v_px,x_mm,y_mm``, and ``z_mm`` (the ball centre's
-height above the plate, from a height stage) when asked for. The table goes to a
+Columns ``frame,t_s,detected,u_px,v_px,x_mm,y_mm``, ``z_mm`` (the ball centre's
+height above the plate, from a height stage) when asked for, and ``rejected``: why the
+health stage that ``balance`` runs refused the located pixel. A pixel outside the frame
+(``outside_frame``, a Pixy2 block beyond its 316x208 px) is impossible: no detection, and
+its row leaves the pixel columns empty; a ball mapped beyond the plate's margin
+(``off_plate``) is seen but not measured (its mm columns are empty). The table goes to a
 temporary file beside the target and is renamed into place when the run ends
 (also after Ctrl-C, which ends a live run on purpose); a run that never started
 leaves nothing.
@@ -33,14 +37,17 @@ class CsvSink(Sink):
         self._ctx = atomic_file(path, "w", newline="")
         self.fh = self._ctx.__enter__()
         self.writer = csv.writer(self.fh)
-        self.writer.writerow(CSV_COLUMNS + (["z_mm"] if height else []))
+        self.writer.writerow(CSV_COLUMNS + (["z_mm"] if height else []) + ["rejected"])
 
     def frame(self, rec: FrameRecord, obs: Observation) -> None:
         scale = 1000.0 if rec.measured else math.nan
-        row = [rec.frame, f"{rec.t:.6f}", int(rec.seen), _fmt(rec.u, 3), _fmt(rec.v, 3),
+        impossible = rec.rejected == "outside_frame"
+        pixel = (math.nan, math.nan) if impossible else (rec.u, rec.v)
+        row = [rec.frame, f"{rec.t:.6f}", int(rec.seen and not impossible), _fmt(pixel[0], 3), _fmt(pixel[1], 3),
                _fmt(rec.x_meas * scale, 3), _fmt(rec.y_meas * scale, 3)]
         if self.height:
-            row.append(_fmt(obs.z_mm, 3))
+            row.append(_fmt(obs.z_mm, 3) if not impossible else "")
+        row.append(rec.rejected or "")
         self.writer.writerow(row)
 
     def end(self, result: RunResult) -> None:

@@ -138,7 +138,10 @@ class Pipeline:
         self.fault: str | None = None
         self._t0: float | None = None
         self._size_checked = False
-        self.health = health or HealthMonitor(rig, self.mapping_size, watch=controller is not None)
+        # the pixels it gates belong to the source's frame when the source knows it (a blocks-only
+        # dataset records its camera's size), else to the mapping's, else to the rig's camera
+        self.health = health or HealthMonitor(rig, getattr(source, "frame_size", None) or self.mapping_size,
+                                              watch=controller is not None)
         if self.controlling:
             self.kin = Kinematics(rig)
             self.period = rig.control_period
@@ -195,19 +198,19 @@ class Pipeline:
         self.warn(f"{text}: x_mm, y_mm left empty")
         self.mapper = None
 
-    def _measure(self, obs: Observation, pose) -> tuple[float, float, float, float, tuple | None]:
-        """(u, v, x, y, measurement or None) for one located observation, through the health gate."""
+    def _measure(self, obs: Observation, pose) -> tuple[float, float, float, float, tuple | None, str | None]:
+        """(u, v, x, y, measurement or None, why the health gate refused it or None) for one observation."""
         if obs.pixel is None:
-            return math.nan, math.nan, math.nan, math.nan, None
+            return math.nan, math.nan, math.nan, math.nan, None, None
         u, v = obs.pixel
         if not self.health.pixel_ok(u, v):  # outside the frame: not a measurement
-            return u, v, math.nan, math.nan, None
+            return u, v, math.nan, math.nan, None, "outside_frame"
         if self.mapper is None:
-            return u, v, math.nan, math.nan, None
+            return u, v, math.nan, math.nan, None, None
         xm, ym = self.mapper.to_plate(u, v, pose)
         if self.health.plate_ok(xm, ym):
-            return u, v, xm, ym, (xm, ym)
-        return u, v, xm, ym, None
+            return u, v, xm, ym, (xm, ym), None
+        return u, v, xm, ym, None, "off_plate"
 
     def step(self, obs: Observation) -> FrameRecord:
         """Run one observation through every stage; returns its record."""
@@ -226,7 +229,7 @@ class Pipeline:
             self.locator.pose = pose  # the height stage measures at the pose of the capture
         self.locator.locate(obs)
         t_cmd = obs.received_t if obs.received_t is not None else obs.t
-        u, v, xm, ym, meas = self._measure(obs, pose)
+        u, v, xm, ym, meas, rejected = self._measure(obs, pose)
         state: BallState | None = None
         cost = 0.0
         if self.estimator is not None:
@@ -244,6 +247,7 @@ class Pipeline:
         else:
             rec = FrameRecord(obs.frame_index, obs.t, t_cmd, obs.pixel is not None, meas is not None,
                               u, v, xm, ym, state, None, obs.commanded, None, truth=obs.truth, cost_s=cost)
+        rec.rejected = rejected
         rec.step_s = time.perf_counter() - step_tic
         self.records.append(rec)
         for sink in self.sinks:

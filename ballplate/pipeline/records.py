@@ -74,6 +74,9 @@ class FrameRecord:
     # they tell the drive's real motion from the targets, which ``identify`` needs to tell the
     # actuator's lag from the camera's
     drive: tuple[float, tuple[int, int, int]] | None = None
+    # why the health stage refused the located pixel: "outside_frame" (an impossible pixel, not a
+    # detection) or "off_plate" (mapped beyond the plate's margin); None when it took it or none was located
+    rejected: str | None = None
 
 
 @dataclass
