@@ -116,6 +116,17 @@ def main(argv=None) -> int:
           f"speed ratio {t['plain'] / t['search']:.2f}x the plain pass (target >= 1.0)")
     print(f"  (the limb hysteresis over the whole frame instead: {1e3 * t['pipeline']:.2f} ms/frame, "
           f"{t['plain'] / t['pipeline']:.2f}x the plain pass)")
+
+    # rendered 640x480 frames (bench_vision's: random positions and tilts, a tenth without a ball)
+    from bench_vision import random_frames, rig_for
+
+    rendered = [frame for frame, _ in random_frames(rig_for(640, 480), 60, seed=3, blur=False)]
+    orange = BallTracker()
+    t = paired_times({"search": orange.detect, "plain": lambda f: plain_pass(orange.signature, f)},
+                     rendered, args.repeats)
+    print(f"rendered 640x480 ({len(rendered)} frames, signature orange): whole-frame search "
+          f"{1e3 * t['search']:.2f} ms/frame, plain {1e3 * t['plain']:.2f} ms/frame, "
+          f"speed ratio {t['plain'] / t['search']:.2f}x the plain pass (target >= 1.0)")
     return 0
 
 
