@@ -120,8 +120,11 @@ class BallTracker:
         n, labels = cv2.connectedComponents(weak, connectivity=8)
         if n <= 2:  # one blob or none: it holds the strong pixels, if there are any
             return weak if n == 2 and cv2.countNonZero(strong) else strong
+        lowest, highest, _, _ = cv2.minMaxLoc(labels, mask=strong)
+        if lowest == highest:  # the usual case: the strong pixels lie in one component, picked out in one pass
+            return cv2.compare(labels, int(lowest), cv2.CMP_EQ)
         keep = np.zeros(n, np.uint8)
-        keep[np.unique(labels[strong > 0])] = 255
+        keep[labels[strong > 0]] = 255  # (repeated labels: no need to sort them out)
         keep[0] = 0
         return keep[labels]
 
