@@ -127,7 +127,7 @@ class Pipeline:
         self._size_checked = False
         # the pixels it gates belong to the source's frame when the source knows it (a blocks-only
         # dataset records its camera's size), else to the mapping's, else to the rig's camera
-        self.health = health or HealthMonitor(rig, getattr(source, "frame_size", None) or self.mapping_size,
+        self.health = health or HealthMonitor(rig, source.frame_size or self.mapping_size,
                                               watch=controller is not None)
         if self.controlling:
             self.kin = Kinematics(rig)
