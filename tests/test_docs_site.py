@@ -19,7 +19,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 README = ROOT / "README.md"
-TEST_COMMAND = "scripts/install.sh --dev && . .venv/bin/activate && python -m pytest"
+TEST_COMMAND = "scripts/install.sh --dev && . .venv/bin/activate && python -m pytest -n auto"
 MAIN_JOB = re.compile(r"scripts/install\.sh && \. \.venv/bin/activate && ballplate balance --sim\b")
 
 _FENCE = re.compile(r"^(```|~~~).*?^\1[^\n]*$", re.S | re.M)

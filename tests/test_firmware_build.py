@@ -5,6 +5,7 @@ simavr + libsimavr-dev (smoke test): scripts/install.sh installs them. A missing
 fails with what to install; nothing is skipped.
 """
 
+import fcntl
 import math
 import os
 import re
@@ -39,8 +40,13 @@ def need(*tools):
 
 
 def make(*targets, **env):
-    proc = subprocess.run(["make", "-C", str(FW), *targets, *[f"{k}={v}" for k, v in env.items()]],
-                          capture_output=True, text=True, timeout=600)
+    """``make -C firmware`` one build at a time: this file and test_flash.py share build/simavr and the AVR
+    objects, and under ``pytest -n auto`` they run in two workers at once."""
+    (FW / "build").mkdir(exist_ok=True)
+    with open(FW / "build" / ".tests.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        proc = subprocess.run(["make", "-C", str(FW), *targets, *[f"{k}={v}" for k, v in env.items()]],
+                              capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     return proc.stdout
 
