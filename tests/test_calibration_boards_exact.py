@@ -16,6 +16,8 @@ from ballplate.calibration.boards import (BoardSpec, Detection, Rejection, corne
                                           label_board, render_pattern, to_gray, write_board_png)
 from ballplate.core.errors import CalibrationError
 
+pytestmark = pytest.mark.exact
+
 DATA = Path(__file__).resolve().parents[1] / "datasets"
 BOARD1 = DATA / "board1"
 TRUTH = tomllib.loads((BOARD1 / "truth.toml").read_text())

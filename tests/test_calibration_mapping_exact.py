@@ -23,6 +23,8 @@ from ballplate.geometry.mapping import (CameraMapper, PaperLinearMapper, PointMa
                                         corrected)
 from ballplate.geometry.silhouette import silhouette_centre
 
+pytestmark = pytest.mark.exact
+
 RIG0 = RigConfig()
 RIG = RIG0.replace(geometry=dataclasses.replace(RIG0.geometry, plate_thickness_mm=6.0))
 R_BALL = RIG.ball.radius

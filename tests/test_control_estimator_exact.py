@@ -16,6 +16,8 @@ from ballplate.core.config import load_rig
 from ballplate.core.errors import ControllerError
 from ballplate.core.types import TiltCommand
 
+pytestmark = pytest.mark.exact
+
 LEVEL = TiltCommand(0.0, 0.0)
 
 

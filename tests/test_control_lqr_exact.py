@@ -35,6 +35,8 @@ from ballplate.core.errors import ControllerError
 from ballplate.core.types import BallState, Reference, TiltCommand
 from ballplate.geometry.kinematics import Kinematics
 
+pytestmark = pytest.mark.exact
+
 KG = 9.81 * 5.0 / 7.0  # a solid ball's acceleration per sin(tilt), m/s^2
 TOL = dict(rel=1e-12, abs=1e-15)
 

@@ -28,6 +28,8 @@ from ballplate.control.controllers.lqr_rg import LQRGovernor
 from ballplate.core.config import GeometryConfig, load_rig
 from ballplate.core.types import BallState, Reference
 
+pytestmark = pytest.mark.exact
+
 RIG = load_rig()
 G_RATIO = 0.5 * (math.sqrt(5.0) - 1.0)
 TOL = dict(rel=1e-12, abs=1e-15)

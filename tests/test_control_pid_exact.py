@@ -26,6 +26,8 @@ from ballplate.control.controllers.pid_paper import PaperPID
 from ballplate.core.config import LoopConfig, load_rig
 from ballplate.core.types import BallState, Reference, TiltCommand
 
+pytestmark = pytest.mark.exact
+
 KG = 9.81 * 5.0 / 7.0  # a solid ball's acceleration per sin(tilt), m/s^2
 MOVE_TO_DEG = 7.0 / (5.0 * 9.81)  # the sketch's moveTo unit, deg
 TOL = dict(rel=1e-12, abs=1e-15)

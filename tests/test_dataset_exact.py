@@ -17,6 +17,8 @@ from ballplate.core.errors import DatasetError
 from ballplate.core.types import Block, Observation, TiltCommand
 from ballplate.sources.dataset_format import DatasetReader, DatasetWriter, RowError, check_row
 
+pytestmark = pytest.mark.exact
+
 META = {"source": {"kind": "test"}, "fps": 60.0, "width_px": 32, "height_px": 24, "synthetic": True}
 ROW = {"frame": 3, "t_s": 0.05, "detected": 1, "u_px": 10.0, "v_px": 5.0,
        "blocks": [{"sig": 1, "x": 10.0, "y": 5.0, "w": 4, "h": 4}]}

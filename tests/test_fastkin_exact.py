@@ -18,6 +18,8 @@ from ballplate.core.errors import WorkspaceError
 from ballplate.geometry.fastkin import FastKinematics
 from ballplate.geometry.kinematics import Kinematics
 
+pytestmark = pytest.mark.exact
+
 RIG = load_rig()
 HOME = (HOME_H, 0.0, 0.0)
 

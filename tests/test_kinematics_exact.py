@@ -17,6 +17,8 @@ from ballplate.core.config import from_dict, load_rig
 from ballplate.core.errors import ConfigError, WorkspaceError
 from ballplate.geometry.kinematics import Kinematics, level_pose, rotation, rotation_batch, round_half_away
 
+pytestmark = pytest.mark.exact
+
 RIG = load_rig()
 G = RIG.geometry
 CRANK, ROD, OFFSET = G.crank_mm / 1000.0, G.rod_mm / 1000.0, G.height_offset_mm / 1000.0

@@ -10,6 +10,8 @@ from ballplate.link.framing import (CRC_BYTES, MAX_FRAME, FrameDecoder, cobs_dec
                                     crc16_ccitt_false, encode_frame)
 from ballplate.link.messages import pack, unpack
 
+pytestmark = pytest.mark.exact
+
 
 def test_the_v1_crc_is_crc16_ccitt_false():
     assert crc16_ccitt_false(b"123456789") == 0x29B1  # the catalogue check value

@@ -10,6 +10,8 @@ from ballplate.core.types import BallState, Reference, TiltCommand
 from ballplate.pipeline.metrics import MAX_STEPS, compute_metrics, settling_time
 from ballplate.pipeline.records import FrameRecord
 
+pytestmark = pytest.mark.exact
+
 
 def rec(k, x, y=0.0, ref=(0.0, 0.0), truth=None, roll=0.0, pitch=0.0, measured=True, dt=0.1):
     return FrameRecord(frame=k, t=k * dt, t_cmd=k * dt, seen=measured, measured=measured, u=0.0, v=0.0,

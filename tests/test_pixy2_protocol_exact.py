@@ -13,6 +13,8 @@ from ballplate.core.errors import ProtocolError
 from ballplate.core.types import Block
 from ballplate.sources import pixy2_protocol as pp
 
+pytestmark = pytest.mark.exact
+
 H = bytes.fromhex
 
 

@@ -8,6 +8,8 @@ import pytest
 
 from ballplate.sim.steppers import StepperAxis, plan_move
 
+pytestmark = pytest.mark.exact
+
 VMAX, AMAX = 6000.0, 30000.0
 
 
