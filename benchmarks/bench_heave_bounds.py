@@ -12,7 +12,7 @@ firmware/core/motion.h and the protocol table) and what a NEMA 17 with a 5.18:1 
 (torque-limited heave acceleration), from the datasheet figures named below. Then the bounce
 profile's full-acceleration triangle as alternating per-frame targets, and the open-loop lock: the
 triangle at multiples of the bound with the ball started 1 mm off, simulated exactly by the
-tests' impact simulation (tests/test_heave_bounds.py). About 4 s.
+tests' impact simulation (tests/control/test_heave_bounds.py). About 4 s.
 """
 
 from __future__ import annotations

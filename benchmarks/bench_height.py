@@ -13,7 +13,7 @@ measured minus the true height (mm). Rows:
   plate under other random lights (``vision.height.rest_size_offset``); ``rest, same light``:
   per session of one random light, measured under that light (a rig's lamp stays put).
 
-Prints the table (no assertions; ``tests/test_height_renders.py`` holds a generous bar).
+Prints the table (no assertions; ``tests/vision/test_height_renders.py`` holds a generous bar).
 
     python benchmarks/bench_height.py [--quick]
 """

@@ -13,7 +13,7 @@ instant (sampled every 0.5 ms, linear in between). Rows:
   capture + latency, what a controller would have without the estimator's prediction;
 * apex: the first three hops' highest estimate against their true apex (mm).
 
-Prints the table (no assertions; ``tests/test_estimator_3d.py`` holds a generous bar).
+Prints the table (no assertions; ``tests/control/test_estimator_3d.py`` holds a generous bar).
 
     python benchmarks/bench_height_estimate.py [--camera pixy2 opencv] [--height-mm 80] [--seeds 3]
 """

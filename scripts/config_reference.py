@@ -2,7 +2,7 @@
 
 Each key's default, unit, accepted range and help come from its ``setting(...)`` in
 ballplate/core/config.py, so the reference cannot drift from what the loader checks.
-``--check`` exits 1 (writing nothing) when the page is not current; tests/test_config_reference.py runs it.
+``--check`` exits 1 (writing nothing) when the page is not current; tests/docs/test_config_reference.py runs it.
 """
 
 from __future__ import annotations

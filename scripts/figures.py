@@ -6,7 +6,7 @@
     python scripts/figures.py --only tilt      # figures whose name contains "tilt"
 
 Every line is ``name: value`` followed by where the docs quote it and how it was measured;
-tests/test_doc_figures.py checks that the docs quote what the cheap figures print. The control
+tests/docs/test_doc_figures.py checks that the docs quote what the cheap figures print. The control
 benchmark tables come from ``ballplate bench control``, the calibration tables from
 ``benchmarks/``; this script is for the single figures in the prose.
 """
@@ -57,7 +57,7 @@ def reachable_tilt() -> dict:
 
 
 def estimator() -> dict:
-    """The Kalman filter on tests/test_control_estimator.py's exact ball (seed 0).
+    """The Kalman filter on tests/control/test_estimator.py's exact ball (seed 0).
 
     RMS of the latency-compensated output under a known tilt sequence with 1 mm noise, the worst
     error over half a second of dropout (0.5 mm noise), and the cost of one update."""

@@ -5,7 +5,7 @@ board): it opens a pseudo-terminal for the host (``path``, a symlink, like sim-r
 and the firmware's port with pyserial, and copies bytes both ways, applying to each
 direction its own :class:`Faults`, from a seeded random stream (so a run can be
 repeated). This is how the live loop is tested under a bad cable
-(``tests/test_link_faults.py``) and how the figures in docs/benchmarks/link.md were measured
+(``tests/emulation/test_fault_relay.py``) and how the figures in docs/benchmarks/link.md were measured
 (``benchmarks/bench_faults.py``)::
 
     python -m ballplate.emulation.fault_relay --upstream /tmp/rig --link /tmp/relay --corrupt-to-fw 0.05

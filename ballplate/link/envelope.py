@@ -27,7 +27,7 @@ most ``HOME_MAX_TILT_DEG`` from the nominal level pose (a plate's level error is
 most 5 deg, ``core.config``).
 
 Over the stroke the map states a tilt between its true value and 4 % above it, and the
-height to 0.2 mm (``tests/test_link_envelope.py`` and ``tests/test_heave_envelope.py``
+height to 0.2 mm (``tests/link/test_envelope.py`` and ``tests/link/test_heave_envelope.py``
 check every command the host may send inside and every pose the firmware accepts
 within the limits plus the margins, against the exact kinematics). Its hash travels in
 IDENTIFY_REPLY: a host whose rig geometry differs from the one the firmware was built

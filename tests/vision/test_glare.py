@@ -1,0 +1,109 @@
+"""The tracker on the real clip through glare, against a plain threshold-and-contour pass.
+
+The clip's ball is in view in every frame: a plain HSV threshold + largest
+contour "finds" it wherever anything of its colour shows, so its count is the
+ceiling the tracker must reach; the hand, the stick and the plate's edge are
+the things of that colour the tracker must go on refusing. The whole-frame
+search works out the darker shades only around blobs that can be a ball: it
+must give the blocks the whole-frame pipeline gives.
+"""
+
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from ballplate.core.config import load_rig
+from ballplate.vision.render import RigRenderer
+from ballplate.vision.signatures import parse_signature
+from ballplate.vision.tracker import BallTracker
+
+FOOTAGE = Path(__file__).resolve().parents[2] / "datasets" / "real-footage"
+
+
+@pytest.fixture(scope="module")
+def clip():
+    cap = cv2.VideoCapture(str(FOOTAGE / "clip_3200-4299.mp4"))
+    frames = []
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        frames.append(frame)
+    assert len(frames) == 394
+    return frames
+
+
+def plain_pass_finds(signature, frame) -> bool:
+    """The tutorial tracker: threshold, and the largest outer contour is the ball (if there is one)."""
+    mask = signature.mask(cv2.cvtColor(frame, cv2.COLOR_BGR2HSV))
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    return bool(contours) and cv2.moments(max(contours, key=cv2.contourArea))["m00"] > 0
+
+
+def test_clip_detections_at_least_the_plain_pass(clip):
+    sig = parse_signature("green")
+    tracker = BallTracker(sig)
+    found = sum(tracker.update(f)[0] is not None for f in clip)
+    plain = sum(plain_pass_finds(sig, f) for f in clip)
+    assert plain > 0.9 * len(clip)  # the clip shows the ball throughout
+    assert found >= plain
+
+
+def test_clip_non_ball_objects_of_the_ball_colour_stay_refused(clip):
+    # every blob of the ball's colour of at least 150 px (a ball of radius 7) well away from the
+    # tracked ball: the hand, the stick, the plate's green edge at the top of the view
+    sig = parse_signature("green")
+    tracker = BallTracker(sig)
+    search = BallTracker(sig)
+    distractors = taken = 0
+    for frame in clip:
+        ball, _ = tracker.update(frame)
+        assert ball is not None
+        blocks = search.detect(frame)
+        contours, _ = cv2.findContours(search.mask(frame), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        for c in contours:
+            x, y, w, h = cv2.boundingRect(c)
+            if cv2.contourArea(c) < 150 or math.hypot(x + w / 2 - ball.x, y + h / 2 - ball.y) < 60:
+                continue
+            distractors += 1
+            taken += any(x <= b.x <= x + w and y <= b.y <= y + h for b in blocks)
+    assert distractors >= 90  # they are there to be refused
+    assert taken == 0
+
+
+def _same_blocks(tracker, frame):
+    """The region-limited whole-frame search against the whole-frame pipeline on one frame."""
+    fast = tracker.detect(frame)
+    whole = tracker.detect(frame, raw=tracker._colour_mask(cv2.cvtColor(frame, cv2.COLOR_BGR2HSV)))
+    assert len(fast) == len(whole)
+    for a, b in zip(fast, whole):
+        assert (a.width, a.height) == (b.width, b.height)
+        assert math.hypot(a.x - b.x, a.y - b.y) < 1e-3
+        if b.size_u is not None:
+            assert abs(a.size_u - b.size_u) < 1e-3 and abs(a.size_v - b.size_v) < 1e-3
+    return len(whole)
+
+
+@pytest.mark.parametrize("colour", ["green", "red", "yellow", "orange"])
+def test_whole_frame_search_gives_the_whole_frame_pipelines_blocks_on_real_frames(clip, colour):
+    tracker = BallTracker(parse_signature(colour))
+    frames = clip[::7] + [cv2.imread(str(p)) for p in sorted(FOOTAGE.glob("*.jpg"))]
+    assert sum(_same_blocks(tracker, f) for f in frames) > 0
+
+
+def test_whole_frame_search_gives_the_whole_frame_pipelines_blocks_on_rendered_frames():
+    rig = load_rig(None)
+    renderer = RigRenderer(rig, seed=11)
+    rng = np.random.default_rng(5)
+    tracker = BallTracker()
+    blocks = 0
+    for k in range(12):
+        xy = None if k % 6 == 5 else (rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2))
+        frame, _ = renderer.render(xy, (rig.geometry.home_height, rng.uniform(-0.1, 0.1), 0.0))
+        cv2.circle(frame, (40 + 20 * k, 40), 3 + k, (30, 125, 255), -1, lineType=cv2.LINE_AA)
+        cv2.line(frame, (0, 300 - k), (60, 300 - 2 * k), (20, 70, 140), 3)  # a dark stroke of the hue
+        blocks += _same_blocks(tracker, frame)
+    assert blocks >= 12

@@ -1,0 +1,84 @@
+"""Colour signatures: names, explicit ranges, hue wrap, files, and teaching from a real frame."""
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from ballplate.core.errors import ConfigError
+from ballplate.vision.signatures import (
+    NAMED,
+    ColourSignature,
+    learn_signature,
+    load_signature,
+    parse_signature,
+    save_signature,
+)
+from ballplate.vision.tracker import BallTracker
+
+FOOTAGE = Path(__file__).resolve().parents[2] / "datasets" / "real-footage"
+STILL = FOOTAGE / "2018-12-19-220215.jpg"
+BRIGHT = FOOTAGE / "2018-12-19-220401.jpg"
+
+
+def test_default_is_orange_and_names_resolve():
+    assert parse_signature(None) is NAMED["orange"]
+    for name in ("orange", "green", "red", "yellow", "blue", "GREEN"):
+        assert parse_signature(name).name == name.lower()
+
+
+def test_explicit_range_round_trips_and_red_wraps():
+    sig = parse_signature("170,100,60:5,255,255")
+    assert sig.lower == (170, 100, 60) and sig.upper == (5, 255, 255) and sig.wraps
+    assert parse_signature(sig.spec()) == sig
+    hsv = np.array([[[175, 200, 200], [2, 200, 200], [90, 200, 200], [175, 50, 200]]], np.uint8)
+    assert sig.mask(hsv).ravel().tolist() == [255, 255, 0, 0]
+
+
+@pytest.mark.parametrize("spec", ["1,2:3,4,5", "a,b,c:1,2,3", "0,0,0:200,255,255",
+                                  "0,200,0:10,100,255", "purple", "no/such/file.json"])
+def test_bad_signature_is_one_config_error(spec):
+    with pytest.raises(ConfigError):
+        parse_signature(spec)
+
+
+def test_signature_file_round_trip_and_rejects_foreign_json(tmp_path):
+    sig = ColourSignature((40, 80, 40), (90, 255, 255), "mine")
+    path = tmp_path / "sig.json"
+    save_signature(sig, path)
+    assert parse_signature(str(path)) == sig
+    assert list(tmp_path.iterdir()) == [path]  # no temp file left behind
+    bad = tmp_path / "other.json"
+    bad.write_text('{"hello": 1}')
+    with pytest.raises(ConfigError, match="not a ballplate signature"):
+        load_signature(bad)
+    bad.write_text("{not json")
+    with pytest.raises(ConfigError):
+        load_signature(bad)
+
+
+def test_teach_green_ball_from_real_frame_finds_it_in_another_frame():
+    frame = cv2.imread(str(STILL))
+    sig = learn_signature(frame, (232, 226, 30, 30), "green-taught")
+    h_lo, h_hi = sig.lower[0], sig.upper[0]
+    assert 70 <= h_lo <= 85 <= h_hi <= 95  # the ball's hue is about 83-88 in this still
+    other = cv2.imread(str(BRIGHT))
+    ball, _ = BallTracker(sig).update(other)
+    assert ball is not None and abs(ball.x - 246) < 3 and abs(ball.y - 241) < 3
+
+
+def test_teach_red_ball_wraps_through_zero():
+    frame = cv2.imread(str(BRIGHT))  # the red ball's hue straddles 0 / 179 here
+    sig = learn_signature(frame, (390, 226, 24, 24))
+    assert sig.wraps
+    ball, _ = BallTracker(sig).update(frame)
+    assert ball is not None and abs(ball.x - 401) < 3 and abs(ball.y - 237) < 3
+
+
+def test_teach_rejects_grey_or_outside_roi():
+    frame = cv2.imread(str(STILL))
+    with pytest.raises(ConfigError, match="too few coloured"):
+        learn_signature(frame, (300, 300, 20, 20))  # bare plate
+    with pytest.raises(ConfigError, match="outside"):
+        learn_signature(frame, (630, 470, 20, 20))

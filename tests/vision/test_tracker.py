@@ -1,0 +1,208 @@
+"""The OpenCV tracker on real footage and on rendered frames with ground truth."""
+
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from ballplate.core.config import load_rig
+from ballplate.core.errors import ConfigError
+from ballplate.core.types import Observation
+from ballplate.vision.render import RigRenderer
+from ballplate.vision.signatures import parse_signature
+from ballplate.vision.tracker import BallTracker, TrackerParams, tracker_from_options
+
+FOOTAGE = Path(__file__).resolve().parents[2] / "datasets" / "real-footage"
+RIG = load_rig(None)
+HOME = RIG.geometry.home_height
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    return RigRenderer(RIG, seed=3)
+
+
+@pytest.mark.parametrize("name", ["2018-12-19-220215.jpg", "2018-12-19-220401.jpg"])
+def test_real_stills_find_each_coloured_ball(name):
+    frame = cv2.imread(str(FOOTAGE / name))
+    expected = {"green": (247, 241), "red": (402, 238), "yellow": (391, 71)}
+    for colour, (u, v) in expected.items():
+        ball, _ = BallTracker(parse_signature(colour)).update(frame)
+        assert ball is not None, colour
+        assert math.hypot(ball.x - u, ball.y - v) < 4, (colour, ball)
+        assert 24 <= ball.width / 2 <= 34  # the balls are about 29-31 px in radius
+
+
+def test_real_dim_still_green_is_found_through_its_dark_shades_and_red_too():
+    # the green ball's value is about 22 here, below the named range's floor of 40: only
+    # a few of its pixels pass the full signature, and the limb hysteresis takes the rest
+    frame = cv2.imread(str(FOOTAGE / "2018-12-19-220312.jpg"))
+    assert BallTracker(parse_signature("green"), TrackerParams(limb_value=40)).update(frame)[0] is None
+    ball, _ = BallTracker(parse_signature("green")).update(frame)
+    assert ball is not None and math.hypot(ball.x - 247, ball.y - 241) < 4
+    assert 24 <= ball.width / 2 <= 34
+    ball, _ = BallTracker(parse_signature("red")).update(frame)
+    assert ball is not None and math.hypot(ball.x - 402, ball.y - 240) < 4
+
+
+def test_real_clip_with_hand_and_blur_tracks_every_frame_mostly_in_the_window():
+    cap = cv2.VideoCapture(str(FOOTAGE / "clip_3200-4299.mp4"))
+    tracker = BallTracker(parse_signature("green"))
+    n = found = 0
+    jumps = []
+    last = None
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        n += 1
+        ball, _ = tracker.update(frame)
+        if ball is None:
+            continue
+        found += 1
+        if last is not None:
+            jumps.append(math.hypot(ball.x - last[0], ball.y - last[1]))
+        last = (ball.x, ball.y)
+    assert n == 394
+    assert found / n >= 0.99
+    assert tracker.stats.full_searches <= 0.02 * n  # the window does the work
+    assert max(jumps) < 60  # the centre never leaves the ball for something else
+
+
+def test_rendered_accuracy_and_no_false_detection(renderer):
+    rng = np.random.default_rng(7)
+    tracker = BallTracker()
+    errors = []
+    for _ in range(40):
+        xy = (rng.uniform(-0.12, 0.12), rng.uniform(-0.2, 0.2))
+        pose = (HOME, rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1))
+        frame, truth = renderer.render(xy, pose)
+        tracker.reset()
+        ball, _ = tracker.update(frame)
+        assert truth["visible"] and ball is not None
+        errors.append(math.hypot(ball.x - truth["u_px"], ball.y - truth["v_px"]))
+        assert ball.signature == 1 and ball.width > 10
+    assert math.sqrt(np.mean(np.square(errors))) < 0.3
+    for _ in range(5):
+        frame, truth = renderer.render(None, (HOME, rng.uniform(-0.1, 0.1), 0.0))
+        assert not truth["visible"]
+        assert tracker.update(frame) == (None, [])
+
+
+def test_second_orange_object_is_ignored_while_tracking(renderer):
+    tracker = BallTracker()
+    for k in range(20):
+        xy = (0.05 * math.cos(k / 5), 0.08 * math.sin(k / 5))
+        frame, truth = renderer.render(xy, (HOME, 0.0, 0.0))
+        if k >= 5:  # a bigger orange ball appears elsewhere
+            cv2.circle(frame, (40, 40), 18, (30, 125, 255), -1, lineType=cv2.LINE_AA)
+        ball, blocks = tracker.update(frame)
+        assert math.hypot(ball.x - truth["u_px"], ball.y - truth["v_px"]) < 0.5
+    assert tracker.stats.full_searches == 1  # only the very first frame
+
+
+def test_orange_non_ball_shapes_are_gated_out_even_on_a_fresh_start(renderer):
+    frame, truth = renderer.render((0.02, -0.03), (HOME, 0.0, 0.0))
+    cv2.rectangle(frame, (10, 10), (110, 30), (30, 125, 255), -1)  # a long orange bar
+    cv2.rectangle(frame, (250, 150), (300, 200), (30, 125, 255), 3)  # an orange frame
+    cv2.circle(frame, (290, 20), 1, (30, 125, 255), -1)  # a speck
+    ball, blocks = BallTracker().update(frame)
+    assert len(blocks) == 1
+    assert math.hypot(ball.x - truth["u_px"], ball.y - truth["v_px"]) < 0.3
+
+
+def test_partial_occlusion_and_glare_keep_the_centre(renderer):
+    frame, truth = renderer.render((0.0, 0.06), (HOME, 0.0, 0.0))
+    u, v, r = truth["u_px"], truth["v_px"], truth["radius_px"]
+    occluded = frame.copy()
+    cv2.rectangle(occluded, (int(u + 0.3 * r), 0), (316, 208), (90, 100, 110), -1)  # a grey hand
+    ball, _ = BallTracker().update(occluded)
+    assert ball is not None and math.hypot(ball.x - u, ball.y - v) < 1.0
+    glare = frame.copy()
+    cv2.circle(glare, (int(u - 0.4 * r), int(v - 0.3 * r)), int(0.35 * r), (255, 255, 255), -1)
+    ball, _ = BallTracker().update(glare)
+    assert ball is not None and math.hypot(ball.x - u, ball.y - v) < 0.3
+
+
+def test_ball_cut_by_the_image_border_is_found_near_its_centre(renderer):
+    frame, truth = renderer.render((0.16, 0.0), (HOME, 0.0, 0.0))  # past the bottom edge in part
+    assert 0.55 < truth["visible_fraction"] < 0.95
+    ball, _ = BallTracker().update(frame)
+    assert ball is not None and math.hypot(ball.x - truth["u_px"], ball.y - truth["v_px"]) < 1.5
+
+
+def test_ball_at_the_plate_rim_over_the_floor(renderer):
+    frame, truth = renderer.render((0.0, 0.205), (HOME, 0.0, 0.0))  # ball centre 23 mm from the rim
+    ball, _ = BallTracker().update(frame)
+    assert truth["visible"] and math.hypot(ball.x - truth["u_px"], ball.y - truth["v_px"]) < 0.3
+
+
+def test_jump_falls_back_to_the_full_frame(renderer):
+    tracker = BallTracker()
+    f1, _ = renderer.render((0.05, 0.1), (HOME, 0.0, 0.0))
+    f2, t2 = renderer.render((-0.1, -0.15), (HOME, 0.0, 0.0))
+    tracker.update(f1)
+    tracker.update(f1)
+    ball, _ = tracker.update(f2)
+    assert math.hypot(ball.x - t2["u_px"], ball.y - t2["v_px"]) < 0.3
+    assert tracker.stats.full_searches == 2 and tracker.stats.window_searches == 2
+
+
+def test_process_fills_an_observation_and_window_can_be_disabled(renderer):
+    frame, truth = renderer.render((0.03, 0.03), (HOME, 0.0, 0.0))
+    tracker = tracker_from_options("orange", use_window=False, min_radius_px=None)
+    for k in range(3):
+        obs = tracker.process(Observation(t=k / 60, frame_index=k, pixel=None, frame=frame))
+        assert obs.detected and math.hypot(obs.pixel[0] - truth["u_px"], obs.pixel[1] - truth["v_px"]) < 0.3
+    assert obs.blocks[0].age == 3
+    assert tracker.stats.window_searches == 0 and tracker.stats.full_searches == 3
+
+
+def test_size_gate_and_bad_parameters():
+    rig_frame, _ = RigRenderer(RIG, seed=1).render((0.0, 0.0), (HOME, 0.0, 0.0))
+    assert BallTracker(params=TrackerParams(max_radius_px=6)).update(rig_frame)[0] is None
+    with pytest.raises(ConfigError):
+        TrackerParams(min_radius_px=10, max_radius_px=5)
+    with pytest.raises(ConfigError):
+        tracker_from_options(None, no_such_knob=3)
+    with pytest.raises(ConfigError):
+        BallTracker().update(np.zeros((10, 10), np.uint8))
+
+
+def test_fast_path_agrees_with_the_cleaned_mask_and_a_jump_uses_the_wider_window(renderer):
+    fast, slow = BallTracker(), BallTracker(params=TrackerParams(fast_path=False))
+    for k in range(12):
+        frame, truth = renderer.render((0.05 * math.cos(k / 3), 0.05 * math.sin(k / 3)), (HOME, 0.0, 0.0))
+        a, _ = fast.update(frame)
+        b, _ = slow.update(frame)
+        assert math.hypot(a.x - b.x, a.y - b.y) < 0.05
+    tracker = BallTracker()
+    for x in (0.0, 0.0, 0.0, 0.03):  # at rest, then 30 mm (about 19 px) in one frame
+        frame, truth = renderer.render((x, 0.0), (HOME, 0.0, 0.0))
+        ball, _ = tracker.update(frame)
+    assert math.hypot(ball.x - truth["u_px"], ball.y - truth["v_px"]) < 0.3
+    assert tracker.stats.wide_searches == 1 and tracker.stats.full_searches == 1
+
+
+def test_a_hidden_ball_is_not_swapped_for_another_orange_blob(renderer):
+    tracker = BallTracker()
+    for k in range(4):
+        frame, truth = renderer.render((0.02 * k, 0.0), (HOME, 0.0, 0.0))
+        assert tracker.update(frame)[0] is not None
+    for k in range(6):  # the ball is hidden; a bigger orange disc sits elsewhere
+        frame, _ = renderer.render(None, (HOME, 0.0, 0.0))
+        cv2.circle(frame, (40, 40), 20, (30, 125, 255), -1, lineType=cv2.LINE_AA)
+        ball, blocks = tracker.update(frame)
+        assert ball is None and len(blocks) == 1
+    frame, truth = renderer.render((0.07, 0.01), (HOME, 0.0, 0.0))
+    cv2.circle(frame, (40, 40), 20, (30, 125, 255), -1, lineType=cv2.LINE_AA)
+    ball, _ = tracker.update(frame)  # back: found again, not the disc
+    assert math.hypot(ball.x - truth["u_px"], ball.y - truth["v_px"]) < 0.3
+    gone = BallTracker(params=TrackerParams(max_coast_frames=2))
+    gone.update(renderer.render((0.0, 0.0), (HOME, 0.0, 0.0))[0])
+    frame, _ = renderer.render(None, (HOME, 0.0, 0.0))
+    cv2.circle(frame, (40, 40), 20, (30, 125, 255), -1, lineType=cv2.LINE_AA)
+    found = [gone.update(frame)[0] is not None for _ in range(4)]
+    assert found == [False, False, False, True]  # after coasting, the disc is a new track
