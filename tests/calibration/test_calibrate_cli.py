@@ -151,12 +151,12 @@ def test_video_input(capsys, tmp_path):
     assert writer.isOpened()
     for p in sorted(LEFT.glob("*.jpg")):
         img = cv2.imread(str(p))
-        for _ in range(3):
+        for _ in range(2):  # each view twice: the second copy is the duplicate pose the run must drop
             writer.write(img)
     writer.release()
     out = tmp_path / "v.toml"
     code, text, _ = run(capsys, "calibrate", "--board", BOARD, "--images", str(video), "--out", str(out))
-    assert code == 0 and "views: 13 of 39 usable" in text and "same board pose as board.avi#0" in text
+    assert code == 0 and "views: 13 of 26 usable" in text and "same board pose as board.avi#0" in text
     from ballplate.calibration.calibfile import read_calibration
 
     K = read_calibration(out).camera.K
