@@ -12,7 +12,7 @@ design sample time (``[loop] period_s = 0.2``). Per run, on the simulator's trut
 * inside the 2 % band: ``settling_time_s`` (2 mm, 2 % of the 100 mm start);
 * ball lost: ``ball_lost``.
 
-It prints the page's table rows; tests/test_doc_figures.py checks the page quotes them.
+It prints the page's table rows; tests/docs/test_doc_figures.py checks the page quotes them.
 """
 
 from __future__ import annotations
