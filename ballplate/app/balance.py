@@ -160,20 +160,7 @@ class BalanceOptions:
         rig = resolve_rig(self.rig)
         check_values(self)
         if self.mode == "sim":
-            start = tuple(self.start_mm) if self.start_mm is not None else DEFAULT_START_MM
-            if len(start) not in (2, 3):
-                raise BallplateError(f"--start-mm {start}: expected X,Y or X,Y,Z in mm")
-            x, y = start[:2]
-            if not all(math.isfinite(v) for v in start):
-                raise BallplateError(f"--start-mm {x:g},{y:g}: must be finite")
-            if math.hypot(x, y) >= rig.geometry.plate_radius_mm:
-                raise BallplateError(f"--start-mm {x:g},{y:g}: outside the plate "
-                                     f"(radius {rig.geometry.plate_radius_mm} mm)")
-            if len(start) == 3:
-                room = rig.camera.height_mm - rig.ball.diameter_mm
-                if not 0.0 <= start[2] < room:
-                    raise BallplateError(f"--start-mm {x:g},{y:g},{start[2]:g}: the height is off the workspace "
-                                         f"(0 to {room:g} mm above the plate: the ball must stay below the camera)")
+            self._check_start(rig)
             check_values(self, "sim")
             if self.bounce_mm is not None:
                 self._check_bounce(rig)
@@ -201,6 +188,23 @@ class BalanceOptions:
                              "--rig": self.rig if isinstance(self.rig, str) else None},
                             {"--metrics": self.metrics, "--save": self.rerun.save, "--record": self.record})
         return rig
+
+    def _check_start(self, rig: RigConfig) -> None:
+        """The simulated ball's start: on the plate, and below the camera when it is dropped."""
+        start = tuple(self.start_mm) if self.start_mm is not None else DEFAULT_START_MM
+        if len(start) not in (2, 3):
+            raise BallplateError(f"--start-mm {start}: expected X,Y or X,Y,Z in mm")
+        x, y = start[:2]
+        if not all(math.isfinite(v) for v in start):
+            raise BallplateError(f"--start-mm {x:g},{y:g}: must be finite")
+        if math.hypot(x, y) >= rig.geometry.plate_radius_mm:
+            raise BallplateError(f"--start-mm {x:g},{y:g}: outside the plate "
+                                 f"(radius {rig.geometry.plate_radius_mm} mm)")
+        if len(start) == 3:
+            room = rig.camera.height_mm - rig.ball.diameter_mm
+            if not 0.0 <= start[2] < room:
+                raise BallplateError(f"--start-mm {x:g},{y:g},{start[2]:g}: the height is off the workspace "
+                                     f"(0 to {room:g} mm above the plate: the ball must stay below the camera)")
 
     def _check_bounce(self, rig: RigConfig) -> None:
         """A bounce needs the heave controller and a height the rig's steppers can hold."""
