@@ -147,10 +147,10 @@ class BalanceEnv(gym.Env):
                 raise EnvError(f"plant 'held-out' needs an integer index in [0, {len(HELD_OUT_SEEDS)}), "
                                f"got {index!r}")
             noise_seed = HELD_OUT_SEEDS[int(index)]
-            plant = random_plant(noise_seed)
+            plant = self._plant_of_seed(noise_seed)
             start = (STEP_M, 0.0)
         elif kind == "random":
-            plant = random_plant(int(rng.integers(TUNING_SEEDS.start, TUNING_SEEDS.stop)))
+            plant = self._plant_of_seed(int(rng.integers(TUNING_SEEDS.start, TUNING_SEEDS.stop)))
         else:
             plant = load_plant(kind)
         if "index" in options and kind != "held-out":
@@ -167,6 +167,16 @@ class BalanceEnv(gym.Env):
             start = (r * math.cos(angle), r * math.sin(angle))
         return plant, int(noise_seed), start
 
+    @staticmethod
+    def _plant_of_seed(seed: int) -> Plant:
+        """The random plant of ``seed`` (a tuning or held-out seed)."""
+        return random_plant(seed)
+
+    def _make_loop(self, plant: Plant, noise_seed: int, start: tuple[float, float]) -> SteppedLoop:
+        """The episode's run of the loop."""
+        return SteppedLoop(self.rig, self.duration_s, start, noise_seed, plant=plant, camera=self.camera,
+                           trajectory=self.trajectory, estimator_params=self.estimator_params)
+
     def _start(self, value) -> tuple[float, float]:
         try:
             x, y = (float(v) for v in value)
@@ -181,8 +191,7 @@ class BalanceEnv(gym.Env):
         super().reset(seed=seed)
         plant, noise_seed, start = self._episode(dict(options or {}))
         self.close()
-        self.loop = SteppedLoop(self.rig, self.duration_s, start, noise_seed, plant=plant, camera=self.camera,
-                                trajectory=self.trajectory, estimator_params=self.estimator_params)
+        self.loop = self._make_loop(plant, noise_seed, start)
         self._finalizer = weakref.finalize(self, self.loop.close)
         decision = self.loop.pending
         if decision is None:  # a run that ended before its first update

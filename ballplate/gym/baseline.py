@@ -58,6 +58,16 @@ def controller_policy(controller):
     return policy
 
 
+def pose_policy(controller, home: float):
+    """A heave controller (``bounce``) as a policy for the bounce env: its tilt and plate height, ``home``
+    (m) when it leaves the height to the rig."""
+    def policy(obs, info):
+        cmd = controller.update(info["t"], info["state"], info["ref"])
+        return cmd.roll, cmd.pitch, cmd.height(home)
+
+    return policy
+
+
 def level_policy(obs, info):
     """The plate held level: what a policy that learned nothing does."""
     return 0.0, 0.0

@@ -18,17 +18,19 @@ from dataclasses import dataclass
 
 from ballplate.calibration.mapper_choice import choose_mapper
 from ballplate.control.base import Controller
+from ballplate.control.estimator_3d import with_height
 from ballplate.control.registry import make_estimator
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import BallplateError
 from ballplate.core.types import BallState, Reference, TiltCommand
-from ballplate.evaluation.simulate import sim_camera
+from ballplate.evaluation.simulate import resting_height_calibration, sees_height, sim_camera
 from ballplate.pipeline.loop import Pipeline
 from ballplate.pipeline.records import RunResult, Stop, StopReason
 from ballplate.sim import SimRig
 from ballplate.sim.actuator import SimActuator
 from ballplate.sim.plant import Plant
 from ballplate.sim.source import SimulatedSource
+from ballplate.vision.height import BallHeight
 
 
 class LoopClosed(BallplateError):
@@ -109,22 +111,32 @@ class SteppedLoop:
     ``estimator_params`` are the Kalman filter's options (a built-in controller's
     ``estimator_options()`` gives the filter it was designed with). :attr:`tap` holds the
     frame the loop last located the ball in (None from the Pixy2 model, which gives blocks).
+    ``start_z`` drops the ball from that height (m); ``measure_height`` adds the height stage
+    and the 3D estimator where ``run_sim`` does (a camera mapping and a source giving sizes),
+    so the caller sees the ball's height and vertical speed.
     """
 
     def __init__(self, rig: RigConfig, duration: float, start_xy: tuple[float, float], seed: int,
                  plant: Plant | None = None, camera: str = "pixy2", trajectory=None,
-                 estimator_params: dict | None = None):
+                 estimator_params: dict | None = None, start_z: float = 0.0, measure_height: bool = False):
         self._to_caller: queue.Queue = queue.Queue()
         self._from_caller: queue.Queue = queue.Queue()
         controller = HandoffController(rig, rig.control_period, self._to_caller, self._from_caller,
                                        estimator_params)
-        self.sim = SimRig(rig, seed=seed, start_xy=start_xy, plant=plant)
+        self.sim = SimRig(rig, seed=seed, start_xy=start_xy, plant=plant, start_z=start_z)
         choice = choose_mapper(rig, mapping="camera", search=False)
         sensor, locator = sim_camera(self.sim, camera, seed)
         self.source = SimulatedSource(self.sim, sensor)
+        estimator = make_estimator(rig, controller, estimator_params)
+        if measure_height:
+            if not sees_height(choice.mapper, self.source):
+                raise BallplateError(f"the '{camera}' camera on rig '{rig.name}' cannot measure the ball's height")
+            offset, noise = (resting_height_calibration(sensor, choice.mapper, rig, seed) if camera == "opencv"
+                             else (0.0, None))
+            locator.height = BallHeight(choice.mapper, self.source, size_offset_px=offset)
+            estimator = with_height(estimator, rig, height_noise=noise)
         self.tap = FrameTap(locator)
-        self.pipeline = Pipeline(rig, self.source, self.tap, choice.mapper,
-                                 make_estimator(rig, controller, estimator_params), controller,
+        self.pipeline = Pipeline(rig, self.source, self.tap, choice.mapper, estimator, controller,
                                  SimActuator(rig, self.sim), trajectory, mapping_size=choice.image_size)
         self.duration = float(duration)
         self.ended: Ended | None = None
