@@ -12,7 +12,10 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 from ballplate.control.registry import make_controller  # noqa: E402
 from ballplate.core.config import G, load_rig  # noqa: E402
 from ballplate.gym import BOUNCE_ID, BounceEnv, EnvError, hop_reward  # noqa: E402
-from ballplate.gym.baseline import pose_policy  # noqa: E402
+from ballplate.evaluation.bounce_bench import bounce_plant  # noqa: E402
+from ballplate.evaluation.simulate import run_sim  # noqa: E402
+from ballplate.gym.baseline import drive, main as baseline_main, pose_policy  # noqa: E402
+from ballplate.sim.plant import HELD_OUT_SEEDS  # noqa: E402
 
 RIG = load_rig("bounce")
 HOME = RIG.geometry.home_height
@@ -92,6 +95,29 @@ def test_the_bounce_controller_keeps_it_bouncing_and_earns_more_per_hop_than_a_l
     assert all(t < 2.0 for t, _, _ in idle_hops)
     assert total / len(hops) > idle_total / len(idle_hops) + 0.2
     assert total > 2 * idle_total
+
+
+def test_the_bounce_controller_through_the_env_is_balance_sim_bounce_frame_for_frame():
+    """The env's loop is run_sim's with the drop and the height stage: the bounce controller deciding
+    every step from the env's 3D estimate gives run_sim's truth, estimates and commands exactly."""
+    seed = HELD_OUT_SEEDS[0]
+    reference = run_sim(RIG, "bounce", {"apex_mm": 30.0}, duration=1.0, start_xy=(0.0, 0.0), seed=seed,
+                        plant=bounce_plant(seed), start_z=0.030)
+    bounce = make_controller("bounce", RIG, RIG.control_period, {"apex_mm": 30.0})
+    env = BounceEnv(RIG, duration_s=1.0, estimator_params=bounce.estimator_options())
+    episode = drive(env, pose_policy(bounce, HOME), HELD_OUT_0)
+    records = env.loop.pipeline.records
+    env.close()
+    assert episode.stop == "duration" and episode.hops >= 5 and len(records) == len(reference.records) > 50
+    for mine, theirs in zip(records, reference.records):
+        assert mine.truth == theirs.truth and mine.est == theirs.est
+        assert mine.tilt == theirs.tilt and mine.steps == theirs.steps
+
+
+def test_the_baseline_prints_the_bounce_controller_beside_the_level_plate(capsys):
+    assert baseline_main(["--env", "bounce", "--plants", "1", "--duration", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "bounce" in out and "level" in out and "a hop" in out
 
 
 def test_hop_reward_against_its_definition():
