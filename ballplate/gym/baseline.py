@@ -35,22 +35,26 @@ class Episode:
     steps: int
     stop: str
     final_error_m: float
-    hops: int = 0  # impacts judged (the bounce env's info["hop_apex"])
+    hops: int = 0  # hops judged (the bounce env's info["hop_apex"])
+    hop_ret: float = 0.0  # the reward of those steps
 
 
 def drive(env: BalanceEnv, policy, options: dict | None = None, seed: int | None = None) -> Episode:
     """Run one episode with ``policy(obs, info) -> (roll, pitch)``."""
     obs, info = env.reset(seed=seed, options=options)
-    total, steps, hops = 0.0, 0, 0
+    total, steps, hops, hop_ret = 0.0, 0, 0, 0.0
     while True:
         obs, reward, terminated, truncated, info = env.step(policy(obs, info))
         total += reward
         steps += 1
-        hops += "hop_apex" in info
+        if "hop_apex" in info and not terminated:
+            hops += 1
+            hop_ret += reward
         if terminated or truncated:
             truth = env.loop.sim.state
             ref = info["ref"]
-            return Episode(total, steps, info["stop"], math.hypot(truth.x - ref.x, truth.y - ref.y), hops)
+            return Episode(total, steps, info["stop"], math.hypot(truth.x - ref.x, truth.y - ref.y), hops,
+                           hop_ret)
 
 
 def controller_policy(controller):
@@ -103,7 +107,7 @@ def held_out_scores(name: str, plants: int, duration_s: float, rig=None, env_nam
         rows[label] = {"mean_return": float(np.mean([e.ret for e in episodes])),
                        "lost": sum(e.stop == "ball lost" for e in episodes),
                        "median_final_error_mm": float(np.median([e.final_error_m for e in episodes])) * 1000,
-                       "reward_per_hop": sum(e.ret for e in episodes) / max(sum(e.hops for e in episodes), 1),
+                       "reward_per_hop": sum(e.hop_ret for e in episodes) / max(sum(e.hops for e in episodes), 1),
                        "steps_per_s": sum(e.steps for e in episodes) / wall}
     return rows
 
