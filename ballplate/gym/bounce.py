@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from ballplate.control.heave_bounds import bounce_feasibility
-from ballplate.core.config import RigConfig, load_rig
+from ballplate.core.config import RigConfig
 from ballplate.core.types import PoseCommand
 from ballplate.evaluation.bounce_bench import bounce_plant
 from ballplate.geometry.kinematics import Kinematics, heave_range
