@@ -120,6 +120,24 @@ def test_the_baseline_prints_the_bounce_controller_beside_the_level_plate(capsys
     assert "bounce" in out and "level" in out and "a hop" in out
 
 
+def test_random_plants_carry_a_ping_pong_restitution_and_a_seed_repeats_the_episode():
+    env = BounceEnv(RIG, duration_s=0.5)
+
+    def episode(seed):
+        obs, info = env.reset(seed=seed, options={"plant": "random"})
+        seen = [obs] + [env.step(np.array([0.0, 0.0, HOME + 0.002 * (k % 2)], dtype=np.float32))[0]
+                        for k in range(15)]
+        return np.array(seen), env.loop.sim.plant
+
+    a, plant_a = episode(4)
+    b, plant_b = episode(4)
+    c, plant_c = episode(5)
+    env.close()
+    assert np.array_equal(a, b) and plant_a == plant_b and not np.array_equal(a, c)
+    assert plant_a.restitution != plant_c.restitution
+    assert plant_a.restitution == bounce_plant(int(plant_a.name.split(":")[-1])).restitution
+
+
 def test_hop_reward_against_its_definition():
     assert hop_reward(0.030, 0.030, 0.0, 0.15) == 1.0
     assert hop_reward(0.015, 0.030, 0.0, 0.15) == pytest.approx(0.5)
