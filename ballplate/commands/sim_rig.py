@@ -110,11 +110,11 @@ def _serve(vr, args, mistakes) -> None:
 
     try:
         vr.start()
-        print(f"sim-rig: firmware core (protocol v{protocol_table.PROTOCOL_VERSION}, table 0x{protocol_table.TABLE_HASH:08x}) "
-              f"on {vr.path}", flush=True)
+        vr.say(f"sim-rig: firmware core (protocol v{protocol_table.PROTOCOL_VERSION}, "
+               f"table 0x{protocol_table.TABLE_HASH:08x}) on {vr.path}")
         if mistakes.any:
-            print(f"sim-rig: built with mistakes: {', '.join(args.mistake)}", flush=True)
-        print(f"pty {vr.path}", flush=True)
+            vr.say(f"sim-rig: built with mistakes: {', '.join(args.mistake)}")
+        vr.say(f"pty {vr.path}")
         t0 = time.monotonic()
         while not args.duration or time.monotonic() - t0 < args.duration:
             time.sleep(0.05)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+import threading
 from dataclasses import dataclass
 from typing import Callable, TextIO
 
@@ -137,6 +138,7 @@ class VirtualRig:
         self.camera = SimPixy2(self.sim, seed=seed + 1)
         self.period = rig.camera.frame_period
         self.out = out if out is not None else sys.stdout
+        self._say_lock = threading.Lock()  # the firmware's event thread and the command share the output
         self.extra_on_event = on_event
         self.frames = 0
         self.truth = BallTruth()  # the simulated ball during each RUNNING stretch (``sim-rig --metrics``)
@@ -195,13 +197,19 @@ class VirtualRig:
                  int(round(b.height)), int(round(b.angle)), b.index & 0xFF, min(b.age, 255))
                 for b in obs.blocks]
 
+    def say(self, line: str) -> None:
+        """Write one whole line to the rig's output: a line of the event thread never lands inside another's."""
+        with self._say_lock:
+            self.out.write(line + "\n")
+            self.out.flush()
+
     def _on_event(self, t: float, state: int, reason: int) -> None:
         if state == RUNNING and self.place_on_run and self.truth.last_state != RUNNING:
             self.sim.place(*self.start_xy)
         self.truth.on_state(t, state == RUNNING, state)
         s = self.sim.state
         ball = "lost" if s.lost else f"({s.x * 1000:.1f}, {s.y * 1000:.1f}) mm"
-        print(format_event(t, state, reason), file=self.out, flush=True)
-        print(f"{t:.3f} ball {ball}", file=self.out, flush=True)
+        self.say(format_event(t, state, reason))
+        self.say(f"{t:.3f} ball {ball}")
         if self.extra_on_event is not None:
             self.extra_on_event(t, state, reason)

@@ -20,9 +20,16 @@ REPO = Path(__file__).resolve().parents[2]
 RUN1 = REPO / "datasets" / "run1"
 
 
+def _hang_ups_not_ignored() -> None:
+    # a suite started under nohup passes SIGHUP on ignored, and the CLI rightly keeps an ignored signal
+    # ignored: the command under test starts as one a terminal would start
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+
+
 def _start(args: list[str], cwd: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "ballplate", *args], cwd=cwd, stdin=subprocess.DEVNULL,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_hang_ups_not_ignored)
 
 
 def _signal_when_writing(proc: subprocess.Popen, folder: Path, sig: int, timeout_s: float = 60.0) -> None:
