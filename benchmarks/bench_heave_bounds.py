@@ -167,7 +167,7 @@ LOCK_TOL = 1e-4  # m: a hop within 0.1 mm of the apex
 
 def lock_table(e: float, apex: float, extra: tuple[float, ...] = ()) -> None:
     """Open loop: the triangle of period T(apex) at a multiple of the bound, the ball started 1 mm off."""
-    sys.path.insert(0, str(ROOT / "tests"))
+    sys.path.insert(0, str(ROOT / "tests" / "control"))
     from test_heave_bounds import simulate_bounce  # the tests' exact impact simulation
 
     bound = steady_bounce_min_accel(e)

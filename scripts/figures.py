@@ -63,8 +63,8 @@ def estimator() -> dict:
     error over half a second of dropout (0.5 mm noise), and the cost of one update."""
     import numpy as np
 
-    sys.path.insert(0, str(ROOT / "tests"))
-    import test_control_estimator as T
+    sys.path.insert(0, str(ROOT / "tests" / "control"))
+    import test_estimator as T
     from ballplate.control.estimator import KalmanEstimator
     from ballplate.core.types import TiltCommand
 
