@@ -16,15 +16,10 @@ aside); about a minute.
 
 from __future__ import annotations
 
-import argparse
-import json
-import shutil
-import subprocess
-import sys
-import tempfile
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
+from synthetic_recording import make_dataset
+
 BOUNCE_MM = "30"
 DURATION_S = "5"
 SEED = "0"
@@ -36,39 +31,18 @@ PROVENANCE = ("SYNTHETIC: recorded by datasets/make_bounce1.py from `ballplate b
               "height above the plate surface.")
 
 
-def _run(*args: str) -> None:
-    done = subprocess.run([sys.executable, "-m", "ballplate", *args], capture_output=True, text=True)
-    if done.returncode != 0:
-        raise SystemExit(f"ballplate {' '.join(args)} failed ({done.returncode}): {done.stderr.strip()}")
+def record(staged: Path, tmp: Path) -> list[str]:
+    plant = tmp / "plant.toml"
+    plant.write_text(f"[plant]\nrestitution = {RESTITUTION}\n")
+    return ["--sim", "--bounce", BOUNCE_MM, "--rig", "bounce", "--sim-camera", "opencv", "--plant", str(plant),
+            "--duration", DURATION_S, "--seed", SEED, "--record", str(staged)]
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(HERE / "bounce1"))
-    ap.add_argument("--force", action="store_true", help="replace an existing dataset")
-    args = ap.parse_args(argv)
-    out = Path(args.out)
-    if out.exists() and not args.force:
-        print(f"{out} exists; pass --force to replace it", file=sys.stderr)
-        return 2
-    with tempfile.TemporaryDirectory() as tmp:
-        staged = Path(tmp) / out.name
-        plant = Path(tmp) / "plant.toml"
-        plant.write_text(f"[plant]\nrestitution = {RESTITUTION}\n")
-        _run("balance", "--sim", "--bounce", BOUNCE_MM, "--rig", "bounce", "--sim-camera", "opencv", "--plant",
-             str(plant), "--duration", DURATION_S, "--seed", SEED, "--record", str(staged))
-        meta_path = staged / "meta.json"
-        meta = json.loads(meta_path.read_text())
-        meta["label"] = "SYNTHETIC: a simulated bounce, not rig footage"
-        meta["plant_restitution"] = RESTITUTION
-        meta["provenance"] = PROVENANCE
-        meta_path.write_text(json.dumps(meta, indent=2) + "\n")
-        _run("batch", str(staged), "--rig", "bounce", "--controller", "bounce", "--update-expected")
-        if out.exists():
-            shutil.rmtree(out)
-        shutil.copytree(staged, out)
-    print(f"wrote {out}")
-    return 0
+    return make_dataset("bounce1", __doc__.splitlines()[0], record,
+                        {"label": "SYNTHETIC: a simulated bounce, not rig footage", "plant_restitution": RESTITUTION,
+                         "provenance": PROVENANCE},
+                        batch_args=("--rig", "bounce", "--controller", "bounce"), argv=argv)
 
 
 if __name__ == "__main__":

@@ -16,15 +16,10 @@ gets a ``provenance`` note; its ``expected.jsonl`` is then made with
 
 from __future__ import annotations
 
-import argparse
-import json
-import shutil
-import subprocess
-import sys
-import tempfile
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
+from synthetic_recording import make_dataset
+
 START_MM = "0,0,80"
 DURATION_S = "3"
 SEED = "0"
@@ -34,36 +29,14 @@ PROVENANCE = ("SYNTHETIC: recorded by datasets/make_drop1.py from `ballplate bal
               "restitution until it rolls. Truth z_mm is the ball centre's height above the plate surface.")
 
 
-def _run(*args: str) -> None:
-    done = subprocess.run([sys.executable, "-m", "ballplate", *args], capture_output=True, text=True)
-    if done.returncode != 0:
-        raise SystemExit(f"ballplate {' '.join(args)} failed ({done.returncode}): {done.stderr.strip()}")
+def record(staged: Path, tmp: Path) -> list[str]:
+    return ["--sim", "--start-mm", START_MM, "--duration", DURATION_S, "--seed", SEED, "--record", str(staged)]
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=str(HERE / "drop1"))
-    ap.add_argument("--force", action="store_true", help="replace an existing dataset")
-    args = ap.parse_args(argv)
-    out = Path(args.out)
-    if out.exists() and not args.force:
-        print(f"{out} exists; pass --force to replace it", file=sys.stderr)
-        return 2
-    with tempfile.TemporaryDirectory() as tmp:
-        staged = Path(tmp) / out.name
-        _run("balance", "--sim", "--start-mm", START_MM, "--duration", DURATION_S, "--seed", SEED,
-             "--record", str(staged))
-        meta_path = staged / "meta.json"
-        meta = json.loads(meta_path.read_text())
-        meta["label"] = "SYNTHETIC: a simulated drop, not rig footage"
-        meta["provenance"] = PROVENANCE
-        meta_path.write_text(json.dumps(meta, indent=2) + "\n")
-        _run("batch", str(staged), "--update-expected")
-        if out.exists():
-            shutil.rmtree(out)
-        shutil.copytree(staged, out)
-    print(f"wrote {out}")
-    return 0
+    return make_dataset("drop1", __doc__.splitlines()[0], record,
+                        {"label": "SYNTHETIC: a simulated drop, not rig footage", "provenance": PROVENANCE},
+                        argv=argv)
 
 
 if __name__ == "__main__":

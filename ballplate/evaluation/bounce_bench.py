@@ -189,7 +189,7 @@ def case_refusal(rig: RigConfig, controller: str, case: str) -> str | None:
     """Why ``case`` cannot run with ``controller`` on ``rig`` (None: it can). Every case is a bounce
     task the bounce controllers read from the reference (a ``seq:`` trajectory for launch and catch);
     a launch the rig's heave cannot give is refused with its bound, as ``balance`` refuses it."""
-    if getattr(get_controller(controller), "task", "balance") != "bounce":
+    if get_controller(controller).task != "bounce":
         return f"not available: {controller} is not a bounce controller"
     if case == "launch":
         try:
