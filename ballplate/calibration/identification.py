@@ -550,11 +550,8 @@ def _best(tau_grid, res) -> float:
     return float(tau_grid[i])
 
 
-# The replay's steppers are the config's, without backlash. A grid of replays (0.4-1.0 x the
-# acceleration, 0-8 steps of backlash, the best fit kept) was tried on six random plants: the fit
-# traded backlash against latency and got the latency worse (errors up to 0.82 frames against 0.56
-# with the config's steppers), so a slower or looser drive than the config says shows up as latency:
-# the effective lag the estimator should predict over.
+# The replay's steppers are the config's, without backlash: a slower or looser drive than the config
+# says shows up as latency, the effective lag the estimator should predict over.
 
 
 def _regressors(rec: Recording, grid, roll, pitch):

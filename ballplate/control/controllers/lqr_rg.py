@@ -48,27 +48,18 @@ from ballplate.core.types import BallState, Reference, TiltCommand
 # hold_softness 1.9, delay_s 0.05, stiction_ff 0.5): scored on noise seeds 0-19 of the default plant
 # (worst against 1.2 s) and on random plants 1000-1039 (`TUNING_SEEDS`: median, p90 and worst against
 # 1.5, 2.0 and 3.0 s). The benchmark's held-out plants (10000 up) were never run while tuning.
-# What each addition buys: the bias state cancels a plate off level (within 8.6 mm of the reference, where
+# What each part does: the bias state cancels a plate off level (within 8.6 mm of the reference, where
 # a transient's model error cannot pass for one), the modelled 2-period actuator lag keeps latency and
 # slow steppers from ringing, and the softer holding design near the reference stops camera noise from
 # walking the ball out of the 2 mm band; it is for a ball held at rest only (the LQR's
-# `hold_on_moving_ref` 0: a circle is tracked with the stiff design, 0.80 mm RMS instead of 1.68).
-# `rolling_drag` 1 (added after that tuning, not re-tuned): the estimator models the rig's rolling resistance,
-# so the drag on a rolling ball is not learnt as a level error; tuning plants 1000-1099 2.08 / 2.77 / 5.75 s
-# (median / p90 / worst) -> 2.05 / 2.58 / 5.42 s, plants 1040-1139 2.08 / 2.83 / 5.25 -> 2.05 / 2.67 / 3.02 s,
-# nominal noise seeds 0-19 worst 1.33 -> 1.35 s. Re-tuning the whole set with it (two tuner runs) traded the
-# nominal worst for the median and lost the tail on plants it had not seen.
-# `bias_process_accel` 0.4 with `bias_accel` 0.01 (added after, by hand, on plants 1000-1199 and the nominal
-# seeds 0-19; not re-tuned): the level error is learnt by a second filter that trusts the model more than the
-# estimator's own 0.6 m/s^2, which stays for a resting ball's sake; tuning plants 1000-1199 2.03 / 2.55 / 5.80 s
-# -> 1.97 / 2.43 s / one plant over 6 s (a wander at 5.9 s after settling at 2.1), plants 1040-1139 2.05 / 2.67 /
-# 3.02 -> 1.98 / 2.43 / 3.58 s, each plant's level error alone (1000-1039) 1.88 -> 1.67 s median, nominal seeds
-# 0-19 1.25 / 1.35 -> 1.27 / 1.35 s (median / worst).
-# `rg_walk_margin` 0.5 (added after, by hand, on noise seeds 0-5 of the bench's four push cases; 0.45, 0.55,
-# 0.6, 0.7, 0.8 and 0.95 were tried): after a push's re-anchor the governed reference is walked home at half of
-# each limit instead of rg_margin's 0.38; worst push recovery 1.96-4.12 -> 1.68-1.81 s on those seeds, and on
-# noise seeds 100-109, which the choice never saw, 1.95-3.34 -> 1.65-2.95 s. A step is untouched: its re-anchors
-# (a resting ball, a noisy first velocity) are slower than `rg_push_speed_mm_s` relative to the reference.
+# `hold_on_moving_ref` 0: a circle is tracked with the stiff design). `rolling_drag` 1: the estimator
+# models the rig's rolling resistance, so the drag on a rolling ball is not learnt as a level error.
+# `bias_process_accel` 0.4 with `bias_accel` 0.01: the level error is learnt by a second filter that trusts
+# the model more than the estimator's own 0.6 m/s^2, which stays for a resting ball's sake.
+# `rg_walk_margin` 0.5: after a push's re-anchor the governed reference is walked home at half of each
+# limit instead of rg_margin's 0.38; a step is untouched (its re-anchors, a resting ball or a noisy first
+# velocity, are slower than `rg_push_speed_mm_s` relative to the reference). The figures each of these
+# gave when it was chosen are in CHANGELOG.md.
 _OVERRIDES = {"pos_mm": 5.473, "vel_mm_s": 38.11, "accel_frac": 0.3395, "int_mm_s": 27.91,
               "stiction_ff": 1.02, "stiction_band_mm": 2.115, "delay_s": 0.02775, "hold_band_mm": 19.52,
               "hold_softness": 2.078, "bias_band_mm": 8.633}
