@@ -5,7 +5,8 @@ For each plant: ``ballplate sim-rig --plant P --seed S --place-on-run --metrics 
 ``ballplate balance --live --port PTY --calibration (the nominal camera) --duration D`` against it
 (the host's own metrics, on its estimate, kept aside), then ``sim-rig`` stopped with SIGINT (its
 truth metrics written on the way out), and ``balance --sim --plant P --seed S --duration D``: the
-100 mm hold from (100, 0) mm, settling (2 % band), overshoot, RMS, lost, side by side, with the
+100 mm hold from (100, 0) mm, settling (2 % band), overshoot, RMS, lost, side by side (and the live
+run's settling as the host judged it on its own estimate, which a Pixy2 pixel's wander delays), with the
 frames the virtual rig's camera delivered while the firmware ran (of 60 a second) and the host loop's
 p99 latency from a block received to its targets written (a loaded machine shows in both). The same
 plant, the same controller design; what differs is everything between the host and the plant:
@@ -88,7 +89,7 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=6.0)
     args = ap.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    print(f"{'plant':>12} {'settle sim':>10} {'settle live':>11} {'live/sim':>8} {'os sim %':>8} {'os live %':>9} "
+    print(f"{'plant':>12} {'settle sim':>10} {'settle live':>11} {'host est.':>9} {'live/sim':>8} {'os sim %':>8} {'os live %':>9} "
           f"{'rms sim':>7} {'rms live':>8} {'lost':>9} {'frames':>7} {'loop p99 ms':>11} {'rig s/wall s':>12}")
     ratios = []
     for plant in args.plants.split(","):
@@ -101,7 +102,7 @@ def main(argv=None) -> int:
         ratio = s_live / s_sim if s_sim and s_live else None
         if ratio is not None:
             ratios.append(ratio)
-        print(f"{plant:>12} {cell(s_sim):>10} {cell(s_live):>11} {cell(ratio, '.3f'):>8} "
+        print(f"{plant:>12} {cell(s_sim):>10} {cell(s_live):>11} {cell(host.get('settling_time_s')):>9} {cell(ratio, '.3f'):>8} "
               f"{cell(sim['overshoot_pct'], '.1f'):>8} {cell(truth['overshoot_pct'], '.1f'):>9} "
               f"{cell(sim['rms_error_mm'], '.1f'):>7} {cell(truth['rms_error_mm'], '.1f'):>8} "
               f"{str(sim['ball_lost'])[0]}/{str(truth['ball_lost'])[0]:>7} "
