@@ -87,6 +87,10 @@ def main() -> None:
     args = ap.parse_args()
     rig = RigConfig()
 
+    t0 = time.process_time()
+    import scipy.optimize  # noqa: F401  the flight solver's root finder, imported at a run's first landing
+    print(f"== one-time import of scipy.optimize (a run pays it at its first landing): "
+          f"{(time.process_time() - t0) * 1000:.0f} ms, not counted below ==")
     print("== speed: sim + Pixy2 model, step targets every frame (60 fps) ==")
     glitchy = rig.replace(camera=dataclasses.replace(rig.camera, dropout_rate=0.1,
                                                      false_blob_rate=0.05))
