@@ -29,6 +29,7 @@ import numpy as np
 
 from ballplate.core.config import RigConfig
 from ballplate.core.types import Observation
+from ballplate.geometry.fastkin import FastKinematics
 from ballplate.geometry.kinematics import LEG_NAMES, Kinematics
 from ballplate.pipeline.records import FrameRecord, RunResult
 from ballplate.pipeline.rerun_columns import (FrameRows, FrameTable, equal_strips, per_row, points_columns, send,
@@ -78,6 +79,8 @@ class RerunSink(Sink):
         self._trail_tail = np.zeros((0, 2))  # the last trail_len - 1 ball positions already sent, mm
         self._impacts_before = 0.0  # impacts counted by the batches already sent
         self.guess = (rig.geometry.home_height, 0.0, 0.0)
+        self._fk = FastKinematics(self.kin)  # warm-started: 6-7 us a pose, not Newton on finite differences' 500
+        self._guess_at: tuple | None = None  # the last solved pose's motor angles and inverse Jacobian
         self._base_mm = self.kin.base_joints * 1000.0
         self._rim = np.column_stack([_circle(rig.geometry.plate_radius), np.zeros(96)])  # plate frame, m
         self.flush_s = float(flush_s)
@@ -161,10 +164,14 @@ class RerunSink(Sink):
         """Every frame's pose: the simulator's truth, else forward kinematics of the steps (warm-started)."""
         poses = np.column_stack([T["height"], T["pose_roll"], T["pose_pitch"]])
         for k in np.flatnonzero(np.isnan(poses[:, 0])):
+            target = tuple(float(a) for a in angles[k])
+            guess_angles, guess_inv = self._guess_at or (None, None)
             try:
-                self.guess = self.kin.forward(angles[k], guess=self.guess)
+                self.guess, inv = self._fk.forward(target, self.guess, guess_angles, guess_inv)
+                self._guess_at = (target, inv)
             except Exception:
                 self.guess = (float(T["heave"][k]), float(T["roll"][k]), float(T["pitch"][k]))
+                self._guess_at = None
             poses[k] = self.guess
         return poses
 
