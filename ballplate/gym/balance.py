@@ -113,8 +113,7 @@ class BalanceEnv(gym.Env):
         self.max_tilt = math.radians(self.rig.loop.max_tilt_deg)
         bound = np.array([2 * self.radius, 2 * self.radius, 10.0, 10.0, 2 * self.radius, 2 * self.radius])
         if observation == "pixels":
-            shape = (self.rig.camera.height_px, self.rig.camera.width_px, 3)
-            self.observation_space = gym.spaces.Box(0, 255, shape=shape, dtype=np.uint8)
+            self.observation_space = self._pixel_space()
         else:
             self.observation_space = gym.spaces.Box(-bound, bound, dtype=np.float64)
         self.action_space = gym.spaces.Box(-self.max_tilt, self.max_tilt, shape=(2,), dtype=np.float32)
@@ -234,8 +233,17 @@ class BalanceEnv(gym.Env):
     # ------------------------------------------------------------ helpers
     def _observe(self, state, ref) -> np.ndarray:
         if self.observation == "pixels":
-            return np.array(self.loop.tap.frame, dtype=np.uint8)  # a copy: the policy may keep it
+            return self._frame()
         return np.array([state.x, state.y, state.vx, state.vy, ref.x, ref.y], dtype=np.float64)
+
+    def _frame(self) -> np.ndarray:
+        """The frame the loop last located the ball in, as a copy: the policy may keep it."""
+        return np.array(self.loop.tap.frame, dtype=np.uint8)
+
+    def _pixel_space(self) -> gym.spaces.Box:
+        """The rendered frame's space: the rig config's image size, three channels (BGR, as OpenCV's)."""
+        shape = (self.rig.camera.height_px, self.rig.camera.width_px, 3)
+        return gym.spaces.Box(0, 255, shape=shape, dtype=np.uint8)
 
     @staticmethod
     def _decision_info(decision: Decision) -> dict:

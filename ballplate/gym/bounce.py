@@ -43,12 +43,18 @@ def hop_reward(hop_apex_m: float, apex_m: float, landing_m: float, plate_radius:
 class BounceEnv(BalanceEnv):
     """The ball bouncing on the simulated plate; the agent commands tilt and height once per control period.
 
-    Observation (``float64``, shape 9)
+    Observation, ``observation="state"`` (the default; ``float64``, shape 9)
         ``[x, y, vx, vy, z, vz, ref_x, ref_y, ref_apex]``: the ball as the loop's 3D Kalman
         estimator sees it (plate frame, m and m/s; ``z`` the ball's lowest point above the
         plate, ``vz`` its rate, both measured from the simulated camera's ball size), the
         reference it is to land on (m) and the apex asked (m: the reference's, else
         ``apex_mm``). The estimate itself is not clipped.
+    Observation, ``observation="pixels"`` (``uint8``, shape (height, width, 3))
+        As in the balance environment: the frame the simulated OpenCV camera rendered and the
+        loop's tracker located the ball in, at the rig config's image size; the camera is then
+        ``"opencv"``. The camera looks down on the plate, so the height shows as size: the ball
+        is drawn in the air at its true height, nearer the camera and so larger, its shadow
+        left on the plate. ``info`` still holds the 3D estimate and the reference.
     Action (``float32``, shape 3)
         ``[roll, pitch, heave]``: the tilt (rad) and the plate height (m) to command, the
         height bounded by the rig's heave stroke (``low_height``..``high_height``, the
@@ -74,9 +80,9 @@ class BounceEnv(BalanceEnv):
 
     def __init__(self, rig: RigConfig | str | None = "bounce", plant: str | Plant = "default",
                  duration_s: float = 10.0, camera: str | None = None, estimator_params: dict | None = None,
-                 trajectory=None, apex_mm: float = DEFAULT_APEX_MM):
+                 trajectory=None, apex_mm: float = DEFAULT_APEX_MM, observation: str = "state"):
         super().__init__(rig, plant=plant, duration_s=duration_s, camera=camera,
-                         estimator_params=estimator_params, trajectory=trajectory)
+                         estimator_params=estimator_params, trajectory=trajectory, observation=observation)
         room = self.rig.camera.height_mm - self.rig.ball.diameter_mm
         if isinstance(apex_mm, bool) or not (isinstance(apex_mm, Real) and math.isfinite(apex_mm)
                                              and 0.0 < apex_mm < room):
@@ -87,7 +93,8 @@ class BounceEnv(BalanceEnv):
         r2 = 2 * self.radius
         bound = np.array([r2, r2, SPEED_BOUND_M_S, SPEED_BOUND_M_S, HEIGHT_BOUND_M, SPEED_BOUND_M_S, r2, r2,
                           HEIGHT_BOUND_M])
-        self.observation_space = gym.spaces.Box(-bound, bound, dtype=np.float64)
+        self.observation_space = (self._pixel_space() if observation == "pixels"
+                                  else gym.spaces.Box(-bound, bound, dtype=np.float64))
         low = np.array([-self.max_tilt, -self.max_tilt, self.low_height], dtype=np.float32)
         high = np.array([self.max_tilt, self.max_tilt, self.high_height], dtype=np.float32)
         self.action_space = gym.spaces.Box(low, high, dtype=np.float32)
@@ -152,5 +159,7 @@ class BounceEnv(BalanceEnv):
         return self.apex if ref.apex is None else ref.apex
 
     def _observe(self, state, ref) -> np.ndarray:
+        if self.observation == "pixels":
+            return self._frame()
         return np.array([state.x, state.y, state.vx, state.vy, state.z, state.vz, ref.x, ref.y,
                          self._apex_of(ref)], dtype=np.float64)

@@ -79,11 +79,16 @@ class HandoffController(Controller):
 
 
 class FrameTap:
-    """The loop's locate stage, keeping the frame it was last given (for a policy that sees pixels)."""
+    """The loop's locate stage, keeping the observation it was last given (for a policy that sees pixels)."""
 
     def __init__(self, locator):
         self.locator = locator
-        self.frame = None
+        self.observation = None
+
+    @property
+    def frame(self):
+        """The last located frame (None before the first, or from a source of blocks)."""
+        return None if self.observation is None else self.observation.frame
 
     @property
     def height(self):
@@ -99,7 +104,7 @@ class FrameTap:
         self.locator.pose = value
 
     def locate(self, obs):
-        self.frame = obs.frame
+        self.observation = obs
         return self.locator.locate(obs)
 
 
@@ -110,7 +115,8 @@ class SteppedLoop:
     parts are built the same way), less the controller: the caller is the controller.
     ``estimator_params`` are the Kalman filter's options (a built-in controller's
     ``estimator_options()`` gives the filter it was designed with). :attr:`tap` holds the
-    frame the loop last located the ball in (None from the Pixy2 model, which gives blocks).
+    observation the loop last located the ball in, with its capture's truth, and its frame
+    (None from the Pixy2 model, which gives blocks).
     ``start_z`` drops the ball from that height (m); ``measure_height`` adds the height stage
     and the 3D estimator where ``run_sim`` does (a camera mapping and a source giving sizes),
     so the caller sees the ball's height and vertical speed.
