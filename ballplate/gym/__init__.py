@@ -8,6 +8,8 @@ or ``gymnasium.make("ballplate.gym:ballplate/Balance-v0")`` without importing it
     ballplate/Bounce-v0                a steady bounce to an apex (30 mm unless ``apex_mm``) on the
                                        ``bounce`` rig profile: tilt and plate height as the action
 
+Each takes ``observation="pixels"`` for the simulated OpenCV camera's frames instead of the estimate.
+
 Needs the ``gym`` extra (``pip install 'ballplate[gym]'``).
 """
 

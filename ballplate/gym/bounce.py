@@ -3,7 +3,8 @@
 The balance environment's loop (:mod:`ballplate.gym.stepped_loop`) with the ball in
 flight: the ``bounce`` rig profile, the ball dropped from the apex as in
 ``balance --sim --bounce``, the 3D estimator's height and vertical speed in the
-observation, and the plate's height in the action. A policy replaces the
+observation (or the OpenCV camera's frames, where the height shows as the ball's size),
+and the plate's height in the action. A policy replaces the
 ``bounce`` controller and nothing else.
 """
 
