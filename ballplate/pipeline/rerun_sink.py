@@ -64,11 +64,13 @@ class RerunSink(Sink):
     instead of 21 times a frame. When the sender is a queue of ``queue_batches``
     batches behind, a batch is dropped and its frames counted (``dropped``; the
     run's ``sink_frames_dropped`` counter and summary).
-    Camera images, when the loop runs on frames, go in the batch too.
+    Camera images, when the loop runs on frames, go in the batch too. The sender
+    sends an entity at a time within ``pace_s`` of the loop's last frame
+    (:meth:`BatchSender.pause`), so its work falls between the loop's frames.
     """
 
     def __init__(self, rig: RigConfig, recording=None, trail: int = 240, flush_s: float = 0.5,
-                 clock: Callable[[], float] = time.monotonic, queue_batches: int = 8):
+                 clock: Callable[[], float] = time.monotonic, queue_batches: int = 8, pace_s: float | None = 0.004):
         import rerun as rr
 
         self.rr = rr
@@ -89,7 +91,12 @@ class RerunSink(Sink):
         self.rows = FrameRows(FIELDS)
         self._camera: list[tuple[int, float, object, tuple | None]] = []  # each camera image, the ball in it
         self.batches = 0  # how many times the buffer was handed to the sender (a few a second, not one a frame)
-        self.sender = BatchSender(self._send_batch, maxsize=queue_batches)
+        self.sender = BatchSender(self._send_batch, maxsize=queue_batches, pace_s=pace_s)
+
+    def _send_entity(self, entity: str, frames, times, columns) -> None:
+        """On the sender thread: one entity's columns, then room for the loop if its frame is due."""
+        send(self.rr, self.rec, entity, frames, times, columns)
+        self.sender.pause()
 
     def _log(self, path, item, static=False):
         self.rr.log(path, item, static=static, recording=self.rec)
@@ -143,6 +150,7 @@ class RerunSink(Sink):
             self._camera.append((f, t, obs.frame, None if obs.pixel is None else tuple(obs.pixel)))
         if self.clock() >= self._next_send:
             self.send()
+        self.sender.tick()
 
     def _ball_height(self, rec: FrameRecord) -> tuple:
         """The ball's lowest point above the plate (m; the simulator's when it has one), the estimate's, and the
@@ -201,19 +209,19 @@ class RerunSink(Sink):
         rr, rec = self.rr, self.rec
         frames, times = T["frame"], T["t"]
         ball = T.xy("bx", "by") * 1000.0
-        send(rr, rec, "plate/ball", frames, times,
+        self._send_entity("plate/ball", frames, times,
              points_columns(rr, ball, self.rig.ball.diameter_mm / 2, COLORS["ball"]))
-        send(rr, rec, "plate/estimate", frames, times,
+        self._send_entity("plate/estimate", frames, times,
              points_columns(rr, T.xy("est_x", "est_y") * 1000.0, 3.0, (255, 255, 255)))
         seen = T["measured"] != 0
         if seen.any():
-            send(rr, rec, "plate/measured", frames[seen], times[seen],
+            self._send_entity("plate/measured", frames[seen], times[seen],
                  points_columns(rr, T.xy("x_meas", "y_meas")[seen] * 1000.0, 2.0, (255, 60, 200)))
-        send(rr, rec, "plate/setpoint", frames, times,
+        self._send_entity("plate/setpoint", frames, times,
              points_columns(rr, T.xy("ref_x", "ref_y") * 1000.0, 6.0, COLORS["ref"]))
         flat, offsets, self._trail_tail = trailing_windows(self._trail_tail, ball, self.trail_len)
         n = len(T)
-        send(rr, rec, "plate/trail", frames, times, rr.LineStrips2D.columns(
+        self._send_entity("plate/trail", frames, times, rr.LineStrips2D.columns(
             strips=strips_array(rr, flat, offsets), colors=[COLORS["ball"]] * n, radii=np.full(n, 0.8, np.float32)))
 
     def _send_series(self, T: FrameTable) -> None:
@@ -222,9 +230,9 @@ class RerunSink(Sink):
 
         def series(name, values, where=None):
             if where is None:
-                send(rr, rec, f"series/{name}", frames, times, rr.Scalars.columns(scalars=values))
+                self._send_entity(f"series/{name}", frames, times, rr.Scalars.columns(scalars=values))
             elif where.any():
-                send(rr, rec, f"series/{name}", frames[where], times[where],
+                self._send_entity(f"series/{name}", frames[where], times[where],
                      rr.Scalars.columns(scalars=np.asarray(values)[where]))
 
         bx, by, rx, ry = T["bx"], T["by"], T["ref_x"], T["ref_y"]
@@ -256,10 +264,10 @@ class RerunSink(Sink):
         seen = [(f, t, p) for f, t, _, p in rows if p is not None]
         lost = [(f, t) for f, t, _, p in rows if p is None]
         if seen:
-            send(rr, rec, "camera/ball", [r[0] for r in seen], [r[1] for r in seen],
+            self._send_entity("camera/ball", [r[0] for r in seen], [r[1] for r in seen],
                  points_columns(rr, np.array([r[2] for r in seen], float), 3.0, COLORS["ball"]))
         if lost:
-            send(rr, rec, "camera/ball", [r[0] for r in lost], [r[1] for r in lost],
+            self._send_entity("camera/ball", [r[0] for r in lost], [r[1] for r in lost],
                  rr.Clear.columns(is_recursive=[False] * len(lost)))
 
     def _send_rig(self, T: FrameTable) -> None:
@@ -268,18 +276,18 @@ class RerunSink(Sink):
         angles = self.kin.steps_to_angles(np.column_stack([T[f"steps_{name}"] for name in LEG_NAMES]))
         lines = rig_lines(self.kin, self._base_mm, self._rim, self._poses(T, angles), angles,
                           T.xy("bx", "by"), self.rig.ball.radius, T["bz"])
-        send(rr, rec, "rig/plate", frames, times, rr.LineStrips3D.columns(
+        self._send_entity("rig/plate", frames, times, rr.LineStrips3D.columns(
             strips=equal_strips(rr, lines.plate), colors=[COLORS["plate"]] * n, radii=np.full(n, 1.5, np.float32)))
         base = np.broadcast_to(self._base_mm, lines.tips.shape)
         cranks = np.stack([base, lines.tips], axis=2).reshape(3 * n, 2, 3)  # frame-major, three legs a frame
         rods = np.stack([lines.tips, lines.joints], axis=2).reshape(3 * n, 2, 3)
         for entity, strips, color, radius in (("rig/cranks", cranks, COLORS["crank"], 3.0),
                                               ("rig/rods", rods, COLORS["leg"], 2.0)):
-            send(rr, rec, entity, frames, times, per_row(
+            self._send_entity(entity, frames, times, per_row(
                 rr.LineStrips3D.columns(strips=equal_strips(rr, strips)),
                 rr.LineStrips3D.columns(colors=[color] * n, radii=np.full(n, radius, np.float32)), 3, n))
         r = self.rig.ball.diameter_mm / 2
-        send(rr, rec, "rig/ball", frames, times, rr.Ellipsoids3D.columns(
+        self._send_entity("rig/ball", frames, times, rr.Ellipsoids3D.columns(
             centers=lines.ball, half_sizes=np.full((n, 3), r), colors=[COLORS["ball"]] * n,
             fill_mode=[rr.components.FillMode.Solid] * n))
 

@@ -152,3 +152,49 @@ def test_a_stuck_sender_drops_whole_batches_counted_and_the_loop_never_waits(tmp
     assert len(series) == n - stuck.dropped
     truth = {r.frame: r.truth["x"] * 1000.0 for r in res.records}
     assert all(abs(series[f] - truth[f]) < 1e-9 for f in series)
+
+
+def test_the_sender_works_within_its_pace_of_a_frame_and_then_waits_for_the_next_frame():
+    """Paced: after a tick the sender may go on for ``pace_s``; later it waits for the loop's next frame;
+    a loop that has not ticked for IDLE_S, or a closed sender, never makes it wait."""
+    import time
+
+    from ballplate.pipeline.rerun_sender import BatchSender
+
+    now = [0.0]
+    sender = BatchSender(lambda batch: None, pace_s=0.004, clock=lambda: now[0])
+    sender.tick()
+    now[0] = 0.003  # inside the pace: no wait
+    t0 = time.monotonic()
+    sender.pause()
+    assert time.monotonic() - t0 < 0.03
+    now[0] = 0.010  # past it: wait for the next frame's tick
+    threading.Timer(0.05, sender.tick).start()
+    t0 = time.monotonic()
+    sender.pause()
+    assert time.monotonic() - t0 >= 0.045
+    now[0] = 0.010 + 2 * BatchSender.IDLE_S  # the loop went quiet: no wait
+    t0 = time.monotonic()
+    sender.pause()
+    assert time.monotonic() - t0 < 0.03
+    sender.tick()
+    now[0] += 0.010
+    sender.close()  # the run is over: no wait
+    t0 = time.monotonic()
+    sender.pause()
+    assert time.monotonic() - t0 < 0.03
+
+
+def test_an_unpaced_sender_never_waits():
+    import time
+
+    from ballplate.pipeline.rerun_sender import BatchSender
+
+    now = [0.0]
+    sender = BatchSender(lambda batch: None, pace_s=None, clock=lambda: now[0])
+    sender.tick()
+    now[0] = 0.05
+    t0 = time.monotonic()
+    sender.pause()
+    assert time.monotonic() - t0 < 0.03
+    sender.close()
