@@ -41,7 +41,7 @@ from ballplate.app.flash import FlashOptions, FlashReport, flash
 from ballplate.app.identify import IdentifyOptions, identify
 from ballplate.app.outputs import BalanceReport
 from ballplate.pipeline.rerun_stream import RerunOptions
-from ballplate.app.rig import load_rig
+from ballplate.calibration.rig_file import load_rig
 from ballplate.app.teach import TeachOptions, TeachReport, teach
 from ballplate.app.track import TrackOptions, TrackReport, track
 from ballplate.calibration.identification import Identification

@@ -147,7 +147,7 @@ def _main(argv: list[str] | None) -> int:
         return 2
     try:
         if getattr(args, "rig", None) is not None:
-            from ballplate.app.rig import load_rig
+            from ballplate.calibration.rig_file import load_rig
 
             load_rig(args.rig)  # every command validates the rig it is given, used or not
         result = args.func(args)

@@ -140,7 +140,7 @@ def main(argv=None) -> int:
     from ballplate.control.bounds import plant_bound
     from ballplate.core.errors import BallplateError
     from ballplate.evaluation.executor import map_runs
-    from ballplate.app.rig import load_rig
+    from ballplate.calibration.rig_file import load_rig
     from ballplate.sim.plant import HELD_OUT_SEEDS, Plant
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

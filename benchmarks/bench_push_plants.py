@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 def run(job) -> tuple:
     from ballplate.evaluation.scenarios import push_cases
-    from ballplate.app.rig import load_rig
+    from ballplate.calibration.rig_file import load_rig
     from ballplate.sim.plant import random_plant
 
     controller, params, seed = job

@@ -37,7 +37,7 @@ CASES = {
 
 
 def run(job) -> tuple:
-    from ballplate.app.rig import load_rig
+    from ballplate.calibration.rig_file import load_rig
     from ballplate.evaluation.simulate import run_sim
     from ballplate.sim.plant import Plant
 

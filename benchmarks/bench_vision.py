@@ -137,7 +137,7 @@ def tracker_rate(frames, use_window: bool, min_time: float):
 
 def replay_speed(tmp: Path, quick: bool):
     """Replay run1 (frames) and a block copy of it through the pipeline, Rerun logging to a file."""
-    from ballplate.app.rig import load_rig
+    from ballplate.calibration.rig_file import load_rig
     from ballplate.geometry.mapping import PaperLinearMapper
     from ballplate.pipeline.loop import Pipeline
     from ballplate.pipeline.track_rerun_sink import TrackRerunSink

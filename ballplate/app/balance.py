@@ -152,7 +152,7 @@ class BalanceOptions:
 
     def validate(self) -> RigConfig:
         """Check every setting against the mode and the rig; returns the rig. Raises BallplateError."""
-        from ballplate.app.rig import resolve_rig
+        from ballplate.calibration.rig_file import resolve_rig
 
         if self.mode not in MODES:
             raise BallplateError(f"mode {self.mode!r}: expected 'sim' or 'live'")

@@ -77,7 +77,7 @@ class BatchOptions:
     force: bool = False
 
     def validate(self) -> tuple[RigConfig | None, list[Path]]:
-        from ballplate.app.rig import resolve_rig
+        from ballplate.calibration.rig_file import resolve_rig
 
         rig = None if self.rig is None else resolve_rig(self.rig)
         paths = [Path(p) for p in self.datasets] or datasets_under(default_datasets_root())
@@ -109,7 +109,7 @@ def replay_setup(path: Path, rig: RigConfig | None, controller: str | None) -> t
     """The rig and controller to replay ``path`` with: those given, else those its expectation was
     made with (a bounce recorded on the bounce rig replays through the bounce controller there),
     else the default rig and ``pid``."""
-    from ballplate.app.rig import resolve_rig
+    from ballplate.calibration.rig_file import resolve_rig
     from ballplate.core.errors import BallplateError
 
     header = {}

@@ -57,7 +57,7 @@ class BenchOptions:
     cluster: str | None = None
 
     def validate(self) -> tuple[list[RigConfig], list[str]]:
-        from ballplate.app.rig import resolve_rig
+        from ballplate.calibration.rig_file import resolve_rig
         from ballplate.control.registry import builtin_controllers, get_controller
         from ballplate.core.errors import BallplateError
         from ballplate.core.files import check_writable
@@ -149,7 +149,7 @@ class BounceBenchOptions:
     cluster: str | None = None
 
     def validate(self) -> tuple[RigConfig, int]:
-        from ballplate.app.rig import resolve_rig
+        from ballplate.calibration.rig_file import resolve_rig
         from ballplate.core.errors import BallplateError
         from ballplate.core.files import check_writable
         from ballplate.evaluation.bounce_bench import DEFAULT_PLANTS, QUICK_PLANTS, check_can_bounce

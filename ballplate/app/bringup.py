@@ -22,19 +22,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
 
-import numpy as np
-
-from ballplate.app.rig import resolve_rig, rig_from_text
 from ballplate.calibration.mapper_choice import choose_mapper
-from ballplate.calibration.motor_fit import MOTORS, JogRecorder
+from ballplate.calibration.motor_fit import MOTORS, JogRecorder, pose_at_steps
 from ballplate.calibration.plate_level import PlateTilt, level_by_keys
 from ballplate.calibration.rig_check import (CheckItem, CheckReport, ball_item, check_motors, firmware_item,
                                              limits_item, pixy_item)
+from ballplate.calibration.rig_file import resolve_rig, save_level_offsets
 from ballplate.core import config as rigconfig
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import ConfigError
-from ballplate.core.files import write_text_atomic
-from ballplate.core.rigfile_edit import set_level_offsets
 from ballplate.geometry.kinematics import Kinematics
 from ballplate.link.session import RigSession
 
@@ -61,11 +57,6 @@ class LinkOptions:
         """The session (not yet connected) with the firmware these options name."""
         return RigSession(self.port, rig, baud=self.baud, timeout_s=0.2, identify_timeout_s=self.identify_timeout_s,
                           pixy=pixy)
-
-
-def _pose_of(kin: Kinematics, steps) -> tuple[float, float, float]:
-    """(height m, roll rad, pitch rad) the kinematics puts at these step counts."""
-    return kin.forward(kin.steps_to_angles(np.asarray(steps, float)))
 
 
 # ------------------------------------------------------------------------------------------ check
@@ -223,7 +214,7 @@ def jog(opts: JogOptions) -> JogReport:
         target = home.copy()
         target[i] -= int(round(opts.deg * rig.stepper.steps_per_deg))
         reached = [int(v) for v in session.reach(target)["position"]]
-        h, r, p = _pose_of(kin, reached)
+        h, r, p = pose_at_steps(kin, reached)
         report = JogReport(MOTORS[i], reached, (h, r, p))
         report.lines.append(f"motor {MOTORS[i]} at {reached[i]} steps ({opts.deg:+g} deg from home "
                             f"{int(home[i])}): plate height {h * 1000:.2f} mm, roll {math.degrees(r):+.2f} deg, "
@@ -341,9 +332,7 @@ def _save_offsets(path: Path, saved: bool, roll_off: float, pitch_off: float) ->
     if not saved:
         report.lines.append(f"not saved: {path} is unchanged")
         return report
-    text = set_level_offsets(path.read_text(encoding="utf-8"), roll_off, pitch_off)
-    rig_from_text(text, path)  # the file stays valid with them, or nothing is written
-    write_text_atomic(path, text)
+    save_level_offsets(path, roll_off, pitch_off)  # refused, nothing written, if the file would break
     report.lines.append(f"saved into {path}: [plate] level_offset_roll_deg = {roll_off:.3f}, "
                         f"level_offset_pitch_deg = {pitch_off:.3f}")
     report.lines.append("to find level from the ball's drift instead: ballplate identify")

@@ -12,7 +12,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from ballplate.app.rig import resolve_rig
+from ballplate.calibration.rig_file import resolve_rig
 from ballplate.calibration.calibfile import default_path
 from ballplate.calibration.point_file import store_points
 from ballplate.core.config import RigConfig

@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 from datetime import datetime, timezone
 from pathlib import Path
 
-from ballplate.app.rig import resolve_rig
+from ballplate.calibration.rig_file import resolve_rig
 from ballplate.calibration.identification import (
     RECOMMENDED_RUN,
     Identification,

@@ -18,20 +18,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from ballplate.app.rig import rig_from_text, resolve_rig
+from ballplate.calibration.rig_file import already_identified, backup_path, changed_values, resolve_rig, save_rig_text
 from ballplate.core import config as rigconfig
 from ballplate.core.errors import BallplateError, ConfigError
-from ballplate.core.files import check_folder_output, check_outputs_apart, check_writable, write_text_atomic
+from ballplate.core.files import check_folder_output, check_outputs_apart, check_writable
 from ballplate.core.rigfile_edit import set_values
 
 WOBBLE = "wobble:60:5:4:0.7"  # circle, period, oscillation amplitude, frequency: the identification run
 MIN_DURATION_S = 10.0  # identification needs at least four 2 s windows of the run
 MAX_DURATION_S = 600.0
-
-
-def backup_path(path: Path) -> Path:
-    """Where the rig file's previous text is kept (``my-rig.toml.bak``)."""
-    return path.with_name(path.name + ".bak")
 
 
 @dataclass
@@ -91,7 +86,7 @@ class RigIdentifyOptions:
         else:
             target = Path(self.rig)
             check_writable(str(target), "--rig")
-            already = _already_identified(text, rig)
+            already = already_identified(text, rig)
             if already and not self.force:
                 raise ConfigError(f"{target}: already holds {already}: --force to overwrite "
                                   f"(the old file is kept as {backup_path(target).name})")
@@ -100,16 +95,6 @@ class RigIdentifyOptions:
         check_outputs_apart({"--calibration": self.calibration, "--rig": self.rig if is_file else None},
                             {"--out": self.out, "--record": self.record})
         return rig, target, text
-
-
-def _already_identified(text: str, rig: rigconfig.RigConfig) -> str:
-    """What in the file says it was levelled or identified before ('' when nothing)."""
-    plate = rig.plate
-    if plate.level_offset_roll_deg != 0 or plate.level_offset_pitch_deg != 0:
-        return (f"[plate] level offsets ({plate.level_offset_roll_deg:g}, {plate.level_offset_pitch_deg:g}) deg")
-    if "identified" in tomllib.loads(text):
-        return "an [identified] table"
-    return ""
 
 
 @dataclass
@@ -194,12 +179,9 @@ def _identify_and_save(rig, target: Path, text: str, record: str, scratch: str |
     if not changes:
         lines.append(f"rig identify: the run changed nothing the file holds; {target} is unchanged")
         return RigIdentifyReport(0, ident, {}, target, lines)
-    new_text = set_values(text, changes)
-    rig_from_text(new_text, target)  # the file stays valid with them, or nothing is written
-    if in_place:
-        write_text_atomic(backup_path(target), text)
-        lines.append(f"  the old file: {backup_path(target)}")
-    write_text_atomic(target, new_text)
+    backup = save_rig_text(target, set_values(text, changes), text if in_place else None)
+    if backup is not None:
+        lines.append(f"  the old file: {backup}")
     written = ", ".join(f"[{t}] " + ", ".join(f"{k} = {v}" for k, v in keys.items()) for t, keys in changes.items())
     lines.append(f"saved into {target}: {written}")
     return RigIdentifyReport(0, ident, changes, target, lines)
@@ -213,21 +195,3 @@ def _estimates_only(record: str, rig):
         return identify(IdentifyOptions(dataset=record, rig=rig))
     except BallplateError:
         return None
-
-
-def changed_values(old: dict, new: dict, prefix: str = "") -> dict[str, dict]:
-    """``{table: {key: value}}`` of every table key whose value ``new`` gives differently from ``old``
-    (nested tables as ``a.b``; top-level keys such as the rig's name are not a table's and are left)."""
-    out: dict[str, dict] = {}
-    for table, section in new.items():
-        if not isinstance(section, dict):
-            continue
-        name = f"{prefix}.{table}" if prefix else table
-        before = old.get(table) if isinstance(old.get(table), dict) else {}
-        keys = {k: v for k, v in section.items() if not isinstance(v, dict) and before.get(k) != v}
-        if keys:
-            out[name] = keys
-        for sub, part in changed_values(before, {k: v for k, v in section.items() if isinstance(v, dict)},
-                                        name).items():
-            out[sub] = part
-    return out

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from ballplate.app.rig import resolve_rig
+from ballplate.calibration.rig_file import resolve_rig
 from ballplate.calibration.mapper_choice import MappingChoice
 from ballplate.calibration.recorded_mapping import mapping_for_source
 from ballplate.core.config import RigConfig

@@ -79,21 +79,22 @@ class JogRecorder:
             self.steps.append((st["t_us"] * 1e-6, tuple(st["position"])))
 
 
+def pose_at_steps(kin: Kinematics, steps) -> tuple[float, float, float]:
+    """(height m, roll rad, pitch rad) the kinematics puts at these step counts."""
+    return kin.forward(kin.steps_to_angles(np.asarray(steps, float)))
+
+
 def accel_per_step(rig: RigConfig, home_steps, d: int) -> list[complex]:
     """The ball's acceleration (m/s^2, x + iy) per step of each motor at home, from the kinematics."""
     kin = Kinematics(rig)
     home = np.asarray(home_steps, float)
-
-    def pose_of(steps):
-        return kin.forward(kin.steps_to_angles(np.asarray(steps, float)))
-
     gain = rig.ball.accel_gain * G
     out = []
     for j in range(3):
         e = np.zeros(3)
         e[j] = d
-        _, r1, p1 = pose_of(home + e)
-        _, r0, p0 = pose_of(home - e)
+        _, r1, p1 = pose_at_steps(kin, home + e)
+        _, r0, p0 = pose_at_steps(kin, home - e)
         droll, dpitch = (r1 - r0) / (2 * d), (p1 - p0) / (2 * d)
         out.append(gain * complex(dpitch, -droll))  # +x under positive pitch, -y under positive roll
     return out

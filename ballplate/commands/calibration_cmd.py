@@ -23,7 +23,7 @@ def register(sub, common) -> None:
 def run_nominal(args) -> int:
     from pathlib import Path
 
-    from ballplate.app.rig import load_rig
+    from ballplate.calibration.rig_file import load_rig
     from ballplate.calibration.calibfile import CalibrationData, CameraSection, now_iso
     from ballplate.core.errors import CalibrationError
     from ballplate.geometry.camera import PinholeCamera
@@ -50,7 +50,7 @@ def run_show(args) -> int:
     from ballplate.calibration.calibfile import default_path, read_calibration
     from ballplate.calibration.summary import summarize
 
-    from ballplate.app.rig import load_rig
+    from ballplate.calibration.rig_file import load_rig
     from ballplate.core.errors import CalibrationError
 
     path = Path(args.file) if args.file else default_path()

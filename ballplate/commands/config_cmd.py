@@ -12,7 +12,7 @@ def register(sub, common) -> None:
 
 
 def run_show(args) -> int:
-    from ballplate.app.rig import load_rig
+    from ballplate.calibration.rig_file import load_rig
 
     rig = load_rig(args.rig)
     print(f"# effective rig config: {rig.name}")

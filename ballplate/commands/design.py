@@ -114,7 +114,7 @@ def _run_tune(args) -> int:
     import sys
     from pathlib import Path
 
-    from ballplate.app.rig import load_rig
+    from ballplate.calibration.rig_file import load_rig
     from ballplate.app.tune import format_table
     from ballplate.evaluation.tuning import Spec, tune
     from ballplate.core.files import write_text_atomic

@@ -19,7 +19,7 @@ def run(args) -> int:
     import json
     import math
 
-    from ballplate.app.rig import load_rig
+    from ballplate.calibration.rig_file import load_rig
     from ballplate.geometry.kinematics import LEG_NAMES, Kinematics
 
     from ballplate.core.errors import BallplateError

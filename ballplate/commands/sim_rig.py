@@ -39,7 +39,7 @@ def register(sub, common) -> None:
 
 
 def run(args) -> int:
-    from ballplate.app.rig import load_rig
+    from ballplate.calibration.rig_file import load_rig
     from ballplate.core.errors import ConfigError
     from ballplate.emulation.virtual_rig import Mistakes, VirtualRig
     from ballplate.link.portlock import PortLock

@@ -407,7 +407,7 @@ def _validate(cfg: RigConfig) -> RigConfig:
         raise ConfigError("ball.diameter_mm: ball larger than the plate")
     # Whether the home pose also respects the motors' travel limits needs the inverse
     # kinematics, one layer up: ballplate.geometry.kinematics.Kinematics checks it
-    # when it is built, and ballplate.app.load_rig (what every command calls) builds one.
+    # when it is built, and ballplate.calibration.rig_file.load_rig (what every command calls) builds one.
     return cfg
 
 

@@ -6,7 +6,7 @@ import pytest
 
 from ballplate.api import BalanceOptions, balance
 from ballplate.app.identify import RECOMMENDED_RUN, IdentifyOptions, identify
-from ballplate.app.rig import load_rig
+from ballplate.calibration.rig_file import load_rig
 from ballplate.cli import main
 from ballplate.core.errors import BallplateError, DatasetError
 from ballplate.sim.plant import Plant

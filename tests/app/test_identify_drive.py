@@ -10,7 +10,7 @@ import pytest
 from ballplate.api import BalanceOptions, balance
 from ballplate.app.identify import IdentifyOptions, identify
 from ballplate.calibration.identification import Recording, fit_drive, identify_recording, read_recording
-from ballplate.app.rig import load_rig
+from ballplate.calibration.rig_file import load_rig
 from ballplate.geometry.kinematics import Kinematics, level_pose
 from ballplate.sim.plant import Plant
 

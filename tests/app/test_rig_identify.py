@@ -13,8 +13,9 @@ import tomllib
 
 import pytest
 
-from ballplate.app.rig_identify import RigIdentifyOptions, backup_path, changed_values, rig_identify
+from ballplate.app.rig_identify import RigIdentifyOptions, rig_identify
 from ballplate.calibration.calibfile import CalibrationData, CameraSection
+from ballplate.calibration.rig_file import backup_path
 from ballplate.core.config import load_rig
 from ballplate.core.errors import ConfigError
 from ballplate.geometry.camera import PinholeCamera
@@ -38,15 +39,6 @@ roll_offset_deg = 0.30
 pitch_offset_deg = -0.20
 latency_jitter_ms = 0.5
 """
-
-
-def test_changed_values_are_the_keys_whose_values_differ():
-    old = {"name": "a", "plate": {"level_offset_roll_deg": 0.0, "radius_mm": 150.0},
-           "camera": {"latency_frames": 1.3, "fps": 60}}
-    new = {"name": "b", "plate": {"level_offset_roll_deg": 0.25, "radius_mm": 150.0},
-           "camera": {"latency_frames": 1.3, "fps": 60}, "identified": {"run": "x", "deep": {"k": 1}}}
-    assert changed_values(old, new) == {"plate": {"level_offset_roll_deg": 0.25},
-                                        "identified": {"run": "x"}, "identified.deep": {"k": 1}}
 
 
 @pytest.mark.parametrize("kw, words", [

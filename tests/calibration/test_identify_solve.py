@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ballplate.api import BalanceOptions, balance
-from ballplate.app.rig import load_rig
+from ballplate.calibration.rig_file import load_rig
 from ballplate.calibration.identification import (
     Recording,
     _BlockFit,

@@ -11,7 +11,7 @@ from dataclasses import replace
 
 import pytest
 
-from ballplate.app.rig import load_rig
+from ballplate.calibration.rig_file import load_rig
 from ballplate.control.estimator import ESTIMATOR_PARAMS
 from ballplate.control.registry import builtin_controllers, make_controller, make_estimator
 from ballplate.core.config import EstimatorConfig, RigConfig

@@ -10,7 +10,7 @@ import re
 import numpy as np
 import pytest
 
-from ballplate.app.rig import load_rig
+from ballplate.calibration.rig_file import load_rig
 from ballplate.calibration.mapper_choice import choose_mapper
 from ballplate.control.registry import make_controller, make_estimator
 from ballplate.core.errors import DeviceError, RigStoppedError

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from ballplate.app.rig import load_rig
+from ballplate.calibration.rig_file import load_rig
 from ballplate.control.registry import make_controller, make_estimator
 from ballplate.core.errors import BallplateError, DeviceError
 from ballplate.core.roles import Actuator

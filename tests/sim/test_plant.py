@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ballplate.app.rig import load_rig
+from ballplate.calibration.rig_file import load_rig
 from ballplate.core.errors import ConfigError
 from ballplate.sim import SimPixy2, SimRig
 from ballplate.sim.actuator import SimActuator
