@@ -167,6 +167,8 @@ class BalanceOptions:
             self._check_events_inside(rig)
             if self.randomize and self.plant is not None:
                 raise BallplateError("--randomize draws the plant from --seed: give it or --plant, not both")
+            from ballplate.sim.plant import resolve_plant
+
             resolve_plant(self.plant)  # a bad plant file fails here, before anything runs
         else:
             if not self.port:
@@ -250,13 +252,6 @@ SIM_ONLY = mode_fields(BalanceOptions, "sim")
 LIVE_ONLY = mode_fields(BalanceOptions, "live")
 
 
-def resolve_plant(plant):
-    """A Plant as given, or loaded from a spec (file, ``ideal``, ``random:SEED``); None: the default."""
-    from ballplate.sim.plant import Plant, load_plant
-
-    return plant if isinstance(plant, Plant) else load_plant(plant)
-
-
 def balance(options: BalanceOptions, say: Callable[[str], None] = lambda line: None) -> BalanceReport:
     """Run ``balance`` with ``options``.
 
@@ -285,9 +280,10 @@ def balance(options: BalanceOptions, say: Callable[[str], None] = lambda line: N
 
 
 def _run_simulated(rig: RigConfig, options: BalanceOptions) -> BalanceReport:
-    from ballplate.app.outputs import build_trajectory, finish_run
-    from ballplate.evaluation.simulate import run_sim
+    from ballplate.app.outputs import finish_run
     from ballplate.control.registry import make_controller, make_estimator
+    from ballplate.control.trajectories import reference_of
+    from ballplate.evaluation.simulate import run_sim
     from ballplate.pipeline.balance_loggers import balance_sinks
     from ballplate.pipeline.rerun_stream import close_rerun
     from ballplate.pipeline.run_summary import summary_lines
@@ -296,14 +292,14 @@ def _run_simulated(rig: RigConfig, options: BalanceOptions) -> BalanceReport:
     name = controller or rig.controller.name
     # a bad name or value fails before any file
     make_estimator(rig, make_controller(name, rig, rig.control_period, params), options.estimator_params)
-    trajectory = build_trajectory(options.trajectory, rig)
+    trajectory = reference_of(options.trajectory, rig)
     start = start_mm if start_mm is not None else DEFAULT_START_MM
     seed = options.seed if options.seed is not None else 0
     mapping = options.mapping or "camera"
     duration = options.duration_s if options.duration_s is not None else DEMO_DURATION_S
-    plant = None if options.randomize else resolve_plant(options.plant)
-    from ballplate.sim.plant import random_plant
+    from ballplate.sim.plant import random_plant, resolve_plant
 
+    plant = None if options.randomize else resolve_plant(options.plant)
     sim_plant = random_plant(seed) if options.randomize else plant
     meta = {"source": "sim", "fps": rig.camera.fps, "width_px": rig.camera.width_px,
             "height_px": rig.camera.height_px, "synthetic": True, "rig": rig.to_dict(),

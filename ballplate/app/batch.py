@@ -10,37 +10,19 @@ refreshes the expectation on purpose.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ballplate.calibration.rig_file import resolve_rig
 from ballplate.control.registry import make_controller
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import DatasetError
 from ballplate.core.files import check_outputs_apart, check_writable
 from ballplate.core.output_lock import claim_output
-from ballplate.evaluation.replay import DEFAULT_CONTROLLER, replay
-from ballplate.pipeline.expected_rows import EXPECTED_NAME, read_expected_rows, row_differences, write_expected_rows
-
-
-def datasets_under(root: str | Path) -> list[Path]:
-    """Every ballplate-format dataset directly under ``root`` (board image sets are skipped)."""
-    found = []
-    for meta in sorted(Path(root).glob("*/meta.json")):
-        try:
-            if json.loads(meta.read_text()).get("format") == "ballplate-dataset":
-                found.append(meta.parent)
-        except (OSError, json.JSONDecodeError):
-            continue
-    return found
-
-
-def default_datasets_root() -> Path:
-    """``./datasets`` when run from a checkout, else the repository's own next to the package."""
-    here = Path("datasets")
-    if here.is_dir():
-        return here
-    return Path(__file__).resolve().parents[2] / "datasets"
+from ballplate.evaluation.replay import replay, replay_setup
+from ballplate.pipeline.expected_rows import (EXPECTED_NAME, read_expected_rows, refuse_shrinking, row_differences,
+                                             write_expected_rows)
+from ballplate.sources.dataset_files import datasets_under, default_datasets_root
 
 
 @dataclass
@@ -77,8 +59,6 @@ class BatchOptions:
     force: bool = False
 
     def validate(self) -> tuple[RigConfig | None, list[Path]]:
-        from ballplate.calibration.rig_file import resolve_rig
-
         rig = None if self.rig is None else resolve_rig(self.rig)
         paths = [Path(p) for p in self.datasets] or datasets_under(default_datasets_root())
         if not paths:
@@ -95,7 +75,7 @@ class BatchOptions:
             raise DatasetError("--force applies to --update-expected")
         if self.update_expected and not self.force:
             for path in paths:
-                _refuse_shrinking(path)
+                refuse_shrinking(path)
         if self.update_expected:
             for path in paths:  # two updates of one expectation: the second is refused before its replay
                 claim_output(path / EXPECTED_NAME, "--update-expected")
@@ -103,64 +83,6 @@ class BatchOptions:
             checked = rig if rig is not None else resolve_rig(None)
             make_controller(self.controller, checked, checked.control_period)
         return rig, paths
-
-
-def replay_setup(path: Path, rig: RigConfig | None, controller: str | None) -> tuple[RigConfig, str]:
-    """The rig and controller to replay ``path`` with: those given, else those its expectation was
-    made with (a bounce recorded on the bounce rig replays through the bounce controller there),
-    else the default rig and ``pid``."""
-    from ballplate.calibration.rig_file import resolve_rig
-    from ballplate.core.errors import BallplateError
-
-    header = {}
-    target = path / EXPECTED_NAME
-    if (rig is None or controller is None) and target.is_file():
-        header = read_expected_rows(target)[0]
-    if rig is None:
-        name = header.get("rig", "default")
-        try:
-            rig = resolve_rig(name)
-        except BallplateError as exc:
-            raise DatasetError(f"{target}: made on the rig '{name}', which does not load ({exc}); give --rig") from None
-    return rig, controller or header.get("controller", DEFAULT_CONTROLLER)
-
-
-def _complete_rows(path: Path) -> int:
-    """Whole JSON lines in a dataset's frames.jsonl (a cut-off last line does not count)."""
-    try:
-        data = (path / "frames.jsonl").read_bytes()
-    except OSError:
-        return 0
-    rows = 0
-    for line in data.split(b"\n"):
-        if line.strip():
-            try:
-                json.loads(line)
-            except ValueError:
-                continue
-            rows += 1
-    return rows
-
-
-def _refuse_shrinking(path: Path) -> None:
-    """Before any work: an update that would drop frames from an expectation needs --force."""
-    target = path / EXPECTED_NAME
-    if not target.is_file():
-        return
-    try:
-        expected = sum(1 for line in target.read_text().splitlines()[1:] if line.strip())
-    except (OSError, UnicodeDecodeError):
-        return
-    have = _complete_rows(path)
-    try:
-        declared = json.loads((path / "meta.json").read_text()).get("frames")
-    except (OSError, ValueError, AttributeError):
-        declared = None
-    if have < expected or (isinstance(declared, int) and have < declared):
-        what = f"its meta.json says {declared}" if isinstance(declared, int) and have < declared else \
-            f"{target} holds {expected}"
-        raise DatasetError(f"{path}: the dataset now has {have} readable frames and {what} (truncated?); "
-                           f"--update-expected --force to rewrite the expectation from it anyway")
 
 
 @dataclass

@@ -95,8 +95,7 @@ def bench(options: BenchOptions) -> list[RigBench]:
         One per rig; :func:`table` formats each.
     """
     from ballplate.core.files import write_text_atomic
-
-    from ballplate.app.balance import resolve_plant
+    from ballplate.sim.plant import resolve_plant
 
     rigs, names = options.validate()
     plant = resolve_plant(options.plant)

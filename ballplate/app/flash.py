@@ -7,16 +7,14 @@ and so is a board whose IDENTIFY says it is another kind than ``--board`` (or th
 last, avrdude included, so no other ballplate command talks to the board while it is rewritten. An Uno R3 or a Mega 2560 is flashed through its bootloader with Debian's avrdude
 (``make -C firmware upload``, the exact command is reported); the UNO R4 Minima with arduino-cli
 (``arduino-cli compile`` + ``upload`` of the self-contained sketch copy ``make -C firmware bundle``
-makes). Afterwards the board must answer IDENTIFY with this build's protocol version and table
-hash, from the expected kind of board.
+makes); the commands and how they ran are :mod:`ballplate.link.firmware_tools`. Afterwards the
+board must answer IDENTIFY with this build's protocol version and table hash, from the expected
+kind of board.
 """
 
 from __future__ import annotations
 
 import os
-import shutil
-import subprocess
-import time
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -24,13 +22,12 @@ from pathlib import Path
 from ballplate.core.errors import BallplateError, ConfigError, DeviceError, ProtocolError
 from ballplate.emulation.corelib import firmware_dir
 from ballplate.link import protocol_table
+from ballplate.link.firmware_tools import dry_run_lines, flash_commands, need_tools, run_tools
 from ballplate.link.portlock import PortLock
 from ballplate.link.session import RigSession, probe_identity
 
 BOARDS = ("uno", "mega", "r4")
 BOARD_IDS = {"uno": 1, "mega": 1, "r4": 2}  # IDENTIFY_REPLY.board (protocol_table.BOARDS)
-R4_FQBN = "arduino:renesas_uno:minima"
-TOOL_TIMEOUT_S = 600.0  # a build and upload that has not finished by then never will (a port that stopped answering)
 
 
 class FlashOutcome(Enum):
@@ -129,41 +126,6 @@ class FlashReport:
         return 0 if self.outcome in (FlashOutcome.FLASHED, FlashOutcome.DRY_RUN) else 1
 
 
-def flash_commands(opts: FlashOptions, fw: Path) -> list[list[str]]:
-    """The commands that build and flash the image, as they will run."""
-    if opts.board == "r4":
-        bundle = str(fw / "build" / "bundle" / "ballplate_fw")
-        cli = shutil.which("arduino-cli") or "arduino-cli"
-        return [["make", "-s", "-C", str(fw), "bundle"],
-                [cli, "compile", "--fqbn", R4_FQBN, bundle],
-                [cli, "upload", "-p", opts.port, "--fqbn", R4_FQBN, bundle]]
-    cmd = ["make", "-s", "-C", str(fw), "upload", f"PORT={opts.port}", f"BOARD={opts.board}"]
-    if opts.programmer:
-        cmd.append(f"PROGRAMMER={opts.programmer}")
-    return [cmd]
-
-
-def _need_tools(board: str) -> None:
-    if board == "r4":
-        if shutil.which("arduino-cli") is None:
-            raise DeviceError("the UNO R4 is flashed with arduino-cli, which is not installed: install it, then "
-                              "arduino-cli core install arduino:renesas_uno (make -C firmware r4 only compiles "
-                              "here; docs/guides/firmware.md)")
-        return
-    missing = [t for t in ("make", "avrdude", "avr-gcc") if shutil.which(t) is None]
-    if missing:
-        raise DeviceError(f"flashing an AVR board needs {', '.join(missing)}: apt-get install avrdude gcc-avr "
-                          "avr-libc arduino-mk arduino-core-avr (scripts/install.sh)")
-
-
-def _tool_error(out: str) -> str:
-    lines = [ln.strip() for ln in out.splitlines() if ln.strip()]
-    for ln in lines:
-        if "error" in ln.lower() and "TIOCM" not in ln:
-            return ln
-    return lines[-1] if lines else "no output"
-
-
 def _describe(ident: dict) -> str:
     board = dict(protocol_table.BOARDS).get(ident.get("board"), "?") if "board" in ident else "?"
     return f"protocol v{ident['protocol_version']}, table 0x{ident['table_hash']:08x}, board {board}"
@@ -193,29 +155,17 @@ def flash(opts: FlashOptions) -> FlashReport:
     """
     fw = opts.validate()
     report = FlashReport(port=opts.port, board=opts.board, outcome=FlashOutcome.DRY_RUN)
-    report.commands = flash_commands(opts, fw)
+    report.commands = flash_commands(opts.board, opts.port, fw, opts.programmer)
     if opts.dry_run:
-        report.lines += _dry_run_lines(report.commands)
+        report.lines += dry_run_lines(report.commands)
         return report
-    _need_tools(opts.board)
+    need_tools(opts.board)
     with PortLock(opts.port):
         _identify_before(opts, report)
         if _run_tools(report):
             _identify_after(opts, report)
     report.lines.append(report.detail)
     return report
-
-
-def _dry_run_lines(commands: list[list[str]]) -> list[str]:
-    """The commands as they would run (``make upload`` shown as the avrdude command it runs)."""
-    lines = []
-    for cmd in commands:
-        if "upload" in cmd and cmd[0] == "make":
-            shown = subprocess.run([*cmd[:4], "upload-command", *cmd[5:]], capture_output=True, text=True)
-            lines.append(shown.stdout.strip() or " ".join(cmd))
-        else:
-            lines.append(" ".join(cmd))
-    return lines
 
 
 def _identify_before(opts: FlashOptions, report: FlashReport) -> None:
@@ -240,38 +190,14 @@ def _identify_before(opts: FlashOptions, report: FlashReport) -> None:
         raise ProtocolError(f"{opts.port} says it is {name}, not the {opts.board} this image is for: {hint}")
 
 
-# avrdude's words for a bootloader that did not answer in its window after the reset (nothing was written):
-# worth one more try, as anyone flashing an Arduino by hand would
-_NO_BOOTLOADER = ("not responding", "not in sync", "unable to open programmer")
-
-
-def _run_tool(cmd: list[str]) -> subprocess.CompletedProcess:
-    """One build or flash command; an upload whose bootloader never answered is run once more, a second later."""
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=TOOL_TIMEOUT_S)
-    if proc.returncode != 0 and "upload" in cmd and any(w in proc.stderr + proc.stdout for w in _NO_BOOTLOADER):
-        time.sleep(1.0)
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=TOOL_TIMEOUT_S)
-    return proc
-
-
 def _run_tools(report: FlashReport) -> bool:
-    """Run the build and flash commands; False (the report says why) when one fails."""
-    for cmd in report.commands:
-        try:
-            proc = _run_tool(cmd)
-        except subprocess.TimeoutExpired:
-            report.lines.append(" ".join(cmd))
-            report.outcome = FlashOutcome.FLASH_FAILED
-            report.detail = f"{Path(cmd[0]).name} gave no result within {TOOL_TIMEOUT_S:.0f} s: stopped it"
-            return False
-        shown = [ln for ln in proc.stdout.splitlines() if ln.startswith(("avrdude ", "/usr/bin/avrdude "))]
-        report.lines += shown or [" ".join(cmd)]
-        if proc.returncode != 0:
-            report.outcome = FlashOutcome.FLASH_FAILED
-            err = _tool_error(proc.stderr + proc.stdout)
-            report.detail = err if err.startswith("avrdude") else f"{Path(cmd[0]).name} failed: {err}"
-            return False
-    return True
+    """Run the build and flash commands into the report; False (the report says why) when one fails."""
+    run = run_tools(report.commands)
+    report.lines += run.lines
+    if not run.ok:
+        report.outcome = FlashOutcome.FLASH_FAILED
+        report.detail = run.detail
+    return run.ok
 
 
 def _identify_after(opts: FlashOptions, report: FlashReport) -> None:

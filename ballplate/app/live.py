@@ -17,9 +17,11 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable
 
-from ballplate.app.outputs import build_trajectory, finish_run
+from ballplate.app.outputs import finish_run
+from ballplate.calibration.calibfile import calibration_meta
 from ballplate.calibration.mapper_choice import require_calibration
 from ballplate.control.registry import make_controller, make_estimator
+from ballplate.control.trajectories import reference_of
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import BallplateError
 from ballplate.core.startup_clock import StartupClock
@@ -34,15 +36,6 @@ from ballplate.pipeline.run_summary import summary_lines
 from ballplate.pipeline.status_line import StatusLine, loop_latency
 
 DEFAULT_BAUD = 115200
-
-
-def _calibration_meta(choice) -> dict | None:
-    """The calibration in force, for the dataset's meta.json: its file and its content."""
-    if choice.calibration is None:
-        return None
-    from ballplate.calibration.calibfile import read_calibration
-
-    return {"path": str(choice.calibration), **read_calibration(choice.calibration).to_dict()}
 
 
 def run_live(rig: RigConfig, options, say: Callable[[str], None]):
@@ -126,8 +119,8 @@ def _connect(rig: RigConfig, options, say: Callable[[str], None], clock: Startup
     until :func:`_home_and_run`, and the firmware waits in IDLE meanwhile (its watchdog guards RUNNING only).
     """
     choice = require_calibration(rig, options.calibration, options.uncalibrated, options.mapping)
-    trajectory = build_trajectory(options.trajectory, rig)
-    cal_meta = _calibration_meta(choice)
+    trajectory = reference_of(options.trajectory, rig)
+    cal_meta = calibration_meta(choice.calibration)
     say(f"balance --live: {choice.description}")
     use_fw_blocks = options.pixy2 is None and options.camera is None
     session = RigSession(options.port, rig, baud=options.baud or DEFAULT_BAUD, pixy=use_fw_blocks)

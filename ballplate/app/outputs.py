@@ -1,4 +1,4 @@
-"""What every run job shares at its edges: the loggers, the reference, the report and its files.
+"""What every run job shares at its edges: the report and the files it names.
 
 The Rerun stream is :mod:`ballplate.pipeline.rerun_stream`, the loggers
 :mod:`ballplate.pipeline.balance_loggers`, the summary lines :mod:`ballplate.pipeline.run_summary`.
@@ -11,21 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ballplate.core.config import RigConfig
-from ballplate.core.errors import BallplateError
 from ballplate.core.files import write_json_atomic
 from ballplate.pipeline.records import RunResult, exit_code
-
-
-def build_trajectory(spec: str | None, rig: RigConfig):
-    """The reference of a ``--trajectory SPEC`` (None: hold the centre)."""
-    if spec is None:
-        return None
-    if not spec.strip():
-        raise BallplateError("--trajectory: empty spec (see docs/reference/controllers.md for circle:R_MM:PERIOD_S and the others)")
-    from ballplate.control.trajectories import parse_trajectory
-
-    return parse_trajectory(spec, rig)
 
 
 @dataclass

@@ -14,8 +14,7 @@ from pathlib import Path
 
 from ballplate.core.errors import BallplateError, ConfigError, DatasetError
 from ballplate.core.files import check_outputs_apart, check_writable
-
-VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg")
+from ballplate.sources.video import is_video, read_still
 
 
 @dataclass
@@ -47,9 +46,8 @@ class TeachOptions:
             raise DatasetError(f"{path}: no such image or video")
         if path.is_dir():
             raise DatasetError(f"{path}: a folder; give one image or a video (with --frame N)")
-        is_video = path.suffix.lower() in VIDEO_SUFFIXES
         if self.frame_index is not None:
-            if not is_video:
+            if not is_video(path):
                 raise BallplateError(f"--frame applies to a video; {path} is an image")
             if self.frame_index < 0:
                 raise BallplateError(f"--frame {self.frame_index}: must not be negative")
@@ -79,31 +77,6 @@ class TeachReport:
     written: bool = False
 
 
-def _read_frame(options: TeachOptions):
-    from ballplate.sources.images import read_image
-
-    path = Path(options.frame)
-    if path.suffix.lower() not in VIDEO_SUFFIXES:
-        frame = read_image(path)
-        if frame is None:
-            raise DatasetError(f"{path}: not a readable image (or a truncated one)")
-        return frame
-    import cv2
-
-    cap = cv2.VideoCapture(str(path))
-    try:
-        if not cap.isOpened():
-            raise DatasetError(f"{path}: not a readable video")
-        want = options.frame_index or 0
-        for index in range(want + 1):
-            ok, frame = cap.read()
-            if not ok or frame is None:
-                raise DatasetError(f"--frame {want}: {path} has only {index} readable frames")
-        return frame
-    finally:
-        cap.release()
-
-
 def teach(options: TeachOptions) -> TeachReport:
     """Learn, check on the frame, and write the signature (see the module docstring).
 
@@ -119,7 +92,7 @@ def teach(options: TeachOptions) -> TeachReport:
     from ballplate.vision.tracker import BallTracker
 
     options.validate()
-    frame = _read_frame(options)
+    frame = read_still(options.frame, options.frame_index)
     out = Path(options.out)
     x, y, w, h = options.roi
     sig = learn_signature(frame, options.roi, options.name or out.stem)

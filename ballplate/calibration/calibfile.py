@@ -184,6 +184,13 @@ def read_calibration(path: str | Path) -> CalibrationData:
         raise CalibrationError(f"{path}: corrupt calibration file: {exc}") from None
 
 
+def calibration_meta(path: str | Path | None) -> dict | None:
+    """The calibration a run used, for its dataset's meta.json: the file and its content (None: none)."""
+    if path is None:
+        return None
+    return {"path": str(path), **read_calibration(path).to_dict()}
+
+
 def read_existing(path: Path, force: bool) -> CalibrationData | None:
     """The calibration already at ``path`` that a new run would replace; None if there is none.
 

@@ -115,7 +115,7 @@ def _run_tune(args) -> int:
     from pathlib import Path
 
     from ballplate.calibration.rig_file import load_rig
-    from ballplate.app.tune import format_table
+    from ballplate.evaluation.tuning_table import format_table
     from ballplate.evaluation.tuning import Spec, tune
     from ballplate.core.files import write_text_atomic
 
@@ -129,7 +129,7 @@ def _run_tune(args) -> int:
         raise BallplateError(f"--spec-nominal-s: must be positive, got {args.spec_nominal_s}")
     spec = Spec(settle_s=args.spec_settle_s, overshoot_pct=args.spec_overshoot_pct,
                 max_tilt_deg=args.spec_tilt_deg, seeds_settle_s=args.spec_nominal_s)
-    from ballplate.app.balance import resolve_plant
+    from ballplate.sim.plant import resolve_plant
     from ballplate.commands.balance import parse_params
 
     if args.run_s is not None and not (math.isfinite(args.run_s) and 1.0 <= args.run_s <= 120.0):

@@ -126,7 +126,7 @@ def _serve(vr, args, mistakes) -> None:
         with _signals_held():  # a second Ctrl-C or a SIGTERM after it must not cut the stop and the metrics short
             vr.stop()
             if args.metrics:
-                from ballplate.app.sim_rig_truth import write_truth_metrics
+                from ballplate.evaluation.sim_rig_truth import write_truth_metrics
 
                 m = write_truth_metrics(args.metrics, vr, args.seed)
                 settle = m.get("settling_time_s")

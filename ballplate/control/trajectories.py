@@ -648,3 +648,13 @@ def parse_trajectory(spec: str, rig: RigConfig) -> Trajectory:
             f"trajectory {spec!r}: needs {need:.2f} m/s^2, the {rig.loop.max_tilt_deg:g} deg tilt "
             f"limit gives {have:.2f} m/s^2 (larger period or smaller radius)")
     return traj
+
+
+def reference_of(spec: str | None, rig: RigConfig) -> Trajectory | None:
+    """The reference a run's ``--trajectory SPEC`` asks for (None: hold the centre)."""
+    if spec is None:
+        return None
+    if not spec.strip():
+        raise TrajectoryError("--trajectory: empty spec (see docs/reference/controllers.md for circle:R_MM:PERIOD_S "
+                              "and the others)")
+    return parse_trajectory(spec, rig)

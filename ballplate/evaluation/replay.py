@@ -11,12 +11,15 @@ from __future__ import annotations
 from pathlib import Path
 
 from ballplate.calibration.mapper_choice import choose_mapper
+from ballplate.calibration.rig_file import resolve_rig
 from ballplate.control.estimator_3d import with_height
 from ballplate.control.registry import make_controller, make_estimator
 from ballplate.core.config import RigConfig
+from ballplate.core.errors import BallplateError, DatasetError
 from ballplate.core.types import Observation
 from ballplate.link.frame_actuator import FrameEncodingActuator
-from ballplate.pipeline.expected_rows import TOLERANCES, TOLERANCES_3D, expected_row, vertical_columns
+from ballplate.pipeline.expected_rows import (EXPECTED_NAME, TOLERANCES, TOLERANCES_3D, expected_row,
+                                             read_expected_rows, vertical_columns)
 from ballplate.pipeline.loop import Pipeline
 from ballplate.pipeline.records import FrameRecord
 from ballplate.pipeline.sinks import Sink
@@ -102,3 +105,20 @@ def replay(path: str | Path, rig: RigConfig, controller: str = DEFAULT_CONTROLLE
               "mapping": mapping, "frames": len(rows.rows),
               "tolerances": {**TOLERANCES, **TOLERANCES_3D} if vertical else TOLERANCES}
     return header, rows.rows
+
+
+def replay_setup(path: Path, rig: RigConfig | None, controller: str | None) -> tuple[RigConfig, str]:
+    """The rig and controller to replay ``path`` with: those given, else those its expectation was
+    made with (a bounce recorded on the bounce rig replays through the bounce controller there),
+    else the default rig and ``pid``."""
+    header = {}
+    target = path / EXPECTED_NAME
+    if (rig is None or controller is None) and target.is_file():
+        header = read_expected_rows(target)[0]
+    if rig is None:
+        name = header.get("rig", "default")
+        try:
+            rig = resolve_rig(name)
+        except BallplateError as exc:
+            raise DatasetError(f"{target}: made on the rig '{name}', which does not load ({exc}); give --rig") from None
+    return rig, controller or header.get("controller", DEFAULT_CONTROLLER)

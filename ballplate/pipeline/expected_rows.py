@@ -16,6 +16,7 @@ from pathlib import Path
 from ballplate.core.errors import DatasetError
 from ballplate.core.files import atomic_file
 from ballplate.pipeline.records import FrameRecord
+from ballplate.sources.dataset_files import complete_rows, declared_frames
 
 EXPECTED_NAME = "expected.jsonl"
 
@@ -139,3 +140,27 @@ def row_differences(expected: list[dict], got: list[dict], limit: int = 12) -> l
     if total > len(diffs):
         diffs.append(f"... {total - len(diffs)} more differences")
     return diffs
+
+
+def refuse_shrinking(path: Path) -> None:
+    """Before any work: an update that would drop frames from a dataset's expectation needs --force.
+
+    Raises
+    ------
+    DatasetError
+        The dataset now holds fewer whole frames than its expectation or its meta.json says.
+    """
+    target = path / EXPECTED_NAME
+    if not target.is_file():
+        return
+    try:
+        expected = sum(1 for line in target.read_text().splitlines()[1:] if line.strip())
+    except (OSError, UnicodeDecodeError):
+        return
+    have = complete_rows(path)
+    declared = declared_frames(path)
+    if have < expected or (declared is not None and have < declared):
+        what = f"its meta.json says {declared}" if declared is not None and have < declared else \
+            f"{target} holds {expected}"
+        raise DatasetError(f"{path}: the dataset now has {have} readable frames and {what} (truncated?); "
+                           f"--update-expected --force to rewrite the expectation from it anyway")

@@ -220,6 +220,11 @@ def plant_from_dict(data: dict, name: str = "plant") -> Plant:
     return Plant(**values, name=name)
 
 
+def resolve_plant(plant: Plant | str | Path | None) -> Plant:
+    """A Plant as given, or loaded from a spec (:func:`load_plant`); None: the default."""
+    return plant if isinstance(plant, Plant) else load_plant(plant)
+
+
 def load_plant(spec: str | Path | None) -> Plant:
     """``None``/``"default"``: the default plant; ``"ideal"``: no delay, no jitter; ``random:N``; a TOML file."""
     if spec is None or str(spec) == "default":

@@ -1,4 +1,4 @@
-"""Sources behind cv2.VideoCapture: a video file, or a live OpenCV camera."""
+"""Sources behind cv2.VideoCapture: a video file, or a live OpenCV camera; and one still frame of either kind of file."""
 
 from __future__ import annotations
 
@@ -10,6 +10,43 @@ from ballplate.core.types import Observation
 from ballplate.sources.base import Source
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".m4v", ".webm", ".mpg", ".mpeg")
+
+
+def is_video(path: str | Path) -> bool:
+    """Whether ``path`` names a video (by its suffix) rather than an image."""
+    return Path(path).suffix.lower() in VIDEO_SUFFIXES
+
+
+def read_still(path: str | Path, index: int | None = None):
+    """One frame (BGR array) of an image, or frame ``index`` (default 0) of a video.
+
+    Raises
+    ------
+    DatasetError
+        Not a readable image or video, or a video with fewer frames than ``index`` asks for.
+    """
+    from ballplate.sources.images import read_image
+
+    path = Path(path)
+    if not is_video(path):
+        frame = read_image(path)
+        if frame is None:
+            raise DatasetError(f"{path}: not a readable image (or a truncated one)")
+        return frame
+    import cv2
+
+    cap = cv2.VideoCapture(str(path))
+    try:
+        if not cap.isOpened():
+            raise DatasetError(f"{path}: not a readable video")
+        want = index or 0
+        for have in range(want + 1):
+            ok, frame = cap.read()
+            if not ok or frame is None:
+                raise DatasetError(f"--frame {want}: {path} has only {have} readable frames")
+        return frame
+    finally:
+        cap.release()
 
 
 class _CaptureSource(Source):

@@ -57,8 +57,8 @@ def test_the_checks_catch_what_they_are_for():
 def test_the_gym_part_sits_beside_app_and_nothing_below_imports_it():
     assert graph.layer_breaks({"ballplate.gym.balance": {"ballplate.evaluation.simulate"}}) == []
     assert graph.layer_breaks({"ballplate.evaluation.simulate": {"ballplate.gym.balance"}})
-    assert graph.layer_breaks({"ballplate.gym.balance": {"ballplate.app.tune"}})  # peers do not import
-    assert graph.layer_breaks({"ballplate.app.tune": {"ballplate.gym.balance"}})
+    assert graph.layer_breaks({"ballplate.gym.balance": {"ballplate.app.bench"}})  # peers do not import
+    assert graph.layer_breaks({"ballplate.app.bench": {"ballplate.gym.balance"}})
 
 
 def test_relative_and_function_level_imports_are_resolved(tmp_path, monkeypatch):

@@ -2,7 +2,7 @@
 
 import pytest
 
-from ballplate.app.tune import format_table
+from ballplate.evaluation.tuning_table import format_table
 from ballplate.evaluation import tuning as tune
 from ballplate.cli import main
 from ballplate.core.config import load_rig

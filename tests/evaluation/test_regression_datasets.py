@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from ballplate.app.batch import datasets_under
+from ballplate.sources.dataset_files import datasets_under
 from ballplate.evaluation.replay import replay
 from ballplate.pipeline.expected_rows import EXPECTED_NAME, read_expected_rows, row_differences
 from ballplate.core.config import load_rig

@@ -11,8 +11,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from ballplate.app.sim_rig_truth import truth_metrics
 from ballplate.emulation.ball_truth import BallTruth
+from ballplate.evaluation.sim_rig_truth import truth_metrics
 from ballplate.sim.plant import Plant
 
 FPS = 60.0

@@ -1,4 +1,5 @@
-"""``design --tune``'s report: the default against the tuned candidate, and the parameters found.
+"""A tuning's result as a table (``design --tune``'s report): the default against the tuned candidate,
+and the parameters found, as text or Markdown.
 
 The search itself is :func:`ballplate.evaluation.tuning.tune`.
 """
