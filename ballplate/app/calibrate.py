@@ -179,53 +179,14 @@ def _run_board(options: CalibrateOptions, rig: RigConfig, out: Path) -> list[str
     return [format_report(result)]
 
 
-def _live_samples(options: CalibrateOptions, marks, width: int, height: int, say, ask):
-    """Blocks of the ball on each mark from a live Pixy2 (recorded to ``record`` when given), and its frame size."""
-    from ballplate.calibration.points import MIN_SAMPLES, collect_live
-    from ballplate.sources.open import make_pixy2_source
-
-    if options.samples < MIN_SAMPLES:
-        raise CalibrationError(f"--samples: need at least {MIN_SAMPLES}")
-    writer = None
-    with make_pixy2_source(options.port) as src:
-        if getattr(src, "resolution", None):
-            width, height = src.resolution
-        if options.record:
-            from ballplate.sources.dataset_format import DatasetWriter
-
-            writer = DatasetWriter(options.record, {"source": f"pixy2 {options.port}", "width_px": width,
-                                                 "height_px": height, "synthetic": False,
-                                                 "purpose": "calibrate --points"})
-        try:
-            samples = collect_live(src, marks, options.samples, ask=ask, say=say, writer=writer)
-        finally:
-            if writer is not None:
-                writer.close()
-    return samples, width, height
-
-
-def _point_samples(options: CalibrateOptions, rig: RigConfig, marks, say, ask):
-    """The blocks of every mark (recorded, or from a live Pixy2), the camera's frame size and where they came from."""
-    from ballplate.calibration.points import read_blocks
-
-    width, height = rig.camera.width_px, rig.camera.height_px
-    if options.blocks:
-        samples, size = read_blocks(options.blocks)
-        if size is not None:
-            width, height = size
-        return samples, width, height, str(options.blocks)
-    if not options.port:
-        raise CalibrationError("--points needs --blocks FILE (recorded) or --port PORT (live Pixy2)")
-    samples, width, height = _live_samples(options, marks, width, height, say, ask)
-    return samples, width, height, f"pixy2 {options.port}"
-
-
 def run_points(options: CalibrateOptions, rig: RigConfig, out: Path, say=print, ask=input) -> list[str]:
     """``calibrate --points``: fit, store in ``out`` (keeping its other sections), report."""
-    from ballplate.calibration.points import average_marks, fit_points, read_marks
+    from ballplate.calibration.points import average_marks, fit_points, mark_samples, read_marks
 
     marks = read_marks(options.marks)
-    samples, width, height, source = _point_samples(options, rig, marks, say, ask)
+    samples, width, height, source = mark_samples(marks, (rig.camera.width_px, rig.camera.height_px),
+                                                  options.blocks, options.port, options.samples, options.record,
+                                                  ask, say)
     fits = average_marks(marks, samples)
     section = fit_points(fits, width, height)
     store_points(out, options.force, section, source, width, height)

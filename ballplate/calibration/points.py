@@ -224,3 +224,52 @@ def collect_live(source, marks: dict, samples: int, ask=input, say=print,
         u, v = np.mean(got, axis=0)
         say(f"  {name}: ({u:.2f}, {v:.2f}) px from {len(got)} blocks")
     return out
+
+
+def record_live(port: str, marks: dict, samples: int, size: tuple[int, int], record: str | None = None,
+                ask=input, say=print) -> tuple[dict[str, list[tuple[float, float]]], int, int]:
+    """:func:`collect_live` from a Pixy2 on ``port`` (recorded as a dataset in ``record`` when given).
+
+    Returns the blocks of each mark and the frame size (the Pixy2's own when it reports one, else ``size``).
+    """
+    from ballplate.sources.open import make_pixy2_source
+
+    if samples < MIN_SAMPLES:
+        raise CalibrationError(f"--samples: need at least {MIN_SAMPLES}")
+    width, height = size
+    writer = None
+    with make_pixy2_source(port) as src:
+        if getattr(src, "resolution", None):
+            width, height = src.resolution
+        if record:
+            from ballplate.sources.dataset_format import DatasetWriter
+
+            writer = DatasetWriter(record, {"source": f"pixy2 {port}", "width_px": width, "height_px": height,
+                                            "synthetic": False, "purpose": "calibrate --points"})
+        try:
+            got = collect_live(src, marks, samples, ask=ask, say=say, writer=writer)
+        finally:
+            if writer is not None:
+                writer.close()
+    return got, width, height
+
+
+def mark_samples(marks: dict, size: tuple[int, int], blocks: str | None = None, port: str | None = None,
+                 samples: int = 30, record: str | None = None, ask=input, say=print):
+    """The blocks of every mark, recorded (``blocks``) or from a live Pixy2 (``port``).
+
+    Returns
+    -------
+    (dict, int, int, str)
+        The blocks of each mark, the camera's frame size, and where they came from.
+    """
+    width, height = size
+    if blocks:
+        got, recorded = read_blocks(blocks)
+        if recorded is not None:
+            width, height = recorded
+        return got, width, height, str(blocks)
+    if not port:
+        raise CalibrationError("--points needs --blocks FILE (recorded) or --port PORT (live Pixy2)")
+    got, width, height = record_live(port, marks, samples, (width, height), record, ask, say)
+    return got, width, height, f"pixy2 {port}"

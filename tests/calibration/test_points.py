@@ -9,6 +9,7 @@ from ballplate.calibration.calibfile import load_calibration, read_calibration
 from ballplate.calibration.points import DEFAULT_MARKS, average_marks, collect_live, fit_points, read_marks
 from ballplate.cli import main
 from ballplate.core.config import RigConfig
+from ballplate.core.errors import CalibrationError
 from ballplate.core.types import Observation
 from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
 from ballplate.geometry.mapping import PointMapper
@@ -154,3 +155,13 @@ def test_points_from_a_recorded_dataset(tmp_path, capsys):
         w.write_frame(Observation(0.0, 0, (1.0, 2.0)))
     assert main(["calibrate", "--points", "--blocks", str(empty), "--out", str(out)]) == 2
     assert "no rows with a 'mark' column" in capsys.readouterr().err
+
+
+def test_the_marks_blocks_come_from_a_recording_or_a_port_and_too_few_samples_is_refused_first():
+    from ballplate.calibration.points import mark_samples
+
+    with pytest.raises(CalibrationError, match="--blocks FILE .* or --port PORT"):
+        mark_samples(DEFAULT_MARKS, (316, 208))
+    # refused before the port is opened: a port that does not exist is never reached
+    with pytest.raises(CalibrationError, match="--samples: need at least 3"):
+        mark_samples(DEFAULT_MARKS, (316, 208), port="/nonexistent/ttyPIXY", samples=2)
