@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from ballplate.calibration.calibfile import (CalibrationData, CameraSection, PlateSection, PointsSection,
-                                             load_calibration, read_calibration)
+                                             calibration_meta, load_calibration, read_calibration)
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import CalibrationError
 from ballplate.geometry.camera import PinholeCamera
@@ -51,6 +51,16 @@ def test_the_nominal_calibrations_pass(tmp_path):
     mapper = PointMapper(read_calibration(p).points)
     x, y = mapper.to_plate(158.0, 104.0 + 50.0)
     assert abs(y) < 1e-9 and 0.05 < x < 0.12  # 50 px down the image is about 80 mm along +x
+
+
+def test_a_runs_meta_names_its_calibration_file_and_holds_its_content(tmp_path):
+    assert calibration_meta(None) is None
+    path = write(tmp_path, "cam.toml", camera=nominal_camera())
+    meta = calibration_meta(path)
+    assert meta["path"] == str(path) and meta["board"] == "test"
+    cam = PinholeCamera.nominal(RIG)
+    assert (meta["camera"]["width"], meta["camera"]["height"]) == (cam.width, cam.height)
+    assert meta["camera"]["matrix"][0][0] == pytest.approx(cam.K[0, 0])
 
 
 @pytest.mark.parametrize("change,why", [

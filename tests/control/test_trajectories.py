@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from ballplate.control.trajectories import parse_trajectory, usable_radius
+from ballplate.control.trajectories import parse_trajectory, reference_of, usable_radius
 from ballplate.core.config import load_rig
 from ballplate.core.errors import BallplateError, TrajectoryError
 
@@ -106,3 +106,11 @@ def test_tilt_limit_check_uses_the_rig():
     parse_trajectory("circle:80:4", paper)
     with pytest.raises(TrajectoryError, match="tilt"):
         parse_trajectory("circle:100:1", paper)
+
+
+def test_a_runs_reference_is_none_to_hold_the_centre_and_an_empty_spec_is_refused():
+    assert reference_of(None, RIG) is None
+    with pytest.raises(TrajectoryError, match="^--trajectory: empty spec"):
+        reference_of("  ", RIG)
+    r = reference_of("circle:80:4", RIG).reference(1.0)
+    assert (r.x, r.y) == pytest.approx((0.0, 0.08))  # a quarter turn counter-clockwise from (80, 0) mm
