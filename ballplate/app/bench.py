@@ -57,7 +57,7 @@ class BenchOptions:
     cluster: str | None = None
 
     def validate(self) -> tuple[list[RigConfig], list[str]]:
-        from ballplate.app.rig import resolve_rig
+        from ballplate.calibration.rig_file import resolve_rig
         from ballplate.control.registry import builtin_controllers, get_controller
         from ballplate.core.errors import BallplateError
         from ballplate.core.files import check_writable
@@ -95,8 +95,7 @@ def bench(options: BenchOptions) -> list[RigBench]:
         One per rig; :func:`table` formats each.
     """
     from ballplate.core.files import write_text_atomic
-
-    from ballplate.app.balance import resolve_plant
+    from ballplate.sim.plant import resolve_plant
 
     rigs, names = options.validate()
     plant = resolve_plant(options.plant)
@@ -149,7 +148,7 @@ class BounceBenchOptions:
     cluster: str | None = None
 
     def validate(self) -> tuple[RigConfig, int]:
-        from ballplate.app.rig import resolve_rig
+        from ballplate.calibration.rig_file import resolve_rig
         from ballplate.core.errors import BallplateError
         from ballplate.core.files import check_writable
         from ballplate.evaluation.bounce_bench import DEFAULT_PLANTS, QUICK_PLANTS, check_can_bounce

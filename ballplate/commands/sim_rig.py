@@ -39,7 +39,7 @@ def register(sub, common) -> None:
 
 
 def run(args) -> int:
-    from ballplate.app.rig import load_rig
+    from ballplate.calibration.rig_file import load_rig
     from ballplate.core.errors import ConfigError
     from ballplate.emulation.virtual_rig import Mistakes, VirtualRig
     from ballplate.link.portlock import PortLock
@@ -126,7 +126,7 @@ def _serve(vr, args, mistakes) -> None:
         with _signals_held():  # a second Ctrl-C or a SIGTERM after it must not cut the stop and the metrics short
             vr.stop()
             if args.metrics:
-                from ballplate.app.sim_rig_truth import write_truth_metrics
+                from ballplate.evaluation.sim_rig_truth import write_truth_metrics
 
                 m = write_truth_metrics(args.metrics, vr, args.seed)
                 settle = m.get("settling_time_s")
