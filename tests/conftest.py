@@ -5,11 +5,24 @@ A shell without job control starts a background command (``(pytest &)``, some CI
 SIGINT ignored, every child inherits that, and Python then installs no KeyboardInterrupt handler:
 the children would never see the Ctrl-C. Restore the default at the start so those tests test the
 program, not how the suite was launched.
+
+Each test process (each xdist worker) takes its own lock directory, inherited by the commands it starts:
+the port locks are named after the pty, and a pty number freed by one worker's test can be handed to
+another's while the first still holds its lock; nor should a suite see a real rig's locks on this machine.
 """
 
+import os
+import shutil
 import signal
+import tempfile
 
 
 def pytest_configure(config):
+    # a directory this suite made (the xdist controller's, inherited by its workers) is replaced in each worker
+    if not os.environ.get("BALLPLATE_LOCK_DIR") or os.environ.get("BALLPLATE_TEST_LOCKS_BY") not in (None, str(os.getpid())):
+        locks = tempfile.mkdtemp(prefix="ballplate-test-locks-")
+        os.environ["BALLPLATE_LOCK_DIR"] = locks
+        os.environ["BALLPLATE_TEST_LOCKS_BY"] = str(os.getpid())
+        config.add_cleanup(lambda: shutil.rmtree(locks, ignore_errors=True))
     if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
