@@ -58,10 +58,11 @@ class BatchSender:
         """Between two calls of a batch: past ``pace_s`` since the last tick, wait for the next one.
 
         Not at all once the loop has not ticked for ``IDLE_S`` (it is not running frames: homing, a stalled
-        link) or :meth:`close` was called (the run is over), so a recording is never held up by a quiet loop.
+        link), :meth:`close` was called (the run is over), or another batch is waiting (a slow loop, whose
+        frames leave too little room: the recording keeps up first), so pacing does not make it fall behind.
         """
-        if self.pace_s is None or self._closed:
-            return
+        if self.pace_s is None or self._closed or not self.q.empty():
+            return  # unpaced, or over, or behind by a batch: catching up comes before keeping out of the way
         since = self._clock() - self._last_tick
         if self.pace_s < since < self.IDLE_S:
             self._ticked.clear()

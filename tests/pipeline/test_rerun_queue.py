@@ -198,3 +198,31 @@ def test_an_unpaced_sender_never_waits():
     sender.pause()
     assert time.monotonic() - t0 < 0.03
     sender.close()
+
+
+def test_a_sender_a_batch_behind_catches_up_unpaced():
+    """A slow loop (a rendered camera: 100 ms a frame) leaves 4 ms of each frame to the sender; once a batch
+    waits behind the one being sent, the sender stops pacing rather than fall behind and drop frames."""
+    import time
+
+    from ballplate.pipeline.rerun_sender import BatchSender
+
+    now = [0.0]
+    busy, free = threading.Event(), threading.Event()
+
+    def send(batch):
+        busy.set()
+        assert free.wait(10.0)
+
+    sender = BatchSender(send, pace_s=0.004, clock=lambda: now[0])
+    sender.tick()
+    assert sender.put("first", 1)
+    assert busy.wait(10.0)  # the thread is inside the first batch
+    assert sender.put("second", 1)  # and this one waits for it
+    now[0] = 0.05  # past the pace, not idle: would wait, were the sender not behind
+    t0 = time.monotonic()
+    sender.pause()
+    assert time.monotonic() - t0 < 0.03
+    free.set()
+    sender.close()
+    assert sender.dropped_frames == 0
