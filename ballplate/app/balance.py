@@ -65,9 +65,9 @@ class BalanceOptions:
         (``"pixy2"`` blocks or ``"opencv"`` rendered frames), and the true plant
         (a ``[plant]`` TOML file, ``"ideal"``, ``"random:SEED"``, or a ``Plant``).
     bounce_mm : float, optional
-        Simulator only: a steady bounce with its apex this high above the plate (mm): the
-        ``bounce`` controller, the ball dropped from that height (at the centre unless
-        ``start_mm`` says where; its Z, if given, is the drop height).
+        A steady bounce with its apex this high above the plate (mm): the ``bounce``
+        controller; in the simulator the ball dropped from that height (at the centre unless
+        ``start_mm`` says where; its Z, if given, is the drop height), live wherever it is.
     port, baud, calibration, uncalibrated, pixy2, pixy2_baud, camera
         Live rig only: the firmware's serial port and rate, the calibration file
         (or permission to run without one), and where the ball is seen (default:
@@ -108,10 +108,10 @@ class BalanceOptions:
         None, flag="--start-mm", metavar="X,Y[,Z]", unit="mm", mode="sim",
         help="ball starts here at rest (default 100,0); Z: dropped from that height above the plate")
     bounce_mm: float | None = setting(
-        None, flag="--bounce", metavar="HEIGHT_MM", unit="mm", low=0.0, low_open=True, high=500.0, mode="sim",
+        None, flag="--bounce", metavar="HEIGHT_MM", unit="mm", low=0.0, low_open=True, high=500.0,
         rule="must be a positive height in mm, at most 500",
-        help="a steady bounce with its apex HEIGHT_MM above the plate (the bounce controller; the ball is "
-             "dropped from that height at the centre unless --start-mm gives a Z)")
+        help="a steady bounce with its apex HEIGHT_MM above the plate (the bounce controller; in the "
+             "simulator the ball is dropped from that height at the centre unless --start-mm gives a Z)")
     seed: int | None = setting(
         None, flag="--seed", metavar="N", low=0, rule="must not be negative", mode="sim",
         help="random seed (>= 0) of the sensor noise, and with --randomize of the plant (default 0)")
@@ -179,6 +179,8 @@ class BalanceOptions:
             if self.pixy2 is not None and self.camera is not None:
                 raise BallplateError("--pixy2 and --camera: give one place to see the ball")
             check_values(self, "live")
+            if self.bounce_mm is not None:
+                self._check_bounce(rig)
         if self.metrics:
             check_writable(self.metrics, "--metrics")
         self.rerun.check()

@@ -127,8 +127,9 @@ def _connect(rig: RigConfig, options, say: Callable[[str], None], clock: Startup
     session.connect(enable=False)
     clock.mark("link")
     try:
-        name = options.controller or rig.controller.name
-        controller = make_controller(name, rig, rig.control_period, options.params)
+        planned, params, _ = options.bounce_plan()  # --bounce: the bounce controller at its apex
+        name = planned or rig.controller.name
+        controller = make_controller(name, rig, rig.control_period, params)
         make_estimator(rig, controller, options.estimator_params)  # a bad estimator value fails before anything moves
     except BaseException:
         session.close()

@@ -20,8 +20,9 @@ def register(sub, common) -> None:
                    help="ball starts here at rest, in mm (instead of --start-x-mm/--start-y-mm); "
                         "Z: dropped from that height above the plate")
     p.add_argument("--place-on-run", action="store_true",
-                   help="put the ball down at rest at its start each time the firmware starts RUNNING "
-                        "(a plate off level rolls it off before a host connects; a run then starts as balance --sim's)")
+                   help="put the ball down at rest at its start each time the firmware starts RUNNING, or drop it "
+                        "from --start-mm's Z (a plate off level rolls it off before a host connects, a dropped "
+                        "ball comes to rest; a run then starts as balance --sim's)")
     p.add_argument("--baud", type=int, default=115200, help="UART rate the board's bytes leave at")
     p.add_argument("--duration", type=float, default=0.0, metavar="S",
                    help="stop after S seconds (default: run until Ctrl-C)")
@@ -55,8 +56,6 @@ def run(args) -> int:
         check_writable(args.metrics, "--metrics")
     rig = load_rig(args.rig)
     start_xy, start_z = _start(args, rig)
-    if args.place_on_run and start_z > 0:
-        raise ConfigError("--place-on-run puts the ball down rolling: not with a drop height in --start-mm")
     from ballplate.sim.plant import load_plant
 
     plant = load_plant(args.plant) if args.plant else None

@@ -28,6 +28,8 @@ class TruthRun:
     lost: bool = False
     ended_s: float | None = None
     wall: list = field(default_factory=list)  # the host machine's monotonic clock at each sample (s)
+    z: list = field(default_factory=list)  # the ball's lowest point above the plate (m): a bounce's hops
+    impacts: list = field(default_factory=list)  # impacts on the plate so far
 
     @property
     def clock_ratio(self) -> float | None:
@@ -75,6 +77,8 @@ class BallTruth:
             run.tilt.append(math.hypot(state.roll, state.pitch))
             run.seen.append(bool(blocks) and not state.lost)
             run.lost = run.lost or bool(state.lost)
+            run.z.append(float(getattr(state, "z", 0.0)))
+            run.impacts.append(int(getattr(state, "impacts", 0)))
 
     @property
     def last_run(self) -> TruthRun | None:

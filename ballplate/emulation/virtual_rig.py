@@ -116,14 +116,15 @@ class VirtualRig:
         """``mistakes``: how it was built wrong; ``plant``: how its physics differs from ``rig``
         (a :class:`ballplate.sim.plant.Plant`; its transport delay is the real link's here);
         ``start_z`` (m): the ball is dropped from that height above the plate; ``place_on_run``:
-        the ball is put down at rest at ``start_xy`` each time the firmware starts RUNNING (a plate
-        off level would otherwise roll it off before anyone connects, and a run starts as
-        ``balance --sim`` does: the ball at rest at its start)."""
+        the ball is put down at rest at ``start_xy`` (dropped from ``start_z``, when given) each time the
+        firmware starts RUNNING (a plate off level would otherwise roll it off before anyone connects,
+        a dropped ball would have come to rest, and a run starts as ``balance --sim`` does)."""
         from ballplate.sim import SimPixy2, SimRig  # the plant is only needed here
 
         self.rig = rig
         self.start_xy = tuple(start_xy)
         self.place_on_run = place_on_run
+        self.start_z = float(start_z)
         self.mistakes = mistakes or Mistakes()
         physical = rig
         micro = self.mistakes.driver_microsteps
@@ -205,7 +206,7 @@ class VirtualRig:
 
     def _on_event(self, t: float, state: int, reason: int) -> None:
         if state == RUNNING and self.place_on_run and self.truth.last_state != RUNNING:
-            self.sim.place(*self.start_xy)
+            self.sim.place(*self.start_xy, self.start_z)
         self.truth.on_state(t, state == RUNNING, state)
         s = self.sim.state
         ball = "lost" if s.lost else f"({s.x * 1000:.1f}, {s.y * 1000:.1f}) mm"

@@ -4,7 +4,8 @@ The host's ``balance --live --metrics`` can only judge its run on its estimate; 
 knows where its simulated ball was. Its latest RUNNING stretch (:mod:`ballplate.emulation.ball_truth`)
 goes through the same definitions (:func:`ballplate.pipeline.metrics.metrics_of`), against the
 plate's centre (the reference of a run that holds it), so a live run and ``balance --sim`` of the
-same plant compare figure by figure.
+same plant compare figure by figure. A run in which the ball hit the plate also gets its hops (each
+flight's apex and landing point, as ``bench bounce`` counts them), which a host cannot see as well.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from ballplate.core.files import write_json_atomic
+from ballplate.evaluation.bounce_bench import Sample, hops_of
 from ballplate.pipeline.metrics import metrics_of
 
 
@@ -31,7 +33,18 @@ def truth_metrics(vr, seed: int) -> dict:
             "rig_clock_per_wall_s": None if ratio is None else round(ratio, 4),
             "message": "ball lost" if metrics["ball_lost"] else
             ("the run ended" if run.ended_s is not None else "still running when sim-rig stopped"),
-            **metrics}
+            **metrics, **hop_record(run)}
+
+
+def hop_record(run) -> dict:
+    """A bounced run's flights: the drop first, each apex (mm above the plate) and landing point (mm),
+    when it landed (s into the run); nothing for a run whose ball never hit the plate."""
+    if not run.impacts or run.impacts[-1] == run.impacts[0]:
+        return {}
+    samples = [Sample(t, z, x, y, n, False) for t, z, (x, y), n in zip(run.t, run.z, run.xy, run.impacts)]
+    hops = hops_of(samples)
+    return {"hops": [{"apex_mm": round(h.apex * 1000.0, 2), "landed_s": round(h.t_land, 4),
+                      "landed_mm": [round(h.x_land * 1000.0, 2), round(h.y_land * 1000.0, 2)]} for h in hops]}
 
 
 def write_truth_metrics(path: str, vr, seed: int) -> dict:

@@ -67,7 +67,7 @@ def test_values_are_checked_against_the_declared_range_and_choices():
 def test_balance_options_declare_their_modes_on_the_fields():
     from ballplate.app.balance import LIVE_ONLY, SIM_ONLY
 
-    assert SIM_ONLY == {"start_mm": "--start-mm", "bounce_mm": "--bounce", "seed": "--seed", "pushes": "--push",
+    assert SIM_ONLY == {"start_mm": "--start-mm", "seed": "--seed", "pushes": "--push",
                         "randomize": "--randomize", "sim_camera": "--sim-camera", "plant": "--plant"}
     assert LIVE_ONLY == {"port": "--port", "baud": "--baud", "calibration": "--calibration",
                          "uncalibrated": "--uncalibrated", "pixy2": "--pixy2", "pixy2_baud": "--pixy2-baud",

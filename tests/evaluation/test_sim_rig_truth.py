@@ -18,8 +18,8 @@ from ballplate.sim.plant import Plant
 FPS = 60.0
 
 
-def _state(x, y=0.0, roll=0.0, pitch=0.0, lost=False):
-    return SimpleNamespace(x=x, y=y, roll=roll, pitch=pitch, lost=lost)
+def _state(x, y=0.0, roll=0.0, pitch=0.0, lost=False, z=0.0, impacts=0):
+    return SimpleNamespace(x=x, y=y, roll=roll, pitch=pitch, lost=lost, z=z, impacts=impacts)
 
 
 def _rig_with(truth):
@@ -56,6 +56,37 @@ def test_an_exponential_approach_settles_when_the_closed_form_says():
     assert m["max_tilt_deg"] == pytest.approx(math.degrees(0.02))
     assert m["source"] == "truth" and m["ball_lost"] is False and m["frames"] == len(times)
     assert m["message"] == "still running when sim-rig stopped" and m["detection_rate"] == 1.0
+
+
+def test_a_bounced_run_lists_each_flight_with_its_apex_and_landing_and_a_rolled_one_none():
+    """Ballistic hops of closed-form heights h_n = h0 e^(2n) on a still plate: each apex and landing time."""
+    g, h0, e = 9.81, 0.030, 0.8
+    truth = BallTruth()
+    truth.on_state(0.0, True)
+    t, z, v, impacts, dt = 0.0, h0, 0.0, 0, 1e-4
+    landings, last_sample = [], 0.0
+    while t < 0.45:
+        if round(t / dt) % 100 == 0:  # a sample every 10 ms
+            truth.sample(t, _state(0.01, z=max(z, 0.0), impacts=impacts), [1])
+            last_sample = t
+        v -= g * dt
+        z += v * dt
+        t += dt
+        if z <= 0.0 and v < 0.0:
+            z, v, impacts = 0.0, -e * v, impacts + 1
+            landings.append(t)
+    m = truth_metrics(_rig_with(truth), seed=0)
+    hops = m["hops"]
+    assert len(hops) == len([tl for tl in landings if tl <= last_sample]) >= 4
+    for n, hop in enumerate(hops):
+        assert hop["apex_mm"] == pytest.approx(1000.0 * h0 * e ** (2 * n), abs=0.5)  # the 10 ms samples
+        assert hop["landed_s"] == pytest.approx(landings[n], abs=0.011)
+        assert hop["landed_mm"] == [10.0, 0.0]
+    rolled = BallTruth()
+    rolled.on_state(0.0, True)
+    for k in range(10):
+        rolled.sample(k / FPS, _state(0.05), [1])
+    assert "hops" not in truth_metrics(_rig_with(rolled), seed=0)
 
 
 def test_a_ball_that_leaves_the_plate_is_lost_and_a_rig_never_run_says_so():
@@ -107,3 +138,30 @@ def test_a_live_run_against_sim_rig_is_judged_on_truth_written_on_sigterm(tmp_pa
     # (and its stop); a starved virtual rig's own seconds are fewer
     ratio = m["rig_clock_per_wall_s"]
     assert 0 < ratio <= 1.05 and 4.5 < m["duration_s"] / ratio < 6.5, (m["duration_s"], ratio)
+
+
+def test_a_live_bounce_against_sim_rig_drops_the_ball_as_it_runs_and_the_truth_counts_its_hops(tmp_path):
+    """``balance --live --bounce`` runs the bounce controller through the firmware; ``sim-rig --place-on-run``
+    with a drop height lets the ball go as RUNNING starts, and its truth lists the hops (how well the
+    Pixy2's heights hold the bounce is ``bench bounce``'s to say)."""
+    port, truth = tmp_path / "tty", tmp_path / "truth.json"
+    sim = subprocess.Popen([sys.executable, "-m", "ballplate", "sim-rig", "--rig", "bounce", "--link", str(port),
+                            "--start-mm", "0,0,30", "--place-on-run", "--metrics", str(truth), "--duration", "120"],
+                           stdout=subprocess.PIPE, text=True)
+    try:
+        line = sim.stdout.readline()
+        while line and not line.startswith("pty "):
+            line = sim.stdout.readline()
+        out = subprocess.run([sys.executable, "-m", "ballplate", "balance", "--live", "--port", str(port),
+                              "--rig", "bounce", "--uncalibrated", "--bounce", "30", "--duration", "3"],
+                             capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        assert out.returncode == 0, out.stdout + out.stderr
+        assert "controller bounce on rig 'bounce'" in out.stdout
+    finally:
+        sim.send_signal(signal.SIGTERM)
+        sim.communicate(timeout=20)
+    m = json.loads(truth.read_text())
+    hops = m["hops"]
+    # the drop from 30 mm (its top a little under: the ball is let go as the plate levels) and hops after it
+    assert 25.0 < hops[0]["apex_mm"] <= 30.5 and len(hops) >= 3
+    assert m["ball_lost"] is False
