@@ -239,34 +239,62 @@ class BallTracker:
         Regions whose padded boxes overlap (which the closing could join) are
         worked out together, so the result is the whole-frame pipeline's.
         """
-        import cv2
-
         H, W = bgr.shape[:2]
         p = self.params
+        pad = 2 * (p.open_px + p.close_px) + 2
+        boxes = self._seed_boxes(bgr, pad)
+        found: list[tuple[float, Block]] = []
+        bare_masks: list[tuple] = []  # each region's signature pixels, for the try without the darker shades
+        for bare, weak, value in self._regions(bgr, boxes, pad):
+            masks = self._region_masks(bare, weak, value, pad, W, H)
+            if masks is None:
+                continue
+            roi_strong, roi_weak, (x0, y0, x1, y1) = masks
+            found += self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak)), x0, y0, x1, y1, W, H, False)
+            bare_masks.append((roi_strong, x0, y0, x1, y1))
+        if not found:
+            # as in the general path: the darker shades may have joined the ball to something dark of
+            # its hue so that it no longer looks round: try without them
+            for roi_strong, x0, y0, x1, y1 in bare_masks:
+                found += self._blocks(self._clean(roi_strong), x0, y0, x1, y1, W, H, False)
+        return found
+
+    def _seed_boxes(self, bgr: np.ndarray, pad: int) -> list:
+        """Boxes (x0, y0, x1, y1) around the darker range's pixels on every ``_row_step``-th row and the last.
+
+        Seeds closer than ``pad`` are worked out together anyway, so they are
+        joined here; each box takes a sampled row more above and below (the
+        component goes on between the sampled rows).
+        """
+        import cv2
+
+        H = bgr.shape[0]
         step = self._row_step
         sampled = self._limb.mask(cv2.cvtColor(bgr[::step], cv2.COLOR_BGR2HSV))
         if (H - 1) % step:
             sampled = np.vstack([sampled, self._limb.mask(cv2.cvtColor(bgr[H - 1:], cv2.COLOR_BGR2HSV))])
         if not cv2.countNonZero(sampled):
             return []
-        pad = 2 * (p.open_px + p.close_px) + 2
-        # seeds closer than the padding are worked out together anyway: join them here, and take a
-        # sampled row more above and below (the component goes on between the sampled rows)
         joined = cv2.dilate(sampled, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * pad + 1, 3)))
         contours, _ = cv2.findContours(joined, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        def row(i):  # the frame row of sampled row i (the last one may be the frame's last row)
-            return min(i * step, H - 1)
-
-        boxes = []  # a seed's box: its columns, and the rows it spans
+        boxes = []
         for contour in contours:
             bx, by, bw, bh = cv2.boundingRect(contour)
-            boxes.append((bx, row(by), bx + bw, row(by + bh - 1) + 1))
-        regions = []  # (bare box, its darker-range mask): whole components, padded boxes apart
+            # sampled row i is frame row i * step (the last one may be the frame's last row)
+            boxes.append((bx, min(by * step, H - 1), bx + bw, min((by + bh - 1) * step, H - 1) + 1))
+        return boxes
+
+    def _regions(self, bgr: np.ndarray, boxes: list, pad: int) -> list:
+        """(bare box, its darker-range mask, its value channel) of whole components, padded boxes apart.
+
+        Regions whose padded boxes meet (which the closing could join) are grown into one.
+        """
+        regions: list = []
         for box in _merge_near(boxes, pad):
             if any(_inside(box, r[0]) for r in regions):
                 continue
             bare, weak, value = self._grow(bgr, box)
-            while True:  # join every region whose padded box meets this one's (the closing may bridge them)
+            while True:
                 near = [r for r in regions if _meet(r[0], bare, pad)]
                 if not near:
                     break
@@ -276,35 +304,59 @@ class BallTracker:
                          max([bare[2]] + [r[0][2] for r in near]), max([bare[3]] + [r[0][3] for r in near]))
                 bare, weak, value = self._grow(bgr, union)
             regions.append((bare, weak, value))
+        return regions
+
+    def _region_masks(self, bare, weak, value, pad: int, W: int, H: int):
+        """(signature mask, darker-range mask, padded box) of one region, or None if it cannot give a ball.
+
+        The masks cover the region's box padded past the kernels' reach (or
+        cut by the frame), zero outside the region's own pixels.
+        """
+        import cv2
+
+        p = self.params
+        u0, v0, u1, v1 = bare
         narrowest = 2 * p.open_px + 1 if p.open_px else 0
-        smallest = 2.0 * p.min_radius_px - 1.0
-        floor = self.signature.lower[2]
-        found: list[tuple[float, Block]] = []
-        bare_masks: list[tuple] = []  # each region's signature pixels, for the try without the darker shades
-        for (u0, v0, u1, v1), weak, value in regions:
-            if max(u1 - u0, v1 - v0) < smallest or (narrowest and min(u1 - u0, v1 - v0) < narrowest
-                                                   and u0 > 0 and v0 > 0 and u1 < W and v1 < H):
-                continue  # too small to hold a ball, or too narrow for the opening to leave anything
-            x0, y0, x1, y1 = max(0, u0 - pad), max(0, v0 - pad), min(W, u1 + pad), min(H, v1 + pad)
-            strong = cv2.bitwise_and(weak, cv2.compare(value, floor, cv2.CMP_GE))
-            if not cv2.countNonZero(strong):
-                continue  # only darker shades: the hysteresis keeps none of them
-            inner = (slice(v0 - y0, v1 - y0), slice(u0 - x0, u1 - x0))
-            roi_weak = np.zeros((y1 - y0, x1 - x0), np.uint8)
-            roi_weak[inner] = weak
-            if self._open is not None and not cv2.countNonZero(
-                    cv2.erode(roi_weak, self._open, borderType=cv2.BORDER_REPLICATE)):
-                continue  # the opening leaves nothing of it
-            roi_strong = np.zeros_like(roi_weak)
-            roi_strong[inner] = strong
-            found += self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak)), x0, y0, x1, y1, W, H, False)
-            bare_masks.append((roi_strong, x0, y0, x1, y1))
-        if not found:
-            # as in the general path: the darker shades may have joined the ball to something dark of
-            # its hue so that it no longer looks round: try without them
-            for roi_strong, x0, y0, x1, y1 in bare_masks:
-                found += self._blocks(self._clean(roi_strong), x0, y0, x1, y1, W, H, False)
-        return found
+        if max(u1 - u0, v1 - v0) < 2.0 * p.min_radius_px - 1.0 or (
+                narrowest and min(u1 - u0, v1 - v0) < narrowest and u0 > 0 and v0 > 0 and u1 < W and v1 < H):
+            return None  # too small to hold a ball, or too narrow for the opening to leave anything
+        x0, y0, x1, y1 = max(0, u0 - pad), max(0, v0 - pad), min(W, u1 + pad), min(H, v1 + pad)
+        strong = cv2.bitwise_and(weak, cv2.compare(value, self.signature.lower[2], cv2.CMP_GE))
+        if not cv2.countNonZero(strong):
+            return None  # only darker shades: the hysteresis keeps none of them
+        inner = (slice(v0 - y0, v1 - y0), slice(u0 - x0, u1 - x0))
+        roi_weak = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        roi_weak[inner] = weak
+        if not self._opening_can_hold_ball(roi_weak, x0, y0, W, H):
+            return None
+        roi_strong = np.zeros_like(roi_weak)
+        roi_strong[inner] = strong
+        return roi_strong, roi_weak, (x0, y0, x1, y1)
+
+    def _opening_can_hold_ball(self, roi_weak: np.ndarray, x0: int, y0: int, W: int, H: int) -> bool:
+        """Whether what the clean-up can leave of a region's darker range is large enough for a ball.
+
+        The hysteresis keeps a subset of the darker range, so the opening keeps
+        at most its opening: the eroded pixels' box widened by the kernel's
+        radius. The closing stays in that box (toward a frame edge within its
+        radius the replicated border lets it reach the edge), and an outline
+        in a box has an enclosing circle at most half the box's diagonal.
+        """
+        import cv2
+
+        p = self.params
+        if self._open is not None:
+            bx, by, bw, bh = cv2.boundingRect(cv2.erode(roi_weak, self._open, borderType=cv2.BORDER_REPLICATE))
+            if not bw:
+                return False  # the opening leaves nothing of it
+        else:
+            bx, by, bw, bh = cv2.boundingRect(roi_weak)
+        g0, h0 = x0 + bx - p.open_px, y0 + by - p.open_px  # first and last column and row it can reach
+        g1, h1 = x0 + bx + bw - 1 + p.open_px, y0 + by + bh - 1 + p.open_px
+        g0, h0 = (0 if g0 <= p.close_px else g0), (0 if h0 <= p.close_px else h0)
+        g1, h1 = (W - 1 if g1 >= W - 1 - p.close_px else g1), (H - 1 if h1 >= H - 1 - p.close_px else h1)
+        # (a hundredth of a pixel spare for the enclosing circle's float rounding)
+        return 0.5 * math.hypot(g1 - g0, h1 - h0) + 0.5 >= p.min_radius_px - 0.01
 
     def _grow(self, bgr: np.ndarray, box) -> tuple[tuple[int, int, int, int], np.ndarray, np.ndarray]:
         """The box grown until its pixels of the darker range make whole components.
@@ -319,16 +371,17 @@ class BallTracker:
         while True:
             hsv = _hsv(bgr, x0, y0, x1, y1)
             weak = self._limb.mask(hsv)
-            gx, gy = max(8, (x1 - x0) // 2), max(8, (y1 - y0) // 2)  # grow by half: a few rounds at most
-            top = y0 > 0 and weak[0].any()
-            bottom = y1 < H and weak[-1].any()
-            left = x0 > 0 and weak[:, 0].any()
-            right = x1 < W and weak[:, -1].any()
+            # the pixels' box tells which edges of the box they reach (one call instead of four)
+            bx, by, bw, bh = cv2.boundingRect(weak)
+            top = bw and y0 > 0 and by == 0
+            bottom = bw and y1 < H and by + bh == y1 - y0
+            left = bw and x0 > 0 and bx == 0
+            right = bw and x1 < W and bx + bw == x1 - x0
             if not (top or bottom or left or right):
                 break
+            gx, gy = max(8, (x1 - x0) // 2), max(8, (y1 - y0) // 2)  # grow by half: a few rounds at most
             x0, x1 = (max(0, x0 - gx) if left else x0), (min(W, x1 + gx) if right else x1)
             y0, y1 = (max(0, y0 - gy) if top else y0), (min(H, y1 + gy) if bottom else y1)
-        bx, by, bw, bh = cv2.boundingRect(weak)
         inner = (slice(by, by + bh), slice(bx, bx + bw))
         return (x0 + bx, y0 + by, x0 + bx + bw, y0 + by + bh), weak[inner], hsv[inner + (2,)]
 
