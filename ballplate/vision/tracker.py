@@ -631,38 +631,63 @@ def _rim_circle(contour: np.ndarray, centre, radius: float, frame_box) -> tuple[
     circular arc; an ellipse (the off-axis silhouette) is fitted to that arc when
     it is long enough to fix one.
     """
-    pts = contour[:, 0, :].astype(float)
-    usable = np.ones(len(pts), bool)
+    pts = contour[:, 0, :]
+    px, py = pts[:, 0].astype(float), pts[:, 1].astype(float)
+    usable = None
     if frame_box is not None:
         x0, y0, W, H = frame_box
-        gu, gv = pts[:, 0] + x0, pts[:, 1] + y0
+        gu, gv = px + x0, py + y0
         usable = (gu > 0) & (gv > 0) & (gu < W - 1) & (gv < H - 1)
     cu, cv_, r = float(centre[0]), float(centre[1]), radius - 0.5
-    keep = usable & (np.abs(np.hypot(pts[:, 0] - cu, pts[:, 1] - cv_) - r) < 1.5)
+    keep = _near_circle(px, py, (cu, cv_, r), 1.5, usable)
     for _ in range(4):
-        rim = pts[keep]
-        if len(rim) < 8:
+        if np.count_nonzero(keep) < 8:
             return cu, cv_
-        A = np.column_stack([2.0 * rim[:, 0], 2.0 * rim[:, 1], np.ones(len(rim))])
-        sol, *_ = np.linalg.lstsq(A, (rim ** 2).sum(1), rcond=None)
-        r_fit = math.sqrt(max(sol[2] + sol[0] ** 2 + sol[1] ** 2, 0.0))
-        if math.hypot(sol[0] - centre[0], sol[1] - centre[1]) > radius or not 0.5 * radius < r_fit < 1.5 * radius:
+        fit = _circle_fit(px[keep], py[keep])
+        if (fit is None or math.hypot(fit[0] - centre[0], fit[1] - centre[1]) > radius
+                or not 0.5 * radius < fit[2] < 1.5 * radius):
             return float(centre[0]), float(centre[1])
-        cu, cv_, r = float(sol[0]), float(sol[1]), r_fit
-        new = usable & (np.abs(np.hypot(pts[:, 0] - cu, pts[:, 1] - cv_) - r) < max(0.8, 0.05 * r))
-        if np.array_equal(new, keep):
+        cu, cv_, r = fit
+        new = _near_circle(px, py, fit, max(0.8, 0.05 * r), usable)
+        if not np.any(new != keep):
             break
         keep = new
-    rim = pts[keep]
-    if len(rim) >= 12 and 1.08 * len(rim) >= 1.2 * math.pi * r:
+    n = np.count_nonzero(keep)
+    if n >= 12 and 1.08 * n >= 1.2 * math.pi * r:
         import cv2
 
         # off-axis the silhouette is an ellipse; fit one where there is rim enough
-        (eu, ev), (a, b), _ = cv2.fitEllipse(rim.astype(np.float32))
+        (eu, ev), (a, b), _ = cv2.fitEllipse(pts[keep].astype(np.float32))
         if (math.hypot(eu - cu, ev - cv_) < 0.1 * r + 0.5
                 and 0.85 * r < min(a, b) / 2 and max(a, b) / 2 < 1.15 * r + 1):
             return float(eu), float(ev)
     return cu, cv_
+
+
+def _near_circle(px: np.ndarray, py: np.ndarray, circle, tol: float, usable) -> np.ndarray:
+    """Which points (px, py) lie within ``tol`` of the circle (u, v, r) (and are ``usable``, if given)."""
+    near = np.abs(np.hypot(px - circle[0], py - circle[1]) - circle[2]) < tol
+    return near if usable is None else near & usable
+
+
+def _circle_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | None:
+    """The least-squares circle (u, v, r) through the points (x, y) (Kasa's algebraic fit), or None if they are collinear.
+
+    The points are taken about their mean: there the fit's 3x3 normal
+    equations split into a 2x2 system for the centre and the mean of the
+    squared distances, which is well conditioned and solved in closed form.
+    """
+    mx, my = float(x.mean()), float(y.mean())
+    u, v = x - mx, y - my
+    z = u * u + v * v
+    suu, suv, svv = float(u @ u), float(u @ v), float(v @ v)
+    det = suu * svv - suv * suv
+    if det <= 1e-12 * (suu + svv) ** 2:
+        return None
+    suz, svz = float(u @ z), float(v @ z)
+    a = 0.5 * (suz * svv - svz * suv) / det
+    b = 0.5 * (svz * suu - suz * suv) / det
+    return mx + a, my + b, math.sqrt(float(z.mean()) + a * a + b * b)
 
 
 def tracker_from_options(signature: str | None = None, **params) -> BallTracker:
