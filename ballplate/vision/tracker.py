@@ -437,17 +437,14 @@ class BallTracker:
         fill = area / (math.pi * er * er)
         if fill < p.min_fill:
             return None
-        pts = contour[:, 0, :]
-        on_rim = np.abs(np.hypot(pts[:, 0] - eu, pts[:, 1] - ev) - (er - 0.5)) < max(1.0, 0.1 * er)
-        # 8-connected outline points are ~1.08 px apart on a circle's arc
-        arc = 1.08 * np.count_nonzero(on_rim) / (2 * math.pi * (er - 0.5))
         cu, cv_ = m["m10"] / m["m00"], m["m01"] / m["m00"]
+        arc = None if p.whole_arc <= 0 else _arc_share(contour, (eu, ev), er)
         # An outline off its enclosing circle is an off-axis ellipse (symmetric: the centroid
         # stays on the circle's centre) or a disk with a side missing (the centroid moves off it)
-        whole = arc >= p.whole_arc or math.hypot(cu - eu, cv_ - ev) <= 0.3 + 0.03 * er
+        whole = arc is None or arc >= p.whole_arc or math.hypot(cu - eu, cv_ - ev) <= 0.3 + 0.03 * er
         if fill >= p.full_disk_fill and not on_border and whole:
             return cu, cv_, area, _moment_extent(m)  # a whole disk (or round enough)
-        if arc < p.min_arc:
+        if (arc if arc is not None else _arc_share(contour, (eu, ev), er)) < p.min_arc:
             return None
         if fill >= p.full_disk_fill and whole and _border_chord(contour, frame_box) <= er / 4:
             # whole disk (or one grazing the image edge: a chord of r/4 cuts off
@@ -596,6 +593,14 @@ def _merge_near(boxes: list, pad: int) -> list:
                    max([box[2]] + [m[2] for m in near]), max([box[3]] + [m[3] for m in near]))
         merged.append(box)
     return merged
+
+
+def _arc_share(contour: np.ndarray, centre, radius: float) -> float:
+    """The share of its enclosing circle (centre, ``radius`` to the pixels' outer edge) that the outline follows."""
+    pts = contour[:, 0, :]
+    on_rim = np.abs(np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]) - (radius - 0.5)) < max(1.0, 0.1 * radius)
+    # 8-connected outline points are ~1.08 px apart on a circle's arc
+    return 1.08 * np.count_nonzero(on_rim) / (2 * math.pi * (radius - 0.5))
 
 
 def _moment_extent(m: dict) -> tuple[float, float]:
