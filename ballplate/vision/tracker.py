@@ -113,10 +113,9 @@ class BallTracker:
         # saturation at a low value: a one-pixel fringe that touches both the bright ball and
         # the background would widen the ball on that side, so it is left out (a real limb
         # lies between the two, wider than a pixel).
-        dark = cv2.subtract(weak, strong)
-        fringe = cv2.bitwise_and(cv2.dilate(strong, self._limb_kernel),
-                                 cv2.dilate(cv2.bitwise_not(weak), self._limb_kernel))
-        weak = cv2.bitwise_or(strong, cv2.subtract(dark, fringe))
+        # (binary masks: a - b is a and not b; next to a pixel outside the range is outside the erosion)
+        fringe = cv2.subtract(cv2.dilate(strong, self._limb_kernel), cv2.erode(weak, self._limb_kernel))
+        weak = cv2.subtract(weak, cv2.subtract(fringe, strong))  # the darker pixels off the fringe, and the strong
         n, labels = cv2.connectedComponents(weak, connectivity=8)
         if n <= 2:  # one blob or none: it holds the strong pixels, if there are any
             return weak if n == 2 and cv2.countNonZero(strong) else strong

@@ -236,3 +236,39 @@ def test_circle_fit_refuses_collinear_points():
 
     x = np.arange(10.0)
     assert _circle_fit(x, 3.0 * x + 2.0) is None
+
+
+def _limb_reference(strong: np.ndarray, weak: np.ndarray) -> np.ndarray:
+    """The limb extension by its definition, in NumPy and SciPy: a darker pixel with both a pixel of the
+    signature and a pixel outside the darker range among its four in-frame neighbours is fringe; the rest
+    joins the signature's pixels, and the 8-connected components holding any of those are kept."""
+    from scipy import ndimage
+
+    s, w = strong > 0, weak > 0
+    H, W = s.shape
+
+    def any_neighbour(m):
+        out = np.zeros_like(m)
+        out[1:] |= m[:-1]
+        out[:-1] |= m[1:]
+        out[:, 1:] |= m[:, :-1]
+        out[:, :-1] |= m[:, 1:]
+        return out
+
+    fringe = w & ~s & any_neighbour(s) & any_neighbour(~w)
+    joined = w & ~fringe
+    labels, _ = ndimage.label(joined, structure=np.ones((3, 3)))
+    keep = np.unique(labels[s & joined])
+    return np.where(np.isin(labels, keep[keep > 0]), 255, 0).astype(np.uint8)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_limb_extension_keeps_the_darker_components_that_hold_the_signature_minus_their_fringe(seed):
+    rng = np.random.default_rng(seed)
+    weak = np.zeros((60, 80), np.uint8)
+    for _ in range(8):  # blobs of the darker range, some cut by the frame's edge
+        cv2.circle(weak, (int(rng.integers(-5, 85)), int(rng.integers(-5, 65))), int(rng.integers(2, 12)), 255, -1)
+    weak[rng.random(weak.shape) < 0.03] = 255  # specks
+    strong = np.where((weak > 0) & (rng.random(weak.shape) < 0.2 + 0.1 * seed), 255, 0).astype(np.uint8)
+    got = BallTracker()._limb_extend(strong, weak)
+    assert np.array_equal(got > 0, _limb_reference(strong, weak) > 0)
