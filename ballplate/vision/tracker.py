@@ -261,9 +261,9 @@ class BallTracker:
     def _seed_boxes(self, bgr: np.ndarray, pad: int) -> list:
         """Boxes (x0, y0, x1, y1) around the darker range's pixels on every ``_row_step``-th row and the last.
 
-        Seeds closer than ``pad`` are worked out together anyway, so they are
-        joined here; each box takes a sampled row more above and below (the
-        component goes on between the sampled rows).
+        Seeds closer than ``pad`` (either way) are worked out together anyway,
+        so they are joined here; each box takes a sampled row more above and
+        below (the component goes on between the sampled rows).
         """
         import cv2
 
@@ -274,13 +274,17 @@ class BallTracker:
             sampled = np.vstack([sampled, self._limb.mask(cv2.cvtColor(bgr[H - 1:], cv2.COLOR_BGR2HSV))])
         if not cv2.countNonZero(sampled):
             return []
-        joined = cv2.dilate(sampled, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * pad + 1, 3)))
+        reach = -(-pad // step)  # sampled rows within the padding
+        joined = cv2.dilate(sampled, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * pad + 1, 2 * reach + 1)))
         contours, _ = cv2.findContours(joined, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         boxes = []
         for contour in contours:
             bx, by, bw, bh = cv2.boundingRect(contour)
-            # sampled row i is frame row i * step (the last one may be the frame's last row)
-            boxes.append((bx, min(by * step, H - 1), bx + bw, min((by + bh - 1) * step, H - 1) + 1))
+            # the seeds' sampled rows and one more either way; sampled row i is frame row i * step
+            # (the last one may be the frame's last row)
+            first = by + reach - 1 if by > 0 else 0  # (the dilation stops at the edges)
+            last = by + bh - reach if by + bh < len(sampled) else len(sampled) - 1
+            boxes.append((bx, min(first * step, H - 1), bx + bw, min(last * step, H - 1) + 1))
         return boxes
 
     def _regions(self, bgr: np.ndarray, boxes: list, pad: int) -> list:
@@ -289,7 +293,7 @@ class BallTracker:
         Regions whose padded boxes meet (which the closing could join) are grown into one.
         """
         regions: list = []
-        for box in _merge_near(boxes, pad):
+        for box in boxes:
             if any(_inside(box, r[0]) for r in regions):
                 continue
             bare, weak, value = self._grow(bgr, box)
@@ -576,22 +580,6 @@ def _meet(a, b, pad: int) -> bool:
 def _inside(a, b) -> bool:
     """Whether box ``a`` lies within box ``b``."""
     return b[0] <= a[0] and b[1] <= a[1] and a[2] <= b[2] and a[3] <= b[3]
-
-
-def _merge_near(boxes: list, pad: int) -> list:
-    """The boxes, those whose widened boxes overlap joined into one (their bounding box)."""
-    merged: list = []
-    for box in boxes:
-        while True:
-            near = [m for m in merged if _meet(m, box, pad)]
-            if not near:
-                break
-            for m in near:
-                merged.remove(m)
-            box = (min([box[0]] + [m[0] for m in near]), min([box[1]] + [m[1] for m in near]),
-                   max([box[2]] + [m[2] for m in near]), max([box[3]] + [m[3] for m in near]))
-        merged.append(box)
-    return merged
 
 
 def _arc_share(contour: np.ndarray, centre, radius: float) -> float:
