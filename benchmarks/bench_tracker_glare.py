@@ -4,7 +4,8 @@ The plain pass is what any tutorial does: HSV threshold by the same
 signature, then the largest outer contour (no shape checks). It has no notion
 of roundness, so it is the detection ceiling on a clip whose ball is always in
 view, and the speed floor a whole-frame search should match. One core
-(OpenCV's threads off) so the figures are per core; ratios from one run.
+(OpenCV's threads off) so the figures are per core, in the process's CPU
+time; ratios from one run.
 
     python benchmarks/bench_tracker_glare.py [--repeats N]
 """
@@ -60,18 +61,48 @@ def missed_runs(hits: list[bool]) -> list[tuple[int, int]]:
 
 
 def paired_times(fns: dict, frames, repeats: int) -> dict:
-    """Seconds per frame of each pass, the fastest of ``repeats`` rounds that run them in turn.
+    """CPU seconds per frame of each pass, the fastest of ``repeats`` rounds that run them in turn.
 
-    Interleaved so that a shared machine's load falls on all of them alike.
+    Interleaved so that a shared machine's load falls on all of them alike,
+    and in this process's CPU time, which leaves out the time other jobs hold
+    the cores (every pass runs on one thread).
     """
     best = {name: float("inf") for name in fns}
     for _ in range(repeats):
         for name, fn in fns.items():
-            tic = time.perf_counter()
+            tic = time.process_time()
             for f in frames:
                 fn(f)
-            best[name] = min(best[name], time.perf_counter() - tic)
+            best[name] = min(best[name], time.process_time() - tic)
     return {name: t / len(frames) for name, t in best.items()}
+
+
+def search_split(tracker, frames, repeats: int) -> dict:
+    """Milliseconds per frame of the whole-frame search up to each of its stages, and of the plain pass's threshold.
+
+    Each stage runs the search from the start up to its end, so the figures
+    add up: the differences are what each stage costs.
+    """
+    import cv2
+
+    pad, step = tracker.search_pad, tracker._row_step
+
+    def regions(f):
+        return tracker._regions(f, tracker._seed_boxes(f, pad), pad)
+
+    def gated(f):
+        H, W = f.shape[:2]
+        return [tracker._region_masks(*region, pad, W, H) for region in regions(f)]
+
+    stages = {
+        "sampled rows": lambda f: tracker._limb.mask(cv2.cvtColor(f[::step], cv2.COLOR_BGR2HSV)),
+        "seed boxes": lambda f: tracker._seed_boxes(f, pad),
+        "grown regions": regions,
+        "region gates": gated,
+        "whole search": tracker.detect,
+        "plain threshold": lambda f: tracker.signature.mask(cv2.cvtColor(f, cv2.COLOR_BGR2HSV)),
+    }
+    return {name: 1e3 * t for name, t in paired_times(stages, frames, repeats).items()}
 
 
 def main(argv=None) -> int:
@@ -116,6 +147,10 @@ def main(argv=None) -> int:
           f"speed ratio {t['plain'] / t['search']:.2f}x the plain pass (target >= 1.0)")
     print(f"  (the limb hysteresis over the whole frame instead: {1e3 * t['pipeline']:.2f} ms/frame, "
           f"{t['plain'] / t['pipeline']:.2f}x the plain pass)")
+    split = search_split(search, frames, args.repeats)
+    print("  the search up to each stage (ms/frame): " + ", ".join(f"{k} {v:.2f}" for k, v in split.items()
+                                                                  if k != "plain threshold")
+          + f"; the plain pass's conversion and threshold alone {split['plain threshold']:.2f}")
 
     # rendered 640x480 frames (bench_vision's: random positions and tilts, a tenth without a ball)
     from bench_vision import random_frames, rig_for

@@ -239,8 +239,7 @@ class BallTracker:
         worked out together, so the result is the whole-frame pipeline's.
         """
         H, W = bgr.shape[:2]
-        p = self.params
-        pad = 2 * (p.open_px + p.close_px) + 2
+        pad = self.search_pad
         boxes = self._seed_boxes(bgr, pad)
         found: list[tuple[float, Block]] = []
         bare_masks: list[tuple] = []  # each region's signature pixels, for the try without the darker shades
@@ -257,6 +256,11 @@ class BallTracker:
             for roi_strong, x0, y0, x1, y1 in bare_masks:
                 found += self._blocks(self._clean(roi_strong), x0, y0, x1, y1, W, H, False)
         return found
+
+    @property
+    def search_pad(self) -> int:
+        """How far past a region's pixels the whole-frame search works it out: beyond the clean-up's reach."""
+        return 2 * (self.params.open_px + self.params.close_px) + 2
 
     def _seed_boxes(self, bgr: np.ndarray, pad: int) -> list:
         """Boxes (x0, y0, x1, y1) around the darker range's pixels on every ``_row_step``-th row and the last.
