@@ -153,3 +153,19 @@ def test_whole_frame_search_looks_at_the_last_row():
     frame = np.full((480, 640, 3), 200, np.uint8)
     frame[478:480, 100:104] = (30, 125, 255)
     assert _same_blocks(tracker, frame) == 1
+
+
+def test_whole_frame_search_keeps_the_smallest_balls_in_the_open_and_at_every_edge():
+    # the search drops a region whose opening's box cannot hold the smallest ball (radius 3 by default);
+    # blobs around that size, in the open and within the closing's reach of each edge (where the
+    # replicated border lets the closing grow them to the edge), must give the whole-frame pipeline's blocks
+    tracker = BallTracker()
+    colour = (30, 125, 255)
+    blocks = 0
+    for k, (w, h) in enumerate([(4, 4), (4, 5), (5, 5), (5, 6), (6, 6)]):
+        frame = np.full((480, 640, 3), (200, 200, 200), np.uint8)
+        for x, y in [(100 + 40 * k, 200), (1 + k % 3, 300), (640 - w - 1 - k % 3, 100),
+                     (300, 1 + k % 3), (400, 480 - h - 1 - k % 3)]:
+            frame[y:y + h, x:x + w] = colour
+        blocks += _same_blocks(tracker, frame)
+    assert blocks >= 10
