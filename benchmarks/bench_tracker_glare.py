@@ -105,6 +105,21 @@ def search_split(tracker, frames, repeats: int) -> dict:
     return {name: 1e3 * t for name, t in paired_times(stages, frames, repeats).items()}
 
 
+def print_rendered(repeats: int) -> None:
+    """The whole-frame search against the plain pass on bench_vision's rendered 640x480 frames (a tenth without a ball)."""
+    from bench_vision import random_frames, rig_for
+
+    from ballplate.vision.tracker import BallTracker
+
+    rendered = [frame for frame, _ in random_frames(rig_for(640, 480), 60, seed=3, blur=False)]
+    orange = BallTracker()
+    t = paired_times({"search": orange.detect, "plain": lambda f: plain_pass(orange.signature, f)},
+                     rendered, repeats)
+    print(f"rendered 640x480 ({len(rendered)} frames, signature orange): whole-frame search "
+          f"{1e3 * t['search']:.2f} ms/frame, plain {1e3 * t['plain']:.2f} ms/frame, "
+          f"speed ratio {t['plain'] / t['search']:.2f}x the plain pass (target >= 1.0)")
+
+
 def main(argv=None) -> int:
     import cv2
 
@@ -152,16 +167,7 @@ def main(argv=None) -> int:
                                                                   if k != "plain threshold")
           + f"; the plain pass's conversion and threshold alone {split['plain threshold']:.2f}")
 
-    # rendered 640x480 frames (bench_vision's: random positions and tilts, a tenth without a ball)
-    from bench_vision import random_frames, rig_for
-
-    rendered = [frame for frame, _ in random_frames(rig_for(640, 480), 60, seed=3, blur=False)]
-    orange = BallTracker()
-    t = paired_times({"search": orange.detect, "plain": lambda f: plain_pass(orange.signature, f)},
-                     rendered, args.repeats)
-    print(f"rendered 640x480 ({len(rendered)} frames, signature orange): whole-frame search "
-          f"{1e3 * t['search']:.2f} ms/frame, plain {1e3 * t['plain']:.2f} ms/frame, "
-          f"speed ratio {t['plain'] / t['search']:.2f}x the plain pass (target >= 1.0)")
+    print_rendered(args.repeats)
     return 0
 
 
