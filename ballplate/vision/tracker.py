@@ -113,10 +113,9 @@ class BallTracker:
         # saturation at a low value: a one-pixel fringe that touches both the bright ball and
         # the background would widen the ball on that side, so it is left out (a real limb
         # lies between the two, wider than a pixel).
-        dark = cv2.subtract(weak, strong)
-        fringe = cv2.bitwise_and(cv2.dilate(strong, self._limb_kernel),
-                                 cv2.dilate(cv2.bitwise_not(weak), self._limb_kernel))
-        weak = cv2.bitwise_or(strong, cv2.subtract(dark, fringe))
+        # (binary masks: a - b is a and not b; next to a pixel outside the range is outside the erosion)
+        fringe = cv2.subtract(cv2.dilate(strong, self._limb_kernel), cv2.erode(weak, self._limb_kernel))
+        weak = cv2.subtract(weak, cv2.subtract(fringe, strong))  # the darker pixels off the fringe, and the strong
         n, labels = cv2.connectedComponents(weak, connectivity=8)
         if n <= 2:  # one blob or none: it holds the strong pixels, if there are any
             return weak if n == 2 and cv2.countNonZero(strong) else strong
@@ -239,34 +238,70 @@ class BallTracker:
         Regions whose padded boxes overlap (which the closing could join) are
         worked out together, so the result is the whole-frame pipeline's.
         """
+        H, W = bgr.shape[:2]
+        pad = self.search_pad
+        boxes = self._seed_boxes(bgr, pad)
+        found: list[tuple[float, Block]] = []
+        bare_masks: list[tuple] = []  # each region's signature pixels, for the try without the darker shades
+        for bare, weak, value in self._regions(bgr, boxes, pad):
+            masks = self._region_masks(bare, weak, value, pad, W, H)
+            if masks is None:
+                continue
+            roi_strong, roi_weak, (x0, y0, x1, y1) = masks
+            found += self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak)), x0, y0, x1, y1, W, H, False)
+            bare_masks.append((roi_strong, x0, y0, x1, y1))
+        if not found:
+            # as in the general path: the darker shades may have joined the ball to something dark of
+            # its hue so that it no longer looks round: try without them
+            for roi_strong, x0, y0, x1, y1 in bare_masks:
+                found += self._blocks(self._clean(roi_strong), x0, y0, x1, y1, W, H, False)
+        return found
+
+    @property
+    def search_pad(self) -> int:
+        """How far past a region's pixels the whole-frame search works it out: beyond the clean-up's reach."""
+        return 2 * (self.params.open_px + self.params.close_px) + 2
+
+    def _seed_boxes(self, bgr: np.ndarray, pad: int) -> list:
+        """Boxes (x0, y0, x1, y1) around the darker range's pixels on every ``_row_step``-th row and the last.
+
+        Seeds closer than ``pad`` (either way) are worked out together anyway,
+        so they are joined here; each box takes a sampled row more above and
+        below (the component goes on between the sampled rows).
+        """
         import cv2
 
-        H, W = bgr.shape[:2]
-        p = self.params
+        H = bgr.shape[0]
         step = self._row_step
         sampled = self._limb.mask(cv2.cvtColor(bgr[::step], cv2.COLOR_BGR2HSV))
         if (H - 1) % step:
             sampled = np.vstack([sampled, self._limb.mask(cv2.cvtColor(bgr[H - 1:], cv2.COLOR_BGR2HSV))])
         if not cv2.countNonZero(sampled):
             return []
-        pad = 2 * (p.open_px + p.close_px) + 2
-        # seeds closer than the padding are worked out together anyway: join them here, and take a
-        # sampled row more above and below (the component goes on between the sampled rows)
-        joined = cv2.dilate(sampled, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * pad + 1, 3)))
+        reach = -(-pad // step)  # sampled rows within the padding
+        joined = cv2.dilate(sampled, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * pad + 1, 2 * reach + 1)))
         contours, _ = cv2.findContours(joined, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        def row(i):  # the frame row of sampled row i (the last one may be the frame's last row)
-            return min(i * step, H - 1)
-
-        boxes = []  # a seed's box: its columns, and the rows it spans
+        boxes = []
         for contour in contours:
             bx, by, bw, bh = cv2.boundingRect(contour)
-            boxes.append((bx, row(by), bx + bw, row(by + bh - 1) + 1))
-        regions = []  # (bare box, its darker-range mask): whole components, padded boxes apart
-        for box in _merge_near(boxes, pad):
+            # the seeds' sampled rows and one more either way; sampled row i is frame row i * step
+            # (the last one may be the frame's last row)
+            first = by + reach - 1 if by > 0 else 0  # (the dilation stops at the edges)
+            last = by + bh - reach if by + bh < len(sampled) else len(sampled) - 1
+            boxes.append((bx, min(first * step, H - 1), bx + bw, min(last * step, H - 1) + 1))
+        return boxes
+
+    def _regions(self, bgr: np.ndarray, boxes: list, pad: int) -> list:
+        """(bare box, its darker-range mask, its value channel) of whole components, padded boxes apart.
+
+        Regions whose padded boxes meet (which the closing could join) are grown into one.
+        """
+        regions: list = []
+        for box in boxes:
             if any(_inside(box, r[0]) for r in regions):
                 continue
             bare, weak, value = self._grow(bgr, box)
-            while True:  # join every region whose padded box meets this one's (the closing may bridge them)
+            while True:
                 near = [r for r in regions if _meet(r[0], bare, pad)]
                 if not near:
                     break
@@ -276,35 +311,59 @@ class BallTracker:
                          max([bare[2]] + [r[0][2] for r in near]), max([bare[3]] + [r[0][3] for r in near]))
                 bare, weak, value = self._grow(bgr, union)
             regions.append((bare, weak, value))
+        return regions
+
+    def _region_masks(self, bare, weak, value, pad: int, W: int, H: int):
+        """(signature mask, darker-range mask, padded box) of one region, or None if it cannot give a ball.
+
+        The masks cover the region's box padded past the kernels' reach (or
+        cut by the frame), zero outside the region's own pixels.
+        """
+        import cv2
+
+        p = self.params
+        u0, v0, u1, v1 = bare
         narrowest = 2 * p.open_px + 1 if p.open_px else 0
-        smallest = 2.0 * p.min_radius_px - 1.0
-        floor = self.signature.lower[2]
-        found: list[tuple[float, Block]] = []
-        bare_masks: list[tuple] = []  # each region's signature pixels, for the try without the darker shades
-        for (u0, v0, u1, v1), weak, value in regions:
-            if max(u1 - u0, v1 - v0) < smallest or (narrowest and min(u1 - u0, v1 - v0) < narrowest
-                                                   and u0 > 0 and v0 > 0 and u1 < W and v1 < H):
-                continue  # too small to hold a ball, or too narrow for the opening to leave anything
-            x0, y0, x1, y1 = max(0, u0 - pad), max(0, v0 - pad), min(W, u1 + pad), min(H, v1 + pad)
-            strong = cv2.bitwise_and(weak, cv2.compare(value, floor, cv2.CMP_GE))
-            if not cv2.countNonZero(strong):
-                continue  # only darker shades: the hysteresis keeps none of them
-            inner = (slice(v0 - y0, v1 - y0), slice(u0 - x0, u1 - x0))
-            roi_weak = np.zeros((y1 - y0, x1 - x0), np.uint8)
-            roi_weak[inner] = weak
-            if self._open is not None and not cv2.countNonZero(
-                    cv2.erode(roi_weak, self._open, borderType=cv2.BORDER_REPLICATE)):
-                continue  # the opening leaves nothing of it
-            roi_strong = np.zeros_like(roi_weak)
-            roi_strong[inner] = strong
-            found += self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak)), x0, y0, x1, y1, W, H, False)
-            bare_masks.append((roi_strong, x0, y0, x1, y1))
-        if not found:
-            # as in the general path: the darker shades may have joined the ball to something dark of
-            # its hue so that it no longer looks round: try without them
-            for roi_strong, x0, y0, x1, y1 in bare_masks:
-                found += self._blocks(self._clean(roi_strong), x0, y0, x1, y1, W, H, False)
-        return found
+        if max(u1 - u0, v1 - v0) < 2.0 * p.min_radius_px - 1.0 or (
+                narrowest and min(u1 - u0, v1 - v0) < narrowest and u0 > 0 and v0 > 0 and u1 < W and v1 < H):
+            return None  # too small to hold a ball, or too narrow for the opening to leave anything
+        x0, y0, x1, y1 = max(0, u0 - pad), max(0, v0 - pad), min(W, u1 + pad), min(H, v1 + pad)
+        strong = cv2.bitwise_and(weak, cv2.compare(value, self.signature.lower[2], cv2.CMP_GE))
+        if not cv2.countNonZero(strong):
+            return None  # only darker shades: the hysteresis keeps none of them
+        inner = (slice(v0 - y0, v1 - y0), slice(u0 - x0, u1 - x0))
+        roi_weak = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        roi_weak[inner] = weak
+        if not self._opening_can_hold_ball(roi_weak, x0, y0, W, H):
+            return None
+        roi_strong = np.zeros_like(roi_weak)
+        roi_strong[inner] = strong
+        return roi_strong, roi_weak, (x0, y0, x1, y1)
+
+    def _opening_can_hold_ball(self, roi_weak: np.ndarray, x0: int, y0: int, W: int, H: int) -> bool:
+        """Whether what the clean-up can leave of a region's darker range is large enough for a ball.
+
+        The hysteresis keeps a subset of the darker range, so the opening keeps
+        at most its opening: the eroded pixels' box widened by the kernel's
+        radius. The closing stays in that box (toward a frame edge within its
+        radius the replicated border lets it reach the edge), and an outline
+        in a box has an enclosing circle at most half the box's diagonal.
+        """
+        import cv2
+
+        p = self.params
+        if self._open is not None:
+            bx, by, bw, bh = cv2.boundingRect(cv2.erode(roi_weak, self._open, borderType=cv2.BORDER_REPLICATE))
+            if not bw:
+                return False  # the opening leaves nothing of it
+        else:
+            bx, by, bw, bh = cv2.boundingRect(roi_weak)
+        g0, h0 = x0 + bx - p.open_px, y0 + by - p.open_px  # first and last column and row it can reach
+        g1, h1 = x0 + bx + bw - 1 + p.open_px, y0 + by + bh - 1 + p.open_px
+        g0, h0 = (0 if g0 <= p.close_px else g0), (0 if h0 <= p.close_px else h0)
+        g1, h1 = (W - 1 if g1 >= W - 1 - p.close_px else g1), (H - 1 if h1 >= H - 1 - p.close_px else h1)
+        # (a hundredth of a pixel spare for the enclosing circle's float rounding)
+        return 0.5 * math.hypot(g1 - g0, h1 - h0) + 0.5 >= p.min_radius_px - 0.01
 
     def _grow(self, bgr: np.ndarray, box) -> tuple[tuple[int, int, int, int], np.ndarray, np.ndarray]:
         """The box grown until its pixels of the darker range make whole components.
@@ -319,16 +378,17 @@ class BallTracker:
         while True:
             hsv = _hsv(bgr, x0, y0, x1, y1)
             weak = self._limb.mask(hsv)
-            gx, gy = max(8, (x1 - x0) // 2), max(8, (y1 - y0) // 2)  # grow by half: a few rounds at most
-            top = y0 > 0 and weak[0].any()
-            bottom = y1 < H and weak[-1].any()
-            left = x0 > 0 and weak[:, 0].any()
-            right = x1 < W and weak[:, -1].any()
+            # the pixels' box tells which edges of the box they reach (one call instead of four)
+            bx, by, bw, bh = cv2.boundingRect(weak)
+            top = bw and y0 > 0 and by == 0
+            bottom = bw and y1 < H and by + bh == y1 - y0
+            left = bw and x0 > 0 and bx == 0
+            right = bw and x1 < W and bx + bw == x1 - x0
             if not (top or bottom or left or right):
                 break
+            gx, gy = max(8, (x1 - x0) // 2), max(8, (y1 - y0) // 2)  # grow by half: a few rounds at most
             x0, x1 = (max(0, x0 - gx) if left else x0), (min(W, x1 + gx) if right else x1)
             y0, y1 = (max(0, y0 - gy) if top else y0), (min(H, y1 + gy) if bottom else y1)
-        bx, by, bw, bh = cv2.boundingRect(weak)
         inner = (slice(by, by + bh), slice(bx, bx + bw))
         return (x0 + bx, y0 + by, x0 + bx + bw, y0 + by + bh), weak[inner], hsv[inner + (2,)]
 
@@ -384,17 +444,14 @@ class BallTracker:
         fill = area / (math.pi * er * er)
         if fill < p.min_fill:
             return None
-        pts = contour[:, 0, :]
-        on_rim = np.abs(np.hypot(pts[:, 0] - eu, pts[:, 1] - ev) - (er - 0.5)) < max(1.0, 0.1 * er)
-        # 8-connected outline points are ~1.08 px apart on a circle's arc
-        arc = 1.08 * np.count_nonzero(on_rim) / (2 * math.pi * (er - 0.5))
         cu, cv_ = m["m10"] / m["m00"], m["m01"] / m["m00"]
+        arc = None if p.whole_arc <= 0 else _arc_share(contour, (eu, ev), er)
         # An outline off its enclosing circle is an off-axis ellipse (symmetric: the centroid
         # stays on the circle's centre) or a disk with a side missing (the centroid moves off it)
-        whole = arc >= p.whole_arc or math.hypot(cu - eu, cv_ - ev) <= 0.3 + 0.03 * er
+        whole = arc is None or arc >= p.whole_arc or math.hypot(cu - eu, cv_ - ev) <= 0.3 + 0.03 * er
         if fill >= p.full_disk_fill and not on_border and whole:
             return cu, cv_, area, _moment_extent(m)  # a whole disk (or round enough)
-        if arc < p.min_arc:
+        if (arc if arc is not None else _arc_share(contour, (eu, ev), er)) < p.min_arc:
             return None
         if fill >= p.full_disk_fill and whole and _border_chord(contour, frame_box) <= er / 4:
             # whole disk (or one grazing the image edge: a chord of r/4 cuts off
@@ -529,20 +586,12 @@ def _inside(a, b) -> bool:
     return b[0] <= a[0] and b[1] <= a[1] and a[2] <= b[2] and a[3] <= b[3]
 
 
-def _merge_near(boxes: list, pad: int) -> list:
-    """The boxes, those whose widened boxes overlap joined into one (their bounding box)."""
-    merged: list = []
-    for box in boxes:
-        while True:
-            near = [m for m in merged if _meet(m, box, pad)]
-            if not near:
-                break
-            for m in near:
-                merged.remove(m)
-            box = (min([box[0]] + [m[0] for m in near]), min([box[1]] + [m[1] for m in near]),
-                   max([box[2]] + [m[2] for m in near]), max([box[3]] + [m[3] for m in near]))
-        merged.append(box)
-    return merged
+def _arc_share(contour: np.ndarray, centre, radius: float) -> float:
+    """The share of its enclosing circle (centre, ``radius`` to the pixels' outer edge) that the outline follows."""
+    pts = contour[:, 0, :]
+    on_rim = np.abs(np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1]) - (radius - 0.5)) < max(1.0, 0.1 * radius)
+    # 8-connected outline points are ~1.08 px apart on a circle's arc
+    return 1.08 * np.count_nonzero(on_rim) / (2 * math.pi * (radius - 0.5))
 
 
 def _moment_extent(m: dict) -> tuple[float, float]:
@@ -578,38 +627,63 @@ def _rim_circle(contour: np.ndarray, centre, radius: float, frame_box) -> tuple[
     circular arc; an ellipse (the off-axis silhouette) is fitted to that arc when
     it is long enough to fix one.
     """
-    pts = contour[:, 0, :].astype(float)
-    usable = np.ones(len(pts), bool)
+    pts = contour[:, 0, :]
+    px, py = pts[:, 0].astype(float), pts[:, 1].astype(float)
+    usable = None
     if frame_box is not None:
         x0, y0, W, H = frame_box
-        gu, gv = pts[:, 0] + x0, pts[:, 1] + y0
+        gu, gv = px + x0, py + y0
         usable = (gu > 0) & (gv > 0) & (gu < W - 1) & (gv < H - 1)
     cu, cv_, r = float(centre[0]), float(centre[1]), radius - 0.5
-    keep = usable & (np.abs(np.hypot(pts[:, 0] - cu, pts[:, 1] - cv_) - r) < 1.5)
+    keep = _near_circle(px, py, (cu, cv_, r), 1.5, usable)
     for _ in range(4):
-        rim = pts[keep]
-        if len(rim) < 8:
+        if np.count_nonzero(keep) < 8:
             return cu, cv_
-        A = np.column_stack([2.0 * rim[:, 0], 2.0 * rim[:, 1], np.ones(len(rim))])
-        sol, *_ = np.linalg.lstsq(A, (rim ** 2).sum(1), rcond=None)
-        r_fit = math.sqrt(max(sol[2] + sol[0] ** 2 + sol[1] ** 2, 0.0))
-        if math.hypot(sol[0] - centre[0], sol[1] - centre[1]) > radius or not 0.5 * radius < r_fit < 1.5 * radius:
+        fit = _circle_fit(px[keep], py[keep])
+        if (fit is None or math.hypot(fit[0] - centre[0], fit[1] - centre[1]) > radius
+                or not 0.5 * radius < fit[2] < 1.5 * radius):
             return float(centre[0]), float(centre[1])
-        cu, cv_, r = float(sol[0]), float(sol[1]), r_fit
-        new = usable & (np.abs(np.hypot(pts[:, 0] - cu, pts[:, 1] - cv_) - r) < max(0.8, 0.05 * r))
-        if np.array_equal(new, keep):
+        cu, cv_, r = fit
+        new = _near_circle(px, py, fit, max(0.8, 0.05 * r), usable)
+        if not np.any(new != keep):
             break
         keep = new
-    rim = pts[keep]
-    if len(rim) >= 12 and 1.08 * len(rim) >= 1.2 * math.pi * r:
+    n = np.count_nonzero(keep)
+    if n >= 12 and 1.08 * n >= 1.2 * math.pi * r:
         import cv2
 
         # off-axis the silhouette is an ellipse; fit one where there is rim enough
-        (eu, ev), (a, b), _ = cv2.fitEllipse(rim.astype(np.float32))
+        (eu, ev), (a, b), _ = cv2.fitEllipse(pts[keep].astype(np.float32))
         if (math.hypot(eu - cu, ev - cv_) < 0.1 * r + 0.5
                 and 0.85 * r < min(a, b) / 2 and max(a, b) / 2 < 1.15 * r + 1):
             return float(eu), float(ev)
     return cu, cv_
+
+
+def _near_circle(px: np.ndarray, py: np.ndarray, circle, tol: float, usable) -> np.ndarray:
+    """Which points (px, py) lie within ``tol`` of the circle (u, v, r) (and are ``usable``, if given)."""
+    near = np.abs(np.hypot(px - circle[0], py - circle[1]) - circle[2]) < tol
+    return near if usable is None else near & usable
+
+
+def _circle_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | None:
+    """The least-squares circle (u, v, r) through the points (x, y) (Kasa's algebraic fit), or None if they are collinear.
+
+    The points are taken about their mean: there the fit's 3x3 normal
+    equations split into a 2x2 system for the centre and the mean of the
+    squared distances, which is well conditioned and solved in closed form.
+    """
+    mx, my = float(x.mean()), float(y.mean())
+    u, v = x - mx, y - my
+    z = u * u + v * v
+    suu, suv, svv = float(u @ u), float(u @ v), float(v @ v)
+    det = suu * svv - suv * suv
+    if det <= 1e-12 * (suu + svv) ** 2:
+        return None
+    suz, svz = float(u @ z), float(v @ z)
+    a = 0.5 * (suz * svv - svz * suv) / det
+    b = 0.5 * (svz * suu - suz * suv) / det
+    return mx + a, my + b, math.sqrt(float(z.mean()) + a * a + b * b)
 
 
 def tracker_from_options(signature: str | None = None, **params) -> BallTracker:
