@@ -196,7 +196,7 @@ class VirtualFirmware:
             self._note_frames(out)
             if not self.mute:
                 self._pending += out
-        if self._inject:
+        if self._inject and not self._out_partial:  # between the board's frames, never inside one
             self._pending += self._inject
             self._inject = b""
         if self._pending and self._master >= 0:
@@ -218,7 +218,8 @@ class VirtualFirmware:
 
 
     def inject(self, data: bytes) -> None:
-        """Put raw bytes on the line toward the host (garbage, a duplicated frame...)."""
+        """Put raw bytes on the line toward the host (garbage, a duplicated frame...), at the next boundary
+        between the board's own frames: what is injected is counted alone, never with a frame it split."""
         with self._lock:
             self._inject += bytes(data)
 
