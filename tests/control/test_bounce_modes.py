@@ -132,9 +132,12 @@ def test_catch_controller_balances_a_resting_ball_and_names_its_mode():
     # a ball resting off the centre is balanced toward it: the plate tilts, at the home height
     cmd = ctl.update(0.0, BallState(0.05, 0.0), Reference())
     assert cmd.heave == rig.geometry.home_height and (cmd.roll, cmd.pitch) != (0.0, 0.0)
-    # the steady bounce controller leaves a resting ball alone (it cannot toss it)
-    cmd = Bounce(rig, rig.control_period).update(0.0, BallState(0.05, 0.0), Reference())
-    assert (cmd.roll, cmd.pitch, cmd.heave) == (0.0, 0.0, rig.geometry.home_height)
+    # the steady bounce controller cannot toss a resting ball (its plate is slower than g down), and a
+    # ball that stopped bouncing is balanced as the catch balances it, not left to roll off the level
+    # error: at +x the plate's normal leans toward -x (negative pitch), so gravity rolls it back
+    bounce = Bounce(rig, rig.control_period).update(0.0, BallState(0.05, 0.0), Reference())
+    assert bounce.heave == rig.geometry.home_height and bounce.pitch < 0.0
+    assert (bounce.roll, bounce.pitch) == pytest.approx((cmd.roll, cmd.pitch), abs=1e-12)
     with pytest.raises(BallplateError, match="unknown task"):
         ctl.update(0.0, BallState(0.0, 0.0, z=0.02, vz=-0.3, mode="flight"), Reference(task="juggle"))
 

@@ -221,10 +221,9 @@ class Bounce(Controller):
         if task not in TASKS:
             raise ControllerError(f"controller {self.name}: unknown task {task!r} (known: {', '.join(TASKS)})")
         if state.mode == "rolling":
+            # a ball on the plate is balanced, in a bounce too: a plate slower than g down cannot toss
+            # a resting ball again, and one left level rolls off the plate's level error
             self.height, self.speed, self.tilt, self.falling = self.home, 0.0, (0.0, 0.0), False
-            if task == "bounce":  # a resting ball cannot be tossed by a plate slower than g down
-                self.balancer.reset()
-                return PoseCommand(0.0, 0.0, self.home)
             cmd = self.balancer.update(t, state, ref)
             return PoseCommand(cmd.roll, cmd.pitch, self.home)
         self.balancer.reset()
