@@ -243,6 +243,10 @@ def run_job(job: BounceJob) -> dict:
         out["first_apex_error_mm"] = 1000.0 * (hops[0].apex - apex) if hops else None
     if job.case == "catch":
         out["rest_s"] = None if lost else time_to_rest(samples, CATCH_AT_S)
+    if job.case in ("steady", "circle"):
+        # a bounce that decayed to rolling is balanced, so not lost: say when it stopped (None: it
+        # was still bouncing at the run's end, or lost)
+        out["decayed_s"] = None if lost else time_to_rest(samples, 0.0)
     return out
 
 

@@ -49,12 +49,19 @@ def _never_rested(case: CaseResult) -> str:
     return str(sum(r.get("rest_s") is None for r in case.runs))
 
 
+def _decayed(case: CaseResult) -> str:
+    return f"{sum(r.get('decayed_s') is not None for r in case.runs)} of {len(case.runs)}"
+
+
 def _abs_worst(values: list) -> float:
     return max(values, key=abs)
 
 
 ROWS = [
     ("balls lost", _lost),
+    ("bounce decayed to rest and the ball balanced (not lost, not bouncing at the end)", _decayed),
+    (f"bouncing time before it decayed, last hop over {REST_HOP_M * 1000:g} mm (s), median / shortest",
+     lambda c: _median_worst(c.values("decayed_s"), ".1f", min)),
     ("hops counted (after the drop), median / fewest", lambda c: _median_worst(c.values("hops"), ".0f", min)),
     ("apex RMS error (mm), median / worst plant", lambda c: _median_worst(c.values("apex_rms_mm"), ".2f")),
     ("hops within 10 % of the asked apex, median / worst plant",
@@ -76,7 +83,10 @@ ROWS = [
 NOT_FOR = {"launch: first apex error (mm), median / largest": ("steady", "circle", "catch"),
            f"catch: time to rest, no hop over {REST_HOP_M * 1000:g} mm after it (s), median / worst":
                ("steady", "circle", "launch"),
-           "catch: never at rest by the run's end": ("steady", "circle", "launch")}
+           "catch: never at rest by the run's end": ("steady", "circle", "launch"),
+           "bounce decayed to rest and the ball balanced (not lost, not bouncing at the end)": ("launch", "catch"),
+           f"bouncing time before it decayed, last hop over {REST_HOP_M * 1000:g} mm (s), median / shortest":
+               ("launch", "catch")}
 
 
 def _cell(label: str, case: CaseResult, fill) -> str:

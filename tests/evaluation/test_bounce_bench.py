@@ -203,3 +203,22 @@ def test_local_processes_give_the_same_rows_as_this_process():
     with SweepExecutor(2) as pool:
         there = bench_bounce(rig, plants=2, quick=True, cases=("catch",), executor=pool)
     assert len(here.cases[0].runs) == 2 and here.cases[0].runs == there.cases[0].runs
+
+
+def test_a_bounce_that_decayed_to_a_balanced_ball_is_counted_apart_from_the_lost():
+    from ballplate.evaluation.bounce_bench import BounceBench, CaseResult
+    from ballplate.evaluation.bounce_table import table
+
+    base = {"restitution": 0.8, "hops": 10, "apex_rms_mm": 1.0, "within": 1.0, "landing_rms_mm": 1.0,
+            "accel_over_limit": 0.5, "apex_over_max": 0.2, "feasible": True}
+    runs = [{**base, "seed": 1, "lost": False, "decayed_s": 4.0},   # bounced 4 s, then balanced
+            {**base, "seed": 2, "lost": False, "decayed_s": None},  # still bouncing at the end
+            {**base, "seed": 3, "lost": False, "decayed_s": 10.0},
+            {**base, "seed": 4, "lost": True, "decayed_s": None}]
+    bench = BounceBench(load_rig("bounce"), "pixy2", 4, (1, 4), True, [CaseResult("steady", runs)])
+    rows = {line.split("|")[1].strip(): line.split("|")[2].strip() for line in table(bench).splitlines()
+            if line.startswith("| ") and not line.startswith("| figure")}
+    assert rows["balls lost"] == "1 of 4"
+    assert rows["bounce decayed to rest and the ball balanced (not lost, not bouncing at the end)"] == "2 of 4"
+    # the median of 4 s and 10 s, and the shorter
+    assert rows["bouncing time before it decayed, last hop over 1 mm (s), median / shortest"] == "7.0 / 4.0"
