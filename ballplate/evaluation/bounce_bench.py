@@ -154,6 +154,24 @@ def time_to_rest(samples: list[Sample], since: float, rest: float = REST_HOP_M) 
     return high[-1] - since
 
 
+def follow_lag(times, commanded, actual, longest: float = 0.1, step: float = 0.0005) -> float | None:
+    """How late (s) the plate's height follows its commanded height: the shift of the command
+    (held between frames, as the motors get it) that fits the plate's truth best, least squares.
+
+    Why: the stepper drive moves to each target and stops there, behind the link's delay; how far
+    the plate trails a moving command is what a bounce planner must lead it by. None for a
+    command that never moved.
+    """
+    t, cmd, got = (np.asarray(v, dtype=float) for v in (times, commanded, actual))
+    if len(t) < 3 or np.ptp(cmd) <= 0.0:
+        return None
+    cmd, got = cmd - cmd.mean(), got - got.mean()
+    shifts = np.arange(0.0, longest + 0.5 * step, step)
+    err = [np.mean((got - cmd[np.clip(np.searchsorted(t, t - d, side="right") - 1, 0, None)]) ** 2)
+           for d in shifts]
+    return float(shifts[int(np.argmin(err))])
+
+
 def _rms(values: Iterable[float]) -> float | None:
     v = list(values)
     return math.sqrt(sum(d * d for d in v) / len(v)) if v else None
@@ -219,11 +237,13 @@ def run_job(job: BounceJob) -> dict:
     """One case on one plant: its figures and its bounds."""
     plant = bounce_plant(job.seed)
     params, start_z, start_xy, trajectory, apex = _case_setup(job.case, job.rig)
-    sims, samples = [], []
+    sims, samples, heave = [], [], []
+    home = job.rig.geometry.home_height
 
     def status(rec) -> None:
         s = sims[0].state
         samples.append(Sample(sims[0].t, s.z, s.x, s.y, s.impacts, s.lost))
+        heave.append((sims[0].t, home if rec.tilt is None else rec.tilt.height(home), s.height))
 
     result = run_sim(job.rig, job.controller, params, duration=job.duration, start_xy=start_xy, seed=job.seed,
                      trajectory=trajectory, camera=job.camera, plant=plant, start_z=start_z,
@@ -243,6 +263,8 @@ def run_job(job: BounceJob) -> dict:
         out["first_apex_error_mm"] = 1000.0 * (hops[0].apex - apex) if hops else None
     if job.case == "catch":
         out["rest_s"] = None if lost else time_to_rest(samples, CATCH_AT_S)
+    lag = follow_lag(*zip(*heave)) if heave else None
+    out["plate_lag_ms"] = None if lag is None else 1000.0 * lag
     if job.case in ("steady", "circle"):
         # a bounce that decayed to rolling is balanced, so not lost: say when it stopped (None: it
         # was still bouncing at the run's end, or lost)

@@ -222,3 +222,17 @@ def test_a_bounce_that_decayed_to_a_balanced_ball_is_counted_apart_from_the_lost
     assert rows["bounce decayed to rest and the ball balanced (not lost, not bouncing at the end)"] == "2 of 4"
     # the median of 4 s and 10 s, and the shorter
     assert rows["bouncing time before it decayed, last hop over 1 mm (s), median / shortest"] == "7.0 / 4.0"
+
+
+def test_follow_lag_finds_a_pure_delay_of_a_held_command():
+    import numpy as np
+
+    from ballplate.evaluation.bounce_bench import follow_lag
+
+    # a command held between 60 Hz frames, and a plate that is exactly that command 23 ms later
+    frame = 1.0 / 60.0
+    t = np.arange(0.0, 2.0, 0.001)
+    held = lambda ts: 0.003 * np.sin(2 * np.pi * 6.4 * np.floor(ts / frame) * frame)  # noqa: E731
+    assert follow_lag(t, held(t), held(t - 0.023)) == pytest.approx(0.023, abs=0.0006)
+    assert follow_lag(t, held(t), held(t)) == pytest.approx(0.0, abs=0.0006)
+    assert follow_lag(t, np.full_like(t, 0.03775), held(t)) is None  # a command that never moved
