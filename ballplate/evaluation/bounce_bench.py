@@ -263,12 +263,17 @@ def run_job(job: BounceJob) -> dict:
         out["first_apex_error_mm"] = 1000.0 * (hops[0].apex - apex) if hops else None
     if job.case == "catch":
         out["rest_s"] = None if lost else time_to_rest(samples, CATCH_AT_S)
-    lag = follow_lag(*zip(*heave)) if heave else None
-    out["plate_lag_ms"] = None if lag is None else 1000.0 * lag
+    bounced = job.duration
     if job.case in ("steady", "circle"):
         # a bounce that decayed to rolling is balanced, so not lost: say when it stopped (None: it
         # was still bouncing at the run's end, or lost)
         out["decayed_s"] = None if lost else time_to_rest(samples, 0.0)
+        bounced = out["decayed_s"] if out["decayed_s"] is not None else bounced
+    if job.case == "catch":
+        bounced = CATCH_AT_S
+    # the lag while the plate strokes for a bounce (not the balance after it, nor the catch)
+    lag = follow_lag(*zip(*[h for h in heave if h[0] <= bounced])) if heave else None
+    out["plate_lag_ms"] = None if lag is None else 1000.0 * lag
     return out
 
 

@@ -72,7 +72,7 @@ ROWS = [
     (f"catch: time to rest, no hop over {REST_HOP_M * 1000:g} mm after it (s), median / worst",
      lambda c: _median_worst(c.values("rest_s"), ".2f")),
     ("catch: never at rest by the run's end", _never_rested),
-    ("the plate's lag behind its commanded heave (ms), median / worst",
+    ("the plate's lag behind its commanded heave while it bounces (ms), median / worst",
      lambda c: _median_worst(c.values("plate_lag_ms"), ".1f")),
     ("plate acceleration asked / the plant's steppers' limit, median / worst",
      lambda c: _median_worst(c.values("accel_over_limit"), ".2f")),
