@@ -160,7 +160,7 @@ def follow_lag(times, commanded, actual, longest: float = 0.1, step: float = 0.0
 
     Why: the stepper drive moves to each target and stops there, behind the link's delay; how far
     the plate trails a moving command is what a bounce planner must lead it by. None for a
-    command that never moved.
+    command that never moved, or a best fit at ``longest`` (no lag within the range fits).
     """
     t, cmd, got = (np.asarray(v, dtype=float) for v in (times, commanded, actual))
     if len(t) < 3 or np.ptp(cmd) <= 0.0:
@@ -169,7 +169,8 @@ def follow_lag(times, commanded, actual, longest: float = 0.1, step: float = 0.0
     shifts = np.arange(0.0, longest + 0.5 * step, step)
     err = [np.mean((got - cmd[np.clip(np.searchsorted(t, t - d, side="right") - 1, 0, None)]) ** 2)
            for d in shifts]
-    return float(shifts[int(np.argmin(err))])
+    best = int(np.argmin(err))
+    return None if best == len(shifts) - 1 else float(shifts[best])
 
 
 def _rms(values: Iterable[float]) -> float | None:

@@ -236,3 +236,4 @@ def test_follow_lag_finds_a_pure_delay_of_a_held_command():
     assert follow_lag(t, held(t), held(t - 0.023)) == pytest.approx(0.023, abs=0.0006)
     assert follow_lag(t, held(t), held(t)) == pytest.approx(0.0, abs=0.0006)
     assert follow_lag(t, np.full_like(t, 0.03775), held(t)) is None  # a command that never moved
+    assert follow_lag(t, held(t), held(t - 0.023), longest=0.01) is None  # no lag within the range fits
