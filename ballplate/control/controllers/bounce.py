@@ -249,36 +249,45 @@ class Bounce(Controller):
             if task == "bounce":
                 self._record_impact(t - since, self.home, self.v_last)
         was_falling, self.falling = self.falling, w <= 0.0
-        # the motor moves to each target and stops there: aim one command period ahead. The impact
-        # is planned at the end of the hold, not in its middle: a ball that arrives early (from a
-        # lower hop) still meets the plate at V, one that arrives late (from higher) meets it already
-        # slowing, so an apex error shrinks hop by hop instead of growing (an early ball meeting a
-        # plate still accelerating would rise lower still)
-        accel = self.p["max_plate_accel"]
-        lead = self.p["lead_s"] + self.p["late_s"]
-        if until >= lead:
-            height, speed = trapezoid_heave(since + lead, until - lead, self.v_last, v_next, self.home, accel)
-        elif v_out > 0.0:
-            after = lead - until
-            height, speed = trapezoid_heave(after, max(2.0 * v_out / G - after, 0.0), v_next, v_next,
-                                            self.home, accel)
-        else:
-            height, speed = settle_heave(lead - until, v_next, self.home, accel)
+        height, speed = self._heave(since, until, v_next, v_out)
         # steer: land the next hop at the reference. The tilt is set once a hop, at its apex, and
         # held through the impact: a tilt that follows the estimate's frame-to-frame noise takes
         # the legs' speed from the heave stroke when the impact needs it
         if w <= 0.0 and not was_falling:
-            hop = max(2.0 * max(v_out, u) / G, self.dt)
-            # where the ball and the reference will be at the landing; the next hop moves with the
-            # reference (its speed fed forward) and takes back a part of the error
-            x_land, y_land = state.x + state.vx * until, state.y + state.vy * until
-            rx, ry = ref.x + ref.vx * until, ref.y + ref.vy * until
-            k = self.p["steer_gain"]
-            dvx = k * (rx - x_land) / hop + ref.vx - state.vx
-            dvy = k * (ry - y_land) / hop + ref.vy - state.vy
-            self.tilt = steering_tilt(dvx, dvy, v_in + v_next, e, math.radians(self.p["max_steer_deg"]))
+            self.tilt = self._steer(state, ref, until, max(v_out, u), v_in + v_next, e)
         self.height, self.speed = height, speed
         return PoseCommand(self.tilt[0], self.tilt[1], height)
+
+    def _heave(self, since: float, until: float, v_next: float, v_out: float) -> tuple[float, float]:
+        """(height m, speed m/s) of the plate one lead ahead on its profile between impacts.
+
+        The motor moves to each target and stops there: aim one command period ahead. The impact
+        is planned at the end of the hold, not in its middle: a ball that arrives early (from a
+        lower hop) still meets the plate at V, one that arrives late (from higher) meets it already
+        slowing, so an apex error shrinks hop by hop instead of growing (an early ball meeting a
+        plate still accelerating would rise lower still).
+        """
+        accel = self.p["max_plate_accel"]
+        lead = self.p["lead_s"] + self.p["late_s"]
+        if until >= lead:
+            return trapezoid_heave(since + lead, until - lead, self.v_last, v_next, self.home, accel)
+        if v_out > 0.0:
+            after = lead - until
+            return trapezoid_heave(after, max(2.0 * v_out / G - after, 0.0), v_next, v_next, self.home, accel)
+        return settle_heave(lead - until, v_next, self.home, accel)
+
+    def _steer(self, state: BallState, ref: Reference, until: float, rise: float, closing: float,
+               e: float) -> tuple[float, float]:
+        """(roll, pitch) that lands the next hop at the reference: where the ball and the reference
+        will be at the landing; the next hop (rising at ``rise``) moves with the reference (its
+        speed fed forward) and takes back a part of the error."""
+        hop = max(2.0 * rise / G, self.dt)
+        x_land, y_land = state.x + state.vx * until, state.y + state.vy * until
+        rx, ry = ref.x + ref.vx * until, ref.y + ref.vy * until
+        k = self.p["steer_gain"]
+        dvx = k * (rx - x_land) / hop + ref.vx - state.vx
+        dvy = k * (ry - y_land) / hop + ref.vy - state.vy
+        return steering_tilt(dvx, dvy, closing, e, math.radians(self.p["max_steer_deg"]))
 
     def describe(self) -> dict:
         return {**super().describe(), "restitution_learnt": self.restitution}
