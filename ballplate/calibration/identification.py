@@ -643,9 +643,21 @@ def _ball_kind(gain: Estimate, notes: list) -> bool | None:
     return bool(abs(k - HOLLOW) < abs(k - SOLID))
 
 
+def better_than_unidentified(latency: Estimate, fitted: bool) -> bool:
+    """Whether a latency the run did not pin down is still known better than an unidentified file's.
+
+    The file's own value may be off by ``LATENCY_BOUND_FRAMES`` (the margins' bound for it); a fit with
+    a real minimum whose ``SIGMAS`` sigma lies inside that bound is the closer guess of the two.
+    """
+    from ballplate.control.model_error import LATENCY_BOUND_FRAMES, SIGMAS
+
+    return fitted and math.isfinite(latency.sigma) and SIGMAS * latency.sigma < LATENCY_BOUND_FRAMES
+
+
 def _written_latency(rig: RigConfig, new: RigConfig, latency: Estimate, written: float, slow_lag: float,
-                     notes: list) -> RigConfig:
-    """``new`` with the latency the estimator should predict over, when the run tells it."""
+                     fitted: bool, notes: list) -> RigConfig:
+    """``new`` with the latency the estimator should predict over, when the run tells it (``fitted``: the
+    latency's fit had a real minimum on a run that moved)."""
     period = rig.camera.frame_period
     if latency.determined:
         sigma = max(round(float(latency.sigma), 2), LATENCY_SIGMA_FLOOR_FRAMES)
@@ -654,6 +666,14 @@ def _written_latency(rig: RigConfig, new: RigConfig, latency: Estimate, written:
         if slow_lag:
             notes.append(f"written as latency: camera + the drive's lag at the rig file's stepper limits "
                          f"({written / period:.2f} frames), which the estimator predicts over")
+    elif better_than_unidentified(latency, fitted):
+        # Not pinned down to the margins' credit, but closer than the file's guess: the value the estimator
+        # predicts over is the fit's (camera + the drive's measured delay and lag); no sigma is written, so
+        # the margins still take the latency as unknown.
+        new = new.replace(camera=replace(new.camera, latency_frames=round(written / period, 2)))
+        notes.append(f"the latency is not determined to {LATENCY_SIGMA_FRAMES:g} frames, but closer than the file's "
+                     f"{rig.camera.latency_frames:g}: written as the fit's {written / period:.2f} frames without a "
+                     f"sigma (the margins take it as unknown)")
     elif slow_lag:
         # The camera's part is not pinned down, but a slow drive's lag is, by its own positions, and leaving
         # it out made the step up to 1.7x slower on the slowest drives: the file's latency keeps its camera
@@ -666,7 +686,8 @@ def _written_latency(rig: RigConfig, new: RigConfig, latency: Estimate, written:
     return new
 
 
-def _identified_rig(rig: RigConfig, ident: Identification, written: float, slow_lag: float) -> RigConfig:
+def _identified_rig(rig: RigConfig, ident: Identification, written: float, slow_lag: float,
+                    fitted: bool) -> RigConfig:
     """The recorded rig with what the run determined written in (level, latency, ball kind), each with its
     1-sigma uncertainty (``level_sigma_deg``, ``latency_sigma_frames``, ``gain_sigma``)."""
     roll, pitch = ident.level_roll_deg, ident.level_pitch_deg
@@ -676,7 +697,7 @@ def _identified_rig(rig: RigConfig, ident: Identification, written: float, slow_
                                         level_offset_pitch_deg=round(pitch.value, 3),
                                         level_sigma_deg=max(round(max(roll.sigma, pitch.sigma), 3),
                                                             LEVEL_SIGMA_FLOOR_DEG)))
-    new = _written_latency(rig, new, ident.latency_frames, written, slow_lag, ident.notes)
+    new = _written_latency(rig, new, ident.latency_frames, written, slow_lag, fitted, ident.notes)
     if ident.hollow is not None:
         # the gain's uncertainty as a fraction of the gain the file now implies (5/7 or 3/5 of g)
         gain_sigma = max(round(float(ident.gain.sigma / max(ident.gain.value, 1e-9)), 3), GAIN_SIGMA_FLOOR)
@@ -722,7 +743,7 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
     roll, pitch = _level_estimates(solution, draws, gain_e.determined)
     ident = Identification(roll, pitch, latency, gain_e, _ball_kind(gain_e, notes), Estimate(solution[3], sd[4], True),
                            rec.rig, len(windows), frames, notes, drive_delay_s=delay, drive_accel=accel)
-    ident.rig = _identified_rig(rec.rig, ident, written, slow_lag)
+    ident.rig = _identified_rig(rec.rig, ident, written, slow_lag, excite and inside)
     return ident
 
 

@@ -73,10 +73,10 @@ def test_identify_tells_the_camera_from_the_drive_and_writes_the_lag_the_estimat
     assert any("written as latency" in n for n in ident.notes)
 
 
-def test_a_latency_not_pinned_down_still_gets_the_slow_drives_lag(recording, monkeypatch):
-    """The camera's part undetermined (here: a sigma limit no fit meets): the file keeps its own latency but
-    adds what the drive's positions measured, its lag over its pure delay at the file's stepper limits
-    (left out, the slowest drives of the identify benchmark settled up to 1.7x slower)."""
+def test_a_latency_not_pinned_down_but_closer_than_the_files_is_written_without_a_sigma(recording, monkeypatch):
+    """The camera's part undetermined (here: a sigma limit no fit meets) but its two sigmas well inside the
+    0.84 frames an unidentified file may be off by: the file gets the fit's camera part plus the drive's
+    delay and lag (the estimator's latency), and no sigma, so the margins still take it as unknown."""
     import ballplate.calibration.identification as identify_module
 
     monkeypatch.setattr(identify_module, "LATENCY_SIGMA_FRAMES", 0.0)
@@ -84,12 +84,34 @@ def test_a_latency_not_pinned_down_still_gets_the_slow_drives_lag(recording, mon
     ident = identify_recording(rec, bootstrap=5)
     assert not ident.latency_frames.determined
     delay, _, _, as_filed = fit_drive(rec)
+    lag = (as_filed - delay.value) / rec.rig.camera.frame_period
+    assert lag > 0.5  # half the acceleration: frames of lag
+    # the plant's own camera + transport, plus the lag its half-speed drive adds at the file's limits
+    assert ident.rig.camera.latency_frames == pytest.approx(TRUE_LATENCY_FRAMES + lag, abs=0.3)
+    assert ident.rig.camera.latency_frames > rec.rig.camera.latency_frames + lag  # the file's guess was low
+    assert ident.rig.camera.latency_sigma_frames == rec.rig.camera.latency_sigma_frames < 0
+    assert any("closer than the file's" in n for n in ident.notes)
+
+
+def test_a_looser_latency_keeps_the_files_own_and_still_gets_the_slow_drives_lag(recording, monkeypatch):
+    """A latency fit no closer than the file's guess (here: a bound of 0 frames, which no sigma is inside):
+    the file keeps its own latency but adds what the drive's positions measured, its lag over its pure
+    delay at the file's stepper limits (left out, the slowest drives of the identify benchmark settled up
+    to 1.7x slower)."""
+    import ballplate.calibration.identification as identify_module
+    import ballplate.control.model_error as model_error_module
+
+    monkeypatch.setattr(identify_module, "LATENCY_SIGMA_FRAMES", 0.0)
+    monkeypatch.setattr(model_error_module, "LATENCY_BOUND_FRAMES", 0.0)
+    rec = read_recording(recording)
+    ident = identify_recording(rec, bootstrap=5)
+    assert not ident.latency_frames.determined
+    delay, _, _, as_filed = fit_drive(rec)
     period = rec.rig.camera.frame_period
     lag = (as_filed - delay.value) / period
-    assert lag > 0.5  # half the acceleration: frames of lag
     assert ident.rig.camera.latency_frames == pytest.approx(rec.rig.camera.latency_frames + lag, abs=0.006)
     assert any("latency is not determined" in n for n in ident.notes)
-    assert not any("written as latency" in n for n in ident.notes)
+    assert not any("written as latency" in n or "closer than the file's" in n for n in ident.notes)
     # a drive as fast as the file's: nothing to add, the file's latency stays
     monkeypatch.setattr(identify_module, "fit_drive", lambda r: (delay, _accel_of(rec), 0.1, delay.value))
     assert identify_recording(rec, bootstrap=5).rig.camera.latency_frames == rec.rig.camera.latency_frames

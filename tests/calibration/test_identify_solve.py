@@ -134,3 +134,16 @@ def test_one_move_from_rest_is_the_trapezoid_in_closed_form():
                 distance - 0.5 * amax * dec ** 2, distance]
     assert x == pytest.approx(expected, abs=1e-6)
     assert np.array_equal(_replay_at(rec, t, home, amax)[:, 1:], np.tile(home[1:], (t.size, 1)))
+
+
+def test_a_latency_is_the_closer_guess_while_its_two_sigmas_lie_inside_the_files_bound():
+    """An unidentified file's latency may be off by 0.84 frames (camera 1.0-1.6 frames plus 2-9 ms of
+    transport at 60 fps, against its 1.3): a fit is closer while 2 sigma < 0.84, i.e. sigma < 0.42."""
+    from ballplate.calibration.identification import Estimate, better_than_unidentified
+
+    worst_off = max(1.6 + 9.0 * 60.0 / 1000.0 - 1.3, 1.3 - (1.0 + 2.0 * 60.0 / 1000.0))
+    assert worst_off == pytest.approx(0.84)
+    assert better_than_unidentified(Estimate(1.7, 0.41, False), fitted=True)
+    assert not better_than_unidentified(Estimate(1.7, 0.43, False), fitted=True)
+    assert not better_than_unidentified(Estimate(1.7, 0.05, False), fitted=False)  # no real minimum
+    assert not better_than_unidentified(Estimate(float("nan"), float("nan"), False), fitted=True)
