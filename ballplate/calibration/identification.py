@@ -689,7 +689,8 @@ def _written_latency(rig: RigConfig, new: RigConfig, latency: Estimate, written:
 def _identified_rig(rig: RigConfig, ident: Identification, written: float, slow_lag: float,
                     fitted: bool) -> RigConfig:
     """The recorded rig with what the run determined written in (level, latency, ball kind), each with its
-    1-sigma uncertainty (``level_sigma_deg``, ``latency_sigma_frames``, ``gain_sigma``)."""
+    1-sigma uncertainty (``level_sigma_deg``, ``latency_sigma_frames``, ``gain_sigma``), and the acceleration
+    the drive reached where its reported positions pin it down (``drive_accel_steps_s2``)."""
     roll, pitch = ident.level_roll_deg, ident.level_pitch_deg
     new = rig
     if roll.determined and pitch.determined:
@@ -698,6 +699,8 @@ def _identified_rig(rig: RigConfig, ident: Identification, written: float, slow_
                                         level_sigma_deg=max(round(max(roll.sigma, pitch.sigma), 3),
                                                             LEVEL_SIGMA_FLOOR_DEG)))
     new = _written_latency(rig, new, ident.latency_frames, written, slow_lag, fitted, ident.notes)
+    if ident.drive_accel is not None and ident.drive_accel.determined:
+        new = new.replace(stepper=replace(new.stepper, drive_accel_steps_s2=round(float(ident.drive_accel.value))))
     if ident.hollow is not None:
         # the gain's uncertainty as a fraction of the gain the file now implies (5/7 or 3/5 of g)
         gain_sigma = max(round(float(ident.gain.sigma / max(ident.gain.value, 1e-9)), 3), GAIN_SIGMA_FLOOR)

@@ -17,7 +17,9 @@ fraction of the demand the design predicts, so they add:
 
 A known value is taken ``k`` sigmas off (:data:`SIGMAS`), never further than its
 unknown bound; the worst case is their sum (triangle inequality). See
-docs/reference/robust-design.md for the rule that turns it into margins.
+docs/reference/robust-design.md for the rule that turns it into margins, and for
+the one limit on top where the file measured its drive (``[stepper]
+drive_accel_steps_s2``): the margin may not ask more than that drive gives.
 """
 
 from __future__ import annotations
@@ -97,6 +99,25 @@ def margin_for(robust_margin: float, error: ModelError, unknown: ModelError) -> 
     if error.total >= unknown.total:
         return robust_margin
     return robust_margin * (1.0 + unknown.total) / (1.0 + error.total)
+
+
+def drive_margin(margin: float, robust_margin: float, rig: RigConfig, unknown: ModelError,
+                 accel_margin: float) -> float:
+    """``margin`` held to what the drive the file measured can give (unchanged where it measured none).
+
+    The prediction asks ``margin * accel_margin`` of the tilt acceleration the file's
+    ``max_accel_steps_s2`` gives; a drive that reaches ``r = drive_accel_steps_s2 / max_accel_steps_s2``
+    of it gives ``r`` of that tilt acceleration (a leg's step acceleration over the steps a radian of
+    tilt costs the worst leg). The file writes the drive's lag as a pure delay, which it is only while
+    the drive keeps up, so the headroom above the prediction is the unidentified rig's
+    ``1 + unknown.total``: ``margin <= r / (accel_margin (1 + unknown.total))``. Never below
+    ``robust_margin``, which holds on the drives of a real build without knowing them.
+    """
+    drive = rig.stepper.drive_accel_steps_s2
+    if drive <= 0.0:
+        return margin
+    share = min(1.0, drive / rig.stepper.max_accel_steps_s2)
+    return min(margin, max(robust_margin, share / (accel_margin * (1.0 + unknown.total))))
 
 
 def bandwidth(poles_z, dt: float) -> float:

@@ -69,6 +69,8 @@ def test_identify_tells_the_camera_from_the_drive_and_writes_the_lag_the_estimat
     # models the plate as following the targets at the file's limits): more than the camera plus transport
     rig = load_rig(str(out))
     assert rig.stepper.max_accel_steps_s2 == CONFIG_ACCEL
+    # ... and next to them what the drive reached: the plant's half of the file's acceleration
+    assert rig.stepper.drive_accel_steps_s2 == pytest.approx(0.5 * CONFIG_ACCEL, rel=0.05)
     assert rig.camera.latency_frames > ident.latency_frames.value + 0.2
     assert any("written as latency" in n for n in ident.notes)
 
@@ -128,6 +130,7 @@ def test_without_the_drives_positions_the_replay_takes_the_slow_drive_for_latenc
     assert rec.drive_t is None
     ident = identify_recording(rec, bootstrap=5)
     assert ident.drive_delay_s is None and ident.drive_accel is None
+    assert ident.rig.stepper.drive_accel_steps_s2 == 0.0  # nothing measured, nothing written
     # the replay's plate moves at the rig file's acceleration, earlier than the real one: the fit's
     # latency grows by that lag (why the drive's positions are recorded)
     assert ident.latency_frames.value > TRUE_LATENCY_FRAMES + 0.3

@@ -14,6 +14,7 @@ from ballplate.control.model_error import (
     LEVEL_BOUND_DEG,
     SIGMAS,
     bandwidth,
+    drive_margin,
     margin_for,
     model_error,
     unknown_model_error,
@@ -106,6 +107,41 @@ def test_the_identified_rigs_margin_and_the_loop_bandwidth():
     assert ctrl.step_margin == pytest.approx(margin_for(ROBUST, model_error(rig, w_c, tilt),
                                                         unknown_model_error(rig, w_c, tilt)), rel=1e-9)
     assert 0.45 < ctrl.step_margin < 0.52  # identified: most of an exact model's m0 = 0.383 x 1.32
+
+
+def with_drive(rig: RigConfig, share: float) -> RigConfig:
+    """``rig`` with a drive measured at ``share`` of its file's acceleration."""
+    return rig.replace(stepper=replace(rig.stepper, drive_accel_steps_s2=share * rig.stepper.max_accel_steps_s2))
+
+
+def test_a_measured_drive_holds_the_margin_to_what_it_gives_with_the_unidentified_headroom():
+    unknown = unknown_model_error(DEFAULT, 7.9, math.radians(10.0))
+    e_unknown = unknown.total
+    bold = 0.497  # the identified default plant's margin
+    # no drive in the file, measured or not: the margin passes through exactly
+    assert drive_margin(bold, ROBUST, DEFAULT, unknown, 0.9) == bold
+    assert drive_margin(ROBUST, ROBUST, DEFAULT, unknown, 0.9) == ROBUST
+    # a 0.46x drive: the prediction's share of the tilt acceleration, times the unidentified rig's headroom,
+    # is exactly what the drive gives
+    m = drive_margin(bold, ROBUST, with_drive(DEFAULT, 0.46), unknown, 0.9)
+    assert ROBUST < m < bold
+    assert m * 0.9 * (1.0 + e_unknown) == pytest.approx(0.46, rel=1e-12)
+    # a drive that gives what the bold margin asks (0.497 x 0.9 x 1.32 = 0.59 of the file's) changes nothing
+    assert drive_margin(bold, ROBUST, with_drive(DEFAULT, 0.60), unknown, 0.9) == bold
+    assert drive_margin(bold, ROBUST, with_drive(DEFAULT, 1.02), unknown, 0.9) == bold  # never above the firmware's
+    # the slowest drive of a real build (0.4x) keeps the unidentified margin, never less
+    assert PLANT_RANGES["accel_scale"][0] == 0.4
+    assert drive_margin(bold, ROBUST, with_drive(DEFAULT, 0.40), unknown, 0.9) == ROBUST
+
+
+def test_lqr_rg_takes_the_drive_into_its_step_margin_and_nothing_else():
+    rig = identified(DEFAULT)
+    free = make_controller("lqr-rg", rig, rig.control_period, None)
+    slow = make_controller("lqr-rg", with_drive(rig, 0.46), rig.control_period, None)
+    assert ROBUST < slow.step_margin < free.step_margin
+    assert np.array_equal(slow.K, free.K) and slow.w_max == free.w_max  # the LQR itself is the file's
+    # the default rig with its drive measured as fast as the file says: today's governor
+    assert make_controller("lqr-rg", with_drive(DEFAULT, 1.0), DEFAULT.control_period, None).step_margin == ROBUST
 
 
 def test_an_identified_nominal_rig_steps_faster_than_the_unidentified_one():

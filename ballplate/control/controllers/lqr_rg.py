@@ -38,7 +38,7 @@ import numpy as np
 
 from ballplate.control.base import Param
 from ballplate.control.controllers.lqr import LQR, LQR_ESTIMATOR, LQR_PARAMS
-from ballplate.control.model_error import bandwidth, margin_for, model_error, unknown_model_error
+from ballplate.control.model_error import bandwidth, drive_margin, margin_for, model_error, unknown_model_error
 from ballplate.core.types import BallState, Reference, TiltCommand
 
 # Tuned to hold on real rigs, not only on the config's: `ballplate design --tune --controller lqr-rg
@@ -118,8 +118,10 @@ class LQRGovernor(LQR):
         # the governor's margin follows how well the rig file knows its level, latency and ball
         w_c = bandwidth(np.linalg.eigvals(closed), self.dt)
         self.model_error = model_error(self.rig, w_c, self.tilt_max)
-        self.step_margin = margin_for(self.p["rg_margin"], self.model_error,
-                                      unknown_model_error(self.rig, w_c, self.tilt_max))
+        unknown = unknown_model_error(self.rig, w_c, self.tilt_max)
+        # ... and, where the file measured its drive, what that drive gives
+        self.step_margin = drive_margin(margin_for(self.p["rg_margin"], self.model_error, unknown),
+                                        self.p["rg_margin"], self.rig, unknown, self.p["accel_margin"])
 
     def reset(self) -> None:
         super().reset()
