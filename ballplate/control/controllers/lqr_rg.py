@@ -27,7 +27,8 @@ more there than a step's freedom from overshoot on a slower rig.
 How much of each limit a setpoint change may use follows what the rig file knows
 about itself (:mod:`ballplate.control.model_error`): ``rg_margin`` is the margin of
 an unidentified file, and a file whose level, latency and ball were identified to
-small sigmas leaves less room for model error (docs/reference/robust-design.md).
+small sigmas leaves less room for model error, never more than a drive the file
+measured (``[stepper] drive_accel_steps_s2``) can give (docs/reference/robust-design.md).
 """
 
 from __future__ import annotations
