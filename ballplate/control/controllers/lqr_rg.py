@@ -27,7 +27,8 @@ more there than a step's freedom from overshoot on a slower rig.
 How much of each limit a setpoint change may use follows what the rig file knows
 about itself (:mod:`ballplate.control.model_error`): ``rg_margin`` is the margin of
 an unidentified file, and a file whose level, latency and ball were identified to
-small sigmas leaves less room for model error (docs/reference/robust-design.md).
+small sigmas leaves less room for model error, never more than a drive the file
+measured (``[stepper] drive_accel_steps_s2``) can give (docs/reference/robust-design.md).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ import numpy as np
 
 from ballplate.control.base import Param
 from ballplate.control.controllers.lqr import LQR, LQR_ESTIMATOR, LQR_PARAMS
-from ballplate.control.model_error import bandwidth, margin_for, model_error, unknown_model_error
+from ballplate.control.model_error import bandwidth, drive_margin, margin_for, model_error, unknown_model_error
 from ballplate.core.types import BallState, Reference, TiltCommand
 
 # Tuned to hold on real rigs, not only on the config's: `ballplate design --tune --controller lqr-rg
@@ -118,8 +119,10 @@ class LQRGovernor(LQR):
         # the governor's margin follows how well the rig file knows its level, latency and ball
         w_c = bandwidth(np.linalg.eigvals(closed), self.dt)
         self.model_error = model_error(self.rig, w_c, self.tilt_max)
-        self.step_margin = margin_for(self.p["rg_margin"], self.model_error,
-                                      unknown_model_error(self.rig, w_c, self.tilt_max))
+        unknown = unknown_model_error(self.rig, w_c, self.tilt_max)
+        # ... and, where the file measured its drive, what that drive gives
+        self.step_margin = drive_margin(margin_for(self.p["rg_margin"], self.model_error, unknown),
+                                        self.p["rg_margin"], self.rig, unknown, self.p["accel_margin"])
 
     def reset(self) -> None:
         super().reset()
