@@ -70,6 +70,11 @@ MODULES: dict[str, tuple[str, list[str]]] = {
                 "--deselect", "tests/calibration/test_boards.py::test_a_view_turned_by_180_degrees_gives_the_same"]),
     "mapping": ("ballplate/geometry/mapping.py",
                 ["tests/calibration/test_mapping.py", "tests/calibration/test_mapping_exact.py"]),
+    # the progress test runs identify in a child process, where no mutant is seen to be caught
+    "identification": ("ballplate/calibration/identification.py",
+                       ["tests/calibration/test_identify_solve.py", "tests/app/test_identify.py",
+                        "tests/app/test_identify_drive.py",
+                        "--deselect", "tests/app/test_identify.py::test_identify_shows_its_progress_on_a_terminal"]),
     # the SIGKILL tests run the writer in a child process, where no mutant is seen to be caught (and the
     # track/batch one cannot start under mutmut): they stay in the suite, out of this selection
     "dataset": ("ballplate/sources/dataset_format.py",

@@ -224,12 +224,23 @@ class SimRig:
             self._world = self._flight.push(self._world, self._pose, dvx, dvy)
         self._preview = self._state = None
 
-    def place(self, x: float, y: float) -> None:
-        """Put the ball down at rest at (x, y) m on the plate, rolling, as a hand does (a lost ball too)."""
+    def place(self, x: float, y: float, z: float = 0.0) -> None:
+        """Put the ball down at rest at (x, y) m on the plate, rolling, as a hand does (a lost ball too);
+        with ``z`` (m) above (x, y) along the plate's normal, let go from there at the last internal step
+        (at most ``dt`` ago), as ``start_z`` does at time 0 (a test drops the ball when its run begins,
+        however long the host took to get there)."""
         if not (math.isfinite(x) and math.isfinite(y)) or math.hypot(x, y) >= self.rig.geometry.plate_radius:
             raise SimulationError(f"place ({x * 1000:.1f}, {y * 1000:.1f}) mm: off the plate")
+        room = self.rig.camera.height_mm / 1000.0 - self.rig.ball.diameter_mm / 1000.0
+        if not (math.isfinite(z) and 0.0 <= z < room):
+            raise SimulationError(f"place at {z * 1000:g} mm above the plate: off the workspace "
+                                  f"(0 to {room * 1000:g} mm)")
         self._ball = (float(x), float(y), 0.0, 0.0, 0.0)
         self._world = None
+        if z > 0.0:
+            world = self._flight.from_rolling(self._ball, self._pose)
+            world[0:3] += float(z) * PlateFrame(self._pose).normal
+            self._world = world
         self._lost = False
         self._preview = self._state = None
 

@@ -170,6 +170,31 @@ def test_the_rig_drops_a_ball_from_its_start_height():
     assert sim.state.impacts == 1
 
 
+def test_a_ball_placed_in_the_air_later_falls_from_rest_then():
+    """``place(x, y, z)`` at time t0 (an internal step's) is ``start_z`` at t0: the same fall, from rest, later."""
+    h, e = 0.06, 0.8
+    sim = SimRig(RigConfig(), start_xy=(0.01, 0.0), plant=Plant(latency_jitter_ms=0.0))
+    t0 = 89 * sim.dt
+    sim.advance_to(t0)
+    sim.place(0.0, 0.0, h)
+    s = sim.state
+    assert s.mode == "flight" and s.z == pytest.approx(h, abs=1e-9) and s.vz == pytest.approx(0.0, abs=1e-9)
+    assert (s.x, s.y) == pytest.approx((0.0, 0.0), abs=1e-9)
+    t_hit = math.sqrt(2.0 * h / G)
+    sim.advance_to(t0 + t_hit * (1.0 + e))
+    first = sim.impacts[0]
+    assert first.t - t0 == pytest.approx(t_hit, rel=1e-4)
+    assert first.approach == pytest.approx(math.sqrt(2.0 * G * h), rel=1e-4)
+    assert len(sim.impacts) == 1
+
+
+@pytest.mark.parametrize("z", [-0.001, 0.5, math.nan])
+def test_placing_the_ball_off_the_workspace_is_an_error(z):
+    sim = SimRig(RigConfig())
+    with pytest.raises(SimulationError, match="off the workspace"):
+        sim.place(0.0, 0.0, z)
+
+
 @pytest.mark.parametrize("start_z", [-0.001, 0.5, math.nan])
 def test_a_start_height_off_the_workspace_is_an_error(start_z):
     with pytest.raises(SimulationError, match="off the workspace"):
