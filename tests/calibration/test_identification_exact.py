@@ -1,0 +1,115 @@
+"""The identification fit's small parts against facts written out by hand: the report's lines to the
+character, the latency's parabola vertex in closed form, the replay grid's span, and the replay's order
+of commands sent at one instant (the later one is the target in force)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ballplate.calibration.identification import (
+    GRID_S,
+    Estimate,
+    Identification,
+    Recording,
+    _best,
+    _level_steps,
+    _replay_at,
+    plate_tilt,
+)
+from ballplate.core.config import RigConfig
+from ballplate.geometry.kinematics import Kinematics
+
+
+def _identification(**over) -> Identification:
+    fields = dict(level_roll_deg=Estimate(0.1234, 0.0107, True), level_pitch_deg=Estimate(-0.5, 0.02, False, "flat"),
+                  latency_frames=Estimate(2.346, 0.126, True), gain=Estimate(7.0123, 0.051, True), hollow=False,
+                  rolling=Estimate(math.nan, math.nan, False, "too short"), rig=RigConfig(), windows=7, frames=1234,
+                  notes=["a note", "another"])
+    fields.update(over)
+    return Identification(**fields)
+
+
+def test_the_report_lines_to_the_character():
+    assert _identification().lines() == [
+        "identify: 1234 frames in 7 windows of 2 s",
+        "  plate level error, roll  +0.123 +- 0.011 deg",
+        "  plate level error, pitch -0.500 +- 0.020 deg   NOT DETERMINED: flat",
+        "  latency (camera+transport) +2.35 +- 0.13 frames",
+        "  ball gain k g            +7.01 +- 0.05 m/s^2   -> solid (5/7)",
+        "  rolling resistance       NOT DETERMINED: too short",
+        "  a note",
+        "  another",
+    ]
+
+
+@pytest.mark.parametrize("hollow, kind", [(True, "hollow (3/5)"), (None, "n/a")])
+def test_the_report_names_the_ball_kind_the_gain_points_to(hollow, kind):
+    lines = _identification(hollow=hollow, notes=[], rolling=Estimate(-0.01234, 0.00056, True)).lines()
+    assert lines[4] == f"  ball gain k g            +7.01 +- 0.05 m/s^2   -> {kind}"
+    assert lines[5] == "  rolling resistance       -0.0123 +- 0.0006 m/s^2"
+    assert len(lines) == 6
+
+
+def test_the_report_ends_with_the_restitution_line_then_the_notes():
+    class Restitution:
+        def line(self):
+            return "  restitution 0.80"
+
+    lines = _identification(restitution=Restitution()).lines()
+    assert lines[-3:] == ["  restitution 0.80", "  a note", "  another"]
+
+
+def _parabola(grid, vertex, curvature=3.0, floor=1.0):
+    return curvature * (np.asarray(grid) - vertex) ** 2 + floor
+
+
+@pytest.mark.parametrize("vertex", [0.0137, 0.0218, 0.0301, 0.0431])
+def test_the_best_latency_is_the_vertex_of_the_parabola_through_the_least_residual(vertex):
+    grid = 0.01 * np.arange(6)  # the least residual at index 1, 2, 3 and 4 (the last but one)
+    assert _best(grid, _parabola(grid, vertex)) == pytest.approx(vertex, abs=1e-12)
+
+
+def test_the_best_latency_at_an_end_of_the_grid_is_that_end():
+    grid = 0.01 * np.arange(5)
+    assert _best(grid, _parabola(grid, -0.003)) == 0.0
+    assert _best(grid, _parabola(grid, 0.047)) == pytest.approx(0.04, abs=0.0)
+
+
+def _recording(t_meas, t_cmd, steps=None) -> Recording:
+    rig = RigConfig()
+    if steps is None:
+        steps = np.repeat([_level_steps(Kinematics(rig))], len(t_cmd), axis=0)
+    return Recording(np.asarray(t_meas, float), np.zeros((len(t_meas), 2)), np.asarray(t_cmd, float),
+                     np.asarray(steps, np.int64), rig)
+
+
+@pytest.mark.parametrize("t_meas, t_cmd", [
+    ([1.0, 1.5, 2.0, 2.6], [1.3, 1.6, 2.2]),  # measured first and last
+    ([1.4, 1.5, 2.0, 2.1], [1.0, 1.6, 2.2, 2.7]),  # commanded first and last
+])
+def test_the_plate_is_replayed_from_before_the_first_to_after_the_last_row(t_meas, t_cmd):
+    grid, roll, pitch = plate_tilt(_recording(t_meas, t_cmd))
+    first, last = min(t_meas[0], t_cmd[0]), max(t_meas[-1], t_cmd[-1])
+    assert grid[0] == pytest.approx(first - 0.1, abs=1e-12)
+    assert np.diff(grid) == pytest.approx(GRID_S, abs=1e-9)
+    assert last + 0.05 - GRID_S <= grid[-1] < last + 0.05
+    # level targets throughout: the plate never tilts
+    assert np.abs(roll).max() < 1e-9 and np.abs(pitch).max() < 1e-9
+
+
+def test_of_commands_sent_at_one_instant_the_last_recorded_is_in_force():
+    """Rows arrive out of time order (the replay sorts them); of two sent at one instant, the one
+    recorded later is the target the motors go to."""
+    rig = RigConfig()
+    home = _level_steps(Kinematics(rig))
+    instants = np.random.default_rng(3).permutation(300) * 0.02
+    t_cmd = np.repeat(instants, 2)  # every instant twice: first a decoy, then the target
+    offsets = np.array([(7 if i % 2 == 0 else 3) * (1 + (i // 2) % 5) for i in range(len(t_cmd))])
+    steps = np.asarray(home)[None, :] + offsets[:, None]
+    rec = _recording([0.0], t_cmd, steps)
+    # at 1000x the rig's acceleration each move (at most 35 steps) ends long before the next command
+    order = np.argsort(instants)
+    times = instants[order] + 0.019
+    pos = _replay_at(rec, times, home, rig.stepper.max_accel_steps_s2 * 1000.0)
+    assert np.array_equal(np.round(pos), steps[1::2][order])
