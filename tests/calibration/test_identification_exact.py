@@ -1,6 +1,7 @@
 """The identification fit's small parts against facts written out by hand: the report's lines to the
 character, the latency's parabola vertex in closed form, the replay grid's span, and the replay's order
-of commands sent at one instant (the later one is the target in force)."""
+of commands sent at one instant (the later one is the target in force), the windows cut from the
+measurements and the running integral they are fitted with."""
 
 import math
 
@@ -13,8 +14,10 @@ from ballplate.calibration.identification import (
     Identification,
     Recording,
     _best,
+    _cumulative,
     _level_steps,
     _replay_at,
+    _windows,
     plate_tilt,
 )
 from ballplate.core.config import RigConfig
@@ -113,3 +116,24 @@ def test_of_commands_sent_at_one_instant_the_last_recorded_is_in_force():
     times = instants[order] + 0.019
     pos = _replay_at(rec, times, home, rig.stepper.max_accel_steps_s2 * 1000.0)
     assert np.array_equal(np.round(pos), steps[1::2][order])
+
+
+def test_the_running_integral_starts_at_zero_and_is_exact_for_a_straight_line():
+    dt = 0.25
+    t = dt * np.arange(9)
+    y, want = 2.0 * t + 3.0, t * t + 3.0 * t
+    for _ in range(3):  # memory just freed, full of other numbers, is what a new array may be given
+        junk = np.full(9, 7.5)
+        del junk
+        assert _cumulative(y, dt) == pytest.approx(want, abs=1e-12)
+
+
+def test_the_windows_are_runs_of_good_measurements_cut_every_two_seconds():
+    t = np.arange(320) / 64.0  # 2 s is exactly 128 samples
+    ok = np.ones(320, bool)
+    ok[200:203] = ok[215:220] = ok[231:240] = False  # runs of 12 (kept) and 11 (too short) between
+    windows = _windows(t, ok)
+    expected = [np.arange(0, 128), np.arange(128, 200), np.arange(203, 215), np.arange(240, 320)]
+    assert len(windows) == len(expected)
+    for got, want in zip(windows, expected):
+        assert np.array_equal(got, want)
