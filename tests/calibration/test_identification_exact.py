@@ -14,7 +14,9 @@ from ballplate.calibration.identification import (
     Identification,
     Recording,
     _best,
+    _BlockFit,
     _cumulative,
+    _design,
     _level_steps,
     _replay_at,
     _windows,
@@ -137,3 +139,56 @@ def test_the_windows_are_runs_of_good_measurements_cut_every_two_seconds():
     assert len(windows) == len(expected)
     for got, want in zip(windows, expected):
         assert np.array_equal(got, want)
+
+
+# A ball that obeys the fit's equation: along x, x'' = G ux(t - L) + Gp + f sx(t) + c ax''(t - L), along y
+# the same with uy, Gr, sy and ay; every input a sinusoid a sin(w s + p), whose double integral is
+# -a sin(w s + p) / w^2 (the constants and the lines of integration are each window's own x0 and v0).
+TRUTH = dict(G=6.9, Gp=0.021, Gr=-0.034, f=0.047, c=0.0123, L=0.0437)
+WAVES = dict(ux=(0.02, 1.3, 0.0), uy=(0.015, 0.7, 0.4), sx=(1.0, 2.1, 1.0), sy=(1.0, 1.7, -0.3),
+             ax=(0.011, 0.9, 0.2), ay=(0.012, 1.1, 1.5))
+
+
+def _wave(name, s, integrals=0):
+    a, w, p = WAVES[name]
+    return a * np.sin(w * s + p) * (-1.0 / (w * w)) ** (integrals // 2)
+
+
+def _ball_that_obeys_the_equation():
+    grid = np.arange(0.0, 30.0, GRID_S)
+    t = np.arange(1.0, 28.0, 1.0 / 60.0)
+    L = TRUTH["L"]
+    x = (TRUTH["G"] * _wave("ux", t - L, 2) + 0.5 * TRUTH["Gp"] * t * t + TRUTH["f"] * _wave("sx", t, 2)
+         + TRUTH["c"] * _wave("ax", t - L) + 0.3 - 0.02 * t)
+    y = (TRUTH["G"] * _wave("uy", t - L, 2) + 0.5 * TRUTH["Gr"] * t * t + TRUTH["f"] * _wave("sy", t, 2)
+         + TRUTH["c"] * _wave("ay", t - L) - 0.1 + 0.01 * t)
+    parts = (grid, _wave("ux", grid), _wave("uy", grid), _wave("sx", grid), _wave("sy", grid), t,
+             np.column_stack([x, y]), _wave("ax", grid), _wave("ay", grid))
+    return parts, _windows(t, np.ones(t.size, bool))
+
+
+def test_the_block_fit_recovers_the_equation_of_a_ball_that_obeys_it():
+    parts, windows = _ball_that_obeys_the_equation()
+    assert len(windows) == 14
+    fit = _BlockFit(parts, windows)
+    truth = [TRUTH[k] for k in ("G", "Gp", "Gr", "f", "c")]
+    sol, res = fit.fit(TRUTH["L"], np.arange(len(windows)))
+    assert sol == pytest.approx(truth, rel=5e-5)
+    assert res < 1e-12  # the integration on a 2 ms grid is all that is left
+    # the same on a draw of windows with repeats, and the fitted latency where the residual is least
+    sol, _ = fit.fit(TRUTH["L"], [3, 3, 0, 7, 13, 13, 13, 5])
+    assert sol == pytest.approx(truth, rel=2e-4)
+    taus = TRUTH["L"] + 0.01 * np.arange(-3, 4)
+    res = fit.residuals(taus, np.arange(len(windows)))
+    assert int(np.argmin(res)) == 3 and res[0] > 100 * res[3] and res[-1] > 100 * res[3]
+
+
+def test_the_stacked_system_recovers_the_same_equation():
+    parts, windows = _ball_that_obeys_the_equation()
+    A, b = _design(TRUTH["L"], *parts, windows)
+    n_w = len(windows)
+    assert A.shape == (2 * sum(w.size for w in windows), 4 * n_w + 5)
+    sol = np.linalg.lstsq(A, b, rcond=None)[0]
+    assert sol[4 * n_w:] == pytest.approx([TRUTH[k] for k in ("G", "Gp", "Gr", "f", "c")], rel=5e-5)
+    r = A @ sol - b
+    assert r @ r < 1e-12
