@@ -72,7 +72,8 @@ MODULES: dict[str, tuple[str, list[str]]] = {
                 ["tests/calibration/test_mapping.py", "tests/calibration/test_mapping_exact.py"]),
     # the progress test runs identify in a child process, where no mutant is seen to be caught
     "identification": ("ballplate/calibration/identification.py",
-                       ["tests/calibration/test_identify_solve.py", "tests/app/test_identify.py",
+                       ["tests/calibration/test_identification_exact.py", "tests/calibration/test_identify_solve.py",
+                        "tests/app/test_identify.py",
                         "tests/app/test_identify_drive.py",
                         "--deselect", "tests/app/test_identify.py::test_identify_shows_its_progress_on_a_terminal"]),
     # the SIGKILL tests run the writer in a child process, where no mutant is seen to be caught (and the

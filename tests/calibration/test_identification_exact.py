@@ -13,16 +13,23 @@ from ballplate.calibration.identification import (
     Estimate,
     Identification,
     Recording,
+    _ball_kind,
     _best,
     _BlockFit,
+    _bootstrap,
     _cumulative,
     _design,
+    _identified_rig,
+    _level_estimates,
+    _regressors,
+    _usable_windows,
     _level_steps,
     _replay_at,
     _windows,
     plate_tilt,
 )
-from ballplate.core.config import RigConfig
+from ballplate.core.config import G, RigConfig
+from ballplate.core.errors import DatasetError
 from ballplate.geometry.kinematics import Kinematics
 
 
@@ -192,3 +199,130 @@ def test_the_stacked_system_recovers_the_same_equation():
     assert sol[4 * n_w:] == pytest.approx([TRUTH[k] for k in ("G", "Gp", "Gr", "f", "c")], rel=5e-5)
     r = A @ sol - b
     assert r @ r < 1e-12
+
+
+def test_a_bootstrap_of_the_ball_that_obeys_the_equation_draws_the_truth_every_time():
+    parts, windows = _ball_that_obeys_the_equation()
+    period = 1.0 / 60.0
+    draws = _bootstrap(_BlockFit(parts, windows), len(windows), TRUTH["L"] + 0.004, period, 3, 5, False)
+    assert draws.shape == (3, 6)
+    assert draws[:, 0] == pytest.approx(TRUTH["L"], abs=2e-4)  # re-fitted within a frame of the start
+    for row in draws[:, 1:]:
+        assert row == pytest.approx([TRUTH[k] for k in ("G", "Gp", "Gr", "f", "c")], rel=2e-3)
+
+
+def test_the_level_error_is_the_fitted_offsets_over_the_gain_in_degrees():
+    g, gp, gr = 7.0, 0.07, -0.035
+    draws = np.array([[0.0, 7.0, 0.07, -0.035, 0, 0], [0.0, 7.0, 0.0707, -0.0357, 0, 0],
+                      [0.0, 7.0, 0.0693, -0.0343, 0, 0]])
+    roll, pitch = _level_estimates([g, gp, gr], draws, True)
+    assert pitch.value == pytest.approx(math.degrees(0.01), rel=1e-12)
+    assert roll.value == pytest.approx(math.degrees(0.005), rel=1e-12)  # uy = -sin(roll): the minus
+    assert pitch.sigma == pytest.approx(math.degrees(1e-4), rel=1e-9)  # the draws' ratios 0.01 +- 1e-4
+    assert roll.sigma == pytest.approx(math.degrees(1e-4), rel=1e-9)
+    assert pitch.determined and roll.determined and pitch.why == roll.why == "the level error is not pinned down"
+    roll, pitch = _level_estimates([g, gp, gr], draws, False)
+    assert not roll.determined and not pitch.determined
+    wide = draws.copy()
+    wide[:, 2] = [0.07, 0.08, 0.06]  # pitch ratios 0.01 +- 0.00143: 0.082 deg, more than 0.05
+    roll, pitch = _level_estimates([g, gp, gr], wide, True)
+    assert roll.determined and not pitch.determined
+    wide[:, 3] = [-0.035, -0.045, -0.025]
+    roll, pitch = _level_estimates([g, gp, gr], wide, True)
+    assert not roll.determined
+    roll, pitch = _level_estimates([0.0, gp, gr], draws, True)
+    assert math.isnan(roll.value) and math.isnan(pitch.value)
+
+
+def test_the_level_error_is_pinned_down_up_to_and_at_its_limit():
+    ratio_sd = math.radians(0.05)  # the draws' spread exactly at the limit: +-d around the mean, ddof 1
+    d = ratio_sd  # with three draws at m - d, m, m + d the sample deviation is d
+    draws = np.array([[0.0, 1.0, 0.01 - d, 0.01 - d, 0, 0], [0.0, 1.0, 0.01, 0.01, 0, 0],
+                      [0.0, 1.0, 0.01 + d, 0.01 + d, 0, 0]])
+    roll, pitch = _level_estimates([1.0, 0.01, 0.01], draws, True)
+    assert pitch.sigma == pytest.approx(0.05, rel=1e-9)
+    assert pitch.determined == (pitch.sigma <= 0.05) and roll.determined == (roll.sigma <= 0.05)
+
+
+@pytest.mark.parametrize("k, hollow, warned", [(5 / 7, False, False), (3 / 5, True, False), (0.66, False, False),
+                                                (0.65, True, False), (0.5, True, True), (0.8, False, True)])
+def test_the_ball_kind_is_the_nearer_of_five_sevenths_and_three_fifths(k, hollow, warned):
+    notes = []
+    assert _ball_kind(Estimate(k * G, 0.01, True), notes) is hollow
+    assert bool(notes) == warned
+    if warned:
+        assert notes == [f"the ball's gain k = {k:.3f} is neither 5/7 nor 3/5: check the mapping's scale "
+                         "(a camera height error shows here) before trusting the ball kind"]
+
+
+def test_an_undetermined_gain_names_no_ball_kind():
+    notes = []
+    assert _ball_kind(Estimate(0.5 * G, 0.01, False), notes) is None and notes == []
+
+
+def test_the_rig_file_gets_what_was_determined_rounded_with_its_floors():
+    ident = _identification(level_roll_deg=Estimate(0.12345, 0.0021, True),
+                            level_pitch_deg=Estimate(-0.23456, 0.0032, True),
+                            latency_frames=Estimate(2.5, 0.004, True), gain=Estimate(4.2, 0.00042, True),
+                            hollow=True, notes=[])
+    period = 1.0 / 60.0
+    rig = _identified_rig(RigConfig(), ident, 2.345678 * period, 0.0)
+    assert rig.plate.level_offset_roll_deg == 0.123 and rig.plate.level_offset_pitch_deg == -0.235
+    assert rig.plate.level_sigma_deg == 0.005  # 0.003 is below the floor
+    assert rig.camera.latency_frames == 2.35 and rig.camera.latency_sigma_frames == 0.01  # 0.00 -> the floor
+    assert rig.ball.hollow is True and rig.ball.gain_sigma == 0.001  # 0.0001 -> the floor
+    assert ident.notes == []
+    ident = _identification(level_roll_deg=Estimate(0.1, 0.0123, True), level_pitch_deg=Estimate(0.2, 0.0456, True),
+                            latency_frames=Estimate(2.5, 0.0345, True), gain=Estimate(4.0, 0.22, True),
+                            hollow=False, notes=[])
+    rig = _identified_rig(RigConfig(), ident, 3.0 * period, 0.004)
+    assert rig.plate.level_sigma_deg == 0.046 and rig.camera.latency_sigma_frames == 0.03
+    assert rig.ball.hollow is False and rig.ball.gain_sigma == 0.055
+    assert ident.notes == ["written as latency: camera + the drive's lag at the rig file's stepper limits "
+                           "(3.00 frames), which the estimator predicts over"]
+
+
+def test_the_rig_file_keeps_what_was_not_determined():
+    base = RigConfig()
+    ident = _identification(level_roll_deg=Estimate(0.1, 0.01, True), level_pitch_deg=Estimate(0.2, 0.1, False),
+                            latency_frames=Estimate(2.5, 0.5, False), hollow=None, notes=[])
+    rig = _identified_rig(base, ident, 2.0 / 60.0, 0.0)
+    assert rig.plate == base.plate and rig.camera == base.camera and rig.ball == base.ball
+    rig = _identified_rig(base, ident, 2.0 / 60.0, 0.005)  # a slow drive's lag, told by its own positions
+    assert rig.camera.latency_frames == round(base.camera.latency_frames + 0.3, 2)
+    assert ident.notes == [f"the latency is not determined, but the drive lags 5.0 ms more than its transport at "
+                           f"the rig file's stepper limits: written as the file's {base.camera.latency_frames:g} "
+                           f"frames + that = {base.camera.latency_frames + 0.3:.2f}"]
+
+
+def test_rolling_resistance_opposes_the_direction_of_rolling_and_the_tilt_enters_as_its_sine():
+    t = np.arange(0.0, 1.0, 0.02)
+    v = np.array([0.03, -0.04])
+    xy = 0.01 + t[:, None] * v[None, :]
+    xy[10] = np.nan  # a frame without a measurement is left out of the speed
+    rec = Recording(t, xy, t[:1], np.zeros((1, 3), np.int64), RigConfig())
+    grid = np.arange(0.1, 0.9, 0.002)
+    roll, pitch = 0.3 * np.sin(7 * grid), 0.2 * np.cos(5 * grid)
+    g, ux, uy, sx, sy, tm, xym, ax, ay = _regressors(rec, grid, roll, pitch)
+    assert g is grid and tm is t and xym is xy
+    assert ux == pytest.approx(np.sin(pitch), abs=1e-15)
+    assert uy == pytest.approx(-np.sin(roll) * np.cos(pitch), abs=1e-15)
+    assert sx == pytest.approx(np.full(grid.size, -0.6), abs=1e-12)  # -(3, -4) / 5
+    assert sy == pytest.approx(np.full(grid.size, 0.8), abs=1e-12)
+    assert np.array_equal(ax, pitch) and np.array_equal(ay, -roll)
+    slow = Recording(t, 0.01 + t[:, None] * np.array([[0.001, 0.0]]), t[:1], np.zeros((1, 3), np.int64), RigConfig())
+    sx = _regressors(slow, grid, roll, pitch)[3]
+    assert sx == pytest.approx(np.full(grid.size, -0.2), abs=1e-12)  # below 5 mm/s the speed is held at 5 mm/s
+
+
+def test_too_few_windows_are_refused_with_how_many_there_were():
+    t = np.arange(0.0, 8.0, 1.0 / 64.0)  # four windows of 2 s
+    xy = np.zeros((t.size, 2))
+    rec = Recording(t, xy, t[:1], np.zeros((1, 3), np.int64), RigConfig())
+    windows, frames = _usable_windows(rec)
+    assert len(windows) == 4 and frames == t.size
+    xy[-130:, 1] = np.nan
+    with pytest.raises(DatasetError) as err:
+        _usable_windows(Recording(t, xy, t[:1], np.zeros((1, 3), np.int64), RigConfig()))
+    assert str(err.value) == (f"too little data: {t.size - 130} measured frames in 3 usable windows "
+                              "(need 4 windows of 2 s without dropouts)")
