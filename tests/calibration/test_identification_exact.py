@@ -19,6 +19,7 @@ from ballplate.calibration.identification import (
     _bootstrap,
     _cumulative,
     _design,
+    eliminate_blocks,
     _identified_rig,
     _level_estimates,
     _regressors,
@@ -326,3 +327,22 @@ def test_too_few_windows_are_refused_with_how_many_there_were():
         _usable_windows(Recording(t, xy, t[:1], np.zeros((1, 3), np.int64), RigConfig()))
     assert str(err.value) == (f"too little data: {t.size - 130} measured frames in 3 usable windows "
                               "(need 4 windows of 2 s without dropouts)")
+
+
+def test_eliminating_the_blocks_own_unknowns_leaves_its_inputs_alone_and_takes_integer_columns():
+    """Each block's rows less their least-squares fit on the block's own columns (``lstsq`` per block),
+    with integer columns as given (a column of ones and a count) and the caller's arrays unchanged."""
+    rng = np.random.default_rng(11)
+    starts = np.array([0, 5, 12, 20])
+    local = np.column_stack([np.ones(26, int), np.concatenate([np.arange(n) for n in (5, 7, 8, 6)])])
+    shared, rhs = rng.normal(size=(26, 3)), rng.normal(size=26)
+    for given in (local, local.astype(float)):
+        before = given.copy(), shared.copy(), rhs.copy()
+        a, b = eliminate_blocks(given, shared, rhs, starts)
+        for got, kept in zip((given, shared, rhs), before):
+            assert np.array_equal(got, kept)
+    want = np.column_stack([shared, rhs]).astype(float)
+    for lo, hi in zip(starts, [5, 12, 20, 26]):
+        block = local[lo:hi].astype(float)
+        want[lo:hi] -= block @ np.linalg.lstsq(block, want[lo:hi], rcond=None)[0]
+    assert a == pytest.approx(want[:, :-1], abs=1e-12) and b == pytest.approx(want[:, -1], abs=1e-12)
