@@ -346,3 +346,16 @@ def test_eliminating_the_blocks_own_unknowns_leaves_its_inputs_alone_and_takes_i
         block = local[lo:hi].astype(float)
         want[lo:hi] -= block @ np.linalg.lstsq(block, want[lo:hi], rcond=None)[0]
     assert a == pytest.approx(want[:, :-1], abs=1e-12) and b == pytest.approx(want[:, -1], abs=1e-12)
+
+
+def test_the_bootstrap_is_its_seeds_and_searches_within_a_frame_of_the_latency(capsys):
+    parts, windows = _ball_that_obeys_the_equation()
+    system, period = _BlockFit(parts, windows), 1.0 / 60.0
+    first = _bootstrap(system, len(windows), TRUTH["L"], period, 4, 9, False)
+    assert np.array_equal(_bootstrap(system, len(windows), TRUTH["L"], period, 4, 9, False), first)
+    assert not np.array_equal(_bootstrap(system, len(windows), TRUTH["L"], period, 4, 10, False), first)
+    # started three frames late, each draw's latency stays within a frame of the start: at its lowest end
+    late = TRUTH["L"] + 3 * period
+    draws = _bootstrap(system, len(windows), late, period, 2, 9, False)
+    assert draws[:, 0] == pytest.approx(np.full(2, late - period), abs=1e-12)
+    assert capsys.readouterr().err == ""  # no progress bar unless asked
