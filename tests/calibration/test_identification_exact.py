@@ -233,6 +233,9 @@ def test_the_level_error_is_the_fitted_offsets_over_the_gain_in_degrees():
     assert not roll.determined
     roll, pitch = _level_estimates([0.0, gp, gr], draws, True)
     assert math.isnan(roll.value) and math.isnan(pitch.value)
+    roll, pitch = _level_estimates([0.5, 0.005, -0.0025], draws, True)  # any positive gain divides
+    assert pitch.value == pytest.approx(math.degrees(0.01), rel=1e-12)
+    assert roll.value == pytest.approx(math.degrees(0.005), rel=1e-12)
 
 
 def test_the_level_error_is_pinned_down_up_to_and_at_its_limit():
@@ -358,4 +361,14 @@ def test_the_bootstrap_is_its_seeds_and_searches_within_a_frame_of_the_latency(c
     late = TRUTH["L"] + 3 * period
     draws = _bootstrap(system, len(windows), late, period, 2, 9, False)
     assert draws[:, 0] == pytest.approx(np.full(2, late - period), abs=1e-12)
+    # started two frames early, at the highest end (the grid's last 2.5 ms step before a frame on)
+    early = TRUTH["L"] - 2 * period
+    draws = _bootstrap(system, len(windows), early, period, 2, 9, False)
+    assert np.all((early + period - 0.0025 <= draws[:, 0]) & (draws[:, 0] < early + period))
     assert capsys.readouterr().err == ""  # no progress bar unless asked
+
+
+def test_a_bootstrap_of_one_window_draws_that_window():
+    parts, windows = _ball_that_obeys_the_equation()
+    draws = _bootstrap(_BlockFit(parts, windows[:1]), 1, TRUTH["L"], 1.0 / 60.0, 2, 0, False)
+    assert draws[:, 1] == pytest.approx(np.full(2, TRUTH["G"]), rel=1e-3)
