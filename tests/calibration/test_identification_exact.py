@@ -19,7 +19,9 @@ from ballplate.calibration.identification import (
     _bootstrap,
     _cumulative,
     _design,
+    _drive_fit,
     eliminate_blocks,
+    fit_drive,
     _identified_rig,
     _level_estimates,
     _regressors,
@@ -32,6 +34,7 @@ from ballplate.calibration.identification import (
 from ballplate.core.config import G, RigConfig
 from ballplate.core.errors import DatasetError
 from ballplate.geometry.kinematics import Kinematics
+from ballplate.sim.steppers import StepperAxis
 
 
 def _identification(**over) -> Identification:
@@ -238,14 +241,14 @@ def test_the_level_error_is_the_fitted_offsets_over_the_gain_in_degrees():
     assert roll.value == pytest.approx(math.degrees(0.005), rel=1e-12)
 
 
-def test_the_level_error_is_pinned_down_up_to_and_at_its_limit():
-    ratio_sd = math.radians(0.05)  # the draws' spread exactly at the limit: +-d around the mean, ddof 1
-    d = ratio_sd  # with three draws at m - d, m, m + d the sample deviation is d
+@pytest.mark.parametrize("spread_deg, determined", [(0.0499, True), (0.0501, False)])
+def test_the_level_error_is_pinned_down_below_a_spread_of_five_hundredths_of_a_degree(spread_deg, determined):
+    d = math.radians(spread_deg)  # three draws at m - d, m, m + d: a sample deviation of d
     draws = np.array([[0.0, 1.0, 0.01 - d, 0.01 - d, 0, 0], [0.0, 1.0, 0.01, 0.01, 0, 0],
                       [0.0, 1.0, 0.01 + d, 0.01 + d, 0, 0]])
     roll, pitch = _level_estimates([1.0, 0.01, 0.01], draws, True)
-    assert pitch.sigma == pytest.approx(0.05, rel=1e-9)
-    assert pitch.determined == (pitch.sigma <= 0.05) and roll.determined == (roll.sigma <= 0.05)
+    assert pitch.sigma == pytest.approx(spread_deg, rel=1e-9) and roll.sigma == pytest.approx(spread_deg, rel=1e-9)
+    assert pitch.determined is determined and roll.determined is determined
 
 
 @pytest.mark.parametrize("k, hollow, warned", [(5 / 7, False, False), (3 / 5, True, False), (0.66, False, False),
@@ -372,3 +375,69 @@ def test_a_bootstrap_of_one_window_draws_that_window():
     parts, windows = _ball_that_obeys_the_equation()
     draws = _bootstrap(_BlockFit(parts, windows[:1]), 1, TRUTH["L"], 1.0 / 60.0, 2, 0, False)
     assert draws[:, 1] == pytest.approx(np.full(2, TRUTH["G"]), rel=1e-3)
+
+
+def _drive_recording():
+    rig = RigConfig()
+    return Recording(np.zeros(1), np.zeros((1, 2)), np.zeros(1), np.zeros((1, 3), np.int64), rig,
+                     np.zeros(2), np.zeros((2, 3), np.int64))
+
+
+def test_the_drive_fit_notes_what_the_drive_showed_and_writes_its_lag(monkeypatch):
+    import ballplate.calibration.identification as ident
+
+    rec = _drive_recording()
+    a0, period = rec.rig.stepper.max_accel_steps_s2, rec.rig.camera.frame_period
+    found = [Estimate(0.0951, 0.0005, True), Estimate(0.85 * a0, 0.02 * a0, True), 1.2345, 0.1154]
+    monkeypatch.setattr(ident, "fit_drive", lambda r: tuple(found))
+    notes = []
+    delay, accel, written, slow_lag = _drive_fit(rec, 0.03, True, notes)
+    assert (delay, accel) == (found[0], found[1])
+    assert written == pytest.approx(0.03 + 0.1154, abs=1e-15) and slow_lag == pytest.approx(0.1154 - 0.0951, abs=1e-15)
+    assert notes == [f"the drive's reported positions: transport delay 95.1 ms, acceleration {0.85 * a0:.0f} steps/s^2 "
+                     "(0.85x the rig file's); the replay matches them to 1.2 steps RMS"]
+    notes = []
+    found[1] = Estimate(a0, 0.02 * a0, False, "never fast")
+    assert _drive_fit(rec, 0.03, False, notes)[3] == 0.0  # a run that does not move tells no lag
+    assert notes == ["the drive's reported positions: transport delay 95.1 ms, acceleration not determined "
+                     "(never fast); the replay matches them to 1.2 steps RMS"]
+    # a lag no more than a tenth of a frame over the pure delay is none
+    for lag in (0.0951 + 0.1 * period, 0.0951 + 0.05 * period, 0.0951 - 0.05 * period):
+        found[3] = lag
+        assert _drive_fit(rec, 0.03, True, [])[3] == 0.0
+    found[3] = 0.0951 + 0.11 * period
+    assert _drive_fit(rec, 0.03, True, [])[3] == pytest.approx(0.11 * period, abs=1e-15)
+    rec.drive_t = None
+    assert _drive_fit(rec, 0.03, True, notes) == (None, None, 0.03, 0.0)
+
+
+def _driven_recording(delay, accel_scale, later_delay):
+    """Targets sent every 40 ms for 12 s, and the positions a drive reports every 10 ms: the simulator's own
+    steppers at the rig's speed and ``accel_scale`` times its acceleration, each target reaching them
+    ``delay`` after it was sent (``later_delay`` from 8.5 s on)."""
+    rig = RigConfig()
+    home = _level_steps(Kinematics(rig))
+    rng = np.random.default_rng(4)
+    t_cmd = np.arange(0.0, 12.0, 0.04)
+    steps = np.asarray(home)[None, :] + rng.integers(-60, 61, (t_cmd.size, 3))
+    axes = [StepperAxis(h, rig.stepper.max_speed_steps_s, rig.stepper.max_accel_steps_s2 * accel_scale) for h in home]
+    arrive = t_cmd + np.where(t_cmd < 8.5, delay, later_delay)
+    drive_t = np.arange(0.005, 12.0, 0.01)
+    drive_steps, k = [], 0
+    for t in drive_t:
+        while k < t_cmd.size and arrive[k] <= t:
+            for axis, target in zip(axes, steps[k]):
+                axis.retarget(arrive[k], int(target))
+            k += 1
+        drive_steps.append([int(round(a.state_at(t)[0])) for a in axes])
+    return Recording(np.zeros(1), np.zeros((1, 2)), t_cmd, steps, rig, drive_t, np.array(drive_steps, np.int64))
+
+
+def test_the_drive_fit_finds_the_delay_and_acceleration_of_its_first_eight_seconds():
+    rec = _driven_recording(0.0115, 0.7, 0.029)
+    a0 = rec.rig.stepper.max_accel_steps_s2
+    delay, accel, rms, as_filed = fit_drive(rec)
+    assert delay.value == pytest.approx(0.0115, abs=0.0005) and delay.determined
+    assert accel.value == pytest.approx(0.7 * a0, rel=0.03) and accel.determined
+    assert rms < 1.0  # whole steps reported: rounding is all that is left
+    assert as_filed > delay.value  # the file's faster steppers need more delay to match a slower drive
