@@ -20,6 +20,7 @@ from ballplate.calibration.identification import (
     _cumulative,
     _design,
     _drive_fit,
+    drive_plate_tilt,
     eliminate_blocks,
     fit_drive,
     _identified_rig,
@@ -439,5 +440,23 @@ def test_the_drive_fit_finds_the_delay_and_acceleration_of_its_first_eight_secon
     delay, accel, rms, as_filed = fit_drive(rec)
     assert delay.value == pytest.approx(0.0115, abs=0.0005) and delay.determined
     assert accel.value == pytest.approx(0.7 * a0, rel=0.03) and accel.determined
+    assert delay.sigma == 0.0005 and accel.sigma == pytest.approx(0.02 * a0, rel=1e-12)  # the fine grid's steps
     assert rms < 1.0  # whole steps reported: rounding is all that is left
     assert as_filed > delay.value  # the file's faster steppers need more delay to match a slower drive
+
+
+@pytest.mark.parametrize("t_meas, drive_t", [
+    ([1.0, 1.5, 2.0, 2.6], [1.3, 1.6, 2.2]),  # measured first and last
+    ([1.4, 1.5, 2.0, 2.1], [1.0, 1.6, 2.2, 2.7]),  # reported first and last
+])
+def test_the_drive_plate_is_interpolated_from_before_the_first_to_after_the_last_row(t_meas, drive_t):
+    rig = RigConfig()
+    home = np.asarray(_level_steps(Kinematics(rig)))
+    rec = _recording(t_meas, [1.0])
+    rec.drive_t, rec.drive_steps = np.asarray(drive_t), np.repeat(home[None, :], len(drive_t), axis=0)
+    grid, roll, pitch = drive_plate_tilt(rec)
+    first, last = min(t_meas[0], drive_t[0]), max(t_meas[-1], drive_t[-1])
+    assert grid[0] == pytest.approx(first - 0.1, abs=1e-12)
+    assert np.diff(grid) == pytest.approx(GRID_S, abs=1e-9)
+    assert last + 0.05 - GRID_S <= grid[-1] < last + 0.05
+    assert np.abs(roll).max() < 1e-9 and np.abs(pitch).max() < 1e-9
