@@ -296,11 +296,10 @@ def test_the_rig_file_keeps_what_was_not_determined():
                             latency_frames=Estimate(2.5, 0.5, False), hollow=None, notes=[])
     rig = _identified_rig(base, ident, 2.0 / 60.0, 0.0)
     assert rig.plate == base.plate and rig.camera == base.camera and rig.ball == base.ball
-    rig = _identified_rig(base, ident, 2.0 / 60.0, 0.005)  # a slow drive's lag, told by its own positions
-    assert rig.camera.latency_frames == round(base.camera.latency_frames + 0.3, 2)
-    assert ident.notes == [f"the latency is not determined, but the drive lags 5.0 ms more than its transport at "
-                           f"the rig file's stepper limits: written as the file's {base.camera.latency_frames:g} "
-                           f"frames + that = {base.camera.latency_frames + 0.3:.2f}"]
+    rig = _identified_rig(base, ident, 2.0 / 60.0, 0.0751)  # a slow drive's lag, told by its own positions
+    assert base.camera.latency_frames == 1.3 and rig.camera.latency_frames == 5.81  # 1.3 + 4.506 frames
+    assert ident.notes == ["the latency is not determined, but the drive lags 75.1 ms more than its transport at "
+                           "the rig file's stepper limits: written as the file's 1.3 frames + that = 5.81"]
 
 
 def test_rolling_resistance_opposes_the_direction_of_rolling_and_the_tilt_enters_as_its_sine():
