@@ -411,7 +411,7 @@ def test_the_drive_fit_notes_what_the_drive_showed_and_writes_its_lag(monkeypatc
     assert _drive_fit(rec, 0.03, True, notes) == (None, None, 0.03, 0.0)
 
 
-def _driven_recording(delay, accel_scale, later_delay):
+def _driven_recording(delay, accel_scale, later_delay, size=60):
     """Targets sent every 40 ms for 12 s, and the positions a drive reports every 10 ms: the simulator's own
     steppers at the rig's speed and ``accel_scale`` times its acceleration, each target reaching them
     ``delay`` after it was sent (``later_delay`` from 8.5 s on)."""
@@ -419,7 +419,7 @@ def _driven_recording(delay, accel_scale, later_delay):
     home = _level_steps(Kinematics(rig))
     rng = np.random.default_rng(4)
     t_cmd = np.arange(0.0, 12.0, 0.04)
-    steps = np.asarray(home)[None, :] + rng.integers(-60, 61, (t_cmd.size, 3))
+    steps = np.asarray(home)[None, :] + rng.integers(-size, size + 1, (t_cmd.size, 3))
     axes = [StepperAxis(h, rig.stepper.max_speed_steps_s, rig.stepper.max_accel_steps_s2 * accel_scale) for h in home]
     arrive = t_cmd + np.where(t_cmd < 8.5, delay, later_delay)
     drive_t = np.arange(0.005, 12.0, 0.01)
@@ -459,3 +459,10 @@ def test_the_drive_plate_is_interpolated_from_before_the_first_to_after_the_last
     assert np.diff(grid) == pytest.approx(GRID_S, abs=1e-9)
     assert last + 0.05 - GRID_S <= grid[-1] < last + 0.05
     assert np.abs(roll).max() < 1e-9 and np.abs(pitch).max() < 1e-9
+
+
+def test_a_drive_whose_moves_never_reach_its_acceleration_limit_leaves_it_undetermined():
+    rec = _driven_recording(0.0115, 0.7, 0.0115, size=1)  # moves of a step or two
+    delay, accel, rms, _ = fit_drive(rec)
+    assert not accel.determined
+    assert accel.why == "the run's moves never reach the acceleration limit: it is left as the rig file says"
