@@ -108,7 +108,7 @@ def test_without_the_drives_positions_the_replay_takes_the_slow_drive_for_latenc
     assert ident.drive_delay_s is None and ident.drive_accel is None
     # the replay's plate moves at the rig file's acceleration, earlier than the real one: the fit's
     # latency grows by that lag (why the drive's positions are recorded)
-    assert ident.latency_frames.value > TRUE_LATENCY_FRAMES + 0.3
+    assert TRUE_LATENCY_FRAMES + 0.3 < ident.latency_frames.value < TRUE_LATENCY_FRAMES + 1.3  # +0.79 measured
     assert ident.rig.stepper.max_accel_steps_s2 == CONFIG_ACCEL
 
 
