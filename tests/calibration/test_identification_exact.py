@@ -3,6 +3,7 @@ character, the latency's parabola vertex in closed form, the replay grid's span,
 of commands sent at one instant (the later one is the target in force), the windows cut from the
 measurements and the running integral they are fitted with."""
 
+import json
 import math
 
 import numpy as np
@@ -31,6 +32,7 @@ from ballplate.calibration.identification import (
     _replay_at,
     _windows,
     plate_tilt,
+    read_recording,
 )
 from ballplate.core.config import G, RigConfig
 from ballplate.core.errors import DatasetError
@@ -466,3 +468,65 @@ def test_a_drive_whose_moves_never_reach_its_acceleration_limit_leaves_it_undete
     delay, accel, rms, _ = fit_drive(rec)
     assert not accel.determined
     assert accel.why == "the run's moves never reach the acceleration limit: it is left as the rig file says"
+
+
+def _written_recording(path, rig_name="bench rig", received=True, drive_every=1):
+    """A closed-loop recording written row by row: frames at 50 ms, ball seen on all but frame 2, a command on
+    every even frame, the drive's report on every ``drive_every``-th command row."""
+    from dataclasses import asdict
+
+    from ballplate.core.types import Observation
+    from ballplate.sources.dataset_format import DatasetWriter
+
+    rig = RigConfig().replace(name=rig_name)
+    meta = {"source": {"kind": "test"}, "fps": 20.0, "width_px": 32, "height_px": 24,
+            "rig": dict(asdict(rig), name=rig_name)}
+    with DatasetWriter(path, meta) as w:
+        for i in range(8):
+            t = 0.05 * i
+            cols = {} if i == 2 else {"x_mm": 10.0 + i, "y_mm": -5.0 - 2 * i}
+            if i % 2 == 0:
+                cols.update(controller_updated=True, steps=[100 + i, 200 + i, 300 + i], t_cmd_s=t + 0.004)
+                if (i // 2) % drive_every == 0:
+                    cols.update(drive_t_s=t + 0.001, drive_steps=[1 + i, 2 + i, 3 + i])
+            obs = Observation(t=t, frame_index=i, pixel=None, received_t=t + 0.03 if received else None)
+            w.write_frame(obs, **cols)
+    return path
+
+
+def test_a_recording_reads_as_its_rows_say(tmp_path):
+    rec = read_recording(_written_recording(tmp_path / "rec"))
+    t = 0.05 * np.arange(8)
+    assert rec.t_meas == pytest.approx(t + 0.03, abs=1e-12)  # the receive times, where recorded
+    seen = np.array([i != 2 for i in range(8)])
+    assert np.isnan(rec.xy[2]).all() and np.isfinite(rec.xy[seen]).all()
+    assert rec.xy[seen] == pytest.approx(np.column_stack([10.0 + np.arange(8), -5.0 - 2 * np.arange(8)])[seen] / 1000.0,
+                                         abs=1e-15)
+    assert rec.t_cmd == pytest.approx(t[::2] + 0.004, abs=1e-12)
+    assert rec.steps.dtype == np.int64 and rec.steps.tolist() == [[100 + i, 200 + i, 300 + i] for i in range(0, 8, 2)]
+    assert rec.rig.name == "bench rig"
+    assert rec.drive_t == pytest.approx(t[::2] + 0.001, abs=1e-12)
+    assert rec.drive_steps.dtype == np.int64 and rec.drive_steps.tolist() == [[1 + i, 2 + i, 3 + i] for i in range(0, 8, 2)]
+    other = RigConfig().replace(name="given")
+    assert read_recording(tmp_path / "rec", other).rig is other
+
+
+def test_without_receive_times_a_recording_reads_capture_time_plus_latency(tmp_path):
+    rec = read_recording(_written_recording(tmp_path / "rec", received=False))
+    latency = rec.rig.camera.latency_s
+    assert latency > 0.0
+    assert rec.t_meas == pytest.approx(0.05 * np.arange(8) + latency, abs=1e-12)
+
+
+def test_drive_reports_on_too_few_command_rows_are_not_used(tmp_path):
+    assert read_recording(_written_recording(tmp_path / "rec", drive_every=2)).drive_t is None  # 2 of 4 rows
+
+
+def test_a_recording_without_its_rig_names_the_flag_to_give(tmp_path):
+    path = _written_recording(tmp_path / "rec")
+    meta = json.loads((path / "meta.json").read_text())
+    del meta["rig"]
+    (path / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(DatasetError) as err:
+        read_recording(path)
+    assert str(err.value) == f"{path}: its metadata holds no rig; give --rig"
