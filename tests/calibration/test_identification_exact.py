@@ -506,7 +506,8 @@ def test_a_recording_reads_as_its_rows_say(tmp_path):
     assert rec.steps.dtype == np.int64 and rec.steps.tolist() == [[100 + i, 200 + i, 300 + i] for i in range(0, 8, 2)]
     assert rec.rig.name == "bench rig"
     assert rec.drive_t == pytest.approx(t[::2] + 0.001, abs=1e-12)
-    assert rec.drive_steps.dtype == np.int64 and rec.drive_steps.tolist() == [[1 + i, 2 + i, 3 + i] for i in range(0, 8, 2)]
+    assert rec.drive_steps.dtype == np.int64
+    assert rec.drive_steps.tolist() == [[1 + i, 2 + i, 3 + i] for i in range(0, 8, 2)]
     other = RigConfig().replace(name="given")
     assert read_recording(tmp_path / "rec", other).rig is other
 
