@@ -9,7 +9,13 @@ import pytest
 
 from ballplate.api import BalanceOptions, balance
 from ballplate.app.identify import IdentifyOptions, identify
-from ballplate.calibration.identification import Recording, fit_drive, identify_recording, read_recording
+from ballplate.calibration.identification import (
+    Recording,
+    _usable_windows,
+    fit_drive,
+    identify_recording,
+    read_recording,
+)
 from ballplate.app.rig import load_rig
 from ballplate.geometry.kinematics import Kinematics, level_pose
 from ballplate.sim.plant import Plant
@@ -135,3 +141,15 @@ def test_a_drive_that_never_moves_cannot_tell_its_acceleration():
     delay, accel, rms, as_filed = fit_drive(rec)
     assert rms == 0.0 and not accel.determined
     assert "never reach the acceleration limit" in accel.why
+
+
+def test_identify_counts_its_windows_and_frames_and_repeats_itself_from_its_seed(recording):
+    rec = read_recording(recording)
+    first = identify_recording(rec, bootstrap=4)
+    windows, frames = _usable_windows(rec)
+    assert first.windows == len(windows) >= 4
+    assert first.frames == frames == int(np.isfinite(rec.xy).all(axis=1).sum())
+    again = identify_recording(rec, bootstrap=4)
+    for a, b in ((first.latency_frames, again.latency_frames), (first.gain, again.gain),
+                 (first.level_roll_deg, again.level_roll_deg), (first.rolling, again.rolling)):
+        assert (a.value, a.sigma) == (b.value, b.sigma)
