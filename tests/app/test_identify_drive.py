@@ -9,7 +9,13 @@ import pytest
 
 from ballplate.api import BalanceOptions, balance
 from ballplate.app.identify import IdentifyOptions, identify
-from ballplate.calibration.identification import Recording, fit_drive, identify_recording, read_recording
+from ballplate.calibration.identification import (
+    Recording,
+    _usable_windows,
+    fit_drive,
+    identify_recording,
+    read_recording,
+)
 from ballplate.calibration.rig_file import load_rig
 from ballplate.geometry.kinematics import Kinematics, level_pose
 from ballplate.sim.plant import Plant
@@ -133,7 +139,7 @@ def test_without_the_drives_positions_the_replay_takes_the_slow_drive_for_latenc
     assert ident.rig.stepper.drive_accel_steps_s2 == 0.0  # nothing measured, nothing written
     # the replay's plate moves at the rig file's acceleration, earlier than the real one: the fit's
     # latency grows by that lag (why the drive's positions are recorded)
-    assert ident.latency_frames.value > TRUE_LATENCY_FRAMES + 0.3
+    assert TRUE_LATENCY_FRAMES + 0.3 < ident.latency_frames.value < TRUE_LATENCY_FRAMES + 1.3  # +0.79 measured
     assert ident.rig.stepper.max_accel_steps_s2 == CONFIG_ACCEL
 
 
@@ -160,3 +166,15 @@ def test_a_drive_that_never_moves_cannot_tell_its_acceleration():
     delay, accel, rms, as_filed = fit_drive(rec)
     assert rms == 0.0 and not accel.determined
     assert "never reach the acceleration limit" in accel.why
+
+
+def test_identify_counts_its_windows_and_frames_and_repeats_itself_from_its_seed(recording):
+    rec = read_recording(recording)
+    first = identify_recording(rec, bootstrap=4)
+    windows, frames = _usable_windows(rec)
+    assert first.windows == len(windows) >= 4
+    assert first.frames == frames == int(np.isfinite(rec.xy).all(axis=1).sum())
+    again = identify_recording(rec, bootstrap=4)
+    for a, b in ((first.latency_frames, again.latency_frames), (first.gain, again.gain),
+                 (first.level_roll_deg, again.level_roll_deg), (first.rolling, again.rolling)):
+        assert (a.value, a.sigma) == (b.value, b.sigma)
