@@ -121,6 +121,11 @@ class VirtualRig:
         a dropped ball would have come to rest, and a run starts as ``balance --sim`` does)."""
         from ballplate.sim import SimPixy2, SimRig  # the plant is only needed here
 
+        if start_z > 0.0:
+            # the flight solver imports its root finder at the first landing: here, not inside the rig's thread,
+            # where on a busy machine the import stalls the board's clock past the host's 2 s stall limit
+            import scipy.optimize  # noqa: F401
+
         self.rig = rig
         self.start_xy = tuple(start_xy)
         self.place_on_run = place_on_run
