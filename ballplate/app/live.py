@@ -231,7 +231,11 @@ def _end_unstarted(run: _LiveRun, shutdown_error: str | None) -> str | None:
     if run.interrupted:
         stopped = Stop(StopReason.INTERRUPTED, "interrupted before the run began")
     else:
-        stopped = Stop(StopReason.ERROR, f"{'setup' if run.phase == 'setup' else 'the run'} failed: {run.error}")
+        from ballplate.core.errors import RigStoppedError
+
+        # the firmware held (its watchdog on a bad line, an ESTOP) before the run could start: the rig stopped it
+        reason = StopReason.RIG_STOPPED if isinstance(run.error, RigStoppedError) else StopReason.ERROR
+        stopped = Stop(reason, f"{'setup' if run.phase == 'setup' else 'the run'} failed: {run.error}")
     run.result = RunResult(list(run.loop.records) if run.phase == "run" else [], {}, stopped, error=run.error)
     if run.phase == "setup":  # (a run that began has ended its loggers itself, whatever happened)
         for line in end_all(run.sinks, run.result):

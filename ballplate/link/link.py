@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 from ballplate import __version__
-from ballplate.core.errors import DeviceError, ProtocolError
+from ballplate.core.errors import DeviceError, ProtocolError, RigStoppedError
 from ballplate.link import protocol_table
 from ballplate.link.framing import FrameDecoder, encode_frame
 from ballplate.link.messages import pack, unpack
@@ -254,8 +254,11 @@ class FirmwareLink:
         rname, values = p.reply
         if rname == "ACK" and values["code"] not in ok_codes:
             code = values["code"]
-            raise DeviceError(f"firmware refused {name}: {protocol_table.CODE_NAMES.get(code, code)} "
-                              f"({protocol_table.CODE_TEXT.get(code, 'unknown code')})")
+            # a firmware in HOLD (its watchdog, ESTOP) stopped the rig itself: a refusal of that kind says so
+            held = protocol_table.CODE_NAMES.get(code) == "IN_HOLD"
+            raise (RigStoppedError if held else DeviceError)(
+                f"firmware refused {name}: {protocol_table.CODE_NAMES.get(code, code)} "
+                f"({protocol_table.CODE_TEXT.get(code, 'unknown code')})")
         return values
 
     def identify(self) -> dict:

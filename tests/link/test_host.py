@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ballplate.core.config import load_rig
-from ballplate.core.errors import DeviceError, ProtocolError
+from ballplate.core.errors import DeviceError, ProtocolError, RigStoppedError
 from ballplate.link import protocol_table
 from ballplate.link.devices import FirmwareActuator, FirmwareBlockSource
 from ballplate.link.framing import FrameDecoder, encode_frame
@@ -224,6 +224,9 @@ def test_watchdog_holds_when_the_host_falls_silent(link, rig, vrig):
     link.wait_status(lambda s: s["position"] == list(act.home_steps), 3.0)  # levelled
     with pytest.raises(DeviceError, match="HOLD"):
         act.send(act.home_steps)
+    # a command the holding firmware refuses says the rig stopped itself (a setup that meets it is "rig stopped")
+    with pytest.raises(RigStoppedError, match="refused HOME: IN_HOLD"):
+        link.request("HOME")
 
 
 def _flipped(frame: bytes, index: int = 2, bit: int = 4) -> bytes:
