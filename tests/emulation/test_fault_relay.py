@@ -97,8 +97,13 @@ def run_through_relay(tmp_path, calibration, relay_args, duration=6.0, seed=1):
         if relay is not None:
             relay.stop()
         rig.stop()
+    text = out.stdout + out.stderr
+    if out.returncode == 2 and "no answer to IDENTIFY" in text:
+        # a line too bad for the handshake in its 5 s: refused in one line before anything was written
+        assert "Traceback" not in text and not (tmp_path / "m.json").exists() and not (tmp_path / "rec").exists(), text
+        return out.returncode, text, None, "\n".join(rig.lines), ball
     metrics = json.loads((tmp_path / "m.json").read_text())
-    return out.returncode, out.stdout + out.stderr, metrics, "\n".join(rig.lines), ball
+    return out.returncode, text, metrics, "\n".join(rig.lines), ball
 
 
 def check_consistent(code, text, metrics, ball):
@@ -118,9 +123,21 @@ def check_consistent(code, text, metrics, ball):
 
 
 def test_five_percent_corruption_both_ways_starts_then_stops_with_the_reason(tmp_path, calibration):
-    """Protocol v1: 4 of 4 startups failed at 5 %; a run that went on exited 0 with the ball lost."""
-    code, text, m, log, ball = run_through_relay(tmp_path, calibration,
-                                                 ["--corrupt-to-fw", "0.05", "--corrupt-from-fw", "0.05"])
+    """Protocol v1: 4 of 4 startups failed at 5 %; a run that went on exited 0 with the ball lost.
+
+    At 5 % both ways few IDENTIFY exchanges get through clean, and one start in six (measured, load 3) meets
+    the handshake's 5 s limit first and is refused in one line: up to four starts, each in a folder of its
+    own, until one gets through."""
+    for attempt in range(4):
+        work = tmp_path / f"start{attempt}"
+        work.mkdir()
+        code, text, m, log, ball = run_through_relay(work, calibration,
+                                                     ["--corrupt-to-fw", "0.05", "--corrupt-from-fw", "0.05"],
+                                                     seed=1 + attempt)
+        if m is not None:
+            break
+    assert m is not None, "no start of four got through the handshake"
+    tmp_path = work
     assert "homing: levelling the plate" in text, text  # setup got through
     check_consistent(code, text, m, ball)
     # the health stage ends it (feed degraded at 2.6-3.6 s, measured); on a loaded machine the
