@@ -20,9 +20,21 @@ import tempfile
 def pytest_configure(config):
     # a directory this suite made (the xdist controller's, inherited by its workers) is replaced in each worker
     if not os.environ.get("BALLPLATE_LOCK_DIR") or os.environ.get("BALLPLATE_TEST_LOCKS_BY") not in (None, str(os.getpid())):
+        before = {key: os.environ.get(key) for key in ("BALLPLATE_LOCK_DIR", "BALLPLATE_TEST_LOCKS_BY")}
         locks = tempfile.mkdtemp(prefix="ballplate-test-locks-")
         os.environ["BALLPLATE_LOCK_DIR"] = locks
         os.environ["BALLPLATE_TEST_LOCKS_BY"] = str(os.getpid())
-        config.add_cleanup(lambda: shutil.rmtree(locks, ignore_errors=True))
+
+        def restore():
+            # the session's directory goes, and the environment is as it was: a second session in this
+            # process (mutmut runs pytest many times in one) makes its own
+            shutil.rmtree(locks, ignore_errors=True)
+            for key, value in before.items():
+                if value is None:
+                    os.environ.pop(key, None)
+                else:
+                    os.environ[key] = value
+
+        config.add_cleanup(restore)
     if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
