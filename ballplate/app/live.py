@@ -23,7 +23,7 @@ from ballplate.calibration.mapper_choice import require_calibration
 from ballplate.control.registry import make_controller, make_estimator
 from ballplate.control.trajectories import reference_of
 from ballplate.core.config import RigConfig
-from ballplate.core.errors import BallplateError
+from ballplate.core.errors import BallplateError, RigStoppedError
 from ballplate.core.startup_clock import StartupClock
 from ballplate.link.session import RigSession
 from ballplate.pipeline.balance_loggers import balance_sinks
@@ -231,8 +231,6 @@ def _end_unstarted(run: _LiveRun, shutdown_error: str | None) -> str | None:
     if run.interrupted:
         stopped = Stop(StopReason.INTERRUPTED, "interrupted before the run began")
     else:
-        from ballplate.core.errors import RigStoppedError
-
         # the firmware held (its watchdog on a bad line, an ESTOP) before the run could start: the rig stopped it
         reason = StopReason.RIG_STOPPED if isinstance(run.error, RigStoppedError) else StopReason.ERROR
         stopped = Stop(reason, f"{'setup' if run.phase == 'setup' else 'the run'} failed: {run.error}")

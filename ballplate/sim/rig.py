@@ -69,6 +69,16 @@ class SimState:
         return self.height, self.roll, self.pitch
 
 
+
+def _drop_height(rig: RigConfig, z, what: str) -> float:
+    """A drop height (m) checked against the workspace: at or above the plate, the ball below the camera."""
+    z = float(z)
+    room = rig.camera.height_mm / 1000.0 - rig.ball.diameter_mm / 1000.0
+    if not (math.isfinite(z) and 0.0 <= z < room):
+        raise SimulationError(f"{what} {z * 1000:g} mm is off the workspace "
+                              f"(0 to {room * 1000:g} mm: the ball must stay below the camera)")
+    return z
+
 class SimRig:
     """The plant for ``balance --sim``: set step targets, advance time, read the truth."""
 
@@ -96,11 +106,7 @@ class SimRig:
         vx0, vy0 = (float(v) for v in start_v)
         if not all(math.isfinite(v) for v in (x0, y0, vx0, vy0)):
             raise SimulationError("start position and velocity must be finite")
-        z0 = float(start_z)
-        room = rig.camera.height_mm / 1000.0 - rig.ball.diameter_mm / 1000.0
-        if not (math.isfinite(z0) and 0.0 <= z0 < room):
-            raise SimulationError(f"start height {z0 * 1000:g} mm is off the workspace "
-                                  f"(0 to {room * 1000:g} mm: the ball must stay below the camera)")
+        z0 = _drop_height(rig, start_z, "start height")
         if math.hypot(x0, y0) >= rig.geometry.plate_radius:
             raise SimulationError(
                 f"start ({x0 * 1000:.1f}, {y0 * 1000:.1f}) mm is off the plate "
@@ -138,11 +144,7 @@ class SimRig:
         self._lost = False
         self._ball = (x0, y0, vx0, vy0, 0.0)
         self._plate, self._pose = self._plate_at(0.0, commit=True)
-        self._world = None  # the ball's world state while it is off the plate (ballplate.sim.flight)
-        if z0 > 0.0:
-            world = self._flight.from_rolling(self._ball, self._pose)
-            world[0:3] += z0 * PlateFrame(self._pose).normal
-            self._world = world
+        self._world = self._dropped(z0)  # the ball's world state while it is off the plate (ballplate.sim.flight)
         self._impacts: list[Impact] = []
         self._held_ball_height: float | None = None  # a lift the cameras are told to see (a test's fixture)
         self._preview = self._state = None
@@ -229,17 +231,19 @@ class SimRig:
         ``z`` (m) > 0: let it go from that height above the plate instead (a drop)."""
         if not (math.isfinite(x) and math.isfinite(y)) or math.hypot(x, y) >= self.rig.geometry.plate_radius:
             raise SimulationError(f"place ({x * 1000:.1f}, {y * 1000:.1f}) mm: off the plate")
-        room = self.rig.camera.height_mm / 1000.0 - self.rig.ball.diameter_mm / 1000.0
-        if not (math.isfinite(z) and 0.0 <= z < room):
-            raise SimulationError(f"place height {z * 1000:g} mm is off the workspace (0 to {room * 1000:g} mm)")
+        z = _drop_height(self.rig, z, "place height")
         self._ball = (float(x), float(y), 0.0, 0.0, 0.0)
-        self._world = None
-        if z > 0.0:
-            world = self._flight.from_rolling(self._ball, self._pose)
-            world[0:3] += z * PlateFrame(self._pose).normal
-            self._world = world
+        self._world = self._dropped(z)
         self._lost = False
         self._preview = self._state = None
+
+    def _dropped(self, z: float):
+        """The world state of the rolling ball lifted ``z`` (m) along the plate's normal, at rest; None at 0."""
+        if z <= 0.0:
+            return None
+        world = self._flight.from_rolling(self._ball, self._pose)
+        world[0:3] += z * PlateFrame(self._pose).normal
+        return world
 
     def advance_to(self, t: float) -> None:
         """Integrate the physics up to time t (s, >= self.t), firing scheduled callbacks."""

@@ -11,9 +11,6 @@ import time
 import numpy as np
 import pytest
 
-from ballplate.calibration.calibfile import CalibrationData, CameraSection
-from ballplate.core.config import load_rig
-from ballplate.geometry.camera import PinholeCamera
 
 
 def start_rig(path, duration=40):
@@ -34,16 +31,6 @@ def stop_rig(proc):
         proc.kill()
         out, _ = proc.communicate()
     return out
-
-
-@pytest.fixture
-def nominal_calibration(tmp_path):
-    """The virtual rig's camera is the rig's nominal one: calibrate it exactly."""
-    cam = PinholeCamera.nominal(load_rig())
-    path = tmp_path / "calibration.toml"
-    CalibrationData(board="nominal", source="test", camera=CameraSection(cam.width, cam.height, cam.K,
-                                                                         cam.dist, 0.0)).write(path)
-    return path
 
 
 def test_balance_live_against_sim_rig_settles(tmp_path, nominal_calibration):

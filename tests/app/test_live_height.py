@@ -16,11 +16,9 @@ import pytest
 import scipy.optimize  # noqa: F401 - see below
 
 from ballplate.app.balance import BalanceOptions, balance
-from ballplate.calibration.calibfile import CalibrationData, CameraSection
 from ballplate.control.estimator_3d import estimated_hops
 from ballplate.core.config import G, load_rig
 from ballplate.emulation.virtual_rig import VirtualRig
-from ballplate.geometry.camera import PinholeCamera
 from ballplate.pipeline.loop import Pipeline
 from ballplate.pipeline.records import Stop, StopReason
 
@@ -30,16 +28,6 @@ from ballplate.pipeline.records import Stop, StopReason
 # before the rig runs, it costs the run nothing.
 H = 0.06
 RUN_S = 2.0  # the run's length after the drop, on the rig's clock
-
-
-@pytest.fixture
-def nominal_calibration(tmp_path):
-    """The virtual rig's camera is the rig's nominal one: calibrate it exactly."""
-    cam = PinholeCamera.nominal(load_rig())
-    path = tmp_path / "calibration.toml"
-    CalibrationData(board="nominal", source="test", camera=CameraSection(cam.width, cam.height, cam.K,
-                                                                         cam.dist, 0.0)).write(path)
-    return path
 
 
 class _RigClock:

@@ -99,6 +99,15 @@ def test_a_ball_that_leaves_the_plate_is_lost_and_a_rig_never_run_says_so():
     assert m["ball_lost"] is True and m["message"] == "ball lost"
 
 
+def _sim_rig(*args: str) -> subprocess.Popen:
+    """``ballplate sim-rig ARGS`` once it has printed its pty (it then accepts a host)."""
+    sim = subprocess.Popen([sys.executable, "-m", "ballplate", "sim-rig", *args], stdout=subprocess.PIPE, text=True)
+    line = sim.stdout.readline()
+    while line and not line.startswith("pty "):
+        line = sim.stdout.readline()
+    return sim
+
+
 def _sim_keys():
     from ballplate.api import BalanceOptions, balance
 
@@ -107,12 +116,8 @@ def _sim_keys():
 
 def test_a_live_run_against_sim_rig_is_judged_on_truth_written_on_sigterm(tmp_path):
     port, truth, host = tmp_path / "tty", tmp_path / "truth.json", tmp_path / "host.json"
-    sim = subprocess.Popen([sys.executable, "-m", "ballplate", "sim-rig", "--link", str(port), "--place-on-run",
-                            "--metrics", str(truth), "--duration", "120"], stdout=subprocess.PIPE, text=True)
+    sim = _sim_rig("--link", str(port), "--place-on-run", "--metrics", str(truth), "--duration", "120")
     try:
-        line = sim.stdout.readline()
-        while line and not line.startswith("pty "):
-            line = sim.stdout.readline()
         out = subprocess.run([sys.executable, "-m", "ballplate", "balance", "--live", "--port", str(port),
                               "--uncalibrated", "--duration", "5", "--metrics", str(host)],
                              capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONUNBUFFERED": "1"})
@@ -145,13 +150,9 @@ def test_a_live_bounce_against_sim_rig_drops_the_ball_as_it_runs_and_the_truth_c
     with a drop height lets the ball go as RUNNING starts, and its truth lists the hops (how well the
     Pixy2's heights hold the bounce is ``bench bounce``'s to say)."""
     port, truth = tmp_path / "tty", tmp_path / "truth.json"
-    sim = subprocess.Popen([sys.executable, "-m", "ballplate", "sim-rig", "--rig", "bounce", "--link", str(port),
-                            "--start-mm", "0,0,30", "--place-on-run", "--metrics", str(truth), "--duration", "120"],
-                           stdout=subprocess.PIPE, text=True)
+    sim = _sim_rig("--rig", "bounce", "--link", str(port), "--start-mm", "0,0,30", "--place-on-run",
+                   "--metrics", str(truth), "--duration", "120")
     try:
-        line = sim.stdout.readline()
-        while line and not line.startswith("pty "):
-            line = sim.stdout.readline()
         out = subprocess.run([sys.executable, "-m", "ballplate", "balance", "--live", "--port", str(port),
                               "--rig", "bounce", "--uncalibrated", "--bounce", "30", "--duration", "3"],
                              capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONUNBUFFERED": "1"})

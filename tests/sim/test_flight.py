@@ -170,21 +170,6 @@ def test_the_rig_drops_a_ball_from_its_start_height():
     assert sim.state.impacts == 1
 
 
-def test_a_ball_placed_with_a_height_is_dropped_from_it():
-    """``place(x, y, z)``: a ball let go at rest z above the still plate lands after sqrt(2 z / g)."""
-    h = 0.03
-    sim = SimRig(RigConfig(), start_xy=(0.05, 0.0), plant=Plant(latency_jitter_ms=0.0))
-    sim.advance_to(0.5)
-    sim.place(0.01, -0.02, h)
-    t0 = sim.t
-    s = sim.state
-    assert s.mode == "flight" and s.z == pytest.approx(h, abs=1e-9) and (s.x, s.y) == pytest.approx((0.01, -0.02))
-    sim.advance_to(t0 + 0.2)
-    assert sim.impacts[-1].t - t0 == pytest.approx(math.sqrt(2.0 * h / G), rel=1e-3)
-    sim.place(0.0, 0.0)  # without a height: at rest on the plate, as before
-    assert sim.state.mode == "rolling" and sim.state.z == 0.0
-    with pytest.raises(SimulationError, match="off the workspace"):
-        sim.place(0.0, 0.0, 0.5)
 def test_a_ball_placed_in_the_air_later_falls_from_rest_then():
     """``place(x, y, z)`` at time t0 (an internal step's) is ``start_z`` at t0: the same fall, from rest, later."""
     h, e = 0.06, 0.8
@@ -201,6 +186,9 @@ def test_a_ball_placed_in_the_air_later_falls_from_rest_then():
     assert first.t - t0 == pytest.approx(t_hit, rel=1e-4)
     assert first.approach == pytest.approx(math.sqrt(2.0 * G * h), rel=1e-4)
     assert len(sim.impacts) == 1
+    sim.place(0.01, -0.02)  # without a height: at rest on the plate, where it was put
+    s = sim.state
+    assert s.mode == "rolling" and s.z == 0.0 and (s.x, s.y) == pytest.approx((0.01, -0.02), abs=1e-9)
 
 
 @pytest.mark.parametrize("z", [-0.001, 0.5, math.nan])

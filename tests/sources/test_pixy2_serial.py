@@ -11,7 +11,7 @@ from ballplate.sources import pixy2_protocol
 from ballplate.sources.pixy2_serial import Pixy2Serial
 
 # short enough that the retry and timeout tests take seconds, long enough that a reply on a loaded
-# machine is never taken for a lost one (0.05 s was: "did not answer getBlocks" under load 12)
+# machine is never taken for a lost one
 FAST = dict(reply_timeout_s=0.4, handshake_s=1.0, frame_timeout_s=1.0)
 BALL = Block(1, 158, 104, 12, 12, 0, 1, 9)
 
