@@ -262,12 +262,19 @@ class FirmwareLink:
         return values
 
     def identify(self) -> dict:
-        """Handshake: the firmware must speak our protocol version and table."""
+        """Handshake: the firmware must speak our protocol version and table.
+
+        One IDENTIFY (one seq) is resent every 50 ms and an answer to any copy counts, so a
+        late answer is not thrown away and a noisy line costs tries, not the start: at 5 %
+        byte corruption both ways few exchanges get through whole. Between half-second rounds
+        the decoder is asked whether a protocol v1 firmware is talking.
+        """
         end = time.monotonic() + self.identify_timeout
         reply = None
         while reply is None:
             try:
-                reply = self.request("IDENTIFY", timeout=0.2, retries=1)
+                left = max(0.05, end - time.monotonic())
+                reply = self.request("IDENTIFY", timeout=0.05, deadline=min(0.5, left))
             except DeviceError:
                 if self._decoder.stats.v1_frames >= 2:
                     raise ProtocolError(

@@ -125,9 +125,9 @@ def check_consistent(code, text, metrics, ball):
 def test_five_percent_corruption_both_ways_starts_then_stops_with_the_reason(tmp_path, calibration):
     """Protocol v1: 4 of 4 startups failed at 5 %; a run that went on exited 0 with the ball lost.
 
-    At 5 % both ways few IDENTIFY exchanges get through clean, and one start in six (measured, load 3) meets
-    the handshake's 5 s limit first and is refused in one line: up to four starts, each in a folder of its
-    own, until one gets through."""
+    At 5 % both ways few IDENTIFY exchanges get through whole; the handshake resends every 50 ms for 5 s
+    (0 of 90 opens refused, measured at load 2-3), and a start that still meets the limit is refused in one
+    line: up to four starts, each in a folder of its own, until one gets through."""
     for attempt in range(4):
         work = tmp_path / f"start{attempt}"
         work.mkdir()

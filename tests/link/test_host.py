@@ -84,8 +84,10 @@ def _v1_frame(seq: int, msg: int, payload: bytes) -> bytes:
     return cobs_encode(body + crc16_ccitt_false(body).to_bytes(2, "little")) + b"\x00"
 
 
-def _impostor(path_holder, version, table_hash):
-    """A pty peer answering IDENTIFY like a firmware of another protocol (v1: CRC-16 and its layout)."""
+def _impostor(path_holder, version, table_hash, answer_every=1):
+    """A pty peer answering IDENTIFY like a firmware of another protocol (v1: CRC-16 and its layout).
+
+    With ``answer_every`` N it answers only every Nth IDENTIFY it reads, as a line that loses most exchanges."""
     master, slave = os.openpty()
     import tty
     tty.setraw(slave)
@@ -94,6 +96,7 @@ def _impostor(path_holder, version, table_hash):
 
     def run():
         dec = FrameDecoder()
+        seen = 0
         while not stop.is_set():
             try:
                 data = os.read(master, 256)
@@ -106,6 +109,9 @@ def _impostor(path_holder, version, table_hash):
                 continue
             for f in dec.feed(data):
                 if f.msg == protocol_table.BY_NAME["IDENTIFY"].id:
+                    seen += 1
+                    if seen % answer_every:
+                        continue
                     mid, payload = pack("IDENTIFY_REPLY", req_seq=f.seq, protocol_version=version,
                                         table_hash=table_hash, tick_hz=20000, watchdog_ms=250,
                                         hard_max_speed_steps_s=8000,
@@ -127,6 +133,25 @@ def test_other_protocol_version_is_refused_with_what_to_flash():
         msg = str(exc.value)
         assert f"protocol v{protocol_table.PROTOCOL_VERSION + 1}" in msg and "flash firmware/ballplate_fw" in msg
         assert f"needs protocol v{protocol_table.PROTOCOL_VERSION}" in msg
+    finally:
+        stop.set()
+        os.close(slave)
+        os.close(master)
+
+
+def test_a_handshake_that_loses_nine_exchanges_in_ten_still_identifies():
+    """One IDENTIFY resent every 50 ms: in 1.6 s about 30 copies go out, so a line that lets one in ten
+    through identifies (with a try every 0.2 s, 8 copies, it did not)."""
+    holder = []
+    master, slave, stop = _impostor(holder, protocol_table.PROTOCOL_VERSION, protocol_table.TABLE_HASH,
+                                    answer_every=10)
+    try:
+        ln = FirmwareLink(holder[0], identify_timeout=1.6).open()
+        try:
+            assert ln.identity["protocol_version"] == protocol_table.PROTOCOL_VERSION
+            assert ln.stats.frames_out >= 10  # the tenth copy was the first answered
+        finally:
+            ln.close()
     finally:
         stop.set()
         os.close(slave)
