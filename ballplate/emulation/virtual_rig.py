@@ -2,8 +2,9 @@
 and a simulated Pixy2 whose blocks take the firmware's SPI forwarding path.
 
 Every millisecond of wall time: the host's bytes go into the firmware core, the core
-runs (step interrupt at 20 kHz, main loop), its step positions become the plant's
-stepper targets, and when the simulated camera has a new frame its blocks are put on
+runs (step interrupt at 20 kHz, main loop), its step counts are where the plant's motors
+are (one microstep per pulse; a plant whose drive is slower than the firmware's limits trails
+them under its own), and when the simulated camera has a new frame its blocks are put on
 the core's emulated SPI bus, read by the firmware's Pixy2 client and forwarded in BLOCKS.
 State changes are reported as ``12.345 HOLD watchdog``, each followed by where the
 ball is (``12.345 ball (1.2, -0.4) mm`` or ``12.345 ball lost``), so a run's outcome
@@ -17,6 +18,7 @@ setting than the rig file says, the Pixy2 not wired to the SPI header.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import sys
@@ -33,6 +35,7 @@ from ballplate.emulation.virtual_port import VirtualFirmware
 BOOT = protocol_table.BY_STATE_NAME["BOOT"]
 RUNNING = protocol_table.BY_STATE_NAME["RUNNING"]
 MOTORS = "ABC"
+RATE_WINDOW_S = 0.004  # s: the motors' speed from their last 4 ms of pulses (24 steps at full speed)
 MISTAKE_SPECS = ("reversed:M", "swapped:M,M", "microsteps:N", "no-pixy2")
 
 
@@ -150,6 +153,13 @@ class VirtualRig:
         self.truth = BallTruth()  # the simulated ball during each RUNNING stretch (``sim-rig --metrics``)
         self.last_positions: tuple[int, int, int] | None = None
         self._zero: tuple[int, int, int] | None = None
+        # The drivers turn the motors one microstep per pulse, so the plant's shafts are the firmware's
+        # counts; only a plant whose drive is slower than the limits the firmware plans with lags them
+        # (it re-plans each count as a target under its own limits).
+        st, pp = rig.stepper, self.sim.params
+        self.follows_pulses = (pp.max_speed_steps_s >= st.max_speed_steps_s
+                               and pp.max_accel_steps_s2 >= st.max_accel_steps_s2)
+        self._recent: collections.deque = collections.deque()  # (t, physical counts) over the rate window
         self.vf = VirtualFirmware(path, baud=baud, on_step=self._on_step, on_event=self._on_event,
                                   pixy_frames=self._frame)
         self._last_k = 0
@@ -179,14 +189,34 @@ class VirtualRig:
         # The drivers follow the firmware's step counts once it knows where they are.
         if self.vf.core.state == BOOT:
             self._zero = self.last_positions = None
-        elif positions != self.last_positions:
-            if self._zero is None:
-                self._zero = tuple(positions)
-            physical = positions
-            if self.mistakes.any:
-                physical = self.mistakes.physical(positions, self._zero, self.rig.stepper.microsteps_per_rev)
-            sim.set_step_targets(physical)
+            self._recent.clear()
+            return
+        if self.follows_pulses:
+            physical = self._physical(positions)
+            sim.drive_steps(physical, self._rates(t, physical))
             self.last_positions = positions
+        elif positions != self.last_positions:
+            sim.set_step_targets(self._physical(positions))
+            self.last_positions = positions
+
+    def _physical(self, positions: tuple[int, int, int]) -> tuple[int, int, int]:
+        """Where the drivers put the motors for the firmware's counts (a builder's mistakes included)."""
+        if self._zero is None:
+            self._zero = tuple(positions)
+        if self.mistakes.any:
+            return self.mistakes.physical(positions, self._zero, self.rig.stepper.microsteps_per_rev)
+        return positions
+
+    def _rates(self, t: float, physical: tuple[int, int, int]) -> list[float]:
+        """The pulses' rate per motor (steps/s) over the last ``RATE_WINDOW_S``: whole steps over 1 ms are too coarse."""
+        recent = self._recent
+        recent.append((t, physical))
+        while len(recent) > 2 and recent[1][0] <= t - RATE_WINDOW_S:
+            recent.popleft()
+        t0, p0 = recent[0]
+        if t <= t0:
+            return [0.0, 0.0, 0.0]
+        return [(b - a) / (t - t0) for a, b in zip(p0, physical)]
 
     def _frame(self, t: float):
         k = int(math.floor(t / self.period + 1e-9))

@@ -28,6 +28,7 @@ from ballplate.sim.ball import BallModel
 from ballplate.sim.flight import FLIGHT, IMPACT, ROLLING, BallMotion, FlightModel, Impact, PlateFrame
 from ballplate.sim.params import SimParams
 from ballplate.sim.plant import Plant, random_plant
+from ballplate.sim.pulsed_axis import PulsedAxis
 from ballplate.sim.steppers import StepperAxis
 
 DEFAULT_MAX_DT = 1.0 / 120.0  # s; accuracy vs dt is measured in benchmarks/bench_sim.py
@@ -164,10 +165,30 @@ class SimRig:
         targets = [min(max(v, lo), hi) for v in targets]
         speeds = self._limits(max_speed, "max_speed", self.params.max_speed_steps_s)
         accels = self._limits(max_accel, "max_accel", self.params.max_accel_steps_s2)
+        for i, axis in enumerate(self._axes):
+            if isinstance(axis, PulsedAxis):  # its pulses stopped: it plans from where they left it
+                self._axes[i] = StepperAxis(axis.target, self.params.max_speed_steps_s, self.params.max_accel_steps_s2)
         for i, (axis, target) in enumerate(zip(self._axes, targets)):
             # position and speed at self.t are unchanged by a retarget
             axis.retarget(self.t, target, speeds[i] or axis.vmax, accels[i] or axis.amax)
         return tuple(targets)
+
+    def drive_steps(self, steps, rates) -> tuple[int, int, int]:
+        """The motors at ``steps`` now, turning at ``rates`` (steps/s): moved by another planner's pulses.
+
+        For a rig whose firmware plans the moves itself (the virtual rig runs the firmware's core):
+        the shafts are where its step counts are, with none of this simulator's planning or lag.
+        Returns the positions after the travel clamp.
+        """
+        positions = self._ints(steps)
+        rates = [float(r) for r in rates]
+        if len(rates) != 3 or not all(math.isfinite(r) for r in rates):
+            raise SimulationError(f"step rates must be 3 finite numbers, got {rates!r}")
+        lo, hi = self.step_limits
+        positions = [min(max(v, lo), hi) for v in positions]
+        self._axes = [PulsedAxis(p, r) for p, r in zip(positions, rates)]
+        self._preview = self._state = None  # the plate is somewhere else now, not only from now on
+        return tuple(positions)
 
     @staticmethod
     def _ints(steps) -> list[int]:

@@ -195,3 +195,60 @@ def test_sim_rig_bad_flags_are_one_line_errors(capsys, tmp_path):
     assert main(["sim-rig", "--link", str(victim), "--duration", "0.1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not a symlink" in err[0]
+
+
+def _move_through_the_firmware(tmp_path, plant=None):
+    """Tilt the plate 4 degrees through the firmware's core; every rig step: (firmware counts, plant state, dt)."""
+    from ballplate.geometry.kinematics import Kinematics
+
+    rig = load_rig()
+    vr = VirtualRig(rig, path=str(tmp_path / "tty"), out=open("/dev/null", "w"), plant=plant)
+    samples = []
+    inner = vr.vf.on_step
+
+    def record(t, positions):
+        inner(t, positions)
+        if vr.vf.core.state != 0:  # past BOOT
+            samples.append((t, tuple(positions), vr.sim.state))
+
+    vr.vf.on_step = record
+    with vr:
+        with FirmwareLink(vr.path) as link:
+            act = FirmwareActuator(link, rig).open()
+            target = [int(v) for v in Kinematics(rig).solve(rig.geometry.home_height, math.radians(4.0), 0.0).steps]
+            deadline = time.monotonic() + 5
+            while time.monotonic() < deadline and tuple(vr.vf.core.positions()) != tuple(target):
+                act.send(target)
+                time.sleep(0.016)
+            time.sleep(0.1)
+            act.shutdown()
+    return vr, samples
+
+
+def test_the_plant_moves_on_the_firmware_pulses_without_planning_them_again(tmp_path):
+    """The drivers turn the motors one microstep per pulse: the plant's shafts are the firmware's counts at
+    every step of the rig (a second trapezoidal planner chasing the counts trailed them by up to a quarter
+    of a 100-step move), and the plate's roll rate is the pulses' rate: it integrates to the roll it made."""
+    vr, samples = _move_through_the_firmware(tmp_path)
+    assert vr.follows_pulses
+    moving = [s for s in samples if s[2].steps != samples[0][2].steps]
+    assert len(moving) > 20, len(moving)
+    assert all(state.steps == counts for _, counts, state in samples)
+    t = np.array([s[0] for s in samples])
+    roll = np.array([s[2].roll for s in samples])
+    rate = np.array([s[2].roll_rate for s in samples])
+    k = int(np.argmax(np.abs(roll - roll[0])))  # the end of the tilt (the shutdown levels it after)
+    turned = roll[k] - roll[0]
+    assert abs(turned) > math.radians(3.5)
+    integral = np.sum(0.5 * (rate[1:k + 1] + rate[:k]) * np.diff(t[:k + 1]))
+    assert abs(integral - turned) < 0.05 * abs(turned), (integral, turned)
+
+
+def test_a_plant_with_a_slower_drive_lags_the_firmware_pulses(tmp_path):
+    """A drive slower than the limits the firmware plans with cannot keep up with its pulses: it trails them."""
+    from ballplate.sim.plant import Plant
+
+    vr, samples = _move_through_the_firmware(tmp_path, plant=Plant(max_accel_steps_s2=0.5 * load_rig().stepper.max_accel_steps_s2))
+    assert not vr.follows_pulses
+    lag = max(abs(a - b) for _, counts, state in samples for a, b in zip(counts, state.steps))
+    assert lag > 5, lag
