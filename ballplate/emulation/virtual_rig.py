@@ -3,8 +3,7 @@ and a simulated Pixy2 whose blocks take the firmware's SPI forwarding path.
 
 Every millisecond of wall time: the host's bytes go into the firmware core, the core
 runs (step interrupt at 20 kHz, main loop), its step counts are where the plant's motors
-are (one microstep per pulse; a plant whose drive is slower than the firmware's limits trails
-them under its own), and when the simulated camera has a new frame its blocks are put on
+are (one microstep per pulse: the firmware plans the motion, at the limits the host set), and when the simulated camera has a new frame its blocks are put on
 the core's emulated SPI bus, read by the firmware's Pixy2 client and forwarded in BLOCKS.
 State changes are reported as ``12.345 HOLD watchdog``, each followed by where the
 ball is (``12.345 ball (1.2, -0.4) mm`` or ``12.345 ball lost``), so a run's outcome
@@ -19,7 +18,6 @@ setting than the rig file says, the Pixy2 not wired to the SPI header.
 from __future__ import annotations
 
 import collections
-import dataclasses
 import math
 import sys
 import threading
@@ -117,7 +115,8 @@ class VirtualRig:
                  on_event: Callable[[float, int, int], None] | None = None,
                  mistakes: Mistakes | None = None, plant=None, start_z: float = 0.0, place_on_run: bool = False):
         """``mistakes``: how it was built wrong; ``plant``: how its physics differs from ``rig``
-        (a :class:`ballplate.sim.plant.Plant`; its transport delay is the real link's here);
+        (a :class:`ballplate.sim.plant.Plant`; its transport delay is the real link's here, and its drive
+        the firmware's: the motors are where the firmware's pulses put them);
         ``start_z`` (m): the ball is dropped from that height above the plate; ``place_on_run``:
         the ball is put down at rest at ``start_xy`` (dropped from ``start_z``, when given) each time the
         firmware starts RUNNING (a plate off level would otherwise roll it off before anyone connects,
@@ -134,16 +133,7 @@ class VirtualRig:
         self.place_on_run = place_on_run
         self.start_z = float(start_z)
         self.mistakes = mistakes or Mistakes()
-        physical = rig
-        micro = self.mistakes.driver_microsteps
-        if micro and micro < rig.stepper.microsteps_per_rev:
-            # Drivers at coarser steps move the motor further per step the firmware counts: the plant's
-            # own speed and acceleration limits (in the rig file's steps) are that much higher.
-            k = rig.stepper.microsteps_per_rev / micro
-            st = rig.stepper
-            physical = rig.replace(stepper=dataclasses.replace(st, max_speed_steps_s=st.max_speed_steps_s * k,
-                                                               max_accel_steps_s2=st.max_accel_steps_s2 * k))
-        self.sim = SimRig(physical, seed=seed, start_xy=start_xy, plant=plant, start_z=start_z)
+        self.sim = SimRig(rig, seed=seed, start_xy=start_xy, plant=plant, start_z=start_z)
         self.camera = SimPixy2(self.sim, seed=seed + 1)
         self.period = rig.camera.frame_period
         self.out = out if out is not None else sys.stdout
@@ -153,12 +143,6 @@ class VirtualRig:
         self.truth = BallTruth()  # the simulated ball during each RUNNING stretch (``sim-rig --metrics``)
         self.last_positions: tuple[int, int, int] | None = None
         self._zero: tuple[int, int, int] | None = None
-        # The drivers turn the motors one microstep per pulse, so the plant's shafts are the firmware's
-        # counts; only a plant whose drive is slower than the limits the firmware plans with lags them
-        # (it re-plans each count as a target under its own limits).
-        st, pp = rig.stepper, self.sim.params
-        self.follows_pulses = (pp.max_speed_steps_s >= st.max_speed_steps_s
-                               and pp.max_accel_steps_s2 >= st.max_accel_steps_s2)
         self._recent: collections.deque = collections.deque()  # (t, physical counts) over the rate window
         self.vf = VirtualFirmware(path, baud=baud, on_step=self._on_step, on_event=self._on_event,
                                   pixy_frames=self._frame)
@@ -186,18 +170,14 @@ class VirtualRig:
         sim = self.sim
         if t > sim.t:
             sim.advance_to(t)
-        # The drivers follow the firmware's step counts once it knows where they are.
         if self.vf.core.state == BOOT:
             self._zero = self.last_positions = None
             self._recent.clear()
             return
-        if self.follows_pulses:
-            physical = self._physical(positions)
-            sim.drive_steps(physical, self._rates(t, physical))
-            self.last_positions = positions
-        elif positions != self.last_positions:
-            sim.set_step_targets(self._physical(positions))
-            self.last_positions = positions
+        # The drivers turn the motors one microstep per pulse: the plant's shafts are the firmware's counts.
+        physical = self._physical(positions)
+        sim.drive_steps(physical, self._rates(t, physical))
+        self.last_positions = positions
 
     def _physical(self, positions: tuple[int, int, int]) -> tuple[int, int, int]:
         """Where the drivers put the motors for the firmware's counts (a builder's mistakes included)."""

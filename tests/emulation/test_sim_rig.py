@@ -230,7 +230,6 @@ def test_the_plant_moves_on_the_firmware_pulses_without_planning_them_again(tmp_
     every step of the rig (a second trapezoidal planner chasing the counts trailed them by up to a quarter
     of a 100-step move), and the plate's roll rate is the pulses' rate: it integrates to the roll it made."""
     vr, samples = _move_through_the_firmware(tmp_path)
-    assert vr.follows_pulses
     moving = [s for s in samples if s[2].steps != samples[0][2].steps]
     assert len(moving) > 20, len(moving)
     assert all(state.steps == counts for _, counts, state in samples)
@@ -244,11 +243,9 @@ def test_the_plant_moves_on_the_firmware_pulses_without_planning_them_again(tmp_
     assert abs(integral - turned) < 0.05 * abs(turned), (integral, turned)
 
 
-def test_a_plant_with_a_slower_drive_lags_the_firmware_pulses(tmp_path):
-    """A drive slower than the limits the firmware plans with cannot keep up with its pulses: it trails them."""
+def test_a_plant_with_a_slower_drive_still_moves_on_the_pulses(tmp_path):
+    """sim-rig's drive is the firmware's: a plant's own stepper limits are the offline simulator's."""
     from ballplate.sim.plant import Plant
 
     vr, samples = _move_through_the_firmware(tmp_path, plant=Plant(max_accel_steps_s2=0.5 * load_rig().stepper.max_accel_steps_s2))
-    assert not vr.follows_pulses
-    lag = max(abs(a - b) for _, counts, state in samples for a, b in zip(counts, state.steps))
-    assert lag > 5, lag
+    assert len(samples) > 20 and all(state.steps == counts for _, counts, state in samples)
