@@ -88,7 +88,7 @@ def search_split(tracker, frames, repeats: int) -> dict:
     pad, step = tracker.search_pad, tracker._row_step
 
     def regions(f):
-        return tracker._regions(f, tracker._seed_boxes(f, pad), pad)
+        return tracker._search_regions(f, pad)
 
     def gated(f):
         H, W = f.shape[:2]

@@ -67,6 +67,17 @@ class BallTracker:
         self._limb = self.signature.with_value_floor(limb) if limb < self.signature.lower[2] else None
         self._limb_kernel = _kernel(1) if self._limb is not None else None
         self._row_step = _column_run(self._open) if self._open is not None else 1
+        if self._limb is not None:  # the whole-frame search's seed joins and its lone specks
+            import cv2
+
+            # seeds within the padding of one another, in cells of _CELL columns: cells that far apart and a
+            # little further
+            reach, cells = -(-self.search_pad // self._row_step), (2 * self.search_pad + _CELL) // _CELL
+            self._cell_reach = cells // 2
+            self._seed_join = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * self._cell_reach + 1, 2 * reach + 1))
+            self._sample_shape = None  # the frame size the sampled rows' buffers are for
+            self._speck_run = (_speck_run(self._open, self._close, self.params.min_radius_px)
+                               if self._open is not None else 0)
         self.stats = TrackerStats()
         self.reset()
 
@@ -240,10 +251,9 @@ class BallTracker:
         """
         H, W = bgr.shape[:2]
         pad = self.search_pad
-        boxes = self._seed_boxes(bgr, pad)
         found: list[tuple[float, Block]] = []
         bare_masks: list[tuple] = []  # each region's signature pixels, for the try without the darker shades
-        for bare, weak, value in self._regions(bgr, boxes, pad):
+        for bare, weak, value in self._search_regions(bgr, pad):
             masks = self._region_masks(bare, weak, value, pad, W, H)
             if masks is None:
                 continue
@@ -257,46 +267,111 @@ class BallTracker:
                 found += self._blocks(self._clean(roi_strong), x0, y0, x1, y1, W, H, False)
         return found
 
+    def _search_regions(self, bgr: np.ndarray, pad: int) -> list:
+        """The regions of the whole-frame search: its seeds grown, and the lone specks that lie near one.
+
+        A speck (see ``_seed_boxes``) cannot leave a ball alone, nor change
+        what a region further than the padding both ways leaves; so only the
+        specks near a region are grown (into it), the rest are never looked at.
+        """
+        boxes, specks = self._seed_boxes(bgr, pad)
+        regions = self._regions(bgr, boxes, pad)
+        while specks:
+            near = [k for k, (_, speck) in enumerate(specks) if any(_meet(speck, r[0], pad) for r in regions)]
+            if not near:
+                break
+            regions = self._regions(bgr, [specks[k][0] for k in near], pad, regions)
+            specks = [s for k, s in enumerate(specks) if k not in near]
+        return regions
+
     @property
     def search_pad(self) -> int:
         """How far past a region's pixels the whole-frame search works it out: beyond the clean-up's reach."""
         return 2 * (self.params.open_px + self.params.close_px) + 2
 
-    def _seed_boxes(self, bgr: np.ndarray, pad: int) -> list:
+    def _sampled_mask(self, bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The darker range on every ``_row_step``-th row and the last, and its cells (1 where any of a cell's pixels is).
+
+        Converted and thresholded into buffers kept for frames of one size,
+        whose rows are whole cells (the cells are the mask read as 64-bit words).
+        """
+        import cv2
+
+        H, W = bgr.shape[:2]
+        step = self._row_step
+        rows = -(-H // step)
+        n = rows + (1 if (H - 1) % step else 0)
+        if self._sample_shape != (H, W):
+            self._sample_hsv = np.empty((n, W, 3), np.uint8)
+            self._sample_bits = np.zeros((n, -(-W // _CELL) * _CELL), np.uint8)
+            self._sample_shape = (H, W)
+        hsv, bits = self._sample_hsv, self._sample_bits
+        cv2.cvtColor(bgr[::step], cv2.COLOR_BGR2HSV, dst=hsv[:rows])
+        if n > rows:
+            cv2.cvtColor(bgr[H - 1:], cv2.COLOR_BGR2HSV, dst=hsv[rows:])
+        sampled = bits[:, :W]
+        if self._limb.wraps:
+            sampled[...] = self._limb.mask(hsv)
+        else:
+            cv2.inRange(hsv, self._limb.lower, self._limb.upper, dst=sampled)
+        return sampled, (bits.view(np.uint64) != 0).view(np.uint8)
+
+    def _seed_boxes(self, bgr: np.ndarray, pad: int) -> tuple[list, list]:
         """Boxes (x0, y0, x1, y1) around the darker range's pixels on every ``_row_step``-th row and the last.
 
         Seeds closer than ``pad`` (either way) are worked out together anyway,
         so they are joined here; each box takes a sampled row more above and
-        below (the component goes on between the sampled rows).
+        below (the component goes on between the sampled rows). Returns the
+        boxes, and apart from them the lone specks as (box, the box that holds
+        whatever the clean-up can leave of them): seeds with pixels on one
+        sampled row only, over no more than ``_speck_run`` columns, clear of
+        the frame's edges, which alone cannot leave a ball (``_speck_run``).
         """
         import cv2
 
-        H = bgr.shape[0]
-        step = self._row_step
-        sampled = self._limb.mask(cv2.cvtColor(bgr[::step], cv2.COLOR_BGR2HSV))
-        if (H - 1) % step:
-            sampled = np.vstack([sampled, self._limb.mask(cv2.cvtColor(bgr[H - 1:], cv2.COLOR_BGR2HSV))])
-        if not cv2.countNonZero(sampled):
-            return []
+        H, W = bgr.shape[:2]
+        step, gx = self._row_step, self._cell_reach
+        sampled, cells = self._sampled_mask(bgr)
+        if not cells.any():
+            return [], []
         reach = -(-pad // step)  # sampled rows within the padding
-        joined = cv2.dilate(sampled, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * pad + 1, 2 * reach + 1)))
-        contours, _ = cv2.findContours(joined, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        boxes = []
+        contours, _ = cv2.findContours(cv2.dilate(cells, self._seed_join), cv2.RETR_EXTERNAL,
+                                       cv2.CHAIN_APPROX_SIMPLE)
+        boxes, specks = [], []
+        n, columns = cells.shape
         for contour in contours:
-            bx, by, bw, bh = cv2.boundingRect(contour)
-            # the seeds' sampled rows and one more either way; sampled row i is frame row i * step
-            # (the last one may be the frame's last row)
-            first = by + reach - 1 if by > 0 else 0  # (the dilation stops at the edges)
-            last = by + bh - reach if by + bh < len(sampled) else len(sampled) - 1
-            boxes.append((bx, min(first * step, H - 1), bx + bw, min(last * step, H - 1) + 1))
-        return boxes
+            cx, cy, cw, ch = cv2.boundingRect(contour)
+            # the seeds' columns widened by the padding, their sampled rows and one more either way;
+            # sampled row i is frame row i * step (the last one may be the frame's last row)
+            x0 = max(0, _CELL * (cx + gx) - pad) if cx > 0 else 0  # (the dilation stops at the edges)
+            x1 = min(W, _CELL * (cx + cw - gx) + pad) if cx + cw < columns else W
+            first = cy + reach - 1 if cy > 0 else 0
+            last = cy + ch - reach if cy + ch < n else n - 1
+            box = (x0, min(first * step, H - 1), x1, min(last * step, H - 1) + 1)
+            lone_row = cy > 0 and ch == 2 * reach + 1 and cy + ch < n  # (all its pixels on one sampled row)
+            speck = self._speck_box(sampled, x0, x1, cy + reach, W, H) if lone_row else None
+            (boxes if speck is None else specks).append(box if speck is None else (box, speck))
+        return boxes, specks
 
-    def _regions(self, bgr: np.ndarray, boxes: list, pad: int) -> list:
+    def _speck_box(self, sampled: np.ndarray, x0: int, x1: int, i: int, W: int, H: int):
+        """The box that holds whatever the clean-up can leave of a seed on sampled row ``i`` (in columns x0-x1) if
+        it is a lone speck (see ``_speck_run``), or None."""
+        import cv2
+
+        bx, _, bw, _ = cv2.boundingRect(sampled[i:i + 1, x0:x1])
+        o, c, row = self.params.open_px, self.params.close_px, i * self._row_step
+        speck = (x0 + bx - o, row - 2 * o, x0 + bx + bw + o, row + 2 * o + 1)
+        # clear of the edges, where the replicated border lets the closing reach them
+        clear = speck[0] > c and speck[1] > c and speck[2] + c < W and speck[3] + c < H
+        return speck if bw <= self._speck_run and clear else None
+
+    def _regions(self, bgr: np.ndarray, boxes: list, pad: int, regions: list | None = None) -> list:
         """(bare box, its darker-range mask, its value channel) of whole components, padded boxes apart.
 
-        Regions whose padded boxes meet (which the closing could join) are grown into one.
+        Regions whose padded boxes meet (which the closing could join) are
+        grown into one; ``regions`` are ones grown before, which the boxes join.
         """
-        regions: list = []
+        regions = list(regions or [])
         for box in boxes:
             if any(_inside(box, r[0]) for r in regions):
                 continue
@@ -547,6 +622,9 @@ class BallTracker:
         return obs
 
 
+# columns of the sampled rows' mask that the whole-frame search's seed join treats as one (a 64-bit word)
+_CELL = 8
+
 # OpenCV's vectorised BGR->HSV conversion needs rows this long; a narrower box takes a scalar path that
 # costs 10-20x as much a pixel (the same values)
 _HSV_MIN_WIDTH = 64
@@ -561,6 +639,37 @@ def _hsv(bgr: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
         return cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
     a = max(0, min(x0, W - _HSV_MIN_WIDTH))
     return cv2.cvtColor(bgr[y0:y1, a:a + _HSV_MIN_WIDTH], cv2.COLOR_BGR2HSV)[:, x0 - a:x1 - a]
+
+
+def _speck_run(open_kernel: np.ndarray, close_kernel: np.ndarray | None, min_radius: float) -> int:
+    """The most columns of one sampled row whose pixels, alone, cannot leave a ball of ``min_radius``.
+
+    A pixel that the opening's erosion keeps has the kernel's centre column
+    in the darker range, as tall as the row step, so that column holds a
+    pixel of a sampled row within the kernel's radius (rows beyond the frame
+    replicate its first and last rows, both sampled). So all the erosion can
+    keep of a seed whose pixels lie on one sampled row is in a band over its
+    columns, the kernel's radius above and below that row; opening and
+    closing only grow with their input, so whatever the clean-up leaves of
+    the seed lies in that band dilated and closed. This works that out for
+    runs of one column, two, ... until its enclosing circle holds a ball.
+    """
+    import cv2
+
+    o = open_kernel.shape[0] // 2
+    margin = open_kernel.shape[0] + (close_kernel.shape[0] if close_kernel is not None else 0)
+    run = 0
+    while True:
+        band = np.zeros((2 * margin + 2 * o + 1, 2 * margin + run + 1), np.uint8)
+        band[margin:margin + 2 * o + 1, margin:margin + run + 1] = 255
+        blob = cv2.dilate(band, open_kernel)
+        if close_kernel is not None:
+            blob = cv2.morphologyEx(blob, cv2.MORPH_CLOSE, close_kernel)
+        _, radius = cv2.minEnclosingCircle(cv2.findNonZero(blob))
+        # (the blocks' enclosing circle reaches the pixels' outer edge; a hundredth spare for rounding)
+        if radius + 0.5 >= min_radius - 0.01:
+            return run
+        run += 1
 
 
 def _column_run(kernel: np.ndarray) -> int:

@@ -169,3 +169,56 @@ def test_whole_frame_search_keeps_the_smallest_balls_in_the_open_and_at_every_ed
             frame[y:y + h, x:x + w] = colour
         blocks += _same_blocks(tracker, frame)
     assert blocks >= 10
+
+
+def _speck(frame, row, col, columns, colour=(30, 125, 255)):
+    """The most of the ball's colour a seed of ``columns`` pixels on sampled row ``row`` can hold and keep
+    through the opening: those pixels, as many on the second rows either way, and one column more each
+    side on the rows next to it (the unsampled rows in between)."""
+    frame[row - 2:row + 3, col:col + columns] = colour
+    frame[row - 1:row + 2:2, col - 1:col + columns + 1] = colour
+
+
+def _whole_pipeline(tracker, frame):
+    return tracker.detect(frame, raw=tracker._colour_mask(cv2.cvtColor(frame, cv2.COLOR_BGR2HSV)))
+
+
+def test_a_lone_speck_the_search_passes_over_cannot_leave_a_ball_and_one_column_more_can():
+    tracker = BallTracker()
+    run = tracker._speck_run
+    assert run >= 1
+    for columns, balls in [(run, 0), (run + 1, 1)]:
+        frame = np.full((480, 640, 3), 200, np.uint8)
+        _speck(frame, 240, 320, columns)
+        assert len(_whole_pipeline(tracker, frame)) == balls, columns
+        assert _same_blocks(tracker, frame) == balls
+
+
+def test_the_search_passes_over_lone_specks_only():
+    tracker = BallTracker()
+    frame = np.full((480, 640, 3), 200, np.uint8)
+    cv2.circle(frame, (300, 240), 12, (30, 125, 255), -1)
+    for k in range(1, tracker._speck_run + 2):  # one too long to pass over
+        _speck(frame, 60, 60 * k, k)
+    frame[120:124, 500] = (30, 125, 255)  # a speck of one column on two sampled rows
+    frame[3, 400] = (30, 125, 255)  # one near the frame's edge (where the clean-up replicates the border)
+    boxes, specks = tracker._seed_boxes(frame, tracker.search_pad)
+    assert len(specks) == tracker._speck_run
+    assert len(boxes) == 4  # the ball, the longer speck, the one on two rows, the one at the edge
+    assert _same_blocks(tracker, frame) == 2
+
+
+@pytest.mark.parametrize("gap", [1, 2, 3, 4, 5, 6, 8, 12, 16, 20])
+def test_whole_frame_search_grows_the_specks_near_a_ball_with_it(gap):
+    # specks of every length it passes over beside a ball, from within the closing's reach (which
+    # joins them to it) to past the padding, on the ball's row and off it
+    tracker = BallTracker()
+    frame = np.full((480, 640, 3), 200, np.uint8)
+    for k in range(1, tracker._speck_run + 1):
+        x, y = 120 * k, 150
+        cv2.circle(frame, (x, y), 12, (30, 125, 255), -1)
+        _speck(frame, y, x + 12 + gap + 1, k)
+        _speck(frame, 3 * -(-(y + 12 + gap + 3) // 3), x - k // 2, k)  # below it, on a sampled row
+        cv2.circle(frame, (x, 330), 12, (30, 125, 255), -1)
+        frame[330 - 1, x - 12 - gap - 1] = (30, 125, 255)  # a speck of one pixel off the sampled rows
+    assert _same_blocks(tracker, frame) >= tracker._speck_run  # the balls on row 330 at least
