@@ -114,11 +114,13 @@ class BallTracker:
             return strong
         return self._limb_extend(strong, self._limb.mask(hsv))
 
-    def _limb_extend(self, strong: np.ndarray, weak: np.ndarray) -> np.ndarray:
-        """The components of the darker range ``weak`` that hold pixels of ``strong`` (its subset)."""
+    def _limb_extend(self, strong: np.ndarray, weak: np.ndarray, strong_count: int | None = None) -> np.ndarray:
+        """The components of the darker range ``weak`` that hold pixels of ``strong`` (its subset, of ``strong_count`` pixels)."""
         import cv2
 
-        if cv2.countNonZero(weak) <= cv2.countNonZero(strong):  # nothing darker of the ball's colour
+        if strong_count is None:
+            strong_count = cv2.countNonZero(strong)
+        if cv2.countNonZero(weak) <= strong_count:  # nothing darker of the ball's colour
             return strong
         # Against a dark background the ball's anti-aliased edge pixels keep its hue and
         # saturation at a low value: a one-pixel fringe that touches both the bright ball and
@@ -127,9 +129,12 @@ class BallTracker:
         # (binary masks: a - b is a and not b; next to a pixel outside the range is outside the erosion)
         fringe = cv2.subtract(cv2.dilate(strong, self._limb_kernel), cv2.erode(weak, self._limb_kernel))
         weak = cv2.subtract(weak, cv2.subtract(fringe, strong))  # the darker pixels off the fringe, and the strong
-        n, labels = cv2.connectedComponents(weak, connectivity=8)
+        # 16-bit labels where they cannot run out (8-connected blobs are a pixel apart at least): half the cost
+        h, w = weak.shape
+        ltype = cv2.CV_16U if ((h + 1) // 2) * ((w + 1) // 2) < 65535 else cv2.CV_32S
+        n, labels = cv2.connectedComponents(weak, connectivity=8, ltype=ltype)
         if n <= 2:  # one blob or none: it holds the strong pixels, if there are any
-            return weak if n == 2 and cv2.countNonZero(strong) else strong
+            return weak if n == 2 and strong_count else strong
         lowest, highest, _, _ = cv2.minMaxLoc(labels, mask=strong)
         if lowest == highest:  # the usual case: the strong pixels lie in one component, picked out in one pass
             return cv2.compare(labels, int(lowest), cv2.CMP_EQ)
@@ -253,12 +258,13 @@ class BallTracker:
         pad = self.search_pad
         found: list[tuple[float, Block]] = []
         bare_masks: list[tuple] = []  # each region's signature pixels, for the try without the darker shades
-        for bare, weak, value in self._search_regions(bgr, pad):
-            masks = self._region_masks(bare, weak, value, pad, W, H)
+        for bare, weak, hsv in self._search_regions(bgr, pad):
+            masks = self._region_masks(bare, weak, hsv, pad, W, H)
             if masks is None:
                 continue
-            roi_strong, roi_weak, (x0, y0, x1, y1) = masks
-            found += self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak)), x0, y0, x1, y1, W, H, False)
+            roi_strong, roi_weak, (x0, y0, x1, y1), count = masks
+            found += self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak, count)),
+                                  x0, y0, x1, y1, W, H, False)
             bare_masks.append((roi_strong, x0, y0, x1, y1))
         if not found:
             # as in the general path: the darker shades may have joined the ball to something dark of
@@ -366,7 +372,7 @@ class BallTracker:
         return speck if bw <= self._speck_run and clear else None
 
     def _regions(self, bgr: np.ndarray, boxes: list, pad: int, regions: list | None = None) -> list:
-        """(bare box, its darker-range mask, its value channel) of whole components, padded boxes apart.
+        """(bare box, its darker-range mask, its HSV pixels) of whole components, padded boxes apart.
 
         Regions whose padded boxes meet (which the closing could join) are
         grown into one; ``regions`` are ones grown before, which the boxes join.
@@ -375,7 +381,7 @@ class BallTracker:
         for box in boxes:
             if any(_inside(box, r[0]) for r in regions):
                 continue
-            bare, weak, value = self._grow(bgr, box)
+            bare, weak, hsv = self._grow(bgr, box)
             while True:
                 near = [r for r in regions if _meet(r[0], bare, pad)]
                 if not near:
@@ -384,12 +390,12 @@ class BallTracker:
                     regions.remove(r)
                 union = (min([bare[0]] + [r[0][0] for r in near]), min([bare[1]] + [r[0][1] for r in near]),
                          max([bare[2]] + [r[0][2] for r in near]), max([bare[3]] + [r[0][3] for r in near]))
-                bare, weak, value = self._grow(bgr, union)
-            regions.append((bare, weak, value))
+                bare, weak, hsv = self._grow(bgr, union)
+            regions.append((bare, weak, hsv))
         return regions
 
-    def _region_masks(self, bare, weak, value, pad: int, W: int, H: int):
-        """(signature mask, darker-range mask, padded box) of one region, or None if it cannot give a ball.
+    def _region_masks(self, bare, weak, hsv, pad: int, W: int, H: int):
+        """(signature mask, darker-range mask, padded box, signature pixels) of one region, or None if it cannot give a ball.
 
         The masks cover the region's box padded past the kernels' reach (or
         cut by the frame), zero outside the region's own pixels.
@@ -403,8 +409,9 @@ class BallTracker:
                 narrowest and min(u1 - u0, v1 - v0) < narrowest and u0 > 0 and v0 > 0 and u1 < W and v1 < H):
             return None  # too small to hold a ball, or too narrow for the opening to leave anything
         x0, y0, x1, y1 = max(0, u0 - pad), max(0, v0 - pad), min(W, u1 + pad), min(H, v1 + pad)
-        strong = cv2.bitwise_and(weak, cv2.compare(value, self.signature.lower[2], cv2.CMP_GE))
-        if not cv2.countNonZero(strong):
+        strong = self.signature.mask(hsv)  # (the darker range's pixels of the full value)
+        count = cv2.countNonZero(strong)
+        if not count:
             return None  # only darker shades: the hysteresis keeps none of them
         inner = (slice(v0 - y0, v1 - y0), slice(u0 - x0, u1 - x0))
         roi_weak = np.zeros((y1 - y0, x1 - x0), np.uint8)
@@ -413,7 +420,7 @@ class BallTracker:
             return None
         roi_strong = np.zeros_like(roi_weak)
         roi_strong[inner] = strong
-        return roi_strong, roi_weak, (x0, y0, x1, y1)
+        return roi_strong, roi_weak, (x0, y0, x1, y1), count
 
     def _opening_can_hold_ball(self, roi_weak: np.ndarray, x0: int, y0: int, W: int, H: int) -> bool:
         """Whether what the clean-up can leave of a region's darker range is large enough for a ball.
@@ -444,7 +451,7 @@ class BallTracker:
         """The box grown until its pixels of the darker range make whole components.
 
         Returns the tightest box around those pixels, the darker range's mask
-        and the value channel in it.
+        and the HSV pixels in it.
         """
         import cv2
 
@@ -465,7 +472,7 @@ class BallTracker:
             x0, x1 = (max(0, x0 - gx) if left else x0), (min(W, x1 + gx) if right else x1)
             y0, y1 = (max(0, y0 - gy) if top else y0), (min(H, y1 + gy) if bottom else y1)
         inner = (slice(by, by + bh), slice(bx, bx + bw))
-        return (x0 + bx, y0 + by, x0 + bx + bw, y0 + by + bh), weak[inner], hsv[inner + (2,)]
+        return (x0 + bx, y0 + by, x0 + bx + bw, y0 + by + bh), weak[inner], hsv[inner]
 
     def _blocks(self, mask, x0, y0, x1, y1, W, H, drop_cut) -> list[tuple[float, Block]]:
         """(area, block) for every ball-like component of a window's mask."""
