@@ -409,15 +409,15 @@ class BallTracker:
                 narrowest and min(u1 - u0, v1 - v0) < narrowest and u0 > 0 and v0 > 0 and u1 < W and v1 < H):
             return None  # too small to hold a ball, or too narrow for the opening to leave anything
         x0, y0, x1, y1 = max(0, u0 - pad), max(0, v0 - pad), min(W, u1 + pad), min(H, v1 + pad)
-        strong = self.signature.mask(hsv)  # (the darker range's pixels of the full value)
-        count = cv2.countNonZero(strong)
-        if not count:
-            return None  # only darker shades: the hysteresis keeps none of them
         inner = (slice(v0 - y0, v1 - y0), slice(u0 - x0, u1 - x0))
         roi_weak = np.zeros((y1 - y0, x1 - x0), np.uint8)
         roi_weak[inner] = weak
         if not self._opening_can_hold_ball(roi_weak, x0, y0, W, H):
             return None
+        strong = self.signature.mask(hsv)  # (the darker range's pixels of the full value)
+        count = cv2.countNonZero(strong)
+        if not count:
+            return None  # only darker shades: the hysteresis keeps none of them
         roi_strong = np.zeros_like(roi_weak)
         roi_strong[inner] = strong
         return roi_strong, roi_weak, (x0, y0, x1, y1), count
@@ -761,7 +761,7 @@ def _rim_circle(contour: np.ndarray, centre, radius: float, frame_box) -> tuple[
             return float(centre[0]), float(centre[1])
         cu, cv_, r = fit
         new = _near_circle(px, py, fit, max(0.8, 0.05 * r), usable)
-        if not np.any(new != keep):
+        if not (new != keep).any():
             break
         keep = new
     n = np.count_nonzero(keep)
@@ -789,7 +789,8 @@ def _circle_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | No
     equations split into a 2x2 system for the centre and the mean of the
     squared distances, which is well conditioned and solved in closed form.
     """
-    mx, my = float(x.mean()), float(y.mean())
+    n = len(x)  # (a sum over n is numpy's mean, without its overhead)
+    mx, my = float(np.add.reduce(x)) / n, float(np.add.reduce(y)) / n
     u, v = x - mx, y - my
     z = u * u + v * v
     suu, suv, svv = float(u @ u), float(u @ v), float(v @ v)
@@ -799,7 +800,7 @@ def _circle_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | No
     suz, svz = float(u @ z), float(v @ z)
     a = 0.5 * (suz * svv - svz * suv) / det
     b = 0.5 * (svz * suu - suz * suv) / det
-    return mx + a, my + b, math.sqrt(float(z.mean()) + a * a + b * b)
+    return mx + a, my + b, math.sqrt(float(np.add.reduce(z)) / n + a * a + b * b)
 
 
 def tracker_from_options(signature: str | None = None, **params) -> BallTracker:
