@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +31,8 @@ class ColourSignature:
     lower: tuple[int, int, int]
     upper: tuple[int, int, int]
     name: str = "custom"
+    # the bounds as OpenCV reads them without converting a tuple on every call (the same values)
+    _bounds: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         for label, hsv in (("lower", self.lower), ("upper", self.upper)):
@@ -42,6 +44,9 @@ class ColourSignature:
                     f"signature {label} {h},{s},{v}: hue must be 0-179, saturation and value 0-255")
         if self.lower[1] > self.upper[1] or self.lower[2] > self.upper[2]:
             raise ConfigError(f"signature {self.spec()}: lower S,V above upper S,V")
+        ranges = [(self.lower, self.upper)] if not self.wraps else [
+            ((0, self.lower[1], self.lower[2]), self.upper), (self.lower, (179, self.upper[1], self.upper[2]))]
+        object.__setattr__(self, "_bounds", tuple((np.array(lo, np.uint8), np.array(hi, np.uint8)) for lo, hi in ranges))
 
     @property
     def wraps(self) -> bool:
@@ -51,15 +56,17 @@ class ColourSignature:
         """The ``H,S,V:H,S,V`` form, which parses back to this signature."""
         return ",".join(map(str, self.lower)) + ":" + ",".join(map(str, self.upper))
 
-    def mask(self, hsv: np.ndarray) -> np.ndarray:
-        """uint8 mask (255 = ball colour) of an HSV image."""
+    def mask(self, hsv: np.ndarray, dst: np.ndarray | None = None) -> np.ndarray:
+        """uint8 mask (255 = ball colour) of an HSV image (written into ``dst`` if given)."""
         import cv2
 
         if not self.wraps:
-            return cv2.inRange(hsv, self.lower, self.upper)
-        low = cv2.inRange(hsv, (0, self.lower[1], self.lower[2]), self.upper)
-        high = cv2.inRange(hsv, self.lower, (179, self.upper[1], self.upper[2]))
-        return cv2.bitwise_or(low, high)
+            return cv2.inRange(hsv, *self._bounds[0], dst=dst)
+        out = cv2.bitwise_or(cv2.inRange(hsv, *self._bounds[0]), cv2.inRange(hsv, *self._bounds[1]))
+        if dst is None:
+            return out
+        dst[...] = out
+        return dst
 
     def with_value_floor(self, value: int) -> "ColourSignature":
         """The same hue and saturation box down to ``value`` (the ball's shaded limb)."""

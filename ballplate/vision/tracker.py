@@ -315,11 +315,7 @@ class BallTracker:
         cv2.cvtColor(bgr[::step], cv2.COLOR_BGR2HSV, dst=hsv[:rows])
         if n > rows:
             cv2.cvtColor(bgr[H - 1:], cv2.COLOR_BGR2HSV, dst=hsv[rows:])
-        sampled = bits[:, :W]
-        if self._limb.wraps:
-            sampled[...] = self._limb.mask(hsv)
-        else:
-            cv2.inRange(hsv, self._limb.lower, self._limb.upper, dst=sampled)
+        sampled = self._limb.mask(hsv, dst=bits[:, :W])
         return sampled, (bits.view(np.uint64) != 0).view(np.uint8)
 
     def _seed_boxes(self, bgr: np.ndarray, pad: int) -> tuple[list, list]:
