@@ -76,8 +76,11 @@ class BallTracker:
             self._cell_reach = cells // 2
             self._seed_join = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * self._cell_reach + 1, 2 * reach + 1))
             self._sample_shape = None  # the frame size the sampled rows' buffers are for
-            self._speck_run = (_speck_run(self._open, self._close, self.params.min_radius_px)
-                               if self._open is not None else 0)
+            self._speck_verdicts: dict = {}  # (run, room on the left, room on the right) -> whether it leaves no ball
+            self._speck_run = 0  # the longest lone speck in the open that leaves no ball
+            while self._open is not None and self._speck_leaves_no_ball(self._speck_run + 1, self._speck_room,
+                                                                         self._speck_room):
+                self._speck_run += 1
         self.stats = TrackerStats()
         self.reset()
 
@@ -326,8 +329,8 @@ class BallTracker:
         below (the component goes on between the sampled rows). Returns the
         boxes, and apart from them the lone specks as (box, the box that holds
         whatever the clean-up can leave of them): seeds with pixels on one
-        sampled row only, over no more than ``_speck_run`` columns, clear of
-        the frame's edges, which alone cannot leave a ball (``_speck_run``).
+        sampled row only, over so few columns that alone they cannot leave a
+        ball (``_speck_box``).
         """
         import cv2
 
@@ -351,21 +354,40 @@ class BallTracker:
             last = cy + ch - reach if cy + ch < n else n - 1
             box = (x0, min(first * step, H - 1), x1, min(last * step, H - 1) + 1)
             lone_row = cy > 0 and ch == 2 * reach + 1 and cy + ch < n  # (all its pixels on one sampled row)
-            speck = self._speck_box(sampled, x0, x1, cy + reach, W, H) if lone_row else None
+            speck = self._speck_box(sampled, x0, x1, cy + reach, W) if lone_row else None
             (boxes if speck is None else specks).append(box if speck is None else (box, speck))
         return boxes, specks
 
-    def _speck_box(self, sampled: np.ndarray, x0: int, x1: int, i: int, W: int, H: int):
-        """The box that holds whatever the clean-up can leave of a seed on sampled row ``i`` (in columns x0-x1) if
-        it is a lone speck (see ``_speck_run``), or None."""
+    @property
+    def _speck_room(self) -> int:
+        """How far from a frame edge a lone speck's clean-up cannot tell the edge from more zeros."""
+        return 2 * self.params.open_px + self.params.close_px + 2
+
+    def _speck_box(self, sampled: np.ndarray, x0: int, x1: int, i: int, W: int) -> tuple | None:
+        """The box that holds whatever the clean-up can leave of the seed on sampled row ``i`` (in columns x0-x1)
+        if that seed is a lone speck that cannot leave a ball (see ``_speck_band_leaves_no_ball``), or None.
+
+        The rows either way are far from the frame's edges (the seed's sampled
+        rows are not the first or the last ones), its columns may not be.
+        """
         import cv2
 
         bx, _, bw, _ = cv2.boundingRect(sampled[i:i + 1, x0:x1])
+        a, room = x0 + bx, self._speck_room
+        if bw > self._speck_run + 2 * self.params.open_px + 1 or self._open is None or not self._speck_leaves_no_ball(
+                bw, min(a, room), min(W - a - bw, room)):
+            return None
         o, c, row = self.params.open_px, self.params.close_px, i * self._row_step
-        speck = (x0 + bx - o, row - 2 * o, x0 + bx + bw + o, row + 2 * o + 1)
-        # clear of the edges, where the replicated border lets the closing reach them
-        clear = speck[0] > c and speck[1] > c and speck[2] + c < W and speck[3] + c < H
-        return speck if bw <= self._speck_run and clear else None
+        # (the opening keeps at most the band dilated by its kernel; the closing reaches its kernel further)
+        return max(0, a - o - c), row - 2 * o - c, min(W, a + bw + o + c), row + 2 * o + c + 1
+
+    def _speck_leaves_no_ball(self, run: int, left: int, right: int) -> bool:
+        """Whether a lone speck of ``run`` columns with this much room to the frame's edges leaves no ball (cached)."""
+        key = (run, left, right)
+        if key not in self._speck_verdicts:
+            self._speck_verdicts[key] = _speck_band_leaves_no_ball(
+                self._open, self._close, self.params.min_radius_px, run, left, right, self._speck_room)
+        return self._speck_verdicts[key]
 
     def _regions(self, bgr: np.ndarray, boxes: list, pad: int, regions: list | None = None) -> list:
         """(bare box, its darker-range mask, its HSV pixels) of whole components, padded boxes apart.
@@ -644,35 +666,32 @@ def _hsv(bgr: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
     return cv2.cvtColor(bgr[y0:y1, a:a + _HSV_MIN_WIDTH], cv2.COLOR_BGR2HSV)[:, x0 - a:x1 - a]
 
 
-def _speck_run(open_kernel: np.ndarray, close_kernel: np.ndarray | None, min_radius: float) -> int:
-    """The most columns of one sampled row whose pixels, alone, cannot leave a ball of ``min_radius``.
+def _speck_band_leaves_no_ball(open_kernel: np.ndarray, close_kernel: np.ndarray | None, min_radius: float,
+                               run: int, left: int, right: int, room: int) -> bool:
+    """Whether a seed of ``run`` pixels on one sampled row, ``left`` and ``right`` columns from the frame's edges
+    (``room`` or more: far from them), alone, cannot leave a ball of ``min_radius``.
 
     A pixel that the opening's erosion keeps has the kernel's centre column
     in the darker range, as tall as the row step, so that column holds a
-    pixel of a sampled row within the kernel's radius (rows beyond the frame
-    replicate its first and last rows, both sampled). So all the erosion can
-    keep of a seed whose pixels lie on one sampled row is in a band over its
-    columns, the kernel's radius above and below that row; opening and
-    closing only grow with their input, so whatever the clean-up leaves of
-    the seed lies in that band dilated and closed. This works that out for
-    runs of one column, two, ... until its enclosing circle holds a ball.
+    pixel of a sampled row within the kernel's radius. So all the erosion can
+    keep of such a seed is in a band over its columns, the kernel's radius
+    above and below its row; opening and closing only grow with their input,
+    so whatever the clean-up leaves of it lies in that band dilated and
+    closed, worked out here with the frame's edges where they are (the
+    replicated border lets the closing reach them). If even that has too
+    small an enclosing circle, nothing of the seed can be a ball.
     """
     import cv2
 
     o = open_kernel.shape[0] // 2
-    margin = open_kernel.shape[0] + (close_kernel.shape[0] if close_kernel is not None else 0)
-    run = 0
-    while True:
-        band = np.zeros((2 * margin + 2 * o + 1, 2 * margin + run + 1), np.uint8)
-        band[margin:margin + 2 * o + 1, margin:margin + run + 1] = 255
-        blob = cv2.dilate(band, open_kernel)
-        if close_kernel is not None:
-            blob = cv2.morphologyEx(blob, cv2.MORPH_CLOSE, close_kernel)
-        _, radius = cv2.minEnclosingCircle(cv2.findNonZero(blob))
-        # (the blocks' enclosing circle reaches the pixels' outer edge; a hundredth spare for rounding)
-        if radius + 0.5 >= min_radius - 0.01:
-            return run
-        run += 1
+    band = np.zeros((2 * room + 1, left + run + right), np.uint8)
+    band[room - o:room + o + 1, left:left + run] = 255
+    blob = cv2.dilate(band, open_kernel, borderType=cv2.BORDER_REPLICATE)
+    if close_kernel is not None:
+        blob = cv2.morphologyEx(blob, cv2.MORPH_CLOSE, close_kernel, borderType=cv2.BORDER_REPLICATE)
+    _, radius = cv2.minEnclosingCircle(cv2.findNonZero(blob))
+    # (the blocks' enclosing circle reaches the pixels' outer edge; a hundredth spare for rounding)
+    return radius + 0.5 < min_radius - 0.01
 
 
 def _column_run(kernel: np.ndarray) -> int:

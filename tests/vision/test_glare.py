@@ -222,3 +222,21 @@ def test_whole_frame_search_grows_the_specks_near_a_ball_with_it(gap):
         cv2.circle(frame, (x, 330), 12, (30, 125, 255), -1)
         frame[330 - 1, x - 12 - gap - 1] = (30, 125, 255)  # a speck of one pixel off the sampled rows
     assert _same_blocks(tracker, frame) >= tracker._speck_run  # the balls on row 330 at least
+
+
+@pytest.mark.parametrize("room", [0, 1, 2, 3, 4, 5, 6, 8])
+def test_whole_frame_search_judges_specks_by_the_frame_edges_near_them(room):
+    # the replicated border lets the closing reach an edge: specks of one to five columns at every
+    # distance from the left and right edges, alone and beside a ball, give the whole-frame pipeline's blocks
+    tracker = BallTracker()
+    frame = np.full((480, 640, 3), 200, np.uint8)
+    for k in range(1, 6):
+        y = 60 + 75 * k
+        _speck(frame, y, room + 1, k)  # (the band's widest rows reach a column further)
+        _speck(frame, y, 640 - room - 1 - k, k)
+        if k % 2:
+            cv2.circle(frame, (room + k + 16, y + 30), 9, (30, 125, 255), -1)
+    _, specks = tracker._seed_boxes(frame, tracker.search_pad)
+    assert _same_blocks(tracker, frame) >= 3
+    if room >= tracker._speck_room:  # in the open: those on the right (on the left the balls' seeds take some)
+        assert len(specks) >= tracker._speck_run
