@@ -76,10 +76,9 @@ class BallTracker:
             self._cell_reach = cells // 2
             self._seed_join = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * self._cell_reach + 1, 2 * reach + 1))
             self._sample_shape = None  # the frame size the sampled rows' buffers are for
-            self._speck_verdicts: dict = {}  # (run, room on the left, room on the right) -> whether it leaves no ball
+            self._speck_verdicts: dict = {}  # (run, room left, right, up, down) -> whether it leaves no ball
             self._speck_run = 0  # the longest lone speck in the open that leaves no ball
-            while self._open is not None and self._speck_leaves_no_ball(self._speck_run + 1, self._speck_room,
-                                                                         self._speck_room):
+            while self._open is not None and self._speck_leaves_no_ball(self._speck_run + 1, *4 * [self._speck_room]):
                 self._speck_run += 1
         self.stats = TrackerStats()
         self.reset()
@@ -353,8 +352,8 @@ class BallTracker:
             first = cy + reach - 1 if cy > 0 else 0
             last = cy + ch - reach if cy + ch < n else n - 1
             box = (x0, min(first * step, H - 1), x1, min(last * step, H - 1) + 1)
-            lone_row = cy > 0 and ch == 2 * reach + 1 and cy + ch < n  # (all its pixels on one sampled row)
-            speck = self._speck_box(sampled, x0, x1, cy + reach, W) if lone_row else None
+            # (the joins make a seed of one sampled row a box of at most so many)
+            speck = self._speck_box(sampled, x0, x1, cy, ch, W, H) if ch <= 2 * reach + 1 else None
             (boxes if speck is None else specks).append(box if speck is None else (box, speck))
         return boxes, specks
 
@@ -363,30 +362,32 @@ class BallTracker:
         """How far from a frame edge a lone speck's clean-up cannot tell the edge from more zeros."""
         return 2 * self.params.open_px + self.params.close_px + 2
 
-    def _speck_box(self, sampled: np.ndarray, x0: int, x1: int, i: int, W: int) -> tuple | None:
-        """The box that holds whatever the clean-up can leave of the seed on sampled row ``i`` (in columns x0-x1)
+    def _speck_box(self, sampled: np.ndarray, x0: int, x1: int, cy: int, ch: int, W: int, H: int) -> tuple | None:
+        """The box that holds whatever the clean-up can leave of the seed in sampled rows cy-(cy+ch), columns x0-x1,
         if that seed is a lone speck that cannot leave a ball (see ``_speck_band_leaves_no_ball``), or None.
 
-        The rows either way are far from the frame's edges (the seed's sampled
-        rows are not the first or the last ones), its columns may not be.
+        (The box holds that seed's pixels alone: a seed on one sampled row
+        joins everything within it.)
         """
         import cv2
 
-        bx, _, bw, _ = cv2.boundingRect(sampled[i:i + 1, x0:x1])
-        a, room = x0 + bx, self._speck_room
-        if bw > self._speck_run + 2 * self.params.open_px + 1 or self._open is None or not self._speck_leaves_no_ball(
-                bw, min(a, room), min(W - a - bw, room)):
+        bx, by, bw, bh = cv2.boundingRect(sampled[cy:cy + ch, x0:x1])
+        if bh != 1 or bw > self._speck_run + 2 * self.params.open_px + 1 or self._open is None:
             return None
-        o, c, row = self.params.open_px, self.params.close_px, i * self._row_step
+        o, c, room = self.params.open_px, self.params.close_px, self._speck_room
+        a, row = x0 + bx, min((cy + by) * self._row_step, H - 1)  # (the last sampled row may be the frame's last)
+        if not self._speck_leaves_no_ball(bw, min(a, room), min(W - a - bw, room), min(row, room),
+                                          min(H - 1 - row, room)):
+            return None
         # (the opening keeps at most the band dilated by its kernel; the closing reaches its kernel further)
-        return max(0, a - o - c), row - 2 * o - c, min(W, a + bw + o + c), row + 2 * o + c + 1
+        return max(0, a - o - c), max(0, row - 2 * o - c), min(W, a + bw + o + c), min(H, row + 2 * o + c + 1)
 
-    def _speck_leaves_no_ball(self, run: int, left: int, right: int) -> bool:
+    def _speck_leaves_no_ball(self, run: int, left: int, right: int, up: int, down: int) -> bool:
         """Whether a lone speck of ``run`` columns with this much room to the frame's edges leaves no ball (cached)."""
-        key = (run, left, right)
+        key = (run, left, right, up, down)
         if key not in self._speck_verdicts:
             self._speck_verdicts[key] = _speck_band_leaves_no_ball(
-                self._open, self._close, self.params.min_radius_px, run, left, right, self._speck_room)
+                self._open, self._close, self.params.min_radius_px, run, (left, right, up, down))
         return self._speck_verdicts[key]
 
     def _regions(self, bgr: np.ndarray, boxes: list, pad: int, regions: list | None = None) -> list:
@@ -667,25 +668,27 @@ def _hsv(bgr: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
 
 
 def _speck_band_leaves_no_ball(open_kernel: np.ndarray, close_kernel: np.ndarray | None, min_radius: float,
-                               run: int, left: int, right: int, room: int) -> bool:
-    """Whether a seed of ``run`` pixels on one sampled row, ``left`` and ``right`` columns from the frame's edges
-    (``room`` or more: far from them), alone, cannot leave a ball of ``min_radius``.
+                               run: int, room: tuple[int, int, int, int]) -> bool:
+    """Whether a seed of ``run`` pixels on one sampled row with ``room`` (left, right, up, down) to the frame's
+    edges (the speck room or more: far from them), alone, cannot leave a ball of ``min_radius``.
 
     A pixel that the opening's erosion keeps has the kernel's centre column
     in the darker range, as tall as the row step, so that column holds a
-    pixel of a sampled row within the kernel's radius. So all the erosion can
-    keep of such a seed is in a band over its columns, the kernel's radius
-    above and below its row; opening and closing only grow with their input,
-    so whatever the clean-up leaves of it lies in that band dilated and
-    closed, worked out here with the frame's edges where they are (the
-    replicated border lets the closing reach them). If even that has too
-    small an enclosing circle, nothing of the seed can be a ball.
+    pixel of a sampled row within the kernel's radius (beyond the frame the
+    border replicates its first and last rows, both sampled). So all the
+    erosion can keep of such a seed is in a band over its columns, the
+    kernel's radius above and below its row; opening and closing only grow
+    with their input, so whatever the clean-up leaves of it lies in that band
+    dilated and closed, worked out here with the frame's edges where they are
+    (the replicated border lets the closing reach them). If even that has
+    too small an enclosing circle, nothing of the seed can be a ball.
     """
     import cv2
 
     o = open_kernel.shape[0] // 2
-    band = np.zeros((2 * room + 1, left + run + right), np.uint8)
-    band[room - o:room + o + 1, left:left + run] = 255
+    left, right, up, down = room
+    band = np.zeros((up + 1 + down, left + run + right), np.uint8)
+    band[max(0, up - o):up + o + 1, left:left + run] = 255
     blob = cv2.dilate(band, open_kernel, borderType=cv2.BORDER_REPLICATE)
     if close_kernel is not None:
         blob = cv2.morphologyEx(blob, cv2.MORPH_CLOSE, close_kernel, borderType=cv2.BORDER_REPLICATE)

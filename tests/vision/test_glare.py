@@ -240,3 +240,39 @@ def test_whole_frame_search_judges_specks_by_the_frame_edges_near_them(room):
     assert _same_blocks(tracker, frame) >= 3
     if room >= tracker._speck_room:  # in the open: those on the right (on the left the balls' seeds take some)
         assert len(specks) >= tracker._speck_run
+
+
+@pytest.mark.parametrize("height", [480, 479, 478])
+def test_whole_frame_search_judges_specks_by_the_top_and_bottom_edges_too(height):
+    # specks on the first sampled rows and the last (the frame's last row is sampled too), some in a corner
+    tracker = BallTracker()
+    colour = (30, 125, 255)
+    for row in [0, 1, 3, 6, height - 1, height - 2, height - 3, height - 4]:
+        frame = np.full((height, 640, 3), 200, np.uint8)
+        for k in range(1, 6):
+            frame[row, 100 * k:100 * k + k] = colour
+            frame[max(0, row - 1):row + 2, 100 * k + 40:100 * k + 40 + k] = colour
+        frame[row, 0:2] = colour  # in a corner
+        frame[row, 637:640] = colour
+        _same_blocks(tracker, frame)
+    cv2.circle(frame, (300, height - 5), 8, colour, -1)
+    assert _same_blocks(tracker, frame) >= 1
+
+
+def test_every_speck_passed_over_at_an_edge_leaves_no_ball_in_the_whole_frame_pipeline():
+    # the most a lone speck can hold, at every distance from each edge: where the search passes over
+    # it, the whole-frame pipeline must find no ball in it
+    tracker = BallTracker()
+    passed = 0
+    for k in range(1, 6):
+        for room in range(7):
+            for where in ["left", "right", "top", "bottom"]:
+                frame = np.full((480, 640, 3), 200, np.uint8)
+                row, col = {"left": (240, room), "right": (240, 640 - room - k), "top": (3 * (room // 3), 300),
+                            "bottom": (477 - 3 * (room // 3), 300)}[where]
+                _speck(frame, row, col, k)
+                _, specks = tracker._seed_boxes(frame, tracker.search_pad)
+                if specks:
+                    passed += 1
+                    assert not _whole_pipeline(tracker, frame), (k, room, where)
+    assert passed >= 40
