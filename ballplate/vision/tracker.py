@@ -398,20 +398,25 @@ class BallTracker:
         """
         regions = list(regions or [])
         for box in boxes:
-            if any(_inside(box, r[0]) for r in regions):
-                continue
-            bare, weak, hsv = self._grow(bgr, box)
-            while True:
-                near = [r for r in regions if _meet(r[0], bare, pad)]
-                if not near:
+            for r in regions:
+                if _inside(box, r[0]):
                     break
-                for r in near:
-                    regions.remove(r)
-                union = (min([bare[0]] + [r[0][0] for r in near]), min([bare[1]] + [r[0][1] for r in near]),
-                         max([bare[2]] + [r[0][2] for r in near]), max([bare[3]] + [r[0][3] for r in near]))
-                bare, weak, hsv = self._grow(bgr, union)
-            regions.append((bare, weak, hsv))
+            else:
+                regions.append(self._grown_region(bgr, box, regions, pad))
         return regions
+
+    def _grown_region(self, bgr: np.ndarray, box, regions: list, pad: int) -> tuple:
+        """The region grown from ``box``, taking (out of ``regions``) those its padded box meets."""
+        bare, weak, hsv = self._grow(bgr, box)
+        while True:
+            near = [r for r in regions if _meet(r[0], bare, pad)]
+            if not near:
+                return bare, weak, hsv
+            for r in near:
+                regions.remove(r)
+            union = (min([bare[0]] + [r[0][0] for r in near]), min([bare[1]] + [r[0][1] for r in near]),
+                     max([bare[2]] + [r[0][2] for r in near]), max([bare[3]] + [r[0][3] for r in near]))
+            bare, weak, hsv = self._grow(bgr, union)
 
     def _region_masks(self, bare, weak, hsv, pad: int, W: int, H: int):
         """(signature mask, darker-range mask, padded box, signature pixels) of one region, or None if it cannot give a ball.
@@ -437,7 +442,7 @@ class BallTracker:
         count = cv2.countNonZero(strong)
         if not count:
             return None  # only darker shades: the hysteresis keeps none of them
-        roi_strong = np.zeros_like(roi_weak)
+        roi_strong = np.zeros(roi_weak.shape, np.uint8)
         roi_strong[inner] = strong
         return roi_strong, roi_weak, (x0, y0, x1, y1), count
 
@@ -477,7 +482,8 @@ class BallTracker:
         H, W = bgr.shape[:2]
         x0, y0, x1, y1 = box
         while True:
-            hsv = _hsv(bgr, x0, y0, x1, y1)
+            hsv = (cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV) if x1 - x0 >= _HSV_MIN_WIDTH
+                   else _hsv(bgr, x0, y0, x1, y1))
             weak = self._limb.mask(hsv)
             # the pixels' box tells which edges of the box they reach (one call instead of four)
             bx, by, bw, bh = cv2.boundingRect(weak)
