@@ -85,7 +85,7 @@ def search_split(tracker, frames, repeats: int) -> dict:
     """
     import cv2
 
-    pad, step = tracker.search_pad, tracker._row_step
+    pad = tracker.search_pad
 
     def regions(f):
         return tracker._search_regions(f, pad)
@@ -95,7 +95,7 @@ def search_split(tracker, frames, repeats: int) -> dict:
         return [tracker._region_masks(*region, pad, W, H) for region in regions(f)]
 
     stages = {
-        "sampled rows": lambda f: tracker._limb.mask(cv2.cvtColor(f[::step], cv2.COLOR_BGR2HSV)),
+        "sampled rows": tracker._sampled_mask,
         "seed boxes": lambda f: tracker._seed_boxes(f, pad),
         "grown regions": regions,
         "region gates": gated,
