@@ -70,8 +70,8 @@ class BallTracker:
         if self._limb is not None:  # the whole-frame search's seed joins and its lone specks
             import cv2
 
-            # seeds within the padding of one another, in cells of _CELL columns: cells that far apart and a
-            # little further
+            # the seed join: seeds within the padding of one another either way; across, on cells of _CELL
+            # columns, it takes every two cells as far apart as two such pixels can lie
             reach, cells = -(-self.search_pad // self._row_step), (2 * self.search_pad + _CELL) // _CELL
             self._cell_reach = cells // 2
             self._seed_join = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * self._cell_reach + 1, 2 * reach + 1))
@@ -324,7 +324,8 @@ class BallTracker:
         """Boxes (x0, y0, x1, y1) around the darker range's pixels on every ``_row_step``-th row and the last.
 
         Seeds closer than ``pad`` (either way) are worked out together anyway,
-        so they are joined here; each box takes a sampled row more above and
+        so they are joined here (on cells of ``_CELL`` columns, which joins
+        some a little further apart too); each box takes a sampled row more above and
         below (the component goes on between the sampled rows). Returns the
         boxes, and apart from them the lone specks as (box, the box that holds
         whatever the clean-up can leave of them): seeds with pixels on one
@@ -352,7 +353,7 @@ class BallTracker:
             first = cy + reach - 1 if cy > 0 else 0
             last = cy + ch - reach if cy + ch < n else n - 1
             box = (x0, min(first * step, H - 1), x1, min(last * step, H - 1) + 1)
-            # (the joins make a seed of one sampled row a box of at most so many)
+            # (joined, a seed on one sampled row is at most this many sampled rows tall)
             speck = self._speck_box(sampled, x0, x1, cy, ch, W, H) if ch <= 2 * reach + 1 else None
             (boxes if speck is None else specks).append(box if speck is None else (box, speck))
         return boxes, specks
