@@ -117,7 +117,8 @@ class BallTracker:
         return self._limb_extend(strong, self._limb.mask(hsv))
 
     def _limb_extend(self, strong: np.ndarray, weak: np.ndarray, strong_count: int | None = None) -> np.ndarray:
-        """The components of the darker range ``weak`` that hold pixels of ``strong`` (its subset, of ``strong_count`` pixels)."""
+        """The components of the darker range ``weak`` that hold pixels of ``strong`` (its subset; its pixel count
+        if known)."""
         import cv2
 
         if strong_count is None:
@@ -298,7 +299,7 @@ class BallTracker:
         return 2 * (self.params.open_px + self.params.close_px) + 2
 
     def _sampled_mask(self, bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The darker range on every ``_row_step``-th row and the last, and its cells (1 where any of a cell's pixels is).
+        """The darker range on every ``_row_step``-th row and the last, and its cells (1 where any pixel of one is).
 
         Converted and thresholded into buffers kept for frames of one size,
         whose rows are whole cells (the cells are the mask read as 64-bit words).
@@ -420,7 +421,8 @@ class BallTracker:
             bare, weak, hsv = self._grow(bgr, union)
 
     def _region_masks(self, bare, weak, hsv, pad: int, W: int, H: int):
-        """(signature mask, darker-range mask, padded box, signature pixels) of one region, or None if it cannot give a ball.
+        """(signature mask, darker-range mask, padded box, signature pixel count) of a region, or None if it can
+        give no ball.
 
         The masks cover the region's box padded past the kernels' reach (or
         cut by the frame), zero outside the region's own pixels.
@@ -435,20 +437,22 @@ class BallTracker:
             return None  # too small to hold a ball, or too narrow for the opening to leave anything
         x0, y0, x1, y1 = max(0, u0 - pad), max(0, v0 - pad), min(W, u1 + pad), min(H, v1 + pad)
         inner = (slice(v0 - y0, v1 - y0), slice(u0 - x0, u1 - x0))
-        roi_weak = np.zeros((y1 - y0, x1 - x0), np.uint8)
-        roi_weak[inner] = weak
-        if not self._opening_can_hold_ball(roi_weak, x0, y0, W, H):
+        if u0 > 0 and v0 > 0 and u1 < W and v1 < H:  # zeros all round: the box alone, with a border of zeros
+            if not self._opening_can_hold_ball(weak, u0, v0, W, H, cv2.BORDER_CONSTANT):
+                return None
+        elif not self._opening_can_hold_ball(_padded(weak, inner, y1 - y0, x1 - x0), x0, y0, W, H,
+                                             cv2.BORDER_REPLICATE):
             return None
         strong = self.signature.mask(hsv)  # (the darker range's pixels of the full value)
         count = cv2.countNonZero(strong)
         if not count:
             return None  # only darker shades: the hysteresis keeps none of them
-        roi_strong = np.zeros(roi_weak.shape, np.uint8)
-        roi_strong[inner] = strong
-        return roi_strong, roi_weak, (x0, y0, x1, y1), count
+        h, w = y1 - y0, x1 - x0
+        return _padded(strong, inner, h, w), _padded(weak, inner, h, w), (x0, y0, x1, y1), count
 
-    def _opening_can_hold_ball(self, roi_weak: np.ndarray, x0: int, y0: int, W: int, H: int) -> bool:
-        """Whether what the clean-up can leave of a region's darker range is large enough for a ball.
+    def _opening_can_hold_ball(self, roi_weak: np.ndarray, x0: int, y0: int, W: int, H: int, border: int) -> bool:
+        """Whether what the clean-up can leave of a region's darker range (from (x0, y0), that ``border`` beyond
+        it: zeros, or the frame's edge replicated) is large enough for a ball.
 
         The hysteresis keeps a subset of the darker range, so the opening keeps
         at most its opening: the eroded pixels' box widened by the kernel's
@@ -460,7 +464,7 @@ class BallTracker:
 
         p = self.params
         if self._open is not None:
-            bx, by, bw, bh = cv2.boundingRect(cv2.erode(roi_weak, self._open, borderType=cv2.BORDER_REPLICATE))
+            bx, by, bw, bh = cv2.boundingRect(cv2.erode(roi_weak, self._open, borderType=border, borderValue=0))
             if not bw:
                 return False  # the opening leaves nothing of it
         else:
@@ -672,6 +676,13 @@ def _hsv(bgr: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
         return cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
     a = max(0, min(x0, W - _HSV_MIN_WIDTH))
     return cv2.cvtColor(bgr[y0:y1, a:a + _HSV_MIN_WIDTH], cv2.COLOR_BGR2HSV)[:, x0 - a:x1 - a]
+
+
+def _padded(mask: np.ndarray, inner: tuple, h: int, w: int) -> np.ndarray:
+    """An h x w mask of zeros holding ``mask`` at ``inner`` (a pair of slices)."""
+    out = np.zeros((h, w), np.uint8)
+    out[inner] = mask
+    return out
 
 
 def _speck_band_leaves_no_ball(open_kernel: np.ndarray, close_kernel: np.ndarray | None, min_radius: float,
