@@ -67,6 +67,19 @@ class BallTracker:
         self._limb = self.signature.with_value_floor(limb) if limb < self.signature.lower[2] else None
         self._limb_kernel = _kernel(1) if self._limb is not None else None
         self._row_step = _column_run(self._open) if self._open is not None else 1
+        if self._limb is not None:  # the whole-frame search's seed joins and its lone specks
+            import cv2
+
+            # the seed join: seeds within the padding of one another either way; across, on cells of _CELL
+            # columns, it takes every two cells as far apart as two such pixels can lie
+            reach, cells = -(-self.search_pad // self._row_step), (2 * self.search_pad + _CELL) // _CELL
+            self._cell_reach = cells // 2
+            self._seed_join = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * self._cell_reach + 1, 2 * reach + 1))
+            self._sample_shape = None  # the frame size the sampled rows' buffers are for
+            self._speck_verdicts: dict = {}  # (run, room left, right, up, down) -> whether it leaves no ball
+            self._speck_run = 0  # the longest lone speck in the open that leaves no ball
+            while self._open is not None and self._speck_leaves_no_ball(self._speck_run + 1, *4 * [self._speck_room]):
+                self._speck_run += 1
         self.stats = TrackerStats()
         self.reset()
 
@@ -103,11 +116,14 @@ class BallTracker:
             return strong
         return self._limb_extend(strong, self._limb.mask(hsv))
 
-    def _limb_extend(self, strong: np.ndarray, weak: np.ndarray) -> np.ndarray:
-        """The components of the darker range ``weak`` that hold pixels of ``strong`` (its subset)."""
+    def _limb_extend(self, strong: np.ndarray, weak: np.ndarray, strong_count: int | None = None) -> np.ndarray:
+        """The components of the darker range ``weak`` that hold pixels of ``strong`` (its subset; its pixel count
+        if known)."""
         import cv2
 
-        if cv2.countNonZero(weak) <= cv2.countNonZero(strong):  # nothing darker of the ball's colour
+        if strong_count is None:
+            strong_count = cv2.countNonZero(strong)
+        if cv2.countNonZero(weak) <= strong_count:  # nothing darker of the ball's colour
             return strong
         # Against a dark background the ball's anti-aliased edge pixels keep its hue and
         # saturation at a low value: a one-pixel fringe that touches both the bright ball and
@@ -116,9 +132,12 @@ class BallTracker:
         # (binary masks: a - b is a and not b; next to a pixel outside the range is outside the erosion)
         fringe = cv2.subtract(cv2.dilate(strong, self._limb_kernel), cv2.erode(weak, self._limb_kernel))
         weak = cv2.subtract(weak, cv2.subtract(fringe, strong))  # the darker pixels off the fringe, and the strong
-        n, labels = cv2.connectedComponents(weak, connectivity=8)
+        # 16-bit labels where they cannot run out (8-connected blobs are a pixel apart at least): half the cost
+        h, w = weak.shape
+        ltype = cv2.CV_16U if ((h + 1) // 2) * ((w + 1) // 2) < 65535 else cv2.CV_32S
+        n, labels = cv2.connectedComponents(weak, connectivity=8, ltype=ltype)
         if n <= 2:  # one blob or none: it holds the strong pixels, if there are any
-            return weak if n == 2 and cv2.countNonZero(strong) else strong
+            return weak if n == 2 and strong_count else strong
         lowest, highest, _, _ = cv2.minMaxLoc(labels, mask=strong)
         if lowest == highest:  # the usual case: the strong pixels lie in one component, picked out in one pass
             return cv2.compare(labels, int(lowest), cv2.CMP_EQ)
@@ -240,15 +259,15 @@ class BallTracker:
         """
         H, W = bgr.shape[:2]
         pad = self.search_pad
-        boxes = self._seed_boxes(bgr, pad)
         found: list[tuple[float, Block]] = []
         bare_masks: list[tuple] = []  # each region's signature pixels, for the try without the darker shades
-        for bare, weak, value in self._regions(bgr, boxes, pad):
-            masks = self._region_masks(bare, weak, value, pad, W, H)
+        for bare, weak, hsv in self._search_regions(bgr, pad):
+            masks = self._region_masks(bare, weak, hsv, pad, W, H)
             if masks is None:
                 continue
-            roi_strong, roi_weak, (x0, y0, x1, y1) = masks
-            found += self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak)), x0, y0, x1, y1, W, H, False)
+            roi_strong, roi_weak, (x0, y0, x1, y1), count = masks
+            found += self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak, count)),
+                                  x0, y0, x1, y1, W, H, False)
             bare_masks.append((roi_strong, x0, y0, x1, y1))
         if not found:
             # as in the general path: the darker shades may have joined the ball to something dark of
@@ -257,64 +276,153 @@ class BallTracker:
                 found += self._blocks(self._clean(roi_strong), x0, y0, x1, y1, W, H, False)
         return found
 
+    def _search_regions(self, bgr: np.ndarray, pad: int) -> list:
+        """The regions of the whole-frame search: its seeds grown, and the lone specks that lie near one.
+
+        A speck (see ``_seed_boxes``) cannot leave a ball alone, nor change
+        what a region further than the padding both ways leaves; so only the
+        specks near a region are grown (into it), the rest are never looked at.
+        """
+        boxes, specks = self._seed_boxes(bgr, pad)
+        regions = self._regions(bgr, boxes, pad)
+        while specks:
+            near = [k for k, (_, speck) in enumerate(specks) if any(_meet(speck, r[0], pad) for r in regions)]
+            if not near:
+                break
+            regions = self._regions(bgr, [specks[k][0] for k in near], pad, regions)
+            specks = [s for k, s in enumerate(specks) if k not in near]
+        return regions
+
     @property
     def search_pad(self) -> int:
         """How far past a region's pixels the whole-frame search works it out: beyond the clean-up's reach."""
         return 2 * (self.params.open_px + self.params.close_px) + 2
 
-    def _seed_boxes(self, bgr: np.ndarray, pad: int) -> list:
-        """Boxes (x0, y0, x1, y1) around the darker range's pixels on every ``_row_step``-th row and the last.
+    def _sampled_mask(self, bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The darker range on every ``_row_step``-th row and the last, and its cells (1 where any pixel of one is).
 
-        Seeds closer than ``pad`` (either way) are worked out together anyway,
-        so they are joined here; each box takes a sampled row more above and
-        below (the component goes on between the sampled rows).
+        Converted and thresholded into buffers kept for frames of one size,
+        whose rows are whole cells (the cells are the mask read as 64-bit words).
         """
         import cv2
 
-        H = bgr.shape[0]
+        H, W = bgr.shape[:2]
         step = self._row_step
-        sampled = self._limb.mask(cv2.cvtColor(bgr[::step], cv2.COLOR_BGR2HSV))
-        if (H - 1) % step:
-            sampled = np.vstack([sampled, self._limb.mask(cv2.cvtColor(bgr[H - 1:], cv2.COLOR_BGR2HSV))])
-        if not cv2.countNonZero(sampled):
-            return []
-        reach = -(-pad // step)  # sampled rows within the padding
-        joined = cv2.dilate(sampled, cv2.getStructuringElement(cv2.MORPH_RECT, (2 * pad + 1, 2 * reach + 1)))
-        contours, _ = cv2.findContours(joined, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        boxes = []
-        for contour in contours:
-            bx, by, bw, bh = cv2.boundingRect(contour)
-            # the seeds' sampled rows and one more either way; sampled row i is frame row i * step
-            # (the last one may be the frame's last row)
-            first = by + reach - 1 if by > 0 else 0  # (the dilation stops at the edges)
-            last = by + bh - reach if by + bh < len(sampled) else len(sampled) - 1
-            boxes.append((bx, min(first * step, H - 1), bx + bw, min(last * step, H - 1) + 1))
-        return boxes
+        rows = -(-H // step)
+        n = rows + (1 if (H - 1) % step else 0)
+        if self._sample_shape != (H, W):
+            self._sample_hsv = np.empty((n, W, 3), np.uint8)
+            self._sample_bits = np.zeros((n, -(-W // _CELL) * _CELL), np.uint8)
+            self._sample_shape = (H, W)
+        hsv, bits = self._sample_hsv, self._sample_bits
+        cv2.cvtColor(bgr[::step], cv2.COLOR_BGR2HSV, dst=hsv[:rows])
+        if n > rows:
+            cv2.cvtColor(bgr[H - 1:], cv2.COLOR_BGR2HSV, dst=hsv[rows:])
+        sampled = self._limb.mask(hsv, dst=bits[:, :W])
+        return sampled, (bits.view(np.uint64) != 0).view(np.uint8)
 
-    def _regions(self, bgr: np.ndarray, boxes: list, pad: int) -> list:
-        """(bare box, its darker-range mask, its value channel) of whole components, padded boxes apart.
+    def _seed_boxes(self, bgr: np.ndarray, pad: int) -> tuple[list, list]:
+        """Boxes (x0, y0, x1, y1) around the darker range's pixels on every ``_row_step``-th row and the last.
 
-        Regions whose padded boxes meet (which the closing could join) are grown into one.
+        Seeds closer than ``pad`` (either way) are worked out together anyway,
+        so they are joined here (on cells of ``_CELL`` columns, which joins
+        some a little further apart too); each box takes a sampled row more above and
+        below (the component goes on between the sampled rows). Returns the
+        boxes, and apart from them the lone specks as (box, the box that holds
+        whatever the clean-up can leave of them): seeds with pixels on one
+        sampled row only, over so few columns that alone they cannot leave a
+        ball (``_speck_box``).
         """
-        regions: list = []
+        import cv2
+
+        H, W = bgr.shape[:2]
+        step, gx = self._row_step, self._cell_reach
+        sampled, cells = self._sampled_mask(bgr)
+        if not cells.any():
+            return [], []
+        reach = -(-pad // step)  # sampled rows within the padding
+        contours, _ = cv2.findContours(cv2.dilate(cells, self._seed_join), cv2.RETR_EXTERNAL,
+                                       cv2.CHAIN_APPROX_SIMPLE)
+        boxes, specks = [], []
+        n, columns = cells.shape
+        for contour in contours:
+            cx, cy, cw, ch = cv2.boundingRect(contour)
+            # the seeds' columns widened by the padding, their sampled rows and one more either way;
+            # sampled row i is frame row i * step (the last one may be the frame's last row)
+            x0 = max(0, _CELL * (cx + gx) - pad) if cx > 0 else 0  # (the dilation stops at the edges)
+            x1 = min(W, _CELL * (cx + cw - gx) + pad) if cx + cw < columns else W
+            first = cy + reach - 1 if cy > 0 else 0
+            last = cy + ch - reach if cy + ch < n else n - 1
+            box = (x0, min(first * step, H - 1), x1, min(last * step, H - 1) + 1)
+            # (joined, a seed on one sampled row is at most this many sampled rows tall)
+            speck = self._speck_box(sampled, x0, x1, cy, ch, W, H) if ch <= 2 * reach + 1 else None
+            (boxes if speck is None else specks).append(box if speck is None else (box, speck))
+        return boxes, specks
+
+    @property
+    def _speck_room(self) -> int:
+        """How far from a frame edge a lone speck's clean-up cannot tell the edge from more zeros."""
+        return 2 * self.params.open_px + self.params.close_px + 2
+
+    def _speck_box(self, sampled: np.ndarray, x0: int, x1: int, cy: int, ch: int, W: int, H: int) -> tuple | None:
+        """The box that holds whatever the clean-up can leave of the seed in sampled rows cy-(cy+ch), columns x0-x1,
+        if that seed is a lone speck that cannot leave a ball (see ``_speck_band_leaves_no_ball``), or None.
+
+        (The box holds that seed's pixels alone: a seed on one sampled row
+        joins everything within it.)
+        """
+        import cv2
+
+        bx, by, bw, bh = cv2.boundingRect(sampled[cy:cy + ch, x0:x1])
+        if bh != 1 or bw > self._speck_run + 2 * self.params.open_px + 1 or self._open is None:
+            return None
+        o, c, room = self.params.open_px, self.params.close_px, self._speck_room
+        a, row = x0 + bx, min((cy + by) * self._row_step, H - 1)  # (the last sampled row may be the frame's last)
+        if not self._speck_leaves_no_ball(bw, min(a, room), min(W - a - bw, room), min(row, room),
+                                          min(H - 1 - row, room)):
+            return None
+        # (the opening keeps at most the band dilated by its kernel; the closing reaches its kernel further)
+        return max(0, a - o - c), max(0, row - 2 * o - c), min(W, a + bw + o + c), min(H, row + 2 * o + c + 1)
+
+    def _speck_leaves_no_ball(self, run: int, left: int, right: int, up: int, down: int) -> bool:
+        """Whether a lone speck of ``run`` columns with this much room to the frame's edges leaves no ball (cached)."""
+        key = (run, left, right, up, down)
+        if key not in self._speck_verdicts:
+            self._speck_verdicts[key] = _speck_band_leaves_no_ball(
+                self._open, self._close, self.params.min_radius_px, run, (left, right, up, down))
+        return self._speck_verdicts[key]
+
+    def _regions(self, bgr: np.ndarray, boxes: list, pad: int, regions: list | None = None) -> list:
+        """(bare box, its darker-range mask, its HSV pixels) of whole components, padded boxes apart.
+
+        Regions whose padded boxes meet (which the closing could join) are
+        grown into one; ``regions`` are ones grown before, which the boxes join.
+        """
+        regions = list(regions or [])
         for box in boxes:
-            if any(_inside(box, r[0]) for r in regions):
-                continue
-            bare, weak, value = self._grow(bgr, box)
-            while True:
-                near = [r for r in regions if _meet(r[0], bare, pad)]
-                if not near:
+            for r in regions:
+                if _inside(box, r[0]):
                     break
-                for r in near:
-                    regions.remove(r)
-                union = (min([bare[0]] + [r[0][0] for r in near]), min([bare[1]] + [r[0][1] for r in near]),
-                         max([bare[2]] + [r[0][2] for r in near]), max([bare[3]] + [r[0][3] for r in near]))
-                bare, weak, value = self._grow(bgr, union)
-            regions.append((bare, weak, value))
+            else:
+                regions.append(self._grown_region(bgr, box, regions, pad))
         return regions
 
-    def _region_masks(self, bare, weak, value, pad: int, W: int, H: int):
-        """(signature mask, darker-range mask, padded box) of one region, or None if it cannot give a ball.
+    def _grown_region(self, bgr: np.ndarray, box, regions: list, pad: int) -> tuple:
+        """The region grown from ``box``, taking (out of ``regions``) those its padded box meets."""
+        bare, weak, hsv = self._grow(bgr, box)
+        while True:
+            near = [r for r in regions if _meet(r[0], bare, pad)]
+            if not near:
+                return bare, weak, hsv
+            for r in near:
+                regions.remove(r)
+            union = (min([bare[0]] + [r[0][0] for r in near]), min([bare[1]] + [r[0][1] for r in near]),
+                     max([bare[2]] + [r[0][2] for r in near]), max([bare[3]] + [r[0][3] for r in near]))
+            bare, weak, hsv = self._grow(bgr, union)
+
+    def _region_masks(self, bare, weak, hsv, pad: int, W: int, H: int):
+        """(signature mask, darker-range mask, padded box, signature pixel count) of a region, or None if it can
+        give no ball.
 
         The masks cover the region's box padded past the kernels' reach (or
         cut by the frame), zero outside the region's own pixels.
@@ -328,20 +436,23 @@ class BallTracker:
                 narrowest and min(u1 - u0, v1 - v0) < narrowest and u0 > 0 and v0 > 0 and u1 < W and v1 < H):
             return None  # too small to hold a ball, or too narrow for the opening to leave anything
         x0, y0, x1, y1 = max(0, u0 - pad), max(0, v0 - pad), min(W, u1 + pad), min(H, v1 + pad)
-        strong = cv2.bitwise_and(weak, cv2.compare(value, self.signature.lower[2], cv2.CMP_GE))
-        if not cv2.countNonZero(strong):
-            return None  # only darker shades: the hysteresis keeps none of them
         inner = (slice(v0 - y0, v1 - y0), slice(u0 - x0, u1 - x0))
-        roi_weak = np.zeros((y1 - y0, x1 - x0), np.uint8)
-        roi_weak[inner] = weak
-        if not self._opening_can_hold_ball(roi_weak, x0, y0, W, H):
+        if u0 > 0 and v0 > 0 and u1 < W and v1 < H:  # zeros all round: the box alone, with a border of zeros
+            if not self._opening_can_hold_ball(weak, u0, v0, W, H, cv2.BORDER_CONSTANT):
+                return None
+        elif not self._opening_can_hold_ball(_padded(weak, inner, y1 - y0, x1 - x0), x0, y0, W, H,
+                                             cv2.BORDER_REPLICATE):
             return None
-        roi_strong = np.zeros_like(roi_weak)
-        roi_strong[inner] = strong
-        return roi_strong, roi_weak, (x0, y0, x1, y1)
+        strong = self.signature.mask(hsv)  # (the darker range's pixels of the full value)
+        count = cv2.countNonZero(strong)
+        if not count:
+            return None  # only darker shades: the hysteresis keeps none of them
+        h, w = y1 - y0, x1 - x0
+        return _padded(strong, inner, h, w), _padded(weak, inner, h, w), (x0, y0, x1, y1), count
 
-    def _opening_can_hold_ball(self, roi_weak: np.ndarray, x0: int, y0: int, W: int, H: int) -> bool:
-        """Whether what the clean-up can leave of a region's darker range is large enough for a ball.
+    def _opening_can_hold_ball(self, roi_weak: np.ndarray, x0: int, y0: int, W: int, H: int, border: int) -> bool:
+        """Whether what the clean-up can leave of a region's darker range (from (x0, y0), that ``border`` beyond
+        it: zeros, or the frame's edge replicated) is large enough for a ball.
 
         The hysteresis keeps a subset of the darker range, so the opening keeps
         at most its opening: the eroded pixels' box widened by the kernel's
@@ -353,7 +464,7 @@ class BallTracker:
 
         p = self.params
         if self._open is not None:
-            bx, by, bw, bh = cv2.boundingRect(cv2.erode(roi_weak, self._open, borderType=cv2.BORDER_REPLICATE))
+            bx, by, bw, bh = cv2.boundingRect(cv2.erode(roi_weak, self._open, borderType=border, borderValue=0))
             if not bw:
                 return False  # the opening leaves nothing of it
         else:
@@ -369,14 +480,15 @@ class BallTracker:
         """The box grown until its pixels of the darker range make whole components.
 
         Returns the tightest box around those pixels, the darker range's mask
-        and the value channel in it.
+        and the HSV pixels in it.
         """
         import cv2
 
         H, W = bgr.shape[:2]
         x0, y0, x1, y1 = box
         while True:
-            hsv = _hsv(bgr, x0, y0, x1, y1)
+            hsv = (cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV) if x1 - x0 >= _HSV_MIN_WIDTH
+                   else _hsv(bgr, x0, y0, x1, y1))
             weak = self._limb.mask(hsv)
             # the pixels' box tells which edges of the box they reach (one call instead of four)
             bx, by, bw, bh = cv2.boundingRect(weak)
@@ -390,7 +502,7 @@ class BallTracker:
             x0, x1 = (max(0, x0 - gx) if left else x0), (min(W, x1 + gx) if right else x1)
             y0, y1 = (max(0, y0 - gy) if top else y0), (min(H, y1 + gy) if bottom else y1)
         inner = (slice(by, by + bh), slice(bx, bx + bw))
-        return (x0 + bx, y0 + by, x0 + bx + bw, y0 + by + bh), weak[inner], hsv[inner + (2,)]
+        return (x0 + bx, y0 + by, x0 + bx + bw, y0 + by + bh), weak[inner], hsv[inner]
 
     def _blocks(self, mask, x0, y0, x1, y1, W, H, drop_cut) -> list[tuple[float, Block]]:
         """(area, block) for every ball-like component of a window's mask."""
@@ -547,6 +659,9 @@ class BallTracker:
         return obs
 
 
+# columns of the sampled rows' mask that the whole-frame search's seed join treats as one (a 64-bit word)
+_CELL = 8
+
 # OpenCV's vectorised BGR->HSV conversion needs rows this long; a narrower box takes a scalar path that
 # costs 10-20x as much a pixel (the same values)
 _HSV_MIN_WIDTH = 64
@@ -561,6 +676,43 @@ def _hsv(bgr: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
         return cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
     a = max(0, min(x0, W - _HSV_MIN_WIDTH))
     return cv2.cvtColor(bgr[y0:y1, a:a + _HSV_MIN_WIDTH], cv2.COLOR_BGR2HSV)[:, x0 - a:x1 - a]
+
+
+def _padded(mask: np.ndarray, inner: tuple, h: int, w: int) -> np.ndarray:
+    """An h x w mask of zeros holding ``mask`` at ``inner`` (a pair of slices)."""
+    out = np.zeros((h, w), np.uint8)
+    out[inner] = mask
+    return out
+
+
+def _speck_band_leaves_no_ball(open_kernel: np.ndarray, close_kernel: np.ndarray | None, min_radius: float,
+                               run: int, room: tuple[int, int, int, int]) -> bool:
+    """Whether a seed of ``run`` pixels on one sampled row with ``room`` (left, right, up, down) to the frame's
+    edges (the speck room or more: far from them), alone, cannot leave a ball of ``min_radius``.
+
+    A pixel that the opening's erosion keeps has the kernel's centre column
+    in the darker range, as tall as the row step, so that column holds a
+    pixel of a sampled row within the kernel's radius (beyond the frame the
+    border replicates its first and last rows, both sampled). So all the
+    erosion can keep of such a seed is in a band over its columns, the
+    kernel's radius above and below its row; opening and closing only grow
+    with their input, so whatever the clean-up leaves of it lies in that band
+    dilated and closed, worked out here with the frame's edges where they are
+    (the replicated border lets the closing reach them). If even that has
+    too small an enclosing circle, nothing of the seed can be a ball.
+    """
+    import cv2
+
+    o = open_kernel.shape[0] // 2
+    left, right, up, down = room
+    band = np.zeros((up + 1 + down, left + run + right), np.uint8)
+    band[max(0, up - o):up + o + 1, left:left + run] = 255
+    blob = cv2.dilate(band, open_kernel, borderType=cv2.BORDER_REPLICATE)
+    if close_kernel is not None:
+        blob = cv2.morphologyEx(blob, cv2.MORPH_CLOSE, close_kernel, borderType=cv2.BORDER_REPLICATE)
+    _, radius = cv2.minEnclosingCircle(cv2.findNonZero(blob))
+    # (the blocks' enclosing circle reaches the pixels' outer edge; a hundredth spare for rounding)
+    return radius + 0.5 < min_radius - 0.01
 
 
 def _column_run(kernel: np.ndarray) -> int:
@@ -645,7 +797,7 @@ def _rim_circle(contour: np.ndarray, centre, radius: float, frame_box) -> tuple[
             return float(centre[0]), float(centre[1])
         cu, cv_, r = fit
         new = _near_circle(px, py, fit, max(0.8, 0.05 * r), usable)
-        if not np.any(new != keep):
+        if not (new != keep).any():
             break
         keep = new
     n = np.count_nonzero(keep)
@@ -673,7 +825,8 @@ def _circle_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | No
     equations split into a 2x2 system for the centre and the mean of the
     squared distances, which is well conditioned and solved in closed form.
     """
-    mx, my = float(x.mean()), float(y.mean())
+    n = len(x)  # (a sum over n is numpy's mean, without its overhead)
+    mx, my = float(np.add.reduce(x)) / n, float(np.add.reduce(y)) / n
     u, v = x - mx, y - my
     z = u * u + v * v
     suu, suv, svv = float(u @ u), float(u @ v), float(v @ v)
@@ -683,7 +836,7 @@ def _circle_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | No
     suz, svz = float(u @ z), float(v @ z)
     a = 0.5 * (suz * svv - svz * suv) / det
     b = 0.5 * (svz * suu - suz * suv) / det
-    return mx + a, my + b, math.sqrt(float(z.mean()) + a * a + b * b)
+    return mx + a, my + b, math.sqrt(float(np.add.reduce(z)) / n + a * a + b * b)
 
 
 def tracker_from_options(signature: str | None = None, **params) -> BallTracker:
