@@ -1,21 +1,31 @@
 #!/usr/bin/env python3
-"""``rig identify`` against ``sim-rig --plant`` on held-out plants: the level it writes against the plant's own.
+"""``rig identify`` against ``sim-rig --plant`` on held-out plants: each estimate against the plant's truth.
 
 For each plant (``random:SEED``, the held-out benchmark's seeds 10000 and up by default, which nothing
-tunes on): a fresh ``ballplate sim-rig --plant random:SEED --start-mm 0,0 --place-on-run`` on a pty (the
-ball put down at the centre, where the guide asks for it), a rig file made
-from the default profile, ``ballplate rig identify --port PTY --rig FILE --calibration (the nominal
-camera) --duration D``, then the file it wrote read back: the level offsets against the plant's
-``roll_offset_deg`` / ``pitch_offset_deg`` (target: within 0.05 deg), the latency estimate with its
-sigma and whether it was determined (the plant's camera latency plus the real link's transport, which
-varies with the machine's load, is the truth here), and the ball kind.
+tunes on): a fresh ``ballplate sim-rig --plant random:SEED --start-mm 0,0 --place-on-run --metrics F`` on a
+pty (the ball put down at the centre, where the guide asks for it), a rig file made from the default
+profile, ``ballplate rig identify --port PTY --rig FILE --calibration (the nominal camera) --duration D``,
+then the file it wrote read back and the estimates it printed, each next to the plant's truth:
 
-    python benchmarks/bench_rig_identify.py [--plants 10] [--first-seed 10000] [--duration 30]
+- level: the written offsets against the plant's ``roll_offset_deg`` / ``pitch_offset_deg`` (target 0.05 deg);
+- latency: the printed estimate and its sigma against the plant's camera latency plus the board's part of
+  the link, which sim-rig measures on its own clock (``blocks_transport_ms``: from each camera frame to its
+  BLOCKS leaving the board; target 0.2 frames);
+- the ball kind written against the plant's; the board's clock (the stalls it caught up on, and those it
+  did not, in s); and, for a run that saved nothing, its last line.
+
+``--offline`` also identifies a ``balance --sim --plant`` recording of the same plant and run (no link, no
+stalls: truth is the plant's camera latency plus its transport delay), the fit's own floor.
+
+    python benchmarks/bench_rig_identify.py [--plants 10] [--first-seed 10000] [--duration 30] [--offline]
+                                            [--keep DIR]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
 import re
 import signal
@@ -31,42 +41,143 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from bench_live_vs_sim import nominal_calibration  # noqa: E402
 
+WOBBLE = "wobble:60:5:4:0.7"
+FPS = 60.0
+LEVEL_TOL_DEG = 0.05
+LATENCY_TOL_FRAMES = 0.2
+LATENCY_LINE = re.compile(r"latency \(camera\+transport\)\s+([+-][\d.]+) \+- ([\d.]+) frames(.*)")
 
-def one(seed: int, duration: float, work: Path) -> dict:
+
+def _sim_rig(seed: int, port: Path, metrics: Path) -> subprocess.Popen:
+    """sim-rig on ``port`` with the plant ``random:SEED``, once its pty is there."""
+    sim = subprocess.Popen([sys.executable, "-m", "ballplate", "sim-rig", "--link", str(port), "--plant",
+                            f"random:{seed}", "--start-mm", "0,0", "--place-on-run", "--duration", "600",
+                            "--metrics", str(metrics)], stdout=subprocess.PIPE, text=True)
+    line = sim.stdout.readline()
+    while line and not line.startswith("pty "):
+        line = sim.stdout.readline()
+    return sim
+
+
+def _stop(sim: subprocess.Popen) -> None:
+    sim.send_signal(signal.SIGINT)
+    try:
+        sim.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        sim.kill()
+
+
+def _why(out: subprocess.CompletedProcess) -> str:
+    """Why a run saved nothing: its last line, and what the fit left undetermined."""
+    if out.returncode == 0:
+        return ""
+    lines = out.stdout.strip().splitlines() or [out.stderr.strip()]
+    undetermined = [ln.split("NOT DETERMINED")[0].strip().split("  ")[0] for ln in lines if "NOT DETERMINED" in ln]
+    return lines[-1] + (f" [not determined: {', '.join(undetermined)}]" if undetermined else "")
+
+
+def live(seed: int, duration: float, work: Path, keep: Path | None = None) -> dict:
+    """``rig identify`` on sim-rig: what it wrote and printed, and the truth sim-rig measured (``keep``: the
+    folder the run's recording is kept in, as ``SEED``)."""
+    port, rig, metrics = work / "tty", work / "rig.toml", work / "truth.json"
+    rig.write_text('# made by bench_rig_identify\nprofile = "default"\n', encoding="utf-8")
+    record = ["--record", str(keep / str(seed))] if keep is not None else []
+    sim = _sim_rig(seed, port, metrics)
+    try:
+        out = subprocess.run([sys.executable, "-m", "ballplate", "rig", "identify", "--port", str(port), "--rig",
+                              str(rig), "--calibration", str(nominal_calibration(work / "cal.toml")),
+                              "--duration", str(duration), *record], capture_output=True, text=True,
+                             timeout=duration + 180, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    finally:
+        _stop(sim)
+    data = tomllib.loads(rig.read_text(encoding="utf-8"))
+    truth = json.loads(metrics.read_text(encoding="utf-8")) if metrics.exists() else {}
+    lat = LATENCY_LINE.search(out.stdout)
+    plate, ball = data.get("plate", {}), data.get("ball", {})
+    return {"exit": out.returncode, "why": _why(out),
+            "roll": plate.get("level_offset_roll_deg"), "pitch": plate.get("level_offset_pitch_deg"),
+            "latency": float(lat.group(1)) if lat else math.nan,
+            "latency_sigma": float(lat.group(2)) if lat else math.nan,
+            "latency_determined": bool(lat) and "NOT DETERMINED" not in lat.group(3),
+            "hollow": ball.get("hollow") if "hollow" in ball else None,
+            "transport_ms": truth.get("blocks_transport_ms"), "caught_up_s": truth.get("board_caught_up_s"),
+            "behind_s": truth.get("board_behind_s")}
+
+
+def offline(seed: int, duration: float, work: Path) -> dict:
+    """``identify`` on a ``balance --sim --plant`` recording of the same plant and run."""
+    from ballplate.app.balance import BalanceOptions, balance
+    from ballplate.app.identify import IdentifyOptions, identify
+    from ballplate.sim.plant import random_plant
+
+    rec = work / "offline"
+    balance(BalanceOptions(trajectory=WOBBLE, duration_s=duration, record=str(rec), plant=random_plant(seed), seed=seed))
+    ident = identify(IdentifyOptions(dataset=str(rec)))
+    return {"latency": ident.latency_frames.value, "latency_sigma": ident.latency_frames.sigma,
+            "latency_determined": ident.latency_frames.determined}
+
+
+def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None) -> dict:
+    """One plant: the live run, the truth, and (``with_offline``) the offline fit."""
     from ballplate.sim.plant import random_plant
 
     plant = random_plant(seed)
-    port, rig = work / "tty", work / "rig.toml"
-    rig.write_text('# made by bench_rig_identify\nprofile = "default"\n', encoding="utf-8")
-    sim = subprocess.Popen([sys.executable, "-m", "ballplate", "sim-rig", "--link", str(port), "--plant",
-                            f"random:{seed}", "--start-mm", "0,0", "--place-on-run", "--duration", "600"], stdout=subprocess.PIPE, text=True)
-    try:
-        line = sim.stdout.readline()
-        while line and not line.startswith("pty "):
-            line = sim.stdout.readline()
-        out = subprocess.run([sys.executable, "-m", "ballplate", "rig", "identify", "--port", str(port), "--rig",
-                              str(rig), "--calibration", str(nominal_calibration(work / "cal.toml")),
-                              "--duration", str(duration)], capture_output=True, text=True, timeout=duration + 180,
-                             env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
-    finally:
-        sim.send_signal(signal.SIGINT)
-        try:
-            sim.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            sim.kill()
-    data = tomllib.loads(rig.read_text(encoding="utf-8"))
-    plate = data.get("plate", {})
-    lat = re.search(r"latency \(camera\+transport\)\s+([+-][\d.]+) \+- ([\d.]+) frames(.*)", out.stdout)
-    return {"seed": seed, "exit": out.returncode,
-            "roll_err": plate.get("level_offset_roll_deg", 0.0) - plant.roll_offset_deg,
-            "pitch_err": plate.get("level_offset_pitch_deg", 0.0) - plant.pitch_offset_deg,
-            "latency": float(lat.group(1)) if lat else float("nan"),
-            "latency_sigma": float(lat.group(2)) if lat else float("nan"),
-            "latency_determined": bool(lat) and "NOT DETERMINED" not in lat.group(3),
-            "written_latency": data.get("camera", {}).get("latency_frames"),
-            "kind_right": data.get("ball", {}).get("hollow", False) == plant.hollow,
-            "plant_camera_latency": plant.latency_frames,
-            "why": "" if out.returncode == 0 else (out.stdout.strip().splitlines() or [out.stderr.strip()])[-1]}
+    with tempfile.TemporaryDirectory() as tmp:
+        r = {"seed": seed, **live(seed, duration, Path(tmp), keep)}
+        if with_offline:
+            r["offline"] = offline(seed, duration, Path(tmp))
+    transport = (r["transport_ms"] or 0.0) / 1000.0 * FPS
+    r.update(true_roll=plant.roll_offset_deg, true_pitch=plant.pitch_offset_deg, true_hollow=plant.hollow,
+             camera_latency=plant.latency_frames, true_latency=plant.latency_frames + transport,
+             offline_true_latency=plant.latency_frames + plant.transport_delay_ms / 1000.0 * FPS)
+    r["level_err"] = (max(abs(r["roll"] - r["true_roll"]), abs(r["pitch"] - r["true_pitch"]))
+                      if r["roll"] is not None and r["pitch"] is not None else None)
+    r["latency_err"] = r["latency"] - r["true_latency"]
+    return r
+
+
+HEADER = (f"{'seed':>6} {'exit':>4} | {'roll':>7} {'true':>7} {'pitch':>7} {'true':>7} {'err':>6} | {'latency':>7} "
+          f"{'sigma':>5} {'det':>3} {'cam':>5} {'link':>5} {'true':>5} {'err':>6} | {'ball':>6} {'true':>6} | "
+          f"{'caught':>6} {'behind':>6}")
+
+
+def _kind(hollow) -> str:
+    return "-" if hollow is None else ("hollow" if hollow else "solid")
+
+
+def print_row(r: dict) -> None:
+    def num(v, fmt):
+        return f"{v:{fmt}}" if isinstance(v, (int, float)) and not (isinstance(v, float) and math.isnan(v)) else \
+            f"{'-':>{int(fmt.split('.')[0].lstrip('+'))}}"
+
+    link = (r["transport_ms"] or 0.0) / 1000.0 * FPS
+    print(f"{r['seed']:>6} {r['exit']:>4} | {num(r['roll'], '+7.3f')} {r['true_roll']:+7.3f} "
+          f"{num(r['pitch'], '+7.3f')} {r['true_pitch']:+7.3f} {num(r['level_err'], '6.3f')} | "
+          f"{num(r['latency'], '7.2f')} {num(r['latency_sigma'], '5.2f')} {'yes' if r['latency_determined'] else 'no':>3} "
+          f"{r['camera_latency']:5.2f} {link:5.2f} {r['true_latency']:5.2f} {num(r['latency_err'], '+6.2f')} | "
+          f"{_kind(r['hollow']):>6} {_kind(r['true_hollow']):>6} | {num(r['caught_up_s'], '6.2f')} "
+          f"{num(r['behind_s'], '6.2f')}   (load {os.getloadavg()[0]:.1f}) {r['why']}", flush=True)
+    if "offline" in r:
+        o = r["offline"]
+        print(f"{'':>6} offline (balance --sim --plant, identify): latency {o['latency']:.2f} +- {o['latency_sigma']:.2f} "
+              f"frames ({'determined' if o['latency_determined'] else 'not determined'}), truth "
+              f"{r['offline_true_latency']:.2f}, error {o['latency'] - r['offline_true_latency']:+.2f}", flush=True)
+
+
+def summary(rows: list[dict]) -> None:
+    saved = [r for r in rows if r["exit"] == 0]
+    level = sum(r["level_err"] is not None and r["level_err"] <= LEVEL_TOL_DEG for r in saved)
+    latency = sum(abs(r["latency_err"]) <= LATENCY_TOL_FRAMES for r in rows if math.isfinite(r["latency_err"]))
+    print(f"\n{len(saved)} of {len(rows)} runs saved; level within {LEVEL_TOL_DEG} deg on {level}; latency within "
+          f"{LATENCY_TOL_FRAMES} frames of the truth on {latency} (determined on "
+          f"{sum(r['latency_determined'] for r in rows)}); ball kind right on "
+          f"{sum(r['hollow'] == r['true_hollow'] for r in rows)} of {len(rows)}")
+    off = [r for r in rows if "offline" in r]
+    if off:
+        within = sum(abs(r["offline"]["latency"] - r["offline_true_latency"]) <= LATENCY_TOL_FRAMES for r in off)
+        sig = sorted(r["offline"]["latency_sigma"] for r in off)
+        print(f"offline: latency within {LATENCY_TOL_FRAMES} frames on {within} of {len(off)}, determined on "
+              f"{sum(r['offline']['latency_determined'] for r in off)}; sigma {sig[0]:.2f}-{sig[-1]:.2f} frames")
 
 
 def main(argv=None) -> int:
@@ -74,23 +185,19 @@ def main(argv=None) -> int:
     ap.add_argument("--plants", type=int, default=10)
     ap.add_argument("--first-seed", type=int, default=10_000)
     ap.add_argument("--duration", type=float, default=30.0)
+    ap.add_argument("--offline", action="store_true", help="also identify a balance --sim recording of each plant")
+    ap.add_argument("--keep", type=Path, help="keep each live run's recording in this folder (as SEED)")
     args = ap.parse_args(argv)
-    print(f"{'seed':>6} {'exit':>4} {'roll err':>9} {'pitch err':>9} {'latency':>8} {'sigma':>6} {'determined':>10} "
-          f"{'written':>8} {'plant cam':>9} {'kind':>5}")
+    if args.keep is not None:
+        args.keep.mkdir(parents=True, exist_ok=True)
+    print("level (deg): written and true; latency (frames): estimate, sigma, determined, the plant's camera, the "
+          "board's link, their sum (the truth), the error; the board's stalls (s) caught up on and not")
+    print(HEADER)
     rows = []
     for seed in range(args.first_seed, args.first_seed + args.plants):
-        with tempfile.TemporaryDirectory() as tmp:
-            r = one(seed, args.duration, Path(tmp))
-        rows.append(r)
-        print(f"{r['seed']:>6} {r['exit']:>4} {r['roll_err']:+9.3f} {r['pitch_err']:+9.3f} {r['latency']:8.2f} "
-              f"{r['latency_sigma']:6.2f} {str(r['latency_determined']):>10} {str(r['written_latency']):>8} "
-              f"{r['plant_camera_latency']:9.2f} {'ok' if r['kind_right'] else 'WRONG':>5}   "
-              f"(load {os.getloadavg()[0]:.1f}) {r['why']}", flush=True)
-    within = sum(abs(r["roll_err"]) <= 0.05 and abs(r["pitch_err"]) <= 0.05 for r in rows if r["exit"] == 0)
-    print(f"\n{sum(r['exit'] == 0 for r in rows)} of {len(rows)} runs saved; level within 0.05 deg on {within}; "
-          f"latency determined on "
-          f"{sum(r['latency_determined'] for r in rows)} of {len(rows)}; ball kind right on "
-          f"{sum(r['kind_right'] for r in rows)} of {len(rows)}")
+        rows.append(row(seed, args.duration, args.offline, args.keep))
+        print_row(rows[-1])
+    summary(rows)
     return 0
 
 

@@ -5,6 +5,11 @@ moves bytes between it and a pty at the UART's byte rate (115200 baud: 11 520 by
 and calls hooks for the plant (step positions) and the camera (Pixy2 frames through the
 firmware's SPI path). ``path`` is a stable symlink to the pty, so ``vanish()`` and
 ``reappear()`` act like a USB serial adapter unplugged and plugged back.
+
+The board's clock follows the wall clock, as a real board's does: when the thread is starved
+by the OS, the board catches up on the time it missed in ticks of ``period_s`` (its plant and
+camera with it), so a busy machine delays the board's bytes, as it delays a real host's, but
+does not slow its physics. Only a stall longer than ``MAX_CATCH_UP_S`` is not caught up.
 """
 
 from __future__ import annotations
@@ -21,6 +26,15 @@ from typing import Callable
 
 from ballplate.core.errors import DeviceError
 from ballplate.emulation.corelib import CoreRig
+from ballplate.link.framing import cobs_decode
+from ballplate.link.protocol_table import BY_NAME
+
+MSG_BLOCKS = BY_NAME["BLOCKS"].id
+
+MAX_TICK_S = 0.010  # the longest single advance of the board (a normal tick is about period_s)
+# The longest stall the board catches up on: shorter than the firmware's 250 ms watchdog, so the host's
+# bytes that waited in the pty during the stall (fed before the catch-up) keep it quiet to the end.
+MAX_CATCH_UP_S = 0.150
 
 
 def check_link_path(path: str | os.PathLike) -> None:
@@ -52,7 +66,9 @@ class VirtualFirmware:
         self.on_event = on_event
         self.pixy_frames = pixy_frames
         self.period_s = period_s
-        self.max_step_s = 0.010
+        self.max_step_s = MAX_TICK_S
+        self.caught_up_s = 0.0  # wall time the board caught up on after a stall (s)
+        self.behind_s = 0.0  # wall time it did not catch up on: its clock is that much behind (s)
         self.bytes_out = self.bytes_in = self.write_drops = 0
         self._master = self._slave = -1
         self._lock = threading.Lock()
@@ -70,6 +86,10 @@ class VirtualFirmware:
         self._at_boundary = True
         self._inject = b""
         self.recent_frames: collections.deque = collections.deque(maxlen=64)
+        # board-clock seconds from each camera frame to its BLOCKS leaving on the UART (the firmware's
+        # poll of the Pixy2, the SPI read, the bytes queued behind others): the board's part of the latency
+        self.blocks_transport_s: collections.deque = collections.deque(maxlen=4096)
+        self._frame_t: float | None = None
         self._out_partial = b""
 
     # ------------------------------------------------------------ the pty
@@ -163,21 +183,41 @@ class VirtualFirmware:
             self.error = exc
 
     def _step(self, dt: float, readable: bool) -> None:
+        """One pass of the board's thread, ``dt`` of wall time after the last: the host's bytes in,
+        then the board advanced by ``dt`` (in ticks of ``period_s`` when it has fallen behind)."""
+        if (readable or dt > self.max_step_s) and self._master >= 0:  # after a stall, whatever came meanwhile
+            self._read_host()
+        if dt <= self.max_step_s:
+            self._tick(max(int(dt * 1e6), 1))
+            return
+        # Starved by the OS: the physics did not stop meanwhile, so the board catches up on the
+        # time it missed, tick by tick (each frame of its camera at its own time), up to a limit.
+        catch_up = min(dt, MAX_CATCH_UP_S)
+        self.behind_s += dt - catch_up
+        self.caught_up_s += catch_up
+        tick_us = max(int(self.period_s * 1e6), 1)
+        left_us = int(catch_up * 1e6)
+        while left_us > 0:
+            self._tick(min(tick_us, left_us))
+            left_us -= tick_us
+
+    def _read_host(self) -> None:
+        """The host's bytes waiting in the pty, into the firmware core."""
+        try:
+            data = os.read(self._master, 4096)
+        except OSError as exc:
+            if exc.errno not in (errno.EAGAIN, errno.EIO):
+                raise
+            data = b""
+        if data:
+            self.bytes_in += len(data)
+            self.core.rx(self._filter_in(data))
+
+    def _tick(self, dt_us: int) -> None:
+        """The board ``dt_us`` further: the core, the plant and camera hooks, its events, the UART out."""
         core = self.core
-        if readable and self._master >= 0:
-            try:
-                data = os.read(self._master, 4096)
-            except OSError as exc:
-                if exc.errno not in (errno.EAGAIN, errno.EIO):
-                    raise
-                data = b""
-            if data:
-                self.bytes_in += len(data)
-                core.rx(self._filter_in(data))
         t_prev = core.time_us
-        # A thread starved by the OS freezes the board's clock rather than jumping it: a
-        # jump would fire the watchdog while the host's bytes wait unread in the pty.
-        core.advance(max(int(min(dt, self.max_step_s) * 1e6), 1))
+        core.advance(dt_us)
         t = core.time_us * 1e-6
         if self.on_step is not None:
             self.on_step(t, core.positions())
@@ -185,6 +225,7 @@ class VirtualFirmware:
             frame = self.pixy_frames(t)
             if frame is not None:
                 core.pixy_frame(frame)
+                self._frame_t = t
         for t_us, state, reason in core.events():
             if self.on_event is not None:
                 self.on_event(t_us * 1e-6, state, reason)
@@ -199,6 +240,10 @@ class VirtualFirmware:
         if self._inject and not self._out_partial:  # between the board's frames, never inside one
             self._pending += self._inject
             self._inject = b""
+        self._write_host()
+
+    def _write_host(self) -> None:
+        """The board's pending bytes onto the pty (lost, as on a wire, when nobody is listening)."""
         if self._pending and self._master >= 0:
             try:
                 n = os.write(self._master, self._pending)
@@ -215,7 +260,6 @@ class VirtualFirmware:
         elif self._pending and self._master < 0:
             self.write_drops += len(self._pending)
             self._pending = b""
-
 
     def inject(self, data: bytes) -> None:
         """Put raw bytes on the line toward the host (garbage, a duplicated frame...), at the next boundary
@@ -248,3 +292,12 @@ class VirtualFirmware:
         for p in parts:
             if p:
                 self.recent_frames.append(p + b"\x00")
+                self._time_blocks(p)
+
+    def _time_blocks(self, encoded: bytes) -> None:
+        """A frame leaving the board: when it is BLOCKS, how long after the camera's latest frame."""
+        if self._frame_t is None:
+            return
+        frame = cobs_decode(encoded)
+        if frame is not None and len(frame) > 1 and frame[1] == MSG_BLOCKS:
+            self.blocks_transport_s.append(self.core.time_us * 1e-6 - self._frame_t)

@@ -30,10 +30,18 @@ def truth_metrics(vr, seed: int) -> dict:
     metrics = metrics_of(t, xy, np.zeros_like(xy), tilt, seen, ball_lost=run.lost)
     ratio = run.clock_ratio
     return {**head, "started_s": run.started_s, "ended_s": run.ended_s,
-            "rig_clock_per_wall_s": None if ratio is None else round(ratio, 4),
+            "rig_clock_per_wall_s": None if ratio is None else round(ratio, 4), **board_clock(vr.vf),
             "message": "ball lost" if metrics["ball_lost"] else
             ("the run ended" if run.ended_s is not None else "still running when sim-rig stopped"),
             **metrics, **hop_record(run)}
+
+
+def board_clock(vf) -> dict:
+    """How the board kept time (s of stalls it caught up on and did not) and the median board-clock time
+    from a camera frame to its BLOCKS leaving the board (ms): the board's part of the loop's latency."""
+    transport = list(vf.blocks_transport_s)
+    return {"board_caught_up_s": round(vf.caught_up_s, 3), "board_behind_s": round(vf.behind_s, 3),
+            "blocks_transport_ms": round(float(np.median(transport)) * 1000.0, 2) if transport else None}
 
 
 def hop_record(run) -> dict:

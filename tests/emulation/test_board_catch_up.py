@@ -1,0 +1,98 @@
+"""The virtual board's clock follows the wall clock: a stall of its thread is caught up on, tick by tick.
+
+The board's thread is driven here by hand (``_step`` with the wall time since the last pass), so a
+stall is exact and nothing depends on this machine's scheduling.
+"""
+
+import os
+import tty
+
+import pytest
+
+from ballplate.core.config import load_rig
+from ballplate.emulation.virtual_port import MAX_CATCH_UP_S, VirtualFirmware
+from ballplate.emulation.virtual_rig import VirtualRig
+from ballplate.link.framing import encode_frame
+from ballplate.link.protocol_table import BY_NAME
+from ballplate.sim.plant import random_plant
+
+
+def _board():
+    ticks = []
+    vf = VirtualFirmware(on_step=lambda t, positions: ticks.append(t))
+    return vf, ticks
+
+
+def test_a_normal_pass_advances_the_board_once_by_the_wall_time():
+    vf, ticks = _board()
+    try:
+        vf._step(0.004, False)
+        assert vf.core.time_us == 4000 and len(ticks) == 1
+        assert vf.caught_up_s == 0.0 and vf.behind_s == 0.0
+    finally:
+        vf.core.close()
+
+
+def test_a_stall_is_caught_up_on_in_ticks_of_the_period():
+    vf, ticks = _board()
+    try:
+        vf._step(0.080, False)  # the thread slept 80 ms: the board lived through all of them
+        assert vf.core.time_us == 80_000
+        assert len(ticks) == 80 and ticks[0] == pytest.approx(0.001) and ticks[-1] == pytest.approx(0.080)
+        assert vf.caught_up_s == pytest.approx(0.080) and vf.behind_s == 0.0
+    finally:
+        vf.core.close()
+
+
+def test_a_stall_longer_than_the_limit_leaves_the_board_behind_by_the_rest():
+    vf, _ = _board()
+    try:
+        vf._step(0.400, False)
+        assert vf.core.time_us == round(MAX_CATCH_UP_S * 1e6)
+        assert vf.behind_s == pytest.approx(0.400 - MAX_CATCH_UP_S)
+        # shorter than the firmware's 250 ms watchdog, which the host's waiting bytes must still meet
+        assert MAX_CATCH_UP_S < 0.250
+    finally:
+        vf.core.close()
+
+
+def test_the_host_bytes_that_came_during_a_stall_are_read_before_the_catch_up():
+    vf = VirtualFirmware()
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    vf._master, vf._slave = master, slave
+    try:
+        ping = encode_frame(1, BY_NAME["PING"].id, (7).to_bytes(4, "little"))
+        os.write(slave, ping)
+        vf._step(0.050, False)  # select saw nothing before the stall; the bytes came during it
+        assert vf.bytes_in == len(ping)
+    finally:
+        vf._close_pty()
+        vf.core.close()
+
+
+def _rig(tmp_path, name):
+    return VirtualRig(load_rig(), seed=3, start_xy=(0.02, 0.01), path=str(tmp_path / name), plant=random_plant(10_003))
+
+
+def test_a_stalled_board_is_where_a_board_that_never_stalled_is(tmp_path):
+    """The plant and the camera live through a stall: after 100 ms of stall the ball, the time and the
+    camera's frames are those of a board stepped every millisecond through the same wall time."""
+    steady, stalled = _rig(tmp_path, "a"), _rig(tmp_path, "b")
+    try:
+        for _ in range(200):
+            steady.vf._step(0.001, False)
+        for _ in range(50):
+            stalled.vf._step(0.001, False)
+        stalled.vf._step(0.100, False)
+        for _ in range(50):
+            stalled.vf._step(0.001, False)
+        assert stalled.vf.core.time_us == steady.vf.core.time_us == 200_000
+        assert stalled.frames == steady.frames == 12  # 60 fps over 0.2 s
+        a, b = steady.sim.state, stalled.sim.state
+        assert (b.x, b.y, b.vx, b.vy) == (a.x, a.y, a.vx, a.vy)
+        assert abs(a.x - 0.02) + abs(a.y - 0.01) > 1e-6  # the plate is off level: the ball did roll
+    finally:
+        steady.vf.core.close()
+        stalled.vf.core.close()
