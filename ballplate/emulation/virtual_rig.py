@@ -34,6 +34,13 @@ BOOT = protocol_table.BY_STATE_NAME["BOOT"]
 RUNNING = protocol_table.BY_STATE_NAME["RUNNING"]
 MOTORS = "ABC"
 MISTAKE_SPECS = ("reversed:M", "swapped:M,M", "microsteps:N", "no-pixy2")
+# The drivers do what the firmware's step pulses say: the firmware plans the motion, at the limits the
+# host sets. The plant's stepper model plans a move to each new target and stops there; fed the
+# firmware's position every millisecond at its own limits, it trails a moving target by v / 2a (9 ms at
+# 660 steps/s, the wobble run's speed), a delay no real driver has. At 10x the firmware's acceleration
+# it trails by 1.2 ms there, and its moves stay smooth (at 200x each single step is a jolt that kicks
+# the ball). A plant's slower drive is therefore the offline simulator's, not sim-rig's.
+FOLLOW_SPEED, FOLLOW_ACCEL = 2.0, 10.0
 
 
 @dataclass(frozen=True)
@@ -114,7 +121,8 @@ class VirtualRig:
                  on_event: Callable[[float, int, int], None] | None = None,
                  mistakes: Mistakes | None = None, plant=None, start_z: float = 0.0, place_on_run: bool = False):
         """``mistakes``: how it was built wrong; ``plant``: how its physics differs from ``rig``
-        (a :class:`ballplate.sim.plant.Plant`; its transport delay is the real link's here);
+        (a :class:`ballplate.sim.plant.Plant`; its transport delay is the real link's here, and its drive
+        the firmware's, ``FOLLOW_*``);
         ``start_z`` (m): the ball is dropped from that height above the plate; ``place_on_run``:
         the ball is put down at rest at ``start_xy`` (dropped from ``start_z``, when given) each time the
         firmware starts RUNNING (a plate off level would otherwise roll it off before anyone connects,
@@ -131,16 +139,9 @@ class VirtualRig:
         self.place_on_run = place_on_run
         self.start_z = float(start_z)
         self.mistakes = mistakes or Mistakes()
-        physical = rig
-        micro = self.mistakes.driver_microsteps
-        if micro and micro < rig.stepper.microsteps_per_rev:
-            # Drivers at coarser steps move the motor further per step the firmware counts: the plant's
-            # own speed and acceleration limits (in the rig file's steps) are that much higher.
-            k = rig.stepper.microsteps_per_rev / micro
-            st = rig.stepper
-            physical = rig.replace(stepper=dataclasses.replace(st, max_speed_steps_s=st.max_speed_steps_s * k,
-                                                               max_accel_steps_s2=st.max_accel_steps_s2 * k))
-        self.sim = SimRig(physical, seed=seed, start_xy=start_xy, plant=plant, start_z=start_z)
+        if plant is not None and (plant.max_speed_steps_s is not None or plant.max_accel_steps_s2 is not None):
+            plant = dataclasses.replace(plant, max_speed_steps_s=None, max_accel_steps_s2=None)  # the firmware's
+        self.sim = SimRig(self._driven(rig), seed=seed, start_xy=start_xy, plant=plant, start_z=start_z)
         self.camera = SimPixy2(self.sim, seed=seed + 1)
         self.period = rig.camera.frame_period
         self.out = out if out is not None else sys.stdout
@@ -153,6 +154,19 @@ class VirtualRig:
         self.vf = VirtualFirmware(path, baud=baud, on_step=self._on_step, on_event=self._on_event,
                                   pixy_frames=self._frame)
         self._last_k = 0
+
+    def _driven(self, rig: RigConfig) -> RigConfig:
+        """The rig the plant's motors are simulated with: limits above the firmware's (``FOLLOW_*``), so they
+        follow its pulses; drivers at coarser steps than the file's move further per pulse, and their speed
+        limit, in the rig file's steps, is that much higher again (their acceleration stays at ``FOLLOW_ACCEL``
+        times the file's, which is still five times what two steps a pulse need: more jolts the ball)."""
+        k = 1.0
+        micro = self.mistakes.driver_microsteps
+        if micro and micro < rig.stepper.microsteps_per_rev:
+            k = rig.stepper.microsteps_per_rev / micro
+        st = rig.stepper
+        return rig.replace(stepper=dataclasses.replace(st, max_speed_steps_s=st.max_speed_steps_s * k * FOLLOW_SPEED,
+                                                       max_accel_steps_s2=st.max_accel_steps_s2 * FOLLOW_ACCEL))
 
     @property
     def path(self) -> str:
