@@ -8,9 +8,10 @@ profile, ``ballplate rig identify --port PTY --rig FILE --calibration (the nomin
 then the file it wrote read back and the estimates it printed, each next to the plant's truth:
 
 - level: the written offsets against the plant's ``roll_offset_deg`` / ``pitch_offset_deg`` (target 0.05 deg);
-- latency: the printed estimate and its sigma against the plant's camera latency plus the board's part of
-  the link, which sim-rig measures on its own clock (``blocks_transport_ms``: from each camera frame to its
-  BLOCKS leaving the board; target 0.2 frames);
+- latency: the printed estimate and its sigma against the loop's true latency, the plant's camera latency
+  plus the board's part of the link, which sim-rig measures on its own clock (``blocks_transport_ms``: from
+  each camera frame to its BLOCKS leaving the board), plus the host loop's median from a block received to
+  the targets written, which the run prints (target 0.2 frames);
 - the ball kind written against the plant's; the board's clock (the stalls it caught up on, and those it
   did not, in s); and, for a run that saved nothing, its last line.
 
@@ -46,6 +47,7 @@ FPS = 60.0
 LEVEL_TOL_DEG = 0.05
 LATENCY_TOL_FRAMES = 0.2
 LATENCY_LINE = re.compile(r"latency \(camera\+transport\)\s+([+-][\d.]+) \+- ([\d.]+) frames(.*)")
+LOOP_LINE = re.compile(r"block received -> targets written: median ([\d.]+) ms")
 
 
 def _sim_rig(seed: int, port: Path, metrics: Path) -> subprocess.Popen:
@@ -93,6 +95,7 @@ def live(seed: int, duration: float, work: Path, keep: Path | None = None) -> di
     data = tomllib.loads(rig.read_text(encoding="utf-8"))
     truth = json.loads(metrics.read_text(encoding="utf-8")) if metrics.exists() else {}
     lat = LATENCY_LINE.search(out.stdout)
+    loop = LOOP_LINE.search(out.stdout)
     plate, ball = data.get("plate", {}), data.get("ball", {})
     return {"exit": out.returncode, "why": _why(out),
             "roll": plate.get("level_offset_roll_deg"), "pitch": plate.get("level_offset_pitch_deg"),
@@ -100,7 +103,8 @@ def live(seed: int, duration: float, work: Path, keep: Path | None = None) -> di
             "latency_sigma": float(lat.group(2)) if lat else math.nan,
             "latency_determined": bool(lat) and "NOT DETERMINED" not in lat.group(3),
             "hollow": ball.get("hollow") if "hollow" in ball else None,
-            "transport_ms": truth.get("blocks_transport_ms"), "caught_up_s": truth.get("board_caught_up_s"),
+            "transport_ms": truth.get("blocks_transport_ms"), "loop_ms": float(loop.group(1)) if loop else None,
+            "caught_up_s": truth.get("board_caught_up_s"),
             "behind_s": truth.get("board_behind_s")}
 
 
@@ -126,7 +130,7 @@ def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None
         r = {"seed": seed, **live(seed, duration, Path(tmp), keep)}
         if with_offline:
             r["offline"] = offline(seed, duration, Path(tmp))
-    transport = (r["transport_ms"] or 0.0) / 1000.0 * FPS
+    transport = ((r["transport_ms"] or 0.0) + (r["loop_ms"] or 0.0)) / 1000.0 * FPS
     r.update(true_roll=plant.roll_offset_deg, true_pitch=plant.pitch_offset_deg, true_hollow=plant.hollow,
              camera_latency=plant.latency_frames, true_latency=plant.latency_frames + transport,
              offline_true_latency=plant.latency_frames + plant.transport_delay_ms / 1000.0 * FPS)
@@ -137,7 +141,7 @@ def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None
 
 
 HEADER = (f"{'seed':>6} {'exit':>4} | {'roll':>7} {'true':>7} {'pitch':>7} {'true':>7} {'err':>6} | {'latency':>7} "
-          f"{'sigma':>5} {'det':>3} {'cam':>5} {'link':>5} {'true':>5} {'err':>6} | {'ball':>6} {'true':>6} | "
+          f"{'sigma':>5} {'det':>3} {'cam':>5} {'board':>5} {'host':>5} {'true':>5} {'err':>6} | {'ball':>6} {'true':>6} | "
           f"{'caught':>6} {'behind':>6}")
 
 
@@ -150,11 +154,11 @@ def print_row(r: dict) -> None:
         return f"{v:{fmt}}" if isinstance(v, (int, float)) and not (isinstance(v, float) and math.isnan(v)) else \
             f"{'-':>{int(fmt.split('.')[0].lstrip('+'))}}"
 
-    link = (r["transport_ms"] or 0.0) / 1000.0 * FPS
+    board, host = ((r[k] or 0.0) / 1000.0 * FPS for k in ("transport_ms", "loop_ms"))
     print(f"{r['seed']:>6} {r['exit']:>4} | {num(r['roll'], '+7.3f')} {r['true_roll']:+7.3f} "
           f"{num(r['pitch'], '+7.3f')} {r['true_pitch']:+7.3f} {num(r['level_err'], '6.3f')} | "
           f"{num(r['latency'], '7.2f')} {num(r['latency_sigma'], '5.2f')} {'yes' if r['latency_determined'] else 'no':>3} "
-          f"{r['camera_latency']:5.2f} {link:5.2f} {r['true_latency']:5.2f} {num(r['latency_err'], '+6.2f')} | "
+          f"{r['camera_latency']:5.2f} {board:5.2f} {host:5.2f} {r['true_latency']:5.2f} {num(r['latency_err'], '+6.2f')} | "
           f"{_kind(r['hollow']):>6} {_kind(r['true_hollow']):>6} | {num(r['caught_up_s'], '6.2f')} "
           f"{num(r['behind_s'], '6.2f')}   (load {os.getloadavg()[0]:.1f}) {r['why']}", flush=True)
     if "offline" in r:
@@ -191,7 +195,8 @@ def main(argv=None) -> int:
     if args.keep is not None:
         args.keep.mkdir(parents=True, exist_ok=True)
     print("level (deg): written and true; latency (frames): estimate, sigma, determined, the plant's camera, the "
-          "board's link, their sum (the truth), the error; the board's stalls (s) caught up on and not")
+          "board's part of the link, the host loop's median (block received -> targets written), their sum (the "
+          "truth), the error; the board's stalls (s) caught up on and not")
     print(HEADER)
     rows = []
     for seed in range(args.first_seed, args.first_seed + args.plants):
