@@ -18,7 +18,7 @@ then the file it wrote read back and the estimates it printed, each next to the 
 ``--offline`` also identifies a ``balance --sim --plant`` recording of the same plant and run (no link, no
 stalls: truth is the plant's camera latency plus its transport delay), the fit's own floor.
 
-    python benchmarks/bench_rig_identify.py [--plants 10] [--first-seed 10000] [--duration 30] [--offline]
+    python benchmarks/bench_rig_identify.py [--plants 10] [--first-seed 10000] [--duration 60] [--offline]
                                             [--keep DIR]
 """
 
@@ -188,7 +188,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plants", type=int, default=10)
     ap.add_argument("--first-seed", type=int, default=10_000)
-    ap.add_argument("--duration", type=float, default=30.0)
+    ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--offline", action="store_true", help="also identify a balance --sim recording of each plant")
     ap.add_argument("--keep", type=Path, help="keep each live run's recording in this folder (as SEED)")
     args = ap.parse_args(argv)

@@ -45,7 +45,8 @@ class RigIdentifyOptions:
     force : bool
         Overwrite: ``out`` when it exists; in place, a file already identified or levelled.
     duration_s : float
-        Length of the wobble run (at least 10 s; 30 s pins the latency to about 0.05 frame).
+        Length of the wobble run (at least 10 s). 60 s pins the latency to the 0.1 frame the rig file's
+        sigma needs (a simulated run of a held-out plant: 0.06-0.10 frames; 30 s: 0.12-0.13).
     record : str, optional
         Keep the run as a dataset in this new directory (default: a temporary one, removed).
     calibration, uncalibrated, baud
@@ -56,7 +57,7 @@ class RigIdentifyOptions:
     rig: str | None = None
     out: str | None = None
     force: bool = False
-    duration_s: float = 30.0
+    duration_s: float = 60.0
     record: str | None = None
     calibration: str | None = None
     uncalibrated: bool = False

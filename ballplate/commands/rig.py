@@ -47,8 +47,8 @@ def register(sub, common) -> None:
                                         "kept, the old file kept as FILE.bak), or into --out FILE.")
     ident.add_argument("--port", required=True, metavar="PATH", help="the firmware's serial port (or sim-rig's pty)")
     ident.add_argument("--baud", type=int, default=None, help="the link's rate (default 115200)")
-    ident.add_argument("--duration", type=float, default=30.0, metavar="S",
-                       help="length of the wobble run (default 30, at least 10)")
+    ident.add_argument("--duration", type=float, default=60.0, metavar="S",
+                       help="length of the wobble run (default 60, at least 10)")
     ident.add_argument("--out", metavar="FILE.toml", help="save into this new file instead of the rig file")
     ident.add_argument("--force", action="store_true",
                        help="overwrite an existing --out, or a rig file already levelled or identified")
