@@ -44,6 +44,7 @@ GRID_S = 0.002  # the plate's pose is evaluated on this grid (the latency is res
 MAX_LATENCY_FRAMES = 4.0
 BOOTSTRAP = 30
 MIN_WINDOWS = 4
+MAX_GAP_FRAMES = 3.0  # a window ends where frames stopped arriving for longer than this many frame intervals
 MIN_TILT_STD_RAD = 0.003  # about 0.2 deg of tilt motion over the run
 MIN_DEPTH = 0.01  # the residual must rise 1 % away from the best latency
 MIN_DRIVE_FRACTION = 0.9  # the drive's positions are used when at least this share of command rows has them
@@ -363,14 +364,17 @@ def _cumulative(y: np.ndarray, dt: float) -> np.ndarray:
 
 
 def _windows(t: np.ndarray, ok: np.ndarray) -> list[np.ndarray]:
-    """Index sets of consecutive good measurements, cut into windows of about WINDOW_S."""
+    """Index sets of consecutive good measurements, cut into windows of about WINDOW_S, and cut where no
+    frame arrived for longer than ``MAX_GAP_FRAMES`` frame intervals (a host or a rig that stalled: what
+    the plate and the ball did meanwhile is not in the recording, and a window across it fits a guess)."""
     out = []
     start = None
+    gap = MAX_GAP_FRAMES * float(np.median(np.diff(t))) if len(t) > 1 else math.inf
     for i in range(len(t) + 1):
         good = i < len(t) and ok[i]
         if good and start is None:
             start = i
-        if start is not None and (not good or t[i] - t[start] >= WINDOW_S):
+        if start is not None and (not good or t[i] - t[start] >= WINDOW_S or t[i] - t[i - 1] > gap):
             idx = np.arange(start, i)
             if idx.size >= 12:
                 out.append(idx)

@@ -9,7 +9,8 @@ firmware's SPI path). ``path`` is a stable symlink to the pty, so ``vanish()`` a
 The board's clock follows the wall clock, as a real board's does: when the thread is starved
 by the OS, the board catches up on the time it missed in ticks of ``period_s`` (its plant and
 camera with it), so a busy machine delays the board's bytes, as it delays a real host's, but
-does not slow its physics. Only a stall longer than ``MAX_CATCH_UP_S`` is not caught up.
+does not slow its physics; the host's frames that came in meanwhile are fed spread over the stall.
+Only a stall longer than ``MAX_CATCH_UP_S`` is not caught up.
 """
 
 from __future__ import annotations
@@ -32,9 +33,17 @@ from ballplate.link.protocol_table import BY_NAME
 MSG_BLOCKS = BY_NAME["BLOCKS"].id
 
 MAX_TICK_S = 0.010  # the longest single advance of the board (a normal tick is about period_s)
-# The longest stall the board catches up on: shorter than the firmware's 250 ms watchdog, so the host's
-# bytes that waited in the pty during the stall (fed before the catch-up) keep it quiet to the end.
-MAX_CATCH_UP_S = 0.150
+# The longest stall the board catches up on (the host's frames that waited in the pty spread over it,
+# so a host that kept sending keeps the watchdog quiet); a longer one is a machine too busy to emulate
+# a rig in real time, and its clock falls behind by the rest.
+MAX_CATCH_UP_S = 0.5
+
+
+def split_frames(data: bytes) -> list[bytes]:
+    """``data`` cut after each frame's 0x00 delimiter (a partial frame at the end is a piece of its own)."""
+    pieces = [p + b"\x00" for p in data.split(b"\x00")]
+    pieces[-1] = pieces[-1][:-1]
+    return [p for p in pieces if p]
 
 
 def check_link_path(path: str | os.PathLike) -> None:
@@ -185,9 +194,11 @@ class VirtualFirmware:
     def _step(self, dt: float, readable: bool) -> None:
         """One pass of the board's thread, ``dt`` of wall time after the last: the host's bytes in,
         then the board advanced by ``dt`` (in ticks of ``period_s`` when it has fallen behind)."""
-        if (readable or dt > self.max_step_s) and self._master >= 0:  # after a stall, whatever came meanwhile
-            self._read_host()
-        if dt <= self.max_step_s:
+        stalled = dt > self.max_step_s
+        data = self._read_host() if (readable or stalled) and self._master >= 0 else b""
+        if not stalled:
+            if data:
+                self.core.rx(data)
             self._tick(max(int(dt * 1e6), 1))
             return
         # Starved by the OS: the physics did not stop meanwhile, so the board catches up on the
@@ -196,22 +207,29 @@ class VirtualFirmware:
         self.behind_s += dt - catch_up
         self.caught_up_s += catch_up
         tick_us = max(int(self.period_s * 1e6), 1)
+        ticks = max(-(-int(catch_up * 1e6) // tick_us), 1)
+        # the host's frames came in during the stall: spread evenly over it, as they were sent
+        frames = split_frames(data)
+        due = [j * ticks // len(frames) for j in range(len(frames))]
         left_us = int(catch_up * 1e6)
-        while left_us > 0:
-            self._tick(min(tick_us, left_us))
+        for i in range(ticks):
+            for frame in (f for f, k in zip(frames, due) if k == i):
+                self.core.rx(frame)
+            self._tick(max(min(tick_us, left_us), 1))
             left_us -= tick_us
 
-    def _read_host(self) -> None:
-        """The host's bytes waiting in the pty, into the firmware core."""
+    def _read_host(self) -> bytes:
+        """The host's bytes waiting in the pty (less the frames a test drops)."""
         try:
             data = os.read(self._master, 4096)
         except OSError as exc:
             if exc.errno not in (errno.EAGAIN, errno.EIO):
                 raise
             data = b""
-        if data:
-            self.bytes_in += len(data)
-            self.core.rx(self._filter_in(data))
+        if not data:
+            return b""
+        self.bytes_in += len(data)
+        return self._filter_in(data)
 
     def _tick(self, dt_us: int) -> None:
         """The board ``dt_us`` further: the core, the plant and camera hooks, its events, the UART out."""

@@ -155,6 +155,17 @@ def test_the_windows_are_runs_of_good_measurements_cut_every_two_seconds():
         assert np.array_equal(got, want)
 
 
+def test_a_window_ends_where_the_frames_stopped_arriving():
+    """A 0.3 s hole in the frames (a stalled host: the ball's path through it is not recorded) ends the
+    window before it; a late frame within three frame intervals does not."""
+    t = np.arange(320) / 64.0
+    t[100:] += 0.3  # no frame for 0.3 s before frame 100
+    t[150:] += 2.5 / 64.0  # frame 150 comes 3.5 intervals after 149: a gap too
+    t[200:] += 1.5 / 64.0  # frame 200 2.5 intervals after 199: late, not a gap
+    windows = _windows(t, np.ones(320, bool))
+    assert [(int(w[0]), int(w[-1])) for w in windows] == [(0, 99), (100, 149), (150, 276), (277, 319)]
+
+
 # A ball that obeys the fit's equation: along x, x'' = G ux(t - L) + Gp + f sx(t) + c ax''(t - L), along y
 # the same with uy, Gr, sy and ay; every input a sinusoid a sin(w s + p), whose double integral is
 # -a sin(w s + p) / w^2 (the constants and the lines of integration are each window's own x0 and v0).

@@ -10,7 +10,7 @@ import tty
 import pytest
 
 from ballplate.core.config import load_rig
-from ballplate.emulation.virtual_port import MAX_CATCH_UP_S, VirtualFirmware
+from ballplate.emulation.virtual_port import MAX_CATCH_UP_S, VirtualFirmware, split_frames
 from ballplate.emulation.virtual_rig import VirtualRig
 from ballplate.link.framing import encode_frame
 from ballplate.link.protocol_table import BY_NAME
@@ -47,29 +47,57 @@ def test_a_stall_is_caught_up_on_in_ticks_of_the_period():
 def test_a_stall_longer_than_the_limit_leaves_the_board_behind_by_the_rest():
     vf, _ = _board()
     try:
-        vf._step(0.400, False)
+        vf._step(MAX_CATCH_UP_S + 0.3, False)
         assert vf.core.time_us == round(MAX_CATCH_UP_S * 1e6)
-        assert vf.behind_s == pytest.approx(0.400 - MAX_CATCH_UP_S)
-        # shorter than the firmware's 250 ms watchdog, which the host's waiting bytes must still meet
-        assert MAX_CATCH_UP_S < 0.250
+        assert vf.behind_s == pytest.approx(0.3)
     finally:
         vf.core.close()
 
 
-def test_the_host_bytes_that_came_during_a_stall_are_read_before_the_catch_up():
+def _pty_board():
     vf = VirtualFirmware()
     master, slave = os.openpty()
     tty.setraw(slave)
     os.set_blocking(master, False)
     vf._master, vf._slave = master, slave
+    fed = []
+    rx = vf.core.rx
+    vf.core.rx = lambda data: (fed.append((vf.core.time_us, data)), rx(data))
+    return vf, slave, fed
+
+
+def _ping(token):
+    return encode_frame(token, BY_NAME["PING"].id, token.to_bytes(4, "little"))
+
+
+def test_the_host_bytes_that_came_during_a_stall_are_read_before_the_catch_up():
+    vf, slave, fed = _pty_board()
     try:
-        ping = encode_frame(1, BY_NAME["PING"].id, (7).to_bytes(4, "little"))
-        os.write(slave, ping)
+        os.write(slave, _ping(7))
         vf._step(0.050, False)  # select saw nothing before the stall; the bytes came during it
-        assert vf.bytes_in == len(ping)
+        assert vf.bytes_in == len(_ping(7)) and fed == [(0, _ping(7))]
     finally:
         vf._close_pty()
         vf.core.close()
+
+
+def test_the_host_frames_of_a_stall_are_fed_spread_over_it():
+    """Three frames sent during a 90 ms stall reach the firmware 0, 30 and 60 ms into its catch-up (a host
+    sending at 33 Hz), not all at its start: a host that kept sending keeps the 250 ms watchdog quiet."""
+    vf, slave, fed = _pty_board()
+    try:
+        os.write(slave, _ping(1) + _ping(2) + _ping(3))
+        vf._step(0.090, False)
+        assert [t for t, _ in fed] == [0, 30_000, 60_000]
+        assert [data for _, data in fed] == [_ping(1), _ping(2), _ping(3)]
+    finally:
+        vf._close_pty()
+        vf.core.close()
+
+
+def test_frames_are_cut_after_their_delimiters():
+    assert split_frames(b"ab\x00c\x00de") == [b"ab\x00", b"c\x00", b"de"]
+    assert split_frames(b"") == [] and split_frames(b"\x00") == [b"\x00"]
 
 
 def _rig(tmp_path, name):
