@@ -12,7 +12,7 @@ then the file it wrote read back and the estimates it printed, each next to the 
   plus the board's part of the link, which sim-rig measures on its own clock (``blocks_transport_ms``: from
   each camera frame to its BLOCKS leaving the board), plus the host loop's median from a block received to
   the targets written, which the run prints (target 0.2 frames);
-- the ball kind written against the plant's; the board's clock (the stalls it caught up on, and those it
+- the ball kind printed against the plant's; the board's clock (the stalls it caught up on, and those it
   did not, in s); and, for a run that saved nothing, its last line.
 
 ``--offline`` also identifies a ``balance --sim --plant`` recording of the same plant and run (no link, no
@@ -48,6 +48,7 @@ LEVEL_TOL_DEG = 0.05
 LATENCY_TOL_FRAMES = 0.2
 LATENCY_LINE = re.compile(r"latency \(camera\+transport\)\s+([+-][\d.]+) \+- ([\d.]+) frames(.*)")
 LOOP_LINE = re.compile(r"block received -> targets written: median ([\d.]+) ms")
+KIND_LINE = re.compile(r"ball gain k g .*-> (solid|hollow|n/a)")
 
 
 def _sim_rig(seed: int, port: Path, metrics: Path) -> subprocess.Popen:
@@ -96,13 +97,15 @@ def live(seed: int, duration: float, work: Path, keep: Path | None = None) -> di
     truth = json.loads(metrics.read_text(encoding="utf-8")) if metrics.exists() else {}
     lat = LATENCY_LINE.search(out.stdout)
     loop = LOOP_LINE.search(out.stdout)
-    plate, ball = data.get("plate", {}), data.get("ball", {})
+    kind = KIND_LINE.search(out.stdout)
+    plate = data.get("plate", {})
     return {"exit": out.returncode, "why": _why(out),
             "roll": plate.get("level_offset_roll_deg"), "pitch": plate.get("level_offset_pitch_deg"),
             "latency": float(lat.group(1)) if lat else math.nan,
             "latency_sigma": float(lat.group(2)) if lat else math.nan,
             "latency_determined": bool(lat) and "NOT DETERMINED" not in lat.group(3),
-            "hollow": ball.get("hollow") if "hollow" in ball else None,
+            # the kind printed (a file that already held it is not rewritten): None when not determined
+            "hollow": {"hollow": True, "solid": False}.get(kind.group(1)) if kind else None,
             "transport_ms": truth.get("blocks_transport_ms"), "loop_ms": float(loop.group(1)) if loop else None,
             "caught_up_s": truth.get("board_caught_up_s"),
             "behind_s": truth.get("board_behind_s")}
