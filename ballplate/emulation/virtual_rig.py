@@ -38,8 +38,8 @@ MISTAKE_SPECS = ("reversed:M", "swapped:M,M", "microsteps:N", "no-pixy2")
 # host sets. The plant's stepper model plans a move to each new target and stops there; fed the
 # firmware's position every millisecond at its own limits, it trails a moving target by v / 2a (9 ms at
 # 660 steps/s, the wobble run's speed), a delay no real driver has. At 10x the firmware's acceleration
-# it trails by 1.2 ms there, and its moves stay smooth (at 200x each single step is a jolt that kicks
-# the ball). A plant's slower drive is therefore the offline simulator's, not sim-rig's.
+# it trails by 1.2 ms there, and its moves stay smooth (far higher, each single step becomes a jolt that
+# kicks the ball). A plant's slower drive is therefore the offline simulator's, not sim-rig's.
 FOLLOW_SPEED, FOLLOW_ACCEL = 2.0, 10.0
 
 
