@@ -15,11 +15,12 @@ then the file it wrote read back and the estimates it printed, each next to the 
 - the ball kind printed against the plant's; the board's clock (the stalls it caught up on, and those it
   did not, in s); and, for a run that saved nothing, its last line.
 
-``--offline`` also identifies a ``balance --sim --plant`` recording of the same plant and run (no link, no
+``--step`` then runs the 100 mm step from (100, 0) mm with the rig file the run wrote, on a fresh sim-rig
+(settling on its truth) and in ``balance --sim --plant`` (target: within 10 %). ``--offline`` also identifies a ``balance --sim --plant`` recording of the same plant and run (no link, no
 stalls: truth is the plant's camera latency plus its transport delay), the fit's own floor.
 
     python benchmarks/bench_rig_identify.py [--plants 10] [--first-seed 10000] [--duration 60] [--offline]
-                                            [--keep DIR]
+                                            [--keep DIR] [--step]
 """
 
 from __future__ import annotations
@@ -44,6 +45,8 @@ from bench_live_vs_sim import nominal_calibration  # noqa: E402
 
 WOBBLE = "wobble:60:5:4:0.7"
 FPS = 60.0
+STEP_S = 6.0  # the step's run, as bench_live_vs_sim's
+STEP_TOL = 0.10
 LEVEL_TOL_DEG = 0.05
 LATENCY_TOL_FRAMES = 0.2
 LATENCY_LINE = re.compile(r"latency \(camera\+transport\)\s+([+-][\d.]+) \+- ([\d.]+) frames(.*)")
@@ -51,10 +54,10 @@ LOOP_LINE = re.compile(r"block received -> targets written: median ([\d.]+) ms")
 KIND_LINE = re.compile(r"ball gain k g .*-> (solid|hollow|n/a)")
 
 
-def _sim_rig(seed: int, port: Path, metrics: Path) -> subprocess.Popen:
+def _sim_rig(seed: int, port: Path, metrics: Path, start: str = "0,0") -> subprocess.Popen:
     """sim-rig on ``port`` with the plant ``random:SEED``, once its pty is there."""
     sim = subprocess.Popen([sys.executable, "-m", "ballplate", "sim-rig", "--link", str(port), "--plant",
-                            f"random:{seed}", "--start-mm", "0,0", "--place-on-run", "--duration", "600",
+                            f"random:{seed}", "--start-mm", start, "--place-on-run", "--duration", "600",
                             "--metrics", str(metrics)], stdout=subprocess.PIPE, text=True)
     line = sim.stdout.readline()
     while line and not line.startswith("pty "):
@@ -111,6 +114,28 @@ def live(seed: int, duration: float, work: Path, keep: Path | None = None) -> di
             "behind_s": truth.get("board_behind_s")}
 
 
+def live_step(seed: int, rig: Path, work: Path) -> float | None:
+    """The 100 mm step from (100, 0) mm on sim-rig with the identified ``rig``: its settling on the truth (s)."""
+    port, metrics = work / "step-tty", work / "step.json"
+    sim = _sim_rig(seed, port, metrics, start="100,0")
+    try:
+        subprocess.run([sys.executable, "-m", "ballplate", "balance", "--live", "--port", str(port), "--rig", str(rig),
+                        "--calibration", str(nominal_calibration(work / "cal.toml")), "--duration", str(STEP_S)],
+                       capture_output=True, text=True, timeout=180, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    finally:
+        _stop(sim)
+    return json.loads(metrics.read_text(encoding="utf-8")).get("settling_time_s") if metrics.exists() else None
+
+
+def sim_step(seed: int, rig: Path) -> float | None:
+    """The same step in ``balance --sim --plant random:SEED`` with the identified ``rig`` (noise seed 0, as sim-rig's)."""
+    from ballplate.api import BalanceOptions, balance, load_rig
+    from ballplate.sim.plant import random_plant
+
+    return balance(BalanceOptions(rig=load_rig(str(rig)), plant=random_plant(seed), seed=0,
+                                  duration_s=STEP_S)).metrics["settling_time_s"]
+
+
 def offline(seed: int, duration: float, work: Path) -> dict:
     """``identify`` on a ``balance --sim --plant`` recording of the same plant and run."""
     from ballplate.app.balance import BalanceOptions, balance
@@ -124,13 +149,16 @@ def offline(seed: int, duration: float, work: Path) -> dict:
             "latency_determined": ident.latency_frames.determined}
 
 
-def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None) -> dict:
+def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None, step: bool = False) -> dict:
     """One plant: the live run, the truth, and (``with_offline``) the offline fit."""
     from ballplate.sim.plant import random_plant
 
     plant = random_plant(seed)
     with tempfile.TemporaryDirectory() as tmp:
         r = {"seed": seed, **live(seed, duration, Path(tmp), keep)}
+        if step and r["exit"] == 0:
+            r["step_live"], r["step_sim"] = live_step(seed, Path(tmp) / "rig.toml", Path(tmp)), \
+                sim_step(seed, Path(tmp) / "rig.toml")
         if with_offline:
             r["offline"] = offline(seed, duration, Path(tmp))
     transport = ((r["transport_ms"] or 0.0) + (r["loop_ms"] or 0.0)) / 1000.0 * FPS
@@ -164,6 +192,11 @@ def print_row(r: dict) -> None:
           f"{r['camera_latency']:5.2f} {board:5.2f} {host:5.2f} {r['true_latency']:5.2f} {num(r['latency_err'], '+6.2f')} | "
           f"{_kind(r['hollow']):>6} {_kind(r['true_hollow']):>6} | {num(r['caught_up_s'], '6.2f')} "
           f"{num(r['behind_s'], '6.2f')}   (load {os.getloadavg()[0]:.1f}) {r['why']}", flush=True)
+    if "step_live" in r:
+        a, b = r["step_live"], r["step_sim"]
+        ratio = f"{a / b:.3f}" if a and b else "-"
+        print(f"{'':>6} step with the identified rig: live {a if a is None else f'{a:.2f} s'}, balance --sim "
+              f"{b if b is None else f'{b:.2f} s'}, live/sim {ratio}", flush=True)
     if "offline" in r:
         o = r["offline"]
         print(f"{'':>6} offline (balance --sim --plant, identify): latency {o['latency']:.2f} +- {o['latency_sigma']:.2f} "
@@ -179,6 +212,10 @@ def summary(rows: list[dict]) -> None:
           f"{LATENCY_TOL_FRAMES} frames of the truth on {latency} (determined on "
           f"{sum(r['latency_determined'] for r in rows)}); ball kind right on "
           f"{sum(r['hollow'] == r['true_hollow'] for r in rows)} of {len(rows)}")
+    steps = [r["step_live"] / r["step_sim"] for r in rows if r.get("step_live") and r.get("step_sim")]
+    if steps:
+        print(f"step with the identified rig, live/sim settling: {min(steps):.3f}-{max(steps):.3f}, within "
+              f"{STEP_TOL:.0%} on {sum(abs(x - 1) <= STEP_TOL for x in steps)} of {len(steps)}")
     off = [r for r in rows if "offline" in r]
     if off:
         within = sum(abs(r["offline"]["latency"] - r["offline_true_latency"]) <= LATENCY_TOL_FRAMES for r in off)
@@ -194,6 +231,8 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--offline", action="store_true", help="also identify a balance --sim recording of each plant")
     ap.add_argument("--keep", type=Path, help="keep each live run's recording in this folder (as SEED)")
+    ap.add_argument("--step", action="store_true",
+                    help="after a saved run, the 100 mm step with the identified rig live and in balance --sim")
     args = ap.parse_args(argv)
     if args.keep is not None:
         args.keep.mkdir(parents=True, exist_ok=True)
@@ -203,7 +242,7 @@ def main(argv=None) -> int:
     print(HEADER)
     rows = []
     for seed in range(args.first_seed, args.first_seed + args.plants):
-        rows.append(row(seed, args.duration, args.offline, args.keep))
+        rows.append(row(seed, args.duration, args.offline, args.keep, args.step))
         print_row(rows[-1])
     summary(rows)
     return 0
