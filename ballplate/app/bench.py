@@ -136,6 +136,10 @@ class BounceBenchOptions:
         Local processes to run the runs in (1: this one); the same rows.
     cluster : str, optional
         A Dask scheduler's address to run them on instead; the same rows.
+    controller : str
+        The bounce controller to run (a controller whose task is ``bounce``).
+    truth : bool
+        Feed the controller the simulator's true state in place of the camera's estimate.
     """
 
     rig: RigConfig | str = "bounce"
@@ -146,9 +150,12 @@ class BounceBenchOptions:
     progress: bool = False
     jobs: int = 1
     cluster: str | None = None
+    controller: str = "bounce"
+    truth: bool = False
 
     def validate(self) -> tuple[RigConfig, int]:
         from ballplate.calibration.rig_file import resolve_rig
+        from ballplate.control.registry import get_controller
         from ballplate.core.errors import BallplateError
         from ballplate.core.files import check_writable
         from ballplate.evaluation.bounce_bench import DEFAULT_PLANTS, QUICK_PLANTS, check_can_bounce
@@ -163,6 +170,8 @@ class BounceBenchOptions:
             raise BallplateError(f"--camera: unknown camera '{self.camera}' (known: {', '.join(SIM_CAMERAS)})")
         if self.out:
             check_writable(self.out, "--out")
+        if get_controller(self.controller).task != "bounce":
+            raise BallplateError(f"--controller: {self.controller} is not a bounce controller")
         rig = resolve_rig(self.rig)
         check_can_bounce(rig)
         return rig, plants
@@ -193,7 +202,7 @@ def bench_bounce(options: BounceBenchOptions):
         if options.cluster:
             executor.connect()  # an unreachable cluster fails before any run
         result = bb.bench_bounce(rig, options.camera, plants, quick=options.quick, progress=options.progress,
-                                 executor=executor)
+                                 controller=options.controller, executor=executor, truth=options.truth)
     if options.out:
         write_text_atomic(options.out, "# Bounce benchmark (`ballplate bench bounce`)\n\n"
                           + bounce_table(result, markdown=True) + "\n")

@@ -44,6 +44,10 @@ def register(sub, common) -> None:
     b.add_argument("--plants", type=int, default=None, metavar="N",
                    help="held-out plants per case (default 20; 3 with --quick)")
     b.add_argument("--quick", action="store_true", help="shorter runs (10 s steady, one circle; a smoke test)")
+    b.add_argument("--controller", default="bounce", metavar="NAME",
+                   help="the bounce controller (default bounce; bounce-stroke plans one drive stroke per hop)")
+    b.add_argument("--truth", action="store_true",
+                   help="feed the controller the simulator's true state in place of the camera's estimate")
     b.add_argument("--out", default=None, metavar="FILE.md", help="also write the table as Markdown")
     b.add_argument("--jobs", type=int, default=1, metavar="N",
                    help="local processes to run the runs in (default 1: this one; the same rows)")
@@ -85,7 +89,8 @@ def run_bounce(args) -> int:
 
     result = bench_bounce(BounceBenchOptions(rig=args.rig or "bounce", camera=args.camera, plants=args.plants,
                                              quick=args.quick, out=args.out, progress=sys.stderr.isatty(),
-                                             jobs=args.jobs, cluster=args.cluster))
+                                             jobs=args.jobs, cluster=args.cluster, controller=args.controller,
+                                             truth=args.truth))
     print(table(result, markdown=False))
     if args.out:
         print(f"written {args.out}")

@@ -202,6 +202,7 @@ class BounceJob:
     camera: str
     duration: float
     controller: str = "bounce"
+    oracle: bool = False  # the simulator's truth in place of the estimate
 
 
 def case_refusal(rig: RigConfig, controller: str, case: str) -> str | None:
@@ -248,7 +249,7 @@ def run_job(job: BounceJob) -> dict:
 
     result = run_sim(job.rig, job.controller, params, duration=job.duration, start_xy=start_xy, seed=job.seed,
                      trajectory=trajectory, camera=job.camera, plant=plant, start_z=start_z,
-                     on_sim=sims.append, status=status)
+                     on_sim=sims.append, status=status, oracle=job.oracle)
     lost = bool(samples and samples[-1].lost) or (result.stop is not None and "lost" in str(result.stop).lower())
     if trajectory is None:
         def reference(t):
@@ -312,6 +313,8 @@ class BounceBench:
     seeds: tuple[int, int]
     quick: bool
     cases: list
+    controller: str = "bounce"
+    truth: bool = False  # the controller was fed the simulator's true state
 
 
 def check_can_bounce(rig: RigConfig) -> None:
@@ -326,8 +329,9 @@ def check_can_bounce(rig: RigConfig) -> None:
 
 def bench_bounce(rig: RigConfig, camera: str = "pixy2", plants: int = DEFAULT_PLANTS, quick: bool = False,
                  progress: bool = False, controller: str = "bounce", cases: tuple[str, ...] = CASES,
-                 executor=None) -> BounceBench:
-    """Every case of ``cases`` on ``plants`` held-out plants (seeds from the start of ``HELD_OUT_SEEDS``)."""
+                 executor=None, truth: bool = False) -> BounceBench:
+    """Every case of ``cases`` on ``plants`` held-out plants (seeds from the start of ``HELD_OUT_SEEDS``);
+    with ``truth`` the controller is fed the simulator's true state in place of the estimate."""
     if camera not in SIM_CAMERAS:
         raise BallplateError(f"--camera: unknown camera '{camera}' (known: {', '.join(SIM_CAMERAS)})")
     if not 1 <= plants <= len(HELD_OUT_SEEDS):
@@ -343,7 +347,8 @@ def bench_bounce(rig: RigConfig, camera: str = "pixy2", plants: int = DEFAULT_PL
             results[case].why = refusal
             continue
         duration = DURATIONS_S[case][1 if quick else 0]
-        jobs += [BounceJob(rig, case, seed, camera, duration, controller) for seed in seeds]
+        jobs += [BounceJob(rig, case, seed, camera, duration, controller, truth) for seed in seeds]
     for figures in run_jobs(jobs, progress, executor):
         results[figures["case"]].runs.append(figures)
-    return BounceBench(rig, camera, plants, (seeds[0], seeds[-1]), quick, [results[c] for c in cases])
+    return BounceBench(rig, camera, plants, (seeds[0], seeds[-1]), quick, [results[c] for c in cases], controller,
+                       truth)

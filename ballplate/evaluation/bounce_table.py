@@ -102,7 +102,8 @@ def _cell(label: str, case: CaseResult, fill) -> str:
 def title(bench: BounceBench) -> str:
     rig = bench.rig
     lo, hi = BOUNCE_RESTITUTION
-    return (f"rig {rig.name}, camera {bench.camera}: {bench.plants} held-out plants, seeds {bench.seeds[0]}-"
+    fed = " fed the simulator's true state" if bench.truth else ""
+    return (f"rig {rig.name}, camera {bench.camera}, controller {bench.controller}{fed}: {bench.plants} held-out plants, seeds {bench.seeds[0]}-"
             f"{bench.seeds[1]} (restitution {lo:g}-{hi:g}){', --quick (shorter runs)' if bench.quick else ''}; "
             f"steppers {rig.stepper.max_speed_steps_s:g} steps/s, {rig.stepper.max_accel_steps_s2:g} steps/s^2 "
             f"before each plant's scale; camera {rig.camera.fps:g} fps")

@@ -16,6 +16,7 @@ from ballplate.control.registry import make_controller, make_estimator
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import BallplateError
 from ballplate.core.types import Observation
+from ballplate.evaluation.truth_estimator import TruthEstimator
 from ballplate.pipeline.loop import Pipeline
 from ballplate.pipeline.records import FrameRecord, RunResult, Stop, StopReason
 from ballplate.pipeline.sinks import Sink
@@ -85,7 +86,8 @@ def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | N
             progress: bool = False, randomize: bool = False, estimator_params: dict | None = None,
             status: Callable[[FrameRecord], None] | None = None, camera: str = "pixy2",
             meta: dict | None = None, keep_errors: bool = False, plant: Plant | None = None,
-            start_z: float = 0.0, on_sim: Callable[[SimRig], None] | None = None) -> RunResult:
+            start_z: float = 0.0, on_sim: Callable[[SimRig], None] | None = None,
+            oracle: bool = False) -> RunResult:
     """Run the closed loop on the simulated rig.
 
     Parameters
@@ -120,6 +122,9 @@ def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | N
         The ball's start height above the plate (m); above 0 it is dropped (ballplate.sim.flight).
     on_sim : callable, optional
         Called with the simulated rig before the run (a benchmark that samples its truth, ``sim.at``).
+    oracle : bool
+        Feed the controller the simulator's true state in place of the estimate
+        (:class:`~ballplate.evaluation.truth_estimator.TruthEstimator`): the controller judged on its own.
 
     Returns
     -------
@@ -136,7 +141,9 @@ def run_sim(rig: RigConfig, controller_name: str | None = None, params: dict | N
     sensor, locator = sim_camera(sim, camera, seed)
     source = SimulatedSource(sim, sensor, pushes)
     estimator = make_estimator(rig, controller, estimator_params)
-    if sees_height(choice.mapper, source):
+    if oracle:
+        estimator = TruthEstimator(sim)
+    elif sees_height(choice.mapper, source):
         # the camera gives sizes and the mapping has a camera: the height is measured and estimated
         # the Pixy2's whole-pixel sizes: no offset, and the estimator's noise from one pixel of width
         offset, noise = (resting_height_calibration(sensor, choice.mapper, rig, seed) if camera == "opencv"

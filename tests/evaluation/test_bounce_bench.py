@@ -158,6 +158,8 @@ def test_one_short_steady_run_bounces_on_a_held_out_plant():
     (["--plants", "0"], "--plants"),
     (["--camera", "webcam"], "--camera"),
     (["--rig", "default"], "cannot bounce"),
+    (["--controller", "lqr"], "not a bounce controller"),
+    (["--controller", "nosuch"], "unknown controller"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, words):
     out = subprocess.run([sys.executable, "-m", "ballplate", "bench", "bounce", *args], capture_output=True, text=True)

@@ -1,0 +1,156 @@
+"""The steady bounce with the simulator's true state fed to the controller: does the planner itself hold it?
+
+Why: on held-out plants the bounce decays; fed the truth in place of the estimate
+(:class:`ballplate.evaluation.truth_estimator.TruthEstimator`), a controller that still lets it
+decay falls short on its own. Per plant it prints the figures ``bench bounce`` reports for the
+steady case (apex RMS over the hops after the drop, hops, when the bounce decayed) and, at every
+impact, what the plate did against what the impact law needed: the plate's world speed at the
+impact (the simulator's truth, sampled every millisecond) beside ``V = (u - e v_in) / (1 + e)``
+(``u`` the take-off speed of the asked apex, ``e`` the plant's restitution, ``v_in`` the ball's
+true fall speed), and the plate's acceleration there (below 0: braking, where an apex error shrinks).
+
+    python benchmarks/bench_bounce_oracle.py                       # bounce, 6 plants, 10 s, the truth
+    python benchmarks/bench_bounce_oracle.py --controller bounce-stroke --plants 20
+    python benchmarks/bench_bounce_oracle.py --estimate            # the same runs through the Pixy2 estimate
+    python benchmarks/bench_bounce_oracle.py --hops --plants 1     # every impact of the first plant
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import sys
+
+from ballplate.core.config import G, load_rig
+from ballplate.control.heave_bounds import heave_limits
+from ballplate.evaluation.bounce_bench import (STEADY_APEX_M, Sample, bounce_plant, hop_figures, hops_of,
+                                                plant_rig, time_to_rest)
+from ballplate.evaluation.simulate import run_sim
+from ballplate.sim.plant import HELD_OUT_SEEDS, TUNING_SEEDS
+
+SAMPLE_S = 0.001  # the plate's truth is sampled this often
+
+
+def _sampler(trace: list):
+    """An ``on_sim`` callback that records (t, plate height, plate speed) every SAMPLE_S of sim time."""
+    def start(sim) -> None:
+        def tick(s) -> None:
+            st = s.state
+            trace.append((s.t, st.height, st.height_rate))
+            s.at(s.t + SAMPLE_S, tick)
+
+        sim.at(0.0, tick)
+    return start
+
+
+def impact_rows(sim, trace: list, apex: float, e: float) -> list[dict]:
+    """Per impact after the drop's: the plate's speed and acceleration there and the speed the law needed."""
+    u = math.sqrt(2.0 * G * apex)
+    rows, k = [], 0
+    for imp in sim.impacts[1:]:
+        while k + 1 < len(trace) and trace[k][0] < imp.t:
+            k += 1
+        if k == 0 or k + 1 >= len(trace):
+            continue
+        speed = trace[k][2]
+        accel = (trace[k + 1][2] - trace[k - 1][2]) / (trace[k + 1][0] - trace[k - 1][0])
+        v_in = imp.approach - speed  # the ball's world fall speed: the closing speed less the plate's
+        rows.append({"t": imp.t, "plate_speed": speed, "need": (u - e * v_in) / (1.0 + e), "accel": accel,
+                     "v_in": v_in, "rolls": imp.rolls})
+    return rows
+
+
+def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, camera: str,
+               params: dict | None = None) -> dict:
+    """One steady 30 mm run on held-out plant ``seed``: bench bounce's figures and the impact rows."""
+    plant = bounce_plant(seed)
+    sims, samples, trace = [], [], []
+    sampler = _sampler(trace)
+
+    def on_sim(sim) -> None:
+        sims.append(sim)
+        sampler(sim)
+
+    def status(rec) -> None:
+        s = sims[0].state
+        samples.append(Sample(sims[0].t, s.z, s.x, s.y, s.impacts, s.lost))
+
+    run_sim(rig, controller, {"apex_mm": STEADY_APEX_M * 1000.0, **(params or {})}, duration=duration, start_xy=(0.0, 0.0),
+            seed=seed, camera=camera, plant=plant, start_z=STEADY_APEX_M, on_sim=on_sim, status=status,
+            oracle=truth)
+    lost = bool(samples and samples[-1].lost)
+    fig = hop_figures(hops_of(samples), STEADY_APEX_M, lambda t: (0.0, 0.0))
+    rows = impact_rows(sims[0], trace, STEADY_APEX_M, plant.restitution)
+    accel = heave_limits(plant_rig(rig, plant)).max_accel
+    return {"seed": seed, "e": plant.restitution, "accel": accel, "lost": lost,
+            "decayed_s": None if lost else time_to_rest(samples, 0.0), **fig, "impacts": rows}
+
+
+def _median(values) -> float:
+    v = [x for x in values if x is not None and math.isfinite(x)]
+    return statistics.median(v) if v else math.nan
+
+
+def report(r: dict, hops: bool) -> None:
+    rows = [x for x in r["impacts"] if not x["rolls"]]
+    held = "held" if r["decayed_s"] is None and not r["lost"] else ("lost" if r["lost"] else f"decayed {r['decayed_s']:.1f} s")
+    apex = "-" if r["apex_rms_mm"] is None else f"{r['apex_rms_mm']:.2f}"
+    print(f"seed {r['seed']}  e {r['e']:.3f}  heave accel {r['accel']:.2f}  hops {r['hops']:3d}  apex RMS {apex:>6} mm  "
+          f"{held:14s}  plate speed at impact {1000 * _median(x['plate_speed'] for x in rows):6.1f} mm/s "
+          f"(needed {1000 * _median(x['need'] for x in rows):6.1f}), accel there {_median(x['accel'] for x in rows):5.2f} m/s^2")
+    if hops:
+        for x in r["impacts"]:
+            print(f"    t {x['t']:7.3f}  v_in {x['v_in']:.3f}  plate {1000 * x['plate_speed']:7.1f} mm/s  "
+                  f"needed {1000 * x['need']:7.1f}  accel {x['accel']:6.2f}{'  (rolls)' if x['rolls'] else ''}")
+
+
+def paper_bounds(rig, apex: float = STEADY_APEX_M, margin: float = 0.006) -> list[str]:
+    """What a steady hop asks of the drive, per restitution: the plate speed at the impact, the least
+    acceleration of any profile (the triangle, 4 V / T) and that of one stroke from rest per hop
+    (the impact ``margin`` into the stroke's braking half, up to a frame's wait before it leaves),
+    4 V / (T - 2 margin - frame), with the stroke that takes."""
+    u = math.sqrt(2.0 * G * apex)
+    period, frame = 2.0 * u / G, rig.control_period
+    out = [f"a {apex * 1000:g} mm hop lasts {period * 1000:.1f} ms; a frame is {frame * 1000:.1f} ms"]
+    for e in (0.75, 0.80, 0.85, 0.92):
+        v = u * (1.0 - e) / (1.0 + e)
+        need = 4.0 * v / (period - 2.0 * margin - frame)
+        since = v / need + margin
+        out.append(f"  e {e:.2f}: plate speed {v * 1000:5.1f} mm/s; least accel {4 * v / period:.2f} m/s^2, "
+                   f"one stroke per hop {need:.2f} m/s^2 (stroke {0.25 * need * (since + v / need) ** 2 * 1000:.2f} mm)")
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--controller", default="bounce")
+    ap.add_argument("--plants", type=int, default=6)
+    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--camera", default="pixy2", choices=("pixy2", "opencv"))
+    ap.add_argument("--estimate", action="store_true", help="the camera's estimate, not the truth")
+    ap.add_argument("--hops", action="store_true", help="print every impact")
+    ap.add_argument("--bounds", action="store_true", help="print the drive's bounds on paper first")
+    ap.add_argument("--tuning", action="store_true", help="plants of the tuning seeds (choose settings on these)")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a controller parameter")
+    args = ap.parse_args(argv)
+    rig = load_rig("bounce")
+    if args.bounds:
+        print("\n".join(paper_bounds(rig)))
+    params = {k: float(v) for k, v in (p.split("=", 1) for p in args.param)}
+    seeds = (TUNING_SEEDS if args.tuning else HELD_OUT_SEEDS)[:args.plants]
+    results = [oracle_run(rig, seed, args.controller, args.duration, not args.estimate, args.camera, params)
+               for seed in seeds]
+    print(f"{args.controller} {params or ''}, {'estimate (' + args.camera + ')' if args.estimate else 'true state'}, "
+          f"{args.plants} {'tuning' if args.tuning else 'held-out'} plants, {args.duration:g} s at 30 mm")
+    for r in results:
+        report(r, args.hops)
+    held = sum(r["decayed_s"] is None and not r["lost"] for r in results)
+    print(f"held {held} of {len(results)}, lost {sum(r['lost'] for r in results)}; apex RMS median "
+          f"{_median(r['apex_rms_mm'] for r in results):.2f} mm, worst "
+          f"{max((r['apex_rms_mm'] for r in results if r['apex_rms_mm'] is not None), default=math.nan):.2f} mm")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
