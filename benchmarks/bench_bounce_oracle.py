@@ -10,7 +10,7 @@ impact (the simulator's truth, sampled every millisecond) beside ``V = (u - e v_
 true fall speed), and the plate's acceleration there (below 0: braking, where an apex error shrinks).
 
     python benchmarks/bench_bounce_oracle.py                       # bounce, 6 plants, 10 s, the truth
-    python benchmarks/bench_bounce_oracle.py --controller bounce-stroke --plants 20
+    python benchmarks/bench_bounce_oracle.py --bounds --plants 20          # the drive's bounds on paper first
     python benchmarks/bench_bounce_oracle.py --estimate            # the same runs through the Pixy2 estimate
     python benchmarks/bench_bounce_oracle.py --hops --plants 1     # every impact of the first plant
 """

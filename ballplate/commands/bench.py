@@ -45,7 +45,7 @@ def register(sub, common) -> None:
                    help="held-out plants per case (default 20; 3 with --quick)")
     b.add_argument("--quick", action="store_true", help="shorter runs (10 s steady, one circle; a smoke test)")
     b.add_argument("--controller", default="bounce", metavar="NAME",
-                   help="the bounce controller (default bounce; bounce-stroke plans one drive stroke per hop)")
+                   help="the bounce controller (default bounce; a plugin's whose task is a bounce)")
     b.add_argument("--truth", action="store_true",
                    help="feed the controller the simulator's true state in place of the camera's estimate")
     b.add_argument("--out", default=None, metavar="FILE.md", help="also write the table as Markdown")
