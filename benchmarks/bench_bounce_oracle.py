@@ -13,6 +13,7 @@ true fall speed), and the plate's acceleration there (below 0: braking, where an
     python benchmarks/bench_bounce_oracle.py --bounds --plants 20          # the drive's bounds on paper first
     python benchmarks/bench_bounce_oracle.py --estimate            # the same runs through the Pixy2 estimate
     python benchmarks/bench_bounce_oracle.py --hops --plants 1     # every impact of the first plant
+    python benchmarks/bench_bounce_oracle.py --no-backlash         # the plants' gear backlash taken out
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import argparse
 import math
 import statistics
 import sys
+from dataclasses import replace
 
 from ballplate.core.config import G, load_rig
 from ballplate.control.heave_bounds import heave_limits
@@ -62,9 +64,12 @@ def impact_rows(sim, trace: list, apex: float, e: float) -> list[dict]:
 
 
 def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, camera: str,
-               params: dict | None = None) -> dict:
-    """One steady 30 mm run on held-out plant ``seed``: bench bounce's figures and the impact rows."""
+               params: dict | None = None, backlash: bool = True) -> dict:
+    """One steady 30 mm run on held-out plant ``seed``: bench bounce's figures and the impact rows
+    (``backlash`` False: the plant's gear backlash taken out, everything else as drawn)."""
     plant = bounce_plant(seed)
+    if not backlash:
+        plant = replace(plant, backlash_steps=(0.0, 0.0, 0.0))
     sims, samples, trace = [], [], []
     sampler = _sampler(trace)
 
@@ -131,6 +136,7 @@ def main(argv=None) -> int:
     ap.add_argument("--estimate", action="store_true", help="the camera's estimate, not the truth")
     ap.add_argument("--hops", action="store_true", help="print every impact")
     ap.add_argument("--bounds", action="store_true", help="print the drive's bounds on paper first")
+    ap.add_argument("--no-backlash", action="store_true", help="take the plants' gear backlash out (a diagnosis)")
     ap.add_argument("--tuning", action="store_true", help="plants of the tuning seeds (choose settings on these)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a controller parameter")
     args = ap.parse_args(argv)
@@ -139,10 +145,11 @@ def main(argv=None) -> int:
         print("\n".join(paper_bounds(rig)))
     params = {k: float(v) for k, v in (p.split("=", 1) for p in args.param)}
     seeds = (TUNING_SEEDS if args.tuning else HELD_OUT_SEEDS)[:args.plants]
-    results = [oracle_run(rig, seed, args.controller, args.duration, not args.estimate, args.camera, params)
-               for seed in seeds]
+    results = [oracle_run(rig, seed, args.controller, args.duration, not args.estimate, args.camera, params,
+                          not args.no_backlash) for seed in seeds]
     print(f"{args.controller} {params or ''}, {'estimate (' + args.camera + ')' if args.estimate else 'true state'}, "
-          f"{args.plants} {'tuning' if args.tuning else 'held-out'} plants, {args.duration:g} s at 30 mm")
+          f"{args.plants} {'tuning' if args.tuning else 'held-out'} plants{' without backlash' if args.no_backlash else ''}, "
+          f"{args.duration:g} s at 30 mm")
     for r in results:
         report(r, args.hops)
     held = sum(r["decayed_s"] is None and not r["lost"] for r in results)
