@@ -129,6 +129,8 @@ class SimRig:
         self._backlash = tuple(0.5 * b for b in p.backlash_steps)
         self._has_backlash = any(b > 0.0 for b in self._backlash)
         self._out = [float(s) for s in self.home_steps]  # output shaft positions, steps
+        # while a step is integrated: the output shafts at its start (the end's are committed first)
+        self._out_base: list | None = None
         self._roll_offset = p.roll_offset
         self._pitch_offset = p.pitch_offset
 
@@ -286,6 +288,7 @@ class SimRig:
         lost = self._lost
         try:
             while n < n_end:
+                self._out_base = self._out  # a contact inside the step finds the shafts from here
                 plate1, pose1 = self._plate_at((n + 1) * dt, commit=True)
                 if not lost:
                     if world is None:
@@ -308,6 +311,7 @@ class SimRig:
             t = max(self.t, n * dt)  # keep the last good step, and say when it failed
             raise WorkspaceError(f"at t={(n + 1) * dt:.4f} s: {exc}") from None
         finally:
+            self._out_base = None
             self._n = n
             self._plate = plate0
             self._pose = pose
@@ -429,7 +433,9 @@ class SimRig:
         floor = math.floor
         steps = (floor(p0 + 0.5), floor(p1 + 0.5), floor(p2 + 0.5))
         if self._has_backlash:
-            out = list(self._out)
+            # inside a step being integrated the shafts are followed from the step's start: the
+            # committed ones are already the step's end, which a contact before it has not reached
+            out = list(self._out if commit or self._out_base is None else self._out_base)
             vel = [v0, v1, v2]
             for i in range(3):
                 half = self._backlash[i]
