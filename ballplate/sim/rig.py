@@ -189,6 +189,8 @@ class SimRig:
         lo, hi = self.step_limits
         positions = [min(max(v, lo), hi) for v in positions]
         self._axes = [PulsedAxis(p, r) for p, r in zip(positions, rates)]
+        if self.t - self._n * self.dt < _EPS_T:  # on a grid point: the next step starts from the plate moved
+            self._plate, self._pose = self._plate_at(self.t, commit=True)
         self._preview = self._state = None  # the plate is somewhere else now, not only from now on
         return tuple(positions)
 
