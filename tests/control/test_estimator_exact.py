@@ -7,12 +7,13 @@ coefficient anywhere is a failure, not a slightly worse estimate.
 """
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from ballplate.control.estimator import KalmanEstimator, default_meas_noise
-from ballplate.core.config import load_rig
+from ballplate.core.config import G, load_rig
 from ballplate.core.errors import ControllerError
 from ballplate.core.types import TiltCommand
 
@@ -308,3 +309,109 @@ def test_a_relock_on_two_sightings_takes_the_line_through_them(rig):
     assert events == ["reject", "relock"]
     assert (est.vx, est.vy) == pytest.approx((0.004 / 0.02, -0.006 / 0.02), rel=1e-9)
     assert (est.px, est.py) == pytest.approx((0.054, -0.046), rel=1e-9)
+
+
+# --- the prediction horizon's allowance ---------------------------------------------------
+
+@pytest.mark.parametrize("extra_ms", [25.0, 7.5, -10.0])
+def test_a_latency_allowance_in_milliseconds_is_added_to_the_cameras_latency(rig, extra_ms):
+    camera = rig.camera.latency_frames / rig.camera.fps  # 1.3 frames at 60 fps: 21.7 ms
+    est = KalmanEstimator(rig, 1 / 60, latency_extra_ms=extra_ms)
+    assert est.latency_s == pytest.approx(camera + extra_ms / 1000.0, rel=1e-12)
+    assert est.describe()["latency_s"] == est.latency_s
+
+
+def test_an_allowance_below_minus_the_cameras_latency_predicts_no_further_than_the_capture(rig):
+    assert KalmanEstimator(rig, 1 / 60, latency_extra_ms=-50.0).latency_s == 0.0
+
+
+# --- a level the rig file measured --------------------------------------------------------
+
+def _measured(rig, sigma_deg):
+    return rig.replace(plate=replace(rig.plate, level_sigma_deg=sigma_deg))
+
+
+@pytest.mark.parametrize("drift, bias_accel", [(0.02, 0.02), (0.5, 0.3)])
+def test_a_measured_level_starts_the_bias_from_its_sigma_and_caps_its_drift(rig, drift, bias_accel):
+    # the level's 1-sigma residual, 0.05 deg, pushes the ball by k g sin(0.05 deg): the bias's prior;
+    # its drift is bias_accel held to measured_level_drift
+    prior = rig.ball.accel_gain * G * math.sin(math.radians(0.05))
+    est = KalmanEstimator(_measured(rig, 0.05), 0.02, bias_accel=0.3, init_bias=0.2, measured_level_drift=drift)
+    assert est.p["bias_accel"] == bias_accel
+    assert est.p["init_bias"] == pytest.approx(prior, rel=1e-12)
+    # in the filter: the first sighting's bias variance is that prior squared, then a random walk of
+    # bias_accel^2 per second
+    est.update(0.0, (0.0, 0.0), LEVEL)
+    assert est.P[5] == pytest.approx(prior ** 2, rel=1e-12)
+    est.update(0.25, None, LEVEL)
+    assert est.P[5] == pytest.approx(prior ** 2 + bias_accel ** 2 * 0.25, rel=1e-12)
+
+
+@pytest.mark.parametrize("sigma_deg, drift, bias_accel", [(0.0, 0.02, 0.3), (0.05, -1.0, 0.3), (0.05, 0.02, 0.0)])
+def test_the_measured_level_rule_needs_a_measured_level_a_drift_and_a_bias_state(rig, sigma_deg, drift, bias_accel):
+    est = KalmanEstimator(_measured(rig, sigma_deg), 0.02, bias_accel=bias_accel, init_bias=0.2,
+                          measured_level_drift=drift)
+    assert est.p["bias_accel"] == bias_accel and est.p["init_bias"] == 0.2
+
+
+def test_a_measured_level_that_may_not_drift_leaves_no_bias_state(rig):
+    # a drift of 0 holds bias_accel to 0, which is no bias state
+    est = KalmanEstimator(_measured(rig, 0.05), 0.02, bias_accel=0.3, measured_level_drift=0.0)
+    assert est.p["bias_accel"] == 0.0
+    est.update(0.0, (0.0, 0.0), LEVEL)
+    assert est.P[5] == 0.0
+
+
+# --- the rolling drag ---------------------------------------------------------------------
+
+def _rolling(rig, resistance=0.05, rolling_drag=1.0):
+    """A filter modelling the rolling drag on a ball of this resistance, and the drag (m/s^2): mu k g."""
+    r = rig.replace(ball=replace(rig.ball, rolling_resistance=resistance))
+    return KalmanEstimator(r, 0.02, rolling_drag=rolling_drag), rolling_drag * resistance * r.ball.accel_gain * G
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+@pytest.mark.parametrize("accel", [0.0, 0.5])
+def test_a_rolling_ball_travels_v_t_plus_half_its_net_acceleration_t_squared(rig, axis, accel):
+    # along a straight line the drag's direction never changes: constant acceleration (tilt - drag)
+    est, drag = _rolling(rig)  # 0.35 m/s^2
+    v, a = [0.0, 0.0], [0.0, 0.0]
+    v[axis], a[axis] = 0.3, accel
+    px, py, vx, vy = est._roll(0.0, 0.0, v[0], v[1], a[0], a[1], 0.02)
+    assert (px, py)[axis] == pytest.approx(0.3 * 0.02 + 0.5 * (accel - drag) * 0.02 ** 2, rel=1e-12)
+    assert (vx, vy)[axis] == pytest.approx(0.3 + (accel - drag) * 0.02, rel=1e-12)
+    assert (px, py)[1 - axis] == 0.0 and (vx, vy)[1 - axis] == 0.0
+
+
+def test_the_drag_turns_with_the_velocity_within_a_sub_step(rig):
+    # 20 mm/s along +x with the tilt pushing back at 1 m/s^2 for 40 ms: the model's own motion is 1.35 m/s^2
+    # of deceleration down to 5 mm/s, no drag through the static band (+-5 mm/s, 10 ms at 1 m/s^2), then
+    # 0.65 m/s^2 the other way; the drag's direction lags by at most one 4 ms sub-step at each of the two
+    # crossings, 2 drag h of velocity in all
+    est, drag = _rolling(rig)
+    v0, a, span, h = 0.02, -1.0, 0.04, 0.004
+    t_slow = (v0 - 0.005) / (drag - a)
+    t_back = t_slow + 0.010 / -a
+    exact = -0.005 + (a + drag) * (span - t_back)
+    _, _, vx, vy = est._roll(0.0, 0.0, v0, 0.0, a, 0.0, span)
+    assert abs(vx - exact) <= 2.0 * drag * h and vy == 0.0
+    # the whole span in one step would keep the first direction's drag: far off
+    assert abs(v0 + (a - drag) * span - exact) > 4.0 * drag * h
+
+
+@pytest.mark.parametrize("span, n", [(0.003, 1), (0.004, 1), (0.008, 2), (0.0081, 3), (0.02, 5)])
+def test_a_span_is_rolled_in_equal_sub_steps_of_at_most_4_ms(rig, span, n):
+    """The rule the module states: ``n`` equal sub-steps (the fewest of at most 4 ms: 8 ms is exactly two),
+    each at constant acceleration with the drag against the velocity at its start; checked on a curving
+    ball (0.3 m/s along x, pushed at 3 m/s^2 along y), whose drag turns from one sub-step to the next."""
+    est, drag = _rolling(rig)
+    px = py = 0.0
+    vx, vy, ax, ay = 0.3, 0.0, 0.0, 3.0
+    dt = span / n
+    for _ in range(n):
+        speed = math.hypot(vx, vy)
+        dx, dy = -drag * vx / speed, -drag * vy / speed
+        px, py = px + vx * dt + 0.5 * (ax + dx) * dt * dt, py + vy * dt + 0.5 * (ay + dy) * dt * dt
+        vx, vy = vx + (ax + dx) * dt, vy + (ay + dy) * dt
+    got = est._roll(0.0, 0.0, 0.3, 0.0, ax, ay, span)
+    assert got == pytest.approx((px, py, vx, vy), rel=1e-12, abs=1e-18)

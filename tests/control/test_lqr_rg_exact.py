@@ -19,7 +19,9 @@
 - ``update``: a frame without a ball forgets the offset.
 """
 
+import cmath
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -422,3 +424,90 @@ def test_update_stiction_pulls_toward_the_governed_reference_and_the_bias_band_i
 
 def w_of(c):
     return c.x_int[0][3] / c.dt, c.x_int[1][3] / c.dt
+
+
+# --- what counts as a push, and when the walk home ends -----------------------------------
+
+@pytest.mark.parametrize("threshold, push", [(250.0, False), (249.0, True)])
+def test_a_push_is_the_ball_faster_than_the_threshold_against_the_moving_reference(threshold, push):
+    # ball 1.25 m/s, reference 1.0 m/s along x: 0.25 m/s (250 mm/s, exact in floats) against it; the w row's
+    # 8 per m/s of velocity error makes a demand of 2 / 0.5 = 4, over rg_reanchor 1.5: the third period
+    # re-anchors. Strictly faster than rg_push_speed_mm_s is a push; at exactly the threshold it is not.
+    c = governed((1.0, 2.0, 4.0), rows_v=(0.0, 0.0, 8.0), rg_margin=0.5, rg_recover_margin=0.25,
+                 rg_reanchor=1.5, rg_push_speed_mm_s=threshold)
+    moving = Reference(0.0, 0.0, 1.0, 0.0)
+    for _ in range(3):
+        offset(c, 0.05, 0.0, vx=1.25, ref=moving)
+    assert c.reanchors == 1
+    assert c.recovering == push
+
+
+def test_the_walk_home_after_a_push_ends_once_the_offset_is_under_one_millimetre():
+    for left, still in ((1e-3, True), (0.999e-3, False)):
+        c, _ = reanchored(rg_walk_margin=0.5)
+        assert c.recovering
+        # the ball at rest at 0.15 m holds the governed reference where it is: the w row, 4 x (0.15 - left),
+        # is already over its 0.5 in the direction of the move (kappa 0), and its demand (1.19) is under
+        # rg_reanchor, so the offset stays exactly where it was put
+        c.offset = [left, 0.0]
+        offset(c, 0.15, 0.0)
+        assert c.last_kappa == 0.0 and c.reanchors == 1 and c.offset == [left, 0.0]
+        assert c.recovering == still, left
+
+
+# --- the margin a measured drive allows, and what the run log says ------------------------
+
+def _identified_with_drive(share):
+    """The default rig with the sigmas `identify` writes for the default plant and a drive measured at
+    ``share`` of the file's acceleration (as tests/control/test_model_error.py builds them)."""
+    return RIG.replace(plate=replace(RIG.plate, level_sigma_deg=0.005),
+                       camera=replace(RIG.camera, latency_sigma_frames=0.06),
+                       ball=replace(RIG.ball, gain_sigma=0.002),
+                       stepper=replace(RIG.stepper, drive_accel_steps_s2=share * RIG.stepper.max_accel_steps_s2))
+
+
+def _bandwidth(c):
+    """The closed loop's fastest pole that is not a pure delay, |ln z| / dt (rad/s)."""
+    closed = c.A - c.B @ c.K[None, :]
+    return max(abs(cmath.log(z)) for z in np.linalg.eigvals(closed) if abs(z) > 1e-9) / c.dt
+
+
+def _error(c, level_deg, latency_frames, gain):
+    """A model error in closed form: the level's residual tilt over the tilt limit, the latency's phase
+    at the loop's bandwidth, the gain's relative error."""
+    return (math.sin(math.radians(level_deg)) / math.sin(c.tilt_max)
+            + _bandwidth(c) * latency_frames * c.rig.camera.frame_period + gain)
+
+
+def _unknown_error(c):
+    """The unidentified rig's: +-0.5 deg of level, 0.84 frames of latency, a hollow ball's 16 % less gain."""
+    return _error(c, 0.5, 0.84, 0.16)
+
+
+def test_a_measured_drive_holds_the_step_margin_to_what_it_gives():
+    # a 0.5x drive: the prediction asks margin x accel_margin of the file's tilt acceleration, and the
+    # unidentified rig's headroom (1 + E) on top of that is exactly the 0.5 the drive gives
+    c = LQRGovernor(_identified_with_drive(0.5), 0.02)
+    unknown = _unknown_error(c)
+    assert c.p["rg_margin"] < c.step_margin
+    assert c.step_margin * c.p["accel_margin"] * (1.0 + unknown) == pytest.approx(0.5, rel=1e-9)
+    # the same with another accel_margin: its share of the limit moves the margin inversely
+    c = LQRGovernor(_identified_with_drive(0.5), 0.02, accel_margin=0.95)
+    assert c.step_margin * 0.95 * (1.0 + _unknown_error(c)) == pytest.approx(0.5, rel=1e-9)
+    # a drive slower than a real build's slowest (0.4x) keeps rg_margin, never less
+    c = LQRGovernor(_identified_with_drive(0.30), 0.02)
+    assert c.step_margin == c.p["rg_margin"]
+
+
+def test_describe_reports_the_step_margin_and_the_model_error_it_was_set_from():
+    c = LQRGovernor(RIG, 0.02)
+    d = c.describe()
+    # the default rig is unidentified: its model error is the unknown one, and its margin rg_margin
+    assert d["step_margin"] == c.p["rg_margin"] == 0.383
+    assert d["model_error"] == pytest.approx(_unknown_error(c), rel=1e-9)
+    assert d["name"] == "lqr-rg" and d["rg_horizon_s"] == 2.5
+    # identified: 2 sigma of each, 0.01 deg of level, 0.12 frames of latency, 0.4 % of gain
+    c = LQRGovernor(_identified_with_drive(0.5), 0.02)
+    d = c.describe()
+    assert d["step_margin"] == c.step_margin and 0.383 < d["step_margin"] < 0.45
+    assert d["model_error"] == pytest.approx(_error(c, 0.01, 0.12, 0.004), rel=1e-9)
