@@ -296,6 +296,58 @@ def test_orientation_of_a_board_the_frame_cuts_close(name, turn, crop):
     assert np.linalg.norm(det.image_points - truth, axis=1).max() < 0.15
 
 
+ORIENT = BoardSpec.parse("chessboard:4x3:10")  # 5 x 4 printed squares; 4 + 3 odd: one end is the first
+
+
+def orient_print():
+    """ORIENT printed at 2 px/mm with a 20 px margin, and its corners in order (corner 0 by the black corner
+    square, inner corner (i, j) at 20 + 20 (i + 1) - 0.5 px), a quarter pixel off as a detector leaves them."""
+    img = render_pattern(ORIENT, 2.0, margin_mm=10)
+    pts = np.array([[20 + 20 * (i + 1) - 0.25, 20 + 20 * (j + 1) - 0.25] for j in range(3) for i in range(4)])
+    return img, pts
+
+
+def repainted(img, a, b):
+    """The print with its square ``a`` across, ``b`` down (black when a + b is even) in the other colour."""
+    out = img.copy()
+    sq = (slice(20 + 20 * b, 40 + 20 * b), slice(20 + 20 * a, 40 + 20 * a))
+    out[sq] = 255 - out[sq]
+    return out
+
+
+def test_one_misread_square_of_the_four_round_the_first_corner_is_outvoted():
+    # the vote reads the square outside corner 0 and the three inside it (black, white, white, black
+    # from the black end; white, black, black, white from the other): a glare spot or a smudge on any
+    # one of them leaves three against one, and the order comes out right from either end
+    img, pts = orient_print()
+    ends = ((pts, [(0, 0), (1, 0), (0, 1), (1, 1)]), (pts[::-1], [(4, 3), (3, 3), (4, 2), (3, 2)]))
+    for given, squares in ends:
+        assert np.array_equal(boards._orient_chessboard(ORIENT, img, given.copy()), pts)
+        for a, b in squares:
+            assert np.array_equal(boards._orient_chessboard(ORIENT, repainted(img, a, b), given.copy()), pts)
+
+
+def test_squares_that_tell_nothing_leave_the_order_as_found():
+    img, pts = orient_print()
+    grey = np.full(img.shape, 128, np.uint8)
+    # two of the four misread, outside the corner and beside it: two against two
+    for given, (a, b, c, d) in ((pts, (0, 0, 1, 0)), (pts[::-1], (4, 3, 3, 3))):
+        assert np.array_equal(boards._orient_chessboard(ORIENT, grey, given.copy()), given)
+        tie = repainted(repainted(img, a, b), c, d)
+        assert np.array_equal(boards._orient_chessboard(ORIENT, tie, given.copy()), given)
+
+
+def test_a_probe_on_the_first_row_of_the_image_is_read():
+    # the print turned by 180 degrees (its black corner square bottom right) and cut 29 px from the top,
+    # the corners given from the white end: the probe outside that corner, at v = 29.25 - 29, reads row 0
+    img, pts = orient_print()
+    turned = np.array([139.0, 119.0]) - pts  # corner 0 still by the black square
+    cut = np.ascontiguousarray(img[::-1, ::-1][29:])
+    given = turned[::-1] - [0.0, 29.0]
+    assert given[0] - [10.0, 10.0] == pytest.approx([29.25, 0.25])  # the probe, half a square out each way
+    assert np.array_equal(boards._orient_chessboard(ORIENT, cut, given.copy()), turned - [0.0, 29.0])
+
+
 def test_printed_chessboard_corners_to_the_pixel():
     # a printed 9x6 board at 2 px/mm with a 20 px margin: inner corner (i, j) is at 20 + 60 (i + 1) - 0.5
     img = render_pattern(SPEC1, 2.0, margin_mm=10)

@@ -14,7 +14,7 @@ import pytest
 
 import ballplate.sources.dataset_format as df
 from ballplate.core.errors import DatasetError
-from ballplate.core.types import Block, Observation, TiltCommand
+from ballplate.core.types import Block, Observation, PoseCommand, TiltCommand
 from ballplate.sources.dataset_format import DatasetReader, DatasetWriter, RowError, check_row
 
 pytestmark = pytest.mark.exact
@@ -677,3 +677,134 @@ def test_meta_in_utf8_reads_the_same_under_an_ascii_locale(tmp_path):
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["'caf\\xe9,", "20", "\\xb0C'", "1"]
     assert DatasetReader(path).meta["notes"] == "caf\u00e9, 20 \u00b0C"  # as here, whatever this locale is
+
+
+# ------------------------------------------------------------------ the vertical fields
+def test_the_vertical_row_fields_are_heights_within_100_m():
+    """``z_mm`` (a measured height) and ``heave_mm`` (a commanded plate height): finite numbers of mm, +-1e5."""
+    for z, heave in ((1e5, -1e5), (-1e5, 1e5), (0, 52.0), (61.25, None), (None, 42)):
+        check_row(row(z_mm=z, heave_mm=heave))
+    for key in ("z_mm", "heave_mm"):
+        assert reason(row(**{key: 1e5 + 1})) == f"{key} 100001.0 is not a finite number in [-100000, 100000]"
+        assert reason(row(**{key: -1e5 - 1})) == f"{key} -100001.0 is not a finite number in [-100000, 100000]"
+        assert reason(row(**{key: "52"})) == f"{key} '52' is not a finite number in [-100000, 100000]"
+        assert reason(row(**{key: math.nan})) == f"{key} nan is not a finite number in [-100000, 100000]"
+        assert reason(row(**{key: True})) == f"{key} True is not a finite number in [-100000, 100000]"
+
+
+def test_the_truths_vertical_state_is_checked_field_by_field():
+    """A drop's truth: ``z_mm`` within 100 m, ``vz_mm_s`` within 1 km/s, ``mode`` one of the three, ``impacts`` a count."""
+    for mode in ("rolling", "flight", "impact"):
+        check_row(row(truth={"z_mm": 1e5, "vz_mm_s": -1e6, "mode": mode, "impacts": 0}))
+    check_row(row(truth={"z_mm": -1e5, "vz_mm_s": 1e6, "mode": None, "impacts": 2**31 - 1}))
+    check_row(row(truth={"x_mm": 1.0, "y_mm": 2.0}))  # a flat run's truth has none of the four
+    check_row(row(truth={"z_mm": 61.25, "vz_mm_s": -350.5, "impacts": 2.0}))  # an integral float is a count
+    bad = {
+        "z_mm": [(1e5 + 1, "z_mm 100001.0 is not a finite number in [-100000, 100000]"),
+                 (-1e5 - 1, "z_mm -100001.0 is not a finite number in [-100000, 100000]"),
+                 (True, "z_mm True is not a finite number in [-100000, 100000]")],
+        "vz_mm_s": [(1e6 + 1, "vz_mm_s 1000001.0 is not a finite number in [-1e+06, 1e+06]"),
+                    (-1e6 - 1, "vz_mm_s -1000001.0 is not a finite number in [-1e+06, 1e+06]"),
+                    ("fast", "vz_mm_s 'fast' is not a finite number in [-1e+06, 1e+06]")],
+        "impacts": [(-1, "impacts -1 is not an integer in [0, 2147483647]"),
+                    (2**31, "impacts 2147483648 is not an integer in [0, 2147483647]"),
+                    (None, "impacts None is not an integer in [0, 2147483647]"),  # present but null: not a count
+                    (1.5, "impacts 1.5 is not an integer in [0, 2147483647]"),
+                    (True, "impacts True is not an integer in [0, 2147483647]")],
+        "mode": [("hovering", "mode 'hovering' is not one of rolling, flight, impact"),
+                 ("", "mode '' is not one of rolling, flight, impact"),
+                 (1, "mode 1 is not one of rolling, flight, impact")],
+    }
+    good = {"z_mm": 61.25, "vz_mm_s": -350.5, "mode": "flight", "impacts": 2}
+    for key, cases in bad.items():
+        for value, why in cases:
+            assert reason(row(truth={**good, key: value})) == f"truth: {why}"
+
+
+def test_the_writer_stores_a_measured_height_to_a_tenth_of_a_micrometre(tmp_path):
+    path = tmp_path / "d"
+    with DatasetWriter(path, META) as w:
+        w.write_frame(Observation(t=0, frame_index=0, pixel=(1.0, 2.0), z_mm=np.float64(61.123456789)),
+                      heave_mm=52.0)
+        w.write_frame(Observation(t=1, frame_index=1, pixel=(1.0, 2.0), z_mm=1 / 3))
+        for i, z in enumerate((None, math.nan, math.inf), 2):  # no height measured: no column
+            w.write_frame(Observation(t=i, frame_index=i, pixel=(1.0, 2.0), z_mm=z))
+        with pytest.raises(DatasetError, match="reserved"):
+            w.write_frame(Observation(t=9, frame_index=9, pixel=None), z_mm=1.0)  # the observation's own field
+    lines = (path / "frames.jsonl").read_text().splitlines()
+    assert lines[0] == ('{"frame":0,"t_s":0.0,"detected":1,"u_px":1.0,"v_px":2.0,"blocks":[],"z_mm":61.1235,'
+                        '"heave_mm":52.0}')
+    assert json.loads(lines[1])["z_mm"] == 0.3333
+    assert ["z_mm" in json.loads(x) for x in lines[2:]] == [False, False, False]
+
+
+def test_a_replay_reads_the_commanded_heave_in_metres_and_the_height_with_its_pixel(tmp_path):
+    path = _dataset(tmp_path, [
+        row(frame=0, roll_deg=1.5, pitch_deg=-0.5, heave_mm=52.0, z_mm=60.5),
+        row(frame=1, roll_deg=0, pitch_deg=0, z_mm=40),  # no heave: home
+        row(frame=2, detected=0, u_px=None, v_px=None, z_mm=60.5),  # a height without a pixel is no measurement
+        row(frame=3, heave_mm=80.0),  # a heave without its tilt is no command
+        row(frame=4, roll_deg=0, pitch_deg=0, heave_mm=-12),
+    ])
+    obs = list(DatasetReader(path).observations())
+    assert obs[0].commanded == PoseCommand(math.radians(1.5), math.radians(-0.5), 0.052)
+    assert obs[0].z_mm == 60.5 and isinstance(obs[0].z_mm, float)
+    assert obs[1].commanded == PoseCommand(0.0, 0.0, None) and obs[1].z_mm == 40.0
+    assert isinstance(obs[1].z_mm, float)
+    assert obs[2].pixel is None and obs[2].z_mm is None
+    assert obs[3].commanded is None and obs[3].z_mm is None
+    assert obs[4].commanded.heave == -0.012 and isinstance(obs[4].commanded.heave, float)
+
+
+def test_a_row_timed_before_the_previous_one_is_skipped_and_the_rows_after_it_are_read(tmp_path):
+    path = _dataset(tmp_path, [row(frame=0, t_s=-1e9), row(frame=1, t_s=0.2), row(frame=2, t_s=0.1),
+                               row(frame=3, t_s=0.2), row(frame=4, t_s=0.3), row(frame=5, t_s=0.25)])
+    r = DatasetReader(path)
+    assert [x["frame"] for x in r.rows()] == [0, 1, 3, 4]  # the same time twice is not backwards
+    assert r.bad_lines == 2
+    assert r.bad_reasons == ["line 3: time runs backwards: t_s 0.1 after 0.2",
+                             "line 6: time runs backwards: t_s 0.25 after 0.3"]
+
+
+def test_meta_is_read_as_utf8_in_a_process_whose_locale_is_ascii(tmp_path):
+    """The in-process twin of the child-process test: text opened without an encoding takes the locale's,
+    which under LC_CTYPE=C is ASCII and cannot decode a UTF-8 ``meta.json``."""
+    import locale
+    import sys
+
+    if sys.flags.utf8_mode:
+        pytest.skip("UTF-8 mode: the locale's encoding is never used")
+    path = _dataset(tmp_path, [row()])
+    meta = json.loads((path / "meta.json").read_text())
+    meta["notes"] = "caf\u00e9, 20 \u00b0C"
+    (path / "meta.json").write_text(json.dumps(meta, ensure_ascii=False), encoding="utf-8")
+    before = locale.setlocale(locale.LC_CTYPE)
+    try:
+        locale.setlocale(locale.LC_CTYPE, "C")
+        with pytest.raises(UnicodeDecodeError):  # what reading with the locale's encoding does here
+            (path / "meta.json").read_text()
+        assert DatasetReader(path).meta["notes"] == "caf\u00e9, 20 \u00b0C"
+    finally:
+        locale.setlocale(locale.LC_CTYPE, before)
+
+
+def test_the_idle_timer_wakes_every_half_interval(tmp_path, monkeypatch):
+    """An idle row waits at most half the interval for the timer, which wakes twice an interval, no more."""
+    import threading
+
+    class Stop:  # the timer's stop event: records each wait, and says stop on the fourth
+        def __init__(self):
+            self.waits, self.stopped = [], False
+
+        def wait(self, timeout):
+            self.waits.append(timeout)
+            return self.stopped or len(self.waits) > 3
+
+        def set(self):
+            self.stopped = True
+
+    monkeypatch.setattr(df, "threading", SimpleNamespace(Event=Stop, Lock=threading.Lock, Thread=threading.Thread))
+    w = DatasetWriter(tmp_path / "d", META, flush_interval_s=0.8)
+    w._timer.join(timeout=10)
+    assert w._stop.waits == [0.4, 0.4, 0.4, 0.4]
+    w.close()
