@@ -289,7 +289,10 @@ def _orient_chessboard(spec: BoardSpec, gray: np.ndarray, pts: np.ndarray) -> np
     """Order corners so corner 0 touches the black corner square (OpenCV may start at either end).
 
     Only an asymmetric board (COLS + ROWS odd) has a defined orientation; the
-    plate pose needs one, intrinsics do not care.
+    plate pose needs one, intrinsics do not care. The four squares round corner 0
+    decide; where the frame cuts one of them off, the four round the last corner
+    do (white outside it when corner 0 is right, so their vote counts the other
+    way); with both cut off the order stays as found.
     """
     import cv2
 
@@ -299,18 +302,30 @@ def _orient_chessboard(spec: BoardSpec, gray: np.ndarray, pts: np.ndarray) -> np
     H, _ = cv2.findHomography(obj, pts)
     if H is None:
         return pts
+    # outside square (-,-) and inner (+,+) are black, the two others white, when corner 0 is right
     probes = np.array([[-0.5, -0.5], [0.5, -0.5], [-0.5, 0.5], [0.5, 0.5]])
+    vote = _corner_vote(gray, H, probes)
+    if vote is None:
+        far = _corner_vote(gray, H, np.array([spec.cols - 1, spec.rows - 1]) - probes)
+        vote = None if far is None else -far
+    if vote is not None and vote > 0:
+        return pts[::-1].copy()
+    return pts
+
+
+def _corner_vote(gray: np.ndarray, H: np.ndarray, probes: np.ndarray) -> float | None:
+    """Grey of the probes' squares (mapped through the board's homography ``H``), the first and
+    last against the middle two; None when a probe's centre pixel is outside the image."""
+    import cv2
+
     uv = cv2.perspectiveTransform(probes.reshape(-1, 1, 2), H).reshape(-1, 2)
     vals = []
     for u, v in uv:
         iu, iv = int(round(u)), int(round(v))
         if not (0 <= iu < gray.shape[1] and 0 <= iv < gray.shape[0]):
-            return pts
+            return None
         vals.append(float(gray[max(iv - 1, 0):iv + 2, max(iu - 1, 0):iu + 2].mean()))
-    # outside square (-,-) and inner (+,+) are black; the two others white
-    if vals[0] + vals[3] > vals[1] + vals[2]:
-        return pts[::-1].copy()
-    return pts
+    return vals[0] + vals[3] - (vals[1] + vals[2])
 
 
 def _detect_charuco(spec: BoardSpec, gray: np.ndarray, name: str) -> Detection | Rejection:

@@ -348,6 +348,29 @@ def test_a_probe_on_the_first_row_of_the_image_is_read():
     assert np.array_equal(boards._orient_chessboard(ORIENT, cut, given.copy()), turned - [0.0, 29.0])
 
 
+def test_where_the_frame_cuts_a_square_round_corner_0_the_last_corner_decides():
+    # cut 31 px off the top and left, the probe outside corner 0 is at (-1.25, -1.25): the four round the last
+    # corner decide; cut 31 px off the right and bottom, the same for the other end; both cut: as found
+    img, pts = orient_print()
+    for cut, off in ((img[31:, 31:], 31.0), (img[:89, :109], 0.0)):
+        for given in (pts - off, (pts - off)[::-1]):
+            got = boards._orient_chessboard(ORIENT, np.ascontiguousarray(cut), given.copy())
+            assert np.array_equal(got, pts - off)
+    both = np.ascontiguousarray(img[31:89, 31:109])
+    for given in (pts - 31.0, (pts - 31.0)[::-1]):
+        assert np.array_equal(boards._orient_chessboard(ORIENT, both, given.copy()), given)
+
+
+def test_a_view_cut_within_half_a_square_of_corner_0_starts_at_the_black_square():
+    # board1's view05 turned and cut 40 px off the top: the detector starts at the white end, and the square
+    # outside that corner is cut off (its probe at v = -1.4): the last corner's squares give the turn
+    img = np.ascontiguousarray(view("view05")[::-1, ::-1][40:])
+    truth = np.array([315.0, 207.0]) - truth_corners("view05") - [0.0, 40.0]
+    det = detect(SPEC1, img, "view05")
+    assert isinstance(det, Detection)
+    assert np.linalg.norm(det.image_points - truth, axis=1).max() < 0.15
+
+
 def test_printed_chessboard_corners_to_the_pixel():
     # a printed 9x6 board at 2 px/mm with a 20 px margin: inner corner (i, j) is at 20 + 60 (i + 1) - 0.5
     img = render_pattern(SPEC1, 2.0, margin_mm=10)
