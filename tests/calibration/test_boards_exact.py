@@ -337,7 +337,7 @@ def test_squares_that_tell_nothing_leave_the_order_as_found():
         assert np.array_equal(boards._orient_chessboard(ORIENT, tie, given.copy()), given)
 
 
-def test_a_probe_on_the_first_row_of_the_image_is_read():
+def test_a_probe_on_the_first_row_or_column_of_the_image_is_read():
     # the print turned by 180 degrees (its black corner square bottom right) and cut 29 px from the top,
     # the corners given from the white end: the probe outside that corner, at v = 29.25 - 29, reads row 0
     img, pts = orient_print()
@@ -346,6 +346,13 @@ def test_a_probe_on_the_first_row_of_the_image_is_read():
     given = turned[::-1] - [0.0, 29.0]
     assert given[0] - [10.0, 10.0] == pytest.approx([29.25, 0.25])  # the probe, half a square out each way
     assert np.array_equal(boards._orient_chessboard(ORIENT, cut, given.copy()), turned - [0.0, 29.0])
+    # and with the last corner's squares cut off too, so that corner 0's alone decide: on the first row, on the
+    # first column (the probe outside the last corner at v = 60.25 or u = 80.25, one past the cut's edge)
+    for rows, cols in ((slice(29, 89), slice(None)), (slice(None), slice(29, 109)), (slice(29, 89), slice(29, 109))):
+        off = np.array([cols.start or 0.0, rows.start or 0.0])
+        cut = np.ascontiguousarray(img[::-1, ::-1][rows, cols])
+        got = boards._orient_chessboard(ORIENT, cut, turned[::-1] - off)
+        assert np.array_equal(got, turned - off)
 
 
 def test_where_the_frame_cuts_a_square_round_corner_0_the_last_corner_decides():
