@@ -368,6 +368,17 @@ def test_where_the_frame_cuts_a_square_round_corner_0_the_last_corner_decides():
         assert np.array_equal(boards._orient_chessboard(ORIENT, both, given.copy()), given)
 
 
+def test_a_probe_out_of_the_frame_on_one_side_only_is_not_read():
+    # the probe outside corner 0 two pixels and more beyond one edge but within the other: its window is empty
+    # (or wraps round the image), so the last corner's squares decide; given from the white end, each way
+    img, pts = orient_print()
+    turned = np.array([139.0, 119.0]) - pts
+    above = np.ascontiguousarray(img[::-1, ::-1][32:])  # the probe at v = 29.25 - 32, u = 29.25
+    assert np.array_equal(boards._orient_chessboard(ORIENT, above, turned[::-1] - [0.0, 32.0]), turned - [0.0, 32.0])
+    below = np.ascontiguousarray(img[:88])  # from the white end: the probe at v = 89.75, u = 109.75 (< 140)
+    assert np.array_equal(boards._orient_chessboard(ORIENT, below, pts[::-1].copy()), pts)
+
+
 def test_a_view_cut_within_half_a_square_of_corner_0_starts_at_the_black_square():
     # board1's view05 turned and cut 40 px off the top: the detector starts at the white end, and the square
     # outside that corner is cut off (its probe at v = -1.4): the last corner's squares give the turn
