@@ -34,7 +34,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # module key: (the file mutated, the fast tests that cover it)
 MODULES: dict[str, tuple[str, list[str]]] = {
-    "kinematics": ("ballplate/geometry/kinematics.py", ["tests/geometry/test_kinematics.py", "tests/geometry/test_kinematics_exact.py"]),
+    "kinematics": ("ballplate/geometry/kinematics.py", ["tests/geometry/test_kinematics.py", "tests/geometry/test_kinematics_exact.py",
+                                                       "tests/geometry/test_heave_kinematics.py"]),
     "fastkin": ("ballplate/geometry/fastkin.py", ["tests/sim/test_fastkin_params.py", "tests/geometry/test_kinematics.py",
                                               "tests/geometry/test_fastkin_exact.py"]),
     "ball": ("ballplate/sim/ball.py", ["tests/sim/test_physics.py", "tests/sim/test_ball_model.py"]),
@@ -69,7 +70,8 @@ MODULES: dict[str, tuple[str, list[str]]] = {
                 "--deselect", "tests/calibration/test_boards.py::test_charuco_full_and_partial_views",
                 "--deselect", "tests/calibration/test_boards.py::test_a_view_turned_by_180_degrees_gives_the_same"]),
     "mapping": ("ballplate/geometry/mapping.py",
-                ["tests/calibration/test_mapping.py", "tests/calibration/test_mapping_exact.py"]),
+                ["tests/calibration/test_mapping.py", "tests/calibration/test_mapping_exact.py",
+                 "tests/geometry/test_height_geometry.py"]),
     # the progress test runs identify in a child process, where no mutant is seen to be caught
     "identification": ("ballplate/calibration/identification.py",
                        ["tests/calibration/test_identification_exact.py", "tests/calibration/test_identify_solve.py",

@@ -16,7 +16,7 @@ from ballplate.core.config import load_rig
 from ballplate.core.errors import BallplateError
 from ballplate.geometry.ball_range import range_per_pixel
 from ballplate.geometry.camera import PinholeCamera, plate_frame
-from ballplate.geometry.mapping import CameraMapper
+from ballplate.geometry.mapping import CameraMapper, PaperLinearMapper, SilhouetteCorrectedMapper, require_height
 from sphere_images import pixy_box, sphere_image
 
 RIG = load_rig(None)
@@ -96,9 +96,54 @@ def test_whole_pixel_boxes_stay_within_the_stated_floor():
     assert 0.15 < rms < 0.45, rms  # about sqrt(1/12) px of mean width: two whole-pixel ends, twice
 
 
-def test_height_without_a_size_is_a_one_line_error():
-    mapper = CameraMapper(RIG)
-    with pytest.raises(BallplateError, match="no ball size"):
+@pytest.mark.parametrize("pose", POSES + [None])
+def test_the_traced_silhouette_wrapper_gives_the_same_3d_centre(pose):
+    """The wrapper's 3D centre is the exact ellipse's too (None: the home pose, POSES[0])."""
+    cam = _camera(640, 480)
+    mapper = SilhouetteCorrectedMapper(CameraMapper(RIG, cam))
+    R, origin = plate_frame(RIG, pose or POSES[0])
+    for x, y in SPOTS:
+        for lift in (0.0, 0.03):
+            truth = np.array([x, y, R_BALL + lift])
+            u, v, w, h = sphere_image(cam, origin + R @ truth, R_BALL)
+            assert np.max(np.abs(np.array(mapper.to_plate_3d(u, v, (w, h), pose)) - truth)) < 1e-9, (x, y, lift)
+
+
+def test_the_home_pose_is_the_default_in_3d():
+    cam = _camera(316, 208)
+    R, origin = plate_frame(RIG, POSES[0])
+    truth = np.array([0.05, -0.04, R_BALL + 0.02])
+    u, v, w, h = sphere_image(cam, origin + R @ truth, R_BALL)
+    assert np.max(np.abs(np.array(CameraMapper(RIG, cam).to_plate_3d(u, v, (w, h))) - truth)) < 1e-9
+
+
+NO_SIZE = "height: the camera's observations carry no ball size (a replayed pixel without blocks or frames)"
+
+
+@pytest.mark.parametrize("make", [lambda: CameraMapper(RIG), lambda: SilhouetteCorrectedMapper(CameraMapper(RIG))])
+def test_height_without_a_size_is_a_one_line_error(make):
+    mapper = make()
+    with pytest.raises(BallplateError) as err:
         mapper.to_plate_3d(158.0, 104.0, None)
+    assert str(err.value) == NO_SIZE
     with pytest.raises(BallplateError, match="positive size"):
         mapper.to_plate_3d(158.0, 104.0, (0.0, 12.0))
+
+
+def test_a_height_is_refused_before_the_run_without_a_camera_or_a_size():
+    no_camera = ("mapping has no camera (K, distortion, plate pose) to measure it with; use a camera calibration")
+    with pytest.raises(BallplateError) as err:
+        require_height(PaperLinearMapper(RIG), True)
+    assert str(err.value) == f"height: the paper-linear {no_camera}"
+    with pytest.raises(BallplateError) as err:
+        require_height(object(), True)
+    assert str(err.value) == f"height: the chosen {no_camera}"
+    no_size = "gives no ball size (pixels only); it needs frames for the tracker or blocks with their width and height"
+    with pytest.raises(BallplateError) as err:
+        require_height(CameraMapper(RIG), False)
+    assert str(err.value) == f"height: the source {no_size}"
+    with pytest.raises(BallplateError) as err:
+        require_height(SilhouetteCorrectedMapper(CameraMapper(RIG)), False, "the replay")
+    assert str(err.value) == f"height: the replay {no_size}"
+    for mapper in (CameraMapper(RIG), CameraMapper(RIG).with_silhouette(), SilhouetteCorrectedMapper(CameraMapper(RIG))):
+        assert require_height(mapper, True) is None
