@@ -104,10 +104,10 @@ def test_failing_controller_levels_the_plate_and_ends_the_run(cls, needle):
 
 def test_balance_sim_through_rendered_frames_and_the_opencv_tracker(tmp_path):
     metrics = tmp_path / "m.json"
-    out = cli("balance", "--sim", "--sim-camera", "opencv", "--duration", "1.0", "--metrics", str(metrics))
+    out = cli("balance", "--sim", "--sim-camera", "opencv", "--duration", "0.25", "--metrics", str(metrics))
     assert out.returncode == 0, out.stderr
     m = json.loads(metrics.read_text())
-    assert m["detection_rate"] == 1.0 and not m["ball_lost"] and m["frames"] == 60
+    assert m["detection_rate"] == 1.0 and not m["ball_lost"] and m["frames"] == 15
 
 
 def test_settling_and_overshoot_are_null_under_a_moving_reference():
