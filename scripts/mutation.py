@@ -52,7 +52,7 @@ MODULES: dict[str, tuple[str, list[str]]] = {
     "lqr-rg": ("ballplate/control/controllers/lqr_rg.py",
                ["tests/control/test_lqr_rg_exact.py", "tests/control/test_lqr_rg.py",
                 "tests/control/test_directions.py"]),
-    "safety": ("ballplate/pipeline/safety.py", ["tests/pipeline/test_metrics_safety.py"]),
+    "safety": ("ballplate/pipeline/safety.py", ["tests/pipeline/test_metrics_safety.py", "tests/pipeline/test_heave_safety.py"]),
     "health": ("ballplate/pipeline/health.py", ["tests/pipeline/test_health.py"]),
     "metrics": ("ballplate/pipeline/metrics.py",
                 ["tests/pipeline/test_metrics_safety.py", "tests/pipeline/test_metrics_exact.py",

@@ -202,3 +202,27 @@ def test_the_steps_per_metre_of_heave_are_the_triangles_steepest_slope():
     steepest = float(np.max(du / np.sqrt(1 - u * u))) * kin.steps_per_rad
     got = kin.heave_steps_per_m(h0 - 0.015, h0 + 0.015)
     assert got == pytest.approx(steepest, rel=1e-4)  # the steepest point is the stroke's top (sampled 1 um inside)
+
+
+def test_a_heave_held_to_its_speed_is_reported_as_limited():
+    rig, _, safety = _safety(max_heave_mm=10.0, max_heave_speed_mm_s=30.0)
+    res = safety.check(PoseCommand(0.0, 0.0, rig.geometry.home_height + 0.010))
+    assert res.limited and res.tilt.heave == pytest.approx(rig.geometry.home_height + 0.030 * DT, abs=1e-15)
+
+
+@pytest.mark.parametrize("edge", ["low_height", "high_height"])
+def test_a_heave_exactly_at_either_end_of_the_stroke_is_inside_it(edge):
+    rig, _, safety = _safety(max_heave_mm=8.0, max_heave_speed_mm_s=100000.0)
+    h = getattr(safety, edge)
+    res = safety.check(PoseCommand(0.0, 0.0, h))
+    assert not res.limited and res.tilt.heave == h
+
+
+def test_after_a_fault_levels_the_plate_the_next_heave_starts_from_home_at_its_speed():
+    rig, _, safety = _safety(max_heave_mm=10.0, max_heave_speed_mm_s=30.0)
+    h0 = rig.geometry.home_height
+    for _ in range(5):
+        safety.check(PoseCommand(0.0, 0.0, h0 + 0.010))
+    assert safety.check(None).fault  # an invalid command: the fault response levels the plate at home
+    res = safety.check(PoseCommand(0.0, 0.0, h0 + 0.010))
+    assert res.tilt.heave == pytest.approx(h0 + 0.030 * DT, abs=1e-15)
