@@ -103,18 +103,22 @@ def _recording(t_meas, t_cmd, steps=None) -> Recording:
                      np.asarray(steps, np.int64), rig)
 
 
+def _assert_level_from_before_to_after(grid, roll, pitch, t_meas, t_other):
+    """The replay's grid runs from 0.1 s before the first row to 0.05 s after the last, the plate level throughout."""
+    first, last = min(t_meas[0], t_other[0]), max(t_meas[-1], t_other[-1])
+    assert grid[0] == pytest.approx(first - 0.1, abs=1e-12)
+    assert np.diff(grid) == pytest.approx(GRID_S, abs=1e-9)
+    assert last + 0.05 - GRID_S <= grid[-1] < last + 0.05
+    assert np.abs(roll).max() < 1e-9 and np.abs(pitch).max() < 1e-9
+
+
 @pytest.mark.parametrize("t_meas, t_cmd", [
     ([1.0, 1.5, 2.0, 2.6], [1.3, 1.6, 2.2]),  # measured first and last
     ([1.4, 1.5, 2.0, 2.1], [1.0, 1.6, 2.2, 2.7]),  # commanded first and last
 ])
 def test_the_plate_is_replayed_from_before_the_first_to_after_the_last_row(t_meas, t_cmd):
     grid, roll, pitch = plate_tilt(_recording(t_meas, t_cmd))
-    first, last = min(t_meas[0], t_cmd[0]), max(t_meas[-1], t_cmd[-1])
-    assert grid[0] == pytest.approx(first - 0.1, abs=1e-12)
-    assert np.diff(grid) == pytest.approx(GRID_S, abs=1e-9)
-    assert last + 0.05 - GRID_S <= grid[-1] < last + 0.05
-    # level targets throughout: the plate never tilts
-    assert np.abs(roll).max() < 1e-9 and np.abs(pitch).max() < 1e-9
+    _assert_level_from_before_to_after(grid, roll, pitch, t_meas, t_cmd)
 
 
 def test_of_commands_sent_at_one_instant_the_last_recorded_is_in_force():
@@ -473,11 +477,7 @@ def test_the_drive_plate_is_interpolated_from_before_the_first_to_after_the_last
     rec = _recording(t_meas, [1.0])
     rec.drive_t, rec.drive_steps = np.asarray(drive_t), np.repeat(home[None, :], len(drive_t), axis=0)
     grid, roll, pitch = drive_plate_tilt(rec)
-    first, last = min(t_meas[0], drive_t[0]), max(t_meas[-1], drive_t[-1])
-    assert grid[0] == pytest.approx(first - 0.1, abs=1e-12)
-    assert np.diff(grid) == pytest.approx(GRID_S, abs=1e-9)
-    assert last + 0.05 - GRID_S <= grid[-1] < last + 0.05
-    assert np.abs(roll).max() < 1e-9 and np.abs(pitch).max() < 1e-9
+    _assert_level_from_before_to_after(grid, roll, pitch, t_meas, drive_t)
 
 
 def test_a_drive_whose_moves_never_reach_its_acceleration_limit_leaves_it_undetermined():
