@@ -212,9 +212,11 @@ class VirtualFirmware:
         frames = split_frames(data)
         due = [j * ticks // len(frames) for j in range(len(frames))]
         left_us = int(catch_up * 1e6)
+        j = 0
         for i in range(ticks):
-            for frame in (f for f, k in zip(frames, due) if k == i):
-                self.core.rx(frame)
+            while j < len(frames) and due[j] == i:  # due is in order: the frames of this tick
+                self.core.rx(frames[j])
+                j += 1
             self._tick(max(min(tick_us, left_us), 1))
             left_us -= tick_us
 

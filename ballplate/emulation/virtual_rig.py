@@ -2,8 +2,9 @@
 and a simulated Pixy2 whose blocks take the firmware's SPI forwarding path.
 
 Every millisecond of wall time: the host's bytes go into the firmware core, the core
-runs (step interrupt at 20 kHz, main loop), its step counts are where the plant's motors
-are (one microstep per pulse: the firmware plans the motion, at the limits the host set), and when the simulated camera has a new frame its blocks are put on
+runs (step interrupt at 20 kHz, main loop), its step counts are where the plant's motors are
+(one microstep per pulse: the firmware plans the motion, at the limits the host set), and when
+the simulated camera has a new frame its blocks are put on
 the core's emulated SPI bus, read by the firmware's Pixy2 client and forwarded in BLOCKS.
 State changes are reported as ``12.345 HOLD watchdog``, each followed by where the
 ball is (``12.345 ball (1.2, -0.4) mm`` or ``12.345 ball lost``), so a run's outcome
@@ -144,6 +145,7 @@ class VirtualRig:
         self.last_positions: tuple[int, int, int] | None = None
         self._zero: tuple[int, int, int] | None = None
         self._recent: collections.deque = collections.deque()  # (t, physical counts) over the rate window
+        self._last_drive: tuple | None = None  # the counts and rates the plant was last driven with
         self.vf = VirtualFirmware(path, baud=baud, on_step=self._on_step, on_event=self._on_event,
                                   pixy_frames=self._frame)
         self._last_k = 0
@@ -173,10 +175,14 @@ class VirtualRig:
         if self.vf.core.state == BOOT:
             self._zero = self.last_positions = None
             self._recent.clear()
+            self._last_drive = None
             return
         # The drivers turn the motors one microstep per pulse: the plant's shafts are the firmware's counts.
         physical = self._physical(positions)
-        sim.drive_steps(physical, self._rates(t, physical))
+        drive = (physical, self._rates(t, physical))
+        if drive != self._last_drive:  # a motor at rest stays put without a new axis every millisecond
+            sim.drive_steps(*drive)
+            self._last_drive = drive
         self.last_positions = positions
 
     def _physical(self, positions: tuple[int, int, int]) -> tuple[int, int, int]:

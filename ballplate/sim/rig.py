@@ -162,14 +162,12 @@ class SimRig:
         leg, set the move's own limits, as the paper's sketch does per move; they
         are capped at the rig's limits, and a value <= 0 keeps the axis's current one.
         """
-        targets = self._ints(steps)
-        lo, hi = self.step_limits
-        targets = [min(max(v, lo), hi) for v in targets]
+        targets = self._in_travel(steps)
         speeds = self._limits(max_speed, "max_speed", self.params.max_speed_steps_s)
         accels = self._limits(max_accel, "max_accel", self.params.max_accel_steps_s2)
-        for i, axis in enumerate(self._axes):
-            if isinstance(axis, PulsedAxis):  # its pulses stopped: it plans from where they left it
-                self._axes[i] = StepperAxis(axis.target, self.params.max_speed_steps_s, self.params.max_accel_steps_s2)
+        if isinstance(self._axes[0], PulsedAxis):  # the pulses stopped (all three axes alike): plan from there
+            self._axes = [StepperAxis(a.target, self.params.max_speed_steps_s, self.params.max_accel_steps_s2)
+                          for a in self._axes]
         for i, (axis, target) in enumerate(zip(self._axes, targets)):
             # position and speed at self.t are unchanged by a retarget
             axis.retarget(self.t, target, speeds[i] or axis.vmax, accels[i] or axis.amax)
@@ -182,17 +180,20 @@ class SimRig:
         the shafts are where its step counts are, with none of this simulator's planning or lag.
         Returns the positions after the travel clamp.
         """
-        positions = self._ints(steps)
+        positions = self._in_travel(steps)
         rates = [float(r) for r in rates]
         if len(rates) != 3 or not all(math.isfinite(r) for r in rates):
             raise SimulationError(f"step rates must be 3 finite numbers, got {rates!r}")
-        lo, hi = self.step_limits
-        positions = [min(max(v, lo), hi) for v in positions]
         self._axes = [PulsedAxis(p, r) for p, r in zip(positions, rates)]
         if self.t - self._n * self.dt < _EPS_T:  # on a grid point: the next step starts from the plate moved
             self._plate, self._pose = self._plate_at(self.t, commit=True)
         self._preview = self._state = None  # the plate is somewhere else now, not only from now on
         return tuple(positions)
+
+    def _in_travel(self, steps) -> list[int]:
+        """Three whole step counts, clamped to the motors' travel."""
+        lo, hi = self.step_limits
+        return [min(max(v, lo), hi) for v in self._ints(steps)]
 
     @staticmethod
     def _ints(steps) -> list[int]:
