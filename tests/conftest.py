@@ -9,6 +9,9 @@ program, not how the suite was launched.
 Each test process (each xdist worker) takes its own lock directory, inherited by the commands it starts:
 the port locks are named after the pty, and a pty number freed by one worker's test can be handed to
 another's while the first still holds its lock; nor should a suite see a real rig's locks on this machine.
+
+Tests marked ``realtime`` (wall-time runs against a virtual rig) are rerun when a machine stall, not the
+code, failed them: ``realtime_runs.py``.
 """
 
 import os
@@ -16,8 +19,11 @@ import shutil
 import signal
 import tempfile
 
+import realtime_runs
+
 
 def pytest_configure(config):
+    config.pluginmanager.register(realtime_runs, "realtime-runs")
     # a directory this suite made (the xdist controller's, inherited by its workers) is replaced in each worker
     if not os.environ.get("BALLPLATE_LOCK_DIR") or os.environ.get("BALLPLATE_TEST_LOCKS_BY") not in (None, str(os.getpid())):
         before = {key: os.environ.get(key) for key in ("BALLPLATE_LOCK_DIR", "BALLPLATE_TEST_LOCKS_BY")}

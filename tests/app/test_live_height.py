@@ -22,6 +22,8 @@ from ballplate.emulation.virtual_rig import VirtualRig
 from ballplate.pipeline.loop import Pipeline
 from ballplate.pipeline.records import Stop, StopReason
 
+pytestmark = pytest.mark.realtime  # wall-time runs: a machine stall reruns them (tests/realtime_runs.py)
+
 # The simulator imports scipy's root finder at the ball's first landing (a rolling-only run never pays
 # for it). In the rig's thread that import stalls the rig's clock, and with it the camera's frames, for
 # as long as it takes: seconds on a busy machine, longer than the link's 2 s stall limit. Imported here,

@@ -19,6 +19,8 @@ import pytest
 
 from ballplate.emulation.virtual_rig import Mistakes
 
+pytestmark = pytest.mark.realtime  # wall-time runs: a machine stall reruns them (tests/realtime_runs.py)
+
 
 def ballplate(*args, timeout=120, **kw):
     return subprocess.run([sys.executable, "-m", "ballplate", *args], capture_output=True, text=True,

@@ -20,6 +20,8 @@ from ballplate.core.config import load_rig
 from ballplate.core.errors import ConfigError
 from ballplate.geometry.camera import PinholeCamera
 
+pytestmark = pytest.mark.realtime  # wall-time runs: a machine stall reruns them (tests/realtime_runs.py)
+
 RIG = """\
 # the bench rig, built 2026-12-01
 profile = "default"

@@ -16,6 +16,8 @@ from ballplate.link.framing import encode_frame
 from ballplate.link.protocol_table import BY_NAME
 from ballplate.sim.plant import random_plant
 
+pytestmark = pytest.mark.realtime  # wall-time runs: a machine stall reruns them (tests/realtime_runs.py)
+
 
 def _board():
     ticks = []

@@ -24,6 +24,8 @@ from ballplate.calibration.calibfile import CalibrationData, CameraSection
 from ballplate.core.config import load_rig
 from ballplate.geometry.camera import PinholeCamera
 
+pytestmark = pytest.mark.realtime  # wall-time runs: a machine stall reruns them (tests/realtime_runs.py)
+
 ROOT = Path(__file__).resolve().parents[2]
 ENV = dict(os.environ, PYTHONPATH=str(ROOT), PYTHONUNBUFFERED="1")
 

@@ -9,6 +9,7 @@ import sys
 import time
 
 import numpy as np
+import pytest
 
 from ballplate.core.config import load_rig
 from ballplate.geometry.camera import PinholeCamera, plate_to_pixel
@@ -16,6 +17,8 @@ from ballplate.link.devices import FirmwareActuator, FirmwareBlockSource
 from ballplate.link.link import FirmwareLink
 from ballplate.emulation.virtual_rig import VirtualRig, format_event
 from ballplate.vision.locate import BallLocator
+
+pytestmark = pytest.mark.realtime  # wall-time runs: a machine stall reruns them (tests/realtime_runs.py)
 
 HOST = """
 import sys, time

@@ -15,6 +15,8 @@ from ballplate.emulation.ball_truth import BallTruth
 from ballplate.evaluation.sim_rig_truth import truth_metrics
 from ballplate.sim.plant import Plant
 
+pytestmark = pytest.mark.realtime  # wall-time runs: a machine stall reruns them (tests/realtime_runs.py)
+
 FPS = 60.0
 
 

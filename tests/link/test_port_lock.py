@@ -17,6 +17,8 @@ import serial
 
 from ballplate.link.portlock import PortInUseError, PortLock, lock_path, port_key
 
+pytestmark = pytest.mark.realtime  # wall-time runs: a machine stall reruns them (tests/realtime_runs.py)
+
 BUSY_S = 120  # a start-up or an exit that takes longer than this on a loaded machine is a hang
 
 
