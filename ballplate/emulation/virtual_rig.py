@@ -19,6 +19,7 @@ setting than the rig file says, the Pixy2 not wired to the SPI header.
 from __future__ import annotations
 
 import collections
+import importlib
 import math
 import sys
 import threading
@@ -124,10 +125,14 @@ class VirtualRig:
         a dropped ball would have come to rest, and a run starts as ``balance --sim`` does)."""
         from ballplate.sim import SimPixy2, SimRig  # the plant is only needed here
 
+        # The flight solver imports its root finder (0.5 s) at the ball's first landing: inside the rig's thread
+        # that import would stall the board's clock and its camera. A dropped ball lands at once: imported now.
+        # A rolling ball lands too (the plate's microsteps can lift it off): imported while the host connects.
         if start_z > 0.0:
-            # the flight solver imports its root finder at the first landing: here, not inside the rig's thread,
-            # where on a busy machine the import stalls the board's clock past the host's 2 s stall limit
             import scipy.optimize  # noqa: F401
+        else:
+            threading.Thread(target=importlib.import_module, args=("scipy.optimize",), name="root-finder-import",
+                             daemon=True).start()
 
         self.rig = rig
         self.start_xy = tuple(start_xy)

@@ -3,10 +3,16 @@ rises after its n-th impact to e^(2n) h (the closed form of a drop with restitut
 camera's frames (the bad starts are rows of test_cli_bad_input)."""
 
 import math
+import subprocess
+import sys
 import time
+
+import pytest
 
 from ballplate.core.config import G, load_rig
 from ballplate.emulation.virtual_rig import VirtualRig
+
+pytestmark = pytest.mark.realtime  # wall-time runs: a machine stall reruns them (tests/realtime_runs.py)
 
 H = 0.10  # drop height (m): the ball's lowest point above the plate
 
@@ -67,3 +73,19 @@ def test_sim_rig_start_mm_puts_the_dropped_ball_there():
                           "--duration", "1.0"], capture_output=True, text=True, timeout=60)
     assert run.returncode == 0, run.stderr
     assert "ball at (30.0, -20.0) mm" in run.stdout.splitlines()[-1]
+
+
+def test_a_rolling_rig_has_its_root_finder_before_a_first_landing_needs_it():
+    """The plate's microsteps can lift a rolling ball off; its landing needs scipy's root finder, whose import
+    (0.5 s) on the rig's thread stalled the board by 250-600 ms in 4 of 12 live runs (the host then lost its
+    frames). The rig imports it while the host connects: loaded before the firmware is even started."""
+    script = ("import sys, threading\n"
+              "from ballplate.core.config import load_rig\n"
+              "from ballplate.emulation.virtual_rig import VirtualRig\n"
+              "VirtualRig(load_rig())\n"
+              "for th in threading.enumerate():\n"
+              "    if th.name == 'root-finder-import':\n"
+              "        th.join(30)\n"
+              "print('scipy.optimize' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.split() == ["True"], out.stdout + out.stderr
