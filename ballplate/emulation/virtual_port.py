@@ -66,10 +66,7 @@ class VirtualFirmware:
             check_link_path(path)  # before the (possibly slow) library build
         self.core = CoreRig()
         self._tmpdir = None
-        if path is None:
-            self._tmpdir = tempfile.mkdtemp(prefix="ballplate-vrig-")
-            path = os.path.join(self._tmpdir, "ttyBP0")
-        self.path = str(path)
+        self.path = None if path is None else str(path)  # None: a directory of its own, made when it starts
         self.byte_rate = baud / 10.0  # 8N1
         self.on_step = on_step
         self.on_event = on_event
@@ -120,7 +117,7 @@ class VirtualFirmware:
             if fd >= 0:
                 os.close(fd)
         self._master = self._slave = -1
-        if os.path.lexists(self.path):
+        if self.path is not None and os.path.lexists(self.path):
             os.unlink(self.path)
 
     def vanish(self) -> None:
@@ -137,6 +134,9 @@ class VirtualFirmware:
 
     # ------------------------------------------------------------ running
     def start(self) -> "VirtualFirmware":
+        if self.path is None:
+            self._tmpdir = tempfile.mkdtemp(prefix="ballplate-vrig-")
+            self.path = os.path.join(self._tmpdir, "ttyBP0")
         self._open_pty()
         self._t0 = time.monotonic()
         self._thread = threading.Thread(target=self._run, name="virtual-firmware", daemon=True)

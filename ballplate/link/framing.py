@@ -106,12 +106,26 @@ class FrameDecoder:
     def __init__(self) -> None:
         self._buf = bytearray()
         self._overflow = False
+        self._syncing = False
         self.stats = DecoderStats()
+
+    def resync(self) -> None:
+        """The line was (re)opened mid-stream: the bytes up to the next delimiter are the tail of a frame
+        sent before anyone listened, dropped without counting an error; the counts so far are kept."""
+        self._buf.clear()
+        self._overflow = False
+        self._syncing = True
 
     def feed(self, data: bytes) -> list[Frame]:
         frames: list[Frame] = []
         self.stats.bytes_in += len(data)
         start = 0
+        if self._syncing:
+            end = data.find(b"\x00")
+            if end < 0:
+                return frames
+            self._syncing = False
+            start = end + 1
         while True:
             end = data.find(b"\x00", start)
             if end < 0:

@@ -136,6 +136,7 @@ class FirmwareLink:
         except BaseException:
             self._port_lock.release()
             raise
+        self._decoder.resync()  # the input flush on opening may have cut a frame in two
         self._connected.set()
         self._closing.clear()
         self._reader = threading.Thread(target=self._read_loop, name="firmware-link", daemon=True)
@@ -339,7 +340,7 @@ class FirmwareLink:
             ser = self._open_port()
         except DeviceError:
             return
-        self._decoder = FrameDecoder()
+        self._decoder.resync()  # a frame cut by the unplugging; the error counts so far stay
         self._fw_seq = None
         self._fw_rx_raw = None  # a new session may have restarted the firmware's counters
         self._ser = ser

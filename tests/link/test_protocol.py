@@ -145,3 +145,20 @@ def test_protocol_md_documents_every_message_state_and_code():
     for _, name, _ in protocol_table.STATES + protocol_table.CODES:
         assert f"`{name}`" in doc, name
     assert codegen.splice_markdown(doc) == doc, "run: python scripts/protocol_codegen.py"
+
+
+@pytest.mark.parametrize("cut", [1, 3, 6, 9])
+def test_a_line_opened_mid_frame_drops_the_tail_without_an_error_and_keeps_the_counts(cut):
+    """Opening a port flushes its input, which can cut a frame the board was sending: after ``resync`` the
+    bytes up to the next delimiter are that frame's tail, not a bad frame; a decoder that was not told
+    counts it, and a resync keeps what was counted before."""
+    first, second = encode_frame(1, 0x08, bytes(range(1, 13))), encode_frame(2, 0x08, bytes(12))
+    stream = first[cut:] + second + second
+    plain = FrameDecoder()
+    assert len(plain.feed(stream)) == 2 and plain.stats.frame_errors + plain.stats.crc_errors == 1
+    synced = FrameDecoder()
+    synced.feed(b"\x01\x02\x00")  # a bad frame before: counted
+    synced.resync()
+    frames = synced.feed(stream[:2]) + synced.feed(stream[2:])  # the tail arrives in two reads
+    assert [f.seq for f in frames] == [2, 2]
+    assert synced.stats.frame_errors == 1 and synced.stats.crc_errors == 0 and synced.stats.frames == 2
