@@ -21,9 +21,11 @@ void HostRig::rx(const uint8_t* data, uint32_t n) {
 }
 
 void HostRig::advance(uint32_t dt_us) {
-  const uint32_t end = t_us + dt_us;
+  // The clock runs in whole ticks: a tick past the time asked for is paid back by the next call, so
+  // the board's time is the sum of the times asked for (to within a tick), whatever each call's size.
+  due_us_ += dt_us;
   note_state();
-  while (static_cast<int32_t>(end - t_us) > 0) {
+  while (static_cast<int32_t>(due_us_ - t_us) > 0) {
     t_us += kTickUs;
     fw.motion.gen.tick();
     if (static_cast<int32_t>(t_us - next_loop_us_) >= 0) {

@@ -33,6 +33,7 @@ class HostRig final : public Board {
   bool drivers = false;
 
  private:
+  uint32_t due_us_ = 0;  // the time the callers have asked for so far (t_us is past it by under a tick)
   uint32_t next_loop_us_ = 0;
   RigEvent events_[32];
   uint8_t ev_head_ = 0, ev_tail_ = 0;

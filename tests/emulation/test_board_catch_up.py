@@ -35,6 +35,21 @@ def test_a_normal_pass_advances_the_board_once_by_the_wall_time():
         vf.core.close()
 
 
+def test_the_board_keeps_the_wall_time_whatever_the_size_of_its_passes():
+    """The core's clock runs in 50 us ticks; a pass of 1030 us (a 1 ms select and its overhead) ran 1050 when
+    each call rounded up on its own: the rig ran 2 % fast (1.017-1.021 rig s per wall s in live runs, 370
+    camera frames in a 6 s run instead of 360). A thousand such passes are 1.03 s of board time, to a tick."""
+    vf, ticks = _board()
+    try:
+        for _ in range(1000):
+            vf._step(0.00103, False)
+        assert abs(vf.core.time_us - 1_030_000) < 50 and len(ticks) == 1000
+        vf._step(0.000001, False)  # a 1 us pass: owed to the clock, never a whole tick of its own
+        assert abs(vf.core.time_us - 1_030_001) < 50
+    finally:
+        vf.core.close()
+
+
 def test_a_stall_is_caught_up_on_in_ticks_of_the_period():
     vf, ticks = _board()
     try:
