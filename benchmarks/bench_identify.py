@@ -5,7 +5,8 @@ For each plant (``random_plant(seed)``, seeds 500 and up: neither the tuners' no
 benchmark's; `identify`'s design choices were made on 500-519, so ``--first-seed 700`` gives plants
 it never saw), a 30 s ``wobble:60:5:4:0.7`` run is recorded on that plant with the default rig,
 identified, and compared with the plant's truth: level error (deg), latency (frames: the plant's
-camera latency plus its transport delay), the ball kind. Then the 100 mm step is run on the plant
+camera latency plus the plate's true lag behind the rig file's replay of the targets sent, transport,
+slow drive and backlash: :mod:`ballplate.evaluation.latency_truth`), the ball kind. Then the 100 mm step is run on the plant
 with the identified rig and with the default rig, and on the default plant with the default rig
 (the nominal reference): settling times side by side. Each plant's least possible settling time
 (``plant_bound``: its loop delay, then the time-optimal move at its own stepper limits) is printed
@@ -69,6 +70,7 @@ def one(seed: int, held: bool = False) -> dict:
     from ballplate.api import BalanceOptions, balance, load_rig
     from ballplate.control.bounds import plant_bound
     from ballplate.evaluation.held_out import known_rig
+    from ballplate.evaluation.latency_truth import true_latency_frames
     from ballplate.evaluation.scenarios import push_cases
     from ballplate.app.identify import IdentifyOptions, identify
     from ballplate.sim.plant import random_plant
@@ -84,7 +86,7 @@ def one(seed: int, held: bool = False) -> dict:
         out = work / "identified.toml"
         ident = identify(IdentifyOptions(dataset=str(rec), out=str(out)))
         rig = load_rig(str(out))
-        true_latency = plant.latency_frames + plant.transport_delay_ms / 1000.0 * rig.camera.fps
+        true_latency = true_latency_frames(rec, plant.latency_frames)
         row = {"seed": seed, "roll_err": ident.level_roll_deg.value - plant.roll_offset_deg,
                "pitch_err": ident.level_pitch_deg.value - plant.pitch_offset_deg,
                "latency_err": ident.latency_frames.value - true_latency,
@@ -192,7 +194,7 @@ def main(argv=None) -> int:
         g = np.array([r["latency_err"] for r in good])
         print(f"  plants whose drive is as the config says (acceleration > 0.9 x, backlash < 3 steps): "
               f"{len(good)}, latency max |err| {np.abs(g).max():.2f} frames")
-    # the drive's backlash is not in the fit's plate (it cannot be told from latency: docs/guides/identify.md)
+    # the truth counts the backlash's lag (the estimator must predict over it): no slope should be left
     backlash = np.array([r["backlash"] for r in rows])
     if len(rows) >= 3 and np.ptp(backlash) > 0:  # a line needs plants with different backlash
         slope, icpt = np.polyfit(backlash, lat, 1)

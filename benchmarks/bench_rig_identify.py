@@ -8,16 +8,21 @@ profile, ``ballplate rig identify --port PTY --rig FILE --calibration (the nomin
 then the file it wrote read back and the estimates it printed, each next to the plant's truth:
 
 - level: the written offsets against the plant's ``roll_offset_deg`` / ``pitch_offset_deg`` (target 0.05 deg);
-- latency: the printed estimate and its sigma against the loop's true latency, the plant's camera latency
-  plus the board's part of the link, which sim-rig measures on its own clock (``blocks_transport_ms``: from
-  each camera frame to its BLOCKS leaving the board), plus the host loop's median from a block received to
-  the targets written, which the run prints (target 0.2 frames);
+- latency: the printed estimate (the one written, what the estimator predicts over: a target leaving the host
+  to the ball's response received, the plate modelled at the rig file's stepper limits) and its sigma against
+  the loop's true latency, the plant's camera latency plus the board's part of the link, which sim-rig
+  measures on its own clock (``blocks_transport_ms``: from each camera frame to its BLOCKS leaving the board),
+  plus the host loop's median from a block received to the targets written, which the run prints, plus the
+  plate's lag behind its motors (the shafts' backlash: on ``sim-rig`` the firmware's planner runs the rig file's
+  limits, so the backlash is the drive's only lag past the link), measured on the simulator's own plate in a
+  ``balance --sim --plant`` recording of the same plant and run (target 0.2 frames);
 - the ball kind printed against the plant's; the board's clock (the stalls it caught up on, and those it
   did not, in s); and, for a run that saved nothing, its last line.
 
 ``--step`` then runs the 100 mm step from (100, 0) mm with the rig file the run wrote, on a fresh sim-rig
-(settling on its truth) and in ``balance --sim --plant`` (target: within 10 %). ``--offline`` also identifies a ``balance --sim --plant`` recording of the same plant and run (no link, no
-stalls: truth is the plant's camera latency plus its transport delay), the fit's own floor.
+(settling on its truth) and in ``balance --sim --plant`` (target: within 10 %). ``--offline`` also identifies
+that ``balance --sim --plant`` recording (no link, no stalls: truth is the plant's camera latency plus the
+plate's true lag behind the rig file's replay, :mod:`ballplate.evaluation.latency_truth`), the fit's own floor.
 
     python benchmarks/bench_rig_identify.py [--plants 10] [--first-seed 10000] [--duration 60] [--offline]
                                             [--keep DIR] [--step]
@@ -49,7 +54,7 @@ STEP_S = 6.0  # the step's run, as bench_live_vs_sim's
 STEP_TOL = 0.10
 LEVEL_TOL_DEG = 0.05
 LATENCY_TOL_FRAMES = 0.2
-LATENCY_LINE = re.compile(r"latency \(camera\+transport\)\s+([+-][\d.]+) \+- ([\d.]+) frames(.*)")
+LATENCY_LINE = re.compile(r"latency, command to ball\s+([+-][\d.]+) \+- ([\d.]+) frames(.*)")
 LOOP_LINE = re.compile(r"block received -> targets written: median ([\d.]+) ms")
 KIND_LINE = re.compile(r"ball gain k g .*-> (solid|hollow|n/a)")
 
@@ -137,16 +142,19 @@ def sim_step(seed: int, rig: Path) -> float | None:
 
 
 def offline(seed: int, duration: float, work: Path) -> dict:
-    """``identify`` on a ``balance --sim --plant`` recording of the same plant and run."""
+    """``identify`` on a ``balance --sim --plant`` recording of the same plant and run, with the truths the
+    simulator's own plate gives: the recording's latency, and the plate's lag behind its motors (frames)."""
     from ballplate.app.balance import BalanceOptions, balance
     from ballplate.app.identify import IdentifyOptions, identify
+    from ballplate.evaluation.latency_truth import backlash_lag_frames, true_latency_frames
     from ballplate.sim.plant import random_plant
 
-    rec = work / "offline"
-    balance(BalanceOptions(trajectory=WOBBLE, duration_s=duration, record=str(rec), plant=random_plant(seed), seed=seed))
+    rec, plant = work / "offline", random_plant(seed)
+    balance(BalanceOptions(trajectory=WOBBLE, duration_s=duration, record=str(rec), plant=plant, seed=seed))
     ident = identify(IdentifyOptions(dataset=str(rec)))
     return {"latency": ident.latency_frames.value, "latency_sigma": ident.latency_frames.sigma,
-            "latency_determined": ident.latency_frames.determined}
+            "latency_determined": ident.latency_frames.determined,
+            "truth": true_latency_frames(rec, plant.latency_frames), "backlash_lag": backlash_lag_frames(rec)}
 
 
 def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None, step: bool = False) -> dict:
@@ -159,12 +167,13 @@ def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None
         if step and r["exit"] == 0:
             r["step_live"], r["step_sim"] = live_step(seed, Path(tmp) / "rig.toml", Path(tmp)), \
                 sim_step(seed, Path(tmp) / "rig.toml")
+        sim = offline(seed, duration, Path(tmp))  # the backlash's lag is measured there in any case
         if with_offline:
-            r["offline"] = offline(seed, duration, Path(tmp))
+            r["offline"] = sim
     transport = ((r["transport_ms"] or 0.0) + (r["loop_ms"] or 0.0)) / 1000.0 * FPS
     r.update(true_roll=plant.roll_offset_deg, true_pitch=plant.pitch_offset_deg, true_hollow=plant.hollow,
-             camera_latency=plant.latency_frames, true_latency=plant.latency_frames + transport,
-             offline_true_latency=plant.latency_frames + plant.transport_delay_ms / 1000.0 * FPS)
+             camera_latency=plant.latency_frames, backlash_lag=sim["backlash_lag"],
+             true_latency=plant.latency_frames + transport + sim["backlash_lag"], offline_true_latency=sim["truth"])
     r["level_err"] = (max(abs(r["roll"] - r["true_roll"]), abs(r["pitch"] - r["true_pitch"]))
                       if r["roll"] is not None and r["pitch"] is not None else None)
     r["latency_err"] = r["latency"] - r["true_latency"]
@@ -172,7 +181,7 @@ def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None
 
 
 HEADER = (f"{'seed':>6} {'exit':>4} | {'roll':>7} {'true':>7} {'pitch':>7} {'true':>7} {'err':>6} | {'latency':>7} "
-          f"{'sigma':>5} {'det':>3} {'cam':>5} {'board':>5} {'host':>5} {'true':>5} {'err':>6} | {'ball':>6} {'true':>6} | "
+          f"{'sigma':>5} {'det':>3} {'cam':>5} {'board':>5} {'host':>5} {'lash':>5} {'true':>5} {'err':>6} | {'ball':>6} {'true':>6} | "
           f"{'caught':>6} {'behind':>6}")
 
 
@@ -189,7 +198,7 @@ def print_row(r: dict) -> None:
     print(f"{r['seed']:>6} {r['exit']:>4} | {num(r['roll'], '+7.3f')} {r['true_roll']:+7.3f} "
           f"{num(r['pitch'], '+7.3f')} {r['true_pitch']:+7.3f} {num(r['level_err'], '6.3f')} | "
           f"{num(r['latency'], '7.2f')} {num(r['latency_sigma'], '5.2f')} {'yes' if r['latency_determined'] else 'no':>3} "
-          f"{r['camera_latency']:5.2f} {board:5.2f} {host:5.2f} {r['true_latency']:5.2f} {num(r['latency_err'], '+6.2f')} | "
+          f"{r['camera_latency']:5.2f} {board:5.2f} {host:5.2f} {r['backlash_lag']:5.2f} {r['true_latency']:5.2f} {num(r['latency_err'], '+6.2f')} | "
           f"{_kind(r['hollow']):>6} {_kind(r['true_hollow']):>6} | {num(r['caught_up_s'], '6.2f')} "
           f"{num(r['behind_s'], '6.2f')}   (load {os.getloadavg()[0]:.1f}) {r['why']}", flush=True)
     if "step_live" in r:
@@ -237,8 +246,9 @@ def main(argv=None) -> int:
     if args.keep is not None:
         args.keep.mkdir(parents=True, exist_ok=True)
     print("level (deg): written and true; latency (frames): estimate, sigma, determined, the plant's camera, the "
-          "board's part of the link, the host loop's median (block received -> targets written), their sum (the "
-          "truth), the error; the board's stalls (s) caught up on and not")
+          "board's part of the link, the host loop's median (block received -> targets written), the plate's lag "
+          "behind its motors (backlash, on the simulator's plate), their sum (the truth), the error; the board's "
+          "stalls (s) caught up on and not")
     print(HEADER)
     rows = []
     for seed in range(args.first_seed, args.first_seed + args.plants):

@@ -11,8 +11,8 @@ through the stepper model and the forward kinematics):
     y''(t) = -G * sin(roll(t - L)) cos(pitch(t - L)) - G * roll_offset - f * sign(y'(t))
 
 with G = k g (k = 5/7 solid, 3/5 hollow), L the latency from a command leaving
-the host to the ball's response being received (camera plus transport: what the
-estimator predicts over, ``[camera] latency_frames``) and f the rolling
+the host to the ball's response being received (camera, transport and the drive's
+lag behind the replay: what the estimator predicts over, ``[camera] latency_frames``) and f the rolling
 resistance. Integrated twice over short windows (each with its own start
 position and velocity), the equation is linear in everything but L: for each L
 on a grid one least-squares fit, and the L of least residual wins (each fit solved by
@@ -21,8 +21,11 @@ come from a bootstrap over the windows. When the run recorded the motor position
 the drive reported (``drive_steps``: the firmware's STATUS, or the simulated
 motors), the plate's tilt comes from those instead, L is then the camera's part
 alone, and the drive's delay and acceleration are fitted from its positions
-against the targets sent; L reported is camera plus delay, L written adds the
+against the targets sent; L reported and written is the camera's part plus the
 drive's lag at the rig file's stepper limits (what the estimator predicts over).
+The loop maps each pixel at the pose it commanded, which the lagging plate has not
+reached; the fit re-maps every measurement at the plate's modelled pose at its capture
+(:mod:`ballplate.calibration.pose_remap`), or a moving plate reads as a shorter latency.
 Like Klipper's ``Z_TILT_ADJUST`` and ``SHAPER_CALIBRATE``, it turns a recorded
 motion into numbers for the config; the ``identify`` job (:mod:`ballplate.app.identify`)
 writes them as a rig file.
@@ -82,7 +85,9 @@ class Identification:
     level_roll_deg, level_pitch_deg : Estimate
         The plate's tilt when commanded level (the rig file's ``[plate] level_offset_*``).
     latency_frames : Estimate
-        Command leaving the host to the ball's response received, in camera frames.
+        A target leaving the host to the ball's response received, in camera frames, with the plate
+        modelled as following the targets at the rig file's stepper limits: what the estimator predicts
+        over and the rig file's ``latency_frames`` (a slower drive's lag and its backlash included).
     gain : Estimate
         k g in m/s^2 (the ball's inertia): 7.01 for a solid ball, 5.89 for a hollow one.
     hollow : bool or None
@@ -120,7 +125,7 @@ class Identification:
         out = [f"identify: {self.frames} frames in {self.windows} windows of {WINDOW_S:g} s",
                line("plate level error, roll", self.level_roll_deg, "deg", 3),
                line("plate level error, pitch", self.level_pitch_deg, "deg", 3),
-               line("latency (camera+transport)", self.latency_frames, "frames", 2),
+               line("latency, command to ball", self.latency_frames, "frames", 2),
                line("ball gain k g", self.gain, "m/s^2", 2) + f"   -> {kind}",
                line("rolling resistance", self.rolling, "m/s^2", 4)]
         if self.restitution is not None:
@@ -140,6 +145,10 @@ class Recording:
     rig: RigConfig
     drive_t: np.ndarray | None = None  # when each motor position the drive reported refers to
     drive_steps: np.ndarray | None = None  # (K, 3) those positions (None: the run recorded none)
+    # (N, 2, 2) each measurement's d(x, y)/d(roll, pitch) at the pose it was mapped at, and (N, 2) that
+    # pose's roll and pitch (None: the mapping is not known or ignores the pose)
+    pose_jacobian: np.ndarray | None = None
+    mapped_tilt: np.ndarray | None = None
 
 
 def _recorded_rig(path: str | Path, meta: dict) -> RigConfig:
@@ -161,7 +170,10 @@ def read_recording(path: str | Path, rig: RigConfig | None = None) -> Recording:
     rig_cfg = _recorded_rig(path, reader.meta) if rig is None else rig
     latency = rig_cfg.camera.latency_s
     t_meas, xy, t_cmd, steps, drive_t, drive_steps = [], [], [], [], [], []
+    t_capture, pixels, poses = [], [], []
     for row in reader.rows():
+        t_capture.append(float(row["t_s"]))
+        pixels.append(_pixel_of(row))
         dt_, ds = row.get("drive_t_s"), row.get("drive_steps")
         if (isinstance(dt_, (int, float)) and math.isfinite(dt_) and isinstance(ds, list) and len(ds) == 3
                 and all(isinstance(v, int) and not isinstance(v, bool) for v in ds)):
@@ -177,14 +189,46 @@ def read_recording(path: str | Path, rig: RigConfig | None = None) -> Recording:
             tc = row.get("t_cmd_s", t)
             t_cmd.append(float(tc))
             steps.append([int(s) for s in row["steps"]])
+            poses.append(_commanded_pose_of(row, rig_cfg))
     if not t_cmd:
         raise DatasetError(f"{path}: no commands recorded (record a closed-loop run: {RECOMMENDED_RUN})")
     drive = None, None
     # the drive's positions stand in for the replay only when (nearly) every command row has them
     if len(drive_t) >= max(MIN_DRIVE_FRACTION * len(t_cmd), 2) and np.all(np.diff(drive_t) >= 0):
         drive = np.array(drive_t), np.array(drive_steps, np.int64)
-    return Recording(np.array(t_meas), np.array(xy, float), np.array(t_cmd), np.array(steps, np.int64), rig_cfg,
-                     *drive)
+    rec = Recording(np.array(t_meas), np.array(xy, float), np.array(t_cmd), np.array(steps, np.int64), rig_cfg,
+                    *drive)
+    return _with_pose_sensitivity(rec, reader.meta, np.array(t_capture), np.array(pixels, float), np.array(poses))
+
+
+def _pixel_of(row: dict) -> tuple[float, float]:
+    """The pixel a row's measurement was mapped from (NaN: none)."""
+    u, v = row.get("u_px"), row.get("v_px")
+    ok = all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in (u, v))
+    return (float(u), float(v)) if ok else (math.nan, math.nan)
+
+
+def _commanded_pose_of(row: dict, rig: RigConfig) -> tuple[float, float, float]:
+    """(heave m, roll rad, pitch rad) a command row sent (its tilt, at the rig's home height when it has none)."""
+    def number(key, default):
+        v = row.get(key)
+        return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else default
+
+    heave = number("heave_mm", rig.geometry.home_height * 1000.0) / 1000.0
+    return heave, math.radians(number("roll_deg", 0.0)), math.radians(number("pitch_deg", 0.0))
+
+
+def _with_pose_sensitivity(rec: Recording, meta: dict, t_capture, pixels, poses) -> Recording:
+    """``rec`` with each measurement's mapping derivative at the pose the loop mapped it at (the last pose
+    commanded by its capture), so the fit can re-map it at the pose the plate really had."""
+    from ballplate.calibration.pose_remap import mapped_poses, pose_sensitivity, recorded_mapper
+
+    mapper = recorded_mapper(meta, rec.rig)
+    if mapper is None or not len(poses):
+        return rec
+    used = mapped_poses(t_capture, rec.t_cmd, poses, rec.rig.geometry.home_height)
+    jac = pose_sensitivity(mapper, pixels, used, rec.xy)
+    return replace(rec, pose_jacobian=jac, mapped_tilt=used[:, 1:])
 
 
 def plate_tilt(rec: Recording) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -350,9 +394,21 @@ def fit_drive(rec: Recording) -> tuple[Estimate, Estimate, float, float]:
     delay = Estimate(float(de), 0.0005, True)  # sigma: the fine grid's step
     accel = Estimate(float(a0 * sc), a0 * 0.02, sensitive,
                      "the run's moves never reach the acceleration limit: it is left as the rig file says")
+    return delay, accel, math.sqrt(best), _lag_as_filed(rec, home)
+
+
+def _lag_as_filed(rec: Recording, home) -> float:
+    """The pure delay (s) that best lays the rig file's replay of the targets onto every position the drive
+    reported: the drive's lag as the estimator's model of it would need it. Over the whole run, as the ball's
+    fit is: a slow drive lags more in the large moves of a run's start than in the wobble after them."""
+    order = np.argsort(rec.t_cmd, kind="stable")
+    order = order[rec.t_cmd[order] <= rec.drive_t[-1]]
+    plan = _replay_plan(rec.t_cmd[order], rec.steps[order], home, rec.rig.stepper.max_speed_steps_s,
+                        rec.rig.stepper.max_accel_steps_s2)
     lags = np.arange(0.0, MAX_DRIVE_DELAY_S + 0.05 + 1e-9, 0.001)
-    as_filed = float(lags[int(np.argmin(errors(1.0, lags)))])
-    return delay, accel, math.sqrt(best), as_filed
+    measured = rec.drive_steps.astype(float)
+    errors = [float(np.mean((plan.positions(rec.drive_t - lag) - measured) ** 2)) for lag in lags]
+    return float(lags[int(np.argmin(errors))])
 
 
 # ---------------------------------------------------------------- the fit
@@ -469,7 +525,7 @@ class _BlockFit:
     latency every window's rows with its own start position and velocity eliminated (cached, since the
     bootstrap draws the same windows again). Equal to the stacked system :func:`_design` solved whole."""
 
-    def __init__(self, parts, windows: list[np.ndarray]):
+    def __init__(self, parts, windows: list[np.ndarray], remap=None):
         grid, ux, uy, sx, sy, t, xy, ax, ay = parts
         dt = GRID_S
         self.grid = grid
@@ -492,6 +548,8 @@ class _BlockFit:
         self.hx = self._double(fx1, _cumulative(fx1, dt), grid)
         self.hy = self._double(fy1, _cumulative(fy1, dt), grid)
         self.meas = xy[idx]
+        # (J, mapped roll and pitch) per measurement: each re-mapped at the plate's pose at its capture
+        self.remap = None if remap is None or remap[0] is None else (remap[0][idx], remap[1][idx])
         # rows: window by window, its x rows then its y rows (each axis a block with two unknowns of its own)
         first = np.concatenate([[0], np.cumsum(2 * lengths)[:-1]])
         self.n = int(lengths.sum())
@@ -524,10 +582,23 @@ class _BlockFit:
         shared[:, 2] = np.where(y, self.q[o], 0.0)
         shared[:, 3] = np.where(y, self.hy[o], self.hx[o])
         shared[:, 4] = np.where(y, ky[o], kx[o])
-        rhs = np.where(y, self.meas[o, 1], self.meas[o, 0])
+        meas = self._measured(tau)
+        rhs = np.where(y, meas[o, 1], meas[o, 0])
         local = np.column_stack([np.ones(o.size), self.since[o]])
         self._cache[tau] = eliminate_blocks(local, shared, rhs, self.starts)
         return self._cache[tau]
+
+    def _measured(self, tau: float) -> np.ndarray:
+        """The measurements as mapped at the plate's modelled pose a latency ``tau`` before they arrived
+        (its capture, when ``tau`` is the latency): ``x + J (pose - pose mapped at)``; as recorded without
+        a mapping derivative."""
+        if self.remap is None:
+            return self.meas
+        jac, used = self.remap
+        # the plate's roll and pitch are the angular terms' angles: pitch along x, -roll along y
+        model = np.column_stack([-np.interp(self.tw - tau, self.grid, self.ay),
+                                 np.interp(self.tw - tau, self.grid, self.ax)])
+        return self.meas + np.einsum("nij,nj->ni", jac, model - used)
 
     def fit(self, tau: float, pick) -> tuple[np.ndarray, float]:
         """The five shared unknowns (G, G*pitch_offset, G*roll_offset, f, c) and the squared residual at
@@ -614,7 +685,9 @@ def _drive_fit(rec: Recording, tau: float, excite: bool, notes: list):
     notes.append(f"the drive's reported positions: transport delay {delay.value * 1000:.1f} ms, acceleration "
                  + (f"{accel.value:.0f} steps/s^2 ({accel.value / rec.rig.stepper.max_accel_steps_s2:.2f}x the rig "
                     f"file's)" if accel.determined else f"not determined ({accel.why})")
-                 + f"; the replay matches them to {drive_rms:.1f} steps RMS")
+                 + f"; the replay matches them to {drive_rms:.1f} steps RMS; the latency is the camera's part "
+                 f"{tau / period:.2f} frames (positions to the ball received, the shafts' backlash included) + the "
+                 f"drive's lag at the rig file's stepper limits {as_filed * 1000:.1f} ms")
     # The estimator and the controllers model the plate as following the targets at the rig file's
     # stepper limits: a slower drive's lag is written into the latency, as the replay fit would have it
     # (writing the drive's acceleration instead and the bare latency made the step slower on 20 random
@@ -727,7 +800,7 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
     # With the drive's own positions the plate is known as it moved: the fit's latency is then the
     # camera's alone, and the drive's delay and acceleration come from its positions against the targets.
     parts = _regressors(rec, *(drive_plate_tilt(rec) if rec.drive_t is not None else plate_tilt(rec)))
-    system = _BlockFit(parts, windows)
+    system = _BlockFit(parts, windows, (rec.pose_jacobian, rec.mapped_tilt))
     everything = np.arange(len(windows))
     residuals = system.residuals(tau_grid, everything)
     tau = _best(tau_grid, residuals)
@@ -741,8 +814,9 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
               and (float(residuals.max()) - float(residuals.min())) > MIN_DEPTH * float(residuals.min()))
     notes: list = []
     delay, accel, written, slow_lag = _drive_fit(rec, tau, excite, notes)
-    total = tau + (delay.value if delay is not None else 0.0)
-    latency = Estimate(total / period, sd[0] / period, sd[0] / period <= LATENCY_SIGMA_FRAMES and excite and inside,
+    # one latency, the one the estimator predicts over and the rig file gets: from a target leaving the
+    # host to the ball's response received, the plate modelled as following the targets at the file's limits
+    latency = Estimate(written / period, sd[0] / period, sd[0] / period <= LATENCY_SIGMA_FRAMES and excite and inside,
                        f"the run does not pin it down: record {RECOMMENDED_RUN}")
     gain = solution[0]
     gain_e = Estimate(gain, sd[1], sd[1] / max(gain, 1e-9) <= GAIN_SIGMA_FRACTION and excite,

@@ -17,6 +17,7 @@ from ballplate.calibration.identification import (
     read_recording,
 )
 from ballplate.calibration.rig_file import load_rig
+from ballplate.evaluation.latency_truth import true_latency_frames
 from ballplate.geometry.kinematics import Kinematics, level_pose
 from ballplate.sim.plant import Plant
 
@@ -64,9 +65,11 @@ def test_identify_tells_the_camera_from_the_drive_and_writes_the_lag_the_estimat
     out = tmp_path / "identified.toml"
     ident = identify(IdentifyOptions(dataset=str(recording), out=str(out)))
     assert ident.latency_frames.determined
-    # measured -0.21 frames (15 s recorded): the ball-side fit's own error on this plant (an exact replay of its drive gives
-    # the same); without the drive's positions the error is +0.3 or more (the next test)
-    assert ident.latency_frames.value == pytest.approx(TRUE_LATENCY_FRAMES, abs=0.3)
+    # the latency is the one the estimator predicts over: the camera's plus the plate's true lag behind the rig
+    # file's replay of the targets (the transport and the half-speed drive), on the simulator's own plate
+    truth = true_latency_frames(recording, PLANT.latency_frames)
+    assert truth > TRUE_LATENCY_FRAMES + 0.3  # the slow drive's lag on top of camera and transport
+    assert ident.latency_frames.value == pytest.approx(truth, abs=0.1)
     assert ident.drive_delay_s.value == pytest.approx(0.006, abs=0.001)
     assert ident.drive_accel.determined
     assert ident.drive_accel.value == pytest.approx(0.5 * CONFIG_ACCEL, rel=0.05)
@@ -77,7 +80,7 @@ def test_identify_tells_the_camera_from_the_drive_and_writes_the_lag_the_estimat
     assert rig.stepper.max_accel_steps_s2 == CONFIG_ACCEL
     # ... and next to them what the drive reached: the plant's half of the file's acceleration
     assert rig.stepper.drive_accel_steps_s2 == pytest.approx(0.5 * CONFIG_ACCEL, rel=0.05)
-    assert rig.camera.latency_frames > ident.latency_frames.value + 0.2
+    assert rig.camera.latency_frames == pytest.approx(ident.latency_frames.value, abs=0.005)  # printed as written
     assert any("written as latency" in n for n in ident.notes)
 
 

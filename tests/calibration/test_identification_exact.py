@@ -54,7 +54,7 @@ def test_the_report_lines_to_the_character():
         "identify: 1234 frames in 7 windows of 2 s",
         "  plate level error, roll  +0.123 +- 0.011 deg",
         "  plate level error, pitch -0.500 +- 0.020 deg   NOT DETERMINED: flat",
-        "  latency (camera+transport) +2.35 +- 0.13 frames",
+        "  latency, command to ball +2.35 +- 0.13 frames",
         "  ball gain k g            +7.01 +- 0.05 m/s^2   -> solid (5/7)",
         "  rolling resistance       NOT DETERMINED: too short",
         "  a note",
@@ -417,13 +417,18 @@ def test_the_drive_fit_notes_what_the_drive_showed_and_writes_its_lag(monkeypatc
     delay, accel, written, slow_lag = _drive_fit(rec, 0.03, True, notes)
     assert (delay, accel) == (found[0], found[1])
     assert written == pytest.approx(0.03 + 0.1154, abs=1e-15) and slow_lag == pytest.approx(0.1154 - 0.0951, abs=1e-15)
+    # the camera's part 0.03 s = 1.80 frames at 60 fps
     assert notes == [f"the drive's reported positions: transport delay 95.1 ms, acceleration {0.85 * a0:.0f} steps/s^2 "
-                     "(0.85x the rig file's); the replay matches them to 1.2 steps RMS"]
+                     "(0.85x the rig file's); the replay matches them to 1.2 steps RMS; the latency is the camera's part "
+                     "1.80 frames (positions to the ball received, the shafts' backlash included) + the drive's lag at "
+                     "the rig file's stepper limits 115.4 ms"]
     notes = []
     found[1] = Estimate(a0, 0.02 * a0, False, "never fast")
     assert _drive_fit(rec, 0.03, False, notes)[3] == 0.0  # a run that does not move tells no lag
     assert notes == ["the drive's reported positions: transport delay 95.1 ms, acceleration not determined "
-                     "(never fast); the replay matches them to 1.2 steps RMS"]
+                     "(never fast); the replay matches them to 1.2 steps RMS; the latency is the camera's part "
+                     "1.80 frames (positions to the ball received, the shafts' backlash included) + the drive's lag at "
+                     "the rig file's stepper limits 115.4 ms"]
     # a lag no more than a tenth of a frame over the pure delay is none
     for lag in (0.0951 + 0.1 * period, 0.0951 + 0.05 * period, 0.0951 - 0.05 * period):
         found[3] = lag

@@ -1,0 +1,74 @@
+"""The latency a simulated recording truly has, from the simulator's own plate: what ``identify`` is judged on.
+
+The latency the estimator predicts over (and ``identify`` writes) runs from a target leaving the
+host to the ball's response received, with the plate modelled as following the targets at the rig
+file's stepper limits. On the simulator it has two parts that need no ball to measure: the camera's
+latency (the plant's ``latency_frames``: a frame's exposure to its arrival), and the plate's lag
+behind that model (the transport, a slower drive, the shafts' backlash), which is the time shift that
+best lays the rig file's replay of the targets sent onto the plate's true tilt, each frame's truth at
+its exposure. A benchmark tool only: no rig has its plate's truth.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+SETTLE_S = 1.0  # the first second (the plate levelling, the ball put down) is left out
+LAG_GRID_S = np.arange(-0.02, 0.1 + 1e-9, 0.0005)  # the shifts looked at: faster drives to very slow ones
+
+
+def true_tilt(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(exposure time s, roll rad, pitch rad) of the plate in every frame of a simulated recording."""
+    from ballplate.sources.dataset_format import DatasetReader
+
+    t, roll, pitch = [], [], []
+    for row in DatasetReader(path).rows():
+        truth = row.get("truth")
+        if isinstance(truth, dict) and isinstance(truth.get("roll"), (int, float)):
+            t.append(float(row["t_s"]))
+            roll.append(float(truth["roll"]))
+            pitch.append(float(truth["pitch"]))
+    return np.array(t), np.array(roll), np.array(pitch)
+
+
+def lag_behind(t: np.ndarray, roll: np.ndarray, pitch: np.ndarray, grid: np.ndarray, model_roll: np.ndarray,
+               model_pitch: np.ndarray) -> float:
+    """The shift d (s) for which ``model(t - d)`` best matches the true tilt (least squares over both
+    axes, each with its own constant: the plate's level error), refined by the parabola through the least."""
+    keep = t >= t[0] + SETTLE_S
+    tk = t[keep]
+    cost = np.array([np.var(roll[keep] - np.interp(tk - d, grid, model_roll))
+                     + np.var(pitch[keep] - np.interp(tk - d, grid, model_pitch)) for d in LAG_GRID_S])
+    i = int(np.argmin(cost))
+    if 0 < i < cost.size - 1 and cost[i - 1] - 2 * cost[i] + cost[i + 1] > 0:
+        a, b, c = cost[i - 1], cost[i], cost[i + 1]
+        return float(LAG_GRID_S[i] + 0.5 * (a - c) / (a - 2 * b + c) * (LAG_GRID_S[1] - LAG_GRID_S[0]))
+    return float(LAG_GRID_S[i])
+
+
+def true_latency_frames(path: str | Path, camera_latency_frames: float) -> float:
+    """The latency a ``balance --sim --plant`` recording truly has, in frames: the plant's camera latency
+    plus the plate's true lag behind the rig file's replay of the targets the run sent."""
+    from ballplate.calibration.identification import plate_tilt, read_recording
+
+    rec = read_recording(path)
+    t, roll, pitch = true_tilt(path)
+    if t.size < 2:
+        return math.nan
+    lag = lag_behind(t, roll, pitch, *plate_tilt(rec))
+    return camera_latency_frames + lag / rec.rig.camera.frame_period
+
+
+def backlash_lag_frames(path: str | Path) -> float:
+    """The plate's true lag behind its motors' reported positions, in frames: what a drive's step counts
+    cannot show (the shafts' backlash), on a simulated recording with the drive's positions."""
+    from ballplate.calibration.identification import drive_plate_tilt, read_recording
+
+    rec = read_recording(path)
+    t, roll, pitch = true_tilt(path)
+    if rec.drive_t is None or t.size < 2:
+        return math.nan
+    return lag_behind(t, roll, pitch, *drive_plate_tilt(rec)) / rec.rig.camera.frame_period
