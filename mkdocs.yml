@@ -71,6 +71,7 @@ nav:
       - Kinematics: reference/kinematics.md
       - Controllers and estimator: reference/controllers.md
       - Robust design: reference/robust-design.md
+      - Identification fit: reference/identify.md
       - Tracker and sources: reference/tracker.md
       - Pixy2: reference/pixy2.md
       - Datasets: reference/datasets.md

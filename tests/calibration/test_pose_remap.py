@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+from ballplate.calibration.calibfile import CalibrationData, CameraSection
 from ballplate.calibration.pose_remap import mapped_poses, pose_sensitivity, recorded_mapper
 from ballplate.core.config import RigConfig
 from ballplate.geometry.camera import PinholeCamera
@@ -67,3 +68,15 @@ def test_the_mapping_is_the_one_the_recording_names():
     assert recorded_mapper({}, RIG) is None
     # a calibration it cannot read back is no mapping to re-map with
     assert recorded_mapper({"mapping": {"kind": "calibration"}, "calibration": {"format": "nope"}}, RIG) is None
+
+
+def test_a_recorded_calibration_is_mapped_with_its_own_camera():
+    """The calibration a live run recorded in its metadata (the file's content): its intrinsics, not the nominal ones."""
+    nominal = PinholeCamera.nominal(RIG)
+    K = nominal.K.copy()
+    K[0, 0] *= 1.05  # a focal length 5 % off the nominal camera's
+    data = CalibrationData("board", "test", "2026-01-01", CameraSection(nominal.width, nominal.height, K,
+                                                                          np.zeros(5), 0.2))
+    mapper = recorded_mapper({"mapping": {"kind": "calibration"}, "calibration": {"path": "gone.toml",
+                                                                                  **data.to_dict()}}, RIG)
+    assert mapper.camera.K[0, 0] == pytest.approx(K[0, 0]) and mapper.camera.K[0, 0] != nominal.K[0, 0]
