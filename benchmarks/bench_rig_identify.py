@@ -25,7 +25,7 @@ that ``balance --sim --plant`` recording (no link, no stalls: truth is the plant
 plate's true lag behind the rig file's replay, :mod:`ballplate.evaluation.latency_truth`), the fit's own floor.
 
     python benchmarks/bench_rig_identify.py [--plants 10] [--first-seed 10000] [--duration 60] [--offline]
-                                            [--keep DIR] [--step]
+                                            [--keep DIR] [--step] [--offline-only]
 """
 
 from __future__ import annotations
@@ -233,6 +233,25 @@ def summary(rows: list[dict]) -> None:
               f"{sum(r['offline']['latency_determined'] for r in off)}; sigma {sig[0]:.2f}-{sig[-1]:.2f} frames")
 
 
+def offline_only(seeds, duration: float) -> None:
+    """``--offline-only``: the ``balance --sim --plant`` recording's fit alone, each plant against its truth."""
+    from ballplate.sim.plant import random_plant
+
+    errors = []
+    for seed in seeds:
+        with tempfile.TemporaryDirectory() as tmp:
+            o = offline(seed, duration, Path(tmp))
+        errors.append(o["latency"] - o["truth"])
+        print(f"{seed:>6} offline: latency {o['latency']:.2f} +- {o['latency_sigma']:.2f} frames "
+              f"({'determined' if o['latency_determined'] else 'not determined'}), truth {o['truth']:.2f} (camera "
+              f"{random_plant(seed).latency_frames:.2f}, backlash {o['backlash_lag']:.2f}), error {errors[-1]:+.2f}",
+              flush=True)
+    e = [abs(x) for x in errors]
+    print(f"\noffline: latency within {LATENCY_TOL_FRAMES} frames on {sum(x <= LATENCY_TOL_FRAMES for x in e)} of "
+          f"{len(e)}; mean error {sum(errors) / len(e):+.3f}, RMS {math.sqrt(sum(x * x for x in e) / len(e)):.3f}, "
+          f"max {max(e):.2f} frames")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plants", type=int, default=10)
@@ -242,7 +261,12 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=Path, help="keep each live run's recording in this folder (as SEED)")
     ap.add_argument("--step", action="store_true",
                     help="after a saved run, the 100 mm step with the identified rig live and in balance --sim")
+    ap.add_argument("--offline-only", action="store_true",
+                    help="only the balance --sim recording's fit of each plant (seconds a plant, no live run)")
     args = ap.parse_args(argv)
+    if args.offline_only:
+        offline_only(range(args.first_seed, args.first_seed + args.plants), args.duration)
+        return 0
     if args.keep is not None:
         args.keep.mkdir(parents=True, exist_ok=True)
     print("level (deg): written and true; latency (frames): estimate, sigma, determined, the plant's camera, the "
