@@ -83,7 +83,9 @@ def _why(out: subprocess.CompletedProcess) -> str:
     if out.returncode == 0:
         return ""
     lines = out.stdout.strip().splitlines() or [out.stderr.strip()]
-    undetermined = [ln.split("NOT DETERMINED")[0].strip().split("  ")[0] for ln in lines if "NOT DETERMINED" in ln]
+    # each label: what stands before its value (or before the padding of a label without one)
+    undetermined = [re.split(r"\s{2,}|\s[+-]\d", ln.split("NOT DETERMINED")[0].strip())[0]
+                    for ln in lines if "NOT DETERMINED" in ln]
     return lines[-1] + (f" [not determined: {', '.join(undetermined)}]" if undetermined else "")
 
 
