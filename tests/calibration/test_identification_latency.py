@@ -8,8 +8,16 @@ import math
 import numpy as np
 import pytest
 
-from ballplate.calibration.identification import SOLID, _BlockFit, _best, _windows, identify_recording, plate_tilt
-from ballplate.calibration.identification import Recording
+from ballplate.calibration.identification import (
+    SOLID,
+    Recording,
+    _best,
+    _BlockFit,
+    _regressors,
+    _windows,
+    identify_recording,
+    plate_tilt,
+)
 from ballplate.core.config import G, RigConfig
 from ballplate.geometry.kinematics import Kinematics
 
@@ -90,8 +98,6 @@ def test_a_ball_mapped_at_the_commanded_pose_reads_short_unless_re_mapped(ideal)
 def test_the_re_mapping_puts_each_measurement_at_the_plate_of_its_capture(ideal):
     rec, model = ideal
     mapped = _mapped_at_the_commanded_pose(rec, model)
-    from ballplate.calibration.identification import _regressors
-
     parts = _regressors(mapped, *model)
     windows = _windows(mapped.t_meas, np.ones(mapped.t_meas.size, bool))
     fit = _BlockFit(parts, windows, (mapped.pose_jacobian, mapped.mapped_tilt))
