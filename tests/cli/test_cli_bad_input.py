@@ -22,25 +22,34 @@ Inputs on which the CLI currently breaks the rule (a traceback, exit 0 or 1, a
 multi-line error, a clobbered file) are deliberately not in this table: they are
 reported to the owners of the code at fault, and belong here once fixed.
 
-The commands run as ``python -m ballplate`` subprocesses. To keep the file well under a
-minute they are started together from a thread pool (subprocesses do not hold the GIL)
-by one session fixture, and each parametrized test then checks its own result.
+The commands run as children of a fork server (``fork_server.py`` beside this file): one process
+imports the CLI once and forks a child per case that runs ``python -m ballplate``'s ``__main__`` in the
+case's folder and environment, its exit status the case's exit code; a few cases (``process=True``:
+the ``-m`` entry point before any command, a library imported on the way in, a module that is not
+installed, a relative path, a default path under ``$XDG_CONFIG_HOME``) run as a real ``python -m
+ballplate`` process, and the fork server's answer on those same cases must be the real process's, byte
+for byte. The cases are started together from a thread pool by
+one session fixture, and each parametrized test then checks its own result.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
+import time
 import zlib
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from fork_server import ForkServer
 
 REPO = Path(__file__).resolve().parents[2]
 DATASETS = REPO / "datasets"
@@ -60,17 +69,18 @@ class Case:
     code: int
     needle: str
     timeout: float = TIMEOUT_S
+    process: bool = False  # a real `python -m ballplate` process, not a fork server's child
 
 
-def C(id, argv, needle, code=2, timeout=TIMEOUT_S):  # noqa: N802 - a table row
-    return Case(id, tuple(argv), code, needle, timeout)
+def C(id, argv, needle, code=2, timeout=TIMEOUT_S, process=False):  # noqa: N802 - a table row
+    return Case(id, tuple(argv), code, needle, timeout, process)
 
 
 # ----------------------------------------------------------------------------- the table
 
 CASES = [
     # --- global / argparse
-    C("global-unknown-command", ["frobnicate"], "invalid choice"),
+    C("global-unknown-command", ["frobnicate"], "invalid choice", process=True),
 
     # --- rig config (every command takes --rig; config show is the cheapest to exercise)
     C("config-rig-missing", ["config", "show", "--rig", "{F}/missing.toml"], "missing.toml"),
@@ -81,6 +91,8 @@ CASES = [
     C("config-rig-nan", ["config", "show", "--rig", "{F}/nan.toml"], "rod_mm"),
     C("config-rig-wrong-type", ["config", "show", "--rig", "{F}/wrongtype.toml"], "rod_mm"),
     C("config-rig-unknown-key", ["config", "show", "--rig", "{F}/unknownkey.toml"], "rod_mmm"),
+    C("config-rig-relative-to-cwd", ["config", "show", "--rig", "good.txt"], "not valid TOML",
+      process=True),  # the case's folder is the working directory
     C("config-rig-impossible-geometry", ["config", "show", "--rig", "{F}/impossible.toml"], "unreachable"),
     C("ik-rig-malformed", ["ik", "--rig", "{F}/bad.toml"], "bad.toml"),
     C("track-rig-malformed", ["track", "--rig", "{F}/bad.toml", "--replay", "{F}/ds_good"], "bad.toml"),
@@ -120,7 +132,8 @@ CASES = [
 
     # --- teach
     C("teach-frame-missing", ["teach", "{F}/missing.png", "--roi", "1,1,5,5", "--out", "{D}/s.json"], "missing.png"),
-    C("teach-frame-fake-png", ["teach", "{F}/fake.png", "--roi", "1,1,5,5", "--out", "{D}/s.json"], "fake.png"),
+    C("teach-frame-fake-png", ["teach", "{F}/fake.png", "--roi", "1,1,5,5", "--out", "{D}/s.json"], "fake.png",
+      process=True),  # cv2 imported after the CLI quiets it; the fork server imported it before
     C("teach-frame-truncated-png", ["teach", "{F}/trunc.png", "--roi", "1,1,5,5", "--out", "{D}/s.json"], "trunc.png"),
     C("teach-frame-directory", ["teach", "{F}/empty", "--roi", "1,1,5,5", "--out", "{D}/s.json"], "empty"),
     C("teach-roi-three", ["teach", "{F}/ball.png", "--roi", "1,2,3", "--out", "{D}/s.json"], "--roi"),
@@ -144,6 +157,8 @@ CASES = [
     C("track-pixy2-nonexistent", ["track", "--pixy2", "/dev/nonexistent", "--no-progress"], "/dev/nonexistent"),
     C("track-pixy2-dev-null", ["track", "--pixy2", "/dev/null", "--no-progress"], "/dev/null"),
     C("track-pixy2-regular-file", ["track", "--pixy2", "{F}/notes.txt", "--no-progress"], "notes.txt"),
+    C("track-pixy2-usb-binding-missing", ["track", "--pixy2", "usb", "--no-progress"], "vendor binding 'pixy'",
+      process=True),
     # --- track: numbers
     C("track-duration-negative", ["track", "--replay", "{F}/ds_good", "--duration", "-1"], "--duration"),
     C("track-height-paper-linear", ["track", "--replay", "{F}/ds_good", "--height", "--mapping", "paper-linear",
@@ -229,7 +244,8 @@ CASES = [
     C("calibration-show-directory", ["calibration", "show", "{F}/empty"], "empty"),
     C("calibration-show-rig-file", ["calibration", "show", "{F}/rig_ok.toml"], "rig_ok.toml"),
     C("calibration-show-nan-matrix", ["calibration", "show", "{F}/cal_nan.toml"], "cal_nan.toml"),
-    C("calibration-show-no-default", ["calibration", "show"], "calibration.toml"),
+    C("calibration-show-no-default", ["calibration", "show"], "calibration.toml",
+      process=True),  # the default is under the case's $XDG_CONFIG_HOME
 
     # --- calibrate (board mode)
     C("calibrate-board-garbage", ["calibrate", "--board", "nonsense", "--images", "{F}/views6",
@@ -535,47 +551,89 @@ def _fill(arg: str, F: Path, D: Path) -> str:
     return arg.replace("{F}", str(F)).replace("{D}", str(D)).replace("{BALL_ROI}", BALL_ROI)
 
 
-def _run(case: Case, F: Path, D: Path) -> dict:
+_NEEDS_MISSING = {"track-pixy2-usb-binding-missing": "pixy"}  # case id -> the module it needs absent
+
+
+def _unrunnable(case: Case) -> str | None:
+    """Why a case cannot run here (None: it can)."""
+    module = _NEEDS_MISSING.get(case.id)
+    if module and importlib.util.find_spec(module) is not None:
+        return f"the module {module!r} is installed here"
+    return None
+
+
+def _base_env(F: Path) -> dict:
+    """The environment every case shares (its own HOME aside): no rig or lock settings of the user's."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("BALLPLATE_")}
+    env.update(PYTHONUNBUFFERED="1", COLUMNS="100", MPLBACKEND="Agg", MPLCONFIGDIR=str(F.parent / (F.name + "-mpl")))
+    env.pop("DISPLAY", None)
+    return env
+
+
+def _case_env(F: Path, D: Path) -> dict:
+    return _base_env(F) | {"HOME": str(D / "home"), "XDG_CONFIG_HOME": str(D / "home" / ".config")}
+
+
+def _run_process(argv: list[str], D: Path, env: dict, timeout: float) -> tuple:
+    """(exit code, stdout, stderr) of a real ``python -m ballplate`` process."""
+    try:
+        proc = subprocess.run([sys.executable, "-m", "ballplate", *argv], cwd=D, env=env, stdin=subprocess.DEVNULL,
+                              capture_output=True, timeout=timeout)
+        return proc.returncode, proc.stdout, proc.stderr
+    except subprocess.TimeoutExpired as exc:
+        return "timeout", exc.stdout or b"", exc.stderr or b""
+
+
+def _run(case: Case, F: Path, D: Path, server: ForkServer) -> dict:
     """Run one case in its fresh folder D; the result with D's snapshot before and after."""
     for rel, data in SENTINELS.items():
         (D / rel).parent.mkdir(parents=True, exist_ok=True)
         (D / rel).write_bytes(data)
     (D / "home").mkdir()
     before = _snapshot(D)
-    env = {k: v for k, v in os.environ.items() if not k.startswith("BALLPLATE_")}
-    env.update(HOME=str(D / "home"), XDG_CONFIG_HOME=str(D / "home" / ".config"), PYTHONUNBUFFERED="1",
-               COLUMNS="100", MPLBACKEND="Agg", MPLCONFIGDIR=str(F.parent / (F.name + "-mpl")))
-    env.pop("DISPLAY", None)
-    argv = [sys.executable, "-m", "ballplate", *(_fill(a, F, D) for a in case.argv)]
-    try:
-        proc = subprocess.run(argv, cwd=D, env=env, stdin=subprocess.DEVNULL, capture_output=True,
-                              timeout=case.timeout)
-        code, out, err = proc.returncode, proc.stdout, proc.stderr
-    except subprocess.TimeoutExpired as exc:
-        code, out, err = "timeout", exc.stdout or b"", exc.stderr or b""
-    return {"F": F, "D": D, "argv": argv, "code": code, "stdout": out.decode("utf-8", "replace"),
-            "stderr": err.decode("utf-8", "replace"), "before": before, "after": _snapshot(D)}
+    argv, env = [_fill(a, F, D) for a in case.argv], _case_env(F, D)
+    if case.process:
+        code, out, err = _run_process(argv, D, env, case.timeout)
+    else:
+        forked = server.run(argv, D, env, case.timeout)
+        code, out, err = forked.code, forked.stdout, forked.stderr
+    return {"F": F, "D": D, "argv": [sys.executable, "-m", "ballplate", *argv], "code": code,
+            "stdout": out.decode("utf-8", "replace"), "stderr": err.decode("utf-8", "replace"),
+            "before": before, "after": _snapshot(D)}
 
 
 @pytest.fixture(scope="session")
-def bad_input_results(request, tmp_path_factory):
+def bad_inputs(tmp_path_factory) -> Path:
+    F = tmp_path_factory.mktemp("bad_inputs")
+    _build_inputs(F)
+    return F
+
+
+@pytest.fixture(scope="session")
+def fork_server(bad_inputs, tmp_path_factory):
+    """One server for every case: the CLI and its libraries imported once."""
+    home = tmp_path_factory.mktemp("fork_server_home")
+    with ForkServer(_case_env(bad_inputs, home), cwd=str(home)) as server:
+        yield server
+
+
+@pytest.fixture(scope="session")
+def bad_input_results(request, bad_inputs, fork_server, tmp_path_factory):
     """Run every selected case once, concurrently; {case id: result}."""
     selected = []
     for item in request.session.items:
         callspec = getattr(item, "callspec", None)
-        if callspec is not None and "case" in callspec.params and item.module.__name__ == __name__:
+        if callspec is not None and item.module.__name__ == __name__ and item.originalname == "test_bad_input":
             selected.append(callspec.params["case"])
-    F = tmp_path_factory.mktemp("bad_inputs")
-    _build_inputs(F)
     root = tmp_path_factory.mktemp("bad_input_cases")
 
-    def run(case: Case) -> dict:
-        D = root / case.id
+    def run(case: Case, folder: str | None = None) -> dict:
+        D = root / (folder or case.id)
         D.mkdir()
-        return _run(case, F, D)
+        return _run(case, bad_inputs, D, fork_server)
 
     with ThreadPoolExecutor(max_workers=max(4, (os.cpu_count() or 2) * 2)) as pool:
-        jobs = {case.id: pool.submit(run, case) for case in selected}
+        jobs = {case.id: pool.submit(run, case) for case in selected if not _unrunnable(case)}
         results = {k: f.result() for k, f in jobs.items()}
     results["_run"] = run  # for a case the collection above missed
     return results
@@ -616,6 +674,8 @@ def _problems(case: Case, r: dict) -> list[str]:
 
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
 def test_bad_input(case: Case, bad_input_results):
+    if _unrunnable(case):
+        pytest.skip(_unrunnable(case))
     r = bad_input_results.get(case.id) or bad_input_results["_run"](case)
     problems = _problems(case, r)
     tail = "\n".join((r["stderr"].strip().splitlines() or [""])[-8:])
@@ -626,3 +686,43 @@ def test_bad_input(case: Case, bad_input_results):
 def test_table_ids_are_unique():
     ids = [c.id for c in CASES]
     assert len(ids) == len(set(ids))
+
+
+def _as_written(r: dict) -> tuple:
+    """A result with its case folder written as {D}: two runs in two folders compare equal."""
+    D = str(r["D"])
+    return r["code"], r["stdout"].replace(D, "{D}"), r["stderr"].replace(D, "{D}")
+
+
+@pytest.mark.parametrize("case", [c for c in CASES if c.process], ids=[c.id for c in CASES if c.process])
+def test_the_fork_server_answers_as_python_m_does(case: Case, bad_input_results):
+    if _unrunnable(case):
+        pytest.skip(_unrunnable(case))
+    real = bad_input_results.get(case.id) or bad_input_results["_run"](case)
+    forked = bad_input_results["_run"](Case(case.id, case.argv, case.code, case.needle, case.timeout),
+                                       folder=case.id + "-forked")
+    assert _as_written(forked) == _as_written(real)
+
+
+def test_a_case_that_hangs_is_killed_at_its_timeout_and_the_server_serves_on(fork_server, bad_inputs, tmp_path):
+    env = _case_env(bad_inputs, tmp_path) | {"BALLPLATE_LOCK_DIR": str(tmp_path)}
+    t0 = time.monotonic()
+    hung = fork_server.run(["sim-rig", "--link", str(tmp_path / "rig")], tmp_path, env, timeout=3.0)
+    waited = time.monotonic() - t0
+    assert hung.code == "timeout"
+    assert 3.0 <= waited < 15.0
+    with pytest.raises(ProcessLookupError):  # killed and reaped, not left running
+        os.kill(hung.pid, 0)
+    after = fork_server.run(["config", "show", "--rig", str(bad_inputs / "missing.toml")], tmp_path, env, 60.0)
+    assert after.code == 2 and b"missing.toml" in after.stderr
+
+
+def test_a_case_that_crashes_is_that_case_failing_with_its_signal(fork_server, bad_inputs, tmp_path):
+    env = _case_env(bad_inputs, tmp_path) | {"BALLPLATE_LOCK_DIR": str(tmp_path)}
+    running = fork_server.start(["sim-rig", "--link", str(tmp_path / "rig")], tmp_path, env)
+    os.kill(running.pid, signal.SIGSEGV)
+    crashed = running.result(timeout=30.0)
+    assert crashed.code == -signal.SIGSEGV
+    case = Case("crashed", ("sim-rig",), 2, "error")
+    r = {"F": bad_inputs, "D": tmp_path, "code": crashed.code, "stdout": "", "stderr": "", "before": {}, "after": {}}
+    assert f"exit code {-signal.SIGSEGV}, expected 2" in _problems(case, r)
