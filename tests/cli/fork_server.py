@@ -252,6 +252,7 @@ class _Server:
 
 
 def _kill_group(pid: int) -> None:
+    """SIGKILL to the case's process group (its children too), and to the child itself should it have none yet."""
     for kill in (os.killpg, os.kill):
         try:
             kill(pid, signal.SIGKILL)
@@ -260,6 +261,7 @@ def _kill_group(pid: int) -> None:
 
 
 def _serve_main(control_fd: int, preload: tuple[str, ...]) -> None:
+    """The server process: preload, say it is ready, serve until the caller closes the control socket."""
     control = socket.socket(fileno=control_fd)
     _preload(preload)
     os.write(1, READY)
@@ -296,15 +298,17 @@ class ForkServer:
         ready, _, _ = select.select([self.proc.stdout], [], [], _SERVER_START_TIMEOUT_S)
         line = self.proc.stdout.readline() if ready else b""
         if line != READY:
-            self.close()
-            err = self.proc.stderr.read().decode("utf-8", "replace")
-            raise RuntimeError(f"the fork server did not start: {err.strip()[-2000:]}")
+            self.control.close()
+            self.proc.kill()
+            _, err = self.proc.communicate(timeout=_KILL_GRACE_S)
+            raise RuntimeError(f"the fork server did not start: {err.decode('utf-8', 'replace').strip()[-2000:]}")
 
     def run(self, argv: list[str], cwd: str, env: dict, timeout: float) -> CaseResult:
         """``python -m ballplate *argv`` in ``cwd`` under ``env``, as a forked child of the server."""
         return self.start(argv, cwd, env).result(timeout)
 
     def start(self, argv: list[str], cwd: str, env: dict) -> "_Running":
+        """Fork the case and return at once (its ``pid`` known): for a test that signals it."""
         startup = {k: v for k, v in env.items() if k.startswith("PYTHON")}
         if startup != {k: v for k, v in self.env.items() if k.startswith("PYTHON")}:
             raise ValueError("a case's PYTHON* variables act at interpreter start: give the server the same ones")
@@ -321,6 +325,7 @@ class ForkServer:
         return _Running(reply, out_r, err_r)
 
     def close(self) -> None:
+        """Stop the server; the children still running are killed."""
         self.control.close()  # the server kills and reaps what is left, then exits
         try:
             self.proc.wait(timeout=_KILL_GRACE_S)

@@ -571,6 +571,7 @@ def _base_env(F: Path) -> dict:
 
 
 def _case_env(F: Path, D: Path) -> dict:
+    """A case's environment: the shared one, with ``$HOME`` and the config folder inside its own folder D."""
     return _base_env(F) | {"HOME": str(D / "home"), "XDG_CONFIG_HOME": str(D / "home" / ".config")}
 
 
@@ -604,6 +605,7 @@ def _run(case: Case, F: Path, D: Path, server: ForkServer) -> dict:
 
 @pytest.fixture(scope="session")
 def bad_inputs(tmp_path_factory) -> Path:
+    """The shared folder {F} of bad (and a few good) inputs, built once."""
     F = tmp_path_factory.mktemp("bad_inputs")
     _build_inputs(F)
     return F
@@ -696,6 +698,7 @@ def _as_written(r: dict) -> tuple:
 
 @pytest.mark.parametrize("case", [c for c in CASES if c.process], ids=[c.id for c in CASES if c.process])
 def test_the_fork_server_answers_as_python_m_does(case: Case, bad_input_results):
+    """The real-process cases again on the fork server: the same exit code, stdout and stderr."""
     if _unrunnable(case):
         pytest.skip(_unrunnable(case))
     real = bad_input_results.get(case.id) or bad_input_results["_run"](case)
@@ -705,6 +708,7 @@ def test_the_fork_server_answers_as_python_m_does(case: Case, bad_input_results)
 
 
 def test_a_case_that_hangs_is_killed_at_its_timeout_and_the_server_serves_on(fork_server, bad_inputs, tmp_path):
+    """The virtual rig runs until stopped: at the case's timeout it is killed, reaped, and the next case runs."""
     env = _case_env(bad_inputs, tmp_path) | {"BALLPLATE_LOCK_DIR": str(tmp_path)}
     t0 = time.monotonic()
     hung = fork_server.run(["sim-rig", "--link", str(tmp_path / "rig")], tmp_path, env, timeout=3.0)
@@ -718,6 +722,7 @@ def test_a_case_that_hangs_is_killed_at_its_timeout_and_the_server_serves_on(for
 
 
 def test_a_case_that_crashes_is_that_case_failing_with_its_signal(fork_server, bad_inputs, tmp_path):
+    """A child killed by SIGSEGV, as a native crash kills it, is its own case's failure, the signal its exit code."""
     env = _case_env(bad_inputs, tmp_path) | {"BALLPLATE_LOCK_DIR": str(tmp_path)}
     running = fork_server.start(["sim-rig", "--link", str(tmp_path / "rig")], tmp_path, env)
     os.kill(running.pid, signal.SIGSEGV)
@@ -726,3 +731,9 @@ def test_a_case_that_crashes_is_that_case_failing_with_its_signal(fork_server, b
     case = Case("crashed", ("sim-rig",), 2, "error")
     r = {"F": bad_inputs, "D": tmp_path, "code": crashed.code, "stdout": "", "stderr": "", "before": {}, "after": {}}
     assert f"exit code {-signal.SIGSEGV}, expected 2" in _problems(case, r)
+
+
+def test_the_server_refuses_a_preload_that_prints(bad_inputs, tmp_path):
+    """`import this` prints: a forked child would never show that output, so the server does not start."""
+    with pytest.raises(RuntimeError, match="printed"):
+        ForkServer(_case_env(bad_inputs, tmp_path), cwd=str(tmp_path), preload=("this",))
