@@ -81,6 +81,18 @@ def test_avr_image_builds_and_fits_an_uno():
     assert _avr_image().exists()
 
 
+def test_avr_image_builds_and_fits_a_mega():
+    """The image ``ballplate flash --board mega`` uploads: the same sketch for the atmega2560."""
+    need("make", "avr-gcc", "avr-size")
+    make("avr", BOARD="mega")
+    elf = FW / "build" / "avr-mega" / "ballplate_fw.elf"
+    assert elf.with_suffix(".hex").exists()
+    size = subprocess.run(["avr-size", "--mcu=atmega2560", "-C", "--format=avr", str(elf)],
+                          capture_output=True, text=True).stdout
+    assert int(re.search(r"Program:\s+(\d+) bytes", size).group(1)) < 253952  # 256 KB minus the 8 KB bootloader
+    assert int(re.search(r"Data:\s+(\d+) bytes", size).group(1)) < 8192
+
+
 def test_avr_image_in_simavr_identify_move_watchdog(tmp_path):
     elf = _avr_image()
     need("simavr")

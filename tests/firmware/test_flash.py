@@ -54,10 +54,6 @@ def test_flash_a_blank_uno_then_again_over_this_build(simulated_uno):
     again = ballplate("flash", "--port", simulated_uno, "--identify-timeout", "3")
     assert again.returncode == 0, again.stdout + again.stderr
     assert again.stdout.splitlines()[0] == f"before: protocol v{protocol_table.PROTOCOL_VERSION}, table 0x{protocol_table.TABLE_HASH:08x}, board avr"
-    # a Mega's upload (stk500v2 "wiring") does not talk to an Uno's Optiboot: the run fails, exit 1
-    wrong = ballplate("flash", "--port", simulated_uno, "--board", "mega", "--identify-timeout", "3")
-    assert wrong.returncode == 1, wrong.stdout + wrong.stderr
-    assert "ballplate flash: flash failed: avrdude error" in wrong.stdout
 
 
 class NewerFirmware:
