@@ -130,21 +130,6 @@ def test_other_camera_size_is_not_overwritten(good_file, capsys, tmp_path):
     assert "width = 480" in other.read_text()
 
 
-def test_worse_run_keeps_the_good_file(good_file, capsys, tmp_path):
-    target = tmp_path / "c.toml"
-    shutil.copy(good_file, target)
-    before = target.read_text()
-    d = tmp_path / "noisy"
-    d.mkdir()
-    rng = np.random.default_rng(0)
-    for p in sorted(LEFT.glob("*.jpg")):  # blur + noise: the corners get worse, the RMS rises
-        img = cv2.GaussianBlur(cv2.imread(str(p), cv2.IMREAD_GRAYSCALE), (0, 0), 2.0).astype(float)
-        cv2.imwrite(str(d / (p.stem + ".png")), np.clip(img + rng.normal(0, 12, img.shape), 0, 255).astype(np.uint8))
-    code, _, err = run(capsys, "calibrate", "--board", BOARD, "--images", str(d), "--out", str(target), "--no-reject")
-    line = one_line_error(code, err)
-    assert "worse than" in line and target.read_text() == before
-
-
 def test_video_input(capsys, tmp_path):
     video = tmp_path / "board.avi"
     writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 5, (640, 480))

@@ -150,19 +150,22 @@ def test_a_rig_no_real_rig_can_be_is_refused(tmp_path, text, key):
         load_rig(f)
 
 
-def test_the_issues_rig_files_fail_fast_in_one_line(tmp_path):
-    """config show and balance --sim: exit 2, one line, no traceback, no hang."""
+def test_the_issues_rig_files_fail_fast_in_one_line(tmp_path, capsys):
+    """config show and balance --sim: exit 2, one line, no hang (in this process: that a real
+    ``python -m ballplate`` exits 2 on a refused rig file is the bad-input table's)."""
     import time
+
+    from ballplate.cli import main
 
     for i, (text, key) in enumerate(IMPOSSIBLE[:5]):
         f = tmp_path / f"odd{i}.toml"
         f.write_text(text)
         for cmd in (["config", "show"], ["balance", "--sim", "--duration", "1"]):
             t0 = time.monotonic()
-            out = subprocess.run([sys.executable, "-m", "ballplate", *cmd, "--rig", str(f)],
-                                 capture_output=True, text=True, timeout=60)
-            assert out.returncode == 2, (text, cmd, out.stderr)
-            assert out.stderr.count("\n") == 1 and key in out.stderr and "Traceback" not in out.stderr
+            code = main([*cmd, "--rig", str(f)])
+            err = capsys.readouterr().err
+            assert code == 2, (text, cmd, err)
+            assert err.count("\n") == 1 and key in err
             assert time.monotonic() - t0 < 30
 
 
