@@ -232,8 +232,8 @@ class _Server:
         pid, reply = self.children.pop(pidfd)
         self.poll.unregister(pidfd)
         os.close(pidfd)
-        _, status = os.waitpid(pid, 0)
-        self._send(reply, {"status": status})
+        _, status, usage = os.wait4(pid, 0)
+        self._send(reply, {"status": status, "cpu_s": usage.ru_utime + usage.ru_stime})
         reply.close()
 
     @staticmethod
@@ -273,12 +273,14 @@ def _serve_main(control_fd: int, preload: tuple[str, ...]) -> None:
 
 @dataclass
 class CaseResult:
-    """What a caller of ``python -m ballplate`` sees: the exit code (negative: the signal; or "timeout")."""
+    """What a caller of ``python -m ballplate`` sees: the exit code (negative: the signal; or "timeout"), and
+    the child's CPU seconds (user and system; None when it was not reaped in time)."""
 
     pid: int
     code: int | str
     stdout: bytes
     stderr: bytes
+    cpu_s: float | None = None
 
 
 class ForkServer:
@@ -351,6 +353,7 @@ class _Running:
         self.output = {out_r: bytearray(), err_r: bytearray()}
         self.open = {out_r, err_r}
         self.pid = self._message(_SERVER_START_TIMEOUT_S).get("pid", 0)
+        self.cpu_s: float | None = None
 
     def _message(self, timeout: float) -> dict:
         """The server's next word on this case: {} if none in time, {"gone": True} if it died."""
@@ -383,6 +386,7 @@ class _Running:
         deadline = time.monotonic() + timeout
         status = self._message(deadline - time.monotonic()) if self._drain_until(deadline) else {}
         if "status" in status:
+            self.cpu_s = status["cpu_s"]
             return os.waitstatus_to_exitcode(status["status"])
         if status.get("gone"):
             return "fork server died"
@@ -400,7 +404,7 @@ class _Running:
                 os.close(fd)
             self.open.clear()
             self.reply.close()
-        return CaseResult(self.pid, code, bytes(self.output[self.out_r]), bytes(self.output[self.err_r]))
+        return CaseResult(self.pid, code, bytes(self.output[self.out_r]), bytes(self.output[self.err_r]), self.cpu_s)
 
 
 if __name__ == "__main__":
