@@ -38,6 +38,7 @@ import hashlib
 import importlib.util
 import os
 import re
+import resource
 import shutil
 import signal
 import subprocess
@@ -737,3 +738,16 @@ def test_the_server_refuses_a_preload_that_prints(bad_inputs, tmp_path):
     """`import this` prints: a forked child would never show that output, so the server does not start."""
     with pytest.raises(RuntimeError, match="printed"):
         ForkServer(_case_env(bad_inputs, tmp_path), cwd=str(tmp_path), preload=("this",))
+
+
+def test_a_forked_case_costs_a_fraction_of_a_process(fork_server, bad_inputs, tmp_path):
+    """The point of the server: the same case without the interpreter's start and the imports (about 0.3 CPU-s
+    as a process, a few hundredths forked)."""
+    argv, env = ["config", "show", "--rig", str(bad_inputs / "missing.toml")], _case_env(bad_inputs, tmp_path)
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    code, _, _ = _run_process(argv, tmp_path, env, 60.0)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    process_cpu_s = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    forked = fork_server.run(argv, tmp_path, env, 60.0)
+    assert code == forked.code == 2
+    assert forked.cpu_s < 0.5 * process_cpu_s, (forked.cpu_s, process_cpu_s)
