@@ -87,7 +87,8 @@ def test_rig_check_passes_a_rig_built_right(simrig):
 @pytest.mark.parametrize("mistake,failed,words", [
     ("reversed:B", {"motor B": "motor B is wired reversed: swap the two wires of one coil"}, None),
     ("swapped:A,C", {"motor A": "motors A and C are swapped", "motor C": "motors C and A are swapped"}, None),
-    ("microsteps:1600", {m: "stepper.microsteps_per_rev = 1600" for m in ("motor A", "motor B", "motor C")}, None),
+    # drivers at 6400 move half as far (the smaller motion to see); a driver at half the rig's microsteps (twice as
+    # far) is named the same way, tests/calibration/test_motor_fit.py (factors 2, 1/2 and 4)
     ("microsteps:6400", {m: "stepper.microsteps_per_rev = 6400" for m in ("motor A", "motor B", "motor C")}, None),
 ])
 def test_rig_check_names_each_mistake_and_its_fix(simrig, mistake, failed, words):
