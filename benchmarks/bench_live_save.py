@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import statistics
 import subprocess
 import sys
@@ -25,46 +24,15 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
-
-def start_rig(port: Path, duration: float) -> subprocess.Popen:
-    """A virtual rig on ``port``, once it has printed its pty (it then accepts the host)."""
-    proc = subprocess.Popen([sys.executable, "-m", "ballplate", "sim-rig", "--link", str(port),
-                             "--duration", str(duration)], stdout=subprocess.PIPE, text=True, bufsize=1)
-    line = proc.stdout.readline()
-    while line and not line.startswith("pty "):
-        line = proc.stdout.readline()
-    if not line.startswith("pty "):
-        proc.kill()
-        raise SystemExit("sim-rig did not print its pty")
-    return proc
-
-
-def stop_rig(proc: subprocess.Popen) -> None:
-    proc.send_signal(signal.SIGINT)
-    try:
-        proc.communicate(timeout=10)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
-
-
-def nominal_calibration(path: Path) -> Path:
-    """The virtual rig's camera is the rig's nominal one: its exact calibration."""
-    from ballplate.calibration.calibfile import CalibrationData, CameraSection
-    from ballplate.core.config import load_rig
-    from ballplate.geometry.camera import PinholeCamera
-
-    cam = PinholeCamera.nominal(load_rig())
-    CalibrationData(board="nominal", source="bench", camera=CameraSection(cam.width, cam.height, cam.K,
-                                                                         cam.dist, 0.0)).write(path)
-    return path
+from sim_rig_process import nominal_calibration, start_sim_rig, stop_sim_rig  # noqa: E402
 
 
 def one_run(folder: Path, calibration: Path, duration: float, save: bool, tag: str) -> dict:
     """One ``balance --live`` run on a fresh virtual rig: what ended it and its timing figures."""
     port = folder / f"tty-{tag}"
-    rig = start_rig(port, duration + 30)
+    rig = start_sim_rig("--link", str(port), "--duration", str(duration + 30))
     metrics = folder / f"{tag}.json"
     cmd = [sys.executable, "-m", "ballplate", "balance", "--live", "--port", str(port), "--calibration",
            str(calibration), "--duration", str(duration), "--metrics", str(metrics), "--no-progress"]
@@ -73,7 +41,7 @@ def one_run(folder: Path, calibration: Path, duration: float, save: bool, tag: s
     try:
         out = subprocess.run(cmd, capture_output=True, text=True, timeout=duration + 60)
     finally:
-        stop_rig(rig)
+        stop_sim_rig(rig, timeout=10)
     m = json.loads(metrics.read_text()) if metrics.exists() else {}
     message = (m.get("message") or "") + out.stderr
     return {"code": out.returncode, "watchdog": "HOLD" in message, "message": m.get("message"),

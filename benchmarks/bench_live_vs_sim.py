@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -30,45 +29,25 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from sim_rig_process import nominal_calibration, start_sim_rig, stop_sim_rig  # noqa: E402
 
 DEFAULT_PLANTS = "default,random:700,random:701,random:702,random:703"
-
-
-def nominal_calibration(path: Path) -> Path:
-    """A calibration of the rig's nominal camera: the virtual rig's camera as the rig file has it."""
-    from ballplate.calibration.calibfile import CalibrationData, CameraSection
-    from ballplate.core.config import load_rig
-    from ballplate.geometry.camera import PinholeCamera
-
-    cam = PinholeCamera.nominal(load_rig())
-    CalibrationData(board="nominal", source="bench", camera=CameraSection(cam.width, cam.height, cam.K, cam.dist,
-                                                                          0.0)).write(path)
-    return path
 
 
 def live_run(plant: str, seed: int, duration: float, work: Path) -> tuple[dict, dict]:
     """(sim-rig's truth metrics, the host's own metrics) of one live run against ``sim-rig --plant``."""
     port = work / "tty"
     truth, host = work / "truth.json", work / "host.json"
-    sim = subprocess.Popen([sys.executable, "-m", "ballplate", "sim-rig", "--link", str(port), "--plant", plant,
-                            "--seed", str(seed), "--place-on-run", "--metrics", str(truth), "--duration", "300"],
-                           stdout=subprocess.PIPE, text=True, bufsize=1)
+    sim = start_sim_rig("--link", str(port), "--plant", plant, "--seed", str(seed), "--place-on-run", "--metrics",
+                        str(truth), "--duration", "300")
     try:
-        line = sim.stdout.readline()
-        while line and not line.startswith("pty "):
-            line = sim.stdout.readline()
-        if not line:
-            raise RuntimeError("sim-rig did not start")
         subprocess.run([sys.executable, "-m", "ballplate", "balance", "--live", "--port", str(port),
                         "--calibration", str(nominal_calibration(work / "cal.toml")), "--duration", str(duration),
                         "--metrics", str(host)], capture_output=True, text=True, timeout=120)
     finally:
-        sim.send_signal(signal.SIGINT)
-        try:
-            sim.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            sim.kill()
-            sim.communicate()
+        stop_sim_rig(sim)
     return json.loads(truth.read_text()), json.loads(host.read_text())
 
 

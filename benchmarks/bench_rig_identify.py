@@ -35,7 +35,6 @@ import json
 import math
 import os
 import re
-import signal
 import subprocess
 import sys
 import tempfile
@@ -46,7 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bench_live_vs_sim import nominal_calibration  # noqa: E402
+from sim_rig_process import nominal_calibration, start_sim_rig, stop_sim_rig  # noqa: E402
 
 WOBBLE = "wobble:60:5:4:0.7"
 FPS = 60.0
@@ -61,21 +60,8 @@ KIND_LINE = re.compile(r"ball gain k g .*-> (solid|hollow|n/a)")
 
 def _sim_rig(seed: int, port: Path, metrics: Path, start: str = "0,0") -> subprocess.Popen:
     """sim-rig on ``port`` with the plant ``random:SEED``, once its pty is there."""
-    sim = subprocess.Popen([sys.executable, "-m", "ballplate", "sim-rig", "--link", str(port), "--plant",
-                            f"random:{seed}", "--start-mm", start, "--place-on-run", "--duration", "600",
-                            "--metrics", str(metrics)], stdout=subprocess.PIPE, text=True)
-    line = sim.stdout.readline()
-    while line and not line.startswith("pty "):
-        line = sim.stdout.readline()
-    return sim
-
-
-def _stop(sim: subprocess.Popen) -> None:
-    sim.send_signal(signal.SIGINT)
-    try:
-        sim.communicate(timeout=20)
-    except subprocess.TimeoutExpired:
-        sim.kill()
+    return start_sim_rig("--link", str(port), "--plant", f"random:{seed}", "--start-mm", start, "--place-on-run",
+                         "--duration", "600", "--metrics", str(metrics))
 
 
 def _why(out: subprocess.CompletedProcess) -> str:
@@ -102,7 +88,7 @@ def live(seed: int, duration: float, work: Path, keep: Path | None = None) -> di
                               "--duration", str(duration), *record], capture_output=True, text=True,
                              timeout=duration + 180, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
     finally:
-        _stop(sim)
+        stop_sim_rig(sim)
     data = tomllib.loads(rig.read_text(encoding="utf-8"))
     truth = json.loads(metrics.read_text(encoding="utf-8")) if metrics.exists() else {}
     lat = LATENCY_LINE.search(out.stdout)
@@ -130,7 +116,7 @@ def live_step(seed: int, rig: Path, work: Path) -> float | None:
                         "--calibration", str(nominal_calibration(work / "cal.toml")), "--duration", str(STEP_S)],
                        capture_output=True, text=True, timeout=180, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
     finally:
-        _stop(sim)
+        stop_sim_rig(sim)
     return json.loads(metrics.read_text(encoding="utf-8")).get("settling_time_s") if metrics.exists() else None
 
 
