@@ -38,15 +38,13 @@ def lag_behind(t: np.ndarray, roll: np.ndarray, pitch: np.ndarray, grid: np.ndar
                model_pitch: np.ndarray) -> float:
     """The shift d (s) for which ``model(t - d)`` best matches the true tilt (least squares over both
     axes, each with its own constant: the plate's level error), refined by the parabola through the least."""
+    from ballplate.calibration.identification import _best  # the fit's own parabola through the grid's least
+
     keep = t >= t[0] + SETTLE_S
     tk = t[keep]
     cost = np.array([np.var(roll[keep] - np.interp(tk - d, grid, model_roll))
                      + np.var(pitch[keep] - np.interp(tk - d, grid, model_pitch)) for d in LAG_GRID_S])
-    i = int(np.argmin(cost))
-    if 0 < i < cost.size - 1 and cost[i - 1] - 2 * cost[i] + cost[i + 1] > 0:
-        a, b, c = cost[i - 1], cost[i], cost[i + 1]
-        return float(LAG_GRID_S[i] + 0.5 * (a - c) / (a - 2 * b + c) * (LAG_GRID_S[1] - LAG_GRID_S[0]))
-    return float(LAG_GRID_S[i])
+    return _best(LAG_GRID_S, cost)
 
 
 def true_latency_frames(path: str | Path, camera_latency_frames: float) -> float:

@@ -77,8 +77,8 @@ def test_sim_rig_start_mm_puts_the_dropped_ball_there():
 
 def test_a_rolling_rig_has_its_root_finder_before_a_first_landing_needs_it(tmp_path):
     """The plate's microsteps can lift a rolling ball off; its landing needs scipy's root finder, whose import
-    (0.5 s) on the rig's thread stalled the board by 250-600 ms in 4 of 12 live runs (the host then lost its
-    frames). The rig imports it while the host connects: loaded before the firmware is even started."""
+    (0.5 s) on the rig's thread would stall the board, its camera and its physics that long (the host then
+    loses its frames). The rig imports it while the host connects: loaded before the firmware is even started."""
     script = ("import sys, threading\n"
               "from ballplate.core.config import load_rig\n"
               "from ballplate.emulation.virtual_rig import VirtualRig\n"
