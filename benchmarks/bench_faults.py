@@ -85,7 +85,7 @@ class Child:
         raise RuntimeError(f"sim-rig never printed {pattern!r}: {self.lines[-5:]}")
 
     def stop(self) -> None:
-        self.proc.send_signal(signal.SIGINT)
+        self.proc.send_signal(signal.SIGTERM)  # sim-rig takes it as Ctrl-C; a backgrounded child ignores SIGINT
         try:
             self.proc.wait(timeout=10)
         except subprocess.TimeoutExpired:

@@ -3,7 +3,7 @@
 
 For each plant: ``ballplate sim-rig --plant P --seed S --place-on-run --metrics truth.json`` on a pty,
 ``ballplate balance --live --port PTY --calibration (the nominal camera) --duration D`` against it
-(the host's own metrics, on its estimate, kept aside), then ``sim-rig`` stopped with SIGINT (its
+(the host's own metrics, on its estimate, kept aside), then ``sim-rig`` stopped with SIGTERM (its
 truth metrics written on the way out), and ``balance --sim --plant P --seed S --duration D``: the
 100 mm hold from (100, 0) mm, settling (2 % band), overshoot, RMS, lost, side by side (and the live
 run's settling as the host judged it on its own estimate, which a Pixy2 pixel's wander delays), with the

@@ -19,13 +19,15 @@ then the file it wrote read back and the estimates it printed, each next to the 
 - the ball kind printed against the plant's; the board's clock (the stalls it caught up on, and those it
   did not, in s); and, for a run that saved nothing, its last line.
 
-``--step`` then runs the 100 mm step from (100, 0) mm with the rig file the run wrote, on a fresh sim-rig
-(settling on its truth) and in ``balance --sim --plant`` (target: within 10 %). ``--offline`` also identifies
+``--step N`` then runs the 100 mm step from (100, 0) mm with the rig file the run wrote N times on a fresh
+sim-rig (settling on its truth) and with N noise seeds in ``balance --sim --plant``, on the plant as drawn and
+as sim-rig has it (its drive at the firmware's limits, its transport the link's), medians compared (target:
+within 10 %). ``--offline`` also identifies
 that ``balance --sim --plant`` recording (no link, no stalls: truth is the plant's camera latency plus the
 plate's true lag behind the rig file's replay, :mod:`ballplate.evaluation.latency_truth`), the fit's own floor.
 
     python benchmarks/bench_rig_identify.py [--plants 10] [--first-seed 10000] [--duration 60] [--offline]
-                                            [--keep DIR] [--step] [--offline-only]
+                                            [--keep DIR] [--step [N]] [--offline-only]
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ import argparse
 import json
 import math
 import os
+import statistics
 import re
 import subprocess
 import sys
@@ -120,13 +123,31 @@ def live_step(seed: int, rig: Path, work: Path) -> float | None:
     return json.loads(metrics.read_text(encoding="utf-8")).get("settling_time_s") if metrics.exists() else None
 
 
-def sim_step(seed: int, rig: Path) -> float | None:
-    """The same step in ``balance --sim --plant random:SEED`` with the identified ``rig`` (noise seed 0, as sim-rig's)."""
+def sim_step(seed: int, rig: Path, noise_seed: int = 0, as_sim_rig: bool = False,
+             transport_ms: float | None = None) -> float | None:
+    """The same step in ``balance --sim --plant random:SEED`` with the identified ``rig``. ``as_sim_rig``: the
+    plant as sim-rig emulates it (its drive the firmware's, at the rig file's limits, and the link's measured
+    ``transport_ms``) rather than as drawn (its own slower steppers and transport)."""
+    import dataclasses
+
     from ballplate.api import BalanceOptions, balance, load_rig
     from ballplate.sim.plant import random_plant
 
-    return balance(BalanceOptions(rig=load_rig(str(rig)), plant=random_plant(seed), seed=0,
+    plant = random_plant(seed)
+    if as_sim_rig:
+        plant = dataclasses.replace(plant, accel_scale=1.0, speed_scale=1.0, **(
+            {"transport_delay_ms": transport_ms} if transport_ms is not None else {}))
+    return balance(BalanceOptions(rig=load_rig(str(rig)), plant=plant, seed=noise_seed,
                                   duration_s=STEP_S)).metrics["settling_time_s"]
+
+
+def steps(seed: int, rig: Path, work: Path, repeats: int, transport_ms: float | None) -> dict:
+    """``repeats`` live steps, and as many noise seeds of the simulated one (as drawn, and as sim-rig has the
+    plant): one run of either is a sample, its settling moving by a tenth from run to run."""
+    return {"step_live": [live_step(seed, rig, work) for _ in range(repeats)],
+            "step_sim": [sim_step(seed, rig, s) for s in range(repeats)],
+            "step_sim_as_rig": [sim_step(seed, rig, s, as_sim_rig=True, transport_ms=transport_ms)
+                                for s in range(repeats)]}
 
 
 def offline(seed: int, duration: float, work: Path) -> dict:
@@ -145,7 +166,7 @@ def offline(seed: int, duration: float, work: Path) -> dict:
             "truth": true_latency_frames(rec, plant.latency_frames), "backlash_lag": backlash_lag_frames(rec)}
 
 
-def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None, step: bool = False) -> dict:
+def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None, step: int = 0) -> dict:
     """One plant: the live run, the truth, and (``with_offline``) the offline fit."""
     from ballplate.sim.plant import random_plant
 
@@ -153,8 +174,7 @@ def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None
     with tempfile.TemporaryDirectory() as tmp:
         r = {"seed": seed, **live(seed, duration, Path(tmp), keep)}
         if step and r["exit"] == 0:
-            r["step_live"], r["step_sim"] = live_step(seed, Path(tmp) / "rig.toml", Path(tmp)), \
-                sim_step(seed, Path(tmp) / "rig.toml")
+            r.update(steps(seed, Path(tmp) / "rig.toml", Path(tmp), step, r["transport_ms"]))
         sim = offline(seed, duration, Path(tmp))  # the backlash's lag is measured there in any case
         if with_offline:
             r["offline"] = sim
@@ -177,6 +197,21 @@ def _kind(hollow) -> str:
     return "-" if hollow is None else ("hollow" if hollow else "solid")
 
 
+def _median(values: list) -> float | None:
+    """The median settling of runs that settled (None when any never did: its median is not a time)."""
+    return None if not values or any(v is None for v in values) else statistics.median(values)
+
+
+def _spread(values: list) -> str:
+    m = _median(values)
+    return "never" if m is None else f"{m:.2f} s ({min(values):.2f}-{max(values):.2f})"
+
+
+def _ratio(a: list, b: list) -> str:
+    ma, mb = _median(a), _median(b)
+    return f"{ma / mb:.3f}" if ma and mb else "-"
+
+
 def print_row(r: dict) -> None:
     def num(v, fmt):
         return f"{v:{fmt}}" if isinstance(v, (int, float)) and not (isinstance(v, float) and math.isnan(v)) else \
@@ -190,10 +225,10 @@ def print_row(r: dict) -> None:
           f"{_kind(r['hollow']):>6} {_kind(r['true_hollow']):>6} | {num(r['caught_up_s'], '6.2f')} "
           f"{num(r['behind_s'], '6.2f')}   (load {os.getloadavg()[0]:.1f}) {r['why']}", flush=True)
     if "step_live" in r:
-        a, b = r["step_live"], r["step_sim"]
-        ratio = f"{a / b:.3f}" if a and b else "-"
-        print(f"{'':>6} step with the identified rig: live {a if a is None else f'{a:.2f} s'}, balance --sim "
-              f"{b if b is None else f'{b:.2f} s'}, live/sim {ratio}", flush=True)
+        print(f"{'':>6} step with the identified rig (median of {len(r['step_live'])}, range): live "
+              f"{_spread(r['step_live'])}, balance --sim {_spread(r['step_sim'])}, as sim-rig has the plant "
+              f"{_spread(r['step_sim_as_rig'])}; live/sim {_ratio(r['step_live'], r['step_sim'])}, live/as-rig "
+              f"{_ratio(r['step_live'], r['step_sim_as_rig'])}", flush=True)
     if "offline" in r:
         o = r["offline"]
         print(f"{'':>6} offline (balance --sim --plant, identify): latency {o['latency']:.2f} +- {o['latency_sigma']:.2f} "
@@ -209,10 +244,12 @@ def summary(rows: list[dict]) -> None:
           f"{LATENCY_TOL_FRAMES} frames of the truth on {latency} (determined on "
           f"{sum(r['latency_determined'] for r in rows)}); ball kind right on "
           f"{sum(r['hollow'] == r['true_hollow'] for r in rows)} of {len(rows)}")
-    steps = [r["step_live"] / r["step_sim"] for r in rows if r.get("step_live") and r.get("step_sim")]
-    if steps:
-        print(f"step with the identified rig, live/sim settling: {min(steps):.3f}-{max(steps):.3f}, within "
-              f"{STEP_TOL:.0%} on {sum(abs(x - 1) <= STEP_TOL for x in steps)} of {len(steps)}")
+    for key, what in (("step_sim", "balance --sim"), ("step_sim_as_rig", "the plant as sim-rig has it")):
+        ratios = [_median(r["step_live"]) / _median(r[key]) for r in rows
+                  if r.get("step_live") and _median(r["step_live"]) and _median(r.get(key, []))]
+        if ratios:
+            print(f"step with the identified rig, live/{what} median settling: {min(ratios):.3f}-{max(ratios):.3f}, "
+                  f"within {STEP_TOL:.0%} on {sum(abs(x - 1) <= STEP_TOL for x in ratios)} of {len(ratios)}")
     off = [r for r in rows if "offline" in r]
     if off:
         within = sum(abs(r["offline"]["latency"] - r["offline_true_latency"]) <= LATENCY_TOL_FRAMES for r in off)
@@ -247,8 +284,9 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--offline", action="store_true", help="also identify a balance --sim recording of each plant")
     ap.add_argument("--keep", type=Path, help="keep each live run's recording in this folder (as SEED)")
-    ap.add_argument("--step", action="store_true",
-                    help="after a saved run, the 100 mm step with the identified rig live and in balance --sim")
+    ap.add_argument("--step", type=int, nargs="?", const=3, default=0, metavar="N",
+                    help="after a saved run, the 100 mm step with the identified rig N times live and with N noise "
+                         "seeds in balance --sim (default 3)")
     ap.add_argument("--offline-only", action="store_true",
                     help="only the balance --sim recording's fit of each plant (seconds a plant, no live run)")
     args = ap.parse_args(argv)

@@ -24,8 +24,9 @@ def start_sim_rig(*args: str) -> subprocess.Popen:
 
 
 def stop_sim_rig(proc: subprocess.Popen, timeout: float = 20.0) -> None:
-    """Ctrl-C, as a user would (sim-rig writes its truth metrics on the way out); killed if it hangs."""
-    proc.send_signal(signal.SIGINT)
+    """SIGTERM, which sim-rig handles as Ctrl-C (it writes its truth metrics on the way out), and which a child
+    of a backgrounded shell still receives (it inherits SIGINT ignored); killed if it hangs."""
+    proc.send_signal(signal.SIGTERM)
     try:
         proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
