@@ -13,6 +13,9 @@ with the identified rig and with the default rig, and on the default plant with 
 too: a plant with slower steppers than the config cannot settle as fast as the nominal plant, so the
 step is also compared as a ratio to that bound, against the nominal plant's own ratio.
 
+``--hold-margin M`` holds ``lqr-rg``'s margin for a setpoint change at ``M`` on the identified rig's
+runs (its ``rg_step_margin``; 0.383 is the unidentified file's): what the margin rule buys on the same files.
+
 ``--held-out`` runs the whole pipeline on the held-out benchmark's plants instead (``bench control``'s
 seeds 10000 and up, which nothing tunes on; nothing in ``identify`` was chosen on them either): record
 the wobble run, identify, then the held-out step exactly as ``bench control`` runs it (one 6 s run, the
@@ -21,7 +24,7 @@ true level and ball (``known_rig``), against the held-out targets; and ``bench c
 cases on the plant with the identified and the default rig.
 
     python benchmarks/bench_identify.py [--plants 20] [--jobs 2] [--first-seed 500] [--held-out]
-                                        [--cluster tcp://host:8786]
+                                        [--hold-margin M] [--cluster tcp://host:8786]
 """
 
 from __future__ import annotations
@@ -50,23 +53,24 @@ STEP_SEEDS = 3
 RECORD_SEED_OFFSET = 100_000  # --held-out: the recorded run's noise seed, clear of every plant's seed
 
 
-def settle(rig, plant, seeds) -> float:
+def settle(rig, plant, seeds, params=None) -> float:
     """The held-out step's settling time on ``plant``, the median over the noise ``seeds``."""
     from ballplate.evaluation.held_out import held_out_run, settling_or_inf
 
-    return float(np.median([settling_or_inf(held_out_run(rig, None, plant, seed).metrics) for seed in seeds]))
+    return float(np.median([settling_or_inf(held_out_run(rig, None, plant, seed, params).metrics) for seed in seeds]))
 
 
-def held_out_step(rig, plant, seed: int) -> tuple[float, bool]:
+def held_out_step(rig, plant, seed: int, params=None) -> tuple[float, bool]:
     """``bench control``'s held-out step on one plant: its settling time (inf if never) and whether the ball was lost."""
     from ballplate.evaluation.held_out import held_out_run, settling_or_inf
 
-    m = held_out_run(rig, None, plant, seed).metrics
+    m = held_out_run(rig, None, plant, seed, params).metrics
     return settling_or_inf(m), bool(m["ball_lost"])
 
 
-def one(seed: int, held: bool = False) -> dict:
-    """One plant's row (in a sweep's worker: one BLAS thread)."""
+def one(seed: int, held: bool = False, hold_margin: float = 0.0) -> dict:
+    """One plant's row (in a sweep's worker: one BLAS thread); ``hold_margin`` > 0 holds the identified rig's
+    step margin there."""
     from ballplate.api import BalanceOptions, balance, load_rig
     from ballplate.control.bounds import plant_bound
     from ballplate.evaluation.held_out import known_rig
@@ -94,23 +98,25 @@ def one(seed: int, held: bool = False) -> dict:
                "kind_right": ident.hollow == plant.hollow, "hollow": plant.hollow,
                "accel_scale": plant.accel_scale, "backlash": float(np.mean(plant.backlash)),
                "bound": plant_bound(default, plant)}
+        mine = {"rg_step_margin": hold_margin} if hold_margin > 0 else None
         if held:
-            for key, r in (("identified", rig), ("default_rig", default), ("known", known_rig(default, plant))):
-                row["settle_" + key], row["lost_" + key] = held_out_step(r, plant, seed)
-            for key, r in (("identified", rig), ("default_rig", default)):
-                figures, _, _ = push_cases(r, None, seed=seed, plant=plant)
+            for key, r, p in (("identified", rig, mine), ("default_rig", default, None),
+                              ("known", known_rig(default, plant), None)):
+                row["settle_" + key], row["lost_" + key] = held_out_step(r, plant, seed, p)
+            for key, r, p in (("identified", rig, mine), ("default_rig", default, None)):
+                figures, _, _ = push_cases(r, None, params=p, seed=seed, plant=plant)
                 worst = figures["push_recover_s"]
                 row["push_" + key] = math.inf if worst is None else worst
                 row["push_lost_" + key] = bool(figures["push_lost"])
         else:
             seeds = range(seed * 10, seed * 10 + STEP_SEEDS)
-            row.update(settle_identified=settle(rig, plant, seeds), settle_default_rig=settle(default, plant, seeds))
+            row.update(settle_identified=settle(rig, plant, seeds, mine), settle_default_rig=settle(default, plant, seeds))
         return row
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
 
-def held_out_summary(rows: list[dict]) -> None:
+def held_out_summary(rows: list[dict], hold_margin: float = 0.0) -> None:
     """The held-out step's median / p90 / worst (as ``bench control`` counts them) for each rig."""
     from ballplate.evaluation.held_out import HELD_OUT_TARGETS as t
     from ballplate.evaluation.held_out import held_out_passes, held_out_settling
@@ -120,7 +126,8 @@ def held_out_summary(rows: list[dict]) -> None:
 
     print(f"\nheld-out step (100 mm, 2 % band; targets median <= {t['median_s']} s, p90 <= {t['p90_s']} s, "
           f"worst <= {t['worst_s']} s, {t['lost']} lost):")
-    for key, label in (("identified", "identified rig"), ("default_rig", "default rig"),
+    mine = f"identified rig, margin {hold_margin:g}" if hold_margin > 0 else "identified rig"
+    for key, label in (("identified", mine), ("default_rig", "default rig"),
                        ("known", "true level and ball in the rig")):
         f = held_out_settling([r["settle_" + key] for r in rows])
         f["ho_lost"] = sum(r["lost_" + key] for r in rows)
@@ -128,7 +135,7 @@ def held_out_summary(rows: list[dict]) -> None:
               f"worst {cell(f['ho_settle_worst_s'])}  never {f['ho_never']}  lost {f['ho_lost']}  "
               f"targets {'met' if held_out_passes(f) else 'missed'}")
     print("0.3 m/s push (bench control's four cases), the worst case's time back within 2 mm, per plant:")
-    for key, label in (("identified", "identified rig"), ("default_rig", "default rig")):
+    for key, label in (("identified", mine), ("default_rig", "default rig")):
         w = np.array([r["push_" + key] for r in rows])
         f = held_out_settling(w)
         print(f"  {label:32s} median {cell(f['ho_settle_median_s'])}  p90 {cell(f['ho_settle_p90_s'])}  "
@@ -152,11 +159,16 @@ def main(argv=None) -> int:
                     help="the first plant's seed (default %(default)s; every plant must stay below 1000, where the tuners' seeds begin)")
     ap.add_argument("--held-out", action="store_true",
                     help="the held-out benchmark's plants (seeds 10000 and up) and its step, against its targets")
+    ap.add_argument("--hold-margin", type=float, default=0.0, metavar="M",
+                    help="hold lqr-rg's step margin at M (0 < M <= 1) on the identified rig's runs (0.383: the "
+                         "unidentified file's); default: the margin its sigmas and drive give")
     ap.add_argument("--cluster", default=None, metavar="ADDRESS",
                     help="run the plants on a Dask scheduler's workers (tcp://host:8786) instead of --jobs processes")
     args = ap.parse_args(argv)
     if args.jobs < 1 or args.plants < 1:
         ap.error("--jobs and --plants: at least 1")
+    if not 0.0 <= args.hold_margin <= 1.0:
+        ap.error("--hold-margin: a fraction of each limit, 0 < M <= 1 (0: the rule's margin)")
     if args.held_out and args.first_seed != FIRST_SEED:
         ap.error("--first-seed: not with --held-out, whose plants are the held-out benchmark's (10000 up)")
     if args.held_out:
@@ -168,7 +180,7 @@ def main(argv=None) -> int:
             ap.error("--first-seed: the plants must stay below seed 1000 (the tuners' seeds start there)")
         seeds = list(range(args.first_seed, args.first_seed + args.plants))
     try:
-        rows = map_runs(partial(one, held=args.held_out), seeds, cluster=args.cluster, workers=args.jobs,
+        rows = map_runs(partial(one, held=args.held_out, hold_margin=args.hold_margin), seeds, cluster=args.cluster, workers=args.jobs,
                         progress=True, desc="identify plants")
     except BallplateError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -212,7 +224,7 @@ def main(argv=None) -> int:
           f"{nominal_bound:.2f} s bound; the identified rig's ratio over that: median {np.median(own):.2f}, "
           f"within 10 %: {int(np.sum(own <= 1.1))}/{len(rows)}, worst {own.max():.2f}")
     if args.held_out:
-        held_out_summary(rows)
+        held_out_summary(rows, args.hold_margin)
     return 0
 
 

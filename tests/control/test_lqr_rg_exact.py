@@ -47,7 +47,8 @@ def test_parameters_are_the_lqrs_with_the_tuned_defaults_then_the_governors_own(
 
     params = LQRGovernor.params
     assert [p.name for p in params] == [p.name for p in LQR_PARAMS] + [
-        "rg_margin", "rg_horizon_s", "rg_recover_margin", "rg_reanchor", "rg_walk_margin", "rg_push_speed_mm_s"]
+        "rg_margin", "rg_horizon_s", "rg_recover_margin", "rg_reanchor", "rg_walk_margin", "rg_push_speed_mm_s",
+        "rg_step_margin"]
     for mine, base in zip(params, LQR_PARAMS):
         assert (mine.help, mine.low, mine.high, mine.unit) == (base.help, base.low, base.high, base.unit)
         assert mine.default == _OVERRIDES.get(base.name, base.default), base.name
@@ -497,6 +498,26 @@ def test_a_measured_drive_holds_the_step_margin_to_what_it_gives():
     # a drive slower than a real build's slowest (0.4x) keeps rg_margin, never less
     c = LQRGovernor(_identified_with_drive(0.30), 0.02)
     assert c.step_margin == c.p["rg_margin"]
+
+
+def test_a_held_step_margin_replaces_the_rules_and_nothing_else():
+    # held: whatever the file's sigmas and drive would give, the margin is the one asked for
+    for rig in (RIG, _identified_with_drive(0.5), _identified_with_drive(1.0)):
+        assert LQRGovernor(rig, 0.02, rg_step_margin=0.3).step_margin == 0.3
+    # not held (0, the default): the rule's margin, bold on an identified file
+    assert LQRGovernor(_identified_with_drive(1.0), 0.02).step_margin > 0.45
+    # held at rg_margin, an identified file's governor is the unidentified one, command for command:
+    # the sigmas and the drive enter the governor through its margin only
+    held = LQRGovernor(_identified_with_drive(0.5), 0.02, rg_step_margin=0.383)
+    plain = LQRGovernor(RIG, 0.02)
+    for c in (held, plain):
+        c.reset()
+    for k in range(60):
+        t = 0.02 * k
+        ball = BallState(0.1 * math.cos(0.5 * t), 0.02 * t, -0.05 * math.sin(0.5 * t), 0.02)
+        a, b = held.update(t, ball, Reference()), plain.update(t, ball, Reference())
+        assert (a.roll, a.pitch) == (b.roll, b.pitch), k
+    assert held.last_kappa == plain.last_kappa < 1.0
 
 
 def test_describe_reports_the_step_margin_and_the_model_error_it_was_set_from():

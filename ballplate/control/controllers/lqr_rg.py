@@ -93,6 +93,8 @@ class LQRGovernor(LQR):
               "(0: rg_margin, as for a setpoint change)", 0.0, 1.0),
         Param("rg_push_speed_mm_s", 200.0, "a re-anchor with the ball this fast relative to the reference "
               "is a push (slower: a step or pattern started on a resting ball)", 0.0, 1e4, "mm/s"),
+        Param("rg_step_margin", 0.0, "hold the governor's margin for a setpoint change at this fraction of each "
+              "limit (0: the one the rig file's sigmas and drive give), to measure what the rule buys", 0.0, 1.0),
     )
     estimator_params = {**LQR_ESTIMATOR, **_ESTIMATOR_OVERRIDES}
     tunable = ("pos_mm", "vel_mm_s", "accel_frac", "int_mm_s", "rg_margin")
@@ -123,6 +125,8 @@ class LQRGovernor(LQR):
         # ... and, where the file measured its drive, what that drive gives
         self.step_margin = drive_margin(margin_for(self.p["rg_margin"], self.model_error, unknown),
                                         self.p["rg_margin"], self.rig, unknown, self.p["accel_margin"])
+        if self.p["rg_step_margin"] > 0:
+            self.step_margin = self.p["rg_step_margin"]
 
     def reset(self) -> None:
         super().reset()
