@@ -14,6 +14,13 @@ true fall speed), and the plate's acceleration there (below 0: braking, where an
     python benchmarks/bench_bounce_oracle.py --estimate            # the same runs through the Pixy2 estimate
     python benchmarks/bench_bounce_oracle.py --hops --plants 1     # every impact of the first plant
     python benchmarks/bench_bounce_oracle.py --no-backlash         # the plants' gear backlash taken out
+    python benchmarks/bench_bounce_oracle.py --seeds 10003,10004 --hops   # chosen held-out plants
+    python benchmarks/bench_bounce_oracle.py --plant-accel         # the planner told each plant's true drive (a diagnosis)
+
+With ``--hops`` each impact also shows what the planner had planned for it: the planned impact is
+where the commanded heave, shifted forward by the planner's lead, crosses the home height rising
+(its profile is at home, rising at the planned speed, when the ball comes down to it), the planned
+speed the command's slope there; beside them the true impact's time and the plate's true speed.
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ from dataclasses import replace
 
 from ballplate.core.config import G, load_rig
 from ballplate.control.heave_bounds import heave_limits
+from ballplate.control.registry import get_controller
 from ballplate.evaluation.bounce_bench import (STEADY_APEX_M, Sample, bounce_plant, hop_figures, hops_of,
                                                 plant_rig, time_to_rest)
 from ballplate.evaluation.simulate import run_sim
@@ -63,14 +71,40 @@ def impact_rows(sim, trace: list, apex: float, e: float) -> list[dict]:
     return rows
 
 
+def planned_impacts(commands: list, home: float, lead: float) -> list[tuple[float, float]]:
+    """(time s, plate speed m/s) of every impact the planner planned: the commanded heave (held
+    between frames) shifted ``lead`` later, crossing ``home`` rising, and its slope there."""
+    out = []
+    for (t0, h0), (t1, h1) in zip(commands, commands[1:]):
+        if h0 < home <= h1 and t1 > t0:
+            slope = (h1 - h0) / (t1 - t0)
+            out.append((t0 + (home - h0) / slope + lead, slope))
+    return out
+
+
+def with_plans(rows: list[dict], plans: list[tuple[float, float]]) -> list[dict]:
+    """Each impact row with the planned impact nearest it: its time offset (true - planned) and speed."""
+    for r in rows:
+        if not plans:
+            r["planned_speed"] = r["late"] = math.nan
+            continue
+        tp, vp = min(plans, key=lambda p: abs(p[0] - r["t"]))
+        r["planned_speed"], r["late"] = vp, r["t"] - tp
+    return rows
+
+
 def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, camera: str,
-               params: dict | None = None, backlash: bool = True) -> dict:
+               params: dict | None = None, backlash: bool = True, plant_accel: bool = False) -> dict:
     """One steady 30 mm run on held-out plant ``seed``: bench bounce's figures and the impact rows
-    (``backlash`` False: the plant's gear backlash taken out, everything else as drawn)."""
+    (``backlash`` False: the plant's gear backlash taken out, everything else as drawn; ``plant_accel``:
+    the planner's ``max_plate_accel`` set to the plant's true heave acceleration, a diagnosis)."""
     plant = bounce_plant(seed)
     if not backlash:
         plant = replace(plant, backlash_steps=(0.0, 0.0, 0.0))
-    sims, samples, trace = [], [], []
+    accel = heave_limits(plant_rig(rig, plant)).max_accel
+    params = {**(params or {}), **({"max_plate_accel": accel} if plant_accel else {})}
+    sims, samples, trace, commands = [], [], [], []
+    home = rig.geometry.home_height
     sampler = _sampler(trace)
 
     def on_sim(sim) -> None:
@@ -80,14 +114,17 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
     def status(rec) -> None:
         s = sims[0].state
         samples.append(Sample(sims[0].t, s.z, s.x, s.y, s.impacts, s.lost))
+        commands.append((sims[0].t, home if rec.tilt is None else rec.tilt.height(home)))
 
-    run_sim(rig, controller, {"apex_mm": STEADY_APEX_M * 1000.0, **(params or {})}, duration=duration, start_xy=(0.0, 0.0),
+    run_sim(rig, controller, {"apex_mm": STEADY_APEX_M * 1000.0, **params}, duration=duration, start_xy=(0.0, 0.0),
             seed=seed, camera=camera, plant=plant, start_z=STEADY_APEX_M, on_sim=on_sim, status=status,
             oracle=truth)
     lost = bool(samples and samples[-1].lost)
     fig = hop_figures(hops_of(samples), STEADY_APEX_M, lambda t: (0.0, 0.0))
-    rows = impact_rows(sims[0], trace, STEADY_APEX_M, plant.restitution)
-    accel = heave_limits(plant_rig(rig, plant)).max_accel
+    defaults = {p.name: p.default for p in get_controller(controller).params}
+    lead = params.get("lead_s", defaults.get("lead_s", 0.0)) + params.get("late_s", defaults.get("late_s", 0.0))
+    rows = with_plans(impact_rows(sims[0], trace, STEADY_APEX_M, plant.restitution),
+                      planned_impacts(commands, home, lead))
     return {"seed": seed, "e": plant.restitution, "accel": accel, "lost": lost,
             "decayed_s": None if lost else time_to_rest(samples, 0.0), **fig, "impacts": rows}
 
@@ -106,8 +143,9 @@ def report(r: dict, hops: bool) -> None:
           f"(needed {1000 * _median(x['need'] for x in rows):6.1f}), accel there {_median(x['accel'] for x in rows):5.2f} m/s^2")
     if hops:
         for x in r["impacts"]:
-            print(f"    t {x['t']:7.3f}  v_in {x['v_in']:.3f}  plate {1000 * x['plate_speed']:7.1f} mm/s  "
-                  f"needed {1000 * x['need']:7.1f}  accel {x['accel']:6.2f}{'  (rolls)' if x['rolls'] else ''}")
+            print(f"    t {x['t']:7.3f}  v_in {x['v_in']:.3f}  plate {1000 * x['plate_speed']:7.1f} mm/s "
+                  f"(planned {1000 * x['planned_speed']:6.1f}, needed {1000 * x['need']:6.1f})  "
+                  f"{1000 * x['late']:+6.1f} ms from the plan  accel {x['accel']:6.2f}{'  (rolls)' if x['rolls'] else ''}")
 
 
 def paper_bounds(rig, apex: float = STEADY_APEX_M, margin: float = 0.006) -> list[str]:
@@ -138,6 +176,9 @@ def main(argv=None) -> int:
     ap.add_argument("--bounds", action="store_true", help="print the drive's bounds on paper first")
     ap.add_argument("--no-backlash", action="store_true", help="take the plants' gear backlash out (a diagnosis)")
     ap.add_argument("--tuning", action="store_true", help="plants of the tuning seeds (choose settings on these)")
+    ap.add_argument("--seeds", help="comma-separated held-out (or --tuning) seeds in place of the first --plants")
+    ap.add_argument("--plant-accel", action="store_true",
+                    help="set the planner's max_plate_accel to each plant's true heave acceleration (a diagnosis)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a controller parameter")
     args = ap.parse_args(argv)
     rig = load_rig("bounce")
@@ -145,10 +186,12 @@ def main(argv=None) -> int:
         print("\n".join(paper_bounds(rig)))
     params = {k: float(v) for k, v in (p.split("=", 1) for p in args.param)}
     seeds = (TUNING_SEEDS if args.tuning else HELD_OUT_SEEDS)[:args.plants]
+    if args.seeds:
+        seeds = [int(s) for s in args.seeds.split(",")]
     results = [oracle_run(rig, seed, args.controller, args.duration, not args.estimate, args.camera, params,
-                          not args.no_backlash) for seed in seeds]
+                          not args.no_backlash, args.plant_accel) for seed in seeds]
     print(f"{args.controller} {params or ''}, {'estimate (' + args.camera + ')' if args.estimate else 'true state'}, "
-          f"{args.plants} {'tuning' if args.tuning else 'held-out'} plants{' without backlash' if args.no_backlash else ''}, "
+          f"{'told the plants drives, ' if args.plant_accel else ''}{len(seeds)} {'tuning' if args.tuning else 'held-out'} plants{' without backlash' if args.no_backlash else ''}, "
           f"{args.duration:g} s at 30 mm")
     for r in results:
         report(r, args.hops)
