@@ -16,6 +16,7 @@ true fall speed), and the plate's acceleration there (below 0: braking, where an
     python benchmarks/bench_bounce_oracle.py --no-backlash         # the plants' gear backlash taken out
     python benchmarks/bench_bounce_oracle.py --seeds 10003,10004 --hops   # chosen held-out plants
     python benchmarks/bench_bounce_oracle.py --plant-accel         # the planner told each plant's true drive (a diagnosis)
+    python benchmarks/bench_bounce_oracle.py --identify            # each plant's drive identified first, as bench bounce does
 
 With ``--hops`` each impact also shows what the planner had planned for it: the planned impact is
 where the commanded heave, shifted forward by the planner's lead, crosses the home height rising
@@ -35,7 +36,7 @@ from ballplate.core.config import G, load_rig
 from ballplate.control.heave_bounds import heave_limits
 from ballplate.control.registry import get_controller
 from ballplate.evaluation.bounce_bench import (STEADY_APEX_M, Sample, bounce_plant, hop_figures, hops_of,
-                                                plant_rig, time_to_rest)
+                                                identified_rig, plant_rig, time_to_rest)
 from ballplate.evaluation.simulate import run_sim
 from ballplate.sim.plant import HELD_OUT_SEEDS, TUNING_SEEDS
 
@@ -94,14 +95,18 @@ def with_plans(rows: list[dict], plans: list[tuple[float, float]]) -> list[dict]
 
 
 def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, camera: str,
-               params: dict | None = None, backlash: bool = True, plant_accel: bool = False) -> dict:
+               params: dict | None = None, backlash: bool = True, plant_accel: bool = False,
+               identify: bool = False) -> dict:
     """One steady 30 mm run on held-out plant ``seed``: bench bounce's figures and the impact rows
     (``backlash`` False: the plant's gear backlash taken out, everything else as drawn; ``plant_accel``:
-    the planner's ``max_plate_accel`` set to the plant's true heave acceleration, a diagnosis)."""
+    the planner's ``max_plate_accel`` set to the plant's true heave acceleration, a diagnosis; ``identify``:
+    the plant's drive identified first and written into the rig file, as ``bench bounce`` does)."""
     plant = bounce_plant(seed)
     if not backlash:
         plant = replace(plant, backlash_steps=(0.0, 0.0, 0.0))
     accel = heave_limits(plant_rig(rig, plant)).max_accel
+    if identify:
+        rig = identified_rig(rig, plant, seed)
     params = {**(params or {}), **({"max_plate_accel": accel} if plant_accel else {})}
     sims, samples, trace, commands = [], [], [], []
     home = rig.geometry.home_height
@@ -179,6 +184,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", help="comma-separated held-out (or --tuning) seeds in place of the first --plants")
     ap.add_argument("--plant-accel", action="store_true",
                     help="set the planner's max_plate_accel to each plant's true heave acceleration (a diagnosis)")
+    ap.add_argument("--identify", action="store_true",
+                    help="identify each plant's drive first and write it into the rig file (as bench bounce does)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a controller parameter")
     args = ap.parse_args(argv)
     rig = load_rig("bounce")
@@ -189,9 +196,9 @@ def main(argv=None) -> int:
     if args.seeds:
         seeds = [int(s) for s in args.seeds.split(",")]
     results = [oracle_run(rig, seed, args.controller, args.duration, not args.estimate, args.camera, params,
-                          not args.no_backlash, args.plant_accel) for seed in seeds]
+                          not args.no_backlash, args.plant_accel, args.identify) for seed in seeds]
     print(f"{args.controller} {params or ''}, {'estimate (' + args.camera + ')' if args.estimate else 'true state'}, "
-          f"{'told the plants drives, ' if args.plant_accel else ''}{len(seeds)} {'tuning' if args.tuning else 'held-out'} plants{' without backlash' if args.no_backlash else ''}, "
+          f"{'told the plants drives, ' if args.plant_accel else ''}{'drives identified, ' if args.identify else ''}{len(seeds)} {'tuning' if args.tuning else 'held-out'} plants{' without backlash' if args.no_backlash else ''}, "
           f"{args.duration:g} s at 30 mm")
     for r in results:
         report(r, args.hops)

@@ -13,6 +13,12 @@ Every figure comes from the simulator's truth at each control frame: an apex is 
 lowest-point height of one stretch between impacts, a landing point the ball's (x, y) at the
 frame an impact is counted, the first hop (the drop) is the start and is skipped. The runs are
 independent jobs mapped in one place (:func:`run_jobs`), so an executor can take them.
+
+Before its cases each plant's drive is identified as ``identify`` identifies a rig's: a short bounce
+is recorded on it, and the drive's acceleration fitted from the targets sent and the positions it
+reported (:func:`ballplate.calibration.identification.fit_drive`) is written into the rig file the
+cases run with (``[stepper] drive_accel_steps_s2``), as a user would before asking a bounce of a
+rig (:func:`identified_rig`). The controller reads that file, never the plant.
 """
 
 from __future__ import annotations
@@ -23,6 +29,8 @@ from typing import Callable, Iterable
 
 import numpy as np
 
+from ballplate.calibration.identification import Recording, fit_drive
+from ballplate.control.controllers.bounce import measured_drive
 from ballplate.control.heave_bounds import bounce_feasibility, heave_limits, require_launch
 from ballplate.control.registry import get_controller
 from ballplate.control.trajectories import Circle, parse_trajectory
@@ -40,6 +48,7 @@ CATCH_FROM_M = 0.040
 CATCH_AT_S = 3.0  # the catch is asked after this much of a steady bounce at CATCH_FROM_M
 REST_HOP_M = 0.001  # at rest: no hop above this after it
 WITHIN_FRACTION = 0.10
+IDENTIFY_S = 3.0  # the bounce recorded on each plant to identify its drive from
 DEFAULT_PLANTS = 20
 QUICK_PLANTS = 3
 
@@ -65,6 +74,32 @@ def plant_rig(rig: RigConfig, plant) -> RigConfig:
     """``rig`` with the plant's real stepper limits: the heave the plant's plate can really make."""
     stepper = replace(rig.stepper, max_speed_steps_s=plant.max_speed(rig), max_accel_steps_s2=plant.max_accel(rig))
     return rig.replace(stepper=stepper)
+
+
+def drive_recording(rig: RigConfig, records: list) -> Recording:
+    """The columns :func:`fit_drive` reads, from a run's frame records: the targets sent and the
+    positions the drive reported."""
+    sent = [r for r in records if r.updated and r.steps is not None]
+    told = [r.drive for r in records if r.drive is not None]
+    return Recording(np.zeros(0), np.zeros((0, 2)), np.array([r.t_cmd for r in sent]),
+                     np.array([r.steps for r in sent], np.int64), rig,
+                     np.array([t for t, _ in told]), np.array([s for _, s in told], np.int64))
+
+
+def identified_rig(rig: RigConfig, plant, seed: int) -> RigConfig:
+    """``rig`` with the drive acceleration identified on ``plant`` written in (``rig`` itself where the
+    recording does not pin it down: the drive then reaches what the file says, as far as it tells).
+
+    The recording is :data:`IDENTIFY_S` of a 30 mm bounce with the Pixy2, the controller planning at
+    the file's limits, whose strokes ask the drive for all it has.
+    """
+    records: list = []
+    run_sim(rig, "bounce", {"apex_mm": STEADY_APEX_M * 1000.0}, duration=IDENTIFY_S, seed=seed, camera="pixy2",
+            plant=plant, start_z=STEADY_APEX_M, status=records.append)
+    _, accel, _, _ = fit_drive(drive_recording(rig, records))
+    if not accel.determined:
+        return rig
+    return rig.replace(stepper=replace(rig.stepper, drive_accel_steps_s2=round(float(accel.value))))
 
 
 def max_steady_apex(rig: RigConfig, restitution: float, limits=None, top: float = 1.0) -> float:
@@ -99,7 +134,8 @@ def plant_bounds(rig: RigConfig, plant, apex: float) -> dict:
     top = max_steady_apex(real, plant.restitution, limits)
     return {"accel_over_limit": 1.0 / feas.accel_ratio if feas.accel_ratio > 0 else math.inf,
             "apex_over_max": apex / top if top > 0 else math.inf, "max_apex_mm": top * 1000.0,
-            "feasible": feas.reaches}
+            "feasible": feas.reaches, "drive_accel": limits.max_accel, "bound_accel": feas.need_accel,
+            "drive_over_bound": feas.accel_ratio}
 
 
 # ---------------------------------------------------------------- the figures of one run
@@ -236,8 +272,10 @@ def _case_setup(case: str, rig: RigConfig) -> tuple[dict, float, tuple[float, fl
 
 
 def run_job(job: BounceJob) -> dict:
-    """One case on one plant: its figures and its bounds."""
+    """One case on one plant, its drive identified first: its figures and its bounds."""
     plant = bounce_plant(job.seed)
+    rig = identified_rig(job.rig, plant, job.seed)
+    drive = measured_drive(rig)
     params, start_z, start_xy, trajectory, apex = _case_setup(job.case, job.rig)
     sims, samples, heave = [], [], []
     home = job.rig.geometry.home_height
@@ -247,7 +285,7 @@ def run_job(job: BounceJob) -> dict:
         samples.append(Sample(sims[0].t, s.z, s.x, s.y, s.impacts, s.lost))
         heave.append((sims[0].t, home if rec.tilt is None else rec.tilt.height(home), s.height))
 
-    result = run_sim(job.rig, job.controller, params, duration=job.duration, start_xy=start_xy, seed=job.seed,
+    result = run_sim(rig, job.controller, params, duration=job.duration, start_xy=start_xy, seed=job.seed,
                      trajectory=trajectory, camera=job.camera, plant=plant, start_z=start_z,
                      on_sim=sims.append, status=status, oracle=job.oracle)
     lost = bool(samples and samples[-1].lost) or (result.stop is not None and "lost" in str(result.stop).lower())
@@ -260,7 +298,8 @@ def run_job(job: BounceJob) -> dict:
             return (r.x, r.y)
     hops = hops_of(samples)
     out = {"seed": job.seed, "case": job.case, "restitution": plant.restitution, "lost": lost,
-           **hop_figures(hops, apex, reference), **plant_bounds(job.rig, plant, apex)}
+           **hop_figures(hops, apex, reference), **plant_bounds(job.rig, plant, apex),
+           "identified_accel": None if drive is None else drive.max_accel}
     if job.case == "launch":  # the toss from rest is the first flight: it is the figure
         out["first_apex_error_mm"] = 1000.0 * (hops[0].apex - apex) if hops else None
     if job.case == "catch":

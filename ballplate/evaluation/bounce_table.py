@@ -53,6 +53,16 @@ def _decayed(case: CaseResult) -> str:
     return f"{sum(r.get('decayed_s') is not None for r in case.runs)} of {len(case.runs)}"
 
 
+def _held(run: dict) -> bool:
+    return not run["lost"] and run.get("decayed_s") is None
+
+
+def _held_in_reach(case: CaseResult) -> str:
+    """Held to the run's end, of the plants whose drive reaches the bound (the others are out of reach)."""
+    reach = [r for r in case.runs if r.get("feasible")]
+    return f"{sum(_held(r) for r in reach)} of {len(reach)}"
+
+
 def _abs_worst(values: list) -> float:
     return max(values, key=abs)
 
@@ -60,6 +70,7 @@ def _abs_worst(values: list) -> float:
 ROWS = [
     ("balls lost", _lost),
     ("bounce decayed to rest and the ball balanced (not lost, not bouncing at the end)", _decayed),
+    ("still bouncing at the run's end, of the plants the physics admits", _held_in_reach),
     (f"bouncing time before it decayed, last hop over {REST_HOP_M * 1000:g} mm (s), median / shortest",
      lambda c: _median_worst(c.values("decayed_s"), ".1f", min)),
     ("hops counted (after the drop), median / fewest", lambda c: _median_worst(c.values("hops"), ".0f", min)),
@@ -79,6 +90,8 @@ ROWS = [
     ("asked apex / highest steady apex of the plant, median / worst",
      lambda c: _median_worst(c.values("apex_over_max"), ".2f")),
     ("plants where the physics admits a steady bounce", lambda c: f"{sum(r['feasible'] for r in c.runs)} of {len(c.runs)}"),
+    ("the plant's heave acceleration over the bound 2 g (1 - e) / (1 + e), median / lowest",
+     lambda c: _median_worst(c.values("drive_over_bound"), ".2f", min)),
 ]
 
 # rows that mean nothing for a case
@@ -87,6 +100,7 @@ NOT_FOR = {"launch: first apex error (mm), median / largest": ("steady", "circle
                ("steady", "circle", "launch"),
            "catch: never at rest by the run's end": ("steady", "circle", "launch"),
            "bounce decayed to rest and the ball balanced (not lost, not bouncing at the end)": ("launch", "catch"),
+           "still bouncing at the run's end, of the plants the physics admits": ("launch", "catch"),
            f"bouncing time before it decayed, last hop over {REST_HOP_M * 1000:g} mm (s), median / shortest":
                ("launch", "catch")}
 
@@ -118,6 +132,45 @@ def notes(bench: BounceBench) -> list[str]:
     return out
 
 
+def _outcome(run: dict) -> str:
+    if run["lost"]:
+        return "lost"
+    return "held" if run.get("decayed_s") is None else f"decayed after {run['decayed_s']:.1f} s"
+
+
+def plant_rows(case: CaseResult) -> list[list[str]]:
+    """Per plant of ``case``: its restitution, its drive (true and identified) against the bound, and
+    what the bounce did: a plant under the bound is out of reach, not a failure of the planner."""
+    def accel(v) -> str:
+        return "-" if v is None else f"{v:.2f}"
+    def apex(v) -> str:
+        return "-" if v is None else f"{v:.2f}"
+    return [[str(r["seed"]), f"{r['restitution']:.3f}", accel(r.get("drive_accel")), accel(r.get("identified_accel")),
+             accel(r.get("bound_accel")), accel(r.get("drive_over_bound")),
+             "" if r.get("feasible", True) else "out of reach", _outcome(r), apex(r.get("apex_rms_mm"))]
+            for r in sorted(case.runs, key=lambda r: r["seed"])]
+
+
+PLANT_HEAD = ["plant", "e", "heave accel (m/s^2)", "identified", "bound (m/s^2)", "ratio", "reach", "bounce",
+              "apex RMS (mm)"]
+
+
+def plant_table(bench: BounceBench, markdown: bool = True) -> list[str]:
+    """The steady case plant by plant (nothing where it did not run)."""
+    steady = next((c for c in bench.cases if c.case == "steady" and c.available and c.runs), None)
+    if steady is None:
+        return []
+    rows = plant_rows(steady)
+    intro = (f"{CASE_TITLES['steady']}, plant by plant (the heave acceleration the plant's steppers give from rest, the "
+             f"one identified from its drive's positions where the recording pins it down, the bound at the impact "
+             f"speed and the plant's figure there over it):")
+    if markdown:
+        return ["", intro, "", "| " + " | ".join(PLANT_HEAD) + " |", "|" + "---|" * len(PLANT_HEAD)] + \
+            ["| " + " | ".join(r) + " |" for r in rows]
+    widths = [max(len(r[i]) for r in rows + [PLANT_HEAD]) for i in range(len(PLANT_HEAD))]
+    return ["", intro] + ["  ".join(v.ljust(w) for v, w in zip(r, widths)).rstrip() for r in [PLANT_HEAD] + rows]
+
+
 def table(bench: BounceBench, markdown: bool = True) -> str:
     """The benchmark as a table (Markdown, or aligned plain text), its title, targets and notes."""
     head = ["figure"] + [CASE_TITLES.get(c.case, c.case) for c in bench.cases]
@@ -130,4 +183,4 @@ def table(bench: BounceBench, markdown: bool = True) -> str:
         out = [title(bench), TARGETS, ""]
         out.append("  ".join(h.ljust(w) for h, w in zip(head, widths)))
         out += ["  ".join(v.ljust(w) for v, w in zip(r, widths)).rstrip() for r in rows]
-    return "\n".join(out + [""] + notes(bench))
+    return "\n".join(out + [""] + notes(bench) + plant_table(bench, markdown))

@@ -4,10 +4,12 @@ import math
 
 import pytest
 
+from dataclasses import replace
+
 from ballplate.control.controllers.bounce import (
-    Bounce, heave_hold, plate_speed_for, rebound_speed, restitution_from_hops, steering_tilt, time_to_fall,
+    Bounce, heave_hold, measured_drive, plate_speed_for, rebound_speed, restitution_from_hops, steering_tilt, time_to_fall,
     trapezoid_heave, triangle_heave)
-from ballplate.control.heave_bounds import steady_bounce_plate_speed
+from ballplate.control.heave_bounds import heave_limits, steady_bounce_plate_speed
 from ballplate.control.registry import get_controller
 from ballplate.core.config import G, load_rig
 from ballplate.core.types import BallState, Reference
@@ -122,6 +124,38 @@ def test_controller_commands_home_for_a_resting_ball_and_a_trapezoid_in_flight()
     want = trapezoid_heave(since, until, v, v, home, ctl.p["max_plate_accel"])[0]
     assert cmd.heave == pytest.approx(want, abs=1e-12)
     assert cmd.heave < home
+
+
+def with_drive(rig, fraction: float):
+    """``rig`` whose file says its drive was measured to reach ``fraction`` of the firmware's acceleration."""
+    return rig.replace(stepper=replace(rig.stepper, drive_accel_steps_s2=fraction * rig.stepper.max_accel_steps_s2))
+
+
+def test_a_measured_drive_scales_the_heave_acceleration_and_an_unmeasured_one_is_none():
+    rig = load_rig("bounce")
+    # from rest the heave acceleration is the smallest |dh/dtheta| times the motor's: linear in it
+    assert measured_drive(with_drive(rig, 0.4)).max_accel == pytest.approx(0.4 * heave_limits(rig).max_accel, rel=1e-9)
+    assert measured_drive(rig) is None  # drive_accel_steps_s2 = 0: not measured
+    assert measured_drive(with_drive(rig, 1.0)) is None  # the firmware's limit binds first
+
+
+def test_the_planner_strokes_within_the_drive_the_rig_file_measured():
+    rig = with_drive(load_rig("bounce"), 0.4)
+    ctl = Bounce(rig, rig.control_period, apex_mm=30.0, lead_s=0.0, late_s=0.0)
+    home = rig.geometry.home_height
+    # from rest the measured drive's fraction of the file's heave acceleration, under the planner's own
+    assert ctl.plate_accel(0.0) == pytest.approx(0.4 * heave_limits(load_rig("bounce")).max_accel, rel=1e-9)
+    assert ctl.plate_accel(0.0) < ctl.p["max_plate_accel"]
+    cmd = ctl.update(0.1, BallState(0.0, 0.0, z=0.01, vz=-0.2, mode="flight"), Reference())
+    u = math.sqrt(0.04 + 2 * G * 0.01)
+    until, since = (u - 0.2) / G, (u + 0.2) / G
+    want = plate_speed_for(u, math.sqrt(2 * G * 0.03), 0.8)
+    accel = ctl.plate_accel(want)
+    # the impact law asks more than a triangle of this drive's slope gives (e prior 0.8, a ball low and slow): the speed is
+    # the triangle's, V = a T / 4, and the profile is that triangle, no hold
+    v = accel * (since + until) / 4.0
+    assert want > v and ctl.v_last == pytest.approx(v, rel=1e-9)
+    assert cmd.heave == pytest.approx(triangle_heave(since, until, v, v, home)[0], abs=1e-12)
 
 
 def test_balance_bounce_setting_refuses_what_the_rig_cannot_reach():

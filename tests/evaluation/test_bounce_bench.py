@@ -18,6 +18,7 @@ from ballplate.evaluation.bounce_bench import (
     case_refusal,
     hop_figures,
     hops_of,
+    identified_rig,
     max_steady_apex,
     plant_rig,
     run_job,
@@ -239,3 +240,32 @@ def test_follow_lag_finds_a_pure_delay_of_a_held_command():
     assert follow_lag(t, held(t), held(t)) == pytest.approx(0.0, abs=0.0006)
     assert follow_lag(t, np.full_like(t, 0.03775), held(t)) is None  # a command that never moved
     assert follow_lag(t, held(t), held(t - 0.023), longest=0.01) is None  # no lag within the range fits
+
+
+def test_a_plant_s_drive_is_identified_from_its_positions_and_written_into_the_rig_file():
+    rig = load_rig("bounce")
+    seed = HELD_OUT_SEEDS[3]  # a weak drive: 0.41 of the file's acceleration
+    plant = bounce_plant(seed)
+    got = identified_rig(rig, plant, seed)
+    # within the fit's grid step (2 % of the file's acceleration) of what the plant's steppers give
+    assert abs(got.stepper.drive_accel_steps_s2 - plant.max_accel(rig)) <= 0.02 * rig.stepper.max_accel_steps_s2
+    assert got.replace(stepper=rig.stepper) == rig  # nothing else written
+
+
+def test_a_plant_under_the_bound_is_out_of_reach_not_a_failure_of_the_planner():
+    from ballplate.evaluation.bounce_bench import BounceBench, CaseResult
+    from ballplate.evaluation.bounce_table import table
+
+    base = {"restitution": 0.8, "hops": 10, "apex_rms_mm": 1.0, "within": 1.0, "landing_rms_mm": 1.0,
+            "accel_over_limit": 0.5, "apex_over_max": 0.2, "lost": False, "drive_accel": 3.0,
+            "identified_accel": 2.9, "bound_accel": 2.18}
+    runs = [{**base, "seed": 1, "decayed_s": None, "feasible": True, "drive_over_bound": 1.3},
+            {**base, "seed": 2, "decayed_s": 0.9, "feasible": False, "drive_over_bound": 0.95},
+            {**base, "seed": 3, "decayed_s": 2.0, "feasible": True, "drive_over_bound": 1.1}]
+    text = table(BounceBench(load_rig("bounce"), "pixy2", 3, (1, 3), True, [CaseResult("steady", runs)]))
+    rows = {line.split("|")[1].strip(): line.split("|")[2].strip() for line in text.splitlines()
+            if line.startswith("| ") and line.count("|") == 3}
+    assert rows["still bouncing at the run's end, of the plants the physics admits"] == "1 of 2"
+    assert rows["the plant's heave acceleration over the bound 2 g (1 - e) / (1 + e), median / lowest"] == "1.10 / 0.95"
+    plant2 = next(line for line in text.splitlines() if line.startswith("| 2 |"))
+    assert "out of reach" in plant2 and "decayed after 0.9 s" in plant2 and "0.95" in plant2

@@ -11,15 +11,22 @@ a frame off the plan still meets the plate at speed. The restitution is not give
 each pair of hops timed by the estimator measures it (:func:`restitution_from_hops`), and the
 running mean replaces the prior. A small bounded tilt at impact tips the rebound toward the
 reference (:func:`steering_tilt`), set once a hop at its apex and held through the impact.
+
+The planner's heave acceleration is ``max_plate_accel``, or less where the rig file says the drive
+was measured to reach less (``[stepper] drive_accel_steps_s2``, which ``identify`` writes from the
+drive's reported positions): a plan steeper than the drive meets the ball on time but slow and still
+accelerating, and each hop is lower than the last (:func:`measured_drive`).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from ballplate.control.base import Controller, Param
 from ballplate.control.controllers.lqr import LQR
-from ballplate.core.config import G
+from ballplate.control.heave_bounds import HeaveLimits, heave_limits
+from ballplate.core.config import G, RigConfig
 from ballplate.core.errors import ControllerError
 from ballplate.core.types import BallState, PoseCommand, Reference
 
@@ -145,6 +152,15 @@ def steering_tilt(dvx: float, dvy: float, closing: float, e: float, max_tilt: fl
     return roll, pitch
 
 
+def measured_drive(rig: RigConfig) -> HeaveLimits | None:
+    """The heave the drive was measured to give: ``rig``'s limits at its ``drive_accel_steps_s2``
+    (None: not measured, or not below the firmware's ``max_accel_steps_s2``)."""
+    st = rig.stepper
+    if not 0.0 < st.drive_accel_steps_s2 < st.max_accel_steps_s2:
+        return None
+    return heave_limits(rig.replace(stepper=replace(st, max_accel_steps_s2=st.drive_accel_steps_s2)))
+
+
 TASKS = ("balance", "bounce", "catch")
 
 
@@ -179,6 +195,7 @@ class Bounce(Controller):
     def reset(self) -> None:
         # a ball at rest is balanced (the tilt-only LQR): after a catch, or in a sequence's balance
         self.balancer = LQR(self.rig, self.dt)
+        self.drive = measured_drive(self.rig)
         self.home = self.rig.geometry.home_height
         self.impacts: list[tuple[float, float, float]] = []  # (t, plate height, plate speed) at each impact
         self.samples: list[float] = []
@@ -194,6 +211,12 @@ class Bounce(Controller):
         if not self.samples:
             return self.p["restitution_prior"]
         return sum(self.samples) / len(self.samples)
+
+    def plate_accel(self, speed: float) -> float:
+        """The heave acceleration (m/s^2) the planner may ask while the plate moves at ``speed``:
+        ``max_plate_accel``, or the measured drive's where it gives less."""
+        accel = self.p["max_plate_accel"]
+        return accel if self.drive is None else min(accel, self.drive.accel_at(abs(speed)))
 
     def _record_impact(self, t: float, height: float, speed: float) -> None:
         self.impacts.append((t, height, speed))
@@ -236,9 +259,10 @@ class Bounce(Controller):
         u = math.sqrt(w * w + 2.0 * G * max(gap, 0.0))
         since, until = (u - w) / G, (u + w) / G
         v_in = u if until > 0.0 else max(-w, 0.0)
-        # the triangle's slope 4 V / T must stay inside the heave acceleration the rig gives
-        vmax = min(self.p["max_plate_speed"], self.p["max_plate_accel"] * (since + until) / 4.0)
         want = plate_speed_for(v_in, v_out, e) if v_out > 0.0 else catch_plate_speed(v_in, e)
+        # the triangle's slope 4 V / T must stay inside the heave acceleration the drive gives
+        accel = self.plate_accel(want)
+        vmax = min(self.p["max_plate_speed"], accel * (since + until) / 4.0)
         v_next = max(-vmax, min(vmax, want))
         if w <= 0.0:
             self.v_last = v_next  # the speed the coming impact is met with, for the half after it
@@ -249,7 +273,7 @@ class Bounce(Controller):
             if task == "bounce":
                 self._record_impact(t - since, self.home, self.v_last)
         was_falling, self.falling = self.falling, w <= 0.0
-        height, speed = self._heave(since, until, v_next, v_out)
+        height, speed = self._heave(since, until, v_next, v_out, accel)
         # steer: land the next hop at the reference. The tilt is set once a hop, at its apex, and
         # held through the impact: a tilt that follows the estimate's frame-to-frame noise takes
         # the legs' speed from the heave stroke when the impact needs it
@@ -258,8 +282,10 @@ class Bounce(Controller):
         self.height, self.speed = height, speed
         return PoseCommand(self.tilt[0], self.tilt[1], height)
 
-    def _heave(self, since: float, until: float, v_next: float, v_out: float) -> tuple[float, float]:
-        """(height m, speed m/s) of the plate one lead ahead on its profile between impacts.
+    def _heave(self, since: float, until: float, v_next: float, v_out: float,
+               accel: float) -> tuple[float, float]:
+        """(height m, speed m/s) of the plate one lead ahead on its profile between impacts, its
+        slopes at ``accel`` (m/s^2) or the triangle's where that is less.
 
         The motor moves to each target and stops there: aim one command period ahead. The impact
         is planned at the end of the hold, not in its middle: a ball that arrives early (from a
@@ -267,7 +293,6 @@ class Bounce(Controller):
         slowing, so an apex error shrinks hop by hop instead of growing (an early ball meeting a
         plate still accelerating would rise lower still).
         """
-        accel = self.p["max_plate_accel"]
         lead = self.p["lead_s"] + self.p["late_s"]
         if until >= lead:
             return trapezoid_heave(since + lead, until - lead, self.v_last, v_next, self.home, accel)
@@ -290,7 +315,10 @@ class Bounce(Controller):
         return steering_tilt(dvx, dvy, closing, e, math.radians(self.p["max_steer_deg"]))
 
     def describe(self) -> dict:
-        return {**super().describe(), "restitution_learnt": self.restitution}
+        out = {**super().describe(), "restitution_learnt": self.restitution}
+        if self.drive is not None:
+            out["drive_heave_accel"] = self.drive.max_accel
+        return out
 
 
 class BounceCatch(Bounce):
