@@ -143,16 +143,16 @@ def test_the_planner_strokes_within_the_drive_the_rig_file_measured():
     rig = with_drive(load_rig("bounce"), 0.4)
     ctl = Bounce(rig, rig.control_period, apex_mm=30.0, lead_s=0.0, late_s=0.0)
     home = rig.geometry.home_height
-    # from rest the measured drive's fraction of the file's heave acceleration, under the planner's own
-    assert ctl.plate_accel(0.0) == pytest.approx(0.4 * heave_limits(load_rig("bounce")).max_accel, rel=1e-9)
-    assert ctl.plate_accel(0.0) < ctl.p["max_plate_accel"]
+    # the measured drive's fraction of the file's heave acceleration from rest, under the planner's own
+    accel = 0.4 * heave_limits(load_rig("bounce")).max_accel
+    assert ctl.accel == pytest.approx(accel, rel=1e-9) and accel < ctl.p["max_plate_accel"]
+    assert Bounce(load_rig("bounce"), rig.control_period).accel == ctl.p["max_plate_accel"]  # not measured
     cmd = ctl.update(0.1, BallState(0.0, 0.0, z=0.01, vz=-0.2, mode="flight"), Reference())
     u = math.sqrt(0.04 + 2 * G * 0.01)
     until, since = (u - 0.2) / G, (u + 0.2) / G
     want = plate_speed_for(u, math.sqrt(2 * G * 0.03), 0.8)
-    accel = ctl.plate_accel(want)
-    # the impact law asks more than a triangle of this drive's slope gives (e prior 0.8, a ball low and slow): the speed is
-    # the triangle's, V = a T / 4, and the profile is that triangle, no hold
+    # a ball low and slow: the impact law asks more than a triangle of this drive's slope gives (e prior
+    # 0.8), so the speed is the triangle's, V = a T / 4, and the profile is that triangle, no hold
     v = accel * (since + until) / 4.0
     assert want > v and ctl.v_last == pytest.approx(v, rel=1e-9)
     assert cmd.heave == pytest.approx(triangle_heave(since, until, v, v, home)[0], abs=1e-12)

@@ -196,6 +196,10 @@ class Bounce(Controller):
         # a ball at rest is balanced (the tilt-only LQR): after a catch, or in a sequence's balance
         self.balancer = LQR(self.rig, self.dt)
         self.drive = measured_drive(self.rig)
+        # the heave acceleration the planner asks: its own, or the measured drive's from rest where that
+        # is less (at the impact speeds the crank's centripetal term takes 1-2 % of it, within the fit's step)
+        self.accel = self.p["max_plate_accel"] if self.drive is None else min(self.p["max_plate_accel"],
+                                                                               self.drive.max_accel)
         self.home = self.rig.geometry.home_height
         self.impacts: list[tuple[float, float, float]] = []  # (t, plate height, plate speed) at each impact
         self.samples: list[float] = []
@@ -211,12 +215,6 @@ class Bounce(Controller):
         if not self.samples:
             return self.p["restitution_prior"]
         return sum(self.samples) / len(self.samples)
-
-    def plate_accel(self, speed: float) -> float:
-        """The heave acceleration (m/s^2) the planner may ask while the plate moves at ``speed``:
-        ``max_plate_accel``, or the measured drive's where it gives less."""
-        accel = self.p["max_plate_accel"]
-        return accel if self.drive is None else min(accel, self.drive.accel_at(abs(speed)))
 
     def _record_impact(self, t: float, height: float, speed: float) -> None:
         self.impacts.append((t, height, speed))
@@ -261,8 +259,7 @@ class Bounce(Controller):
         v_in = u if until > 0.0 else max(-w, 0.0)
         want = plate_speed_for(v_in, v_out, e) if v_out > 0.0 else catch_plate_speed(v_in, e)
         # the triangle's slope 4 V / T must stay inside the heave acceleration the drive gives
-        accel = self.plate_accel(want)
-        vmax = min(self.p["max_plate_speed"], accel * (since + until) / 4.0)
+        vmax = min(self.p["max_plate_speed"], self.accel * (since + until) / 4.0)
         v_next = max(-vmax, min(vmax, want))
         if w <= 0.0:
             self.v_last = v_next  # the speed the coming impact is met with, for the half after it
@@ -273,7 +270,7 @@ class Bounce(Controller):
             if task == "bounce":
                 self._record_impact(t - since, self.home, self.v_last)
         was_falling, self.falling = self.falling, w <= 0.0
-        height, speed = self._heave(since, until, v_next, v_out, accel)
+        height, speed = self._heave(since, until, v_next, v_out)
         # steer: land the next hop at the reference. The tilt is set once a hop, at its apex, and
         # held through the impact: a tilt that follows the estimate's frame-to-frame noise takes
         # the legs' speed from the heave stroke when the impact needs it
@@ -282,10 +279,9 @@ class Bounce(Controller):
         self.height, self.speed = height, speed
         return PoseCommand(self.tilt[0], self.tilt[1], height)
 
-    def _heave(self, since: float, until: float, v_next: float, v_out: float,
-               accel: float) -> tuple[float, float]:
+    def _heave(self, since: float, until: float, v_next: float, v_out: float) -> tuple[float, float]:
         """(height m, speed m/s) of the plate one lead ahead on its profile between impacts, its
-        slopes at ``accel`` (m/s^2) or the triangle's where that is less.
+        slopes at the planner's acceleration or the triangle's where that is less.
 
         The motor moves to each target and stops there: aim one command period ahead. The impact
         is planned at the end of the hold, not in its middle: a ball that arrives early (from a
@@ -293,6 +289,7 @@ class Bounce(Controller):
         slowing, so an apex error shrinks hop by hop instead of growing (an early ball meeting a
         plate still accelerating would rise lower still).
         """
+        accel = self.accel
         lead = self.p["lead_s"] + self.p["late_s"]
         if until >= lead:
             return trapezoid_heave(since + lead, until - lead, self.v_last, v_next, self.home, accel)
