@@ -197,9 +197,10 @@ def main(argv=None) -> int:
         seeds = [int(s) for s in args.seeds.split(",")]
     results = [oracle_run(rig, seed, args.controller, args.duration, not args.estimate, args.camera, params,
                           not args.no_backlash, args.plant_accel, args.identify) for seed in seeds]
-    print(f"{args.controller} {params or ''}, {'estimate (' + args.camera + ')' if args.estimate else 'true state'}, "
-          f"{'told the plants drives, ' if args.plant_accel else ''}{'drives identified, ' if args.identify else ''}{len(seeds)} {'tuning' if args.tuning else 'held-out'} plants{' without backlash' if args.no_backlash else ''}, "
-          f"{args.duration:g} s at 30 mm")
+    told = ("told the plants drives, " if args.plant_accel else "") + ("drives identified, " if args.identify else "")
+    fed = f"estimate ({args.camera})" if args.estimate else "true state"
+    print(f"{args.controller} {params or ''}, {fed}, {told}{len(seeds)} {'tuning' if args.tuning else 'held-out'} "
+          f"plants{' without backlash' if args.no_backlash else ''}, {args.duration:g} s at 30 mm")
     for r in results:
         report(r, args.hops)
     held = sum(r["decayed_s"] is None and not r["lost"] for r in results)

@@ -7,8 +7,8 @@ import pytest
 from dataclasses import replace
 
 from ballplate.control.controllers.bounce import (
-    Bounce, heave_hold, measured_drive, plate_speed_for, rebound_speed, restitution_from_hops, steering_tilt, time_to_fall,
-    trapezoid_heave, triangle_heave)
+    Bounce, heave_hold, measured_drive, plate_speed_for, rebound_speed, restitution_from_hops, steering_tilt,
+    time_to_fall, trapezoid_heave, triangle_heave)
 from ballplate.control.heave_bounds import heave_limits, steady_bounce_plate_speed
 from ballplate.control.registry import get_controller
 from ballplate.core.config import G, load_rig
