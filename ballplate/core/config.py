@@ -66,7 +66,7 @@ class StepperConfig:
     drive_accel_steps_s2: float = setting(
         0.0, unit="steps/s^2", low=0.0, high=1e10,
         help="the acceleration the drive was measured to reach, from its reported positions (`identify` writes "
-             "it; 0: not measured); lqr-rg's margin keeps within what it gives")
+             "it; 0: not measured); lqr-rg's margin and the bounce planner's strokes keep within what it gives")
     min_angle_deg: float = setting(-40.0, unit="deg", low=-360.0, high=360.0,
                                    help="travel limit in motor-angle degrees (theta, not steps)")
     max_angle_deg: float = setting(80.0, unit="deg", low=-360.0, high=360.0,
