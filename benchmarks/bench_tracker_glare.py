@@ -105,6 +105,48 @@ def search_split(tracker, frames, repeats: int) -> dict:
     return {name: 1e3 * t for name, t in paired_times(stages, frames, repeats).items()}
 
 
+def region_census(tracker, frames, repeats: int) -> dict:
+    """What the whole-frame search does with its regions on these frames: how many a frame end where, and what
+    each costs.
+
+    A region ends refused by the gates (too small, too narrow, what its
+    opening can leave too small for a ball, no pixel of the full signature),
+    worked out (hysteresis, clean-up, shape checks) without a ball-like block,
+    or worked out with one. Costs are microseconds a region, the fastest of
+    ``repeats`` rounds, in the process's CPU time.
+    """
+    H, W = frames[0].shape[:2]
+    pad = tracker.search_pad
+    outcome: dict[str, list] = {"refused": [], "no block": [], "block": []}
+    seeds = specks = 0
+    for f in frames:
+        boxes, lone = tracker._seed_boxes(f, pad)
+        seeds, specks = seeds + len(boxes), specks + len(lone)
+        for region in tracker._search_regions(f, pad):
+            masks = tracker._region_masks(*region, pad, W, H)
+            if masks is None:
+                outcome["refused"].append(region)
+                continue
+            blocks = tracker._blocks(tracker._clean(tracker._limb_extend(masks[0], masks[1], masks[3])),
+                                     *masks[2], W, H, False)
+            outcome["block" if blocks else "no block"].append(region)
+
+    def gates(region):
+        return tracker._region_masks(*region, pad, W, H)
+
+    def worked_out(region):
+        roi_strong, roi_weak, box, count = gates(region)
+        return tracker._blocks(tracker._clean(tracker._limb_extend(roi_strong, roi_weak, count)), *box, W, H, False)
+
+    n = len(frames)
+    census = {"seeds": seeds / n, "lone specks passed over": specks / n}
+    for name, regions in outcome.items():
+        work = gates if name == "refused" else worked_out
+        per = paired_times({name: lambda r, work=work: [work(x) for x in r]}, [regions], repeats)[name]
+        census[name] = (len(regions) / n, 1e6 * per / max(1, len(regions)))
+    return census
+
+
 def print_rendered(repeats: int) -> None:
     """The whole-frame search against the plain pass on bench_vision's rendered 640x480 frames (a tenth without a ball)."""
     from bench_vision import random_frames, rig_for
@@ -166,6 +208,11 @@ def main(argv=None) -> int:
     print("  the search up to each stage (ms/frame): " + ", ".join(f"{k} {v:.2f}" for k, v in split.items()
                                                                   if k != "plain threshold")
           + f"; the plain pass's conversion and threshold alone {split['plain threshold']:.2f}")
+    census = region_census(search, frames, args.repeats)
+    print(f"  regions a frame: {census['seeds']:.2f} seeds grown, {census['lone specks passed over']:.2f} lone specks "
+          "passed over; " + ", ".join(f"{census[k][0]:.2f} {label} ({census[k][1]:.1f} us a region)" for k, label in
+                                      (("refused", "refused by the gates"), ("no block", "worked out, no ball"),
+                                       ("block", "worked out, a ball"))))
 
     print_rendered(args.repeats)
     return 0

@@ -133,6 +133,25 @@ def test_whole_frame_search_finds_balls_cut_by_every_edge_and_dithered_ones(heig
     assert blocks >= 3 * 4
 
 
+@pytest.mark.parametrize("period", [4, 5, 6])
+def test_a_ball_missing_one_row_in_every_few_is_kept_whichever_rows_those_are(period):
+    # the closing heals a ball striped by one empty row in every `period` (an interlaced or dithered
+    # sensor): the whole-frame pipeline keeps it at every phase of the stripes, though at one phase no
+    # pixel of it lies on any row of a grid of that pitch; so the search's rows can be no sparser than
+    # the opening's guarantee (every third row for its three-row kernel), and it must find the ball at all
+    tracker = BallTracker()
+    for phase in range(period):
+        frame = np.full((480, 640, 3), 200, np.uint8)
+        disk = np.zeros((480, 640), np.uint8)
+        cv2.circle(disk, (320, 200), 14, 255, -1)
+        disk[phase::period] = 0
+        frame[disk > 0] = (30, 125, 255)
+        assert not disk[phase::period].any()
+        assert _same_blocks(tracker, frame) == 1
+        (ball,) = tracker.detect(frame)
+        assert math.hypot(ball.x - 320, ball.y - 200) < 1.0
+
+
 def test_whole_frame_search_follows_a_component_past_the_rows_it_looks_at():
     # a disk in the ball's shaded colour only (no pixel of the full signature) joined to a bright
     # ball by a dark streak on two rows that the search does not look at first: the hysteresis
