@@ -14,7 +14,13 @@ recorded run's speed relative to the run without recording (target >= 0.8x), and
 ``after`` against ``before``; then the recordings' contents compared entity by entity,
 frame by frame (they must hold the same values).
 
+With ``--processes N`` it times what a user waits for instead: ``ballplate balance --sim``
+with ``--save`` and without as whole processes (start to exit, every thread and child),
+N pairs in turn, and beside them the Rerun SDK's own import (``import numpy, rerun``
+against ``import numpy``), which every recorded run pays once.
+
     python benchmarks/bench_rerun.py --controller lqr-rg --duration 60 --repeats 3
+    python benchmarks/bench_rerun.py --controller lqr-rg --duration 60 --processes 6
 """
 
 from __future__ import annotations
@@ -95,6 +101,55 @@ def paced_lateness(rig, sink_factory, records, rate_hz: float, path: Path) -> np
     return late
 
 
+def whole_process(argv: list[str]) -> tuple[float, float]:
+    """Wall and CPU seconds (user + system, the process and what it waited for) of one command, start to exit."""
+    import os
+
+    t0 = time.perf_counter()
+    child = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _, status, usage = os.wait4(child.pid, 0)
+    wall = time.perf_counter() - t0
+    child.returncode = os.waitstatus_to_exitcode(status)
+    if child.returncode:
+        raise SystemExit(f"bench_rerun: {' '.join(argv)} exited {child.returncode}")
+    return wall, usage.ru_utime + usage.ru_stime
+
+
+def paired_processes(a: list[str], b: list[str], pairs: int) -> dict[str, list[float]]:
+    """Each command's wall and CPU seconds, ``pairs`` times in turn (a b a b ...) after one warm-up of each."""
+    whole_process(a), whole_process(b)
+    out: dict[str, list[float]] = {"a_wall": [], "a_cpu": [], "b_wall": [], "b_cpu": []}
+    for _ in range(pairs):
+        for key, argv in (("a", a), ("b", b)):
+            wall, cpu_s = whole_process(argv)
+            out[f"{key}_wall"].append(wall)
+            out[f"{key}_cpu"].append(cpu_s)
+    return out
+
+
+def print_processes(args) -> None:
+    """``balance --sim`` with ``--save`` against without as whole processes, and the SDK's import alone."""
+    def spread(values) -> str:
+        return f"{statistics.median(values):.2f} [{min(values):.2f}-{max(values):.2f}]"
+
+    with tempfile.TemporaryDirectory() as tmp:
+        run = [sys.executable, "-m", "ballplate", "balance", "--sim", "--controller", args.controller,
+               "--duration", f"{args.duration:g}"]
+        t = paired_processes(run + ["--save", str(Path(tmp) / "run.rrd")], run, args.processes)
+    imp = paired_processes([sys.executable, "-c", "import numpy, rerun"], [sys.executable, "-c", "import numpy"],
+                           args.processes)
+    pairs = range(args.processes)
+    print(f"balance --sim --controller {args.controller} --duration {args.duration:g}, whole processes, "
+          f"{args.processes} pairs in turn (median [min-max])")
+    print(f"  --save speed vs without: {spread([t['b_wall'][k] / t['a_wall'][k] for k in pairs])}x wall, "
+          f"{spread([t['b_cpu'][k] / t['a_cpu'][k] for k in pairs])}x cpu; real time "
+          f"{spread([args.duration / w for w in t['a_wall']])}x with, "
+          f"{spread([args.duration / w for w in t['b_wall']])}x without")
+    print(f"  cpu s: with {spread(t['a_cpu'])}, without {spread(t['b_cpu'])}; the SDK's import alone "
+          f"{spread([imp['a_cpu'][k] - imp['b_cpu'][k] for k in pairs])} cpu s, "
+          f"{spread([imp['a_wall'][k] - imp['b_wall'][k] for k in pairs])} wall s")
+
+
 def read_rows(path: Path) -> dict[str, dict[int, dict[str, list]]]:
     """entity -> frame -> component -> value, for every temporal row of a recording."""
     from rerun.chunk import RrdReader
@@ -161,7 +216,12 @@ def main(argv=None) -> int:
                     help="also hand S seconds of frames to each sink at the run's frame rate in real time "
                          "(a live loop) and print how late the ticks ran")
     ap.add_argument("--baseline", default=BASELINE, help="git revision of the per-frame sink")
+    ap.add_argument("--processes", type=int, default=0, metavar="N",
+                    help="time N pairs of whole `balance --sim` processes with --save and without instead")
     args = ap.parse_args(argv)
+    if args.processes:
+        print_processes(args)
+        return 0
     rig = load_rig()
     old = baseline_sink(args.baseline)
     kinds = (("none", None), ("before", old), ("after", RerunSink))
