@@ -59,10 +59,16 @@ def send(rr, recording, entity: str, frames, times, columns) -> None:
     rr.send_columns(entity, indexes=index, columns=columns, recording=recording)
 
 
+def same_colour(color, n: int) -> np.ndarray:
+    """``n`` rows of one RGB colour as the uint8 array the SDK takes as it is (a list of ``n`` tuples it converts
+    one by one: the same values, 30x the time)."""
+    return np.tile(np.asarray(color, np.uint8), (n, 1))
+
+
 def points_columns(rr, positions: np.ndarray, radius: float, color) -> list:
     """One ``Points2D`` point a row, every row with the same radius and colour."""
     n = len(positions)
-    return rr.Points2D.columns(positions=positions, radii=np.full(n, radius, np.float32), colors=[color] * n)
+    return rr.Points2D.columns(positions=positions, radii=np.full(n, radius, np.float32), colors=same_colour(color, n))
 
 
 def per_row(columns_many, columns_one, count: int, rows: int) -> list:

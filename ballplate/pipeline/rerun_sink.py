@@ -32,8 +32,8 @@ from ballplate.core.types import Observation
 from ballplate.geometry.fastkin import FastKinematics
 from ballplate.geometry.kinematics import LEG_NAMES, Kinematics
 from ballplate.pipeline.records import FrameRecord, RunResult
-from ballplate.pipeline.rerun_columns import (FrameRows, FrameTable, equal_strips, per_row, points_columns, send,
-                                              strips_array, trailing_windows)
+from ballplate.pipeline.rerun_columns import (FrameRows, FrameTable, equal_strips, per_row, points_columns, same_colour,
+                                              send, strips_array, trailing_windows)
 from ballplate.pipeline.rerun_rig import rig_lines
 from ballplate.pipeline.rerun_sender import BatchSender
 from ballplate.pipeline.sinks import Sink
@@ -222,7 +222,8 @@ class RerunSink(Sink):
         flat, offsets, self._trail_tail = trailing_windows(self._trail_tail, ball, self.trail_len)
         n = len(T)
         self._send_entity("plate/trail", frames, times, rr.LineStrips2D.columns(
-            strips=strips_array(rr, flat, offsets), colors=[COLORS["ball"]] * n, radii=np.full(n, 0.8, np.float32)))
+            strips=strips_array(rr, flat, offsets), colors=same_colour(COLORS["ball"], n),
+            radii=np.full(n, 0.8, np.float32)))
 
     def _send_series(self, T: FrameTable) -> None:
         rr, rec = self.rr, self.rec
@@ -277,7 +278,8 @@ class RerunSink(Sink):
         lines = rig_lines(self.kin, self._base_mm, self._rim, self._poses(T, angles), angles,
                           T.xy("bx", "by"), self.rig.ball.radius, T["bz"])
         self._send_entity("rig/plate", frames, times, rr.LineStrips3D.columns(
-            strips=equal_strips(rr, lines.plate), colors=[COLORS["plate"]] * n, radii=np.full(n, 1.5, np.float32)))
+            strips=equal_strips(rr, lines.plate), colors=same_colour(COLORS["plate"], n),
+            radii=np.full(n, 1.5, np.float32)))
         base = np.broadcast_to(self._base_mm, lines.tips.shape)
         cranks = np.stack([base, lines.tips], axis=2).reshape(3 * n, 2, 3)  # frame-major, three legs a frame
         rods = np.stack([lines.tips, lines.joints], axis=2).reshape(3 * n, 2, 3)
@@ -285,10 +287,10 @@ class RerunSink(Sink):
                                               ("rig/rods", rods, COLORS["leg"], 2.0)):
             self._send_entity(entity, frames, times, per_row(
                 rr.LineStrips3D.columns(strips=equal_strips(rr, strips)),
-                rr.LineStrips3D.columns(colors=[color] * n, radii=np.full(n, radius, np.float32)), 3, n))
+                rr.LineStrips3D.columns(colors=same_colour(color, n), radii=np.full(n, radius, np.float32)), 3, n))
         r = self.rig.ball.diameter_mm / 2
         self._send_entity("rig/ball", frames, times, rr.Ellipsoids3D.columns(
-            centers=lines.ball, half_sizes=np.full((n, 3), r), colors=[COLORS["ball"]] * n,
+            centers=lines.ball, half_sizes=np.full((n, 3), r), colors=same_colour(COLORS["ball"], n),
             fill_mode=[rr.components.FillMode.Solid] * n))
 
     def end(self, result: RunResult) -> None:

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from ballplate.pipeline.rerun_columns import FrameRows, equal_strips, strips_array, trailing_windows
+from ballplate.pipeline.rerun_columns import FrameRows, equal_strips, same_colour, strips_array, trailing_windows
 
 
 def naive_trails(points: np.ndarray, length: int) -> list[np.ndarray]:
@@ -101,3 +101,13 @@ def test_on_a_real_rig_the_rig_view_closes_every_leg_from_the_steps_alone(tmp_pa
             for legs in chunk.to_record_batch().column("LineStrips3D:strips").to_pylist():
                 for base, tip in legs:
                     assert np.linalg.norm(np.subtract(tip, base)) == pytest.approx(g.crank_mm, abs=0.05)
+
+
+@pytest.mark.parametrize("n", [0, 1, 1800])
+def test_one_colour_a_row_is_the_column_the_sdk_makes_of_a_list_of_that_colour(n):
+    import rerun as rr
+
+    colour = (255, 140, 0)
+    got = rr.components.ColorBatch(same_colour(colour, n)).as_arrow_array()
+    assert got.equals(rr.components.ColorBatch([colour] * n).as_arrow_array())
+    assert got.to_pylist() == [0xFF8C00FF] * n  # RGBA, opaque
