@@ -112,8 +112,9 @@ def region_census(tracker, frames, repeats: int) -> dict:
     A region ends refused by the gates (too small, too narrow, what its
     opening can leave too small for a ball, no pixel of the full signature),
     worked out (hysteresis, clean-up, shape checks) without a ball-like block,
-    or worked out with one. Costs are microseconds a region, the fastest of
-    ``repeats`` rounds, in the process's CPU time.
+    or worked out with one. Costs are microseconds a region from its gates on
+    (its growing is in ``search_split``'s), the fastest of ``repeats``
+    rounds, in the process's CPU time.
     """
     H, W = frames[0].shape[:2]
     pad = tracker.search_pad
