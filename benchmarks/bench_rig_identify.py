@@ -12,7 +12,8 @@ then the file it wrote read back and the estimates it printed, each next to the 
   to the ball's response received, the plate modelled at the rig file's stepper limits) and its sigma against
   the loop's true latency, the plant's camera latency plus the board's part of the link, which sim-rig
   measures on its own clock (``blocks_transport_ms``: from each camera frame to its BLOCKS leaving the board),
-  plus the host loop's median from a block received to the targets written, which the run prints, plus the
+  plus the host's part, from each BLOCKS leaving the board to the next SET_TARGETS arriving, also on the
+  board's clock (``targets_round_trip_ms``: the pty both ways, the host's reader and its loop), plus the
   plate's lag behind its motors (the shafts' backlash: on ``sim-rig`` the firmware's planner runs the rig file's
   limits, so the backlash is the drive's only lag past the link), measured on the simulator's own plate in a
   ``balance --sim --plant`` recording of the same plant and run (target 0.2 frames);
@@ -106,6 +107,7 @@ def live(seed: int, duration: float, work: Path, keep: Path | None = None) -> di
             # the kind printed (a file that already held it is not rewritten): None when not determined
             "hollow": {"hollow": True, "solid": False}.get(kind.group(1)) if kind else None,
             "transport_ms": truth.get("blocks_transport_ms"), "loop_ms": float(loop.group(1)) if loop else None,
+            "round_trip_ms": truth.get("targets_round_trip_ms"),
             "caught_up_s": truth.get("board_caught_up_s"),
             "behind_s": truth.get("board_behind_s")}
 
@@ -178,7 +180,8 @@ def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None
         sim = offline(seed, duration, Path(tmp))  # the backlash's lag is measured there in any case
         if with_offline:
             r["offline"] = sim
-    transport = ((r["transport_ms"] or 0.0) + (r["loop_ms"] or 0.0)) / 1000.0 * FPS
+    host_ms = r["round_trip_ms"] if r["round_trip_ms"] is not None else r["loop_ms"]
+    transport = ((r["transport_ms"] or 0.0) + (host_ms or 0.0)) / 1000.0 * FPS
     r.update(true_roll=plant.roll_offset_deg, true_pitch=plant.pitch_offset_deg, true_hollow=plant.hollow,
              camera_latency=plant.latency_frames, backlash_lag=sim["backlash_lag"],
              true_latency=plant.latency_frames + transport + sim["backlash_lag"], offline_true_latency=sim["truth"])
@@ -217,7 +220,8 @@ def print_row(r: dict) -> None:
         return f"{v:{fmt}}" if isinstance(v, (int, float)) and not (isinstance(v, float) and math.isnan(v)) else \
             f"{'-':>{int(fmt.split('.')[0].lstrip('+'))}}"
 
-    board, host = ((r[k] or 0.0) / 1000.0 * FPS for k in ("transport_ms", "loop_ms"))
+    host_ms = r["round_trip_ms"] if r["round_trip_ms"] is not None else r["loop_ms"]
+    board, host = ((v or 0.0) / 1000.0 * FPS for v in (r["transport_ms"], host_ms))
     print(f"{r['seed']:>6} {r['exit']:>4} | {num(r['roll'], '+7.3f')} {r['true_roll']:+7.3f} "
           f"{num(r['pitch'], '+7.3f')} {r['true_pitch']:+7.3f} {num(r['level_err'], '6.3f')} | "
           f"{num(r['latency'], '7.2f')} {num(r['latency_sigma'], '5.2f')} {'yes' if r['latency_determined'] else 'no':>3} "
@@ -296,7 +300,8 @@ def main(argv=None) -> int:
     if args.keep is not None:
         args.keep.mkdir(parents=True, exist_ok=True)
     print("level (deg): written and true; latency (frames): estimate, sigma, determined, the plant's camera, the "
-          "board's part of the link, the host loop's median (block received -> targets written), the plate's lag "
+          "board's part of the link, the host's part (from a BLOCKS leaving the board to the next SET_TARGETS arriving, "
+          "on the board's clock: the pty both ways and the host's loop), the plate's lag "
           "behind its motors (backlash, on the simulator's plate), their sum (the truth), the error; the board's "
           "stalls (s) caught up on and not")
     print(HEADER)

@@ -31,6 +31,7 @@ from ballplate.link.framing import cobs_decode
 from ballplate.link.protocol_table import BY_NAME
 
 MSG_BLOCKS = BY_NAME["BLOCKS"].id
+MSG_SET_TARGETS = BY_NAME["SET_TARGETS"].id
 
 MAX_TICK_S = 0.010  # the longest single advance of the board (a normal tick is about period_s)
 # The longest stall the board catches up on (the host's frames that waited in the pty spread over it,
@@ -97,6 +98,11 @@ class VirtualFirmware:
         self.blocks_transport_s: collections.deque = collections.deque(maxlen=4096)
         self._frame_t: float | None = None
         self._out_partial = b""
+        # board-clock seconds from a BLOCKS leaving to the next SET_TARGETS arriving: the host's whole part of
+        # the loop (the pty both ways, its reader, estimator and controller), measured where the loop closes
+        self.targets_round_trip_s: collections.deque = collections.deque(maxlen=4096)
+        self._blocks_left_t: float | None = None
+        self._in_partial = b""
 
     # ------------------------------------------------------------ the pty
     def _open_pty(self) -> None:
@@ -198,6 +204,7 @@ class VirtualFirmware:
         data = self._read_host() if (readable or stalled) and self._master >= 0 else b""
         if not stalled:
             if data:
+                self._time_targets(data)
                 self.core.rx(data)
             self._tick(max(int(dt * 1e6), 1))
             return
@@ -215,6 +222,7 @@ class VirtualFirmware:
         j = 0
         for i in range(ticks):
             while j < len(frames) and due[j] == i:  # due is in order: the frames of this tick
+                self._time_targets(frames[j])
                 self.core.rx(frames[j])
                 j += 1
             self._tick(max(min(tick_us, left_us), 1))
@@ -321,3 +329,14 @@ class VirtualFirmware:
         frame = cobs_decode(encoded)
         if frame is not None and len(frame) > 1 and frame[1] == MSG_BLOCKS:
             self.blocks_transport_s.append(self.core.time_us * 1e-6 - self._frame_t)
+            self._blocks_left_t = self.core.time_us * 1e-6
+
+    def _time_targets(self, data: bytes) -> None:
+        """Host bytes arriving: each SET_TARGETS, how long after the latest BLOCKS left (once per BLOCKS)."""
+        parts = (self._in_partial + data).split(b"\x00")
+        self._in_partial = parts.pop()
+        for p in parts:
+            frame = cobs_decode(p) if p else None
+            if frame is not None and len(frame) > 1 and frame[1] == MSG_SET_TARGETS and self._blocks_left_t is not None:
+                self.targets_round_trip_s.append(self.core.time_us * 1e-6 - self._blocks_left_t)
+                self._blocks_left_t = None

@@ -37,11 +37,17 @@ def truth_metrics(vr, seed: int) -> dict:
 
 
 def board_clock(vf) -> dict:
-    """How the board kept time (s of stalls it caught up on and did not) and the median board-clock time
-    from a camera frame to its BLOCKS leaving the board (ms): the board's part of the loop's latency."""
-    transport = list(vf.blocks_transport_s)
+    """How the board kept time (s of stalls it caught up on and did not), and two medians on the board's
+    clock (ms): from a camera frame to its BLOCKS leaving the board (the board's part of the loop's
+    latency), and from a BLOCKS leaving to the next SET_TARGETS arriving (the host's part, link included)."""
     return {"board_caught_up_s": round(vf.caught_up_s, 3), "board_behind_s": round(vf.behind_s, 3),
-            "blocks_transport_ms": round(float(np.median(transport)) * 1000.0, 2) if transport else None}
+            "blocks_transport_ms": _median_ms(vf.blocks_transport_s),
+            "targets_round_trip_ms": _median_ms(vf.targets_round_trip_s)}
+
+
+def _median_ms(seconds) -> float | None:
+    values = list(seconds)
+    return round(float(np.median(values)) * 1000.0, 2) if values else None
 
 
 def hop_record(run) -> dict:
