@@ -204,7 +204,7 @@ class VirtualFirmware:
         data = self._read_host() if (readable or stalled) and self._master >= 0 else b""
         if not stalled:
             if data:
-                self._time_targets(data)
+                self._time_targets(data, self.core.time_us * 1e-6 + dt)  # they came in during the pass
                 self.core.rx(data)
             self._tick(max(int(dt * 1e6), 1))
             return
@@ -222,7 +222,7 @@ class VirtualFirmware:
         j = 0
         for i in range(ticks):
             while j < len(frames) and due[j] == i:  # due is in order: the frames of this tick
-                self._time_targets(frames[j])
+                self._time_targets(frames[j], self.core.time_us * 1e-6)
                 self.core.rx(frames[j])
                 j += 1
             self._tick(max(min(tick_us, left_us), 1))
@@ -331,12 +331,13 @@ class VirtualFirmware:
             self.blocks_transport_s.append(self.core.time_us * 1e-6 - self._frame_t)
             self._blocks_left_t = self.core.time_us * 1e-6
 
-    def _time_targets(self, data: bytes) -> None:
-        """Host bytes arriving: each SET_TARGETS, how long after the latest BLOCKS left (once per BLOCKS)."""
+    def _time_targets(self, data: bytes, t: float) -> None:
+        """Host bytes arriving at ``t`` (board clock, s): each SET_TARGETS, how long after the latest BLOCKS
+        left (once per BLOCKS)."""
         parts = (self._in_partial + data).split(b"\x00")
         self._in_partial = parts.pop()
         for p in parts:
             frame = cobs_decode(p) if p else None
             if frame is not None and len(frame) > 1 and frame[1] == MSG_SET_TARGETS and self._blocks_left_t is not None:
-                self.targets_round_trip_s.append(self.core.time_us * 1e-6 - self._blocks_left_t)
+                self.targets_round_trip_s.append(t - self._blocks_left_t)
                 self._blocks_left_t = None

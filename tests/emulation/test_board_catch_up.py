@@ -113,8 +113,9 @@ def test_the_host_frames_of_a_stall_are_fed_spread_over_it():
 
 
 def test_the_host_round_trip_runs_from_a_blocks_leaving_to_the_next_set_targets_arriving():
-    """The host's part of the loop on the board's clock: a SET_TARGETS whose last byte comes 3 ms after a
-    BLOCKS left is 3 ms, however its bytes are cut; a second one answering no new BLOCKS is not timed."""
+    """The host's part of the loop on the board's clock: a SET_TARGETS whose last byte is read 4 ms after a
+    BLOCKS left is 4 ms, however its bytes are cut; a second one answering no new BLOCKS is not timed. Bytes
+    read in a pass came in during it: they are timed at its end, not at the board's time before it."""
     vf, slave, _ = _pty_board()
     try:
         targets = encode_frame(2, BY_NAME["SET_TARGETS"].id, bytes(12))
@@ -122,10 +123,10 @@ def test_the_host_round_trip_runs_from_a_blocks_leaving_to_the_next_set_targets_
         vf._step(0.002, False)
         vf._note_frames(encode_frame(1, BY_NAME["BLOCKS"].id, b""))  # left at 2 ms
         os.write(slave, targets[:3])
-        vf._step(0.003, True)  # read at 2 ms, not a frame yet; the board at 5 ms
+        vf._step(0.003, True)  # read in the pass to 5 ms, not a frame yet
         os.write(slave, targets[3:] + targets)
-        vf._step(0.001, True)  # its rest read at 5 ms, and a repeat
-        assert list(vf.targets_round_trip_s) == [pytest.approx(0.003)]
+        vf._step(0.001, True)  # its rest read in the pass to 6 ms, and a repeat
+        assert list(vf.targets_round_trip_s) == [pytest.approx(0.004)]
     finally:
         vf._close_pty()
         vf.core.close()
