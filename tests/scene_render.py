@@ -216,8 +216,19 @@ class SceneRenderer:
 
     def render(self, rng: np.random.Generator, jpeg_quality: int | None = None):
         """(BGR uint8 frame as written and read back, truth dict)."""
+        return self.render_encodings(rng, (jpeg_quality,))[0]
+
+    def render_encodings(self, rng: np.random.Generator, qualities):
+        """[(frame, truth)] of one rendered image written in each of ``qualities`` (None: PNG, else JPEG).
+
+        The picture and its noise are drawn once: the frames differ only by how the camera wrote them,
+        each exactly what ``render`` gives for that quality from the same ``rng`` state."""
+        rgb8, truth = self._picture(rng)
+        return [self._written(rgb8, truth, quality) for quality in qualities]
+
+    def _picture(self, rng: np.random.Generator):
+        """(RGB uint8 image before encoding, truth dict without the encoded bytes)."""
         import cv2
-        from PIL import Image
 
         s = self.s
         W, H = s.width, s.height
@@ -237,6 +248,16 @@ class SceneRenderer:
             img = cv2.GaussianBlur(img, (0, 0), s.blur_sigma_px)
         enc = (_srgb(img) if s.srgb else np.clip(img, 0, 1)) * 255.0 + s.noise_dn * rng.standard_normal(img.shape)
         rgb8 = np.clip(np.rint(enc), 0, 255).astype(np.uint8)
+        inside = 2 * r_px < min(W, H) and (r_px + 2 < truth_u < W - r_px - 3) and (r_px + 2 < truth_v < H - r_px - 3)
+        truth = {"u_px": truth_u, "v_px": truth_v, "centre_u_px": float(centre[0]),
+                 "centre_v_px": float(centre[1]), "radius_px": float(r_px), "visible": bool(inside), "ball": True}
+        return rgb8, truth
+
+    @staticmethod
+    def _written(rgb8: np.ndarray, truth: dict, jpeg_quality: int | None):
+        """(BGR frame read back from the PNG or JPEG Pillow writes of ``rgb8``, truth with those bytes)."""
+        from PIL import Image
+
         buf = io.BytesIO()
         if jpeg_quality is None:
             Image.fromarray(rgb8, "RGB").save(buf, format="PNG")
@@ -244,12 +265,7 @@ class SceneRenderer:
             Image.fromarray(rgb8, "RGB").save(buf, format="JPEG", quality=int(jpeg_quality), subsampling=2)
         data = buf.getvalue()
         back = np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
-        frame = np.ascontiguousarray(back[:, :, ::-1])
-        inside = 2 * r_px < min(W, H) and (r_px + 2 < truth_u < W - r_px - 3) and (r_px + 2 < truth_v < H - r_px - 3)
-        truth = {"u_px": truth_u, "v_px": truth_v, "centre_u_px": float(centre[0]),
-                 "centre_v_px": float(centre[1]), "radius_px": float(r_px), "visible": bool(inside), "ball": True,
-                 "encoded": data}
-        return frame, truth
+        return np.ascontiguousarray(back[:, :, ::-1]), {**truth, "encoded": data}
 
 
 def random_scene(rng: np.random.Generator, width: int = 640, height: int = 480, shadow: str = "soft",
@@ -272,9 +288,17 @@ def random_scene(rng: np.random.Generator, width: int = 640, height: int = 480, 
 def scene_frames(n: int, seed: int, width: int = 640, height: int = 480, shadow: str = "soft",
                  jpeg_quality: int | None = None, **overrides):
     """n independent (frame, truth) pairs."""
+    return scene_frames_encoded(n, seed, width, height, shadow, (jpeg_quality,), **overrides)[jpeg_quality]
+
+
+def scene_frames_encoded(n: int, seed: int, width: int = 640, height: int = 480, shadow: str = "soft",
+                         qualities=(None,), **overrides) -> dict:
+    """{quality: n (frame, truth) pairs}: the frames ``scene_frames`` gives for each quality, each scene
+    rendered once and written once per quality (rendering is most of the cost)."""
     rng = np.random.default_rng(seed)
-    out = []
+    out = {quality: [] for quality in qualities}
     for _ in range(n):
         scene = random_scene(rng, width, height, shadow, **overrides)
-        out.append(SceneRenderer(scene).render(rng, jpeg_quality))
+        for quality, pair in zip(qualities, SceneRenderer(scene).render_encodings(rng, qualities)):
+            out[quality].append(pair)
     return out

@@ -13,7 +13,7 @@ import pytest
 from ballplate.core.config import load_rig
 from ballplate.vision.render import RenderOptions, RigRenderer
 from ballplate.vision.tracker import BallTracker, TrackerParams
-from scene_render import scene_frames
+from scene_render import scene_frames, scene_frames_encoded
 
 RIG = load_rig(None)
 # the tracker as it was before the limb hysteresis and the rim check
@@ -36,12 +36,12 @@ def _rms(frames, params=None):
 
 @pytest.fixture(scope="module")
 def independent():
-    """{(shadow, jpeg quality): frames} at the Pixy2's 316x208."""
+    """{(shadow, jpeg quality): frames} at the Pixy2's 316x208: the PNG and JPEG frames of a shadow are the
+    same 16 scenes, rendered once and written both ways."""
     out = {}
     for k, shadow in enumerate(("soft", "hard")):
-        for quality in (None, 90):
-            out[(shadow, quality)] = scene_frames(16, seed=40 + k, width=316, height=208, shadow=shadow,
-                                                  jpeg_quality=quality)
+        written = scene_frames_encoded(16, seed=40 + k, width=316, height=208, shadow=shadow, qualities=(None, 90))
+        out.update({(shadow, quality): frames for quality, frames in written.items()})
     return out
 
 
