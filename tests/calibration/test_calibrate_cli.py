@@ -1,5 +1,7 @@
 """The calibrate / board / calibration show commands, and every bad input: one line, exit 2, nothing overwritten."""
 
+import contextlib
+import io
 import shutil
 from pathlib import Path
 
@@ -28,10 +30,18 @@ def one_line_error(code, err):
 
 
 @pytest.fixture(scope="module")
-def good_file(tmp_path_factory):
+def good_run(tmp_path_factory):
+    """(calibration file, what `calibrate` printed) of the left chessboard views, calibrated once for the file."""
     out = tmp_path_factory.mktemp("cal") / "calibration.toml"
-    assert main(["calibrate", "--board", BOARD, "--images", str(LEFT), "--out", str(out)]) == 0
-    return out
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert main(["calibrate", "--board", BOARD, "--images", str(LEFT), "--out", str(out)]) == 0
+    return out, printed.getvalue()
+
+
+@pytest.fixture
+def good_file(good_run):
+    return good_run[0]
 
 
 def test_calibrate_and_show(good_file, capsys, tmp_path):
@@ -170,11 +180,11 @@ def test_report_folder_must_be_a_folder(capsys, tmp_path):
     assert "not a folder" in line and not out.exists()
 
 
-def test_size_note_for_another_rig_camera(good_file, capsys):
+def test_size_note_for_another_rig_camera(good_run, capsys):
+    good_file, printed = good_run
     code, _, err = run(capsys, "calibration", "show", str(good_file))  # a 640x480 file, a 316x208 rig
     assert code == 2 and "give --rig" in err
-    code, out, _ = run(capsys, "calibrate", "--board", BOARD, "--images", str(LEFT), "--out", str(good_file))
-    assert code == 0 and "the rig's is 316x208" in out
+    assert "the rig's is 316x208" in printed  # what calibrating those 640x480 views said
 
 
 @pytest.mark.parametrize("edit, words", [

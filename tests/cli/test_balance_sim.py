@@ -8,6 +8,7 @@ import sys
 
 import pytest
 
+from ballplate.cli import main
 from ballplate.evaluation.simulate import run_sim
 from ballplate.calibration.mapper_choice import choose_mapper
 from ballplate.control.base import Controller
@@ -53,7 +54,7 @@ def test_same_seed_same_run():
     assert (a == b).all()
 
 
-@pytest.mark.parametrize("args,needle", [
+BAD_INPUT = [
     (["--controller", "nope"], "unknown controller 'nope'"),
     (["--controller", "pid", "--param", "kp=abc"], "parameter kp"),
     (["--param", "zeta=1"], "unknown parameter 'zeta'"),
@@ -61,13 +62,26 @@ def test_same_seed_same_run():
     (["--start-mm", "900,0"], "outside the plate"),
     (["--start-mm", "ten"], "--start-mm"),
     (["--duration", "-1"], "--duration"),
-])
-def test_bad_input_is_one_line_exit_2(tmp_path, args, needle):
+]
+
+
+@pytest.mark.parametrize("args,needle", BAD_INPUT)
+def test_bad_input_is_one_line_exit_2(tmp_path, capsys, args, needle):
+    """Through ``main()`` in this process (an interpreter start per case showed nothing more); the first
+    case also as ``python -m ballplate``, which must answer the same."""
     metrics = tmp_path / "m.json"
-    out = cli("balance", "--sim", "--metrics", str(metrics), *args)
-    assert out.returncode == 2, out.stdout + out.stderr
-    assert needle in out.stderr and out.stderr.count("\n") == 1
+    argv = ["balance", "--sim", "--metrics", str(metrics), *args]
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's own refusals
+        code = exc.code
+    out, err = capsys.readouterr()
+    assert code == 2, out + err
+    assert needle in err and err.count("\n") == 1
     assert not metrics.exists()
+    if args == BAD_INPUT[0][0]:
+        proc = cli(*argv)
+        assert (proc.returncode, proc.stderr) == (code, err)
 
 
 class Exploding(Controller):

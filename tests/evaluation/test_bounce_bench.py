@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import pytest
 
+from ballplate.cli import main
 from ballplate.control.heave_bounds import heave_limits
 from ballplate.core.config import G, load_rig
 from ballplate.evaluation.bounce_bench import (
@@ -154,18 +155,31 @@ def test_one_short_steady_run_bounces_on_a_held_out_plant():
     assert fig["accel_over_limit"] > 0 and fig["apex_over_max"] > 0
 
 
-@pytest.mark.parametrize("args, words", [
+BAD_INPUT = [
     (["--plants", "0"], "--plants"),
     (["--camera", "webcam"], "--camera"),
     (["--rig", "default"], "cannot bounce"),
     (["--controller", "lqr"], "not a bounce controller"),
     (["--controller", "nosuch"], "unknown controller"),
-])
-def test_bad_input_is_one_line_and_exit_2(args, words):
-    out = subprocess.run([sys.executable, "-m", "ballplate", "bench", "bounce", *args], capture_output=True, text=True)
-    assert out.returncode == 2, out.stdout + out.stderr
-    lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1 and words in lines[0] and "Traceback" not in out.stderr
+]
+
+
+@pytest.mark.parametrize("args, words", BAD_INPUT)
+def test_bad_input_is_one_line_and_exit_2(capsys, args, words):
+    """Through ``main()`` in this process; the first case also as ``python -m ballplate``, which must
+    answer the same."""
+    try:
+        code = main(["bench", "bounce", *args])
+    except SystemExit as exc:  # argparse's own refusals
+        code = exc.code
+    out, err = capsys.readouterr()
+    assert code == 2, out + err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0] and "Traceback" not in err
+    if args == BAD_INPUT[0][0]:
+        proc = subprocess.run([sys.executable, "-m", "ballplate", "bench", "bounce", *args], capture_output=True,
+                              text=True)
+        assert (proc.returncode, proc.stderr) == (code, err)
 
 
 def test_the_table_says_why_a_case_did_not_run():
