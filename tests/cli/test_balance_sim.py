@@ -7,8 +7,8 @@ import subprocess
 import sys
 
 import pytest
+from cli_in_process import run_main, same_as_a_process
 
-from ballplate.cli import main
 from ballplate.evaluation.simulate import run_sim
 from ballplate.calibration.mapper_choice import choose_mapper
 from ballplate.control.base import Controller
@@ -67,21 +67,15 @@ BAD_INPUT = [
 
 @pytest.mark.parametrize("args,needle", BAD_INPUT)
 def test_bad_input_is_one_line_exit_2(tmp_path, capsys, args, needle):
-    """Through ``main()`` in this process (an interpreter start per case showed nothing more); the first
-    case also as ``python -m ballplate``, which must answer the same."""
+    """Through ``main()`` in this process; the first case also as ``python -m ballplate``."""
     metrics = tmp_path / "m.json"
     argv = ["balance", "--sim", "--metrics", str(metrics), *args]
-    try:
-        code = main(argv)
-    except SystemExit as exc:  # argparse's own refusals
-        code = exc.code
-    out, err = capsys.readouterr()
+    code, out, err = run_main(capsys, argv)
     assert code == 2, out + err
     assert needle in err and err.count("\n") == 1
     assert not metrics.exists()
     if args == BAD_INPUT[0][0]:
-        proc = cli(*argv)
-        assert (proc.returncode, proc.stderr) == (code, err)
+        same_as_a_process(argv, code, err)
 
 
 class Exploding(Controller):

@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import pytest
+from cli_in_process import run_main
 
 from ballplate.core.config import load_rig
 from ballplate.core.errors import ConfigError
@@ -69,28 +70,30 @@ def test_cli_bad_config_is_one_line_exit_2(tmp_path):
     assert "Traceback" not in out.stderr
 
 
-def test_config_show_round_trips(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "ballplate", "config", "show", "--rig", "paper"],
-                         capture_output=True, text=True, check=True)
+def test_config_show_round_trips(tmp_path, capsys):
+    # in this process (test_cli_bad_config_is_one_line_exit_2 runs config show as a real one)
+    code, out, err = run_main(capsys, ["config", "show", "--rig", "paper"])
+    assert code == 0, err
     f = tmp_path / "shown.toml"
-    f.write_text(out.stdout)
+    f.write_text(out)
     assert load_rig(f) == load_rig("paper")
 
 
-def _ik(*args):
+def _ik(capsys, *args):
+    """``ik --json`` through main() in this process (test_ik_cli_outside_workspace_exit_2 runs a real one)."""
     import json
 
-    out = subprocess.run([sys.executable, "-m", "ballplate", "ik", "--height-mm", "37.75", *args, "--json"],
-                         capture_output=True, text=True, check=True)
-    return json.loads(out.stdout)
+    code, out, err = run_main(capsys, ["ik", "--height-mm", "37.75", *args, "--json"])
+    assert code == 0, err
+    return json.loads(out)
 
 
-def test_ik_cli_json_gives_the_kinematics_values_for_roll_and_pitch():
+def test_ik_cli_json_gives_the_kinematics_values_for_roll_and_pitch(capsys):
     import math
 
     from ballplate.geometry.kinematics import Kinematics
 
-    data = _ik("--roll-deg", "2", "--pitch-deg", "-1")
+    data = _ik(capsys, "--roll-deg", "2", "--pitch-deg", "-1")
     assert (data["roll_deg"], data["pitch_deg"]) == (2.0, -1.0)
     sol = Kinematics(load_rig()).solve(0.03775, math.radians(2.0), math.radians(-1.0))
     assert data["steps"] == [int(v) for v in sol.steps] and all(isinstance(s, int) for s in data["steps"])
@@ -101,12 +104,12 @@ def test_ik_cli_json_gives_the_kinematics_values_for_roll_and_pitch():
     assert data["leg_mm"] == pytest.approx([117.621552, 118.126662, 110.571864], abs=1e-5)
 
 
-def test_ik_cli_roll_tilts_about_leg_a_and_pitch_moves_b_and_c_together():
+def test_ik_cli_roll_tilts_about_leg_a_and_pitch_moves_b_and_c_together(capsys):
     # leg A sits on the plate's x axis: a roll (about x) leaves it at its level length, and a
     # pitch (about y) moves legs B and C alike
-    level = _ik()
-    roll = _ik("--roll-deg", "3")
-    pitch = _ik("--pitch-deg", "3")
+    level = _ik(capsys)
+    roll = _ik(capsys, "--roll-deg", "3")
+    pitch = _ik(capsys, "--pitch-deg", "3")
     assert len(set(level["steps"])) == 1
     assert roll["steps"][0] == level["steps"][0] and roll["steps"][1] != roll["steps"][2]
     assert pitch["steps"][1] == pitch["steps"][2] != pitch["steps"][0]

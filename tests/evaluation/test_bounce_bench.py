@@ -1,13 +1,11 @@
 """The bounce benchmark: its figures against closed forms, its plants, its bounds, and its command's errors."""
 
 import math
-import subprocess
-import sys
 from dataclasses import replace
 
 import pytest
+from cli_in_process import run_main, same_as_a_process
 
-from ballplate.cli import main
 from ballplate.control.heave_bounds import heave_limits
 from ballplate.core.config import G, load_rig
 from ballplate.evaluation.bounce_bench import (
@@ -166,20 +164,13 @@ BAD_INPUT = [
 
 @pytest.mark.parametrize("args, words", BAD_INPUT)
 def test_bad_input_is_one_line_and_exit_2(capsys, args, words):
-    """Through ``main()`` in this process; the first case also as ``python -m ballplate``, which must
-    answer the same."""
-    try:
-        code = main(["bench", "bounce", *args])
-    except SystemExit as exc:  # argparse's own refusals
-        code = exc.code
-    out, err = capsys.readouterr()
+    """Through ``main()`` in this process; the first case also as ``python -m ballplate``."""
+    code, out, err = run_main(capsys, ["bench", "bounce", *args])
     assert code == 2, out + err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and words in lines[0] and "Traceback" not in err
     if args == BAD_INPUT[0][0]:
-        proc = subprocess.run([sys.executable, "-m", "ballplate", "bench", "bounce", *args], capture_output=True,
-                              text=True)
-        assert (proc.returncode, proc.stderr) == (code, err)
+        same_as_a_process(["bench", "bounce", *args], code, err)
 
 
 def test_the_table_says_why_a_case_did_not_run():
