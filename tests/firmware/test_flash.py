@@ -17,6 +17,7 @@ import pytest
 
 from ballplate.link import protocol_table
 from ballplate.link.framing import FrameDecoder, encode_frame
+from cli_in_process import run_main
 from test_firmware_build import FW, make, need
 
 
@@ -116,27 +117,33 @@ def test_flash_refuses_a_board_with_a_newer_protocol_and_runs_nothing():
         board.close()
 
 
-def test_flash_dry_run_prints_the_exact_commands_and_bad_input_is_one_line(tmp_path):
+def test_flash_dry_run_prints_the_exact_commands_and_bad_input_is_one_line(tmp_path, capsys):
+    # through main() in this process: the two tests above run flash as a real process
     need("make")
+
+    def flash(*args):
+        code, out, err = run_main(capsys, ["flash", *args])
+        return subprocess.CompletedProcess(args, code, out, err)
+
     for board, mcu, prog in (("uno", "atmega328p", "arduino"), ("mega", "atmega2560", "wiring")):
-        proc = ballplate("flash", "--port", "/dev/ttyACM0", "--board", board, "--dry-run")
+        proc = flash("--port", "/dev/ttyACM0", "--board", board, "--dry-run")
         assert proc.returncode == 0, proc.stderr
         assert proc.stdout.strip() == (f"avrdude -p {mcu} -c {prog} -P /dev/ttyACM0 -b 115200 -D "
                                        f"-U flash:w:{FW / 'build' / f'avr-{board}' / 'ballplate_fw.hex'}:i")
-    proc = ballplate("flash", "--port", "/dev/ttyACM0", "--board", "uno", "--programmer", "usbasp", "--dry-run")
+    proc = flash("--port", "/dev/ttyACM0", "--board", "uno", "--programmer", "usbasp", "--dry-run")
     assert "-c usbasp" in proc.stdout
-    r4 = ballplate("flash", "--port", "/dev/ttyACM0", "--board", "r4", "--dry-run")
+    r4 = flash("--port", "/dev/ttyACM0", "--board", "r4", "--dry-run")
     assert "compile --fqbn arduino:renesas_uno:minima" in r4.stdout
     assert f"upload -p /dev/ttyACM0 --fqbn arduino:renesas_uno:minima {FW}/build/bundle/ballplate_fw" in r4.stdout
     for args, words in ((["--port", str(tmp_path / "nothing")], "no such port"),
                         (["--port", "/dev/ttyACM0", "--board", "r4", "--programmer", "usbasp"], "only for the AVR"),
                         (["--port", "/dev/ttyACM0", "--identify-timeout", "0"], "must be positive")):
-        bad = ballplate("flash", *args)
+        bad = flash(*args)
         assert bad.returncode == 2 and words in bad.stderr and bad.stderr.count("\n") == 1, bad.stderr
     if subprocess.run(["sh", "-c", "command -v arduino-cli"], capture_output=True).returncode != 0:
         port = tmp_path / "port"
         port.write_text("")
-        no_cli = ballplate("flash", "--port", str(port), "--board", "r4")
+        no_cli = flash("--port", str(port), "--board", "r4")
         assert no_cli.returncode == 2 and "arduino-cli, which is not installed" in no_cli.stderr
 
 
