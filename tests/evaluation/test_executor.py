@@ -33,10 +33,11 @@ def _free_port() -> int:
 
 
 def test_held_out_rows_are_the_same_in_this_process_a_local_pool_and_a_cluster(cluster):
-    jobs = held_out_jobs(RIG, "lqr-rg", 2) + held_out_jobs(RIG, "lqr-rg", 2, rig_known=True)
-    # each row is the plant's own run, in job order, whichever worker finished first
+    # one plant run on the rig's nominal model and one on its own, a job for each of the two workers (rows in
+    # job order whatever order they finish in: test_results_come_back_in_job_order_whatever_order_they_finish_in)
+    jobs = held_out_jobs(RIG, "lqr-rg", 1) + held_out_jobs(RIG, "lqr-rg", 1, rig_known=True)
     direct = [repr(held_out_run(known_rig(RIG, random_plant(s)) if known else RIG, "lqr-rg", random_plant(s),
-                                s).metrics) for known in (False, True) for s in HELD_OUT_SEEDS[:2]]
+                                s).metrics) for known in (False, True) for s in HELD_OUT_SEEDS[:1]]
     with SweepExecutor(2) as pool:
         pooled = [repr(m) for m, _ in pool.map(run_held_out_job, jobs)]
     with SweepExecutor(cluster=cluster) as remote:
