@@ -50,8 +50,9 @@ def test_recover_time():
 
 def test_cli_bench_control_writes_markdown(tmp_path, capsys):
     out = tmp_path / "bench.md"
+    # two held-out plants, not --quick's ten: the held-out rows are checked below on lqr
     assert main(["bench", "control", "--quick", "--rig", "default", "--controllers", "lqr-rg",
-                 "--out", str(out)]) == 0
+                 "--held-out-plants", "2", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "step 100 mm: settling 2% (s), worst of the seeds" in printed and "time-optimal" in printed
     md = out.read_text()
