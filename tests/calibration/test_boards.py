@@ -128,19 +128,28 @@ def _pose(det, K0):
     return cv2.Rodrigues(rvec)[0], tvec.ravel()
 
 
+@pytest.fixture(scope="module")
+def view_to_turn():
+    """(spec, K, R, t, image) of a chessboard view through a lens without distortion, rendered once for both
+    cases below (the image is read only)."""
+    spec = BoardSpec.parse("chessboard:9x6:25")
+    K0 = np.array([[600.0, 0.0, 319.5], [0.0, 600.0, 239.5], [0.0, 0.0, 1.0]])  # centred: the turn is exact
+    R = rotation_about([1.0, 0.3, 0.0], 0.3)
+    t = np.array([0.01, -0.01, 0.45]) - R @ spec.all_object_points().mean(axis=0)
+    img = render_view(spec, K0, np.zeros(5), (640, 480), R, t, supersample=2, rng=np.random.default_rng(3))
+    img.flags.writeable = False
+    return spec, K0, R, t, img
+
+
 @pytest.mark.parametrize("noisy", [False, True], ids=["clean", "dim-noisy"])
-def test_a_view_turned_by_180_degrees_gives_the_same_board_pose(noisy):
+def test_a_view_turned_by_180_degrees_gives_the_same_board_pose(view_to_turn, noisy):
     """Turning the image by 180 deg is the camera rolled by 180 deg about its axis: the board's pose
     must be the same pose seen from the rolled camera, which needs corner 0 at the black corner
     square in both images. The dim, noisy view (a PixyMon frame's contrast) defeats the classic
     detector and goes through findChessboardCornersSB, which starts at the other end."""
     import cv2
 
-    spec = BoardSpec.parse("chessboard:9x6:25")
-    K0 = np.array([[600.0, 0.0, 319.5], [0.0, 600.0, 239.5], [0.0, 0.0, 1.0]])  # centred: the turn is exact
-    R = rotation_about([1.0, 0.3, 0.0], 0.3)
-    t = np.array([0.01, -0.01, 0.45]) - R @ spec.all_object_points().mean(axis=0)
-    img = render_view(spec, K0, np.zeros(5), (640, 480), R, t, supersample=2, rng=np.random.default_rng(3))
+    spec, K0, R, t, img = view_to_turn
     gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if img.ndim == 3 else img
     if noisy:
         noise = np.random.default_rng(1).normal(0.0, 40.0, gray.shape)
