@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_in_process import run_main
 
 from ballplate.core.errors import DatasetError
 from ballplate.core.types import Block, Observation
@@ -237,7 +238,7 @@ def test_malformed_meta_is_one_dataset_error(tmp_path, key, value):
         DatasetReader(path)
 
 
-def test_track_and_batch_replay_malformed_rows_without_a_traceback(tmp_path):
+def test_track_and_batch_replay_malformed_rows_without_a_traceback(tmp_path, monkeypatch, capsys):
     """The rows of the issue, through the commands a user runs."""
     src = Path(__file__).resolve().parents[2] / "datasets" / "run1"
     path = tmp_path / "run1"
@@ -258,10 +259,9 @@ def test_track_and_batch_replay_malformed_rows_without_a_traceback(tmp_path):
         row.pop(key, None)
         lines[10 + k] = json.dumps(row)[:-1] + ", " + extra + "}"
     (path / "frames.jsonl").write_text("\n".join(lines) + "\n")
+    monkeypatch.chdir(tmp_path)  # through main() in this process: both commands run as processes in other files
     for cmd in (["track", "--replay", str(path), "--out", str(tmp_path / "t.csv")], ["batch", str(path)]):
-        env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
-        out = subprocess.run([sys.executable, "-m", "ballplate", *cmd], capture_output=True, text=True,
-                             cwd=tmp_path, timeout=120, env=env)
-        assert "Traceback" not in out.stderr, out.stderr
-        assert out.returncode in (0, 1), out.stderr
-        assert f"{len(BAD_ROWS)} partial or malformed row(s) skipped" in out.stderr, out.stderr
+        code, _, err = run_main(capsys, cmd)
+        assert "Traceback" not in err, err
+        assert code in (0, 1), err
+        assert f"{len(BAD_ROWS)} partial or malformed row(s) skipped" in err, err
