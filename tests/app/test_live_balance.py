@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from cli_in_process import run_main
 
 pytestmark = pytest.mark.realtime  # wall-time runs: a machine stall reruns them (tests/realtime_runs.py)
 
@@ -78,12 +79,11 @@ def test_balance_live_against_sim_rig_settles(tmp_path, nominal_calibration):
     assert re.search(r"RUNNING enabled", log) and re.search(r"IDLE disabled", log), log
 
 
-def test_balance_live_refuses_without_calibration(tmp_path, monkeypatch):
+def test_balance_live_refuses_without_calibration(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("BALLPLATE_CALIBRATION", str(tmp_path / "missing.toml"))
-    out = subprocess.run([sys.executable, "-m", "ballplate", "balance", "--live", "--port", "/dev/null"],
-                         capture_output=True, text=True)
-    assert out.returncode == 2
-    assert "no calibration" in out.stderr and "calibrate" in out.stderr and "--uncalibrated" in out.stderr
+    code, _, err = run_main(capsys, ["balance", "--live", "--port", "/dev/null"])  # in this process
+    assert code == 2
+    assert "no calibration" in err and "calibrate" in err and "--uncalibrated" in err
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])

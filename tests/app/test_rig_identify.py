@@ -12,6 +12,7 @@ import sys
 import tomllib
 
 import pytest
+from cli_in_process import run_main
 
 from ballplate.app.rig_identify import RigIdentifyOptions, rig_identify
 from ballplate.calibration.calibfile import CalibrationData, CameraSection
@@ -68,14 +69,14 @@ def test_a_levelled_file_needs_force_and_an_existing_out_too(tmp_path):
     assert rig.read_text().endswith("level_offset_roll_deg = 0.1\n") and out.read_text() == ""
 
 
-def test_a_missing_port_is_one_line_exit_2_and_the_file_untouched(tmp_path):
+def test_a_missing_port_is_one_line_exit_2_and_the_file_untouched(tmp_path, capsys):
     rig = tmp_path / "rig.toml"
     rig.write_text(RIG)
-    out = subprocess.run([sys.executable, "-m", "ballplate", "rig", "identify", "--port", str(tmp_path / "nope"),
-                          "--rig", str(rig), "--uncalibrated", "--duration", "10"],
-                         capture_output=True, text=True, timeout=120)
-    assert out.returncode == 2, out.stdout + out.stderr
-    assert "Traceback" not in out.stderr and len(out.stderr.strip().splitlines()) == 1
+    # through main() in this process: the next test runs rig identify as a process
+    code, out, err = run_main(capsys, ["rig", "identify", "--port", str(tmp_path / "nope"), "--rig", str(rig),
+                                       "--uncalibrated", "--duration", "10"])
+    assert code == 2, out + err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert rig.read_text() == RIG and not backup_path(rig).exists()
 
 

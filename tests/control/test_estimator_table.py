@@ -5,11 +5,10 @@ values it was tuned with apart from its own parameters, a rig file's [estimator]
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 from dataclasses import replace
 
 import pytest
+from cli_in_process import run_main
 
 from ballplate.calibration.rig_file import load_rig
 from ballplate.control.estimator import ESTIMATOR_PARAMS
@@ -63,7 +62,7 @@ def test_a_former_controller_param_is_accepted_with_a_one_line_warning_into_the_
     assert est.p["process_accel"] == 0.9  # as the controller's value: the rig file's table goes over it
 
 
-def test_an_unknown_estimator_key_is_refused_in_one_line(tmp_path):
+def test_an_unknown_estimator_key_is_refused_in_one_line(tmp_path, capsys):
     rig = RigConfig()
     with pytest.raises(ControllerError, match=r"estimator: unknown parameter 'proces_accel'") as err:
         make_estimator(rig, make_controller("lqr", rig, rig.control_period), {"proces_accel": 1.0})
@@ -77,9 +76,8 @@ def test_an_unknown_estimator_key_is_refused_in_one_line(tmp_path):
     with pytest.raises(ConfigError, match=r"^estimator.params: parameter gate=0.5: out of range \[1, "):
         load_rig(path)
     path.write_text('[estimator]\nparams = { proces_accel = 1.0 }\n')
-    proc = subprocess.run([sys.executable, "-m", "ballplate", "balance", "--rig", str(path), "--duration", "0.2"],
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "proces_accel" in proc.stderr, proc.stderr
+    code, _, err = run_main(capsys, ["balance", "--rig", str(path), "--duration", "0.2"])  # in this process
+    assert code == 2 and err.count("\n") == 1 and "proces_accel" in err, err
 
 
 def test_no_controller_declares_an_estimator_value_among_its_own_parameters():

@@ -6,10 +6,9 @@ rig file enforced with one-line errors, and every 2D spec untouched (no height a
 """
 
 import math
-import subprocess
-import sys
 
 import pytest
+from cli_in_process import run_main
 
 from ballplate.control.trajectories import parse_trajectory
 from ballplate.core.config import from_dict, load_rig
@@ -118,13 +117,12 @@ def test_a_malformed_heave_term_is_a_one_line_error(spec, words):
     assert "\n" not in str(err.value)
 
 
-def test_the_cli_refuses_a_stroke_past_the_limit_with_exit_2_and_one_line(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "ballplate", "balance", "--sim", "--duration", "0.2",
-                           "--trajectory", "circle:80:4:heave=30"], capture_output=True, text=True,
-                          cwd=tmp_path, timeout=120)
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "loop.max_heave_mm" in lines[0] and "Traceback" not in proc.stderr
+def test_the_cli_refuses_a_stroke_past_the_limit_with_exit_2_and_one_line(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # through main() in this process: tests/cli/test_balance_sim.py runs a process
+    code, _, err = run_main(capsys, ["balance", "--sim", "--duration", "0.2", "--trajectory", "circle:80:4:heave=30"])
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "loop.max_heave_mm" in lines[0] and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []
 
 
