@@ -2,12 +2,11 @@
 
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_in_process import run_main
 
 from ballplate.calibration.restitution import BounceTrack, ballistic_flights, restitution_from_track
 
@@ -116,12 +115,12 @@ def test_bounce1_gives_its_plant_s_restitution_within_its_uncertainty():
     assert abs(est.naive - truth) > 0.1  # without the heave correction it would be far off
 
 
-def test_identify_prints_and_writes_the_restitution(tmp_path):
+def test_identify_prints_and_writes_the_restitution(tmp_path, capsys):
     out = tmp_path / "rig.toml"
-    done = subprocess.run([sys.executable, "-m", "ballplate", "identify", str(BOUNCE1), "--out", str(out)],
-                          capture_output=True, text=True)
-    assert done.returncode == 0, done.stdout + done.stderr
-    line = next(s for s in done.stdout.splitlines() if s.strip().startswith("restitution"))
+    # through main() in this process: tests/app/test_identify.py runs identify as a process
+    code, printed, err = run_main(capsys, ["identify", str(BOUNCE1), "--out", str(out)])
+    assert code == 0, printed + err
+    line = next(s for s in printed.splitlines() if s.strip().startswith("restitution"))
     value = float(line.split()[1])
     assert abs(value - 0.87) < 0.02 and "timed impacts" in line
     assert f"restitution = {value:.3f}" in out.read_text()

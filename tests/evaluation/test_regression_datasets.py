@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from cli_in_process import run_main
 
 from ballplate.sources.dataset_files import datasets_under
 from ballplate.evaluation.replay import replay
@@ -70,10 +71,11 @@ def test_batch_cli_reports_match_and_exit_0():
 DROP1 = ROOT / "datasets" / "drop1"
 
 
-def test_drop1_batch_cli_matches_with_its_vertical_columns():
-    out = subprocess.run([sys.executable, "-m", "ballplate", "batch", str(DROP1)], capture_output=True, text=True)
-    assert out.returncode == 0, out.stdout + out.stderr
-    assert "drop1: 180 frames match" in out.stdout
+def test_drop1_batch_cli_matches_with_its_vertical_columns(capsys):
+    # through main() in this process: test_batch_cli_reports_match_and_exit_0 runs batch as a process
+    code, out, err = run_main(capsys, ["batch", str(DROP1)])
+    assert code == 0, out + err
+    assert "drop1: 180 frames match" in out
     _, rows = read_expected_rows(DROP1 / EXPECTED_NAME)
     assert all({"z_mm", "truth_z_mm", "truth_vz_mm_s", "mode", "impacts"} <= set(r) for r in rows)
     assert {r["mode"] for r in rows} >= {"flight", "rolling"}
@@ -133,10 +135,10 @@ def test_drop1_apex_heights_follow_e_squared_h_within_the_sampling_bound():
 BOUNCE1 = ROOT / "datasets" / "bounce1"
 
 
-def test_bounce1_batch_cli_matches_on_the_bounce_rig():
-    out = subprocess.run([sys.executable, "-m", "ballplate", "batch", str(BOUNCE1)], capture_output=True, text=True)
-    assert out.returncode == 0, out.stdout + out.stderr
-    assert "bounce1: 300 frames match" in out.stdout
+def test_bounce1_batch_cli_matches_on_the_bounce_rig(capsys):
+    code, out, err = run_main(capsys, ["batch", str(BOUNCE1)])  # in this process, as drop1's above
+    assert code == 0, out + err
+    assert "bounce1: 300 frames match" in out
     header, rows = read_expected_rows(BOUNCE1 / EXPECTED_NAME)
     assert header["rig"] == "bounce" and header["controller"] == "bounce"
     assert {"z_mm", "truth_z_mm", "mode", "impacts"} <= set(rows[0])
