@@ -130,7 +130,8 @@ def test_other_camera_size_is_not_overwritten(good_file, capsys, tmp_path):
     before = other.read_text()
     d = tmp_path / "small"
     d.mkdir()
-    for n in sorted(p.name for p in LEFT.glob("*.jpg")):
+    # 6 of the 13 views: a calibration of another size is all the refusal needs (each run calibrates them)
+    for n in sorted(p.name for p in LEFT.glob("*.jpg"))[:6]:
         img = cv2.imread(str(LEFT / n))
         cv2.imwrite(str(d / n.replace(".jpg", ".png")), cv2.resize(img, (480, 360), interpolation=cv2.INTER_AREA))
     line = one_line_error(*run(capsys, "calibrate", "--board", BOARD, "--images", str(d), "--out", str(other))[::2])
