@@ -85,7 +85,7 @@ def test_a_stored_study_resumes_and_continues_the_trial_count(tmp_path):
 
 def test_a_seed_gives_the_same_search_twice(tmp_path):
     url = f"sqlite:///{tmp_path / 'tune.db'}"
-    kw = dict(seeds=1, randomize=False, progress=False, storage=url, budget=3)
+    kw = dict(seeds=1, randomize=False, progress=False, storage=url, budget=2)  # the default, then a sampled one
     a = tuning.tune(RIG, "lqr", rng_seed=7, study="a", **kw)
     b = tuning.tune(RIG, "lqr", rng_seed=7, study="b", **kw)
     c = tuning.tune(RIG, "lqr", rng_seed=8, study="c", **kw)
