@@ -98,15 +98,17 @@ def resting_offset(mapper: SceneMapper, seed: int, width: int, height: int, whol
     return rest_size_offset(mapper, located(rest, whole_pixels), mapper.radius, [Rp for _, Rp, _ in rest])
 
 
-def _figures(width, height, seed):
+def _figures(width, height, seed, resting=8):
     mapper = SceneMapper(Scene(width=width, height=height))
-    offset = resting_offset(mapper, seed + 100, width, height)
+    offset = resting_offset(mapper, seed + 100, width, height, n=resting)
     errs, missed = errors_mm(lifted_frames(8, seed, width, height), mapper, offset_px=offset)
     return errs, missed, offset
 
 
 def test_height_on_independent_side_lit_jpeg_renders_at_640x480():
-    errs, missed, offset = _figures(640, 480, seed=5)
+    # the offset from 4 resting frames: 0.771 px against 0.775 from 8 (rms 4.16 against 4.15 mm); at the Pixy2's
+    # size 4 frames move it (0.59 against 0.74 px, rms 9.7 against 7.6 mm), so that test keeps 8
+    errs, missed, offset = _figures(640, 480, seed=5, resting=4)
     assert missed == 0 and -2.0 < offset < 2.0
     rms = math.sqrt(float(np.mean(errs ** 2)))
     # a pixel of width is ~7-9 mm of height here; badly wrong (a lost size, the wrong radius, no lens) is far more
