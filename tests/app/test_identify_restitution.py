@@ -115,10 +115,10 @@ def test_bounce1_gives_its_plant_s_restitution_within_its_uncertainty():
     assert abs(est.naive - truth) > 0.1  # without the heave correction it would be far off
 
 
-def test_identify_prints_and_writes_the_restitution(tmp_path, capsys):
+def test_identify_prints_and_writes_the_restitution(tmp_path):
     out = tmp_path / "rig.toml"
     # through main() in this process: tests/app/test_identify.py runs identify as a process
-    code, printed, err = run_main(capsys, ["identify", str(BOUNCE1), "--out", str(out)])
+    code, printed, err = run_main(["identify", str(BOUNCE1), "--out", str(out)])
     assert code == 0, printed + err
     line = next(s for s in printed.splitlines() if s.strip().startswith("restitution"))
     value = float(line.split()[1])

@@ -79,9 +79,9 @@ def test_balance_live_against_sim_rig_settles(tmp_path, nominal_calibration):
     assert re.search(r"RUNNING enabled", log) and re.search(r"IDLE disabled", log), log
 
 
-def test_balance_live_refuses_without_calibration(tmp_path, monkeypatch, capsys):
+def test_balance_live_refuses_without_calibration(tmp_path, monkeypatch):
     monkeypatch.setenv("BALLPLATE_CALIBRATION", str(tmp_path / "missing.toml"))
-    code, _, err = run_main(capsys, ["balance", "--live", "--port", "/dev/null"])  # in this process
+    code, _, err = run_main(["balance", "--live", "--port", "/dev/null"])  # in this process
     assert code == 2
     assert "no calibration" in err and "calibrate" in err and "--uncalibrated" in err
 

@@ -112,7 +112,7 @@ def test_rig_check_without_a_pixy2_names_the_cable_and_skips_the_motors(simrig):
     assert all(items[f"motor {m}"]["ok"] is None for m in "ABC")
 
 
-def test_mistake_specs_are_checked(capsys):
+def test_mistake_specs_are_checked():
     assert Mistakes.parse(["reversed:b", "swapped:A,C", "microsteps:1600", "no-pixy2"]) == \
         Mistakes((1,), (0, 2), 1600, True)
     # the physical motors: A's STEP/DIR move C, C's move A (reversed: B backwards); twice as far
@@ -120,7 +120,7 @@ def test_mistake_specs_are_checked(capsys):
     assert m.physical((10, 20, 30), (0, 0, 0), 3200) == (60, -40, 20)
     # refused before a rig starts, through main() in this process (the fixture above runs sim-rig as a process)
     for bad in ("reversed:D", "swapped:A,A", "microsteps:x", "wrong"):
-        code, _, err = run_main(capsys, ["sim-rig", "--mistake", bad, "--duration", "0.1"])
+        code, _, err = run_main(["sim-rig", "--mistake", bad, "--duration", "0.1"])
         assert code == 2 and "--mistake" in err and err.count("\n") == 1
 
 

@@ -69,11 +69,11 @@ def test_a_levelled_file_needs_force_and_an_existing_out_too(tmp_path):
     assert rig.read_text().endswith("level_offset_roll_deg = 0.1\n") and out.read_text() == ""
 
 
-def test_a_missing_port_is_one_line_exit_2_and_the_file_untouched(tmp_path, capsys):
+def test_a_missing_port_is_one_line_exit_2_and_the_file_untouched(tmp_path):
     rig = tmp_path / "rig.toml"
     rig.write_text(RIG)
     # through main() in this process: the next test runs rig identify as a process
-    code, out, err = run_main(capsys, ["rig", "identify", "--port", str(tmp_path / "nope"), "--rig", str(rig),
+    code, out, err = run_main(["rig", "identify", "--port", str(tmp_path / "nope"), "--rig", str(rig),
                                        "--uncalibrated", "--duration", "10"])
     assert code == 2, out + err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1

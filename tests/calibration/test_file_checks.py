@@ -121,7 +121,7 @@ def test_a_point_fit_without_its_size_is_judged_at_the_rigs(tmp_path):
         load_calibration(path, RIG)
 
 
-def test_cli_refuses_them_in_one_line_before_the_rig_is_touched(tmp_path, capsys):
+def test_cli_refuses_them_in_one_line_before_the_rig_is_touched(tmp_path):
     cam = nominal_camera()
     cam.K[0, 0] = cam.K[1, 1] = 1e-300
     path = write(tmp_path, "tiny.toml", camera=cam)
@@ -132,15 +132,15 @@ def test_cli_refuses_them_in_one_line_before_the_rig_is_touched(tmp_path, capsys
     assert "not a focal length" in show.stderr
     # the port does not exist: the calibration is refused first, so nothing is opened at all (through main() in
     # this process: tests/app/test_live_balance.py runs balance --live as a process)
-    code, _, err = run_main(capsys, ["balance", "--live", "--port", str(tmp_path / "nope"), "--calibration", str(path)])
+    code, _, err = run_main(["balance", "--live", "--port", str(tmp_path / "nope"), "--calibration", str(path)])
     assert code == 2 and "not a focal length" in err and "Traceback" not in err
 
 
-def test_a_calibration_named_by_the_environment_must_exist(tmp_path, monkeypatch, capsys):
+def test_a_calibration_named_by_the_environment_must_exist(tmp_path, monkeypatch):
     """$BALLPLATE_CALIBRATION with a typo is refused, not silently replaced by the nominal camera."""
     monkeypatch.setenv("BALLPLATE_CALIBRATION", str(tmp_path / "missing.toml"))
     monkeypatch.chdir(Path(__file__).resolve().parents[2])
-    code, out, err = run_main(capsys, ["track", "--replay", "datasets/run1/frames", "--frames", "2"])
+    code, out, err = run_main(["track", "--replay", "datasets/run1/frames", "--frames", "2"])
     assert code == 2, out + err
     assert err.strip().count("\n") == 0 and "missing.toml" in err and "does not exist" in err
 

@@ -66,11 +66,11 @@ BAD_INPUT = [
 
 
 @pytest.mark.parametrize("args,needle", BAD_INPUT)
-def test_bad_input_is_one_line_exit_2(tmp_path, capsys, args, needle):
+def test_bad_input_is_one_line_exit_2(tmp_path, args, needle):
     """Through ``main()`` in this process; the first case also as ``python -m ballplate``."""
     metrics = tmp_path / "m.json"
     argv = ["balance", "--sim", "--metrics", str(metrics), *args]
-    code, out, err = run_main(capsys, argv)
+    code, out, err = run_main(argv)
     assert code == 2, out + err
     assert needle in err and err.count("\n") == 1
     assert not metrics.exists()

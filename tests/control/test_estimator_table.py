@@ -62,7 +62,7 @@ def test_a_former_controller_param_is_accepted_with_a_one_line_warning_into_the_
     assert est.p["process_accel"] == 0.9  # as the controller's value: the rig file's table goes over it
 
 
-def test_an_unknown_estimator_key_is_refused_in_one_line(tmp_path, capsys):
+def test_an_unknown_estimator_key_is_refused_in_one_line(tmp_path):
     rig = RigConfig()
     with pytest.raises(ControllerError, match=r"estimator: unknown parameter 'proces_accel'") as err:
         make_estimator(rig, make_controller("lqr", rig, rig.control_period), {"proces_accel": 1.0})
@@ -76,7 +76,7 @@ def test_an_unknown_estimator_key_is_refused_in_one_line(tmp_path, capsys):
     with pytest.raises(ConfigError, match=r"^estimator.params: parameter gate=0.5: out of range \[1, "):
         load_rig(path)
     path.write_text('[estimator]\nparams = { proces_accel = 1.0 }\n')
-    code, _, err = run_main(capsys, ["balance", "--rig", str(path), "--duration", "0.2"])  # in this process
+    code, _, err = run_main(["balance", "--rig", str(path), "--duration", "0.2"])  # in this process
     assert code == 2 and err.count("\n") == 1 and "proces_accel" in err, err
 
 

@@ -117,9 +117,9 @@ def test_a_malformed_heave_term_is_a_one_line_error(spec, words):
     assert "\n" not in str(err.value)
 
 
-def test_the_cli_refuses_a_stroke_past_the_limit_with_exit_2_and_one_line(tmp_path, monkeypatch, capsys):
+def test_the_cli_refuses_a_stroke_past_the_limit_with_exit_2_and_one_line(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # through main() in this process: tests/cli/test_balance_sim.py runs a process
-    code, _, err = run_main(capsys, ["balance", "--sim", "--duration", "0.2", "--trajectory", "circle:80:4:heave=30"])
+    code, _, err = run_main(["balance", "--sim", "--duration", "0.2", "--trajectory", "circle:80:4:heave=30"])
     assert code == 2, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "loop.max_heave_mm" in lines[0] and "Traceback" not in err

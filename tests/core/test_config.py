@@ -70,30 +70,30 @@ def test_cli_bad_config_is_one_line_exit_2(tmp_path):
     assert "Traceback" not in out.stderr
 
 
-def test_config_show_round_trips(tmp_path, capsys):
+def test_config_show_round_trips(tmp_path):
     # in this process (test_cli_bad_config_is_one_line_exit_2 runs config show as a real one)
-    code, out, err = run_main(capsys, ["config", "show", "--rig", "paper"])
+    code, out, err = run_main(["config", "show", "--rig", "paper"])
     assert code == 0, err
     f = tmp_path / "shown.toml"
     f.write_text(out)
     assert load_rig(f) == load_rig("paper")
 
 
-def _ik(capsys, *args):
+def _ik(*args):
     """``ik --json`` through main() in this process (test_ik_cli_outside_workspace_exit_2 runs a real one)."""
     import json
 
-    code, out, err = run_main(capsys, ["ik", "--height-mm", "37.75", *args, "--json"])
+    code, out, err = run_main(["ik", "--height-mm", "37.75", *args, "--json"])
     assert code == 0, err
     return json.loads(out)
 
 
-def test_ik_cli_json_gives_the_kinematics_values_for_roll_and_pitch(capsys):
+def test_ik_cli_json_gives_the_kinematics_values_for_roll_and_pitch():
     import math
 
     from ballplate.geometry.kinematics import Kinematics
 
-    data = _ik(capsys, "--roll-deg", "2", "--pitch-deg", "-1")
+    data = _ik("--roll-deg", "2", "--pitch-deg", "-1")
     assert (data["roll_deg"], data["pitch_deg"]) == (2.0, -1.0)
     sol = Kinematics(load_rig()).solve(0.03775, math.radians(2.0), math.radians(-1.0))
     assert data["steps"] == [int(v) for v in sol.steps] and all(isinstance(s, int) for s in data["steps"])
@@ -104,12 +104,12 @@ def test_ik_cli_json_gives_the_kinematics_values_for_roll_and_pitch(capsys):
     assert data["leg_mm"] == pytest.approx([117.621552, 118.126662, 110.571864], abs=1e-5)
 
 
-def test_ik_cli_roll_tilts_about_leg_a_and_pitch_moves_b_and_c_together(capsys):
+def test_ik_cli_roll_tilts_about_leg_a_and_pitch_moves_b_and_c_together():
     # leg A sits on the plate's x axis: a roll (about x) leaves it at its level length, and a
     # pitch (about y) moves legs B and C alike
-    level = _ik(capsys)
-    roll = _ik(capsys, "--roll-deg", "3")
-    pitch = _ik(capsys, "--pitch-deg", "3")
+    level = _ik()
+    roll = _ik("--roll-deg", "3")
+    pitch = _ik("--pitch-deg", "3")
     assert len(set(level["steps"])) == 1
     assert roll["steps"][0] == level["steps"][0] and roll["steps"][1] != roll["steps"][2]
     assert pitch["steps"][1] == pitch["steps"][2] != pitch["steps"][0]

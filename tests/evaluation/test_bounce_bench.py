@@ -163,9 +163,9 @@ BAD_INPUT = [
 
 
 @pytest.mark.parametrize("args, words", BAD_INPUT)
-def test_bad_input_is_one_line_and_exit_2(capsys, args, words):
+def test_bad_input_is_one_line_and_exit_2(args, words):
     """Through ``main()`` in this process; the first case also as ``python -m ballplate``."""
-    code, out, err = run_main(capsys, ["bench", "bounce", *args])
+    code, out, err = run_main(["bench", "bounce", *args])
     assert code == 2, out + err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and words in lines[0] and "Traceback" not in err

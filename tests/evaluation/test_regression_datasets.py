@@ -71,9 +71,9 @@ def test_batch_cli_reports_match_and_exit_0():
 DROP1 = ROOT / "datasets" / "drop1"
 
 
-def test_drop1_batch_cli_matches_with_its_vertical_columns(capsys):
+def test_drop1_batch_cli_matches_with_its_vertical_columns():
     # through main() in this process: test_batch_cli_reports_match_and_exit_0 runs batch as a process
-    code, out, err = run_main(capsys, ["batch", str(DROP1)])
+    code, out, err = run_main(["batch", str(DROP1)])
     assert code == 0, out + err
     assert "drop1: 180 frames match" in out
     _, rows = read_expected_rows(DROP1 / EXPECTED_NAME)
@@ -135,8 +135,8 @@ def test_drop1_apex_heights_follow_e_squared_h_within_the_sampling_bound():
 BOUNCE1 = ROOT / "datasets" / "bounce1"
 
 
-def test_bounce1_batch_cli_matches_on_the_bounce_rig(capsys):
-    code, out, err = run_main(capsys, ["batch", str(BOUNCE1)])  # in this process, as drop1's above
+def test_bounce1_batch_cli_matches_on_the_bounce_rig():
+    code, out, err = run_main(["batch", str(BOUNCE1)])  # in this process, as drop1's above
     assert code == 0, out + err
     assert "bounce1: 300 frames match" in out
     header, rows = read_expected_rows(BOUNCE1 / EXPECTED_NAME)

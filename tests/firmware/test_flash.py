@@ -117,12 +117,12 @@ def test_flash_refuses_a_board_with_a_newer_protocol_and_runs_nothing():
         board.close()
 
 
-def test_flash_dry_run_prints_the_exact_commands_and_bad_input_is_one_line(tmp_path, capsys):
+def test_flash_dry_run_prints_the_exact_commands_and_bad_input_is_one_line(tmp_path):
     # through main() in this process: the two tests above run flash as a real process
     need("make")
 
     def flash(*args):
-        code, out, err = run_main(capsys, ["flash", *args])
+        code, out, err = run_main(["flash", *args])
         return subprocess.CompletedProcess(args, code, out, err)
 
     for board, mcu, prog in (("uno", "atmega328p", "arduino"), ("mega", "atmega2560", "wiring")):

@@ -303,12 +303,12 @@ def test_a_restitution_outside_0_1_is_a_one_line_config_error():
 
 @pytest.mark.parametrize("flag, table, key", [("--rig", "ball", "ball.restitution"),
                                              ("--plant", "plant", "plant.restitution")])
-def test_the_cli_rejects_a_bad_restitution_in_one_line(tmp_path, monkeypatch, capsys, flag, table, key):
+def test_the_cli_rejects_a_bad_restitution_in_one_line(tmp_path, monkeypatch, flag, table, key):
     # through main() in this process: tests/cli/test_balance_sim.py runs balance --sim as a real process
     path = tmp_path / "bouncy.toml"
     path.write_text(f"[{table}]\nrestitution = 1.2\n")
     monkeypatch.chdir(tmp_path)
-    code, _, err = run_main(capsys, ["balance", "--sim", flag, str(path), "--duration", "0.1", "--metrics", "m.json"])
+    code, _, err = run_main(["balance", "--sim", flag, str(path), "--duration", "0.1", "--metrics", "m.json"])
     assert code == 2
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and key in lines[0] and "Traceback" not in err
@@ -354,10 +354,9 @@ def test_the_rigs_steppers_lowering_the_plate_faster_than_g_drop_the_ball(g_fact
 
 @pytest.mark.parametrize("start, message", [("0,0,-2", "off the workspace"), ("0,0,5000", "off the workspace"),
                                             ("0,0,5,4", "expected X,Y or X,Y,Z")])
-def test_balance_rejects_a_start_height_off_the_workspace_in_one_line(tmp_path, monkeypatch, capsys, start,
-                                                                       message):
+def test_balance_rejects_a_start_height_off_the_workspace_in_one_line(tmp_path, monkeypatch, start, message):
     monkeypatch.chdir(tmp_path)
-    code, _, err = run_main(capsys, ["balance", "--sim", "--start-mm", start, "--duration", "0.1", "--metrics", "m.json"])
+    code, _, err = run_main(["balance", "--sim", "--start-mm", start, "--duration", "0.1", "--metrics", "m.json"])
     assert code == 2
     lines = [ln for ln in err.splitlines() if ln.strip()]
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in err

@@ -238,7 +238,7 @@ def test_malformed_meta_is_one_dataset_error(tmp_path, key, value):
         DatasetReader(path)
 
 
-def test_track_and_batch_replay_malformed_rows_without_a_traceback(tmp_path, monkeypatch, capsys):
+def test_track_and_batch_replay_malformed_rows_without_a_traceback(tmp_path, monkeypatch):
     """The rows of the issue, through the commands a user runs."""
     src = Path(__file__).resolve().parents[2] / "datasets" / "run1"
     path = tmp_path / "run1"
@@ -261,7 +261,7 @@ def test_track_and_batch_replay_malformed_rows_without_a_traceback(tmp_path, mon
     (path / "frames.jsonl").write_text("\n".join(lines) + "\n")
     monkeypatch.chdir(tmp_path)  # through main() in this process: both commands run as processes in other files
     for cmd in (["track", "--replay", str(path), "--out", str(tmp_path / "t.csv")], ["batch", str(path)]):
-        code, _, err = run_main(capsys, cmd)
+        code, _, err = run_main(cmd)
         assert "Traceback" not in err, err
         assert code in (0, 1), err
         assert f"{len(BAD_ROWS)} partial or malformed row(s) skipped" in err, err
