@@ -1,0 +1,67 @@
+"""CPU seconds per test and per file: what the suite costs, not how long it waited on a busy machine.
+
+Wall time on a shared machine is mostly the other processes; CPU time is the work a test asks for. Passed to
+pytest as a plugin (``-p`` loads it before ``conftest.py`` puts ``tests/`` on ``sys.path``, hence ``PYTHONPATH``),
+it appends one JSON line per test to ``$CPU_PER_TEST_OUT`` (default: ``cpu_per_test.jsonl`` in the temp folder):
+the test process's own CPU (``time.process_time``, every thread) over the test's set-up, call and tear-down, the
+CPU of the child processes reaped meanwhile (``RUSAGE_CHILDREN``: a command run with ``subprocess``, a pool's
+workers when the pool closes, grandchildren their parents waited for), and its wall time. A module fixture counts
+with the first test that uses it, a session fixture's tear-down with the last test of the run.
+
+    PYTHONPATH=tests python -m pytest -n 0 -p cpu_per_test tests/calibration
+    python tests/cpu_per_test.py /tmp/cpu_per_test.jsonl      # the files and tests ranked by CPU
+
+Lines are appended as each test ends, so a run cut short by a timeout keeps what it measured.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import os
+import resource
+import sys
+import tempfile
+import time
+
+import pytest
+
+
+def _children_cpu() -> float:
+    """User + system seconds of every child process reaped so far."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    cpu, children, wall = time.process_time(), _children_cpu(), time.perf_counter()
+    yield
+    row = {"id": item.nodeid, "cpu": time.process_time() - cpu, "child": _children_cpu() - children,
+           "wall": time.perf_counter() - wall}
+    path = os.environ.get("CPU_PER_TEST_OUT") or os.path.join(tempfile.gettempdir(), "cpu_per_test.jsonl")
+    with open(path, "a") as out:
+        out.write(json.dumps(row) + "\n")
+
+
+def ranked(rows: list[dict], top: int = 40) -> str:
+    """The files, then the tests, by CPU (own + children), largest first, with the total."""
+    files: dict = collections.defaultdict(lambda: [0.0, 0.0, 0])
+    for row in rows:
+        f = files[row["id"].split("::")[0]]
+        f[0] += row["cpu"]
+        f[1] += row["child"]
+        f[2] += 1
+    lines = [f"{len(rows)} tests: {sum(r['cpu'] for r in rows):.1f} CPU-s in the test process, "
+             f"{sum(r['child'] for r in rows):.1f} in child processes", "  own  child  tests  file"]
+    for name, (own, child, n) in sorted(files.items(), key=lambda kv: -(kv[1][0] + kv[1][1]))[:top]:
+        lines.append(f"{own:5.1f} {child:6.1f} {n:6d}  {name}")
+    lines.append("  own  child  test")
+    for row in sorted(rows, key=lambda r: -(r["cpu"] + r["child"]))[:top]:
+        lines.append(f"{row['cpu']:5.2f} {row['child']:6.2f}  {row['id']}")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    measured = [json.loads(line) for path in sys.argv[1:] for line in open(path) if line.strip()]
+    print(ranked(measured))
