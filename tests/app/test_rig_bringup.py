@@ -16,6 +16,7 @@ import sys
 import time
 
 import pytest
+from cli_in_process import run_main
 
 from ballplate.emulation.virtual_rig import Mistakes
 
@@ -117,9 +118,10 @@ def test_mistake_specs_are_checked():
     # the physical motors: A's STEP/DIR move C, C's move A (reversed: B backwards); twice as far
     m = Mistakes((1,), (0, 2), 1600)
     assert m.physical((10, 20, 30), (0, 0, 0), 3200) == (60, -40, 20)
+    # refused before a rig starts, through main() in this process (the fixture above runs sim-rig as a process)
     for bad in ("reversed:D", "swapped:A,A", "microsteps:x", "wrong"):
-        proc = ballplate("sim-rig", "--mistake", bad, "--duration", "0.1")
-        assert proc.returncode == 2 and "--mistake" in proc.stderr and proc.stderr.count("\n") == 1
+        code, _, err = run_main(["sim-rig", "--mistake", bad, "--duration", "0.1"])
+        assert code == 2 and "--mistake" in err and err.count("\n") == 1
 
 
 def test_rig_jog_moves_one_motor_and_reports_the_pose(simrig):

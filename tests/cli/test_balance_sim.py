@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import pytest
+from cli_in_process import run_main, same_as_a_process
 
 from ballplate.evaluation.simulate import run_sim
 from ballplate.calibration.mapper_choice import choose_mapper
@@ -53,7 +54,7 @@ def test_same_seed_same_run():
     assert (a == b).all()
 
 
-@pytest.mark.parametrize("args,needle", [
+BAD_INPUT = [
     (["--controller", "nope"], "unknown controller 'nope'"),
     (["--controller", "pid", "--param", "kp=abc"], "parameter kp"),
     (["--param", "zeta=1"], "unknown parameter 'zeta'"),
@@ -61,13 +62,20 @@ def test_same_seed_same_run():
     (["--start-mm", "900,0"], "outside the plate"),
     (["--start-mm", "ten"], "--start-mm"),
     (["--duration", "-1"], "--duration"),
-])
+]
+
+
+@pytest.mark.parametrize("args,needle", BAD_INPUT)
 def test_bad_input_is_one_line_exit_2(tmp_path, args, needle):
+    """Through ``main()`` in this process; the first case also as ``python -m ballplate``."""
     metrics = tmp_path / "m.json"
-    out = cli("balance", "--sim", "--metrics", str(metrics), *args)
-    assert out.returncode == 2, out.stdout + out.stderr
-    assert needle in out.stderr and out.stderr.count("\n") == 1
+    argv = ["balance", "--sim", "--metrics", str(metrics), *args]
+    code, out, err = run_main(argv)
+    assert code == 2, out + err
+    assert needle in err and err.count("\n") == 1
     assert not metrics.exists()
+    if args == BAD_INPUT[0][0]:
+        same_as_a_process(argv, code, err)
 
 
 class Exploding(Controller):

@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import pytest
+from cli_in_process import run_main
 
 from ballplate.core.config import load_rig
 from ballplate.core.errors import ConfigError
@@ -70,19 +71,21 @@ def test_cli_bad_config_is_one_line_exit_2(tmp_path):
 
 
 def test_config_show_round_trips(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "ballplate", "config", "show", "--rig", "paper"],
-                         capture_output=True, text=True, check=True)
+    # in this process (test_cli_bad_config_is_one_line_exit_2 runs config show as a real one)
+    code, out, err = run_main(["config", "show", "--rig", "paper"])
+    assert code == 0, err
     f = tmp_path / "shown.toml"
-    f.write_text(out.stdout)
+    f.write_text(out)
     assert load_rig(f) == load_rig("paper")
 
 
 def _ik(*args):
+    """``ik --json`` through main() in this process (test_ik_cli_outside_workspace_exit_2 runs a real one)."""
     import json
 
-    out = subprocess.run([sys.executable, "-m", "ballplate", "ik", "--height-mm", "37.75", *args, "--json"],
-                         capture_output=True, text=True, check=True)
-    return json.loads(out.stdout)
+    code, out, err = run_main(["ik", "--height-mm", "37.75", *args, "--json"])
+    assert code == 0, err
+    return json.loads(out)
 
 
 def test_ik_cli_json_gives_the_kinematics_values_for_roll_and_pitch():
