@@ -10,8 +10,9 @@ import time
 class StatusLine:
     """A live one-line status on stderr, at most 8 times a second."""
 
-    def __init__(self, stream=sys.stderr):
-        self.stream = stream
+    def __init__(self, stream=None):
+        # the stderr of the moment it is made, not of the module's import (a caller may have replaced it since)
+        self.stream = sys.stderr if stream is None else stream
         self.enabled = hasattr(stream, "isatty") and stream.isatty()
         self.last = 0.0
         self.frames = 0
