@@ -131,11 +131,11 @@ def _connect(rig: RigConfig, options, say: Callable[[str], None], clock: Startup
         name = planned or rig.controller.name
         controller = make_controller(name, rig, rig.control_period, params)
         make_estimator(rig, controller, options.estimator_params)  # a bad estimator value fails before anything moves
-    except BaseException:
+        clock.mark("design")
+        return _LiveRun(session, choice, controller, name, trajectory, cal_meta, use_fw_blocks, clock=clock)
+    except BaseException:  # the port is given back on any failure, its lock with it
         session.close()
         raise
-    clock.mark("design")
-    return _LiveRun(session, choice, controller, name, trajectory, cal_meta, use_fw_blocks, clock=clock)
 
 
 def _open_outputs(run: _LiveRun, rig: RigConfig, options, say: Callable[[str], None]) -> None:

@@ -166,6 +166,25 @@ def test_a_setup_failure_is_the_error_reported_and_everything_is_written(tmp_pat
     assert meta["complete"] is True and meta["ended"] == "error" and meta["frames"] == 0
 
 
+def test_a_failure_between_connecting_and_the_run_gives_the_port_back(tmp_path, nominal_calibration, monkeypatch):
+    """The port is taken before the controller and the run's state are made: a failure making them (here the
+    status line, as when it met a closed stderr) closes the link, and another process can take the port."""
+    from ballplate.app import live
+    from ballplate.app.balance import balance
+    from ballplate.emulation.virtual_port import VirtualFirmware
+
+    def broken(*args, **kwargs):
+        raise ValueError("I/O operation on closed file")
+
+    monkeypatch.setattr(live, "_LiveRun", broken)
+    take = "import sys; from ballplate.link.portlock import PortLock; PortLock(sys.argv[1]).acquire()"
+    with VirtualFirmware(pixy_frames=_Camera()) as vf:
+        with pytest.raises(ValueError, match="closed file"):
+            balance(_live_options(vf.path, nominal_calibration, tmp_path, duration_s=1.0))
+        other = subprocess.run([sys.executable, "-c", take, vf.path], capture_output=True, text=True, timeout=60)
+    assert other.returncode == 0, other.stderr
+
+
 def test_the_rig_stopping_the_run_exits_1_with_the_metrics_and_a_closed_recording(tmp_path, nominal_calibration):
     """The line to the firmware goes quiet for a moment: its watchdog holds the plate. The run ends
     with RIG_STOPPED (exit 1; it used to exit 0 on one path and 2 on another), summary, metrics and a
