@@ -11,6 +11,7 @@ integration, like a real sensor). Noise is added last.
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 from pathlib import Path
@@ -28,23 +29,12 @@ def render_view(spec: BoardSpec, K: np.ndarray, dist: np.ndarray, size: tuple[in
     """A greyscale image of the board at camera-from-board pose (R_cb, t_cb [m])."""
     import cv2
 
-    from ballplate.geometry.camera import PinholeCamera
-
     w, h = size
     ss = int(supersample)
     margin = spec.square_mm * 0.6 if margin_mm is None else margin_mm
     tex = render_pattern(spec, texture_px_per_mm, margin).astype(np.float32)
-    cam = PinholeCamera(w, h, np.asarray(K, float), np.asarray(dist, float), np.eye(3), np.zeros(3))
-    sub = (np.arange(w * ss) + 0.5) / ss - 0.5, (np.arange(h * ss) + 0.5) / ss - 0.5
-    uu, vv = np.meshgrid(*sub)
-    pix = np.stack([uu.ravel(), vv.ravel()], -1)
-    norm = cam.undistort_normalized(pix)
-    if np.any(dist):
-        back = cam.project(np.concatenate([norm, np.ones((norm.shape[0], 1))], 1))
-        err = np.nanmax(np.abs(back - pix))
-        if not err < 1e-3:
-            raise CalibrationError(f"distortion too strong to invert for rendering ({err:.2g} px)")
-    rays = np.concatenate([norm, np.ones((norm.shape[0], 1))], 1) @ np.asarray(R_cb, float)  # to board frame
+    norm = _sub_pixel_rays(w, h, ss, np.asarray(K, float).tobytes(), np.asarray(dist, float).tobytes())
+    rays = norm @ np.asarray(R_cb, float)  # to board frame
     origin = -np.asarray(R_cb, float).T @ np.asarray(t_cb, float).ravel()
     with np.errstate(divide="ignore", invalid="ignore"):
         s = -origin[2] / rays[:, 2]
@@ -78,6 +68,27 @@ def render_view(spec: BoardSpec, K: np.ndarray, dist: np.ndarray, size: tuple[in
         rng = rng or np.random.default_rng(0)
         img = img + rng.normal(0.0, noise, img.shape)
     return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+@functools.lru_cache(maxsize=2)
+def _sub_pixel_rays(w: int, h: int, ss: int, K: bytes, dist: bytes) -> np.ndarray:
+    """Each sub-pixel's ray through the true lens, (x, y, 1) in the camera frame: the same for every pose of a
+    camera, and most of a view's cost (the lens's inversion), so a series of views computes it once."""
+    from ballplate.geometry.camera import PinholeCamera
+
+    K, dist = np.frombuffer(K).reshape(3, 3), np.frombuffer(dist)
+    cam = PinholeCamera(w, h, K, dist, np.eye(3), np.zeros(3))
+    sub = (np.arange(w * ss) + 0.5) / ss - 0.5, (np.arange(h * ss) + 0.5) / ss - 0.5
+    uu, vv = np.meshgrid(*sub)
+    pix = np.stack([uu.ravel(), vv.ravel()], -1)
+    norm = cam.undistort_normalized(pix)
+    rays = np.concatenate([norm, np.ones((norm.shape[0], 1))], 1)
+    if np.any(dist):
+        err = np.nanmax(np.abs(cam.project(rays) - pix))
+        if not err < 1e-3:
+            raise CalibrationError(f"distortion too strong to invert for rendering ({err:.2g} px)")
+    rays.flags.writeable = False  # shared by every view of this camera
+    return rays
 
 
 def rotation_about(axis, angle: float) -> np.ndarray:
