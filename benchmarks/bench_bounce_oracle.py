@@ -17,11 +17,19 @@ true fall speed), and the plate's acceleration there (below 0: braking, where an
     python benchmarks/bench_bounce_oracle.py --seeds 10003,10004 --hops   # chosen held-out plants
     python benchmarks/bench_bounce_oracle.py --plant-accel         # the planner told each plant's true drive (a diagnosis)
     python benchmarks/bench_bounce_oracle.py --identify            # each plant's drive identified first, as bench bounce does
+    python benchmarks/bench_bounce_oracle.py --estimate --beliefs --seeds 10000   # per impact the estimate against the truth
 
 With ``--hops`` each impact also shows what the planner had planned for it: the planned impact is
 where the commanded heave, shifted forward by the planner's lead, crosses the home height rising
 (its profile is at home, rising at the planned speed, when the ball comes down to it), the planned
 speed the command's slope there; beside them the true impact's time and the plate's true speed.
+
+With ``--beliefs`` each impact shows what the state handed to the controller said about it against
+the simulator's truth, all relative to the plate as the state is: the impact time predicted from the
+last state a planner's lead (``lead_s`` + ``late_s``) or more before the impact (the ballistic fall
+from its height and rate, :func:`ballplate.control.controllers.bounce.time_to_fall`), the fall speed
+it implies, the rate on the first state after the impact (the rebound) and the highest height of
+the hop before; beside each, the truth at the same moments.
 """
 
 from __future__ import annotations
@@ -33,6 +41,7 @@ import sys
 from dataclasses import replace
 
 from ballplate.core.config import G, load_rig
+from ballplate.control.controllers.bounce import time_to_fall
 from ballplate.control.heave_bounds import heave_limits
 from ballplate.control.registry import get_controller
 from ballplate.evaluation.bounce_bench import (STEADY_APEX_M, Sample, bounce_plant, hop_figures, hops_of,
@@ -44,11 +53,12 @@ SAMPLE_S = 0.001  # the plate's truth is sampled this often
 
 
 def _sampler(trace: list):
-    """An ``on_sim`` callback that records (t, plate height, plate speed) every SAMPLE_S of sim time."""
+    """An ``on_sim`` callback that records (t, plate height, plate speed, ball height over the plate,
+    its rate) every SAMPLE_S of sim time."""
     def start(sim) -> None:
         def tick(s) -> None:
             st = s.state
-            trace.append((s.t, st.height, st.height_rate))
+            trace.append((s.t, st.height, st.height_rate, st.z, st.vz))
             s.at(s.t + SAMPLE_S, tick)
 
         sim.at(0.0, tick)
@@ -94,9 +104,39 @@ def with_plans(rows: list[dict], plans: list[tuple[float, float]]) -> list[dict]
     return rows
 
 
+def _truth_at(trace: list, t: float) -> tuple:
+    """The sampled truth nearest ``t`` (the trace is in time order, SAMPLE_S apart)."""
+    k = min(max(int(round((t - trace[0][0]) / SAMPLE_S)), 0), len(trace) - 1)
+    return trace[k]
+
+
+def belief_rows(sim, trace: list, beliefs: list, lead: float) -> list[dict]:
+    """Per impact after the drop's: the state's predicted impact time, fall speed, rebound and the
+    hop's apex before it, each beside the truth (``beliefs``: (command time, BallState) per frame)."""
+    rows, prev = [], sim.impacts[0].t if sim.impacts else 0.0
+    for imp in sim.impacts[1:]:
+        before = [(t, s) for t, s in beliefs if t <= imp.t - lead and s is not None and s.valid]
+        after = [(t, s) for t, s in beliefs if t > imp.t and s is not None and s.valid]
+        hop = [s.z for t, s in beliefs if prev < t <= imp.t and s is not None and s.valid]
+        true_top = max((x[3] for x in trace if prev < x[0] <= imp.t), default=math.nan)
+        row = {"t": imp.t, "rolls": imp.rolls, "true_v_in": imp.approach, "true_rebound": imp.rebound,
+               "apex": max(hop, default=math.nan), "true_apex": true_top, "late": math.nan, "v_in": math.nan,
+               "rebound": math.nan, "rebound_true_then": math.nan}
+        if before and before[-1][1].mode == "flight":
+            t, s = before[-1]
+            row["late"] = t + time_to_fall(s.z, s.vz) - imp.t
+            row["v_in"] = math.sqrt(s.vz * s.vz + 2.0 * G * max(s.z, 0.0))
+        if after:
+            t, s = after[0]
+            row["rebound"], row["rebound_true_then"] = s.vz, _truth_at(trace, t)[4]
+        rows.append(row)
+        prev = imp.t
+    return rows
+
+
 def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, camera: str,
                params: dict | None = None, backlash: bool = True, plant_accel: bool = False,
-               identify: bool = False) -> dict:
+               identify: bool = False, beliefs: bool = False) -> dict:
     """One steady 30 mm run on held-out plant ``seed``: bench bounce's figures and the impact rows
     (``backlash`` False: the plant's gear backlash taken out, everything else as drawn; ``plant_accel``:
     the planner's ``max_plate_accel`` set to the plant's true heave acceleration, a diagnosis; ``identify``:
@@ -108,7 +148,7 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
     if identify:
         rig = identified_rig(rig, plant, seed)
     params = {**(params or {}), **({"max_plate_accel": accel} if plant_accel else {})}
-    sims, samples, trace, commands = [], [], [], []
+    sims, samples, trace, commands, states = [], [], [], [], []
     home = rig.geometry.home_height
     sampler = _sampler(trace)
 
@@ -120,6 +160,7 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
         s = sims[0].state
         samples.append(Sample(sims[0].t, s.z, s.x, s.y, s.impacts, s.lost))
         commands.append((sims[0].t, home if rec.tilt is None else rec.tilt.height(home)))
+        states.append((sims[0].t, rec.est))
 
     run_sim(rig, controller, {"apex_mm": STEADY_APEX_M * 1000.0, **params}, duration=duration, start_xy=(0.0, 0.0),
             seed=seed, camera=camera, plant=plant, start_z=STEADY_APEX_M, on_sim=on_sim, status=status,
@@ -131,7 +172,8 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
     rows = with_plans(impact_rows(sims[0], trace, STEADY_APEX_M, plant.restitution),
                       planned_impacts(commands, home, lead))
     return {"seed": seed, "e": plant.restitution, "accel": accel, "lost": lost,
-            "decayed_s": None if lost else time_to_rest(samples, 0.0), **fig, "impacts": rows}
+            "decayed_s": None if lost else time_to_rest(samples, 0.0), **fig, "impacts": rows,
+            "beliefs": belief_rows(sims[0], trace, states, lead) if beliefs else []}
 
 
 def _median(values) -> float:
@@ -151,6 +193,21 @@ def report(r: dict, hops: bool) -> None:
             print(f"    t {x['t']:7.3f}  v_in {x['v_in']:.3f}  plate {1000 * x['plate_speed']:7.1f} mm/s "
                   f"(planned {1000 * x['planned_speed']:6.1f}, needed {1000 * x['need']:6.1f})  "
                   f"{1000 * x['late']:+6.1f} ms from the plan  accel {x['accel']:6.2f}{'  (rolls)' if x['rolls'] else ''}")
+
+
+def report_beliefs(r: dict) -> None:
+    """The state's belief at each impact against the truth, then the medians of the errors."""
+    ms = lambda v: f"{1000 * v:+7.1f}" if math.isfinite(v) else "      -"
+    for b in r["beliefs"]:
+        print(f"    t {b['t']:7.3f}  predicted impact {ms(b['late'])} ms  fall {b['v_in']:.3f} (true {b['true_v_in']:.3f}) m/s"
+              f"  rebound {b['rebound']:+.3f} (true then {b['rebound_true_then']:+.3f}, at it {b['true_rebound']:.3f})"
+              f"  apex before {1000 * b['apex']:5.1f} (true {1000 * b['true_apex']:5.1f}) mm"
+              f"{'  (rolls)' if b['rolls'] else ''}")
+    live = [b for b in r["beliefs"] if not b["rolls"]]
+    print(f"    median |predicted impact - true| {1000 * _median(abs(b['late']) for b in live):.1f} ms, "
+          f"|rebound - true| {1000 * _median(abs(b['rebound'] - b['rebound_true_then']) for b in live):.0f} mm/s, "
+          f"|fall - true| {1000 * _median(abs(b['v_in'] - b['true_v_in']) for b in live):.0f} mm/s, "
+          f"|apex - true| {1000 * _median(abs(b['apex'] - b['true_apex']) for b in live):.1f} mm over {len(live)} impacts")
 
 
 def paper_bounds(rig, apex: float = STEADY_APEX_M, margin: float = 0.006) -> list[str]:
@@ -186,6 +243,8 @@ def main(argv=None) -> int:
                     help="set the planner's max_plate_accel to each plant's true heave acceleration (a diagnosis)")
     ap.add_argument("--identify", action="store_true",
                     help="identify each plant's drive first and write it into the rig file (as bench bounce does)")
+    ap.add_argument("--beliefs", action="store_true",
+                    help="per impact the state's predicted impact, fall, rebound and apex against the truth")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a controller parameter")
     args = ap.parse_args(argv)
     rig = load_rig("bounce")
@@ -196,13 +255,15 @@ def main(argv=None) -> int:
     if args.seeds:
         seeds = [int(s) for s in args.seeds.split(",")]
     results = [oracle_run(rig, seed, args.controller, args.duration, not args.estimate, args.camera, params,
-                          not args.no_backlash, args.plant_accel, args.identify) for seed in seeds]
+                          not args.no_backlash, args.plant_accel, args.identify, args.beliefs) for seed in seeds]
     told = ("told the plants drives, " if args.plant_accel else "") + ("drives identified, " if args.identify else "")
     fed = f"estimate ({args.camera})" if args.estimate else "true state"
     print(f"{args.controller} {params or ''}, {fed}, {told}{len(seeds)} {'tuning' if args.tuning else 'held-out'} "
           f"plants{' without backlash' if args.no_backlash else ''}, {args.duration:g} s at 30 mm")
     for r in results:
         report(r, args.hops)
+        if args.beliefs:
+            report_beliefs(r)
     held = sum(r["decayed_s"] is None and not r["lost"] for r in results)
     print(f"held {held} of {len(results)}, lost {sum(r['lost'] for r in results)}; apex RMS median "
           f"{_median(r['apex_rms_mm'] for r in results):.2f} mm, worst "

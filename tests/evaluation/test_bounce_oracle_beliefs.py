@@ -1,0 +1,66 @@
+"""The oracle's ``--beliefs`` rows against closed-form hops: a state that is the truth predicts
+each impact where it happens; a state whose speeds are low predicts it off by the ballistic amount."""
+
+import importlib.util
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from ballplate.core.config import G
+from ballplate.core.types import BallState
+from ballplate.sim.flight import Impact
+
+ROOT = Path(__file__).resolve().parents[2]
+SPEC = importlib.util.spec_from_file_location("bench_bounce_oracle", ROOT / "benchmarks" / "bench_bounce_oracle.py")
+oracle = importlib.util.module_from_spec(SPEC)
+SPEC.loader.exec_module(oracle)
+
+U = 0.7  # every hop leaves the (still) plate at 0.7 m/s
+HOP = 2.0 * U / G
+IMPACTS = [HOP * k for k in range(4)]  # the first is the drop's
+
+
+def ball(t: float) -> tuple[float, float]:
+    """(height, rate) of the ball over a still plate at ``t``: the same hop again and again."""
+    d = t - HOP * math.floor(t / HOP)
+    return U * d - 0.5 * G * d * d, U - G * d
+
+
+def fixture(speed_scale: float = 1.0):
+    sim = SimpleNamespace(impacts=[Impact(t, 0.0, 0.0, U, U, False) for t in IMPACTS])
+    trace = [(k * oracle.SAMPLE_S, 0.0, 0.0, *ball(k * oracle.SAMPLE_S))
+             for k in range(int((IMPACTS[-1] + 0.05) / oracle.SAMPLE_S))]
+    frames = [k / 60.0 for k in range(int((IMPACTS[-1] + 0.05) * 60.0))]
+    states = []
+    for t in frames:
+        z, vz = ball(t)
+        states.append((t, BallState(0.0, 0.0, z=z, vz=vz * speed_scale, mode="flight")))
+    return sim, trace, states
+
+
+def test_a_state_that_is_the_truth_predicts_each_impact_where_it_happens():
+    rows = oracle.belief_rows(*fixture(), lead=0.045)
+    assert len(rows) == len(IMPACTS) - 1
+    for r in rows:
+        assert r["late"] == pytest.approx(0.0, abs=1e-6)
+        assert r["v_in"] == pytest.approx(U, abs=1e-6)
+        # the truth is sampled to the nearest SAMPLE_S: the rate within half a sample's fall
+        assert r["rebound"] == pytest.approx(r["rebound_true_then"], abs=0.5 * G * oracle.SAMPLE_S + 1e-9)
+        # the frames sample the hop: their highest is at most the apex, within a frame's fall of it
+        assert U * U / (2.0 * G) - 0.5 * G * (1 / 60.0) ** 2 <= r["apex"] <= r["true_apex"] + 1e-9
+        assert r["true_apex"] == pytest.approx(U * U / (2.0 * G), abs=1e-6)
+
+
+def test_a_state_with_low_speeds_predicts_the_impact_off_by_the_ballistic_amount():
+    sim, trace, states = fixture(speed_scale=0.9)
+    rows = oracle.belief_rows(sim, trace, states, lead=0.045)
+    for r, t_imp in zip(rows, IMPACTS[1:]):
+        t, s = [(t, s) for t, s in states if t <= t_imp - 0.045][-1]
+        z, vz = ball(t)
+        fall = (0.9 * vz + math.sqrt((0.9 * vz) ** 2 + 2.0 * G * z)) / G
+        assert r["late"] == pytest.approx(t + fall - t_imp, abs=1e-9)
+        # from the same height a slower rise lands sooner, a slower fall later
+        assert (r["late"] < 0.0) == (vz > 0.0)
+        assert r["v_in"] == pytest.approx(math.sqrt((0.9 * vz) ** 2 + 2.0 * G * z), abs=1e-9)
