@@ -12,9 +12,6 @@ another's while the first still holds its lock; nor should a suite see a real ri
 
 Tests marked ``realtime`` (wall-time runs against a virtual rig) are rerun when a machine stall, not the
 code, failed them: ``realtime_runs.py``.
-
-``-n auto`` starts two workers a core: the wall-time runs spend most of their time waiting on the clock
-(a virtual rig at 60 frames a second), and a second worker's tests use the core meanwhile.
 """
 
 import os
@@ -23,14 +20,6 @@ import signal
 import tempfile
 
 import realtime_runs
-
-
-def pytest_xdist_auto_num_workers(config):
-    """Two workers a core (``PYTEST_XDIST_AUTO_NUM_WORKERS`` still decides where it is set)."""
-    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
-        return None  # xdist's own reading of it
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-    return 2 * cores
 
 
 def pytest_configure(config):
