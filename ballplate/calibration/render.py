@@ -33,8 +33,8 @@ def render_view(spec: BoardSpec, K: np.ndarray, dist: np.ndarray, size: tuple[in
     ss = int(supersample)
     margin = spec.square_mm * 0.6 if margin_mm is None else margin_mm
     tex = render_pattern(spec, texture_px_per_mm, margin).astype(np.float32)
-    norm = _sub_pixel_rays(w, h, ss, np.asarray(K, float).tobytes(), np.asarray(dist, float).tobytes())
-    rays = norm @ np.asarray(R_cb, float)  # to board frame
+    lens_rays = _sub_pixel_rays(w, h, ss, np.asarray(K, float).tobytes(), np.asarray(dist, float).tobytes())
+    rays = lens_rays @ np.asarray(R_cb, float)  # to board frame
     origin = -np.asarray(R_cb, float).T @ np.asarray(t_cb, float).ravel()
     with np.errstate(divide="ignore", invalid="ignore"):
         s = -origin[2] / rays[:, 2]

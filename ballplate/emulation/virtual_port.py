@@ -47,6 +47,19 @@ def split_frames(data: bytes) -> list[bytes]:
     return [p for p in pieces if p]
 
 
+def whole_frames(partial: bytes, data: bytes) -> tuple[list[bytes], bytes]:
+    """The encoded frames (delimiters off) that ``partial`` then ``data`` complete, and the piece left over."""
+    parts = (partial + data).split(b"\x00")
+    rest = parts.pop()
+    return [p for p in parts if p], rest
+
+
+def message_id(encoded: bytes) -> int | None:
+    """The message id of one encoded frame (None when it does not decode)."""
+    frame = cobs_decode(encoded)
+    return frame[1] if frame is not None and len(frame) > 1 else None
+
+
 def check_link_path(path: str | os.PathLike) -> None:
     """The pty's symlink may only replace nothing or an old symlink, never a user's file."""
     path = os.fspath(path)
@@ -315,29 +328,23 @@ class VirtualFirmware:
     def _note_frames(self, out: bytes) -> None:
         if not out:
             return
-        parts = (self._out_partial + out).split(b"\x00")
-        self._out_partial = parts.pop()
-        for p in parts:
-            if p:
-                self.recent_frames.append(p + b"\x00")
-                self._time_blocks(p)
+        frames, self._out_partial = whole_frames(self._out_partial, out)
+        for p in frames:
+            self.recent_frames.append(p + b"\x00")
+            self._time_blocks(p)
 
     def _time_blocks(self, encoded: bytes) -> None:
         """A frame leaving the board: when it is BLOCKS, how long after the camera's latest frame."""
-        if self._frame_t is None:
+        if self._frame_t is None or message_id(encoded) != MSG_BLOCKS:
             return
-        frame = cobs_decode(encoded)
-        if frame is not None and len(frame) > 1 and frame[1] == MSG_BLOCKS:
-            self.blocks_transport_s.append(self.core.time_us * 1e-6 - self._frame_t)
-            self._blocks_left_t = self.core.time_us * 1e-6
+        self.blocks_transport_s.append(self.core.time_us * 1e-6 - self._frame_t)
+        self._blocks_left_t = self.core.time_us * 1e-6
 
     def _time_targets(self, data: bytes, t: float) -> None:
         """Host bytes arriving at ``t`` (board clock, s): each SET_TARGETS, how long after the latest BLOCKS
         left (once per BLOCKS)."""
-        parts = (self._in_partial + data).split(b"\x00")
-        self._in_partial = parts.pop()
-        for p in parts:
-            frame = cobs_decode(p) if p else None
-            if frame is not None and len(frame) > 1 and frame[1] == MSG_SET_TARGETS and self._blocks_left_t is not None:
+        frames, self._in_partial = whole_frames(self._in_partial, data)
+        for p in frames:
+            if self._blocks_left_t is not None and message_id(p) == MSG_SET_TARGETS:
                 self.targets_round_trip_s.append(t - self._blocks_left_t)
                 self._blocks_left_t = None
