@@ -21,7 +21,6 @@ import math
 import os
 import re
 import select
-import signal
 import subprocess
 import sys
 import tempfile
@@ -30,13 +29,12 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from ballplate.app.balance import BalanceOptions, balance  # noqa: E402
-from ballplate.calibration.calibfile import CalibrationData, CameraSection  # noqa: E402
-from ballplate.core.config import load_rig  # noqa: E402
-from ballplate.geometry.camera import PinholeCamera  # noqa: E402
 from ballplate.emulation.fault_relay import Faults  # noqa: E402
 from ballplate.pipeline.health import HealthLimits  # noqa: E402
+from sim_rig_process import nominal_calibration, stop_sim_rig  # noqa: E402
 
 OFF = HealthLimits(min_frame_share=0.0, min_detection=0.0, max_link_loss=1.01, lost_after_s=1e9)
 
@@ -85,18 +83,7 @@ class Child:
         raise RuntimeError(f"sim-rig never printed {pattern!r}: {self.lines[-5:]}")
 
     def stop(self) -> None:
-        self.proc.send_signal(signal.SIGTERM)  # sim-rig takes it as Ctrl-C; a backgrounded child ignores SIGINT
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-
-
-def nominal_calibration(path: Path) -> Path:
-    cam = PinholeCamera.nominal(load_rig())
-    CalibrationData(board="nominal", source="bench", camera=CameraSection(cam.width, cam.height, cam.K, cam.dist,
-                                                                          0.0)).write(path)
-    return path
+        stop_sim_rig(self.proc, timeout=10)
 
 
 def relay_args(way: str, f: Faults) -> list[str]:

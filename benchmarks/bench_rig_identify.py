@@ -152,9 +152,10 @@ def steps(seed: int, rig: Path, work: Path, repeats: int, transport_ms: float | 
                                 for s in range(repeats)]}
 
 
-def offline(seed: int, duration: float, work: Path) -> dict:
-    """``identify`` on a ``balance --sim --plant`` recording of the same plant and run, with the truths the
-    simulator's own plate gives: the recording's latency, and the plate's lag behind its motors (frames)."""
+def offline(seed: int, duration: float, work: Path, fit: bool = True) -> dict:
+    """A ``balance --sim --plant`` recording of the same plant and run, with the truths the simulator's own
+    plate gives (the recording's latency, the plate's lag behind its motors, frames) and, with ``fit``,
+    ``identify`` on it."""
     from ballplate.app.balance import BalanceOptions, balance
     from ballplate.app.identify import IdentifyOptions, identify
     from ballplate.evaluation.latency_truth import backlash_lag_frames, true_latency_frames
@@ -162,10 +163,13 @@ def offline(seed: int, duration: float, work: Path) -> dict:
 
     rec, plant = work / "offline", random_plant(seed)
     balance(BalanceOptions(trajectory=WOBBLE, duration_s=duration, record=str(rec), plant=plant, seed=seed))
-    ident = identify(IdentifyOptions(dataset=str(rec)))
-    return {"latency": ident.latency_frames.value, "latency_sigma": ident.latency_frames.sigma,
-            "latency_determined": ident.latency_frames.determined,
-            "truth": true_latency_frames(rec, plant.latency_frames), "backlash_lag": backlash_lag_frames(rec)}
+    out = {"camera": plant.latency_frames, "truth": true_latency_frames(rec, plant.latency_frames),
+           "backlash_lag": backlash_lag_frames(rec)}
+    if fit:
+        ident = identify(IdentifyOptions(dataset=str(rec)))
+        out.update(latency=ident.latency_frames.value, latency_sigma=ident.latency_frames.sigma,
+                   latency_determined=ident.latency_frames.determined)
+    return out
 
 
 def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None, step: int = 0) -> dict:
@@ -177,11 +181,11 @@ def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None
         r = {"seed": seed, **live(seed, duration, Path(tmp), keep)}
         if step and r["exit"] == 0:
             r.update(steps(seed, Path(tmp) / "rig.toml", Path(tmp), step, r["transport_ms"]))
-        sim = offline(seed, duration, Path(tmp))  # the backlash's lag is measured there in any case
+        sim = offline(seed, duration, Path(tmp), fit=with_offline)  # the backlash's lag is measured there
         if with_offline:
             r["offline"] = sim
-    host_ms = r["round_trip_ms"] if r["round_trip_ms"] is not None else r["loop_ms"]
-    transport = ((r["transport_ms"] or 0.0) + (host_ms or 0.0)) / 1000.0 * FPS
+    r["host_ms"] = r["round_trip_ms"] if r["round_trip_ms"] is not None else r["loop_ms"]
+    transport = ((r["transport_ms"] or 0.0) + (r["host_ms"] or 0.0)) / 1000.0 * FPS
     r.update(true_roll=plant.roll_offset_deg, true_pitch=plant.pitch_offset_deg, true_hollow=plant.hollow,
              camera_latency=plant.latency_frames, backlash_lag=sim["backlash_lag"],
              true_latency=plant.latency_frames + transport + sim["backlash_lag"], offline_true_latency=sim["truth"])
@@ -210,9 +214,14 @@ def _spread(values: list) -> str:
     return "never" if m is None else f"{m:.2f} s ({min(values):.2f}-{max(values):.2f})"
 
 
-def _ratio(a: list, b: list) -> str:
+def _median_ratio(a: list, b: list) -> float | None:
     ma, mb = _median(a), _median(b)
-    return f"{ma / mb:.3f}" if ma and mb else "-"
+    return ma / mb if ma and mb else None
+
+
+def _ratio(a: list, b: list) -> str:
+    x = _median_ratio(a, b)
+    return "-" if x is None else f"{x:.3f}"
 
 
 def print_row(r: dict) -> None:
@@ -220,8 +229,7 @@ def print_row(r: dict) -> None:
         return f"{v:{fmt}}" if isinstance(v, (int, float)) and not (isinstance(v, float) and math.isnan(v)) else \
             f"{'-':>{int(fmt.split('.')[0].lstrip('+'))}}"
 
-    host_ms = r["round_trip_ms"] if r["round_trip_ms"] is not None else r["loop_ms"]
-    board, host = ((v or 0.0) / 1000.0 * FPS for v in (r["transport_ms"], host_ms))
+    board, host = ((v or 0.0) / 1000.0 * FPS for v in (r["transport_ms"], r["host_ms"]))
     print(f"{r['seed']:>6} {r['exit']:>4} | {num(r['roll'], '+7.3f')} {r['true_roll']:+7.3f} "
           f"{num(r['pitch'], '+7.3f')} {r['true_pitch']:+7.3f} {num(r['level_err'], '6.3f')} | "
           f"{num(r['latency'], '7.2f')} {num(r['latency_sigma'], '5.2f')} {'yes' if r['latency_determined'] else 'no':>3} "
@@ -249,8 +257,7 @@ def summary(rows: list[dict]) -> None:
           f"{sum(r['latency_determined'] for r in rows)}); ball kind right on "
           f"{sum(r['hollow'] == r['true_hollow'] for r in rows)} of {len(rows)}")
     for key, what in (("step_sim", "balance --sim"), ("step_sim_as_rig", "the plant as sim-rig has it")):
-        ratios = [_median(r["step_live"]) / _median(r[key]) for r in rows
-                  if r.get("step_live") and _median(r["step_live"]) and _median(r.get(key, []))]
+        ratios = [x for r in rows if (x := _median_ratio(r.get("step_live", []), r.get(key, []))) is not None]
         if ratios:
             print(f"step with the identified rig, live/{what} median settling: {min(ratios):.3f}-{max(ratios):.3f}, "
                   f"within {STEP_TOL:.0%} on {sum(abs(x - 1) <= STEP_TOL for x in ratios)} of {len(ratios)}")
@@ -264,8 +271,6 @@ def summary(rows: list[dict]) -> None:
 
 def offline_only(seeds, duration: float) -> None:
     """``--offline-only``: the ``balance --sim --plant`` recording's fit alone, each plant against its truth."""
-    from ballplate.sim.plant import random_plant
-
     errors = []
     for seed in seeds:
         with tempfile.TemporaryDirectory() as tmp:
@@ -273,7 +278,7 @@ def offline_only(seeds, duration: float) -> None:
         errors.append(o["latency"] - o["truth"])
         print(f"{seed:>6} offline: latency {o['latency']:.2f} +- {o['latency_sigma']:.2f} frames "
               f"({'determined' if o['latency_determined'] else 'not determined'}), truth {o['truth']:.2f} (camera "
-              f"{random_plant(seed).latency_frames:.2f}, backlash {o['backlash_lag']:.2f}), error {errors[-1]:+.2f}",
+              f"{o['camera']:.2f}, backlash {o['backlash_lag']:.2f}), error {errors[-1]:+.2f}",
               flush=True)
     e = [abs(x) for x in errors]
     print(f"\noffline: latency within {LATENCY_TOL_FRAMES} frames on {sum(x <= LATENCY_TOL_FRAMES for x in e)} of "
