@@ -26,7 +26,7 @@ def run_main(argv: list[str]) -> tuple[int, str, str]:
         try:
             code = main(list(argv))
         except SystemExit as exc:
-            code = exc.code if isinstance(exc.code, int) else 1
+            code = 0 if exc.code is None else (exc.code if isinstance(exc.code, int) else 1)  # as the interpreter
     return code, out.getvalue(), err.getvalue()
 
 

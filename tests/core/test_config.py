@@ -153,20 +153,19 @@ def test_a_rig_no_real_rig_can_be_is_refused(tmp_path, text, key):
         load_rig(f)
 
 
-def test_the_issues_rig_files_fail_fast_in_one_line(tmp_path, capsys):
+def test_the_issues_rig_files_fail_fast_in_one_line(tmp_path):
     """config show and balance --sim: exit 2, one line, no hang (in this process: that a real
     ``python -m ballplate`` exits 2 on a refused rig file is the bad-input table's)."""
     import time
 
-    from ballplate.cli import main
+    from cli_in_process import run_main
 
     for i, (text, key) in enumerate(IMPOSSIBLE[:5]):
         f = tmp_path / f"odd{i}.toml"
         f.write_text(text)
         for cmd in (["config", "show"], ["balance", "--sim", "--duration", "1"]):
             t0 = time.monotonic()
-            code = main([*cmd, "--rig", str(f)])
-            err = capsys.readouterr().err
+            code, _, err = run_main([*cmd, "--rig", str(f)])
             assert code == 2, (text, cmd, err)
             assert err.count("\n") == 1 and key in err
             assert time.monotonic() - t0 < 30

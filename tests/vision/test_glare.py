@@ -146,7 +146,6 @@ def test_a_ball_missing_one_row_in_every_few_is_kept_whichever_rows_those_are(pe
         cv2.circle(disk, (320, 200), 14, 255, -1)
         disk[phase::period] = 0
         frame[disk > 0] = (30, 125, 255)
-        assert not disk[phase::period].any()
         assert _same_blocks(tracker, frame) == 1
         (ball,) = tracker.detect(frame)
         assert math.hypot(ball.x - 320, ball.y - 200) < 1.0
