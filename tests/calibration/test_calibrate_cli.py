@@ -177,7 +177,7 @@ def test_report_folder_must_be_a_folder(tmp_path):
     assert "not a folder" in line and not out.exists()
 
 
-def test_size_note_for_another_rig_camera(good_run, capsys):
+def test_size_note_for_another_rig_camera(good_run):
     good_file, printed = good_run
     code, _, err = run("calibration", "show", str(good_file))  # a 640x480 file, a 316x208 rig
     assert code == 2 and "give --rig" in err
