@@ -13,7 +13,7 @@ class StatusLine:
     def __init__(self, stream=None):
         # the stderr of the moment it is made, not of the module's import (a caller may have replaced it since)
         self.stream = sys.stderr if stream is None else stream
-        self.enabled = hasattr(stream, "isatty") and stream.isatty()
+        self.enabled = hasattr(self.stream, "isatty") and self.stream.isatty()
         self.last = 0.0
         self.frames = 0
         self.detected = 0
