@@ -110,8 +110,9 @@ class FrameDecoder:
         self.stats = DecoderStats()
 
     def resync(self) -> None:
-        """The line was (re)opened mid-stream: the bytes up to the next delimiter are the tail of a frame
-        sent before anyone listened, dropped without counting an error; the counts so far are kept."""
+        """The line was (re)opened mid-stream: the bytes up to the next delimiter may be the tail of a frame
+        sent before anyone listened. They are kept if they make a whole good frame (the open fell between
+        two) and otherwise dropped without counting an error; the counts so far are kept."""
         self._buf.clear()
         self._overflow = False
         self._syncing = True
@@ -122,9 +123,13 @@ class FrameDecoder:
         start = 0
         if self._syncing:
             end = data.find(b"\x00")
+            self._append(data if end < 0 else data[:end])
             if end < 0:
                 return frames
             self._syncing = False
+            frame = self._finish(quiet=True)
+            if frame is not None:
+                frames.append(frame)
             start = end + 1
         while True:
             end = data.find(b"\x00", start)
@@ -146,23 +151,35 @@ class FrameDecoder:
             return
         self._buf += chunk
 
-    def _finish(self) -> Frame | None:
+    def _finish(self, quiet: bool = False) -> Frame | None:
+        """The frame the buffer holds, or None; its errors counted unless ``quiet`` (the piece before the first
+        delimiter after a resync, which may be a cut frame's tail)."""
         raw, overflow = bytes(self._buf), self._overflow
         self._buf.clear()
         self._overflow = False
-        if overflow:
-            self.stats.frame_errors += 1
-            return None
-        if not raw:
-            return None  # back-to-back delimiters: idle line, not an error
-        body = cobs_decode(raw)
-        if body is None or len(body) < 2 + CRC_BYTES or len(body) > MAX_FRAME:
-            self.stats.frame_errors += 1
-            return None
-        if crc32(body[:-CRC_BYTES]) != int.from_bytes(body[-CRC_BYTES:], "little"):
-            self.stats.crc_errors += 1
-            if crc16_ccitt_false(body[:-2]) == int.from_bytes(body[-2:], "little"):
+        frame, error = (None, "frame_errors") if overflow else _parse(raw)
+        if frame is not None:
+            self.stats.frames += 1
+        elif error is not None and not quiet:
+            setattr(self.stats, error, getattr(self.stats, error) + 1)
+            if error == "crc_errors" and _is_v1(raw):
                 self.stats.v1_frames += 1
-            return None
-        self.stats.frames += 1
-        return Frame(body[0], body[1], body[2:-CRC_BYTES])
+        return frame
+
+
+def _parse(raw: bytes) -> tuple[Frame | None, str | None]:
+    """(frame, None) for a good frame, (None, the stats field its error counts in), (None, None) for nothing."""
+    if not raw:
+        return None, None  # back-to-back delimiters: idle line, not an error
+    body = cobs_decode(raw)
+    if body is None or len(body) < 2 + CRC_BYTES or len(body) > MAX_FRAME:
+        return None, "frame_errors"
+    if crc32(body[:-CRC_BYTES]) != int.from_bytes(body[-CRC_BYTES:], "little"):
+        return None, "crc_errors"
+    return Frame(body[0], body[1], body[2:-CRC_BYTES]), None
+
+
+def _is_v1(raw: bytes) -> bool:
+    """A frame that fails the CRC-32 but carries a good CRC-16: a protocol v1 firmware."""
+    body = cobs_decode(raw)
+    return body is not None and crc16_ccitt_false(body[:-2]) == int.from_bytes(body[-2:], "little")

@@ -147,6 +147,18 @@ def test_protocol_md_documents_every_message_state_and_code():
     assert codegen.splice_markdown(doc) == doc, "run: python scripts/protocol_codegen.py"
 
 
+def test_a_line_opened_between_frames_keeps_the_first_one():
+    """The open falls between two frames more often than inside one: the first bytes then make a whole good
+    frame, which a resync keeps (in one read or several), counting it as a frame."""
+    first, second = encode_frame(1, 0x08, bytes(range(1, 13))), encode_frame(2, 0x08, bytes(12))
+    for reads in ([first + second], [first[:4], first[4:] + second]):
+        synced = FrameDecoder()
+        synced.resync()
+        frames = [f for chunk in reads for f in synced.feed(chunk)]
+        assert [f.seq for f in frames] == [1, 2]
+        assert synced.stats.frames == 2 and synced.stats.frame_errors == synced.stats.crc_errors == 0
+
+
 @pytest.mark.parametrize("cut", [1, 3, 6, 9])
 def test_a_line_opened_mid_frame_drops_the_tail_without_an_error_and_keeps_the_counts(cut):
     """Opening a port flushes its input, which can cut a frame the board was sending: after ``resync`` the
