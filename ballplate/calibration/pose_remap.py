@@ -71,5 +71,4 @@ def mapped_poses(t_capture: np.ndarray, t_cmd: np.ndarray, cmd_poses: np.ndarray
     order = np.argsort(t_cmd, kind="stable")
     k = np.searchsorted(t_cmd[order], t_capture, side="right") - 1
     level = np.array([home, 0.0, 0.0])
-    chosen = cmd_poses[order][np.maximum(k, 0)] if len(t_cmd) else np.tile(level, (len(t_capture), 1))
-    return np.where((k >= 0)[:, None], chosen, level)
+    return np.where((k >= 0)[:, None], cmd_poses[order][np.maximum(k, 0)], level)

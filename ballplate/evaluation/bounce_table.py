@@ -138,16 +138,16 @@ def _outcome(run: dict) -> str:
     return "held" if run.get("decayed_s") is None else f"decayed after {run['decayed_s']:.1f} s"
 
 
+def _two(v) -> str:
+    return "-" if v is None else f"{v:.2f}"
+
+
 def plant_rows(case: CaseResult) -> list[list[str]]:
     """Per plant of ``case``: its restitution, its drive (true and identified) against the bound, and
     what the bounce did: a plant under the bound is out of reach, not a failure of the planner."""
-    def accel(v) -> str:
-        return "-" if v is None else f"{v:.2f}"
-    def apex(v) -> str:
-        return "-" if v is None else f"{v:.2f}"
-    return [[str(r["seed"]), f"{r['restitution']:.3f}", accel(r.get("drive_accel")), accel(r.get("identified_accel")),
-             accel(r.get("bound_accel")), accel(r.get("drive_over_bound")),
-             "" if r.get("feasible", True) else "out of reach", _outcome(r), apex(r.get("apex_rms_mm"))]
+    return [[str(r["seed"]), f"{r['restitution']:.3f}", _two(r.get("drive_accel")), _two(r.get("identified_accel")),
+             _two(r.get("bound_accel")), _two(r.get("drive_over_bound")),
+             "" if r.get("feasible", True) else "out of reach", _outcome(r), _two(r.get("apex_rms_mm"))]
             for r in sorted(case.runs, key=lambda r: r["seed"])]
 
 

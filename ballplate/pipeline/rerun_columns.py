@@ -61,7 +61,7 @@ def send(rr, recording, entity: str, frames, times, columns) -> None:
 
 def same_colour(color, n: int) -> np.ndarray:
     """``n`` rows of one RGB colour as the uint8 array the SDK takes as it is (a list of ``n`` tuples it converts
-    one by one: the same values, 30x the time)."""
+    one by one: the same values, far slower)."""
     return np.tile(np.asarray(color, np.uint8), (n, 1))
 
 

@@ -197,7 +197,7 @@ class Bounce(Controller):
         self.balancer = LQR(self.rig, self.dt)
         self.drive = measured_drive(self.rig)
         # the heave acceleration the planner asks: its own, or the measured drive's from rest where that
-        # is less (at the impact speeds the crank's centripetal term takes 1-2 % of it, within the fit's step)
+        # is less (at the impact speeds the crank's centripetal term takes a small share of it, within the fit's step)
         self.accel = self.p["max_plate_accel"] if self.drive is None else min(self.p["max_plate_accel"],
                                                                                self.drive.max_accel)
         self.home = self.rig.geometry.home_height
