@@ -239,6 +239,7 @@ class BounceJob:
     duration: float
     controller: str = "bounce"
     oracle: bool = False  # the simulator's truth in place of the estimate
+    drive_rig: RigConfig | None = None  # ``rig`` with the plant's drive identified (None: identified in the job)
 
 
 def case_refusal(rig: RigConfig, controller: str, case: str) -> str | None:
@@ -274,7 +275,7 @@ def _case_setup(case: str, rig: RigConfig) -> tuple[dict, float, tuple[float, fl
 def run_job(job: BounceJob) -> dict:
     """One case on one plant, its drive identified first: its figures and its bounds."""
     plant = bounce_plant(job.seed)
-    rig = identified_rig(job.rig, plant, job.seed)
+    rig = job.drive_rig if job.drive_rig is not None else identified_rig(job.rig, plant, job.seed)
     drive = measured_drive(rig)
     params, start_z, start_xy, trajectory, apex = _case_setup(job.case, job.rig)
     sims, samples, heave = [], [], []
@@ -318,14 +319,28 @@ def run_job(job: BounceJob) -> dict:
     return out
 
 
+def identify_job(rig_seed: tuple[RigConfig, int]) -> RigConfig:
+    """:func:`identified_rig` of one (rig, held-out seed) (picklable, for an executor)."""
+    rig, seed = rig_seed
+    return identified_rig(rig, bounce_plant(seed), seed)
+
+
 def run_jobs(jobs: list[BounceJob], progress: bool = False, executor=None) -> list[dict]:
     """Every job's figures, in order: the one place the sweep runs, in this process or through
-    ``executor`` (a :class:`ballplate.evaluation.executor.SweepExecutor`: local processes or a cluster)."""
+    ``executor`` (a :class:`ballplate.evaluation.executor.SweepExecutor`: local processes or a cluster).
+    Each plant's drive is identified once, for every case that runs on it."""
+    todo = {(id(j.rig), j.seed): (j.rig, j.seed) for j in jobs if j.drive_rig is None}  # a rig file holds dicts
+    drives = dict(zip(todo, _mapped(identify_job, list(todo.values()), progress, executor, "bench bounce: the drives")))
+    jobs = [j if j.drive_rig is not None else replace(j, drive_rig=drives[(id(j.rig), j.seed)]) for j in jobs]
+    return _mapped(run_job, jobs, progress, executor, "bench bounce")
+
+
+def _mapped(fn, items: list, progress: bool, executor, desc: str) -> list:
     if executor is not None:
-        return executor.map(run_job, jobs, progress=progress, desc="bench bounce")
+        return executor.map(fn, items, progress=progress, desc=desc)
     from tqdm import tqdm
 
-    return list(tqdm(map(run_job, jobs), total=len(jobs), desc="bench bounce", leave=False, disable=not progress))
+    return list(tqdm(map(fn, items), total=len(items), desc=desc, leave=False, disable=not progress))
 
 
 # ---------------------------------------------------------------- the benchmark
