@@ -120,17 +120,6 @@ def region_census(tracker, frames, repeats: int) -> dict:
     pad = tracker.search_pad
     outcome: dict[str, list] = {"refused": [], "no block": [], "block": []}
     seeds = specks = 0
-    for f in frames:
-        boxes, lone = tracker._seed_boxes(f, pad)
-        seeds, specks = seeds + len(boxes), specks + len(lone)
-        for region in tracker._search_regions(f, pad):
-            masks = tracker._region_masks(*region, pad, W, H)
-            if masks is None:
-                outcome["refused"].append(region)
-                continue
-            blocks = tracker._blocks(tracker._clean(tracker._limb_extend(masks[0], masks[1], masks[3])),
-                                     *masks[2], W, H, False)
-            outcome["block" if blocks else "no block"].append(region)
 
     def gates(region):
         return tracker._region_masks(*region, pad, W, H)
@@ -138,6 +127,15 @@ def region_census(tracker, frames, repeats: int) -> dict:
     def worked_out(region):
         roi_strong, roi_weak, box, count = gates(region)
         return tracker._blocks(tracker._clean(tracker._limb_extend(roi_strong, roi_weak, count)), *box, W, H, False)
+
+    for f in frames:
+        boxes, lone = tracker._seed_boxes(f, pad)
+        seeds, specks = seeds + len(boxes), specks + len(lone)
+        for region in tracker._search_regions(f, pad):
+            if gates(region) is None:
+                outcome["refused"].append(region)
+            else:
+                outcome["block" if worked_out(region) else "no block"].append(region)
 
     n = len(frames)
     census = {"seeds": seeds / n, "lone specks passed over": specks / n}

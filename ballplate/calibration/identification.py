@@ -689,9 +689,7 @@ def _drive_fit(rec: Recording, tau: float, excite: bool, notes: list):
                  f"{tau / period:.2f} frames (positions to the ball received, the shafts' backlash included) + the "
                  f"drive's lag at the rig file's stepper limits {as_filed * 1000:.1f} ms")
     # The estimator and the controllers model the plate as following the targets at the rig file's
-    # stepper limits: a slower drive's lag is written into the latency, as the replay fit would have it
-    # (writing the drive's acceleration instead and the bare latency made the step slower on 20 random
-    # plants: 1.14x the nominal plant's median against 1.03x).
+    # stepper limits: a slower drive's lag is written into the latency, as the replay fit would have it.
     slow_lag = as_filed - delay.value if excite and as_filed > delay.value + 0.1 * period else 0.0
     return delay, accel, tau + as_filed, slow_lag
 
@@ -731,30 +729,29 @@ def better_than_unidentified(latency: Estimate, fitted: bool) -> bool:
     return fitted and math.isfinite(latency.sigma) and SIGMAS * latency.sigma < LATENCY_BOUND_FRAMES
 
 
-def _written_latency(rig: RigConfig, new: RigConfig, latency: Estimate, written: float, slow_lag: float,
-                     fitted: bool, notes: list) -> RigConfig:
+def _written_latency(rig: RigConfig, new: RigConfig, latency: Estimate, slow_lag: float, fitted: bool,
+                     notes: list) -> RigConfig:
     """``new`` with the latency the estimator should predict over, when the run tells it (``fitted``: the
     latency's fit had a real minimum on a run that moved)."""
     period = rig.camera.frame_period
     if latency.determined:
         sigma = max(round(float(latency.sigma), 2), LATENCY_SIGMA_FLOOR_FRAMES)
-        new = new.replace(camera=replace(new.camera, latency_frames=round(written / period, 2),
+        new = new.replace(camera=replace(new.camera, latency_frames=round(latency.value, 2),
                                          latency_sigma_frames=sigma))
         if slow_lag:
             notes.append(f"written as latency: camera + the drive's lag at the rig file's stepper limits "
-                         f"({written / period:.2f} frames), which the estimator predicts over")
+                         f"({latency.value:.2f} frames), which the estimator predicts over")
     elif better_than_unidentified(latency, fitted):
         # Not pinned down to the margins' credit, but closer than the file's guess: the value the estimator
         # predicts over is the fit's (camera + the drive's measured delay and lag); no sigma is written, so
         # the margins still take the latency as unknown.
-        new = new.replace(camera=replace(new.camera, latency_frames=round(written / period, 2)))
+        new = new.replace(camera=replace(new.camera, latency_frames=round(latency.value, 2)))
         notes.append(f"the latency is not determined to {LATENCY_SIGMA_FRAMES:g} frames, but closer than the file's "
-                     f"{rig.camera.latency_frames:g}: written as the fit's {written / period:.2f} frames without a "
+                     f"{rig.camera.latency_frames:g}: written as the fit's {latency.value:.2f} frames without a "
                      f"sigma (the margins take it as unknown)")
     elif slow_lag:
-        # The camera's part is not pinned down, but a slow drive's lag is, by its own positions, and leaving
-        # it out made the step up to 1.7x slower on the slowest drives: the file's latency keeps its camera
-        # part and gains the lag the drive adds over its pure delay.
+        # The camera's part is not pinned down, but a slow drive's lag is, by its own positions: the file's
+        # latency keeps its camera part and gains the lag the drive adds over its pure delay.
         kept = rig.camera.latency_frames + slow_lag / period
         new = new.replace(camera=replace(new.camera, latency_frames=round(kept, 2)))
         notes.append(f"the latency is not determined, but the drive lags {slow_lag * 1000:.1f} ms more than its "
@@ -763,8 +760,7 @@ def _written_latency(rig: RigConfig, new: RigConfig, latency: Estimate, written:
     return new
 
 
-def _identified_rig(rig: RigConfig, ident: Identification, written: float, slow_lag: float,
-                    fitted: bool) -> RigConfig:
+def _identified_rig(rig: RigConfig, ident: Identification, slow_lag: float, fitted: bool) -> RigConfig:
     """The recorded rig with what the run determined written in (level, latency, ball kind), each with its
     1-sigma uncertainty (``level_sigma_deg``, ``latency_sigma_frames``, ``gain_sigma``), and the acceleration
     the drive reached where its reported positions pin it down (``drive_accel_steps_s2``)."""
@@ -775,7 +771,7 @@ def _identified_rig(rig: RigConfig, ident: Identification, written: float, slow_
                                         level_offset_pitch_deg=round(pitch.value, 3),
                                         level_sigma_deg=max(round(max(roll.sigma, pitch.sigma), 3),
                                                             LEVEL_SIGMA_FLOOR_DEG)))
-    new = _written_latency(rig, new, ident.latency_frames, written, slow_lag, fitted, ident.notes)
+    new = _written_latency(rig, new, ident.latency_frames, slow_lag, fitted, ident.notes)
     if ident.drive_accel is not None and ident.drive_accel.determined:
         new = new.replace(stepper=replace(new.stepper, drive_accel_steps_s2=round(float(ident.drive_accel.value))))
     if ident.hollow is not None:
@@ -824,7 +820,7 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
     roll, pitch = _level_estimates(solution, draws, gain_e.determined)
     ident = Identification(roll, pitch, latency, gain_e, _ball_kind(gain_e, notes), Estimate(solution[3], sd[4], True),
                            rec.rig, len(windows), frames, notes, drive_delay_s=delay, drive_accel=accel)
-    ident.rig = _identified_rig(rec.rig, ident, written, slow_lag, excite and inside)
+    ident.rig = _identified_rig(rec.rig, ident, slow_lag, excite and inside)
     return ident
 
 

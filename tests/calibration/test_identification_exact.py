@@ -288,19 +288,18 @@ def test_an_undetermined_gain_names_no_ball_kind():
 def test_the_rig_file_gets_what_was_determined_rounded_with_its_floors():
     ident = _identification(level_roll_deg=Estimate(0.12345, 0.0021, True),
                             level_pitch_deg=Estimate(-0.23456, 0.0032, True),
-                            latency_frames=Estimate(2.5, 0.004, True), gain=Estimate(4.2, 0.00042, True),
+                            latency_frames=Estimate(2.345678, 0.004, True), gain=Estimate(4.2, 0.00042, True),
                             hollow=True, notes=[])
-    period = 1.0 / 60.0
-    rig = _identified_rig(RigConfig(), ident, 2.345678 * period, 0.0, fitted=True)
+    rig = _identified_rig(RigConfig(), ident, 0.0, fitted=True)
     assert rig.plate.level_offset_roll_deg == 0.123 and rig.plate.level_offset_pitch_deg == -0.235
     assert rig.plate.level_sigma_deg == 0.005  # 0.003 is below the floor
     assert rig.camera.latency_frames == 2.35 and rig.camera.latency_sigma_frames == 0.01  # 0.00 -> the floor
     assert rig.ball.hollow is True and rig.ball.gain_sigma == 0.001  # 0.0001 -> the floor
     assert ident.notes == []
     ident = _identification(level_roll_deg=Estimate(0.1, 0.0123, True), level_pitch_deg=Estimate(0.2, 0.0456, True),
-                            latency_frames=Estimate(2.5, 0.0345, True), gain=Estimate(4.0, 0.22, True),
+                            latency_frames=Estimate(3.0, 0.0345, True), gain=Estimate(4.0, 0.22, True),
                             hollow=False, notes=[])
-    rig = _identified_rig(RigConfig(), ident, 3.0 * period, 0.004, fitted=True)
+    rig = _identified_rig(RigConfig(), ident, 0.004, fitted=True)
     assert rig.plate.level_sigma_deg == 0.046 and rig.camera.latency_sigma_frames == 0.03
     assert rig.ball.hollow is False and rig.ball.gain_sigma == 0.055
     assert ident.notes == ["written as latency: camera + the drive's lag at the rig file's stepper limits "
@@ -310,17 +309,17 @@ def test_the_rig_file_gets_what_was_determined_rounded_with_its_floors():
 def test_the_rig_file_keeps_what_was_not_determined():
     base = RigConfig()
     ident = _identification(level_roll_deg=Estimate(0.1, 0.01, True), level_pitch_deg=Estimate(0.2, 0.1, False),
-                            latency_frames=Estimate(2.5, 0.5, False), hollow=None, notes=[])
-    rig = _identified_rig(base, ident, 2.0 / 60.0, 0.0, fitted=False)
+                            latency_frames=Estimate(2.0, 0.5, False), hollow=None, notes=[])
+    rig = _identified_rig(base, ident, 0.0, fitted=False)
     assert rig.plate == base.plate and rig.camera == base.camera and rig.ball == base.ball
-    rig = _identified_rig(base, ident, 2.0 / 60.0, 0.0751, fitted=False)  # a slow drive's lag, told by its positions
+    rig = _identified_rig(base, ident, 0.0751, fitted=False)  # a slow drive's lag, told by its positions
     assert base.camera.latency_frames == 1.3 and rig.camera.latency_frames == 5.81  # 1.3 + 4.506 frames
     assert ident.notes == ["the latency is not determined, but the drive lags 75.1 ms more than its transport at "
                            "the rig file's stepper limits: written as the file's 1.3 frames + that = 5.81"]
     # a latency just over the determined sigma, whose fit had a real minimum: the fit's value, without a sigma
     close = _identification(level_roll_deg=Estimate(0.1, 0.01, True), level_pitch_deg=Estimate(0.2, 0.1, False),
-                            latency_frames=Estimate(2.5, 0.12, False), hollow=None, notes=[])
-    rig = _identified_rig(base, close, 2.0 / 60.0, 0.0, fitted=True)
+                            latency_frames=Estimate(2.0, 0.12, False), hollow=None, notes=[])
+    rig = _identified_rig(base, close, 0.0, fitted=True)
     assert rig.camera.latency_frames == 2.0 and rig.camera.latency_sigma_frames == base.camera.latency_sigma_frames
     assert rig.plate == base.plate and rig.ball == base.ball
 
