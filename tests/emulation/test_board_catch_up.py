@@ -36,9 +36,9 @@ def test_a_normal_pass_advances_the_board_once_by_the_wall_time():
 
 
 def test_the_board_keeps_the_wall_time_whatever_the_size_of_its_passes():
-    """The core's clock runs in 50 us ticks; a pass of 1030 us (a 1 ms select and its overhead) rounded up on
-    its own would run 1050, and the rig 2 % fast (1.017-1.021 rig s per wall s in live runs, 370 camera frames
-    in a 6 s run of 360). A thousand such passes are 1.03 s of board time, to a tick."""
+    """The core's clock runs in 50 us ticks; a pass's fraction of a tick is carried to the next pass, never
+    rounded up: a thousand passes of 1030 us (a 1 ms select and its overhead) are 1.03 s of board time, to a
+    tick, where rounding each up to 1050 us would run the rig 2 % fast."""
     vf, ticks = _board()
     try:
         for _ in range(1000):

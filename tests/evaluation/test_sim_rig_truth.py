@@ -160,7 +160,7 @@ def test_a_live_run_against_sim_rig_is_judged_on_truth_written_on_sigterm(tmp_pa
     # the rig's clock never runs ahead of the wall's, and in wall seconds the run lasted the host's 5 s
     # (and its stop); a starved virtual rig's own seconds are fewer
     ratio = m["rig_clock_per_wall_s"]
-    assert 0 < ratio <= 1.01 and 4.5 < m["duration_s"] / ratio < 6.5, (m["duration_s"], ratio)  # 1.017-1.021 if each pass rounded its ticks up
+    assert 0 < ratio <= 1.01 and 4.5 < m["duration_s"] / ratio < 6.5, (m["duration_s"], ratio)
 
 
 def test_a_live_bounce_against_sim_rig_drops_the_ball_as_it_runs_and_the_truth_counts_its_hops(tmp_path):
