@@ -350,6 +350,22 @@ def _replay_plan(t_cmd: np.ndarray, targets: np.ndarray, home, vmax: float, amax
     return _ReplayPlan(pieces)
 
 
+def _targets_sent_by(rec: Recording, t_last: float) -> np.ndarray:
+    """The targets' indices in the order sent, up to ``t_last``: a target sent after the last report moves
+    nothing reported."""
+    order = np.argsort(rec.t_cmd, kind="stable")
+    return order[rec.t_cmd[order] <= t_last]
+
+
+def _replay_errors(plan: _ReplayPlan, times: np.ndarray, measured: np.ndarray, delays) -> np.ndarray:
+    """The replay's mean squared error (steps^2) against the reported positions at each delay: one motion,
+    shifted in time."""
+    delays = np.asarray(delays, float)
+    shifted = (times[None, :] - delays[:, None]).ravel()
+    d = plan.positions(shifted).reshape(delays.size, times.size, 3) - measured
+    return np.mean(d * d, axis=(1, 2))
+
+
 def fit_drive(rec: Recording) -> tuple[Estimate, Estimate, float, float]:
     """The drive's transport delay (s) and acceleration (steps/s^2), the fit's RMS error (steps), and
     the drive's lag as the rig file's steppers would need it (s: the pure delay that best brings
@@ -363,19 +379,14 @@ def fit_drive(rec: Recording) -> tuple[Estimate, Estimate, float, float]:
     times, measured = rec.drive_t[use], rec.drive_steps[use].astype(float)
     a0 = rec.rig.stepper.max_accel_steps_s2
     home = _level_steps(Kinematics(rec.rig))
-    order = np.argsort(rec.t_cmd, kind="stable")
-    order = order[rec.t_cmd[order] <= times[-1]]  # a target sent after the last report moves nothing reported
+    order = _targets_sent_by(rec, times[-1])
     plans: dict = {}
 
     def errors(scale: float, delays) -> np.ndarray:
-        """The replay's mean squared error at each delay: one motion per acceleration, shifted in time."""
         if scale not in plans:
             plans[scale] = _replay_plan(rec.t_cmd[order], rec.steps[order], home, rec.rig.stepper.max_speed_steps_s,
                                         a0 * scale)
-        delays = np.asarray(delays, float)
-        shifted = (times[None, :] - delays[:, None]).ravel()
-        d = plans[scale].positions(shifted).reshape(delays.size, times.size, 3) - measured
-        return np.mean(d * d, axis=(1, 2))
+        return _replay_errors(plans[scale], times, measured, delays)
 
     def err(scale: float, delay: float) -> float:
         return float(errors(scale, [delay])[0])
@@ -401,13 +412,11 @@ def _lag_as_filed(rec: Recording, home) -> float:
     """The pure delay (s) that best lays the rig file's replay of the targets onto every position the drive
     reported: the drive's lag as the estimator's model of it would need it. Over the whole run, as the ball's
     fit is: a slow drive lags more in the large moves of a run's start than in the wobble after them."""
-    order = np.argsort(rec.t_cmd, kind="stable")
-    order = order[rec.t_cmd[order] <= rec.drive_t[-1]]
+    order = _targets_sent_by(rec, rec.drive_t[-1])
     plan = _replay_plan(rec.t_cmd[order], rec.steps[order], home, rec.rig.stepper.max_speed_steps_s,
                         rec.rig.stepper.max_accel_steps_s2)
     lags = np.arange(0.0, MAX_DRIVE_DELAY_S + 0.05 + 1e-9, 0.001)
-    measured = rec.drive_steps.astype(float)
-    errors = [float(np.mean((plan.positions(rec.drive_t - lag) - measured) ** 2)) for lag in lags]
+    errors = _replay_errors(plan, rec.drive_t, rec.drive_steps.astype(float), lags)
     return float(lags[int(np.argmin(errors))])
 
 
