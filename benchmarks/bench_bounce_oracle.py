@@ -29,7 +29,9 @@ the simulator's truth, all relative to the plate as the state is: the impact tim
 last state a planner's lead (``lead_s`` + ``late_s``) or more before the impact (the ballistic fall
 from its height and rate, :func:`ballplate.control.controllers.bounce.time_to_fall`), the fall speed
 it implies, the rate on the first state after the impact (the rebound) and the highest height of
-the hop before; beside each, the truth at the same moments.
+the hop before; beside each, the truth at the same moments. Then the plate at the true impact, mm
+over home and mm/s: as commanded (the heave last sent, held), as the 3D estimator's drive model has
+it (:class:`ballplate.control.heave_drive.HeaveDrive` fed the same commands), and the truth.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ from dataclasses import replace
 
 from ballplate.core.config import G, load_rig
 from ballplate.control.controllers.bounce import time_to_fall
+from ballplate.control.heave_drive import HeaveDrive, drive_heave_limits
 from ballplate.control.heave_bounds import heave_limits
 from ballplate.control.registry import get_controller
 from ballplate.evaluation.bounce_bench import (STEADY_APEX_M, Sample, bounce_plant, hop_figures, hops_of,
@@ -110,9 +113,26 @@ def _truth_at(trace: list, t: float) -> tuple:
     return trace[k]
 
 
+def plate_beliefs(rig, sent: list, times: list[float]) -> list[tuple[float, float, float, float]]:
+    """(commanded height, commanded rate, drive model's height, its rate) at each of ``times`` (in
+    order), heights over home: ``sent`` is (capture time, send time, height) of each command."""
+    home = rig.geometry.home_height
+    drive = HeaveDrive(home, *drive_heave_limits(rig), delay=rig.camera.latency_s)
+    out, k = [], 0
+    for t in times:
+        while k < len(sent) and sent[k][1] <= t:
+            drive.command(sent[k][0], sent[k][2])
+            k += 1
+        held = sent[k - 1][2] if k else home
+        rate = (held - sent[k - 2][2]) / (sent[k - 1][1] - sent[k - 2][1]) if k >= 2 else 0.0
+        z, v = drive.state_at(t)
+        out.append((held - home, rate, z - home, v))
+    return out
+
+
 def belief_rows(sim, trace: list, beliefs: list, lead: float) -> list[dict]:
     """Per impact after the drop's: the state's predicted impact time, fall speed, rebound and the
-    hop's apex before it, each beside the truth (``beliefs``: (command time, BallState) per frame)."""
+    hop's apex before it, each beside the truth (``beliefs``: (the time the state is for, BallState) per frame)."""
     rows, prev = [], sim.impacts[0].t if sim.impacts else 0.0
     for imp in sim.impacts[1:]:
         before = [(t, s) for t, s in beliefs if t <= imp.t - lead and s is not None and s.valid]
@@ -148,7 +168,7 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
     if identify:
         rig = identified_rig(rig, plant, seed)
     params = {**(params or {}), **({"max_plate_accel": accel} if plant_accel else {})}
-    sims, samples, trace, commands, states = [], [], [], [], []
+    sims, samples, trace, commands, states, sent = [], [], [], [], [], []
     home = rig.geometry.home_height
     sampler = _sampler(trace)
 
@@ -160,7 +180,10 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
         s = sims[0].state
         samples.append(Sample(sims[0].t, s.z, s.x, s.y, s.impacts, s.lost))
         commands.append((sims[0].t, home if rec.tilt is None else rec.tilt.height(home)))
-        states.append((sims[0].t, rec.est))
+        # the state is the ball at the frame's capture + the estimator's horizon (the truth: now)
+        states.append((sims[0].t if truth else rec.t + rig.camera.latency_s, rec.est))
+        if rec.updated and rec.tilt is not None:
+            sent.append((rec.t, rec.t_cmd, rec.tilt.height(home)))
 
     run_sim(rig, controller, {"apex_mm": STEADY_APEX_M * 1000.0, **params}, duration=duration, start_xy=(0.0, 0.0),
             seed=seed, camera=camera, plant=plant, start_z=STEADY_APEX_M, on_sim=on_sim, status=status,
@@ -171,9 +194,13 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
     lead = params.get("lead_s", defaults.get("lead_s", 0.0)) + params.get("late_s", defaults.get("late_s", 0.0))
     rows = with_plans(impact_rows(sims[0], trace, STEADY_APEX_M, plant.restitution),
                       planned_impacts(commands, home, lead))
+    believed = belief_rows(sims[0], trace, states, lead) if beliefs else []
+    for b, plate in zip(believed, plate_beliefs(rig, sent, [b["t"] for b in believed])):
+        true = _truth_at(trace, b["t"])
+        b["plate"] = (*plate, true[1] - home, true[2])
     return {"seed": seed, "e": plant.restitution, "accel": accel, "lost": lost,
             "decayed_s": None if lost else time_to_rest(samples, 0.0), **fig, "impacts": rows,
-            "beliefs": belief_rows(sims[0], trace, states, lead) if beliefs else []}
+            "beliefs": believed}
 
 
 def _median(values) -> float:
@@ -203,11 +230,17 @@ def report_beliefs(r: dict) -> None:
               f"  rebound {b['rebound']:+.3f} (true then {b['rebound_true_then']:+.3f}, at it {b['true_rebound']:.3f})"
               f"  apex before {1000 * b['apex']:5.1f} (true {1000 * b['true_apex']:5.1f}) mm"
               f"{'  (rolls)' if b['rolls'] else ''}")
+        cz, cv, dz, dv, tz, tv = (1000 * x for x in b["plate"])
+        print(f"        plate at it: commanded {cz:+5.2f} mm {cv:+6.1f} mm/s, drive model {dz:+5.2f} mm {dv:+6.1f} mm/s, "
+              f"true {tz:+5.2f} mm {tv:+6.1f} mm/s")
     live = [b for b in r["beliefs"] if not b["rolls"]]
     print(f"    median |predicted impact - true| {1000 * _median(abs(b['late']) for b in live):.1f} ms, "
           f"|rebound - true| {1000 * _median(abs(b['rebound'] - b['rebound_true_then']) for b in live):.0f} mm/s, "
           f"|fall - true| {1000 * _median(abs(b['v_in'] - b['true_v_in']) for b in live):.0f} mm/s, "
           f"|apex - true| {1000 * _median(abs(b['apex'] - b['true_apex']) for b in live):.1f} mm over {len(live)} impacts")
+    for name, k in (("commanded", 0), ("drive model", 2)):
+        print(f"    plate at the impact, {name} - true: median {1000 * _median(b['plate'][k] - b['plate'][4] for b in live):+.2f} mm, "
+              f"{1000 * _median(b['plate'][k + 1] - b['plate'][5] for b in live):+.1f} mm/s")
 
 
 def paper_bounds(rig, apex: float = STEADY_APEX_M, margin: float = 0.006) -> list[str]:
