@@ -125,12 +125,15 @@ class Kalman3DEstimator(Estimator):
             return state  # never seen: nothing to put the plate under
         planar = self.planar
         t = planar.t  # the 2-D filter's time (it treats a clock that steps back as simultaneous)
-        plate_z, plate_vz = self._plate_under_ball(t, pose if pose is not None else self.home)
+        pose = pose if pose is not None else self.home
+        plate_z, plate_vz = self._plate_under_ball(t, pose)
         seen = None
         # a sighting the 2-D filter gated out (a false blob) or a non-finite size is no height either
         if (meas is not None and height is not None and math.isfinite(height)
                 and planar.last_event in ("init", "update", "relock")):
-            seen = max(float(height) - self.radius, 0.0)
+            # the height was measured over the commanded plate (the camera's range is the ball's own):
+            # over the drive's plate it is that much more
+            seen = max(float(height) - self.radius + plate_surface_z(pose, planar.px, planar.py) - plate_z, 0.0)
         vs = self.vertical.update(t, seen, plate_z, plate_vz)
         self.last_vertical = vs
         # z and its rate relative to the plate under the ball (the plate's speed held over the latency,
