@@ -29,9 +29,11 @@ the simulator's truth, all relative to the plate as the state is: the impact tim
 last state a planner's lead (``lead_s`` + ``late_s``) or more before the impact (the ballistic fall
 from its height and rate, :func:`ballplate.control.controllers.bounce.time_to_fall`), the fall speed
 it implies, the rate on the first state after the impact (the rebound) and the highest height of
-the hop before; beside each, the truth at the same moments. Then the plate at the true impact, mm
-over home and mm/s: as commanded (the heave last sent, held), as the 3D estimator's drive model has
-it (:class:`ballplate.control.heave_drive.HeaveDrive` fed the same commands), and the truth.
+the hop before; beside each, the truth at the same moments. A state is taken at the time it is for:
+the frame's capture plus the estimator's horizon (the rig file's latency; the truth: when the
+command is sent). Then the plate at the true impact, mm over home and mm/s: as commanded (the heave
+last sent, held; what the 3D estimator takes the plate to be) and the truth; and the error of every
+state in flight against the truth at its time (height and rate over the plate).
 """
 
 from __future__ import annotations
@@ -44,7 +46,6 @@ from dataclasses import replace
 
 from ballplate.core.config import G, load_rig
 from ballplate.control.controllers.bounce import time_to_fall
-from ballplate.control.heave_drive import HeaveDrive, drive_heave_limits
 from ballplate.control.heave_bounds import heave_limits
 from ballplate.control.registry import get_controller
 from ballplate.evaluation.bounce_bench import (STEADY_APEX_M, Sample, bounce_plant, hop_figures, hops_of,
@@ -113,20 +114,29 @@ def _truth_at(trace: list, t: float) -> tuple:
     return trace[k]
 
 
-def plate_beliefs(rig, sent: list, times: list[float]) -> list[tuple[float, float, float, float]]:
-    """(commanded height, commanded rate, drive model's height, its rate) at each of ``times`` (in
-    order), heights over home: ``sent`` is (capture time, send time, height) of each command."""
-    home = rig.geometry.home_height
-    drive = HeaveDrive(home, *drive_heave_limits(rig), delay=rig.camera.latency_s)
+def commanded_plate(home: float, sent: list, times: list[float]) -> list[tuple[float, float]]:
+    """(height over home m, rate m/s) of the commanded heave at each of ``times`` (in order): the
+    heave last sent, held, and its slope over the last two; ``sent`` is (send time, height) per command."""
     out, k = [], 0
     for t in times:
-        while k < len(sent) and sent[k][1] <= t:
-            drive.command(sent[k][0], sent[k][2])
+        while k < len(sent) and sent[k][0] <= t:
             k += 1
-        held = sent[k - 1][2] if k else home
-        rate = (held - sent[k - 2][2]) / (sent[k - 1][1] - sent[k - 2][1]) if k >= 2 else 0.0
-        z, v = drive.state_at(t)
-        out.append((held - home, rate, z - home, v))
+        held = sent[k - 1][1] if k else home
+        rate = (held - sent[k - 2][1]) / (sent[k - 1][0] - sent[k - 2][0]) if k >= 2 else 0.0
+        out.append((held - home, rate))
+    return out
+
+
+def flight_errors(trace: list, beliefs: list) -> list[tuple[float, float]]:
+    """(height error m, rate error m/s) over the plate of every state in flight against the truth
+    at its time, where the true ball is in the air too (``beliefs``: (time, BallState))."""
+    out = []
+    for t, s in beliefs:
+        if s is None or not s.valid or s.mode != "flight":
+            continue
+        true = _truth_at(trace, t)
+        if true[3] > 0.0:
+            out.append((s.z - true[3], s.vz - true[4]))
     return out
 
 
@@ -183,7 +193,7 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
         # the state is the ball at the frame's capture + the estimator's horizon (the truth: now)
         states.append((sims[0].t if truth else rec.t + rig.camera.latency_s, rec.est))
         if rec.updated and rec.tilt is not None:
-            sent.append((rec.t, rec.t_cmd, rec.tilt.height(home)))
+            sent.append((rec.t_cmd, rec.tilt.height(home)))
 
     run_sim(rig, controller, {"apex_mm": STEADY_APEX_M * 1000.0, **params}, duration=duration, start_xy=(0.0, 0.0),
             seed=seed, camera=camera, plant=plant, start_z=STEADY_APEX_M, on_sim=on_sim, status=status,
@@ -195,12 +205,12 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
     rows = with_plans(impact_rows(sims[0], trace, STEADY_APEX_M, plant.restitution),
                       planned_impacts(commands, home, lead))
     believed = belief_rows(sims[0], trace, states, lead) if beliefs else []
-    for b, plate in zip(believed, plate_beliefs(rig, sent, [b["t"] for b in believed])):
+    for b, plate in zip(believed, commanded_plate(home, sent, [b["t"] for b in believed])):
         true = _truth_at(trace, b["t"])
         b["plate"] = (*plate, true[1] - home, true[2])
     return {"seed": seed, "e": plant.restitution, "accel": accel, "lost": lost,
             "decayed_s": None if lost else time_to_rest(samples, 0.0), **fig, "impacts": rows,
-            "beliefs": believed}
+            "beliefs": believed, "flight_errors": flight_errors(trace, states) if beliefs else []}
 
 
 def _median(values) -> float:
@@ -230,17 +240,21 @@ def report_beliefs(r: dict) -> None:
               f"  rebound {b['rebound']:+.3f} (true then {b['rebound_true_then']:+.3f}, at it {b['true_rebound']:.3f})"
               f"  apex before {1000 * b['apex']:5.1f} (true {1000 * b['true_apex']:5.1f}) mm"
               f"{'  (rolls)' if b['rolls'] else ''}")
-        cz, cv, dz, dv, tz, tv = (1000 * x for x in b["plate"])
-        print(f"        plate at it: commanded {cz:+5.2f} mm {cv:+6.1f} mm/s, drive model {dz:+5.2f} mm {dv:+6.1f} mm/s, "
-              f"true {tz:+5.2f} mm {tv:+6.1f} mm/s")
+        cz, cv, tz, tv = (1000 * x for x in b["plate"])
+        print(f"        plate at it: commanded {cz:+5.2f} mm {cv:+6.1f} mm/s, true {tz:+5.2f} mm {tv:+6.1f} mm/s")
     live = [b for b in r["beliefs"] if not b["rolls"]]
     print(f"    median |predicted impact - true| {1000 * _median(abs(b['late']) for b in live):.1f} ms, "
           f"|rebound - true| {1000 * _median(abs(b['rebound'] - b['rebound_true_then']) for b in live):.0f} mm/s, "
           f"|fall - true| {1000 * _median(abs(b['v_in'] - b['true_v_in']) for b in live):.0f} mm/s, "
           f"|apex - true| {1000 * _median(abs(b['apex'] - b['true_apex']) for b in live):.1f} mm over {len(live)} impacts")
-    for name, k in (("commanded", 0), ("drive model", 2)):
-        print(f"    plate at the impact, {name} - true: median {1000 * _median(b['plate'][k] - b['plate'][4] for b in live):+.2f} mm, "
-              f"{1000 * _median(b['plate'][k + 1] - b['plate'][5] for b in live):+.1f} mm/s")
+    print(f"    median predicted impact - true {1000 * _median(b['late'] for b in live):+.1f} ms; plate at the impact, "
+          f"commanded - true: median {1000 * _median(b['plate'][0] - b['plate'][2] for b in live):+.2f} mm "
+          f"(|.| {1000 * _median(abs(b['plate'][0] - b['plate'][2]) for b in live):.2f}), "
+          f"{1000 * _median(b['plate'][1] - b['plate'][3] for b in live):+.1f} mm/s")
+    err = r["flight_errors"]
+    print(f"    states in flight - truth at their time: height {1000 * _median(dz for dz, _ in err):+.2f} mm "
+          f"(|.| {1000 * _median(abs(dz) for dz, _ in err):.2f}), rate {1000 * _median(dv for _, dv in err):+.0f} mm/s "
+          f"(|.| {1000 * _median(abs(dv) for _, dv in err):.0f}) over {len(err)} states")
 
 
 def paper_bounds(rig, apex: float = STEADY_APEX_M, margin: float = 0.006) -> list[str]:

@@ -116,8 +116,7 @@ class Estimator(Protocol):
 
     Two capabilities are declared here with their defaults, so the loop reads them
     instead of probing: ``wants_height`` (the update also takes ``height=`` and
-    ``pose=``, and ``commanded(t, pose)`` takes each pose commanded from the frame
-    captured at ``t``, as a 3D estimator's do) and ``latency_s`` (the horizon the returned
+    ``pose=``, as a 3D estimator's does) and ``latency_s`` (the horizon the returned
     state is predicted over; None: the state is the frame's own).
     """
 

@@ -5,10 +5,8 @@ seen by different measurements (the blob's centre, the blob's size) whose noises
 order of magnitude, and the height needs modes (on the plate, in flight, landing) that the
 plane's linear model has no use for. So the plane keeps its filter unchanged, bit for bit (the
 2-D figures must not move), and :class:`~ballplate.control.vertical.VerticalEstimator` follows
-the height, with the plate's surface under the ball computed at the filter's own x/y estimate
-from the pose the plate really has: the commanded tilt, and the commanded heave as the drive makes
-it (:class:`~ballplate.control.heave_drive.HeaveDrive`: late by the latency and limited in
-acceleration), once the loop has told it the heave commanded (:meth:`Kalman3DEstimator.commanded`). Dropouts and latency are handled in both the same way: a missing
+the height, with the plate's surface under the ball computed from the commanded pose at the
+filter's own x/y estimate. Dropouts and latency are handled in both the same way: a missing
 sighting coasts (on the plate, or ballistically), and the state handed out is the one at
 capture + latency.
 
@@ -25,7 +23,6 @@ import math
 
 from ballplate.control.base import Estimator
 from ballplate.control.estimator import KalmanEstimator
-from ballplate.control.heave_drive import HeaveDrive, drive_heave_limits
 from ballplate.control.vertical import VerticalEstimator
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import ControllerError
@@ -68,9 +65,8 @@ class Kalman3DEstimator(Estimator):
     ``update(t, meas, tilt, height=None, pose=None)``: ``meas`` and ``tilt`` as the 2-D filter's;
     ``height`` the ball centre's height above the plate seen at ``t`` (m, ``Observation.z_mm``
     / 1000) or None; ``pose`` the plate's commanded pose at ``t`` (height, roll, pitch), None for
-    the home pose. The loop passes the last two when ``wants_height`` is set, and tells it each
-    pose it commands (:meth:`commanded`): from then on the plate's heave is the drive's, not the
-    command's. Every other attribute (``latency_s``, ``last_event``, ``describe`` ...) is the 2-D filter's.
+    the home pose. The loop passes the last two when ``wants_height`` is set. Every other
+    attribute (``latency_s``, ``last_event``, ``describe`` ...) is the 2-D filter's.
     """
 
     wants_height = True
@@ -93,9 +89,7 @@ class Kalman3DEstimator(Estimator):
         self.vertical = VerticalEstimator(
             noise, latency_s=planar.latency_s,
             restitution=rig.ball.restitution if restitution is None else restitution)
-        self.drive = HeaveDrive(rig.geometry.home_height, *drive_heave_limits(rig), delay=planar.latency_s)
         self._plate: tuple[float, float] | None = None  # (t, plate surface z) at the last update
-        self._tilt_part: float | None = None  # the tilt's share of that surface height (the drive's heave apart)
         self.last_vertical = None
 
     def __getattr__(self, name):
@@ -108,15 +102,8 @@ class Kalman3DEstimator(Estimator):
         """Forget the ball in both channels."""
         self.planar.reset()
         self.vertical.reset()
-        self.drive.reset()
         self._plate = None
-        self._tilt_part = None
         self.last_vertical = None
-
-    def commanded(self, t: float, pose: tuple[float, float, float]) -> None:
-        """The pose (height, roll, pitch) commanded from the frame captured at ``t``: its heave
-        reaches the motors ``latency_s`` later, when the state handed out for that frame is due."""
-        self.drive.command(t, pose[0])
 
     def update(self, t: float, meas: tuple[float, float] | None, tilt: TiltCommand | None,
                height: float | None = None, pose: tuple[float, float, float] | None = None) -> BallState:
@@ -125,42 +112,22 @@ class Kalman3DEstimator(Estimator):
             return state  # never seen: nothing to put the plate under
         planar = self.planar
         t = planar.t  # the 2-D filter's time (it treats a clock that steps back as simultaneous)
-        pose = pose if pose is not None else self.home
-        plate_z, plate_vz = self._plate_under_ball(t, pose)
+        plate_z = plate_surface_z(pose if pose is not None else self.home, planar.px, planar.py)
+        plate_vz = 0.0
+        if self._plate is not None and t > self._plate[0]:
+            plate_vz = (plate_z - self._plate[1]) / (t - self._plate[0])
+        self._plate = (t, plate_z)
         seen = None
         # a sighting the 2-D filter gated out (a false blob) or a non-finite size is no height either
         if (meas is not None and height is not None and math.isfinite(height)
                 and planar.last_event in ("init", "update", "relock")):
-            # the height was measured over the commanded plate (the camera's range is the ball's own):
-            # over the drive's plate it is that much more
-            seen = max(float(height) - self.radius + plate_surface_z(pose, planar.px, planar.py) - plate_z, 0.0)
+            seen = max(float(height) - self.radius, 0.0)
         vs = self.vertical.update(t, seen, plate_z, plate_vz)
         self.last_vertical = vs
         # z and its rate relative to the plate under the ball (the plate's speed held over the latency,
         # as the vertical channel predicts it): 0 and 0 on the plate, as the simulator's SimState
         rate = 0.0 if vs.mode.value == "rolling" else vs.vz - self.vertical.plate_vz
         return dataclasses.replace(state, z=vs.height, vz=rate, mode=vs.mode.value)
-
-    def _plate_under_ball(self, t: float, pose: tuple[float, float, float]) -> tuple[float, float]:
-        """(height m, rate m/s) of the plate's surface under the ball at ``t``: at the commanded pose
-        until a heave was commanded, then with the drive's heave (its rate the drive's, the tilt's
-        share differenced over the frame)."""
-        px, py = self.planar.px, self.planar.py
-        last, self._plate = self._plate, None
-        if not self.drive.commanded:
-            plate_z = plate_surface_z(pose, px, py)
-            plate_vz = 0.0
-            if last is not None and t > last[0]:
-                plate_vz = (plate_z - last[1]) / (t - last[0])
-            self._plate = (t, plate_z)
-            return plate_z, plate_vz
-        heave, heave_rate = self.drive.state_at(t)
-        plate_z = plate_surface_z((heave, pose[1], pose[2]), px, py)
-        tilt_part, tilt_rate = plate_z - heave, 0.0
-        if self._tilt_part is not None and last is not None and t > last[0]:
-            tilt_rate = (tilt_part - self._tilt_part) / (t - last[0])
-        self._plate, self._tilt_part = (t, plate_z), tilt_part
-        return plate_z, heave_rate + tilt_rate
 
     def describe(self) -> dict:
         v = self.vertical

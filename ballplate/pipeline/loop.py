@@ -269,8 +269,6 @@ class Pipeline:
             self.last_tilt = res.tilt
             self.last_steps = tuple(int(s) for s in steps)
             self._tilt_history.append((t_cmd, res.tilt))
-            if self._estimates_height:  # the 3D estimator follows the plate through the drive
-                self.estimator.commanded(obs.t, (res.tilt.height(self.height), res.tilt.roll, res.tilt.pitch))
         drive = None if self.actuator is None else \
             self.actuator.positions(t_cmd, obs.host_t if obs.host_t is not None else step_tic)
         return FrameRecord(obs.frame_index, obs.t, t_cmd, obs.pixel is not None, meas is not None,

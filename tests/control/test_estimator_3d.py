@@ -201,38 +201,3 @@ def test_the_opencv_sim_measures_its_size_offset_and_follows_the_first_hop():
     n, rms = _hop_rms(res)
     assert n > 15 and rms < 0.015
     assert any(r.est.mode == "impact" for r in res.records)
-
-
-def test_once_commanded_the_plate_under_the_ball_is_the_drives_not_the_commands():
-    # a resting ball at the centre, the heave commanded 2 mm up from the frame at t = 0: the plate gets
-    # it one latency later and moves there on the drive's triangle (accelerate sqrt(d / a), brake as long)
-    rig = load_rig("bounce")
-    est = Kalman3DEstimator(KalmanEstimator(rig, DT), rig)
-    home, d, a = rig.geometry.home_height, 0.002, est.drive.accel
-    level = (home, 0.0, 0.0)
-    est.update(0.0, (0.0, 0.0), TiltCommand(0.0, 0.0), height=R, pose=level)
-    est.commanded(0.0, (home + d, 0.0, 0.0))
-    lat, half = est.latency_s, math.sqrt(d / a)
-    assert half * a < est.drive.speed  # a triangle, not a cruise
-    for k in range(1, 12):
-        t = k * DT
-        # the loop's pose at t is the command: the estimator's plate is the drive's all the same
-        est.update(t, (0.0, 0.0), TiltCommand(0.0, 0.0), height=R, pose=(home + d, 0.0, 0.0))
-        s = t - lat
-        if s <= 0.0:
-            want = 0.0
-        elif s <= half:
-            want = 0.5 * a * s * s
-        elif s <= 2 * half:
-            want = d - 0.5 * a * (2 * half - s) ** 2
-        else:
-            want = d
-        assert est.vertical.plate_z - home == pytest.approx(want, abs=1e-6)
-
-
-def test_before_any_command_the_plate_is_the_commanded_pose():
-    rig = load_rig("bounce")
-    est = Kalman3DEstimator(KalmanEstimator(rig, DT), rig)
-    pose = (rig.geometry.home_height + 0.003, 0.0, 0.0)
-    est.update(0.0, (0.0, 0.0), TiltCommand(0.0, 0.0), height=R, pose=pose)
-    assert est.vertical.plate_z == pytest.approx(pose[0], abs=1e-12)

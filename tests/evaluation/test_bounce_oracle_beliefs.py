@@ -64,3 +64,26 @@ def test_a_state_with_low_speeds_predicts_the_impact_off_by_the_ballistic_amount
         # from the same height a slower rise lands sooner, a slower fall later
         assert (r["late"] < 0.0) == (vz > 0.0)
         assert r["v_in"] == pytest.approx(math.sqrt((0.9 * vz) ** 2 + 2.0 * G * z), abs=1e-9)
+
+
+def test_the_commanded_plate_is_the_heave_last_sent_held_with_its_last_slope():
+    home = 0.1
+    sent = [(k / 60.0, home + 0.001 * k) for k in range(1, 6)]  # rising 1 mm a frame: 60 mm/s
+    got = oracle.commanded_plate(home, sent, [0.0, 1.5 / 60.0, 2.0 / 60.0, 10.0])
+    assert got[0] == (0.0, 0.0)  # nothing sent yet: home, still
+    assert got[1][0] == pytest.approx(0.001) and got[1][1] == 0.0  # one command: no slope yet
+    assert got[2][0] == pytest.approx(0.002) and got[2][1] == pytest.approx(0.06)  # sent at 2/60 exactly
+    assert got[3][0] == pytest.approx(0.005) and got[3][1] == pytest.approx(0.06)
+
+
+def test_flight_errors_are_each_state_less_the_truth_at_its_time():
+    sim, trace, states = fixture()
+    shifted = [(t, BallState(0.0, 0.0, z=s.z + 0.002, vz=s.vz - 0.05, mode=s.mode)) for t, s in states]
+    errors = oracle.flight_errors(trace, shifted)
+    assert errors  # the ball is in the air between impacts
+    for dz, dv in errors:
+        # the truth sampled to the nearest SAMPLE_S: within half a sample's motion of the offsets
+        assert dz == pytest.approx(0.002, abs=0.5 * U * oracle.SAMPLE_S + 1e-9)
+        assert dv == pytest.approx(-0.05, abs=0.5 * G * oracle.SAMPLE_S + 1e-9)
+    rolling = [(t, BallState(0.0, 0.0, z=0.0, vz=0.0, mode="rolling")) for t, _ in states]
+    assert oracle.flight_errors(trace, rolling) == []

@@ -21,11 +21,12 @@ accelerating, and each hop is lower than the last (:func:`measured_drive`).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from ballplate.control.base import Controller, Param
 from ballplate.control.controllers.lqr import LQR
-from ballplate.control.heave_drive import measured_drive
-from ballplate.core.config import G
+from ballplate.control.heave_bounds import HeaveLimits, heave_limits
+from ballplate.core.config import G, RigConfig
 from ballplate.core.errors import ControllerError
 from ballplate.core.types import BallState, PoseCommand, Reference
 
@@ -149,6 +150,15 @@ def steering_tilt(dvx: float, dvy: float, closing: float, e: float, max_tilt: fl
     if mag > max_tilt:
         roll, pitch = roll * max_tilt / mag, pitch * max_tilt / mag
     return roll, pitch
+
+
+def measured_drive(rig: RigConfig) -> HeaveLimits | None:
+    """The heave the drive was measured to give: ``rig``'s limits at its ``drive_accel_steps_s2``
+    (None: not measured, or not below the firmware's ``max_accel_steps_s2``)."""
+    st = rig.stepper
+    if not 0.0 < st.drive_accel_steps_s2 < st.max_accel_steps_s2:
+        return None
+    return heave_limits(rig.replace(stepper=replace(st, max_accel_steps_s2=st.drive_accel_steps_s2)))
 
 
 TASKS = ("balance", "bounce", "catch")
