@@ -18,6 +18,7 @@ true fall speed), and the plate's acceleration there (below 0: braking, where an
     python benchmarks/bench_bounce_oracle.py --plant-accel         # the planner told each plant's true drive (a diagnosis)
     python benchmarks/bench_bounce_oracle.py --identify            # each plant's drive identified first, as bench bounce does
     python benchmarks/bench_bounce_oracle.py --estimate --beliefs --seeds 10000   # per impact the estimate against the truth
+    python benchmarks/bench_bounce_oracle.py --estimate --true-heights 5   # the estimator fed the true heights + 5 mm white noise
 
 With ``--hops`` each impact also shows what the planner had planned for it: the planned impact is
 where the commanded heave, shifted forward by the planner's lead, crosses the home height rising
@@ -39,11 +40,17 @@ state in flight against the truth at its time (height and rate over the plate).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import statistics
 import sys
 from dataclasses import replace
+from unittest import mock
 
+import numpy as np
+
+import ballplate.evaluation.simulate as simulate
+from ballplate.control.estimator_3d import Kalman3DEstimator, plate_surface_z
 from ballplate.core.config import G, load_rig
 from ballplate.control.controllers.bounce import time_to_fall
 from ballplate.control.heave_bounds import heave_limits
@@ -164,13 +171,49 @@ def belief_rows(sim, trace: list, beliefs: list, lead: float) -> list[dict]:
     return rows
 
 
+class TrueHeights(Kalman3DEstimator):
+    """The 3D estimator fed the simulator's true height at each capture, plus white noise of ``sigma``
+    (m), in place of the camera's: what the estimate makes of heights whose error is white and
+    independent frame to frame, not quantised as a Pixy2 block's size is (a diagnosis, no rig has it).
+    The height is given over the pose the loop hands it, as the camera's height stage gives it."""
+
+    def __init__(self, planar, rig, trace: list, sigma: float, seed: int, **options):
+        super().__init__(planar, rig, **options)
+        self.trace, self.sigma = trace, float(sigma)
+        self.rng = np.random.default_rng([seed, 0x4E16])
+
+    def update(self, t, meas, tilt, height=None, pose=None):
+        if height is not None and self.trace and self.planar.initialized:
+            true = _truth_at(self.trace, t)  # (t, plate height, its rate, ball over the plate, its rate)
+            over = true[1] + true[3] - plate_surface_z(pose if pose is not None else self.home,
+                                                       self.planar.px, self.planar.py)
+            height = over + self.radius + self.sigma * self.rng.standard_normal()
+        return super().update(t, meas, tilt, height=height, pose=pose)
+
+
+@contextlib.contextmanager
+def true_heights(trace: list, sigma: float | None, seed: int):
+    """Within it ``run_sim`` builds :class:`TrueHeights` where it would build the 3D estimator (``sigma``
+    None: left as it is)."""
+    if sigma is None:
+        yield
+        return
+
+    def build(estimator, rig, **options):
+        return TrueHeights(estimator, rig, trace, sigma, seed, **options)
+
+    with mock.patch.object(simulate, "with_height", build):
+        yield
+
+
 def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, camera: str,
                params: dict | None = None, backlash: bool = True, plant_accel: bool = False,
-               identify: bool = False, beliefs: bool = False) -> dict:
+               identify: bool = False, beliefs: bool = False, heights: float | None = None) -> dict:
     """One steady 30 mm run on held-out plant ``seed``: bench bounce's figures and the impact rows
     (``backlash`` False: the plant's gear backlash taken out, everything else as drawn; ``plant_accel``:
     the planner's ``max_plate_accel`` set to the plant's true heave acceleration, a diagnosis; ``identify``:
-    the plant's drive identified first and written into the rig file, as ``bench bounce`` does)."""
+    the plant's drive identified first and written into the rig file, as ``bench bounce`` does; ``heights``:
+    the estimator fed the true heights with that white noise, m, :class:`TrueHeights`)."""
     plant = bounce_plant(seed)
     if not backlash:
         plant = replace(plant, backlash_steps=(0.0, 0.0, 0.0))
@@ -195,9 +238,10 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
         if rec.updated and rec.tilt is not None:
             sent.append((rec.t_cmd, rec.tilt.height(home)))
 
-    run_sim(rig, controller, {"apex_mm": STEADY_APEX_M * 1000.0, **params}, duration=duration, start_xy=(0.0, 0.0),
-            seed=seed, camera=camera, plant=plant, start_z=STEADY_APEX_M, on_sim=on_sim, status=status,
-            oracle=truth)
+    with true_heights(trace, heights, seed):
+        run_sim(rig, controller, {"apex_mm": STEADY_APEX_M * 1000.0, **params}, duration=duration,
+                start_xy=(0.0, 0.0), seed=seed, camera=camera, plant=plant, start_z=STEADY_APEX_M, on_sim=on_sim,
+                status=status, oracle=truth)
     lost = bool(samples and samples[-1].lost)
     fig = hop_figures(hops_of(samples), STEADY_APEX_M, lambda t: (0.0, 0.0))
     defaults = {p.name: p.default for p in get_controller(controller).params}
@@ -292,6 +336,9 @@ def main(argv=None) -> int:
                     help="identify each plant's drive first and write it into the rig file (as bench bounce does)")
     ap.add_argument("--beliefs", action="store_true",
                     help="per impact the state's predicted impact, fall, rebound and apex against the truth")
+    ap.add_argument("--true-heights", type=float, metavar="MM",
+                    help="with --estimate: the estimator fed the true heights plus this white noise (mm, 1 sigma) "
+                         "in place of the camera's (a diagnosis)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a controller parameter")
     args = ap.parse_args(argv)
     rig = load_rig("bounce")
@@ -302,9 +349,12 @@ def main(argv=None) -> int:
     if args.seeds:
         seeds = [int(s) for s in args.seeds.split(",")]
     results = [oracle_run(rig, seed, args.controller, args.duration, not args.estimate, args.camera, params,
-                          not args.no_backlash, args.plant_accel, args.identify, args.beliefs) for seed in seeds]
+                          not args.no_backlash, args.plant_accel, args.identify, args.beliefs,
+                          None if args.true_heights is None else args.true_heights / 1000.0) for seed in seeds]
     told = ("told the plants drives, " if args.plant_accel else "") + ("drives identified, " if args.identify else "")
     fed = f"estimate ({args.camera})" if args.estimate else "true state"
+    if args.estimate and args.true_heights is not None:
+        fed = f"estimate ({args.camera}'s positions, the true heights + {args.true_heights:g} mm white noise)"
     print(f"{args.controller} {params or ''}, {fed}, {told}{len(seeds)} {'tuning' if args.tuning else 'held-out'} "
           f"plants{' without backlash' if args.no_backlash else ''}, {args.duration:g} s at 30 mm")
     for r in results:

@@ -87,3 +87,48 @@ def test_flight_errors_are_each_state_less_the_truth_at_its_time():
         assert dv == pytest.approx(-0.05, abs=0.5 * G * oracle.SAMPLE_S + 1e-9)
     rolling = [(t, BallState(0.0, 0.0, z=0.0, vz=0.0, mode="rolling")) for t, _ in states]
     assert oracle.flight_errors(trace, rolling) == []
+
+
+def test_true_heights_hands_the_vertical_channel_the_truth_over_the_commanded_plate():
+    from ballplate.control.estimator import KalmanEstimator
+    from ballplate.core.config import load_rig
+    from ballplate.core.types import TiltCommand
+
+    rig = load_rig("bounce")
+    home = rig.geometry.home_height
+    # the plate 2 mm over home, the ball 20 mm over it; the loop's pose says the plate is at home + 2 mm too
+    trace = [(k * oracle.SAMPLE_S, home + 0.002, 0.0, 0.020, 0.0) for k in range(200)]
+    est = oracle.TrueHeights(KalmanEstimator(rig, rig.control_period), rig, trace, sigma=0.0, seed=1)
+    pose = (home + 0.002, 0.0, 0.0)
+    for k in range(5):
+        est.update(k / 60.0, (0.0, 0.0), TiltCommand(0.0, 0.0), height=0.5, pose=pose)  # the camera's 0.5 m ignored
+    assert est.vertical.last_height == pytest.approx(0.020, abs=1e-12)
+    # with the plate taken at home the same ball is 2 mm higher over it
+    est.update(5 / 60.0, (0.0, 0.0), TiltCommand(0.0, 0.0), height=0.5, pose=(home, 0.0, 0.0))
+    assert est.vertical.last_height == pytest.approx(0.022, abs=1e-12)
+
+
+def test_true_heights_noise_is_white_at_its_sigma():
+    from ballplate.control.estimator import KalmanEstimator
+    from ballplate.core.config import load_rig
+    from ballplate.core.types import TiltCommand
+
+    rig = load_rig("bounce")
+    home = rig.geometry.home_height
+    trace = [(k * oracle.SAMPLE_S, home, 0.0, 0.0, 0.0) for k in range(40000)]  # resting: height 0
+    est = oracle.TrueHeights(KalmanEstimator(rig, rig.control_period), rig, trace, sigma=0.005, seed=3)
+    seen = []
+    original = est.vertical.update
+
+    def spy(t, height, *args, **kw):
+        seen.append(height)
+        return original(t, height, *args, **kw)
+
+    est.vertical.update = spy
+    for k in range(2000):
+        est.update(k / 60.0, (0.0, 0.0), TiltCommand(0.0, 0.0), height=0.5, pose=(home, 0.0, 0.0))
+    # what the channel is handed is clipped at the plate (height 0): the mean of max(N(0, sigma), 0) is sigma / sqrt(2 pi)
+    values = [h for h in seen[1:] if h is not None]
+    mean = sum(values) / len(values)
+    assert mean == pytest.approx(0.005 / math.sqrt(2.0 * math.pi), rel=0.08)
+    assert sum(h == 0.0 for h in values) / len(values) == pytest.approx(0.5, abs=0.05)
