@@ -18,6 +18,7 @@ true fall speed), and the plate's acceleration there (below 0: braking, where an
     python benchmarks/bench_bounce_oracle.py --plant-accel         # the planner told each plant's true drive (a diagnosis)
     python benchmarks/bench_bounce_oracle.py --identify            # each plant's drive identified first, as bench bounce does
     python benchmarks/bench_bounce_oracle.py --estimate --beliefs --seeds 10000   # per impact the estimate against the truth
+    python benchmarks/bench_bounce_oracle.py --estimate --true-heights 5   # the estimator fed the true heights + 5 mm white noise
 
 With ``--hops`` each impact also shows what the planner had planned for it: the planned impact is
 where the commanded heave, shifted forward by the planner's lead, crosses the home height rising
@@ -29,17 +30,27 @@ the simulator's truth, all relative to the plate as the state is: the impact tim
 last state a planner's lead (``lead_s`` + ``late_s``) or more before the impact (the ballistic fall
 from its height and rate, :func:`ballplate.control.controllers.bounce.time_to_fall`), the fall speed
 it implies, the rate on the first state after the impact (the rebound) and the highest height of
-the hop before; beside each, the truth at the same moments.
+the hop before; beside each, the truth at the same moments. A state is taken at the time it is for:
+the frame's capture plus the estimator's horizon (the rig file's latency; the truth: when the
+command is sent). Then the plate at the true impact, mm over home and mm/s: as commanded (the heave
+last sent, held; what the 3D estimator takes the plate to be) and the truth; and the error of every
+state in flight against the truth at its time (height and rate over the plate).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import statistics
 import sys
 from dataclasses import replace
+from unittest import mock
 
+import numpy as np
+
+import ballplate.evaluation.simulate as simulate
+from ballplate.control.estimator_3d import Kalman3DEstimator, plate_surface_z
 from ballplate.core.config import G, load_rig
 from ballplate.control.controllers.bounce import time_to_fall
 from ballplate.control.heave_bounds import heave_limits
@@ -110,9 +121,35 @@ def _truth_at(trace: list, t: float) -> tuple:
     return trace[k]
 
 
+def commanded_plate(home: float, sent: list, times: list[float]) -> list[tuple[float, float]]:
+    """(height over home m, rate m/s) of the commanded heave at each of ``times`` (in order): the
+    heave last sent, held, and its slope over the last two; ``sent`` is (send time, height) per command."""
+    out, k = [], 0
+    for t in times:
+        while k < len(sent) and sent[k][0] <= t:
+            k += 1
+        held = sent[k - 1][1] if k else home
+        rate = (held - sent[k - 2][1]) / (sent[k - 1][0] - sent[k - 2][0]) if k >= 2 else 0.0
+        out.append((held - home, rate))
+    return out
+
+
+def flight_errors(trace: list, beliefs: list) -> list[tuple[float, float]]:
+    """(height error m, rate error m/s) over the plate of every state in flight against the truth
+    at its time, where the true ball is in the air too (``beliefs``: (time, BallState))."""
+    out = []
+    for t, s in beliefs:
+        if s is None or not s.valid or s.mode != "flight":
+            continue
+        true = _truth_at(trace, t)
+        if true[3] > 0.0:
+            out.append((s.z - true[3], s.vz - true[4]))
+    return out
+
+
 def belief_rows(sim, trace: list, beliefs: list, lead: float) -> list[dict]:
     """Per impact after the drop's: the state's predicted impact time, fall speed, rebound and the
-    hop's apex before it, each beside the truth (``beliefs``: (command time, BallState) per frame)."""
+    hop's apex before it, each beside the truth (``beliefs``: (the time the state is for, BallState) per frame)."""
     rows, prev = [], sim.impacts[0].t if sim.impacts else 0.0
     for imp in sim.impacts[1:]:
         before = [(t, s) for t, s in beliefs if t <= imp.t - lead and s is not None and s.valid]
@@ -134,13 +171,49 @@ def belief_rows(sim, trace: list, beliefs: list, lead: float) -> list[dict]:
     return rows
 
 
+class TrueHeights(Kalman3DEstimator):
+    """The 3D estimator fed the simulator's true height at each capture, plus white noise of ``sigma``
+    (m), in place of the camera's: what the estimate makes of heights whose error is white and
+    independent frame to frame, not quantised as a Pixy2 block's size is (a diagnosis, no rig has it).
+    The height is given over the pose the loop hands it, as the camera's height stage gives it."""
+
+    def __init__(self, planar, rig, trace: list, sigma: float, seed: int, **options):
+        super().__init__(planar, rig, **options)
+        self.trace, self.sigma = trace, float(sigma)
+        self.rng = np.random.default_rng([seed, 0x4E16])
+
+    def update(self, t, meas, tilt, height=None, pose=None):
+        if height is not None and self.trace and self.planar.initialized:
+            true = _truth_at(self.trace, t)  # (t, plate height, its rate, ball over the plate, its rate)
+            over = true[1] + true[3] - plate_surface_z(pose if pose is not None else self.home,
+                                                       self.planar.px, self.planar.py)
+            height = over + self.radius + self.sigma * self.rng.standard_normal()
+        return super().update(t, meas, tilt, height=height, pose=pose)
+
+
+@contextlib.contextmanager
+def true_heights(trace: list, sigma: float | None, seed: int):
+    """Within it ``run_sim`` builds :class:`TrueHeights` where it would build the 3D estimator (``sigma``
+    None: left as it is)."""
+    if sigma is None:
+        yield
+        return
+
+    def build(estimator, rig, **options):
+        return TrueHeights(estimator, rig, trace, sigma, seed, **options)
+
+    with mock.patch.object(simulate, "with_height", build):
+        yield
+
+
 def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, camera: str,
                params: dict | None = None, backlash: bool = True, plant_accel: bool = False,
-               identify: bool = False, beliefs: bool = False) -> dict:
+               identify: bool = False, beliefs: bool = False, heights: float | None = None) -> dict:
     """One steady 30 mm run on held-out plant ``seed``: bench bounce's figures and the impact rows
     (``backlash`` False: the plant's gear backlash taken out, everything else as drawn; ``plant_accel``:
     the planner's ``max_plate_accel`` set to the plant's true heave acceleration, a diagnosis; ``identify``:
-    the plant's drive identified first and written into the rig file, as ``bench bounce`` does)."""
+    the plant's drive identified first and written into the rig file, as ``bench bounce`` does; ``heights``:
+    the estimator fed the true heights with that white noise, m, :class:`TrueHeights`)."""
     plant = bounce_plant(seed)
     if not backlash:
         plant = replace(plant, backlash_steps=(0.0, 0.0, 0.0))
@@ -148,7 +221,7 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
     if identify:
         rig = identified_rig(rig, plant, seed)
     params = {**(params or {}), **({"max_plate_accel": accel} if plant_accel else {})}
-    sims, samples, trace, commands, states = [], [], [], [], []
+    sims, samples, trace, commands, states, sent = [], [], [], [], [], []
     home = rig.geometry.home_height
     sampler = _sampler(trace)
 
@@ -160,20 +233,28 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
         s = sims[0].state
         samples.append(Sample(sims[0].t, s.z, s.x, s.y, s.impacts, s.lost))
         commands.append((sims[0].t, home if rec.tilt is None else rec.tilt.height(home)))
-        states.append((sims[0].t, rec.est))
+        # the state is the ball at the frame's capture + the estimator's horizon (the truth: now)
+        states.append((sims[0].t if truth else rec.t + rig.camera.latency_s, rec.est))
+        if rec.updated and rec.tilt is not None:
+            sent.append((rec.t_cmd, rec.tilt.height(home)))
 
-    run_sim(rig, controller, {"apex_mm": STEADY_APEX_M * 1000.0, **params}, duration=duration, start_xy=(0.0, 0.0),
-            seed=seed, camera=camera, plant=plant, start_z=STEADY_APEX_M, on_sim=on_sim, status=status,
-            oracle=truth)
+    with true_heights(trace, heights, seed):
+        run_sim(rig, controller, {"apex_mm": STEADY_APEX_M * 1000.0, **params}, duration=duration,
+                start_xy=(0.0, 0.0), seed=seed, camera=camera, plant=plant, start_z=STEADY_APEX_M, on_sim=on_sim,
+                status=status, oracle=truth)
     lost = bool(samples and samples[-1].lost)
     fig = hop_figures(hops_of(samples), STEADY_APEX_M, lambda t: (0.0, 0.0))
     defaults = {p.name: p.default for p in get_controller(controller).params}
     lead = params.get("lead_s", defaults.get("lead_s", 0.0)) + params.get("late_s", defaults.get("late_s", 0.0))
     rows = with_plans(impact_rows(sims[0], trace, STEADY_APEX_M, plant.restitution),
                       planned_impacts(commands, home, lead))
+    believed = belief_rows(sims[0], trace, states, lead) if beliefs else []
+    for b, plate in zip(believed, commanded_plate(home, sent, [b["t"] for b in believed])):
+        true = _truth_at(trace, b["t"])
+        b["plate"] = (*plate, true[1] - home, true[2])
     return {"seed": seed, "e": plant.restitution, "accel": accel, "lost": lost,
             "decayed_s": None if lost else time_to_rest(samples, 0.0), **fig, "impacts": rows,
-            "beliefs": belief_rows(sims[0], trace, states, lead) if beliefs else []}
+            "beliefs": believed, "flight_errors": flight_errors(trace, states) if beliefs else []}
 
 
 def _median(values) -> float:
@@ -203,11 +284,21 @@ def report_beliefs(r: dict) -> None:
               f"  rebound {b['rebound']:+.3f} (true then {b['rebound_true_then']:+.3f}, at it {b['true_rebound']:.3f})"
               f"  apex before {1000 * b['apex']:5.1f} (true {1000 * b['true_apex']:5.1f}) mm"
               f"{'  (rolls)' if b['rolls'] else ''}")
+        cz, cv, tz, tv = (1000 * x for x in b["plate"])
+        print(f"        plate at it: commanded {cz:+5.2f} mm {cv:+6.1f} mm/s, true {tz:+5.2f} mm {tv:+6.1f} mm/s")
     live = [b for b in r["beliefs"] if not b["rolls"]]
     print(f"    median |predicted impact - true| {1000 * _median(abs(b['late']) for b in live):.1f} ms, "
           f"|rebound - true| {1000 * _median(abs(b['rebound'] - b['rebound_true_then']) for b in live):.0f} mm/s, "
           f"|fall - true| {1000 * _median(abs(b['v_in'] - b['true_v_in']) for b in live):.0f} mm/s, "
           f"|apex - true| {1000 * _median(abs(b['apex'] - b['true_apex']) for b in live):.1f} mm over {len(live)} impacts")
+    print(f"    median predicted impact - true {1000 * _median(b['late'] for b in live):+.1f} ms; plate at the impact, "
+          f"commanded - true: median {1000 * _median(b['plate'][0] - b['plate'][2] for b in live):+.2f} mm "
+          f"(|.| {1000 * _median(abs(b['plate'][0] - b['plate'][2]) for b in live):.2f}), "
+          f"{1000 * _median(b['plate'][1] - b['plate'][3] for b in live):+.1f} mm/s")
+    err = r["flight_errors"]
+    print(f"    states in flight - truth at their time: height {1000 * _median(dz for dz, _ in err):+.2f} mm "
+          f"(|.| {1000 * _median(abs(dz) for dz, _ in err):.2f}), rate {1000 * _median(dv for _, dv in err):+.0f} mm/s "
+          f"(|.| {1000 * _median(abs(dv) for _, dv in err):.0f}) over {len(err)} states")
 
 
 def paper_bounds(rig, apex: float = STEADY_APEX_M, margin: float = 0.006) -> list[str]:
@@ -245,6 +336,9 @@ def main(argv=None) -> int:
                     help="identify each plant's drive first and write it into the rig file (as bench bounce does)")
     ap.add_argument("--beliefs", action="store_true",
                     help="per impact the state's predicted impact, fall, rebound and apex against the truth")
+    ap.add_argument("--true-heights", type=float, metavar="MM",
+                    help="with --estimate: the estimator fed the true heights plus this white noise (mm, 1 sigma) "
+                         "in place of the camera's (a diagnosis)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a controller parameter")
     args = ap.parse_args(argv)
     rig = load_rig("bounce")
@@ -255,9 +349,12 @@ def main(argv=None) -> int:
     if args.seeds:
         seeds = [int(s) for s in args.seeds.split(",")]
     results = [oracle_run(rig, seed, args.controller, args.duration, not args.estimate, args.camera, params,
-                          not args.no_backlash, args.plant_accel, args.identify, args.beliefs) for seed in seeds]
+                          not args.no_backlash, args.plant_accel, args.identify, args.beliefs,
+                          None if args.true_heights is None else args.true_heights / 1000.0) for seed in seeds]
     told = ("told the plants drives, " if args.plant_accel else "") + ("drives identified, " if args.identify else "")
     fed = f"estimate ({args.camera})" if args.estimate else "true state"
+    if args.estimate and args.true_heights is not None:
+        fed = f"estimate ({args.camera}'s positions, the true heights + {args.true_heights:g} mm white noise)"
     print(f"{args.controller} {params or ''}, {fed}, {told}{len(seeds)} {'tuning' if args.tuning else 'held-out'} "
           f"plants{' without backlash' if args.no_backlash else ''}, {args.duration:g} s at 30 mm")
     for r in results:
