@@ -10,6 +10,7 @@ from ballplate.core.errors import ConfigError
 from ballplate.vision.signatures import (
     NAMED,
     ColourSignature,
+    gray_combines_bytes,
     learn_signature,
     load_signature,
     parse_signature,
@@ -41,6 +42,30 @@ def test_explicit_range_round_trips_and_red_wraps():
 def test_bad_signature_is_one_config_error(spec):
     with pytest.raises(ConfigError):
         parse_signature(spec)
+
+
+def _every_hsv_value() -> np.ndarray:
+    """Every (H, S, V) OpenCV's conversion can give, 180 x 256 x 256 pixels as one image."""
+    h, s, v = np.meshgrid(np.arange(180, dtype=np.uint8), np.arange(256, dtype=np.uint8),
+                          np.arange(256, dtype=np.uint8), indexing="ij")
+    return np.stack([h, s, v], axis=-1).reshape(180 * 256, 256, 3)
+
+
+@pytest.mark.parametrize("spec", ["orange", "green", "blue", "0,0,0:179,255,255", "40,80,16:90,255,255",
+                                  "7,0,255:7,255,255", "0,255,0:0,255,0", "179,1,1:179,254,254", "red"])
+def test_bytewise_mask_is_inranges_on_every_hsv_value(spec):
+    # the set of pixels each bound lets through, counted independently of OpenCV
+    assert gray_combines_bytes()
+    sig = parse_signature(spec)
+    hsv = _every_hsv_value()
+    dst = np.full(hsv.shape[:2], 7, np.uint8)
+    got = sig.mask_bytewise(hsv, dst, (np.empty_like(hsv), np.empty_like(hsv)))
+    assert got is dst or np.shares_memory(got, dst)
+    assert np.array_equal(dst, sig.mask(hsv))
+    (h0, s0, v0), (h1, s1, v1) = sig.lower, sig.upper
+    hues = (180 - h0 + h1 + 1) if sig.wraps else (h1 - h0 + 1)
+    assert np.count_nonzero(dst) == hues * (s1 - s0 + 1) * (v1 - v0 + 1)
+    assert set(np.unique(dst)) <= {0, 255}
 
 
 def test_signature_file_round_trip_and_rejects_foreign_json(tmp_path):
