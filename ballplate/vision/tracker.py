@@ -784,66 +784,89 @@ def _rim_circle(contour: np.ndarray, centre, radius: float, frame_box) -> tuple[
     enclosing circle, a least-squares circle is fitted and refitted to the
     points that lie on it (a few rounds), so the fit settles on the longest
     circular arc; an ellipse (the off-axis silhouette) is fitted to that arc when
-    it is long enough to fix one.
+    it is long enough to fix one. The points are taken about the enclosing
+    circle's centre (:func:`_circle_rows`), so that a round is two matrix
+    products: the kept points' moments, and every point's squared distance.
     """
     pts = contour[:, 0, :]
-    px, py = pts[:, 0].astype(float), pts[:, 1].astype(float)
+    eu, ev = float(centre[0]), float(centre[1])
+    rows = _circle_rows(pts[:, 0] - eu, pts[:, 1] - ev)
     usable = None
     if frame_box is not None:
         x0, y0, W, H = frame_box
-        gu, gv = px + x0, py + y0
+        gu, gv = pts[:, 0] + x0, pts[:, 1] + y0
         usable = (gu > 0) & (gv > 0) & (gu < W - 1) & (gv < H - 1)
-    cu, cv_, r = float(centre[0]), float(centre[1]), radius - 0.5
-    keep = _near_circle(px, py, (cu, cv_, r), 1.5, usable)
+    a, b, r = 0.0, 0.0, radius - 0.5
+    keep = _near_circle(rows, (a, b, r), 1.5, usable)
     for _ in range(4):
         if np.count_nonzero(keep) < 8:
-            return cu, cv_
-        fit = _circle_fit(px[keep], py[keep])
-        if (fit is None or math.hypot(fit[0] - centre[0], fit[1] - centre[1]) > radius
-                or not 0.5 * radius < fit[2] < 1.5 * radius):
-            return float(centre[0]), float(centre[1])
-        cu, cv_, r = fit
-        new = _near_circle(px, py, fit, max(0.8, 0.05 * r), usable)
-        if not (new != keep).any():
+            return eu + a, ev + b
+        kept = rows[keep]
+        fit = _circle_from_moments(kept.T @ kept)
+        if fit is None or math.hypot(fit[0], fit[1]) > radius or not 0.5 * radius < fit[2] < 1.5 * radius:
+            return eu, ev
+        a, b, r = fit
+        new = _near_circle(rows, fit, max(0.8, 0.05 * r), usable)
+        if np.array_equal(new, keep):
             break
         keep = new
+    cu, cv_ = eu + a, ev + b
     n = np.count_nonzero(keep)
     if n >= 12 and 1.08 * n >= 1.2 * math.pi * r:
         import cv2
 
         # off-axis the silhouette is an ellipse; fit one where there is rim enough
-        (eu, ev), (a, b), _ = cv2.fitEllipse(pts[keep].astype(np.float32))
-        if (math.hypot(eu - cu, ev - cv_) < 0.1 * r + 0.5
-                and 0.85 * r < min(a, b) / 2 and max(a, b) / 2 < 1.15 * r + 1):
-            return float(eu), float(ev)
+        (fu, fv), (da, db), _ = cv2.fitEllipse(pts[keep].astype(np.float32))
+        if (math.hypot(fu - cu, fv - cv_) < 0.1 * r + 0.5
+                and 0.85 * r < min(da, db) / 2 and max(da, db) / 2 < 1.15 * r + 1):
+            return float(fu), float(fv)
     return cu, cv_
 
 
-def _near_circle(px: np.ndarray, py: np.ndarray, circle, tol: float, usable) -> np.ndarray:
-    """Which points (px, py) lie within ``tol`` of the circle (u, v, r) (and are ``usable``, if given)."""
-    near = np.abs(np.hypot(px - circle[0], py - circle[1]) - circle[2]) < tol
+def _circle_rows(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Each point (u, v) as the row (u, v, u^2 + v^2, 1): the circle fit's moments are these rows' products."""
+    return np.column_stack((u, v, u * u + v * v, np.ones(len(u))))
+
+
+def _near_circle(rows: np.ndarray, circle, tol: float, usable) -> np.ndarray:
+    """Which points (rows of :func:`_circle_rows`) lie within ``tol`` of the circle (u, v, r) (and are ``usable``,
+    if given): their squared distances from its centre, one product of the rows, between (r -+ tol)^2."""
+    a, b, r = circle
+    squared = rows @ np.array([-2.0 * a, -2.0 * b, 1.0, a * a + b * b])
+    near = squared < (r + tol) ** 2
+    if r > tol:
+        near &= squared > (r - tol) ** 2
     return near if usable is None else near & usable
+
+
+def _circle_from_moments(moments: np.ndarray) -> tuple[float, float, float] | None:
+    """The least-squares circle (u, v, r) (Kasa's algebraic fit) from the 4x4 moments of points' rows
+    (:func:`_circle_rows`), or None if the points are collinear.
+
+    The fit x^2 + y^2 + D x + E y + F = 0 has 3x3 normal equations; taking F
+    out leaves a 2x2 system in the points' moments about their mean, which is
+    solved in closed form (the centre is (-D/2, -E/2)).
+    """
+    (suu, suv, suz, su), (_, svv, svz, sv), (_, _, _, sz), (_, _, _, n) = moments.tolist()
+    cuu, cuv, cvv = suu - su * su / n, suv - su * sv / n, svv - sv * sv / n
+    det = cuu * cvv - cuv * cuv
+    if det <= 1e-12 * (cuu + cvv) ** 2:
+        return None
+    ruz, rvz = suz - su * sz / n, svz - sv * sz / n
+    a = 0.5 * (ruz * cvv - rvz * cuv) / det
+    b = 0.5 * (rvz * cuu - ruz * cuv) / det
+    return a, b, math.sqrt(max(0.0, a * a + b * b + (sz - 2.0 * a * su - 2.0 * b * sv) / n))
 
 
 def _circle_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | None:
     """The least-squares circle (u, v, r) through the points (x, y) (Kasa's algebraic fit), or None if they are collinear.
 
-    The points are taken about their mean: there the fit's 3x3 normal
-    equations split into a 2x2 system for the centre and the mean of the
-    squared distances, which is well conditioned and solved in closed form.
+    The points are taken about their mean, where the moments are well conditioned.
     """
-    n = len(x)  # (a sum over n is numpy's mean, without its overhead)
-    mx, my = float(np.add.reduce(x)) / n, float(np.add.reduce(y)) / n
-    u, v = x - mx, y - my
-    z = u * u + v * v
-    suu, suv, svv = float(u @ u), float(u @ v), float(v @ v)
-    det = suu * svv - suv * suv
-    if det <= 1e-12 * (suu + svv) ** 2:
-        return None
-    suz, svz = float(u @ z), float(v @ z)
-    a = 0.5 * (suz * svv - svz * suv) / det
-    b = 0.5 * (svz * suu - suz * suv) / det
-    return mx + a, my + b, math.sqrt(float(np.add.reduce(z)) / n + a * a + b * b)
+    mx, my = float(np.mean(x)), float(np.mean(y))
+    rows = _circle_rows(np.asarray(x, float) - mx, np.asarray(y, float) - my)
+    fit = _circle_from_moments(rows.T @ rows)
+    return None if fit is None else (mx + fit[0], my + fit[1], fit[2])
 
 
 def tracker_from_options(signature: str | None = None, **params) -> BallTracker:
