@@ -33,6 +33,8 @@ class ColourSignature:
     name: str = "custom"
     # the bounds as OpenCV reads them without converting a tuple on every call (the same values)
     _bounds: tuple = field(init=False, repr=False, compare=False)
+    # (255 - lower, upper) as per-channel scalars for :meth:`mask_bytewise`
+    _saturating: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         for label, hsv in (("lower", self.lower), ("upper", self.upper)):
@@ -47,6 +49,7 @@ class ColourSignature:
         ranges = [(self.lower, self.upper)] if not self.wraps else [
             ((0, self.lower[1], self.lower[2]), self.upper), (self.lower, (179, self.upper[1], self.upper[2]))]
         object.__setattr__(self, "_bounds", tuple((np.array(lo, np.uint8), np.array(hi, np.uint8)) for lo, hi in ranges))
+        object.__setattr__(self, "_saturating", (tuple(255 - b for b in self.lower), tuple(self.upper)))
 
     @property
     def wraps(self) -> bool:
@@ -68,7 +71,7 @@ class ColourSignature:
         dst[...] = out
         return dst
 
-    def mask_bytewise(self, hsv: np.ndarray, dst: np.ndarray, scratch: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    def mask_bytewise(self, hsv: np.ndarray, dst: np.ndarray, scratch: np.ndarray) -> np.ndarray:
         """The same mask as :meth:`mask`, written into ``dst``, by byte-wise arithmetic: faster on large images.
 
         OpenCV's three-channel ``inRange`` runs a scalar loop (about 0.65 ns a
@@ -79,22 +82,21 @@ class ColourSignature:
         three bytes of a pixel are then made 0 or 255 and combined by the gray
         conversion, whose weights sum to one: 255 where all three are 255, at
         most 226 where any is 0 (:func:`gray_combines_bytes` checks this build).
-        ``scratch`` is two uint8 images of ``hsv``'s shape; a hue range that
-        wraps takes :meth:`mask`.
+        ``hsv`` is overwritten; ``scratch`` is a uint8 image of its shape. A hue
+        range that wraps takes :meth:`mask`.
         """
         import cv2
 
         if self.wraps:
             return self.mask(hsv, dst=dst)
-        low, high = self._bounds[0]
-        at_least, at_most = scratch
-        cv2.add(hsv, tuple(255 - int(b) for b in low), dst=at_least)
-        cv2.subtract(hsv, tuple(int(b) for b in high), dst=at_most)
-        cv2.subtract(at_least, at_most, dst=at_least)
+        to_saturate, upper = self._saturating
+        cv2.subtract(hsv, upper, dst=scratch)  # 0 where at or below the upper bounds
+        cv2.add(hsv, to_saturate, dst=hsv)  # 255 where at or above the lower bounds
+        cv2.subtract(hsv, scratch, dst=hsv)
         h, w = hsv.shape[:2]
-        flat = at_least.reshape(h, 3 * w)
+        flat = hsv.reshape(h, 3 * w)
         cv2.compare(flat, 255, cv2.CMP_EQ, dst=flat)
-        gray = cv2.cvtColor(at_least, cv2.COLOR_BGR2GRAY, dst=dst)
+        gray = cv2.cvtColor(hsv, cv2.COLOR_BGR2GRAY, dst=dst)
         return cv2.compare(gray, _GRAY_ALL_SET, cv2.CMP_GT, dst=gray)
 
     def with_value_floor(self, value: int) -> "ColourSignature":

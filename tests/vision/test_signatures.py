@@ -59,9 +59,10 @@ def test_bytewise_mask_is_inranges_on_every_hsv_value(spec):
     sig = parse_signature(spec)
     hsv = _every_hsv_value()
     dst = np.full(hsv.shape[:2], 7, np.uint8)
-    got = sig.mask_bytewise(hsv, dst, (np.empty_like(hsv), np.empty_like(hsv)))
+    expected = sig.mask(hsv)
+    got = sig.mask_bytewise(hsv, dst, np.empty_like(hsv))
     assert got is dst or np.shares_memory(got, dst)
-    assert np.array_equal(dst, sig.mask(hsv))
+    assert np.array_equal(dst, expected)
     (h0, s0, v0), (h1, s1, v1) = sig.lower, sig.upper
     hues = (180 - h0 + h1 + 1) if sig.wraps else (h1 - h0 + 1)
     assert np.count_nonzero(dst) == hues * (s1 - s0 + 1) * (v1 - v0 + 1)
