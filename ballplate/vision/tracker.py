@@ -63,6 +63,10 @@ class BallTracker:
     def __post_init__(self):
         self._open = _kernel(self.params.open_px) if self.params.open_px else None
         self._close = _kernel(self.params.close_px) if self.params.close_px else None
+        # the opening's dilation and the closing's in one: dilating by one kernel and then the other is
+        # dilating by their (Minkowski) sum
+        self._open_close = (None if self._open is None or self._close is None
+                            else _kernel_sum(self._open, self._close))
         limb = self.params.limb_value
         self._limb = self.signature.with_value_floor(limb) if limb < self.signature.lower[2] else None
         self._limb_kernel = _kernel(1) if self._limb is not None else None
@@ -147,9 +151,18 @@ class BallTracker:
         keep[0] = 0
         return keep[labels]
 
-    def _clean(self, m: np.ndarray) -> np.ndarray:
+    def _clean(self, m: np.ndarray, zero_margin: int = 0) -> np.ndarray:
+        """The mask opened and closed; ``zero_margin``: rows and columns of zeros known to lie all round its pixels.
+
+        With more zeros all round than the clean-up reaches, the image's
+        border cannot matter, and the opening's dilation and the closing's
+        are one dilation by their kernels' sum (three passes instead of four).
+        """
         import cv2
 
+        if self._open_close is not None and zero_margin > self.params.open_px + self.params.close_px:
+            m = cv2.dilate(cv2.erode(m, self._open), self._open_close)
+            return cv2.erode(m, self._close)
         # replicate the border: OpenCV's default lets a closing grow a blob
         # that merely comes near the image edge until it touches it
         if self._open is not None:
@@ -267,7 +280,8 @@ class BallTracker:
             if masks is None:
                 continue
             roi_strong, roi_weak, (x0, y0, x1, y1), count = masks
-            found += self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak, count)),
+            margin = min(bare[0] - x0, bare[1] - y0, x1 - bare[2], y1 - bare[3])
+            found += self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak, count), margin),
                                   x0, y0, x1, y1, W, H, False)
             bare_masks.append((roi_strong, x0, y0, x1, y1))
         if not found:
@@ -683,6 +697,14 @@ def _hsv(bgr: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
         return cv2.cvtColor(bgr[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
     a = max(0, min(x0, W - _HSV_MIN_WIDTH))
     return cv2.cvtColor(bgr[y0:y1, a:a + _HSV_MIN_WIDTH], cv2.COLOR_BGR2HSV)[:, x0 - a:x1 - a]
+
+
+def _kernel_sum(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """The Minkowski sum of two centred structuring elements: dilating by it is dilating by one, then the other."""
+    import cv2
+
+    r, c = first.shape[0] // 2, first.shape[1] // 2
+    return cv2.dilate(np.pad(second, ((r, r), (c, c))), first, borderType=cv2.BORDER_CONSTANT, borderValue=0)
 
 
 def _padded(mask: np.ndarray, inner: tuple, h: int, w: int) -> np.ndarray:

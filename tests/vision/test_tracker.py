@@ -272,3 +272,28 @@ def test_limb_extension_keeps_the_darker_components_that_hold_the_signature_minu
     strong = np.where((weak > 0) & (rng.random(weak.shape) < 0.2 + 0.1 * seed), 255, 0).astype(np.uint8)
     got = BallTracker()._limb_extend(strong, weak)
     assert np.array_equal(got > 0, _limb_reference(strong, weak) > 0)
+
+
+@pytest.mark.parametrize("open_px,close_px", [(1, 2), (1, 1), (2, 3), (2, 1)])
+def test_clean_up_in_three_passes_is_the_opening_and_closing_where_zeros_lie_all_round(open_px, close_px):
+    # blobs, specks and streaks with a margin of zeros one wider than the clean-up reaches: the one
+    # dilation by the kernels' sum gives what OpenCV's opening and then closing give, pixel for pixel
+    tracker = BallTracker(params=TrackerParams(open_px=open_px, close_px=close_px))
+    open_k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * open_px + 1,) * 2)
+    close_k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * close_px + 1,) * 2)
+    rng = np.random.default_rng(open_px * 10 + close_px)
+    margin = open_px + close_px + 1
+    for k in range(40):
+        h, w = rng.integers(1, 40, 2)
+        inner = (rng.random((h, w)) < rng.uniform(0.2, 0.9)).astype(np.uint8) * 255
+        mask = np.pad(inner, margin)
+        expected = cv2.morphologyEx(cv2.morphologyEx(mask, cv2.MORPH_OPEN, open_k, borderType=cv2.BORDER_REPLICATE),
+                                    cv2.MORPH_CLOSE, close_k, borderType=cv2.BORDER_REPLICATE)
+        assert np.array_equal(tracker._clean(mask, margin), expected), k
+        assert np.array_equal(tracker._clean(mask), expected), k
+    # at a frame edge (no margin) the border matters, and the clean-up stays OpenCV's two steps
+    edge = np.zeros((20, 20), np.uint8)
+    edge[5:15, 0:3] = 255
+    two_steps = cv2.morphologyEx(cv2.morphologyEx(edge, cv2.MORPH_OPEN, open_k, borderType=cv2.BORDER_REPLICATE),
+                                 cv2.MORPH_CLOSE, close_k, borderType=cv2.BORDER_REPLICATE)
+    assert np.array_equal(tracker._clean(edge, 0), two_steps)
