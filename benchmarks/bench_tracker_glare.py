@@ -125,8 +125,7 @@ def region_census(tracker, frames, repeats: int) -> dict:
         return tracker._region_masks(*region, pad, W, H)
 
     def worked_out(region):
-        roi_strong, roi_weak, box, count = gates(region)
-        return tracker._blocks(tracker._clean(tracker._limb_extend(roi_strong, roi_weak, count)), *box, W, H, False)
+        return tracker._worked_out(region[0], gates(region), W, H)
 
     for f in frames:
         boxes, lone = tracker._seed_boxes(f, pad)

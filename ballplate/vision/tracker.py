@@ -279,17 +279,26 @@ class BallTracker:
             masks = self._region_masks(bare, weak, hsv, pad, W, H)
             if masks is None:
                 continue
-            roi_strong, roi_weak, (x0, y0, x1, y1), count = masks
-            margin = min(bare[0] - x0, bare[1] - y0, x1 - bare[2], y1 - bare[3])
-            found += self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak, count), margin),
-                                  x0, y0, x1, y1, W, H, False)
-            bare_masks.append((roi_strong, x0, y0, x1, y1))
+            found += self._worked_out(bare, masks, W, H)
+            bare_masks.append((masks[0], *masks[2]))
         if not found:
             # as in the general path: the darker shades may have joined the ball to something dark of
             # its hue so that it no longer looks round: try without them
             for roi_strong, x0, y0, x1, y1 in bare_masks:
                 found += self._blocks(self._clean(roi_strong), x0, y0, x1, y1, W, H, False)
         return found
+
+    def _worked_out(self, bare, masks: tuple, W: int, H: int) -> list[tuple[float, Block]]:
+        """The blocks of one region that passed the gates: its hysteresis, clean-up and shape checks.
+
+        ``masks`` is what :meth:`_region_masks` gives for the region whose
+        pixels' box is ``bare``; the zeros between the two boxes let the
+        clean-up take its three-pass form (:meth:`_clean`).
+        """
+        roi_strong, roi_weak, (x0, y0, x1, y1), count = masks
+        margin = min(bare[0] - x0, bare[1] - y0, x1 - bare[2], y1 - bare[3])
+        return self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak, count), margin),
+                            x0, y0, x1, y1, W, H, False)
 
     def _search_regions(self, bgr: np.ndarray, pad: int) -> list:
         """The regions of the whole-frame search: its seeds grown, and the lone specks that lie near one.
@@ -456,6 +465,11 @@ class BallTracker:
         if max(u1 - u0, v1 - v0) < 2.0 * p.min_radius_px - 1.0 or (
                 narrowest and min(u1 - u0, v1 - v0) < narrowest and u0 > 0 and v0 > 0 and u1 < W and v1 < H):
             return None  # too small to hold a ball, or too narrow for the opening to leave anything
+        # (the signature's test first: cheaper on the large dark regions it refuses than the opening's)
+        strong = self.signature.mask(hsv)  # (the darker range's pixels of the full value)
+        count = cv2.countNonZero(strong)
+        if not count:
+            return None  # only darker shades: the hysteresis keeps none of them
         x0, y0, x1, y1 = max(0, u0 - pad), max(0, v0 - pad), min(W, u1 + pad), min(H, v1 + pad)
         inner = (slice(v0 - y0, v1 - y0), slice(u0 - x0, u1 - x0))
         if u0 > 0 and v0 > 0 and u1 < W and v1 < H:  # zeros all round: the box alone, with a border of zeros
@@ -464,10 +478,6 @@ class BallTracker:
         elif not self._opening_can_hold_ball(_padded(weak, inner, y1 - y0, x1 - x0), x0, y0, W, H,
                                              cv2.BORDER_REPLICATE):
             return None
-        strong = self.signature.mask(hsv)  # (the darker range's pixels of the full value)
-        count = cv2.countNonZero(strong)
-        if not count:
-            return None  # only darker shades: the hysteresis keeps none of them
         h, w = y1 - y0, x1 - x0
         return _padded(strong, inner, h, w), _padded(weak, inner, h, w), (x0, y0, x1, y1), count
 
