@@ -33,8 +33,10 @@ class ColourSignature:
     name: str = "custom"
     # the bounds as OpenCV reads them without converting a tuple on every call (the same values)
     _bounds: tuple = field(init=False, repr=False, compare=False)
-    # (255 - lower, upper) as per-channel scalars for :meth:`mask_bytewise`
+    # (255 - lower, upper) as per-channel scalars for :meth:`mask_bytewise`, and its two-pass form's
+    # (centre, limits) where there is one
     _saturating: tuple = field(init=False, repr=False, compare=False)
+    _folded: tuple | None = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         for label, hsv in (("lower", self.lower), ("upper", self.upper)):
@@ -50,6 +52,10 @@ class ColourSignature:
             ((0, self.lower[1], self.lower[2]), self.upper), (self.lower, (179, self.upper[1], self.upper[2]))]
         object.__setattr__(self, "_bounds", tuple((np.array(lo, np.uint8), np.array(hi, np.uint8)) for lo, hi in ranges))
         object.__setattr__(self, "_saturating", (tuple(255 - b for b in self.lower), tuple(self.upper)))
+        (h0, s0, v0), (h1, s1, v1) = self.lower, self.upper
+        folds = not self.wraps and s1 == 255 and v1 == 255 and (h1 - h0) % 2 == 0
+        folded = (((h0 + h1) // 2, 255, 255), ((h1 - h0) // 2, 255 - s0, 255 - v0)) if folds else None
+        object.__setattr__(self, "_folded", folded)
 
     @property
     def wraps(self) -> bool:
@@ -71,33 +77,52 @@ class ColourSignature:
         dst[...] = out
         return dst
 
-    def mask_bytewise(self, hsv: np.ndarray, dst: np.ndarray, scratch: np.ndarray) -> np.ndarray:
+    def mask_bytewise(self, hsv: np.ndarray, dst: np.ndarray, scratch: np.ndarray | None = None) -> np.ndarray:
         """The same mask as :meth:`mask`, written into ``dst``, by byte-wise arithmetic: faster on large images.
 
         OpenCV's three-channel ``inRange`` runs a scalar loop (about 0.65 ns a
-        pixel here); saturating adds and subtracts by per-channel scalars run
-        vectorised. A byte at or above its lower bound, plus 255 minus that
-        bound, saturates at 255; a byte at or below its upper bound, minus it,
-        is 0; the first minus the second is 255 exactly where both hold. The
-        three bytes of a pixel are then made 0 or 255 and combined by the gray
-        conversion, whose weights sum to one: 255 where all three are 255, at
-        most 226 where any is 0 (:func:`gray_combines_bytes` checks this build).
-        ``hsv`` is overwritten; ``scratch`` is a uint8 image of its shape. A hue
-        range that wraps takes :meth:`mask`.
+        pixel here); saturating arithmetic by per-channel scalars runs
+        vectorised. Each byte becomes 0 or 255 by whether it is in its range,
+        and the three bytes of a pixel are combined by the gray conversion,
+        whose weights sum to one: 255 where all three are 255, at most 226
+        where any is 0 (:func:`gray_combines_bytes` checks this build). ``hsv``
+        is overwritten. With saturation and value open up to 255 and a hue
+        range of odd length (a whole centre) two passes test all three bytes
+        (:meth:`_in_range_folded`); otherwise three, with ``scratch`` (a uint8
+        image of ``hsv``'s shape). A hue range that wraps takes :meth:`mask`.
         """
         import cv2
 
         if self.wraps:
             return self.mask(hsv, dst=dst)
-        to_saturate, upper = self._saturating
-        cv2.subtract(hsv, upper, dst=scratch)  # 0 where at or below the upper bounds
-        cv2.add(hsv, to_saturate, dst=hsv)  # 255 where at or above the lower bounds
-        cv2.subtract(hsv, scratch, dst=hsv)
+        if self._folded is not None:
+            flags = self._in_range_folded(hsv)
+        else:
+            to_saturate, upper = self._saturating
+            cv2.subtract(hsv, upper, dst=scratch)  # 0 where at or below the upper bounds
+            cv2.add(hsv, to_saturate, dst=hsv)  # 255 where at or above the lower bounds
+            cv2.subtract(hsv, scratch, dst=hsv)  # 255 where both
+            h, w = hsv.shape[:2]
+            flags = cv2.compare(hsv.reshape(h, 3 * w), 255, cv2.CMP_EQ, dst=hsv.reshape(h, 3 * w))
+        gray = cv2.cvtColor(flags.reshape(hsv.shape), cv2.COLOR_BGR2GRAY, dst=dst)
+        return cv2.compare(gray, _GRAY_ALL_SET, cv2.CMP_GT, dst=gray)
+
+    def _in_range_folded(self, hsv: np.ndarray) -> np.ndarray:
+        """Each byte of ``hsv`` (overwritten) 255 where in its range, else 0, for a signature with ``_folded``.
+
+        The hue's distance from its range's centre, and 255 minus the
+        saturation and the value (one absolute difference from (centre, 255,
+        255)), are each at most a limit exactly in range: minus that limit
+        they are 0 there and only there.
+        """
+        import cv2
+
+        centre, limits = self._folded
+        cv2.absdiff(hsv, centre, dst=hsv)
+        cv2.subtract(hsv, limits, dst=hsv)
         h, w = hsv.shape[:2]
         flat = hsv.reshape(h, 3 * w)
-        cv2.compare(flat, 255, cv2.CMP_EQ, dst=flat)
-        gray = cv2.cvtColor(hsv, cv2.COLOR_BGR2GRAY, dst=dst)
-        return cv2.compare(gray, _GRAY_ALL_SET, cv2.CMP_GT, dst=gray)
+        return cv2.compare(flat, 0, cv2.CMP_EQ, dst=flat)
 
     def with_value_floor(self, value: int) -> "ColourSignature":
         """The same hue and saturation box down to ``value`` (the ball's shaded limb)."""

@@ -339,7 +339,7 @@ class BallTracker:
         if self._sample_shape != (H, W):
             self._sample_hsv = np.empty((n, W, 3), np.uint8)
             self._sample_bits = np.zeros((n, -(-W // _CELL) * _CELL), np.uint8)
-            self._sample_scratch = np.empty((n, W, 3), np.uint8)
+            self._sample_scratch = None if self._limb._folded is not None else np.empty((n, W, 3), np.uint8)
             self._sample_shape = (H, W)
         hsv, bits = self._sample_hsv, self._sample_bits
         cv2.cvtColor(bgr[::step], cv2.COLOR_BGR2HSV, dst=hsv[:rows])

@@ -51,12 +51,16 @@ def _every_hsv_value() -> np.ndarray:
     return np.stack([h, s, v], axis=-1).reshape(180 * 256, 256, 3)
 
 
-@pytest.mark.parametrize("spec", ["orange", "green", "blue", "0,0,0:179,255,255", "40,80,16:90,255,255",
-                                  "7,0,255:7,255,255", "0,255,0:0,255,0", "179,1,1:179,254,254", "red"])
-def test_bytewise_mask_is_inranges_on_every_hsv_value(spec):
-    # the set of pixels each bound lets through, counted independently of OpenCV
+@pytest.mark.parametrize("spec,folded", [
+    ("orange", True), ("green", True), ("40,80,16:90,255,255", True), ("7,0,255:7,255,255", True),
+    ("0,0,0:178,255,255", True), ("blue", False), ("0,0,0:179,255,255", False), ("0,255,0:0,255,0", False),
+    ("179,1,1:179,254,254", False), ("40,80,16:90,254,255", False), ("red", False)])
+def test_bytewise_mask_is_inranges_on_every_hsv_value(spec, folded):
+    # the set of pixels each bound lets through, counted independently of OpenCV, by the two-pass
+    # form (a hue range of odd length, saturation and value open to 255) and the three-pass one
     assert gray_combines_bytes()
     sig = parse_signature(spec)
+    assert (sig._folded is not None) == folded
     hsv = _every_hsv_value()
     dst = np.full(hsv.shape[:2], 7, np.uint8)
     expected = sig.mask(hsv)
