@@ -821,15 +821,14 @@ def _rim_circle(contour: np.ndarray, centre, radius: float, frame_box) -> tuple[
     products: the kept points' moments, and every point's squared distance.
     """
     pts = contour[:, 0, :]
-    eu, ev = float(centre[0]), float(centre[1])
-    rows = _circle_rows(pts[:, 0] - eu, pts[:, 1] - ev)
-    usable = None
-    if frame_box is not None:
+    if frame_box is not None:  # the points on the image border are no rim
         x0, y0, W, H = frame_box
-        gu, gv = pts[:, 0] + x0, pts[:, 1] + y0
-        usable = (gu > 0) & (gv > 0) & (gu < W - 1) & (gv < H - 1)
+        frame = pts + (x0, y0)
+        pts = pts[((frame > 0) & (frame < (W - 1, H - 1))).all(axis=1)]
+    eu, ev = float(centre[0]), float(centre[1])
+    rows = _circle_rows(pts - (eu, ev))
     a, b, r = 0.0, 0.0, radius - 0.5
-    keep = _near_circle(rows, (a, b, r), 1.5, usable)
+    keep = _near_circle(rows, (a, b, r), 1.5)
     for _ in range(4):
         if np.count_nonzero(keep) < 8:
             return eu + a, ev + b
@@ -838,8 +837,8 @@ def _rim_circle(contour: np.ndarray, centre, radius: float, frame_box) -> tuple[
         if fit is None or math.hypot(fit[0], fit[1]) > radius or not 0.5 * radius < fit[2] < 1.5 * radius:
             return eu, ev
         a, b, r = fit
-        new = _near_circle(rows, fit, max(0.8, 0.05 * r), usable)
-        if np.array_equal(new, keep):
+        new = _near_circle(rows, fit, max(0.8, 0.05 * r))
+        if not (new != keep).any():
             break
         keep = new
     cu, cv_ = eu + a, ev + b
@@ -855,20 +854,25 @@ def _rim_circle(contour: np.ndarray, centre, radius: float, frame_box) -> tuple[
     return cu, cv_
 
 
-def _circle_rows(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Each point (u, v) as the row (u, v, u^2 + v^2, 1): the circle fit's moments are these rows' products."""
-    return np.column_stack((u, v, u * u + v * v, np.ones(len(u))))
+def _circle_rows(uv: np.ndarray) -> np.ndarray:
+    """Each point (u, v) (an n x 2 array) as the row (u, v, u^2 + v^2, 1): the circle fit's moments are these rows'
+    products."""
+    rows = np.empty((len(uv), 4))
+    rows[:, :2] = uv
+    rows[:, 2] = np.einsum("ij,ij->i", rows[:, :2], rows[:, :2])
+    rows[:, 3] = 1.0
+    return rows
 
 
-def _near_circle(rows: np.ndarray, circle, tol: float, usable) -> np.ndarray:
-    """Which points (rows of :func:`_circle_rows`) lie within ``tol`` of the circle (u, v, r) (and are ``usable``,
-    if given): their squared distances from its centre, one product of the rows, between (r -+ tol)^2."""
+def _near_circle(rows: np.ndarray, circle, tol: float) -> np.ndarray:
+    """Which points (rows of :func:`_circle_rows`) lie within ``tol`` of the circle (u, v, r): their squared
+    distances from its centre, one product of the rows, between (r -+ tol)^2."""
     a, b, r = circle
     squared = rows @ np.array([-2.0 * a, -2.0 * b, 1.0, a * a + b * b])
     near = squared < (r + tol) ** 2
     if r > tol:
         near &= squared > (r - tol) ** 2
-    return near if usable is None else near & usable
+    return near
 
 
 def _circle_from_moments(moments: np.ndarray) -> tuple[float, float, float] | None:
@@ -896,7 +900,7 @@ def _circle_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | No
     The points are taken about their mean, where the moments are well conditioned.
     """
     mx, my = float(np.mean(x)), float(np.mean(y))
-    rows = _circle_rows(np.asarray(x, float) - mx, np.asarray(y, float) - my)
+    rows = _circle_rows(np.column_stack((np.asarray(x, float) - mx, np.asarray(y, float) - my)))
     fit = _circle_from_moments(rows.T @ rows)
     return None if fit is None else (mx + fit[0], my + fit[1], fit[2])
 
