@@ -121,11 +121,9 @@ class BallTracker:
             return strong
         return self._limb_extend(strong, self._limb.mask(hsv))
 
-    def _limb_extend(self, strong: np.ndarray, weak: np.ndarray, strong_count: int | None = None,
-                     zero_border: bool = False) -> np.ndarray:
+    def _limb_extend(self, strong: np.ndarray, weak: np.ndarray, strong_count: int | None = None) -> np.ndarray:
         """The components of the darker range ``weak`` that hold pixels of ``strong`` (its subset; its pixel count
-        if known); with ``zero_border`` the masks are taken to have zeros beyond their edges (else beyond the
-        image's edges lies whatever lets the erosion keep its pixels there)."""
+        if known)."""
         import cv2
 
         if strong_count is None:
@@ -137,9 +135,7 @@ class BallTracker:
         # the background would widen the ball on that side, so it is left out (a real limb
         # lies between the two, wider than a pixel).
         # (binary masks: a - b is a and not b; next to a pixel outside the range is outside the erosion)
-        eroded = (cv2.erode(weak, self._limb_kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0) if zero_border
-                  else cv2.erode(weak, self._limb_kernel))
-        fringe = cv2.subtract(cv2.dilate(strong, self._limb_kernel), eroded)
+        fringe = cv2.subtract(cv2.dilate(strong, self._limb_kernel), cv2.erode(weak, self._limb_kernel))
         weak = cv2.subtract(weak, cv2.subtract(fringe, strong))  # the darker pixels off the fringe, and the strong
         # 16-bit labels where they cannot run out (8-connected blobs are a pixel apart at least): half the cost
         h, w = weak.shape
@@ -284,32 +280,25 @@ class BallTracker:
             if masks is None:
                 continue
             found += self._worked_out(bare, masks, W, H)
-            bare_masks.append(masks)
+            bare_masks.append((masks[0], *masks[2]))
         if not found:
             # as in the general path: the darker shades may have joined the ball to something dark of
             # its hue so that it no longer looks round: try without them
-            for strong, _, (x0, y0, x1, y1), _, inner in bare_masks:
-                found += self._blocks(self._clean(_padded(strong, inner, y1 - y0, x1 - x0)), x0, y0, x1, y1,
-                                      W, H, False)
+            for roi_strong, x0, y0, x1, y1 in bare_masks:
+                found += self._blocks(self._clean(roi_strong), x0, y0, x1, y1, W, H, False)
         return found
 
     def _worked_out(self, bare, masks: tuple, W: int, H: int) -> list[tuple[float, Block]]:
         """The blocks of one region that passed the gates: its hysteresis, clean-up and shape checks.
 
         ``masks`` is what :meth:`_region_masks` gives for the region whose
-        pixels' box is ``bare``. Clear of the frame's edges, the hysteresis
-        runs on that box alone with a border of zeros (what the padding holds)
-        and its result is padded; the zeros between the two boxes let the
+        pixels' box is ``bare``; the zeros between the two boxes let the
         clean-up take its three-pass form (:meth:`_clean`).
         """
-        strong, weak, (x0, y0, x1, y1), count, inner = masks
-        h, w = y1 - y0, x1 - x0
-        if bare[0] > 0 and bare[1] > 0 and bare[2] < W and bare[3] < H:
-            kept = _padded(self._limb_extend(strong, weak, count, zero_border=True), inner, h, w)
-        else:
-            kept = self._limb_extend(_padded(strong, inner, h, w), _padded(weak, inner, h, w), count)
+        roi_strong, roi_weak, (x0, y0, x1, y1), count = masks
         margin = min(bare[0] - x0, bare[1] - y0, x1 - bare[2], y1 - bare[3])
-        return self._blocks(self._clean(kept, margin), x0, y0, x1, y1, W, H, False)
+        return self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak, count), margin),
+                            x0, y0, x1, y1, W, H, False)
 
     def _search_regions(self, bgr: np.ndarray, pad: int) -> list:
         """The regions of the whole-frame search: its seeds grown, and the lone specks that lie near one.
@@ -462,11 +451,11 @@ class BallTracker:
             bare, weak, hsv = self._grow(bgr, union)
 
     def _region_masks(self, bare, weak, hsv, pad: int, W: int, H: int):
-        """(signature mask, darker-range mask, padded box, signature pixel count, the masks' place in that box) of
-        a region, or None if it can give no ball.
+        """(signature mask, darker-range mask, padded box, signature pixel count) of a region, or None if it can
+        give no ball.
 
-        The masks cover the region's own box; the padded box reaches past the
-        kernels' reach (or to the frame's edge), zero outside the region's pixels.
+        The masks cover the region's box padded past the kernels' reach (or
+        cut by the frame), zero outside the region's own pixels.
         """
         import cv2
 
@@ -489,7 +478,8 @@ class BallTracker:
         elif not self._opening_can_hold_ball(_padded(weak, inner, y1 - y0, x1 - x0), x0, y0, W, H,
                                              cv2.BORDER_REPLICATE):
             return None
-        return strong, weak, (x0, y0, x1, y1), count, inner
+        h, w = y1 - y0, x1 - x0
+        return _padded(strong, inner, h, w), _padded(weak, inner, h, w), (x0, y0, x1, y1), count
 
     def _opening_can_hold_ball(self, roi_weak: np.ndarray, x0: int, y0: int, W: int, H: int, border: int) -> bool:
         """Whether what the clean-up can leave of a region's darker range (from (x0, y0), that ``border`` beyond

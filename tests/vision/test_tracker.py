@@ -272,11 +272,6 @@ def test_limb_extension_keeps_the_darker_components_that_hold_the_signature_minu
     strong = np.where((weak > 0) & (rng.random(weak.shape) < 0.2 + 0.1 * seed), 255, 0).astype(np.uint8)
     got = BallTracker()._limb_extend(strong, weak)
     assert np.array_equal(got > 0, _limb_reference(strong, weak) > 0)
-    # the same masks with zeros taken beyond their edges: the reference on them padded with zeros
-    bordered = BallTracker()._limb_extend(strong, weak, zero_border=True)
-    padded = _limb_reference(np.pad(strong, 1), np.pad(weak, 1))[1:-1, 1:-1]
-    assert np.array_equal(bordered > 0, padded > 0)
-    assert not np.array_equal(bordered > 0, got > 0)  # (blobs cut by the edge: the border matters here)
 
 
 @pytest.mark.parametrize("open_px,close_px", [(1, 2), (1, 1), (2, 3), (2, 1)])
