@@ -894,17 +894,6 @@ def _circle_from_moments(moments: np.ndarray) -> tuple[float, float, float] | No
     return a, b, math.sqrt(max(0.0, a * a + b * b + (sz - 2.0 * a * su - 2.0 * b * sv) / n))
 
 
-def _circle_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | None:
-    """The least-squares circle (u, v, r) through the points (x, y) (Kasa's algebraic fit), or None if they are collinear.
-
-    The points are taken about their mean, where the moments are well conditioned.
-    """
-    mx, my = float(np.mean(x)), float(np.mean(y))
-    rows = _circle_rows(np.column_stack((np.asarray(x, float) - mx, np.asarray(y, float) - my)))
-    fit = _circle_from_moments(rows.T @ rows)
-    return None if fit is None else (mx + fit[0], my + fit[1], fit[2])
-
-
 def tracker_from_options(signature: str | None = None, **params) -> BallTracker:
     """Build a tracker from a signature spec and any TrackerParams overrides (None = default)."""
     given = {k: v for k, v in params.items() if v is not None}

@@ -208,18 +208,26 @@ def test_a_hidden_ball_is_not_swapped_for_another_orange_blob(renderer):
     assert found == [False, False, False, True]  # after coasting, the disc is a new track
 
 
-def test_circle_fit_recovers_an_exact_circle_from_a_short_arc():
-    from ballplate.vision.tracker import _circle_fit
+def _circle_fit(x, y, about):
+    """The rim fit's least-squares circle (u, v, r) through the points (x, y), taken about the point ``about``
+    (the tracker takes them about the enclosing circle's centre)."""
+    from ballplate.vision.tracker import _circle_from_moments, _circle_rows
 
-    # a quarter arc far from the origin (the frame's coordinates): centre and radius to 1e-9
+    rows = _circle_rows(np.column_stack((x - about[0], y - about[1])))
+    fit = _circle_from_moments(rows.T @ rows)
+    return None if fit is None else (about[0] + fit[0], about[1] + fit[1], fit[2])
+
+
+def test_circle_fit_recovers_an_exact_circle_from_a_short_arc():
+    # a quarter arc far from the origin (the frame's coordinates), taken about points a pixel or two off
+    # its centre (as an enclosing circle's centre lies): centre and radius to 1e-9
     t = np.linspace(0.2, 0.2 + math.pi / 2, 40)
-    u, v, r = _circle_fit(431.7 + 23.4 * np.cos(t), 287.2 + 23.4 * np.sin(t))
-    assert abs(u - 431.7) < 1e-9 and abs(v - 287.2) < 1e-9 and abs(r - 23.4) < 1e-9
+    for about in ((432.9, 288.1), (430.2, 286.4)):
+        u, v, r = _circle_fit(431.7 + 23.4 * np.cos(t), 287.2 + 23.4 * np.sin(t), about)
+        assert abs(u - 431.7) < 1e-9 and abs(v - 287.2) < 1e-9 and abs(r - 23.4) < 1e-9
 
 
 def test_circle_fit_is_the_algebraic_least_squares_solution():
-    from ballplate.vision.tracker import _circle_fit
-
     # noisy points: the same minimiser as a general least-squares solve of x^2 + y^2 = 2ux + 2vy + c
     rng = np.random.default_rng(4)
     t = rng.uniform(0, 4.0, 60)
@@ -227,15 +235,13 @@ def test_circle_fit_is_the_algebraic_least_squares_solution():
     y = 300.0 + 15.0 * np.sin(t) + rng.normal(0, 0.4, 60)
     A = np.column_stack([2 * x, 2 * y, np.ones_like(x)])
     (cu, cv_, c), *_ = np.linalg.lstsq(A, x * x + y * y, rcond=None)
-    u, v, r = _circle_fit(x, y)
+    u, v, r = _circle_fit(x, y, (121.0, 299.0))
     assert abs(u - cu) < 1e-8 and abs(v - cv_) < 1e-8 and abs(r - math.sqrt(c + cu * cu + cv_ * cv_)) < 1e-8
 
 
 def test_circle_fit_refuses_collinear_points():
-    from ballplate.vision.tracker import _circle_fit
-
     x = np.arange(10.0)
-    assert _circle_fit(x, 3.0 * x + 2.0) is None
+    assert _circle_fit(x, 3.0 * x + 2.0, (4.5, 15.5)) is None
 
 
 def _limb_reference(strong: np.ndarray, weak: np.ndarray) -> np.ndarray:
