@@ -27,7 +27,7 @@ import numpy as np
 from ballplate.core.errors import ConfigError
 from ballplate.core.types import Block, Observation
 from ballplate.vision.locate import select_ball
-from ballplate.vision.signatures import ColourSignature, parse_signature
+from ballplate.vision.signatures import ColourSignature, gray_combines_bytes, parse_signature
 from ballplate.vision.tracker_params import TrackerParams
 
 
@@ -63,6 +63,10 @@ class BallTracker:
     def __post_init__(self):
         self._open = _kernel(self.params.open_px) if self.params.open_px else None
         self._close = _kernel(self.params.close_px) if self.params.close_px else None
+        # the opening's dilation and the closing's in one: dilating by one kernel and then the other is
+        # dilating by their (Minkowski) sum
+        self._open_close = (None if self._open is None or self._close is None
+                            else _kernel_sum(self._open, self._close))
         limb = self.params.limb_value
         self._limb = self.signature.with_value_floor(limb) if limb < self.signature.lower[2] else None
         self._limb_kernel = _kernel(1) if self._limb is not None else None
@@ -76,6 +80,7 @@ class BallTracker:
             self._cell_reach = cells // 2
             self._seed_join = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * self._cell_reach + 1, 2 * reach + 1))
             self._sample_shape = None  # the frame size the sampled rows' buffers are for
+            self._bytewise = gray_combines_bytes()  # the sampled rows thresholded byte-wise
             self._speck_verdicts: dict = {}  # (run, room left, right, up, down) -> whether it leaves no ball
             self._speck_run = 0  # the longest lone speck in the open that leaves no ball
             while self._open is not None and self._speck_leaves_no_ball(self._speck_run + 1, *4 * [self._speck_room]):
@@ -146,9 +151,18 @@ class BallTracker:
         keep[0] = 0
         return keep[labels]
 
-    def _clean(self, m: np.ndarray) -> np.ndarray:
+    def _clean(self, m: np.ndarray, zero_margin: int = 0) -> np.ndarray:
+        """The mask opened and closed; ``zero_margin``: rows and columns of zeros known to lie all round its pixels.
+
+        With more zeros all round than the clean-up reaches, the image's
+        border cannot matter, and the opening's dilation and the closing's
+        are one dilation by their kernels' sum (three passes instead of four).
+        """
         import cv2
 
+        if self._open_close is not None and zero_margin > self.params.open_px + self.params.close_px:
+            m = cv2.dilate(cv2.erode(m, self._open), self._open_close)
+            return cv2.erode(m, self._close)
         # replicate the border: OpenCV's default lets a closing grow a blob
         # that merely comes near the image edge until it touches it
         if self._open is not None:
@@ -265,16 +279,26 @@ class BallTracker:
             masks = self._region_masks(bare, weak, hsv, pad, W, H)
             if masks is None:
                 continue
-            roi_strong, roi_weak, (x0, y0, x1, y1), count = masks
-            found += self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak, count)),
-                                  x0, y0, x1, y1, W, H, False)
-            bare_masks.append((roi_strong, x0, y0, x1, y1))
+            found += self._worked_out(bare, masks, W, H)
+            bare_masks.append((masks[0], *masks[2]))
         if not found:
             # as in the general path: the darker shades may have joined the ball to something dark of
             # its hue so that it no longer looks round: try without them
             for roi_strong, x0, y0, x1, y1 in bare_masks:
                 found += self._blocks(self._clean(roi_strong), x0, y0, x1, y1, W, H, False)
         return found
+
+    def _worked_out(self, bare, masks: tuple, W: int, H: int) -> list[tuple[float, Block]]:
+        """The blocks of one region that passed the gates: its hysteresis, clean-up and shape checks.
+
+        ``masks`` is what :meth:`_region_masks` gives for the region whose
+        pixels' box is ``bare``; the zeros between the two boxes let the
+        clean-up take its three-pass form (:meth:`_clean`).
+        """
+        roi_strong, roi_weak, (x0, y0, x1, y1), count = masks
+        margin = min(bare[0] - x0, bare[1] - y0, x1 - bare[2], y1 - bare[3])
+        return self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak, count), margin),
+                            x0, y0, x1, y1, W, H, False)
 
     def _search_regions(self, bgr: np.ndarray, pad: int) -> list:
         """The regions of the whole-frame search: its seeds grown, and the lone specks that lie near one.
@@ -301,8 +325,10 @@ class BallTracker:
     def _sampled_mask(self, bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The darker range on every ``_row_step``-th row and the last, and its cells (1 where any pixel of one is).
 
-        Converted and thresholded into buffers kept for frames of one size,
-        whose rows are whole cells (the cells are the mask read as 64-bit words).
+        Converted and thresholded (byte-wise where this OpenCV's gray
+        conversion allows it: :meth:`ColourSignature.mask_bytewise`) into
+        buffers kept for frames of one size, whose rows are whole cells (the
+        cells are the mask read as 64-bit words).
         """
         import cv2
 
@@ -313,12 +339,16 @@ class BallTracker:
         if self._sample_shape != (H, W):
             self._sample_hsv = np.empty((n, W, 3), np.uint8)
             self._sample_bits = np.zeros((n, -(-W // _CELL) * _CELL), np.uint8)
+            self._sample_scratch = None if self._limb._folded is not None else np.empty((n, W, 3), np.uint8)
             self._sample_shape = (H, W)
         hsv, bits = self._sample_hsv, self._sample_bits
         cv2.cvtColor(bgr[::step], cv2.COLOR_BGR2HSV, dst=hsv[:rows])
         if n > rows:
             cv2.cvtColor(bgr[H - 1:], cv2.COLOR_BGR2HSV, dst=hsv[rows:])
-        sampled = self._limb.mask(hsv, dst=bits[:, :W])
+        if self._bytewise:
+            sampled = self._limb.mask_bytewise(hsv, bits[:, :W], self._sample_scratch)
+        else:
+            sampled = self._limb.mask(hsv, dst=bits[:, :W])
         return sampled, (bits.view(np.uint64) != 0).view(np.uint8)
 
     def _seed_boxes(self, bgr: np.ndarray, pad: int) -> tuple[list, list]:
@@ -435,6 +465,11 @@ class BallTracker:
         if max(u1 - u0, v1 - v0) < 2.0 * p.min_radius_px - 1.0 or (
                 narrowest and min(u1 - u0, v1 - v0) < narrowest and u0 > 0 and v0 > 0 and u1 < W and v1 < H):
             return None  # too small to hold a ball, or too narrow for the opening to leave anything
+        # (the signature's test first: cheaper on the large dark regions it refuses than the opening's)
+        strong = self.signature.mask(hsv)  # (the darker range's pixels of the full value)
+        count = cv2.countNonZero(strong)
+        if not count:
+            return None  # only darker shades: the hysteresis keeps none of them
         x0, y0, x1, y1 = max(0, u0 - pad), max(0, v0 - pad), min(W, u1 + pad), min(H, v1 + pad)
         inner = (slice(v0 - y0, v1 - y0), slice(u0 - x0, u1 - x0))
         if u0 > 0 and v0 > 0 and u1 < W and v1 < H:  # zeros all round: the box alone, with a border of zeros
@@ -443,10 +478,6 @@ class BallTracker:
         elif not self._opening_can_hold_ball(_padded(weak, inner, y1 - y0, x1 - x0), x0, y0, W, H,
                                              cv2.BORDER_REPLICATE):
             return None
-        strong = self.signature.mask(hsv)  # (the darker range's pixels of the full value)
-        count = cv2.countNonZero(strong)
-        if not count:
-            return None  # only darker shades: the hysteresis keeps none of them
         h, w = y1 - y0, x1 - x0
         return _padded(strong, inner, h, w), _padded(weak, inner, h, w), (x0, y0, x1, y1), count
 
@@ -678,6 +709,14 @@ def _hsv(bgr: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
     return cv2.cvtColor(bgr[y0:y1, a:a + _HSV_MIN_WIDTH], cv2.COLOR_BGR2HSV)[:, x0 - a:x1 - a]
 
 
+def _kernel_sum(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """The Minkowski sum of two centred structuring elements: dilating by it is dilating by one, then the other."""
+    import cv2
+
+    r, c = first.shape[0] // 2, first.shape[1] // 2
+    return cv2.dilate(np.pad(second, ((r, r), (c, c))), first, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+
+
 def _padded(mask: np.ndarray, inner: tuple, h: int, w: int) -> np.ndarray:
     """An h x w mask of zeros holding ``mask`` at ``inner`` (a pair of slices)."""
     out = np.zeros((h, w), np.uint8)
@@ -777,66 +816,82 @@ def _rim_circle(contour: np.ndarray, centre, radius: float, frame_box) -> tuple[
     enclosing circle, a least-squares circle is fitted and refitted to the
     points that lie on it (a few rounds), so the fit settles on the longest
     circular arc; an ellipse (the off-axis silhouette) is fitted to that arc when
-    it is long enough to fix one.
+    it is long enough to fix one. The points are taken about the enclosing
+    circle's centre (:func:`_circle_rows`), so that a round is two matrix
+    products: the kept points' moments, and every point's squared distance.
     """
     pts = contour[:, 0, :]
-    px, py = pts[:, 0].astype(float), pts[:, 1].astype(float)
-    usable = None
-    if frame_box is not None:
+    if frame_box is not None:  # the points on the image border are no rim
         x0, y0, W, H = frame_box
-        gu, gv = px + x0, py + y0
-        usable = (gu > 0) & (gv > 0) & (gu < W - 1) & (gv < H - 1)
-    cu, cv_, r = float(centre[0]), float(centre[1]), radius - 0.5
-    keep = _near_circle(px, py, (cu, cv_, r), 1.5, usable)
+        frame = pts + (x0, y0)
+        pts = pts[((frame > 0) & (frame < (W - 1, H - 1))).all(axis=1)]
+    eu, ev = float(centre[0]), float(centre[1])
+    rows = _circle_rows(pts - (eu, ev))
+    a, b, r = 0.0, 0.0, radius - 0.5
+    keep = _near_circle(rows, (a, b, r), 1.5)
     for _ in range(4):
         if np.count_nonzero(keep) < 8:
-            return cu, cv_
-        fit = _circle_fit(px[keep], py[keep])
-        if (fit is None or math.hypot(fit[0] - centre[0], fit[1] - centre[1]) > radius
-                or not 0.5 * radius < fit[2] < 1.5 * radius):
-            return float(centre[0]), float(centre[1])
-        cu, cv_, r = fit
-        new = _near_circle(px, py, fit, max(0.8, 0.05 * r), usable)
+            return eu + a, ev + b
+        kept = rows[keep]
+        fit = _circle_from_moments(kept.T @ kept)
+        if fit is None or math.hypot(fit[0], fit[1]) > radius or not 0.5 * radius < fit[2] < 1.5 * radius:
+            return eu, ev
+        a, b, r = fit
+        new = _near_circle(rows, fit, max(0.8, 0.05 * r))
         if not (new != keep).any():
             break
         keep = new
+    cu, cv_ = eu + a, ev + b
     n = np.count_nonzero(keep)
     if n >= 12 and 1.08 * n >= 1.2 * math.pi * r:
         import cv2
 
         # off-axis the silhouette is an ellipse; fit one where there is rim enough
-        (eu, ev), (a, b), _ = cv2.fitEllipse(pts[keep].astype(np.float32))
-        if (math.hypot(eu - cu, ev - cv_) < 0.1 * r + 0.5
-                and 0.85 * r < min(a, b) / 2 and max(a, b) / 2 < 1.15 * r + 1):
-            return float(eu), float(ev)
+        (fu, fv), (da, db), _ = cv2.fitEllipse(pts[keep].astype(np.float32))
+        if (math.hypot(fu - cu, fv - cv_) < 0.1 * r + 0.5
+                and 0.85 * r < min(da, db) / 2 and max(da, db) / 2 < 1.15 * r + 1):
+            return float(fu), float(fv)
     return cu, cv_
 
 
-def _near_circle(px: np.ndarray, py: np.ndarray, circle, tol: float, usable) -> np.ndarray:
-    """Which points (px, py) lie within ``tol`` of the circle (u, v, r) (and are ``usable``, if given)."""
-    near = np.abs(np.hypot(px - circle[0], py - circle[1]) - circle[2]) < tol
-    return near if usable is None else near & usable
+def _circle_rows(uv: np.ndarray) -> np.ndarray:
+    """Each point (u, v) (an n x 2 array) as the row (u, v, u^2 + v^2, 1): the circle fit's moments are these rows'
+    products."""
+    rows = np.empty((len(uv), 4))
+    rows[:, :2] = uv
+    rows[:, 2] = np.einsum("ij,ij->i", rows[:, :2], rows[:, :2])
+    rows[:, 3] = 1.0
+    return rows
 
 
-def _circle_fit(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float] | None:
-    """The least-squares circle (u, v, r) through the points (x, y) (Kasa's algebraic fit), or None if they are collinear.
+def _near_circle(rows: np.ndarray, circle, tol: float) -> np.ndarray:
+    """Which points (rows of :func:`_circle_rows`) lie within ``tol`` of the circle (u, v, r): their squared
+    distances from its centre, one product of the rows, between (r -+ tol)^2."""
+    a, b, r = circle
+    squared = rows @ np.array([-2.0 * a, -2.0 * b, 1.0, a * a + b * b])
+    near = squared < (r + tol) ** 2
+    if r > tol:
+        near &= squared > (r - tol) ** 2
+    return near
 
-    The points are taken about their mean: there the fit's 3x3 normal
-    equations split into a 2x2 system for the centre and the mean of the
-    squared distances, which is well conditioned and solved in closed form.
+
+def _circle_from_moments(moments: np.ndarray) -> tuple[float, float, float] | None:
+    """The least-squares circle (u, v, r) (Kasa's algebraic fit) from the 4x4 moments of points' rows
+    (:func:`_circle_rows`), or None if the points are collinear.
+
+    The fit x^2 + y^2 + D x + E y + F = 0 has 3x3 normal equations; taking F
+    out leaves a 2x2 system in the points' moments about their mean, which is
+    solved in closed form (the centre is (-D/2, -E/2)).
     """
-    n = len(x)  # (a sum over n is numpy's mean, without its overhead)
-    mx, my = float(np.add.reduce(x)) / n, float(np.add.reduce(y)) / n
-    u, v = x - mx, y - my
-    z = u * u + v * v
-    suu, suv, svv = float(u @ u), float(u @ v), float(v @ v)
-    det = suu * svv - suv * suv
-    if det <= 1e-12 * (suu + svv) ** 2:
+    (suu, suv, suz, su), (_, svv, svz, sv), (_, _, _, sz), (_, _, _, n) = moments.tolist()
+    cuu, cuv, cvv = suu - su * su / n, suv - su * sv / n, svv - sv * sv / n
+    det = cuu * cvv - cuv * cuv
+    if det <= 1e-12 * (cuu + cvv) ** 2:
         return None
-    suz, svz = float(u @ z), float(v @ z)
-    a = 0.5 * (suz * svv - svz * suv) / det
-    b = 0.5 * (svz * suu - suz * suv) / det
-    return mx + a, my + b, math.sqrt(float(np.add.reduce(z)) / n + a * a + b * b)
+    ruz, rvz = suz - su * sz / n, svz - sv * sz / n
+    a = 0.5 * (ruz * cvv - rvz * cuv) / det
+    b = 0.5 * (rvz * cuu - ruz * cuv) / det
+    return a, b, math.sqrt(max(0.0, a * a + b * b + (sz - 2.0 * a * su - 2.0 * b * sv) / n))
 
 
 def tracker_from_options(signature: str | None = None, **params) -> BallTracker:
