@@ -15,8 +15,9 @@ Entity layout (hierarchical, static geometry logged once):
 * ``rig/...``: 3D view of the platform (base, motor joints, legs, plate, ball), mm
 
 Two timelines: ``frame`` (sequence) and ``time`` (capture time, s).
-Frames are buffered and sent as columns twice a second from the sink's own
-thread (:mod:`ballplate.pipeline.rerun_sender`), so logging stays off the control path.
+Frames are buffered and sent as columns twice a second (:mod:`ballplate.pipeline.rerun_frames`),
+logged from the sink's own thread (:class:`RerunSink`) or, for ``--save``, from a writer process
+of its own (:mod:`ballplate.pipeline.rerun_file_sink`), so logging stays off the control path.
 """
 
 from __future__ import annotations
@@ -28,24 +29,16 @@ from typing import Callable
 import numpy as np
 
 from ballplate.core.config import RigConfig
-from ballplate.core.types import Observation
 from ballplate.geometry.fastkin import FastKinematics
 from ballplate.geometry.kinematics import LEG_NAMES, Kinematics
-from ballplate.pipeline.records import FrameRecord, RunResult
-from ballplate.pipeline.rerun_columns import (FrameRows, FrameTable, equal_strips, per_row, points_columns, same_colour,
-                                              send, strips_array, trailing_windows)
+from ballplate.pipeline.records import RunResult
+from ballplate.pipeline.rerun_columns import (FrameTable, equal_strips, per_row, points_columns, same_colour, send,
+                                              strips_array, trailing_windows)
+from ballplate.pipeline.rerun_frames import RerunFrameSink, metrics_text
 from ballplate.pipeline.rerun_rig import rig_lines
-from ballplate.pipeline.rerun_sender import BatchSender
-from ballplate.pipeline.sinks import Sink
 
 COLORS = {"ball": (255, 140, 0), "ref": (60, 200, 90), "plate": (150, 160, 175),
           "base": (90, 90, 100), "leg": (70, 130, 220), "crank": (220, 80, 60)}
-
-# what the sink keeps of each frame until it sends (m, rad, steps; measured is 0 or 1; the pose is
-# the simulator's, NaN on a real rig: forward kinematics then runs on the sender thread)
-FIELDS = ("frame", "t", "bx", "by", "est_x", "est_y", "ref_x", "ref_y", "measured", "x_meas", "y_meas",
-          "roll", "pitch", "heave", *(f"steps_{name}" for name in LEG_NAMES), "height", "pose_roll", "pose_pitch",
-          "bz", "est_z", "impacts")
 
 
 def _circle(radius: float, n: int = 96) -> np.ndarray:
@@ -53,31 +46,25 @@ def _circle(radius: float, n: int = 96) -> np.ndarray:
     return np.stack([radius * np.cos(a), radius * np.sin(a)], -1)
 
 
-class RerunSink(Sink):
-    """Logs every frame of a run to a Rerun recording stream, sent as columns twice a second.
+class RerunLogger:
+    """Logs a run's batches of frames to a Rerun recording stream as columns, one ``rr.send_columns`` an entity.
 
-    A frame costs the loop one tuple appended to a list. Every ``flush_s`` seconds
-    of wall time (and at the end) the buffered frames go, as one batch, to the
-    sink's own sender thread (:class:`BatchSender`), which sends them with
-    ``rr.send_columns``: the recording holds every frame's values while the SDK is
-    called twice a second (``flush_s``: each send has a fixed cost in the SDK)
-    instead of 21 times a frame. When the sender is a queue of ``queue_batches``
-    batches behind, a batch is dropped and its frames counted (``dropped``; the
-    run's ``sink_frames_dropped`` counter and summary).
-    Camera images, when the loop runs on frames, go in the batch too. The sender
-    sends an entity at a time within ``pace_s`` of the loop's last frame
-    (:meth:`BatchSender.pause`), so its work falls between the loop's frames.
+    :meth:`start` logs the static geometry and the series' styles once,
+    :meth:`send_batch` a batch ``(table, camera)`` of a :class:`RerunFrameSink`,
+    :meth:`finish` the run's metrics. ``after_entity`` is called after each
+    entity's columns (the in-process sink's pacing, :meth:`BatchSender.pause`).
+    The same logger runs in this process (:class:`RerunSink`) or in a writer
+    process of its own (:mod:`ballplate.pipeline.rerun_writer`).
     """
 
-    def __init__(self, rig: RigConfig, recording=None, trail: int = 240, flush_s: float = 0.5,
-                 clock: Callable[[], float] = time.monotonic, queue_batches: int = 8, pace_s: float | None = 0.004):
-        import rerun as rr
-
+    def __init__(self, rig: RigConfig, rr, recording=None, trail: int = 240,
+                 after_entity: Callable[[], None] | None = None):
         self.rr = rr
         self.rec = recording
         self.rig = rig
         self.kin = Kinematics(rig)
         self.trail_len = trail
+        self._after_entity = after_entity
         self._trail_tail = np.zeros((0, 2))  # the last trail_len - 1 ball positions already sent, mm
         self._impacts_before = 0.0  # impacts counted by the batches already sent
         self.guess = (rig.geometry.home_height, 0.0, 0.0)
@@ -85,18 +72,12 @@ class RerunSink(Sink):
         self._guess_at: tuple | None = None  # the last solved pose's motor angles and inverse Jacobian
         self._base_mm = self.kin.base_joints * 1000.0
         self._rim = np.column_stack([_circle(rig.geometry.plate_radius), np.zeros(96)])  # plate frame, m
-        self.flush_s = float(flush_s)
-        self.clock = clock
-        self._next_send = clock() + self.flush_s
-        self.rows = FrameRows(FIELDS)
-        self._camera: list[tuple[int, float, object, tuple | None]] = []  # each camera image, the ball in it
-        self.batches = 0  # how many times the buffer was handed to the sender (a few a second, not one a frame)
-        self.sender = BatchSender(self._send_batch, maxsize=queue_batches, pace_s=pace_s)
 
     def _send_entity(self, entity: str, frames, times, columns) -> None:
-        """On the sender thread: one entity's columns, then room for the loop if its frame is due."""
+        """One entity's columns, then room for the loop if its frame is due."""
         send(self.rr, self.rec, entity, frames, times, columns)
-        self.sender.pause()
+        if self._after_entity is not None:
+            self._after_entity()
 
     def _log(self, path, item, static=False):
         self.rr.log(path, item, static=static, recording=self.rec)
@@ -137,37 +118,6 @@ class RerunSink(Sink):
             text = "\n".join(f"- **{k}**: {v}" for k, v in meta.items() if not isinstance(v, dict))
             self._log("run/info", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
 
-    def frame(self, rec: FrameRecord, obs: Observation) -> None:
-        f, t = int(rec.frame), float(rec.t_cmd)
-        bx, by = (rec.truth["x"], rec.truth["y"]) if rec.truth else (rec.est.x, rec.est.y)
-        measured = bool(rec.measured)
-        xm, ym = (rec.x_meas, rec.y_meas) if measured else (math.nan, math.nan)
-        self.rows.add((f, t, bx, by, rec.est.x, rec.est.y, rec.ref.x, rec.ref.y, measured, xm, ym,
-                       rec.tilt.roll, rec.tilt.pitch, rec.tilt.height(self.kin.home_height), *rec.steps,
-                       *self._truth_pose(rec), *self._ball_height(rec)))
-        if obs is not None and getattr(obs, "frame", None) is not None:
-            # the loop runs on frames (--sim-camera opencv, a live OpenCV camera): show what it saw
-            self._camera.append((f, t, obs.frame, None if obs.pixel is None else tuple(obs.pixel)))
-        if self.clock() >= self._next_send:
-            self.send()
-        self.sender.tick()
-
-    def _ball_height(self, rec: FrameRecord) -> tuple:
-        """The ball's lowest point above the plate (m; the simulator's when it has one), the estimate's, and the
-        impacts so far: the third dimension of a bounce."""
-        est_z = float(rec.est.z)
-        truth = rec.truth or {}
-        if "z_mm" in truth:
-            return truth["z_mm"] / 1000.0 - self.rig.ball.radius, est_z, float(truth.get("impacts", 0))
-        return est_z, est_z, 0.0
-
-    @staticmethod
-    def _truth_pose(rec: FrameRecord) -> tuple:
-        """The simulator's plate pose (height, roll, pitch); NaN when there is none (found on the sender thread)."""
-        if rec.truth and "roll" in rec.truth:
-            return rec.truth["height"], rec.truth["roll"], rec.truth["pitch"]
-        return math.nan, math.nan, math.nan
-
     def _poses(self, T: FrameTable, angles: np.ndarray) -> np.ndarray:
         """Every frame's pose: the simulator's truth, else forward kinematics of the steps (warm-started)."""
         poses = np.column_stack([T["height"], T["pose_roll"], T["pose_pitch"]])
@@ -183,21 +133,8 @@ class RerunSink(Sink):
             poses[k] = self.guess
         return poses
 
-    def send(self, wait: bool = False) -> None:
-        """Hand every buffered frame to the sender thread now (dropped and counted if its queue is full)."""
-        table, camera = self.rows.take(), self._camera
-        self._camera = []
-        self.sender.put((table, camera), len(table) if table is not None else len(camera), wait=wait)
-        self.batches += 1
-        self._next_send = self.clock() + self.flush_s
-
-    @property
-    def dropped(self) -> int:
-        """Frames lost because the sender fell a whole queue of batches behind."""
-        return self.sender.dropped_frames
-
-    def _send_batch(self, batch) -> None:
-        """On the sender thread: a batch's frames as columns, one call an entity; its camera images."""
+    def send_batch(self, batch) -> None:
+        """A batch's frames as columns, one call an entity; its camera images."""
         table, camera = batch
         if table is not None:
             self._send_plate(table)
@@ -293,19 +230,44 @@ class RerunSink(Sink):
             centers=lines.ball, half_sizes=np.full((n, 3), r), colors=same_colour(COLORS["ball"], n),
             fill_mode=[rr.components.FillMode.Solid] * n))
 
-    def end(self, result: RunResult) -> None:
-        """Send the rest (waiting now is fine: the loop is over), count what was dropped, log the metrics."""
-        rr = self.rr
-        self.send(wait=True)
-        self.sender.close()
-        if self.dropped:
-            result.counters.setdefault("sink_frames_dropped", {})[self.name] = self.dropped
-        lines = [f"- **{k}**: {v}" for k, v in result.metrics.items()]
-        if result.message:
-            lines.append(f"- **ended**: {result.message}")
-        self._log("run/metrics", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN),
-                  static=True)
+    def finish(self, metrics: str) -> None:
+        """The run's metrics (:func:`metrics_text`), logged once at the end."""
+        self._log("run/metrics", self.rr.TextDocument(metrics, media_type=self.rr.MediaType.MARKDOWN), static=True)
 
+
+class RerunSink(RerunFrameSink):
+    """Logs every frame of a run to a Rerun recording stream in this process, sent as columns twice a second.
+
+    The frames go as batches (:class:`RerunFrameSink`) to the sink's own sender
+    thread, which logs them with a :class:`RerunLogger`: the recording holds every
+    frame's values while the SDK is called twice a second (``flush_s``: each send
+    has a fixed cost in the SDK) instead of 21 times a frame. The sender sends an
+    entity at a time within ``pace_s`` of the loop's last frame
+    (:meth:`BatchSender.pause`), so its work falls between the loop's frames.
+    ``--save`` writes its file from a process of its own instead
+    (:class:`ballplate.pipeline.rerun_file_sink.RerunFileSink`).
+    """
+
+    def __init__(self, rig: RigConfig, recording=None, trail: int = 240, flush_s: float = 0.5,
+                 clock: Callable[[], float] = time.monotonic, queue_batches: int = 8, pace_s: float | None = 0.004):
+        import rerun as rr
+
+        self.rr = rr
+        self.rec = recording
+        super().__init__(rig, flush_s=flush_s, clock=clock, queue_batches=queue_batches, pace_s=pace_s)
+        self.logger = RerunLogger(rig, rr, recording, trail=trail, after_entity=self.sender.pause)
+
+    def start(self, meta: dict) -> None:
+        self.logger.start(meta)
+
+    def _send_batch(self, batch) -> None:
+        """On the sender thread: the batch logged."""
+        self.logger.send_batch(batch)
+
+    def end(self, result: RunResult) -> None:
+        """Send the rest, count what was dropped, log the metrics."""
+        self._send_rest(result)
+        self.logger.finish(metrics_text(result))
 
     def abort(self) -> None:
         self.sender.close()
