@@ -1,18 +1,20 @@
 """What a Rerun recording costs a simulated balance run: the column sink against the per-frame sink it replaced.
 
-Runs the same simulated run (``balance --sim``'s ``run_sim``, the Rerun sink wired as
-``balance --save`` wires it, the file flushed and closed) three ways,
-in turn, ``--repeats`` times:
+Runs the same simulated run (``balance --sim``'s ``run_sim``, the file flushed and closed)
+four ways, in turn, ``--repeats`` times:
 
 * ``none``:   no recording;
 * ``before``: the per-frame ``rr.log`` sink behind a ``ThreadedSink``, loaded from git
   (``--baseline``, default the commit before the column sink) -- it lives only here;
-* ``after``:  today's :class:`ballplate.pipeline.rerun_sink.RerunSink` (its own sender thread).
+* ``after``:  the column sink in this process, :class:`ballplate.pipeline.rerun_sink.RerunSink`
+  (its own sender thread: what a viewer or ``--stdout`` is fed by);
+* ``writer``: the column sink through a writer process, as ``--save`` wires it
+  (:class:`ballplate.pipeline.rerun_file_sink.RerunFileSink`; the writer's CPU counted in).
 
 It prints, as ratios taken pair by pair (a shared machine: ratios, not seconds), each
 recorded run's speed relative to the run without recording (target >= 0.8x), and
 ``after`` against ``before``; then the recordings' contents compared entity by entity,
-frame by frame (they must hold the same values).
+frame by frame (``after`` and ``writer`` must hold the values ``before`` holds).
 
 With ``--processes N`` it times what a user waits for instead: ``ballplate balance --sim``
 with ``--save`` and without as whole processes (start to exit, every thread and child),
@@ -41,6 +43,7 @@ sys.path.insert(0, str(ROOT))
 
 from ballplate.core.config import load_rig  # noqa: E402
 from ballplate.evaluation.simulate import run_sim  # noqa: E402
+from ballplate.pipeline.rerun_file_sink import RerunFileSink  # noqa: E402
 from ballplate.pipeline.rerun_sink import RerunSink  # noqa: E402
 from ballplate.pipeline.sinks import Sink, ThreadedSink  # noqa: E402
 
@@ -56,24 +59,39 @@ def baseline_sink(rev: str):
     return module.RerunSink
 
 
-def timed_run(rig, args, sink_class, path: Path | None, threaded: bool = False) -> tuple[float, float, object]:
-    """Wall and CPU seconds (the whole process: every thread, the SDK's own included) of one run,
-    the recording (if any) flushed and closed; and the run's result."""
+def _cpu_seconds() -> float:
+    """CPU seconds of this process (every thread) and of the child processes it has waited for."""
+    import resource
+
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def _sinks(rig, kind: str, sink_class, path: Path):
+    """The sinks of one kind of run, and the in-process recording stream to close after it (or None)."""
     import rerun as rr
 
-    t0, c0 = time.perf_counter(), time.process_time()
-    sinks, rec = [], None
-    if sink_class is not None:
-        rec = rr.RecordingStream("ballplate-bench", recording_id=f"bench-{path.stem}")
-        rec.save(str(path))
-        sink = sink_class(rig, rec)
-        sinks = [ThreadedSink(sink) if threaded else sink]
+    if kind == "none":
+        return [], None
+    if kind == "writer":
+        return [RerunFileSink(rig, path)], None
+    rec = rr.RecordingStream("ballplate-bench", recording_id=f"bench-{path.stem}")
+    rec.save(str(path))
+    sink = sink_class(rig, rec)
+    return [ThreadedSink(sink) if kind == "before" else sink], rec
+
+
+def timed_run(rig, args, kind: str, sink_class, path: Path) -> tuple[float, float, object]:
+    """Wall and CPU seconds (the whole process: every thread, the SDK's own and the writer process included)
+    of one run, the recording (if any) flushed and closed; and the run's result."""
+    t0, c0 = time.perf_counter(), _cpu_seconds()
+    sinks, rec = _sinks(rig, kind, sink_class, path)
     res = run_sim(rig, args.controller, duration=args.duration, start_xy=(0.07, -0.04), seed=args.seed,
                   sinks=sinks, camera=args.camera)
     if rec is not None:
         rec.flush()
         rec.disconnect()
-    return time.perf_counter() - t0, time.process_time() - c0, res
+    return time.perf_counter() - t0, _cpu_seconds() - c0, res
 
 
 def paced_lateness(rig, sink_factory, records, rate_hz: float, path: Path) -> np.ndarray:
@@ -181,11 +199,12 @@ def _flat(value) -> np.ndarray | None:
         return None
 
 
-def compare(before: Path, after: Path, tol: float = 1e-9) -> list[str]:
-    """Differences between two recordings' temporal rows (none: the same entities, frames and values)."""
+def compare(before: Path, after: Path, tol: float = 1e-9, only_before: bool = False) -> list[str]:
+    """Differences between two recordings' temporal rows (none: the same entities, frames and values);
+    ``only_before``: on ``before``'s entities alone (a sink from before some entities were added)."""
     a, b = read_rows(before), read_rows(after)
     diffs = []
-    for entity in sorted(set(a) | set(b)):
+    for entity in sorted(set(a) if only_before else set(a) | set(b)):
         if entity not in a or entity not in b:
             diffs.append(f"{entity}: only in {'before' if entity in a else 'after'}")
             continue
@@ -203,6 +222,66 @@ def compare(before: Path, after: Path, tol: float = 1e-9) -> list[str]:
                     diffs.append(f"{entity} frame {frame} {comp}: {str(x)[:80]} before, {str(y)[:80]} after")
                     break
     return diffs
+
+
+def _time_kinds(rig, args, kinds, tmp: Path):
+    """Each kind's wall and CPU seconds, ``args.repeats`` times, each kind first in turn; the last run's result."""
+    times: dict[str, list[float]] = {k: [] for k, _ in kinds}
+    cpu: dict[str, list[float]] = {k: [] for k, _ in kinds}
+    warm = argparse.Namespace(**{**vars(args), "duration": 0.5})  # imports and the controller's design
+    for kind, cls in kinds:
+        timed_run(rig, warm, kind, cls, tmp / f"warm-{kind}.rrd")
+    res = None
+    for rep in range(args.repeats):
+        shift = rep % len(kinds)
+        for kind, cls in kinds[shift:] + kinds[:shift]:  # each kind first in turn: no order bias
+            seconds, cpu_s, res = timed_run(rig, args, kind, cls, tmp / f"{kind}.rrd")
+            times[kind].append(seconds)
+            cpu[kind].append(cpu_s)
+    return times, cpu, res
+
+
+def _print_speeds(args, times, cpu, frames: int) -> None:
+    print(f"{args.controller}, {args.duration:g} s simulated, {frames} frames, {args.repeats} repeats "
+          "(ratios pair by pair, median [min-max]; cpu: the process's CPU seconds, every thread and the writer)")
+    for kind in ("before", "after", "writer"):
+        speed = [n / s for n, s in zip(times["none"], times[kind])]
+        real = [args.duration / s for s in times[kind]]
+        cost = [n / s for n, s in zip(cpu["none"], cpu[kind])]
+        print(f"  {kind:6s} speed vs without: {statistics.median(speed):.2f}x "
+              f"[{min(speed):.2f}-{max(speed):.2f}] wall, {statistics.median(cost):.2f}x "
+              f"[{min(cost):.2f}-{max(cost):.2f}] cpu   {statistics.median(real):.1f}x real time")
+    gain = [b / a for a, b in zip(times["after"], times["before"])]
+    gain_cpu = [b / a for a, b in zip(cpu["after"], cpu["before"])]
+    print(f"  after vs before: {statistics.median(gain):.1f}x faster [{min(gain):.1f}-{max(gain):.1f}] wall, "
+          f"{statistics.median(gain_cpu):.1f}x [{min(gain_cpu):.1f}-{max(gain_cpu):.1f}] cpu")
+    print(f"  without recording: {statistics.median([args.duration / s for s in times['none']]):.1f}x real time")
+
+
+def _print_same_values(tmp: Path) -> bool:
+    """``after`` against ``before`` on ``before``'s entities, ``writer`` against ``after`` on all; False if they differ."""
+    for a, b, only_before in (("before", "after", True), ("after", "writer", False)):
+        diffs = compare(tmp / f"{a}.rrd", tmp / f"{b}.rrd", only_before=only_before)
+        if diffs:
+            print(f"  {b} recording DIFFERS from {a} ({len(diffs)} entities/rows):")
+            for line in diffs[:20]:
+                print("    " + line)
+            return False
+    print(f"  recordings hold the same values, every frame: after as before on its "
+          f"{len(read_rows(tmp / 'before.rrd'))} per-frame entities, writer as after on all "
+          f"{len(read_rows(tmp / 'after.rrd'))}")
+    return True
+
+
+def _print_paced(rig, args, old, res, tmp: Path) -> None:
+    rate = len(res.records) / args.duration
+    records = [r for r in res.records if r.t_cmd < args.paced]
+    print(f"  paced at {rate:.0f} Hz for {args.paced:g} s (a live loop): tick lateness p50 / p99 / max, ms")
+    factories = (("none", lambda rig, rec: Sink()),
+                 ("before", lambda rig, rec: ThreadedSink(old(rig, rec))), ("after", RerunSink))
+    for kind, factory in factories:
+        late = paced_lateness(rig, factory, records, rate, tmp / f"paced-{kind}.rrd") * 1e3
+        print(f"    {kind:6s} {np.percentile(late, 50):6.2f} {np.percentile(late, 99):6.2f} {late.max():6.2f}")
 
 
 def main(argv=None) -> int:
@@ -224,51 +303,14 @@ def main(argv=None) -> int:
         return 0
     rig = load_rig()
     old = baseline_sink(args.baseline)
-    kinds = (("none", None), ("before", old), ("after", RerunSink))
-    times: dict[str, list[float]] = {k: [] for k, _ in kinds}
-    cpu: dict[str, list[float]] = {k: [] for k, _ in kinds}
+    kinds = (("none", None), ("before", old), ("after", RerunSink), ("writer", None))
     with tempfile.TemporaryDirectory() as tmp:
-        warm = argparse.Namespace(**{**vars(args), "duration": 0.5})  # imports and the controller's design
-        for kind, cls in kinds:
-            timed_run(rig, warm, cls, Path(tmp) / f"warm-{kind}.rrd", threaded=kind == "before")
-        for rep in range(args.repeats):
-            for kind, cls in kinds[rep % 3:] + kinds[:rep % 3]:  # each kind first in turn: no order bias
-                seconds, cpu_s, res = timed_run(rig, args, cls, Path(tmp) / f"{kind}.rrd", threaded=kind == "before")
-                times[kind].append(seconds)
-                cpu[kind].append(cpu_s)
-            frames = len(res.records)
-        print(f"{args.controller}, {args.duration:g} s simulated, {frames} frames, {args.repeats} repeats "
-              "(ratios pair by pair, median [min-max]; "
-              "cpu: the process's CPU seconds, every thread)")
-        for kind in ("before", "after"):
-            speed = [n / s for n, s in zip(times["none"], times[kind])]
-            real = [args.duration / s for s in times[kind]]
-            cost = [n / s for n, s in zip(cpu["none"], cpu[kind])]
-            print(f"  {kind:6s} --save speed vs without: {statistics.median(speed):.2f}x "
-                  f"[{min(speed):.2f}-{max(speed):.2f}] wall, {statistics.median(cost):.2f}x "
-                  f"[{min(cost):.2f}-{max(cost):.2f}] cpu   {statistics.median(real):.1f}x real time")
-        gain = [b / a for a, b in zip(times["after"], times["before"])]
-        gain_cpu = [b / a for a, b in zip(cpu["after"], cpu["before"])]
-        print(f"  after vs before: {statistics.median(gain):.1f}x faster [{min(gain):.1f}-{max(gain):.1f}] wall, "
-              f"{statistics.median(gain_cpu):.1f}x [{min(gain_cpu):.1f}-{max(gain_cpu):.1f}] cpu")
-        print(f"  without recording: {statistics.median([args.duration / s for s in times['none']]):.1f}x real time")
-        diffs = compare(Path(tmp) / "before.rrd", Path(tmp) / "after.rrd")
-        entities = len(read_rows(Path(tmp) / "after.rrd"))
-        if diffs:
-            print(f"  recordings DIFFER ({len(diffs)} entities/rows):")
-            for line in diffs[:20]:
-                print("    " + line)
+        times, cpu, res = _time_kinds(rig, args, kinds, Path(tmp))
+        _print_speeds(args, times, cpu, len(res.records))
+        if not _print_same_values(Path(tmp)):
             return 1
-        print(f"  recordings hold the same values: {entities} per-frame entities, every frame")
         if args.paced > 0:
-            rate = len(res.records) / args.duration
-            records = [r for r in res.records if r.t_cmd < args.paced]
-            print(f"  paced at {rate:.0f} Hz for {args.paced:g} s (a live loop): tick lateness p50 / p99 / max, ms")
-            factories = (("none", lambda rig, rec: Sink()),
-                         ("before", lambda rig, rec: ThreadedSink(old(rig, rec))), ("after", RerunSink))
-            for kind, factory in factories:
-                late = paced_lateness(rig, factory, records, rate, Path(tmp) / f"paced-{kind}.rrd") * 1e3
-                print(f"    {kind:6s} {np.percentile(late, 50):6.2f} {np.percentile(late, 99):6.2f} {late.max():6.2f}")
+            _print_paced(rig, args, old, res, Path(tmp))
     return 0
 
 
