@@ -77,6 +77,8 @@ class RerunFileSink(RerunFrameSink):
             self.child = subprocess.Popen(command(tmp), stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                           stderr=self._errors, start_new_session=True, env=_package_env())
         except OSError as exc:
+            self.sender.close()
+            self._errors.close()
             self._remove(f"cannot start the recording writer: {exc.strerror or exc}")
         self._widen_pipe()
         with contextlib.suppress(OSError):  # a writer that died at once: end() reports why
@@ -110,8 +112,14 @@ class RerunFileSink(RerunFrameSink):
         try:
             failure = self._hand_over(result)
             code = self.child.wait()
+        except BaseException:  # interrupted while the writer finished: no file rather than a partial one
+            self._kill()
+            self.child.wait()
+            self._output.__exit__(*sys.exc_info())
+            raise
         finally:
             timer.cancel()
+            self._errors_text = self._read_errors()
         if failure is not None or code != 0:
             self._remove(failure or self._why(code))
         self._output.close()  # the file whole: renamed to its name
@@ -139,9 +147,14 @@ class RerunFileSink(RerunFrameSink):
     def _why(self, code: int) -> str:
         if self._timed_out:
             return f"the recording writer did not finish within {self.finish_timeout_s:g} s"
-        self._errors.seek(0)
-        lines = self._errors.read().decode(errors="replace").strip().splitlines()
+        lines = self._errors_text.strip().splitlines()
         return f"the recording writer failed (exit {code})" + (f": {lines[-1]}" if lines else "")
+
+    def _read_errors(self) -> str:
+        """What the writer wrote on standard error (its file closed)."""
+        with self._errors:
+            self._errors.seek(0)
+            return self._errors.read().decode(errors="replace")
 
     def _remove(self, why: str) -> None:
         """No file: the temporary removed; raises ``why`` as a one-line error."""
@@ -155,5 +168,6 @@ class RerunFileSink(RerunFrameSink):
             self.sender.close()
         self._kill()
         self.child.wait()
+        self._errors.close()
         with contextlib.suppress(RecordingWriterError):
             self._remove("the run did not start")

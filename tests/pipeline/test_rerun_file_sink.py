@@ -179,3 +179,17 @@ def test_the_writer_given_no_end_removes_its_file_and_says_why_in_one_line(tmp_p
     assert out.stderr.decode().strip() == ("WriterStreamError: the run's process closed the stream "
                                            "before the run ended")
     assert not path.exists()
+
+
+def test_an_interrupt_while_the_writer_finishes_leaves_no_file_and_no_writer(tmp_path):
+    import os
+    import signal
+    import threading
+
+    sink = RerunFileSink(load_rig(), tmp_path / "run.rrd", command=_stuck)
+    sink.start({})
+    threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT)).start()  # a second Ctrl-C during the end
+    with pytest.raises(KeyboardInterrupt):
+        sink.end(RunResult([], {}, Stop(StopReason.INTERRUPTED, "Ctrl-C")))
+    assert sink.child.returncode is not None
+    assert list(tmp_path.iterdir()) == []
