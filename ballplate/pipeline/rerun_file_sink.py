@@ -56,15 +56,15 @@ class RerunFileSink(RerunFrameSink):
     """Records a run to ``path`` (``.rrd``) through a writer process of its own.
 
     The writer starts here, before the run, so its import of the Rerun SDK
-    overlaps the run's own start. ``command`` replaces the writer's command line
+    overlaps the run's own start. ``pace_s`` as for :class:`BatchSender`. ``command`` replaces the writer's command line
     (given the temporary file's name), for tests of a writer that fails.
     """
 
     def __init__(self, rig: RigConfig, path: str | Path, flush_s: float = 0.5,
                  clock: Callable[[], float] = time.monotonic, queue_batches: int = 8,
                  finish_timeout_s: float = FINISH_TIMEOUT_S, application_id: str = "ballplate",
-                 command: Callable[[str], list[str]] = writer_command):
-        super().__init__(rig, flush_s=flush_s, clock=clock, queue_batches=queue_batches, pace_s=None)
+                 command: Callable[[str], list[str]] = writer_command, pace_s: float | None = 0.004):
+        super().__init__(rig, flush_s=flush_s, clock=clock, queue_batches=queue_batches, pace_s=pace_s)
         self.path = Path(path)
         self.finish_timeout_s = float(finish_timeout_s)
         self._lock = threading.Lock()  # one message at a time on the pipe (the loop's thread and the sender's)
@@ -102,7 +102,9 @@ class RerunFileSink(RerunFrameSink):
             pass  # the writer is gone: end() reports why
 
     def _send_batch(self, batch) -> None:
-        """On the sender thread: the batch onto the writer's pipe (waits while the writer is behind)."""
+        """On the sender thread: the batch onto the writer's pipe (waits while the writer is behind), within
+        ``pace_s`` of the loop's last frame, so the writer's work on it starts while the loop waits for its next."""
+        self.sender.pause()
         self._write("batch", batch)
 
     def end(self, result: RunResult) -> None:
