@@ -85,8 +85,11 @@ class RerunFileSink(RerunFrameSink):
             self._write("open", {"rig": rig, "application_id": application_id})
 
     def _widen_pipe(self) -> None:
-        import fcntl
-
+        """A wider pipe where the system allows it (Linux); elsewhere the default one."""
+        try:
+            import fcntl
+        except ImportError:
+            return
         if hasattr(fcntl, "F_SETPIPE_SZ"):
             with contextlib.suppress(OSError):
                 fcntl.fcntl(self.child.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
