@@ -18,6 +18,7 @@ error. Run as ``python -m ballplate.pipeline.rerun_writer FILE.rrd``.
 
 from __future__ import annotations
 
+import os
 import pickle
 import struct
 import sys
@@ -107,5 +108,13 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _exit_now(code: int) -> None:
+    """Leave without the interpreter's teardown of the SDK (0.13-0.19 s, which the run's process would wait for):
+    the file is whole once the stream is disconnected (its footer written), and nothing else is open."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    _exit_now(main())

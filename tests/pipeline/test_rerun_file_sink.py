@@ -72,6 +72,9 @@ def test_the_writer_process_records_every_entity_and_value_the_in_process_sink_r
     rerun = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
     check = subprocess.run([rerun, "rrd", "verify", str(tmp_path / "writer.rrd")], capture_output=True, text=True)
     assert check.returncode == 0, check.stdout + check.stderr
+    from rerun_bindings import check_for_rrd_footer
+
+    assert check_for_rrd_footer(str(tmp_path / "writer.rrd"))  # written to the end, not cut off at exit
     assert sorted(p.name for p in tmp_path.iterdir()) == ["inside.rrd", "writer.rrd"]  # no temporary left
 
 
