@@ -72,6 +72,7 @@ def write_recording(path: str, stream: BinaryIO) -> int:
 
     from ballplate.pipeline.rerun_sink import RerunLogger, balance_blueprint
 
+    rr.set_strict_mode(True)  # as the in-process stream's rr.init(strict=True): bad data raises, never a warning
     options = first[1]
     rec = rr.RecordingStream(options["application_id"])
     rec.save(path, default_blueprint=balance_blueprint())

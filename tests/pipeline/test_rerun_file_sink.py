@@ -196,3 +196,20 @@ def test_an_interrupt_while_the_writer_finishes_leaves_no_file_and_no_writer(tmp
         sink.end(RunResult([], {}, Stop(StopReason.INTERRUPTED, "Ctrl-C")))
     assert sink.child.returncode is not None
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_batch_the_writer_cannot_log_is_its_one_line_error_and_no_file(tmp_path):
+    import io
+
+    path = tmp_path / "run.rrd"
+    stream = io.BytesIO()
+    write_message(stream, "open", {"rig": load_rig(), "application_id": "ballplate-test"})
+    write_message(stream, "start", {})
+    write_message(stream, "batch", ("not a table", []))
+    write_message(stream, "end", "")
+    out = subprocess.run([sys.executable, "-m", "ballplate.pipeline.rerun_writer", str(path)],
+                         input=stream.getvalue(), capture_output=True, timeout=120)
+    assert out.returncode == 1
+    lines = out.stderr.decode().strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("TypeError")
+    assert not path.exists()
