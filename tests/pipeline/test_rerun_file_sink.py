@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from ballplate.core.config import load_rig
+from ballplate.core.errors import BallplateError
 from ballplate.evaluation.simulate import run_sim
 from ballplate.pipeline.records import RunResult, Stop, StopReason
 from ballplate.pipeline.rerun_file_sink import RecordingWriterError, RerunFileSink
@@ -84,7 +85,7 @@ def test_a_writer_that_dies_is_one_line_of_error_and_no_file(tmp_path):
 
     path = tmp_path / "run.rrd"
     sink = RerunFileSink(load_rig(), path, command=dying)
-    with pytest.raises(Exception) as info:
+    with pytest.raises(BallplateError) as info:  # the CLI's one line and exit 2
         run_sim(load_rig(), "pid", duration=1.0, start_xy=(0.05, 0.02), seed=1, sinks=[sink])
     message = str(info.value)
     assert "\n" not in message and "the recording writer failed (exit 3): no space left" in message
