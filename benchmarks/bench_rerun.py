@@ -19,7 +19,7 @@ frame by frame (``after`` and ``writer`` must hold the values ``before`` holds).
 With ``--processes N`` it times what a user waits for instead: ``ballplate balance --sim``
 with ``--save`` and without as whole processes (start to exit, every thread and child),
 N pairs in turn, and beside them the Rerun SDK's own import (``import numpy, rerun``
-against ``import numpy``), which every recorded run pays once.
+against ``import numpy``), which the writer process of every recorded run pays once.
 
     python benchmarks/bench_rerun.py --controller lqr-rg --duration 60 --repeats 3
     python benchmarks/bench_rerun.py --controller lqr-rg --duration 60 --processes 6
