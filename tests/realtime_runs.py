@@ -6,52 +6,37 @@ core busy), but a shared CI machine sometimes stops every process for a few hund
 cgroup throttled): a 300 ms hole in the camera feed is a real fault for the host, and the run then fails
 for a reason the code under test did not cause.
 
-A test marked ``realtime`` runs with a watch: a thread that sleeps 5 ms at a time and keeps its worst
-oversleep. A failure is rerun (up to ``ATTEMPTS`` in all, each with fresh fixtures) only when the watch saw
-a stall of ``STALL_S`` or more during that attempt; a failure on a machine that kept running is reported at
-once. Every rerun leaves a warning in the summary; a test whose every attempt failed on a stalled machine is
-skipped with the stalls it saw, its premise (a machine that keeps time) gone.
-"""
+A test marked ``realtime`` runs with a watch: a small child process of the test process (one per pytest
+process, started at its first real-time test) that sleeps 5 ms at a time and keeps its worst oversleep over
+the attempt. Being another process, it keeps time while the test process itself is busy: code under test that
+holds the interpreter lock for 300 ms, or a worker starved by its own threads, is the code's fault, not a
+stall, and fails at once. A failure is rerun (up to ``ATTEMPTS`` in all, each with fresh fixtures) only when
+the watch saw a stall of ``STALL_S`` or more during that attempt. Every rerun leaves a warning in the summary;
+a test whose every attempt failed on a stalled machine is skipped with the stalls it saw, its premise (a
+machine that keeps time) gone.
 
-import threading
-import time
+The watch is ``stall_watch.py``; ``WATCH`` is this process's.
+"""
 
 import pytest
 from _pytest.runner import runtestprotocol
 
+from stall_watch import StallWatch
+
 ATTEMPTS = 3
-STALL_S = 0.1  # an oversleep the scheduler never gives under plain CPU load (measured: 7 ms with 8 busy loops)
-TICK_S = 0.005
+STALL_S = 0.1  # an oversleep the scheduler never gives under plain CPU load (the watch measured 7 ms at load 9)
+WATCH = StallWatch()  # this pytest process's watch, started at its first real-time test
 
 
-class StallWatch:
-    """A thread timing its own 5 ms sleeps: its worst oversleep is how long the machine stopped."""
-
-    def __init__(self):
-        self.worst_s = 0.0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="stall-watch", daemon=True)
-
-    def _run(self):
-        while not self._stop.is_set():
-            t0 = time.monotonic()
-            time.sleep(TICK_S)
-            self.worst_s = max(self.worst_s, time.monotonic() - t0 - TICK_S)
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join()
-        return False
+def pytest_unconfigure(config):
+    """The watch ends with its pytest process."""
+    WATCH.close()
 
 
 def _attempt(item, nextitem):
-    with StallWatch() as watch:
-        reports = runtestprotocol(item, nextitem=nextitem, log=False)
-    return reports, watch.worst_s
+    WATCH.start()
+    reports = runtestprotocol(item, nextitem=nextitem, log=False)
+    return reports, WATCH.worst_s()
 
 
 def _fresh(item):

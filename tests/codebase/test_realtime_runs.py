@@ -1,13 +1,17 @@
 """The real-time rerun rule (tests/realtime_runs.py): a failure is rerun only when the machine stalled.
 
-Each case is a small suite run in a child pytest; a stall is made by holding the GIL in one C call (a sort
-of a long list), which stops the watch's thread as a descheduled machine would.
+Each case is a small suite run in a child pytest. A machine stall is made as a descheduled VM makes one: a
+helper process stops the test process and its watch with SIGSTOP for 300 ms and lets them go on. A busy test
+process (one C call holding the interpreter lock for several hundred ms, as code under test might) is not a
+stall: that failure is reported at once.
 """
 
 import re
 import subprocess
 import sys
 from pathlib import Path
+
+import realtime_runs
 
 TESTS = Path(__file__).resolve().parents[1]
 
@@ -22,12 +26,23 @@ def pytest_configure(config):
 """
 
 BODY = """
+import os
 import random
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
 
-LONG = [random.random() for _ in range(1_500_000)]
+import realtime_runs
+
+STOPPER = (
+    "import os, signal, sys, time\\n"
+    "pids = [int(p) for p in sys.argv[1:]]\\n"
+    "for p in pids: os.kill(p, signal.SIGSTOP)\\n"
+    "time.sleep(0.3)\\n"
+    "for p in pids: os.kill(p, signal.SIGCONT)\\n")
 
 
 def attempt(name):
@@ -38,7 +53,16 @@ def attempt(name):
 
 
 def stall():
-    sorted(LONG)  # one C call holding the GIL for several hundred ms
+    # the machine stops 300 ms: this process and its watch, stopped by a process that goes on
+    pids = [os.getpid(), realtime_runs.WATCH.pid]
+    subprocess.run([sys.executable, "-S", "-c", STOPPER, *map(str, pids)], check=True)
+
+
+def hold_the_gil():
+    numbers = [random.random() for _ in range(1_000_000)]
+    t0 = time.monotonic()
+    sorted(numbers)  # one C call holding the interpreter lock for several hundred ms
+    Path("held").write_text(repr(time.monotonic() - t0))
 
 
 @pytest.mark.realtime
@@ -67,6 +91,13 @@ def test_always_stalled():
     attempt("d")
     stall()
     assert False
+
+
+@pytest.mark.realtime
+def test_a_busy_test_process_is_not_a_stall():
+    attempt("e")
+    hold_the_gil()
+    assert False, "the code under test held the interpreter"
 """
 
 
@@ -77,12 +108,15 @@ def test_a_failure_is_rerun_only_when_the_machine_stalled(tmp_path):
                           "-o", "addopts=", "test_cases.py"], cwd=tmp_path, capture_output=True, text=True,
                          timeout=300)
     text = out.stdout + out.stderr
-    counts = {name: int((tmp_path / name).read_text()) for name in "abcd"}
-    assert counts == {"a": 2, "b": 1, "c": 1, "d": 3}, (counts, text)
+    counts = {name: int((tmp_path / name).read_text()) for name in "abcde"}
+    assert counts == {"a": 2, "b": 1, "c": 1, "d": 3, "e": 1}, (counts, text)
+    # an in-process watch would have waited the whole hold, a stall by its measure
+    assert float((tmp_path / "held").read_text()) > 2 * realtime_runs.STALL_S
     assert re.search(r"PASSED test_cases.py::test_stalled_then_passes", text), text
     assert re.search(r"FAILED test_cases.py::test_fails_on_a_running_machine", text), text
     assert re.search(r"FAILED test_cases.py::test_unmarked_is_not_rerun", text), text
+    assert re.search(r"FAILED test_cases.py::test_a_busy_test_process_is_not_a_stall", text), text
     assert re.search(r"SKIPPED .*the machine stalled in each of 3 attempts \(worst \d+, \d+, \d+ ms\)", text), text
     assert re.search(r"attempt 1 failed while the machine stalled \d+ ms", text), text
-    assert re.search(r"2 failed, 1 passed, 1 skipped", text), text
+    assert re.search(r"3 failed, 1 passed, 1 skipped", text), text
     assert out.returncode == 1
