@@ -6,6 +6,7 @@ process (one C call holding the interpreter lock for several hundred ms, as code
 stall: that failure is reported at once.
 """
 
+import os
 import re
 import subprocess
 import sys
@@ -106,6 +107,7 @@ def test_a_failure_is_rerun_only_when_the_machine_stalled(tmp_path):
     (tmp_path / "test_cases.py").write_text(BODY)
     out = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:randomly", "-p", "no:cacheprovider", "-rA",
                           "-o", "addopts=", "test_cases.py"], cwd=tmp_path, capture_output=True, text=True,
+                         env={k: v for k, v in os.environ.items() if k != "PYTEST_ADDOPTS"},  # not the outer run's options
                          timeout=300)
     text = out.stdout + out.stderr
     counts = {name: int((tmp_path / name).read_text()) for name in "abcde"}

@@ -17,6 +17,8 @@ from ballplate.link.messages import pack
 from ballplate.emulation.virtual_port import VirtualFirmware
 from ballplate.vision.locate import BallLocator
 
+pytestmark = pytest.mark.realtime  # wall-time runs: a machine stall reruns them (tests/realtime_runs.py)
+
 S = protocol_table.BY_STATE_NAME
 
 
