@@ -88,6 +88,8 @@ def _calibration(path):
 
 
 def test_rig_identify_against_sim_rig_finds_the_plant_level_and_saves_it_keeping_the_comments(tmp_path):
+    """A 12 s run (six 2 s windows) finds the plate's level within 0.003 deg of the plant's (the bound is 0.05);
+    the latency's accuracy over the default 60 s run is ``benchmarks/bench_rig_identify.py``'s."""
     plant = tmp_path / "plant.toml"
     plant.write_text(PLANT)
     port = tmp_path / "ttyBP"
@@ -102,7 +104,7 @@ def test_rig_identify_against_sim_rig_finds_the_plant_level_and_saves_it_keeping
         rig.write_text(RIG)
         out = subprocess.run([sys.executable, "-m", "ballplate", "rig", "identify", "--port", str(port),
                               "--rig", str(rig), "--calibration", str(_calibration(tmp_path / "cal.toml")),
-                              "--duration", "24", "--record", str(tmp_path / "run")],
+                              "--duration", "12", "--record", str(tmp_path / "run")],
                              capture_output=True, text=True, timeout=200,
                              env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
     finally:

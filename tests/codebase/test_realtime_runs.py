@@ -105,10 +105,10 @@ def test_a_busy_test_process_is_not_a_stall():
 def test_a_failure_is_rerun_only_when_the_machine_stalled(tmp_path):
     (tmp_path / "conftest.py").write_text(CONFTEST)
     (tmp_path / "test_cases.py").write_text(BODY)
+    env = {k: v for k, v in os.environ.items() if k != "PYTEST_ADDOPTS"}  # not the outer run's options
     out = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:randomly", "-p", "no:cacheprovider", "-rA",
                           "-o", "addopts=", "test_cases.py"], cwd=tmp_path, capture_output=True, text=True,
-                         env={k: v for k, v in os.environ.items() if k != "PYTEST_ADDOPTS"},  # not the outer run's options
-                         timeout=300)
+                         timeout=300, env=env)
     text = out.stdout + out.stderr
     counts = {name: int((tmp_path / name).read_text()) for name in "abcde"}
     assert counts == {"a": 2, "b": 1, "c": 1, "d": 3, "e": 1}, (counts, text)
