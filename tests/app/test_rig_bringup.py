@@ -149,8 +149,9 @@ def test_rig_level_by_keys_saves_offsets_and_force_guards_them(simrig, tmp_path)
 
     assert load_rig(str(rig)).plate.level_offset == pytest.approx((0.1 * 3.14159265 / 180, -0.2 * 3.14159265 / 180))
     # the file has offsets now: a second run needs --force, and then starts from them
-    again = ballplate("rig", "level", "--port", port, "--rig", str(rig), "--roll-deg", "0.5", "--pitch-deg", "0")
-    assert again.returncode == 2 and "--force" in again.stderr and again.stderr.count("\n") == 1
+    # the refusals through main() in this process (the runs around them are processes)
+    code, _, err = run_main(["rig", "level", "--port", port, "--rig", str(rig), "--roll-deg", "0.5", "--pitch-deg", "0"])
+    assert code == 2 and "--force" in err and err.count("\n") == 1
     forced = ballplate("rig", "level", "--port", port, "--rig", str(rig), "--roll-deg", "0.5", "--pitch-deg", "0",
                        "--force")
     assert forced.returncode == 0, forced.stderr
@@ -158,8 +159,8 @@ def test_rig_level_by_keys_saves_offsets_and_force_guards_them(simrig, tmp_path)
     quit_ = ballplate("rig", "level", "--port", port, "--rig", str(rig), "--force", input="down quit\n")
     assert quit_.returncode == 1 and "not saved" in quit_.stdout
     assert "level_offset_roll_deg = -0.400" in rig.read_text()
-    profile = ballplate("rig", "level", "--port", port, "--rig", "paper", "--roll-deg", "0", "--pitch-deg", "0")
-    assert profile.returncode == 2 and "rig file" in profile.stderr
+    code, _, err = run_main(["rig", "level", "--port", port, "--rig", "paper", "--roll-deg", "0", "--pitch-deg", "0"])
+    assert code == 2 and "rig file" in err
 
 
 def test_rig_level_arrow_keys_on_a_terminal(simrig, tmp_path):
