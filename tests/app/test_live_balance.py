@@ -149,6 +149,9 @@ def test_a_setup_failure_is_the_error_reported_and_everything_is_written(tmp_pat
     def request(self, name, **fields):
         if name == "SET_HOME":
             vf.mute = True  # from here on nothing comes back: stopping fails as well
+            # within 0.5 s, not the 5 s default: which failure is reported is the point here, how long a
+            # command is retried is tests/link/test_host.py's (setup gives up at its deadline)
+            self.setup_deadline_s = 0.5
             raise DeviceError(f"{self.link.port}: no answer to SET_HOME within 2.0 s (40 tries)")
         return real_request(self, name, **fields)
 
