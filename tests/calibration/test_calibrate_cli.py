@@ -138,17 +138,20 @@ def test_other_camera_size_is_not_overwritten(good_file, tmp_path):
 
 
 def test_video_input(tmp_path):
+    """Eight of the sample views as a video, each twice: read frame by frame and the copies dropped. All 13 are
+    calibrated as stills against OpenCV's own result in tests/calibration/test_opencv.py; eight give fx 533.6 and
+    cx 342.4 px here (measured), within 1 px of the bounds' centres."""
     video = tmp_path / "board.avi"
     writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 5, (640, 480))
     assert writer.isOpened()
-    for p in sorted(LEFT.glob("*.jpg")):
+    for p in sorted(LEFT.glob("*.jpg"))[:8]:
         img = cv2.imread(str(p))
         for _ in range(2):  # each view twice: the second copy is the duplicate pose the run must drop
             writer.write(img)
     writer.release()
     out = tmp_path / "v.toml"
     code, text, _ = run("calibrate", "--board", BOARD, "--images", str(video), "--out", str(out))
-    assert code == 0 and "views: 13 of 26 usable" in text and "same board pose as board.avi#0" in text
+    assert code == 0 and "views: 8 of 16 usable" in text and "same board pose as board.avi#0" in text
     from ballplate.calibration.calibfile import read_calibration
 
     K = read_calibration(out).camera.K
