@@ -166,10 +166,11 @@ while True:  # a replay records far faster than real time
 @pytest.mark.parametrize("images", ["png", ""])
 def test_a_recording_faster_than_real_time_killed_early_keeps_its_rows(tmp_path, images):
     """A replay recorded at hundreds of frames per second, killed within a second: rows are
-    flushed by count as well as by time, and written before their images."""
+    flushed by count as well as by time, and written before their images. Two kills, 0.3-0.75 s in (a seeded
+    draw), each checked by the same rules; a writer killed while idle is test_dataset_crash_safety.py's."""
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
     rng = np.random.default_rng(11)
-    for k in range(4):
+    for k in range(2):
         path = tmp_path / f"kill{k}"
         child = subprocess.Popen([sys.executable, "-c", FAST, str(path), images], stdout=subprocess.PIPE,
                                  text=True, env=env)
