@@ -9,7 +9,7 @@ workers when the pool closes, grandchildren their parents waited for), and its w
 with the first test that uses it, a session fixture's tear-down with the last test of the run.
 
     PYTHONPATH=tests python -m pytest -n 0 -p cpu_per_test tests/calibration
-    python tests/cpu_per_test.py /tmp/cpu_per_test.jsonl      # the files and tests ranked by CPU
+    python tests/cpu_per_test.py /tmp/cpu_per_test.jsonl      # ranked by CPU, then the files by their waits
 
 Lines are appended as each test ends, so a run cut short by a timeout keeps what it measured.
 """
@@ -44,21 +44,34 @@ def pytest_runtest_protocol(item, nextitem):
         out.write(json.dumps(row) + "\n")
 
 
-def ranked(rows: list[dict], top: int = 40) -> str:
-    """The files, then the tests, by CPU (own + children), largest first, with the total."""
-    files: dict = collections.defaultdict(lambda: [0.0, 0.0, 0])
+def _by_file(rows: list[dict]) -> dict:
+    """Per file: [own CPU, child CPU, tests, wall]."""
+    files: dict = collections.defaultdict(lambda: [0.0, 0.0, 0, 0.0])
     for row in rows:
         f = files[row["id"].split("::")[0]]
         f[0] += row["cpu"]
         f[1] += row["child"]
         f[2] += 1
+        f[3] += row["wall"]
+    return files
+
+
+def ranked(rows: list[dict], top: int = 40) -> str:
+    """The files, then the tests, by CPU (own + children), largest first, with the total; then the files by
+    the wall time they spent waiting (wall less CPU: the real-time runs' clock, a timeout run out), which a
+    worker more overlaps but less CPU does not shorten."""
+    files = _by_file(rows)
     lines = [f"{len(rows)} tests: {sum(r['cpu'] for r in rows):.1f} CPU-s in the test process, "
              f"{sum(r['child'] for r in rows):.1f} in child processes", "  own  child  tests  file"]
-    for name, (own, child, n) in sorted(files.items(), key=lambda kv: -(kv[1][0] + kv[1][1]))[:top]:
+    for name, (own, child, n, _) in sorted(files.items(), key=lambda kv: -(kv[1][0] + kv[1][1]))[:top]:
         lines.append(f"{own:5.1f} {child:6.1f} {n:6d}  {name}")
     lines.append("  own  child  test")
     for row in sorted(rows, key=lambda r: -(r["cpu"] + r["child"]))[:top]:
         lines.append(f"{row['cpu']:5.2f} {row['child']:6.2f}  {row['id']}")
+    lines.append(" wall    cpu   wait  file")
+    waits = {name: (wall, own + child, wall - own - child) for name, (own, child, _, wall) in files.items()}
+    for name, (wall, cpu, wait) in sorted(waits.items(), key=lambda kv: -kv[1][2])[:top]:
+        lines.append(f"{wall:5.1f} {cpu:6.1f} {wait:6.1f}  {name}")
     return "\n".join(lines)
 
 
