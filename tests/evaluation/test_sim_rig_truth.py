@@ -158,9 +158,14 @@ def test_a_live_run_against_sim_rig_is_judged_on_truth_written_on_sigterm(tmp_pa
     # benchmark's to say (benchmarks/bench_live_vs_sim.py): the live loop runs in wall time on a shared machine
     assert m["ball_lost"] is False and m["rms_error_mm"] < 60.0
     # the rig's clock never runs ahead of the wall's, and in wall seconds the run lasted the host's 5 s
-    # (and its stop); a starved virtual rig's own seconds are fewer
-    ratio = m["rig_clock_per_wall_s"]
-    assert 0 < ratio <= 1.01 and 4.5 < m["duration_s"] / ratio < 6.5, (m["duration_s"], ratio)
+    # (and its stop); a starved virtual rig's own seconds are fewer. A sample is stamped with the wall clock
+    # when the board's thread makes it: after a stall the board catches up, and the samples of the stall are
+    # stamped together at its end, so a stall at the run's start shortens the wall span by up to what was
+    # caught up (a ratio of 1.0115 was seen at load 9): the rig's seconds may exceed the wall's by that much
+    rig_s, ratio = m["duration_s"], m["rig_clock_per_wall_s"]
+    wall_s = rig_s / ratio
+    assert 0 < ratio and wall_s >= rig_s - m["board_caught_up_s"] - 0.01, (rig_s, ratio, m["board_caught_up_s"])
+    assert 4.5 < wall_s < 6.5, (rig_s, ratio)
 
 
 def test_a_live_bounce_against_sim_rig_drops_the_ball_as_it_runs_and_the_truth_counts_its_hops(tmp_path):
