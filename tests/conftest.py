@@ -12,30 +12,14 @@ another's while the first still holds its lock; nor should a suite see a real ri
 
 Tests marked ``realtime`` (wall-time runs against a virtual rig) are rerun when a machine stall, not the
 code, failed them: ``realtime_runs.py``.
-
-``-n auto`` starts three workers for two cores (``WORKERS_PER_CORE``, rounded up): the real-time tests spend
-most of their wall time waiting on the clock (68 of their 238 s are CPU), and a third worker runs other
-files meanwhile. ``PYTEST_XDIST_AUTO_NUM_WORKERS`` still sets the number.
 """
 
-import math
 import os
 import shutil
 import signal
 import tempfile
 
-import pytest
 import realtime_runs
-
-WORKERS_PER_CORE = 1.5
-
-
-@pytest.hookimpl(optionalhook=True)
-def pytest_xdist_auto_num_workers(config):
-    """The worker count ``-n auto`` means (None: the variable above is set, xdist reads it)."""
-    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
-        return None
-    return max(1, math.ceil(len(os.sched_getaffinity(0)) * WORKERS_PER_CORE))
 
 
 def pytest_configure(config):
