@@ -1,15 +1,14 @@
 """A watch on the whole machine, in a process of its own: how long it stopped during a real-time attempt.
 
-A thread of the test process that timed its own sleeps read a test process busy with itself (code under test
-holding the interpreter lock for 300 ms, a worker starved by its own threads) as a stopped machine, and a
-real bug could be rerun away. This watch is a child process: it keeps time while the test process is busy,
-and oversleeps only when the machine stopped every process (a VM descheduled, a cgroup throttled).
+A process of its own keeps time while the test process is busy with itself (code under test holding the
+interpreter lock for 300 ms, a worker starved by its own threads), so that is never read as a stopped
+machine and a real bug is never rerun away; it oversleeps only when the machine stopped every process (a VM
+descheduled, a cgroup throttled).
 
 Run as a script, it reads one-byte commands on its stdin: ``s`` starts timing 5 ms waits from zero (and says
-``watching``), ``w``
-writes the worst oversleep since then (seconds, one line) and leaves it idle (blocked on its stdin, no CPU)
-until the next ``s``; the end of its stdin (the test process gone) ends it. Standard library only, started
-with ``python -S``: a few ms to start, once per test process.
+``watching``), ``w`` writes the worst oversleep since then (seconds, one line) and leaves it idle (blocked on
+its stdin, no CPU) until the next ``s``; the end of its stdin (the test process gone) ends it. Standard
+library only, started with ``python -S``: a few ms to start, once per test process.
 """
 
 import os
