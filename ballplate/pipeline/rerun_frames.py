@@ -15,7 +15,7 @@ from typing import Callable
 
 from ballplate.core.config import RigConfig
 from ballplate.core.types import Observation
-from ballplate.geometry.kinematics import LEG_NAMES, Kinematics
+from ballplate.geometry.kinematics import LEG_NAMES
 from ballplate.pipeline.records import FrameRecord, RunResult
 from ballplate.pipeline.rerun_columns import FrameRows
 from ballplate.pipeline.rerun_sender import BatchSender
@@ -50,7 +50,6 @@ class RerunFrameSink(Sink):
     def __init__(self, rig: RigConfig, flush_s: float = 0.5, clock: Callable[[], float] = time.monotonic,
                  queue_batches: int = 8, pace_s: float | None = None):
         self.rig = rig
-        self.kin = Kinematics(rig)
         self.flush_s = float(flush_s)
         self.clock = clock
         self._next_send = clock() + self.flush_s
@@ -69,7 +68,7 @@ class RerunFrameSink(Sink):
         measured = bool(rec.measured)
         xm, ym = (rec.x_meas, rec.y_meas) if measured else (math.nan, math.nan)
         self.rows.add((f, t, bx, by, rec.est.x, rec.est.y, rec.ref.x, rec.ref.y, measured, xm, ym,
-                       rec.tilt.roll, rec.tilt.pitch, rec.tilt.height(self.kin.home_height), *rec.steps,
+                       rec.tilt.roll, rec.tilt.pitch, rec.tilt.height(self.rig.geometry.home_height), *rec.steps,
                        *self._truth_pose(rec), *self._ball_height(rec)))
         if obs is not None and getattr(obs, "frame", None) is not None:
             # the loop runs on frames (--sim-camera opencv, a live OpenCV camera): show what it saw
