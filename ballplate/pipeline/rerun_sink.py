@@ -252,8 +252,6 @@ class RerunSink(RerunFrameSink):
                  clock: Callable[[], float] = time.monotonic, queue_batches: int = 8, pace_s: float | None = 0.004):
         import rerun as rr
 
-        self.rr = rr
-        self.rec = recording
         super().__init__(rig, flush_s=flush_s, clock=clock, queue_batches=queue_batches, pace_s=pace_s)
         self.logger = RerunLogger(rig, rr, recording, trail=trail, after_entity=self.sender.pause)
 
