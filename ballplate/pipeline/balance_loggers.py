@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from ballplate.core.config import RigConfig
-from ballplate.core.files import ensure_parent
 from ballplate.pipeline.rerun_stream import RerunOptions, open_rerun
 
 
@@ -35,8 +34,7 @@ def _rerun_sink(rerun: RerunOptions, rig: RigConfig, sinks: list):
     if rerun.save:
         from ballplate.pipeline.rerun_file_sink import RerunFileSink
 
-        rerun.check()
-        ensure_parent(rerun.save)
+        rerun.prepare()
         sinks.append(RerunFileSink(rig, rerun.save))
     else:
         recording = open_rerun(rerun)

@@ -45,6 +45,12 @@ class RerunOptions:
     def wanted(self) -> bool:
         return bool(self.save or self.spawn or self.connect or self.serve or self.stdout or self.url)
 
+    def prepare(self) -> None:
+        """Check the options and make the ``--save`` file's folder: before a recording opens, here or in a writer."""
+        self.check()
+        if self.save:
+            ensure_parent(self.save)
+
     def check(self) -> None:
         """Refuse a bad output before a run starts.
 
@@ -107,9 +113,7 @@ def open_rerun(options: RerunOptions, application_id: str = "ballplate", bluepri
         return None
     import rerun as rr
 
-    options.check()
-    if options.save:
-        ensure_parent(options.save)
+    options.prepare()
     # a viewer opens only on --spawn (rr.script_setup would spawn one by default), never with --headless
     ns = argparse.Namespace(headless=options.headless or not options.spawn, connect=options.connect,
                             serve=options.serve, url=options.url, save=options.save, stdout=options.stdout)
