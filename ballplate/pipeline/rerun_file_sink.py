@@ -124,9 +124,9 @@ class RerunFileSink(RerunFrameSink):
             raise
         finally:
             timer.cancel()
-            self._errors_text = self._read_errors()
+            errors = self._read_errors()
         if failure is not None or code != 0:
-            self._remove(failure or self._why(code))
+            self._remove(failure or self._why(code, errors))
         self._output.close()  # the file whole: renamed to its name
 
     def _hand_over(self, result: RunResult) -> str | None:
@@ -149,10 +149,11 @@ class RerunFileSink(RerunFrameSink):
         with contextlib.suppress(OSError):
             self.child.kill()
 
-    def _why(self, code: int) -> str:
+    def _why(self, code: int, errors: str) -> str:
+        """Why the writer exited ``code``: the timeout, or the last line it wrote on standard error (``errors``)."""
         if self._timed_out:
             return f"the recording writer did not finish within {self.finish_timeout_s:g} s"
-        lines = self._errors_text.strip().splitlines()
+        lines = errors.strip().splitlines()
         return f"the recording writer failed (exit {code})" + (f": {lines[-1]}" if lines else "")
 
     def _read_errors(self) -> str:
