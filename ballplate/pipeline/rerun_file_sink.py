@@ -62,8 +62,8 @@ class RerunFileSink(RerunFrameSink):
 
     def __init__(self, rig: RigConfig, path: str | Path, flush_s: float = 0.5,
                  clock: Callable[[], float] = time.monotonic, queue_batches: int = 8,
-                 finish_timeout_s: float = FINISH_TIMEOUT_S, application_id: str = "ballplate",
-                 command: Callable[[str], list[str]] = writer_command, pace_s: float | None = 0.004):
+                 finish_timeout_s: float = FINISH_TIMEOUT_S, command: Callable[[str], list[str]] = writer_command,
+                 pace_s: float | None = 0.004):
         super().__init__(rig, flush_s=flush_s, clock=clock, queue_batches=queue_batches, pace_s=pace_s)
         self.path = Path(path)
         self.finish_timeout_s = float(finish_timeout_s)
@@ -82,7 +82,7 @@ class RerunFileSink(RerunFrameSink):
             self._remove(f"cannot start the recording writer: {exc.strerror or exc}")
         self._widen_pipe()
         with contextlib.suppress(OSError):  # a writer that died at once: end() reports why
-            self._write("open", {"rig": rig, "application_id": application_id})
+            self._write("open", {"rig": rig, "application_id": "ballplate"})
 
     def _widen_pipe(self) -> None:
         """A wider pipe where the system allows it (Linux); elsewhere the default one."""
