@@ -63,8 +63,8 @@ def read_message(stream: BinaryIO) -> tuple[str, object] | None:
     return pickle.loads(_read_exactly(stream, length))
 
 
-def write_recording(path: str, stream: BinaryIO) -> int:
-    """Log the messages of ``stream`` to a recording saved at ``path``; the number of batches logged."""
+def write_recording(path: str, stream: BinaryIO) -> None:
+    """Log the messages of ``stream`` to a recording saved at ``path``."""
     first = read_message(stream)
     if first is None or first[0] != "open":
         raise WriterStreamError("the stream did not begin with 'open'")
@@ -77,19 +77,17 @@ def write_recording(path: str, stream: BinaryIO) -> int:
     rec = rr.RecordingStream(options["application_id"])
     rec.save(path, default_blueprint=balance_blueprint())
     logger = RerunLogger(options["rig"], rr, rec)
-    batches = 0
     while (message := read_message(stream)) is not None:
         kind, payload = message
         if kind == "start":
             logger.start(payload)
         elif kind == "batch":
             logger.send_batch(payload)
-            batches += 1
         elif kind == "end":
             logger.finish(payload)
             rec.flush()
             rec.disconnect()
-            return batches
+            return
         else:
             raise WriterStreamError(f"unknown message {kind!r}")
     raise WriterStreamError("the run's process closed the stream before the run ended")
