@@ -1,9 +1,9 @@
 """The writer process of ``--save``: reads a run's batches from standard input and writes the ``.rrd`` file.
 
-The run's own process never imports the Rerun SDK on the ``--save`` path (its
-import alone is a quarter of a 60 s simulated run's CPU): this process imports
-it while the run starts, and its import and encoding overlap the run on the
-other core. The stream is length-prefixed messages (:func:`write_message`),
+The run's own process never imports the Rerun SDK on the ``--save`` path (what
+its import costs a run: ``python benchmarks/bench_rerun.py --processes 6``): this
+process imports it while the run starts, and its import and encoding overlap the
+run on the other core. The stream is length-prefixed messages (:func:`write_message`),
 each a pickled ``(kind, payload)`` of plain Python and numpy:
 
 * ``("open", {"rig": RigConfig, "application_id": str})``: first, once;
@@ -108,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _exit_now(code: int) -> None:
-    """Leave without the interpreter's teardown of the SDK (0.13-0.19 s, which the run's process would wait for):
+    """Leave without the interpreter's teardown of the SDK (which the run's process would wait for):
     the file is whole once the stream is disconnected (its footer written), and nothing else is open."""
     sys.stdout.flush()
     sys.stderr.flush()
