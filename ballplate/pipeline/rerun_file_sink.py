@@ -67,7 +67,6 @@ class RerunFileSink(RerunFrameSink):
         super().__init__(rig, flush_s=flush_s, clock=clock, queue_batches=queue_batches, pace_s=pace_s)
         self.path = Path(path)
         self.finish_timeout_s = float(finish_timeout_s)
-        self._lock = threading.Lock()  # one message at a time on the pipe (the loop's thread and the sender's)
         self._output = contextlib.ExitStack()
         tmp = self._output.enter_context(atomic_path(self.path, suffix=".rrd"))
         self._errors = tempfile.TemporaryFile()
@@ -95,8 +94,14 @@ class RerunFileSink(RerunFrameSink):
                 fcntl.fcntl(self.child.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
 
     def _write(self, kind: str, payload) -> None:
-        with self._lock:
-            write_message(self.child.stdin, kind, payload)
+        """One message onto the pipe; the writes never overlap, so they take no lock.
+
+        ``open`` is written at construction, before any frame; :meth:`Pipeline.run` calls
+        every sink's ``start`` before its first frame, so ``start`` precedes every batch; batches
+        are written on the sender thread alone; and ``end`` comes after :meth:`BatchSender.close`
+        has joined that thread.
+        """
+        write_message(self.child.stdin, kind, payload)
 
     def start(self, meta: dict) -> None:
         try:
