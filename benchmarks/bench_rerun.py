@@ -18,11 +18,13 @@ frame by frame (``after`` and ``writer`` must hold the values ``before`` holds).
 
 With ``--processes N`` it times what a user waits for instead: ``ballplate balance --sim``
 with ``--save`` and without as whole processes (start to exit, every thread and child),
-N pairs in turn, and beside them the Rerun SDK's own import (``import numpy, rerun``
+N pairs in turn (``--camera``: the simulated camera they run on), how many camera images the
+last recording holds, and beside them the Rerun SDK's own import (``import numpy, rerun``
 against ``import numpy``), which the writer process of every recorded run pays once.
 
     python benchmarks/bench_rerun.py --controller lqr-rg --duration 60 --repeats 3
     python benchmarks/bench_rerun.py --controller lqr-rg --duration 60 --processes 6
+    python benchmarks/bench_rerun.py --camera opencv --duration 3 --processes 4
 """
 
 from __future__ import annotations
@@ -152,13 +154,15 @@ def print_processes(args) -> None:
 
     with tempfile.TemporaryDirectory() as tmp:
         run = [sys.executable, "-m", "ballplate", "balance", "--sim", "--controller", args.controller,
-               "--duration", f"{args.duration:g}"]
+               "--duration", f"{args.duration:g}", "--sim-camera", args.camera]
         t = paired_processes(run + ["--save", str(Path(tmp) / "run.rrd")], run, args.processes)
+        images, frames = recording_images(Path(tmp) / "run.rrd")
     imp = paired_processes([sys.executable, "-c", "import numpy, rerun"], [sys.executable, "-c", "import numpy"],
                            args.processes)
     pairs = range(args.processes)
-    print(f"balance --sim --controller {args.controller} --duration {args.duration:g}, whole processes, "
-          f"{args.processes} pairs in turn (median [min-max])")
+    print(f"balance --sim --sim-camera {args.camera} --controller {args.controller} --duration {args.duration:g}, "
+          f"whole processes, {args.processes} pairs in turn (median [min-max])")
+    print(f"  the last --save recording: {images} camera images over its {frames} frames")
     print(f"  --save speed vs without: {spread([t['b_wall'][k] / t['a_wall'][k] for k in pairs])}x wall, "
           f"{spread([t['b_cpu'][k] / t['a_cpu'][k] for k in pairs])}x cpu; real time "
           f"{spread([args.duration / w for w in t['a_wall']])}x with, "
@@ -166,6 +170,22 @@ def print_processes(args) -> None:
     print(f"  cpu s: with {spread(t['a_cpu'])}, without {spread(t['b_cpu'])}; the SDK's import alone "
           f"{spread([imp['a_cpu'][k] - imp['b_cpu'][k] for k in pairs])} cpu s, "
           f"{spread([imp['a_wall'][k] - imp['b_wall'][k] for k in pairs])} wall s")
+
+
+def recording_images(path: Path) -> tuple[int, int]:
+    """How many ``camera/image`` rows a recording holds, and over how many frames (any entity's)."""
+    from rerun.chunk import RrdReader
+
+    images, frames = 0, set()
+    for chunk in RrdReader(str(path)).stream().to_chunks():
+        batch = chunk.to_record_batch()
+        if chunk.is_static or "frame" not in batch.schema.names:
+            continue
+        column = batch.column("frame").to_pylist()
+        frames.update(f for f in column if f is not None)
+        if str(chunk.entity_path).strip("/") == "camera/image":
+            images += sum(f is not None for f in column)
+    return images, len(frames)
 
 
 def read_rows(path: Path) -> dict[str, dict[int, dict[str, list]]]:
