@@ -62,12 +62,11 @@ class RerunFileSink(RerunFrameSink):
 
     def __init__(self, rig: RigConfig, path: str | Path, flush_s: float = 0.5,
                  clock: Callable[[], float] = time.monotonic, queue_batches: int = 8,
-                 finish_timeout_s: float = FINISH_TIMEOUT_S, application_id: str = "ballplate",
-                 command: Callable[[str], list[str]] = writer_command, pace_s: float | None = 0.004):
+                 finish_timeout_s: float = FINISH_TIMEOUT_S, command: Callable[[str], list[str]] = writer_command,
+                 pace_s: float | None = 0.004):
         super().__init__(rig, flush_s=flush_s, clock=clock, queue_batches=queue_batches, pace_s=pace_s)
         self.path = Path(path)
         self.finish_timeout_s = float(finish_timeout_s)
-        self._lock = threading.Lock()  # one message at a time on the pipe (the loop's thread and the sender's)
         self._output = contextlib.ExitStack()
         tmp = self._output.enter_context(atomic_path(self.path, suffix=".rrd"))
         self._errors = tempfile.TemporaryFile()
@@ -82,7 +81,7 @@ class RerunFileSink(RerunFrameSink):
             self._remove(f"cannot start the recording writer: {exc.strerror or exc}")
         self._widen_pipe()
         with contextlib.suppress(OSError):  # a writer that died at once: end() reports why
-            self._write("open", {"rig": rig, "application_id": application_id})
+            self._write("open", {"rig": rig, "application_id": "ballplate"})
 
     def _widen_pipe(self) -> None:
         """A wider pipe where the system allows it (Linux); elsewhere the default one."""
@@ -95,8 +94,14 @@ class RerunFileSink(RerunFrameSink):
                 fcntl.fcntl(self.child.stdin.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
 
     def _write(self, kind: str, payload) -> None:
-        with self._lock:
-            write_message(self.child.stdin, kind, payload)
+        """One message onto the pipe; the writes never overlap, so they take no lock.
+
+        ``open`` is written at construction, before any frame; :meth:`Pipeline.run` calls
+        every sink's ``start`` before its first frame, so ``start`` precedes every batch; batches
+        are written on the sender thread alone; and ``end`` comes after :meth:`BatchSender.close`
+        has joined that thread.
+        """
+        write_message(self.child.stdin, kind, payload)
 
     def start(self, meta: dict) -> None:
         try:
@@ -124,9 +129,9 @@ class RerunFileSink(RerunFrameSink):
             raise
         finally:
             timer.cancel()
-            self._errors_text = self._read_errors()
+            errors = self._read_errors()
         if failure is not None or code != 0:
-            self._remove(failure or self._why(code))
+            self._remove(failure or self._why(code, errors))
         self._output.close()  # the file whole: renamed to its name
 
     def _hand_over(self, result: RunResult) -> str | None:
@@ -149,10 +154,11 @@ class RerunFileSink(RerunFrameSink):
         with contextlib.suppress(OSError):
             self.child.kill()
 
-    def _why(self, code: int) -> str:
+    def _why(self, code: int, errors: str) -> str:
+        """Why the writer exited ``code``: the timeout, or the last line it wrote on standard error (``errors``)."""
         if self._timed_out:
             return f"the recording writer did not finish within {self.finish_timeout_s:g} s"
-        lines = self._errors_text.strip().splitlines()
+        lines = errors.strip().splitlines()
         return f"the recording writer failed (exit {code})" + (f": {lines[-1]}" if lines else "")
 
     def _read_errors(self) -> str:

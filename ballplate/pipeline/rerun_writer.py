@@ -1,9 +1,9 @@
 """The writer process of ``--save``: reads a run's batches from standard input and writes the ``.rrd`` file.
 
-The run's own process never imports the Rerun SDK on the ``--save`` path (its
-import alone is a quarter of a 60 s simulated run's CPU): this process imports
-it while the run starts, and its import and encoding overlap the run on the
-other core. The stream is length-prefixed messages (:func:`write_message`),
+The run's own process never imports the Rerun SDK on the ``--save`` path (what
+its import costs a run: ``python benchmarks/bench_rerun.py --processes 6``): this
+process imports it while the run starts, and its import and encoding overlap the
+run on the other core. The stream is length-prefixed messages (:func:`write_message`),
 each a pickled ``(kind, payload)`` of plain Python and numpy:
 
 * ``("open", {"rig": RigConfig, "application_id": str})``: first, once;
@@ -63,8 +63,8 @@ def read_message(stream: BinaryIO) -> tuple[str, object] | None:
     return pickle.loads(_read_exactly(stream, length))
 
 
-def write_recording(path: str, stream: BinaryIO) -> int:
-    """Log the messages of ``stream`` to a recording saved at ``path``; the number of batches logged."""
+def write_recording(path: str, stream: BinaryIO) -> None:
+    """Log the messages of ``stream`` to a recording saved at ``path``."""
     first = read_message(stream)
     if first is None or first[0] != "open":
         raise WriterStreamError("the stream did not begin with 'open'")
@@ -77,19 +77,17 @@ def write_recording(path: str, stream: BinaryIO) -> int:
     rec = rr.RecordingStream(options["application_id"])
     rec.save(path, default_blueprint=balance_blueprint())
     logger = RerunLogger(options["rig"], rr, rec)
-    batches = 0
     while (message := read_message(stream)) is not None:
         kind, payload = message
         if kind == "start":
             logger.start(payload)
         elif kind == "batch":
             logger.send_batch(payload)
-            batches += 1
         elif kind == "end":
             logger.finish(payload)
             rec.flush()
             rec.disconnect()
-            return batches
+            return
         else:
             raise WriterStreamError(f"unknown message {kind!r}")
     raise WriterStreamError("the run's process closed the stream before the run ended")
@@ -110,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _exit_now(code: int) -> None:
-    """Leave without the interpreter's teardown of the SDK (0.13-0.19 s, which the run's process would wait for):
+    """Leave without the interpreter's teardown of the SDK (which the run's process would wait for):
     the file is whole once the stream is disconnected (its footer written), and nothing else is open."""
     sys.stdout.flush()
     sys.stderr.flush()
