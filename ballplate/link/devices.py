@@ -23,6 +23,7 @@ from ballplate.core.types import Block, Observation
 from ballplate.geometry.kinematics import Kinematics, level_pose, travel_limits_steps
 from ballplate.link import protocol_table
 from ballplate.link.envelope import HARD_MAX_TILT_DEG, Envelope
+from ballplate.link.frame_clock import BoardFrameClock
 from ballplate.link.link import FirmwareLink
 from ballplate.sources.base import Source
 
@@ -305,8 +306,10 @@ class FirmwareBlockSource(Source):
     Observation (the pipeline's locate stage picks the ball). Latest wins: frames
     that queued up behind a stalled line or a busy host are skipped (counted in
     ``frames_skipped``), because a burst of stale frames stamped a few microseconds
-    apart would make the estimator see an impossible velocity. Times are the host's
-    receive times in seconds since ``open()``; the pipeline re-bases them to the
+    apart would make the estimator see an impossible velocity. Times are receive times
+    in seconds since ``open()``, each read off the firmware's stamp plus the typical delay
+    to the host (:mod:`ballplate.link.frame_clock`: the host's own receive time carries
+    ms of jitter the capture time would inherit); the pipeline re-bases them to the
     run. ``device_t`` is the firmware's own time stamp of the latest frame (the
     health stage's clock). A feed silent for ``stall_timeout`` raises DeviceError.
     """
@@ -325,6 +328,7 @@ class FirmwareBlockSource(Source):
         self.t_open = time.perf_counter()
         self.device_t = 0.0  # the firmware's time stamp of the last frame (s, unwrapped): the feed's clock
         self._fw_us: int | None = None
+        self.clock = BoardFrameClock()
 
     def describe(self) -> dict:
         return {"kind": self.kind, "path": self.link.port}
@@ -355,9 +359,9 @@ class FirmwareBlockSource(Source):
             self.device_t += ((msg["t_us"] - self._fw_us) & 0xFFFFFFFF) * 1e-6
         self._fw_us = msg["t_us"]
         blocks = message_blocks(msg)
-        t = msg["host_t"] - self.t_open
-        obs = Observation(t=t, frame_index=self.frame_index, pixel=None, blocks=blocks, received_t=t,
-                          host_t=msg["host_t"])
+        host_t = self.clock.arrival(self.device_t, msg["host_t"])  # on the host's clock, without its jitter
+        t = host_t - self.t_open
+        obs = Observation(t=t, frame_index=self.frame_index, pixel=None, blocks=blocks, received_t=t, host_t=host_t)
         self.frame_index += 1
         return obs
 
