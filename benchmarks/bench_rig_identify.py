@@ -62,10 +62,11 @@ LOOP_LINE = re.compile(r"block received -> targets written: median ([\d.]+) ms")
 KIND_LINE = re.compile(r"ball gain k g .*-> (solid|hollow|n/a)")
 
 
-def _sim_rig(seed: int, port: Path, metrics: Path, start: str = "0,0") -> subprocess.Popen:
-    """sim-rig on ``port`` with the plant ``random:SEED``, once its pty is there."""
-    return start_sim_rig("--link", str(port), "--plant", f"random:{seed}", "--start-mm", start, "--place-on-run",
-                         "--duration", "600", "--metrics", str(metrics))
+def _sim_rig(seed: int, port: Path, metrics: Path, start: str = "0,0", noise_seed: int = 0) -> subprocess.Popen:
+    """sim-rig on ``port`` with the plant ``random:SEED`` and the noise of ``balance --sim --seed NOISE_SEED``
+    (the same seeds draw the same camera and plant noise), once its pty is there."""
+    return start_sim_rig("--link", str(port), "--plant", f"random:{seed}", "--seed", str(noise_seed), "--start-mm",
+                         start, "--place-on-run", "--duration", "600", "--metrics", str(metrics))
 
 
 def _why(out: subprocess.CompletedProcess) -> str:
@@ -112,10 +113,11 @@ def live(seed: int, duration: float, work: Path, keep: Path | None = None) -> di
             "behind_s": truth.get("board_behind_s")}
 
 
-def live_step(seed: int, rig: Path, work: Path) -> float | None:
-    """The 100 mm step from (100, 0) mm on sim-rig with the identified ``rig``: its settling on the truth (s)."""
+def live_step(seed: int, rig: Path, work: Path, noise_seed: int = 0) -> float | None:
+    """The 100 mm step from (100, 0) mm on sim-rig with the identified ``rig`` and the noise of ``balance --sim
+    --seed NOISE_SEED``: its settling on the truth (s)."""
     port, metrics = work / "step-tty", work / "step.json"
-    sim = _sim_rig(seed, port, metrics, start="100,0")
+    sim = _sim_rig(seed, port, metrics, start="100,0", noise_seed=noise_seed)
     try:
         subprocess.run([sys.executable, "-m", "ballplate", "balance", "--live", "--port", str(port), "--rig", str(rig),
                         "--calibration", str(nominal_calibration(work / "cal.toml")), "--duration", str(STEP_S)],
@@ -144,9 +146,10 @@ def sim_step(seed: int, rig: Path, noise_seed: int = 0, as_sim_rig: bool = False
 
 
 def steps(seed: int, rig: Path, work: Path, repeats: int, transport_ms: float | None) -> dict:
-    """``repeats`` live steps, and as many noise seeds of the simulated one (as drawn, and as sim-rig has the
-    plant): one run of either is a sample, its settling moving by a tenth from run to run."""
-    return {"step_live": [live_step(seed, rig, work) for _ in range(repeats)],
+    """``repeats`` live steps and as many of the simulated one (as drawn, and as sim-rig has the plant), on the
+    same noise seeds 0, 1, ...: one run of either is a sample, its settling moving by a tenth from seed to seed,
+    and a live run on the seed of a simulated one meets the same camera and plant noise."""
+    return {"step_live": [live_step(seed, rig, work, s) for s in range(repeats)],
             "step_sim": [sim_step(seed, rig, s) for s in range(repeats)],
             "step_sim_as_rig": [sim_step(seed, rig, s, as_sim_rig=True, transport_ms=transport_ms)
                                 for s in range(repeats)]}
@@ -214,6 +217,11 @@ def _spread(values: list) -> str:
     return "never" if m is None else f"{m:.2f} s ({min(values):.2f}-{max(values):.2f})"
 
 
+def _each(values: list) -> str:
+    """Each run's settling (s), in seed order."""
+    return "/".join("never" if v is None else f"{v:.2f}" for v in values)
+
+
 def _median_ratio(a: list, b: list) -> float | None:
     ma, mb = _median(a), _median(b)
     return ma / mb if ma and mb else None
@@ -240,7 +248,8 @@ def print_row(r: dict) -> None:
         print(f"{'':>6} step with the identified rig (median of {len(r['step_live'])}, range): live "
               f"{_spread(r['step_live'])}, balance --sim {_spread(r['step_sim'])}, as sim-rig has the plant "
               f"{_spread(r['step_sim_as_rig'])}; live/sim {_ratio(r['step_live'], r['step_sim'])}, live/as-rig "
-              f"{_ratio(r['step_live'], r['step_sim_as_rig'])}", flush=True)
+              f"{_ratio(r['step_live'], r['step_sim_as_rig'])}; by noise seed live {_each(r['step_live'])}, as sim-rig "
+              f"has the plant {_each(r['step_sim_as_rig'])}", flush=True)
     if "offline" in r:
         o = r["offline"]
         print(f"{'':>6} offline (balance --sim --plant, identify): latency {o['latency']:.2f} +- {o['latency_sigma']:.2f} "
