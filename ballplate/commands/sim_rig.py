@@ -20,9 +20,9 @@ def register(sub, common) -> None:
                    help="ball starts here at rest, in mm (instead of --start-x-mm/--start-y-mm); "
                         "Z: dropped from that height above the plate")
     p.add_argument("--place-on-run", action="store_true",
-                   help="put the ball down at rest at its start each time the firmware starts RUNNING, or drop it "
-                        "from --start-mm's Z (a plate off level rolls it off before a host connects, a dropped "
-                        "ball comes to rest; a run then starts as balance --sim's)")
+                   help="hold the ball at rest at its start (--start-mm's Z above the plate) while the firmware is "
+                        "not RUNNING and let it go each time it starts RUNNING (a plate off level rolls it off before "
+                        "a host connects, a dropped ball comes to rest; a run then starts as balance --sim's)")
     p.add_argument("--baud", type=int, default=115200, help="UART rate the board's bytes leave at")
     p.add_argument("--duration", type=float, default=0.0, metavar="S",
                    help="stop after S seconds (default: run until Ctrl-C)")

@@ -120,9 +120,11 @@ class VirtualRig:
         (a :class:`ballplate.sim.plant.Plant`; its transport delay is the real link's here, and its drive
         the firmware's: the motors are where the firmware's pulses put them);
         ``start_z`` (m): the ball is dropped from that height above the plate; ``place_on_run``:
-        the ball is put down at rest at ``start_xy`` (dropped from ``start_z``, when given) each time the
-        firmware starts RUNNING (a plate off level would otherwise roll it off before anyone connects,
-        a dropped ball would have come to rest, and a run starts as ``balance --sim`` does)."""
+        the ball is held at rest at ``start_xy`` (``start_z`` above the plate, when given) while the firmware
+        is not RUNNING and let go each time it starts RUNNING (a plate off level would otherwise roll it off
+        before anyone connects, a dropped ball would have come to rest, and a run starts as ``balance --sim``
+        does: the camera's frames exposed before RUNNING, which reach the host after it, see the ball where
+        the run starts it, not where it had rolled to)."""
         from ballplate.sim import SimPixy2, SimRig  # the plant is only needed here
 
         # The flight solver imports its root finder (0.5 s) at the ball's first landing: inside the rig's thread
@@ -177,6 +179,8 @@ class VirtualRig:
         sim = self.sim
         if t > sim.t:
             sim.advance_to(t)
+        if self.place_on_run and self.vf.core.state != RUNNING:
+            sim.place(*self.start_xy, self.start_z)  # held where the run will start it
         if self.vf.core.state == BOOT:
             self._zero = self.last_positions = None
             self._recent.clear()

@@ -1,0 +1,55 @@
+"""``sim-rig --place-on-run``: the ball waits at its start, at rest, until the firmware runs.
+
+The camera's last frames before RUNNING reach the host after it (its latency, the firmware's poll, the
+link): a ball put down only at RUNNING, after rolling wherever an unlevelled plate took it while the host
+connected, was seen by the host's first frames far from where the run had put it (130 mm, 21 mm off the
+start on a plant 0.3 / 0.45 deg off level), and the estimator and the governor answered a jump that never
+happened. Board time is stepped here by hand, 1 ms a tick, with no host: the firmware stays in BOOT.
+"""
+
+import io
+import math
+
+import numpy as np
+
+from ballplate.core.config import G, load_rig
+from ballplate.emulation.virtual_rig import VirtualRig
+from ballplate.sim.plant import Plant
+
+START = (0.1, 0.0)  # m
+OFF_LEVEL_DEG = 1.0  # roll and pitch: the plate 1.41 deg off level
+
+
+def _idle_second(place_on_run: bool):
+    """One second of board time without a host: the ball at its end, and the camera's frames."""
+    vr = VirtualRig(load_rig(), start_xy=START, out=io.StringIO(), place_on_run=place_on_run,
+                    plant=Plant(roll_offset_deg=OFF_LEVEL_DEG, pitch_offset_deg=OFF_LEVEL_DEG))
+    frames = []
+    read = vr.camera.read
+
+    def read_and_keep():
+        frames.append(read())
+        return frames[-1]
+
+    vr.camera.read = read_and_keep
+    for _ in range(1000):
+        vr.vf._tick(1000)
+    return vr.sim.state, frames
+
+
+def test_without_it_the_ball_rolls_down_the_unlevelled_plate():
+    state, _ = _idle_second(False)
+    # a rolling ball on the slope: (5/7) g sin(tilt) t^2 / 2 = 86 mm in 1 s, less its rolling resistance
+    slope = math.radians(math.hypot(OFF_LEVEL_DEG, OFF_LEVEL_DEG))
+    rolled = math.hypot(state.x - START[0], state.y - START[1])
+    assert 0.5 * 0.5 * (5 / 7) * G * math.sin(slope) < rolled <= 0.5 * (5 / 7) * G * math.sin(slope)
+
+
+def test_with_it_the_ball_is_held_at_its_start_and_every_frame_sees_it_there():
+    state, frames = _idle_second(True)
+    assert (state.x, state.y) == START
+    assert len(frames) == 60  # a second of the 60 Hz camera
+    seen = np.array([(b.x, b.y) for f in frames for b in f.blocks[:1]], float)
+    # the Pixy2's noise (0.4 px RMS) moves a still ball's whole-pixel block by 2 px at most; the rolling ball
+    # of the test above leaves by 50 px (1.6 mm a pixel)
+    assert len(seen) >= 50 and np.max(np.abs(seen - np.median(seen, axis=0))) <= 2
