@@ -115,16 +115,23 @@ def live(seed: int, duration: float, work: Path, keep: Path | None = None) -> di
 
 def live_step(seed: int, rig: Path, work: Path, noise_seed: int = 0) -> float | None:
     """The 100 mm step from (100, 0) mm on sim-rig with the identified ``rig`` and the noise of ``balance --sim
-    --seed NOISE_SEED``: its settling on the truth (s)."""
+    --seed NOISE_SEED``: its settling on the truth (s); None, with why on stderr, for a run that did not settle."""
     port, metrics = work / "step-tty", work / "step.json"
+    metrics.unlink(missing_ok=True)  # a sim-rig that writes none must not leave the last run's to be read
     sim = _sim_rig(seed, port, metrics, start="100,0", noise_seed=noise_seed)
     try:
-        subprocess.run([sys.executable, "-m", "ballplate", "balance", "--live", "--port", str(port), "--rig", str(rig),
-                        "--calibration", str(nominal_calibration(work / "cal.toml")), "--duration", str(STEP_S)],
-                       capture_output=True, text=True, timeout=180, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+        out = subprocess.run([sys.executable, "-m", "ballplate", "balance", "--live", "--port", str(port), "--rig",
+                              str(rig), "--calibration", str(nominal_calibration(work / "cal.toml")), "--duration",
+                              str(STEP_S)], capture_output=True, text=True, timeout=180,
+                             env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
     finally:
         stop_sim_rig(sim)
-    return json.loads(metrics.read_text(encoding="utf-8")).get("settling_time_s") if metrics.exists() else None
+    truth = json.loads(metrics.read_text(encoding="utf-8")) if metrics.exists() else {}
+    if truth.get("settling_time_s") is None:
+        host = (out.stdout.strip().splitlines() or out.stderr.strip().splitlines() or ["-"])[-1]
+        print(f"{seed} seed {noise_seed}: no settling ({truth.get('message', 'no truth metrics')}; the host's last line: "
+              f"{host})", file=sys.stderr, flush=True)
+    return truth.get("settling_time_s")
 
 
 def sim_step(seed: int, rig: Path, noise_seed: int = 0, as_sim_rig: bool = False,
