@@ -179,8 +179,10 @@ class VirtualRig:
         sim = self.sim
         if t > sim.t:
             sim.advance_to(t)
-        if self.place_on_run and self.vf.core.state != RUNNING:
-            sim.place(*self.start_xy, self.start_z)  # held where the run will start it
+        # held where the run will start it, while the firmware is not RUNNING as its events have told (the truth's
+        # run ends only at the event, later in this tick: a frame of the tick must not see the ball put back)
+        if self.place_on_run and self.truth.last_state != RUNNING:
+            sim.place(*self.start_xy, self.start_z)
         if self.vf.core.state == BOOT:
             self._zero = self.last_positions = None
             self._recent.clear()

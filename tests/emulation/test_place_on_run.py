@@ -53,3 +53,31 @@ def test_with_it_the_ball_is_held_at_its_start_and_every_frame_sees_it_there():
     # the Pixy2's noise (0.4 px RMS) moves a still ball's whole-pixel block by 2 px at most; the rolling ball
     # of the test above leaves by 50 px (1.6 mm a pixel)
     assert len(seen) >= 50 and np.max(np.abs(seen - np.median(seen, axis=0))) <= 2
+
+
+def test_the_run_that_ends_keeps_the_ball_where_it_was_in_the_truth():
+    """The firmware leaves RUNNING inside a board tick and its event comes at the tick's end, after that tick's
+    camera frame: the ball is held again only from the event on, so the run's last truth sample is the ball
+    where it rolled to, not back at its start (which read as a ball 100 mm off, a run that never settled)."""
+    from types import SimpleNamespace
+
+    from ballplate.emulation.virtual_rig import RUNNING
+    from ballplate.link import protocol_table
+
+    idle = protocol_table.BY_STATE_NAME["IDLE"]
+    vr = VirtualRig(load_rig(), start_xy=START, out=io.StringIO(), place_on_run=True,
+                    plant=Plant(roll_offset_deg=OFF_LEVEL_DEG, pitch_offset_deg=OFF_LEVEL_DEG))
+    vr.vf.core = SimpleNamespace(state=RUNNING)  # the board stepped by hand: its state as the hooks read it
+    home = (0, 0, 0)
+    vr._on_event(0.0, RUNNING, 0)
+    for k in range(1, 501):  # half a second of RUNNING on the unlevelled plate: the ball rolls
+        vr._on_step(k * 0.001, home)
+        vr._frame(k * 0.001)
+    vr.vf.core.state = idle  # the tick in which it stops: the step hook and the frame before the event
+    t = 0.5 + 1.0 / 60.0
+    vr._on_step(t, home)
+    vr._frame(t)
+    vr._on_event(t, idle, 0)
+    run = vr.truth.last_run
+    x, y = run.xy[-1]
+    assert run.t[-1] > 0.5 and math.hypot(x - START[0], y - START[1]) > 0.005  # rolled 21 mm by then
