@@ -89,7 +89,8 @@ class ColourSignature:
         is overwritten. With saturation and value open up to 255 and a hue
         range of odd length (a whole centre) two passes test all three bytes
         (:meth:`_in_range_folded`); otherwise three, with ``scratch`` (a uint8
-        image of ``hsv``'s shape). A hue range that wraps takes :meth:`mask`.
+        image of ``hsv``'s shape, allocated when not given). A hue range that
+        wraps takes :meth:`mask`.
         """
         import cv2
 
@@ -99,7 +100,7 @@ class ColourSignature:
             flags = self._in_range_folded(hsv)
         else:
             to_saturate, upper = self._saturating
-            cv2.subtract(hsv, upper, dst=scratch)  # 0 where at or below the upper bounds
+            scratch = cv2.subtract(hsv, upper, dst=scratch)  # 0 where at or below the upper bounds
             cv2.add(hsv, to_saturate, dst=hsv)  # 255 where at or above the lower bounds
             cv2.subtract(hsv, scratch, dst=hsv)  # 255 where both
             h, w = hsv.shape[:2]

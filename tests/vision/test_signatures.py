@@ -73,6 +73,20 @@ def test_bytewise_mask_is_inranges_on_every_hsv_value(spec, folded):
     assert set(np.unique(dst)) <= {0, 255}
 
 
+@pytest.mark.parametrize("spec", ["blue", "40,80,16:90,254,255", "179,1,1:179,254,254"])
+def test_bytewise_mask_allocates_its_own_scratch(spec):
+    # the three-pass form without a scratch image given: the same pixels as the box they are counted from
+    sig = parse_signature(spec)
+    assert sig._folded is None
+    hsv = _every_hsv_value()
+    dst = np.empty(hsv.shape[:2], np.uint8)
+    sig.mask_bytewise(hsv, dst)
+    (h0, s0, v0), (h1, s1, v1) = sig.lower, sig.upper
+    assert np.count_nonzero(dst) == (h1 - h0 + 1) * (s1 - s0 + 1) * (v1 - v0 + 1)
+    hsv = _every_hsv_value()
+    assert np.array_equal(dst, sig.mask(hsv))
+
+
 def test_signature_file_round_trip_and_rejects_foreign_json(tmp_path):
     sig = ColourSignature((40, 80, 40), (90, 255, 255), "mine")
     path = tmp_path / "sig.json"
