@@ -80,9 +80,8 @@ class ColourSignature:
     def mask_bytewise(self, hsv: np.ndarray, dst: np.ndarray, scratch: np.ndarray | None = None) -> np.ndarray:
         """The same mask as :meth:`mask`, written into ``dst``, by byte-wise arithmetic: faster on large images.
 
-        OpenCV's three-channel ``inRange`` runs a scalar loop (about 0.65 ns a
-        pixel here); saturating arithmetic by per-channel scalars runs
-        vectorised. Each byte becomes 0 or 255 by whether it is in its range,
+        OpenCV's three-channel ``inRange`` runs a scalar loop; saturating
+        arithmetic by per-channel scalars runs vectorised. Each byte becomes 0 or 255 by whether it is in its range,
         and the three bytes of a pixel are combined by the gray conversion,
         whose weights sum to one: 255 where all three are 255, at most 226
         where any is 0 (:func:`gray_combines_bytes` checks this build). ``hsv``
