@@ -10,6 +10,7 @@ hue is above its upper hue wraps through 0 (red).
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass, field
@@ -84,8 +85,8 @@ class ColourSignature:
         arithmetic by per-channel scalars runs vectorised. Each byte becomes 0 or 255 by whether it is in its range,
         and the three bytes of a pixel are combined by the gray conversion,
         whose weights sum to one: 255 where all three are 255, at most 226
-        where any is 0 (:func:`gray_combines_bytes` checks this build). ``hsv``
-        is overwritten. With saturation and value open up to 255 and a hue
+        where any is 0 (:func:`gray_combines_bytes` checks this build, which
+        otherwise takes :meth:`mask`). ``hsv`` is overwritten. With saturation and value open up to 255 and a hue
         range of odd length (a whole centre) two passes test all three bytes
         (:meth:`_in_range_folded`); otherwise three, with ``scratch`` (a uint8
         image of ``hsv``'s shape, allocated when not given). A hue range that
@@ -93,7 +94,7 @@ class ColourSignature:
         """
         import cv2
 
-        if self.wraps:
+        if self.wraps or not gray_combines_bytes():
             return self.mask(hsv, dst=dst)
         if self._folded is not None:
             flags = self._in_range_folded(hsv)
@@ -137,9 +138,10 @@ class ColourSignature:
 _GRAY_ALL_SET = 240
 
 
+@functools.cache
 def gray_combines_bytes() -> bool:
     """Whether this OpenCV build's gray conversion tells a pixel of three 255 bytes from every other pixel of 0 or
-    255 bytes by :data:`_GRAY_ALL_SET` (what :meth:`ColourSignature.mask_bytewise` relies on)."""
+    255 bytes by :data:`_GRAY_ALL_SET` (what :meth:`ColourSignature.mask_bytewise` relies on; checked once)."""
     import cv2
 
     combos = np.array([[[255 * ((k >> c) & 1) for c in range(3)] for k in range(8)]], np.uint8)

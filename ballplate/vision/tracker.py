@@ -27,7 +27,7 @@ import numpy as np
 from ballplate.core.errors import ConfigError
 from ballplate.core.types import Block, Observation
 from ballplate.vision.locate import select_ball
-from ballplate.vision.signatures import ColourSignature, gray_combines_bytes, parse_signature
+from ballplate.vision.signatures import ColourSignature, parse_signature
 from ballplate.vision.tracker_params import TrackerParams
 
 
@@ -80,7 +80,6 @@ class BallTracker:
             self._cell_reach = cells // 2
             self._seed_join = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * self._cell_reach + 1, 2 * reach + 1))
             self._sample_shape = None  # the frame size the sampled rows' buffers are for
-            self._bytewise = gray_combines_bytes()  # the sampled rows thresholded byte-wise
             self._speck_verdicts: dict = {}  # (run, room left, right, up, down) -> whether it leaves no ball
             self._speck_run = 0  # the longest lone speck in the open that leaves no ball
             while self._open is not None and self._speck_leaves_no_ball(self._speck_run + 1, *4 * [self._speck_room]):
@@ -325,10 +324,9 @@ class BallTracker:
     def _sampled_mask(self, bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The darker range on every ``_row_step``-th row and the last, and its cells (1 where any pixel of one is).
 
-        Converted and thresholded (byte-wise where this OpenCV's gray
-        conversion allows it: :meth:`ColourSignature.mask_bytewise`) into
-        buffers kept for frames of one size, whose rows are whole cells (the
-        cells are the mask read as 64-bit words).
+        Converted and thresholded (:meth:`ColourSignature.mask_bytewise`)
+        into buffers kept for frames of one size, whose rows are whole cells
+        (the cells are the mask read as 64-bit words).
         """
         import cv2
 
@@ -339,16 +337,13 @@ class BallTracker:
         if self._sample_shape != (H, W):
             self._sample_hsv = np.empty((n, W, 3), np.uint8)
             self._sample_bits = np.zeros((n, -(-W // _CELL) * _CELL), np.uint8)
-            self._sample_scratch = None if self._limb._folded is not None else np.empty((n, W, 3), np.uint8)
+            self._sample_scratch = np.empty((n, W, 3), np.uint8)
             self._sample_shape = (H, W)
         hsv, bits = self._sample_hsv, self._sample_bits
         cv2.cvtColor(bgr[::step], cv2.COLOR_BGR2HSV, dst=hsv[:rows])
         if n > rows:
             cv2.cvtColor(bgr[H - 1:], cv2.COLOR_BGR2HSV, dst=hsv[rows:])
-        if self._bytewise:
-            sampled = self._limb.mask_bytewise(hsv, bits[:, :W], self._sample_scratch)
-        else:
-            sampled = self._limb.mask(hsv, dst=bits[:, :W])
+        sampled = self._limb.mask_bytewise(hsv, bits[:, :W], self._sample_scratch)
         return sampled, (bits.view(np.uint64) != 0).view(np.uint8)
 
     def _seed_boxes(self, bgr: np.ndarray, pad: int) -> tuple[list, list]:

@@ -87,6 +87,21 @@ def test_bytewise_mask_allocates_its_own_scratch(spec):
     assert np.array_equal(dst, sig.mask(hsv))
 
 
+def test_bytewise_mask_takes_inrange_where_the_gray_conversion_does_not_combine_bytes(monkeypatch):
+    # a build whose gray conversion cannot tell three 255 bytes apart: mask_bytewise must not touch hsv
+    # (the byte-wise path overwrites it) and must give mask's pixels
+    from ballplate.vision import signatures
+
+    monkeypatch.setattr(signatures, "gray_combines_bytes", lambda: False)
+    sig = parse_signature("blue")
+    hsv = np.array([[[110, 200, 200], [90, 200, 200], [130, 100, 40], [131, 255, 255]]], np.uint8)
+    before = hsv.copy()
+    dst = np.empty(hsv.shape[:2], np.uint8)
+    assert sig.mask_bytewise(hsv, dst) is dst
+    assert dst.ravel().tolist() == [255, 0, 255, 0]
+    assert np.array_equal(hsv, before)
+
+
 def test_signature_file_round_trip_and_rejects_foreign_json(tmp_path):
     sig = ColourSignature((40, 80, 40), (90, 255, 255), "mine")
     path = tmp_path / "sig.json"
