@@ -44,8 +44,10 @@ def test_bad_signature_is_one_config_error(spec):
         parse_signature(spec)
 
 
-def _every_hsv_value() -> np.ndarray:
-    """Every (H, S, V) OpenCV's conversion can give, 180 x 256 x 256 pixels as one image."""
+@pytest.fixture(scope="module")
+def every_hsv_value() -> np.ndarray:
+    """Every (H, S, V) OpenCV's conversion can give, 180 x 256 x 256 pixels as one image (35 MB: built once,
+    each test takes a copy, which the byte-wise mask overwrites)."""
     h, s, v = np.meshgrid(np.arange(180, dtype=np.uint8), np.arange(256, dtype=np.uint8),
                           np.arange(256, dtype=np.uint8), indexing="ij")
     return np.stack([h, s, v], axis=-1).reshape(180 * 256, 256, 3)
@@ -55,13 +57,14 @@ def _every_hsv_value() -> np.ndarray:
     ("orange", True), ("green", True), ("40,80,16:90,255,255", True), ("7,0,255:7,255,255", True),
     ("0,0,0:178,255,255", True), ("blue", False), ("0,0,0:179,255,255", False), ("0,255,0:0,255,0", False),
     ("179,1,1:179,254,254", False), ("40,80,16:90,254,255", False), ("red", False)])
-def test_bytewise_mask_is_inranges_on_every_hsv_value(spec, folded):
+def test_bytewise_mask_is_inranges_on_every_hsv_value(every_hsv_value, spec, folded):
     # the set of pixels each bound lets through, counted independently of OpenCV, by the two-pass
-    # form (a hue range of odd length, saturation and value open to 255) and the three-pass one
+    # form (a hue range of odd length, saturation and value open to 255) and the three-pass one; a
+    # hue range that wraps takes inRange, which leaves hsv as it was
     assert gray_combines_bytes()
     sig = parse_signature(spec)
     assert (sig._folded is not None) == folded
-    hsv = _every_hsv_value()
+    hsv = every_hsv_value.copy()
     dst = np.full(hsv.shape[:2], 7, np.uint8)
     expected = sig.mask(hsv)
     got = sig.mask_bytewise(hsv, dst, np.empty_like(hsv))
@@ -70,21 +73,19 @@ def test_bytewise_mask_is_inranges_on_every_hsv_value(spec, folded):
     (h0, s0, v0), (h1, s1, v1) = sig.lower, sig.upper
     hues = (180 - h0 + h1 + 1) if sig.wraps else (h1 - h0 + 1)
     assert np.count_nonzero(dst) == hues * (s1 - s0 + 1) * (v1 - v0 + 1)
-    assert set(np.unique(dst)) <= {0, 255}
+    assert np.array_equal(hsv, every_hsv_value) == sig.wraps
 
 
 @pytest.mark.parametrize("spec", ["blue", "40,80,16:90,254,255", "179,1,1:179,254,254"])
-def test_bytewise_mask_allocates_its_own_scratch(spec):
+def test_bytewise_mask_allocates_its_own_scratch(every_hsv_value, spec):
     # the three-pass form without a scratch image given: the same pixels as the box they are counted from
     sig = parse_signature(spec)
     assert sig._folded is None
-    hsv = _every_hsv_value()
-    dst = np.empty(hsv.shape[:2], np.uint8)
-    sig.mask_bytewise(hsv, dst)
+    dst = np.empty(every_hsv_value.shape[:2], np.uint8)
+    sig.mask_bytewise(every_hsv_value.copy(), dst)
     (h0, s0, v0), (h1, s1, v1) = sig.lower, sig.upper
     assert np.count_nonzero(dst) == (h1 - h0 + 1) * (s1 - s0 + 1) * (v1 - v0 + 1)
-    hsv = _every_hsv_value()
-    assert np.array_equal(dst, sig.mask(hsv))
+    assert np.array_equal(dst, sig.mask(every_hsv_value))
 
 
 def test_bytewise_mask_takes_inrange_where_the_gray_conversion_does_not_combine_bytes(monkeypatch):
