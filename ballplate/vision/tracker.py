@@ -273,31 +273,32 @@ class BallTracker:
         H, W = bgr.shape[:2]
         pad = self.search_pad
         found: list[tuple[float, Block]] = []
-        bare_masks: list[tuple] = []  # each region's signature pixels, for the try without the darker shades
+        gated: list[tuple] = []  # each region's box and masks, for the try without the darker shades
         for bare, weak, hsv in self._search_regions(bgr, pad):
             masks = self._region_masks(bare, weak, hsv, pad, W, H)
             if masks is None:
                 continue
             found += self._worked_out(bare, masks, W, H)
-            bare_masks.append((masks[0], *masks[2]))
+            gated.append((bare, masks))
         if not found:
             # as in the general path: the darker shades may have joined the ball to something dark of
             # its hue so that it no longer looks round: try without them
-            for roi_strong, x0, y0, x1, y1 in bare_masks:
-                found += self._blocks(self._clean(roi_strong), x0, y0, x1, y1, W, H, False)
+            for bare, masks in gated:
+                found += self._worked_out(bare, masks, W, H, shades=False)
         return found
 
-    def _worked_out(self, bare, masks: tuple, W: int, H: int) -> list[tuple[float, Block]]:
+    def _worked_out(self, bare, masks: tuple, W: int, H: int, shades: bool = True) -> list[tuple[float, Block]]:
         """The blocks of one region that passed the gates: its hysteresis, clean-up and shape checks.
 
         ``masks`` is what :meth:`_region_masks` gives for the region whose
         pixels' box is ``bare``; the zeros between the two boxes let the
-        clean-up take its three-pass form (:meth:`_clean`).
+        clean-up take its three-pass form (:meth:`_clean`). ``shades`` False:
+        the signature's pixels alone, without the darker shades joined to them.
         """
         roi_strong, roi_weak, (x0, y0, x1, y1), count = masks
         margin = min(bare[0] - x0, bare[1] - y0, x1 - bare[2], y1 - bare[3])
-        return self._blocks(self._clean(self._limb_extend(roi_strong, roi_weak, count), margin),
-                            x0, y0, x1, y1, W, H, False)
+        mask = self._limb_extend(roi_strong, roi_weak, count) if shades else roi_strong
+        return self._blocks(self._clean(mask, margin), x0, y0, x1, y1, W, H, False)
 
     def _search_regions(self, bgr: np.ndarray, pad: int) -> list:
         """The regions of the whole-frame search: its seeds grown, and the lone specks that lie near one.
