@@ -175,7 +175,8 @@ class TrueHeights(Kalman3DEstimator):
     """The 3D estimator fed the simulator's true height at each capture, plus white noise of ``sigma``
     (m), in place of the camera's: what the estimate makes of heights whose error is white and
     independent frame to frame, not quantised as a Pixy2 block's size is (a diagnosis, no rig has it).
-    The height is given over the pose the loop hands it, as the camera's height stage gives it."""
+    The height is given over the pose the loop hands it at the frame's measured position, as the
+    camera's height stage gives it; every frame with a sighting takes it, the first one's too."""
 
     def __init__(self, planar, rig, trace: list, sigma: float, seed: int, **options):
         super().__init__(planar, rig, **options)
@@ -183,10 +184,9 @@ class TrueHeights(Kalman3DEstimator):
         self.rng = np.random.default_rng([seed, 0x4E16])
 
     def update(self, t, meas, tilt, height=None, pose=None):
-        if height is not None and self.trace and self.planar.initialized:
+        if height is not None and self.trace and meas is not None:
             true = _truth_at(self.trace, t)  # (t, plate height, its rate, ball over the plate, its rate)
-            over = true[1] + true[3] - plate_surface_z(pose if pose is not None else self.home,
-                                                       self.planar.px, self.planar.py)
+            over = true[1] + true[3] - plate_surface_z(pose if pose is not None else self.home, *meas)
             height = over + self.radius + self.sigma * self.rng.standard_normal()
         return super().update(t, meas, tilt, height=height, pose=pose)
 

@@ -108,6 +108,24 @@ def test_true_heights_hands_the_vertical_channel_the_truth_over_the_commanded_pl
     assert est.vertical.last_height == pytest.approx(0.022, abs=1e-12)
 
 
+def test_true_heights_takes_the_plate_under_each_frames_measured_position_from_the_first_frame():
+    from ballplate.control.estimator import KalmanEstimator
+    from ballplate.core.config import load_rig
+    from ballplate.core.types import TiltCommand
+
+    rig = load_rig("bounce")
+    home = rig.geometry.home_height
+    # the ball 20 mm over a still plate at home + 2 mm; the pose pitched by 0.1 rad, so that the plate
+    # under plate x lies x sin(0.1) lower and the ball that much higher over it; the ball moves 20 mm a frame
+    trace = [(k * oracle.SAMPLE_S, home + 0.002, 0.0, 0.020, 0.0) for k in range(200)]
+    est = oracle.TrueHeights(KalmanEstimator(rig, rig.control_period), rig, trace, sigma=0.0, seed=1)
+    pose = (home + 0.002, 0.0, 0.1)
+    for k in range(5):
+        x = 0.02 * k
+        est.update(k / 60.0, (x, 0.0), TiltCommand(0.0, 0.0), height=0.5, pose=pose)  # the camera's 0.5 m ignored
+        assert est.vertical.last_height == pytest.approx(0.020 + x * math.sin(0.1), abs=1e-12)
+
+
 def test_true_heights_noise_is_white_at_its_sigma():
     from ballplate.control.estimator import KalmanEstimator
     from ballplate.core.config import load_rig
@@ -128,7 +146,7 @@ def test_true_heights_noise_is_white_at_its_sigma():
     for k in range(2000):
         est.update(k / 60.0, (0.0, 0.0), TiltCommand(0.0, 0.0), height=0.5, pose=(home, 0.0, 0.0))
     # what the channel is handed is clipped at the plate (height 0): the mean of max(N(0, sigma), 0) is sigma / sqrt(2 pi)
-    values = [h for h in seen[1:] if h is not None]
+    values = [h for h in seen if h is not None]
     mean = sum(values) / len(values)
     assert mean == pytest.approx(0.005 / math.sqrt(2.0 * math.pi), rel=0.08)
     assert sum(h == 0.0 for h in values) / len(values) == pytest.approx(0.5, abs=0.05)
