@@ -206,6 +206,26 @@ def true_heights(trace: list, sigma: float | None, seed: int):
         yield
 
 
+@contextlib.contextmanager
+def kept_estimators(built: list):
+    """Within it each estimator ``run_sim`` builds is appended to ``built`` (the state each frame hands
+    out is for its capture plus that estimator's ``latency_s``, extra latency included)."""
+    make = simulate.make_estimator
+
+    def keep(*args, **kw):
+        built.append(make(*args, **kw))
+        return built[-1]
+
+    with mock.patch.object(simulate, "make_estimator", keep):
+        yield
+
+
+def state_time(t: float, estimator) -> float:
+    """The time a state the estimator handed out on the frame captured at ``t`` is for: ``t`` plus its
+    horizon (none: the frame's own)."""
+    return t + (estimator.latency_s or 0.0)
+
+
 def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, camera: str,
                params: dict | None = None, backlash: bool = True, plant_accel: bool = False,
                identify: bool = False, beliefs: bool = False, heights: float | None = None) -> dict:
@@ -221,7 +241,7 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
     if identify:
         rig = identified_rig(rig, plant, seed)
     params = {**(params or {}), **({"max_plate_accel": accel} if plant_accel else {})}
-    sims, samples, trace, commands, states, sent = [], [], [], [], [], []
+    sims, samples, trace, commands, states, sent, built = [], [], [], [], [], [], []
     home = rig.geometry.home_height
     sampler = _sampler(trace)
 
@@ -234,11 +254,11 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
         samples.append(Sample(sims[0].t, s.z, s.x, s.y, s.impacts, s.lost))
         commands.append((sims[0].t, home if rec.tilt is None else rec.tilt.height(home)))
         # the state is the ball at the frame's capture + the estimator's horizon (the truth: now)
-        states.append((sims[0].t if truth else rec.t + rig.camera.latency_s, rec.est))
+        states.append((sims[0].t if truth else state_time(rec.t, built[0]), rec.est))
         if rec.updated and rec.tilt is not None:
             sent.append((rec.t_cmd, rec.tilt.height(home)))
 
-    with true_heights(trace, heights, seed):
+    with true_heights(trace, heights, seed), kept_estimators(built):
         run_sim(rig, controller, {"apex_mm": STEADY_APEX_M * 1000.0, **params}, duration=duration,
                 start_xy=(0.0, 0.0), seed=seed, camera=camera, plant=plant, start_z=STEADY_APEX_M, on_sim=on_sim,
                 status=status, oracle=truth)

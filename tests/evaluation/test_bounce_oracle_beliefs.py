@@ -150,3 +150,15 @@ def test_true_heights_noise_is_white_at_its_sigma():
     mean = sum(values) / len(values)
     assert mean == pytest.approx(0.005 / math.sqrt(2.0 * math.pi), rel=0.08)
     assert sum(h == 0.0 for h in values) / len(values) == pytest.approx(0.5, abs=0.05)
+
+
+def test_each_state_is_for_its_capture_plus_the_estimators_own_horizon_extra_latency_included():
+    from ballplate.core.config import load_rig
+
+    rig = load_rig("bounce")
+    built = []
+    with oracle.kept_estimators(built):
+        est = oracle.simulate.make_estimator(rig, None, {"latency_extra_ms": 5.0})
+    assert built == [est]
+    assert oracle.state_time(1.0, est) == pytest.approx(1.0 + rig.camera.latency_s + 0.005, abs=1e-12)
+    assert oracle.state_time(1.0, SimpleNamespace(latency_s=None)) == 1.0  # no horizon: the state is the frame's own
