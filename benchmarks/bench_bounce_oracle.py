@@ -361,6 +361,8 @@ def main(argv=None) -> int:
                          "in place of the camera's (a diagnosis)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a controller parameter")
     args = ap.parse_args(argv)
+    if args.true_heights is not None and not args.estimate:
+        ap.error("--true-heights needs --estimate")
     rig = load_rig("bounce")
     if args.bounds:
         print("\n".join(paper_bounds(rig)))

@@ -162,3 +162,10 @@ def test_each_state_is_for_its_capture_plus_the_estimators_own_horizon_extra_lat
     assert built == [est]
     assert oracle.state_time(1.0, est) == pytest.approx(1.0 + rig.camera.latency_s + 0.005, abs=1e-12)
     assert oracle.state_time(1.0, SimpleNamespace(latency_s=None)) == 1.0  # no horizon: the state is the frame's own
+
+
+def test_true_heights_without_the_estimate_is_refused(capsys):
+    with pytest.raises(SystemExit) as stop:
+        oracle.main(["--true-heights", "0", "--plants", "1", "--duration", "0.1"])
+    assert stop.value.code == 2
+    assert "--true-heights needs --estimate" in capsys.readouterr().err
