@@ -82,15 +82,16 @@ class ColourSignature:
         """The same mask as :meth:`mask`, written into ``dst``, by byte-wise arithmetic: faster on large images.
 
         OpenCV's three-channel ``inRange`` runs a scalar loop; saturating
-        arithmetic by per-channel scalars runs vectorised. Each byte becomes 0 or 255 by whether it is in its range,
-        and the three bytes of a pixel are combined by the gray conversion,
-        whose weights sum to one: 255 where all three are 255, at most 226
-        where any is 0 (:func:`gray_combines_bytes` checks this build, which
-        otherwise takes :meth:`mask`). ``hsv`` is overwritten. With saturation and value open up to 255 and a hue
-        range of odd length (a whole centre) two passes test all three bytes
-        (:meth:`_in_range_folded`); otherwise three, with ``scratch`` (a uint8
-        image of ``hsv``'s shape, allocated when not given). A hue range that
-        wraps takes :meth:`mask`.
+        arithmetic by per-channel scalars runs vectorised. Each byte becomes 0
+        or 255 by whether it is in its range, and the three bytes of a pixel
+        are combined by the gray conversion, whose weights sum to one: 255
+        where all three are 255, at most 226 where any is 0
+        (:func:`gray_combines_bytes` checks this build; where it does not
+        hold, :meth:`mask` is taken). ``hsv`` may be overwritten. With saturation
+        and value open up to 255 and a hue range of odd length (a whole
+        centre) two passes test all three bytes (:meth:`_in_range_folded`);
+        otherwise three, with ``scratch`` (a uint8 image of ``hsv``'s shape,
+        allocated when not given). A hue range that wraps takes :meth:`mask`.
         """
         import cv2
 
