@@ -184,6 +184,7 @@ def offline(seed: int, duration: float, work: Path, fit: bool = True) -> dict:
 
 def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None, step: int = 0) -> dict:
     """One plant: the live run, the truth, and (``with_offline``) the offline fit."""
+    from ballplate.evaluation.latency_truth import live_latency_frames
     from ballplate.sim.plant import random_plant
 
     plant = random_plant(seed)
@@ -195,10 +196,11 @@ def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None
         if with_offline:
             r["offline"] = sim
     r["host_ms"] = r["round_trip_ms"] if r["round_trip_ms"] is not None else r["loop_ms"]
-    transport = ((r["transport_ms"] or 0.0) + (r["host_ms"] or 0.0)) / 1000.0 * FPS
+    truth = live_latency_frames(plant.latency_frames, r["transport_ms"] or 0.0, r["host_ms"] or 0.0,
+                                sim["backlash_lag"], FPS)
     r.update(true_roll=plant.roll_offset_deg, true_pitch=plant.pitch_offset_deg, true_hollow=plant.hollow,
              camera_latency=plant.latency_frames, backlash_lag=sim["backlash_lag"],
-             true_latency=plant.latency_frames + transport + sim["backlash_lag"], offline_true_latency=sim["truth"])
+             true_latency=truth, offline_true_latency=sim["truth"])
     r["level_err"] = (max(abs(r["roll"] - r["true_roll"]), abs(r["pitch"] - r["true_pitch"]))
                       if r["roll"] is not None and r["pitch"] is not None else None)
     r["latency_err"] = r["latency"] - r["true_latency"]

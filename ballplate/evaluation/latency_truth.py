@@ -7,6 +7,8 @@ latency (the plant's ``latency_frames``: a frame's exposure to its arrival), and
 behind that model (the transport, a slower drive, the shafts' backlash), which is the time shift that
 best lays the rig file's replay of the targets sent onto the plate's true tilt, each frame's truth at
 its exposure. A benchmark tool only: no rig has its plate's truth.
+
+On ``sim-rig`` the loop has a link between host and board as well: :func:`live_latency_frames`.
 """
 
 from __future__ import annotations
@@ -70,3 +72,23 @@ def backlash_lag_frames(path: str | Path) -> float:
     if rec.drive_t is None or t.size < 2:
         return math.nan
     return lag_behind(t, roll, pitch, *drive_plate_tilt(rec)) / rec.rig.camera.frame_period
+
+
+def live_latency_frames(camera_frames: float, board_ms: float, host_ms: float, backlash_frames: float,
+                        fps: float) -> float:
+    """The latency a live run on ``sim-rig`` truly has, in frames: the camera's, the link's two parts (ms,
+    on the board's clock: a camera frame to its BLOCKS leaving the board, and that BLOCKS leaving to the
+    command it brings arriving), and the plate's lag behind its motors.
+
+    Why the link's parts add as they are, with frames timed on the board's clock
+    (:mod:`ballplate.link.frame_clock`): frame k, stamped s_k on the board as the camera delivered it, is
+    placed at T_k = s_k + m
+    (m the clock's typical delay) and the command it brings is stamped T_k too; that command reaches the
+    board at s_k + D_k, D_k its own trip (the board's part, the pty both ways, the host's loop). The ball
+    in frame j, exposed the camera's latency c before s_j, shows the plate as the commands that had
+    reached it then (and the backlash b) left it, so T_j - T_k = c + D_k + b: m cancels, and the latency
+    is the camera's plus each command's own trip. A least-squares shift (``identify``'s fit, as
+    :func:`lag_behind`) reads the time mean of D_k; a link whose delay has a long tail (a busy host) has
+    its mean above the median, so medians for ``board_ms`` and ``host_ms`` make a truth that low.
+    """
+    return camera_frames + (board_ms + host_ms) / 1000.0 * fps + backlash_frames

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from ballplate.api import BalanceOptions, balance
-from ballplate.evaluation.latency_truth import backlash_lag_frames, lag_behind, true_latency_frames
+from ballplate.evaluation.latency_truth import backlash_lag_frames, lag_behind, live_latency_frames, true_latency_frames
+from ballplate.link.frame_clock import BoardFrameClock
 from ballplate.sim.plant import Plant
 
 PERIOD = 1.0 / 60.0
@@ -40,3 +41,38 @@ def test_on_the_simulator_the_truth_is_the_camera_plus_the_plates_own_lag(tmp_pa
     loose = _recorded(tmp_path, "loose", transport_delay_ms=8.0, backlash_steps=8.0)
     assert backlash_lag_frames(loose) > 0.15
     assert true_latency_frames(loose, 1.3) > 1.3 + 0.008 / PERIOD + 0.15
+
+
+def _commands_and_plate(seed: int, camera_s: float, n: int = 3600):
+    """A 60 Hz loop on a link with a long-tailed delay (2 ms plus an exponential of 8 ms mean, its mean
+    2.5 ms above its median), the host answering its frames in order: each frame's board stamp, each
+    command's trip to the board, and the plate's true tilt in every frame at its exposure (the plate
+    going from command to command as each arrives)."""
+    rng = np.random.default_rng(seed)
+    board = np.arange(n) * PERIOD
+    arrives = np.maximum.accumulate(board + 0.002 + rng.exponential(0.008, n))
+    commands = np.stack([0.01 * np.sin(2 * np.pi * 0.96 * board) + 0.004 * np.sin(2 * np.pi * 2.3 * board + 1.0),
+                         0.012 * np.sin(2 * np.pi * 0.7 * board + 0.3)], axis=1)
+    plate = [np.interp(board - camera_s, arrives, commands[:, i], left=0.0) for i in (0, 1)]
+    return board, arrives - board, commands, plate
+
+
+def test_board_timed_frames_lag_by_the_links_mean_delay_not_the_clocks_median():
+    """Frames and their commands stamped on the frame clock: the clock's typical delay drops out, and the
+    latency from a command's stamp to the plate seen is the camera's plus the link's mean delay."""
+    camera_s = 1.5 * PERIOD
+    for seed in (0, 1):
+        board, trip, commands, (roll, pitch) = _commands_and_plate(seed, camera_s)
+        clock = BoardFrameClock()
+        stamps = np.array([clock.arrival(b, b + d) for b, d in zip(board, trip)])
+        grid = np.arange(-1.0, stamps[-1] + 0.5, 0.0005)
+        model = [np.interp(grid, stamps, commands[:, i], left=0.0) for i in (0, 1)]
+        lag = lag_behind(stamps, roll, pitch, grid, *model)
+        assert np.mean(trip) - np.median(trip) > 2e-3
+        assert lag == pytest.approx(camera_s + np.mean(trip), abs=0.5e-3)
+        assert lag - (camera_s + np.median(trip)) > 1.5e-3
+
+
+def test_the_live_truth_adds_the_links_parts_in_frames():
+    # 1.4 frames of camera, 4 + 3 ms of link at 60 fps (0.42 frames), 0.3 frames of backlash
+    assert live_latency_frames(1.4, 4.0, 3.0, 0.3, 60.0) == pytest.approx(2.12)
