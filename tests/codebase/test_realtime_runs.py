@@ -2,7 +2,7 @@
 
 Each case is a small suite run in a child pytest. A machine stall is made as a descheduled VM makes one: a
 helper process stops the test process and its watch with SIGSTOP for 300 ms and lets them go on. A busy test
-process (one C call holding the interpreter lock for several hundred ms, as code under test might) is not a
+process (400 ms of holding the interpreter lock, as a long C call in code under test might) is not a
 stall: that failure is reported at once.
 """
 
@@ -28,9 +28,9 @@ def pytest_configure(config):
 
 BODY = """
 import os
-import random
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -60,10 +60,31 @@ def stall():
 
 
 def hold_the_gil():
-    numbers = [random.random() for _ in range(1_000_000)]
-    t0 = time.monotonic()
-    sorted(numbers)  # one C call holding the interpreter lock for several hundred ms
-    Path("held").write_text(repr(time.monotonic() - t0))
+    # 400 ms of bytecode that hands the interpreter lock to no other thread (the switch interval past its
+    # end), as a long C call in code under test would; a thread here timing its 5 ms sleeps, as an
+    # in-process watch would, writes the worst it overslept
+    worst, done = [0.0], threading.Event()
+
+    def tick():
+        while not done.is_set():
+            t = time.monotonic()
+            time.sleep(0.005)
+            worst[0] = max(worst[0], time.monotonic() - t - 0.005)
+
+    ticker = threading.Thread(target=tick)
+    ticker.start()
+    time.sleep(0.05)
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(10.0)
+    try:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 0.4:
+            pass
+    finally:
+        sys.setswitchinterval(before)
+    done.set()
+    ticker.join()
+    Path("held").write_text(repr(worst[0]))
 
 
 @pytest.mark.realtime
@@ -112,7 +133,7 @@ def test_a_failure_is_rerun_only_when_the_machine_stalled(tmp_path):
     text = out.stdout + out.stderr
     counts = {name: int((tmp_path / name).read_text()) for name in "abcde"}
     assert counts == {"a": 2, "b": 1, "c": 1, "d": 3, "e": 1}, (counts, text)
-    # an in-process watch would have waited the whole hold, a stall by its measure
+    # a thread in the test process waited the whole hold: an in-process watch would have read a stall
     assert float((tmp_path / "held").read_text()) > 2 * realtime_runs.STALL_S
     assert re.search(r"PASSED test_cases.py::test_stalled_then_passes", text), text
     assert re.search(r"FAILED test_cases.py::test_fails_on_a_running_machine", text), text
