@@ -30,10 +30,10 @@ BODY = """
 import os
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
+import gil_hold
 import pytest
 
 import realtime_runs
@@ -60,31 +60,7 @@ def stall():
 
 
 def hold_the_gil():
-    # 400 ms of bytecode that hands the interpreter lock to no other thread (the switch interval past its
-    # end), as a long C call in code under test would; a thread here timing its 5 ms sleeps, as an
-    # in-process watch would, writes the worst it overslept
-    worst, done = [0.0], threading.Event()
-
-    def tick():
-        while not done.is_set():
-            t = time.monotonic()
-            time.sleep(0.005)
-            worst[0] = max(worst[0], time.monotonic() - t - 0.005)
-
-    ticker = threading.Thread(target=tick)
-    ticker.start()
-    time.sleep(0.05)
-    before = sys.getswitchinterval()
-    sys.setswitchinterval(10.0)
-    try:
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 0.4:
-            pass
-    finally:
-        sys.setswitchinterval(before)
-    done.set()
-    ticker.join()
-    Path("held").write_text(repr(worst[0]))
+    Path("held").write_text(repr(gil_hold.hold_the_gil(0.4)))
 
 
 @pytest.mark.realtime

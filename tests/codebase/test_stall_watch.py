@@ -1,25 +1,17 @@
 """The machine-stall watch (tests/stall_watch.py) sees a stop of the whole machine, not a busy test process.
 
 A stall is made by stopping the watch's process with SIGSTOP for 250 ms, as a descheduled VM stops every
-process; a busy test process is one C call holding the interpreter lock (a sort of a long list).
+process; a busy test process holds the interpreter lock for 300 ms (tests/gil_hold.py).
 """
 
 import os
-import random
 import signal
 import time
 
+from gil_hold import hold_the_gil
 from stall_watch import StallWatch
 
 import realtime_runs
-
-
-def _hold_the_gil() -> float:
-    """One sort holding the interpreter lock; how long it held it (s)."""
-    numbers = [random.random() for _ in range(1_000_000)]
-    t0 = time.monotonic()
-    sorted(numbers)
-    return time.monotonic() - t0
 
 
 def test_a_stopped_machine_is_a_stall_and_a_busy_test_process_is_not():
@@ -29,7 +21,7 @@ def test_a_stopped_machine_is_a_stall_and_a_busy_test_process_is_not():
         time.sleep(0.1)
         quiet = watch.worst_s()
         watch.start()
-        held = _hold_the_gil()
+        held = hold_the_gil(0.3)
         busy = watch.worst_s()
         watch.start()
         os.kill(watch.pid, signal.SIGSTOP)
@@ -39,7 +31,7 @@ def test_a_stopped_machine_is_a_stall_and_a_busy_test_process_is_not():
     finally:
         watch.close()
     assert quiet < realtime_runs.STALL_S
-    # a thread of this process would have waited the whole sort: the hold is longer than a stall
+    # a thread of this process waited the whole hold: an in-process watch would have read a stall
     assert held > realtime_runs.STALL_S, held
     assert busy < realtime_runs.STALL_S, (busy, held)
     assert 0.24 < stopped < 0.25 + 0.1, stopped  # the 250 ms stop less a tick, plus what waking took
