@@ -89,16 +89,23 @@ def test_flight_errors_are_each_state_less_the_truth_at_its_time():
     assert oracle.flight_errors(trace, rolling) == []
 
 
-def test_true_heights_hands_the_vertical_channel_the_truth_over_the_commanded_plate():
+def _true_heights_over_a_still_plate(samples, plate, ball, sigma, seed):
+    """``bench_bounce_oracle``'s TrueHeights on the bounce rig, its truth a plate ``plate`` m over home
+    and the ball ``ball`` m over that, still for ``samples`` samples; and the rig's home height."""
     from ballplate.control.estimator import KalmanEstimator
     from ballplate.core.config import load_rig
-    from ballplate.core.types import TiltCommand
 
     rig = load_rig("bounce")
     home = rig.geometry.home_height
+    trace = [(k * oracle.SAMPLE_S, home + plate, 0.0, ball, 0.0) for k in range(samples)]
+    return oracle.TrueHeights(KalmanEstimator(rig, rig.control_period), rig, trace, sigma=sigma, seed=seed), home
+
+
+def test_true_heights_hands_the_vertical_channel_the_truth_over_the_commanded_plate():
+    from ballplate.core.types import TiltCommand
+
     # the plate 2 mm over home, the ball 20 mm over it; the loop's pose says the plate is at home + 2 mm too
-    trace = [(k * oracle.SAMPLE_S, home + 0.002, 0.0, 0.020, 0.0) for k in range(200)]
-    est = oracle.TrueHeights(KalmanEstimator(rig, rig.control_period), rig, trace, sigma=0.0, seed=1)
+    est, home = _true_heights_over_a_still_plate(samples=200, plate=0.002, ball=0.020, sigma=0.0, seed=1)
     pose = (home + 0.002, 0.0, 0.0)
     for k in range(5):
         est.update(k / 60.0, (0.0, 0.0), TiltCommand(0.0, 0.0), height=0.5, pose=pose)  # the camera's 0.5 m ignored
@@ -109,16 +116,11 @@ def test_true_heights_hands_the_vertical_channel_the_truth_over_the_commanded_pl
 
 
 def test_true_heights_takes_the_plate_under_each_frames_measured_position_from_the_first_frame():
-    from ballplate.control.estimator import KalmanEstimator
-    from ballplate.core.config import load_rig
     from ballplate.core.types import TiltCommand
 
-    rig = load_rig("bounce")
-    home = rig.geometry.home_height
     # the ball 20 mm over a still plate at home + 2 mm; the pose pitched by 0.1 rad, so that the plate
     # under plate x lies x sin(0.1) lower and the ball that much higher over it; the ball moves 20 mm a frame
-    trace = [(k * oracle.SAMPLE_S, home + 0.002, 0.0, 0.020, 0.0) for k in range(200)]
-    est = oracle.TrueHeights(KalmanEstimator(rig, rig.control_period), rig, trace, sigma=0.0, seed=1)
+    est, home = _true_heights_over_a_still_plate(samples=200, plate=0.002, ball=0.020, sigma=0.0, seed=1)
     pose = (home + 0.002, 0.0, 0.1)
     for k in range(5):
         x = 0.02 * k
@@ -127,14 +129,9 @@ def test_true_heights_takes_the_plate_under_each_frames_measured_position_from_t
 
 
 def test_true_heights_noise_is_white_at_its_sigma():
-    from ballplate.control.estimator import KalmanEstimator
-    from ballplate.core.config import load_rig
     from ballplate.core.types import TiltCommand
 
-    rig = load_rig("bounce")
-    home = rig.geometry.home_height
-    trace = [(k * oracle.SAMPLE_S, home, 0.0, 0.0, 0.0) for k in range(40000)]  # resting: height 0
-    est = oracle.TrueHeights(KalmanEstimator(rig, rig.control_period), rig, trace, sigma=0.005, seed=3)
+    est, home = _true_heights_over_a_still_plate(samples=40000, plate=0.0, ball=0.0, sigma=0.005, seed=3)  # resting
     seen = []
     original = est.vertical.update
 
