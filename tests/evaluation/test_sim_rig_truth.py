@@ -161,7 +161,7 @@ def test_a_live_run_against_sim_rig_is_judged_on_truth_written_on_sigterm(tmp_pa
     # (and its stop); a starved virtual rig's own seconds are fewer. A sample is stamped with the wall clock
     # when the board's thread makes it: after a stall the board catches up, and the samples of the stall are
     # stamped together at its end, so a stall at the run's start shortens the wall span by up to what was
-    # caught up (a ratio of 1.0115 was seen at load 9): the rig's seconds may exceed the wall's by that much
+    # caught up: the rig's seconds may exceed the wall's by that much
     rig_s, ratio = m["duration_s"], m["rig_clock_per_wall_s"]
     wall_s = rig_s / ratio
     assert 0 < ratio and wall_s >= rig_s - m["board_caught_up_s"] - 0.01, (rig_s, ratio, m["board_caught_up_s"])
