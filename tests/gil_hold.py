@@ -1,14 +1,13 @@
 """Hold the interpreter lock as a long C call in code under test would, for the stall-watch tests.
 
-A sort of a long list holds it for as long as the machine takes, which a fast machine makes shorter than a
-stall; bytecode run with the switch interval past its end holds it for a set time on any machine.
+Bytecode run with the switch interval past its end holds it for a set time on any machine.
 """
 
 import sys
 import threading
 import time
 
-TICK_S = 0.005
+from stall_watch import TICK_S
 
 
 def hold_the_gil(seconds: float) -> float:

@@ -57,7 +57,6 @@ class StallWatch:
         return self._running().pid
 
     def _running(self) -> subprocess.Popen:
-        # not ``poll()``: it reads a stopped child as ended
         if self._child is None:
             # a session of its own: a Ctrl-C or a kill sent to the test process's group leaves it alone
             self._child = subprocess.Popen([sys.executable, "-S", "-u", __file__], stdin=subprocess.PIPE,

@@ -237,8 +237,6 @@ class VirtualRig:
             self.out.flush()
 
     def _on_event(self, t: float, state: int, reason: int) -> None:
-        if state == RUNNING and self.place_on_run and self.truth.last_state != RUNNING:
-            self.sim.place(*self.start_xy, self.start_z)
         self.truth.on_state(t, state == RUNNING, state)
         s = self.sim.state
         ball = "lost" if s.lost else f"({s.x * 1000:.1f}, {s.y * 1000:.1f}) mm"

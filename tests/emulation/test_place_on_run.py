@@ -1,10 +1,8 @@
 """``sim-rig --place-on-run``: the ball waits at its start, at rest, until the firmware runs.
 
 The camera's last frames before RUNNING reach the host after it (its latency, the firmware's poll, the
-link): a ball put down only at RUNNING, after rolling wherever an unlevelled plate took it while the host
-connected, was seen by the host's first frames far from where the run had put it (130 mm, 21 mm off the
-start on a plant 0.3 / 0.45 deg off level), and the estimator and the governor answered a jump that never
-happened. Board time is stepped here by hand, 1 ms a tick, with no host: the firmware stays in BOOT.
+link): held until then, the ball those frames show is where the run starts it, not wherever an unlevelled
+plate rolled it while the host connected. Board time is stepped here by hand, 1 ms a tick, with no host: the firmware stays in BOOT.
 """
 
 import io
@@ -58,7 +56,7 @@ def test_with_it_the_ball_is_held_at_its_start_and_every_frame_sees_it_there():
 def test_the_run_that_ends_keeps_the_ball_where_it_was_in_the_truth():
     """The firmware leaves RUNNING inside a board tick and its event comes at the tick's end, after that tick's
     camera frame: the ball is held again only from the event on, so the run's last truth sample is the ball
-    where it rolled to, not back at its start (which read as a ball 100 mm off, a run that never settled)."""
+    where it rolled to, not back at its start."""
     from types import SimpleNamespace
 
     from ballplate.emulation.virtual_rig import RUNNING

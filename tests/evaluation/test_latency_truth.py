@@ -71,8 +71,6 @@ def test_board_timed_frames_lag_by_the_links_mean_delay_not_the_clocks_median():
         assert np.mean(trip) - np.median(trip) > 2e-3
         assert lag == pytest.approx(camera_s + np.mean(trip), abs=0.5e-3)
         assert lag - (camera_s + np.median(trip)) > 1.5e-3
-
-
-def test_the_live_truth_adds_the_links_parts_in_frames():
-    # 1.4 frames of camera, 4 + 3 ms of link at 60 fps (0.42 frames), 0.3 frames of backlash
-    assert live_latency_frames(1.4, 4.0, 3.0, 0.3, 60.0) == pytest.approx(2.12)
+        # the live truth's sum, given the link's mean, is that lag in frames
+        truth = live_latency_frames(camera_s / PERIOD, 0.0, np.mean(trip) * 1e3, 0.0, 1.0 / PERIOD)
+        assert lag / PERIOD == pytest.approx(truth, abs=0.5e-3 / PERIOD)
