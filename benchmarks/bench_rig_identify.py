@@ -69,15 +69,20 @@ def _sim_rig(seed: int, port: Path, metrics: Path, start: str = "0,0", noise_see
                          start, "--place-on-run", "--duration", "600", "--metrics", str(metrics))
 
 
+def _last_line(out: subprocess.CompletedProcess) -> str:
+    """A command's last line of output (its stderr's when it printed nothing)."""
+    return (out.stdout.strip().splitlines() or out.stderr.strip().splitlines() or ["-"])[-1]
+
+
 def _why(out: subprocess.CompletedProcess) -> str:
     """Why a run saved nothing: its last line, and what the fit left undetermined."""
     if out.returncode == 0:
         return ""
-    lines = out.stdout.strip().splitlines() or [out.stderr.strip()]
+    lines = out.stdout.strip().splitlines()
     # each label: what stands before its value (or before the padding of a label without one)
     undetermined = [re.split(r"\s{2,}|\s[+-]\d", ln.split("NOT DETERMINED")[0].strip())[0]
                     for ln in lines if "NOT DETERMINED" in ln]
-    return lines[-1] + (f" [not determined: {', '.join(undetermined)}]" if undetermined else "")
+    return _last_line(out) + (f" [not determined: {', '.join(undetermined)}]" if undetermined else "")
 
 
 def live(seed: int, duration: float, work: Path, keep: Path | None = None) -> dict:
@@ -128,9 +133,8 @@ def live_step(seed: int, rig: Path, work: Path, noise_seed: int = 0) -> float | 
         stop_sim_rig(sim)
     truth = json.loads(metrics.read_text(encoding="utf-8")) if metrics.exists() else {}
     if truth.get("settling_time_s") is None:
-        host = (out.stdout.strip().splitlines() or out.stderr.strip().splitlines() or ["-"])[-1]
         print(f"{seed} seed {noise_seed}: no settling ({truth.get('message', 'no truth metrics')}; the host's last line: "
-              f"{host})", file=sys.stderr, flush=True)
+              f"{_last_line(out)})", file=sys.stderr, flush=True)
     return truth.get("settling_time_s")
 
 

@@ -89,10 +89,10 @@ class Observation:
     blocks: list[Block] = field(default_factory=list)
     frame: Any = None
     truth: dict | None = None
-    received_t: float | None = None  # when the host got it (latency bookkeeping)
+    received_t: float | None = None  # when the host got it (a board-stamped source: its estimate of that)
     commanded: TiltCommand | None = None
     encoded: tuple[bytes, str] | None = None
-    host_t: float | None = None  # time.perf_counter() when it arrived, where the source knows it
+    host_t: float | None = None  # time.perf_counter() when it arrived (or its estimate), where the source knows it
     # the ball's apparent diameters across u and v (px) with ``pixel``, where the source saw its
     # size: what its distance along the ray, so its height above the plate, is measured from
     size: tuple[float, float] | None = None
