@@ -11,9 +11,10 @@ then the file it wrote read back and the estimates it printed, each next to the 
 - latency: the printed estimate (the one written, what the estimator predicts over: a target leaving the host
   to the ball's response received, the plate modelled at the rig file's stepper limits) and its sigma against
   the loop's true latency, the plant's camera latency plus the board's part of the link, which sim-rig
-  measures on its own clock (``blocks_transport_ms``: from each camera frame to its BLOCKS leaving the board),
+  measures on its own clock (``blocks_transport_mean_ms``: from each camera frame to its BLOCKS leaving the board),
   plus the host's part, from each BLOCKS leaving the board to the next SET_TARGETS arriving, also on the
-  board's clock (``targets_round_trip_ms``: the pty both ways, the host's reader and its loop), plus the
+  board's clock (``targets_round_trip_mean_ms``: the pty both ways, the host's reader and its loop; means, as
+  the fit reads them), plus the
   plate's lag behind its motors (the shafts' backlash: on ``sim-rig`` the firmware's planner runs the rig file's
   limits, so the backlash is the drive's only lag past the link), measured on the simulator's own plate in a
   ``balance --sim --plant`` recording of the same plant and run (target 0.2 frames);
@@ -112,8 +113,8 @@ def live(seed: int, duration: float, work: Path, keep: Path | None = None) -> di
             "latency_determined": bool(lat) and "NOT DETERMINED" not in lat.group(3),
             # the kind printed (a file that already held it is not rewritten): None when not determined
             "hollow": {"hollow": True, "solid": False}.get(kind.group(1)) if kind else None,
-            "transport_ms": truth.get("blocks_transport_ms"), "loop_ms": float(loop.group(1)) if loop else None,
-            "round_trip_ms": truth.get("targets_round_trip_ms"),
+            "transport_ms": truth.get("blocks_transport_mean_ms"), "loop_ms": float(loop.group(1)) if loop else None,
+            "round_trip_ms": truth.get("targets_round_trip_mean_ms"),
             "caught_up_s": truth.get("board_caught_up_s"),
             "behind_s": truth.get("board_behind_s")}
 

@@ -88,7 +88,7 @@ def live_latency_frames(camera_frames: float, board_ms: float, host_ms: float, b
     in frame j, exposed the camera's latency c before s_j, shows the plate as the commands that had
     reached it then (and the backlash b) left it, so T_j - T_k = c + D_k + b: m cancels, and the latency
     is the camera's plus each command's own trip. A least-squares shift (``identify``'s fit, as
-    :func:`lag_behind`) reads the time mean of D_k; a link whose delay has a long tail (a busy host) has
-    its mean above the median, so medians for ``board_ms`` and ``host_ms`` make a truth that low.
+    :func:`lag_behind`) reads the time mean of D_k, so ``board_ms`` and ``host_ms`` are the parts' means (a
+    link whose delay has a long tail, a busy host's, has its mean above its median).
     """
     return camera_frames + (board_ms + host_ms) / 1000.0 * fps + backlash_frames

@@ -37,17 +37,20 @@ def truth_metrics(vr, seed: int) -> dict:
 
 
 def board_clock(vf) -> dict:
-    """How the board kept time (s of stalls it caught up on and did not), and two medians on the board's
-    clock (ms): from a camera frame to its BLOCKS leaving the board (the board's part of the loop's
-    latency), and from a BLOCKS leaving to the next SET_TARGETS arriving (the host's part, link included)."""
+    """How the board kept time (s of stalls it caught up on and did not), and two delays on the board's
+    clock (ms), each as its median and its mean: from a camera frame to its BLOCKS leaving the board (the
+    board's part of the loop's latency), and from a BLOCKS leaving to the next SET_TARGETS arriving (the
+    host's part, link included). The means are what a least-squares fit of the latency reads."""
     return {"board_caught_up_s": round(vf.caught_up_s, 3), "board_behind_s": round(vf.behind_s, 3),
-            "blocks_transport_ms": _median_ms(vf.blocks_transport_s),
-            "targets_round_trip_ms": _median_ms(vf.targets_round_trip_s)}
+            "blocks_transport_ms": _ms(np.median, vf.blocks_transport_s),
+            "targets_round_trip_ms": _ms(np.median, vf.targets_round_trip_s),
+            "blocks_transport_mean_ms": _ms(np.mean, vf.blocks_transport_s),
+            "targets_round_trip_mean_ms": _ms(np.mean, vf.targets_round_trip_s)}
 
 
-def _median_ms(seconds) -> float | None:
+def _ms(statistic, seconds) -> float | None:
     values = list(seconds)
-    return round(float(np.median(values)) * 1000.0, 2) if values else None
+    return round(float(statistic(values)) * 1000.0, 2) if values else None
 
 
 def hop_record(run) -> dict:

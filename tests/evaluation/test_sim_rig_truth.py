@@ -39,9 +39,11 @@ def test_the_board_clock_fields_are_the_median_transport_and_the_stalls():
                                 round_trip_s=[0.0031, 0.0012, 0.0025, 0.0100]), seed=0)
     assert m["blocks_transport_ms"] == 4.0  # the middle of 2, 4 and 9 ms
     assert m["targets_round_trip_ms"] == 2.8  # the mean of the middle two, 2.5 and 3.1 ms
+    assert m["blocks_transport_mean_ms"] == 5.0 and m["targets_round_trip_mean_ms"] == 4.2  # (2+4+9)/3, 16.8/4
     assert m["board_caught_up_s"] == 0.25 and m["board_behind_s"] == 0.1
     none = truth_metrics(_rig_with(truth), seed=0)
     assert none["blocks_transport_ms"] is None and none["targets_round_trip_ms"] is None
+    assert none["blocks_transport_mean_ms"] is None and none["targets_round_trip_mean_ms"] is None
 
 
 def test_only_running_stretches_are_kept_and_timed_from_their_start():
