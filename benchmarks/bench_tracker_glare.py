@@ -8,6 +8,11 @@ view, and the speed floor a whole-frame search should match. One core
 time; ratios from one run.
 
     python benchmarks/bench_tracker_glare.py [--repeats N]
+    python benchmarks/bench_tracker_glare.py --footage VIDEO   # detections only, on a whole source video
+
+``--footage`` reads a video whose container repeats frames (the clip's source
+holds about 11 fps of content at 250 fps) and keeps each frame that differs
+from the last one kept by more than 8 in some pixel, as the clip was cut.
 """
 
 from __future__ import annotations
@@ -34,6 +39,52 @@ def read_clip(path: Path) -> list:
             break
         frames.append(frame)
     return frames
+
+
+def read_distinct(path: Path, threshold: int = 8) -> tuple[list, list[int]]:
+    """The frames of ``path`` that differ from the last one kept by more than ``threshold`` somewhere, and their indices."""
+    import cv2
+    import numpy as np
+
+    cap = cv2.VideoCapture(str(path))
+    frames, indices, last, k = [], [], None, 0
+    while True:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        wide = frame.astype(np.int16)
+        if last is None or int(np.abs(wide - last).max()) > threshold:
+            frames.append(frame)
+            indices.append(k)
+            last = wide
+        k += 1
+    if not frames:
+        raise SystemExit(f"bench_tracker_glare: error: no frames read from {path}")
+    return frames, indices
+
+
+def detection_report(sig, frames, name: str, indices=None) -> None:
+    """Print the tracker's and the plain pass's detections on ``frames`` (``indices``: their numbers in the source)."""
+    from ballplate.vision.tracker import BallTracker
+
+    n = len(frames)
+    indices = list(range(n)) if indices is None else indices
+    tracker = BallTracker(sig)
+    balls = [tracker.update(f)[0] for f in frames]
+    hits = [b is not None for b in balls]
+    plain = [plain_pass(sig, f) for f in frames]
+    plain_hits = [p is not None for p in plain]
+    # where both found something: the plain pass's largest blob away from the tracker's ball (the hand, the stick)
+    apart = sum(1 for b, p in zip(balls, plain) if b is not None and p is not None
+                and math.hypot(b.x - p[0], b.y - p[1]) > 0.5 * max(b.width, b.height))
+    runs = [(indices[k], length) for k, length in missed_runs(hits)]
+    st = tracker.stats
+    print(f"{name}, {n} frames, 640x480, signature green")
+    print(f"default tracker: {sum(hits)}/{n} detected ({100 * sum(hits) / n:.1f} %), "
+          f"window {st.window_searches}, wide {st.wide_searches}, full {st.full_searches}")
+    print(f"plain threshold + largest contour: {sum(plain_hits)}/{n} ({100 * sum(plain_hits) / n:.1f} %)")
+    print(f"frames where the plain pass's largest blob is not the tracker's ball (over a radius apart): {apart}")
+    print(f"missed runs (first frame, length): {runs if runs else 'none'}")
 
 
 def plain_pass(signature, frame):
@@ -168,28 +219,20 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3, help="timing rounds (the fastest counts)")
+    ap.add_argument("--footage", type=Path, metavar="VIDEO",
+                    help="only the detections, on every distinct frame of this video (e.g. the clip's source)")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
     sig = parse_signature("green")
+    if args.footage is not None:
+        if not args.footage.is_file():
+            raise SystemExit(f"bench_tracker_glare: error: no such video: {args.footage}")
+        frames, indices = read_distinct(args.footage)
+        detection_report(sig, frames, f"footage: {args.footage.name}, distinct frames", indices)
+        return 0
     frames = read_clip(CLIP)
-    n = len(frames)
 
-    tracker = BallTracker(sig)
-    balls = [tracker.update(f)[0] for f in frames]
-    hits = [b is not None for b in balls]
-    plain = [plain_pass(sig, f) for f in frames]
-    plain_hits = [p is not None for p in plain]
-    # where both found something: the plain pass's largest blob away from the tracker's ball (the hand, the stick)
-    apart = sum(1 for b, p in zip(balls, plain) if b is not None and p is not None
-                and math.hypot(b.x - p[0], b.y - p[1]) > 0.5 * max(b.width, b.height))
-    runs = missed_runs(hits)
-    st = tracker.stats
-    print(f"clip: {CLIP.name}, {n} frames, 640x480, signature green")
-    print(f"default tracker: {sum(hits)}/{n} detected ({100 * sum(hits) / n:.1f} %), "
-          f"window {st.window_searches}, wide {st.wide_searches}, full {st.full_searches}")
-    print(f"plain threshold + largest contour: {sum(plain_hits)}/{n} ({100 * sum(plain_hits) / n:.1f} %)")
-    print(f"frames where the plain pass's largest blob is not the tracker's ball (over a radius apart): {apart}")
-    print(f"missed runs (first frame, length): {runs if runs else 'none'}")
+    detection_report(sig, frames, f"clip: {CLIP.name}")
 
     search = BallTracker(sig)
 
