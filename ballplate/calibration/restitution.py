@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ballplate.core.config import G, RigConfig
+from ballplate.calibration.hop_sequence import SEEN_NOISE_FACTOR, PlateHeave, hop_restitutions
 from ballplate.core.errors import DatasetError
 
 MIN_FLIGHT_SAMPLES = 4  # a parabola of two unknowns, with residuals to spare
@@ -49,6 +50,7 @@ class RestitutionEstimate:
     impacts: int
     naive: float  # the same impacts with the plate taken as still: what the heave correction removes
     why: str = ""  # why it is not determined (empty when it is)
+    how: str = "timed impacts"  # how the impacts were timed
 
     @property
     def determined(self) -> bool:
@@ -58,7 +60,7 @@ class RestitutionEstimate:
     def line(self) -> str:
         if self.why:
             return f"  {'restitution':<24} NOT DETERMINED: {self.why}"
-        text = (f"  {'restitution':<24} {self.value:+.3f} +- {self.sigma:.3f}      from {self.impacts} timed impacts "
+        text = (f"  {'restitution':<24} {self.value:+.3f} +- {self.sigma:.3f}      from {self.impacts} {self.how} "
                 f"(the plate's heave speed taken out; {self.naive:.3f} without)")
         return text + ("" if self.determined else f"   NOT DETERMINED: not within (0, 1) +- {RESTITUTION_SIGMA:g}")
 
@@ -210,6 +212,44 @@ def restitution_from_track(track: BounceTrack) -> RestitutionEstimate:
                                float(np.mean(naive)))
 
 
+def restitution_from_hops(track: BounceTrack) -> RestitutionEstimate:
+    """The restitution over the impacts of the leading run of hops the heights show, their times
+    fitted to all the heights at once (:mod:`ballplate.calibration.hop_sequence`): for hops too short,
+    or heights too coarse, to fit each flight's arc on its own, as in a bounce that decays. With
+    fewer than :data:`MIN_IMPACTS` seen it says so (``impacts``: how many it saw)."""
+    air = flights(track)
+    if not air:
+        return RestitutionEstimate(math.nan, math.nan, 0, math.nan, why="the heights show no flight")
+    first = int(air[0][0])
+    plate = PlateHeave(track.drive_t, track.drive_height, PLATE_SPEED_DT)
+    hops = hop_restitutions(track.t[first:], (track.z + track.plate_at_capture)[first:], plate, track.radius)
+    v = hops.values
+    if len(v) < MIN_IMPACTS:
+        return RestitutionEstimate(math.nan, math.nan, len(v), math.nan,
+                                   why=f"only {len(v)} hops rise above the heights' noise ({SEEN_NOISE_FACTOR:g} x "
+                                       f"{hops.noise * 1000:.1f} mm RMS; need {MIN_IMPACTS}): record a higher bounce")
+    return RestitutionEstimate(float(v.mean()), float(v.std(ddof=1) / math.sqrt(len(v))), len(v),
+                               float(np.mean(hops.naive)), how="impacts timed on the hops' fitted sequence")
+
+
+def restitution_of_bounce(track: BounceTrack) -> RestitutionEstimate:
+    """The restitution from the impacts timed flight by flight where that determines it, else from the
+    hops' fitted sequence (a decaying or coarsely measured bounce); of two undetermined, the one
+    with the smaller uncertainty, or the reason of the one that saw hops."""
+    try:
+        arcs = restitution_from_track(track)
+        if arcs.determined:
+            return arcs
+    except DatasetError as exc:
+        arcs = RestitutionEstimate(math.nan, math.nan, 0, math.nan, why=str(exc))
+    hops = restitution_from_hops(track)
+    if hops.determined:
+        return hops
+    if arcs.why and hops.why:
+        return hops if hops.impacts else arcs
+    return min((e for e in (arcs, hops) if not e.why), key=lambda e: e.sigma)
+
+
 def records_heights(path: str | Path) -> bool:
     """Whether a dataset holds measured ball heights at all (a 2-D recording has none: no restitution)."""
     from ballplate.sources.dataset_format import DatasetReader
@@ -224,8 +264,9 @@ def identify_restitution(path: str | Path, rig: RigConfig) -> RestitutionEstimat
         return None
     try:
         track = read_bounce_track(path, rig)
-        if not ballistic_flights(track):
-            return None  # the ball never left the plate
-        return restitution_from_track(track)
+        estimate = restitution_of_bounce(track)
+        if estimate.why and not estimate.impacts and not ballistic_flights(track):
+            return None  # the ball never left the plate, as far as the heights tell
+        return estimate
     except DatasetError as exc:
         return RestitutionEstimate(math.nan, math.nan, 0, math.nan, why=str(exc))
