@@ -81,7 +81,7 @@ def identify(options: IdentifyOptions) -> Identification:
     options.validate()
     rig = None if options.rig is None else resolve_rig(options.rig)
     rec = read_recording(options.dataset, rig)
-    restitution = identify_restitution(options.dataset, rec.rig)
+    restitution = identify_restitution(options.dataset, rec.rig, rec)
     bounced = restitution is not None and restitution.determined
     try:
         ident = identify_recording(rec, progress=options.progress)

@@ -29,8 +29,9 @@ from pathlib import Path
 import numpy as np
 
 from ballplate.core.config import G, RigConfig
-from ballplate.calibration.hop_sequence import SEEN_NOISE_FACTOR, PlateHeave, hop_restitutions
+from ballplate.calibration.hop_sequence import SEEN_NOISE_FACTOR, WINDOW_S, PlateHeave, fit_sequence
 from ballplate.core.errors import DatasetError
+from ballplate.sim.params import drag_per_metre
 
 MIN_FLIGHT_SAMPLES = 4  # a parabola of two unknowns, with residuals to spare
 AIR_FRACTION = 0.25  # a frame is in the air above this fraction of the recording's high (90th pct) heights
@@ -39,6 +40,7 @@ MIN_IMPACTS = 3
 PLATE_SPEED_DT = 5e-4  # s, half the span of the central difference that reads the plate's speed at an impact
 MAX_RESIDUAL_FRACTION = 0.3  # a flight's fit residual (RMS) over its height above the plate
 RESTITUTION_SIGMA = 0.02  # written into the rig file only when known this well
+REPLAY_STEP_S = 5e-4  # s, the grid the drive's motion is replayed on between its reports
 
 
 @dataclass
@@ -75,6 +77,7 @@ class BounceTrack:
     drive_t: np.ndarray  # when each reported motor position refers to (s)
     drive_height: np.ndarray  # the plate height at those positions (m)
     radius: float  # the ball's radius (m)
+    drag: float = 0.0  # the ball's quadratic air drag, deceleration per squared speed (1/m)
 
 
 def _number(v) -> bool:
@@ -128,7 +131,7 @@ def read_bounce_track(path: str | Path, rig: RigConfig) -> BounceTrack:
     order = np.argsort(drive_t, kind="stable")
     d_t = np.array(drive_t)[order]
     d_h = plate_heights(rig, np.array(drive_steps, float)[order])
-    return BounceTrack(t_arr, np.array(z), heave, d_t, d_h, rig.ball.radius)
+    return BounceTrack(t_arr, np.array(z), heave, d_t, d_h, rig.ball.radius, drag_per_metre(rig.ball))
 
 
 def flights(track: BounceTrack) -> list[np.ndarray]:
@@ -212,27 +215,46 @@ def restitution_from_track(track: BounceTrack) -> RestitutionEstimate:
                                float(np.mean(naive)))
 
 
-def restitution_from_hops(track: BounceTrack) -> RestitutionEstimate:
-    """The restitution over the impacts of the leading run of hops the heights show, their times
-    fitted to all the heights at once (:mod:`ballplate.calibration.hop_sequence`): for hops too short,
-    or heights too coarse, to fit each flight's arc on its own, as in a bounce that decays. With
-    fewer than :data:`MIN_IMPACTS` seen it says so (``impacts``: how many it saw)."""
+def replayed_heave(rec, t0: float, t1: float) -> PlateHeave:
+    """The plate's heave from ``t0`` to ``t1`` as the drive moved it between its reports (once a frame):
+    the targets replayed at the drive's fitted acceleration and delay
+    (:func:`ballplate.calibration.identification.fit_drive`) on a grid of :data:`REPLAY_STEP_S`,
+    the replay's error at each report interpolated and added, so that it passes through every report."""
+    from ballplate.calibration.identification import _level_steps, _replay_at, fit_drive
+    from ballplate.geometry.kinematics import Kinematics
+
+    delay, accel, _, _ = fit_drive(rec)
+    home = _level_steps(Kinematics(rec.rig))
+    fine = np.arange(t0, t1, REPLAY_STEP_S)
+    near = (rec.drive_t >= t0 - 0.1) & (rec.drive_t <= t1 + 0.1)
+    told_t = rec.drive_t[near]
+    told = plate_heights(rec.rig, rec.drive_steps[near].astype(float))
+    replay_at_told = plate_heights(rec.rig, _replay_at(rec, told_t, home, accel.value, delay.value))
+    heave = plate_heights(rec.rig, _replay_at(rec, fine, home, accel.value, delay.value))
+    return PlateHeave(fine, heave + np.interp(fine, told_t, told - replay_at_told))
+
+
+def restitution_from_hops(track: BounceTrack, plate: PlateHeave | None = None) -> RestitutionEstimate:
+    """The restitution of the hops the heights show, fitted as one sequence
+    (:mod:`ballplate.calibration.hop_sequence`): for hops too short, or heights too coarse, to fit
+    each flight's arc on its own, as in a bounce that decays. ``plate``: the plate's heave between the
+    drive's reports (:func:`replayed_heave`; default, a spline through the reports). With fewer than
+    :data:`MIN_IMPACTS` hops seen it says so (``impacts``: how many it saw)."""
     air = flights(track)
     if not air:
         return RestitutionEstimate(math.nan, math.nan, 0, math.nan, why="the heights show no flight")
     first = int(air[0][0])
-    plate = PlateHeave(track.drive_t, track.drive_height, PLATE_SPEED_DT)
-    hops = hop_restitutions(track.t[first:], (track.z + track.plate_at_capture)[first:], plate, track.radius)
-    v = hops.values
-    if len(v) < MIN_IMPACTS:
-        return RestitutionEstimate(math.nan, math.nan, len(v), math.nan,
-                                   why=f"only {len(v)} hops rise above the heights' noise ({SEEN_NOISE_FACTOR:g} x "
-                                       f"{hops.noise * 1000:.1f} mm RMS; need {MIN_IMPACTS}): record a higher bounce")
-    return RestitutionEstimate(float(v.mean()), float(v.std(ddof=1) / math.sqrt(len(v))), len(v),
-                               float(np.mean(hops.naive)), how="impacts timed on the hops' fitted sequence")
+    plate = plate or PlateHeave(track.drive_t, track.drive_height)
+    fit = fit_sequence(track.t[first:], (track.z + track.plate_at_capture)[first:], plate, track.radius,
+                       track.drag)
+    if fit.seen < MIN_IMPACTS:
+        return RestitutionEstimate(math.nan, math.nan, fit.seen, math.nan,
+                                   why=f"only {fit.seen} hops rise above the heights' noise ({SEEN_NOISE_FACTOR:g} x "
+                                       f"{fit.noise * 1000:.1f} mm RMS; need {MIN_IMPACTS}): record a higher bounce")
+    return RestitutionEstimate(fit.value, fit.sigma, fit.seen, fit.naive, how="hops fitted as one sequence")
 
 
-def restitution_of_bounce(track: BounceTrack) -> RestitutionEstimate:
+def restitution_of_bounce(track: BounceTrack, plate: PlateHeave | None = None) -> RestitutionEstimate:
     """The restitution from the impacts timed flight by flight where that determines it, else from the
     hops' fitted sequence (a decaying or coarsely measured bounce); of two undetermined, the one
     with the smaller uncertainty, or the reason of the one that saw hops."""
@@ -242,7 +264,7 @@ def restitution_of_bounce(track: BounceTrack) -> RestitutionEstimate:
             return arcs
     except DatasetError as exc:
         arcs = RestitutionEstimate(math.nan, math.nan, 0, math.nan, why=str(exc))
-    hops = restitution_from_hops(track)
+    hops = restitution_from_hops(track, plate)
     if hops.determined:
         return hops
     if arcs.why and hops.why:
@@ -257,14 +279,21 @@ def records_heights(path: str | Path) -> bool:
     return any(_number(row.get("z_mm")) for row in DatasetReader(path).rows())
 
 
-def identify_restitution(path: str | Path, rig: RigConfig) -> RestitutionEstimate | None:
-    """The restitution of the ball a recording shows (``rig``: the rig it was recorded on); None for a
-    recording without heights or without a flight, an estimate that says why where the heights do not time enough impacts."""
+def identify_restitution(path: str | Path, rig: RigConfig, rec=None) -> RestitutionEstimate | None:
+    """The restitution of the ball a recording shows (``rig``: the rig it was recorded on; ``rec``: its
+    :class:`~ballplate.calibration.identification.Recording`, whose targets replay the drive between
+    its reports); None for a recording without heights or without a flight, an estimate that says why
+    where the heights do not show enough impacts."""
     if not records_heights(path):
         return None
     try:
         track = read_bounce_track(path, rig)
-        estimate = restitution_of_bounce(track)
+        plate = None
+        air = flights(track)
+        if rec is not None and air:
+            start = float(track.t[air[0][0]])
+            plate = replayed_heave(rec, start - 0.05, min(start + WINDOW_S + 0.1, float(track.drive_t[-1])))
+        estimate = restitution_of_bounce(track, plate)
         if estimate.why and not estimate.impacts and not ballistic_flights(track):
             return None  # the ball never left the plate, as far as the heights tell
         return estimate
