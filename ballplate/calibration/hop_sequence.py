@@ -72,7 +72,8 @@ def flight(z0: float, w0: float, s, drag: float):
     rising = s < s_apex
     arg_up = np.where(rising, phi - G * s / u, 0.0)
     arg_down = np.where(rising, 0.0, G * (s - s_apex) / u)
-    z = np.where(rising, z0 + length * np.log(np.cos(arg_up) / math.cos(phi)), z_apex - length * np.log(np.cosh(arg_down)))
+    z = np.where(rising, z0 + length * np.log(np.cos(arg_up) / math.cos(phi)),
+                 z_apex - length * np.log(np.cosh(arg_down)))
     w = np.where(rising, u * np.tan(arg_up), -u * np.tanh(arg_down))
     return z, w
 

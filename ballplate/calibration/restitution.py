@@ -248,9 +248,10 @@ def restitution_from_hops(track: BounceTrack, plate: PlateHeave | None = None) -
     fit = fit_sequence(track.t[first:], (track.z + track.plate_at_capture)[first:], plate, track.radius,
                        track.drag)
     if fit.seen < MIN_IMPACTS:
-        return RestitutionEstimate(math.nan, math.nan, fit.seen, math.nan,
-                                   why=f"only {fit.seen} hops rise above the heights' noise ({SEEN_NOISE_FACTOR:g} x "
-                                       f"{fit.noise * 1000:.1f} mm RMS; need {MIN_IMPACTS}): record a higher bounce")
+        rise = "hop rises" if fit.seen == 1 else "hops rise"
+        why = (f"only {fit.seen} {rise} above the heights' noise ({SEEN_NOISE_FACTOR:g} x {fit.noise * 1000:.1f} mm "
+               f"RMS; need {MIN_IMPACTS}): record a higher bounce")
+        return RestitutionEstimate(math.nan, math.nan, fit.seen, math.nan, why=why)
     return RestitutionEstimate(fit.value, fit.sigma, fit.seen, fit.naive, how="hops fitted as one sequence")
 
 
