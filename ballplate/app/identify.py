@@ -17,6 +17,7 @@ from ballplate.calibration.rig_file import resolve_rig
 from ballplate.calibration.identification import (
     RECOMMENDED_RUN,
     Identification,
+    fit_drive,
     identify_recording,
     read_recording,
     undetermined,
@@ -60,6 +61,23 @@ class IdentifyOptions:
                 raise BallplateError(f"--out {self.out}: exists; give --force to replace it")
 
 
+def _bounced_drive(rec, ident: Identification) -> None:
+    """The drive's delay and acceleration from its reported positions, for a bounce too short for the
+    rolling fit: a bounce's strokes ask the drive for all it has, and ``balance --bounce`` plans its
+    strokes with what the rig file's ``drive_accel_steps_s2`` says the drive reaches."""
+    if rec.drive_t is None or len(rec.drive_t) < 2:
+        return
+    delay, accel, rms, _ = fit_drive(rec)
+    ident.drive_delay_s, ident.drive_accel = delay, accel
+    told = (f"{accel.value:.0f} steps/s^2 ({accel.value / rec.rig.stepper.max_accel_steps_s2:.2f}x the rig file's)"
+            if accel.determined else f"not determined ({accel.why})")
+    ident.notes.append(f"the drive's reported positions: transport delay {delay.value * 1000:.1f} ms, acceleration "
+                       f"{told}; the replay matches them to {rms:.1f} steps RMS")
+    if accel.determined:
+        ident.rig = ident.rig.replace(stepper=replace(ident.rig.stepper,
+                                                      drive_accel_steps_s2=round(float(accel.value))))
+
+
 def identify(options: IdentifyOptions) -> Identification:
     """Identify the rig a recording was made on and (with ``out``) write it as a rig file.
 
@@ -89,6 +107,7 @@ def identify(options: IdentifyOptions) -> Identification:
         if not bounced:
             raise
         ident = undetermined(rec, str(exc))  # too short to roll on, long enough to bounce
+        _bounced_drive(rec, ident)
     ident.restitution = restitution
     if bounced:
         ident.rig = ident.rig.replace(ball=replace(ident.rig.ball, restitution=round(restitution.value, 3)))

@@ -1,7 +1,9 @@
-"""``identify``'s restitution: closed-form bounces, the recorded bounce1 against its plant's truth, the command."""
+"""``identify``'s restitution: closed-form bounces, the recorded bounce1 against its plant's truth, the command; a recorded
+Pixy2 bounce against the simulator's restitution, and the drive figure the rig file carries back to ``balance --bounce``."""
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -124,3 +126,54 @@ def test_identify_prints_and_writes_the_restitution(tmp_path):
     value = float(line.split()[1])
     assert abs(value - 0.87) < 0.02 and "timed impacts" in line
     assert f"restitution = {value:.3f}" in out.read_text()
+
+
+def _record_bounce(tmp_path, name: str, plant: str, seconds: float, rig: str = "bounce") -> Path:
+    """A Pixy2 bounce at 30 mm recorded in the simulator on the plant ``plant`` (a [plant] table's body)."""
+    plant_file = tmp_path / f"{name}.plant.toml"
+    plant_file.write_text("[plant]\n" + plant)
+    out = tmp_path / name
+    code, printed, err = run_main(["balance", "--sim", "--rig", rig, "--bounce", "30", "--duration", str(seconds),
+                                   "--plant", str(plant_file), "--record", str(out)])
+    assert code == 0, printed + err
+    return out
+
+
+def test_the_first_bounce_a_user_records_gives_its_plant_s_restitution(tmp_path):
+    """The nominal plant (restitution 0.8) with the Pixy2: the bounce decays within about seven impacts,
+    too short and coarse a hop for an arc per flight; the hops fitted as one sequence give 0.8."""
+    from ballplate.calibration.identification import read_recording
+    from ballplate.calibration.restitution import identify_restitution
+
+    path = _record_bounce(tmp_path, "first", "restitution = 0.8\n", 3.0)
+    rec = read_recording(path)
+    est = identify_restitution(path, rec.rig, rec)
+    assert est.determined, est.line()
+    assert "hops fitted as one sequence" in est.line()
+    assert abs(est.value - 0.8) <= 0.02, est.line()
+
+
+def test_identify_s_rig_file_carries_the_drive_figure_balance_bounce_plans_with(tmp_path):
+    """A plant whose steppers reach 0.8 of the firmware's acceleration: the bounce's recording is too short
+    for the rolling fit, yet the rig file identify writes holds the drive's acceleration (and the
+    restitution), and `balance --bounce` on that file plans its strokes at the heave that acceleration gives."""
+    import tomllib
+
+    from ballplate.calibration.rig_file import resolve_rig
+    from ballplate.control.heave_bounds import heave_limits
+
+    path = _record_bounce(tmp_path, "slow", "restitution = 0.85\nmax_accel_steps_s2 = 120000\n", 4.0)
+    rig_file = tmp_path / "identified.toml"
+    code, printed, err = run_main(["identify", str(path), "--out", str(rig_file)])
+    assert code == 0, printed + err
+    written = tomllib.loads(rig_file.read_text())
+    assert abs(written["stepper"]["drive_accel_steps_s2"] - 120000) <= 0.05 * 120000
+    assert written["stepper"]["max_accel_steps_s2"] == 150000  # the firmware's limit is kept
+    assert abs(written["ball"]["restitution"] - 0.85) <= 0.03
+    again = _record_bounce(tmp_path, "again", "restitution = 0.85\nmax_accel_steps_s2 = 120000\n", 1.0,
+                           rig=str(rig_file))
+    planned = json.loads((again / "meta.json").read_text())["run"]["params"]["drive_heave_accel"]
+    rig = resolve_rig(str(rig_file))
+    slow = rig.replace(stepper=replace(rig.stepper, max_accel_steps_s2=written["stepper"]["drive_accel_steps_s2"]))
+    assert planned == pytest.approx(heave_limits(slow).max_accel, rel=1e-9)
+    assert planned < heave_limits(rig).max_accel  # the firmware's limit would have planned faster strokes
