@@ -18,11 +18,15 @@ The plate's speed at an impact decides ``e`` (a steady bounce leaves as fast as 
 plate must be known between the drive's reports (once a frame): :class:`PlateHeave` takes the
 drive's motion replayed at its fitted acceleration and delay where the caller has it.
 
-The uncertainty is the jackknife's over the hops (each hop's heights left out in turn): the
+The uncertainty is the jackknife's over the hops (each hop's heights left out in turn; the
 heights' quantisation is not white noise, and the fit's own covariance reads it ten times too
-small. A hop counts as seen when it rises above :data:`SEEN_NOISE_FACTOR` times the fit's residual
-RMS. The flights carry the ball's air drag (the rig's ``[ball]``; left out, a ping-pong ball's
-30 mm hops read ``e`` about 0.01 low).
+small), but never under :data:`SIGMA_FLOOR`: what every hop shares (the heights' steps, the
+camera's height scale, the plate's tilt under the ball) moves all of them alike, which no
+resampling of the hops sees. Against the simulator's known restitution (0.75-0.92, Pixy2 and
+OpenCV, ``benchmarks/bench_restitution.py``) the fit is off by 0.003-0.017, 0.01 RMS. A hop counts
+as seen when it rises above :data:`SEEN_NOISE_FACTOR` times the fit's residual RMS. The flights
+carry the ball's air drag (the rig's ``[ball]``; left out, a ping-pong ball's 30 mm hops read ``e``
+about 0.002 low).
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ REST_HOP_M = 5e-4  # a rebound that would rise less than this above the plate le
 SEEN_NOISE_FACTOR = 2.0  # a hop is seen when it rises above this many residual RMS
 START_RESTITUTIONS = (0.6, 0.8, 0.95)
 GROWING_WINDOWS_S = (0.35, 0.6, 0.9, 1.2)  # s: the windows fitted before the whole one
+SIGMA_FLOOR = 0.01  # the fit's RMS error against the simulator's restitution (benchmarks/bench_restitution.py)
 
 
 @dataclass
@@ -49,7 +54,7 @@ class SequenceFit:
     """The restitution one fitted sequence of hops gives, with what the fit saw of them."""
 
     value: float
-    sigma: float  # the jackknife's over the seen hops
+    sigma: float  # the jackknife's over the seen hops, at least SIGMA_FLOOR
     seen: int  # impacts whose rebound rose above the heights' noise
     noise: float  # the fit's residual RMS (m)
     naive: float  # the same fit with the plate's speed left out of the impact law
@@ -172,7 +177,7 @@ def fit_sequence(times: np.ndarray, world: np.ndarray, plate: PlateHeave, radius
                  drag: float = 0.0) -> SequenceFit:
     """The restitution of the hops in ``world`` (the ball centre's measured height, m, at ``times``,
     from the first sample in the air; the first :data:`WINDOW_S` of it; ``drag``: the ball's, as
-    :func:`flight` takes it), with its jackknife uncertainty over the seen hops (inf with fewer than two)."""
+    :func:`flight` takes it), with its uncertainty (inf with fewer than two seen hops)."""
     use = times <= times[0] + WINDOW_S
     times, world = times[use], world[use]
     best = _grown_fit(times, world, plate, radius, drag)
@@ -180,6 +185,6 @@ def fit_sequence(times: np.ndarray, world: np.ndarray, plate: PlateHeave, radius
     noise = math.sqrt(2 * best.cost / max(len(times) - len(best.x), 1))
     impacts = simulate_hops(e, z0, w0, times, plate, radius, drag)[1]
     seen = [(t, v) for t, v in impacts if v * v / (2 * G) > SEEN_NOISE_FACTOR * noise]
-    sigma = _jackknife(times, world, plate, radius, drag, best, seen) if len(seen) >= 2 else math.inf
+    sigma = max(_jackknife(times, world, plate, radius, drag, best, seen), SIGMA_FLOOR) if len(seen) >= 2 else math.inf
     naive = _fit(times, world, plate, radius, drag, best.x, plate_speed=False).x[0]
     return SequenceFit(float(e), sigma, len(seen), noise, float(naive), impacts)
