@@ -42,6 +42,7 @@ from ballplate.core.config import G
 
 WINDOW_S = 1.5  # s of heights fitted from the first sample in the air: the decay, or about ten steady hops
 STEP_S = 1e-3  # the grid the ball's gap to the plate is searched on for the next impact
+SEARCH_S = 0.25  # s of that grid evaluated at once (a 75 mm hop lasts 0.25 s)
 REST_HOP_M = 5e-4  # a rebound that would rise less than this above the plate leaves the ball resting
 SEEN_NOISE_FACTOR = 2.0  # a hop is seen when it rises above this many residual RMS
 START_RESTITUTIONS = (0.6, 0.8, 0.95)
@@ -102,15 +103,19 @@ class PlateHeave:
 
 def _next_impact(t0: float, z0: float, w0: float, t_end: float, plate: PlateHeave, radius: float, drag: float):
     """The first time after ``t0`` the ball's bottom on the arc from (``z0``, ``w0``) meets the plate
-    (None: not before ``t_end``), linear between the grid points that bracket it."""
-    grid = np.arange(t0, t_end + STEP_S, STEP_S)
-    gap = flight(z0, w0, grid - t0, drag)[0] - radius - plate.height(grid)
-    hit = np.nonzero(gap[1:] <= 0.0)[0]
-    if len(hit) == 0:
-        return None
-    k = hit[0] + 1
-    g0, g1 = gap[k - 1], gap[k]
-    return float(grid[k - 1] + (grid[k] - grid[k - 1]) * g0 / (g0 - g1))
+    (None: not before ``t_end``), linear between the grid points that bracket it; searched a
+    :data:`SEARCH_S` at a time (most hops end within the first)."""
+    start = t0
+    while start < t_end:
+        grid = np.arange(start, min(start + SEARCH_S, t_end) + STEP_S, STEP_S)
+        gap = flight(z0, w0, grid - t0, drag)[0] - radius - plate.height(grid)
+        hit = np.nonzero(gap[1:] <= 0.0)[0]
+        if len(hit):
+            k = hit[0] + 1
+            g0, g1 = gap[k - 1], gap[k]
+            return float(grid[k - 1] + (grid[k] - grid[k - 1]) * g0 / (g0 - g1))
+        start = float(grid[-1])
+    return None
 
 
 def simulate_hops(e: float, z0: float, w0: float, times: np.ndarray, plate: PlateHeave, radius: float,

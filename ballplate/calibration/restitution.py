@@ -256,21 +256,19 @@ def restitution_from_hops(track: BounceTrack, plate: PlateHeave | None = None) -
 
 
 def restitution_of_bounce(track: BounceTrack, plate: PlateHeave | None = None) -> RestitutionEstimate:
-    """The restitution from the impacts timed flight by flight where that determines it, else from the
-    hops' fitted sequence (a decaying or coarsely measured bounce); of two undetermined, the one
-    with the smaller uncertainty, or the reason of the one that saw hops."""
+    """The more certain of the restitution from the impacts timed flight by flight and from the hops'
+    fitted sequence (which alone gives one on a decaying or coarsely measured bounce): of two
+    determined or two estimated, the smaller uncertainty; of two undetermined, the reason of the one
+    that saw hops."""
     try:
         arcs = restitution_from_track(track)
-        if arcs.determined:
-            return arcs
     except DatasetError as exc:
         arcs = RestitutionEstimate(math.nan, math.nan, 0, math.nan, why=str(exc))
     hops = restitution_from_hops(track, plate)
-    if hops.determined:
-        return hops
-    if arcs.why and hops.why:
-        return hops if hops.impacts else arcs
-    return min((e for e in (arcs, hops) if not e.why), key=lambda e: e.sigma)
+    for chosen in ([e for e in (arcs, hops) if e.determined], [e for e in (arcs, hops) if not e.why]):
+        if chosen:
+            return min(chosen, key=lambda e: e.sigma)
+    return hops if hops.impacts else arcs
 
 
 def records_heights(path: str | Path) -> bool:
