@@ -22,11 +22,12 @@ The uncertainty is the jackknife's over the hops (each hop's heights left out in
 heights' quantisation is not white noise, and the fit's own covariance reads it ten times too
 small), but never under :data:`SIGMA_FLOOR`: what every hop shares (the heights' steps, the
 camera's height scale, the plate's tilt under the ball) moves all of them alike, which no
-resampling of the hops sees. Against the simulator's known restitution (0.75-0.92, Pixy2 and
-OpenCV, ``benchmarks/bench_restitution.py``) the fit is off by 0.003-0.017, 0.01 RMS. A hop counts
-as seen when it rises above :data:`SEEN_NOISE_FACTOR` times the fit's residual RMS. The flights
-carry the ball's air drag (the rig's ``[ball]``; left out, a ping-pong ball's 30 mm hops read ``e``
-about 0.002 low).
+resampling of the hops sees. Against the simulator's known restitution (plants of 0.75-0.92,
+``benchmarks/bench_restitution.py``) the fit is off by up to 0.017, 0.008 RMS with the Pixy2. A hop counts
+as seen when it rises above :data:`SEEN_NOISE_FACTOR` times the fit's residual RMS, and none is
+where the fit leaves no less than :data:`MIN_EXPLAINED` times less than a ball at rest would (a
+rolling ball's heights, a Pixy2's flicker: 1.0). The flights carry the ball's air drag (the rig's
+``[ball]``; left out, a ping-pong ball's 30 mm hops read ``e`` about 0.002 low).
 """
 
 from __future__ import annotations
@@ -45,9 +46,10 @@ STEP_S = 1e-3  # the grid the ball's gap to the plate is searched on for the nex
 SEARCH_S = 0.25  # s of that grid evaluated at once (a 75 mm hop lasts 0.25 s)
 REST_HOP_M = 5e-4  # a rebound that would rise less than this above the plate leaves the ball resting
 SEEN_NOISE_FACTOR = 2.0  # a hop is seen when it rises above this many residual RMS
+MIN_EXPLAINED = 1.5  # a ball at rest must leave this many times the fit's residual RMS (a bounce: 1.8-6)
 START_RESTITUTIONS = (0.6, 0.8, 0.95)
 GROWING_WINDOWS_S = (0.35, 0.6, 0.9, 1.2)  # s: the windows fitted before the whole one
-SIGMA_FLOOR = 0.01  # the fit's RMS error against the simulator's restitution (benchmarks/bench_restitution.py)
+SIGMA_FLOOR = 0.01  # about the fit's RMS error against the simulator's restitution (benchmarks/bench_restitution.py)
 
 
 @dataclass
@@ -189,7 +191,10 @@ def fit_sequence(times: np.ndarray, world: np.ndarray, plate: PlateHeave, radius
     e, z0, w0, _ = best.x
     noise = math.sqrt(2 * best.cost / max(len(times) - len(best.x), 1))
     impacts = simulate_hops(e, z0, w0, times, plate, radius, drag)[1]
+    resting = float(np.std(world - plate.height(times) - radius))  # the heights of a ball that never left
     seen = [(t, v) for t, v in impacts if v * v / (2 * G) > SEEN_NOISE_FACTOR * noise]
+    if resting < MIN_EXPLAINED * noise:
+        seen = []  # the hops explain the heights no better than a ball at rest: noise, not a bounce
     sigma = max(_jackknife(times, world, plate, radius, drag, best, seen), SIGMA_FLOOR) if len(seen) >= 2 else math.inf
     naive = _fit(times, world, plate, radius, drag, best.x, plate_speed=False).x[0]
     return SequenceFit(float(e), sigma, len(seen), noise, float(naive), impacts)

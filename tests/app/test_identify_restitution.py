@@ -1,5 +1,6 @@
-"""``identify``'s restitution: closed-form bounces, the recorded bounce1 against its plant's truth, the command; a recorded
-Pixy2 bounce against the simulator's restitution, and the drive figure the rig file carries back to ``balance --bounce``."""
+"""``identify``'s restitution: closed-form bounces, the recorded bounce1 against its plant's truth, the
+command; a recorded Pixy2 bounce against the simulator's restitution, and the drive figure the rig file
+carries back to ``balance --bounce``."""
 
 import json
 import math

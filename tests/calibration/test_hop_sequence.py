@@ -111,3 +111,19 @@ def test_too_few_hops_above_the_noise_are_refused_with_how_many_and_the_noise():
     line = est.line()
     assert "NOT DETERMINED: only 2 hops rise above the heights' noise" in line and f"need {MIN_IMPACTS}" in line
     assert "\n" not in line
+
+
+def test_a_ball_at_rest_whose_heights_flicker_by_a_step_shows_no_hop():
+    """A Pixy2 block a pixel off reads a resting ball a whole step (8.8 mm) high or low, on single frames
+    and, where the ball sits on a pixel's edge, for five frames in a row (a stretch as long as an 8 mm
+    hop): a short hop fits such a stretch, but no hop explains the heights better than the ball at
+    rest does, so none is counted."""
+    rng = np.random.default_rng(3)
+    t = np.arange(0.003, 3.0, 1.0 / FPS)
+    flicker = rng.choice([-1.0, 0.0, 1.0], size=len(t), p=[0.08, 0.84, 0.08]) * STEP_MM
+    for start in range(10, len(t), 40):
+        flicker[start:start + 5] = STEP_MM
+    z = RADIUS + (1.7 + flicker) / 1000.0
+    track = BounceTrack(t, z, np.full_like(t, HOME), t.copy(), np.full_like(t, HOME), RADIUS)
+    est = restitution_from_hops(track)
+    assert est.impacts == 0 and not est.determined
