@@ -17,7 +17,13 @@ would read ``e + (1 + e) V / v_in``, about 0.2 too high on a 30 mm bounce.
 The estimate is the mean over the impacts that have a timed hop on both sides, its uncertainty
 the standard error of that mean. The plate's speed is a central difference over +-0.5 ms of the
 drive's positions (linear between reports): where the plate's acceleration turns at the impact,
-as on the least-acceleration profile, that reads V low by up to a dt / 2. the plate's tilt (a few degrees) is neglected (cos 3 deg = 0.9986).
+as on the least-acceleration profile, that reads V low by up to a dt / 2. The plate's tilt (a few
+degrees) is neglected (cos 3 deg = 0.9986).
+
+Where the flights are too short or too coarse for an arc each (a Pixy2's heights step by about
+9 mm; a bounce that decays), the hops are fitted as one simulated sequence instead
+(:mod:`ballplate.calibration.hop_sequence`), the plate between the drive's reports from its
+replayed motion (:func:`replayed_heave`); the more certain of the two estimates is reported.
 """
 
 from __future__ import annotations
@@ -28,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ballplate.core.config import G, RigConfig
 from ballplate.calibration.hop_sequence import SEEN_NOISE_FACTOR, WINDOW_S, PlateHeave, fit_sequence
+from ballplate.core.config import G, RigConfig
 from ballplate.core.errors import DatasetError
 from ballplate.sim.params import drag_per_metre
 
@@ -289,9 +295,10 @@ def identify_restitution(path: str | Path, rig: RigConfig, rec=None) -> Restitut
         track = read_bounce_track(path, rig)
         plate = None
         air = flights(track)
-        if rec is not None and air:
-            start = float(track.t[air[0][0]])
-            plate = replayed_heave(rec, start - 0.05, min(start + WINDOW_S + 0.1, float(track.drive_t[-1])))
+        start = float(track.t[air[0][0]]) if air else math.inf
+        end = min(start + WINDOW_S + 0.1, float(track.drive_t[-1]))
+        if rec is not None and end - start > 0.1:
+            plate = replayed_heave(rec, start - 0.05, end)
         estimate = restitution_of_bounce(track, plate)
         if estimate.why and not estimate.impacts and not ballistic_flights(track):
             return None  # the ball never left the plate, as far as the heights tell
