@@ -22,7 +22,7 @@ from ballplate.calibration.identification import (
     read_recording,
     undetermined,
 )
-from ballplate.calibration.restitution import identify_restitution
+from ballplate.calibration.restitution import RESTITUTION_SIGMA, identify_restitution
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import BallplateError, DatasetError
 from ballplate.core.files import check_writable, write_text_atomic
@@ -105,7 +105,12 @@ def identify(options: IdentifyOptions) -> Identification:
         ident = identify_recording(rec, progress=options.progress)
     except DatasetError as exc:
         if not bounced:
-            raise
+            if restitution is None:
+                raise
+            # a bounce too short to roll on: say why its restitution was not determined either
+            told = restitution.why or (f"{restitution.value:.3f} +- {restitution.sigma:.3f}, not within "
+                                       f"+- {RESTITUTION_SIGMA:g}")
+            raise DatasetError(f"{exc}; and the restitution: {told}") from exc
         ident = undetermined(rec, str(exc))  # too short to roll on, long enough to bounce
         _bounced_drive(rec, ident)
     ident.restitution = restitution

@@ -129,13 +129,13 @@ def test_identify_prints_and_writes_the_restitution(tmp_path):
     assert f"restitution = {value:.3f}" in out.read_text()
 
 
-def _record_bounce(tmp_path, name: str, plant: str, seconds: float, rig: str = "bounce") -> Path:
+def _record_bounce(tmp_path, name: str, plant: str, seconds: float, rig: str = "bounce", seed: int = 0) -> Path:
     """A Pixy2 bounce at 30 mm recorded in the simulator on the plant ``plant`` (a [plant] table's body)."""
     plant_file = tmp_path / f"{name}.plant.toml"
     plant_file.write_text("[plant]\n" + plant)
     out = tmp_path / name
     code, printed, err = run_main(["balance", "--sim", "--rig", rig, "--bounce", "30", "--duration", str(seconds),
-                                   "--plant", str(plant_file), "--record", str(out)])
+                                   "--plant", str(plant_file), "--seed", str(seed), "--record", str(out)])
     assert code == 0, printed + err
     return out
 
@@ -178,3 +178,15 @@ def test_identify_s_rig_file_carries_the_drive_figure_balance_bounce_plans_with(
     slow = rig.replace(stepper=replace(rig.stepper, max_accel_steps_s2=written["stepper"]["drive_accel_steps_s2"]))
     assert planned == pytest.approx(heave_limits(slow).max_accel, rel=1e-9)
     assert planned < heave_limits(rig).max_accel  # the firmware's limit would have planned faster strokes
+
+
+def test_a_bounce_too_short_for_both_fits_is_one_line_naming_both_reasons(tmp_path):
+    """Plant 0.75, seed 1: the bounce dies after two hops, and 3 s hold too little rolling: exit 2 with
+    one line that says why the rolling fit and why the restitution are not determined, no rig file."""
+    path = _record_bounce(tmp_path, "short", "restitution = 0.75\n", 3.0, seed=1)
+    out = tmp_path / "rig.toml"
+    code, printed, err = run_main(["identify", str(path), "--out", str(out)])
+    assert code == 2 and not out.exists()
+    line = err.strip()
+    assert "\n" not in line and "Traceback" not in err
+    assert "too little data" in line and "the restitution: only 2 hops rise above the heights' noise" in line
