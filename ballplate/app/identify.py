@@ -105,9 +105,9 @@ def identify(options: IdentifyOptions) -> Identification:
         ident = identify_recording(rec, progress=options.progress)
     except DatasetError as exc:
         if not bounced:
-            if restitution is None:
+            if restitution is None or not restitution.impacts:
                 raise
-            # a bounce too short to roll on: say why its restitution was not determined either
+            # a bounce too short to roll on: say why the restitution of its hops was not determined either
             told = restitution.why or (f"{restitution.value:.3f} +- {restitution.sigma:.3f}, not within "
                                        f"+- {RESTITUTION_SIGMA:g}")
             raise DatasetError(f"{exc}; and the restitution: {told}") from exc
