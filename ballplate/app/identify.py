@@ -61,6 +61,13 @@ class IdentifyOptions:
                 raise BallplateError(f"--out {self.out}: exists; give --force to replace it")
 
 
+def _with_restitution(exc: DatasetError, restitution) -> DatasetError:
+    """The rolling fit's error, and why the restitution of the hops the heights show was not determined
+    either (a bounce too short to roll on)."""
+    told = restitution.why or f"{restitution.value:.3f} +- {restitution.sigma:.3f}, not within +- {RESTITUTION_SIGMA:g}"
+    return DatasetError(f"{exc}; and the restitution: {told}")
+
+
 def _bounced_drive(rec, ident: Identification) -> None:
     """The drive's delay and acceleration from its reported positions, for a bounce too short for the
     rolling fit: a bounce's strokes ask the drive for all it has, and ``balance --bounce`` plans its
@@ -107,10 +114,7 @@ def identify(options: IdentifyOptions) -> Identification:
         if not bounced:
             if restitution is None or not restitution.impacts:
                 raise
-            # a bounce too short to roll on: say why the restitution of its hops was not determined either
-            told = restitution.why or (f"{restitution.value:.3f} +- {restitution.sigma:.3f}, not within "
-                                       f"+- {RESTITUTION_SIGMA:g}")
-            raise DatasetError(f"{exc}; and the restitution: {told}") from exc
+            raise _with_restitution(exc, restitution) from exc
         ident = undetermined(rec, str(exc))  # too short to roll on, long enough to bounce
         _bounced_drive(rec, ident)
     ident.restitution = restitution
