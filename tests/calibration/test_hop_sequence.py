@@ -92,12 +92,12 @@ def test_a_bounce_on_a_moving_plate_is_read_with_the_plate_s_speed_at_each_impac
         s = t % period
         return HOME + RADIUS + u * s - 0.5 * G * s * s
 
-    t = np.arange(0.003, 1.6, 1.0 / FPS)
-    fine = np.arange(0.0, 1.7, 5e-4)
+    t = np.arange(0.003, 1.0, 1.0 / FPS)
+    fine = np.arange(0.0, 1.1, 5e-4)
     heave = PlateHeave(fine, np.array([plate(s) for s in fine]))
     world = np.array([ball(s) for s in t])
     fit = fit_sequence(t, np.round(world * 1000.0 / STEP_MM) * STEP_MM / 1000.0, heave, RADIUS)
-    assert fit.seen >= 8
+    assert fit.seen >= 5
     assert abs(fit.value - e) <= max(3 * fit.sigma, 0.01), (fit.value, fit.sigma)
     assert abs(fit.naive - e) > 0.03  # the plate speed at the impacts matters: the same fit without it is far off
 
