@@ -17,7 +17,13 @@ would read ``e + (1 + e) V / v_in``, about 0.2 too high on a 30 mm bounce.
 The estimate is the mean over the impacts that have a timed hop on both sides, its uncertainty
 the standard error of that mean. The plate's speed is a central difference over +-0.5 ms of the
 drive's positions (linear between reports): where the plate's acceleration turns at the impact,
-as on the least-acceleration profile, that reads V low by up to a dt / 2. the plate's tilt (a few degrees) is neglected (cos 3 deg = 0.9986).
+as on the least-acceleration profile, that reads V low by up to a dt / 2. The plate's tilt (a few
+degrees) is neglected (cos 3 deg = 0.9986).
+
+Where the flights are too short or too coarse for an arc each (a Pixy2's heights step by about
+9 mm; a bounce that decays), the hops are fitted as one simulated sequence instead
+(:mod:`ballplate.calibration.hop_sequence`), the plate between the drive's reports from its
+replayed motion (:func:`replayed_heave`); the more certain of the two estimates is reported.
 """
 
 from __future__ import annotations
@@ -28,8 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ballplate.calibration.hop_sequence import SEEN_NOISE_FACTOR, WINDOW_S, PlateHeave, fit_sequence
 from ballplate.core.config import G, RigConfig
 from ballplate.core.errors import DatasetError
+from ballplate.sim.params import drag_per_metre
 
 MIN_FLIGHT_SAMPLES = 4  # a parabola of two unknowns, with residuals to spare
 AIR_FRACTION = 0.25  # a frame is in the air above this fraction of the recording's high (90th pct) heights
@@ -38,6 +46,7 @@ MIN_IMPACTS = 3
 PLATE_SPEED_DT = 5e-4  # s, half the span of the central difference that reads the plate's speed at an impact
 MAX_RESIDUAL_FRACTION = 0.3  # a flight's fit residual (RMS) over its height above the plate
 RESTITUTION_SIGMA = 0.02  # written into the rig file only when known this well
+REPLAY_STEP_S = 5e-4  # s, the grid the drive's motion is replayed on between its reports
 
 
 @dataclass
@@ -49,6 +58,7 @@ class RestitutionEstimate:
     impacts: int
     naive: float  # the same impacts with the plate taken as still: what the heave correction removes
     why: str = ""  # why it is not determined (empty when it is)
+    how: str = "timed impacts"  # how the impacts were timed
 
     @property
     def determined(self) -> bool:
@@ -58,7 +68,7 @@ class RestitutionEstimate:
     def line(self) -> str:
         if self.why:
             return f"  {'restitution':<24} NOT DETERMINED: {self.why}"
-        text = (f"  {'restitution':<24} {self.value:+.3f} +- {self.sigma:.3f}      from {self.impacts} timed impacts "
+        text = (f"  {'restitution':<24} {self.value:+.3f} +- {self.sigma:.3f}      from {self.impacts} {self.how} "
                 f"(the plate's heave speed taken out; {self.naive:.3f} without)")
         return text + ("" if self.determined else f"   NOT DETERMINED: not within (0, 1) +- {RESTITUTION_SIGMA:g}")
 
@@ -73,6 +83,7 @@ class BounceTrack:
     drive_t: np.ndarray  # when each reported motor position refers to (s)
     drive_height: np.ndarray  # the plate height at those positions (m)
     radius: float  # the ball's radius (m)
+    drag: float = 0.0  # the ball's quadratic air drag, deceleration per squared speed (1/m)
 
 
 def _number(v) -> bool:
@@ -126,7 +137,7 @@ def read_bounce_track(path: str | Path, rig: RigConfig) -> BounceTrack:
     order = np.argsort(drive_t, kind="stable")
     d_t = np.array(drive_t)[order]
     d_h = plate_heights(rig, np.array(drive_steps, float)[order])
-    return BounceTrack(t_arr, np.array(z), heave, d_t, d_h, rig.ball.radius)
+    return BounceTrack(t_arr, np.array(z), heave, d_t, d_h, rig.ball.radius, drag_per_metre(rig.ball))
 
 
 def flights(track: BounceTrack) -> list[np.ndarray]:
@@ -210,6 +221,62 @@ def restitution_from_track(track: BounceTrack) -> RestitutionEstimate:
                                float(np.mean(naive)))
 
 
+def replayed_heave(rec, t0: float, t1: float) -> PlateHeave:
+    """The plate's heave from ``t0`` to ``t1`` as the drive moved it between its reports (once a frame):
+    the targets replayed at the drive's fitted acceleration and delay
+    (:func:`ballplate.calibration.identification.fit_drive`) on a grid of :data:`REPLAY_STEP_S`,
+    the replay's error at each report interpolated and added, so that it passes through every report."""
+    from ballplate.calibration.identification import _level_steps, _replay_at, fit_drive
+    from ballplate.geometry.kinematics import Kinematics
+
+    delay, accel, _, _ = fit_drive(rec)
+    home = _level_steps(Kinematics(rec.rig))
+    fine = np.arange(t0, t1, REPLAY_STEP_S)
+    near = (rec.drive_t >= t0 - 0.1) & (rec.drive_t <= t1 + 0.1)
+    told_t = rec.drive_t[near]
+    told = plate_heights(rec.rig, rec.drive_steps[near].astype(float))
+    replay_at_told = plate_heights(rec.rig, _replay_at(rec, told_t, home, accel.value, delay.value))
+    heave = plate_heights(rec.rig, _replay_at(rec, fine, home, accel.value, delay.value))
+    return PlateHeave(fine, heave + np.interp(fine, told_t, told - replay_at_told))
+
+
+def restitution_from_hops(track: BounceTrack, plate: PlateHeave | None = None) -> RestitutionEstimate:
+    """The restitution of the hops the heights show, fitted as one sequence
+    (:mod:`ballplate.calibration.hop_sequence`): for hops too short, or heights too coarse, to fit
+    each flight's arc on its own, as in a bounce that decays. ``plate``: the plate's heave between the
+    drive's reports (:func:`replayed_heave`; default, a spline through the reports). With fewer than
+    :data:`MIN_IMPACTS` hops seen it says so (``impacts``: how many it saw)."""
+    air = flights(track)
+    if not air:
+        return RestitutionEstimate(math.nan, math.nan, 0, math.nan, why="the heights show no flight")
+    first = int(air[0][0])
+    plate = plate or PlateHeave(track.drive_t, track.drive_height)
+    fit = fit_sequence(track.t[first:], (track.z + track.plate_at_capture)[first:], plate, track.radius,
+                       track.drag)
+    if fit.seen < MIN_IMPACTS:
+        rise = "hop rises" if fit.seen == 1 else "hops rise"
+        why = (f"only {fit.seen} {rise} above the heights' noise ({SEEN_NOISE_FACTOR:g} x {fit.noise * 1000:.1f} mm "
+               f"RMS; need {MIN_IMPACTS}): record a higher bounce")
+        return RestitutionEstimate(math.nan, math.nan, fit.seen, math.nan, why=why)
+    return RestitutionEstimate(fit.value, fit.sigma, fit.seen, fit.naive, how="hops fitted as one sequence")
+
+
+def restitution_of_bounce(track: BounceTrack, plate: PlateHeave | None = None) -> RestitutionEstimate:
+    """The more certain of the restitution from the impacts timed flight by flight and from the hops'
+    fitted sequence (which alone gives one on a decaying or coarsely measured bounce): of two
+    determined or two estimated, the smaller uncertainty; of two undetermined, the reason of the one
+    that saw hops."""
+    try:
+        arcs = restitution_from_track(track)
+    except DatasetError as exc:
+        arcs = RestitutionEstimate(math.nan, math.nan, 0, math.nan, why=str(exc))
+    hops = restitution_from_hops(track, plate)
+    for chosen in ([e for e in (arcs, hops) if e.determined], [e for e in (arcs, hops) if not e.why]):
+        if chosen:
+            return min(chosen, key=lambda e: e.sigma)
+    return hops if hops.impacts else arcs
+
+
 def records_heights(path: str | Path) -> bool:
     """Whether a dataset holds measured ball heights at all (a 2-D recording has none: no restitution)."""
     from ballplate.sources.dataset_format import DatasetReader
@@ -217,15 +284,24 @@ def records_heights(path: str | Path) -> bool:
     return any(_number(row.get("z_mm")) for row in DatasetReader(path).rows())
 
 
-def identify_restitution(path: str | Path, rig: RigConfig) -> RestitutionEstimate | None:
-    """The restitution of the ball a recording shows (``rig``: the rig it was recorded on); None for a
-    recording without heights or without a flight, an estimate that says why where the heights do not time enough impacts."""
+def identify_restitution(path: str | Path, rig: RigConfig, rec=None) -> RestitutionEstimate | None:
+    """The restitution of the ball a recording shows (``rig``: the rig it was recorded on; ``rec``: its
+    :class:`~ballplate.calibration.identification.Recording`, whose targets replay the drive between
+    its reports); None for a recording without heights or without a flight, an estimate that says why
+    where the heights do not show enough impacts."""
     if not records_heights(path):
         return None
     try:
         track = read_bounce_track(path, rig)
-        if not ballistic_flights(track):
-            return None  # the ball never left the plate
-        return restitution_from_track(track)
+        plate = None
+        air = flights(track)
+        start = float(track.t[air[0][0]]) if air else math.inf
+        end = min(start + WINDOW_S + 0.1, float(track.drive_t[-1]))
+        if rec is not None and end - start > 0.1:
+            plate = replayed_heave(rec, start - 0.05, end)
+        estimate = restitution_of_bounce(track, plate)
+        if estimate.why and not estimate.impacts and not ballistic_flights(track):
+            return None  # the ball never left the plate, as far as the heights tell
+        return estimate
     except DatasetError as exc:
         return RestitutionEstimate(math.nan, math.nan, 0, math.nan, why=str(exc))
