@@ -51,6 +51,7 @@ import numpy as np
 
 import ballplate.evaluation.simulate as simulate
 from ballplate.control.estimator_3d import Kalman3DEstimator, plate_surface_z
+from ballplate.control.vertical import VerticalEstimator
 from ballplate.core.config import G, load_rig
 from ballplate.control.controllers.bounce import time_to_fall
 from ballplate.control.heave_bounds import heave_limits
@@ -207,6 +208,107 @@ def true_heights(trace: list, sigma: float | None, seed: int):
 
 
 @contextlib.contextmanager
+def tapped_sightings(seen: list):
+    """Within it every height sighting the vertical channel takes is appended to ``seen`` as
+    (capture time, ball z, plate z, plate vz), world m (the plate the channel puts under the ball)."""
+    update = VerticalEstimator.update
+
+    def tap(self, t, height, plate_z, plate_vz, *rest, **kw):
+        if height is not None:
+            seen.append((t, plate_z + height, plate_z, plate_vz))
+        return update(self, t, height, plate_z, plate_vz, *rest, **kw)
+
+    with mock.patch.object(VerticalEstimator, "update", tap):
+        yield
+
+
+def anchored_fit(seen: list, t_i: float, z_i: float, t_c: float, t_s: float) -> tuple[float, float] | None:
+    """(world height, world rate) at ``t_s`` of the parabola of known g leaving (``t_i``, ``z_i``), its speed
+    least squares over the sightings in (t_i, t_c]; None without one."""
+    num = den = 0.0
+    for t, z, _, _ in seen:
+        if t_i < t <= t_c:
+            d = t - t_i
+            num += d * (z - z_i + 0.5 * G * d * d)
+            den += d * d
+    if den <= 0.0:
+        return None
+    d = t_s - t_i
+    return z_i + num / den * d - 0.5 * G * d * d, num / den - G * d
+
+
+def free_rate(seen: list, t_i: float, t_c: float, t_s: float) -> float | None:
+    """World rate at ``t_s`` of the parabola of known g through the sightings in (t_i, t_c], its height and
+    speed both least squares; None with fewer than two."""
+    pts = [(t, z + 0.5 * G * (t - t_c) ** 2) for t, z, _, _ in seen if t_i < t <= t_c]
+    if len(pts) < 2:
+        return None
+    tm = sum(t for t, _ in pts) / len(pts)
+    ym = sum(y for _, y in pts) / len(pts)
+    den = sum((t - tm) ** 2 for t, _ in pts)
+    if den <= 0.0:
+        return None
+    b = sum((t - tm) * (y - ym) for t, y in pts) / den  # the speed at t_c
+    return b - G * (t_s - t_c)
+
+
+def _anchor(trace: list, seen: list, t_i: float) -> float:
+    """The channel's plate height at ``t_i``: at the nearest sighting, moved as the true plate moved since."""
+    near = min(seen, key=lambda x: abs(x[0] - t_i))
+    return near[2] + (_truth_at(trace, t_i)[1] - _truth_at(trace, near[0])[1])
+
+
+def fit_bound_rows(sim, trace: list, seen: list, beliefs: list, horizon: float, lead: float) -> dict:
+    """Per state in flight: (the estimate's, the anchored fit's, the free fit's) rate error over the plate
+    (m/s), each against the truth at the state's time; per impact the time each of the first two predicts
+    for it from the last state a planner's ``lead`` before it, less the true one; the sightings' height
+    errors (m)."""
+    impacts = [imp for imp in sim.impacts if not imp.rolls]
+    rows, timing = [], []
+    for t_s, s in beliefs:
+        if s is None or not s.valid or s.mode != "flight":
+            continue
+        true = _truth_at(trace, t_s)
+        t_c = t_s - horizon
+        began = [imp for imp in impacts if imp.t <= t_c]
+        if true[3] <= 0.0 or not began:
+            continue
+        t_i = began[-1].t
+        plate_z, plate_vz = min(seen, key=lambda x: abs(x[0] - t_c))[2:]
+        anchored = anchored_fit(seen, t_i, _anchor(trace, seen, t_i), t_c, t_s)
+        free = free_rate(seen, t_i, t_c, t_s)
+        rows.append((s.vz - true[4], None if anchored is None else anchored[1] - plate_vz - true[4],
+                     None if free is None else free - plate_vz - true[4]))
+        ahead = [imp for imp in impacts if imp.t > t_s + lead]
+        if anchored is not None and ahead:
+            nxt = ahead[0].t
+            timing.append((nxt, t_s + time_to_fall(s.z, s.vz) - nxt,
+                           t_s + time_to_fall(anchored[0] - plate_z - plate_vz * horizon, anchored[1] - plate_vz) - nxt))
+    last = {}
+    for nxt, est, fit in timing:  # the last state a lead before each impact
+        last[nxt] = (est, fit)
+    errors = [z - pz - _truth_at(trace, t)[3] for t, z, pz, _ in seen if _truth_at(trace, t)[3] > 0.001]
+    return {"rows": rows, "timing": list(last.values()), "height_errors": errors}
+
+
+def report_fit_bound(r: dict) -> None:
+    """The estimate's rate in flight against what the hop's sightings allow, medians of |error|."""
+    rows, he = r["fit_bound"]["rows"], r["fit_bound"]["height_errors"]
+    both = [(abs(a), abs(b)) for a, b, _ in rows if b is not None]
+    free = [(abs(a), abs(c)) for a, _, c in rows if c is not None]
+    est, anch = _median(a for a, _ in both), _median(b for _, b in both)
+    print(f"    sightings in flight - truth: {1000 * _median(he):+.2f} mm median, RMS "
+          f"{1000 * math.sqrt(sum(e * e for e in he) / max(len(he), 1)):.2f} mm over {len(he)}")
+    print(f"    rate in flight, median |error|: estimate {1000 * est:.0f} mm/s, anchored fit {1000 * anch:.0f} "
+          f"over {len(both)} states (ratio {est / anch:.2f}); free fit {1000 * _median(c for _, c in free):.0f} "
+          f"(the estimate {1000 * _median(a for a, _ in free):.0f}) over {len(free)}")
+    timing = r["fit_bound"]["timing"]
+    est, fit = _median(abs(a) for a, _ in timing), _median(abs(b) for _, b in timing)
+    print(f"    impact predicted a lead before it, median |error|: estimate {1000 * est:.1f} ms, anchored fit "
+          f"{1000 * fit:.1f} ms over {len(timing)} impacts (ratio {est / fit:.2f})")
+
+
+@contextlib.contextmanager
 def kept_estimators(built: list):
     """Within it each estimator ``run_sim`` builds is appended to ``built`` (the state each frame hands
     out is for its capture plus that estimator's ``latency_s``, extra latency included)."""
@@ -228,7 +330,8 @@ def state_time(t: float, estimator) -> float:
 
 def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, camera: str,
                params: dict | None = None, backlash: bool = True, plant_accel: bool = False,
-               identify: bool = False, beliefs: bool = False, heights: float | None = None) -> dict:
+               identify: bool = False, beliefs: bool = False, heights: float | None = None,
+               fit_bound: bool = False) -> dict:
     """One steady 30 mm run on held-out plant ``seed``: bench bounce's figures and the impact rows
     (``backlash`` False: the plant's gear backlash taken out, everything else as drawn; ``plant_accel``:
     the planner's ``max_plate_accel`` set to the plant's true heave acceleration, a diagnosis; ``identify``:
@@ -241,7 +344,7 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
     if identify:
         rig = identified_rig(rig, plant, seed)
     params = {**(params or {}), **({"max_plate_accel": accel} if plant_accel else {})}
-    sims, samples, trace, commands, states, sent, built = [], [], [], [], [], [], []
+    sims, samples, trace, commands, states, sent, built, seen = [], [], [], [], [], [], [], []
     home = rig.geometry.home_height
     sampler = _sampler(trace)
 
@@ -258,7 +361,7 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
         if rec.updated and rec.tilt is not None:
             sent.append((rec.t_cmd, rec.tilt.height(home)))
 
-    with true_heights(trace, heights, seed), kept_estimators(built):
+    with true_heights(trace, heights, seed), kept_estimators(built), tapped_sightings(seen):
         run_sim(rig, controller, {"apex_mm": STEADY_APEX_M * 1000.0, **params}, duration=duration,
                 start_xy=(0.0, 0.0), seed=seed, camera=camera, plant=plant, start_z=STEADY_APEX_M, on_sim=on_sim,
                 status=status, oracle=truth)
@@ -274,7 +377,9 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
         b["plate"] = (*plate, true[1] - home, true[2])
     return {"seed": seed, "e": plant.restitution, "accel": accel, "lost": lost,
             "decayed_s": None if lost else time_to_rest(samples, 0.0), **fig, "impacts": rows,
-            "beliefs": believed, "flight_errors": flight_errors(trace, states) if beliefs else []}
+            "beliefs": believed, "flight_errors": flight_errors(trace, states) if beliefs else [],
+            "fit_bound": fit_bound_rows(sims[0], trace, seen, states, built[0].latency_s or 0.0, lead)
+            if fit_bound and built and seen else None}
 
 
 def _median(values) -> float:
@@ -359,10 +464,14 @@ def main(argv=None) -> int:
     ap.add_argument("--true-heights", type=float, metavar="MM",
                     help="with --estimate: the estimator fed the true heights plus this white noise (mm, 1 sigma) "
                          "in place of the camera's (a diagnosis)")
+    ap.add_argument("--fit-bound", action="store_true",
+                    help="with --estimate: each state's rate in flight beside the least-squares fit of its hop's sightings")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a controller parameter")
     args = ap.parse_args(argv)
     if args.true_heights is not None and not args.estimate:
         ap.error("--true-heights needs --estimate")
+    if args.fit_bound and not args.estimate:
+        ap.error("--fit-bound needs --estimate")
     rig = load_rig("bounce")
     if args.bounds:
         print("\n".join(paper_bounds(rig)))
@@ -372,7 +481,8 @@ def main(argv=None) -> int:
         seeds = [int(s) for s in args.seeds.split(",")]
     results = [oracle_run(rig, seed, args.controller, args.duration, not args.estimate, args.camera, params,
                           not args.no_backlash, args.plant_accel, args.identify, args.beliefs,
-                          None if args.true_heights is None else args.true_heights / 1000.0) for seed in seeds]
+                          None if args.true_heights is None else args.true_heights / 1000.0,
+                          args.fit_bound) for seed in seeds]
     told = ("told the plants drives, " if args.plant_accel else "") + ("drives identified, " if args.identify else "")
     fed = f"estimate ({args.camera})" if args.estimate else "true state"
     if args.estimate and args.true_heights is not None:
@@ -383,6 +493,8 @@ def main(argv=None) -> int:
         report(r, args.hops)
         if args.beliefs:
             report_beliefs(r)
+        if r["fit_bound"] is not None:
+            report_fit_bound(r)
     held = sum(r["decayed_s"] is None and not r["lost"] for r in results)
     print(f"held {held} of {len(results)}, lost {sum(r['lost'] for r in results)}; apex RMS median "
           f"{_median(r['apex_rms_mm'] for r in results):.2f} mm, worst "

@@ -121,7 +121,7 @@ class Kalman3DEstimator(Estimator):
         # a sighting the 2-D filter gated out (a false blob) or a non-finite size is no height either
         if (meas is not None and height is not None and math.isfinite(height)
                 and planar.last_event in ("init", "update", "relock")):
-            seen = max(float(height) - self.radius, 0.0)
+            seen = float(height) - self.radius  # below 0 too: the vertical channel clips it where it must
         vs = self.vertical.update(t, seen, plate_z, plate_vz)
         self.last_vertical = vs
         # z and its rate relative to the plate under the ball (the plate's speed held over the latency,

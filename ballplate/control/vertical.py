@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
+from ballplate.control.hop_fit import fit_impact
 from ballplate.core.config import G
 from ballplate.core.errors import ControllerError
 
@@ -85,6 +86,8 @@ REBOUND_SIGMA = 0.05  # the rebound speed's uncertainty at an impact, a fraction
 TAKEOFF_WINDOW = 10  # resting sightings the take-off fit looks back over (1/6 s at 60 fps)
 TAKEOFF_STEPS = 4  # take-off times tried between two sightings
 TAKEOFF_LR = 9.0  # the fit must explain this many noise variances more than the resting ball does
+REFIT_SPAN_S = 0.03  # an impact is re-timed within this of where the filter put it (first refit)
+RETIME_SPAN_S = 0.01  # and within this of its last re-timing after that
 
 
 @dataclass(frozen=True)
@@ -222,7 +225,7 @@ class VerticalEstimator:
     def __init__(self, meas_noise: float, latency_s: float = 0.0, restitution: float = 0.8,
                  rest_speed: float = 0.14, process_accel: float = 1.0, leave_sigmas: float = 4.0,
                  min_leave_height: float = 0.004, prior_weight: float = 1.0, cusum_drift: float = 0.5,
-                 cusum_sigmas: float = 3.0):
+                 cusum_sigmas: float = 3.0, hop_fit: bool = True):
         if not (meas_noise > 0 and math.isfinite(meas_noise)):
             raise ControllerError(f"vertical estimator: measurement noise must be positive, got {meas_noise}")
         if not (0.0 <= restitution < 1.0):
@@ -239,6 +242,7 @@ class VerticalEstimator:
         self.min_leave_height = float(min_leave_height)
         self.cusum_drift = max(cusum_drift * meas_noise, 0.5 * min_leave_height)
         self.cusum_limit = max(cusum_sigmas * meas_noise, min_leave_height)
+        self.hop_fit = bool(hop_fit)
         self.reset()
 
     def reset(self) -> None:
@@ -258,6 +262,9 @@ class VerticalEstimator:
         self.takeoff_z = 0.0
         self.landed_this_frame = False
         self.t_span = 0.0  # the last update's time step
+        self.flight_seen: list[tuple[float, float, float, float]] = []  # (t, ball z, plate z, plate vz) in the air
+        self.learnt_at_landing = False  # the last landing added a hop's restitution (re-learnt when re-timed)
+        self.retimed = False  # the last impact has been re-timed from its sightings
 
     # -- what was learnt -------------------------------------------------------
     @property
@@ -273,11 +280,16 @@ class VerticalEstimator:
                plate_az: float | None = None) -> VerticalState:
         """Take the height seen at capture time ``t`` (m above the plate, or None) and the plate.
 
+        A height below the plate (a coarse size's error) is taken as 0 by the filter and as it is
+        by the impact fit, whose least squares a clipped error would bias upward near the plate.
         ``plate_z``/``plate_vz`` are the plate surface's height and vertical speed under the ball
         at ``t``; ``plate_az`` its vertical acceleration when the caller knows it (a plate that
         drops faster than gravity leaves the ball behind at once).
         """
         self.landed_this_frame = False
+        raw = height  # a height fit takes the sighting as it is; the filter never below the plate
+        if height is not None:
+            height = max(height, 0.0)
         if self.t is None:
             self._start(t, height, plate_z, plate_vz)
         else:
@@ -289,6 +301,7 @@ class VerticalEstimator:
                 self._watch_takeoff(height, plate_z, plate_vz, plate_az)
             elif height is not None:
                 self._correct(plate_z + height, plate_z)
+                self._refit(t, plate_z + raw, plate_z, plate_vz)
         self.t, self.plate_z, self.plate_vz = t, plate_z, plate_vz
         self.last_height = height
         return self._handed_out()
@@ -309,6 +322,7 @@ class VerticalEstimator:
         self.above = 0
         self.cusum = 0.0
         self.resting_seen = []
+        self.flight_seen = []
 
     def _take_off(self, z: float, vz: float, speed_sigma: float) -> None:
         self.mode = BallMode.FLIGHT
@@ -318,6 +332,7 @@ class VerticalEstimator:
         self.above = 0
         self.cusum = 0.0
         self.resting_seen = []
+        self.flight_seen = []
 
     def _watch_takeoff(self, height, plate_z, plate_vz, plate_az) -> None:
         """A resting ball leaves when the plate falls away faster than gravity, or when seen above it."""
@@ -388,11 +403,13 @@ class VerticalEstimator:
     def _land(self, t: float, plate_z: float, plate_vz: float) -> None:
         """An impact: the relative speed reverses, scaled by the restitution learnt so far."""
         approach = self.vz - plate_vz
-        self._learn_from_hop(t, plate_z, plate_vz, approach)
+        self.learnt_at_landing = self._learn_from_hop(t, plate_z, plate_vz)
+        self.retimed = False
         rebound = -self.restitution * approach
         self.landed_this_frame = True
         if rebound < self.rest_speed:
             self.impacts.append(Impact(t, plate_z, plate_vz, approach, 0.0))
+            self.flight_seen = []
             self.mode = BallMode.ROLLING
             self.z, self.vz = plate_z, plate_vz
             self.pzz = self.pzv = self.pvv = 0.0
@@ -404,7 +421,7 @@ class VerticalEstimator:
         self.pvv += (REBOUND_SIGMA * approach) ** 2
         self.takeoff_z = plate_z
 
-    def _learn_from_hop(self, t: float, plate_z: float, plate_vz: float, approach: float) -> None:
+    def _learn_from_hop(self, t: float, plate_z: float, plate_vz: float) -> bool:
         """The hop that ends now, timed from its take-off impact, measures that take-off's restitution.
 
         Under gravity alone a ball leaving height z1 at world speed v0 meets height z2 after T with
@@ -412,11 +429,11 @@ class VerticalEstimator:
         The approach of that take-off comes from the hop before it when that one was timed too.
         """
         if not self.impacts or self.impacts[-1].rebound <= 0.0:
-            return
+            return False
         last = self.impacts[-1]
         hop = t - last.t
         if hop <= 0.0:
-            return
+            return False
         takeoff = G * hop / 2.0 + (plate_z - last.plate_z) / hop - last.plate_vz
         approach_then = last.approach
         if len(self.impacts) >= 2 and self.impacts[-2].rebound > 0.0:
@@ -430,6 +447,40 @@ class VerticalEstimator:
             if 0.0 <= e < 1.0:
                 # a timing error dT moves e by e dT / T: a hop counts by its duration squared
                 self.hop_restitutions.append((e, (hop / REFERENCE_HOP_S) ** 2))
+                return True
+        return False
+
+    def _refit(self, t: float, z_seen: float, plate_z: float, plate_vz: float) -> None:
+        """Re-time the last impact from the sightings of the hops on both sides of it (:func:`fit_impact`),
+        and carry the hop in the air from there: its speed, the impact's record and the restitution
+        that hop's timing taught.
+
+        Why: the filter lands the ball where it predicted the impact, which a coarse camera's rate
+        puts tens of ms off; every sighting after it says when the ball really left the plate.
+        """
+        self.flight_seen.append((t, z_seen, plate_z, plate_vz))
+        if not self.hop_fit or not self.impacts or self.impacts[-1].rebound <= 0.0:
+            return
+        start = self.impacts[-2].t if len(self.impacts) >= 2 else -math.inf
+        self.flight_seen = [s for s in self.flight_seen if s[0] > start]
+        last = self.impacts[-1]
+        span = RETIME_SPAN_S if self.retimed else REFIT_SPAN_S
+        fit = fit_impact(self.flight_seen, last.t, span, self.restitution, self.r, REBOUND_SIGMA)
+        if fit is None or fit.v_out - fit.plate_vz < self.rest_speed:
+            return
+        if self.learnt_at_landing:
+            self.hop_restitutions.pop()
+        self.impacts.pop()
+        self.learnt_at_landing = self._learn_from_hop(fit.t, fit.plate_z, fit.plate_vz)
+        self.impacts.append(Impact(fit.t, fit.plate_z, fit.plate_vz, fit.v_in - fit.plate_vz,
+                                   fit.v_out - fit.plate_vz))
+        self.retimed = True
+        d = t - fit.t
+        var = fit.v_out_var
+        self.z = max(fit.plate_z + fit.v_out * d - 0.5 * G * d * d, plate_z)
+        self.vz = fit.v_out - G * d
+        self.pzz, self.pzv, self.pvv = d * d * var + 0.01 * self.r, d * var, var
+        self.takeoff_z = fit.plate_z
 
     def _correct(self, z_measured: float, plate_z: float) -> None:
         """The Kalman update on a height sighting (world z); the ball is never below the plate."""
