@@ -278,7 +278,8 @@ def fit_bound_rows(sim, trace: list, seen: list, beliefs: list, horizon: float, 
         anchored = anchored_fit(seen, t_i, _anchor(trace, seen, t_i), t_c, t_s)
         free = free_rate(seen, t_i, t_c, t_s)
         rows.append((s.vz - true[4], None if anchored is None else anchored[1] - plate_vz - true[4],
-                     None if free is None else free - plate_vz - true[4]))
+                     None if free is None else free - plate_vz - true[4], s.vz + plate_vz - true[4] - true[2],
+                     t_s - t_i))
         ahead = [imp for imp in impacts if imp.t > t_s + lead]
         if anchored is not None and ahead:
             nxt = ahead[0].t
@@ -294,14 +295,18 @@ def fit_bound_rows(sim, trace: list, seen: list, beliefs: list, horizon: float, 
 def report_fit_bound(r: dict) -> None:
     """The estimate's rate in flight against what the hop's sightings allow, medians of |error|."""
     rows, he = r["fit_bound"]["rows"], r["fit_bound"]["height_errors"]
-    both = [(abs(a), abs(b)) for a, b, _ in rows if b is not None]
-    free = [(abs(a), abs(c)) for a, _, c in rows if c is not None]
+    both = [(abs(a), abs(b)) for a, b, *_ in rows if b is not None]
+    free = [(abs(a), abs(c)) for a, _, c, *_ in rows if c is not None]
     est, anch = _median(a for a, _ in both), _median(b for _, b in both)
     print(f"    sightings in flight - truth: {1000 * _median(he):+.2f} mm median, RMS "
           f"{1000 * math.sqrt(sum(e * e for e in he) / max(len(he), 1)):.2f} mm over {len(he)}")
     print(f"    rate in flight, median |error|: estimate {1000 * est:.0f} mm/s, anchored fit {1000 * anch:.0f} "
           f"over {len(both)} states (ratio {est / anch:.2f}); free fit {1000 * _median(c for _, c in free):.0f} "
           f"(the estimate {1000 * _median(a for a, _ in free):.0f}) over {len(free)}")
+    signed = [(a, b) for a, b, *_ in rows if b is not None]
+    print(f"    rate in flight, median error: estimate {1000 * _median(a for a, _ in signed):+.0f} mm/s, "
+          f"anchored fit {1000 * _median(b for _, b in signed):+.0f}; the estimate's world rate (its plate's speed "
+          f"added back) {1000 * _median(w[3] for w in rows):+.0f} (|.| {1000 * _median(abs(w[3]) for w in rows):.0f})")
     timing = r["fit_bound"]["timing"]
     est, fit = _median(abs(a) for a, _ in timing), _median(abs(b) for _, b in timing)
     print(f"    impact predicted a lead before it, median |error|: estimate {1000 * est:.1f} ms, anchored fit "

@@ -25,7 +25,8 @@ TRIAL_STEP_S = 0.001  # impact times tried this far apart, then refined between 
 
 @dataclass(frozen=True)
 class ImpactFit:
-    """The impact that best explains two hops' sightings: when, the plate there, the world speeds."""
+    """The impact that best explains two hops' sightings: when, the plate there, the world speeds, and
+    the height the sightings read the ball at on the plate (their offset)."""
 
     t: float
     plate_z: float
@@ -33,7 +34,8 @@ class ImpactFit:
     v_in: float  # world vertical speed just before (m/s; below the plate's: closing)
     v_out: float  # world vertical speed just after
     v_out_var: float  # its variance (m^2/s^2), from the sightings and the prior
-    cost: float  # squared residuals over the measurement variance, the prior's term included
+    offset: float  # the sightings' height over the true one (m): where the two parabolas meet, over the plate
+    cost: float  # squared residuals over the measurement variance, the priors' terms included
 
 
 def plate_at(sightings, t: float) -> tuple[float, float]:
@@ -48,56 +50,82 @@ def plate_at(sightings, t: float) -> tuple[float, float]:
     return edge[2] + edge[3] * (t - edge[0]), edge[3]
 
 
-def _solve_speeds(sightings, t_i: float, restitution: float, r: float, rebound_sigma: float):
-    """Least squares of (v_in, v_out) for an impact at ``t_i``: (ImpactFit, or None where fewer than two
-    sightings precede it, none follows, or the speeds do not close and leave)."""
+def _solve3(a, b):
+    """x with a x = b for a symmetric 3x3 ``a`` (rows of tuples), and a's inverse's middle diagonal
+    element; None when singular."""
+    (a11, a12, a13), (_, a22, a23), (_, _, a33) = a
+    c11 = a22 * a33 - a23 * a23
+    c12 = a13 * a23 - a12 * a33
+    c13 = a12 * a23 - a13 * a22
+    det = a11 * c11 + a12 * c12 + a13 * c13
+    if not det > 0.0:
+        return None
+    c22 = a11 * a33 - a13 * a13
+    c23 = a12 * a13 - a11 * a23
+    c33 = a11 * a22 - a12 * a12
+    x = ((c11 * b[0] + c12 * b[1] + c13 * b[2]) / det, (c12 * b[0] + c22 * b[1] + c23 * b[2]) / det,
+         (c13 * b[0] + c23 * b[1] + c33 * b[2]) / det)
+    return x, c22 / det
+
+
+def _solve_speeds(sightings, t_i: float, restitution: float, r: float, rebound_sigma: float,
+                  offset_sigma: float, plate_sigma: float):
+    """Least squares of (v_in, v_out, offset) for an impact at ``t_i``: (ImpactFit, or None where fewer than
+    two sightings precede it, none follows, or the speeds do not close and leave)."""
     pz, pv = plate_at(sightings, t_i)
-    da = ya = db = yb = 0.0
+    da = ya = sa = db = yb = sb = sy = 0.0
     n_a = n_b = 0
     for t, z, _, _ in sightings:
         d = t - t_i
-        y = z - pz + 0.5 * G * d * d  # z = pz + v d - g d^2 / 2 on either side
+        y = z - pz + 0.5 * G * d * d  # z = pz + offset + v d - g d^2 / 2 on either side
+        sy += y
         if d < 0.0:
-            da, ya, n_a = da + d * d, ya + d * y, n_a + 1
+            da, ya, sa, n_a = da + d * d, ya + d * y, sa + d, n_a + 1
         else:
-            db, yb, n_b = db + d * d, yb + d * y, n_b + 1
+            db, yb, sb, n_b = db + d * d, yb + d * y, sb + d, n_b + 1
     if n_a < 2 or n_b < 1 or da <= 0.0 or db <= 0.0:
         return None
     approach = ya / da - pv  # the hop before's own speed sets the prior's spread
     if approach >= 0.0:
         return None
     e = restitution
-    # prior: v_out - pv = -e (v_in - pv), i.e. v_out + e v_in = (1 + e) pv, sigma rebound_sigma |approach|
-    w = r / (rebound_sigma * approach) ** 2
+    # prior: v_out - pv = -e (v_in - pv), i.e. v_out + e v_in = (1 + e) pv, its spread the restitution's
+    # (rebound_sigma of the approach) and the plate speed's, which enters (1 + e) times
+    w = r / ((rebound_sigma * approach) ** 2 + ((1.0 + e) * plate_sigma) ** 2)
+    wb = r / offset_sigma ** 2  # and the offset about 0
     c = (1.0 + e) * pv
-    a11, a12, a22 = da + w * e * e, w * e, db + w
-    b1, b2 = ya + w * e * c, yb + w * c
-    det = a11 * a22 - a12 * a12
-    v_in = (b1 * a22 - a12 * b2) / det
-    v_out = (a11 * b2 - a12 * b1) / det
+    got = _solve3(((da + w * e * e, w * e, sa), (w * e, db + w, sb), (sa, sb, n_a + n_b + wb)),
+                  (ya + w * e * c, yb + w * c, sy))
+    if got is None:
+        return None
+    (v_in, v_out, offset), var = got
     if v_in >= pv or v_out <= pv:
         return None
-    cost = w * (v_out + e * v_in - c) ** 2
+    cost = w * (v_out + e * v_in - c) ** 2 + wb * offset * offset
     for t, z, _, _ in sightings:
         d = t - t_i
         v = v_in if d < 0.0 else v_out
-        cost += (z - (pz + v * d - 0.5 * G * d * d)) ** 2
-    return ImpactFit(t_i, pz, pv, v_in, v_out, r * a11 / det, cost / r)
+        cost += (z - (pz + offset + v * d - 0.5 * G * d * d)) ** 2
+    return ImpactFit(t_i, pz, pv, v_in, v_out, r * var, offset, cost / r)
 
 
 def fit_impact(sightings, t_guess: float, span: float, restitution: float, r: float,
-               rebound_sigma: float) -> ImpactFit | None:
+               rebound_sigma: float, offset_sigma: float = 0.01, plate_sigma: float = 0.0) -> ImpactFit | None:
     """The impact within ``span`` s of ``t_guess`` that best explains ``sightings``.
 
     ``sightings``: (t, ball z, plate z, plate vz) in time order, from the hop that ended at the
     impact and the one after it; ``r`` the height's measurement variance (m^2); ``rebound_sigma``
-    the rebound's spread about ``-restitution`` times the approach, as a fraction of it. Trial
-    times every :data:`TRIAL_STEP_S`, then the parabola through the best one and its neighbours.
-    None when no trial time has two sightings before it and one after.
+    the rebound's spread about ``-restitution`` times the approach, as a fraction of it;
+    ``offset_sigma`` the prior spread (m) of the sightings' offset, the height a camera whose size
+    reads a little large or small sees the ball at on the plate (both parabolas meet there);
+    ``plate_sigma`` how far (m/s) the plate's speed under the ball may be from the sightings' at the
+    impact (a commanded plate's speed against the drive's, which lags it).
+    Trial times every :data:`TRIAL_STEP_S`, then the parabola through the best one and its
+    neighbours. None when no trial time has two sightings before it and one after.
     """
     n = max(int(math.ceil(span / TRIAL_STEP_S)), 1)
     trials = [t_guess + k * TRIAL_STEP_S for k in range(-n, n + 1)]
-    fits = [_solve_speeds(sightings, t, restitution, r, rebound_sigma) for t in trials]
+    fits = [_solve_speeds(sightings, t, restitution, r, rebound_sigma, offset_sigma, plate_sigma) for t in trials]
     scored = [(f.cost, k) for k, f in enumerate(fits) if f is not None]
     if not scored:
         return None
@@ -108,7 +136,8 @@ def fit_impact(sightings, t_guess: float, span: float, restitution: float, r: fl
         bend = lo - 2.0 * mid + hi
         if bend > 0.0:
             shift = 0.5 * (lo - hi) / bend * TRIAL_STEP_S
-            refined = _solve_speeds(sightings, trials[k] + shift, restitution, r, rebound_sigma)
+            refined = _solve_speeds(sightings, trials[k] + shift, restitution, r, rebound_sigma, offset_sigma,
+                                     plate_sigma)
             if refined is not None and refined.cost <= best.cost:
                 best = refined
     return best

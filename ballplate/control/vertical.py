@@ -88,6 +88,8 @@ TAKEOFF_STEPS = 4  # take-off times tried between two sightings
 TAKEOFF_LR = 9.0  # the fit must explain this many noise variances more than the resting ball does
 REFIT_SPAN_S = 0.03  # an impact is re-timed within this of where the filter put it (first refit)
 RETIME_SPAN_S = 0.01  # and within this of its last re-timing after that
+PLATE_SPEED_SIGMA = 0.1  # the commanded plate's speed at an impact against the drive's (m/s, 1 sigma)
+OFFSET_PRIOR_IMPACTS = 2.0  # the sightings' learnt offset starts at 0, worth this many impacts' fits
 
 
 @dataclass(frozen=True)
@@ -265,8 +267,17 @@ class VerticalEstimator:
         self.flight_seen: list[tuple[float, float, float, float]] = []  # (t, ball z, plate z, plate vz) in the air
         self.learnt_at_landing = False  # the last landing added a hop's restitution (re-learnt when re-timed)
         self.retimed = False  # the last impact has been re-timed from its sightings
+        self.offsets: list[float] = []  # each re-timed impact's last fitted sighting offset (m)
+        self.last_offset: float | None = None  # the current impact's, until the next landing
 
     # -- what was learnt -------------------------------------------------------
+    @property
+    def height_bias(self) -> float:
+        """How high the sightings read the ball (m), learnt from where each impact's two parabolas meet
+        over the plate (a camera whose size reads a pixel fraction large sees everything mm higher),
+        shrunk toward 0 until a few impacts agree; taken off every sighting while the impact fit runs."""
+        return sum(self.offsets) / (len(self.offsets) + OFFSET_PRIOR_IMPACTS)
+
     @property
     def restitution(self) -> float:
         """The prior, pulled toward the hops' own measurements as they come."""
@@ -287,8 +298,10 @@ class VerticalEstimator:
         drops faster than gravity leaves the ball behind at once).
         """
         self.landed_this_frame = False
-        raw = height  # a height fit takes the sighting as it is; the filter never below the plate
+        raw = height  # the impact fit takes the sighting as it is; the filter never below the plate
         if height is not None:
+            if self.hop_fit:
+                height -= self.height_bias
             height = max(height, 0.0)
         if self.t is None:
             self._start(t, height, plate_z, plate_vz)
@@ -404,7 +417,9 @@ class VerticalEstimator:
         """An impact: the relative speed reverses, scaled by the restitution learnt so far."""
         approach = self.vz - plate_vz
         self.learnt_at_landing = self._learn_from_hop(t, plate_z, plate_vz)
-        self.retimed = False
+        if self.retimed and self.last_offset is not None:
+            self.offsets.append(self.last_offset)
+        self.retimed, self.last_offset = False, None
         rebound = -self.restitution * approach
         self.landed_this_frame = True
         if rebound < self.rest_speed:
@@ -465,7 +480,10 @@ class VerticalEstimator:
         self.flight_seen = [s for s in self.flight_seen if s[0] > start]
         last = self.impacts[-1]
         span = RETIME_SPAN_S if self.retimed else REFIT_SPAN_S
-        fit = fit_impact(self.flight_seen, last.t, span, self.restitution, self.r, REBOUND_SIGMA)
+        bias = self.height_bias
+        seen = [(ts, z - bias, pz, pv) for ts, z, pz, pv in self.flight_seen]
+        fit = fit_impact(seen, last.t, span, self.restitution, self.r, REBOUND_SIGMA,
+                         plate_sigma=PLATE_SPEED_SIGMA)
         if fit is None or fit.v_out - fit.plate_vz < self.rest_speed:
             return
         if self.learnt_at_landing:
@@ -474,7 +492,7 @@ class VerticalEstimator:
         self.learnt_at_landing = self._learn_from_hop(fit.t, fit.plate_z, fit.plate_vz)
         self.impacts.append(Impact(fit.t, fit.plate_z, fit.plate_vz, fit.v_in - fit.plate_vz,
                                    fit.v_out - fit.plate_vz))
-        self.retimed = True
+        self.retimed, self.last_offset = True, bias + fit.offset
         d = t - fit.t
         var = fit.v_out_var
         self.z = max(fit.plate_z + fit.v_out * d - 0.5 * G * d * d, plate_z)

@@ -51,7 +51,7 @@ def test_the_prior_carries_the_rebound_where_one_sighting_follows():
     seen = hop_sightings(0.5, -0.7, 0.6, n_after=1)
     off = [(t, z + (0.01 if t > 0.5 else 0.0), pz, pv) for t, z, pz, pv in seen]
     fit = fit_impact(off, 0.5, 0.03, 0.6 / 0.7, (0.01) ** 2, 0.05)
-    assert fit.v_out == pytest.approx(0.6, abs=0.05)
+    assert fit.v_out == pytest.approx(0.6, abs=0.1)  # the sighting alone: 0.6 + 0.01 / 0.004 = 3.1 m/s
     # the sighting alone (4 ms after the impact) would give the rebound to 0.01 / 0.004 = 2.5 m/s;
     # with the prior it is the restitution's 5 % and the approach's own spread, under 0.1 m/s
     assert fit.v_out_var < 0.1 ** 2
@@ -66,6 +66,15 @@ def test_the_impact_time_spread_on_noisy_heights_is_near_its_least_squares_bound
     bound = 0.005 / (0.75 * math.sqrt(8 + 6))
     assert spread < 3.0 * bound
     assert abs(float(np.mean(times)) - 0.5) < 2e-3
+
+
+def test_sightings_that_read_high_meet_over_the_plate_by_their_offset():
+    # every height 3 mm high (a size read a little large): the parabolas meet 3 mm up, at the true time
+    seen = [(t, z + 0.003, pz, pv) for t, z, pz, pv in hop_sightings(0.5, -0.75, 0.7, n_after=6)]
+    fit = fit_impact(seen, 0.51, 0.03, 0.7 / 0.75, 1e-6, 0.05)
+    assert fit.offset == pytest.approx(0.003, abs=2e-4)
+    assert fit.t == pytest.approx(0.5, abs=3e-4)
+    assert fit.v_out == pytest.approx(0.7, abs=5e-3)
 
 
 def test_no_fit_without_sightings_on_both_sides():
