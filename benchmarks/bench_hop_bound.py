@@ -68,9 +68,11 @@ class SteadyHops:
         return self.u * d - 0.5 * G * d * d, self.u - G * d, t_i
 
 
-def pixy2_heights(rig, seed: int, hops: SteadyHops, n: int) -> list[tuple[float, float, float, float, float]]:
-    """(capture t, measured height over the plate, true height over it, plate z, plate vz) of ``n`` frames
-    of plant ``seed``'s Pixy2 (its jitter on the capture times), the ball near the plate's centre."""
+def pixy2_heights(rig, seed: int, hops: SteadyHops, n: int, lag: float) -> list[tuple[float, float, float, float, float]]:
+    """(capture t, measured height over the commanded plate, true height over the plate, commanded plate z,
+    its speed) of ``n`` frames of plant ``seed``'s Pixy2 (its jitter on the capture times), the ball near
+    the plate's centre; the plate trails its command by ``lag`` s, and the height stage measures at the
+    commanded pose, as the loop's does."""
     plant = bounce_plant(seed)
     sim = SimRig(rig, seed=seed, start_xy=(0.0, 0.0), plant=plant)
     camera = SimPixy2(sim, seed=seed + 1)
@@ -84,12 +86,12 @@ def pixy2_heights(rig, seed: int, hops: SteadyHops, n: int) -> list[tuple[float,
     for k in range(1, n + 1):
         t = k * rig.camera.frame_period + max(-0.4 * rig.camera.frame_period,
                                               min(0.4 * rig.camera.frame_period, jitter * rng.standard_normal()))
-        pz, pv = hops.plate(t)
         bz, _, _ = hops.ball(t)
-        over = max(bz - pz, 0.0)
+        over = max(bz - hops.plate(t)[0], 0.0)
+        pz, pv = hops.plate(t + lag)  # the command the plate is still catching up with
         x, y = rng.uniform(-0.005, 0.005, 2)  # where the ball lands wanders by a few mm
+        obs = camera.frame_of(x, y, (home + hops.plate(t)[0], 0.0, 0.0), over, t)
         locator.pose = (home + pz, 0.0, 0.0)
-        obs = camera.frame_of(x, y, locator.pose, over, t)
         locator.locate(obs)
         if obs.z_mm is not None:
             out.append((t, obs.z_mm / 1000.0 - rig.ball.radius, over, pz, pv))
@@ -153,12 +155,12 @@ def med_abs(values) -> float:
     return statistics.median(abs(v) for v in values) if values else math.nan
 
 
-def one_plant(rig, seed: int, n_hops: int, apex: float, lead: float, horizon: float) -> dict:
+def one_plant(rig, seed: int, n_hops: int, apex: float, lead: float, horizon: float, lag: float) -> dict:
     plant = bounce_plant(seed)
     hops = SteadyHops(apex, plant.restitution, t0=0.0)
-    seen = pixy2_heights(rig, seed, hops, int(n_hops * hops.period / rig.camera.frame_period))
+    seen = pixy2_heights(rig, seed, hops, int(n_hops * hops.period / rig.camera.frame_period), lag)
     skip = 5 * hops.period  # the channel learns the restitution over the first hops
-    h_err = [h - over for _, h, over, _, _ in seen if over > 0.0]
+    h_err = [pz + h - hops.ball(t)[0] for t, h, over, pz, _ in seen if over > 0.0]
     sigma = math.sqrt(sum(e * e for e in h_err) / len(h_err))
     fig = {"seed": seed, "e": plant.restitution, "h_median": statistics.median(h_err), "h_rms": sigma}
     for name, states in (("bound", anchored_states(seen, hops, horizon)),
@@ -179,6 +181,8 @@ def main(argv=None) -> int:
     ap.add_argument("--hops", type=int, default=60)
     ap.add_argument("--apex-mm", type=float, default=30.0)
     ap.add_argument("--lead-ms", type=float, default=45.0, help="the planner's lead: impacts predicted this far ahead")
+    ap.add_argument("--lag-ms", type=float, default=0.0,
+                    help="the plate trails the pose the estimator is told by this much (bench bounce measures 17-50 ms)")
     ap.add_argument("--horizon-ms", type=float, default=None,
                     help="each state handed out this far past its capture (default: the rig's camera latency)")
     args = ap.parse_args(argv)
@@ -186,9 +190,10 @@ def main(argv=None) -> int:
     lead = args.lead_ms / 1000.0
     horizon = rig.camera.latency_s if args.horizon_ms is None else args.horizon_ms / 1000.0
     print(f"steady {args.apex_mm:g} mm hops, {args.hops} a plant, the held-out plants' Pixy2; impacts predicted "
-          f"{args.lead_ms:g} ms ahead, the states {1000 * horizon:g} ms past their capture; |error| medians (rate mm/s, impact ms); the filter and the impact fit are the "
+          f"{args.lead_ms:g} ms ahead, the states {1000 * horizon:.1f} ms past their capture, the plate {args.lag_ms:g} ms "
+          f"behind the pose the channel is told; |error| medians (rate mm/s, impact ms); the filter and the impact fit are the "
           f"vertical channel without and with its fit")
-    figs = [one_plant(rig, s, args.hops, args.apex_mm / 1000.0, lead, horizon) for s in HELD_OUT_SEEDS[:args.plants]]
+    figs = [one_plant(rig, s, args.hops, args.apex_mm / 1000.0, lead, horizon, args.lag_ms / 1000.0) for s in HELD_OUT_SEEDS[:args.plants]]
     for f in figs:
         b, k, x = f["bound"], f["filter"], f["fit"]
         print(f"seed {f['seed']}  e {f['e']:.3f}  heights {1000 * f['h_median']:+5.2f} mm median, {1000 * f['h_rms']:4.2f} RMS"
