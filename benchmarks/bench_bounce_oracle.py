@@ -19,6 +19,8 @@ true fall speed), and the plate's acceleration there (below 0: braking, where an
     python benchmarks/bench_bounce_oracle.py --identify            # each plant's drive identified first, as bench bounce does
     python benchmarks/bench_bounce_oracle.py --estimate --beliefs --seeds 10000   # per impact the estimate against the truth
     python benchmarks/bench_bounce_oracle.py --estimate --true-heights 5   # the estimator fed the true heights + 5 mm white noise
+    python benchmarks/bench_bounce_oracle.py --estimate --fit-bound --seeds 10000   # the rate a hop's sightings allow
+    python benchmarks/bench_bounce_oracle.py --estimate --impact-fit --plants 20    # each impact re-timed from its sightings
 
 With ``--hops`` each impact also shows what the planner had planned for it: the planned impact is
 where the commanded heave, shifted forward by the planner's lead, crosses the home height rising
@@ -35,6 +37,13 @@ the frame's capture plus the estimator's horizon (the rig file's latency; the tr
 command is sent). Then the plate at the true impact, mm over home and mm/s: as commanded (the heave
 last sent, held; what the 3D estimator takes the plate to be) and the truth; and the error of every
 state in flight against the truth at its time (height and rate over the plate).
+
+With ``--fit-bound`` every state in flight is also set beside what the hop's own sightings allow: the
+least-squares parabola of known g through the sightings since the true impact that began the hop,
+anchored at the plate there (its time and height taken from the simulator), its rate carried to the
+state's time, and the impact it predicts a planner's lead before; beside it the same fit unanchored (two
+unknowns), the estimate's rate with its plate's speed added back (the world rate), and the sightings'
+own height error against the truth at their capture.
 """
 
 from __future__ import annotations
@@ -208,6 +217,22 @@ def true_heights(trace: list, sigma: float | None, seed: int):
 
 
 @contextlib.contextmanager
+def fitted_impacts(on: bool):
+    """Within it (``on``) the 3D estimator ``run_sim`` builds re-times each impact from its sightings
+    (``Kalman3DEstimator(impact_fit=True)``), over whatever builds it (:func:`true_heights` too)."""
+    if not on:
+        yield
+        return
+    build = simulate.with_height
+
+    def with_fit(estimator, rig, **options):
+        return build(estimator, rig, impact_fit=True, **options)
+
+    with mock.patch.object(simulate, "with_height", with_fit):
+        yield
+
+
+@contextlib.contextmanager
 def tapped_sightings(seen: list):
     """Within it every height sighting the vertical channel takes is appended to ``seen`` as
     (capture time, ball z, plate z, plate vz), world m (the plate the channel puts under the ball)."""
@@ -336,7 +361,7 @@ def state_time(t: float, estimator) -> float:
 def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, camera: str,
                params: dict | None = None, backlash: bool = True, plant_accel: bool = False,
                identify: bool = False, beliefs: bool = False, heights: float | None = None,
-               fit_bound: bool = False) -> dict:
+               fit_bound: bool = False, impact_fit: bool = False) -> dict:
     """One steady 30 mm run on held-out plant ``seed``: bench bounce's figures and the impact rows
     (``backlash`` False: the plant's gear backlash taken out, everything else as drawn; ``plant_accel``:
     the planner's ``max_plate_accel`` set to the plant's true heave acceleration, a diagnosis; ``identify``:
@@ -366,7 +391,8 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
         if rec.updated and rec.tilt is not None:
             sent.append((rec.t_cmd, rec.tilt.height(home)))
 
-    with true_heights(trace, heights, seed), kept_estimators(built), tapped_sightings(seen):
+    with true_heights(trace, heights, seed), fitted_impacts(impact_fit), kept_estimators(built), \
+            tapped_sightings(seen):
         run_sim(rig, controller, {"apex_mm": STEADY_APEX_M * 1000.0, **params}, duration=duration,
                 start_xy=(0.0, 0.0), seed=seed, camera=camera, plant=plant, start_z=STEADY_APEX_M, on_sim=on_sim,
                 status=status, oracle=truth)
@@ -471,12 +497,16 @@ def main(argv=None) -> int:
                          "in place of the camera's (a diagnosis)")
     ap.add_argument("--fit-bound", action="store_true",
                     help="with --estimate: each state's rate in flight beside the least-squares fit of its hop's sightings")
+    ap.add_argument("--impact-fit", action="store_true",
+                    help="with --estimate: the 3D estimator re-times each impact from the sightings on both sides")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a controller parameter")
     args = ap.parse_args(argv)
     if args.true_heights is not None and not args.estimate:
         ap.error("--true-heights needs --estimate")
     if args.fit_bound and not args.estimate:
         ap.error("--fit-bound needs --estimate")
+    if args.impact_fit and not args.estimate:
+        ap.error("--impact-fit needs --estimate")
     rig = load_rig("bounce")
     if args.bounds:
         print("\n".join(paper_bounds(rig)))
@@ -487,9 +517,9 @@ def main(argv=None) -> int:
     results = [oracle_run(rig, seed, args.controller, args.duration, not args.estimate, args.camera, params,
                           not args.no_backlash, args.plant_accel, args.identify, args.beliefs,
                           None if args.true_heights is None else args.true_heights / 1000.0,
-                          args.fit_bound) for seed in seeds]
+                          args.fit_bound, args.impact_fit) for seed in seeds]
     told = ("told the plants drives, " if args.plant_accel else "") + ("drives identified, " if args.identify else "")
-    fed = f"estimate ({args.camera})" if args.estimate else "true state"
+    fed = f"estimate ({args.camera}{', impacts re-timed' if args.impact_fit else ''})" if args.estimate else "true state"
     if args.estimate and args.true_heights is not None:
         fed = f"estimate ({args.camera}'s positions, the true heights + {args.true_heights:g} mm white noise)"
     print(f"{args.controller} {params or ''}, {fed}, {told}{len(seeds)} {'tuning' if args.tuning else 'held-out'} "

@@ -67,6 +67,8 @@ class Kalman3DEstimator(Estimator):
     / 1000) or None; ``pose`` the plate's commanded pose at ``t`` (height, roll, pitch), None for
     the home pose. The loop passes the last two when ``wants_height`` is set. Every other
     attribute (``latency_s``, ``last_event``, ``describe`` ...) is the 2-D filter's.
+    ``impact_fit``: the vertical channel re-times each impact from the sightings on both sides of it
+    (:mod:`ballplate.control.hop_fit`); off by default (measured on the bounce benchmark's page).
     """
 
     wants_height = True
@@ -77,7 +79,7 @@ class Kalman3DEstimator(Estimator):
         return self.planar.latency_s
 
     def __init__(self, planar: KalmanEstimator, rig: RigConfig, height_noise: float | None = None,
-                 restitution: float | None = None):
+                 restitution: float | None = None, impact_fit: bool = False):
         if not isinstance(planar, KalmanEstimator):
             raise ControllerError("3D estimator: it composes the Kalman filter, not "
                                   f"{type(planar).__name__}")
@@ -88,7 +90,7 @@ class Kalman3DEstimator(Estimator):
         noise = height_meas_noise(rig) if height_noise is None else float(height_noise)
         self.vertical = VerticalEstimator(
             noise, latency_s=planar.latency_s,
-            restitution=rig.ball.restitution if restitution is None else restitution)
+            restitution=rig.ball.restitution if restitution is None else restitution, hop_fit=impact_fit)
         self._plate: tuple[float, float] | None = None  # (t, plate surface z) at the last update
         self.last_vertical = None
 
@@ -131,8 +133,11 @@ class Kalman3DEstimator(Estimator):
 
     def describe(self) -> dict:
         v = self.vertical
-        return {**self.planar.describe(), "height_noise_m": math.sqrt(v.r),
-                "restitution_prior": v.prior_restitution}
+        out = {**self.planar.describe(), "height_noise_m": math.sqrt(v.r),
+               "restitution_prior": v.prior_restitution}
+        if v.hop_fit:  # the record of a run without it stays as it was
+            out["impact_fit"] = True
+        return out
 
 
 def with_height(estimator, rig: RigConfig, **options):

@@ -222,12 +222,15 @@ class VerticalEstimator:
         less ``cusum_drift`` sigmas, crossing ``cusum_sigmas`` sigmas, starts a ballistic fit of
         the sightings (:func:`fit_takeoff`); a hop that rises less than ``leave_sigmas`` sigmas
         over several frames is seen by it where no single sighting stands out.
+    hop_fit : bool
+        Re-time each impact from the sightings on both sides of it and learn the sightings' height
+        offset (:meth:`_refit`); off, the filter lands the ball where it predicted the impact.
     """
 
     def __init__(self, meas_noise: float, latency_s: float = 0.0, restitution: float = 0.8,
                  rest_speed: float = 0.14, process_accel: float = 1.0, leave_sigmas: float = 4.0,
                  min_leave_height: float = 0.004, prior_weight: float = 1.0, cusum_drift: float = 0.5,
-                 cusum_sigmas: float = 3.0, hop_fit: bool = True):
+                 cusum_sigmas: float = 3.0, hop_fit: bool = False):
         if not (meas_noise > 0 and math.isfinite(meas_noise)):
             raise ControllerError(f"vertical estimator: measurement noise must be positive, got {meas_noise}")
         if not (0.0 <= restitution < 1.0):
