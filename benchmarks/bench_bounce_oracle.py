@@ -60,6 +60,7 @@ import numpy as np
 
 import ballplate.evaluation.simulate as simulate
 from ballplate.control.estimator_3d import Kalman3DEstimator, plate_surface_z
+from ballplate.control.hop_fit import plate_at
 from ballplate.control.vertical import VerticalEstimator
 from ballplate.core.config import G, load_rig
 from ballplate.control.controllers.bounce import time_to_fall
@@ -233,15 +234,19 @@ def fitted_impacts(on: bool):
 
 
 @contextlib.contextmanager
-def tapped_sightings(seen: list):
+def tapped_sightings(seen: list, learnt: list | None = None):
     """Within it every height sighting the vertical channel takes is appended to ``seen`` as
-    (capture time, ball z, plate z, plate vz), world m (the plate the channel puts under the ball)."""
+    (capture time, ball z, plate z, plate vz), world m (the plate the channel puts under the ball),
+    and its restitution after each to ``learnt``."""
     update = VerticalEstimator.update
 
     def tap(self, t, height, plate_z, plate_vz, *rest, **kw):
         if height is not None:
             seen.append((t, plate_z + height, plate_z, plate_vz))
-        return update(self, t, height, plate_z, plate_vz, *rest, **kw)
+        out = update(self, t, height, plate_z, plate_vz, *rest, **kw)
+        if learnt is not None:
+            learnt.append(self.restitution)
+        return out
 
     with mock.patch.object(VerticalEstimator, "update", tap):
         yield
@@ -314,12 +319,15 @@ def fit_bound_rows(sim, trace: list, seen: list, beliefs: list, horizon: float, 
     for nxt, est, fit in timing:  # the last state a lead before each impact
         last[nxt] = (est, fit)
     errors = [z - pz - _truth_at(trace, t)[3] for t, z, pz, _ in seen if _truth_at(trace, t)[3] > 0.001]
-    return {"rows": rows, "timing": list(last.values()), "height_errors": errors}
+    plate = [plate_at(seen, imp.t)[1] - _truth_at(trace, imp.t)[2] for imp in impacts
+             if seen[0][0] < imp.t < seen[-1][0]]
+    return {"rows": rows, "timing": list(last.values()), "height_errors": errors, "plate_speed": plate}
 
 
 def report_fit_bound(r: dict) -> None:
     """The estimate's rate in flight against what the hop's sightings allow, medians of |error|."""
     rows, he = r["fit_bound"]["rows"], r["fit_bound"]["height_errors"]
+    print(f"    restitution the vertical channel learnt by the run's end {r['learnt_e']:.3f} (the plant's {r['e']:.3f})")
     both = [(abs(a), abs(b)) for a, b, *_ in rows if b is not None]
     free = [(abs(a), abs(c)) for a, _, c, *_ in rows if c is not None]
     est, anch = _median(a for a, _ in both), _median(b for _, b in both)
@@ -332,6 +340,10 @@ def report_fit_bound(r: dict) -> None:
     print(f"    rate in flight, median error: estimate {1000 * _median(a for a, _ in signed):+.0f} mm/s, "
           f"anchored fit {1000 * _median(b for _, b in signed):+.0f}; the estimate's world rate (its plate's speed "
           f"added back) {1000 * _median(w[3] for w in rows):+.0f} (|.| {1000 * _median(abs(w[3]) for w in rows):.0f})")
+    plate = r["fit_bound"]["plate_speed"]
+    print(f"    the plate's speed the channel takes at the true impacts (its commanded poses between sightings) - "
+          f"the true: median {1000 * _median(plate):+.0f} mm/s (|.| {1000 * _median(abs(p) for p in plate):.0f}) "
+          f"over {len(plate)}")
     timing = r["fit_bound"]["timing"]
     est, fit = _median(abs(a) for a, _ in timing), _median(abs(b) for _, b in timing)
     print(f"    impact predicted a lead before it, median |error|: estimate {1000 * est:.1f} ms, anchored fit "
@@ -374,7 +386,7 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
     if identify:
         rig = identified_rig(rig, plant, seed)
     params = {**(params or {}), **({"max_plate_accel": accel} if plant_accel else {})}
-    sims, samples, trace, commands, states, sent, built, seen = [], [], [], [], [], [], [], []
+    sims, samples, trace, commands, states, sent, built, seen, learnt = [], [], [], [], [], [], [], [], []
     home = rig.geometry.home_height
     sampler = _sampler(trace)
 
@@ -392,7 +404,7 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
             sent.append((rec.t_cmd, rec.tilt.height(home)))
 
     with true_heights(trace, heights, seed), fitted_impacts(impact_fit), kept_estimators(built), \
-            tapped_sightings(seen):
+            tapped_sightings(seen, learnt):
         run_sim(rig, controller, {"apex_mm": STEADY_APEX_M * 1000.0, **params}, duration=duration,
                 start_xy=(0.0, 0.0), seed=seed, camera=camera, plant=plant, start_z=STEADY_APEX_M, on_sim=on_sim,
                 status=status, oracle=truth)
@@ -410,7 +422,7 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
             "decayed_s": None if lost else time_to_rest(samples, 0.0), **fig, "impacts": rows,
             "beliefs": believed, "flight_errors": flight_errors(trace, states) if beliefs else [],
             "fit_bound": fit_bound_rows(sims[0], trace, seen, states, built[0].latency_s or 0.0, lead)
-            if fit_bound and built and seen else None}
+            if fit_bound and built and seen else None, "learnt_e": learnt[-1] if learnt else None}
 
 
 def _median(values) -> float:
