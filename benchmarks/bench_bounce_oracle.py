@@ -370,6 +370,20 @@ def state_time(t: float, estimator) -> float:
     return t + (estimator.latency_s or 0.0)
 
 
+def planner_lead(controller: str, params: dict) -> float:
+    """The planner's lead (s): its ``lead_s`` + ``late_s``, as set or by default."""
+    defaults = {p.name: p.default for p in get_controller(controller).params}
+    return params.get("lead_s", defaults.get("lead_s", 0.0)) + params.get("late_s", defaults.get("late_s", 0.0))
+
+
+def with_plates(believed: list[dict], home: float, sent: list, trace: list) -> list[dict]:
+    """Each impact row with the plate there: (commanded height over home, its rate, the true two)."""
+    for b, plate in zip(believed, commanded_plate(home, sent, [b["t"] for b in believed])):
+        true = _truth_at(trace, b["t"])
+        b["plate"] = (*plate, true[1] - home, true[2])
+    return believed
+
+
 def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, camera: str,
                params: dict | None = None, backlash: bool = True, plant_accel: bool = False,
                identify: bool = False, beliefs: bool = False, heights: float | None = None,
@@ -410,14 +424,10 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
                 status=status, oracle=truth)
     lost = bool(samples and samples[-1].lost)
     fig = hop_figures(hops_of(samples), STEADY_APEX_M, lambda t: (0.0, 0.0))
-    defaults = {p.name: p.default for p in get_controller(controller).params}
-    lead = params.get("lead_s", defaults.get("lead_s", 0.0)) + params.get("late_s", defaults.get("late_s", 0.0))
+    lead = planner_lead(controller, params)
     rows = with_plans(impact_rows(sims[0], trace, STEADY_APEX_M, plant.restitution),
                       planned_impacts(commands, home, lead))
-    believed = belief_rows(sims[0], trace, states, lead) if beliefs else []
-    for b, plate in zip(believed, commanded_plate(home, sent, [b["t"] for b in believed])):
-        true = _truth_at(trace, b["t"])
-        b["plate"] = (*plate, true[1] - home, true[2])
+    believed = with_plates(belief_rows(sims[0], trace, states, lead) if beliefs else [], home, sent, trace)
     return {"seed": seed, "e": plant.restitution, "accel": accel, "lost": lost,
             "decayed_s": None if lost else time_to_rest(samples, 0.0), **fig, "impacts": rows,
             "beliefs": believed, "flight_errors": flight_errors(trace, states) if beliefs else [],
@@ -486,7 +496,7 @@ def paper_bounds(rig, apex: float = STEADY_APEX_M, margin: float = 0.006) -> lis
     return out
 
 
-def main(argv=None) -> int:
+def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controller", default="bounce")
     ap.add_argument("--plants", type=int, default=6)
@@ -512,6 +522,11 @@ def main(argv=None) -> int:
     ap.add_argument("--impact-fit", action="store_true",
                     help="with --estimate: the 3D estimator re-times each impact from the sightings on both sides")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a controller parameter")
+    return ap
+
+
+def main(argv=None) -> int:
+    ap = parser()
     args = ap.parse_args(argv)
     if args.true_heights is not None and not args.estimate:
         ap.error("--true-heights needs --estimate")

@@ -142,11 +142,14 @@ def test_true_heights_noise_is_white_at_its_sigma():
     est.vertical.update = spy
     for k in range(2000):
         est.update(k / 60.0, (0.0, 0.0), TiltCommand(0.0, 0.0), height=0.5, pose=(home, 0.0, 0.0))
-    # what the channel is handed is clipped at the plate (height 0): the mean of max(N(0, sigma), 0) is sigma / sqrt(2 pi)
+    # the channel is handed the sighting as it is, below the plate too (it clips it for its filter itself):
+    # N(0, sigma) about the resting ball, its mean within 3 sigma / sqrt(n) of 0
     values = [h for h in seen if h is not None]
     mean = sum(values) / len(values)
-    assert mean == pytest.approx(0.005 / math.sqrt(2.0 * math.pi), rel=0.08)
-    assert sum(h == 0.0 for h in values) / len(values) == pytest.approx(0.5, abs=0.05)
+    spread = math.sqrt(sum((h - mean) ** 2 for h in values) / len(values))
+    assert abs(mean) < 3.0 * 0.005 / math.sqrt(len(values))
+    assert spread == pytest.approx(0.005, rel=0.08)
+    assert sum(h < 0.0 for h in values) / len(values) == pytest.approx(0.5, abs=0.05)
 
 
 def test_each_state_is_for_its_capture_plus_the_estimators_own_horizon_extra_latency_included():
