@@ -476,8 +476,10 @@ class VerticalEstimator:
         Why: the filter lands the ball where it predicted the impact, which a coarse camera's rate
         puts tens of ms off; every sighting after it says when the ball really left the plate.
         """
+        if not self.hop_fit:
+            return
         self.flight_seen.append((t, z_seen, plate_z, plate_vz))
-        if not self.hop_fit or not self.impacts or self.impacts[-1].rebound <= 0.0:
+        if not self.impacts or self.impacts[-1].rebound <= 0.0:
             return
         start = self.impacts[-2].t if len(self.impacts) >= 2 else -math.inf
         self.flight_seen = [s for s in self.flight_seen if s[0] > start]
