@@ -67,6 +67,8 @@ class Kalman3DEstimator(Estimator):
     / 1000) or None; ``pose`` the plate's commanded pose at ``t`` (height, roll, pitch), None for
     the home pose. The loop passes the last two when ``wants_height`` is set. Every other
     attribute (``latency_s``, ``last_event``, ``describe`` ...) is the 2-D filter's.
+    ``impact_fit``: the vertical channel re-times each impact from the sightings on both sides of it
+    (:mod:`ballplate.control.hop_fit`); off by default (measured on the bounce benchmark's page).
     """
 
     wants_height = True
@@ -77,7 +79,7 @@ class Kalman3DEstimator(Estimator):
         return self.planar.latency_s
 
     def __init__(self, planar: KalmanEstimator, rig: RigConfig, height_noise: float | None = None,
-                 restitution: float | None = None):
+                 restitution: float | None = None, impact_fit: bool = False):
         if not isinstance(planar, KalmanEstimator):
             raise ControllerError("3D estimator: it composes the Kalman filter, not "
                                   f"{type(planar).__name__}")
@@ -88,7 +90,7 @@ class Kalman3DEstimator(Estimator):
         noise = height_meas_noise(rig) if height_noise is None else float(height_noise)
         self.vertical = VerticalEstimator(
             noise, latency_s=planar.latency_s,
-            restitution=rig.ball.restitution if restitution is None else restitution)
+            restitution=rig.ball.restitution if restitution is None else restitution, hop_fit=impact_fit)
         self._plate: tuple[float, float] | None = None  # (t, plate surface z) at the last update
         self.last_vertical = None
 
@@ -121,7 +123,7 @@ class Kalman3DEstimator(Estimator):
         # a sighting the 2-D filter gated out (a false blob) or a non-finite size is no height either
         if (meas is not None and height is not None and math.isfinite(height)
                 and planar.last_event in ("init", "update", "relock")):
-            seen = max(float(height) - self.radius, 0.0)
+            seen = float(height) - self.radius  # below 0 too: the vertical channel clips it where it must
         vs = self.vertical.update(t, seen, plate_z, plate_vz)
         self.last_vertical = vs
         # z and its rate relative to the plate under the ball (the plate's speed held over the latency,
@@ -131,8 +133,11 @@ class Kalman3DEstimator(Estimator):
 
     def describe(self) -> dict:
         v = self.vertical
-        return {**self.planar.describe(), "height_noise_m": math.sqrt(v.r),
-                "restitution_prior": v.prior_restitution}
+        out = {**self.planar.describe(), "height_noise_m": math.sqrt(v.r),
+               "restitution_prior": v.prior_restitution}
+        if v.hop_fit:  # the record of a run without it stays as it was
+            out["impact_fit"] = True
+        return out
 
 
 def with_height(estimator, rig: RigConfig, **options):
