@@ -41,45 +41,47 @@ def read_clip(path: Path) -> list:
     return frames
 
 
-def read_distinct(path: Path, threshold: int = 8) -> tuple[list, list[int]]:
-    """The frames of ``path`` that differ from the last one kept by more than ``threshold`` somewhere, and their indices."""
+def distinct_frames(path: Path, threshold: int = 8):
+    """Yield (index, frame) for each frame of ``path`` that differs from the last one kept by more than ``threshold``
+    somewhere: one frame in memory at a time, as a whole source video is about 2 GB decoded."""
     import cv2
     import numpy as np
 
     cap = cv2.VideoCapture(str(path))
-    frames, indices, last, k = [], [], None, 0
+    last, k = None, 0
     while True:
         ok, frame = cap.read()
         if not ok:
             break
         wide = frame.astype(np.int16)
         if last is None or int(np.abs(wide - last).max()) > threshold:
-            frames.append(frame)
-            indices.append(k)
+            yield k, frame
             last = wide
         k += 1
-    if not frames:
-        raise SystemExit(f"bench_tracker_glare: error: no frames read from {path}")
-    return frames, indices
 
 
-def detection_report(sig, frames, name: str, indices=None) -> None:
-    """Print the tracker's and the plain pass's detections on ``frames`` (``indices``: their numbers in the source)."""
+def detection_report(sig, frames, name: str) -> None:
+    """Print the tracker's and the plain pass's detections on ``frames``, (index, frame) pairs taken in one pass."""
     from ballplate.vision.tracker import BallTracker
 
-    n = len(frames)
-    indices = list(range(n)) if indices is None else indices
     tracker = BallTracker(sig)
-    balls = [tracker.update(f)[0] for f in frames]
-    hits = [b is not None for b in balls]
-    plain = [plain_pass(sig, f) for f in frames]
-    plain_hits = [p is not None for p in plain]
-    # where both found something: the plain pass's largest blob away from the tracker's ball (the hand, the stick)
-    apart = sum(1 for b, p in zip(balls, plain) if b is not None and p is not None
-                and math.hypot(b.x - p[0], b.y - p[1]) > 0.5 * max(b.width, b.height))
+    hits, plain_hits, indices, apart, shape = [], [], [], 0, None
+    for k, frame in frames:
+        ball, plain = tracker.update(frame)[0], plain_pass(sig, frame)
+        indices.append(k)
+        hits.append(ball is not None)
+        plain_hits.append(plain is not None)
+        shape = frame.shape
+        # where both found something: the plain pass's largest blob away from the tracker's ball (the hand, the stick)
+        if ball is not None and plain is not None and \
+                math.hypot(ball.x - plain[0], ball.y - plain[1]) > 0.5 * max(ball.width, ball.height):
+            apart += 1
+    n = len(hits)
+    if n == 0:
+        raise SystemExit(f"bench_tracker_glare: error: no frames read from {name}")
     runs = [(indices[k], length) for k, length in missed_runs(hits)]
     st = tracker.stats
-    print(f"{name}, {n} frames, 640x480, signature green")
+    print(f"{name}, {n} frames, {shape[1]}x{shape[0]}, signature green")
     print(f"default tracker: {sum(hits)}/{n} detected ({100 * sum(hits) / n:.1f} %), "
           f"window {st.window_searches}, wide {st.wide_searches}, full {st.full_searches}")
     print(f"plain threshold + largest contour: {sum(plain_hits)}/{n} ({100 * sum(plain_hits) / n:.1f} %)")
@@ -227,12 +229,11 @@ def main(argv=None) -> int:
     if args.footage is not None:
         if not args.footage.is_file():
             raise SystemExit(f"bench_tracker_glare: error: no such video: {args.footage}")
-        frames, indices = read_distinct(args.footage)
-        detection_report(sig, frames, f"footage: {args.footage.name}, distinct frames", indices)
+        detection_report(sig, distinct_frames(args.footage), f"footage: {args.footage.name}, distinct frames")
         return 0
     frames = read_clip(CLIP)
 
-    detection_report(sig, frames, f"clip: {CLIP.name}")
+    detection_report(sig, enumerate(frames), f"clip: {CLIP.name}")
 
     search = BallTracker(sig)
 
