@@ -11,13 +11,15 @@ then the file it wrote read back and the estimates it printed, each next to the 
 - latency: the printed estimate (the one written, what the estimator predicts over: a target leaving the host
   to the ball's response received, the plate modelled at the rig file's stepper limits) and its sigma against
   the loop's true latency, the plant's camera latency plus the board's part of the link, which sim-rig
-  measures on its own clock (``blocks_transport_mean_ms``: from each camera frame to its BLOCKS leaving the board),
+  measures on its own clock (``blocks_transport_mean_ms``: from each camera frame's delivery to its BLOCKS leaving the board),
   plus the host's part, from each BLOCKS leaving the board to the next SET_TARGETS arriving, also on the
   board's clock (``targets_round_trip_mean_ms``: the pty both ways, the host's reader and its loop; means, as
   the fit reads them), plus the
   plate's lag behind its motors (the shafts' backlash: on ``sim-rig`` the firmware's planner runs the rig file's
   limits, so the backlash is the drive's only lag past the link), measured on the simulator's own plate in a
-  ``balance --sim --plant`` recording of the same plant and run (target 0.2 frames);
+  ``balance --sim --plant`` recording of the same plant and run, plus the time the emulated plate had held the
+  firmware's count at each frame's exposure (``plate_hold_mean_ms``: it takes the counts at the end of each pass
+  of the board's thread) (target 0.2 frames);
 - the ball kind printed against the plant's; the board's clock (the stalls it caught up on, and those it
   did not, in s); and, for a run that saved nothing, its last line.
 
@@ -114,7 +116,7 @@ def live(seed: int, duration: float, work: Path, keep: Path | None = None) -> di
             # the kind printed (a file that already held it is not rewritten): None when not determined
             "hollow": {"hollow": True, "solid": False}.get(kind.group(1)) if kind else None,
             "transport_ms": truth.get("blocks_transport_mean_ms"), "loop_ms": float(loop.group(1)) if loop else None,
-            "round_trip_ms": truth.get("targets_round_trip_mean_ms"),
+            "round_trip_ms": truth.get("targets_round_trip_mean_ms"), "hold_ms": truth.get("plate_hold_mean_ms"),
             "caught_up_s": truth.get("board_caught_up_s"),
             "behind_s": truth.get("board_behind_s")}
 
@@ -202,7 +204,7 @@ def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None
             r["offline"] = sim
     r["host_ms"] = r["round_trip_ms"] if r["round_trip_ms"] is not None else r["loop_ms"]
     truth = live_latency_frames(plant.latency_frames, r["transport_ms"] or 0.0, r["host_ms"] or 0.0,
-                                sim["backlash_lag"], FPS)
+                                sim["backlash_lag"], FPS, hold_ms=r["hold_ms"] or 0.0)
     r.update(true_roll=plant.roll_offset_deg, true_pitch=plant.pitch_offset_deg, true_hollow=plant.hollow,
              camera_latency=plant.latency_frames, backlash_lag=sim["backlash_lag"],
              true_latency=truth, offline_true_latency=sim["truth"])
@@ -213,7 +215,7 @@ def row(seed: int, duration: float, with_offline: bool, keep: Path | None = None
 
 
 HEADER = (f"{'seed':>6} {'exit':>4} | {'roll':>7} {'true':>7} {'pitch':>7} {'true':>7} {'err':>6} | {'latency':>7} "
-          f"{'sigma':>5} {'det':>3} {'cam':>5} {'board':>5} {'host':>5} {'lash':>5} {'true':>5} {'err':>6} | {'ball':>6} {'true':>6} | "
+          f"{'sigma':>5} {'det':>3} {'cam':>5} {'board':>5} {'host':>5} {'lash':>5} {'hold':>5} {'true':>5} {'err':>6} | {'ball':>6} {'true':>6} | "
           f"{'caught':>6} {'behind':>6}")
 
 
@@ -251,11 +253,11 @@ def print_row(r: dict) -> None:
         return f"{v:{fmt}}" if isinstance(v, (int, float)) and not (isinstance(v, float) and math.isnan(v)) else \
             f"{'-':>{int(fmt.split('.')[0].lstrip('+'))}}"
 
-    board, host = ((v or 0.0) / 1000.0 * FPS for v in (r["transport_ms"], r["host_ms"]))
+    board, host, hold = ((v or 0.0) / 1000.0 * FPS for v in (r["transport_ms"], r["host_ms"], r["hold_ms"]))
     print(f"{r['seed']:>6} {r['exit']:>4} | {num(r['roll'], '+7.3f')} {r['true_roll']:+7.3f} "
           f"{num(r['pitch'], '+7.3f')} {r['true_pitch']:+7.3f} {num(r['level_err'], '6.3f')} | "
           f"{num(r['latency'], '7.2f')} {num(r['latency_sigma'], '5.2f')} {'yes' if r['latency_determined'] else 'no':>3} "
-          f"{r['camera_latency']:5.2f} {board:5.2f} {host:5.2f} {r['backlash_lag']:5.2f} {r['true_latency']:5.2f} {num(r['latency_err'], '+6.2f')} | "
+          f"{r['camera_latency']:5.2f} {board:5.2f} {host:5.2f} {r['backlash_lag']:5.2f} {hold:5.2f} {r['true_latency']:5.2f} {num(r['latency_err'], '+6.2f')} | "
           f"{_kind(r['hollow']):>6} {_kind(r['true_hollow']):>6} | {num(r['caught_up_s'], '6.2f')} "
           f"{num(r['behind_s'], '6.2f')}   (load {os.getloadavg()[0]:.1f}) {r['why']}", flush=True)
     if "step_live" in r:
@@ -330,7 +332,8 @@ def main(argv=None) -> int:
     print("level (deg): written and true; latency (frames): estimate, sigma, determined, the plant's camera, the "
           "board's part of the link, the host's part (from a BLOCKS leaving the board to the next SET_TARGETS arriving, "
           "on the board's clock: the pty both ways and the host's loop), the plate's lag "
-          "behind its motors (backlash, on the simulator's plate), their sum (the truth), the error; the board's "
+          "behind its motors (backlash, on the simulator's plate), the plate's hold of each count until the board's "
+          "next pass (at a frame's exposure, mean), their sum (the truth), the error; the board's "
           "stalls (s) caught up on and not")
     print(HEADER)
     rows = []

@@ -10,7 +10,10 @@ The board's clock follows the wall clock, as a real board's does: when the threa
 by the OS, the board catches up on the time it missed in ticks of ``period_s`` (its plant and
 camera with it), so a busy machine delays the board's bytes, as it delays a real host's, but
 does not slow its physics; the host's frames that came in meanwhile are fed spread over the stall.
-Only a stall longer than ``MAX_CATCH_UP_S`` is not caught up.
+Only a stall longer than ``MAX_CATCH_UP_S`` is not caught up. In a pass of normal length the host's
+bytes reach the firmware at the pass's end, when the select woke on them, never at a board time before
+they arrived; a camera frame delivered inside a pass reaches the bus at its end, and the board's part
+of the latency (``blocks_transport_s``) is timed from the camera's delivery.
 """
 
 from __future__ import annotations
@@ -75,7 +78,9 @@ class VirtualFirmware:
                  on_step: Callable[[float, tuple[int, int, int]], None] | None = None,
                  on_event: Callable[[float, int, int], None] | None = None,
                  pixy_frames: Callable[[float], list | None] | None = None,
-                 period_s: float = 0.001):
+                 period_s: float = 0.001, pixy_delivered: Callable[[], float] | None = None):
+        """``pixy_delivered``: the board time (s) the camera delivered the frame ``pixy_frames`` just gave (it
+        reaches the bus at the end of the pass it fell in): the board's part of the latency runs from there."""
         if path is not None:
             check_link_path(path)  # before the (possibly slow) library build
         self.core = CoreRig()
@@ -85,6 +90,7 @@ class VirtualFirmware:
         self.on_step = on_step
         self.on_event = on_event
         self.pixy_frames = pixy_frames
+        self.pixy_delivered = pixy_delivered
         self.period_s = period_s
         self.max_step_s = MAX_TICK_S
         self.caught_up_s = 0.0  # wall time the board caught up on after a stall (s)
@@ -106,8 +112,9 @@ class VirtualFirmware:
         self._at_boundary = True
         self._inject = b""
         self.recent_frames: collections.deque = collections.deque(maxlen=64)
-        # board-clock seconds from each camera frame to its BLOCKS leaving on the UART (the firmware's
-        # poll of the Pixy2, the SPI read, the bytes queued behind others): the board's part of the latency
+        # board-clock seconds from each camera frame's delivery to its BLOCKS leaving on the UART (the wait for
+        # the pass's end, the firmware's poll of the Pixy2, the SPI read, the bytes queued behind others): the
+        # board's part of the latency
         self.blocks_transport_s: collections.deque = collections.deque(maxlen=4096)
         self._frame_t: float | None = None
         self._out_partial = b""
@@ -216,10 +223,12 @@ class VirtualFirmware:
         stalled = dt > self.max_step_s
         data = self._read_host() if (readable or stalled) and self._master >= 0 else b""
         if not stalled:
-            if data:
-                self._time_targets(data, self.core.time_us * 1e-6 + dt)  # they came in during the pass
-                self.core.rx(data)
+            # the bytes came in during the pass (the select woke on them): the firmware gets them at its end,
+            # never at a board time before they arrived
             self._tick(max(int(dt * 1e6), 1))
+            if data:
+                self._time_targets(data, self.core.time_us * 1e-6)
+                self.core.rx(data)
             return
         # Starved by the OS: the physics did not stop meanwhile, so the board catches up on the
         # time it missed, tick by tick (each frame of its camera at its own time), up to a limit.
@@ -266,7 +275,7 @@ class VirtualFirmware:
             frame = self.pixy_frames(t)
             if frame is not None:
                 core.pixy_frame(frame)
-                self._frame_t = t
+                self._frame_t = self.pixy_delivered() if self.pixy_delivered is not None else t
         for t_us, state, reason in core.events():
             if self.on_event is not None:
                 self.on_event(t_us * 1e-6, state, reason)

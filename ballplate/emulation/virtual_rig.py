@@ -18,6 +18,7 @@ setting than the rig file says, the Pixy2 not wired to the SPI header.
 
 from __future__ import annotations
 
+import bisect
 import collections
 import importlib
 import math
@@ -37,6 +38,7 @@ RUNNING = protocol_table.BY_STATE_NAME["RUNNING"]
 MOTORS = "ABC"
 RATE_WINDOW_S = 0.004  # s: the motors' speed from their last 4 ms of pulses (24 steps at full speed)
 MISTAKE_SPECS = ("reversed:M", "swapped:M,M", "microsteps:N", "no-pixy2")
+STEP_TIMES_KEPT = 256  # the passes remembered: more than a camera latency's worth (up to 0.25 s of 1 ms passes)
 
 
 @dataclass(frozen=True)
@@ -153,8 +155,12 @@ class VirtualRig:
         self._zero: tuple[int, int, int] | None = None
         self._recent: collections.deque = collections.deque()  # (t, physical counts) over the rate window
         self._last_drive: tuple | None = None  # the counts and rates the plant was last driven with
+        self._step_times: collections.deque = collections.deque(maxlen=STEP_TIMES_KEPT)  # the passes' ends (s)
+        # each frame's exposure less the pass end whose counts the plate then stood at: the plate holds a count
+        # until the next pass, behind the pulses by this much (s; the plant's part of the live loop's latency)
+        self.plate_hold_s: collections.deque = collections.deque(maxlen=4096)
         self.vf = VirtualFirmware(path, baud=baud, on_step=self._on_step, on_event=self._on_event,
-                                  pixy_frames=self._frame)
+                                  pixy_frames=self._frame, pixy_delivered=self._frame_delivered)
         self._last_k = 0
 
     @property
@@ -179,6 +185,7 @@ class VirtualRig:
         sim = self.sim
         if t > sim.t:
             sim.advance_to(t)
+        self._step_times.append(t)
         # held where the run will start it, while the firmware is not RUNNING as its events have told (the truth's
         # run ends only at the event, later in this tick: a frame of the tick must not see the ball put back)
         if self.place_on_run and self.truth.last_state != RUNNING:
@@ -215,6 +222,10 @@ class VirtualRig:
             return [0.0, 0.0, 0.0]
         return [(b - a) / (t - t0) for a, b in zip(p0, physical)]
 
+    def _frame_delivered(self) -> float:
+        """When the camera delivered its latest frame (s, the board's clock): frame k at k / fps."""
+        return self._last_k * self.period
+
     def _frame(self, t: float):
         k = int(math.floor(t / self.period + 1e-9))
         if k <= self._last_k:
@@ -225,10 +236,19 @@ class VirtualRig:
             return None
         obs = self.camera.read()
         self.frames += 1
+        self._note_plate_hold(obs.t)
         self.truth.sample(t, self.sim.state, obs.blocks)
         return [(b.signature, int(round(b.x)), int(round(b.y)), int(round(b.width)),
                  int(round(b.height)), int(round(b.angle)), b.index & 0xFF, min(b.age, 255))
                 for b in obs.blocks]
+
+    def _note_plate_hold(self, exposed: float) -> None:
+        """How long the plate had held its count at a frame's exposure: from the last pass end before it (the
+        plant is driven with the counts at each pass's end, and a capture inside the next pass sees them)."""
+        times = self._step_times
+        i = bisect.bisect_left(times, exposed) - 1
+        if i >= 0:
+            self.plate_hold_s.append(exposed - times[i])
 
     def say(self, line: str) -> None:
         """Write one whole line to the rig's output: a line of the event thread never lands inside another's."""

@@ -75,20 +75,24 @@ def backlash_lag_frames(path: str | Path) -> float:
 
 
 def live_latency_frames(camera_frames: float, board_ms: float, host_ms: float, backlash_frames: float,
-                        fps: float) -> float:
+                        fps: float, hold_ms: float = 0.0) -> float:
     """The latency a live run on ``sim-rig`` truly has, in frames: the camera's, the link's two parts (ms,
-    on the board's clock: a camera frame to its BLOCKS leaving the board, and that BLOCKS leaving to the
-    command it brings arriving), and the plate's lag behind its motors.
+    on the board's clock: a camera frame's delivery to its BLOCKS leaving the board, and that BLOCKS leaving
+    to the command it brings arriving), the plate's lag behind its motors, and ``hold_ms``, the mean time the
+    emulated plate had held its count at a frame's exposure (it takes the firmware's counts at the end of
+    each pass of the board's thread, a real shaft at each pulse).
 
     Why the link's parts add as they are, with frames timed on the board's clock
-    (:mod:`ballplate.link.frame_clock`): frame k, stamped s_k on the board as the camera delivered it, is
-    placed at T_k = s_k + m
-    (m the clock's typical delay) and the command it brings is stamped T_k too; that command reaches the
-    board at s_k + D_k, D_k its own trip (the board's part, the pty both ways, the host's loop). The ball
-    in frame j, exposed the camera's latency c before s_j, shows the plate as the commands that had
-    reached it then (and the backlash b) left it, so T_j - T_k = c + D_k + b: m cancels, and the latency
-    is the camera's plus each command's own trip. A least-squares shift (``identify``'s fit, as
-    :func:`lag_behind`) reads the time mean of D_k, so ``board_ms`` and ``host_ms`` are the parts' means (a
-    link whose delay has a long tail, a busy host's, has its mean above its median).
+    (:mod:`ballplate.link.frame_clock`): frame j, delivered by the camera at d_j (exposed the camera's
+    latency c before), is read by the firmware and stamped s_j = d_j + w_j (w_j: the wait for the board's
+    pass and for its poll of the Pixy2), leaves in BLOCKS at s_j + u_j, is placed by the host at
+    T_j = s_j + m (m the clock's typical delay), and the command it brings is stamped T_j too and reaches
+    the board at s_j + u_j + h_j. A command stamped T_k shows in the first frame j exposed after it reached
+    the plate (and the backlash b, and the hold z): d_j - c = s_k + u_k + h_k + b + z, so
+    T_j - T_k = c + w_j + u_k + h_k + b + z: m cancels, and the latency is the camera's plus the board's part
+    (w + u, delivery to BLOCKS leaving) plus the host's (h) plus the plate's lag behind the count (b + z).
+    A least-squares shift (``identify``'s fit, as :func:`lag_behind`) reads their time means, so
+    ``board_ms``, ``host_ms`` and ``hold_ms`` are the parts' means (a link whose delay has a long tail, a
+    busy host's, has its mean above its median).
     """
-    return camera_frames + (board_ms + host_ms) / 1000.0 * fps + backlash_frames
+    return camera_frames + (board_ms + host_ms + hold_ms) / 1000.0 * fps + backlash_frames

@@ -31,6 +31,7 @@ def truth_metrics(vr, seed: int) -> dict:
     ratio = run.clock_ratio
     return {**head, "started_s": run.started_s, "ended_s": run.ended_s,
             "rig_clock_per_wall_s": None if ratio is None else round(ratio, 4), **board_clock(vr.vf),
+            "plate_hold_mean_ms": _ms(np.mean, vr.plate_hold_s),
             "message": "ball lost" if metrics["ball_lost"] else
             ("the run ended" if run.ended_s is not None else "still running when sim-rig stopped"),
             **metrics, **hop_record(run)}

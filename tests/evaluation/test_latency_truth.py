@@ -74,3 +74,24 @@ def test_board_timed_frames_lag_by_the_links_mean_delay_not_the_clocks_median():
         # the live truth's sum, given the link's mean, is that lag in frames
         truth = live_latency_frames(camera_s / PERIOD, 0.0, np.mean(trip) * 1e3, 0.0, 1.0 / PERIOD)
         assert lag / PERIOD == pytest.approx(truth, abs=0.5e-3 / PERIOD)
+
+
+def test_a_plate_that_holds_each_count_until_the_next_pass_adds_its_mean_hold():
+    """The emulated plate takes the commands at the ends of the board's 5 ms passes: a frame exposed at t_e
+    shows the plate as the commands that had arrived by the pass end before t_e, so the latency a fit reads
+    grows by the mean hold, and the live truth with that hold is the fitted lag."""
+    camera_s, pass_s = 1.5 * PERIOD, 0.005
+    board, trip, commands, _ = _commands_and_plate(0, camera_s)
+    exposed = board - camera_s
+    held_at = np.floor(exposed / pass_s) * pass_s
+    roll, pitch = (np.interp(held_at, board + trip, commands[:, i], left=0.0) for i in (0, 1))
+    hold = np.mean(exposed - held_at)
+    assert hold > 1e-3
+    clock = BoardFrameClock()
+    stamps = np.array([clock.arrival(b, b + d) for b, d in zip(board, trip)])
+    grid = np.arange(-1.0, stamps[-1] + 0.5, 0.0005)
+    model = [np.interp(grid, stamps, commands[:, i], left=0.0) for i in (0, 1)]
+    lag = lag_behind(stamps, roll, pitch, grid, *model)
+    assert lag == pytest.approx(camera_s + np.mean(trip) + hold, abs=0.5e-3)
+    truth = live_latency_frames(camera_s / PERIOD, 0.0, np.mean(trip) * 1e3, 0.0, 1.0 / PERIOD, hold_ms=hold * 1e3)
+    assert lag / PERIOD == pytest.approx(truth, abs=0.5e-3 / PERIOD)

@@ -24,10 +24,10 @@ def _state(x, y=0.0, roll=0.0, pitch=0.0, lost=False, z=0.0, impacts=0):
     return SimpleNamespace(x=x, y=y, roll=roll, pitch=pitch, lost=lost, z=z, impacts=impacts)
 
 
-def _rig_with(truth, transport_s=(), caught_up_s=0.0, behind_s=0.0, round_trip_s=()):
+def _rig_with(truth, transport_s=(), caught_up_s=0.0, behind_s=0.0, round_trip_s=(), hold_s=()):
     board = SimpleNamespace(blocks_transport_s=list(transport_s), caught_up_s=caught_up_s, behind_s=behind_s,
                             targets_round_trip_s=list(round_trip_s))
-    return SimpleNamespace(truth=truth, sim=SimpleNamespace(plant=Plant()), vf=board)
+    return SimpleNamespace(truth=truth, sim=SimpleNamespace(plant=Plant()), vf=board, plate_hold_s=list(hold_s))
 
 
 def test_the_board_clock_fields_are_the_median_transport_and_the_stalls():
@@ -36,14 +36,16 @@ def test_the_board_clock_fields_are_the_median_transport_and_the_stalls():
     truth.sample(0.0, _state(0.0), [1])
     truth.sample(1 / FPS, _state(0.0), [1])
     m = truth_metrics(_rig_with(truth, [0.004, 0.002, 0.009], caught_up_s=0.25, behind_s=0.1,
-                                round_trip_s=[0.0031, 0.0012, 0.0025, 0.0100]), seed=0)
+                                round_trip_s=[0.0031, 0.0012, 0.0025, 0.0100], hold_s=[0.0002, 0.0011]), seed=0)
     assert m["blocks_transport_ms"] == 4.0  # the middle of 2, 4 and 9 ms
     assert m["targets_round_trip_ms"] == 2.8  # the mean of the middle two, 2.5 and 3.1 ms
     assert m["blocks_transport_mean_ms"] == 5.0 and m["targets_round_trip_mean_ms"] == 4.2  # (2+4+9)/3, 16.8/4
     assert m["board_caught_up_s"] == 0.25 and m["board_behind_s"] == 0.1
+    assert m["plate_hold_mean_ms"] == 0.65  # (0.2 + 1.1) / 2
     none = truth_metrics(_rig_with(truth), seed=0)
     assert none["blocks_transport_ms"] is None and none["targets_round_trip_ms"] is None
     assert none["blocks_transport_mean_ms"] is None and none["targets_round_trip_mean_ms"] is None
+    assert none["plate_hold_mean_ms"] is None
 
 
 def test_only_running_stretches_are_kept_and_timed_from_their_start():
