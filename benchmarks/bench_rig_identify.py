@@ -259,7 +259,8 @@ def print_row(r: dict) -> None:
           f"{num(r['latency'], '7.2f')} {num(r['latency_sigma'], '5.2f')} {'yes' if r['latency_determined'] else 'no':>3} "
           f"{r['camera_latency']:5.2f} {board:5.2f} {host:5.2f} {r['backlash_lag']:5.2f} {hold:5.2f} {r['true_latency']:5.2f} {num(r['latency_err'], '+6.2f')} | "
           f"{_kind(r['hollow']):>6} {_kind(r['true_hollow']):>6} | {num(r['caught_up_s'], '6.2f')} "
-          f"{num(r['behind_s'], '6.2f')}   (load {os.getloadavg()[0]:.1f}) {r['why']}", flush=True)
+          f"{num(r['behind_s'], '6.2f')}   (load {os.getloadavg()[0]:.1f}; the host loop's own median "
+          f"{num(r['loop_ms'], '1.1f')} ms) {r['why']}", flush=True)
     if "step_live" in r:
         print(f"{'':>6} step with the identified rig (median of {len(r['step_live'])}, range): live "
               f"{_spread(r['step_live'])}, balance --sim {_spread(r['step_sim'])}, as sim-rig has the plant "
