@@ -23,8 +23,14 @@ plant's seed as the noise seed), with the identified rig, the default rig and th
 true level and ball (``known_rig``), against the held-out targets; and ``bench control``'s four push
 cases on the plant with the identified and the default rig.
 
+``--nominal N`` measures the fit where the nominal targets are judged instead: the default plant,
+recorded with noise seeds 0 to N-1 (the same 30 s wobble run, ``balance --sim --seed S``), each
+latency against its truth and its own sigma (a sigma that is honest misses by more than two of itself
+on about 1 recording in 20), and the nominal 100 mm step with each file ``identify`` writes (noise
+seeds 0-19, as ``bench control`` runs it): the margin the file's sigmas give, the worst and the median.
+
     python benchmarks/bench_identify.py [--plants 20] [--jobs 2] [--first-seed 500] [--held-out]
-                                        [--hold-margin M] [--cluster tcp://host:8786]
+                                        [--hold-margin M] [--nominal N] [--cluster tcp://host:8786]
 """
 
 from __future__ import annotations
@@ -50,6 +56,7 @@ sys.path.insert(0, str(ROOT))
 
 FIRST_SEED = 500
 STEP_SEEDS = 3
+NOMINAL_STEP_SEEDS = 20  # --nominal: the step's noise seeds with each file, as `bench control` runs it
 RECORD_SEED_OFFSET = 100_000  # --held-out: the recorded run's noise seed, clear of every plant's seed
 
 
@@ -116,6 +123,52 @@ def one(seed: int, held: bool = False, hold_margin: float = 0.0) -> dict:
         shutil.rmtree(work, ignore_errors=True)
 
 
+def nominal_one(seed: int) -> dict:
+    """The default plant recorded with noise seed ``seed``: the latency fitted against its truth, and the
+    nominal step (noise seeds 0-19) with the written file: its margin, worst and median settling."""
+    from ballplate.api import BalanceOptions, balance, load_rig
+    from ballplate.app.identify import IdentifyOptions, identify
+    from ballplate.control.registry import make_controller
+    from ballplate.evaluation.latency_truth import true_latency_frames
+    from ballplate.sim.plant import Plant
+
+    work = Path(tempfile.mkdtemp())
+    try:
+        rec, out = work / "rec", work / "identified.toml"
+        balance(BalanceOptions(trajectory="wobble:60:5:4:0.7", duration_s=30.0, record=str(rec), seed=seed))
+        latency = identify(IdentifyOptions(dataset=str(rec), out=str(out))).latency_frames
+        rig = load_rig(str(out))
+        steps = [held_out_step(rig, None, s)[0] for s in range(NOMINAL_STEP_SEEDS)]  # the default plant
+        return {"seed": seed, "latency": latency.value, "sigma": latency.sigma,
+                "truth": true_latency_frames(rec, Plant().latency_frames),
+                "written_sigma": rig.camera.latency_sigma_frames,
+                "margin": make_controller("lqr-rg", rig, rig.control_period, None).step_margin,
+                "worst": max(steps), "median": float(np.median(steps))}
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def nominal_summary(rows: list[dict]) -> None:
+    """Each recording's latency against its truth and sigma, its file's nominal step; then the fit's bias and
+    whether its sigmas are honest (the errors' spread over the sigmas', the share missed by two sigmas)."""
+    print(f"{'seed':>5} {'latency':>8} {'sigma':>6} {'truth':>6} {'error':>7} {'z':>6} {'written':>7} "
+          f"{'margin':>7} {'worst s':>7} {'median s':>8}")
+    for r in rows:
+        print(f"{r['seed']:>5} {r['latency']:8.3f} {r['sigma']:6.3f} {r['truth']:6.3f} {r['latency'] - r['truth']:+7.3f} "
+              f"{(r['latency'] - r['truth']) / r['sigma']:+6.2f} {r['written_sigma']:7.2f} {r['margin']:7.4f} "
+              f"{r['worst']:7.2f} {r['median']:8.2f}")
+    err = np.array([r["latency"] - r["truth"] for r in rows])
+    sigma = np.array([r["sigma"] for r in rows])
+    z = err / sigma
+    worst = np.array([r["worst"] for r in rows])
+    spread = f"{np.std(err, ddof=1):.3f}" if len(rows) > 1 else "-"
+    print(f"\nthe default plant, {len(rows)} recordings: latency error mean {np.mean(err):+.3f} frames "
+          f"(standard error {np.std(err, ddof=1) / np.sqrt(len(rows)) if len(rows) > 1 else math.nan:.3f}), spread {spread}, "
+          f"RMS sigma {np.sqrt(np.mean(sigma ** 2)):.3f}; |error| over 2 sigma on {int(np.sum(np.abs(z) > 2))} of "
+          f"{len(rows)}; the nominal step's worst over {NOMINAL_STEP_SEEDS} seeds within 1.2 s with "
+          f"{int(np.sum(worst <= 1.2))} of {len(rows)} files (worst of all {worst.max():.2f} s)")
+
+
 def held_out_summary(rows: list[dict], hold_margin: float = 0.0) -> None:
     """The held-out step's median / p90 / worst (as ``bench control`` counts them) for each rig."""
     from ballplate.evaluation.held_out import HELD_OUT_TARGETS as t
@@ -143,6 +196,21 @@ def held_out_summary(rows: list[dict], hold_margin: float = 0.0) -> None:
               f"{sum(r['push_lost_' + key] for r in rows)} of {len(rows)}")
 
 
+def nominal_main(args) -> int:
+    """``--nominal N``: the default plant's recordings with noise seeds 0 to N-1, in ``--jobs`` processes."""
+    from ballplate.core.errors import BallplateError
+    from ballplate.evaluation.executor import map_runs
+
+    try:
+        rows = map_runs(nominal_one, list(range(args.nominal)), cluster=args.cluster, workers=args.jobs,
+                        progress=True, desc="identify the default plant")
+    except BallplateError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    nominal_summary(rows)
+    return 0
+
+
 def main(argv=None) -> int:
     from functools import partial
 
@@ -162,6 +230,9 @@ def main(argv=None) -> int:
     ap.add_argument("--hold-margin", type=float, default=0.0, metavar="M",
                     help="hold lqr-rg's step margin at M (0 < M <= 1) on the identified rig's runs (0.383: the "
                          "unidentified file's); default: the margin its sigmas and drive give")
+    ap.add_argument("--nominal", type=int, default=0, metavar="N",
+                    help="instead: the default plant recorded with noise seeds 0 to N-1, each latency against its "
+                         "truth and sigma, and the nominal step with each identified file")
     ap.add_argument("--cluster", default=None, metavar="ADDRESS",
                     help="run the plants on a Dask scheduler's workers (tcp://host:8786) instead of --jobs processes")
     args = ap.parse_args(argv)
@@ -169,6 +240,10 @@ def main(argv=None) -> int:
         ap.error("--jobs and --plants: at least 1")
     if not 0.0 <= args.hold_margin <= 1.0:
         ap.error("--hold-margin: a fraction of each limit, 0 < M <= 1 (0: the rule's margin)")
+    if args.nominal < 0 or (args.nominal and (args.held_out or args.hold_margin)):
+        ap.error("--nominal: a count of recordings (at least 1), not with --held-out or --hold-margin")
+    if args.nominal:
+        return nominal_main(args)
     if args.held_out and args.first_seed != FIRST_SEED:
         ap.error("--first-seed: not with --held-out, whose plants are the held-out benchmark's (10000 up)")
     if args.held_out:
