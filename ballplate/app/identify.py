@@ -68,13 +68,13 @@ def _with_restitution(exc: DatasetError, restitution) -> DatasetError:
     return DatasetError(f"{exc}; and the restitution: {told}")
 
 
-def _bounced_drive(rec, ident: Identification) -> None:
+def _bounced_drive(rec, ident: Identification, drive) -> None:
     """The drive's delay and acceleration from its reported positions, for a bounce too short for the
     rolling fit: a bounce's strokes ask the drive for all it has, and ``balance --bounce`` plans its
     strokes with what the rig file's ``drive_accel_steps_s2`` says the drive reaches."""
-    if rec.drive_t is None or len(rec.drive_t) < 2:
+    if drive is None:
         return
-    delay, accel, rms, _ = fit_drive(rec)
+    delay, accel, rms, _ = drive
     ident.drive_delay_s, ident.drive_accel = delay, accel
     told = (f"{accel.value:.0f} steps/s^2 ({accel.value / rec.rig.stepper.max_accel_steps_s2:.2f}x the rig file's)"
             if accel.determined else f"not determined ({accel.why})")
@@ -106,17 +106,19 @@ def identify(options: IdentifyOptions) -> Identification:
     options.validate()
     rig = None if options.rig is None else resolve_rig(options.rig)
     rec = read_recording(options.dataset, rig)
-    restitution = identify_restitution(options.dataset, rec.rig, rec)
+    # the drive's fit, once: the restitution replays the plate's heave with it, the rolling fit reports it
+    drive = fit_drive(rec) if rec.drive_t is not None and len(rec.drive_t) >= 2 else None
+    restitution = identify_restitution(options.dataset, rec.rig, rec, drive)
     bounced = restitution is not None and restitution.determined
     try:
-        ident = identify_recording(rec, progress=options.progress)
+        ident = identify_recording(rec, progress=options.progress, drive=drive)
     except DatasetError as exc:
         if not bounced:
             if restitution is None or not restitution.impacts:
                 raise
             raise _with_restitution(exc, restitution) from exc
         ident = undetermined(rec, str(exc))  # too short to roll on, long enough to bounce
-        _bounced_drive(rec, ident)
+        _bounced_drive(rec, ident, drive)
     ident.restitution = restitution
     if bounced:
         ident.rig = ident.rig.replace(ball=replace(ident.rig.ball, restitution=round(restitution.value, 3)))

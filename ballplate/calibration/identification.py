@@ -291,9 +291,14 @@ def _level_steps(kin) -> list[int]:
 def _replay_at(rec: Recording, times: np.ndarray, home, accel: float, delay: float = 0.0) -> np.ndarray:
     """The motor positions at ``times`` if, starting from ``home``, each target reached the motors
     ``delay`` after it was sent and they moved at the config's speed limit and acceleration ``accel``."""
+    return replay_of(rec, home, accel, delay).positions(times)
+
+
+def replay_of(rec: Recording, home, accel: float, delay: float = 0.0) -> "_ReplayPlan":
+    """The motion of :func:`_replay_at`, planned once: its positions at any times are one evaluation."""
     order = np.argsort(rec.t_cmd, kind="stable")
     return _replay_plan(rec.t_cmd[order] + delay, rec.steps[order], home, rec.rig.stepper.max_speed_steps_s,
-                        accel).positions(times)
+                        accel)
 
 
 class _ReplayPlan:
@@ -683,14 +688,15 @@ def _bootstrap(system: _BlockFit, n_windows: int, tau: float, period: float, boo
     return np.array(draws)
 
 
-def _drive_fit(rec: Recording, tau: float, excite: bool, notes: list):
+def _drive_fit(rec: Recording, tau: float, excite: bool, notes: list, drive=None):
     """With the drive's reported positions: its delay and acceleration, the latency the rig file gets
     (camera + the drive's lag at the file's stepper limits) and the lag a slow drive adds over its pure delay
-    (0 without positions, or when the run does not move enough to tell)."""
+    (0 without positions, or when the run does not move enough to tell). ``drive``: :func:`fit_drive`'s
+    result where it was already fitted."""
     if rec.drive_t is None:
         return None, None, tau, 0.0
     period = rec.rig.camera.frame_period
-    delay, accel, drive_rms, as_filed = fit_drive(rec)
+    delay, accel, drive_rms, as_filed = drive or fit_drive(rec)
     notes.append(f"the drive's reported positions: transport delay {delay.value * 1000:.1f} ms, acceleration "
                  + (f"{accel.value:.0f} steps/s^2 ({accel.value / rec.rig.stepper.max_accel_steps_s2:.2f}x the rig "
                     f"file's)" if accel.determined else f"not determined ({accel.why})")
@@ -791,11 +797,12 @@ def _identified_rig(rig: RigConfig, ident: Identification, slow_lag: float, fitt
 
 
 def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0,
-                       progress: bool = False) -> Identification:
+                       progress: bool = False, drive=None) -> Identification:
     """Fit level error, latency, ball gain and rolling resistance to a recording.
 
     With the drive's reported positions the plate moves as they say, and the drive's delay and
-    acceleration are fitted on their own (:func:`fit_drive`); without them the plate is replayed
+    acceleration are fitted on their own (:func:`fit_drive`; ``drive``: its result, where the caller
+    already fitted it); without them the plate is replayed
     through the config's steppers, and a drive slower or looser than that is absorbed into the
     latency (see the note above :func:`_regressors`).
     """
@@ -818,7 +825,7 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
     inside = (tau_grid[0] < tau < tau_grid[-1]
               and (float(residuals.max()) - float(residuals.min())) > MIN_DEPTH * float(residuals.min()))
     notes: list = []
-    delay, accel, written, slow_lag = _drive_fit(rec, tau, excite, notes)
+    delay, accel, written, slow_lag = _drive_fit(rec, tau, excite, notes, drive)
     # one latency, the one the estimator predicts over and the rig file gets: from a target leaving the
     # host to the ball's response received, the plate modelled as following the targets at the file's limits
     latency = Estimate(written / period, sd[0] / period, sd[0] / period <= LATENCY_SIGMA_FRAMES and excite and inside,

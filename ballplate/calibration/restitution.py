@@ -221,22 +221,21 @@ def restitution_from_track(track: BounceTrack) -> RestitutionEstimate:
                                float(np.mean(naive)))
 
 
-def replayed_heave(rec, t0: float, t1: float) -> PlateHeave:
+def replayed_heave(rec, t0: float, t1: float, delay: float, accel: float) -> PlateHeave:
     """The plate's heave from ``t0`` to ``t1`` as the drive moved it between its reports (once a frame):
-    the targets replayed at the drive's fitted acceleration and delay
+    the targets replayed at the drive's fitted acceleration ``accel`` and delay ``delay``
     (:func:`ballplate.calibration.identification.fit_drive`) on a grid of :data:`REPLAY_STEP_S`,
     the replay's error at each report interpolated and added, so that it passes through every report."""
-    from ballplate.calibration.identification import _level_steps, _replay_at, fit_drive
+    from ballplate.calibration.identification import _level_steps, replay_of
     from ballplate.geometry.kinematics import Kinematics
 
-    delay, accel, _, _ = fit_drive(rec)
-    home = _level_steps(Kinematics(rec.rig))
+    replay = replay_of(rec, _level_steps(Kinematics(rec.rig)), accel, delay)
     fine = np.arange(t0, t1, REPLAY_STEP_S)
     near = (rec.drive_t >= t0 - 0.1) & (rec.drive_t <= t1 + 0.1)
     told_t = rec.drive_t[near]
     told = plate_heights(rec.rig, rec.drive_steps[near].astype(float))
-    replay_at_told = plate_heights(rec.rig, _replay_at(rec, told_t, home, accel.value, delay.value))
-    heave = plate_heights(rec.rig, _replay_at(rec, fine, home, accel.value, delay.value))
+    replay_at_told = plate_heights(rec.rig, replay.positions(told_t))
+    heave = plate_heights(rec.rig, replay.positions(fine))
     return PlateHeave(fine, heave + np.interp(fine, told_t, told - replay_at_told))
 
 
@@ -284,11 +283,14 @@ def records_heights(path: str | Path) -> bool:
     return any(_number(row.get("z_mm")) for row in DatasetReader(path).rows())
 
 
-def identify_restitution(path: str | Path, rig: RigConfig, rec=None) -> RestitutionEstimate | None:
+def identify_restitution(path: str | Path, rig: RigConfig, rec=None, drive=None) -> RestitutionEstimate | None:
     """The restitution of the ball a recording shows (``rig``: the rig it was recorded on; ``rec``: its
     :class:`~ballplate.calibration.identification.Recording`, whose targets replay the drive between
-    its reports); None for a recording without heights or without a flight, an estimate that says why
+    its reports; ``drive``: :func:`~ballplate.calibration.identification.fit_drive`'s result on it, where
+    already fitted); None for a recording without heights or without a flight, an estimate that says why
     where the heights do not show enough impacts."""
+    from ballplate.calibration.identification import fit_drive
+
     if not records_heights(path):
         return None
     try:
@@ -298,7 +300,8 @@ def identify_restitution(path: str | Path, rig: RigConfig, rec=None) -> Restitut
         start = float(track.t[air[0][0]]) if air else math.inf
         end = min(start + WINDOW_S + 0.1, float(track.drive_t[-1]))
         if rec is not None and end - start > 0.1:
-            plate = replayed_heave(rec, start - 0.05, end)
+            delay, accel = (drive or fit_drive(rec))[:2]
+            plate = replayed_heave(rec, start - 0.05, end, delay.value, accel.value)
         estimate = restitution_of_bounce(track, plate)
         if estimate.why and not estimate.impacts and not ballistic_flights(track):
             return None  # the ball never left the plate, as far as the heights tell
