@@ -17,10 +17,12 @@ from ballplate.calibration.rig_file import resolve_rig
 from ballplate.calibration.identification import (
     RECOMMENDED_RUN,
     Identification,
+    drive_note,
     fit_drive,
     identify_recording,
     read_recording,
     undetermined,
+    with_drive_accel,
 )
 from ballplate.calibration.restitution import RESTITUTION_SIGMA, identify_restitution
 from ballplate.core.config import RigConfig
@@ -76,13 +78,8 @@ def _bounced_drive(rec, ident: Identification, drive) -> None:
         return
     delay, accel, rms, _ = drive
     ident.drive_delay_s, ident.drive_accel = delay, accel
-    told = (f"{accel.value:.0f} steps/s^2 ({accel.value / rec.rig.stepper.max_accel_steps_s2:.2f}x the rig file's)"
-            if accel.determined else f"not determined ({accel.why})")
-    ident.notes.append(f"the drive's reported positions: transport delay {delay.value * 1000:.1f} ms, acceleration "
-                       f"{told}; the replay matches them to {rms:.1f} steps RMS")
-    if accel.determined:
-        ident.rig = ident.rig.replace(stepper=replace(ident.rig.stepper,
-                                                      drive_accel_steps_s2=round(float(accel.value))))
+    ident.notes.append(drive_note(rec.rig, delay, accel, rms))
+    ident.rig = with_drive_accel(ident.rig, accel)
 
 
 def identify(options: IdentifyOptions) -> Identification:

@@ -688,6 +688,21 @@ def _bootstrap(system: _BlockFit, n_windows: int, tau: float, period: float, boo
     return np.array(draws)
 
 
+def drive_note(rig: RigConfig, delay: Estimate, accel: Estimate, rms: float) -> str:
+    """What :func:`fit_drive` found, as the identification's note says it (``rig``: the rig recorded on)."""
+    told = (f"{accel.value:.0f} steps/s^2 ({accel.value / rig.stepper.max_accel_steps_s2:.2f}x the rig file's)"
+            if accel.determined else f"not determined ({accel.why})")
+    return (f"the drive's reported positions: transport delay {delay.value * 1000:.1f} ms, acceleration {told}; "
+            f"the replay matches them to {rms:.1f} steps RMS")
+
+
+def with_drive_accel(rig: RigConfig, accel: Estimate | None) -> RigConfig:
+    """``rig`` with the acceleration the drive reached written in, where its reported positions pin it down."""
+    if accel is None or not accel.determined:
+        return rig
+    return rig.replace(stepper=replace(rig.stepper, drive_accel_steps_s2=round(float(accel.value))))
+
+
 def _drive_fit(rec: Recording, tau: float, excite: bool, notes: list, drive=None):
     """With the drive's reported positions: its delay and acceleration, the latency the rig file gets
     (camera + the drive's lag at the file's stepper limits) and the lag a slow drive adds over its pure delay
@@ -697,10 +712,8 @@ def _drive_fit(rec: Recording, tau: float, excite: bool, notes: list, drive=None
         return None, None, tau, 0.0
     period = rec.rig.camera.frame_period
     delay, accel, drive_rms, as_filed = drive or fit_drive(rec)
-    notes.append(f"the drive's reported positions: transport delay {delay.value * 1000:.1f} ms, acceleration "
-                 + (f"{accel.value:.0f} steps/s^2 ({accel.value / rec.rig.stepper.max_accel_steps_s2:.2f}x the rig "
-                    f"file's)" if accel.determined else f"not determined ({accel.why})")
-                 + f"; the replay matches them to {drive_rms:.1f} steps RMS; the latency is the camera's part "
+    notes.append(drive_note(rec.rig, delay, accel, drive_rms)
+                 + f"; the latency is the camera's part "
                  f"{tau / period:.2f} frames (positions to the ball received, the shafts' backlash included) + the "
                  f"drive's lag at the rig file's stepper limits {as_filed * 1000:.1f} ms")
     # The estimator and the controllers model the plate as following the targets at the rig file's
@@ -787,8 +800,7 @@ def _identified_rig(rig: RigConfig, ident: Identification, slow_lag: float, fitt
                                         level_sigma_deg=max(round(max(roll.sigma, pitch.sigma), 3),
                                                             LEVEL_SIGMA_FLOOR_DEG)))
     new = _written_latency(rig, new, ident.latency_frames, slow_lag, fitted, ident.notes)
-    if ident.drive_accel is not None and ident.drive_accel.determined:
-        new = new.replace(stepper=replace(new.stepper, drive_accel_steps_s2=round(float(ident.drive_accel.value))))
+    new = with_drive_accel(new, ident.drive_accel)
     if ident.hollow is not None:
         # the gain's uncertainty as a fraction of the gain the file now implies (5/7 or 3/5 of g)
         gain_sigma = max(round(float(ident.gain.sigma / max(ident.gain.value, 1e-9)), 3), GAIN_SIGMA_FLOOR)
