@@ -24,7 +24,7 @@ from ballplate.calibration.identification import (
     undetermined,
     with_drive_accel,
 )
-from ballplate.calibration.restitution import RESTITUTION_SIGMA, identify_restitution
+from ballplate.calibration.restitution import identify_restitution
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import BallplateError, DatasetError
 from ballplate.core.files import check_writable, write_text_atomic
@@ -66,7 +66,7 @@ class IdentifyOptions:
 def _with_restitution(exc: DatasetError, restitution) -> DatasetError:
     """The rolling fit's error, and why the restitution of the hops the heights show was not determined
     either (a bounce too short to roll on)."""
-    told = restitution.why or f"{restitution.value:.3f} +- {restitution.sigma:.3f}, not within +- {RESTITUTION_SIGMA:g}"
+    told = restitution.why or f"{restitution.value:.3f} +- {restitution.sigma:.3f}, {restitution.reason}"
     return DatasetError(f"{exc}; and the restitution: {told}")
 
 

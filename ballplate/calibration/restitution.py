@@ -65,12 +65,19 @@ class RestitutionEstimate:
         return (not self.why and self.impacts >= MIN_IMPACTS and self.sigma <= RESTITUTION_SIGMA
                 and 0.0 < self.value < 1.0)
 
+    @property
+    def reason(self) -> str:
+        """Why it is not determined (empty when it is): ``why``, or an estimate outside (0, 1) or too uncertain."""
+        if self.why or self.determined:
+            return self.why
+        return f"not within (0, 1) +- {RESTITUTION_SIGMA:g}"
+
     def line(self) -> str:
         if self.why:
             return f"  {'restitution':<24} NOT DETERMINED: {self.why}"
         text = (f"  {'restitution':<24} {self.value:+.3f} +- {self.sigma:.3f}      from {self.impacts} {self.how} "
                 f"(the plate's heave speed taken out; {self.naive:.3f} without)")
-        return text + ("" if self.determined else f"   NOT DETERMINED: not within (0, 1) +- {RESTITUTION_SIGMA:g}")
+        return text + ("" if self.determined else f"   NOT DETERMINED: {self.reason}")
 
 
 @dataclass
