@@ -270,7 +270,8 @@ class VerticalEstimator:
         self.flight_seen: list[tuple[float, float, float, float]] = []  # (t, ball z, plate z, plate vz) in the air
         self.learnt_at_landing = False  # the last landing added a hop's restitution (re-learnt when re-timed)
         self.retimed = False  # the last impact has been re-timed from its sightings
-        self.offsets: list[float] = []  # each re-timed impact's last fitted sighting offset (m)
+        self.offset_sum = 0.0  # the sum of each re-timed impact's last fitted sighting offset (m)
+        self.offset_count = 0  # how many impacts it sums
         self.last_offset: float | None = None  # the current impact's, until the next landing
 
     # -- what was learnt -------------------------------------------------------
@@ -279,7 +280,7 @@ class VerticalEstimator:
         """How high the sightings read the ball (m), learnt from where each impact's two parabolas meet
         over the plate (a camera whose size reads a pixel fraction large sees everything mm higher),
         shrunk toward 0 until a few impacts agree; taken off every sighting while the impact fit runs."""
-        return sum(self.offsets) / (len(self.offsets) + OFFSET_PRIOR_IMPACTS)
+        return self.offset_sum / (self.offset_count + OFFSET_PRIOR_IMPACTS)
 
     @property
     def restitution(self) -> float:
@@ -421,7 +422,8 @@ class VerticalEstimator:
         approach = self.vz - plate_vz
         self.learnt_at_landing = self._learn_from_hop(t, plate_z, plate_vz)
         if self.retimed and self.last_offset is not None:
-            self.offsets.append(self.last_offset)
+            self.offset_sum += self.last_offset
+            self.offset_count += 1
         self.retimed, self.last_offset = False, None
         rebound = -self.restitution * approach
         self.landed_this_frame = True
