@@ -417,8 +417,9 @@ def oracle_run(rig, seed: int, controller: str, duration: float, truth: bool, ca
         if rec.updated and rec.tilt is not None:
             sent.append((rec.t_cmd, rec.tilt.height(home)))
 
-    with true_heights(trace, heights, seed), fitted_impacts(impact_fit), kept_estimators(built), \
-            tapped_sightings(seen, learnt):
+    # only --fit-bound reads the sightings and what was learnt from them
+    tapped = tapped_sightings(seen, learnt) if fit_bound else contextlib.nullcontext()
+    with true_heights(trace, heights, seed), fitted_impacts(impact_fit), kept_estimators(built), tapped:
         run_sim(rig, controller, {"apex_mm": STEADY_APEX_M * 1000.0, **params}, duration=duration,
                 start_xy=(0.0, 0.0), seed=seed, camera=camera, plant=plant, start_z=STEADY_APEX_M, on_sim=on_sim,
                 status=status, oracle=truth)
