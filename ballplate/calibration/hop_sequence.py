@@ -61,7 +61,6 @@ class SequenceFit:
     seen: int  # impacts whose rebound rose above the heights' noise
     noise: float  # the fit's residual RMS (m)
     naive: float  # the same fit with the plate's speed left out of the impact law
-    impacts: list  # the simulated impacts as (time, rebound speed relative to the plate)
 
 
 def flight(z0: float, w0: float, s, drag: float):
@@ -197,4 +196,4 @@ def fit_sequence(times: np.ndarray, world: np.ndarray, plate: PlateHeave, radius
         seen = []  # the hops explain the heights no better than a ball at rest: noise, not a bounce
     sigma = max(_jackknife(times, world, plate, radius, drag, best, seen), SIGMA_FLOOR) if len(seen) >= 2 else math.inf
     naive = _fit(times, world, plate, radius, drag, best.x, plate_speed=False).x[0]
-    return SequenceFit(float(e), sigma, len(seen), noise, float(naive), impacts)
+    return SequenceFit(float(e), sigma, len(seen), noise, float(naive))
