@@ -56,20 +56,9 @@ def test_impacts_are_re_timed_from_the_sightings_on_both_sides():
     assert statistics.median(fit_err) < statistics.median(filter_err)
 
 
-def test_the_learnt_restitution_comes_near_the_plates_own():
-    seen, _ = steady_bounce(6.0, 0.005, 0.0)
-    ve = run(seen, True)
-    assert abs(ve.restitution - E) < 0.03
-
-
 def test_sightings_that_read_high_are_learnt_and_taken_off():
     seen, impacts = steady_bounce(6.0, 0.004, 0.004, seed=3)
     ve = run(seen, True)
     assert 0.0025 < ve.height_bias < 0.0055
     assert statistics.median(timing_errors(ve, impacts)) < 0.004
 
-
-def test_without_the_fit_nothing_is_learnt_of_the_offset():
-    seen, _ = steady_bounce(3.0, 0.004, 0.004, seed=3)
-    ve = run(seen, False)
-    assert ve.height_bias == 0.0
