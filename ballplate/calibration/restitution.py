@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ballplate.calibration.hop_sequence import SEEN_NOISE_FACTOR, WINDOW_S, PlateHeave, fit_sequence
+from ballplate.calibration.hop_sequence import SEEN_NOISE_FACTOR, SIGMA_FLOOR, WINDOW_S, PlateHeave, fit_sequence
 from ballplate.core.config import G, RigConfig
 from ballplate.core.errors import DatasetError
 from ballplate.sim.params import drag_per_metre
@@ -271,11 +271,14 @@ def restitution_of_bounce(track: BounceTrack, plate: PlateHeave | None = None) -
     """The more certain of the restitution from the impacts timed flight by flight and from the hops'
     fitted sequence (which alone gives one on a decaying or coarsely measured bounce): of two
     determined or two estimated, the smaller uncertainty; of two undetermined, the reason of the one
-    that saw hops."""
+    that saw hops. The sequence's uncertainty is never under :data:`SIGMA_FLOOR`: impacts timed that
+    well are not fitted again."""
     try:
         arcs = restitution_from_track(track)
     except DatasetError as exc:
         arcs = RestitutionEstimate(math.nan, math.nan, 0, math.nan, why=str(exc))
+    if arcs.determined and arcs.sigma <= SIGMA_FLOOR:
+        return arcs
     hops = restitution_from_hops(track, plate)
     for chosen in ([e for e in (arcs, hops) if e.determined], [e for e in (arcs, hops) if not e.why]):
         if chosen:

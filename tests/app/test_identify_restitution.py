@@ -86,6 +86,24 @@ def test_a_steady_bounce_gives_its_restitution_once_the_plate_s_heave_speed_is_t
     assert est.naive == pytest.approx(1.0, abs=2e-3)
 
 
+def test_impacts_timed_within_the_sequence_fit_s_floor_are_not_fitted_again(monkeypatch):
+    """The hops' fitted sequence never claims less than SIGMA_FLOOR: where the impacts timed flight by
+    flight are determined more closely, it cannot win, and is not run."""
+    from ballplate.calibration import restitution
+    from ballplate.calibration.hop_sequence import SIGMA_FLOOR
+
+    ball, plate, _ = steady_bounce(0.87, 0.030)
+    track = _track(ball, plate, 3.0)
+    timed = restitution_from_track(track)
+    assert timed.determined and timed.sigma <= SIGMA_FLOOR
+
+    def not_run(*args, **kwargs):
+        raise AssertionError("the sequence was fitted")
+
+    monkeypatch.setattr(restitution, "fit_sequence", not_run)
+    assert restitution.restitution_of_bounce(track) == timed
+
+
 def test_a_drop_on_a_still_plate_gives_the_ratio_of_successive_impact_speeds():
     ball, plate = still_plate_drop(0.9, 0.080)
     est = restitution_from_track(_track(ball, plate, 1.3))
