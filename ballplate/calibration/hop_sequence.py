@@ -19,15 +19,15 @@ plate must be known between the drive's reports (once a frame): :class:`PlateHea
 drive's motion replayed at its fitted acceleration and delay where the caller has it.
 
 The uncertainty is the jackknife's over the hops (each hop's heights left out in turn; the
-heights' quantisation is not white noise, and the fit's own covariance reads it ten times too
-small), but never under :data:`SIGMA_FLOOR`: what every hop shares (the heights' steps, the
-camera's height scale, the plate's tilt under the ball) moves all of them alike, which no
-resampling of the hops sees. Against the simulator's known restitution (plants of 0.75-0.92,
-``benchmarks/bench_restitution.py``) the fit is off by up to 0.017, 0.008 RMS with the Pixy2. A hop counts
-as seen when it rises above :data:`SEEN_NOISE_FACTOR` times the fit's residual RMS, and none is
-where the fit leaves no less than :data:`MIN_EXPLAINED` times less than a ball at rest would (a
-rolling ball's heights, a Pixy2's flicker: 1.0). The flights carry the ball's air drag (the rig's
-``[ball]``; left out, a ping-pong ball's 30 mm hops read ``e`` about 0.002 low).
+heights' quantisation is not white noise, and the fit's own covariance reads it too small), but
+never under :data:`SIGMA_FLOOR`: what every hop shares (the heights' steps, the camera's height
+scale, the plate's tilt under the ball) moves all of them alike, which no resampling of the hops
+sees. Against the simulator's known restitution on seeds the floor was not chosen on (plants of
+0.75-0.92, the Pixy2, ``benchmarks/bench_restitution.py --seeds 4,5,6``) the restitution identify
+reports is off by 0.012 RMS, 0.025 at worst. A hop counts as seen when it rises above
+:data:`SEEN_NOISE_FACTOR` times the fit's residual RMS, and none is where the fit leaves no less
+than :data:`MIN_EXPLAINED` times less than a ball at rest would (a rolling ball's heights, a
+Pixy2's flicker: 1.0). The flights carry the ball's air drag (the rig's ``[ball]``).
 """
 
 from __future__ import annotations
