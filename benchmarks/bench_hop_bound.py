@@ -40,6 +40,7 @@ from ballplate.sim.plant import HELD_OUT_SEEDS
 from ballplate.sim.source import SimulatedSource
 from ballplate.vision.height import BallHeight
 from ballplate.vision.locate import BallLocator
+from bench_bounce_oracle import anchored_fit, planner_lead  # benchmarks/, the script's own directory
 
 
 class SteadyHops:
@@ -68,12 +69,12 @@ class SteadyHops:
         return self.u * d - 0.5 * G * d * d, self.u - G * d, t_i
 
 
-def pixy2_heights(rig, seed: int, hops: SteadyHops, n: int, lag: float) -> list[tuple[float, float, float, float, float]]:
+def pixy2_heights(rig, seed: int, plant, hops: SteadyHops, n: int,
+                  lag: float) -> list[tuple[float, float, float, float, float]]:
     """(capture t, measured height over the commanded plate, true height over the plate, commanded plate z,
-    its speed) of ``n`` frames of plant ``seed``'s Pixy2 (its jitter on the capture times), the ball near
-    the plate's centre; the plate trails its command by ``lag`` s, and the height stage measures at the
-    commanded pose, as the loop's does."""
-    plant = bounce_plant(seed)
+    its speed) of ``n`` frames of held-out ``plant`` ``seed``'s Pixy2 (its jitter on the capture times), the
+    ball near the plate's centre; the plate trails its command by ``lag`` s, and the height stage measures at
+    the commanded pose, as the loop's does."""
     sim = SimRig(rig, seed=seed, start_xy=(0.0, 0.0), plant=plant)
     camera = SimPixy2(sim, seed=seed + 1)
     locator = BallLocator()
@@ -114,22 +115,13 @@ def anchored_states(seen, hops: SteadyHops, horizon: float) -> list[tuple[float,
     """(t, world z over home, world vz) at each sighting's capture + ``horizon`` of the parabola through the
     hop's sightings so far, anchored at the plate at the true impact (carried over an impact inside the
     horizon as the ball truly rebounds: the bound leaves the next impact's law to the truth)."""
+    world = [(t, pz + h, pz, pv) for t, h, _, pz, pv in seen]  # as bench_bounce_oracle's anchored_fit takes them
     out = []
-    for k, (t, _, _, _, _) in enumerate(seen):
+    for k, (t, _, _, _) in enumerate(world):
         t_i = hops.ball(t)[2]
-        z_i = hops.plate(t_i)[0]
-        num = den = 0.0
-        for tj, hj, _, pzj, _ in seen[:k + 1]:
-            if tj > t_i:
-                d = tj - t_i
-                num += d * (pzj + hj - z_i + 0.5 * G * d * d)
-                den += d * d
         t_s = t + horizon
-        if den <= 0.0 or hops.ball(t_s)[2] != t_i:
-            out.append(None)
-            continue
-        v, d = num / den, t_s - t_i
-        out.append((t_s, z_i + v * d - 0.5 * G * d * d, v - G * d))
+        fit = anchored_fit(world[:k + 1], t_i, hops.plate(t_i)[0], t, t_s)
+        out.append(None if fit is None or hops.ball(t_s)[2] != t_i else (t_s, *fit))
     return out
 
 
@@ -158,7 +150,7 @@ def med_abs(values) -> float:
 def one_plant(rig, seed: int, n_hops: int, apex: float, lead: float, horizon: float, lag: float) -> dict:
     plant = bounce_plant(seed)
     hops = SteadyHops(apex, plant.restitution, t0=0.0)
-    seen = pixy2_heights(rig, seed, hops, int(n_hops * hops.period / rig.camera.frame_period), lag)
+    seen = pixy2_heights(rig, seed, plant, hops, int(n_hops * hops.period / rig.camera.frame_period), lag)
     skip = 5 * hops.period  # the channel learns the restitution over the first hops
     h_err = [pz + h - hops.ball(t)[0] for t, h, over, pz, _ in seen if over > 0.0]
     sigma = math.sqrt(sum(e * e for e in h_err) / len(h_err))
@@ -180,17 +172,18 @@ def main(argv=None) -> int:
     ap.add_argument("--plants", type=int, default=6)
     ap.add_argument("--hops", type=int, default=60)
     ap.add_argument("--apex-mm", type=float, default=30.0)
-    ap.add_argument("--lead-ms", type=float, default=45.0, help="the planner's lead: impacts predicted this far ahead")
+    ap.add_argument("--lead-ms", type=float, default=None,
+                    help="impacts predicted this far ahead (default: the bounce planner's lead, lead_s + late_s)")
     ap.add_argument("--lag-ms", type=float, default=0.0,
                     help="the plate trails the pose the estimator is told by this much (bench bounce measures 17-50 ms)")
     ap.add_argument("--horizon-ms", type=float, default=None,
                     help="each state handed out this far past its capture (default: the rig's camera latency)")
     args = ap.parse_args(argv)
     rig = load_rig("bounce")
-    lead = args.lead_ms / 1000.0
+    lead = planner_lead("bounce", {}) if args.lead_ms is None else args.lead_ms / 1000.0
     horizon = rig.camera.latency_s if args.horizon_ms is None else args.horizon_ms / 1000.0
     print(f"steady {args.apex_mm:g} mm hops, {args.hops} a plant, the held-out plants' Pixy2; impacts predicted "
-          f"{args.lead_ms:g} ms ahead, the states {1000 * horizon:.1f} ms past their capture, the plate {args.lag_ms:g} ms "
+          f"{1000 * lead:g} ms ahead, the states {1000 * horizon:.1f} ms past their capture, the plate {args.lag_ms:g} ms "
           f"behind the pose the channel is told; |error| medians (rate mm/s, impact ms); the filter and the impact fit are the "
           f"vertical channel without and with its fit")
     figs = [one_plant(rig, s, args.hops, args.apex_mm / 1000.0, lead, horizon, args.lag_ms / 1000.0) for s in HELD_OUT_SEEDS[:args.plants]]
