@@ -17,12 +17,14 @@ from ballplate.calibration.rig_file import resolve_rig
 from ballplate.calibration.identification import (
     RECOMMENDED_RUN,
     Identification,
+    drive_note,
     fit_drive,
     identify_recording,
     read_recording,
     undetermined,
+    with_drive_accel,
 )
-from ballplate.calibration.restitution import RESTITUTION_SIGMA, identify_restitution
+from ballplate.calibration.restitution import identify_restitution
 from ballplate.core.config import RigConfig
 from ballplate.core.errors import BallplateError, DatasetError
 from ballplate.core.files import check_writable, write_text_atomic
@@ -64,25 +66,20 @@ class IdentifyOptions:
 def _with_restitution(exc: DatasetError, restitution) -> DatasetError:
     """The rolling fit's error, and why the restitution of the hops the heights show was not determined
     either (a bounce too short to roll on)."""
-    told = restitution.why or f"{restitution.value:.3f} +- {restitution.sigma:.3f}, not within +- {RESTITUTION_SIGMA:g}"
+    told = restitution.why or f"{restitution.value:.3f} +- {restitution.sigma:.3f}, {restitution.reason}"
     return DatasetError(f"{exc}; and the restitution: {told}")
 
 
-def _bounced_drive(rec, ident: Identification) -> None:
+def _bounced_drive(rec, ident: Identification, drive) -> None:
     """The drive's delay and acceleration from its reported positions, for a bounce too short for the
     rolling fit: a bounce's strokes ask the drive for all it has, and ``balance --bounce`` plans its
     strokes with what the rig file's ``drive_accel_steps_s2`` says the drive reaches."""
-    if rec.drive_t is None or len(rec.drive_t) < 2:
+    if drive is None:
         return
-    delay, accel, rms, _ = fit_drive(rec)
+    delay, accel, rms, _ = drive
     ident.drive_delay_s, ident.drive_accel = delay, accel
-    told = (f"{accel.value:.0f} steps/s^2 ({accel.value / rec.rig.stepper.max_accel_steps_s2:.2f}x the rig file's)"
-            if accel.determined else f"not determined ({accel.why})")
-    ident.notes.append(f"the drive's reported positions: transport delay {delay.value * 1000:.1f} ms, acceleration "
-                       f"{told}; the replay matches them to {rms:.1f} steps RMS")
-    if accel.determined:
-        ident.rig = ident.rig.replace(stepper=replace(ident.rig.stepper,
-                                                      drive_accel_steps_s2=round(float(accel.value))))
+    ident.notes.append(drive_note(rec.rig, delay, accel, rms))
+    ident.rig = with_drive_accel(ident.rig, accel)
 
 
 def identify(options: IdentifyOptions) -> Identification:
@@ -106,17 +103,19 @@ def identify(options: IdentifyOptions) -> Identification:
     options.validate()
     rig = None if options.rig is None else resolve_rig(options.rig)
     rec = read_recording(options.dataset, rig)
-    restitution = identify_restitution(options.dataset, rec.rig, rec)
+    # the drive's fit, once: the restitution replays the plate's heave with it, the rolling fit reports it
+    drive = fit_drive(rec) if rec.drive_t is not None and len(rec.drive_t) >= 2 else None
+    restitution = identify_restitution(options.dataset, rec.rig, rec, drive)
     bounced = restitution is not None and restitution.determined
     try:
-        ident = identify_recording(rec, progress=options.progress)
+        ident = identify_recording(rec, progress=options.progress, drive=drive)
     except DatasetError as exc:
         if not bounced:
             if restitution is None or not restitution.impacts:
                 raise
             raise _with_restitution(exc, restitution) from exc
         ident = undetermined(rec, str(exc))  # too short to roll on, long enough to bounce
-        _bounced_drive(rec, ident)
+        _bounced_drive(rec, ident, drive)
     ident.restitution = restitution
     if bounced:
         ident.rig = ident.rig.replace(ball=replace(ident.rig.ball, restitution=round(restitution.value, 3)))

@@ -291,9 +291,14 @@ def _level_steps(kin) -> list[int]:
 def _replay_at(rec: Recording, times: np.ndarray, home, accel: float, delay: float = 0.0) -> np.ndarray:
     """The motor positions at ``times`` if, starting from ``home``, each target reached the motors
     ``delay`` after it was sent and they moved at the config's speed limit and acceleration ``accel``."""
+    return replay_of(rec, home, accel, delay).positions(times)
+
+
+def replay_of(rec: Recording, home, accel: float, delay: float = 0.0) -> "_ReplayPlan":
+    """The motion of :func:`_replay_at`, planned once: its positions at any times are one evaluation."""
     order = np.argsort(rec.t_cmd, kind="stable")
     return _replay_plan(rec.t_cmd[order] + delay, rec.steps[order], home, rec.rig.stepper.max_speed_steps_s,
-                        accel).positions(times)
+                        accel)
 
 
 class _ReplayPlan:
@@ -683,18 +688,32 @@ def _bootstrap(system: _BlockFit, n_windows: int, tau: float, period: float, boo
     return np.array(draws)
 
 
-def _drive_fit(rec: Recording, tau: float, excite: bool, notes: list):
+def drive_note(rig: RigConfig, delay: Estimate, accel: Estimate, rms: float) -> str:
+    """What :func:`fit_drive` found, as the identification's note says it (``rig``: the rig recorded on)."""
+    told = (f"{accel.value:.0f} steps/s^2 ({accel.value / rig.stepper.max_accel_steps_s2:.2f}x the rig file's)"
+            if accel.determined else f"not determined ({accel.why})")
+    return (f"the drive's reported positions: transport delay {delay.value * 1000:.1f} ms, acceleration {told}; "
+            f"the replay matches them to {rms:.1f} steps RMS")
+
+
+def with_drive_accel(rig: RigConfig, accel: Estimate | None) -> RigConfig:
+    """``rig`` with the acceleration the drive reached written in, where its reported positions pin it down."""
+    if accel is None or not accel.determined:
+        return rig
+    return rig.replace(stepper=replace(rig.stepper, drive_accel_steps_s2=round(float(accel.value))))
+
+
+def _drive_fit(rec: Recording, tau: float, excite: bool, notes: list, drive=None):
     """With the drive's reported positions: its delay and acceleration, the latency the rig file gets
     (camera + the drive's lag at the file's stepper limits) and the lag a slow drive adds over its pure delay
-    (0 without positions, or when the run does not move enough to tell)."""
+    (0 without positions, or when the run does not move enough to tell). ``drive``: :func:`fit_drive`'s
+    result where it was already fitted."""
     if rec.drive_t is None:
         return None, None, tau, 0.0
     period = rec.rig.camera.frame_period
-    delay, accel, drive_rms, as_filed = fit_drive(rec)
-    notes.append(f"the drive's reported positions: transport delay {delay.value * 1000:.1f} ms, acceleration "
-                 + (f"{accel.value:.0f} steps/s^2 ({accel.value / rec.rig.stepper.max_accel_steps_s2:.2f}x the rig "
-                    f"file's)" if accel.determined else f"not determined ({accel.why})")
-                 + f"; the replay matches them to {drive_rms:.1f} steps RMS; the latency is the camera's part "
+    delay, accel, drive_rms, as_filed = drive or fit_drive(rec)
+    notes.append(drive_note(rec.rig, delay, accel, drive_rms)
+                 + f"; the latency is the camera's part "
                  f"{tau / period:.2f} frames (positions to the ball received, the shafts' backlash included) + the "
                  f"drive's lag at the rig file's stepper limits {as_filed * 1000:.1f} ms")
     # The estimator and the controllers model the plate as following the targets at the rig file's
@@ -781,8 +800,7 @@ def _identified_rig(rig: RigConfig, ident: Identification, slow_lag: float, fitt
                                         level_sigma_deg=max(round(max(roll.sigma, pitch.sigma), 3),
                                                             LEVEL_SIGMA_FLOOR_DEG)))
     new = _written_latency(rig, new, ident.latency_frames, slow_lag, fitted, ident.notes)
-    if ident.drive_accel is not None and ident.drive_accel.determined:
-        new = new.replace(stepper=replace(new.stepper, drive_accel_steps_s2=round(float(ident.drive_accel.value))))
+    new = with_drive_accel(new, ident.drive_accel)
     if ident.hollow is not None:
         # the gain's uncertainty as a fraction of the gain the file now implies (5/7 or 3/5 of g)
         gain_sigma = max(round(float(ident.gain.sigma / max(ident.gain.value, 1e-9)), 3), GAIN_SIGMA_FLOOR)
@@ -791,11 +809,12 @@ def _identified_rig(rig: RigConfig, ident: Identification, slow_lag: float, fitt
 
 
 def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0,
-                       progress: bool = False) -> Identification:
+                       progress: bool = False, drive=None) -> Identification:
     """Fit level error, latency, ball gain and rolling resistance to a recording.
 
     With the drive's reported positions the plate moves as they say, and the drive's delay and
-    acceleration are fitted on their own (:func:`fit_drive`); without them the plate is replayed
+    acceleration are fitted on their own (:func:`fit_drive`; ``drive``: its result, where the caller
+    already fitted it); without them the plate is replayed
     through the config's steppers, and a drive slower or looser than that is absorbed into the
     latency (see the note above :func:`_regressors`).
     """
@@ -818,7 +837,7 @@ def identify_recording(rec: Recording, bootstrap: int = BOOTSTRAP, seed: int = 0
     inside = (tau_grid[0] < tau < tau_grid[-1]
               and (float(residuals.max()) - float(residuals.min())) > MIN_DEPTH * float(residuals.min()))
     notes: list = []
-    delay, accel, written, slow_lag = _drive_fit(rec, tau, excite, notes)
+    delay, accel, written, slow_lag = _drive_fit(rec, tau, excite, notes, drive)
     # one latency, the one the estimator predicts over and the rig file gets: from a target leaving the
     # host to the ball's response received, the plate modelled as following the targets at the file's limits
     latency = Estimate(written / period, sd[0] / period, sd[0] / period <= LATENCY_SIGMA_FRAMES and excite and inside,

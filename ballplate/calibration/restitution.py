@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ballplate.calibration.hop_sequence import SEEN_NOISE_FACTOR, WINDOW_S, PlateHeave, fit_sequence
+from ballplate.calibration.hop_sequence import SEEN_NOISE_FACTOR, SIGMA_FLOOR, WINDOW_S, PlateHeave, fit_sequence
 from ballplate.core.config import G, RigConfig
 from ballplate.core.errors import DatasetError
 from ballplate.sim.params import drag_per_metre
@@ -65,12 +65,19 @@ class RestitutionEstimate:
         return (not self.why and self.impacts >= MIN_IMPACTS and self.sigma <= RESTITUTION_SIGMA
                 and 0.0 < self.value < 1.0)
 
+    @property
+    def reason(self) -> str:
+        """Why it is not determined (empty when it is): ``why``, or an estimate outside (0, 1) or too uncertain."""
+        if self.why or self.determined:
+            return self.why
+        return f"not within (0, 1) +- {RESTITUTION_SIGMA:g}"
+
     def line(self) -> str:
         if self.why:
             return f"  {'restitution':<24} NOT DETERMINED: {self.why}"
         text = (f"  {'restitution':<24} {self.value:+.3f} +- {self.sigma:.3f}      from {self.impacts} {self.how} "
                 f"(the plate's heave speed taken out; {self.naive:.3f} without)")
-        return text + ("" if self.determined else f"   NOT DETERMINED: not within (0, 1) +- {RESTITUTION_SIGMA:g}")
+        return text + ("" if self.determined else f"   NOT DETERMINED: {self.reason}")
 
 
 @dataclass
@@ -221,22 +228,21 @@ def restitution_from_track(track: BounceTrack) -> RestitutionEstimate:
                                float(np.mean(naive)))
 
 
-def replayed_heave(rec, t0: float, t1: float) -> PlateHeave:
+def replayed_heave(rec, t0: float, t1: float, delay: float, accel: float) -> PlateHeave:
     """The plate's heave from ``t0`` to ``t1`` as the drive moved it between its reports (once a frame):
-    the targets replayed at the drive's fitted acceleration and delay
+    the targets replayed at the drive's fitted acceleration ``accel`` and delay ``delay``
     (:func:`ballplate.calibration.identification.fit_drive`) on a grid of :data:`REPLAY_STEP_S`,
     the replay's error at each report interpolated and added, so that it passes through every report."""
-    from ballplate.calibration.identification import _level_steps, _replay_at, fit_drive
+    from ballplate.calibration.identification import _level_steps, replay_of
     from ballplate.geometry.kinematics import Kinematics
 
-    delay, accel, _, _ = fit_drive(rec)
-    home = _level_steps(Kinematics(rec.rig))
+    replay = replay_of(rec, _level_steps(Kinematics(rec.rig)), accel, delay)
     fine = np.arange(t0, t1, REPLAY_STEP_S)
     near = (rec.drive_t >= t0 - 0.1) & (rec.drive_t <= t1 + 0.1)
     told_t = rec.drive_t[near]
     told = plate_heights(rec.rig, rec.drive_steps[near].astype(float))
-    replay_at_told = plate_heights(rec.rig, _replay_at(rec, told_t, home, accel.value, delay.value))
-    heave = plate_heights(rec.rig, _replay_at(rec, fine, home, accel.value, delay.value))
+    replay_at_told = plate_heights(rec.rig, replay.positions(told_t))
+    heave = plate_heights(rec.rig, replay.positions(fine))
     return PlateHeave(fine, heave + np.interp(fine, told_t, told - replay_at_told))
 
 
@@ -265,11 +271,14 @@ def restitution_of_bounce(track: BounceTrack, plate: PlateHeave | None = None) -
     """The more certain of the restitution from the impacts timed flight by flight and from the hops'
     fitted sequence (which alone gives one on a decaying or coarsely measured bounce): of two
     determined or two estimated, the smaller uncertainty; of two undetermined, the reason of the one
-    that saw hops."""
+    that saw hops. The sequence's uncertainty is never under :data:`SIGMA_FLOOR`: impacts timed that
+    well are not fitted again."""
     try:
         arcs = restitution_from_track(track)
     except DatasetError as exc:
         arcs = RestitutionEstimate(math.nan, math.nan, 0, math.nan, why=str(exc))
+    if arcs.determined and arcs.sigma <= SIGMA_FLOOR:
+        return arcs
     hops = restitution_from_hops(track, plate)
     for chosen in ([e for e in (arcs, hops) if e.determined], [e for e in (arcs, hops) if not e.why]):
         if chosen:
@@ -284,11 +293,14 @@ def records_heights(path: str | Path) -> bool:
     return any(_number(row.get("z_mm")) for row in DatasetReader(path).rows())
 
 
-def identify_restitution(path: str | Path, rig: RigConfig, rec=None) -> RestitutionEstimate | None:
+def identify_restitution(path: str | Path, rig: RigConfig, rec=None, drive=None) -> RestitutionEstimate | None:
     """The restitution of the ball a recording shows (``rig``: the rig it was recorded on; ``rec``: its
     :class:`~ballplate.calibration.identification.Recording`, whose targets replay the drive between
-    its reports); None for a recording without heights or without a flight, an estimate that says why
+    its reports; ``drive``: :func:`~ballplate.calibration.identification.fit_drive`'s result on it, where
+    already fitted); None for a recording without heights or without a flight, an estimate that says why
     where the heights do not show enough impacts."""
+    from ballplate.calibration.identification import fit_drive
+
     if not records_heights(path):
         return None
     try:
@@ -298,7 +310,8 @@ def identify_restitution(path: str | Path, rig: RigConfig, rec=None) -> Restitut
         start = float(track.t[air[0][0]]) if air else math.inf
         end = min(start + WINDOW_S + 0.1, float(track.drive_t[-1]))
         if rec is not None and end - start > 0.1:
-            plate = replayed_heave(rec, start - 0.05, end)
+            delay, accel = (drive or fit_drive(rec))[:2]
+            plate = replayed_heave(rec, start - 0.05, end, delay.value, accel.value)
         estimate = restitution_of_bounce(track, plate)
         if estimate.why and not estimate.impacts and not ballistic_flights(track):
             return None  # the ball never left the plate, as far as the heights tell
