@@ -36,8 +36,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.optimize import least_squares
 
 from ballplate.core.config import G
 
@@ -90,6 +88,8 @@ class PlateHeave:
     given (the drive's reports, or its replayed motion on a fine grid)."""
 
     def __init__(self, t: np.ndarray, height: np.ndarray):
+        from scipy.interpolate import CubicSpline  # imported here: identify pays for it only on a flight
+
         keep = np.append(np.diff(t) > 0, True)  # a repeated report adds nothing to a spline
         self.t0, self.t1 = float(t[0]), float(t[-1])
         self._spline = CubicSpline(t[keep], height[keep])
@@ -146,6 +146,8 @@ def simulate_hops(e: float, z0: float, w0: float, times: np.ndarray, plate: Plat
 
 
 def _fit(times, world, plate, radius, drag, start, plate_speed=True):
+    from scipy.optimize import least_squares
+
     def residuals(p):
         return simulate_hops(p[0], p[1], p[2], times, plate, radius, drag, plate_speed)[0] + p[3] - world
 
