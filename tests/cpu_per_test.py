@@ -5,11 +5,16 @@ pytest as a plugin (``-p`` loads it before ``conftest.py`` puts ``tests/`` on ``
 it appends one JSON line per test to ``$CPU_PER_TEST_OUT`` (default: ``cpu_per_test.jsonl`` in the temp folder):
 the test process's own CPU (``time.process_time``, every thread) over the test's set-up, call and tear-down, the
 CPU of the child processes reaped meanwhile (``RUSAGE_CHILDREN``: a command run with ``subprocess``, a pool's
-workers when the pool closes, grandchildren their parents waited for), and its wall time. A module fixture counts
-with the first test that uses it, a session fixture's tear-down with the last test of the run.
+workers when the pool closes, grandchildren their parents waited for), its wall time, and which process ran it
+when (the xdist worker, the start and end on the machine's clock). A module fixture counts with the first test
+that uses it, a session fixture's tear-down with the last test of the run.
 
     PYTHONPATH=tests python -m pytest -n 0 -p cpu_per_test tests/calibration
     python tests/cpu_per_test.py /tmp/cpu_per_test.jsonl      # ranked by CPU, then the files by their waits
+    python tests/cpu_per_test.py --timeline /tmp/cpu_per_test.jsonl   # per worker: busy, idle at the end, last files
+
+The timeline says where a worker of a parallel run sat idle: the suite ends with its last worker, so a file
+started late on one worker while the other has run dry is wall time no CPU cut elsewhere gives back.
 
 Lines are appended as each test ends, so a run cut short by a timeout keeps what it measured.
 """
@@ -35,10 +40,11 @@ def _children_cpu() -> float:
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
-    cpu, children, wall = time.process_time(), _children_cpu(), time.perf_counter()
+    cpu, children, wall, start = time.process_time(), _children_cpu(), time.perf_counter(), time.time()
     yield
     row = {"id": item.nodeid, "cpu": time.process_time() - cpu, "child": _children_cpu() - children,
-           "wall": time.perf_counter() - wall}
+           "wall": time.perf_counter() - wall, "worker": os.environ.get("PYTEST_XDIST_WORKER", "main"),
+           "start": start, "end": time.time()}
     path = os.environ.get("CPU_PER_TEST_OUT") or os.path.join(tempfile.gettempdir(), "cpu_per_test.jsonl")
     with open(path, "a") as out:
         out.write(json.dumps(row) + "\n")
@@ -75,6 +81,38 @@ def ranked(rows: list[dict], top: int = 40) -> str:
     return "\n".join(lines)
 
 
+def _file_spans(rows: list[dict]) -> list[tuple[str, float, float]]:
+    """Each file's (name, first start, last end) on one worker, in the order they started."""
+    spans: dict = {}
+    for row in rows:
+        name = row["id"].split("::")[0]
+        first, last = spans.get(name, (row["start"], row["end"]))
+        spans[name] = (min(first, row["start"]), max(last, row["end"]))
+    return sorted(((name, a, b) for name, (a, b) in spans.items()), key=lambda span: span[1])
+
+
+def timeline(rows: list[dict], last: int = 5) -> str:
+    """Per worker, from the first test's start on any worker: the span it ran tests over, its busy time (the sum
+    of its tests' walls), the time it sat idle after its last test while another still ran, and its ``last``
+    files with their start and length (seconds from the first start). Rows without a clock (written before the
+    plugin kept one) are left out."""
+    timed = [row for row in rows if "start" in row]
+    if not timed:
+        return "no timed rows"
+    origin, finish = min(r["start"] for r in timed), max(r["end"] for r in timed)
+    lines = [f"{len(timed)} timed tests over {finish - origin:.1f} s", "worker   busy    end   idle  last files"]
+    for worker in sorted({r["worker"] for r in timed}):
+        mine = [r for r in timed if r["worker"] == worker]
+        end = max(r["end"] for r in mine) - origin
+        files = ", ".join(f"{name.split('/')[-1]} @{a - origin:.0f} +{b - a:.0f}"
+                          for name, a, b in _file_spans(mine)[-last:])
+        lines.append(f"{worker:6s} {sum(r['wall'] for r in mine):6.1f} {end:6.1f} {finish - origin - end:6.1f}  {files}")
+    return "\n".join(lines)
+
+
 if __name__ == "__main__":
-    measured = [json.loads(line) for path in sys.argv[1:] for line in open(path) if line.strip()]
-    print(ranked(measured))
+    args = sys.argv[1:]
+    report = timeline if args[:1] == ["--timeline"] else ranked
+    paths = args[1:] if report is timeline else args
+    measured = [json.loads(line) for path in paths for line in open(path) if line.strip()]
+    print(report(measured))

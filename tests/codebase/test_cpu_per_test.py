@@ -1,6 +1,7 @@
-"""The CPU ranking (tests/cpu_per_test.py) on rows made by hand: the sums, the order, the waits."""
+"""The CPU ranking and the workers' timeline (tests/cpu_per_test.py) on rows made by hand: the sums, the order,
+the waits, the idle tails."""
 
-from cpu_per_test import ranked
+from cpu_per_test import ranked, timeline
 
 
 def _row(test, cpu, child, wall):
@@ -29,3 +30,29 @@ def test_top_keeps_the_largest():
     lines = ranked(rows, top=2).splitlines()
     assert [ln.split()[-1] for ln in lines[2:4]] == ["tests/t/test_4.py", "tests/t/test_3.py"]
     assert lines[4].split() == ["own", "child", "test"]
+
+
+def _timed(test, worker, start, end):
+    return {"id": test, "cpu": 0.0, "child": 0.0, "wall": end - start, "worker": worker, "start": start, "end": end}
+
+
+def test_the_timeline_gives_each_workers_busy_time_its_idle_tail_and_its_last_files():
+    # gw0 runs a 2 s file then a 30 s one from 1000 s; gw1 runs three 1 s tests of one file and stops at 1004 s
+    rows = [_timed("tests/a/test_short.py::t", "gw0", 1000.0, 1002.0),
+            _timed("tests/a/test_long.py::t", "gw0", 1002.0, 1032.0),
+            _timed("tests/b/test_y.py::one", "gw1", 1001.0, 1002.0),
+            _timed("tests/b/test_y.py::two", "gw1", 1002.0, 1003.0),
+            _timed("tests/b/test_y.py::three", "gw1", 1003.0, 1004.0),
+            {"id": "tests/c/test_old.py::t", "cpu": 1.0, "child": 0.0, "wall": 1.0}]  # no clock: left out
+    lines = timeline(rows).splitlines()
+    assert lines[0] == "5 timed tests over 32.0 s"
+    # busy 32, ends at 32 s, no idle; files by start, seconds from the first start
+    assert lines[2] == "gw0      32.0   32.0    0.0  test_short.py @0 +2, test_long.py @2 +30"
+    # busy 3 over one file from 1 s to 4 s, idle for the 28 s gw0 still ran
+    assert lines[3] == "gw1       3.0    4.0   28.0  test_y.py @1 +3"
+
+
+def test_the_timeline_keeps_the_last_files_and_says_when_nothing_was_timed():
+    rows = [_timed(f"tests/t/test_{k}.py::t", "main", float(k), k + 1.0) for k in range(4)]
+    assert timeline(rows, last=2).splitlines()[2].endswith("test_2.py @2 +1, test_3.py @3 +1")
+    assert timeline([{"id": "x::y", "cpu": 0.0, "child": 0.0, "wall": 1.0}]) == "no timed rows"
