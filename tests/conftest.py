@@ -12,6 +12,10 @@ another's while the first still holds its lock; nor should a suite see a real ri
 
 Tests marked ``realtime`` (wall-time runs against a virtual rig) are rerun when a machine stall, not the
 code, failed them: ``realtime_runs.py``.
+
+Under ``-n auto`` a worker a core computes and a lane of its own runs the real-time files, and the files go
+out longest first: ``worker_lanes.py`` (a plugin from here, not from ``pytest_configure``: xdist counts its
+workers before that).
 """
 
 import os
@@ -20,6 +24,8 @@ import signal
 import tempfile
 
 import realtime_runs
+
+pytest_plugins = ["worker_lanes"]
 
 
 def pytest_configure(config):

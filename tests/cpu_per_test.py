@@ -12,9 +12,11 @@ that uses it, a session fixture's tear-down with the last test of the run.
     PYTHONPATH=tests python -m pytest -n 0 -p cpu_per_test tests/calibration
     python tests/cpu_per_test.py /tmp/cpu_per_test.jsonl      # ranked by CPU, then the files by their waits
     python tests/cpu_per_test.py --timeline /tmp/cpu_per_test.jsonl   # per worker: busy, idle at the end, last files
+    python tests/cpu_per_test.py --file-seconds /tmp/cpu_per_test.jsonl > tests/file_seconds.json
 
 The timeline says where a worker of a parallel run sat idle: the suite ends with its last worker, so a file
 started late on one worker while the other has run dry is wall time no CPU cut elsewhere gives back.
+``--file-seconds`` writes the table the parallel suite orders its files by, longest first (``longest_first.py``).
 
 Lines are appended as each test ends, so a run cut short by a timeout keeps what it measured.
 """
@@ -110,9 +112,20 @@ def timeline(rows: list[dict], last: int = 5) -> str:
     return "\n".join(lines)
 
 
+def file_seconds(rows: list[dict], floor_s: float = 1.0) -> str:
+    """The files whose tests' walls sum to ``floor_s`` or more, as JSON (file to seconds, one decimal), longest
+    first: the table ``longest_first.py`` orders the parallel suite by. Shorter files are left to its per-test
+    guess."""
+    walls = {name: wall for name, (_, _, _, wall) in _by_file(rows).items() if wall >= floor_s}
+    ordered = sorted(walls.items(), key=lambda kv: -kv[1])
+    return "{\n" + ",\n".join(f"  {json.dumps(name)}: {wall:.1f}" for name, wall in ordered) + "\n}"
+
+
+REPORTS = {"--timeline": timeline, "--file-seconds": file_seconds}
+
 if __name__ == "__main__":
     args = sys.argv[1:]
-    report = timeline if args[:1] == ["--timeline"] else ranked
-    paths = args[1:] if report is timeline else args
+    report = REPORTS.get(args[0] if args else "", ranked)
+    paths = args[1:] if report is not ranked else args
     measured = [json.loads(line) for path in paths for line in open(path) if line.strip()]
     print(report(measured))

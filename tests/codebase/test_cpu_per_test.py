@@ -1,7 +1,9 @@
 """The CPU ranking and the workers' timeline (tests/cpu_per_test.py) on rows made by hand: the sums, the order,
 the waits, the idle tails."""
 
-from cpu_per_test import ranked, timeline
+import json
+
+from cpu_per_test import file_seconds, ranked, timeline
 
 
 def _row(test, cpu, child, wall):
@@ -56,3 +58,13 @@ def test_the_timeline_keeps_the_last_files_and_says_when_nothing_was_timed():
     rows = [_timed(f"tests/t/test_{k}.py::t", "main", float(k), k + 1.0) for k in range(4)]
     assert timeline(rows, last=2).splitlines()[2].endswith("test_2.py @2 +1, test_3.py @3 +1")
     assert timeline([{"id": "x::y", "cpu": 0.0, "child": 0.0, "wall": 1.0}]) == "no timed rows"
+
+
+def test_the_file_seconds_table_lists_the_files_past_the_floor_longest_first():
+    rows = [_row("tests/a/test_x.py::one", 0.0, 0.0, 0.75), _row("tests/a/test_x.py::two", 0.0, 0.0, 0.5),
+            _row("tests/b/test_y.py::t", 0.0, 0.0, 9.5), _row("tests/c/test_z.py::t", 0.0, 0.0, 0.5)]
+    # x sums to 1.25 s over its two tests, y 9.5 s; z's 0.5 s is under the 1 s floor
+    assert json.loads(file_seconds(rows)) == {"tests/b/test_y.py": 9.5, "tests/a/test_x.py": 1.2}
+    assert list(json.loads(file_seconds(rows))) == ["tests/b/test_y.py", "tests/a/test_x.py"]
+    assert json.loads(file_seconds(rows, floor_s=0.4)) == {"tests/b/test_y.py": 9.5, "tests/a/test_x.py": 1.2,
+                                                           "tests/c/test_z.py": 0.5}

@@ -1,0 +1,31 @@
+"""The parallel suite's file order (tests/longest_first.py): longest first by the table, a guess for the rest."""
+
+import json
+
+import pytest
+from longest_first import UNLISTED_S, file_seconds, load_table, longest_first
+
+
+def _queue(**tests):
+    return {f"tests/{name}.py": {f"tests/{name}.py::t{k}": False for k in range(n)} for name, n in tests.items()}
+
+
+def test_listed_files_take_the_tables_seconds_and_the_rest_a_guess_a_test():
+    table = {"tests/a.py": 30.0}
+    assert file_seconds("tests/a.py", 2, table) == 30.0
+    assert file_seconds("tests/b.py", 200, table) == pytest.approx(200 * UNLISTED_S)
+
+
+def test_the_queue_is_reordered_longest_first_and_ties_keep_their_order():
+    # by count alone xdist would send many first; the table says few (one long test) is the longest
+    queue = _queue(many=214, few=1, mid=40, same=40)
+    order = list(longest_first(queue, {"tests/few.py": 60.0}))
+    assert order == ["tests/few.py", "tests/many.py", "tests/mid.py", "tests/same.py"]
+    assert longest_first(queue, {})["tests/many.py"] is queue["tests/many.py"]  # the tests go along unchanged
+
+
+def test_a_missing_table_is_an_empty_one_and_a_table_reads_back(tmp_path):
+    assert load_table(tmp_path / "none.json") == {}
+    path = tmp_path / "t.json"
+    path.write_text(json.dumps({"tests/a.py": 3}))
+    assert load_table(path) == {"tests/a.py": 3.0}

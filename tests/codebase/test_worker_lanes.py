@@ -1,0 +1,95 @@
+"""The parallel suite's lanes (tests/worker_lanes.py): the real-time group to the lane first, the longest file
+left to anyone, the group elsewhere only when the lane is gone, the computing workers niced, and the scheduler
+built on it over a stand-in for xdist's."""
+
+import collections
+import os
+
+import pytest
+from worker_lanes import CPU_NICE, GROUP, LANE, make_scheduler, next_unit, nice_for, pytest_xdist_auto_num_workers, \
+    scope_of
+
+
+def _queue(*units):
+    return collections.OrderedDict((name, {f"{name}::t{k}": False for k in range(n)}) for name, n in units)
+
+
+def test_a_tests_unit_is_its_group_else_its_file():
+    assert scope_of("tests/a/test_x.py::test_y") == "tests/a/test_x.py"
+    assert scope_of("tests/a/test_x.py::test_y[1-2]@realtime") == "realtime"
+    assert scope_of("tests/a/test_x.py::test_y[me@host]") == "tests/a/test_x.py"  # an @ in the parameters
+    assert scope_of("tests/a/test_x.py::Case::test_y") == "tests/a/test_x.py"
+
+
+def test_the_lane_takes_its_group_first_and_the_others_the_longest_file():
+    queue = _queue(("tests/short.py", 3), (GROUP, 90), ("tests/long.py", 2), ("tests/many.py", 100))
+    table = {"tests/long.py": 50.0}
+    assert next_unit(LANE, queue, table) == GROUP
+    assert next_unit("gw1", queue, table) == "tests/long.py"
+    # without the table the guess goes by the count: many (100 tests) before short (3) and long (2)
+    assert next_unit("gw2", queue, {}) == "tests/many.py"
+    del queue[GROUP]
+    assert next_unit(LANE, queue, table) == "tests/long.py"  # its group done, the lane computes too
+
+
+def test_the_group_alone_waits_for_the_lane_unless_the_lane_is_gone():
+    queue = _queue((GROUP, 5))
+    assert next_unit("gw1", queue, {}) is None
+    assert next_unit("gw1", queue, {}, lane_alive=False) == GROUP
+    assert next_unit("gw1", _queue(), {}) is None
+
+
+def test_the_computing_workers_yield_and_the_lane_and_a_single_process_do_not():
+    assert nice_for(LANE) == 0 and nice_for(None) == 0
+    assert nice_for("gw1") == nice_for("gw2") == CPU_NICE > 0
+
+
+class _Config:
+    def __init__(self, dist):
+        self.dist = dist
+
+    def getoption(self, name, default=None):
+        return self.dist if name == "dist" else default
+
+
+def test_auto_is_a_worker_a_core_and_the_lane_under_loadgroup_only(monkeypatch):
+    monkeypatch.delenv("PYTEST_XDIST_AUTO_NUM_WORKERS", raising=False)
+    assert pytest_xdist_auto_num_workers(_Config("loadgroup")) == len(os.sched_getaffinity(0)) + 1
+    assert pytest_xdist_auto_num_workers(_Config("loadfile")) is None
+    monkeypatch.setenv("PYTEST_XDIST_AUTO_NUM_WORKERS", "4")
+    assert pytest_xdist_auto_num_workers(_Config("loadgroup")) is None  # xdist reads its own variable
+
+
+class _Node:
+    def __init__(self, name):
+        self.gateway = type("Gateway", (), {"id": name})()
+        self.shutting_down = False
+
+    def shutdown(self):
+        self.shutting_down = True
+
+
+class _Base:
+    """Stands in for xdist's scheduler: pops the first unit of its work queue for a node."""
+
+    def __init__(self, queue, nodes):
+        self.workqueue, self.sent = queue, []
+        self.assigned_work = {node: {} for node in nodes}
+
+    def _assign_work_unit(self, node):
+        scope, tests = self.workqueue.popitem(last=False)
+        self.sent.append((node.gateway.id, scope, len(tests)))
+
+
+def test_the_scheduler_hands_out_by_the_rule_and_shuts_a_worker_down_when_only_the_group_is_left():
+    lane, other = _Node(LANE), _Node("gw1")
+    queue = _queue(("tests/short.py", 3), (GROUP, 90), ("tests/long.py", 2))
+    scheduler = make_scheduler(_Base, {"tests/long.py": 50.0})(queue, [lane, other])
+    assert scheduler._split_scope("tests/x.py::t@realtime") == GROUP
+    scheduler._assign_work_unit(other)
+    scheduler._assign_work_unit(other)
+    assert scheduler.sent == [("gw1", "tests/long.py", 2), ("gw1", "tests/short.py", 3)]
+    scheduler._assign_work_unit(other)  # the group is the lane's, which is running
+    assert other.shutting_down and list(queue) == [GROUP]
+    scheduler._assign_work_unit(lane)
+    assert scheduler.sent[-1] == (LANE, GROUP, 90) and not queue

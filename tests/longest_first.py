@@ -1,0 +1,40 @@
+"""The order the parallel suite hands out its files in: longest first, so no long file is started last.
+
+xdist sends each worker a whole file at a time, by default in the order of their test counts, most first: a
+file of a few long tests (a firmware build, a render of side-lit scenes) went out at the very end, and the
+suite waited on it with the other worker idle. Longest-first (the classic rule for sharing jobs among
+machines) leaves only short files for the end, where they even the workers out. The scheduler that uses this
+order is ``worker_lanes.py``.
+
+A file's length is its wall time on a light machine, kept in ``file_seconds.json`` beside this module and
+written from a measured run by ``python tests/cpu_per_test.py --file-seconds run.jsonl``. A file missing from
+it (a new one, or one too short to list) counts ``UNLISTED_S`` a test. The table only orders the files: a
+stale one costs wall time, never a test.
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+TABLE = pathlib.Path(__file__).with_name("file_seconds.json")
+UNLISTED_S = 0.05  # a test of a file too short to list: most of the suite's tests take a few ms to 0.1 s
+
+
+def load_table(path: pathlib.Path = TABLE) -> dict[str, float]:
+    """File (node id up to ``::``) to seconds; no table orders every file by its test count."""
+    try:
+        return {str(name): float(seconds) for name, seconds in json.loads(path.read_text()).items()}
+    except FileNotFoundError:
+        return {}
+
+
+def file_seconds(name: str, tests: int, table: dict[str, float]) -> float:
+    """The expected wall time of a file of ``tests`` tests: the table's, else ``UNLISTED_S`` a test."""
+    return table.get(name, tests * UNLISTED_S)
+
+
+def longest_first(workqueue: dict, table: dict[str, float]) -> dict:
+    """The work queue (file to its tests) reordered longest first; equal lengths keep their order."""
+    order = sorted(workqueue, key=lambda name: -file_seconds(name, len(workqueue[name]), table))
+    return {name: workqueue[name] for name in order}

@@ -1,0 +1,105 @@
+"""The parallel suite's workers: one a core for the files that compute, and a lane of its own for the wall-time runs.
+
+The real-time files (``sim-rig``, the fault relay, ``balance --live``: the ``realtime`` mark) spend most of their
+wall time waiting on the rig's clock. On a worker of their own they wait while a worker a core keeps both
+cores busy, instead of holding one of two workers idle for minutes. What such a run must not do is wait for a
+core: a 300 ms hole in its camera feed is a fault. So the workers that compute run at ``CPU_NICE``, and the
+lane's processes (the test process, ``sim-rig``, the host) win a core whenever they wake, as they did when the
+other worker was the only other busy process of the suite.
+
+With ``-n auto`` and ``--dist loadgroup`` (``pyproject.toml``) the suite starts one worker a core plus the
+lane, ``LANE`` (``gw0``). Each real-time test carries ``xdist_group(GROUP)``, so xdist hands them out as one
+unit; the scheduler gives that unit to the lane first, and every other worker (the lane too, once its unit is
+done) the longest file left (``longest_first.py``). Other files stay whole on one worker (a file's module
+fixtures, a fitted calibration or a rendered clip, are built once). The unit goes to another worker only when
+it is all that is left and the lane is gone.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+from longest_first import file_seconds, load_table
+
+LANE = "gw0"
+GROUP = "realtime"
+CPU_NICE = 5  # a third of a nice-0 process's share: the lane wakes onto a core at once, the others still get theirs
+
+
+def _ours(config) -> bool:
+    return config.getoption("dist", None) == "loadgroup"
+
+
+@pytest.hookimpl(tryfirst=True, optionalhook=True)
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto``: one worker a core, and the lane; xdist's own count when asked for by its variable."""
+    if not _ours(config) or os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+        return None
+    return len(os.sched_getaffinity(0)) + 1
+
+
+def pytest_collection_modifyitems(config, items):
+    """Every real-time test joins the lane's group (read by xdist only under ``--dist loadgroup``)."""
+    for item in items:
+        if item.get_closest_marker("realtime") is not None:
+            item.add_marker(pytest.mark.xdist_group(GROUP))
+
+
+def nice_for(worker: str | None) -> int:
+    """The niceness a pytest process adds to itself: the computing workers yield to the lane."""
+    return 0 if worker in (None, LANE) else CPU_NICE
+
+
+def pytest_configure(config):
+    """A computing worker lowers its own priority, and with it every process it starts."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    if getattr(config.option, "loadgroup", False) and nice_for(worker):
+        os.nice(nice_for(worker))
+
+
+def scope_of(nodeid: str) -> str:
+    """A test's unit of work: its group when xdist appended one (``id@group``), else its file."""
+    if nodeid.rfind("@") > nodeid.rfind("]"):  # an ``@`` inside the parameters is not a group
+        return nodeid.rsplit("@", 1)[-1]
+    return nodeid.split("::", 1)[0]
+
+
+def next_unit(worker: str, queue: dict, table: dict[str, float], lane_alive: bool = True) -> str | None:
+    """The unit ``worker`` takes from ``queue`` (unit to its tests): the lane its group first, anyone the longest
+    file left; the group goes elsewhere only when it is all that is left and the lane is gone; ``None``: nothing."""
+    if worker == LANE and GROUP in queue:
+        return GROUP
+    files = [name for name in queue if name != GROUP]
+    if files:
+        return max(files, key=lambda name: (file_seconds(name, len(queue[name]), table), -files.index(name)))
+    return GROUP if GROUP in queue and not lane_alive else None
+
+
+def make_scheduler(base: type, table: dict[str, float]) -> type:
+    """A subclass of xdist's group scheduler ``base`` that splits by ``scope_of`` and hands out by ``next_unit``."""
+
+    class LanesAndLongestFirst(base):
+        def _split_scope(self, nodeid):
+            return scope_of(nodeid)
+
+        def _assign_work_unit(self, node):
+            alive = any(n.gateway.id == LANE and not n.shutting_down for n in self.assigned_work)
+            scope = next_unit(node.gateway.id, self.workqueue, table, alive)
+            if scope is None:  # only the lane's group is left, and the lane is running: this worker is done
+                node.shutdown()
+                return
+            self.workqueue.move_to_end(scope, last=False)
+            super()._assign_work_unit(node)
+
+    return LanesAndLongestFirst
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_make_scheduler(config, log):
+    """Under ``--dist loadgroup``, the lanes; any other mode is xdist's own."""
+    if not _ours(config):
+        return None
+    from xdist.scheduler import LoadGroupScheduling
+
+    return make_scheduler(LoadGroupScheduling, load_table())(config, log)
