@@ -7,8 +7,9 @@ machines) leaves only short files for the end, where they even the workers out. 
 order is ``worker_lanes.py``.
 
 A file's length is its wall time on a light machine, kept in ``file_seconds.json`` beside this module and
-written from a measured run by ``python tests/cpu_per_test.py --file-seconds run.jsonl``. A file missing from
-it (a new one, or one too short to list) counts ``UNLISTED_S`` a test. The table only orders the files: a
+written from a measured run by ``python tests/cpu_per_test.py --file-seconds run.jsonl``; a group of files
+that runs on one worker, the sum of its files'. A file missing from the table (a new one, or one too short to
+list) counts ``UNLISTED_S`` a test. The table only orders the files: a
 stale one costs wall time, never a test.
 """
 
@@ -29,12 +30,17 @@ def load_table(path: pathlib.Path = TABLE) -> dict[str, float]:
         return {}
 
 
-def file_seconds(name: str, tests: int, table: dict[str, float]) -> float:
-    """The expected wall time of a file of ``tests`` tests: the table's, else ``UNLISTED_S`` a test."""
-    return table.get(name, tests * UNLISTED_S)
+def unit_seconds(nodeids, table: dict[str, float]) -> float:
+    """The expected wall time of a unit of work (a file, or a group of files): the table's seconds of each of its
+    files, else ``UNLISTED_S`` for each of a file's tests."""
+    files: dict[str, int] = {}
+    for nodeid in nodeids:
+        name = nodeid.split("::", 1)[0]
+        files[name] = files.get(name, 0) + 1
+    return sum(table.get(name, tests * UNLISTED_S) for name, tests in files.items())
 
 
 def longest_first(workqueue: dict, table: dict[str, float]) -> dict:
-    """The work queue (file to its tests) reordered longest first; equal lengths keep their order."""
-    order = sorted(workqueue, key=lambda name: -file_seconds(name, len(workqueue[name]), table))
+    """The work queue (unit to its tests' node ids) reordered longest first; equal lengths keep their order."""
+    order = sorted(workqueue, key=lambda name: -unit_seconds(workqueue[name], table))
     return {name: workqueue[name] for name in order}

@@ -10,7 +10,8 @@ other worker was the only other busy process of the suite.
 With ``-n auto`` and ``--dist loadgroup`` (``pyproject.toml``) the suite starts one worker a core plus the
 lane, ``LANE`` (``gw0``). Each real-time test carries ``xdist_group(GROUP)``, so xdist hands them out as one
 unit; the scheduler gives that unit to the lane first, and every other worker (the lane too, once its unit is
-done) the longest file left (``longest_first.py``). Other files stay whole on one worker (a file's module
+done) the longest file left (``longest_first.py``); the files of a folder in ``TOGETHER`` go as one unit too.
+Other files stay whole on one worker (a file's module
 fixtures, a fitted calibration or a rendered clip, are built once). The unit goes to another worker only when
 it is all that is left and the lane is gone.
 """
@@ -20,11 +21,14 @@ from __future__ import annotations
 import os
 
 import pytest
-from longest_first import file_seconds, load_table
+from longest_first import load_table, unit_seconds
 
 LANE = "gw0"
 GROUP = "realtime"
-CPU_NICE = 5  # a third of a nice-0 process's share: the lane wakes onto a core at once, the others still get theirs
+# folders whose files run one after another on one worker: the firmware files share one build (a lock), and two
+# workers starting them together had one wait on the other's build
+TOGETHER = {"firmware": "tests/firmware/"}
+CPU_NICE = 3  # half a nice-0 process's share: the lane wakes onto a core first, and other users' load costs little
 
 
 def _ours(config) -> bool:
@@ -39,11 +43,19 @@ def pytest_xdist_auto_num_workers(config):
     return len(os.sched_getaffinity(0)) + 1
 
 
+def group_of(nodeid: str, realtime: bool) -> str | None:
+    """The group a test joins: the lane's for a real-time test, a folder's of ``TOGETHER``, else none (its file)."""
+    if realtime:
+        return GROUP
+    return next((name for name, folder in TOGETHER.items() if nodeid.startswith(folder)), None)
+
+
 def pytest_collection_modifyitems(config, items):
-    """Every real-time test joins the lane's group (read by xdist only under ``--dist loadgroup``)."""
+    """Each test joins its group (read by xdist only under ``--dist loadgroup``)."""
     for item in items:
-        if item.get_closest_marker("realtime") is not None:
-            item.add_marker(pytest.mark.xdist_group(GROUP))
+        group = group_of(item.nodeid, item.get_closest_marker("realtime") is not None)
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
 
 
 def nice_for(worker: str | None) -> int:
@@ -70,9 +82,9 @@ def next_unit(worker: str, queue: dict, table: dict[str, float], lane_alive: boo
     file left; the group goes elsewhere only when it is all that is left and the lane is gone; ``None``: nothing."""
     if worker == LANE and GROUP in queue:
         return GROUP
-    files = [name for name in queue if name != GROUP]
-    if files:
-        return max(files, key=lambda name: (file_seconds(name, len(queue[name]), table), -files.index(name)))
+    units = [name for name in queue if name != GROUP]
+    if units:
+        return max(units, key=lambda name: (unit_seconds(queue[name], table), -units.index(name)))
     return GROUP if GROUP in queue and not lane_alive else None
 
 

@@ -3,7 +3,7 @@
 import json
 
 import pytest
-from longest_first import UNLISTED_S, file_seconds, load_table, longest_first
+from longest_first import UNLISTED_S, load_table, longest_first, unit_seconds
 
 
 def _queue(**tests):
@@ -12,8 +12,14 @@ def _queue(**tests):
 
 def test_listed_files_take_the_tables_seconds_and_the_rest_a_guess_a_test():
     table = {"tests/a.py": 30.0}
-    assert file_seconds("tests/a.py", 2, table) == 30.0
-    assert file_seconds("tests/b.py", 200, table) == pytest.approx(200 * UNLISTED_S)
+    assert unit_seconds(["tests/a.py::one", "tests/a.py::two[x]"], table) == 30.0
+    assert unit_seconds([f"tests/b.py::t{k}" for k in range(200)], table) == pytest.approx(200 * UNLISTED_S)
+
+
+def test_a_group_of_files_is_the_sum_of_its_files():
+    # a group's node ids carry xdist's "@group": the file is still what comes before the first "::"
+    group = ["tests/f/a.py::t@fw", "tests/f/a.py::u[1]@fw", "tests/f/b.py::t@fw", "tests/f/c.py::t@fw"]
+    assert unit_seconds(group, {"tests/f/a.py": 40.0, "tests/f/b.py": 20.0}) == pytest.approx(60.0 + UNLISTED_S)
 
 
 def test_the_queue_is_reordered_longest_first_and_ties_keep_their_order():

@@ -6,8 +6,8 @@ import collections
 import os
 
 import pytest
-from worker_lanes import CPU_NICE, GROUP, LANE, make_scheduler, next_unit, nice_for, pytest_xdist_auto_num_workers, \
-    scope_of
+from worker_lanes import CPU_NICE, GROUP, LANE, group_of, make_scheduler, next_unit, nice_for, \
+    pytest_xdist_auto_num_workers, scope_of
 
 
 def _queue(*units):
@@ -19,6 +19,13 @@ def test_a_tests_unit_is_its_group_else_its_file():
     assert scope_of("tests/a/test_x.py::test_y[1-2]@realtime") == "realtime"
     assert scope_of("tests/a/test_x.py::test_y[me@host]") == "tests/a/test_x.py"  # an @ in the parameters
     assert scope_of("tests/a/test_x.py::Case::test_y") == "tests/a/test_x.py"
+
+
+def test_real_time_tests_join_the_lanes_group_and_the_firmware_files_one_of_their_own():
+    assert group_of("tests/link/test_host.py::t", realtime=True) == GROUP
+    assert group_of("tests/firmware/test_flash.py::t", realtime=False) == "firmware"
+    assert group_of("tests/firmware/test_firmware_build.py::t", realtime=False) == "firmware"
+    assert group_of("tests/link/test_envelope.py::t", realtime=False) is None
 
 
 def test_the_lane_takes_its_group_first_and_the_others_the_longest_file():
@@ -93,3 +100,11 @@ def test_the_scheduler_hands_out_by_the_rule_and_shuts_a_worker_down_when_only_t
     assert other.shutting_down and list(queue) == [GROUP]
     scheduler._assign_work_unit(lane)
     assert scheduler.sent[-1] == (LANE, GROUP, 90) and not queue
+
+
+def test_a_group_of_files_goes_by_the_sum_of_its_files():
+    queue = _queue(("tests/long.py", 2))
+    queue["firmware"] = {"tests/firmware/a.py::t@firmware": False, "tests/firmware/b.py::t@firmware": False}
+    table = {"tests/long.py": 50.0, "tests/firmware/a.py": 30.0, "tests/firmware/b.py": 30.0}
+    assert next_unit("gw1", queue, table) == "firmware"  # 60 s against 50
+    assert next_unit("gw1", queue, {**table, "tests/long.py": 70.0}) == "tests/long.py"
