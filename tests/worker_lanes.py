@@ -3,17 +3,18 @@
 The real-time files (``sim-rig``, the fault relay, ``balance --live``: the ``realtime`` mark) spend most of their
 wall time waiting on the rig's clock. On a worker of their own they wait while a worker a core keeps both
 cores busy, instead of holding one of two workers idle for minutes. What such a run must not do is wait for a
-core: a 300 ms hole in its camera feed is a fault. So the workers that compute run at ``CPU_NICE``, and the
-lane's processes (the test process, ``sim-rig``, the host) win a core whenever they wake, as they did when the
-other worker was the only other busy process of the suite.
+core: a 300 ms hole in its camera feed is a fault. So the lane raises its own priority (``LANE_NICE``, where
+the system allows it: root, or a ``RLIMIT_NICE`` that permits it), inherited by the processes it starts
+(``sim-rig``, the host): mostly asleep, they take little, but take it when they wake. The computing workers keep
+the default priority: lowered, they gave way to every other user's load, and their own wall-time tests (the
+flash through simavr, the Pixy2's serial replies) with them.
 
 With ``-n auto`` and ``--dist loadgroup`` (``pyproject.toml``) the suite starts one worker a core plus the
 lane, ``LANE`` (``gw0``). Each real-time test carries ``xdist_group(GROUP)``, so xdist hands them out as one
 unit; the scheduler gives that unit to the lane first, and every other worker (the lane too, once its unit is
 done) the longest file left (``longest_first.py``); the files of a folder in ``TOGETHER`` go as one unit too.
-Other files stay whole on one worker (a file's module
-fixtures, a fitted calibration or a rendered clip, are built once). The unit goes to another worker only when
-it is all that is left and the lane is gone.
+Other files stay whole on one worker (a file's module fixtures, a fitted calibration or a rendered clip, are
+built once). The lane's unit goes to another worker only when it is all that is left and the lane is gone.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ GROUP = "realtime"
 # folders whose files run one after another on one worker: the firmware files share one build (a lock), and two
 # workers starting them together had one wait on the other's build
 TOGETHER = {"firmware": "tests/firmware/"}
-CPU_NICE = 3  # half a nice-0 process's share: the lane wakes onto a core first, and other users' load costs little
+LANE_NICE = -5  # three times a default process's share: the lane's processes wake onto a core before the others
 
 
 def _ours(config) -> bool:
@@ -59,15 +60,18 @@ def pytest_collection_modifyitems(config, items):
 
 
 def nice_for(worker: str | None) -> int:
-    """The niceness a pytest process adds to itself: the computing workers yield to the lane."""
-    return 0 if worker in (None, LANE) else CPU_NICE
+    """The niceness a pytest process adds to itself: the lane's raised, every other process's as it is."""
+    return LANE_NICE if worker == LANE else 0
 
 
 def pytest_configure(config):
-    """A computing worker lowers its own priority, and with it every process it starts."""
+    """The lane raises its own priority, and with it every process it starts, where the system allows it."""
     worker = os.environ.get("PYTEST_XDIST_WORKER")
     if getattr(config.option, "loadgroup", False) and nice_for(worker):
-        os.nice(nice_for(worker))
+        try:
+            os.nice(nice_for(worker))
+        except PermissionError:  # not root, no RLIMIT_NICE for it: the lane runs at the default priority
+            pass
 
 
 def scope_of(nodeid: str) -> str:

@@ -6,7 +6,7 @@ import collections
 import os
 
 import pytest
-from worker_lanes import CPU_NICE, GROUP, LANE, group_of, make_scheduler, next_unit, nice_for, \
+from worker_lanes import GROUP, LANE, LANE_NICE, group_of, make_scheduler, next_unit, nice_for, \
     pytest_xdist_auto_num_workers, scope_of
 
 
@@ -46,9 +46,9 @@ def test_the_group_alone_waits_for_the_lane_unless_the_lane_is_gone():
     assert next_unit("gw1", _queue(), {}) is None
 
 
-def test_the_computing_workers_yield_and_the_lane_and_a_single_process_do_not():
-    assert nice_for(LANE) == 0 and nice_for(None) == 0
-    assert nice_for("gw1") == nice_for("gw2") == CPU_NICE > 0
+def test_the_lane_raises_its_priority_and_the_computing_workers_and_a_single_process_do_not():
+    assert nice_for(LANE) == LANE_NICE < 0
+    assert nice_for("gw1") == nice_for("gw2") == nice_for(None) == 0
 
 
 class _Config:
