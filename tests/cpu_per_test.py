@@ -5,8 +5,8 @@ pytest as a plugin (``-p`` loads it before ``conftest.py`` puts ``tests/`` on ``
 it appends one JSON line per test to ``$CPU_PER_TEST_OUT`` (default: ``cpu_per_test.jsonl`` in the temp folder):
 the test process's own CPU (``time.process_time``, every thread) over the test's set-up, call and tear-down, the
 CPU of the child processes reaped meanwhile (``RUSAGE_CHILDREN``: a command run with ``subprocess``, a pool's
-workers when the pool closes, grandchildren their parents waited for), its wall time, and which process ran it
-when (the xdist worker, the start and end on the machine's clock). A module fixture counts with the first test
+workers when the pool closes, grandchildren their parents waited for), its wall time, which process ran it
+when (the xdist worker, the start and end on the machine's clock), and whether it failed. A module fixture counts with the first test
 that uses it, a session fixture's tear-down with the last test of the run.
 
     PYTHONPATH=tests python -m pytest -n 0 -p cpu_per_test tests/calibration
@@ -40,13 +40,21 @@ def _children_cpu() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
+_FAILED: set[str] = set()  # the tests of this process whose set-up, call or tear-down failed
+
+
+def pytest_runtest_logreport(report):
+    if report.failed:
+        _FAILED.add(report.nodeid)
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
     cpu, children, wall, start = time.process_time(), _children_cpu(), time.perf_counter(), time.time()
     yield
     row = {"id": item.nodeid, "cpu": time.process_time() - cpu, "child": _children_cpu() - children,
            "wall": time.perf_counter() - wall, "worker": os.environ.get("PYTEST_XDIST_WORKER", "main"),
-           "start": start, "end": time.time()}
+           "start": start, "end": time.time(), "failed": item.nodeid in _FAILED}
     path = os.environ.get("CPU_PER_TEST_OUT") or os.path.join(tempfile.gettempdir(), "cpu_per_test.jsonl")
     with open(path, "a") as out:
         out.write(json.dumps(row) + "\n")
@@ -109,6 +117,7 @@ def timeline(rows: list[dict], last: int = 5) -> str:
         files = ", ".join(f"{name.split('/')[-1]} @{a - origin:.0f} +{b - a:.0f}"
                           for name, a, b in _file_spans(mine)[-last:])
         lines.append(f"{worker:6s} {sum(r['wall'] for r in mine):6.1f} {end:6.1f} {finish - origin - end:6.1f}  {files}")
+    lines += [f"failed on {r['worker']} @{r['start'] - origin:.0f}: {r['id']}" for r in timed if r.get("failed")]
     return "\n".join(lines)
 
 

@@ -1,16 +1,17 @@
-"""The parallel suite's workers: one a core for the files that compute, and a lane of its own for the wall-time runs.
+"""The parallel suite's workers: the wall-time runs on one of them, the lane, and the longest files first.
 
 The real-time files (``sim-rig``, the fault relay, ``balance --live``: the ``realtime`` mark) spend most of their
-wall time waiting on the rig's clock. On a worker of their own they wait while a worker a core keeps both
-cores busy, instead of holding one of two workers idle for minutes. What such a run must not do is wait for a
-core: a 300 ms hole in its camera feed is a fault. So the lane raises its own priority (``LANE_NICE``, where
+wall time waiting on the rig's clock. On one worker, the lane, they never wait beside each other with every
+core idle, while the other workers compute; the lane computes too once they are done. What such a run must
+not wait for is a core: a 300 ms hole in its camera feed is a fault. So the lane raises its own priority (``LANE_NICE``, where
 the system allows it: root, or a ``RLIMIT_NICE`` that permits it), inherited by the processes it starts
 (``sim-rig``, the host): mostly asleep, they take little, but take it when they wake. The computing workers keep
 the default priority: lowered, they gave way to every other user's load, and their own wall-time tests (the
 flash through simavr, the Pixy2's serial replies) with them.
 
-With ``-n auto`` and ``--dist loadgroup`` (``pyproject.toml``) the suite starts one worker a core plus the
-lane, ``LANE`` (``gw0``). Each real-time test carries ``xdist_group(GROUP)``, so xdist hands them out as one
+With ``-n auto`` and ``--dist loadgroup`` (``pyproject.toml``) the suite starts one worker a core, the first of
+them the lane, ``LANE`` (``gw0``); ``-n 3`` on two cores adds a worker beside the lane (not the default: see the
+testing guide). Each real-time test carries ``xdist_group(GROUP)``, so xdist hands them out as one
 unit; the scheduler gives that unit to the lane first, and every other worker (the lane too, once its unit is
 done) the longest file left (``longest_first.py``); the files of a folder in ``TOGETHER`` go as one unit too.
 Other files stay whole on one worker (a file's module fixtures, a fitted calibration or a rendered clip, are
@@ -34,15 +35,6 @@ LANE_NICE = -5  # three times a default process's share: the lane's processes wa
 
 def _ours(config) -> bool:
     return config.getoption("dist", None) == "loadgroup"
-
-
-@pytest.hookimpl(tryfirst=True, optionalhook=True)
-def pytest_xdist_auto_num_workers(config):
-    """``-n auto``: one worker a core, and the lane; xdist's own count when asked for by its variable."""
-    if not _ours(config) or os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
-        return None
-    return len(os.sched_getaffinity(0)) + 1
-
 
 def group_of(nodeid: str, realtime: bool) -> str | None:
     """The group a test joins: the lane's for a real-time test, a folder's of ``TOGETHER``, else none (its file)."""

@@ -54,6 +54,12 @@ def test_the_timeline_gives_each_workers_busy_time_its_idle_tail_and_its_last_fi
     assert lines[3] == "gw1       3.0    4.0   28.0  test_y.py @1 +3"
 
 
+def test_the_timeline_names_the_failed_tests_with_their_worker_and_start():
+    rows = [_timed("tests/a/test_x.py::ok", "gw0", 100.0, 101.0),
+            {**_timed("tests/a/test_x.py::bad", "gw1", 103.0, 104.0), "failed": True}]
+    assert timeline(rows).splitlines()[-1] == "failed on gw1 @3: tests/a/test_x.py::bad"
+
+
 def test_the_timeline_keeps_the_last_files_and_says_when_nothing_was_timed():
     rows = [_timed(f"tests/t/test_{k}.py::t", "main", float(k), k + 1.0) for k in range(4)]
     assert timeline(rows, last=2).splitlines()[2].endswith("test_2.py @2 +1, test_3.py @3 +1")

@@ -1,13 +1,10 @@
 """The parallel suite's lanes (tests/worker_lanes.py): the real-time group to the lane first, the longest file
-left to anyone, the group elsewhere only when the lane is gone, the computing workers niced, and the scheduler
+left to anyone, the group elsewhere only when the lane is gone, the lane's raised priority, and the scheduler
 built on it over a stand-in for xdist's."""
 
 import collections
-import os
 
-import pytest
-from worker_lanes import GROUP, LANE, LANE_NICE, group_of, make_scheduler, next_unit, nice_for, \
-    pytest_xdist_auto_num_workers, scope_of
+from worker_lanes import GROUP, LANE, LANE_NICE, group_of, make_scheduler, next_unit, nice_for, scope_of
 
 
 def _queue(*units):
@@ -49,22 +46,6 @@ def test_the_group_alone_waits_for_the_lane_unless_the_lane_is_gone():
 def test_the_lane_raises_its_priority_and_the_computing_workers_and_a_single_process_do_not():
     assert nice_for(LANE) == LANE_NICE < 0
     assert nice_for("gw1") == nice_for("gw2") == nice_for(None) == 0
-
-
-class _Config:
-    def __init__(self, dist):
-        self.dist = dist
-
-    def getoption(self, name, default=None):
-        return self.dist if name == "dist" else default
-
-
-def test_auto_is_a_worker_a_core_and_the_lane_under_loadgroup_only(monkeypatch):
-    monkeypatch.delenv("PYTEST_XDIST_AUTO_NUM_WORKERS", raising=False)
-    assert pytest_xdist_auto_num_workers(_Config("loadgroup")) == len(os.sched_getaffinity(0)) + 1
-    assert pytest_xdist_auto_num_workers(_Config("loadfile")) is None
-    monkeypatch.setenv("PYTEST_XDIST_AUTO_NUM_WORKERS", "4")
-    assert pytest_xdist_auto_num_workers(_Config("loadgroup")) is None  # xdist reads its own variable
 
 
 class _Node:
