@@ -36,6 +36,7 @@ LANE_NICE = -5  # three times a default process's share: the lane's processes wa
 def _ours(config) -> bool:
     return config.getoption("dist", None) == "loadgroup"
 
+
 def group_of(nodeid: str, realtime: bool) -> str | None:
     """The group a test joins: the lane's for a real-time test, a folder's of ``TOGETHER``, else none (its file)."""
     if realtime:
