@@ -6,8 +6,8 @@ core idle, while the other workers compute; the lane computes too once they are 
 not wait for is a core: a 300 ms hole in its camera feed is a fault. So the lane raises its own priority (``LANE_NICE``, where
 the system allows it: root, or a ``RLIMIT_NICE`` that permits it), inherited by the processes it starts
 (``sim-rig``, the host): mostly asleep, they take little, but take it when they wake. The computing workers keep
-the default priority: lowered, they gave way to every other user's load, and their own wall-time tests (the
-flash through simavr, the Pixy2's serial replies) with them.
+the default priority: a lower one would give their share to every other user's load, and with it their own
+wall-time tests (the flash through simavr, the Pixy2's serial replies).
 
 With ``-n auto`` and ``--dist loadgroup`` (``pyproject.toml``) the suite starts one worker a core, the first of
 them the lane, ``LANE`` (``gw0``); ``-n 3`` on two cores adds a worker beside the lane (not the default: see the
