@@ -161,3 +161,17 @@ def test_a_stalled_board_is_where_a_board_that_never_stalled_is(tmp_path):
     finally:
         steady.vf.core.close()
         stalled.vf.core.close()
+
+
+def test_the_host_bytes_reach_the_firmware_at_the_end_of_the_pass_they_woke():
+    """A PING read in a 3 ms pass (the select woke on it) is given to the firmware at the pass's end, 4 ms on
+    the board's clock (1 ms of the pass before plus the 3 ms it lasted), when the bytes had come in."""
+    vf, slave, fed = _pty_board()
+    try:
+        vf._step(0.001, False)
+        os.write(slave, _ping(5))
+        vf._step(0.003, True)
+        assert fed == [(4000, _ping(5))]
+    finally:
+        vf._close_pty()
+        vf.core.close()

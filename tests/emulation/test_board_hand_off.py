@@ -4,20 +4,16 @@ The board's thread advances the firmware core by the wall time of each pass (abo
 machine). The host's bytes, which woke the pass, reach the firmware when they came in: at the pass's end,
 never before; a camera frame delivered inside a pass reaches the bus at its end, and the board's part of
 the latency is timed from its delivery. The thread is driven here by hand (``_step`` with the wall time
-since the last pass), so nothing depends on this machine's scheduling.
+since the last pass), so nothing depends on this machine's scheduling. When the host's bytes reach the
+firmware is tested beside the other pty timings, in ``test_board_catch_up.py``.
 """
 
 import math
-import os
-import tty
 
 import pytest
 
 from ballplate.core.config import load_rig
-from ballplate.emulation.virtual_port import VirtualFirmware
 from ballplate.emulation.virtual_rig import VirtualRig
-from ballplate.link.framing import encode_frame
-from ballplate.link.protocol_table import BY_NAME
 from ballplate.sim.plant import random_plant
 
 pytestmark = pytest.mark.realtime  # wall-time runs: a machine stall reruns them (tests/realtime_runs.py)
@@ -54,28 +50,3 @@ def test_the_plate_hold_at_each_exposure_is_the_time_since_the_last_pass_end(tmp
     finally:
         vr.vf.core.close()
 
-
-def _ping(token):
-    return encode_frame(token, BY_NAME["PING"].id, token.to_bytes(4, "little"))
-
-
-def test_the_host_bytes_reach_the_firmware_at_the_end_of_the_pass_they_woke():
-    """A PING read in a 3 ms pass (the select woke on it) is given to the firmware at 3 ms, when it came in,
-    and its SET_TARGETS-style timing agrees with what the firmware saw; before, the firmware got it at 0 ms,
-    3 ms before it was sent."""
-    vf = VirtualFirmware()
-    master, slave = os.openpty()
-    tty.setraw(slave)
-    os.set_blocking(master, False)
-    vf._master, vf._slave = master, slave
-    fed = []
-    rx = vf.core.rx
-    vf.core.rx = lambda data: (fed.append((vf.core.time_us, data)), rx(data))
-    try:
-        vf._step(0.001, False)
-        os.write(slave, _ping(5))
-        vf._step(0.003, True)
-        assert fed == [(4000, _ping(5))]
-    finally:
-        vf._close_pty()
-        vf.core.close()
