@@ -50,7 +50,8 @@ class Board:
         self.core, self._seq = CoreRig(), 0
         self.send("SET_TELEMETRY", status_period_ms=0, pixy_enable=0)
         self.send("SET_LIMITS", min_steps=list(env.low), max_steps=list(env.high), max_speed_steps_s=self.vmax,
-                  max_accel_steps_s2=self.amax, safe_speed_steps_s=min(1000, self.vmax), max_tilt_cdeg=1000)
+                  max_accel_steps_s2=self.amax, safe_speed_steps_s=min(1000, self.vmax),
+                  max_tilt_cdeg=int(round(rig.loop.max_tilt_deg * 100)))
         self.send("SET_HOME", home_steps=self.home)
         self.send("ZERO", steps=self.home)
         self.send("ENABLE", on=1)
@@ -76,7 +77,7 @@ def single_move(rig, d: int) -> tuple[float, float]:
         board.core.advance(TICK_US)
         t_us += TICK_US
     board.core.close()
-    axis = StepperAxis(board.home[0], board.vmax, board.amax)
+    axis = board.model()[0]
     axis.retarget(0.0, target)
     grid = np.arange(0.0, axis.finish_time + 1e-3, 1e-5)
     shown = next(t for t in grid if axis.steps_at(t) == target)
