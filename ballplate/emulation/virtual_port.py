@@ -77,10 +77,11 @@ class VirtualFirmware:
     def __init__(self, path: str | os.PathLike | None = None, baud: int = 115200,
                  on_step: Callable[[float, tuple[int, int, int]], None] | None = None,
                  on_event: Callable[[float, int, int], None] | None = None,
-                 pixy_frames: Callable[[float], list | None] | None = None,
-                 period_s: float = 0.001, pixy_delivered: Callable[[], float] | None = None):
-        """``pixy_delivered``: the board time (s) the camera delivered the frame ``pixy_frames`` just gave (it
-        reaches the bus at the end of the pass it fell in): the board's part of the latency runs from there."""
+                 pixy_frames: Callable[[float], tuple[float, list] | None] | None = None,
+                 period_s: float = 0.001):
+        """``pixy_frames(t)``: at the end of a pass at board time ``t`` (s), None, or a frame the camera delivered
+        in it as (its delivery time, its blocks): it reaches the bus now, and the board's part of the latency
+        runs from its delivery."""
         if path is not None:
             check_link_path(path)  # before the (possibly slow) library build
         self.core = CoreRig()
@@ -90,7 +91,6 @@ class VirtualFirmware:
         self.on_step = on_step
         self.on_event = on_event
         self.pixy_frames = pixy_frames
-        self.pixy_delivered = pixy_delivered
         self.period_s = period_s
         self.max_step_s = MAX_TICK_S
         self.caught_up_s = 0.0  # wall time the board caught up on after a stall (s)
@@ -274,8 +274,8 @@ class VirtualFirmware:
         if self.pixy_frames is not None:
             frame = self.pixy_frames(t)
             if frame is not None:
-                core.pixy_frame(frame)
-                self._frame_t = self.pixy_delivered() if self.pixy_delivered is not None else t
+                self._frame_t, blocks = frame
+                core.pixy_frame(blocks)
         for t_us, state, reason in core.events():
             if self.on_event is not None:
                 self.on_event(t_us * 1e-6, state, reason)

@@ -160,7 +160,7 @@ class VirtualRig:
         # until the next pass, behind the pulses by this much (s; the plant's part of the live loop's latency)
         self.plate_hold_s: collections.deque = collections.deque(maxlen=4096)
         self.vf = VirtualFirmware(path, baud=baud, on_step=self._on_step, on_event=self._on_event,
-                                  pixy_frames=self._frame, pixy_delivered=self._frame_delivered)
+                                  pixy_frames=self._frame)
         self._last_k = 0
 
     @property
@@ -222,10 +222,6 @@ class VirtualRig:
             return [0.0, 0.0, 0.0]
         return [(b - a) / (t - t0) for a, b in zip(p0, physical)]
 
-    def _frame_delivered(self) -> float:
-        """When the camera delivered its latest frame (s, the board's clock): frame k at k / fps."""
-        return self._last_k * self.period
-
     def _frame(self, t: float):
         k = int(math.floor(t / self.period + 1e-9))
         if k <= self._last_k:
@@ -238,9 +234,10 @@ class VirtualRig:
         self.frames += 1
         self._note_plate_hold(obs.t)
         self.truth.sample(t, self.sim.state, obs.blocks)
-        return [(b.signature, int(round(b.x)), int(round(b.y)), int(round(b.width)),
-                 int(round(b.height)), int(round(b.angle)), b.index & 0xFF, min(b.age, 255))
-                for b in obs.blocks]
+        blocks = [(b.signature, int(round(b.x)), int(round(b.y)), int(round(b.width)),
+                   int(round(b.height)), int(round(b.angle)), b.index & 0xFF, min(b.age, 255))
+                  for b in obs.blocks]
+        return k * self.period, blocks  # frame k is delivered at k / fps
 
     def _note_plate_hold(self, exposed: float) -> None:
         """How long the plate had held its count at a frame's exposure: from the last pass end before it (the

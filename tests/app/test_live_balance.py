@@ -123,7 +123,7 @@ class _Camera:
         k = int(t * 60)
         if k > self.k:
             self.k = k
-            return [(1, 150, 104, 14, 14, 0, 1, 9)]
+            return t, [(1, 150, 104, 14, 14, 0, 1, 9)]
         return None
 
 

@@ -33,7 +33,7 @@ class Camera:
         k = int(t * 60)
         if k > self.k:
             self.k = k
-            return self.blocks
+            return t, self.blocks
         return None
 
 
