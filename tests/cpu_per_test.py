@@ -104,8 +104,8 @@ def _file_spans(rows: list[dict]) -> list[tuple[str, float, float]]:
 def timeline(rows: list[dict], last: int = 5) -> str:
     """Per worker, from the first test's start on any worker: the span it ran tests over, its busy time (the sum
     of its tests' walls), the time it sat idle after its last test while another still ran, and its ``last``
-    files with their start and length (seconds from the first start). Rows without a clock (written before the
-    plugin kept one) are left out."""
+    files with their start and length (seconds from the first start). Rows without a clock
+    (``start``) are left out."""
     timed = [row for row in rows if "start" in row]
     if not timed:
         return "no timed rows"

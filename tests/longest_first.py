@@ -1,8 +1,8 @@
 """The order the parallel suite hands out its files in: longest first, so no long file is started last.
 
 xdist sends each worker a whole file at a time, by default in the order of their test counts, most first: a
-file of a few long tests (a firmware build, a render of side-lit scenes) went out at the very end, and the
-suite waited on it with the other worker idle. Longest-first (the classic rule for sharing jobs among
+file of a few long tests (a firmware build, a render of side-lit scenes) then goes out at the very end, and the
+suite waits on it with the other worker idle. Longest-first (the classic rule for sharing jobs among
 machines) leaves only short files for the end, where they even the workers out. The scheduler that uses this
 order is ``worker_lanes.py``.
 
@@ -39,8 +39,3 @@ def unit_seconds(nodeids, table: dict[str, float]) -> float:
         files[name] = files.get(name, 0) + 1
     return sum(table.get(name, tests * UNLISTED_S) for name, tests in files.items())
 
-
-def longest_first(workqueue: dict, table: dict[str, float]) -> dict:
-    """The work queue (unit to its tests' node ids) reordered longest first; equal lengths keep their order."""
-    order = sorted(workqueue, key=lambda name: -unit_seconds(workqueue[name], table))
-    return {name: workqueue[name] for name in order}

@@ -5,7 +5,8 @@ wall time waiting on the rig's clock. On one worker, the lane, they never wait b
 core idle, while the other workers compute; the lane computes too once they are done. What such a run must
 not wait for is a core: a 300 ms hole in its camera feed is a fault. So the lane raises its own priority (``LANE_NICE``, where
 the system allows it: root, or a ``RLIMIT_NICE`` that permits it), inherited by the processes it starts
-(``sim-rig``, the host): mostly asleep, they take little, but take it when they wake. The computing workers keep
+(``sim-rig``, the host): mostly asleep, they take little, but take it when they wake; it gives it back at its
+first test outside the group. The computing workers keep
 the default priority: a lower one would give their share to every other user's load, and with it their own
 wall-time tests (the flash through simavr, the Pixy2's serial replies).
 
@@ -27,8 +28,8 @@ from longest_first import load_table, unit_seconds
 
 LANE = "gw0"
 GROUP = "realtime"
-# folders whose files run one after another on one worker: the firmware files share one build (a lock), and two
-# workers starting them together had one wait on the other's build
+# folders whose files run one after another on one worker: the firmware files share one build (a lock), which
+# two workers starting them together would wait on
 TOGETHER = {"firmware": "tests/firmware/"}
 LANE_NICE = -5  # three times a default process's share: the lane's processes wake onto a core before the others
 
@@ -57,14 +58,26 @@ def nice_for(worker: str | None) -> int:
     return LANE_NICE if worker == LANE else 0
 
 
+_raised = [0]  # what the lane added to its niceness and still holds (0: nothing)
+
+
 def pytest_configure(config):
     """The lane raises its own priority, and with it every process it starts, where the system allows it."""
     worker = os.environ.get("PYTEST_XDIST_WORKER")
     if getattr(config.option, "loadgroup", False) and nice_for(worker):
         try:
             os.nice(nice_for(worker))
+            _raised[0] = nice_for(worker)
         except PermissionError:  # not root, no RLIMIT_NICE for it: the lane runs at the default priority
             pass
+
+
+def pytest_runtest_setup(item):
+    """The lane's first test outside its group (the group goes first and whole) gives the raised priority back:
+    it computes then, beside the other workers, at their priority."""
+    if _raised[0] and item.get_closest_marker("realtime") is None:
+        os.nice(-_raised[0])  # lowering a priority is always allowed
+        _raised[0] = 0
 
 
 def scope_of(nodeid: str) -> str:
@@ -81,7 +94,7 @@ def next_unit(worker: str, queue: dict, table: dict[str, float], lane_alive: boo
         return GROUP
     units = [name for name in queue if name != GROUP]
     if units:
-        return max(units, key=lambda name: (unit_seconds(queue[name], table), -units.index(name)))
+        return max(units, key=lambda name: unit_seconds(queue[name], table))  # the first of equals
     return GROUP if GROUP in queue and not lane_alive else None
 
 

@@ -3,11 +3,7 @@
 import json
 
 import pytest
-from longest_first import UNLISTED_S, load_table, longest_first, unit_seconds
-
-
-def _queue(**tests):
-    return {f"tests/{name}.py": {f"tests/{name}.py::t{k}": False for k in range(n)} for name, n in tests.items()}
+from longest_first import UNLISTED_S, load_table, unit_seconds
 
 
 def test_listed_files_take_the_tables_seconds_and_the_rest_a_guess_a_test():
@@ -20,14 +16,6 @@ def test_a_group_of_files_is_the_sum_of_its_files():
     # a group's node ids carry xdist's "@group": the file is still what comes before the first "::"
     group = ["tests/f/a.py::t@fw", "tests/f/a.py::u[1]@fw", "tests/f/b.py::t@fw", "tests/f/c.py::t@fw"]
     assert unit_seconds(group, {"tests/f/a.py": 40.0, "tests/f/b.py": 20.0}) == pytest.approx(60.0 + UNLISTED_S)
-
-
-def test_the_queue_is_reordered_longest_first_and_ties_keep_their_order():
-    # by count alone xdist would send many first; the table says few (one long test) is the longest
-    queue = _queue(many=214, few=1, mid=40, same=40)
-    order = list(longest_first(queue, {"tests/few.py": 60.0}))
-    assert order == ["tests/few.py", "tests/many.py", "tests/mid.py", "tests/same.py"]
-    assert longest_first(queue, {})["tests/many.py"] is queue["tests/many.py"]  # the tests go along unchanged
 
 
 def test_a_missing_table_is_an_empty_one_and_a_table_reads_back(tmp_path):

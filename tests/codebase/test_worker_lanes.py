@@ -4,6 +4,7 @@ built on it over a stand-in for xdist's."""
 
 import collections
 
+import worker_lanes
 from worker_lanes import GROUP, LANE, LANE_NICE, group_of, make_scheduler, next_unit, nice_for, scope_of
 
 
@@ -43,9 +44,47 @@ def test_the_group_alone_waits_for_the_lane_unless_the_lane_is_gone():
     assert next_unit("gw1", _queue(), {}) is None
 
 
-def test_the_lane_raises_its_priority_and_the_computing_workers_and_a_single_process_do_not():
-    assert nice_for(LANE) == LANE_NICE < 0
-    assert nice_for("gw1") == nice_for("gw2") == nice_for(None) == 0
+def _configure(monkeypatch, worker, loadgroup=True, refuse=False):
+    """Run the plugin's configure hook as worker ``worker`` with ``os.nice`` recorded (or refused); its calls."""
+    calls = []
+
+    def nice(inc):
+        if refuse:
+            raise PermissionError("not allowed")
+        calls.append(inc)
+        return 0
+
+    monkeypatch.setattr(worker_lanes.os, "nice", nice)
+    monkeypatch.setattr(worker_lanes, "_raised", [0])
+    if worker is None:
+        monkeypatch.delenv("PYTEST_XDIST_WORKER", raising=False)
+    else:
+        monkeypatch.setenv("PYTEST_XDIST_WORKER", worker)
+    worker_lanes.pytest_configure(type("Config", (), {"option": type("Opt", (), {"loadgroup": loadgroup})()})())
+    return calls
+
+
+class _Item:
+    def __init__(self, realtime):
+        self.realtime = realtime
+
+    def get_closest_marker(self, name):
+        return object() if name == "realtime" and self.realtime else None
+
+
+def test_only_the_lane_under_loadgroup_raises_its_priority_and_a_refusal_is_no_error(monkeypatch):
+    assert _configure(monkeypatch, LANE) == [LANE_NICE] and LANE_NICE < 0
+    assert _configure(monkeypatch, "gw1") == [] and _configure(monkeypatch, None) == []
+    assert _configure(monkeypatch, LANE, loadgroup=False) == []
+    assert _configure(monkeypatch, LANE, refuse=True) == [] and worker_lanes._raised == [0]
+    assert nice_for("gw2") == 0
+
+
+def test_the_lane_gives_its_priority_back_at_its_first_test_outside_the_group(monkeypatch):
+    calls = _configure(monkeypatch, LANE)
+    for realtime in (True, True, False, False):
+        worker_lanes.pytest_runtest_setup(_Item(realtime))
+    assert calls == [LANE_NICE, -LANE_NICE]  # raised once, lowered once, at the first computing test
 
 
 class _Node:
